@@ -1,0 +1,565 @@
+//! Third pipeline stage: symbolic derivation. Splits the dynamics into f and G, computes Lie derivatives, relative degrees, b, beta, normal-form coordinates and det beta with its factors, for the plant, the actuators and the plant plus actuators (C1, C2, N, directional derivatives, reference Jacobian).
+
+use crate::error::Diagnostic;
+use crate::expr::Expr;
+use crate::model::{Kind, Model, Symbol};
+use crate::sym::Cas;
+use symbolica::atom::Atom;
+
+/// An expression held both as a symbolica atom (for further differentiation) and as a tree (for probing and emission).
+#[derive(Clone, Debug)]
+pub struct Term {
+    pub atom: Atom,
+    pub expr: Expr,
+}
+
+/// One factor of a determinant.
+#[derive(Clone, Debug)]
+pub struct Factor {
+    pub expr: Expr,
+    /// Power in the determinant; negative for factors of the denominator.
+    pub exponent: i64,
+    /// True when the factor depends on states (not only on parameters).
+    pub depends_on_state: bool,
+}
+
+/// A factored determinant.
+#[derive(Clone, Debug)]
+pub struct Det {
+    pub expr: Expr,
+    pub coefficient: f64,
+    pub factors: Vec<Factor>,
+}
+
+impl Det {
+    /// The state-dependent factors, each making the matrix singular (or undefined) where it vanishes.
+    pub fn singular_factors(&self) -> impl Iterator<Item = &Factor> {
+        self.factors.iter().filter(|f| f.depends_on_state)
+    }
+}
+
+/// Input-output feedback linearisation of one input-affine system x' = F(x) + sum_j G_j(x) u_j, y = h(x).
+#[derive(Clone, Debug)]
+pub struct Fl {
+    /// State symbols the vector fields act on.
+    pub vars: Vec<usize>,
+    /// Relative degree of each output.
+    pub r: Vec<usize>,
+    /// `lie[i][k]` = L_F^k h_i for k = 0..r_i-1: the normal-form coordinates T(x).
+    pub lie: Vec<Vec<Term>>,
+    /// b_i = L_F^{r_i} h_i.
+    pub b: Vec<Term>,
+    /// beta_ij = L_{G_j} L_F^{r_i-1} h_i.
+    pub beta: Vec<Vec<Term>>,
+    pub det: Det,
+}
+
+impl Fl {
+    /// Dimension of the internal (zero) dynamics, n - sum r_i.
+    pub fn zero_dynamics_dim(&self) -> usize {
+        self.vars.len().saturating_sub(self.r.iter().sum())
+    }
+}
+
+/// The actuator-related derivations.
+#[derive(Clone, Debug)]
+pub struct ActDerivation {
+    /// f_a and the columns of G_a.
+    pub fa: Vec<Term>,
+    pub ga: Vec<Vec<Term>>,
+    /// The drive map d(x_a) (plant inputs).
+    pub drive: Vec<Term>,
+    /// Linearisation of the actuator subsystem with its own outputs.
+    pub act: Fl,
+    /// Classical linearisation of plant plus actuators, states [x; x_a], inputs u_a.
+    pub full: Fl,
+    /// The augmented drift F = [f + G d; f_a].
+    pub big_f: Vec<Term>,
+    /// N = d drive / d x_a (m x n_a).
+    pub n: Vec<Vec<Term>>,
+    /// C1 and C2 where every full degree is the plant degree plus one.
+    pub c1c2: Option<(Vec<Vec<Term>>, Vec<Term>)>,
+    /// Reference map (inverse of the drive) and its Jacobian d ref / d u.
+    pub reference: Option<(Vec<Term>, Vec<Vec<Term>>)>,
+}
+
+/// All derived quantities of a model.
+#[derive(Clone, Debug)]
+pub struct Derivation {
+    pub f: Vec<Term>,
+    /// `g[j]` is column j of G(x).
+    pub g: Vec<Vec<Term>>,
+    pub h: Vec<Term>,
+    pub plant: Fl,
+    /// db/dx . xdot and dbeta/dx . xdot with `xdot` the auxiliary symbols (directional derivatives along x').
+    pub b_dot: Vec<Term>,
+    pub beta_dot: Vec<Vec<Term>>,
+    /// Symbols standing for x' components in `b_dot` and `beta_dot`.
+    pub xdot_syms: Vec<usize>,
+    pub act: Option<ActDerivation>,
+    /// Non-fatal findings (reference map mismatch...).
+    pub warnings: Vec<Diagnostic>,
+}
+
+/// Deterministic random numbers for numeric probing (SplitMix64), so generated output never depends on a clock.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// Context of one derivation: the model's symbols plus auxiliary ones, the CAS token, and probe points.
+pub struct Ctx<'a> {
+    pub cas: &'a Cas,
+    pub syms: Vec<Symbol>,
+    points: Vec<Vec<f64>>,
+}
+
+impl<'a> Ctx<'a> {
+    fn new(cas: &'a Cas, m: &Model, extra: usize) -> Ctx<'a> {
+        let mut syms = m.syms.clone();
+        for s in m.states.iter().map(|&k| m.syms[k].name.clone()).collect::<Vec<_>>() {
+            syms.push(Symbol { name: format!("{s}_dot"), kind: Kind::Def, desc: String::new(), default: 0.0, line: 0 });
+        }
+        let _ = extra;
+        let mut rng = Rng(0x5EED_F00D);
+        let points = (0..8)
+            .map(|_| {
+                syms.iter()
+                    .map(|s| match s.kind {
+                        // Parameters vary around their defaults, so a coincidence at the defaults (Ix = Iy) is not mistaken for a structural zero.
+                        Kind::Param if s.default != 0.0 => s.default * (0.6 + 0.8 * rng.next()),
+                        _ => 0.3 + 1.2 * rng.next() * if rng.next() < 0.5 { -1.0 } else { 1.0 },
+                    })
+                    .collect()
+            })
+            .collect();
+        Ctx { cas, syms, points }
+    }
+
+    fn term(&self, atom: Atom) -> Result<Term, String> {
+        let expr = self.cas.expr(&atom)?;
+        Ok(Term { atom, expr })
+    }
+
+    fn from_expr(&self, e: &Expr) -> Result<Term, String> {
+        let atom = self.cas.atom(e)?;
+        self.term(atom)
+    }
+
+    /// Decides whether a term is identically zero: a nonzero value at a probe point proves it is not; otherwise symbolic expansion must agree.
+    fn is_zero(&self, t: &Term) -> Result<bool, String> {
+        if t.atom.is_zero() {
+            return Ok(true);
+        }
+        let mut finite = 0;
+        for p in &self.points {
+            let (v, s) = t.expr.eval_scaled(p);
+            if v.is_finite() && s.is_finite() {
+                finite += 1;
+                if v.abs() > 1e-10 * s.max(f64::MIN_POSITIVE) {
+                    return Ok(false);
+                }
+            }
+        }
+        let symbolic = self.cas.expands_to_zero(&t.atom);
+        if !symbolic && finite > 0 {
+            return Err(format!(
+                "cannot decide whether `{}` is identically zero: it vanishes at {finite} random points but does not simplify to 0",
+                crate::pretty::pretty(&t.expr, &self.syms, 200)
+            ));
+        }
+        Ok(symbolic)
+    }
+
+    fn zero_term(&self) -> Term {
+        Term { atom: self.cas.int(0), expr: Expr::int(0) }
+    }
+
+    /// Derivative of a term along a vector field over `vars`: sum_k d t / d vars_k * field_k.
+    fn lie(&self, t: &Term, vars: &[usize], field: &[Term]) -> Result<Term, String> {
+        let mut acc = self.cas.int(0);
+        for (k, fk) in vars.iter().zip(field) {
+            if fk.atom.is_zero() {
+                continue;
+            }
+            let d = self.cas.derivative(&t.atom, *k);
+            if d.is_zero() {
+                continue;
+            }
+            acc = acc + d * &fk.atom;
+        }
+        self.term(acc)
+    }
+
+    fn diff(&self, t: &Term, k: usize) -> Result<Term, String> {
+        self.term(self.cas.derivative(&t.atom, k))
+    }
+
+    /// Substitutes symbols by atoms.
+    fn subst(&self, t: &Term, map: &[(usize, &Atom)]) -> Result<Term, String> {
+        let mut a = t.atom.clone();
+        for (k, by) in map {
+            a = self.cas.replace(&a, *k, by);
+        }
+        self.term(a)
+    }
+
+    fn depends_on_state(&self, e: &Expr) -> bool {
+        let mut s = vec![];
+        e.symbols(&mut s);
+        s.iter().any(|&k| k == usize::MAX || self.syms.get(k).is_some_and(|x| x.kind != Kind::Param))
+    }
+
+    /// Symbolic determinant by cofactor expansion over column subsets (memoised minors), then factored.
+    fn det(&self, m: &[Vec<Term>]) -> Result<Det, String> {
+        let n = m.len();
+        let mut memo: std::collections::HashMap<(usize, u32), Atom> = Default::default();
+        fn minor(c: &Ctx, m: &[Vec<Term>], row: usize, cols: u32, memo: &mut std::collections::HashMap<(usize, u32), Atom>) -> Atom {
+            let n = m.len();
+            if row == n {
+                return c.cas.int(1);
+            }
+            if let Some(a) = memo.get(&(row, cols)) {
+                return a.clone();
+            }
+            let mut acc = c.cas.int(0);
+            let mut sign = 1i64;
+            for j in 0..n {
+                if cols & (1 << j) != 0 {
+                    continue;
+                }
+                let e = &m[row][j].atom;
+                if !e.is_zero() {
+                    let sub = minor(c, m, row + 1, cols | (1 << j), memo);
+                    if !sub.is_zero() {
+                        let t = e * &sub;
+                        acc = if sign > 0 { acc + t } else { acc - t };
+                    }
+                }
+                sign = -sign;
+            }
+            memo.insert((row, cols), acc.clone());
+            acc
+        }
+        let raw = minor(self, m, 0, 0, &mut memo);
+        let _ = n;
+        self.factored(&raw)
+    }
+
+    /// Factors a determinant, folds factors that are numerically constant (such as sin^2 + cos^2) into the coefficient, and classifies the rest.
+    fn factored(&self, raw: &Atom) -> Result<Det, String> {
+        let expr = self.cas.expr(raw)?;
+        let f = self.cas.factor(raw);
+        let fe = self.cas.expr(&f)?;
+        let mut list = vec![];
+        flatten(&fe, 1, &mut list);
+        let mut coefficient = 1.0;
+        let mut factors: Vec<Factor> = vec![];
+        for (e, p) in list {
+            match self.constant_value(&e) {
+                Some(v) => coefficient *= v.powi(p as i32),
+                None => {
+                    let depends_on_state = self.depends_on_state(&e);
+                    if let Some(f) = factors.iter_mut().find(|f| f.expr == e) {
+                        f.exponent += p;
+                    } else {
+                        factors.push(Factor { expr: e, exponent: p, depends_on_state });
+                    }
+                }
+            }
+        }
+        factors.retain(|f| f.exponent != 0);
+        Ok(Det { expr, coefficient, factors })
+    }
+
+    /// The value of an expression that is the same at every probe point, if it is.
+    fn constant_value(&self, e: &Expr) -> Option<f64> {
+        let vals: Vec<f64> = self.points.iter().map(|p| e.eval(p)).collect();
+        let v0 = vals[0];
+        let same = vals.iter().all(|v| v.is_finite() && (v - v0).abs() <= 1e-12 * v0.abs().max(1e-300));
+        same.then_some(v0)
+    }
+}
+
+/// Splits a product into (factor, power) pairs.
+fn flatten(e: &Expr, p: i64, out: &mut Vec<(Expr, i64)>) {
+    match e {
+        Expr::Mul(ts) => ts.iter().for_each(|t| flatten(t, p, out)),
+        Expr::Div(a, b) => {
+            flatten(a, p, out);
+            flatten(b, -p, out)
+        }
+        Expr::Neg(a) => {
+            out.push((Expr::int(-1), p));
+            flatten(a, p, out)
+        }
+        Expr::Pow(a, b) => match **b {
+            Expr::Num(v, _) if v == v.round() => flatten(a, p * v as i64, out),
+            Expr::Neg(ref inner) if matches!(**inner, Expr::Num(v, _) if v == v.round()) => {
+                let Expr::Num(v, _) = **inner else { unreachable!() };
+                flatten(a, -p * v as i64, out)
+            }
+            _ => out.push((e.clone(), p)),
+        },
+        _ => out.push((e.clone(), p)),
+    }
+}
+
+/// Why a derivation failed, with the spec offset to point at.
+pub struct Failure {
+    pub offset: usize,
+    pub message: String,
+    pub notes: Vec<String>,
+}
+
+fn fail(offset: usize, message: impl Into<String>) -> Failure {
+    Failure { offset, message: message.into(), notes: vec![] }
+}
+
+/// Splits affine dynamics d(x, u) into f(x) = d(x, 0) and columns G_j = dd/du_j, checking that no G_j depends on an input.
+fn split_affine(c: &Ctx, dynamics: &[crate::model::Named], inputs: &[usize], what: &str) -> Result<(Vec<Term>, Vec<Vec<Term>>), Failure> {
+    let zero = c.cas.int(0);
+    let mut f = vec![];
+    let mut g = vec![vec![]; inputs.len()];
+    for d in dynamics {
+        let t = c.from_expr(&d.expr).map_err(|e| fail(d.offset, e))?;
+        for (j, &u) in inputs.iter().enumerate() {
+            let gj = c.diff(&t, u).map_err(|e| fail(d.offset, e))?;
+            for &u2 in inputs {
+                let second = c.diff(&gj, u2).map_err(|e| fail(d.offset, e))?;
+                if !c.is_zero(&second).map_err(|e| fail(d.offset, e))? {
+                    let mut fl = fail(d.offset, format!("{what} of `{}` is not affine in input `{}`", d.name, c.syms[u].name));
+                    fl.notes.push(format!("d/d{} of this entry still depends on `{}`; feedback linearisation needs x' = f(x) + G(x) u", c.syms[u].name, c.syms[u2].name));
+                    return Err(fl);
+                }
+            }
+            g[j].push(gj);
+        }
+        let map: Vec<(usize, &Atom)> = inputs.iter().map(|&u| (u, &zero)).collect();
+        f.push(c.subst(&t, &map).map_err(|e| fail(d.offset, e))?);
+    }
+    Ok((f, g))
+}
+
+/// Linearises y = h over a system with drift `field` and input columns `gcols`, for any relative degree.
+fn linearise(c: &Ctx, vars: &[usize], field: &[Term], gcols: &[Vec<Term>], h: &[Term], names: &[String], offsets: &[usize], what: &str, det_offset: usize) -> Result<Fl, Failure> {
+    let n = vars.len();
+    let mut r = vec![];
+    let mut lie = vec![];
+    let mut b = vec![];
+    let mut beta = vec![];
+    for (i, hi) in h.iter().enumerate() {
+        let mut levels = vec![hi.clone()];
+        let mut found = None;
+        for k in 1..=n {
+            let phi = levels.last().cloned().unwrap_or_else(|| c.zero_term());
+            let mut row = vec![];
+            let mut any = false;
+            for col in gcols {
+                let t = c.lie(&phi, vars, col).map_err(|e| fail(offsets[i], e))?;
+                let z = c.is_zero(&t).map_err(|e| fail(offsets[i], e))?;
+                any |= !z;
+                row.push(if z { c.zero_term() } else { t });
+            }
+            let next = c.lie(&phi, vars, field).map_err(|e| fail(offsets[i], e))?;
+            if any {
+                found = Some(k);
+                b.push(next);
+                beta.push(row);
+                break;
+            }
+            levels.push(next);
+        }
+        match found {
+            Some(k) => {
+                r.push(k);
+                lie.push(levels);
+            }
+            None => {
+                let mut fl = fail(offsets[i], format!("{what} `{}` has no relative degree", names[i]));
+                fl.notes.push(format!("L_g L_f^k h is identically zero for every k < {n} (the number of states): no input ever reaches this output"));
+                return Err(fl);
+            }
+        }
+    }
+    let total: usize = r.iter().sum();
+    if total > n {
+        return Err(fail(det_offset, format!("{what}s: relative degrees {r:?} sum to {total}, more than the {n} states")));
+    }
+    // The determinant of an all-zero-probe matrix is decided numerically first: a singular-everywhere beta fails before factoring.
+    let mut singular_everywhere = true;
+    for p in &c.points {
+        let m = nalgebra::DMatrix::from_fn(beta.len(), beta.len(), |i, j| beta[i][j].expr.eval(p));
+        if m.iter().all(|v| v.is_finite()) {
+            let svd = m.clone().svd(false, false);
+            let smax = svd.singular_values.max();
+            let smin = svd.singular_values.min();
+            if smax > 0.0 && smin > 1e-10 * smax {
+                singular_everywhere = false;
+                break;
+            }
+        }
+    }
+    if singular_everywhere {
+        let mut fl = fail(det_offset, format!("decoupling matrix of the {what}s is singular for every state"));
+        fl.notes.push(format!("relative degrees {r:?}; beta has rank < {} at every probed state, so u = beta^-1 (v - b) does not exist", beta.len()));
+        return Err(fl);
+    }
+    let det = c.det(&beta).map_err(|e| fail(det_offset, e))?;
+    Ok(Fl { vars: vars.to_vec(), r, lie, b, beta, det })
+}
+
+/// Runs every derivation of a model.
+pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
+    let c = Ctx::new(cas, m, 0);
+    let (f, g) = split_affine(&c, &m.dynamics, &m.inputs, "dynamics")?;
+    let h: Vec<Term> = m.outputs.iter().map(|o| c.from_expr(&o.expr).map_err(|e| fail(o.offset, e))).collect::<Result<_, _>>()?;
+    let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
+    let out_off = offs.first().copied().unwrap_or(0);
+    let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
+    let plant = linearise(&c, &m.states, &f, &g, &h, &names, &offs, "output", out_off)?;
+    let nx = m.states.len();
+    let xdot_syms: Vec<usize> = (0..nx).map(|i| m.syms.len() + i).collect();
+    let xdot_terms: Vec<Term> = xdot_syms.iter().map(|&k| c.from_expr(&Expr::Sym(k))).collect::<Result<_, _>>().map_err(|e| fail(0, e))?;
+    let b_dot = plant.b.iter().map(|bi| c.lie(bi, &m.states, &xdot_terms)).collect::<Result<Vec<_>, _>>().map_err(|e| fail(out_off, e))?;
+    let beta_dot = plant
+        .beta
+        .iter()
+        .map(|row| row.iter().map(|bij| c.lie(bij, &m.states, &xdot_terms)).collect::<Result<Vec<_>, _>>())
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| fail(out_off, e))?;
+    let mut warnings = vec![];
+    let act = match &m.actuators {
+        None => None,
+        Some(a) => Some(derive_actuated(&c, m, a, &f, &g, &plant, &mut warnings)?),
+    };
+    Ok(Derivation { f, g, h, plant, b_dot, beta_dot, xdot_syms, act, warnings })
+}
+
+fn derive_actuated(c: &Ctx, m: &Model, a: &crate::model::Actuators, f: &[Term], g: &[Vec<Term>], plant: &Fl, warnings: &mut Vec<Diagnostic>) -> Result<ActDerivation, Failure> {
+    let (fa, ga) = split_affine(c, &a.dynamics, &m.act_inputs, "actuator dynamics")?;
+    let drive: Vec<Term> = a.drive.iter().map(|d| c.from_expr(&d.expr).map_err(|e| fail(d.offset, e))).collect::<Result<_, _>>()?;
+    // Actuator subsystem with its own outputs.
+    let ha: Vec<Term> = a.outputs.iter().map(|o| c.from_expr(&o.expr).map_err(|e| fail(o.offset, e))).collect::<Result<_, _>>()?;
+    let aoffs: Vec<usize> = a.outputs.iter().map(|o| o.offset).collect();
+    let anames: Vec<String> = a.outputs.iter().map(|o| o.name.clone()).collect();
+    let act = linearise(c, &m.act_states, &fa, &ga, &ha, &anames, &aoffs, "actuator output", a.offset)?;
+    // Augmented system X = [x; x_a]: F = [f + G d; f_a], G_F = [0; G_a].
+    let mut big_f = vec![];
+    for (i, fi) in f.iter().enumerate() {
+        let mut acc = fi.atom.clone();
+        for (j, d) in drive.iter().enumerate() {
+            if !g[j][i].atom.is_zero() {
+                acc = acc + &g[j][i].atom * &d.atom;
+            }
+        }
+        big_f.push(c.term(acc).map_err(|e| fail(a.offset, e))?);
+    }
+    big_f.extend(fa.iter().cloned());
+    let vars: Vec<usize> = m.states.iter().chain(&m.act_states).copied().collect();
+    let gcols: Vec<Vec<Term>> = ga.iter().map(|col| std::iter::repeat_with(|| c.zero_term()).take(m.states.len()).chain(col.iter().cloned()).collect()).collect();
+    let h: Vec<Term> = m.outputs.iter().map(|o| c.from_expr(&o.expr).map_err(|e| fail(o.offset, e))).collect::<Result<_, _>>()?;
+    let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
+    let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
+    let mut full = linearise(c, &vars, &big_f, &gcols, &h, &names, &offs, "full-system output", a.offset)?;
+    // N = d drive / d x_a.
+    let n: Vec<Vec<Term>> = drive.iter().map(|d| m.act_states.iter().map(|&k| c.diff(d, k)).collect::<Result<Vec<_>, _>>()).collect::<Result<_, _>>().map_err(|e| fail(a.offset, e))?;
+    let c1c2 = if full.r.iter().zip(&plant.r).all(|(rf, rp)| *rf == rp + 1) {
+        // C1 = (db/dx) G + sum_k (dbeta/dx_k) x'_k, C2 = (db/dx) f + beta N f_a, with x' = f + G d(x_a).
+        let xdot = &big_f[..m.states.len()];
+        let mm = m.inputs.len();
+        let mut c1 = vec![];
+        let mut c2 = vec![];
+        for i in 0..plant.b.len() {
+            let mut row = vec![];
+            for j in 0..mm {
+                let t1 = c.lie(&plant.b[i], &m.states, &g[j]).map_err(|e| fail(a.offset, e))?;
+                let t2 = c.lie(&plant.beta[i][j], &m.states, xdot).map_err(|e| fail(a.offset, e))?;
+                row.push(c.term(t1.atom + t2.atom).map_err(|e| fail(a.offset, e))?);
+            }
+            c1.push(row);
+            let mut acc = c.lie(&plant.b[i], &m.states, f).map_err(|e| fail(a.offset, e))?.atom;
+            for j in 0..mm {
+                let mut nf = c.cas.int(0);
+                for (k, fak) in fa.iter().enumerate() {
+                    nf = nf + &n[j][k].atom * &fak.atom;
+                }
+                acc = acc + &plant.beta[i][j].atom * nf;
+            }
+            c2.push(c.term(acc).map_err(|e| fail(a.offset, e))?);
+        }
+        // Here beta_f = beta N G_a, so det beta_f = det beta det N det G_a: factor the pieces instead of the large product.
+        if mm == m.act_states.len() && mm == m.act_inputs.len() {
+            let ga_rows: Vec<Vec<Term>> = (0..m.act_states.len()).map(|k| ga.iter().map(|col| col[k].clone()).collect()).collect();
+            let dn = c.det(&n).map_err(|e| fail(a.offset, e))?;
+            let dg = c.det(&ga_rows).map_err(|e| fail(a.offset, e))?;
+            let mut det = plant.det.clone();
+            let prod = c.cas.atom(&Expr::Mul(vec![plant.det.expr.clone(), dn.expr.clone(), dg.expr.clone()])).map_err(|e| fail(a.offset, e))?;
+            det.expr = c.cas.expr(&prod).map_err(|e| fail(a.offset, e))?;
+            det.coefficient *= dn.coefficient * dg.coefficient;
+            for fct in dn.factors.into_iter().chain(dg.factors) {
+                if let Some(existing) = det.factors.iter_mut().find(|x| x.expr == fct.expr) {
+                    existing.exponent += fct.exponent;
+                } else {
+                    det.factors.push(fct);
+                }
+            }
+            det.factors.retain(|f| f.exponent != 0);
+            full.det = det;
+        }
+        Some((c1, c2))
+    } else {
+        None
+    };
+    let reference = match &a.reference {
+        None => None,
+        Some(refs) => {
+            let rt: Vec<Term> = refs.iter().map(|r| c.from_expr(&r.expr).map_err(|e| fail(r.offset, e))).collect::<Result<_, _>>()?;
+            let jac: Vec<Vec<Term>> = rt.iter().map(|r| m.inputs.iter().map(|&u| c.diff(r, u)).collect::<Result<Vec<_>, _>>()).collect::<Result<_, _>>().map_err(|e| fail(a.offset, e))?;
+            check_reference(c, m, a, &drive, &ha, refs, warnings);
+            Some((rt, jac))
+        }
+    };
+    Ok(ActDerivation { fa, ga, drive, act, full, big_f, n, c1c2, reference })
+}
+
+/// Warns when reference(drive(x_a)) differs from the actuator outputs at sample points (the reference should invert the drive).
+fn check_reference(c: &Ctx, m: &Model, a: &crate::model::Actuators, drive: &[Term], ha: &[Term], refs: &[crate::model::Named], warnings: &mut Vec<Diagnostic>) {
+    let mut worst = (0.0f64, 0usize);
+    for p in &c.points {
+        let mut vals = p.clone();
+        // Actuator states near a typical operating point: positive, so branch choices such as atan versus atan2 agree.
+        for &k in &m.act_states {
+            vals[k] = vals[k].abs();
+        }
+        for (j, &u) in m.inputs.iter().enumerate() {
+            vals[u] = drive[j].expr.eval(&vals);
+        }
+        for (i, r) in refs.iter().enumerate() {
+            let want = ha[i].expr.eval(&vals);
+            let got = r.expr.eval(&vals);
+            let err = (got - want).abs() / want.abs().max(1e-12);
+            if err.is_finite() && err > worst.0 {
+                worst = (err, i);
+            } else if !err.is_finite() && got.is_finite() != want.is_finite() {
+                worst = (f64::INFINITY, i);
+            }
+        }
+    }
+    if worst.0 > 1e-8 {
+        let r = &refs[worst.1];
+        let mut d = m.src.error(r.offset, format!("reference map is not the inverse of the drive map: worst relative mismatch {:.3e} in `{}`", worst.0, r.name));
+        d.warning = true;
+        d.notes.push("checked reference(drive(x_a)) against the actuator outputs at positive sample actuator states".into());
+        let _ = a;
+        warnings.push(d);
+    }
+}

@@ -1,0 +1,567 @@
+//! Expression tree of the generator: parsed from spec strings and from symbolica's printed output, evaluated in f64 for numeric probing, printed back for symbolica.
+
+use std::fmt::Write as _;
+
+/// Elementary functions a spec may use; each has a known derivative.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Func {
+    Sin,
+    Cos,
+    Tan,
+    Exp,
+    Log,
+    Sqrt,
+    Atan,
+    Sinh,
+    Cosh,
+    Tanh,
+}
+
+impl Func {
+    /// Looks a spec function name up.
+    pub fn from_name(name: &str) -> Option<Func> {
+        Some(match name {
+            "sin" => Func::Sin,
+            "cos" => Func::Cos,
+            "tan" => Func::Tan,
+            "exp" => Func::Exp,
+            "log" => Func::Log,
+            "sqrt" => Func::Sqrt,
+            "atan" => Func::Atan,
+            "sinh" => Func::Sinh,
+            "cosh" => Func::Cosh,
+            "tanh" => Func::Tanh,
+            _ => return None,
+        })
+    }
+
+    /// The spec (and Rust method) name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Func::Sin => "sin",
+            Func::Cos => "cos",
+            Func::Tan => "tan",
+            Func::Exp => "exp",
+            Func::Log => "ln",
+            Func::Sqrt => "sqrt",
+            Func::Atan => "atan",
+            Func::Sinh => "sinh",
+            Func::Cosh => "cosh",
+            Func::Tanh => "tanh",
+        }
+    }
+
+    fn apply(self, x: f64) -> f64 {
+        match self {
+            Func::Sin => x.sin(),
+            Func::Cos => x.cos(),
+            Func::Tan => x.tan(),
+            Func::Exp => x.exp(),
+            Func::Log => x.ln(),
+            Func::Sqrt => x.sqrt(),
+            Func::Atan => x.atan(),
+            Func::Sinh => x.sinh(),
+            Func::Cosh => x.cosh(),
+            Func::Tanh => x.tanh(),
+        }
+    }
+}
+
+/// A symbolic expression over numbered symbols (parameters, states, inputs, ...; the model assigns the numbers).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Expr {
+    /// A literal, kept with its exact rational text for symbolica (e.g. "13/1000000").
+    Num(f64, String),
+    /// Symbol number k.
+    Sym(usize),
+    Add(Vec<Expr>),
+    Mul(Vec<Expr>),
+    Neg(Box<Expr>),
+    Div(Box<Expr>, Box<Expr>),
+    Pow(Box<Expr>, Box<Expr>),
+    Call(Func, Box<Expr>),
+}
+
+impl Expr {
+    /// An integer literal.
+    pub fn int(n: i64) -> Expr {
+        Expr::Num(n as f64, n.to_string())
+    }
+
+    /// True for the literal zero.
+    pub fn is_zero_literal(&self) -> bool {
+        matches!(self, Expr::Num(v, _) if *v == 0.0)
+    }
+
+    /// Evaluates in f64; `vals[k]` is the value of symbol k.
+    pub fn eval(&self, vals: &[f64]) -> f64 {
+        self.eval_scaled(vals).0
+    }
+
+    /// Value and a magnitude scale (the same expression with every sum taken in absolute values), used to judge whether a computed value is zero up to rounding.
+    pub fn eval_scaled(&self, vals: &[f64]) -> (f64, f64) {
+        match self {
+            Expr::Num(v, _) => (*v, v.abs()),
+            Expr::Sym(k) => (vals[*k], vals[*k].abs()),
+            Expr::Add(ts) => ts.iter().fold((0.0, 0.0), |(v, s), t| {
+                let (tv, ts) = t.eval_scaled(vals);
+                (v + tv, s + ts)
+            }),
+            Expr::Mul(ts) => ts.iter().fold((1.0, 1.0), |(v, s), t| {
+                let (tv, ts) = t.eval_scaled(vals);
+                (v * tv, s * ts)
+            }),
+            Expr::Neg(a) => {
+                let (v, s) = a.eval_scaled(vals);
+                (-v, s)
+            }
+            Expr::Div(a, b) => {
+                let (av, as_) = a.eval_scaled(vals);
+                let (bv, _) = b.eval_scaled(vals);
+                (av / bv, as_ / bv.abs())
+            }
+            Expr::Pow(a, b) => {
+                let (av, as_) = a.eval_scaled(vals);
+                let (bv, _) = b.eval_scaled(vals);
+                let v = powf(av, bv);
+                (v, powf(as_, bv).abs().max(v.abs()))
+            }
+            Expr::Call(f, a) => {
+                let (av, _) = a.eval_scaled(vals);
+                let v = f.apply(av);
+                (v, v.abs())
+            }
+        }
+    }
+
+    /// Every symbol the expression uses.
+    pub fn symbols(&self, out: &mut Vec<usize>) {
+        match self {
+            Expr::Num(..) => {}
+            Expr::Sym(k) => {
+                if !out.contains(k) {
+                    out.push(*k)
+                }
+            }
+            Expr::Add(ts) | Expr::Mul(ts) => ts.iter().for_each(|t| t.symbols(out)),
+            Expr::Neg(a) | Expr::Call(_, a) => a.symbols(out),
+            Expr::Div(a, b) | Expr::Pow(a, b) => {
+                a.symbols(out);
+                b.symbols(out)
+            }
+        }
+    }
+
+    /// Replaces symbols by expressions (`map[k]` is `Some` for the symbols to replace).
+    pub fn substitute(&self, map: &[Option<Expr>]) -> Expr {
+        match self {
+            Expr::Sym(k) => match map.get(*k) {
+                Some(Some(e)) => e.clone(),
+                _ => self.clone(),
+            },
+            Expr::Num(..) => self.clone(),
+            Expr::Add(ts) => Expr::Add(ts.iter().map(|t| t.substitute(map)).collect()),
+            Expr::Mul(ts) => Expr::Mul(ts.iter().map(|t| t.substitute(map)).collect()),
+            Expr::Neg(a) => Expr::Neg(Box::new(a.substitute(map))),
+            Expr::Call(f, a) => Expr::Call(*f, Box::new(a.substitute(map))),
+            Expr::Div(a, b) => Expr::Div(Box::new(a.substitute(map)), Box::new(b.substitute(map))),
+            Expr::Pow(a, b) => Expr::Pow(Box::new(a.substitute(map)), Box::new(b.substitute(map))),
+        }
+    }
+
+    /// Prints in symbolica's input syntax with symbol k named `v{k}`; functions symbolica lacks or treats specially are rewritten through identities (tan = sin/cos, sqrt = ^(1/2), tanh = sinh/cosh).
+    pub fn to_symbolica(&self) -> String {
+        let mut s = String::new();
+        self.write_symbolica(&mut s);
+        s
+    }
+
+    fn write_symbolica(&self, s: &mut String) {
+        match self {
+            Expr::Num(_, exact) => {
+                let _ = write!(s, "({exact})");
+            }
+            Expr::Sym(k) => {
+                let _ = write!(s, "v{k}");
+            }
+            Expr::Add(ts) | Expr::Mul(ts) => {
+                let op = if matches!(self, Expr::Add(_)) { "+" } else { "*" };
+                s.push('(');
+                if ts.is_empty() {
+                    s.push_str(if op == "+" { "0" } else { "1" });
+                }
+                for (i, t) in ts.iter().enumerate() {
+                    if i > 0 {
+                        s.push_str(op);
+                    }
+                    t.write_symbolica(s);
+                }
+                s.push(')');
+            }
+            Expr::Neg(a) => {
+                s.push_str("(-");
+                a.write_symbolica(s);
+                s.push(')');
+            }
+            Expr::Div(a, b) | Expr::Pow(a, b) => {
+                s.push('(');
+                a.write_symbolica(s);
+                s.push_str(if matches!(self, Expr::Div(..)) { ")/(" } else { ")^(" });
+                b.write_symbolica(s);
+                s.push(')');
+            }
+            Expr::Call(f, a) => {
+                let mut arg = String::new();
+                a.write_symbolica(&mut arg);
+                let _ = match f {
+                    Func::Tan => write!(s, "(sin({arg})/cos({arg}))"),
+                    Func::Tanh => write!(s, "(sinh({arg})/cosh({arg}))"),
+                    Func::Sqrt => write!(s, "(({arg})^(1/2))"),
+                    Func::Log => write!(s, "log({arg})"),
+                    other => write!(s, "{}({arg})", other.name()),
+                };
+            }
+        }
+    }
+}
+
+fn powf(a: f64, b: f64) -> f64 {
+    if b == b.round() && b.abs() < 64.0 {
+        a.powi(b as i32)
+    } else {
+        a.powf(b)
+    }
+}
+
+/// A parse failure at a byte offset of the parsed text.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParseError {
+    pub offset: usize,
+    pub kind: ParseErrorKind,
+}
+
+/// What went wrong while parsing.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ParseErrorKind {
+    Syntax(String),
+    UnknownSymbol(String),
+    /// A function that is not in the spec's list, or one symbolica could not differentiate (`der(...)`).
+    UnknownFunction(String),
+}
+
+/// Parses an expression; `lookup` maps a name to its symbol number.
+/// With `symbolica_output` set, the dialect of symbolica's printer is accepted too (the constant `𝑒`, negative exponents such as `x^-2`, `sec`).
+pub fn parse(
+    text: &str,
+    lookup: &dyn Fn(&str) -> Option<usize>,
+    symbolica_output: bool,
+) -> Result<Expr, ParseError> {
+    let toks = tokenize(text)?;
+    let mut p = Parser { toks, pos: 0, lookup, sym_out: symbolica_output, len: text.len() };
+    let e = p.expr()?;
+    if p.pos < p.toks.len() {
+        return Err(p.err_here("unexpected token"));
+    }
+    Ok(e)
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Tok {
+    Num(f64, String),
+    Ident(String),
+    Op(char),
+}
+
+fn tokenize(text: &str) -> Result<Vec<(Tok, usize)>, ParseError> {
+    let mut toks = Vec::new();
+    let chars: Vec<(usize, char)> = text.char_indices().collect();
+    let mut i = 0;
+    while i < chars.len() {
+        let (off, c) = chars[i];
+        if c.is_whitespace() {
+            i += 1;
+        } else if c.is_ascii_digit() || (c == '.' && chars.get(i + 1).is_some_and(|(_, d)| d.is_ascii_digit())) {
+            let start = i;
+            while i < chars.len() && (chars[i].1.is_ascii_digit() || chars[i].1 == '.') {
+                i += 1;
+            }
+            if i < chars.len() && (chars[i].1 == 'e' || chars[i].1 == 'E') {
+                let mut j = i + 1;
+                if j < chars.len() && (chars[j].1 == '+' || chars[j].1 == '-') {
+                    j += 1;
+                }
+                if j < chars.len() && chars[j].1.is_ascii_digit() {
+                    i = j;
+                    while i < chars.len() && chars[i].1.is_ascii_digit() {
+                        i += 1;
+                    }
+                }
+            }
+            let end = chars.get(i).map_or(text.len(), |c| c.0);
+            let lit = &text[off..end];
+            let (v, exact) = decimal_to_rational(lit).ok_or(ParseError {
+                offset: chars[start].0,
+                kind: ParseErrorKind::Syntax(format!("invalid number `{lit}`")),
+            })?;
+            toks.push((Tok::Num(v, exact), off));
+        } else if c.is_alphabetic() || c == '_' {
+            let start = off;
+            while i < chars.len() && (chars[i].1.is_alphanumeric() || chars[i].1 == '_') {
+                i += 1;
+            }
+            let end = chars.get(i).map_or(text.len(), |c| c.0);
+            toks.push((Tok::Ident(text[start..end].to_string()), off));
+        } else if "+-*/^(),".contains(c) {
+            toks.push((Tok::Op(c), off));
+            i += 1;
+        } else {
+            return Err(ParseError { offset: off, kind: ParseErrorKind::Syntax(format!("unexpected character `{c}`")) });
+        }
+    }
+    Ok(toks)
+}
+
+/// Converts a decimal literal to its value and an exact rational text, so symbolica computes with exact numbers.
+fn decimal_to_rational(lit: &str) -> Option<(f64, String)> {
+    let v: f64 = lit.parse().ok()?;
+    let lower = lit.to_ascii_lowercase();
+    let (mant, exp) = match lower.split_once('e') {
+        Some((m, e)) => (m.to_string(), e.parse::<i64>().ok()?),
+        None => (lower.clone(), 0),
+    };
+    let (int_part, frac_part) = match mant.split_once('.') {
+        Some((a, b)) => (a.to_string(), b.to_string()),
+        None => (mant.clone(), String::new()),
+    };
+    if int_part.contains('.') || frac_part.contains('.') {
+        return None;
+    }
+    let mut digits = format!("{int_part}{frac_part}");
+    let mut scale = exp - frac_part.len() as i64;
+    let trimmed = digits.trim_start_matches('0');
+    digits = if trimmed.is_empty() { "0".into() } else { trimmed.into() };
+    if digits == "0" {
+        return Some((0.0, "0".into()));
+    }
+    if scale.abs() > 400 {
+        return None;
+    }
+    let text = if scale >= 0 {
+        while scale > 0 {
+            digits.push('0');
+            scale -= 1;
+        }
+        digits
+    } else {
+        format!("{digits}/1{}", "0".repeat((-scale) as usize))
+    };
+    Some((v, text))
+}
+
+struct Parser<'a> {
+    toks: Vec<(Tok, usize)>,
+    pos: usize,
+    lookup: &'a dyn Fn(&str) -> Option<usize>,
+    sym_out: bool,
+    len: usize,
+}
+
+impl Parser<'_> {
+    fn err_here(&self, msg: &str) -> ParseError {
+        let offset = self.toks.get(self.pos).map_or(self.len, |t| t.1);
+        let found = match self.toks.get(self.pos) {
+            Some((Tok::Num(_, s), _)) => format!(" `{s}`"),
+            Some((Tok::Ident(s), _)) => format!(" `{s}`"),
+            Some((Tok::Op(c), _)) => format!(" `{c}`"),
+            None => " end of expression".into(),
+        };
+        ParseError { offset, kind: ParseErrorKind::Syntax(format!("{msg}{}", if msg.starts_with("expected") { format!(", found{found}") } else { format!(":{found}") })) }
+    }
+
+    fn peek_op(&self, c: char) -> bool {
+        matches!(self.toks.get(self.pos), Some((Tok::Op(d), _)) if *d == c)
+    }
+
+    fn expect(&mut self, c: char) -> Result<(), ParseError> {
+        if self.peek_op(c) {
+            self.pos += 1;
+            Ok(())
+        } else {
+            Err(self.err_here(&format!("expected `{c}`")))
+        }
+    }
+
+    fn expr(&mut self) -> Result<Expr, ParseError> {
+        let mut terms = vec![self.term()?];
+        loop {
+            if self.peek_op('+') {
+                self.pos += 1;
+                terms.push(self.term()?);
+            } else if self.peek_op('-') {
+                self.pos += 1;
+                terms.push(Expr::Neg(Box::new(self.term()?)));
+            } else {
+                break;
+            }
+        }
+        Ok(if terms.len() == 1 { terms.pop().unwrap_or(Expr::int(0)) } else { Expr::Add(terms) })
+    }
+
+    fn term(&mut self) -> Result<Expr, ParseError> {
+        let mut acc = self.unary()?;
+        loop {
+            if self.peek_op('*') {
+                self.pos += 1;
+                let rhs = self.unary()?;
+                acc = match acc {
+                    Expr::Mul(mut v) => {
+                        v.push(rhs);
+                        Expr::Mul(v)
+                    }
+                    other => Expr::Mul(vec![other, rhs]),
+                };
+            } else if self.peek_op('/') {
+                self.pos += 1;
+                let rhs = self.unary()?;
+                acc = Expr::Div(Box::new(acc), Box::new(rhs));
+            } else {
+                break;
+            }
+        }
+        Ok(acc)
+    }
+
+    fn unary(&mut self) -> Result<Expr, ParseError> {
+        if self.peek_op('-') {
+            self.pos += 1;
+            return Ok(Expr::Neg(Box::new(self.unary()?)));
+        }
+        if self.peek_op('+') {
+            self.pos += 1;
+            return self.unary();
+        }
+        self.power()
+    }
+
+    fn power(&mut self) -> Result<Expr, ParseError> {
+        let base = self.atom()?;
+        if self.peek_op('^') {
+            self.pos += 1;
+            // Right-associative; symbolica prints negative exponents without parentheses (x^-2).
+            let exp = if self.sym_out && self.peek_op('-') {
+                self.pos += 1;
+                Expr::Neg(Box::new(self.power()?))
+            } else {
+                self.unary_power()?
+            };
+            if let Expr::Sym(usize::MAX) = base {
+                return Ok(Expr::Call(Func::Exp, Box::new(exp)));
+            }
+            return Ok(Expr::Pow(Box::new(base), Box::new(exp)));
+        }
+        if let Expr::Sym(usize::MAX) = base {
+            return Ok(Expr::Call(Func::Exp, Box::new(Expr::int(1))));
+        }
+        Ok(base)
+    }
+
+    fn unary_power(&mut self) -> Result<Expr, ParseError> {
+        if self.peek_op('-') {
+            self.pos += 1;
+            return Ok(Expr::Neg(Box::new(self.unary_power()?)));
+        }
+        self.power()
+    }
+
+    fn atom(&mut self) -> Result<Expr, ParseError> {
+        let Some((tok, off)) = self.toks.get(self.pos).cloned() else {
+            return Err(self.err_here("expected an expression"));
+        };
+        match tok {
+            Tok::Num(v, exact) => {
+                self.pos += 1;
+                Ok(Expr::Num(v, exact))
+            }
+            Tok::Op('(') => {
+                self.pos += 1;
+                let e = self.expr()?;
+                self.expect(')')?;
+                Ok(e)
+            }
+            Tok::Ident(name) => {
+                self.pos += 1;
+                if self.peek_op('(') {
+                    self.pos += 1;
+                    let func = if self.sym_out && name == "sec" { None } else { Func::from_name(&name) };
+                    let arg = self.expr()?;
+                    if !self.peek_op(')') {
+                        if self.peek_op(',') {
+                            return Err(ParseError { offset: off, kind: ParseErrorKind::UnknownFunction(name) });
+                        }
+                        return Err(self.err_here("expected `)`"));
+                    }
+                    self.pos += 1;
+                    if self.sym_out && name == "sec" {
+                        return Ok(Expr::Div(Box::new(Expr::int(1)), Box::new(Expr::Call(Func::Cos, Box::new(arg)))));
+                    }
+                    match func {
+                        Some(f) => Ok(Expr::Call(f, Box::new(arg))),
+                        None => Err(ParseError { offset: off, kind: ParseErrorKind::UnknownFunction(name) }),
+                    }
+                } else if self.sym_out && name == "𝑒" {
+                    Ok(Expr::Sym(usize::MAX))
+                } else {
+                    match (self.lookup)(&name) {
+                        Some(k) => Ok(Expr::Sym(k)),
+                        None => Err(ParseError { offset: off, kind: ParseErrorKind::UnknownSymbol(name) }),
+                    }
+                }
+            }
+            Tok::Op(_) => Err(self.err_here("expected an expression")),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn names(n: &str) -> Option<usize> {
+        ["x", "y", "z"].iter().position(|m| *m == n)
+    }
+
+    #[test]
+    fn precedence_and_associativity_follow_usual_rules() {
+        let e = parse("-x^2 + 2*y/z - 2^3^0.5", &names, false).unwrap();
+        let v = e.eval(&[1.5, 2.0, 4.0]);
+        let expect = -(1.5f64.powi(2)) + 2.0 * 2.0 / 4.0 - 2f64.powf(3f64.powf(0.5));
+        assert!((v - expect).abs() < 1e-12, "{v} vs {expect}");
+    }
+
+    #[test]
+    fn decimals_become_exact_rationals() {
+        assert_eq!(decimal_to_rational("1.3e-5").unwrap().1, "13/1000000");
+        assert_eq!(decimal_to_rational("0.25").unwrap().1, "25/100");
+        assert_eq!(decimal_to_rational("12E2").unwrap().1, "1200");
+    }
+
+    #[test]
+    fn errors_carry_the_offset_of_the_culprit() {
+        let e = parse("x + w*2", &names, false).unwrap_err();
+        assert_eq!(e, ParseError { offset: 4, kind: ParseErrorKind::UnknownSymbol("w".into()) });
+        let e = parse("x + atan2(y, x)", &names, false).unwrap_err();
+        assert_eq!(e.offset, 4);
+        assert!(matches!(e.kind, ParseErrorKind::UnknownFunction(_)));
+        let e = parse("x + (y", &names, false).unwrap_err();
+        assert_eq!(e.offset, 6);
+    }
+
+    #[test]
+    fn symbolica_dialect_reads_back() {
+        let look = |n: &str| n.strip_prefix('v').and_then(|d| d.parse().ok());
+        let e = parse("2*v0*sin(v1)/cos(v1)+sec(v0)^2-𝑒^v0/(1+v2^2)+3/4/v2^-2", &look, true).unwrap();
+        let (a, b, c) = (0.3f64, 0.7f64, 1.1f64);
+        let expect = 2.0 * a * b.tan() + 1.0 / a.cos().powi(2) - a.exp() / (1.0 + c * c) + 0.75 * c * c;
+        assert!((e.eval(&[a, b, c]) - expect).abs() < 1e-12);
+    }
+}

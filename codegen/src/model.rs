@@ -1,0 +1,360 @@
+//! Second pipeline stage: resolves names, parses every expression and substitutes definitions, giving the validated model the derivation works on.
+
+use crate::error::{Diagnostic, SourceMap};
+use crate::expr::{self, Expr, ParseErrorKind};
+use crate::spec::{Entry, RawSpec, Value};
+
+/// What a named symbol stands for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    Param,
+    State,
+    Input,
+    ActState,
+    ActInput,
+    Def,
+    ActDef,
+}
+
+impl Kind {
+    fn noun(self) -> &'static str {
+        match self {
+            Kind::Param => "parameter",
+            Kind::State => "state",
+            Kind::Input => "input",
+            Kind::ActState => "actuator state",
+            Kind::ActInput => "actuator input",
+            Kind::Def => "definition",
+            Kind::ActDef => "actuator definition",
+        }
+    }
+}
+
+/// A named symbol of the spec.
+#[derive(Clone, Debug)]
+pub struct Symbol {
+    pub name: String,
+    pub kind: Kind,
+    /// Description with unit, as written in the spec (parameters: empty).
+    pub desc: String,
+    /// Default value (parameters only).
+    pub default: f64,
+    /// Line in the spec, for `Source:` documentation.
+    pub line: usize,
+}
+
+/// A named expression (output, drive, reference entry) with its source line.
+#[derive(Clone, Debug)]
+pub struct Named {
+    pub name: String,
+    pub expr: Expr,
+    pub offset: usize,
+    pub line: usize,
+    /// The expression as written in the spec, for documentation.
+    pub text: String,
+}
+
+/// The actuator part of a model.
+#[derive(Clone, Debug)]
+pub struct Actuators {
+    /// Time derivative of each actuator state, in [actuators.states] order.
+    pub dynamics: Vec<Named>,
+    /// Plant input as a function of actuator states, in [inputs] order.
+    pub drive: Vec<Named>,
+    /// What the inner loop tracks, one per actuator input.
+    pub outputs: Vec<Named>,
+    /// Desired actuator output as a function of plant inputs, in `outputs` order.
+    pub reference: Option<Vec<Named>>,
+    pub offset: usize,
+}
+
+/// A validated model: every expression is in terms of parameters, states and inputs only.
+#[derive(Clone, Debug)]
+pub struct Model {
+    pub name: String,
+    pub src: SourceMap,
+    pub doc: String,
+    pub syms: Vec<Symbol>,
+    pub params: Vec<usize>,
+    pub states: Vec<usize>,
+    pub inputs: Vec<usize>,
+    pub act_states: Vec<usize>,
+    pub act_inputs: Vec<usize>,
+    /// Time derivative of each state, in [states] order.
+    pub dynamics: Vec<Named>,
+    pub outputs: Vec<Named>,
+    pub actuators: Option<Actuators>,
+}
+
+impl Model {
+    /// The spec name of symbol k.
+    pub fn sym_name(&self, k: usize) -> &str {
+        &self.syms[k].name
+    }
+
+    /// Default values of all symbols (parameters at their defaults, everything else 0).
+    pub fn default_values(&self) -> Vec<f64> {
+        self.syms.iter().map(|s| s.default).collect()
+    }
+}
+
+struct Builder<'a> {
+    src: &'a SourceMap,
+    errs: &'a mut Vec<Diagnostic>,
+    syms: Vec<Symbol>,
+    /// Expanded value of each definition symbol.
+    defs: Vec<Option<Expr>>,
+}
+
+impl Builder<'_> {
+    fn declare(&mut self, e: &Entry, kind: Kind) -> Option<usize> {
+        let valid = e.name.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+            && e.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+        if !valid {
+            self.errs.push(self.src.error(e.key_offset, format!("invalid name `{}`", e.name)).with_note("names are ASCII letters, digits and `_`, not starting with a digit"));
+            return None;
+        }
+        if let Some(prev) = self.syms.iter().find(|s| s.name == e.name) {
+            let d = self.src.error(e.key_offset, format!("duplicate name `{}`", e.name)).with_note(format!("already declared as a {} on line {}", prev.kind.noun(), prev.line));
+            self.errs.push(d);
+            return None;
+        }
+        let (desc, default) = match (&e.value, kind) {
+            (Value::Num(v), Kind::Param) => (String::new(), *v),
+            (Value::Str(s), Kind::Param) => {
+                self.errs.push(self.src.error(e.value_offset, format!("parameter `{}` needs a numeric default, found the string \"{s}\"", e.name)));
+                (String::new(), 0.0)
+            }
+            (Value::Str(s), _) => (s.clone(), 0.0),
+            (v, _) => {
+                let found = match v {
+                    Value::Num(_) => "a number",
+                    Value::Other(t) => t,
+                    Value::Str(_) => "a string",
+                };
+                self.errs.push(self.src.error(e.value_offset, format!("`{}` needs a description string, found {found}", e.name)));
+                (String::new(), 0.0)
+            }
+        };
+        let line = self.src.loc(e.key_offset).line;
+        self.syms.push(Symbol { name: e.name.clone(), kind, desc, default, line });
+        self.defs.push(None);
+        Some(self.syms.len() - 1)
+    }
+
+    /// Parses an entry's expression allowing symbols of the given kinds; definitions are expanded.
+    fn parse(&mut self, e: &Entry, allowed: &[Kind], what: &str) -> Option<Expr> {
+        let Value::Str(text) = &e.value else {
+            self.errs.push(self.src.error(e.value_offset, format!("{what} `{}` must be an expression string", e.name)));
+            return None;
+        };
+        let syms = &self.syms;
+        let lookup = |name: &str| syms.iter().position(|s| s.name == name && allowed.contains(&s.kind));
+        match expr::parse(text, &lookup, false) {
+            Ok(x) => Some(x.substitute(&self.defs)),
+            Err(pe) => {
+                let off = if e.exact_offsets { e.value_offset + pe.offset } else { e.value_offset };
+                let d = match pe.kind {
+                    ParseErrorKind::Syntax(m) => self.src.error(off, format!("syntax error in {what} `{}`: {m}", e.name)),
+                    ParseErrorKind::UnknownFunction(f) => self
+                        .src
+                        .error(off, format!("function `{f}` has no known derivative"))
+                        .with_note("allowed functions: sin cos tan exp log sqrt atan sinh cosh tanh"),
+                    ParseErrorKind::UnknownSymbol(s) => {
+                        let mut d = self.src.error(off, format!("unknown symbol `{s}` in {what} `{}`", e.name));
+                        if let Some(other) = self.syms.iter().find(|x| x.name == s) {
+                            d = d.with_note(format!("`{s}` is a {} and cannot appear in a {what}", other.kind.noun()));
+                        }
+                        d
+                    }
+                };
+                self.errs.push(d);
+                None
+            }
+        }
+    }
+
+    fn named(&mut self, e: &Entry, allowed: &[Kind], what: &str) -> Option<Named> {
+        let expr = self.parse(e, allowed, what)?;
+        let text = match &e.value {
+            Value::Str(s) => s.clone(),
+            _ => String::new(),
+        };
+        Some(Named { name: e.name.clone(), expr, offset: e.key_offset, line: self.src.loc(e.key_offset).line, text })
+    }
+
+    fn definitions(&mut self, list: &[Entry], kind: Kind, allowed: &[Kind]) {
+        for e in list {
+            let mut allowed = allowed.to_vec();
+            allowed.push(kind);
+            let x = self.parse(e, &allowed, "definition");
+            if let Some(k) = self.declare(e, kind) {
+                // A definition that failed to parse stands for itself, so later entries still resolve.
+                self.defs[k] = x;
+            }
+        }
+    }
+
+    /// One expression per declared symbol of `order`, matched by name; missing and unknown entries are errors.
+    fn per_symbol(&mut self, entries: &[Entry], order: &[usize], allowed: &[Kind], what: &str, missing: &str) -> Option<Vec<Named>> {
+        let mut out: Vec<Option<Named>> = vec![None; order.len()];
+        let mut ok = true;
+        for e in entries {
+            match order.iter().position(|&k| self.syms[k].name == e.name) {
+                Some(i) if out[i].is_none() => match self.named(e, allowed, what) {
+                    Some(n) => out[i] = Some(n),
+                    None => ok = false,
+                },
+                Some(_) => {
+                    self.errs.push(self.src.error(e.key_offset, format!("duplicate {what} for `{}`", e.name)));
+                    ok = false;
+                }
+                None => {
+                    self.errs.push(self.src.error(e.key_offset, format!("{what} for unknown name `{}`", e.name)));
+                    ok = false;
+                }
+            }
+        }
+        for (i, n) in out.iter().enumerate() {
+            if n.is_none() && !entries.iter().any(|e| e.name == self.syms[order[i]].name) {
+                let line = self.syms[order[i]].line;
+                let off = self.src_line_offset(line);
+                self.errs.push(self.src.error(off, format!("{missing} `{}`", self.syms[order[i]].name)));
+                ok = false;
+            }
+        }
+        if ok {
+            Some(out.into_iter().flatten().collect())
+        } else {
+            None
+        }
+    }
+
+    fn src_line_offset(&self, line: usize) -> usize {
+        self.src.text.split_inclusive('\n').take(line.saturating_sub(1)).map(str::len).sum()
+    }
+}
+
+/// Validates a raw spec; `name` is the model name (the file stem).
+pub fn build(name: &str, src: &SourceMap, raw: &RawSpec, errs: &mut Vec<Diagnostic>) -> Option<Model> {
+    let before = errs.len();
+    let mut b = Builder { src, errs, syms: vec![], defs: vec![] };
+    let declare_all = |b: &mut Builder, list: &[Entry], kind: Kind| list.iter().filter_map(|e| b.declare(e, kind)).collect::<Vec<_>>();
+    let params = declare_all(&mut b, &raw.parameters, Kind::Param);
+    let states = declare_all(&mut b, &raw.states, Kind::State);
+    let inputs = declare_all(&mut b, &raw.inputs, Kind::Input);
+    if states.is_empty() {
+        b.errs.push(src.error(0, "the spec declares no [states]"));
+    }
+    if inputs.is_empty() {
+        b.errs.push(src.error(0, "the spec declares no [inputs]"));
+    }
+    let (act_states, act_inputs) = match &raw.actuators {
+        Some(a) => (declare_all(&mut b, &a.states, Kind::ActState), declare_all(&mut b, &a.inputs, Kind::ActInput)),
+        None => (vec![], vec![]),
+    };
+    use Kind::*;
+    b.definitions(&raw.definitions, Def, &[Param, State, Input]);
+    let dynamics = b.per_symbol(&raw.dynamics, &states, &[Param, State, Input, Def], "dynamics", "no [dynamics] entry for state");
+    let mut outputs = Vec::new();
+    for e in &raw.outputs {
+        if b.syms.iter().any(|s| s.name == e.name) {
+            b.errs.push(src.error(e.key_offset, format!("duplicate name `{}`", e.name)).with_note("output names must differ from parameters, states, inputs and definitions"));
+            continue;
+        }
+        if let Some(n) = b.named(e, &[Param, State, Def], "output") {
+            outputs.push(n);
+        }
+    }
+    if raw.outputs.len() != inputs.len() && !inputs.is_empty() {
+        let off = raw.outputs.first().map_or(0, |e| e.key_offset);
+        b.errs.push(
+            src.error(off, format!("non-square system: {} output(s) for {} input(s)", raw.outputs.len(), inputs.len()))
+                .with_note("feedback linearisation needs as many outputs as inputs"),
+        );
+    }
+    let actuators = raw.actuators.as_ref().and_then(|a| {
+        let aoff = raw.actuators_offset;
+        b.definitions(&a.definitions, ActDef, &[Param, ActState, ActInput]);
+        if act_states.is_empty() {
+            b.errs.push(src.error(aoff, "[actuators] declares no states"));
+        }
+        let dynamics = b.per_symbol(&a.dynamics, &act_states, &[Param, ActState, ActInput, ActDef], "actuator dynamics", "no [actuators.dynamics] entry for actuator state");
+        let drive = b.per_symbol(&a.drive, &inputs, &[Param, ActState, ActDef], "drive map", "no [actuators.drive] entry for plant input");
+        let outputs: Option<Vec<Named>> = match &a.outputs {
+            Some(list) => {
+                let mut v = Vec::new();
+                for e in list {
+                    if b.syms.iter().any(|s| s.name == e.name && !matches!(s.kind, ActState)) {
+                        b.errs.push(src.error(e.key_offset, format!("duplicate name `{}`", e.name)));
+                        continue;
+                    }
+                    v.extend(b.named(e, &[Param, ActState, ActDef], "actuator output"));
+                }
+                Some(v)
+            }
+            None if act_states.len() == act_inputs.len() => Some(
+                act_states
+                    .iter()
+                    .map(|&k| Named { name: b.syms[k].name.clone(), expr: Expr::Sym(k), offset: aoff, line: b.syms[k].line, text: b.syms[k].name.clone() })
+                    .collect(),
+            ),
+            None => {
+                b.errs.push(
+                    src.error(aoff, format!("[actuators.outputs] is needed: {} actuator states but {} actuator inputs", act_states.len(), act_inputs.len()))
+                        .with_note("by default the inner loop tracks the actuator states, which needs one state per actuator input"),
+                );
+                None
+            }
+        };
+        let outputs = outputs?;
+        if outputs.len() != act_inputs.len() {
+            b.errs.push(src.error(aoff, format!("non-square actuator system: {} actuator output(s) for {} actuator input(s)", outputs.len(), act_inputs.len())));
+        }
+        let reference = match &a.reference {
+            Some(list) => {
+                let mut refs: Vec<Option<Named>> = vec![None; outputs.len()];
+                for e in list {
+                    match outputs.iter().position(|o| o.name == e.name) {
+                        Some(i) => refs[i] = b.named(e, &[Param, Input], "reference"),
+                        None => b.errs.push(
+                            src.error(e.key_offset, format!("reference for unknown actuator output `{}`", e.name))
+                                .with_note(format!("actuator outputs: {}", outputs.iter().map(|o| o.name.as_str()).collect::<Vec<_>>().join(", "))),
+                        ),
+                    }
+                }
+                for (i, r) in refs.iter().enumerate() {
+                    if r.is_none() && !list.iter().any(|e| e.name == outputs[i].name) {
+                        b.errs.push(src.error(list.first().map_or(aoff, |e| e.key_offset), format!("no [actuators.reference] entry for actuator output `{}`", outputs[i].name)));
+                    }
+                }
+                Some(refs.into_iter().flatten().collect::<Vec<_>>())
+            }
+            None => None,
+        };
+        Some(Actuators { dynamics: dynamics?, drive: drive?, outputs, reference, offset: aoff })
+    });
+    let failed = b.errs.len() > before;
+    let dynamics = dynamics?;
+    if failed {
+        return None;
+    }
+    let m = Model {
+        name: name.to_string(),
+        src: src.clone(),
+        doc: raw.doc.clone().unwrap_or_default(),
+        syms: b.syms,
+        params,
+        states,
+        inputs,
+        act_states,
+        act_inputs,
+        dynamics,
+        outputs,
+        actuators,
+    };
+    if raw.actuators.is_some() && m.actuators.is_none() {
+        return None;
+    }
+    Some(m)
+}

@@ -1,0 +1,334 @@
+//! Fourth pipeline stage: turns expression trees into a shared DAG (hash-consed, constants folded, integer powers as multiplications), picks common subexpressions and counts operations before and after.
+
+use crate::expr::{Expr, Func};
+use std::collections::HashMap;
+
+/// Index of a DAG node.
+pub type Id = usize;
+
+/// A DAG node; children of sums and products are kept in a canonical order (by structural hash), so the same expression gives the same DAG whatever order symbolica printed its terms in.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub enum Node {
+    Const(u64),
+    Var(usize),
+    Add(Vec<Id>),
+    Mul(Vec<Id>),
+    Neg(Id),
+    Div(Id, Id),
+    Powf(Id, Id),
+    Call(Func, Id),
+}
+
+/// A hash-consed expression DAG.
+#[derive(Default)]
+pub struct Dag {
+    pub nodes: Vec<Node>,
+    index: HashMap<Node, Id>,
+    /// Structural hash of each node, independent of insertion order.
+    pub hash: Vec<u64>,
+}
+
+fn mix(a: u64, b: u64) -> u64 {
+    let mut z = a ^ b.wrapping_add(0x9E37_79B9_7F4A_7C15).wrapping_add(a << 6).wrapping_add(a >> 2);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+impl Dag {
+    /// The constant value of a node, if it is a constant.
+    pub fn constant(&self, id: Id) -> Option<f64> {
+        match self.nodes[id] {
+            Node::Const(bits) => Some(f64::from_bits(bits)),
+            _ => None,
+        }
+    }
+
+    fn intern(&mut self, mut n: Node) -> Id {
+        if let Node::Add(ref mut v) | Node::Mul(ref mut v) = n {
+            let hash = &self.hash;
+            v.sort_by_key(|&c| hash[c]);
+        }
+        if let Some(&id) = self.index.get(&n) {
+            return id;
+        }
+        let h = match &n {
+            Node::Const(b) => mix(1, *b),
+            Node::Var(k) => mix(2, *k as u64),
+            Node::Add(v) => v.iter().fold(3, |h, &c| mix(h, self.hash[c])),
+            Node::Mul(v) => v.iter().fold(4, |h, &c| mix(h, self.hash[c])),
+            Node::Neg(a) => mix(5, self.hash[*a]),
+            Node::Div(a, b) => mix(mix(6, self.hash[*a]), self.hash[*b]),
+            Node::Powf(a, b) => mix(mix(7, self.hash[*a]), self.hash[*b]),
+            Node::Call(f, a) => mix(mix(8, *f as u64), self.hash[*a]),
+        };
+        self.nodes.push(n.clone());
+        self.hash.push(h);
+        self.index.insert(n, self.nodes.len() - 1);
+        self.nodes.len() - 1
+    }
+
+    /// A constant node.
+    pub fn num(&mut self, v: f64) -> Id {
+        // Normalise -0.0 so that equal constants share a node.
+        let v = if v == 0.0 { 0.0 } else { v };
+        self.intern(Node::Const(v.to_bits()))
+    }
+
+    fn add(&mut self, terms: Vec<Id>) -> Id {
+        let mut c = 0.0;
+        let mut rest = vec![];
+        for t in terms {
+            match self.constant(t) {
+                Some(v) => c += v,
+                None => rest.push(t),
+            }
+        }
+        if c != 0.0 {
+            let k = self.num(c);
+            rest.push(k);
+        }
+        match rest.len() {
+            0 => self.num(0.0),
+            1 => rest[0],
+            _ => self.intern(Node::Add(rest)),
+        }
+    }
+
+    fn mul(&mut self, factors: Vec<Id>) -> Id {
+        let mut c = 1.0;
+        let mut rest = vec![];
+        for t in factors {
+            match self.constant(t) {
+                Some(v) => c *= v,
+                None => match self.nodes[t] {
+                    Node::Neg(inner) => {
+                        c = -c;
+                        rest.push(inner)
+                    }
+                    _ => rest.push(t),
+                },
+            }
+        }
+        if c == 0.0 {
+            return self.num(0.0);
+        }
+        let body = match rest.len() {
+            0 => return self.num(c),
+            1 => rest[0],
+            _ => self.intern(Node::Mul(rest)),
+        };
+        if c == 1.0 {
+            body
+        } else if c == -1.0 {
+            self.neg(body)
+        } else {
+            let k = self.num(c.abs());
+            let m = match self.nodes[body].clone() {
+                Node::Mul(mut v) => {
+                    v.push(k);
+                    self.intern(Node::Mul(v))
+                }
+                _ => self.intern(Node::Mul(vec![body, k])),
+            };
+            if c < 0.0 {
+                self.neg(m)
+            } else {
+                m
+            }
+        }
+    }
+
+    fn neg(&mut self, a: Id) -> Id {
+        match self.nodes[a] {
+            Node::Const(b) => self.num(-f64::from_bits(b)),
+            Node::Neg(inner) => inner,
+            _ => self.intern(Node::Neg(a)),
+        }
+    }
+
+    fn div(&mut self, a: Id, b: Id) -> Id {
+        match (self.constant(a), self.constant(b)) {
+            (Some(x), Some(y)) => self.num(x / y),
+            // Division by a constant becomes multiplication by its reciprocal.
+            (_, Some(y)) => {
+                let r = self.num(1.0 / y);
+                self.mul(vec![a, r])
+            }
+            _ => {
+                if let Node::Neg(inner) = self.nodes[a] {
+                    let d = self.intern(Node::Div(inner, b));
+                    return self.neg(d);
+                }
+                self.intern(Node::Div(a, b))
+            }
+        }
+    }
+
+    /// a^n for an integer n, by repeated squaring so that x^2 and x^4 share x*x.
+    fn powi(&mut self, a: Id, n: i64) -> Id {
+        if n < 0 {
+            let one = self.num(1.0);
+            let p = self.powi(a, -n);
+            return self.div(one, p);
+        }
+        match n {
+            0 => self.num(1.0),
+            1 => a,
+            _ if n % 2 == 0 => {
+                let h = self.powi(a, n / 2);
+                self.intern(Node::Mul(vec![h, h]))
+            }
+            _ => {
+                let h = self.powi(a, n - 1);
+                self.intern(Node::Mul(vec![h, a]))
+            }
+        }
+    }
+
+    fn call(&mut self, f: Func, a: Id) -> Id {
+        if let Some(v) = self.constant(a) {
+            return self.num(Expr::Call(f, Box::new(Expr::Num(v, String::new()))).eval(&[]));
+        }
+        self.intern(Node::Call(f, a))
+    }
+
+    /// Adds an expression; `sym` maps symbol numbers to the node standing for them.
+    pub fn add_expr(&mut self, e: &Expr) -> Id {
+        match e {
+            Expr::Num(v, _) => self.num(*v),
+            Expr::Sym(k) => self.intern(Node::Var(*k)),
+            Expr::Add(ts) => {
+                let ids = ts.iter().map(|t| self.add_expr(t)).collect();
+                self.add(ids)
+            }
+            Expr::Mul(ts) => {
+                let ids = ts.iter().map(|t| self.add_expr(t)).collect();
+                self.mul(ids)
+            }
+            Expr::Neg(a) => {
+                let a = self.add_expr(a);
+                self.neg(a)
+            }
+            Expr::Div(a, b) => {
+                let (a, b) = (self.add_expr(a), self.add_expr(b));
+                self.div(a, b)
+            }
+            Expr::Call(f, a) => {
+                let a = self.add_expr(a);
+                self.call(*f, a)
+            }
+            Expr::Pow(a, b) => {
+                let base = self.add_expr(a);
+                let ex = self.add_expr(b);
+                match self.constant(ex) {
+                    Some(n) if n == n.round() && n.abs() <= 64.0 => self.powi(base, n as i64),
+                    Some(h) if h == 0.5 => self.call(Func::Sqrt, base),
+                    Some(h) if h == -0.5 => {
+                        let s = self.call(Func::Sqrt, base);
+                        let one = self.num(1.0);
+                        self.div(one, s)
+                    }
+                    _ => match (self.constant(base), self.constant(ex)) {
+                        (Some(x), Some(y)) => self.num(x.powf(y)),
+                        _ => self.intern(Node::Powf(base, ex)),
+                    },
+                }
+            }
+        }
+    }
+
+    /// Arithmetic operations to evaluate `roots` once, with every shared node computed once (sin and cos of one argument count as one call).
+    pub fn op_count(&self, roots: &[Id]) -> usize {
+        let mut seen = vec![false; self.nodes.len()];
+        let mut stack: Vec<Id> = roots.to_vec();
+        let mut ops = 0;
+        let mut trig_args: Vec<Id> = vec![];
+        while let Some(id) = stack.pop() {
+            if std::mem::replace(&mut seen[id], true) {
+                continue;
+            }
+            match &self.nodes[id] {
+                Node::Const(_) | Node::Var(_) => {}
+                Node::Add(v) | Node::Mul(v) => {
+                    ops += v.len() - 1;
+                    stack.extend(v)
+                }
+                Node::Neg(a) => {
+                    ops += 1;
+                    stack.push(*a)
+                }
+                Node::Call(f, a) => {
+                    if matches!(f, Func::Sin | Func::Cos) {
+                        if !trig_args.contains(a) {
+                            trig_args.push(*a);
+                            ops += 1;
+                        }
+                    } else {
+                        ops += 1;
+                    }
+                    stack.push(*a)
+                }
+                Node::Div(a, b) | Node::Powf(a, b) => {
+                    ops += 1;
+                    stack.push(*a);
+                    stack.push(*b)
+                }
+            }
+        }
+        ops
+    }
+}
+
+/// Operations of the naive tree (no sharing; an integer power x^n costs n-1 multiplications).
+pub fn tree_op_count(e: &Expr) -> usize {
+    match e {
+        Expr::Num(..) | Expr::Sym(_) => 0,
+        Expr::Add(ts) | Expr::Mul(ts) => ts.len().saturating_sub(1) + ts.iter().map(tree_op_count).sum::<usize>(),
+        Expr::Neg(a) | Expr::Call(_, a) => 1 + tree_op_count(a),
+        Expr::Div(a, b) => 1 + tree_op_count(a) + tree_op_count(b),
+        Expr::Pow(a, b) => {
+            let p = match **b {
+                Expr::Num(v, _) if v == v.round() => (v.abs() as usize).saturating_sub(1) + usize::from(v < 0.0),
+                Expr::Neg(ref inner) => match **inner {
+                    Expr::Num(v, _) if v == v.round() => v as usize,
+                    _ => 1,
+                },
+                _ => 1,
+            };
+            p + tree_op_count(a) + tree_op_count(b)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(s: &str) -> Expr {
+        crate::expr::parse(s, &|n| ["x", "y"].iter().position(|m| *m == n), false).unwrap()
+    }
+
+    #[test]
+    fn same_expression_in_other_term_order_gives_the_same_node() {
+        let mut d = Dag::default();
+        let a = d.add_expr(&parse("x*y + sin(x) - 2*y"));
+        let b = d.add_expr(&parse("-2*y + sin(x) + y*x"));
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn powers_share_squares_and_count_as_multiplications() {
+        let mut d = Dag::default();
+        let a = d.add_expr(&parse("x^4 + x^2"));
+        assert_eq!(d.op_count(&[a]), 3, "x2 = x*x, x4 = x2*x2, sum");
+        assert_eq!(tree_op_count(&parse("x^4 + x^2")), 5);
+    }
+
+    #[test]
+    fn sin_and_cos_of_one_argument_count_once() {
+        let mut d = Dag::default();
+        let a = d.add_expr(&parse("sin(x)*cos(x)"));
+        assert_eq!(d.op_count(&[a]), 2);
+    }
+}

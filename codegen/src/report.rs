@@ -1,0 +1,91 @@
+//! Human- and machine-readable summary of a derivation: relative degrees, zero dynamics, factored determinants, singular sets and operation counts.
+
+use crate::derive::{Derivation, Fl};
+use crate::emit::{det_text, singular_set, OpCount};
+use crate::model::Model;
+use serde_json::{json, Value};
+
+/// The facts of one linearisation.
+pub struct SystemReport {
+    pub relative_degrees: Vec<usize>,
+    pub zero_dynamics_dim: usize,
+    pub det_factored: String,
+    pub singular_set: String,
+    pub factors: Vec<(String, i64, bool)>,
+}
+
+/// The report of one model.
+pub struct Report {
+    pub name: String,
+    pub plant: SystemReport,
+    pub actuators: Option<SystemReport>,
+    pub full: Option<SystemReport>,
+    pub c1c2: bool,
+    pub ops: Vec<(String, usize, usize)>,
+}
+
+fn system(fl: &Fl, m: &Model) -> SystemReport {
+    SystemReport {
+        relative_degrees: fl.r.clone(),
+        zero_dynamics_dim: fl.zero_dynamics_dim(),
+        det_factored: det_text(&fl.det, &m.syms),
+        singular_set: singular_set(&fl.det, &m.syms),
+        factors: fl.det.factors.iter().map(|f| (crate::pretty::pretty(&f.expr, &m.syms, 200), f.exponent, f.depends_on_state)).collect(),
+    }
+}
+
+impl Report {
+    /// Summarises a derivation.
+    pub fn new(m: &Model, d: &Derivation, ops: &[OpCount]) -> Report {
+        Report {
+            name: m.name.clone(),
+            plant: system(&d.plant, m),
+            actuators: d.act.as_ref().map(|a| system(&a.act, m)),
+            full: d.act.as_ref().map(|a| system(&a.full, m)),
+            c1c2: d.act.as_ref().is_some_and(|a| a.c1c2.is_some()),
+            ops: ops.iter().map(|o| (o.name.clone(), o.before, o.after)).collect(),
+        }
+    }
+
+    /// Text for people.
+    pub fn text(&self) -> String {
+        let mut s = format!("model {}\n", self.name);
+        let sys = |s: &mut String, title: &str, r: &SystemReport| {
+            s.push_str(&format!("\n{title}\n  relative degrees: {:?}\n  zero dynamics dimension: {}\n  det beta = {}\n  singular set: {}\n", r.relative_degrees, r.zero_dynamics_dim, r.det_factored, r.singular_set));
+        };
+        sys(&mut s, "plant (two-stage outer loop and Case 1)", &self.plant);
+        if let Some(a) = &self.actuators {
+            sys(&mut s, "actuator subsystem (two-stage inner loop)", a);
+        }
+        if let Some(f) = &self.full {
+            sys(&mut s, "full system, plant plus actuators (classical one-step FL, Case 4)", f);
+            s.push_str(&format!("  C1, C2, N form: {}\n", if self.c1c2 { "yes (every full degree is the plant degree plus one)" } else { "no" }));
+        }
+        s.push_str("\noperation counts (naive tree -> optimized DAG)\n");
+        for (n, b, a) in &self.ops {
+            s.push_str(&format!("  {n:<22} {b:>8} -> {a:>6}\n"));
+        }
+        s
+    }
+
+    /// JSON for tools.
+    pub fn json(&self) -> Value {
+        let sys = |r: &SystemReport| {
+            json!({
+                "relative_degrees": r.relative_degrees,
+                "zero_dynamics_dim": r.zero_dynamics_dim,
+                "det_beta_factored": r.det_factored,
+                "singular_set": r.singular_set,
+                "factors": r.factors.iter().map(|(e, p, s)| json!({"factor": e, "exponent": p, "depends_on_state": s})).collect::<Vec<_>>(),
+            })
+        };
+        json!({
+            "model": self.name,
+            "plant": sys(&self.plant),
+            "actuators": self.actuators.as_ref().map(sys),
+            "full": self.full.as_ref().map(sys),
+            "c1c2": self.c1c2,
+            "operation_counts": self.ops.iter().map(|(n, b, a)| json!({"function": n, "before": b, "after": a})).collect::<Vec<_>>(),
+        })
+    }
+}

@@ -1,0 +1,178 @@
+//! First pipeline stage: reads a model spec (TOML) into ordered tables of entries that remember where they stand in the file.
+
+use crate::error::{Diagnostic, SourceMap};
+use toml_edit::{ImDocument, Item, Table};
+
+/// One `name = value` entry of a table.
+#[derive(Clone, Debug)]
+pub struct Entry {
+    pub name: String,
+    /// Byte offset of the key.
+    pub key_offset: usize,
+    pub value: Value,
+    /// Byte offset of the first character inside the string value (after the quote), or of the value itself.
+    pub value_offset: usize,
+    /// False for strings whose text differs from the source bytes (escapes, multi-line), where offsets inside cannot be mapped.
+    pub exact_offsets: bool,
+}
+
+/// The value of an entry.
+#[derive(Clone, Debug)]
+pub enum Value {
+    Str(String),
+    Num(f64),
+    Other(&'static str),
+}
+
+/// The spec's tables, in file order.
+#[derive(Clone, Debug, Default)]
+pub struct RawSpec {
+    pub doc: Option<String>,
+    pub parameters: Vec<Entry>,
+    pub states: Vec<Entry>,
+    pub inputs: Vec<Entry>,
+    pub definitions: Vec<Entry>,
+    pub dynamics: Vec<Entry>,
+    pub outputs: Vec<Entry>,
+    pub actuators: Option<RawActuators>,
+    /// Byte offset of the `[actuators]` header (for errors about the section as a whole).
+    pub actuators_offset: usize,
+}
+
+/// The `[actuators.*]` tables.
+#[derive(Clone, Debug, Default)]
+pub struct RawActuators {
+    pub states: Vec<Entry>,
+    pub inputs: Vec<Entry>,
+    pub definitions: Vec<Entry>,
+    pub dynamics: Vec<Entry>,
+    pub drive: Vec<Entry>,
+    pub outputs: Option<Vec<Entry>>,
+    pub reference: Option<Vec<Entry>>,
+}
+
+const TOP: &[&str] = &["doc", "parameters", "states", "inputs", "definitions", "dynamics", "outputs", "actuators"];
+const ACT: &[&str] = &["states", "inputs", "definitions", "dynamics", "drive", "outputs", "reference"];
+
+/// Reads the TOML structure; every problem found is pushed to `errs`.
+pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
+    let doc = match ImDocument::parse(src.text.clone()) {
+        Ok(d) => d,
+        Err(e) => {
+            let off = e.span().map_or(0, |s| s.start);
+            let msg = e.message().trim().to_string();
+            errs.push(src.error(off, format!("invalid TOML: {msg}")));
+            return None;
+        }
+    };
+    let root = doc.as_table();
+    let mut spec = RawSpec::default();
+    for (key, item) in root.iter() {
+        let off = key_offset(root, key);
+        if !TOP.contains(&key) {
+            errs.push(src.error(off, format!("unknown top-level entry `{key}`")).with_note(format!("expected one of: {}", TOP.join(", "))));
+            continue;
+        }
+        if key == "doc" {
+            match item.as_str() {
+                Some(s) => spec.doc = Some(s.to_string()),
+                None => errs.push(src.error(off, "`doc` must be a string")),
+            }
+            continue;
+        }
+        let Some(table) = item.as_table_like() else {
+            errs.push(src.error(off, format!("`{key}` must be a table")));
+            continue;
+        };
+        if key == "actuators" {
+            spec.actuators_offset = off;
+            let Some(t) = item.as_table() else {
+                errs.push(src.error(off, "`actuators` must be a table of tables"));
+                continue;
+            };
+            let mut act = RawActuators::default();
+            for (sub, subitem) in t.iter() {
+                let soff = key_offset(t, sub);
+                if !ACT.contains(&sub) {
+                    errs.push(src.error(soff, format!("unknown table `actuators.{sub}`")).with_note(format!("expected one of: {}", ACT.join(", "))));
+                    continue;
+                }
+                let Some(st) = subitem.as_table() else {
+                    errs.push(src.error(soff, format!("`actuators.{sub}` must be a table")));
+                    continue;
+                };
+                let entries = entries(src, st, errs);
+                match sub {
+                    "states" => act.states = entries,
+                    "inputs" => act.inputs = entries,
+                    "definitions" => act.definitions = entries,
+                    "dynamics" => act.dynamics = entries,
+                    "drive" => act.drive = entries,
+                    "outputs" => act.outputs = Some(entries),
+                    _ => act.reference = Some(entries),
+                }
+            }
+            spec.actuators = Some(act);
+            continue;
+        }
+        let Some(t) = item.as_table() else {
+            errs.push(src.error(off, format!("`{key}` must be a table")));
+            continue;
+        };
+        let _ = table;
+        let es = entries(src, t, errs);
+        match key {
+            "parameters" => spec.parameters = es,
+            "states" => spec.states = es,
+            "inputs" => spec.inputs = es,
+            "definitions" => spec.definitions = es,
+            "dynamics" => spec.dynamics = es,
+            _ => spec.outputs = es,
+        }
+    }
+    Some(spec)
+}
+
+fn key_offset(t: &Table, key: &str) -> usize {
+    t.key(key).and_then(|k| k.span()).map_or(0, |s| s.start)
+}
+
+fn entries(src: &SourceMap, t: &Table, errs: &mut Vec<Diagnostic>) -> Vec<Entry> {
+    let mut out = Vec::new();
+    for (name, item) in t.iter() {
+        let key_offset = key_offset(t, name);
+        let (value, value_offset, exact) = match item {
+            Item::Value(v) => {
+                let span = v.span().unwrap_or(key_offset..key_offset);
+                if let Some(s) = v.as_str() {
+                    let raw = &src.text[span.clone()];
+                    // A basic or literal one-line string: the content starts right after the quote and equals the source bytes.
+                    let quoted = raw.len() >= 2 && (raw.starts_with('"') || raw.starts_with('\'')) && !raw.starts_with("\"\"\"") && !raw.starts_with("'''");
+                    let exact = quoted && &raw[1..raw.len() - 1] == s;
+                    (Value::Str(s.to_string()), span.start + usize::from(quoted), exact)
+                } else if let Some(f) = v.as_float() {
+                    (Value::Num(f), span.start, true)
+                } else if let Some(i) = v.as_integer() {
+                    (Value::Num(i as f64), span.start, true)
+                } else {
+                    (Value::Other(v.type_name()), span.start, true)
+                }
+            }
+            Item::Table(_) | Item::ArrayOfTables(_) => {
+                errs.push(src.error(key_offset, format!("`{name}` is a table; expected a value")));
+                continue;
+            }
+            Item::None => continue,
+        };
+        out.push(Entry { name: name.to_string(), key_offset, value, value_offset, exact_offsets: exact });
+    }
+    out
+}
+
+impl Diagnostic {
+    /// Adds a note line.
+    pub fn with_note(mut self, note: impl Into<String>) -> Diagnostic {
+        self.notes.push(note.into());
+        self
+    }
+}
