@@ -125,8 +125,19 @@ pub struct Ctx<'a> {
 impl<'a> Ctx<'a> {
     fn new(cas: &'a Cas, m: &Model, extra: usize) -> Ctx<'a> {
         let mut syms = m.syms.clone();
-        for s in m.states.iter().map(|&k| m.syms[k].name.clone()).collect::<Vec<_>>() {
-            syms.push(Symbol { name: format!("{s}_dot"), kind: Kind::Def, desc: String::new(), default: 0.0, line: 0 });
+        for s in m
+            .states
+            .iter()
+            .map(|&k| m.syms[k].name.clone())
+            .collect::<Vec<_>>()
+        {
+            syms.push(Symbol {
+                name: format!("{s}_dot"),
+                kind: Kind::Def,
+                desc: String::new(),
+                default: 0.0,
+                line: 0,
+            });
         }
         let _ = extra;
         let mut rng = Rng(0x5EED_F00D);
@@ -180,7 +191,10 @@ impl<'a> Ctx<'a> {
     }
 
     fn zero_term(&self) -> Term {
-        Term { atom: self.cas.int(0), expr: Expr::int(0) }
+        Term {
+            atom: self.cas.int(0),
+            expr: Expr::int(0),
+        }
     }
 
     /// Derivative of a term along a vector field over `vars`: sum_k d t / d vars_k * field_k.
@@ -215,14 +229,21 @@ impl<'a> Ctx<'a> {
     fn depends_on_state(&self, e: &Expr) -> bool {
         let mut s = vec![];
         e.symbols(&mut s);
-        s.iter().any(|&k| k == usize::MAX || self.syms.get(k).is_some_and(|x| x.kind != Kind::Param))
+        s.iter()
+            .any(|&k| k == usize::MAX || self.syms.get(k).is_some_and(|x| x.kind != Kind::Param))
     }
 
     /// Symbolic determinant by cofactor expansion over column subsets (memoised minors), then factored.
     fn det(&self, m: &[Vec<Term>]) -> Result<Det, String> {
         let n = m.len();
         let mut memo: std::collections::HashMap<(usize, u32), Atom> = Default::default();
-        fn minor(c: &Ctx, m: &[Vec<Term>], row: usize, cols: u32, memo: &mut std::collections::HashMap<(usize, u32), Atom>) -> Atom {
+        fn minor(
+            c: &Ctx,
+            m: &[Vec<Term>],
+            row: usize,
+            cols: u32,
+            memo: &mut std::collections::HashMap<(usize, u32), Atom>,
+        ) -> Atom {
             let n = m.len();
             if row == n {
                 return c.cas.int(1);
@@ -271,20 +292,30 @@ impl<'a> Ctx<'a> {
                     if let Some(f) = factors.iter_mut().find(|f| f.expr == e) {
                         f.exponent += p;
                     } else {
-                        factors.push(Factor { expr: e, exponent: p, depends_on_state });
+                        factors.push(Factor {
+                            expr: e,
+                            exponent: p,
+                            depends_on_state,
+                        });
                     }
                 }
             }
         }
         factors.retain(|f| f.exponent != 0);
-        Ok(Det { expr, coefficient, factors })
+        Ok(Det {
+            expr,
+            coefficient,
+            factors,
+        })
     }
 
     /// The value of an expression that is the same at every probe point, if it is.
     fn constant_value(&self, e: &Expr) -> Option<f64> {
         let vals: Vec<f64> = self.points.iter().map(|p| e.eval(p)).collect();
         let v0 = vals[0];
-        let same = vals.iter().all(|v| v.is_finite() && (v - v0).abs() <= 1e-12 * v0.abs().max(1e-300));
+        let same = vals
+            .iter()
+            .all(|v| v.is_finite() && (v - v0).abs() <= 1e-12 * v0.abs().max(1e-300));
         same.then_some(v0)
     }
 }
@@ -304,7 +335,9 @@ fn flatten(e: &Expr, p: i64, out: &mut Vec<(Expr, i64)>) {
         Expr::Pow(a, b) => match **b {
             Expr::Num(v, _) if v == v.round() => flatten(a, p * v as i64, out),
             Expr::Neg(ref inner) if matches!(**inner, Expr::Num(v, _) if v == v.round()) => {
-                let Expr::Num(v, _) = **inner else { unreachable!() };
+                let Expr::Num(v, _) = **inner else {
+                    unreachable!()
+                };
                 flatten(a, -p * v as i64, out)
             }
             _ => out.push((e.clone(), p)),
@@ -321,11 +354,20 @@ pub struct Failure {
 }
 
 fn fail(offset: usize, message: impl Into<String>) -> Failure {
-    Failure { offset, message: message.into(), notes: vec![] }
+    Failure {
+        offset,
+        message: message.into(),
+        notes: vec![],
+    }
 }
 
 /// Splits affine dynamics d(x, u) into f(x) = d(x, 0) and columns G_j = dd/du_j, checking that no G_j depends on an input.
-fn split_affine(c: &Ctx, dynamics: &[crate::model::Named], inputs: &[usize], what: &str) -> Result<(Vec<Term>, Vec<Vec<Term>>), Failure> {
+fn split_affine(
+    c: &Ctx,
+    dynamics: &[crate::model::Named],
+    inputs: &[usize],
+    what: &str,
+) -> Result<(Vec<Term>, Vec<Vec<Term>>), Failure> {
     let zero = c.cas.int(0);
     let mut f = vec![];
     let mut g = vec![vec![]; inputs.len()];
@@ -336,7 +378,13 @@ fn split_affine(c: &Ctx, dynamics: &[crate::model::Named], inputs: &[usize], wha
             for &u2 in inputs {
                 let second = c.diff(&gj, u2).map_err(|e| fail(d.offset, e))?;
                 if !c.is_zero(&second).map_err(|e| fail(d.offset, e))? {
-                    let mut fl = fail(d.offset, format!("{what} of `{}` is not affine in input `{}`", d.name, c.syms[u].name));
+                    let mut fl = fail(
+                        d.offset,
+                        format!(
+                            "{what} of `{}` is not affine in input `{}`",
+                            d.name, c.syms[u].name
+                        ),
+                    );
                     fl.notes.push(format!("d/d{} of this entry still depends on `{}`; feedback linearisation needs x' = f(x) + G(x) u", c.syms[u].name, c.syms[u2].name));
                     return Err(fl);
                 }
@@ -350,7 +398,17 @@ fn split_affine(c: &Ctx, dynamics: &[crate::model::Named], inputs: &[usize], wha
 }
 
 /// Linearises y = h over a system with drift `field` and input columns `gcols`, for any relative degree.
-fn linearise(c: &Ctx, vars: &[usize], field: &[Term], gcols: &[Vec<Term>], h: &[Term], names: &[String], offsets: &[usize], what: &str, det_offset: usize) -> Result<Fl, Failure> {
+fn linearise(
+    c: &Ctx,
+    vars: &[usize],
+    field: &[Term],
+    gcols: &[Vec<Term>],
+    h: &[Term],
+    names: &[String],
+    offsets: &[usize],
+    what: &str,
+    det_offset: usize,
+) -> Result<Fl, Failure> {
     let n = vars.len();
     let mut r = vec![];
     let mut lie = vec![];
@@ -384,7 +442,10 @@ fn linearise(c: &Ctx, vars: &[usize], field: &[Term], gcols: &[Vec<Term>], h: &[
                 lie.push(levels);
             }
             None => {
-                let mut fl = fail(offsets[i], format!("{what} `{}` has no relative degree", names[i]));
+                let mut fl = fail(
+                    offsets[i],
+                    format!("{what} `{}` has no relative degree", names[i]),
+                );
                 fl.notes.push(format!("L_g L_f^k h is identically zero for every k < {n} (the number of states): no input ever reaches this output"));
                 return Err(fl);
             }
@@ -392,7 +453,10 @@ fn linearise(c: &Ctx, vars: &[usize], field: &[Term], gcols: &[Vec<Term>], h: &[
     }
     let total: usize = r.iter().sum();
     if total > n {
-        return Err(fail(det_offset, format!("{what}s: relative degrees {r:?} sum to {total}, more than the {n} states")));
+        return Err(fail(
+            det_offset,
+            format!("{what}s: relative degrees {r:?} sum to {total}, more than the {n} states"),
+        ));
     }
     // The determinant of an all-zero-probe matrix is decided numerically first: a singular-everywhere beta fails before factoring.
     let mut singular_everywhere = true;
@@ -409,31 +473,58 @@ fn linearise(c: &Ctx, vars: &[usize], field: &[Term], gcols: &[Vec<Term>], h: &[
         }
     }
     if singular_everywhere {
-        let mut fl = fail(det_offset, format!("decoupling matrix of the {what}s is singular for every state"));
+        let mut fl = fail(
+            det_offset,
+            format!("decoupling matrix of the {what}s is singular for every state"),
+        );
         fl.notes.push(format!("relative degrees {r:?}; beta has rank < {} at every probed state, so u = beta^-1 (v - b) does not exist", beta.len()));
         return Err(fl);
     }
     let det = c.det(&beta).map_err(|e| fail(det_offset, e))?;
-    Ok(Fl { vars: vars.to_vec(), r, lie, b, beta, det })
+    Ok(Fl {
+        vars: vars.to_vec(),
+        r,
+        lie,
+        b,
+        beta,
+        det,
+    })
 }
 
 /// Runs every derivation of a model.
 pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
     let c = Ctx::new(cas, m, 0);
     let (f, g) = split_affine(&c, &m.dynamics, &m.inputs, "dynamics")?;
-    let h: Vec<Term> = m.outputs.iter().map(|o| c.from_expr(&o.expr).map_err(|e| fail(o.offset, e))).collect::<Result<_, _>>()?;
+    let h: Vec<Term> = m
+        .outputs
+        .iter()
+        .map(|o| c.from_expr(&o.expr).map_err(|e| fail(o.offset, e)))
+        .collect::<Result<_, _>>()?;
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
     let out_off = offs.first().copied().unwrap_or(0);
     let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
     let plant = linearise(&c, &m.states, &f, &g, &h, &names, &offs, "output", out_off)?;
     let nx = m.states.len();
     let xdot_syms: Vec<usize> = (0..nx).map(|i| m.syms.len() + i).collect();
-    let xdot_terms: Vec<Term> = xdot_syms.iter().map(|&k| c.from_expr(&Expr::Sym(k))).collect::<Result<_, _>>().map_err(|e| fail(0, e))?;
-    let b_dot = plant.b.iter().map(|bi| c.lie(bi, &m.states, &xdot_terms)).collect::<Result<Vec<_>, _>>().map_err(|e| fail(out_off, e))?;
+    let xdot_terms: Vec<Term> = xdot_syms
+        .iter()
+        .map(|&k| c.from_expr(&Expr::Sym(k)))
+        .collect::<Result<_, _>>()
+        .map_err(|e| fail(0, e))?;
+    let b_dot = plant
+        .b
+        .iter()
+        .map(|bi| c.lie(bi, &m.states, &xdot_terms))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| fail(out_off, e))?;
     let beta_dot = plant
         .beta
         .iter()
-        .map(|row| row.iter().map(|bij| c.lie(bij, &m.states, &xdot_terms)).collect::<Result<Vec<_>, _>>())
+        .map(|row| {
+            row.iter()
+                .map(|bij| c.lie(bij, &m.states, &xdot_terms))
+                .collect::<Result<Vec<_>, _>>()
+        })
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| fail(out_off, e))?;
     let mut warnings = vec![];
@@ -441,17 +532,53 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
         None => None,
         Some(a) => Some(derive_actuated(&c, m, a, &f, &g, &plant, &mut warnings)?),
     };
-    Ok(Derivation { f, g, h, plant, b_dot, beta_dot, xdot_syms, act, warnings })
+    Ok(Derivation {
+        f,
+        g,
+        h,
+        plant,
+        b_dot,
+        beta_dot,
+        xdot_syms,
+        act,
+        warnings,
+    })
 }
 
-fn derive_actuated(c: &Ctx, m: &Model, a: &crate::model::Actuators, f: &[Term], g: &[Vec<Term>], plant: &Fl, warnings: &mut Vec<Diagnostic>) -> Result<ActDerivation, Failure> {
+fn derive_actuated(
+    c: &Ctx,
+    m: &Model,
+    a: &crate::model::Actuators,
+    f: &[Term],
+    g: &[Vec<Term>],
+    plant: &Fl,
+    warnings: &mut Vec<Diagnostic>,
+) -> Result<ActDerivation, Failure> {
     let (fa, ga) = split_affine(c, &a.dynamics, &m.act_inputs, "actuator dynamics")?;
-    let drive: Vec<Term> = a.drive.iter().map(|d| c.from_expr(&d.expr).map_err(|e| fail(d.offset, e))).collect::<Result<_, _>>()?;
+    let drive: Vec<Term> = a
+        .drive
+        .iter()
+        .map(|d| c.from_expr(&d.expr).map_err(|e| fail(d.offset, e)))
+        .collect::<Result<_, _>>()?;
     // Actuator subsystem with its own outputs.
-    let ha: Vec<Term> = a.outputs.iter().map(|o| c.from_expr(&o.expr).map_err(|e| fail(o.offset, e))).collect::<Result<_, _>>()?;
+    let ha: Vec<Term> = a
+        .outputs
+        .iter()
+        .map(|o| c.from_expr(&o.expr).map_err(|e| fail(o.offset, e)))
+        .collect::<Result<_, _>>()?;
     let aoffs: Vec<usize> = a.outputs.iter().map(|o| o.offset).collect();
     let anames: Vec<String> = a.outputs.iter().map(|o| o.name.clone()).collect();
-    let act = linearise(c, &m.act_states, &fa, &ga, &ha, &anames, &aoffs, "actuator output", a.offset)?;
+    let act = linearise(
+        c,
+        &m.act_states,
+        &fa,
+        &ga,
+        &ha,
+        &anames,
+        &aoffs,
+        "actuator output",
+        a.offset,
+    )?;
     // Augmented system X = [x; x_a]: F = [f + G d; f_a], G_F = [0; G_a].
     let mut big_f = vec![];
     for (i, fi) in f.iter().enumerate() {
@@ -465,13 +592,44 @@ fn derive_actuated(c: &Ctx, m: &Model, a: &crate::model::Actuators, f: &[Term], 
     }
     big_f.extend(fa.iter().cloned());
     let vars: Vec<usize> = m.states.iter().chain(&m.act_states).copied().collect();
-    let gcols: Vec<Vec<Term>> = ga.iter().map(|col| std::iter::repeat_with(|| c.zero_term()).take(m.states.len()).chain(col.iter().cloned()).collect()).collect();
-    let h: Vec<Term> = m.outputs.iter().map(|o| c.from_expr(&o.expr).map_err(|e| fail(o.offset, e))).collect::<Result<_, _>>()?;
+    let gcols: Vec<Vec<Term>> = ga
+        .iter()
+        .map(|col| {
+            std::iter::repeat_with(|| c.zero_term())
+                .take(m.states.len())
+                .chain(col.iter().cloned())
+                .collect()
+        })
+        .collect();
+    let h: Vec<Term> = m
+        .outputs
+        .iter()
+        .map(|o| c.from_expr(&o.expr).map_err(|e| fail(o.offset, e)))
+        .collect::<Result<_, _>>()?;
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
     let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
-    let mut full = linearise(c, &vars, &big_f, &gcols, &h, &names, &offs, "full-system output", a.offset)?;
+    let mut full = linearise(
+        c,
+        &vars,
+        &big_f,
+        &gcols,
+        &h,
+        &names,
+        &offs,
+        "full-system output",
+        a.offset,
+    )?;
     // N = d drive / d x_a.
-    let n: Vec<Vec<Term>> = drive.iter().map(|d| m.act_states.iter().map(|&k| c.diff(d, k)).collect::<Result<Vec<_>, _>>()).collect::<Result<_, _>>().map_err(|e| fail(a.offset, e))?;
+    let n: Vec<Vec<Term>> = drive
+        .iter()
+        .map(|d| {
+            m.act_states
+                .iter()
+                .map(|&k| c.diff(d, k))
+                .collect::<Result<Vec<_>, _>>()
+        })
+        .collect::<Result<_, _>>()
+        .map_err(|e| fail(a.offset, e))?;
     let c1c2 = if full.r.iter().zip(&plant.r).all(|(rf, rp)| *rf == rp + 1) {
         // C1 = (db/dx) G + sum_k (dbeta/dx_k) x'_k, C2 = (db/dx) f + beta N f_a, with x' = f + G d(x_a).
         let xdot = &big_f[..m.states.len()];
@@ -481,12 +639,19 @@ fn derive_actuated(c: &Ctx, m: &Model, a: &crate::model::Actuators, f: &[Term], 
         for i in 0..plant.b.len() {
             let mut row = vec![];
             for j in 0..mm {
-                let t1 = c.lie(&plant.b[i], &m.states, &g[j]).map_err(|e| fail(a.offset, e))?;
-                let t2 = c.lie(&plant.beta[i][j], &m.states, xdot).map_err(|e| fail(a.offset, e))?;
+                let t1 = c
+                    .lie(&plant.b[i], &m.states, &g[j])
+                    .map_err(|e| fail(a.offset, e))?;
+                let t2 = c
+                    .lie(&plant.beta[i][j], &m.states, xdot)
+                    .map_err(|e| fail(a.offset, e))?;
                 row.push(c.term(t1.atom + t2.atom).map_err(|e| fail(a.offset, e))?);
             }
             c1.push(row);
-            let mut acc = c.lie(&plant.b[i], &m.states, f).map_err(|e| fail(a.offset, e))?.atom;
+            let mut acc = c
+                .lie(&plant.b[i], &m.states, f)
+                .map_err(|e| fail(a.offset, e))?
+                .atom;
             for j in 0..mm {
                 let mut nf = c.cas.int(0);
                 for (k, fak) in fa.iter().enumerate() {
@@ -498,11 +663,20 @@ fn derive_actuated(c: &Ctx, m: &Model, a: &crate::model::Actuators, f: &[Term], 
         }
         // Here beta_f = beta N G_a, so det beta_f = det beta det N det G_a: factor the pieces instead of the large product.
         if mm == m.act_states.len() && mm == m.act_inputs.len() {
-            let ga_rows: Vec<Vec<Term>> = (0..m.act_states.len()).map(|k| ga.iter().map(|col| col[k].clone()).collect()).collect();
+            let ga_rows: Vec<Vec<Term>> = (0..m.act_states.len())
+                .map(|k| ga.iter().map(|col| col[k].clone()).collect())
+                .collect();
             let dn = c.det(&n).map_err(|e| fail(a.offset, e))?;
             let dg = c.det(&ga_rows).map_err(|e| fail(a.offset, e))?;
             let mut det = plant.det.clone();
-            let prod = c.cas.atom(&Expr::Mul(vec![plant.det.expr.clone(), dn.expr.clone(), dg.expr.clone()])).map_err(|e| fail(a.offset, e))?;
+            let prod = c
+                .cas
+                .atom(&Expr::Mul(vec![
+                    plant.det.expr.clone(),
+                    dn.expr.clone(),
+                    dg.expr.clone(),
+                ]))
+                .map_err(|e| fail(a.offset, e))?;
             det.expr = c.cas.expr(&prod).map_err(|e| fail(a.offset, e))?;
             det.coefficient *= dn.coefficient * dg.coefficient;
             for fct in dn.factors.into_iter().chain(dg.factors) {
@@ -522,17 +696,47 @@ fn derive_actuated(c: &Ctx, m: &Model, a: &crate::model::Actuators, f: &[Term], 
     let reference = match &a.reference {
         None => None,
         Some(refs) => {
-            let rt: Vec<Term> = refs.iter().map(|r| c.from_expr(&r.expr).map_err(|e| fail(r.offset, e))).collect::<Result<_, _>>()?;
-            let jac: Vec<Vec<Term>> = rt.iter().map(|r| m.inputs.iter().map(|&u| c.diff(r, u)).collect::<Result<Vec<_>, _>>()).collect::<Result<_, _>>().map_err(|e| fail(a.offset, e))?;
+            let rt: Vec<Term> = refs
+                .iter()
+                .map(|r| c.from_expr(&r.expr).map_err(|e| fail(r.offset, e)))
+                .collect::<Result<_, _>>()?;
+            let jac: Vec<Vec<Term>> = rt
+                .iter()
+                .map(|r| {
+                    m.inputs
+                        .iter()
+                        .map(|&u| c.diff(r, u))
+                        .collect::<Result<Vec<_>, _>>()
+                })
+                .collect::<Result<_, _>>()
+                .map_err(|e| fail(a.offset, e))?;
             check_reference(c, m, a, &drive, &ha, refs, warnings);
             Some((rt, jac))
         }
     };
-    Ok(ActDerivation { fa, ga, drive, act, full, big_f, n, c1c2, reference })
+    Ok(ActDerivation {
+        fa,
+        ga,
+        drive,
+        act,
+        full,
+        big_f,
+        n,
+        c1c2,
+        reference,
+    })
 }
 
 /// Warns when reference(drive(x_a)) differs from the actuator outputs at sample points (the reference should invert the drive).
-fn check_reference(c: &Ctx, m: &Model, a: &crate::model::Actuators, drive: &[Term], ha: &[Term], refs: &[crate::model::Named], warnings: &mut Vec<Diagnostic>) {
+fn check_reference(
+    c: &Ctx,
+    m: &Model,
+    a: &crate::model::Actuators,
+    drive: &[Term],
+    ha: &[Term],
+    refs: &[crate::model::Named],
+    warnings: &mut Vec<Diagnostic>,
+) {
     let mut worst = (0.0f64, 0usize);
     for p in &c.points {
         let mut vals = p.clone();

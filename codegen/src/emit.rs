@@ -68,7 +68,11 @@ fn lit(v: f64) -> TokenStream {
 /// A Rust identifier for a spec name: raw for keywords, suffixed where raw identifiers are not allowed.
 pub fn ident(name: &str) -> Ident {
     const KW: &[&str] = &[
-        "as", "break", "const", "continue", "else", "enum", "extern", "false", "fn", "for", "if", "impl", "in", "let", "loop", "match", "mod", "move", "mut", "pub", "ref", "return", "static", "struct", "trait", "true", "type", "unsafe", "use", "where", "while", "async", "await", "dyn", "abstract", "become", "box", "do", "final", "macro", "override", "priv", "typeof", "unsized", "virtual", "yield", "try", "gen",
+        "as", "break", "const", "continue", "else", "enum", "extern", "false", "fn", "for", "if",
+        "impl", "in", "let", "loop", "match", "mod", "move", "mut", "pub", "ref", "return",
+        "static", "struct", "trait", "true", "type", "unsafe", "use", "where", "while", "async",
+        "await", "dyn", "abstract", "become", "box", "do", "final", "macro", "override", "priv",
+        "typeof", "unsized", "virtual", "yield", "try", "gen",
     ];
     match name {
         "self" | "Self" | "super" | "crate" | "_" => format_ident!("{}_", name),
@@ -107,7 +111,9 @@ impl Body<'_> {
             return quote!(let #l = xdot[#i];);
         }
         let s = &self.syms[k];
-        let pos = |list: &[usize]| Literal::usize_unsuffixed(list.iter().position(|&j| j == k).unwrap_or(0));
+        let pos = |list: &[usize]| {
+            Literal::usize_unsuffixed(list.iter().position(|&j| j == k).unwrap_or(0))
+        };
         match s.kind {
             Kind::Param => {
                 let f = ident(&s.name);
@@ -143,7 +149,9 @@ impl Body<'_> {
                 return;
             }
             match &dag.nodes[id] {
-                Node::Add(v) | Node::Mul(v) => v.iter().for_each(|&c| visit(dag, c, uses, seen, order)),
+                Node::Add(v) | Node::Mul(v) => {
+                    v.iter().for_each(|&c| visit(dag, c, uses, seen, order))
+                }
                 Node::Neg(a) | Node::Call(_, a) => visit(dag, *a, uses, seen, order),
                 Node::Div(a, b) | Node::Powf(a, b) => {
                     visit(dag, *a, uses, seen, order);
@@ -156,7 +164,16 @@ impl Body<'_> {
         for &r in roots {
             visit(dag, r, &mut uses, &mut seen, &mut order);
         }
-        let mut vars: Vec<usize> = order.iter().filter_map(|&id| if let Node::Var(k) = dag.nodes[id] { Some(k) } else { None }).collect();
+        let mut vars: Vec<usize> = order
+            .iter()
+            .filter_map(|&id| {
+                if let Node::Var(k) = dag.nodes[id] {
+                    Some(k)
+                } else {
+                    None
+                }
+            })
+            .collect();
         vars.sort_unstable();
         let mut stmts: Vec<TokenStream> = vars.iter().map(|&k| self.binding(k)).collect();
         // Sin and cos nodes of each argument, for sin_cos pairing.
@@ -210,7 +227,10 @@ impl Body<'_> {
                 names[id] = Some(quote!(#t));
             }
         }
-        let outs = roots.iter().map(|&r| self.expr_of(dag, r, &names, 0)).collect();
+        let outs = roots
+            .iter()
+            .map(|&r| self.expr_of(dag, r, &names, 0))
+            .collect();
         (quote!(#(#stmts)*), outs)
     }
 
@@ -218,12 +238,19 @@ impl Body<'_> {
     fn expr_of(&self, dag: &Dag, id: Id, names: &[Option<TokenStream>], min: u8) -> TokenStream {
         if let Some(n) = &names[id] {
             let negative_const = matches!(dag.nodes[id], Node::Const(b) if f64::from_bits(b) < 0.0);
-            return if negative_const && min >= 3 { quote!((#n)) } else { n.clone() };
+            return if negative_const && min >= 3 {
+                quote!((#n))
+            } else {
+                n.clone()
+            };
         }
         let (ts, prec) = match &dag.nodes[id] {
             Node::Add(v) => {
                 let mut it = v.iter();
-                let first = it.next().map(|&c| self.expr_of(dag, c, names, 1)).unwrap_or_default();
+                let first = it
+                    .next()
+                    .map(|&c| self.expr_of(dag, c, names, 1))
+                    .unwrap_or_default();
                 let mut acc = first;
                 for &c in it {
                     if let (Node::Neg(inner), None) = (&dag.nodes[c], &names[c]) {
@@ -263,7 +290,8 @@ impl Body<'_> {
         };
         // Products are emitted with `*` between factors.
         let ts = if let Node::Mul(v) = &dag.nodes[id] {
-            let parts: Vec<TokenStream> = v.iter().map(|&c| self.expr_of(dag, c, names, 3)).collect();
+            let parts: Vec<TokenStream> =
+                v.iter().map(|&c| self.expr_of(dag, c, names, 3)).collect();
             let mut it = parts.into_iter();
             let mut acc = it.next().unwrap_or_default();
             for p in it {
@@ -292,7 +320,11 @@ fn arg_tokens(args: &[Arg], used: &[bool; 5]) -> Vec<TokenStream> {
                 Arg::XDot => ("xdot", quote!(&nalgebra::SVector<f64, NX>)),
                 Arg::P => ("p", quote!(&Params)),
             };
-            let id = if u { format_ident!("{}", n) } else { format_ident!("_{}", n) };
+            let id = if u {
+                format_ident!("{}", n)
+            } else {
+                format_ident!("_{}", n)
+            };
             quote!(#id: #ty)
         })
         .collect()
@@ -340,7 +372,10 @@ fn dims(rows: usize, cols: usize) -> (TokenStream, TokenStream) {
 
 fn matrix_expr(rows: usize, cols: usize, outs: &[TokenStream]) -> (TokenStream, TokenStream) {
     let (r, c) = dims(rows, cols);
-    (quote!(nalgebra::SMatrix<f64, #r, #c>), quote!(nalgebra::SMatrix::<f64, #r, #c>::from_row_slice(&[#(#outs),*])))
+    (
+        quote!(nalgebra::SMatrix<f64, #r, #c>),
+        quote!(nalgebra::SMatrix::<f64, #r, #c>::from_row_slice(&[#(#outs),*])),
+    )
 }
 
 fn formula_doc(f: &FnDef, syms: &[Symbol]) -> String {
@@ -349,7 +384,15 @@ fn formula_doc(f: &FnDef, syms: &[Symbol]) -> String {
         let text = pretty::full(e, syms);
         if text.len() <= 100 {
             let (r, c) = (i / f.cols, i % f.cols);
-            let label = if f.cols == 1 { f.row_names.get(r).cloned().unwrap_or_default() } else { format!("{}, {}", f.row_names.get(r).cloned().unwrap_or_default(), f.col_names.get(c).cloned().unwrap_or_default()) };
+            let label = if f.cols == 1 {
+                f.row_names.get(r).cloned().unwrap_or_default()
+            } else {
+                format!(
+                    "{}, {}",
+                    f.row_names.get(r).cloned().unwrap_or_default(),
+                    f.col_names.get(c).cloned().unwrap_or_default()
+                )
+            };
             if text != "0" {
                 lines.push(format!("- `{label}`: `{text}`"));
             }
@@ -358,30 +401,92 @@ fn formula_doc(f: &FnDef, syms: &[Symbol]) -> String {
     if lines.is_empty() {
         String::new()
     } else {
-        format!("\n\nEntries (row-major, zeros omitted; long ones left out):\n{}", lines.join("\n"))
+        format!(
+            "\n\nEntries (row-major, zeros omitted; long ones left out):\n{}",
+            lines.join("\n")
+        )
     }
 }
 
 /// Builds the generated-function list of a model from its derivation.
 pub fn functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
-    let names = |list: &[usize]| list.iter().map(|&k| m.sym_name(k).to_string()).collect::<Vec<_>>();
+    let names = |list: &[usize]| {
+        list.iter()
+            .map(|&k| m.sym_name(k).to_string())
+            .collect::<Vec<_>>()
+    };
     let st = names(&m.states);
     let inp = names(&m.inputs);
     let outn: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
     let ex = |v: &[Term]| v.iter().map(|t| t.expr.clone()).collect::<Vec<_>>();
-    let rowmaj = |cols: &[Vec<Term>], rows: usize| (0..rows).flat_map(|i| cols.iter().map(move |c| c[i].expr.clone())).collect::<Vec<_>>();
-    let mat = |rows: &[Vec<Term>]| rows.iter().flat_map(|r| r.iter().map(|t| t.expr.clone())).collect::<Vec<_>>();
+    let rowmaj = |cols: &[Vec<Term>], rows: usize| {
+        (0..rows)
+            .flat_map(|i| cols.iter().map(move |c| c[i].expr.clone()))
+            .collect::<Vec<_>>()
+    };
+    let mat = |rows: &[Vec<Term>]| {
+        rows.iter()
+            .flat_map(|r| r.iter().map(|t| t.expr.clone()))
+            .collect::<Vec<_>>()
+    };
     let nx = m.states.len();
     let nu = m.inputs.len();
     let mut fs = vec![];
     let mut ck = vec![];
-    let mk = |name: &str, doc: String, args: Vec<Arg>, rows: usize, cols: usize, exprs: Vec<Expr>, rn: Vec<String>, cn: Vec<String>| FnDef { name: name.into(), doc, args, rows, cols, exprs, row_names: rn, col_names: cn };
-    let chk = |ck: &mut Vec<CheckDef>, target: &str, ti: usize, source: &str, si: usize, wrt: &'static str, along: (&str, usize)| {
-        ck.push(CheckDef { target: target.into(), target_idx: ti, source: source.into(), source_idx: si, wrt, along: (along.0.into(), along.1) })
+    let mk = |name: &str,
+              doc: String,
+              args: Vec<Arg>,
+              rows: usize,
+              cols: usize,
+              exprs: Vec<Expr>,
+              rn: Vec<String>,
+              cn: Vec<String>| FnDef {
+        name: name.into(),
+        doc,
+        args,
+        rows,
+        cols,
+        exprs,
+        row_names: rn,
+        col_names: cn,
+    };
+    let chk = |ck: &mut Vec<CheckDef>,
+               target: &str,
+               ti: usize,
+               source: &str,
+               si: usize,
+               wrt: &'static str,
+               along: (&str, usize)| {
+        ck.push(CheckDef {
+            target: target.into(),
+            target_idx: ti,
+            source: source.into(),
+            source_idx: si,
+            wrt,
+            along: (along.0.into(), along.1),
+        })
     };
     use Arg::*;
-    fs.push(mk("f", "Drift f(x) of x' = f(x) + G(x) u.".into(), vec![X, P], nx, 1, ex(&d.f), st.clone(), vec![]));
-    fs.push(mk("g", "Input matrix G(x) (column j multiplies input j).".into(), vec![X, P], nx, nu, rowmaj(&d.g, nx), st.clone(), inp.clone()));
+    fs.push(mk(
+        "f",
+        "Drift f(x) of x' = f(x) + G(x) u.".into(),
+        vec![X, P],
+        nx,
+        1,
+        ex(&d.f),
+        st.clone(),
+        vec![],
+    ));
+    fs.push(mk(
+        "g",
+        "Input matrix G(x) (column j multiplies input j).".into(),
+        vec![X, P],
+        nx,
+        nu,
+        rowmaj(&d.g, nx),
+        st.clone(),
+        inp.clone(),
+    ));
     let xdot: Vec<Expr> = (0..nx)
         .map(|i| {
             let mut ts = vec![d.f[i].expr.clone()];
@@ -393,20 +498,57 @@ pub fn functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
             Expr::Add(ts)
         })
         .collect();
-    fs.push(mk("xdot", "State derivative x' = f(x) + G(x) u.".into(), vec![X, U, P], nx, 1, xdot, st.clone(), vec![]));
+    fs.push(mk(
+        "xdot",
+        "State derivative x' = f(x) + G(x) u.".into(),
+        vec![X, U, P],
+        nx,
+        1,
+        xdot,
+        st.clone(),
+        vec![],
+    ));
     for i in 0..nx {
         for j in 0..nu {
             chk(&mut ck, "g", i * nu + j, "xdot", i, "u", ("unit", j));
         }
     }
-    fs.push(mk("h", "Outputs y = h(x).".into(), vec![X, P], nu, 1, ex(&d.h), outn.clone(), vec![]));
-    lin_fns(&mut fs, &mut ck, "", &d.plant, &outn, &inp, "x", &["f", "g"], vec![X, P], "plant");
+    fs.push(mk(
+        "h",
+        "Outputs y = h(x).".into(),
+        vec![X, P],
+        nu,
+        1,
+        ex(&d.h),
+        outn.clone(),
+        vec![],
+    ));
+    lin_fns(
+        &mut fs,
+        &mut ck,
+        "",
+        &d.plant,
+        &outn,
+        &inp,
+        "x",
+        &["f", "g"],
+        vec![X, P],
+        "plant",
+    );
     fs.push(mk("b_dot", "Directional derivative of b along a state velocity: (db/dx) xdot. With xdot = x', this is b'.".into(), vec![X, XDot, P], nu, 1, ex(&d.b_dot), outn.clone(), vec![]));
     fs.push(mk("beta_dot", "Directional derivative of beta along a state velocity: sum_k (dbeta/dx_k) xdot_k. With xdot = x', this is beta'.".into(), vec![X, XDot, P], nu, nu, mat(&d.beta_dot), outn.clone(), inp.clone()));
     for i in 0..nu {
         chk(&mut ck, "b_dot", i, "b", i, "x", ("xdot", 0));
         for j in 0..nu {
-            chk(&mut ck, "beta_dot", i * nu + j, "beta", i * nu + j, "x", ("xdot", 0));
+            chk(
+                &mut ck,
+                "beta_dot",
+                i * nu + j,
+                "beta",
+                i * nu + j,
+                "x",
+                ("xdot", 0),
+            );
         }
     }
     if let Some(a) = &d.act {
@@ -414,11 +556,51 @@ pub fn functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
         let ma = m.act_inputs.len();
         let ast = names(&m.act_states);
         let ain = names(&m.act_inputs);
-        let aout: Vec<String> = m.actuators.as_ref().map(|x| x.outputs.iter().map(|o| o.name.clone()).collect()).unwrap_or_default();
-        fs.push(mk("drive", "Drive map: plant inputs u = d(x_a) produced by the actuators.".into(), vec![Xa, P], nu, 1, ex(&a.drive), inp.clone(), vec![]));
-        fs.push(mk("fa", "Actuator drift f_a(x_a) of x_a' = f_a(x_a) + G_a(x_a) u_a.".into(), vec![Xa, P], na, 1, ex(&a.fa), ast.clone(), vec![]));
-        fs.push(mk("ga", "Actuator input matrix G_a(x_a).".into(), vec![Xa, P], na, ma, rowmaj(&a.ga, na), ast.clone(), ain.clone()));
-        fs.push(mk("n", "N = d drive / d x_a (the paper's eq. 52 for the tri-rotor).".into(), vec![Xa, P], nu, na, mat(&a.n), inp.clone(), ast.clone()));
+        let aout: Vec<String> = m
+            .actuators
+            .as_ref()
+            .map(|x| x.outputs.iter().map(|o| o.name.clone()).collect())
+            .unwrap_or_default();
+        fs.push(mk(
+            "drive",
+            "Drive map: plant inputs u = d(x_a) produced by the actuators.".into(),
+            vec![Xa, P],
+            nu,
+            1,
+            ex(&a.drive),
+            inp.clone(),
+            vec![],
+        ));
+        fs.push(mk(
+            "fa",
+            "Actuator drift f_a(x_a) of x_a' = f_a(x_a) + G_a(x_a) u_a.".into(),
+            vec![Xa, P],
+            na,
+            1,
+            ex(&a.fa),
+            ast.clone(),
+            vec![],
+        ));
+        fs.push(mk(
+            "ga",
+            "Actuator input matrix G_a(x_a).".into(),
+            vec![Xa, P],
+            na,
+            ma,
+            rowmaj(&a.ga, na),
+            ast.clone(),
+            ain.clone(),
+        ));
+        fs.push(mk(
+            "n",
+            "N = d drive / d x_a (the paper's eq. 52 for the tri-rotor).".into(),
+            vec![Xa, P],
+            nu,
+            na,
+            mat(&a.n),
+            inp.clone(),
+            ast.clone(),
+        ));
         for i in 0..nu {
             for k in 0..na {
                 chk(&mut ck, "n", i * na + k, "drive", i, "xa", ("unit", k));
@@ -426,21 +608,96 @@ pub fn functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
         }
         let mut all_st = st.clone();
         all_st.extend(ast.iter().cloned());
-        fs.push(mk("big_f", "Drift of plant plus actuators, F(x, x_a) = [f(x) + G(x) d(x_a); f_a(x_a)].".into(), vec![X, Xa, P], nx + na, 1, ex(&a.big_f), all_st.clone(), vec![]));
-        let big_g: Vec<Expr> = (0..nx + na).flat_map(|i| (0..ma).map(move |j| (i, j))).map(|(i, j)| if i < nx { Expr::int(0) } else { a.ga[j][i - nx].expr.clone() }).collect();
-        fs.push(mk("big_g", "Input matrix of plant plus actuators, [0; G_a(x_a)].".into(), vec![X, Xa, P], nx + na, ma, big_g, all_st, ain.clone()));
-        lin_fns(&mut fs, &mut ck, "full_", &a.full, &outn, &ain, "xxa", &["big_f", "big_g"], vec![X, Xa, P], "full system (plant plus actuators)");
-        lin_fns(&mut fs, &mut ck, "act_", &a.act, &aout, &ain, "xa", &["fa", "ga"], vec![Xa, P], "actuator subsystem");
+        fs.push(mk(
+            "big_f",
+            "Drift of plant plus actuators, F(x, x_a) = [f(x) + G(x) d(x_a); f_a(x_a)].".into(),
+            vec![X, Xa, P],
+            nx + na,
+            1,
+            ex(&a.big_f),
+            all_st.clone(),
+            vec![],
+        ));
+        let big_g: Vec<Expr> = (0..nx + na)
+            .flat_map(|i| (0..ma).map(move |j| (i, j)))
+            .map(|(i, j)| {
+                if i < nx {
+                    Expr::int(0)
+                } else {
+                    a.ga[j][i - nx].expr.clone()
+                }
+            })
+            .collect();
+        fs.push(mk(
+            "big_g",
+            "Input matrix of plant plus actuators, [0; G_a(x_a)].".into(),
+            vec![X, Xa, P],
+            nx + na,
+            ma,
+            big_g,
+            all_st,
+            ain.clone(),
+        ));
+        lin_fns(
+            &mut fs,
+            &mut ck,
+            "full_",
+            &a.full,
+            &outn,
+            &ain,
+            "xxa",
+            &["big_f", "big_g"],
+            vec![X, Xa, P],
+            "full system (plant plus actuators)",
+        );
+        lin_fns(
+            &mut fs,
+            &mut ck,
+            "act_",
+            &a.act,
+            &aout,
+            &ain,
+            "xa",
+            &["fa", "ga"],
+            vec![Xa, P],
+            "actuator subsystem",
+        );
         if let Some((c1, c2)) = &a.c1c2 {
             fs.push(mk("c1", "C1(x, x_a) = (db/dx) G + sum_k (dbeta/dx_k) x'_k with x' = f + G d(x_a), so that b_f = C1 u + C2 (eqs. 49-51).".into(), vec![X, Xa, P], nu, nu, mat(c1), outn.clone(), inp.clone()));
-            fs.push(mk("c2", "C2(x, x_a) = (db/dx) f + beta N f_a (eqs. 49-51).".into(), vec![X, Xa, P], nu, 1, ex(c2), outn.clone(), vec![]));
+            fs.push(mk(
+                "c2",
+                "C2(x, x_a) = (db/dx) f + beta N f_a (eqs. 49-51).".into(),
+                vec![X, Xa, P],
+                nu,
+                1,
+                ex(c2),
+                outn.clone(),
+                vec![],
+            ));
         }
         if let Some((r, j)) = &a.reference {
             fs.push(mk("reference", "Reference map y_a,d = reference(u): the actuator outputs that produce plant input u (inverse of the drive map).".into(), vec![U, P], ma, 1, ex(r), aout.clone(), vec![]));
-            fs.push(mk("reference_jacobian", "d reference / d u, for y_a,d' = (d reference / d u) u'.".into(), vec![U, P], ma, nu, mat(j), aout.clone(), inp.clone()));
+            fs.push(mk(
+                "reference_jacobian",
+                "d reference / d u, for y_a,d' = (d reference / d u) u'.".into(),
+                vec![U, P],
+                ma,
+                nu,
+                mat(j),
+                aout.clone(),
+                inp.clone(),
+            ));
             for i in 0..ma {
                 for jj in 0..nu {
-                    chk(&mut ck, "reference_jacobian", i * nu + jj, "reference", i, "u", ("unit", jj));
+                    chk(
+                        &mut ck,
+                        "reference_jacobian",
+                        i * nu + jj,
+                        "reference",
+                        i,
+                        "u",
+                        ("unit", jj),
+                    );
                 }
             }
         }
@@ -449,7 +706,18 @@ pub fn functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
 }
 
 /// Functions of one linearisation: T, b, beta, and their finite-difference relations.
-fn lin_fns(fs: &mut Vec<FnDef>, ck: &mut Vec<CheckDef>, prefix: &str, fl: &crate::derive::Fl, outn: &[String], inn: &[String], wrt: &'static str, fields: &[&str; 2], args: Vec<Arg>, what: &str) {
+fn lin_fns(
+    fs: &mut Vec<FnDef>,
+    ck: &mut Vec<CheckDef>,
+    prefix: &str,
+    fl: &crate::derive::Fl,
+    outn: &[String],
+    inn: &[String],
+    wrt: &'static str,
+    fields: &[&str; 2],
+    args: Vec<Arg>,
+    what: &str,
+) {
     let mut t_exprs = vec![];
     let mut t_names = vec![];
     let mut row_of = vec![];
@@ -458,7 +726,11 @@ fn lin_fns(fs: &mut Vec<FnDef>, ck: &mut Vec<CheckDef>, prefix: &str, fl: &crate
         for (k, t) in levels.iter().enumerate() {
             rows.push(t_exprs.len());
             t_exprs.push(t.expr.clone());
-            t_names.push(if k == 0 { outn[i].clone() } else { format!("L^{k} {}", outn[i]) });
+            t_names.push(if k == 0 {
+                outn[i].clone()
+            } else {
+                format!("L^{k} {}", outn[i])
+            });
         }
         row_of.push(rows);
     }
@@ -492,7 +764,11 @@ fn lin_fns(fs: &mut Vec<FnDef>, ck: &mut Vec<CheckDef>, prefix: &str, fl: &crate
         args,
         rows: m,
         cols: inn.len(),
-        exprs: fl.beta.iter().flat_map(|r| r.iter().map(|t| t.expr.clone())).collect(),
+        exprs: fl
+            .beta
+            .iter()
+            .flat_map(|r| r.iter().map(|t| t.expr.clone()))
+            .collect(),
         row_names: outn.to_vec(),
         col_names: inn.to_vec(),
     });
@@ -500,12 +776,33 @@ fn lin_fns(fs: &mut Vec<FnDef>, ck: &mut Vec<CheckDef>, prefix: &str, fl: &crate
     let along_g = format!("col:{}", fields[1]);
     for (i, rows) in row_of.iter().enumerate() {
         for w in rows.windows(2) {
-            ck.push(CheckDef { target: tname.clone(), target_idx: w[1], source: tname.clone(), source_idx: w[0], wrt, along: (along_f.clone(), 0) });
+            ck.push(CheckDef {
+                target: tname.clone(),
+                target_idx: w[1],
+                source: tname.clone(),
+                source_idx: w[0],
+                wrt,
+                along: (along_f.clone(), 0),
+            });
         }
         let last = *rows.last().unwrap_or(&0);
-        ck.push(CheckDef { target: bname.clone(), target_idx: i, source: tname.clone(), source_idx: last, wrt, along: (along_f.clone(), 0) });
+        ck.push(CheckDef {
+            target: bname.clone(),
+            target_idx: i,
+            source: tname.clone(),
+            source_idx: last,
+            wrt,
+            along: (along_f.clone(), 0),
+        });
         for j in 0..inn.len() {
-            ck.push(CheckDef { target: betaname.clone(), target_idx: i * inn.len() + j, source: tname.clone(), source_idx: last, wrt, along: (along_g.clone(), j) });
+            ck.push(CheckDef {
+                target: betaname.clone(),
+                target_idx: i * inn.len() + j,
+                source: tname.clone(),
+                source_idx: last,
+                wrt,
+                along: (along_g.clone(), j),
+            });
         }
     }
 }
@@ -514,14 +811,20 @@ fn lin_fns(fs: &mut Vec<FnDef>, ck: &mut Vec<CheckDef>, prefix: &str, fl: &crate
 fn det_expr(det: &Det) -> Expr {
     let mut ts = vec![Expr::Num(det.coefficient, String::new())];
     for f in &det.factors {
-        ts.push(Expr::Pow(Box::new(f.expr.clone()), Box::new(Expr::int(f.exponent))));
+        ts.push(Expr::Pow(
+            Box::new(f.expr.clone()),
+            Box::new(Expr::int(f.exponent)),
+        ));
     }
     Expr::Mul(ts)
 }
 
 /// The singular set of a determinant in words.
 pub fn singular_set(det: &Det, syms: &[Symbol]) -> String {
-    let parts: Vec<String> = det.singular_factors().map(|f| format!("{} = 0", pretty::pretty(&f.expr, syms, 120))).collect();
+    let parts: Vec<String> = det
+        .singular_factors()
+        .map(|f| format!("{} = 0", pretty::pretty(&f.expr, syms, 120)))
+        .collect();
     if parts.is_empty() {
         "never singular (det is a nonzero constant for nonzero parameters)".into()
     } else {
@@ -534,7 +837,11 @@ pub fn det_text(det: &Det, syms: &[Symbol]) -> String {
     let mut s = format!("{:e}", det.coefficient);
     for f in &det.factors {
         let t = pretty::pretty(&f.expr, syms, 120);
-        let t = if matches!(f.expr, Expr::Sym(_) | Expr::Call(..)) { t } else { format!("({t})") };
+        let t = if matches!(f.expr, Expr::Sym(_) | Expr::Call(..)) {
+            t
+        } else {
+            format!("({t})")
+        };
         if f.exponent == 1 {
             s.push_str(&format!(" * {t}"));
         } else {
@@ -550,11 +857,21 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
     let syms = {
         let mut s = m.syms.clone();
         for k in &m.states {
-            s.push(Symbol { name: format!("{}_dot", m.sym_name(*k)), kind: Kind::Def, desc: String::new(), default: 0.0, line: 0 });
+            s.push(Symbol {
+                name: format!("{}_dot", m.sym_name(*k)),
+                kind: Kind::Def,
+                desc: String::new(),
+                default: 0.0,
+                line: 0,
+            });
         }
         s
     };
-    let body = Body { syms: &syms, m, xdot_base: m.syms.len() };
+    let body = Body {
+        syms: &syms,
+        m,
+        xdot_base: m.syms.len(),
+    };
     let mut items = vec![];
     let mut ops = vec![];
     let mut dispatch = vec![];
@@ -562,13 +879,28 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
     for (idx, f) in fns.iter().enumerate() {
         let mut dag = Dag::default();
         let roots: Vec<Id> = f.exprs.iter().map(|e| dag.add_expr(e)).collect();
-        ops.push(OpCount { name: f.name.clone(), before: f.exprs.iter().map(tree_op_count).sum(), after: dag.op_count(&roots) });
+        ops.push(OpCount {
+            name: f.name.clone(),
+            before: f.exprs.iter().map(tree_op_count).sum(),
+            after: dag.op_count(&roots),
+        });
         let used = used_args(&dag, &roots, &syms, m.syms.len());
         let (stmts, outs) = body.lower(&dag, &roots);
         let (ty, value) = matrix_expr(f.rows, f.cols, &outs);
         let name = format_ident!("{}", f.name);
         let args = arg_tokens(&f.args, &used);
-        let doc = format!("{}\n\nShape {} x {}{}.{}\n\nSource: {spec_path}", f.doc, f.rows, f.cols, if f.cols == 1 { String::new() } else { " (row-major)".into() }, formula_doc(f, &syms));
+        let doc = format!(
+            "{}\n\nShape {} x {}{}.{}\n\nSource: {spec_path}",
+            f.doc,
+            f.rows,
+            f.cols,
+            if f.cols == 1 {
+                String::new()
+            } else {
+                " (row-major)".into()
+            },
+            formula_doc(f, &syms)
+        );
         items.push(quote! {
             #[doc = #doc]
             #[inline]
@@ -582,9 +914,13 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             .iter()
             .map(|a| match a {
                 Arg::X => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(&a.x[..NX])),
-                Arg::Xa => quote!(&nalgebra::SVector::<f64, NA>::from_column_slice(&a.xa[..NA])),
+                Arg::Xa => quote!(&nalgebra::SVector::<f64, NA>::from_column_slice(
+                    &a.xa[..NA]
+                )),
                 Arg::U => quote!(&nalgebra::SVector::<f64, NU>::from_column_slice(&a.u[..NU])),
-                Arg::XDot => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(&a.xdot[..NX])),
+                Arg::XDot => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(
+                    &a.xdot[..NX]
+                )),
                 Arg::P => quote!(&Params::from_slice(a.p)),
             })
             .collect();
@@ -598,8 +934,21 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
         };
         dispatch.push(quote!(#i => { #write }));
         let fname = &f.name;
-        let (r, c) = (Literal::usize_unsuffixed(f.rows), Literal::usize_unsuffixed(f.cols));
-        let argnames: Vec<&str> = f.args.iter().map(|a| match a { Arg::X => "x", Arg::Xa => "xa", Arg::U => "u", Arg::XDot => "xdot", Arg::P => "p" }).collect();
+        let (r, c) = (
+            Literal::usize_unsuffixed(f.rows),
+            Literal::usize_unsuffixed(f.cols),
+        );
+        let argnames: Vec<&str> = f
+            .args
+            .iter()
+            .map(|a| match a {
+                Arg::X => "x",
+                Arg::Xa => "xa",
+                Arg::U => "u",
+                Arg::XDot => "xdot",
+                Arg::P => "p",
+            })
+            .collect();
         let fdoc = &f.doc;
         infos.push(quote!(crate::FnInfo { name: #fname, doc: #fdoc, rows: #r, cols: #c, args: &[#(#argnames),*] }));
     }
@@ -609,9 +958,18 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
     let mut law_dispatch = vec![];
     let n_fns = fns.len();
     let mut extra_idx = n_fns;
-    let mut add_law = |prefix: &str, fl: &crate::derive::Fl, state_args: Vec<Arg>, what: &str, singular: String, items: &mut Vec<TokenStream>| {
+    let mut add_law = |prefix: &str,
+                       fl: &crate::derive::Fl,
+                       state_args: Vec<Arg>,
+                       what: &str,
+                       singular: String,
+                       items: &mut Vec<TokenStream>| {
         let mut dag = Dag::default();
-        let roots: Vec<Id> = fl.b.iter().chain(fl.beta.iter().flatten()).map(|t| dag.add_expr(&t.expr)).collect();
+        let roots: Vec<Id> =
+            fl.b.iter()
+                .chain(fl.beta.iter().flatten())
+                .map(|t| dag.add_expr(&t.expr))
+                .collect();
         let mut args = state_args.clone();
         args.push(Arg::P);
         let used = used_args(&dag, &roots, &syms, m.syms.len());
@@ -624,7 +982,16 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
         let bb = format_ident!("{}b_beta", prefix);
         let argt = arg_tokens(&args, &used);
         let doc = format!("b and beta of the {what} evaluated together (shared subexpressions).\n\nSource: {spec_path}");
-        ops.push(OpCount { name: format!("{prefix}b_beta"), before: fl.b.iter().chain(fl.beta.iter().flatten()).map(|t| tree_op_count(&t.expr)).sum(), after: dag.op_count(&roots) });
+        ops.push(OpCount {
+            name: format!("{prefix}b_beta"),
+            before: fl
+                .b
+                .iter()
+                .chain(fl.beta.iter().flatten())
+                .map(|t| tree_op_count(&t.expr))
+                .sum(),
+            after: dag.op_count(&roots),
+        });
         let sing = singular.clone();
         items.push(quote! {
             #[doc = #doc]
@@ -634,7 +1001,16 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
                 (#bval, #betaval)
             }
         });
-        let all: Vec<TokenStream> = args.iter().map(|a| match a { Arg::X => quote!(x), Arg::Xa => quote!(xa), Arg::U => quote!(u), Arg::XDot => quote!(xdot), Arg::P => quote!(p) }).collect();
+        let all: Vec<TokenStream> = args
+            .iter()
+            .map(|a| match a {
+                Arg::X => quote!(x),
+                Arg::Xa => quote!(xa),
+                Arg::U => quote!(u),
+                Arg::XDot => quote!(xdot),
+                Arg::P => quote!(p),
+            })
+            .collect();
         let sig = arg_tokens(&args, &[true; 5]);
         let law = format_ident!("{}law", prefix);
         let alpha = format_ident!("{}alpha", prefix);
@@ -662,13 +1038,21 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             .iter()
             .map(|a| match a {
                 Arg::X => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(&a.x[..NX])),
-                Arg::Xa => quote!(&nalgebra::SVector::<f64, NA>::from_column_slice(&a.xa[..NA])),
+                Arg::Xa => quote!(&nalgebra::SVector::<f64, NA>::from_column_slice(
+                    &a.xa[..NA]
+                )),
                 Arg::U => quote!(&nalgebra::SVector::<f64, NU>::from_column_slice(&a.u[..NU])),
-                Arg::XDot => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(&a.xdot[..NX])),
+                Arg::XDot => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(
+                    &a.xdot[..NX]
+                )),
                 Arg::P => quote!(&Params::from_slice(a.p)),
             })
             .collect();
-        for (kind, fname) in [("law", law.clone()), ("alpha", alpha.clone()), ("singularity_margin", margin.clone())] {
+        for (kind, fname) in [
+            ("law", law.clone()),
+            ("alpha", alpha.clone()),
+            ("singularity_margin", margin.clone()),
+        ] {
             let i = Literal::usize_unsuffixed(extra_idx);
             extra_idx += 1;
             let body = match kind {
@@ -685,9 +1069,22 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             };
             law_dispatch.push(quote!(#i => { #body }));
             let name = format!("{prefix}{kind}");
-            let rows = if kind == "singularity_margin" { 1 } else { mcols };
+            let rows = if kind == "singularity_margin" {
+                1
+            } else {
+                mcols
+            };
             let rl = Literal::usize_unsuffixed(rows);
-            let mut argn: Vec<&str> = args.iter().map(|a| match a { Arg::X => "x", Arg::Xa => "xa", Arg::U => "u", Arg::XDot => "xdot", Arg::P => "p" }).collect();
+            let mut argn: Vec<&str> = args
+                .iter()
+                .map(|a| match a {
+                    Arg::X => "x",
+                    Arg::Xa => "xa",
+                    Arg::U => "u",
+                    Arg::XDot => "xdot",
+                    Arg::P => "p",
+                })
+                .collect();
             if kind == "law" {
                 argn.push("v");
             }
@@ -699,22 +1096,50 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             laws_info.push(quote!(crate::FnInfo { name: #name, doc: #d, rows: #rl, cols: 1, args: &[#(#argn),*] }));
         }
     };
-    add_law("", &d.plant, vec![Arg::X], "plant", singular_set(&d.plant.det, &syms), &mut law_items);
+    add_law(
+        "",
+        &d.plant,
+        vec![Arg::X],
+        "plant",
+        singular_set(&d.plant.det, &syms),
+        &mut law_items,
+    );
     if let Some(a) = &d.act {
-        add_law("full_", &a.full, vec![Arg::X, Arg::Xa], "full system (plant plus actuators)", singular_set(&a.full.det, &syms), &mut law_items);
+        add_law(
+            "full_",
+            &a.full,
+            vec![Arg::X, Arg::Xa],
+            "full system (plant plus actuators)",
+            singular_set(&a.full.det, &syms),
+            &mut law_items,
+        );
     }
     // Determinants from their factored forms.
     let mut det_items = vec![];
     let mut dets = vec![("det_beta", &d.plant.det, vec![Arg::X, Arg::P], "plant")];
     if let Some(a) = &d.act {
-        dets.push(("full_det_beta", &a.full.det, vec![Arg::X, Arg::Xa, Arg::P], "full system"));
-        dets.push(("act_det_beta", &a.act.det, vec![Arg::Xa, Arg::P], "actuator subsystem"));
+        dets.push((
+            "full_det_beta",
+            &a.full.det,
+            vec![Arg::X, Arg::Xa, Arg::P],
+            "full system",
+        ));
+        dets.push((
+            "act_det_beta",
+            &a.act.det,
+            vec![Arg::Xa, Arg::P],
+            "actuator subsystem",
+        ));
     }
     for (name, det, args, what) in dets {
         let e = det_expr(det);
         let mut dag = Dag::default();
         let root = dag.add_expr(&e);
-        ops.push(OpCount { name: name.into(), before: tree_op_count(&det.expr), after: dag.op_count(&[root]) });
+        ops.push(OpCount {
+            name: name.into(),
+            before: tree_op_count(&det.expr),
+            after: dag.op_count(&[root]),
+        });
         let used = used_args(&dag, &[root], &syms, m.syms.len());
         let (stmts, outs) = body.lower(&dag, &[root]);
         let o = &outs[0];
@@ -734,14 +1159,25 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             .iter()
             .map(|a| match a {
                 Arg::X => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(&a.x[..NX])),
-                Arg::Xa => quote!(&nalgebra::SVector::<f64, NA>::from_column_slice(&a.xa[..NA])),
+                Arg::Xa => quote!(&nalgebra::SVector::<f64, NA>::from_column_slice(
+                    &a.xa[..NA]
+                )),
                 _ => quote!(&Params::from_slice(a.p)),
             })
             .collect();
         law_dispatch.push(quote!(#i => { out[0] = #id(#(#call_args),*); }));
-        let argn: Vec<&str> = args.iter().map(|a| match a { Arg::X => "x", Arg::Xa => "xa", _ => "p" }).collect();
+        let argn: Vec<&str> = args
+            .iter()
+            .map(|a| match a {
+                Arg::X => "x",
+                Arg::Xa => "xa",
+                _ => "p",
+            })
+            .collect();
         let dd = format!("determinant of the {what}'s decoupling matrix");
-        laws_info.push(quote!(crate::FnInfo { name: #name, doc: #dd, rows: 1, cols: 1, args: &[#(#argn),*] }));
+        laws_info.push(
+            quote!(crate::FnInfo { name: #name, doc: #dd, rows: 1, cols: 1, args: &[#(#argn),*] }),
+        );
     }
 
     // Module header: dimensions, names, parameters.
@@ -749,29 +1185,87 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
     let nu = Literal::usize_unsuffixed(m.inputs.len());
     let na = Literal::usize_unsuffixed(m.act_states.len());
     let nua = Literal::usize_unsuffixed(m.act_inputs.len());
-    let strs = |list: &[usize]| list.iter().map(|&k| m.sym_name(k).to_string()).collect::<Vec<_>>();
-    let descs = |list: &[usize]| list.iter().map(|&k| m.syms[k].desc.clone()).collect::<Vec<_>>();
-    let (sn, sd, inn, ind, an, ad, ain, aind) = (strs(&m.states), descs(&m.states), strs(&m.inputs), descs(&m.inputs), strs(&m.act_states), descs(&m.act_states), strs(&m.act_inputs), descs(&m.act_inputs));
+    let strs = |list: &[usize]| {
+        list.iter()
+            .map(|&k| m.sym_name(k).to_string())
+            .collect::<Vec<_>>()
+    };
+    let descs = |list: &[usize]| {
+        list.iter()
+            .map(|&k| m.syms[k].desc.clone())
+            .collect::<Vec<_>>()
+    };
+    let (sn, sd, inn, ind, an, ad, ain, aind) = (
+        strs(&m.states),
+        descs(&m.states),
+        strs(&m.inputs),
+        descs(&m.inputs),
+        strs(&m.act_states),
+        descs(&m.act_states),
+        strs(&m.act_inputs),
+        descs(&m.act_inputs),
+    );
     let outn: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
     let outd: Vec<String> = m.outputs.iter().map(|o| o.text.clone()).collect();
-    let aoutn: Vec<String> = m.actuators.as_ref().map(|a| a.outputs.iter().map(|o| o.name.clone()).collect()).unwrap_or_default();
+    let aoutn: Vec<String> = m
+        .actuators
+        .as_ref()
+        .map(|a| a.outputs.iter().map(|o| o.name.clone()).collect())
+        .unwrap_or_default();
     let pn = strs(&m.params);
     let pdef: Vec<TokenStream> = m.params.iter().map(|&k| lit(m.syms[k].default)).collect();
     let pfields: Vec<Ident> = m.params.iter().map(|&k| ident(m.sym_name(k))).collect();
-    let pdocs: Vec<String> = m.params.iter().map(|&k| format!("Parameter `{}` (spec default {}; models/{}.toml line {}).", m.sym_name(k), m.syms[k].default, m.name, m.syms[k].line)).collect();
+    let pdocs: Vec<String> = m
+        .params
+        .iter()
+        .map(|&k| {
+            format!(
+                "Parameter `{}` (spec default {}; models/{}.toml line {}).",
+                m.sym_name(k),
+                m.syms[k].default,
+                m.name,
+                m.syms[k].line
+            )
+        })
+        .collect();
     let pidx: Vec<Literal> = (0..m.params.len()).map(Literal::usize_unsuffixed).collect();
     let np = Literal::usize_unsuffixed(m.params.len());
-    let r: Vec<Literal> = d.plant.r.iter().map(|&x| Literal::usize_unsuffixed(x)).collect();
+    let r: Vec<Literal> = d
+        .plant
+        .r
+        .iter()
+        .map(|&x| Literal::usize_unsuffixed(x))
+        .collect();
     let (rf, ra, has_act) = match &d.act {
-        Some(a) => (a.full.r.iter().map(|&x| Literal::usize_unsuffixed(x)).collect::<Vec<_>>(), a.act.r.iter().map(|&x| Literal::usize_unsuffixed(x)).collect::<Vec<_>>(), true),
+        Some(a) => (
+            a.full
+                .r
+                .iter()
+                .map(|&x| Literal::usize_unsuffixed(x))
+                .collect::<Vec<_>>(),
+            a.act
+                .r
+                .iter()
+                .map(|&x| Literal::usize_unsuffixed(x))
+                .collect::<Vec<_>>(),
+            true,
+        ),
         None => (vec![], vec![], false),
     };
     let has_c = d.act.as_ref().is_some_and(|a| a.c1c2.is_some());
     let has_ref = d.act.as_ref().is_some_and(|a| a.reference.is_some());
     let plant_sing = singular_set(&d.plant.det, &syms);
-    let full_sing = d.act.as_ref().map(|a| singular_set(&a.full.det, &syms)).unwrap_or_default();
+    let full_sing = d
+        .act
+        .as_ref()
+        .map(|a| singular_set(&a.full.det, &syms))
+        .unwrap_or_default();
     let plant_det = det_text(&d.plant.det, &syms);
-    let full_det = d.act.as_ref().map(|a| det_text(&a.full.det, &syms)).unwrap_or_default();
+    let full_det = d
+        .act
+        .as_ref()
+        .map(|a| det_text(&a.full.det, &syms))
+        .unwrap_or_default();
     let zd = Literal::usize_unsuffixed(d.plant.zero_dynamics_dim());
     let zdf = Literal::usize_unsuffixed(d.act.as_ref().map_or(0, |a| a.full.zero_dynamics_dim()));
     let ck: Vec<TokenStream> = checks
@@ -909,5 +1403,9 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             }
         }
     };
-    Emitted { tokens, module_doc: mdoc, ops }
+    Emitted {
+        tokens,
+        module_doc: mdoc,
+        ops,
+    }
 }

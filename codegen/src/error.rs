@@ -59,7 +59,11 @@ impl fmt::Display for Errors {
         }
         let n = self.0.iter().filter(|d| !d.warning).count();
         if n > 0 {
-            writeln!(f, "error: could not generate laws due to {n} previous error{}", if n == 1 { "" } else { "s" })?;
+            writeln!(
+                f,
+                "error: could not generate laws due to {n} previous error{}",
+                if n == 1 { "" } else { "s" }
+            )?;
         }
         Ok(())
     }
@@ -80,7 +84,11 @@ impl SourceMap {
     pub fn new(path: &str, text: &str) -> SourceMap {
         let mut line_starts = vec![0];
         line_starts.extend(text.match_indices('\n').map(|(i, _)| i + 1));
-        SourceMap { path: path.to_string(), text: text.to_string(), line_starts }
+        SourceMap {
+            path: path.to_string(),
+            text: text.to_string(),
+            line_starts,
+        }
     }
 
     /// The location of a byte offset.
@@ -88,15 +96,30 @@ impl SourceMap {
         let offset = offset.min(self.text.len());
         let line = self.line_starts.partition_point(|&s| s <= offset).max(1);
         let start = self.line_starts[line - 1];
-        let end = self.line_starts.get(line).map_or(self.text.len(), |&e| e.saturating_sub(1));
-        let line_text = self.text[start..end.max(start)].trim_end_matches('\r').to_string();
+        let end = self
+            .line_starts
+            .get(line)
+            .map_or(self.text.len(), |&e| e.saturating_sub(1));
+        let line_text = self.text[start..end.max(start)]
+            .trim_end_matches('\r')
+            .to_string();
         let col = self.text[start..offset].chars().count() + 1;
-        Loc { path: self.path.clone(), line, col, line_text }
+        Loc {
+            path: self.path.clone(),
+            line,
+            col,
+            line_text,
+        }
     }
 
     /// An error at a byte offset.
     pub fn error(&self, offset: usize, message: impl Into<String>) -> Diagnostic {
-        Diagnostic { loc: self.loc(offset), message: message.into(), notes: vec![], warning: false }
+        Diagnostic {
+            loc: self.loc(offset),
+            message: message.into(),
+            notes: vec![],
+            warning: false,
+        }
     }
 }
 

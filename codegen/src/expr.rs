@@ -185,7 +185,11 @@ impl Expr {
                 let _ = write!(s, "v{k}");
             }
             Expr::Add(ts) | Expr::Mul(ts) => {
-                let op = if matches!(self, Expr::Add(_)) { "+" } else { "*" };
+                let op = if matches!(self, Expr::Add(_)) {
+                    "+"
+                } else {
+                    "*"
+                };
                 s.push('(');
                 if ts.is_empty() {
                     s.push_str(if op == "+" { "0" } else { "1" });
@@ -206,7 +210,11 @@ impl Expr {
             Expr::Div(a, b) | Expr::Pow(a, b) => {
                 s.push('(');
                 a.write_symbolica(s);
-                s.push_str(if matches!(self, Expr::Div(..)) { ")/(" } else { ")^(" });
+                s.push_str(if matches!(self, Expr::Div(..)) {
+                    ")/("
+                } else {
+                    ")^("
+                });
                 b.write_symbolica(s);
                 s.push(')');
             }
@@ -257,7 +265,13 @@ pub fn parse(
     symbolica_output: bool,
 ) -> Result<Expr, ParseError> {
     let toks = tokenize(text)?;
-    let mut p = Parser { toks, pos: 0, lookup, sym_out: symbolica_output, len: text.len() };
+    let mut p = Parser {
+        toks,
+        pos: 0,
+        lookup,
+        sym_out: symbolica_output,
+        len: text.len(),
+    };
     let e = p.expr()?;
     if p.pos < p.toks.len() {
         return Err(p.err_here("unexpected token"));
@@ -280,7 +294,9 @@ fn tokenize(text: &str) -> Result<Vec<(Tok, usize)>, ParseError> {
         let (off, c) = chars[i];
         if c.is_whitespace() {
             i += 1;
-        } else if c.is_ascii_digit() || (c == '.' && chars.get(i + 1).is_some_and(|(_, d)| d.is_ascii_digit())) {
+        } else if c.is_ascii_digit()
+            || (c == '.' && chars.get(i + 1).is_some_and(|(_, d)| d.is_ascii_digit()))
+        {
             let start = i;
             while i < chars.len() && (chars[i].1.is_ascii_digit() || chars[i].1 == '.') {
                 i += 1;
@@ -315,7 +331,10 @@ fn tokenize(text: &str) -> Result<Vec<(Tok, usize)>, ParseError> {
             toks.push((Tok::Op(c), off));
             i += 1;
         } else {
-            return Err(ParseError { offset: off, kind: ParseErrorKind::Syntax(format!("unexpected character `{c}`")) });
+            return Err(ParseError {
+                offset: off,
+                kind: ParseErrorKind::Syntax(format!("unexpected character `{c}`")),
+            });
         }
     }
     Ok(toks)
@@ -339,7 +358,11 @@ fn decimal_to_rational(lit: &str) -> Option<(f64, String)> {
     let mut digits = format!("{int_part}{frac_part}");
     let mut scale = exp - frac_part.len() as i64;
     let trimmed = digits.trim_start_matches('0');
-    digits = if trimmed.is_empty() { "0".into() } else { trimmed.into() };
+    digits = if trimmed.is_empty() {
+        "0".into()
+    } else {
+        trimmed.into()
+    };
     if digits == "0" {
         return Some((0.0, "0".into()));
     }
@@ -375,7 +398,17 @@ impl Parser<'_> {
             Some((Tok::Op(c), _)) => format!(" `{c}`"),
             None => " end of expression".into(),
         };
-        ParseError { offset, kind: ParseErrorKind::Syntax(format!("{msg}{}", if msg.starts_with("expected") { format!(", found{found}") } else { format!(":{found}") })) }
+        ParseError {
+            offset,
+            kind: ParseErrorKind::Syntax(format!(
+                "{msg}{}",
+                if msg.starts_with("expected") {
+                    format!(", found{found}")
+                } else {
+                    format!(":{found}")
+                }
+            )),
+        }
     }
 
     fn peek_op(&self, c: char) -> bool {
@@ -404,7 +437,11 @@ impl Parser<'_> {
                 break;
             }
         }
-        Ok(if terms.len() == 1 { terms.pop().unwrap_or(Expr::int(0)) } else { Expr::Add(terms) })
+        Ok(if terms.len() == 1 {
+            terms.pop().unwrap_or(Expr::int(0))
+        } else {
+            Expr::Add(terms)
+        })
     }
 
     fn term(&mut self) -> Result<Expr, ParseError> {
@@ -492,28 +529,44 @@ impl Parser<'_> {
                 self.pos += 1;
                 if self.peek_op('(') {
                     self.pos += 1;
-                    let func = if self.sym_out && name == "sec" { None } else { Func::from_name(&name) };
+                    let func = if self.sym_out && name == "sec" {
+                        None
+                    } else {
+                        Func::from_name(&name)
+                    };
                     let arg = self.expr()?;
                     if !self.peek_op(')') {
                         if self.peek_op(',') {
-                            return Err(ParseError { offset: off, kind: ParseErrorKind::UnknownFunction(name) });
+                            return Err(ParseError {
+                                offset: off,
+                                kind: ParseErrorKind::UnknownFunction(name),
+                            });
                         }
                         return Err(self.err_here("expected `)`"));
                     }
                     self.pos += 1;
                     if self.sym_out && name == "sec" {
-                        return Ok(Expr::Div(Box::new(Expr::int(1)), Box::new(Expr::Call(Func::Cos, Box::new(arg)))));
+                        return Ok(Expr::Div(
+                            Box::new(Expr::int(1)),
+                            Box::new(Expr::Call(Func::Cos, Box::new(arg))),
+                        ));
                     }
                     match func {
                         Some(f) => Ok(Expr::Call(f, Box::new(arg))),
-                        None => Err(ParseError { offset: off, kind: ParseErrorKind::UnknownFunction(name) }),
+                        None => Err(ParseError {
+                            offset: off,
+                            kind: ParseErrorKind::UnknownFunction(name),
+                        }),
                     }
                 } else if self.sym_out && name == "𝑒" {
                     Ok(Expr::Sym(usize::MAX))
                 } else {
                     match (self.lookup)(&name) {
                         Some(k) => Ok(Expr::Sym(k)),
-                        None => Err(ParseError { offset: off, kind: ParseErrorKind::UnknownSymbol(name) }),
+                        None => Err(ParseError {
+                            offset: off,
+                            kind: ParseErrorKind::UnknownSymbol(name),
+                        }),
                     }
                 }
             }
@@ -548,7 +601,13 @@ mod tests {
     #[test]
     fn errors_carry_the_offset_of_the_culprit() {
         let e = parse("x + w*2", &names, false).unwrap_err();
-        assert_eq!(e, ParseError { offset: 4, kind: ParseErrorKind::UnknownSymbol("w".into()) });
+        assert_eq!(
+            e,
+            ParseError {
+                offset: 4,
+                kind: ParseErrorKind::UnknownSymbol("w".into())
+            }
+        );
         let e = parse("x + atan2(y, x)", &names, false).unwrap_err();
         assert_eq!(e.offset, 4);
         assert!(matches!(e.kind, ParseErrorKind::UnknownFunction(_)));
@@ -559,9 +618,15 @@ mod tests {
     #[test]
     fn symbolica_dialect_reads_back() {
         let look = |n: &str| n.strip_prefix('v').and_then(|d| d.parse().ok());
-        let e = parse("2*v0*sin(v1)/cos(v1)+sec(v0)^2-𝑒^v0/(1+v2^2)+3/4/v2^-2", &look, true).unwrap();
+        let e = parse(
+            "2*v0*sin(v1)/cos(v1)+sec(v0)^2-𝑒^v0/(1+v2^2)+3/4/v2^-2",
+            &look,
+            true,
+        )
+        .unwrap();
         let (a, b, c) = (0.3f64, 0.7f64, 1.1f64);
-        let expect = 2.0 * a * b.tan() + 1.0 / a.cos().powi(2) - a.exp() / (1.0 + c * c) + 0.75 * c * c;
+        let expect =
+            2.0 * a * b.tan() + 1.0 / a.cos().powi(2) - a.exp() / (1.0 + c * c) + 0.75 * c * c;
         assert!((e.eval(&[a, b, c]) - expect).abs() < 1e-12);
     }
 }

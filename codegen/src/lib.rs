@@ -36,14 +36,26 @@ pub struct Generated {
 /// Generates one model from spec text. `display_path` is how the spec is named in messages and generated comments (keep it relative).
 pub fn generate(display_path: &str, text: &str, cas: &sym::Cas) -> Result<Generated, Errors> {
     let src = SourceMap::new(display_path, text);
-    let stem = Path::new(display_path).file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
+    let stem = Path::new(display_path)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("model")
+        .to_string();
     let mut errs = vec![];
-    let valid = stem.chars().next().is_some_and(|c| c.is_ascii_lowercase() || c == '_') && stem.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
+    let valid = stem
+        .chars()
+        .next()
+        .is_some_and(|c| c.is_ascii_lowercase() || c == '_')
+        && stem
+            .chars()
+            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
     if !valid {
         errs.push(src.error(0, format!("model file name `{stem}` must be a lowercase identifier (letters, digits, `_`): it names the generated module")));
     }
     let raw = spec::read(&src, &mut errs);
-    let model = raw.as_ref().and_then(|r| model::build(&stem, &src, r, &mut errs));
+    let model = raw
+        .as_ref()
+        .and_then(|r| model::build(&stem, &src, r, &mut errs));
     let Some(model) = model.filter(|_| errs.is_empty()) else {
         return Err(Errors(errs));
     };
@@ -56,9 +68,20 @@ pub fn generate(display_path: &str, text: &str, cas: &sym::Cas) -> Result<Genera
         }
     };
     let emitted = emit::emit(&model, &d, display_path);
-    let code = render::render(display_path, &emitted.tokens).map_err(|e| Errors(vec![src.error(0, format!("internal error: generated code does not parse: {e}"))]))?;
+    let code = render::render(display_path, &emitted.tokens).map_err(|e| {
+        Errors(vec![src.error(
+            0,
+            format!("internal error: generated code does not parse: {e}"),
+        )])
+    })?;
     let report = report::Report::new(&model, &d, &emitted.ops);
-    Ok(Generated { name: stem, module_doc: emitted.module_doc, code, report, warnings: d.warnings })
+    Ok(Generated {
+        name: stem,
+        module_doc: emitted.module_doc,
+        code,
+        report,
+        warnings: d.warnings,
+    })
 }
 
 /// What a directory compilation read and produced.
@@ -70,16 +93,24 @@ pub struct CompileReport {
 
 /// The spec files of a directory, sorted by name.
 pub fn spec_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)?.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.extension().is_some_and(|x| x == "toml")).collect();
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
     v.sort();
     Ok(v)
 }
 
 /// Generates every spec of `models_dir` into `out_dir` (one `NAME.rs` each plus `registry.rs`); writes nothing unless every spec succeeds, and leaves files whose content is unchanged untouched.
 /// `display_prefix` replaces the directory in messages and generated comments (for example "models").
-pub fn compile_dir(models_dir: &Path, display_prefix: &str, out_dir: &Path) -> Result<CompileReport, Errors> {
+pub fn compile_dir(
+    models_dir: &Path,
+    display_prefix: &str,
+    out_dir: &Path,
+) -> Result<CompileReport, Errors> {
     let files = spec_files(models_dir).map_err(|e| Errors(vec![io_diag(models_dir, &e)]))?;
-    let cas = sym::Cas::acquire().map_err(|e| Errors(vec![plain(&models_dir.display().to_string(), e)]))?;
+    let cas = sym::Cas::acquire()
+        .map_err(|e| Errors(vec![plain(&models_dir.display().to_string(), e)]))?;
     let mut all_errs = vec![];
     let mut models = vec![];
     for f in &files {
@@ -122,9 +153,22 @@ fn write_if_changed(path: &Path, text: &str) -> std::io::Result<()> {
 }
 
 fn io_diag(p: &Path, e: &std::io::Error) -> Diagnostic {
-    plain(&p.display().to_string(), format!("cannot access {}: {e}", p.display()))
+    plain(
+        &p.display().to_string(),
+        format!("cannot access {}: {e}", p.display()),
+    )
 }
 
 fn plain(path: &str, msg: String) -> Diagnostic {
-    Diagnostic { loc: error::Loc { path: path.to_string(), line: 1, col: 1, line_text: String::new() }, message: msg, notes: vec![], warning: false }
+    Diagnostic {
+        loc: error::Loc {
+            path: path.to_string(),
+            line: 1,
+            col: 1,
+            line_text: String::new(),
+        },
+        message: msg,
+        notes: vec![],
+        warning: false,
+    }
 }

@@ -108,21 +108,46 @@ struct Builder<'a> {
 
 impl Builder<'_> {
     fn declare(&mut self, e: &Entry, kind: Kind) -> Option<usize> {
-        let valid = e.name.chars().next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
-            && e.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
+        let valid = e
+            .name
+            .chars()
+            .next()
+            .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+            && e.name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_');
         if !valid {
-            self.errs.push(self.src.error(e.key_offset, format!("invalid name `{}`", e.name)).with_note("names are ASCII letters, digits and `_`, not starting with a digit"));
+            self.errs.push(
+                self.src
+                    .error(e.key_offset, format!("invalid name `{}`", e.name))
+                    .with_note(
+                        "names are ASCII letters, digits and `_`, not starting with a digit",
+                    ),
+            );
             return None;
         }
         if let Some(prev) = self.syms.iter().find(|s| s.name == e.name) {
-            let d = self.src.error(e.key_offset, format!("duplicate name `{}`", e.name)).with_note(format!("already declared as a {} on line {}", prev.kind.noun(), prev.line));
+            let d = self
+                .src
+                .error(e.key_offset, format!("duplicate name `{}`", e.name))
+                .with_note(format!(
+                    "already declared as a {} on line {}",
+                    prev.kind.noun(),
+                    prev.line
+                ));
             self.errs.push(d);
             return None;
         }
         let (desc, default) = match (&e.value, kind) {
             (Value::Num(v), Kind::Param) => (String::new(), *v),
             (Value::Str(s), Kind::Param) => {
-                self.errs.push(self.src.error(e.value_offset, format!("parameter `{}` needs a numeric default, found the string \"{s}\"", e.name)));
+                self.errs.push(self.src.error(
+                    e.value_offset,
+                    format!(
+                        "parameter `{}` needs a numeric default, found the string \"{s}\"",
+                        e.name
+                    ),
+                ));
                 (String::new(), 0.0)
             }
             (Value::Str(s), _) => (s.clone(), 0.0),
@@ -132,12 +157,21 @@ impl Builder<'_> {
                     Value::Other(t) => t,
                     Value::Str(_) => "a string",
                 };
-                self.errs.push(self.src.error(e.value_offset, format!("`{}` needs a description string, found {found}", e.name)));
+                self.errs.push(self.src.error(
+                    e.value_offset,
+                    format!("`{}` needs a description string, found {found}", e.name),
+                ));
                 (String::new(), 0.0)
             }
         };
         let line = self.src.loc(e.key_offset).line;
-        self.syms.push(Symbol { name: e.name.clone(), kind, desc, default, line });
+        self.syms.push(Symbol {
+            name: e.name.clone(),
+            kind,
+            desc,
+            default,
+            line,
+        });
         self.defs.push(None);
         Some(self.syms.len() - 1)
     }
@@ -145,25 +179,44 @@ impl Builder<'_> {
     /// Parses an entry's expression allowing symbols of the given kinds; definitions are expanded.
     fn parse(&mut self, e: &Entry, allowed: &[Kind], what: &str) -> Option<Expr> {
         let Value::Str(text) = &e.value else {
-            self.errs.push(self.src.error(e.value_offset, format!("{what} `{}` must be an expression string", e.name)));
+            self.errs.push(self.src.error(
+                e.value_offset,
+                format!("{what} `{}` must be an expression string", e.name),
+            ));
             return None;
         };
         let syms = &self.syms;
-        let lookup = |name: &str| syms.iter().position(|s| s.name == name && allowed.contains(&s.kind));
+        let lookup = |name: &str| {
+            syms.iter()
+                .position(|s| s.name == name && allowed.contains(&s.kind))
+        };
         match expr::parse(text, &lookup, false) {
             Ok(x) => Some(x.substitute(&self.defs)),
             Err(pe) => {
-                let off = if e.exact_offsets { e.value_offset + pe.offset } else { e.value_offset };
+                let off = if e.exact_offsets {
+                    e.value_offset + pe.offset
+                } else {
+                    e.value_offset
+                };
                 let d = match pe.kind {
-                    ParseErrorKind::Syntax(m) => self.src.error(off, format!("syntax error in {what} `{}`: {m}", e.name)),
+                    ParseErrorKind::Syntax(m) => self
+                        .src
+                        .error(off, format!("syntax error in {what} `{}`: {m}", e.name)),
                     ParseErrorKind::UnknownFunction(f) => self
                         .src
                         .error(off, format!("function `{f}` has no known derivative"))
-                        .with_note("allowed functions: sin cos tan exp log sqrt atan sinh cosh tanh"),
+                        .with_note(
+                            "allowed functions: sin cos tan exp log sqrt atan sinh cosh tanh",
+                        ),
                     ParseErrorKind::UnknownSymbol(s) => {
-                        let mut d = self.src.error(off, format!("unknown symbol `{s}` in {what} `{}`", e.name));
+                        let mut d = self
+                            .src
+                            .error(off, format!("unknown symbol `{s}` in {what} `{}`", e.name));
                         if let Some(other) = self.syms.iter().find(|x| x.name == s) {
-                            d = d.with_note(format!("`{s}` is a {} and cannot appear in a {what}", other.kind.noun()));
+                            d = d.with_note(format!(
+                                "`{s}` is a {} and cannot appear in a {what}",
+                                other.kind.noun()
+                            ));
                         }
                         d
                     }
@@ -180,7 +233,13 @@ impl Builder<'_> {
             Value::Str(s) => s.clone(),
             _ => String::new(),
         };
-        Some(Named { name: e.name.clone(), expr, offset: e.key_offset, line: self.src.loc(e.key_offset).line, text })
+        Some(Named {
+            name: e.name.clone(),
+            expr,
+            offset: e.key_offset,
+            line: self.src.loc(e.key_offset).line,
+            text,
+        })
     }
 
     fn definitions(&mut self, list: &[Entry], kind: Kind, allowed: &[Kind]) {
@@ -196,7 +255,14 @@ impl Builder<'_> {
     }
 
     /// One expression per declared symbol of `order`, matched by name; missing and unknown entries are errors.
-    fn per_symbol(&mut self, entries: &[Entry], order: &[usize], allowed: &[Kind], what: &str, missing: &str) -> Option<Vec<Named>> {
+    fn per_symbol(
+        &mut self,
+        entries: &[Entry],
+        order: &[usize],
+        allowed: &[Kind],
+        what: &str,
+        missing: &str,
+    ) -> Option<Vec<Named>> {
         let mut out: Vec<Option<Named>> = vec![None; order.len()];
         let mut ok = true;
         for e in entries {
@@ -206,11 +272,17 @@ impl Builder<'_> {
                     None => ok = false,
                 },
                 Some(_) => {
-                    self.errs.push(self.src.error(e.key_offset, format!("duplicate {what} for `{}`", e.name)));
+                    self.errs.push(
+                        self.src
+                            .error(e.key_offset, format!("duplicate {what} for `{}`", e.name)),
+                    );
                     ok = false;
                 }
                 None => {
-                    self.errs.push(self.src.error(e.key_offset, format!("{what} for unknown name `{}`", e.name)));
+                    self.errs.push(self.src.error(
+                        e.key_offset,
+                        format!("{what} for unknown name `{}`", e.name),
+                    ));
                     ok = false;
                 }
             }
@@ -219,7 +291,10 @@ impl Builder<'_> {
             if n.is_none() && !entries.iter().any(|e| e.name == self.syms[order[i]].name) {
                 let line = self.syms[order[i]].line;
                 let off = self.src_line_offset(line);
-                self.errs.push(self.src.error(off, format!("{missing} `{}`", self.syms[order[i]].name)));
+                self.errs.push(
+                    self.src
+                        .error(off, format!("{missing} `{}`", self.syms[order[i]].name)),
+                );
                 ok = false;
             }
         }
@@ -231,15 +306,34 @@ impl Builder<'_> {
     }
 
     fn src_line_offset(&self, line: usize) -> usize {
-        self.src.text.split_inclusive('\n').take(line.saturating_sub(1)).map(str::len).sum()
+        self.src
+            .text
+            .split_inclusive('\n')
+            .take(line.saturating_sub(1))
+            .map(str::len)
+            .sum()
     }
 }
 
 /// Validates a raw spec; `name` is the model name (the file stem).
-pub fn build(name: &str, src: &SourceMap, raw: &RawSpec, errs: &mut Vec<Diagnostic>) -> Option<Model> {
+pub fn build(
+    name: &str,
+    src: &SourceMap,
+    raw: &RawSpec,
+    errs: &mut Vec<Diagnostic>,
+) -> Option<Model> {
     let before = errs.len();
-    let mut b = Builder { src, errs, syms: vec![], defs: vec![] };
-    let declare_all = |b: &mut Builder, list: &[Entry], kind: Kind| list.iter().filter_map(|e| b.declare(e, kind)).collect::<Vec<_>>();
+    let mut b = Builder {
+        src,
+        errs,
+        syms: vec![],
+        defs: vec![],
+    };
+    let declare_all = |b: &mut Builder, list: &[Entry], kind: Kind| {
+        list.iter()
+            .filter_map(|e| b.declare(e, kind))
+            .collect::<Vec<_>>()
+    };
     let params = declare_all(&mut b, &raw.parameters, Kind::Param);
     let states = declare_all(&mut b, &raw.states, Kind::State);
     let inputs = declare_all(&mut b, &raw.inputs, Kind::Input);
@@ -250,16 +344,30 @@ pub fn build(name: &str, src: &SourceMap, raw: &RawSpec, errs: &mut Vec<Diagnost
         b.errs.push(src.error(0, "the spec declares no [inputs]"));
     }
     let (act_states, act_inputs) = match &raw.actuators {
-        Some(a) => (declare_all(&mut b, &a.states, Kind::ActState), declare_all(&mut b, &a.inputs, Kind::ActInput)),
+        Some(a) => (
+            declare_all(&mut b, &a.states, Kind::ActState),
+            declare_all(&mut b, &a.inputs, Kind::ActInput),
+        ),
         None => (vec![], vec![]),
     };
     use Kind::*;
     b.definitions(&raw.definitions, Def, &[Param, State, Input]);
-    let dynamics = b.per_symbol(&raw.dynamics, &states, &[Param, State, Input, Def], "dynamics", "no [dynamics] entry for state");
+    let dynamics = b.per_symbol(
+        &raw.dynamics,
+        &states,
+        &[Param, State, Input, Def],
+        "dynamics",
+        "no [dynamics] entry for state",
+    );
     let mut outputs = Vec::new();
     for e in &raw.outputs {
         if b.syms.iter().any(|s| s.name == e.name) {
-            b.errs.push(src.error(e.key_offset, format!("duplicate name `{}`", e.name)).with_note("output names must differ from parameters, states, inputs and definitions"));
+            b.errs.push(
+                src.error(e.key_offset, format!("duplicate name `{}`", e.name))
+                    .with_note(
+                        "output names must differ from parameters, states, inputs and definitions",
+                    ),
+            );
             continue;
         }
         if let Some(n) = b.named(e, &[Param, State, Def], "output") {
@@ -269,8 +377,15 @@ pub fn build(name: &str, src: &SourceMap, raw: &RawSpec, errs: &mut Vec<Diagnost
     if raw.outputs.len() != inputs.len() && !inputs.is_empty() {
         let off = raw.outputs.first().map_or(0, |e| e.key_offset);
         b.errs.push(
-            src.error(off, format!("non-square system: {} output(s) for {} input(s)", raw.outputs.len(), inputs.len()))
-                .with_note("feedback linearisation needs as many outputs as inputs"),
+            src.error(
+                off,
+                format!(
+                    "non-square system: {} output(s) for {} input(s)",
+                    raw.outputs.len(),
+                    inputs.len()
+                ),
+            )
+            .with_note("feedback linearisation needs as many outputs as inputs"),
         );
     }
     let actuators = raw.actuators.as_ref().and_then(|a| {

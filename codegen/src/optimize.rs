@@ -29,7 +29,10 @@ pub struct Dag {
 }
 
 fn mix(a: u64, b: u64) -> u64 {
-    let mut z = a ^ b.wrapping_add(0x9E37_79B9_7F4A_7C15).wrapping_add(a << 6).wrapping_add(a >> 2);
+    let mut z = a ^ b
+        .wrapping_add(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(a << 6)
+        .wrapping_add(a >> 2);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -284,12 +287,16 @@ impl Dag {
 pub fn tree_op_count(e: &Expr) -> usize {
     match e {
         Expr::Num(..) | Expr::Sym(_) => 0,
-        Expr::Add(ts) | Expr::Mul(ts) => ts.len().saturating_sub(1) + ts.iter().map(tree_op_count).sum::<usize>(),
+        Expr::Add(ts) | Expr::Mul(ts) => {
+            ts.len().saturating_sub(1) + ts.iter().map(tree_op_count).sum::<usize>()
+        }
         Expr::Neg(a) | Expr::Call(_, a) => 1 + tree_op_count(a),
         Expr::Div(a, b) => 1 + tree_op_count(a) + tree_op_count(b),
         Expr::Pow(a, b) => {
             let p = match **b {
-                Expr::Num(v, _) if v == v.round() => (v.abs() as usize).saturating_sub(1) + usize::from(v < 0.0),
+                Expr::Num(v, _) if v == v.round() => {
+                    (v.abs() as usize).saturating_sub(1) + usize::from(v < 0.0)
+                }
                 Expr::Neg(ref inner) => match **inner {
                     Expr::Num(v, _) if v == v.round() => v as usize,
                     _ => 1,

@@ -90,7 +90,11 @@ fn write(e: &Expr, syms: &[Symbol], min: u8, s: &mut String) {
             write(b, syms, 5, s);
         }
         Expr::Call(f, a) => {
-            s.push_str(if matches!(f, crate::expr::Func::Log) { "log" } else { f.name() });
+            s.push_str(if matches!(f, crate::expr::Func::Log) {
+                "log"
+            } else {
+                f.name()
+            });
             s.push('(');
             write(a, syms, 0, s);
             s.push(')');

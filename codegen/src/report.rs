@@ -30,7 +30,18 @@ fn system(fl: &Fl, m: &Model) -> SystemReport {
         zero_dynamics_dim: fl.zero_dynamics_dim(),
         det_factored: det_text(&fl.det, &m.syms),
         singular_set: singular_set(&fl.det, &m.syms),
-        factors: fl.det.factors.iter().map(|f| (crate::pretty::pretty(&f.expr, &m.syms, 200), f.exponent, f.depends_on_state)).collect(),
+        factors: fl
+            .det
+            .factors
+            .iter()
+            .map(|f| {
+                (
+                    crate::pretty::pretty(&f.expr, &m.syms, 200),
+                    f.exponent,
+                    f.depends_on_state,
+                )
+            })
+            .collect(),
     }
 }
 
@@ -43,7 +54,10 @@ impl Report {
             actuators: d.act.as_ref().map(|a| system(&a.act, m)),
             full: d.act.as_ref().map(|a| system(&a.full, m)),
             c1c2: d.act.as_ref().is_some_and(|a| a.c1c2.is_some()),
-            ops: ops.iter().map(|o| (o.name.clone(), o.before, o.after)).collect(),
+            ops: ops
+                .iter()
+                .map(|o| (o.name.clone(), o.before, o.after))
+                .collect(),
         }
     }
 
@@ -53,13 +67,28 @@ impl Report {
         let sys = |s: &mut String, title: &str, r: &SystemReport| {
             s.push_str(&format!("\n{title}\n  relative degrees: {:?}\n  zero dynamics dimension: {}\n  det beta = {}\n  singular set: {}\n", r.relative_degrees, r.zero_dynamics_dim, r.det_factored, r.singular_set));
         };
-        sys(&mut s, "plant (two-stage outer loop and Case 1)", &self.plant);
+        sys(
+            &mut s,
+            "plant (two-stage outer loop and Case 1)",
+            &self.plant,
+        );
         if let Some(a) = &self.actuators {
             sys(&mut s, "actuator subsystem (two-stage inner loop)", a);
         }
         if let Some(f) = &self.full {
-            sys(&mut s, "full system, plant plus actuators (classical one-step FL, Case 4)", f);
-            s.push_str(&format!("  C1, C2, N form: {}\n", if self.c1c2 { "yes (every full degree is the plant degree plus one)" } else { "no" }));
+            sys(
+                &mut s,
+                "full system, plant plus actuators (classical one-step FL, Case 4)",
+                f,
+            );
+            s.push_str(&format!(
+                "  C1, C2, N form: {}\n",
+                if self.c1c2 {
+                    "yes (every full degree is the plant degree plus one)"
+                } else {
+                    "no"
+                }
+            ));
         }
         s.push_str("\noperation counts (naive tree -> optimized DAG)\n");
         for (n, b, a) in &self.ops {

@@ -51,8 +51,25 @@ pub struct RawActuators {
     pub reference: Option<Vec<Entry>>,
 }
 
-const TOP: &[&str] = &["doc", "parameters", "states", "inputs", "definitions", "dynamics", "outputs", "actuators"];
-const ACT: &[&str] = &["states", "inputs", "definitions", "dynamics", "drive", "outputs", "reference"];
+const TOP: &[&str] = &[
+    "doc",
+    "parameters",
+    "states",
+    "inputs",
+    "definitions",
+    "dynamics",
+    "outputs",
+    "actuators",
+];
+const ACT: &[&str] = &[
+    "states",
+    "inputs",
+    "definitions",
+    "dynamics",
+    "drive",
+    "outputs",
+    "reference",
+];
 
 /// Reads the TOML structure; every problem found is pushed to `errs`.
 pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
@@ -70,7 +87,10 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
     for (key, item) in root.iter() {
         let off = key_offset(root, key);
         if !TOP.contains(&key) {
-            errs.push(src.error(off, format!("unknown top-level entry `{key}`")).with_note(format!("expected one of: {}", TOP.join(", "))));
+            errs.push(
+                src.error(off, format!("unknown top-level entry `{key}`"))
+                    .with_note(format!("expected one of: {}", TOP.join(", "))),
+            );
             continue;
         }
         if key == "doc" {
@@ -94,7 +114,10 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
             for (sub, subitem) in t.iter() {
                 let soff = key_offset(t, sub);
                 if !ACT.contains(&sub) {
-                    errs.push(src.error(soff, format!("unknown table `actuators.{sub}`")).with_note(format!("expected one of: {}", ACT.join(", "))));
+                    errs.push(
+                        src.error(soff, format!("unknown table `actuators.{sub}`"))
+                            .with_note(format!("expected one of: {}", ACT.join(", "))),
+                    );
                     continue;
                 }
                 let Some(st) = subitem.as_table() else {
@@ -147,9 +170,16 @@ fn entries(src: &SourceMap, t: &Table, errs: &mut Vec<Diagnostic>) -> Vec<Entry>
                 if let Some(s) = v.as_str() {
                     let raw = &src.text[span.clone()];
                     // A basic or literal one-line string: the content starts right after the quote and equals the source bytes.
-                    let quoted = raw.len() >= 2 && (raw.starts_with('"') || raw.starts_with('\'')) && !raw.starts_with("\"\"\"") && !raw.starts_with("'''");
+                    let quoted = raw.len() >= 2
+                        && (raw.starts_with('"') || raw.starts_with('\''))
+                        && !raw.starts_with("\"\"\"")
+                        && !raw.starts_with("'''");
                     let exact = quoted && &raw[1..raw.len() - 1] == s;
-                    (Value::Str(s.to_string()), span.start + usize::from(quoted), exact)
+                    (
+                        Value::Str(s.to_string()),
+                        span.start + usize::from(quoted),
+                        exact,
+                    )
                 } else if let Some(f) = v.as_float() {
                     (Value::Num(f), span.start, true)
                 } else if let Some(i) = v.as_integer() {
@@ -164,7 +194,13 @@ fn entries(src: &SourceMap, t: &Table, errs: &mut Vec<Diagnostic>) -> Vec<Entry>
             }
             Item::None => continue,
         };
-        out.push(Entry { name: name.to_string(), key_offset, value, value_offset, exact_offsets: exact });
+        out.push(Entry {
+            name: name.to_string(),
+            key_offset,
+            value,
+            value_offset,
+            exact_offsets: exact,
+        });
     }
     out
 }

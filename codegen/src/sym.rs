@@ -20,7 +20,9 @@ static FILE_LOCK: Mutex<Option<std::fs::File>> = Mutex::new(None);
 
 /// Path of the cross-process lock file; `FEEDLIN_LOCK_DIR` moves it (it must be shared by all processes of one user).
 fn lock_path() -> std::path::PathBuf {
-    let dir = std::env::var_os("FEEDLIN_LOCK_DIR").map(std::path::PathBuf::from).unwrap_or_else(std::env::temp_dir);
+    let dir = std::env::var_os("FEEDLIN_LOCK_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(std::env::temp_dir);
     dir.join("feedlin-symbolica.lock")
 }
 
@@ -29,7 +31,9 @@ impl Cas {
     /// Symbolica rejects a second thread in the same process, so a thread other than the first one that acquired it gets an error.
     pub fn acquire() -> Result<Cas, String> {
         let me = std::thread::current().id();
-        let mut guard = FILE_LOCK.lock().map_err(|_| "symbolica lock poisoned".to_string())?;
+        let mut guard = FILE_LOCK
+            .lock()
+            .map_err(|_| "symbolica lock poisoned".to_string())?;
         if guard.is_none() {
             use fs2::FileExt;
             let path = lock_path();
@@ -39,7 +43,8 @@ impl Cas {
                 .write(true)
                 .open(&path)
                 .map_err(|e| format!("cannot open lock file {}: {e}", path.display()))?;
-            f.lock_exclusive().map_err(|e| format!("cannot lock {}: {e}", path.display()))?;
+            f.lock_exclusive()
+                .map_err(|e| format!("cannot lock {}: {e}", path.display()))?;
             *guard = Some(f);
         }
         let owner = *OWNER.get_or_init(|| me);
@@ -59,8 +64,13 @@ impl Cas {
         let text = format!("{}", a.printer(PrintOptions::file_no_namespace()));
         let lookup = |name: &str| name.strip_prefix('v').and_then(|d| d.parse::<usize>().ok());
         expr::parse(&text, &lookup, true).map_err(|e| match e.kind {
-            expr::ParseErrorKind::UnknownFunction(f) => format!("function `{f}` has no known derivative"),
-            other => format!("cannot read back symbolica output ({other:?}) in `{}`", truncate(&text)),
+            expr::ParseErrorKind::UnknownFunction(f) => {
+                format!("function `{f}` has no known derivative")
+            }
+            other => format!(
+                "cannot read back symbolica output ({other:?}) in `{}`",
+                truncate(&text)
+            ),
         })
     }
 
@@ -92,7 +102,10 @@ impl Cas {
 
 fn truncate(s: &str) -> String {
     if s.len() > 200 {
-        format!("{}...", &s[..s.char_indices().nth(200).map_or(s.len(), |c| c.0)])
+        format!(
+            "{}...",
+            &s[..s.char_indices().nth(200).map_or(s.len(), |c| c.0)]
+        )
     } else {
         s.to_string()
     }

@@ -48,7 +48,9 @@ fn lu<const N: usize>(a: &SMatrix<f64, N, N>) -> ([[f64; N]; N], [usize; N], [f6
     }
     let (mut pmin, mut pmax) = (f64::INFINITY, 0.0f64);
     for k in 0..N {
-        let piv = (k..N).max_by(|&i, &j| m[i][k].abs().total_cmp(&m[j][k].abs())).unwrap_or(k);
+        let piv = (k..N)
+            .max_by(|&i, &j| m[i][k].abs().total_cmp(&m[j][k].abs()))
+            .unwrap_or(k);
         m.swap(k, piv);
         perm.swap(k, piv);
         let d = m[k][k];
@@ -78,7 +80,10 @@ pub fn margin<const N: usize>(a: &SMatrix<f64, N, N>) -> f64 {
 }
 
 /// Solves a u = rhs, refusing when a is numerically singular or not finite.
-pub fn solve<const N: usize>(a: &SMatrix<f64, N, N>, rhs: &nalgebra::SVector<f64, N>) -> Result<nalgebra::SVector<f64, N>, LawError> {
+pub fn solve<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    rhs: &nalgebra::SVector<f64, N>,
+) -> Result<nalgebra::SVector<f64, N>, LawError> {
     if !a.iter().chain(rhs.iter()).all(|v| v.is_finite()) {
         return Err(LawError::NonFinite);
     }

@@ -79,7 +79,10 @@ fn main() -> ExitCode {
     match cmd.as_str() {
         "check" => {
             for g in &models {
-                println!("ok: {} (relative degrees {:?})", g.name, g.report.plant.relative_degrees);
+                println!(
+                    "ok: {} (relative degrees {:?})",
+                    g.name, g.report.plant.relative_degrees
+                );
             }
         }
         "emit" => {

@@ -1,0 +1,79 @@
+//! Slice-level evaluation of any compiled-in model's generated functions, and the JSON of `feedlin eval`.
+
+use crate::point::Point;
+use feedlin_generated::{Args, LawError, Model};
+use serde_json::{json, Value};
+
+/// Evaluates a generated function by name; returns its row-major values.
+pub fn call(model: &dyn Model, name: &str, a: &Args<'_>) -> Result<Vec<f64>, String> {
+    let info = model.info();
+    let idx = info
+        .function(name)
+        .ok_or_else(|| format!("model {} has no function `{name}`", info.name))?;
+    let f = &info.functions[idx];
+    let mut out = vec![0.0; f.rows * f.cols];
+    model
+        .call(idx, a, &mut out)
+        .map_err(|e: LawError| format!("{name}: {e}"))?;
+    Ok(out)
+}
+
+/// Evaluates a function and reshapes it into rows.
+pub fn call_rows(model: &dyn Model, name: &str, a: &Args<'_>) -> Result<Vec<Vec<f64>>, String> {
+    let info = model.info();
+    let f = info.functions[info
+        .function(name)
+        .ok_or_else(|| format!("no function `{name}`"))?];
+    let v = call(model, name, a)?;
+    Ok(v.chunks(f.cols.max(1)).map(|c| c.to_vec()).collect())
+}
+
+fn num(v: f64) -> Value {
+    // JSON has no NaN or infinity; an undefined value (on a singular set) is null.
+    if v.is_finite() {
+        json!(v)
+    } else {
+        Value::Null
+    }
+}
+
+fn nums(v: &[f64]) -> Value {
+    Value::Array(v.iter().map(|&x| num(x)).collect())
+}
+
+fn mat(rows: &[Vec<f64>]) -> Value {
+    Value::Array(rows.iter().map(|r| nums(r)).collect())
+}
+
+/// The JSON object of `feedlin eval` (DESIGN.md section 4).
+pub fn eval_json(model: &dyn Model, pt: &Point) -> Result<Value, String> {
+    let info = model.info();
+    let a = Args {
+        x: &pt.x,
+        xa: &pt.xa,
+        p: &pt.p,
+        ..Default::default()
+    };
+    let plant = json!({
+        "relative_degrees": info.relative_degrees,
+        "b": nums(&call(model, "b", &a)?),
+        "beta": mat(&call_rows(model, "beta", &a)?),
+        "det_beta": num(call(model, "det_beta", &a)?[0]),
+    });
+    let mut out = json!({"model": info.name, "plant": plant});
+    if info.has_actuators {
+        let mut full = json!({
+            "relative_degrees": info.full_relative_degrees,
+            "b": nums(&call(model, "full_b", &a)?),
+            "beta": mat(&call_rows(model, "full_beta", &a)?),
+            "det_beta": num(call(model, "full_det_beta", &a)?[0]),
+            "n": mat(&call_rows(model, "n", &a)?),
+        });
+        if info.has_c1c2 {
+            full["c1"] = mat(&call_rows(model, "c1", &a)?);
+            full["c2"] = nums(&call(model, "c2", &a)?);
+        }
+        out["full"] = full;
+    }
+    Ok(out)
+}

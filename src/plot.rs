@@ -1,0 +1,469 @@
+//! SVG figures of simulation results: stacked time-series panels on a shared time axis, and heat maps for stability sweeps.
+//!
+//! Inputs are checked before anything is drawn: a NaN or infinite value is an error, never a
+//! silently broken figure. Text uses the SVG viewer's fonts (plotters without font features
+//! only estimates text size), so labels may sit slightly off where the viewer's font differs.
+
+use plotters::prelude::*;
+use std::fmt;
+use std::path::Path;
+
+/// Why no figure was written.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlotError {
+    /// A value is NaN or infinite; the message says where.
+    NonFinite(String),
+    /// Inputs are empty or do not fit together; the message says how.
+    Shape(String),
+    /// plotters or the file system failed.
+    Draw(String),
+}
+
+impl fmt::Display for PlotError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            PlotError::NonFinite(m) => write!(f, "non-finite value in {m}"),
+            PlotError::Shape(m) => write!(f, "bad plot input: {m}"),
+            PlotError::Draw(m) => write!(f, "drawing failed: {m}"),
+        }
+    }
+}
+
+impl std::error::Error for PlotError {}
+
+fn draw_err<E: fmt::Display>(e: E) -> PlotError {
+    PlotError::Draw(e.to_string())
+}
+
+/// One panel: several named series against time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Panel {
+    /// Shown above the panel.
+    pub title: String,
+    /// Y axis description, with unit.
+    pub y_label: String,
+    /// (legend name, points (t, value)).
+    pub series: Vec<(String, Vec<(f64, f64)>)>,
+}
+
+/// Pads a data range so flat lines and single points still get a visible axis.
+fn padded(lo: f64, hi: f64) -> (f64, f64) {
+    if hi > lo {
+        let m = 0.05 * (hi - lo);
+        (lo - m, hi + m)
+    } else {
+        let m = 0.5 * lo.abs().max(1.0);
+        (lo - m, hi + m)
+    }
+}
+
+const PANEL_HEIGHT: u32 = 260;
+const WIDTH: u32 = 1000;
+
+/// Writes `panels` stacked vertically into an SVG at `path`, all sharing the time range of the
+/// data, each with its own legend.
+pub fn plot_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotError> {
+    if panels.is_empty() {
+        return Err(PlotError::Shape("no panels".into()));
+    }
+    let (mut t_lo, mut t_hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut y_ranges = Vec::with_capacity(panels.len());
+    for p in panels {
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for (name, pts) in &p.series {
+            for &(t, y) in pts {
+                if !(t.is_finite() && y.is_finite()) {
+                    return Err(PlotError::NonFinite(format!(
+                        "series '{name}' of panel '{}'",
+                        p.title
+                    )));
+                }
+                t_lo = t_lo.min(t);
+                t_hi = t_hi.max(t);
+                lo = lo.min(y);
+                hi = hi.max(y);
+            }
+        }
+        y_ranges.push(if lo <= hi {
+            padded(lo, hi)
+        } else {
+            (-1.0, 1.0)
+        });
+    }
+    if t_lo > t_hi {
+        return Err(PlotError::Shape("no data points".into()));
+    }
+    let (t_lo, t_hi) = if t_hi > t_lo {
+        (t_lo, t_hi)
+    } else {
+        padded(t_lo, t_hi)
+    };
+
+    let height = PANEL_HEIGHT * panels.len() as u32 + 50;
+    let root = SVGBackend::new(path, (WIDTH, height)).into_drawing_area();
+    root.fill(&WHITE).map_err(draw_err)?;
+    let body = root.titled(title, ("sans-serif", 26)).map_err(draw_err)?;
+    let areas = body.split_evenly((panels.len(), 1));
+    for ((area, panel), &(y_lo, y_hi)) in areas.iter().zip(panels).zip(&y_ranges) {
+        let mut chart = ChartBuilder::on(area)
+            .caption(&panel.title, ("sans-serif", 18))
+            .margin(8)
+            .x_label_area_size(36)
+            .y_label_area_size(70)
+            .build_cartesian_2d(t_lo..t_hi, y_lo..y_hi)
+            .map_err(draw_err)?;
+        chart
+            .configure_mesh()
+            .label_style(("sans-serif", 13))
+            .axis_desc_style(("sans-serif", 15))
+            .x_desc("t [s]")
+            .y_desc(panel.y_label.as_str())
+            .draw()
+            .map_err(draw_err)?;
+        for (i, (name, pts)) in panel.series.iter().enumerate() {
+            let color = Palette99::pick(i).to_rgba();
+            chart
+                .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))
+                .map_err(draw_err)?
+                .label(name.as_str())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+        }
+        if !panel.series.is_empty() {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(draw_err)?;
+        }
+    }
+    root.present().map_err(draw_err)
+}
+
+/// Labels of a heat map's colour scale.
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeatmapLegend<'a> {
+    /// What the colour means, with unit, e.g. "settling time [s]".
+    pub value_label: &'a str,
+    /// What a `None` cell means, e.g. "diverged"; drawn in grey.
+    pub missing_label: &'a str,
+}
+
+/// Viridis-like ramp from 5 anchors; u in [0, 1].
+fn ramp(u: f64) -> RGBColor {
+    const ANCHORS: [(f64, f64, f64); 5] = [
+        (68.0, 1.0, 84.0),
+        (59.0, 82.0, 139.0),
+        (33.0, 145.0, 140.0),
+        (94.0, 201.0, 98.0),
+        (253.0, 231.0, 37.0),
+    ];
+    let x = u.clamp(0.0, 1.0) * (ANCHORS.len() - 1) as f64;
+    let i = (x.floor() as usize).min(ANCHORS.len() - 2);
+    let f = x - i as f64;
+    let (a, b) = (ANCHORS[i], ANCHORS[i + 1]);
+    let mix = |p: f64, q: f64| (p + f * (q - p)).round() as u8;
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// Cell edges around strictly increasing centres: midpoints inside, half a spacing outside.
+fn edges(c: &[f64], name: &str) -> Result<Vec<f64>, PlotError> {
+    if c.is_empty() {
+        return Err(PlotError::Shape(format!("{name} is empty")));
+    }
+    if c.iter().any(|v| !v.is_finite()) {
+        return Err(PlotError::NonFinite(name.to_string()));
+    }
+    if c.windows(2).any(|w| w[1] <= w[0]) {
+        return Err(PlotError::Shape(format!(
+            "{name} must be strictly increasing"
+        )));
+    }
+    if c.len() == 1 {
+        let (lo, hi) = padded(c[0], c[0]);
+        return Ok(vec![lo, hi]);
+    }
+    let mut e = Vec::with_capacity(c.len() + 1);
+    e.push(c[0] - 0.5 * (c[1] - c[0]));
+    e.extend(c.windows(2).map(|w| 0.5 * (w[0] + w[1])));
+    let n = c.len();
+    e.push(c[n - 1] + 0.5 * (c[n - 1] - c[n - 2]));
+    Ok(e)
+}
+
+/// Writes a heat map into an SVG at `path`: `values[j][i]` is the cell at (xs[i], ys[j]);
+/// `None` marks a cell without a value (a diverged run, say), drawn grey and named in the
+/// legend. A colour bar on the right shows the value scale.
+#[allow(clippy::too_many_arguments)]
+pub fn plot_heatmap(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    xs: &[f64],
+    ys: &[f64],
+    values: &[Vec<Option<f64>>],
+    legend: &HeatmapLegend,
+) -> Result<(), PlotError> {
+    let xe = edges(xs, "xs")?;
+    let ye = edges(ys, "ys")?;
+    if values.len() != ys.len() || values.iter().any(|row| row.len() != xs.len()) {
+        return Err(PlotError::Shape(format!(
+            "values must be {} rows of {} columns",
+            ys.len(),
+            xs.len()
+        )));
+    }
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut any_missing = false;
+    for (j, row) in values.iter().enumerate() {
+        for (i, v) in row.iter().enumerate() {
+            match v {
+                Some(v) if !v.is_finite() => {
+                    return Err(PlotError::NonFinite(format!("values[{j}][{i}]")));
+                }
+                Some(v) => {
+                    lo = lo.min(*v);
+                    hi = hi.max(*v);
+                }
+                None => any_missing = true,
+            }
+        }
+    }
+    let (lo, hi) = if lo > hi {
+        (0.0, 1.0)
+    } else if hi > lo {
+        (lo, hi)
+    } else {
+        padded(lo, hi)
+    };
+    let unit = |v: f64| (v - lo) / (hi - lo);
+    let grey = RGBColor(190, 190, 190);
+
+    let root = SVGBackend::new(path, (WIDTH, 700)).into_drawing_area();
+    root.fill(&WHITE).map_err(draw_err)?;
+    let body = root.titled(title, ("sans-serif", 26)).map_err(draw_err)?;
+    let (main, bar) = body.split_horizontally(WIDTH - 150);
+
+    let (x_lo, x_hi) = (xe[0], xe[xe.len() - 1]);
+    let (y_lo, y_hi) = (ye[0], ye[ye.len() - 1]);
+    let mut chart = ChartBuilder::on(&main)
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(x_lo..x_hi, y_lo..y_hi)
+        .map_err(draw_err)?;
+    chart
+        .configure_mesh()
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 15))
+        .disable_mesh()
+        .x_desc(x_label)
+        .y_desc(y_label)
+        .draw()
+        .map_err(draw_err)?;
+    let cells = values.iter().enumerate().flat_map(|(j, row)| {
+        let (xe, ye) = (&xe, &ye);
+        row.iter().enumerate().map(move |(i, v)| {
+            let color = match v {
+                Some(v) => ramp(unit(*v)),
+                None => grey,
+            };
+            Rectangle::new([(xe[i], ye[j]), (xe[i + 1], ye[j + 1])], color.filled())
+        })
+    });
+    chart.draw_series(cells).map_err(draw_err)?;
+    if any_missing {
+        chart
+            .draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())
+            .map_err(draw_err)?
+            .label(legend.missing_label)
+            .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 14, y + 6)], grey.filled()));
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(draw_err)?;
+    }
+
+    let mut scale = ChartBuilder::on(&bar)
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..1.0, lo..hi)
+        .map_err(draw_err)?;
+    scale
+        .configure_mesh()
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 15))
+        .disable_mesh()
+        .disable_x_axis()
+        .y_desc(legend.value_label)
+        .draw()
+        .map_err(draw_err)?;
+    const STEPS: usize = 100;
+    let strips = (0..STEPS).map(|k| {
+        let (a, b) = (k as f64 / STEPS as f64, (k + 1) as f64 / STEPS as f64);
+        let (va, vb) = (lo + a * (hi - lo), lo + b * (hi - lo));
+        Rectangle::new([(0.0, va), (1.0, vb)], ramp(0.5 * (a + b)).filled())
+    });
+    scale.draw_series(strips).map_err(draw_err)?;
+    root.present().map_err(draw_err)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    fn out(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("rtnum-plot-tests-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join(name)
+    }
+
+    fn read_svg(p: &Path) -> String {
+        let s = std::fs::read_to_string(p).unwrap();
+        std::fs::remove_file(p).unwrap();
+        assert!(s.len() > 1000, "suspiciously small svg: {} bytes", s.len());
+        s
+    }
+
+    fn wave(f: fn(f64) -> f64) -> Vec<(f64, f64)> {
+        (0..200)
+            .map(|i| i as f64 * 0.05)
+            .map(|t| (t, f(t)))
+            .collect()
+    }
+
+    #[test]
+    fn panels_are_written_as_svg_with_titles_and_legends() {
+        let p = out("panels.svg");
+        let panels = vec![
+            Panel {
+                title: "attitude".into(),
+                y_label: "angle [rad]".into(),
+                series: vec![
+                    ("phi".into(), wave(f64::sin)),
+                    ("theta".into(), wave(f64::cos)),
+                ],
+            },
+            Panel {
+                title: "altitude".into(),
+                y_label: "z [m]".into(),
+                series: vec![("z".into(), wave(|t| 5.0 - (-t).exp()))],
+            },
+            Panel {
+                title: "flat".into(),
+                y_label: "c".into(),
+                series: vec![("c".into(), vec![(0.0, 2.0), (1.0, 2.0)])],
+            },
+        ];
+        plot_panels(&p, "case 1", &panels).unwrap();
+        let s = read_svg(&p);
+        assert!(s.trim_start().starts_with("<svg"));
+        for text in ["case 1", "attitude", "altitude", "theta", "z [m]"] {
+            assert!(s.contains(text), "missing '{text}'");
+        }
+    }
+
+    #[test]
+    fn non_finite_series_is_an_error_and_writes_nothing() {
+        let p = out("nan.svg");
+        let panels = vec![Panel {
+            title: "x".into(),
+            y_label: "x".into(),
+            series: vec![("x".into(), vec![(0.0, 1.0), (1.0, f64::NAN)])],
+        }];
+        assert!(matches!(
+            plot_panels(&p, "t", &panels),
+            Err(PlotError::NonFinite(_))
+        ));
+        assert!(!p.exists());
+        let panels = vec![Panel {
+            title: "x".into(),
+            y_label: "x".into(),
+            series: vec![("x".into(), vec![(f64::INFINITY, 1.0)])],
+        }];
+        assert!(matches!(
+            plot_panels(&p, "t", &panels),
+            Err(PlotError::NonFinite(_))
+        ));
+        assert!(matches!(
+            plot_panels(&p, "t", &[]),
+            Err(PlotError::Shape(_))
+        ));
+    }
+
+    #[test]
+    fn heatmap_is_written_as_svg_with_missing_cells_in_the_legend() {
+        let p = out("heat.svg");
+        let xs: Vec<f64> = (0..12).map(|i| 0.5 + 0.25 * i as f64).collect();
+        let ys: Vec<f64> = (0..8).map(|j| 0.02 + 0.02 * j as f64).collect();
+        let values: Vec<Vec<Option<f64>>> = ys
+            .iter()
+            .map(|y| {
+                xs.iter()
+                    .map(|x| if x * y > 0.3 { None } else { Some(1.0 + x / y) })
+                    .collect()
+            })
+            .collect();
+        let legend = HeatmapLegend {
+            value_label: "settling time [s]",
+            missing_label: "diverged",
+        };
+        plot_heatmap(
+            &p,
+            "stability map",
+            "wc [rad/s]",
+            "tau_s [s]",
+            &xs,
+            &ys,
+            &values,
+            &legend,
+        )
+        .unwrap();
+        let s = read_svg(&p);
+        assert!(s.trim_start().starts_with("<svg"));
+        for text in [
+            "stability map",
+            "diverged",
+            "settling time [s]",
+            "tau_s [s]",
+        ] {
+            assert!(s.contains(text), "missing '{text}'");
+        }
+    }
+
+    #[test]
+    fn heatmap_rejects_non_finite_values_and_bad_grids() {
+        let p = out("heat-bad.svg");
+        let legend = HeatmapLegend {
+            value_label: "v",
+            missing_label: "none",
+        };
+        let xs = [0.0, 1.0];
+        let ys = [0.0];
+        let nan = vec![vec![Some(1.0), Some(f64::NAN)]];
+        assert!(matches!(
+            plot_heatmap(&p, "t", "x", "y", &xs, &ys, &nan, &legend),
+            Err(PlotError::NonFinite(_))
+        ));
+        let short = vec![vec![Some(1.0)]];
+        assert!(matches!(
+            plot_heatmap(&p, "t", "x", "y", &xs, &ys, &short, &legend),
+            Err(PlotError::Shape(_))
+        ));
+        let ok = vec![vec![Some(1.0), None]];
+        assert!(matches!(
+            plot_heatmap(&p, "t", "x", "y", &[1.0, 0.0], &ys, &ok, &legend),
+            Err(PlotError::Shape(_))
+        ));
+        assert!(!p.exists());
+    }
+}

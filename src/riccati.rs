@@ -1,0 +1,466 @@
+//! Continuous algebraic Riccati equations (control and filter forms), solved with the matrix sign function of the Hamiltonian.
+//!
+//! Control form: A'X + XA - X B R^-1 B' X + Q = 0, stabilising solution (A - B R^-1 B' X Hurwitz).
+//! Filter form, by duality: A Z + Z A' - Z C' V^-1 C Z + W = 0 (A - Z C' V^-1 C Hurwitz).
+//!
+//! Method: the stabilising solution spans the stable invariant subspace of the Hamiltonian
+//! H = [A, -G; -Q, -A'] with G = B R^-1 B', as the columns of [I; X]. The matrix sign function
+//! S = sign(H) is -I on that subspace, so (S + I) [I; X] = 0, an overdetermined linear system
+//! for X that needs no eigenvectors (Roberts 1980, "Linear model reduction and solution of the
+//! algebraic Riccati equation by use of the sign function", Int. J. Control 32; Byers 1987,
+//! "Solving the algebraic Riccati equation with the matrix sign function", Linear Algebra Appl.
+//! 85). S comes from the Newton iteration Z <- (c Z + (c Z)^-1) / 2 with determinant scaling
+//! c = |det Z|^(-1/2n) (Byers 1987), which converges globally when H has no eigenvalue on the
+//! imaginary axis. Picking eigenvectors of H directly is avoided: it is fragile for repeated
+//! or close eigenvalues, which integrator chains produce.
+
+use crate::statespace::{eigenvalues, spectral_abscissa};
+use nalgebra::{Complex, DMatrix};
+use std::fmt;
+
+/// Why no stabilising solution was returned.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RiccatiError {
+    /// Matrix sizes do not fit; the message says which.
+    Dimension(String),
+    /// R (or V) is not symmetric positive definite.
+    WeightNotPositiveDefinite,
+    /// The Hamiltonian has this eigenvalue on (or within rounding of) the imaginary axis: a mode
+    /// on the axis is unobservable through Q or uncontrollable through B, and no stabilising
+    /// solution exists.
+    ImaginaryAxisEigenvalue(Complex<f64>),
+    /// The stable subspace of H is not the graph of a matrix: some unstable mode of A is not
+    /// stabilisable (control form) or not detectable (filter form).
+    NoStabilisingSolution(String),
+    /// The sign iteration did not converge in this many steps.
+    NoConvergence(usize),
+    /// The solution's closed loop has this spectral abscissa, not negative.
+    NotStabilising(f64),
+    /// The relative residual is this large; the problem is too ill-conditioned for this method.
+    Residual(f64),
+    /// An eigenvalue computation failed.
+    Eigen,
+}
+
+impl fmt::Display for RiccatiError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            RiccatiError::Dimension(m) => write!(f, "dimension mismatch: {m}"),
+            RiccatiError::WeightNotPositiveDefinite => {
+                write!(f, "input (or measurement) weight is not symmetric positive definite")
+            }
+            RiccatiError::ImaginaryAxisEigenvalue(e) => write!(
+                f,
+                "hamiltonian has eigenvalue {e} on the imaginary axis: a mode there is not stabilisable or not detectable"
+            ),
+            RiccatiError::NoStabilisingSolution(m) => write!(f, "no stabilising solution: {m}"),
+            RiccatiError::NoConvergence(k) => write!(f, "sign iteration did not converge in {k} steps"),
+            RiccatiError::NotStabilising(a) => {
+                write!(f, "solution is not stabilising: closed-loop spectral abscissa {a}")
+            }
+            RiccatiError::Residual(r) => write!(f, "relative residual {r:e} too large"),
+            RiccatiError::Eigen => write!(f, "eigenvalue iteration did not converge"),
+        }
+    }
+}
+
+impl std::error::Error for RiccatiError {}
+
+/// The stabilising solution and how well it satisfies the equation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CareSolution {
+    /// Symmetric stabilising solution.
+    pub x: DMatrix<f64>,
+    /// ||residual||_F divided by the sum of the Frobenius norms of the equation's terms.
+    pub residual: f64,
+    /// Largest real part of the closed-loop eigenvalues (negative).
+    pub closed_loop_abscissa: f64,
+    /// Newton steps of the sign iteration.
+    pub iterations: usize,
+}
+
+/// Larger relative residuals mean the answer is not to be trusted.
+const MAX_RESIDUAL: f64 = 1e-8;
+const MAX_ITER: usize = 100;
+
+fn symmetrise(m: &DMatrix<f64>) -> DMatrix<f64> {
+    (m + m.transpose()) * 0.5
+}
+
+fn check_square(name: &str, m: &DMatrix<f64>, n: usize) -> Result<(), RiccatiError> {
+    if m.nrows() == n && m.ncols() == n {
+        Ok(())
+    } else {
+        Err(RiccatiError::Dimension(format!(
+            "{name} is {}x{}, expected {n}x{n}",
+            m.nrows(),
+            m.ncols()
+        )))
+    }
+}
+
+/// Inverse of a symmetric positive definite weight, via Cholesky.
+fn spd_inverse(r: &DMatrix<f64>) -> Result<DMatrix<f64>, RiccatiError> {
+    let asym = (r - r.transpose()).norm();
+    if asym > 1e-12 * r.norm().max(1.0) {
+        return Err(RiccatiError::WeightNotPositiveDefinite);
+    }
+    let chol = symmetrise(r)
+        .cholesky()
+        .ok_or(RiccatiError::WeightNotPositiveDefinite)?;
+    Ok(chol.inverse())
+}
+
+/// Control form with a given B R^-1 B': A'X + XA - X G X + Q = 0.
+///
+/// G and Q must be symmetric positive semidefinite; only their symmetric parts are used.
+pub fn care_with_g(
+    a: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+) -> Result<CareSolution, RiccatiError> {
+    let n = a.nrows();
+    check_square("A", a, n)?;
+    check_square("G", g, n)?;
+    check_square("Q", q, n)?;
+    if n == 0 {
+        return Ok(CareSolution {
+            x: DMatrix::zeros(0, 0),
+            residual: 0.0,
+            closed_loop_abscissa: f64::NEG_INFINITY,
+            iterations: 0,
+        });
+    }
+    if a.iter()
+        .chain(g.iter())
+        .chain(q.iter())
+        .any(|v| !v.is_finite())
+    {
+        return Err(RiccatiError::Dimension("non-finite entries".into()));
+    }
+    let (g, q) = (symmetrise(g), symmetrise(q));
+    let n2 = 2 * n;
+    let mut h = DMatrix::zeros(n2, n2);
+    h.view_mut((0, 0), (n, n)).copy_from(a);
+    h.view_mut((0, n), (n, n)).copy_from(&(-&g));
+    h.view_mut((n, 0), (n, n)).copy_from(&(-&q));
+    h.view_mut((n, n), (n, n)).copy_from(&(-a.transpose()));
+
+    // The sign iteration stalls or wanders when H has eigenvalues on the axis; say so up front.
+    // sqrt(eps) relative to ||H|| is the size a defective axis eigenvalue can move by rounding.
+    let axis_tol = f64::EPSILON.sqrt() * h.norm().max(1.0);
+    let eigs = eigenvalues(&h).map_err(|_| RiccatiError::Eigen)?;
+    if let Some(e) = eigs.iter().find(|e| e.re.abs() <= axis_tol) {
+        return Err(RiccatiError::ImaginaryAxisEigenvalue(*e));
+    }
+
+    let (s, iterations) = matrix_sign(h)?;
+
+    // (S + I) [I; X] = 0  =>  [S12; S22 + I] X = -[S11 + I; S21].
+    let mut m = DMatrix::zeros(n2, n);
+    m.view_mut((0, 0), (n, n))
+        .copy_from(&s.view((0, n), (n, n)));
+    m.view_mut((n, 0), (n, n))
+        .copy_from(&(s.view((n, n), (n, n)) + DMatrix::identity(n, n)));
+    let mut rhs = DMatrix::zeros(n2, n);
+    rhs.view_mut((0, 0), (n, n))
+        .copy_from(&(-(s.view((0, 0), (n, n)) + DMatrix::identity(n, n))));
+    rhs.view_mut((n, 0), (n, n))
+        .copy_from(&(-s.view((n, 0), (n, n))));
+    let svd = m.svd(true, true);
+    let smax = svd.singular_values.max();
+    let smin = svd.singular_values.min();
+    if smin.is_nan() || smin <= 1e-10 * smax {
+        return Err(RiccatiError::NoStabilisingSolution(
+            "an unstable mode is not stabilisable (or not detectable, for the filter form)".into(),
+        ));
+    }
+    let x = svd
+        .solve(&rhs, 0.0)
+        .map_err(|m| RiccatiError::NoStabilisingSolution(m.to_string()))?;
+    let mut x = symmetrise(&x);
+    let mut residual = relative_residual(a, &g, &q, &x);
+    // Newton (Kleinman) refinement: the sign function leaves a residual near 1e-12, one or two
+    // Newton steps bring it to rounding level. A step is kept only if it helps.
+    if n <= MAX_REFINE_ORDER {
+        for _ in 0..2 {
+            let Some(cand) = newton_step(a, &g, &q, &x) else {
+                break;
+            };
+            let r = relative_residual(a, &g, &q, &cand);
+            if r.is_nan() || r >= residual {
+                break;
+            }
+            x = cand;
+            residual = r;
+        }
+    }
+    if residual.is_nan() || residual > MAX_RESIDUAL {
+        return Err(RiccatiError::Residual(residual));
+    }
+    let closed_loop_abscissa =
+        spectral_abscissa(&(a - &g * &x)).map_err(|_| RiccatiError::Eigen)?;
+    if closed_loop_abscissa.is_nan() || closed_loop_abscissa >= 0.0 {
+        return Err(RiccatiError::NotStabilising(closed_loop_abscissa));
+    }
+    Ok(CareSolution {
+        x,
+        residual,
+        closed_loop_abscissa,
+        iterations,
+    })
+}
+
+fn riccati_residual(
+    a: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    x: &DMatrix<f64>,
+) -> (DMatrix<f64>, f64) {
+    let ax = a.transpose() * x;
+    let xgx = x * g * x;
+    let res = &ax + ax.transpose() - &xgx + q;
+    let scale = 2.0 * ax.norm() + xgx.norm() + q.norm();
+    (res, scale)
+}
+
+fn relative_residual(
+    a: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    x: &DMatrix<f64>,
+) -> f64 {
+    let (res, scale) = riccati_residual(a, g, q, x);
+    if scale > 0.0 {
+        res.norm() / scale
+    } else {
+        res.norm()
+    }
+}
+
+/// The refinement solves an n^2 x n^2 system; above this order it is skipped as too costly.
+const MAX_REFINE_ORDER: usize = 20;
+
+/// One Newton step: D solves (A - GX)'D + D(A - GX) = -Res(X) (a Lyapunov equation, solved
+/// in Kronecker form), and X + D is returned.
+fn newton_step(
+    a: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    x: &DMatrix<f64>,
+) -> Option<DMatrix<f64>> {
+    let n = a.nrows();
+    let act = (a - g * x).transpose();
+    let eye = DMatrix::<f64>::identity(n, n);
+    // Column-major vec: vec(M D N) = (N' kron M) vec(D).
+    let op = eye.kronecker(&act) + act.kronecker(&eye);
+    let (res, _) = riccati_residual(a, g, q, x);
+    let rhs = DMatrix::from_column_slice(n * n, 1, (-res).as_slice());
+    let d = op.lu().solve(&rhs)?;
+    let d = DMatrix::from_column_slice(n, n, d.as_slice());
+    Some(symmetrise(&(x + d)))
+}
+
+/// Newton iteration for sign(H) with determinant scaling, switched off near convergence so
+/// the final steps converge quadratically.
+fn matrix_sign(h: DMatrix<f64>) -> Result<(DMatrix<f64>, usize), RiccatiError> {
+    let n2 = h.nrows() as f64;
+    let mut z = h;
+    let mut scaling = true;
+    let mut last_delta = f64::INFINITY;
+    for k in 1..=MAX_ITER {
+        let lu = z.clone().lu();
+        let zinv = lu.try_inverse().ok_or_else(|| {
+            RiccatiError::NoStabilisingSolution("singular iterate in sign iteration".into())
+        })?;
+        let c = if scaling {
+            let log_det: f64 = lu.u().diagonal().iter().map(|d| d.abs().ln()).sum();
+            (-log_det / n2).exp()
+        } else {
+            1.0
+        };
+        let next = (&z * c + zinv / c) * 0.5;
+        let delta = (&next - &z).norm() / next.norm();
+        z = next;
+        if !delta.is_finite() {
+            return Err(RiccatiError::NoConvergence(k));
+        }
+        if delta < 1e-2 {
+            scaling = false;
+        }
+        // Converged, or stalled at rounding level after converging.
+        if delta < 1e-13 || (delta < 1e-8 && delta >= last_delta) {
+            return Ok((z, k));
+        }
+        last_delta = delta;
+    }
+    Err(RiccatiError::NoConvergence(MAX_ITER))
+}
+
+/// Control form: A'X + XA - X B R^-1 B' X + Q = 0, with R symmetric positive definite and Q
+/// symmetric positive semidefinite.
+pub fn care(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> Result<CareSolution, RiccatiError> {
+    let n = a.nrows();
+    if b.nrows() != n {
+        return Err(RiccatiError::Dimension(format!(
+            "B has {} rows, A has {n}",
+            b.nrows()
+        )));
+    }
+    check_square("R", r, b.ncols())?;
+    let rinv = spd_inverse(r)?;
+    care_with_g(a, &(b * rinv * b.transpose()), q)
+}
+
+/// Filter form: A Z + Z A' - Z C' V^-1 C Z + W = 0, with V symmetric positive definite and W
+/// symmetric positive semidefinite. The reported closed loop is A - Z C' V^-1 C.
+pub fn care_filter(
+    a: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    w: &DMatrix<f64>,
+    v: &DMatrix<f64>,
+) -> Result<CareSolution, RiccatiError> {
+    if c.ncols() != a.nrows() {
+        return Err(RiccatiError::Dimension(format!(
+            "C has {} columns, A has {} rows",
+            c.ncols(),
+            a.nrows()
+        )));
+    }
+    // A - Z C'V^-1 C is the transpose of the dual closed loop, so the abscissa carries over.
+    care(&a.transpose(), &c.transpose(), w, v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn m(rows: usize, cols: usize, v: &[f64]) -> DMatrix<f64> {
+        DMatrix::from_row_slice(rows, cols, v)
+    }
+
+    /// Deterministic uniform numbers in [-1, 1) (64-bit LCG, Knuth's MMIX constants).
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+    }
+
+    #[test]
+    fn scalar_equation_matches_quadratic_root() {
+        // 2 a x - (b^2 / r) x^2 + q = 0 has the stabilising root x = r (a + sqrt(a^2 + b^2 q / r)) / b^2,
+        // the one for which a - b^2 x / r = -sqrt(a^2 + b^2 q / r) < 0.
+        let (b, q, r) = (1.5, 2.0, 0.7);
+        for a in [-1.0, 0.0, 0.5, 2.0] {
+            let sol = care(
+                &m(1, 1, &[a]),
+                &m(1, 1, &[b]),
+                &m(1, 1, &[q]),
+                &m(1, 1, &[r]),
+            )
+            .unwrap();
+            let want = r * (a + (a * a + b * b * q / r).sqrt()) / (b * b);
+            assert!((sol.x[(0, 0)] - want).abs() < 1e-12 * want, "a={a}");
+            let pole = -(a * a + b * b * q / r).sqrt();
+            assert!((sol.closed_loop_abscissa - pole).abs() < 1e-10);
+        }
+    }
+
+    #[test]
+    fn double_integrator_lqr_matches_closed_form() {
+        // A = [0 1; 0 0], B = [0; 1], Q = I, R = 1. Writing X = [p1 p2; p2 p3], the equation's
+        // entries give 1 - p2^2 = 0, p1 - p2 p3 = 0, 2 p2 - p3^2 + 1 = 0, so the positive
+        // definite root is p2 = 1, p1 = p3 = sqrt(3).
+        let a = m(2, 2, &[0.0, 1.0, 0.0, 0.0]);
+        let b = m(2, 1, &[0.0, 1.0]);
+        let sol = care(&a, &b, &DMatrix::identity(2, 2), &m(1, 1, &[1.0])).unwrap();
+        let s3 = 3f64.sqrt();
+        let want = m(2, 2, &[s3, 1.0, 1.0, s3]);
+        assert!((&sol.x - &want).norm() < 1e-12, "{}", sol.x);
+        assert!(sol.residual < 1e-14);
+    }
+
+    #[test]
+    fn random_stabilisable_4x4_has_small_residual_and_stable_closed_loop() {
+        let mut seed = 7u64;
+        let a = DMatrix::from_fn(4, 4, |_, _| 2.0 * lcg(&mut seed));
+        let b = DMatrix::from_fn(4, 2, |_, _| lcg(&mut seed));
+        let cq = DMatrix::from_fn(2, 4, |_, _| lcg(&mut seed));
+        let q = cq.transpose() * &cq;
+        let r = m(2, 2, &[2.0, 0.3, 0.3, 1.0]);
+        assert!(
+            spectral_abscissa(&a).unwrap() > 0.0,
+            "test wants an unstable A"
+        );
+        let sol = care(&a, &b, &q, &r).unwrap();
+        assert!(sol.residual < 1e-14, "residual {}", sol.residual);
+        assert!(sol.closed_loop_abscissa < 0.0);
+        assert_eq!(sol.x, sol.x.transpose());
+
+        let sol = care_filter(&a, &b.transpose(), &q, &r).unwrap();
+        let z = &sol.x;
+        let rinv = r.clone().try_inverse().unwrap();
+        let g = &b * &rinv * b.transpose();
+        let res = &a * z + z * a.transpose() - z * g * z + &q;
+        assert!(
+            res.norm() < 1e-10 * z.norm(),
+            "filter residual {}",
+            res.norm()
+        );
+        let cl = &a - z * &b * &rinv * b.transpose();
+        assert!(spectral_abscissa(&cl).unwrap() < 0.0);
+    }
+
+    #[test]
+    fn undetectable_mode_on_the_imaginary_axis_is_an_error() {
+        // An undamped oscillator that Q does not see: its modes +-i stay on the axis in H.
+        let a = m(2, 2, &[0.0, 1.0, -1.0, 0.0]);
+        let b = m(2, 1, &[0.0, 1.0]);
+        let err = care(&a, &b, &DMatrix::zeros(2, 2), &m(1, 1, &[1.0])).unwrap_err();
+        assert!(
+            matches!(err, RiccatiError::ImaginaryAxisEigenvalue(_)),
+            "{err}"
+        );
+        // A bare integrator with Q = 0.
+        let err = care(
+            &m(1, 1, &[0.0]),
+            &m(1, 1, &[1.0]),
+            &m(1, 1, &[0.0]),
+            &m(1, 1, &[1.0]),
+        )
+        .unwrap_err();
+        assert!(
+            matches!(err, RiccatiError::ImaginaryAxisEigenvalue(_)),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn unstabilisable_unstable_mode_is_an_error() {
+        let a = m(2, 2, &[1.0, 0.0, 0.0, -1.0]);
+        let b = m(2, 1, &[0.0, 1.0]);
+        let err = care(&a, &b, &DMatrix::identity(2, 2), &m(1, 1, &[1.0])).unwrap_err();
+        assert!(
+            matches!(err, RiccatiError::NoStabilisingSolution(_)),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn indefinite_weight_is_an_error() {
+        let err = care(
+            &m(1, 1, &[1.0]),
+            &m(1, 1, &[1.0]),
+            &m(1, 1, &[1.0]),
+            &m(1, 1, &[-1.0]),
+        )
+        .unwrap_err();
+        assert_eq!(err, RiccatiError::WeightNotPositiveDefinite);
+    }
+}

@@ -1,0 +1,310 @@
+//! Verification level 1 of DESIGN.md section 6: every generated function of a model against central finite differences of the function it was derived from, at random states, plus the algebraic identities of the laws.
+
+use crate::eval::call;
+use feedlin_generated::{Args, Model};
+
+/// Relative error a check may reach and still pass.
+pub const TOLERANCE: f64 = 1e-6;
+
+/// Worst result of all checks of one generated function.
+#[derive(Clone, Debug)]
+pub struct Row {
+    pub function: String,
+    /// What it was compared against.
+    pub against: String,
+    pub checks: usize,
+    pub worst: f64,
+}
+
+impl Row {
+    /// True when the worst relative error is within tolerance.
+    pub fn passed(&self) -> bool {
+        self.worst <= TOLERANCE
+    }
+}
+
+/// Deterministic pseudo-random numbers (SplitMix64).
+pub struct Rng(pub u64);
+
+impl Rng {
+    /// Uniform in [0, 1).
+    pub fn uniform(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+    /// Uniform in [lo, hi).
+    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.uniform()
+    }
+    /// Magnitude in [lo, hi) with a random sign.
+    pub fn signed(&mut self, lo: f64, hi: f64) -> f64 {
+        let m = self.range(lo, hi);
+        if self.uniform() < 0.5 {
+            -m
+        } else {
+            m
+        }
+    }
+}
+
+/// One random sample of every argument kind.
+#[derive(Clone, Debug)]
+pub struct Sample {
+    pub x: Vec<f64>,
+    pub xa: Vec<f64>,
+    pub u: Vec<f64>,
+    pub xdot: Vec<f64>,
+    pub v: Vec<f64>,
+    pub p: Vec<f64>,
+}
+
+impl Sample {
+    /// Random states away from zero (angles below 1.2 rad), positive actuator states and inputs (the branch where a reference map such as atan(rho1/rho4) inverts the drive), parameters at their defaults.
+    pub fn random(model: &dyn Model, rng: &mut Rng) -> Sample {
+        let i = model.info();
+        let nx = i.state_names.len();
+        let nu = i.input_names.len();
+        Sample {
+            x: (0..nx).map(|_| rng.signed(0.1, 1.2)).collect(),
+            xa: (0..i.actuator_state_names.len())
+                .map(|_| rng.range(0.2, 1.5))
+                .collect(),
+            u: (0..nu).map(|_| rng.range(0.2, 1.5)).collect(),
+            xdot: (0..nx).map(|_| rng.signed(0.1, 1.0)).collect(),
+            v: (0..nu.max(i.actuator_input_names.len()))
+                .map(|_| rng.signed(0.1, 1.0))
+                .collect(),
+            p: i.param_defaults.to_vec(),
+        }
+    }
+
+    /// The arguments as slices.
+    pub fn args(&self) -> Args<'_> {
+        Args {
+            x: &self.x,
+            xa: &self.xa,
+            u: &self.u,
+            xdot: &self.xdot,
+            v: &self.v,
+            p: &self.p,
+        }
+    }
+
+    fn wrt(&self, which: &str) -> Vec<f64> {
+        match which {
+            "x" => self.x.clone(),
+            "xa" => self.xa.clone(),
+            "u" => self.u.clone(),
+            _ => self.x.iter().chain(&self.xa).copied().collect(),
+        }
+    }
+
+    fn with_wrt(&self, which: &str, w: &[f64]) -> Sample {
+        let mut s = self.clone();
+        match which {
+            "x" => s.x = w.to_vec(),
+            "xa" => s.xa = w.to_vec(),
+            "u" => s.u = w.to_vec(),
+            _ => {
+                s.x = w[..self.x.len()].to_vec();
+                s.xa = w[self.x.len()..].to_vec();
+            }
+        }
+        s
+    }
+}
+
+fn rel(a: f64, b: f64, scale: f64) -> f64 {
+    (a - b).abs() / a.abs().max(b.abs()).max(scale).max(1e-300)
+}
+
+/// Runs every check of a model at `samples` random points; one row per target function.
+pub fn verify(model: &dyn Model, samples: usize, seed: u64) -> Result<Vec<Row>, String> {
+    let info = model.info();
+    let mut rng = Rng(seed);
+    let mut rows: Vec<Row> = vec![];
+    let record = |rows: &mut Vec<Row>, f: &str, against: &str, err: f64| match rows
+        .iter_mut()
+        .find(|r| r.function == f)
+    {
+        Some(r) => {
+            r.checks += 1;
+            r.worst = r.worst.max(if err.is_nan() { f64::INFINITY } else { err });
+        }
+        None => rows.push(Row {
+            function: f.into(),
+            against: against.into(),
+            checks: 1,
+            worst: if err.is_nan() { f64::INFINITY } else { err },
+        }),
+    };
+    for _ in 0..samples {
+        let s = Sample::random(model, &mut rng);
+        let a = s.args();
+        let mut cache: std::collections::HashMap<&str, Vec<f64>> = Default::default();
+        let mut get = |name: &'static str, a: &Args<'_>| -> Result<Vec<f64>, String> {
+            if let Some(v) = cache.get(name) {
+                return Ok(v.clone());
+            }
+            let v = call(model, name, a)?;
+            cache.insert(name, v.clone());
+            Ok(v)
+        };
+        for c in info.checks {
+            let target = get(c.target, &a)?;
+            let scale = target.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let w = s.wrt(c.wrt);
+            let along: Vec<f64> = match c.along {
+                "unit" => (0..w.len())
+                    .map(|l| if l == c.along_idx { 1.0 } else { 0.0 })
+                    .collect(),
+                "xdot" => s.xdot.clone(),
+                col => {
+                    let fname = col.trim_start_matches("col:");
+                    let fi = info.functions[info
+                        .function(fname)
+                        .ok_or_else(|| format!("check names unknown function {fname}"))?];
+                    let v = call(model, fname, &a)?;
+                    (0..fi.rows).map(|r| v[r * fi.cols + c.along_idx]).collect()
+                }
+            };
+            let amax = along.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            let fd = if amax == 0.0 {
+                0.0
+            } else {
+                let wmax = w.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+                let eps = 1e-5 * wmax / amax;
+                let plus: Vec<f64> = w.iter().zip(&along).map(|(x, d)| x + eps * d).collect();
+                let minus: Vec<f64> = w.iter().zip(&along).map(|(x, d)| x - eps * d).collect();
+                let sp = s.with_wrt(c.wrt, &plus);
+                let sm = s.with_wrt(c.wrt, &minus);
+                let fp = call(model, c.source, &sp.args())?[c.source_idx];
+                let fm = call(model, c.source, &sm.args())?[c.source_idx];
+                (fp - fm) / (2.0 * eps)
+            };
+            let against = format!(
+                "d {}/d {} along {}",
+                c.source,
+                c.wrt,
+                c.along.trim_start_matches("col:")
+            );
+            record(
+                &mut rows,
+                c.target,
+                &against,
+                rel(target[c.target_idx], fd, scale),
+            );
+        }
+        // Laws: beta u = v - b at a random v.
+        for (prefix, nin) in [
+            ("", info.input_names.len()),
+            ("full_", info.actuator_input_names.len()),
+        ] {
+            if prefix == "full_" && !info.has_actuators {
+                continue;
+            }
+            let u = call(model, &format!("{prefix}law"), &a)?;
+            let b = call(model, &format!("{prefix}b"), &a)?;
+            let beta = call(model, &format!("{prefix}beta"), &a)?;
+            let m = b.len();
+            let scale = b
+                .iter()
+                .chain(&s.v[..m])
+                .fold(0.0f64, |x, v| x.max(v.abs()));
+            for i in 0..m {
+                let lhs: f64 = (0..nin).map(|j| beta[i * nin + j] * u[j]).sum::<f64>() + b[i];
+                record(
+                    &mut rows,
+                    &format!("{prefix}law"),
+                    "beta u + b = v",
+                    rel(lhs, s.v[i], scale),
+                );
+            }
+            let det = call(model, &format!("{prefix}det_beta"), &a)?[0];
+            let det_lu = det_of(&beta, m);
+            record(
+                &mut rows,
+                &format!("{prefix}det_beta"),
+                "det of beta by elimination",
+                rel(det, det_lu, 0.0),
+            );
+        }
+        if info.has_c1c2 {
+            // b_f = C1 d(x_a) + C2 and beta_f = beta N G_a.
+            let (m, na, ma) = (
+                info.input_names.len(),
+                info.actuator_state_names.len(),
+                info.actuator_input_names.len(),
+            );
+            let c1 = call(model, "c1", &a)?;
+            let c2 = call(model, "c2", &a)?;
+            let d = call(model, "drive", &a)?;
+            let bf = call(model, "full_b", &a)?;
+            let scale = bf.iter().fold(0.0f64, |x, v| x.max(v.abs()));
+            for i in 0..m {
+                let v: f64 = (0..m).map(|j| c1[i * m + j] * d[j]).sum::<f64>() + c2[i];
+                record(
+                    &mut rows,
+                    "c1, c2",
+                    "full_b = c1 drive + c2",
+                    rel(bf[i], v, scale),
+                );
+            }
+            let beta = call(model, "beta", &a)?;
+            let n = call(model, "n", &a)?;
+            let ga = call(model, "ga", &a)?;
+            let betaf = call(model, "full_beta", &a)?;
+            let scale = betaf.iter().fold(0.0f64, |x, v| x.max(v.abs()));
+            for i in 0..m {
+                for j in 0..ma {
+                    let mut v = 0.0;
+                    for k in 0..m {
+                        for l in 0..na {
+                            v += beta[i * m + k] * n[k * na + l] * ga[l * ma + j];
+                        }
+                    }
+                    record(
+                        &mut rows,
+                        "full_beta = beta n ga",
+                        "product of generated beta, n, ga",
+                        rel(betaf[i * ma + j], v, scale),
+                    );
+                }
+            }
+        }
+    }
+    Ok(rows)
+}
+
+/// Determinant by Gaussian elimination with partial pivoting (an independent route to det beta).
+pub fn det_of(a: &[f64], n: usize) -> f64 {
+    let mut m = a.to_vec();
+    let mut det = 1.0;
+    for k in 0..n {
+        let p = (k..n)
+            .max_by(|&i, &j| m[i * n + k].abs().total_cmp(&m[j * n + k].abs()))
+            .unwrap_or(k);
+        if m[p * n + k] == 0.0 {
+            return 0.0;
+        }
+        if p != k {
+            for j in 0..n {
+                m.swap(k * n + j, p * n + j);
+            }
+            det = -det;
+        }
+        let d = m[k * n + k];
+        det *= d;
+        for i in k + 1..n {
+            let l = m[i * n + k] / d;
+            for j in k..n {
+                m[i * n + j] -= l * m[k * n + j];
+            }
+        }
+    }
+    det
+}
