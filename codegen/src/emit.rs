@@ -56,6 +56,20 @@ pub struct Emitted {
     pub ops: Vec<OpCount>,
 }
 
+/// Doc text with a leading space on every line, so the rendered `///` comments read naturally.
+fn doc_text(s: &str) -> String {
+    s.lines()
+        .map(|l| {
+            if l.is_empty() {
+                String::new()
+            } else {
+                format!(" {l}")
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 fn lit(v: f64) -> TokenStream {
     let l = Literal::f64_unsuffixed(v.abs());
     if v < 0.0 {
@@ -981,7 +995,7 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
         let (r, c) = dims(mrows, mcols);
         let bb = format_ident!("{}b_beta", prefix);
         let argt = arg_tokens(&args, &used);
-        let doc = format!("b and beta of the {what} evaluated together (shared subexpressions).\n\nSource: {spec_path}");
+        let doc = doc_text(&format!("b and beta of the {what} evaluated together (shared subexpressions).\n\nSource: {spec_path}"));
         ops.push(OpCount {
             name: format!("{prefix}b_beta"),
             before: fl
@@ -1015,9 +1029,9 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
         let law = format_ident!("{}law", prefix);
         let alpha = format_ident!("{}alpha", prefix);
         let margin = format_ident!("{}singularity_margin", prefix);
-        let law_doc = format!("Feedback-linearising law of the {what}: the input u with beta u = v - b, so that y^(r) = v.\n\nReturns an error instead of NaN where beta is numerically singular (LU pivot ratio below [`crate::SINGULARITY_TOLERANCE`]) or not finite.\n\nSingular set: {sing}.\n\nSource: {spec_path}");
-        let alpha_doc = format!("alpha = -beta^-1 b of the {what} (the law at v = 0; the paper writes u = alpha + beta^-1 v).\n\nSingular set: {sing}.");
-        let margin_doc = format!("Scale-free distance of the {what}'s beta from singularity: smallest over largest LU pivot magnitude (0 when singular, 1 for a well-scaled diagonal).\n\nSingular set: {sing}.");
+        let law_doc = doc_text(&format!("Feedback-linearising law of the {what}: the input u with beta u = v - b, so that y^(r) = v.\n\nReturns an error instead of NaN where beta is numerically singular (LU pivot ratio below [`crate::SINGULARITY_TOLERANCE`]) or not finite.\n\nSingular set: {sing}.\n\nSource: {spec_path}"));
+        let alpha_doc = doc_text(&format!("alpha = -beta^-1 b of the {what} (the law at v = 0; the paper writes u = alpha + beta^-1 v).\n\nSingular set: {sing}."));
+        let margin_doc = doc_text(&format!("Scale-free distance of the {what}'s beta from singularity: smallest over largest LU pivot magnitude of the row-equilibrated beta (0 when singular).\n\nSingular set: {sing}."));
         items.push(quote! {
             #[doc = #law_doc]
             pub fn #law(#(#sig,)* v: &nalgebra::SVector<f64, #r>) -> Result<nalgebra::SVector<f64, #c>, crate::LawError> {
@@ -1145,7 +1159,7 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
         let o = &outs[0];
         let id = format_ident!("{}", name);
         let argt = arg_tokens(&args, &used);
-        let doc = format!("det beta of the {what}, from its factored form: {}.\n\nSingular set: {}.\n\nSource: {spec_path}", det_text(det, &syms), singular_set(det, &syms));
+        let doc = doc_text(&format!("det beta of the {what}, from its factored form: {}.\n\nSingular set: {}.\n\nSource: {spec_path}", det_text(det, &syms), singular_set(det, &syms)));
         det_items.push(quote! {
             #[doc = #doc]
             pub fn #id(#(#argt),*) -> f64 {

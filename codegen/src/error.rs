@@ -131,7 +131,7 @@ mod tests {
     fn offsets_map_to_one_based_lines_and_columns() {
         let m = SourceMap::new("a.toml", "ab\ncdé f\n");
         let l = m.loc(7);
-        assert_eq!((l.line, l.col, l.line_text.as_str()), (2, 5, "cdé f"));
+        assert_eq!((l.line, l.col, l.line_text.as_str()), (2, 4, "cdé f"));
         assert_eq!(m.loc(0).line, 1);
     }
 }
