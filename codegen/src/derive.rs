@@ -282,12 +282,14 @@ impl<'a> Ctx<'a> {
         let fe = self.cas.expr(&f)?;
         let mut list = vec![];
         flatten(&fe, 1, &mut list);
+        let expr = crate::pretty::canonical(&expr, &self.syms);
         let mut coefficient = 1.0;
         let mut factors: Vec<Factor> = vec![];
         for (e, p) in list {
             match self.constant_value(&e) {
                 Some(v) => coefficient *= v.powi(p as i32),
                 None => {
+                    let e = crate::pretty::canonical(&e, &self.syms);
                     let depends_on_state = self.depends_on_state(&e);
                     if let Some(f) = factors.iter_mut().find(|f| f.expr == e) {
                         f.exponent += p;
@@ -302,6 +304,7 @@ impl<'a> Ctx<'a> {
             }
         }
         factors.retain(|f| f.exponent != 0);
+        sort_factors(&mut factors, &self.syms);
         Ok(Det {
             expr,
             coefficient,
@@ -318,6 +321,14 @@ impl<'a> Ctx<'a> {
             .all(|v| v.is_finite() && (v - v0).abs() <= 1e-12 * v0.abs().max(1e-300));
         same.then_some(v0)
     }
+}
+
+/// Orders factors canonically: parameter factors first, then state factors, each alphabetically.
+fn sort_factors(f: &mut [Factor], syms: &[Symbol]) {
+    f.sort_by_key(|x| {
+        let s = crate::pretty::full(&x.expr, syms);
+        (x.depends_on_state, s.to_lowercase(), s)
+    });
 }
 
 /// Splits a product into (factor, power) pairs.
@@ -687,6 +698,7 @@ fn derive_actuated(
                 }
             }
             det.factors.retain(|f| f.exponent != 0);
+            sort_factors(&mut det.factors, &c.syms);
             full.det = det;
         }
         Some((c1, c2))

@@ -395,7 +395,7 @@ fn matrix_expr(rows: usize, cols: usize, outs: &[TokenStream]) -> (TokenStream, 
 fn formula_doc(f: &FnDef, syms: &[Symbol]) -> String {
     let mut lines = vec![];
     for (i, e) in f.exprs.iter().enumerate() {
-        let text = pretty::full(e, syms);
+        let text = pretty::full(&pretty::canonical(e, syms), syms);
         if text.len() <= 100 {
             let (r, c) = (i / f.cols, i % f.cols);
             let label = if f.cols == 1 {

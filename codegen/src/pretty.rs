@@ -82,7 +82,8 @@ fn write(e: &Expr, syms: &[Symbol], min: u8, s: &mut String) {
         }
         Expr::Neg(a) => {
             s.push('-');
-            write(a, syms, 3, s);
+            // -a*b reads as -(a*b) either way; only sums need parentheses.
+            write(a, syms, 2, s);
         }
         Expr::Pow(a, b) => {
             write(a, syms, 5, s);
@@ -102,5 +103,69 @@ fn write(e: &Expr, syms: &[Symbol], min: u8, s: &mut String) {
     }
     if p < min {
         s.push(')');
+    }
+}
+
+/// The same expression with the terms of every sum and the factors of every product in a canonical (textual) order and signs pulled out of products,
+/// so documentation does not depend on the order symbolica happened to print in (`-4*m1` at the start of a sum and `- 4*m1` inside it read alike).
+pub fn canonical(e: &Expr, syms: &[Symbol]) -> Expr {
+    let key = |t: &Expr| {
+        let s = full(t, syms);
+        (s.trim_start_matches('-').to_string(), s)
+    };
+    match e {
+        Expr::Num(v, text) if *v < 0.0 => Expr::Neg(Box::new(Expr::Num(-v, text.trim_start_matches('-').to_string()))),
+        Expr::Add(ts) => {
+            let mut v: Vec<Expr> = ts.iter().map(|t| canonical(t, syms)).collect();
+            v.sort_by_key(|t| key(t));
+            Expr::Add(v)
+        }
+        Expr::Mul(ts) => {
+            let mut negative = false;
+            let mut v = vec![];
+            for t in ts {
+                match canonical(t, syms) {
+                    Expr::Neg(inner) => {
+                        negative = !negative;
+                        v.push(*inner)
+                    }
+                    other => v.push(other),
+                }
+            }
+            v.sort_by_key(|t| key(t));
+            let m = Expr::Mul(v);
+            if negative {
+                Expr::Neg(Box::new(m))
+            } else {
+                m
+            }
+        }
+        Expr::Neg(a) => match canonical(a, syms) {
+            Expr::Neg(inner) => *inner,
+            other => Expr::Neg(Box::new(other)),
+        },
+        Expr::Div(a, b) => {
+            let (mut negative, mut parts) = (false, vec![]);
+            for x in [a, b] {
+                match canonical(x, syms) {
+                    Expr::Neg(inner) => {
+                        negative = !negative;
+                        parts.push(*inner)
+                    }
+                    other => parts.push(other),
+                }
+            }
+            let d = parts.pop().unwrap_or_else(|| Expr::int(1));
+            let n = parts.pop().unwrap_or_else(|| Expr::int(1));
+            let q = Expr::Div(Box::new(n), Box::new(d));
+            if negative {
+                Expr::Neg(Box::new(q))
+            } else {
+                q
+            }
+        }
+        Expr::Pow(a, b) => Expr::Pow(Box::new(canonical(a, syms)), Box::new(canonical(b, syms))),
+        Expr::Call(f, a) => Expr::Call(*f, Box::new(canonical(a, syms))),
+        other => other.clone(),
     }
 }
