@@ -27,15 +27,27 @@ fn main() {
         let a = s.args();
         let idx = info.function("law").unwrap();
         let mut out = vec![0.0; info.input_names.len()];
-        let ns = median_ns(|| black_box(m.call(idx, black_box(&a), &mut out)).unwrap(), 20_000);
-        println!("{:<16} {:<40} {:>10.1}", info.name, "law (through the slice interface)", ns);
+        let ns = median_ns(
+            || black_box(m.call(idx, black_box(&a), &mut out)).unwrap(),
+            20_000,
+        );
+        println!(
+            "{:<16} {:<40} {:>10.1}",
+            info.name, "law (through the slice interface)", ns
+        );
         if info.has_actuators {
             let idx = info.function("full_law").unwrap();
             let mut out = vec![0.0; info.actuator_input_names.len()];
             // The classical law is undefined where a motor is stopped; random samples have positive actuator states.
             if m.call(idx, &a, &mut out).is_ok() {
-                let ns = median_ns(|| black_box(m.call(idx, black_box(&a), &mut out)).unwrap(), 20_000);
-                println!("{:<16} {:<40} {:>10.1}", info.name, "full_law, classical (slice interface)", ns);
+                let ns = median_ns(
+                    || black_box(m.call(idx, black_box(&a), &mut out)).unwrap(),
+                    20_000,
+                );
+                println!(
+                    "{:<16} {:<40} {:>10.1}",
+                    info.name, "full_law, classical (slice interface)", ns
+                );
             }
         }
     }
@@ -45,7 +57,13 @@ fn main() {
     let p = tr::Params::default();
     let mut rng = Rng(5);
     let x = SVector::<f64, 12>::from_fn(|_, _| rng.signed(0.1, 0.5));
-    let xa = SVector::<f64, 6>::from_fn(|i, _| if i < 3 { rng.range(500.0, 700.0) } else { rng.range(0.0, 0.1) });
+    let xa = SVector::<f64, 6>::from_fn(|i, _| {
+        if i < 3 {
+            rng.range(500.0, 700.0)
+        } else {
+            rng.range(0.0, 0.1)
+        }
+    });
     let v = SVector::<f64, 6>::from_fn(|_, _| rng.signed(0.1, 1.0));
     let vdot = SVector::<f64, 6>::from_fn(|_, _| rng.signed(0.1, 1.0));
     let ns = median_ns(|| drop(black_box(tr::law(black_box(&x), &p, &v))), 50_000);
@@ -55,17 +73,33 @@ fn main() {
         let u = tr::law(&x, &p, &v).unwrap();
         let xdot = tr::xdot(&x, &tr::drive(&xa, &p), &p);
         let (_, beta) = tr::b_beta(&x, &p);
-        let udot = feedlin_generated::solve(&beta, &(vdot - tr::b_dot(&x, &xdot, &p) - tr::beta_dot(&x, &xdot, &p) * u)).unwrap();
+        let udot = feedlin_generated::solve(
+            &beta,
+            &(vdot - tr::b_dot(&x, &xdot, &p) - tr::beta_dot(&x, &xdot, &p) * u),
+        )
+        .unwrap();
         let yd = tr::reference(&u, &p);
         let yd_dot = tr::reference_jacobian(&u, &p) * udot;
         let (ba, betaa) = (tr::act_b(&xa, &p), tr::act_beta(&xa, &p));
         let va = yd_dot - (xa - yd) * 150.0;
         feedlin_generated::solve(&betaa, &(va - ba)).unwrap()
     };
-    let ns = median_ns(|| {
-        black_box(two_stage());
-    }, 20_000);
-    println!("{:<16} {:<40} {:>10.1}", "trirotor", "two-stage step (outer + u' + inner, typed)", ns);
-    let ns = median_ns(|| drop(black_box(tr::full_law(black_box(&x), &xa, &p, &v))), 20_000);
-    println!("{:<16} {:<40} {:>10.1}", "trirotor", "classical full_law (typed)", ns);
+    let ns = median_ns(
+        || {
+            black_box(two_stage());
+        },
+        20_000,
+    );
+    println!(
+        "{:<16} {:<40} {:>10.1}",
+        "trirotor", "two-stage step (outer + u' + inner, typed)", ns
+    );
+    let ns = median_ns(
+        || drop(black_box(tr::full_law(black_box(&x), &xa, &p, &v))),
+        20_000,
+    );
+    println!(
+        "{:<16} {:<40} {:>10.1}",
+        "trirotor", "classical full_law (typed)", ns
+    );
 }

@@ -203,8 +203,9 @@ pub fn verify(model: &dyn Model, samples: usize, seed: u64) -> Result<Vec<Row>, 
         for (prefix, nin) in [
             ("", info.input_names.len()),
             ("full_", info.actuator_input_names.len()),
+            ("act_", info.actuator_input_names.len()),
         ] {
-            if prefix == "full_" && !info.has_actuators {
+            if !prefix.is_empty() && !info.has_actuators {
                 continue;
             }
             let u = call(model, &format!("{prefix}law"), &a)?;

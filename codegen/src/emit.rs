@@ -1127,6 +1127,14 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             singular_set(&a.full.det, &syms),
             &mut law_items,
         );
+        add_law(
+            "act_",
+            &a.act,
+            vec![Arg::Xa],
+            "actuator subsystem",
+            singular_set(&a.act.det, &syms),
+            &mut law_items,
+        );
     }
     // Determinants from their factored forms.
     let mut det_items = vec![];
