@@ -19,14 +19,42 @@ fn main() {
             best = best.min(t.elapsed().as_secs_f64() * 1e3);
             last = Some(g);
         }
-        println!("{:<16} {:>12.1}", f.file_stem().unwrap().to_string_lossy(), best);
+        println!(
+            "{:<16} {:>12.1}",
+            f.file_stem().unwrap().to_string_lossy(),
+            best
+        );
         reports.push(last.unwrap());
     }
-    println!("\n{:<16} {:<22} {:>10} {:>10} {:>7}", "spec", "function", "naive ops", "optimized", "ratio");
+    println!(
+        "\n{:<16} {:<22} {:>10} {:>10} {:>7}",
+        "spec", "function", "naive ops", "optimized", "ratio"
+    );
     for g in &reports {
         for (n, b, a) in &g.report.ops {
-            if ["law", "b_beta", "full_b_beta", "c1", "c2", "b_dot", "beta_dot", "full_b", "full_beta", "det_beta", "full_det_beta"].contains(&n.as_str()) {
-                println!("{:<16} {:<22} {:>10} {:>10} {:>7.1}", g.name, n, b, a, *b as f64 / (*a).max(1) as f64);
+            if [
+                "law",
+                "b_beta",
+                "full_b_beta",
+                "c1",
+                "c2",
+                "b_dot",
+                "beta_dot",
+                "full_b",
+                "full_beta",
+                "det_beta",
+                "full_det_beta",
+            ]
+            .contains(&n.as_str())
+            {
+                println!(
+                    "{:<16} {:<22} {:>10} {:>10} {:>7.1}",
+                    g.name,
+                    n,
+                    b,
+                    a,
+                    *b as f64 / (*a).max(1) as f64
+                );
             }
         }
     }

@@ -114,7 +114,10 @@ pub fn canonical(e: &Expr, syms: &[Symbol]) -> Expr {
         (s.trim_start_matches('-').to_string(), s)
     };
     match e {
-        Expr::Num(v, text) if *v < 0.0 => Expr::Neg(Box::new(Expr::Num(-v, text.trim_start_matches('-').to_string()))),
+        Expr::Num(v, text) if *v < 0.0 => Expr::Neg(Box::new(Expr::Num(
+            -v,
+            text.trim_start_matches('-').to_string(),
+        ))),
         Expr::Add(ts) => {
             let mut v: Vec<Expr> = ts.iter().map(|t| canonical(t, syms)).collect();
             v.sort_by_key(|t| key(t));

@@ -31,10 +31,28 @@ fn emit_is_byte_identical_across_runs_and_generation_orders() {
     let read = |d: &str, f: &str| std::fs::read_to_string(base.join(d).join(f)).unwrap();
     let same = |x: String, y: String, what: &str| {
         let line = x.lines().zip(y.lines()).position(|(a, b)| a != b);
-        assert!(x == y, "{what}: first difference at line {:?}: {:?} vs {:?}", line.map(|l| l + 1), line.and_then(|l| x.lines().nth(l)), line.and_then(|l| y.lines().nth(l)));
+        assert!(
+            x == y,
+            "{what}: first difference at line {:?}: {:?} vs {:?}",
+            line.map(|l| l + 1),
+            line.and_then(|l| x.lines().nth(l)),
+            line.and_then(|l| y.lines().nth(l))
+        );
     };
-    same(read("a", "two_link_arm.rs"), read("ba", "two_link_arm.rs"), "A after B differs from A alone");
-    same(read("a", "two_link_arm.rs"), read("aba", "two_link_arm.rs"), "A generated twice in one process differs");
-    same(read("ba", "trirotor.rs"), read("aba", "trirotor.rs"), "B after A differs from B first");
+    same(
+        read("a", "two_link_arm.rs"),
+        read("ba", "two_link_arm.rs"),
+        "A after B differs from A alone",
+    );
+    same(
+        read("a", "two_link_arm.rs"),
+        read("aba", "two_link_arm.rs"),
+        "A generated twice in one process differs",
+    );
+    same(
+        read("ba", "trirotor.rs"),
+        read("aba", "trirotor.rs"),
+        "B after A differs from B first",
+    );
     let _ = std::fs::remove_dir_all(&base);
 }
