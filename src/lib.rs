@@ -7,6 +7,7 @@ pub mod lsdp;
 pub mod plot;
 pub mod point;
 pub mod riccati;
+pub mod sim;
 pub mod statespace;
 pub mod verify;
 
