@@ -1,7 +1,7 @@
 //! Third pipeline stage: symbolic derivation. Splits the dynamics into f and G, computes Lie derivatives, relative degrees, b, beta, normal-form coordinates and det beta with its factors, for the plant, the actuators and the plant plus actuators (C1, C2, N, directional derivatives, reference Jacobian).
 
 use crate::error::Diagnostic;
-use crate::expr::Expr;
+use crate::expr::{Expr, Func};
 use crate::model::{Kind, Model, Symbol};
 use crate::sym::Cas;
 use symbolica::atom::Atom;
@@ -34,7 +34,7 @@ pub struct Det {
 impl Det {
     /// The state-dependent factors, each making the matrix singular (or undefined) where it vanishes.
     pub fn singular_factors(&self) -> impl Iterator<Item = &Factor> {
-        self.factors.iter().filter(|f| f.depends_on_state)
+        self.factors.iter().filter(|f| f.depends_on_state && !never_zero(&f.expr))
     }
 }
 
@@ -320,6 +320,36 @@ impl<'a> Ctx<'a> {
             .iter()
             .all(|v| v.is_finite() && (v - v0).abs() <= 1e-12 * v0.abs().max(1e-300));
         same.then_some(v0)
+    }
+}
+
+/// True for expressions that provably never vanish for real arguments: exp and cosh of anything, nonzero constants, and sums of such positive terms with squares.
+pub fn never_zero(e: &Expr) -> bool {
+    fn nonnegative(e: &Expr) -> bool {
+        match e {
+            Expr::Num(v, _) => *v >= 0.0,
+            Expr::Pow(_, b) => matches!(**b, Expr::Num(n, _) if n == n.round() && (n as i64) % 2 == 0),
+            Expr::Mul(ts) => ts.iter().all(nonnegative),
+            Expr::Call(Func::Exp | Func::Cosh, _) => true,
+            Expr::Add(ts) => ts.iter().all(nonnegative),
+            _ => false,
+        }
+    }
+    fn positive(e: &Expr) -> bool {
+        match e {
+            Expr::Num(v, _) => *v > 0.0,
+            Expr::Call(Func::Exp | Func::Cosh, _) => true,
+            Expr::Mul(ts) => ts.iter().all(positive),
+            Expr::Add(ts) => ts.iter().all(nonnegative) && ts.iter().any(positive),
+            _ => false,
+        }
+    }
+    match e {
+        Expr::Num(v, _) => *v != 0.0,
+        Expr::Neg(a) => never_zero(a),
+        Expr::Pow(a, _) => never_zero(a),
+        Expr::Mul(ts) => ts.iter().all(never_zero),
+        other => positive(other),
     }
 }
 

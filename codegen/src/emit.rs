@@ -840,7 +840,7 @@ pub fn singular_set(det: &Det, syms: &[Symbol]) -> String {
         .map(|f| format!("{} = 0", pretty::pretty(&f.expr, syms, 120)))
         .collect();
     if parts.is_empty() {
-        "never singular (det is a nonzero constant for nonzero parameters)".into()
+        "never singular (no state-dependent factor of det beta can vanish; parameter factors must be nonzero)".into()
     } else {
         parts.join(" or ")
     }
@@ -1252,6 +1252,8 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
         .collect();
     let pidx: Vec<Literal> = (0..m.params.len()).map(Literal::usize_unsuffixed).collect();
     let np = Literal::usize_unsuffixed(m.params.len());
+    // A model without parameters never reads the slice.
+    let p_arg = if m.params.is_empty() { format_ident!("_p") } else { format_ident!("p") };
     let r: Vec<Literal> = d
         .plant
         .r
@@ -1367,7 +1369,7 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
         }
         impl Params {
             /// Parameters from a slice in spec order.
-            pub fn from_slice(p: &[f64]) -> Self {
+            pub fn from_slice(#p_arg: &[f64]) -> Self {
                 Params { #(#pfields: p[#pidx],)* }
             }
             /// Parameters as an array in spec order.
