@@ -54,7 +54,19 @@ pub fn eigenvalues(m: &DMatrix<f64>) -> Result<Vec<Complex<f64>>, StateSpaceErro
             "matrix has non-finite entries".into(),
         ));
     }
-    let schur = nalgebra::linalg::Schur::try_new(m.clone(), f64::EPSILON, 1000 * m.nrows().max(10))
+    // nalgebra's QR iteration sometimes fails to deflate at machine epsilon (Hamiltonians of integrator chains do this);
+    // a tolerance relative to the matrix norm still gives eigenvalues accurate to about 1e-13 of it.
+    let cap = 1000 * m.nrows().max(10);
+    let scale = m.norm().max(f64::MIN_POSITIVE);
+    let schur = nalgebra::linalg::Schur::try_new(m.clone(), f64::EPSILON, cap)
+        .or_else(|| nalgebra::linalg::Schur::try_new(m.clone(), 1e-13 * scale, cap))
+        .or_else(|| {
+            // Last resort: an orthogonal similarity (a Householder reflection) leaves the eigenvalues unchanged but breaks the exact structure the shifts stall on.
+            let n = m.nrows();
+            let v = nalgebra::DVector::from_fn(n, |i, _| 1.0 + 0.37 * i as f64);
+            let h = DMatrix::identity(n, n) - (&v * v.transpose()) * (2.0 / v.norm_squared());
+            nalgebra::linalg::Schur::try_new(&h * m * &h, 1e-13 * scale, cap)
+        })
         .ok_or(StateSpaceError::Eigen)?;
     Ok(schur.complex_eigenvalues().iter().copied().collect())
 }

@@ -8,6 +8,9 @@
 //! - [`ControllerKind::Place`]: static pole placement on the normal-form coordinates
 //!   zeta = T(x), v_i = -sum_j k_j (zeta_ij - zeta_ref_ij), all r poles at -wc
 //!   ([`crate::lqr::chain_gains_repeated`]); v' follows from zeta' = (zeta_2, ..., y^(r)).
+//! - [`ControllerKind::Lqr`]: the same static structure with the LQR gain of the chain for
+//!   J = integral of y^2 + wc^(-2r) v^2, from the Riccati equation ([`crate::lqr::lqr`]); by the
+//!   symmetric root locus its closed-loop poles lie on a Butterworth pattern of radius wc.
 
 use crate::lqr::chain_gains_repeated;
 use crate::lsdp::integrator_chain_design;
@@ -21,6 +24,8 @@ pub enum ControllerKind {
     Lsdp,
     /// Pole placement on the normal-form coordinates.
     Place,
+    /// LQR state feedback on the normal-form coordinates.
+    Lqr,
 }
 
 impl std::str::FromStr for ControllerKind {
@@ -28,9 +33,10 @@ impl std::str::FromStr for ControllerKind {
     fn from_str(s: &str) -> Result<Self, String> {
         match s {
             "lsdp" => Ok(ControllerKind::Lsdp),
-            "place" | "lqr" => Ok(ControllerKind::Place),
+            "place" => Ok(ControllerKind::Place),
+            "lqr" => Ok(ControllerKind::Lqr),
             other => Err(format!(
-                "unknown controller `{other}` (expected lsdp or place)"
+                "unknown controller `{other}` (expected lsdp, lqr or place)"
             )),
         }
     }
@@ -80,6 +86,17 @@ impl Outer {
                 ControllerKind::Place => channels.push(Channel::Static {
                     gains: chain_gains_repeated(r, w),
                 }),
+                ControllerKind::Lqr => {
+                    let chain = StateSpace::integrator_chain(r);
+                    let q = chain.c.transpose() * &chain.c;
+                    let rho = nalgebra::DMatrix::from_element(1, 1, w.powi(-2 * r as i32));
+                    let k = crate::lqr::lqr(&chain.a, &chain.b, &q, &rho)
+                        .map_err(|e| format!("LQR design for 1/s^{r} at wc {w}: {e}"))?
+                        .k;
+                    channels.push(Channel::Static {
+                        gains: k.iter().copied().collect(),
+                    })
+                }
             }
         }
         Ok(Outer {
@@ -169,6 +186,27 @@ mod tests {
                 "{fd} vs {}",
                 vd[i]
             );
+        }
+    }
+
+    #[test]
+    fn lqr_gains_put_the_chain_poles_on_a_butterworth_circle_of_radius_wc() {
+        for r in [2usize, 3] {
+            let w = 1.7;
+            let o = Outer::design(ControllerKind::Lqr, &[r], &[w]).unwrap();
+            let Channel::Static { gains } = &o.channels[0] else {
+                panic!("static")
+            };
+            let chain = StateSpace::integrator_chain(r);
+            let k = nalgebra::DMatrix::from_row_slice(1, r, gains);
+            let acl = &chain.a - &chain.b * k;
+            for ev in crate::statespace::eigenvalues(&acl).unwrap() {
+                assert!(ev.re < 0.0, "unstable pole {ev}");
+                assert!(
+                    (ev.norm() - w).abs() < 1e-6 * w,
+                    "pole {ev} not on radius {w}"
+                );
+            }
         }
     }
 
