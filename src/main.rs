@@ -10,7 +10,7 @@ const USAGE: &str = "usage:
   feedlin simulate MODEL (--case N | --all) --out DIR [--from-rest] [OPTIONS]
   feedlin sweep MODEL --out DIR [OPTIONS]
 simulate/sweep options:
-  --controller lsdp|place   outer loop (default lsdp)
+  --controller lsdp|lqr|place   outer loop (default lsdp)
   --wc W1,W2,...            crossover per output channel [rad/s]
   --c C                     inner backstepping gain, case 3 (default 150)
   --filter-tau T            command filter for actuator relative degree 2 (default 0.005 s)
