@@ -34,7 +34,9 @@ pub struct Det {
 impl Det {
     /// The state-dependent factors, each making the matrix singular (or undefined) where it vanishes.
     pub fn singular_factors(&self) -> impl Iterator<Item = &Factor> {
-        self.factors.iter().filter(|f| f.depends_on_state && !never_zero(&f.expr))
+        self.factors
+            .iter()
+            .filter(|f| f.depends_on_state && !never_zero(&f.expr))
     }
 }
 
@@ -328,7 +330,9 @@ pub fn never_zero(e: &Expr) -> bool {
     fn nonnegative(e: &Expr) -> bool {
         match e {
             Expr::Num(v, _) => *v >= 0.0,
-            Expr::Pow(_, b) => matches!(**b, Expr::Num(n, _) if n == n.round() && (n as i64) % 2 == 0),
+            Expr::Pow(_, b) => {
+                matches!(**b, Expr::Num(n, _) if n == n.round() && (n as i64) % 2 == 0)
+            }
             Expr::Mul(ts) => ts.iter().all(nonnegative),
             Expr::Call(Func::Exp | Func::Cosh, _) => true,
             Expr::Add(ts) => ts.iter().all(nonnegative),

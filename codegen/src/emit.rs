@@ -18,6 +18,34 @@ pub enum Arg {
     P,
 }
 
+impl Arg {
+    /// The argument's name in [`FnInfo`](../feedlin_generated/struct.FnInfo.html) and in typed signatures.
+    fn name(self) -> &'static str {
+        match self {
+            Arg::X => "x",
+            Arg::Xa => "xa",
+            Arg::U => "u",
+            Arg::XDot => "xdot",
+            Arg::P => "p",
+        }
+    }
+
+    /// Tokens converting the slice-based `a: &crate::Args` into this typed argument.
+    fn from_args(self) -> TokenStream {
+        match self {
+            Arg::X => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(&a.x[..NX])),
+            Arg::Xa => quote!(&nalgebra::SVector::<f64, NA>::from_column_slice(
+                &a.xa[..NA]
+            )),
+            Arg::U => quote!(&nalgebra::SVector::<f64, NU>::from_column_slice(&a.u[..NU])),
+            Arg::XDot => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(
+                &a.xdot[..NX]
+            )),
+            Arg::P => quote!(&Params::from_slice(a.p)),
+        }
+    }
+}
+
 /// One generated function: a matrix (row-major) of expressions.
 pub struct FnDef {
     pub name: String,
@@ -923,21 +951,7 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
                 #value
             }
         });
-        let call_args: Vec<TokenStream> = f
-            .args
-            .iter()
-            .map(|a| match a {
-                Arg::X => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(&a.x[..NX])),
-                Arg::Xa => quote!(&nalgebra::SVector::<f64, NA>::from_column_slice(
-                    &a.xa[..NA]
-                )),
-                Arg::U => quote!(&nalgebra::SVector::<f64, NU>::from_column_slice(&a.u[..NU])),
-                Arg::XDot => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(
-                    &a.xdot[..NX]
-                )),
-                Arg::P => quote!(&Params::from_slice(a.p)),
-            })
-            .collect();
+        let call_args: Vec<TokenStream> = f.args.iter().map(|a| a.from_args()).collect();
         let i = Literal::usize_unsuffixed(idx);
         // Row-major into `out`.
         let write = quote! {
@@ -952,17 +966,7 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             Literal::usize_unsuffixed(f.rows),
             Literal::usize_unsuffixed(f.cols),
         );
-        let argnames: Vec<&str> = f
-            .args
-            .iter()
-            .map(|a| match a {
-                Arg::X => "x",
-                Arg::Xa => "xa",
-                Arg::U => "u",
-                Arg::XDot => "xdot",
-                Arg::P => "p",
-            })
-            .collect();
+        let argnames: Vec<&str> = f.args.iter().map(|a| a.name()).collect();
         let fdoc = &f.doc;
         infos.push(quote!(crate::FnInfo { name: #fname, doc: #fdoc, rows: #r, cols: #c, args: &[#(#argnames),*] }));
     }
@@ -1048,20 +1052,7 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
                 crate::margin(&#bb(#(#all),*).1)
             }
         });
-        let call_args: Vec<TokenStream> = args
-            .iter()
-            .map(|a| match a {
-                Arg::X => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(&a.x[..NX])),
-                Arg::Xa => quote!(&nalgebra::SVector::<f64, NA>::from_column_slice(
-                    &a.xa[..NA]
-                )),
-                Arg::U => quote!(&nalgebra::SVector::<f64, NU>::from_column_slice(&a.u[..NU])),
-                Arg::XDot => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(
-                    &a.xdot[..NX]
-                )),
-                Arg::P => quote!(&Params::from_slice(a.p)),
-            })
-            .collect();
+        let call_args: Vec<TokenStream> = args.iter().map(|a| a.from_args()).collect();
         for (kind, fname) in [
             ("law", law.clone()),
             ("alpha", alpha.clone()),
@@ -1089,16 +1080,7 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
                 mcols
             };
             let rl = Literal::usize_unsuffixed(rows);
-            let mut argn: Vec<&str> = args
-                .iter()
-                .map(|a| match a {
-                    Arg::X => "x",
-                    Arg::Xa => "xa",
-                    Arg::U => "u",
-                    Arg::XDot => "xdot",
-                    Arg::P => "p",
-                })
-                .collect();
+            let mut argn: Vec<&str> = args.iter().map(|a| a.name()).collect();
             if kind == "law" {
                 argn.push("v");
             }
@@ -1177,25 +1159,9 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
         });
         let i = Literal::usize_unsuffixed(extra_idx);
         extra_idx += 1;
-        let call_args: Vec<TokenStream> = args
-            .iter()
-            .map(|a| match a {
-                Arg::X => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(&a.x[..NX])),
-                Arg::Xa => quote!(&nalgebra::SVector::<f64, NA>::from_column_slice(
-                    &a.xa[..NA]
-                )),
-                _ => quote!(&Params::from_slice(a.p)),
-            })
-            .collect();
+        let call_args: Vec<TokenStream> = args.iter().map(|a| a.from_args()).collect();
         law_dispatch.push(quote!(#i => { out[0] = #id(#(#call_args),*); }));
-        let argn: Vec<&str> = args
-            .iter()
-            .map(|a| match a {
-                Arg::X => "x",
-                Arg::Xa => "xa",
-                _ => "p",
-            })
-            .collect();
+        let argn: Vec<&str> = args.iter().map(|a| a.name()).collect();
         let dd = format!("determinant of the {what}'s decoupling matrix");
         laws_info.push(
             quote!(crate::FnInfo { name: #name, doc: #dd, rows: 1, cols: 1, args: &[#(#argn),*] }),
@@ -1253,7 +1219,11 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
     let pidx: Vec<Literal> = (0..m.params.len()).map(Literal::usize_unsuffixed).collect();
     let np = Literal::usize_unsuffixed(m.params.len());
     // A model without parameters never reads the slice.
-    let p_arg = if m.params.is_empty() { format_ident!("_p") } else { format_ident!("p") };
+    let p_arg = if m.params.is_empty() {
+        format_ident!("_p")
+    } else {
+        format_ident!("p")
+    };
     let r: Vec<Literal> = d
         .plant
         .r
