@@ -56,3 +56,28 @@ fn emit_is_byte_identical_across_runs_and_generation_orders() {
     );
     let _ = std::fs::remove_dir_all(&base);
 }
+
+#[test]
+fn two_generator_processes_started_together_wait_for_each_other_instead_of_aborting() {
+    // Unlicensed symbolica aborts a second concurrent user; the generator's file lock must make the second one wait.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let spawn = || {
+        Command::new(env!("CARGO_BIN_EXE_feedlin-codegen"))
+            .current_dir(&root)
+            .args(["check", "models/trirotor.toml", "models/arm_servo.toml"])
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let (a, b) = (spawn(), spawn());
+    for child in [a, b] {
+        let out = child.wait_with_output().unwrap();
+        assert!(
+            out.status.success(),
+            "a concurrent generator run failed ({:?}): {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+}
