@@ -15,6 +15,7 @@ simulate/sweep options:
   --c C                     inner backstepping gain, case 3 (default 150)
   --filter-tau T            command filter for actuator relative degree 2 (default 0.005 s)
   --dt DT                   RK4 step (default 1e-3 s)
+  --integrator rk4|dp45     fixed-step RK4 (default) or adaptive Dormand-Prince 5(4), rtol 1e-8
   --t-end T                 end time (default 15 s)
   --param NAME=VALUE        set a parameter of plant and controller
   --model-error PCT         controller parameters = plant parameters * (1 + PCT/100)";
@@ -158,6 +159,9 @@ fn simulate_cmd(sweep: bool, args: &[String]) -> Result<ExitCode, String> {
             "--c" => cfg.inner_gain = num("--c", it.next())?,
             "--filter-tau" => cfg.filter_tau = num("--filter-tau", it.next())?,
             "--dt" => cfg.dt = num("--dt", it.next())?,
+            "--integrator" => {
+                cfg.integrator = it.next().ok_or("--integrator needs rk4 or dp45")?.parse()?
+            }
             "--t-end" => cfg.t_end = num("--t-end", it.next())?,
             "--model-error" => model_error = Some(num("--model-error", it.next())?),
             "--param" => {

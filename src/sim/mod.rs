@@ -37,7 +37,7 @@ pub mod report;
 pub mod sweep;
 
 use crate::eval::call;
-use crate::integrate::{rk4, EventKind, Span};
+use crate::integrate::{dp45, rk4, Dp45Options, EventKind, Span};
 use feedlin_generated::{Args, Model};
 use nalgebra::{DMatrix, DVector};
 use outer::{ControllerKind, Outer};
@@ -62,6 +62,8 @@ pub struct Config {
     pub filter_tau: f64,
     /// RK4 step.
     pub dt: f64,
+    /// Fixed-step RK4 (with `dt`) or adaptive Dormand-Prince 5(4).
+    pub integrator: Integrator,
     pub t_end: f64,
     /// Sample spacing of the CSV and of the metrics.
     pub output_dt: f64,
@@ -85,6 +87,7 @@ impl Config {
             inner_gain: 150.0,
             filter_tau: 0.005,
             dt: 1e-3,
+            integrator: Integrator::Rk4,
             t_end: 15.0,
             output_dt: 0.01,
             plant_params: p.clone(),
@@ -114,6 +117,28 @@ impl Config {
             .iter()
             .map(|p| p * (1.0 + pct / 100.0))
             .collect();
+    }
+}
+
+/// Which integrator a run uses.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Integrator {
+    /// Fixed-step classical Runge-Kutta with [`Config::dt`].
+    Rk4,
+    /// Adaptive Dormand-Prince 5(4) with this relative tolerance (absolute tolerance 1e-3 of it).
+    Dp45 { rtol: f64 },
+}
+
+impl std::str::FromStr for Integrator {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "rk4" => Ok(Integrator::Rk4),
+            "dp45" => Ok(Integrator::Dp45 { rtol: 1e-8 }),
+            other => Err(format!(
+                "unknown integrator `{other}` (expected rk4 or dp45)"
+            )),
+        }
     }
 }
 
@@ -664,7 +689,19 @@ pub fn simulate(model: &dyn Model, cfg: &Config) -> Result<Run, String> {
         let mut span = Span::new(0.0, cfg.t_end, cfg.output_dt);
         // A backstop against overflow between samples; the physical bounds are checked per sample.
         span.max_abs = 1e12;
-        Some(rk4(&mut rhs, &s0, &span, cfg.dt, Some(&mut on_sample)).map_err(|e| e.to_string())?)
+        let traj = match cfg.integrator {
+            Integrator::Rk4 => rk4(&mut rhs, &s0, &span, cfg.dt, Some(&mut on_sample)),
+            Integrator::Dp45 { rtol } => {
+                let opts = Dp45Options {
+                    rtol,
+                    atol: rtol * 1e-3,
+                    h_max: cfg.output_dt,
+                    ..Dp45Options::default()
+                };
+                dp45(&mut rhs, &s0, &span, &opts, Some(&mut on_sample))
+            }
+        };
+        Some(traj.map_err(|e| e.to_string())?)
     };
     let stop = stop.into_inner();
     let sm = &mut run.summary;
