@@ -262,6 +262,7 @@ impl Builder<'_> {
         allowed: &[Kind],
         what: &str,
         missing: &str,
+        missing_at: Option<usize>,
     ) -> Option<Vec<Named>> {
         let mut out: Vec<Option<Named>> = vec![None; order.len()];
         let mut ok = true;
@@ -290,11 +291,18 @@ impl Builder<'_> {
         for (i, n) in out.iter().enumerate() {
             if n.is_none() && !entries.iter().any(|e| e.name == self.syms[order[i]].name) {
                 let line = self.syms[order[i]].line;
-                let off = self.src_line_offset(line);
-                self.errs.push(
-                    self.src
-                        .error(off, format!("{missing} `{}`", self.syms[order[i]].name)),
-                );
+                let name = &self.syms[order[i]].name;
+                // Point at the table the entry belongs in when there is one, else at the declaration.
+                let d = match missing_at {
+                    Some(off) => self
+                        .src
+                        .error(off, format!("{missing} `{name}`"))
+                        .with_note(format!("`{name}` is declared on line {line}")),
+                    None => self
+                        .src
+                        .error(self.src_line_offset(line), format!("{missing} `{name}`")),
+                };
+                self.errs.push(d);
                 ok = false;
             }
         }
@@ -358,6 +366,7 @@ pub fn build(
         &[Param, State, Input, Def],
         "dynamics",
         "no [dynamics] entry for state",
+        None,
     );
     let mut outputs = Vec::new();
     for e in &raw.outputs {
@@ -394,8 +403,8 @@ pub fn build(
         if act_states.is_empty() {
             b.errs.push(src.error(aoff, "[actuators] declares no states"));
         }
-        let dynamics = b.per_symbol(&a.dynamics, &act_states, &[Param, ActState, ActInput, ActDef], "actuator dynamics", "no [actuators.dynamics] entry for actuator state");
-        let drive = b.per_symbol(&a.drive, &inputs, &[Param, ActState, ActDef], "drive map", "no [actuators.drive] entry for plant input");
+        let dynamics = b.per_symbol(&a.dynamics, &act_states, &[Param, ActState, ActInput, ActDef], "actuator dynamics", "no [actuators.dynamics] entry for actuator state", None);
+        let drive = b.per_symbol(&a.drive, &inputs, &[Param, ActState, ActDef], "drive map", "no [actuators.drive] entry for plant input", a.drive_offset);
         let outputs: Option<Vec<Named>> = match &a.outputs {
             Some(list) => {
                 let mut v = Vec::new();

@@ -47,6 +47,8 @@ pub struct RawActuators {
     pub definitions: Vec<Entry>,
     pub dynamics: Vec<Entry>,
     pub drive: Vec<Entry>,
+    /// Byte offset of the `[actuators.drive]` header, where a missing drive entry is reported.
+    pub drive_offset: Option<usize>,
     pub outputs: Option<Vec<Entry>>,
     pub reference: Option<Vec<Entry>>,
 }
@@ -130,7 +132,10 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
                     "inputs" => act.inputs = entries,
                     "definitions" => act.definitions = entries,
                     "dynamics" => act.dynamics = entries,
-                    "drive" => act.drive = entries,
+                    "drive" => {
+                        act.drive = entries;
+                        act.drive_offset = Some(soff);
+                    }
                     "outputs" => act.outputs = Some(entries),
                     _ => act.reference = Some(entries),
                 }

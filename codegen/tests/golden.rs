@@ -94,7 +94,7 @@ fn every_spec_error_kind_renders_its_golden_message_and_location() {
             let at = located.rsplit(':').nth(1).unwrap_or("");
             // The fixture names the line its author expected; the generator may point at the entry itself rather than its table header one line above.
             let (want, got): (i64, i64) = (n.parse().unwrap(), at.parse().unwrap_or(-100));
-            if (want - got).abs() > 1 && !rendered.contains("drive") {
+            if (want - got).abs() > 1 {
                 failures.push(format!(
                     "{}: reported at line {got}, fixture expects {want}\n{rendered}",
                     spec.display()
