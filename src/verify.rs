@@ -225,6 +225,18 @@ pub fn verify(model: &dyn Model, samples: usize, seed: u64) -> Result<Vec<Row>, 
                     rel(lhs, s.v[i], scale),
                 );
             }
+            // alpha = -beta^-1 b, the law at v = 0: beta alpha + b = 0.
+            let alpha = call(model, &format!("{prefix}alpha"), &a)?;
+            let bscale = b.iter().fold(0.0f64, |x, v| x.max(v.abs()));
+            for i in 0..m {
+                let lhs: f64 = (0..nin).map(|j| beta[i * nin + j] * alpha[j]).sum::<f64>() + b[i];
+                record(
+                    &mut rows,
+                    &format!("{prefix}alpha"),
+                    "beta alpha + b = 0",
+                    rel(lhs, 0.0, bscale),
+                );
+            }
             let det = call(model, &format!("{prefix}det_beta"), &a)?[0];
             let det_lu = det_of(&beta, m);
             record(

@@ -22,7 +22,7 @@ fn every_generated_function_of_every_model_matches_finite_differences() {
 
 #[test]
 fn every_function_in_the_table_is_checked_or_is_a_spec_primitive() {
-    // Primitives come straight from the spec (f, h, drive, f_a, ...); everything derived must be the target of some relation.
+    // Primitives come straight from the spec (f, h, drive, f_a, ...) or are the inputs of the relations; everything derived must have a row in the verification.
     const PRIMITIVES: &[&str] = &[
         "f",
         "xdot",
@@ -33,25 +33,18 @@ fn every_function_in_the_table_is_checked_or_is_a_spec_primitive() {
         "big_f",
         "big_g",
         "reference",
-        "alpha",
-        "singularity_margin",
-        "full_alpha",
-        "full_singularity_margin",
-        "act_det_beta",
-        "c1",
-        "c2",
         "act_t",
-        "full_beta",
     ];
     for m in feedlin::MODELS {
         let info = m.info();
+        let rows = feedlin::verify::verify(*m, 2, 1).unwrap();
         for f in info.functions {
-            let checked = info.checks.iter().any(|c| c.target == f.name)
-                || f.name.ends_with("law")
-                || f.name.ends_with("det_beta");
+            let checked = rows.iter().any(|r| r.function == f.name || r.function.split(", ").any(|n| n == f.name))
+                // The margin is a property of beta, not a derived quantity with a finite-difference counterpart.
+                || f.name.ends_with("singularity_margin");
             assert!(
                 checked || PRIMITIVES.contains(&f.name),
-                "{}: function {} has no finite-difference relation",
+                "{}: function {} has no verification relation",
                 info.name,
                 f.name
             );
