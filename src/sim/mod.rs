@@ -302,6 +302,8 @@ pub struct Summary {
     pub inner_error_max: Option<f64>,
     /// Why the run ended early, if it did.
     pub message: Option<String>,
+    /// Per output channel, the loop-shaping margins of the outer controller (LSDP only).
+    pub outer_margins: Vec<Option<outer::LsdpMargins>>,
 }
 
 /// Case 3's inner-error metric skips the first 0.05 s: the scenario starts the actuators at trim, not at y_d(0), and that initial mismatch is the same whatever c is; after 0.05 s the metric shows how far it has decayed (as exp(-c t)) plus the tracking lag.
@@ -317,6 +319,8 @@ impl Summary {
             "final_error": if self.final_error.is_finite() { serde_json::json!(self.final_error) } else { serde_json::Value::Null },
             "singular": self.singular,
             "inner_error_max": self.inner_error_max,
+            "outer_gamma_min": self.outer_margins.iter().map(|m| m.map(|m| m.gamma_min)).collect::<Vec<_>>(),
+            "outer_epsilon_max": self.outer_margins.iter().map(|m| m.map(|m| m.epsilon_max)).collect::<Vec<_>>(),
         })
     }
 }
@@ -626,6 +630,7 @@ pub fn simulate(model: &dyn Model, cfg: &Config) -> Result<Run, String> {
             singular: false,
             inner_error_max: None,
             message: None,
+            outer_margins: cl.outer.margins.clone(),
         },
     };
     let mut ya_rows: Vec<Vec<f64>> = Vec::new();

@@ -48,10 +48,23 @@ enum Channel {
     Static { gains: Vec<f64> },
 }
 
+/// Robustness figures of one loop-shaping channel design.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LsdpMargins {
+    /// Smallest achievable gamma for the shaped plant, sqrt(1 + lambda_max(XZ)).
+    pub gamma_min: f64,
+    /// Largest normalised-coprime-factor stability margin, 1 / gamma_min.
+    pub epsilon_max: f64,
+    /// The gamma the central controller was built for (1.1 gamma_min).
+    pub gamma: f64,
+}
+
 /// The outer controller of all channels.
 #[derive(Clone, Debug)]
 pub struct Outer {
     channels: Vec<Channel>,
+    /// Per channel, the loop-shaping margins (LSDP designs only).
+    pub margins: Vec<Option<LsdpMargins>>,
     /// Relative degree of each channel (the chain length the controller was designed for).
     pub degrees: Vec<usize>,
     nk: usize,
@@ -68,13 +81,19 @@ impl Outer {
             ));
         }
         let mut channels = Vec::new();
+        let mut margins = Vec::new();
         let mut nk = 0;
         for (&r, &w) in degrees.iter().zip(wc) {
             match kind {
                 ControllerKind::Lsdp => {
-                    let ss = integrator_chain_design(r, w)
-                        .map_err(|e| format!("LSDP design for 1/s^{r} at wc {w}: {e}"))?
-                        .controller;
+                    let design = integrator_chain_design(r, w)
+                        .map_err(|e| format!("LSDP design for 1/s^{r} at wc {w}: {e}"))?;
+                    margins.push(Some(LsdpMargins {
+                        gamma_min: design.gamma_min,
+                        epsilon_max: design.epsilon_max,
+                        gamma: design.gamma,
+                    }));
+                    let ss = design.controller;
                     if ss.d.iter().any(|&d| d != 0.0) {
                         // v' below relies on a strictly proper controller.
                         return Err("LSDP controller has feedthrough".into());
@@ -83,10 +102,14 @@ impl Outer {
                     channels.push(Channel::Dynamic { ss, off: nk });
                     nk += n;
                 }
-                ControllerKind::Place => channels.push(Channel::Static {
-                    gains: chain_gains_repeated(r, w),
-                }),
+                ControllerKind::Place => {
+                    margins.push(None);
+                    channels.push(Channel::Static {
+                        gains: chain_gains_repeated(r, w),
+                    })
+                }
                 ControllerKind::Lqr => {
+                    margins.push(None);
                     let chain = StateSpace::integrator_chain(r);
                     let q = chain.c.transpose() * &chain.c;
                     let rho = nalgebra::DMatrix::from_element(1, 1, w.powi(-2 * r as i32));
@@ -101,6 +124,7 @@ impl Outer {
         }
         Ok(Outer {
             channels,
+            margins,
             degrees: degrees.to_vec(),
             nk,
         })
