@@ -125,7 +125,7 @@ pub struct Ctx<'a> {
 }
 
 impl<'a> Ctx<'a> {
-    fn new(cas: &'a Cas, m: &Model, extra: usize) -> Ctx<'a> {
+    fn new(cas: &'a Cas, m: &Model) -> Ctx<'a> {
         let mut syms = m.syms.clone();
         for s in m
             .states
@@ -141,7 +141,6 @@ impl<'a> Ctx<'a> {
                 line: 0,
             });
         }
-        let _ = extra;
         let mut rng = Rng(0x5EED_F00D);
         let points = (0..8)
             .map(|_| {
@@ -237,7 +236,6 @@ impl<'a> Ctx<'a> {
 
     /// Symbolic determinant by cofactor expansion over column subsets (memoised minors), then factored.
     fn det(&self, m: &[Vec<Term>]) -> Result<Det, String> {
-        let n = m.len();
         let mut memo: std::collections::HashMap<(usize, u32), Atom> = Default::default();
         fn minor(
             c: &Ctx,
@@ -273,7 +271,6 @@ impl<'a> Ctx<'a> {
             acc
         }
         let raw = minor(self, m, 0, 0, &mut memo);
-        let _ = n;
         self.factored(&raw)
     }
 
@@ -538,7 +535,7 @@ fn linearise(
 
 /// Runs every derivation of a model.
 pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
-    let c = Ctx::new(cas, m, 0);
+    let c = Ctx::new(cas, m);
     let (f, g) = split_affine(&c, &m.dynamics, &m.inputs, "dynamics")?;
     let h: Vec<Term> = m
         .outputs
@@ -756,7 +753,7 @@ fn derive_actuated(
                 })
                 .collect::<Result<_, _>>()
                 .map_err(|e| fail(a.offset, e))?;
-            check_reference(c, m, a, &drive, &ha, refs, warnings);
+            check_reference(c, m, &drive, &ha, refs, warnings);
             Some((rt, jac))
         }
     };
@@ -777,7 +774,6 @@ fn derive_actuated(
 fn check_reference(
     c: &Ctx,
     m: &Model,
-    a: &crate::model::Actuators,
     drive: &[Term],
     ha: &[Term],
     refs: &[crate::model::Named],
@@ -809,7 +805,6 @@ fn check_reference(
         let mut d = m.src.error(r.offset, format!("reference map is not the inverse of the drive map: worst relative mismatch {:.3e} in `{}`", worst.0, r.name));
         d.warning = true;
         d.notes.push("checked reference(drive(x_a)) against the actuator outputs at positive sample actuator states".into());
-        let _ = a;
         warnings.push(d);
     }
 }

@@ -102,10 +102,6 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
             }
             continue;
         }
-        let Some(table) = item.as_table_like() else {
-            errs.push(src.error(off, format!("`{key}` must be a table")));
-            continue;
-        };
         if key == "actuators" {
             spec.actuators_offset = off;
             let Some(t) = item.as_table() else {
@@ -147,7 +143,6 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
             errs.push(src.error(off, format!("`{key}` must be a table")));
             continue;
         };
-        let _ = table;
         let es = entries(src, t, errs);
         match key {
             "parameters" => spec.parameters = es,

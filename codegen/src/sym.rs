@@ -5,7 +5,7 @@
 //! The lock is held until the process exits, because symbolica's own claim lasts that long.
 
 use crate::expr::{self, Expr};
-use std::sync::{Mutex, OnceLock};
+use std::sync::Mutex;
 use symbolica::atom::{Atom, AtomCore};
 use symbolica::printer::PrintOptions;
 use symbolica::{symbol, try_parse};
@@ -15,7 +15,6 @@ pub struct Cas {
     _private: (),
 }
 
-static OWNER: OnceLock<std::thread::ThreadId> = OnceLock::new();
 static FILE_LOCK: Mutex<Option<std::fs::File>> = Mutex::new(None);
 
 /// Path of the cross-process lock file; `FEEDLIN_LOCK_DIR` moves it (it must be shared by all processes of one user).
@@ -28,9 +27,8 @@ fn lock_path() -> std::path::PathBuf {
 
 impl Cas {
     /// Waits until this process may use symbolica, then returns the token.
-    /// Symbolica rejects a second thread in the same process, so a thread other than the first one that acquired it gets an error.
+    /// Threads of one process must use symbolica one after another (the test harness with one test thread does), never at the same time.
     pub fn acquire() -> Result<Cas, String> {
-        let me = std::thread::current().id();
         let mut guard = FILE_LOCK
             .lock()
             .map_err(|_| "symbolica lock poisoned".to_string())?;
@@ -47,9 +45,6 @@ impl Cas {
                 .map_err(|e| format!("cannot lock {}: {e}", path.display()))?;
             *guard = Some(f);
         }
-        let owner = *OWNER.get_or_init(|| me);
-        // Tests run one thread after another; symbolica accepts that once the earlier thread has ended, which the test harness guarantees with one test thread.
-        let _ = owner;
         Ok(Cas { _private: () })
     }
 

@@ -1,6 +1,6 @@
 //! Command-line front end of the generator: `check`, `emit` and `report` (DESIGN.md section 4).
 
-use feedlin_codegen::{error::Errors, generate, render, sym::Cas, write_all, Generated};
+use feedlin_codegen::{error::Errors, generate, sym::Cas, write_all, Generated};
 use std::process::ExitCode;
 
 const USAGE: &str = "usage:
@@ -93,7 +93,6 @@ fn main() -> ExitCode {
                 eprintln!("error: cannot write into {}: {e}", dir.display());
                 return ExitCode::FAILURE;
             }
-            let _ = render::registry;
             for g in sorted {
                 println!("wrote {}", dir.join(format!("{}.rs", g.name)).display());
             }
