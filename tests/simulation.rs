@@ -52,3 +52,46 @@ fn with_parameter_errors_up_to_ten_percent_the_two_stage_loop_stays_bounded_and_
         "offset at 5 % is {ratio} times the offset at 1 %, expected about 5 (linear)"
     );
 }
+
+#[test]
+fn generic_scenario_starts_at_rest_so_case1_converges_for_every_plant_without_actuators() {
+    // Rest means every output derivative is zero at t = 0: the normal-form coordinates beyond the outputs vanish.
+    for m in feedlin::MODELS.iter().filter(|m| !m.info().has_actuators) {
+        let info = m.info();
+        let cfg = Config::new(*m, 1);
+        let sc = feedlin::sim::scenario(*m, &cfg).unwrap();
+        let t = feedlin::eval::call(
+            *m,
+            "t",
+            &feedlin::Args {
+                x: &sc.x0,
+                p: info.param_defaults,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let mut row = 0;
+        for &r in info.relative_degrees {
+            assert!(
+                t[row + 1..row + r].iter().all(|v| v.abs() < 1e-9),
+                "{}: not at rest: {:?}",
+                info.name,
+                &t[row..row + r]
+            );
+            row += r;
+        }
+        let run = simulate(*m, &cfg).unwrap();
+        assert!(
+            !run.summary.diverged && !run.summary.singular,
+            "{}: {:?}",
+            info.name,
+            run.summary.message
+        );
+        assert!(
+            run.summary.final_error < 0.02 * 0.2 * 5.0,
+            "{}: final error {} after a 0.2 step",
+            info.name,
+            run.summary.final_error
+        );
+    }
+}

@@ -24,8 +24,10 @@
 //! initial eta = (0.2, -0.2, 0.3), lambda = (1, -1, 3), v = w = 0, actuators at hover trim; the trim
 //! is computed, not typed in: the hover input alpha(x_hover) (the law at v = 0) mapped through the
 //! reference map, then to actuator states. Other models: the initial state is 0 (or 0.1 in every
-//! component where the law cannot be evaluated at 0, e.g. a magnet gap of zero), the reference is
-//! the initial outputs plus 0.2, and actuators start at the trim of alpha(x0). `--from-rest`
+//! component where the law cannot be evaluated at 0, e.g. a magnet gap of zero), moved by Newton's
+//! method on T(x) to rest at the same outputs (all output derivatives zero: for maglev the current
+//! that holds the ball) where T determines the state; the reference is the initial outputs plus
+//! 0.2, and actuators start at the trim of alpha(x0). `--from-rest`
 //! starts all actuator states at zero.
 //!
 //! Divergence: any plant state above `state_bound` (1e4) or any output error above `error_bound`
@@ -232,6 +234,58 @@ fn trim(model: &dyn Model, u: &[f64], p: &[f64]) -> Result<Vec<f64>, String> {
 }
 
 /// The scenario of the module doc.
+/// The state with the outputs of `x0` and all their derivatives zero, found by Newton's method on the normal-form coordinates T(x);
+/// `None` when T does not determine the state (zero dynamics) or Newton does not converge.
+fn rest_state(model: &dyn Model, p: &[f64], x0: &[f64]) -> Option<Vec<f64>> {
+    let info = model.info();
+    let n = x0.len();
+    let t = |x: &[f64]| {
+        call(
+            model,
+            "t",
+            &Args {
+                x,
+                p,
+                ..Default::default()
+            },
+        )
+        .ok()
+    };
+    let mut target = t(x0)?;
+    if target.len() != n {
+        return None;
+    }
+    let mut row = 0;
+    for &r in info.relative_degrees {
+        target[row + 1..row + r].iter_mut().for_each(|v| *v = 0.0);
+        row += r;
+    }
+    let mut x = x0.to_vec();
+    for _ in 0..50 {
+        let tx = t(&x)?;
+        let res = DVector::from_iterator(n, tx.iter().zip(&target).map(|(a, b)| a - b));
+        let scale = target.iter().chain(&tx).fold(1.0f64, |m, v| m.max(v.abs()));
+        if res.amax() <= 1e-12 * scale {
+            return x.iter().all(|v| v.is_finite()).then_some(x);
+        }
+        // Jacobian of T by central differences.
+        let mut jac = DMatrix::zeros(n, n);
+        for j in 0..n {
+            let h = 1e-6 * x[j].abs().max(1.0);
+            let (mut xp, mut xm) = (x.clone(), x.clone());
+            xp[j] += h;
+            xm[j] -= h;
+            let (tp, tm) = (t(&xp)?, t(&xm)?);
+            for i in 0..n {
+                jac[(i, j)] = (tp[i] - tm[i]) / (2.0 * h);
+            }
+        }
+        let step = jac.lu().solve(&res)?;
+        x.iter_mut().zip(step.iter()).for_each(|(xi, d)| *xi -= d);
+    }
+    None
+}
+
 pub fn scenario(model: &dyn Model, cfg: &Config) -> Result<Scenario, String> {
     let info = model.info();
     let n = info.state_names.len();
@@ -267,6 +321,10 @@ pub fn scenario(model: &dyn Model, cfg: &Config) -> Result<Scenario, String> {
         let mut x0 = vec![0.0; n];
         if alpha(&x0).is_err() {
             x0 = vec![0.1; n];
+        }
+        // Start at rest: the same outputs with every output derivative zero (an equilibrium, e.g. the levitated ball's balancing current), where T(x) determines the state.
+        if let Some(x) = rest_state(model, p, &x0).filter(|x| alpha(x).is_ok()) {
+            x0 = x;
         }
         let y0 = call(
             model,
