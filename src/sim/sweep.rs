@@ -1,4 +1,4 @@
-//! `feedlin sweep`: Case 2 stability over a grid of actuator time constants (tau_m, tau_s) and Case 3 over inner gain c and servo lag tau_s, as CSVs and heat maps of the settling time (grey where the run diverged or went singular).
+//! `feedlin sweep`: Case 2 stability over a grid of actuator time constants (tau_m, tau_s) and over outer bandwidth and tau_s, and Case 3 over inner gain c and servo lag tau_s, as CSVs and heat maps of the settling time (grey where the run diverged or went singular).
 
 use super::{simulate, Config};
 use crate::plot::{plot_heatmap, HeatmapLegend};
@@ -55,9 +55,14 @@ pub fn grid(
     Ok(out)
 }
 
+#[allow(
+    clippy::too_many_arguments,
+    reason = "one call per sweep, all positional data"
+)]
 fn write(
     dir: &Path,
     stem: &str,
+    t_end: f64,
     title: &str,
     names: (&str, &str),
     xs: &[f64],
@@ -88,10 +93,11 @@ fn write(
         .map(|r| {
             r.iter()
                 .map(|c| {
+                    // Stable runs that have not settled by the end are drawn at the end time, so grey means unstable (or singular) only.
                     if c.diverged || c.singular {
                         None
                     } else {
-                        c.settling
+                        Some(c.settling.unwrap_or(t_end))
                     }
                 })
                 .collect()
@@ -106,8 +112,8 @@ fn write(
         ys,
         &values,
         &HeatmapLegend {
-            value_label: "settling time [s]",
-            missing_label: "diverged, singular or not settled",
+            value_label: "settling time [s] (end time: not settled)",
+            missing_label: "diverged or singular",
         },
     )
     .map_err(|e| e.to_string())
@@ -126,9 +132,34 @@ pub fn sweep(model: &dyn Model, dir: &Path, base: &Config) -> Result<(), String>
     write(
         dir,
         "sweep_case2_tau",
+        c2.t_end,
         "Case 2 (actuators ignored): settling time over actuator lags",
         ("tau_m [s]", "tau_s [s]"),
         &taus,
+        &taus,
+        &cells,
+    )?;
+    // Case 2 against the outer bandwidth: every channel's crossover scaled by a factor, with the servo lag varied and the motor lag at its default.
+    let scales: Vec<f64> = vec![0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0];
+    let wc0 = base.wc.clone().unwrap_or_else(|| super::default_wc(model));
+    let cells = grid(
+        model,
+        &c2,
+        &scales,
+        &taus,
+        "case 2 bandwidth",
+        &|cfg, k, ts| {
+            cfg.wc = Some(wc0.iter().map(|w| w * k).collect());
+            cfg.set_param(model, "tau_s", ts)
+        },
+    )?;
+    write(
+        dir,
+        "sweep_case2_bandwidth",
+        c2.t_end,
+        "Case 2 (actuators ignored): settling time over outer bandwidth and servo lag",
+        ("crossover scale (x default wc)", "tau_s [s]"),
+        &scales,
         &taus,
         &cells,
     )?;
@@ -142,6 +173,7 @@ pub fn sweep(model: &dyn Model, dir: &Path, base: &Config) -> Result<(), String>
     write(
         dir,
         "sweep_case3_gain",
+        c3.t_end,
         "Case 3 (two-stage): settling time over inner gain and servo lag",
         ("inner gain c", "tau_s [s]"),
         &gains,
