@@ -78,8 +78,8 @@ fn run(args: &[String]) -> Result<ExitCode, String> {
             };
             let mut failed = false;
             println!(
-                "{:<16} {:<24} {:>7} {:>12}  {}",
-                "model", "function", "checks", "worst rel", "against"
+                "{:<16} {:<24} {:>7} {:>12}  against",
+                "model", "function", "checks", "worst rel"
             );
             for m in models {
                 let rows = verify::verify(m, 20, 0xFEED)?;

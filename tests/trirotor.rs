@@ -161,5 +161,5 @@ fn laws_refuse_to_evaluate_on_the_singular_set_instead_of_returning_nan() {
         call(m, "law", &a).is_err(),
         "cos(theta) = 0 must be refused"
     );
-    assert_eq!(call(m, "singularity_margin", &a).unwrap()[0] < 1e-12, true);
+    assert!(call(m, "singularity_margin", &a).unwrap()[0] < 1e-12);
 }

@@ -161,7 +161,7 @@ impl<'a> Ctx<'a> {
         Ok(Term { atom, expr })
     }
 
-    fn from_expr(&self, e: &Expr) -> Result<Term, String> {
+    fn term_of(&self, e: &Expr) -> Result<Term, String> {
         let atom = self.cas.atom(e)?;
         self.term(atom)
     }
@@ -209,7 +209,7 @@ impl<'a> Ctx<'a> {
             if d.is_zero() {
                 continue;
             }
-            acc = acc + d * &fk.atom;
+            acc += d * &fk.atom;
         }
         self.term(acc)
     }
@@ -414,7 +414,7 @@ fn split_affine(
     let mut f = vec![];
     let mut g = vec![vec![]; inputs.len()];
     for d in dynamics {
-        let t = c.from_expr(&d.expr).map_err(|e| fail(d.offset, e))?;
+        let t = c.term_of(&d.expr).map_err(|e| fail(d.offset, e))?;
         for (j, &u) in inputs.iter().enumerate() {
             let gj = c.diff(&t, u).map_err(|e| fail(d.offset, e))?;
             for &u2 in inputs {
@@ -540,7 +540,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
     let h: Vec<Term> = m
         .outputs
         .iter()
-        .map(|o| c.from_expr(&o.expr).map_err(|e| fail(o.offset, e)))
+        .map(|o| c.term_of(&o.expr).map_err(|e| fail(o.offset, e)))
         .collect::<Result<_, _>>()?;
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
     let out_off = offs.first().copied().unwrap_or(0);
@@ -550,7 +550,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
     let xdot_syms: Vec<usize> = (0..nx).map(|i| m.syms.len() + i).collect();
     let xdot_terms: Vec<Term> = xdot_syms
         .iter()
-        .map(|&k| c.from_expr(&Expr::Sym(k)))
+        .map(|&k| c.term_of(&Expr::Sym(k)))
         .collect::<Result<_, _>>()
         .map_err(|e| fail(0, e))?;
     let b_dot = plant
@@ -600,13 +600,13 @@ fn derive_actuated(
     let drive: Vec<Term> = a
         .drive
         .iter()
-        .map(|d| c.from_expr(&d.expr).map_err(|e| fail(d.offset, e)))
+        .map(|d| c.term_of(&d.expr).map_err(|e| fail(d.offset, e)))
         .collect::<Result<_, _>>()?;
     // Actuator subsystem with its own outputs.
     let ha: Vec<Term> = a
         .outputs
         .iter()
-        .map(|o| c.from_expr(&o.expr).map_err(|e| fail(o.offset, e)))
+        .map(|o| c.term_of(&o.expr).map_err(|e| fail(o.offset, e)))
         .collect::<Result<_, _>>()?;
     let aoffs: Vec<usize> = a.outputs.iter().map(|o| o.offset).collect();
     let anames: Vec<String> = a.outputs.iter().map(|o| o.name.clone()).collect();
@@ -627,7 +627,7 @@ fn derive_actuated(
         let mut acc = fi.atom.clone();
         for (j, d) in drive.iter().enumerate() {
             if !g[j][i].atom.is_zero() {
-                acc = acc + &g[j][i].atom * &d.atom;
+                acc += &g[j][i].atom * &d.atom;
             }
         }
         big_f.push(c.term(acc).map_err(|e| fail(a.offset, e))?);
@@ -646,7 +646,7 @@ fn derive_actuated(
     let h: Vec<Term> = m
         .outputs
         .iter()
-        .map(|o| c.from_expr(&o.expr).map_err(|e| fail(o.offset, e)))
+        .map(|o| c.term_of(&o.expr).map_err(|e| fail(o.offset, e)))
         .collect::<Result<_, _>>()?;
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
     let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
@@ -697,9 +697,9 @@ fn derive_actuated(
             for j in 0..mm {
                 let mut nf = c.cas.int(0);
                 for (k, fak) in fa.iter().enumerate() {
-                    nf = nf + &n[j][k].atom * &fak.atom;
+                    nf += &n[j][k].atom * &fak.atom;
                 }
-                acc = acc + &plant.beta[i][j].atom * nf;
+                acc += &plant.beta[i][j].atom * nf;
             }
             c2.push(c.term(acc).map_err(|e| fail(a.offset, e))?);
         }
@@ -741,7 +741,7 @@ fn derive_actuated(
         Some(refs) => {
             let rt: Vec<Term> = refs
                 .iter()
-                .map(|r| c.from_expr(&r.expr).map_err(|e| fail(r.offset, e)))
+                .map(|r| c.term_of(&r.expr).map_err(|e| fail(r.offset, e)))
                 .collect::<Result<_, _>>()?;
             let jac: Vec<Vec<Term>> = rt
                 .iter()

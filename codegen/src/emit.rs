@@ -31,7 +31,7 @@ impl Arg {
     }
 
     /// Tokens converting the slice-based `a: &crate::Args` into this typed argument.
-    fn from_args(self) -> TokenStream {
+    fn typed_from_args(self) -> TokenStream {
         match self {
             Arg::X => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(&a.x[..NX])),
             Arg::Xa => quote!(&nalgebra::SVector::<f64, NA>::from_column_slice(
@@ -951,7 +951,7 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
                 #value
             }
         });
-        let call_args: Vec<TokenStream> = f.args.iter().map(|a| a.from_args()).collect();
+        let call_args: Vec<TokenStream> = f.args.iter().map(|a| a.typed_from_args()).collect();
         let i = Literal::usize_unsuffixed(idx);
         // Row-major into `out`.
         let write = quote! {
@@ -1052,7 +1052,7 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
                 crate::margin(&#bb(#(#all),*).1)
             }
         });
-        let call_args: Vec<TokenStream> = args.iter().map(|a| a.from_args()).collect();
+        let call_args: Vec<TokenStream> = args.iter().map(|a| a.typed_from_args()).collect();
         for (kind, fname) in [
             ("law", law.clone()),
             ("alpha", alpha.clone()),
@@ -1159,7 +1159,7 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
         });
         let i = Literal::usize_unsuffixed(extra_idx);
         extra_idx += 1;
-        let call_args: Vec<TokenStream> = args.iter().map(|a| a.from_args()).collect();
+        let call_args: Vec<TokenStream> = args.iter().map(|a| a.typed_from_args()).collect();
         law_dispatch.push(quote!(#i => { out[0] = #id(#(#call_args),*); }));
         let argn: Vec<&str> = args.iter().map(|a| a.name()).collect();
         let dd = format!("determinant of the {what}'s decoupling matrix");
