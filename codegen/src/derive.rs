@@ -503,7 +503,8 @@ fn linearise(
     // The determinant of an all-zero-probe matrix is decided numerically first: a singular-everywhere beta fails before factoring.
     let mut singular_everywhere = true;
     for p in &c.points {
-        let mut m = nalgebra::DMatrix::from_fn(beta.len(), beta.len(), |i, j| beta[i][j].expr.eval(p));
+        let mut m =
+            nalgebra::DMatrix::from_fn(beta.len(), beta.len(), |i, j| beta[i][j].expr.eval(p));
         // Rows are equilibrated first, so physical scale differences between outputs (kf / M ~ 1e-5 beside 1) do not look like rank loss.
         for mut row in m.row_iter_mut() {
             let amax = row.amax();
