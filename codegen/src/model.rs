@@ -435,6 +435,12 @@ pub fn build(
         if outputs.len() != act_inputs.len() {
             b.errs.push(src.error(aoff, format!("non-square actuator system: {} actuator output(s) for {} actuator input(s)", outputs.len(), act_inputs.len())));
         }
+        if act_inputs.len() != inputs.len() && !act_inputs.is_empty() {
+            b.errs.push(
+                src.error(aoff, format!("non-square system with actuators: {} output(s) for {} actuator input(s)", raw.outputs.len(), act_inputs.len()))
+                    .with_note("classical linearisation of plant plus actuators needs as many actuator inputs as outputs"),
+            );
+        }
         let reference = match &a.reference {
             Some(list) => {
                 let mut refs: Vec<Option<Named>> = vec![None; outputs.len()];
