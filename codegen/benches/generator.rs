@@ -58,4 +58,41 @@ fn main() {
             }
         }
     }
+    // Per control step: the two-stage method evaluates the outer b and beta, the directional derivatives for u', x', the reference and its Jacobian, and the actuator linearisation; the classical one evaluates b_f and beta_f (LU solves not counted in either).
+    println!(
+        "\n{:<16} {:<44} {:>10} {:>10}",
+        "spec", "per control step", "naive ops", "optimized"
+    );
+    for g in reports
+        .iter()
+        .filter(|g| g.report.ops.iter().any(|(n, _, _)| n == "full_b_beta"))
+    {
+        let sum = |names: &[&str]| {
+            g.report
+                .ops
+                .iter()
+                .filter(|(n, _, _)| names.contains(&n.as_str()))
+                .fold((0, 0), |(b, a), (_, nb, na)| (b + nb, a + na))
+        };
+        let two = sum(&[
+            "b_beta",
+            "b_dot",
+            "beta_dot",
+            "xdot",
+            "drive",
+            "reference",
+            "reference_jacobian",
+            "act_b",
+            "act_beta",
+        ]);
+        let classical = sum(&["full_b_beta"]);
+        println!(
+            "{:<16} {:<44} {:>10} {:>10}",
+            g.name, "two-stage (outer + u' + reference + inner)", two.0, two.1
+        );
+        println!(
+            "{:<16} {:<44} {:>10} {:>10}",
+            g.name, "classical (full_b_beta)", classical.0, classical.1
+        );
+    }
 }
