@@ -46,7 +46,7 @@ fn main() -> ExitCode {
     if cmd == "report" && specs.len() != 1 {
         return usage("report takes one spec");
     }
-    let cas = match Cas::acquire() {
+    let cas = match start_symbolica() {
         Ok(c) => c,
         Err(e) => {
             eprintln!("error: {e}");
@@ -107,6 +107,27 @@ fn main() -> ExitCode {
         }
     }
     ExitCode::SUCCESS
+}
+
+/// Takes the symbolica lock and starts symbolica with stdout pointed at stderr.
+/// Unlicensed symbolica prints its restricted-mode notice on stdout when it starts; on stderr the user still sees it, and stdout carries only this command's output (the JSON of `report --json`).
+fn start_symbolica() -> Result<Cas, String> {
+    use std::io::Write;
+    let _ = std::io::stdout().flush();
+    // SAFETY: dup/dup2/close on the process's own standard descriptors; no Rust object owns fd 1 exclusively, and it is restored below.
+    let saved = unsafe { libc::dup(1) };
+    if saved >= 0 {
+        unsafe { libc::dup2(2, 1) };
+    }
+    let cas = Cas::acquire().and_then(|c| c.atom(&feedlin_codegen::expr::Expr::int(1)).map(|_| c));
+    let _ = std::io::stdout().flush();
+    if saved >= 0 {
+        unsafe {
+            libc::dup2(saved, 1);
+            libc::close(saved);
+        }
+    }
+    cas
 }
 
 fn usage(msg: &str) -> ExitCode {
