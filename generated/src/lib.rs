@@ -209,3 +209,31 @@ include!(concat!(env!("OUT_DIR"), "/registry.rs"));
 pub fn find(name: &str) -> Option<&'static dyn Model> {
     MODELS.iter().copied().find(|m| m.info().name == name)
 }
+
+/// The golden fixture of `codegen/tests/fixtures/ok/`, compiled against this interface with warnings denied: emitted code must build cleanly (STYLE.md level 2).
+#[cfg(test)]
+#[deny(warnings)]
+#[allow(
+    non_snake_case,
+    clippy::all,
+    reason = "generated code: spec names and long expressions"
+)]
+pub mod golden_pendulum {
+    include!("../../codegen/tests/fixtures/ok/pendulum.rs");
+
+    #[test]
+    fn golden_fixture_compiles_without_warnings_and_its_law_linearises() {
+        let p = Params::default();
+        let x = nalgebra::SVector::<f64, NX>::new(0.3, -0.2);
+        let v = nalgebra::SVector::<f64, 1>::new(0.7);
+        let u = law(&x, &p, &v).unwrap();
+        // theta'' = omega' from the dynamics must equal v.
+        let xd = xdot(&x, &u, &p);
+        assert!(
+            (xd[1] - v[0]).abs() < 1e-12,
+            "theta'' = {} but v = {}",
+            xd[1],
+            v[0]
+        );
+    }
+}
