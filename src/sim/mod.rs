@@ -2,8 +2,9 @@
 //!
 //! The cases, all with the same outer linear controller per output channel ([`outer`]):
 //! 1. plant alone, u = law(x, v);
-//! 2. actuators simulated but ignored: the Case-1 u is turned into actuator commands by the
-//!    model's reference map, u_a = reference(u) (unit-gain actuators settle at their command);
+//! 2. actuators simulated but ignored: the Case-1 u is turned into the actuator command that holds
+//!    the actuator outputs at reference(u) in steady state, u_a = alpha_a(x_a*) with T_a(x_a*) =
+//!    (reference(u), 0, ...); for unit-gain actuators (the tri-rotor's) that is reference(u) itself;
 //! 3. two-stage: u = law(x, v), y_d = reference(u), inner backstepping ([`inner`]) on each
 //!    actuator channel of the actuator's own linearisation, u_a = act_beta^-1 (v_a - act_b);
 //! 4. classical FL of plant plus actuators, u_a = full_law(x, xa, v_f), with controllers for
@@ -508,7 +509,12 @@ impl Closed<'_> {
             }
             2 => {
                 let u = self.c("law", Args { v: &v, ..ax }, false)?;
-                ev.ua = self.c("reference", Args { u: &u, ..ax }, false)?;
+                // The command goes straight to the actuators: the actuator input that would hold their outputs at reference(u) in steady state,
+                // with no compensation of their dynamics (for unit-gain actuators such as the tri-rotor's, reference(u) itself).
+                let ya = self.c("reference", Args { u: &u, ..ax }, false)?;
+                let xa_ss = actuator_state_for(self.m, &ya, &self.cfg.ctrl_params)
+                    .map_err(Stop::Singular)?;
+                ev.ua = self.c("act_alpha", Args { xa: &xa_ss, ..ax }, false)?;
                 ev.u = self.c("drive", ax, true)?;
                 x_dot = self.c("xdot", Args { u: &ev.u, ..ax }, true)?;
             }
