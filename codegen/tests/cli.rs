@@ -54,17 +54,10 @@ fn check_exits_1_with_a_path_line_col_location_for_every_spec_error() {
 
 #[test]
 fn check_accepts_every_bundled_model() {
-    let out = bin()
-        .arg("check")
-        .args([
-            "models/arm_servo.toml",
-            "models/flexible_joint.toml",
-            "models/maglev.toml",
-            "models/trirotor.toml",
-            "models/two_link_arm.toml",
-        ])
-        .output()
-        .unwrap();
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+    let specs = feedlin_codegen::spec_files(&dir).unwrap();
+    assert!(!specs.is_empty());
+    let out = bin().arg("check").args(&specs).output().unwrap();
     assert!(
         out.status.success(),
         "{}",
