@@ -6,6 +6,17 @@ use serde_json::{json, Value};
 
 /// Evaluates a generated function by name; returns its row-major values.
 pub fn call(model: &dyn Model, name: &str, a: &Args<'_>) -> Result<Vec<f64>, String> {
+    Ok(call_shaped(model, name, a)?.0)
+}
+
+/// Evaluates a function and reshapes it into rows.
+pub fn call_rows(model: &dyn Model, name: &str, a: &Args<'_>) -> Result<Vec<Vec<f64>>, String> {
+    let (v, cols) = call_shaped(model, name, a)?;
+    Ok(v.chunks(cols.max(1)).map(|c| c.to_vec()).collect())
+}
+
+/// Row-major values and the number of columns.
+fn call_shaped(model: &dyn Model, name: &str, a: &Args<'_>) -> Result<(Vec<f64>, usize), String> {
     let info = model.info();
     let idx = info
         .function(name)
@@ -15,17 +26,7 @@ pub fn call(model: &dyn Model, name: &str, a: &Args<'_>) -> Result<Vec<f64>, Str
     model
         .call(idx, a, &mut out)
         .map_err(|e: LawError| format!("{name}: {e}"))?;
-    Ok(out)
-}
-
-/// Evaluates a function and reshapes it into rows.
-pub fn call_rows(model: &dyn Model, name: &str, a: &Args<'_>) -> Result<Vec<Vec<f64>>, String> {
-    let info = model.info();
-    let f = info.functions[info
-        .function(name)
-        .ok_or_else(|| format!("no function `{name}`"))?];
-    let v = call(model, name, a)?;
-    Ok(v.chunks(f.cols.max(1)).map(|c| c.to_vec()).collect())
+    Ok((out, f.cols))
 }
 
 fn num(v: f64) -> Value {

@@ -11,14 +11,8 @@ fn bin() -> Command {
 }
 
 fn err_fixtures() -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/err");
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+    feedlin_codegen::spec_files(&Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/err"))
         .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
-        .collect();
-    v.sort();
-    v
 }
 
 #[test]
