@@ -190,16 +190,8 @@ impl Body<'_> {
             if std::mem::replace(&mut seen[id], true) {
                 return;
             }
-            match &dag.nodes[id] {
-                Node::Add(v) | Node::Mul(v) => {
-                    v.iter().for_each(|&c| visit(dag, c, uses, seen, order))
-                }
-                Node::Neg(a) | Node::Call(_, a) => visit(dag, *a, uses, seen, order),
-                Node::Div(a, b) | Node::Powf(a, b) => {
-                    visit(dag, *a, uses, seen, order);
-                    visit(dag, *b, uses, seen, order)
-                }
-                _ => {}
+            for c in dag.children(id) {
+                visit(dag, c, uses, seen, order);
             }
             order.push(id);
         }
@@ -374,33 +366,19 @@ fn arg_tokens(args: &[Arg], used: &[bool; 5]) -> Vec<TokenStream> {
 
 fn used_args(dag: &Dag, roots: &[Id], syms: &[Symbol], xdot_base: usize) -> [bool; 5] {
     let mut used = [false; 5];
-    let mut seen = vec![false; dag.nodes.len()];
-    let mut st = roots.to_vec();
-    while let Some(id) = st.pop() {
-        if std::mem::replace(&mut seen[id], true) {
-            continue;
-        }
-        match &dag.nodes[id] {
-            Node::Var(k) => {
-                let a = if *k >= xdot_base {
-                    Arg::XDot
-                } else {
-                    match syms[*k].kind {
-                        Kind::Param => Arg::P,
-                        Kind::State => Arg::X,
-                        Kind::Input => Arg::U,
-                        _ => Arg::Xa,
-                    }
-                };
-                used[a as usize] = true;
-            }
-            Node::Add(v) | Node::Mul(v) => st.extend(v),
-            Node::Neg(a) | Node::Call(_, a) => st.push(*a),
-            Node::Div(a, b) | Node::Powf(a, b) => {
-                st.push(*a);
-                st.push(*b)
-            }
-            Node::Const(_) => {}
+    for id in dag.reachable(roots) {
+        if let Node::Var(k) = dag.nodes[id] {
+            let a = if k >= xdot_base {
+                Arg::XDot
+            } else {
+                match syms[k].kind {
+                    Kind::Param => Arg::P,
+                    Kind::State => Arg::X,
+                    Kind::Input => Arg::U,
+                    _ => Arg::Xa,
+                }
+            };
+            used[a as usize] = true;
         }
     }
     used

@@ -241,43 +241,48 @@ impl Dag {
         }
     }
 
-    /// Arithmetic operations to evaluate `roots` once, with every shared node computed once (sin and cos of one argument count as one call).
-    pub fn op_count(&self, roots: &[Id]) -> usize {
+    /// The children of a node, in the order expressions are emitted.
+    pub fn children(&self, id: Id) -> Vec<Id> {
+        match &self.nodes[id] {
+            Node::Const(_) | Node::Var(_) => vec![],
+            Node::Add(v) | Node::Mul(v) => v.clone(),
+            Node::Neg(a) | Node::Call(_, a) => vec![*a],
+            Node::Div(a, b) | Node::Powf(a, b) => vec![*a, *b],
+        }
+    }
+
+    /// Every node reachable from `roots`, each once.
+    pub fn reachable(&self, roots: &[Id]) -> Vec<Id> {
         let mut seen = vec![false; self.nodes.len()];
         let mut stack: Vec<Id> = roots.to_vec();
-        let mut ops = 0;
-        let mut trig_args: Vec<Id> = vec![];
+        let mut out = vec![];
         while let Some(id) = stack.pop() {
-            if std::mem::replace(&mut seen[id], true) {
-                continue;
+            if !std::mem::replace(&mut seen[id], true) {
+                out.push(id);
+                stack.extend(self.children(id));
             }
-            match &self.nodes[id] {
-                Node::Const(_) | Node::Var(_) => {}
-                Node::Add(v) | Node::Mul(v) => {
-                    ops += v.len() - 1;
-                    stack.extend(v)
-                }
-                Node::Neg(a) => {
-                    ops += 1;
-                    stack.push(*a)
-                }
-                Node::Call(f, a) => {
-                    if matches!(f, Func::Sin | Func::Cos) {
-                        if !trig_args.contains(a) {
-                            trig_args.push(*a);
-                            ops += 1;
-                        }
+        }
+        out
+    }
+
+    /// Arithmetic operations to evaluate `roots` once, with every shared node computed once (sin and cos of one argument count as one call).
+    pub fn op_count(&self, roots: &[Id]) -> usize {
+        let mut trig_args: Vec<Id> = vec![];
+        let mut ops = 0;
+        for id in self.reachable(roots) {
+            ops += match &self.nodes[id] {
+                Node::Const(_) | Node::Var(_) => 0,
+                Node::Add(v) | Node::Mul(v) => v.len() - 1,
+                Node::Call(Func::Sin | Func::Cos, a) => {
+                    if trig_args.contains(a) {
+                        0
                     } else {
-                        ops += 1;
+                        trig_args.push(*a);
+                        1
                     }
-                    stack.push(*a)
                 }
-                Node::Div(a, b) | Node::Powf(a, b) => {
-                    ops += 1;
-                    stack.push(*a);
-                    stack.push(*b)
-                }
-            }
+                Node::Neg(_) | Node::Call(..) | Node::Div(..) | Node::Powf(..) => 1,
+            };
         }
         ops
     }
