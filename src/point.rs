@@ -1,6 +1,6 @@
 //! Evaluation points: reads `POINT.json` (states, actuator states and parameters by name or as arrays) into the slices the generated functions take.
 
-use feedlin_generated::Model;
+use feedlin_model::Model;
 use serde_json::Value;
 
 /// A fully specified evaluation point of one model.

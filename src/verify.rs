@@ -1,7 +1,7 @@
 //! Verification level 1 of DESIGN.md section 6: every generated function of a model against central finite differences of the function it was derived from, at random states, plus the algebraic identities of the laws.
 
 use crate::eval::call;
-use feedlin_generated::{Args, Model};
+use feedlin_model::{Along, Args, Function, Model, System, Wrt};
 
 /// Relative error a check may reach and still pass.
 pub const TOLERANCE: f64 = 1e-6;
@@ -94,22 +94,22 @@ impl Sample {
         }
     }
 
-    fn wrt(&self, which: &str) -> Vec<f64> {
+    fn wrt(&self, which: Wrt) -> Vec<f64> {
         match which {
-            "x" => self.x.clone(),
-            "xa" => self.xa.clone(),
-            "u" => self.u.clone(),
-            _ => self.x.iter().chain(&self.xa).copied().collect(),
+            Wrt::X => self.x.clone(),
+            Wrt::Xa => self.xa.clone(),
+            Wrt::U => self.u.clone(),
+            Wrt::XXa => self.x.iter().chain(&self.xa).copied().collect(),
         }
     }
 
-    fn with_wrt(&self, which: &str, w: &[f64]) -> Sample {
+    fn with_wrt(&self, which: Wrt, w: &[f64]) -> Sample {
         let mut s = self.clone();
         match which {
-            "x" => s.x = w.to_vec(),
-            "xa" => s.xa = w.to_vec(),
-            "u" => s.u = w.to_vec(),
-            _ => {
+            Wrt::X => s.x = w.to_vec(),
+            Wrt::Xa => s.xa = w.to_vec(),
+            Wrt::U => s.u = w.to_vec(),
+            Wrt::XXa => {
                 s.x = w[..self.x.len()].to_vec();
                 s.xa = w[self.x.len()..].to_vec();
             }
@@ -145,13 +145,13 @@ pub fn verify(model: &dyn Model, samples: usize, seed: u64) -> Result<Vec<Row>, 
     for _ in 0..samples {
         let s = Sample::random(model, &mut rng);
         let a = s.args();
-        let mut cache: std::collections::HashMap<&str, Vec<f64>> = Default::default();
-        let mut get = |name: &'static str, a: &Args<'_>| -> Result<Vec<f64>, String> {
-            if let Some(v) = cache.get(name) {
+        let mut cache: std::collections::HashMap<Function, Vec<f64>> = Default::default();
+        let mut get = |id: Function, a: &Args<'_>| -> Result<Vec<f64>, String> {
+            if let Some(v) = cache.get(&id) {
                 return Ok(v.clone());
             }
-            let v = call(model, name, a)?;
-            cache.insert(name, v.clone());
+            let v = call(model, id, a)?;
+            cache.insert(id, v.clone());
             Ok(v)
         };
         for c in info.checks {
@@ -159,17 +159,12 @@ pub fn verify(model: &dyn Model, samples: usize, seed: u64) -> Result<Vec<Row>, 
             let scale = target.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             let w = s.wrt(c.wrt);
             let along: Vec<f64> = match c.along {
-                "unit" => (0..w.len())
-                    .map(|l| if l == c.along_idx { 1.0 } else { 0.0 })
-                    .collect(),
-                "xdot" => s.xdot.clone(),
-                col => {
-                    let fname = col.trim_start_matches("col:");
-                    let fi = info.functions[info
-                        .function(fname)
-                        .ok_or_else(|| format!("check names unknown function {fname}"))?];
-                    let v = call(model, fname, &a)?;
-                    (0..fi.rows).map(|r| v[r * fi.cols + c.along_idx]).collect()
+                Along::Unit(k) => (0..w.len()).map(|l| if l == k { 1.0 } else { 0.0 }).collect(),
+                Along::Xdot => s.xdot.clone(),
+                Along::Column(f, k) => {
+                    let fi = info.get(f).ok_or_else(|| format!("check names missing function {}", f.name()))?;
+                    let v = call(model, f, &a)?;
+                    (0..fi.rows).map(|r| v[r * fi.cols + k]).collect()
                 }
             };
             let amax = along.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -186,32 +181,33 @@ pub fn verify(model: &dyn Model, samples: usize, seed: u64) -> Result<Vec<Row>, 
                 let fm = call(model, c.source, &sm.args())?[c.source_idx];
                 (fp - fm) / (2.0 * eps)
             };
-            let against = format!(
-                "d {}/d {} along {}",
-                c.source,
-                c.wrt,
-                c.along.trim_start_matches("col:")
-            );
+            let along = match c.along {
+                Along::Unit(_) => "unit".to_string(),
+                Along::Xdot => "xdot".to_string(),
+                Along::Column(f, _) => f.name().to_string(),
+            };
+            let against = format!("d {}/d {} along {along}", c.source.name(), c.wrt.name());
             record(
                 &mut rows,
-                c.target,
+                c.target.name(),
                 &against,
                 rel(target[c.target_idx], fd, scale),
             );
         }
         // Laws: beta u = v - b at a random v.
-        for (prefix, nin) in [
-            ("", info.input_names.len()),
-            ("full_", info.actuator_input_names.len()),
-            ("act_", info.actuator_input_names.len()),
+        for (sys, nin) in [
+            (System::Plant, info.input_names.len()),
+            (System::Full, info.actuator_input_names.len()),
+            (System::Actuator, info.actuator_input_names.len()),
         ] {
-            if !prefix.is_empty() && !info.has_actuators {
+            if sys != System::Plant && !info.has_actuators {
                 continue;
             }
-            let u = call(model, &format!("{prefix}law"), &a)?;
-            let b = call(model, &format!("{prefix}b"), &a)?;
-            let beta = call(model, &format!("{prefix}beta"), &a)?;
+            let prefix = sys.prefix();
+            let b = call(model, Function::B(sys), &a)?;
             let m = b.len();
+            let u = call(model, Function::Law(sys), &Args { v: &s.v[..m], ..a })?;
+            let beta = call(model, Function::Beta(sys), &a)?;
             let scale = b
                 .iter()
                 .chain(&s.v[..m])
@@ -226,7 +222,7 @@ pub fn verify(model: &dyn Model, samples: usize, seed: u64) -> Result<Vec<Row>, 
                 );
             }
             // alpha = -beta^-1 b, the law at v = 0: beta alpha + b = 0.
-            let alpha = call(model, &format!("{prefix}alpha"), &a)?;
+            let alpha = call(model, Function::Alpha(sys), &a)?;
             let bscale = b.iter().fold(0.0f64, |x, v| x.max(v.abs()));
             for i in 0..m {
                 let lhs: f64 = (0..nin).map(|j| beta[i * nin + j] * alpha[j]).sum::<f64>() + b[i];
@@ -237,7 +233,7 @@ pub fn verify(model: &dyn Model, samples: usize, seed: u64) -> Result<Vec<Row>, 
                     rel(lhs, 0.0, bscale),
                 );
             }
-            let det = call(model, &format!("{prefix}det_beta"), &a)?[0];
+            let det = call(model, Function::DetBeta(sys), &a)?[0];
             let det_lu = det_of(&beta, m);
             record(
                 &mut rows,
@@ -253,10 +249,10 @@ pub fn verify(model: &dyn Model, samples: usize, seed: u64) -> Result<Vec<Row>, 
                 info.actuator_state_names.len(),
                 info.actuator_input_names.len(),
             );
-            let c1 = call(model, "c1", &a)?;
-            let c2 = call(model, "c2", &a)?;
-            let d = call(model, "drive", &a)?;
-            let bf = call(model, "full_b", &a)?;
+            let c1 = call(model, Function::C1, &a)?;
+            let c2 = call(model, Function::C2, &a)?;
+            let d = call(model, Function::Drive, &a)?;
+            let bf = call(model, Function::B(System::Full), &a)?;
             let scale = bf.iter().fold(0.0f64, |x, v| x.max(v.abs()));
             for i in 0..m {
                 let v: f64 = (0..m).map(|j| c1[i * m + j] * d[j]).sum::<f64>() + c2[i];
@@ -267,10 +263,10 @@ pub fn verify(model: &dyn Model, samples: usize, seed: u64) -> Result<Vec<Row>, 
                     rel(bf[i], v, scale),
                 );
             }
-            let beta = call(model, "beta", &a)?;
-            let n = call(model, "n", &a)?;
-            let ga = call(model, "ga", &a)?;
-            let betaf = call(model, "full_beta", &a)?;
+            let beta = call(model, Function::Beta(System::Plant), &a)?;
+            let n = call(model, Function::N, &a)?;
+            let ga = call(model, Function::Ga, &a)?;
+            let betaf = call(model, Function::Beta(System::Full), &a)?;
             let scale = betaf.iter().fold(0.0f64, |x, v| x.max(v.abs()));
             for i in 0..m {
                 for j in 0..ma {

@@ -2,6 +2,7 @@
 //! With constant v from the normal-form state T(x0), each output must follow the polynomial y0 + y0' t + ... + v t^r / r!.
 
 use feedlin::eval::call;
+use feedlin::{Function, System};
 use feedlin::integrate::{rk4, Span};
 use feedlin::Args;
 
@@ -22,7 +23,7 @@ fn the_plant_law_makes_each_output_an_integrator_chain_driven_by_v() {
         let v: Vec<f64> = (0..nu).map(|i| 0.05 - 0.03 * i as f64).collect();
         let t0 = call(
             *m,
-            "t",
+            Function::T(System::Plant),
             &Args {
                 x: &x0,
                 p: &p,
@@ -33,7 +34,7 @@ fn the_plant_law_makes_each_output_an_integrator_chain_driven_by_v() {
         let mut rhs = |_t: f64, x: &[f64], dx: &mut [f64]| -> Result<(), String> {
             let u = call(
                 *m,
-                "law",
+                Function::Law(System::Plant),
                 &Args {
                     x,
                     v: &v,
@@ -43,7 +44,7 @@ fn the_plant_law_makes_each_output_an_integrator_chain_driven_by_v() {
             )?;
             let xd = call(
                 *m,
-                "xdot",
+                Function::Xdot,
                 &Args {
                     x,
                     u: &u,
@@ -61,7 +62,7 @@ fn the_plant_law_makes_each_output_an_integrator_chain_driven_by_v() {
         let margin = |x: &[f64]| {
             call(
                 *m,
-                "det_beta",
+                Function::DetBeta(System::Plant),
                 &Args {
                     x,
                     p: &p,
@@ -87,7 +88,7 @@ fn the_plant_law_makes_each_output_an_integrator_chain_driven_by_v() {
         let (t_end, xe) = (traj.t[last], &traj.x[last]);
         let y = call(
             *m,
-            "h",
+            Function::H,
             &Args {
                 x: xe,
                 p: &p,

@@ -62,7 +62,7 @@ fn generic_scenario_starts_at_rest_so_case1_converges_for_every_plant_without_ac
         let sc = feedlin::sim::scenario(*m, &cfg).unwrap();
         let t = feedlin::eval::call(
             *m,
-            "t",
+            feedlin::Function::T(feedlin::System::Plant),
             &feedlin::Args {
                 x: &sc.x0,
                 p: info.param_defaults,

@@ -1,6 +1,7 @@
 //! The tri-rotor reference model (shared/trirotor-reference.md): relative degrees, the closed-form determinants at random states, and the singular sets the paper names.
 
 use feedlin::eval::call;
+use feedlin::{Function, System};
 use feedlin::verify::Rng;
 use feedlin::Args;
 
@@ -80,28 +81,28 @@ fn determinants_match_the_reference_closed_forms_at_random_states() {
             ..Default::default()
         };
         let cth = x[7].cos();
-        let det = call(m, "det_beta", &a).unwrap()[0];
+        let det = call(m, Function::DetBeta(System::Plant), &a).unwrap()[0];
         let want = 27.0 * kf.powi(6) * l.powi(3) / (4.0 * mm.powi(3) * ix * iy * iz * cth);
         assert!(
             (det - want).abs() <= 1e-10 * want.abs(),
             "det beta {det} vs closed form {want}"
         );
         // The determinant of the generated beta itself, by elimination, agrees too.
-        let beta = call(m, "beta", &a).unwrap();
+        let beta = call(m, Function::Beta(System::Plant), &a).unwrap();
         let lu = feedlin::verify::det_of(&beta, 6);
         assert!(
             (lu - want).abs() <= 1e-8 * want.abs(),
             "det of generated beta {lu} vs {want}"
         );
         let w = xa[0] * xa[1] * xa[2];
-        let detf = call(m, "full_det_beta", &a).unwrap()[0];
+        let detf = call(m, Function::DetBeta(System::Full), &a).unwrap()[0];
         let wantf = -54.0 * kf.powi(6) * l.powi(3) * w.powi(3)
             / (mm.powi(3) * ix * iy * iz * tm.powi(3) * ts.powi(3) * cth);
         assert!(
             (detf - wantf).abs() <= 1e-10 * wantf.abs(),
             "det beta_f {detf} vs closed form {wantf}"
         );
-        let betaf = call(m, "full_beta", &a).unwrap();
+        let betaf = call(m, Function::Beta(System::Full), &a).unwrap();
         let luf = feedlin::verify::det_of(&betaf, 6);
         assert!(
             (luf - wantf).abs() <= 1e-7 * wantf.abs(),
@@ -144,10 +145,10 @@ fn laws_refuse_to_evaluate_on_the_singular_set_instead_of_returning_nan() {
         ..Default::default()
     };
     assert!(
-        call(m, "law", &a).is_ok(),
+        call(m, Function::Law(System::Plant), &a).is_ok(),
         "the plant law exists with the motors stopped"
     );
-    let e = call(m, "full_law", &a).unwrap_err();
+    let e = call(m, Function::Law(System::Full), &a).unwrap_err();
     assert!(e.contains("singular") || e.contains("finite"), "{e}");
     let mut x90 = [0.0; 12];
     x90[7] = std::f64::consts::FRAC_PI_2;
@@ -158,8 +159,8 @@ fn laws_refuse_to_evaluate_on_the_singular_set_instead_of_returning_nan() {
         ..Default::default()
     };
     assert!(
-        call(m, "law", &a).is_err(),
+        call(m, Function::Law(System::Plant), &a).is_err(),
         "cos(theta) = 0 must be refused"
     );
-    assert!(call(m, "singularity_margin", &a).unwrap()[0] < 1e-12);
+    assert!(call(m, Function::SingularityMargin(System::Plant), &a).unwrap()[0] < 1e-12);
 }

@@ -1,72 +1,55 @@
-//! Fifth pipeline stage: builds the Rust tokens of one model module (dimension consts, names, `Params`, one function per derived quantity, the laws, and the registry entry) from the derivation.
+//! Sixth pipeline stage: the Rust tokens of one model module, one function per item kind of the [`Plan`]: dimension consts and names,
+//! `Params`, the matrix functions, `b_beta`, the laws, the determinants, and (unless standalone) the [`feedlin_model::Model`] table,
+//! where each item, its dispatch arm and its table entry are produced from the same plan entry.
+//!
+//! [`Options`] select the float type, standalone output (everything the laws need inside the file, no feedlin crate) and `no_std` (libm).
 
-use crate::derive::{Derivation, Det, Term};
-use crate::expr::{Expr, Func};
+use crate::derive::Derivation;
+use crate::expr::Func;
 use crate::model::{Kind, Model, Symbol};
 use crate::optimize::{tree_op_count, Dag, Id, Node};
+use crate::plan::{describe, det_expr, det_text, linearisation, singular_set, state_args, Arg, Check, FnDef, Function, Item, Plan, System};
 use crate::pretty;
 use proc_macro2::{Ident, Literal, Span, TokenStream};
 use quote::{format_ident, quote};
 
-/// Which arguments a generated function takes (always in this order).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Arg {
-    X,
-    Xa,
-    U,
-    XDot,
-    P,
+/// The float type of the emitted laws.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Float {
+    #[default]
+    F64,
+    /// Single precision, for microcontrollers with a single-precision FPU; implies standalone output.
+    F32,
 }
 
-impl Arg {
-    /// The argument's name in [`FnInfo`](../feedlin_generated/struct.FnInfo.html) and in typed signatures.
-    fn name(self) -> &'static str {
-        match self {
-            Arg::X => "x",
-            Arg::Xa => "xa",
-            Arg::U => "u",
-            Arg::XDot => "xdot",
-            Arg::P => "p",
-        }
-    }
-
-    /// Tokens converting the slice-based `a: &crate::Args` into this typed argument.
-    fn typed_from_args(self) -> TokenStream {
-        match self {
-            Arg::X => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(&a.x[..NX])),
-            Arg::Xa => quote!(&nalgebra::SVector::<f64, NA>::from_column_slice(
-                &a.xa[..NA]
-            )),
-            Arg::U => quote!(&nalgebra::SVector::<f64, NU>::from_column_slice(&a.u[..NU])),
-            Arg::XDot => quote!(&nalgebra::SVector::<f64, NX>::from_column_slice(
-                &a.xdot[..NX]
-            )),
-            Arg::P => quote!(&Params::from_slice(a.p)),
+impl std::str::FromStr for Float {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "f64" => Ok(Float::F64),
+            "f32" => Ok(Float::F32),
+            _ => Err(format!("unknown float type `{s}` (expected f64 or f32)")),
         }
     }
 }
 
-/// One generated function: a matrix (row-major) of expressions.
-pub struct FnDef {
-    pub name: String,
-    pub doc: String,
-    pub args: Vec<Arg>,
-    pub rows: usize,
-    pub cols: usize,
-    pub exprs: Vec<Expr>,
-    pub row_names: Vec<String>,
-    pub col_names: Vec<String>,
+/// What kind of module to emit.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Options {
+    pub float: Float,
+    /// Everything the laws need (the error type, the guarded solve) inside the file; no feedlin crate and no `Model` table.
+    pub standalone: bool,
+    /// Only `core` and `libm` (no `std::` paths, no inherent float methods that need std).
+    pub no_std: bool,
+    /// Derive serde's Serialize/Deserialize on `Params`: `Some("")` always, `Some(feature)` behind `cfg_attr(feature = ...)`.
+    pub serde: Option<String>,
 }
 
-/// One finite-difference relation: target[ti] = sum_l d source[si] / d wrt_l * along_l.
-pub struct CheckDef {
-    pub target: String,
-    pub target_idx: usize,
-    pub source: String,
-    pub source_idx: usize,
-    pub wrt: &'static str,
-    /// `("unit", l)`, `("col:FN", c)` or `("xdot", 0)`.
-    pub along: (String, usize),
+impl Options {
+    /// True when the module carries its own error type and solve.
+    pub fn self_contained(&self) -> bool {
+        self.standalone || self.float == Float::F32
+    }
 }
 
 /// Operation counts of one function.
@@ -82,20 +65,14 @@ pub struct Emitted {
     /// Documentation of the module (goes on its `mod` item, since an included file cannot hold inner attributes).
     pub module_doc: String,
     pub ops: Vec<OpCount>,
+    /// True when the module implements `feedlin_model::Model` (has `MODEL`).
+    pub has_model: bool,
 }
 
-/// Doc text with a leading space on every line, so the rendered `///` comments read naturally.
-fn doc_text(s: &str) -> String {
-    s.lines()
-        .map(|l| {
-            if l.is_empty() {
-                String::new()
-            } else {
-                format!(" {l}")
-            }
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
+/// Doc attributes, one per line with a leading space, so they render as `/// line` comments.
+pub fn docs(s: &str) -> TokenStream {
+    let lines = s.lines().map(|l| if l.is_empty() { String::new() } else { format!(" {l}") });
+    quote!(#(#[doc = #lines])*)
 }
 
 fn lit(v: f64) -> TokenStream {
@@ -123,13 +100,107 @@ pub fn ident(name: &str) -> Ident {
     }
 }
 
-struct Body<'a> {
+/// The libm name of a function (f64; the f32 one adds `f`).
+fn libm_base(f: Func) -> &'static str {
+    match f {
+        Func::Sin => "sin",
+        Func::Cos => "cos",
+        Func::Tan => "tan",
+        Func::Exp => "exp",
+        Func::Log => "log",
+        Func::Sqrt => "sqrt",
+        Func::Atan => "atan",
+        Func::Sinh => "sinh",
+        Func::Cosh => "cosh",
+        Func::Tanh => "tanh",
+    }
+}
+
+/// Emission context: the model's symbols and the options' tokens.
+struct Cx<'a> {
     syms: &'a [Symbol],
     m: &'a Model,
     xdot_base: usize,
+    /// `f64` or `f32`.
+    ft: TokenStream,
+    /// Path of nalgebra (the crate, or feedlin-model's re-export brought in by a `use`).
+    na: TokenStream,
+    /// Prefix of the error type and solve: `::feedlin_model::` or nothing (self-contained).
+    iface: TokenStream,
+    libm: bool,
+    f32: bool,
+    spec_path: &'a str,
 }
 
-impl Body<'_> {
+impl Cx<'_> {
+    fn libm_name(&self, base: &str) -> Ident {
+        format_ident!("{}{}", base, if self.f32 { "f" } else { "" })
+    }
+
+    /// `let (s, c) = ...` for a shared sine and cosine.
+    fn sin_cos(&self, sn: &Ident, cn: &Ident, dag: &Dag, a: Id, names: &[Option<TokenStream>]) -> TokenStream {
+        if self.libm {
+            let arg = self.expr_of(dag, a, names, 0);
+            let f = self.libm_name("sincos");
+            quote!(let (#sn, #cn) = libm::#f(#arg);)
+        } else {
+            let arg = self.expr_of(dag, a, names, 4);
+            quote!(let (#sn, #cn) = #arg.sin_cos();)
+        }
+    }
+
+    fn vector(&self, n: TokenStream) -> TokenStream {
+        let (na, ft) = (&self.na, &self.ft);
+        quote!(#na::SVector<#ft, #n>)
+    }
+
+    fn matrix(&self, r: usize, c: usize) -> TokenStream {
+        let (na, ft) = (&self.na, &self.ft);
+        let (r, c) = (Literal::usize_unsuffixed(r), Literal::usize_unsuffixed(c));
+        quote!(#na::SMatrix<#ft, #r, #c>)
+    }
+
+    fn matrix_value(&self, r: usize, c: usize, outs: &[TokenStream]) -> TokenStream {
+        let (na, ft) = (&self.na, &self.ft);
+        let (r, c) = (Literal::usize_unsuffixed(r), Literal::usize_unsuffixed(c));
+        quote!(#na::SMatrix::<#ft, #r, #c>::from_row_slice(&[#(#outs),*]))
+    }
+
+    /// Typed parameters of a signature; unused ones get a leading underscore.
+    fn params(&self, args: &[Arg], used: &[bool; 7]) -> Vec<TokenStream> {
+        args.iter()
+            .map(|&a| {
+                let ty = match a {
+                    Arg::X | Arg::Xdot => self.vector(quote!(NX)),
+                    Arg::Xa => self.vector(quote!(NA)),
+                    Arg::U => self.vector(quote!(NU)),
+                    Arg::V => self.vector(quote!(NU)),
+                    Arg::P | Arg::Out => quote!(Params),
+                };
+                let id = if used[a as usize] { format_ident!("{}", a.name()) } else { format_ident!("_{}", a.name()) };
+                quote!(#id: &#ty)
+            })
+            .collect()
+    }
+
+    /// Arguments of a typed call from the slice-level `a: &Args` (lengths checked).
+    fn from_slices(&self, args: &[Arg]) -> Vec<TokenStream> {
+        args.iter()
+            .map(|&a| {
+                let n = match a {
+                    Arg::X | Arg::Xdot => quote!(NX),
+                    Arg::Xa => quote!(NA),
+                    Arg::U | Arg::V => quote!(NU),
+                    Arg::P | Arg::Out => return quote!(&params_from(a.p)?),
+                };
+                let arg = arg_tokens(a);
+                quote!(&a.vector::<#n>(#arg)?)
+            })
+            .collect()
+    }
+}
+
+impl Cx<'_> {
     /// Local variable bound to symbol k.
     fn local(&self, k: usize) -> Ident {
         if k >= self.xdot_base {
@@ -245,8 +316,7 @@ impl Body<'_> {
                 if let Some((Some(s), Some(c))) = trig.get(a).copied() {
                     let (sn, cn) = (format_ident!("s{}", count), format_ident!("c{}", count));
                     count += 1;
-                    let arg = self.expr_of(dag, *a, &names, 4);
-                    stmts.push(quote!(let (#sn, #cn) = #arg.sin_cos();));
+                    stmts.push(self.sin_cos(&sn, &cn, dag, *a, &names));
                     names[s] = Some(quote!(#sn));
                     names[c] = Some(quote!(#cn));
                     continue;
@@ -310,10 +380,21 @@ impl Body<'_> {
                 let y = self.expr_of(dag, *b, names, 3);
                 (quote!(#x / #y), 2)
             }
+            Node::Powf(a, b) if self.libm => {
+                let x = self.expr_of(dag, *a, names, 0);
+                let y = self.expr_of(dag, *b, names, 0);
+                let f = self.libm_name("pow");
+                (quote!(libm::#f(#x, #y)), 4)
+            }
             Node::Powf(a, b) => {
                 let x = self.expr_of(dag, *a, names, 4);
                 let y = self.expr_of(dag, *b, names, 0);
                 (quote!(#x.powf(#y)), 4)
+            }
+            Node::Call(f, a) if self.libm => {
+                let x = self.expr_of(dag, *a, names, 0);
+                let m = self.libm_name(libm_base(*f));
+                (quote!(libm::#m(#x)), 4)
             }
             Node::Call(f, a) => {
                 let x = self.expr_of(dag, *a, names, 4);
@@ -343,33 +424,55 @@ impl Body<'_> {
     }
 }
 
-fn arg_tokens(args: &[Arg], used: &[bool; 5]) -> Vec<TokenStream> {
-    args.iter()
-        .map(|a| {
-            let u = used[*a as usize];
-            let (n, ty) = match a {
-                Arg::X => ("x", quote!(&nalgebra::SVector<f64, NX>)),
-                Arg::Xa => ("xa", quote!(&nalgebra::SVector<f64, NA>)),
-                Arg::U => ("u", quote!(&nalgebra::SVector<f64, NU>)),
-                Arg::XDot => ("xdot", quote!(&nalgebra::SVector<f64, NX>)),
-                Arg::P => ("p", quote!(&Params)),
-            };
-            let id = if u {
-                format_ident!("{}", n)
-            } else {
-                format_ident!("_{}", n)
-            };
-            quote!(#id: #ty)
-        })
-        .collect()
+
+/// `::feedlin_model::Arg::X` and friends.
+fn arg_tokens(a: Arg) -> TokenStream {
+    let v = format_ident!("{}", format!("{a:?}"));
+    quote!(::feedlin_model::Arg::#v)
 }
 
-fn used_args(dag: &Dag, roots: &[Id], syms: &[Symbol], xdot_base: usize) -> [bool; 5] {
-    let mut used = [false; 5];
+/// `::feedlin_model::Function::Law(::feedlin_model::System::Plant)` and friends.
+fn function_tokens(f: Function) -> TokenStream {
+    let dbg = format!("{f:?}");
+    match dbg.split_once('(') {
+        Some((v, s)) => {
+            let (v, s) = (format_ident!("{}", v), format_ident!("{}", s.trim_end_matches(')')));
+            quote!(::feedlin_model::Function::#v(::feedlin_model::System::#s))
+        }
+        None => {
+            let v = format_ident!("{}", dbg);
+            quote!(::feedlin_model::Function::#v)
+        }
+    }
+}
+
+fn check_tokens(c: &Check) -> TokenStream {
+    use feedlin_model::{Along, Wrt};
+    let (t, s) = (function_tokens(c.target), function_tokens(c.source));
+    let (ti, si) = (c.target_idx, c.source_idx);
+    let w = format_ident!("{}", match c.wrt {
+        Wrt::X => "X",
+        Wrt::Xa => "Xa",
+        Wrt::XXa => "XXa",
+        Wrt::U => "U",
+    });
+    let along = match c.along {
+        Along::Unit(l) => quote!(::feedlin_model::Along::Unit(#l)),
+        Along::Column(f, k) => {
+            let f = function_tokens(f);
+            quote!(::feedlin_model::Along::Column(#f, #k))
+        }
+        Along::Xdot => quote!(::feedlin_model::Along::Xdot),
+    };
+    quote!(::feedlin_model::Check { target: #t, target_idx: #ti, source: #s, source_idx: #si, wrt: ::feedlin_model::Wrt::#w, along: #along })
+}
+
+fn used_args(dag: &Dag, roots: &[Id], syms: &[Symbol], xdot_base: usize) -> [bool; 7] {
+    let mut used = [false; 7];
     for id in dag.reachable(roots) {
         if let Node::Var(k) = dag.nodes[id] {
             let a = if k >= xdot_base {
-                Arg::XDot
+                Arg::Xdot
             } else {
                 match syms[k].kind {
                     Kind::Param => Arg::P,
@@ -382,20 +485,6 @@ fn used_args(dag: &Dag, roots: &[Id], syms: &[Symbol], xdot_base: usize) -> [boo
         }
     }
     used
-}
-
-fn dims(rows: usize, cols: usize) -> (TokenStream, TokenStream) {
-    let r = Literal::usize_unsuffixed(rows);
-    let c = Literal::usize_unsuffixed(cols);
-    (quote!(#r), quote!(#c))
-}
-
-fn matrix_expr(rows: usize, cols: usize, outs: &[TokenStream]) -> (TokenStream, TokenStream) {
-    let (r, c) = dims(rows, cols);
-    (
-        quote!(nalgebra::SMatrix<f64, #r, #c>),
-        quote!(nalgebra::SMatrix::<f64, #r, #c>::from_row_slice(&[#(#outs),*])),
-    )
 }
 
 fn formula_doc(f: &FnDef, syms: &[Symbol]) -> String {
@@ -421,856 +510,266 @@ fn formula_doc(f: &FnDef, syms: &[Symbol]) -> String {
     if lines.is_empty() {
         String::new()
     } else {
-        format!(
-            "\n\nEntries (row-major, zeros omitted; long ones left out):\n{}",
-            lines.join("\n")
-        )
+        format!("\n\nEntries (row-major, zeros omitted; long ones left out):\n{}", lines.join("\n"))
     }
 }
 
-/// Builds the generated-function list of a model from its derivation.
-pub fn functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
-    let names = |list: &[usize]| {
-        list.iter()
-            .map(|&k| m.sym_name(k).to_string())
-            .collect::<Vec<_>>()
+/// The state and parameter arguments of a system's functions, in call order.
+fn system_args(s: System) -> Vec<Arg> {
+    let mut a = state_args(s);
+    a.push(Arg::P);
+    a
+}
+
+/// Plain argument names (`x, xa, p`) for calling another generated function.
+fn arg_names(args: &[Arg]) -> Vec<Ident> {
+    args.iter().map(|a| format_ident!("{}", a.name())).collect()
+}
+
+/// Rows (outputs) and columns (inputs) of a system's beta.
+fn beta_shape(d: &Derivation, s: System) -> (usize, usize) {
+    let fl = linearisation(d, s).expect("planned systems exist");
+    (fl.b.len(), fl.beta.first().map_or(0, |r| r.len()))
+}
+
+/// A matrix function: its item and its operation count.
+fn matrix_item(cx: &Cx, f: &FnDef) -> (TokenStream, OpCount) {
+    let mut dag = Dag::default();
+    let roots: Vec<Id> = f.exprs.iter().map(|e| dag.add_expr(e)).collect();
+    let ops = OpCount { name: f.id.name().into(), before: f.exprs.iter().map(tree_op_count).sum(), after: dag.op_count(&roots) };
+    let used = used_args(&dag, &roots, cx.syms, cx.xdot_base);
+    let (stmts, outs) = cx.lower(&dag, &roots);
+    let ty = cx.matrix(f.rows, f.cols);
+    let value = cx.matrix_value(f.rows, f.cols, &outs);
+    let name = format_ident!("{}", f.id.name());
+    let params = cx.params(&f.args, &used);
+    let shape = if f.cols == 1 { String::new() } else { " (row-major)".into() };
+    let doc = docs(&format!("{}\n\nShape {} x {}{shape}.{}\n\nSource: {}", f.doc, f.rows, f.cols, formula_doc(f, cx.syms), cx.spec_path));
+    let item = quote! {
+        #doc
+        #[inline]
+        pub fn #name(#(#params),*) -> #ty {
+            #stmts
+            #value
+        }
     };
-    let st = names(&m.states);
-    let inp = names(&m.inputs);
-    let outn: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
-    let ex = |v: &[Term]| v.iter().map(|t| t.expr.clone()).collect::<Vec<_>>();
-    let rowmaj = |cols: &[Vec<Term>], rows: usize| {
-        (0..rows)
-            .flat_map(|i| cols.iter().map(move |c| c[i].expr.clone()))
-            .collect::<Vec<_>>()
+    (item, ops)
+}
+
+/// b and beta of one system together, sharing their subexpressions.
+fn b_beta_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
+    let fl = linearisation(d, s).expect("planned systems exist");
+    let terms = || fl.b.iter().chain(fl.beta.iter().flatten());
+    let mut dag = Dag::default();
+    let roots: Vec<Id> = terms().map(|t| dag.add_expr(&t.expr)).collect();
+    let name = format!("{}b_beta", s.prefix());
+    let ops = OpCount { name: name.clone(), before: terms().map(|t| tree_op_count(&t.expr)).sum(), after: dag.op_count(&roots) };
+    let used = used_args(&dag, &roots, cx.syms, cx.xdot_base);
+    let (stmts, outs) = cx.lower(&dag, &roots);
+    let (rows, cols) = beta_shape(d, s);
+    let (bty, bval) = (cx.matrix(rows, 1), cx.matrix_value(rows, 1, &outs[..rows]));
+    let (betaty, betaval) = (cx.matrix(rows, cols), cx.matrix_value(rows, cols, &outs[rows..]));
+    let params = cx.params(&system_args(s), &used);
+    let doc = docs(&format!("b and beta of the {} evaluated together (shared subexpressions).\n\nSource: {}", describe(s), cx.spec_path));
+    let name = format_ident!("{}", name);
+    let item = quote! {
+        #doc
+        #[inline]
+        pub fn #name(#(#params),*) -> (#bty, #betaty) {
+            #stmts
+            (#bval, #betaval)
+        }
     };
-    let mat = |rows: &[Vec<Term>]| {
-        rows.iter()
-            .flat_map(|r| r.iter().map(|t| t.expr.clone()))
-            .collect::<Vec<_>>()
+    (item, ops)
+}
+
+/// The law, alpha or margin of one system (they call `b_beta`).
+fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
+    let s = match item {
+        Item::Law(s) | Item::Alpha(s) | Item::Margin(s) => *s,
+        _ => unreachable!("law_item takes laws"),
     };
-    let nx = m.states.len();
-    let nu = m.inputs.len();
-    let mut fs = vec![];
-    let mut ck = vec![];
-    let mk = |name: &str,
-              doc: String,
-              args: Vec<Arg>,
-              rows: usize,
-              cols: usize,
-              exprs: Vec<Expr>,
-              rn: Vec<String>,
-              cn: Vec<String>| FnDef {
-        name: name.into(),
-        doc,
-        args,
-        rows,
-        cols,
-        exprs,
-        row_names: rn,
-        col_names: cn,
-    };
-    let chk = |ck: &mut Vec<CheckDef>,
-               target: &str,
-               ti: usize,
-               source: &str,
-               si: usize,
-               wrt: &'static str,
-               along: (&str, usize)| {
-        ck.push(CheckDef {
-            target: target.into(),
-            target_idx: ti,
-            source: source.into(),
-            source_idx: si,
-            wrt,
-            along: (along.0.into(), along.1),
-        })
-    };
-    use Arg::*;
-    fs.push(mk(
-        "f",
-        "Drift f(x) of x' = f(x) + G(x) u.".into(),
-        vec![X, P],
-        nx,
-        1,
-        ex(&d.f),
-        st.clone(),
-        vec![],
-    ));
-    fs.push(mk(
-        "g",
-        "Input matrix G(x) (column j multiplies input j).".into(),
-        vec![X, P],
-        nx,
-        nu,
-        rowmaj(&d.g, nx),
-        st.clone(),
-        inp.clone(),
-    ));
-    let xdot: Vec<Expr> = (0..nx)
-        .map(|i| {
-            let mut ts = vec![d.f[i].expr.clone()];
-            for (j, &u) in m.inputs.iter().enumerate() {
-                if !d.g[j][i].expr.is_zero_literal() {
-                    ts.push(Expr::Mul(vec![d.g[j][i].expr.clone(), Expr::Sym(u)]));
+    let args = system_args(s);
+    let sig = cx.params(&args, &[true; 7]);
+    let names = arg_names(&args);
+    let (rows, cols) = beta_shape(d, s);
+    let (vty, uty) = (cx.vector(usize_tokens(rows)), cx.vector(usize_tokens(cols)));
+    let (iface, ft) = (&cx.iface, &cx.ft);
+    let bb = format_ident!("{}b_beta", s.prefix());
+    let name = format_ident!("{}", item.id().expect("laws are table items").name());
+    let what = describe(s);
+    let sing = singular_set(&linearisation(d, s).expect("planned").det, cx.syms);
+    let tol = if cx.iface.is_empty() { "[`SINGULARITY_TOLERANCE`]".to_string() } else { "[`feedlin_model::SINGULARITY_TOLERANCE`]".to_string() };
+    match item {
+        Item::Law(_) => {
+            let doc = docs(&format!("Feedback-linearising law of the {what}: the input u with beta u = v - b, so that y^(r) = v.\n\nReturns an error instead of NaN where beta is numerically singular (LU pivot ratio below {tol}) or not finite.\n\nSingular set: {sing}.\n\nSource: {}", cx.spec_path));
+            quote! {
+                #doc
+                pub fn #name(#(#sig,)* v: &#vty) -> Result<#uty, #iface LawError> {
+                    let (b, beta) = #bb(#(#names),*);
+                    #iface solve(&beta, &(v - b))
                 }
             }
-            Expr::Add(ts)
-        })
-        .collect();
-    fs.push(mk(
-        "xdot",
-        "State derivative x' = f(x) + G(x) u.".into(),
-        vec![X, U, P],
-        nx,
-        1,
-        xdot,
-        st.clone(),
-        vec![],
-    ));
-    for i in 0..nx {
-        for j in 0..nu {
-            chk(&mut ck, "g", i * nu + j, "xdot", i, "u", ("unit", j));
         }
-    }
-    fs.push(mk(
-        "h",
-        "Outputs y = h(x).".into(),
-        vec![X, P],
-        nu,
-        1,
-        ex(&d.h),
-        outn.clone(),
-        vec![],
-    ));
-    lin_fns(
-        &mut fs,
-        &mut ck,
-        "",
-        &d.plant,
-        &outn,
-        &inp,
-        "x",
-        &["f", "g"],
-        vec![X, P],
-        "plant",
-    );
-    fs.push(mk("b_dot", "Directional derivative of b along a state velocity: (db/dx) xdot. With xdot = x', this is b'.".into(), vec![X, XDot, P], nu, 1, ex(&d.b_dot), outn.clone(), vec![]));
-    fs.push(mk("beta_dot", "Directional derivative of beta along a state velocity: sum_k (dbeta/dx_k) xdot_k. With xdot = x', this is beta'.".into(), vec![X, XDot, P], nu, nu, mat(&d.beta_dot), outn.clone(), inp.clone()));
-    for i in 0..nu {
-        chk(&mut ck, "b_dot", i, "b", i, "x", ("xdot", 0));
-        for j in 0..nu {
-            chk(
-                &mut ck,
-                "beta_dot",
-                i * nu + j,
-                "beta",
-                i * nu + j,
-                "x",
-                ("xdot", 0),
-            );
-        }
-    }
-    if let Some(a) = &d.act {
-        let na = m.act_states.len();
-        let ma = m.act_inputs.len();
-        let ast = names(&m.act_states);
-        let ain = names(&m.act_inputs);
-        let aout: Vec<String> = m
-            .actuators
-            .as_ref()
-            .map(|x| x.outputs.iter().map(|o| o.name.clone()).collect())
-            .unwrap_or_default();
-        fs.push(mk(
-            "drive",
-            "Drive map: plant inputs u = d(x_a) produced by the actuators.".into(),
-            vec![Xa, P],
-            nu,
-            1,
-            ex(&a.drive),
-            inp.clone(),
-            vec![],
-        ));
-        fs.push(mk(
-            "fa",
-            "Actuator drift f_a(x_a) of x_a' = f_a(x_a) + G_a(x_a) u_a.".into(),
-            vec![Xa, P],
-            na,
-            1,
-            ex(&a.fa),
-            ast.clone(),
-            vec![],
-        ));
-        fs.push(mk(
-            "ga",
-            "Actuator input matrix G_a(x_a).".into(),
-            vec![Xa, P],
-            na,
-            ma,
-            rowmaj(&a.ga, na),
-            ast.clone(),
-            ain.clone(),
-        ));
-        fs.push(mk(
-            "n",
-            "N = d drive / d x_a (the paper's eq. 52 for the tri-rotor).".into(),
-            vec![Xa, P],
-            nu,
-            na,
-            mat(&a.n),
-            inp.clone(),
-            ast.clone(),
-        ));
-        for i in 0..nu {
-            for k in 0..na {
-                chk(&mut ck, "n", i * na + k, "drive", i, "xa", ("unit", k));
+        Item::Alpha(_) => {
+            let doc = docs(&format!("alpha = -beta^-1 b of the {what} (the law at v = 0; the paper writes u = alpha + beta^-1 v).\n\nSingular set: {sing}."));
+            quote! {
+                #doc
+                pub fn #name(#(#sig),*) -> Result<#uty, #iface LawError> {
+                    let (b, beta) = #bb(#(#names),*);
+                    #iface solve(&beta, &(-b))
+                }
             }
         }
-        let mut all_st = st.clone();
-        all_st.extend(ast.iter().cloned());
-        fs.push(mk(
-            "big_f",
-            "Drift of plant plus actuators, F(x, x_a) = [f(x) + G(x) d(x_a); f_a(x_a)].".into(),
-            vec![X, Xa, P],
-            nx + na,
-            1,
-            ex(&a.big_f),
-            all_st.clone(),
-            vec![],
-        ));
-        let big_g: Vec<Expr> = (0..nx + na)
-            .flat_map(|i| (0..ma).map(move |j| (i, j)))
-            .map(|(i, j)| {
-                if i < nx {
-                    Expr::int(0)
-                } else {
-                    a.ga[j][i - nx].expr.clone()
+        _ => {
+            let doc = docs(&format!("Scale-free distance of the {what}'s beta from singularity: smallest over largest LU pivot magnitude of the row-equilibrated beta (0 when singular).\n\nSingular set: {sing}."));
+            quote! {
+                #doc
+                pub fn #name(#(#sig),*) -> #ft {
+                    #iface margin(&#bb(#(#names),*).1)
+                }
+            }
+        }
+    }
+}
+
+/// det beta of one system from its factored form.
+fn det_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
+    let det = &linearisation(d, s).expect("planned").det;
+    let e = det_expr(det);
+    let mut dag = Dag::default();
+    let root = dag.add_expr(&e);
+    let name = Function::DetBeta(s).name();
+    let ops = OpCount { name: name.into(), before: tree_op_count(&det.expr), after: dag.op_count(&[root]) };
+    let used = used_args(&dag, &[root], cx.syms, cx.xdot_base);
+    let (stmts, outs) = cx.lower(&dag, &[root]);
+    let o = &outs[0];
+    let id = format_ident!("{}", name);
+    let params = cx.params(&system_args(s), &used);
+    let what = match s {
+        System::Plant => "plant",
+        System::Full => "full system",
+        System::Actuator => "actuator subsystem",
+    };
+    let doc = docs(&format!("det beta of the {what}, from its factored form: {}.\n\nSingular set: {}.\n\nSource: {}", det_text(det, cx.syms), singular_set(det, cx.syms), cx.spec_path));
+    let ft = &cx.ft;
+    let item = quote! {
+        #doc
+        pub fn #id(#(#params),*) -> #ft {
+            #stmts
+            #o
+        }
+    };
+    (item, ops)
+}
+
+/// The dispatch arm and the table entry of a table item (everything but `b_beta`).
+fn table_entry(cx: &Cx, d: &Derivation, item: &Item, index: usize) -> Option<(TokenStream, TokenStream)> {
+    let id = item.id()?;
+    let name = format_ident!("{}", id.name());
+    let i = Literal::usize_unsuffixed(index);
+    let (args, rows, cols, doc): (Vec<Arg>, usize, usize, String) = match item {
+        Item::Matrix(f) => (f.args.clone(), f.rows, f.cols, f.doc.clone()),
+        Item::Law(s) => {
+            let mut a = system_args(*s);
+            a.push(Arg::V);
+            (a, beta_shape(d, *s).1, 1, "feedback-linearising law u = beta^-1 (v - b)".into())
+        }
+        Item::Alpha(s) => (system_args(*s), beta_shape(d, *s).1, 1, "alpha = -beta^-1 b".into()),
+        Item::Margin(s) => (system_args(*s), 1, 1, "scale-free singularity margin of beta".into()),
+        Item::Det(s) => {
+            let what = match s {
+                System::Plant => "plant",
+                System::Full => "full system",
+                System::Actuator => "actuator subsystem",
+            };
+            (system_args(*s), 1, 1, format!("determinant of the {what}'s decoupling matrix"))
+        }
+        Item::BBeta(_) => return None,
+    };
+    let len = rows * cols;
+    let arm = match item {
+        Item::Law(s) => {
+            let call = cx.from_slices(&system_args(*s));
+            let r = Literal::usize_unsuffixed(beta_shape(d, *s).0);
+            let v = arg_tokens(Arg::V);
+            quote!(#i => {
+                ::feedlin_model::check_out(out, #len)?;
+                let u = #name(#(#call,)* &a.vector::<#r>(#v)?)?;
+                out.copy_from_slice(u.as_slice());
+            })
+        }
+        Item::Alpha(_) => {
+            let call = cx.from_slices(&args);
+            quote!(#i => {
+                ::feedlin_model::check_out(out, #len)?;
+                let u = #name(#(#call),*)?;
+                out.copy_from_slice(u.as_slice());
+            })
+        }
+        Item::Margin(_) | Item::Det(_) => {
+            let call = cx.from_slices(&args);
+            quote!(#i => {
+                ::feedlin_model::check_out(out, 1)?;
+                out[0] = #name(#(#call),*);
+            })
+        }
+        _ => {
+            let call = cx.from_slices(&args);
+            let c = Literal::usize_unsuffixed(cols);
+            // The typed result is column-major; the table is row-major.
+            quote!(#i => {
+                ::feedlin_model::check_out(out, #len)?;
+                let r = #name(#(#call),*);
+                for (k, o) in out.iter_mut().enumerate() {
+                    *o = r[(k / #c, k % #c)];
                 }
             })
-            .collect();
-        fs.push(mk(
-            "big_g",
-            "Input matrix of plant plus actuators, [0; G_a(x_a)].".into(),
-            vec![X, Xa, P],
-            nx + na,
-            ma,
-            big_g,
-            all_st,
-            ain.clone(),
-        ));
-        lin_fns(
-            &mut fs,
-            &mut ck,
-            "full_",
-            &a.full,
-            &outn,
-            &ain,
-            "xxa",
-            &["big_f", "big_g"],
-            vec![X, Xa, P],
-            "full system (plant plus actuators)",
-        );
-        lin_fns(
-            &mut fs,
-            &mut ck,
-            "act_",
-            &a.act,
-            &aout,
-            &ain,
-            "xa",
-            &["fa", "ga"],
-            vec![Xa, P],
-            "actuator subsystem",
-        );
-        if let Some((c1, c2)) = &a.c1c2 {
-            fs.push(mk("c1", "C1(x, x_a) = (db/dx) G + sum_k (dbeta/dx_k) x'_k with x' = f + G d(x_a), so that b_f = C1 u + C2 (eqs. 49-51).".into(), vec![X, Xa, P], nu, nu, mat(c1), outn.clone(), inp.clone()));
-            fs.push(mk(
-                "c2",
-                "C2(x, x_a) = (db/dx) f + beta N f_a (eqs. 49-51).".into(),
-                vec![X, Xa, P],
-                nu,
-                1,
-                ex(c2),
-                outn.clone(),
-                vec![],
-            ));
-        }
-        if let Some((r, j)) = &a.reference {
-            fs.push(mk("reference", "Reference map y_a,d = reference(u): the actuator outputs that produce plant input u (inverse of the drive map).".into(), vec![U, P], ma, 1, ex(r), aout.clone(), vec![]));
-            fs.push(mk(
-                "reference_jacobian",
-                "d reference / d u, for y_a,d' = (d reference / d u) u'.".into(),
-                vec![U, P],
-                ma,
-                nu,
-                mat(j),
-                aout.clone(),
-                inp.clone(),
-            ));
-            for i in 0..ma {
-                for jj in 0..nu {
-                    chk(
-                        &mut ck,
-                        "reference_jacobian",
-                        i * nu + jj,
-                        "reference",
-                        i,
-                        "u",
-                        ("unit", jj),
-                    );
-                }
-            }
-        }
-    }
-    (fs, ck)
-}
-
-/// Functions of one linearisation: T, b, beta, and their finite-difference relations.
-fn lin_fns(
-    fs: &mut Vec<FnDef>,
-    ck: &mut Vec<CheckDef>,
-    prefix: &str,
-    fl: &crate::derive::Fl,
-    outn: &[String],
-    inn: &[String],
-    wrt: &'static str,
-    fields: &[&str; 2],
-    args: Vec<Arg>,
-    what: &str,
-) {
-    let mut t_exprs = vec![];
-    let mut t_names = vec![];
-    let mut row_of = vec![];
-    for (i, levels) in fl.lie.iter().enumerate() {
-        let mut rows = vec![];
-        for (k, t) in levels.iter().enumerate() {
-            rows.push(t_exprs.len());
-            t_exprs.push(t.expr.clone());
-            t_names.push(if k == 0 {
-                outn[i].clone()
-            } else {
-                format!("L^{k} {}", outn[i])
-            });
-        }
-        row_of.push(rows);
-    }
-    let m = fl.b.len();
-    let tname = format!("{prefix}t");
-    let bname = format!("{prefix}b");
-    let betaname = format!("{prefix}beta");
-    fs.push(FnDef {
-        name: tname.clone(),
-        doc: format!("Normal-form coordinates of the {what}: each output and its Lie derivatives L_F^k h_i, k < r_i (relative degrees {:?}).", fl.r),
-        args: args.clone(),
-        rows: t_exprs.len(),
-        cols: 1,
-        exprs: t_exprs,
-        row_names: t_names,
-        col_names: vec![],
-    });
-    fs.push(FnDef {
-        name: bname.clone(),
-        doc: format!("Drift b_i = L_F^(r_i) h_i of the {what}, so y^(r) = b + beta u."),
-        args: args.clone(),
-        rows: m,
-        cols: 1,
-        exprs: fl.b.iter().map(|t| t.expr.clone()).collect(),
-        row_names: outn.to_vec(),
-        col_names: vec![],
-    });
-    fs.push(FnDef {
-        name: betaname.clone(),
-        doc: format!("Decoupling matrix beta_ij = L_(G_j) L_F^(r_i - 1) h_i of the {what}."),
-        args,
-        rows: m,
-        cols: inn.len(),
-        exprs: fl
-            .beta
-            .iter()
-            .flat_map(|r| r.iter().map(|t| t.expr.clone()))
-            .collect(),
-        row_names: outn.to_vec(),
-        col_names: inn.to_vec(),
-    });
-    let along_f = format!("col:{}", fields[0]);
-    let along_g = format!("col:{}", fields[1]);
-    for (i, rows) in row_of.iter().enumerate() {
-        for w in rows.windows(2) {
-            ck.push(CheckDef {
-                target: tname.clone(),
-                target_idx: w[1],
-                source: tname.clone(),
-                source_idx: w[0],
-                wrt,
-                along: (along_f.clone(), 0),
-            });
-        }
-        let last = *rows.last().unwrap_or(&0);
-        ck.push(CheckDef {
-            target: bname.clone(),
-            target_idx: i,
-            source: tname.clone(),
-            source_idx: last,
-            wrt,
-            along: (along_f.clone(), 0),
-        });
-        for j in 0..inn.len() {
-            ck.push(CheckDef {
-                target: betaname.clone(),
-                target_idx: i * inn.len() + j,
-                source: tname.clone(),
-                source_idx: last,
-                wrt,
-                along: (along_g.clone(), j),
-            });
-        }
-    }
-}
-
-/// Product form of a factored determinant.
-fn det_expr(det: &Det) -> Expr {
-    let mut ts = vec![Expr::Num(det.coefficient, String::new())];
-    for f in &det.factors {
-        ts.push(Expr::Pow(
-            Box::new(f.expr.clone()),
-            Box::new(Expr::int(f.exponent)),
-        ));
-    }
-    Expr::Mul(ts)
-}
-
-/// The singular set of a determinant in words.
-pub fn singular_set(det: &Det, syms: &[Symbol]) -> String {
-    let parts: Vec<String> = det
-        .singular_factors()
-        .map(|f| format!("{} = 0", pretty::pretty(&f.expr, syms, 120)))
-        .collect();
-    if parts.is_empty() {
-        "never singular (no state-dependent factor of det beta can vanish; parameter factors must be nonzero)".into()
-    } else {
-        parts.join(" or ")
-    }
-}
-
-/// Factored determinant as text.
-pub fn det_text(det: &Det, syms: &[Symbol]) -> String {
-    let mut s = format!("{:e}", det.coefficient);
-    for f in &det.factors {
-        let t = pretty::pretty(&f.expr, syms, 120);
-        let t = if matches!(f.expr, Expr::Sym(_) | Expr::Call(..)) {
-            t
-        } else {
-            format!("({t})")
-        };
-        if f.exponent == 1 {
-            s.push_str(&format!(" * {t}"));
-        } else {
-            s.push_str(&format!(" * {t}^{}", f.exponent));
-        }
-    }
-    s
-}
-
-/// Emits one model module.
-pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
-    let (fns, checks) = functions(m, d);
-    let syms = {
-        let mut s = m.syms.clone();
-        for k in &m.states {
-            s.push(Symbol {
-                name: format!("{}_dot", m.sym_name(*k)),
-                kind: Kind::Def,
-                desc: String::new(),
-                default: 0.0,
-                line: 0,
-            });
-        }
-        s
-    };
-    let body = Body {
-        syms: &syms,
-        m,
-        xdot_base: m.syms.len(),
-    };
-    let mut items = vec![];
-    let mut ops = vec![];
-    let mut dispatch = vec![];
-    let mut infos = vec![];
-    for (idx, f) in fns.iter().enumerate() {
-        let mut dag = Dag::default();
-        let roots: Vec<Id> = f.exprs.iter().map(|e| dag.add_expr(e)).collect();
-        ops.push(OpCount {
-            name: f.name.clone(),
-            before: f.exprs.iter().map(tree_op_count).sum(),
-            after: dag.op_count(&roots),
-        });
-        let used = used_args(&dag, &roots, &syms, m.syms.len());
-        let (stmts, outs) = body.lower(&dag, &roots);
-        let (ty, value) = matrix_expr(f.rows, f.cols, &outs);
-        let name = format_ident!("{}", f.name);
-        let args = arg_tokens(&f.args, &used);
-        let doc = format!(
-            "{}\n\nShape {} x {}{}.{}\n\nSource: {spec_path}",
-            f.doc,
-            f.rows,
-            f.cols,
-            if f.cols == 1 {
-                String::new()
-            } else {
-                " (row-major)".into()
-            },
-            formula_doc(f, &syms)
-        );
-        items.push(quote! {
-            #[doc = #doc]
-            #[inline]
-            pub fn #name(#(#args),*) -> #ty {
-                #stmts
-                #value
-            }
-        });
-        let call_args: Vec<TokenStream> = f.args.iter().map(|a| a.typed_from_args()).collect();
-        let i = Literal::usize_unsuffixed(idx);
-        // Row-major into `out`.
-        let write = quote! {
-            let r = #name(#(#call_args),*);
-            for (k, o) in out.iter_mut().enumerate().take(r.len()) {
-                *o = r[(k / r.ncols(), k % r.ncols())];
-            }
-        };
-        dispatch.push(quote!(#i => { #write }));
-        let fname = &f.name;
-        let (r, c) = (
-            Literal::usize_unsuffixed(f.rows),
-            Literal::usize_unsuffixed(f.cols),
-        );
-        let argnames: Vec<&str> = f.args.iter().map(|a| a.name()).collect();
-        let fdoc = &f.doc;
-        infos.push(quote!(crate::FnInfo { name: #fname, doc: #fdoc, rows: #r, cols: #c, args: &[#(#argnames),*] }));
-    }
-    // Combined b and beta share their common subexpressions; the laws use them.
-    let mut law_items = vec![];
-    let mut laws_info = vec![];
-    let mut law_dispatch = vec![];
-    let n_fns = fns.len();
-    let mut extra_idx = n_fns;
-    let mut add_law = |prefix: &str,
-                       fl: &crate::derive::Fl,
-                       state_args: Vec<Arg>,
-                       what: &str,
-                       singular: String,
-                       items: &mut Vec<TokenStream>| {
-        let mut dag = Dag::default();
-        let roots: Vec<Id> =
-            fl.b.iter()
-                .chain(fl.beta.iter().flatten())
-                .map(|t| dag.add_expr(&t.expr))
-                .collect();
-        let mut args = state_args.clone();
-        args.push(Arg::P);
-        let used = used_args(&dag, &roots, &syms, m.syms.len());
-        let (stmts, outs) = body.lower(&dag, &roots);
-        let mrows = fl.b.len();
-        let mcols = fl.beta.first().map_or(0, |r| r.len());
-        let (bty, bval) = matrix_expr(mrows, 1, &outs[..mrows]);
-        let (_, betaval) = matrix_expr(mrows, mcols, &outs[mrows..]);
-        let (r, c) = dims(mrows, mcols);
-        let bb = format_ident!("{}b_beta", prefix);
-        let argt = arg_tokens(&args, &used);
-        let doc = doc_text(&format!("b and beta of the {what} evaluated together (shared subexpressions).\n\nSource: {spec_path}"));
-        ops.push(OpCount {
-            name: format!("{prefix}b_beta"),
-            before: fl
-                .b
-                .iter()
-                .chain(fl.beta.iter().flatten())
-                .map(|t| tree_op_count(&t.expr))
-                .sum(),
-            after: dag.op_count(&roots),
-        });
-        let sing = singular.clone();
-        items.push(quote! {
-            #[doc = #doc]
-            #[inline]
-            pub fn #bb(#(#argt),*) -> (#bty, nalgebra::SMatrix<f64, #r, #c>) {
-                #stmts
-                (#bval, #betaval)
-            }
-        });
-        let all: Vec<TokenStream> = args
-            .iter()
-            .map(|a| match a {
-                Arg::X => quote!(x),
-                Arg::Xa => quote!(xa),
-                Arg::U => quote!(u),
-                Arg::XDot => quote!(xdot),
-                Arg::P => quote!(p),
-            })
-            .collect();
-        let sig = arg_tokens(&args, &[true; 5]);
-        let law = format_ident!("{}law", prefix);
-        let alpha = format_ident!("{}alpha", prefix);
-        let margin = format_ident!("{}singularity_margin", prefix);
-        let law_doc = doc_text(&format!("Feedback-linearising law of the {what}: the input u with beta u = v - b, so that y^(r) = v.\n\nReturns an error instead of NaN where beta is numerically singular (LU pivot ratio below [`crate::SINGULARITY_TOLERANCE`]) or not finite.\n\nSingular set: {sing}.\n\nSource: {spec_path}"));
-        let alpha_doc = doc_text(&format!("alpha = -beta^-1 b of the {what} (the law at v = 0; the paper writes u = alpha + beta^-1 v).\n\nSingular set: {sing}."));
-        let margin_doc = doc_text(&format!("Scale-free distance of the {what}'s beta from singularity: smallest over largest LU pivot magnitude of the row-equilibrated beta (0 when singular).\n\nSingular set: {sing}."));
-        items.push(quote! {
-            #[doc = #law_doc]
-            pub fn #law(#(#sig,)* v: &nalgebra::SVector<f64, #r>) -> Result<nalgebra::SVector<f64, #c>, crate::LawError> {
-                let (b, beta) = #bb(#(#all),*);
-                crate::solve(&beta, &(v - b))
-            }
-            #[doc = #alpha_doc]
-            pub fn #alpha(#(#sig),*) -> Result<nalgebra::SVector<f64, #c>, crate::LawError> {
-                let (b, beta) = #bb(#(#all),*);
-                crate::solve(&beta, &(-b))
-            }
-            #[doc = #margin_doc]
-            pub fn #margin(#(#sig),*) -> f64 {
-                crate::margin(&#bb(#(#all),*).1)
-            }
-        });
-        let call_args: Vec<TokenStream> = args.iter().map(|a| a.typed_from_args()).collect();
-        for (kind, fname) in [
-            ("law", law.clone()),
-            ("alpha", alpha.clone()),
-            ("singularity_margin", margin.clone()),
-        ] {
-            let i = Literal::usize_unsuffixed(extra_idx);
-            extra_idx += 1;
-            let body = match kind {
-                "law" => quote! {
-                    let v = nalgebra::SVector::<f64, #r>::from_column_slice(&a.v[..#r]);
-                    let u = #fname(#(#call_args,)* &v)?;
-                    out[..#c].copy_from_slice(u.as_slice());
-                },
-                "alpha" => quote! {
-                    let u = #fname(#(#call_args),*)?;
-                    out[..#c].copy_from_slice(u.as_slice());
-                },
-                _ => quote!(out[0] = #fname(#(#call_args),*);),
-            };
-            law_dispatch.push(quote!(#i => { #body }));
-            let name = format!("{prefix}{kind}");
-            let rows = if kind == "singularity_margin" {
-                1
-            } else {
-                mcols
-            };
-            let rl = Literal::usize_unsuffixed(rows);
-            let mut argn: Vec<&str> = args.iter().map(|a| a.name()).collect();
-            if kind == "law" {
-                argn.push("v");
-            }
-            let d = match kind {
-                "law" => "feedback-linearising law u = beta^-1 (v - b)",
-                "alpha" => "alpha = -beta^-1 b",
-                _ => "scale-free singularity margin of beta",
-            };
-            laws_info.push(quote!(crate::FnInfo { name: #name, doc: #d, rows: #rl, cols: 1, args: &[#(#argn),*] }));
         }
     };
-    add_law(
-        "",
-        &d.plant,
-        vec![Arg::X],
-        "plant",
-        singular_set(&d.plant.det, &syms),
-        &mut law_items,
-    );
-    if let Some(a) = &d.act {
-        add_law(
-            "full_",
-            &a.full,
-            vec![Arg::X, Arg::Xa],
-            "full system (plant plus actuators)",
-            singular_set(&a.full.det, &syms),
-            &mut law_items,
-        );
-        add_law(
-            "act_",
-            &a.act,
-            vec![Arg::Xa],
-            "actuator subsystem",
-            singular_set(&a.act.det, &syms),
-            &mut law_items,
-        );
-    }
-    // Determinants from their factored forms.
-    let mut det_items = vec![];
-    let mut dets = vec![("det_beta", &d.plant.det, vec![Arg::X, Arg::P], "plant")];
-    if let Some(a) = &d.act {
-        dets.push((
-            "full_det_beta",
-            &a.full.det,
-            vec![Arg::X, Arg::Xa, Arg::P],
-            "full system",
-        ));
-        dets.push((
-            "act_det_beta",
-            &a.act.det,
-            vec![Arg::Xa, Arg::P],
-            "actuator subsystem",
-        ));
-    }
-    for (name, det, args, what) in dets {
-        let e = det_expr(det);
-        let mut dag = Dag::default();
-        let root = dag.add_expr(&e);
-        ops.push(OpCount {
-            name: name.into(),
-            before: tree_op_count(&det.expr),
-            after: dag.op_count(&[root]),
-        });
-        let used = used_args(&dag, &[root], &syms, m.syms.len());
-        let (stmts, outs) = body.lower(&dag, &[root]);
-        let o = &outs[0];
-        let id = format_ident!("{}", name);
-        let argt = arg_tokens(&args, &used);
-        let doc = doc_text(&format!("det beta of the {what}, from its factored form: {}.\n\nSingular set: {}.\n\nSource: {spec_path}", det_text(det, &syms), singular_set(det, &syms)));
-        det_items.push(quote! {
-            #[doc = #doc]
-            pub fn #id(#(#argt),*) -> f64 {
-                #stmts
-                #o
-            }
-        });
-        let i = Literal::usize_unsuffixed(extra_idx);
-        extra_idx += 1;
-        let call_args: Vec<TokenStream> = args.iter().map(|a| a.typed_from_args()).collect();
-        law_dispatch.push(quote!(#i => { out[0] = #id(#(#call_args),*); }));
-        let argn: Vec<&str> = args.iter().map(|a| a.name()).collect();
-        let dd = format!("determinant of the {what}'s decoupling matrix");
-        laws_info.push(
-            quote!(crate::FnInfo { name: #name, doc: #dd, rows: 1, cols: 1, args: &[#(#argn),*] }),
-        );
-    }
+    let (fid, fname) = (function_tokens(id), id.name());
+    let argt: Vec<TokenStream> = args.iter().map(|&a| arg_tokens(a)).collect();
+    let (r, c) = (Literal::usize_unsuffixed(rows), Literal::usize_unsuffixed(cols));
+    let info = quote!(::feedlin_model::FnInfo { id: #fid, name: #fname, doc: #doc, rows: #r, cols: #c, args: &[#(#argt),*] });
+    Some((arm, info))
+}
 
-    // Module header: dimensions, names, parameters.
-    let nx = Literal::usize_unsuffixed(m.states.len());
-    let nu = Literal::usize_unsuffixed(m.inputs.len());
-    let na = Literal::usize_unsuffixed(m.act_states.len());
-    let nua = Literal::usize_unsuffixed(m.act_inputs.len());
-    let strs = |list: &[usize]| {
-        list.iter()
-            .map(|&k| m.sym_name(k).to_string())
-            .collect::<Vec<_>>()
-    };
-    let descs = |list: &[usize]| {
-        list.iter()
-            .map(|&k| m.syms[k].desc.clone())
-            .collect::<Vec<_>>()
-    };
-    let (sn, sd, inn, ind, an, ad, ain, aind) = (
-        strs(&m.states),
-        descs(&m.states),
-        strs(&m.inputs),
-        descs(&m.inputs),
-        strs(&m.act_states),
-        descs(&m.act_states),
-        strs(&m.act_inputs),
-        descs(&m.act_inputs),
-    );
-    let outn: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
-    let outd: Vec<String> = m.outputs.iter().map(|o| o.text.clone()).collect();
-    let aoutn: Vec<String> = m
-        .actuators
-        .as_ref()
-        .map(|a| a.outputs.iter().map(|o| o.name.clone()).collect())
-        .unwrap_or_default();
-    let pn = strs(&m.params);
+/// Names of a list of symbols, and their descriptions.
+fn names_and_descs(m: &Model, list: &[usize]) -> (Vec<String>, Vec<String>) {
+    (list.iter().map(|&k| m.sym_name(k).to_string()).collect(), list.iter().map(|&k| m.syms[k].desc.clone()).collect())
+}
+
+/// Dimension consts, names, relative degrees and `Params`.
+fn header_items(cx: &Cx, d: &Derivation, opts: &Options) -> TokenStream {
+    let m = cx.m;
+    let n = |v: usize| Literal::usize_unsuffixed(v);
+    let (nx, nu, na, nua, np) = (n(m.states.len()), n(m.inputs.len()), n(m.act_states.len()), n(m.act_inputs.len()), n(m.params.len()));
+    let (sn, sd) = names_and_descs(m, &m.states);
+    let (inn, ind) = names_and_descs(m, &m.inputs);
+    let (an, ad) = names_and_descs(m, &m.act_states);
+    let (ain, _) = names_and_descs(m, &m.act_inputs);
+    let outn: Vec<&str> = m.outputs.iter().map(|o| o.name.as_str()).collect();
+    let outd: Vec<&str> = m.outputs.iter().map(|o| o.text.as_str()).collect();
+    let aoutn: Vec<String> = m.actuators.as_ref().map(|a| a.outputs.iter().map(|o| o.name.clone()).collect()).unwrap_or_default();
+    let (pn, _) = names_and_descs(m, &m.params);
+    let r: Vec<Literal> = d.plant.r.iter().map(|&x| n(x)).collect();
+    let ft = &cx.ft;
     let pdef: Vec<TokenStream> = m.params.iter().map(|&k| lit(m.syms[k].default)).collect();
     let pfields: Vec<Ident> = m.params.iter().map(|&k| ident(m.sym_name(k))).collect();
-    let pdocs: Vec<String> = m
+    let pdocs: Vec<TokenStream> = m
         .params
         .iter()
-        .map(|&k| {
-            format!(
-                "Parameter `{}` (spec default {}; models/{}.toml line {}).",
-                m.sym_name(k),
-                m.syms[k].default,
-                m.name,
-                m.syms[k].line
-            )
-        })
+        .map(|&k| docs(&format!("Parameter `{}` (spec default {}; {} line {}).", m.sym_name(k), m.syms[k].default, cx.spec_path, m.syms[k].line)))
         .collect();
     let pidx: Vec<Literal> = (0..m.params.len()).map(Literal::usize_unsuffixed).collect();
-    let np = Literal::usize_unsuffixed(m.params.len());
     // A model without parameters never reads the slice.
-    let p_arg = if m.params.is_empty() {
-        format_ident!("_p")
-    } else {
-        format_ident!("p")
+    let p_arg = if m.params.is_empty() { format_ident!("_p") } else { format_ident!("p") };
+    let serde = match opts.serde.as_deref() {
+        None => quote!(),
+        Some("") => quote!(#[derive(serde::Serialize, serde::Deserialize)]),
+        Some(feature) => quote!(#[cfg_attr(feature = #feature, derive(serde::Serialize, serde::Deserialize))]),
     };
-    let r: Vec<Literal> = d
-        .plant
-        .r
-        .iter()
-        .map(|&x| Literal::usize_unsuffixed(x))
-        .collect();
-    let (rf, ra, has_act) = match &d.act {
-        Some(a) => (
-            a.full
-                .r
-                .iter()
-                .map(|&x| Literal::usize_unsuffixed(x))
-                .collect::<Vec<_>>(),
-            a.act
-                .r
-                .iter()
-                .map(|&x| Literal::usize_unsuffixed(x))
-                .collect::<Vec<_>>(),
-            true,
-        ),
-        None => (vec![], vec![], false),
-    };
-    let has_c = d.act.as_ref().is_some_and(|a| a.c1c2.is_some());
-    let has_ref = d.act.as_ref().is_some_and(|a| a.reference.is_some());
-    let plant_sing = singular_set(&d.plant.det, &syms);
-    let full_sing = d
-        .act
-        .as_ref()
-        .map(|a| singular_set(&a.full.det, &syms))
-        .unwrap_or_default();
-    let plant_det = det_text(&d.plant.det, &syms);
-    let full_det = d
-        .act
-        .as_ref()
-        .map(|a| det_text(&a.full.det, &syms))
-        .unwrap_or_default();
-    let zd = Literal::usize_unsuffixed(d.plant.zero_dynamics_dim());
-    let zdf = Literal::usize_unsuffixed(d.act.as_ref().map_or(0, |a| a.full.zero_dynamics_dim()));
-    let ck: Vec<TokenStream> = checks
-        .iter()
-        .map(|c| {
-            let (t, ti, s, si, w, al, ai) = (&c.target, c.target_idx, &c.source, c.source_idx, c.wrt, &c.along.0, c.along.1);
-            quote!(crate::Check { target: #t, target_idx: #ti, source: #s, source_idx: #si, wrt: #w, along: #al, along_idx: #ai })
-        })
-        .collect();
-    let name = &m.name;
-    let mdoc = format!(
-        "Model `{}` generated from `{spec_path}`.\n\n{}\n\n- states ({}): {}\n- inputs ({}): {}\n- outputs: {}\n- parameters: {}\n- relative degrees {:?}, zero dynamics of dimension {}\n- det beta = {plant_det}\n- singular set of the plant law: {plant_sing}{}",
-        m.name,
-        m.doc,
-        m.states.len(),
-        sn.iter().zip(&sd).map(|(a, b)| format!("`{a}` {b}")).collect::<Vec<_>>().join(", "),
-        m.inputs.len(),
-        inn.iter().zip(&ind).map(|(a, b)| format!("`{a}` {b}")).collect::<Vec<_>>().join(", "),
-        outn.iter().zip(&outd).map(|(a, b)| format!("`{a} = {b}`")).collect::<Vec<_>>().join(", "),
-        m.params.iter().map(|&k| format!("`{}` = {}", m.sym_name(k), m.syms[k].default)).collect::<Vec<_>>().join(", "),
-        d.plant.r,
-        d.plant.zero_dynamics_dim(),
-        match &d.act {
-            Some(a) => format!(
-                "\n- actuator states: {}\n- actuator inputs: {}\n- full-system relative degrees {:?}; det beta_f = {full_det}\n- singular set of the classical (full-system) law: {full_sing}",
-                an.iter().zip(&ad).map(|(a, b)| format!("`{a}` {b}")).collect::<Vec<_>>().join(", "),
-                ain.iter().zip(&aind).map(|(a, b)| format!("`{a}` {b}")).collect::<Vec<_>>().join(", "),
-                a.full.r
-            ),
-            None => String::new(),
-        }
-    );
-    let tokens = quote! {
+    quote! {
         /// Number of plant states.
         pub const NX: usize = #nx;
         /// Number of plant inputs (and outputs).
@@ -1307,8 +806,9 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
         pub const RELATIVE_DEGREES: [usize; NU] = [#(#r),*];
         /// Parameters of the model, defaults from the spec.
         #[derive(Clone, Copy, Debug, PartialEq)]
+        #serde
         pub struct Params {
-            #(#[doc = #pdocs] pub #pfields: f64,)*
+            #(#pdocs pub #pfields: #ft,)*
         }
         impl Default for Params {
             fn default() -> Self {
@@ -1316,32 +816,102 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             }
         }
         impl Params {
-            /// Parameters from a slice in spec order.
-            pub fn from_slice(#p_arg: &[f64]) -> Self {
+            /// Parameters from a slice in spec order (at least `NP` entries).
+            pub fn from_slice(#p_arg: &[#ft]) -> Self {
                 Params { #(#pfields: p[#pidx],)* }
             }
             /// Parameters as an array in spec order.
-            pub fn to_array(&self) -> [f64; NP] {
+            pub fn to_array(&self) -> [#ft; NP] {
                 [#(self.#pfields),*]
             }
         }
-        #(#items)*
-        #(#law_items)*
-        #(#det_items)*
+    }
+}
+
+/// The error type, tolerance and guarded solve inside the file, for standalone and f32 output; the same code as feedlin-model's, in the chosen float type.
+fn support_items(cx: &Cx) -> TokenStream {
+    let src = include_str!("../../model/src/solve.rs");
+    let body: String = src
+        .lines()
+        .filter(|l| !l.starts_with("//!") && !l.starts_with("use "))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let (body, tol, eps) = if cx.f32 {
+        // Scale the tolerance with the float type's precision: the same number of ulps above rounding noise.
+        (body.replace("f64", "f32"), (1e-12 / f64::EPSILON * f32::EPSILON as f64) as f32 as f64, "f32")
+    } else {
+        (body, 1e-12, "f64")
+    };
+    let body = body.replace(
+        &format!("pub const SINGULARITY_TOLERANCE: {eps} = 1e-12;"),
+        &format!("pub const SINGULARITY_TOLERANCE: {eps} = {tol:e};"),
+    );
+    let body = body.replace("SMatrix<", &format!("{}::SMatrix<", cx.na)).replace("SVector<", &format!("{}::SVector<", cx.na)).replace("SVector::<", &format!("{}::SVector::<", cx.na));
+    let code: TokenStream = body.parse().expect("feedlin-model's solve.rs is valid Rust");
+    let ft = &cx.ft;
+    quote! {
+        /// Why a law could not be evaluated.
+        #[derive(Clone, Copy, Debug, PartialEq)]
+        pub enum LawError {
+            /// The decoupling matrix is numerically singular here; `margin` is its pivot ratio.
+            Singular { margin: #ft },
+            /// Some entry of b or beta is not finite (the state is on the singular set of the expressions themselves).
+            NonFinite,
+        }
+        impl core::fmt::Display for LawError {
+            fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                match self {
+                    LawError::Singular { margin } => write!(f, "decoupling matrix is singular here (pivot ratio {margin:e} < {SINGULARITY_TOLERANCE:e})"),
+                    LawError::NonFinite => write!(f, "b or beta is not finite here"),
+                }
+            }
+        }
+        impl core::error::Error for LawError {}
+        #code
+    }
+}
+
+/// The `Model` implementation: the function table, the check relations and the slice-level dispatch.
+fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) -> TokenStream {
+    let m = cx.m;
+    let (mut arms, mut infos) = (vec![], vec![]);
+    for item in &plan.items {
+        if let Some((arm, info)) = table_entry(cx, d, item, infos.len()) {
+            arms.push(arm);
+            infos.push(info);
+        }
+    }
+    let checks: Vec<TokenStream> = plan.checks.iter().map(check_tokens).collect();
+    let n = |v: usize| Literal::usize_unsuffixed(v);
+    let degrees = |s: System| -> Vec<Literal> { linearisation(d, s).map(|fl| fl.r.iter().map(|&x| n(x)).collect()).unwrap_or_default() };
+    let (rf, ra) = (degrees(System::Full), degrees(System::Actuator));
+    let has_act = d.act.is_some();
+    let has_c = d.act.as_ref().is_some_and(|a| a.c1c2.is_some());
+    let has_ref = d.act.as_ref().is_some_and(|a| a.reference.is_some());
+    let text = |s: System, f: fn(&crate::derive::Det, &[Symbol]) -> String| linearisation(d, s).map(|fl| f(&fl.det, cx.syms)).unwrap_or_default();
+    let (plant_det, plant_sing) = (text(System::Plant, det_text), text(System::Plant, singular_set));
+    let (full_det, full_sing) = (text(System::Full, det_text), text(System::Full, singular_set));
+    let zd = n(d.plant.zero_dynamics_dim());
+    let zdf = n(d.act.as_ref().map_or(0, |a| a.full.zero_dynamics_dim()));
+    let pdef: Vec<TokenStream> = m.params.iter().map(|&k| lit(m.syms[k].default)).collect();
+    let (name, spec_path) = (&m.name, cx.spec_path);
+    quote! {
         /// This model in the registry.
         pub struct ThisModel;
         /// The registry entry.
         pub static MODEL: ThisModel = ThisModel;
-        static INFO: crate::ModelInfo = crate::ModelInfo {
+        static INFO: ::feedlin_model::ModelInfo = ::feedlin_model::ModelInfo {
             name: #name,
-            doc: #mdoc,
+            doc: #doc,
             spec_path: #spec_path,
+            spec_hash: #spec_hash,
             state_names: &STATE_NAMES,
             state_descriptions: &STATE_DESCRIPTIONS,
             input_names: &INPUT_NAMES,
             input_descriptions: &INPUT_DESCRIPTIONS,
             output_names: &OUTPUT_NAMES,
             actuator_state_names: &ACTUATOR_STATE_NAMES,
+            actuator_state_descriptions: &ACTUATOR_STATE_DESCRIPTIONS,
             actuator_input_names: &ACTUATOR_INPUT_NAMES,
             actuator_output_names: &ACTUATOR_OUTPUT_NAMES,
             param_names: &PARAM_NAMES,
@@ -1358,26 +928,114 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             singular_set: #plant_sing,
             full_det_beta_factored: #full_det,
             full_singular_set: #full_sing,
-            functions: &[#(#infos,)* #(#laws_info),*],
-            checks: &[#(#ck),*],
+            functions: &[#(#infos),*],
+            checks: &[#(#checks),*],
         };
-        impl crate::Model for ThisModel {
-            fn info(&self) -> &'static crate::ModelInfo {
+        /// Parameters from a slice, refusing a wrong length.
+        fn params_from(p: &[f64]) -> Result<Params, ::feedlin_model::LawError> {
+            if p.len() != NP {
+                return Err(::feedlin_model::LawError::WrongLength { arg: ::feedlin_model::Arg::P, expected: NP, got: p.len() });
+            }
+            Ok(Params::from_slice(p))
+        }
+        impl ::feedlin_model::Model for ThisModel {
+            fn info(&self) -> &'static ::feedlin_model::ModelInfo {
                 &INFO
             }
-            fn call(&self, which: usize, a: &crate::Args<'_>, out: &mut [f64]) -> Result<(), crate::LawError> {
+            fn call(&self, which: usize, a: &::feedlin_model::Args<'_>, out: &mut [f64]) -> Result<(), ::feedlin_model::LawError> {
                 match which {
-                    #(#dispatch)*
-                    #(#law_dispatch)*
-                    _ => return Err(crate::LawError::UnknownFunction(which)),
+                    #(#arms)*
+                    _ => return Err(::feedlin_model::LawError::UnknownFunction(which)),
                 }
                 Ok(())
             }
         }
-    };
-    Emitted {
-        tokens,
-        module_doc: mdoc,
-        ops,
     }
+}
+
+/// Module documentation: what the model is, its dimensions, degrees, determinants and singular sets.
+fn module_doc(m: &Model, d: &Derivation, syms: &[Symbol], spec_path: &str) -> String {
+    let list = |ns: &[String], ds: &[String]| ns.iter().zip(ds).map(|(a, b)| format!("`{a}` {b}")).collect::<Vec<_>>().join(", ");
+    let (sn, sd) = names_and_descs(m, &m.states);
+    let (inn, ind) = names_and_descs(m, &m.inputs);
+    let (an, ad) = names_and_descs(m, &m.act_states);
+    let (ain, aind) = names_and_descs(m, &m.act_inputs);
+    let outs = m.outputs.iter().map(|o| format!("`{} = {}`", o.name, o.text)).collect::<Vec<_>>().join(", ");
+    let params = m.params.iter().map(|&k| format!("`{}` = {}", m.sym_name(k), m.syms[k].default)).collect::<Vec<_>>().join(", ");
+    let actuators = match &d.act {
+        Some(a) => format!(
+            "\n- actuator states: {}\n- actuator inputs: {}\n- full-system relative degrees {:?}; det beta_f = {}\n- singular set of the classical (full-system) law: {}",
+            list(&an, &ad),
+            list(&ain, &aind),
+            a.full.r,
+            det_text(&a.full.det, syms),
+            singular_set(&a.full.det, syms)
+        ),
+        None => String::new(),
+    };
+    format!(
+        "Model `{}` generated from `{spec_path}`.\n\n{}\n\n- states ({}): {}\n- inputs ({}): {}\n- outputs: {outs}\n- parameters: {params}\n- relative degrees {:?}, zero dynamics of dimension {}\n- det beta = {}\n- singular set of the plant law: {}{actuators}",
+        m.name,
+        m.doc,
+        m.states.len(),
+        list(&sn, &sd),
+        m.inputs.len(),
+        list(&inn, &ind),
+        d.plant.r,
+        d.plant.zero_dynamics_dim(),
+        det_text(&d.plant.det, syms),
+        singular_set(&d.plant.det, syms),
+    )
+}
+
+/// Emits one model module from its plan.
+pub fn emit(m: &Model, d: &Derivation, plan: &Plan, spec_path: &str, spec_hash: &str, opts: &Options) -> Emitted {
+    let mut syms = m.syms.clone();
+    for k in &m.states {
+        syms.push(Symbol { name: format!("{}_dot", m.sym_name(*k)), kind: Kind::Def, desc: String::new(), default: 0.0, line: 0 });
+    }
+    let self_contained = opts.self_contained();
+    let cx = Cx {
+        syms: &syms,
+        m,
+        xdot_base: m.syms.len(),
+        ft: if opts.float == Float::F32 { quote!(f32) } else { quote!(f64) },
+        na: quote!(nalgebra),
+        iface: if self_contained { quote!() } else { quote!(::feedlin_model::) },
+        libm: opts.no_std,
+        f32: opts.float == Float::F32,
+        spec_path,
+    };
+    let mut ops = vec![];
+    // Through feedlin-model's re-export, so a user crate needs no nalgebra dependency of its own (and cannot get a mismatched one).
+    let mut items = if self_contained { vec![] } else { vec![quote!(use ::feedlin_model::nalgebra;)] };
+    items.push(header_items(&cx, d, opts));
+    if self_contained {
+        items.push(support_items(&cx));
+    }
+    for item in &plan.items {
+        let (tokens, op) = match item {
+            Item::Matrix(f) => with_ops(matrix_item(&cx, f)),
+            Item::BBeta(s) => with_ops(b_beta_item(&cx, d, *s)),
+            Item::Det(s) => with_ops(det_item(&cx, d, *s)),
+            law => (law_item(&cx, d, law), None),
+        };
+        items.push(tokens);
+        ops.extend(op);
+    }
+    let module_doc = module_doc(m, d, &syms, spec_path);
+    let has_model = !self_contained;
+    if has_model {
+        items.push(model_impl(&cx, d, plan, &module_doc, spec_hash));
+    }
+    Emitted { tokens: quote!(#(#items)*), module_doc, ops, has_model }
+}
+
+fn with_ops((t, o): (TokenStream, OpCount)) -> (TokenStream, Option<OpCount>) {
+    (t, Some(o))
+}
+
+fn usize_tokens(v: usize) -> TokenStream {
+    let l = Literal::usize_unsuffixed(v);
+    quote!(#l)
 }

@@ -1,8 +1,21 @@
 //! feedlin-codegen: model spec (TOML) -> symbolic derivation (symbolica) -> optimized Rust feedback-linearising laws.
 //!
-//! Pipeline, one module per stage: [`spec`] reads the TOML, [`model`] resolves names and parses expressions, [`derive`] differentiates
-//! (through [`sym`], the only module that touches symbolica), [`optimize`] builds the shared DAG, [`emit`] makes tokens and [`render`] the text.
-//! [`report`] describes the derivation for people.
+//! Pipeline, one module per stage (see [`generate_with`]): [`spec`] reads the TOML, [`model`] resolves names and parses expressions,
+//! [`derive`] differentiates (through [`sym`], the only module that touches symbolica), [`plan`] decides the functions a model gets,
+//! [`emit`] lowers them through the shared DAG of [`optimize`] into tokens and [`render`] makes the text. [`report`] describes the derivation for people.
+//!
+//! In a build script, use [`Builder`]:
+//!
+//! ```no_run
+//! // build.rs
+//! fn main() {
+//!     if let Err(e) = feedlin_codegen::Builder::new().specs_dir("models").compile() {
+//!         eprintln!("{e}");
+//!         std::process::exit(1);
+//!     }
+//! }
+//! ```
+//! and in the crate: `feedlin_model::include_models!();`
 
 pub mod derive;
 pub mod emit;
@@ -10,11 +23,16 @@ pub mod error;
 pub mod expr;
 pub mod model;
 pub mod optimize;
+pub mod plan;
 pub mod pretty;
 pub mod render;
 pub mod report;
 pub mod spec;
 pub mod sym;
+mod builder;
+
+pub use builder::Builder;
+pub use emit::{Float, Options};
 
 use error::{Diagnostic, Errors, SourceMap};
 use std::path::{Path, PathBuf};
@@ -31,10 +49,27 @@ pub struct Generated {
     pub report: report::Report,
     /// Non-fatal diagnostics.
     pub warnings: Vec<Diagnostic>,
+    /// True when the module implements `feedlin_model::Model` (exports `MODEL`).
+    pub has_model: bool,
 }
 
-/// Generates one model from spec text. `display_path` is how the spec is named in messages and generated comments (keep it relative).
+/// FNV-1a hash of a spec's text, as 16 hex digits (recorded in the generated `ModelInfo`, so run records name the exact spec).
+pub fn spec_hash(text: &str) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// Generates one model from spec text with the default options (f64, using feedlin-model). `display_path` is how the spec is named in messages and generated comments (keep it relative).
 pub fn generate(display_path: &str, text: &str, cas: &sym::Cas) -> Result<Generated, Errors> {
+    generate_with(display_path, text, cas, &Options::default())
+}
+
+/// Generates one model from spec text: spec -> model -> derivation -> plan -> tokens -> text.
+pub fn generate_with(display_path: &str, text: &str, cas: &sym::Cas, opts: &Options) -> Result<Generated, Errors> {
     let src = SourceMap::new(display_path, text);
     let stem = Path::new(display_path)
         .file_stem()
@@ -67,7 +102,8 @@ pub fn generate(display_path: &str, text: &str, cas: &sym::Cas) -> Result<Genera
             return Err(Errors(vec![diag]));
         }
     };
-    let emitted = emit::emit(&model, &d, display_path);
+    let plan = plan::plan(&model, &d);
+    let emitted = emit::emit(&model, &d, &plan, display_path, &spec_hash(text), opts);
     let code = render::render(display_path, &emitted.tokens).map_err(|e| {
         Errors(vec![src.error(
             0,
@@ -81,6 +117,7 @@ pub fn generate(display_path: &str, text: &str, cas: &sym::Cas) -> Result<Genera
         code,
         report,
         warnings: d.warnings,
+        has_model: emitted.has_model,
     })
 }
 
@@ -108,6 +145,17 @@ pub fn compile_dir(
     display_prefix: &str,
     out_dir: &Path,
 ) -> Result<CompileReport, Errors> {
+    compile_dir_with(models_dir, display_prefix, out_dir, &Options::default(), "feedlin_models.rs")
+}
+
+/// [`compile_dir`] with options and the name of the file that includes every module.
+pub fn compile_dir_with(
+    models_dir: &Path,
+    display_prefix: &str,
+    out_dir: &Path,
+    opts: &Options,
+    include_file: &str,
+) -> Result<CompileReport, Errors> {
     let files = spec_files(models_dir).map_err(|e| Errors(vec![io_diag(models_dir, &e)]))?;
     let cas = sym::Cas::acquire()
         .map_err(|e| Errors(vec![plain(&models_dir.display().to_string(), e)]))?;
@@ -117,7 +165,7 @@ pub fn compile_dir(
         let name = f.file_name().and_then(|s| s.to_str()).unwrap_or_default();
         let display = format!("{display_prefix}/{name}");
         match std::fs::read_to_string(f) {
-            Ok(text) => match generate(&display, &text, &cas) {
+            Ok(text) => match generate_with(&display, &text, &cas, opts) {
                 Ok(g) => models.push(g),
                 Err(e) => all_errs.extend(e.0),
             },
@@ -127,19 +175,19 @@ pub fn compile_dir(
     if !all_errs.is_empty() {
         return Err(Errors(all_errs));
     }
-    write_all(&models, out_dir).map_err(|e| Errors(vec![io_diag(out_dir, &e)]))?;
+    write_all(&models, out_dir, include_file).map_err(|e| Errors(vec![io_diag(out_dir, &e)]))?;
     let mut inputs = files;
     inputs.insert(0, models_dir.to_path_buf());
     Ok(CompileReport { inputs, models })
 }
 
-/// Writes each model's module and the registry.
-pub fn write_all(models: &[Generated], out_dir: &Path) -> std::io::Result<()> {
+/// Writes each model's module and the file `include_file` that includes them all and lists the models.
+pub fn write_all(models: &[Generated], out_dir: &Path, include_file: &str) -> std::io::Result<()> {
     std::fs::create_dir_all(out_dir)?;
     for g in models {
         write_if_changed(&out_dir.join(format!("{}.rs", g.name)), &g.code)?;
     }
-    write_if_changed(&out_dir.join("registry.rs"), &render::registry(models))
+    write_if_changed(&out_dir.join(include_file), &render::include_file(models))
 }
 
 fn write_if_changed(path: &Path, text: &str) -> std::io::Result<()> {
@@ -159,7 +207,7 @@ fn io_diag(p: &Path, e: &std::io::Error) -> Diagnostic {
     )
 }
 
-fn plain(path: &str, msg: String) -> Diagnostic {
+pub(crate) fn plain(path: &str, msg: String) -> Diagnostic {
     Diagnostic {
         loc: error::Loc {
             path: path.to_string(),

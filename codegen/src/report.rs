@@ -1,7 +1,8 @@
 //! Human- and machine-readable summary of a derivation: relative degrees, zero dynamics, factored determinants, singular sets and operation counts.
 
 use crate::derive::{Derivation, Fl};
-use crate::emit::{det_text, singular_set, OpCount};
+use crate::emit::OpCount;
+use crate::plan::{det_text, singular_set};
 use crate::model::Model;
 use serde_json::{json, Value};
 

@@ -39,9 +39,9 @@ pub mod outer;
 pub mod report;
 pub mod sweep;
 
-use crate::eval::call;
+use crate::eval::call_named as call;
 use crate::integrate::{dp45, rk4, Dp45Options, EventKind, Span};
-use feedlin_generated::{Args, Model};
+use feedlin_model::{Args, Model};
 use nalgebra::{DMatrix, DVector};
 use outer::{ControllerKind, Outer};
 use std::cell::RefCell;

@@ -2,7 +2,7 @@
 
 use super::Run;
 use crate::plot::{plot_panels, Panel};
-use feedlin_generated::Model;
+use feedlin_model::Model;
 use std::fmt::Write as _;
 use std::path::Path;
 

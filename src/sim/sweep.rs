@@ -2,7 +2,7 @@
 
 use super::{simulate, Config};
 use crate::plot::{plot_heatmap, HeatmapLegend};
-use feedlin_generated::Model;
+use feedlin_model::Model;
 use std::fmt::Write as _;
 use std::io::Write as _;
 use std::path::Path;

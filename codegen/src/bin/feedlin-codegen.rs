@@ -1,11 +1,11 @@
 //! Command-line front end of the generator: `check`, `emit` and `report` (DESIGN.md section 4).
 
-use feedlin_codegen::{error::Errors, generate, sym::Cas, write_all, Generated};
+use feedlin_codegen::{error::Errors, generate_with, sym::Cas, write_all, Generated, Options};
 use std::process::ExitCode;
 
 const USAGE: &str = "usage:
   feedlin-codegen check SPEC...
-  feedlin-codegen emit SPEC... --out-dir DIR
+  feedlin-codegen emit SPEC... --out-dir DIR [--standalone] [--no-std] [--float f32|f64]
   feedlin-codegen report SPEC [--json]";
 
 fn main() -> ExitCode {
@@ -17,6 +17,7 @@ fn main() -> ExitCode {
     let mut specs = vec![];
     let mut out_dir = None;
     let mut json = false;
+    let mut opts = Options::default();
     let mut it = args[1..].iter();
     while let Some(a) = it.next() {
         match a.as_str() {
@@ -25,6 +26,13 @@ fn main() -> ExitCode {
                 None => return usage("--out-dir needs a directory"),
             },
             "--json" => json = true,
+            "--standalone" => opts.standalone = true,
+            "--no-std" => opts.no_std = true,
+            "--float" => match it.next().map(|f| f.parse()) {
+                Some(Ok(f)) => opts.float = f,
+                Some(Err(e)) => return usage(&e),
+                None => return usage("--float needs f32 or f64"),
+            },
             "-h" | "--help" => {
                 println!("{USAGE}");
                 return ExitCode::SUCCESS;
@@ -57,7 +65,7 @@ fn main() -> ExitCode {
     let mut errors = Errors::default();
     for s in &specs {
         match std::fs::read_to_string(s) {
-            Ok(text) => match generate(s, &text, &cas) {
+            Ok(text) => match generate_with(s, &text, &cas, &opts) {
                 Ok(g) => {
                     for w in &g.warnings {
                         eprint!("{w}");
@@ -89,7 +97,7 @@ fn main() -> ExitCode {
             let dir = out_dir.unwrap_or_default();
             let mut sorted: Vec<&Generated> = models.iter().collect();
             sorted.sort_by(|a, b| a.name.cmp(&b.name));
-            if let Err(e) = write_all(&models, &dir) {
+            if let Err(e) = write_all(&models, &dir, "feedlin_models.rs") {
                 eprintln!("error: cannot write into {}: {e}", dir.display());
                 return ExitCode::FAILURE;
             }

@@ -1,0 +1,544 @@
+//! Fourth pipeline stage: the plan of a model's generated code. It decides which functions a model gets (ids, arguments, shapes, docs,
+//! expressions) and the finite-difference relations between them, as one typed list from which the emitter produces each item,
+//! its dispatch arm and its table entry together.
+
+use crate::derive::{Derivation, Det, Fl, Term};
+use crate::expr::Expr;
+use crate::model::{Model, Symbol};
+use crate::pretty;
+pub use feedlin_model::{Along, Arg, Check, Function, System, Wrt};
+
+/// One planned item of a model module.
+pub enum Item {
+    /// A function returning a matrix (row-major) of expressions.
+    Matrix(FnDef),
+    /// b and beta of one system evaluated together with shared subexpressions (typed only; the laws call it).
+    BBeta(System),
+    /// The law u = beta^-1 (v - b) of one system.
+    Law(System),
+    /// alpha = -beta^-1 b of one system.
+    Alpha(System),
+    /// The singularity margin of one system's beta.
+    Margin(System),
+    /// det beta of one system from its factored form.
+    Det(System),
+}
+
+impl Item {
+    /// The function id of an item that appears in the model's function table (all but [`Item::BBeta`]).
+    pub fn id(&self) -> Option<Function> {
+        Some(match self {
+            Item::Matrix(f) => f.id,
+            Item::BBeta(_) => return None,
+            Item::Law(s) => Function::Law(*s),
+            Item::Alpha(s) => Function::Alpha(*s),
+            Item::Margin(s) => Function::SingularityMargin(*s),
+            Item::Det(s) => Function::DetBeta(*s),
+        })
+    }
+}
+
+/// Everything a model module will contain, in order.
+pub struct Plan {
+    pub items: Vec<Item>,
+    pub checks: Vec<Check>,
+    /// The systems this model linearises (plant; full and actuator with actuators).
+    pub systems: Vec<System>,
+}
+
+/// The linearisation of one system.
+pub fn linearisation(d: &Derivation, s: System) -> Option<&Fl> {
+    match s {
+        System::Plant => Some(&d.plant),
+        System::Full => d.act.as_ref().map(|a| &a.full),
+        System::Actuator => d.act.as_ref().map(|a| &a.act),
+    }
+}
+
+/// Words for a system in generated docs.
+pub fn describe(s: System) -> &'static str {
+    match s {
+        System::Plant => "plant",
+        System::Full => "full system (plant plus actuators)",
+        System::Actuator => "actuator subsystem",
+    }
+}
+
+/// The state arguments of a system's functions.
+pub fn state_args(s: System) -> Vec<Arg> {
+    match s {
+        System::Plant => vec![Arg::X],
+        System::Full => vec![Arg::X, Arg::Xa],
+        System::Actuator => vec![Arg::Xa],
+    }
+}
+
+/// Plans a model module: the matrix functions, then b_beta, law, alpha and margin per system, then the determinants.
+pub fn plan(m: &Model, d: &Derivation) -> Plan {
+    let (fns, checks) = matrix_functions(m, d);
+    let systems: Vec<System> = [System::Plant, System::Full, System::Actuator]
+        .into_iter()
+        .filter(|&s| linearisation(d, s).is_some())
+        .collect();
+    let mut items: Vec<Item> = fns.into_iter().map(Item::Matrix).collect();
+    for &s in &systems {
+        items.extend([Item::BBeta(s), Item::Law(s), Item::Alpha(s), Item::Margin(s)]);
+    }
+    items.extend(systems.iter().map(|&s| Item::Det(s)));
+    Plan { items, checks, systems }
+}
+
+/// One generated function: a matrix (row-major) of expressions.
+pub struct FnDef {
+    pub id: Function,
+    pub doc: String,
+    pub args: Vec<Arg>,
+    pub rows: usize,
+    pub cols: usize,
+    pub exprs: Vec<Expr>,
+    pub row_names: Vec<String>,
+    pub col_names: Vec<String>,
+}
+
+/// One finite-difference relation: target[ti] = sum_l d source[si] / d wrt_l * along_l.
+pub type CheckDef = Check;
+
+/// The matrix-valued functions of a model and their finite-difference relations.
+fn matrix_functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
+    let names = |list: &[usize]| {
+        list.iter()
+            .map(|&k| m.sym_name(k).to_string())
+            .collect::<Vec<_>>()
+    };
+    let st = names(&m.states);
+    let inp = names(&m.inputs);
+    let outn: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
+    let ex = |v: &[Term]| v.iter().map(|t| t.expr.clone()).collect::<Vec<_>>();
+    let rowmaj = |cols: &[Vec<Term>], rows: usize| {
+        (0..rows)
+            .flat_map(|i| cols.iter().map(move |c| c[i].expr.clone()))
+            .collect::<Vec<_>>()
+    };
+    let mat = |rows: &[Vec<Term>]| {
+        rows.iter()
+            .flat_map(|r| r.iter().map(|t| t.expr.clone()))
+            .collect::<Vec<_>>()
+    };
+    let nx = m.states.len();
+    let nu = m.inputs.len();
+    let mut fs = vec![];
+    let mut ck = vec![];
+    let mk = |id: Function,
+              doc: String,
+              args: Vec<Arg>,
+              rows: usize,
+              cols: usize,
+              exprs: Vec<Expr>,
+              rn: Vec<String>,
+              cn: Vec<String>| FnDef {
+        id,
+        doc,
+        args,
+        rows,
+        cols,
+        exprs,
+        row_names: rn,
+        col_names: cn,
+    };
+    let chk = |ck: &mut Vec<CheckDef>,
+               target: Function,
+               target_idx: usize,
+               source: Function,
+               source_idx: usize,
+               wrt: Wrt,
+               along: Along| {
+        ck.push(Check {
+            target,
+            target_idx,
+            source,
+            source_idx,
+            wrt,
+            along,
+        })
+    };
+    use Arg::*;
+    fs.push(mk(
+        Function::F,
+        "Drift f(x) of x' = f(x) + G(x) u.".into(),
+        vec![X, P],
+        nx,
+        1,
+        ex(&d.f),
+        st.clone(),
+        vec![],
+    ));
+    fs.push(mk(
+        Function::G,
+        "Input matrix G(x) (column j multiplies input j).".into(),
+        vec![X, P],
+        nx,
+        nu,
+        rowmaj(&d.g, nx),
+        st.clone(),
+        inp.clone(),
+    ));
+    let xdot: Vec<Expr> = (0..nx)
+        .map(|i| {
+            let mut ts = vec![d.f[i].expr.clone()];
+            for (j, &u) in m.inputs.iter().enumerate() {
+                if !d.g[j][i].expr.is_zero_literal() {
+                    ts.push(Expr::Mul(vec![d.g[j][i].expr.clone(), Expr::Sym(u)]));
+                }
+            }
+            Expr::Add(ts)
+        })
+        .collect();
+    fs.push(mk(
+        Function::Xdot,
+        "State derivative x' = f(x) + G(x) u.".into(),
+        vec![X, U, P],
+        nx,
+        1,
+        xdot,
+        st.clone(),
+        vec![],
+    ));
+    for i in 0..nx {
+        for j in 0..nu {
+            chk(&mut ck, Function::G, i * nu + j, Function::Xdot, i, Wrt::U, Along::Unit(j));
+        }
+    }
+    fs.push(mk(
+        Function::H,
+        "Outputs y = h(x).".into(),
+        vec![X, P],
+        nu,
+        1,
+        ex(&d.h),
+        outn.clone(),
+        vec![],
+    ));
+    lin_fns(
+        &mut fs,
+        &mut ck,
+        System::Plant,
+        &d.plant,
+        &outn,
+        &inp,
+        Wrt::X,
+        [Function::F, Function::G],
+        vec![X, P],
+        "plant",
+    );
+    fs.push(mk(Function::BDot, "Directional derivative of b along a state velocity: (db/dx) xdot. With xdot = x', this is b'.".into(), vec![X, Xdot, P], nu, 1, ex(&d.b_dot), outn.clone(), vec![]));
+    fs.push(mk(Function::BetaDot, "Directional derivative of beta along a state velocity: sum_k (dbeta/dx_k) xdot_k. With xdot = x', this is beta'.".into(), vec![X, Xdot, P], nu, nu, mat(&d.beta_dot), outn.clone(), inp.clone()));
+    for i in 0..nu {
+        chk(&mut ck, Function::BDot, i, Function::B(System::Plant), i, Wrt::X, Along::Xdot);
+        for j in 0..nu {
+            chk(
+                &mut ck,
+                Function::BetaDot,
+                i * nu + j,
+                Function::Beta(System::Plant),
+                i * nu + j,
+                Wrt::X,
+                Along::Xdot,
+            );
+        }
+    }
+    if let Some(a) = &d.act {
+        let na = m.act_states.len();
+        let ma = m.act_inputs.len();
+        let ast = names(&m.act_states);
+        let ain = names(&m.act_inputs);
+        let aout: Vec<String> = m
+            .actuators
+            .as_ref()
+            .map(|x| x.outputs.iter().map(|o| o.name.clone()).collect())
+            .unwrap_or_default();
+        fs.push(mk(
+            Function::Drive,
+            "Drive map: plant inputs u = d(x_a) produced by the actuators.".into(),
+            vec![Xa, P],
+            nu,
+            1,
+            ex(&a.drive),
+            inp.clone(),
+            vec![],
+        ));
+        fs.push(mk(
+            Function::Fa,
+            "Actuator drift f_a(x_a) of x_a' = f_a(x_a) + G_a(x_a) u_a.".into(),
+            vec![Xa, P],
+            na,
+            1,
+            ex(&a.fa),
+            ast.clone(),
+            vec![],
+        ));
+        fs.push(mk(
+            Function::Ga,
+            "Actuator input matrix G_a(x_a).".into(),
+            vec![Xa, P],
+            na,
+            ma,
+            rowmaj(&a.ga, na),
+            ast.clone(),
+            ain.clone(),
+        ));
+        fs.push(mk(
+            Function::N,
+            "N = d drive / d x_a (the paper's eq. 52 for the tri-rotor).".into(),
+            vec![Xa, P],
+            nu,
+            na,
+            mat(&a.n),
+            inp.clone(),
+            ast.clone(),
+        ));
+        for i in 0..nu {
+            for k in 0..na {
+                chk(&mut ck, Function::N, i * na + k, Function::Drive, i, Wrt::Xa, Along::Unit(k));
+            }
+        }
+        let mut all_st = st.clone();
+        all_st.extend(ast.iter().cloned());
+        fs.push(mk(
+            Function::BigF,
+            "Drift of plant plus actuators, F(x, x_a) = [f(x) + G(x) d(x_a); f_a(x_a)].".into(),
+            vec![X, Xa, P],
+            nx + na,
+            1,
+            ex(&a.big_f),
+            all_st.clone(),
+            vec![],
+        ));
+        let big_g: Vec<Expr> = (0..nx + na)
+            .flat_map(|i| (0..ma).map(move |j| (i, j)))
+            .map(|(i, j)| {
+                if i < nx {
+                    Expr::int(0)
+                } else {
+                    a.ga[j][i - nx].expr.clone()
+                }
+            })
+            .collect();
+        fs.push(mk(
+            Function::BigG,
+            "Input matrix of plant plus actuators, [0; G_a(x_a)].".into(),
+            vec![X, Xa, P],
+            nx + na,
+            ma,
+            big_g,
+            all_st,
+            ain.clone(),
+        ));
+        lin_fns(
+            &mut fs,
+            &mut ck,
+            System::Full,
+            &a.full,
+            &outn,
+            &ain,
+            Wrt::XXa,
+            [Function::BigF, Function::BigG],
+            vec![X, Xa, P],
+            "full system (plant plus actuators)",
+        );
+        lin_fns(
+            &mut fs,
+            &mut ck,
+            System::Actuator,
+            &a.act,
+            &aout,
+            &ain,
+            Wrt::Xa,
+            [Function::Fa, Function::Ga],
+            vec![Xa, P],
+            "actuator subsystem",
+        );
+        if let Some((c1, c2)) = &a.c1c2 {
+            fs.push(mk(Function::C1, "C1(x, x_a) = (db/dx) G + sum_k (dbeta/dx_k) x'_k with x' = f + G d(x_a), so that b_f = C1 u + C2 (eqs. 49-51).".into(), vec![X, Xa, P], nu, nu, mat(c1), outn.clone(), inp.clone()));
+            fs.push(mk(
+                Function::C2,
+                "C2(x, x_a) = (db/dx) f + beta N f_a (eqs. 49-51).".into(),
+                vec![X, Xa, P],
+                nu,
+                1,
+                ex(c2),
+                outn.clone(),
+                vec![],
+            ));
+        }
+        if let Some((r, j)) = &a.reference {
+            fs.push(mk(Function::Reference, "Reference map y_a,d = reference(u): the actuator outputs that produce plant input u (inverse of the drive map).".into(), vec![U, P], ma, 1, ex(r), aout.clone(), vec![]));
+            fs.push(mk(
+                Function::ReferenceJacobian,
+                "d reference / d u, for y_a,d' = (d reference / d u) u'.".into(),
+                vec![U, P],
+                ma,
+                nu,
+                mat(j),
+                aout.clone(),
+                inp.clone(),
+            ));
+            for i in 0..ma {
+                for jj in 0..nu {
+                    chk(
+                        &mut ck,
+                        Function::ReferenceJacobian,
+                        i * nu + jj,
+                        Function::Reference,
+                        i,
+                        Wrt::U,
+                        Along::Unit(jj),
+                    );
+                }
+            }
+        }
+    }
+    (fs, ck)
+}
+
+/// Functions of one linearisation: T, b, beta, and their finite-difference relations.
+fn lin_fns(
+    fs: &mut Vec<FnDef>,
+    ck: &mut Vec<CheckDef>,
+    system: System,
+    fl: &crate::derive::Fl,
+    outn: &[String],
+    inn: &[String],
+    wrt: Wrt,
+    fields: [Function; 2],
+    args: Vec<Arg>,
+    what: &str,
+) {
+    let mut t_exprs = vec![];
+    let mut t_names = vec![];
+    let mut row_of = vec![];
+    for (i, levels) in fl.lie.iter().enumerate() {
+        let mut rows = vec![];
+        for (k, t) in levels.iter().enumerate() {
+            rows.push(t_exprs.len());
+            t_exprs.push(t.expr.clone());
+            t_names.push(if k == 0 {
+                outn[i].clone()
+            } else {
+                format!("L^{k} {}", outn[i])
+            });
+        }
+        row_of.push(rows);
+    }
+    let m = fl.b.len();
+    let (tname, bname, betaname) = (Function::T(system), Function::B(system), Function::Beta(system));
+    fs.push(FnDef {
+        id: tname,
+        doc: format!("Normal-form coordinates of the {what}: each output and its Lie derivatives L_F^k h_i, k < r_i (relative degrees {:?}).", fl.r),
+        args: args.clone(),
+        rows: t_exprs.len(),
+        cols: 1,
+        exprs: t_exprs,
+        row_names: t_names,
+        col_names: vec![],
+    });
+    fs.push(FnDef {
+        id: bname,
+        doc: format!("Drift b_i = L_F^(r_i) h_i of the {what}, so y^(r) = b + beta u."),
+        args: args.clone(),
+        rows: m,
+        cols: 1,
+        exprs: fl.b.iter().map(|t| t.expr.clone()).collect(),
+        row_names: outn.to_vec(),
+        col_names: vec![],
+    });
+    fs.push(FnDef {
+        id: betaname,
+        doc: format!("Decoupling matrix beta_ij = L_(G_j) L_F^(r_i - 1) h_i of the {what}."),
+        args,
+        rows: m,
+        cols: inn.len(),
+        exprs: fl
+            .beta
+            .iter()
+            .flat_map(|r| r.iter().map(|t| t.expr.clone()))
+            .collect(),
+        row_names: outn.to_vec(),
+        col_names: inn.to_vec(),
+    });
+
+    for (i, rows) in row_of.iter().enumerate() {
+        for w in rows.windows(2) {
+            ck.push(Check {
+                target: tname,
+                target_idx: w[1],
+                source: tname,
+                source_idx: w[0],
+                wrt,
+                along: Along::Column(fields[0], 0),
+            });
+        }
+        let last = *rows.last().unwrap_or(&0);
+        ck.push(Check {
+            target: bname,
+            target_idx: i,
+            source: tname,
+            source_idx: last,
+            wrt,
+            along: Along::Column(fields[0], 0),
+        });
+        for j in 0..inn.len() {
+            ck.push(Check {
+                target: betaname,
+                target_idx: i * inn.len() + j,
+                source: tname,
+                source_idx: last,
+                wrt,
+                along: Along::Column(fields[1], j),
+            });
+        }
+    }
+}
+
+/// Product form of a factored determinant.
+pub fn det_expr(det: &Det) -> Expr {
+    let mut ts = vec![Expr::Num(det.coefficient, String::new())];
+    for f in &det.factors {
+        ts.push(Expr::Pow(
+            Box::new(f.expr.clone()),
+            Box::new(Expr::int(f.exponent)),
+        ));
+    }
+    Expr::Mul(ts)
+}
+
+/// The singular set of a determinant in words.
+pub fn singular_set(det: &Det, syms: &[Symbol]) -> String {
+    let parts: Vec<String> = det
+        .singular_factors()
+        .map(|f| format!("{} = 0", pretty::pretty(&f.expr, syms, 120)))
+        .collect();
+    if parts.is_empty() {
+        "never singular (no state-dependent factor of det beta can vanish; parameter factors must be nonzero)".into()
+    } else {
+        parts.join(" or ")
+    }
+}
+
+/// Factored determinant as text.
+pub fn det_text(det: &Det, syms: &[Symbol]) -> String {
+    let mut s = format!("{:e}", det.coefficient);
+    for f in &det.factors {
+        let t = pretty::pretty(&f.expr, syms, 120);
+        let t = if matches!(f.expr, Expr::Sym(_) | Expr::Call(..)) {
+            t
+        } else {
+            format!("({t})")
+        };
+        if f.exponent == 1 {
+            s.push_str(&format!(" * {t}"));
+        } else {
+            s.push_str(&format!(" * {t}^{}", f.exponent));
+        }
+    }
+    s
+}

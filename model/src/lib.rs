@@ -1,0 +1,195 @@
+//! The interface that feedlin's generated models implement and its runtime drives: [`Model`], typed function ids ([`Function`]),
+//! finite-difference relations ([`Check`]), the law error ([`LawError`]) and the guarded linear solve the laws use.
+//!
+//! It is `#![no_std]` and depends on nalgebra alone, so generated models can be used on a flight controller.
+//! Generated code names this crate as `::feedlin_model`; use [`include_models!`] to include what `feedlin_codegen::Builder` wrote.
+
+#![no_std]
+
+pub use nalgebra;
+
+mod function;
+mod solve;
+
+pub use function::{Along, Arg, Check, Function, System, Wrt};
+pub use solve::{margin, solve, SINGULARITY_TOLERANCE};
+
+use core::fmt;
+
+/// Why a generated function could not be evaluated.
+#[derive(Clone, Debug, PartialEq)]
+pub enum LawError {
+    /// The decoupling matrix is numerically singular here; `margin` is its pivot ratio.
+    Singular { margin: f64 },
+    /// Some entry of b or beta is not finite (the state is on the singular set of the expressions themselves).
+    NonFinite,
+    /// No function with this index.
+    UnknownFunction(usize),
+    /// This model has no such function (for example a full-system function of a model without actuators).
+    Missing(Function),
+    /// An argument slice of the slice-level [`Model::call`] has the wrong length.
+    WrongLength { arg: Arg, expected: usize, got: usize },
+}
+
+impl fmt::Display for LawError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            LawError::Singular { margin } => write!(f, "decoupling matrix is singular here (pivot ratio {margin:.3e} < {SINGULARITY_TOLERANCE:e})"),
+            LawError::NonFinite => write!(f, "b or beta is not finite here"),
+            LawError::UnknownFunction(i) => write!(f, "no generated function with index {i}"),
+            LawError::Missing(id) => write!(f, "this model has no function `{}`", id.name()),
+            LawError::WrongLength { arg, expected, got } => write!(f, "argument `{}` has {got} entries, expected {expected}", arg.name()),
+        }
+    }
+}
+
+impl core::error::Error for LawError {}
+
+/// Arguments of a slice-level call; a function reads only the ones its [`FnInfo::args`] names, and checks their lengths.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Args<'a> {
+    /// Plant state.
+    pub x: &'a [f64],
+    /// Actuator state.
+    pub xa: &'a [f64],
+    /// Plant input.
+    pub u: &'a [f64],
+    /// A plant-state velocity (for directional derivatives).
+    pub xdot: &'a [f64],
+    /// Virtual input of a law.
+    pub v: &'a [f64],
+    /// Parameters in spec order.
+    pub p: &'a [f64],
+}
+
+impl<'a> Args<'a> {
+    /// The slice of one argument kind.
+    pub fn slice(&self, arg: Arg) -> &'a [f64] {
+        match arg {
+            Arg::X => self.x,
+            Arg::Xa => self.xa,
+            Arg::U => self.u,
+            Arg::Xdot => self.xdot,
+            Arg::V => self.v,
+            Arg::P => self.p,
+            Arg::Out => &[],
+        }
+    }
+
+    /// One argument as a fixed-size vector, or [`LawError::WrongLength`] when its slice does not have exactly `N` entries.
+    pub fn vector<const N: usize>(&self, arg: Arg) -> Result<nalgebra::SVector<f64, N>, LawError> {
+        let s = self.slice(arg);
+        if s.len() != N {
+            return Err(LawError::WrongLength { arg, expected: N, got: s.len() });
+        }
+        Ok(nalgebra::SVector::<f64, N>::from_column_slice(s))
+    }
+}
+
+/// A generated function of a model.
+#[derive(Clone, Copy, Debug)]
+pub struct FnInfo {
+    /// Which function this is.
+    pub id: Function,
+    /// Its name in the generated module (`full_b_beta`, ...), for people.
+    pub name: &'static str,
+    pub doc: &'static str,
+    /// Output shape; matrices are written row-major.
+    pub rows: usize,
+    pub cols: usize,
+    /// The arguments it reads, in call order.
+    pub args: &'static [Arg],
+}
+
+/// Static description of a model.
+#[derive(Debug)]
+pub struct ModelInfo {
+    pub name: &'static str,
+    pub doc: &'static str,
+    /// The spec as the generator was given it (relative path).
+    pub spec_path: &'static str,
+    /// FNV-1a hash of the spec text (16 hex digits), so a run record names the exact spec.
+    pub spec_hash: &'static str,
+    pub state_names: &'static [&'static str],
+    pub state_descriptions: &'static [&'static str],
+    pub input_names: &'static [&'static str],
+    pub input_descriptions: &'static [&'static str],
+    pub output_names: &'static [&'static str],
+    pub actuator_state_names: &'static [&'static str],
+    pub actuator_state_descriptions: &'static [&'static str],
+    pub actuator_input_names: &'static [&'static str],
+    pub actuator_output_names: &'static [&'static str],
+    pub param_names: &'static [&'static str],
+    pub param_defaults: &'static [f64],
+    pub relative_degrees: &'static [usize],
+    pub full_relative_degrees: &'static [usize],
+    pub actuator_relative_degrees: &'static [usize],
+    pub has_actuators: bool,
+    pub has_c1c2: bool,
+    pub has_reference: bool,
+    pub zero_dynamics_dim: usize,
+    pub full_zero_dynamics_dim: usize,
+    pub det_beta_factored: &'static str,
+    pub singular_set: &'static str,
+    pub full_det_beta_factored: &'static str,
+    pub full_singular_set: &'static str,
+    pub functions: &'static [FnInfo],
+    pub checks: &'static [Check],
+}
+
+impl ModelInfo {
+    /// Index of a function in [`ModelInfo::functions`] (what [`Model::call`] takes), if the model has it.
+    pub fn index(&self, id: Function) -> Option<usize> {
+        self.functions.iter().position(|f| f.id == id)
+    }
+
+    /// The description of a function, if the model has it.
+    pub fn get(&self, id: Function) -> Option<&'static FnInfo> {
+        self.functions.iter().find(|f| f.id == id)
+    }
+
+    /// Index of a function by its generated name (for names typed by people, e.g. on a command line).
+    pub fn function(&self, name: &str) -> Option<usize> {
+        self.functions.iter().position(|f| f.name == name)
+    }
+}
+
+/// What every generated model implements.
+pub trait Model: Sync {
+    /// Names, dimensions, defaults, relative degrees, the function table and its finite-difference relations.
+    fn info(&self) -> &'static ModelInfo;
+
+    /// Evaluates function `f` (an index into `info().functions`) into `out` (row-major, exactly rows x cols entries).
+    /// Wrong slice lengths give [`LawError::WrongLength`], never a panic.
+    fn call(&self, f: usize, a: &Args<'_>, out: &mut [f64]) -> Result<(), LawError>;
+
+    /// Evaluates a function by id (one linear search of a short table: resolve [`ModelInfo::index`] once in hot loops).
+    fn call_fn(&self, id: Function, a: &Args<'_>, out: &mut [f64]) -> Result<(), LawError> {
+        let i = self.info().index(id).ok_or(LawError::Missing(id))?;
+        self.call(i, a, out)
+    }
+}
+
+/// Checks the length of a slice-level call's output buffer (used by generated dispatch code).
+pub fn check_out(out: &[f64], expected: usize) -> Result<(), LawError> {
+    if out.len() == expected {
+        Ok(())
+    } else {
+        Err(LawError::WrongLength { arg: Arg::Out, expected, got: out.len() })
+    }
+}
+
+/// Includes the file `feedlin_codegen::Builder::compile` wrote into `OUT_DIR`: one module per spec and `MODELS`, the list of them.
+///
+/// ```ignore
+/// feedlin_model::include_models!();
+/// ```
+#[macro_export]
+macro_rules! include_models {
+    () => {
+        include!(concat!(env!("OUT_DIR"), "/feedlin_models.rs"));
+    };
+    ($file:literal) => {
+        include!(concat!(env!("OUT_DIR"), "/", $file));
+    };
+}
