@@ -21,6 +21,7 @@ use std::path::{Path, PathBuf};
 #[derive(Clone, Debug)]
 pub struct Builder {
     specs_dir: PathBuf,
+    files: Vec<String>,
     display_prefix: Option<String>,
     out_dir: Option<PathBuf>,
     include_file: String,
@@ -32,6 +33,7 @@ impl Default for Builder {
     fn default() -> Self {
         Builder {
             specs_dir: PathBuf::from("models"),
+            files: vec![],
             display_prefix: None,
             out_dir: None,
             include_file: "feedlin_models.rs".into(),
@@ -50,6 +52,12 @@ impl Builder {
     /// The folder of `*.toml` specs (relative paths are relative to the build script's working directory, the package root).
     pub fn specs_dir(mut self, dir: impl AsRef<Path>) -> Self {
         self.specs_dir = dir.as_ref().to_path_buf();
+        self
+    }
+
+    /// Generate only this spec of the folder (a file name such as `trirotor.toml`; call again for more). Default: every `*.toml` of the folder.
+    pub fn file(mut self, name: impl Into<String>) -> Self {
+        self.files.push(name.into());
         self
     }
 
@@ -115,7 +123,7 @@ impl Builder {
             println!("cargo:rerun-if-changed={}", self.specs_dir.display());
             println!("cargo:rerun-if-env-changed=FEEDLIN_LOCK_DIR");
         }
-        let result = crate::compile_dir_with(&self.specs_dir, &prefix, &out, &self.options, &self.include_file);
+        let result = crate::compile_dir_with(&self.specs_dir, &self.files, &prefix, &out, &self.options, &self.include_file);
         if self.cargo_metadata {
             if let Ok(report) = &result {
                 for f in &report.inputs {

@@ -836,16 +836,13 @@ fn support_items(cx: &Cx) -> TokenStream {
         .filter(|l| !l.starts_with("//!") && !l.starts_with("use "))
         .collect::<Vec<_>>()
         .join("\n");
-    let (body, tol, eps) = if cx.f32 {
-        // Scale the tolerance with the float type's precision: the same number of ulps above rounding noise.
-        (body.replace("f64", "f32"), (1e-12 / f64::EPSILON * f32::EPSILON as f64) as f32 as f64, "f32")
+    let body = if cx.f32 {
+        // Scale the tolerance with the float type's precision: the same multiple of the machine epsilon as f64's 1e-12.
+        let tol = (1e-12 / f64::EPSILON * f64::from(f32::EPSILON)) as f32;
+        body.replace("f64", "f32").replace("pub const SINGULARITY_TOLERANCE: f32 = 1e-12;", &format!("pub const SINGULARITY_TOLERANCE: f32 = {tol:e};"))
     } else {
-        (body, 1e-12, "f64")
+        body
     };
-    let body = body.replace(
-        &format!("pub const SINGULARITY_TOLERANCE: {eps} = 1e-12;"),
-        &format!("pub const SINGULARITY_TOLERANCE: {eps} = {tol:e};"),
-    );
     let body = body.replace("SMatrix<", &format!("{}::SMatrix<", cx.na)).replace("SVector<", &format!("{}::SVector<", cx.na)).replace("SVector::<", &format!("{}::SVector::<", cx.na));
     let code: TokenStream = body.parse().expect("feedlin-model's solve.rs is valid Rust");
     let ft = &cx.ft;

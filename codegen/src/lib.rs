@@ -145,18 +145,27 @@ pub fn compile_dir(
     display_prefix: &str,
     out_dir: &Path,
 ) -> Result<CompileReport, Errors> {
-    compile_dir_with(models_dir, display_prefix, out_dir, &Options::default(), "feedlin_models.rs")
+    compile_dir_with(models_dir, &[], display_prefix, out_dir, &Options::default(), "feedlin_models.rs")
 }
 
-/// [`compile_dir`] with options and the name of the file that includes every module.
+/// [`compile_dir`] with options, a selection of file names (all `*.toml` when empty) and the name of the file that includes every module.
 pub fn compile_dir_with(
     models_dir: &Path,
+    only: &[String],
     display_prefix: &str,
     out_dir: &Path,
     opts: &Options,
     include_file: &str,
 ) -> Result<CompileReport, Errors> {
-    let files = spec_files(models_dir).map_err(|e| Errors(vec![io_diag(models_dir, &e)]))?;
+    let mut files = spec_files(models_dir).map_err(|e| Errors(vec![io_diag(models_dir, &e)]))?;
+    if !only.is_empty() {
+        for name in only {
+            if !files.iter().any(|f| f.file_name().is_some_and(|n| n == name.as_str())) {
+                return Err(Errors(vec![plain(&models_dir.display().to_string(), format!("no spec `{name}` in {}", models_dir.display()))]));
+            }
+        }
+        files.retain(|f| f.file_name().and_then(|n| n.to_str()).is_some_and(|n| only.iter().any(|o| o == n)));
+    }
     let cas = sym::Cas::acquire()
         .map_err(|e| Errors(vec![plain(&models_dir.display().to_string(), e)]))?;
     let mut all_errs = vec![];
