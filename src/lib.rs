@@ -1,5 +1,7 @@
 //! feedlin runtime: drives the compiled-in generated laws of every model generically (evaluation, verification against finite differences, simulation) and holds the numerical tools around them.
 
+#[cfg(feature = "cli")]
+pub mod cli;
 pub mod eval;
 pub mod integrate;
 pub mod lqr;

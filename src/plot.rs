@@ -1,12 +1,48 @@
-//! SVG figures of simulation results: stacked time-series panels on a shared time axis, and heat maps for stability sweeps.
+//! Figures of simulation results, as SVG or PNG (chosen by the file extension): stacked time-series panels on a shared time axis, and heat maps for stability sweeps.
 //!
 //! Inputs are checked before anything is drawn: a NaN or infinite value is an error, never a
-//! silently broken figure. Text uses the SVG viewer's fonts (plotters without font features
-//! only estimates text size), so labels may sit slightly off where the viewer's font differs.
+//! silently broken figure. Text is laid out with the embedded DejaVu Sans (assets/fonts, Bitstream
+//! Vera licence beside it), which the PNG backend also rasterises, so no system font library is
+//! needed; SVG viewers draw the text in their own sans-serif font.
 
+use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::series::DashedLineSeries;
 use std::fmt;
 use std::path::Path;
+
+/// DejaVu Sans, registered as plotters' "sans-serif" before the first figure.
+const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+
+fn register_font() -> Result<(), PlotError> {
+    static DONE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *DONE.get_or_init(|| plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok());
+    if ok {
+        Ok(())
+    } else {
+        Err(PlotError::Draw("the embedded font cannot be read".into()))
+    }
+}
+
+/// True when `path` names a PNG file (otherwise the figure is SVG).
+fn is_png(path: &Path) -> bool {
+    path.extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"))
+}
+
+/// Opens the figure at `path` with the backend its extension asks for and hands the drawing area to `draw`.
+macro_rules! with_backend {
+    ($path:expr, $size:expr, |$root:ident| $body:expr) => {{
+        register_font()?;
+        if is_png($path) {
+            let $root = BitMapBackend::new($path, $size).into_drawing_area();
+            $body
+        } else {
+            let $root = SVGBackend::new($path, $size).into_drawing_area();
+            $body
+        }
+    }};
+}
 
 /// Why no figure was written.
 #[derive(Debug, Clone, PartialEq)]
@@ -44,6 +80,38 @@ pub struct Panel {
     pub y_label: String,
     /// (legend name, points (t, value)).
     pub series: Vec<(String, Vec<(f64, f64)>)>,
+    /// Draw series k with its own dash pattern and marker shape as well as colour, so lines that lie on top of each other stay distinguishable.
+    pub distinct: bool,
+}
+
+/// Dash pattern (dash, gap in pixels; `None` is solid) and marker of the k-th distinct series.
+const STROKES: [Option<(u32, u32)>; 4] = [None, Some((12, 7)), Some((3, 5)), Some((22, 6))];
+
+/// Marker k as a polyline around (0, 0) in pixels: circle, triangle, square, cross.
+fn marker(k: usize) -> Vec<(i32, i32)> {
+    match k % 4 {
+        0 => (0..=12)
+            .map(|i| {
+                let a = i as f64 * std::f64::consts::TAU / 12.0;
+                ((4.5 * a.cos()).round() as i32, (4.5 * a.sin()).round() as i32)
+            })
+            .collect(),
+        1 => vec![(0, -5), (5, 4), (-5, 4), (0, -5)],
+        2 => vec![(-4, -4), (4, -4), (4, 4), (-4, 4), (-4, -4)],
+        _ => vec![(-4, -4), (4, 4), (0, 0), (4, -4), (-4, 4)],
+    }
+}
+
+/// Legend glyph of distinct series k: three pieces of its dash pattern and its marker.
+fn legend_pieces(k: usize) -> [Vec<(i32, i32)>; 3] {
+    match STROKES[k % STROKES.len()] {
+        None => [vec![(0, 0), (10, 0)], vec![(10, 0), (20, 0)], vec![(20, 0), (30, 0)]],
+        Some((d, g)) => {
+            let (d, g) = ((d as i32).min(8), (g as i32).min(4));
+            let seg = |i: i32| vec![(i * (d + g), 0), (i * (d + g) + d, 0)];
+            [seg(0), seg(1), seg(2)]
+        }
+    }
 }
 
 /// Pads a data range so flat lines and single points still get a visible axis.
@@ -100,11 +168,26 @@ pub fn plot_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<(), Plo
     };
 
     let height = PANEL_HEIGHT * panels.len() as u32 + 50;
-    let root = SVGBackend::new(path, (WIDTH, height)).into_drawing_area();
+    with_backend!(path, (WIDTH, height), |root| draw_panels(
+        root,
+        title,
+        panels,
+        (t_lo, t_hi),
+        &y_ranges
+    ))
+}
+
+fn draw_panels<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    panels: &[Panel],
+    (t_lo, t_hi): (f64, f64),
+    y_ranges: &[(f64, f64)],
+) -> Result<(), PlotError> {
     root.fill(&WHITE).map_err(draw_err)?;
     let body = root.titled(title, ("sans-serif", 26)).map_err(draw_err)?;
     let areas = body.split_evenly((panels.len(), 1));
-    for ((area, panel), &(y_lo, y_hi)) in areas.iter().zip(panels).zip(&y_ranges) {
+    for ((area, panel), &(y_lo, y_hi)) in areas.iter().zip(panels).zip(y_ranges) {
         let mut chart = ChartBuilder::on(area)
             .caption(&panel.title, ("sans-serif", 18))
             .margin(8)
@@ -122,12 +205,41 @@ pub fn plot_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<(), Plo
             .map_err(draw_err)?;
         for (i, (name, pts)) in panel.series.iter().enumerate() {
             let color = Palette99::pick(i).to_rgba();
+            if !panel.distinct {
+                chart
+                    .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))
+                    .map_err(draw_err)?
+                    .label(name.as_str())
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                    });
+                continue;
+            }
+            let style = color.stroke_width(2);
+            match STROKES[i % STROKES.len()] {
+                None => chart.draw_series(LineSeries::new(pts.iter().copied(), style)),
+                Some((d, g)) => chart.draw_series(DashedLineSeries::new(pts.iter().copied(), d, g, style)),
+            }
+            .map_err(draw_err)?;
+            // Markers at a dozen points, shifted per series so markers of coinciding lines do not hide each other.
+            let every = (pts.len() / 12).max(1);
+            let first = (i * every / 4).min(pts.len().saturating_sub(1));
+            let shape = marker(i);
+            let marks = pts.iter().skip(first).step_by(every).map(|&p| {
+                EmptyElement::at(p) + PathElement::new(shape.clone(), style)
+            });
+            let (pieces, shape) = (legend_pieces(i), marker(i));
             chart
-                .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))
+                .draw_series(marks)
                 .map_err(draw_err)?
                 .label(name.as_str())
                 .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                    let [a, b, c] = pieces.clone();
+                    EmptyElement::at((x, y))
+                        + PathElement::new(a, style)
+                        + PathElement::new(b, style)
+                        + PathElement::new(c, style)
+                        + PathElement::new(shape.iter().map(|&(u, v)| (u + 14, v)).collect::<Vec<_>>(), style)
                 });
         }
         if !panel.series.is_empty() {
@@ -240,10 +352,27 @@ pub fn plot_heatmap(
     } else {
         padded(lo, hi)
     };
+    let labels = (title, x_label, y_label);
+    with_backend!(path, (WIDTH, 700), |root| draw_heatmap(
+        root,
+        labels,
+        (&xe, &ye),
+        values,
+        (lo, hi, any_missing),
+        legend
+    ))
+}
+
+fn draw_heatmap<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    (title, x_label, y_label): (&str, &str, &str),
+    (xe, ye): (&[f64], &[f64]),
+    values: &[Vec<Option<f64>>],
+    (lo, hi, any_missing): (f64, f64, bool),
+    legend: &HeatmapLegend,
+) -> Result<(), PlotError> {
     let unit = |v: f64| (v - lo) / (hi - lo);
     let grey = RGBColor(190, 190, 190);
-
-    let root = SVGBackend::new(path, (WIDTH, 700)).into_drawing_area();
     root.fill(&WHITE).map_err(draw_err)?;
     let body = root.titled(title, ("sans-serif", 26)).map_err(draw_err)?;
     let (main, bar) = body.split_horizontally(WIDTH - 150);
@@ -266,7 +395,6 @@ pub fn plot_heatmap(
         .draw()
         .map_err(draw_err)?;
     let cells = values.iter().enumerate().flat_map(|(j, row)| {
-        let (xe, ye) = (&xe, &ye);
         row.iter().enumerate().map(move |(i, v)| {
             let color = match v {
                 Some(v) => ramp(unit(*v)),
@@ -346,6 +474,7 @@ mod tests {
         let p = out("panels.svg");
         let panels = vec![
             Panel {
+                distinct: false,
                 title: "attitude".into(),
                 y_label: "angle [rad]".into(),
                 series: vec![
@@ -354,11 +483,13 @@ mod tests {
                 ],
             },
             Panel {
+                distinct: false,
                 title: "altitude".into(),
                 y_label: "z [m]".into(),
                 series: vec![("z".into(), wave(|t| 5.0 - (-t).exp()))],
             },
             Panel {
+                distinct: false,
                 title: "flat".into(),
                 y_label: "c".into(),
                 series: vec![("c".into(), vec![(0.0, 2.0), (1.0, 2.0)])],
@@ -376,6 +507,7 @@ mod tests {
     fn non_finite_series_is_an_error_and_writes_nothing() {
         let p = out("nan.svg");
         let panels = vec![Panel {
+            distinct: false,
             title: "x".into(),
             y_label: "x".into(),
             series: vec![("x".into(), vec![(0.0, 1.0), (1.0, f64::NAN)])],
@@ -386,6 +518,7 @@ mod tests {
         ));
         assert!(!p.exists());
         let panels = vec![Panel {
+            distinct: false,
             title: "x".into(),
             y_label: "x".into(),
             series: vec![("x".into(), vec![(f64::INFINITY, 1.0)])],
@@ -465,5 +598,49 @@ mod tests {
             Err(PlotError::Shape(_))
         ));
         assert!(!p.exists());
+    }
+
+    #[test]
+    fn png_figures_are_drawn_with_the_embedded_font() {
+        let p = out("panels.png");
+        let panels = vec![Panel {
+            title: "attitude".into(),
+            y_label: "angle [rad]".into(),
+            series: vec![("phi".into(), wave(f64::sin))],
+            distinct: false,
+        }];
+        plot_panels(&p, "case 1", &panels).unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::remove_file(&p).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        let h = out("heat.png");
+        let legend = HeatmapLegend { value_label: "v", missing_label: "none" };
+        plot_heatmap(&h, "t", "x", "y", &[0.0, 1.0], &[0.0], &[vec![Some(1.0), None]], &legend).unwrap();
+        assert_eq!(&std::fs::read(&h).unwrap()[..4], b"\x89PNG");
+        std::fs::remove_file(&h).unwrap();
+    }
+
+    #[test]
+    fn distinct_series_that_coincide_are_drawn_with_dashes_and_markers() {
+        // Two identical series: with `distinct` the second is drawn in dash pieces plus markers, so it cannot hide the first.
+        let draw = |distinct: bool| {
+            let p = out(&format!("distinct-{distinct}.svg"));
+            let panels = vec![Panel {
+                title: "y".into(),
+                y_label: "y".into(),
+                series: vec![("case 1".into(), wave(f64::sin)), ("case 3".into(), wave(f64::sin))],
+                distinct,
+            }];
+            plot_panels(&p, "cmp", &panels).unwrap();
+            read_svg(&p)
+        };
+        let colour = {
+            let RGBColor(r, g, b) = Palette99::pick(1).to_rgba().rgb().into();
+            format!("#{r:02X}{g:02X}{b:02X}")
+        };
+        let plain = draw(false).matches(&colour).count();
+        let styled = draw(true).matches(&colour).count();
+        assert!(plain >= 1);
+        assert!(styled > plain + 12, "{styled} elements of series 2 vs {plain} plain");
     }
 }

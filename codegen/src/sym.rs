@@ -33,7 +33,6 @@ impl Cas {
             .lock()
             .map_err(|_| "symbolica lock poisoned".to_string())?;
         if guard.is_none() {
-            use fs2::FileExt;
             let path = lock_path();
             let f = std::fs::OpenOptions::new()
                 .create(true)
@@ -41,7 +40,8 @@ impl Cas {
                 .write(true)
                 .open(&path)
                 .map_err(|e| format!("cannot open lock file {}: {e}", path.display()))?;
-            f.lock_exclusive()
+            // std's advisory lock (flock on Unix, LockFileEx on Windows): blocks until the other process exits.
+            f.lock()
                 .map_err(|e| format!("cannot lock {}: {e}", path.display()))?;
             *guard = Some(f);
         }

@@ -6,19 +6,40 @@ use feedlin_generated::Model;
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// CSV columns: t, outputs, plant states, actuator states, plant inputs, actuator commands (names from the model); a case without actuators leaves those columns out.
+/// The unit of a spec description: its last bracketed part (`"angle [rad]"` gives `rad`).
+pub fn unit(description: &str) -> Option<&str> {
+    let open = description.rfind('[')?;
+    let close = open + description[open..].find(']')?;
+    let u = description[open + 1..close].trim();
+    (!u.is_empty()).then_some(u)
+}
+
+/// Column names with the unit of their description, `phi [rad]`; a name without a description (or a unit) stays bare.
+fn with_units(names: &[&str], descriptions: &[&str]) -> Vec<String> {
+    names
+        .iter()
+        .enumerate()
+        .map(|(i, n)| match descriptions.get(i).and_then(|d| unit(d)) {
+            Some(u) => format!("{n} [{u}]"),
+            None => n.to_string(),
+        })
+        .collect()
+}
+
+/// CSV columns: t, outputs, plant states, actuator states, plant inputs, actuator commands (names from the model, units from the spec's descriptions where the model carries them: states and plant inputs); a case without actuators leaves those columns out.
 pub fn csv(model: &dyn Model, run: &Run) -> String {
     let info = model.info();
     let act = run.xa.first().is_some_and(|r| !r.is_empty()) || run.summary.case >= 2;
-    let mut cols: Vec<&str> = vec!["t"];
-    cols.extend(info.output_names);
-    cols.extend(info.state_names);
+    let bare = |n: &[&str]| with_units(n, &[]);
+    let mut cols: Vec<String> = vec!["t [s]".into()];
+    cols.extend(bare(info.output_names));
+    cols.extend(with_units(info.state_names, info.state_descriptions));
     if act {
-        cols.extend(info.actuator_state_names);
+        cols.extend(bare(info.actuator_state_names));
     }
-    cols.extend(info.input_names);
+    cols.extend(with_units(info.input_names, info.input_descriptions));
     if act {
-        cols.extend(info.actuator_input_names);
+        cols.extend(bare(info.actuator_input_names));
     }
     let mut s = cols.join(",");
     s.push('\n');
@@ -69,6 +90,7 @@ pub fn plot_run(model: &dyn Model, run: &Run, path: &Path, title: &str) -> Resul
             ));
         }
         panels.push(Panel {
+            distinct: false,
             title: "Outputs".into(),
             y_label: "output".into(),
             series: s,
@@ -84,6 +106,7 @@ pub fn plot_run(model: &dyn Model, run: &Run, path: &Path, title: &str) -> Resul
         }
         for (p, ids) in groups {
             panels.push(Panel {
+                distinct: false,
                 title: format!("Actuator states {p}*"),
                 y_label: p.to_string(),
                 series: ids
@@ -99,6 +122,7 @@ pub fn plot_run(model: &dyn Model, run: &Run, path: &Path, title: &str) -> Resul
         }
     }
     panels.push(Panel {
+        distinct: false,
         title: "Plant inputs".into(),
         y_label: "u".into(),
         series: (0..info.input_names.len())
@@ -113,6 +137,7 @@ pub fn plot_comparison(model: &dyn Model, runs: &[Run], path: &Path) -> Result<(
     let info = model.info();
     let panels: Vec<Panel> = (0..info.output_names.len())
         .map(|i| Panel {
+            distinct: true,
             title: info.output_names[i].to_string(),
             y_label: info.output_names[i].to_string(),
             series: runs
@@ -134,4 +159,33 @@ pub fn plot_comparison(model: &dyn Model, runs: &[Run], path: &Path) -> Result<(
         &panels,
     )
     .map_err(|e| e.to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn units_are_the_last_bracketed_part_of_a_description() {
+        assert_eq!(unit("angle [rad]"), Some("rad"));
+        assert_eq!(unit("wm1^2 sin(as1) [rad^2/s^2]"), Some("rad^2/s^2"));
+        assert_eq!(unit("torque [N m] about [x]"), Some("x"));
+        assert_eq!(unit("no unit"), None);
+        assert_eq!(unit("empty []"), None);
+        assert_eq!(unit("open [rad"), None);
+    }
+
+    #[test]
+    fn csv_header_carries_state_and_input_units() {
+        let m = crate::find("trirotor").unwrap();
+        let mut cfg = super::super::Config::new(m, 1);
+        cfg.t_end = 0.05;
+        let run = super::super::simulate(m, &cfg).unwrap();
+        let text = csv(m, &run);
+        let header = text.lines().next().unwrap();
+        assert!(header.starts_with("t [s],out_phi,"), "{header}");
+        assert!(header.contains(",phi [rad],") && header.contains(",rho1 [rad^2/s^2],"), "{header}");
+        let cols = header.split(',').count();
+        assert!(text.lines().skip(1).all(|l| l.split(',').count() == cols));
+    }
 }

@@ -1,0 +1,197 @@
+//! The `feedlin` command line for any list of models: `models`, `eval`, `verify`, `simulate`, `sweep`, `completions` (DESIGN.md sections 4 and 4b).
+//!
+//! `feedlin`'s own binary is `fn main() -> ExitCode { feedlin::cli::main(feedlin::MODELS) }`; a downstream crate calls the same function with its own models
+//! and gets the same commands, flags, JSON and exit codes, under its own program name.
+//!
+//! Conventions (cargo, ripgrep and uv do the same): stdout carries the command's result (a table, or one JSON document with `--json`),
+//! stderr carries messages and progress. Exit status 0 success, 1 the command ran and found a failure (verification failed, a file could not be read or written),
+//! 2 a usage error (clap's own, and semantic ones such as an unknown model or a run that would not fit in memory). A diverged or singular simulation is a result: exit 0.
+
+mod eval;
+mod models;
+mod record;
+mod simulate;
+mod sweep;
+mod values;
+mod verify;
+
+use crate::Model;
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Models the CLI was started with.
+pub type Models = &'static [&'static dyn Model];
+
+#[derive(Parser)]
+#[command(
+    version,
+    about = "Verified feedback-linearising control laws: evaluate, verify against finite differences, simulate the paper's four cases, sweep"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// List the compiled-in models, one per line
+    Models(models::ModelsArgs),
+    /// Evaluate b, beta, det beta (and the full system's b_f, beta_f, N, C1, C2) at a point, as one JSON object
+    Eval(eval::EvalArgs),
+    /// Check every generated function against central finite differences at random states (exit 1 on any failure)
+    Verify(verify::VerifyArgs),
+    /// Simulate one of the paper's cases (1-4), or all of them: CSV, figure, summary.json and a one-line JSON summary
+    Simulate(simulate::SimulateArgs),
+    /// Stability sweeps over actuator lags, outer bandwidth and inner gain, on all cores: CSVs, heat maps and summary.json
+    Sweep(sweep::SweepArgs),
+    /// Print a shell completion script on stdout
+    Completions {
+        /// The shell to generate completions for
+        shell: clap_complete::Shell,
+    },
+}
+
+/// How a command that parsed failed.
+#[derive(Debug)]
+pub(crate) enum CliError {
+    /// A semantic usage error (exit 2): one-line reason; clap adds the usage line and the `--help` hint.
+    Usage(String),
+    /// The command ran and found a failure, or could not read or write a file (exit 1).
+    Failed(String),
+    /// Failure already reported on stdout/stderr (exit 1).
+    Reported,
+}
+
+/// The program's name as the user invoked it (the file stem of argv[0]), so a downstream binary shows its own name.
+fn program_name(arg0: Option<&std::ffi::OsString>) -> String {
+    arg0.and_then(|a| {
+        std::path::Path::new(a)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+    })
+    .filter(|s| !s.is_empty())
+    .unwrap_or_else(|| "feedlin".into())
+}
+
+/// The clap command for `models`: program name, model names as the possible values of MODEL (so completions and errors list them), examples naming the first model.
+fn command(name: &str, models: Models) -> clap::Command {
+    let names: Vec<&'static str> = models.iter().map(|m| m.info().name).collect();
+    let example = names.first().copied().unwrap_or("MODEL");
+    let model_values = || {
+        clap::builder::PossibleValuesParser::new(
+            names.iter().map(|n| clap::builder::PossibleValue::new(*n)),
+        )
+    };
+    let mut cmd = Cli::command()
+        .name(name.to_string())
+        .bin_name(name.to_string())
+        .after_help(format!(
+            "Examples:\n  {name} models\n  {name} verify\n  {name} simulate {example} --case 3 --out-dir out/\n  {name} completions bash > {name}.bash\n\nExit status: 0 success (a diverged simulation is a result), 1 failure found, 2 usage error."
+        ));
+    for (sub, examples) in examples(name, example) {
+        cmd = cmd.mut_subcommand(sub, |c| {
+            let c = c.after_help(examples);
+            if c.get_arguments().any(|a| a.get_id() == "model") {
+                c.mut_arg("model", |a| a.value_parser(model_values()))
+            } else {
+                c
+            }
+        });
+    }
+    // Defaults of the run options, shown by --help, come from the simulation's own defaults.
+    if let Some(m) = models.first() {
+        let d = crate::sim::Config::new(*m, 1);
+        for sub in ["simulate", "sweep"] {
+            cmd = cmd.mut_subcommand(sub, |c| {
+                c.mut_arg("inner_gain", |a| a.default_value(d.inner_gain.to_string()))
+                    .mut_arg("filter_tau", |a| a.default_value(d.filter_tau.to_string()))
+                    .mut_arg("dt", |a| a.default_value(d.dt.to_string()))
+                    .mut_arg("t_end", |a| a.default_value(d.t_end.to_string()))
+            });
+        }
+    }
+    cmd
+}
+
+/// `--help` examples per subcommand.
+fn examples(name: &str, m: &str) -> Vec<(&'static str, String)> {
+    vec![
+        ("models", format!("Examples:\n  {name} models\n  {name} models --json")),
+        ("eval", format!("Examples:\n  {name} eval {m} --at point.json\n\nPOINT.json: {{\"states\": {{...}} or [...], \"actuator_states\": {{...}} or [...], \"parameters\": {{...}}}}, by name or in spec order; parameters default to the spec's values.")),
+        ("verify", format!("Examples:\n  {name} verify\n  {name} verify {m} --json")),
+        ("simulate", format!("Examples:\n  {name} simulate {m} --case 3 --out-dir out/\n  {name} simulate {m} --all --out-dir out/ --format png\n  {name} simulate {m} --case 1 --t-end 5 --param NAME=VALUE --out-dir out/\n\nWrites CASE.csv, CASE.svg (or .png), CASE.json and summary.json (the run record: configuration and summary) into the folder;\nthe last stdout line is the one-line JSON summary. `command` in summary.json repeats the run.")),
+        ("sweep", format!("Examples:\n  {name} sweep {m} --out-dir out/\n  {name} sweep {m} --out-dir out/ --t-end 10 --json")),
+        ("completions", format!("Examples:\n  {name} completions bash > ~/.local/share/bash-completion/completions/{name}\n  {name} completions zsh > ~/.zfunc/_{name}\n  {name} completions fish > ~/.config/fish/completions/{name}.fish")),
+    ]
+}
+
+/// Runs the command line over `models` and returns the exit status (0 success, 1 failure found, 2 usage error).
+pub fn main(models: Models) -> ExitCode {
+    run(models, std::env::args_os())
+}
+
+/// [`main`] with explicit arguments (the first is the program name), for tests and embedding.
+pub fn run<I, T>(models: Models, args: I) -> ExitCode
+where
+    I: IntoIterator<Item = T>,
+    T: Into<std::ffi::OsString> + Clone,
+{
+    let args: Vec<std::ffi::OsString> = args.into_iter().map(Into::into).collect();
+    let name = program_name(args.first());
+    let mut cmd = command(&name, models);
+    let parsed = cmd
+        .try_get_matches_from_mut(args)
+        .and_then(|m| Cli::from_arg_matches(&m));
+    let cli = match parsed {
+        Ok(c) => c,
+        Err(e) => {
+            // --help and --version arrive here too, with exit code 0 and text for stdout.
+            let code = e.exit_code().clamp(0, 255) as u8;
+            let _ = e.format(&mut cmd).print();
+            return ExitCode::from(code);
+        }
+    };
+    let (sub, result) = match cli.command {
+        Command::Models(a) => ("models", models::run(models, &a)),
+        Command::Eval(a) => ("eval", eval::run(models, &a)),
+        Command::Verify(a) => ("verify", verify::run(models, &a)),
+        Command::Simulate(a) => ("simulate", simulate::run(models, &name, &a)),
+        Command::Sweep(a) => ("sweep", sweep::run(models, &name, &a)),
+        Command::Completions { shell } => {
+            clap_complete::generate(shell, &mut cmd, name.clone(), &mut std::io::stdout());
+            ("completions", Ok(()))
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(CliError::Usage(msg)) => {
+            cmd.build();
+            let e = match cmd.find_subcommand_mut(sub) {
+                Some(s) => s.error(clap::error::ErrorKind::ValueValidation, msg),
+                None => cmd.error(clap::error::ErrorKind::ValueValidation, msg),
+            };
+            let _ = e.print();
+            ExitCode::from(2)
+        }
+        Err(CliError::Failed(msg)) => {
+            eprintln!("error: {msg}");
+            ExitCode::FAILURE
+        }
+        Err(CliError::Reported) => ExitCode::FAILURE,
+    }
+}
+
+/// Finds a model by name (clap has already checked it is one of them).
+pub(crate) fn find(models: Models, name: &str) -> Result<&'static dyn Model, CliError> {
+    models
+        .iter()
+        .copied()
+        .find(|m| m.info().name == name)
+        .ok_or_else(|| {
+            let known: Vec<&str> = models.iter().map(|m| m.info().name).collect();
+            CliError::Usage(format!(
+                "unknown model `{name}` (models: {})",
+                known.join(", ")
+            ))
+        })
+}

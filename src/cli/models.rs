@@ -1,0 +1,42 @@
+//! `feedlin models`: the compiled-in models, one name per line, or as JSON with their dimensions and relative degrees.
+
+use super::{CliError, Models};
+use serde_json::json;
+
+#[derive(clap::Args)]
+pub struct ModelsArgs {
+    /// Print one JSON document on stdout: name, description, spec, dimensions and relative degrees of every model
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(models: Models, a: &ModelsArgs) -> Result<(), CliError> {
+    if !a.json {
+        for m in models {
+            println!("{}", m.info().name);
+        }
+        return Ok(());
+    }
+    let list: Vec<_> = models
+        .iter()
+        .map(|m| {
+            let i = m.info();
+            json!({
+                "name": i.name,
+                "doc": i.doc,
+                "spec_path": i.spec_path,
+                "states": i.state_names,
+                "inputs": i.input_names,
+                "outputs": i.output_names,
+                "parameters": i.param_names.iter().zip(i.param_defaults).map(|(n, v)| (n.to_string(), json!(v))).collect::<serde_json::Map<_, _>>(),
+                "relative_degrees": i.relative_degrees,
+                "has_actuators": i.has_actuators,
+                "actuator_states": i.actuator_state_names,
+                "actuator_inputs": i.actuator_input_names,
+                "full_relative_degrees": if i.has_actuators { json!(i.full_relative_degrees) } else { json!(null) },
+            })
+        })
+        .collect();
+    println!("{}", json!({ "models": list }));
+    Ok(())
+}

@@ -1,0 +1,259 @@
+//! `feedlin simulate MODEL (--case N | --all) --out-dir DIR`: the paper's cases, with the options shared by `sweep`, their validation, and the files of a run.
+//!
+//! Limits (usage errors, exit 2, before anything runs): every number finite and positive (`--model-error` above -100),
+//! at most [`MAX_STEPS`] integration steps (t_end / dt) and [`MAX_SAMPLES`] output samples (t_end / output_dt),
+//! since a run keeps its trajectory in memory.
+
+use super::record::{self, Overrides};
+use super::values::{self, Controller, Format, IntegratorArg};
+use super::{find, CliError, Models};
+use crate::sim::{report, simulate, Config, Integrator, Run};
+use crate::Model;
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+
+/// Most RK4 steps a run may take (t_end / dt): about a minute of the tri-rotor's Case 3 on one core.
+pub const MAX_STEPS: f64 = 1e7;
+/// Most output samples a run may keep (t_end / output_dt): 1000 s at the 10 ms grid, about 150 MB for the tri-rotor.
+pub const MAX_SAMPLES: f64 = 1e5;
+
+/// Options of `simulate` and `sweep`. Defaults shown by `--help` come from [`Config::new`].
+#[derive(clap::Args, Clone, Debug)]
+pub struct RunOpts {
+    /// Folder for CSV, figures and summary.json (created if missing)
+    #[arg(long, visible_alias = "out", value_name = "DIR", value_parser = values::out_dir)]
+    pub out_dir: PathBuf,
+    /// Start every actuator state at zero instead of the trim
+    #[arg(long)]
+    pub from_rest: bool,
+    /// Outer-loop design
+    #[arg(long, value_enum, default_value_t = Controller::Lsdp)]
+    pub controller: Controller,
+    /// Crossover per output channel [rad/s], comma-separated (default: 2 on attitude and 1 on position for the tri-rotor, 1 elsewhere)
+    #[arg(long, value_name = "W1,W2,...", value_parser = values::positive_list)]
+    pub wc: Option<Vec<f64>>,
+    /// Inner backstepping gain c (Case 3) [1/s]
+    #[arg(long = "c", value_name = "C", value_parser = values::positive)]
+    pub inner_gain: Option<f64>,
+    /// Command-filter time constant for actuators of relative degree 2 (Case 3) [s]
+    #[arg(long, value_name = "T", value_parser = values::positive)]
+    pub filter_tau: Option<f64>,
+    /// RK4 step [s]
+    #[arg(long, value_name = "DT", value_parser = values::positive)]
+    pub dt: Option<f64>,
+    /// Integrator
+    #[arg(long, value_enum, default_value_t = IntegratorArg::Rk4)]
+    pub integrator: IntegratorArg,
+    /// End time [s]
+    #[arg(long, value_name = "T", value_parser = values::positive)]
+    pub t_end: Option<f64>,
+    /// Set a parameter of plant and controller (repeatable)
+    #[arg(long, value_name = "NAME=VALUE", value_parser = values::param)]
+    pub param: Vec<(String, f64)>,
+    /// Controller parameters = plant parameters * (1 + PCT/100), after every --param
+    #[arg(long, value_name = "PCT", value_parser = values::percent, allow_negative_numbers = true)]
+    pub model_error: Option<f64>,
+    /// Figure format
+    #[arg(long, value_enum, default_value_t = Format::Svg)]
+    pub format: Format,
+    /// Print one JSON document on stdout (the run record: summary plus configuration) instead of the summary lines
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(clap::Args)]
+pub struct SimulateArgs {
+    /// Model name (see `models`)
+    #[arg(value_name = "MODEL")]
+    model: String,
+    /// The paper's case: 1 plant alone, 2 actuators ignored, 3 two-stage, 4 classical
+    #[arg(long, value_name = "N", value_parser = values::case, required_unless_present = "all", conflicts_with = "all")]
+    case: Option<u8>,
+    /// Every case the model supports, plus a comparison figure
+    #[arg(long)]
+    all: bool,
+    #[command(flatten)]
+    opts: RunOpts,
+}
+
+/// Why `model` cannot run `case`, if it cannot.
+pub fn case_unsupported(model: &dyn Model, case: u8) -> Option<String> {
+    let i = model.info();
+    if case >= 2 && !i.has_actuators {
+        return Some(format!("case {case} needs actuator dynamics; model {} has none (try --case 1)", i.name));
+    }
+    if case == 3 && !i.has_reference {
+        return Some(format!("case 3 needs an [actuators.reference] map; model {} has none", i.name));
+    }
+    if case == 3 && i.actuator_relative_degrees.iter().any(|&r| r > 2) {
+        return Some(format!("case 3 supports actuator relative degree 1 or 2; model {} has {:?}", i.name, i.actuator_relative_degrees));
+    }
+    None
+}
+
+/// The configuration the options describe, checked against the model and the limits; every refusal is a usage error.
+pub fn config(model: &dyn Model, o: &RunOpts, case: u8) -> Result<(Config, Overrides), CliError> {
+    let info = model.info();
+    let mut cfg = Config::new(model, case);
+    cfg.from_rest = o.from_rest;
+    cfg.controller = o.controller.into();
+    cfg.integrator = Integrator::from(o.integrator);
+    if let Some(wc) = &o.wc {
+        if wc.len() != info.output_names.len() {
+            return Err(CliError::Usage(format!(
+                "--wc needs one crossover per output: {} values for {} ({})",
+                info.output_names.len(),
+                info.name,
+                info.output_names.join(", ")
+            )));
+        }
+        cfg.wc = Some(wc.clone());
+    }
+    cfg.inner_gain = o.inner_gain.unwrap_or(cfg.inner_gain);
+    cfg.filter_tau = o.filter_tau.unwrap_or(cfg.filter_tau);
+    cfg.dt = o.dt.unwrap_or(cfg.dt);
+    cfg.t_end = o.t_end.unwrap_or(cfg.t_end);
+    for (n, v) in &o.param {
+        cfg.set_param(model, n, *v).map_err(|_| {
+            CliError::Usage(format!(
+                "--param: model {} has no parameter `{n}` (parameters: {})",
+                info.name,
+                info.param_names.join(", ")
+            ))
+        })?;
+    }
+    if let Some(pct) = o.model_error {
+        cfg.model_error(pct);
+    }
+    check_limits(&cfg)?;
+    let ov = Overrides {
+        params: o.param.clone(),
+        model_error: o.model_error,
+    };
+    Ok((cfg, ov))
+}
+
+/// Refuses runs whose step count or trajectory size is beyond the documented limits.
+fn check_limits(cfg: &Config) -> Result<(), CliError> {
+    if cfg.integrator == Integrator::Rk4 && cfg.t_end / cfg.dt > MAX_STEPS {
+        return Err(CliError::Usage(format!(
+            "--t-end {} / --dt {} is {:.3e} steps, more than the limit of {MAX_STEPS:e}: raise --dt or lower --t-end",
+            values::short(cfg.t_end),
+            values::short(cfg.dt),
+            cfg.t_end / cfg.dt
+        )));
+    }
+    if cfg.t_end / cfg.output_dt > MAX_SAMPLES {
+        return Err(CliError::Usage(format!(
+            "--t-end {} s gives {:.3e} output samples (every {} s), more than the limit of {MAX_SAMPLES:e}: lower --t-end to at most {} s",
+            values::short(cfg.t_end),
+            cfg.t_end / cfg.output_dt,
+            cfg.output_dt,
+            MAX_SAMPLES * cfg.output_dt
+        )));
+    }
+    Ok(())
+}
+
+/// Creates the output folder.
+pub fn make_dir(dir: &Path) -> Result<(), CliError> {
+    std::fs::create_dir_all(dir)
+        .map_err(|e| CliError::Failed(format!("cannot create {}: {e}", dir.display())))
+}
+
+/// Runs one case and writes its CSV, figure and record; returns the run and its record.
+fn run_case(
+    program: &str,
+    model: &dyn Model,
+    o: &RunOpts,
+    case: u8,
+) -> Result<(Run, Value), CliError> {
+    let (cfg, ov) = config(model, o, case)?;
+    let run = simulate(model, &cfg).map_err(CliError::Failed)?;
+    let stem = format!("case{case}{}", if cfg.from_rest { "_from_rest" } else { "" });
+    let csv = format!("{stem}.csv");
+    write_file(&o.out_dir.join(&csv), &report::csv(model, &run))?;
+    if let Some(msg) = &run.summary.message {
+        eprintln!("case {case}: {msg}");
+    }
+    let figure = if run.t.is_empty() {
+        eprintln!("case {case}: no samples, so no figure");
+        None
+    } else {
+        let title = format!(
+            "{} case {case}{}",
+            model.info().name,
+            if cfg.from_rest { " (from rest)" } else { "" }
+        );
+        let name = format!("{stem}.{}", o.format.ext());
+        report::plot_run(model, &run, &o.out_dir.join(&name), &title).map_err(CliError::Failed)?;
+        Some(name)
+    };
+    let mut rec = run.summary.json();
+    rec["model"] = json!(model.info().name);
+    rec["config"] = record::config_json(model, &cfg, &ov);
+    rec["command"] = json!(record::command("simulate", model, &cfg, &ov, Some(case), o.format.ext()));
+    rec["provenance"] = record::provenance(program, model);
+    rec["files"] = json!({"csv": csv, "figure": figure, "record": format!("{stem}.json")});
+    record::write(&o.out_dir.join(format!("{stem}.json")), &rec)?;
+    Ok((run, rec))
+}
+
+fn write_file(path: &Path, text: &str) -> Result<(), CliError> {
+    std::fs::write(path, text)
+        .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", path.display())))
+}
+
+pub fn run(models: Models, program: &str, a: &SimulateArgs) -> Result<(), CliError> {
+    let m = find(models, &a.model)?;
+    let o = &a.opts;
+    let cases: Vec<u8> = match a.case {
+        Some(c) => {
+            if let Some(why) = case_unsupported(m, c) {
+                return Err(CliError::Usage(why));
+            }
+            vec![c]
+        }
+        None => (1..=4).filter(|&c| case_unsupported(m, c).is_none()).collect(),
+    };
+    // Validate once before creating anything.
+    config(m, o, cases[0])?;
+    make_dir(&o.out_dir)?;
+    let mut runs = Vec::new();
+    let mut recs = Vec::new();
+    for &c in &cases {
+        let (run, rec) = run_case(program, m, o, c)?;
+        runs.push(run);
+        recs.push(rec);
+    }
+    if !a.all {
+        let rec = recs.remove(0);
+        record::write(&o.out_dir.join("summary.json"), &rec)?;
+        if o.json {
+            println!("{rec}");
+        } else {
+            println!("{}", runs[0].summary.json());
+        }
+        return Ok(());
+    }
+    let suffix = if o.from_rest { "_from_rest" } else { "" };
+    let comparison = format!("comparison{suffix}.{}", o.format.ext());
+    report::plot_comparison(m, &runs, &o.out_dir.join(&comparison)).map_err(CliError::Failed)?;
+    let all = json!({
+        "case": "all",
+        "cases": recs,
+        "provenance": record::provenance(program, m),
+        "files": {"comparison": comparison},
+    });
+    record::write(&o.out_dir.join("summary.json"), &all)?;
+    if o.json {
+        println!("{all}");
+    } else {
+        let lines: Vec<Value> = runs.iter().map(|r| r.summary.json()).collect();
+        for l in &lines {
+            println!("{l}");
+        }
+        println!("{}", json!({"case": "all", "cases": lines}));
+    }
+    Ok(())
+}
