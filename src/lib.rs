@@ -1,6 +1,8 @@
 //! feedlin runtime: drives the generated laws of any model that implements [`Model`] generically (evaluation, verification against finite differences, simulation) and holds the numerical tools around them.
 //! The bundled models come with the default feature `bundled`; a downstream crate turns it off and passes its own `MODELS`.
 
+#[cfg(feature = "cli")]
+pub mod cli;
 pub mod eval;
 pub mod integrate;
 pub mod lqr;

@@ -1,48 +1,11 @@
 //! `feedlin eval` against an independent SymPy derivation (tools/independent_derivation.py) of b, beta, det beta and, with actuators, b_f, beta_f, det beta_f, N, C1, C2, for every model in models/ at random points, to 1e-8.
 //! Needs python3 with sympy (.ci/run installs it).
 
+mod common;
+
+use common::{close, independent};
 use std::path::Path;
 use std::process::Command;
-
-fn close(a: &serde_json::Value, b: &serde_json::Value, path: &str, errs: &mut Vec<String>) {
-    match (a, b) {
-        (serde_json::Value::Array(x), serde_json::Value::Array(y)) => {
-            if x.len() != y.len() {
-                errs.push(format!("{path}: length {} vs {}", x.len(), y.len()));
-                return;
-            }
-            let scale = x
-                .iter()
-                .flat_map(|v| v.as_array().cloned().unwrap_or_else(|| vec![v.clone()]))
-                .filter_map(|v| v.as_f64())
-                .fold(0.0f64, |m, v| m.max(v.abs()));
-            for (i, (p, q)) in x.iter().zip(y).enumerate() {
-                match (p.as_f64(), q.as_f64()) {
-                    (Some(p), Some(q)) => {
-                        if (p - q).abs() > 1e-8 * p.abs().max(q.abs()).max(scale * 1e-3).max(1e-300)
-                        {
-                            errs.push(format!("{path}[{i}]: feedlin {p} vs sympy {q}"));
-                        }
-                    }
-                    _ => close(p, q, &format!("{path}[{i}]"), errs),
-                }
-            }
-        }
-        (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
-            for (k, v) in x {
-                match y.get(k) {
-                    Some(w) => close(v, w, &format!("{path}.{k}"), errs),
-                    None => errs.push(format!("{path}.{k}: missing in the independent derivation")),
-                }
-            }
-        }
-        (p, q) => match (p.as_f64(), q.as_f64()) {
-            (Some(p), Some(q)) if (p - q).abs() <= 1e-8 * p.abs().max(q.abs()).max(1e-300) => {}
-            _ if p == q => {}
-            _ => errs.push(format!("{path}: feedlin {p} vs sympy {q}")),
-        },
-    }
-}
 
 #[test]
 fn eval_agrees_with_an_independent_sympy_derivation_for_every_model() {
@@ -75,27 +38,8 @@ fn eval_agrees_with_an_independent_sympy_derivation_for_every_model() {
             "{}",
             String::from_utf8_lossy(&ours.stderr)
         );
-        let theirs = Command::new("python3")
-            .arg(root.join("tools/independent_derivation.py"))
-            .arg(root.join(info.spec_path))
-            .arg(&file)
-            .output()
-            .expect("python3 with sympy is needed (pip install sympy)");
-        assert!(
-            theirs.status.success(),
-            "independent derivation failed for {}: {}",
-            info.name,
-            String::from_utf8_lossy(&theirs.stderr)
-        );
         let a: serde_json::Value = serde_json::from_slice(&ours.stdout).unwrap();
-        let b: serde_json::Value = serde_json::from_slice(
-            theirs
-                .stdout
-                .rsplit(|c| *c == b'\n')
-                .find(|l| !l.is_empty())
-                .unwrap(),
-        )
-        .unwrap();
+        let b = independent(&root.join(info.spec_path), &file);
         close(&a, &b, info.name, &mut errs);
         let _ = std::fs::remove_file(&file);
     }
