@@ -635,7 +635,7 @@ mod tests {
             read_svg(&p)
         };
         let colour = {
-            let RGBColor(r, g, b) = Palette99::pick(1).to_rgba().rgb().into();
+            let (r, g, b) = Palette99::pick(1).to_rgba().rgb();
             format!("#{r:02X}{g:02X}{b:02X}")
         };
         let plain = draw(false).matches(&colour).count();

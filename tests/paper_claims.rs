@@ -213,7 +213,7 @@ fn cli_prints_json_summary_as_last_stdout_line() {
     assert_eq!(v["diverged"], false);
     assert!(v["final_error"].is_number());
     let csv = std::fs::read_to_string(dir.join("case1.csv")).unwrap();
-    assert!(csv.starts_with("t,out_phi,"));
+    assert!(csv.starts_with("t [s],out_phi,"));
     assert!(dir.join("case1.svg").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,4 +1,4 @@
-//! The `feedlin-codegen` command-line contracts (DESIGN.md section 4): exit status and locations of spec errors, `report --json` on stdout, `emit` writing nothing on error.
+//! The `feedlin-codegen` command-line contracts (DESIGN.md sections 4 and 4b): help and version everywhere, exit 0/1/2, locations of spec errors, `--json` on stdout, `emit` writing nothing on error, `new` templates that check.
 //! Runs the binary only, so no symbolica in this test process.
 
 use std::path::{Path, PathBuf};
@@ -8,6 +8,10 @@ fn bin() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_feedlin-codegen"));
     c.current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."));
     c
+}
+
+fn bin_no_args() -> std::process::Output {
+    bin().output().unwrap()
 }
 
 fn err_fixtures() -> Vec<PathBuf> {
@@ -102,4 +106,119 @@ fn emit_writes_nothing_when_any_spec_fails() {
         !dir.exists() || std::fs::read_dir(&dir).unwrap().next().is_none(),
         "files were written despite the error"
     );
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+#[test]
+fn every_subcommand_answers_help_and_version_with_exit_0() {
+    for sub in ["check", "emit", "report", "new", "completions"] {
+        for flag in ["--help", "-h"] {
+            let out = bin().args([sub, flag]).output().unwrap();
+            let s = text(&out.stdout);
+            assert_eq!(out.status.code(), Some(0), "{sub} {flag}");
+            assert!(s.contains("Usage: feedlin-codegen ") && s.contains("Examples:"), "{sub}: {s}");
+        }
+    }
+    let out = bin().arg("--help").output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let out = bin().arg("--version").output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    assert_eq!(text(&out.stdout).trim(), format!("feedlin-codegen {}", env!("CARGO_PKG_VERSION")));
+}
+
+#[test]
+fn usage_errors_exit_2_with_a_reason_and_a_hint() {
+    // No arguments at all: the help on stderr, exit 2 (as cargo does).
+    let out = bin_no_args();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("Usage:") && out.stdout.is_empty());
+    let cases: Vec<Vec<&str>> = vec![
+        vec!["bogus"],
+        vec!["check"],
+        vec!["emit", "models/trirotor.toml"],
+        vec!["emit", "models/trirotor.toml", "--out-dir", ""],
+        vec!["check", "models/trirotor.toml", "--out-dir", "x"],
+        vec!["report"],
+        vec!["report", "models/trirotor.toml", "models/maglev.toml"],
+        vec!["new"],
+        vec!["new", "Bad-Name", "--dir", "/nonexistent-feedlin"],
+        vec!["new", "fn", "--dir", "/nonexistent-feedlin"],
+        vec!["new", "ok_name", "--siso", "--mimo", "--dir", "/nonexistent-feedlin"],
+        vec!["completions", "nosuchshell"],
+    ];
+    for args in cases {
+        let out = bin().args(&args).output().unwrap();
+        let err = text(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.lines().next().unwrap_or_default().starts_with("error: "), "{args:?}: {err}");
+        assert!(err.contains("--help"), "{args:?}: no hint in {err}");
+        assert!(out.stdout.is_empty(), "{args:?}");
+    }
+    assert!(!Path::new("/nonexistent-feedlin").exists());
+}
+
+#[test]
+fn check_json_is_one_document_with_located_diagnostics() {
+    let bad = err_fixtures()
+        .into_iter()
+        .find(|p| p.ends_with("unknown_symbol.toml"))
+        .unwrap();
+    let out = bin()
+        .args(["check", "models/maglev.toml", "--json"])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON document");
+    assert_eq!(v["ok"], false);
+    assert_eq!(v["models"][0]["model"], "maglev");
+    let d = &v["diagnostics"][0];
+    assert_eq!(d["severity"], "error");
+    assert!(d["path"].as_str().unwrap().ends_with("unknown_symbol.toml"));
+    assert!(d["line"].as_u64().unwrap() > 0 && d["col"].as_u64().unwrap() > 0);
+    let out = bin().args(["check", "models/maglev.toml", "--json"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["ok"], true);
+    assert_eq!(v["models"][0]["relative_degrees"], serde_json::json!([3]));
+}
+
+#[test]
+fn new_writes_templates_that_check_and_refuses_to_overwrite() {
+    let dir = std::env::temp_dir().join(format!("feedlin-new-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    for kind in ["--siso", "--mimo", "--actuators"] {
+        let name = format!("t_{}", kind.trim_start_matches("--"));
+        let out = bin().args(["new", &name, kind, "--dir"]).arg(&dir).output().unwrap();
+        assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
+        let spec = dir.join(format!("{name}.toml"));
+        let out = bin().args(["check", "--json"]).arg(&spec).output().unwrap();
+        assert_eq!(out.status.code(), Some(0), "{kind}: {}", text(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["ok"], true);
+        assert!(v["diagnostics"].as_array().unwrap().is_empty(), "{kind}: {v}");
+        if kind == "--actuators" {
+            assert!(v["models"][0]["full_relative_degrees"].is_array());
+        }
+    }
+    let spec = dir.join("t_siso.toml");
+    std::fs::write(&spec, "# mine\n").unwrap();
+    let out = bin().args(["new", "t_siso", "--dir"]).arg(&dir).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(text(&out.stderr).contains("already exists"));
+    assert_eq!(std::fs::read_to_string(&spec).unwrap(), "# mine\n");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn completions_name_every_subcommand() {
+    let out = bin().args(["completions", "bash"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let s = text(&out.stdout);
+    for sub in ["check", "emit", "report", "new"] {
+        assert!(s.contains(sub), "{sub}");
+    }
 }

@@ -30,7 +30,7 @@ pub struct RunOpts {
     #[arg(long, value_enum, default_value_t = Controller::Lsdp)]
     pub controller: Controller,
     /// Crossover per output channel [rad/s], comma-separated (default: 2 on attitude and 1 on position for the tri-rotor, 1 elsewhere)
-    #[arg(long, value_name = "W1,W2,...", value_parser = values::positive_list)]
+    #[arg(long, value_name = "W1,W2,...", value_delimiter = ',', value_parser = values::positive)]
     pub wc: Option<Vec<f64>>,
     /// Inner backstepping gain c (Case 3) [1/s]
     #[arg(long = "c", value_name = "C", value_parser = values::positive)]

@@ -57,11 +57,6 @@ pub fn percent(s: &str) -> Result<f64, String> {
     }
 }
 
-/// A comma-separated list of positive finite numbers.
-pub fn positive_list(s: &str) -> Result<Vec<f64>, String> {
-    s.split(',').map(positive).collect()
-}
-
 /// `NAME=VALUE` with a finite value; the name is checked against the model later.
 pub fn param(s: &str) -> Result<(String, f64), String> {
     let (n, v) = s
@@ -164,8 +159,6 @@ mod tests {
         }
         assert_eq!(percent("-99.5"), Ok(-99.5));
         assert_eq!(percent("0"), Ok(0.0));
-        assert!(positive_list("1,nan").is_err());
-        assert_eq!(positive_list("1, 2.5"), Ok(vec![1.0, 2.5]));
         assert!(param("tau=nan").is_err());
         assert!(param("=1").is_err());
         assert!(param("tau").is_err());
