@@ -16,7 +16,9 @@ const FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
 
 fn register_font() -> Result<(), PlotError> {
     static DONE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    let ok = *DONE.get_or_init(|| plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok());
+    let ok = *DONE.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok()
+    });
     if ok {
         Ok(())
     } else {
@@ -93,7 +95,10 @@ fn marker(k: usize) -> Vec<(i32, i32)> {
         0 => (0..=12)
             .map(|i| {
                 let a = i as f64 * std::f64::consts::TAU / 12.0;
-                ((4.5 * a.cos()).round() as i32, (4.5 * a.sin()).round() as i32)
+                (
+                    (4.5 * a.cos()).round() as i32,
+                    (4.5 * a.sin()).round() as i32,
+                )
             })
             .collect(),
         1 => vec![(0, -5), (5, 4), (-5, 4), (0, -5)],
@@ -105,7 +110,11 @@ fn marker(k: usize) -> Vec<(i32, i32)> {
 /// Legend glyph of distinct series k: three pieces of its dash pattern and its marker.
 fn legend_pieces(k: usize) -> [Vec<(i32, i32)>; 3] {
     match STROKES[k % STROKES.len()] {
-        None => [vec![(0, 0), (10, 0)], vec![(10, 0), (20, 0)], vec![(20, 0), (30, 0)]],
+        None => [
+            vec![(0, 0), (10, 0)],
+            vec![(10, 0), (20, 0)],
+            vec![(20, 0), (30, 0)],
+        ],
         Some((d, g)) => {
             let (d, g) = ((d as i32).min(8), (g as i32).min(4));
             let seg = |i: i32| vec![(i * (d + g), 0), (i * (d + g) + d, 0)];
@@ -218,16 +227,20 @@ fn draw_panels<DB: DrawingBackend>(
             let style = color.stroke_width(2);
             match STROKES[i % STROKES.len()] {
                 None => chart.draw_series(LineSeries::new(pts.iter().copied(), style)),
-                Some((d, g)) => chart.draw_series(DashedLineSeries::new(pts.iter().copied(), d, g, style)),
+                Some((d, g)) => {
+                    chart.draw_series(DashedLineSeries::new(pts.iter().copied(), d, g, style))
+                }
             }
             .map_err(draw_err)?;
             // Markers at a dozen points, shifted per series so markers of coinciding lines do not hide each other.
             let every = (pts.len() / 12).max(1);
             let first = (i * every / 4).min(pts.len().saturating_sub(1));
             let shape = marker(i);
-            let marks = pts.iter().skip(first).step_by(every).map(|&p| {
-                EmptyElement::at(p) + PathElement::new(shape.clone(), style)
-            });
+            let marks = pts
+                .iter()
+                .skip(first)
+                .step_by(every)
+                .map(|&p| EmptyElement::at(p) + PathElement::new(shape.clone(), style));
             let (pieces, shape) = (legend_pieces(i), marker(i));
             chart
                 .draw_series(marks)
@@ -239,7 +252,10 @@ fn draw_panels<DB: DrawingBackend>(
                         + PathElement::new(a, style)
                         + PathElement::new(b, style)
                         + PathElement::new(c, style)
-                        + PathElement::new(shape.iter().map(|&(u, v)| (u + 14, v)).collect::<Vec<_>>(), style)
+                        + PathElement::new(
+                            shape.iter().map(|&(u, v)| (u + 14, v)).collect::<Vec<_>>(),
+                            style,
+                        )
                 });
         }
         if !panel.series.is_empty() {
@@ -614,8 +630,21 @@ mod tests {
         std::fs::remove_file(&p).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
         let h = out("heat.png");
-        let legend = HeatmapLegend { value_label: "v", missing_label: "none" };
-        plot_heatmap(&h, "t", "x", "y", &[0.0, 1.0], &[0.0], &[vec![Some(1.0), None]], &legend).unwrap();
+        let legend = HeatmapLegend {
+            value_label: "v",
+            missing_label: "none",
+        };
+        plot_heatmap(
+            &h,
+            "t",
+            "x",
+            "y",
+            &[0.0, 1.0],
+            &[0.0],
+            &[vec![Some(1.0), None]],
+            &legend,
+        )
+        .unwrap();
         assert_eq!(&std::fs::read(&h).unwrap()[..4], b"\x89PNG");
         std::fs::remove_file(&h).unwrap();
     }
@@ -628,7 +657,10 @@ mod tests {
             let panels = vec![Panel {
                 title: "y".into(),
                 y_label: "y".into(),
-                series: vec![("case 1".into(), wave(f64::sin)), ("case 3".into(), wave(f64::sin))],
+                series: vec![
+                    ("case 1".into(), wave(f64::sin)),
+                    ("case 3".into(), wave(f64::sin)),
+                ],
                 distinct,
             }];
             plot_panels(&p, "cmp", &panels).unwrap();
@@ -641,6 +673,9 @@ mod tests {
         let plain = draw(false).matches(&colour).count();
         let styled = draw(true).matches(&colour).count();
         assert!(plain >= 1);
-        assert!(styled > plain + 12, "{styled} elements of series 2 vs {plain} plain");
+        assert!(
+            styled > plain + 12,
+            "{styled} elements of series 2 vs {plain} plain"
+        );
     }
 }

@@ -28,7 +28,14 @@ fn json_line(s: &str) -> serde_json::Value {
     serde_json::from_str(s).unwrap_or_else(|e| panic!("not JSON ({e}): {s}"))
 }
 
-const SUBCOMMANDS: [&str; 6] = ["models", "eval", "verify", "simulate", "sweep", "completions"];
+const SUBCOMMANDS: [&str; 6] = [
+    "models",
+    "eval",
+    "verify",
+    "simulate",
+    "sweep",
+    "completions",
+];
 
 #[test]
 fn every_subcommand_answers_help_with_examples_and_exit_0() {
@@ -39,15 +46,26 @@ fn every_subcommand_answers_help_with_examples_and_exit_0() {
         for sub in SUBCOMMANDS {
             let out = feedlin(&[sub, flag]);
             let s = text(&out.stdout);
-            assert_eq!(out.status.code(), Some(0), "{sub} {flag}: {}", text(&out.stderr));
-            assert!(s.contains("Usage: feedlin ") && s.contains("Examples:"), "{sub} {flag}: {s}");
+            assert_eq!(
+                out.status.code(),
+                Some(0),
+                "{sub} {flag}: {}",
+                text(&out.stderr)
+            );
+            assert!(
+                s.contains("Usage: feedlin ") && s.contains("Examples:"),
+                "{sub} {flag}: {s}"
+            );
         }
     }
     let out = feedlin(&["help", "simulate"]);
     assert_eq!(out.status.code(), Some(0));
     let out = feedlin(&["--version"]);
     assert_eq!(out.status.code(), Some(0));
-    assert_eq!(text(&out.stdout).trim(), format!("feedlin {}", env!("CARGO_PKG_VERSION")));
+    assert_eq!(
+        text(&out.stdout).trim(),
+        format!("feedlin {}", env!("CARGO_PKG_VERSION"))
+    );
 }
 
 #[test]
@@ -65,24 +83,149 @@ fn usage_errors_exit_2_with_a_reason_and_a_hint_and_create_nothing() {
         vec!["verify", "nosuch"],
         vec!["simulate", "nosuch", "--case", "1", "--out-dir", d],
         vec!["simulate", "trirotor", "--out-dir", d],
-        vec!["simulate", "trirotor", "--case", "1", "--all", "--out-dir", d],
+        vec![
+            "simulate",
+            "trirotor",
+            "--case",
+            "1",
+            "--all",
+            "--out-dir",
+            d,
+        ],
         vec!["simulate", "trirotor", "--case", "3"],
-        vec!["simulate", "trirotor", "--case", "3", "--dt", "1e-300", "--out-dir", d],
-        vec!["simulate", "trirotor", "--case", "3", "--t-end", "1e6", "--out-dir", d],
-        vec!["simulate", "trirotor", "--case", "3", "--c", "nan", "--out-dir", d],
-        vec!["simulate", "trirotor", "--case", "3", "--c", "inf", "--out-dir", d],
-        vec!["simulate", "trirotor", "--case", "3", "--c", "-1", "--out-dir", d],
-        vec!["simulate", "trirotor", "--case", "3", "--filter-tau", "0", "--out-dir", d],
-        vec!["simulate", "trirotor", "--case", "3", "--model-error", "nan", "--out-dir", d],
-        vec!["simulate", "trirotor", "--case", "3", "--model-error", "-100", "--out-dir", d],
+        vec![
+            "simulate",
+            "trirotor",
+            "--case",
+            "3",
+            "--dt",
+            "1e-300",
+            "--out-dir",
+            d,
+        ],
+        vec![
+            "simulate",
+            "trirotor",
+            "--case",
+            "3",
+            "--t-end",
+            "1e6",
+            "--out-dir",
+            d,
+        ],
+        vec![
+            "simulate",
+            "trirotor",
+            "--case",
+            "3",
+            "--c",
+            "nan",
+            "--out-dir",
+            d,
+        ],
+        vec![
+            "simulate",
+            "trirotor",
+            "--case",
+            "3",
+            "--c",
+            "inf",
+            "--out-dir",
+            d,
+        ],
+        vec![
+            "simulate",
+            "trirotor",
+            "--case",
+            "3",
+            "--c",
+            "-1",
+            "--out-dir",
+            d,
+        ],
+        vec![
+            "simulate",
+            "trirotor",
+            "--case",
+            "3",
+            "--filter-tau",
+            "0",
+            "--out-dir",
+            d,
+        ],
+        vec![
+            "simulate",
+            "trirotor",
+            "--case",
+            "3",
+            "--model-error",
+            "nan",
+            "--out-dir",
+            d,
+        ],
+        vec![
+            "simulate",
+            "trirotor",
+            "--case",
+            "3",
+            "--model-error",
+            "-100",
+            "--out-dir",
+            d,
+        ],
         vec!["simulate", "trirotor", "--case", "3", "--out-dir", ""],
         vec!["simulate", "trirotor", "--case", "2.5", "--out-dir", d],
         vec!["simulate", "trirotor", "--case", "5", "--out-dir", d],
-        vec!["simulate", "trirotor", "--case", "1", "--param", "nosuch=1", "--out-dir", d],
-        vec!["simulate", "trirotor", "--case", "1", "--param", "tau_m=nan", "--out-dir", d],
-        vec!["simulate", "trirotor", "--case", "1", "--wc", "1,2", "--out-dir", d],
-        vec!["simulate", "trirotor", "--case", "1", "--wc", "1,1,1,1,1,nan", "--out-dir", d],
-        vec!["simulate", "trirotor", "--case", "1", "--format", "gif", "--out-dir", d],
+        vec![
+            "simulate",
+            "trirotor",
+            "--case",
+            "1",
+            "--param",
+            "nosuch=1",
+            "--out-dir",
+            d,
+        ],
+        vec![
+            "simulate",
+            "trirotor",
+            "--case",
+            "1",
+            "--param",
+            "tau_m=nan",
+            "--out-dir",
+            d,
+        ],
+        vec![
+            "simulate",
+            "trirotor",
+            "--case",
+            "1",
+            "--wc",
+            "1,2",
+            "--out-dir",
+            d,
+        ],
+        vec![
+            "simulate",
+            "trirotor",
+            "--case",
+            "1",
+            "--wc",
+            "1,1,1,1,1,nan",
+            "--out-dir",
+            d,
+        ],
+        vec![
+            "simulate",
+            "trirotor",
+            "--case",
+            "1",
+            "--format",
+            "gif",
+            "--out-dir",
+            d,
+        ],
         vec!["simulate", "two_link_arm", "--case", "3", "--out-dir", d],
         vec!["sweep", "two_link_arm", "--out-dir", d],
         vec!["completions", "nosuchshell"],
@@ -92,7 +235,10 @@ fn usage_errors_exit_2_with_a_reason_and_a_hint_and_create_nothing() {
         let err = text(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         let first = err.lines().next().unwrap_or_default();
-        assert!(first.starts_with("error: ") && first.len() > 10, "{args:?}: {err}");
+        assert!(
+            first.starts_with("error: ") && first.len() > 10,
+            "{args:?}: {err}"
+        );
         assert!(err.contains("--help"), "{args:?}: no hint in {err}");
         assert!(out.stdout.is_empty(), "{args:?}");
         assert!(!dir.exists(), "{args:?} created {d}");
@@ -107,7 +253,12 @@ fn models_lists_one_name_per_line_and_as_json() {
     assert!(names.contains(&"trirotor".to_string()));
     let out = feedlin(&["models", "--json"]);
     let v = json_line(text(&out.stdout).trim());
-    let json_names: Vec<&str> = v["models"].as_array().unwrap().iter().map(|m| m["name"].as_str().unwrap()).collect();
+    let json_names: Vec<&str> = v["models"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["name"].as_str().unwrap())
+        .collect();
     assert_eq!(json_names, names);
 }
 
@@ -118,7 +269,12 @@ fn verify_json_is_one_document_and_passes() {
     let v = json_line(text(&out.stdout).trim());
     assert_eq!(v["ok"], true);
     let rows = v["rows"].as_array().unwrap();
-    assert!(!rows.is_empty() && rows.iter().all(|r| r["passed"] == true && r["model"] == "flexible_joint"));
+    assert!(
+        !rows.is_empty()
+            && rows
+                .iter()
+                .all(|r| r["passed"] == true && r["model"] == "flexible_joint")
+    );
 }
 
 #[test]
@@ -138,7 +294,18 @@ fn simulate_writes_csv_figure_and_a_record_that_repeats_the_run() {
     let dir = tmp("record");
     let d = dir.to_str().unwrap();
     let out = feedlin(&[
-        "simulate", "trirotor", "--case", "3", "--t-end", "2", "--param", "tau_s=0.08", "--model-error", "2", "--out", d,
+        "simulate",
+        "trirotor",
+        "--case",
+        "3",
+        "--t-end",
+        "2",
+        "--param",
+        "tau_s=0.08",
+        "--model-error",
+        "2",
+        "--out",
+        d,
     ]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
     let last = json_line(text(&out.stdout).lines().last().unwrap());
@@ -154,14 +321,28 @@ fn simulate_writes_csv_figure_and_a_record_that_repeats_the_run() {
     assert_eq!(rec["config"]["parameters"]["overrides"]["tau_s"], 0.08);
     assert_eq!(rec["config"]["parameters"]["model_error_pct"], 2.0);
     assert_eq!(rec["config"]["integrator"]["method"], "rk4");
-    assert_eq!(rec["provenance"]["feedlin_version"], env!("CARGO_PKG_VERSION"));
-    assert!(rec["provenance"]["model_fingerprint"].as_str().unwrap().starts_with("fnv1a64:"));
+    assert_eq!(
+        rec["provenance"]["feedlin_version"],
+        env!("CARGO_PKG_VERSION")
+    );
+    assert!(rec["provenance"]["model_fingerprint"]
+        .as_str()
+        .unwrap()
+        .starts_with("fnv1a64:"));
     assert_eq!(rec["provenance"]["spec_path"], "models/trirotor.toml");
     // The recorded command, run again into another folder, gives the same trajectory byte for byte.
     let again = tmp("record-again");
-    let mut args: Vec<String> = rec["command"].as_array().unwrap().iter().map(|a| a.as_str().unwrap().to_string()).collect();
+    let mut args: Vec<String> = rec["command"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_str().unwrap().to_string())
+        .collect();
     args.extend(["--out-dir".into(), again.display().to_string()]);
-    let out = Command::new(env!("CARGO_BIN_EXE_feedlin")).args(&args).output().unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_feedlin"))
+        .args(&args)
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", text(&out.stderr));
     assert_eq!(
         std::fs::read(dir.join("case3.csv")).unwrap(),
@@ -174,7 +355,17 @@ fn simulate_writes_csv_figure_and_a_record_that_repeats_the_run() {
 #[test]
 fn simulate_json_prints_one_document_and_a_diverged_run_exits_0() {
     let dir = tmp("json");
-    let out = feedlin(&["simulate", "trirotor", "--case", "2", "--t-end", "3", "--json", "--out-dir", dir.to_str().unwrap()]);
+    let out = feedlin(&[
+        "simulate",
+        "trirotor",
+        "--case",
+        "2",
+        "--t-end",
+        "3",
+        "--json",
+        "--out-dir",
+        dir.to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
     let s = text(&out.stdout);
     assert_eq!(s.lines().count(), 1, "{s}");
@@ -188,12 +379,26 @@ fn simulate_json_prints_one_document_and_a_diverged_run_exits_0() {
 #[test]
 fn simulate_all_draws_png_figures_and_skips_cases_the_model_cannot_run() {
     let dir = tmp("png");
-    let out = feedlin(&["simulate", "flexible_joint", "--all", "--t-end", "1", "--format", "png", "--out-dir", dir.to_str().unwrap()]);
+    let out = feedlin(&[
+        "simulate",
+        "flexible_joint",
+        "--all",
+        "--t-end",
+        "1",
+        "--format",
+        "png",
+        "--out-dir",
+        dir.to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
     let s = text(&out.stdout);
     let last = json_line(s.lines().last().unwrap());
     assert_eq!(last["case"], "all");
-    assert_eq!(last["cases"].as_array().unwrap().len(), 1, "flexible_joint has no actuators: case 1 only");
+    assert_eq!(
+        last["cases"].as_array().unwrap().len(),
+        1,
+        "flexible_joint has no actuators: case 1 only"
+    );
     for f in ["case1.png", "comparison.png"] {
         let b = std::fs::read(dir.join(f)).unwrap();
         assert_eq!(&b[..4], b"\x89PNG", "{f}");
@@ -204,16 +409,29 @@ fn simulate_all_draws_png_figures_and_skips_cases_the_model_cannot_run() {
 #[test]
 fn sweep_writes_grids_and_a_record() {
     let dir = tmp("sweep");
-    let out = feedlin(&["sweep", "trirotor", "--t-end", "0.3", "--json", "--out-dir", dir.to_str().unwrap()]);
+    let out = feedlin(&[
+        "sweep",
+        "trirotor",
+        "--t-end",
+        "0.3",
+        "--json",
+        "--out-dir",
+        dir.to_str().unwrap(),
+    ]);
     assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
     let v = json_line(text(&out.stdout).trim());
     let grids = v["grids"].as_array().unwrap();
     assert_eq!(grids.len(), 3);
     for g in grids {
-        let (nx, ny) = (g["xs"].as_array().unwrap().len(), g["ys"].as_array().unwrap().len());
+        let (nx, ny) = (
+            g["xs"].as_array().unwrap().len(),
+            g["ys"].as_array().unwrap().len(),
+        );
         assert_eq!(g["cells"].as_array().unwrap().len(), nx * ny);
         let name = g["name"].as_str().unwrap();
-        assert!(dir.join(format!("{name}.csv")).exists() && dir.join(format!("{name}.svg")).exists());
+        assert!(
+            dir.join(format!("{name}.csv")).exists() && dir.join(format!("{name}.svg")).exists()
+        );
     }
     assert_eq!(record(&dir, "summary.json")["grids"], v["grids"]);
     // Not a terminal: no progress bar or carriage returns on stderr.
@@ -235,7 +453,10 @@ fn a_renamed_binary_shows_its_own_name() {
     std::fs::create_dir_all(&dir).unwrap();
     let exe = dir.join(format!("mytool{}", std::env::consts::EXE_SUFFIX));
     std::fs::copy(env!("CARGO_BIN_EXE_feedlin"), &exe).unwrap();
-    let out = Command::new(&exe).args(["simulate", "--help"]).output().unwrap();
+    let out = Command::new(&exe)
+        .args(["simulate", "--help"])
+        .output()
+        .unwrap();
     assert!(out.status.success());
     assert!(text(&out.stdout).contains("Usage: mytool simulate"));
     let out = Command::new(&exe).arg("--version").output().unwrap();

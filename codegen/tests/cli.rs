@@ -119,14 +119,20 @@ fn every_subcommand_answers_help_and_version_with_exit_0() {
             let out = bin().args([sub, flag]).output().unwrap();
             let s = text(&out.stdout);
             assert_eq!(out.status.code(), Some(0), "{sub} {flag}");
-            assert!(s.contains("Usage: feedlin-codegen ") && s.contains("Examples:"), "{sub}: {s}");
+            assert!(
+                s.contains("Usage: feedlin-codegen ") && s.contains("Examples:"),
+                "{sub}: {s}"
+            );
         }
     }
     let out = bin().arg("--help").output().unwrap();
     assert_eq!(out.status.code(), Some(0));
     let out = bin().arg("--version").output().unwrap();
     assert_eq!(out.status.code(), Some(0));
-    assert_eq!(text(&out.stdout).trim(), format!("feedlin-codegen {}", env!("CARGO_PKG_VERSION")));
+    assert_eq!(
+        text(&out.stdout).trim(),
+        format!("feedlin-codegen {}", env!("CARGO_PKG_VERSION"))
+    );
 }
 
 #[test]
@@ -146,14 +152,27 @@ fn usage_errors_exit_2_with_a_reason_and_a_hint() {
         vec!["new"],
         vec!["new", "Bad-Name", "--dir", "/nonexistent-feedlin"],
         vec!["new", "fn", "--dir", "/nonexistent-feedlin"],
-        vec!["new", "ok_name", "--siso", "--mimo", "--dir", "/nonexistent-feedlin"],
+        vec![
+            "new",
+            "ok_name",
+            "--siso",
+            "--mimo",
+            "--dir",
+            "/nonexistent-feedlin",
+        ],
         vec!["completions", "nosuchshell"],
     ];
     for args in cases {
         let out = bin().args(&args).output().unwrap();
         let err = text(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
-        assert!(err.lines().next().unwrap_or_default().starts_with("error: "), "{args:?}: {err}");
+        assert!(
+            err.lines()
+                .next()
+                .unwrap_or_default()
+                .starts_with("error: "),
+            "{args:?}: {err}"
+        );
         assert!(err.contains("--help"), "{args:?}: no hint in {err}");
         assert!(out.stdout.is_empty(), "{args:?}");
     }
@@ -179,7 +198,10 @@ fn check_json_is_one_document_with_located_diagnostics() {
     assert_eq!(d["severity"], "error");
     assert!(d["path"].as_str().unwrap().ends_with("unknown_symbol.toml"));
     assert!(d["line"].as_u64().unwrap() > 0 && d["col"].as_u64().unwrap() > 0);
-    let out = bin().args(["check", "models/maglev.toml", "--json"]).output().unwrap();
+    let out = bin()
+        .args(["check", "models/maglev.toml", "--json"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(0));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["ok"], true);
@@ -192,21 +214,32 @@ fn new_writes_templates_that_check_and_refuses_to_overwrite() {
     let _ = std::fs::remove_dir_all(&dir);
     for kind in ["--siso", "--mimo", "--actuators"] {
         let name = format!("t_{}", kind.trim_start_matches("--"));
-        let out = bin().args(["new", &name, kind, "--dir"]).arg(&dir).output().unwrap();
+        let out = bin()
+            .args(["new", &name, kind, "--dir"])
+            .arg(&dir)
+            .output()
+            .unwrap();
         assert_eq!(out.status.code(), Some(0), "{}", text(&out.stderr));
         let spec = dir.join(format!("{name}.toml"));
         let out = bin().args(["check", "--json"]).arg(&spec).output().unwrap();
         assert_eq!(out.status.code(), Some(0), "{kind}: {}", text(&out.stderr));
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert_eq!(v["ok"], true);
-        assert!(v["diagnostics"].as_array().unwrap().is_empty(), "{kind}: {v}");
+        assert!(
+            v["diagnostics"].as_array().unwrap().is_empty(),
+            "{kind}: {v}"
+        );
         if kind == "--actuators" {
             assert!(v["models"][0]["full_relative_degrees"].is_array());
         }
     }
     let spec = dir.join("t_siso.toml");
     std::fs::write(&spec, "# mine\n").unwrap();
-    let out = bin().args(["new", "t_siso", "--dir"]).arg(&dir).output().unwrap();
+    let out = bin()
+        .args(["new", "t_siso", "--dir"])
+        .arg(&dir)
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     assert!(text(&out.stderr).contains("already exists"));
     assert_eq!(std::fs::read_to_string(&spec).unwrap(), "# mine\n");

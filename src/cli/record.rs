@@ -48,7 +48,9 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
     let wc_used = wc.clone().unwrap_or_else(|| crate::sim::default_wc(model));
     let integrator = match integrator {
         Integrator::Rk4 => json!({"method": "rk4", "dt": dt}),
-        Integrator::Dp45 { rtol } => json!({"method": "dp45", "rtol": rtol, "atol": rtol * 1e-3, "h_max": output_dt}),
+        Integrator::Dp45 { rtol } => {
+            json!({"method": "dp45", "rtol": rtol, "atol": rtol * 1e-3, "h_max": output_dt})
+        }
     };
     json!({
         "case": case,
@@ -151,7 +153,11 @@ pub fn fingerprint(model: &dyn Model) -> String {
     add("actuator_inputs", i.actuator_input_names);
     add("actuator_outputs", i.actuator_output_names);
     add("parameters", i.param_names);
-    let defaults: Vec<String> = i.param_defaults.iter().map(|v| format!("{:016x}", v.to_bits())).collect();
+    let defaults: Vec<String> = i
+        .param_defaults
+        .iter()
+        .map(|v| format!("{:016x}", v.to_bits()))
+        .collect();
     let degrees = format!(
         "{:?} {:?} {:?}",
         i.relative_degrees, i.full_relative_degrees, i.actuator_relative_degrees
@@ -234,6 +240,9 @@ mod tests {
         let cmd = command("simulate", m, &cfg, &ov, Some(3), "svg");
         let s = cmd.join(" ");
         assert!(s.starts_with("simulate trirotor --case 3 "), "{s}");
-        assert!(s.contains("--param tau_s=0.2") && s.contains("--model-error 5"), "{s}");
+        assert!(
+            s.contains("--param tau_s=0.2") && s.contains("--model-error 5"),
+            "{s}"
+        );
     }
 }

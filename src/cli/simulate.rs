@@ -80,13 +80,22 @@ pub struct SimulateArgs {
 pub fn case_unsupported(model: &dyn Model, case: u8) -> Option<String> {
     let i = model.info();
     if case >= 2 && !i.has_actuators {
-        return Some(format!("case {case} needs actuator dynamics; model {} has none (try --case 1)", i.name));
+        return Some(format!(
+            "case {case} needs actuator dynamics; model {} has none (try --case 1)",
+            i.name
+        ));
     }
     if case == 3 && !i.has_reference {
-        return Some(format!("case 3 needs an [actuators.reference] map; model {} has none", i.name));
+        return Some(format!(
+            "case 3 needs an [actuators.reference] map; model {} has none",
+            i.name
+        ));
     }
     if case == 3 && i.actuator_relative_degrees.iter().any(|&r| r > 2) {
-        return Some(format!("case 3 supports actuator relative degree 1 or 2; model {} has {:?}", i.name, i.actuator_relative_degrees));
+        return Some(format!(
+            "case 3 supports actuator relative degree 1 or 2; model {} has {:?}",
+            i.name, i.actuator_relative_degrees
+        ));
     }
     None
 }
@@ -170,7 +179,10 @@ fn run_case(
 ) -> Result<(Run, Value), CliError> {
     let (cfg, ov) = config(model, o, case)?;
     let run = simulate(model, &cfg).map_err(CliError::Failed)?;
-    let stem = format!("case{case}{}", if cfg.from_rest { "_from_rest" } else { "" });
+    let stem = format!(
+        "case{case}{}",
+        if cfg.from_rest { "_from_rest" } else { "" }
+    );
     let csv = format!("{stem}.csv");
     write_file(&o.out_dir.join(&csv), &report::csv(model, &run))?;
     if let Some(msg) = &run.summary.message {
@@ -192,7 +204,14 @@ fn run_case(
     let mut rec = run.summary.json();
     rec["model"] = json!(model.info().name);
     rec["config"] = record::config_json(model, &cfg, &ov);
-    rec["command"] = json!(record::command("simulate", model, &cfg, &ov, Some(case), o.format.ext()));
+    rec["command"] = json!(record::command(
+        "simulate",
+        model,
+        &cfg,
+        &ov,
+        Some(case),
+        o.format.ext()
+    ));
     rec["provenance"] = record::provenance(program, model);
     rec["files"] = json!({"csv": csv, "figure": figure, "record": format!("{stem}.json")});
     record::write(&o.out_dir.join(format!("{stem}.json")), &rec)?;
@@ -214,7 +233,9 @@ pub fn run(models: Models, program: &str, a: &SimulateArgs) -> Result<(), CliErr
             }
             vec![c]
         }
-        None => (1..=4).filter(|&c| case_unsupported(m, c).is_none()).collect(),
+        None => (1..=4)
+            .filter(|&c| case_unsupported(m, c).is_none())
+            .collect(),
     };
     // Validate once before creating anything.
     config(m, o, cases[0])?;

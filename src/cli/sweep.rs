@@ -24,9 +24,9 @@ struct Bar(Mutex<Option<ProgressBar>>);
 impl Progress for Bar {
     fn begin(&self, label: &str, total: usize) {
         let bar = ProgressBar::new(total as u64).with_message(label.to_string());
-        if let Ok(style) =
-            ProgressStyle::with_template("{msg:>18} [{bar:40}] {pos}/{len} runs, {elapsed} (eta {eta})")
-        {
+        if let Ok(style) = ProgressStyle::with_template(
+            "{msg:>18} [{bar:40}] {pos}/{len} runs, {elapsed} (eta {eta})",
+        ) {
             bar.set_style(style.progress_chars("=> "));
         }
         *self.0.lock().unwrap_or_else(|p| p.into_inner()) = Some(bar);

@@ -24,7 +24,10 @@ pub fn case(s: &str) -> Result<u8, String> {
         "2" => Ok(2),
         "3" => Ok(3),
         "4" => Ok(4),
-        _ => Err("the case is 1, 2, 3 or 4 (plant alone, actuators ignored, two-stage, classical)".into()),
+        _ => Err(
+            "the case is 1, 2, 3 or 4 (plant alone, actuators ignored, two-stage, classical)"
+                .into(),
+        ),
     }
 }
 

@@ -184,7 +184,10 @@ mod tests {
         let text = csv(m, &run);
         let header = text.lines().next().unwrap();
         assert!(header.starts_with("t [s],out_phi,"), "{header}");
-        assert!(header.contains(",phi [rad],") && header.contains(",rho1 [rad^2/s^2],"), "{header}");
+        assert!(
+            header.contains(",phi [rad],") && header.contains(",rho1 [rad^2/s^2],"),
+            "{header}"
+        );
         let cols = header.split(',').count();
         assert!(text.lines().skip(1).all(|l| l.split(',').count() == cols));
     }

@@ -217,7 +217,13 @@ pub fn sweep(
     let mut c3 = base.clone();
     c3.case = 3;
     let mut grids = Vec::new();
-    let mut add = |stem: &str, title: &str, labels: (&str, &str), cfg: &Config, xs: &[f64], ys: &[f64], cells| {
+    let mut add = |stem: &str,
+                   title: &str,
+                   labels: (&str, &str),
+                   cfg: &Config,
+                   xs: &[f64],
+                   ys: &[f64],
+                   cells| {
         let g = Grid {
             stem: stem.into(),
             title: title.into(),
@@ -232,10 +238,18 @@ pub fn sweep(
         grids.push(g);
         Ok::<(), String>(())
     };
-    let cells = grid(model, &c2, &taus, &taus, "case 2", &|cfg, tm, ts| {
-        cfg.set_param(model, "tau_m", tm)?;
-        cfg.set_param(model, "tau_s", ts)
-    }, progress)?;
+    let cells = grid(
+        model,
+        &c2,
+        &taus,
+        &taus,
+        "case 2",
+        &|cfg, tm, ts| {
+            cfg.set_param(model, "tau_m", tm)?;
+            cfg.set_param(model, "tau_s", ts)
+        },
+        progress,
+    )?;
     add(
         "sweep_case2_tau",
         "Case 2 (actuators ignored): settling time over actuator lags",
@@ -245,10 +259,18 @@ pub fn sweep(
         &taus,
         cells,
     )?;
-    let cells = grid(model, &c2, &scales, &taus, "case 2 bandwidth", &|cfg, k, ts| {
-        cfg.wc = Some(wc0.iter().map(|w| w * k).collect());
-        cfg.set_param(model, "tau_s", ts)
-    }, progress)?;
+    let cells = grid(
+        model,
+        &c2,
+        &scales,
+        &taus,
+        "case 2 bandwidth",
+        &|cfg, k, ts| {
+            cfg.wc = Some(wc0.iter().map(|w| w * k).collect());
+            cfg.set_param(model, "tau_s", ts)
+        },
+        progress,
+    )?;
     add(
         "sweep_case2_bandwidth",
         "Case 2 (actuators ignored): settling time over outer bandwidth and servo lag",
@@ -258,10 +280,18 @@ pub fn sweep(
         &taus,
         cells,
     )?;
-    let cells = grid(model, &c3, &gains, &taus, "case 3", &|cfg, c, ts| {
-        cfg.inner_gain = c;
-        cfg.set_param(model, "tau_s", ts)
-    }, progress)?;
+    let cells = grid(
+        model,
+        &c3,
+        &gains,
+        &taus,
+        "case 3",
+        &|cfg, c, ts| {
+            cfg.inner_gain = c;
+            cfg.set_param(model, "tau_s", ts)
+        },
+        progress,
+    )?;
     add(
         "sweep_case3_gain",
         "Case 3 (two-stage): settling time over inner gain and servo lag",

@@ -26,19 +26,29 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Validate specs: every error with its PATH:LINE:COL location
-    #[command(after_help = "Examples:\n  feedlin-codegen check models/*.toml\n  feedlin-codegen check models/trirotor.toml --json")]
+    #[command(
+        after_help = "Examples:\n  feedlin-codegen check models/*.toml\n  feedlin-codegen check models/trirotor.toml --json"
+    )]
     Check(CheckArgs),
     /// Write the generated Rust of each spec (the same text build.rs produces), plus registry.rs
-    #[command(after_help = "Examples:\n  feedlin-codegen emit models/trirotor.toml --out-dir out/\n  feedlin-codegen emit models/*.toml --out-dir generated-src/")]
+    #[command(
+        after_help = "Examples:\n  feedlin-codegen emit models/trirotor.toml --out-dir out/\n  feedlin-codegen emit models/*.toml --out-dir generated-src/"
+    )]
     Emit(EmitArgs),
     /// Relative degrees, zero dynamics, factored det beta, singular sets and operation counts of one spec
-    #[command(after_help = "Examples:\n  feedlin-codegen report models/trirotor.toml\n  feedlin-codegen report models/maglev.toml --json")]
+    #[command(
+        after_help = "Examples:\n  feedlin-codegen report models/trirotor.toml\n  feedlin-codegen report models/maglev.toml --json"
+    )]
     Report(ReportArgs),
     /// Write a commented template spec that builds as it is
-    #[command(after_help = "Examples:\n  feedlin-codegen new my_pendulum            # models/my_pendulum.toml, single input and output\n  feedlin-codegen new planar_mass --mimo\n  feedlin-codegen new motor_arm --actuators --dir specs/")]
+    #[command(
+        after_help = "Examples:\n  feedlin-codegen new my_pendulum            # models/my_pendulum.toml, single input and output\n  feedlin-codegen new planar_mass --mimo\n  feedlin-codegen new motor_arm --actuators --dir specs/"
+    )]
     New(new::NewArgs),
     /// Print a shell completion script on stdout
-    #[command(after_help = "Examples:\n  feedlin-codegen completions bash > ~/.local/share/bash-completion/completions/feedlin-codegen\n  feedlin-codegen completions zsh > ~/.zfunc/_feedlin-codegen")]
+    #[command(
+        after_help = "Examples:\n  feedlin-codegen completions bash > ~/.local/share/bash-completion/completions/feedlin-codegen\n  feedlin-codegen completions zsh > ~/.zfunc/_feedlin-codegen"
+    )]
     Completions {
         /// The shell to generate completions for
         shell: clap_complete::Shell,
@@ -216,9 +226,8 @@ fn emit(a: &EmitArgs) -> Result<(), Failure> {
     if errors.has_errors() {
         return Err(Failure::Failed(String::new()));
     }
-    write_all(&models, &a.out_dir).map_err(|e| {
-        Failure::Failed(format!("cannot write into {}: {e}", a.out_dir.display()))
-    })?;
+    write_all(&models, &a.out_dir)
+        .map_err(|e| Failure::Failed(format!("cannot write into {}: {e}", a.out_dir.display())))?;
     let mut names: Vec<&str> = models.iter().map(|g| g.name.as_str()).collect();
     names.sort_unstable();
     names.dedup();
