@@ -24,7 +24,10 @@ pub fn case(s: &str) -> Result<u8, String> {
         "2" => Ok(2),
         "3" => Ok(3),
         "4" => Ok(4),
-        _ => Err("the case is 1, 2, 3 or 4 (plant alone, actuators ignored, two-stage, classical)".into()),
+        _ => Err(
+            "the case is 1, 2, 3 or 4 (plant alone, actuators ignored, two-stage, classical)"
+                .into(),
+        ),
     }
 }
 
@@ -55,11 +58,6 @@ pub fn percent(s: &str) -> Result<f64, String> {
     } else {
         Err(format!("`{s}` must be above -100 (the controller's parameters become the plant's times 1 + PCT/100)"))
     }
-}
-
-/// A comma-separated list of positive finite numbers.
-pub fn positive_list(s: &str) -> Result<Vec<f64>, String> {
-    s.split(',').map(positive).collect()
 }
 
 /// `NAME=VALUE` with a finite value; the name is checked against the model later.
@@ -164,8 +162,6 @@ mod tests {
         }
         assert_eq!(percent("-99.5"), Ok(-99.5));
         assert_eq!(percent("0"), Ok(0.0));
-        assert!(positive_list("1,nan").is_err());
-        assert_eq!(positive_list("1, 2.5"), Ok(vec![1.0, 2.5]));
         assert!(param("tau=nan").is_err());
         assert!(param("=1").is_err());
         assert!(param("tau").is_err());
