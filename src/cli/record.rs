@@ -184,13 +184,14 @@ pub fn fingerprint(model: &dyn Model) -> String {
     format!("fnv1a64:{:016x}", fnv1a(s.as_bytes()))
 }
 
-/// Where a record came from: feedlin's version, the program, the model's spec path and fingerprint.
+/// Where a record came from: feedlin's version, the program, the model's spec path, the hash of the spec text the generator read, and the compiled model's fingerprint.
 pub fn provenance(program: &str, model: &dyn Model) -> Value {
     json!({
         "feedlin_version": env!("CARGO_PKG_VERSION"),
         "program": program,
         "model": model.info().name,
         "spec_path": model.info().spec_path,
+        "spec_hash": format!("fnv1a64:{}", model.info().spec_hash),
         "model_fingerprint": fingerprint(model),
     })
 }

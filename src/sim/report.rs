@@ -26,7 +26,7 @@ fn with_units(names: &[&str], descriptions: &[&str]) -> Vec<String> {
         .collect()
 }
 
-/// CSV columns: t, outputs, plant states, actuator states, plant inputs, actuator commands (names from the model, units from the spec's descriptions where the model carries them: states and plant inputs); a case without actuators leaves those columns out.
+/// CSV columns: t, outputs, plant states, actuator states, plant inputs, actuator commands (names from the model, units from the spec's descriptions where the model carries them: plant and actuator states and plant inputs); a case without actuators leaves those columns out.
 pub fn csv(model: &dyn Model, run: &Run) -> String {
     let info = model.info();
     let act = run.xa.first().is_some_and(|r| !r.is_empty()) || run.summary.case >= 2;
@@ -35,7 +35,7 @@ pub fn csv(model: &dyn Model, run: &Run) -> String {
     cols.extend(bare(info.output_names));
     cols.extend(with_units(info.state_names, info.state_descriptions));
     if act {
-        cols.extend(bare(info.actuator_state_names));
+        cols.extend(with_units(info.actuator_state_names, info.actuator_state_descriptions));
     }
     cols.extend(with_units(info.input_names, info.input_descriptions));
     if act {
