@@ -2,10 +2,11 @@
 
 use crate::derive::{Derivation, Det, Term};
 use crate::expr::{Expr, Func};
+use crate::ident::{doc_text, ident};
 use crate::model::{Kind, Model, Symbol};
 use crate::optimize::{tree_op_count, Dag, Id, Node};
 use crate::pretty;
-use proc_macro2::{Ident, Literal, Span, TokenStream};
+use proc_macro2::{Ident, Literal, TokenStream};
 use quote::{format_ident, quote};
 
 /// Which arguments a generated function takes (always in this order).
@@ -84,42 +85,12 @@ pub struct Emitted {
     pub ops: Vec<OpCount>,
 }
 
-/// Doc text with a leading space on every line, so the rendered `///` comments read naturally.
-fn doc_text(s: &str) -> String {
-    s.lines()
-        .map(|l| {
-            if l.is_empty() {
-                String::new()
-            } else {
-                format!(" {l}")
-            }
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
-}
-
 fn lit(v: f64) -> TokenStream {
     let l = Literal::f64_unsuffixed(v.abs());
     if v < 0.0 {
         quote!(-#l)
     } else {
         quote!(#l)
-    }
-}
-
-/// A Rust identifier for a spec name: raw for keywords, suffixed where raw identifiers are not allowed.
-pub fn ident(name: &str) -> Ident {
-    const KW: &[&str] = &[
-        "as", "break", "const", "continue", "else", "enum", "extern", "false", "fn", "for", "if",
-        "impl", "in", "let", "loop", "match", "mod", "move", "mut", "pub", "ref", "return",
-        "static", "struct", "trait", "true", "type", "unsafe", "use", "where", "while", "async",
-        "await", "dyn", "abstract", "become", "box", "do", "final", "macro", "override", "priv",
-        "typeof", "unsized", "virtual", "yield", "try", "gen",
-    ];
-    match name {
-        "self" | "Self" | "super" | "crate" | "_" => format_ident!("{}_", name),
-        n if KW.contains(&n) => Ident::new_raw(n, Span::call_site()),
-        n => format_ident!("{}", n),
     }
 }
 

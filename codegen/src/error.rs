@@ -37,16 +37,18 @@ impl Errors {
 
 impl fmt::Display for Diagnostic {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        // Spec text and paths are the user's: what could move the cursor, end a line or reorder text on a terminal is shown escaped.
+        let safe = |s: &str| crate::ident::printable(s, false).replace("\\u{9}", "\t");
         let kind = if self.warning { "warning" } else { "error" };
-        writeln!(f, "{kind}: {}", self.message)?;
+        writeln!(f, "{kind}: {}", safe(&self.message))?;
         let l = &self.loc;
         let gutter = " ".repeat(l.line.to_string().len());
-        writeln!(f, "{gutter}--> {}:{}:{}", l.path, l.line, l.col)?;
+        writeln!(f, "{gutter}--> {}:{}:{}", safe(&l.path), l.line, l.col)?;
         writeln!(f, "{gutter} |")?;
-        writeln!(f, "{} | {}", l.line, l.line_text)?;
+        writeln!(f, "{} | {}", l.line, safe(&l.line_text))?;
         writeln!(f, "{gutter} | {}^", " ".repeat(l.col.saturating_sub(1)))?;
         for n in &self.notes {
-            writeln!(f, "{gutter} = note: {n}")?;
+            writeln!(f, "{gutter} = note: {}", safe(n))?;
         }
         Ok(())
     }

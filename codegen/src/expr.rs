@@ -169,6 +169,97 @@ impl Expr {
         }
     }
 
+    /// Number of nodes (iterative, so any depth is fine).
+    pub fn node_count(&self) -> usize {
+        let mut n = 0;
+        let mut stack = vec![self];
+        while let Some(e) = stack.pop() {
+            n += 1;
+            stack.extend(e.children());
+        }
+        n
+    }
+
+    /// The value of the first literal that is not a finite f64, if any (iterative).
+    pub fn first_non_finite(&self) -> Option<f64> {
+        let mut stack = vec![self];
+        while let Some(e) = stack.pop() {
+            if let Expr::Num(v, _) = e {
+                if !v.is_finite() {
+                    return Some(*v);
+                }
+            }
+            stack.extend(e.children());
+        }
+        None
+    }
+
+    /// The direct subexpressions.
+    pub fn children(&self) -> Vec<&Expr> {
+        match self {
+            Expr::Num(..) | Expr::Sym(_) => vec![],
+            Expr::Add(ts) | Expr::Mul(ts) => ts.iter().collect(),
+            Expr::Neg(a) | Expr::Call(_, a) => vec![a],
+            Expr::Div(a, b) | Expr::Pow(a, b) => vec![a, b],
+        }
+    }
+
+    /// An upper estimate of the number of terms full expansion gives (sums add, products multiply, x^n of t terms gives C(t+n-1, n)), as f64 so it saturates at infinity.
+    pub fn expanded_terms(&self) -> f64 {
+        match self {
+            Expr::Num(..) | Expr::Sym(_) | Expr::Call(..) => 1.0,
+            Expr::Add(ts) => ts.iter().map(Expr::expanded_terms).sum(),
+            Expr::Mul(ts) => ts.iter().map(Expr::expanded_terms).product(),
+            Expr::Neg(a) => a.expanded_terms(),
+            Expr::Div(a, b) => a.expanded_terms() * b.expanded_terms(),
+            Expr::Pow(a, b) => match b.constant_value() {
+                Some(n) if n == n.round() && n.abs() >= 2.0 => {
+                    let t = a.expanded_terms();
+                    // C(t+n-1, n) = prod_{i=1..n} (t-1+i)/i, computed in f64 (saturating).
+                    let n = n.abs().min(1e6);
+                    let mut c = 1.0f64;
+                    let mut i = 1.0;
+                    while i <= n && c.is_finite() {
+                        c *= (t - 1.0 + i) / i;
+                        i += 1.0;
+                    }
+                    c
+                }
+                _ => a.expanded_terms(),
+            },
+        }
+    }
+
+    /// The value of an expression without symbols, if it is one.
+    pub fn constant_value(&self) -> Option<f64> {
+        let mut syms = vec![];
+        self.symbols(&mut syms);
+        syms.is_empty().then(|| self.eval(&[]))
+    }
+
+    /// Size measures of the expression after definitions are substituted: `defs[k]` holds those of definition symbol k.
+    pub fn metrics(&self, defs: &[Option<Metrics>]) -> Metrics {
+        let one = |k: usize| defs.get(k).copied().flatten();
+        let sat = |a: usize, b: usize| a.saturating_add(b);
+        match self {
+            Expr::Num(_, t) => Metrics { nodes: 1, depth: 1, symbolica_len: t.len() + 2 },
+            Expr::Sym(k) => one(*k).unwrap_or(Metrics { nodes: 1, depth: 1, symbolica_len: 6 }),
+            _ => {
+                let kids: Vec<Metrics> = self.children().iter().map(|c| c.metrics(defs)).collect();
+                let nodes = kids.iter().fold(1usize, |a, m| sat(a, m.nodes));
+                let depth = 1 + kids.iter().map(|m| m.depth).max().unwrap_or(0);
+                let len = kids.iter().fold(0usize, |a, m| sat(a, m.symbolica_len));
+                // `to_symbolica` writes the argument of tan and tanh twice (sin(a)/cos(a)).
+                let symbolica_len = match self {
+                    Expr::Call(Func::Tan | Func::Tanh, _) => sat(len, len),
+                    _ => len,
+                }
+                .saturating_add(4 + kids.len());
+                Metrics { nodes, depth, symbolica_len }
+            }
+        }
+    }
+
     /// Prints in symbolica's input syntax with symbol k named `v{k}`; functions symbolica lacks or treats specially are rewritten through identities (tan = sin/cos, sqrt = ^(1/2), tanh = sinh/cosh).
     pub fn to_symbolica(&self) -> String {
         let mut s = String::new();
@@ -233,6 +324,22 @@ impl Expr {
     }
 }
 
+/// Size measures of an expression tree (see [`Expr::metrics`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Metrics {
+    pub nodes: usize,
+    pub depth: usize,
+    /// Length of the text handed to symbolica.
+    pub symbolica_len: usize,
+}
+
+/// Deepest nesting of parentheses, calls, signs and exponents the parser accepts in a spec expression.
+pub const MAX_NESTING: usize = 100;
+/// Deepest nesting accepted when reading symbolica's output (derivatives nest a little deeper than their inputs).
+pub const MAX_NESTING_SYMBOLICA: usize = 1000;
+/// Longest spec expression, in bytes.
+pub const MAX_TEXT: usize = 100_000;
+
 fn powf(a: f64, b: f64) -> f64 {
     if b == b.round() && b.abs() < 64.0 {
         a.powi(b as i32)
@@ -264,13 +371,28 @@ pub fn parse(
     lookup: &dyn Fn(&str) -> Option<usize>,
     symbolica_output: bool,
 ) -> Result<Expr, ParseError> {
-    let toks = tokenize(text)?;
+    if !symbolica_output && text.len() > MAX_TEXT {
+        return Err(ParseError {
+            offset: 0,
+            kind: ParseErrorKind::Syntax(format!(
+                "expression is {} bytes long, more than the limit of {MAX_TEXT}",
+                text.len()
+            )),
+        });
+    }
+    let toks = tokenize(text, symbolica_output)?;
     let mut p = Parser {
         toks,
         pos: 0,
         lookup,
         sym_out: symbolica_output,
         len: text.len(),
+        depth: 0,
+        max_depth: if symbolica_output {
+            MAX_NESTING_SYMBOLICA
+        } else {
+            MAX_NESTING
+        },
     };
     let e = p.expr()?;
     if p.pos < p.toks.len() {
@@ -286,7 +408,8 @@ enum Tok {
     Op(char),
 }
 
-fn tokenize(text: &str) -> Result<Vec<(Tok, usize)>, ParseError> {
+/// Splits into tokens. Spec literals must be finite f64 numbers; symbolica's exact integers may exceed f64 and are checked by the caller ([`crate::sym`]).
+fn tokenize(text: &str, symbolica_output: bool) -> Result<Vec<(Tok, usize)>, ParseError> {
     let mut toks = Vec::new();
     let chars: Vec<(usize, char)> = text.char_indices().collect();
     let mut i = 0;
@@ -319,6 +442,14 @@ fn tokenize(text: &str) -> Result<Vec<(Tok, usize)>, ParseError> {
                 offset: chars[start].0,
                 kind: ParseErrorKind::Syntax(format!("invalid number `{lit}`")),
             })?;
+            if !symbolica_output && (!v.is_finite() || (v == 0.0 && exact != "0")) {
+                return Err(ParseError {
+                    offset: chars[start].0,
+                    kind: ParseErrorKind::Syntax(format!(
+                        "number `{lit}` is outside the range of f64"
+                    )),
+                });
+            }
             toks.push((Tok::Num(v, exact), off));
         } else if c.is_alphabetic() || c == '_' {
             let start = off;
@@ -387,9 +518,28 @@ struct Parser<'a> {
     lookup: &'a dyn Fn(&str) -> Option<usize>,
     sym_out: bool,
     len: usize,
+    /// Current nesting (parentheses, calls, signs, exponents, divisions): bounded, so no input overflows the stack.
+    depth: usize,
+    max_depth: usize,
 }
 
 impl Parser<'_> {
+    /// Enters one nesting level at the current token; fails there past the limit.
+    fn enter(&mut self) -> Result<(), ParseError> {
+        self.depth += 1;
+        if self.depth > self.max_depth {
+            let offset = self.toks.get(self.pos).map_or(self.len, |t| t.1);
+            return Err(ParseError {
+                offset,
+                kind: ParseErrorKind::Syntax(format!(
+                    "expression nested too deeply (more than {} levels of parentheses, calls, signs, exponents or divisions)",
+                    self.max_depth
+                )),
+            });
+        }
+        Ok(())
+    }
+
     fn err_here(&self, msg: &str) -> ParseError {
         let offset = self.toks.get(self.pos).map_or(self.len, |t| t.1);
         let found = match self.toks.get(self.pos) {
@@ -445,6 +595,7 @@ impl Parser<'_> {
     }
 
     fn term(&mut self) -> Result<Expr, ParseError> {
+        let mut divisions = 0;
         let mut acc = self.unary()?;
         loop {
             if self.peek_op('*') {
@@ -458,6 +609,9 @@ impl Parser<'_> {
                     other => Expr::Mul(vec![other, rhs]),
                 };
             } else if self.peek_op('/') {
+                // Each division nests the quotient so far one level deeper; the levels are released when the term ends.
+                self.enter()?;
+                divisions += 1;
                 self.pos += 1;
                 let rhs = self.unary()?;
                 acc = Expr::Div(Box::new(acc), Box::new(rhs));
@@ -465,17 +619,18 @@ impl Parser<'_> {
                 break;
             }
         }
+        self.depth -= divisions;
         Ok(acc)
     }
 
     fn unary(&mut self) -> Result<Expr, ParseError> {
-        if self.peek_op('-') {
+        if self.peek_op('-') || self.peek_op('+') {
+            let neg = self.peek_op('-');
+            self.enter()?;
             self.pos += 1;
-            return Ok(Expr::Neg(Box::new(self.unary()?)));
-        }
-        if self.peek_op('+') {
-            self.pos += 1;
-            return self.unary();
+            let e = self.unary()?;
+            self.depth -= 1;
+            return Ok(if neg { Expr::Neg(Box::new(e)) } else { e });
         }
         self.power()
     }
@@ -484,6 +639,7 @@ impl Parser<'_> {
         let base = self.atom()?;
         if self.peek_op('^') {
             self.pos += 1;
+            self.enter()?;
             // Right-associative; symbolica prints negative exponents without parentheses (x^-2).
             let exp = if self.sym_out && self.peek_op('-') {
                 self.pos += 1;
@@ -491,6 +647,7 @@ impl Parser<'_> {
             } else {
                 self.unary_power()?
             };
+            self.depth -= 1;
             if let Expr::Sym(usize::MAX) = base {
                 return Ok(Expr::Call(Func::Exp, Box::new(exp)));
             }
@@ -504,8 +661,11 @@ impl Parser<'_> {
 
     fn unary_power(&mut self) -> Result<Expr, ParseError> {
         if self.peek_op('-') {
+            self.enter()?;
             self.pos += 1;
-            return Ok(Expr::Neg(Box::new(self.unary_power()?)));
+            let e = self.unary_power()?;
+            self.depth -= 1;
+            return Ok(Expr::Neg(Box::new(e)));
         }
         self.power()
     }
@@ -520,14 +680,17 @@ impl Parser<'_> {
                 Ok(Expr::Num(v, exact))
             }
             Tok::Op('(') => {
+                self.enter()?;
                 self.pos += 1;
                 let e = self.expr()?;
                 self.expect(')')?;
+                self.depth -= 1;
                 Ok(e)
             }
             Tok::Ident(name) => {
                 self.pos += 1;
                 if self.peek_op('(') {
+                    self.enter()?;
                     self.pos += 1;
                     let func = if self.sym_out && name == "sec" {
                         None
@@ -545,6 +708,7 @@ impl Parser<'_> {
                         return Err(self.err_here("expected `)`"));
                     }
                     self.pos += 1;
+                    self.depth -= 1;
                     if self.sym_out && name == "sec" {
                         return Ok(Expr::Div(
                             Box::new(Expr::int(1)),

@@ -8,6 +8,7 @@ pub mod derive;
 pub mod emit;
 pub mod error;
 pub mod expr;
+pub mod ident;
 pub mod model;
 pub mod optimize;
 pub mod pretty;
@@ -59,7 +60,16 @@ pub fn generate(display_path: &str, text: &str, cas: &sym::Cas) -> Result<Genera
     let Some(model) = model.filter(|_| errs.is_empty()) else {
         return Err(Errors(errs));
     };
-    let d = match derive::derive(cas, &model) {
+    cas.begin();
+    let internal = |what: &str, e: String| {
+        Errors(vec![src
+            .error(0, format!("internal error while {what}: {e}"))
+            .with_note("the spec was not accepted; please report this input")])
+    };
+    let d = match cas
+        .contain(|| derive::derive(cas, &model))
+        .map_err(|e| internal("deriving the laws", e))?
+    {
         Ok(d) => d,
         Err(f) => {
             let mut diag = src.error(f.offset, f.message);
@@ -67,13 +77,15 @@ pub fn generate(display_path: &str, text: &str, cas: &sym::Cas) -> Result<Genera
             return Err(Errors(vec![diag]));
         }
     };
-    let emitted = emit::emit(&model, &d, display_path);
-    let code = render::render(display_path, &emitted.tokens).map_err(|e| {
-        Errors(vec![src.error(
-            0,
-            format!("internal error: generated code does not parse: {e}"),
-        )])
-    })?;
+    // The path is the user's: generated comments and strings get it with anything unprintable escaped.
+    let shown = ident::printable(display_path, false);
+    let (emitted, code) = sym::contain(|| {
+        let emitted = emit::emit(&model, &d, &shown);
+        let code = render::render(&shown, &emitted.tokens);
+        (emitted, code)
+    })
+    .map_err(|e| internal("emitting code", e))?;
+    let code = code.map_err(|e| internal("formatting code", format!("generated code does not parse: {e}")))?;
     let report = report::Report::new(&model, &d, &emitted.ops);
     Ok(Generated {
         name: stem,
@@ -116,8 +128,8 @@ pub fn compile_dir(
     for f in &files {
         let name = f.file_name().and_then(|s| s.to_str()).unwrap_or_default();
         let display = format!("{display_prefix}/{name}");
-        match std::fs::read_to_string(f) {
-            Ok(text) => match generate(&display, &text, &cas) {
+        match std::fs::read(f) {
+            Ok(bytes) => match decode(&display, &bytes).and_then(|text| generate(&display, &text, &cas)) {
                 Ok(g) => models.push(g),
                 Err(e) => all_errs.extend(e.0),
             },
@@ -133,13 +145,34 @@ pub fn compile_dir(
     Ok(CompileReport { inputs, models })
 }
 
-/// Writes each model's module and the registry.
+/// The text of a spec file; bytes that are not UTF-8 are a spec error at the line and column where they start.
+pub fn decode(display_path: &str, bytes: &[u8]) -> Result<String, Errors> {
+    match std::str::from_utf8(bytes) {
+        Ok(t) => Ok(t.to_string()),
+        Err(e) => {
+            let good = e.valid_up_to();
+            // The valid prefix gives the line and column; the rest of the line is shown lossily.
+            let lossy = String::from_utf8_lossy(bytes);
+            let prefix = String::from_utf8_lossy(&bytes[..good]);
+            let src = SourceMap::new(display_path, &lossy);
+            Err(Errors(vec![src.error(
+                prefix.len(),
+                format!("the spec is not valid UTF-8: byte 0x{:02X} cannot start or continue a character", bytes[good]),
+            )]))
+        }
+    }
+}
+
+/// Writes each model's module and the registry; writes nothing if the registry cannot be formatted.
 pub fn write_all(models: &[Generated], out_dir: &Path) -> std::io::Result<()> {
+    let registry = render::registry(models).map_err(|e| {
+        std::io::Error::other(format!("internal error: the registry does not parse: {e}"))
+    })?;
     std::fs::create_dir_all(out_dir)?;
     for g in models {
         write_if_changed(&out_dir.join(format!("{}.rs", g.name)), &g.code)?;
     }
-    write_if_changed(&out_dir.join("registry.rs"), &render::registry(models))
+    write_if_changed(&out_dir.join("registry.rs"), &registry)
 }
 
 fn write_if_changed(path: &Path, text: &str) -> std::io::Result<()> {

@@ -1,7 +1,8 @@
 //! Second pipeline stage: resolves names, parses every expression and substitutes definitions, giving the validated model the derivation works on.
 
 use crate::error::{Diagnostic, SourceMap};
-use crate::expr::{self, Expr, ParseErrorKind};
+use crate::expr::{self, Expr, Metrics, ParseErrorKind};
+use crate::ident;
 use crate::spec::{Entry, RawSpec, Value};
 
 /// What a named symbol stands for.
@@ -98,25 +99,36 @@ impl Model {
     }
 }
 
+/// Most nodes an expression may have once definitions are substituted.
+pub const MAX_NODES: usize = 20_000;
+/// Deepest tree an expression may have once definitions are substituted.
+pub const MAX_DEPTH: usize = 250;
+/// Longest text an expression may give symbolica (tan and tanh are written with their argument twice).
+pub const MAX_SYMBOLICA_LEN: usize = 1 << 20;
+/// Largest magnitude of a constant exponent of a non-constant base: higher powers make expansion and factoring explode.
+pub const MAX_EXPONENT: f64 = 100.0;
+
 struct Builder<'a> {
     src: &'a SourceMap,
     errs: &'a mut Vec<Diagnostic>,
     syms: Vec<Symbol>,
     /// Expanded value of each definition symbol.
     defs: Vec<Option<Expr>>,
+    /// Size measures of each expanded definition.
+    metrics: Vec<Option<Metrics>>,
 }
 
 impl Builder<'_> {
     fn declare(&mut self, e: &Entry, kind: Kind) -> Option<usize> {
-        let valid = e
-            .name
-            .chars()
-            .next()
-            .is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
-            && e.name
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_');
-        if !valid {
+        if !self.valid_name(e) {
+            return None;
+        }
+        self.declare_valid(e, kind)
+    }
+
+    /// Names follow the spec grammar ([`ident::is_name`]), which [`ident::ident`] maps injectively to Rust identifiers.
+    fn valid_name(&mut self, e: &Entry) -> bool {
+        if !ident::is_name(&e.name) {
             self.errs.push(
                 self.src
                     .error(e.key_offset, format!("invalid name `{}`", e.name))
@@ -124,8 +136,12 @@ impl Builder<'_> {
                         "names are ASCII letters, digits and `_`, not starting with a digit",
                     ),
             );
-            return None;
+            return false;
         }
+        true
+    }
+
+    fn declare_valid(&mut self, e: &Entry, kind: Kind) -> Option<usize> {
         if let Some(prev) = self.syms.iter().find(|s| s.name == e.name) {
             let d = self
                 .src
@@ -139,6 +155,17 @@ impl Builder<'_> {
             return None;
         }
         let (desc, default) = match (&e.value, kind) {
+            (Value::Num(v), Kind::Param) if !v.is_finite() => {
+                self.errs.push(
+                    self.src
+                        .error(
+                            e.value_offset,
+                            format!("parameter `{}` has the non-finite default {v}", e.name),
+                        )
+                        .with_note("parameter defaults must be finite f64 numbers"),
+                );
+                (String::new(), 0.0)
+            }
             (Value::Num(v), Kind::Param) => (String::new(), *v),
             (Value::Str(s), Kind::Param) => {
                 self.errs.push(self.src.error(
@@ -173,6 +200,7 @@ impl Builder<'_> {
             line,
         });
         self.defs.push(None);
+        self.metrics.push(None);
         Some(self.syms.len() - 1)
     }
 
@@ -191,7 +219,7 @@ impl Builder<'_> {
                 .position(|s| s.name == name && allowed.contains(&s.kind))
         };
         match expr::parse(text, &lookup, false) {
-            Ok(x) => Some(x.substitute(&self.defs)),
+            Ok(x) => self.expand(e, &x, what),
             Err(pe) => {
                 let off = if e.exact_offsets {
                     e.value_offset + pe.offset
@@ -227,6 +255,64 @@ impl Builder<'_> {
         }
     }
 
+    /// Substitutes definitions into a parsed expression after checking that the result stays within the size limits,
+    /// and checks that every constant in it folds to a finite number, that no constant divisor is zero and that constant exponents stay moderate.
+    fn expand(&mut self, e: &Entry, x: &Expr, what: &str) -> Option<Expr> {
+        let m = x.metrics(&self.metrics);
+        let over = [
+            (m.nodes > MAX_NODES, format!("{} nodes (limit {MAX_NODES})", m.nodes)),
+            (m.depth > MAX_DEPTH, format!("nesting depth {} (limit {MAX_DEPTH})", m.depth)),
+            (m.symbolica_len > MAX_SYMBOLICA_LEN, format!("{} bytes for symbolica (limit {MAX_SYMBOLICA_LEN}; tan and tanh double their argument)", m.symbolica_len)),
+        ];
+        if let Some((_, why)) = over.iter().find(|(o, _)| *o) {
+            self.errs.push(
+                self.src
+                    .error(e.value_offset, format!("{what} `{}` is too large once definitions are substituted: {why}", e.name))
+                    .with_note("split the model or simplify the expression"),
+            );
+            return None;
+        }
+        let full = x.substitute(&self.defs);
+        if let Err(msg) = self.check_constants(&full) {
+            self.errs.push(
+                self.src
+                    .error(e.value_offset, format!("{what} `{}`: {msg}", e.name))
+                    .with_note("constants are folded in exact arithmetic and emitted as f64, so each must be a finite f64"),
+            );
+            return None;
+        }
+        Some(full)
+    }
+
+    /// Finds the first constant subexpression that is not finite (or a zero divisor, or a huge exponent); returns its value when constant.
+    fn check_constants(&self, x: &Expr) -> Result<Option<f64>, String> {
+        let show = |e: &Expr| crate::pretty::pretty(e, &self.syms, 60);
+        let kids = x
+            .children()
+            .into_iter()
+            .map(|c| self.check_constants(c))
+            .collect::<Result<Vec<_>, _>>()?;
+        let value = match x {
+            Expr::Num(v, _) => Some(*v),
+            Expr::Sym(_) => None,
+            _ if kids.iter().all(Option::is_some) => Some(x.eval(&[])),
+            _ => None,
+        };
+        if let Some(v) = value.filter(|v| !v.is_finite()) {
+            return Err(format!("constant `{}` is not a finite number (it folds to {v})", show(x)));
+        }
+        match (x, kids.as_slice()) {
+            (Expr::Div(..), [_, Some(d)]) if *d == 0.0 => {
+                Err(format!("division by the constant zero in `{}`", show(x)))
+            }
+            (Expr::Pow(..), [None, Some(p)]) if p.abs() > MAX_EXPONENT => Err(format!(
+                "the constant exponent {p} in `{}` exceeds {MAX_EXPONENT} in magnitude",
+                show(x)
+            )),
+            _ => Ok(value),
+        }
+    }
+
     fn named(&mut self, e: &Entry, allowed: &[Kind], what: &str) -> Option<Named> {
         let expr = self.parse(e, allowed, what)?;
         let text = match &e.value {
@@ -249,6 +335,7 @@ impl Builder<'_> {
             let x = self.parse(e, &allowed, "definition");
             if let Some(k) = self.declare(e, kind) {
                 // A definition that failed to parse stands for itself, so later entries still resolve.
+                self.metrics[k] = x.as_ref().map(|x| x.metrics(&[]));
                 self.defs[k] = x;
             }
         }
@@ -336,6 +423,7 @@ pub fn build(
         errs,
         syms: vec![],
         defs: vec![],
+        metrics: vec![],
     };
     let declare_all = |b: &mut Builder, list: &[Entry], kind: Kind| {
         list.iter()
@@ -379,6 +467,9 @@ pub fn build(
             );
             continue;
         }
+        if !b.valid_name(e) {
+            continue;
+        }
         if let Some(n) = b.named(e, &[Param, State, Def], "output") {
             outputs.push(n);
         }
@@ -413,7 +504,9 @@ pub fn build(
                         b.errs.push(src.error(e.key_offset, format!("duplicate name `{}`", e.name)));
                         continue;
                     }
-                    v.extend(b.named(e, &[Param, ActState, ActDef], "actuator output"));
+                    if b.valid_name(e) {
+                        v.extend(b.named(e, &[Param, ActState, ActDef], "actuator output"));
+                    }
                 }
                 Some(v)
             }

@@ -97,7 +97,11 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
         }
         if key == "doc" {
             match item.as_str() {
-                Some(s) => spec.doc = Some(s.to_string()),
+                Some(s) => {
+                    let span = item.as_value().and_then(|v| v.span());
+                    check_text(src, s, span, errs);
+                    spec.doc = Some(s.to_string())
+                }
                 None => errs.push(src.error(off, "`doc` must be a string")),
             }
             continue;
@@ -175,6 +179,7 @@ fn entries(src: &SourceMap, t: &Table, errs: &mut Vec<Diagnostic>) -> Vec<Entry>
                         && !raw.starts_with("\"\"\"")
                         && !raw.starts_with("'''");
                     let exact = quoted && &raw[1..raw.len() - 1] == s;
+                    check_text(src, s, Some(span.clone()), errs);
                     (
                         Value::Str(s.to_string()),
                         span.start + usize::from(quoted),
@@ -203,6 +208,34 @@ fn entries(src: &SourceMap, t: &Table, errs: &mut Vec<Diagnostic>) -> Vec<Entry>
         });
     }
     out
+}
+
+/// Refuses a string with characters that would break or disguise generated code (see [`crate::ident::is_unsafe_char`]);
+/// points at the character itself where the string is a one-line literal equal to its source bytes, else at the string.
+fn check_text(
+    src: &SourceMap,
+    s: &str,
+    span: Option<std::ops::Range<usize>>,
+    errs: &mut Vec<Diagnostic>,
+) {
+    let Some((i, c)) = crate::ident::first_unsafe_char(s) else {
+        return;
+    };
+    let span = span.unwrap_or(0..0);
+    let raw = src.text.get(span.clone()).unwrap_or("");
+    let quoted = raw.len() >= 2
+        && (raw.starts_with('"') || raw.starts_with('\''))
+        && !raw.starts_with("\"\"\"")
+        && !raw.starts_with("\'\'\'");
+    let at = if quoted && &raw[1..raw.len() - 1] == s {
+        span.start + 1 + i
+    } else {
+        span.start
+    };
+    errs.push(
+        src.error(at, format!("the character U+{:04X} is not allowed in a spec string", c as u32))
+            .with_note("control characters (other than tab and newline), bidirectional overrides and invisible marks would reach the generated code's documentation"),
+    );
 }
 
 impl Diagnostic {

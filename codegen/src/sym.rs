@@ -55,16 +55,24 @@ impl Cas {
     }
 
     /// Converts an atom back to an expression; a function symbolica could not differentiate (`der(...)`) is an error naming it.
+    /// Every read-back is charged to the work budget ([`Cas::begin`]), and a constant that does not fit an f64 is an error.
     pub fn expr(&self, a: &Atom) -> Result<Expr, String> {
         let text = format!("{}", a.printer(PrintOptions::file_no_namespace()));
+        let e = self.read_back(&text)?;
+        self.charge(&e)?;
+        Ok(e)
+    }
+
+    fn read_back(&self, text: &str) -> Result<Expr, String> {
+        budget::check_text(text.len())?;
         let lookup = |name: &str| name.strip_prefix('v').and_then(|d| d.parse::<usize>().ok());
-        expr::parse(&text, &lookup, true).map_err(|e| match e.kind {
+        expr::parse(text, &lookup, true).map_err(|e| match e.kind {
             expr::ParseErrorKind::UnknownFunction(f) => {
                 format!("function `{f}` has no known derivative")
             }
             other => format!(
                 "cannot read back symbolica output ({other:?}) in `{}`",
-                truncate(&text)
+                truncate(text)
             ),
         })
     }
@@ -80,18 +88,131 @@ impl Cas {
     }
 
     /// True when the expanded atom is exactly zero.
+    /// An expansion larger than the budget allows is not attempted: the answer is `false` and the next read-back reports the budget error.
     pub fn expands_to_zero(&self, a: &Atom) -> bool {
+        if !self.affordable_expansion(a) {
+            return false;
+        }
         a.expand().is_zero()
     }
 
     /// The factored form (a product of powers of irreducible factors over the rationals, functions treated as variables).
+    /// Like [`Cas::expands_to_zero`], a factorisation over the budget is skipped (the atom comes back unchanged) and reported by the next read-back.
     pub fn factor(&self, a: &Atom) -> Atom {
+        if !self.affordable_expansion(a) {
+            return a.clone();
+        }
         a.factor()
     }
 
     /// Atom of an integer.
     pub fn int(&self, n: i64) -> Atom {
         Atom::num(n)
+    }
+}
+
+/// Limits on the work one spec can make the symbolic stage do, so that no spec runs for minutes or exhausts memory.
+/// The limits are counts, not times, so the same spec is accepted or refused on every machine; [`Cas::begin`] starts a fresh budget for each spec.
+impl Cas {
+    /// Starts the budget of one spec (called by [`crate::generate`]).
+    pub fn begin(&self) {
+        budget::reset();
+    }
+
+    /// Runs `f`, turning a panic inside (symbolica's, or any other) into an error instead of a crash; the default panic message is silenced meanwhile.
+    pub fn contain<T>(&self, f: impl FnOnce() -> T) -> Result<T, String> {
+        contain(f)
+    }
+
+    fn charge(&self, e: &Expr) -> Result<(), String> {
+        if let Some(v) = e.first_non_finite() {
+            return Err(format!(
+                "a constant of the derivation does not fit an f64 ({v}): the spec's numbers are too large or too small"
+            ));
+        }
+        budget::charge(e.node_count())
+    }
+
+    fn affordable_expansion(&self, a: &Atom) -> bool {
+        let text = format!("{}", a.printer(PrintOptions::file_no_namespace()));
+        match self.read_back(&text) {
+            Ok(e) => budget::expansion(e.expanded_terms()),
+            // The next read-back reports why.
+            Err(_) => false,
+        }
+    }
+}
+
+/// Runs `f`, turning a panic into an error with its message; the panic hook is silenced while inside, so nothing is printed for a contained panic.
+/// The hook is process-wide: a panic of another thread in the meantime is silent too (symbolica work is single-threaded, so there is none in practice).
+pub fn contain<T>(f: impl FnOnce() -> T) -> Result<T, String> {
+    let previous = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f));
+    std::panic::set_hook(previous);
+    result.map_err(|payload| {
+        payload
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown panic".into())
+    })
+}
+
+/// The counters behind the work budget. They are process-wide because symbolica work happens on one thread at a time.
+mod budget {
+    use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+    /// Expression nodes read back from symbolica per spec; the largest bundled model (trirotor) reads back about 200,000 (0.4 s).
+    pub const MAX_NODES: u64 = 5_000_000;
+    /// Printed size of one derived quantity.
+    pub const MAX_TEXT: usize = 8 << 20;
+    /// Terms one expansion or factorisation may produce (an upper estimate, see `Expr::expanded_terms`); the trirotor's det beta estimates 3.5 million.
+    pub const MAX_EXPANDED_TERMS: f64 = 30_000_000.0;
+
+    static NODES: AtomicU64 = AtomicU64::new(0);
+    /// Set when an expansion was refused, so the next read-back reports it.
+    static REFUSED: AtomicBool = AtomicBool::new(false);
+
+    pub fn reset() {
+        NODES.store(0, Ordering::Relaxed);
+        REFUSED.store(false, Ordering::Relaxed);
+    }
+
+    fn exceeded(what: String) -> String {
+        format!("the symbolic derivation of this entry exceeds the work budget: {what}")
+    }
+
+    pub fn check_text(len: usize) -> Result<(), String> {
+        if REFUSED.load(Ordering::Relaxed) {
+            return Err(exceeded(format!(
+                "an expansion or factorisation would produce more than {MAX_EXPANDED_TERMS} terms"
+            )));
+        }
+        if len > MAX_TEXT {
+            return Err(exceeded(format!(
+                "a derived expression prints to {len} bytes (limit {MAX_TEXT})"
+            )));
+        }
+        Ok(())
+    }
+
+    pub fn charge(nodes: usize) -> Result<(), String> {
+        let total = NODES.fetch_add(nodes as u64, Ordering::Relaxed) + nodes as u64;
+        if total > MAX_NODES {
+            return Err(exceeded(format!(
+                "more than {MAX_NODES} expression nodes derived"
+            )));
+        }
+        Ok(())
+    }
+
+    pub fn expansion(terms: f64) -> bool {
+        let ok = terms <= MAX_EXPANDED_TERMS;
+        if !ok {
+            REFUSED.store(true, Ordering::Relaxed);
+        }
+        ok
     }
 }
 

@@ -56,8 +56,8 @@ fn main() -> ExitCode {
     let mut models: Vec<Generated> = vec![];
     let mut errors = Errors::default();
     for s in &specs {
-        match std::fs::read_to_string(s) {
-            Ok(text) => match generate(s, &text, &cas) {
+        match std::fs::read(s) {
+            Ok(bytes) => match feedlin_codegen::decode(s, &bytes).and_then(|text| generate(s, &text, &cas)) {
                 Ok(g) => {
                     for w in &g.warnings {
                         eprint!("{w}");
