@@ -301,6 +301,15 @@ impl Builder<'_> {
         if let Some(v) = value.filter(|v| !v.is_finite()) {
             return Err(format!("constant `{}` is not a finite number (it folds to {v})", show(x)));
         }
+        // Symbolica folds the constant terms of a sum and factors of a product together, even beside symbols.
+        let folded = match x {
+            Expr::Add(_) => Some(kids.iter().flatten().sum::<f64>()),
+            Expr::Mul(_) => Some(kids.iter().flatten().product::<f64>()),
+            _ => None,
+        };
+        if let Some(v) = folded.filter(|v| !v.is_finite()) {
+            return Err(format!("the constants in `{}` fold to {v}, which is not a finite number", show(x)));
+        }
         match (x, kids.as_slice()) {
             (Expr::Div(..), [_, Some(d)]) if *d == 0.0 => {
                 Err(format!("division by the constant zero in `{}`", show(x)))

@@ -62,8 +62,10 @@ fn every_spec_error_kind_renders_its_golden_message_and_location() {
     let cas = Cas::acquire().unwrap();
     let mut failures = vec![];
     for spec in fixtures("err") {
-        let text = std::fs::read_to_string(&spec).unwrap();
-        let rendered = match generate(&display(&spec), &text, &cas) {
+        let bytes = std::fs::read(&spec).unwrap();
+        let text = String::from_utf8_lossy(&bytes).into_owned();
+        let decoded = feedlin_codegen::decode(&display(&spec), &bytes);
+        let rendered = match decoded.and_then(|t| generate(&display(&spec), &t, &cas)) {
             Err(e) => e.to_string(),
             // A spec whose only finding is a warning (reference map not inverting the drive) renders the warning.
             Ok(g) if !g.warnings.is_empty() => g.warnings.iter().map(|w| w.to_string()).collect(),
