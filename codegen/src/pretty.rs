@@ -22,6 +22,81 @@ pub fn full(e: &Expr, syms: &[Symbol]) -> String {
     s
 }
 
+/// Prints so that [`crate::expr::parse`] gives back exactly `e` for every tree the parser produces (parse(exact(e)) == e, tested by a property test):
+/// unlike the documentation form, nested sums and products and negated quotients keep their parentheses (`-(a/b)`, `a*(b*c)`).
+pub fn exact(e: &Expr, syms: &[Symbol]) -> String {
+    let mut s = String::new();
+    write_exact(e, syms, 0, &mut s);
+    s
+}
+
+fn write_exact(e: &Expr, syms: &[Symbol], min: u8, s: &mut String) {
+    let p = prec(e);
+    if p < min {
+        s.push('(');
+    }
+    match e {
+        // The parser keeps a literal as digits over a power of ten ("250/1000" for 0.250): digits e-k reads back to exactly that.
+        Expr::Num(v, exact) => match exact.split_once("/1") {
+            Some((digits, zeros)) => s.push_str(&format!("{digits}e-{}", zeros.len())),
+            None if exact.bytes().all(|b| b.is_ascii_digit()) => s.push_str(exact),
+            None => s.push_str(&format!("{v:e}")),
+        },
+        Expr::Add(ts) => {
+            for (i, t) in ts.iter().enumerate() {
+                match t {
+                    Expr::Neg(inner) if i > 0 => {
+                        s.push_str(" - ");
+                        write_exact(inner, syms, 2, s);
+                    }
+                    _ => {
+                        if i > 0 {
+                            s.push_str(" + ");
+                        }
+                        write_exact(t, syms, 2, s);
+                    }
+                }
+            }
+        }
+        Expr::Mul(ts) => {
+            for (i, t) in ts.iter().enumerate() {
+                if i > 0 {
+                    s.push('*');
+                }
+                write_exact(t, syms, if i == 0 { 2 } else { 3 }, s);
+            }
+        }
+        Expr::Div(a, b) => {
+            write_exact(a, syms, 2, s);
+            s.push('/');
+            write_exact(b, syms, 3, s);
+        }
+        Expr::Neg(a) => {
+            s.push('-');
+            write_exact(a, syms, 3, s);
+        }
+        Expr::Pow(a, b) => {
+            write_exact(a, syms, 5, s);
+            s.push('^');
+            write_exact(b, syms, 5, s);
+        }
+        Expr::Call(f, a) => {
+            s.push_str(if matches!(f, crate::expr::Func::Log) {
+                "log"
+            } else {
+                f.name()
+            });
+            s.push('(');
+            write_exact(a, syms, 0, s);
+            s.push(')');
+        }
+        Expr::Sym(_) => write(e, syms, 0, s),
+    }
+    if p < min {
+        s.push(')');
+    }
+}
+
 fn prec(e: &Expr) -> u8 {
     match e {
         Expr::Add(_) => 1,
