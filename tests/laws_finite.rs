@@ -1,5 +1,7 @@
-//! Property of every compiled-in model: a generated function never returns `Ok` with a non-finite value, at random states and on the singular sets
-//! (states at 0, at +-pi/2 where cos vanishes, at pi, and at extreme magnitudes), with parameters at and around their defaults.
+//! Property of every compiled-in model: a control law (`law`, `alpha` and their full-system and actuator variants, the functions that return
+//! `Result`) never returns `Ok` with a non-finite value, at random states and on the singular sets (states at 0, at +-pi/2 where cos vanishes,
+//! at pi, and at extreme magnitudes where products overflow), with parameters at and around their defaults.
+//! The plain functions (f, b, beta, ...) return whatever f64 arithmetic gives; the laws are the boundary that must refuse.
 
 use feedlin::{Args, MODELS};
 
@@ -39,7 +41,7 @@ impl Rng {
 }
 
 #[test]
-fn no_generated_function_returns_ok_with_a_non_finite_value() {
+fn no_law_returns_ok_with_a_non_finite_value_even_on_singular_sets() {
     let mut rng = Rng(0xF1A7_E5);
     let mut calls = 0usize;
     let mut oks = 0usize;
@@ -63,7 +65,8 @@ fn no_generated_function_returns_ok_with_a_non_finite_value() {
                 .map(|d| if trial % 2 == 0 { *d } else { d * (0.5 + 1.5 * rng.unit()) })
                 .collect();
             let args = Args { x: &x, xa: &xa, u: &u, xdot: &xdot, v: &v, p: &p };
-            for (fi, f) in info.functions.iter().enumerate() {
+            let laws = info.functions.iter().enumerate().filter(|(_, f)| f.name.ends_with("law") || f.name.ends_with("alpha"));
+            for (fi, f) in laws {
                 let mut out = vec![0.0; f.rows * f.cols];
                 calls += 1;
                 if model.call(fi, &args, &mut out).is_ok() {
@@ -75,7 +78,7 @@ fn no_generated_function_returns_ok_with_a_non_finite_value() {
             }
         }
     }
-    eprintln!("{calls} calls over {} models, {oks} returned Ok", MODELS.len());
+    eprintln!("{calls} law calls over {} models, {oks} returned Ok", MODELS.len());
     assert!(oks > calls / 4, "too few calls succeeded ({oks} of {calls}) for the property to say much");
     failures.truncate(20);
     assert!(failures.is_empty(), "{} failures, first ones:\n{}", failures.len(), failures.join("\n"));
