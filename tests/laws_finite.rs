@@ -51,7 +51,10 @@ fn no_law_returns_ok_with_a_non_finite_value_even_on_singular_sets() {
         let nx = info.state_names.len();
         let na = info.actuator_state_names.len();
         let nu = info.input_names.len().max(info.actuator_input_names.len());
-        let ny = info.output_names.len().max(info.actuator_output_names.len());
+        let ny = info
+            .output_names
+            .len()
+            .max(info.actuator_output_names.len());
         for trial in 0..400 {
             let x: Vec<f64> = (0..nx).map(|_| rng.coordinate()).collect();
             let xa: Vec<f64> = (0..na).map(|_| rng.coordinate()).collect();
@@ -62,24 +65,55 @@ fn no_law_returns_ok_with_a_non_finite_value_even_on_singular_sets() {
             let p: Vec<f64> = info
                 .param_defaults
                 .iter()
-                .map(|d| if trial % 2 == 0 { *d } else { d * (0.5 + 1.5 * rng.unit()) })
+                .map(|d| {
+                    if trial % 2 == 0 {
+                        *d
+                    } else {
+                        d * (0.5 + 1.5 * rng.unit())
+                    }
+                })
                 .collect();
-            let args = Args { x: &x, xa: &xa, u: &u, xdot: &xdot, v: &v, p: &p };
-            let laws = info.functions.iter().enumerate().filter(|(_, f)| f.name.ends_with("law") || f.name.ends_with("alpha"));
+            let args = Args {
+                x: &x,
+                xa: &xa,
+                u: &u,
+                xdot: &xdot,
+                v: &v,
+                p: &p,
+            };
+            let laws = info
+                .functions
+                .iter()
+                .enumerate()
+                .filter(|(_, f)| f.name.ends_with("law") || f.name.ends_with("alpha"));
             for (fi, f) in laws {
                 let mut out = vec![0.0; f.rows * f.cols];
                 calls += 1;
                 if model.call(fi, &args, &mut out).is_ok() {
                     oks += 1;
                     if let Some(bad) = out.iter().find(|o| !o.is_finite()) {
-                        failures.push(format!("{}::{} returned Ok({bad}) at x = {x:?}, xa = {xa:?}, p = {p:?}", info.name, f.name));
+                        failures.push(format!(
+                            "{}::{} returned Ok({bad}) at x = {x:?}, xa = {xa:?}, p = {p:?}",
+                            info.name, f.name
+                        ));
                     }
                 }
             }
         }
     }
-    eprintln!("{calls} law calls over {} models, {oks} returned Ok", MODELS.len());
-    assert!(oks > calls / 4, "too few calls succeeded ({oks} of {calls}) for the property to say much");
+    eprintln!(
+        "{calls} law calls over {} models, {oks} returned Ok",
+        MODELS.len()
+    );
+    assert!(
+        oks > calls / 4,
+        "too few calls succeeded ({oks} of {calls}) for the property to say much"
+    );
     failures.truncate(20);
-    assert!(failures.is_empty(), "{} failures, first ones:\n{}", failures.len(), failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "{} failures, first ones:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
 }

@@ -14,16 +14,90 @@ use std::path::Path;
 
 /// Tokens inserted inside string values, where the expression parser and the text checks see them (TOML escapes such as `\\u202E` stay valid TOML).
 const EXPRESSION_TOKENS: &[&str] = &[
-    "nan", "inf", "1e400", "1e-400", "1e308*1e308", "exp(exp(100))", "(1/2)^(-5000)", "log(-1)", "10^(10^6)", "2^2^2^2^2^2", "x^1000",
-    "/0", "/(1-1)", "self", "self_", "fn", "crate", "_", "Self", "\\r", "\\u202E", "\\u2066", "\\u2028", "\\u0085", "\\n/", "\u{202e}",
-    "tan(tan(tan(tan(", "sin(", "atan2(", "abs(", "der(", ")", "(", "^", "-", "*", "/", ",", "e", "𝑒", "sec(", "0x10", "1_000", "..", "theta",
-    "omega", "tau", "m", "+", " ", "1.5", "0", "*u", "*tau", "*x1", "sqrt(-", "^0.5", "^(-1)", "1/", "ẋ",
+    "nan",
+    "inf",
+    "1e400",
+    "1e-400",
+    "1e308*1e308",
+    "exp(exp(100))",
+    "(1/2)^(-5000)",
+    "log(-1)",
+    "10^(10^6)",
+    "2^2^2^2^2^2",
+    "x^1000",
+    "/0",
+    "/(1-1)",
+    "self",
+    "self_",
+    "fn",
+    "crate",
+    "_",
+    "Self",
+    "\\r",
+    "\\u202E",
+    "\\u2066",
+    "\\u2028",
+    "\\u0085",
+    "\\n/",
+    "\u{202e}",
+    "tan(tan(tan(tan(",
+    "sin(",
+    "atan2(",
+    "abs(",
+    "der(",
+    ")",
+    "(",
+    "^",
+    "-",
+    "*",
+    "/",
+    ",",
+    "e",
+    "𝑒",
+    "sec(",
+    "0x10",
+    "1_000",
+    "..",
+    "theta",
+    "omega",
+    "tau",
+    "m",
+    "+",
+    " ",
+    "1.5",
+    "0",
+    "*u",
+    "*tau",
+    "*x1",
+    "sqrt(-",
+    "^0.5",
+    "^(-1)",
+    "1/",
+    "ẋ",
 ];
 
 /// Tokens inserted anywhere, exercising the TOML reader and the spec's structure.
 const STRUCTURE_TOKENS: &[&str] = &[
-    "\n[actuators.drive]\n", "\n[actuators.states]\n", "\n[definitions]\n", "\n[parameters]\n", "\nself = 1\nself_ = 2\n", "\nfn = 1.0\n",
-    "\nk = nan\n", "\nk = inf\n", "\nk = 1e400\n", "\nq = \"x\"\n", "\ny2 = \"theta\"\n", "=", "\n", "#", "\"", "'", "[", "]", "\r\n", ".",
+    "\n[actuators.drive]\n",
+    "\n[actuators.states]\n",
+    "\n[definitions]\n",
+    "\n[parameters]\n",
+    "\nself = 1\nself_ = 2\n",
+    "\nfn = 1.0\n",
+    "\nk = nan\n",
+    "\nk = inf\n",
+    "\nk = 1e400\n",
+    "\nq = \"x\"\n",
+    "\ny2 = \"theta\"\n",
+    "=",
+    "\n",
+    "#",
+    "\"",
+    "'",
+    "[",
+    "]",
+    "\r\n",
+    ".",
 ];
 
 fn seeds() -> Vec<(String, Vec<u8>)> {
@@ -70,8 +144,17 @@ fn apply(buf: &mut Vec<u8>, m: &Mutation, corpus: &[(String, Vec<u8>)]) {
     let len = buf.len().max(1);
     let quote_after = |buf: &[u8], a: usize| {
         // Just after the opening quote of a value (`= "`).
-        let quotes: Vec<usize> = buf.windows(3).enumerate().filter(|(_, w)| w == b"= \"").map(|(i, _)| i + 3).collect();
-        if quotes.is_empty() || a % 8 == 0 { a % (buf.len() + 1) } else { quotes[a % quotes.len()] }
+        let quotes: Vec<usize> = buf
+            .windows(3)
+            .enumerate()
+            .filter(|(_, w)| w == b"= \"")
+            .map(|(i, _)| i + 3)
+            .collect();
+        if quotes.is_empty() || a.is_multiple_of(8) {
+            a % (buf.len() + 1)
+        } else {
+            quotes[a % quotes.len()]
+        }
     };
     match *m {
         Mutation::Flip(a, b) => {
@@ -116,7 +199,13 @@ fn apply(buf: &mut Vec<u8>, m: &Mutation, corpus: &[(String, Vec<u8>)]) {
             let other = &corpus[s % corpus.len()].1;
             let lines: Vec<&[u8]> = other.split(|&b| b == b'\n').collect();
             let line = lines[l % lines.len()];
-            let at = buf.iter().enumerate().filter(|(_, &b)| b == b'\n').map(|(i, _)| i + 1).nth(a % 40).unwrap_or(buf.len());
+            let at = buf
+                .iter()
+                .enumerate()
+                .filter(|(_, &b)| b == b'\n')
+                .map(|(i, _)| i + 1)
+                .nth(a % 40)
+                .unwrap_or(buf.len());
             let mut ins = line.to_vec();
             ins.push(b'\n');
             buf.splice(at..at, ins);
@@ -142,8 +231,17 @@ fn run_stages(name: &str, bytes: &[u8]) -> Result<String, String> {
         Some(m) if errs.is_empty() => check_model(&m).map(|_| "accepted".to_string()),
         _ if errs.is_empty() => Err("model rejected without a diagnostic".into()),
         _ => {
-            let first = errs[0].message.split(['`', ':']).next().unwrap_or("").trim().to_string();
-            located(&feedlin_codegen::error::Errors(errs), &format!("model: {first}"))
+            let first = errs[0]
+                .message
+                .split(['`', ':'])
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_string();
+            located(
+                &feedlin_codegen::error::Errors(errs),
+                &format!("model: {first}"),
+            )
         }
     }
 }
@@ -173,10 +271,17 @@ fn check_model(m: &model::Model) -> Result<(), String> {
     if let Some((_, c)) = ident::first_unsafe_char(&m.doc) {
         return Err(format!("unsafe character {c:?} in the doc"));
     }
-    let exprs = m.dynamics.iter().chain(&m.outputs).chain(m.actuators.iter().flat_map(|a| a.dynamics.iter().chain(&a.drive).chain(&a.outputs)));
+    let exprs = m.dynamics.iter().chain(&m.outputs).chain(
+        m.actuators
+            .iter()
+            .flat_map(|a| a.dynamics.iter().chain(&a.drive).chain(&a.outputs)),
+    );
     for n in exprs {
         let metrics = n.expr.metrics(&[]);
-        if metrics.nodes > model::MAX_NODES || metrics.depth > model::MAX_DEPTH || metrics.symbolica_len > model::MAX_SYMBOLICA_LEN {
+        if metrics.nodes > model::MAX_NODES
+            || metrics.depth > model::MAX_DEPTH
+            || metrics.symbolica_len > model::MAX_SYMBOLICA_LEN
+        {
             return Err(format!("`{}` exceeds a limit: {metrics:?}", n.name));
         }
         if let Some(v) = n.expr.first_non_finite() {
@@ -192,12 +297,26 @@ fn check_model(m: &model::Model) -> Result<(), String> {
 #[test]
 fn mutated_specs_get_a_model_or_located_errors_never_a_panic() {
     let corpus = seeds();
-    let cases: u32 = std::env::var("FEEDLIN_FUZZ_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(5000);
-    let seed: u64 = std::env::var("FEEDLIN_FUZZ_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(0);
+    let cases: u32 = std::env::var("FEEDLIN_FUZZ_CASES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5000);
+    let seed: u64 = std::env::var("FEEDLIN_FUZZ_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0);
     let mut seed_bytes = [0u8; 32];
     seed_bytes[..8].copy_from_slice(&seed.to_le_bytes());
-    let config = Config { cases, failure_persistence: None, max_shrink_iters: 200, ..Config::default() };
-    let mut runner = TestRunner::new_with_rng(config, TestRng::from_seed(RngAlgorithm::ChaCha, &seed_bytes));
+    let config = Config {
+        cases,
+        failure_persistence: None,
+        max_shrink_iters: 200,
+        ..Config::default()
+    };
+    let mut runner = TestRunner::new_with_rng(
+        config,
+        TestRng::from_seed(RngAlgorithm::ChaCha, &seed_bytes),
+    );
     let classes = std::cell::RefCell::new(BTreeMap::<String, usize>::new());
     let strategy = (0..corpus.len(), prop::collection::vec(mutation(), 1..5));
     runner
@@ -219,7 +338,17 @@ fn mutated_specs_get_a_model_or_located_errors_never_a_panic() {
     }
     // The campaign is only useful if mutations get past TOML parsing into model building and the expression parser.
     let total: usize = classes.values().sum();
-    let deep: usize = classes.iter().filter(|(c, _)| c.starts_with("model") || *c == "accepted").map(|(_, n)| n).sum();
-    assert!(deep * 2 > total, "only {deep} of {total} mutants reached model building");
-    assert!(classes.get("accepted").copied().unwrap_or(0) * 50 > total, "too few mutants accepted: {classes:?}");
+    let deep: usize = classes
+        .iter()
+        .filter(|(c, _)| c.starts_with("model") || *c == "accepted")
+        .map(|(_, n)| n)
+        .sum();
+    assert!(
+        deep * 2 > total,
+        "only {deep} of {total} mutants reached model building"
+    );
+    assert!(
+        classes.get("accepted").copied().unwrap_or(0) * 50 > total,
+        "too few mutants accepted: {classes:?}"
+    );
 }

@@ -13,7 +13,13 @@ const NAMES: &[&str] = &["x", "y", "theta", "fn", "self_"];
 fn syms() -> Vec<Symbol> {
     NAMES
         .iter()
-        .map(|n| Symbol { name: n.to_string(), kind: Kind::State, desc: String::new(), default: 0.0, line: 1 })
+        .map(|n| Symbol {
+            name: n.to_string(),
+            kind: Kind::State,
+            desc: String::new(),
+            default: 0.0,
+            line: 1,
+        })
         .collect()
 }
 
@@ -23,7 +29,11 @@ fn lookup(n: &str) -> Option<usize> {
 
 /// A deterministic runner: the same cases on every run, no failure files written.
 fn runner(cases: u32) -> TestRunner {
-    let config = Config { cases, failure_persistence: None, ..Config::default() };
+    let config = Config {
+        cases,
+        failure_persistence: None,
+        ..Config::default()
+    };
     TestRunner::new_with_rng(config, TestRng::deterministic_rng(RngAlgorithm::ChaCha))
 }
 
@@ -39,11 +49,20 @@ fn expr_text() -> impl Strategy<Value = String> {
     ];
     leaf.prop_recursive(6, 64, 4, |inner| {
         prop_oneof![
-            (inner.clone(), prop::sample::select(&["+", "-", "*", "/", "^"][..]), inner.clone())
+            (
+                inner.clone(),
+                prop::sample::select(&["+", "-", "*", "/", "^"][..]),
+                inner.clone()
+            )
                 .prop_map(|(a, op, b)| format!("{a} {op} {b}")),
             inner.clone().prop_map(|a| format!("({a})")),
             inner.clone().prop_map(|a| format!("-{a}")),
-            (prop::sample::select(&["sin", "cos", "tan", "exp", "log", "sqrt", "atan", "sinh", "cosh", "tanh"][..]), inner)
+            (
+                prop::sample::select(
+                    &["sin", "cos", "tan", "exp", "log", "sqrt", "atan", "sinh", "cosh", "tanh"][..]
+                ),
+                inner
+            )
                 .prop_map(|(f, a)| format!("{f}({a})")),
         ]
     })
@@ -59,7 +78,13 @@ fn parse_of_the_exact_print_gives_back_the_same_tree() {
             };
             let printed = pretty::exact(&e, &syms);
             let back = expr::parse(&printed, &lookup, false);
-            prop_assert_eq!(back.as_ref(), Ok(&e), "text {:?} printed as {:?}", text, printed);
+            prop_assert_eq!(
+                back.as_ref(),
+                Ok(&e),
+                "text {:?} printed as {:?}",
+                text,
+                printed
+            );
             Ok(())
         })
         .unwrap();
@@ -67,7 +92,12 @@ fn parse_of_the_exact_print_gives_back_the_same_tree() {
 
 /// Names of the spec grammar, biased towards keywords and the names raw identifiers cannot spell, and their underscore variants.
 fn spec_name() -> impl Strategy<Value = String> {
-    let special = prop::sample::select(&["self", "Self", "super", "crate", "_", "fn", "type", "r", "gen", "async", "union", "static"][..]);
+    let special = prop::sample::select(
+        &[
+            "self", "Self", "super", "crate", "_", "fn", "type", "r", "gen", "async", "union",
+            "static",
+        ][..],
+    );
     prop_oneof![
         "[A-Za-z_][A-Za-z0-9_]{0,6}",
         (special, 0usize..3).prop_map(|(s, k)| format!("{s}{}", "_".repeat(k))),
@@ -80,7 +110,12 @@ fn sanitised_identifiers_are_valid_rust_and_distinct_for_distinct_names() {
         .run(&(spec_name(), spec_name()), |(a, b)| {
             prop_assert!(is_name(&a));
             let (ia, ib) = (ident_text(&a), ident_text(&b));
-            prop_assert!(syn::parse_str::<syn::Ident>(&ia).is_ok(), "{:?} -> {:?} is not an identifier", a, ia);
+            prop_assert!(
+                syn::parse_str::<syn::Ident>(&ia).is_ok(),
+                "{:?} -> {:?} is not an identifier",
+                a,
+                ia
+            );
             prop_assert_eq!(ident(&a).to_string(), ia.clone());
             prop_assert_eq!(a == b, ia == ib, "{:?} and {:?} both become {:?}", a, b, ia);
             Ok(())
@@ -93,7 +128,12 @@ fn any_text_sanitises_to_a_valid_identifier() {
     runner(2000)
         .run(&any::<String>(), |s| {
             let t = ident_text(&s);
-            prop_assert!(syn::parse_str::<syn::Ident>(&t).is_ok(), "{:?} -> {:?}", s, t);
+            prop_assert!(
+                syn::parse_str::<syn::Ident>(&t).is_ok(),
+                "{:?} -> {:?}",
+                s,
+                t
+            );
             Ok(())
         })
         .unwrap();
@@ -103,7 +143,13 @@ fn any_text_sanitises_to_a_valid_identifier() {
 fn hostile_text() -> impl Strategy<Value = String> {
     let piece = prop_oneof![
         "[ -~]{0,8}",
-        prop::sample::select(&["\r", "\n", "\r\n", "\u{202e}", "\u{2066}", "\u{2028}", "\u{0}", "*/", "/*", "\n/", "\n!", "\"", "\\", "\u{85}", "\t"][..]).prop_map(str::to_string),
+        prop::sample::select(
+            &[
+                "\r", "\n", "\r\n", "\u{202e}", "\u{2066}", "\u{2028}", "\u{0}", "*/", "/*", "\n/",
+                "\n!", "\"", "\\", "\u{85}", "\t"
+            ][..]
+        )
+        .prop_map(str::to_string),
         any::<char>().prop_map(|c| c.to_string()),
     ];
     prop::collection::vec(piece, 0..12).prop_map(|v| v.concat())
@@ -116,17 +162,31 @@ fn doc_text_survives_formatting_as_one_doc_attribute() {
             let doc = doc_text(&s);
             let file: syn::File = syn::parse_quote! { #[doc = #doc] pub fn f() {} };
             let text = prettyplease::unparse(&file);
-            prop_assert!(!text.contains('\r') && !text.chars().any(feedlin_codegen::ident::is_unsafe_char), "{:?}", text);
-            let back: syn::File = syn::parse_str(&text).map_err(|e| TestCaseError::fail(format!("{e}: {text}")))?;
+            prop_assert!(
+                !text.contains('\r') && !text.chars().any(feedlin_codegen::ident::is_unsafe_char),
+                "{:?}",
+                text
+            );
+            let back: syn::File =
+                syn::parse_str(&text).map_err(|e| TestCaseError::fail(format!("{e}: {text}")))?;
             prop_assert_eq!(back.items.len(), 1);
-            let syn::Item::Fn(f) = &back.items[0] else { return Err(TestCaseError::fail("not a fn")) };
-            let docs: Vec<String> = f.attrs.iter().filter_map(|a| match &a.meta {
-                syn::Meta::NameValue(nv) if nv.path.is_ident("doc") => match &nv.value {
-                    syn::Expr::Lit(syn::ExprLit { lit: syn::Lit::Str(l), .. }) => Some(l.value()),
+            let syn::Item::Fn(f) = &back.items[0] else {
+                return Err(TestCaseError::fail("not a fn"));
+            };
+            let docs: Vec<String> = f
+                .attrs
+                .iter()
+                .filter_map(|a| match &a.meta {
+                    syn::Meta::NameValue(nv) if nv.path.is_ident("doc") => match &nv.value {
+                        syn::Expr::Lit(syn::ExprLit {
+                            lit: syn::Lit::Str(l),
+                            ..
+                        }) => Some(l.value()),
+                        _ => None,
+                    },
                     _ => None,
-                },
-                _ => None,
-            }).collect();
+                })
+                .collect();
             // prettyplease trims trailing whitespace of a doc line; nothing else may change.
             let trim = |s: &str| s.lines().map(str::trim_end).collect::<Vec<_>>().join("\n");
             prop_assert_eq!(trim(&docs.join("\n")), trim(&doc));
@@ -139,10 +199,20 @@ fn doc_text_survives_formatting_as_one_doc_attribute() {
 fn a_spec_path_cannot_add_lines_to_the_generated_header() {
     runner(2000)
         .run(&hostile_text(), |path| {
-            let code = feedlin_codegen::render::render(&path, &quote::quote!(pub fn f() {})).unwrap();
+            let code = feedlin_codegen::render::render(
+                &path,
+                &quote::quote!(
+                    pub fn f() {}
+                ),
+            )
+            .unwrap();
             let header = code.lines().next().unwrap_or("");
             prop_assert!(header.starts_with("// @generated by feedlin-codegen from "));
-            prop_assert!(header.ends_with("Do not edit; edit the spec and run cargo build."), "{:?}", header);
+            prop_assert!(
+                header.ends_with("Do not edit; edit the spec and run cargo build."),
+                "{:?}",
+                header
+            );
             prop_assert_eq!(code.lines().count(), 2, "{:?}", code);
             prop_assert!(!printable(&path, false).contains('\n'));
             Ok(())
