@@ -6,11 +6,12 @@
 
 use crate::derive::Derivation;
 use crate::expr::Func;
+use crate::ident::{ident, printable};
 use crate::model::{Kind, Model, Symbol};
 use crate::optimize::{tree_op_count, Dag, Id, Node};
 use crate::plan::{describe, det_expr, det_text, linearisation, singular_set, state_args, Arg, Check, FnDef, Function, Item, Plan, System};
 use crate::pretty;
-use proc_macro2::{Ident, Literal, Span, TokenStream};
+use proc_macro2::{Ident, Literal, TokenStream};
 use quote::{format_ident, quote};
 
 /// The float type of the emitted laws.
@@ -71,7 +72,8 @@ pub struct Emitted {
 
 /// Doc attributes, one per line with a leading space, so they render as `/// line` comments.
 pub fn docs(s: &str) -> TokenStream {
-    let lines = s.lines().map(|l| if l.is_empty() { String::new() } else { format!(" {l}") });
+    // Control and bidi characters are escaped, so spec text cannot end a comment or reorder what a reviewer sees.
+    let lines = printable(s, true).lines().map(|l| if l.is_empty() { String::new() } else { format!(" {l}") }).collect::<Vec<_>>();
     quote!(#(#[doc = #lines])*)
 }
 
@@ -81,22 +83,6 @@ fn lit(v: f64) -> TokenStream {
         quote!(-#l)
     } else {
         quote!(#l)
-    }
-}
-
-/// A Rust identifier for a spec name: raw for keywords, suffixed where raw identifiers are not allowed.
-pub fn ident(name: &str) -> Ident {
-    const KW: &[&str] = &[
-        "as", "break", "const", "continue", "else", "enum", "extern", "false", "fn", "for", "if",
-        "impl", "in", "let", "loop", "match", "mod", "move", "mut", "pub", "ref", "return",
-        "static", "struct", "trait", "true", "type", "unsafe", "use", "where", "while", "async",
-        "await", "dyn", "abstract", "become", "box", "do", "final", "macro", "override", "priv",
-        "typeof", "unsized", "virtual", "yield", "try", "gen",
-    ];
-    match name {
-        "self" | "Self" | "super" | "crate" | "_" => format_ident!("{}_", name),
-        n if KW.contains(&n) => Ident::new_raw(n, Span::call_site()),
-        n => format_ident!("{}", n),
     }
 }
 

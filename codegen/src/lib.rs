@@ -21,6 +21,7 @@ pub mod derive;
 pub mod emit;
 pub mod error;
 pub mod expr;
+pub mod ident;
 pub mod model;
 pub mod optimize;
 pub mod plan;
@@ -94,7 +95,16 @@ pub fn generate_with(display_path: &str, text: &str, cas: &sym::Cas, opts: &Opti
     let Some(model) = model.filter(|_| errs.is_empty()) else {
         return Err(Errors(errs));
     };
-    let d = match derive::derive(cas, &model) {
+    cas.begin();
+    let internal = |what: &str, e: String| {
+        Errors(vec![src
+            .error(0, format!("internal error while {what}: {e}"))
+            .with_note("the spec was not accepted; please report this input")])
+    };
+    let d = match cas
+        .contain(|| derive::derive(cas, &model))
+        .map_err(|e| internal("deriving the laws", e))?
+    {
         Ok(d) => d,
         Err(f) => {
             let mut diag = src.error(f.offset, f.message);
@@ -103,13 +113,16 @@ pub fn generate_with(display_path: &str, text: &str, cas: &sym::Cas, opts: &Opti
         }
     };
     let plan = plan::plan(&model, &d);
-    let emitted = emit::emit(&model, &d, &plan, display_path, &spec_hash(text), opts);
-    let code = render::render(display_path, &emitted.tokens).map_err(|e| {
-        Errors(vec![src.error(
-            0,
-            format!("internal error: generated code does not parse: {e}"),
-        )])
-    })?;
+    // The path is the user's: generated comments and strings get it with anything unprintable escaped.
+    let shown = ident::printable(display_path, false);
+    let hash = spec_hash(text);
+    let (emitted, code) = sym::contain(|| {
+        let emitted = emit::emit(&model, &d, &plan, &shown, &hash, opts);
+        let code = render::render(&shown, &emitted.tokens);
+        (emitted, code)
+    })
+    .map_err(|e| internal("emitting code", e))?;
+    let code = code.map_err(|e| internal("formatting code", format!("generated code does not parse: {e}")))?;
     let report = report::Report::new(&model, &d, &emitted.ops);
     Ok(Generated {
         name: stem,
@@ -173,8 +186,8 @@ pub fn compile_dir_with(
     for f in &files {
         let name = f.file_name().and_then(|s| s.to_str()).unwrap_or_default();
         let display = format!("{display_prefix}/{name}");
-        match std::fs::read_to_string(f) {
-            Ok(text) => match generate_with(&display, &text, &cas, opts) {
+        match std::fs::read(f) {
+            Ok(bytes) => match decode(&display, &bytes).and_then(|text| generate_with(&display, &text, &cas, opts)) {
                 Ok(g) => models.push(g),
                 Err(e) => all_errs.extend(e.0),
             },
@@ -190,13 +203,34 @@ pub fn compile_dir_with(
     Ok(CompileReport { inputs, models })
 }
 
-/// Writes each model's module and the file `include_file` that includes them all and lists the models.
+/// The text of a spec file; bytes that are not UTF-8 are a spec error at the line and column where they start.
+pub fn decode(display_path: &str, bytes: &[u8]) -> Result<String, Errors> {
+    match std::str::from_utf8(bytes) {
+        Ok(t) => Ok(t.to_string()),
+        Err(e) => {
+            let good = e.valid_up_to();
+            // The valid prefix gives the line and column; the rest of the line is shown lossily.
+            let lossy = String::from_utf8_lossy(bytes);
+            let prefix = String::from_utf8_lossy(&bytes[..good]);
+            let src = SourceMap::new(display_path, &lossy);
+            Err(Errors(vec![src.error(
+                prefix.len(),
+                format!("the spec is not valid UTF-8: byte 0x{:02X} cannot start or continue a character", bytes[good]),
+            )]))
+        }
+    }
+}
+
+/// Writes each model's module and the file `include_file` that includes them all and lists the models; writes nothing if that file cannot be formatted.
 pub fn write_all(models: &[Generated], out_dir: &Path, include_file: &str) -> std::io::Result<()> {
+    let included = render::include_file(models).map_err(|e| {
+        std::io::Error::other(format!("internal error: {include_file} does not parse: {e}"))
+    })?;
     std::fs::create_dir_all(out_dir)?;
     for g in models {
         write_if_changed(&out_dir.join(format!("{}.rs", g.name)), &g.code)?;
     }
-    write_if_changed(&out_dir.join(include_file), &render::include_file(models))
+    write_if_changed(&out_dir.join(include_file), &included)
 }
 
 fn write_if_changed(path: &Path, text: &str) -> std::io::Result<()> {

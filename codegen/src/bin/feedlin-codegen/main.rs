@@ -185,9 +185,8 @@ fn generate_all(specs: &[PathBuf], cas: &Cas, opts: &Options) -> Result<(Vec<Gen
     let mut errors = Errors::default();
     for s in specs {
         let display = s.display().to_string();
-        let text = std::fs::read_to_string(s)
-            .map_err(|e| Failure::Failed(format!("cannot read {display}: {e}")))?;
-        match generate_with(&display, &text, cas, opts) {
+        let bytes = std::fs::read(s).map_err(|e| Failure::Failed(format!("cannot read {display}: {e}")))?;
+        match feedlin_codegen::decode(&display, &bytes).and_then(|text| generate_with(&display, &text, cas, opts)) {
             Ok(g) => {
                 errors.0.extend(g.warnings.iter().cloned());
                 models.push(g)
