@@ -181,7 +181,9 @@ impl<'a> Ctx<'a> {
                 }
             }
         }
-        let symbolic = self.cas.expands_to_zero(&t.atom);
+        // Expansion first; where the probes vanish but expansion does not, a trigonometric identity may be at work (crate::zero).
+        let symbolic = self.cas.expands_to_zero(&t.atom)
+            || (finite > 0 && crate::zero::vanishes_by_trig(self.cas, &t.expr, self.syms.len() + 1));
         if !symbolic && finite > 0 {
             return Err(format!(
                 "cannot decide whether `{}` is identically zero: it vanishes at {finite} random points but does not simplify to 0",
@@ -439,8 +441,9 @@ fn split_affine(
     Ok((f, g))
 }
 
-/// Linearises y = h over a system with drift `field` and input columns `gcols`, for any relative degree.
-fn linearise(
+/// Relative degrees, normal-form coordinates, b and beta of y = h over drift `field` and input columns `gcols` (no rank test).
+#[allow(clippy::type_complexity)]
+fn degrees(
     c: &Ctx,
     vars: &[usize],
     field: &[Term],
@@ -449,8 +452,7 @@ fn linearise(
     names: &[String],
     offsets: &[usize],
     what: &str,
-    det_offset: usize,
-) -> Result<Fl, Failure> {
+) -> Result<(Vec<usize>, Vec<Vec<Term>>, Vec<Term>, Vec<Vec<Term>>), Failure> {
     let n = vars.len();
     let mut r = vec![];
     let mut lie = vec![];
@@ -493,6 +495,23 @@ fn linearise(
             }
         }
     }
+    Ok((r, lie, b, beta))
+}
+
+/// Linearises y = h over a system with drift `field` and input columns `gcols`, for any relative degree.
+fn linearise(
+    c: &Ctx,
+    vars: &[usize],
+    field: &[Term],
+    gcols: &[Vec<Term>],
+    h: &[Term],
+    names: &[String],
+    offsets: &[usize],
+    what: &str,
+    det_offset: usize,
+) -> Result<Fl, Failure> {
+    let n = vars.len();
+    let (r, lie, b, beta) = degrees(c, vars, field, gcols, h, names, offsets, what)?;
     let total: usize = r.iter().sum();
     if total > n {
         return Err(fail(
@@ -815,4 +834,40 @@ fn check_reference(
         d.notes.push("checked reference(drive(x_a)) against the actuator outputs at positive sample actuator states".into());
         warnings.push(d);
     }
+}
+
+// ---- Probe for dynamic extension (crate::extend): relative degrees and beta without the rank test. ----
+
+/// Relative degrees and decoupling matrix of a model's plant, with beta's values at the probe points.
+pub struct Probe {
+    pub r: Vec<usize>,
+    /// beta_ij; entries decided identically zero are the literal 0.
+    pub beta: Vec<Vec<Expr>>,
+    /// beta at each probe point where every entry is finite.
+    pub values: Vec<nalgebra::DMatrix<f64>>,
+}
+
+/// Computes the plant's relative degrees and beta; fails only where [`derive`] fails before its rank test.
+pub fn probe(cas: &Cas, m: &Model) -> Result<Probe, Failure> {
+    let c = Ctx::new(cas, m);
+    let (f, g) = split_affine(&c, &m.dynamics, &m.inputs, "dynamics")?;
+    let h: Vec<Term> = m
+        .outputs
+        .iter()
+        .map(|o| c.term_of(&o.expr).map_err(|e| fail(o.offset, e)))
+        .collect::<Result<_, _>>()?;
+    let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
+    let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
+    let (r, _, _, beta) = degrees(&c, &m.states, &f, &g, &h, &names, &offs, "output")?;
+    let beta: Vec<Vec<Expr>> = beta
+        .into_iter()
+        .map(|row| row.into_iter().map(|t| t.expr).collect())
+        .collect();
+    let values = c
+        .points
+        .iter()
+        .map(|p| nalgebra::DMatrix::from_fn(beta.len(), m.inputs.len(), |i, j| beta[i][j].eval(p)))
+        .filter(|v| v.iter().all(|x| x.is_finite()))
+        .collect();
+    Ok(Probe { r, beta, values })
 }

@@ -19,7 +19,9 @@
 
 pub mod derive;
 pub mod emit;
+pub mod emit_extension;
 pub mod error;
+pub mod extend;
 pub mod expr;
 pub mod model;
 pub mod optimize;
@@ -30,6 +32,7 @@ pub mod report;
 pub mod spec;
 pub mod sym;
 mod builder;
+pub mod zero;
 
 pub use builder::Builder;
 pub use emit::{Float, Options};
@@ -91,26 +94,31 @@ pub fn generate_with(display_path: &str, text: &str, cas: &sym::Cas, opts: &Opti
     let model = raw
         .as_ref()
         .and_then(|r| model::build(&stem, &src, r, &mut errs));
-    let Some(model) = model.filter(|_| errs.is_empty()) else {
+    let (Some(model), Some(raw)) = (model.filter(|_| errs.is_empty()), raw) else {
         return Err(Errors(errs));
     };
-    let d = match derive::derive(cas, &model) {
-        Ok(d) => d,
-        Err(f) => {
-            let mut diag = src.error(f.offset, f.message);
-            diag.notes = f.notes;
-            return Err(Errors(vec![diag]));
-        }
+    let located = |f: derive::Failure| {
+        let mut diag = src.error(f.offset, f.message);
+        diag.notes = f.notes;
+        Errors(vec![diag])
     };
+    // A plant whose beta is singular everywhere (or a spec with [extension]) is extended first; the extended model is an ordinary model.
+    let (model, extension, ext_warnings) = extend::apply(cas, model, &raw).map_err(located)?;
+    let mut d = derive::derive(cas, &model).map_err(located)?;
+    d.warnings.extend(ext_warnings);
     let plan = plan::plan(&model, &d);
-    let emitted = emit::emit(&model, &d, &plan, display_path, &spec_hash(text), opts);
+    let mut emitted = emit::emit(&model, &d, &plan, display_path, &spec_hash(text), opts);
+    if let Some(x) = &extension {
+        emitted.tokens.extend(emit_extension::tokens(x, display_path));
+    }
     let code = render::render(display_path, &emitted.tokens).map_err(|e| {
         Errors(vec![src.error(
             0,
             format!("internal error: generated code does not parse: {e}"),
         )])
     })?;
-    let report = report::Report::new(&model, &d, &emitted.ops);
+    let mut report = report::Report::new(&model, &d, &emitted.ops);
+    report.extension = extension;
     Ok(Generated {
         name: stem,
         module_doc: emitted.module_doc,

@@ -23,6 +23,8 @@ pub struct Report {
     pub full: Option<SystemReport>,
     pub c1c2: bool,
     pub ops: Vec<(String, usize, usize)>,
+    /// The dynamic extension, when the model was extended (the systems above are then the extended system's).
+    pub extension: Option<crate::extend::Extension>,
 }
 
 fn system(fl: &Fl, m: &Model) -> SystemReport {
@@ -59,12 +61,16 @@ impl Report {
                 .iter()
                 .map(|o| (o.name.clone(), o.before, o.after))
                 .collect(),
+            extension: None,
         }
     }
 
     /// Text for people.
     pub fn text(&self) -> String {
         let mut s = format!("model {}\n", self.name);
+        if let Some(x) = &self.extension {
+            s.push_str(&extension_text(x));
+        }
         let sys = |s: &mut String, title: &str, r: &SystemReport| {
             s.push_str(&format!("\n{title}\n  relative degrees: {:?}\n  zero dynamics dimension: {}\n  det beta = {}\n  singular set: {}\n", r.relative_degrees, r.zero_dynamics_dim, r.det_factored, r.singular_set));
         };
@@ -109,13 +115,76 @@ impl Report {
                 "factors": r.factors.iter().map(|(e, p, s)| json!({"factor": e, "exponent": p, "depends_on_state": s})).collect::<Vec<_>>(),
             })
         };
-        json!({
+        let mut v = json!({
             "model": self.name,
             "plant": sys(&self.plant),
             "actuators": self.actuators.as_ref().map(sys),
             "full": self.full.as_ref().map(sys),
             "c1c2": self.c1c2,
             "operation_counts": self.ops.iter().map(|(n, b, a)| json!({"function": n, "before": b, "after": a})).collect::<Vec<_>>(),
-        })
+        });
+        // Only extended models carry the key, so the other models' reports are unchanged.
+        if let Some(x) = &self.extension {
+            v["extension"] = extension_json(x);
+        }
+        v
     }
+}
+
+/// The extension in words and numbers.
+fn extension_text(x: &crate::extend::Extension) -> String {
+    let mut s = format!(
+        "\ndynamic extension (Descusse-Moog, Isidori section 5.4): {}\n  plant: relative degrees {:?}, beta has rank {} < {} at every state\n",
+        x.summary(),
+        x.plant_relative_degrees,
+        x.plant_rank,
+        x.integrators.len()
+    );
+    for (i, st) in x.steps.iter().enumerate() {
+        s.push_str(&format!(
+            "  step {}: relative degrees {:?}, rank {}; rows of {} depend on {}; prolong {}\n",
+            i + 1,
+            st.relative_degrees,
+            st.rank,
+            st.dependent.join(", "),
+            st.independent.join(", "),
+            st.prolonged.join(", ")
+        ));
+    }
+    let comp: Vec<&str> = x.compensator.iter().map(|(_, n)| n.as_str()).collect();
+    s.push_str(&format!(
+        "  compensator states: {} (x_e = (x, zeta), {} + {} = {} states)\n  new inputs w: {}\n  {}\n  the systems below are the extended system's\n",
+        comp.join(", "),
+        x.plant_nx,
+        comp.len(),
+        x.plant_nx + comp.len(),
+        x.new_inputs.join(", "),
+        if x.stated {
+            "stated in [extension]"
+        } else {
+            "found automatically"
+        }
+    ));
+    s
+}
+
+fn extension_json(x: &crate::extend::Extension) -> Value {
+    json!({
+        "summary": x.summary(),
+        "integrators": x.integrators.iter().map(|(n, k)| json!({"input": n, "integrators": k})).collect::<Vec<_>>(),
+        "plant_relative_degrees": x.plant_relative_degrees,
+        "plant_rank": x.plant_rank,
+        "plant_states": x.plant_nx,
+        "compensator_states": x.compensator.iter().map(|(_, n)| n).collect::<Vec<_>>(),
+        "extended_states": x.plant_nx + x.compensator.len(),
+        "new_inputs": x.new_inputs,
+        "stated": x.stated,
+        "steps": x.steps.iter().map(|st| json!({
+            "relative_degrees": st.relative_degrees,
+            "rank": st.rank,
+            "independent_outputs": st.independent,
+            "dependent_outputs": st.dependent,
+            "prolonged_inputs": st.prolonged,
+        })).collect::<Vec<_>>(),
+    })
 }

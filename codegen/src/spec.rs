@@ -37,6 +37,8 @@ pub struct RawSpec {
     pub actuators: Option<RawActuators>,
     /// Byte offset of the `[actuators]` header (for errors about the section as a whole).
     pub actuators_offset: usize,
+    /// `[extension]`: plant input name = number of integrators of a stated dynamic extension, and the header's offset.
+    pub extension: Option<(Vec<Entry>, usize)>,
 }
 
 /// The `[actuators.*]` tables.
@@ -62,6 +64,7 @@ const TOP: &[&str] = &[
     "dynamics",
     "outputs",
     "actuators",
+    "extension",
 ];
 const ACT: &[&str] = &[
     "states",
@@ -150,6 +153,7 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
             "inputs" => spec.inputs = es,
             "definitions" => spec.definitions = es,
             "dynamics" => spec.dynamics = es,
+            "extension" => spec.extension = Some((es, off)),
             _ => spec.outputs = es,
         }
     }
