@@ -320,8 +320,16 @@ impl<'a> Ctx<'a> {
         let same = vals
             .iter()
             .all(|v| v.is_finite() && (v - v0).abs() <= 1e-12 * v0.abs().max(1e-300));
-        same.then_some(v0)
+        same.then_some(snap(v0))
     }
+}
+
+/// A probed constant rounded to the nearest fraction with a denominator up to 1000 when it is that within 1e-12 (a factor sin^2 + cos^2 probes as 0.9999999999999999); other values unchanged.
+fn snap(v: f64) -> f64 {
+    (1..=1000)
+        .map(|d| (v * d as f64).round() / d as f64)
+        .find(|r| (r - v).abs() <= 1e-12 * v.abs())
+        .unwrap_or(v)
 }
 
 /// True for expressions that provably never vanish for real arguments: exp and cosh of anything, nonzero constants, and sums of such positive terms with squares.

@@ -279,13 +279,12 @@ pub fn automatic(cas: &Cas, m: &Model, raw: &RawSpec) -> Result<(Vec<usize>, Vec
         let over = counts.iter().sum::<usize>() + a.entering.len() > bound;
         if stuck || over {
             let offset = m.outputs[a.dependent[0]].offset;
-            let mut notes = vec![format!(
-                "relative degrees {:?}; beta has rank {} < {mu} at every probed state, so u = beta^-1 (v - b) does not exist",
-                a.r, a.rank
-            )];
-            if !steps.is_empty() {
+            let mut notes = vec![];
+            if steps.is_empty() {
+                notes.push(format!("relative degrees {:?}; beta has rank {} < {mu} at every probed state, so u = beta^-1 (v - b) does not exist", a.r, a.rank));
+            } else {
                 let done: Vec<String> = m.inputs.iter().zip(&counts).filter(|(_, k)| **k > 0).map(|(&u, k)| format!("`{}` by {k}", m.sym_name(u))).collect();
-                notes.push(format!("dynamic extension prolonged {} (integrators) before getting stuck here", done.join(", ")));
+                notes.push(format!("plant relative degrees {:?}, beta of rank {} < {mu}; dynamic extension prolonged {} (integrators), after which the relative degrees are {:?} and beta still has rank {}", steps[0].relative_degrees, steps[0].rank, done.join(", "), a.r, a.rank));
             }
             notes.push(format!(
                 "the beta rows of output(s) {} depend on those of {}, and {}",
@@ -297,7 +296,7 @@ pub fn automatic(cas: &Cas, m: &Model, raw: &RawSpec) -> Result<(Vec<usize>, Vec
                     format!("prolonging {} would exceed the bound of {bound} integrators (the number of plant states)", quoted(&entering))
                 }
             ));
-            notes.push("the outputs are then not independent functions of the inputs' effect (the system is not right-invertible by this algorithm): choose other outputs, or state an extension in [extension]".into());
+            notes.push("such outputs are not independent (the plant is not right-invertible for them), or would need an input transformation before prolonging, which this generator does not search for: choose other outputs".into());
             return Err(Failure {
                 offset,
                 message: "decoupling matrix of the outputs is singular for every state".into(),
