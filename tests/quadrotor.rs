@@ -145,11 +145,11 @@ fn the_extended_law_tracks_a_climbing_circle_with_a_yaw_ramp() {
     let p = q::Params::default();
     let hover = p.m * p.g;
     let transient = worst(&r, 0.0);
-    let settled = worst(&r, 10.0);
-    println!("thrust in [{tmin:.4}, {tmax:.4}] N (hover {hover:.4} N); worst tracking error {transient:.3e} over 0..20 s, {settled:.3e} over 10..20 s");
+    let settled = worst(&r, 15.0);
+    println!("thrust in [{tmin:.4}, {tmax:.4}] N (hover {hover:.4} N); worst tracking error {transient:.3e} m over 0..20 s, {settled:.3e} over 15..20 s");
     assert!(tmin > 0.5 * hover && tmax < 1.5 * hover, "thrust left [0.5, 1.5] m g: [{tmin}, {tmax}]");
-    // The start is on the circle but at rest while the reference moves at 0.5 m/s (and climbs at 0.2 m/s): the transient error is the linear error system's,
-    // peaking near 0.15 m; measured 1.3e-1 m. After 10 s (poles at -2) it has decayed by e^-20 and what remains is integration error: measured below 1e-7.
-    assert!(transient < 0.2, "worst tracking error {transient}");
-    assert!(settled < 1e-6, "worst tracking error after 10 s {settled}");
+    // The start is on the circle but at rest while the reference moves at 0.5 m/s and climbs at 0.2 m/s: the transient is the linear error system's
+    // (four poles at -2 for x, y, z, two for yaw), measured 0.340 m at the peak. By 15 s its (2t)^3 e^(-2t) / 6 tail is about 4e-9 m; measured 3.3e-10 m (RK4 at 2 ms).
+    assert!(transient < 0.4, "worst tracking error {transient}");
+    assert!(settled < 1e-7, "worst tracking error after 15 s {settled}");
 }

@@ -14,6 +14,9 @@ system F = [f + G d(x_a); f_a], G_F = [0; G_a], its b_f, beta_f, and where every
 plant degree plus one N = dd/dx_a, C1 = (db/dx) G + sum_j (dbeta/dx_j) x'_j, C2 = (db/dx) f + beta N f_a,
 self-checked (b_f = C1 u + C2 with u = d(x_a), beta_f = beta N G_a) before anything is printed.
 
+A dynamic extension ([extension] table, or --extension INPUT=K) prolongs inputs by integrators before anything is derived, so the
+extended system (states x then the compensator chains, the generator's order and names) is checked like any other.
+
 Spec errors go to stderr as `error: ...` followed by `  --> PATH:LINE:COL`, exit status 1.
 A failed self-check exits with status 3. Needs only sympy (and its mpmath) and Python >= 3.11.
 """
@@ -279,7 +282,8 @@ def ordered(d, what, loc, table):
 
 
 class Spec:
-    def __init__(self, path):
+    def __init__(self, path, extension=None):
+        self.extension_override = extension or {}
         self.path = Path(path)
         self.name = self.path.stem
         text = self.path.read_text()
@@ -366,6 +370,7 @@ class Spec:
         if not self.states:
             raise SpecError("spec has no states", *loc.header("states"))
         self.xdot = [self.parse("dynamics", s, scope) for s in self.states]
+        self.prolong()
         U = list(self.u_syms.values())
         self.X = list(self.x_syms.values())
         self.U = U
@@ -384,6 +389,34 @@ class Spec:
         self.scope = scope
         if self.has_act:
             self.build_actuators()
+
+    def prolong(self):
+        """Dynamic extension as stated in [extension] (or --extension): input u with k integrators becomes the state u with
+        compensator states u_dot, ..., and the new input is its k-th derivative (u_dot, u_ddot, u_d3, ...), the generator's naming.
+        The extended state is (x, zeta) with the chains in input order; the new inputs keep the plant inputs' order."""
+        ext = dict(self.data.get("extension") or {})
+        ext.update(self.extension_override)
+        S = lambda n: sp.Symbol(n, real=True)
+        deriv = lambda base, l: base if l == 0 else {1: f"{base}_dot", 2: f"{base}_ddot"}.get(l, f"{base}_d{l}")
+        new_inputs = {}
+        for u, sym in self.u_syms.items():
+            k = ext.get(u, 0)
+            if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+                raise SpecError(f"[extension] entry `{u}` must be a number of integrators", *self.loc.entry("extension", u))
+            if k == 0:
+                new_inputs[u] = sym
+                continue
+            chain = [(u, sym)] + [(deriv(u, l), S(deriv(u, l))) for l in range(1, k + 1)]
+            for (name, s), (_, nxt) in zip(chain, chain[1:]):
+                self.states.append(name)
+                self.x_syms[name] = s
+                self.xdot.append(nxt)
+            new_inputs[chain[-1][0]] = chain[-1][1]
+        for u in ext:
+            if u not in self.u_syms:
+                raise SpecError(f"[extension] entry for `{u}`, which is not a plant input", *self.loc.entry("extension", u))
+        self.u_syms = new_inputs
+        self.inputs = list(new_inputs)
 
     def build_actuators(self):
         loc = self.loc
@@ -749,10 +782,18 @@ def main(argv=None):
     ap.add_argument("--samples", type=int, default=50)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--timing", action="store_true", help="print timings to stderr")
+    ap.add_argument("--extension", action="append", default=[], metavar="INPUT=K",
+                    help="prolong INPUT by K integrators (as an [extension] entry; e.g. taken from `feedlin-codegen report --json`)")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
     try:
-        spec = Spec(a.spec)
+        ext = {}
+        for item in a.extension:
+            name, _, k = item.partition("=")
+            if not k.isdigit():
+                ap.error(f"--extension needs INPUT=K, got `{item}`")
+            ext[name] = int(k)
+        spec = Spec(a.spec, ext)
         der = Derivation(spec)
     except SpecError as e:
         print(render(a.spec, e), file=sys.stderr)
