@@ -28,7 +28,13 @@ fn ab(ext: &Extension) -> (Vec<TokenStream>, Vec<TokenStream>) {
     let nz = ext.compensator.len();
     let nu = ext.new_inputs.len();
     let row = |n: usize, one: Option<usize>| {
-        let v = (0..n).map(|c| if Some(c) == one { quote!(1.0) } else { quote!(0.0) });
+        let v = (0..n).map(|c| {
+            if Some(c) == one {
+                quote!(1.0)
+            } else {
+                quote!(0.0)
+            }
+        });
         quote!([#(#v),*])
     };
     let mut a = vec![];
@@ -47,7 +53,13 @@ fn ab(ext: &Extension) -> (Vec<TokenStream>, Vec<TokenStream>) {
 /// Doc text with a leading space on every line, so the rendered `///` comments read naturally.
 fn doc_text(s: &str) -> String {
     s.lines()
-        .map(|l| if l.is_empty() { String::new() } else { format!(" {l}") })
+        .map(|l| {
+            if l.is_empty() {
+                String::new()
+            } else {
+                format!(" {l}")
+            }
+        })
         .collect::<Vec<_>>()
         .join("\n")
 }
@@ -70,9 +82,16 @@ pub fn tokens(ext: &Extension, spec_path: &str) -> TokenStream {
     let u_elems = ext.plant_input.iter().map(|s| source(*s));
     let z_elems = ext.compensator_rate.iter().map(|s| source(*s));
     let (a_rows, b_rows) = ab(ext);
-    let reads = |list: &[Source], state: bool| list.iter().any(|s| matches!(s, Source::State(_)) == state);
-    let (u_xe, u_w) = (param("xe", reads(&ext.plant_input, true)), param("w", reads(&ext.plant_input, false)));
-    let (z_xe, z_w) = (param("xe", reads(&ext.compensator_rate, true)), param("w", reads(&ext.compensator_rate, false)));
+    let reads =
+        |list: &[Source], state: bool| list.iter().any(|s| matches!(s, Source::State(_)) == state);
+    let (u_xe, u_w) = (
+        param("xe", reads(&ext.plant_input, true)),
+        param("w", reads(&ext.plant_input, false)),
+    );
+    let (z_xe, z_w) = (
+        param("xe", reads(&ext.compensator_rate, true)),
+        param("w", reads(&ext.compensator_rate, false)),
+    );
     let doc = doc_text(&format!(
         "Dynamic extension of the plant (Descusse and Moog 1985; Isidori, Nonlinear Control Systems, section 5.4): {}.\n\n\
          The model's state is x_e = (x, zeta): the {} plant states, then the compensator states zeta ({}).\n\

@@ -69,7 +69,12 @@ impl Extension {
             .integrators
             .iter()
             .filter(|(_, k)| *k > 0)
-            .map(|(n, k)| format!("{n} prolonged by {k} integrator{}", if *k == 1 { "" } else { "s" }))
+            .map(|(n, k)| {
+                format!(
+                    "{n} prolonged by {k} integrator{}",
+                    if *k == 1 { "" } else { "s" }
+                )
+            })
             .collect();
         parts.join(", ")
     }
@@ -89,7 +94,9 @@ fn rank(values: &[nalgebra::DMatrix<f64>], rows: &[usize]) -> usize {
             }
             let s = m.svd(false, false).singular_values;
             let smax = s.max();
-            s.iter().filter(|&&x| smax > 0.0 && x > 1e-10 * smax).count()
+            s.iter()
+                .filter(|&&x| smax > 0.0 && x > 1e-10 * smax)
+                .count()
         })
         .max()
         .unwrap_or(0)
@@ -152,7 +159,8 @@ pub fn build(m: &Model, raw: &RawSpec, counts: &[usize]) -> Result<(Model, Exten
         let mut chain = vec![u];
         for l in 1..=k {
             let name = derivative_name(&base, l);
-            let taken = e.syms.iter().any(|s| s.name == name) || m.outputs.iter().any(|o| o.name == name);
+            let taken =
+                e.syms.iter().any(|s| s.name == name) || m.outputs.iter().any(|o| o.name == name);
             if taken {
                 return Err(Failure {
                     offset,
@@ -189,7 +197,12 @@ pub fn build(m: &Model, raw: &RawSpec, counts: &[usize]) -> Result<(Model, Exten
         }
     }
     e.inputs = new_inputs;
-    let pos = |k: usize| e.states.iter().position(|&s| s == k).expect("compensator state is a state");
+    let pos = |k: usize| {
+        e.states
+            .iter()
+            .position(|&s| s == k)
+            .expect("compensator state is a state")
+    };
     let source = |k: usize| match e.inputs.iter().position(|&w| w == k) {
         Some(j) => Source::Input(j),
         None => Source::State(pos(k)),
@@ -200,7 +213,12 @@ pub fn build(m: &Model, raw: &RawSpec, counts: &[usize]) -> Result<(Model, Exten
         .flat_map(|c| c[1..].iter().map(|&k| source(k)).collect::<Vec<_>>())
         .collect();
     let ext = Extension {
-        integrators: m.inputs.iter().zip(counts).map(|(&u, &k)| (m.syms[u].name.clone(), k)).collect(),
+        integrators: m
+            .inputs
+            .iter()
+            .zip(counts)
+            .map(|(&u, &k)| (m.syms[u].name.clone(), k))
+            .collect(),
         plant_input_descriptions: m.inputs.iter().map(|&u| m.syms[u].desc.clone()).collect(),
         plant_nx: nx,
         compensator,
@@ -212,8 +230,14 @@ pub fn build(m: &Model, raw: &RawSpec, counts: &[usize]) -> Result<(Model, Exten
         steps: vec![],
         stated: false,
     };
-    let sep = if e.doc.is_empty() || e.doc.ends_with('.') { "" } else { "." };
-    e.doc = format!("{}{sep} Dynamically extended: {}.", e.doc, ext.summary()).trim_start().to_string();
+    let sep = if e.doc.is_empty() || e.doc.ends_with('.') {
+        ""
+    } else {
+        "."
+    };
+    e.doc = format!("{}{sep} Dynamically extended: {}.", e.doc, ext.summary())
+        .trim_start()
+        .to_string();
     Ok((e, ext))
 }
 
@@ -242,11 +266,21 @@ fn analyse(cas: &Cas, m: &Model) -> Result<Analysis, Failure> {
         }
     }
     independent.sort_unstable();
-    let dependent: Vec<usize> = rows.iter().copied().filter(|i| !independent.contains(i)).collect();
+    let dependent: Vec<usize> = rows
+        .iter()
+        .copied()
+        .filter(|i| !independent.contains(i))
+        .collect();
     let entering = (0..m.inputs.len())
         .filter(|&j| dependent.iter().any(|&i| !p.beta[i][j].is_zero_literal()))
         .collect();
-    Ok(Analysis { r: p.r, rank: full, independent, dependent, entering })
+    Ok(Analysis {
+        r: p.r,
+        rank: full,
+        independent,
+        dependent,
+        entering,
+    })
 }
 
 fn names(m: &Model, list: &[usize], of: impl Fn(&Model, usize) -> String) -> Vec<String> {
@@ -254,7 +288,10 @@ fn names(m: &Model, list: &[usize], of: impl Fn(&Model, usize) -> String) -> Vec
 }
 
 fn quoted(v: &[String]) -> String {
-    v.iter().map(|s| format!("`{s}`")).collect::<Vec<_>>().join(", ")
+    v.iter()
+        .map(|s| format!("`{s}`"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Runs the automatic algorithm: integrators per plant input and the steps taken, or the located reason no extension helps.
@@ -283,7 +320,13 @@ pub fn automatic(cas: &Cas, m: &Model, raw: &RawSpec) -> Result<(Vec<usize>, Vec
             if steps.is_empty() {
                 notes.push(format!("relative degrees {:?}; beta has rank {} < {mu} at every probed state, so u = beta^-1 (v - b) does not exist", a.r, a.rank));
             } else {
-                let done: Vec<String> = m.inputs.iter().zip(&counts).filter(|(_, k)| **k > 0).map(|(&u, k)| format!("`{}` by {k}", m.sym_name(u))).collect();
+                let done: Vec<String> = m
+                    .inputs
+                    .iter()
+                    .zip(&counts)
+                    .filter(|(_, k)| **k > 0)
+                    .map(|(&u, k)| format!("`{}` by {k}", m.sym_name(u)))
+                    .collect();
                 notes.push(format!("plant relative degrees {:?}, beta of rank {} < {mu}; dynamic extension prolonged {} (integrators), after which the relative degrees are {:?} and beta still has rank {}", steps[0].relative_degrees, steps[0].rank, done.join(", "), a.r, a.rank));
             }
             notes.push(format!(
@@ -327,8 +370,19 @@ fn stated(m: &Model, raw: &RawSpec) -> Result<Option<(Vec<usize>, usize)>, Failu
         let Some(j) = m.inputs.iter().position(|&u| m.sym_name(u) == e.name) else {
             return Err(Failure {
                 offset: e.key_offset,
-                message: format!("[extension] entry for `{}`, which is not a plant input", e.name),
-                notes: vec![format!("plant inputs: {}", quoted(&m.inputs.iter().map(|&u| m.sym_name(u).to_string()).collect::<Vec<_>>()))],
+                message: format!(
+                    "[extension] entry for `{}`, which is not a plant input",
+                    e.name
+                ),
+                notes: vec![format!(
+                    "plant inputs: {}",
+                    quoted(
+                        &m.inputs
+                            .iter()
+                            .map(|&u| m.sym_name(u).to_string())
+                            .collect::<Vec<_>>()
+                    )
+                )],
             });
         };
         match e.value {
@@ -347,7 +401,11 @@ fn stated(m: &Model, raw: &RawSpec) -> Result<Option<(Vec<usize>, usize)>, Failu
 
 /// Applies the dynamic extension the model needs (or states): the model unchanged when its beta is nonsingular somewhere and no `[extension]` is given,
 /// else the extended model with its description, plus warnings (a stated extension that differs from the automatic one).
-pub fn apply(cas: &Cas, m: Model, raw: &RawSpec) -> Result<(Model, Option<Extension>, Vec<crate::error::Diagnostic>), Failure> {
+pub fn apply(
+    cas: &Cas,
+    m: Model,
+    raw: &RawSpec,
+) -> Result<(Model, Option<Extension>, Vec<crate::error::Diagnostic>), Failure> {
     let stated = stated(&m, raw)?;
     let plant = analyse(cas, &m)?;
     let mu = m.inputs.len();
@@ -361,7 +419,11 @@ pub fn apply(cas: &Cas, m: Model, raw: &RawSpec) -> Result<(Model, Option<Extens
             notes: vec![format!("the plant's beta has rank {} < {mu} at every probed state; remove [actuators] to extend the plant alone", plant.rank)],
         });
     }
-    let auto = if plant.rank == mu { Some(Ok((vec![0; mu], vec![]))) } else { Some(automatic(cas, &m, raw)) };
+    let auto = if plant.rank == mu {
+        Some(Ok((vec![0; mu], vec![])))
+    } else {
+        Some(automatic(cas, &m, raw))
+    };
     let mut warnings = vec![];
     let (counts, steps, was_stated) = match (stated, auto) {
         (None, Some(a)) => {
@@ -371,7 +433,10 @@ pub fn apply(cas: &Cas, m: Model, raw: &RawSpec) -> Result<(Model, Option<Extens
         (Some((c, header)), a) => {
             match &a {
                 Some(Ok((ac, _))) if *ac != c => {
-                    let mut d = m.src.error(header, "the stated [extension] differs from the automatic dynamic extension");
+                    let mut d = m.src.error(
+                        header,
+                        "the stated [extension] differs from the automatic dynamic extension",
+                    );
                     d.warning = true;
                     d.notes.push(format!("automatic: {}", describe(&m, ac)));
                     warnings.push(d);
@@ -399,7 +464,13 @@ pub fn apply(cas: &Cas, m: Model, raw: &RawSpec) -> Result<(Model, Option<Extens
 }
 
 fn describe(m: &Model, counts: &[usize]) -> String {
-    let v: Vec<String> = m.inputs.iter().zip(counts).filter(|(_, k)| **k > 0).map(|(&u, k)| format!("{} = {k}", m.sym_name(u))).collect();
+    let v: Vec<String> = m
+        .inputs
+        .iter()
+        .zip(counts)
+        .filter(|(_, k)| **k > 0)
+        .map(|(&u, k)| format!("{} = {k}", m.sym_name(u)))
+        .collect();
     if v.is_empty() {
         "no extension".into()
     } else {
@@ -408,10 +479,19 @@ fn describe(m: &Model, counts: &[usize]) -> String {
 }
 
 /// A stated extension must make beta nonsingular at generic states.
-fn check_stated(cas: &Cas, m: &Model, raw: &RawSpec, counts: &[usize], header: usize) -> Result<(), Failure> {
+fn check_stated(
+    cas: &Cas,
+    m: &Model,
+    raw: &RawSpec,
+    counts: &[usize],
+    header: usize,
+) -> Result<(), Failure> {
     let (e, _) = build(m, raw, counts)?;
     let a = analyse(cas, &e).map_err(|mut f| {
-        f.notes.push(format!("while deriving the system extended as stated in [extension] ({})", describe(m, counts)));
+        f.notes.push(format!(
+            "while deriving the system extended as stated in [extension] ({})",
+            describe(m, counts)
+        ));
         f
     })?;
     if a.rank < m.inputs.len() {

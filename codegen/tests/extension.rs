@@ -11,7 +11,10 @@ fn fixture(rel: &str) -> (String, String) {
 
 fn bundled() -> (String, String) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/quadrotor.toml");
-    ("models/quadrotor.toml".into(), std::fs::read_to_string(path).unwrap())
+    (
+        "models/quadrotor.toml".into(),
+        std::fs::read_to_string(path).unwrap(),
+    )
 }
 
 #[test]
@@ -19,9 +22,17 @@ fn an_independently_written_quadrotor_gets_thrust_prolonged_by_two_and_degrees_4
     let cas = Cas::acquire().unwrap();
     let (path, text) = fixture("tests/fixtures/extension/quadcopter_alt.toml");
     let g = generate(&path, &text, &cas).unwrap_or_else(|e| panic!("{e}"));
-    let x = g.report.extension.as_ref().expect("the plant's beta is singular everywhere, so it is extended");
+    let x = g
+        .report
+        .extension
+        .as_ref()
+        .expect("the plant's beta is singular everywhere, so it is extended");
     assert!(!x.stated);
-    let counts: Vec<(&str, usize)> = x.integrators.iter().map(|(n, k)| (n.as_str(), *k)).collect();
+    let counts: Vec<(&str, usize)> = x
+        .integrators
+        .iter()
+        .map(|(n, k)| (n.as_str(), *k))
+        .collect();
     assert_eq!(counts, [("Mx", 0), ("My", 0), ("Mz", 0), ("F", 2)]);
     assert_eq!(x.plant_relative_degrees, [2, 2, 2, 2]);
     assert_eq!(x.plant_rank, 2);
@@ -33,7 +44,11 @@ fn an_independently_written_quadrotor_gets_thrust_prolonged_by_two_and_degrees_4
     assert_eq!(g.report.plant.zero_dynamics_dim, 0);
     // The singular set holds thrust = 0: F is a state factor of det beta with a positive power.
     assert!(
-        g.report.plant.factors.iter().any(|(f, p, s)| f == "F" && *p > 0 && *s),
+        g.report
+            .plant
+            .factors
+            .iter()
+            .any(|(f, p, s)| f == "F" && *p > 0 && *s),
         "det beta = {}",
         g.report.plant.det_factored
     );
@@ -63,11 +78,22 @@ fn a_stated_extension_that_leaves_beta_singular_is_an_error_at_the_extension_tab
     let (_, text) = bundled();
     let one = text.replace("\nT = 2 ", "\nT = 1 ");
     assert_ne!(one, text, "the bundled spec states `T = 2 ` in [extension]");
-    let e = generate("quadrotor.toml", &one, &cas).err().expect("one integrator is not enough");
+    let e = generate("quadrotor.toml", &one, &cas)
+        .err()
+        .expect("one integrator is not enough");
     let d = &e.0[0];
-    assert!(d.message.contains("extended as stated in [extension] is singular"), "{e}");
+    assert!(
+        d.message
+            .contains("extended as stated in [extension] is singular"),
+        "{e}"
+    );
     assert_eq!(d.loc.line_text.trim(), "[extension]", "{e}");
-    assert!(d.notes.iter().any(|n| n.contains("T = 1") && n.contains("[3, 3, 3, 2]")), "{e}");
+    assert!(
+        d.notes
+            .iter()
+            .any(|n| n.contains("T = 1") && n.contains("[3, 3, 3, 2]")),
+        "{e}"
+    );
 }
 
 #[test]
@@ -75,7 +101,14 @@ fn an_extension_entry_for_an_unknown_input_is_located() {
     let cas = Cas::acquire().unwrap();
     let (_, text) = bundled();
     let bad = text.replace("\nT = 2 ", "\nthrust = 2 ");
-    let e = generate("quadrotor.toml", &bad, &cas).err().expect("unknown input");
-    assert!(e.0[0].message.contains("`thrust`, which is not a plant input"), "{e}");
+    let e = generate("quadrotor.toml", &bad, &cas)
+        .err()
+        .expect("unknown input");
+    assert!(
+        e.0[0]
+            .message
+            .contains("`thrust`, which is not a plant input"),
+        "{e}"
+    );
     assert!(e.0[0].loc.line_text.starts_with("thrust = 2"), "{e}");
 }
