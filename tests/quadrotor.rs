@@ -7,6 +7,8 @@ use nalgebra::SVector;
 
 type X = SVector<f64, { ext::PLANT_NX }>;
 type Z = SVector<f64, { ext::NZ }>;
+/// One sample of a run: time, plant state, compensator state, tracking errors of x, y, z, psi.
+type Sample = (f64, X, Z, [f64; 4]);
 
 /// The quadrotor's equations (Z-Y-X Euler angles, body rates, thrust along body z), written independently of models/quadrotor.toml.
 fn plant(x: &X, u: &SVector<f64, 4>, p: &q::Params) -> X {
@@ -75,7 +77,7 @@ fn controller(
     xe: &SVector<f64, { q::NX }>,
     t: f64,
     p: &q::Params,
-) -> Result<SVector<f64, 4>, q_err::E> {
+) -> Result<SVector<f64, 4>, feedlin::LawError> {
     let xi = q::t(xe, p);
     let yd = reference(t);
     let mut v = SVector::<f64, 4>::zeros();
@@ -85,18 +87,11 @@ fn controller(
         v[i] = yd[i][r] - (0..r).map(|j| k[j] * (xi[row + j] - yd[i][j])).sum::<f64>();
         row += r;
     }
-    q::law(xe, p, &v).map_err(q_err::E)
-}
-
-mod q_err {
-    /// The generated law's error, kept as is.
-    #[derive(Debug)]
-    pub struct E(pub feedlin::LawError);
+    q::law(xe, p, &v)
 }
 
 /// One closed-loop run with plain RK4 at `dt`: returns (time, plant state, compensator state, tracking errors) at every step.
-#[allow(clippy::type_complexity)]
-fn run(dt: f64, t_end: f64) -> Vec<(f64, X, Z, [f64; 4])> {
+fn run(dt: f64, t_end: f64) -> Vec<Sample> {
     let p = q::Params::default();
     // Start hovering at the circle's start point: thrust at hover, m g, so the extended law starts away from its singular set T = 0.
     let mut x = X::zeros();
@@ -146,7 +141,7 @@ fn run(dt: f64, t_end: f64) -> Vec<(f64, X, Z, [f64; 4])> {
     out
 }
 
-fn worst(run: &[(f64, X, Z, [f64; 4])], from: f64) -> f64 {
+fn worst(run: &[Sample], from: f64) -> f64 {
     run.iter()
         .filter(|s| s.0 >= from)
         .flat_map(|s| s.3.iter().map(|e| e.abs()))
@@ -154,10 +149,13 @@ fn worst(run: &[(f64, X, Z, [f64; 4])], from: f64) -> f64 {
 }
 
 /// With FEEDLIN_FIGURES=DIR the tracking run is drawn into DIR/circle.svg (the README's figure), every tenth step.
-fn figure(r: &[(f64, X, Z, [f64; 4])], path: &std::path::Path) {
+fn figure(r: &[Sample], path: &std::path::Path) {
     use feedlin::plot::{plot_panels, Panel};
-    let series = |name: &str, f: &dyn Fn(&(f64, X, Z, [f64; 4])) -> f64| {
-        (name.to_string(), r.iter().step_by(10).map(|s| (s.0, f(s))).collect())
+    let series = |name: &str, f: &dyn Fn(&Sample) -> f64| {
+        (
+            name.to_string(),
+            r.iter().step_by(10).map(|s| (s.0, f(s))).collect(),
+        )
     };
     let panels = [
         Panel {

@@ -450,7 +450,7 @@ fn split_affine(
 }
 
 /// Relative degrees, normal-form coordinates, b and beta of y = h over drift `field` and input columns `gcols` (no rank test).
-#[allow(clippy::type_complexity)]
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
 fn degrees(
     c: &Ctx,
     vars: &[usize],
