@@ -106,6 +106,8 @@ pub fn tokens(ext: &Extension, spec_path: &str) -> TokenStream {
     quote! {
         #[doc = #doc]
         pub mod extension {
+            // The parent's dimensions, and its `nalgebra` path where it imports one (a glob sees the parent's private imports).
+            use super::*;
             /// Number of plant states: the first components of the extended state.
             pub const PLANT_NX: usize = #pnx;
             /// Number of plant inputs.
@@ -125,30 +127,30 @@ pub fn tokens(ext: &Extension, spec_path: &str) -> TokenStream {
             /// zeta' = A zeta + B w: A (row-major rows).
             pub const A: [[f64; NZ]; NZ] = [#(#a_rows),*];
             /// zeta' = A zeta + B w: B (row-major rows).
-            pub const B: [[f64; super::NU]; NZ] = [#(#b_rows),*];
+            pub const B: [[f64; NU]; NZ] = [#(#b_rows),*];
 
             /// The plant input u: prolonged inputs from their compensator state, the others equal to the new input.
             #[inline]
-            pub fn plant_input(#u_xe: &nalgebra::SVector<f64, { super::NX }>, #u_w: &nalgebra::SVector<f64, { super::NU }>) -> nalgebra::SVector<f64, PLANT_NU> {
+            pub fn plant_input(#u_xe: &nalgebra::SVector<f64, NX>, #u_w: &nalgebra::SVector<f64, NU>) -> nalgebra::SVector<f64, PLANT_NU> {
                 nalgebra::SVector::<f64, PLANT_NU>::from_column_slice(&[#(#u_elems),*])
             }
 
             /// The compensator dynamics zeta' = A zeta + B w.
             #[inline]
-            pub fn compensator_xdot(#z_xe: &nalgebra::SVector<f64, { super::NX }>, #z_w: &nalgebra::SVector<f64, { super::NU }>) -> nalgebra::SVector<f64, NZ> {
+            pub fn compensator_xdot(#z_xe: &nalgebra::SVector<f64, NX>, #z_w: &nalgebra::SVector<f64, NU>) -> nalgebra::SVector<f64, NZ> {
                 nalgebra::SVector::<f64, NZ>::from_column_slice(&[#(#z_elems),*])
             }
 
             /// The plant state x: the first [`PLANT_NX`] components of x_e.
             #[inline]
-            pub fn plant_state(xe: &nalgebra::SVector<f64, { super::NX }>) -> nalgebra::SVector<f64, PLANT_NX> {
+            pub fn plant_state(xe: &nalgebra::SVector<f64, NX>) -> nalgebra::SVector<f64, PLANT_NX> {
                 xe.fixed_rows::<PLANT_NX>(0).into_owned()
             }
 
             /// The extended state x_e = (x, zeta).
             #[inline]
-            pub fn extended_state(x: &nalgebra::SVector<f64, PLANT_NX>, zeta: &nalgebra::SVector<f64, NZ>) -> nalgebra::SVector<f64, { super::NX }> {
-                let mut xe = nalgebra::SVector::<f64, { super::NX }>::zeros();
+            pub fn extended_state(x: &nalgebra::SVector<f64, PLANT_NX>, zeta: &nalgebra::SVector<f64, NZ>) -> nalgebra::SVector<f64, NX> {
+                let mut xe = nalgebra::SVector::<f64, NX>::zeros();
                 xe.fixed_rows_mut::<PLANT_NX>(0).copy_from(x);
                 xe.fixed_rows_mut::<NZ>(PLANT_NX).copy_from(zeta);
                 xe
