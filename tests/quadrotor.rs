@@ -161,6 +161,7 @@ fn figure(r: &[Sample], path: &std::path::Path) {
         Panel {
             title: "position and reference".into(),
             y_label: "[m]".into(),
+            distinct: true,
             series: vec![
                 series("x", &|s| s.1[0]),
                 series("x_d", &|s| reference(s.0)[0][0]),
@@ -173,6 +174,7 @@ fn figure(r: &[Sample], path: &std::path::Path) {
         Panel {
             title: "yaw and reference".into(),
             y_label: "[rad]".into(),
+            distinct: true,
             series: vec![
                 series("psi", &|s| s.1[8]),
                 series("psi_d", &|s| reference(s.0)[3][0]),
@@ -181,6 +183,7 @@ fn figure(r: &[Sample], path: &std::path::Path) {
         Panel {
             title: "tracking errors".into(),
             y_label: "[m], [rad]".into(),
+            distinct: false,
             series: vec![
                 series("e_x", &|s| s.3[0]),
                 series("e_y", &|s| s.3[1]),
@@ -191,6 +194,7 @@ fn figure(r: &[Sample], path: &std::path::Path) {
         Panel {
             title: "thrust T (compensator state; hover m g)".into(),
             y_label: "[N]".into(),
+            distinct: false,
             series: vec![series("T", &|s| s.2[0])],
         },
     ];
