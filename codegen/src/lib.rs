@@ -19,7 +19,9 @@
 
 pub mod derive;
 pub mod emit;
+pub mod emit_extension;
 pub mod error;
+pub mod extend;
 pub mod expr;
 pub mod ident;
 pub mod model;
@@ -31,6 +33,7 @@ pub mod report;
 pub mod spec;
 pub mod sym;
 mod builder;
+pub mod zero;
 
 pub use builder::Builder;
 pub use emit::{Float, Options};
@@ -92,7 +95,7 @@ pub fn generate_with(display_path: &str, text: &str, cas: &sym::Cas, opts: &Opti
     let model = raw
         .as_ref()
         .and_then(|r| model::build(&stem, &src, r, &mut errs));
-    let Some(model) = model.filter(|_| errs.is_empty()) else {
+    let (Some(model), Some(raw)) = (model.filter(|_| errs.is_empty()), raw) else {
         return Err(Errors(errs));
     };
     cas.begin();
@@ -101,29 +104,32 @@ pub fn generate_with(display_path: &str, text: &str, cas: &sym::Cas, opts: &Opti
             .error(0, format!("internal error while {what}: {e}"))
             .with_note("the spec was not accepted; please report this input")])
     };
-    let d = match cas
-        .contain(|| derive::derive(cas, &model))
-        .map_err(|e| internal("deriving the laws", e))?
-    {
-        Ok(d) => d,
-        Err(f) => {
-            let mut diag = src.error(f.offset, f.message);
-            diag.notes = f.notes;
-            return Err(Errors(vec![diag]));
-        }
+    let located = |f: derive::Failure| {
+        let mut diag = src.error(f.offset, f.message);
+        diag.notes = f.notes;
+        Errors(vec![diag])
     };
+    // A plant whose beta is singular everywhere (or a spec with [extension]) is extended first; the extended model is an ordinary model.
+    let (model, extension, ext_warnings) =
+        cas.contain(|| extend::apply(cas, model, &raw)).map_err(|e| internal("extending the plant", e))?.map_err(located)?;
+    let mut d = cas.contain(|| derive::derive(cas, &model)).map_err(|e| internal("deriving the laws", e))?.map_err(located)?;
+    d.warnings.extend(ext_warnings);
     let plan = plan::plan(&model, &d);
     // The path is the user's: generated comments and strings get it with anything unprintable escaped.
     let shown = ident::printable(display_path, false);
     let hash = spec_hash(text);
     let (emitted, code) = sym::contain(|| {
-        let emitted = emit::emit(&model, &d, &plan, &shown, &hash, opts);
+        let mut emitted = emit::emit(&model, &d, &plan, &shown, &hash, opts);
+        if let Some(x) = &extension {
+            emitted.tokens.extend(emit_extension::tokens(x, &shown));
+        }
         let code = render::render(&shown, &emitted.tokens);
         (emitted, code)
     })
     .map_err(|e| internal("emitting code", e))?;
     let code = code.map_err(|e| internal("formatting code", format!("generated code does not parse: {e}")))?;
-    let report = report::Report::new(&model, &d, &emitted.ops);
+    let mut report = report::Report::new(&model, &d, &emitted.ops);
+    report.extension = extension;
     Ok(Generated {
         name: stem,
         module_doc: emitted.module_doc,
