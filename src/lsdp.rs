@@ -198,6 +198,25 @@ pub fn integrator_chain_design(r: usize, wc: f64) -> Result<LsdpDesign, LsdpErro
     synthesise(&StateSpace::integrator_chain(r), &w1, REFERENCE_GAMMA_RATIO)
 }
 
+/// Zero of the integrator factor (s + wi)/s of [`integral_w1`], as a fraction of the crossover: wi = wc * this.
+pub const INTEGRAL_ZERO_RATIO: f64 = 0.25;
+
+/// The reference pre-compensator with integral action: [`reference_w1`] times (s + wi)/s,
+/// wi = [`INTEGRAL_ZERO_RATIO`] wc. The integrator makes the loop gain infinite at DC, so a
+/// constant disturbance (a modelling error in b or beta) leaves no steady offset; the factor's
+/// gain at wc is sqrt(1 + 0.25^2) = 1.03, so the crossover barely moves.
+pub fn integral_w1(r: usize, wc: f64) -> Result<StateSpace, LsdpError> {
+    let w = reference_w1(r, wc)?;
+    let pi = StateSpace::from_transfer_function(&[1.0, INTEGRAL_ZERO_RATIO * wc], &[1.0, 0.0])?;
+    Ok(StateSpace::series(&w, &pi)?)
+}
+
+/// [`integrator_chain_design`] with [`integral_w1`]: the shaped plant is 1/s^(r+1) times the lead-lag and PI factors.
+pub fn integral_chain_design(r: usize, wc: f64) -> Result<LsdpDesign, LsdpError> {
+    let w1 = integral_w1(r, wc)?;
+    synthesise(&StateSpace::integrator_chain(r), &w1, REFERENCE_GAMMA_RATIO)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -18,7 +18,11 @@ simulate/sweep options:
   --integrator rk4|dp45     fixed-step RK4 (default) or adaptive Dormand-Prince 5(4), rtol 1e-8
   --t-end T                 end time (default 15 s)
   --param NAME=VALUE        set a parameter of plant and controller
-  --model-error PCT         controller parameters = plant parameters * (1 + PCT/100)";
+  --model-error PCT         controller parameters = plant parameters * (1 + PCT/100)
+  --reference step|smooth|circle|figure8|FILE.csv   output reference (default step)
+  --integral                integral action in the outer loop
+  --sample-rate HZ          sampled-data controller with zero-order hold
+  --limits                  apply the spec's [actuators.limits] (cases 2-4)";
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -164,6 +168,12 @@ fn simulate_cmd(sweep: bool, args: &[String]) -> Result<ExitCode, String> {
             }
             "--t-end" => cfg.t_end = num("--t-end", it.next())?,
             "--model-error" => model_error = Some(num("--model-error", it.next())?),
+            "--reference" => {
+                cfg.reference = it.next().ok_or("--reference needs a value")?.parse()?
+            }
+            "--integral" => cfg.integral = true,
+            "--sample-rate" => cfg.sample_rate = Some(num("--sample-rate", it.next())?),
+            "--limits" => cfg.spec_limits(m),
             "--param" => {
                 let v = it.next().ok_or("--param needs NAME=VALUE")?;
                 let (n, x) = v

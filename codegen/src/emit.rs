@@ -1270,6 +1270,12 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             None => String::new(),
         }
     );
+    // [actuators.limits] as data for the runtime (input saturation, state stops).
+    let limits: Vec<TokenStream> = m.actuators.iter().flat_map(|a| &a.limits).map(|l| {
+        let on = if l.input { quote!(crate::LimitOn::Input) } else { quote!(crate::LimitOn::State) };
+        let (index, min, max) = (Literal::usize_unsuffixed(l.index), lit(l.min), lit(l.max));
+        quote!(crate::Limit { on: #on, index: #index, min: #min, max: #max })
+    }).collect();
     let tokens = quote! {
         /// Number of plant states.
         pub const NX: usize = #nx;
@@ -1360,6 +1366,7 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             full_singular_set: #full_sing,
             functions: &[#(#infos,)* #(#laws_info),*],
             checks: &[#(#ck),*],
+            actuator_limits: &[#(#limits),*],
         };
         impl crate::Model for ThisModel {
             fn info(&self) -> &'static crate::ModelInfo {

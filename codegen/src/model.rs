@@ -66,6 +66,19 @@ pub struct Actuators {
     /// Desired actuator output as a function of plant inputs, in `outputs` order.
     pub reference: Option<Vec<Named>>,
     pub offset: usize,
+    /// `[actuators.limits]`, validated, in file order.
+    pub limits: Vec<Limit>,
+}
+
+/// A validated actuator limit: min <= max, both finite.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Limit {
+    /// True for an actuator input, false for an actuator state.
+    pub input: bool,
+    /// Index in [actuators.inputs] or [actuators.states] order.
+    pub index: usize,
+    pub min: f64,
+    pub max: f64,
 }
 
 /// A validated model: every expression is in terms of parameters, states and inputs only.
@@ -324,6 +337,47 @@ impl Builder<'_> {
 }
 
 /// Validates a raw spec; `name` is the model name (the file stem).
+/// Checks `[actuators.limits]`: each name an actuator input or state (once), bounds finite, min <= max.
+fn limits(
+    src: &SourceMap,
+    errs: &mut Vec<Diagnostic>,
+    raw: &[crate::spec::LimitEntry],
+    syms: &[Symbol],
+    act_inputs: &[usize],
+    act_states: &[usize],
+) -> Vec<Limit> {
+    let mut out: Vec<Limit> = Vec::new();
+    for e in raw {
+        let find = |list: &[usize]| list.iter().position(|&k| syms[k].name == e.name);
+        let (input, index) = match (find(act_inputs), find(act_states)) {
+            (Some(i), _) => (true, i),
+            (None, Some(i)) => (false, i),
+            (None, None) => {
+                let names: Vec<&str> = act_inputs.iter().chain(act_states).map(|&k| syms[k].name.as_str()).collect();
+                errs.push(
+                    src.error(e.key_offset, format!("limit for unknown actuator input or state `{}`", e.name))
+                        .with_note(format!("actuator inputs and states: {}", names.join(", "))),
+                );
+                continue;
+            }
+        };
+        if !(e.min.is_finite() && e.max.is_finite()) {
+            errs.push(src.error(e.value_offset, format!("limit `{}` must be finite, not [{}, {}]", e.name, e.min, e.max)));
+            continue;
+        }
+        if e.min > e.max {
+            errs.push(src.error(e.value_offset, format!("limit `{}` has min {} above max {}", e.name, e.min, e.max)));
+            continue;
+        }
+        if out.iter().any(|l| l.input == input && l.index == index) {
+            errs.push(src.error(e.key_offset, format!("duplicate limit `{}`", e.name)));
+            continue;
+        }
+        out.push(Limit { input, index, min: e.min, max: e.max });
+    }
+    out
+}
+
 pub fn build(
     name: &str,
     src: &SourceMap,
@@ -462,7 +516,8 @@ pub fn build(
             }
             None => None,
         };
-        Some(Actuators { dynamics: dynamics?, drive: drive?, outputs, reference, offset: aoff })
+        let limits = limits(src, b.errs, &a.limits, &b.syms, &act_inputs, &act_states);
+        Some(Actuators { dynamics: dynamics?, drive: drive?, outputs, reference, offset: aoff, limits })
     });
     let failed = b.errs.len() > before;
     let dynamics = dynamics?;

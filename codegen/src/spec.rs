@@ -51,6 +51,19 @@ pub struct RawActuators {
     pub drive_offset: Option<usize>,
     pub outputs: Option<Vec<Entry>>,
     pub reference: Option<Vec<Entry>>,
+    /// `[actuators.limits]`: `name = [min, max]` per actuator input or state.
+    pub limits: Vec<LimitEntry>,
+}
+
+/// One `name = [min, max]` entry of `[actuators.limits]`; the bounds are checked in the model stage.
+#[derive(Clone, Debug)]
+pub struct LimitEntry {
+    pub name: String,
+    pub key_offset: usize,
+    /// Byte offset of the array.
+    pub value_offset: usize,
+    pub min: f64,
+    pub max: f64,
 }
 
 const TOP: &[&str] = &[
@@ -71,6 +84,7 @@ const ACT: &[&str] = &[
     "drive",
     "outputs",
     "reference",
+    "limits",
 ];
 
 /// Reads the TOML structure; every problem found is pushed to `errs`.
@@ -122,6 +136,10 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
                     errs.push(src.error(soff, format!("`actuators.{sub}` must be a table")));
                     continue;
                 };
+                if sub == "limits" {
+                    act.limits = limit_entries(src, st, errs);
+                    continue;
+                }
                 let entries = entries(src, st, errs);
                 match sub {
                     "states" => act.states = entries,
@@ -154,6 +172,35 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
         }
     }
     Some(spec)
+}
+
+/// Reads `name = [min, max]` entries (numbers, integers allowed); a value of another shape is an error at its key.
+fn limit_entries(src: &SourceMap, t: &Table, errs: &mut Vec<Diagnostic>) -> Vec<LimitEntry> {
+    let mut out = Vec::new();
+    for (name, item) in t.iter() {
+        let key_offset = key_offset(t, name);
+        let value = item.as_value();
+        let value_offset = value.and_then(|v| v.span()).map_or(key_offset, |s| s.start);
+        let num = |v: &toml_edit::Value| v.as_float().or_else(|| v.as_integer().map(|i| i as f64));
+        let pair = value.and_then(|v| v.as_array()).and_then(|a| {
+            let v: Vec<f64> = a.iter().map_while(num).collect();
+            (a.len() == 2 && v.len() == 2).then(|| (v[0], v[1]))
+        });
+        match pair {
+            Some((min, max)) => out.push(LimitEntry {
+                name: name.to_string(),
+                key_offset,
+                value_offset,
+                min,
+                max,
+            }),
+            None => errs.push(
+                src.error(key_offset, format!("limit `{name}` must be an array [min, max] of two numbers"))
+                    .with_note("for example `wm1 = [0, 1200]`"),
+            ),
+        }
+    }
+    out
 }
 
 fn key_offset(t: &Table, key: &str) -> usize {

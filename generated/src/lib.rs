@@ -156,6 +156,25 @@ pub struct Check {
     pub along_idx: usize,
 }
 
+/// What an actuator limit bounds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LimitOn {
+    /// An actuator input (the command saturates).
+    Input,
+    /// An actuator state (a hard stop).
+    State,
+}
+
+/// One entry of the spec's `[actuators.limits]`: min <= value <= max, both finite.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limit {
+    pub on: LimitOn,
+    /// Index in [actuators.inputs] or [actuators.states] order.
+    pub index: usize,
+    pub min: f64,
+    pub max: f64,
+}
+
 /// Static description of a model.
 #[derive(Debug)]
 pub struct ModelInfo {
@@ -186,6 +205,8 @@ pub struct ModelInfo {
     pub full_singular_set: &'static str,
     pub functions: &'static [FnInfo],
     pub checks: &'static [Check],
+    /// The spec's `[actuators.limits]`, in file order (empty without).
+    pub actuator_limits: &'static [Limit],
 }
 
 impl ModelInfo {

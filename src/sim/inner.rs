@@ -12,32 +12,40 @@
 
 /// v_a for one channel: `xi` = (y_a, y_a', ..., y_a^(r-1)), `yd` = (y_d, y_d', ..., y_d^(r)), `c` = (c_1, ..., c_r).
 pub fn backstep(xi: &[f64], yd: &[f64], c: &[f64]) -> f64 {
+    let mut work = vec![0.0; 3 * xi.len()];
+    backstep_in(xi, yd, c, &mut work)
+}
+
+/// [`backstep`] with caller-provided scratch of length at least 3 r, so the closed loop's right-hand side does not allocate.
+pub fn backstep_in(xi: &[f64], yd: &[f64], c: &[f64], work: &mut [f64]) -> f64 {
     let r = xi.len();
-    debug_assert!(yd.len() == r + 1 && c.len() == r);
-    let mut e = vec![0.0; r];
-    // Coefficients of z_(k-1) over e; z_0 = 0.
-    let mut z_prev = vec![0.0; r];
+    debug_assert!(yd.len() == r + 1 && c.len() == r && work.len() >= 3 * r);
+    let (e, rest) = work.split_at_mut(r);
+    // Coefficients of z_(k-1) over e (z_0 = 0), and of z_(k-1)' while z_k is formed.
+    let (z_prev, rest) = rest.split_at_mut(r);
+    let z = &mut rest[..r];
+    e.fill(0.0);
+    z_prev.fill(0.0);
     let mut z_val = 0.0;
     for k in 0..r {
         e[k] = xi[k] - z_val - yd[k];
         // z_(k-1)' = sum_j coef_j e_j' with e_j' = -e_(j-1) - c_j e_j + e_(j+1) (eq. 29 rows j < k).
-        let mut z_dot = vec![0.0; r];
+        z.fill(0.0);
         for j in 0..k {
             let a = z_prev[j];
             if j > 0 {
-                z_dot[j - 1] -= a;
+                z[j - 1] -= a;
             }
-            z_dot[j] -= a * c[j];
-            z_dot[j + 1] += a;
+            z[j] -= a * c[j];
+            z[j + 1] += a;
         }
-        let mut z = z_dot;
         if k > 0 {
             z[k - 1] -= 1.0;
         }
         z[k] -= c[k];
         // Only e_1..e_k are known at this point, and z_k uses no later ones.
         z_val = (0..=k).map(|j| z[j] * e[j]).sum();
-        z_prev = z;
+        z_prev.copy_from_slice(z);
     }
     z_val + yd[r]
 }

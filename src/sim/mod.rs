@@ -34,16 +34,23 @@
 //! Divergence: any plant state above `state_bound` (1e4) or any output error above `error_bound`
 //! (100) at a sample. A law that cannot be evaluated ends the run as singular.
 
+pub mod closed;
 pub mod inner;
 pub mod outer;
+pub mod reference;
 pub mod report;
+pub mod sampled;
 pub mod sweep;
 
 use crate::eval::call;
 use crate::integrate::{dp45, rk4, Dp45Options, EventKind, Span};
+use closed::{Closed, Stop};
+pub use closed::Limits;
 use feedlin_generated::{Args, Model};
 use nalgebra::{DMatrix, DVector};
 use outer::{ControllerKind, Outer};
+pub use reference::{ReferenceKind, Shape};
+use reference::Trajectory;
 use std::cell::RefCell;
 
 /// Settling band: a fraction of each output's reference step.
@@ -76,6 +83,16 @@ pub struct Config {
     pub ctrl_params: Vec<f64>,
     pub state_bound: f64,
     pub error_bound: f64,
+    /// Output reference (`--reference`; default the paper's step).
+    pub reference: ReferenceKind,
+    /// Duration, period and radius of the shaped references.
+    pub reference_shape: Shape,
+    /// Integral action in the outer loop (`--integral`; off by default, as in the paper).
+    pub integral: bool,
+    /// Controller sample rate in Hz with zero-order hold (`--sample-rate`); None runs the controller in continuous time.
+    pub sample_rate: Option<f64>,
+    /// Actuator limits applied in cases 2-4 (default: none; [`Config::spec_limits`] takes the spec's `[actuators.limits]`, `--limits` on the command line).
+    pub limits: Limits,
 }
 
 impl Config {
@@ -97,7 +114,17 @@ impl Config {
             ctrl_params: p,
             state_bound: 1e4,
             error_bound: 100.0,
+            reference: ReferenceKind::Step,
+            reference_shape: Shape::default(),
+            integral: false,
+            sample_rate: None,
+            limits: Limits::free(model.info()),
         }
+    }
+
+    /// Applies the actuator limits declared in the spec (no change for a spec without them).
+    pub fn spec_limits(&mut self, model: &dyn Model) {
+        self.limits = Limits::from_spec(model.info());
     }
 
     /// Sets a parameter by name in both the plant and the controller.
@@ -363,23 +390,57 @@ pub struct Summary {
     pub message: Option<String>,
     /// Per output channel, the loop-shaping margins of the outer controller (LSDP only).
     pub outer_margins: Vec<Option<outer::LsdpMargins>>,
+    /// The reference's name (`step`, `smooth`, `circle`, `figure8` or the CSV path).
+    pub reference: String,
+    /// Per output, the RMS and the largest |y - y_d(t)| over the samples.
+    pub tracking_rms: Vec<f64>,
+    pub tracking_max: Vec<f64>,
+    /// Per actuator input (by name), the time its command was saturated (sample count times the output spacing); empty without limits.
+    pub saturation_time_s: Vec<(String, f64)>,
+    /// Per bounded actuator state, the time it sat at a bound.
+    pub state_limit_time_s: Vec<(String, f64)>,
+    pub integral: bool,
+    /// Controller sample rate, None for continuous time.
+    pub sample_rate_hz: Option<f64>,
 }
 
 /// Case 3's inner-error metric skips the first 0.05 s: the scenario starts the actuators at trim, not at y_d(0), and that initial mismatch is the same whatever c is; after 0.05 s the metric shows how far it has decayed (as exp(-c t)) plus the tracking lag.
 pub const INNER_SKIP: f64 = 0.05;
 
+fn finite_or_null(v: f64) -> serde_json::Value {
+    if v.is_finite() {
+        serde_json::json!(v)
+    } else {
+        serde_json::Value::Null
+    }
+}
+
 impl Summary {
     pub fn json(&self) -> serde_json::Value {
+        let named = |list: &[(String, f64)]| {
+            serde_json::Value::Object(
+                list.iter()
+                    .map(|(n, v)| (n.clone(), serde_json::json!(v)))
+                    .collect(),
+            )
+        };
         serde_json::json!({
             "case": self.case,
             "diverged": self.diverged,
             "t_diverged": self.t_diverged,
             "settling_time_s": self.settling_time_s,
-            "final_error": if self.final_error.is_finite() { serde_json::json!(self.final_error) } else { serde_json::Value::Null },
+            "final_error": finite_or_null(self.final_error),
             "singular": self.singular,
             "inner_error_max": self.inner_error_max,
             "outer_gamma_min": self.outer_margins.iter().map(|m| m.map(|m| m.gamma_min)).collect::<Vec<_>>(),
             "outer_epsilon_max": self.outer_margins.iter().map(|m| m.map(|m| m.epsilon_max)).collect::<Vec<_>>(),
+            "reference": self.reference,
+            "tracking_rms": self.tracking_rms.iter().map(|v| finite_or_null(*v)).collect::<Vec<_>>(),
+            "tracking_max": self.tracking_max.iter().map(|v| finite_or_null(*v)).collect::<Vec<_>>(),
+            "saturation_time_s": named(&self.saturation_time_s),
+            "state_limit_time_s": named(&self.state_limit_time_s),
+            "integral": self.integral,
+            "sample_rate_hz": self.sample_rate_hz,
         })
     }
 }
@@ -393,239 +454,19 @@ pub struct Run {
     pub xa: Vec<Vec<f64>>,
     /// Plant input actually applied (law output in Case 1, drive(xa) otherwise).
     pub u: Vec<Vec<f64>>,
-    /// Actuator commands (empty rows in Case 1).
+    /// Actuator commands after saturation (empty rows in Case 1).
     pub ua: Vec<Vec<f64>>,
     /// Case 3: inner reference y_d per sample.
     pub yd: Vec<Vec<f64>>,
+    /// The outer reference y_d(t) per sample (the constant `y_ref` for a step).
+    pub y_des: Vec<Vec<f64>>,
+    /// The scenario's final reference.
     pub y_ref: Vec<f64>,
     pub summary: Summary,
 }
 
-/// Why the right-hand side stopped.
-#[derive(Clone, Debug)]
-enum Stop {
-    Singular(String),
-    Diverged(String),
-}
-
-/// What one evaluation of the closed loop gives.
-struct Eval {
-    y: Vec<f64>,
-    u: Vec<f64>,
-    ua: Vec<f64>,
-    yd: Vec<f64>,
-    ya: Vec<f64>,
-}
-
-struct Closed<'a> {
-    m: &'a dyn Model,
-    cfg: &'a Config,
-    y_ref: Vec<f64>,
-    outer: Outer,
-    n: usize,
-    na: usize,
-    nk: usize,
-    /// Number of command-filter states (Case 3 with r_a = 2).
-    nf: usize,
-    ra: Vec<usize>,
-}
-
-fn solve(a: &[f64], n: usize, rhs: &[f64]) -> Result<Vec<f64>, String> {
-    let s = DMatrix::from_row_slice(n, n, a)
-        .lu()
-        .solve(&DVector::from_column_slice(rhs))
-        .ok_or("matrix is singular")?;
-    if s.iter().all(|v| v.is_finite()) {
-        Ok(s.as_slice().to_vec())
-    } else {
-        Err("solution is not finite".into())
-    }
-}
-
-impl Closed<'_> {
-    fn uses_actuators(&self) -> bool {
-        self.cfg.case >= 2
-    }
-
-    fn c(&self, name: &str, a: Args<'_>, plant: bool) -> Result<Vec<f64>, Stop> {
-        let p = if plant {
-            &self.cfg.plant_params
-        } else {
-            &self.cfg.ctrl_params
-        };
-        call(self.m, name, &Args { p, ..a }).map_err(Stop::Singular)
-    }
-
-    /// State derivative (written into `dx` when given) and the recorded quantities.
-    fn eval(&self, s: &[f64], dx: Option<&mut [f64]>) -> Result<Eval, Stop> {
-        let (n, na, nk) = (self.n, self.na, self.nk);
-        let x = &s[..n];
-        let xa = if self.uses_actuators() {
-            &s[n..n + na]
-        } else {
-            &[][..]
-        };
-        let off_k = n + if self.uses_actuators() { na } else { 0 };
-        let xk = &s[off_k..off_k + nk];
-        let xf = &s[off_k + nk..off_k + nk + self.nf];
-        let ax = Args {
-            x,
-            xa,
-            ..Default::default()
-        };
-        // Measurements are physical, so they use the plant's parameters.
-        let y = self.c("h", ax, true)?;
-        let e: Vec<f64> = y.iter().zip(&self.y_ref).map(|(a, b)| a - b).collect();
-        let full = self.cfg.case == 4;
-        let z_name = if full { "full_t" } else { "t" };
-        let z = if self.cfg.controller == ControllerKind::Place {
-            self.c(z_name, ax, false)?
-        } else {
-            Vec::new()
-        };
-        let mut dz = z.clone();
-        if !dz.is_empty() {
-            let mut row = 0;
-            for (i, &r) in self.outer.degrees.iter().enumerate() {
-                dz[row] -= self.y_ref[i];
-                row += r;
-            }
-        }
-        let v = self.outer.v(xk, &e, &dz);
-        let mut ev = Eval {
-            y,
-            u: Vec::new(),
-            ua: Vec::new(),
-            yd: Vec::new(),
-            ya: Vec::new(),
-        };
-        let mut dxa = vec![0.0; na];
-        let mut dxf = vec![0.0; self.nf];
-        let x_dot;
-        match self.cfg.case {
-            1 => {
-                ev.u = self.c("law", Args { v: &v, ..ax }, false)?;
-                x_dot = self.c("xdot", Args { u: &ev.u, ..ax }, true)?;
-            }
-            2 => {
-                let u = self.c("law", Args { v: &v, ..ax }, false)?;
-                // The command goes straight to the actuators: the actuator input that would hold their outputs at reference(u) in steady state,
-                // with no compensation of their dynamics (for unit-gain actuators such as the tri-rotor's, reference(u) itself).
-                let ya = self.c("reference", Args { u: &u, ..ax }, false)?;
-                let xa_ss = actuator_state_for(self.m, &ya, &self.cfg.ctrl_params)
-                    .map_err(Stop::Singular)?;
-                ev.ua = self.c("act_alpha", Args { xa: &xa_ss, ..ax }, false)?;
-                ev.u = self.c("drive", ax, true)?;
-                x_dot = self.c("xdot", Args { u: &ev.u, ..ax }, true)?;
-            }
-            3 => {
-                let u = self.c("law", Args { v: &v, ..ax }, false)?;
-                ev.u = self.c("drive", ax, true)?;
-                x_dot = self.c("xdot", Args { u: &ev.u, ..ax }, true)?;
-                ev.ua = self.two_stage(ax, &u, &x_dot, xk, &e, &z, xf, &mut dxf, &mut ev)?;
-            }
-            4 => {
-                ev.ua = self.c("full_law", Args { v: &v, ..ax }, false)?;
-                ev.u = self.c("drive", ax, true)?;
-                x_dot = self.c("xdot", Args { u: &ev.u, ..ax }, true)?;
-            }
-            c => return Err(Stop::Singular(format!("no case {c}"))),
-        }
-        if let Some(dx) = dx {
-            dx[..n].copy_from_slice(&x_dot);
-            if self.uses_actuators() {
-                let fa = self.c("fa", ax, true)?;
-                let ga = self.c("ga", ax, true)?;
-                let nua = ev.ua.len();
-                for i in 0..na {
-                    dxa[i] = fa[i] + (0..nua).map(|j| ga[i * nua + j] * ev.ua[j]).sum::<f64>();
-                }
-                dx[n..n + na].copy_from_slice(&dxa);
-            }
-            self.outer.deriv(xk, &e, &mut dx[off_k..off_k + nk]);
-            dx[off_k + nk..].copy_from_slice(&dxf);
-        }
-        Ok(ev)
-    }
-
-    /// Case 3's inner loop: returns u_a, writes the command-filter derivative, records y_d and y_a.
-    #[allow(clippy::too_many_arguments)]
-    fn two_stage(
-        &self,
-        ax: Args<'_>,
-        u: &[f64],
-        x_dot: &[f64],
-        xk: &[f64],
-        e: &[f64],
-        z: &[f64],
-        xf: &[f64],
-        dxf: &mut [f64],
-        ev: &mut Eval,
-    ) -> Result<Vec<f64>, Stop> {
-        let m = u.len();
-        // Top derivatives y^(r) = b + beta u_applied, for v' of a static controller.
-        let b = self.c("b", ax, false)?;
-        let beta = self.c("beta", ax, false)?;
-        let y_top: Vec<f64> = (0..m)
-            .map(|i| b[i] + (0..m).map(|j| beta[i * m + j] * ev.u[j]).sum::<f64>())
-            .collect();
-        let v_dot = self.outer.v_dot(xk, e, z, &y_top);
-        let b_dot = self.c("b_dot", Args { xdot: x_dot, ..ax }, false)?;
-        let beta_dot = self.c("beta_dot", Args { xdot: x_dot, ..ax }, false)?;
-        let rhs: Vec<f64> = (0..m)
-            .map(|i| v_dot[i] - b_dot[i] - (0..m).map(|j| beta_dot[i * m + j] * u[j]).sum::<f64>())
-            .collect();
-        let u_dot = solve(&beta, m, &rhs).map_err(|e| Stop::Singular(format!("u': beta {e}")))?;
-        let yd = self.c("reference", Args { u, ..ax }, false)?;
-        let jac = self.c("reference_jacobian", Args { u, ..ax }, false)?;
-        let ma = yd.len();
-        let yd_dot: Vec<f64> = (0..ma)
-            .map(|i| (0..m).map(|j| jac[i * m + j] * u_dot[j]).sum())
-            .collect();
-        let zeta_a = self.c("act_t", ax, false)?;
-        let act_b = self.c("act_b", ax, false)?;
-        let act_beta = self.c("act_beta", ax, false)?;
-        let mut va = Vec::with_capacity(ma);
-        let (mut row, mut f) = (0, 0);
-        for (i, &r) in self.ra.iter().enumerate() {
-            let mut d = vec![yd[i], yd_dot[i]];
-            if r == 2 {
-                let dd = (yd_dot[i] - xf[f]) / self.cfg.filter_tau;
-                dxf[f] = dd;
-                d.push(dd);
-                f += 1;
-            }
-            let c = vec![self.cfg.inner_gain; r];
-            va.push(inner::backstep(&zeta_a[row..row + r], &d, &c));
-            ev.ya.push(zeta_a[row]);
-            row += r;
-        }
-        ev.yd = yd;
-        let rhs: Vec<f64> = va.iter().zip(&act_b).map(|(a, b)| a - b).collect();
-        solve(&act_beta, ma, &rhs)
-            .map_err(|e| Stop::Singular(format!("actuator law: act_beta {e}")))
-    }
-
-    /// Initial value of the command filter: the exact y_d' at the initial state.
-    fn filter_init(&self, s: &mut [f64]) -> Result<(), Stop> {
-        if self.nf == 0 {
-            return Ok(());
-        }
-        // With the filter at 0 the recorded y_d' is not affected, so evaluate once and read it back.
-        let off = s.len() - self.nf;
-        let mut dx = vec![0.0; s.len()];
-        self.eval(s, Some(&mut dx))?;
-        for k in 0..self.nf {
-            // dxf = (y_d' - 0) / tau_f.
-            s[off + k] = dx[off + k] * self.cfg.filter_tau;
-        }
-        Ok(())
-    }
-}
-
-/// Runs one case on `model`.
-pub fn simulate(model: &dyn Model, cfg: &Config) -> Result<Run, String> {
-    let info = model.info();
+/// Checks a case against the model before a run.
+fn check_case(info: &feedlin_generated::ModelInfo, cfg: &Config) -> Result<(), String> {
     if !(1..=4).contains(&cfg.case) {
         return Err(format!("case must be 1 to 4, not {}", cfg.case));
     }
@@ -641,40 +482,69 @@ pub fn simulate(model: &dyn Model, cfg: &Config) -> Result<Run, String> {
             info.name
         ));
     }
-    let ra = info.actuator_relative_degrees.to_vec();
-    if cfg.case == 3 && ra.iter().any(|&r| r > 2) {
+    if cfg.case == 3 && info.actuator_relative_degrees.iter().any(|&r| r > 2) {
         return Err("case 3 supports actuator relative degree 1 or 2 (see the module doc)".into());
     }
-    let sc = scenario(model, cfg)?;
+    Ok(())
+}
+
+/// Builds the closed loop of a run: outer design (discretised for a sampled controller), reference, buffers.
+fn setup<'a>(model: &'a dyn Model, cfg: &'a Config, sc: &Scenario) -> Result<Closed<'a>, String> {
+    let info = model.info();
     let degrees = if cfg.case == 4 {
         info.full_relative_degrees
     } else {
         info.relative_degrees
     };
     let wc = cfg.wc.clone().unwrap_or_else(|| default_wc(model));
-    let outer = Outer::design(cfg.controller, degrees, &wc)?;
-    let (n, na) = (info.state_names.len(), info.actuator_state_names.len());
+    let mut outer = Outer::design(cfg.controller, degrees, &wc, cfg.integral)?;
+    if let Some(rate) = cfg.sample_rate {
+        if !(rate > 0.0 && rate.is_finite()) {
+            return Err(format!("sample rate {rate} must be positive"));
+        }
+        outer.discretise(1.0 / rate);
+    }
+    let y0 = call(
+        model,
+        "h",
+        &Args {
+            x: &sc.x0,
+            p: &cfg.plant_params,
+            ..Default::default()
+        },
+    )?;
+    let order = Trajectory::order_for(info.relative_degrees, info.full_relative_degrees);
+    let traj = Trajectory::build(
+        &cfg.reference,
+        &cfg.reference_shape,
+        info.output_names,
+        &y0,
+        &sc.y_ref,
+        order,
+    )?;
     let nf = if cfg.case == 3 {
-        ra.iter().filter(|&&r| r == 2).count()
+        info.actuator_relative_degrees
+            .iter()
+            .filter(|&&r| r == 2)
+            .count()
     } else {
         0
     };
-    let cl = Closed {
-        m: model,
-        cfg,
-        y_ref: sc.y_ref.clone(),
-        nk: outer.nk(),
-        outer,
-        n,
-        na,
-        nf,
-        ra,
-    };
+    Ok(Closed::new(model, cfg, outer, traj, nf))
+}
+
+/// Runs one case on `model`.
+pub fn simulate(model: &dyn Model, cfg: &Config) -> Result<Run, String> {
+    let info = model.info();
+    check_case(info, cfg)?;
+    let sc = scenario(model, cfg)?;
+    let cl = setup(model, cfg, &sc)?;
+    let (n, na) = (cl.n, cl.na);
     let mut s0 = sc.x0.clone();
     if cl.uses_actuators() {
         s0.extend(&sc.xa0);
     }
-    s0.extend(std::iter::repeat_n(0.0, cl.nk + nf));
+    s0.extend(std::iter::repeat_n(0.0, cl.nk + cl.nf));
     let stop: RefCell<Option<Stop>> = RefCell::new(None);
     let mut run = Run {
         t: vec![],
@@ -684,6 +554,7 @@ pub fn simulate(model: &dyn Model, cfg: &Config) -> Result<Run, String> {
         u: vec![],
         ua: vec![],
         yd: vec![],
+        y_des: vec![],
         y_ref: sc.y_ref.clone(),
         summary: Summary {
             case: cfg.case,
@@ -695,134 +566,216 @@ pub fn simulate(model: &dyn Model, cfg: &Config) -> Result<Run, String> {
             inner_error_max: None,
             message: None,
             outer_margins: cl.outer.margins.clone(),
+            reference: cfg.reference.name(),
+            tracking_rms: vec![],
+            tracking_max: vec![],
+            saturation_time_s: vec![],
+            state_limit_time_s: vec![],
+            integral: cfg.integral,
+            sample_rate_hz: cfg.sample_rate,
         },
     };
     let mut ya_rows: Vec<Vec<f64>> = Vec::new();
-    let start = cl.filter_init(&mut s0);
-    let traj = if let Err(st) = start {
-        *stop.borrow_mut() = Some(st);
-        None
-    } else {
-        let mut rhs = |_t: f64, s: &[f64], ds: &mut [f64]| -> Result<(), String> {
-            cl.eval(s, Some(ds)).map(|_| ()).map_err(|st| {
-                let msg = match &st {
-                    Stop::Singular(m) | Stop::Diverged(m) => m.clone(),
-                };
-                stop.borrow_mut().get_or_insert(st);
-                msg
-            })
-        };
-        let mut on_sample = |t: f64, s: &[f64]| -> Result<(), String> {
-            let fail = |st: Stop| {
-                let msg = match &st {
-                    Stop::Singular(m) | Stop::Diverged(m) => m.clone(),
-                };
-                stop.borrow_mut().get_or_insert(st);
-                Err(msg)
-            };
-            let x = &s[..n];
-            if let Some(i) = (0..n).find(|&i| x[i].abs() > cfg.state_bound) {
-                return fail(Stop::Diverged(format!(
-                    "state {} = {:.3e} exceeds {:e} at t = {t:.3} s",
-                    info.state_names[i], x[i], cfg.state_bound
-                )));
-            }
-            let ev = match cl.eval(s, None) {
-                Ok(ev) => ev,
-                Err(st) => return fail(st),
-            };
-            if let Some(i) =
-                (0..ev.y.len()).find(|&i| (ev.y[i] - sc.y_ref[i]).abs() > cfg.error_bound)
-            {
-                return fail(Stop::Diverged(format!(
-                    "output {} error {:.3e} exceeds {} at t = {t:.3} s",
-                    info.output_names[i],
-                    ev.y[i] - sc.y_ref[i],
-                    cfg.error_bound
-                )));
-            }
-            run.t.push(t);
-            run.x.push(x.to_vec());
-            run.xa.push(if cl.uses_actuators() {
-                s[n..n + na].to_vec()
-            } else {
-                vec![]
-            });
-            run.y.push(ev.y);
-            run.u.push(ev.u);
-            run.ua.push(ev.ua);
-            run.yd.push(ev.yd);
-            ya_rows.push(ev.ya);
-            Ok(())
-        };
-        let mut span = Span::new(0.0, cfg.t_end, cfg.output_dt);
-        // A backstop against overflow between samples; the physical bounds are checked per sample.
-        span.max_abs = 1e12;
-        let traj = match cfg.integrator {
-            Integrator::Rk4 => rk4(&mut rhs, &s0, &span, cfg.dt, Some(&mut on_sample)),
-            Integrator::Dp45 { rtol } => {
-                let opts = Dp45Options {
-                    rtol,
-                    atol: rtol * 1e-3,
-                    h_max: cfg.output_dt,
-                    ..Dp45Options::default()
-                };
-                dp45(&mut rhs, &s0, &span, &opts, Some(&mut on_sample))
-            }
-        };
-        Some(traj.map_err(|e| e.to_string())?)
+    let (mut sat, mut at_lim) = (vec![0usize; cl.limits.input.len()], vec![0usize; na]);
+    let stride = cl.traj.order + 1;
+    let sampled = cfg.sample_rate.is_some();
+    // Checks the bounds at a sample and records it; in a sampled run the commands are the held ones.
+    let mut record = |t: f64, s: &[f64]| -> Result<(), Stop> {
+        let x = &s[..n];
+        if let Some(i) = (0..n).find(|&i| x[i].abs() > cfg.state_bound) {
+            return Err(Stop::Diverged(format!(
+                "state {} = {:.3e} exceeds {:e} at t = {t:.3} s",
+                info.state_names[i], x[i], cfg.state_bound
+            )));
+        }
+        let mut b = cl.buf.borrow_mut();
+        if sampled {
+            cl.measure(t, s, &mut b)?;
+        } else {
+            cl.control(t, s, &mut b)?;
+        }
+        let y_des: Vec<f64> = b.yr.iter().step_by(stride).copied().collect();
+        if let Some(i) = (0..b.y.len()).find(|&i| (b.y[i] - y_des[i]).abs() > cfg.error_bound) {
+            return Err(Stop::Diverged(format!(
+                "output {} error {:.3e} exceeds {} at t = {t:.3} s",
+                info.output_names[i],
+                b.y[i] - y_des[i],
+                cfg.error_bound
+            )));
+        }
+        run.t.push(t);
+        run.x.push(x.to_vec());
+        let act = cl.uses_actuators();
+        run.xa.push(if act { b.xa.clone() } else { vec![] });
+        run.y.push(b.y.clone());
+        run.y_des.push(y_des);
+        run.u.push(b.u.clone());
+        run.ua.push(if act { b.ua.clone() } else { vec![] });
+        let case3 = cfg.case == 3;
+        run.yd.push(if case3 { b.yd.clone() } else { vec![] });
+        ya_rows.push(if case3 { b.ya.clone() } else { vec![] });
+        if act {
+            sat.iter_mut().zip(&b.ua_saturated).for_each(|(c, s)| *c += usize::from(*s));
+            at_lim.iter_mut().zip(&b.xa_at_limit).for_each(|(c, s)| *c += usize::from(*s));
+        }
+        Ok(())
     };
-    let stop = stop.into_inner();
+    let ended = integrate(&cl, &mut s0, &stop, &mut record)?;
+    drop(record);
+    finish(model, cfg, &sc, &cl, &mut run, &ya_rows, ended, stop.into_inner())?;
+    let limit_times = |counts: &[usize], names: &[&str], lims: &[(f64, f64)]| {
+        counts
+            .iter()
+            .zip(names)
+            .zip(lims)
+            .filter(|(_, (a, b))| a.is_finite() || b.is_finite())
+            .map(|((c, n), _)| (n.to_string(), *c as f64 * cfg.output_dt))
+            .collect::<Vec<_>>()
+    };
+    if cl.uses_actuators() {
+        run.summary.saturation_time_s =
+            limit_times(&sat, info.actuator_input_names, &cl.limits.input);
+        run.summary.state_limit_time_s =
+            limit_times(&at_lim, info.actuator_state_names, &cl.limits.state);
+    }
+    Ok(run)
+}
+
+/// Where and how a run ended early: the integrator's time, and whether an event came from outside the right-hand side (overflow).
+type Ended = Option<(f64, Option<String>)>;
+
+/// Runs the continuous-time or sampled-data loop from `s0`, calling `record` on the output grid.
+fn integrate(
+    cl: &Closed<'_>,
+    s0: &mut [f64],
+    stop: &RefCell<Option<Stop>>,
+    record: &mut dyn FnMut(f64, &[f64]) -> Result<(), Stop>,
+) -> Result<Ended, String> {
+    let cfg = cl.cfg;
+    if let Err(st) = cl.filter_init(s0) {
+        *stop.borrow_mut() = Some(st);
+        return Ok(Some((0.0, None)));
+    }
+    if let Some(rate) = cfg.sample_rate {
+        let early = sampled::run(cl, s0, rate, record)?;
+        return Ok(early.map(|(t, st)| {
+            *stop.borrow_mut() = Some(st);
+            (t, None)
+        }));
+    }
+    let keep = |st: Stop| {
+        let msg = st.message().to_string();
+        stop.borrow_mut().get_or_insert(st);
+        msg
+    };
+    let mut rhs = |t: f64, s: &[f64], ds: &mut [f64]| -> Result<(), String> {
+        cl.rhs(t, s, ds).map_err(keep)
+    };
+    let mut on_sample = |t: f64, s: &[f64]| -> Result<(), String> { record(t, s).map_err(keep) };
+    let mut span = Span::new(0.0, cfg.t_end, cfg.output_dt);
+    // A backstop against overflow between samples; the physical bounds are checked per sample.
+    span.max_abs = 1e12;
+    let traj = match cfg.integrator {
+        Integrator::Rk4 => rk4(&mut rhs, s0, &span, cfg.dt, Some(&mut on_sample)),
+        Integrator::Dp45 { rtol } => {
+            let opts = Dp45Options {
+                rtol,
+                atol: rtol * 1e-3,
+                h_max: cfg.output_dt,
+                ..Dp45Options::default()
+            };
+            dp45(&mut rhs, s0, &span, &opts, Some(&mut on_sample))
+        }
+    }
+    .map_err(|e| e.to_string())?;
+    Ok(traj.event.map(|ev| {
+        let outside = match ev.kind {
+            EventKind::RhsFailed(_) => None,
+            k => Some(format!("{k:?}")),
+        };
+        (ev.t, outside)
+    }))
+}
+
+/// Fills the summary: how the run ended, final error, settling, tracking and inner errors.
+#[allow(clippy::too_many_arguments, reason = "the pieces of one finished run")]
+fn finish(
+    model: &dyn Model,
+    cfg: &Config,
+    sc: &Scenario,
+    cl: &Closed<'_>,
+    run: &mut Run,
+    ya_rows: &[Vec<f64>],
+    ended: Ended,
+    stop: Option<Stop>,
+) -> Result<(), String> {
     let sm = &mut run.summary;
-    match (&stop, traj.as_ref().and_then(|t| t.event.as_ref())) {
-        (Some(Stop::Singular(m)), ev) => {
+    let t_end = ended.as_ref().map(|e| e.0);
+    match (&stop, &ended) {
+        (Some(Stop::Singular(m)), _) => {
             sm.singular = true;
-            let t = ev.map(|e| e.t).unwrap_or(0.0);
             sm.message = Some(format!(
-                "control law cannot be evaluated at t = {t:.3} s: {m}"
+                "control law cannot be evaluated at t = {:.3} s: {m}",
+                t_end.unwrap_or(0.0)
             ));
         }
-        (Some(Stop::Diverged(m)), ev) => {
+        (Some(Stop::Diverged(m)), _) => {
             sm.diverged = true;
-            sm.t_diverged = ev.map(|e| e.t);
+            sm.t_diverged = t_end;
             sm.message = Some(format!("diverged: {m}"));
         }
-        (None, Some(ev)) => {
+        (None, Some((t, kind))) => {
             // Overflow or non-finite state between samples.
             sm.diverged = true;
-            sm.t_diverged = Some(ev.t);
-            sm.message = Some(format!("diverged: {:?} at t = {:.3} s", ev.kind, ev.t));
-            debug_assert!(!matches!(ev.kind, EventKind::RhsFailed(_)));
+            sm.t_diverged = Some(*t);
+            let kind = kind.clone().unwrap_or_default();
+            sm.message = Some(format!("diverged: {kind} at t = {t:.3} s"));
         }
         (None, None) => {}
     }
     // Final error from the last known state; with no samples, from the initial state.
-    let last_y = match run.y.last() {
-        Some(y) => y.clone(),
-        None => call(
-            model,
-            "h",
-            &Args {
-                x: &sc.x0,
-                p: &cfg.plant_params,
-                ..Default::default()
-            },
-        )?,
+    let (last_y, last_des) = match (run.y.last(), run.y_des.last()) {
+        (Some(y), Some(d)) => (y.clone(), d.clone()),
+        _ => (
+            call(
+                model,
+                "h",
+                &Args {
+                    x: &sc.x0,
+                    p: &cfg.plant_params,
+                    ..Default::default()
+                },
+            )?,
+            cl.traj.values(0.0),
+        ),
     };
     sm.final_error = last_y
         .iter()
-        .zip(&sc.y_ref)
+        .zip(&last_des)
         .map(|(a, b)| (a - b).abs())
         .fold(0.0, f64::max);
     if !sm.diverged && !sm.singular {
-        sm.settling_time_s = settling_time(&run.t, &run.y, &sc.y_ref);
+        sm.settling_time_s = settling_time_tracking(&run.t, &run.y, &run.y_des, &sc.y_ref);
     }
+    let no = sc.y_ref.len();
+    let k = run.t.len().max(1) as f64;
+    sm.tracking_rms = (0..no)
+        .map(|i| {
+            let ss: f64 = run.y.iter().zip(&run.y_des).map(|(y, d)| (y[i] - d[i]).powi(2)).sum();
+            (ss / k).sqrt()
+        })
+        .collect();
+    sm.tracking_max = (0..no)
+        .map(|i| {
+            run.y.iter().zip(&run.y_des).map(|(y, d)| (y[i] - d[i]).abs()).fold(0.0, f64::max)
+        })
+        .collect();
     if cfg.case == 3 {
         sm.inner_error_max = run
             .t
             .iter()
             .zip(&run.yd)
-            .zip(&ya_rows)
+            .zip(ya_rows)
             .filter(|((t, _), _)| **t >= INNER_SKIP)
             .map(|((_, yd), ya)| {
                 yd.iter()
@@ -832,11 +785,16 @@ pub fn simulate(model: &dyn Model, cfg: &Config) -> Result<Run, String> {
             })
             .reduce(f64::max);
     }
-    Ok(run)
+    Ok(())
 }
 
-/// Last sample time at which any output is outside SETTLING_BAND times its reference step (the step of an output whose reference equals its start is taken as the largest step), or None if it is still outside at the end.
-pub fn settling_time(t: &[f64], y: &[Vec<f64>], y_ref: &[f64]) -> Option<f64> {
+/// [`settling_time`] against a moving reference: the last sample time at which any |y_i - y_d,i(t)| exceeds SETTLING_BAND times output i's step from its start to the final reference (the largest step where an output's is zero); None if outside at the end.
+pub fn settling_time_tracking(
+    t: &[f64],
+    y: &[Vec<f64>],
+    y_des: &[Vec<f64>],
+    y_ref: &[f64],
+) -> Option<f64> {
     let y0 = y.first()?;
     let steps: Vec<f64> = y0.iter().zip(y_ref).map(|(a, b)| (b - a).abs()).collect();
     let largest = steps.iter().fold(0.0f64, |m, s| m.max(*s));
@@ -844,12 +802,18 @@ pub fn settling_time(t: &[f64], y: &[Vec<f64>], y_ref: &[f64]) -> Option<f64> {
         .iter()
         .map(|&s| SETTLING_BAND * if s > 0.0 { s } else { largest })
         .collect();
-    let outside = |k: usize| (0..y_ref.len()).any(|i| (y[k][i] - y_ref[i]).abs() > band[i]);
+    let outside = |k: usize| (0..y_ref.len()).any(|i| (y[k][i] - y_des[k][i]).abs() > band[i]);
     match (0..t.len()).rev().find(|&k| outside(k)) {
         None => Some(t[0]),
         Some(k) if k + 1 == t.len() => None,
         Some(k) => Some(t[k]),
     }
+}
+
+/// Last sample time at which any output is outside SETTLING_BAND times its reference step (the step of an output whose reference equals its start is taken as the largest step), or None if it is still outside at the end.
+pub fn settling_time(t: &[f64], y: &[Vec<f64>], y_ref: &[f64]) -> Option<f64> {
+    let des = vec![y_ref.to_vec(); y.len()];
+    settling_time_tracking(t, y, &des, y_ref)
 }
 
 #[cfg(test)]

@@ -13,9 +13,9 @@
 //!   symmetric root locus its closed-loop poles lie on a Butterworth pattern of radius wc.
 
 use crate::lqr::chain_gains_repeated;
-use crate::lsdp::integrator_chain_design;
+use crate::lsdp::{integral_chain_design, integrator_chain_design};
 use crate::statespace::StateSpace;
-use nalgebra::DVector;
+use nalgebra::DMatrix;
 
 /// Which outer-loop design to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -44,8 +44,17 @@ impl std::str::FromStr for ControllerKind {
 
 #[derive(Clone, Debug)]
 enum Channel {
-    Dynamic { ss: StateSpace, off: usize },
-    Static { gains: Vec<f64> },
+    /// v = y_d^(r) + C x_k with x_k' = A x_k + B e; `zoh` = (A_d, B_d) once discretised.
+    Dynamic {
+        ss: StateSpace,
+        off: usize,
+        zoh: Option<(DMatrix<f64>, DMatrix<f64>)>,
+    },
+    /// v = y_d^(r) - sum_j k_j (zeta_j - y_d^(j)), preceded by - k_I q with q' = e when `integral` holds q's offset.
+    Static {
+        gains: Vec<f64>,
+        integral: Option<usize>,
+    },
 }
 
 /// Robustness figures of one loop-shaping channel design.
@@ -60,6 +69,11 @@ pub struct LsdpMargins {
 }
 
 /// The outer controller of all channels.
+///
+/// Signals are passed channel by channel: `y` the outputs, `z` the normal-form coordinates
+/// (rows channel by channel, needed by the static designs only), `yd` the reference with its
+/// derivatives, `yd[i * stride + k]` = y_d,i^(k) (`stride` at least r_i + 2 where v' is needed).
+/// No method allocates.
 #[derive(Clone, Debug)]
 pub struct Outer {
     channels: Vec<Channel>,
@@ -67,12 +81,19 @@ pub struct Outer {
     pub margins: Vec<Option<LsdpMargins>>,
     /// Relative degree of each channel (the chain length the controller was designed for).
     pub degrees: Vec<usize>,
+    /// Whether the design has integral action.
+    pub integral: bool,
     nk: usize,
 }
 
 impl Outer {
-    /// Designs one controller per channel of relative degree `degrees[i]` at crossover (or pole magnitude) `wc[i]`.
-    pub fn design(kind: ControllerKind, degrees: &[usize], wc: &[f64]) -> Result<Outer, String> {
+    /// Designs one controller per channel of relative degree `degrees[i]` at crossover (or pole magnitude) `wc[i]`, with integral action when `integral` (see the module doc).
+    pub fn design(
+        kind: ControllerKind,
+        degrees: &[usize],
+        wc: &[f64],
+        integral: bool,
+    ) -> Result<Outer, String> {
         if degrees.len() != wc.len() {
             return Err(format!(
                 "{} crossover frequencies given for {} channels",
@@ -86,8 +107,12 @@ impl Outer {
         for (&r, &w) in degrees.iter().zip(wc) {
             match kind {
                 ControllerKind::Lsdp => {
-                    let design = integrator_chain_design(r, w)
-                        .map_err(|e| format!("LSDP design for 1/s^{r} at wc {w}: {e}"))?;
+                    let design = if integral {
+                        integral_chain_design(r, w)
+                    } else {
+                        integrator_chain_design(r, w)
+                    }
+                    .map_err(|e| format!("LSDP design for 1/s^{r} at wc {w}: {e}"))?;
                     margins.push(Some(LsdpMargins {
                         gamma_min: design.gamma_min,
                         epsilon_max: design.epsilon_max,
@@ -99,26 +124,38 @@ impl Outer {
                         return Err("LSDP controller has feedthrough".into());
                     }
                     let n = ss.nx();
-                    channels.push(Channel::Dynamic { ss, off: nk });
+                    channels.push(Channel::Dynamic {
+                        ss,
+                        off: nk,
+                        zoh: None,
+                    });
                     nk += n;
                 }
                 ControllerKind::Place => {
                     margins.push(None);
+                    // Placement with an extra pole: the chain extended by the error integral, all r + 1 poles at -wc.
+                    let order = r + usize::from(integral);
                     channels.push(Channel::Static {
-                        gains: chain_gains_repeated(r, w),
-                    })
+                        gains: chain_gains_repeated(order, w),
+                        integral: integral.then_some(nk),
+                    });
+                    nk += usize::from(integral);
                 }
                 ControllerKind::Lqr => {
                     margins.push(None);
-                    let chain = StateSpace::integrator_chain(r);
+                    // With integral action the chain starts with q = integral of e, and J weights q instead of y.
+                    let order = r + usize::from(integral);
+                    let chain = StateSpace::integrator_chain(order);
                     let q = chain.c.transpose() * &chain.c;
-                    let rho = nalgebra::DMatrix::from_element(1, 1, w.powi(-2 * r as i32));
+                    let rho = DMatrix::from_element(1, 1, w.powi(-2 * order as i32));
                     let k = crate::lqr::lqr(&chain.a, &chain.b, &q, &rho)
-                        .map_err(|e| format!("LQR design for 1/s^{r} at wc {w}: {e}"))?
+                        .map_err(|e| format!("LQR design for 1/s^{order} at wc {w}: {e}"))?
                         .k;
                     channels.push(Channel::Static {
                         gains: k.iter().copied().collect(),
-                    })
+                        integral: integral.then_some(nk),
+                    });
+                    nk += usize::from(integral);
                 }
             }
         }
@@ -126,64 +163,167 @@ impl Outer {
             channels,
             margins,
             degrees: degrees.to_vec(),
+            integral,
             nk,
         })
     }
 
-    /// Number of controller states.
+    /// Number of controller states (LSDP states and integral states).
     pub fn nk(&self) -> usize {
         self.nk
     }
 
-    /// v from the controller state `xk`, the output errors `e = y - r` and the normal-form coordinates less their references `dz` (rows channel by channel).
-    pub fn v(&self, xk: &[f64], e: &[f64], dz: &[f64]) -> Vec<f64> {
-        let mut row = 0;
-        let mut v = Vec::with_capacity(self.channels.len());
-        for (i, (ch, &r)) in self.channels.iter().zip(&self.degrees).enumerate() {
-            v.push(match ch {
-                Channel::Dynamic { ss, off } => {
-                    let x = DVector::from_column_slice(&xk[*off..*off + ss.nx()]);
-                    (&ss.c * x)[0] + ss.d[(0, 0)] * e[i]
-                }
-                Channel::Static { gains } => -(0..r).map(|j| gains[j] * dz[row + j]).sum::<f64>(),
-            });
-            row += r;
-        }
-        v
+    /// Whether v needs the normal-form coordinates `z`.
+    pub fn needs_z(&self) -> bool {
+        self.channels
+            .iter()
+            .any(|c| matches!(c, Channel::Static { .. }))
     }
 
-    /// v', given additionally the normal-form coordinates `z` (rows channel by channel) and the channels' top derivatives `y_top[i] = y_i^(r_i)`.
-    pub fn v_dot(&self, xk: &[f64], e: &[f64], z: &[f64], y_top: &[f64]) -> Vec<f64> {
-        let mut row = 0;
-        let mut out = Vec::with_capacity(self.channels.len());
-        for (i, (ch, &r)) in self.channels.iter().zip(&self.degrees).enumerate() {
-            out.push(match ch {
-                Channel::Dynamic { ss, off } => {
-                    let x = DVector::from_column_slice(&xk[*off..*off + ss.nx()]);
-                    (&ss.c * (&ss.a * x + &ss.b * e[i]))[0]
-                }
-                Channel::Static { gains } => -(0..r)
-                    .map(|j| {
-                        let d = if j + 1 < r { z[row + j + 1] } else { y_top[i] };
-                        gains[j] * d
-                    })
-                    .sum::<f64>(),
-            });
-            row += r;
-        }
-        out
-    }
-
-    /// Controller state derivative for the output errors `e`, written into `dxk`.
-    pub fn deriv(&self, xk: &[f64], e: &[f64], dxk: &mut [f64]) {
-        for (i, ch) in self.channels.iter().enumerate() {
-            if let Channel::Dynamic { ss, off } = ch {
+    /// Exact zero-order-hold discretisation of every dynamic channel for sample time `ts`:
+    /// [A_d B_d; 0 I] = exp([A B; 0 0] ts). Integral states advance by ts e (the same, exact).
+    pub fn discretise(&mut self, ts: f64) {
+        for ch in &mut self.channels {
+            if let Channel::Dynamic { ss, zoh, .. } = ch {
                 let n = ss.nx();
-                let x = DVector::from_column_slice(&xk[*off..*off + n]);
-                let d = &ss.a * x + &ss.b * e[i];
-                dxk[*off..*off + n].copy_from_slice(d.as_slice());
+                let mut m = DMatrix::zeros(n + 1, n + 1);
+                m.view_mut((0, 0), (n, n)).copy_from(&(&ss.a * ts));
+                m.view_mut((0, n), (n, 1)).copy_from(&(&ss.b * ts));
+                let e = m.exp();
+                *zoh = Some((
+                    e.view((0, 0), (n, n)).into_owned(),
+                    e.view((0, n), (n, 1)).into_owned(),
+                ));
             }
         }
+    }
+
+    /// v into `out`.
+    pub fn v(&self, xk: &[f64], z: &[f64], yd: &[f64], stride: usize, out: &mut [f64]) {
+        let mut row = 0;
+        for (i, (ch, &r)) in self.channels.iter().zip(&self.degrees).enumerate() {
+            let d = &yd[i * stride..];
+            out[i] = match ch {
+                Channel::Dynamic { ss, off, .. } => {
+                    let mut acc = 0.0;
+                    for j in 0..ss.nx() {
+                        acc += ss.c[(0, j)] * xk[off + j];
+                    }
+                    d[r] + acc
+                }
+                Channel::Static { gains, integral } => {
+                    let (k, q) = split(gains, *integral, xk);
+                    let mut acc = 0.0;
+                    for j in 0..r {
+                        acc += k[j] * (z[row + j] - d[j]);
+                    }
+                    d[r] - (q + acc)
+                }
+            };
+            row += r;
+        }
+    }
+
+    /// v' into `out`, given the channels' top derivatives `y_top[i] = y_i^(r_i)`.
+    #[allow(clippy::too_many_arguments, reason = "signals of one evaluation")]
+    pub fn v_dot(
+        &self,
+        xk: &[f64],
+        y: &[f64],
+        z: &[f64],
+        yd: &[f64],
+        stride: usize,
+        y_top: &[f64],
+        out: &mut [f64],
+    ) {
+        let mut row = 0;
+        for (i, (ch, &r)) in self.channels.iter().zip(&self.degrees).enumerate() {
+            let d = &yd[i * stride..];
+            let e = y[i] - d[0];
+            out[i] = match ch {
+                Channel::Dynamic { ss, off, .. } => {
+                    let n = ss.nx();
+                    let mut acc = 0.0;
+                    for a in 0..n {
+                        let mut dx = 0.0;
+                        for j in 0..n {
+                            dx += ss.a[(a, j)] * xk[off + j];
+                        }
+                        acc += ss.c[(0, a)] * (dx + ss.b[(a, 0)] * e);
+                    }
+                    d[r + 1] + acc
+                }
+                Channel::Static { gains, integral } => {
+                    let (k, _) = split(gains, *integral, xk);
+                    let qd = if integral.is_some() { gains[0] * e } else { 0.0 };
+                    let mut acc = 0.0;
+                    for j in 0..r {
+                        let zd = if j + 1 < r { z[row + j + 1] } else { y_top[i] };
+                        acc += k[j] * (zd - d[j + 1]);
+                    }
+                    d[r + 1] - (qd + acc)
+                }
+            };
+            row += r;
+        }
+    }
+
+    /// Controller state derivative, written into `dxk`.
+    pub fn deriv(&self, xk: &[f64], y: &[f64], yd: &[f64], stride: usize, dxk: &mut [f64]) {
+        for (i, ch) in self.channels.iter().enumerate() {
+            let e = y[i] - yd[i * stride];
+            match ch {
+                Channel::Dynamic { ss, off, .. } => {
+                    let n = ss.nx();
+                    for a in 0..n {
+                        let mut acc = 0.0;
+                        for j in 0..n {
+                            acc += ss.a[(a, j)] * xk[off + j];
+                        }
+                        dxk[off + a] = acc + ss.b[(a, 0)] * e;
+                    }
+                }
+                Channel::Static {
+                    integral: Some(off),
+                    ..
+                } => dxk[*off] = e,
+                Channel::Static { integral: None, .. } => {}
+            }
+        }
+    }
+
+    /// One sample period of the discretised controller (after [`Outer::discretise`]): x_k <- A_d x_k + B_d e, q <- q + ts e.
+    pub fn step(&self, xk: &mut [f64], y: &[f64], yd: &[f64], stride: usize, ts: f64, tmp: &mut [f64]) {
+        for (i, ch) in self.channels.iter().enumerate() {
+            let e = y[i] - yd[i * stride];
+            match ch {
+                Channel::Dynamic { ss, off, zoh } => {
+                    let (ad, bd) = zoh.as_ref().expect("discretise before step");
+                    let n = ss.nx();
+                    for a in 0..n {
+                        let mut acc = 0.0;
+                        for j in 0..n {
+                            acc += ad[(a, j)] * xk[off + j];
+                        }
+                        tmp[a] = acc + bd[(a, 0)] * e;
+                    }
+                    xk[*off..off + n].copy_from_slice(&tmp[..n]);
+                }
+                Channel::Static {
+                    integral: Some(off),
+                    ..
+                } => xk[*off] += ts * e,
+                Channel::Static { integral: None, .. } => {}
+            }
+        }
+    }
+}
+
+/// The state gains (after the integral gain, if any) and the integral term k_I q.
+fn split<'a>(gains: &'a [f64], integral: Option<usize>, xk: &[f64]) -> (&'a [f64], f64) {
+    match integral {
+        Some(off) => (&gains[1..], gains[0] * xk[off]),
+        None => (gains, 0.0),
     }
 }
 
