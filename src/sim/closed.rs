@@ -300,7 +300,7 @@ impl<'a> Closed<'a> {
             v_dot: z(ny),
             b_dot: z(ny),
             beta_dot: z(ny * nu),
-            rhs: z(nu.max(nua)),
+            rhs: z(nu.max(nua).max(na)),
             lu: z(nu.max(nua).pow(2).max(na * na)),
             yd: z(nua),
             ya: z(nua),
