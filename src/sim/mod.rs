@@ -48,7 +48,8 @@ use closed::{Closed, Stop};
 pub use closed::Limits;
 use feedlin_generated::{Args, Model};
 use nalgebra::{DMatrix, DVector};
-use outer::{ControllerKind, Outer};
+use outer::Outer;
+pub use outer::ControllerKind;
 pub use reference::{ReferenceKind, Shape};
 use reference::Trajectory;
 use std::cell::RefCell;
@@ -533,6 +534,24 @@ fn setup<'a>(model: &'a dyn Model, cfg: &'a Config, sc: &Scenario) -> Result<Clo
     Ok(Closed::new(model, cfg, outer, traj, nf))
 }
 
+/// The closed loop of a run and its initial state (plant, actuators, controller, filters), for benchmarks and tests of the right-hand side.
+pub fn closed_loop<'a>(model: &'a dyn Model, cfg: &'a Config) -> Result<(Closed<'a>, Vec<f64>), String> {
+    check_case(model.info(), cfg)?;
+    let sc = scenario(model, cfg)?;
+    let cl = setup(model, cfg, &sc)?;
+    let s0 = initial_state(&cl, &sc);
+    Ok((cl, s0))
+}
+
+fn initial_state(cl: &Closed<'_>, sc: &Scenario) -> Vec<f64> {
+    let mut s0 = sc.x0.clone();
+    if cl.uses_actuators() {
+        s0.extend(&sc.xa0);
+    }
+    s0.extend(std::iter::repeat_n(0.0, cl.nk + cl.nf));
+    s0
+}
+
 /// Runs one case on `model`.
 pub fn simulate(model: &dyn Model, cfg: &Config) -> Result<Run, String> {
     let info = model.info();
@@ -540,11 +559,7 @@ pub fn simulate(model: &dyn Model, cfg: &Config) -> Result<Run, String> {
     let sc = scenario(model, cfg)?;
     let cl = setup(model, cfg, &sc)?;
     let (n, na) = (cl.n, cl.na);
-    let mut s0 = sc.x0.clone();
-    if cl.uses_actuators() {
-        s0.extend(&sc.xa0);
-    }
-    s0.extend(std::iter::repeat_n(0.0, cl.nk + cl.nf));
+    let mut s0 = initial_state(&cl, &sc);
     let stop: RefCell<Option<Stop>> = RefCell::new(None);
     let mut run = Run {
         t: vec![],

@@ -331,38 +331,53 @@ fn split<'a>(gains: &'a [f64], integral: Option<usize>, xk: &[f64]) -> (&'a [f64
 mod tests {
     use super::*;
 
+    /// v of a design for outputs `y`, coordinates `z` and reference rows `yd` (stride 4).
+    fn v_of(o: &Outer, xk: &[f64], z: &[f64], yd: &[f64]) -> Vec<f64> {
+        let mut v = vec![0.0; o.degrees.len()];
+        o.v(xk, z, yd, 4, &mut v);
+        v
+    }
+
     #[test]
     fn lsdp_rate_matches_finite_difference_of_output() {
-        let o = Outer::design(ControllerKind::Lsdp, &[2, 3], &[2.0, 1.0]).unwrap();
-        let xk: Vec<f64> = (0..o.nk()).map(|i| 0.1 * i as f64 - 0.3).collect();
-        let e = [0.4, -0.7];
-        let mut d = vec![0.0; o.nk()];
-        o.deriv(&xk, &e, &mut d);
-        let h = 1e-6;
-        let xp: Vec<f64> = xk.iter().zip(&d).map(|(x, d)| x + h * d).collect();
-        let xm: Vec<f64> = xk.iter().zip(&d).map(|(x, d)| x - h * d).collect();
-        let (vp, vm) = (o.v(&xp, &e, &[]), o.v(&xm, &e, &[]));
-        let vd = o.v_dot(&xk, &e, &[], &[0.0, 0.0]);
-        for i in 0..2 {
-            let fd = (vp[i] - vm[i]) / (2.0 * h);
-            assert!(
-                (fd - vd[i]).abs() < 1e-6 * (1.0 + fd.abs()),
-                "{fd} vs {}",
-                vd[i]
-            );
+        for integral in [false, true] {
+            let o = Outer::design(ControllerKind::Lsdp, &[2, 3], &[2.0, 1.0], integral).unwrap();
+            let xk: Vec<f64> = (0..o.nk()).map(|i| 0.1 * i as f64 - 0.3).collect();
+            // Outputs 0.4 and -0.7 against a zero reference; stride r + 2 for v'.
+            let (y, yd) = ([0.4, -0.7], [0.0; 10]);
+            let mut d = vec![0.0; o.nk()];
+            o.deriv(&xk, &y, &yd, 5, &mut d);
+            let h = 1e-6;
+            let xp: Vec<f64> = xk.iter().zip(&d).map(|(x, d)| x + h * d).collect();
+            let xm: Vec<f64> = xk.iter().zip(&d).map(|(x, d)| x - h * d).collect();
+            let (mut vp, mut vm) = (vec![0.0; 2], vec![0.0; 2]);
+            o.v(&xp, &[], &yd, 5, &mut vp);
+            o.v(&xm, &[], &yd, 5, &mut vm);
+            let mut vd = vec![0.0; 2];
+            o.v_dot(&xk, &y, &[], &yd, 5, &[0.0, 0.0], &mut vd);
+            for i in 0..2 {
+                let fd = (vp[i] - vm[i]) / (2.0 * h);
+                assert!(
+                    (fd - vd[i]).abs() < 1e-6 * (1.0 + fd.abs()),
+                    "{fd} vs {}",
+                    vd[i]
+                );
+            }
         }
     }
 
     #[test]
     fn lqr_gains_put_the_chain_poles_on_a_butterworth_circle_of_radius_wc() {
-        for r in [2usize, 3] {
+        for (r, integral) in [(2usize, false), (3, false), (2, true)] {
             let w = 1.7;
-            let o = Outer::design(ControllerKind::Lqr, &[r], &[w]).unwrap();
-            let Channel::Static { gains } = &o.channels[0] else {
+            let o = Outer::design(ControllerKind::Lqr, &[r], &[w], integral).unwrap();
+            let Channel::Static { gains, .. } = &o.channels[0] else {
                 panic!("static")
             };
-            let chain = StateSpace::integrator_chain(r);
-            let k = nalgebra::DMatrix::from_row_slice(1, r, gains);
+            // With integral action the gains close the chain extended by the error integral.
+            let order = r + usize::from(integral);
+            let chain = StateSpace::integrator_chain(order);
+            let k = DMatrix::from_row_slice(1, order, gains);
             let acl = &chain.a - &chain.b * k;
             for ev in crate::statespace::eigenvalues(&acl).unwrap() {
                 assert!(ev.re < 0.0, "unstable pole {ev}");
@@ -375,12 +390,48 @@ mod tests {
     }
 
     #[test]
-    fn placement_closes_chain_with_poles_at_minus_w() {
-        // y'' = v with v = -(k0 y + k1 y'): (s + w)^2 gives k0 = w^2, k1 = 2 w.
-        let o = Outer::design(ControllerKind::Place, &[2], &[3.0]).unwrap();
-        assert_eq!(o.v(&[], &[0.0], &[1.0, 0.0]), vec![-9.0]);
-        assert_eq!(o.v(&[], &[0.0], &[0.0, 1.0]), vec![-6.0]);
-        // v' = -(k0 y' + k1 y'').
-        assert_eq!(o.v_dot(&[], &[0.0], &[0.0, 1.0], &[2.0]), vec![-9.0 - 12.0]);
+    fn placement_closes_chain_with_poles_at_minus_w_and_feeds_the_reference_forward() {
+        // y'' = v with v = y_d'' - (k0 (y - y_d) + k1 (y' - y_d')): (s + w)^2 gives k0 = w^2, k1 = 2 w.
+        let o = Outer::design(ControllerKind::Place, &[2], &[3.0], false).unwrap();
+        assert_eq!(v_of(&o, &[], &[1.0, 0.0], &[0.0; 4]), vec![-9.0]);
+        assert_eq!(v_of(&o, &[], &[0.0, 1.0], &[0.0; 4]), vec![-6.0]);
+        assert_eq!(
+            v_of(&o, &[], &[1.0, 1.0], &[1.0, 1.0, 0.5, 0.0]),
+            vec![0.5]
+        );
+        // v' = y_d^(3) - (k0 (y' - y_d') + k1 (y'' - y_d'')).
+        let mut vd = [0.0];
+        o.v_dot(&[], &[0.0], &[0.0, 1.0], &[0.0; 4], 4, &[2.0], &mut vd);
+        assert_eq!(vd, [-9.0 - 12.0]);
+        // With the extra pole: (s + w)^3 = s^3 + 3 w s^2 + 3 w^2 s + w^3, the integral gain first.
+        let o = Outer::design(ControllerKind::Place, &[2], &[3.0], true).unwrap();
+        assert_eq!(o.nk(), 1);
+        assert_eq!(v_of(&o, &[1.0], &[0.0, 0.0], &[0.0; 4]), vec![-27.0]);
+    }
+
+    #[test]
+    fn zero_order_hold_discretisation_is_exact_for_the_controller_states() {
+        // Under a constant error the ZOH step equals integrating x' = A x + B e over ts.
+        let mut o = Outer::design(ControllerKind::Lsdp, &[2], &[2.0], true).unwrap();
+        let ts = 0.01;
+        o.discretise(ts);
+        let (y, yd) = ([0.3], [0.0; 4]);
+        let mut xk = vec![0.05; o.nk()];
+        let mut exact = xk.clone();
+        let mut tmp = vec![0.0; o.nk()];
+        o.step(&mut xk, &y, &yd, 4, ts, &mut tmp);
+        let steps = 10_000;
+        let h = ts / steps as f64;
+        let mut d = vec![0.0; o.nk()];
+        for _ in 0..steps {
+            // Midpoint rule: second order, ample at h = 1e-6 s.
+            o.deriv(&exact, &y, &yd, 4, &mut d);
+            let mid: Vec<f64> = exact.iter().zip(&d).map(|(x, d)| x + 0.5 * h * d).collect();
+            o.deriv(&mid, &y, &yd, 4, &mut d);
+            exact.iter_mut().zip(&d).for_each(|(x, d)| *x += h * d);
+        }
+        for (a, b) in xk.iter().zip(&exact) {
+            assert!((a - b).abs() < 1e-9 * (1.0 + b.abs()), "{a} vs {b}");
+        }
     }
 }
