@@ -22,7 +22,8 @@ simulate/sweep options:
   --reference step|smooth|circle|figure8|FILE.csv   output reference (default step)
   --integral                integral action in the outer loop
   --sample-rate HZ          sampled-data controller with zero-order hold
-  --limits                  apply the spec's [actuators.limits] (cases 2-4)";
+  --limits                  apply the spec's [actuators.limits] (cases 2-4)
+  --flight                  (sweep) circle, integral-action, limit and sample-rate figures";
 
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -134,6 +135,7 @@ fn simulate_cmd(sweep: bool, args: &[String]) -> Result<ExitCode, String> {
     let mut cfg = Config::new(m, 1);
     let (mut case, mut all, mut out): (Option<u8>, bool, Option<PathBuf>) = (None, false, None);
     let mut model_error = None;
+    let mut flight = false;
     let mut it = args[1..].iter();
     let num = |flag: &str, v: Option<&String>| -> Result<f64, String> {
         let v = v.ok_or(format!("{flag} needs a value"))?;
@@ -174,6 +176,7 @@ fn simulate_cmd(sweep: bool, args: &[String]) -> Result<ExitCode, String> {
             "--integral" => cfg.integral = true,
             "--sample-rate" => cfg.sample_rate = Some(num("--sample-rate", it.next())?),
             "--limits" => cfg.spec_limits(m),
+            "--flight" => flight = true,
             "--param" => {
                 let v = it.next().ok_or("--param needs NAME=VALUE")?;
                 let (n, x) = v
@@ -193,7 +196,11 @@ fn simulate_cmd(sweep: bool, args: &[String]) -> Result<ExitCode, String> {
     let out = out.ok_or(format!("--out DIR is required\n{USAGE}"))?;
     std::fs::create_dir_all(&out).map_err(|e| format!("{}: {e}", out.display()))?;
     if sweep {
-        run_sweep(m, &out, &cfg)?;
+        if flight {
+            feedlin::sim::flight::figures(m, &out, &cfg)?;
+        } else {
+            run_sweep(m, &out, &cfg)?;
+        }
         println!(
             "{}",
             serde_json::json!({"sweep": m.info().name, "out": out.display().to_string()})

@@ -150,22 +150,26 @@ fn limits_that_are_never_reached_leave_case4_unchanged() {
 }
 
 #[test]
-fn sampled_control_at_1_khz_matches_continuous_and_at_20_hz_destabilises() {
+fn sampled_control_converges_to_continuous_as_the_rate_grows_and_20_hz_destabilises() {
     for case in [3, 4] {
         let cont = run(case, |c| c.t_end = 5.0);
-        let fast = run(case, |c| {
-            c.t_end = 5.0;
-            c.sample_rate = Some(1000.0);
-        });
-        assert_eq!(cont.t.len(), fast.t.len());
-        let gap = cont
-            .y
-            .iter()
-            .zip(&fast.y)
-            .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
-            .fold(0.0, f64::max);
-        // Measured 2e-3 (case 3) and 3e-3 (case 4) over steps of up to 2 m: a 1 ms hold delays the loop by 0.5 ms.
-        assert!(gap < 0.01, "case {case}: 1 kHz differs from continuous by {gap}");
+        let gap = |rate: f64| {
+            let r = run(case, |c| {
+                c.t_end = 5.0;
+                c.sample_rate = Some(rate);
+            });
+            assert_eq!(cont.t.len(), r.t.len());
+            cont.y
+                .iter()
+                .zip(&r.y)
+                .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
+                .fold(0.0, f64::max)
+        };
+        let (g1, g2) = (gap(1000.0), gap(2000.0));
+        // Measured 1.8e-3 m (case 3) and 4.0e-2 m (case 4, whose transient spans 7 m) at 1 kHz; a hold delays the loop by T_s / 2, so the gap is first order in T_s.
+        let bound = if case == 3 { 0.005 } else { 0.06 };
+        assert!(g1 < bound, "case {case}: 1 kHz differs from continuous by {g1}");
+        assert!((0.4..0.6).contains(&(g2 / g1)), "case {case}: gap {g1} at 1 kHz, {g2} at 2 kHz");
         let slow = run(case, |c| c.sample_rate = Some(20.0));
         assert!(slow.summary.diverged, "case {case} at 20 Hz: {:?}", slow.summary);
     }

@@ -35,6 +35,7 @@
 //! (100) at a sample. A law that cannot be evaluated ends the run as singular.
 
 pub mod closed;
+pub mod flight;
 pub mod inner;
 pub mod outer;
 pub mod reference;

@@ -59,7 +59,7 @@ pub fn grid(
     clippy::too_many_arguments,
     reason = "one call per sweep, all positional data"
 )]
-fn write(
+pub(crate) fn write(
     dir: &Path,
     stem: &str,
     t_end: f64,
