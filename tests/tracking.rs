@@ -60,7 +60,11 @@ fn case3_tracks_the_circle_with_rms_error_below_15_mm_and_case1_tracks_it_exactl
     assert!(worst(&s.tracking_rms) < 0.015, "{:?}", s.tracking_rms);
     // Case 1: exact feedforward from rest, so the error stays at rounding level.
     let r1 = run(1, |c| c.reference = ReferenceKind::Circle);
-    assert!(worst(&r1.summary.tracking_max) < 1e-9, "{:?}", r1.summary.tracking_max);
+    assert!(
+        worst(&r1.summary.tracking_max) < 1e-9,
+        "{:?}",
+        r1.summary.tracking_max
+    );
 }
 
 #[test]
@@ -78,9 +82,17 @@ fn a_csv_of_the_circle_tracks_like_the_analytic_circle() {
     let path = dir.join("circle.csv");
     std::fs::write(&path, text).unwrap();
     let sampled = run(3, |c| c.reference = ReferenceKind::Csv(path));
-    let (a, b) = (&analytic.summary.tracking_rms, &sampled.summary.tracking_rms);
+    let (a, b) = (
+        &analytic.summary.tracking_rms,
+        &sampled.summary.tracking_rms,
+    );
     for i in 0..a.len() {
-        assert!((a[i] - b[i]).abs() < 0.1 * a[i] + 1e-4, "output {i}: {} vs {}", a[i], b[i]);
+        assert!(
+            (a[i] - b[i]).abs() < 0.1 * a[i] + 1e-4,
+            "output {i}: {} vs {}",
+            a[i],
+            b[i]
+        );
     }
 }
 
@@ -113,7 +125,12 @@ fn integral_action_removes_case3_offset_under_ten_percent_model_error() {
             c.controller = kind;
         })
         .summary;
-        assert!(s.final_error < 0.02 && plain.final_error > 0.5, "{kind:?}: {} vs {}", s.final_error, plain.final_error);
+        assert!(
+            s.final_error < 0.02 && plain.final_error > 0.5,
+            "{kind:?}: {} vs {}",
+            s.final_error,
+            plain.final_error
+        );
     }
 }
 
@@ -135,7 +152,10 @@ fn spec_limits_saturate_case3_commands_and_the_summary_reports_it() {
     }
     let sat = &r.summary.saturation_time_s;
     assert_eq!(sat.len(), 6);
-    assert!(sat.iter().any(|(n, t)| n.starts_with("as") && *t > 0.1), "{sat:?}");
+    assert!(
+        sat.iter().any(|(n, t)| n.starts_with("as") && *t > 0.1),
+        "{sat:?}"
+    );
     // Without limits nothing is reported and nothing saturates.
     assert!(run(3, |_| {}).summary.saturation_time_s.is_empty());
 }
@@ -168,10 +188,20 @@ fn sampled_control_converges_to_continuous_as_the_rate_grows_and_20_hz_destabili
         let (g1, g2) = (gap(1000.0), gap(2000.0));
         // Measured 1.8e-3 m (case 3) and 4.0e-2 m (case 4, whose transient spans 7 m) at 1 kHz; a hold delays the loop by T_s / 2, so the gap is first order in T_s.
         let bound = if case == 3 { 0.005 } else { 0.06 };
-        assert!(g1 < bound, "case {case}: 1 kHz differs from continuous by {g1}");
-        assert!((0.4..0.6).contains(&(g2 / g1)), "case {case}: gap {g1} at 1 kHz, {g2} at 2 kHz");
+        assert!(
+            g1 < bound,
+            "case {case}: 1 kHz differs from continuous by {g1}"
+        );
+        assert!(
+            (0.4..0.6).contains(&(g2 / g1)),
+            "case {case}: gap {g1} at 1 kHz, {g2} at 2 kHz"
+        );
         let slow = run(case, |c| c.sample_rate = Some(20.0));
-        assert!(slow.summary.diverged, "case {case} at 20 Hz: {:?}", slow.summary);
+        assert!(
+            slow.summary.diverged,
+            "case {case} at 20 Hz: {:?}",
+            slow.summary
+        );
     }
 }
 
@@ -191,6 +221,11 @@ fn closed_loop_right_hand_side_does_not_allocate() {
             cl.rhs(0.1 + 1e-3 * k as f64, &s0, &mut dx).unwrap();
         }
         let after = allocations();
-        assert_eq!(after - before, 0, "case {case}: {} allocations in 100 evaluations", after - before);
+        assert_eq!(
+            after - before,
+            0,
+            "case {case}: {} allocations in 100 evaluations",
+            after - before
+        );
     }
 }

@@ -1271,11 +1271,20 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
         }
     );
     // [actuators.limits] as data for the runtime (input saturation, state stops).
-    let limits: Vec<TokenStream> = m.actuators.iter().flat_map(|a| &a.limits).map(|l| {
-        let on = if l.input { quote!(crate::LimitOn::Input) } else { quote!(crate::LimitOn::State) };
-        let (index, min, max) = (Literal::usize_unsuffixed(l.index), lit(l.min), lit(l.max));
-        quote!(crate::Limit { on: #on, index: #index, min: #min, max: #max })
-    }).collect();
+    let limits: Vec<TokenStream> = m
+        .actuators
+        .iter()
+        .flat_map(|a| &a.limits)
+        .map(|l| {
+            let on = if l.input {
+                quote!(crate::LimitOn::Input)
+            } else {
+                quote!(crate::LimitOn::State)
+            };
+            let (index, min, max) = (Literal::usize_unsuffixed(l.index), lit(l.min), lit(l.max));
+            quote!(crate::Limit { on: #on, index: #index, min: #min, max: #max })
+        })
+        .collect();
     let tokens = quote! {
         /// Number of plant states.
         pub const NX: usize = #nx;

@@ -353,27 +353,48 @@ fn limits(
             (Some(i), _) => (true, i),
             (None, Some(i)) => (false, i),
             (None, None) => {
-                let names: Vec<&str> = act_inputs.iter().chain(act_states).map(|&k| syms[k].name.as_str()).collect();
+                let names: Vec<&str> = act_inputs
+                    .iter()
+                    .chain(act_states)
+                    .map(|&k| syms[k].name.as_str())
+                    .collect();
                 errs.push(
-                    src.error(e.key_offset, format!("limit for unknown actuator input or state `{}`", e.name))
-                        .with_note(format!("actuator inputs and states: {}", names.join(", "))),
+                    src.error(
+                        e.key_offset,
+                        format!("limit for unknown actuator input or state `{}`", e.name),
+                    )
+                    .with_note(format!("actuator inputs and states: {}", names.join(", "))),
                 );
                 continue;
             }
         };
         if !(e.min.is_finite() && e.max.is_finite()) {
-            errs.push(src.error(e.value_offset, format!("limit `{}` must be finite, not [{}, {}]", e.name, e.min, e.max)));
+            errs.push(src.error(
+                e.value_offset,
+                format!(
+                    "limit `{}` must be finite, not [{}, {}]",
+                    e.name, e.min, e.max
+                ),
+            ));
             continue;
         }
         if e.min > e.max {
-            errs.push(src.error(e.value_offset, format!("limit `{}` has min {} above max {}", e.name, e.min, e.max)));
+            errs.push(src.error(
+                e.value_offset,
+                format!("limit `{}` has min {} above max {}", e.name, e.min, e.max),
+            ));
             continue;
         }
         if out.iter().any(|l| l.input == input && l.index == index) {
             errs.push(src.error(e.key_offset, format!("duplicate limit `{}`", e.name)));
             continue;
         }
-        out.push(Limit { input, index, min: e.min, max: e.max });
+        out.push(Limit {
+            input,
+            index,
+            min: e.min,
+            max: e.max,
+        });
     }
     out
 }

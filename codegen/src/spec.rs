@@ -195,8 +195,11 @@ fn limit_entries(src: &SourceMap, t: &Table, errs: &mut Vec<Diagnostic>) -> Vec<
                 max,
             }),
             None => errs.push(
-                src.error(key_offset, format!("limit `{name}` must be an array [min, max] of two numbers"))
-                    .with_note("for example `wm1 = [0, 1200]`"),
+                src.error(
+                    key_offset,
+                    format!("limit `{name}` must be an array [min, max] of two numbers"),
+                )
+                .with_note("for example `wm1 = [0, 1200]`"),
             ),
         }
     }

@@ -347,7 +347,13 @@ impl<'a> Closed<'a> {
     }
 
     /// Evaluates generated function `id` into `out`, with the plant's or the controller's parameters.
-    fn call(&self, id: Option<usize>, a: Args<'_>, plant: bool, out: &mut [f64]) -> Result<(), Stop> {
+    fn call(
+        &self,
+        id: Option<usize>,
+        a: Args<'_>,
+        plant: bool,
+        out: &mut [f64],
+    ) -> Result<(), Stop> {
         let p = if plant {
             &self.cfg.plant_params
         } else {
@@ -394,12 +400,24 @@ impl<'a> Closed<'a> {
         self.traj.eval(t, &mut b.yr);
         if self.uses_actuators() {
             self.clamp_state(&s[n..n + self.na], b);
-            let a = Args { x, xa: &b.xa, ..Default::default() };
+            let a = Args {
+                x,
+                xa: &b.xa,
+                ..Default::default()
+            };
             self.call(self.ids.drive, a, true, &mut b.u)?;
         } else {
             b.u.copy_from_slice(&b.u_law);
         }
-        self.call(self.ids.h, Args { x, ..Default::default() }, true, &mut b.y)
+        self.call(
+            self.ids.h,
+            Args {
+                x,
+                ..Default::default()
+            },
+            true,
+            &mut b.y,
+        )
     }
 
     /// The discrete controller update of one sample period `ts` after [`Closed::control`] at its start: controller states by the ZOH-discretised outer law, command filters exactly (p <- p + tau (1 - e^(-ts/tau)) p').
@@ -435,7 +453,11 @@ impl<'a> Closed<'a> {
         self.traj.eval(t, &mut b.yr);
         let stride = self.traj.order + 1;
         if self.outer.needs_z() {
-            let zid = if self.cfg.case == 4 { ids.full_t } else { ids.t };
+            let zid = if self.cfg.case == 4 {
+                ids.full_t
+            } else {
+                ids.t
+            };
             self.call(zid, ax, false, &mut b.z)?;
         }
         self.outer.v(xk, &b.z, &b.yr, stride, &mut b.v);
@@ -492,7 +514,15 @@ impl<'a> Closed<'a> {
             row += r;
         }
         let at = |xa: &[f64], out: &mut [f64]| {
-            self.call(self.ids.act_t, Args { xa, ..Default::default() }, false, out)
+            self.call(
+                self.ids.act_t,
+                Args {
+                    xa,
+                    ..Default::default()
+                },
+                false,
+                out,
+            )
         };
         b.n_xa.fill(0.0);
         let scale = b.n_target.iter().fold(1.0f64, |m, v| m.max(v.abs()));
@@ -513,14 +543,15 @@ impl<'a> Closed<'a> {
                     b.n_jac[r * na + k] = (b.n_fp[r] - b.n_f0[r]) / h;
                 }
             }
-            lu_solve(&mut b.n_jac, na, &mut b.rhs[..na]).map_err(|_| {
-                Stop::Singular("actuator trim: act_t Jacobian is singular".into())
-            })?;
+            lu_solve(&mut b.n_jac, na, &mut b.rhs[..na])
+                .map_err(|_| Stop::Singular("actuator trim: act_t Jacobian is singular".into()))?;
             for k in 0..na {
                 b.n_xa[k] -= b.rhs[k];
             }
         }
-        Err(Stop::Singular("actuator trim: Newton on act_t did not converge".into()))
+        Err(Stop::Singular(
+            "actuator trim: Newton on act_t did not converge".into(),
+        ))
     }
 
     /// Case 3's inner loop: u_a into `b.ua`, the command-filter rates into `b.dxf`, y_d and y_a recorded.
@@ -540,8 +571,24 @@ impl<'a> Closed<'a> {
         }
         self.outer
             .v_dot(xk, &b.y, &b.z, &b.yr, stride, &b.y_top, &mut b.v_dot);
-        self.call(ids.b_dot, Args { xdot: &b.xdot, ..ax }, false, &mut b.b_dot)?;
-        self.call(ids.beta_dot, Args { xdot: &b.xdot, ..ax }, false, &mut b.beta_dot)?;
+        self.call(
+            ids.b_dot,
+            Args {
+                xdot: &b.xdot,
+                ..ax
+            },
+            false,
+            &mut b.b_dot,
+        )?;
+        self.call(
+            ids.beta_dot,
+            Args {
+                xdot: &b.xdot,
+                ..ax
+            },
+            false,
+            &mut b.beta_dot,
+        )?;
         for i in 0..m {
             let mut acc = 0.0;
             for j in 0..m {
@@ -554,7 +601,12 @@ impl<'a> Closed<'a> {
         lu_solve(&mut b.lu[..m * m], m, &mut b.rhs[..m])
             .map_err(|e| Stop::Singular(format!("u': beta {e}")))?;
         self.call(ids.reference, Args { u: &b.u_law, ..ax }, false, &mut b.yd)?;
-        self.call(ids.reference_jacobian, Args { u: &b.u_law, ..ax }, false, &mut b.jac)?;
+        self.call(
+            ids.reference_jacobian,
+            Args { u: &b.u_law, ..ax },
+            false,
+            &mut b.jac,
+        )?;
         self.call(ids.act_t, ax, false, &mut b.zeta_a)?;
         self.call(ids.act_b, ax, false, &mut b.act_b)?;
         self.call(ids.act_beta, ax, false, &mut b.act_beta)?;
@@ -586,13 +638,23 @@ impl<'a> Closed<'a> {
     }
 
     /// Plant and actuator rates for the commands in `b` (u_law in Case 1, ua otherwise), into `dx[..n + na]`; recomputes x' unless `have_xdot`.
-    pub fn plant_rate(&self, s: &[f64], b: &mut Buf, have_xdot: bool, dx: &mut [f64]) -> Result<(), Stop> {
+    pub fn plant_rate(
+        &self,
+        s: &[f64],
+        b: &mut Buf,
+        have_xdot: bool,
+        dx: &mut [f64],
+    ) -> Result<(), Stop> {
         let (n, na) = (self.n, self.na);
         let ids = self.ids;
         let x = &s[..n];
         if !self.uses_actuators() {
             if !have_xdot {
-                let a = Args { x, u: &b.u_law, ..Default::default() };
+                let a = Args {
+                    x,
+                    u: &b.u_law,
+                    ..Default::default()
+                };
                 self.call(ids.xdot, a, true, &mut b.xdot)?;
             }
             dx[..n].copy_from_slice(&b.xdot);
@@ -600,12 +662,20 @@ impl<'a> Closed<'a> {
         }
         if !have_xdot {
             self.clamp_state(&s[n..n + na], b);
-            let a = Args { x, xa: &b.xa, ..Default::default() };
+            let a = Args {
+                x,
+                xa: &b.xa,
+                ..Default::default()
+            };
             self.call(ids.drive, a, true, &mut b.u)?;
             self.call(ids.xdot, Args { u: &b.u, ..a }, true, &mut b.xdot)?;
         }
         dx[..n].copy_from_slice(&b.xdot);
-        let a = Args { x, xa: &b.xa, ..Default::default() };
+        let a = Args {
+            x,
+            xa: &b.xa,
+            ..Default::default()
+        };
         self.call(ids.fa, a, true, &mut b.fa)?;
         self.call(ids.ga, a, true, &mut b.ga)?;
         let nua = b.ua.len();
@@ -654,7 +724,6 @@ impl<'a> Closed<'a> {
         }
         Ok(())
     }
-
 }
 
 #[cfg(test)]

@@ -27,28 +27,45 @@ pub fn figures(model: &dyn Model, dir: &Path, base: &Config) -> Result<(), Strin
         return Err(format!(
             "--flight needs actuators and a reference map (Cases 3 and 4); model {} has {}",
             info.name,
-            if info.has_actuators { "no reference map" } else { "no actuators" }
+            if info.has_actuators {
+                "no reference map"
+            } else {
+                "no actuators"
+            }
         ));
     }
     circle(model, dir, base)?;
     integral(model, dir, base)?;
     let spec = Limits::from_spec(info);
     if spec.is_free() {
-        eprintln!("{}: no [actuators.limits] in the spec, so no limit figures", info.name);
+        eprintln!(
+            "{}: no [actuators.limits] in the spec, so no limit figures",
+            info.name
+        );
     } else {
         limits(model, dir, base, &spec)?;
     }
     let cases = [3.0, 4.0];
-    let cells = grid(model, base, &RATES, &cases, "sample rate", &|c, rate, case| {
-        c.case = case as u8;
-        c.sample_rate = Some(rate);
-        Ok(())
-    })?;
+    let cells = grid(
+        model,
+        base,
+        &RATES,
+        &cases,
+        "sample rate",
+        &|c, rate, case| {
+            c.case = case as u8;
+            c.sample_rate = Some(rate);
+            Ok(())
+        },
+    )?;
     write(
         dir,
         "sweep_sample_rate",
         base.t_end,
-        &format!("{}: Cases 3 and 4 over the controller sample rate (zero-order hold)", info.name),
+        &format!(
+            "{}: Cases 3 and 4 over the controller sample rate (zero-order hold)",
+            info.name
+        ),
         ("sample rate [Hz]", "case"),
         &RATES,
         &cases,
@@ -63,7 +80,10 @@ fn with(model: &dyn Model, base: &Config, edit: impl FnOnce(&mut Config)) -> Res
 }
 
 fn series(r: &Run, f: impl Fn(&[f64], &[f64]) -> f64) -> Vec<(f64, f64)> {
-    r.t.iter().zip(r.y.iter().zip(&r.y_des)).map(|(t, (y, d))| (*t, f(y, d))).collect()
+    r.t.iter()
+        .zip(r.y.iter().zip(&r.y_des))
+        .map(|(t, (y, d))| (*t, f(y, d)))
+        .collect()
 }
 
 fn label(r: &Run, what: &str) -> String {
@@ -81,21 +101,33 @@ fn circle(model: &dyn Model, dir: &Path, base: &Config) -> Result<(), String> {
     let (a, b) = (ch[0], *ch.get(1).unwrap_or(&ch[0]));
     let runs: Vec<Run> = [3u8, 4]
         .iter()
-        .map(|&case| with(model, base, |c| {
-            c.case = case;
-            c.reference = ReferenceKind::Circle;
-        }))
+        .map(|&case| {
+            with(model, base, |c| {
+                c.case = case;
+                c.reference = ReferenceKind::Circle;
+            })
+        })
         .collect::<Result<_, _>>()?;
     let mut plane = vec![(
         "reference".to_string(),
-        runs[0].y_des.iter().map(|d| (d[a], d[b])).collect::<Vec<_>>(),
+        runs[0]
+            .y_des
+            .iter()
+            .map(|d| (d[a], d[b]))
+            .collect::<Vec<_>>(),
     )];
     let mut err = Vec::new();
     for r in &runs {
         plane.push((label(r, ""), r.y.iter().map(|y| (y[a], y[b])).collect()));
         err.push((
             label(r, "|error|"),
-            series(r, |y, d| y.iter().zip(d).map(|(p, q)| (p - q).powi(2)).sum::<f64>().sqrt()),
+            series(r, |y, d| {
+                y.iter()
+                    .zip(d)
+                    .map(|(p, q)| (p - q).powi(2))
+                    .sum::<f64>()
+                    .sqrt()
+            }),
         ));
     }
     let panels = vec![
@@ -113,8 +145,12 @@ fn circle(model: &dyn Model, dir: &Path, base: &Config) -> Result<(), String> {
             series: err,
         },
     ];
-    plot_panels(&dir.join("flight_circle.svg"), &format!("{}: circle reference", info.name), &panels)
-        .map_err(|e| e.to_string())
+    plot_panels(
+        &dir.join("flight_circle.svg"),
+        &format!("{}: circle reference", info.name),
+        &panels,
+    )
+    .map_err(|e| e.to_string())
 }
 
 /// Case 3 under a 10 % modelling error over 40 s, with and without integral action.
@@ -140,7 +176,11 @@ fn integral(model: &dyn Model, dir: &Path, base: &Config) -> Result<(), String> 
             series: runs
                 .iter()
                 .map(|(on, r)| {
-                    let name = if *on { "with integral action" } else { "paper's weights" };
+                    let name = if *on {
+                        "with integral action"
+                    } else {
+                        "paper's weights"
+                    };
                     (name.to_string(), series(r, |y, _| y[i]))
                 })
                 .chain([("reference".to_string(), series(&runs[0].1, |_, d| d[i]))])
@@ -158,8 +198,15 @@ fn integral(model: &dyn Model, dir: &Path, base: &Config) -> Result<(), String> 
 /// Groups of actuator inputs and states by name prefix (trailing digits and `_cmd` dropped): the tri-rotor's motors and servos.
 fn groups(info: &feedlin_generated::ModelInfo) -> Vec<String> {
     let mut g: Vec<String> = Vec::new();
-    for n in info.actuator_input_names.iter().chain(info.actuator_state_names) {
-        let p = n.trim_end_matches("_cmd").trim_end_matches(|c: char| c.is_ascii_digit()).to_string();
+    for n in info
+        .actuator_input_names
+        .iter()
+        .chain(info.actuator_state_names)
+    {
+        let p = n
+            .trim_end_matches("_cmd")
+            .trim_end_matches(|c: char| c.is_ascii_digit())
+            .to_string();
         if !g.contains(&p) {
             g.push(p);
         }
@@ -171,8 +218,14 @@ fn groups(info: &feedlin_generated::ModelInfo) -> Vec<String> {
 fn scaled(info: &feedlin_generated::ModelInfo, spec: &Limits, scale: &[f64]) -> Limits {
     let gs = groups(info);
     let f = |name: &str| {
-        let p = name.trim_end_matches("_cmd").trim_end_matches(|c: char| c.is_ascii_digit());
-        gs.iter().position(|g| g == p).and_then(|k| scale.get(k)).copied().unwrap_or(1.0)
+        let p = name
+            .trim_end_matches("_cmd")
+            .trim_end_matches(|c: char| c.is_ascii_digit());
+        gs.iter()
+            .position(|g| g == p)
+            .and_then(|k| scale.get(k))
+            .copied()
+            .unwrap_or(1.0)
     };
     let mut l = spec.clone();
     for (b, n) in l.input.iter_mut().zip(info.actuator_input_names) {
@@ -189,16 +242,21 @@ fn limits(model: &dyn Model, dir: &Path, base: &Config, spec: &Limits) -> Result
     let info = model.info();
     let runs: Vec<Run> = [3u8, 4]
         .iter()
-        .map(|&case| with(model, base, |c| {
-            c.case = case;
-            c.limits = spec.clone();
-        }))
+        .map(|&case| {
+            with(model, base, |c| {
+                c.case = case;
+                c.limits = spec.clone();
+            })
+        })
         .collect::<Result<_, _>>()?;
     let mut panels: Vec<Panel> = (0..info.output_names.len())
         .map(|i| Panel {
             title: info.output_names[i].to_string(),
             y_label: info.output_names[i].to_string(),
-            series: runs.iter().map(|r| (label(r, ""), series(r, |y, _| y[i]))).collect(),
+            series: runs
+                .iter()
+                .map(|r| (label(r, ""), series(r, |y, _| y[i])))
+                .collect(),
         })
         .collect();
     for (j, n) in info.actuator_state_names.iter().enumerate() {
@@ -207,26 +265,44 @@ fn limits(model: &dyn Model, dir: &Path, base: &Config, spec: &Limits) -> Result
             y_label: n.to_string(),
             series: runs
                 .iter()
-                .map(|r| (label(r, ""), r.t.iter().zip(&r.xa).map(|(t, x)| (*t, x[j])).collect()))
+                .map(|r| {
+                    (
+                        label(r, ""),
+                        r.t.iter().zip(&r.xa).map(|(t, x)| (*t, x[j])).collect(),
+                    )
+                })
                 .collect(),
         });
     }
     plot_panels(
         &dir.join("flight_limits.svg"),
-        &format!("{}: cases 3 and 4 under the spec's actuator limits", info.name),
+        &format!(
+            "{}: cases 3 and 4 under the spec's actuator limits",
+            info.name
+        ),
         &panels,
     )
     .map_err(|e| e.to_string())?;
     let gs = groups(info);
     for case in [3u8, 4] {
-        let cells = grid(model, base, &LIMIT_SCALES, &LIMIT_SCALES, &format!("limits case {case}"), &|c, a, b| {
-            c.case = case;
-            c.limits = scaled(info, spec, &[a, b]);
-            Ok(())
-        })?;
+        let cells = grid(
+            model,
+            base,
+            &LIMIT_SCALES,
+            &LIMIT_SCALES,
+            &format!("limits case {case}"),
+            &|c, a, b| {
+                c.case = case;
+                c.limits = scaled(info, spec, &[a, b]);
+                Ok(())
+            },
+        )?;
         let names = (
             format!("factor on the {}* limits", gs[0]),
-            format!("factor on the {}* limits", gs.get(1).cloned().unwrap_or_default()),
+            format!(
+                "factor on the {}* limits",
+                gs.get(1).cloned().unwrap_or_default()
+            ),
         );
         write(
             dir,

@@ -45,14 +45,14 @@ pub mod sweep;
 
 use crate::eval::call;
 use crate::integrate::{dp45, rk4, Dp45Options, EventKind, Span};
-use closed::{Closed, Stop};
 pub use closed::Limits;
+use closed::{Closed, Stop};
 use feedlin_generated::{Args, Model};
 use nalgebra::{DMatrix, DVector};
-use outer::Outer;
 pub use outer::ControllerKind;
-pub use reference::{ReferenceKind, Shape};
+use outer::Outer;
 use reference::Trajectory;
+pub use reference::{ReferenceKind, Shape};
 use std::cell::RefCell;
 
 /// Settling band: a fraction of each output's reference step.
@@ -536,7 +536,10 @@ fn setup<'a>(model: &'a dyn Model, cfg: &'a Config, sc: &Scenario) -> Result<Clo
 }
 
 /// The closed loop of a run and its initial state (plant, actuators, controller, filters), for benchmarks and tests of the right-hand side.
-pub fn closed_loop<'a>(model: &'a dyn Model, cfg: &'a Config) -> Result<(Closed<'a>, Vec<f64>), String> {
+pub fn closed_loop<'a>(
+    model: &'a dyn Model,
+    cfg: &'a Config,
+) -> Result<(Closed<'a>, Vec<f64>), String> {
     check_case(model.info(), cfg)?;
     let sc = scenario(model, cfg)?;
     let cl = setup(model, cfg, &sc)?;
@@ -631,14 +634,31 @@ pub fn simulate(model: &dyn Model, cfg: &Config) -> Result<Run, String> {
         run.yd.push(if case3 { b.yd.clone() } else { vec![] });
         ya_rows.push(if case3 { b.ya.clone() } else { vec![] });
         if act {
-            sat.iter_mut().zip(&b.ua_saturated).for_each(|(c, s)| *c += usize::from(*s));
-            at_lim.iter_mut().zip(&b.xa_at_limit).for_each(|(c, s)| *c += usize::from(*s));
+            sat.iter_mut()
+                .zip(&b.ua_saturated)
+                .for_each(|(c, s)| *c += usize::from(*s));
+            at_lim
+                .iter_mut()
+                .zip(&b.xa_at_limit)
+                .for_each(|(c, s)| *c += usize::from(*s));
         }
         Ok(())
     };
-    let ended = integrate(&cl, &mut s0, &stop, &mut record)?;
-    drop(record);
-    finish(model, cfg, &sc, &cl, &mut run, &ya_rows, ended, stop.into_inner())?;
+    // The recorder borrows the run's rows until the integration ends.
+    let ended = {
+        let record = &mut record;
+        integrate(&cl, &mut s0, &stop, record)?
+    };
+    finish(
+        model,
+        cfg,
+        &sc,
+        &cl,
+        &mut run,
+        &ya_rows,
+        ended,
+        stop.into_inner(),
+    )?;
     let limit_times = |counts: &[usize], names: &[&str], lims: &[(f64, f64)]| {
         counts
             .iter()
@@ -665,7 +685,7 @@ fn integrate(
     cl: &Closed<'_>,
     s0: &mut [f64],
     stop: &RefCell<Option<Stop>>,
-    record: &mut dyn FnMut(f64, &[f64]) -> Result<(), Stop>,
+    record: &mut sampled::Recorder<'_>,
 ) -> Result<Ended, String> {
     let cfg = cl.cfg;
     if let Err(st) = cl.filter_init(s0) {
@@ -777,13 +797,22 @@ fn finish(
     let k = run.t.len().max(1) as f64;
     sm.tracking_rms = (0..no)
         .map(|i| {
-            let ss: f64 = run.y.iter().zip(&run.y_des).map(|(y, d)| (y[i] - d[i]).powi(2)).sum();
+            let ss: f64 = run
+                .y
+                .iter()
+                .zip(&run.y_des)
+                .map(|(y, d)| (y[i] - d[i]).powi(2))
+                .sum();
             (ss / k).sqrt()
         })
         .collect();
     sm.tracking_max = (0..no)
         .map(|i| {
-            run.y.iter().zip(&run.y_des).map(|(y, d)| (y[i] - d[i]).abs()).fold(0.0, f64::max)
+            run.y
+                .iter()
+                .zip(&run.y_des)
+                .map(|(y, d)| (y[i] - d[i]).abs())
+                .fold(0.0, f64::max)
         })
         .collect();
     if cfg.case == 3 {

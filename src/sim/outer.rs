@@ -43,6 +43,10 @@ impl std::str::FromStr for ControllerKind {
 }
 
 #[derive(Clone, Debug)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "one per output channel, built once per run"
+)]
 enum Channel {
     /// v = y_d^(r) + C x_k with x_k' = A x_k + B e; `zoh` = (A_d, B_d) once discretised.
     Dynamic {
@@ -255,7 +259,11 @@ impl Outer {
                 }
                 Channel::Static { gains, integral } => {
                     let (k, _) = split(gains, *integral, xk);
-                    let qd = if integral.is_some() { gains[0] * e } else { 0.0 };
+                    let qd = if integral.is_some() {
+                        gains[0] * e
+                    } else {
+                        0.0
+                    };
                     let mut acc = 0.0;
                     for j in 0..r {
                         let zd = if j + 1 < r { z[row + j + 1] } else { y_top[i] };
@@ -293,7 +301,15 @@ impl Outer {
     }
 
     /// One sample period of the discretised controller (after [`Outer::discretise`]): x_k <- A_d x_k + B_d e, q <- q + ts e.
-    pub fn step(&self, xk: &mut [f64], y: &[f64], yd: &[f64], stride: usize, ts: f64, tmp: &mut [f64]) {
+    pub fn step(
+        &self,
+        xk: &mut [f64],
+        y: &[f64],
+        yd: &[f64],
+        stride: usize,
+        ts: f64,
+        tmp: &mut [f64],
+    ) {
         for (i, ch) in self.channels.iter().enumerate() {
             let e = y[i] - yd[i * stride];
             match ch {
@@ -395,10 +411,7 @@ mod tests {
         let o = Outer::design(ControllerKind::Place, &[2], &[3.0], false).unwrap();
         assert_eq!(v_of(&o, &[], &[1.0, 0.0], &[0.0; 4]), vec![-9.0]);
         assert_eq!(v_of(&o, &[], &[0.0, 1.0], &[0.0; 4]), vec![-6.0]);
-        assert_eq!(
-            v_of(&o, &[], &[1.0, 1.0], &[1.0, 1.0, 0.5, 0.0]),
-            vec![0.5]
-        );
+        assert_eq!(v_of(&o, &[], &[1.0, 1.0], &[1.0, 1.0, 0.5, 0.0]), vec![0.5]);
         // v' = y_d^(3) - (k0 (y' - y_d') + k1 (y'' - y_d'')).
         let mut vd = [0.0];
         o.v_dot(&[], &[0.0], &[0.0, 1.0], &[0.0; 4], 4, &[2.0], &mut vd);

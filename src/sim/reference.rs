@@ -204,10 +204,16 @@ impl Trajectory {
             ReferenceKind::Step => Built::Step(y_ref.to_vec()),
             ReferenceKind::Smooth | ReferenceKind::Circle | ReferenceKind::Figure8 => {
                 if !(shape.duration > 0.0 && shape.duration.is_finite()) {
-                    return Err(format!("reference duration {} must be positive", shape.duration));
+                    return Err(format!(
+                        "reference duration {} must be positive",
+                        shape.duration
+                    ));
                 }
                 if !(shape.period > 0.0 && shape.period.is_finite()) {
-                    return Err(format!("reference period {} must be positive", shape.period));
+                    return Err(format!(
+                        "reference period {} must be positive",
+                        shape.period
+                    ));
                 }
                 let largest = y0
                     .iter()
@@ -320,8 +326,13 @@ fn read_csv(
 ) -> Result<Vec<Result<Spline, f64>>, String> {
     let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let at = |line: usize| format!("{}:{}", path.display(), line + 1);
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-    let (hl, header) = lines.next().ok_or(format!("{}: empty file", path.display()))?;
+    let mut lines = text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty());
+    let (hl, header) = lines
+        .next()
+        .ok_or(format!("{}: empty file", path.display()))?;
     let cols: Vec<&str> = header.split(',').map(str::trim).collect();
     if cols.first() != Some(&"t") {
         return Err(format!("{}: the first column must be `t`", at(hl)));
@@ -340,7 +351,12 @@ fn read_csv(
     for (ln, line) in lines {
         let cells: Vec<&str> = line.split(',').map(str::trim).collect();
         if cells.len() != cols.len() {
-            return Err(format!("{}: {} cells, expected {}", at(ln), cells.len(), cols.len()));
+            return Err(format!(
+                "{}: {} cells, expected {}",
+                at(ln),
+                cells.len(),
+                cols.len()
+            ));
         }
         let nums: Result<Vec<f64>, _> = cells.iter().map(|c| c.parse::<f64>()).collect();
         let nums = nums
@@ -558,7 +574,12 @@ mod tests {
                 -0.125 * (0.5 * t).cos(),
             ];
             for k in 0..4 {
-                assert!((o[4 + k] - exact[k]).abs() < 2e-3, "t={t} k={k}: {} vs {}", o[4 + k], exact[k]);
+                assert!(
+                    (o[4 + k] - exact[k]).abs() < 2e-3,
+                    "t={t} k={k}: {} vs {}",
+                    o[4 + k],
+                    exact[k]
+                );
             }
         }
     }
@@ -569,12 +590,26 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("bad.csv");
         std::fs::write(&path, "t,out_q\n0,1\n").unwrap();
-        let e = Trajectory::build(&ReferenceKind::Csv(path.clone()), &Shape::default(), &["out_x"], &[0.0], &[0.0], 3)
-            .unwrap_err();
+        let e = Trajectory::build(
+            &ReferenceKind::Csv(path.clone()),
+            &Shape::default(),
+            &["out_x"],
+            &[0.0],
+            &[0.0],
+            3,
+        )
+        .unwrap_err();
         assert!(e.contains("bad.csv:1") && e.contains("out_q"), "{e}");
         std::fs::write(&path, "t,out_x\n0,1\n0,2\n").unwrap();
-        let e = Trajectory::build(&ReferenceKind::Csv(path), &Shape::default(), &["out_x"], &[0.0], &[0.0], 3)
-            .unwrap_err();
+        let e = Trajectory::build(
+            &ReferenceKind::Csv(path),
+            &Shape::default(),
+            &["out_x"],
+            &[0.0],
+            &[0.0],
+            3,
+        )
+        .unwrap_err();
         assert!(e.contains("bad.csv:3") && e.contains("increase"), "{e}");
     }
 }

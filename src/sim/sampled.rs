@@ -10,12 +10,15 @@ use super::closed::{Closed, Stop};
 /// What ended a sampled run early: the time and the reason.
 pub type Early = Option<(f64, Stop)>;
 
+/// Called at each output time with the state; an error stops the run.
+pub type Recorder<'a> = dyn FnMut(f64, &[f64]) -> Result<(), Stop> + 'a;
+
 /// Runs `cl` from `s0` with control at `rate` Hz; `record(t, s)` is called at each output time (it may stop the run by returning an error, which is then the caller's to report).
 pub fn run(
     cl: &Closed<'_>,
     s0: &[f64],
     rate: f64,
-    record: &mut dyn FnMut(f64, &[f64]) -> Result<(), Stop>,
+    record: &mut Recorder<'_>,
 ) -> Result<Early, String> {
     let cfg = cl.cfg;
     if !(rate > 0.0 && rate.is_finite()) {
@@ -86,7 +89,14 @@ impl Stepper {
     }
 
     /// From ta to tb in equal steps of at most dt; stops at a law failure, a non-finite state or one above 1e12.
-    fn advance(&mut self, cl: &Closed<'_>, x: &mut [f64], ta: f64, tb: f64, dt: f64) -> Result<(), (f64, Stop)> {
+    fn advance(
+        &mut self,
+        cl: &Closed<'_>,
+        x: &mut [f64],
+        ta: f64,
+        tb: f64,
+        dt: f64,
+    ) -> Result<(), (f64, Stop)> {
         let n = x.len();
         let steps = (((tb - ta) / dt) - 1e-9).ceil().max(1.0) as usize;
         let h = (tb - ta) / steps as f64;
@@ -95,24 +105,31 @@ impl Stepper {
             let t = ta + j as f64 * h;
             let [k1, k2, k3, k4] = &mut self.k;
             let fail = |e: Stop| (t, e);
-            cl.plant_rate(x, &mut b, false, &mut k1[..n]).map_err(fail)?;
+            cl.plant_rate(x, &mut b, false, &mut k1[..n])
+                .map_err(fail)?;
             for i in 0..n {
                 self.tmp[i] = x[i] + 0.5 * h * k1[i];
             }
-            cl.plant_rate(&self.tmp, &mut b, false, &mut k2[..n]).map_err(fail)?;
+            cl.plant_rate(&self.tmp, &mut b, false, &mut k2[..n])
+                .map_err(fail)?;
             for i in 0..n {
                 self.tmp[i] = x[i] + 0.5 * h * k2[i];
             }
-            cl.plant_rate(&self.tmp, &mut b, false, &mut k3[..n]).map_err(fail)?;
+            cl.plant_rate(&self.tmp, &mut b, false, &mut k3[..n])
+                .map_err(fail)?;
             for i in 0..n {
                 self.tmp[i] = x[i] + h * k3[i];
             }
-            cl.plant_rate(&self.tmp, &mut b, false, &mut k4[..n]).map_err(fail)?;
+            cl.plant_rate(&self.tmp, &mut b, false, &mut k4[..n])
+                .map_err(fail)?;
             for i in 0..n {
                 x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
             }
             if x.iter().any(|v| !v.is_finite() || v.abs() > 1e12) {
-                return Err((t + h, Stop::Diverged(format!("state overflow at t = {:.3} s", t + h))));
+                return Err((
+                    t + h,
+                    Stop::Diverged(format!("state overflow at t = {:.3} s", t + h)),
+                ));
             }
         }
         Ok(())
