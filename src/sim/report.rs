@@ -6,7 +6,7 @@ use feedlin_generated::Model;
 use std::fmt::Write as _;
 use std::path::Path;
 
-/// CSV columns: t, outputs, plant states, actuator states, plant inputs, actuator commands (names from the model); a case without actuators leaves those columns out.
+/// CSV columns: t, outputs, plant states, actuator states, plant inputs, actuator commands (names from the model), and for references other than the step the reference per output (`ref_NAME`); a case without actuators leaves those columns out.
 pub fn csv(model: &dyn Model, run: &Run) -> String {
     let info = model.info();
     let act = run.xa.first().is_some_and(|r| !r.is_empty()) || run.summary.case >= 2;
@@ -20,6 +20,11 @@ pub fn csv(model: &dyn Model, run: &Run) -> String {
     if act {
         cols.extend(info.actuator_input_names);
     }
+    let moving = run.summary.reference != "step";
+    let ref_cols: Vec<String> = info.output_names.iter().map(|n| format!("ref_{n}")).collect();
+    if moving {
+        cols.extend(ref_cols.iter().map(String::as_str));
+    }
     let mut s = cols.join(",");
     s.push('\n');
     for k in 0..run.t.len() {
@@ -32,6 +37,9 @@ pub fn csv(model: &dyn Model, run: &Run) -> String {
         row.extend(&run.u[k]);
         if act {
             row.extend(&run.ua[k]);
+        }
+        if moving {
+            row.extend(&run.y_des[k]);
         }
         let cells: Vec<String> = row.iter().map(|v| format!("{v:.9e}")).collect();
         let _ = writeln!(s, "{}", cells.join(","));
@@ -63,10 +71,12 @@ pub fn plot_run(model: &dyn Model, run: &Run, path: &Path, title: &str) -> Resul
             .collect();
         for &i in chunk {
             let r = run.y_ref[i];
-            s.push((
-                format!("{} ref", info.output_names[i]),
-                vec![(run.t[0], r), (*run.t.last().unwrap_or(&0.0), r)],
-            ));
+            let line = if run.summary.reference == "step" {
+                vec![(run.t[0], r), (*run.t.last().unwrap_or(&0.0), r)]
+            } else {
+                series(&run.t, &run.y_des, i)
+            };
+            s.push((format!("{} ref", info.output_names[i]), line));
         }
         panels.push(Panel {
             title: "Outputs".into(),
