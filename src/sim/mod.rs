@@ -33,6 +33,12 @@
 //!
 //! Divergence: any plant state above `state_bound` (1e4) or any output error above `error_bound`
 //! (100) at a sample. A law that cannot be evaluated ends the run as singular.
+//!
+//! Beyond the paper (all off by default, so the paper's runs are unchanged): references with
+//! derivatives ([`reference`], v = y_d^(r) + feedback on the error), integral action in every
+//! outer design ([`Config::integral`], [`outer`]), the spec's actuator limits ([`Config::limits`],
+//! [`closed`]) and a sampled-data controller with zero-order hold ([`Config::sample_rate`],
+//! [`sampled`]). [`closed`] holds the right-hand side, which neither allocates nor looks names up.
 
 pub mod closed;
 pub mod flight;

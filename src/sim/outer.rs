@@ -425,26 +425,30 @@ mod tests {
     #[test]
     fn zero_order_hold_discretisation_is_exact_for_the_controller_states() {
         // Under a constant error the ZOH step equals integrating x' = A x + B e over ts.
-        let mut o = Outer::design(ControllerKind::Lsdp, &[2], &[2.0], true).unwrap();
-        let ts = 0.01;
-        o.discretise(ts);
-        let (y, yd) = ([0.3], [0.0; 4]);
-        let mut xk = vec![0.05; o.nk()];
-        let mut exact = xk.clone();
-        let mut tmp = vec![0.0; o.nk()];
-        o.step(&mut xk, &y, &yd, 4, ts, &mut tmp);
-        let steps = 10_000;
-        let h = ts / steps as f64;
-        let mut d = vec![0.0; o.nk()];
-        for _ in 0..steps {
-            // Midpoint rule: second order, ample at h = 1e-6 s.
-            o.deriv(&exact, &y, &yd, 4, &mut d);
-            let mid: Vec<f64> = exact.iter().zip(&d).map(|(x, d)| x + 0.5 * h * d).collect();
-            o.deriv(&mid, &y, &yd, 4, &mut d);
-            exact.iter_mut().zip(&d).for_each(|(x, d)| *x += h * d);
-        }
-        for (a, b) in xk.iter().zip(&exact) {
-            assert!((a - b).abs() < 1e-9 * (1.0 + b.abs()), "{a} vs {b}");
+        for (r, integral, ts) in [(2, true, 0.01), (4, false, 0.01), (4, false, 5e-5)] {
+            let mut o = Outer::design(ControllerKind::Lsdp, &[r], &[2.0], integral).unwrap();
+            o.discretise(ts);
+            let (y, yd) = ([0.3], [0.0; 6]);
+            let mut xk = vec![0.05; o.nk()];
+            let mut exact = xk.clone();
+            let mut tmp = vec![0.0; o.nk()];
+            o.step(&mut xk, &y, &yd, 6, ts, &mut tmp);
+            let steps = 10_000;
+            let h = ts / steps as f64;
+            let mut d = vec![0.0; o.nk()];
+            for _ in 0..steps {
+                // Midpoint rule: second order, ample at h = 1e-6 s.
+                o.deriv(&exact, &y, &yd, 6, &mut d);
+                let mid: Vec<f64> = exact.iter().zip(&d).map(|(x, d)| x + 0.5 * h * d).collect();
+                o.deriv(&mid, &y, &yd, 6, &mut d);
+                exact.iter_mut().zip(&d).for_each(|(x, d)| *x += h * d);
+            }
+            for (a, b) in xk.iter().zip(&exact) {
+                assert!(
+                    (a - b).abs() < 1e-9 * (1.0 + b.abs()),
+                    "r={r} ts={ts}: {a} vs {b}"
+                );
+            }
         }
     }
 }

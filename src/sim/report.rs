@@ -21,7 +21,11 @@ pub fn csv(model: &dyn Model, run: &Run) -> String {
         cols.extend(info.actuator_input_names);
     }
     let moving = run.summary.reference != "step";
-    let ref_cols: Vec<String> = info.output_names.iter().map(|n| format!("ref_{n}")).collect();
+    let ref_cols: Vec<String> = info
+        .output_names
+        .iter()
+        .map(|n| format!("ref_{n}"))
+        .collect();
     if moving {
         cols.extend(ref_cols.iter().map(String::as_str));
     }
