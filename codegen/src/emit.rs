@@ -878,6 +878,17 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
     let zdf = n(d.act.as_ref().map_or(0, |a| a.full.zero_dynamics_dim()));
     let pdef: Vec<TokenStream> = m.params.iter().map(|&k| lit(m.syms[k].default)).collect();
     let (name, spec_path) = (&m.name, cx.spec_path);
+    // [actuators.limits] as data for the runtime (input saturation, state stops).
+    let limits: Vec<TokenStream> = m
+        .actuators
+        .iter()
+        .flat_map(|a| &a.limits)
+        .map(|l| {
+            let on = if l.input { quote!(::feedlin_model::LimitOn::Input) } else { quote!(::feedlin_model::LimitOn::State) };
+            let (index, min, max) = (Literal::usize_unsuffixed(l.index), lit(l.min), lit(l.max));
+            quote!(::feedlin_model::Limit { on: #on, index: #index, min: #min, max: #max })
+        })
+        .collect();
     quote! {
         /// This model in the registry.
         pub struct ThisModel;
@@ -913,6 +924,7 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
             full_singular_set: #full_sing,
             functions: &[#(#infos),*],
             checks: &[#(#checks),*],
+            actuator_limits: &[#(#limits),*],
         };
         /// Parameters from a slice, refusing a wrong length.
         fn params_from(p: &[f64]) -> Result<Params, ::feedlin_model::LawError> {

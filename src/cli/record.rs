@@ -44,6 +44,11 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
         ctrl_params,
         state_bound,
         error_bound,
+        reference,
+        reference_shape,
+        integral,
+        sample_rate,
+        limits,
     } = cfg;
     let wc_used = wc.clone().unwrap_or_else(|| crate::sim::default_wc(model));
     let integrator = match integrator {
@@ -66,6 +71,12 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
         "output_dt": output_dt,
         "state_bound": state_bound,
         "error_bound": error_bound,
+        "reference": reference.name(),
+        "reference_shape": format!("{reference_shape:?}"),
+        "integral": integral,
+        "sample_rate_hz": sample_rate,
+        "actuator_limits": {"input": limits.input.iter().map(|(a, b)| json!([num(*a), num(*b)])).collect::<Vec<_>>(),
+                            "state": limits.state.iter().map(|(a, b)| json!([num(*a), num(*b)])).collect::<Vec<_>>()},
         "parameters": {
             "plant": named(model, plant_params),
             "controller": named(model, ctrl_params),
@@ -116,11 +127,30 @@ pub fn command(
     if let Some(p) = ov.model_error {
         push("--model-error", p.to_string());
     }
+    push("--reference", cfg.reference.name());
+    if let Some(r) = cfg.sample_rate {
+        push("--sample-rate", r.to_string());
+    }
     push("--format", format.into());
     if cfg.from_rest {
         a.push("--from-rest".into());
     }
+    if cfg.integral {
+        a.push("--integral".into());
+    }
+    if cfg.limits.input.iter().chain(&cfg.limits.state).any(|(lo, hi)| lo.is_finite() || hi.is_finite()) {
+        a.push("--limits".into());
+    }
     a
+}
+
+/// JSON has no infinity: an absent bound is null.
+fn num(v: f64) -> Value {
+    if v.is_finite() {
+        json!(v)
+    } else {
+        Value::Null
+    }
 }
 
 /// 64-bit FNV-1a: a small stable hash (std's hasher may change between releases).

@@ -53,6 +53,18 @@ pub struct RunOpts {
     /// Controller parameters = plant parameters * (1 + PCT/100), after every --param
     #[arg(long, value_name = "PCT", value_parser = values::percent, allow_negative_numbers = true)]
     pub model_error: Option<f64>,
+    /// Output reference: step (the paper's), smooth (minimum snap), circle, figure8, or a CSV file of samples
+    #[arg(long, value_name = "KIND", default_value = "step", value_parser = |s: &str| s.parse::<crate::sim::ReferenceKind>())]
+    pub reference: crate::sim::ReferenceKind,
+    /// Integral action in the outer loop (off by default, so the paper's figures reproduce)
+    #[arg(long)]
+    pub integral: bool,
+    /// Run the controller sampled at HZ with a zero-order hold (the plant stays continuous)
+    #[arg(long, value_name = "HZ", value_parser = values::positive)]
+    pub sample_rate: Option<f64>,
+    /// Apply the spec's [actuators.limits] (input saturation, state stops) in cases 2-4
+    #[arg(long)]
+    pub limits: bool,
     /// Figure format
     #[arg(long, value_enum, default_value_t = Format::Svg)]
     pub format: Format,
@@ -133,6 +145,12 @@ pub fn config(model: &dyn Model, o: &RunOpts, case: u8) -> Result<(Config, Overr
     }
     if let Some(pct) = o.model_error {
         cfg.model_error(pct);
+    }
+    cfg.reference = o.reference.clone();
+    cfg.integral = o.integral;
+    cfg.sample_rate = o.sample_rate;
+    if o.limits {
+        cfg.spec_limits(model);
     }
     check_limits(&cfg)?;
     let ov = Overrides {

@@ -16,6 +16,9 @@ pub struct SweepArgs {
     model: String,
     #[command(flatten)]
     opts: RunOpts,
+    /// Instead of the lag sweeps: circle tracking, integral action, actuator-limit and sample-rate figures (tri-rotor style models)
+    #[arg(long)]
+    flight: bool,
 }
 
 /// An indicatif bar per grid.
@@ -65,6 +68,9 @@ pub fn run(models: Models, program: &str, a: &SweepArgs) -> Result<(), CliError>
     let o = &a.opts;
     let (base, ov): (_, Overrides) = config(m, o, 2)?;
     make_dir(&o.out_dir)?;
+    if a.flight {
+        return crate::sim::flight::figures(m, &o.out_dir, &base).map_err(CliError::Failed);
+    }
     let started = std::time::Instant::now();
     let grids = if std::io::stderr().is_terminal() {
         sweep(m, &o.out_dir, &base, o.format.ext(), &Bar(Mutex::new(None)))

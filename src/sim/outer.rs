@@ -13,9 +13,9 @@
 //!   symmetric root locus its closed-loop poles lie on a Butterworth pattern of radius wc.
 
 use crate::lqr::chain_gains_repeated;
-use crate::lsdp::integrator_chain_design;
+use crate::lsdp::{integral_chain_design, integrator_chain_design};
 use crate::statespace::StateSpace;
-use nalgebra::DVector;
+use nalgebra::DMatrix;
 
 /// Which outer-loop design to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -43,9 +43,22 @@ impl std::str::FromStr for ControllerKind {
 }
 
 #[derive(Clone, Debug)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "one per output channel, built once per run"
+)]
 enum Channel {
-    Dynamic { ss: StateSpace, off: usize },
-    Static { gains: Vec<f64> },
+    /// v = y_d^(r) + C x_k with x_k' = A x_k + B e; `zoh` = (A_d, B_d) once discretised.
+    Dynamic {
+        ss: StateSpace,
+        off: usize,
+        zoh: Option<(DMatrix<f64>, DMatrix<f64>)>,
+    },
+    /// v = y_d^(r) - sum_j k_j (zeta_j - y_d^(j)), preceded by - k_I q with q' = e when `integral` holds q's offset.
+    Static {
+        gains: Vec<f64>,
+        integral: Option<usize>,
+    },
 }
 
 /// Robustness figures of one loop-shaping channel design.
@@ -60,6 +73,11 @@ pub struct LsdpMargins {
 }
 
 /// The outer controller of all channels.
+///
+/// Signals are passed channel by channel: `y` the outputs, `z` the normal-form coordinates
+/// (rows channel by channel, needed by the static designs only), `yd` the reference with its
+/// derivatives, `yd[i * stride + k]` = y_d,i^(k) (`stride` at least r_i + 2 where v' is needed).
+/// No method allocates.
 #[derive(Clone, Debug)]
 pub struct Outer {
     channels: Vec<Channel>,
@@ -67,12 +85,19 @@ pub struct Outer {
     pub margins: Vec<Option<LsdpMargins>>,
     /// Relative degree of each channel (the chain length the controller was designed for).
     pub degrees: Vec<usize>,
+    /// Whether the design has integral action.
+    pub integral: bool,
     nk: usize,
 }
 
 impl Outer {
-    /// Designs one controller per channel of relative degree `degrees[i]` at crossover (or pole magnitude) `wc[i]`.
-    pub fn design(kind: ControllerKind, degrees: &[usize], wc: &[f64]) -> Result<Outer, String> {
+    /// Designs one controller per channel of relative degree `degrees[i]` at crossover (or pole magnitude) `wc[i]`, with integral action when `integral` (see the module doc).
+    pub fn design(
+        kind: ControllerKind,
+        degrees: &[usize],
+        wc: &[f64],
+        integral: bool,
+    ) -> Result<Outer, String> {
         if degrees.len() != wc.len() {
             return Err(format!(
                 "{} crossover frequencies given for {} channels",
@@ -86,8 +111,12 @@ impl Outer {
         for (&r, &w) in degrees.iter().zip(wc) {
             match kind {
                 ControllerKind::Lsdp => {
-                    let design = integrator_chain_design(r, w)
-                        .map_err(|e| format!("LSDP design for 1/s^{r} at wc {w}: {e}"))?;
+                    let design = if integral {
+                        integral_chain_design(r, w)
+                    } else {
+                        integrator_chain_design(r, w)
+                    }
+                    .map_err(|e| format!("LSDP design for 1/s^{r} at wc {w}: {e}"))?;
                     margins.push(Some(LsdpMargins {
                         gamma_min: design.gamma_min,
                         epsilon_max: design.epsilon_max,
@@ -99,26 +128,38 @@ impl Outer {
                         return Err("LSDP controller has feedthrough".into());
                     }
                     let n = ss.nx();
-                    channels.push(Channel::Dynamic { ss, off: nk });
+                    channels.push(Channel::Dynamic {
+                        ss,
+                        off: nk,
+                        zoh: None,
+                    });
                     nk += n;
                 }
                 ControllerKind::Place => {
                     margins.push(None);
+                    // Placement with an extra pole: the chain extended by the error integral, all r + 1 poles at -wc.
+                    let order = r + usize::from(integral);
                     channels.push(Channel::Static {
-                        gains: chain_gains_repeated(r, w),
-                    })
+                        gains: chain_gains_repeated(order, w),
+                        integral: integral.then_some(nk),
+                    });
+                    nk += usize::from(integral);
                 }
                 ControllerKind::Lqr => {
                     margins.push(None);
-                    let chain = StateSpace::integrator_chain(r);
+                    // With integral action the chain starts with q = integral of e, and J weights q instead of y.
+                    let order = r + usize::from(integral);
+                    let chain = StateSpace::integrator_chain(order);
                     let q = chain.c.transpose() * &chain.c;
-                    let rho = nalgebra::DMatrix::from_element(1, 1, w.powi(-2 * r as i32));
+                    let rho = DMatrix::from_element(1, 1, w.powi(-2 * order as i32));
                     let k = crate::lqr::lqr(&chain.a, &chain.b, &q, &rho)
-                        .map_err(|e| format!("LQR design for 1/s^{r} at wc {w}: {e}"))?
+                        .map_err(|e| format!("LQR design for 1/s^{order} at wc {w}: {e}"))?
                         .k;
                     channels.push(Channel::Static {
                         gains: k.iter().copied().collect(),
-                    })
+                        integral: integral.then_some(nk),
+                    });
+                    nk += usize::from(integral);
                 }
             }
         }
@@ -126,64 +167,179 @@ impl Outer {
             channels,
             margins,
             degrees: degrees.to_vec(),
+            integral,
             nk,
         })
     }
 
-    /// Number of controller states.
+    /// Number of controller states (LSDP states and integral states).
     pub fn nk(&self) -> usize {
         self.nk
     }
 
-    /// v from the controller state `xk`, the output errors `e = y - r` and the normal-form coordinates less their references `dz` (rows channel by channel).
-    pub fn v(&self, xk: &[f64], e: &[f64], dz: &[f64]) -> Vec<f64> {
-        let mut row = 0;
-        let mut v = Vec::with_capacity(self.channels.len());
-        for (i, (ch, &r)) in self.channels.iter().zip(&self.degrees).enumerate() {
-            v.push(match ch {
-                Channel::Dynamic { ss, off } => {
-                    let x = DVector::from_column_slice(&xk[*off..*off + ss.nx()]);
-                    (&ss.c * x)[0] + ss.d[(0, 0)] * e[i]
-                }
-                Channel::Static { gains } => -(0..r).map(|j| gains[j] * dz[row + j]).sum::<f64>(),
-            });
-            row += r;
-        }
-        v
+    /// Whether v needs the normal-form coordinates `z`.
+    pub fn needs_z(&self) -> bool {
+        self.channels
+            .iter()
+            .any(|c| matches!(c, Channel::Static { .. }))
     }
 
-    /// v', given additionally the normal-form coordinates `z` (rows channel by channel) and the channels' top derivatives `y_top[i] = y_i^(r_i)`.
-    pub fn v_dot(&self, xk: &[f64], e: &[f64], z: &[f64], y_top: &[f64]) -> Vec<f64> {
-        let mut row = 0;
-        let mut out = Vec::with_capacity(self.channels.len());
-        for (i, (ch, &r)) in self.channels.iter().zip(&self.degrees).enumerate() {
-            out.push(match ch {
-                Channel::Dynamic { ss, off } => {
-                    let x = DVector::from_column_slice(&xk[*off..*off + ss.nx()]);
-                    (&ss.c * (&ss.a * x + &ss.b * e[i]))[0]
-                }
-                Channel::Static { gains } => -(0..r)
-                    .map(|j| {
-                        let d = if j + 1 < r { z[row + j + 1] } else { y_top[i] };
-                        gains[j] * d
-                    })
-                    .sum::<f64>(),
-            });
-            row += r;
-        }
-        out
-    }
-
-    /// Controller state derivative for the output errors `e`, written into `dxk`.
-    pub fn deriv(&self, xk: &[f64], e: &[f64], dxk: &mut [f64]) {
-        for (i, ch) in self.channels.iter().enumerate() {
-            if let Channel::Dynamic { ss, off } = ch {
+    /// Exact zero-order-hold discretisation of every dynamic channel for sample time `ts`:
+    /// [A_d B_d; 0 I] = exp([A B; 0 0] ts). Integral states advance by ts e (the same, exact).
+    pub fn discretise(&mut self, ts: f64) {
+        for ch in &mut self.channels {
+            if let Channel::Dynamic { ss, zoh, .. } = ch {
                 let n = ss.nx();
-                let x = DVector::from_column_slice(&xk[*off..*off + n]);
-                let d = &ss.a * x + &ss.b * e[i];
-                dxk[*off..*off + n].copy_from_slice(d.as_slice());
+                let mut m = DMatrix::zeros(n + 1, n + 1);
+                m.view_mut((0, 0), (n, n)).copy_from(&(&ss.a * ts));
+                m.view_mut((0, n), (n, 1)).copy_from(&(&ss.b * ts));
+                let e = m.exp();
+                *zoh = Some((
+                    e.view((0, 0), (n, n)).into_owned(),
+                    e.view((0, n), (n, 1)).into_owned(),
+                ));
             }
         }
+    }
+
+    /// v into `out`.
+    pub fn v(&self, xk: &[f64], z: &[f64], yd: &[f64], stride: usize, out: &mut [f64]) {
+        let mut row = 0;
+        for (i, (ch, &r)) in self.channels.iter().zip(&self.degrees).enumerate() {
+            let d = &yd[i * stride..];
+            out[i] = match ch {
+                Channel::Dynamic { ss, off, .. } => {
+                    let mut acc = 0.0;
+                    for j in 0..ss.nx() {
+                        acc += ss.c[(0, j)] * xk[off + j];
+                    }
+                    d[r] + acc
+                }
+                Channel::Static { gains, integral } => {
+                    let (k, q) = split(gains, *integral, xk);
+                    let mut acc = 0.0;
+                    for j in 0..r {
+                        acc += k[j] * (z[row + j] - d[j]);
+                    }
+                    d[r] - (q + acc)
+                }
+            };
+            row += r;
+        }
+    }
+
+    /// v' into `out`, given the channels' top derivatives `y_top[i] = y_i^(r_i)`.
+    #[allow(clippy::too_many_arguments, reason = "signals of one evaluation")]
+    pub fn v_dot(
+        &self,
+        xk: &[f64],
+        y: &[f64],
+        z: &[f64],
+        yd: &[f64],
+        stride: usize,
+        y_top: &[f64],
+        out: &mut [f64],
+    ) {
+        let mut row = 0;
+        for (i, (ch, &r)) in self.channels.iter().zip(&self.degrees).enumerate() {
+            let d = &yd[i * stride..];
+            let e = y[i] - d[0];
+            out[i] = match ch {
+                Channel::Dynamic { ss, off, .. } => {
+                    let n = ss.nx();
+                    let mut acc = 0.0;
+                    for a in 0..n {
+                        let mut dx = 0.0;
+                        for j in 0..n {
+                            dx += ss.a[(a, j)] * xk[off + j];
+                        }
+                        acc += ss.c[(0, a)] * (dx + ss.b[(a, 0)] * e);
+                    }
+                    d[r + 1] + acc
+                }
+                Channel::Static { gains, integral } => {
+                    let (k, _) = split(gains, *integral, xk);
+                    let qd = if integral.is_some() {
+                        gains[0] * e
+                    } else {
+                        0.0
+                    };
+                    let mut acc = 0.0;
+                    for j in 0..r {
+                        let zd = if j + 1 < r { z[row + j + 1] } else { y_top[i] };
+                        acc += k[j] * (zd - d[j + 1]);
+                    }
+                    d[r + 1] - (qd + acc)
+                }
+            };
+            row += r;
+        }
+    }
+
+    /// Controller state derivative, written into `dxk`.
+    pub fn deriv(&self, xk: &[f64], y: &[f64], yd: &[f64], stride: usize, dxk: &mut [f64]) {
+        for (i, ch) in self.channels.iter().enumerate() {
+            let e = y[i] - yd[i * stride];
+            match ch {
+                Channel::Dynamic { ss, off, .. } => {
+                    let n = ss.nx();
+                    for a in 0..n {
+                        let mut acc = 0.0;
+                        for j in 0..n {
+                            acc += ss.a[(a, j)] * xk[off + j];
+                        }
+                        dxk[off + a] = acc + ss.b[(a, 0)] * e;
+                    }
+                }
+                Channel::Static {
+                    integral: Some(off),
+                    ..
+                } => dxk[*off] = e,
+                Channel::Static { integral: None, .. } => {}
+            }
+        }
+    }
+
+    /// One sample period of the discretised controller (after [`Outer::discretise`]): x_k <- A_d x_k + B_d e, q <- q + ts e.
+    pub fn step(
+        &self,
+        xk: &mut [f64],
+        y: &[f64],
+        yd: &[f64],
+        stride: usize,
+        ts: f64,
+        tmp: &mut [f64],
+    ) {
+        for (i, ch) in self.channels.iter().enumerate() {
+            let e = y[i] - yd[i * stride];
+            match ch {
+                Channel::Dynamic { ss, off, zoh } => {
+                    let (ad, bd) = zoh.as_ref().expect("discretise before step");
+                    let n = ss.nx();
+                    for a in 0..n {
+                        let mut acc = 0.0;
+                        for j in 0..n {
+                            acc += ad[(a, j)] * xk[off + j];
+                        }
+                        tmp[a] = acc + bd[(a, 0)] * e;
+                    }
+                    xk[*off..off + n].copy_from_slice(&tmp[..n]);
+                }
+                Channel::Static {
+                    integral: Some(off),
+                    ..
+                } => xk[*off] += ts * e,
+                Channel::Static { integral: None, .. } => {}
+            }
+        }
+    }
+}
+
+/// The state gains (after the integral gain, if any) and the integral term k_I q.
+fn split<'a>(gains: &'a [f64], integral: Option<usize>, xk: &[f64]) -> (&'a [f64], f64) {
+    match integral {
+        Some(off) => (&gains[1..], gains[0] * xk[off]),
+        None => (gains, 0.0),
     }
 }
 
@@ -191,38 +347,53 @@ impl Outer {
 mod tests {
     use super::*;
 
+    /// v of a design for outputs `y`, coordinates `z` and reference rows `yd` (stride 4).
+    fn v_of(o: &Outer, xk: &[f64], z: &[f64], yd: &[f64]) -> Vec<f64> {
+        let mut v = vec![0.0; o.degrees.len()];
+        o.v(xk, z, yd, 4, &mut v);
+        v
+    }
+
     #[test]
     fn lsdp_rate_matches_finite_difference_of_output() {
-        let o = Outer::design(ControllerKind::Lsdp, &[2, 3], &[2.0, 1.0]).unwrap();
-        let xk: Vec<f64> = (0..o.nk()).map(|i| 0.1 * i as f64 - 0.3).collect();
-        let e = [0.4, -0.7];
-        let mut d = vec![0.0; o.nk()];
-        o.deriv(&xk, &e, &mut d);
-        let h = 1e-6;
-        let xp: Vec<f64> = xk.iter().zip(&d).map(|(x, d)| x + h * d).collect();
-        let xm: Vec<f64> = xk.iter().zip(&d).map(|(x, d)| x - h * d).collect();
-        let (vp, vm) = (o.v(&xp, &e, &[]), o.v(&xm, &e, &[]));
-        let vd = o.v_dot(&xk, &e, &[], &[0.0, 0.0]);
-        for i in 0..2 {
-            let fd = (vp[i] - vm[i]) / (2.0 * h);
-            assert!(
-                (fd - vd[i]).abs() < 1e-6 * (1.0 + fd.abs()),
-                "{fd} vs {}",
-                vd[i]
-            );
+        for integral in [false, true] {
+            let o = Outer::design(ControllerKind::Lsdp, &[2, 3], &[2.0, 1.0], integral).unwrap();
+            let xk: Vec<f64> = (0..o.nk()).map(|i| 0.1 * i as f64 - 0.3).collect();
+            // Outputs 0.4 and -0.7 against a zero reference; stride r + 2 for v'.
+            let (y, yd) = ([0.4, -0.7], [0.0; 10]);
+            let mut d = vec![0.0; o.nk()];
+            o.deriv(&xk, &y, &yd, 5, &mut d);
+            let h = 1e-6;
+            let xp: Vec<f64> = xk.iter().zip(&d).map(|(x, d)| x + h * d).collect();
+            let xm: Vec<f64> = xk.iter().zip(&d).map(|(x, d)| x - h * d).collect();
+            let (mut vp, mut vm) = (vec![0.0; 2], vec![0.0; 2]);
+            o.v(&xp, &[], &yd, 5, &mut vp);
+            o.v(&xm, &[], &yd, 5, &mut vm);
+            let mut vd = vec![0.0; 2];
+            o.v_dot(&xk, &y, &[], &yd, 5, &[0.0, 0.0], &mut vd);
+            for i in 0..2 {
+                let fd = (vp[i] - vm[i]) / (2.0 * h);
+                assert!(
+                    (fd - vd[i]).abs() < 1e-6 * (1.0 + fd.abs()),
+                    "{fd} vs {}",
+                    vd[i]
+                );
+            }
         }
     }
 
     #[test]
     fn lqr_gains_put_the_chain_poles_on_a_butterworth_circle_of_radius_wc() {
-        for r in [2usize, 3] {
+        for (r, integral) in [(2usize, false), (3, false), (2, true)] {
             let w = 1.7;
-            let o = Outer::design(ControllerKind::Lqr, &[r], &[w]).unwrap();
-            let Channel::Static { gains } = &o.channels[0] else {
+            let o = Outer::design(ControllerKind::Lqr, &[r], &[w], integral).unwrap();
+            let Channel::Static { gains, .. } = &o.channels[0] else {
                 panic!("static")
             };
-            let chain = StateSpace::integrator_chain(r);
-            let k = nalgebra::DMatrix::from_row_slice(1, r, gains);
+            // With integral action the gains close the chain extended by the error integral.
+            let order = r + usize::from(integral);
+            let chain = StateSpace::integrator_chain(order);
+            let k = DMatrix::from_row_slice(1, order, gains);
             let acl = &chain.a - &chain.b * k;
             for ev in crate::statespace::eigenvalues(&acl).unwrap() {
                 assert!(ev.re < 0.0, "unstable pole {ev}");
@@ -235,12 +406,49 @@ mod tests {
     }
 
     #[test]
-    fn placement_closes_chain_with_poles_at_minus_w() {
-        // y'' = v with v = -(k0 y + k1 y'): (s + w)^2 gives k0 = w^2, k1 = 2 w.
-        let o = Outer::design(ControllerKind::Place, &[2], &[3.0]).unwrap();
-        assert_eq!(o.v(&[], &[0.0], &[1.0, 0.0]), vec![-9.0]);
-        assert_eq!(o.v(&[], &[0.0], &[0.0, 1.0]), vec![-6.0]);
-        // v' = -(k0 y' + k1 y'').
-        assert_eq!(o.v_dot(&[], &[0.0], &[0.0, 1.0], &[2.0]), vec![-9.0 - 12.0]);
+    fn placement_closes_chain_with_poles_at_minus_w_and_feeds_the_reference_forward() {
+        // y'' = v with v = y_d'' - (k0 (y - y_d) + k1 (y' - y_d')): (s + w)^2 gives k0 = w^2, k1 = 2 w.
+        let o = Outer::design(ControllerKind::Place, &[2], &[3.0], false).unwrap();
+        assert_eq!(v_of(&o, &[], &[1.0, 0.0], &[0.0; 4]), vec![-9.0]);
+        assert_eq!(v_of(&o, &[], &[0.0, 1.0], &[0.0; 4]), vec![-6.0]);
+        assert_eq!(v_of(&o, &[], &[1.0, 1.0], &[1.0, 1.0, 0.5, 0.0]), vec![0.5]);
+        // v' = y_d^(3) - (k0 (y' - y_d') + k1 (y'' - y_d'')).
+        let mut vd = [0.0];
+        o.v_dot(&[], &[0.0], &[0.0, 1.0], &[0.0; 4], 4, &[2.0], &mut vd);
+        assert_eq!(vd, [-9.0 - 12.0]);
+        // With the extra pole: (s + w)^3 = s^3 + 3 w s^2 + 3 w^2 s + w^3, the integral gain first.
+        let o = Outer::design(ControllerKind::Place, &[2], &[3.0], true).unwrap();
+        assert_eq!(o.nk(), 1);
+        assert_eq!(v_of(&o, &[1.0], &[0.0, 0.0], &[0.0; 4]), vec![-27.0]);
+    }
+
+    #[test]
+    fn zero_order_hold_discretisation_is_exact_for_the_controller_states() {
+        // Under a constant error the ZOH step equals integrating x' = A x + B e over ts.
+        for (r, integral, ts) in [(2, true, 0.01), (4, false, 0.01), (4, false, 5e-5)] {
+            let mut o = Outer::design(ControllerKind::Lsdp, &[r], &[2.0], integral).unwrap();
+            o.discretise(ts);
+            let (y, yd) = ([0.3], [0.0; 6]);
+            let mut xk = vec![0.05; o.nk()];
+            let mut exact = xk.clone();
+            let mut tmp = vec![0.0; o.nk()];
+            o.step(&mut xk, &y, &yd, 6, ts, &mut tmp);
+            let steps = 10_000;
+            let h = ts / steps as f64;
+            let mut d = vec![0.0; o.nk()];
+            for _ in 0..steps {
+                // Midpoint rule: second order, ample at h = 1e-6 s.
+                o.deriv(&exact, &y, &yd, 6, &mut d);
+                let mid: Vec<f64> = exact.iter().zip(&d).map(|(x, d)| x + 0.5 * h * d).collect();
+                o.deriv(&mid, &y, &yd, 6, &mut d);
+                exact.iter_mut().zip(&d).for_each(|(x, d)| *x += h * d);
+            }
+            for (a, b) in xk.iter().zip(&exact) {
+                assert!(
+                    (a - b).abs() < 1e-9 * (1.0 + b.abs()),
+                    "r={r} ts={ts}: {a} vs {b}"
+                );
+            }
+        }
     }
 }

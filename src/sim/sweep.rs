@@ -115,7 +115,7 @@ pub struct Grid {
 }
 
 /// Writes `STEM.csv` and the heat map `STEM.EXT` (`ext` is `svg` or `png`) of one grid.
-fn write(dir: &Path, g: &Grid, t_end: f64, ext: &str) -> Result<(), String> {
+pub(crate) fn write(dir: &Path, g: &Grid, t_end: f64, ext: &str) -> Result<(), String> {
     let mut s = format!(
         "{},{},diverged,singular,t_diverged [s],settling_time [s]\n",
         g.x_label, g.y_label
