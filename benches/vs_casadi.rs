@@ -1,0 +1,328 @@
+//! Side-by-side benchmark: feedlin's generated tri-rotor functions against CasADi's generated C for the same quantities, in one timing loop over the same 256 random states (a table on stdout).
+//! Run with `tools/bench_vs_casadi.sh`, which derives the CasADi kernels (tools/casadi_trirotor.py), compiles them with `gcc -O3` into a shared library and passes its path in `CASADI_KERNELS`.
+//! Both sides are checked to agree to 1e-10 relative before anything is timed; kernels are timed round-robin (one pass over all states per kernel per round), and the table shows the median and the 10-90 % spread over rounds.
+
+use feedlin::verify::Rng;
+use feedlin_generated::trirotor as tr;
+use nalgebra::{SMatrix, SVector};
+use std::ffi::CString;
+use std::hint::black_box;
+use std::time::Instant;
+
+type V6 = SVector<f64, 6>;
+type M6 = SMatrix<f64, 6, 6>;
+type X = SVector<f64, { tr::NX }>;
+type Xa = SVector<f64, { tr::NA }>;
+
+/// CasADi's calling convention for generated functions.
+type CasFn = unsafe extern "C" fn(*const *const f64, *mut *mut f64, *mut i64, *mut f64, i32) -> i32;
+type CasWork = unsafe extern "C" fn(*mut i64, *mut i64, *mut i64, *mut i64) -> i32;
+
+/// One CasADi function from the shared library with its work arrays.
+struct Kernel {
+    f: CasFn,
+    /// Argument and result pointer arrays: CasADi may use entries past its inputs and outputs as scratch, up to the sizes its work query reports.
+    arg: Vec<*const f64>,
+    res: Vec<*mut f64>,
+    iw: Vec<i64>,
+    w: Vec<f64>,
+}
+
+impl Kernel {
+    fn load(lib: *mut libc::c_void, name: &str) -> Kernel {
+        let sym = |n: &str| {
+            let c = CString::new(n).unwrap();
+            // SAFETY: dlsym on a handle returned by dlopen, with a NUL-terminated name.
+            let p = unsafe { libc::dlsym(lib, c.as_ptr()) };
+            assert!(!p.is_null(), "symbol {n} not found in CASADI_KERNELS");
+            p
+        };
+        // SAFETY: CasADi exports these symbols with exactly these C signatures.
+        let (f, work): (CasFn, CasWork) = unsafe {
+            (
+                std::mem::transmute::<*mut libc::c_void, CasFn>(sym(name)),
+                std::mem::transmute::<*mut libc::c_void, CasWork>(sym(&format!("{name}_work"))),
+            )
+        };
+        let (mut a, mut r, mut iw, mut w) = (0, 0, 0, 0);
+        // SAFETY: the work query writes four integers.
+        unsafe { work(&mut a, &mut r, &mut iw, &mut w) };
+        Kernel {
+            f,
+            arg: vec![std::ptr::null(); a.max(4) as usize],
+            res: vec![std::ptr::null_mut(); r.max(6) as usize],
+            iw: vec![0; iw.max(1) as usize],
+            w: vec![0.0; w.max(1) as usize],
+        }
+    }
+
+    #[inline(never)]
+    fn call(&mut self, args: &[&[f64]], res: &mut [&mut [f64]]) {
+        for (k, s) in args.iter().enumerate() {
+            self.arg[k] = s.as_ptr();
+        }
+        for (k, s) in res.iter_mut().enumerate() {
+            self.res[k] = s.as_mut_ptr();
+        }
+        // SAFETY: argument and result buffers have the sizes the CasADi function was generated for (checked by the agreement test below).
+        let rc = unsafe { (self.f)(self.arg.as_ptr(), self.res.as_mut_ptr(), self.iw.as_mut_ptr(), self.w.as_mut_ptr(), 0) };
+        debug_assert_eq!(rc, 0);
+    }
+}
+
+/// CasADi's kernels behind typed wrappers with the same shapes as feedlin's functions.
+struct Cas {
+    plant: Kernel,
+    full: Kernel,
+    aux: Kernel,
+}
+
+/// What the two-stage step needs besides b and beta (CasADi computes it in one fused function).
+struct Aux {
+    b_dot: V6,
+    beta_dot: M6,
+    yd: V6,
+    jac: M6,
+    ba: V6,
+    betaa: M6,
+}
+
+fn row_major(m: &mut M6, s: &[f64; 36]) {
+    *m = M6::from_row_slice(s);
+}
+
+impl Cas {
+    fn b_beta(&mut self, x: &X, p: &[f64]) -> (V6, M6) {
+        let (mut b, mut beta) = ([0.0; 6], [0.0; 36]);
+        self.plant.call(&[x.as_slice(), p], &mut [&mut b, &mut beta]);
+        (V6::from(b), M6::from_row_slice(&beta))
+    }
+    fn full_b_beta(&mut self, x: &X, xa: &Xa, p: &[f64]) -> (V6, M6) {
+        let (mut b, mut beta) = ([0.0; 6], [0.0; 36]);
+        self.full.call(&[x.as_slice(), xa.as_slice(), p], &mut [&mut b, &mut beta]);
+        (V6::from(b), M6::from_row_slice(&beta))
+    }
+    fn aux(&mut self, x: &X, xa: &Xa, u: &V6, p: &[f64]) -> Aux {
+        let mut o = ([0.0; 6], [0.0; 36], [0.0; 6], [0.0; 36], [0.0; 6], [0.0; 36]);
+        self.aux.call(
+            &[x.as_slice(), xa.as_slice(), u.as_slice(), p],
+            &mut [&mut o.0, &mut o.1, &mut o.2, &mut o.3, &mut o.4, &mut o.5],
+        );
+        let mut a = Aux {
+            b_dot: V6::from(o.0),
+            beta_dot: M6::zeros(),
+            yd: V6::from(o.2),
+            jac: M6::zeros(),
+            ba: V6::from(o.4),
+            betaa: M6::zeros(),
+        };
+        row_major(&mut a.beta_dot, &o.1);
+        row_major(&mut a.jac, &o.3);
+        row_major(&mut a.betaa, &o.5);
+        a
+    }
+}
+
+/// One sample: plant and actuator state, virtual input and its rate.
+struct State {
+    x: X,
+    xa: Xa,
+    v: V6,
+    vdot: V6,
+}
+
+fn states(n: usize) -> Vec<State> {
+    let mut rng = Rng(11);
+    (0..n)
+        .map(|_| State {
+            x: X::from_fn(|_, _| rng.signed(0.05, 0.6)),
+            xa: Xa::from_fn(|i, _| if i < 3 { rng.range(450.0, 750.0) } else { rng.range(0.0, 0.15) }),
+            v: V6::from_fn(|_, _| rng.signed(0.1, 1.0)),
+            vdot: V6::from_fn(|_, _| rng.signed(0.1, 1.0)),
+        })
+        .collect()
+}
+
+/// The inner-loop gain of benches/laws.rs.
+const INNER_GAIN: f64 = 150.0;
+
+/// feedlin's two-stage step: outer law, u' = beta^-1 (v' - b' - beta' u) along x', reference and its rate, inner first-order backstepping.
+#[inline(never)]
+fn feedlin_two_stage(s: &State, p: &tr::Params) -> V6 {
+    let (b, beta) = tr::b_beta(&s.x, p);
+    let u = feedlin_generated::solve(&beta, &(s.v - b)).unwrap();
+    let xdot = tr::xdot(&s.x, &tr::drive(&s.xa, p), p);
+    let rhs = s.vdot - tr::b_dot(&s.x, &xdot, p) - tr::beta_dot(&s.x, &xdot, p) * u;
+    let udot = feedlin_generated::solve(&beta, &rhs).unwrap();
+    let yd_dot = tr::reference_jacobian(&u, p) * udot;
+    let va = yd_dot - (s.xa - tr::reference(&u, p)) * INNER_GAIN;
+    feedlin_generated::solve(&tr::act_beta(&s.xa, p), &(va - tr::act_b(&s.xa, p))).unwrap()
+}
+
+/// The same step with CasADi's kernels and the same solves.
+#[inline(never)]
+fn casadi_two_stage(c: &mut Cas, s: &State, p: &[f64]) -> V6 {
+    let (b, beta) = c.b_beta(&s.x, p);
+    let u = feedlin_generated::solve(&beta, &(s.v - b)).unwrap();
+    let a = c.aux(&s.x, &s.xa, &u, p);
+    let udot = feedlin_generated::solve(&beta, &(s.vdot - a.b_dot - a.beta_dot * u)).unwrap();
+    let va = a.jac * udot - (s.xa - a.yd) * INNER_GAIN;
+    feedlin_generated::solve(&a.betaa, &(va - a.ba)).unwrap()
+}
+
+fn rel_err<const R: usize, const C: usize>(a: &SMatrix<f64, R, C>, b: &SMatrix<f64, R, C>) -> f64 {
+    let scale = b.amax().max(f64::MIN_POSITIVE);
+    (a - b).amax() / scale
+}
+
+/// Checks that both sides compute the same numbers at every state; returns the worst relative error per quantity.
+fn agreement(c: &mut Cas, ss: &[State], p: &tr::Params, pv: &[f64]) -> Vec<(&'static str, f64)> {
+    let mut worst = vec![
+        ("b", 0.0f64),
+        ("beta", 0.0),
+        ("b_f", 0.0),
+        ("beta_f", 0.0),
+        ("b_dot", 0.0),
+        ("beta_dot", 0.0),
+        ("reference", 0.0),
+        ("ref jacobian", 0.0),
+        ("act_b", 0.0),
+        ("act_beta", 0.0),
+        ("two-stage u_a", 0.0),
+    ];
+    for s in ss {
+        let (fb, fbeta) = tr::b_beta(&s.x, p);
+        let (cb, cbeta) = c.b_beta(&s.x, pv);
+        let (ffb, ffbeta) = tr::full_b_beta(&s.x, &s.xa, p);
+        let (cfb, cfbeta) = c.full_b_beta(&s.x, &s.xa, pv);
+        let u = tr::law(&s.x, p, &s.v).unwrap();
+        let xdot = tr::xdot(&s.x, &tr::drive(&s.xa, p), p);
+        let a = c.aux(&s.x, &s.xa, &u, pv);
+        let e = [
+            rel_err(&fb, &cb),
+            rel_err(&fbeta, &cbeta),
+            rel_err(&ffb, &cfb),
+            rel_err(&ffbeta, &cfbeta),
+            rel_err(&tr::b_dot(&s.x, &xdot, p), &a.b_dot),
+            rel_err(&tr::beta_dot(&s.x, &xdot, p), &a.beta_dot),
+            rel_err(&tr::reference(&u, p), &a.yd),
+            rel_err(&tr::reference_jacobian(&u, p), &a.jac),
+            rel_err(&tr::act_b(&s.xa, p), &a.ba),
+            rel_err(&tr::act_beta(&s.xa, p), &a.betaa),
+            rel_err(&feedlin_two_stage(s, p), &casadi_two_stage(c, s, pv)),
+        ];
+        for (w, e) in worst.iter_mut().zip(e) {
+            w.1 = w.1.max(e);
+        }
+    }
+    worst
+}
+
+/// Per-kernel nanoseconds per call: one pass over every state per round, kernels interleaved round-robin.
+fn time_round_robin(kernels: &mut [(&str, Box<dyn FnMut(&State) + '_>)], ss: &[State], rounds: usize) -> Vec<Vec<f64>> {
+    let mut samples = vec![vec![]; kernels.len()];
+    for round in 0..rounds + 5 {
+        for (k, (_, f)) in kernels.iter_mut().enumerate() {
+            let t = Instant::now();
+            for s in ss {
+                f(black_box(s));
+            }
+            let ns = t.elapsed().as_nanos() as f64 / ss.len() as f64;
+            // The first rounds warm caches and branch predictors.
+            if round >= 5 {
+                samples[k].push(ns);
+            }
+        }
+    }
+    samples
+}
+
+fn quantile(v: &[f64], q: f64) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s[((s.len() - 1) as f64 * q).round() as usize]
+}
+
+fn main() {
+    let Some(path) = std::env::var_os("CASADI_KERNELS") else {
+        println!("CASADI_KERNELS is not set: run tools/bench_vs_casadi.sh, which builds CasADi's kernels and passes their shared library here.");
+        return;
+    };
+    let c = CString::new(path.to_string_lossy().as_bytes()).unwrap();
+    // SAFETY: dlopen with a NUL-terminated path; the library has no initialisers beyond CasADi's plain C.
+    let lib = unsafe { libc::dlopen(c.as_ptr(), libc::RTLD_NOW) };
+    assert!(!lib.is_null(), "cannot dlopen {}", path.to_string_lossy());
+    let mut cas = Cas {
+        plant: Kernel::load(lib, "plant_bb"),
+        full: Kernel::load(lib, "full_bb"),
+        aux: Kernel::load(lib, "two_aux"),
+    };
+    let p = tr::Params::default();
+    let pv = p.to_array();
+    let ss = states(256);
+    let agree = agreement(&mut cas, &ss, &p, &pv);
+    println!("agreement over {} states (worst relative error, max-norm scaled):", ss.len());
+    for (n, e) in &agree {
+        println!("  {n:<14} {e:.2e}");
+    }
+    assert!(agree.iter().all(|(_, e)| *e < 1e-10), "feedlin and CasADi disagree beyond 1e-10 relative: not timing");
+    let rounds: usize = std::env::var("ROUNDS").ok().and_then(|s| s.parse().ok()).unwrap_or(300);
+    let cas = std::cell::RefCell::new(cas);
+    let pvs = &pv;
+    let pp = &p;
+    let mut kernels: Vec<(&str, Box<dyn FnMut(&State)>)> = vec![
+        ("feedlin b_beta", Box::new(|s: &State| consume(black_box(bb(&s.x, pp))))),
+        ("casadi plant_bb", Box::new(|s: &State| consume(black_box(cas.borrow_mut().b_beta(&s.x, pvs))))),
+        ("feedlin full_b_beta", Box::new(|s: &State| consume(black_box(fbb(&s.x, &s.xa, pp))))),
+        ("casadi full_bb", Box::new(|s: &State| consume(black_box(cas.borrow_mut().full_b_beta(&s.x, &s.xa, pvs))))),
+        ("feedlin law", Box::new(|s: &State| consume(black_box(law(&s.x, pp, &s.v))))),
+        ("casadi plant_bb + solve", Box::new(|s: &State| {
+            let (b, beta) = cas.borrow_mut().b_beta(&s.x, pvs);
+            consume(black_box(feedlin_generated::solve(&beta, &(s.v - b))))
+        })),
+        ("feedlin full_law", Box::new(|s: &State| consume(black_box(full_law(&s.x, &s.xa, pp, &s.v))))),
+        ("casadi full_bb + solve", Box::new(|s: &State| {
+            let (b, beta) = cas.borrow_mut().full_b_beta(&s.x, &s.xa, pvs);
+            consume(black_box(feedlin_generated::solve(&beta, &(s.v - b))))
+        })),
+        ("feedlin two-stage", Box::new(|s: &State| consume(black_box(feedlin_two_stage(s, pp))))),
+        ("casadi two-stage", Box::new(|s: &State| consume(black_box(casadi_two_stage(&mut cas.borrow_mut(), s, pvs))))),
+    ];
+    let samples = time_round_robin(&mut kernels, &ss, rounds);
+    let med: Vec<f64> = samples.iter().map(|s| quantile(s, 0.5)).collect();
+    println!("\n{rounds} rounds over {} states; ns/call: median (10 %-90 % of rounds)\n", ss.len());
+    println!("| quantity | feedlin ns | CasADi ns | feedlin / CasADi |");
+    println!("|---|---|---|---|");
+    let rows = ["plant b + beta", "full b_f + beta_f", "plant law (solve included)", "classical full law", "two-stage step"];
+    for (i, name) in rows.iter().enumerate() {
+        let (f, c) = (2 * i, 2 * i + 1);
+        let cell = |k: usize| format!("{:.1} ({:.1}-{:.1})", med[k], quantile(&samples[k], 0.1), quantile(&samples[k], 0.9));
+        println!("| {name} | {} | {} | {:.2} |", cell(f), cell(c), med[f] / med[c]);
+    }
+    println!("\nfeedlin law / b_beta = {:.2}; two-stage step / law = {:.2}", med[4] / med[0], med[8] / med[4]);
+}
+
+#[inline(never)]
+fn bb(x: &X, p: &tr::Params) -> (V6, M6) {
+    tr::b_beta(x, p)
+}
+
+#[inline(never)]
+fn fbb(x: &X, xa: &Xa, p: &tr::Params) -> (V6, M6) {
+    tr::full_b_beta(x, xa, p)
+}
+
+#[inline(never)]
+fn law(x: &X, p: &tr::Params, v: &V6) -> Result<V6, feedlin_generated::LawError> {
+    tr::law(x, p, v)
+}
+
+#[inline(never)]
+fn full_law(x: &X, xa: &Xa, p: &tr::Params, v: &V6) -> Result<V6, feedlin_generated::LawError> {
+    tr::full_law(x, xa, p, v)
+}
+
+/// Keeps a result alive for the optimiser without `drop` on `Copy` values.
+fn consume<T>(t: T) {
+    let _ = black_box(t);
+}
