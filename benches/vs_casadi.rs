@@ -1,5 +1,6 @@
 //! Side-by-side benchmark: feedlin's generated tri-rotor functions against CasADi's generated C for the same quantities, in one timing loop over the same 256 random states (a table on stdout).
 //! Run with `tools/bench_vs_casadi.sh`, which derives the CasADi kernels (tools/casadi_trirotor.py), compiles them with `gcc -O3` into a shared library and passes its path in `CASADI_KERNELS`.
+//! Every solve (in the laws and, for CasADi, after its b and beta) is the same unrolled LU, `tr::lu_solve6`.
 //! Both sides are checked to agree to 1e-10 relative before anything is timed; kernels are timed round-robin (one pass over all states per kernel per round), and the table shows the median and the 10-90 % spread over rounds.
 
 use feedlin::verify::Rng;
@@ -150,24 +151,24 @@ const INNER_GAIN: f64 = 150.0;
 #[inline(never)]
 fn feedlin_two_stage(s: &State, p: &tr::Params) -> V6 {
     let (b, beta) = tr::b_beta(&s.x, p);
-    let u = feedlin_generated::solve(&beta, &(s.v - b)).unwrap();
+    let u = tr::lu_solve6(&beta, &(s.v - b)).unwrap();
     let xdot = tr::xdot(&s.x, &tr::drive(&s.xa, p), p);
     let rhs = s.vdot - tr::b_dot(&s.x, &xdot, p) - tr::beta_dot(&s.x, &xdot, p) * u;
-    let udot = feedlin_generated::solve(&beta, &rhs).unwrap();
+    let udot = tr::lu_solve6(&beta, &rhs).unwrap();
     let yd_dot = tr::reference_jacobian(&u, p) * udot;
     let va = yd_dot - (s.xa - tr::reference(&u, p)) * INNER_GAIN;
-    feedlin_generated::solve(&tr::act_beta(&s.xa, p), &(va - tr::act_b(&s.xa, p))).unwrap()
+    tr::lu_solve6(&tr::act_beta(&s.xa, p), &(va - tr::act_b(&s.xa, p))).unwrap()
 }
 
 /// The same step with CasADi's kernels and the same solves.
 #[inline(never)]
 fn casadi_two_stage(c: &mut Cas, s: &State, p: &[f64]) -> V6 {
     let (b, beta) = c.b_beta(&s.x, p);
-    let u = feedlin_generated::solve(&beta, &(s.v - b)).unwrap();
+    let u = tr::lu_solve6(&beta, &(s.v - b)).unwrap();
     let a = c.aux(&s.x, &s.xa, &u, p);
-    let udot = feedlin_generated::solve(&beta, &(s.vdot - a.b_dot - a.beta_dot * u)).unwrap();
+    let udot = tr::lu_solve6(&beta, &(s.vdot - a.b_dot - a.beta_dot * u)).unwrap();
     let va = a.jac * udot - (s.xa - a.yd) * INNER_GAIN;
-    feedlin_generated::solve(&a.betaa, &(va - a.ba)).unwrap()
+    tr::lu_solve6(&a.betaa, &(va - a.ba)).unwrap()
 }
 
 fn rel_err<const R: usize, const C: usize>(a: &SMatrix<f64, R, C>, b: &SMatrix<f64, R, C>) -> f64 {
@@ -278,12 +279,12 @@ fn main() {
         ("feedlin law", Box::new(|s: &State| consume(black_box(law(&s.x, pp, &s.v))))),
         ("casadi plant_bb + solve", Box::new(|s: &State| {
             let (b, beta) = cas.borrow_mut().b_beta(&s.x, pvs);
-            consume(black_box(feedlin_generated::solve(&beta, &(s.v - b))))
+            consume(black_box(tr::lu_solve6(&beta, &(s.v - b))))
         })),
         ("feedlin full_law", Box::new(|s: &State| consume(black_box(full_law(&s.x, &s.xa, pp, &s.v))))),
         ("casadi full_bb + solve", Box::new(|s: &State| {
             let (b, beta) = cas.borrow_mut().full_b_beta(&s.x, &s.xa, pvs);
-            consume(black_box(feedlin_generated::solve(&beta, &(s.v - b))))
+            consume(black_box(tr::lu_solve6(&beta, &(s.v - b))))
         })),
         ("feedlin two-stage", Box::new(|s: &State| consume(black_box(feedlin_two_stage(s, pp))))),
         ("casadi two-stage", Box::new(|s: &State| consume(black_box(casadi_two_stage(&mut cas.borrow_mut(), s, pvs))))),

@@ -954,6 +954,7 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
     let mut law_dispatch = vec![];
     let n_fns = fns.len();
     let mut extra_idx = n_fns;
+    let mut solve_sizes = std::collections::BTreeSet::new();
     let mut add_law = |prefix: &str,
                        fl: &crate::derive::Fl,
                        state_args: Vec<Arg>,
@@ -989,6 +990,9 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             after: dag.op_count(&roots),
         });
         let sing = singular.clone();
+        // perf: unrolled LU per law size (codegen/src/lu.rs); emitted once per size below.
+        let solve = crate::lu::solve_path(mrows);
+        solve_sizes.insert(mrows);
         items.push(quote! {
             #[doc = #doc]
             #[inline]
@@ -1018,12 +1022,12 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             #[doc = #law_doc]
             pub fn #law(#(#sig,)* v: &nalgebra::SVector<f64, #r>) -> Result<nalgebra::SVector<f64, #c>, crate::LawError> {
                 let (b, beta) = #bb(#(#all),*);
-                crate::solve(&beta, &(v - b))
+                #solve(&beta, &(v - b))
             }
             #[doc = #alpha_doc]
             pub fn #alpha(#(#sig),*) -> Result<nalgebra::SVector<f64, #c>, crate::LawError> {
                 let (b, beta) = #bb(#(#all),*);
-                crate::solve(&beta, &(-b))
+                #solve(&beta, &(-b))
             }
             #[doc = #margin_doc]
             pub fn #margin(#(#sig),*) -> f64 {
@@ -1096,6 +1100,13 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
             &mut law_items,
         );
     }
+    // perf: the unrolled solves the laws call.
+    law_items.extend(
+        solve_sizes
+            .iter()
+            .filter(|&&n| n <= crate::lu::MAX_UNROLLED)
+            .map(|&n| crate::lu::solve_tokens(n, &crate::lu::solve_name(n))),
+    );
     // Determinants from their factored forms.
     let mut det_items = vec![];
     let mut dets = vec![("det_beta", &d.plant.det, vec![Arg::X, Arg::P], "plant")];

@@ -8,6 +8,7 @@ pub mod derive;
 pub mod emit;
 pub mod error;
 pub mod expr;
+pub mod lu;
 pub mod model;
 pub mod optimize;
 pub mod pretty;

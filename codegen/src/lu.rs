@@ -1,0 +1,160 @@
+//! Token generator for a fully unrolled N x N linear solve: row equilibration, LU with partial pivoting and the singularity margin, in straight-line code on locals.
+//!
+//! Semantics are those of the generic `solve` of feedlin-generated (same error cases, same pivot choice, same margin); the differences are speed:
+//! no loops or index arithmetic, one reciprocal per pivot instead of a division per multiplier, and the right-hand side eliminated together with the matrix, so no permutation is kept.
+
+use proc_macro2::{Ident, TokenStream};
+use quote::{format_ident, quote};
+
+fn a(i: usize, j: usize) -> Ident {
+    format_ident!("a{}_{}", i, j)
+}
+
+/// Tokens of `pub fn NAME(a: &SMatrix<f64, N, N>, rhs: &SVector<f64, N>) -> Result<SVector<f64, N>, crate::LawError>`.
+/// Column `n` of the working rows holds the right-hand side, so forward substitution happens during elimination.
+/// Up to this size the solve is unrolled; beyond it the straight-line code (about n^3 / 3 statements) would cost more compile time than it saves.
+pub const MAX_UNROLLED: usize = 8;
+
+/// The solve function a law of size `n` calls: an unrolled one (whose tokens [`solve_tokens`] makes) up to [`MAX_UNROLLED`], the interface's generic one beyond.
+pub fn solve_path(n: usize) -> TokenStream {
+    if n <= MAX_UNROLLED {
+        let f = solve_name(n);
+        quote!(#f)
+    } else {
+        quote!(crate::solve)
+    }
+}
+
+/// Name of the unrolled solve for size `n`.
+pub fn solve_name(n: usize) -> Ident {
+    format_ident!("lu_solve{}", n)
+}
+
+pub fn solve_tokens(n: usize, name: &Ident) -> TokenStream {
+    let nn = proc_macro2::Literal::usize_unsuffixed(n);
+    let mut body = vec![];
+    // Inputs and the finiteness check.
+    let mut finite = vec![];
+    for i in 0..n {
+        for j in 0..n {
+            let v = a(i, j);
+            let (il, jl) = (lit(i), lit(j));
+            body.push(quote!(let mut #v = a[(#il, #jl)];));
+            finite.push(quote!(#v.is_finite()));
+        }
+        let r = a(i, n);
+        let il = lit(i);
+        body.push(quote!(let mut #r = rhs[#il];));
+        finite.push(quote!(#r.is_finite()));
+    }
+    body.push(quote! {
+        if !(#(#finite)&&*) {
+            return Err(crate::LawError::NonFinite);
+        }
+    });
+    // Row equilibration: the pivot ratio is then scale-free.
+    for i in 0..n {
+        let cols: Vec<Ident> = (0..n).map(|j| a(i, j)).collect();
+        let first = &cols[0];
+        let rest = &cols[1..];
+        let s = format_ident!("s{}", i);
+        let row: Vec<Ident> = (0..=n).map(|j| a(i, j)).collect();
+        body.push(quote! {
+            let #s = #first.abs() #(.max(#rest.abs()))*;
+            let #s = if #s > 0.0 { 1.0 / #s } else { 1.0 };
+            #(#row *= #s;)*
+        });
+    }
+    body.push(quote! {
+        let mut pmin = f64::INFINITY;
+        let mut pmax = 0.0f64;
+    });
+    for k in 0..n {
+        // Partial pivoting: the largest magnitude in column k (the last one on ties, as the generic solve).
+        for i in k + 1..n {
+            let (ak, ai) = (a(k, k), a(i, k));
+            // Selects rather than a branch: which row wins depends on the state, and mispredicted branches cost more than the selects.
+            let swaps: Vec<TokenStream> = (k..=n)
+                .map(|j| {
+                    let (x, y) = (a(k, j), a(i, j));
+                    quote! {
+                        let t = #x;
+                        #x = if swap { #y } else { #x };
+                        #y = if swap { t } else { #y };
+                    }
+                })
+                .collect();
+            body.push(quote! {
+                let swap = #ai.abs() >= #ak.abs();
+                #(#swaps)*
+            });
+        }
+        let d = a(k, k);
+        let inv = format_ident!("inv{}", k);
+        body.push(quote! {
+            pmin = pmin.min(#d.abs());
+            pmax = pmax.max(#d.abs());
+            let #inv = 1.0 / #d;
+        });
+        for i in k + 1..n {
+            let l = format_ident!("l{}_{}", i, k);
+            let aik = a(i, k);
+            let upd: Vec<TokenStream> = (k + 1..=n)
+                .map(|j| {
+                    let (x, y) = (a(i, j), a(k, j));
+                    quote!(#x -= #l * #y;)
+                })
+                .collect();
+            body.push(quote! {
+                let #l = #aik * #inv;
+                #(#upd)*
+            });
+        }
+    }
+    body.push(quote! {
+        let ratio = if pmax > 0.0 { pmin / pmax } else { 0.0 };
+        if ratio < crate::SINGULARITY_TOLERANCE {
+            return Err(crate::LawError::Singular { margin: ratio });
+        }
+    });
+    // Back substitution on the eliminated right-hand side.
+    let mut outs = vec![];
+    for i in (0..n).rev() {
+        let u = format_ident!("u{}", i);
+        let r = a(i, n);
+        let terms: Vec<TokenStream> = (i + 1..n)
+            .map(|j| {
+                let (x, uj) = (a(i, j), format_ident!("u{}", j));
+                quote!(- #x * #uj)
+            })
+            .collect();
+        let inv = format_ident!("inv{}", i);
+        body.push(quote!(let #u = (#r #(#terms)*) * #inv;));
+        outs.push(u);
+    }
+    outs.reverse();
+    let doc = format!(
+        " Solves a u = rhs for this model's {n} x {n} decoupling matrices: the generic `solve` of the interface (row-equilibrated LU with partial pivoting, refusing when the pivot ratio is below [`crate::SINGULARITY_TOLERANCE`] or anything is not finite), unrolled for N = {n}."
+    );
+    quote! {
+        #[doc = #doc]
+        #[inline]
+        #[allow(clippy::all, unused_mut, reason = "generated straight-line code")]
+        pub fn #name(
+            a: &nalgebra::SMatrix<f64, #nn, #nn>,
+            rhs: &nalgebra::SVector<f64, #nn>,
+        ) -> Result<nalgebra::SVector<f64, #nn>, crate::LawError> {
+            #(#body)*
+            let u = nalgebra::SVector::<f64, #nn>::from([#(#outs),*]);
+            if u.iter().all(|v| v.is_finite()) {
+                Ok(u)
+            } else {
+                Err(crate::LawError::NonFinite)
+            }
+        }
+    }
+}
+
+fn lit(i: usize) -> proc_macro2::Literal {
+    proc_macro2::Literal::usize_unsuffixed(i)
+}
