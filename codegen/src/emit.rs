@@ -961,12 +961,17 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
                        what: &str,
                        singular: String,
                        items: &mut Vec<TokenStream>| {
-        let mut dag = Dag::default();
-        let roots: Vec<Id> =
-            fl.b.iter()
-                .chain(fl.beta.iter().flatten())
-                .map(|t| dag.add_expr(&t.expr))
-                .collect();
+        // perf: the full system's b and beta by the chain rule where it applies (codegen/src/chain.rs).
+        let chained = (prefix == "full_").then(|| crate::chain::full_b_beta(m, d)).flatten();
+        let (dag, roots) = chained.unwrap_or_else(|| {
+            let mut dag = Dag::default();
+            let roots: Vec<Id> =
+                fl.b.iter()
+                    .chain(fl.beta.iter().flatten())
+                    .map(|t| dag.add_expr(&t.expr))
+                    .collect();
+            (dag, roots)
+        });
         let mut args = state_args.clone();
         args.push(Arg::P);
         let used = used_args(&dag, &roots, &syms, m.syms.len());

@@ -4,6 +4,7 @@
 //! (through [`sym`], the only module that touches symbolica), [`optimize`] builds the shared DAG, [`emit`] makes tokens and [`render`] the text.
 //! [`report`] describes the derivation for people.
 
+pub mod chain;
 pub mod derive;
 pub mod emit;
 pub mod error;

@@ -78,7 +78,7 @@ impl Dag {
         self.intern(Node::Const(v.to_bits()))
     }
 
-    fn add(&mut self, terms: Vec<Id>) -> Id {
+    pub fn add(&mut self, terms: Vec<Id>) -> Id {
         let mut c = 0.0;
         let mut rest = vec![];
         for t in terms {
@@ -98,7 +98,7 @@ impl Dag {
         }
     }
 
-    fn mul(&mut self, factors: Vec<Id>) -> Id {
+    pub fn mul(&mut self, factors: Vec<Id>) -> Id {
         let mut c = 1.0;
         let mut rest = vec![];
         for t in factors {
@@ -142,7 +142,7 @@ impl Dag {
         }
     }
 
-    fn neg(&mut self, a: Id) -> Id {
+    pub fn neg(&mut self, a: Id) -> Id {
         match self.nodes[a] {
             Node::Const(b) => self.num(-f64::from_bits(b)),
             Node::Neg(inner) => inner,
@@ -150,7 +150,7 @@ impl Dag {
         }
     }
 
-    fn div(&mut self, a: Id, b: Id) -> Id {
+    pub fn div(&mut self, a: Id, b: Id) -> Id {
         match (self.constant(a), self.constant(b)) {
             (Some(x), Some(y)) => self.num(x / y),
             // Division by a constant becomes multiplication by its reciprocal.
@@ -158,12 +158,29 @@ impl Dag {
                 let r = self.num(1.0 / y);
                 self.mul(vec![a, r])
             }
+            // a / b = a * (1 / b): one reciprocal per distinct denominator however many numerators share it (the tri-rotor's full b_f had 113 divisions, 16 by cos(theta) alone); a division costs several multiplications.
             _ => {
-                if let Node::Neg(inner) = self.nodes[a] {
-                    let d = self.intern(Node::Div(inner, b));
-                    return self.neg(d);
+                let r = self.recip(b);
+                if self.constant(a) == Some(1.0) {
+                    return r;
                 }
-                self.intern(Node::Div(a, b))
+                self.mul(vec![a, r])
+            }
+        }
+    }
+
+    /// 1 / b through negations, with 1 / (1 / x) = x. Not distributed over products: 1 / (a b) as (1 / a)(1 / b) costs two divisions where the factors' reciprocals are not shared, and measured on the tri-rotor it gained nothing.
+    fn recip(&mut self, b: Id) -> Id {
+        match self.nodes[b].clone() {
+            Node::Const(bits) => self.num(1.0 / f64::from_bits(bits)),
+            Node::Neg(x) => {
+                let r = self.recip(x);
+                self.neg(r)
+            }
+            Node::Div(n, x) if self.constant(n) == Some(1.0) => x,
+            _ => {
+                let one = self.num(1.0);
+                self.intern(Node::Div(one, b))
             }
         }
     }
@@ -189,7 +206,7 @@ impl Dag {
         }
     }
 
-    fn call(&mut self, f: Func, a: Id) -> Id {
+    pub fn call(&mut self, f: Func, a: Id) -> Id {
         if let Some(v) = self.constant(a) {
             return self.num(Expr::Call(f, Box::new(Expr::Num(v, String::new()))).eval(&[]));
         }
@@ -237,6 +254,113 @@ impl Dag {
                         _ => self.intern(Node::Powf(base, ex)),
                     },
                 }
+            }
+        }
+    }
+
+    /// Forward-mode derivatives (directional derivatives) of `roots` on this DAG: `tangent(k)` is the derivative of symbol k along the direction (None for zero).
+    /// Each node is differentiated once however often it is shared, so the result keeps the DAG's sharing: this is what algorithmic differentiation gives where differentiating expanded expressions loses the structure.
+    pub fn jvp(&mut self, roots: &[Id], tangent: &dyn Fn(usize) -> Option<Id>) -> Vec<Option<Id>> {
+        let mut order = self.reachable(roots);
+        // Children always have smaller ids than their parents (nodes are interned bottom-up).
+        order.sort_unstable();
+        let mut dot: HashMap<Id, Option<Id>> = HashMap::new();
+        for id in order {
+            let t = self.jvp_node(id, &dot, tangent);
+            dot.insert(id, t);
+        }
+        roots.iter().map(|r| dot[r]).collect()
+    }
+
+    fn jvp_node(&mut self, id: Id, dot: &HashMap<Id, Option<Id>>, tangent: &dyn Fn(usize) -> Option<Id>) -> Option<Id> {
+        let d = |c: &Id| dot[c];
+        match self.nodes[id].clone() {
+            Node::Const(_) => None,
+            Node::Var(k) => tangent(k),
+            Node::Add(v) => {
+                let ts: Vec<Id> = v.iter().filter_map(d).collect();
+                (!ts.is_empty()).then(|| self.add(ts))
+            }
+            Node::Mul(v) => {
+                let mut terms = vec![];
+                for (i, c) in v.iter().enumerate() {
+                    if let Some(t) = d(c) {
+                        let mut fs: Vec<Id> = v.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, &x)| x).collect();
+                        fs.push(t);
+                        terms.push(self.mul(fs));
+                    }
+                }
+                (!terms.is_empty()).then(|| self.add(terms))
+            }
+            Node::Neg(a) => d(&a).map(|t| self.neg(t)),
+            Node::Div(a, b) => {
+                // (a / b)' = (a' - (a / b) b') / b
+                let num = match (d(&a), d(&b)) {
+                    (None, None) => return None,
+                    (Some(ta), None) => ta,
+                    (ta, Some(tb)) => {
+                        let q = self.mul(vec![id, tb]);
+                        let nq = self.neg(q);
+                        match ta {
+                            Some(ta) => self.add(vec![ta, nq]),
+                            None => nq,
+                        }
+                    }
+                };
+                Some(self.div(num, b))
+            }
+            Node::Powf(a, b) => {
+                // (a^b)' = a^b (b' ln a + b a' / a)
+                let mut ts = vec![];
+                if let Some(tb) = d(&b) {
+                    let l = self.call(Func::Log, a);
+                    ts.push(self.mul(vec![tb, l]));
+                }
+                if let Some(ta) = d(&a) {
+                    let q = self.mul(vec![b, ta]);
+                    ts.push(self.div(q, a));
+                }
+                if ts.is_empty() {
+                    return None;
+                }
+                let s = self.add(ts);
+                Some(self.mul(vec![id, s]))
+            }
+            Node::Call(f, a) => {
+                let ta = d(&a)?;
+                let one = self.num(1.0);
+                let factor = match f {
+                    Func::Sin => self.call(Func::Cos, a),
+                    Func::Cos => {
+                        let s = self.call(Func::Sin, a);
+                        self.neg(s)
+                    }
+                    // tan' = 1 + tan^2, tanh' = 1 - tanh^2
+                    Func::Tan => {
+                        let sq = self.mul(vec![id, id]);
+                        self.add(vec![one, sq])
+                    }
+                    Func::Tanh => {
+                        let sq = self.mul(vec![id, id]);
+                        let n = self.neg(sq);
+                        self.add(vec![one, n])
+                    }
+                    Func::Exp => id,
+                    Func::Log => self.div(one, a),
+                    Func::Sqrt => {
+                        let two = self.num(2.0);
+                        let den = self.mul(vec![two, id]);
+                        self.div(one, den)
+                    }
+                    Func::Atan => {
+                        let sq = self.mul(vec![a, a]);
+                        let den = self.add(vec![one, sq]);
+                        self.div(one, den)
+                    }
+                    Func::Sinh => self.call(Func::Cosh, a),
+                    Func::Cosh => self.call(Func::Sinh, a),
+                };
+                Some(self.mul(vec![factor, ta]))
             }
         }
     }
@@ -335,6 +459,35 @@ mod tests {
         let a = d.add_expr(&parse("x^4 + x^2"));
         assert_eq!(d.op_count(&[a]), 3, "x2 = x*x, x4 = x2*x2, sum");
         assert_eq!(tree_op_count(&parse("x^4 + x^2")), 5);
+    }
+
+    /// Evaluates a node at values of the symbols.
+    fn eval(d: &Dag, id: Id, vals: &[f64]) -> f64 {
+        match &d.nodes[id] {
+            Node::Const(b) => f64::from_bits(*b),
+            Node::Var(k) => vals[*k],
+            Node::Add(v) => v.iter().map(|&c| eval(d, c, vals)).sum(),
+            Node::Mul(v) => v.iter().map(|&c| eval(d, c, vals)).product(),
+            Node::Neg(a) => -eval(d, *a, vals),
+            Node::Div(a, b) => eval(d, *a, vals) / eval(d, *b, vals),
+            Node::Powf(a, b) => eval(d, *a, vals).powf(eval(d, *b, vals)),
+            Node::Call(f, a) => Expr::Call(*f, Box::new(Expr::Num(eval(d, *a, vals), String::new()))).eval(&[]),
+        }
+    }
+
+    #[test]
+    fn forward_mode_derivative_matches_central_differences_for_every_function() {
+        let src = "sin(x)*cos(y) + tan(x*y) - exp(x/y) + log(x^2 + 1) + sqrt(x + 2) \
+                   + atan(x - y) + sinh(y)*cosh(x) + tanh(x*x) + x^2.5 + (x + 3)^(y/2) + 1/(x + y^3)";
+        let mut d = Dag::default();
+        let root = d.add_expr(&parse(src));
+        // Direction (0.3, -0.7) in (x, y).
+        let (vx, vy) = (d.num(0.3), d.num(-0.7));
+        let dir = d.jvp(&[root], &|k| Some(if k == 0 { vx } else { vy }))[0].unwrap();
+        let (x, y, h) = (0.4, 1.3, 1e-6);
+        let fd = (eval(&d, root, &[x + 0.3 * h, y - 0.7 * h]) - eval(&d, root, &[x - 0.3 * h, y + 0.7 * h])) / (2.0 * h);
+        let got = eval(&d, dir, &[x, y]);
+        assert!((got - fd).abs() < 1e-7 * fd.abs().max(1.0), "jvp {got} against central difference {fd}");
     }
 
     #[test]

@@ -1,0 +1,77 @@
+//! Full-system b_f and beta_f by the chain rule on the plant's already-derived b and beta, for emission (forward-mode differentiation on the shared DAG).
+//!
+//! Where every full relative degree is the plant's plus one, y^(r) = b(x) + beta(x) d(x_a) along the plant plus actuators, so
+//! b_f = d(b + beta d)/dX . F with X = [x; x_a], F = [f + G d; f_a] (that is (db/dx + d(beta u)/dx) x' + beta N f_a), and beta_f = beta N G_a.
+//! Differentiating the DAG of b + beta d once keeps every shared subexpression shared; the symbolic third Lie derivatives, expanded, do not
+//! (on the tri-rotor about 1,800 operations against the chain rule's fraction of that). The symbolic full-system derivation stays the
+//! reference: it decides the relative degrees, gives det beta_f and the `full_b` / `full_beta` functions, and tests check both agree.
+
+use crate::derive::Derivation;
+use crate::model::Model;
+use crate::optimize::{Dag, Id};
+use std::collections::HashMap;
+
+/// The DAG and roots (b_f, then beta_f row-major) of the full system's b and beta by the chain rule, or None where the full degrees are not the plant's plus one.
+pub fn full_b_beta(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
+    let a = d.act.as_ref()?;
+    a.c1c2.as_ref()?;
+    let mut dag = Dag::default();
+    let nu = m.inputs.len();
+    let drive: Vec<Id> = a.drive.iter().map(|t| dag.add_expr(&t.expr)).collect();
+    // x' = f + G d(x_a), with the drive nodes shared.
+    let mut field: HashMap<usize, Id> = HashMap::new();
+    for (i, &k) in m.states.iter().enumerate() {
+        let mut ts = vec![dag.add_expr(&d.f[i].expr)];
+        for j in 0..nu {
+            let g = &d.g[j][i].expr;
+            if !g.is_zero_literal() {
+                let gi = dag.add_expr(g);
+                ts.push(dag.mul(vec![gi, drive[j]]));
+            }
+        }
+        field.insert(k, dag.add(ts));
+    }
+    for (i, &k) in m.act_states.iter().enumerate() {
+        if !a.fa[i].expr.is_zero_literal() {
+            let v = dag.add_expr(&a.fa[i].expr);
+            field.insert(k, v);
+        }
+    }
+    // E_i = b_i + sum_j beta_ij d_j: y_i^(r_i) along the plant driven by the actuators.
+    let e: Vec<Id> = (0..nu)
+        .map(|i| {
+            let mut ts = vec![dag.add_expr(&d.plant.b[i].expr)];
+            for (j, &dj) in drive.iter().enumerate() {
+                let bij = &d.plant.beta[i][j].expr;
+                if !bij.is_zero_literal() {
+                    let t = dag.add_expr(bij);
+                    ts.push(dag.mul(vec![t, dj]));
+                }
+            }
+            dag.add(ts)
+        })
+        .collect();
+    let zero = dag.num(0.0);
+    let mut roots: Vec<Id> = dag
+        .jvp(&e, &|k| field.get(&k).copied())
+        .into_iter()
+        .map(|t| t.unwrap_or(zero))
+        .collect();
+    // beta_f column j: derivative of E along column j of G_a (only x_a moves, so this is beta N G_a).
+    let mut cols = vec![];
+    for col in &a.ga {
+        let mut dir: HashMap<usize, Id> = HashMap::new();
+        for (&k, t) in m.act_states.iter().zip(col) {
+            if !t.expr.is_zero_literal() {
+                dir.insert(k, dag.add_expr(&t.expr));
+            }
+        }
+        cols.push(dag.jvp(&e, &|k| dir.get(&k).copied()));
+    }
+    for i in 0..nu {
+        for col in &cols {
+            roots.push(col[i].unwrap_or(zero));
+        }
+    }
+    Some((dag, roots))
+}
