@@ -126,6 +126,8 @@ impl Cas {
 
 /// One sample: plant and actuator state, virtual input and its rate.
 struct State {
+    /// Position in the sample list.
+    i: usize,
     x: X,
     xa: Xa,
     v: V6,
@@ -135,7 +137,8 @@ struct State {
 fn states(n: usize) -> Vec<State> {
     let mut rng = Rng(11);
     (0..n)
-        .map(|_| State {
+        .map(|i| State {
+            i,
             x: X::from_fn(|_, _| rng.signed(0.05, 0.6)),
             xa: Xa::from_fn(|i, _| if i < 3 { rng.range(450.0, 750.0) } else { rng.range(0.0, 0.15) }),
             v: V6::from_fn(|_, _| rng.signed(0.1, 1.0)),
@@ -268,6 +271,15 @@ fn main() {
     }
     assert!(agree.iter().all(|(_, e)| *e < 1e-10), "feedlin and CasADi disagree beyond 1e-10 relative: not timing");
     let rounds: usize = std::env::var("ROUNDS").ok().and_then(|s| s.parse().ok()).unwrap_or(300);
+    // The solve alone, on each state's beta and v - b: the interface's generic LU against the emitted unrolled one.
+    let systems: Vec<(M6, V6)> = ss
+        .iter()
+        .map(|s| {
+            let (b, beta) = tr::b_beta(&s.x, &p);
+            (beta, s.v - b)
+        })
+        .collect();
+    let sys = &systems;
     let cas = std::cell::RefCell::new(cas);
     let pvs = &pv;
     let pp = &p;
@@ -289,6 +301,14 @@ fn main() {
         ("feedlin two-stage", Box::new(|s: &State| consume(black_box(feedlin_two_stage(s, pp))))),
         ("casadi two-stage", Box::new(|s: &State| consume(black_box(casadi_two_stage(&mut cas.borrow_mut(), s, pvs))))),
     ];
+    kernels.push(("generic solve", Box::new(move |s: &State| {
+        let (a, r) = &sys[s.i];
+        consume(black_box(generic_solve(a, r)))
+    })));
+    kernels.push(("unrolled lu_solve6", Box::new(move |s: &State| {
+        let (a, r) = &sys[s.i];
+        consume(black_box(unrolled_solve(a, r)))
+    })));
     let samples = time_round_robin(&mut kernels, &ss, rounds);
     let med: Vec<f64> = samples.iter().map(|s| quantile(s, 0.5)).collect();
     println!("\n{rounds} rounds over {} states; ns/call: median (10 %-90 % of rounds)\n", ss.len());
@@ -300,6 +320,10 @@ fn main() {
         let cell = |k: usize| format!("{:.1} ({:.1}-{:.1})", med[k], quantile(&samples[k], 0.1), quantile(&samples[k], 0.9));
         println!("| {name} | {} | {} | {:.2} |", cell(f), cell(c), med[f] / med[c]);
     }
+    println!(
+        "\nsolve alone (6 x 6, the states' beta and v - b): generic solve {:.1} ns, unrolled lu_solve6 {:.1} ns",
+        med[10], med[11]
+    );
     println!("\nfeedlin law / b_beta = {:.2}; two-stage step / law = {:.2}", med[4] / med[0], med[8] / med[4]);
 }
 
@@ -326,4 +350,14 @@ fn full_law(x: &X, xa: &Xa, p: &tr::Params, v: &V6) -> Result<V6, feedlin_genera
 /// Keeps a result alive for the optimiser without `drop` on `Copy` values.
 fn consume<T>(t: T) {
     let _ = black_box(t);
+}
+
+#[inline(never)]
+fn generic_solve(a: &M6, r: &V6) -> Result<V6, feedlin_generated::LawError> {
+    feedlin_generated::solve(a, r)
+}
+
+#[inline(never)]
+fn unrolled_solve(a: &M6, r: &V6) -> Result<V6, feedlin_generated::LawError> {
+    tr::lu_solve6(a, r)
 }

@@ -75,3 +75,23 @@ pub fn full_b_beta(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
     }
     Some((dag, roots))
 }
+
+/// The DAG and roots of the directional derivatives `b_dot` (m) or `beta_dot` (m x m, row-major) along the auxiliary x' symbols, by forward mode on the DAG of b and beta;
+/// None for every other function name. The symbolic versions (differentiated expanded expressions) are several times larger.
+pub fn directional(name: &str, m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
+    let exprs: Vec<&crate::expr::Expr> = match name {
+        "b_dot" => d.plant.b.iter().map(|t| &t.expr).collect(),
+        "beta_dot" => d.plant.beta.iter().flatten().map(|t| &t.expr).collect(),
+        _ => return None,
+    };
+    let mut dag = Dag::default();
+    let roots: Vec<Id> = exprs.iter().map(|e| dag.add_expr(e)).collect();
+    let mut dir: HashMap<usize, Id> = HashMap::new();
+    for (&k, &xd) in m.states.iter().zip(&d.xdot_syms) {
+        let v = dag.add_expr(&crate::expr::Expr::Sym(xd));
+        dir.insert(k, v);
+    }
+    let zero = dag.num(0.0);
+    let out = dag.jvp(&roots, &|k| dir.get(&k).copied());
+    Some((dag, out.into_iter().map(|t| t.unwrap_or(zero)).collect()))
+}

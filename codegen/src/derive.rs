@@ -236,13 +236,14 @@ impl<'a> Ctx<'a> {
 
     /// Symbolic determinant by cofactor expansion over column subsets (memoised minors), then factored.
     fn det(&self, m: &[Vec<Term>]) -> Result<Det, String> {
-        let mut memo: std::collections::HashMap<(usize, u32), Atom> = Default::default();
+        // Column sets as a u128 bit mask: up to 128 columns (a u32 mask wrapped silently at 32 and blew the memo up).
+        let mut memo: std::collections::HashMap<(usize, u128), Atom> = Default::default();
         fn minor(
             c: &Ctx,
             m: &[Vec<Term>],
             row: usize,
-            cols: u32,
-            memo: &mut std::collections::HashMap<(usize, u32), Atom>,
+            cols: u128,
+            memo: &mut std::collections::HashMap<(usize, u128), Atom>,
         ) -> Atom {
             let n = m.len();
             if row == n {

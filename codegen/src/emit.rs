@@ -897,8 +897,12 @@ pub fn emit(m: &Model, d: &Derivation, spec_path: &str) -> Emitted {
     let mut dispatch = vec![];
     let mut infos = vec![];
     for (idx, f) in fns.iter().enumerate() {
-        let mut dag = Dag::default();
-        let roots: Vec<Id> = f.exprs.iter().map(|e| dag.add_expr(e)).collect();
+        // perf: b_dot and beta_dot by forward mode on the DAG of b and beta (codegen/src/chain.rs).
+        let (dag, roots) = crate::chain::directional(&f.name, m, d).unwrap_or_else(|| {
+            let mut dag = Dag::default();
+            let roots: Vec<Id> = f.exprs.iter().map(|e| dag.add_expr(e)).collect();
+            (dag, roots)
+        });
         ops.push(OpCount {
             name: f.name.clone(),
             before: f.exprs.iter().map(tree_op_count).sum(),

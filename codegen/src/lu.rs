@@ -48,7 +48,8 @@ pub fn solve_tokens(n: usize, name: &Ident) -> TokenStream {
         finite.push(quote!(#r.is_finite()));
     }
     body.push(quote! {
-        if !(#(#finite)&&*) {
+        // `&`, not `&&`: one test of all flags instead of a branch per entry.
+        if !(#(#finite)&*) {
             return Err(crate::LawError::NonFinite);
         }
     });
