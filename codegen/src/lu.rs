@@ -60,8 +60,13 @@ pub fn solve_tokens(n: usize, name: &Ident) -> TokenStream {
         let rest = &cols[1..];
         let s = format_ident!("s{}", i);
         let row: Vec<Ident> = (0..=n).map(|j| a(i, j)).collect();
+        // Plain comparisons rather than f64::max: the inputs are finite here, and max's NaN handling costs several instructions per step of this chain.
+        let mut amax = quote!(#first.abs());
+        for c in rest {
+            amax = quote!({ let m = #amax; let c = #c.abs(); if c > m { c } else { m } });
+        }
         body.push(quote! {
-            let #s = #first.abs() #(.max(#rest.abs()))*;
+            let #s = #amax;
             let #s = if #s > 0.0 { 1.0 / #s } else { 1.0 };
             #(#row *= #s;)*
         });
@@ -93,8 +98,9 @@ pub fn solve_tokens(n: usize, name: &Ident) -> TokenStream {
         let d = a(k, k);
         let inv = format_ident!("inv{}", k);
         body.push(quote! {
-            pmin = pmin.min(#d.abs());
-            pmax = pmax.max(#d.abs());
+            let d = #d.abs();
+            pmin = if d < pmin { d } else { pmin };
+            pmax = if d > pmax { d } else { pmax };
             let #inv = 1.0 / #d;
         });
         for i in k + 1..n {
