@@ -70,10 +70,11 @@ fn main() {
     println!("{:<16} {:<40} {:>10.1}", "trirotor", "law (typed)", ns);
     let two_stage = || {
         // Outer law, u' = beta^-1 (v' - b' - beta' u) from the directional derivatives, reference and its rate, inner first-order backstepping.
-        let u = tr::law(&x, &p, &v).unwrap();
+        // b and beta once: the outer law and u' share them (benches/vs_casadi.rs times the same step against CasADi).
+        let (b, beta) = tr::b_beta(&x, &p);
+        let u = tr::lu_solve6(&beta, &(v - b)).unwrap();
         let xdot = tr::xdot(&x, &tr::drive(&xa, &p), &p);
-        let (_, beta) = tr::b_beta(&x, &p);
-        let udot = feedlin_generated::solve(
+        let udot = tr::lu_solve6(
             &beta,
             &(vdot - tr::b_dot(&x, &xdot, &p) - tr::beta_dot(&x, &xdot, &p) * u),
         )
@@ -82,7 +83,7 @@ fn main() {
         let yd_dot = tr::reference_jacobian(&u, &p) * udot;
         let (ba, betaa) = (tr::act_b(&xa, &p), tr::act_beta(&xa, &p));
         let va = yd_dot - (xa - yd) * 150.0;
-        feedlin_generated::solve(&betaa, &(va - ba)).unwrap()
+        tr::lu_solve6(&betaa, &(va - ba)).unwrap()
     };
     let ns = median_ns(
         || {

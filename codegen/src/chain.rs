@@ -15,7 +15,7 @@ use std::collections::HashMap;
 pub fn full_b_beta(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
     let a = d.act.as_ref()?;
     a.c1c2.as_ref()?;
-    let mut dag = Dag::default();
+    let mut dag = invariant_dag(m);
     let nu = m.inputs.len();
     let drive: Vec<Id> = a.drive.iter().map(|t| dag.add_expr(&t.expr)).collect();
     // x' = f + G d(x_a), with the drive nodes shared.
@@ -84,7 +84,7 @@ pub fn directional(name: &str, m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id
         "beta_dot" => d.plant.beta.iter().flatten().map(|t| &t.expr).collect(),
         _ => return None,
     };
-    let mut dag = Dag::default();
+    let mut dag = invariant_dag(m);
     let roots: Vec<Id> = exprs.iter().map(|e| dag.add_expr(e)).collect();
     let mut dir: HashMap<usize, Id> = HashMap::new();
     for (&k, &xd) in m.states.iter().zip(&d.xdot_syms) {
@@ -94,4 +94,9 @@ pub fn directional(name: &str, m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id
     let zero = dag.num(0.0);
     let out = dag.jvp(&roots, &|k| dir.get(&k).copied());
     Some((dag, out.into_iter().map(|t| t.unwrap_or(zero)).collect()))
+}
+
+/// A DAG that groups parameter-only factors of products (see [`Dag::invariant_syms`]).
+fn invariant_dag(m: &Model) -> Dag {
+    Dag::with_invariant(m.syms.iter().map(|s| s.kind == crate::model::Kind::Param).collect())
 }

@@ -26,6 +26,10 @@ pub struct Dag {
     index: HashMap<Node, Id>,
     /// Structural hash of each node, independent of insertion order.
     pub hash: Vec<u64>,
+    /// Symbols that do not change between calls (parameters), if set: products then keep their parameter-only factors together in one shared node (l kf, kt / Ix), computed once per call instead of once per product.
+    pub invariant_syms: Vec<bool>,
+    /// Per node: depends only on constants and invariant symbols.
+    invariant: Vec<bool>,
 }
 
 fn mix(a: u64, b: u64) -> u64 {
@@ -39,6 +43,14 @@ fn mix(a: u64, b: u64) -> u64 {
 }
 
 impl Dag {
+    /// A DAG that keeps the parameter-only factors of products together; `invariant_syms[k]` is true for parameter symbols.
+    pub fn with_invariant(invariant_syms: Vec<bool>) -> Dag {
+        Dag {
+            invariant_syms,
+            ..Dag::default()
+        }
+    }
+
     /// The constant value of a node, if it is a constant.
     pub fn constant(&self, id: Id) -> Option<f64> {
         match self.nodes[id] {
@@ -65,6 +77,12 @@ impl Dag {
             Node::Powf(a, b) => mix(mix(7, self.hash[*a]), self.hash[*b]),
             Node::Call(f, a) => mix(mix(8, *f as u64), self.hash[*a]),
         };
+        let inv = match &n {
+            Node::Const(_) => true,
+            Node::Var(k) => self.invariant_syms.get(*k).copied().unwrap_or(false),
+            _ => self.children_of(&n).iter().all(|&c| self.invariant[c]),
+        };
+        self.invariant.push(inv);
         self.nodes.push(n.clone());
         self.hash.push(h);
         self.index.insert(n, self.nodes.len() - 1);
@@ -115,6 +133,19 @@ impl Dag {
         }
         if c == 0.0 {
             return self.num(0.0);
+        }
+        // Parameter-only factors (with the constant) as one node, shared by every product that has them.
+        let invariant_count = rest.iter().filter(|&&t| self.invariant[t]).count();
+        if !self.invariant_syms.is_empty() && invariant_count >= 1 && invariant_count < rest.len() && (invariant_count >= 2 || c.abs() != 1.0) {
+            let (mut inv, var): (Vec<Id>, Vec<Id>) = rest.iter().partition(|&&t| self.invariant[t]);
+            if c.abs() != 1.0 {
+                inv.push(self.num(c.abs()));
+            }
+            let k = if inv.len() == 1 { inv[0] } else { self.intern(Node::Mul(inv)) };
+            let mut fs = var;
+            fs.push(k);
+            let m = self.intern(Node::Mul(fs));
+            return if c < 0.0 { self.neg(m) } else { m };
         }
         let body = match rest.len() {
             0 => return self.num(c),
@@ -367,7 +398,11 @@ impl Dag {
 
     /// The children of a node, in the order expressions are emitted.
     pub fn children(&self, id: Id) -> Vec<Id> {
-        match &self.nodes[id] {
+        self.children_of(&self.nodes[id])
+    }
+
+    fn children_of(&self, n: &Node) -> Vec<Id> {
+        match n {
             Node::Const(_) | Node::Var(_) => vec![],
             Node::Add(v) | Node::Mul(v) => v.clone(),
             Node::Neg(a) | Node::Call(_, a) => vec![*a],
