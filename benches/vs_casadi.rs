@@ -66,7 +66,15 @@ impl Kernel {
             self.res[k] = s.as_mut_ptr();
         }
         // SAFETY: argument and result buffers have the sizes the CasADi function was generated for (checked by the agreement test below).
-        let rc = unsafe { (self.f)(self.arg.as_ptr(), self.res.as_mut_ptr(), self.iw.as_mut_ptr(), self.w.as_mut_ptr(), 0) };
+        let rc = unsafe {
+            (self.f)(
+                self.arg.as_ptr(),
+                self.res.as_mut_ptr(),
+                self.iw.as_mut_ptr(),
+                self.w.as_mut_ptr(),
+                0,
+            )
+        };
         debug_assert_eq!(rc, 0);
     }
 }
@@ -95,16 +103,20 @@ fn row_major(m: &mut M6, s: &[f64; 36]) {
 impl Cas {
     fn b_beta(&mut self, x: &X, p: &[f64]) -> (V6, M6) {
         let (mut b, mut beta) = ([0.0; 6], [0.0; 36]);
-        self.plant.call(&[x.as_slice(), p], &mut [&mut b, &mut beta]);
+        self.plant
+            .call(&[x.as_slice(), p], &mut [&mut b, &mut beta]);
         (V6::from(b), M6::from_row_slice(&beta))
     }
     fn full_b_beta(&mut self, x: &X, xa: &Xa, p: &[f64]) -> (V6, M6) {
         let (mut b, mut beta) = ([0.0; 6], [0.0; 36]);
-        self.full.call(&[x.as_slice(), xa.as_slice(), p], &mut [&mut b, &mut beta]);
+        self.full
+            .call(&[x.as_slice(), xa.as_slice(), p], &mut [&mut b, &mut beta]);
         (V6::from(b), M6::from_row_slice(&beta))
     }
     fn aux(&mut self, x: &X, xa: &Xa, u: &V6, p: &[f64]) -> Aux {
-        let mut o = ([0.0; 6], [0.0; 36], [0.0; 6], [0.0; 36], [0.0; 6], [0.0; 36]);
+        let mut o = (
+            [0.0; 6], [0.0; 36], [0.0; 6], [0.0; 36], [0.0; 6], [0.0; 36],
+        );
         self.aux.call(
             &[x.as_slice(), xa.as_slice(), u.as_slice(), p],
             &mut [&mut o.0, &mut o.1, &mut o.2, &mut o.3, &mut o.4, &mut o.5],
@@ -140,7 +152,13 @@ fn states(n: usize) -> Vec<State> {
         .map(|i| State {
             i,
             x: X::from_fn(|_, _| rng.signed(0.05, 0.6)),
-            xa: Xa::from_fn(|i, _| if i < 3 { rng.range(450.0, 750.0) } else { rng.range(0.0, 0.15) }),
+            xa: Xa::from_fn(|i, _| {
+                if i < 3 {
+                    rng.range(450.0, 750.0)
+                } else {
+                    rng.range(0.0, 0.15)
+                }
+            }),
             v: V6::from_fn(|_, _| rng.signed(0.1, 1.0)),
             vdot: V6::from_fn(|_, _| rng.signed(0.1, 1.0)),
         })
@@ -222,8 +240,11 @@ fn agreement(c: &mut Cas, ss: &[State], p: &tr::Params, pv: &[f64]) -> Vec<(&'st
     worst
 }
 
+/// A named kernel called once per state.
+type Timed<'a> = (&'static str, Box<dyn FnMut(&State) + 'a>);
+
 /// Per-kernel nanoseconds per call: one pass over every state per round, kernels interleaved round-robin.
-fn time_round_robin(kernels: &mut [(&str, Box<dyn FnMut(&State) + '_>)], ss: &[State], rounds: usize) -> Vec<Vec<f64>> {
+fn time_round_robin(kernels: &mut [Timed<'_>], ss: &[State], rounds: usize) -> Vec<Vec<f64>> {
     let mut samples = vec![vec![]; kernels.len()];
     for round in 0..rounds + 5 {
         for (k, (_, f)) in kernels.iter_mut().enumerate() {
@@ -265,12 +286,21 @@ fn main() {
     let pv = p.to_array();
     let ss = states(256);
     let agree = agreement(&mut cas, &ss, &p, &pv);
-    println!("agreement over {} states (worst relative error, max-norm scaled):", ss.len());
+    println!(
+        "agreement over {} states (worst relative error, max-norm scaled):",
+        ss.len()
+    );
     for (n, e) in &agree {
         println!("  {n:<14} {e:.2e}");
     }
-    assert!(agree.iter().all(|(_, e)| *e < 1e-10), "feedlin and CasADi disagree beyond 1e-10 relative: not timing");
-    let rounds: usize = std::env::var("ROUNDS").ok().and_then(|s| s.parse().ok()).unwrap_or(300);
+    assert!(
+        agree.iter().all(|(_, e)| *e < 1e-10),
+        "feedlin and CasADi disagree beyond 1e-10 relative: not timing"
+    );
+    let rounds: usize = std::env::var("ROUNDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(300);
     // The solve alone, on each state's beta and v - b: the interface's generic LU against the emitted unrolled one.
     let systems: Vec<(M6, V6)> = ss
         .iter()
@@ -283,48 +313,113 @@ fn main() {
     let cas = std::cell::RefCell::new(cas);
     let pvs = &pv;
     let pp = &p;
-    let mut kernels: Vec<(&str, Box<dyn FnMut(&State)>)> = vec![
-        ("feedlin b_beta", Box::new(|s: &State| consume(black_box(bb(&s.x, pp))))),
-        ("casadi plant_bb", Box::new(|s: &State| consume(black_box(cas.borrow_mut().b_beta(&s.x, pvs))))),
-        ("feedlin full_b_beta", Box::new(|s: &State| consume(black_box(fbb(&s.x, &s.xa, pp))))),
-        ("casadi full_bb", Box::new(|s: &State| consume(black_box(cas.borrow_mut().full_b_beta(&s.x, &s.xa, pvs))))),
-        ("feedlin law", Box::new(|s: &State| consume(black_box(law(&s.x, pp, &s.v))))),
-        ("casadi plant_bb + solve", Box::new(|s: &State| {
-            let (b, beta) = cas.borrow_mut().b_beta(&s.x, pvs);
-            consume(black_box(tr::lu_solve6(&beta, &(s.v - b))))
-        })),
-        ("feedlin full_law", Box::new(|s: &State| consume(black_box(full_law(&s.x, &s.xa, pp, &s.v))))),
-        ("casadi full_bb + solve", Box::new(|s: &State| {
-            let (b, beta) = cas.borrow_mut().full_b_beta(&s.x, &s.xa, pvs);
-            consume(black_box(tr::lu_solve6(&beta, &(s.v - b))))
-        })),
-        ("feedlin two-stage", Box::new(|s: &State| consume(black_box(feedlin_two_stage(s, pp))))),
-        ("casadi two-stage", Box::new(|s: &State| consume(black_box(casadi_two_stage(&mut cas.borrow_mut(), s, pvs))))),
+    let mut kernels: Vec<Timed> = vec![
+        (
+            "feedlin b_beta",
+            Box::new(|s: &State| consume(black_box(bb(&s.x, pp)))),
+        ),
+        (
+            "casadi plant_bb",
+            Box::new(|s: &State| consume(black_box(cas.borrow_mut().b_beta(&s.x, pvs)))),
+        ),
+        (
+            "feedlin full_b_beta",
+            Box::new(|s: &State| consume(black_box(fbb(&s.x, &s.xa, pp)))),
+        ),
+        (
+            "casadi full_bb",
+            Box::new(|s: &State| {
+                consume(black_box(cas.borrow_mut().full_b_beta(&s.x, &s.xa, pvs)))
+            }),
+        ),
+        (
+            "feedlin law",
+            Box::new(|s: &State| consume(black_box(law(&s.x, pp, &s.v)))),
+        ),
+        (
+            "casadi plant_bb + solve",
+            Box::new(|s: &State| {
+                let (b, beta) = cas.borrow_mut().b_beta(&s.x, pvs);
+                consume(black_box(tr::lu_solve6(&beta, &(s.v - b))))
+            }),
+        ),
+        (
+            "feedlin full_law",
+            Box::new(|s: &State| consume(black_box(full_law(&s.x, &s.xa, pp, &s.v)))),
+        ),
+        (
+            "casadi full_bb + solve",
+            Box::new(|s: &State| {
+                let (b, beta) = cas.borrow_mut().full_b_beta(&s.x, &s.xa, pvs);
+                consume(black_box(tr::lu_solve6(&beta, &(s.v - b))))
+            }),
+        ),
+        (
+            "feedlin two-stage",
+            Box::new(|s: &State| consume(black_box(feedlin_two_stage(s, pp)))),
+        ),
+        (
+            "casadi two-stage",
+            Box::new(|s: &State| {
+                consume(black_box(casadi_two_stage(&mut cas.borrow_mut(), s, pvs)))
+            }),
+        ),
     ];
-    kernels.push(("generic solve", Box::new(move |s: &State| {
-        let (a, r) = &sys[s.i];
-        consume(black_box(generic_solve(a, r)))
-    })));
-    kernels.push(("unrolled lu_solve6", Box::new(move |s: &State| {
-        let (a, r) = &sys[s.i];
-        consume(black_box(unrolled_solve(a, r)))
-    })));
+    kernels.push((
+        "generic solve",
+        Box::new(move |s: &State| {
+            let (a, r) = &sys[s.i];
+            consume(black_box(generic_solve(a, r)))
+        }),
+    ));
+    kernels.push((
+        "unrolled lu_solve6",
+        Box::new(move |s: &State| {
+            let (a, r) = &sys[s.i];
+            consume(black_box(unrolled_solve(a, r)))
+        }),
+    ));
     let samples = time_round_robin(&mut kernels, &ss, rounds);
     let med: Vec<f64> = samples.iter().map(|s| quantile(s, 0.5)).collect();
-    println!("\n{rounds} rounds over {} states; ns/call: median (10 %-90 % of rounds)\n", ss.len());
+    println!(
+        "\n{rounds} rounds over {} states; ns/call: median (10 %-90 % of rounds)\n",
+        ss.len()
+    );
     println!("| quantity | feedlin ns | CasADi ns | feedlin / CasADi |");
     println!("|---|---|---|---|");
-    let rows = ["plant b + beta", "full b_f + beta_f", "plant law (solve included)", "classical full law", "two-stage step"];
+    let rows = [
+        "plant b + beta",
+        "full b_f + beta_f",
+        "plant law (solve included)",
+        "classical full law",
+        "two-stage step",
+    ];
     for (i, name) in rows.iter().enumerate() {
         let (f, c) = (2 * i, 2 * i + 1);
-        let cell = |k: usize| format!("{:.1} ({:.1}-{:.1})", med[k], quantile(&samples[k], 0.1), quantile(&samples[k], 0.9));
-        println!("| {name} | {} | {} | {:.2} |", cell(f), cell(c), med[f] / med[c]);
+        let cell = |k: usize| {
+            format!(
+                "{:.1} ({:.1}-{:.1})",
+                med[k],
+                quantile(&samples[k], 0.1),
+                quantile(&samples[k], 0.9)
+            )
+        };
+        println!(
+            "| {name} | {} | {} | {:.2} |",
+            cell(f),
+            cell(c),
+            med[f] / med[c]
+        );
     }
     println!(
         "\nsolve alone (6 x 6, the states' beta and v - b): generic solve {:.1} ns, unrolled lu_solve6 {:.1} ns",
         med[10], med[11]
     );
-    println!("\nfeedlin law / b_beta = {:.2}; two-stage step / law = {:.2}", med[4] / med[0], med[8] / med[4]);
+    println!(
+        "\nfeedlin law / b_beta = {:.2}; two-stage step / law = {:.2}",
+        med[4] / med[0],
+        med[8] / med[4]
+    );
 }
 
 #[inline(never)]

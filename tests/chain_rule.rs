@@ -4,7 +4,10 @@ use feedlin::verify::{Rng, Sample};
 use nalgebra::SVector;
 
 /// Worst relative difference, scaled by the larger max-norm of the two.
-fn rel<const R: usize, const C: usize>(a: &nalgebra::SMatrix<f64, R, C>, b: &nalgebra::SMatrix<f64, R, C>) -> f64 {
+fn rel<const R: usize, const C: usize>(
+    a: &nalgebra::SMatrix<f64, R, C>,
+    b: &nalgebra::SMatrix<f64, R, C>,
+) -> f64 {
     (a - b).amax() / a.amax().max(b.amax()).max(f64::MIN_POSITIVE)
 }
 
@@ -26,17 +29,38 @@ macro_rules! check_model {
                 worst_beta = worst_beta.max(rel(&beta, &md::full_beta(&x, &xa, &p)));
                 let v = SVector::<f64, { md::NU }>::from_column_slice(&s.v[..md::NU]);
                 let (pb, pbeta) = md::b_beta(&x, &p);
-                if let (Ok(u1), Ok(u2)) = (md::law(&x, &p, &v), feedlin_generated::solve(&pbeta, &(v - pb))) {
+                if let (Ok(u1), Ok(u2)) = (
+                    md::law(&x, &p, &v),
+                    feedlin_generated::solve(&pbeta, &(v - pb)),
+                ) {
                     worst_u = worst_u.max(rel(&u1, &u2));
                 }
             }
-            assert!(worst_b < 1e-12, "full_b_beta's b_f differs from full_b by {worst_b:e} relative");
-            assert!(worst_beta < 1e-12, "full_b_beta's beta_f differs from full_beta by {worst_beta:e} relative");
-            assert!(worst_u < 1e-12, "law (unrolled LU) differs from the generic solve by {worst_u:e} relative");
+            assert!(
+                worst_b < 1e-12,
+                "full_b_beta's b_f differs from full_b by {worst_b:e} relative"
+            );
+            assert!(
+                worst_beta < 1e-12,
+                "full_b_beta's beta_f differs from full_beta by {worst_beta:e} relative"
+            );
+            assert!(
+                worst_u < 1e-12,
+                "law (unrolled LU) differs from the generic solve by {worst_u:e} relative"
+            );
         }
     };
 }
 
-check_model!(trirotor_chain_rule_and_unrolled_solve_agree_with_the_expanded_derivation, trirotor);
-check_model!(arm_servo_chain_rule_and_unrolled_solve_agree_with_the_expanded_derivation, arm_servo);
-check_model!(pendulum_motor_chain_rule_and_unrolled_solve_agree_with_the_expanded_derivation, pendulum_motor);
+check_model!(
+    trirotor_chain_rule_and_unrolled_solve_agree_with_the_expanded_derivation,
+    trirotor
+);
+check_model!(
+    arm_servo_chain_rule_and_unrolled_solve_agree_with_the_expanded_derivation,
+    arm_servo
+);
+check_model!(
+    pendulum_motor_chain_rule_and_unrolled_solve_agree_with_the_expanded_derivation,
+    pendulum_motor
+);

@@ -7,7 +7,10 @@ use std::process::Command;
 #[test]
 fn casadi_derivation_finds_the_reference_relative_degrees_and_its_c_compiles() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let importable = Command::new("python3").args(["-c", "import casadi"]).output().is_ok_and(|o| o.status.success());
+    let importable = Command::new("python3")
+        .args(["-c", "import casadi"])
+        .output()
+        .is_ok_and(|o| o.status.success());
     if !importable {
         eprintln!("skipped: python3 cannot import casadi (pip install casadi to run the side-by-side benchmark)");
         return;
@@ -19,15 +22,34 @@ fn casadi_derivation_finds_the_reference_relative_degrees_and_its_c_compiles() {
         .arg(&out)
         .output()
         .expect("python3 runs");
-    assert!(run.status.success(), "casadi_trirotor.py failed: {}", String::from_utf8_lossy(&run.stderr));
-    let ops: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("casadi_ops.json")).unwrap()).unwrap();
+    assert!(
+        run.status.success(),
+        "casadi_trirotor.py failed: {}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    let ops: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("casadi_ops.json")).unwrap())
+            .unwrap();
     // The reference (shared/trirotor-reference.md): degree 2 in every plant channel, 3 with the actuators.
-    assert_eq!(ops["relative_degrees"], serde_json::json!([2, 2, 2, 2, 2, 2]));
-    assert_eq!(ops["full_relative_degrees"], serde_json::json!([3, 3, 3, 3, 3, 3]));
+    assert_eq!(
+        ops["relative_degrees"],
+        serde_json::json!([2, 2, 2, 2, 2, 2])
+    );
+    assert_eq!(
+        ops["full_relative_degrees"],
+        serde_json::json!([3, 3, 3, 3, 3, 3])
+    );
     for f in ["plant_bb", "full_bb", "two_aux"] {
-        assert!(ops[f].as_u64().is_some_and(|n| n > 0), "no operation count for {f}");
+        assert!(
+            ops[f].as_u64().is_some_and(|n| n > 0),
+            "no operation count for {f}"
+        );
     }
-    if Command::new("gcc").arg("--version").output().is_ok_and(|o| o.status.success()) {
+    if Command::new("gcc")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success())
+    {
         let lib = out.join("libcasadi_kernels.so");
         let cc = Command::new("gcc")
             .args(["-O3", "-fPIC", "-shared", "-o"])
@@ -35,7 +57,11 @@ fn casadi_derivation_finds_the_reference_relative_degrees_and_its_c_compiles() {
             .arg(out.join("casadi_kernels.c"))
             .output()
             .unwrap();
-        assert!(cc.status.success(), "gcc failed: {}", String::from_utf8_lossy(&cc.stderr));
+        assert!(
+            cc.status.success(),
+            "gcc failed: {}",
+            String::from_utf8_lossy(&cc.stderr)
+        );
         assert!(lib.exists());
     } else {
         eprintln!("gcc not found: the generated C was not compiled");

@@ -22,11 +22,11 @@ pub fn full_b_beta(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
     let mut field: HashMap<usize, Id> = HashMap::new();
     for (i, &k) in m.states.iter().enumerate() {
         let mut ts = vec![dag.add_expr(&d.f[i].expr)];
-        for j in 0..nu {
-            let g = &d.g[j][i].expr;
+        for (col, &dj) in d.g.iter().zip(&drive) {
+            let g = &col[i].expr;
             if !g.is_zero_literal() {
                 let gi = dag.add_expr(g);
-                ts.push(dag.mul(vec![gi, drive[j]]));
+                ts.push(dag.mul(vec![gi, dj]));
             }
         }
         field.insert(k, dag.add(ts));
@@ -98,5 +98,10 @@ pub fn directional(name: &str, m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id
 
 /// A DAG that groups parameter-only factors of products (see [`Dag::invariant_syms`]).
 fn invariant_dag(m: &Model) -> Dag {
-    Dag::with_invariant(m.syms.iter().map(|s| s.kind == crate::model::Kind::Param).collect())
+    Dag::with_invariant(
+        m.syms
+            .iter()
+            .map(|s| s.kind == crate::model::Kind::Param)
+            .collect(),
+    )
 }

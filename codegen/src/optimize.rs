@@ -136,12 +136,20 @@ impl Dag {
         }
         // Parameter-only factors (with the constant) as one node, shared by every product that has them.
         let invariant_count = rest.iter().filter(|&&t| self.invariant[t]).count();
-        if !self.invariant_syms.is_empty() && invariant_count >= 1 && invariant_count < rest.len() && (invariant_count >= 2 || c.abs() != 1.0) {
+        if !self.invariant_syms.is_empty()
+            && invariant_count >= 1
+            && invariant_count < rest.len()
+            && (invariant_count >= 2 || c.abs() != 1.0)
+        {
             let (mut inv, var): (Vec<Id>, Vec<Id>) = rest.iter().partition(|&&t| self.invariant[t]);
             if c.abs() != 1.0 {
                 inv.push(self.num(c.abs()));
             }
-            let k = if inv.len() == 1 { inv[0] } else { self.intern(Node::Mul(inv)) };
+            let k = if inv.len() == 1 {
+                inv[0]
+            } else {
+                self.intern(Node::Mul(inv))
+            };
             let mut fs = var;
             fs.push(k);
             let m = self.intern(Node::Mul(fs));
@@ -303,7 +311,12 @@ impl Dag {
         roots.iter().map(|r| dot[r]).collect()
     }
 
-    fn jvp_node(&mut self, id: Id, dot: &HashMap<Id, Option<Id>>, tangent: &dyn Fn(usize) -> Option<Id>) -> Option<Id> {
+    fn jvp_node(
+        &mut self,
+        id: Id,
+        dot: &HashMap<Id, Option<Id>>,
+        tangent: &dyn Fn(usize) -> Option<Id>,
+    ) -> Option<Id> {
         let d = |c: &Id| dot[c];
         match self.nodes[id].clone() {
             Node::Const(_) => None,
@@ -316,7 +329,12 @@ impl Dag {
                 let mut terms = vec![];
                 for (i, c) in v.iter().enumerate() {
                     if let Some(t) = d(c) {
-                        let mut fs: Vec<Id> = v.iter().enumerate().filter(|(j, _)| *j != i).map(|(_, &x)| x).collect();
+                        let mut fs: Vec<Id> = v
+                            .iter()
+                            .enumerate()
+                            .filter(|(j, _)| *j != i)
+                            .map(|(_, &x)| x)
+                            .collect();
                         fs.push(t);
                         terms.push(self.mul(fs));
                     }
@@ -506,7 +524,9 @@ mod tests {
             Node::Neg(a) => -eval(d, *a, vals),
             Node::Div(a, b) => eval(d, *a, vals) / eval(d, *b, vals),
             Node::Powf(a, b) => eval(d, *a, vals).powf(eval(d, *b, vals)),
-            Node::Call(f, a) => Expr::Call(*f, Box::new(Expr::Num(eval(d, *a, vals), String::new()))).eval(&[]),
+            Node::Call(f, a) => {
+                Expr::Call(*f, Box::new(Expr::Num(eval(d, *a, vals), String::new()))).eval(&[])
+            }
         }
     }
 
@@ -520,9 +540,14 @@ mod tests {
         let (vx, vy) = (d.num(0.3), d.num(-0.7));
         let dir = d.jvp(&[root], &|k| Some(if k == 0 { vx } else { vy }))[0].unwrap();
         let (x, y, h) = (0.4, 1.3, 1e-6);
-        let fd = (eval(&d, root, &[x + 0.3 * h, y - 0.7 * h]) - eval(&d, root, &[x - 0.3 * h, y + 0.7 * h])) / (2.0 * h);
+        let fd = (eval(&d, root, &[x + 0.3 * h, y - 0.7 * h])
+            - eval(&d, root, &[x - 0.3 * h, y + 0.7 * h]))
+            / (2.0 * h);
         let got = eval(&d, dir, &[x, y]);
-        assert!((got - fd).abs() < 1e-7 * fd.abs().max(1.0), "jvp {got} against central difference {fd}");
+        assert!(
+            (got - fd).abs() < 1e-7 * fd.abs().max(1.0),
+            "jvp {got} against central difference {fd}"
+        );
     }
 
     #[test]
