@@ -106,6 +106,7 @@ fn libm_base(f: Func) -> &'static str {
 struct Cx<'a> {
     syms: &'a [Symbol],
     m: &'a Model,
+    d: &'a Derivation,
     xdot_base: usize,
     /// `f64` or `f32`.
     ft: TokenStream,
@@ -520,8 +521,12 @@ fn beta_shape(d: &Derivation, s: System) -> (usize, usize) {
 
 /// A matrix function: its item and its operation count.
 fn matrix_item(cx: &Cx, f: &FnDef) -> (TokenStream, OpCount) {
-    let mut dag = Dag::default();
-    let roots: Vec<Id> = f.exprs.iter().map(|e| dag.add_expr(e)).collect();
+    // b_dot and beta_dot by forward mode on the DAG of b and beta (codegen/src/chain.rs); other functions from their expressions.
+    let (dag, roots) = crate::chain::directional(f.id.name(), cx.m, cx.d).unwrap_or_else(|| {
+        let mut dag = Dag::default();
+        let roots: Vec<Id> = f.exprs.iter().map(|e| dag.add_expr(e)).collect();
+        (dag, roots)
+    });
     let ops = OpCount { name: f.id.name().into(), before: f.exprs.iter().map(tree_op_count).sum(), after: dag.op_count(&roots) };
     let used = used_args(&dag, &roots, cx.syms, cx.xdot_base);
     let (stmts, outs) = cx.lower(&dag, &roots);
@@ -546,8 +551,13 @@ fn matrix_item(cx: &Cx, f: &FnDef) -> (TokenStream, OpCount) {
 fn b_beta_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
     let fl = linearisation(d, s).expect("planned systems exist");
     let terms = || fl.b.iter().chain(fl.beta.iter().flatten());
-    let mut dag = Dag::default();
-    let roots: Vec<Id> = terms().map(|t| dag.add_expr(&t.expr)).collect();
+    // The full system's b and beta by the chain rule on the plant's pieces where it applies (codegen/src/chain.rs).
+    let chained = (s == System::Full).then(|| crate::chain::full_b_beta(cx.m, d)).flatten();
+    let (dag, roots) = chained.unwrap_or_else(|| {
+        let mut dag = Dag::default();
+        let roots: Vec<Id> = terms().map(|t| dag.add_expr(&t.expr)).collect();
+        (dag, roots)
+    });
     let name = format!("{}b_beta", s.prefix());
     let ops = OpCount { name: name.clone(), before: terms().map(|t| tree_op_count(&t.expr)).sum(), after: dag.op_count(&roots) };
     let used = used_args(&dag, &roots, cx.syms, cx.xdot_base);
@@ -582,6 +592,8 @@ fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
     let (vty, uty) = (cx.vector(usize_tokens(rows)), cx.vector(usize_tokens(cols)));
     let (iface, ft) = (&cx.iface, &cx.ft);
     let bb = format_ident!("{}b_beta", s.prefix());
+    // Unrolled LU per law size (codegen/src/lu.rs), emitted once per size by `emit`.
+    let solve = crate::lu::solve_path(rows, &cx.iface);
     let name = format_ident!("{}", item.id().expect("laws are table items").name());
     let what = describe(s);
     let sing = singular_set(&linearisation(d, s).expect("planned").det, cx.syms);
@@ -593,7 +605,7 @@ fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
                 #doc
                 pub fn #name(#(#sig,)* v: &#vty) -> Result<#uty, #iface LawError> {
                     let (b, beta) = #bb(#(#names),*);
-                    #iface solve(&beta, &(v - b))
+                    #solve(&beta, &(v - b))
                 }
             }
         }
@@ -603,7 +615,7 @@ fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
                 #doc
                 pub fn #name(#(#sig),*) -> Result<#uty, #iface LawError> {
                     let (b, beta) = #bb(#(#names),*);
-                    #iface solve(&beta, &(-b))
+                    #solve(&beta, &(-b))
                 }
             }
         }
@@ -993,6 +1005,7 @@ pub fn emit(m: &Model, d: &Derivation, plan: &Plan, spec_path: &str, spec_hash: 
     let cx = Cx {
         syms: &syms,
         m,
+        d,
         xdot_base: m.syms.len(),
         ft: if opts.float == Float::F32 { quote!(f32) } else { quote!(f64) },
         na: quote!(nalgebra),
@@ -1018,6 +1031,8 @@ pub fn emit(m: &Model, d: &Derivation, plan: &Plan, spec_path: &str, spec_hash: 
         items.push(tokens);
         ops.extend(op);
     }
+    let sizes: std::collections::BTreeSet<usize> = plan.systems.iter().map(|&s| beta_shape(d, s).0).collect();
+    items.extend(sizes.into_iter().filter(|&n| n <= crate::lu::MAX_UNROLLED).map(|n| crate::lu::solve_tokens(n, &crate::lu::solve_name(n), &cx.iface, &cx.ft)));
     let module_doc = module_doc(m, d, &syms, spec_path);
     let has_model = !self_contained;
     if has_model {

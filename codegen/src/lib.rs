@@ -17,6 +17,7 @@
 //! ```
 //! and in the crate: `feedlin_model::include_models!();`
 
+pub mod chain;
 pub mod derive;
 pub mod emit;
 pub mod emit_extension;
@@ -24,6 +25,7 @@ pub mod error;
 pub mod extend;
 pub mod expr;
 pub mod ident;
+pub mod lu;
 pub mod model;
 pub mod optimize;
 pub mod plan;
