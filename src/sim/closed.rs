@@ -95,27 +95,28 @@ struct Ids {
 
 impl Ids {
     fn resolve(info: &ModelInfo) -> Ids {
-        let f = |n: &str| info.function(n);
+        use feedlin_model::{Function as F, System as S};
+        let f = |id: F| info.index(id);
         Ids {
-            h: f("h"),
-            t: f("t"),
-            law: f("law"),
-            xdot: f("xdot"),
-            b: f("b"),
-            beta: f("beta"),
-            b_dot: f("b_dot"),
-            beta_dot: f("beta_dot"),
-            drive: f("drive"),
-            fa: f("fa"),
-            ga: f("ga"),
-            full_law: f("full_law"),
-            full_t: f("full_t"),
-            act_t: f("act_t"),
-            act_alpha: f("act_alpha"),
-            act_b: f("act_b"),
-            act_beta: f("act_beta"),
-            reference: f("reference"),
-            reference_jacobian: f("reference_jacobian"),
+            h: f(F::H),
+            t: f(F::T(S::Plant)),
+            law: f(F::Law(S::Plant)),
+            xdot: f(F::Xdot),
+            b: f(F::B(S::Plant)),
+            beta: f(F::Beta(S::Plant)),
+            b_dot: f(F::BDot),
+            beta_dot: f(F::BetaDot),
+            drive: f(F::Drive),
+            fa: f(F::Fa),
+            ga: f(F::Ga),
+            full_law: f(F::Law(S::Full)),
+            full_t: f(F::T(S::Full)),
+            act_t: f(F::T(S::Actuator)),
+            act_alpha: f(F::Alpha(S::Actuator)),
+            act_b: f(F::B(S::Actuator)),
+            act_beta: f(F::Beta(S::Actuator)),
+            reference: f(F::Reference),
+            reference_jacobian: f(F::ReferenceJacobian),
         }
     }
 }
