@@ -901,6 +901,28 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
             quote!(::feedlin_model::Limit { on: #on, index: #index, min: #min, max: #max })
         })
         .collect();
+    let scenario = match &m.scenario {
+        None => quote!(None),
+        Some(sc) => {
+            let pairs = |v: &[(usize, f64)]| -> Vec<TokenStream> {
+                v.iter()
+                    .map(|&(i, x)| {
+                        let (i, x) = (Literal::usize_unsuffixed(i), lit(x));
+                        quote!((#i, #x))
+                    })
+                    .collect()
+            };
+            let (ini, rf, tr, wc) = (pairs(&sc.initial), pairs(&sc.reference), pairs(&sc.trim), pairs(&sc.crossover));
+            let t_end = match sc.t_end {
+                Some(t) => {
+                    let t = lit(t);
+                    quote!(Some(#t))
+                }
+                None => quote!(None),
+            };
+            quote!(Some(::feedlin_model::Scenario { initial: &[#(#ini),*], reference: &[#(#rf),*], trim: &[#(#tr),*], crossover: &[#(#wc),*], t_end: #t_end }))
+        }
+    };
     quote! {
         /// This model in the registry.
         pub struct ThisModel;
@@ -937,6 +959,7 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
             functions: &[#(#infos),*],
             checks: &[#(#checks),*],
             actuator_limits: &[#(#limits),*],
+            scenario: #scenario,
         };
         /// Parameters from a slice, refusing a wrong length.
         fn params_from(p: &[f64]) -> Result<Params, ::feedlin_model::LawError> {

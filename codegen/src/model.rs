@@ -98,6 +98,18 @@ pub struct Model {
     pub dynamics: Vec<Named>,
     pub outputs: Vec<Named>,
     pub actuators: Option<Actuators>,
+    /// The spec's `[scenario]`, validated.
+    pub scenario: Option<Scenario>,
+}
+
+/// A simulation scenario from the spec: values by index (plant states for `initial` and `trim`, outputs for `reference` and `crossover`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Scenario {
+    pub initial: Vec<(usize, f64)>,
+    pub reference: Vec<(usize, f64)>,
+    pub trim: Vec<(usize, f64)>,
+    pub crossover: Vec<(usize, f64)>,
+    pub t_end: Option<f64>,
 }
 
 impl Model {
@@ -432,6 +444,40 @@ impl Builder<'_> {
     }
 }
 
+/// Checks `[scenario]`: state names in `initial` and `trim`, output names in `reference` and `crossover`, finite numbers, positive crossovers and horizon.
+fn scenario(src: &SourceMap, errs: &mut Vec<Diagnostic>, raw: &crate::spec::RawScenario, states: &[&str], outputs: &[&str]) -> Scenario {
+    let mut table = |entries: &[Entry], names: &[&str], what: &str, positive: bool| -> Vec<(usize, f64)> {
+        let mut out = vec![];
+        for e in entries {
+            let Some(i) = names.iter().position(|n| *n == e.name) else {
+                errs.push(
+                    src.error(e.key_offset, format!("scenario: `{}` is not {} {what}", e.name, if what.starts_with('o') { "an" } else { "a" }))
+                        .with_note(format!("{what}s: {}", names.join(", "))),
+                );
+                continue;
+            };
+            match e.value {
+                crate::spec::Value::Num(v) if v.is_finite() && (!positive || v > 0.0) => out.push((i, v)),
+                _ => errs.push(src.error(e.value_offset, format!("scenario: `{}` must be a {}finite number", e.name, if positive { "positive " } else { "" }))),
+            }
+        }
+        out
+    };
+    let sc = Scenario {
+        initial: table(&raw.initial, states, "plant state", false),
+        reference: table(&raw.reference, outputs, "output", false),
+        trim: table(&raw.trim, states, "plant state", false),
+        crossover: table(&raw.crossover, outputs, "output", true),
+        t_end: raw.t_end.map(|(t, _)| t),
+    };
+    if let Some((t, off)) = raw.t_end {
+        if !(t.is_finite() && t > 0.0) {
+            errs.push(src.error(off, format!("scenario: t_end must be a positive number of seconds, not {t}")));
+        }
+    }
+    sc
+}
+
 /// Validates a raw spec; `name` is the model name (the file stem).
 /// Checks `[actuators.limits]`: each name an actuator input or state (once), bounds finite, min <= max.
 fn limits(
@@ -647,6 +693,14 @@ pub fn build(
     if failed {
         return None;
     }
+    let scenario = raw.scenario.as_ref().map(|sc| {
+        let st: Vec<&str> = states.iter().map(|&k| b.syms[k].name.as_str()).collect();
+        let outs: Vec<&str> = outputs.iter().map(|o| o.name.as_str()).collect();
+        scenario(src, b.errs, sc, &st, &outs)
+    });
+    if b.errs.len() > before {
+        return None;
+    }
     let m = Model {
         name: name.to_string(),
         src: src.clone(),
@@ -660,6 +714,7 @@ pub fn build(
         dynamics,
         outputs,
         actuators,
+        scenario,
     };
     if raw.actuators.is_some() && m.actuators.is_none() {
         return None;

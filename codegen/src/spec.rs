@@ -39,6 +39,20 @@ pub struct RawSpec {
     pub actuators_offset: usize,
     /// `[extension]`: plant input name = number of integrators of a stated dynamic extension, and the header's offset.
     pub extension: Option<(Vec<Entry>, usize)>,
+    /// `[scenario]`: the simulation scenario the spec carries.
+    pub scenario: Option<RawScenario>,
+}
+
+/// The `[scenario]` table: `[scenario.initial]`, `[scenario.reference]`, `[scenario.trim]`, `[scenario.crossover]` (name = number) and `t_end`.
+#[derive(Clone, Debug, Default)]
+pub struct RawScenario {
+    pub initial: Vec<Entry>,
+    pub reference: Vec<Entry>,
+    pub trim: Vec<Entry>,
+    pub crossover: Vec<Entry>,
+    /// `t_end = SECONDS` and its offset.
+    pub t_end: Option<(f64, usize)>,
+    pub offset: usize,
 }
 
 /// The `[actuators.*]` tables.
@@ -78,7 +92,9 @@ const TOP: &[&str] = &[
     "outputs",
     "actuators",
     "extension",
+    "scenario",
 ];
+const SCENARIO: &[&str] = &["initial", "reference", "trim", "crossover", "t_end"];
 const ACT: &[&str] = &[
     "states",
     "inputs",
@@ -164,6 +180,10 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
             spec.actuators = Some(act);
             continue;
         }
+        if key == "scenario" {
+            spec.scenario = scenario(src, item, off, errs);
+            continue;
+        }
         let Some(t) = item.as_table() else {
             errs.push(src.error(off, format!("`{key}` must be a table")));
             continue;
@@ -180,6 +200,45 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
         }
     }
     Some(spec)
+}
+
+/// Reads `[scenario]`: its sub-tables of `name = number` and `t_end`; names and values are checked in the model stage.
+fn scenario(src: &SourceMap, item: &Item, off: usize, errs: &mut Vec<Diagnostic>) -> Option<RawScenario> {
+    let Some(t) = item.as_table() else {
+        errs.push(src.error(off, "`scenario` must be a table"));
+        return None;
+    };
+    let mut sc = RawScenario { offset: off, ..Default::default() };
+    for (sub, subitem) in t.iter() {
+        let soff = key_offset(t, sub);
+        if !SCENARIO.contains(&sub) {
+            errs.push(
+                src.error(soff, format!("unknown entry `scenario.{sub}`"))
+                    .with_note(format!("expected one of: {}", SCENARIO.join(", "))),
+            );
+            continue;
+        }
+        if sub == "t_end" {
+            let v = subitem.as_value();
+            match v.and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64))) {
+                Some(x) => sc.t_end = Some((x, v.and_then(|v| v.span()).map_or(soff, |s| s.start))),
+                None => errs.push(src.error(soff, "`scenario.t_end` must be a number of seconds")),
+            }
+            continue;
+        }
+        let Some(st) = subitem.as_table() else {
+            errs.push(src.error(soff, format!("`scenario.{sub}` must be a table of name = number")));
+            continue;
+        };
+        let es = entries(src, st, errs);
+        match sub {
+            "initial" => sc.initial = es,
+            "reference" => sc.reference = es,
+            "trim" => sc.trim = es,
+            _ => sc.crossover = es,
+        }
+    }
+    Some(sc)
 }
 
 /// Reads `name = [min, max]` entries (numbers, integers allowed); a value of another shape is an error at its key.

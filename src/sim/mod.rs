@@ -116,7 +116,7 @@ impl Config {
             filter_tau: 0.005,
             dt: 1e-3,
             integrator: Integrator::Rk4,
-            t_end: 15.0,
+            t_end: model.info().scenario.and_then(|sc| sc.t_end).unwrap_or(15.0),
             output_dt: 0.01,
             plant_params: p.clone(),
             ctrl_params: p,
@@ -180,14 +180,14 @@ impl std::str::FromStr for Integrator {
     }
 }
 
-/// Default crossovers: tri-rotor 2 rad/s on attitude and 1 rad/s on position (trirotor-reference.md section 5), 1 rad/s elsewhere.
+/// Default crossovers: the spec's `[scenario.crossover]` (the tri-rotor's: 2 rad/s on attitude, 1 rad/s on position, trirotor-reference.md section 5), 1 rad/s for every output it does not name.
 pub fn default_wc(model: &dyn Model) -> Vec<f64> {
     let info = model.info();
-    if info.name == "trirotor" {
-        vec![2.0, 2.0, 2.0, 1.0, 1.0, 1.0]
-    } else {
-        vec![1.0; info.output_names.len()]
+    let mut wc = vec![1.0; info.output_names.len()];
+    for &(i, w) in info.scenario.map_or(&[][..], |sc| sc.crossover) {
+        wc[i] = w;
     }
+    wc
 }
 
 /// Initial plant and actuator state and output reference.
@@ -196,13 +196,6 @@ pub struct Scenario {
     pub x0: Vec<f64>,
     pub xa0: Vec<f64>,
     pub y_ref: Vec<f64>,
-}
-
-fn idx(names: &[&str], n: &str) -> Result<usize, String> {
-    names
-        .iter()
-        .position(|s| *s == n)
-        .ok_or_else(|| format!("no state `{n}`"))
 }
 
 /// Actuator state whose actuator normal-form coordinates are (y_a, 0, ..., 0): Newton on act_t with a finite-difference Jacobian (act_t is the identity for the tri-rotor, so one step).
@@ -337,22 +330,22 @@ pub fn scenario(model: &dyn Model, cfg: &Config) -> Result<Scenario, String> {
             },
         )
     };
-    let (x0, y_ref, x_trim) = if info.name == "trirotor" {
-        let s = info.state_names;
+    let spec_scenario = info.scenario.filter(|sc| !sc.initial.is_empty() || !sc.reference.is_empty());
+    let (x0, y_ref, x_trim) = if let Some(sc) = spec_scenario {
+        // The spec's scenario: its initial state (others 0), its reference (other outputs held), the actuators at their steady state for its trim state.
         let mut x0 = vec![0.0; n];
-        for (name, v) in [
-            ("phi", 0.2),
-            ("theta", -0.2),
-            ("psi", 0.3),
-            ("x", 1.0),
-            ("y", -1.0),
-            ("z", 3.0),
-        ] {
-            x0[idx(s, name)?] = v;
+        for &(i, v) in sc.initial {
+            x0[i] = v;
         }
-        let mut hover = vec![0.0; n];
-        hover[idx(s, "z")?] = 5.0;
-        (x0, vec![0.0, 0.0, 0.0, 0.0, 0.0, 5.0], hover)
+        let mut y_ref = call(model, "h", &Args { x: &x0, p, ..Default::default() })?;
+        for &(i, v) in sc.reference {
+            y_ref[i] = v;
+        }
+        let mut trim = if sc.trim.is_empty() { x0.clone() } else { vec![0.0; n] };
+        for &(i, v) in sc.trim {
+            trim[i] = v;
+        }
+        (x0, y_ref, trim)
     } else {
         let mut x0 = vec![0.0; n];
         if alpha(&x0).is_err() {
