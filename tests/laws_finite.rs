@@ -42,7 +42,7 @@ impl Rng {
 
 #[test]
 fn no_law_returns_ok_with_a_non_finite_value_even_on_singular_sets() {
-    let mut rng = Rng(0xF1A7_E5);
+    let mut rng = Rng(0x00F1_A7E5);
     let mut calls = 0usize;
     let mut oks = 0usize;
     let mut failures = vec![];

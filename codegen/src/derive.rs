@@ -508,6 +508,7 @@ fn degrees(
 }
 
 /// Linearises y = h over a system with drift `field` and input columns `gcols`, for any relative degree.
+#[allow(clippy::too_many_arguments, reason = "the pieces of one system, passed once")]
 fn linearise(
     c: &Ctx,
     vars: &[usize],
@@ -623,6 +624,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
     })
 }
 
+#[allow(clippy::needless_range_loop, reason = "C1 and C2 index several matrices by the same input")]
 fn derive_actuated(
     c: &Ctx,
     m: &Model,

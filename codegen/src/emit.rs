@@ -171,7 +171,7 @@ impl Cx<'_> {
     }
 
     /// Arguments of a typed call from the slice-level `a: &Args` (lengths checked).
-    fn from_slices(&self, args: &[Arg]) -> Vec<TokenStream> {
+    fn slice_args(&self, args: &[Arg]) -> Vec<TokenStream> {
         args.iter()
             .map(|&a| {
                 let n = match a {
@@ -688,7 +688,7 @@ fn table_entry(cx: &Cx, d: &Derivation, item: &Item, index: usize) -> Option<(To
     let len = rows * cols;
     let arm = match item {
         Item::Law(s) => {
-            let call = cx.from_slices(&system_args(*s));
+            let call = cx.slice_args(&system_args(*s));
             let r = Literal::usize_unsuffixed(beta_shape(d, *s).0);
             let v = arg_tokens(Arg::V);
             quote!(#i => {
@@ -698,7 +698,7 @@ fn table_entry(cx: &Cx, d: &Derivation, item: &Item, index: usize) -> Option<(To
             })
         }
         Item::Alpha(_) => {
-            let call = cx.from_slices(&args);
+            let call = cx.slice_args(&args);
             quote!(#i => {
                 ::feedlin_model::check_out(out, #len)?;
                 let u = #name(#(#call),*)?;
@@ -706,14 +706,14 @@ fn table_entry(cx: &Cx, d: &Derivation, item: &Item, index: usize) -> Option<(To
             })
         }
         Item::Margin(_) | Item::Det(_) => {
-            let call = cx.from_slices(&args);
+            let call = cx.slice_args(&args);
             quote!(#i => {
                 ::feedlin_model::check_out(out, 1)?;
                 out[0] = #name(#(#call),*);
             })
         }
         _ => {
-            let call = cx.from_slices(&args);
+            let call = cx.slice_args(&args);
             let c = Literal::usize_unsuffixed(cols);
             // The typed result is column-major; the table is row-major.
             quote!(#i => {

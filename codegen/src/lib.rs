@@ -17,7 +17,10 @@
 //! ```
 //! and in the crate: `feedlin_model::include_models!();`
 
+#![allow(clippy::needless_doctest_main, reason = "the examples are build scripts, whose main is the point")]
+
 pub mod chain;
+
 pub mod derive;
 pub mod emit;
 pub mod emit_extension;

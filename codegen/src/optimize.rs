@@ -282,8 +282,8 @@ impl Dag {
                 let ex = self.add_expr(b);
                 match self.constant(ex) {
                     Some(n) if n == n.round() && n.abs() <= 64.0 => self.powi(base, n as i64),
-                    Some(h) if h == 0.5 => self.call(Func::Sqrt, base),
-                    Some(h) if h == -0.5 => {
+                    Some(0.5) => self.call(Func::Sqrt, base),
+                    Some(-0.5) => {
                         let s = self.call(Func::Sqrt, base);
                         let one = self.num(1.0);
                         self.div(one, s)

@@ -401,6 +401,7 @@ fn matrix_functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
 }
 
 /// Functions of one linearisation: T, b, beta, and their finite-difference relations.
+#[allow(clippy::too_many_arguments, reason = "one call per system, the pieces of that system")]
 fn lin_fns(
     fs: &mut Vec<FnDef>,
     ck: &mut Vec<CheckDef>,

@@ -17,6 +17,7 @@ fn abs(v: f64) -> f64 {
     }
 }
 
+#[allow(clippy::needless_range_loop, reason = "row operations read two rows of the same array")]
 /// LU factorisation with partial pivoting of a row-equilibrated copy of `a`, on the stack; returns the factors, the row permutation, the row scales and the pivot ratio.
 fn lu<const N: usize>(a: &SMatrix<f64, N, N>) -> ([[f64; N]; N], [usize; N], [f64; N], f64) {
     let mut m = [[0.0; N]; N];
