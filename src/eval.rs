@@ -12,7 +12,11 @@ pub fn call(model: &dyn Model, id: Function, a: &Args<'_>) -> Result<Vec<f64>, S
 /// Evaluates a generated function by its generated name (`"full_law"`, ...), for names typed by people.
 pub fn call_named(model: &dyn Model, name: &str, a: &Args<'_>) -> Result<Vec<f64>, String> {
     let info = model.info();
-    let f = info.functions.iter().find(|f| f.name == name).ok_or_else(|| format!("model {} has no function `{name}`", info.name))?;
+    let f = info
+        .functions
+        .iter()
+        .find(|f| f.name == name)
+        .ok_or_else(|| format!("model {} has no function `{name}`", info.name))?;
     call(model, f.id, a)
 }
 
@@ -25,10 +29,14 @@ pub fn call_rows(model: &dyn Model, id: Function, a: &Args<'_>) -> Result<Vec<Ve
 /// Row-major values and the number of columns.
 fn call_shaped(model: &dyn Model, id: Function, a: &Args<'_>) -> Result<(Vec<f64>, usize), String> {
     let info = model.info();
-    let idx = info.index(id).ok_or_else(|| format!("model {} has no function `{}`", info.name, id.name()))?;
+    let idx = info
+        .index(id)
+        .ok_or_else(|| format!("model {} has no function `{}`", info.name, id.name()))?;
     let f = &info.functions[idx];
     let mut out = vec![0.0; f.rows * f.cols];
-    model.call(idx, a, &mut out).map_err(|e: LawError| format!("{}: {e}", id.name()))?;
+    model
+        .call(idx, a, &mut out)
+        .map_err(|e: LawError| format!("{}: {e}", id.name()))?;
     Ok((out, f.cols))
 }
 

@@ -14,7 +14,10 @@ pub mod sim;
 pub mod statespace;
 pub mod verify;
 
-pub use feedlin_model::{self as model, Along, Arg, Args, Check, FnInfo, Function, LawError, Model, ModelInfo, System, Wrt};
+pub use feedlin_model::{
+    self as model, Along, Arg, Args, Check, FnInfo, Function, LawError, Model, ModelInfo, System,
+    Wrt,
+};
 pub use nalgebra;
 
 /// The bundled models of this repository's models/ (feature `bundled`, on by default).

@@ -159,10 +159,14 @@ pub fn verify(model: &dyn Model, samples: usize, seed: u64) -> Result<Vec<Row>, 
             let scale = target.iter().fold(0.0f64, |m, v| m.max(v.abs()));
             let w = s.wrt(c.wrt);
             let along: Vec<f64> = match c.along {
-                Along::Unit(k) => (0..w.len()).map(|l| if l == k { 1.0 } else { 0.0 }).collect(),
+                Along::Unit(k) => (0..w.len())
+                    .map(|l| if l == k { 1.0 } else { 0.0 })
+                    .collect(),
                 Along::Xdot => s.xdot.clone(),
                 Along::Column(f, k) => {
-                    let fi = info.get(f).ok_or_else(|| format!("check names missing function {}", f.name()))?;
+                    let fi = info
+                        .get(f)
+                        .ok_or_else(|| format!("check names missing function {}", f.name()))?;
                     let v = call(model, f, &a)?;
                     (0..fi.rows).map(|r| v[r * fi.cols + k]).collect()
                 }

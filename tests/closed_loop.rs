@@ -2,9 +2,9 @@
 //! With constant v from the normal-form state T(x0), each output must follow the polynomial y0 + y0' t + ... + v t^r / r!.
 
 use feedlin::eval::call;
-use feedlin::{Function, System};
 use feedlin::integrate::{rk4, Span};
 use feedlin::Args;
+use feedlin::{Function, System};
 
 fn factorial(n: usize) -> f64 {
     (1..=n).map(|k| k as f64).product()

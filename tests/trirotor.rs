@@ -1,9 +1,9 @@
 //! The tri-rotor reference model (shared/trirotor-reference.md): relative degrees, the closed-form determinants at random states, and the singular sets the paper names.
 
 use feedlin::eval::call;
-use feedlin::{Function, System};
 use feedlin::verify::Rng;
 use feedlin::Args;
+use feedlin::{Function, System};
 
 fn model() -> &'static dyn feedlin::Model {
     feedlin::find("trirotor").expect("models/trirotor.toml is compiled in")

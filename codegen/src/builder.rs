@@ -113,17 +113,34 @@ impl Builder {
     pub fn compile(&self) -> Result<CompileReport, Errors> {
         let out = match &self.out_dir {
             Some(d) => d.clone(),
-            None => std::env::var_os("OUT_DIR").map(PathBuf::from).ok_or_else(|| {
-                Errors(vec![crate::plain("OUT_DIR", "OUT_DIR is not set: call Builder::out_dir outside a build script".into())])
-            })?,
+            None => std::env::var_os("OUT_DIR")
+                .map(PathBuf::from)
+                .ok_or_else(|| {
+                    Errors(vec![crate::plain(
+                        "OUT_DIR",
+                        "OUT_DIR is not set: call Builder::out_dir outside a build script".into(),
+                    )])
+                })?,
         };
-        let prefix = self.display_prefix.clone().unwrap_or_else(|| self.specs_dir.to_string_lossy().trim_end_matches('/').to_string());
+        let prefix = self.display_prefix.clone().unwrap_or_else(|| {
+            self.specs_dir
+                .to_string_lossy()
+                .trim_end_matches('/')
+                .to_string()
+        });
         if self.cargo_metadata {
             // Once a build script prints one rerun-if-changed, Cargo watches only what it names: the folder (new specs) and every spec.
             println!("cargo:rerun-if-changed={}", self.specs_dir.display());
             println!("cargo:rerun-if-env-changed=FEEDLIN_LOCK_DIR");
         }
-        let result = crate::compile_dir_with(&self.specs_dir, &self.files, &prefix, &out, &self.options, &self.include_file);
+        let result = crate::compile_dir_with(
+            &self.specs_dir,
+            &self.files,
+            &prefix,
+            &out,
+            &self.options,
+            &self.include_file,
+        );
         if self.cargo_metadata {
             if let Ok(report) = &result {
                 for f in &report.inputs {

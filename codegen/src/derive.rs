@@ -183,7 +183,8 @@ impl<'a> Ctx<'a> {
         }
         // Expansion first; where the probes vanish but expansion does not, a trigonometric identity may be at work (crate::zero).
         let symbolic = self.cas.expands_to_zero(&t.atom)
-            || (finite > 0 && crate::zero::vanishes_by_trig(self.cas, &t.expr, self.syms.len() + 1));
+            || (finite > 0
+                && crate::zero::vanishes_by_trig(self.cas, &t.expr, self.syms.len() + 1));
         if !symbolic && finite > 0 {
             return Err(format!(
                 "cannot decide whether `{}` is identically zero: it vanishes at {finite} random points but does not simplify to 0",
@@ -508,7 +509,10 @@ fn degrees(
 }
 
 /// Linearises y = h over a system with drift `field` and input columns `gcols`, for any relative degree.
-#[allow(clippy::too_many_arguments, reason = "the pieces of one system, passed once")]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the pieces of one system, passed once"
+)]
 fn linearise(
     c: &Ctx,
     vars: &[usize],
@@ -624,7 +628,10 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
     })
 }
 
-#[allow(clippy::needless_range_loop, reason = "C1 and C2 index several matrices by the same input")]
+#[allow(
+    clippy::needless_range_loop,
+    reason = "C1 and C2 index several matrices by the same input"
+)]
 fn derive_actuated(
     c: &Ctx,
     m: &Model,

@@ -9,7 +9,10 @@ use crate::expr::Func;
 use crate::ident::{ident, printable};
 use crate::model::{Kind, Model, Symbol};
 use crate::optimize::{tree_op_count, Dag, Id, Node};
-use crate::plan::{describe, det_expr, det_text, linearisation, singular_set, state_args, Arg, Check, FnDef, Function, Item, Plan, System};
+use crate::plan::{
+    describe, det_expr, det_text, linearisation, singular_set, state_args, Arg, Check, FnDef,
+    Function, Item, Plan, System,
+};
 use crate::pretty;
 use proc_macro2::{Ident, Literal, TokenStream};
 use quote::{format_ident, quote};
@@ -73,7 +76,16 @@ pub struct Emitted {
 /// Doc attributes, one per line with a leading space, so they render as `/// line` comments.
 pub fn docs(s: &str) -> TokenStream {
     // Control and bidi characters are escaped, so spec text cannot end a comment or reorder what a reviewer sees.
-    let lines = printable(s, true).lines().map(|l| if l.is_empty() { String::new() } else { format!(" {l}") }).collect::<Vec<_>>();
+    let lines = printable(s, true)
+        .lines()
+        .map(|l| {
+            if l.is_empty() {
+                String::new()
+            } else {
+                format!(" {l}")
+            }
+        })
+        .collect::<Vec<_>>();
     quote!(#(#[doc = #lines])*)
 }
 
@@ -125,7 +137,14 @@ impl Cx<'_> {
     }
 
     /// `let (s, c) = ...` for a shared sine and cosine.
-    fn sin_cos(&self, sn: &Ident, cn: &Ident, dag: &Dag, a: Id, names: &[Option<TokenStream>]) -> TokenStream {
+    fn sin_cos(
+        &self,
+        sn: &Ident,
+        cn: &Ident,
+        dag: &Dag,
+        a: Id,
+        names: &[Option<TokenStream>],
+    ) -> TokenStream {
         if self.libm {
             let arg = self.expr_of(dag, a, names, 0);
             let f = self.libm_name("sincos");
@@ -164,7 +183,11 @@ impl Cx<'_> {
                     Arg::V => self.vector(quote!(NU)),
                     Arg::P | Arg::Out => quote!(Params),
                 };
-                let id = if used[a as usize] { format_ident!("{}", a.name()) } else { format_ident!("_{}", a.name()) };
+                let id = if used[a as usize] {
+                    format_ident!("{}", a.name())
+                } else {
+                    format_ident!("_{}", a.name())
+                };
                 quote!(#id: &#ty)
             })
             .collect()
@@ -411,7 +434,6 @@ impl Cx<'_> {
     }
 }
 
-
 /// `::feedlin_model::Arg::X` and friends.
 fn arg_tokens(a: Arg) -> TokenStream {
     let v = format_ident!("{}", format!("{a:?}"));
@@ -423,7 +445,10 @@ fn function_tokens(f: Function) -> TokenStream {
     let dbg = format!("{f:?}");
     match dbg.split_once('(') {
         Some((v, s)) => {
-            let (v, s) = (format_ident!("{}", v), format_ident!("{}", s.trim_end_matches(')')));
+            let (v, s) = (
+                format_ident!("{}", v),
+                format_ident!("{}", s.trim_end_matches(')')),
+            );
             quote!(::feedlin_model::Function::#v(::feedlin_model::System::#s))
         }
         None => {
@@ -437,12 +462,15 @@ fn check_tokens(c: &Check) -> TokenStream {
     use feedlin_model::{Along, Wrt};
     let (t, s) = (function_tokens(c.target), function_tokens(c.source));
     let (ti, si) = (c.target_idx, c.source_idx);
-    let w = format_ident!("{}", match c.wrt {
-        Wrt::X => "X",
-        Wrt::Xa => "Xa",
-        Wrt::XXa => "XXa",
-        Wrt::U => "U",
-    });
+    let w = format_ident!(
+        "{}",
+        match c.wrt {
+            Wrt::X => "X",
+            Wrt::Xa => "Xa",
+            Wrt::XXa => "XXa",
+            Wrt::U => "U",
+        }
+    );
     let along = match c.along {
         Along::Unit(l) => quote!(::feedlin_model::Along::Unit(#l)),
         Along::Column(f, k) => {
@@ -497,7 +525,10 @@ fn formula_doc(f: &FnDef, syms: &[Symbol]) -> String {
     if lines.is_empty() {
         String::new()
     } else {
-        format!("\n\nEntries (row-major, zeros omitted; long ones left out):\n{}", lines.join("\n"))
+        format!(
+            "\n\nEntries (row-major, zeros omitted; long ones left out):\n{}",
+            lines.join("\n")
+        )
     }
 }
 
@@ -527,15 +558,30 @@ fn matrix_item(cx: &Cx, f: &FnDef) -> (TokenStream, OpCount) {
         let roots: Vec<Id> = f.exprs.iter().map(|e| dag.add_expr(e)).collect();
         (dag, roots)
     });
-    let ops = OpCount { name: f.id.name().into(), before: f.exprs.iter().map(tree_op_count).sum(), after: dag.op_count(&roots) };
+    let ops = OpCount {
+        name: f.id.name().into(),
+        before: f.exprs.iter().map(tree_op_count).sum(),
+        after: dag.op_count(&roots),
+    };
     let used = used_args(&dag, &roots, cx.syms, cx.xdot_base);
     let (stmts, outs) = cx.lower(&dag, &roots);
     let ty = cx.matrix(f.rows, f.cols);
     let value = cx.matrix_value(f.rows, f.cols, &outs);
     let name = format_ident!("{}", f.id.name());
     let params = cx.params(&f.args, &used);
-    let shape = if f.cols == 1 { String::new() } else { " (row-major)".into() };
-    let doc = docs(&format!("{}\n\nShape {} x {}{shape}.{}\n\nSource: {}", f.doc, f.rows, f.cols, formula_doc(f, cx.syms), cx.spec_path));
+    let shape = if f.cols == 1 {
+        String::new()
+    } else {
+        " (row-major)".into()
+    };
+    let doc = docs(&format!(
+        "{}\n\nShape {} x {}{shape}.{}\n\nSource: {}",
+        f.doc,
+        f.rows,
+        f.cols,
+        formula_doc(f, cx.syms),
+        cx.spec_path
+    ));
     let item = quote! {
         #doc
         #[inline]
@@ -552,21 +598,34 @@ fn b_beta_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
     let fl = linearisation(d, s).expect("planned systems exist");
     let terms = || fl.b.iter().chain(fl.beta.iter().flatten());
     // The full system's b and beta by the chain rule on the plant's pieces where it applies (codegen/src/chain.rs).
-    let chained = (s == System::Full).then(|| crate::chain::full_b_beta(cx.m, d)).flatten();
+    let chained = (s == System::Full)
+        .then(|| crate::chain::full_b_beta(cx.m, d))
+        .flatten();
     let (dag, roots) = chained.unwrap_or_else(|| {
         let mut dag = Dag::default();
         let roots: Vec<Id> = terms().map(|t| dag.add_expr(&t.expr)).collect();
         (dag, roots)
     });
     let name = format!("{}b_beta", s.prefix());
-    let ops = OpCount { name: name.clone(), before: terms().map(|t| tree_op_count(&t.expr)).sum(), after: dag.op_count(&roots) };
+    let ops = OpCount {
+        name: name.clone(),
+        before: terms().map(|t| tree_op_count(&t.expr)).sum(),
+        after: dag.op_count(&roots),
+    };
     let used = used_args(&dag, &roots, cx.syms, cx.xdot_base);
     let (stmts, outs) = cx.lower(&dag, &roots);
     let (rows, cols) = beta_shape(d, s);
     let (bty, bval) = (cx.matrix(rows, 1), cx.matrix_value(rows, 1, &outs[..rows]));
-    let (betaty, betaval) = (cx.matrix(rows, cols), cx.matrix_value(rows, cols, &outs[rows..]));
+    let (betaty, betaval) = (
+        cx.matrix(rows, cols),
+        cx.matrix_value(rows, cols, &outs[rows..]),
+    );
     let params = cx.params(&system_args(s), &used);
-    let doc = docs(&format!("b and beta of the {} evaluated together (shared subexpressions).\n\nSource: {}", describe(s), cx.spec_path));
+    let doc = docs(&format!(
+        "b and beta of the {} evaluated together (shared subexpressions).\n\nSource: {}",
+        describe(s),
+        cx.spec_path
+    ));
     let name = format_ident!("{}", name);
     let item = quote! {
         #doc
@@ -597,7 +656,11 @@ fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
     let name = format_ident!("{}", item.id().expect("laws are table items").name());
     let what = describe(s);
     let sing = singular_set(&linearisation(d, s).expect("planned").det, cx.syms);
-    let tol = if cx.iface.is_empty() { "[`SINGULARITY_TOLERANCE`]".to_string() } else { "[`feedlin_model::SINGULARITY_TOLERANCE`]".to_string() };
+    let tol = if cx.iface.is_empty() {
+        "[`SINGULARITY_TOLERANCE`]".to_string()
+    } else {
+        "[`feedlin_model::SINGULARITY_TOLERANCE`]".to_string()
+    };
     match item {
         Item::Law(_) => {
             let doc = docs(&format!("Feedback-linearising law of the {what}: the input u with beta u = v - b, so that y^(r) = v.\n\nReturns an error instead of NaN where beta is numerically singular (LU pivot ratio below {tol}) or not finite.\n\nSingular set: {sing}.\n\nSource: {}", cx.spec_path));
@@ -638,7 +701,11 @@ fn det_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
     let mut dag = Dag::default();
     let root = dag.add_expr(&e);
     let name = Function::DetBeta(s).name();
-    let ops = OpCount { name: name.into(), before: tree_op_count(&det.expr), after: dag.op_count(&[root]) };
+    let ops = OpCount {
+        name: name.into(),
+        before: tree_op_count(&det.expr),
+        after: dag.op_count(&[root]),
+    };
     let used = used_args(&dag, &[root], cx.syms, cx.xdot_base);
     let (stmts, outs) = cx.lower(&dag, &[root]);
     let o = &outs[0];
@@ -649,7 +716,12 @@ fn det_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
         System::Full => "full system",
         System::Actuator => "actuator subsystem",
     };
-    let doc = docs(&format!("det beta of the {what}, from its factored form: {}.\n\nSingular set: {}.\n\nSource: {}", det_text(det, cx.syms), singular_set(det, cx.syms), cx.spec_path));
+    let doc = docs(&format!(
+        "det beta of the {what}, from its factored form: {}.\n\nSingular set: {}.\n\nSource: {}",
+        det_text(det, cx.syms),
+        singular_set(det, cx.syms),
+        cx.spec_path
+    ));
     let ft = &cx.ft;
     let item = quote! {
         #doc
@@ -662,7 +734,12 @@ fn det_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
 }
 
 /// The dispatch arm and the table entry of a table item (everything but `b_beta`).
-fn table_entry(cx: &Cx, d: &Derivation, item: &Item, index: usize) -> Option<(TokenStream, TokenStream)> {
+fn table_entry(
+    cx: &Cx,
+    d: &Derivation,
+    item: &Item,
+    index: usize,
+) -> Option<(TokenStream, TokenStream)> {
     let id = item.id()?;
     let name = format_ident!("{}", id.name());
     let i = Literal::usize_unsuffixed(index);
@@ -671,17 +748,37 @@ fn table_entry(cx: &Cx, d: &Derivation, item: &Item, index: usize) -> Option<(To
         Item::Law(s) => {
             let mut a = system_args(*s);
             a.push(Arg::V);
-            (a, beta_shape(d, *s).1, 1, "feedback-linearising law u = beta^-1 (v - b)".into())
+            (
+                a,
+                beta_shape(d, *s).1,
+                1,
+                "feedback-linearising law u = beta^-1 (v - b)".into(),
+            )
         }
-        Item::Alpha(s) => (system_args(*s), beta_shape(d, *s).1, 1, "alpha = -beta^-1 b".into()),
-        Item::Margin(s) => (system_args(*s), 1, 1, "scale-free singularity margin of beta".into()),
+        Item::Alpha(s) => (
+            system_args(*s),
+            beta_shape(d, *s).1,
+            1,
+            "alpha = -beta^-1 b".into(),
+        ),
+        Item::Margin(s) => (
+            system_args(*s),
+            1,
+            1,
+            "scale-free singularity margin of beta".into(),
+        ),
         Item::Det(s) => {
             let what = match s {
                 System::Plant => "plant",
                 System::Full => "full system",
                 System::Actuator => "actuator subsystem",
             };
-            (system_args(*s), 1, 1, format!("determinant of the {what}'s decoupling matrix"))
+            (
+                system_args(*s),
+                1,
+                1,
+                format!("determinant of the {what}'s decoupling matrix"),
+            )
         }
         Item::BBeta(_) => return None,
     };
@@ -727,28 +824,44 @@ fn table_entry(cx: &Cx, d: &Derivation, item: &Item, index: usize) -> Option<(To
     };
     let (fid, fname) = (function_tokens(id), id.name());
     let argt: Vec<TokenStream> = args.iter().map(|&a| arg_tokens(a)).collect();
-    let (r, c) = (Literal::usize_unsuffixed(rows), Literal::usize_unsuffixed(cols));
+    let (r, c) = (
+        Literal::usize_unsuffixed(rows),
+        Literal::usize_unsuffixed(cols),
+    );
     let info = quote!(::feedlin_model::FnInfo { id: #fid, name: #fname, doc: #doc, rows: #r, cols: #c, args: &[#(#argt),*] });
     Some((arm, info))
 }
 
 /// Names of a list of symbols, and their descriptions.
 fn names_and_descs(m: &Model, list: &[usize]) -> (Vec<String>, Vec<String>) {
-    (list.iter().map(|&k| m.sym_name(k).to_string()).collect(), list.iter().map(|&k| m.syms[k].desc.clone()).collect())
+    (
+        list.iter().map(|&k| m.sym_name(k).to_string()).collect(),
+        list.iter().map(|&k| m.syms[k].desc.clone()).collect(),
+    )
 }
 
 /// Dimension consts, names, relative degrees and `Params`.
 fn header_items(cx: &Cx, d: &Derivation, opts: &Options) -> TokenStream {
     let m = cx.m;
     let n = |v: usize| Literal::usize_unsuffixed(v);
-    let (nx, nu, na, nua, np) = (n(m.states.len()), n(m.inputs.len()), n(m.act_states.len()), n(m.act_inputs.len()), n(m.params.len()));
+    let (nx, nu, na, nua, np) = (
+        n(m.states.len()),
+        n(m.inputs.len()),
+        n(m.act_states.len()),
+        n(m.act_inputs.len()),
+        n(m.params.len()),
+    );
     let (sn, sd) = names_and_descs(m, &m.states);
     let (inn, ind) = names_and_descs(m, &m.inputs);
     let (an, ad) = names_and_descs(m, &m.act_states);
     let (ain, _) = names_and_descs(m, &m.act_inputs);
     let outn: Vec<&str> = m.outputs.iter().map(|o| o.name.as_str()).collect();
     let outd: Vec<&str> = m.outputs.iter().map(|o| o.text.as_str()).collect();
-    let aoutn: Vec<String> = m.actuators.as_ref().map(|a| a.outputs.iter().map(|o| o.name.clone()).collect()).unwrap_or_default();
+    let aoutn: Vec<String> = m
+        .actuators
+        .as_ref()
+        .map(|a| a.outputs.iter().map(|o| o.name.clone()).collect())
+        .unwrap_or_default();
     let (pn, _) = names_and_descs(m, &m.params);
     let r: Vec<Literal> = d.plant.r.iter().map(|&x| n(x)).collect();
     let ft = &cx.ft;
@@ -757,15 +870,29 @@ fn header_items(cx: &Cx, d: &Derivation, opts: &Options) -> TokenStream {
     let pdocs: Vec<TokenStream> = m
         .params
         .iter()
-        .map(|&k| docs(&format!("Parameter `{}` (spec default {}; {} line {}).", m.sym_name(k), m.syms[k].default, cx.spec_path, m.syms[k].line)))
+        .map(|&k| {
+            docs(&format!(
+                "Parameter `{}` (spec default {}; {} line {}).",
+                m.sym_name(k),
+                m.syms[k].default,
+                cx.spec_path,
+                m.syms[k].line
+            ))
+        })
         .collect();
     let pidx: Vec<Literal> = (0..m.params.len()).map(Literal::usize_unsuffixed).collect();
     // A model without parameters never reads the slice.
-    let p_arg = if m.params.is_empty() { format_ident!("_p") } else { format_ident!("p") };
+    let p_arg = if m.params.is_empty() {
+        format_ident!("_p")
+    } else {
+        format_ident!("p")
+    };
     let serde = match opts.serde.as_deref() {
         None => quote!(),
         Some("") => quote!(#[derive(serde::Serialize, serde::Deserialize)]),
-        Some(feature) => quote!(#[cfg_attr(feature = #feature, derive(serde::Serialize, serde::Deserialize))]),
+        Some(feature) => {
+            quote!(#[cfg_attr(feature = #feature, derive(serde::Serialize, serde::Deserialize))])
+        }
     };
     quote! {
         /// Number of plant states.
@@ -837,12 +964,20 @@ fn support_items(cx: &Cx) -> TokenStream {
     let body = if cx.f32 {
         // Scale the tolerance with the float type's precision: the same multiple of the machine epsilon as f64's 1e-12.
         let tol = (1e-12 / f64::EPSILON * f64::from(f32::EPSILON)) as f32;
-        body.replace("f64", "f32").replace("pub const SINGULARITY_TOLERANCE: f32 = 1e-12;", &format!("pub const SINGULARITY_TOLERANCE: f32 = {tol:e};"))
+        body.replace("f64", "f32").replace(
+            "pub const SINGULARITY_TOLERANCE: f32 = 1e-12;",
+            &format!("pub const SINGULARITY_TOLERANCE: f32 = {tol:e};"),
+        )
     } else {
         body
     };
-    let body = body.replace("SMatrix<", &format!("{}::SMatrix<", cx.na)).replace("SVector<", &format!("{}::SVector<", cx.na)).replace("SVector::<", &format!("{}::SVector::<", cx.na));
-    let code: TokenStream = body.parse().expect("feedlin-model's solve.rs is valid Rust");
+    let body = body
+        .replace("SMatrix<", &format!("{}::SMatrix<", cx.na))
+        .replace("SVector<", &format!("{}::SVector<", cx.na))
+        .replace("SVector::<", &format!("{}::SVector::<", cx.na));
+    let code: TokenStream = body
+        .parse()
+        .expect("feedlin-model's solve.rs is valid Rust");
     let ft = &cx.ft;
     quote! {
         /// Why a law could not be evaluated.
@@ -878,14 +1013,28 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
     }
     let checks: Vec<TokenStream> = plan.checks.iter().map(check_tokens).collect();
     let n = |v: usize| Literal::usize_unsuffixed(v);
-    let degrees = |s: System| -> Vec<Literal> { linearisation(d, s).map(|fl| fl.r.iter().map(|&x| n(x)).collect()).unwrap_or_default() };
+    let degrees = |s: System| -> Vec<Literal> {
+        linearisation(d, s)
+            .map(|fl| fl.r.iter().map(|&x| n(x)).collect())
+            .unwrap_or_default()
+    };
     let (rf, ra) = (degrees(System::Full), degrees(System::Actuator));
     let has_act = d.act.is_some();
     let has_c = d.act.as_ref().is_some_and(|a| a.c1c2.is_some());
     let has_ref = d.act.as_ref().is_some_and(|a| a.reference.is_some());
-    let text = |s: System, f: fn(&crate::derive::Det, &[Symbol]) -> String| linearisation(d, s).map(|fl| f(&fl.det, cx.syms)).unwrap_or_default();
-    let (plant_det, plant_sing) = (text(System::Plant, det_text), text(System::Plant, singular_set));
-    let (full_det, full_sing) = (text(System::Full, det_text), text(System::Full, singular_set));
+    let text = |s: System, f: fn(&crate::derive::Det, &[Symbol]) -> String| {
+        linearisation(d, s)
+            .map(|fl| f(&fl.det, cx.syms))
+            .unwrap_or_default()
+    };
+    let (plant_det, plant_sing) = (
+        text(System::Plant, det_text),
+        text(System::Plant, singular_set),
+    );
+    let (full_det, full_sing) = (
+        text(System::Full, det_text),
+        text(System::Full, singular_set),
+    );
     let zd = n(d.plant.zero_dynamics_dim());
     let zdf = n(d.act.as_ref().map_or(0, |a| a.full.zero_dynamics_dim()));
     let pdef: Vec<TokenStream> = m.params.iter().map(|&k| lit(m.syms[k].default)).collect();
@@ -896,7 +1045,11 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
         .iter()
         .flat_map(|a| &a.limits)
         .map(|l| {
-            let on = if l.input { quote!(::feedlin_model::LimitOn::Input) } else { quote!(::feedlin_model::LimitOn::State) };
+            let on = if l.input {
+                quote!(::feedlin_model::LimitOn::Input)
+            } else {
+                quote!(::feedlin_model::LimitOn::State)
+            };
             let (index, min, max) = (Literal::usize_unsuffixed(l.index), lit(l.min), lit(l.max));
             quote!(::feedlin_model::Limit { on: #on, index: #index, min: #min, max: #max })
         })
@@ -912,7 +1065,12 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
                     })
                     .collect()
             };
-            let (ini, rf, tr, wc) = (pairs(&sc.initial), pairs(&sc.reference), pairs(&sc.trim), pairs(&sc.crossover));
+            let (ini, rf, tr, wc) = (
+                pairs(&sc.initial),
+                pairs(&sc.reference),
+                pairs(&sc.trim),
+                pairs(&sc.crossover),
+            );
             let t_end = match sc.t_end {
                 Some(t) => {
                     let t = lit(t);
@@ -985,13 +1143,29 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
 
 /// Module documentation: what the model is, its dimensions, degrees, determinants and singular sets.
 fn module_doc(m: &Model, d: &Derivation, syms: &[Symbol], spec_path: &str) -> String {
-    let list = |ns: &[String], ds: &[String]| ns.iter().zip(ds).map(|(a, b)| format!("`{a}` {b}")).collect::<Vec<_>>().join(", ");
+    let list = |ns: &[String], ds: &[String]| {
+        ns.iter()
+            .zip(ds)
+            .map(|(a, b)| format!("`{a}` {b}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     let (sn, sd) = names_and_descs(m, &m.states);
     let (inn, ind) = names_and_descs(m, &m.inputs);
     let (an, ad) = names_and_descs(m, &m.act_states);
     let (ain, aind) = names_and_descs(m, &m.act_inputs);
-    let outs = m.outputs.iter().map(|o| format!("`{} = {}`", o.name, o.text)).collect::<Vec<_>>().join(", ");
-    let params = m.params.iter().map(|&k| format!("`{}` = {}", m.sym_name(k), m.syms[k].default)).collect::<Vec<_>>().join(", ");
+    let outs = m
+        .outputs
+        .iter()
+        .map(|o| format!("`{} = {}`", o.name, o.text))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let params = m
+        .params
+        .iter()
+        .map(|&k| format!("`{}` = {}", m.sym_name(k), m.syms[k].default))
+        .collect::<Vec<_>>()
+        .join(", ");
     let actuators = match &d.act {
         Some(a) => format!(
             "\n- actuator states: {}\n- actuator inputs: {}\n- full-system relative degrees {:?}; det beta_f = {}\n- singular set of the classical (full-system) law: {}",
@@ -1019,10 +1193,23 @@ fn module_doc(m: &Model, d: &Derivation, syms: &[Symbol], spec_path: &str) -> St
 }
 
 /// Emits one model module from its plan.
-pub fn emit(m: &Model, d: &Derivation, plan: &Plan, spec_path: &str, spec_hash: &str, opts: &Options) -> Emitted {
+pub fn emit(
+    m: &Model,
+    d: &Derivation,
+    plan: &Plan,
+    spec_path: &str,
+    spec_hash: &str,
+    opts: &Options,
+) -> Emitted {
     let mut syms = m.syms.clone();
     for k in &m.states {
-        syms.push(Symbol { name: format!("{}_dot", m.sym_name(*k)), kind: Kind::Def, desc: String::new(), default: 0.0, line: 0 });
+        syms.push(Symbol {
+            name: format!("{}_dot", m.sym_name(*k)),
+            kind: Kind::Def,
+            desc: String::new(),
+            default: 0.0,
+            line: 0,
+        });
     }
     let self_contained = opts.self_contained();
     let cx = Cx {
@@ -1030,16 +1217,30 @@ pub fn emit(m: &Model, d: &Derivation, plan: &Plan, spec_path: &str, spec_hash: 
         m,
         d,
         xdot_base: m.syms.len(),
-        ft: if opts.float == Float::F32 { quote!(f32) } else { quote!(f64) },
+        ft: if opts.float == Float::F32 {
+            quote!(f32)
+        } else {
+            quote!(f64)
+        },
         na: quote!(nalgebra),
-        iface: if self_contained { quote!() } else { quote!(::feedlin_model::) },
+        iface: if self_contained {
+            quote!()
+        } else {
+            quote!(::feedlin_model::)
+        },
         libm: opts.no_std,
         f32: opts.float == Float::F32,
         spec_path,
     };
     let mut ops = vec![];
     // Through feedlin-model's re-export, so a user crate needs no nalgebra dependency of its own (and cannot get a mismatched one).
-    let mut items = if self_contained { vec![] } else { vec![quote!(use ::feedlin_model::nalgebra;)] };
+    let mut items = if self_contained {
+        vec![]
+    } else {
+        vec![quote!(
+            use ::feedlin_model::nalgebra;
+        )]
+    };
     items.push(header_items(&cx, d, opts));
     if self_contained {
         items.push(support_items(&cx));
@@ -1054,14 +1255,25 @@ pub fn emit(m: &Model, d: &Derivation, plan: &Plan, spec_path: &str, spec_hash: 
         items.push(tokens);
         ops.extend(op);
     }
-    let sizes: std::collections::BTreeSet<usize> = plan.systems.iter().map(|&s| beta_shape(d, s).0).collect();
-    items.extend(sizes.into_iter().filter(|&n| n <= crate::lu::MAX_UNROLLED).map(|n| crate::lu::solve_tokens(n, &crate::lu::solve_name(n), &cx.iface, &cx.ft)));
+    let sizes: std::collections::BTreeSet<usize> =
+        plan.systems.iter().map(|&s| beta_shape(d, s).0).collect();
+    items.extend(
+        sizes
+            .into_iter()
+            .filter(|&n| n <= crate::lu::MAX_UNROLLED)
+            .map(|n| crate::lu::solve_tokens(n, &crate::lu::solve_name(n), &cx.iface, &cx.ft)),
+    );
     let module_doc = module_doc(m, d, &syms, spec_path);
     let has_model = !self_contained;
     if has_model {
         items.push(model_impl(&cx, d, plan, &module_doc, spec_hash));
     }
-    Emitted { tokens: quote!(#(#items)*), module_doc, ops, has_model }
+    Emitted {
+        tokens: quote!(#(#items)*),
+        module_doc,
+        ops,
+        has_model,
+    }
 }
 
 fn with_ops((t, o): (TokenStream, OpCount)) -> (TokenStream, Option<OpCount>) {

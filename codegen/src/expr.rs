@@ -242,8 +242,16 @@ impl Expr {
         let one = |k: usize| defs.get(k).copied().flatten();
         let sat = |a: usize, b: usize| a.saturating_add(b);
         match self {
-            Expr::Num(_, t) => Metrics { nodes: 1, depth: 1, symbolica_len: t.len() + 2 },
-            Expr::Sym(k) => one(*k).unwrap_or(Metrics { nodes: 1, depth: 1, symbolica_len: 6 }),
+            Expr::Num(_, t) => Metrics {
+                nodes: 1,
+                depth: 1,
+                symbolica_len: t.len() + 2,
+            },
+            Expr::Sym(k) => one(*k).unwrap_or(Metrics {
+                nodes: 1,
+                depth: 1,
+                symbolica_len: 6,
+            }),
             _ => {
                 let kids: Vec<Metrics> = self.children().iter().map(|c| c.metrics(defs)).collect();
                 let nodes = kids.iter().fold(1usize, |a, m| sat(a, m.nodes));
@@ -255,7 +263,11 @@ impl Expr {
                     _ => len,
                 }
                 .saturating_add(4 + kids.len());
-                Metrics { nodes, depth, symbolica_len }
+                Metrics {
+                    nodes,
+                    depth,
+                    symbolica_len,
+                }
             }
         }
     }

@@ -17,16 +17,20 @@
 //! ```
 //! and in the crate: `feedlin_model::include_models!();`
 
-#![allow(clippy::needless_doctest_main, reason = "the examples are build scripts, whose main is the point")]
+#![allow(
+    clippy::needless_doctest_main,
+    reason = "the examples are build scripts, whose main is the point"
+)]
 
 pub mod chain;
 
+mod builder;
 pub mod derive;
 pub mod emit;
 pub mod emit_extension;
 pub mod error;
-pub mod extend;
 pub mod expr;
+pub mod extend;
 pub mod ident;
 pub mod lu;
 pub mod model;
@@ -37,7 +41,6 @@ pub mod render;
 pub mod report;
 pub mod spec;
 pub mod sym;
-mod builder;
 pub mod zero;
 
 pub use builder::Builder;
@@ -78,7 +81,12 @@ pub fn generate(display_path: &str, text: &str, cas: &sym::Cas) -> Result<Genera
 }
 
 /// Generates one model from spec text: spec -> model -> derivation -> plan -> tokens -> text.
-pub fn generate_with(display_path: &str, text: &str, cas: &sym::Cas, opts: &Options) -> Result<Generated, Errors> {
+pub fn generate_with(
+    display_path: &str,
+    text: &str,
+    cas: &sym::Cas,
+    opts: &Options,
+) -> Result<Generated, Errors> {
     let src = SourceMap::new(display_path, text);
     let stem = Path::new(display_path)
         .file_stem()
@@ -107,7 +115,9 @@ pub fn generate_with(display_path: &str, text: &str, cas: &sym::Cas, opts: &Opti
     let internal = |what: &str, e: String| {
         Errors(vec![src
             .error(0, format!("internal error while {what}: {e}"))
-            .with_note("the spec was not accepted; please report this input")])
+            .with_note(
+                "the spec was not accepted; please report this input",
+            )])
     };
     let located = |f: derive::Failure| {
         let mut diag = src.error(f.offset, f.message);
@@ -115,9 +125,14 @@ pub fn generate_with(display_path: &str, text: &str, cas: &sym::Cas, opts: &Opti
         Errors(vec![diag])
     };
     // A plant whose beta is singular everywhere (or a spec with [extension]) is extended first; the extended model is an ordinary model.
-    let (model, extension, ext_warnings) =
-        cas.contain(|| extend::apply(cas, model, &raw)).map_err(|e| internal("extending the plant", e))?.map_err(located)?;
-    let mut d = cas.contain(|| derive::derive(cas, &model)).map_err(|e| internal("deriving the laws", e))?.map_err(located)?;
+    let (model, extension, ext_warnings) = cas
+        .contain(|| extend::apply(cas, model, &raw))
+        .map_err(|e| internal("extending the plant", e))?
+        .map_err(located)?;
+    let mut d = cas
+        .contain(|| derive::derive(cas, &model))
+        .map_err(|e| internal("deriving the laws", e))?
+        .map_err(located)?;
     d.warnings.extend(ext_warnings);
     let plan = plan::plan(&model, &d);
     // The path is the user's: generated comments and strings get it with anything unprintable escaped.
@@ -132,7 +147,12 @@ pub fn generate_with(display_path: &str, text: &str, cas: &sym::Cas, opts: &Opti
         (emitted, code)
     })
     .map_err(|e| internal("emitting code", e))?;
-    let code = code.map_err(|e| internal("formatting code", format!("generated code does not parse: {e}")))?;
+    let code = code.map_err(|e| {
+        internal(
+            "formatting code",
+            format!("generated code does not parse: {e}"),
+        )
+    })?;
     let mut report = report::Report::new(&model, &d, &emitted.ops);
     report.extension = extension;
     Ok(Generated {
@@ -169,7 +189,14 @@ pub fn compile_dir(
     display_prefix: &str,
     out_dir: &Path,
 ) -> Result<CompileReport, Errors> {
-    compile_dir_with(models_dir, &[], display_prefix, out_dir, &Options::default(), "feedlin_models.rs")
+    compile_dir_with(
+        models_dir,
+        &[],
+        display_prefix,
+        out_dir,
+        &Options::default(),
+        "feedlin_models.rs",
+    )
 }
 
 /// [`compile_dir`] with options, a selection of file names (all `*.toml` when empty) and the name of the file that includes every module.
@@ -184,11 +211,21 @@ pub fn compile_dir_with(
     let mut files = spec_files(models_dir).map_err(|e| Errors(vec![io_diag(models_dir, &e)]))?;
     if !only.is_empty() {
         for name in only {
-            if !files.iter().any(|f| f.file_name().is_some_and(|n| n == name.as_str())) {
-                return Err(Errors(vec![plain(&models_dir.display().to_string(), format!("no spec `{name}` in {}", models_dir.display()))]));
+            if !files
+                .iter()
+                .any(|f| f.file_name().is_some_and(|n| n == name.as_str()))
+            {
+                return Err(Errors(vec![plain(
+                    &models_dir.display().to_string(),
+                    format!("no spec `{name}` in {}", models_dir.display()),
+                )]));
             }
         }
-        files.retain(|f| f.file_name().and_then(|n| n.to_str()).is_some_and(|n| only.iter().any(|o| o == n)));
+        files.retain(|f| {
+            f.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| only.iter().any(|o| o == n))
+        });
     }
     let cas = sym::Cas::acquire()
         .map_err(|e| Errors(vec![plain(&models_dir.display().to_string(), e)]))?;
@@ -198,7 +235,9 @@ pub fn compile_dir_with(
         let name = f.file_name().and_then(|s| s.to_str()).unwrap_or_default();
         let display = format!("{display_prefix}/{name}");
         match std::fs::read(f) {
-            Ok(bytes) => match decode(&display, &bytes).and_then(|text| generate_with(&display, &text, &cas, opts)) {
+            Ok(bytes) => match decode(&display, &bytes)
+                .and_then(|text| generate_with(&display, &text, &cas, opts))
+            {
                 Ok(g) => models.push(g),
                 Err(e) => all_errs.extend(e.0),
             },
@@ -235,7 +274,9 @@ pub fn decode(display_path: &str, bytes: &[u8]) -> Result<String, Errors> {
 /// Writes each model's module and the file `include_file` that includes them all and lists the models; writes nothing if that file cannot be formatted.
 pub fn write_all(models: &[Generated], out_dir: &Path, include_file: &str) -> std::io::Result<()> {
     let included = render::include_file(models).map_err(|e| {
-        std::io::Error::other(format!("internal error: {include_file} does not parse: {e}"))
+        std::io::Error::other(format!(
+            "internal error: {include_file} does not parse: {e}"
+        ))
     })?;
     std::fs::create_dir_all(out_dir)?;
     for g in models {

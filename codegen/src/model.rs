@@ -292,7 +292,13 @@ impl Builder<'_> {
         if let Some((_, why)) = over.iter().find(|(o, _)| *o) {
             self.errs.push(
                 self.src
-                    .error(e.value_offset, format!("{what} `{}` is too large once definitions are substituted: {why}", e.name))
+                    .error(
+                        e.value_offset,
+                        format!(
+                            "{what} `{}` is too large once definitions are substituted: {why}",
+                            e.name
+                        ),
+                    )
                     .with_note("split the model or simplify the expression"),
             );
             return None;
@@ -324,7 +330,10 @@ impl Builder<'_> {
             _ => None,
         };
         if let Some(v) = value.filter(|v| !v.is_finite()) {
-            return Err(format!("constant `{}` is not a finite number (it folds to {v})", show(x)));
+            return Err(format!(
+                "constant `{}` is not a finite number (it folds to {v})",
+                show(x)
+            ));
         }
         // Symbolica folds the constant terms of a sum and factors of a product together, even beside symbols.
         let folded = match x {
@@ -333,7 +342,10 @@ impl Builder<'_> {
             _ => None,
         };
         if let Some(v) = folded.filter(|v| !v.is_finite()) {
-            return Err(format!("the constants in `{}` fold to {v}, which is not a finite number", show(x)));
+            return Err(format!(
+                "the constants in `{}` fold to {v}, which is not a finite number",
+                show(x)
+            ));
         }
         match (x, kids.as_slice()) {
             (Expr::Div(..), [_, Some(d)]) if *d == 0.0 => {
@@ -445,24 +457,47 @@ impl Builder<'_> {
 }
 
 /// Checks `[scenario]`: state names in `initial` and `trim`, output names in `reference` and `crossover`, finite numbers, positive crossovers and horizon.
-fn scenario(src: &SourceMap, errs: &mut Vec<Diagnostic>, raw: &crate::spec::RawScenario, states: &[&str], outputs: &[&str]) -> Scenario {
-    let mut table = |entries: &[Entry], names: &[&str], what: &str, positive: bool| -> Vec<(usize, f64)> {
-        let mut out = vec![];
-        for e in entries {
-            let Some(i) = names.iter().position(|n| *n == e.name) else {
-                errs.push(
-                    src.error(e.key_offset, format!("scenario: `{}` is not {} {what}", e.name, if what.starts_with('o') { "an" } else { "a" }))
+fn scenario(
+    src: &SourceMap,
+    errs: &mut Vec<Diagnostic>,
+    raw: &crate::spec::RawScenario,
+    states: &[&str],
+    outputs: &[&str],
+) -> Scenario {
+    let mut table =
+        |entries: &[Entry], names: &[&str], what: &str, positive: bool| -> Vec<(usize, f64)> {
+            let mut out = vec![];
+            for e in entries {
+                let Some(i) = names.iter().position(|n| *n == e.name) else {
+                    errs.push(
+                        src.error(
+                            e.key_offset,
+                            format!(
+                                "scenario: `{}` is not {} {what}",
+                                e.name,
+                                if what.starts_with('o') { "an" } else { "a" }
+                            ),
+                        )
                         .with_note(format!("{what}s: {}", names.join(", "))),
-                );
-                continue;
-            };
-            match e.value {
-                crate::spec::Value::Num(v) if v.is_finite() && (!positive || v > 0.0) => out.push((i, v)),
-                _ => errs.push(src.error(e.value_offset, format!("scenario: `{}` must be a {}finite number", e.name, if positive { "positive " } else { "" }))),
+                    );
+                    continue;
+                };
+                match e.value {
+                    crate::spec::Value::Num(v) if v.is_finite() && (!positive || v > 0.0) => {
+                        out.push((i, v))
+                    }
+                    _ => errs.push(src.error(
+                        e.value_offset,
+                        format!(
+                            "scenario: `{}` must be a {}finite number",
+                            e.name,
+                            if positive { "positive " } else { "" }
+                        ),
+                    )),
+                }
             }
-        }
-        out
-    };
+            out
+        };
     let sc = Scenario {
         initial: table(&raw.initial, states, "plant state", false),
         reference: table(&raw.reference, outputs, "output", false),
@@ -472,7 +507,10 @@ fn scenario(src: &SourceMap, errs: &mut Vec<Diagnostic>, raw: &crate::spec::RawS
     };
     if let Some((t, off)) = raw.t_end {
         if !(t.is_finite() && t > 0.0) {
-            errs.push(src.error(off, format!("scenario: t_end must be a positive number of seconds, not {t}")));
+            errs.push(src.error(
+                off,
+                format!("scenario: t_end must be a positive number of seconds, not {t}"),
+            ));
         }
     }
     sc

@@ -82,10 +82,19 @@ pub fn plan(m: &Model, d: &Derivation) -> Plan {
         .collect();
     let mut items: Vec<Item> = fns.into_iter().map(Item::Matrix).collect();
     for &s in &systems {
-        items.extend([Item::BBeta(s), Item::Law(s), Item::Alpha(s), Item::Margin(s)]);
+        items.extend([
+            Item::BBeta(s),
+            Item::Law(s),
+            Item::Alpha(s),
+            Item::Margin(s),
+        ]);
     }
     items.extend(systems.iter().map(|&s| Item::Det(s)));
-    Plan { items, checks, systems }
+    Plan {
+        items,
+        checks,
+        systems,
+    }
 }
 
 /// One generated function: a matrix (row-major) of expressions.
@@ -205,7 +214,15 @@ fn matrix_functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
     ));
     for i in 0..nx {
         for j in 0..nu {
-            chk(&mut ck, Function::G, i * nu + j, Function::Xdot, i, Wrt::U, Along::Unit(j));
+            chk(
+                &mut ck,
+                Function::G,
+                i * nu + j,
+                Function::Xdot,
+                i,
+                Wrt::U,
+                Along::Unit(j),
+            );
         }
     }
     fs.push(mk(
@@ -233,7 +250,15 @@ fn matrix_functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
     fs.push(mk(Function::BDot, "Directional derivative of b along a state velocity: (db/dx) xdot. With xdot = x', this is b'.".into(), vec![X, Xdot, P], nu, 1, ex(&d.b_dot), outn.clone(), vec![]));
     fs.push(mk(Function::BetaDot, "Directional derivative of beta along a state velocity: sum_k (dbeta/dx_k) xdot_k. With xdot = x', this is beta'.".into(), vec![X, Xdot, P], nu, nu, mat(&d.beta_dot), outn.clone(), inp.clone()));
     for i in 0..nu {
-        chk(&mut ck, Function::BDot, i, Function::B(System::Plant), i, Wrt::X, Along::Xdot);
+        chk(
+            &mut ck,
+            Function::BDot,
+            i,
+            Function::B(System::Plant),
+            i,
+            Wrt::X,
+            Along::Xdot,
+        );
         for j in 0..nu {
             chk(
                 &mut ck,
@@ -298,7 +323,15 @@ fn matrix_functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
         ));
         for i in 0..nu {
             for k in 0..na {
-                chk(&mut ck, Function::N, i * na + k, Function::Drive, i, Wrt::Xa, Along::Unit(k));
+                chk(
+                    &mut ck,
+                    Function::N,
+                    i * na + k,
+                    Function::Drive,
+                    i,
+                    Wrt::Xa,
+                    Along::Unit(k),
+                );
             }
         }
         let mut all_st = st.clone();
@@ -401,7 +434,10 @@ fn matrix_functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
 }
 
 /// Functions of one linearisation: T, b, beta, and their finite-difference relations.
-#[allow(clippy::too_many_arguments, reason = "one call per system, the pieces of that system")]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "one call per system, the pieces of that system"
+)]
 fn lin_fns(
     fs: &mut Vec<FnDef>,
     ck: &mut Vec<CheckDef>,
@@ -431,7 +467,11 @@ fn lin_fns(
         row_of.push(rows);
     }
     let m = fl.b.len();
-    let (tname, bname, betaname) = (Function::T(system), Function::B(system), Function::Beta(system));
+    let (tname, bname, betaname) = (
+        Function::T(system),
+        Function::B(system),
+        Function::Beta(system),
+    );
     fs.push(FnDef {
         id: tname,
         doc: format!("Normal-form coordinates of the {what}: each output and its Lie derivatives L_F^k h_i, k < r_i (relative degrees {:?}).", fl.r),

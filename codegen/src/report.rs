@@ -2,8 +2,8 @@
 
 use crate::derive::{Derivation, Fl};
 use crate::emit::OpCount;
-use crate::plan::{det_text, singular_set};
 use crate::model::Model;
+use crate::plan::{det_text, singular_set};
 use serde_json::{json, Value};
 
 /// The facts of one linearisation.

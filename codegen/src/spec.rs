@@ -203,12 +203,20 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
 }
 
 /// Reads `[scenario]`: its sub-tables of `name = number` and `t_end`; names and values are checked in the model stage.
-fn scenario(src: &SourceMap, item: &Item, off: usize, errs: &mut Vec<Diagnostic>) -> Option<RawScenario> {
+fn scenario(
+    src: &SourceMap,
+    item: &Item,
+    off: usize,
+    errs: &mut Vec<Diagnostic>,
+) -> Option<RawScenario> {
     let Some(t) = item.as_table() else {
         errs.push(src.error(off, "`scenario` must be a table"));
         return None;
     };
-    let mut sc = RawScenario { offset: off, ..Default::default() };
+    let mut sc = RawScenario {
+        offset: off,
+        ..Default::default()
+    };
     for (sub, subitem) in t.iter() {
         let soff = key_offset(t, sub);
         if !SCENARIO.contains(&sub) {
@@ -227,7 +235,10 @@ fn scenario(src: &SourceMap, item: &Item, off: usize, errs: &mut Vec<Diagnostic>
             continue;
         }
         let Some(st) = subitem.as_table() else {
-            errs.push(src.error(soff, format!("`scenario.{sub}` must be a table of name = number")));
+            errs.push(src.error(
+                soff,
+                format!("`scenario.{sub}` must be a table of name = number"),
+            ));
             continue;
         };
         let es = entries(src, st, errs);

@@ -7,11 +7,22 @@ use std::process::Command;
 fn emit(spec: &str, out: &Path, extra: &[&str]) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let o = Command::new(env!("CARGO_BIN_EXE_feedlin-codegen"))
-        .args(["emit", root.join(spec).to_str().unwrap(), "--out-dir", out.to_str().unwrap(), "--standalone", "--no-std"])
+        .args([
+            "emit",
+            root.join(spec).to_str().unwrap(),
+            "--out-dir",
+            out.to_str().unwrap(),
+            "--standalone",
+            "--no-std",
+        ])
         .args(extra)
         .output()
         .unwrap();
-    assert!(o.status.success(), "emit failed: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "emit failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 #[test]
@@ -19,11 +30,18 @@ fn standalone_no_std_emission_builds_in_a_fresh_no_std_crate_with_only_nalgebra_
     let dir = tempdir("feedlin-standalone");
     let src = dir.join("src");
     emit("models/trirotor.toml", &src.join("f64"), &[]);
-    emit("models/trirotor.toml", &src.join("f32"), &["--float", "f32"]);
+    emit(
+        "models/trirotor.toml",
+        &src.join("f32"),
+        &["--float", "f32"],
+    );
     for f in ["f64/trirotor.rs", "f32/trirotor.rs"] {
         let text = std::fs::read_to_string(src.join(f)).unwrap();
         assert_eq!(text.matches("std::").count(), 0, "{f} names std");
-        assert!(!text.contains("feedlin_model"), "{f} refers to a feedlin crate");
+        assert!(
+            !text.contains("feedlin_model"),
+            "{f} refers to a feedlin crate"
+        );
     }
     std::fs::write(
         dir.join("Cargo.toml"),
@@ -39,14 +57,23 @@ fn standalone_no_std_emission_builds_in_a_fresh_no_std_crate_with_only_nalgebra_
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     std::fs::copy(root.join("Cargo.lock"), dir.join("Cargo.lock")).unwrap();
     // A target folder of its own beside the workspace's: the running `cargo test` holds the workspace's lock.
-    let target = Path::new(env!("CARGO_BIN_EXE_feedlin-codegen")).parent().unwrap().parent().unwrap().join("standalone-check");
+    let target = Path::new(env!("CARGO_BIN_EXE_feedlin-codegen"))
+        .parent()
+        .unwrap()
+        .parent()
+        .unwrap()
+        .join("standalone-check");
     let o = Command::new(env!("CARGO"))
         .args(["build", "--release", "--quiet"])
         .current_dir(&dir)
         .env("CARGO_TARGET_DIR", &target)
         .output()
         .unwrap();
-    assert!(o.status.success(), "the standalone no_std crate does not build:\n{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "the standalone no_std crate does not build:\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 fn tempdir(name: &str) -> PathBuf {

@@ -3,7 +3,10 @@
 //! Each model module has typed, allocation-free functions on fixed-size nalgebra types (`f`, `g`, `h`, `t`, `b`, `beta`, `law`, ...), a `Params` struct with the spec's defaults, and a registry entry `MODEL` implementing [`Model`], which evaluates the same functions through slices.
 //! The interface lives in `feedlin-model`; this crate is a user of `feedlin_codegen::Builder` like any other.
 
-pub use feedlin_model::{margin, nalgebra, solve, Args, Check, FnInfo, Function, LawError, Limit, LimitOn, Model, ModelInfo, Scenario, System, SINGULARITY_TOLERANCE};
+pub use feedlin_model::{
+    margin, nalgebra, solve, Args, Check, FnInfo, Function, LawError, Limit, LimitOn, Model,
+    ModelInfo, Scenario, System, SINGULARITY_TOLERANCE,
+};
 
 feedlin_model::include_models!();
 

@@ -28,7 +28,11 @@ pub enum LawError {
     /// This model has no such function (for example a full-system function of a model without actuators).
     Missing(Function),
     /// An argument slice of the slice-level [`Model::call`] has the wrong length.
-    WrongLength { arg: Arg, expected: usize, got: usize },
+    WrongLength {
+        arg: Arg,
+        expected: usize,
+        got: usize,
+    },
 }
 
 impl fmt::Display for LawError {
@@ -80,7 +84,11 @@ impl<'a> Args<'a> {
     pub fn vector<const N: usize>(&self, arg: Arg) -> Result<nalgebra::SVector<f64, N>, LawError> {
         let s = self.slice(arg);
         if s.len() != N {
-            return Err(LawError::WrongLength { arg, expected: N, got: s.len() });
+            return Err(LawError::WrongLength {
+                arg,
+                expected: N,
+                got: s.len(),
+            });
         }
         Ok(nalgebra::SVector::<f64, N>::from_column_slice(s))
     }
@@ -213,7 +221,11 @@ pub fn check_out(out: &[f64], expected: usize) -> Result<(), LawError> {
     if out.len() == expected {
         Ok(())
     } else {
-        Err(LawError::WrongLength { arg: Arg::Out, expected, got: out.len() })
+        Err(LawError::WrongLength {
+            arg: Arg::Out,
+            expected,
+            got: out.len(),
+        })
     }
 }
 

@@ -17,7 +17,10 @@ fn abs(v: f64) -> f64 {
     }
 }
 
-#[allow(clippy::needless_range_loop, reason = "row operations read two rows of the same array")]
+#[allow(
+    clippy::needless_range_loop,
+    reason = "row operations read two rows of the same array"
+)]
 /// LU factorisation with partial pivoting of a row-equilibrated copy of `a`, on the stack; returns the factors, the row permutation, the row scales and the pivot ratio.
 fn lu<const N: usize>(a: &SMatrix<f64, N, N>) -> ([[f64; N]; N], [usize; N], [f64; N], f64) {
     let mut m = [[0.0; N]; N];
@@ -35,7 +38,9 @@ fn lu<const N: usize>(a: &SMatrix<f64, N, N>) -> ([[f64; N]; N], [usize; N], [f6
     }
     let (mut pmin, mut pmax) = (f64::INFINITY, 0.0f64);
     for k in 0..N {
-        let piv = (k..N).max_by(|&i, &j| abs(m[i][k]).total_cmp(&abs(m[j][k]))).unwrap_or(k);
+        let piv = (k..N)
+            .max_by(|&i, &j| abs(m[i][k]).total_cmp(&abs(m[j][k])))
+            .unwrap_or(k);
         m.swap(k, piv);
         perm.swap(k, piv);
         let d = m[k][k];
@@ -65,7 +70,10 @@ pub fn margin<const N: usize>(a: &SMatrix<f64, N, N>) -> f64 {
 }
 
 /// Solves a u = rhs, refusing when a is numerically singular or not finite.
-pub fn solve<const N: usize>(a: &SMatrix<f64, N, N>, rhs: &SVector<f64, N>) -> Result<SVector<f64, N>, LawError> {
+pub fn solve<const N: usize>(
+    a: &SMatrix<f64, N, N>,
+    rhs: &SVector<f64, N>,
+) -> Result<SVector<f64, N>, LawError> {
     if !a.iter().chain(rhs.iter()).all(|v| v.is_finite()) {
         return Err(LawError::NonFinite);
     }

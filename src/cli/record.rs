@@ -138,7 +138,13 @@ pub fn command(
     if cfg.integral {
         a.push("--integral".into());
     }
-    if cfg.limits.input.iter().chain(&cfg.limits.state).any(|(lo, hi)| lo.is_finite() || hi.is_finite()) {
+    if cfg
+        .limits
+        .input
+        .iter()
+        .chain(&cfg.limits.state)
+        .any(|(lo, hi)| lo.is_finite() || hi.is_finite())
+    {
         a.push("--limits".into());
     }
     a
@@ -195,7 +201,19 @@ pub fn fingerprint(model: &dyn Model) -> String {
     let functions: Vec<String> = i
         .functions
         .iter()
-        .map(|f| format!("{} {}x{} {}", f.name, f.rows, f.cols, f.args.iter().map(|a| a.name()).collect::<Vec<_>>().join(",")))
+        .map(|f| {
+            format!(
+                "{} {}x{} {}",
+                f.name,
+                f.rows,
+                f.cols,
+                f.args
+                    .iter()
+                    .map(|a| a.name())
+                    .collect::<Vec<_>>()
+                    .join(",")
+            )
+        })
         .collect();
     let d: Vec<&str> = defaults.iter().map(String::as_str).collect();
     add("defaults", &d);

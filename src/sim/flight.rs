@@ -61,7 +61,10 @@ pub fn figures(model: &dyn Model, dir: &Path, base: &Config) -> Result<(), Strin
     )?;
     let g = Grid {
         stem: "sweep_sample_rate".into(),
-        title: format!("{}: Cases 3 and 4 over the controller sample rate (zero-order hold)", info.name),
+        title: format!(
+            "{}: Cases 3 and 4 over the controller sample rate (zero-order hold)",
+            info.name
+        ),
         x_label: "sample rate [Hz]".into(),
         y_label: "case".into(),
         case: 3,
@@ -306,7 +309,10 @@ fn limits(model: &dyn Model, dir: &Path, base: &Config, spec: &Limits) -> Result
             stem: format!("sweep_limits_case{case}"),
             title: format!("{}: case {case} over scaled actuator limits", info.name),
             x_label: format!("factor on the {}* limits", gs[0]),
-            y_label: format!("factor on the {}* limits", gs.get(1).cloned().unwrap_or_default()),
+            y_label: format!(
+                "factor on the {}* limits",
+                gs.get(1).cloned().unwrap_or_default()
+            ),
             case,
             xs: LIMIT_SCALES.to_vec(),
             ys: LIMIT_SCALES.to_vec(),

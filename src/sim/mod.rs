@@ -116,7 +116,11 @@ impl Config {
             filter_tau: 0.005,
             dt: 1e-3,
             integrator: Integrator::Rk4,
-            t_end: model.info().scenario.and_then(|sc| sc.t_end).unwrap_or(15.0),
+            t_end: model
+                .info()
+                .scenario
+                .and_then(|sc| sc.t_end)
+                .unwrap_or(15.0),
             output_dt: 0.01,
             plant_params: p.clone(),
             ctrl_params: p,
@@ -330,18 +334,32 @@ pub fn scenario(model: &dyn Model, cfg: &Config) -> Result<Scenario, String> {
             },
         )
     };
-    let spec_scenario = info.scenario.filter(|sc| !sc.initial.is_empty() || !sc.reference.is_empty());
+    let spec_scenario = info
+        .scenario
+        .filter(|sc| !sc.initial.is_empty() || !sc.reference.is_empty());
     let (x0, y_ref, x_trim) = if let Some(sc) = spec_scenario {
         // The spec's scenario: its initial state (others 0), its reference (other outputs held), the actuators at their steady state for its trim state.
         let mut x0 = vec![0.0; n];
         for &(i, v) in sc.initial {
             x0[i] = v;
         }
-        let mut y_ref = call(model, "h", &Args { x: &x0, p, ..Default::default() })?;
+        let mut y_ref = call(
+            model,
+            "h",
+            &Args {
+                x: &x0,
+                p,
+                ..Default::default()
+            },
+        )?;
         for &(i, v) in sc.reference {
             y_ref[i] = v;
         }
-        let mut trim = if sc.trim.is_empty() { x0.clone() } else { vec![0.0; n] };
+        let mut trim = if sc.trim.is_empty() {
+            x0.clone()
+        } else {
+            vec![0.0; n]
+        };
         for &(i, v) in sc.trim {
             trim[i] = v;
         }

@@ -35,7 +35,10 @@ pub fn csv(model: &dyn Model, run: &Run) -> String {
     cols.extend(bare(info.output_names));
     cols.extend(with_units(info.state_names, info.state_descriptions));
     if act {
-        cols.extend(with_units(info.actuator_state_names, info.actuator_state_descriptions));
+        cols.extend(with_units(
+            info.actuator_state_names,
+            info.actuator_state_descriptions,
+        ));
     }
     cols.extend(with_units(info.input_names, info.input_descriptions));
     if act {

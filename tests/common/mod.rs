@@ -53,6 +53,18 @@ pub fn independent(spec: &Path, point: &Path) -> serde_json::Value {
         .arg(point)
         .output()
         .expect("python3 with sympy is needed (pip install sympy)");
-    assert!(theirs.status.success(), "independent derivation failed for {}: {}", spec.display(), String::from_utf8_lossy(&theirs.stderr));
-    serde_json::from_slice(theirs.stdout.rsplit(|c| *c == b'\n').find(|l| !l.is_empty()).unwrap()).unwrap()
+    assert!(
+        theirs.status.success(),
+        "independent derivation failed for {}: {}",
+        spec.display(),
+        String::from_utf8_lossy(&theirs.stderr)
+    );
+    serde_json::from_slice(
+        theirs
+            .stdout
+            .rsplit(|c| *c == b'\n')
+            .find(|l| !l.is_empty())
+            .unwrap(),
+    )
+    .unwrap()
 }

@@ -6,7 +6,9 @@
 mod new;
 
 use clap::{Args, CommandFactory, Parser, Subcommand};
-use feedlin_codegen::{error::Errors, generate_with, sym::Cas, write_all, Float, Generated, Options};
+use feedlin_codegen::{
+    error::Errors, generate_with, sym::Cas, write_all, Float, Generated, Options,
+};
 use serde_json::json;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -31,7 +33,9 @@ enum Command {
     )]
     Check(CheckArgs),
     /// Write the generated Rust of each spec (the same text build.rs produces), plus feedlin_models.rs (one module per spec and the list of models)
-    #[command(after_help = "Examples:\n  feedlin-codegen emit models/trirotor.toml --out-dir out/\n  feedlin-codegen emit models/*.toml --out-dir generated-src/")]
+    #[command(
+        after_help = "Examples:\n  feedlin-codegen emit models/trirotor.toml --out-dir out/\n  feedlin-codegen emit models/*.toml --out-dir generated-src/"
+    )]
     Emit(EmitArgs),
     /// Relative degrees, zero dynamics, factored det beta, singular sets and operation counts of one spec
     #[command(
@@ -180,13 +184,20 @@ fn usage_error(sub: &str, msg: String) -> clap::Error {
 }
 
 /// Generates every spec; on any error prints nothing to stdout here and returns the collected diagnostics.
-fn generate_all(specs: &[PathBuf], cas: &Cas, opts: &Options) -> Result<(Vec<Generated>, Errors), Failure> {
+fn generate_all(
+    specs: &[PathBuf],
+    cas: &Cas,
+    opts: &Options,
+) -> Result<(Vec<Generated>, Errors), Failure> {
     let mut models = vec![];
     let mut errors = Errors::default();
     for s in specs {
         let display = s.display().to_string();
-        let bytes = std::fs::read(s).map_err(|e| Failure::Failed(format!("cannot read {display}: {e}")))?;
-        match feedlin_codegen::decode(&display, &bytes).and_then(|text| generate_with(&display, &text, cas, opts)) {
+        let bytes =
+            std::fs::read(s).map_err(|e| Failure::Failed(format!("cannot read {display}: {e}")))?;
+        match feedlin_codegen::decode(&display, &bytes)
+            .and_then(|text| generate_with(&display, &text, cas, opts))
+        {
             Ok(g) => {
                 errors.0.extend(g.warnings.iter().cloned());
                 models.push(g)
@@ -253,9 +264,8 @@ fn emit(a: &EmitArgs) -> Result<(), Failure> {
     if errors.has_errors() {
         return Err(Failure::Failed(String::new()));
     }
-    write_all(&models, &a.out_dir, "feedlin_models.rs").map_err(|e| {
-        Failure::Failed(format!("cannot write into {}: {e}", a.out_dir.display()))
-    })?;
+    write_all(&models, &a.out_dir, "feedlin_models.rs")
+        .map_err(|e| Failure::Failed(format!("cannot write into {}: {e}", a.out_dir.display())))?;
     let mut names: Vec<&str> = models.iter().map(|g| g.name.as_str()).collect();
     names.sort_unstable();
     names.dedup();
