@@ -4,12 +4,12 @@ use crate::error::Diagnostic;
 use crate::expr::{Expr, Func};
 use crate::model::{Kind, Model, Symbol};
 use crate::sym::Cas;
-use symbolica::atom::Atom;
+use crate::sym::Sym;
 
-/// An expression held both as a symbolica atom (for further differentiation) and as a tree (for probing and emission).
+/// An expression held both as a symbolic expression of [`crate::sym`] (for further differentiation) and as a tree (for probing and emission).
 #[derive(Clone, Debug)]
 pub struct Term {
-    pub atom: Atom,
+    pub atom: Sym,
     pub expr: Expr,
 }
 
@@ -156,7 +156,7 @@ impl<'a> Ctx<'a> {
         Ctx { cas, syms, points }
     }
 
-    fn term(&self, atom: Atom) -> Result<Term, String> {
+    fn term(&self, atom: Sym) -> Result<Term, String> {
         let expr = self.cas.expr(&atom)?;
         Ok(Term { atom, expr })
     }
@@ -222,7 +222,7 @@ impl<'a> Ctx<'a> {
     }
 
     /// Substitutes symbols by atoms.
-    fn subst(&self, t: &Term, map: &[(usize, &Atom)]) -> Result<Term, String> {
+    fn subst(&self, t: &Term, map: &[(usize, &Sym)]) -> Result<Term, String> {
         let mut a = t.atom.clone();
         for (k, by) in map {
             a = self.cas.replace(&a, *k, by);
@@ -240,14 +240,14 @@ impl<'a> Ctx<'a> {
     /// Symbolic determinant by cofactor expansion over column subsets (memoised minors), then factored.
     fn det(&self, m: &[Vec<Term>]) -> Result<Det, String> {
         // Column sets as a u128 bit mask: up to 128 columns (a u32 mask wrapped silently at 32 and blew the memo up).
-        let mut memo: std::collections::HashMap<(usize, u128), Atom> = Default::default();
+        let mut memo: std::collections::HashMap<(usize, u128), Sym> = Default::default();
         fn minor(
             c: &Ctx,
             m: &[Vec<Term>],
             row: usize,
             cols: u128,
-            memo: &mut std::collections::HashMap<(usize, u128), Atom>,
-        ) -> Atom {
+            memo: &mut std::collections::HashMap<(usize, u128), Sym>,
+        ) -> Sym {
             let n = m.len();
             if row == n {
                 return c.cas.int(1);
@@ -279,7 +279,7 @@ impl<'a> Ctx<'a> {
     }
 
     /// Factors a determinant, folds factors that are numerically constant (such as sin^2 + cos^2) into the coefficient, and classifies the rest.
-    fn factored(&self, raw: &Atom) -> Result<Det, String> {
+    fn factored(&self, raw: &Sym) -> Result<Det, String> {
         let expr = self.cas.expr(raw)?;
         let f = self.cas.factor(raw);
         let fe = self.cas.expr(&f)?;
@@ -445,7 +445,7 @@ fn split_affine(
             }
             g[j].push(gj);
         }
-        let map: Vec<(usize, &Atom)> = inputs.iter().map(|&u| (u, &zero)).collect();
+        let map: Vec<(usize, &Sym)> = inputs.iter().map(|&u| (u, &zero)).collect();
         f.push(c.subst(&t, &map).map_err(|e| fail(d.offset, e))?);
     }
     Ok((f, g))

@@ -10,6 +10,59 @@ use symbolica::atom::{Atom, AtomCore};
 use symbolica::printer::PrintOptions;
 use symbolica::{symbol, try_parse};
 
+/// A symbolic expression held by symbolica, opaque outside this module: the other stages combine it with `+` and `*` and hand it back to [`Cas`],
+/// so no public type of the pipeline names a symbolica type.
+#[derive(Clone, Debug)]
+pub struct Sym(Atom);
+
+impl Sym {
+    /// True when the expression is literally zero (no simplification beyond symbolica's normal form).
+    pub fn is_zero(&self) -> bool {
+        self.0.is_zero()
+    }
+}
+
+impl std::ops::Add for Sym {
+    type Output = Sym;
+    fn add(self, o: Sym) -> Sym {
+        Sym(self.0 + o.0)
+    }
+}
+
+impl std::ops::Sub for Sym {
+    type Output = Sym;
+    fn sub(self, o: Sym) -> Sym {
+        Sym(self.0 - o.0)
+    }
+}
+
+impl std::ops::AddAssign for Sym {
+    fn add_assign(&mut self, o: Sym) {
+        self.0 = &self.0 + &o.0;
+    }
+}
+
+impl std::ops::Mul<&Sym> for Sym {
+    type Output = Sym;
+    fn mul(self, o: &Sym) -> Sym {
+        Sym(self.0 * &o.0)
+    }
+}
+
+impl std::ops::Mul<&Sym> for &Sym {
+    type Output = Sym;
+    fn mul(self, o: &Sym) -> Sym {
+        Sym(&self.0 * &o.0)
+    }
+}
+
+impl std::ops::Mul<Sym> for &Sym {
+    type Output = Sym;
+    fn mul(self, o: Sym) -> Sym {
+        Sym(&self.0 * &o.0)
+    }
+}
+
 /// Proof that this thread may use symbolica.
 pub struct Cas {
     _private: (),
@@ -49,15 +102,17 @@ impl Cas {
     }
 
     /// Converts an expression to an atom (symbol k becomes `vk`).
-    pub fn atom(&self, e: &Expr) -> Result<Atom, String> {
+    pub fn atom(&self, e: &Expr) -> Result<Sym, String> {
         let text = e.to_symbolica();
-        try_parse!(&text).map_err(|err| format!("symbolica could not read `{text}`: {err}"))
+        try_parse!(&text)
+            .map(Sym)
+            .map_err(|err| format!("symbolica could not read `{text}`: {err}"))
     }
 
     /// Converts an atom back to an expression; a function symbolica could not differentiate (`der(...)`) is an error naming it.
     /// Every read-back is charged to the work budget ([`Cas::begin`]), and a constant that does not fit an f64 is an error.
-    pub fn expr(&self, a: &Atom) -> Result<Expr, String> {
-        let text = format!("{}", a.printer(PrintOptions::file_no_namespace()));
+    pub fn expr(&self, a: &Sym) -> Result<Expr, String> {
+        let text = format!("{}", a.0.printer(PrintOptions::file_no_namespace()));
         let e = self.read_back(&text)?;
         self.charge(&e)?;
         Ok(e)
@@ -78,36 +133,36 @@ impl Cas {
     }
 
     /// d a / d symbol k.
-    pub fn derivative(&self, a: &Atom, k: usize) -> Atom {
-        a.derivative(symbol!(&format!("v{k}")))
+    pub fn derivative(&self, a: &Sym, k: usize) -> Sym {
+        Sym(a.0.derivative(symbol!(&format!("v{k}"))))
     }
 
     /// Substitutes symbol k by an atom.
-    pub fn replace(&self, a: &Atom, k: usize, by: &Atom) -> Atom {
-        a.replace(symbol!(&format!("v{k}"))).with(by.clone())
+    pub fn replace(&self, a: &Sym, k: usize, by: &Sym) -> Sym {
+        Sym(a.0.replace(symbol!(&format!("v{k}"))).with(by.0.clone()))
     }
 
     /// True when the expanded atom is exactly zero.
     /// An expansion larger than the budget allows is not attempted: the answer is `false` and the next read-back reports the budget error.
-    pub fn expands_to_zero(&self, a: &Atom) -> bool {
-        if !self.affordable_expansion(a) {
+    pub fn expands_to_zero(&self, a: &Sym) -> bool {
+        if !self.affordable_expansion(&a.0) {
             return false;
         }
-        a.expand().is_zero()
+        a.0.expand().is_zero()
     }
 
     /// The factored form (a product of powers of irreducible factors over the rationals, functions treated as variables).
     /// Like [`Cas::expands_to_zero`], a factorisation over the budget is skipped (the atom comes back unchanged) and reported by the next read-back.
-    pub fn factor(&self, a: &Atom) -> Atom {
-        if !self.affordable_expansion(a) {
+    pub fn factor(&self, a: &Sym) -> Sym {
+        if !self.affordable_expansion(&a.0) {
             return a.clone();
         }
-        a.factor()
+        Sym(a.0.factor())
     }
 
-    /// Atom of an integer.
-    pub fn int(&self, n: i64) -> Atom {
-        Atom::num(n)
+    /// An integer.
+    pub fn int(&self, n: i64) -> Sym {
+        Sym(Atom::num(n))
     }
 }
 
