@@ -5,17 +5,12 @@
 
 use feedlin::{Args, MODELS};
 
-/// Deterministic random numbers (SplitMix64), so a failure reproduces.
-struct Rng(u64);
+/// The toolkit's deterministic generator (SplitMix64), so a failure reproduces, plus the values laws typically become singular at.
+struct Rng(feedlin::verify::Rng);
 
 impl Rng {
     fn unit(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
+        self.0.uniform()
     }
 
     /// A coordinate: random, or one of the values on which laws typically become singular.
@@ -42,7 +37,7 @@ impl Rng {
 
 #[test]
 fn no_law_returns_ok_with_a_non_finite_value_even_on_singular_sets() {
-    let mut rng = Rng(0x00F1_A7E5);
+    let mut rng = Rng(feedlin::verify::Rng(0x00F1_A7E5));
     let mut calls = 0usize;
     let mut oks = 0usize;
     let mut failures = vec![];

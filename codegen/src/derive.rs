@@ -103,20 +103,6 @@ pub struct Derivation {
     pub warnings: Vec<Diagnostic>,
 }
 
-/// Deterministic random numbers for numeric probing (SplitMix64), so generated output never depends on a clock.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^= z >> 31;
-        (z >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
-
 /// Context of one derivation: the model's symbols plus auxiliary ones, the CAS token, and probe points.
 pub struct Ctx<'a> {
     pub cas: &'a Cas,
@@ -141,14 +127,17 @@ impl<'a> Ctx<'a> {
                 line: 0,
             });
         }
-        let mut rng = Rng(0x5EED_F00D);
+        // The toolkit's one deterministic generator, so generated output never depends on a clock.
+        let mut rng = feedlin_model::Rng(0x5EED_F00D);
         let points = (0..8)
             .map(|_| {
                 syms.iter()
                     .map(|s| match s.kind {
                         // Parameters vary around their defaults, so a coincidence at the defaults (Ix = Iy) is not mistaken for a structural zero.
-                        Kind::Param if s.default != 0.0 => s.default * (0.6 + 0.8 * rng.next()),
-                        _ => 0.3 + 1.2 * rng.next() * if rng.next() < 0.5 { -1.0 } else { 1.0 },
+                        Kind::Param if s.default != 0.0 => s.default * (0.6 + 0.8 * rng.uniform()),
+                        _ => {
+                            0.3 + 1.2 * rng.uniform() * if rng.uniform() < 0.5 { -1.0 } else { 1.0 }
+                        }
                     })
                     .collect()
             })

@@ -9,9 +9,11 @@
 pub use nalgebra;
 
 mod function;
+mod rng;
 mod solve;
 
 pub use function::{Along, Arg, Check, Function, System, Wrt};
+pub use rng::Rng;
 pub use solve::{margin, solve, SINGULARITY_TOLERANCE};
 
 use core::fmt;
