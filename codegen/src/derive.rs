@@ -1,6 +1,6 @@
 //! Third pipeline stage: symbolic derivation. Splits the dynamics into f and G, computes Lie derivatives, relative degrees, b, beta, normal-form coordinates and det beta with its factors, for the plant, the actuators and the plant plus actuators (C1, C2, N, directional derivatives, reference Jacobian).
 
-use crate::error::Diagnostic;
+use crate::error::{Diagnostic, Problem};
 use crate::expr::{Expr, Func};
 use crate::model::{Kind, Model, Symbol};
 use crate::sym::Cas;
@@ -145,18 +145,18 @@ impl<'a> Ctx<'a> {
         Ctx { cas, syms, points }
     }
 
-    fn term(&self, atom: Sym) -> Result<Term, String> {
+    fn term(&self, atom: Sym) -> Result<Term, Problem> {
         let expr = self.cas.expr(&atom)?;
         Ok(Term { atom, expr })
     }
 
-    fn term_of(&self, e: &Expr) -> Result<Term, String> {
+    fn term_of(&self, e: &Expr) -> Result<Term, Problem> {
         let atom = self.cas.atom(e)?;
         self.term(atom)
     }
 
     /// Decides whether a term is identically zero: a nonzero value at a probe point proves it is not; otherwise symbolic expansion must agree.
-    fn is_zero(&self, t: &Term) -> Result<bool, String> {
+    fn is_zero(&self, t: &Term) -> Result<bool, Problem> {
         if t.atom.is_zero() {
             return Ok(true);
         }
@@ -175,10 +175,10 @@ impl<'a> Ctx<'a> {
             || (finite > 0
                 && crate::zero::vanishes_by_trig(self.cas, &t.expr, self.syms.len() + 1));
         if !symbolic && finite > 0 {
-            return Err(format!(
-                "cannot decide whether `{}` is identically zero: it vanishes at {finite} random points but does not simplify to 0",
-                crate::pretty::pretty(&t.expr, &self.syms, 200)
-            ));
+            return Err(Problem::UndecidableZero {
+                expr: crate::pretty::pretty(&t.expr, &self.syms, 200),
+                points: finite,
+            });
         }
         Ok(symbolic)
     }
@@ -191,7 +191,7 @@ impl<'a> Ctx<'a> {
     }
 
     /// Derivative of a term along a vector field over `vars`: sum_k d t / d vars_k * field_k.
-    fn lie(&self, t: &Term, vars: &[usize], field: &[Term]) -> Result<Term, String> {
+    fn lie(&self, t: &Term, vars: &[usize], field: &[Term]) -> Result<Term, Problem> {
         let mut acc = self.cas.int(0);
         for (k, fk) in vars.iter().zip(field) {
             if fk.atom.is_zero() {
@@ -206,12 +206,12 @@ impl<'a> Ctx<'a> {
         self.term(acc)
     }
 
-    fn diff(&self, t: &Term, k: usize) -> Result<Term, String> {
+    fn diff(&self, t: &Term, k: usize) -> Result<Term, Problem> {
         self.term(self.cas.derivative(&t.atom, k))
     }
 
     /// Substitutes symbols by atoms.
-    fn subst(&self, t: &Term, map: &[(usize, &Sym)]) -> Result<Term, String> {
+    fn subst(&self, t: &Term, map: &[(usize, &Sym)]) -> Result<Term, Problem> {
         let mut a = t.atom.clone();
         for (k, by) in map {
             a = self.cas.replace(&a, *k, by);
@@ -227,7 +227,7 @@ impl<'a> Ctx<'a> {
     }
 
     /// Symbolic determinant by cofactor expansion over column subsets (memoised minors), then factored.
-    fn det(&self, m: &[Vec<Term>]) -> Result<Det, String> {
+    fn det(&self, m: &[Vec<Term>]) -> Result<Det, Problem> {
         // Column sets as a u128 bit mask: up to 128 columns (a u32 mask wrapped silently at 32 and blew the memo up).
         let mut memo: std::collections::HashMap<(usize, u128), Sym> = Default::default();
         fn minor(
@@ -268,7 +268,7 @@ impl<'a> Ctx<'a> {
     }
 
     /// Factors a determinant, folds factors that are numerically constant (such as sin^2 + cos^2) into the coefficient, and classifies the rest.
-    fn factored(&self, raw: &Sym) -> Result<Det, String> {
+    fn factored(&self, raw: &Sym) -> Result<Det, Problem> {
         let expr = self.cas.expr(raw)?;
         let f = self.cas.factor(raw);
         let fe = self.cas.expr(&f)?;
@@ -392,14 +392,14 @@ fn flatten(e: &Expr, p: i64, out: &mut Vec<(Expr, i64)>) {
 /// Why a derivation failed, with the spec offset to point at.
 pub struct Failure {
     pub offset: usize,
-    pub message: String,
+    pub problem: Problem,
     pub notes: Vec<String>,
 }
 
-fn fail(offset: usize, message: impl Into<String>) -> Failure {
+fn fail(offset: usize, problem: Problem) -> Failure {
     Failure {
         offset,
-        message: message.into(),
+        problem,
         notes: vec![],
     }
 }
@@ -423,10 +423,11 @@ fn split_affine(
                 if !c.is_zero(&second).map_err(|e| fail(d.offset, e))? {
                     let mut fl = fail(
                         d.offset,
-                        format!(
-                            "{what} of `{}` is not affine in input `{}`",
-                            d.name, c.syms[u].name
-                        ),
+                        Problem::NotAffine {
+                            what: what.to_string(),
+                            name: d.name.clone(),
+                            input: c.syms[u].name.clone(),
+                        },
                     );
                     fl.notes.push(format!("d/d{} of this entry still depends on `{}`; feedback linearisation needs x' = f(x) + G(x) u", c.syms[u].name, c.syms[u2].name));
                     return Err(fl);
@@ -487,7 +488,10 @@ fn degrees(
             None => {
                 let mut fl = fail(
                     offsets[i],
-                    format!("{what} `{}` has no relative degree", names[i]),
+                    Problem::NoRelativeDegree {
+                        what: what.to_string(),
+                        name: names[i].clone(),
+                    },
                 );
                 fl.notes.push(format!("L_g L_f^k h is identically zero for every k < {n} (the number of states): no input ever reaches this output"));
                 return Err(fl);
@@ -519,7 +523,12 @@ fn linearise(
     if total > n {
         return Err(fail(
             det_offset,
-            format!("{what}s: relative degrees {r:?} sum to {total}, more than the {n} states"),
+            Problem::DegreesExceedStates {
+                what: what.to_string(),
+                degrees: r.clone(),
+                total,
+                states: n,
+            },
         ));
     }
     // The determinant of an all-zero-probe matrix is decided numerically first: a singular-everywhere beta fails before factoring.
@@ -547,7 +556,9 @@ fn linearise(
     if singular_everywhere {
         let mut fl = fail(
             det_offset,
-            format!("decoupling matrix of the {what}s is singular for every state"),
+            Problem::SingularEverywhere {
+                of: format!("{what}s"),
+            },
         );
         fl.notes.push(format!("relative degrees {r:?}; beta has rank < {} at every probed state, so u = beta^-1 (v - b) does not exist", beta.len()));
         return Err(fl);
@@ -836,8 +847,16 @@ fn check_reference(
     }
     if worst.0 > 1e-8 {
         let r = &refs[worst.1];
-        let mut d = m.src.error(r.offset, format!("reference map is not the inverse of the drive map: worst relative mismatch {:.3e} in `{}`", worst.0, r.name));
-        d.warning = true;
+        let mut d = m
+            .src
+            .error(
+                r.offset,
+                Problem::ReferenceNotInverse {
+                    worst: worst.0,
+                    name: r.name.clone(),
+                },
+            )
+            .as_warning();
         d.notes.push("checked reference(drive(x_a)) against the actuator outputs at positive sample actuator states".into());
         warnings.push(d);
     }

@@ -9,6 +9,7 @@
 //! and leave beta as it is: no extension by integrators helps (the outputs are not independent, or an input transformation would be needed), and the spec is rejected.
 
 use crate::derive::{self, Failure};
+use crate::error::Problem;
 use crate::expr::Expr;
 use crate::model::{Kind, Model, Named, Symbol};
 use crate::spec::{RawSpec, Value};
@@ -164,7 +165,10 @@ pub fn build(m: &Model, raw: &RawSpec, counts: &[usize]) -> Result<(Model, Exten
             if taken {
                 return Err(Failure {
                     offset,
-                    message: format!("dynamic extension of `{base}` needs the name `{name}`, which the spec already uses"),
+                    problem: Problem::ExtensionNameTaken {
+                        base: base.clone(),
+                        name: name.clone(),
+                    },
                     notes: vec![format!("the compensator states and the new input of a prolonged input `{base}` are named {base}, {base}_dot, {base}_ddot, {base}_d3, ...: rename the other `{name}`")],
                 });
             }
@@ -342,7 +346,9 @@ pub fn automatic(cas: &Cas, m: &Model, raw: &RawSpec) -> Result<(Vec<usize>, Vec
             notes.push("such outputs are not independent (the plant is not right-invertible for them), or would need an input transformation before prolonging, which this generator does not search for: choose other outputs".into());
             return Err(Failure {
                 offset,
-                message: "decoupling matrix of the outputs is singular for every state".into(),
+                problem: Problem::SingularEverywhere {
+                    of: "outputs".into(),
+                },
                 notes,
             });
         }
@@ -370,10 +376,9 @@ fn stated(m: &Model, raw: &RawSpec) -> Result<Option<(Vec<usize>, usize)>, Failu
         let Some(j) = m.inputs.iter().position(|&u| m.sym_name(u) == e.name) else {
             return Err(Failure {
                 offset: e.key_offset,
-                message: format!(
-                    "[extension] entry for `{}`, which is not a plant input",
-                    e.name
-                ),
+                problem: Problem::ExtensionUnknownInput {
+                    name: e.name.clone(),
+                },
                 notes: vec![format!(
                     "plant inputs: {}",
                     quoted(
@@ -386,11 +391,16 @@ fn stated(m: &Model, raw: &RawSpec) -> Result<Option<(Vec<usize>, usize)>, Failu
             });
         };
         match e.value {
-            Value::Num(v) if v >= 0.0 && v == v.round() && v <= m.states.len() as f64 => counts[j] = v as usize,
+            Value::Num(v) if v >= 0.0 && v == v.round() && v <= m.states.len() as f64 => {
+                counts[j] = v as usize
+            }
             _ => {
                 return Err(Failure {
                     offset: e.value_offset,
-                    message: format!("[extension] entry `{}` must be a number of integrators (an integer from 0 to {})", e.name, m.states.len()),
+                    problem: Problem::ExtensionBadCount {
+                        name: e.name.clone(),
+                        max: m.states.len(),
+                    },
                     notes: vec![],
                 })
             }
@@ -415,7 +425,7 @@ pub fn apply(
     if m.actuators.is_some() {
         return Err(Failure {
             offset: raw.actuators_offset,
-            message: "dynamic extension of a plant with [actuators] is not supported".into(),
+            problem: Problem::ExtensionWithActuators,
             notes: vec![format!("the plant's beta has rank {} < {mu} at every probed state; remove [actuators] to extend the plant alone", plant.rank)],
         });
     }
@@ -433,17 +443,15 @@ pub fn apply(
         (Some((c, header)), a) => {
             match &a {
                 Some(Ok((ac, _))) if *ac != c => {
-                    let mut d = m.src.error(
-                        header,
-                        "the stated [extension] differs from the automatic dynamic extension",
-                    );
-                    d.warning = true;
+                    let mut d = m.src.error(header, Problem::ExtensionDiffers).as_warning();
                     d.notes.push(format!("automatic: {}", describe(&m, ac)));
                     warnings.push(d);
                 }
                 Some(Err(f)) => {
-                    let mut d = m.src.error(header, "the automatic dynamic extension does not succeed on this plant; the stated [extension] is used");
-                    d.warning = true;
+                    let mut d = m
+                        .src
+                        .error(header, Problem::ExtensionAutomaticFails)
+                        .as_warning();
                     d.notes.push(f.notes.last().cloned().unwrap_or_default());
                     warnings.push(d);
                 }
@@ -498,10 +506,22 @@ fn check_stated(
         let dep = names(&e, &a.dependent, |m, i| m.outputs[i].name.clone());
         return Err(Failure {
             offset: header,
-            message: "decoupling matrix of the system extended as stated in [extension] is singular for every state".into(),
+            problem: Problem::ExtendedSingularEverywhere,
             notes: vec![
-                format!("extension: {}; relative degrees {:?}; beta has rank {} < {}", describe(m, counts), a.r, a.rank, m.inputs.len()),
-                format!("the beta rows of output(s) {} depend on the others; inputs entering them: {}", quoted(&dep), quoted(&names(&e, &a.entering, |m, j| m.sym_name(m.inputs[j]).to_string()))),
+                format!(
+                    "extension: {}; relative degrees {:?}; beta has rank {} < {}",
+                    describe(m, counts),
+                    a.r,
+                    a.rank,
+                    m.inputs.len()
+                ),
+                format!(
+                    "the beta rows of output(s) {} depend on the others; inputs entering them: {}",
+                    quoted(&dep),
+                    quoted(&names(&e, &a.entering, |m, j| m
+                        .sym_name(m.inputs[j])
+                        .to_string()))
+                ),
             ],
         });
     }

@@ -46,7 +46,7 @@ pub mod zero;
 pub use builder::Builder;
 pub use emit::{Float, Options};
 
-use error::{Diagnostic, Errors, SourceMap};
+use error::{Diagnostic, Errors, Problem, SourceMap};
 use std::path::{Path, PathBuf};
 
 /// The generated output of one spec.
@@ -102,7 +102,7 @@ pub fn generate_with(
             .chars()
             .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
     if !valid {
-        errs.push(src.error(0, format!("model file name `{stem}` must be a lowercase identifier (letters, digits, `_`): it names the generated module")));
+        errs.push(src.error(0, Problem::BadFileStem { stem: stem.clone() }));
     }
     let raw = spec::read(&src, &mut errs);
     let model = raw
@@ -114,13 +114,19 @@ pub fn generate_with(
     cas.begin();
     let internal = |what: &str, e: String| {
         Errors(vec![src
-            .error(0, format!("internal error while {what}: {e}"))
+            .error(
+                0,
+                Problem::Internal {
+                    during: what.to_string(),
+                    detail: e,
+                },
+            )
             .with_note(
                 "the spec was not accepted; please report this input",
             )])
     };
     let located = |f: derive::Failure| {
-        let mut diag = src.error(f.offset, f.message);
+        let mut diag = src.error(f.offset, f.problem);
         diag.notes = f.notes;
         Errors(vec![diag])
     };
@@ -265,7 +271,7 @@ pub fn decode(display_path: &str, bytes: &[u8]) -> Result<String, Errors> {
             let src = SourceMap::new(display_path, &lossy);
             Err(Errors(vec![src.error(
                 prefix.len(),
-                format!("the spec is not valid UTF-8: byte 0x{:02X} cannot start or continue a character", bytes[good]),
+                Problem::NotUtf8 { byte: bytes[good] },
             )]))
         }
     }
@@ -302,7 +308,8 @@ fn io_diag(p: &Path, e: &std::io::Error) -> Diagnostic {
     )
 }
 
-pub(crate) fn plain(path: &str, msg: String) -> Diagnostic {
+/// A problem outside any spec (file system, lock, build environment), located at the path it concerns.
+pub(crate) fn plain(path: &str, detail: String) -> Diagnostic {
     Diagnostic {
         loc: error::Loc {
             path: path.to_string(),
@@ -310,7 +317,7 @@ pub(crate) fn plain(path: &str, msg: String) -> Diagnostic {
             col: 1,
             line_text: String::new(),
         },
-        message: msg,
+        problem: Problem::Environment { detail },
         notes: vec![],
         warning: false,
     }

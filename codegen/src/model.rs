@@ -1,6 +1,6 @@
 //! Second pipeline stage: resolves names, parses every expression and substitutes definitions, giving the validated model the derivation works on.
 
-use crate::error::{Diagnostic, SourceMap};
+use crate::error::{Diagnostic, Problem, SourceMap};
 use crate::expr::{self, Expr, Metrics, ParseErrorKind};
 use crate::ident;
 use crate::spec::{Entry, RawSpec, Value};
@@ -156,7 +156,12 @@ impl Builder<'_> {
         if !ident::is_name(&e.name) {
             self.errs.push(
                 self.src
-                    .error(e.key_offset, format!("invalid name `{}`", e.name))
+                    .error(
+                        e.key_offset,
+                        Problem::InvalidName {
+                            name: e.name.clone(),
+                        },
+                    )
                     .with_note(
                         "names are ASCII letters, digits and `_`, not starting with a digit",
                     ),
@@ -170,7 +175,12 @@ impl Builder<'_> {
         if let Some(prev) = self.syms.iter().find(|s| s.name == e.name) {
             let d = self
                 .src
-                .error(e.key_offset, format!("duplicate name `{}`", e.name))
+                .error(
+                    e.key_offset,
+                    Problem::DuplicateName {
+                        name: e.name.clone(),
+                    },
+                )
                 .with_note(format!(
                     "already declared as a {} on line {}",
                     prev.kind.noun(),
@@ -185,7 +195,10 @@ impl Builder<'_> {
                     self.src
                         .error(
                             e.value_offset,
-                            format!("parameter `{}` has the non-finite default {v}", e.name),
+                            Problem::NonFiniteDefault {
+                                param: e.name.clone(),
+                                value: *v,
+                            },
                         )
                         .with_note("parameter defaults must be finite f64 numbers"),
                 );
@@ -195,10 +208,10 @@ impl Builder<'_> {
             (Value::Str(s), Kind::Param) => {
                 self.errs.push(self.src.error(
                     e.value_offset,
-                    format!(
-                        "parameter `{}` needs a numeric default, found the string \"{s}\"",
-                        e.name
-                    ),
+                    Problem::StringDefault {
+                        param: e.name.clone(),
+                        text: s.clone(),
+                    },
                 ));
                 (String::new(), 0.0)
             }
@@ -211,7 +224,10 @@ impl Builder<'_> {
                 };
                 self.errs.push(self.src.error(
                     e.value_offset,
-                    format!("`{}` needs a description string, found {found}", e.name),
+                    Problem::NeedsDescription {
+                        name: e.name.clone(),
+                        found,
+                    },
                 ));
                 (String::new(), 0.0)
             }
@@ -234,7 +250,10 @@ impl Builder<'_> {
         let Value::Str(text) = &e.value else {
             self.errs.push(self.src.error(
                 e.value_offset,
-                format!("{what} `{}` must be an expression string", e.name),
+                Problem::NotAnExpression {
+                    what: what.to_string(),
+                    name: e.name.clone(),
+                },
             ));
             return None;
         };
@@ -252,19 +271,29 @@ impl Builder<'_> {
                     e.value_offset
                 };
                 let d = match pe.kind {
-                    ParseErrorKind::Syntax(m) => self
-                        .src
-                        .error(off, format!("syntax error in {what} `{}`: {m}", e.name)),
+                    ParseErrorKind::Syntax(m) => self.src.error(
+                        off,
+                        Problem::Syntax {
+                            what: what.to_string(),
+                            name: e.name.clone(),
+                            detail: m,
+                        },
+                    ),
                     ParseErrorKind::UnknownFunction(f) => self
                         .src
-                        .error(off, format!("function `{f}` has no known derivative"))
+                        .error(off, Problem::NoDerivative { function: f })
                         .with_note(
                             "allowed functions: sin cos tan exp log sqrt atan sinh cosh tanh",
                         ),
                     ParseErrorKind::UnknownSymbol(s) => {
-                        let mut d = self
-                            .src
-                            .error(off, format!("unknown symbol `{s}` in {what} `{}`", e.name));
+                        let mut d = self.src.error(
+                            off,
+                            Problem::UnknownSymbol {
+                                symbol: s.clone(),
+                                what: what.to_string(),
+                                name: e.name.clone(),
+                            },
+                        );
                         if let Some(other) = self.syms.iter().find(|x| x.name == s) {
                             d = d.with_note(format!(
                                 "`{s}` is a {} and cannot appear in a {what}",
@@ -294,10 +323,11 @@ impl Builder<'_> {
                 self.src
                     .error(
                         e.value_offset,
-                        format!(
-                            "{what} `{}` is too large once definitions are substituted: {why}",
-                            e.name
-                        ),
+                        Problem::TooLarge {
+                            what: what.to_string(),
+                            name: e.name.clone(),
+                            why: why.clone(),
+                        },
                     )
                     .with_note("split the model or simplify the expression"),
             );
@@ -307,7 +337,7 @@ impl Builder<'_> {
         if let Err(msg) = self.check_constants(&full) {
             self.errs.push(
                 self.src
-                    .error(e.value_offset, format!("{what} `{}`: {msg}", e.name))
+                    .error(e.value_offset, Problem::BadConstant { what: what.to_string(), name: e.name.clone(), detail: msg })
                     .with_note("constants are folded in exact arithmetic and emitted as f64, so each must be a finite f64"),
             );
             return None;
@@ -406,16 +436,22 @@ impl Builder<'_> {
                     None => ok = false,
                 },
                 Some(_) => {
-                    self.errs.push(
-                        self.src
-                            .error(e.key_offset, format!("duplicate {what} for `{}`", e.name)),
-                    );
+                    self.errs.push(self.src.error(
+                        e.key_offset,
+                        Problem::DuplicateEntry {
+                            what: what.to_string(),
+                            name: e.name.clone(),
+                        },
+                    ));
                     ok = false;
                 }
                 None => {
                     self.errs.push(self.src.error(
                         e.key_offset,
-                        format!("{what} for unknown name `{}`", e.name),
+                        Problem::EntryForUnknownName {
+                            what: what.to_string(),
+                            name: e.name.clone(),
+                        },
                     ));
                     ok = false;
                 }
@@ -429,11 +465,11 @@ impl Builder<'_> {
                 let d = match missing_at {
                     Some(off) => self
                         .src
-                        .error(off, format!("{missing} `{name}`"))
+                        .error(off, missing_entry(missing, name))
                         .with_note(format!("`{name}` is declared on line {line}")),
                     None => self
                         .src
-                        .error(self.src_line_offset(line), format!("{missing} `{name}`")),
+                        .error(self.src_line_offset(line), missing_entry(missing, name)),
                 };
                 self.errs.push(d);
                 ok = false;
@@ -464,40 +500,41 @@ fn scenario(
     states: &[&str],
     outputs: &[&str],
 ) -> Scenario {
-    let mut table =
-        |entries: &[Entry], names: &[&str], what: &str, positive: bool| -> Vec<(usize, f64)> {
-            let mut out = vec![];
-            for e in entries {
-                let Some(i) = names.iter().position(|n| *n == e.name) else {
-                    errs.push(
-                        src.error(
-                            e.key_offset,
-                            format!(
-                                "scenario: `{}` is not {} {what}",
-                                e.name,
-                                if what.starts_with('o') { "an" } else { "a" }
-                            ),
-                        )
-                        .with_note(format!("{what}s: {}", names.join(", "))),
-                    );
-                    continue;
-                };
-                match e.value {
-                    crate::spec::Value::Num(v) if v.is_finite() && (!positive || v > 0.0) => {
-                        out.push((i, v))
-                    }
-                    _ => errs.push(src.error(
-                        e.value_offset,
-                        format!(
-                            "scenario: `{}` must be a {}finite number",
-                            e.name,
-                            if positive { "positive " } else { "" }
-                        ),
-                    )),
+    let mut table = |entries: &[Entry],
+                     names: &[&str],
+                     what: &'static str,
+                     positive: bool|
+     -> Vec<(usize, f64)> {
+        let mut out = vec![];
+        for e in entries {
+            let Some(i) = names.iter().position(|n| *n == e.name) else {
+                errs.push(
+                    src.error(
+                        e.key_offset,
+                        Problem::ScenarioUnknownName {
+                            name: e.name.clone(),
+                            what,
+                        },
+                    )
+                    .with_note(format!("{what}s: {}", names.join(", "))),
+                );
+                continue;
+            };
+            match e.value {
+                crate::spec::Value::Num(v) if v.is_finite() && (!positive || v > 0.0) => {
+                    out.push((i, v))
                 }
+                _ => errs.push(src.error(
+                    e.value_offset,
+                    Problem::ScenarioNotNumber {
+                        name: e.name.clone(),
+                        positive,
+                    },
+                )),
             }
-            out
-        };
+        }
+        out
+    };
     let sc = Scenario {
         initial: table(&raw.initial, states, "plant state", false),
         reference: table(&raw.reference, outputs, "output", false),
@@ -507,10 +544,7 @@ fn scenario(
     };
     if let Some((t, off)) = raw.t_end {
         if !(t.is_finite() && t > 0.0) {
-            errs.push(src.error(
-                off,
-                format!("scenario: t_end must be a positive number of seconds, not {t}"),
-            ));
+            errs.push(src.error(off, Problem::ScenarioBadHorizon { t_end: t }));
         }
     }
     sc
@@ -541,7 +575,9 @@ fn limits(
                 errs.push(
                     src.error(
                         e.key_offset,
-                        format!("limit for unknown actuator input or state `{}`", e.name),
+                        Problem::LimitForUnknown {
+                            name: e.name.clone(),
+                        },
                     )
                     .with_note(format!("actuator inputs and states: {}", names.join(", "))),
                 );
@@ -551,22 +587,32 @@ fn limits(
         if !(e.min.is_finite() && e.max.is_finite()) {
             errs.push(src.error(
                 e.value_offset,
-                format!(
-                    "limit `{}` must be finite, not [{}, {}]",
-                    e.name, e.min, e.max
-                ),
+                Problem::LimitNotFinite {
+                    name: e.name.clone(),
+                    min: e.min,
+                    max: e.max,
+                },
             ));
             continue;
         }
         if e.min > e.max {
             errs.push(src.error(
                 e.value_offset,
-                format!("limit `{}` has min {} above max {}", e.name, e.min, e.max),
+                Problem::LimitInverted {
+                    name: e.name.clone(),
+                    min: e.min,
+                    max: e.max,
+                },
             ));
             continue;
         }
         if out.iter().any(|l| l.input == input && l.index == index) {
-            errs.push(src.error(e.key_offset, format!("duplicate limit `{}`", e.name)));
+            errs.push(src.error(
+                e.key_offset,
+                Problem::DuplicateLimit {
+                    name: e.name.clone(),
+                },
+            ));
             continue;
         }
         out.push(Limit {
@@ -602,10 +648,20 @@ pub fn build(
     let states = declare_all(&mut b, &raw.states, Kind::State);
     let inputs = declare_all(&mut b, &raw.inputs, Kind::Input);
     if states.is_empty() {
-        b.errs.push(src.error(0, "the spec declares no [states]"));
+        b.errs.push(src.error(
+            0,
+            Problem::NothingDeclared {
+                section: "[states]",
+            },
+        ));
     }
     if inputs.is_empty() {
-        b.errs.push(src.error(0, "the spec declares no [inputs]"));
+        b.errs.push(src.error(
+            0,
+            Problem::NothingDeclared {
+                section: "[inputs]",
+            },
+        ));
     }
     let (act_states, act_inputs) = match &raw.actuators {
         Some(a) => (
@@ -628,10 +684,15 @@ pub fn build(
     for e in &raw.outputs {
         if b.syms.iter().any(|s| s.name == e.name) {
             b.errs.push(
-                src.error(e.key_offset, format!("duplicate name `{}`", e.name))
-                    .with_note(
-                        "output names must differ from parameters, states, inputs and definitions",
-                    ),
+                src.error(
+                    e.key_offset,
+                    Problem::DuplicateName {
+                        name: e.name.clone(),
+                    },
+                )
+                .with_note(
+                    "output names must differ from parameters, states, inputs and definitions",
+                ),
             );
             continue;
         }
@@ -647,11 +708,10 @@ pub fn build(
         b.errs.push(
             src.error(
                 off,
-                format!(
-                    "non-square system: {} output(s) for {} input(s)",
-                    raw.outputs.len(),
-                    inputs.len()
-                ),
+                Problem::NonSquare {
+                    outputs: raw.outputs.len(),
+                    inputs: inputs.len(),
+                },
             )
             .with_note("feedback linearisation needs as many outputs as inputs"),
         );
@@ -660,7 +720,7 @@ pub fn build(
         let aoff = raw.actuators_offset;
         b.definitions(&a.definitions, ActDef, &[Param, ActState, ActInput]);
         if act_states.is_empty() {
-            b.errs.push(src.error(aoff, "[actuators] declares no states"));
+            b.errs.push(src.error(aoff, Problem::NothingDeclared { section: "[actuators] states" }));
         }
         let dynamics = b.per_symbol(&a.dynamics, &act_states, &[Param, ActState, ActInput, ActDef], "actuator dynamics", "no [actuators.dynamics] entry for actuator state", None);
         let drive = b.per_symbol(&a.drive, &inputs, &[Param, ActState, ActDef], "drive map", "no [actuators.drive] entry for plant input", a.drive_offset);
@@ -669,7 +729,7 @@ pub fn build(
                 let mut v = Vec::new();
                 for e in list {
                     if b.syms.iter().any(|s| s.name == e.name && !matches!(s.kind, ActState)) {
-                        b.errs.push(src.error(e.key_offset, format!("duplicate name `{}`", e.name)));
+                        b.errs.push(src.error(e.key_offset, Problem::DuplicateName { name: e.name.clone() }));
                         continue;
                     }
                     if b.valid_name(e) {
@@ -686,7 +746,7 @@ pub fn build(
             ),
             None => {
                 b.errs.push(
-                    src.error(aoff, format!("[actuators.outputs] is needed: {} actuator states but {} actuator inputs", act_states.len(), act_inputs.len()))
+                    src.error(aoff, Problem::NeedsActuatorOutputs { states: act_states.len(), inputs: act_inputs.len() })
                         .with_note("by default the inner loop tracks the actuator states, which needs one state per actuator input"),
                 );
                 None
@@ -694,11 +754,11 @@ pub fn build(
         };
         let outputs = outputs?;
         if outputs.len() != act_inputs.len() {
-            b.errs.push(src.error(aoff, format!("non-square actuator system: {} actuator output(s) for {} actuator input(s)", outputs.len(), act_inputs.len())));
+            b.errs.push(src.error(aoff, Problem::NonSquareActuators { outputs: outputs.len(), inputs: act_inputs.len() }));
         }
         if act_inputs.len() != inputs.len() && !act_inputs.is_empty() {
             b.errs.push(
-                src.error(aoff, format!("non-square system with actuators: {} output(s) for {} actuator input(s)", raw.outputs.len(), act_inputs.len()))
+                src.error(aoff, Problem::NonSquareWithActuators { outputs: raw.outputs.len(), inputs: act_inputs.len() })
                     .with_note("classical linearisation of plant plus actuators needs as many actuator inputs as outputs"),
             );
         }
@@ -709,14 +769,14 @@ pub fn build(
                     match outputs.iter().position(|o| o.name == e.name) {
                         Some(i) => refs[i] = b.named(e, &[Param, Input], "reference"),
                         None => b.errs.push(
-                            src.error(e.key_offset, format!("reference for unknown actuator output `{}`", e.name))
+                            src.error(e.key_offset, Problem::ReferenceForUnknownOutput { name: e.name.clone() })
                                 .with_note(format!("actuator outputs: {}", outputs.iter().map(|o| o.name.as_str()).collect::<Vec<_>>().join(", "))),
                         ),
                     }
                 }
                 for (i, r) in refs.iter().enumerate() {
                     if r.is_none() && !list.iter().any(|e| e.name == outputs[i].name) {
-                        b.errs.push(src.error(list.first().map_or(aoff, |e| e.key_offset), format!("no [actuators.reference] entry for actuator output `{}`", outputs[i].name)));
+                        b.errs.push(src.error(list.first().map_or(aoff, |e| e.key_offset), Problem::MissingReference { output: outputs[i].name.clone() }));
                     }
                 }
                 Some(refs.into_iter().flatten().collect::<Vec<_>>())
@@ -758,4 +818,11 @@ pub fn build(
         return None;
     }
     Some(m)
+}
+
+fn missing_entry(missing: &str, name: &str) -> Problem {
+    Problem::MissingEntry {
+        missing: missing.to_string(),
+        name: name.to_string(),
+    }
 }

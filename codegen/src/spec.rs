@@ -1,6 +1,6 @@
 //! First pipeline stage: reads a model spec (TOML) into ordered tables of entries that remember where they stand in the file.
 
-use crate::error::{Diagnostic, SourceMap};
+use crate::error::{Diagnostic, Problem, SourceMap};
 use toml_edit::{ImDocument, Item, Table};
 
 /// One `name = value` entry of a table.
@@ -113,7 +113,7 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
         Err(e) => {
             let off = e.span().map_or(0, |s| s.start);
             let msg = e.message().trim().to_string();
-            errs.push(src.error(off, format!("invalid TOML: {msg}")));
+            errs.push(src.error(off, Problem::InvalidToml { message: msg }));
             return None;
         }
     };
@@ -123,8 +123,14 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
         let off = key_offset(root, key);
         if !TOP.contains(&key) {
             errs.push(
-                src.error(off, format!("unknown top-level entry `{key}`"))
-                    .with_note(format!("expected one of: {}", TOP.join(", "))),
+                src.error(
+                    off,
+                    Problem::UnknownKey {
+                        place: "top-level entry",
+                        key: key.to_string(),
+                    },
+                )
+                .with_note(format!("expected one of: {}", TOP.join(", "))),
             );
             continue;
         }
@@ -135,14 +141,14 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
                     check_text(src, s, span, errs);
                     spec.doc = Some(s.to_string())
                 }
-                None => errs.push(src.error(off, "`doc` must be a string")),
+                None => errs.push(src.error(off, wrong_type("doc", "a string"))),
             }
             continue;
         }
         if key == "actuators" {
             spec.actuators_offset = off;
             let Some(t) = item.as_table() else {
-                errs.push(src.error(off, "`actuators` must be a table of tables"));
+                errs.push(src.error(off, wrong_type("actuators", "a table of tables")));
                 continue;
             };
             let mut act = RawActuators::default();
@@ -150,13 +156,19 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
                 let soff = key_offset(t, sub);
                 if !ACT.contains(&sub) {
                     errs.push(
-                        src.error(soff, format!("unknown table `actuators.{sub}`"))
-                            .with_note(format!("expected one of: {}", ACT.join(", "))),
+                        src.error(
+                            soff,
+                            Problem::UnknownKey {
+                                place: "table",
+                                key: format!("actuators.{sub}"),
+                            },
+                        )
+                        .with_note(format!("expected one of: {}", ACT.join(", "))),
                     );
                     continue;
                 }
                 let Some(st) = subitem.as_table() else {
-                    errs.push(src.error(soff, format!("`actuators.{sub}` must be a table")));
+                    errs.push(src.error(soff, wrong_type(&format!("actuators.{sub}"), "a table")));
                     continue;
                 };
                 if sub == "limits" {
@@ -185,7 +197,7 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
             continue;
         }
         let Some(t) = item.as_table() else {
-            errs.push(src.error(off, format!("`{key}` must be a table")));
+            errs.push(src.error(off, wrong_type(key, "a table")));
             continue;
         };
         let es = entries(src, t, errs);
@@ -210,7 +222,7 @@ fn scenario(
     errs: &mut Vec<Diagnostic>,
 ) -> Option<RawScenario> {
     let Some(t) = item.as_table() else {
-        errs.push(src.error(off, "`scenario` must be a table"));
+        errs.push(src.error(off, wrong_type("scenario", "a table")));
         return None;
     };
     let mut sc = RawScenario {
@@ -221,8 +233,14 @@ fn scenario(
         let soff = key_offset(t, sub);
         if !SCENARIO.contains(&sub) {
             errs.push(
-                src.error(soff, format!("unknown entry `scenario.{sub}`"))
-                    .with_note(format!("expected one of: {}", SCENARIO.join(", "))),
+                src.error(
+                    soff,
+                    Problem::UnknownKey {
+                        place: "entry",
+                        key: format!("scenario.{sub}"),
+                    },
+                )
+                .with_note(format!("expected one of: {}", SCENARIO.join(", "))),
             );
             continue;
         }
@@ -230,14 +248,16 @@ fn scenario(
             let v = subitem.as_value();
             match v.and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64))) {
                 Some(x) => sc.t_end = Some((x, v.and_then(|v| v.span()).map_or(soff, |s| s.start))),
-                None => errs.push(src.error(soff, "`scenario.t_end` must be a number of seconds")),
+                None => {
+                    errs.push(src.error(soff, wrong_type("scenario.t_end", "a number of seconds")))
+                }
             }
             continue;
         }
         let Some(st) = subitem.as_table() else {
             errs.push(src.error(
                 soff,
-                format!("`scenario.{sub}` must be a table of name = number"),
+                wrong_type(&format!("scenario.{sub}"), "a table of name = number"),
             ));
             continue;
         };
@@ -275,7 +295,9 @@ fn limit_entries(src: &SourceMap, t: &Table, errs: &mut Vec<Diagnostic>) -> Vec<
             None => errs.push(
                 src.error(
                     key_offset,
-                    format!("limit `{name}` must be an array [min, max] of two numbers"),
+                    Problem::LimitShape {
+                        name: name.to_string(),
+                    },
                 )
                 .with_note("for example `wm1 = [0, 1200]`"),
             ),
@@ -318,7 +340,12 @@ fn entries(src: &SourceMap, t: &Table, errs: &mut Vec<Diagnostic>) -> Vec<Entry>
                 }
             }
             Item::Table(_) | Item::ArrayOfTables(_) => {
-                errs.push(src.error(key_offset, format!("`{name}` is a table; expected a value")));
+                errs.push(src.error(
+                    key_offset,
+                    Problem::TableForValue {
+                        name: name.to_string(),
+                    },
+                ));
                 continue;
             }
             Item::None => continue,
@@ -357,15 +384,15 @@ fn check_text(
         span.start
     };
     errs.push(
-        src.error(at, format!("the character U+{:04X} is not allowed in a spec string", c as u32))
+        src.error(at, Problem::DisallowedChar { code_point: c as u32 })
             .with_note("control characters (other than tab and newline), bidirectional overrides and invisible marks would reach the generated code's documentation"),
     );
 }
 
-impl Diagnostic {
-    /// Adds a note line.
-    pub fn with_note(mut self, note: impl Into<String>) -> Diagnostic {
-        self.notes.push(note.into());
-        self
+/// "`{entry}` must be {expected}".
+fn wrong_type(entry: &str, expected: &'static str) -> Problem {
+    Problem::WrongType {
+        entry: entry.to_string(),
+        expected,
     }
 }

@@ -4,6 +4,7 @@
 //! a mutex keeps threads of this process apart and an exclusive file lock makes a second process (two `cargo build`s started together) wait.
 //! The lock is held until the process exits, because symbolica's own claim lasts that long.
 
+use crate::error::Problem;
 use crate::expr::{self, Expr};
 use std::sync::Mutex;
 use symbolica::atom::{Atom, AtomCore};
@@ -102,33 +103,35 @@ impl Cas {
     }
 
     /// Converts an expression to an atom (symbol k becomes `vk`).
-    pub fn atom(&self, e: &Expr) -> Result<Sym, String> {
+    pub fn atom(&self, e: &Expr) -> Result<Sym, Problem> {
         let text = e.to_symbolica();
         try_parse!(&text)
             .map(Sym)
-            .map_err(|err| format!("symbolica could not read `{text}`: {err}"))
+            .map_err(|err| Problem::Unreadable {
+                detail: format!("symbolica could not read `{text}`: {err}"),
+            })
     }
 
     /// Converts an atom back to an expression; a function symbolica could not differentiate (`der(...)`) is an error naming it.
     /// Every read-back is charged to the work budget ([`Cas::begin`]), and a constant that does not fit an f64 is an error.
-    pub fn expr(&self, a: &Sym) -> Result<Expr, String> {
+    pub fn expr(&self, a: &Sym) -> Result<Expr, Problem> {
         let text = format!("{}", a.0.printer(PrintOptions::file_no_namespace()));
         let e = self.read_back(&text)?;
         self.charge(&e)?;
         Ok(e)
     }
 
-    fn read_back(&self, text: &str) -> Result<Expr, String> {
+    fn read_back(&self, text: &str) -> Result<Expr, Problem> {
         budget::check_text(text.len())?;
         let lookup = |name: &str| name.strip_prefix('v').and_then(|d| d.parse::<usize>().ok());
         expr::parse(text, &lookup, true).map_err(|e| match e.kind {
-            expr::ParseErrorKind::UnknownFunction(f) => {
-                format!("function `{f}` has no known derivative")
-            }
-            other => format!(
-                "cannot read back symbolica output ({other:?}) in `{}`",
-                truncate(text)
-            ),
+            expr::ParseErrorKind::UnknownFunction(function) => Problem::NoDerivative { function },
+            other => Problem::Unreadable {
+                detail: format!(
+                    "cannot read back symbolica output ({other:?}) in `{}`",
+                    truncate(text)
+                ),
+            },
         })
     }
 
@@ -179,11 +182,9 @@ impl Cas {
         contain(f)
     }
 
-    fn charge(&self, e: &Expr) -> Result<(), String> {
-        if let Some(v) = e.first_non_finite() {
-            return Err(format!(
-                "a constant of the derivation does not fit an f64 ({v}): the spec's numbers are too large or too small"
-            ));
+    fn charge(&self, e: &Expr) -> Result<(), Problem> {
+        if let Some(value) = e.first_non_finite() {
+            return Err(Problem::ConstantOverflow { value });
         }
         budget::charge(e.node_count())
     }
@@ -216,6 +217,7 @@ pub fn contain<T>(f: impl FnOnce() -> T) -> Result<T, String> {
 
 /// The counters behind the work budget. They are process-wide because symbolica work happens on one thread at a time.
 mod budget {
+    use crate::error::Problem;
     use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
     /// Expression nodes read back from symbolica per spec; the largest bundled model (trirotor) reads back about 200,000 (0.4 s).
@@ -234,11 +236,11 @@ mod budget {
         REFUSED.store(false, Ordering::Relaxed);
     }
 
-    fn exceeded(what: String) -> String {
-        format!("the symbolic derivation of this entry exceeds the work budget: {what}")
+    fn exceeded(detail: String) -> Problem {
+        Problem::WorkBudget { detail }
     }
 
-    pub fn check_text(len: usize) -> Result<(), String> {
+    pub fn check_text(len: usize) -> Result<(), Problem> {
         if REFUSED.load(Ordering::Relaxed) {
             return Err(exceeded(format!(
                 "an expansion or factorisation would produce more than {MAX_EXPANDED_TERMS} terms"
@@ -252,7 +254,7 @@ mod budget {
         Ok(())
     }
 
-    pub fn charge(nodes: usize) -> Result<(), String> {
+    pub fn charge(nodes: usize) -> Result<(), Problem> {
         let total = NODES.fetch_add(nodes as u64, Ordering::Relaxed) + nodes as u64;
         if total > MAX_NODES {
             return Err(exceeded(format!(

@@ -196,6 +196,10 @@ fn check_json_is_one_document_with_located_diagnostics() {
     assert_eq!(v["models"][0]["model"], "maglev");
     let d = &v["diagnostics"][0];
     assert_eq!(d["severity"], "error");
+    assert_eq!(
+        d["kind"], "unknown_symbol",
+        "the diagnostic's kind is machine-readable"
+    );
     assert!(d["path"].as_str().unwrap().ends_with("unknown_symbol.toml"));
     assert!(d["line"].as_u64().unwrap() > 0 && d["col"].as_u64().unwrap() > 0);
     let out = bin()

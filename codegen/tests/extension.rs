@@ -1,7 +1,7 @@
 //! Dynamic extension (issue 12): a quadrotor written independently of models/quadrotor.toml gets its thrust prolonged by two integrators automatically,
 //! the bundled spec's stated [extension] agrees with the automatic algorithm, and a stated extension that leaves beta singular is a located spec error.
 
-use feedlin_codegen::{generate, sym::Cas};
+use feedlin_codegen::{error::Problem, generate, sym::Cas};
 use std::path::Path;
 
 fn fixture(rel: &str) -> (String, String) {
@@ -83,8 +83,7 @@ fn a_stated_extension_that_leaves_beta_singular_is_an_error_at_the_extension_tab
         .expect("one integrator is not enough");
     let d = &e.0[0];
     assert!(
-        d.message
-            .contains("extended as stated in [extension] is singular"),
+        matches!(d.problem, Problem::ExtendedSingularEverywhere),
         "{e}"
     );
     assert_eq!(d.loc.line_text.trim(), "[extension]", "{e}");
@@ -105,9 +104,7 @@ fn an_extension_entry_for_an_unknown_input_is_located() {
         .err()
         .expect("unknown input");
     assert!(
-        e.0[0]
-            .message
-            .contains("`thrust`, which is not a plant input"),
+        matches!(&e.0[0].problem, Problem::ExtensionUnknownInput { name } if name == "thrust"),
         "{e}"
     );
     assert!(e.0[0].loc.line_text.starts_with("thrust = 2"), "{e}");

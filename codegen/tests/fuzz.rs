@@ -231,13 +231,7 @@ fn run_stages(name: &str, bytes: &[u8]) -> Result<String, String> {
         Some(m) if errs.is_empty() => check_model(&m).map(|_| "accepted".to_string()),
         _ if errs.is_empty() => Err("model rejected without a diagnostic".into()),
         _ => {
-            let first = errs[0]
-                .message
-                .split(['`', ':'])
-                .next()
-                .unwrap_or("")
-                .trim()
-                .to_string();
+            let first = errs[0].problem.code();
             located(
                 &feedlin_codegen::error::Errors(errs),
                 &format!("model: {first}"),

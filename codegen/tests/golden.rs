@@ -1,6 +1,6 @@
 //! Golden tests: emitted code for a small fixture spec, and the rendered diagnostics of every spec error kind (UPDATE_GOLDEN=1 rewrites the goldens).
 
-use feedlin_codegen::{generate, sym::Cas};
+use feedlin_codegen::{error::Problem, generate, sym::Cas};
 use std::path::{Path, PathBuf};
 
 fn fixtures(kind: &str) -> Vec<PathBuf> {
@@ -118,11 +118,12 @@ fn all_errors_of_a_file_are_reported_at_once() {
         .expect("two faults");
     assert_eq!(e.0.len(), 2, "{e}");
     assert!(
-        e.0[0].message.contains("unknown symbol `q`") && e.0[0].loc.line == 9,
+        matches!(&e.0[0].problem, Problem::UnknownSymbol { symbol, .. } if symbol == "q")
+            && e.0[0].loc.line == 9,
         "{e}"
     );
     assert!(
-        e.0[1].message.contains("syntax error") && e.0[1].loc.line == 10,
+        matches!(e.0[1].problem, Problem::Syntax { .. }) && e.0[1].loc.line == 10,
         "{e}"
     );
 }

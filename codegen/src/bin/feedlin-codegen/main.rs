@@ -215,7 +215,8 @@ fn diagnostics_json(errors: &Errors) -> serde_json::Value {
         .map(|d| {
             json!({
                 "severity": if d.warning { "warning" } else { "error" },
-                "message": d.message,
+                "kind": d.problem.code(),
+                "message": d.message(),
                 "path": d.loc.path,
                 "line": d.loc.line,
                 "col": d.loc.col,
@@ -301,7 +302,11 @@ fn start_symbolica() -> Result<Cas, String> {
     if saved >= 0 {
         unsafe { libc::dup2(2, 1) };
     }
-    let cas = Cas::acquire().and_then(|c| c.atom(&feedlin_codegen::expr::Expr::int(1)).map(|_| c));
+    let cas = Cas::acquire().and_then(|c| {
+        c.atom(&feedlin_codegen::expr::Expr::int(1))
+            .map(|_| c)
+            .map_err(|e| e.to_string())
+    });
     let _ = std::io::stdout().flush();
     if saved >= 0 {
         unsafe {
