@@ -7,6 +7,7 @@
 //! reference: it decides the relative degrees, gives det beta_f and the `full_b` / `full_beta` functions, and tests check both agree.
 
 use crate::derive::Derivation;
+use crate::expr::SymId;
 use crate::model::Model;
 use crate::optimize::{Dag, Id};
 use std::collections::HashMap;
@@ -19,7 +20,7 @@ pub fn full_b_beta(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
     let nu = m.inputs.len();
     let drive: Vec<Id> = a.drive.iter().map(|t| dag.add_expr(&t.expr)).collect();
     // x' = f + G d(x_a), with the drive nodes shared.
-    let mut field: HashMap<usize, Id> = HashMap::new();
+    let mut field: HashMap<SymId, Id> = HashMap::new();
     for (i, &k) in m.states.iter().enumerate() {
         let mut ts = vec![dag.add_expr(&d.f[i].expr)];
         for (col, &dj) in d.g.iter().zip(&drive) {
@@ -60,7 +61,7 @@ pub fn full_b_beta(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
     // beta_f column j: derivative of E along column j of G_a (only x_a moves, so this is beta N G_a).
     let mut cols = vec![];
     for col in &a.ga {
-        let mut dir: HashMap<usize, Id> = HashMap::new();
+        let mut dir: HashMap<SymId, Id> = HashMap::new();
         for (&k, t) in m.act_states.iter().zip(col) {
             if !t.expr.is_zero_literal() {
                 dir.insert(k, dag.add_expr(&t.expr));
@@ -86,7 +87,7 @@ pub fn directional(name: &str, m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id
     };
     let mut dag = invariant_dag(m);
     let roots: Vec<Id> = exprs.iter().map(|e| dag.add_expr(e)).collect();
-    let mut dir: HashMap<usize, Id> = HashMap::new();
+    let mut dir: HashMap<SymId, Id> = HashMap::new();
     for (&k, &xd) in m.states.iter().zip(&d.xdot_syms) {
         let v = dag.add_expr(&crate::expr::Expr::Sym(xd));
         dir.insert(k, v);

@@ -1,7 +1,7 @@
 //! Third pipeline stage: symbolic derivation. Splits the dynamics into f and G, computes Lie derivatives, relative degrees, b, beta, normal-form coordinates and det beta with its factors, for the plant, the actuators and the plant plus actuators (C1, C2, N, directional derivatives, reference Jacobian).
 
 use crate::error::{Diagnostic, Problem};
-use crate::expr::{Expr, Func};
+use crate::expr::{Expr, Func, SymId};
 use crate::model::{Kind, Model, Symbol};
 use crate::sym::Cas;
 use crate::sym::Sym;
@@ -44,7 +44,7 @@ impl Det {
 #[derive(Clone, Debug)]
 pub struct Fl {
     /// State symbols the vector fields act on.
-    pub vars: Vec<usize>,
+    pub vars: Vec<SymId>,
     /// Relative degree of each output.
     pub r: Vec<usize>,
     /// `lie[i][k]` = L_F^k h_i for k = 0..r_i-1: the normal-form coordinates T(x).
@@ -96,8 +96,10 @@ pub struct Derivation {
     /// db/dx . xdot and dbeta/dx . xdot with `xdot` the auxiliary symbols (directional derivatives along x').
     pub b_dot: Vec<Term>,
     pub beta_dot: Vec<Vec<Term>>,
-    /// Symbols standing for x' components in `b_dot` and `beta_dot`.
-    pub xdot_syms: Vec<usize>,
+    /// Symbols standing for x' components in `b_dot` and `beta_dot` ([`crate::model::Kind::StateRate`], in [states] order).
+    pub xdot_syms: Vec<SymId>,
+    /// The symbol table the derived expressions refer to: the model's, followed by the state rates.
+    pub syms: Vec<Symbol>,
     pub act: Option<ActDerivation>,
     /// Non-fatal findings (reference map mismatch...).
     pub warnings: Vec<Diagnostic>,
@@ -112,21 +114,7 @@ pub struct Ctx<'a> {
 
 impl<'a> Ctx<'a> {
     fn new(cas: &'a Cas, m: &Model) -> Ctx<'a> {
-        let mut syms = m.syms.clone();
-        for s in m
-            .states
-            .iter()
-            .map(|&k| m.syms[k].name.clone())
-            .collect::<Vec<_>>()
-        {
-            syms.push(Symbol {
-                name: format!("{s}_dot"),
-                kind: Kind::Def,
-                desc: String::new(),
-                default: 0.0,
-                line: 0,
-            });
-        }
+        let (syms, _) = m.with_state_rates();
         // The toolkit's one deterministic generator, so generated output never depends on a clock.
         let mut rng = feedlin_model::Rng(0x5EED_F00D);
         let points = (0..8)
@@ -191,7 +179,7 @@ impl<'a> Ctx<'a> {
     }
 
     /// Derivative of a term along a vector field over `vars`: sum_k d t / d vars_k * field_k.
-    fn lie(&self, t: &Term, vars: &[usize], field: &[Term]) -> Result<Term, Problem> {
+    fn lie(&self, t: &Term, vars: &[SymId], field: &[Term]) -> Result<Term, Problem> {
         let mut acc = self.cas.int(0);
         for (k, fk) in vars.iter().zip(field) {
             if fk.atom.is_zero() {
@@ -206,12 +194,12 @@ impl<'a> Ctx<'a> {
         self.term(acc)
     }
 
-    fn diff(&self, t: &Term, k: usize) -> Result<Term, Problem> {
+    fn diff(&self, t: &Term, k: SymId) -> Result<Term, Problem> {
         self.term(self.cas.derivative(&t.atom, k))
     }
 
     /// Substitutes symbols by atoms.
-    fn subst(&self, t: &Term, map: &[(usize, &Sym)]) -> Result<Term, Problem> {
+    fn subst(&self, t: &Term, map: &[(SymId, &Sym)]) -> Result<Term, Problem> {
         let mut a = t.atom.clone();
         for (k, by) in map {
             a = self.cas.replace(&a, *k, by);
@@ -222,8 +210,7 @@ impl<'a> Ctx<'a> {
     fn depends_on_state(&self, e: &Expr) -> bool {
         let mut s = vec![];
         e.symbols(&mut s);
-        s.iter()
-            .any(|&k| k == usize::MAX || self.syms.get(k).is_some_and(|x| x.kind != Kind::Param))
+        s.iter().any(|&k| self.syms[k].kind != Kind::Param)
     }
 
     /// Symbolic determinant by cofactor expansion over column subsets (memoised minors), then factored.
@@ -408,7 +395,7 @@ fn fail(offset: usize, problem: Problem) -> Failure {
 fn split_affine(
     c: &Ctx,
     dynamics: &[crate::model::Named],
-    inputs: &[usize],
+    inputs: &[SymId],
     what: &str,
 ) -> Result<(Vec<Term>, Vec<Vec<Term>>), Failure> {
     let zero = c.cas.int(0);
@@ -435,7 +422,7 @@ fn split_affine(
             }
             g[j].push(gj);
         }
-        let map: Vec<(usize, &Sym)> = inputs.iter().map(|&u| (u, &zero)).collect();
+        let map: Vec<(SymId, &Sym)> = inputs.iter().map(|&u| (u, &zero)).collect();
         f.push(c.subst(&t, &map).map_err(|e| fail(d.offset, e))?);
     }
     Ok((f, g))
@@ -445,7 +432,7 @@ fn split_affine(
 #[allow(clippy::type_complexity, clippy::too_many_arguments)]
 fn degrees(
     c: &Ctx,
-    vars: &[usize],
+    vars: &[SymId],
     field: &[Term],
     gcols: &[Vec<Term>],
     h: &[Term],
@@ -508,7 +495,7 @@ fn degrees(
 )]
 fn linearise(
     c: &Ctx,
-    vars: &[usize],
+    vars: &[SymId],
     field: &[Term],
     gcols: &[Vec<Term>],
     h: &[Term],
@@ -587,8 +574,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
     let out_off = offs.first().copied().unwrap_or(0);
     let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
     let plant = linearise(&c, &m.states, &f, &g, &h, &names, &offs, "output", out_off)?;
-    let nx = m.states.len();
-    let xdot_syms: Vec<usize> = (0..nx).map(|i| m.syms.len() + i).collect();
+    let (syms, xdot_syms) = m.with_state_rates();
     let xdot_terms: Vec<Term> = xdot_syms
         .iter()
         .map(|&k| c.term_of(&Expr::Sym(k)))
@@ -623,6 +609,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
         b_dot,
         beta_dot,
         xdot_syms,
+        syms,
         act,
         warnings,
     })
@@ -678,7 +665,7 @@ fn derive_actuated(
         big_f.push(c.term(acc).map_err(|e| fail(a.offset, e))?);
     }
     big_f.extend(fa.iter().cloned());
-    let vars: Vec<usize> = m.states.iter().chain(&m.act_states).copied().collect();
+    let vars: Vec<SymId> = m.states.iter().chain(&m.act_states).copied().collect();
     let gcols: Vec<Vec<Term>> = ga
         .iter()
         .map(|col| {

@@ -5,7 +5,7 @@
 //! [`Options`] select the float type, standalone output (everything the laws need inside the file, no feedlin crate) and `no_std` (libm).
 
 use crate::derive::Derivation;
-use crate::expr::Func;
+use crate::expr::{Func, SymId};
 use crate::ident::{ident, printable};
 use crate::model::{Kind, Model, Symbol};
 use crate::optimize::{tree_op_count, Dag, Id, Node};
@@ -119,7 +119,6 @@ struct Cx<'a> {
     syms: &'a [Symbol],
     m: &'a Model,
     d: &'a Derivation,
-    xdot_base: usize,
     /// `f64` or `f32`.
     ft: TokenStream,
     /// Path of nalgebra (the crate, or feedlin-model's re-export brought in by a `use`).
@@ -212,11 +211,11 @@ impl Cx<'_> {
 
 impl Cx<'_> {
     /// Local variable bound to symbol k.
-    fn local(&self, k: usize) -> Ident {
-        if k >= self.xdot_base {
-            return format_ident!("xd_{}", self.m.sym_name(self.m.states[k - self.xdot_base]));
-        }
+    fn local(&self, k: SymId) -> Ident {
         let s = &self.syms[k];
+        if s.kind == Kind::StateRate {
+            return format_ident!("xd_{}", self.m.sym_name(self.m.states[self.rate_index(k)]));
+        }
         let prefix = match s.kind {
             Kind::Param => "p",
             Kind::State => "x",
@@ -227,14 +226,23 @@ impl Cx<'_> {
         format_ident!("{}_{}", prefix, s.name)
     }
 
-    fn binding(&self, k: usize) -> TokenStream {
+    /// Position of a state-rate symbol in x'.
+    fn rate_index(&self, k: SymId) -> usize {
+        self.d
+            .xdot_syms
+            .iter()
+            .position(|&j| j == k)
+            .expect("a state rate of this derivation")
+    }
+
+    fn binding(&self, k: SymId) -> TokenStream {
         let l = self.local(k);
-        if k >= self.xdot_base {
-            let i = Literal::usize_unsuffixed(k - self.xdot_base);
+        let s = &self.syms[k];
+        if s.kind == Kind::StateRate {
+            let i = Literal::usize_unsuffixed(self.rate_index(k));
             return quote!(let #l = xdot[#i];);
         }
-        let s = &self.syms[k];
-        let pos = |list: &[usize]| {
+        let pos = |list: &[SymId]| {
             Literal::usize_unsuffixed(list.iter().position(|&j| j == k).unwrap_or(0))
         };
         match s.kind {
@@ -279,7 +287,7 @@ impl Cx<'_> {
         for &r in roots {
             visit(dag, r, &mut uses, &mut seen, &mut order);
         }
-        let mut vars: Vec<usize> = order
+        let mut vars: Vec<SymId> = order
             .iter()
             .filter_map(|&id| {
                 if let Node::Var(k) = dag.nodes[id] {
@@ -482,19 +490,16 @@ fn check_tokens(c: &Check) -> TokenStream {
     quote!(::feedlin_model::Check { target: #t, target_idx: #ti, source: #s, source_idx: #si, wrt: ::feedlin_model::Wrt::#w, along: #along })
 }
 
-fn used_args(dag: &Dag, roots: &[Id], syms: &[Symbol], xdot_base: usize) -> [bool; 7] {
+fn used_args(dag: &Dag, roots: &[Id], syms: &[Symbol]) -> [bool; 7] {
     let mut used = [false; 7];
     for id in dag.reachable(roots) {
         if let Node::Var(k) = dag.nodes[id] {
-            let a = if k >= xdot_base {
-                Arg::Xdot
-            } else {
-                match syms[k].kind {
-                    Kind::Param => Arg::P,
-                    Kind::State => Arg::X,
-                    Kind::Input => Arg::U,
-                    _ => Arg::Xa,
-                }
+            let a = match syms[k].kind {
+                Kind::Param => Arg::P,
+                Kind::State => Arg::X,
+                Kind::Input => Arg::U,
+                Kind::StateRate => Arg::Xdot,
+                _ => Arg::Xa,
             };
             used[a as usize] = true;
         }
@@ -563,7 +568,7 @@ fn matrix_item(cx: &Cx, f: &FnDef) -> (TokenStream, OpCount) {
         before: f.exprs.iter().map(tree_op_count).sum(),
         after: dag.op_count(&roots),
     };
-    let used = used_args(&dag, &roots, cx.syms, cx.xdot_base);
+    let used = used_args(&dag, &roots, cx.syms);
     let (stmts, outs) = cx.lower(&dag, &roots);
     let ty = cx.matrix(f.rows, f.cols);
     let value = cx.matrix_value(f.rows, f.cols, &outs);
@@ -612,7 +617,7 @@ fn b_beta_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
         before: terms().map(|t| tree_op_count(&t.expr)).sum(),
         after: dag.op_count(&roots),
     };
-    let used = used_args(&dag, &roots, cx.syms, cx.xdot_base);
+    let used = used_args(&dag, &roots, cx.syms);
     let (stmts, outs) = cx.lower(&dag, &roots);
     let (rows, cols) = beta_shape(d, s);
     let (bty, bval) = (cx.matrix(rows, 1), cx.matrix_value(rows, 1, &outs[..rows]));
@@ -706,7 +711,7 @@ fn det_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
         before: tree_op_count(&det.expr),
         after: dag.op_count(&[root]),
     };
-    let used = used_args(&dag, &[root], cx.syms, cx.xdot_base);
+    let used = used_args(&dag, &[root], cx.syms);
     let (stmts, outs) = cx.lower(&dag, &[root]);
     let o = &outs[0];
     let id = format_ident!("{}", name);
@@ -833,7 +838,7 @@ fn table_entry(
 }
 
 /// Names of a list of symbols, and their descriptions.
-fn names_and_descs(m: &Model, list: &[usize]) -> (Vec<String>, Vec<String>) {
+fn names_and_descs(m: &Model, list: &[SymId]) -> (Vec<String>, Vec<String>) {
     (
         list.iter().map(|&k| m.sym_name(k).to_string()).collect(),
         list.iter().map(|&k| m.syms[k].desc.clone()).collect(),
@@ -1201,22 +1206,11 @@ pub fn emit(
     spec_hash: &str,
     opts: &Options,
 ) -> Emitted {
-    let mut syms = m.syms.clone();
-    for k in &m.states {
-        syms.push(Symbol {
-            name: format!("{}_dot", m.sym_name(*k)),
-            kind: Kind::Def,
-            desc: String::new(),
-            default: 0.0,
-            line: 0,
-        });
-    }
     let self_contained = opts.self_contained();
     let cx = Cx {
-        syms: &syms,
+        syms: &d.syms,
         m,
         d,
-        xdot_base: m.syms.len(),
         ft: if opts.float == Float::F32 {
             quote!(f32)
         } else {
@@ -1263,7 +1257,7 @@ pub fn emit(
             .filter(|&n| n <= crate::lu::MAX_UNROLLED)
             .map(|n| crate::lu::solve_tokens(n, &crate::lu::solve_name(n), &cx.iface, &cx.ft)),
     );
-    let module_doc = module_doc(m, d, &syms, spec_path);
+    let module_doc = module_doc(m, d, &d.syms, spec_path);
     let has_model = !self_contained;
     if has_model {
         items.push(model_impl(&cx, d, plan, &module_doc, spec_hash));

@@ -67,13 +67,56 @@ impl Func {
     }
 }
 
+/// A symbol of the model: its position in the model's symbol table ([`crate::model::Model::syms`], followed by the derivation's state rates).
+/// Tables and value vectors are indexed by it directly (`syms[k]`, `vals[k]`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct SymId(usize);
+
+impl SymId {
+    /// The symbol at position `i` of the table.
+    pub const fn new(i: usize) -> SymId {
+        SymId(i)
+    }
+
+    /// Its position in the table.
+    pub const fn index(self) -> usize {
+        self.0
+    }
+}
+
+impl std::fmt::Display for SymId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+impl<T> std::ops::Index<SymId> for [T] {
+    type Output = T;
+    fn index(&self, k: SymId) -> &T {
+        &self[k.0]
+    }
+}
+
+impl<T> std::ops::Index<SymId> for Vec<T> {
+    type Output = T;
+    fn index(&self, k: SymId) -> &T {
+        &self[k.0]
+    }
+}
+
+impl<T> std::ops::IndexMut<SymId> for Vec<T> {
+    fn index_mut(&mut self, k: SymId) -> &mut T {
+        &mut self[k.0]
+    }
+}
+
 /// A symbolic expression over numbered symbols (parameters, states, inputs, ...; the model assigns the numbers).
 #[derive(Clone, Debug, PartialEq)]
 pub enum Expr {
     /// A literal, kept with its exact rational text for symbolica (e.g. "13/1000000").
     Num(f64, String),
-    /// Symbol number k.
-    Sym(usize),
+    /// A symbol of the model.
+    Sym(SymId),
     Add(Vec<Expr>),
     Mul(Vec<Expr>),
     Neg(Box<Expr>),
@@ -135,7 +178,7 @@ impl Expr {
     }
 
     /// Every symbol the expression uses.
-    pub fn symbols(&self, out: &mut Vec<usize>) {
+    pub fn symbols(&self, out: &mut Vec<SymId>) {
         match self {
             Expr::Num(..) => {}
             Expr::Sym(k) => {
@@ -155,7 +198,7 @@ impl Expr {
     /// Replaces symbols by expressions (`map[k]` is `Some` for the symbols to replace).
     pub fn substitute(&self, map: &[Option<Expr>]) -> Expr {
         match self {
-            Expr::Sym(k) => match map.get(*k) {
+            Expr::Sym(k) => match map.get(k.index()) {
                 Some(Some(e)) => e.clone(),
                 _ => self.clone(),
             },
@@ -239,7 +282,7 @@ impl Expr {
 
     /// Size measures of the expression after definitions are substituted: `defs[k]` holds those of definition symbol k.
     pub fn metrics(&self, defs: &[Option<Metrics>]) -> Metrics {
-        let one = |k: usize| defs.get(k).copied().flatten();
+        let one = |k: SymId| defs.get(k.index()).copied().flatten();
         let sat = |a: usize, b: usize| a.saturating_add(b);
         match self {
             Expr::Num(_, t) => Metrics {
@@ -380,7 +423,7 @@ pub enum ParseErrorKind {
 /// With `symbolica_output` set, the dialect of symbolica's printer is accepted too (the constant `𝑒`, negative exponents such as `x^-2`, `sec`).
 pub fn parse(
     text: &str,
-    lookup: &dyn Fn(&str) -> Option<usize>,
+    lookup: &dyn Fn(&str) -> Option<SymId>,
     symbolica_output: bool,
 ) -> Result<Expr, ParseError> {
     if !symbolica_output && text.len() > MAX_TEXT {
@@ -527,7 +570,7 @@ fn decimal_to_rational(lit: &str) -> Option<(f64, String)> {
 struct Parser<'a> {
     toks: Vec<(Tok, usize)>,
     pos: usize,
-    lookup: &'a dyn Fn(&str) -> Option<usize>,
+    lookup: &'a dyn Fn(&str) -> Option<SymId>,
     sym_out: bool,
     len: usize,
     /// Current nesting (parentheses, calls, signs, exponents, divisions): bounded, so no input overflows the stack.
@@ -660,15 +703,15 @@ impl Parser<'_> {
                 self.unary_power()?
             };
             self.depth -= 1;
-            if let Expr::Sym(usize::MAX) = base {
-                return Ok(Expr::Call(Func::Exp, Box::new(exp)));
-            }
-            return Ok(Expr::Pow(Box::new(base), Box::new(exp)));
+            return Ok(match base {
+                Base::Euler => Expr::Call(Func::Exp, Box::new(exp)),
+                Base::Expr(b) => Expr::Pow(Box::new(b), Box::new(exp)),
+            });
         }
-        if let Expr::Sym(usize::MAX) = base {
-            return Ok(Expr::Call(Func::Exp, Box::new(Expr::int(1))));
-        }
-        Ok(base)
+        Ok(match base {
+            Base::Euler => Expr::Call(Func::Exp, Box::new(Expr::int(1))),
+            Base::Expr(b) => b,
+        })
     }
 
     fn unary_power(&mut self) -> Result<Expr, ParseError> {
@@ -682,14 +725,14 @@ impl Parser<'_> {
         self.power()
     }
 
-    fn atom(&mut self) -> Result<Expr, ParseError> {
+    fn atom(&mut self) -> Result<Base, ParseError> {
         let Some((tok, off)) = self.toks.get(self.pos).cloned() else {
             return Err(self.err_here("expected an expression"));
         };
         match tok {
             Tok::Num(v, exact) => {
                 self.pos += 1;
-                Ok(Expr::Num(v, exact))
+                Ok(Base::Expr(Expr::Num(v, exact)))
             }
             Tok::Op('(') => {
                 self.enter()?;
@@ -697,7 +740,7 @@ impl Parser<'_> {
                 let e = self.expr()?;
                 self.expect(')')?;
                 self.depth -= 1;
-                Ok(e)
+                Ok(Base::Expr(e))
             }
             Tok::Ident(name) => {
                 self.pos += 1;
@@ -722,23 +765,23 @@ impl Parser<'_> {
                     self.pos += 1;
                     self.depth -= 1;
                     if self.sym_out && name == "sec" {
-                        return Ok(Expr::Div(
+                        return Ok(Base::Expr(Expr::Div(
                             Box::new(Expr::int(1)),
                             Box::new(Expr::Call(Func::Cos, Box::new(arg))),
-                        ));
+                        )));
                     }
                     match func {
-                        Some(f) => Ok(Expr::Call(f, Box::new(arg))),
+                        Some(f) => Ok(Base::Expr(Expr::Call(f, Box::new(arg)))),
                         None => Err(ParseError {
                             offset: off,
                             kind: ParseErrorKind::UnknownFunction(name),
                         }),
                     }
                 } else if self.sym_out && name == "𝑒" {
-                    Ok(Expr::Sym(usize::MAX))
+                    Ok(Base::Euler)
                 } else {
                     match (self.lookup)(&name) {
-                        Some(k) => Ok(Expr::Sym(k)),
+                        Some(k) => Ok(Base::Expr(Expr::Sym(k))),
                         None => Err(ParseError {
                             offset: off,
                             kind: ParseErrorKind::UnknownSymbol(name),
@@ -751,12 +794,18 @@ impl Parser<'_> {
     }
 }
 
+/// What an atom of the grammar parses to: Euler's number (symbolica prints exp(x) as 𝑒^x) only makes sense as a power's base, so it is kept apart until the power is built.
+enum Base {
+    Euler,
+    Expr(Expr),
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn names(n: &str) -> Option<usize> {
-        ["x", "y", "z"].iter().position(|m| *m == n)
+    fn names(n: &str) -> Option<SymId> {
+        ["x", "y", "z"].iter().position(|m| *m == n).map(SymId::new)
     }
 
     #[test]
@@ -793,7 +842,11 @@ mod tests {
 
     #[test]
     fn symbolica_dialect_reads_back() {
-        let look = |n: &str| n.strip_prefix('v').and_then(|d| d.parse().ok());
+        let look = |n: &str| {
+            n.strip_prefix('v')
+                .and_then(|d| d.parse().ok())
+                .map(SymId::new)
+        };
         let e = parse(
             "2*v0*sin(v1)/cos(v1)+sec(v0)^2-𝑒^v0/(1+v2^2)+3/4/v2^-2",
             &look,

@@ -10,7 +10,7 @@
 
 use crate::derive::{self, Failure};
 use crate::error::Problem;
-use crate::expr::Expr;
+use crate::expr::{Expr, SymId};
 use crate::model::{Kind, Model, Named, Symbol};
 use crate::spec::{RawSpec, Value};
 use crate::sym::Cas;
@@ -144,7 +144,7 @@ fn input_offset(raw: &RawSpec, name: &str) -> usize {
 pub fn build(m: &Model, raw: &RawSpec, counts: &[usize]) -> Result<(Model, Extension), Failure> {
     let mut e = m.clone();
     let mut compensator = vec![];
-    let mut chains: Vec<Vec<usize>> = vec![];
+    let mut chains: Vec<Vec<SymId>> = vec![];
     let mut new_inputs = vec![];
     for (j, &u) in m.inputs.iter().enumerate() {
         let k = counts[j];
@@ -179,7 +179,7 @@ pub fn build(m: &Model, raw: &RawSpec, counts: &[usize]) -> Result<(Model, Exten
                 default: 0.0,
                 line: m.syms[u].line,
             });
-            chain.push(e.syms.len() - 1);
+            chain.push(SymId::new(e.syms.len() - 1));
         }
         new_inputs.push(*chain.last().expect("chain has k + 1 >= 2 entries"));
         for w in chain.windows(2) {
@@ -201,13 +201,13 @@ pub fn build(m: &Model, raw: &RawSpec, counts: &[usize]) -> Result<(Model, Exten
         }
     }
     e.inputs = new_inputs;
-    let pos = |k: usize| {
+    let pos = |k: SymId| {
         e.states
             .iter()
             .position(|&s| s == k)
             .expect("compensator state is a state")
     };
-    let source = |k: usize| match e.inputs.iter().position(|&w| w == k) {
+    let source = |k: SymId| match e.inputs.iter().position(|&w| w == k) {
         Some(j) => Source::Input(j),
         None => Source::State(pos(k)),
     };

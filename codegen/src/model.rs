@@ -1,7 +1,7 @@
 //! Second pipeline stage: resolves names, parses every expression and substitutes definitions, giving the validated model the derivation works on.
 
 use crate::error::{Diagnostic, Problem, SourceMap};
-use crate::expr::{self, Expr, Metrics, ParseErrorKind};
+use crate::expr::{self, Expr, Metrics, ParseErrorKind, SymId};
 use crate::ident;
 use crate::spec::{Entry, RawSpec, Value};
 
@@ -15,6 +15,8 @@ pub enum Kind {
     ActInput,
     Def,
     ActDef,
+    /// The time derivative of a plant state along which b' and beta' are taken (not in the spec: see [`Model::with_state_rates`]).
+    StateRate,
 }
 
 impl Kind {
@@ -27,6 +29,7 @@ impl Kind {
             Kind::ActInput => "actuator input",
             Kind::Def => "definition",
             Kind::ActDef => "actuator definition",
+            Kind::StateRate => "state rate",
         }
     }
 }
@@ -89,11 +92,11 @@ pub struct Model {
     pub src: SourceMap,
     pub doc: String,
     pub syms: Vec<Symbol>,
-    pub params: Vec<usize>,
-    pub states: Vec<usize>,
-    pub inputs: Vec<usize>,
-    pub act_states: Vec<usize>,
-    pub act_inputs: Vec<usize>,
+    pub params: Vec<SymId>,
+    pub states: Vec<SymId>,
+    pub inputs: Vec<SymId>,
+    pub act_states: Vec<SymId>,
+    pub act_inputs: Vec<SymId>,
     /// Time derivative of each state, in [states] order.
     pub dynamics: Vec<Named>,
     pub outputs: Vec<Named>,
@@ -114,8 +117,25 @@ pub struct Scenario {
 
 impl Model {
     /// The spec name of symbol k.
-    pub fn sym_name(&self, k: usize) -> &str {
+    pub fn sym_name(&self, k: SymId) -> &str {
         &self.syms[k].name
+    }
+
+    /// The symbol table extended by one [`Kind::StateRate`] symbol `{state}_dot` per plant state, with their ids in [states] order.
+    pub fn with_state_rates(&self) -> (Vec<Symbol>, Vec<SymId>) {
+        let mut syms = self.syms.clone();
+        let mut rates = Vec::with_capacity(self.states.len());
+        for &k in &self.states {
+            rates.push(SymId::new(syms.len()));
+            syms.push(Symbol {
+                name: format!("{}_dot", self.sym_name(k)),
+                kind: Kind::StateRate,
+                desc: String::new(),
+                default: 0.0,
+                line: 0,
+            });
+        }
+        (syms, rates)
     }
 
     /// Default values of all symbols (parameters at their defaults, everything else 0).
@@ -144,7 +164,7 @@ struct Builder<'a> {
 }
 
 impl Builder<'_> {
-    fn declare(&mut self, e: &Entry, kind: Kind) -> Option<usize> {
+    fn declare(&mut self, e: &Entry, kind: Kind) -> Option<SymId> {
         if !self.valid_name(e) {
             return None;
         }
@@ -171,7 +191,7 @@ impl Builder<'_> {
         true
     }
 
-    fn declare_valid(&mut self, e: &Entry, kind: Kind) -> Option<usize> {
+    fn declare_valid(&mut self, e: &Entry, kind: Kind) -> Option<SymId> {
         if let Some(prev) = self.syms.iter().find(|s| s.name == e.name) {
             let d = self
                 .src
@@ -242,7 +262,7 @@ impl Builder<'_> {
         });
         self.defs.push(None);
         self.metrics.push(None);
-        Some(self.syms.len() - 1)
+        Some(SymId::new(self.syms.len() - 1))
     }
 
     /// Parses an entry's expression allowing symbols of the given kinds; definitions are expanded.
@@ -261,6 +281,7 @@ impl Builder<'_> {
         let lookup = |name: &str| {
             syms.iter()
                 .position(|s| s.name == name && allowed.contains(&s.kind))
+                .map(SymId::new)
         };
         match expr::parse(text, &lookup, false) {
             Ok(x) => self.expand(e, &x, what),
@@ -421,7 +442,7 @@ impl Builder<'_> {
     fn per_symbol(
         &mut self,
         entries: &[Entry],
-        order: &[usize],
+        order: &[SymId],
         allowed: &[Kind],
         what: &str,
         missing: &str,
@@ -557,12 +578,12 @@ fn limits(
     errs: &mut Vec<Diagnostic>,
     raw: &[crate::spec::LimitEntry],
     syms: &[Symbol],
-    act_inputs: &[usize],
-    act_states: &[usize],
+    act_inputs: &[SymId],
+    act_states: &[SymId],
 ) -> Vec<Limit> {
     let mut out: Vec<Limit> = Vec::new();
     for e in raw {
-        let find = |list: &[usize]| list.iter().position(|&k| syms[k].name == e.name);
+        let find = |list: &[SymId]| list.iter().position(|&k| syms[k].name == e.name);
         let (input, index) = match (find(act_inputs), find(act_states)) {
             (Some(i), _) => (true, i),
             (None, Some(i)) => (false, i),

@@ -1,6 +1,6 @@
 //! Fourth pipeline stage: turns expression trees into a shared DAG (hash-consed, constants folded, integer powers as multiplications), picks common subexpressions and counts operations before and after.
 
-use crate::expr::{Expr, Func};
+use crate::expr::{Expr, Func, SymId};
 use std::collections::HashMap;
 
 /// Index of a DAG node.
@@ -10,7 +10,7 @@ pub type Id = usize;
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
 pub enum Node {
     Const(u64),
-    Var(usize),
+    Var(SymId),
     Add(Vec<Id>),
     Mul(Vec<Id>),
     Neg(Id),
@@ -69,7 +69,7 @@ impl Dag {
         }
         let h = match &n {
             Node::Const(b) => mix(1, *b),
-            Node::Var(k) => mix(2, *k as u64),
+            Node::Var(k) => mix(2, k.index() as u64),
             Node::Add(v) => v.iter().fold(3, |h, &c| mix(h, self.hash[c])),
             Node::Mul(v) => v.iter().fold(4, |h, &c| mix(h, self.hash[c])),
             Node::Neg(a) => mix(5, self.hash[*a]),
@@ -79,7 +79,7 @@ impl Dag {
         };
         let inv = match &n {
             Node::Const(_) => true,
-            Node::Var(k) => self.invariant_syms.get(*k).copied().unwrap_or(false),
+            Node::Var(k) => self.invariant_syms.get(k.index()).copied().unwrap_or(false),
             _ => self.children_of(&n).iter().all(|&c| self.invariant[c]),
         };
         self.invariant.push(inv);
@@ -299,7 +299,7 @@ impl Dag {
 
     /// Forward-mode derivatives (directional derivatives) of `roots` on this DAG: `tangent(k)` is the derivative of symbol k along the direction (None for zero).
     /// Each node is differentiated once however often it is shared, so the result keeps the DAG's sharing: this is what algorithmic differentiation gives where differentiating expanded expressions loses the structure.
-    pub fn jvp(&mut self, roots: &[Id], tangent: &dyn Fn(usize) -> Option<Id>) -> Vec<Option<Id>> {
+    pub fn jvp(&mut self, roots: &[Id], tangent: &dyn Fn(SymId) -> Option<Id>) -> Vec<Option<Id>> {
         let mut order = self.reachable(roots);
         // Children always have smaller ids than their parents (nodes are interned bottom-up).
         order.sort_unstable();
@@ -315,7 +315,7 @@ impl Dag {
         &mut self,
         id: Id,
         dot: &HashMap<Id, Option<Id>>,
-        tangent: &dyn Fn(usize) -> Option<Id>,
+        tangent: &dyn Fn(SymId) -> Option<Id>,
     ) -> Option<Id> {
         let d = |c: &Id| dot[c];
         match self.nodes[id].clone() {
@@ -495,7 +495,12 @@ mod tests {
     use super::*;
 
     fn parse(s: &str) -> Expr {
-        crate::expr::parse(s, &|n| ["x", "y"].iter().position(|m| *m == n), false).unwrap()
+        crate::expr::parse(
+            s,
+            &|n| ["x", "y"].iter().position(|m| *m == n).map(SymId::new),
+            false,
+        )
+        .unwrap()
     }
 
     #[test]
@@ -538,7 +543,7 @@ mod tests {
         let root = d.add_expr(&parse(src));
         // Direction (0.3, -0.7) in (x, y).
         let (vx, vy) = (d.num(0.3), d.num(-0.7));
-        let dir = d.jvp(&[root], &|k| Some(if k == 0 { vx } else { vy }))[0].unwrap();
+        let dir = d.jvp(&[root], &|k| Some(if k.index() == 0 { vx } else { vy }))[0].unwrap();
         let (x, y, h) = (0.4, 1.3, 1e-6);
         let fd = (eval(&d, root, &[x + 0.3 * h, y - 0.7 * h])
             - eval(&d, root, &[x - 0.3 * h, y + 0.7 * h]))

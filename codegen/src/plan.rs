@@ -3,7 +3,7 @@
 //! its dispatch arm and its table entry together.
 
 use crate::derive::{Derivation, Det, Fl, Term};
-use crate::expr::Expr;
+use crate::expr::{Expr, SymId};
 use crate::model::{Model, Symbol};
 use crate::pretty;
 pub use feedlin_model::{Along, Arg, Check, Function, System, Wrt};
@@ -114,7 +114,7 @@ pub type CheckDef = Check;
 
 /// The matrix-valued functions of a model and their finite-difference relations.
 fn matrix_functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
-    let names = |list: &[usize]| {
+    let names = |list: &[SymId]| {
         list.iter()
             .map(|&k| m.sym_name(k).to_string())
             .collect::<Vec<_>>()

@@ -121,9 +121,8 @@ fn write(e: &Expr, syms: &[Symbol], min: u8, s: &mut String) {
                 s.push_str(exact);
             }
         }
-        Expr::Sym(k) => match syms.get(*k) {
+        Expr::Sym(k) => match syms.get(k.index()) {
             Some(sym) => s.push_str(&sym.name),
-            None if *k == usize::MAX => s.push('e'),
             None => s.push_str(&format!("v{k}")),
         },
         Expr::Add(ts) => {

@@ -5,7 +5,7 @@
 //! The lock is held until the process exits, because symbolica's own claim lasts that long.
 
 use crate::error::Problem;
-use crate::expr::{self, Expr};
+use crate::expr::{self, Expr, SymId};
 use std::sync::Mutex;
 use symbolica::atom::{Atom, AtomCore};
 use symbolica::printer::PrintOptions;
@@ -123,7 +123,11 @@ impl Cas {
 
     fn read_back(&self, text: &str) -> Result<Expr, Problem> {
         budget::check_text(text.len())?;
-        let lookup = |name: &str| name.strip_prefix('v').and_then(|d| d.parse::<usize>().ok());
+        let lookup = |name: &str| {
+            name.strip_prefix('v')
+                .and_then(|d| d.parse::<usize>().ok())
+                .map(SymId::new)
+        };
         expr::parse(text, &lookup, true).map_err(|e| match e.kind {
             expr::ParseErrorKind::UnknownFunction(function) => Problem::NoDerivative { function },
             other => Problem::Unreadable {
@@ -136,12 +140,12 @@ impl Cas {
     }
 
     /// d a / d symbol k.
-    pub fn derivative(&self, a: &Sym, k: usize) -> Sym {
+    pub fn derivative(&self, a: &Sym, k: SymId) -> Sym {
         Sym(a.0.derivative(symbol!(&format!("v{k}"))))
     }
 
     /// Substitutes symbol k by an atom.
-    pub fn replace(&self, a: &Sym, k: usize, by: &Sym) -> Sym {
+    pub fn replace(&self, a: &Sym, k: SymId, by: &Sym) -> Sym {
         Sym(a.0.replace(symbol!(&format!("v{k}"))).with(by.0.clone()))
     }
 

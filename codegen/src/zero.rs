@@ -4,7 +4,7 @@
 //! of the t's and the other atoms, and it is zero exactly when symbolica's factorisation over a common denominator gives 0.
 //! A zero found this way is a proof (each t stands for a real angle); a nonzero result leaves the decision to the caller.
 
-use crate::expr::{Expr, Func};
+use crate::expr::{Expr, Func, SymId};
 use crate::sym::Cas;
 
 /// True when `e` is proved identically zero after the half-angle substitution; symbols from `first_free` on must be unused by `e`.
@@ -28,7 +28,7 @@ fn half_angle(e: &Expr, args: &mut Vec<Expr>, base: usize) -> Expr {
                     args.len() - 1
                 }
             };
-            let t = Expr::Sym(base + i);
+            let t = Expr::Sym(SymId::new(base + i));
             let t2 = Expr::Pow(Box::new(t.clone()), Box::new(Expr::int(2)));
             let one_plus = Expr::Add(vec![Expr::int(1), t2.clone()]);
             let one_minus = Expr::Add(vec![Expr::int(1), Expr::Neg(Box::new(t2))]);

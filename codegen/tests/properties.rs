@@ -23,8 +23,8 @@ fn syms() -> Vec<Symbol> {
         .collect()
 }
 
-fn lookup(n: &str) -> Option<usize> {
-    NAMES.iter().position(|m| *m == n)
+fn lookup(n: &str) -> Option<expr::SymId> {
+    NAMES.iter().position(|m| *m == n).map(expr::SymId::new)
 }
 
 /// A deterministic runner: the same cases on every run, no failure files written.
