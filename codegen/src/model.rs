@@ -3,7 +3,7 @@
 use crate::error::{Diagnostic, Problem, SourceMap};
 use crate::expr::{self, Expr, Metrics, ParseErrorKind, SymId};
 use crate::ident;
-use crate::spec::{Entry, RawSpec, Value};
+use crate::spec::{Entry, RawActuators, RawSpec, Value};
 
 /// What a named symbol stands for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -571,7 +571,6 @@ fn scenario(
     sc
 }
 
-/// Validates a raw spec; `name` is the model name (the file stem).
 /// Checks `[actuators.limits]`: each name an actuator input or state (once), bounds finite, min <= max.
 fn limits(
     src: &SourceMap,
@@ -646,12 +645,14 @@ fn limits(
     out
 }
 
+/// Validates a raw spec; `name` is the model name (the file stem). Every problem is pushed to `errs` (in spec order, as far as one pass allows); `None` when there was one.
 pub fn build(
     name: &str,
     src: &SourceMap,
     raw: &RawSpec,
     errs: &mut Vec<Diagnostic>,
 ) -> Option<Model> {
+    use Kind::*;
     let before = errs.len();
     let mut b = Builder {
         src,
@@ -660,38 +661,22 @@ pub fn build(
         defs: vec![],
         metrics: vec![],
     };
-    let declare_all = |b: &mut Builder, list: &[Entry], kind: Kind| {
-        list.iter()
-            .filter_map(|e| b.declare(e, kind))
-            .collect::<Vec<_>>()
-    };
-    let params = declare_all(&mut b, &raw.parameters, Kind::Param);
-    let states = declare_all(&mut b, &raw.states, Kind::State);
-    let inputs = declare_all(&mut b, &raw.inputs, Kind::Input);
-    if states.is_empty() {
-        b.errs.push(src.error(
-            0,
-            Problem::NothingDeclared {
-                section: "[states]",
-            },
-        ));
-    }
-    if inputs.is_empty() {
-        b.errs.push(src.error(
-            0,
-            Problem::NothingDeclared {
-                section: "[inputs]",
-            },
-        ));
+    let params = b.declare_all(&raw.parameters, Param);
+    let states = b.declare_all(&raw.states, State);
+    let inputs = b.declare_all(&raw.inputs, Input);
+    for (list, section) in [(&states, "[states]"), (&inputs, "[inputs]")] {
+        if list.is_empty() {
+            b.errs
+                .push(src.error(0, Problem::NothingDeclared { section }));
+        }
     }
     let (act_states, act_inputs) = match &raw.actuators {
         Some(a) => (
-            declare_all(&mut b, &a.states, Kind::ActState),
-            declare_all(&mut b, &a.inputs, Kind::ActInput),
+            b.declare_all(&a.states, ActState),
+            b.declare_all(&a.inputs, ActInput),
         ),
         None => (vec![], vec![]),
     };
-    use Kind::*;
     b.definitions(&raw.definitions, Def, &[Param, State, Input]);
     let dynamics = b.per_symbol(
         &raw.dynamics,
@@ -701,115 +686,14 @@ pub fn build(
         "no [dynamics] entry for state",
         None,
     );
-    let mut outputs = Vec::new();
-    for e in &raw.outputs {
-        if b.syms.iter().any(|s| s.name == e.name) {
-            b.errs.push(
-                src.error(
-                    e.key_offset,
-                    Problem::DuplicateName {
-                        name: e.name.clone(),
-                    },
-                )
-                .with_note(
-                    "output names must differ from parameters, states, inputs and definitions",
-                ),
-            );
-            continue;
-        }
-        if !b.valid_name(e) {
-            continue;
-        }
-        if let Some(n) = b.named(e, &[Param, State, Def], "output") {
-            outputs.push(n);
-        }
-    }
-    if raw.outputs.len() != inputs.len() && !inputs.is_empty() {
-        let off = raw.outputs.first().map_or(0, |e| e.key_offset);
-        b.errs.push(
-            src.error(
-                off,
-                Problem::NonSquare {
-                    outputs: raw.outputs.len(),
-                    inputs: inputs.len(),
-                },
-            )
-            .with_note("feedback linearisation needs as many outputs as inputs"),
-        );
-    }
-    let actuators = raw.actuators.as_ref().and_then(|a| {
-        let aoff = raw.actuators_offset;
-        b.definitions(&a.definitions, ActDef, &[Param, ActState, ActInput]);
-        if act_states.is_empty() {
-            b.errs.push(src.error(aoff, Problem::NothingDeclared { section: "[actuators] states" }));
-        }
-        let dynamics = b.per_symbol(&a.dynamics, &act_states, &[Param, ActState, ActInput, ActDef], "actuator dynamics", "no [actuators.dynamics] entry for actuator state", None);
-        let drive = b.per_symbol(&a.drive, &inputs, &[Param, ActState, ActDef], "drive map", "no [actuators.drive] entry for plant input", a.drive_offset);
-        let outputs: Option<Vec<Named>> = match &a.outputs {
-            Some(list) => {
-                let mut v = Vec::new();
-                for e in list {
-                    if b.syms.iter().any(|s| s.name == e.name && !matches!(s.kind, ActState)) {
-                        b.errs.push(src.error(e.key_offset, Problem::DuplicateName { name: e.name.clone() }));
-                        continue;
-                    }
-                    if b.valid_name(e) {
-                        v.extend(b.named(e, &[Param, ActState, ActDef], "actuator output"));
-                    }
-                }
-                Some(v)
-            }
-            None if act_states.len() == act_inputs.len() => Some(
-                act_states
-                    .iter()
-                    .map(|&k| Named { name: b.syms[k].name.clone(), expr: Expr::Sym(k), offset: aoff, line: b.syms[k].line, text: b.syms[k].name.clone() })
-                    .collect(),
-            ),
-            None => {
-                b.errs.push(
-                    src.error(aoff, Problem::NeedsActuatorOutputs { states: act_states.len(), inputs: act_inputs.len() })
-                        .with_note("by default the inner loop tracks the actuator states, which needs one state per actuator input"),
-                );
-                None
-            }
-        };
-        let outputs = outputs?;
-        if outputs.len() != act_inputs.len() {
-            b.errs.push(src.error(aoff, Problem::NonSquareActuators { outputs: outputs.len(), inputs: act_inputs.len() }));
-        }
-        if act_inputs.len() != inputs.len() && !act_inputs.is_empty() {
-            b.errs.push(
-                src.error(aoff, Problem::NonSquareWithActuators { outputs: raw.outputs.len(), inputs: act_inputs.len() })
-                    .with_note("classical linearisation of plant plus actuators needs as many actuator inputs as outputs"),
-            );
-        }
-        let reference = match &a.reference {
-            Some(list) => {
-                let mut refs: Vec<Option<Named>> = vec![None; outputs.len()];
-                for e in list {
-                    match outputs.iter().position(|o| o.name == e.name) {
-                        Some(i) => refs[i] = b.named(e, &[Param, Input], "reference"),
-                        None => b.errs.push(
-                            src.error(e.key_offset, Problem::ReferenceForUnknownOutput { name: e.name.clone() })
-                                .with_note(format!("actuator outputs: {}", outputs.iter().map(|o| o.name.as_str()).collect::<Vec<_>>().join(", "))),
-                        ),
-                    }
-                }
-                for (i, r) in refs.iter().enumerate() {
-                    if r.is_none() && !list.iter().any(|e| e.name == outputs[i].name) {
-                        b.errs.push(src.error(list.first().map_or(aoff, |e| e.key_offset), Problem::MissingReference { output: outputs[i].name.clone() }));
-                    }
-                }
-                Some(refs.into_iter().flatten().collect::<Vec<_>>())
-            }
-            None => None,
-        };
-        let limits = limits(src, b.errs, &a.limits, &b.syms, &act_inputs, &act_states);
-        Some(Actuators { dynamics: dynamics?, drive: drive?, outputs, reference, offset: aoff, limits })
-    });
-    let failed = b.errs.len() > before;
+    let outputs = b.outputs(&raw.outputs);
+    b.check_square(&raw.outputs, inputs.len());
+    let actuators = raw
+        .actuators
+        .as_ref()
+        .and_then(|a| b.actuators(a, raw, &inputs, &act_states, &act_inputs));
     let dynamics = dynamics?;
-    if failed {
+    if b.errs.len() > before {
         return None;
     }
     let scenario = raw.scenario.as_ref().map(|sc| {
@@ -817,10 +701,10 @@ pub fn build(
         let outs: Vec<&str> = outputs.iter().map(|o| o.name.as_str()).collect();
         scenario(src, b.errs, sc, &st, &outs)
     });
-    if b.errs.len() > before {
+    if b.errs.len() > before || (raw.actuators.is_some() && actuators.is_none()) {
         return None;
     }
-    let m = Model {
+    Some(Model {
         name: name.to_string(),
         src: src.clone(),
         doc: raw.doc.clone().unwrap_or_default(),
@@ -834,11 +718,219 @@ pub fn build(
         outputs,
         actuators,
         scenario,
-    };
-    if raw.actuators.is_some() && m.actuators.is_none() {
-        return None;
+    })
+}
+
+/// The model-level steps of [`build`], each reading the raw entries of one part of the spec.
+impl Builder<'_> {
+    fn declare_all(&mut self, list: &[Entry], kind: Kind) -> Vec<SymId> {
+        list.iter().filter_map(|e| self.declare(e, kind)).collect()
     }
-    Some(m)
+
+    /// `[outputs]`: expressions over parameters, states and definitions, named apart from every symbol.
+    fn outputs(&mut self, raw: &[Entry]) -> Vec<Named> {
+        use Kind::*;
+        let mut outputs = Vec::new();
+        for e in raw {
+            if self.syms.iter().any(|s| s.name == e.name) {
+                self.errs.push(
+                    self.src
+                        .error(e.key_offset, Problem::DuplicateName { name: e.name.clone() })
+                        .with_note("output names must differ from parameters, states, inputs and definitions"),
+                );
+                continue;
+            }
+            if !self.valid_name(e) {
+                continue;
+            }
+            if let Some(n) = self.named(e, &[Param, State, Def], "output") {
+                outputs.push(n);
+            }
+        }
+        outputs
+    }
+
+    /// Feedback linearisation needs as many outputs as inputs.
+    fn check_square(&mut self, outputs: &[Entry], inputs: usize) {
+        if outputs.len() != inputs && inputs != 0 {
+            let off = outputs.first().map_or(0, |e| e.key_offset);
+            self.errs.push(
+                self.src
+                    .error(
+                        off,
+                        Problem::NonSquare {
+                            outputs: outputs.len(),
+                            inputs,
+                        },
+                    )
+                    .with_note("feedback linearisation needs as many outputs as inputs"),
+            );
+        }
+    }
+
+    /// `[actuators]`: definitions, dynamics, drive map, outputs, reference map and limits.
+    fn actuators(
+        &mut self,
+        a: &RawActuators,
+        raw: &RawSpec,
+        inputs: &[SymId],
+        act_states: &[SymId],
+        act_inputs: &[SymId],
+    ) -> Option<Actuators> {
+        use Kind::*;
+        let aoff = raw.actuators_offset;
+        self.definitions(&a.definitions, ActDef, &[Param, ActState, ActInput]);
+        if act_states.is_empty() {
+            self.errs.push(self.src.error(
+                aoff,
+                Problem::NothingDeclared {
+                    section: "[actuators] states",
+                },
+            ));
+        }
+        let dynamics = self.per_symbol(
+            &a.dynamics,
+            act_states,
+            &[Param, ActState, ActInput, ActDef],
+            "actuator dynamics",
+            "no [actuators.dynamics] entry for actuator state",
+            None,
+        );
+        let drive = self.per_symbol(
+            &a.drive,
+            inputs,
+            &[Param, ActState, ActDef],
+            "drive map",
+            "no [actuators.drive] entry for plant input",
+            a.drive_offset,
+        );
+        let outputs = self.actuator_outputs(a, aoff, act_states, act_inputs.len())?;
+        if outputs.len() != act_inputs.len() {
+            self.errs.push(self.src.error(
+                aoff,
+                Problem::NonSquareActuators {
+                    outputs: outputs.len(),
+                    inputs: act_inputs.len(),
+                },
+            ));
+        }
+        if act_inputs.len() != inputs.len() && !act_inputs.is_empty() {
+            self.errs.push(
+                self.src
+                    .error(aoff, Problem::NonSquareWithActuators { outputs: raw.outputs.len(), inputs: act_inputs.len() })
+                    .with_note("classical linearisation of plant plus actuators needs as many actuator inputs as outputs"),
+            );
+        }
+        let reference = a
+            .reference
+            .as_ref()
+            .map(|list| self.reference(list, &outputs, aoff));
+        let limits = limits(
+            self.src, self.errs, &a.limits, &self.syms, act_inputs, act_states,
+        );
+        Some(Actuators {
+            dynamics: dynamics?,
+            drive: drive?,
+            outputs,
+            reference,
+            offset: aoff,
+            limits,
+        })
+    }
+
+    /// `[actuators.outputs]`, or by default the actuator states themselves (one per actuator input).
+    fn actuator_outputs(
+        &mut self,
+        a: &RawActuators,
+        aoff: usize,
+        act_states: &[SymId],
+        n_inputs: usize,
+    ) -> Option<Vec<Named>> {
+        use Kind::*;
+        match &a.outputs {
+            Some(list) => {
+                let mut v = Vec::new();
+                for e in list {
+                    if self
+                        .syms
+                        .iter()
+                        .any(|s| s.name == e.name && !matches!(s.kind, ActState))
+                    {
+                        self.errs.push(self.src.error(
+                            e.key_offset,
+                            Problem::DuplicateName {
+                                name: e.name.clone(),
+                            },
+                        ));
+                        continue;
+                    }
+                    if self.valid_name(e) {
+                        v.extend(self.named(e, &[Param, ActState, ActDef], "actuator output"));
+                    }
+                }
+                Some(v)
+            }
+            None if act_states.len() == n_inputs => Some(
+                act_states
+                    .iter()
+                    .map(|&k| Named {
+                        name: self.syms[k].name.clone(),
+                        expr: Expr::Sym(k),
+                        offset: aoff,
+                        line: self.syms[k].line,
+                        text: self.syms[k].name.clone(),
+                    })
+                    .collect(),
+            ),
+            None => {
+                self.errs.push(
+                    self.src
+                        .error(aoff, Problem::NeedsActuatorOutputs { states: act_states.len(), inputs: n_inputs })
+                        .with_note("by default the inner loop tracks the actuator states, which needs one state per actuator input"),
+                );
+                None
+            }
+        }
+    }
+
+    /// `[actuators.reference]`: one expression in the plant inputs per actuator output.
+    fn reference(&mut self, list: &[Entry], outputs: &[Named], aoff: usize) -> Vec<Named> {
+        use Kind::*;
+        let mut refs: Vec<Option<Named>> = vec![None; outputs.len()];
+        for e in list {
+            match outputs.iter().position(|o| o.name == e.name) {
+                Some(i) => refs[i] = self.named(e, &[Param, Input], "reference"),
+                None => self.errs.push(
+                    self.src
+                        .error(
+                            e.key_offset,
+                            Problem::ReferenceForUnknownOutput {
+                                name: e.name.clone(),
+                            },
+                        )
+                        .with_note(format!(
+                            "actuator outputs: {}",
+                            outputs
+                                .iter()
+                                .map(|o| o.name.as_str())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        )),
+                ),
+            }
+        }
+        for (i, r) in refs.iter().enumerate() {
+            if r.is_none() && !list.iter().any(|e| e.name == outputs[i].name) {
+                self.errs.push(self.src.error(
+                    list.first().map_or(aoff, |e| e.key_offset),
+                    Problem::MissingReference {
+                        output: outputs[i].name.clone(),
+                    },
+                ));
+            }
+        }
+        refs.into_iter().flatten().collect()
+    }
 }
 
 fn missing_entry(missing: &str, name: &str) -> Problem {
