@@ -615,10 +615,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
     })
 }
 
-#[allow(
-    clippy::needless_range_loop,
-    reason = "C1 and C2 index several matrices by the same input"
-)]
+/// The actuator subsystem, the full system (plant plus actuators), N, C1 and C2, and the reference map of a model with actuators.
 fn derive_actuated(
     c: &Ctx,
     m: &Model,
@@ -654,17 +651,7 @@ fn derive_actuated(
         a.offset,
     )?;
     // Augmented system X = [x; x_a]: F = [f + G d; f_a], G_F = [0; G_a].
-    let mut big_f = vec![];
-    for (i, fi) in f.iter().enumerate() {
-        let mut acc = fi.atom.clone();
-        for (j, d) in drive.iter().enumerate() {
-            if !g[j][i].atom.is_zero() {
-                acc += &g[j][i].atom * &d.atom;
-            }
-        }
-        big_f.push(c.term(acc).map_err(|e| fail(a.offset, e))?);
-    }
-    big_f.extend(fa.iter().cloned());
+    let big_f = augmented_drift(c, f, g, &drive, &fa).map_err(|e| fail(a.offset, e))?;
     let vars: Vec<SymId> = m.states.iter().chain(&m.act_states).copied().collect();
     let gcols: Vec<Vec<Term>> = ga
         .iter()
@@ -705,88 +692,22 @@ fn derive_actuated(
         .collect::<Result<_, _>>()
         .map_err(|e| fail(a.offset, e))?;
     let c1c2 = if full.r.iter().zip(&plant.r).all(|(rf, rp)| *rf == rp + 1) {
-        // C1 = (db/dx) G + sum_k (dbeta/dx_k) x'_k, C2 = (db/dx) f + beta N f_a, with x' = f + G d(x_a).
         let xdot = &big_f[..m.states.len()];
-        let mm = m.inputs.len();
-        let mut c1 = vec![];
-        let mut c2 = vec![];
-        for i in 0..plant.b.len() {
-            let mut row = vec![];
-            for j in 0..mm {
-                let t1 = c
-                    .lie(&plant.b[i], &m.states, &g[j])
-                    .map_err(|e| fail(a.offset, e))?;
-                let t2 = c
-                    .lie(&plant.beta[i][j], &m.states, xdot)
-                    .map_err(|e| fail(a.offset, e))?;
-                row.push(c.term(t1.atom + t2.atom).map_err(|e| fail(a.offset, e))?);
-            }
-            c1.push(row);
-            let mut acc = c
-                .lie(&plant.b[i], &m.states, f)
-                .map_err(|e| fail(a.offset, e))?
-                .atom;
-            for j in 0..mm {
-                let mut nf = c.cas.int(0);
-                for (k, fak) in fa.iter().enumerate() {
-                    nf += &n[j][k].atom * &fak.atom;
-                }
-                acc += &plant.beta[i][j].atom * nf;
-            }
-            c2.push(c.term(acc).map_err(|e| fail(a.offset, e))?);
-        }
+        let c1c2 = c1_c2(c, m, plant, f, g, xdot, &fa, &n).map_err(|e| fail(a.offset, e))?;
         // Here beta_f = beta N G_a, so det beta_f = det beta det N det G_a: factor the pieces instead of the large product.
-        if mm == m.act_states.len() && mm == m.act_inputs.len() {
-            let ga_rows: Vec<Vec<Term>> = (0..m.act_states.len())
-                .map(|k| ga.iter().map(|col| col[k].clone()).collect())
-                .collect();
-            let dn = c.det(&n).map_err(|e| fail(a.offset, e))?;
-            let dg = c.det(&ga_rows).map_err(|e| fail(a.offset, e))?;
-            let mut det = plant.det.clone();
-            let prod = c
-                .cas
-                .atom(&Expr::Mul(vec![
-                    plant.det.expr.clone(),
-                    dn.expr.clone(),
-                    dg.expr.clone(),
-                ]))
-                .map_err(|e| fail(a.offset, e))?;
-            det.expr = c.cas.expr(&prod).map_err(|e| fail(a.offset, e))?;
-            det.coefficient *= dn.coefficient * dg.coefficient;
-            for fct in dn.factors.into_iter().chain(dg.factors) {
-                if let Some(existing) = det.factors.iter_mut().find(|x| x.expr == fct.expr) {
-                    existing.exponent += fct.exponent;
-                } else {
-                    det.factors.push(fct);
-                }
-            }
-            det.factors.retain(|f| f.exponent != 0);
-            sort_factors(&mut det.factors, &c.syms);
-            full.det = det;
+        if m.inputs.len() == m.act_states.len() && m.inputs.len() == m.act_inputs.len() {
+            full.det = structured_full_det(c, plant, &n, &ga).map_err(|e| fail(a.offset, e))?;
         }
-        Some((c1, c2))
+        Some(c1c2)
     } else {
         None
     };
     let reference = match &a.reference {
         None => None,
         Some(refs) => {
-            let rt: Vec<Term> = refs
-                .iter()
-                .map(|r| c.term_of(&r.expr).map_err(|e| fail(r.offset, e)))
-                .collect::<Result<_, _>>()?;
-            let jac: Vec<Vec<Term>> = rt
-                .iter()
-                .map(|r| {
-                    m.inputs
-                        .iter()
-                        .map(|&u| c.diff(r, u))
-                        .collect::<Result<Vec<_>, _>>()
-                })
-                .collect::<Result<_, _>>()
-                .map_err(|e| fail(a.offset, e))?;
+            let r = reference_with_jacobian(c, m, refs, a.offset)?;
             check_reference(c, m, &drive, &ha, refs, warnings);
-            Some((rt, jac))
+            Some(r)
         }
     };
     Ok(ActDerivation {
@@ -800,6 +721,129 @@ fn derive_actuated(
         c1c2,
         reference,
     })
+}
+
+/// F = [f + G d(x_a); f_a] of the augmented state [x; x_a].
+fn augmented_drift(
+    c: &Ctx,
+    f: &[Term],
+    g: &[Vec<Term>],
+    drive: &[Term],
+    fa: &[Term],
+) -> Result<Vec<Term>, Problem> {
+    let mut big_f = vec![];
+    for (i, fi) in f.iter().enumerate() {
+        let mut acc = fi.atom.clone();
+        for (j, d) in drive.iter().enumerate() {
+            if !g[j][i].atom.is_zero() {
+                acc += &g[j][i].atom * &d.atom;
+            }
+        }
+        big_f.push(c.term(acc)?);
+    }
+    big_f.extend(fa.iter().cloned());
+    Ok(big_f)
+}
+
+/// C1 = (db/dx) G + sum_k (dbeta/dx_k) x'_k and C2 = (db/dx) f + beta N f_a with x' = f + G d(x_a) (the paper's eqs. 49-51), so that b_f = C1 u + C2.
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the plant and actuator pieces the formula combines"
+)]
+#[allow(
+    clippy::needless_range_loop,
+    reason = "C1 and C2 index several matrices by the same input"
+)]
+fn c1_c2(
+    c: &Ctx,
+    m: &Model,
+    plant: &Fl,
+    f: &[Term],
+    g: &[Vec<Term>],
+    xdot: &[Term],
+    fa: &[Term],
+    n: &[Vec<Term>],
+) -> Result<(Vec<Vec<Term>>, Vec<Term>), Problem> {
+    let mm = m.inputs.len();
+    let mut c1 = vec![];
+    let mut c2 = vec![];
+    for i in 0..plant.b.len() {
+        let mut row = vec![];
+        for j in 0..mm {
+            let t1 = c.lie(&plant.b[i], &m.states, &g[j])?;
+            let t2 = c.lie(&plant.beta[i][j], &m.states, xdot)?;
+            row.push(c.term(t1.atom + t2.atom)?);
+        }
+        c1.push(row);
+        let mut acc = c.lie(&plant.b[i], &m.states, f)?.atom;
+        for j in 0..mm {
+            let mut nf = c.cas.int(0);
+            for (k, fak) in fa.iter().enumerate() {
+                nf += &n[j][k].atom * &fak.atom;
+            }
+            acc += &plant.beta[i][j].atom * nf;
+        }
+        c2.push(c.term(acc)?);
+    }
+    Ok((c1, c2))
+}
+
+/// det beta_f = det beta det N det G_a, factored piecewise (beta_f = beta N G_a when every full degree is the plant's plus one).
+fn structured_full_det(
+    c: &Ctx,
+    plant: &Fl,
+    n: &[Vec<Term>],
+    ga: &[Vec<Term>],
+) -> Result<Det, Problem> {
+    // G_a is stored by columns (one per actuator input), each as long as the actuator state.
+    let na = ga.first().map_or(0, Vec::len);
+    let ga_rows: Vec<Vec<Term>> = (0..na)
+        .map(|k| ga.iter().map(|col| col[k].clone()).collect())
+        .collect();
+    let dn = c.det(n)?;
+    let dg = c.det(&ga_rows)?;
+    let mut det = plant.det.clone();
+    let prod = c.cas.atom(&Expr::Mul(vec![
+        plant.det.expr.clone(),
+        dn.expr.clone(),
+        dg.expr.clone(),
+    ]))?;
+    det.expr = c.cas.expr(&prod)?;
+    det.coefficient *= dn.coefficient * dg.coefficient;
+    for fct in dn.factors.into_iter().chain(dg.factors) {
+        if let Some(existing) = det.factors.iter_mut().find(|x| x.expr == fct.expr) {
+            existing.exponent += fct.exponent;
+        } else {
+            det.factors.push(fct);
+        }
+    }
+    det.factors.retain(|f| f.exponent != 0);
+    sort_factors(&mut det.factors, &c.syms);
+    Ok(det)
+}
+
+/// The reference map's terms and its Jacobian with respect to the plant inputs.
+fn reference_with_jacobian(
+    c: &Ctx,
+    m: &Model,
+    refs: &[crate::model::Named],
+    offset: usize,
+) -> Result<(Vec<Term>, Vec<Vec<Term>>), Failure> {
+    let rt: Vec<Term> = refs
+        .iter()
+        .map(|r| c.term_of(&r.expr).map_err(|e| fail(r.offset, e)))
+        .collect::<Result<_, _>>()?;
+    let jac: Vec<Vec<Term>> = rt
+        .iter()
+        .map(|r| {
+            m.inputs
+                .iter()
+                .map(|&u| c.diff(r, u))
+                .collect::<Result<Vec<_>, _>>()
+        })
+        .collect::<Result<_, _>>()
+        .map_err(|e| fail(offset, e))?;
+    Ok((rt, jac))
 }
 
 /// Warns when reference(drive(x_a)) differs from the actuator outputs at sample points (the reference should invert the drive).
