@@ -16,6 +16,16 @@ const RAW_KEYWORDS: &[&str] = &[
 /// Names that cannot be raw identifiers; they (and every name made of one of them followed by underscores) get one more `_`.
 const NOT_RAW: &[&str] = &["self", "Self", "super", "crate", "_"];
 
+/// True for a model name (a spec's file stem, which names the generated module): a lowercase ASCII letter or `_`, then lowercase letters, digits and `_`.
+pub fn is_module_name(stem: &str) -> bool {
+    stem.chars()
+        .next()
+        .is_some_and(|c| c.is_ascii_lowercase() || c == '_')
+        && stem
+            .chars()
+            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_')
+}
+
 /// True for a name of the spec grammar: an ASCII letter or `_`, then ASCII letters, digits and `_`.
 pub fn is_name(name: &str) -> bool {
     name.chars()

@@ -80,7 +80,7 @@ pub fn generate(display_path: &str, text: &str, cas: &sym::Cas) -> Result<Genera
     generate_with(display_path, text, cas, &Options::default())
 }
 
-/// Generates one model from spec text: spec -> model -> derivation -> plan -> tokens -> text.
+/// Generates one model from spec text: spec -> model -> (extended model) -> derivation -> plan -> tokens -> text.
 pub fn generate_with(
     display_path: &str,
     text: &str,
@@ -88,87 +88,109 @@ pub fn generate_with(
     opts: &Options,
 ) -> Result<Generated, Errors> {
     let src = SourceMap::new(display_path, text);
-    let stem = Path::new(display_path)
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .unwrap_or("model")
-        .to_string();
-    let mut errs = vec![];
-    let valid = stem
-        .chars()
-        .next()
-        .is_some_and(|c| c.is_ascii_lowercase() || c == '_')
-        && stem
-            .chars()
-            .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
-    if !valid {
-        errs.push(src.error(0, Problem::BadFileStem { stem: stem.clone() }));
-    }
-    let raw = spec::read(&src, &mut errs);
-    let model = raw
-        .as_ref()
-        .and_then(|r| model::build(&stem, &src, r, &mut errs));
-    let (Some(model), Some(raw)) = (model.filter(|_| errs.is_empty()), raw) else {
-        return Err(Errors(errs));
-    };
+    let (raw, model) = read_model(&src)?;
+    let stage = Stage { src: &src, cas };
     cas.begin();
-    let internal = |what: &str, e: String| {
-        Errors(vec![src
-            .error(
-                0,
-                Problem::Internal {
-                    during: what.to_string(),
-                    detail: e,
-                },
-            )
-            .with_note(
-                "the spec was not accepted; please report this input",
-            )])
-    };
-    let located = |f: derive::Failure| {
-        let mut diag = src.error(f.offset, f.problem);
-        diag.notes = f.notes;
-        Errors(vec![diag])
-    };
     // A plant whose beta is singular everywhere (or a spec with [extension]) is extended first; the extended model is an ordinary model.
-    let (model, extension, ext_warnings) = cas
-        .contain(|| extend::apply(cas, model, &raw))
-        .map_err(|e| internal("extending the plant", e))?
-        .map_err(located)?;
-    let mut d = cas
-        .contain(|| derive::derive(cas, &model))
-        .map_err(|e| internal("deriving the laws", e))?
-        .map_err(located)?;
+    let (model, extension, ext_warnings) =
+        stage.derive("extending the plant", || extend::apply(cas, model, &raw))?;
+    let mut d = stage.derive("deriving the laws", || derive::derive(cas, &model))?;
     d.warnings.extend(ext_warnings);
     let plan = plan::plan(&model, &d);
     // The path is the user's: generated comments and strings get it with anything unprintable escaped.
     let shown = ident::printable(display_path, false);
-    let hash = spec_hash(text);
-    let (emitted, code) = sym::contain(|| {
-        let mut emitted = emit::emit(&model, &d, &plan, &shown, &hash, opts);
+    let (emitted, code) = stage.lower(|| {
+        let mut emitted = emit::emit(&model, &d, &plan, &shown, &spec_hash(text), opts);
         if let Some(x) = &extension {
             emitted.tokens.extend(emit_extension::tokens(x, &shown));
         }
         let code = render::render(&shown, &emitted.tokens);
         (emitted, code)
-    })
-    .map_err(|e| internal("emitting code", e))?;
-    let code = code.map_err(|e| {
-        internal(
-            "formatting code",
-            format!("generated code does not parse: {e}"),
-        )
     })?;
     let mut report = report::Report::new(&model, &d, &emitted.ops);
     report.extension = extension;
     Ok(Generated {
-        name: stem,
+        name: model.name.clone(),
         module_doc: emitted.module_doc,
         code,
         report,
         warnings: d.warnings,
         has_model: emitted.has_model,
     })
+}
+
+/// The first two stages: the TOML structure ([`spec::read`]) and the validated model ([`model::build`]), named after the file stem; every spec error of both stages at once.
+fn read_model(src: &SourceMap) -> Result<(spec::RawSpec, model::Model), Errors> {
+    let stem = Path::new(&src.path)
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("model")
+        .to_string();
+    let mut errs = vec![];
+    if !ident::is_module_name(&stem) {
+        errs.push(src.error(0, Problem::BadFileStem { stem: stem.clone() }));
+    }
+    let raw = spec::read(src, &mut errs);
+    let model = raw
+        .as_ref()
+        .and_then(|r| model::build(&stem, src, r, &mut errs));
+    match (raw, model) {
+        (Some(raw), Some(model)) if errs.is_empty() => Ok((raw, model)),
+        _ => Err(Errors(errs)),
+    }
+}
+
+/// Runs the symbolic stages with a panic inside symbolica turned into an internal error, and a located failure into a diagnostic.
+struct Stage<'a> {
+    src: &'a SourceMap,
+    cas: &'a sym::Cas,
+}
+
+impl Stage<'_> {
+    fn internal(&self, during: &str, detail: String) -> Errors {
+        Errors(vec![self
+            .src
+            .error(
+                0,
+                Problem::Internal {
+                    during: during.to_string(),
+                    detail,
+                },
+            )
+            .with_note(
+                "the spec was not accepted; please report this input",
+            )])
+    }
+
+    fn derive<T>(
+        &self,
+        during: &str,
+        f: impl FnOnce() -> Result<T, derive::Failure>,
+    ) -> Result<T, Errors> {
+        self.cas
+            .contain(f)
+            .map_err(|e| self.internal(during, e))?
+            .map_err(|f| {
+                let mut diag = self.src.error(f.offset, f.problem);
+                diag.notes = f.notes;
+                Errors(vec![diag])
+            })
+    }
+
+    /// Lowering and rendering: the emitted items and the formatted text.
+    fn lower(
+        &self,
+        f: impl FnOnce() -> (emit::Emitted, Result<String, syn::Error>),
+    ) -> Result<(emit::Emitted, String), Errors> {
+        let (emitted, code) = sym::contain(f).map_err(|e| self.internal("emitting code", e))?;
+        let code = code.map_err(|e| {
+            self.internal(
+                "formatting code",
+                format!("generated code does not parse: {e}"),
+            )
+        })?;
+        Ok((emitted, code))
+    }
 }
 
 /// What a directory compilation read and produced.
@@ -188,7 +210,7 @@ pub fn spec_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
     Ok(v)
 }
 
-/// Generates every spec of `models_dir` into `out_dir` (one `NAME.rs` each plus `registry.rs`); writes nothing unless every spec succeeds, and leaves files whose content is unchanged untouched.
+/// Generates every spec of `models_dir` into `out_dir` (one `NAME.rs` each plus the include file, `feedlin_models.rs`); writes nothing unless every spec succeeds, and leaves files whose content is unchanged untouched.
 /// `display_prefix` replaces the directory in messages and generated comments (for example "models").
 pub fn compile_dir(
     models_dir: &Path,

@@ -47,14 +47,7 @@ const KEYWORDS: &[&str] = &[
 
 /// A model name the generator accepts as a file stem and that makes a plain module name.
 pub fn validate_name(name: &str) -> Result<(), String> {
-    let first_ok = name
-        .chars()
-        .next()
-        .is_some_and(|c| c.is_ascii_lowercase() || c == '_');
-    let rest_ok = name
-        .chars()
-        .all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_');
-    if !first_ok || !rest_ok || name == "_" {
+    if !feedlin_codegen::ident::is_module_name(name) || name == "_" {
         return Err(format!(
             "invalid model name `{name}`: use a lowercase identifier such as `my_plant` (letters a-z, digits, `_`, not starting with a digit)"
         ));
