@@ -8,7 +8,7 @@ use crate::derive::Derivation;
 use crate::expr::{Func, SymId};
 use crate::ident::{ident, printable};
 use crate::model::{Kind, Model, Symbol};
-use crate::optimize::{tree_op_count, Dag, Id, Node};
+use crate::optimize::{tree_op_count, Dag, Id, Node, OpCount};
 use crate::plan::{
     describe, det_expr, det_text, linearisation, singular_set, state_args, Arg, Check, FnDef,
     Function, Item, Plan, System,
@@ -54,13 +54,6 @@ impl Options {
     pub fn self_contained(&self) -> bool {
         self.standalone || self.float == Float::F32
     }
-}
-
-/// Operation counts of one function.
-pub struct OpCount {
-    pub name: String,
-    pub before: usize,
-    pub after: usize,
 }
 
 /// Everything the emitter produces for one model.

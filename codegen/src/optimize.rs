@@ -6,6 +6,13 @@ use std::collections::HashMap;
 /// Index of a DAG node.
 pub type Id = usize;
 
+/// Operation counts of one lowered function: of its expression trees as derived, and of its DAG after sharing.
+pub struct OpCount {
+    pub name: String,
+    pub before: usize,
+    pub after: usize,
+}
+
 /// A DAG node; children of sums and products are kept in a canonical order (by structural hash), so the same expression gives the same DAG whatever order symbolica printed its terms in.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
 pub enum Node {

@@ -1,8 +1,8 @@
 //! Human- and machine-readable summary of a derivation: relative degrees, zero dynamics, factored determinants, singular sets and operation counts.
 
 use crate::derive::{Derivation, Fl};
-use crate::emit::OpCount;
 use crate::model::Model;
+use crate::optimize::OpCount;
 use crate::plan::{det_text, singular_set};
 use serde_json::{json, Value};
 
