@@ -112,84 +112,137 @@ pub struct FnDef {
 /// One finite-difference relation: target[ti] = sum_l d source[si] / d wrt_l * along_l.
 pub type CheckDef = Check;
 
-/// The matrix-valued functions of a model and their finite-difference relations.
+/// The matrix-valued functions of a model and their finite-difference relations: the plant's, then (with actuators) the actuators' and the full system's.
 fn matrix_functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
-    let names = |list: &[SymId]| {
-        list.iter()
-            .map(|&k| m.sym_name(k).to_string())
-            .collect::<Vec<_>>()
-    };
-    let st = names(&m.states);
-    let inp = names(&m.inputs);
-    let outn: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
-    let ex = |v: &[Term]| v.iter().map(|t| t.expr.clone()).collect::<Vec<_>>();
-    let rowmaj = |cols: &[Vec<Term>], rows: usize| {
-        (0..rows)
-            .flat_map(|i| cols.iter().map(move |c| c[i].expr.clone()))
-            .collect::<Vec<_>>()
-    };
-    let mat = |rows: &[Vec<Term>]| {
-        rows.iter()
-            .flat_map(|r| r.iter().map(|t| t.expr.clone()))
-            .collect::<Vec<_>>()
-    };
-    let nx = m.states.len();
-    let nu = m.inputs.len();
     let mut fs = vec![];
     let mut ck = vec![];
-    let mk = |id: Function,
-              doc: String,
-              args: Vec<Arg>,
-              rows: usize,
-              cols: usize,
-              exprs: Vec<Expr>,
-              rn: Vec<String>,
-              cn: Vec<String>| FnDef {
+    let n = Names::of(m);
+    plant_functions(&mut fs, &mut ck, m, d, &n);
+    if let Some(a) = &d.act {
+        actuator_functions(&mut fs, &mut ck, m, a, &n);
+    }
+    (fs, ck)
+}
+
+/// Row and column names of a model's vectors, for documentation and `FnInfo`.
+struct Names {
+    states: Vec<String>,
+    inputs: Vec<String>,
+    outputs: Vec<String>,
+    act_states: Vec<String>,
+    act_inputs: Vec<String>,
+    act_outputs: Vec<String>,
+}
+
+impl Names {
+    fn of(m: &Model) -> Names {
+        let names = |list: &[SymId]| {
+            list.iter()
+                .map(|&k| m.sym_name(k).to_string())
+                .collect::<Vec<_>>()
+        };
+        Names {
+            states: names(&m.states),
+            inputs: names(&m.inputs),
+            outputs: m.outputs.iter().map(|o| o.name.clone()).collect(),
+            act_states: names(&m.act_states),
+            act_inputs: names(&m.act_inputs),
+            act_outputs: m
+                .actuators
+                .as_ref()
+                .map(|x| x.outputs.iter().map(|o| o.name.clone()).collect())
+                .unwrap_or_default(),
+        }
+    }
+}
+
+/// A function definition; `shape` is (rows, cols), `names` the row and column names.
+fn def(
+    id: Function,
+    doc: &str,
+    args: Vec<Arg>,
+    shape: (usize, usize),
+    exprs: Vec<Expr>,
+    names: (&[String], &[String]),
+) -> FnDef {
+    FnDef {
         id,
-        doc,
+        doc: doc.to_string(),
         args,
-        rows,
-        cols,
+        rows: shape.0,
+        cols: shape.1,
         exprs,
-        row_names: rn,
-        col_names: cn,
-    };
-    let chk = |ck: &mut Vec<CheckDef>,
-               target: Function,
-               target_idx: usize,
-               source: Function,
-               source_idx: usize,
-               wrt: Wrt,
-               along: Along| {
-        ck.push(Check {
-            target,
-            target_idx,
-            source,
-            source_idx,
-            wrt,
-            along,
-        })
-    };
+        row_names: names.0.to_vec(),
+        col_names: names.1.to_vec(),
+    }
+}
+
+fn exprs(v: &[Term]) -> Vec<Expr> {
+    v.iter().map(|t| t.expr.clone()).collect()
+}
+
+/// A matrix stored by rows.
+fn row_major(rows: &[Vec<Term>]) -> Vec<Expr> {
+    rows.iter()
+        .flat_map(|r| r.iter().map(|t| t.expr.clone()))
+        .collect()
+}
+
+/// A matrix stored by columns (`cols[j][i]`), flattened row-major.
+fn row_major_of_columns(cols: &[Vec<Term>], rows: usize) -> Vec<Expr> {
+    (0..rows)
+        .flat_map(|i| cols.iter().map(move |c| c[i].expr.clone()))
+        .collect()
+}
+
+/// The relations of a Jacobian stored row-major: target[i * cols + j] = d source[i] / d wrt_j.
+fn jacobian_checks(
+    ck: &mut Vec<CheckDef>,
+    (target, source): (Function, Function),
+    rows: usize,
+    cols: usize,
+    wrt: Wrt,
+) {
+    for i in 0..rows {
+        for j in 0..cols {
+            ck.push(Check {
+                target,
+                target_idx: i * cols + j,
+                source,
+                source_idx: i,
+                wrt,
+                along: Along::Unit(j),
+            });
+        }
+    }
+}
+
+/// f, G, x', h, the plant's T, b, beta, and b', beta' along a state velocity.
+fn plant_functions(
+    fs: &mut Vec<FnDef>,
+    ck: &mut Vec<CheckDef>,
+    m: &Model,
+    d: &Derivation,
+    n: &Names,
+) {
     use Arg::*;
-    fs.push(mk(
+    let (nx, nu) = (m.states.len(), m.inputs.len());
+    let none: &[String] = &[];
+    fs.push(def(
         Function::F,
-        "Drift f(x) of x' = f(x) + G(x) u.".into(),
+        "Drift f(x) of x' = f(x) + G(x) u.",
         vec![X, P],
-        nx,
-        1,
-        ex(&d.f),
-        st.clone(),
-        vec![],
+        (nx, 1),
+        exprs(&d.f),
+        (&n.states, none),
     ));
-    fs.push(mk(
+    fs.push(def(
         Function::G,
-        "Input matrix G(x) (column j multiplies input j).".into(),
+        "Input matrix G(x) (column j multiplies input j).",
         vec![X, P],
-        nx,
-        nu,
-        rowmaj(&d.g, nx),
-        st.clone(),
-        inp.clone(),
+        (nx, nu),
+        row_major_of_columns(&d.g, nx),
+        (&n.states, &n.inputs),
     ));
     let xdot: Vec<Expr> = (0..nx)
         .map(|i| {
@@ -202,235 +255,198 @@ fn matrix_functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
             Expr::Add(ts)
         })
         .collect();
-    fs.push(mk(
+    fs.push(def(
         Function::Xdot,
-        "State derivative x' = f(x) + G(x) u.".into(),
+        "State derivative x' = f(x) + G(x) u.",
         vec![X, U, P],
-        nx,
-        1,
+        (nx, 1),
         xdot,
-        st.clone(),
-        vec![],
+        (&n.states, none),
     ));
-    for i in 0..nx {
-        for j in 0..nu {
-            chk(
-                &mut ck,
-                Function::G,
-                i * nu + j,
-                Function::Xdot,
-                i,
-                Wrt::U,
-                Along::Unit(j),
-            );
-        }
-    }
-    fs.push(mk(
+    jacobian_checks(ck, (Function::G, Function::Xdot), nx, nu, Wrt::U);
+    fs.push(def(
         Function::H,
-        "Outputs y = h(x).".into(),
+        "Outputs y = h(x).",
         vec![X, P],
-        nu,
-        1,
-        ex(&d.h),
-        outn.clone(),
-        vec![],
+        (nu, 1),
+        exprs(&d.h),
+        (&n.outputs, none),
     ));
     lin_fns(
-        &mut fs,
-        &mut ck,
+        fs,
+        ck,
         System::Plant,
         &d.plant,
-        &outn,
-        &inp,
+        &n.outputs,
+        &n.inputs,
         Wrt::X,
         [Function::F, Function::G],
         vec![X, P],
         "plant",
     );
-    fs.push(mk(Function::BDot, "Directional derivative of b along a state velocity: (db/dx) xdot. With xdot = x', this is b'.".into(), vec![X, Xdot, P], nu, 1, ex(&d.b_dot), outn.clone(), vec![]));
-    fs.push(mk(Function::BetaDot, "Directional derivative of beta along a state velocity: sum_k (dbeta/dx_k) xdot_k. With xdot = x', this is beta'.".into(), vec![X, Xdot, P], nu, nu, mat(&d.beta_dot), outn.clone(), inp.clone()));
+    fs.push(def(Function::BDot, "Directional derivative of b along a state velocity: (db/dx) xdot. With xdot = x', this is b'.", vec![X, Xdot, P], (nu, 1), exprs(&d.b_dot), (&n.outputs, none)));
+    fs.push(def(Function::BetaDot, "Directional derivative of beta along a state velocity: sum_k (dbeta/dx_k) xdot_k. With xdot = x', this is beta'.", vec![X, Xdot, P], (nu, nu), row_major(&d.beta_dot), (&n.outputs, &n.inputs)));
+    // b' and beta' are checked as directional derivatives of b and beta along x'.
     for i in 0..nu {
-        chk(
-            &mut ck,
-            Function::BDot,
-            i,
-            Function::B(System::Plant),
-            i,
-            Wrt::X,
-            Along::Xdot,
-        );
+        let along = |target, target_idx, source, source_idx| Check {
+            target,
+            target_idx,
+            source,
+            source_idx,
+            wrt: Wrt::X,
+            along: Along::Xdot,
+        };
+        ck.push(along(Function::BDot, i, Function::B(System::Plant), i));
         for j in 0..nu {
-            chk(
-                &mut ck,
+            ck.push(along(
                 Function::BetaDot,
                 i * nu + j,
                 Function::Beta(System::Plant),
                 i * nu + j,
-                Wrt::X,
-                Along::Xdot,
-            );
-        }
-    }
-    if let Some(a) = &d.act {
-        let na = m.act_states.len();
-        let ma = m.act_inputs.len();
-        let ast = names(&m.act_states);
-        let ain = names(&m.act_inputs);
-        let aout: Vec<String> = m
-            .actuators
-            .as_ref()
-            .map(|x| x.outputs.iter().map(|o| o.name.clone()).collect())
-            .unwrap_or_default();
-        fs.push(mk(
-            Function::Drive,
-            "Drive map: plant inputs u = d(x_a) produced by the actuators.".into(),
-            vec![Xa, P],
-            nu,
-            1,
-            ex(&a.drive),
-            inp.clone(),
-            vec![],
-        ));
-        fs.push(mk(
-            Function::Fa,
-            "Actuator drift f_a(x_a) of x_a' = f_a(x_a) + G_a(x_a) u_a.".into(),
-            vec![Xa, P],
-            na,
-            1,
-            ex(&a.fa),
-            ast.clone(),
-            vec![],
-        ));
-        fs.push(mk(
-            Function::Ga,
-            "Actuator input matrix G_a(x_a).".into(),
-            vec![Xa, P],
-            na,
-            ma,
-            rowmaj(&a.ga, na),
-            ast.clone(),
-            ain.clone(),
-        ));
-        fs.push(mk(
-            Function::N,
-            "N = d drive / d x_a (the paper's eq. 52 for the tri-rotor).".into(),
-            vec![Xa, P],
-            nu,
-            na,
-            mat(&a.n),
-            inp.clone(),
-            ast.clone(),
-        ));
-        for i in 0..nu {
-            for k in 0..na {
-                chk(
-                    &mut ck,
-                    Function::N,
-                    i * na + k,
-                    Function::Drive,
-                    i,
-                    Wrt::Xa,
-                    Along::Unit(k),
-                );
-            }
-        }
-        let mut all_st = st.clone();
-        all_st.extend(ast.iter().cloned());
-        fs.push(mk(
-            Function::BigF,
-            "Drift of plant plus actuators, F(x, x_a) = [f(x) + G(x) d(x_a); f_a(x_a)].".into(),
-            vec![X, Xa, P],
-            nx + na,
-            1,
-            ex(&a.big_f),
-            all_st.clone(),
-            vec![],
-        ));
-        let big_g: Vec<Expr> = (0..nx + na)
-            .flat_map(|i| (0..ma).map(move |j| (i, j)))
-            .map(|(i, j)| {
-                if i < nx {
-                    Expr::int(0)
-                } else {
-                    a.ga[j][i - nx].expr.clone()
-                }
-            })
-            .collect();
-        fs.push(mk(
-            Function::BigG,
-            "Input matrix of plant plus actuators, [0; G_a(x_a)].".into(),
-            vec![X, Xa, P],
-            nx + na,
-            ma,
-            big_g,
-            all_st,
-            ain.clone(),
-        ));
-        lin_fns(
-            &mut fs,
-            &mut ck,
-            System::Full,
-            &a.full,
-            &outn,
-            &ain,
-            Wrt::XXa,
-            [Function::BigF, Function::BigG],
-            vec![X, Xa, P],
-            "full system (plant plus actuators)",
-        );
-        lin_fns(
-            &mut fs,
-            &mut ck,
-            System::Actuator,
-            &a.act,
-            &aout,
-            &ain,
-            Wrt::Xa,
-            [Function::Fa, Function::Ga],
-            vec![Xa, P],
-            "actuator subsystem",
-        );
-        if let Some((c1, c2)) = &a.c1c2 {
-            fs.push(mk(Function::C1, "C1(x, x_a) = (db/dx) G + sum_k (dbeta/dx_k) x'_k with x' = f + G d(x_a), so that b_f = C1 u + C2 (eqs. 49-51).".into(), vec![X, Xa, P], nu, nu, mat(c1), outn.clone(), inp.clone()));
-            fs.push(mk(
-                Function::C2,
-                "C2(x, x_a) = (db/dx) f + beta N f_a (eqs. 49-51).".into(),
-                vec![X, Xa, P],
-                nu,
-                1,
-                ex(c2),
-                outn.clone(),
-                vec![],
             ));
         }
-        if let Some((r, j)) = &a.reference {
-            fs.push(mk(Function::Reference, "Reference map y_a,d = reference(u): the actuator outputs that produce plant input u (inverse of the drive map).".into(), vec![U, P], ma, 1, ex(r), aout.clone(), vec![]));
-            fs.push(mk(
-                Function::ReferenceJacobian,
-                "d reference / d u, for y_a,d' = (d reference / d u) u'.".into(),
-                vec![U, P],
-                ma,
-                nu,
-                mat(j),
-                aout.clone(),
-                inp.clone(),
-            ));
-            for i in 0..ma {
-                for jj in 0..nu {
-                    chk(
-                        &mut ck,
-                        Function::ReferenceJacobian,
-                        i * nu + jj,
-                        Function::Reference,
-                        i,
-                        Wrt::U,
-                        Along::Unit(jj),
-                    );
-                }
-            }
-        }
     }
-    (fs, ck)
+}
+
+/// The drive map, the actuators' f_a, G_a, N, the full system's F, G and linearisation, the actuator subsystem's, C1 and C2, and the reference map.
+fn actuator_functions(
+    fs: &mut Vec<FnDef>,
+    ck: &mut Vec<CheckDef>,
+    m: &Model,
+    a: &crate::derive::ActDerivation,
+    n: &Names,
+) {
+    use Arg::*;
+    let (nx, nu) = (m.states.len(), m.inputs.len());
+    let (na, ma) = (m.act_states.len(), m.act_inputs.len());
+    let none: &[String] = &[];
+    fs.push(def(
+        Function::Drive,
+        "Drive map: plant inputs u = d(x_a) produced by the actuators.",
+        vec![Xa, P],
+        (nu, 1),
+        exprs(&a.drive),
+        (&n.inputs, none),
+    ));
+    fs.push(def(
+        Function::Fa,
+        "Actuator drift f_a(x_a) of x_a' = f_a(x_a) + G_a(x_a) u_a.",
+        vec![Xa, P],
+        (na, 1),
+        exprs(&a.fa),
+        (&n.act_states, none),
+    ));
+    fs.push(def(
+        Function::Ga,
+        "Actuator input matrix G_a(x_a).",
+        vec![Xa, P],
+        (na, ma),
+        row_major_of_columns(&a.ga, na),
+        (&n.act_states, &n.act_inputs),
+    ));
+    fs.push(def(
+        Function::N,
+        "N = d drive / d x_a (the paper's eq. 52 for the tri-rotor).",
+        vec![Xa, P],
+        (nu, na),
+        row_major(&a.n),
+        (&n.inputs, &n.act_states),
+    ));
+    jacobian_checks(ck, (Function::N, Function::Drive), nu, na, Wrt::Xa);
+    let all_states: Vec<String> = n.states.iter().chain(&n.act_states).cloned().collect();
+    fs.push(def(
+        Function::BigF,
+        "Drift of plant plus actuators, F(x, x_a) = [f(x) + G(x) d(x_a); f_a(x_a)].",
+        vec![X, Xa, P],
+        (nx + na, 1),
+        exprs(&a.big_f),
+        (&all_states, none),
+    ));
+    let big_g: Vec<Expr> = (0..nx + na)
+        .flat_map(|i| (0..ma).map(move |j| (i, j)))
+        .map(|(i, j)| {
+            if i < nx {
+                Expr::int(0)
+            } else {
+                a.ga[j][i - nx].expr.clone()
+            }
+        })
+        .collect();
+    fs.push(def(
+        Function::BigG,
+        "Input matrix of plant plus actuators, [0; G_a(x_a)].",
+        vec![X, Xa, P],
+        (nx + na, ma),
+        big_g,
+        (&all_states, &n.act_inputs),
+    ));
+    lin_fns(
+        fs,
+        ck,
+        System::Full,
+        &a.full,
+        &n.outputs,
+        &n.act_inputs,
+        Wrt::XXa,
+        [Function::BigF, Function::BigG],
+        vec![X, Xa, P],
+        "full system (plant plus actuators)",
+    );
+    lin_fns(
+        fs,
+        ck,
+        System::Actuator,
+        &a.act,
+        &n.act_outputs,
+        &n.act_inputs,
+        Wrt::Xa,
+        [Function::Fa, Function::Ga],
+        vec![Xa, P],
+        "actuator subsystem",
+    );
+    coupling_and_reference_functions(fs, ck, m, a, n);
+}
+
+/// C1 and C2 (when every full degree is the plant's plus one) and the reference map with its Jacobian (when the spec gives one).
+fn coupling_and_reference_functions(
+    fs: &mut Vec<FnDef>,
+    ck: &mut Vec<CheckDef>,
+    m: &Model,
+    a: &crate::derive::ActDerivation,
+    n: &Names,
+) {
+    use Arg::*;
+    let (nu, ma) = (m.inputs.len(), m.act_inputs.len());
+    let none: &[String] = &[];
+    if let Some((c1, c2)) = &a.c1c2 {
+        fs.push(def(Function::C1, "C1(x, x_a) = (db/dx) G + sum_k (dbeta/dx_k) x'_k with x' = f + G d(x_a), so that b_f = C1 u + C2 (eqs. 49-51).", vec![X, Xa, P], (nu, nu), row_major(c1), (&n.outputs, &n.inputs)));
+        fs.push(def(
+            Function::C2,
+            "C2(x, x_a) = (db/dx) f + beta N f_a (eqs. 49-51).",
+            vec![X, Xa, P],
+            (nu, 1),
+            exprs(c2),
+            (&n.outputs, none),
+        ));
+    }
+    if let Some((r, j)) = &a.reference {
+        fs.push(def(Function::Reference, "Reference map y_a,d = reference(u): the actuator outputs that produce plant input u (inverse of the drive map).", vec![U, P], (ma, 1), exprs(r), (&n.act_outputs, none)));
+        fs.push(def(
+            Function::ReferenceJacobian,
+            "d reference / d u, for y_a,d' = (d reference / d u) u'.",
+            vec![U, P],
+            (ma, nu),
+            row_major(j),
+            (&n.act_outputs, &n.inputs),
+        ));
+        jacobian_checks(
+            ck,
+            (Function::ReferenceJacobian, Function::Reference),
+            ma,
+            nu,
+            Wrt::U,
+        );
+    }
 }
 
 /// Functions of one linearisation: T, b, beta, and their finite-difference relations.
