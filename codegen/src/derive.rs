@@ -96,7 +96,7 @@ pub struct Derivation {
     /// db/dx . xdot and dbeta/dx . xdot with `xdot` the auxiliary symbols (directional derivatives along x').
     pub b_dot: Vec<Term>,
     pub beta_dot: Vec<Vec<Term>>,
-    /// Symbols standing for x' components in `b_dot` and `beta_dot` ([`crate::model::Kind::StateRate`], in [states] order).
+    /// Symbols standing for x' components in `b_dot` and `beta_dot` ([`crate::model::Kind::StateRate`], in `[states]` order).
     pub xdot_syms: Vec<SymId>,
     /// The symbol table the derived expressions refer to: the model's, followed by the state rates.
     pub syms: Vec<Symbol>,
@@ -904,7 +904,7 @@ pub struct Probe {
     pub values: Vec<nalgebra::DMatrix<f64>>,
 }
 
-/// Computes the plant's relative degrees and beta; fails only where [`derive`] fails before its rank test.
+/// Computes the plant's relative degrees and beta; fails only where [`derive()`] fails before its rank test.
 pub fn probe(cas: &Cas, m: &Model) -> Result<Probe, Failure> {
     let c = Ctx::new(cas, m);
     let (f, g) = split_affine(&c, &m.dynamics, &m.inputs, "dynamics")?;

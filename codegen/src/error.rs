@@ -158,7 +158,7 @@ pub enum Problem {
     EntryForUnknownName { what: String, name: String },
     /// A per-symbol entry that is missing: a state without dynamics, an input without a drive map.
     MissingEntry { missing: String, name: String },
-    /// A section the spec must have is empty or absent ("[states]", "[inputs]", "[actuators] states").
+    /// A section the spec must have is empty or absent (`[states]`, `[inputs]`, the states of `[actuators]`).
     NothingDeclared { section: &'static str },
     /// Outputs and inputs differ in number.
     NonSquare { outputs: usize, inputs: usize },

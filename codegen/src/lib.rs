@@ -1,7 +1,7 @@
 //! feedlin-codegen: model spec (TOML) -> symbolic derivation (symbolica) -> optimized Rust feedback-linearising laws.
 //!
 //! Pipeline, one module per stage (see [`generate_with`]): [`spec`] reads the TOML, [`model`] resolves names and parses expressions,
-//! [`derive`] differentiates (through [`sym`], the only module that touches symbolica), [`plan`] decides the functions a model gets,
+//! [`mod@derive`] differentiates (through [`sym`], the only module that touches symbolica), [`plan`] decides the functions a model gets,
 //! [`emit`] lowers them through the shared DAG of [`optimize`] into tokens and [`render`] makes the text. [`report`] describes the derivation for people.
 //!
 //! In a build script, use [`Builder`]:

@@ -63,7 +63,7 @@ pub struct Named {
 pub struct Actuators {
     /// Time derivative of each actuator state, in [actuators.states] order.
     pub dynamics: Vec<Named>,
-    /// Plant input as a function of actuator states, in [inputs] order.
+    /// Plant input as a function of actuator states, in `[inputs]` order.
     pub drive: Vec<Named>,
     /// What the inner loop tracks, one per actuator input.
     pub outputs: Vec<Named>,
@@ -97,7 +97,7 @@ pub struct Model {
     pub inputs: Vec<SymId>,
     pub act_states: Vec<SymId>,
     pub act_inputs: Vec<SymId>,
-    /// Time derivative of each state, in [states] order.
+    /// Time derivative of each state, in `[states]` order.
     pub dynamics: Vec<Named>,
     pub outputs: Vec<Named>,
     pub actuators: Option<Actuators>,
@@ -121,7 +121,7 @@ impl Model {
         &self.syms[k].name
     }
 
-    /// The symbol table extended by one [`Kind::StateRate`] symbol `{state}_dot` per plant state, with their ids in [states] order.
+    /// The symbol table extended by one [`Kind::StateRate`] symbol `{state}_dot` per plant state, with their ids in `[states]` order.
     pub fn with_state_rates(&self) -> (Vec<Symbol>, Vec<SymId>) {
         let mut syms = self.syms.clone();
         let mut rates = Vec::with_capacity(self.states.len());

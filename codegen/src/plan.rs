@@ -109,7 +109,7 @@ pub struct FnDef {
     pub col_names: Vec<String>,
 }
 
-/// One finite-difference relation: target[ti] = sum_l d source[si] / d wrt_l * along_l.
+/// One finite-difference relation: `target[ti] = sum_l d source[si] / d wrt_l * along_l`.
 pub type CheckDef = Check;
 
 /// The matrix-valued functions of a model and their finite-difference relations: the plant's, then (with actuators) the actuators' and the full system's.

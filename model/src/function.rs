@@ -190,7 +190,7 @@ pub enum Along {
     Xdot,
 }
 
-/// A finite-difference relation: target[target_idx] = sum_l d source[source_idx] / d wrt_l * along_l.
+/// A finite-difference relation: `target[target_idx] = sum_l d source[source_idx] / d wrt_l * along_l`.
 #[derive(Clone, Copy, Debug)]
 pub struct Check {
     pub target: Function,

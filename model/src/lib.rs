@@ -133,15 +133,15 @@ pub struct Limit {
 /// The simulation scenario a spec carries in `[scenario]`: values by index, every other entry at its generic default.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Scenario {
-    /// Plant state at t = 0 (index in [states] order, value); unnamed states start at 0.
+    /// Plant state at t = 0 (index in `[states]` order, value); unnamed states start at 0.
     pub initial: &'static [(usize, f64)],
-    /// Output reference (index in [outputs] order, value); unnamed outputs keep their initial value.
+    /// Output reference (index in `[outputs]` order, value); unnamed outputs keep their initial value.
     pub reference: &'static [(usize, f64)],
     /// The plant state at which the actuators' steady state is computed for the start (a trim hint, e.g. hover); unnamed states 0.
     pub trim: &'static [(usize, f64)],
     /// Outer-loop crossover per output [rad/s]; unnamed outputs 1 rad/s.
     pub crossover: &'static [(usize, f64)],
-    /// Simulation horizon [s], if the spec sets one.
+    /// Simulation horizon in seconds, if the spec sets one.
     pub t_end: Option<f64>,
 }
 
