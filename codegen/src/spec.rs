@@ -147,49 +147,7 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
         }
         if key == "actuators" {
             spec.actuators_offset = off;
-            let Some(t) = item.as_table() else {
-                errs.push(src.error(off, wrong_type("actuators", "a table of tables")));
-                continue;
-            };
-            let mut act = RawActuators::default();
-            for (sub, subitem) in t.iter() {
-                let soff = key_offset(t, sub);
-                if !ACT.contains(&sub) {
-                    errs.push(
-                        src.error(
-                            soff,
-                            Problem::UnknownKey {
-                                place: "table",
-                                key: format!("actuators.{sub}"),
-                            },
-                        )
-                        .with_note(format!("expected one of: {}", ACT.join(", "))),
-                    );
-                    continue;
-                }
-                let Some(st) = subitem.as_table() else {
-                    errs.push(src.error(soff, wrong_type(&format!("actuators.{sub}"), "a table")));
-                    continue;
-                };
-                if sub == "limits" {
-                    act.limits = limit_entries(src, st, errs);
-                    continue;
-                }
-                let entries = entries(src, st, errs);
-                match sub {
-                    "states" => act.states = entries,
-                    "inputs" => act.inputs = entries,
-                    "definitions" => act.definitions = entries,
-                    "dynamics" => act.dynamics = entries,
-                    "drive" => {
-                        act.drive = entries;
-                        act.drive_offset = Some(soff);
-                    }
-                    "outputs" => act.outputs = Some(entries),
-                    _ => act.reference = Some(entries),
-                }
-            }
-            spec.actuators = Some(act);
+            spec.actuators = actuators(src, item, off, errs);
             continue;
         }
         if key == "scenario" {
@@ -212,6 +170,58 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
         }
     }
     Some(spec)
+}
+
+/// Reads `[actuators]`: its sub-tables (states, inputs, definitions, dynamics, drive, outputs, reference, limits).
+fn actuators(
+    src: &SourceMap,
+    item: &Item,
+    off: usize,
+    errs: &mut Vec<Diagnostic>,
+) -> Option<RawActuators> {
+    let Some(t) = item.as_table() else {
+        errs.push(src.error(off, wrong_type("actuators", "a table of tables")));
+        return None;
+    };
+    let mut act = RawActuators::default();
+    for (sub, subitem) in t.iter() {
+        let soff = key_offset(t, sub);
+        if !ACT.contains(&sub) {
+            errs.push(
+                src.error(
+                    soff,
+                    Problem::UnknownKey {
+                        place: "table",
+                        key: format!("actuators.{sub}"),
+                    },
+                )
+                .with_note(format!("expected one of: {}", ACT.join(", "))),
+            );
+            continue;
+        }
+        let Some(st) = subitem.as_table() else {
+            errs.push(src.error(soff, wrong_type(&format!("actuators.{sub}"), "a table")));
+            continue;
+        };
+        if sub == "limits" {
+            act.limits = limit_entries(src, st, errs);
+            continue;
+        }
+        let entries = entries(src, st, errs);
+        match sub {
+            "states" => act.states = entries,
+            "inputs" => act.inputs = entries,
+            "definitions" => act.definitions = entries,
+            "dynamics" => act.dynamics = entries,
+            "drive" => {
+                act.drive = entries;
+                act.drive_offset = Some(soff);
+            }
+            "outputs" => act.outputs = Some(entries),
+            _ => act.reference = Some(entries),
+        }
+    }
+    Some(act)
 }
 
 /// Reads `[scenario]`: its sub-tables of `name = number` and `t_end`; names and values are checked in the model stage.
