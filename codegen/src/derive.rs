@@ -652,34 +652,7 @@ fn derive_actuated(
     )?;
     // Augmented system X = [x; x_a]: F = [f + G d; f_a], G_F = [0; G_a].
     let big_f = augmented_drift(c, f, g, &drive, &fa).map_err(|e| fail(a.offset, e))?;
-    let vars: Vec<SymId> = m.states.iter().chain(&m.act_states).copied().collect();
-    let gcols: Vec<Vec<Term>> = ga
-        .iter()
-        .map(|col| {
-            std::iter::repeat_with(|| c.zero_term())
-                .take(m.states.len())
-                .chain(col.iter().cloned())
-                .collect()
-        })
-        .collect();
-    let h: Vec<Term> = m
-        .outputs
-        .iter()
-        .map(|o| c.term_of(&o.expr).map_err(|e| fail(o.offset, e)))
-        .collect::<Result<_, _>>()?;
-    let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
-    let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
-    let mut full = linearise(
-        c,
-        &vars,
-        &big_f,
-        &gcols,
-        &h,
-        &names,
-        &offs,
-        "full-system output",
-        a.offset,
-    )?;
+    let mut full = full_linearisation(c, m, a, &big_f, &ga)?;
     // N = d drive / d x_a.
     let n: Vec<Vec<Term>> = drive
         .iter()
@@ -721,6 +694,44 @@ fn derive_actuated(
         c1c2,
         reference,
     })
+}
+
+/// Linearisation of plant plus actuators: state [x; x_a], drift F, input matrix [0; G_a], the plant's outputs.
+fn full_linearisation(
+    c: &Ctx,
+    m: &Model,
+    a: &crate::model::Actuators,
+    big_f: &[Term],
+    ga: &[Vec<Term>],
+) -> Result<Fl, Failure> {
+    let vars: Vec<SymId> = m.states.iter().chain(&m.act_states).copied().collect();
+    let gcols: Vec<Vec<Term>> = ga
+        .iter()
+        .map(|col| {
+            std::iter::repeat_with(|| c.zero_term())
+                .take(m.states.len())
+                .chain(col.iter().cloned())
+                .collect()
+        })
+        .collect();
+    let h: Vec<Term> = m
+        .outputs
+        .iter()
+        .map(|o| c.term_of(&o.expr).map_err(|e| fail(o.offset, e)))
+        .collect::<Result<_, _>>()?;
+    let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
+    let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
+    linearise(
+        c,
+        &vars,
+        big_f,
+        &gcols,
+        &h,
+        &names,
+        &offs,
+        "full-system output",
+        a.offset,
+    )
 }
 
 /// F = [f + G d(x_a); f_a] of the augmented state [x; x_a].
