@@ -140,6 +140,56 @@ fn input_offset(raw: &RawSpec, name: &str) -> usize {
         .map_or(0, |e| e.key_offset)
 }
 
+/// Prolongs plant input `u` of `m` by `k` integrators in `e`: `u` becomes a state, followed by `{u}_dot`, ... and the new input `{u}_d{k}`; returns the chain from `u` to the new input.
+fn prolong(
+    e: &mut Model,
+    m: &Model,
+    raw: &RawSpec,
+    u: SymId,
+    k: usize,
+) -> Result<Vec<SymId>, Failure> {
+    let base = m.syms[u].name.clone();
+    let desc = m.syms[u].desc.clone();
+    let offset = input_offset(raw, &base);
+    e.syms[u].kind = Kind::State;
+    e.syms[u].desc = derivative_desc(&desc, &base, 0);
+    let mut chain = vec![u];
+    for l in 1..=k {
+        let name = derivative_name(&base, l);
+        let taken =
+            e.syms.iter().any(|s| s.name == name) || m.outputs.iter().any(|o| o.name == name);
+        if taken {
+            return Err(Failure {
+                offset,
+                problem: Problem::ExtensionNameTaken {
+                    base: base.clone(),
+                    name: name.clone(),
+                },
+                notes: vec![format!("the compensator states and the new input of a prolonged input `{base}` are named {base}, {base}_dot, {base}_ddot, {base}_d3, ...: rename the other `{name}`")],
+            });
+        }
+        e.syms.push(Symbol {
+            name,
+            kind: if l == k { Kind::Input } else { Kind::State },
+            desc: derivative_desc(&desc, &base, l),
+            default: 0.0,
+            line: m.syms[u].line,
+        });
+        chain.push(SymId::new(e.syms.len() - 1));
+    }
+    // Each link's derivative is the next: u' = u_dot, ..., the last one's is the new input.
+    for w in chain.windows(2) {
+        e.dynamics.push(Named {
+            name: e.syms[w[0]].name.clone(),
+            expr: Expr::Sym(w[1]),
+            offset,
+            line: m.syms[u].line,
+            text: e.syms[w[1]].name.clone(),
+        });
+    }
+    Ok(chain)
+}
+
 /// The plant prolonged by `counts[j]` integrators on input j, with its extension description (steps left empty).
 pub fn build(m: &Model, raw: &RawSpec, counts: &[usize]) -> Result<(Model, Extension), Failure> {
     let mut e = m.clone();
@@ -152,45 +202,8 @@ pub fn build(m: &Model, raw: &RawSpec, counts: &[usize]) -> Result<(Model, Exten
             new_inputs.push(u);
             continue;
         }
-        let base = m.syms[u].name.clone();
-        let desc = m.syms[u].desc.clone();
-        let offset = input_offset(raw, &base);
-        e.syms[u].kind = Kind::State;
-        e.syms[u].desc = derivative_desc(&desc, &base, 0);
-        let mut chain = vec![u];
-        for l in 1..=k {
-            let name = derivative_name(&base, l);
-            let taken =
-                e.syms.iter().any(|s| s.name == name) || m.outputs.iter().any(|o| o.name == name);
-            if taken {
-                return Err(Failure {
-                    offset,
-                    problem: Problem::ExtensionNameTaken {
-                        base: base.clone(),
-                        name: name.clone(),
-                    },
-                    notes: vec![format!("the compensator states and the new input of a prolonged input `{base}` are named {base}, {base}_dot, {base}_ddot, {base}_d3, ...: rename the other `{name}`")],
-                });
-            }
-            e.syms.push(Symbol {
-                name,
-                kind: if l == k { Kind::Input } else { Kind::State },
-                desc: derivative_desc(&desc, &base, l),
-                default: 0.0,
-                line: m.syms[u].line,
-            });
-            chain.push(SymId::new(e.syms.len() - 1));
-        }
+        let chain = prolong(&mut e, m, raw, u, k)?;
         new_inputs.push(*chain.last().expect("chain has k + 1 >= 2 entries"));
-        for w in chain.windows(2) {
-            e.dynamics.push(Named {
-                name: e.syms[w[0]].name.clone(),
-                expr: Expr::Sym(w[1]),
-                offset,
-                line: m.syms[u].line,
-                text: e.syms[w[1]].name.clone(),
-            });
-        }
         chains.push(chain);
     }
     let nx = m.states.len();
