@@ -7,11 +7,12 @@
 use crate::derive::Derivation;
 use crate::expr::{Func, SymId};
 use crate::ident::{ident, printable};
+use crate::lower::{Lowered, LoweredPlan};
 use crate::model::{Kind, Model, Symbol};
-use crate::optimize::{tree_op_count, Dag, Id, Node, OpCount};
+use crate::optimize::{Dag, Id, Node};
 use crate::plan::{
-    describe, det_expr, det_text, linearisation, singular_set, state_args, Arg, Check, FnDef,
-    Function, Item, Plan, System,
+    describe, det_text, linearisation, singular_set, state_args, Arg, Check, FnDef, Function, Item,
+    Plan, System,
 };
 use crate::pretty;
 use proc_macro2::{Ident, Literal, TokenStream};
@@ -61,7 +62,6 @@ pub struct Emitted {
     pub tokens: TokenStream,
     /// Documentation of the module (goes on its `mod` item, since an included file cannot hold inner attributes).
     pub module_doc: String,
-    pub ops: Vec<OpCount>,
     /// True when the module implements `feedlin_model::Model` (has `MODEL`).
     pub has_model: bool,
 }
@@ -548,21 +548,11 @@ fn beta_shape(d: &Derivation, s: System) -> (usize, usize) {
     (fl.b.len(), fl.beta.first().map_or(0, |r| r.len()))
 }
 
-/// A matrix function: its item and its operation count.
-fn matrix_item(cx: &Cx, f: &FnDef) -> (TokenStream, OpCount) {
-    // b_dot and beta_dot by forward mode on the DAG of b and beta (codegen/src/chain.rs); other functions from their expressions.
-    let (dag, roots) = crate::chain::directional(f.id.name(), cx.m, cx.d).unwrap_or_else(|| {
-        let mut dag = Dag::default();
-        let roots: Vec<Id> = f.exprs.iter().map(|e| dag.add_expr(e)).collect();
-        (dag, roots)
-    });
-    let ops = OpCount {
-        name: f.id.name().into(),
-        before: f.exprs.iter().map(tree_op_count).sum(),
-        after: dag.op_count(&roots),
-    };
-    let used = used_args(&dag, &roots, cx.syms);
-    let (stmts, outs) = cx.lower(&dag, &roots);
+/// A matrix function's item.
+fn matrix_item(cx: &Cx, f: &FnDef, l: &Lowered) -> TokenStream {
+    let (dag, roots) = (&l.dag, &l.roots);
+    let used = used_args(dag, roots, cx.syms);
+    let (stmts, outs) = cx.lower(dag, roots);
     let ty = cx.matrix(f.rows, f.cols);
     let value = cx.matrix_value(f.rows, f.cols, &outs);
     let name = format_ident!("{}", f.id.name());
@@ -580,38 +570,22 @@ fn matrix_item(cx: &Cx, f: &FnDef) -> (TokenStream, OpCount) {
         formula_doc(f, cx.syms),
         cx.spec_path
     ));
-    let item = quote! {
+    quote! {
         #doc
         #[inline]
         pub fn #name(#(#params),*) -> #ty {
             #stmts
             #value
         }
-    };
-    (item, ops)
+    }
 }
 
 /// b and beta of one system together, sharing their subexpressions.
-fn b_beta_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
-    let fl = linearisation(d, s).expect("planned systems exist");
-    let terms = || fl.b.iter().chain(fl.beta.iter().flatten());
-    // The full system's b and beta by the chain rule on the plant's pieces where it applies (codegen/src/chain.rs).
-    let chained = (s == System::Full)
-        .then(|| crate::chain::full_b_beta(cx.m, d))
-        .flatten();
-    let (dag, roots) = chained.unwrap_or_else(|| {
-        let mut dag = Dag::default();
-        let roots: Vec<Id> = terms().map(|t| dag.add_expr(&t.expr)).collect();
-        (dag, roots)
-    });
+fn b_beta_item(cx: &Cx, d: &Derivation, s: System, l: &Lowered) -> TokenStream {
+    let (dag, roots) = (&l.dag, &l.roots);
     let name = format!("{}b_beta", s.prefix());
-    let ops = OpCount {
-        name: name.clone(),
-        before: terms().map(|t| tree_op_count(&t.expr)).sum(),
-        after: dag.op_count(&roots),
-    };
-    let used = used_args(&dag, &roots, cx.syms);
-    let (stmts, outs) = cx.lower(&dag, &roots);
+    let used = used_args(dag, roots, cx.syms);
+    let (stmts, outs) = cx.lower(dag, roots);
     let (rows, cols) = beta_shape(d, s);
     let (bty, bval) = (cx.matrix(rows, 1), cx.matrix_value(rows, 1, &outs[..rows]));
     let (betaty, betaval) = (
@@ -625,15 +599,14 @@ fn b_beta_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
         cx.spec_path
     ));
     let name = format_ident!("{}", name);
-    let item = quote! {
+    quote! {
         #doc
         #[inline]
         pub fn #name(#(#params),*) -> (#bty, #betaty) {
             #stmts
             (#bval, #betaval)
         }
-    };
-    (item, ops)
+    }
 }
 
 /// The law, alpha or margin of one system (they call `b_beta`).
@@ -693,19 +666,12 @@ fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
 }
 
 /// det beta of one system from its factored form.
-fn det_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
+fn det_item(cx: &Cx, d: &Derivation, s: System, l: &Lowered) -> TokenStream {
     let det = &linearisation(d, s).expect("planned").det;
-    let e = det_expr(det);
-    let mut dag = Dag::default();
-    let root = dag.add_expr(&e);
+    let (dag, roots) = (&l.dag, &l.roots);
     let name = Function::DetBeta(s).name();
-    let ops = OpCount {
-        name: name.into(),
-        before: tree_op_count(&det.expr),
-        after: dag.op_count(&[root]),
-    };
-    let used = used_args(&dag, &[root], cx.syms);
-    let (stmts, outs) = cx.lower(&dag, &[root]);
+    let used = used_args(dag, roots, cx.syms);
+    let (stmts, outs) = cx.lower(dag, roots);
     let o = &outs[0];
     let id = format_ident!("{}", name);
     let params = cx.params(&system_args(s), &used);
@@ -721,14 +687,13 @@ fn det_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
         cx.spec_path
     ));
     let ft = &cx.ft;
-    let item = quote! {
+    quote! {
         #doc
         pub fn #id(#(#params),*) -> #ft {
             #stmts
             #o
         }
-    };
-    (item, ops)
+    }
 }
 
 /// The dispatch arm and the table entry of a table item (everything but `b_beta`).
@@ -1195,6 +1160,7 @@ pub fn emit(
     m: &Model,
     d: &Derivation,
     plan: &Plan,
+    lowered: &LoweredPlan,
     spec_path: &str,
     spec_hash: &str,
     opts: &Options,
@@ -1219,7 +1185,6 @@ pub fn emit(
         f32: opts.float == Float::F32,
         spec_path,
     };
-    let mut ops = vec![];
     // Through feedlin-model's re-export, so a user crate needs no nalgebra dependency of its own (and cannot get a mismatched one).
     let mut items = if self_contained {
         vec![]
@@ -1232,15 +1197,13 @@ pub fn emit(
     if self_contained {
         items.push(support_items(&cx));
     }
-    for item in &plan.items {
-        let (tokens, op) = match item {
-            Item::Matrix(f) => with_ops(matrix_item(&cx, f)),
-            Item::BBeta(s) => with_ops(b_beta_item(&cx, d, *s)),
-            Item::Det(s) => with_ops(det_item(&cx, d, *s)),
-            law => (law_item(&cx, d, law), None),
-        };
-        items.push(tokens);
-        ops.extend(op);
+    for (item, l) in &lowered.items {
+        items.push(match (item, l) {
+            (Item::Matrix(f), Some(l)) => matrix_item(&cx, f, l),
+            (Item::BBeta(s), Some(l)) => b_beta_item(&cx, d, *s, l),
+            (Item::Det(s), Some(l)) => det_item(&cx, d, *s, l),
+            (law, _) => law_item(&cx, d, law),
+        });
     }
     let sizes: std::collections::BTreeSet<usize> =
         plan.systems.iter().map(|&s| beta_shape(d, s).0).collect();
@@ -1258,13 +1221,8 @@ pub fn emit(
     Emitted {
         tokens: quote!(#(#items)*),
         module_doc,
-        ops,
         has_model,
     }
-}
-
-fn with_ops((t, o): (TokenStream, OpCount)) -> (TokenStream, Option<OpCount>) {
-    (t, Some(o))
 }
 
 fn usize_tokens(v: usize) -> TokenStream {

@@ -1,8 +1,9 @@
 //! feedlin-codegen: model spec (TOML) -> symbolic derivation (symbolica) -> optimized Rust feedback-linearising laws.
 //!
 //! Pipeline, one module per stage (see [`generate_with`]): [`spec`] reads the TOML, [`model`] resolves names and parses expressions,
-//! [`mod@derive`] differentiates (through [`sym`], the only module that touches symbolica), [`plan`] decides the functions a model gets,
-//! [`emit`] lowers them through the shared DAG of [`optimize`] into tokens and [`render`] makes the text. [`report`] describes the derivation for people.
+//! [`extend`] prolongs inputs where beta is singular everywhere, [`mod@derive`] differentiates (through [`sym`], the only module that touches symbolica),
+//! [`plan`] decides the functions a model gets, [`lower`] builds each one's DAG ([`optimize`]: sharing, reciprocals, forward mode via [`chain`]) and counts
+//! its operations, [`emit`] turns those into tokens and [`render`] makes the text. [`report`] describes the derivation for people; [`error`] holds the diagnostics.
 //!
 //! In a build script, use [`Builder`]:
 //!
@@ -32,6 +33,7 @@ pub mod error;
 pub mod expr;
 pub mod extend;
 pub mod ident;
+pub mod lower;
 pub mod lu;
 pub mod model;
 pub mod optimize;
@@ -80,7 +82,7 @@ pub fn generate(display_path: &str, text: &str, cas: &sym::Cas) -> Result<Genera
     generate_with(display_path, text, cas, &Options::default())
 }
 
-/// Generates one model from spec text: spec -> model -> (extended model) -> derivation -> plan -> tokens -> text.
+/// Generates one model from spec text: spec -> model -> (extended model) -> derivation -> plan -> lowered DAGs -> tokens -> text.
 pub fn generate_with(
     display_path: &str,
     text: &str,
@@ -97,17 +99,18 @@ pub fn generate_with(
     let mut d = stage.derive("deriving the laws", || derive::derive(cas, &model))?;
     d.warnings.extend(ext_warnings);
     let plan = plan::plan(&model, &d);
+    let lowered = lower::lower(&model, &d, &plan);
     // The path is the user's: generated comments and strings get it with anything unprintable escaped.
     let shown = ident::printable(display_path, false);
     let (emitted, code) = stage.lower(|| {
-        let mut emitted = emit::emit(&model, &d, &plan, &shown, &spec_hash(text), opts);
+        let mut emitted = emit::emit(&model, &d, &plan, &lowered, &shown, &spec_hash(text), opts);
         if let Some(x) = &extension {
             emitted.tokens.extend(emit_extension::tokens(x, &shown));
         }
         let code = render::render(&shown, &emitted.tokens);
         (emitted, code)
     })?;
-    let mut report = report::Report::new(&model, &d, &emitted.ops);
+    let mut report = report::Report::new(&model, &d, &lowered.ops());
     report.extension = extension;
     Ok(Generated {
         name: model.name.clone(),

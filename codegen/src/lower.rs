@@ -1,0 +1,93 @@
+//! Fourth pipeline stage: every computed function of the plan as a DAG (hash-consed and constant-folded, one reciprocal per denominator; forward-mode derivatives where the chain rule applies, [`crate::chain`]) with its operation counts. The emitter only turns these into tokens.
+
+use crate::derive::Derivation;
+use crate::model::Model;
+use crate::optimize::{tree_op_count, Dag, Id, OpCount};
+use crate::plan::{det_expr, linearisation, FnDef, Item, Plan};
+use feedlin_model::System;
+
+/// One function's shared computation: the DAG, one root per output entry (row-major), and the operation counts.
+pub struct Lowered {
+    pub dag: Dag,
+    pub roots: Vec<Id>,
+    pub ops: OpCount,
+}
+
+/// The plan's items in order, each with its lowered computation; laws, alphas and margins call other functions and have none.
+pub struct LoweredPlan<'p> {
+    pub items: Vec<(&'p Item, Option<Lowered>)>,
+}
+
+impl LoweredPlan<'_> {
+    /// Operation counts of every lowered function, in plan order.
+    pub fn ops(&self) -> Vec<&OpCount> {
+        self.items
+            .iter()
+            .filter_map(|(_, l)| l.as_ref().map(|l| &l.ops))
+            .collect()
+    }
+}
+
+/// Lowers every computed item of the plan.
+pub fn lower<'p>(m: &Model, d: &Derivation, plan: &'p Plan) -> LoweredPlan<'p> {
+    let items = plan
+        .items
+        .iter()
+        .map(|item| {
+            let lowered = match item {
+                Item::Matrix(f) => Some(matrix(m, d, f)),
+                Item::BBeta(s) => Some(b_beta(m, d, *s)),
+                Item::Det(s) => Some(det(d, *s)),
+                Item::Law(_) | Item::Alpha(_) | Item::Margin(_) => None,
+            };
+            (item, lowered)
+        })
+        .collect();
+    LoweredPlan { items }
+}
+
+/// A DAG of expressions, one root each.
+fn from_exprs<'e>(exprs: impl Iterator<Item = &'e crate::expr::Expr>) -> (Dag, Vec<Id>) {
+    let mut dag = Dag::default();
+    let roots = exprs.map(|e| dag.add_expr(e)).collect();
+    (dag, roots)
+}
+
+fn counted(name: &str, before: usize, (dag, roots): (Dag, Vec<Id>)) -> Lowered {
+    let ops = OpCount {
+        name: name.into(),
+        before,
+        after: dag.op_count(&roots),
+    };
+    Lowered { dag, roots, ops }
+}
+
+/// A matrix function: b_dot and beta_dot by forward mode on the DAG of b and beta, the others from their expressions.
+fn matrix(m: &Model, d: &Derivation, f: &FnDef) -> Lowered {
+    let built =
+        crate::chain::directional(f.id.name(), m, d).unwrap_or_else(|| from_exprs(f.exprs.iter()));
+    counted(f.id.name(), f.exprs.iter().map(tree_op_count).sum(), built)
+}
+
+/// b and beta of one system together; the full system's by the chain rule on the plant's pieces where it applies.
+fn b_beta(m: &Model, d: &Derivation, s: System) -> Lowered {
+    let fl = linearisation(d, s).expect("planned systems exist");
+    let terms = || fl.b.iter().chain(fl.beta.iter().flatten());
+    let chained = (s == System::Full)
+        .then(|| crate::chain::full_b_beta(m, d))
+        .flatten();
+    let built = chained.unwrap_or_else(|| from_exprs(terms().map(|t| &t.expr)));
+    let before = terms().map(|t| tree_op_count(&t.expr)).sum();
+    counted(&format!("{}b_beta", s.prefix()), before, built)
+}
+
+/// det beta of one system, from its factored form.
+fn det(d: &Derivation, s: System) -> Lowered {
+    let det = &linearisation(d, s).expect("planned").det;
+    let e = det_expr(det);
+    counted(
+        feedlin_model::Function::DetBeta(s).name(),
+        tree_op_count(&det.expr),
+        from_exprs(std::iter::once(&e)),
+    )
+}
