@@ -805,6 +805,13 @@ fn names_and_descs(m: &Model, list: &[SymId]) -> (Vec<String>, Vec<String>) {
 
 /// Dimension consts, names, relative degrees and `Params`.
 fn header_items(cx: &Cx, d: &Derivation, opts: &Options) -> TokenStream {
+    let shapes = shape_consts(cx, d);
+    let params = params_struct(cx, opts);
+    quote!(#shapes #params)
+}
+
+/// Sizes, names, descriptions and relative degrees as constants.
+fn shape_consts(cx: &Cx, d: &Derivation) -> TokenStream {
     let m = cx.m;
     let n = |v: usize| Literal::usize_unsuffixed(v);
     let (nx, nu, na, nua, np) = (
@@ -827,36 +834,6 @@ fn header_items(cx: &Cx, d: &Derivation, opts: &Options) -> TokenStream {
         .unwrap_or_default();
     let (pn, _) = names_and_descs(m, &m.params);
     let r: Vec<Literal> = d.plant.r.iter().map(|&x| n(x)).collect();
-    let ft = &cx.ft;
-    let pdef: Vec<TokenStream> = m.params.iter().map(|&k| lit(m.syms[k].default)).collect();
-    let pfields: Vec<Ident> = m.params.iter().map(|&k| ident(m.sym_name(k))).collect();
-    let pdocs: Vec<TokenStream> = m
-        .params
-        .iter()
-        .map(|&k| {
-            docs(&format!(
-                "Parameter `{}` (spec default {}; {} line {}).",
-                m.sym_name(k),
-                m.syms[k].default,
-                cx.spec_path,
-                m.syms[k].line
-            ))
-        })
-        .collect();
-    let pidx: Vec<Literal> = (0..m.params.len()).map(Literal::usize_unsuffixed).collect();
-    // A model without parameters never reads the slice.
-    let p_arg = if m.params.is_empty() {
-        format_ident!("_p")
-    } else {
-        format_ident!("p")
-    };
-    let serde = match opts.serde.as_deref() {
-        None => quote!(),
-        Some("") => quote!(#[derive(serde::Serialize, serde::Deserialize)]),
-        Some(feature) => {
-            quote!(#[cfg_attr(feature = #feature, derive(serde::Serialize, serde::Deserialize))])
-        }
-    };
     quote! {
         /// Number of plant states.
         pub const NX: usize = #nx;
@@ -892,6 +869,43 @@ fn header_items(cx: &Cx, d: &Derivation, opts: &Options) -> TokenStream {
         pub const PARAM_NAMES: [&str; NP] = [#(#pn),*];
         /// Relative degree of each output (plant).
         pub const RELATIVE_DEGREES: [usize; NU] = [#(#r),*];
+    }
+}
+
+/// The `Params` struct with the spec's defaults and its slice conversions.
+fn params_struct(cx: &Cx, opts: &Options) -> TokenStream {
+    let m = cx.m;
+    let ft = &cx.ft;
+    let pdef: Vec<TokenStream> = m.params.iter().map(|&k| lit(m.syms[k].default)).collect();
+    let pfields: Vec<Ident> = m.params.iter().map(|&k| ident(m.sym_name(k))).collect();
+    let pdocs: Vec<TokenStream> = m
+        .params
+        .iter()
+        .map(|&k| {
+            docs(&format!(
+                "Parameter `{}` (spec default {}; {} line {}).",
+                m.sym_name(k),
+                m.syms[k].default,
+                cx.spec_path,
+                m.syms[k].line
+            ))
+        })
+        .collect();
+    let pidx: Vec<Literal> = (0..m.params.len()).map(Literal::usize_unsuffixed).collect();
+    // A model without parameters never reads the slice.
+    let p_arg = if m.params.is_empty() {
+        format_ident!("_p")
+    } else {
+        format_ident!("p")
+    };
+    let serde = match opts.serde.as_deref() {
+        None => quote!(),
+        Some("") => quote!(#[derive(serde::Serialize, serde::Deserialize)]),
+        Some(feature) => {
+            quote!(#[cfg_attr(feature = #feature, derive(serde::Serialize, serde::Deserialize))])
+        }
+    };
+    quote! {
         /// Parameters of the model, defaults from the spec.
         #[derive(Clone, Copy, Debug, PartialEq)]
         #serde
