@@ -978,6 +978,54 @@ fn support_items(cx: &Cx) -> TokenStream {
     }
 }
 
+/// `[actuators.limits]` as `feedlin_model::Limit` entries, for the runtime's input saturation and state stops.
+fn limit_tokens(m: &Model) -> Vec<TokenStream> {
+    m.actuators
+        .iter()
+        .flat_map(|a| &a.limits)
+        .map(|l| {
+            let on = if l.input {
+                quote!(::feedlin_model::LimitOn::Input)
+            } else {
+                quote!(::feedlin_model::LimitOn::State)
+            };
+            let (index, min, max) = (Literal::usize_unsuffixed(l.index), lit(l.min), lit(l.max));
+            quote!(::feedlin_model::Limit { on: #on, index: #index, min: #min, max: #max })
+        })
+        .collect()
+}
+
+/// The spec's `[scenario]` as a `feedlin_model::Scenario` (or `None`).
+fn scenario_tokens(m: &Model) -> TokenStream {
+    match &m.scenario {
+        None => quote!(None),
+        Some(sc) => {
+            let pairs = |v: &[(usize, f64)]| -> Vec<TokenStream> {
+                v.iter()
+                    .map(|&(i, x)| {
+                        let (i, x) = (Literal::usize_unsuffixed(i), lit(x));
+                        quote!((#i, #x))
+                    })
+                    .collect()
+            };
+            let (ini, rf, tr, wc) = (
+                pairs(&sc.initial),
+                pairs(&sc.reference),
+                pairs(&sc.trim),
+                pairs(&sc.crossover),
+            );
+            let t_end = match sc.t_end {
+                Some(t) => {
+                    let t = lit(t);
+                    quote!(Some(#t))
+                }
+                None => quote!(None),
+            };
+            quote!(Some(::feedlin_model::Scenario { initial: &[#(#ini),*], reference: &[#(#rf),*], trim: &[#(#tr),*], crossover: &[#(#wc),*], t_end: #t_end }))
+        }
+    }
+}
+
 /// The `Model` implementation: the function table, the check relations and the slice-level dispatch.
 fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) -> TokenStream {
     let m = cx.m;
@@ -1016,48 +1064,8 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
     let zdf = n(d.act.as_ref().map_or(0, |a| a.full.zero_dynamics_dim()));
     let pdef: Vec<TokenStream> = m.params.iter().map(|&k| lit(m.syms[k].default)).collect();
     let (name, spec_path) = (&m.name, cx.spec_path);
-    // [actuators.limits] as data for the runtime (input saturation, state stops).
-    let limits: Vec<TokenStream> = m
-        .actuators
-        .iter()
-        .flat_map(|a| &a.limits)
-        .map(|l| {
-            let on = if l.input {
-                quote!(::feedlin_model::LimitOn::Input)
-            } else {
-                quote!(::feedlin_model::LimitOn::State)
-            };
-            let (index, min, max) = (Literal::usize_unsuffixed(l.index), lit(l.min), lit(l.max));
-            quote!(::feedlin_model::Limit { on: #on, index: #index, min: #min, max: #max })
-        })
-        .collect();
-    let scenario = match &m.scenario {
-        None => quote!(None),
-        Some(sc) => {
-            let pairs = |v: &[(usize, f64)]| -> Vec<TokenStream> {
-                v.iter()
-                    .map(|&(i, x)| {
-                        let (i, x) = (Literal::usize_unsuffixed(i), lit(x));
-                        quote!((#i, #x))
-                    })
-                    .collect()
-            };
-            let (ini, rf, tr, wc) = (
-                pairs(&sc.initial),
-                pairs(&sc.reference),
-                pairs(&sc.trim),
-                pairs(&sc.crossover),
-            );
-            let t_end = match sc.t_end {
-                Some(t) => {
-                    let t = lit(t);
-                    quote!(Some(#t))
-                }
-                None => quote!(None),
-            };
-            quote!(Some(::feedlin_model::Scenario { initial: &[#(#ini),*], reference: &[#(#rf),*], trim: &[#(#tr),*], crossover: &[#(#wc),*], t_end: #t_end }))
-        }
-    };
+    let limits = limit_tokens(m);
+    let scenario = scenario_tokens(m);
     quote! {
         /// This model in the registry.
         pub struct ThisModel;
