@@ -3,15 +3,12 @@
 
 #[cfg(feature = "cli")]
 pub mod cli;
+pub mod control;
 pub mod eval;
 pub mod integrate;
-pub mod lqr;
-pub mod lsdp;
 pub mod plot;
 pub mod point;
-pub mod riccati;
 pub mod sim;
-pub mod statespace;
 pub mod verify;
 
 pub use feedlin_model::{

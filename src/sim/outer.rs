@@ -2,19 +2,19 @@
 //!
 //! Two kinds:
 //! - [`ControllerKind::Lsdp`]: the Glover-McFarlane loop-shaping controller of
-//!   trirotor-reference.md section 5 ([`crate::lsdp::integrator_chain_design`]), a dynamic
+//!   trirotor-reference.md section 5 ([`crate::control::lsdp::integrator_chain_design`]), a dynamic
 //!   controller in positive feedback v = K (y - r). Its feedthrough is zero (W1 K_inf with K_inf
 //!   strictly proper), so v' = C (A x_k + B e) needs only the controller state and the error.
 //! - [`ControllerKind::Place`]: static pole placement on the normal-form coordinates
 //!   zeta = T(x), v_i = -sum_j k_j (zeta_ij - zeta_ref_ij), all r poles at -wc
-//!   ([`crate::lqr::chain_gains_repeated`]); v' follows from zeta' = (zeta_2, ..., y^(r)).
+//!   ([`crate::control::lqr::chain_gains_repeated`]); v' follows from zeta' = (zeta_2, ..., y^(r)).
 //! - [`ControllerKind::Lqr`]: the same static structure with the LQR gain of the chain for
-//!   J = integral of y^2 + wc^(-2r) v^2, from the Riccati equation ([`crate::lqr::lqr`]); by the
+//!   J = integral of y^2 + wc^(-2r) v^2, from the Riccati equation ([`crate::control::lqr::lqr`]); by the
 //!   symmetric root locus its closed-loop poles lie on a Butterworth pattern of radius wc.
 
-use crate::lqr::chain_gains_repeated;
-use crate::lsdp::{integral_chain_design, integrator_chain_design};
-use crate::statespace::StateSpace;
+use crate::control::lqr::chain_gains_repeated;
+use crate::control::lsdp::{integral_chain_design, integrator_chain_design};
+use crate::control::statespace::StateSpace;
 use nalgebra::DMatrix;
 
 /// Which outer-loop design to use.
@@ -152,7 +152,7 @@ impl Outer {
                     let chain = StateSpace::integrator_chain(order);
                     let q = chain.c.transpose() * &chain.c;
                     let rho = DMatrix::from_element(1, 1, w.powi(-2 * order as i32));
-                    let k = crate::lqr::lqr(&chain.a, &chain.b, &q, &rho)
+                    let k = crate::control::lqr::lqr(&chain.a, &chain.b, &q, &rho)
                         .map_err(|e| format!("LQR design for 1/s^{order} at wc {w}: {e}"))?
                         .k;
                     channels.push(Channel::Static {
@@ -395,7 +395,7 @@ mod tests {
             let chain = StateSpace::integrator_chain(order);
             let k = DMatrix::from_row_slice(1, order, gains);
             let acl = &chain.a - &chain.b * k;
-            for ev in crate::statespace::eigenvalues(&acl).unwrap() {
+            for ev in crate::control::statespace::eigenvalues(&acl).unwrap() {
                 assert!(ev.re < 0.0, "unstable pole {ev}");
                 assert!(
                     (ev.norm() - w).abs() < 1e-6 * w,

@@ -5,8 +5,8 @@
 //! poles needs no matrix algebra: the gains are the coefficients of the desired characteristic
 //! polynomial.
 
-use crate::riccati::{care, CareSolution, RiccatiError};
-use crate::statespace::StateSpace;
+use super::riccati::{care, CareSolution, RiccatiError};
+use super::statespace::StateSpace;
 use nalgebra::{Complex, DMatrix};
 use std::fmt;
 
@@ -183,7 +183,7 @@ pub fn place_siso(sys: &StateSpace, poles: &[Complex<f64>]) -> Result<DMatrix<f6
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::statespace::eigenvalues;
+    use crate::control::statespace::eigenvalues;
 
     /// Every wanted pole has a distinct computed eigenvalue within tol.
     fn same_set(got: &[Complex<f64>], want: &[Complex<f64>], tol: f64) -> bool {

@@ -14,7 +14,7 @@
 //! imaginary axis. Picking eigenvectors of H directly is avoided: it is fragile for repeated
 //! or close eigenvalues, which integrator chains produce.
 
-use crate::statespace::{eigenvalues, spectral_abscissa};
+use super::statespace::{eigenvalues, spectral_abscissa};
 use nalgebra::{Complex, DMatrix};
 use std::fmt;
 

@@ -12,8 +12,8 @@
 //! 2nd ed., section 9.4.2). The final controller is K = W1 K_inf, used in positive feedback
 //! v = K (y - r).
 
-use crate::riccati::{care, care_filter, RiccatiError};
-use crate::statespace::{eigenvalues, StateSpace, StateSpaceError};
+use super::riccati::{care, care_filter, RiccatiError};
+use super::statespace::{eigenvalues, StateSpace, StateSpaceError};
 use nalgebra::DMatrix;
 use std::fmt;
 
