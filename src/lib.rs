@@ -9,6 +9,7 @@ pub mod integrate;
 pub mod plot;
 pub mod point;
 pub mod sim;
+pub mod solve;
 pub mod verify;
 
 pub use feedlin_model::{

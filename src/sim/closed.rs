@@ -12,6 +12,7 @@
 
 use super::reference::Trajectory;
 use super::{inner, Config, Outer};
+use crate::solve::{lu_solve, Newton, NewtonError};
 use feedlin_model::{Args, Model, ModelInfo};
 use std::cell::RefCell;
 
@@ -20,6 +21,12 @@ use std::cell::RefCell;
 pub enum Stop {
     Singular(String),
     Diverged(String),
+}
+
+impl std::fmt::Display for Stop {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.message())
+    }
 }
 
 impl Stop {
@@ -154,7 +161,6 @@ pub struct Buf {
     b_dot: Vec<f64>,
     beta_dot: Vec<f64>,
     rhs: Vec<f64>,
-    lu: Vec<f64>,
     /// Case 3: inner reference y_d = reference(u) and the tracked actuator outputs.
     pub yd: Vec<f64>,
     pub ya: Vec<f64>,
@@ -165,13 +171,10 @@ pub struct Buf {
     va: Vec<f64>,
     gains: Vec<f64>,
     work: Vec<f64>,
-    // Case 2's Newton iteration on act_t.
+    // Case 2's Newton iteration on act_t: its target, solution and work space.
     n_target: Vec<f64>,
-    n_f0: Vec<f64>,
-    n_fp: Vec<f64>,
-    n_xp: Vec<f64>,
-    n_jac: Vec<f64>,
     n_xa: Vec<f64>,
+    newton: Newton,
     tmp: Vec<f64>,
 }
 
@@ -196,60 +199,6 @@ pub struct Closed<'a> {
 
 fn need(id: Option<usize>) -> Result<usize, Stop> {
     id.ok_or_else(|| Stop::Singular("the model lacks a generated function this case needs".into()))
-}
-
-/// Solves a x = b in place (a row-major n x n, overwritten by its LU factors) with the elimination order of nalgebra's partial-pivoting LU, so results match the allocating solve it replaces.
-fn lu_solve(a: &mut [f64], n: usize, b: &mut [f64]) -> Result<(), String> {
-    for i in 0..n {
-        let mut piv = i;
-        for r in i + 1..n {
-            if a[r * n + i].abs() > a[piv * n + i].abs() {
-                piv = r;
-            }
-        }
-        let diag = a[piv * n + i];
-        if diag == 0.0 {
-            continue;
-        }
-        if piv != i {
-            for c in 0..n {
-                a.swap(i * n + c, piv * n + c);
-            }
-            b.swap(i, piv);
-        }
-        let inv = 1.0 / diag;
-        for r in i + 1..n {
-            a[r * n + i] *= inv;
-        }
-        for c in i + 1..n {
-            let p = a[i * n + c];
-            for r in i + 1..n {
-                a[r * n + c] += -p * a[r * n + i];
-            }
-        }
-    }
-    for i in 0..n {
-        let coeff = b[i];
-        for r in i + 1..n {
-            b[r] += -coeff * a[r * n + i];
-        }
-    }
-    for i in (0..n).rev() {
-        let d = a[i * n + i];
-        if d == 0.0 {
-            return Err("matrix is singular".into());
-        }
-        let coeff = b[i] / d;
-        b[i] = coeff;
-        for r in 0..i {
-            b[r] += -coeff * a[r * n + i];
-        }
-    }
-    if b.iter().all(|v| v.is_finite()) {
-        Ok(())
-    } else {
-        Err("solution is not finite".into())
-    }
 }
 
 impl<'a> Closed<'a> {
@@ -302,7 +251,6 @@ impl<'a> Closed<'a> {
             b_dot: z(ny),
             beta_dot: z(ny * nu),
             rhs: z(nu.max(nua).max(na)),
-            lu: z(nu.max(nua).pow(2).max(na * na)),
             yd: z(nua),
             ya: z(nua),
             jac: z(nua * nu),
@@ -313,11 +261,8 @@ impl<'a> Closed<'a> {
             gains: vec![cfg.inner_gain; rmax],
             work: z(3 * rmax + 3),
             n_target: z(na),
-            n_f0: z(na),
-            n_fp: z(na),
-            n_xp: z(na),
-            n_jac: z(na * na),
             n_xa: z(na),
+            newton: Newton::new(na),
             tmp: z(n + na + outer.nk()),
         };
         Closed {
@@ -505,15 +450,9 @@ impl<'a> Closed<'a> {
         Ok(())
     }
 
-    /// Case 2: the actuator state whose normal-form coordinates are (y_d, 0, ...), by Newton's method on act_t from 0 with a forward-difference Jacobian; into `b.n_xa`.
+    /// Case 2: the actuator state whose normal-form coordinates are (y_d, 0, ...), by Newton's method on act_t from 0; into `b.n_xa`.
     fn actuator_state_for(&self, b: &mut Buf) -> Result<(), Stop> {
-        let na = self.na;
-        let mut row = 0;
-        for (i, &r) in self.ra.iter().enumerate() {
-            b.n_target[row] = b.yd[i];
-            b.n_target[row + 1..row + r].fill(0.0);
-            row += r;
-        }
+        super::trim_target(&self.ra, &b.yd, &mut b.n_target);
         let at = |xa: &[f64], out: &mut [f64]| {
             self.call(
                 self.ids.act_t,
@@ -526,33 +465,12 @@ impl<'a> Closed<'a> {
             )
         };
         b.n_xa.fill(0.0);
-        let scale = b.n_target.iter().fold(1.0f64, |m, v| m.max(v.abs()));
-        for _ in 0..50 {
-            at(&b.n_xa, &mut b.n_f0)?;
-            for i in 0..na {
-                b.rhs[i] = b.n_f0[i] - b.n_target[i];
-            }
-            if b.rhs[..na].iter().all(|r| r.abs() < 1e-12 * scale) {
-                return Ok(());
-            }
-            for k in 0..na {
-                let h = 1e-6 * (1.0 + b.n_xa[k].abs());
-                b.n_xp.copy_from_slice(&b.n_xa);
-                b.n_xp[k] += h;
-                at(&b.n_xp, &mut b.n_fp)?;
-                for r in 0..na {
-                    b.n_jac[r * na + k] = (b.n_fp[r] - b.n_f0[r]) / h;
-                }
-            }
-            lu_solve(&mut b.n_jac, na, &mut b.rhs[..na])
-                .map_err(|_| Stop::Singular("actuator trim: act_t Jacobian is singular".into()))?;
-            for k in 0..na {
-                b.n_xa[k] -= b.rhs[k];
-            }
-        }
-        Err(Stop::Singular(
-            "actuator trim: Newton on act_t did not converge".into(),
-        ))
+        b.newton
+            .solve(at, &b.n_target, &mut b.n_xa)
+            .map_err(|e| match e {
+                NewtonError::Eval(stop) => stop,
+                e => Stop::Singular(format!("actuator trim: Newton on act_t: {e}")),
+            })
     }
 
     /// Case 3's inner loop: u_a into `b.ua`, the command-filter rates into `b.dxf`, y_d and y_a recorded.
@@ -598,9 +516,7 @@ impl<'a> Closed<'a> {
             b.rhs[i] = b.v_dot[i] - b.b_dot[i] - acc;
         }
         // u' = beta^-1 (v' - b' - beta' u), into rhs.
-        b.lu[..m * m].copy_from_slice(&b.beta);
-        lu_solve(&mut b.lu[..m * m], m, &mut b.rhs[..m])
-            .map_err(|e| Stop::Singular(format!("u': beta {e}")))?;
+        lu_solve(&b.beta, &mut b.rhs[..m]).map_err(|e| Stop::Singular(format!("u': beta {e}")))?;
         self.call(ids.reference, Args { u: &b.u_law, ..ax }, false, &mut b.yd)?;
         self.call(
             ids.reference_jacobian,
@@ -633,8 +549,7 @@ impl<'a> Closed<'a> {
         for i in 0..ma {
             b.ua[i] = b.va[i] - b.act_b[i];
         }
-        b.lu[..ma * ma].copy_from_slice(&b.act_beta);
-        lu_solve(&mut b.lu[..ma * ma], ma, &mut b.ua)
+        lu_solve(&b.act_beta, &mut b.ua)
             .map_err(|e| Stop::Singular(format!("actuator law: act_beta {e}")))
     }
 
@@ -724,26 +639,5 @@ impl<'a> Closed<'a> {
             s[off + k] = dx[off + k] * self.cfg.filter_tau;
         }
         Ok(())
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use nalgebra::{DMatrix, DVector};
-
-    #[test]
-    fn in_place_lu_matches_nalgebra_bit_for_bit() {
-        let a = [4.0, -2.0, 1.5, 3.0, 0.1, 7.0, -2.2, 5.5, 0.3];
-        let rhs = [1.0, -3.0, 2.5];
-        let expect = DMatrix::from_row_slice(3, 3, &a)
-            .lu()
-            .solve(&DVector::from_column_slice(&rhs))
-            .unwrap();
-        let (mut m, mut b) = (a, rhs);
-        lu_solve(&mut m, 3, &mut b).unwrap();
-        assert_eq!(&b[..], expect.as_slice());
-        let mut z = [1.0, 2.0, 2.0, 4.0];
-        assert!(lu_solve(&mut z, 2, &mut [1.0, 1.0]).is_err());
     }
 }

@@ -51,10 +51,10 @@ pub mod sweep;
 
 use crate::eval::call_named as call;
 use crate::integrate::{dp45, rk4, Dp45Options, EventKind, Span};
+use crate::solve::{Newton, NewtonError};
 pub use closed::Limits;
 use closed::{Closed, Stop};
-use feedlin_model::{Args, Model};
-use nalgebra::{DMatrix, DVector};
+use feedlin_model::{Args, Function, Model, System};
 pub use outer::ControllerKind;
 use outer::Outer;
 use reference::Trajectory;
@@ -202,54 +202,41 @@ pub struct Scenario {
     pub y_ref: Vec<f64>,
 }
 
-/// Actuator state whose actuator normal-form coordinates are (y_a, 0, ..., 0): Newton on act_t with a finite-difference Jacobian (act_t is the identity for the tri-rotor, so one step).
+/// The actuator normal-form coordinates (y_a, 0, ..., 0) per channel, into `target`: the actuators at rest at outputs `ya`.
+pub(crate) fn trim_target(ra: &[usize], ya: &[f64], target: &mut [f64]) {
+    let mut row = 0;
+    for (i, &r) in ra.iter().enumerate() {
+        target[row] = ya[i];
+        target[row + 1..row + r].fill(0.0);
+        row += r;
+    }
+}
+
+/// Actuator state whose actuator normal-form coordinates are (y_a, 0, ..., 0): Newton on act_t from 0 (act_t is the identity for the tri-rotor, so one step).
 fn actuator_state_for(model: &dyn Model, ya: &[f64], p: &[f64]) -> Result<Vec<f64>, String> {
     let info = model.info();
     let na = info.actuator_state_names.len();
-    let ra = info.actuator_relative_degrees;
-    let mut target = Vec::with_capacity(na);
-    for (i, &r) in ra.iter().enumerate() {
-        target.push(ya[i]);
-        target.extend(std::iter::repeat_n(0.0, r - 1));
-    }
-    let at = |xa: &[f64]| {
-        call(
-            model,
-            "act_t",
-            &Args {
-                xa,
-                p,
-                ..Default::default()
-            },
-        )
+    let mut target = vec![0.0; na];
+    trim_target(info.actuator_relative_degrees, ya, &mut target);
+    let id = Function::T(System::Actuator);
+    let at = |xa: &[f64], out: &mut [f64]| {
+        let a = Args {
+            xa,
+            p,
+            ..Default::default()
+        };
+        model
+            .call_fn(id, &a, out)
+            .map_err(|e| format!("{}: {e}", id.name()))
     };
     let mut xa = vec![0.0; na];
-    for _ in 0..50 {
-        let f0 = at(&xa)?;
-        let res: Vec<f64> = f0.iter().zip(&target).map(|(a, b)| a - b).collect();
-        let scale = target.iter().fold(1.0f64, |m, v| m.max(v.abs()));
-        if res.iter().all(|r| r.abs() < 1e-12 * scale) {
-            return Ok(xa);
-        }
-        let mut j = DMatrix::zeros(na, na);
-        for k in 0..na {
-            let h = 1e-6 * (1.0 + xa[k].abs());
-            let mut xp = xa.clone();
-            xp[k] += h;
-            let fp = at(&xp)?;
-            for r in 0..na {
-                j[(r, k)] = (fp[r] - f0[r]) / h;
-            }
-        }
-        let step = j
-            .lu()
-            .solve(&DVector::from_vec(res))
-            .ok_or("actuator trim: act_t Jacobian is singular")?;
-        for k in 0..na {
-            xa[k] -= step[k];
-        }
-    }
-    Err("actuator trim: Newton on act_t did not converge".into())
+    Newton::new(na)
+        .solve(at, &target, &mut xa)
+        .map_err(|e| match e {
+            NewtonError::Eval(m) => m,
+            e => format!("actuator trim: Newton on act_t: {e}"),
+        })?;
+    Ok(xa)
 }
 
 /// Actuator trim for plant input u: reference(u) turned into actuator states.
@@ -266,25 +253,20 @@ fn trim(model: &dyn Model, u: &[f64], p: &[f64]) -> Result<Vec<f64>, String> {
     actuator_state_for(model, &ya, p)
 }
 
-/// The scenario of the module doc.
 /// The state with the outputs of `x0` and all their derivatives zero, found by Newton's method on the normal-form coordinates T(x);
 /// `None` when T does not determine the state (zero dynamics) or Newton does not converge.
 fn rest_state(model: &dyn Model, p: &[f64], x0: &[f64]) -> Option<Vec<f64>> {
     let info = model.info();
     let n = x0.len();
-    let t = |x: &[f64]| {
-        call(
-            model,
-            "t",
-            &Args {
-                x,
-                p,
-                ..Default::default()
-            },
-        )
-        .ok()
-    };
-    let mut target = t(x0)?;
+    let id = Function::T(System::Plant);
+    fn at<'a>(x: &'a [f64], p: &'a [f64]) -> Args<'a> {
+        Args {
+            x,
+            p,
+            ..Default::default()
+        }
+    }
+    let mut target = crate::eval::call(model, id, &at(x0, p)).ok()?;
     if target.len() != n {
         return None;
     }
@@ -293,32 +275,13 @@ fn rest_state(model: &dyn Model, p: &[f64], x0: &[f64]) -> Option<Vec<f64>> {
         target[row + 1..row + r].iter_mut().for_each(|v| *v = 0.0);
         row += r;
     }
+    let t = |x: &[f64], out: &mut [f64]| model.call_fn(id, &at(x, p), out);
     let mut x = x0.to_vec();
-    for _ in 0..50 {
-        let tx = t(&x)?;
-        let res = DVector::from_iterator(n, tx.iter().zip(&target).map(|(a, b)| a - b));
-        let scale = target.iter().chain(&tx).fold(1.0f64, |m, v| m.max(v.abs()));
-        if res.amax() <= 1e-12 * scale {
-            return x.iter().all(|v| v.is_finite()).then_some(x);
-        }
-        // Jacobian of T by central differences.
-        let mut jac = DMatrix::zeros(n, n);
-        for j in 0..n {
-            let h = 1e-6 * x[j].abs().max(1.0);
-            let (mut xp, mut xm) = (x.clone(), x.clone());
-            xp[j] += h;
-            xm[j] -= h;
-            let (tp, tm) = (t(&xp)?, t(&xm)?);
-            for i in 0..n {
-                jac[(i, j)] = (tp[i] - tm[i]) / (2.0 * h);
-            }
-        }
-        let step = jac.lu().solve(&res)?;
-        x.iter_mut().zip(step.iter()).for_each(|(xi, d)| *xi -= d);
-    }
-    None
+    Newton::new(n).solve(t, &target, &mut x).ok()?;
+    Some(x)
 }
 
+/// The scenario of the module doc.
 pub fn scenario(model: &dyn Model, cfg: &Config) -> Result<Scenario, String> {
     let info = model.info();
     let n = info.state_names.len();

@@ -1,0 +1,241 @@
+//! The runtime's two equation solvers: one dense linear solve ([`lu_solve`], nalgebra's partial-pivoting LU) and one Newton iteration ([`Newton`], central-difference Jacobian), both without allocation for the sizes models have, so the closed loop can use them.
+//!
+//! The generated laws do not use these: they carry their own guarded solve (`feedlin_model::solve`), which
+//! row-equilibrates and refuses a numerically singular decoupling matrix. Here the callers have
+//! already evaluated a law at the same point (u' in Case 3 solves with the beta the law just
+//! accepted) or want plain Newton steps (scenario set-up, Case 2's actuator command).
+
+use nalgebra::{DMatrix, DVector, SMatrix, SVector};
+use std::fmt;
+
+/// Why [`lu_solve`] gave no solution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SolveError {
+    /// A zero pivot: the matrix is singular.
+    Singular,
+    /// The solution has a NaN or infinite entry.
+    NonFinite,
+}
+
+impl fmt::Display for SolveError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            SolveError::Singular => write!(f, "matrix is singular"),
+            SolveError::NonFinite => write!(f, "solution is not finite"),
+        }
+    }
+}
+
+impl std::error::Error for SolveError {}
+
+/// Solves a x = b for x (into `b`), with `a` row-major and b.len() x b.len().
+///
+/// nalgebra's LU with partial pivoting, on the stack for up to 12 unknowns (every bundled model's
+/// inputs and actuator states) and on the heap beyond; the same operations in the same order
+/// either way, so the results do not depend on the size class.
+pub fn lu_solve(a: &[f64], b: &mut [f64]) -> Result<(), SolveError> {
+    let n = b.len();
+    assert_eq!(a.len(), n * n, "lu_solve: matrix is not {n} x {n}");
+    // Concrete sizes, so each arm is nalgebra's stack LU of that size.
+    macro_rules! by_size {
+        ($($k:literal)*) => {
+            match n {
+                0 => true,
+                $($k => {
+                    let lu = SMatrix::<f64, $k, $k>::from_row_slice(a).lu();
+                    let mut x = SVector::<f64, $k>::from_column_slice(b);
+                    let ok = lu.solve_mut(&mut x);
+                    b.copy_from_slice(x.as_slice());
+                    ok
+                })*
+                _ => {
+                    let lu = DMatrix::from_row_slice(n, n, a).lu();
+                    let mut x = DVector::from_column_slice(b);
+                    let ok = lu.solve_mut(&mut x);
+                    b.copy_from_slice(x.as_slice());
+                    ok
+                }
+            }
+        };
+    }
+    if !by_size!(1 2 3 4 5 6 7 8 9 10 11 12) {
+        return Err(SolveError::Singular);
+    }
+    if b.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(SolveError::NonFinite)
+    }
+}
+
+/// Why [`Newton::solve`] stopped without a solution.
+#[derive(Clone, Debug, PartialEq)]
+pub enum NewtonError<E> {
+    /// The function could not be evaluated.
+    Eval(E),
+    /// The Jacobian is singular at an iterate.
+    Singular,
+    /// No convergence within [`Newton::MAX_ITER`] steps.
+    NotConverged,
+    /// The solution has a NaN or infinite entry.
+    NonFinite,
+}
+
+impl<E: fmt::Display> fmt::Display for NewtonError<E> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            NewtonError::Eval(e) => write!(f, "{e}"),
+            NewtonError::Singular => write!(f, "Jacobian is singular"),
+            NewtonError::NotConverged => {
+                write!(f, "no convergence in {} steps", Newton::MAX_ITER)
+            }
+            NewtonError::NonFinite => write!(f, "solution is not finite"),
+        }
+    }
+}
+
+/// Newton's method for f(x) = target (n equations in n unknowns) with a central-difference Jacobian; holds its work space, so repeated solves do not allocate.
+#[derive(Clone, Debug, Default)]
+pub struct Newton {
+    f0: Vec<f64>,
+    fp: Vec<f64>,
+    fm: Vec<f64>,
+    xp: Vec<f64>,
+    jac: Vec<f64>,
+    step: Vec<f64>,
+}
+
+impl Newton {
+    pub const MAX_ITER: usize = 50;
+    /// Converged when every |f(x) - target| is at most this times the largest of 1, |target| and |f(x)|.
+    pub const TOL: f64 = 1e-12;
+
+    /// Work space for n unknowns.
+    pub fn new(n: usize) -> Newton {
+        let z = || vec![0.0; n];
+        Newton {
+            f0: z(),
+            fp: z(),
+            fm: z(),
+            xp: z(),
+            jac: vec![0.0; n * n],
+            step: z(),
+        }
+    }
+
+    /// Iterates from `x` (overwritten by the solution); `f` writes f(x) into its second argument.
+    pub fn solve<E>(
+        &mut self,
+        mut f: impl FnMut(&[f64], &mut [f64]) -> Result<(), E>,
+        target: &[f64],
+        x: &mut [f64],
+    ) -> Result<(), NewtonError<E>> {
+        let n = x.len();
+        assert!(
+            self.f0.len() == n && target.len() == n,
+            "Newton: work space, target and x sizes differ"
+        );
+        for _ in 0..Self::MAX_ITER {
+            f(x, &mut self.f0).map_err(NewtonError::Eval)?;
+            let scale = target
+                .iter()
+                .chain(&self.f0)
+                .fold(1.0f64, |m, v| m.max(v.abs()));
+            for ((r, a), b) in self.step.iter_mut().zip(&self.f0).zip(target) {
+                *r = a - b;
+            }
+            if self.step.iter().all(|r| r.abs() <= Self::TOL * scale) {
+                return if x.iter().all(|v| v.is_finite()) {
+                    Ok(())
+                } else {
+                    Err(NewtonError::NonFinite)
+                };
+            }
+            self.jacobian(&mut f, x)?;
+            lu_solve(&self.jac, &mut self.step).map_err(|_| NewtonError::Singular)?;
+            x.iter_mut().zip(&self.step).for_each(|(xi, d)| *xi -= d);
+        }
+        Err(NewtonError::NotConverged)
+    }
+
+    /// The Jacobian of f at x by central differences (step 1e-6 max(|x_j|, 1)), row-major into `jac`.
+    fn jacobian<E>(
+        &mut self,
+        f: &mut impl FnMut(&[f64], &mut [f64]) -> Result<(), E>,
+        x: &[f64],
+    ) -> Result<(), NewtonError<E>> {
+        let n = x.len();
+        for j in 0..n {
+            let h = 1e-6 * x[j].abs().max(1.0);
+            self.xp.copy_from_slice(x);
+            self.xp[j] += h;
+            f(&self.xp, &mut self.fp).map_err(NewtonError::Eval)?;
+            self.xp[j] = x[j] - h;
+            f(&self.xp, &mut self.fm).map_err(NewtonError::Eval)?;
+            for i in 0..n {
+                self.jac[i * n + j] = (self.fp[i] - self.fm[i]) / (2.0 * h);
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use feedlin_model::Rng;
+
+    #[test]
+    fn lu_solve_matches_nalgebra_lu_bit_for_bit_in_both_size_classes() {
+        let mut rng = Rng(7);
+        for n in 1..=14 {
+            let a: Vec<f64> = (0..n * n).map(|_| rng.signed(0.1, 3.0)).collect();
+            let rhs: Vec<f64> = (0..n).map(|_| rng.signed(0.1, 3.0)).collect();
+            let expect = DMatrix::from_row_slice(n, n, &a)
+                .lu()
+                .solve(&DVector::from_column_slice(&rhs))
+                .unwrap();
+            let mut b = rhs.clone();
+            lu_solve(&a, &mut b).unwrap();
+            assert_eq!(&b[..], expect.as_slice(), "n = {n}");
+        }
+    }
+
+    #[test]
+    fn singular_matrix_is_an_error() {
+        let mut b = [1.0, 1.0];
+        assert_eq!(
+            lu_solve(&[1.0, 2.0, 2.0, 4.0], &mut b),
+            Err(SolveError::Singular)
+        );
+    }
+
+    #[test]
+    fn newton_finds_the_root_of_a_coupled_nonlinear_system() {
+        // x0^2 + x1 = 3, x0 - x1^3 = 1 - 8 has the root (1, 2) near (0.5, 1.5).
+        let f = |x: &[f64], out: &mut [f64]| -> Result<(), ()> {
+            out[0] = x[0] * x[0] + x[1];
+            out[1] = x[0] - x[1].powi(3);
+            Ok(())
+        };
+        let mut x = [0.5, 1.5];
+        Newton::new(2).solve(f, &[3.0, -7.0], &mut x).unwrap();
+        assert!(
+            (x[0] - 1.0).abs() < 1e-12 && (x[1] - 2.0).abs() < 1e-12,
+            "{x:?}"
+        );
+    }
+
+    #[test]
+    fn newton_reports_a_singular_jacobian_and_evaluation_errors() {
+        let flat = |_: &[f64], out: &mut [f64]| -> Result<(), ()> {
+            out[0] = 1.0;
+            Ok(())
+        };
+        let r = Newton::new(1).solve(flat, &[2.0], &mut [0.0]);
+        assert_eq!(r, Err(NewtonError::Singular));
+        let failing = |_: &[f64], _: &mut [f64]| Err("no law here");
+        let r = Newton::new(1).solve(failing, &[2.0], &mut [0.0]);
+        assert_eq!(r, Err(NewtonError::Eval("no law here")));
+    }
+}
