@@ -9,17 +9,6 @@ pub fn call(model: &dyn Model, id: Function, a: &Args<'_>) -> Result<Vec<f64>, S
     Ok(call_shaped(model, id, a)?.0)
 }
 
-/// Evaluates a generated function by its generated name (`"full_law"`, ...), for names typed by people.
-pub fn call_named(model: &dyn Model, name: &str, a: &Args<'_>) -> Result<Vec<f64>, String> {
-    let info = model.info();
-    let f = info
-        .functions
-        .iter()
-        .find(|f| f.name == name)
-        .ok_or_else(|| format!("model {} has no function `{name}`", info.name))?;
-    call(model, f.id, a)
-}
-
 /// Evaluates a function and reshapes it into rows.
 pub fn call_rows(model: &dyn Model, id: Function, a: &Args<'_>) -> Result<Vec<Vec<f64>>, String> {
     let (v, cols) = call_shaped(model, id, a)?;

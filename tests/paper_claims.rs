@@ -1,12 +1,12 @@
 //! The paper's claims (shared/paper-claims.md) as tests on the tri-rotor scenario of trirotor-reference.md section 6 and on arm_servo; run with `cargo test --release -- --test-threads=1`.
 
-use feedlin::sim::{simulate, Config, Run};
+use feedlin::sim::{simulate, Case, Config, Run};
 
 fn tri() -> &'static dyn feedlin::Model {
     feedlin::find("trirotor").expect("trirotor is compiled in")
 }
 
-fn run(case: u8, edit: impl FnOnce(&mut Config)) -> Run {
+fn run(case: Case, edit: impl FnOnce(&mut Config)) -> Run {
     let m = tri();
     let mut cfg = Config::new(m, case);
     edit(&mut cfg);
@@ -39,7 +39,7 @@ fn worst_relative_gap(a: &Run, b: &Run) -> f64 {
 
 #[test]
 fn claim1_case1_without_actuators_converges_within_2_percent_of_largest_step() {
-    let r = run(1, |_| {});
+    let r = run(Case::PlantOnly, |_| {});
     let s = &r.summary;
     assert!(!s.diverged && !s.singular, "{s:?}");
     assert!(
@@ -52,20 +52,22 @@ fn claim1_case1_without_actuators_converges_within_2_percent_of_largest_step() {
 
 #[test]
 fn claim1_case2_ignored_actuators_diverge_while_case1_does_not() {
-    let r = run(2, |_| {});
+    let r = run(Case::ActuatorsIgnored, |_| {});
     let s = &r.summary;
     eprintln!("case 2 diverged at {:?} s: {:?}", s.t_diverged, s.message);
     assert!(s.diverged, "{s:?}");
     let t = s.t_diverged.expect("divergence time");
     assert!(t > 0.0 && t < 15.0);
-    assert!(!run(1, |_| {}).summary.diverged);
+    assert!(!run(Case::PlantOnly, |_| {}).summary.diverged);
 }
 
 #[test]
 fn reference_section7_case2_is_stable_when_servo_lag_equals_motor_lag() {
     // trirotor-reference.md section 7: stable when tau_s <= tau_m; servo lag drives the failure.
     let m = tri();
-    let r = run(2, |c| c.set_param(m, "tau_s", 0.05).unwrap());
+    let r = run(Case::ActuatorsIgnored, |c| {
+        c.set_param(m, "tau_s", 0.05).unwrap()
+    });
     assert!(!r.summary.diverged, "{:?}", r.summary);
 }
 
@@ -77,28 +79,28 @@ fn claim2_case3_stays_within_20_percent_of_step_of_case1_and_approaches_it_as_c_
     // deviation should therefore fall roughly as 1/c. Asserted: at the paper's c = 150 below
     // 20 % (Case 2 on the same metric exceeds 100 %), and at c = 1000 below a quarter of the
     // c = 150 value (1/c scaling would give 0.15).
-    let r1 = run(1, |_| {});
-    let r3 = run(3, |_| {});
+    let r1 = run(Case::PlantOnly, |_| {});
+    let r3 = run(Case::TwoStage, |_| {});
     assert!(!r3.summary.diverged && !r3.summary.singular);
     let gap = worst_relative_gap(&r1, &r3);
-    let gap_hi = worst_relative_gap(&r1, &run(3, |c| c.inner_gain = 1000.0));
+    let gap_hi = worst_relative_gap(&r1, &run(Case::TwoStage, |c| c.inner_gain = 1000.0));
     eprintln!(
         "case 3 vs case 1, worst max|y3 - y1| / step: c = 150: {gap:.4}, c = 1000: {gap_hi:.4}"
     );
     assert!(gap < 0.2, "gap {gap}");
     assert!(gap_hi < 0.25 * gap, "c = 150: {gap}, c = 1000: {gap_hi}");
     // Without the inner loop (Case 2) the same metric is far larger, so the metric discriminates.
-    let r2 = run(2, |_| {});
+    let r2 = run(Case::ActuatorsIgnored, |_| {});
     assert!(worst_relative_gap(&r1, &r2) > 1.0);
 }
 
 #[test]
 fn claim3_larger_inner_gain_shrinks_inner_tracking_error() {
-    let lo = run(3, |c| c.inner_gain = 100.0)
+    let lo = run(Case::TwoStage, |c| c.inner_gain = 100.0)
         .summary
         .inner_error_max
         .unwrap();
-    let hi = run(3, |c| c.inner_gain = 400.0)
+    let hi = run(Case::TwoStage, |c| c.inner_gain = 400.0)
         .summary
         .inner_error_max
         .unwrap();
@@ -111,14 +113,14 @@ fn claim3_larger_inner_gain_shrinks_inner_tracking_error() {
 
 #[test]
 fn claim5_case4_from_rest_is_singular_while_case3_from_rest_runs() {
-    let r4 = run(4, |c| c.from_rest = true);
+    let r4 = run(Case::Classical, |c| c.from_rest = true);
     assert!(r4.summary.singular, "{:?}", r4.summary);
     assert!(
         r4.t.is_empty(),
         "no sample may be produced at a singular start"
     );
     assert!(r4.summary.final_error.is_finite());
-    let r3 = run(3, |c| c.from_rest = true);
+    let r3 = run(Case::TwoStage, |c| c.from_rest = true);
     let s = &r3.summary;
     assert!(!s.singular && !s.diverged, "{s:?}");
     assert!(s.final_error < 0.02 * largest_step(&r3), "{s:?}");
@@ -128,7 +130,7 @@ fn claim5_case4_from_rest_is_singular_while_case3_from_rest_runs() {
 fn claim5_case4_converges_from_trim() {
     // The 1/s^3 loops are slower than the 1/s^2 ones (their weight has a double zero at wc/4),
     // so Case 4 is given 60 s.
-    let r = run(4, |c| c.t_end = 60.0);
+    let r = run(Case::Classical, |c| c.t_end = 60.0);
     let s = &r.summary;
     assert!(!s.diverged && !s.singular, "{s:?}");
     assert!(s.final_error < 0.02 * largest_step(&r), "{s:?}");
@@ -136,8 +138,8 @@ fn claim5_case4_converges_from_trim() {
 
 #[test]
 fn claim7_case3_settles_faster_than_case4() {
-    let s3 = run(3, |c| c.t_end = 60.0).summary;
-    let s4 = run(4, |c| c.t_end = 60.0).summary;
+    let s3 = run(Case::TwoStage, |c| c.t_end = 60.0).summary;
+    let s4 = run(Case::Classical, |c| c.t_end = 60.0).summary;
     eprintln!(
         "settling: case 3 {:?} s, case 4 {:?} s",
         s3.settling_time_s, s4.settling_time_s
@@ -150,20 +152,20 @@ fn claim7_case3_settles_faster_than_case4() {
 fn arm_servo_case3_with_command_filter_tracks_case1() {
     // Actuator relative degree 2: y_d'' comes from the command filter (sim module doc).
     let m = feedlin::find("arm_servo").unwrap();
-    let go = |case: u8, tau: f64| {
+    let go = |case: Case, tau: f64| {
         let mut c = Config::new(m, case);
         c.filter_tau = tau;
         simulate(m, &c).unwrap()
     };
-    let r1 = go(1, 0.005);
-    let r3 = go(3, 0.005);
+    let r1 = go(Case::PlantOnly, 0.005);
+    let r3 = go(Case::TwoStage, 0.005);
     assert!(!r3.summary.diverged && !r3.summary.singular);
     let gap = worst_relative_gap(&r1, &r3);
     eprintln!("arm_servo case 3 vs case 1: {gap:.3e}");
     assert!(gap < 0.05, "{gap}");
     // A slower filter passes a laggier y_d'', so the inner error grows with tau_f.
     let fast = r3.summary.inner_error_max.unwrap();
-    let slow = go(3, 0.05).summary.inner_error_max.unwrap();
+    let slow = go(Case::TwoStage, 0.05).summary.inner_error_max.unwrap();
     eprintln!("arm_servo inner error: tau_f 0.005: {fast:.3e}, 0.05: {slow:.3e}");
     assert!(fast < slow);
 }

@@ -1,6 +1,6 @@
 //! Simulation properties beyond the paper's claims: the two integrators agree, and the two-stage loop tolerates a modelling error without diverging.
 
-use feedlin::sim::{simulate, Config, Integrator};
+use feedlin::sim::{simulate, Case, Config, Integrator};
 
 fn tri() -> &'static dyn feedlin::Model {
     feedlin::find("trirotor").expect("trirotor is compiled in")
@@ -9,7 +9,7 @@ fn tri() -> &'static dyn feedlin::Model {
 #[test]
 fn adaptive_dormand_prince_and_fixed_step_rk4_give_the_same_case3_trajectory() {
     let m = tri();
-    let mut a = Config::new(m, 3);
+    let mut a = Config::new(m, Case::TwoStage);
     a.t_end = 5.0;
     let mut b = a.clone();
     b.integrator = Integrator::Dp45 { rtol: 1e-9 };
@@ -30,7 +30,7 @@ fn with_parameter_errors_up_to_ten_percent_the_two_stage_loop_stays_bounded_and_
     // The reference LSDP weights have no integral action, so a modelling error leaves a steady offset proportional to it.
     let m = tri();
     let offset = |pct: f64| {
-        let mut cfg = Config::new(m, 3);
+        let mut cfg = Config::new(m, Case::TwoStage);
         cfg.model_error(pct);
         let r = simulate(m, &cfg).unwrap();
         assert!(
@@ -41,7 +41,10 @@ fn with_parameter_errors_up_to_ten_percent_the_two_stage_loop_stays_bounded_and_
         r.summary.final_error
     };
     let (e1, e5, e10) = (offset(1.0), offset(5.0), offset(10.0));
-    let exact = simulate(m, &Config::new(m, 3)).unwrap().summary.final_error;
+    let exact = simulate(m, &Config::new(m, Case::TwoStage))
+        .unwrap()
+        .summary
+        .final_error;
     assert!(
         exact < e1 && e1 < e5 && e5 < e10,
         "offsets {exact} {e1} {e5} {e10}"
@@ -58,7 +61,7 @@ fn generic_scenario_starts_at_rest_so_case1_converges_for_every_plant_without_ac
     // Rest means every output derivative is zero at t = 0: the normal-form coordinates beyond the outputs vanish.
     for m in feedlin::MODELS.iter().filter(|m| !m.info().has_actuators) {
         let info = m.info();
-        let cfg = Config::new(*m, 1);
+        let cfg = Config::new(*m, Case::PlantOnly);
         let sc = feedlin::sim::scenario(*m, &cfg).unwrap();
         let t = feedlin::eval::call(
             *m,

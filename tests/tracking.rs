@@ -1,6 +1,6 @@
 //! Flight-engineering properties of the tri-rotor closed loop (issue 13): trajectory tracking, integral action under modelling errors, actuator limits, the sampled-data controller, and a right-hand side that does not allocate.
 
-use feedlin::sim::{closed_loop, simulate, Config, ControllerKind, ReferenceKind, Run};
+use feedlin::sim::{closed_loop, simulate, Case, Config, ControllerKind, ReferenceKind, Run};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
@@ -32,7 +32,7 @@ fn tri() -> &'static dyn feedlin::Model {
     feedlin::find("trirotor").expect("trirotor is compiled in")
 }
 
-fn run(case: u8, edit: impl FnOnce(&mut Config)) -> Run {
+fn run(case: Case, edit: impl FnOnce(&mut Config)) -> Run {
     let m = tri();
     let mut cfg = Config::new(m, case);
     edit(&mut cfg);
@@ -45,7 +45,7 @@ fn worst(v: &[f64]) -> f64 {
 
 #[test]
 fn case3_tracks_the_circle_with_rms_error_below_15_mm_and_case1_tracks_it_exactly() {
-    let r = run(3, |c| c.reference = ReferenceKind::Circle);
+    let r = run(Case::TwoStage, |c| c.reference = ReferenceKind::Circle);
     let s = &r.summary;
     assert!(!s.diverged && !s.singular, "{s:?}");
     // The reference really is the circle of radius 1 m about (0, 0) in x, y after the 5 s blend.
@@ -59,7 +59,7 @@ fn case3_tracks_the_circle_with_rms_error_below_15_mm_and_case1_tracks_it_exactl
     // Measured 8.5 mm (out_y), 6.6 mrad (out_phi); the error comes from the inner loop's start at hover trim.
     assert!(worst(&s.tracking_rms) < 0.015, "{:?}", s.tracking_rms);
     // Case 1: exact feedforward from rest, so the error stays at rounding level.
-    let r1 = run(1, |c| c.reference = ReferenceKind::Circle);
+    let r1 = run(Case::PlantOnly, |c| c.reference = ReferenceKind::Circle);
     assert!(
         worst(&r1.summary.tracking_max) < 1e-9,
         "{:?}",
@@ -70,7 +70,7 @@ fn case3_tracks_the_circle_with_rms_error_below_15_mm_and_case1_tracks_it_exactl
 #[test]
 fn a_csv_of_the_circle_tracks_like_the_analytic_circle() {
     // Sample the analytic circle reference at 100 Hz into a CSV, then run Case 3 on the CSV: the smoothing spline's derivatives must reproduce the analytic run.
-    let analytic = run(3, |c| c.reference = ReferenceKind::Circle);
+    let analytic = run(Case::TwoStage, |c| c.reference = ReferenceKind::Circle);
     let names = tri().info().output_names;
     let mut text = format!("t,{}\n", names.join(","));
     for (t, d) in analytic.t.iter().zip(&analytic.y_des) {
@@ -81,7 +81,7 @@ fn a_csv_of_the_circle_tracks_like_the_analytic_circle() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("circle.csv");
     std::fs::write(&path, text).unwrap();
-    let sampled = run(3, |c| c.reference = ReferenceKind::Csv(path));
+    let sampled = run(Case::TwoStage, |c| c.reference = ReferenceKind::Csv(path));
     let (a, b) = (
         &analytic.summary.tracking_rms,
         &sampled.summary.tracking_rms,
@@ -100,7 +100,7 @@ fn a_csv_of_the_circle_tracks_like_the_analytic_circle() {
 fn integral_action_removes_case3_offset_under_ten_percent_model_error() {
     // Without integral action the offset is 6.07 m at 15 s (README); the LSDP loop with the integrator settles in about 22 s, so both run 40 s.
     let long = |integral: bool| {
-        run(3, |c| {
+        run(Case::TwoStage, |c| {
             c.model_error(10.0);
             c.integral = integral;
             c.t_end = 40.0;
@@ -114,13 +114,13 @@ fn integral_action_removes_case3_offset_under_ten_percent_model_error() {
     assert!(with.final_error < 0.02, "final error {}", with.final_error);
     // The static designs with an integral state (LQR, placement with an extra pole) settle within the default 15 s.
     for kind in [ControllerKind::Lqr, ControllerKind::Place] {
-        let s = run(3, |c| {
+        let s = run(Case::TwoStage, |c| {
             c.model_error(10.0);
             c.integral = true;
             c.controller = kind;
         })
         .summary;
-        let plain = run(3, |c| {
+        let plain = run(Case::TwoStage, |c| {
             c.model_error(10.0);
             c.controller = kind;
         })
@@ -137,7 +137,7 @@ fn integral_action_removes_case3_offset_under_ten_percent_model_error() {
 #[test]
 fn spec_limits_saturate_case3_commands_and_the_summary_reports_it() {
     let m = tri();
-    let r = run(3, |c| c.spec_limits(m));
+    let r = run(Case::TwoStage, |c| c.spec_limits(m));
     let lim = feedlin::sim::Limits::from_spec(m.info());
     assert!(!lim.is_free(), "trirotor.toml declares limits");
     for ua in &r.ua {
@@ -157,21 +157,27 @@ fn spec_limits_saturate_case3_commands_and_the_summary_reports_it() {
         "{sat:?}"
     );
     // Without limits nothing is reported and nothing saturates.
-    assert!(run(3, |_| {}).summary.saturation_time_s.is_empty());
+    assert!(run(Case::TwoStage, |_| {})
+        .summary
+        .saturation_time_s
+        .is_empty());
 }
 
 #[test]
 fn limits_that_are_never_reached_leave_case4_unchanged() {
     // From hover trim the classical law stays inside the spec's limits, so the limited run is the same run.
     let m = tri();
-    let (a, b) = (run(4, |c| c.spec_limits(m)), run(4, |_| {}));
+    let (a, b) = (
+        run(Case::Classical, |c| c.spec_limits(m)),
+        run(Case::Classical, |_| {}),
+    );
     assert!(a.summary.saturation_time_s.iter().all(|(_, t)| *t == 0.0));
     assert_eq!(a.y, b.y);
 }
 
 #[test]
 fn sampled_control_converges_to_continuous_as_the_rate_grows_and_20_hz_destabilises() {
-    for case in [3, 4] {
+    for case in [Case::TwoStage, Case::Classical] {
         let cont = run(case, |c| c.t_end = 5.0);
         let gap = |rate: f64| {
             let r = run(case, |c| {
@@ -187,7 +193,7 @@ fn sampled_control_converges_to_continuous_as_the_rate_grows_and_20_hz_destabili
         };
         let (g1, g2) = (gap(1000.0), gap(2000.0));
         // Measured 1.8e-3 m (case 3) and 4.0e-2 m (case 4, whose transient spans 7 m) at 1 kHz; a hold delays the loop by T_s / 2, so the gap is first order in T_s.
-        let bound = if case == 3 { 0.005 } else { 0.06 };
+        let bound = if case == Case::TwoStage { 0.005 } else { 0.06 };
         assert!(
             g1 < bound,
             "case {case}: 1 kHz differs from continuous by {g1}"
@@ -208,7 +214,7 @@ fn sampled_control_converges_to_continuous_as_the_rate_grows_and_20_hz_destabili
 #[test]
 fn closed_loop_right_hand_side_does_not_allocate() {
     let m = tri();
-    for case in [1u8, 2, 3, 4] {
+    for case in Case::ALL {
         let mut cfg = Config::new(m, case);
         cfg.reference = ReferenceKind::Circle;
         cfg.integral = true;

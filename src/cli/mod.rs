@@ -100,7 +100,7 @@ fn command(name: &str, models: Models) -> clap::Command {
     }
     // Defaults of the run options, shown by --help, come from the simulation's own defaults.
     if let Some(m) = models.first() {
-        let d = crate::sim::Config::new(*m, 1);
+        let d = crate::sim::Config::new(*m, crate::sim::Case::PlantOnly);
         for sub in ["simulate", "sweep"] {
             cmd = cmd.mut_subcommand(sub, |c| {
                 c.mut_arg("inner_gain", |a| a.default_value(d.inner_gain.to_string()))

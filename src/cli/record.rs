@@ -2,7 +2,7 @@
 //!
 //! The configuration is taken apart field by field without `..`, so a field added to [`Config`] does not compile here until it is recorded (and repeated by [`command`]).
 
-use crate::sim::{Config, Integrator};
+use crate::sim::{Case, Config, Integrator};
 use crate::Model;
 use serde_json::{json, Map, Value};
 
@@ -58,7 +58,7 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
         }
     };
     json!({
-        "case": case,
+        "case": case.number(),
         "from_rest": from_rest,
         "controller": super::values::controller_name(*controller),
         "wc": wc_used,
@@ -93,7 +93,7 @@ pub fn command(
     model: &dyn Model,
     cfg: &Config,
     ov: &Overrides,
-    case: Option<u8>,
+    case: Option<Case>,
     format: &str,
 ) -> Vec<String> {
     let mut a: Vec<String> = vec![sub.into(), model.info().name.into()];
@@ -272,7 +272,7 @@ mod tests {
     #[test]
     fn config_json_names_every_parameter_with_plant_and_controller_values() {
         let m = crate::find("trirotor").unwrap();
-        let mut cfg = Config::new(m, 3);
+        let mut cfg = Config::new(m, Case::TwoStage);
         cfg.set_param(m, "tau_s", 0.2).unwrap();
         cfg.model_error(5.0);
         let ov = Overrides {
@@ -286,7 +286,7 @@ mod tests {
         assert_eq!(v["parameters"]["overrides"]["tau_s"], 0.2);
         assert_eq!(v["integrator"]["method"], "rk4");
         assert_eq!(v["wc"].as_array().unwrap().len(), 6);
-        let cmd = command("simulate", m, &cfg, &ov, Some(3), "svg");
+        let cmd = command("simulate", m, &cfg, &ov, Some(Case::TwoStage), "svg");
         let s = cmd.join(" ");
         assert!(s.starts_with("simulate trirotor --case 3 "), "{s}");
         assert!(

@@ -7,7 +7,7 @@
 use super::record::{self, Overrides};
 use super::values::{self, Controller, Format, IntegratorArg};
 use super::{find, CliError, Models};
-use crate::sim::{report, simulate, Config, Integrator, Run};
+use crate::sim::{report, simulate, Case, Config, Integrator, Run};
 use crate::Model;
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
@@ -80,7 +80,7 @@ pub struct SimulateArgs {
     model: String,
     /// The paper's case: 1 plant alone, 2 actuators ignored, 3 two-stage, 4 classical
     #[arg(long, value_name = "N", value_parser = values::case, required_unless_present = "all", conflicts_with = "all")]
-    case: Option<u8>,
+    case: Option<Case>,
     /// Every case the model supports, plus a comparison figure
     #[arg(long)]
     all: bool,
@@ -88,32 +88,8 @@ pub struct SimulateArgs {
     opts: RunOpts,
 }
 
-/// Why `model` cannot run `case`, if it cannot.
-pub fn case_unsupported(model: &dyn Model, case: u8) -> Option<String> {
-    let i = model.info();
-    if case >= 2 && !i.has_actuators {
-        return Some(format!(
-            "case {case} needs actuator dynamics; model {} has none (try --case 1)",
-            i.name
-        ));
-    }
-    if case == 3 && !i.has_reference {
-        return Some(format!(
-            "case 3 needs an [actuators.reference] map; model {} has none",
-            i.name
-        ));
-    }
-    if case == 3 && i.actuator_relative_degrees.iter().any(|&r| r > 2) {
-        return Some(format!(
-            "case 3 supports actuator relative degree 1 or 2; model {} has {:?}",
-            i.name, i.actuator_relative_degrees
-        ));
-    }
-    None
-}
-
 /// The configuration the options describe, checked against the model and the limits; every refusal is a usage error.
-pub fn config(model: &dyn Model, o: &RunOpts, case: u8) -> Result<(Config, Overrides), CliError> {
+pub fn config(model: &dyn Model, o: &RunOpts, case: Case) -> Result<(Config, Overrides), CliError> {
     let info = model.info();
     let mut cfg = Config::new(model, case);
     cfg.from_rest = o.from_rest;
@@ -193,7 +169,7 @@ fn run_case(
     program: &str,
     model: &dyn Model,
     o: &RunOpts,
-    case: u8,
+    case: Case,
 ) -> Result<(Run, Value), CliError> {
     let (cfg, ov) = config(model, o, case)?;
     let run = simulate(model, &cfg).map_err(CliError::Failed)?;
@@ -244,15 +220,21 @@ fn write_file(path: &Path, text: &str) -> Result<(), CliError> {
 pub fn run(models: Models, program: &str, a: &SimulateArgs) -> Result<(), CliError> {
     let m = find(models, &a.model)?;
     let o = &a.opts;
-    let cases: Vec<u8> = match a.case {
+    let cases: Vec<Case> = match a.case {
         Some(c) => {
-            if let Some(why) = case_unsupported(m, c) {
-                return Err(CliError::Usage(why));
+            if let Some(why) = c.unsupported(m.info()) {
+                let hint = if c.uses_actuators() && !m.info().has_actuators {
+                    " (try --case 1)"
+                } else {
+                    ""
+                };
+                return Err(CliError::Usage(format!("{why}{hint}")));
             }
             vec![c]
         }
-        None => (1..=4)
-            .filter(|&c| case_unsupported(m, c).is_none())
+        None => Case::ALL
+            .into_iter()
+            .filter(|c| c.unsupported(m.info()).is_none())
             .collect(),
     };
     // Validate once before creating anything.

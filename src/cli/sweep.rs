@@ -4,6 +4,7 @@ use super::record::{self, Overrides};
 use super::simulate::{config, make_dir, RunOpts};
 use super::{find, CliError, Models};
 use crate::sim::sweep::{sweep, unsupported, Grid, Progress, Silent};
+use crate::sim::Case;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::{json, Value};
 use std::io::IsTerminal;
@@ -56,7 +57,7 @@ fn grid_json(g: &Grid) -> Value {
                    "t_diverged": c.t_diverged, "settling_time_s": c.settling})
         })
         .collect();
-    json!({"name": g.stem, "title": g.title, "case": g.case, "x_label": g.x_label, "y_label": g.y_label,
+    json!({"name": g.stem, "title": g.title, "case": g.case.number(), "x_label": g.x_label, "y_label": g.y_label,
            "xs": g.xs, "ys": g.ys, "cells": cells})
 }
 
@@ -66,7 +67,7 @@ pub fn run(models: Models, program: &str, a: &SweepArgs) -> Result<(), CliError>
         return Err(CliError::Usage(why));
     }
     let o = &a.opts;
-    let (base, ov): (_, Overrides) = config(m, o, 2)?;
+    let (base, ov): (_, Overrides) = config(m, o, Case::ActuatorsIgnored)?;
     make_dir(&o.out_dir)?;
     if a.flight {
         return crate::sim::flight::figures(m, &o.out_dir, &base).map_err(CliError::Failed);

@@ -2,7 +2,7 @@
 //! clap reports a value these parsers refuse as a usage error (exit 2) naming the flag.
 
 use crate::sim::outer::ControllerKind;
-use crate::sim::Integrator;
+use crate::sim::{Case, Integrator};
 use std::path::PathBuf;
 
 fn number(s: &str) -> Result<f64, String> {
@@ -18,12 +18,12 @@ fn number(s: &str) -> Result<f64, String> {
 }
 
 /// The paper's case, 1 to 4.
-pub fn case(s: &str) -> Result<u8, String> {
+pub fn case(s: &str) -> Result<Case, String> {
     match s.trim() {
-        "1" => Ok(1),
-        "2" => Ok(2),
-        "3" => Ok(3),
-        "4" => Ok(4),
+        "1" => Ok(Case::PlantOnly),
+        "2" => Ok(Case::ActuatorsIgnored),
+        "3" => Ok(Case::TwoStage),
+        "4" => Ok(Case::Classical),
         _ => Err(
             "the case is 1, 2, 3 or 4 (plant alone, actuators ignored, two-stage, classical)"
                 .into(),
@@ -170,7 +170,7 @@ mod tests {
         for bad in ["0", "5", "2.5", "-1", "x"] {
             assert!(case(bad).is_err(), "{bad} accepted");
         }
-        assert_eq!(case("3"), Ok(3));
+        assert_eq!(case("3"), Ok(Case::TwoStage));
         assert_eq!(short(1e-300), "1e-300");
         assert_eq!(short(0.001), "0.001");
     }

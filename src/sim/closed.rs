@@ -11,7 +11,7 @@
 //! integration step of overshoot, which the clamp hides) until the dynamics turn it back.
 
 use super::reference::Trajectory;
-use super::{inner, Config, Outer};
+use super::{inner, Case, Config, Outer};
 use crate::solve::{lu_solve, Newton, NewtonError};
 use feedlin_model::{Args, Model, ModelInfo};
 use std::cell::RefCell;
@@ -219,10 +219,10 @@ impl<'a> Closed<'a> {
         );
         let ra = info.actuator_relative_degrees.to_vec();
         let limits = cfg.limits.clone();
-        let limited = cfg.case >= 2 && !limits.is_free();
+        let limited = cfg.case.uses_actuators() && !limits.is_free();
         let nzeta_a: usize = ra.iter().sum();
         let rmax = ra.iter().copied().max().unwrap_or(0).max(1);
-        let nz = if cfg.case == 4 {
+        let nz = if cfg.case == Case::Classical {
             info.full_relative_degrees.iter().sum()
         } else {
             info.relative_degrees.iter().sum()
@@ -284,7 +284,7 @@ impl<'a> Closed<'a> {
 
     /// Whether the actuators are simulated (cases 2-4).
     pub fn uses_actuators(&self) -> bool {
-        self.cfg.case >= 2
+        self.cfg.case.uses_actuators()
     }
 
     /// Offset of the controller states in the state vector.
@@ -399,7 +399,7 @@ impl<'a> Closed<'a> {
         self.traj.eval(t, &mut b.yr);
         let stride = self.traj.order + 1;
         if self.outer.needs_z() {
-            let zid = if self.cfg.case == 4 {
+            let zid = if self.cfg.case == Case::Classical {
                 ids.full_t
             } else {
                 ids.t
@@ -408,12 +408,12 @@ impl<'a> Closed<'a> {
         }
         self.outer.v(xk, &b.z, &b.yr, stride, &mut b.v);
         match self.cfg.case {
-            1 => {
+            Case::PlantOnly => {
                 self.call(ids.law, Args { v: &b.v, ..ax }, false, &mut b.u_law)?;
                 b.u.copy_from_slice(&b.u_law);
                 self.call(ids.xdot, Args { u: &b.u, ..ax }, true, &mut b.xdot)?;
             }
-            2 => {
+            Case::ActuatorsIgnored => {
                 self.call(ids.law, Args { v: &b.v, ..ax }, false, &mut b.u_law)?;
                 // The command goes straight to the actuators: the actuator input that would hold their outputs at reference(u) in steady state,
                 // with no compensation of their dynamics (for unit-gain actuators such as the tri-rotor's, reference(u) itself).
@@ -426,18 +426,17 @@ impl<'a> Closed<'a> {
                 self.call(ids.drive, ax, true, &mut b.u)?;
                 self.call(ids.xdot, Args { u: &b.u, ..ax }, true, &mut b.xdot)?;
             }
-            3 => {
+            Case::TwoStage => {
                 self.call(ids.law, Args { v: &b.v, ..ax }, false, &mut b.u_law)?;
                 self.call(ids.drive, ax, true, &mut b.u)?;
                 self.call(ids.xdot, Args { u: &b.u, ..ax }, true, &mut b.xdot)?;
                 self.two_stage(ax, xk, xf, b)?;
             }
-            4 => {
+            Case::Classical => {
                 self.call(ids.full_law, Args { v: &b.v, ..ax }, false, &mut b.ua)?;
                 self.call(ids.drive, ax, true, &mut b.u)?;
                 self.call(ids.xdot, Args { u: &b.u, ..ax }, true, &mut b.xdot)?;
             }
-            c => return Err(Stop::Singular(format!("no case {c}"))),
         }
         if self.limited {
             for (i, u) in b.ua.iter_mut().enumerate() {
@@ -452,7 +451,7 @@ impl<'a> Closed<'a> {
 
     /// Case 2: the actuator state whose normal-form coordinates are (y_d, 0, ...), by Newton's method on act_t from 0; into `b.n_xa`.
     fn actuator_state_for(&self, b: &mut Buf) -> Result<(), Stop> {
-        super::trim_target(&self.ra, &b.yd, &mut b.n_target);
+        super::scenario::trim_target(&self.ra, &b.yd, &mut b.n_target);
         let at = |xa: &[f64], out: &mut [f64]| {
             self.call(
                 self.ids.act_t,

@@ -7,7 +7,7 @@
 
 use super::reference::{planar_channels, ReferenceKind};
 use super::sweep::{grid, write, Grid, Silent};
-use super::{simulate, Config, Limits, Run};
+use super::{simulate, Case, Config, Limits, Run};
 use crate::plot::{plot_panels, Panel};
 use feedlin_model::Model;
 use std::path::Path;
@@ -53,7 +53,7 @@ pub fn figures(model: &dyn Model, dir: &Path, base: &Config) -> Result<(), Strin
         &cases,
         "sample rate",
         &|c, rate, case| {
-            c.case = case as u8;
+            c.case = Case::try_from(case as u8)?;
             c.sample_rate = Some(rate);
             Ok(())
         },
@@ -67,7 +67,7 @@ pub fn figures(model: &dyn Model, dir: &Path, base: &Config) -> Result<(), Strin
         ),
         x_label: "sample rate [Hz]".into(),
         y_label: "case".into(),
-        case: 3,
+        case: Case::TwoStage,
         xs: RATES.to_vec(),
         ys: cases.to_vec(),
         cells,
@@ -101,7 +101,7 @@ fn circle(model: &dyn Model, dir: &Path, base: &Config) -> Result<(), String> {
     let info = model.info();
     let ch = planar_channels(info.output_names);
     let (a, b) = (ch[0], *ch.get(1).unwrap_or(&ch[0]));
-    let runs: Vec<Run> = [3u8, 4]
+    let runs: Vec<Run> = [Case::TwoStage, Case::Classical]
         .iter()
         .map(|&case| {
             with(model, base, |c| {
@@ -164,7 +164,7 @@ fn integral(model: &dyn Model, dir: &Path, base: &Config) -> Result<(), String> 
         .iter()
         .map(|&on| {
             with(model, base, |c| {
-                c.case = 3;
+                c.case = Case::TwoStage;
                 c.model_error(10.0);
                 c.integral = on;
                 c.t_end = c.t_end.max(40.0);
@@ -245,7 +245,7 @@ fn scaled(info: &feedlin_model::ModelInfo, spec: &Limits, scale: &[f64]) -> Limi
 /// Cases 3 and 4 under the spec's limits (outputs and actuator states), and both over scaled limits.
 fn limits(model: &dyn Model, dir: &Path, base: &Config, spec: &Limits) -> Result<(), String> {
     let info = model.info();
-    let runs: Vec<Run> = [3u8, 4]
+    let runs: Vec<Run> = [Case::TwoStage, Case::Classical]
         .iter()
         .map(|&case| {
             with(model, base, |c| {
@@ -291,7 +291,7 @@ fn limits(model: &dyn Model, dir: &Path, base: &Config, spec: &Limits) -> Result
     )
     .map_err(|e| e.to_string())?;
     let gs = groups(info);
-    for case in [3u8, 4] {
+    for case in [Case::TwoStage, Case::Classical] {
         let cells = grid(
             model,
             base,

@@ -29,7 +29,7 @@ fn with_units(names: &[&str], descriptions: &[&str]) -> Vec<String> {
 /// CSV columns: t, outputs, plant states, actuator states, plant inputs, actuator commands (names from the model, units from the spec's descriptions where the model carries them: plant and actuator states and plant inputs), and for references other than the step the reference per output (`ref_NAME`); a case without actuators leaves those columns out.
 pub fn csv(model: &dyn Model, run: &Run) -> String {
     let info = model.info();
-    let act = run.xa.first().is_some_and(|r| !r.is_empty()) || run.summary.case >= 2;
+    let act = run.xa.first().is_some_and(|r| !r.is_empty()) || run.summary.case.uses_actuators();
     let bare = |n: &[&str]| with_units(n, &[]);
     let mut cols: Vec<String> = vec!["t [s]".into()];
     cols.extend(bare(info.output_names));
@@ -195,7 +195,7 @@ mod tests {
     #[test]
     fn csv_header_carries_state_and_input_units() {
         let m = crate::find("trirotor").unwrap();
-        let mut cfg = super::super::Config::new(m, 1);
+        let mut cfg = super::super::Config::new(m, super::super::Case::PlantOnly);
         cfg.t_end = 0.05;
         let run = super::super::simulate(m, &cfg).unwrap();
         let text = csv(m, &run);

@@ -1,6 +1,6 @@
 //! `feedlin sweep`: Case 2 stability over a grid of actuator time constants (tau_m, tau_s) and over outer bandwidth and tau_s, and Case 3 over inner gain c and servo lag tau_s, as CSVs and heat maps of the settling time (grey where the run diverged or went singular).
 
-use super::{simulate, Config};
+use super::{simulate, Case, Config};
 use crate::plot::{plot_heatmap, HeatmapLegend};
 use feedlin_model::Model;
 use std::fmt::Write as _;
@@ -107,7 +107,7 @@ pub struct Grid {
     pub x_label: String,
     pub y_label: String,
     /// Which case every run of this grid simulated.
-    pub case: u8,
+    pub case: Case,
     pub xs: Vec<f64>,
     pub ys: Vec<f64>,
     /// `cells[j][i]` at (xs[i], ys[j]).
@@ -209,13 +209,13 @@ pub fn sweep(
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
     let taus: Vec<f64> = vec![0.01, 0.02, 0.04, 0.06, 0.08, 0.10, 0.12];
     let mut c2 = base.clone();
-    c2.case = 2;
+    c2.case = Case::ActuatorsIgnored;
     // Case 2 against the outer bandwidth: every channel's crossover scaled by a factor, with the servo lag varied and the motor lag at its default.
     let scales: Vec<f64> = vec![0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0];
     let wc0 = base.wc.clone().unwrap_or_else(|| super::default_wc(model));
     let gains: Vec<f64> = vec![5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 400.0];
     let mut c3 = base.clone();
-    c3.case = 3;
+    c3.case = Case::TwoStage;
     let mut grids = Vec::new();
     let mut add = |stem: &str,
                    title: &str,
@@ -322,7 +322,7 @@ mod tests {
     #[test]
     fn parallel_grid_keeps_row_major_order_and_reports_every_run() {
         let m = crate::find("trirotor").unwrap();
-        let mut base = Config::new(m, 2);
+        let mut base = Config::new(m, Case::ActuatorsIgnored);
         base.t_end = 0.2;
         let xs = [0.02, 0.05, 0.1];
         let ys = [0.03, 0.08];

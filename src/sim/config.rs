@@ -1,0 +1,215 @@
+//! What a run is: the paper's case ([`Case`]), the controller and integrator settings, the parameters of plant and controller and the optional flight-engineering features ([`Config`]).
+
+use super::closed::Limits;
+use super::outer::ControllerKind;
+use super::reference::{ReferenceKind, Shape};
+use feedlin_model::{Model, ModelInfo};
+use std::fmt;
+
+/// The paper's four cases (section V); numbered 1 to 4 on the command line and in the JSON summary.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Case {
+    /// 1: the plant alone, u = law(x, v).
+    PlantOnly,
+    /// 2: actuators simulated but ignored by the controller.
+    ActuatorsIgnored,
+    /// 3: two-stage, the plant's law plus inner backstepping on the actuators.
+    TwoStage,
+    /// 4: classical feedback linearisation of plant plus actuators.
+    Classical,
+}
+
+impl Case {
+    /// The four cases in the paper's order.
+    pub const ALL: [Case; 4] = [
+        Case::PlantOnly,
+        Case::ActuatorsIgnored,
+        Case::TwoStage,
+        Case::Classical,
+    ];
+
+    /// The paper's number, 1 to 4.
+    pub const fn number(self) -> u8 {
+        match self {
+            Case::PlantOnly => 1,
+            Case::ActuatorsIgnored => 2,
+            Case::TwoStage => 3,
+            Case::Classical => 4,
+        }
+    }
+
+    /// Whether the actuators are simulated (cases 2-4).
+    pub const fn uses_actuators(self) -> bool {
+        !matches!(self, Case::PlantOnly)
+    }
+
+    /// Why `info`'s model cannot run this case, if it cannot.
+    pub fn unsupported(self, info: &ModelInfo) -> Option<String> {
+        if self.uses_actuators() && !info.has_actuators {
+            return Some(format!(
+                "case {self} needs actuator dynamics; model {} has none",
+                info.name
+            ));
+        }
+        if self == Case::TwoStage && !info.has_reference {
+            return Some(format!(
+                "case 3 needs an [actuators.reference] map; model {} has none",
+                info.name
+            ));
+        }
+        if self == Case::TwoStage && info.actuator_relative_degrees.iter().any(|&r| r > 2) {
+            return Some(format!(
+                "case 3 supports actuator relative degree 1 or 2; model {} has {:?}",
+                info.name, info.actuator_relative_degrees
+            ));
+        }
+        None
+    }
+}
+
+impl TryFrom<u8> for Case {
+    type Error = String;
+    fn try_from(n: u8) -> Result<Case, String> {
+        Case::ALL
+            .into_iter()
+            .find(|c| c.number() == n)
+            .ok_or_else(|| format!("case must be 1 to 4, not {n}"))
+    }
+}
+
+impl fmt::Display for Case {
+    /// The paper's number.
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.number())
+    }
+}
+
+/// Everything a run needs besides the model.
+#[derive(Clone, Debug)]
+pub struct Config {
+    /// Which of the paper's four cases.
+    pub case: Case,
+    /// Start every actuator state at zero.
+    pub from_rest: bool,
+    pub controller: ControllerKind,
+    /// Crossover per output channel; `None` picks the defaults (see [`default_wc`]).
+    pub wc: Option<Vec<f64>>,
+    /// Backstepping gain c_ik, the same for every channel and k (Case 3).
+    pub inner_gain: f64,
+    /// Time constant of the command filter for r_a = 2 (Case 3).
+    pub filter_tau: f64,
+    /// RK4 step.
+    pub dt: f64,
+    /// Fixed-step RK4 (with `dt`) or adaptive Dormand-Prince 5(4).
+    pub integrator: Integrator,
+    pub t_end: f64,
+    /// Sample spacing of the CSV and of the metrics.
+    pub output_dt: f64,
+    /// Parameters of the simulated plant and actuators (spec order).
+    pub plant_params: Vec<f64>,
+    /// Parameters the controller believes (differ from the plant's under `--model-error`).
+    pub ctrl_params: Vec<f64>,
+    pub state_bound: f64,
+    pub error_bound: f64,
+    /// Output reference (`--reference`; default the paper's step).
+    pub reference: ReferenceKind,
+    /// Duration, period and radius of the shaped references.
+    pub reference_shape: Shape,
+    /// Integral action in the outer loop (`--integral`; off by default, as in the paper).
+    pub integral: bool,
+    /// Controller sample rate in Hz with zero-order hold (`--sample-rate`); None runs the controller in continuous time.
+    pub sample_rate: Option<f64>,
+    /// Actuator limits applied in cases 2-4 (default: none; [`Config::spec_limits`] takes the spec's `[actuators.limits]`, `--limits` on the command line).
+    pub limits: Limits,
+}
+
+impl Config {
+    /// The defaults of `feedlin simulate MODEL --case N`.
+    pub fn new(model: &dyn Model, case: Case) -> Config {
+        let p = model.info().param_defaults.to_vec();
+        Config {
+            case,
+            from_rest: false,
+            controller: ControllerKind::Lsdp,
+            wc: None,
+            inner_gain: 150.0,
+            filter_tau: 0.005,
+            dt: 1e-3,
+            integrator: Integrator::Rk4,
+            t_end: model
+                .info()
+                .scenario
+                .and_then(|sc| sc.t_end)
+                .unwrap_or(15.0),
+            output_dt: 0.01,
+            plant_params: p.clone(),
+            ctrl_params: p,
+            state_bound: 1e4,
+            error_bound: 100.0,
+            reference: ReferenceKind::Step,
+            reference_shape: Shape::default(),
+            integral: false,
+            sample_rate: None,
+            limits: Limits::free(model.info()),
+        }
+    }
+
+    /// Applies the actuator limits declared in the spec (no change for a spec without them).
+    pub fn spec_limits(&mut self, model: &dyn Model) {
+        self.limits = Limits::from_spec(model.info());
+    }
+
+    /// Sets a parameter by name in both the plant and the controller.
+    pub fn set_param(&mut self, model: &dyn Model, name: &str, value: f64) -> Result<(), String> {
+        let info = model.info();
+        let i = info
+            .param_names
+            .iter()
+            .position(|n| *n == name)
+            .ok_or_else(|| format!("model {} has no parameter `{name}`", info.name))?;
+        self.plant_params[i] = value;
+        self.ctrl_params[i] = value;
+        Ok(())
+    }
+
+    /// The controller's parameters become the plant's scaled by (1 + pct/100): a uniform modelling error.
+    pub fn model_error(&mut self, pct: f64) {
+        self.ctrl_params = self
+            .plant_params
+            .iter()
+            .map(|p| p * (1.0 + pct / 100.0))
+            .collect();
+    }
+}
+
+/// Which integrator a run uses.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Integrator {
+    /// Fixed-step classical Runge-Kutta with [`Config::dt`].
+    Rk4,
+    /// Adaptive Dormand-Prince 5(4) with this relative tolerance (absolute tolerance 1e-3 of it).
+    Dp45 { rtol: f64 },
+}
+
+impl std::str::FromStr for Integrator {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "rk4" => Ok(Integrator::Rk4),
+            "dp45" => Ok(Integrator::Dp45 { rtol: 1e-8 }),
+            other => Err(format!(
+                "unknown integrator `{other}` (expected rk4 or dp45)"
+            )),
+        }
+    }
+}
+
+/// Default crossovers: the spec's `[scenario.crossover]` (the tri-rotor's: 2 rad/s on attitude, 1 rad/s on position, trirotor-reference.md section 5), 1 rad/s for every output it does not name.
+pub fn default_wc(model: &dyn Model) -> Vec<f64> {
+    let info = model.info();
+    let mut wc = vec![1.0; info.output_names.len()];
+    for &(i, w) in info.scenario.map_or(&[][..], |sc| sc.crossover) {
+        wc[i] = w;
+    }
+    wc
+}

@@ -1,0 +1,204 @@
+//! Where a run starts and what it tracks: the initial plant and actuator state and the output reference, from the spec's `[scenario]` ([`feedlin_model::Scenario`]) or the generic rule.
+//!
+//! With a `[scenario]` (the tri-rotor's: trirotor-reference.md section 6, reference eta = 0,
+//! lambda = (0, 0, 5), initial eta = (0.2, -0.2, 0.3), lambda = (1, -1, 3), v = w = 0): its initial
+//! state (other states 0), its reference (other outputs keep their initial value), and the
+//! actuators at the trim of its trim state; the trim is computed, not typed in: the hover input
+//! alpha(x_trim) (the law at v = 0) mapped through the reference map, then to actuator states.
+//! Without one: the initial state is 0 (or 0.1 in every component where the law cannot be
+//! evaluated at 0, e.g. a magnet gap of zero), moved by Newton's method on T(x) to rest at the
+//! same outputs (all output derivatives zero: for maglev the current that holds the ball) where
+//! T determines the state; the reference is the initial outputs plus 0.2, and the actuators start
+//! at the trim of alpha(x0). `--from-rest` starts all actuator states at zero.
+
+use super::Config;
+use crate::eval::call;
+use crate::solve::{Newton, NewtonError};
+use feedlin_model::{Args, Function, Model, System};
+
+/// Initial plant and actuator state and output reference.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Scenario {
+    pub x0: Vec<f64>,
+    pub xa0: Vec<f64>,
+    pub y_ref: Vec<f64>,
+}
+
+/// Arguments with the plant state and parameters only.
+fn at_x<'a>(x: &'a [f64], p: &'a [f64]) -> Args<'a> {
+    Args {
+        x,
+        p,
+        ..Default::default()
+    }
+}
+
+/// The scenario of the module doc.
+pub fn scenario(model: &dyn Model, cfg: &Config) -> Result<Scenario, String> {
+    let info = model.info();
+    let p = &cfg.plant_params[..];
+    let spec_scenario = info
+        .scenario
+        .filter(|sc| !sc.initial.is_empty() || !sc.reference.is_empty());
+    let (x0, y_ref, x_trim) = match spec_scenario {
+        Some(sc) => from_spec(model, p, &sc)?,
+        None => generic(model, p)?,
+    };
+    let xa0 = if !info.has_actuators || cfg.from_rest {
+        vec![0.0; info.actuator_state_names.len()]
+    } else {
+        let u = call(model, Function::Alpha(System::Plant), &at_x(&x_trim, p))
+            .map_err(|e| format!("hover input: {e}"))?;
+        trim(model, &u, p)?
+    };
+    Ok(Scenario { x0, xa0, y_ref })
+}
+
+/// The spec's scenario: initial state, reference and trim state.
+fn from_spec(
+    model: &dyn Model,
+    p: &[f64],
+    sc: &feedlin_model::Scenario,
+) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>), String> {
+    let n = model.info().state_names.len();
+    let mut x0 = vec![0.0; n];
+    for &(i, v) in sc.initial {
+        x0[i] = v;
+    }
+    let mut y_ref = call(model, Function::H, &at_x(&x0, p))?;
+    for &(i, v) in sc.reference {
+        y_ref[i] = v;
+    }
+    let mut trim = if sc.trim.is_empty() {
+        x0.clone()
+    } else {
+        vec![0.0; n]
+    };
+    for &(i, v) in sc.trim {
+        trim[i] = v;
+    }
+    Ok((x0, y_ref, trim))
+}
+
+/// The generic scenario: at rest near 0, every output stepped by 0.2; the trim state is the initial state.
+fn generic(model: &dyn Model, p: &[f64]) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>), String> {
+    let n = model.info().state_names.len();
+    let alpha_ok = |x: &[f64]| call(model, Function::Alpha(System::Plant), &at_x(x, p)).is_ok();
+    let mut x0 = vec![0.0; n];
+    if !alpha_ok(&x0) {
+        x0 = vec![0.1; n];
+    }
+    // Start at rest: the same outputs with every output derivative zero (an equilibrium, e.g. the levitated ball's balancing current), where T(x) determines the state.
+    if let Some(x) = rest_state(model, p, &x0).filter(|x| alpha_ok(x)) {
+        x0 = x;
+    }
+    let y0 = call(model, Function::H, &at_x(&x0, p))?;
+    let y_ref = y0.iter().map(|y| y + 0.2).collect();
+    Ok((x0.clone(), y_ref, x0))
+}
+
+/// The state with the outputs of `x0` and all their derivatives zero, found by Newton's method on the normal-form coordinates T(x);
+/// `None` when T does not determine the state (zero dynamics) or Newton does not converge.
+fn rest_state(model: &dyn Model, p: &[f64], x0: &[f64]) -> Option<Vec<f64>> {
+    let n = x0.len();
+    let id = Function::T(System::Plant);
+    let mut target = call(model, id, &at_x(x0, p)).ok()?;
+    if target.len() != n {
+        return None;
+    }
+    let mut row = 0;
+    for &r in model.info().relative_degrees {
+        target[row + 1..row + r].fill(0.0);
+        row += r;
+    }
+    let t = |x: &[f64], out: &mut [f64]| model.call_fn(id, &at_x(x, p), out);
+    let mut x = x0.to_vec();
+    Newton::new(n).solve(t, &target, &mut x).ok()?;
+    Some(x)
+}
+
+/// The actuator normal-form coordinates (y_a, 0, ..., 0) per channel, into `target`: the actuators at rest at outputs `ya`.
+pub(crate) fn trim_target(ra: &[usize], ya: &[f64], target: &mut [f64]) {
+    let mut row = 0;
+    for (i, &r) in ra.iter().enumerate() {
+        target[row] = ya[i];
+        target[row + 1..row + r].fill(0.0);
+        row += r;
+    }
+}
+
+/// Actuator trim for plant input u: reference(u) turned into actuator states.
+fn trim(model: &dyn Model, u: &[f64], p: &[f64]) -> Result<Vec<f64>, String> {
+    let a = Args {
+        u,
+        p,
+        ..Default::default()
+    };
+    let ya = call(model, Function::Reference, &a)?;
+    actuator_state_for(model, &ya, p)
+}
+
+/// Actuator state whose actuator normal-form coordinates are (y_a, 0, ..., 0): Newton on act_t from 0 (act_t is the identity for the tri-rotor, so one step).
+fn actuator_state_for(model: &dyn Model, ya: &[f64], p: &[f64]) -> Result<Vec<f64>, String> {
+    let info = model.info();
+    let na = info.actuator_state_names.len();
+    let mut target = vec![0.0; na];
+    trim_target(info.actuator_relative_degrees, ya, &mut target);
+    let id = Function::T(System::Actuator);
+    let at = |xa: &[f64], out: &mut [f64]| {
+        let a = Args {
+            xa,
+            p,
+            ..Default::default()
+        };
+        model
+            .call_fn(id, &a, out)
+            .map_err(|e| format!("{}: {e}", id.name()))
+    };
+    let mut xa = vec![0.0; na];
+    Newton::new(na)
+        .solve(at, &target, &mut xa)
+        .map_err(|e| match e {
+            NewtonError::Eval(m) => m,
+            e => format!("actuator trim: Newton on act_t: {e}"),
+        })?;
+    Ok(xa)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::Case;
+
+    #[test]
+    fn trirotor_trim_is_hover_equilibrium() {
+        let m = crate::find("trirotor").unwrap();
+        let cfg = Config::new(m, Case::ActuatorsIgnored);
+        let sc = scenario(m, &cfg).unwrap();
+        let p = &cfg.plant_params;
+        let a = Args {
+            xa: &sc.xa0,
+            p,
+            ..Default::default()
+        };
+        let u = call(m, Function::Drive, &a).unwrap();
+        let mut hover = vec![0.0; 12];
+        hover[11] = 5.0;
+        let a = Args {
+            x: &hover,
+            u: &u,
+            p,
+            ..Default::default()
+        };
+        let xd = call(m, Function::Xdot, &a).unwrap();
+        assert!(xd.iter().all(|v| v.abs() < 1e-9), "{xd:?}");
+        // Reference section 1: w_m = sqrt(M g / (3 kf cos a_s0)), a_s0 = atan(kt / (l kf)).
+        let get = |n: &str| p[m.info().param_names.iter().position(|s| *s == n).unwrap()];
+        let a0 = (get("kt") / (get("l") * get("kf"))).atan();
+        let w = (get("M") * get("g") / (3.0 * get("kf") * a0.cos())).sqrt();
+        for i in 0..3 {
+            assert!((sc.xa0[i] - w).abs() < 1e-9 * w, "{} vs {w}", sc.xa0[i]);
+            assert!((sc.xa0[3 + i] - a0).abs() < 1e-12);
+        }
+    }
+}
