@@ -68,6 +68,11 @@ pub fn lu_solve(a: &[f64], b: &mut [f64]) -> Result<(), SolveError> {
     }
 }
 
+/// The determinant of the row-major n x n matrix `a`, from the same LU factorisation (0 when a pivot is zero).
+pub fn determinant(a: &[f64], n: usize) -> f64 {
+    DMatrix::from_row_slice(n, n, a).lu().determinant()
+}
+
 /// Why [`Newton::solve`] stopped without a solution.
 #[derive(Clone, Debug, PartialEq)]
 pub enum NewtonError<E> {
@@ -199,6 +204,14 @@ mod tests {
             lu_solve(&a, &mut b).unwrap();
             assert_eq!(&b[..], expect.as_slice(), "n = {n}");
         }
+    }
+
+    #[test]
+    fn determinant_carries_the_pivoting_sign() {
+        // A row swap flips the sign; the product of a triangular matrix's diagonal is its determinant.
+        assert_eq!(determinant(&[0.0, 1.0, 1.0, 0.0], 2), -1.0);
+        assert_eq!(determinant(&[2.0, 5.0, 0.0, 3.0], 2), 6.0);
+        assert_eq!(determinant(&[1.0, 2.0, 2.0, 4.0], 2), 0.0);
     }
 
     #[test]

@@ -89,7 +89,7 @@ fn determinants_match_the_reference_closed_forms_at_random_states() {
         );
         // The determinant of the generated beta itself, by elimination, agrees too.
         let beta = call(m, Function::Beta(System::Plant), &a).unwrap();
-        let lu = feedlin::verify::det_of(&beta, 6);
+        let lu = feedlin::solve::determinant(&beta, 6);
         assert!(
             (lu - want).abs() <= 1e-8 * want.abs(),
             "det of generated beta {lu} vs {want}"
@@ -103,7 +103,7 @@ fn determinants_match_the_reference_closed_forms_at_random_states() {
             "det beta_f {detf} vs closed form {wantf}"
         );
         let betaf = call(m, Function::Beta(System::Full), &a).unwrap();
-        let luf = feedlin::verify::det_of(&betaf, 6);
+        let luf = feedlin::solve::determinant(&betaf, 6);
         assert!(
             (luf - wantf).abs() <= 1e-7 * wantf.abs(),
             "det of generated beta_f {luf} vs {wantf}"

@@ -195,6 +195,21 @@ pub fn unsupported(model: &dyn Model) -> Option<String> {
     None
 }
 
+/// How one point of a sweep edits the configuration.
+type SetPoint<'a> = dyn Fn(&mut Config, f64, f64) -> Result<(), String> + Sync + 'a;
+
+/// One sweep of the module doc: file stem, title, axis labels, progress label, the case's configuration, the axes and how a point edits the configuration.
+struct SweepSpec<'a> {
+    stem: &'static str,
+    title: &'static str,
+    labels: (&'static str, &'static str),
+    progress_label: &'static str,
+    cfg: Config,
+    xs: &'a [f64],
+    ys: &'a [f64],
+    set: Box<SetPoint<'a>>,
+}
+
 /// The sweeps of the module doc into `dir`, figures as `ext` (`svg` or `png`); returns the grids in a fixed order.
 pub fn sweep(
     model: &dyn Model,
@@ -207,100 +222,81 @@ pub fn sweep(
         return Err(why);
     }
     std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
-    let taus: Vec<f64> = vec![0.01, 0.02, 0.04, 0.06, 0.08, 0.10, 0.12];
-    let mut c2 = base.clone();
-    c2.case = Case::ActuatorsIgnored;
+    let taus = [0.01, 0.02, 0.04, 0.06, 0.08, 0.10, 0.12];
     // Case 2 against the outer bandwidth: every channel's crossover scaled by a factor, with the servo lag varied and the motor lag at its default.
-    let scales: Vec<f64> = vec![0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0];
+    let scales = [0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0];
     let wc0 = base.wc.clone().unwrap_or_else(|| super::default_wc(model));
-    let gains: Vec<f64> = vec![5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 400.0];
-    let mut c3 = base.clone();
-    c3.case = Case::TwoStage;
+    let gains = [5.0, 10.0, 20.0, 50.0, 100.0, 200.0, 400.0];
+    let with_case = |case| {
+        let mut c = base.clone();
+        c.case = case;
+        c
+    };
+    let specs = [
+        SweepSpec {
+            stem: "sweep_case2_tau",
+            title: "Case 2 (actuators ignored): settling time over actuator lags",
+            labels: ("tau_m [s]", "tau_s [s]"),
+            progress_label: "case 2",
+            cfg: with_case(Case::ActuatorsIgnored),
+            xs: &taus,
+            ys: &taus,
+            set: Box::new(|cfg: &mut Config, tm, ts| {
+                cfg.set_param(model, "tau_m", tm)?;
+                cfg.set_param(model, "tau_s", ts)
+            }),
+        },
+        SweepSpec {
+            stem: "sweep_case2_bandwidth",
+            title: "Case 2 (actuators ignored): settling time over outer bandwidth and servo lag",
+            labels: ("crossover scale (x default wc)", "tau_s [s]"),
+            progress_label: "case 2 bandwidth",
+            cfg: with_case(Case::ActuatorsIgnored),
+            xs: &scales,
+            ys: &taus,
+            set: Box::new(|cfg: &mut Config, k, ts| {
+                cfg.wc = Some(wc0.iter().map(|w| w * k).collect());
+                cfg.set_param(model, "tau_s", ts)
+            }),
+        },
+        SweepSpec {
+            stem: "sweep_case3_gain",
+            title: "Case 3 (two-stage): settling time over inner gain and servo lag",
+            labels: ("inner gain c", "tau_s [s]"),
+            progress_label: "case 3",
+            cfg: with_case(Case::TwoStage),
+            xs: &gains,
+            ys: &taus,
+            set: Box::new(|cfg: &mut Config, c, ts| {
+                cfg.inner_gain = c;
+                cfg.set_param(model, "tau_s", ts)
+            }),
+        },
+    ];
     let mut grids = Vec::new();
-    let mut add = |stem: &str,
-                   title: &str,
-                   labels: (&str, &str),
-                   cfg: &Config,
-                   xs: &[f64],
-                   ys: &[f64],
-                   cells| {
+    for sp in &specs {
+        let cells = grid(
+            model,
+            &sp.cfg,
+            sp.xs,
+            sp.ys,
+            sp.progress_label,
+            &*sp.set,
+            progress,
+        )?;
         let g = Grid {
-            stem: stem.into(),
-            title: title.into(),
-            x_label: labels.0.into(),
-            y_label: labels.1.into(),
-            case: cfg.case,
-            xs: xs.to_vec(),
-            ys: ys.to_vec(),
+            stem: sp.stem.into(),
+            title: sp.title.into(),
+            x_label: sp.labels.0.into(),
+            y_label: sp.labels.1.into(),
+            case: sp.cfg.case,
+            xs: sp.xs.to_vec(),
+            ys: sp.ys.to_vec(),
             cells,
         };
-        write(dir, &g, cfg.t_end, ext)?;
+        write(dir, &g, sp.cfg.t_end, ext)?;
         grids.push(g);
-        Ok::<(), String>(())
-    };
-    let cells = grid(
-        model,
-        &c2,
-        &taus,
-        &taus,
-        "case 2",
-        &|cfg, tm, ts| {
-            cfg.set_param(model, "tau_m", tm)?;
-            cfg.set_param(model, "tau_s", ts)
-        },
-        progress,
-    )?;
-    add(
-        "sweep_case2_tau",
-        "Case 2 (actuators ignored): settling time over actuator lags",
-        ("tau_m [s]", "tau_s [s]"),
-        &c2,
-        &taus,
-        &taus,
-        cells,
-    )?;
-    let cells = grid(
-        model,
-        &c2,
-        &scales,
-        &taus,
-        "case 2 bandwidth",
-        &|cfg, k, ts| {
-            cfg.wc = Some(wc0.iter().map(|w| w * k).collect());
-            cfg.set_param(model, "tau_s", ts)
-        },
-        progress,
-    )?;
-    add(
-        "sweep_case2_bandwidth",
-        "Case 2 (actuators ignored): settling time over outer bandwidth and servo lag",
-        ("crossover scale (x default wc)", "tau_s [s]"),
-        &c2,
-        &scales,
-        &taus,
-        cells,
-    )?;
-    let cells = grid(
-        model,
-        &c3,
-        &gains,
-        &taus,
-        "case 3",
-        &|cfg, c, ts| {
-            cfg.inner_gain = c;
-            cfg.set_param(model, "tau_s", ts)
-        },
-        progress,
-    )?;
-    add(
-        "sweep_case3_gain",
-        "Case 3 (two-stage): settling time over inner gain and servo lag",
-        ("inner gain c", "tau_s [s]"),
-        &c3,
-        &gains,
-        &taus,
-        cells,
-    )?;
+    }
     Ok(grids)
 }
 
