@@ -88,13 +88,6 @@ pub struct LsdpDesign {
     pub gamma: f64,
 }
 
-impl LsdpDesign {
-    /// The margin this controller guarantees, 1 / gamma.
-    pub fn epsilon(&self) -> f64 {
-        1.0 / self.gamma
-    }
-}
-
 /// gamma_min of a strictly proper shaped plant, with the Riccati solutions behind it.
 fn ncf_gamma_min(gs: &StateSpace) -> Result<(DMatrix<f64>, DMatrix<f64>, f64), LsdpError> {
     let (a, b, c) = (&gs.a, &gs.b, &gs.c);

@@ -273,8 +273,8 @@ impl<'o> Stepper<'o> {
         stage(&mut self.x_new, &self.x, h, &self.k, &coefs);
         eval(rhs, t + h, &self.x_new, &mut self.k[6], stats)?;
         let k = &self.k;
-        for i in 0..self.x.len() {
-            self.err[i] = h
+        for (i, e) in self.err.iter_mut().enumerate() {
+            *e = h
                 * (E1 * k[0][i]
                     + E3 * k[2][i]
                     + E4 * k[3][i]
@@ -327,7 +327,8 @@ impl<'o> Stepper<'o> {
         let (x, k, h) = (&self.x, &self.k, self.h);
         let s = (ts - self.t) / h;
         let s1 = 1.0 - s;
-        for i in 0..x.len() {
+        let n = x.len();
+        for i in 0..n {
             let ydiff = self.x_new[i] - x[i];
             let bspl = h * k[0][i] - ydiff;
             let r4 = ydiff - h * k[6][i] - bspl;

@@ -120,15 +120,6 @@ impl Trajectory {
             _ => None,
         }
     }
-
-    /// Component `i` over time, as plot points; `None` if `i` is out of range.
-    pub fn component(&self, i: usize) -> Option<Vec<(f64, f64)>> {
-        self.t
-            .iter()
-            .zip(&self.x)
-            .map(|(&t, x)| x.get(i).map(|&v| (t, v)))
-            .collect()
-    }
 }
 
 /// A run that could not start: bad options or a bad initial state.

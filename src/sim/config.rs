@@ -191,19 +191,6 @@ pub enum Integrator {
     Dp45 { rtol: f64 },
 }
 
-impl std::str::FromStr for Integrator {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "rk4" => Ok(Integrator::Rk4),
-            "dp45" => Ok(Integrator::Dp45 { rtol: 1e-8 }),
-            other => Err(format!(
-                "unknown integrator `{other}` (expected rk4 or dp45)"
-            )),
-        }
-    }
-}
-
 /// Default crossovers: the spec's `[scenario.crossover]` (the tri-rotor's: 2 rad/s on attitude, 1 rad/s on position, trirotor-reference.md section 5), 1 rad/s for every output it does not name.
 pub fn default_wc(model: &dyn Model) -> Vec<f64> {
     let info = model.info();

@@ -28,20 +28,6 @@ pub enum ControllerKind {
     Lqr,
 }
 
-impl std::str::FromStr for ControllerKind {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "lsdp" => Ok(ControllerKind::Lsdp),
-            "place" => Ok(ControllerKind::Place),
-            "lqr" => Ok(ControllerKind::Lqr),
-            other => Err(format!(
-                "unknown controller `{other}` (expected lsdp, lqr or place)"
-            )),
-        }
-    }
-}
-
 #[derive(Clone, Debug)]
 #[allow(
     clippy::large_enum_variant,

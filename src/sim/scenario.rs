@@ -40,7 +40,7 @@ pub fn scenario(model: &dyn Model, cfg: &Config) -> Result<Scenario, String> {
     let spec_scenario = info
         .scenario
         .filter(|sc| !sc.initial.is_empty() || !sc.reference.is_empty());
-    let (x0, y_ref, x_trim) = match spec_scenario {
+    let Start { x0, y_ref, x_trim } = match spec_scenario {
         Some(sc) => from_spec(model, p, &sc)?,
         None => generic(model, p)?,
     };
@@ -54,12 +54,15 @@ pub fn scenario(model: &dyn Model, cfg: &Config) -> Result<Scenario, String> {
     Ok(Scenario { x0, xa0, y_ref })
 }
 
+/// The plant's side of a scenario: initial state, output reference, and the state whose trim the actuators start at.
+struct Start {
+    x0: Vec<f64>,
+    y_ref: Vec<f64>,
+    x_trim: Vec<f64>,
+}
+
 /// The spec's scenario: initial state, reference and trim state.
-fn from_spec(
-    model: &dyn Model,
-    p: &[f64],
-    sc: &feedlin_model::Scenario,
-) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>), String> {
+fn from_spec(model: &dyn Model, p: &[f64], sc: &feedlin_model::Scenario) -> Result<Start, String> {
     let n = model.info().state_names.len();
     let mut x0 = vec![0.0; n];
     for &(i, v) in sc.initial {
@@ -77,11 +80,15 @@ fn from_spec(
     for &(i, v) in sc.trim {
         trim[i] = v;
     }
-    Ok((x0, y_ref, trim))
+    Ok(Start {
+        x0,
+        y_ref,
+        x_trim: trim,
+    })
 }
 
 /// The generic scenario: at rest near 0, every output stepped by 0.2; the trim state is the initial state.
-fn generic(model: &dyn Model, p: &[f64]) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>), String> {
+fn generic(model: &dyn Model, p: &[f64]) -> Result<Start, String> {
     let n = model.info().state_names.len();
     let alpha_ok = |x: &[f64]| call(model, Function::Alpha(System::Plant), &at_x(x, p)).is_ok();
     let mut x0 = vec![0.0; n];
@@ -94,7 +101,11 @@ fn generic(model: &dyn Model, p: &[f64]) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>
     }
     let y0 = call(model, Function::H, &at_x(&x0, p))?;
     let y_ref = y0.iter().map(|y| y + 0.2).collect();
-    Ok((x0.clone(), y_ref, x0))
+    Ok(Start {
+        x_trim: x0.clone(),
+        x0,
+        y_ref,
+    })
 }
 
 /// The state with the outputs of `x0` and all their derivatives zero, found by Newton's method on the normal-form coordinates T(x);
