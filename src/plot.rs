@@ -274,7 +274,7 @@ fn draw_panels<DB: DrawingBackend>(
 /// Labels of a heat map's colour scale.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HeatmapLegend<'a> {
-    /// What the colour means, with unit, e.g. "settling time [s]".
+    /// What the colour means, with unit, e.g. "settling time \[s\]".
     pub value_label: &'a str,
     /// What a `None` cell means, e.g. "diverged"; drawn in grey.
     pub missing_label: &'a str,
@@ -322,7 +322,7 @@ fn edges(c: &[f64], name: &str) -> Result<Vec<f64>, PlotError> {
     Ok(e)
 }
 
-/// Writes a heat map into an SVG at `path`: `values[j][i]` is the cell at (xs[i], ys[j]);
+/// Writes a heat map into an SVG at `path`: `values[j][i]` is the cell at `(xs[i], ys[j])`;
 /// `None` marks a cell without a value (a diverged run, say), drawn grey and named in the
 /// legend. A colour bar on the right shows the value scale.
 #[allow(clippy::too_many_arguments)]

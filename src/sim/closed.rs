@@ -76,7 +76,7 @@ impl Limits {
     }
 }
 
-/// Indices of the generated functions a run uses, looked up by name here and nowhere else.
+/// Indices of the generated functions a run uses, resolved from their typed ids here and nowhere else.
 #[derive(Clone, Copy, Debug, Default)]
 struct Ids {
     h: Option<usize>,

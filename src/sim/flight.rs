@@ -12,7 +12,7 @@ use crate::plot::{plot_panels, Panel};
 use feedlin_model::Model;
 use std::path::Path;
 
-/// Sample rates of the sweep [Hz].
+/// Sample rates of the sweep \[Hz\].
 pub const RATES: [f64; 13] = [
     30.0, 50.0, 60.0, 70.0, 80.0, 90.0, 100.0, 125.0, 150.0, 175.0, 200.0, 300.0, 1000.0,
 ];

@@ -1,5 +1,5 @@
 //! Closed-loop simulation of the paper's four cases (section V) for any compiled-in model; `feedlin simulate` drives it.
-//! The run ([`simulate`]: set-up, integration, recording) lives here; its configuration in [`config`], where it starts in [`scenario`], the right-hand side in [`closed`], the summary in [`metrics`].
+//! The run ([`simulate`]: set-up, integration, recording) lives here; its configuration in [`config`], where it starts in [`mod@scenario`], the right-hand side in [`closed`], the summary in [`metrics`].
 //!
 //! The cases, all with the same outer linear controller per output channel ([`outer`]):
 //! 1. plant alone, u = law(x, v);
@@ -22,13 +22,13 @@
 //! error system (29) as a bounded disturbance that shrinks with tau_f. Relative degree above 2 is
 //! refused.
 //!
-//! Scenario: the spec's `[scenario]` or the generic rule ([`scenario`]).
+//! Scenario: the spec's `[scenario]` or the generic rule ([`scenario()`]).
 //!
 //! Divergence: any plant state above `state_bound` (1e4) or any output error above `error_bound`
 //! (100) at a sample. A law that cannot be evaluated ends the run as singular.
 //!
 //! Beyond the paper (all off by default, so the paper's runs are unchanged): references with
-//! derivatives ([`reference`], v = y_d^(r) + feedback on the error), integral action in every
+//! derivatives ([`mod@reference`], v = y_d^(r) + feedback on the error), integral action in every
 //! outer design ([`Config::integral`], [`outer`]), the spec's actuator limits ([`Config::limits`],
 //! [`closed`]) and a sampled-data controller with zero-order hold ([`Config::sample_rate`],
 //! [`sampled`]). [`closed`] holds the right-hand side, which neither allocates nor looks names up.

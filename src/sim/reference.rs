@@ -76,9 +76,9 @@ impl ReferenceKind {
 /// Timing and size of the shaped references.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Shape {
-    /// Duration T of the point-to-point move and of the blend into a circle or figure-eight [s].
+    /// Duration T of the point-to-point move and of the blend into a circle or figure-eight \[s\].
     pub duration: f64,
-    /// Period of the circle and figure-eight [s].
+    /// Period of the circle and figure-eight \[s\].
     pub period: f64,
     /// Radius; `None` is half the largest reference step.
     pub radius: Option<f64>,

@@ -32,7 +32,7 @@ pub trait Progress: Sync {
 pub struct Silent;
 impl Progress for Silent {}
 
-/// Runs `base` over `xs` x `ys` on all cores, with `set(cfg, x, y)` applying a grid point; `cells[j][i]` is the run at (xs[i], ys[j]) whatever the thread order.
+/// Runs `base` over `xs` x `ys` on all cores, with `set(cfg, x, y)` applying a grid point; `cells[j][i]` is the run at `(xs[i], ys[j])` whatever the thread order.
 /// The runtime holds no global state (symbolica is not involved at run time), so runs are independent and each thread pulls the next grid index from a shared counter.
 pub fn grid(
     model: &dyn Model,
@@ -110,7 +110,7 @@ pub struct Grid {
     pub case: Case,
     pub xs: Vec<f64>,
     pub ys: Vec<f64>,
-    /// `cells[j][i]` at (xs[i], ys[j]).
+    /// `cells[j][i]` at `(xs[i], ys[j])`.
     pub cells: Vec<Vec<Cell>>,
 }
 
