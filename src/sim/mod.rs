@@ -81,10 +81,7 @@ pub struct Run {
 
 /// Checks a case against the model before a run.
 fn check_case(info: &feedlin_model::ModelInfo, cfg: &Config) -> Result<(), String> {
-    match cfg.case.unsupported(info) {
-        Some(why) => Err(why),
-        None => Ok(()),
-    }
+    cfg.case.unsupported(info).map_or(Ok(()), Err)
 }
 
 /// Builds the closed loop of a run: outer design (discretised for a sampled controller), reference, buffers.
@@ -144,6 +141,7 @@ pub fn closed_loop<'a>(
     Ok((cl, s0))
 }
 
+/// The state vector at t = 0: plant, then the actuators (cases 2-4), then the controller and command-filter states at zero.
 fn initial_state(cl: &Closed<'_>, sc: &Scenario) -> Vec<f64> {
     let mut s0 = sc.x0.clone();
     if cl.uses_actuators() {
@@ -161,7 +159,7 @@ pub fn simulate(model: &dyn Model, cfg: &Config) -> Result<Run, String> {
     let mut s0 = initial_state(&cl, &sc);
     let stop: RefCell<Option<Stop>> = RefCell::new(None);
     let mut samples = Samples::new(&cl, &sc);
-    let ended = integrate(&cl, &mut s0, &stop, &mut |t, s| samples.record(&cl, t, s))?;
+    let ended = run_loop(&cl, &mut s0, &stop, &mut |t, s| samples.record(&cl, t, s))?;
     samples.finish(&cl, &sc, ended, stop.into_inner())
 }
 
@@ -287,7 +285,7 @@ impl Samples {
 type Ended = Option<(f64, Option<String>)>;
 
 /// Runs the continuous-time or sampled-data loop from `s0`, calling `record` on the output grid.
-fn integrate(
+fn run_loop(
     cl: &Closed<'_>,
     s0: &mut [f64],
     stop: &RefCell<Option<Stop>>,
