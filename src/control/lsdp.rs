@@ -12,8 +12,8 @@
 //! 2nd ed., section 9.4.2). The final controller is K = W1 K_inf, used in positive feedback
 //! v = K (y - r).
 
-use crate::riccati::{care, care_filter, RiccatiError};
-use crate::statespace::{eigenvalues, StateSpace, StateSpaceError};
+use super::riccati::{care, care_filter, RiccatiError};
+use super::statespace::{eigenvalues, StateSpace, StateSpaceError};
 use nalgebra::DMatrix;
 use std::fmt;
 
@@ -86,13 +86,6 @@ pub struct LsdpDesign {
     pub epsilon_max: f64,
     /// The gamma the controller was built for.
     pub gamma: f64,
-}
-
-impl LsdpDesign {
-    /// The margin this controller guarantees, 1 / gamma.
-    pub fn epsilon(&self) -> f64 {
-        1.0 / self.gamma
-    }
 }
 
 /// gamma_min of a strictly proper shaped plant, with the Riccati solutions behind it.
