@@ -169,8 +169,35 @@ fn states(n: usize) -> Vec<State> {
 const INNER_GAIN: f64 = 150.0;
 
 /// feedlin's two-stage step: outer law, u' = beta^-1 (v' - b' - beta' u) along x', reference and its rate, inner first-order backstepping.
+/// b, beta, b' and beta' come from one function (`b_beta_rates`, trigonometry once), beta is factored once for u and u' (`BetaLu`), the reference and its
+/// Jacobian come from one function, and the inner law solves with the actuator's diagonal beta_a through the pattern-specialised solve (`act_law`).
 #[inline(never)]
 fn feedlin_two_stage(s: &State, p: &tr::Params) -> V6 {
+    let (b, beta, b_dot, beta_dot) = tr::b_beta_rates(&s.x, &s.xa, p);
+    let lu = tr::BetaLu::factor(&beta).unwrap();
+    let u = lu.solve(&(s.v - b)).unwrap();
+    let udot = lu.solve(&(s.vdot - b_dot - beta_dot * u)).unwrap();
+    let (yd, jac) = tr::reference_with_jacobian(&u, p);
+    let va = jac * udot - (s.xa - yd) * INNER_GAIN;
+    tr::act_law(&s.xa, p, &va).unwrap()
+}
+
+/// The step with b' + beta' u from `b_beta_u_dot` along `xdot(drive)` instead of `b_beta_rates` (a breakdown row).
+#[inline(never)]
+fn feedlin_two_stage_u_dot(s: &State, p: &tr::Params) -> V6 {
+    let (b, beta) = tr::b_beta(&s.x, p);
+    let lu = tr::BetaLu::factor(&beta).unwrap();
+    let u = lu.solve(&(s.v - b)).unwrap();
+    let xdot = tr::xdot(&s.x, &tr::drive(&s.xa, p), p);
+    let udot = lu.solve(&(s.vdot - tr::b_beta_u_dot(&s.x, &xdot, &u, p))).unwrap();
+    let (yd, jac) = tr::reference_with_jacobian(&u, p);
+    let va = jac * udot - (s.xa - yd) * INNER_GAIN;
+    tr::act_law(&s.xa, p, &va).unwrap()
+}
+
+/// The same step composed as before issue 8's second round: three dense 6 x 6 solves, b' and beta' separately.
+#[inline(never)]
+fn feedlin_two_stage_composed(s: &State, p: &tr::Params) -> V6 {
     let (b, beta) = tr::b_beta(&s.x, p);
     let u = tr::lu_solve6(&beta, &(s.v - b)).unwrap();
     let xdot = tr::xdot(&s.x, &tr::drive(&s.xa, p), p);
@@ -211,6 +238,8 @@ fn agreement(c: &mut Cas, ss: &[State], p: &tr::Params, pv: &[f64]) -> Vec<(&'st
         ("act_b", 0.0),
         ("act_beta", 0.0),
         ("two-stage u_a", 0.0),
+        ("fused vs composed step", 0.0),
+        ("b_beta_u_dot step", 0.0),
     ];
     for s in ss {
         let (fb, fbeta) = tr::b_beta(&s.x, p);
@@ -232,6 +261,8 @@ fn agreement(c: &mut Cas, ss: &[State], p: &tr::Params, pv: &[f64]) -> Vec<(&'st
             rel_err(&tr::act_b(&s.xa, p), &a.ba),
             rel_err(&tr::act_beta(&s.xa, p), &a.betaa),
             rel_err(&feedlin_two_stage(s, p), &casadi_two_stage(c, s, pv)),
+            rel_err(&feedlin_two_stage_composed(s, p), &feedlin_two_stage(s, p)),
+            rel_err(&feedlin_two_stage_u_dot(s, p), &feedlin_two_stage(s, p)),
         ];
         for (w, e) in worst.iter_mut().zip(e) {
             w.1 = w.1.max(e);
@@ -313,6 +344,10 @@ fn main() {
     let cas = std::cell::RefCell::new(cas);
     let pvs = &pv;
     let pp = &p;
+    let us: Vec<V6> = ss.iter().map(|s| tr::law(&s.x, pp, &s.v).unwrap()).collect();
+    let usr = &us;
+    let xdots: Vec<X> = ss.iter().map(|s| tr::xdot(&s.x, &tr::drive(&s.xa, pp), pp)).collect();
+    let xds = &xdots;
     let mut kernels: Vec<Timed> = vec![
         (
             "feedlin b_beta",
@@ -379,6 +414,63 @@ fn main() {
             consume(black_box(unrolled_solve(a, r)))
         }),
     ));
+    // The two-stage step's pieces, for the breakdown below the table.
+    let pieces: Vec<Timed> = vec![
+        (
+            "two-stage, composed as before",
+            Box::new(|s: &State| consume(black_box(feedlin_two_stage_composed(s, pp)))),
+        ),
+        (
+            "two-stage with b_beta_u_dot",
+            Box::new(|s: &State| consume(black_box(feedlin_two_stage_u_dot(s, pp)))),
+        ),
+        (
+            "b_beta_rates",
+            Box::new(|s: &State| consume(black_box(tr::b_beta_rates(&s.x, &s.xa, pp)))),
+        ),
+        (
+            "reference_with_jacobian",
+            Box::new(move |s: &State| consume(black_box(tr::reference_with_jacobian(&usr[s.i], pp)))),
+        ),
+        (
+            "BetaLu::factor",
+            Box::new(move |s: &State| consume(black_box(tr::BetaLu::factor(&sys[s.i].0)))),
+        ),
+        (
+            "BetaLu::solve",
+            Box::new(move |s: &State| {
+                let lu = tr::BetaLu::factor(&sys[s.i].0).unwrap();
+                consume(black_box(lu.solve(&sys[s.i].1)))
+            }),
+        ),
+        (
+            "xdot(drive)",
+            Box::new(|s: &State| consume(black_box(tr::xdot(&s.x, &tr::drive(&s.xa, pp), pp)))),
+        ),
+        (
+            "b_beta_u_dot",
+            Box::new(move |s: &State| consume(black_box(tr::b_beta_u_dot(&s.x, &xds[s.i], &usr[s.i], pp)))),
+        ),
+        (
+            "b_dot + beta_dot u",
+            Box::new(move |s: &State| {
+                let xd = &xds[s.i];
+                consume(black_box(tr::b_dot(&s.x, xd, pp) + tr::beta_dot(&s.x, xd, pp) * usr[s.i]))
+            }),
+        ),
+        (
+            "reference + jacobian",
+            Box::new(move |s: &State| {
+                consume(black_box((tr::reference(&usr[s.i], pp), tr::reference_jacobian(&usr[s.i], pp))))
+            }),
+        ),
+        (
+            "act_law",
+            Box::new(|s: &State| consume(black_box(tr::act_law(&s.xa, pp, &s.v)))),
+        ),
+    ];
+    let npieces = pieces.len();
+    kernels.extend(pieces);
     let samples = time_round_robin(&mut kernels, &ss, rounds);
     let med: Vec<f64> = samples.iter().map(|s| quantile(s, 0.5)).collect();
     println!(
@@ -415,6 +507,10 @@ fn main() {
         "\nsolve alone (6 x 6, the states' beta and v - b): generic solve {:.1} ns, unrolled lu_solve6 {:.1} ns",
         med[10], med[11]
     );
+    println!("\ntwo-stage pieces (feedlin), ns/call:");
+    for k in kernels.len() - npieces..kernels.len() {
+        println!("  {:<30} {:.1}", kernels[k].0, med[k]);
+    }
     println!(
         "\nfeedlin law / b_beta = {:.2}; two-stage step / law = {:.2}",
         med[4] / med[0],

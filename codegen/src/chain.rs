@@ -17,20 +17,7 @@ pub fn full_b_beta(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
     a.c1c2.as_ref()?;
     let mut dag = invariant_dag(m);
     let nu = m.inputs.len();
-    let drive: Vec<Id> = a.drive.iter().map(|t| dag.add_expr(&t.expr)).collect();
-    // x' = f + G d(x_a), with the drive nodes shared.
-    let mut field: HashMap<usize, Id> = HashMap::new();
-    for (i, &k) in m.states.iter().enumerate() {
-        let mut ts = vec![dag.add_expr(&d.f[i].expr)];
-        for (col, &dj) in d.g.iter().zip(&drive) {
-            let g = &col[i].expr;
-            if !g.is_zero_literal() {
-                let gi = dag.add_expr(g);
-                ts.push(dag.mul(vec![gi, dj]));
-            }
-        }
-        field.insert(k, dag.add(ts));
-    }
+    let (drive, mut field) = plant_field(&mut dag, m, d)?;
     for (i, &k) in m.act_states.iter().enumerate() {
         if !a.fa[i].expr.is_zero_literal() {
             let v = dag.add_expr(&a.fa[i].expr);
@@ -94,6 +81,80 @@ pub fn directional(name: &str, m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id
     let zero = dag.num(0.0);
     let out = dag.jvp(&roots, &|k| dir.get(&k).copied());
     Some((dag, out.into_iter().map(|t| t.unwrap_or(zero)).collect()))
+}
+
+/// The drive nodes d(x_a) and the plant velocity x' = f + G d(x_a) per plant state symbol, on `dag` (the drive nodes shared); None without actuators.
+fn plant_field(dag: &mut Dag, m: &Model, d: &Derivation) -> Option<(Vec<Id>, HashMap<usize, Id>)> {
+    let a = d.act.as_ref()?;
+    let drive: Vec<Id> = a.drive.iter().map(|t| dag.add_expr(&t.expr)).collect();
+    let mut field: HashMap<usize, Id> = HashMap::new();
+    for (i, &k) in m.states.iter().enumerate() {
+        let mut ts = vec![dag.add_expr(&d.f[i].expr)];
+        for (col, &dj) in d.g.iter().zip(&drive) {
+            let g = &col[i].expr;
+            if !g.is_zero_literal() {
+                let gi = dag.add_expr(g);
+                ts.push(dag.mul(vec![gi, dj]));
+            }
+        }
+        field.insert(k, dag.add(ts));
+    }
+    Some((drive, field))
+}
+
+/// The DAG and roots of the plant's b, beta (row-major), b' and beta' (row-major) along the plant velocity x' = f(x) + G(x) d(x_a) that the actuator state drives, or None without actuators.
+/// Everything the two-stage law needs from the plant besides the solves, in one function: the trigonometry of the state (and of the drive) is computed once
+/// instead of once in `b_beta`, once in `xdot` and once in `b_dot` / `beta_dot`.
+pub fn b_beta_rates(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
+    let mut dag = invariant_dag(m);
+    let (_, field) = plant_field(&mut dag, m, d)?;
+    let mut roots: Vec<Id> = d
+        .plant
+        .b
+        .iter()
+        .chain(d.plant.beta.iter().flatten())
+        .map(|t| dag.add_expr(&t.expr))
+        .collect();
+    let zero = dag.num(0.0);
+    let rates: Vec<Id> = dag
+        .jvp(&roots, &|k| field.get(&k).copied())
+        .into_iter()
+        .map(|t| t.unwrap_or(zero))
+        .collect();
+    roots.extend(rates);
+    Some((dag, roots))
+}
+
+/// The DAG and roots of (b + beta u)' = b_dot + beta_dot u along the auxiliary x' symbols for the plant inputs u held fixed, in one forward-mode pass:
+/// the two-stage law's u' = beta^-1 (v' - b' - beta' u) needs only this product, and differentiating b + beta u once shares what b_dot and beta_dot
+/// would compute twice and skips the m x m matrix beta_dot.
+pub fn b_beta_u_dot(m: &Model, d: &Derivation) -> (Dag, Vec<Id>) {
+    let mut dag = invariant_dag(m);
+    let e: Vec<Id> = d
+        .plant
+        .b
+        .iter()
+        .zip(&d.plant.beta)
+        .map(|(b, row)| {
+            let mut ts = vec![dag.add_expr(&b.expr)];
+            for (t, &u) in row.iter().zip(&m.inputs) {
+                if !t.expr.is_zero_literal() {
+                    let bij = dag.add_expr(&t.expr);
+                    let uj = dag.add_expr(&crate::expr::Expr::Sym(u));
+                    ts.push(dag.mul(vec![bij, uj]));
+                }
+            }
+            dag.add(ts)
+        })
+        .collect();
+    let mut dir: HashMap<usize, Id> = HashMap::new();
+    for (&k, &xd) in m.states.iter().zip(&d.xdot_syms) {
+        let v = dag.add_expr(&crate::expr::Expr::Sym(xd));
+        dir.insert(k, v);
+    }
+    let zero = dag.num(0.0);
+    let out = dag.jvp(&e, &|k| dir.get(&k).copied());
+    (dag, out.into_iter().map(|t| t.unwrap_or(zero)).collect())
 }
 
 /// A DAG that groups parameter-only factors of products (see [`Dag::invariant_syms`]).

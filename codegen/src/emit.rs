@@ -638,6 +638,115 @@ fn b_beta_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
     (item, ops)
 }
 
+/// `b_beta_u_dot(x, xdot, u, p)`: (b + beta u)' along xdot for a fixed u (codegen/src/chain.rs), the plant's b_dot + beta_dot u in one function.
+fn b_beta_u_dot_item(cx: &Cx) -> (TokenStream, OpCount) {
+    let (dag, roots) = crate::chain::b_beta_u_dot(cx.m, cx.d);
+    let name = "b_beta_u_dot";
+    // Before: what b_dot and beta_dot cost separately (their expanded forms) plus the product beta_dot u.
+    let nu = cx.m.inputs.len();
+    let before = cx.d.b_dot.iter().map(|t| tree_op_count(&t.expr)).sum::<usize>()
+        + cx.d.beta_dot.iter().flatten().map(|t| tree_op_count(&t.expr)).sum::<usize>()
+        + 2 * nu * nu;
+    let ops = OpCount {
+        name: name.into(),
+        before,
+        after: dag.op_count(&roots),
+    };
+    let used = used_args(&dag, &roots, cx.syms, cx.xdot_base);
+    let (stmts, outs) = cx.lower(&dag, &roots);
+    let ty = cx.matrix(nu, 1);
+    let value = cx.matrix_value(nu, 1, &outs);
+    let params = cx.params(&[Arg::X, Arg::Xdot, Arg::U, Arg::P], &used);
+    let doc = docs(&format!(
+        "(b + beta u)' along a state velocity for a fixed plant input u: b_dot(x, xdot) + beta_dot(x, xdot) u in one forward-mode pass, without forming beta_dot.\n\nWith xdot = x' this is b' + beta' u, what the two-stage law's u' = beta^-1 (v' - b' - beta' u) needs.\n\nSource: {}",
+        cx.spec_path
+    ));
+    let id = format_ident!("{}", name);
+    let item = quote! {
+        #doc
+        #[inline]
+        pub fn #id(#(#params),*) -> #ty {
+            #stmts
+            #value
+        }
+    };
+    (item, ops)
+}
+
+/// A typed-only function returning a tuple of matrices evaluated from one DAG (shared subexpressions): `shapes` (rows, cols) split `roots` in order, each row-major.
+struct Fused<'a> {
+    name: &'a str,
+    doc: String,
+    args: &'a [Arg],
+    shapes: &'a [(usize, usize)],
+    /// Operations of the separate functions this one replaces, for the report.
+    before: usize,
+}
+
+fn fused_item(cx: &Cx, f: Fused, dag: &Dag, roots: &[Id]) -> (TokenStream, OpCount) {
+    let ops = OpCount {
+        name: f.name.into(),
+        before: f.before,
+        after: dag.op_count(roots),
+    };
+    let used = used_args(dag, roots, cx.syms, cx.xdot_base);
+    let (stmts, outs) = cx.lower(dag, roots);
+    let (mut tys, mut vals, mut at) = (vec![], vec![], 0);
+    for &(r, c) in f.shapes {
+        tys.push(cx.matrix(r, c));
+        vals.push(cx.matrix_value(r, c, &outs[at..at + r * c]));
+        at += r * c;
+    }
+    let params = cx.params(f.args, &used);
+    let doc = docs(&format!("{}\n\nSource: {}", f.doc, cx.spec_path));
+    let id = format_ident!("{}", f.name);
+    let item = quote! {
+        #doc
+        #[inline]
+        pub fn #id(#(#params),*) -> (#(#tys),*) {
+            #stmts
+            (#(#vals),*)
+        }
+    };
+    (item, ops)
+}
+
+/// `b_beta_rates(x, xa, p) -> (b, beta, b', beta')` along x' = f + G d(x_a) (codegen/src/chain.rs).
+fn b_beta_rates_item(cx: &Cx) -> (TokenStream, OpCount) {
+    let (dag, roots) = crate::chain::b_beta_rates(cx.m, cx.d).expect("planned for models with actuators");
+    let (d, nu) = (cx.d, cx.m.inputs.len());
+    let terms = d.plant.b.iter().chain(d.plant.beta.iter().flatten());
+    let before = terms.map(|t| tree_op_count(&t.expr)).sum::<usize>()
+        + d.b_dot.iter().map(|t| tree_op_count(&t.expr)).sum::<usize>()
+        + d.beta_dot.iter().flatten().map(|t| tree_op_count(&t.expr)).sum::<usize>();
+    let f = Fused {
+        name: "b_beta_rates",
+        doc: "The plant's b and beta with their time derivatives b' and beta' along the plant velocity x' = f(x) + G(x) d(x_a) that the actuator state x_a drives, in one function (shared subexpressions; b' and beta' by forward mode on the DAG of b and beta).\n\nReturns (b, beta, b', beta'): everything the two-stage law takes from the plant besides its solves (u from beta u = v - b, u' from beta u' = v' - b' - beta' u), with the state's trigonometry computed once; the same numbers as `b_beta`, `b_dot(x, &xdot(x, &drive(xa, p), p), p)` and `beta_dot(..)`.".into(),
+        args: &[Arg::X, Arg::Xa, Arg::P],
+        shapes: &[(nu, 1), (nu, nu), (nu, 1), (nu, nu)],
+        before,
+    };
+    fused_item(cx, f, &dag, &roots)
+}
+
+/// `reference_with_jacobian(u, p) -> (y_a,d, d y_a,d / du)` from one DAG.
+fn reference_with_jacobian_item(cx: &Cx) -> (TokenStream, OpCount) {
+    let a = cx.d.act.as_ref().expect("planned for models with actuators");
+    let (r, j) = a.reference.as_ref().expect("planned for models with a reference map");
+    let mut dag = Dag::default();
+    let roots: Vec<Id> = r.iter().chain(j.iter().flatten()).map(|t| dag.add_expr(&t.expr)).collect();
+    let (ma, nu) = (r.len(), cx.m.inputs.len());
+    let before = r.iter().chain(j.iter().flatten()).map(|t| tree_op_count(&t.expr)).sum();
+    let f = Fused {
+        name: "reference_with_jacobian",
+        doc: "The reference map y_a,d = reference(u) and its Jacobian d reference / d u together (shared subexpressions): the same numbers as `reference` and `reference_jacobian`.".into(),
+        args: &[Arg::U, Arg::P],
+        shapes: &[(ma, 1), (ma, nu)],
+        before,
+    };
+    fused_item(cx, f, &dag, &roots)
+}
+
 /// The law, alpha or margin of one system (they call `b_beta`).
 fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
     let s = match item {
@@ -652,7 +761,7 @@ fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
     let (iface, ft) = (&cx.iface, &cx.ft);
     let bb = format_ident!("{}b_beta", s.prefix());
     // Unrolled LU per law size (codegen/src/lu.rs), emitted once per size by `emit`.
-    let solve = crate::lu::solve_path(rows, &cx.iface);
+    let solve = system_solve(cx, d, s);
     let name = format_ident!("{}", item.id().expect("laws are table items").name());
     let what = describe(s);
     let sing = singular_set(&linearisation(d, s).expect("planned").det, cx.syms);
@@ -780,7 +889,9 @@ fn table_entry(
                 format!("determinant of the {what}'s decoupling matrix"),
             )
         }
-        Item::BBeta(_) => return None,
+        Item::BBeta(_) | Item::BBetaUDot | Item::BBetaRates | Item::ReferenceWithJacobian => {
+            return None
+        }
     };
     let len = rows * cols;
     let arm = match item {
@@ -1249,20 +1360,16 @@ pub fn emit(
         let (tokens, op) = match item {
             Item::Matrix(f) => with_ops(matrix_item(&cx, f)),
             Item::BBeta(s) => with_ops(b_beta_item(&cx, d, *s)),
+            Item::BBetaUDot => with_ops(b_beta_u_dot_item(&cx)),
+            Item::BBetaRates => with_ops(b_beta_rates_item(&cx)),
+            Item::ReferenceWithJacobian => with_ops(reference_with_jacobian_item(&cx)),
             Item::Det(s) => with_ops(det_item(&cx, d, *s)),
             law => (law_item(&cx, d, law), None),
         };
         items.push(tokens);
         ops.extend(op);
     }
-    let sizes: std::collections::BTreeSet<usize> =
-        plan.systems.iter().map(|&s| beta_shape(d, s).0).collect();
-    items.extend(
-        sizes
-            .into_iter()
-            .filter(|&n| n <= crate::lu::MAX_UNROLLED)
-            .map(|n| crate::lu::solve_tokens(n, &crate::lu::solve_name(n), &cx.iface, &cx.ft)),
-    );
+    items.extend(solve_items(&cx, d, plan));
     let module_doc = module_doc(m, d, &syms, spec_path);
     let has_model = !self_contained;
     if has_model {
@@ -1273,6 +1380,90 @@ pub fn emit(
         module_doc,
         ops,
         has_model,
+    }
+}
+
+/// The unrolled solves (codegen/src/lu.rs): a dense `lu_solveN` per law size, a pattern-specialised `PREFIXbeta_solve` for a system whose beta has structural zeros,
+/// and the plant's factorisation type `BetaLu` for several right-hand sides with one beta.
+fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
+    let unrolled = |s: &&System| beta_shape(d, **s).0 <= crate::lu::MAX_UNROLLED;
+    let sizes: std::collections::BTreeSet<usize> = plan
+        .systems
+        .iter()
+        .filter(unrolled)
+        .filter(|&&s| !crate::lu::has_zeros(&beta_pattern(d, s)))
+        .map(|&s| beta_shape(d, s).0)
+        .collect();
+    let mut items: Vec<TokenStream> = sizes
+        .into_iter()
+        .map(|n| {
+            crate::lu::solve_tokens(
+                &crate::lu::dense(n),
+                &crate::lu::solve_name(n),
+                "",
+                &cx.iface,
+                &cx.ft,
+            )
+        })
+        .collect();
+    for &s in plan.systems.iter().filter(unrolled) {
+        let pat = beta_pattern(d, s);
+        let what = format!("the {}'s beta", describe(s));
+        if crate::lu::has_zeros(&pat) {
+            items.push(crate::lu::solve_tokens(
+                &pat,
+                &pattern_solve_name(s),
+                &what,
+                &cx.iface,
+                &cx.ft,
+            ));
+        }
+        // The two-stage law solves with the plant's beta twice (u and u'); other systems solve once per call.
+        if s == System::Plant {
+            items.push(crate::lu::factor_tokens(
+                &pat,
+                &factor_type_name(s),
+                &what,
+                &cx.iface,
+                &cx.ft,
+            ));
+        }
+    }
+    items
+}
+
+/// Structural pattern of a system's beta: false where the symbolic entry is the literal 0.
+fn beta_pattern(d: &Derivation, s: System) -> Vec<Vec<bool>> {
+    let fl = linearisation(d, s).expect("planned systems exist");
+    fl.beta
+        .iter()
+        .map(|r| r.iter().map(|t| !t.expr.is_zero_literal()).collect())
+        .collect()
+}
+
+/// `beta_solve`, `full_beta_solve`, `act_beta_solve`: the solve specialised for a system's beta pattern.
+fn pattern_solve_name(s: System) -> Ident {
+    format_ident!("{}beta_solve", s.prefix())
+}
+
+/// `BetaLu`, `FullBetaLu`, `ActBetaLu` (only the plant's is emitted).
+fn factor_type_name(s: System) -> Ident {
+    let p = match s {
+        System::Plant => "",
+        System::Full => "Full",
+        System::Actuator => "Act",
+    };
+    format_ident!("{}BetaLu", p)
+}
+
+/// The solve a system's law calls: pattern-specialised, dense unrolled or generic.
+fn system_solve(cx: &Cx, d: &Derivation, s: System) -> TokenStream {
+    let n = beta_shape(d, s).0;
+    if n <= crate::lu::MAX_UNROLLED && crate::lu::has_zeros(&beta_pattern(d, s)) {
+        let f = pattern_solve_name(s);
+        quote!(#f)
+    } else {
+        crate::lu::solve_path(n, &cx.iface)
     }
 }
 

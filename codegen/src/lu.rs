@@ -1,7 +1,16 @@
-//! Token generator for a fully unrolled N x N linear solve: row equilibration, LU with partial pivoting and the singularity margin, in straight-line code on locals.
+//! Token generator for fully unrolled N x N linear solves: row equilibration, LU with partial pivoting and the singularity margin, in straight-line code on locals.
 //!
 //! Semantics are those of the generic `solve` of feedlin-model (same error cases, same pivot choice, same margin); the differences are speed:
 //! no loops or index arithmetic, one reciprocal per pivot instead of a division per multiplier, and the right-hand side eliminated together with the matrix, so no permutation is kept.
+//!
+//! Two refinements for a matrix whose structure is known at generation time (a system's beta, where a symbolic entry is the literal 0):
+//! - **Structural zeros are skipped.** The elimination tracks which working entries can be nonzero (a swap of two rows makes both the union of their patterns,
+//!   an update `a_ij -= l_ik a_kj` makes `a_ij` nonzero); a row whose entry in the pivot column is structurally zero is no pivot candidate
+//!   (it could only win a tie at |0|, and then the column is zero and the solve is refused as singular either way, with margin 0), an update by a structural zero is not emitted,
+//!   and a structurally zero diagonal entry with one candidate below is swapped unconditionally. A diagonal beta (first-order actuators) becomes n divisions.
+//! - **Factor once, solve many.** [`factor_tokens`] emits the factorisation as a struct holding the factors, row scales, pivot reciprocals and the swap decisions,
+//!   and its `solve` replays the same operations on a right-hand side, so factor-then-solve gives bit for bit the numbers of the fused solve
+//!   (the two-stage law solves beta u = v - b and beta u' = v' - b' - beta' u with the same beta).
 
 use proc_macro2::{Ident, TokenStream};
 use quote::{format_ident, quote};
@@ -10,8 +19,6 @@ fn a(i: usize, j: usize) -> Ident {
     format_ident!("a{}_{}", i, j)
 }
 
-/// Tokens of `pub fn NAME(a: &SMatrix<F, N, N>, rhs: &SVector<F, N>) -> Result<SVector<F, N>, LawError>`, in the float type `ft`, with the error type and tolerance under the path prefix `iface` (`::feedlin_model::` or nothing for self-contained modules).
-/// Column `n` of the working rows holds the right-hand side, so forward substitution happens during elimination.
 /// Up to this size the solve is unrolled; beyond it the straight-line code (about n^3 / 3 statements) would cost more compile time than it saves.
 pub const MAX_UNROLLED: usize = 8;
 
@@ -30,36 +37,123 @@ pub fn solve_name(n: usize) -> Ident {
     format_ident!("lu_solve{}", n)
 }
 
-pub fn solve_tokens(n: usize, name: &Ident, iface: &TokenStream, ft: &TokenStream) -> TokenStream {
-    let nn = proc_macro2::Literal::usize_unsuffixed(n);
-    let mut body = vec![];
-    // Inputs and the finiteness check.
-    let mut finite = vec![];
-    for i in 0..n {
-        for j in 0..n {
+/// A dense pattern: every entry may be nonzero.
+pub fn dense(n: usize) -> Vec<Vec<bool>> {
+    vec![vec![true; n]; n]
+}
+
+/// True when some entry of the pattern is structurally zero.
+pub fn has_zeros(pat: &[Vec<bool>]) -> bool {
+    pat.iter().flatten().any(|&nz| !nz)
+}
+
+/// One step of the elimination schedule, decided at generation time from the pattern.
+enum Step {
+    /// Rows k and i exchange their entries in `cols` (from column k on, where either can be nonzero) and their right-hand sides: `cond` is false for a swap that always happens.
+    Swap {
+        k: usize,
+        i: usize,
+        cond: bool,
+        cols: Vec<usize>,
+    },
+    /// Pivot k: its magnitude enters the margin and its reciprocal is taken.
+    Pivot(usize),
+    /// Row i loses `l_ik` times row k, in the listed columns (structurally nonzero in row k).
+    Elim { i: usize, k: usize, cols: Vec<usize> },
+}
+
+/// The elimination schedule of an n x n matrix with structural pattern `pat` (true: may be nonzero), and the final pattern of the working matrix (U above, L below the diagonal).
+/// Also which entries the elimination ever touches (the others are never declared).
+fn schedule(pat: &[Vec<bool>]) -> (Vec<Step>, Vec<Vec<bool>>, Vec<Vec<bool>>) {
+    let n = pat.len();
+    let mut p: Vec<Vec<bool>> = pat.to_vec();
+    let mut touched: Vec<Vec<bool>> = pat.to_vec();
+    let mut steps = vec![];
+    for k in 0..n {
+        // Partial pivoting among the rows that can be nonzero in column k, in order (the last of equal magnitudes wins, as in the generic solve).
+        for i in k + 1..n {
+            if !p[i][k] {
+                continue;
+            }
+            let cond = p[k][k];
+            let cols: Vec<usize> = (k..n).filter(|&j| p[k][j] || p[i][j]).collect();
+            for &j in &cols {
+                touched[k][j] = true;
+                touched[i][j] = true;
+            }
+            steps.push(Step::Swap { k, i, cond, cols });
+            for j in k..n {
+                if cond {
+                    let u = p[k][j] || p[i][j];
+                    p[k][j] = u;
+                    p[i][j] = u;
+                } else {
+                    let t = p[k][j];
+                    p[k][j] = p[i][j];
+                    p[i][j] = t;
+                }
+            }
+        }
+        steps.push(Step::Pivot(k));
+        for i in k + 1..n {
+            if !p[i][k] {
+                continue;
+            }
+            let cols: Vec<usize> = (k + 1..n).filter(|&j| p[k][j]).collect();
+            for &j in &cols {
+                p[i][j] = true;
+                touched[i][j] = true;
+            }
+            steps.push(Step::Elim { i, k, cols });
+        }
+    }
+    (steps, p, touched)
+}
+
+/// Statements that load the entries `a[(i, j)]` the pattern allows into `aI_J` (the others are `0.0` and never read) and the finiteness flags of what was loaded.
+fn load_matrix(
+    pat: &[Vec<bool>],
+    touched: &[Vec<bool>],
+    body: &mut Vec<TokenStream>,
+    finite: &mut Vec<TokenStream>,
+    rhs: bool,
+) {
+    let n = pat.len();
+    for (i, row) in pat.iter().enumerate() {
+        for (j, &nz) in row.iter().enumerate() {
             let v = a(i, j);
             let (il, jl) = (lit(i), lit(j));
-            body.push(quote!(let mut #v = a[(#il, #jl)];));
-            finite.push(quote!(#v.is_finite()));
+            if nz {
+                body.push(quote!(let mut #v = a[(#il, #jl)];));
+                finite.push(quote!(#v.is_finite()));
+            } else if touched[i][j] {
+                // A structural zero that fill-in or a swap will write.
+                body.push(quote!(let mut #v = 0.0;));
+            }
         }
-        let r = a(i, n);
-        let il = lit(i);
-        body.push(quote!(let mut #r = rhs[#il];));
-        finite.push(quote!(#r.is_finite()));
+        if rhs {
+            let r = a(i, n);
+            let il = lit(i);
+            body.push(quote!(let mut #r = rhs[#il];));
+            finite.push(quote!(#r.is_finite()));
+        }
     }
-    body.push(quote! {
-        // `&`, not `&&`: one test of all flags instead of a branch per entry.
-        if !(#(#finite)&*) {
-            return Err(#iface LawError::NonFinite);
-        }
-    });
-    // Row equilibration: the pivot ratio is then scale-free.
-    for i in 0..n {
-        let cols: Vec<Ident> = (0..n).map(|j| a(i, j)).collect();
-        let first = &cols[0];
-        let rest = &cols[1..];
+}
+
+/// Row equilibration of the loaded entries (and the right-hand side column when `rhs`): each row scaled by the reciprocal of its largest magnitude, kept in `sI`.
+fn equilibrate(pat: &[Vec<bool>], body: &mut Vec<TokenStream>, rhs: bool) {
+    let n = pat.len();
+    for (i, row) in pat.iter().enumerate() {
+        let cols: Vec<Ident> = (0..n).filter(|&j| row[j]).map(|j| a(i, j)).collect();
         let s = format_ident!("s{}", i);
-        let row: Vec<Ident> = (0..=n).map(|j| a(i, j)).collect();
+        let Some((first, rest)) = cols.split_first() else {
+            body.push(quote!(let #s = 1.0;));
+            continue;
+        };
+        let mut scaled = cols.clone();
+        if rhs {
+            scaled.push(a(i, n));
+        }
         // Plain comparisons rather than f64::max: the inputs are finite here, and max's NaN handling costs several instructions per step of this chain.
         let mut amax = quote!(#first.abs());
         for c in rest {
@@ -68,95 +162,365 @@ pub fn solve_tokens(n: usize, name: &Ident, iface: &TokenStream, ft: &TokenStrea
         body.push(quote! {
             let #s = #amax;
             let #s = if #s > 0.0 { 1.0 / #s } else { 1.0 };
-            #(#row *= #s;)*
+            #(#scaled *= #s;)*
         });
     }
+}
+
+/// The elimination statements; the right-hand side column `aI_N` is swapped and eliminated with the matrix when `rhs`.
+/// `record` names the swap decisions `swK_I` so a factorisation can keep them.
+fn eliminate(
+    n: usize,
+    ft: &TokenStream,
+    steps: &[Step],
+    body: &mut Vec<TokenStream>,
+    rhs: bool,
+    record: bool,
+) {
     body.push(quote! {
         let mut pmin = #ft::INFINITY;
         let mut pmax: #ft = 0.0;
     });
-    for k in 0..n {
-        // Partial pivoting: the largest magnitude in column k (the last one on ties, as the generic solve).
-        for i in k + 1..n {
-            let (ak, ai) = (a(k, k), a(i, k));
-            // Selects rather than a branch: which row wins depends on the state, and mispredicted branches cost more than the selects.
-            let swaps: Vec<TokenStream> = (k..=n)
-                .map(|j| {
-                    let (x, y) = (a(k, j), a(i, j));
-                    quote! {
-                        let t = #x;
-                        #x = if swap { #y } else { #x };
-                        #y = if swap { t } else { #y };
-                    }
-                })
-                .collect();
-            body.push(quote! {
-                let swap = #ai.abs() >= #ak.abs();
-                #(#swaps)*
-            });
-        }
-        let d = a(k, k);
-        let inv = format_ident!("inv{}", k);
-        body.push(quote! {
-            let d = #d.abs();
-            pmin = if d < pmin { d } else { pmin };
-            pmax = if d > pmax { d } else { pmax };
-            let #inv = 1.0 / #d;
-        });
-        for i in k + 1..n {
-            let l = format_ident!("l{}_{}", i, k);
-            let aik = a(i, k);
-            let upd: Vec<TokenStream> = (k + 1..=n)
-                .map(|j| {
-                    let (x, y) = (a(i, j), a(k, j));
-                    quote!(#x -= #l * #y;)
-                })
-                .collect();
-            body.push(quote! {
-                let #l = #aik * #inv;
-                #(#upd)*
-            });
+    for st in steps {
+        match st {
+            Step::Swap { k, i, cond, cols } => {
+                let (k, i) = (*k, *i);
+                let (ak, ai) = (a(k, k), a(i, k));
+                let mut cols = cols.clone();
+                if rhs {
+                    cols.push(n);
+                }
+                if *cond {
+                    // Selects rather than a branch: which row wins depends on the state, and mispredicted branches cost more than the selects.
+                    let swaps: Vec<TokenStream> = cols
+                        .iter()
+                        .map(|&j| {
+                            let (x, y) = (a(k, j), a(i, j));
+                            quote! {
+                                let t = #x;
+                                #x = if swap { #y } else { #x };
+                                #y = if swap { t } else { #y };
+                            }
+                        })
+                        .collect();
+                    let keep = if record {
+                        let sw = format_ident!("sw{}_{}", k, i);
+                        quote!(let #sw = swap;)
+                    } else {
+                        quote!()
+                    };
+                    body.push(quote! {
+                        let swap = #ai.abs() >= #ak.abs();
+                        #keep
+                        #(#swaps)*
+                    });
+                } else {
+                    let swaps: Vec<TokenStream> = cols
+                        .iter()
+                        .map(|&j| {
+                            let (x, y) = (a(k, j), a(i, j));
+                            quote!(core::mem::swap(&mut #x, &mut #y);)
+                        })
+                        .collect();
+                    body.push(quote!(#(#swaps)*));
+                }
+            }
+            Step::Pivot(k) => {
+                let d = a(*k, *k);
+                let inv = format_ident!("inv{}", k);
+                body.push(quote! {
+                    let d = #d.abs();
+                    pmin = if d < pmin { d } else { pmin };
+                    pmax = if d > pmax { d } else { pmax };
+                    let #inv = 1.0 / #d;
+                });
+            }
+            Step::Elim { i, k, cols } => {
+                let l = format_ident!("l{}_{}", i, k);
+                let (aik, inv) = (a(*i, *k), format_ident!("inv{}", k));
+                let mut cs = cols.clone();
+                if rhs {
+                    cs.push(n);
+                }
+                let upd: Vec<TokenStream> = cs
+                    .iter()
+                    .map(|&j| {
+                        let (x, y) = (a(*i, j), a(*k, j));
+                        quote!(#x -= #l * #y;)
+                    })
+                    .collect();
+                body.push(quote! {
+                    let #l = #aik * #inv;
+                    #(#upd)*
+                });
+            }
         }
     }
-    body.push(quote! {
+}
+
+/// The refusal when the pivot ratio is below the tolerance.
+fn ratio_check(iface: &TokenStream) -> TokenStream {
+    quote! {
         let ratio = if pmax > 0.0 { pmin / pmax } else { 0.0 };
         if ratio < #iface SINGULARITY_TOLERANCE {
             return Err(#iface LawError::Singular { margin: ratio });
         }
-    });
-    // Back substitution on the eliminated right-hand side.
+    }
+}
+
+/// Back substitution of the eliminated right-hand side `r(i)` with the upper factor `u(i, j)` (structurally nonzero entries in `pat`); the solution in `u0..`.
+fn back_substitute(
+    pat: &[Vec<bool>],
+    body: &mut Vec<TokenStream>,
+    r: &dyn Fn(usize) -> TokenStream,
+    upper: &dyn Fn(usize, usize) -> TokenStream,
+    inv: &dyn Fn(usize) -> TokenStream,
+) -> Vec<Ident> {
+    let n = pat.len();
     let mut outs = vec![];
     for i in (0..n).rev() {
         let u = format_ident!("u{}", i);
-        let r = a(i, n);
+        let ri = r(i);
         let terms: Vec<TokenStream> = (i + 1..n)
+            .filter(|&j| pat[i][j])
             .map(|j| {
-                let (x, uj) = (a(i, j), format_ident!("u{}", j));
+                let (x, uj) = (upper(i, j), format_ident!("u{}", j));
                 quote!(- #x * #uj)
             })
             .collect();
-        let inv = format_ident!("inv{}", i);
-        body.push(quote!(let #u = (#r #(#terms)*) * #inv;));
+        let iv = inv(i);
+        body.push(quote!(let #u = (#ri #(#terms)*) * #iv;));
         outs.push(u);
     }
     outs.reverse();
-    let doc = format!(
-        " Solves a u = rhs for this model's {n} x {n} decoupling matrices: the generic `solve` of the interface (row-equilibrated LU with partial pivoting, refusing when the pivot ratio is below `SINGULARITY_TOLERANCE` or anything is not finite), unrolled for N = {n}."
+    outs
+}
+
+/// The finiteness test of the solution and the result.
+fn finish(outs: &[Ident], iface: &TokenStream, ft: &TokenStream, nn: &proc_macro2::Literal) -> TokenStream {
+    quote! {
+        let u = nalgebra::SVector::<#ft, #nn>::from([#(#outs),*]);
+        if u.iter().all(|v| v.is_finite()) {
+            Ok(u)
+        } else {
+            Err(#iface LawError::NonFinite)
+        }
+    }
+}
+
+/// Tokens of `pub fn NAME(a: &SMatrix<F, N, N>, rhs: &SVector<F, N>) -> Result<SVector<F, N>, LawError>` for matrices of pattern `pat`, in the float type `ft`, with the error type and tolerance under the path prefix `iface` (`::feedlin_model::` or nothing for self-contained modules).
+/// Column `n` of the working rows holds the right-hand side, so forward substitution happens during elimination.
+/// With a pattern that has structural zeros, the function reads only the entries the pattern allows (`what` says which matrices those are).
+pub fn solve_tokens(
+    pat: &[Vec<bool>],
+    name: &Ident,
+    what: &str,
+    iface: &TokenStream,
+    ft: &TokenStream,
+) -> TokenStream {
+    let n = pat.len();
+    let nn = proc_macro2::Literal::usize_unsuffixed(n);
+    let (steps, fin, touched) = schedule(pat);
+    let mut body = vec![];
+    let mut finite = vec![];
+    load_matrix(pat, &touched, &mut body, &mut finite, true);
+    body.push(quote! {
+        // `&`, not `&&`: one test of all flags instead of a branch per entry.
+        if !(#(#finite)&*) {
+            return Err(#iface LawError::NonFinite);
+        }
+    });
+    equilibrate(pat, &mut body, true);
+    eliminate(n, ft, &steps, &mut body, true, false);
+    body.push(ratio_check(iface));
+    let outs = back_substitute(
+        &fin,
+        &mut body,
+        &|i| {
+            let r = a(i, n);
+            quote!(#r)
+        },
+        &|i, j| {
+            let x = a(i, j);
+            quote!(#x)
+        },
+        &|i| {
+            let v = format_ident!("inv{}", i);
+            quote!(#v)
+        },
     );
+    body.push(finish(&outs, iface, ft, &nn));
+    let doc = if has_zeros(pat) {
+        format!(
+            " Solves a u = rhs for {what} ({n} x {n}): the generic `solve` of the interface (row-equilibrated LU with partial pivoting, refusing when the pivot ratio is below `SINGULARITY_TOLERANCE` or anything is not finite), unrolled, with the structural zeros of that matrix skipped (only its structurally nonzero entries are read)."
+        )
+    } else {
+        format!(
+            " Solves a u = rhs for this model's {n} x {n} decoupling matrices: the generic `solve` of the interface (row-equilibrated LU with partial pivoting, refusing when the pivot ratio is below `SINGULARITY_TOLERANCE` or anything is not finite), unrolled for N = {n}."
+        )
+    };
+    // An unconditional swap can move a structural zero into a row where it is not read again.
+    let extra = if has_zeros(pat) {
+        quote!(unused_assignments,)
+    } else {
+        quote!()
+    };
     quote! {
         #[doc = #doc]
         #[inline]
-        #[allow(clippy::all, unused_mut, reason = "generated straight-line code")]
+        #[allow(clippy::all, unused_mut, #extra reason = "generated straight-line code")]
         pub fn #name(
             a: &nalgebra::SMatrix<#ft, #nn, #nn>,
             rhs: &nalgebra::SVector<#ft, #nn>,
         ) -> Result<nalgebra::SVector<#ft, #nn>, #iface LawError> {
             #(#body)*
-            let u = nalgebra::SVector::<#ft, #nn>::from([#(#outs),*]);
-            if u.iter().all(|v| v.is_finite()) {
-                Ok(u)
+        }
+    }
+}
+
+/// Tokens of a factorisation type `TY` with `pub fn factor(a) -> Result<TY, LawError>` (refusing exactly where [`solve_tokens`]'s solve refuses for a finite right-hand side)
+/// and `pub fn solve(&self, rhs) -> Result<SVector, LawError>`, whose result is bit for bit that of the fused solve on the same matrix.
+pub fn factor_tokens(
+    pat: &[Vec<bool>],
+    ty: &Ident,
+    what: &str,
+    iface: &TokenStream,
+    ft: &TokenStream,
+) -> TokenStream {
+    let n = pat.len();
+    let nn = proc_macro2::Literal::usize_unsuffixed(n);
+    let nsq = proc_macro2::Literal::usize_unsuffixed(n * n);
+    let (steps, fin, touched) = schedule(pat);
+    // Factor: load, check, equilibrate, eliminate, keep everything the solve replays.
+    let mut body = vec![];
+    let mut finite = vec![];
+    load_matrix(pat, &touched, &mut body, &mut finite, false);
+    if !finite.is_empty() {
+        body.push(quote! {
+            if !(#(#finite)&*) {
+                return Err(#iface LawError::NonFinite);
+            }
+        });
+    }
+    equilibrate(pat, &mut body, false);
+    eliminate(n, ft, &steps, &mut body, false, true);
+    body.push(ratio_check(iface));
+    let idx = |i: usize, j: usize| proc_macro2::Literal::usize_unsuffixed(i * n + j);
+    let mut lu_vals = vec![];
+    for i in 0..n {
+        for j in 0..n {
+            lu_vals.push(if j >= i && fin[i][j] {
+                let x = a(i, j);
+                quote!(#x)
+            } else if j < i && fin[i][j] {
+                let l = format_ident!("l{}_{}", i, j);
+                quote!(#l)
             } else {
-                Err(#iface LawError::NonFinite)
+                quote!(0.0)
+            });
+        }
+    }
+    let mut sw_vals = vec![quote!(false); n * n];
+    for st in &steps {
+        if let Step::Swap {
+            k, i, cond: true, ..
+        } = st
+        {
+            let sw = format_ident!("sw{}_{}", k, i);
+            sw_vals[k * n + i] = quote!(#sw);
+        }
+    }
+    let invs: Vec<Ident> = (0..n).map(|k| format_ident!("inv{}", k)).collect();
+    let scales: Vec<Ident> = (0..n).map(|k| format_ident!("s{}", k)).collect();
+    body.push(quote! {
+        Ok(#ty { lu: [#(#lu_vals),*], inv: [#(#invs),*], s: [#(#scales),*], sw: [#(#sw_vals),*] })
+    });
+    // Solve: the right-hand side through the same scaling, swaps and updates, then back substitution.
+    let mut sb = vec![];
+    let rs: Vec<Ident> = (0..n).map(|i| format_ident!("r{}", i)).collect();
+    for (i, r) in rs.iter().enumerate() {
+        let il = lit(i);
+        sb.push(quote!(let mut #r = rhs[#il];));
+    }
+    sb.push(quote! {
+        if !(#(#rs.is_finite())&*) {
+            return Err(#iface LawError::NonFinite);
+        }
+    });
+    for (i, r) in rs.iter().enumerate() {
+        // Rows without a structurally nonzero entry keep scale 1 (the factor's `s` holds it too).
+        let il = lit(i);
+        sb.push(quote!(#r *= self.s[#il];));
+    }
+    for st in &steps {
+        match st {
+            Step::Swap { k, i, cond, .. } => {
+                let (x, y) = (&rs[*k], &rs[*i]);
+                if *cond {
+                    let w = idx(*k, *i);
+                    sb.push(quote! {
+                        let swap = self.sw[#w];
+                        let t = #x;
+                        #x = if swap { #y } else { #x };
+                        #y = if swap { t } else { #y };
+                    });
+                } else {
+                    sb.push(quote!(core::mem::swap(&mut #x, &mut #y);));
+                }
+            }
+            Step::Pivot(_) => {}
+            Step::Elim { i, k, .. } => {
+                let (x, y, w) = (&rs[*i], &rs[*k], idx(*i, *k));
+                sb.push(quote!(#x -= self.lu[#w] * #y;));
+            }
+        }
+    }
+    let outs = back_substitute(
+        &fin,
+        &mut sb,
+        &|i| {
+            let r = &rs[i];
+            quote!(#r)
+        },
+        &|i, j| {
+            let w = idx(i, j);
+            quote!(self.lu[#w])
+        },
+        &|i| {
+            let il = lit(i);
+            quote!(self.inv[#il])
+        },
+    );
+    sb.push(finish(&outs, iface, ft, &nn));
+    let doc = format!(
+        " Row-equilibrated LU factorisation with partial pivoting of {what} ({n} x {n}; structural zeros skipped), for several right-hand sides: `solve` gives bit for bit the numbers of the fused solve on the same matrix."
+    );
+    quote! {
+        #[doc = #doc]
+        #[derive(Clone, Copy, Debug)]
+        #[allow(dead_code, reason = "small or structured matrices have no multipliers or swaps to read")]
+        pub struct #ty {
+            /// U on and above the diagonal, the multipliers of L below it (row-major; structurally zero entries 0).
+            lu: [#ft; #nsq],
+            /// Reciprocals of the pivots.
+            inv: [#ft; #nn],
+            /// Row scales of the equilibration.
+            s: [#ft; #nn],
+            /// Swap decisions: entry k * N + i is true where rows k and i were exchanged at step k.
+            sw: [bool; #nsq],
+        }
+        impl #ty {
+            /// Factors `a`, refusing where it is numerically singular (pivot ratio below `SINGULARITY_TOLERANCE`) or not finite.
+            #[inline]
+            #[allow(clippy::all, unused_mut, unused_assignments, reason = "generated straight-line code")]
+            pub fn factor(a: &nalgebra::SMatrix<#ft, #nn, #nn>) -> Result<#ty, #iface LawError> {
+                #(#body)*
+            }
+            /// Solves a u = rhs with the factors, refusing a right-hand side or result that is not finite.
+            #[inline]
+            #[allow(clippy::all, unused_mut, reason = "generated straight-line code")]
+            pub fn solve(&self, rhs: &nalgebra::SVector<#ft, #nn>) -> Result<nalgebra::SVector<#ft, #nn>, #iface LawError> {
+                #(#sb)*
             }
         }
     }

@@ -245,6 +245,23 @@ impl Dag {
         }
     }
 
+    /// a^(k/4) for an integer k that is not a multiple of 4: sqrt(a)^(k div 2) times sqrt(sqrt(a)) for odd k, and a reciprocal for negative k.
+    fn quarter_power(&mut self, a: Id, k: i64) -> Id {
+        if k < 0 {
+            let one = self.num(1.0);
+            let p = self.quarter_power(a, -k);
+            return self.div(one, p);
+        }
+        let s = self.call(Func::Sqrt, a);
+        let mut fs = vec![];
+        if k % 2 == 1 {
+            fs.push(self.call(Func::Sqrt, s));
+        }
+        let half = self.powi(s, k / 2);
+        fs.push(half);
+        self.mul(fs)
+    }
+
     pub fn call(&mut self, f: Func, a: Id) -> Id {
         if let Some(v) = self.constant(a) {
             return self.num(Expr::Call(f, Box::new(Expr::Num(v, String::new()))).eval(&[]));
@@ -288,6 +305,10 @@ impl Dag {
                         let one = self.num(1.0);
                         self.div(one, s)
                     }
+                    // x^(k/4) for small k from sqrt(x) and sqrt(sqrt(x)): a square root costs a fraction of powf (the tri-rotor's reference map has x^(1/4) and its Jacobian x^(-3/4)).
+                    Some(q) if (q * 4.0).fract() == 0.0 && q.fract() != 0.0 && q.abs() <= 4.0 => {
+                        self.quarter_power(base, (q * 4.0) as i64)
+                    }
                     _ => match (self.constant(base), self.constant(ex)) {
                         (Some(x), Some(y)) => self.num(x.powf(y)),
                         _ => self.intern(Node::Powf(base, ex)),
@@ -326,20 +347,30 @@ impl Dag {
                 (!ts.is_empty()).then(|| self.add(ts))
             }
             Node::Mul(v) => {
+                // Factors without a tangent multiply the sum once instead of every term of the product rule:
+                // (c x y)' = c (x' y + x y') costs 4 multiplications where c x' y + c x y' costs 6.
+                let (moving, fixed): (Vec<Id>, Vec<Id>) = v.iter().partition(|c| d(c).is_some());
                 let mut terms = vec![];
-                for (i, c) in v.iter().enumerate() {
-                    if let Some(t) = d(c) {
-                        let mut fs: Vec<Id> = v
-                            .iter()
-                            .enumerate()
-                            .filter(|(j, _)| *j != i)
-                            .map(|(_, &x)| x)
-                            .collect();
-                        fs.push(t);
-                        terms.push(self.mul(fs));
-                    }
+                for (i, c) in moving.iter().enumerate() {
+                    let mut fs: Vec<Id> = moving
+                        .iter()
+                        .enumerate()
+                        .filter(|(j, _)| *j != i)
+                        .map(|(_, &x)| x)
+                        .collect();
+                    fs.push(d(c).expect("partitioned on tangents"));
+                    terms.push(self.mul(fs));
                 }
-                (!terms.is_empty()).then(|| self.add(terms))
+                if terms.is_empty() {
+                    return None;
+                }
+                let sum = self.add(terms);
+                if fixed.is_empty() {
+                    return Some(sum);
+                }
+                let mut fs = fixed;
+                fs.push(sum);
+                Some(self.mul(fs))
             }
             Node::Neg(a) => d(&a).map(|t| self.neg(t)),
             Node::Div(a, b) => {
@@ -440,6 +471,11 @@ impl Dag {
             }
         }
         out
+    }
+
+    /// True when a node depends only on constants and invariant symbols (parameters).
+    pub fn is_invariant(&self, id: Id) -> bool {
+        self.invariant[id]
     }
 
     /// Arithmetic operations to evaluate `roots` once, with every shared node computed once (sin and cos of one argument count as one call).

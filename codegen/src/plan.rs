@@ -14,6 +14,12 @@ pub enum Item {
     Matrix(FnDef),
     /// b and beta of one system evaluated together with shared subexpressions (typed only; the laws call it).
     BBeta(System),
+    /// The plant's (b + beta u)' along a state velocity for a fixed u, b_dot + beta_dot u in one forward-mode pass (typed only; the two-stage law's u').
+    BBetaUDot,
+    /// The plant's b, beta, b' and beta' along x' = f + G d(x_a) in one function (models with actuators; typed only; the two-stage law).
+    BBetaRates,
+    /// The actuator reference map and its Jacobian in one function (models with a reference map; typed only).
+    ReferenceWithJacobian,
     /// The law u = beta^-1 (v - b) of one system.
     Law(System),
     /// alpha = -beta^-1 b of one system.
@@ -25,11 +31,13 @@ pub enum Item {
 }
 
 impl Item {
-    /// The function id of an item that appears in the model's function table (all but [`Item::BBeta`]).
+    /// The function id of an item that appears in the model's function table (all but the typed-only fused functions).
     pub fn id(&self) -> Option<Function> {
         Some(match self {
             Item::Matrix(f) => f.id,
-            Item::BBeta(_) => return None,
+            Item::BBeta(_) | Item::BBetaUDot | Item::BBetaRates | Item::ReferenceWithJacobian => {
+                return None
+            }
             Item::Law(s) => Function::Law(*s),
             Item::Alpha(s) => Function::Alpha(*s),
             Item::Margin(s) => Function::SingularityMargin(*s),
@@ -82,8 +90,17 @@ pub fn plan(m: &Model, d: &Derivation) -> Plan {
         .collect();
     let mut items: Vec<Item> = fns.into_iter().map(Item::Matrix).collect();
     for &s in &systems {
+        items.push(Item::BBeta(s));
+        if s == System::Plant {
+            items.push(Item::BBetaUDot);
+            if let Some(a) = &d.act {
+                items.push(Item::BBetaRates);
+                if a.reference.is_some() {
+                    items.push(Item::ReferenceWithJacobian);
+                }
+            }
+        }
         items.extend([
-            Item::BBeta(s),
             Item::Law(s),
             Item::Alpha(s),
             Item::Margin(s),
