@@ -227,7 +227,26 @@ impl<'a> Ctx<'a> {
     }
 
     /// Symbolic determinant by cofactor expansion over column subsets (memoised minors), then factored.
+    /// A triangular matrix's determinant is the product of its diagonal, factored entry by entry: factoring the product as one polynomial
+    /// needs its expansion, 3^32 terms for the scaling study's 32 motors with drive slopes km (1 + 3 e w^2), which the work budget refuses.
     fn det(&self, m: &[Vec<Term>]) -> Result<Det, String> {
+        let n = m.len();
+        let zero = |i: usize, j: usize| m[i][j].atom.is_zero();
+        let lower = (0..n).all(|i| (i + 1..n).all(|j| zero(i, j)));
+        let upper = (0..n).all(|i| (0..i).all(|j| zero(i, j)));
+        if n > 1 && (lower || upper) {
+            let mut det = self.factored(&m[0][0].atom)?;
+            let mut exprs = vec![det.expr.clone()];
+            for (i, row) in m.iter().enumerate().skip(1) {
+                let d = self.factored(&row[i].atom)?;
+                exprs.push(d.expr.clone());
+                merge_det(&mut det, d);
+            }
+            let prod = self.cas.atom(&Expr::Mul(exprs))?;
+            det.expr = crate::pretty::canonical(&self.cas.expr(&prod)?, &self.syms);
+            sort_factors(&mut det.factors, &self.syms);
+            return Ok(det);
+        }
         // Column sets as a u128 bit mask: up to 128 columns (a u32 mask wrapped silently at 32 and blew the memo up).
         let mut memo: std::collections::HashMap<(usize, u128), Sym> = Default::default();
         fn minor(
@@ -353,6 +372,19 @@ pub fn never_zero(e: &Expr) -> bool {
         Expr::Mul(ts) => ts.iter().all(never_zero),
         other => positive(other),
     }
+}
+
+/// Multiplies the coefficient and factor list of `d` into `det` (not its `expr`); factors whose exponents cancel are dropped.
+fn merge_det(det: &mut Det, d: Det) {
+    det.coefficient *= d.coefficient;
+    for fct in d.factors {
+        if let Some(existing) = det.factors.iter_mut().find(|x| x.expr == fct.expr) {
+            existing.exponent += fct.exponent;
+        } else {
+            det.factors.push(fct);
+        }
+    }
+    det.factors.retain(|f| f.exponent != 0);
 }
 
 /// Orders factors canonically: parameter factors first, then state factors, each alphabetically.
@@ -512,6 +544,7 @@ fn linearise(
     offsets: &[usize],
     what: &str,
     det_offset: usize,
+    det_from_pieces: Option<&[usize]>,
 ) -> Result<Fl, Failure> {
     let n = vars.len();
     let (r, lie, b, beta) = degrees(c, vars, field, gcols, h, names, offsets, what)?;
@@ -552,7 +585,16 @@ fn linearise(
         fl.notes.push(format!("relative degrees {r:?}; beta has rank < {} at every probed state, so u = beta^-1 (v - b) does not exist", beta.len()));
         return Err(fl);
     }
-    let det = c.det(&beta).map_err(|e| fail(det_offset, e))?;
+    // With degrees one above the plant's (`det_from_pieces`) the caller sets det beta_f = det beta det N det G_a from factored pieces; expanding the
+    // full product here first made the generator run out of memory on large models (a diagonal beta_f of n sums expands to 2^n terms).
+    let det = match det_from_pieces {
+        Some(rp) if rp.len() == r.len() && r.iter().zip(rp).all(|(rf, rp)| *rf == rp + 1) => Det {
+            expr: Expr::int(0),
+            coefficient: 0.0,
+            factors: vec![],
+        },
+        _ => c.det(&beta).map_err(|e| fail(det_offset, e))?,
+    };
     Ok(Fl {
         vars: vars.to_vec(),
         r,
@@ -575,7 +617,9 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
     let out_off = offs.first().copied().unwrap_or(0);
     let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
-    let plant = linearise(&c, &m.states, &f, &g, &h, &names, &offs, "output", out_off)?;
+    let plant = linearise(
+        &c, &m.states, &f, &g, &h, &names, &offs, "output", out_off, None,
+    )?;
     let nx = m.states.len();
     let xdot_syms: Vec<usize> = (0..nx).map(|i| m.syms.len() + i).collect();
     let xdot_terms: Vec<Term> = xdot_syms
@@ -654,6 +698,7 @@ fn derive_actuated(
         &aoffs,
         "actuator output",
         a.offset,
+        None,
     )?;
     // Augmented system X = [x; x_a]: F = [f + G d; f_a], G_F = [0; G_a].
     let mut big_f = vec![];
@@ -694,6 +739,9 @@ fn derive_actuated(
         &offs,
         "full-system output",
         a.offset,
+        // The structured determinant below needs square actuators, as there.
+        (m.inputs.len() == m.act_states.len() && m.inputs.len() == m.act_inputs.len())
+            .then_some(&plant.r[..]),
     )?;
     // N = d drive / d x_a.
     let n: Vec<Vec<Term>> = drive
@@ -754,15 +802,8 @@ fn derive_actuated(
                 ]))
                 .map_err(|e| fail(a.offset, e))?;
             det.expr = c.cas.expr(&prod).map_err(|e| fail(a.offset, e))?;
-            det.coefficient *= dn.coefficient * dg.coefficient;
-            for fct in dn.factors.into_iter().chain(dg.factors) {
-                if let Some(existing) = det.factors.iter_mut().find(|x| x.expr == fct.expr) {
-                    existing.exponent += fct.exponent;
-                } else {
-                    det.factors.push(fct);
-                }
-            }
-            det.factors.retain(|f| f.exponent != 0);
+            merge_det(&mut det, dn);
+            merge_det(&mut det, dg);
             sort_factors(&mut det.factors, &c.syms);
             full.det = det;
         }

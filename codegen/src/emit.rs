@@ -166,10 +166,41 @@ impl Cx<'_> {
         quote!(#na::SMatrix<#ft, #r, #c>)
     }
 
-    fn matrix_value(&self, r: usize, c: usize, outs: &[TokenStream]) -> TokenStream {
-        let (na, ft) = (&self.na, &self.ft);
-        let (r, c) = (Literal::usize_unsuffixed(r), Literal::usize_unsuffixed(c));
-        quote!(#na::SMatrix::<#ft, #r, #c>::from_row_slice(&[#(#outs),*]))
+    /// Statements that compute `roots` into zero-initialised matrices of the given (rows, cols), row-major in root order, assigning each entry as soon as it is computed
+    /// (entries that are the constant 0 are not assigned); and the matrices' names, in order.
+    fn fill(&self, dag: &Dag, roots: &[Id], shapes: &[(usize, usize)]) -> (TokenStream, Vec<TokenStream>) {
+        let (a, b, names) = self.fill_split(dag, roots, shapes, 0);
+        (quote!(#a #b), names)
+    }
+
+    /// [`Cx::fill`] in two parts: declarations and the statements of the first `split` roots, then the rest.
+    fn fill_split(
+        &self,
+        dag: &Dag,
+        roots: &[Id],
+        shapes: &[(usize, usize)],
+        split: usize,
+    ) -> (TokenStream, TokenStream, Vec<TokenStream>) {
+        let (mut decls, mut names, mut targets) = (vec![], vec![], vec![]);
+        for (k, &(r, c)) in shapes.iter().enumerate() {
+            let m = format_ident!("m{}", k);
+            let ty = self.matrix(r, c);
+            decls.push(quote!(let mut #m = <#ty>::zeros();));
+            names.push(quote!(#m));
+            for i in 0..r {
+                for j in 0..c {
+                    let (il, jl) = (Literal::usize_unsuffixed(i), Literal::usize_unsuffixed(j));
+                    targets.push(quote!(#m[(#il, #jl)]));
+                }
+            }
+        }
+        let targets: Vec<Option<TokenStream>> = targets
+            .into_iter()
+            .zip(roots)
+            .map(|(t, &r)| (dag.constant(r) != Some(0.0)).then_some(t))
+            .collect();
+        let (first, second) = self.lower_split(dag, roots, &targets, split);
+        (quote!(#(#decls)* #first), second, names)
     }
 
     /// Typed parameters of a signature; unused ones get a leading underscore.
@@ -263,6 +294,40 @@ impl Cx<'_> {
 
     /// Statements computing the roots, and the expression of each root; nodes used more than once become `let` temporaries, and sin/cos of one argument use one `sin_cos`.
     fn lower(&self, dag: &Dag, roots: &[Id]) -> (TokenStream, Vec<TokenStream>) {
+        let (stmts, outs, _) = self.lower_stmts(dag, roots);
+        (quote!(#(#stmts)*), outs)
+    }
+
+    /// Statements that compute the roots and assign root k to `targets[k]` (skipped where None) as soon as its operands exist, so temporaries die early
+    /// instead of all living until one final matrix literal (on the tri-rotor's full b_f, beta_f that literal kept hundreds of values live and the compiler spilled them).
+    /// In two parts: the first computes (at least) the first `split` roots, the second the rest.
+    fn lower_split(
+        &self,
+        dag: &Dag,
+        roots: &[Id],
+        targets: &[Option<TokenStream>],
+        split: usize,
+    ) -> (TokenStream, TokenStream) {
+        let (stmts, outs, ready) = self.lower_stmts(dag, roots);
+        let cut = ready[..split].iter().copied().max().unwrap_or(0);
+        let mut after: Vec<Vec<TokenStream>> = vec![vec![]; stmts.len() + 1];
+        for ((t, o), &r) in targets.iter().zip(outs).zip(&ready) {
+            if let Some(t) = t {
+                after[r].push(quote!(#t = #o;));
+            }
+        }
+        let (mut first, mut second) = (vec![], vec![]);
+        first.extend(after[0].drain(..));
+        for (k, st) in stmts.into_iter().enumerate() {
+            let out = if k < cut { &mut first } else { &mut second };
+            out.push(st);
+            out.extend(after[k + 1].drain(..));
+        }
+        (quote!(#(#first)*), quote!(#(#second)*))
+    }
+
+    /// The statements of [`Cx::lower`], the root expressions, and for each root the number of statements after which its expression can be evaluated.
+    fn lower_stmts(&self, dag: &Dag, roots: &[Id]) -> (Vec<TokenStream>, Vec<TokenStream>, Vec<usize>) {
         let mut uses = vec![0usize; dag.nodes.len()];
         let mut order = vec![];
         let mut seen = vec![false; dag.nodes.len()];
@@ -305,7 +370,12 @@ impl Cx<'_> {
         }
         let mut names: Vec<Option<TokenStream>> = vec![None; dag.nodes.len()];
         let mut count = 0usize;
-        for &id in &order {
+        // Statements emitted up to and including each node of `order`.
+        let mut done = vec![0usize; dag.nodes.len()];
+        for (oi, &id) in order.iter().enumerate() {
+            if oi > 0 {
+                done[order[oi - 1]] = stmts.len();
+            }
             let node = &dag.nodes[id];
             match node {
                 Node::Var(k) => {
@@ -341,11 +411,15 @@ impl Cx<'_> {
                 names[id] = Some(quote!(#t));
             }
         }
+        if let Some(&last) = order.last() {
+            done[last] = stmts.len();
+        }
         let outs = roots
             .iter()
             .map(|&r| self.expr_of(dag, r, &names, 0))
             .collect();
-        (quote!(#(#stmts)*), outs)
+        let ready = roots.iter().map(|&r| done[r]).collect();
+        (stmts, outs, ready)
     }
 
     /// Tokens of a node, parenthesised when its precedence is below `min` (1 sum, 2 product, 3 unary, 4 method receiver).
@@ -553,20 +627,21 @@ fn beta_shape(d: &Derivation, s: System) -> (usize, usize) {
 /// A matrix function: its item and its operation count.
 fn matrix_item(cx: &Cx, f: &FnDef) -> (TokenStream, OpCount) {
     // b_dot and beta_dot by forward mode on the DAG of b and beta (codegen/src/chain.rs); other functions from their expressions.
-    let (dag, roots) = crate::chain::directional(f.id.name(), cx.m, cx.d).unwrap_or_else(|| {
+    let (mut dag, roots) = crate::chain::directional(f.id.name(), cx.m, cx.d).unwrap_or_else(|| {
         let mut dag = Dag::default();
         let roots: Vec<Id> = f.exprs.iter().map(|e| dag.add_expr(e)).collect();
         (dag, roots)
     });
+    let roots = dag.share_common_pairs(&roots);
     let ops = OpCount {
         name: f.id.name().into(),
         before: f.exprs.iter().map(tree_op_count).sum(),
         after: dag.op_count(&roots),
     };
     let used = used_args(&dag, &roots, cx.syms, cx.xdot_base);
-    let (stmts, outs) = cx.lower(&dag, &roots);
+    let (stmts, vals) = cx.fill(&dag, &roots, &[(f.rows, f.cols)]);
     let ty = cx.matrix(f.rows, f.cols);
-    let value = cx.matrix_value(f.rows, f.cols, &outs);
+    let value = &vals[0];
     let name = format_ident!("{}", f.id.name());
     let params = cx.params(&f.args, &used);
     let shape = if f.cols == 1 {
@@ -593,19 +668,56 @@ fn matrix_item(cx: &Cx, f: &FnDef) -> (TokenStream, OpCount) {
     (item, ops)
 }
 
-/// b and beta of one system together, sharing their subexpressions.
-fn b_beta_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
+/// The DAG of one system's b and beta (roots: b, then beta row-major), with common pairs shared.
+fn system_dag(cx: &Cx, d: &Derivation, s: System) -> (Dag, Vec<Id>) {
     let fl = linearisation(d, s).expect("planned systems exist");
-    let terms = || fl.b.iter().chain(fl.beta.iter().flatten());
     // The full system's b and beta by the chain rule on the plant's pieces where it applies (codegen/src/chain.rs).
     let chained = (s == System::Full)
         .then(|| crate::chain::full_b_beta(cx.m, d))
         .flatten();
-    let (dag, roots) = chained.unwrap_or_else(|| {
+    let (mut dag, roots) = chained.unwrap_or_else(|| {
         let mut dag = Dag::default();
-        let roots: Vec<Id> = terms().map(|t| dag.add_expr(&t.expr)).collect();
+        let roots: Vec<Id> = fl
+            .b
+            .iter()
+            .chain(fl.beta.iter().flatten())
+            .map(|t| dag.add_expr(&t.expr))
+            .collect();
         (dag, roots)
     });
+    let roots = dag.share_common_pairs(&roots);
+    (dag, roots)
+}
+
+/// The plant law's fused body: beta's statements, its factorisation, then b's statements and the substitution, so the out-of-order core can overlap
+/// the factorisation's dependent chain of pivot searches and reciprocals with b's arithmetic.
+fn fused_law_body(cx: &Cx, d: &Derivation, s: System) -> TokenStream {
+    let (dag, roots) = system_dag(cx, d, s);
+    let (rows, cols) = beta_shape(d, s);
+    let mut order: Vec<Id> = roots[rows..].to_vec();
+    order.extend(&roots[..rows]);
+    let (first, second, names) = cx.fill_split(&dag, &order, &[(rows, cols), (rows, 1)], rows * cols);
+    let (beta, b) = (&names[0], &names[1]);
+    let ty = factor_type_name(s);
+    let mut binds: Vec<TokenStream> = vec![];
+    let used = used_args(&dag, &roots, cx.syms, cx.xdot_base);
+    if !used[Arg::P as usize] {
+        binds.push(quote!(let _ = p;));
+    }
+    quote! {
+        #(#binds)*
+        #first
+        let lu = #ty::factor(&#beta)?;
+        #second
+        lu.solve(&(v - #b))
+    }
+}
+
+/// b and beta of one system together, sharing their subexpressions.
+fn b_beta_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
+    let fl = linearisation(d, s).expect("planned systems exist");
+    let terms = || fl.b.iter().chain(fl.beta.iter().flatten());
+    let (dag, roots) = system_dag(cx, d, s);
     let name = format!("{}b_beta", s.prefix());
     let ops = OpCount {
         name: name.clone(),
@@ -613,13 +725,10 @@ fn b_beta_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
         after: dag.op_count(&roots),
     };
     let used = used_args(&dag, &roots, cx.syms, cx.xdot_base);
-    let (stmts, outs) = cx.lower(&dag, &roots);
     let (rows, cols) = beta_shape(d, s);
-    let (bty, bval) = (cx.matrix(rows, 1), cx.matrix_value(rows, 1, &outs[..rows]));
-    let (betaty, betaval) = (
-        cx.matrix(rows, cols),
-        cx.matrix_value(rows, cols, &outs[rows..]),
-    );
+    let (stmts, vals) = cx.fill(&dag, &roots, &[(rows, 1), (rows, cols)]);
+    let (bty, bval) = (cx.matrix(rows, 1), &vals[0]);
+    let (betaty, betaval) = (cx.matrix(rows, cols), &vals[1]);
     let params = cx.params(&system_args(s), &used);
     let doc = docs(&format!(
         "b and beta of the {} evaluated together (shared subexpressions).\n\nSource: {}",
@@ -640,7 +749,8 @@ fn b_beta_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
 
 /// `b_beta_u_dot(x, xdot, u, p)`: (b + beta u)' along xdot for a fixed u (codegen/src/chain.rs), the plant's b_dot + beta_dot u in one function.
 fn b_beta_u_dot_item(cx: &Cx) -> (TokenStream, OpCount) {
-    let (dag, roots) = crate::chain::b_beta_u_dot(cx.m, cx.d);
+    let (mut dag, roots) = crate::chain::b_beta_u_dot(cx.m, cx.d);
+    let roots = dag.share_common_pairs(&roots);
     let name = "b_beta_u_dot";
     // Before: what b_dot and beta_dot cost separately (their expanded forms) plus the product beta_dot u.
     let nu = cx.m.inputs.len();
@@ -653,9 +763,9 @@ fn b_beta_u_dot_item(cx: &Cx) -> (TokenStream, OpCount) {
         after: dag.op_count(&roots),
     };
     let used = used_args(&dag, &roots, cx.syms, cx.xdot_base);
-    let (stmts, outs) = cx.lower(&dag, &roots);
+    let (stmts, vals) = cx.fill(&dag, &roots, &[(nu, 1)]);
     let ty = cx.matrix(nu, 1);
-    let value = cx.matrix_value(nu, 1, &outs);
+    let value = &vals[0];
     let params = cx.params(&[Arg::X, Arg::Xdot, Arg::U, Arg::P], &used);
     let doc = docs(&format!(
         "(b + beta u)' along a state velocity for a fixed plant input u: b_dot(x, xdot) + beta_dot(x, xdot) u in one forward-mode pass, without forming beta_dot.\n\nWith xdot = x' this is b' + beta' u, what the two-stage law's u' = beta^-1 (v' - b' - beta' u) needs.\n\nSource: {}",
@@ -683,20 +793,17 @@ struct Fused<'a> {
     before: usize,
 }
 
-fn fused_item(cx: &Cx, f: Fused, dag: &Dag, roots: &[Id]) -> (TokenStream, OpCount) {
+fn fused_item(cx: &Cx, f: Fused, mut dag: Dag, roots: &[Id]) -> (TokenStream, OpCount) {
+    let roots = &dag.share_common_pairs(roots)[..];
+    let dag = &dag;
     let ops = OpCount {
         name: f.name.into(),
         before: f.before,
         after: dag.op_count(roots),
     };
     let used = used_args(dag, roots, cx.syms, cx.xdot_base);
-    let (stmts, outs) = cx.lower(dag, roots);
-    let (mut tys, mut vals, mut at) = (vec![], vec![], 0);
-    for &(r, c) in f.shapes {
-        tys.push(cx.matrix(r, c));
-        vals.push(cx.matrix_value(r, c, &outs[at..at + r * c]));
-        at += r * c;
-    }
+    let (stmts, vals) = cx.fill(dag, roots, f.shapes);
+    let tys: Vec<TokenStream> = f.shapes.iter().map(|&(r, c)| cx.matrix(r, c)).collect();
     let params = cx.params(f.args, &used);
     let doc = docs(&format!("{}\n\nSource: {}", f.doc, cx.spec_path));
     let id = format_ident!("{}", f.name);
@@ -726,7 +833,7 @@ fn b_beta_rates_item(cx: &Cx) -> (TokenStream, OpCount) {
         shapes: &[(nu, 1), (nu, nu), (nu, 1), (nu, nu)],
         before,
     };
-    fused_item(cx, f, &dag, &roots)
+    fused_item(cx, f, dag, &roots)
 }
 
 /// `reference_with_jacobian(u, p) -> (y_a,d, d y_a,d / du)` from one DAG.
@@ -744,7 +851,7 @@ fn reference_with_jacobian_item(cx: &Cx) -> (TokenStream, OpCount) {
         shapes: &[(ma, 1), (ma, nu)],
         before,
     };
-    fused_item(cx, f, &dag, &roots)
+    fused_item(cx, f, dag, &roots)
 }
 
 /// The law, alpha or margin of one system (they call `b_beta`).
@@ -773,11 +880,18 @@ fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
     match item {
         Item::Law(_) => {
             let doc = docs(&format!("Feedback-linearising law of the {what}: the input u with beta u = v - b, so that y^(r) = v.\n\nReturns an error instead of NaN where beta is numerically singular (LU pivot ratio below {tol}) or not finite.\n\nSingular set: {sing}.\n\nSource: {}", cx.spec_path));
+            let body = if s == System::Plant && rows <= crate::lu::MAX_UNROLLED && std::env::var_os("FEEDLIN_UNFUSED_LAW").is_none() {
+                fused_law_body(cx, d, s)
+            } else {
+                quote! {
+                    let (b, beta) = #bb(#(#names),*);
+                    #solve(&beta, &(v - b))
+                }
+            };
             quote! {
                 #doc
                 pub fn #name(#(#sig,)* v: &#vty) -> Result<#uty, #iface LawError> {
-                    let (b, beta) = #bb(#(#names),*);
-                    #solve(&beta, &(v - b))
+                    #body
                 }
             }
         }
@@ -809,6 +923,7 @@ fn det_item(cx: &Cx, d: &Derivation, s: System) -> (TokenStream, OpCount) {
     let e = det_expr(det);
     let mut dag = Dag::default();
     let root = dag.add_expr(&e);
+    let root = dag.share_common_pairs(&[root])[0];
     let name = Function::DetBeta(s).name();
     let ops = OpCount {
         name: name.into(),
