@@ -189,7 +189,9 @@ fn feedlin_two_stage_u_dot(s: &State, p: &tr::Params) -> V6 {
     let lu = tr::BetaLu::factor(&beta).unwrap();
     let u = lu.solve(&(s.v - b)).unwrap();
     let xdot = tr::xdot(&s.x, &tr::drive(&s.xa, p), p);
-    let udot = lu.solve(&(s.vdot - tr::b_beta_u_dot(&s.x, &xdot, &u, p))).unwrap();
+    let udot = lu
+        .solve(&(s.vdot - tr::b_beta_u_dot(&s.x, &xdot, &u, p)))
+        .unwrap();
     let (yd, jac) = tr::reference_with_jacobian(&u, p);
     let va = jac * udot - (s.xa - yd) * INNER_GAIN;
     tr::act_law(&s.xa, p, &va).unwrap()
@@ -344,9 +346,15 @@ fn main() {
     let cas = std::cell::RefCell::new(cas);
     let pvs = &pv;
     let pp = &p;
-    let us: Vec<V6> = ss.iter().map(|s| tr::law(&s.x, pp, &s.v).unwrap()).collect();
+    let us: Vec<V6> = ss
+        .iter()
+        .map(|s| tr::law(&s.x, pp, &s.v).unwrap())
+        .collect();
     let usr = &us;
-    let xdots: Vec<X> = ss.iter().map(|s| tr::xdot(&s.x, &tr::drive(&s.xa, pp), pp)).collect();
+    let xdots: Vec<X> = ss
+        .iter()
+        .map(|s| tr::xdot(&s.x, &tr::drive(&s.xa, pp), pp))
+        .collect();
     let xds = &xdots;
     let mut kernels: Vec<Timed> = vec![
         (
@@ -430,7 +438,9 @@ fn main() {
         ),
         (
             "reference_with_jacobian",
-            Box::new(move |s: &State| consume(black_box(tr::reference_with_jacobian(&usr[s.i], pp)))),
+            Box::new(move |s: &State| {
+                consume(black_box(tr::reference_with_jacobian(&usr[s.i], pp)))
+            }),
         ),
         (
             "BetaLu::factor",
@@ -449,19 +459,26 @@ fn main() {
         ),
         (
             "b_beta_u_dot",
-            Box::new(move |s: &State| consume(black_box(tr::b_beta_u_dot(&s.x, &xds[s.i], &usr[s.i], pp)))),
+            Box::new(move |s: &State| {
+                consume(black_box(tr::b_beta_u_dot(&s.x, &xds[s.i], &usr[s.i], pp)))
+            }),
         ),
         (
             "b_dot + beta_dot u",
             Box::new(move |s: &State| {
                 let xd = &xds[s.i];
-                consume(black_box(tr::b_dot(&s.x, xd, pp) + tr::beta_dot(&s.x, xd, pp) * usr[s.i]))
+                consume(black_box(
+                    tr::b_dot(&s.x, xd, pp) + tr::beta_dot(&s.x, xd, pp) * usr[s.i],
+                ))
             }),
         ),
         (
             "reference + jacobian",
             Box::new(move |s: &State| {
-                consume(black_box((tr::reference(&usr[s.i], pp), tr::reference_jacobian(&usr[s.i], pp))))
+                consume(black_box((
+                    tr::reference(&usr[s.i], pp),
+                    tr::reference_jacobian(&usr[s.i], pp),
+                )))
             }),
         ),
         (

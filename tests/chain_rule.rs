@@ -1,4 +1,7 @@
 //! The fused `full_b_beta` (chain rule on the plant's b and beta, forward-mode on the DAG: codegen/src/chain.rs) against `full_b` and `full_beta` (symbolic full-system Lie derivatives, expanded), and the unrolled `lu_solveN` against the interface's generic `solve`, for every model with actuators.
+//! Also the two-stage law's fused functions against the functions they replace (which the finite-difference tests verify): `b_beta_rates` and `b_beta_u_dot`
+//! against `b_beta`, `xdot`, `drive`, `b_dot`, `beta_dot`; `reference_with_jacobian` against `reference` and `reference_jacobian`; the factored solve `BetaLu`
+//! against the fused unrolled solve (bit for bit) and the generic one; the pattern-specialised actuator solve (`act_law`) against the generic solve.
 
 use feedlin::verify::{Rng, Sample};
 use nalgebra::SVector;
@@ -62,5 +65,103 @@ check_model!(
 );
 check_model!(
     pendulum_motor_chain_rule_and_unrolled_solve_agree_with_the_expanded_derivation,
+    pendulum_motor
+);
+
+macro_rules! check_fused {
+    ($test:ident, $m:ident) => {
+        #[test]
+        fn $test() {
+            use feedlin_generated::$m as md;
+            let model = feedlin_generated::find(stringify!($m)).unwrap();
+            let mut rng = Rng(23);
+            let mut worst = [0.0f64; 6];
+            for _ in 0..200 {
+                let s = Sample::random(model, &mut rng);
+                let x = SVector::<f64, { md::NX }>::from_column_slice(&s.x);
+                let xa = SVector::<f64, { md::NA }>::from_column_slice(&s.xa);
+                let p = md::Params::from_slice(&s.p);
+                let u = SVector::<f64, { md::NU }>::from_column_slice(&s.u);
+                let v = SVector::<f64, { md::NU }>::from_column_slice(&s.v[..md::NU]);
+                let xdot = md::xdot(&x, &md::drive(&xa, &p), &p);
+                let (b, beta) = md::b_beta(&x, &p);
+                let (b2, beta2, b_dot, beta_dot) = md::b_beta_rates(&x, &xa, &p);
+                let composed = md::b_dot(&x, &xdot, &p) + md::beta_dot(&x, &xdot, &p) * u;
+                let e = [
+                    rel(&b2, &b).max(rel(&beta2, &beta)),
+                    rel(&b_dot, &md::b_dot(&x, &xdot, &p))
+                        .max(rel(&beta_dot, &md::beta_dot(&x, &xdot, &p))),
+                    rel(&md::b_beta_u_dot(&x, &xdot, &u, &p), &composed),
+                    {
+                        let (r, j) = md::reference_with_jacobian(&u, &p);
+                        rel(&r, &md::reference(&u, &p))
+                            .max(rel(&j, &md::reference_jacobian(&u, &p)))
+                    },
+                    match (
+                        md::BetaLu::factor(&beta).and_then(|lu| lu.solve(&(v - b))),
+                        feedlin_generated::solve(&beta, &(v - b)),
+                    ) {
+                        (Ok(a), Ok(g)) => {
+                            // The factored solve replays the fused solve's operations exactly.
+                            assert_eq!(
+                                a,
+                                md::law(&x, &p, &v).unwrap(),
+                                "BetaLu differs from the law's solve"
+                            );
+                            rel(&a, &g)
+                        }
+                        (Err(a), Err(g)) => {
+                            assert_eq!(std::mem::discriminant(&a), std::mem::discriminant(&g));
+                            0.0
+                        }
+                        (a, g) => panic!("BetaLu gives {a:?} where the generic solve gives {g:?}"),
+                    },
+                    {
+                        let (ab, abeta) = md::act_b_beta(&xa, &p);
+                        let va = SVector::<f64, { md::NUA }>::from_fn(|i, _| s.v[i % s.v.len()]);
+                        match (
+                            md::act_law(&xa, &p, &va),
+                            feedlin_generated::solve(&abeta, &(va - ab)),
+                        ) {
+                            (Ok(a), Ok(g)) => rel(&a, &g),
+                            (Err(_), Err(_)) => 0.0,
+                            (a, g) => {
+                                panic!("act_law gives {a:?} where the generic solve gives {g:?}")
+                            }
+                        }
+                    },
+                ];
+                for (w, e) in worst.iter_mut().zip(e) {
+                    *w = w.max(e);
+                }
+            }
+            let names = [
+                "b_beta_rates: b, beta",
+                "b_beta_rates: b', beta'",
+                "b_beta_u_dot",
+                "reference_with_jacobian",
+                "BetaLu",
+                "act_law",
+            ];
+            for (n, w) in names.iter().zip(worst) {
+                assert!(
+                    w < 1e-12,
+                    "{n} differs from the composed functions by {w:e} relative"
+                );
+            }
+        }
+    };
+}
+
+check_fused!(
+    trirotor_fused_two_stage_functions_agree_with_the_composed_ones,
+    trirotor
+);
+check_fused!(
+    arm_servo_fused_two_stage_functions_agree_with_the_composed_ones,
+    arm_servo
+);
+check_fused!(
+    pendulum_motor_fused_two_stage_functions_agree_with_the_composed_ones,
     pendulum_motor
 );

@@ -168,24 +168,27 @@ impl Cx<'_> {
 
     /// Statements that compute `roots` into zero-initialised matrices of the given (rows, cols), row-major in root order, assigning each entry as soon as it is computed
     /// (entries that are the constant 0 are not assigned); and the matrices' names, in order.
-    fn fill(&self, dag: &Dag, roots: &[Id], shapes: &[(usize, usize)]) -> (TokenStream, Vec<TokenStream>) {
-        let (a, b, names) = self.fill_split(dag, roots, shapes, 0);
-        (quote!(#a #b), names)
-    }
-
-    /// [`Cx::fill`] in two parts: declarations and the statements of the first `split` roots, then the rest.
-    fn fill_split(
+    fn fill(
         &self,
         dag: &Dag,
         roots: &[Id],
         shapes: &[(usize, usize)],
-        split: usize,
-    ) -> (TokenStream, TokenStream, Vec<TokenStream>) {
+    ) -> (TokenStream, Vec<TokenStream>) {
         let (mut decls, mut names, mut targets) = (vec![], vec![], vec![]);
+        let mut at = 0;
         for (k, &(r, c)) in shapes.iter().enumerate() {
             let m = format_ident!("m{}", k);
             let ty = self.matrix(r, c);
-            decls.push(quote!(let mut #m = <#ty>::zeros();));
+            // An all-zero matrix (a structurally zero b_dot, say) is never assigned.
+            let assigned = roots[at..at + r * c]
+                .iter()
+                .any(|&x| dag.constant(x) != Some(0.0));
+            at += r * c;
+            decls.push(if assigned {
+                quote!(let mut #m = <#ty>::zeros();)
+            } else {
+                quote!(let #m = <#ty>::zeros();)
+            });
             names.push(quote!(#m));
             for i in 0..r {
                 for j in 0..c {
@@ -199,8 +202,8 @@ impl Cx<'_> {
             .zip(roots)
             .map(|(t, &r)| (dag.constant(r) != Some(0.0)).then_some(t))
             .collect();
-        let (first, second) = self.lower_split(dag, roots, &targets, split);
-        (quote!(#(#decls)* #first), second, names)
+        let body = self.lower_into(dag, roots, &targets);
+        (quote!(#(#decls)* #body), names)
     }
 
     /// Typed parameters of a signature; unused ones get a leading underscore.
@@ -300,34 +303,29 @@ impl Cx<'_> {
 
     /// Statements that compute the roots and assign root k to `targets[k]` (skipped where None) as soon as its operands exist, so temporaries die early
     /// instead of all living until one final matrix literal (on the tri-rotor's full b_f, beta_f that literal kept hundreds of values live and the compiler spilled them).
-    /// In two parts: the first computes (at least) the first `split` roots, the second the rest.
-    fn lower_split(
-        &self,
-        dag: &Dag,
-        roots: &[Id],
-        targets: &[Option<TokenStream>],
-        split: usize,
-    ) -> (TokenStream, TokenStream) {
+    fn lower_into(&self, dag: &Dag, roots: &[Id], targets: &[Option<TokenStream>]) -> TokenStream {
         let (stmts, outs, ready) = self.lower_stmts(dag, roots);
-        let cut = ready[..split].iter().copied().max().unwrap_or(0);
         let mut after: Vec<Vec<TokenStream>> = vec![vec![]; stmts.len() + 1];
         for ((t, o), &r) in targets.iter().zip(outs).zip(&ready) {
             if let Some(t) = t {
                 after[r].push(quote!(#t = #o;));
             }
         }
-        let (mut first, mut second) = (vec![], vec![]);
-        first.extend(after[0].drain(..));
+        let mut out = vec![];
+        out.append(&mut after[0]);
         for (k, st) in stmts.into_iter().enumerate() {
-            let out = if k < cut { &mut first } else { &mut second };
             out.push(st);
-            out.extend(after[k + 1].drain(..));
+            out.append(&mut after[k + 1]);
         }
-        (quote!(#(#first)*), quote!(#(#second)*))
+        quote!(#(#out)*)
     }
 
     /// The statements of [`Cx::lower`], the root expressions, and for each root the number of statements after which its expression can be evaluated.
-    fn lower_stmts(&self, dag: &Dag, roots: &[Id]) -> (Vec<TokenStream>, Vec<TokenStream>, Vec<usize>) {
+    fn lower_stmts(
+        &self,
+        dag: &Dag,
+        roots: &[Id],
+    ) -> (Vec<TokenStream>, Vec<TokenStream>, Vec<usize>) {
         let mut uses = vec![0usize; dag.nodes.len()];
         let mut order = vec![];
         let mut seen = vec![false; dag.nodes.len()];
@@ -627,11 +625,12 @@ fn beta_shape(d: &Derivation, s: System) -> (usize, usize) {
 /// A matrix function: its item and its operation count.
 fn matrix_item(cx: &Cx, f: &FnDef) -> (TokenStream, OpCount) {
     // b_dot and beta_dot by forward mode on the DAG of b and beta (codegen/src/chain.rs); other functions from their expressions.
-    let (mut dag, roots) = crate::chain::directional(f.id.name(), cx.m, cx.d).unwrap_or_else(|| {
-        let mut dag = Dag::default();
-        let roots: Vec<Id> = f.exprs.iter().map(|e| dag.add_expr(e)).collect();
-        (dag, roots)
-    });
+    let (mut dag, roots) =
+        crate::chain::directional(f.id.name(), cx.m, cx.d).unwrap_or_else(|| {
+            let mut dag = Dag::default();
+            let roots: Vec<Id> = f.exprs.iter().map(|e| dag.add_expr(e)).collect();
+            (dag, roots)
+        });
     let roots = dag.share_common_pairs(&roots);
     let ops = OpCount {
         name: f.id.name().into(),
@@ -677,40 +676,15 @@ fn system_dag(cx: &Cx, d: &Derivation, s: System) -> (Dag, Vec<Id>) {
         .flatten();
     let (mut dag, roots) = chained.unwrap_or_else(|| {
         let mut dag = Dag::default();
-        let roots: Vec<Id> = fl
-            .b
-            .iter()
-            .chain(fl.beta.iter().flatten())
-            .map(|t| dag.add_expr(&t.expr))
-            .collect();
+        let roots: Vec<Id> =
+            fl.b.iter()
+                .chain(fl.beta.iter().flatten())
+                .map(|t| dag.add_expr(&t.expr))
+                .collect();
         (dag, roots)
     });
     let roots = dag.share_common_pairs(&roots);
     (dag, roots)
-}
-
-/// The plant law's fused body: beta's statements, its factorisation, then b's statements and the substitution, so the out-of-order core can overlap
-/// the factorisation's dependent chain of pivot searches and reciprocals with b's arithmetic.
-fn fused_law_body(cx: &Cx, d: &Derivation, s: System) -> TokenStream {
-    let (dag, roots) = system_dag(cx, d, s);
-    let (rows, cols) = beta_shape(d, s);
-    let mut order: Vec<Id> = roots[rows..].to_vec();
-    order.extend(&roots[..rows]);
-    let (first, second, names) = cx.fill_split(&dag, &order, &[(rows, cols), (rows, 1)], rows * cols);
-    let (beta, b) = (&names[0], &names[1]);
-    let ty = factor_type_name(s);
-    let mut binds: Vec<TokenStream> = vec![];
-    let used = used_args(&dag, &roots, cx.syms, cx.xdot_base);
-    if !used[Arg::P as usize] {
-        binds.push(quote!(let _ = p;));
-    }
-    quote! {
-        #(#binds)*
-        #first
-        let lu = #ty::factor(&#beta)?;
-        #second
-        lu.solve(&(v - #b))
-    }
 }
 
 /// b and beta of one system together, sharing their subexpressions.
@@ -754,9 +728,18 @@ fn b_beta_u_dot_item(cx: &Cx) -> (TokenStream, OpCount) {
     let name = "b_beta_u_dot";
     // Before: what b_dot and beta_dot cost separately (their expanded forms) plus the product beta_dot u.
     let nu = cx.m.inputs.len();
-    let before = cx.d.b_dot.iter().map(|t| tree_op_count(&t.expr)).sum::<usize>()
-        + cx.d.beta_dot.iter().flatten().map(|t| tree_op_count(&t.expr)).sum::<usize>()
-        + 2 * nu * nu;
+    let before =
+        cx.d.b_dot
+            .iter()
+            .map(|t| tree_op_count(&t.expr))
+            .sum::<usize>()
+            + cx.d
+                .beta_dot
+                .iter()
+                .flatten()
+                .map(|t| tree_op_count(&t.expr))
+                .sum::<usize>()
+            + 2 * nu * nu;
     let ops = OpCount {
         name: name.into(),
         before,
@@ -820,12 +803,20 @@ fn fused_item(cx: &Cx, f: Fused, mut dag: Dag, roots: &[Id]) -> (TokenStream, Op
 
 /// `b_beta_rates(x, xa, p) -> (b, beta, b', beta')` along x' = f + G d(x_a) (codegen/src/chain.rs).
 fn b_beta_rates_item(cx: &Cx) -> (TokenStream, OpCount) {
-    let (dag, roots) = crate::chain::b_beta_rates(cx.m, cx.d).expect("planned for models with actuators");
+    let (dag, roots) =
+        crate::chain::b_beta_rates(cx.m, cx.d).expect("planned for models with actuators");
     let (d, nu) = (cx.d, cx.m.inputs.len());
     let terms = d.plant.b.iter().chain(d.plant.beta.iter().flatten());
     let before = terms.map(|t| tree_op_count(&t.expr)).sum::<usize>()
-        + d.b_dot.iter().map(|t| tree_op_count(&t.expr)).sum::<usize>()
-        + d.beta_dot.iter().flatten().map(|t| tree_op_count(&t.expr)).sum::<usize>();
+        + d.b_dot
+            .iter()
+            .map(|t| tree_op_count(&t.expr))
+            .sum::<usize>()
+        + d.beta_dot
+            .iter()
+            .flatten()
+            .map(|t| tree_op_count(&t.expr))
+            .sum::<usize>();
     let f = Fused {
         name: "b_beta_rates",
         doc: "The plant's b and beta with their time derivatives b' and beta' along the plant velocity x' = f(x) + G(x) d(x_a) that the actuator state x_a drives, in one function (shared subexpressions; b' and beta' by forward mode on the DAG of b and beta).\n\nReturns (b, beta, b', beta'): everything the two-stage law takes from the plant besides its solves (u from beta u = v - b, u' from beta u' = v' - b' - beta' u), with the state's trigonometry computed once; the same numbers as `b_beta`, `b_dot(x, &xdot(x, &drive(xa, p), p), p)` and `beta_dot(..)`.".into(),
@@ -838,12 +829,26 @@ fn b_beta_rates_item(cx: &Cx) -> (TokenStream, OpCount) {
 
 /// `reference_with_jacobian(u, p) -> (y_a,d, d y_a,d / du)` from one DAG.
 fn reference_with_jacobian_item(cx: &Cx) -> (TokenStream, OpCount) {
-    let a = cx.d.act.as_ref().expect("planned for models with actuators");
-    let (r, j) = a.reference.as_ref().expect("planned for models with a reference map");
+    let a =
+        cx.d.act
+            .as_ref()
+            .expect("planned for models with actuators");
+    let (r, j) = a
+        .reference
+        .as_ref()
+        .expect("planned for models with a reference map");
     let mut dag = Dag::default();
-    let roots: Vec<Id> = r.iter().chain(j.iter().flatten()).map(|t| dag.add_expr(&t.expr)).collect();
+    let roots: Vec<Id> = r
+        .iter()
+        .chain(j.iter().flatten())
+        .map(|t| dag.add_expr(&t.expr))
+        .collect();
     let (ma, nu) = (r.len(), cx.m.inputs.len());
-    let before = r.iter().chain(j.iter().flatten()).map(|t| tree_op_count(&t.expr)).sum();
+    let before = r
+        .iter()
+        .chain(j.iter().flatten())
+        .map(|t| tree_op_count(&t.expr))
+        .sum();
     let f = Fused {
         name: "reference_with_jacobian",
         doc: "The reference map y_a,d = reference(u) and its Jacobian d reference / d u together (shared subexpressions): the same numbers as `reference` and `reference_jacobian`.".into(),
@@ -880,18 +885,11 @@ fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
     match item {
         Item::Law(_) => {
             let doc = docs(&format!("Feedback-linearising law of the {what}: the input u with beta u = v - b, so that y^(r) = v.\n\nReturns an error instead of NaN where beta is numerically singular (LU pivot ratio below {tol}) or not finite.\n\nSingular set: {sing}.\n\nSource: {}", cx.spec_path));
-            let body = if s == System::Plant && rows <= crate::lu::MAX_UNROLLED && std::env::var_os("FEEDLIN_UNFUSED_LAW").is_none() {
-                fused_law_body(cx, d, s)
-            } else {
-                quote! {
-                    let (b, beta) = #bb(#(#names),*);
-                    #solve(&beta, &(v - b))
-                }
-            };
             quote! {
                 #doc
                 pub fn #name(#(#sig,)* v: &#vty) -> Result<#uty, #iface LawError> {
-                    #body
+                    let (b, beta) = #bb(#(#names),*);
+                    #solve(&beta, &(v - b))
                 }
             }
         }

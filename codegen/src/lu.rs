@@ -59,7 +59,11 @@ enum Step {
     /// Pivot k: its magnitude enters the margin and its reciprocal is taken.
     Pivot(usize),
     /// Row i loses `l_ik` times row k, in the listed columns (structurally nonzero in row k).
-    Elim { i: usize, k: usize, cols: Vec<usize> },
+    Elim {
+        i: usize,
+        k: usize,
+        cols: Vec<usize>,
+    },
 }
 
 /// The elimination schedule of an n x n matrix with structural pattern `pat` (true: may be nonzero), and the final pattern of the working matrix (U above, L below the diagonal).
@@ -82,15 +86,13 @@ fn schedule(pat: &[Vec<bool>]) -> (Vec<Step>, Vec<Vec<bool>>, Vec<Vec<bool>>) {
                 touched[i][j] = true;
             }
             steps.push(Step::Swap { k, i, cond, cols });
-            for j in k..n {
+            let (top, bottom) = p.split_at_mut(i);
+            for (x, y) in top[k][k..].iter_mut().zip(&mut bottom[0][k..]) {
                 if cond {
-                    let u = p[k][j] || p[i][j];
-                    p[k][j] = u;
-                    p[i][j] = u;
+                    let u = *x || *y;
+                    (*x, *y) = (u, u);
                 } else {
-                    let t = p[k][j];
-                    p[k][j] = p[i][j];
-                    p[i][j] = t;
+                    std::mem::swap(x, y);
                 }
             }
         }
@@ -297,7 +299,12 @@ fn back_substitute(
 }
 
 /// The finiteness test of the solution and the result.
-fn finish(outs: &[Ident], iface: &TokenStream, ft: &TokenStream, nn: &proc_macro2::Literal) -> TokenStream {
+fn finish(
+    outs: &[Ident],
+    iface: &TokenStream,
+    ft: &TokenStream,
+    nn: &proc_macro2::Literal,
+) -> TokenStream {
     quote! {
         let u = nalgebra::SVector::<#ft, #nn>::from([#(#outs),*]);
         if u.iter().all(|v| v.is_finite()) {
@@ -407,12 +414,12 @@ pub fn factor_tokens(
     body.push(ratio_check(iface));
     let idx = |i: usize, j: usize| proc_macro2::Literal::usize_unsuffixed(i * n + j);
     let mut lu_vals = vec![];
-    for i in 0..n {
-        for j in 0..n {
-            lu_vals.push(if j >= i && fin[i][j] {
+    for (i, row) in fin.iter().enumerate() {
+        for (j, &nz) in row.iter().enumerate() {
+            lu_vals.push(if j >= i && nz {
                 let x = a(i, j);
                 quote!(#x)
-            } else if j < i && fin[i][j] {
+            } else if j < i && nz {
                 let l = format_ident!("l{}_{}", i, j);
                 quote!(#l)
             } else {

@@ -6,6 +6,9 @@ use std::collections::HashMap;
 /// Index of a DAG node.
 pub type Id = usize;
 
+/// Two children that occur together in products (true) or sums (false), smaller id first.
+type Pair = (bool, Id, Id);
+
 /// A DAG node; children of sums and products are kept in a canonical order (by structural hash), so the same expression gives the same DAG whatever order symbolica printed its terms in.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
 pub enum Node {
@@ -493,8 +496,8 @@ impl Dag {
     }
 
     /// Pairs of children that occur in at least two n-ary nodes of one kind (one of them with three or more children), most frequent first.
-    fn repeated_pairs(&self, roots: &[Id]) -> Vec<(bool, Id, Id)> {
-        let mut count: HashMap<(bool, Id, Id), (usize, bool)> = HashMap::new();
+    fn repeated_pairs(&self, roots: &[Id]) -> Vec<Pair> {
+        let mut count: HashMap<Pair, (usize, bool)> = HashMap::new();
         for id in self.reachable(roots) {
             let (is_mul, v) = match &self.nodes[id] {
                 Node::Mul(v) => (true, v),
@@ -514,18 +517,27 @@ impl Dag {
                 }
             }
         }
-        let mut pairs: Vec<(usize, u64, u64, (bool, Id, Id))> = count
+        let mut pairs: Vec<(usize, u64, u64, Pair)> = count
             .into_iter()
             .filter(|(_, (n, wide))| *n >= 2 && *wide)
-            .map(|(k, (n, _))| (n, self.hash[k.1], self.hash[k.2], k))
+            .map(|(k, (n, _))| {
+                let (ha, hb) = (self.hash[k.1], self.hash[k.2]);
+                (n, ha.min(hb), ha.max(hb), k)
+            })
             .collect();
-        pairs.sort_unstable_by(|x, y| y.0.cmp(&x.0).then(x.1.cmp(&y.1)).then(x.2.cmp(&y.2)).then(x.3.cmp(&y.3)));
+        // Ties by structural hash, never by node id: ids depend on the order symbolica printed terms in.
+        pairs.sort_unstable_by(|x, y| {
+            y.0.cmp(&x.0)
+                .then(x.1.cmp(&y.1))
+                .then(x.2.cmp(&y.2))
+                .then(x.3 .0.cmp(&y.3 .0))
+        });
         pairs.into_iter().map(|p| p.3).collect()
     }
 
     /// Rebuilds everything reachable from `roots` bottom-up, replacing in each node with three or more children the listed pairs (in order, while both are still there) by pair nodes.
-    fn rewrite_pairs(&mut self, roots: &[Id], pairs: &[(bool, Id, Id)]) -> Vec<Id> {
-        let rank: HashMap<(bool, Id, Id), usize> = pairs.iter().enumerate().map(|(i, &p)| (p, i)).collect();
+    fn rewrite_pairs(&mut self, roots: &[Id], pairs: &[Pair]) -> Vec<Id> {
+        let rank: HashMap<Pair, usize> = pairs.iter().enumerate().map(|(i, &p)| (p, i)).collect();
         let mut order = self.reachable(roots);
         order.sort_unstable();
         let mut map: HashMap<Id, Id> = HashMap::new();
@@ -565,7 +577,12 @@ impl Dag {
     }
 
     /// The children `v` of one node with the best-ranked pairs replaced by pair nodes (the `rank` of a pair from [`Dag::repeated_pairs`]).
-    fn group_pairs(&mut self, is_mul: bool, mut v: Vec<Id>, rank: &HashMap<(bool, Id, Id), usize>) -> Vec<Id> {
+    fn group_pairs(
+        &mut self,
+        is_mul: bool,
+        mut v: Vec<Id>,
+        rank: &HashMap<Pair, usize>,
+    ) -> Vec<Id> {
         let mut out = vec![];
         while v.len() >= 2 {
             let mut best: Option<(usize, usize, usize)> = None;

@@ -100,11 +100,7 @@ pub fn plan(m: &Model, d: &Derivation) -> Plan {
                 }
             }
         }
-        items.extend([
-            Item::Law(s),
-            Item::Alpha(s),
-            Item::Margin(s),
-        ]);
+        items.extend([Item::Law(s), Item::Alpha(s), Item::Margin(s)]);
     }
     items.extend(systems.iter().map(|&s| Item::Det(s)));
     Plan {
