@@ -158,10 +158,44 @@ impl Cx<'_> {
         quote!(#na::SMatrix<#ft, #r, #c>)
     }
 
-    fn matrix_value(&self, r: usize, c: usize, outs: &[TokenStream]) -> TokenStream {
-        let (na, ft) = (&self.na, &self.ft);
-        let (r, c) = (Literal::usize_unsuffixed(r), Literal::usize_unsuffixed(c));
-        quote!(#na::SMatrix::<#ft, #r, #c>::from_row_slice(&[#(#outs),*]))
+    /// Statements that compute `roots` into zero-initialised matrices of the given (rows, cols), row-major in root order, assigning each entry as soon as it is computed
+    /// (entries that are the constant 0 are not assigned); and the matrices' names, in order.
+    fn fill(
+        &self,
+        dag: &Dag,
+        roots: &[Id],
+        shapes: &[(usize, usize)],
+    ) -> (TokenStream, Vec<TokenStream>) {
+        let (mut decls, mut names, mut targets) = (vec![], vec![], vec![]);
+        let mut at = 0;
+        for (k, &(r, c)) in shapes.iter().enumerate() {
+            let m = format_ident!("m{}", k);
+            let ty = self.matrix(r, c);
+            // An all-zero matrix (a structurally zero b_dot, say) is never assigned.
+            let assigned = roots[at..at + r * c]
+                .iter()
+                .any(|&x| dag.constant(x) != Some(0.0));
+            at += r * c;
+            decls.push(if assigned {
+                quote!(let mut #m = <#ty>::zeros();)
+            } else {
+                quote!(let #m = <#ty>::zeros();)
+            });
+            names.push(quote!(#m));
+            for i in 0..r {
+                for j in 0..c {
+                    let (il, jl) = (Literal::usize_unsuffixed(i), Literal::usize_unsuffixed(j));
+                    targets.push(quote!(#m[(#il, #jl)]));
+                }
+            }
+        }
+        let targets: Vec<Option<TokenStream>> = targets
+            .into_iter()
+            .zip(roots)
+            .map(|(t, &r)| (dag.constant(r) != Some(0.0)).then_some(t))
+            .collect();
+        let body = self.lower_into(dag, roots, &targets);
+        (quote!(#(#decls)* #body), names)
     }
 
     /// Typed parameters of a signature; unused ones get a leading underscore.
@@ -264,6 +298,35 @@ impl Cx<'_> {
 
     /// Statements computing the roots, and the expression of each root; nodes used more than once become `let` temporaries, and sin/cos of one argument use one `sin_cos`.
     fn lower(&self, dag: &Dag, roots: &[Id]) -> (TokenStream, Vec<TokenStream>) {
+        let (stmts, outs, _) = self.lower_stmts(dag, roots);
+        (quote!(#(#stmts)*), outs)
+    }
+
+    /// Statements that compute the roots and assign root k to `targets[k]` (skipped where None) as soon as its operands exist, so temporaries die early
+    /// instead of all living until one final matrix literal (on the tri-rotor's full b_f, beta_f that literal kept hundreds of values live and the compiler spilled them).
+    fn lower_into(&self, dag: &Dag, roots: &[Id], targets: &[Option<TokenStream>]) -> TokenStream {
+        let (stmts, outs, ready) = self.lower_stmts(dag, roots);
+        let mut after: Vec<Vec<TokenStream>> = vec![vec![]; stmts.len() + 1];
+        for ((t, o), &r) in targets.iter().zip(outs).zip(&ready) {
+            if let Some(t) = t {
+                after[r].push(quote!(#t = #o;));
+            }
+        }
+        let mut out = vec![];
+        out.append(&mut after[0]);
+        for (k, st) in stmts.into_iter().enumerate() {
+            out.push(st);
+            out.append(&mut after[k + 1]);
+        }
+        quote!(#(#out)*)
+    }
+
+    /// The statements of [`Cx::lower`], the root expressions, and for each root the number of statements after which its expression can be evaluated.
+    fn lower_stmts(
+        &self,
+        dag: &Dag,
+        roots: &[Id],
+    ) -> (Vec<TokenStream>, Vec<TokenStream>, Vec<usize>) {
         let mut uses = vec![0usize; dag.nodes.len()];
         let mut order = vec![];
         let mut seen = vec![false; dag.nodes.len()];
@@ -306,7 +369,12 @@ impl Cx<'_> {
         }
         let mut names: Vec<Option<TokenStream>> = vec![None; dag.nodes.len()];
         let mut count = 0usize;
-        for &id in &order {
+        // Statements emitted up to and including each node of `order`.
+        let mut done = vec![0usize; dag.nodes.len()];
+        for (oi, &id) in order.iter().enumerate() {
+            if oi > 0 {
+                done[order[oi - 1]] = stmts.len();
+            }
             let node = &dag.nodes[id];
             match node {
                 Node::Var(k) => {
@@ -342,11 +410,15 @@ impl Cx<'_> {
                 names[id] = Some(quote!(#t));
             }
         }
+        if let Some(&last) = order.last() {
+            done[last] = stmts.len();
+        }
         let outs = roots
             .iter()
             .map(|&r| self.expr_of(dag, r, &names, 0))
             .collect();
-        (quote!(#(#stmts)*), outs)
+        let ready = roots.iter().map(|&r| done[r]).collect();
+        (stmts, outs, ready)
     }
 
     /// Tokens of a node, parenthesised when its precedence is below `min` (1 sum, 2 product, 3 unary, 4 method receiver).
@@ -552,9 +624,9 @@ fn beta_shape(d: &Derivation, s: System) -> (usize, usize) {
 fn matrix_item(cx: &Cx, f: &FnDef, l: &Lowered) -> TokenStream {
     let (dag, roots) = (&l.dag, &l.roots);
     let used = used_args(dag, roots, cx.syms);
-    let (stmts, outs) = cx.lower(dag, roots);
+    let (stmts, vals) = cx.fill(dag, roots, &[(f.rows, f.cols)]);
     let ty = cx.matrix(f.rows, f.cols);
-    let value = cx.matrix_value(f.rows, f.cols, &outs);
+    let value = &vals[0];
     let name = format_ident!("{}", f.id.name());
     let params = cx.params(&f.args, &used);
     let shape = if f.cols == 1 {
@@ -585,13 +657,10 @@ fn b_beta_item(cx: &Cx, d: &Derivation, s: System, l: &Lowered) -> TokenStream {
     let (dag, roots) = (&l.dag, &l.roots);
     let name = format!("{}b_beta", s.prefix());
     let used = used_args(dag, roots, cx.syms);
-    let (stmts, outs) = cx.lower(dag, roots);
     let (rows, cols) = beta_shape(d, s);
-    let (bty, bval) = (cx.matrix(rows, 1), cx.matrix_value(rows, 1, &outs[..rows]));
-    let (betaty, betaval) = (
-        cx.matrix(rows, cols),
-        cx.matrix_value(rows, cols, &outs[rows..]),
-    );
+    let (stmts, vals) = cx.fill(dag, roots, &[(rows, 1), (rows, cols)]);
+    let (bty, bval) = (cx.matrix(rows, 1), &vals[0]);
+    let (betaty, betaval) = (cx.matrix(rows, cols), &vals[1]);
     let params = cx.params(&system_args(s), &used);
     let doc = docs(&format!(
         "b and beta of the {} evaluated together (shared subexpressions).\n\nSource: {}",
@@ -609,6 +678,73 @@ fn b_beta_item(cx: &Cx, d: &Derivation, s: System, l: &Lowered) -> TokenStream {
     }
 }
 
+/// `b_beta_u_dot(x, xdot, u, p)`: (b + beta u)' along xdot for a fixed u (codegen/src/chain.rs), the plant's b_dot + beta_dot u in one function.
+fn b_beta_u_dot_item(cx: &Cx, l: &Lowered) -> TokenStream {
+    let nu = cx.m.inputs.len();
+    let f = Fused {
+        name: "b_beta_u_dot",
+        doc: "(b + beta u)' along a state velocity for a fixed plant input u: b_dot(x, xdot) + beta_dot(x, xdot) u in one forward-mode pass, without forming beta_dot.\n\nWith xdot = x' this is b' + beta' u, what the two-stage law's u' = beta^-1 (v' - b' - beta' u) needs.",
+        args: &[Arg::X, Arg::Xdot, Arg::U, Arg::P],
+        shapes: &[(nu, 1)],
+    };
+    fused_item(cx, f, l)
+}
+
+/// A typed-only function returning matrices evaluated from one DAG (shared subexpressions): `shapes` (rows, cols) split the roots in order, each row-major; one shape returns the matrix, several a tuple.
+struct Fused<'a> {
+    name: &'a str,
+    doc: &'a str,
+    args: &'a [Arg],
+    shapes: &'a [(usize, usize)],
+}
+
+fn fused_item(cx: &Cx, f: Fused, l: &Lowered) -> TokenStream {
+    let (dag, roots) = (&l.dag, &l.roots);
+    let used = used_args(dag, roots, cx.syms);
+    let (stmts, vals) = cx.fill(dag, roots, f.shapes);
+    let tys: Vec<TokenStream> = f.shapes.iter().map(|&(r, c)| cx.matrix(r, c)).collect();
+    let params = cx.params(f.args, &used);
+    let doc = docs(&format!("{}\n\nSource: {}", f.doc, cx.spec_path));
+    let id = format_ident!("{}", f.name);
+    let (ty, value) = if tys.len() == 1 {
+        (tys[0].clone(), vals[0].clone())
+    } else {
+        (quote!((#(#tys),*)), quote!((#(#vals),*)))
+    };
+    quote! {
+        #doc
+        #[inline]
+        pub fn #id(#(#params),*) -> #ty {
+            #stmts
+            #value
+        }
+    }
+}
+
+/// `b_beta_rates(x, xa, p) -> (b, beta, b', beta')` along x' = f + G d(x_a) (codegen/src/chain.rs).
+fn b_beta_rates_item(cx: &Cx, l: &Lowered) -> TokenStream {
+    let nu = cx.m.inputs.len();
+    let f = Fused {
+        name: "b_beta_rates",
+        doc: "The plant's b and beta with their time derivatives b' and beta' along the plant velocity x' = f(x) + G(x) d(x_a) that the actuator state x_a drives, in one function (shared subexpressions; b' and beta' by forward mode on the DAG of b and beta).\n\nReturns (b, beta, b', beta'): everything the two-stage law takes from the plant besides its solves (u from beta u = v - b, u' from beta u' = v' - b' - beta' u), with the state's trigonometry computed once; the same numbers as `b_beta`, `b_dot(x, &xdot(x, &drive(xa, p), p), p)` and `beta_dot(..)`.",
+        args: &[Arg::X, Arg::Xa, Arg::P],
+        shapes: &[(nu, 1), (nu, nu), (nu, 1), (nu, nu)],
+    };
+    fused_item(cx, f, l)
+}
+
+/// `reference_with_jacobian(u, p) -> (y_a,d, d y_a,d / du)` from one DAG.
+fn reference_with_jacobian_item(cx: &Cx, l: &Lowered) -> TokenStream {
+    let (ma, nu) = (cx.m.act_inputs.len(), cx.m.inputs.len());
+    let f = Fused {
+        name: "reference_with_jacobian",
+        doc: "The reference map y_a,d = reference(u) and its Jacobian d reference / d u together (shared subexpressions): the same numbers as `reference` and `reference_jacobian`.",
+        args: &[Arg::U, Arg::P],
+        shapes: &[(ma, 1), (ma, nu)],
+    };
+    fused_item(cx, f, l)
+}
+
 /// The law, alpha or margin of one system (they call `b_beta`).
 fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
     let s = match item {
@@ -623,7 +759,7 @@ fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
     let (iface, ft) = (&cx.iface, &cx.ft);
     let bb = format_ident!("{}b_beta", s.prefix());
     // Unrolled LU per law size (codegen/src/lu.rs), emitted once per size by `emit`.
-    let solve = crate::lu::solve_path(rows, &cx.iface);
+    let solve = system_solve(cx, d, s);
     let name = format_ident!("{}", item.id().expect("laws are table items").name());
     let what = describe(s);
     let sing = singular_set(&linearisation(d, s).expect("planned").det, cx.syms);
@@ -743,7 +879,9 @@ fn table_entry(
                 format!("determinant of the {what}'s decoupling matrix"),
             )
         }
-        Item::BBeta(_) => return None,
+        Item::BBeta(_) | Item::BBetaUDot | Item::BBetaRates | Item::ReferenceWithJacobian => {
+            return None
+        }
     };
     let len = rows * cols;
     let arm = match item {
@@ -1223,18 +1361,14 @@ pub fn emit(
         items.push(match (item, l) {
             (Item::Matrix(f), Some(l)) => matrix_item(&cx, f, l),
             (Item::BBeta(s), Some(l)) => b_beta_item(&cx, d, *s, l),
+            (Item::BBetaUDot, Some(l)) => b_beta_u_dot_item(&cx, l),
+            (Item::BBetaRates, Some(l)) => b_beta_rates_item(&cx, l),
+            (Item::ReferenceWithJacobian, Some(l)) => reference_with_jacobian_item(&cx, l),
             (Item::Det(s), Some(l)) => det_item(&cx, d, *s, l),
             (law, _) => law_item(&cx, d, law),
         });
     }
-    let sizes: std::collections::BTreeSet<usize> =
-        plan.systems.iter().map(|&s| beta_shape(d, s).0).collect();
-    items.extend(
-        sizes
-            .into_iter()
-            .filter(|&n| n <= crate::lu::MAX_UNROLLED)
-            .map(|n| crate::lu::solve_tokens(n, &crate::lu::solve_name(n), &cx.iface, &cx.ft)),
-    );
+    items.extend(solve_items(&cx, d, plan));
     let module_doc = module_doc(m, d, &d.syms, spec_path);
     let has_model = !self_contained;
     if has_model {
@@ -1244,6 +1378,90 @@ pub fn emit(
         tokens: quote!(#(#items)*),
         module_doc,
         has_model,
+    }
+}
+
+/// The unrolled solves (codegen/src/lu.rs): a dense `lu_solveN` per law size, a pattern-specialised `PREFIXbeta_solve` for a system whose beta has structural zeros,
+/// and the plant's factorisation type `BetaLu` for several right-hand sides with one beta.
+fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
+    let unrolled = |s: &&System| beta_shape(d, **s).0 <= crate::lu::MAX_UNROLLED;
+    let sizes: std::collections::BTreeSet<usize> = plan
+        .systems
+        .iter()
+        .filter(unrolled)
+        .filter(|&&s| !crate::lu::has_zeros(&beta_pattern(d, s)))
+        .map(|&s| beta_shape(d, s).0)
+        .collect();
+    let mut items: Vec<TokenStream> = sizes
+        .into_iter()
+        .map(|n| {
+            crate::lu::solve_tokens(
+                &crate::lu::dense(n),
+                &crate::lu::solve_name(n),
+                "",
+                &cx.iface,
+                &cx.ft,
+            )
+        })
+        .collect();
+    for &s in plan.systems.iter().filter(unrolled) {
+        let pat = beta_pattern(d, s);
+        let what = format!("the {}'s beta", describe(s));
+        if crate::lu::has_zeros(&pat) {
+            items.push(crate::lu::solve_tokens(
+                &pat,
+                &pattern_solve_name(s),
+                &what,
+                &cx.iface,
+                &cx.ft,
+            ));
+        }
+        // The two-stage law solves with the plant's beta twice (u and u'); other systems solve once per call.
+        if s == System::Plant {
+            items.push(crate::lu::factor_tokens(
+                &pat,
+                &factor_type_name(s),
+                &what,
+                &cx.iface,
+                &cx.ft,
+            ));
+        }
+    }
+    items
+}
+
+/// Structural pattern of a system's beta: false where the symbolic entry is the literal 0.
+fn beta_pattern(d: &Derivation, s: System) -> Vec<Vec<bool>> {
+    let fl = linearisation(d, s).expect("planned systems exist");
+    fl.beta
+        .iter()
+        .map(|r| r.iter().map(|t| !t.expr.is_zero_literal()).collect())
+        .collect()
+}
+
+/// `beta_solve`, `full_beta_solve`, `act_beta_solve`: the solve specialised for a system's beta pattern.
+fn pattern_solve_name(s: System) -> Ident {
+    format_ident!("{}beta_solve", s.prefix())
+}
+
+/// `BetaLu`, `FullBetaLu`, `ActBetaLu` (only the plant's is emitted).
+fn factor_type_name(s: System) -> Ident {
+    let p = match s {
+        System::Plant => "",
+        System::Full => "Full",
+        System::Actuator => "Act",
+    };
+    format_ident!("{}BetaLu", p)
+}
+
+/// The solve a system's law calls: pattern-specialised, dense unrolled or generic.
+fn system_solve(cx: &Cx, d: &Derivation, s: System) -> TokenStream {
+    let n = beta_shape(d, s).0;
+    if n <= crate::lu::MAX_UNROLLED && crate::lu::has_zeros(&beta_pattern(d, s)) {
+        let f = pattern_solve_name(s);
+        quote!(#f)
+    } else {
+        crate::lu::solve_path(n, &cx.iface)
     }
 }
 

@@ -37,6 +37,9 @@ pub fn lower<'p>(m: &Model, d: &Derivation, plan: &'p Plan) -> LoweredPlan<'p> {
             let lowered = match item {
                 Item::Matrix(f) => Some(matrix(m, d, f)),
                 Item::BBeta(s) => Some(b_beta(m, d, *s)),
+                Item::BBetaUDot => Some(b_beta_u_dot(m, d)),
+                Item::BBetaRates => Some(b_beta_rates(m, d)),
+                Item::ReferenceWithJacobian => Some(reference_with_jacobian(d)),
                 Item::Det(s) => Some(det(d, *s)),
                 Item::Law(_) | Item::Alpha(_) | Item::Margin(_) => None,
             };
@@ -53,7 +56,9 @@ fn from_exprs<'e>(exprs: impl Iterator<Item = &'e crate::expr::Expr>) -> (Dag, V
     (dag, roots)
 }
 
-fn counted(name: &str, before: usize, (dag, roots): (Dag, Vec<Id>)) -> Lowered {
+/// Shares repeated pairs of factors and terms ([`Dag::share_common_pairs`]) and counts the operations.
+fn counted(name: &str, before: usize, (mut dag, roots): (Dag, Vec<Id>)) -> Lowered {
+    let roots = dag.share_common_pairs(&roots);
     let ops = OpCount {
         name: name.into(),
         before,
@@ -90,4 +95,37 @@ fn det(d: &Derivation, s: System) -> Lowered {
         tree_op_count(&det.expr),
         from_exprs(std::iter::once(&e)),
     )
+}
+
+/// Operations of expression trees as derived.
+fn tree_ops<'t>(terms: impl Iterator<Item = &'t crate::derive::Term>) -> usize {
+    terms.map(|t| tree_op_count(&t.expr)).sum()
+}
+
+/// The plant's (b + beta u)' along xdot in one forward-mode pass; "before" is what b_dot and beta_dot cost separately plus the product beta_dot u.
+fn b_beta_u_dot(m: &Model, d: &Derivation) -> Lowered {
+    let nu = m.inputs.len();
+    let before = tree_ops(d.b_dot.iter()) + tree_ops(d.beta_dot.iter().flatten()) + 2 * nu * nu;
+    counted("b_beta_u_dot", before, crate::chain::b_beta_u_dot(m, d))
+}
+
+/// The plant's b, beta, b', beta' along x' = f + G d(x_a) from one DAG.
+fn b_beta_rates(m: &Model, d: &Derivation) -> Lowered {
+    let before = tree_ops(d.plant.b.iter().chain(d.plant.beta.iter().flatten()))
+        + tree_ops(d.b_dot.iter())
+        + tree_ops(d.beta_dot.iter().flatten());
+    let built = crate::chain::b_beta_rates(m, d).expect("planned for models with actuators");
+    counted("b_beta_rates", before, built)
+}
+
+/// The reference map and its Jacobian from one DAG.
+fn reference_with_jacobian(d: &Derivation) -> Lowered {
+    let (r, j) = d
+        .act
+        .as_ref()
+        .and_then(|a| a.reference.as_ref())
+        .expect("planned for models with a reference map");
+    let terms = || r.iter().chain(j.iter().flatten());
+    let built = from_exprs(terms().map(|t| &t.expr));
+    counted("reference_with_jacobian", tree_ops(terms()), built)
 }

@@ -12,6 +12,8 @@ pub struct OpCount {
     pub before: usize,
     pub after: usize,
 }
+/// Two children that occur together in products (true) or sums (false), smaller id first.
+type Pair = (bool, Id, Id);
 
 /// A DAG node; children of sums and products are kept in a canonical order (by structural hash), so the same expression gives the same DAG whatever order symbolica printed its terms in.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
@@ -27,7 +29,7 @@ pub enum Node {
 }
 
 /// A hash-consed expression DAG.
-#[derive(Default)]
+#[derive(Clone, Default)]
 pub struct Dag {
     pub nodes: Vec<Node>,
     index: HashMap<Node, Id>,
@@ -252,6 +254,23 @@ impl Dag {
         }
     }
 
+    /// a^(k/4) for an integer k that is not a multiple of 4: sqrt(a)^(k div 2) times sqrt(sqrt(a)) for odd k, and a reciprocal for negative k.
+    fn quarter_power(&mut self, a: Id, k: i64) -> Id {
+        if k < 0 {
+            let one = self.num(1.0);
+            let p = self.quarter_power(a, -k);
+            return self.div(one, p);
+        }
+        let s = self.call(Func::Sqrt, a);
+        let mut fs = vec![];
+        if k % 2 == 1 {
+            fs.push(self.call(Func::Sqrt, s));
+        }
+        let half = self.powi(s, k / 2);
+        fs.push(half);
+        self.mul(fs)
+    }
+
     pub fn call(&mut self, f: Func, a: Id) -> Id {
         if let Some(v) = self.constant(a) {
             return self.num(Expr::Call(f, Box::new(Expr::Num(v, String::new()))).eval(&[]));
@@ -295,6 +314,10 @@ impl Dag {
                         let one = self.num(1.0);
                         self.div(one, s)
                     }
+                    // x^(k/4) for small k from sqrt(x) and sqrt(sqrt(x)): a square root costs a fraction of powf (the tri-rotor's reference map has x^(1/4) and its Jacobian x^(-3/4)).
+                    Some(q) if (q * 4.0).fract() == 0.0 && q.fract() != 0.0 && q.abs() <= 4.0 => {
+                        self.quarter_power(base, (q * 4.0) as i64)
+                    }
                     _ => match (self.constant(base), self.constant(ex)) {
                         (Some(x), Some(y)) => self.num(x.powf(y)),
                         _ => self.intern(Node::Powf(base, ex)),
@@ -333,20 +356,30 @@ impl Dag {
                 (!ts.is_empty()).then(|| self.add(ts))
             }
             Node::Mul(v) => {
+                // Factors without a tangent multiply the sum once instead of every term of the product rule:
+                // (c x y)' = c (x' y + x y') costs 4 multiplications where c x' y + c x y' costs 6.
+                let (moving, fixed): (Vec<Id>, Vec<Id>) = v.iter().partition(|c| d(c).is_some());
                 let mut terms = vec![];
-                for (i, c) in v.iter().enumerate() {
-                    if let Some(t) = d(c) {
-                        let mut fs: Vec<Id> = v
-                            .iter()
-                            .enumerate()
-                            .filter(|(j, _)| *j != i)
-                            .map(|(_, &x)| x)
-                            .collect();
-                        fs.push(t);
-                        terms.push(self.mul(fs));
-                    }
+                for (i, c) in moving.iter().enumerate() {
+                    let mut fs: Vec<Id> = moving
+                        .iter()
+                        .enumerate()
+                        .filter(|(j, _)| *j != i)
+                        .map(|(_, &x)| x)
+                        .collect();
+                    fs.push(d(c).expect("partitioned on tangents"));
+                    terms.push(self.mul(fs));
                 }
-                (!terms.is_empty()).then(|| self.add(terms))
+                if terms.is_empty() {
+                    return None;
+                }
+                let sum = self.add(terms);
+                if fixed.is_empty() {
+                    return Some(sum);
+                }
+                let mut fs = fixed;
+                fs.push(sum);
+                Some(self.mul(fs))
             }
             Node::Neg(a) => d(&a).map(|t| self.neg(t)),
             Node::Div(a, b) => {
@@ -447,6 +480,146 @@ impl Dag {
             }
         }
         out
+    }
+
+    /// Shares common pairs of factors between products (and of terms between sums) reachable from `roots`, returning the rewritten roots.
+    ///
+    /// Children of n-ary nodes are kept as sets, so `s0 s4 wy`, `s0 s4 wz` and `s0 s4 kt` each pay for `s0 s4` where binary expression trees
+    /// (CasADi's, or a C compiler's CSE over them) would compute it once. Repeatedly, every pair of children that occurs in two or more nodes with at
+    /// least three children becomes a node of its own (most frequent first, ties by structural hash, so the result is deterministic) until no pair repeats.
+    /// Only the association of products and sums changes, so values change by rounding only.
+    pub fn share_common_pairs(&mut self, roots: &[Id]) -> Vec<Id> {
+        let mut roots = roots.to_vec();
+        // Each round at least halves nothing in theory, but in practice a few rounds reach the fixed point; the bound keeps generator time linear.
+        for _ in 0..32 {
+            let pairs = self.repeated_pairs(&roots);
+            if pairs.is_empty() {
+                break;
+            }
+            roots = self.rewrite_pairs(&roots, &pairs);
+        }
+        roots
+    }
+
+    /// Pairs of children that occur in at least two n-ary nodes of one kind (one of them with three or more children), most frequent first.
+    fn repeated_pairs(&self, roots: &[Id]) -> Vec<Pair> {
+        let mut count: HashMap<Pair, (usize, bool)> = HashMap::new();
+        for id in self.reachable(roots) {
+            let (is_mul, v) = match &self.nodes[id] {
+                Node::Mul(v) => (true, v),
+                Node::Add(v) => (false, v),
+                _ => continue,
+            };
+            // Pairs inside one node counted once, even when a child repeats (x * x).
+            let mut seen = std::collections::HashSet::new();
+            for i in 0..v.len() {
+                for j in i + 1..v.len() {
+                    let (a, b) = (v[i].min(v[j]), v[i].max(v[j]));
+                    if seen.insert((a, b)) {
+                        let e = count.entry((is_mul, a, b)).or_insert((0, false));
+                        e.0 += 1;
+                        e.1 |= v.len() >= 3;
+                    }
+                }
+            }
+        }
+        let mut pairs: Vec<(usize, u64, u64, Pair)> = count
+            .into_iter()
+            .filter(|(_, (n, wide))| *n >= 2 && *wide)
+            .map(|(k, (n, _))| {
+                let (ha, hb) = (self.hash[k.1], self.hash[k.2]);
+                (n, ha.min(hb), ha.max(hb), k)
+            })
+            .collect();
+        // Ties by structural hash, never by node id: ids depend on the order symbolica printed terms in.
+        pairs.sort_unstable_by(|x, y| {
+            y.0.cmp(&x.0)
+                .then(x.1.cmp(&y.1))
+                .then(x.2.cmp(&y.2))
+                .then(x.3 .0.cmp(&y.3 .0))
+        });
+        pairs.into_iter().map(|p| p.3).collect()
+    }
+
+    /// Rebuilds everything reachable from `roots` bottom-up, replacing in each node with three or more children the listed pairs (in order, while both are still there) by pair nodes.
+    fn rewrite_pairs(&mut self, roots: &[Id], pairs: &[Pair]) -> Vec<Id> {
+        let rank: HashMap<Pair, usize> = pairs.iter().enumerate().map(|(i, &p)| (p, i)).collect();
+        let mut order = self.reachable(roots);
+        order.sort_unstable();
+        let mut map: HashMap<Id, Id> = HashMap::new();
+        for id in order {
+            let node = self.nodes[id].clone();
+            let m = |c: &Id| *map.get(c).unwrap_or(c);
+            let new = match node {
+                Node::Mul(v) | Node::Add(v) if v.len() >= 3 => {
+                    let is_mul = matches!(self.nodes[id], Node::Mul(_));
+                    let v: Vec<Id> = v.iter().map(m).collect();
+                    let grouped = self.group_pairs(is_mul, v, &rank);
+                    if grouped.len() == 1 {
+                        grouped[0]
+                    } else if is_mul {
+                        self.intern(Node::Mul(grouped))
+                    } else {
+                        self.intern(Node::Add(grouped))
+                    }
+                }
+                Node::Mul(v) => {
+                    let v = v.iter().map(m).collect();
+                    self.intern(Node::Mul(v))
+                }
+                Node::Add(v) => {
+                    let v = v.iter().map(m).collect();
+                    self.intern(Node::Add(v))
+                }
+                Node::Neg(a) => self.intern(Node::Neg(m(&a))),
+                Node::Div(a, b) => self.intern(Node::Div(m(&a), m(&b))),
+                Node::Powf(a, b) => self.intern(Node::Powf(m(&a), m(&b))),
+                Node::Call(f, a) => self.intern(Node::Call(f, m(&a))),
+                Node::Const(_) | Node::Var(_) => id,
+            };
+            map.insert(id, new);
+        }
+        roots.iter().map(|r| map[r]).collect()
+    }
+
+    /// The children `v` of one node with the best-ranked pairs replaced by pair nodes (the `rank` of a pair from [`Dag::repeated_pairs`]).
+    fn group_pairs(
+        &mut self,
+        is_mul: bool,
+        mut v: Vec<Id>,
+        rank: &HashMap<Pair, usize>,
+    ) -> Vec<Id> {
+        let mut out = vec![];
+        while v.len() >= 2 {
+            let mut best: Option<(usize, usize, usize)> = None;
+            for i in 0..v.len() {
+                for j in i + 1..v.len() {
+                    let (a, b) = (v[i].min(v[j]), v[i].max(v[j]));
+                    if let Some(&r) = rank.get(&(is_mul, a, b)) {
+                        if best.is_none_or(|(br, _, _)| r < br) {
+                            best = Some((r, i, j));
+                        }
+                    }
+                }
+            }
+            let Some((_, i, j)) = best else { break };
+            let (a, b) = (v[i], v[j]);
+            v.remove(j);
+            v.remove(i);
+            let pair = if is_mul {
+                self.intern(Node::Mul(vec![a, b]))
+            } else {
+                self.intern(Node::Add(vec![a, b]))
+            };
+            out.push(pair);
+        }
+        out.extend(v);
+        out
+    }
+
+    /// True when a node depends only on constants and invariant symbols (parameters).
+    pub fn is_invariant(&self, id: Id) -> bool {
+        self.invariant[id]
     }
 
     /// Arithmetic operations to evaluate `roots` once, with every shared node computed once (sin and cos of one argument count as one call).
