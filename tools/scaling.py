@@ -56,13 +56,11 @@ def generator_binary():
 
 
 def scratch_crate(tmp, names):
-    """A crate holding the emitted modules and the generated crate's interface (everything of generated/src/lib.rs before its registry include)."""
+    """A crate holding the emitted modules (standalone output: each carries its own error type and solve, so nalgebra is the only dependency)."""
     crate = tmp / "scratch"
     (crate / "src").mkdir(parents=True)
-    lib = (ROOT / "generated/src/lib.rs").read_text()
-    interface = lib[: lib.index('include!(concat!(env!("OUT_DIR")')]
     mods = "".join(f'#[allow(non_snake_case, clippy::all, unused)]\npub mod {n} {{ include!("{tmp}/gen/{n}.rs"); }}\n' for n in names)
-    (crate / "src/lib.rs").write_text("#![allow(dead_code)]\n" + interface + mods)
+    (crate / "src/lib.rs").write_text("#![allow(dead_code)]\n" + mods)
     bench = ["use std::hint::black_box;", "use std::time::Instant;", "fn main() {"]
     for n in names:
         bench.append(f"""    {{
@@ -143,7 +141,7 @@ def main():
             best = math.inf
             for _ in range(3):
                 t = time.perf_counter()
-                subprocess.run([exe, "emit", str(f), "--out-dir", str(tmp / "gen")], check=True, capture_output=True)
+                subprocess.run([exe, "emit", str(f), "--standalone", "--out-dir", str(tmp / "gen")], check=True, capture_output=True)
                 best = min(best, time.perf_counter() - t)
             gen_ms.append(best * 1e3)
             rep = json.loads(subprocess.run([exe, "report", str(f), "--json"], check=True, capture_output=True, text=True).stdout)

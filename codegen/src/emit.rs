@@ -1499,7 +1499,7 @@ pub fn emit(
 /// The unrolled solves (codegen/src/lu.rs): a dense `lu_solveN` per law size, a pattern-specialised `PREFIXbeta_solve` for a system whose beta has structural zeros,
 /// and the plant's factorisation type `BetaLu` for several right-hand sides with one beta.
 fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
-    let unrolled = |s: &&System| beta_shape(d, **s).0 <= crate::lu::MAX_UNROLLED;
+    let unrolled = |s: &&System| crate::lu::worth_unrolling(&beta_pattern(d, **s));
     let sizes: std::collections::BTreeSet<usize> = plan
         .systems
         .iter()
@@ -1572,7 +1572,8 @@ fn factor_type_name(s: System) -> Ident {
 /// The solve a system's law calls: pattern-specialised, dense unrolled or generic.
 fn system_solve(cx: &Cx, d: &Derivation, s: System) -> TokenStream {
     let n = beta_shape(d, s).0;
-    if n <= crate::lu::MAX_UNROLLED && crate::lu::has_zeros(&beta_pattern(d, s)) {
+    let pat = beta_pattern(d, s);
+    if crate::lu::has_zeros(&pat) && crate::lu::worth_unrolling(&pat) {
         let f = pattern_solve_name(s);
         quote!(#f)
     } else {

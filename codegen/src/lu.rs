@@ -37,6 +37,26 @@ pub fn solve_name(n: usize) -> Ident {
     format_ident!("lu_solve{}", n)
 }
 
+/// True when the unrolled solve of a matrix with this pattern is no larger than the dense one at [`MAX_UNROLLED`]: any size up to that,
+/// and sparse matrices beyond it (the scaling study's diagonal 32 x 32 beta_f becomes 32 divisions instead of the generic O(n^3) loop).
+pub fn worth_unrolling(pat: &[Vec<bool>]) -> bool {
+    let n = pat.len();
+    if n <= MAX_UNROLLED {
+        return true;
+    }
+    let work = |steps: &[Step]| -> usize {
+        steps
+            .iter()
+            .map(|s| match s {
+                Step::Swap { cols, .. } => cols.len() + 1,
+                Step::Pivot(_) => 1,
+                Step::Elim { cols, .. } => cols.len() + 1,
+            })
+            .sum()
+    };
+    work(&schedule(pat).0) <= work(&schedule(&dense(MAX_UNROLLED)).0)
+}
+
 /// A dense pattern: every entry may be nonzero.
 pub fn dense(n: usize) -> Vec<Vec<bool>> {
     vec![vec![true; n]; n]
