@@ -23,6 +23,8 @@ print("|---|---|---|")
 print("| plant b + beta | %d | %d |" % (ops["b_beta"], cas["plant_bb"]))
 print("| full b_f + beta_f | %d | %d |" % (ops["full_b_beta"], cas["full_bb"]))
 two = sum(ops[k] for k in ["b_beta", "b_dot", "beta_dot", "xdot", "drive", "reference", "reference_jacobian", "act_b", "act_beta"])
-print("| two-stage kernels (no solves) | %d | %d |" % (two, cas["plant_bb"] + cas["two_aux"]))
+print("| two-stage kernels, composed (no solves) | %d | %d |" % (two, cas["plant_bb"] + cas["two_aux"]))
+fused = sum(ops[k] for k in ["b_beta_rates", "reference_with_jacobian", "act_b_beta"])
+print("| two-stage kernels, fused: b_beta_rates, reference_with_jacobian, act_b_beta (no solves) | %d | %d |" % (fused, cas["plant_bb"] + cas["two_aux"]))
 ' "$work/casadi_ops.json"
 CASADI_KERNELS="$work/libcasadi_kernels.so" ROUNDS="${1:-300}" cargo bench --quiet --bench vs_casadi
