@@ -1,6 +1,6 @@
 //! Side-by-side benchmark: feedlin's generated tri-rotor functions against CasADi's generated C for the same quantities, in one timing loop over the same 256 random states (a table on stdout).
 //! Run with `tools/bench_vs_casadi.sh`, which derives the CasADi kernels (tools/casadi_trirotor.py), compiles them with `gcc -O3` into a shared library and passes its path in `CASADI_KERNELS`.
-//! Every solve (in the laws and, for CasADi, after its b and beta) is the same unrolled LU, `tr::lu_solve6`.
+//! Every dense solve (in the laws and, for CasADi, after its b and beta) is the same unrolled LU, `tr::lu_solve6`; feedlin's two-stage inner law solves with the actuator's diagonal beta_a through `act_law` (the pattern-specialised `act_beta_solve`).
 //! Both sides are checked to agree to 1e-10 relative before anything is timed; kernels are timed round-robin (one pass over all states per kernel per round), and the table shows the median and the 10-90 % spread over rounds.
 
 use feedlin::verify::Rng;
@@ -169,14 +169,13 @@ fn states(n: usize) -> Vec<State> {
 const INNER_GAIN: f64 = 150.0;
 
 /// feedlin's two-stage step: outer law, u' = beta^-1 (v' - b' - beta' u) along x', reference and its rate, inner first-order backstepping.
-/// b, beta, b' and beta' come from one function (`b_beta_rates`, trigonometry once), beta is factored once for u and u' (`BetaLu`), the reference and its
-/// Jacobian come from one function, and the inner law solves with the actuator's diagonal beta_a through the pattern-specialised solve (`act_law`).
+/// b, beta, b' and beta' come from one function (`b_beta_rates`, trigonometry once), the reference and its Jacobian from one function, and the inner law
+/// solves with the actuator's diagonal beta_a through the pattern-specialised solve (`act_law`).
 #[inline(never)]
 fn feedlin_two_stage(s: &State, p: &tr::Params) -> V6 {
     let (b, beta, b_dot, beta_dot) = tr::b_beta_rates(&s.x, &s.xa, p);
-    let lu = tr::BetaLu::factor(&beta).unwrap();
-    let u = lu.solve(&(s.v - b)).unwrap();
-    let udot = lu.solve(&(s.vdot - b_dot - beta_dot * u)).unwrap();
+    let u = tr::lu_solve6(&beta, &(s.v - b)).unwrap();
+    let udot = tr::lu_solve6(&beta, &(s.vdot - b_dot - beta_dot * u)).unwrap();
     let (yd, jac) = tr::reference_with_jacobian(&u, p);
     let va = jac * udot - (s.xa - yd) * INNER_GAIN;
     tr::act_law(&s.xa, p, &va).unwrap()
@@ -186,12 +185,9 @@ fn feedlin_two_stage(s: &State, p: &tr::Params) -> V6 {
 #[inline(never)]
 fn feedlin_two_stage_u_dot(s: &State, p: &tr::Params) -> V6 {
     let (b, beta) = tr::b_beta(&s.x, p);
-    let lu = tr::BetaLu::factor(&beta).unwrap();
-    let u = lu.solve(&(s.v - b)).unwrap();
+    let u = tr::lu_solve6(&beta, &(s.v - b)).unwrap();
     let xdot = tr::xdot(&s.x, &tr::drive(&s.xa, p), p);
-    let udot = lu
-        .solve(&(s.vdot - tr::b_beta_u_dot(&s.x, &xdot, &u, p)))
-        .unwrap();
+    let udot = tr::lu_solve6(&beta, &(s.vdot - tr::b_beta_u_dot(&s.x, &xdot, &u, p))).unwrap();
     let (yd, jac) = tr::reference_with_jacobian(&u, p);
     let va = jac * udot - (s.xa - yd) * INNER_GAIN;
     tr::act_law(&s.xa, p, &va).unwrap()
@@ -440,17 +436,6 @@ fn main() {
             "reference_with_jacobian",
             Box::new(move |s: &State| {
                 consume(black_box(tr::reference_with_jacobian(&usr[s.i], pp)))
-            }),
-        ),
-        (
-            "BetaLu::factor",
-            Box::new(move |s: &State| consume(black_box(tr::BetaLu::factor(&sys[s.i].0)))),
-        ),
-        (
-            "BetaLu::solve",
-            Box::new(move |s: &State| {
-                let lu = tr::BetaLu::factor(&sys[s.i].0).unwrap();
-                consume(black_box(lu.solve(&sys[s.i].1)))
             }),
         ),
         (

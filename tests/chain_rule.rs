@@ -1,7 +1,7 @@
 //! The fused `full_b_beta` (chain rule on the plant's b and beta, forward-mode on the DAG: codegen/src/chain.rs) against `full_b` and `full_beta` (symbolic full-system Lie derivatives, expanded), and the unrolled `lu_solveN` against the interface's generic `solve`, for every model with actuators.
 //! Also the two-stage law's fused functions against the functions they replace (which the finite-difference tests verify): `b_beta_rates` and `b_beta_u_dot`
-//! against `b_beta`, `xdot`, `drive`, `b_dot`, `beta_dot`; `reference_with_jacobian` against `reference` and `reference_jacobian`; the factored solve `BetaLu`
-//! against the fused unrolled solve (bit for bit) and the generic one; the pattern-specialised actuator solve (`act_law`) against the generic solve.
+//! against `b_beta`, `xdot`, `drive`, `b_dot`, `beta_dot`; `reference_with_jacobian` against `reference` and `reference_jacobian`; the pattern-specialised
+//! actuator solve (`act_law`) against the generic solve.
 
 use feedlin::verify::{Rng, Sample};
 use nalgebra::SVector;
@@ -75,14 +75,13 @@ macro_rules! check_fused {
             use feedlin_generated::$m as md;
             let model = feedlin_generated::find(stringify!($m)).unwrap();
             let mut rng = Rng(23);
-            let mut worst = [0.0f64; 6];
+            let mut worst = [0.0f64; 5];
             for _ in 0..200 {
                 let s = Sample::random(model, &mut rng);
                 let x = SVector::<f64, { md::NX }>::from_column_slice(&s.x);
                 let xa = SVector::<f64, { md::NA }>::from_column_slice(&s.xa);
                 let p = md::Params::from_slice(&s.p);
                 let u = SVector::<f64, { md::NU }>::from_column_slice(&s.u);
-                let v = SVector::<f64, { md::NU }>::from_column_slice(&s.v[..md::NU]);
                 let xdot = md::xdot(&x, &md::drive(&xa, &p), &p);
                 let (b, beta) = md::b_beta(&x, &p);
                 let (b2, beta2, b_dot, beta_dot) = md::b_beta_rates(&x, &xa, &p);
@@ -96,25 +95,6 @@ macro_rules! check_fused {
                         let (r, j) = md::reference_with_jacobian(&u, &p);
                         rel(&r, &md::reference(&u, &p))
                             .max(rel(&j, &md::reference_jacobian(&u, &p)))
-                    },
-                    match (
-                        md::BetaLu::factor(&beta).and_then(|lu| lu.solve(&(v - b))),
-                        feedlin_generated::solve(&beta, &(v - b)),
-                    ) {
-                        (Ok(a), Ok(g)) => {
-                            // The factored solve replays the fused solve's operations exactly.
-                            assert_eq!(
-                                a,
-                                md::law(&x, &p, &v).unwrap(),
-                                "BetaLu differs from the law's solve"
-                            );
-                            rel(&a, &g)
-                        }
-                        (Err(a), Err(g)) => {
-                            assert_eq!(std::mem::discriminant(&a), std::mem::discriminant(&g));
-                            0.0
-                        }
-                        (a, g) => panic!("BetaLu gives {a:?} where the generic solve gives {g:?}"),
                     },
                     {
                         let (ab, abeta) = md::act_b_beta(&xa, &p);
@@ -140,7 +120,6 @@ macro_rules! check_fused {
                 "b_beta_rates: b', beta'",
                 "b_beta_u_dot",
                 "reference_with_jacobian",
-                "BetaLu",
                 "act_law",
             ];
             for (n, w) in names.iter().zip(worst) {

@@ -1496,8 +1496,8 @@ pub fn emit(
     }
 }
 
-/// The unrolled solves (codegen/src/lu.rs): a dense `lu_solveN` per law size, a pattern-specialised `PREFIXbeta_solve` for a system whose beta has structural zeros,
-/// and the plant's factorisation type `BetaLu` for several right-hand sides with one beta.
+/// The unrolled solves (codegen/src/lu.rs): a dense `lu_solveN` per law size and a pattern-specialised `PREFIXbeta_solve` for a system whose beta has structural zeros.
+/// (A factorisation type that solved twice with one factorisation, for the two-stage law's u and u', was measured no faster than two fused solves, so it is not emitted.)
 fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
     let unrolled = |s: &&System| crate::lu::worth_unrolling(&beta_pattern(d, **s));
     let sizes: std::collections::BTreeSet<usize> = plan
@@ -1531,16 +1531,6 @@ fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
                 &cx.ft,
             ));
         }
-        // The two-stage law solves with the plant's beta twice (u and u'); other systems solve once per call.
-        if s == System::Plant {
-            items.push(crate::lu::factor_tokens(
-                &pat,
-                &factor_type_name(s),
-                &what,
-                &cx.iface,
-                &cx.ft,
-            ));
-        }
     }
     items
 }
@@ -1557,16 +1547,6 @@ fn beta_pattern(d: &Derivation, s: System) -> Vec<Vec<bool>> {
 /// `beta_solve`, `full_beta_solve`, `act_beta_solve`: the solve specialised for a system's beta pattern.
 fn pattern_solve_name(s: System) -> Ident {
     format_ident!("{}beta_solve", s.prefix())
-}
-
-/// `BetaLu`, `FullBetaLu`, `ActBetaLu` (only the plant's is emitted).
-fn factor_type_name(s: System) -> Ident {
-    let p = match s {
-        System::Plant => "",
-        System::Full => "Full",
-        System::Actuator => "Act",
-    };
-    format_ident!("{}BetaLu", p)
 }
 
 /// The solve a system's law calls: pattern-specialised, dense unrolled or generic.

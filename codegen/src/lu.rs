@@ -8,9 +8,9 @@
 //!   an update `a_ij -= l_ik a_kj` makes `a_ij` nonzero); a row whose entry in the pivot column is structurally zero is no pivot candidate
 //!   (it could only win a tie at |0|, and then the column is zero and the solve is refused as singular either way, with margin 0), an update by a structural zero is not emitted,
 //!   and a structurally zero diagonal entry with one candidate below is swapped unconditionally. A diagonal beta (first-order actuators) becomes n divisions.
-//! - **Factor once, solve many.** [`factor_tokens`] emits the factorisation as a struct holding the factors, row scales, pivot reciprocals and the swap decisions,
-//!   and its `solve` replays the same operations on a right-hand side, so factor-then-solve gives bit for bit the numbers of the fused solve
-//!   (the two-stage law solves beta u = v - b and beta u' = v' - b' - beta' u with the same beta).
+//!
+//! A factor-once, solve-twice split (a struct with the factors and the swap decisions, or with the multipliers routed through the swaps and the permutation)
+//! was measured on the tri-rotor's two-stage step: no faster than two fused solves (433 and 448 ns against 423 ns), so only the fused solve is emitted.
 
 use proc_macro2::{Ident, TokenStream};
 use quote::{format_ident, quote};
@@ -190,15 +190,7 @@ fn equilibrate(pat: &[Vec<bool>], body: &mut Vec<TokenStream>, rhs: bool) {
 }
 
 /// The elimination statements; the right-hand side column `aI_N` is swapped and eliminated with the matrix when `rhs`.
-/// `record` names the swap decisions `swK_I` so a factorisation can keep them.
-fn eliminate(
-    n: usize,
-    ft: &TokenStream,
-    steps: &[Step],
-    body: &mut Vec<TokenStream>,
-    rhs: bool,
-    record: bool,
-) {
+fn eliminate(n: usize, ft: &TokenStream, steps: &[Step], body: &mut Vec<TokenStream>, rhs: bool) {
     body.push(quote! {
         let mut pmin = #ft::INFINITY;
         let mut pmax: #ft = 0.0;
@@ -225,15 +217,8 @@ fn eliminate(
                             }
                         })
                         .collect();
-                    let keep = if record {
-                        let sw = format_ident!("sw{}_{}", k, i);
-                        quote!(let #sw = swap;)
-                    } else {
-                        quote!()
-                    };
                     body.push(quote! {
                         let swap = #ai.abs() >= #ak.abs();
-                        #keep
                         #(#swaps)*
                     });
                 } else {
@@ -358,7 +343,7 @@ pub fn solve_tokens(
         }
     });
     equilibrate(pat, &mut body, true);
-    eliminate(n, ft, &steps, &mut body, true, false);
+    eliminate(n, ft, &steps, &mut body, true);
     body.push(ratio_check(iface));
     let outs = back_substitute(
         &fin,
@@ -401,154 +386,6 @@ pub fn solve_tokens(
             rhs: &nalgebra::SVector<#ft, #nn>,
         ) -> Result<nalgebra::SVector<#ft, #nn>, #iface LawError> {
             #(#body)*
-        }
-    }
-}
-
-/// Tokens of a factorisation type `TY` with `pub fn factor(a) -> Result<TY, LawError>` (refusing exactly where [`solve_tokens`]'s solve refuses for a finite right-hand side)
-/// and `pub fn solve(&self, rhs) -> Result<SVector, LawError>`, whose result is bit for bit that of the fused solve on the same matrix.
-pub fn factor_tokens(
-    pat: &[Vec<bool>],
-    ty: &Ident,
-    what: &str,
-    iface: &TokenStream,
-    ft: &TokenStream,
-) -> TokenStream {
-    let n = pat.len();
-    let nn = proc_macro2::Literal::usize_unsuffixed(n);
-    let nsq = proc_macro2::Literal::usize_unsuffixed(n * n);
-    let (steps, fin, touched) = schedule(pat);
-    // Factor: load, check, equilibrate, eliminate, keep everything the solve replays.
-    let mut body = vec![];
-    let mut finite = vec![];
-    load_matrix(pat, &touched, &mut body, &mut finite, false);
-    if !finite.is_empty() {
-        body.push(quote! {
-            if !(#(#finite)&*) {
-                return Err(#iface LawError::NonFinite);
-            }
-        });
-    }
-    equilibrate(pat, &mut body, false);
-    eliminate(n, ft, &steps, &mut body, false, true);
-    body.push(ratio_check(iface));
-    let idx = |i: usize, j: usize| proc_macro2::Literal::usize_unsuffixed(i * n + j);
-    let mut lu_vals = vec![];
-    for (i, row) in fin.iter().enumerate() {
-        for (j, &nz) in row.iter().enumerate() {
-            lu_vals.push(if j >= i && nz {
-                let x = a(i, j);
-                quote!(#x)
-            } else if j < i && nz {
-                let l = format_ident!("l{}_{}", i, j);
-                quote!(#l)
-            } else {
-                quote!(0.0)
-            });
-        }
-    }
-    let mut sw_vals = vec![quote!(false); n * n];
-    for st in &steps {
-        if let Step::Swap {
-            k, i, cond: true, ..
-        } = st
-        {
-            let sw = format_ident!("sw{}_{}", k, i);
-            sw_vals[k * n + i] = quote!(#sw);
-        }
-    }
-    let invs: Vec<Ident> = (0..n).map(|k| format_ident!("inv{}", k)).collect();
-    let scales: Vec<Ident> = (0..n).map(|k| format_ident!("s{}", k)).collect();
-    body.push(quote! {
-        Ok(#ty { lu: [#(#lu_vals),*], inv: [#(#invs),*], s: [#(#scales),*], sw: [#(#sw_vals),*] })
-    });
-    // Solve: the right-hand side through the same scaling, swaps and updates, then back substitution.
-    let mut sb = vec![];
-    let rs: Vec<Ident> = (0..n).map(|i| format_ident!("r{}", i)).collect();
-    for (i, r) in rs.iter().enumerate() {
-        let il = lit(i);
-        sb.push(quote!(let mut #r = rhs[#il];));
-    }
-    sb.push(quote! {
-        if !(#(#rs.is_finite())&*) {
-            return Err(#iface LawError::NonFinite);
-        }
-    });
-    for (i, r) in rs.iter().enumerate() {
-        // Rows without a structurally nonzero entry keep scale 1 (the factor's `s` holds it too).
-        let il = lit(i);
-        sb.push(quote!(#r *= self.s[#il];));
-    }
-    for st in &steps {
-        match st {
-            Step::Swap { k, i, cond, .. } => {
-                let (x, y) = (&rs[*k], &rs[*i]);
-                if *cond {
-                    let w = idx(*k, *i);
-                    sb.push(quote! {
-                        let swap = self.sw[#w];
-                        let t = #x;
-                        #x = if swap { #y } else { #x };
-                        #y = if swap { t } else { #y };
-                    });
-                } else {
-                    sb.push(quote!(core::mem::swap(&mut #x, &mut #y);));
-                }
-            }
-            Step::Pivot(_) => {}
-            Step::Elim { i, k, .. } => {
-                let (x, y, w) = (&rs[*i], &rs[*k], idx(*i, *k));
-                sb.push(quote!(#x -= self.lu[#w] * #y;));
-            }
-        }
-    }
-    let outs = back_substitute(
-        &fin,
-        &mut sb,
-        &|i| {
-            let r = &rs[i];
-            quote!(#r)
-        },
-        &|i, j| {
-            let w = idx(i, j);
-            quote!(self.lu[#w])
-        },
-        &|i| {
-            let il = lit(i);
-            quote!(self.inv[#il])
-        },
-    );
-    sb.push(finish(&outs, iface, ft, &nn));
-    let doc = format!(
-        " Row-equilibrated LU factorisation with partial pivoting of {what} ({n} x {n}; structural zeros skipped), for several right-hand sides: `solve` gives bit for bit the numbers of the fused solve on the same matrix."
-    );
-    quote! {
-        #[doc = #doc]
-        #[derive(Clone, Copy, Debug)]
-        #[allow(dead_code, reason = "small or structured matrices have no multipliers or swaps to read")]
-        pub struct #ty {
-            /// U on and above the diagonal, the multipliers of L below it (row-major; structurally zero entries 0).
-            lu: [#ft; #nsq],
-            /// Reciprocals of the pivots.
-            inv: [#ft; #nn],
-            /// Row scales of the equilibration.
-            s: [#ft; #nn],
-            /// Swap decisions: entry k * N + i is true where rows k and i were exchanged at step k.
-            sw: [bool; #nsq],
-        }
-        impl #ty {
-            /// Factors `a`, refusing where it is numerically singular (pivot ratio below `SINGULARITY_TOLERANCE`) or not finite.
-            #[inline]
-            #[allow(clippy::all, unused_mut, unused_assignments, reason = "generated straight-line code")]
-            pub fn factor(a: &nalgebra::SMatrix<#ft, #nn, #nn>) -> Result<#ty, #iface LawError> {
-                #(#body)*
-            }
-            /// Solves a u = rhs with the factors, refusing a right-hand side or result that is not finite.
-            #[inline]
-            #[allow(clippy::all, unused_mut, reason = "generated straight-line code")]
-            pub fn solve(&self, rhs: &nalgebra::SVector<#ft, #nn>) -> Result<nalgebra::SVector<#ft, #nn>, #iface LawError> {
-                #(#sb)*
-            }
         }
     }
 }
