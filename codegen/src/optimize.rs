@@ -355,32 +355,7 @@ impl Dag {
                 let ts: Vec<Id> = v.iter().filter_map(d).collect();
                 (!ts.is_empty()).then(|| self.add(ts))
             }
-            Node::Mul(v) => {
-                // Factors without a tangent multiply the sum once instead of every term of the product rule:
-                // (c x y)' = c (x' y + x y') costs 4 multiplications where c x' y + c x y' costs 6.
-                let (moving, fixed): (Vec<Id>, Vec<Id>) = v.iter().partition(|c| d(c).is_some());
-                let mut terms = vec![];
-                for (i, c) in moving.iter().enumerate() {
-                    let mut fs: Vec<Id> = moving
-                        .iter()
-                        .enumerate()
-                        .filter(|(j, _)| *j != i)
-                        .map(|(_, &x)| x)
-                        .collect();
-                    fs.push(d(c).expect("partitioned on tangents"));
-                    terms.push(self.mul(fs));
-                }
-                if terms.is_empty() {
-                    return None;
-                }
-                let sum = self.add(terms);
-                if fixed.is_empty() {
-                    return Some(sum);
-                }
-                let mut fs = fixed;
-                fs.push(sum);
-                Some(self.mul(fs))
-            }
+            Node::Mul(v) => self.jvp_product(&v, dot),
             Node::Neg(a) => d(&a).map(|t| self.neg(t)),
             Node::Div(a, b) => {
                 // (a / b)' = (a' - (a / b) b') / b
@@ -417,40 +392,73 @@ impl Dag {
             }
             Node::Call(f, a) => {
                 let ta = d(&a)?;
-                let one = self.num(1.0);
-                let factor = match f {
-                    Func::Sin => self.call(Func::Cos, a),
-                    Func::Cos => {
-                        let s = self.call(Func::Sin, a);
-                        self.neg(s)
-                    }
-                    // tan' = 1 + tan^2, tanh' = 1 - tanh^2
-                    Func::Tan => {
-                        let sq = self.mul(vec![id, id]);
-                        self.add(vec![one, sq])
-                    }
-                    Func::Tanh => {
-                        let sq = self.mul(vec![id, id]);
-                        let n = self.neg(sq);
-                        self.add(vec![one, n])
-                    }
-                    Func::Exp => id,
-                    Func::Log => self.div(one, a),
-                    Func::Sqrt => {
-                        let two = self.num(2.0);
-                        let den = self.mul(vec![two, id]);
-                        self.div(one, den)
-                    }
-                    Func::Atan => {
-                        let sq = self.mul(vec![a, a]);
-                        let den = self.add(vec![one, sq]);
-                        self.div(one, den)
-                    }
-                    Func::Sinh => self.call(Func::Cosh, a),
-                    Func::Cosh => self.call(Func::Sinh, a),
-                };
+                let factor = self.call_derivative(f, a, id);
                 Some(self.mul(vec![factor, ta]))
             }
+        }
+    }
+
+    /// The product rule over a product's tangents; factors without a tangent multiply the sum once instead of every term:
+    /// (c x y)' = c (x' y + x y') costs 4 multiplications where c x' y + c x y' costs 6.
+    fn jvp_product(&mut self, v: &[Id], dot: &HashMap<Id, Option<Id>>) -> Option<Id> {
+        let d = |c: &Id| dot[c];
+        let (moving, fixed): (Vec<Id>, Vec<Id>) = v.iter().partition(|c| d(c).is_some());
+        let mut terms = vec![];
+        for (i, c) in moving.iter().enumerate() {
+            let mut fs: Vec<Id> = moving
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, &x)| x)
+                .collect();
+            fs.push(d(c).expect("partitioned on tangents"));
+            terms.push(self.mul(fs));
+        }
+        if terms.is_empty() {
+            return None;
+        }
+        let sum = self.add(terms);
+        if fixed.is_empty() {
+            return Some(sum);
+        }
+        let mut fs = fixed;
+        fs.push(sum);
+        Some(self.mul(fs))
+    }
+
+    /// f'(a) for the node `id` = f(a), reusing `id` where the derivative is a function of the value (exp, tan, tanh, sqrt).
+    fn call_derivative(&mut self, f: Func, a: Id, id: Id) -> Id {
+        let one = self.num(1.0);
+        match f {
+            Func::Sin => self.call(Func::Cos, a),
+            Func::Cos => {
+                let s = self.call(Func::Sin, a);
+                self.neg(s)
+            }
+            // tan' = 1 + tan^2, tanh' = 1 - tanh^2
+            Func::Tan => {
+                let sq = self.mul(vec![id, id]);
+                self.add(vec![one, sq])
+            }
+            Func::Tanh => {
+                let sq = self.mul(vec![id, id]);
+                let n = self.neg(sq);
+                self.add(vec![one, n])
+            }
+            Func::Exp => id,
+            Func::Log => self.div(one, a),
+            Func::Sqrt => {
+                let two = self.num(2.0);
+                let den = self.mul(vec![two, id]);
+                self.div(one, den)
+            }
+            Func::Atan => {
+                let sq = self.mul(vec![a, a]);
+                let den = self.add(vec![one, sq]);
+                self.div(one, den)
+            }
+            Func::Sinh => self.call(Func::Cosh, a),
+            Func::Cosh => self.call(Func::Sinh, a),
         }
     }
 
