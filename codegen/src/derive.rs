@@ -607,11 +607,7 @@ fn linearise(
 pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
     let c = Ctx::new(cas, m);
     let (f, g) = split_affine(&c, &m.dynamics, &m.inputs, "dynamics")?;
-    let h: Vec<Term> = m
-        .outputs
-        .iter()
-        .map(|o| c.term_of(&o.expr).map_err(|e| fail(o.offset, e)))
-        .collect::<Result<_, _>>()?;
+    let h = terms_of(&c, &m.outputs)?;
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
     let out_off = offs.first().copied().unwrap_or(0);
     let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
@@ -670,17 +666,9 @@ fn derive_actuated(
     warnings: &mut Vec<Diagnostic>,
 ) -> Result<ActDerivation, Failure> {
     let (fa, ga) = split_affine(c, &a.dynamics, &m.act_inputs, "actuator dynamics")?;
-    let drive: Vec<Term> = a
-        .drive
-        .iter()
-        .map(|d| c.term_of(&d.expr).map_err(|e| fail(d.offset, e)))
-        .collect::<Result<_, _>>()?;
+    let drive = terms_of(c, &a.drive)?;
     // Actuator subsystem with its own outputs.
-    let ha: Vec<Term> = a
-        .outputs
-        .iter()
-        .map(|o| c.term_of(&o.expr).map_err(|e| fail(o.offset, e)))
-        .collect::<Result<_, _>>()?;
+    let ha = terms_of(c, &a.outputs)?;
     let aoffs: Vec<usize> = a.outputs.iter().map(|o| o.offset).collect();
     let anames: Vec<String> = a.outputs.iter().map(|o| o.name.clone()).collect();
     let act = linearise(
@@ -699,16 +687,7 @@ fn derive_actuated(
     let big_f = augmented_drift(c, f, g, &drive, &fa).map_err(|e| fail(a.offset, e))?;
     let mut full = full_linearisation(c, m, a, &big_f, &ga, &plant.r)?;
     // N = d drive / d x_a.
-    let n: Vec<Vec<Term>> = drive
-        .iter()
-        .map(|d| {
-            m.act_states
-                .iter()
-                .map(|&k| c.diff(d, k))
-                .collect::<Result<Vec<_>, _>>()
-        })
-        .collect::<Result<_, _>>()
-        .map_err(|e| fail(a.offset, e))?;
+    let n = jacobian(c, &drive, &m.act_states).map_err(|e| fail(a.offset, e))?;
     let c1c2 = if full.r.iter().zip(&plant.r).all(|(rf, rp)| *rf == rp + 1) {
         let xdot = &big_f[..m.states.len()];
         let c1c2 = c1_c2(c, m, plant, f, g, xdot, &fa, &n).map_err(|e| fail(a.offset, e))?;
@@ -760,11 +739,7 @@ fn full_linearisation(
                 .collect()
         })
         .collect();
-    let h: Vec<Term> = m
-        .outputs
-        .iter()
-        .map(|o| c.term_of(&o.expr).map_err(|e| fail(o.offset, e)))
-        .collect::<Result<_, _>>()?;
+    let h = terms_of(c, &m.outputs)?;
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
     let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
     linearise(
@@ -781,6 +756,21 @@ fn full_linearisation(
         (m.inputs.len() == m.act_states.len() && m.inputs.len() == m.act_inputs.len())
             .then_some(plant_degrees),
     )
+}
+
+/// The terms of named spec expressions, a failure located at the entry.
+fn terms_of(c: &Ctx, named: &[crate::model::Named]) -> Result<Vec<Term>, Failure> {
+    named
+        .iter()
+        .map(|o| c.term_of(&o.expr).map_err(|e| fail(o.offset, e)))
+        .collect()
+}
+
+/// d rows_i / d vars_k, row by row.
+fn jacobian(c: &Ctx, rows: &[Term], vars: &[SymId]) -> Result<Vec<Vec<Term>>, Problem> {
+    rows.iter()
+        .map(|r| vars.iter().map(|&k| c.diff(r, k)).collect())
+        .collect()
 }
 
 /// F = [f + G d(x_a); f_a] of the augmented state [x; x_a].
@@ -882,20 +872,8 @@ fn reference_with_jacobian(
     refs: &[crate::model::Named],
     offset: usize,
 ) -> Result<(Vec<Term>, Vec<Vec<Term>>), Failure> {
-    let rt: Vec<Term> = refs
-        .iter()
-        .map(|r| c.term_of(&r.expr).map_err(|e| fail(r.offset, e)))
-        .collect::<Result<_, _>>()?;
-    let jac: Vec<Vec<Term>> = rt
-        .iter()
-        .map(|r| {
-            m.inputs
-                .iter()
-                .map(|&u| c.diff(r, u))
-                .collect::<Result<Vec<_>, _>>()
-        })
-        .collect::<Result<_, _>>()
-        .map_err(|e| fail(offset, e))?;
+    let rt = terms_of(c, refs)?;
+    let jac = jacobian(c, &rt, &m.inputs).map_err(|e| fail(offset, e))?;
     Ok((rt, jac))
 }
 
@@ -961,11 +939,7 @@ pub struct Probe {
 pub fn probe(cas: &Cas, m: &Model) -> Result<Probe, Failure> {
     let c = Ctx::new(cas, m);
     let (f, g) = split_affine(&c, &m.dynamics, &m.inputs, "dynamics")?;
-    let h: Vec<Term> = m
-        .outputs
-        .iter()
-        .map(|o| c.term_of(&o.expr).map_err(|e| fail(o.offset, e)))
-        .collect::<Result<_, _>>()?;
+    let h = terms_of(&c, &m.outputs)?;
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
     let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
     let (r, _, _, beta) = degrees(&c, &m.states, &f, &g, &h, &names, &offs, "output")?;
