@@ -99,18 +99,18 @@ pub fn generate_with(
     let mut d = stage.derive("deriving the laws", || derive::derive(cas, &model))?;
     d.warnings.extend(ext_warnings);
     let plan = plan::plan(&model, &d);
-    let lowered = lower::lower(&model, &d, &plan);
     // The path is the user's: generated comments and strings get it with anything unprintable escaped.
     let shown = ident::printable(display_path, false);
-    let (emitted, code) = stage.lower(|| {
+    let ((ops, emitted), code) = stage.lower_and_emit(|| {
+        let lowered = lower::lower(&model, &d, &plan);
         let mut emitted = emit::emit(&model, &d, &plan, &lowered, &shown, &spec_hash(text), opts);
         if let Some(x) = &extension {
             emitted.tokens.extend(emit_extension::tokens(x, &shown));
         }
         let code = render::render(&shown, &emitted.tokens);
-        (emitted, code)
+        ((lowered.ops(), emitted), code)
     })?;
-    let mut report = report::Report::new(&model, &d, &lowered.ops());
+    let mut report = report::Report::new(&model, &d, &ops);
     report.extension = extension;
     Ok(Generated {
         name: model.name.clone(),
@@ -180,11 +180,11 @@ impl Stage<'_> {
             })
     }
 
-    /// Lowering and rendering: the emitted items and the formatted text.
-    fn lower(
+    /// Lowering, emission and rendering (no symbolica, but contained the same way, so a bug there is an internal error and not a crash): what `f` returns beside the text, and the formatted text.
+    fn lower_and_emit<T>(
         &self,
-        f: impl FnOnce() -> (emit::Emitted, Result<String, syn::Error>),
-    ) -> Result<(emit::Emitted, String), Errors> {
+        f: impl FnOnce() -> (T, Result<String, syn::Error>),
+    ) -> Result<(T, String), Errors> {
         let (emitted, code) = sym::contain(f).map_err(|e| self.internal("emitting code", e))?;
         let code = code.map_err(|e| {
             self.internal(

@@ -20,10 +20,10 @@ pub struct LoweredPlan<'p> {
 
 impl LoweredPlan<'_> {
     /// Operation counts of every lowered function, in plan order.
-    pub fn ops(&self) -> Vec<&OpCount> {
+    pub fn ops(&self) -> Vec<OpCount> {
         self.items
             .iter()
-            .filter_map(|(_, l)| l.as_ref().map(|l| &l.ops))
+            .filter_map(|(_, l)| l.as_ref().map(|l| l.ops.clone()))
             .collect()
     }
 }

@@ -7,6 +7,7 @@ use std::collections::HashMap;
 pub type Id = usize;
 
 /// Operation counts of one lowered function: of its expression trees as derived, and of its DAG after sharing.
+#[derive(Clone, Debug)]
 pub struct OpCount {
     pub name: String,
     pub before: usize,

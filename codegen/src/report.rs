@@ -50,7 +50,7 @@ fn system(fl: &Fl, m: &Model) -> SystemReport {
 
 impl Report {
     /// Summarises a derivation.
-    pub fn new(m: &Model, d: &Derivation, ops: &[&OpCount]) -> Report {
+    pub fn new(m: &Model, d: &Derivation, ops: &[OpCount]) -> Report {
         Report {
             name: m.name.clone(),
             plant: system(&d.plant, m),
