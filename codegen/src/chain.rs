@@ -1,10 +1,12 @@
-//! Full-system b_f and beta_f by the chain rule on the plant's already-derived b and beta, for emission (forward-mode differentiation on the shared DAG).
+//! Full-system b_f and beta_f by the chain rule on the plant's already-derived pieces, for emission (forward-mode differentiation on the shared DAG).
 //!
-//! Where every full relative degree is the plant's plus one, y^(r) = b(x) + beta(x) d(x_a) along the plant plus actuators, so
-//! b_f = d(b + beta d)/dX . F with X = [x; x_a], F = [f + G d; f_a] (that is (db/dx + d(beta u)/dx) x' + beta N f_a), and beta_f = beta N G_a.
-//! Differentiating the DAG of b + beta d once keeps every shared subexpression shared; the symbolic third Lie derivatives, expanded, do not
-//! (on the tri-rotor about 1,800 operations against the chain rule's fraction of that). The symbolic full-system derivation stays the
-//! reference: it decides the relative degrees, gives det beta_f and the `full_b` / `full_beta` functions, and tests check both agree.
+//! Where every full relative degree is the plant's plus one, y^(r) = E(x, x_a) = L_{x'} phi with phi_i = L_f^{r_i - 1} h_i (the plant's last
+//! normal-form coordinates) and x' = f + G d(x_a) the plant velocity the actuators drive; E = b + beta d, so b_f = dE/dX . F with X = [x; x_a],
+//! F = [x'; f_a], and beta_f = dE/dx_a . G_a = beta N G_a. E is built by forward mode from the small DAG of phi, not from b and beta expanded:
+//! G d stays a product of a matrix and a vector, which is what CasADi's iterated `jtimes` on the unexpanded definitions keeps too (on the
+//! tri-rotor 1,068 operations for b_f and beta_f, against 1,364 from the expanded b + beta d and about 1,800 for the symbolic third Lie
+//! derivatives). The symbolic full-system derivation stays the reference: it decides the relative degrees, gives det beta_f and the `full_b` /
+//! `full_beta` functions, and tests check both agree.
 
 use crate::derive::Derivation;
 use crate::expr::SymId;
@@ -18,33 +20,19 @@ pub fn full_b_beta(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
     a.c1c2.as_ref()?;
     let mut dag = invariant_dag(m);
     let nu = m.inputs.len();
-    let (drive, mut field) = plant_field(&mut dag, m, d)?;
+    let (_, mut field) = plant_field(&mut dag, m, d)?;
     for (i, &k) in m.act_states.iter().enumerate() {
         if !a.fa[i].expr.is_zero_literal() {
             let v = dag.add_expr(&a.fa[i].expr);
             field.insert(k, v);
         }
     }
-    // E_i = b_i + sum_j beta_ij d_j: y_i^(r_i) along the plant driven by the actuators.
-    let e: Vec<Id> = (0..nu)
-        .map(|i| {
-            let mut ts = vec![dag.add_expr(&d.plant.b[i].expr)];
-            for (j, &dj) in drive.iter().enumerate() {
-                let bij = &d.plant.beta[i][j].expr;
-                if !bij.is_zero_literal() {
-                    let t = dag.add_expr(bij);
-                    ts.push(dag.mul(vec![t, dj]));
-                }
-            }
-            dag.add(ts)
-        })
-        .collect();
+    // E_i = L_{x'} phi_i with phi_i = L_f^{r_i - 1} h_i and x' = f + G d(x_a): y_i^(r_i) along the plant driven by the actuators,
+    // from the DAG of phi (small) instead of b + beta d with b and beta expanded.
+    let phi = phi_nodes(&mut dag, d);
+    let e = lie_along(&mut dag, &phi, &field);
+    let mut roots = lie_along(&mut dag, &e, &field);
     let zero = dag.num(0.0);
-    let mut roots: Vec<Id> = dag
-        .jvp(&e, &|k| field.get(&k).copied())
-        .into_iter()
-        .map(|t| t.unwrap_or(zero))
-        .collect();
     // beta_f column j: derivative of E along column j of G_a (only x_a moves, so this is beta N G_a).
     let mut cols = vec![];
     for col in &a.ga {
@@ -127,27 +115,25 @@ pub fn b_beta_rates(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
 }
 
 /// The DAG and roots of (b + beta u)' = b_dot + beta_dot u along the auxiliary x' symbols for the plant inputs u held fixed, in one forward-mode pass:
-/// the two-stage law's u' = beta^-1 (v' - b' - beta' u) needs only this product, and differentiating b + beta u once shares what b_dot and beta_dot
-/// would compute twice and skips the m x m matrix beta_dot.
+/// the two-stage law's u' = beta^-1 (v' - b' - beta' u) needs only this product, and differentiating b + beta u = L_{f + G u} phi once shares what
+/// b_dot and beta_dot would compute twice and skips the m x m matrix beta_dot (from phi: 787 operations on the tri-rotor, 928 from b + beta u expanded).
 pub fn b_beta_u_dot(m: &Model, d: &Derivation) -> (Dag, Vec<Id>) {
     let mut dag = invariant_dag(m);
-    let e: Vec<Id> = d
-        .plant
-        .b
-        .iter()
-        .zip(&d.plant.beta)
-        .map(|(b, row)| {
-            let mut ts = vec![dag.add_expr(&b.expr)];
-            for (t, &u) in row.iter().zip(&m.inputs) {
-                if !t.expr.is_zero_literal() {
-                    let bij = dag.add_expr(&t.expr);
-                    let uj = dag.add_expr(&crate::expr::Expr::Sym(u));
-                    ts.push(dag.mul(vec![bij, uj]));
-                }
+    let phi = phi_nodes(&mut dag, d);
+    // x' = f + G u with u the plant input symbols, and E = L_{x'} phi = b + beta u from the DAG of phi.
+    let mut velocity: HashMap<SymId, Id> = HashMap::new();
+    for (i, &k) in m.states.iter().enumerate() {
+        let mut ts = vec![dag.add_expr(&d.f[i].expr)];
+        for (col, &u) in d.g.iter().zip(&m.inputs) {
+            if !col[i].expr.is_zero_literal() {
+                let gi = dag.add_expr(&col[i].expr);
+                let uj = dag.add_expr(&crate::expr::Expr::Sym(u));
+                ts.push(dag.mul(vec![gi, uj]));
             }
-            dag.add(ts)
-        })
-        .collect();
+        }
+        velocity.insert(k, dag.add(ts));
+    }
+    let e = lie_along(&mut dag, &phi, &velocity);
     let mut dir: HashMap<SymId, Id> = HashMap::new();
     for (&k, &xd) in m.states.iter().zip(&d.xdot_syms) {
         let v = dag.add_expr(&crate::expr::Expr::Sym(xd));
@@ -166,4 +152,22 @@ fn invariant_dag(m: &Model) -> Dag {
             .map(|s| s.kind == crate::model::Kind::Param)
             .collect(),
     )
+}
+
+/// The nodes of phi_i = L_f^{r_i - 1} h_i, the plant's last normal-form coordinates: y_i^(r_i) is their derivative along any plant velocity.
+fn phi_nodes(dag: &mut Dag, d: &Derivation) -> Vec<Id> {
+    d.plant
+        .lie
+        .iter()
+        .map(|l| dag.add_expr(&l.last().expect("relative degrees are at least one").expr))
+        .collect()
+}
+
+/// Directional derivatives of `roots` along `field` (the derivative of each state symbol), zero where a root does not move.
+fn lie_along(dag: &mut Dag, roots: &[Id], field: &HashMap<SymId, Id>) -> Vec<Id> {
+    let zero = dag.num(0.0);
+    dag.jvp(roots, &|k| field.get(&k).copied())
+        .into_iter()
+        .map(|t| t.unwrap_or(zero))
+        .collect()
 }
