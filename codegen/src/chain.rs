@@ -93,17 +93,12 @@ fn plant_field(dag: &mut Dag, m: &Model, d: &Derivation) -> Option<(Vec<Id>, Has
 
 /// The DAG and roots of the plant's b, beta (row-major), b' and beta' (row-major) along the plant velocity x' = f(x) + G(x) d(x_a) that the actuator state drives, or None without actuators.
 /// Everything the two-stage law needs from the plant besides the solves, in one function: the trigonometry of the state (and of the drive) is computed once
-/// instead of once in `b_beta`, once in `xdot` and once in `b_dot` / `beta_dot`.
+/// instead of once in `b_beta`, once in `xdot` and once in `b_dot` / `beta_dot`; b and beta come from phi by forward mode ([`b_beta_from_phi`]).
 pub fn b_beta_rates(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
     let mut dag = invariant_dag(m);
     let (_, field) = plant_field(&mut dag, m, d)?;
-    let mut roots: Vec<Id> = d
-        .plant
-        .b
-        .iter()
-        .chain(d.plant.beta.iter().flatten())
-        .map(|t| dag.add_expr(&t.expr))
-        .collect();
+    let phi = phi_nodes(&mut dag, d);
+    let mut roots = b_beta_from_phi(&mut dag, m, d, &phi);
     let zero = dag.num(0.0);
     let rates: Vec<Id> = dag
         .jvp(&roots, &|k| field.get(&k).copied())
@@ -170,4 +165,31 @@ fn lie_along(dag: &mut Dag, roots: &[Id], field: &HashMap<SymId, Id>) -> Vec<Id>
         .into_iter()
         .map(|t| t.unwrap_or(zero))
         .collect()
+}
+
+/// The plant's b (m) and beta (m x m, row-major) on `dag` by forward mode from the nodes of phi: b_i = L_f phi_i, beta_ij = L_(G_j) phi_i.
+/// For `b_beta` alone symbolica's expanded b and beta are slightly smaller (tri-rotor 323 against 336 operations), but differentiated again along
+/// x' the DAG from phi is smaller (`b_beta_rates` 972 against 1,084).
+fn b_beta_from_phi(dag: &mut Dag, m: &Model, d: &Derivation, phi: &[Id]) -> Vec<Id> {
+    let field_of = |dag: &mut Dag, col: &[crate::derive::Term]| -> HashMap<SymId, Id> {
+        m.states
+            .iter()
+            .zip(col)
+            .filter(|(_, t)| !t.expr.is_zero_literal())
+            .map(|(&k, t)| (k, dag.add_expr(&t.expr)))
+            .collect()
+    };
+    let f = field_of(dag, &d.f);
+    let mut out = lie_along(dag, phi, &f);
+    let cols: Vec<Vec<Id>> =
+        d.g.iter()
+            .map(|c| {
+                let g = field_of(dag, c);
+                lie_along(dag, phi, &g)
+            })
+            .collect();
+    for i in 0..phi.len() {
+        out.extend(cols.iter().map(|c| c[i]));
+    }
+    out
 }
