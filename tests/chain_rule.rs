@@ -144,3 +144,20 @@ check_fused!(
     pendulum_motor_fused_two_stage_functions_agree_with_the_composed_ones,
     pendulum_motor
 );
+
+/// The generator sets states that a derived b or beta entry provably does not depend on to a constant (codegen `derive`, `without_unused_states`):
+/// the tri-rotor's position rows of b are -g e3 only through sin^2 + cos^2 = 1, which expansion does not apply, and pruned they are exact constants
+/// at every state (unpruned, rounding left values of about 1e-16 in place of 0).
+#[test]
+fn trirotor_position_rows_of_b_are_exactly_minus_g_e3() {
+    use feedlin_generated::trirotor as tr;
+    let model = feedlin_generated::find("trirotor").unwrap();
+    let mut rng = Rng(5);
+    for _ in 0..100 {
+        let s = Sample::random(model, &mut rng);
+        let x = SVector::<f64, { tr::NX }>::from_column_slice(&s.x);
+        let p = tr::Params::from_slice(&s.p);
+        let b = tr::b(&x, &p);
+        assert_eq!([b[3], b[4], b[5]], [0.0, 0.0, -p.g], "b = {b}");
+    }
+}

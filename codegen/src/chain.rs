@@ -1,10 +1,13 @@
-//! Full-system b_f and beta_f by the chain rule on the plant's already-derived pieces, for emission (forward-mode differentiation on the shared DAG).
+//! Full-system b_f and beta_f, and the plant's rates for the two-stage law, by the chain rule on the plant's already-derived pieces (forward-mode
+//! differentiation on the shared DAG).
 //!
-//! Where every full relative degree is the plant's plus one, y^(r) = E(x, x_a) = L_{x'} phi with phi_i = L_f^{r_i - 1} h_i (the plant's last
-//! normal-form coordinates) and x' = f + G d(x_a) the plant velocity the actuators drive; E = b + beta d, so b_f = dE/dX . F with X = [x; x_a],
-//! F = [x'; f_a], and beta_f = dE/dx_a . G_a = beta N G_a. E is built by forward mode from the small DAG of phi, not from b and beta expanded:
-//! G d stays a product of a matrix and a vector, which is what CasADi's iterated `jtimes` on the unexpanded definitions keeps too (on the
-//! tri-rotor 1,068 operations for b_f and beta_f, against 1,364 from the expanded b + beta d and about 1,800 for the symbolic third Lie
+//! Where every full relative degree is the plant's plus one, y^(r) = E(x, x_a) = b + beta d(x_a) along the plant that the actuators drive, so
+//! b_f = dE/dX . F with X = [x; x_a], F = [x'; f_a], x' = f + G d(x_a), and beta_f = dE/dx_a . G_a = beta N G_a. Each output's E_i has two
+//! sources ([`Source`]): b_i + beta_i d from symbolica's expanded (and pruned, see `derive`) b and beta, or L_{x'} phi_i by forward mode from
+//! phi_i = L_f^{r_i - 1} h_i, the plant's last normal-form coordinate, which keeps G d a product of a matrix and a vector as CasADi's iterated
+//! `jtimes` on the unexpanded definitions does. Neither wins everywhere: on the tri-rotor the attitude rows are smaller from phi and the position
+//! rows (whose b is the constant -g e3 once pruned) from b + beta d, so each row takes the source whose lowered row has fewer operations
+//! (b_f and beta_f: 818 operations against 1,068 all from phi, 987 all expanded, 1,364 before pruning, about 1,800 for the symbolic third Lie
 //! derivatives). The symbolic full-system derivation stays the reference: it decides the relative degrees, gives det beta_f and the `full_b` /
 //! `full_beta` functions, and tests check both agree.
 
@@ -20,35 +23,42 @@ pub fn full_b_beta(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
     a.c1c2.as_ref()?;
     let mut dag = invariant_dag(m);
     let nu = m.inputs.len();
-    let (_, mut field) = plant_field(&mut dag, m, d)?;
+    let (drive, mut field) = plant_field(&mut dag, m, d)?;
     for (i, &k) in m.act_states.iter().enumerate() {
         if !a.fa[i].expr.is_zero_literal() {
             let v = dag.add_expr(&a.fa[i].expr);
             field.insert(k, v);
         }
     }
-    // E_i = L_{x'} phi_i with phi_i = L_f^{r_i - 1} h_i and x' = f + G d(x_a): y_i^(r_i) along the plant driven by the actuators,
-    // from the DAG of phi (small) instead of b + beta d with b and beta expanded.
-    let phi = phi_nodes(&mut dag, d);
-    let e = lie_along(&mut dag, &phi, &field);
-    let mut roots = lie_along(&mut dag, &e, &field);
-    let zero = dag.num(0.0);
-    // beta_f column j: derivative of E along column j of G_a (only x_a moves, so this is beta N G_a).
-    let mut cols = vec![];
-    for col in &a.ga {
-        let mut dir: HashMap<SymId, Id> = HashMap::new();
-        for (&k, t) in m.act_states.iter().zip(col) {
-            if !t.expr.is_zero_literal() {
-                dir.insert(k, dag.add_expr(&t.expr));
-            }
-        }
-        cols.push(dag.jvp(&e, &|k| dir.get(&k).copied()));
-    }
-    for i in 0..nu {
-        for col in &cols {
-            roots.push(col[i].unwrap_or(zero));
-        }
-    }
+    let build = |dag: &mut Dag, src: &[Source]| -> Vec<Vec<Id>> {
+        let e = outputs_rate(dag, d, src, &field, &drive);
+        let b_f = lie_along(dag, &e, &field);
+        // beta_f column j: derivative of E along column j of G_a (only x_a moves, so this is beta N G_a).
+        let cols: Vec<Vec<Id>> =
+            a.ga.iter()
+                .map(|col| {
+                    let dir: HashMap<SymId, Id> = m
+                        .act_states
+                        .iter()
+                        .zip(col)
+                        .filter(|(_, t)| !t.expr.is_zero_literal())
+                        .map(|(&k, t)| (k, dag.add_expr(&t.expr)))
+                        .collect();
+                    lie_along(dag, &e, &dir)
+                })
+                .collect();
+        (0..nu)
+            .map(|i| {
+                std::iter::once(b_f[i])
+                    .chain(cols.iter().map(|c| c[i]))
+                    .collect()
+            })
+            .collect()
+    };
+    let rows = cheapest_rows(&mut dag, nu, &build);
+    // b_f first, then beta_f row-major.
+    let mut roots: Vec<Id> = rows.iter().map(|r| r[0]).collect();
+    roots.extend(rows.iter().flat_map(|r| r[1..].iter().copied()));
     Some((dag, roots))
 }
 
@@ -97,15 +107,37 @@ fn plant_field(dag: &mut Dag, m: &Model, d: &Derivation) -> Option<(Vec<Id>, Has
 pub fn b_beta_rates(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
     let mut dag = invariant_dag(m);
     let (_, field) = plant_field(&mut dag, m, d)?;
-    let phi = phi_nodes(&mut dag, d);
-    let mut roots = b_beta_from_phi(&mut dag, m, d, &phi);
-    let zero = dag.num(0.0);
-    let rates: Vec<Id> = dag
-        .jvp(&roots, &|k| field.get(&k).copied())
-        .into_iter()
-        .map(|t| t.unwrap_or(zero))
-        .collect();
-    roots.extend(rates);
+    let nu = m.inputs.len();
+    let build = |dag: &mut Dag, src: &[Source]| -> Vec<Vec<Id>> {
+        let phi = phi_nodes(dag, d);
+        let from_phi = b_beta_from_phi(dag, m, d, &phi);
+        // Row i: b_i, beta_i (m entries), from the chosen source.
+        let rows: Vec<Vec<Id>> = (0..nu)
+            .map(|i| match src[i] {
+                Source::Phi => std::iter::once(from_phi[i])
+                    .chain((0..nu).map(|j| from_phi[nu + i * nu + j]))
+                    .collect(),
+                Source::Expanded => std::iter::once(&d.plant.b[i])
+                    .chain(&d.plant.beta[i])
+                    .map(|t| dag.add_expr(&t.expr))
+                    .collect(),
+            })
+            .collect();
+        rows.into_iter()
+            .map(|r| {
+                let rates = lie_along(dag, &r, &field);
+                r.into_iter().chain(rates).collect()
+            })
+            .collect()
+    };
+    let rows = cheapest_rows(&mut dag, nu, &build);
+    // b, beta row-major, b', beta' row-major.
+    let part = |k: usize| rows.iter().map(move |r| r[k * (nu + 1)]);
+    let mat = |k: usize| {
+        rows.iter()
+            .flat_map(move |r| r[k * (nu + 1) + 1..(k + 1) * (nu + 1)].iter().copied())
+    };
+    let roots = part(0).chain(mat(0)).chain(part(1)).chain(mat(1)).collect();
     Some((dag, roots))
 }
 
@@ -114,29 +146,38 @@ pub fn b_beta_rates(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
 /// b_dot and beta_dot would compute twice and skips the m x m matrix beta_dot (from phi: 787 operations on the tri-rotor, 928 from b + beta u expanded).
 pub fn b_beta_u_dot(m: &Model, d: &Derivation) -> (Dag, Vec<Id>) {
     let mut dag = invariant_dag(m);
-    let phi = phi_nodes(&mut dag, d);
-    // x' = f + G u with u the plant input symbols, and E = L_{x'} phi = b + beta u from the DAG of phi.
+    // x' = f + G u with u the plant input symbols, so that L_{x'} phi = b + beta u.
+    let u: Vec<Id> = m
+        .inputs
+        .iter()
+        .map(|&k| dag.add_expr(&crate::expr::Expr::Sym(k)))
+        .collect();
     let mut velocity: HashMap<SymId, Id> = HashMap::new();
     for (i, &k) in m.states.iter().enumerate() {
         let mut ts = vec![dag.add_expr(&d.f[i].expr)];
-        for (col, &u) in d.g.iter().zip(&m.inputs) {
+        for (col, &uj) in d.g.iter().zip(&u) {
             if !col[i].expr.is_zero_literal() {
                 let gi = dag.add_expr(&col[i].expr);
-                let uj = dag.add_expr(&crate::expr::Expr::Sym(u));
                 ts.push(dag.mul(vec![gi, uj]));
             }
         }
         velocity.insert(k, dag.add(ts));
     }
-    let e = lie_along(&mut dag, &phi, &velocity);
-    let mut dir: HashMap<SymId, Id> = HashMap::new();
-    for (&k, &xd) in m.states.iter().zip(&d.xdot_syms) {
-        let v = dag.add_expr(&crate::expr::Expr::Sym(xd));
-        dir.insert(k, v);
-    }
-    let zero = dag.num(0.0);
-    let out = dag.jvp(&e, &|k| dir.get(&k).copied());
-    (dag, out.into_iter().map(|t| t.unwrap_or(zero)).collect())
+    let dir: HashMap<SymId, Id> = m
+        .states
+        .iter()
+        .zip(&d.xdot_syms)
+        .map(|(&k, &xd)| (k, dag.add_expr(&crate::expr::Expr::Sym(xd))))
+        .collect();
+    let build = |dag: &mut Dag, src: &[Source]| -> Vec<Vec<Id>> {
+        let e = outputs_rate(dag, d, src, &velocity, &u);
+        lie_along(dag, &e, &dir)
+            .into_iter()
+            .map(|t| vec![t])
+            .collect()
+    };
+    let rows = cheapest_rows(&mut dag, m.inputs.len(), &build);
+    (dag, rows.into_iter().map(|r| r[0]).collect())
 }
 
 /// A DAG that groups parameter-only factors of products (see [`Dag::invariant_syms`]).
@@ -192,4 +233,91 @@ fn b_beta_from_phi(dag: &mut Dag, m: &Model, d: &Derivation, phi: &[Id]) -> Vec<
         out.extend(cols.iter().map(|c| c[i]));
     }
     out
+}
+
+/// Builds each output's roots of a function on a DAG, every output from the given source.
+type RowBuilder<'a> = dyn Fn(&mut Dag, &[Source]) -> Vec<Vec<Id>> + 'a;
+
+/// Where an output's y_i^(r_i) = b_i + beta_i u comes from on the DAG (see the module documentation).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Source {
+    /// L_{x'} phi_i by forward mode from phi_i = L_f^{r_i - 1} h_i.
+    Phi,
+    /// b_i + beta_i u from the symbolic b and beta.
+    Expanded,
+}
+
+/// y^(r) = b + beta u along `velocity` (the plant states' derivatives, in which `inputs` stand for u), each output from its source.
+fn outputs_rate(
+    dag: &mut Dag,
+    d: &Derivation,
+    src: &[Source],
+    velocity: &HashMap<SymId, Id>,
+    inputs: &[Id],
+) -> Vec<Id> {
+    let phi = phi_nodes(dag, d);
+    let along = lie_along(dag, &phi, velocity);
+    (0..phi.len())
+        .map(|i| match src[i] {
+            Source::Phi => along[i],
+            Source::Expanded => {
+                let mut ts = vec![dag.add_expr(&d.plant.b[i].expr)];
+                for (t, &uj) in d.plant.beta[i].iter().zip(inputs) {
+                    if !t.expr.is_zero_literal() {
+                        let bij = dag.add_expr(&t.expr);
+                        ts.push(dag.mul(vec![bij, uj]));
+                    }
+                }
+                dag.add(ts)
+            }
+        })
+        .collect()
+}
+
+/// Builds the rows of a function (`build` returns each output's roots) with each output from the source that makes the whole function cheapest:
+/// sources are scored by the operations of all rows together in a scratch copy of `dag` (rows share subexpressions, so a row's own count is not
+/// the measure). Start from the better of all-phi, all-expanded and each row's cheaper source on its own, then flip one output at a time while
+/// that lowers the total (one pass; skipped above 16 outputs, where the generator's time matters more than a few operations).
+fn cheapest_rows(
+    dag: &mut Dag,
+    outputs: usize,
+    build: &RowBuilder,
+) -> Vec<Vec<Id>> {
+    let score = |src: &[Source]| {
+        let mut scratch = dag.clone();
+        let rows = build(&mut scratch, src);
+        let per_row: Vec<usize> = rows.iter().map(|r| scratch.op_count(r)).collect();
+        let all: Vec<Id> = rows.into_iter().flatten().collect();
+        (scratch.op_count(&all), per_row)
+    };
+    let (phi_total, phi_rows) = score(&vec![Source::Phi; outputs]);
+    let (exp_total, exp_rows) = score(&vec![Source::Expanded; outputs]);
+    let mixed: Vec<Source> = phi_rows
+        .iter()
+        .zip(&exp_rows)
+        .map(|(p, e)| if p < e { Source::Phi } else { Source::Expanded })
+        .collect();
+    let mut best = (exp_total, vec![Source::Expanded; outputs]);
+    for cand in [
+        (phi_total, vec![Source::Phi; outputs]),
+        (score(&mixed).0, mixed),
+    ] {
+        if cand.0 < best.0 {
+            best = cand;
+        }
+    }
+    if outputs <= 16 {
+        for i in 0..outputs {
+            let mut flipped = best.1.clone();
+            flipped[i] = match flipped[i] {
+                Source::Phi => Source::Expanded,
+                Source::Expanded => Source::Phi,
+            };
+            let total = score(&flipped).0;
+            if total < best.0 {
+                best = (total, flipped);
+            }
+        }
+    }
+    build(dag, &best.1)
 }

@@ -171,6 +171,42 @@ impl<'a> Ctx<'a> {
         Ok(symbolic)
     }
 
+    /// The term with the states it provably does not depend on (zero partial derivative, [`Ctx::is_zero`]) replaced by 0, or by 1 where 0 does not
+    /// give the same values at the probe points: symbolica's expansion does not apply sin^2 + cos^2 = 1, so a b that is constant (the tri-rotor's
+    /// position rows, -g e3 in disguise) stays a long expression in the angles and rates until they are set to a value.
+    fn without_unused_states(&self, t: &Term, states: &[SymId]) -> Result<Term, Problem> {
+        let mut used = vec![];
+        t.expr.symbols(&mut used);
+        used.sort_unstable();
+        used.dedup();
+        let mut unused = vec![];
+        for k in used.into_iter().filter(|k| states.contains(k)) {
+            let d = self.term(self.cas.derivative(&t.atom, k))?;
+            if matches!(self.is_zero(&d), Ok(true)) {
+                unused.push(k);
+            }
+        }
+        if unused.is_empty() {
+            return Ok(t.clone());
+        }
+        for value in [0, 1] {
+            let mut a = t.atom.clone();
+            for &k in &unused {
+                a = self.cas.replace(&a, k, &self.cas.int(value));
+            }
+            let cand = self.term(a)?;
+            let agrees = self.points.iter().all(|p| {
+                let ((x, sx), (y, sy)) = (t.expr.eval_scaled(p), cand.expr.eval_scaled(p));
+                !(x.is_finite() && sx.is_finite())
+                    || (y.is_finite() && (x - y).abs() <= 1e-9 * sx.max(sy).max(f64::MIN_POSITIVE))
+            });
+            if agrees {
+                return Ok(cand);
+            }
+        }
+        Ok(t.clone())
+    }
+
     fn zero_term(&self) -> Term {
         Term {
             atom: self.cas.int(0),
@@ -611,9 +647,14 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
     let out_off = offs.first().copied().unwrap_or(0);
     let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
-    let plant = linearise(
+    let mut plant = linearise(
         &c, &m.states, &f, &g, &h, &names, &offs, "output", out_off, None,
     )?;
+    for t in plant.b.iter_mut().chain(plant.beta.iter_mut().flatten()) {
+        *t = c
+            .without_unused_states(t, &m.states)
+            .map_err(|e| fail(out_off, e))?;
+    }
     let (syms, xdot_syms) = m.with_state_rates();
     let xdot_terms: Vec<Term> = xdot_syms
         .iter()
