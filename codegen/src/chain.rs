@@ -278,11 +278,7 @@ fn outputs_rate(
 /// sources are scored by the operations of all rows together in a scratch copy of `dag` (rows share subexpressions, so a row's own count is not
 /// the measure). Start from the better of all-phi, all-expanded and each row's cheaper source on its own, then flip one output at a time while
 /// that lowers the total (one pass; skipped above 16 outputs, where the generator's time matters more than a few operations).
-fn cheapest_rows(
-    dag: &mut Dag,
-    outputs: usize,
-    build: &RowBuilder,
-) -> Vec<Vec<Id>> {
+fn cheapest_rows(dag: &mut Dag, outputs: usize, build: &RowBuilder) -> Vec<Vec<Id>> {
     let score = |src: &[Source]| {
         let mut scratch = dag.clone();
         let rows = build(&mut scratch, src);

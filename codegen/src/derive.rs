@@ -105,6 +105,9 @@ pub struct Derivation {
     pub warnings: Vec<Diagnostic>,
 }
 
+/// Largest expression (tree nodes) whose unused states [`Ctx::without_unused_states`] looks for: the tri-rotor's b entries have a few hundred.
+const PRUNE_MAX_NODES: usize = 20_000;
+
 /// Context of one derivation: the model's symbols plus auxiliary ones, the CAS token, and probe points.
 pub struct Ctx<'a> {
     pub cas: &'a Cas,
@@ -171,40 +174,68 @@ impl<'a> Ctx<'a> {
         Ok(symbolic)
     }
 
-    /// The term with the states it provably does not depend on (zero partial derivative, [`Ctx::is_zero`]) replaced by 0, or by 1 where 0 does not
-    /// give the same values at the probe points: symbolica's expansion does not apply sin^2 + cos^2 = 1, so a b that is constant (the tri-rotor's
-    /// position rows, -g e3 in disguise) stays a long expression in the angles and rates until they are set to a value.
-    fn without_unused_states(&self, t: &Term, states: &[SymId]) -> Result<Term, Problem> {
+    /// The term with the states it provably does not depend on replaced by 0, or by 1 where 0 does not give the same values at the probe points:
+    /// symbolica's expansion does not apply sin^2 + cos^2 = 1, so a b that is constant (the tri-rotor's position rows, -g e3 in disguise) stays a long
+    /// expression in the angles and rates until they are set to a value. A state is a candidate when a finite difference at every probe point
+    /// shows no dependence, and unused when its partial derivative passes [`Ctx::is_zero`] (a proof). An optimisation only: terms over
+    /// [`PRUNE_MAX_NODES`] are left alone, and any failure keeps the term unchanged with the work budget as it was.
+    fn without_unused_states(&self, t: &Term, states: &[SymId]) -> Term {
+        if t.expr.node_count() > PRUNE_MAX_NODES {
+            return t.clone();
+        }
         let mut used = vec![];
         t.expr.symbols(&mut used);
         used.sort_unstable();
         used.dedup();
+        let candidates: Vec<SymId> = used
+            .into_iter()
+            .filter(|k| states.contains(k) && !self.moves_with(&t.expr, *k))
+            .collect();
+        if candidates.is_empty() {
+            return t.clone();
+        }
+        self.cas
+            .tentatively(|| self.prune(t, &candidates))
+            .unwrap_or_else(|| t.clone())
+    }
+
+    /// True when a central finite difference in symbol k is visibly nonzero at some probe point (false proves nothing).
+    fn moves_with(&self, e: &Expr, k: SymId) -> bool {
+        self.points.iter().any(|p| {
+            let h = 1e-4 * p[k.index()].abs().max(1.0);
+            let (mut lo, mut hi) = (p.clone(), p.clone());
+            lo[k.index()] -= h;
+            hi[k.index()] += h;
+            let ((a, sa), (b, sb)) = (e.eval_scaled(&lo), e.eval_scaled(&hi));
+            a.is_finite() && b.is_finite() && (a - b).abs() > 1e-8 * sa.max(sb)
+        })
+    }
+
+    /// The term with the `candidates` that are provably unused set to a constant; None where nothing is pruned or a step fails.
+    fn prune(&self, t: &Term, candidates: &[SymId]) -> Option<Term> {
         let mut unused = vec![];
-        for k in used.into_iter().filter(|k| states.contains(k)) {
-            let d = self.term(self.cas.derivative(&t.atom, k))?;
-            if matches!(self.is_zero(&d), Ok(true)) {
+        for &k in candidates {
+            let d = self.term(self.cas.derivative(&t.atom, k)).ok()?;
+            if self.is_zero(&d).ok()? {
                 unused.push(k);
             }
         }
         if unused.is_empty() {
-            return Ok(t.clone());
+            return None;
         }
-        for value in [0, 1] {
+        [0, 1].into_iter().find_map(|value| {
             let mut a = t.atom.clone();
             for &k in &unused {
                 a = self.cas.replace(&a, k, &self.cas.int(value));
             }
-            let cand = self.term(a)?;
+            let cand = self.term(a).ok()?;
             let agrees = self.points.iter().all(|p| {
                 let ((x, sx), (y, sy)) = (t.expr.eval_scaled(p), cand.expr.eval_scaled(p));
                 !(x.is_finite() && sx.is_finite())
                     || (y.is_finite() && (x - y).abs() <= 1e-9 * sx.max(sy).max(f64::MIN_POSITIVE))
             });
-            if agrees {
-                return Ok(cand);
-            }
-        }
-        Ok(t.clone())
+            agrees.then_some(cand)
+        })
     }
 
     fn zero_term(&self) -> Term {
@@ -651,9 +682,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
         &c, &m.states, &f, &g, &h, &names, &offs, "output", out_off, None,
     )?;
     for t in plant.b.iter_mut().chain(plant.beta.iter_mut().flatten()) {
-        *t = c
-            .without_unused_states(t, &m.states)
-            .map_err(|e| fail(out_off, e))?;
+        *t = c.without_unused_states(t, &m.states);
     }
     let (syms, xdot_syms) = m.with_state_rates();
     let xdot_terms: Vec<Term> = xdot_syms

@@ -181,6 +181,17 @@ impl Cas {
         budget::reset();
     }
 
+    /// Runs `f` as an optional refinement: when it gives None the budget is restored to where it was, so work that was abandoned (a refused
+    /// expansion, a read-back over the limits) neither counts against the spec nor makes the next read-back report a budget error.
+    pub fn tentatively<T>(&self, f: impl FnOnce() -> Option<T>) -> Option<T> {
+        let saved = budget::snapshot();
+        let r = f();
+        if r.is_none() {
+            budget::restore(saved);
+        }
+        r
+    }
+
     /// Runs `f`, turning a panic inside (symbolica's, or any other) into an error instead of a crash; the default panic message is silenced meanwhile.
     pub fn contain<T>(&self, f: impl FnOnce() -> T) -> Result<T, String> {
         contain(f)
@@ -238,6 +249,18 @@ mod budget {
     pub fn reset() {
         NODES.store(0, Ordering::Relaxed);
         REFUSED.store(false, Ordering::Relaxed);
+    }
+
+    pub fn snapshot() -> (u64, bool) {
+        (
+            NODES.load(Ordering::Relaxed),
+            REFUSED.load(Ordering::Relaxed),
+        )
+    }
+
+    pub fn restore((nodes, refused): (u64, bool)) {
+        NODES.store(nodes, Ordering::Relaxed);
+        REFUSED.store(refused, Ordering::Relaxed);
     }
 
     fn exceeded(detail: String) -> Problem {
