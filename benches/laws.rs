@@ -73,8 +73,9 @@ fn main() {
         // b and beta once: the outer law and u' share them (benches/vs_casadi.rs times the same step against CasADi).
         // b, beta, b', beta' in one function, the reference with its Jacobian, the inner law with the actuator's diagonal beta_a.
         let (b, beta, b_dot, beta_dot) = tr::b_beta_rates(&x, &xa, &p);
-        let u = tr::lu_solve6(&beta, &(v - b)).unwrap();
-        let udot = tr::lu_solve6(&beta, &(vdot - b_dot - beta_dot * u)).unwrap();
+        // One factorisation of beta for u and u'.
+        let (u, lu) = tr::beta_factor_solve(&beta, &(v - b)).unwrap();
+        let udot = lu.solve(&(vdot - b_dot - beta_dot * u)).unwrap();
         let (yd, jac) = tr::reference_with_jacobian(&u, &p);
         let va = jac * udot - (xa - yd) * 150.0;
         tr::act_law(&xa, &p, &va).unwrap()

@@ -1,6 +1,7 @@
 //! Side-by-side benchmark: feedlin's generated tri-rotor functions against CasADi's generated C for the same quantities, in one timing loop over the same 256 random states (a table on stdout).
 //! Run with `tools/bench_vs_casadi.sh`, which derives the CasADi kernels (tools/casadi_trirotor.py), compiles them with `gcc -O3` into a shared library and passes its path in `CASADI_KERNELS`.
-//! Every dense solve (in the laws and, for CasADi, after its b and beta) is the same unrolled LU, `tr::lu_solve6`; feedlin's two-stage inner law solves with the actuator's diagonal beta_a through `act_law` (the pattern-specialised `act_beta_solve`).
+//! Every dense solve (in the laws and, for CasADi, after its b and beta) is the same unrolled LU, `tr::lu_solve6`, and both two-stage steps factorise the plant's beta once
+//! for u and u' (`tr::beta_factor_solve`, `BetaLu::solve`); feedlin's two-stage inner law solves with the actuator's diagonal beta_a through `act_law` (the pattern-specialised `act_beta_solve`).
 //! Both sides are checked to agree to 1e-10 relative before anything is timed; kernels are timed round-robin (one pass over all states per kernel per round), and the table shows the median and the 10-90 % spread over rounds.
 
 use feedlin::verify::Rng;
@@ -170,9 +171,21 @@ const INNER_GAIN: f64 = 150.0;
 
 /// feedlin's two-stage step: outer law, u' = beta^-1 (v' - b' - beta' u) along x', reference and its rate, inner first-order backstepping.
 /// b, beta, b' and beta' come from one function (`b_beta_rates`, trigonometry once), the reference and its Jacobian from one function, and the inner law
-/// solves with the actuator's diagonal beta_a through the pattern-specialised solve (`act_law`).
+/// solves with the actuator's diagonal beta_a through the pattern-specialised solve (`act_law`). beta is factorised once for u and u' (`beta_factor_solve`,
+/// then `BetaLu::solve`: the same bits as two fused `lu_solve6`).
 #[inline(never)]
 fn feedlin_two_stage(s: &State, p: &tr::Params) -> V6 {
+    let (b, beta, b_dot, beta_dot) = tr::b_beta_rates(&s.x, &s.xa, p);
+    let (u, lu) = tr::beta_factor_solve(&beta, &(s.v - b)).unwrap();
+    let udot = lu.solve(&(s.vdot - b_dot - beta_dot * u)).unwrap();
+    let (yd, jac) = tr::reference_with_jacobian(&u, p);
+    let va = jac * udot - (s.xa - yd) * INNER_GAIN;
+    tr::act_law(&s.xa, p, &va).unwrap()
+}
+
+/// The step with two fused solves instead of one factorisation (a breakdown row; the second round's step).
+#[inline(never)]
+fn feedlin_two_stage_two_solves(s: &State, p: &tr::Params) -> V6 {
     let (b, beta, b_dot, beta_dot) = tr::b_beta_rates(&s.x, &s.xa, p);
     let u = tr::lu_solve6(&beta, &(s.v - b)).unwrap();
     let udot = tr::lu_solve6(&beta, &(s.vdot - b_dot - beta_dot * u)).unwrap();
@@ -206,13 +219,13 @@ fn feedlin_two_stage_composed(s: &State, p: &tr::Params) -> V6 {
     tr::lu_solve6(&tr::act_beta(&s.xa, p), &(va - tr::act_b(&s.xa, p))).unwrap()
 }
 
-/// The same step with CasADi's kernels and the same solves.
+/// The same step with CasADi's kernels and the same plant solves (one factorisation for u and u'); the actuator law solves CasADi's dense beta_a with `lu_solve6`.
 #[inline(never)]
 fn casadi_two_stage(c: &mut Cas, s: &State, p: &[f64]) -> V6 {
     let (b, beta) = c.b_beta(&s.x, p);
-    let u = tr::lu_solve6(&beta, &(s.v - b)).unwrap();
+    let (u, lu) = tr::beta_factor_solve(&beta, &(s.v - b)).unwrap();
     let a = c.aux(&s.x, &s.xa, &u, p);
-    let udot = tr::lu_solve6(&beta, &(s.vdot - a.b_dot - a.beta_dot * u)).unwrap();
+    let udot = lu.solve(&(s.vdot - a.b_dot - a.beta_dot * u)).unwrap();
     let va = a.jac * udot - (s.xa - a.yd) * INNER_GAIN;
     tr::lu_solve6(&a.betaa, &(va - a.ba)).unwrap()
 }
@@ -238,6 +251,7 @@ fn agreement(c: &mut Cas, ss: &[State], p: &tr::Params, pv: &[f64]) -> Vec<(&'st
         ("two-stage u_a", 0.0),
         ("fused vs composed step", 0.0),
         ("b_beta_u_dot step", 0.0),
+        ("two fused solves step", 0.0),
     ];
     for s in ss {
         let (fb, fbeta) = tr::b_beta(&s.x, p);
@@ -261,6 +275,10 @@ fn agreement(c: &mut Cas, ss: &[State], p: &tr::Params, pv: &[f64]) -> Vec<(&'st
             rel_err(&feedlin_two_stage(s, p), &casadi_two_stage(c, s, pv)),
             rel_err(&feedlin_two_stage_composed(s, p), &feedlin_two_stage(s, p)),
             rel_err(&feedlin_two_stage_u_dot(s, p), &feedlin_two_stage(s, p)),
+            rel_err(
+                &feedlin_two_stage_two_solves(s, p),
+                &feedlin_two_stage(s, p),
+            ),
         ];
         for (w, e) in worst.iter_mut().zip(e) {
             w.1 = w.1.max(e);
@@ -423,6 +441,10 @@ fn main() {
         (
             "two-stage, composed as before",
             Box::new(|s: &State| consume(black_box(feedlin_two_stage_composed(s, pp)))),
+        ),
+        (
+            "two-stage with two fused solves",
+            Box::new(|s: &State| consume(black_box(feedlin_two_stage_two_solves(s, pp)))),
         ),
         (
             "two-stage with b_beta_u_dot",

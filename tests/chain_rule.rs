@@ -1,7 +1,7 @@
 //! The fused `full_b_beta` (chain rule on the plant's b and beta, forward-mode on the DAG: codegen/src/chain.rs) against `full_b` and `full_beta` (symbolic full-system Lie derivatives, expanded), and the unrolled `lu_solveN` against the interface's generic `solve`, for every model with actuators.
 //! Also the two-stage law's fused functions against the functions they replace (which the finite-difference tests verify): `b_beta_rates` and `b_beta_u_dot`
 //! against `b_beta`, `xdot`, `drive`, `b_dot`, `beta_dot`; `reference_with_jacobian` against `reference` and `reference_jacobian`; the pattern-specialised
-//! actuator solve (`act_law`) against the generic solve.
+//! actuator solve (`act_law`) against the generic solve; `beta_factor_solve` and `BetaLu::solve` against the law's solve and the fused solve, bit for bit.
 
 use feedlin::verify::{Rng, Sample};
 use nalgebra::SVector;
@@ -113,6 +113,22 @@ macro_rules! check_fused {
                 ];
                 for (w, e) in worst.iter_mut().zip(e) {
                     *w = w.max(e);
+                }
+                // One factorisation for two right-hand sides: the law's bits for the first, the fused solve's bits for the second.
+                let v = SVector::<f64, { md::NU }>::from_column_slice(&s.v[..md::NU]);
+                let rhs2 = SVector::<f64, { md::NU }>::from_fn(|i, _| s.xdot[i % s.xdot.len()]);
+                match (md::beta_factor_solve(&beta, &(v - b)), md::law(&x, &p, &v)) {
+                    (Ok((u1, lu)), Ok(u2)) => {
+                        assert_eq!(u1, u2, "beta_factor_solve differs from the law's solve");
+                        let (u3, _) = md::beta_factor_solve(&beta, &rhs2).unwrap();
+                        assert_eq!(
+                            lu.solve(&rhs2).unwrap(),
+                            u3,
+                            "BetaLu::solve differs from the fused solve"
+                        );
+                    }
+                    (Err(_), Err(_)) => {}
+                    (f, l) => panic!("beta_factor_solve gives {f:?} where the law gives {l:?}"),
                 }
             }
             let names = [

@@ -1382,7 +1382,7 @@ pub fn emit(
 }
 
 /// The unrolled solves (codegen/src/lu.rs): a dense `lu_solveN` per law size and a pattern-specialised `PREFIXbeta_solve` for a system whose beta has structural zeros.
-/// (A factorisation type that solved twice with one factorisation, for the two-stage law's u and u', was measured no faster than two fused solves, so it is not emitted.)
+/// Models with the two-stage fused functions also get `beta_factor_solve` and its `BetaLu` (one factorisation of the plant's beta for the law's u and u').
 fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
     let unrolled = |s: &&System| crate::lu::worth_unrolling(&beta_pattern(d, **s));
     let sizes: std::collections::BTreeSet<usize> = plan
@@ -1416,6 +1416,19 @@ fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
                 &cx.ft,
             ));
         }
+    }
+    // The two-stage law's factor-once solve, beside its other fused functions.
+    let two_stage = plan.items.iter().any(|i| matches!(i, Item::BBetaRates));
+    let plant_pat = beta_pattern(d, System::Plant);
+    if two_stage && crate::lu::worth_unrolling(&plant_pat) {
+        items.push(crate::lu::factor_solve_tokens(
+            &plant_pat,
+            &format_ident!("beta_factor_solve"),
+            &format_ident!("BetaLu"),
+            &format!("the {}'s beta", describe(System::Plant)),
+            &cx.iface,
+            &cx.ft,
+        ));
     }
     items
 }

@@ -9,8 +9,11 @@
 //!   (it could only win a tie at |0|, and then the column is zero and the solve is refused as singular either way, with margin 0), an update by a structural zero is not emitted,
 //!   and a structurally zero diagonal entry with one candidate below is swapped unconditionally. A diagonal beta (first-order actuators) becomes n divisions.
 //!
-//! A factor-once, solve-twice split (a struct with the factors and the swap decisions, or with the multipliers routed through the swaps and the permutation)
-//! was measured on the tri-rotor's two-stage step: no faster than two fused solves (433 and 448 ns against 423 ns), so only the fused solve is emitted.
+//! For the two-stage law, which solves twice with one beta (u, then u' whose right-hand side needs u), [`factor_solve_tokens`] emits the fused solve that
+//! also returns its factors (row scales, swap decisions, multipliers, upper factor, pivot reciprocals) in a struct whose `solve` replays exactly the
+//! right-hand-side operations of the fused solve, so both give the same bits. Third round, tri-rotor step: 318-320 ns against 352-358 ns with two fused
+//! solves (a standalone harness, three runs; the second round's version of this split, 433 against 423 ns, kept the factors in larger arrays built
+//! up in memory, and its `solve` was slower than the fused one's right-hand-side work).
 
 use proc_macro2::{Ident, TokenStream};
 use quote::{format_ident, quote};
@@ -190,7 +193,16 @@ fn equilibrate(pat: &[Vec<bool>], body: &mut Vec<TokenStream>, rhs: bool) {
 }
 
 /// The elimination statements; the right-hand side column `aI_N` is swapped and eliminated with the matrix when `rhs`.
-fn eliminate(n: usize, ft: &TokenStream, steps: &[Step], body: &mut Vec<TokenStream>, rhs: bool) {
+/// With `keep_swaps`, the decision of the c-th conditional swap is also kept in `swC` (for [`factor_solve_tokens`]).
+fn eliminate(
+    n: usize,
+    ft: &TokenStream,
+    steps: &[Step],
+    body: &mut Vec<TokenStream>,
+    rhs: bool,
+    keep_swaps: bool,
+) {
+    let mut kept = 0usize;
     body.push(quote! {
         let mut pmin = #ft::INFINITY;
         let mut pmax: #ft = 0.0;
@@ -221,6 +233,11 @@ fn eliminate(n: usize, ft: &TokenStream, steps: &[Step], body: &mut Vec<TokenStr
                         let swap = #ai.abs() >= #ak.abs();
                         #(#swaps)*
                     });
+                    if keep_swaps {
+                        let sw = format_ident!("sw{}", kept);
+                        kept += 1;
+                        body.push(quote!(let #sw = swap;));
+                    }
                 } else {
                     let swaps: Vec<TokenStream> = cols
                         .iter()
@@ -343,7 +360,7 @@ pub fn solve_tokens(
         }
     });
     equilibrate(pat, &mut body, true);
-    eliminate(n, ft, &steps, &mut body, true);
+    eliminate(n, ft, &steps, &mut body, true, false);
     body.push(ratio_check(iface));
     let outs = back_substitute(
         &fin,
@@ -386,6 +403,192 @@ pub fn solve_tokens(
             rhs: &nalgebra::SVector<#ft, #nn>,
         ) -> Result<nalgebra::SVector<#ft, #nn>, #iface LawError> {
             #(#body)*
+        }
+    }
+}
+
+/// Tokens of `pub fn NAME(a, rhs) -> Result<(SVector, TY), LawError>`, the solve of [`solve_tokens`] for pattern `pat` that also returns its factors,
+/// and of `pub struct TY` with `TY::solve(&self, rhs)`, which solves with the same matrix for another right-hand side: the right-hand-side half of
+/// the fused solve (scaling, the recorded swaps, the eliminations, back substitution), in the same order, so the result is bit for bit what the
+/// fused solve gives for that right-hand side. Both are `#[inline(always)]`: with two call sites in one binary (the benchmark's two steps) LLVM
+/// stopped inlining them, the factors then went through memory, and the tri-rotor step took 337 instead of 300 ns.
+pub fn factor_solve_tokens(
+    pat: &[Vec<bool>],
+    name: &Ident,
+    ty: &Ident,
+    what: &str,
+    iface: &TokenStream,
+    ft: &TokenStream,
+) -> TokenStream {
+    let n = pat.len();
+    let nn = proc_macro2::Literal::usize_unsuffixed(n);
+    let (steps, fin, touched) = schedule(pat);
+    let mut body = vec![];
+    let mut finite = vec![];
+    load_matrix(pat, &touched, &mut body, &mut finite, true);
+    body.push(quote! {
+        if !(#(#finite)&*) {
+            return Err(#iface LawError::NonFinite);
+        }
+    });
+    equilibrate(pat, &mut body, true);
+    eliminate(n, ft, &steps, &mut body, true, true);
+    body.push(ratio_check(iface));
+    let outs = back_substitute(
+        &fin,
+        &mut body,
+        &|i| {
+            let r = a(i, n);
+            quote!(#r)
+        },
+        &|i, j| {
+            let x = a(i, j);
+            quote!(#x)
+        },
+        &|i| {
+            let v = format_ident!("inv{}", i);
+            quote!(#v)
+        },
+    );
+    // The factors, in schedule order: multipliers of the eliminations, conditional swaps, upper entries row by row.
+    let scales: Vec<Ident> = (0..n).map(|i| format_ident!("s{}", i)).collect();
+    let invs: Vec<Ident> = (0..n).map(|i| format_ident!("inv{}", i)).collect();
+    let swaps: Vec<Ident> = (0..steps
+        .iter()
+        .filter(|s| matches!(s, Step::Swap { cond: true, .. }))
+        .count())
+        .map(|c| format_ident!("sw{}", c))
+        .collect();
+    let muls: Vec<Ident> = steps
+        .iter()
+        .filter_map(|s| match s {
+            Step::Elim { i, k, .. } => Some(format_ident!("l{}_{}", i, k)),
+            _ => None,
+        })
+        .collect();
+    let upper_at: Vec<(usize, usize)> = (0..n)
+        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+        .filter(|&(i, j)| fin[i][j])
+        .collect();
+    let uppers: Vec<Ident> = upper_at.iter().map(|&(i, j)| a(i, j)).collect();
+    let (ns, nl, nu) = (lit(swaps.len()), lit(muls.len()), lit(upper_at.len()));
+    // Kinds of factor a pattern has none of (no conditional swap, no multiplier, no upper entry: a diagonal beta) get no field.
+    let mut decls = vec![quote!(s: [#ft; #nn])];
+    let mut inits = vec![quote!(s: [#(#scales),*])];
+    for (field, kind, vals, len) in [
+        (quote!(sw), quote!(bool), &swaps, &ns),
+        (quote!(l), ft.clone(), &muls, &nl),
+        (quote!(u), ft.clone(), &uppers, &nu),
+    ] {
+        if !vals.is_empty() {
+            decls.push(quote!(#field: [#kind; #len]));
+            inits.push(quote!(#field: [#(#vals),*]));
+        }
+    }
+    decls.push(quote!(inv: [#ft; #nn]));
+    inits.push(quote!(inv: [#(#invs),*]));
+    body.push(quote! {
+        let factors = #ty { #(#inits),* };
+    });
+    // The replay: the right-hand side's statements of the fused solve, with the factors read from `self`.
+    let r = |i: usize| format_ident!("r{}", i);
+    let mut replay = vec![];
+    let rs: Vec<Ident> = (0..n).map(r).collect();
+    let idx: Vec<proc_macro2::Literal> = (0..n).map(lit).collect();
+    replay.push(quote! {
+        #(let mut #rs = rhs[#idx];)*
+        if !(#(#rs.is_finite())&*) {
+            return Err(#iface LawError::NonFinite);
+        }
+        #(#rs *= self.s[#idx];)*
+    });
+    let (mut c_sw, mut c_l) = (0usize, 0usize);
+    for st in &steps {
+        match st {
+            Step::Swap { k, i, cond, .. } => {
+                let (x, y) = (r(*k), r(*i));
+                if *cond {
+                    let c = lit(c_sw);
+                    c_sw += 1;
+                    replay.push(quote! {
+                        let swap = self.sw[#c];
+                        let t = #x;
+                        #x = if swap { #y } else { #x };
+                        #y = if swap { t } else { #y };
+                    });
+                } else {
+                    replay.push(quote!(core::mem::swap(&mut #x, &mut #y);));
+                }
+            }
+            Step::Pivot(_) => {}
+            Step::Elim { i, k, .. } => {
+                let (x, y, c) = (r(*i), r(*k), lit(c_l));
+                c_l += 1;
+                replay.push(quote!(#x -= self.l[#c] * #y;));
+            }
+        }
+    }
+    let outs_replay = back_substitute(
+        &fin,
+        &mut replay,
+        &|i| {
+            let v = r(i);
+            quote!(#v)
+        },
+        &|i, j| {
+            let c = lit(upper_at
+                .iter()
+                .position(|&p| p == (i, j))
+                .expect("an upper entry"));
+            quote!(self.u[#c])
+        },
+        &|i| {
+            let c = lit(i);
+            quote!(self.inv[#c])
+        },
+    );
+    replay.push(finish(&outs_replay, iface, ft, &nn));
+    let doc_fn = format!(
+        " Solves a u = rhs for {what} ({n} x {n}) as `{solve}` does, bit for bit, and also returns the factorisation, so that a second right-hand side with the same matrix costs only its substitutions ([`{ty}::solve`]): the two-stage law solves for u and then for u', whose right-hand side needs u.",
+        solve = if has_zeros(pat) { "the pattern-specialised solve".to_string() } else { solve_name(n).to_string() }
+    );
+    let doc_ty = format!(" The factorisation of {what} ({n} x {n}) that `{name}` computed: row scales, the decisions of its {} conditional row swaps, {} multipliers, {} entries of the upper factor and the pivot reciprocals.", swaps.len(), muls.len(), upper_at.len());
+    let extra = if has_zeros(pat) {
+        quote!(unused_assignments,)
+    } else {
+        quote!()
+    };
+    quote! {
+        #[doc = #doc_ty]
+        #[derive(Clone, Copy, Debug)]
+        pub struct #ty { #(#decls),* }
+
+        impl #ty {
+            /// Solves a u = rhs with the factorised matrix: the same bits as the fused solve for this right-hand side, refusing (never NaN) where anything is not finite.
+            #[inline(always)]
+            #[allow(clippy::all, unused_mut, reason = "generated straight-line code")]
+            pub fn solve(
+                &self,
+                rhs: &nalgebra::SVector<#ft, #nn>,
+            ) -> Result<nalgebra::SVector<#ft, #nn>, #iface LawError> {
+                #(#replay)*
+            }
+        }
+
+        #[doc = #doc_fn]
+        #[inline(always)]
+        #[allow(clippy::all, unused_mut, #extra reason = "generated straight-line code")]
+        pub fn #name(
+            a: &nalgebra::SMatrix<#ft, #nn, #nn>,
+            rhs: &nalgebra::SVector<#ft, #nn>,
+        ) -> Result<(nalgebra::SVector<#ft, #nn>, #ty), #iface LawError> {
+            #(#body)*
+            let u = nalgebra::SVector::<#ft, #nn>::from([#(#outs),*]);
+            if u.iter().all(|v| v.is_finite()) {
+                Ok((u, factors))
+            } else {
+                Err(#iface LawError::NonFinite)
+            }
         }
     }
 }
