@@ -337,18 +337,16 @@ fn finish(
     }
 }
 
-/// Tokens of `pub fn NAME(a: &SMatrix<F, N, N>, rhs: &SVector<F, N>) -> Result<SVector<F, N>, LawError>` for matrices of pattern `pat`, in the float type `ft`, with the error type and tolerance under the path prefix `iface` (`::feedlin_model::` or nothing for self-contained modules).
-/// Column `n` of the working rows holds the right-hand side, so forward substitution happens during elimination.
-/// With a pattern that has structural zeros, the function reads only the entries the pattern allows (`what` says which matrices those are).
-pub fn solve_tokens(
+/// The statements of the fused solve of pattern `pat` up to the solution `u0..` (loads, finiteness test, equilibration, elimination with the
+/// right-hand side, the margin's refusal, back substitution), the solution's names, the schedule and the final pattern.
+/// With `keep_swaps`, the swap decisions are kept in `swC` ([`factor_solve_tokens`]).
+fn fused_solve(
     pat: &[Vec<bool>],
-    name: &Ident,
-    what: &str,
     iface: &TokenStream,
     ft: &TokenStream,
-) -> TokenStream {
+    keep_swaps: bool,
+) -> (Vec<TokenStream>, Vec<Ident>, Vec<Step>, Vec<Vec<bool>>) {
     let n = pat.len();
-    let nn = proc_macro2::Literal::usize_unsuffixed(n);
     let (steps, fin, touched) = schedule(pat);
     let mut body = vec![];
     let mut finite = vec![];
@@ -360,7 +358,7 @@ pub fn solve_tokens(
         }
     });
     equilibrate(pat, &mut body, true);
-    eliminate(n, ft, &steps, &mut body, true, false);
+    eliminate(n, ft, &steps, &mut body, true, keep_swaps);
     body.push(ratio_check(iface));
     let outs = back_substitute(
         &fin,
@@ -378,6 +376,22 @@ pub fn solve_tokens(
             quote!(#v)
         },
     );
+    (body, outs, steps, fin)
+}
+
+/// Tokens of `pub fn NAME(a: &SMatrix<F, N, N>, rhs: &SVector<F, N>) -> Result<SVector<F, N>, LawError>` for matrices of pattern `pat`, in the float type `ft`, with the error type and tolerance under the path prefix `iface` (`::feedlin_model::` or nothing for self-contained modules).
+/// Column `n` of the working rows holds the right-hand side, so forward substitution happens during elimination.
+/// With a pattern that has structural zeros, the function reads only the entries the pattern allows (`what` says which matrices those are).
+pub fn solve_tokens(
+    pat: &[Vec<bool>],
+    name: &Ident,
+    what: &str,
+    iface: &TokenStream,
+    ft: &TokenStream,
+) -> TokenStream {
+    let n = pat.len();
+    let nn = proc_macro2::Literal::usize_unsuffixed(n);
+    let (mut body, outs, _, _) = fused_solve(pat, iface, ft, false);
     body.push(finish(&outs, iface, ft, &nn));
     let doc = if has_zeros(pat) {
         format!(
@@ -422,34 +436,7 @@ pub fn factor_solve_tokens(
 ) -> TokenStream {
     let n = pat.len();
     let nn = proc_macro2::Literal::usize_unsuffixed(n);
-    let (steps, fin, touched) = schedule(pat);
-    let mut body = vec![];
-    let mut finite = vec![];
-    load_matrix(pat, &touched, &mut body, &mut finite, true);
-    body.push(quote! {
-        if !(#(#finite)&*) {
-            return Err(#iface LawError::NonFinite);
-        }
-    });
-    equilibrate(pat, &mut body, true);
-    eliminate(n, ft, &steps, &mut body, true, true);
-    body.push(ratio_check(iface));
-    let outs = back_substitute(
-        &fin,
-        &mut body,
-        &|i| {
-            let r = a(i, n);
-            quote!(#r)
-        },
-        &|i, j| {
-            let x = a(i, j);
-            quote!(#x)
-        },
-        &|i| {
-            let v = format_ident!("inv{}", i);
-            quote!(#v)
-        },
-    );
+    let (mut body, outs, steps, fin) = fused_solve(pat, iface, ft, true);
     // The factors, in schedule order: multipliers of the eliminations, conditional swaps, upper entries row by row.
     let scales: Vec<Ident> = (0..n).map(|i| format_ident!("s{}", i)).collect();
     let invs: Vec<Ident> = (0..n).map(|i| format_ident!("inv{}", i)).collect();
