@@ -142,8 +142,9 @@ pub fn b_beta_rates(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
 }
 
 /// The DAG and roots of (b + beta u)' = b_dot + beta_dot u along the auxiliary x' symbols for the plant inputs u held fixed, in one forward-mode pass:
-/// the two-stage law's u' = beta^-1 (v' - b' - beta' u) needs only this product, and differentiating b + beta u = L_{f + G u} phi once shares what
-/// b_dot and beta_dot would compute twice and skips the m x m matrix beta_dot (from phi: 787 operations on the tri-rotor, 928 from b + beta u expanded).
+/// the two-stage law's u' = beta^-1 (v' - b' - beta' u) needs only this product, and differentiating b + beta u (= L_{f + G u} phi) once shares what
+/// b_dot and beta_dot would compute twice and skips the m x m matrix beta_dot (tri-rotor: 421 operations with each output from its cheaper source,
+/// 928 from the unpruned b + beta u).
 pub fn b_beta_u_dot(m: &Model, d: &Derivation) -> (Dag, Vec<Id>) {
     let mut dag = invariant_dag(m);
     // x' = f + G u with u the plant input symbols, so that L_{x'} phi = b + beta u.
@@ -208,9 +209,8 @@ fn lie_along(dag: &mut Dag, roots: &[Id], field: &HashMap<SymId, Id>) -> Vec<Id>
         .collect()
 }
 
-/// The plant's b (m) and beta (m x m, row-major) on `dag` by forward mode from the nodes of phi: b_i = L_f phi_i, beta_ij = L_(G_j) phi_i.
-/// For `b_beta` alone symbolica's expanded b and beta are slightly smaller (tri-rotor 323 against 336 operations), but differentiated again along
-/// x' the DAG from phi is smaller (`b_beta_rates` 972 against 1,084).
+/// The plant's b (m) and beta (m x m, row-major) on `dag` by forward mode from the nodes of phi: b_i = L_f phi_i, beta_ij = L_(G_j) phi_i, the
+/// phi source of `b_beta_rates`. (`b_beta` itself stays symbolica's: before pruning 323 against 336 operations from phi on the tri-rotor.)
 fn b_beta_from_phi(dag: &mut Dag, m: &Model, d: &Derivation, phi: &[Id]) -> Vec<Id> {
     let field_of = |dag: &mut Dag, col: &[crate::derive::Term]| -> HashMap<SymId, Id> {
         m.states

@@ -216,7 +216,8 @@ impl<'a> Ctx<'a> {
         let mut unused = vec![];
         for &k in candidates {
             let d = self.term(self.cas.derivative(&t.atom, k)).ok()?;
-            if self.is_zero(&d).ok()? {
+            // Undecided is not unused.
+            if matches!(self.is_zero(&d), Ok(true)) {
                 unused.push(k);
             }
         }

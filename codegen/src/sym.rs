@@ -181,11 +181,12 @@ impl Cas {
         budget::reset();
     }
 
-    /// Runs `f` as an optional refinement: when it gives None the budget is restored to where it was, so work that was abandoned (a refused
-    /// expansion, a read-back over the limits) neither counts against the spec nor makes the next read-back report a budget error.
+    /// Runs `f` as an optional refinement: when it gives None, or refused an expansion on the way, the budget is restored to where it was and
+    /// the answer is None, so abandoned work (a refused expansion, a read-back over the limits) neither counts against the spec nor makes the
+    /// next read-back report a budget error.
     pub fn tentatively<T>(&self, f: impl FnOnce() -> Option<T>) -> Option<T> {
         let saved = budget::snapshot();
-        let r = f();
+        let r = f().filter(|_| budget::snapshot().1 == saved.1);
         if r.is_none() {
             budget::restore(saved);
         }
