@@ -3,7 +3,7 @@
 //!
 //! Where every full relative degree is the plant's plus one, y^(r) = E(x, x_a) = b + beta d(x_a) along the plant that the actuators drive, so
 //! b_f = dE/dX . F with X = [x; x_a], F = [x'; f_a], x' = f + G d(x_a), and beta_f = dE/dx_a . G_a = beta N G_a. Each output's E_i has two
-//! sources ([`Source`]): b_i + beta_i d from symbolica's expanded (and pruned, see `derive`) b and beta, or L_{x'} phi_i by forward mode from
+//! sources (`Source`): b_i + beta_i d from symbolica's expanded (and pruned, see `derive`) b and beta, or L_{x'} phi_i by forward mode from
 //! phi_i = L_f^{r_i - 1} h_i, the plant's last normal-form coordinate, which keeps G d a product of a matrix and a vector as CasADi's iterated
 //! `jtimes` on the unexpanded definitions does. Neither wins everywhere: on the tri-rotor the attitude rows are smaller from phi and the position
 //! rows (whose b is the constant -g e3 once pruned) from b + beta d, so each row takes the source whose lowered row has fewer operations
@@ -103,7 +103,7 @@ fn plant_field(dag: &mut Dag, m: &Model, d: &Derivation) -> Option<(Vec<Id>, Has
 
 /// The DAG and roots of the plant's b, beta (row-major), b' and beta' (row-major) along the plant velocity x' = f(x) + G(x) d(x_a) that the actuator state drives, or None without actuators.
 /// Everything the two-stage law needs from the plant besides the solves, in one function: the trigonometry of the state (and of the drive) is computed once
-/// instead of once in `b_beta`, once in `xdot` and once in `b_dot` / `beta_dot`; b and beta come from phi by forward mode ([`b_beta_from_phi`]).
+/// instead of once in `b_beta`, once in `xdot` and once in `b_dot` / `beta_dot`; each output's b and beta from phi (`b_beta_from_phi`) or symbolica, whichever makes the function cheaper (`cheapest_rows`).
 pub fn b_beta_rates(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
     let mut dag = invariant_dag(m);
     let (_, field) = plant_field(&mut dag, m, d)?;
