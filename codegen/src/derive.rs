@@ -21,6 +21,9 @@ pub struct Factor {
     pub exponent: i64,
     /// True when the factor depends on states (not only on parameters).
     pub depends_on_state: bool,
+    /// Root mean square of the factor over the generator's probe points (states in +-[0.3, 1.5] in spec units, parameters within 40 % of their
+    /// defaults): its typical size, which makes the laws' factor margin |factor| / scale scale-free. 1 where the probes give nothing finite.
+    pub scale: f64,
 }
 
 /// A factored determinant.
@@ -32,11 +35,18 @@ pub struct Det {
 }
 
 impl Det {
-    /// The state-dependent factors, each making the matrix singular (or undefined) where it vanishes.
+    /// The state-dependent factors with positive exponent that can vanish: the matrix is singular exactly where one of them is zero.
     pub fn singular_factors(&self) -> impl Iterator<Item = &Factor> {
         self.factors
             .iter()
-            .filter(|f| f.depends_on_state && !never_zero(&f.expr))
+            .filter(|f| f.exponent > 0 && f.depends_on_state && !never_zero(&f.expr))
+    }
+
+    /// The state-dependent factors with negative exponent that can vanish: where one is zero, det beta (and beta) is undefined, not singular.
+    pub fn undefined_factors(&self) -> impl Iterator<Item = &Factor> {
+        self.factors
+            .iter()
+            .filter(|f| f.exponent < 0 && f.depends_on_state && !never_zero(&f.expr))
     }
 }
 
@@ -101,8 +111,10 @@ pub struct Derivation {
     /// The symbol table the derived expressions refer to: the model's, followed by the state rates.
     pub syms: Vec<Symbol>,
     pub act: Option<ActDerivation>,
-    /// Non-fatal findings (reference map mismatch...).
+    /// Non-fatal findings (reference map mismatch, not minimum phase...).
     pub warnings: Vec<Diagnostic>,
+    /// The zero dynamics at the output reference ([`crate::zero_dynamics`]).
+    pub zero_dynamics: crate::zero_dynamics::Analysis,
 }
 
 /// Largest expression (tree nodes) whose unused states [`Ctx::without_unused_states`] looks for: the tri-rotor's b entries have a few hundred.
@@ -360,10 +372,12 @@ impl<'a> Ctx<'a> {
                     if let Some(f) = factors.iter_mut().find(|f| f.expr == e) {
                         f.exponent += p;
                     } else {
+                        let scale = self.typical_size(&e);
                         factors.push(Factor {
                             expr: e,
                             exponent: p,
                             depends_on_state,
+                            scale,
                         });
                     }
                 }
@@ -376,6 +390,22 @@ impl<'a> Ctx<'a> {
             coefficient,
             factors,
         })
+    }
+
+    /// Root mean square of an expression over the probe points (finite values only), 1 when none is finite and nonzero.
+    fn typical_size(&self, e: &Expr) -> f64 {
+        let vals: Vec<f64> = self
+            .points
+            .iter()
+            .map(|p| e.eval(p))
+            .filter(|v| v.is_finite())
+            .collect();
+        let rms = (vals.iter().map(|v| v * v).sum::<f64>() / vals.len().max(1) as f64).sqrt();
+        if rms.is_finite() && rms > 0.0 {
+            rms
+        } else {
+            1.0
+        }
     }
 
     /// The value of an expression that is the same at every probe point, if it is.
@@ -712,7 +742,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
         None => None,
         Some(a) => Some(derive_actuated(&c, m, a, &f, &g, &plant, &mut warnings)?),
     };
-    Ok(Derivation {
+    let mut d = Derivation {
         f,
         g,
         h,
@@ -723,7 +753,12 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
         syms,
         act,
         warnings,
-    })
+        zero_dynamics: Default::default(),
+    };
+    let (zd, zd_warnings) = crate::zero_dynamics::of_model(m, &d);
+    d.zero_dynamics = zd;
+    d.warnings.extend(zd_warnings);
+    Ok(d)
 }
 
 /// The actuator subsystem, the full system (plant plus actuators), N, C1 and C2, and the reference map of a model with actuators.

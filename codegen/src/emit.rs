@@ -768,35 +768,115 @@ fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
     } else {
         "[`feedlin_model::SINGULARITY_TOLERANCE`]".to_string()
     };
+    // Where det beta has state-dependent factors, the guard also checks them: the pivot ratio of a 1 x 1 or (permuted) diagonal beta is 1 however close to singular it is.
+    let guarded = crate::plan::has_factor_margin(d, s);
+    let fm = format_ident!("{}singular_factor_margin", s.prefix());
+    let guard = if guarded {
+        quote! {
+            let fm = #fm(#(#names),*);
+            if fm < #iface SINGULARITY_TOLERANCE {
+                return Err(#iface LawError::Singular { margin: fm });
+            }
+        }
+    } else {
+        quote!()
+    };
+    let refuses = if guarded {
+        format!("the singularity margin (the smaller of beta's LU pivot ratio after row equilibration and [`{fm}`]) is below {tol}")
+    } else {
+        format!("beta is numerically singular (LU pivot ratio after row equilibration below {tol})")
+    };
     match item {
         Item::Law(_) => {
-            let doc = docs(&format!("Feedback-linearising law of the {what}: the input u with beta u = v - b, so that y^(r) = v.\n\nReturns an error instead of NaN where beta is numerically singular (LU pivot ratio below {tol}) or not finite.\n\nSingular set: {sing}.\n\nSource: {}", cx.spec_path));
+            let doc = docs(&format!("Feedback-linearising law of the {what}: the input u with beta u = v - b, so that y^(r) = v.\n\nReturns an error instead of NaN where {refuses}, or anything is not finite.\n\nSingular set: {sing}.\n\nSource: {}", cx.spec_path));
             quote! {
                 #doc
                 pub fn #name(#(#sig,)* v: &#vty) -> Result<#uty, #iface LawError> {
+                    #guard
                     let (b, beta) = #bb(#(#names),*);
                     #solve(&beta, &(v - b))
                 }
             }
         }
         Item::Alpha(_) => {
-            let doc = docs(&format!("alpha = -beta^-1 b of the {what} (the law at v = 0; the paper writes u = alpha + beta^-1 v).\n\nSingular set: {sing}."));
+            let doc = docs(&format!("alpha = -beta^-1 b of the {what} (the law at v = 0; the paper writes u = alpha + beta^-1 v).\n\nReturns an error where {refuses}.\n\nSingular set: {sing}."));
             quote! {
                 #doc
                 pub fn #name(#(#sig),*) -> Result<#uty, #iface LawError> {
+                    #guard
                     let (b, beta) = #bb(#(#names),*);
                     #solve(&beta, &(-b))
                 }
             }
         }
         _ => {
-            let doc = docs(&format!("Scale-free distance of the {what}'s beta from singularity: smallest over largest LU pivot magnitude of the row-equilibrated beta (0 when singular).\n\nSingular set: {sing}."));
+            let (doc, body) = if guarded {
+                (
+                    format!("Scale-free distance of the {what}'s beta from singularity, in [0, 1]: the smaller of the LU pivot ratio of the row-equilibrated beta and [`{fm}`] (0 when singular). The laws refuse below {tol}.\n\nSingular set: {sing}."),
+                    quote! {
+                        let pivot = #iface margin(&#bb(#(#names),*).1);
+                        let fm = #fm(#(#names),*);
+                        if fm < pivot { fm } else { pivot }
+                    },
+                )
+            } else {
+                (
+                    format!("Scale-free distance of the {what}'s beta from singularity: smallest over largest LU pivot magnitude of the row-equilibrated beta (0 when singular). The laws refuse below {tol}.\n\nSingular set: {sing}."),
+                    quote!(#iface margin(&#bb(#(#names),*).1)),
+                )
+            };
+            let doc = docs(&doc);
             quote! {
                 #doc
                 pub fn #name(#(#sig),*) -> #ft {
-                    #iface margin(&#bb(#(#names),*).1)
+                    #body
                 }
             }
+        }
+    }
+}
+
+/// The factor margin of one system: min over det beta's vanishing factors (positive exponent, state-dependent) of |factor| / its typical size, capped at 1.
+fn factor_margin_item(cx: &Cx, d: &Derivation, s: System, l: &Lowered) -> TokenStream {
+    let det = &linearisation(d, s).expect("planned").det;
+    let (dag, roots) = (&l.dag, &l.roots);
+    let used = used_args(dag, roots, cx.syms);
+    let (stmts, outs) = cx.lower(dag, roots);
+    let params = cx.params(&system_args(s), &used);
+    let id = format_ident!("{}singular_factor_margin", s.prefix());
+    let ft = &cx.ft;
+    let list: Vec<String> = det
+        .singular_factors()
+        .map(|f| format!("`{}` (typical size {:.4e})", crate::pretty::pretty(&f.expr, cx.syms, 120), f.scale))
+        .collect();
+    let checks = det.singular_factors().zip(&outs).map(|(f, o)| {
+        let inv = lit(1.0 / f.scale);
+        quote! {
+            let a = (#o).abs() * #inv;
+            // A NaN factor counts as singular.
+            if a < m || a.is_nan() {
+                m = a;
+            }
+        }
+    });
+    let one = lit(1.0);
+    let zero = lit(0.0);
+    let doc = docs(&format!(
+        "Singularity guard of the {}'s laws, in [0, 1]: the smallest |f_k(x)| / s_k over the state-dependent factors f_k of det beta with positive exponent, \
+         each relative to its typical size s_k (its root mean square over the generator's probe points: states within +-[0.3, 1.5] in spec units, parameters within 40 % of their defaults), capped at 1; 0 where a factor is not finite.\n\n\
+         Factors: {}.\n\nA factor margin of 1e-12 means a factor is 1e-12 of its typical size: the law's input grows like its reciprocal.\n\nSource: {}",
+        describe(s),
+        list.join(", "),
+        cx.spec_path
+    ));
+    quote! {
+        #doc
+        #[inline]
+        pub fn #id(#(#params),*) -> #ft {
+            #stmts
+            let mut m = #one;
+            #(#checks)*
+            if m.is_nan() { #zero } else { m }
         }
     }
 }
@@ -879,9 +959,11 @@ fn table_entry(
                 format!("determinant of the {what}'s decoupling matrix"),
             )
         }
-        Item::BBeta(_) | Item::BBetaUDot | Item::BBetaRates | Item::ReferenceWithJacobian => {
-            return None
-        }
+        Item::BBeta(_)
+        | Item::BBetaUDot
+        | Item::BBetaRates
+        | Item::ReferenceWithJacobian
+        | Item::FactorMargin(_) => return None,
     };
     let len = rows * cols;
     let arm = match item {
@@ -1106,7 +1188,7 @@ fn support_items(cx: &Cx) -> TokenStream {
         impl core::fmt::Display for LawError {
             fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
                 match self {
-                    LawError::Singular { margin } => write!(f, "decoupling matrix is singular here (pivot ratio {margin:e} < {SINGULARITY_TOLERANCE:e})"),
+                    LawError::Singular { margin } => write!(f, "decoupling matrix is singular here (singularity margin {margin:e} < {SINGULARITY_TOLERANCE:e})"),
                     LawError::NonFinite => write!(f, "b or beta is not finite here"),
                 }
             }
@@ -1198,6 +1280,10 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
         text(System::Full, det_text),
         text(System::Full, singular_set),
     );
+    let (plant_undef, full_undef) = (
+        text(System::Plant, crate::plan::undefined_where),
+        text(System::Full, crate::plan::undefined_where),
+    );
     let zd = n(d.plant.zero_dynamics_dim());
     let zdf = n(d.act.as_ref().map_or(0, |a| a.full.zero_dynamics_dim()));
     let pdef: Vec<TokenStream> = m.params.iter().map(|&k| lit(m.syms[k].default)).collect();
@@ -1237,6 +1323,10 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
             singular_set: #plant_sing,
             full_det_beta_factored: #full_det,
             full_singular_set: #full_sing,
+            undefined_where: #plant_undef,
+            full_undefined_where: #full_undef,
+            report_text: REPORT_TEXT,
+            report_json: REPORT_JSON,
             functions: &[#(#infos),*],
             checks: &[#(#checks),*],
             actuator_limits: &[#(#limits),*],
@@ -1301,7 +1391,7 @@ fn module_doc(m: &Model, d: &Derivation, syms: &[Symbol], spec_path: &str) -> St
         None => String::new(),
     };
     format!(
-        "Model `{}` generated from `{spec_path}`.\n\n{}\n\n- states ({}): {}\n- inputs ({}): {}\n- outputs: {outs}\n- parameters: {params}\n- relative degrees {:?}, zero dynamics of dimension {}\n- det beta = {}\n- singular set of the plant law: {}{actuators}",
+        "Model `{}` generated from `{spec_path}`.\n\n{}\n\n- states ({}): {}\n- inputs ({}): {}\n- outputs: {outs}\n- parameters: {params}\n- relative degrees {:?}, zero dynamics of dimension {}: {}\n- det beta = {}\n- singular set of the plant law: {}{}{actuators}",
         m.name,
         m.doc,
         m.states.len(),
@@ -1310,8 +1400,13 @@ fn module_doc(m: &Model, d: &Derivation, syms: &[Symbol], spec_path: &str) -> St
         list(&inn, &ind),
         d.plant.r,
         d.plant.zero_dynamics_dim(),
+        d.zero_dynamics.plant.verdict(),
         det_text(&d.plant.det, syms),
         singular_set(&d.plant.det, syms),
+        match crate::plan::undefined_where(&d.plant.det, syms) {
+            u if u.is_empty() => String::new(),
+            u => format!("\n- undefined where {u} (a factor of det beta's denominator)"),
+        },
     )
 }
 
@@ -1365,10 +1460,12 @@ pub fn emit(
             (Item::BBetaRates, Some(l)) => b_beta_rates_item(&cx, l),
             (Item::ReferenceWithJacobian, Some(l)) => reference_with_jacobian_item(&cx, l),
             (Item::Det(s), Some(l)) => det_item(&cx, d, *s, l),
+            (Item::FactorMargin(s), Some(l)) => factor_margin_item(&cx, d, *s, l),
             (law, _) => law_item(&cx, d, law),
         });
     }
     items.extend(solve_items(&cx, d, plan));
+    items.push(zero_dynamics_items(&cx, d));
     let module_doc = module_doc(m, d, &d.syms, spec_path);
     let has_model = !self_contained;
     if has_model {
@@ -1378,6 +1475,60 @@ pub fn emit(
         tokens: quote!(#(#items)*),
         module_doc,
         has_model,
+    }
+}
+
+/// The plant's zero-dynamics vector field in its complementary coordinates (models with zero dynamics whose coordinates were found).
+fn zero_dynamics_items(cx: &Cx, d: &Derivation) -> TokenStream {
+    let zd = &d.zero_dynamics.plant;
+    if zd.dimension == 0 || zd.coordinates.is_empty() {
+        return quote!();
+    }
+    let m = cx.m;
+    let idx: Vec<Literal> = zd
+        .coordinates
+        .iter()
+        .filter_map(|c| m.states.iter().position(|&k| m.sym_name(k) == c))
+        .map(Literal::usize_unsuffixed)
+        .collect();
+    let k = Literal::usize_unsuffixed(idx.len());
+    let names = &zd.coordinates;
+    let (vx, vk) = (cx.vector(quote!(NX)), cx.vector(quote!(#k)));
+    let iface = &cx.iface;
+    let coords_doc = docs(&format!(
+        "The states completing the normal-form coordinates T(x) to a local diffeomorphism at the zero dynamics' equilibrium: eta = ({}).",
+        names.join(", ")
+    ));
+    let doc = docs(&format!(
+        "Zero dynamics of the plant: eta' for eta = ({}), under the law at v = 0 (u = alpha(x), so y^(r) = 0), i.e. the selected rows of f(x) + G(x) alpha(x). \
+         On the manifold T(x) = T_ref (outputs held at a constant reference) this is eta' = q(T_ref, eta), the internal dynamics the law leaves free.\n\n\
+         At the reference {}: {}.\n\nReturns an error where alpha does (the singular set).\n\nSource: {}",
+        names.join(", "),
+        zd.reference.iter().map(|(n, v)| format!("{n} = {v}")).collect::<Vec<_>>().join(", "),
+        zd.verdict(),
+        cx.spec_path
+    ));
+    quote! {
+        #coords_doc
+        pub const ZERO_DYNAMICS_COORDINATES: [&str; #k] = [#(#names),*];
+        #doc
+        pub fn zero_dynamics(x: &#vx, p: &Params) -> Result<#vk, #iface LawError> {
+            let u = alpha(x, p)?;
+            let xd = xdot(x, &u, p);
+            Ok(<#vk>::from([#(xd[#idx]),*]))
+        }
+    }
+}
+
+/// The model's report (text and JSON) as constants, so the runtime's `report MODEL` needs no generator.
+pub fn report_items(r: &crate::report::Report) -> TokenStream {
+    let text = r.text();
+    let json = serde_json::to_string_pretty(&r.json()).unwrap_or_default();
+    quote! {
+        /// What `feedlin-codegen report` prints for this spec (relative degrees, zero dynamics, factored determinants, singular sets, operation counts).
+        pub const REPORT_TEXT: &str = #text;
+        /// The same report as JSON (`feedlin-codegen report --json`).
+        pub const REPORT_JSON: &str = #json;
     }
 }
 

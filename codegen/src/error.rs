@@ -221,6 +221,8 @@ pub enum Problem {
     ExtensionAutomaticFails,
     /// Warning: reference(drive(x_a)) differs from the actuator outputs.
     ReferenceNotInverse { worst: f64, name: String },
+    /// Warning: the zero dynamics at the reference have an eigenvalue with positive real part.
+    NotMinimumPhase { system: String, eigenvalue: f64 },
     /// A derived quantity vanishes at every probe point but does not simplify to zero.
     UndecidableZero { expr: String, points: usize },
     /// The symbolic work (nodes, printed size or expansion terms) exceeds the budget.
@@ -288,6 +290,7 @@ impl Problem {
             ExtensionDiffers => "extension_differs",
             ExtensionAutomaticFails => "extension_automatic_fails",
             ReferenceNotInverse { .. } => "reference_not_inverse",
+            NotMinimumPhase { .. } => "not_minimum_phase",
             UndecidableZero { .. } => "undecidable_zero",
             WorkBudget { .. } => "work_budget",
             ConstantOverflow { .. } => "constant_overflow",
@@ -351,6 +354,7 @@ impl fmt::Display for Problem {
             ExtensionDiffers => write!(f, "the stated [extension] differs from the automatic dynamic extension"),
             ExtensionAutomaticFails => write!(f, "the automatic dynamic extension does not succeed on this plant; the stated [extension] is used"),
             ReferenceNotInverse { worst, name } => write!(f, "reference map is not the inverse of the drive map: worst relative mismatch {worst:.3e} in `{name}`"),
+            NotMinimumPhase { system, eigenvalue } => write!(f, "the {system} is not minimum phase: its zero dynamics at the reference have an eigenvalue with real part {eigenvalue:.4}"),
             UndecidableZero { expr, points } => write!(f, "cannot decide whether `{expr}` is identically zero: it vanishes at {points} random points but does not simplify to 0"),
             WorkBudget { detail } => write!(f, "the symbolic derivation of this entry exceeds the work budget: {detail}"),
             ConstantOverflow { value } => write!(f, "a constant of the derivation does not fit an f64 ({value}): the spec's numbers are too large or too small"),

@@ -51,6 +51,22 @@ impl Func {
         }
     }
 
+    /// The derivative of the function at x.
+    fn slope(self, x: f64) -> f64 {
+        match self {
+            Func::Sin => x.cos(),
+            Func::Cos => -x.sin(),
+            Func::Tan => 1.0 + x.tan() * x.tan(),
+            Func::Exp => x.exp(),
+            Func::Log => 1.0 / x,
+            Func::Sqrt => 0.5 / x.sqrt(),
+            Func::Atan => 1.0 / (1.0 + x * x),
+            Func::Sinh => x.cosh(),
+            Func::Cosh => x.sinh(),
+            Func::Tanh => 1.0 - x.tanh() * x.tanh(),
+        }
+    }
+
     fn apply(self, x: f64) -> f64 {
         match self {
             Func::Sin => x.sin(),
@@ -173,6 +189,51 @@ impl Expr {
                 let (av, _) = a.eval_scaled(vals);
                 let v = f.apply(av);
                 (v, v.abs())
+            }
+        }
+    }
+
+    /// Value and directional derivative (forward mode): `dvals[k]` is the tangent of symbol k. Exact up to rounding, for the
+    /// generator's numeric analyses (zero dynamics), where finite differences would split repeated eigenvalues.
+    pub fn eval_tangent(&self, vals: &[f64], dvals: &[f64]) -> (f64, f64) {
+        match self {
+            Expr::Num(v, _) => (*v, 0.0),
+            Expr::Sym(k) => (vals[*k], dvals[*k]),
+            Expr::Add(ts) => ts.iter().fold((0.0, 0.0), |(v, d), t| {
+                let (tv, td) = t.eval_tangent(vals, dvals);
+                (v + tv, d + td)
+            }),
+            Expr::Mul(ts) => ts.iter().fold((1.0, 0.0), |(v, d), t| {
+                let (tv, td) = t.eval_tangent(vals, dvals);
+                (v * tv, d * tv + v * td)
+            }),
+            Expr::Neg(a) => {
+                let (v, d) = a.eval_tangent(vals, dvals);
+                (-v, -d)
+            }
+            Expr::Div(a, b) => {
+                let (av, ad) = a.eval_tangent(vals, dvals);
+                let (bv, bd) = b.eval_tangent(vals, dvals);
+                (av / bv, (ad * bv - av * bd) / (bv * bv))
+            }
+            Expr::Pow(a, b) => {
+                let (av, ad) = a.eval_tangent(vals, dvals);
+                let (bv, bd) = b.eval_tangent(vals, dvals);
+                let v = powf(av, bv);
+                let d = if bd == 0.0 {
+                    if ad == 0.0 {
+                        0.0
+                    } else {
+                        bv * powf(av, bv - 1.0) * ad
+                    }
+                } else {
+                    v * (bd * av.ln() + bv * ad / av)
+                };
+                (v, d)
+            }
+            Expr::Call(f, a) => {
+                let (av, ad) = a.eval_tangent(vals, dvals);
+                (f.apply(av), f.slope(av) * ad)
             }
         }
     }

@@ -44,6 +44,7 @@ pub mod report;
 pub mod spec;
 pub mod sym;
 pub mod zero;
+pub mod zero_dynamics;
 
 pub use builder::Builder;
 pub use emit::{Float, Options};
@@ -101,17 +102,19 @@ pub fn generate_with(
     let plan = plan::plan(&model, &d);
     // The path is the user's: generated comments and strings get it with anything unprintable escaped.
     let shown = ident::printable(display_path, false);
-    let ((ops, emitted), code) = stage.lower_and_emit(|| {
+    let ((report, emitted), code) = stage.lower_and_emit(|| {
         let lowered = lower::lower(&model, &d, &plan);
+        let mut report = report::Report::new(&model, &d, &lowered.ops());
+        report.extension = extension;
         let mut emitted = emit::emit(&model, &d, &plan, &lowered, &shown, &spec_hash(text), opts);
-        if let Some(x) = &extension {
+        if let Some(x) = &report.extension {
             emitted.tokens.extend(emit_extension::tokens(x, &shown));
         }
+        // The report rides along in the module, so `feedlin report MODEL` needs no generator (and no symbolica) at run time.
+        emitted.tokens.extend(emit::report_items(&report));
         let code = render::render(&shown, &emitted.tokens);
-        ((lowered.ops(), emitted), code)
+        ((report, emitted), code)
     })?;
-    let mut report = report::Report::new(&model, &d, &ops);
-    report.extension = extension;
     Ok(Generated {
         name: model.name.clone(),
         module_doc: emitted.module_doc,

@@ -41,6 +41,7 @@ pub fn lower<'p>(m: &Model, d: &Derivation, plan: &'p Plan) -> LoweredPlan<'p> {
                 Item::BBetaRates => Some(b_beta_rates(m, d)),
                 Item::ReferenceWithJacobian => Some(reference_with_jacobian(d)),
                 Item::Det(s) => Some(det(d, *s)),
+                Item::FactorMargin(s) => Some(factors(d, *s)),
                 Item::Law(_) | Item::Alpha(_) | Item::Margin(_) => None,
             };
             (item, lowered)
@@ -94,6 +95,18 @@ fn det(d: &Derivation, s: System) -> Lowered {
         feedlin_model::Function::DetBeta(s).name(),
         tree_op_count(&det.expr),
         from_exprs(std::iter::once(&e)),
+    )
+}
+
+/// The singular factors of one system's det beta, one root each (the guard of its laws).
+fn factors(d: &Derivation, s: System) -> Lowered {
+    let det = &linearisation(d, s).expect("planned").det;
+    let exprs: Vec<&crate::expr::Expr> = det.singular_factors().map(|f| &f.expr).collect();
+    let name = format!("{}singular_factor_margin", s.prefix());
+    counted(
+        &name,
+        exprs.iter().map(|e| tree_op_count(e)).sum(),
+        from_exprs(exprs.into_iter()),
     )
 }
 

@@ -28,6 +28,8 @@ pub enum Item {
     Margin(System),
     /// det beta of one system from its factored form.
     Det(System),
+    /// The smallest |factor| / scale over the state-dependent factors of det beta with positive exponent (typed only; systems that have such factors; the laws' guard).
+    FactorMargin(System),
 }
 
 impl Item {
@@ -38,6 +40,7 @@ impl Item {
             Item::BBeta(_) | Item::BBetaUDot | Item::BBetaRates | Item::ReferenceWithJacobian => {
                 return None
             }
+            Item::FactorMargin(_) => return None,
             Item::Law(s) => Function::Law(*s),
             Item::Alpha(s) => Function::Alpha(*s),
             Item::Margin(s) => Function::SingularityMargin(*s),
@@ -99,6 +102,9 @@ pub fn plan(m: &Model, d: &Derivation) -> Plan {
                     items.push(Item::ReferenceWithJacobian);
                 }
             }
+        }
+        if has_factor_margin(d, s) {
+            items.push(Item::FactorMargin(s));
         }
         items.extend([Item::Law(s), Item::Alpha(s), Item::Margin(s)]);
     }
@@ -588,27 +594,59 @@ pub fn singular_set(det: &Det, syms: &[Symbol]) -> String {
         .map(|f| format!("{} = 0", pretty::pretty(&f.expr, syms, 120)))
         .collect();
     if parts.is_empty() {
-        "never singular (no state-dependent factor of det beta can vanish; parameter factors must be nonzero)".into()
+        "never singular (no state-dependent factor of det beta with positive exponent can vanish; parameter factors must be nonzero)".into()
     } else {
         parts.join(" or ")
     }
 }
 
-/// Factored determinant as text.
+/// Where det beta is undefined (a state-dependent factor of its denominator vanishes), or the empty string when nowhere.
+pub fn undefined_where(det: &Det, syms: &[Symbol]) -> String {
+    det.undefined_factors()
+        .map(|f| format!("{} = 0", pretty::pretty(&f.expr, syms, 120)))
+        .collect::<Vec<_>>()
+        .join(" or ")
+}
+
+/// True when a system's det beta has a state-dependent factor with positive exponent, so its laws guard with [`Item::FactorMargin`].
+pub fn has_factor_margin(d: &Derivation, s: System) -> bool {
+    linearisation(d, s).is_some_and(|fl| fl.det.singular_factors().next().is_some())
+}
+
+/// Factored determinant as people write it: the coefficient (left out when 1), the numerator's factors side by side, then `/` and the denominator's,
+/// e.g. `2 B r dtheta` or `-cos(theta) / (l (M + m*sin(theta)^2))`.
 pub fn det_text(det: &Det, syms: &[Symbol]) -> String {
-    let mut s = format!("{:e}", det.coefficient);
-    for f in &det.factors {
-        let t = pretty::pretty(&f.expr, syms, 120);
-        let t = if matches!(f.expr, Expr::Sym(_) | Expr::Call(..)) {
+    let show = |e: &Expr, power: i64| {
+        let t = pretty::pretty(e, syms, 120);
+        let t = if matches!(e, Expr::Sym(_) | Expr::Call(..)) {
             t
         } else {
             format!("({t})")
         };
-        if f.exponent == 1 {
-            s.push_str(&format!(" * {t}"));
+        if power == 1 {
+            t
         } else {
-            s.push_str(&format!(" * {t}^{}", f.exponent));
+            format!("{t}^{power}")
         }
+    };
+    let num: Vec<String> = det.factors.iter().filter(|f| f.exponent > 0).map(|f| show(&f.expr, f.exponent)).collect();
+    let den: Vec<String> = det.factors.iter().filter(|f| f.exponent < 0).map(|f| show(&f.expr, -f.exponent)).collect();
+    let c = det.coefficient;
+    let coef = format!("{}", c.abs());
+    let mut s = String::new();
+    if c < 0.0 {
+        s.push('-');
+    }
+    let mut top = vec![];
+    if c.abs() != 1.0 || num.is_empty() {
+        top.push(coef);
+    }
+    top.extend(num);
+    s.push_str(&top.join(" "));
+    match den.len() {
+        0 => {}
+        1 => s.push_str(&format!(" / {}", den[0])),
+        _ => s.push_str(&format!(" / ({})", den.join(" "))),
     }
     s
 }

@@ -3,7 +3,8 @@
 use crate::derive::{Derivation, Fl};
 use crate::model::Model;
 use crate::optimize::OpCount;
-use crate::plan::{det_text, singular_set};
+use crate::plan::{det_text, singular_set, undefined_where};
+use crate::zero_dynamics::ZeroDynamics;
 use serde_json::{json, Value};
 
 /// The facts of one linearisation.
@@ -12,7 +13,11 @@ pub struct SystemReport {
     pub zero_dynamics_dim: usize,
     pub det_factored: String,
     pub singular_set: String,
+    /// Where det beta is undefined (a denominator factor vanishes); empty when nowhere.
+    pub undefined_where: String,
     pub factors: Vec<(String, i64, bool)>,
+    /// The zero dynamics at the reference (plant and full system; the actuator subsystem has none analysed).
+    pub zero_dynamics: Option<ZeroDynamics>,
 }
 
 /// The report of one model.
@@ -27,8 +32,10 @@ pub struct Report {
     pub extension: Option<crate::extend::Extension>,
 }
 
-fn system(fl: &Fl, m: &Model) -> SystemReport {
+fn system(fl: &Fl, m: &Model, zd: Option<&ZeroDynamics>) -> SystemReport {
     SystemReport {
+        zero_dynamics: zd.cloned(),
+        undefined_where: undefined_where(&fl.det, &m.syms),
         relative_degrees: fl.r.clone(),
         zero_dynamics_dim: fl.zero_dynamics_dim(),
         det_factored: det_text(&fl.det, &m.syms),
@@ -53,9 +60,12 @@ impl Report {
     pub fn new(m: &Model, d: &Derivation, ops: &[OpCount]) -> Report {
         Report {
             name: m.name.clone(),
-            plant: system(&d.plant, m),
-            actuators: d.act.as_ref().map(|a| system(&a.act, m)),
-            full: d.act.as_ref().map(|a| system(&a.full, m)),
+            plant: system(&d.plant, m, Some(&d.zero_dynamics.plant)),
+            actuators: d.act.as_ref().map(|a| system(&a.act, m, None)),
+            full: d
+                .act
+                .as_ref()
+                .map(|a| system(&a.full, m, d.zero_dynamics.full.as_ref())),
             c1c2: d.act.as_ref().is_some_and(|a| a.c1c2.is_some()),
             ops: ops
                 .iter()
@@ -72,7 +82,14 @@ impl Report {
             s.push_str(&extension_text(x));
         }
         let sys = |s: &mut String, title: &str, r: &SystemReport| {
-            s.push_str(&format!("\n{title}\n  relative degrees: {:?}\n  zero dynamics dimension: {}\n  det beta = {}\n  singular set: {}\n", r.relative_degrees, r.zero_dynamics_dim, r.det_factored, r.singular_set));
+            s.push_str(&format!("\n{title}\n  relative degrees: {:?}\n  zero dynamics dimension: {}\n", r.relative_degrees, r.zero_dynamics_dim));
+            if let Some(z) = &r.zero_dynamics {
+                s.push_str(&format!("  zero dynamics: {}\n", z.verdict()));
+            }
+            s.push_str(&format!("  det beta = {}\n  singular set: {}\n", r.det_factored, r.singular_set));
+            if !r.undefined_where.is_empty() {
+                s.push_str(&format!("  undefined where: {} (a factor of det beta's denominator: beta is not finite there)\n", r.undefined_where));
+            }
         };
         sys(
             &mut s,
@@ -112,7 +129,9 @@ impl Report {
                 "zero_dynamics_dim": r.zero_dynamics_dim,
                 "det_beta_factored": r.det_factored,
                 "singular_set": r.singular_set,
+                "undefined_where": r.undefined_where,
                 "factors": r.factors.iter().map(|(e, p, s)| json!({"factor": e, "exponent": p, "depends_on_state": s})).collect::<Vec<_>>(),
+                "zero_dynamics": r.zero_dynamics.as_ref().map(ZeroDynamics::json),
             })
         };
         let mut v = json!({

@@ -79,6 +79,15 @@ fn lock_path() -> std::path::PathBuf {
     dir.join("feedlin-symbolica.lock")
 }
 
+/// symbolica's 15-line restricted-mode notice is replaced by one line of ours, before its first use in this process: projects built on
+/// symbolica set `SYMBOLICA_HIDE_BANNER` for their own process, and the terms still reach the user.
+fn quiet_banner() {
+    if std::env::var_os("SYMBOLICA_LICENSE").is_none() {
+        std::env::set_var("SYMBOLICA_HIDE_BANNER", "1");
+        eprintln!("note: feedlin's generator uses symbolica unlicensed (non-commercial use only, one symbolica thread at a time); set SYMBOLICA_LICENSE for a licensed instance");
+    }
+}
+
 impl Cas {
     /// Waits until this process may use symbolica, then returns the token.
     /// Threads of one process must use symbolica one after another (the test harness with one test thread does), never at the same time.
@@ -98,6 +107,7 @@ impl Cas {
             f.lock()
                 .map_err(|e| format!("cannot lock {}: {e}", path.display()))?;
             *guard = Some(f);
+            quiet_banner();
         }
         Ok(Cas { _private: () })
     }

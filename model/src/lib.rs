@@ -21,7 +21,8 @@ use core::fmt;
 /// Why a generated function could not be evaluated.
 #[derive(Clone, Debug, PartialEq)]
 pub enum LawError {
-    /// The decoupling matrix is numerically singular here; `margin` is its pivot ratio.
+    /// The decoupling matrix is numerically singular here; `margin` is the scale-free singularity margin that fell below the tolerance: beta's
+    /// LU pivot ratio after row equilibration, or, where det beta has state-dependent factors, the smallest |factor| / its typical size.
     Singular { margin: f64 },
     /// Some entry of b or beta is not finite (the state is on the singular set of the expressions themselves).
     NonFinite,
@@ -40,7 +41,7 @@ pub enum LawError {
 impl fmt::Display for LawError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            LawError::Singular { margin } => write!(f, "decoupling matrix is singular here (pivot ratio {margin:.3e} < {SINGULARITY_TOLERANCE:e})"),
+            LawError::Singular { margin } => write!(f, "decoupling matrix is singular here (singularity margin {margin:.3e} < {SINGULARITY_TOLERANCE:e})"),
             LawError::NonFinite => write!(f, "b or beta is not finite here"),
             LawError::UnknownFunction(i) => write!(f, "no generated function with index {i}"),
             LawError::Missing(id) => write!(f, "this model has no function `{}`", id.name()),
@@ -177,6 +178,14 @@ pub struct ModelInfo {
     pub singular_set: &'static str,
     pub full_det_beta_factored: &'static str,
     pub full_singular_set: &'static str,
+    /// Where the plant's det beta is undefined (a factor of its denominator vanishes); empty when nowhere.
+    pub undefined_where: &'static str,
+    /// The same for the full system; empty without actuators.
+    pub full_undefined_where: &'static str,
+    /// The generator's report of this model (`feedlin-codegen report`), embedded at build time.
+    pub report_text: &'static str,
+    /// The same report as JSON (`report --json`).
+    pub report_json: &'static str,
     pub functions: &'static [FnInfo],
     pub checks: &'static [Check],
     /// The spec's `[actuators.limits]`, in file order (empty without).

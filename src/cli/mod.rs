@@ -1,4 +1,4 @@
-//! The `feedlin` command line for any list of models: `models`, `eval`, `verify`, `simulate`, `sweep`, `completions` (DESIGN.md sections 4 and 4b).
+//! The `feedlin` command line for any list of models: `models`, `eval`, `report`, `verify`, `simulate`, `sweep`, `completions` (DESIGN.md sections 4 and 4b).
 //!
 //! `feedlin`'s own binary is `fn main() -> ExitCode { feedlin::cli::main(feedlin::MODELS) }`; a downstream crate calls the same function with its own models
 //! and gets the same commands, flags, JSON and exit codes, under its own program name.
@@ -10,6 +10,7 @@
 mod eval;
 mod models;
 mod record;
+mod report;
 mod simulate;
 mod sweep;
 mod values;
@@ -38,6 +39,8 @@ enum Command {
     Models(models::ModelsArgs),
     /// Evaluate b, beta, det beta (and the full system's b_f, beta_f, N, C1, C2) at a point, as one JSON object
     Eval(eval::EvalArgs),
+    /// The generator's report of a model (relative degrees, zero dynamics, determinants, singular sets, operation counts), embedded at build time
+    Report(report::ReportArgs),
     /// Check every generated function against central finite differences at random states (exit 1 on any failure)
     Verify(verify::VerifyArgs),
     /// Simulate one of the paper's cases (1-4), or all of them: CSV, figure, summary.json and a one-line JSON summary
@@ -119,6 +122,7 @@ fn examples(name: &str, m: &str) -> Vec<(&'static str, String)> {
         ("models", format!("Examples:\n  {name} models\n  {name} models --json")),
         ("eval", format!("Examples:\n  {name} eval {m} --at point.json\n\nPOINT.json: {{\"states\": {{...}} or [...], \"actuator_states\": {{...}} or [...], \"parameters\": {{...}}}}, by name or in spec order; parameters default to the spec's values.")),
         ("verify", format!("Examples:\n  {name} verify\n  {name} verify {m} --json")),
+        ("report", format!("Examples:\n  {name} report {m}\n  {name} report {m} --json")),
         ("simulate", format!("Examples:\n  {name} simulate {m} --case 3 --out-dir out/\n  {name} simulate {m} --all --out-dir out/ --format png\n  {name} simulate {m} --case 1 --t-end 5 --param NAME=VALUE --out-dir out/\n\nWrites CASE.csv, CASE.svg (or .png), CASE.json and summary.json (the run record: configuration and summary) into the folder;\nthe last stdout line is the one-line JSON summary. `command` in summary.json repeats the run.")),
         ("sweep", format!("Examples:\n  {name} sweep {m} --out-dir out/\n  {name} sweep {m} --out-dir out/ --t-end 10 --json")),
         ("completions", format!("Examples:\n  {name} completions bash > ~/.local/share/bash-completion/completions/{name}\n  {name} completions zsh > ~/.zfunc/_{name}\n  {name} completions fish > ~/.config/fish/completions/{name}.fish")),
@@ -155,6 +159,7 @@ where
         Command::Models(a) => ("models", models::run(models, &a)),
         Command::Eval(a) => ("eval", eval::run(models, &a)),
         Command::Verify(a) => ("verify", verify::run(models, &a)),
+        Command::Report(a) => ("report", report::run(models, &a)),
         Command::Simulate(a) => ("simulate", simulate::run(models, &name, &a)),
         Command::Sweep(a) => ("sweep", sweep::run(models, &name, &a)),
         Command::Completions { shell } => {

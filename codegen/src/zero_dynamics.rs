@@ -1,0 +1,470 @@
+//! Zero dynamics of a linearisation at the output reference, numerically: the equilibrium, complementary coordinates, the eigenvalues of the linearisation and the minimum-phase verdict.
+//!
+//! Where the relative degrees sum to less than the state dimension, y = y_ref held exactly leaves k = n - sum r states free: the zero dynamics
+//! (Isidori, Nonlinear Control Systems, 3rd ed., section 4.3). Their stability decides whether the exact law is usable at all (a non-minimum-phase
+//! plant tracks its outputs while an internal state runs away), so the generator analyses them for every spec:
+//! 1. the equilibrium: (x*, u*) with F(x*) + G(x*) u* = 0 and h(x*) = y_ref, by Levenberg-Marquardt from the scenario's trim or initial state
+//!    ("none found" is an answer: the cart-pole cannot hold its pole at a nonzero angle);
+//! 2. coordinates eta that complete the normal form: the first states (in spec order) whose unit rows make [dT/dx; d eta/dx] nonsingular at x*
+//!    (a local diffeomorphism there; reported when none exists);
+//! 3. the linearisation of eta' = q(0, eta): the closed loop x' = F + G alpha (alpha = -beta^-1 b, so y^(r) = 0) restricted to the manifold
+//!    T(x) = T(x*), whose tangent is d x / d eta = [dT/dx; P]^-1 [0; I]; Jacobians are exact (forward mode on the expressions), not finite
+//!    differences, so a double zero eigenvalue does not split into a spurious pair;
+//! 4. the verdict: minimum phase when every eigenvalue has real part below -tol, not minimum phase when one is above tol, otherwise marginal
+//!    (null: decided by higher-order terms, not by the linearisation); tol = 1e-6 max(1, |A|_F).
+
+use crate::derive::{Derivation, Fl, Term};
+use crate::expr::{Expr, SymId};
+use crate::model::Model;
+use nalgebra::{DMatrix, DVector};
+use serde_json::{json, Value};
+
+/// What the analysis found for one system.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ZeroDynamics {
+    /// k = n - sum of the relative degrees.
+    pub dimension: usize,
+    /// The output reference the analysis holds (output name, value).
+    pub reference: Vec<(String, f64)>,
+    /// The equilibrium (state name, value), when one was found.
+    pub equilibrium: Option<Vec<(String, f64)>>,
+    /// The states chosen as the complementary coordinates eta.
+    pub coordinates: Vec<String>,
+    /// Eigenvalues (re, im) of the zero dynamics' linearisation at the equilibrium, sorted by real part.
+    pub eigenvalues: Vec<(f64, f64)>,
+    /// Minimum phase (true), not (false), or undecided by the linearisation (None).
+    pub minimum_phase: Option<bool>,
+    /// Why the verdict is undecided or what it rests on, for people.
+    pub note: String,
+}
+
+impl ZeroDynamics {
+    /// The `zero_dynamics` object of `report --json` (DESIGN.md section 4c).
+    pub fn json(&self) -> Value {
+        json!({
+            "dimension": self.dimension,
+            "reference": self.reference.iter().map(|(n, v)| (n.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+            "equilibrium": self.equilibrium.as_ref().map(|e| e.iter().map(|(n, v)| (n.clone(), json!(v))).collect::<serde_json::Map<_, _>>()),
+            "coordinates": self.coordinates,
+            "eigenvalues": self.eigenvalues.iter().map(|&(re, im)| json!([re, im])).collect::<Vec<_>>(),
+            "minimum_phase": self.minimum_phase,
+            "note": self.note,
+        })
+    }
+
+    /// One line for people: the verdict and what it rests on.
+    pub fn verdict(&self) -> String {
+        let v = match self.minimum_phase {
+            Some(true) if self.dimension == 0 => "none (the outputs account for every state)",
+            Some(true) => "minimum phase",
+            Some(false) => "NOT minimum phase",
+            None => "undecided (marginal or not analysable)",
+        };
+        if self.dimension == 0 {
+            return v.to_string();
+        }
+        let eig: Vec<String> = self
+            .eigenvalues
+            .iter()
+            .map(|&(re, im)| {
+                if im == 0.0 {
+                    format!("{re:.4}")
+                } else {
+                    format!("{re:.4}{:+.4}i", im)
+                }
+            })
+            .collect();
+        let eq = match &self.equilibrium {
+            Some(e) => e
+                .iter()
+                .map(|(n, v)| format!("{n} = {v:.6}"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            None => "none found".into(),
+        };
+        format!(
+            "{v}; eta = ({}); equilibrium {eq}; eigenvalues [{}]; {}",
+            self.coordinates.join(", "),
+            eig.join(", "),
+            self.note
+        )
+    }
+}
+
+/// One input-affine system as numbers can see it: x' = F(x) + G(x) u, y = h(x), with its linearisation's T, b and beta.
+pub struct System {
+    pub vars: Vec<SymId>,
+    pub drift: Vec<Expr>,
+    /// `cols[j]` is column j of G.
+    pub cols: Vec<Vec<Expr>>,
+    pub outputs: Vec<Expr>,
+    /// The normal-form coordinates T(x), output by output.
+    pub t: Vec<Expr>,
+    pub b: Vec<Expr>,
+    pub beta: Vec<Vec<Expr>>,
+    /// det beta's vanishing factors (positive exponent, state-dependent) with their typical sizes: a 1 x 1 or diagonal beta near its
+    /// singular set is well conditioned as a matrix, so the factors decide whether a point is singular.
+    pub factors: Vec<(Expr, f64)>,
+    /// n - sum r.
+    pub dim: usize,
+}
+
+fn exprs(ts: &[Term]) -> Vec<Expr> {
+    ts.iter().map(|t| t.expr.clone()).collect()
+}
+
+impl System {
+    fn of(vars: Vec<SymId>, drift: Vec<Expr>, cols: Vec<Vec<Expr>>, outputs: &[Term], fl: &Fl) -> System {
+        System {
+            vars,
+            drift,
+            cols,
+            outputs: exprs(outputs),
+            t: fl.lie.iter().flat_map(|r| exprs(r)).collect(),
+            b: exprs(&fl.b),
+            beta: fl.beta.iter().map(|r| exprs(r)).collect(),
+            factors: fl.det.singular_factors().map(|f| (f.expr.clone(), f.scale)).collect(),
+            dim: fl.zero_dynamics_dim(),
+        }
+    }
+
+    /// The plant of a derivation.
+    pub fn plant(m: &Model, d: &Derivation) -> System {
+        let cols = d.g.iter().map(|c| exprs(c)).collect();
+        System::of(m.states.clone(), exprs(&d.f), cols, &d.h, &d.plant)
+    }
+
+    /// The plant plus actuators (states [x; x_a], inputs u_a), for models with actuators.
+    pub fn full(m: &Model, d: &Derivation) -> Option<System> {
+        let a = d.act.as_ref()?;
+        let vars = m.states.iter().chain(&m.act_states).copied().collect();
+        let cols = a
+            .ga
+            .iter()
+            .map(|c| std::iter::repeat_n(Expr::int(0), m.states.len()).chain(exprs(c)).collect())
+            .collect();
+        Some(System::of(vars, exprs(&a.big_f), cols, &d.h, &a.full))
+    }
+}
+
+/// Symbol values for evaluating expressions at a state.
+struct Point<'a> {
+    sys: &'a System,
+    vals: Vec<f64>,
+}
+
+impl Point<'_> {
+    fn set(&mut self, x: &DVector<f64>) {
+        for (&k, &v) in self.sys.vars.iter().zip(x.iter()) {
+            self.vals[k] = v;
+        }
+    }
+
+    fn value(&self, e: &Expr) -> f64 {
+        e.eval(&self.vals)
+    }
+
+    /// d e / d x_j, exact by forward mode.
+    fn partial(&self, e: &Expr, j: usize) -> f64 {
+        let mut dv = vec![0.0; self.vals.len()];
+        dv[self.sys.vars[j]] = 1.0;
+        e.eval_tangent(&self.vals, &dv).1
+    }
+
+    fn jacobian(&self, es: &[Expr]) -> DMatrix<f64> {
+        DMatrix::from_fn(es.len(), self.sys.vars.len(), |i, j| self.partial(&es[i], j))
+    }
+
+    fn vector(&self, es: &[Expr]) -> DVector<f64> {
+        DVector::from_iterator(es.len(), es.iter().map(|e| self.value(e)))
+    }
+
+    fn g(&self) -> DMatrix<f64> {
+        let (n, m) = (self.sys.drift.len(), self.sys.cols.len());
+        DMatrix::from_fn(n, m, |i, j| self.value(&self.sys.cols[j][i]))
+    }
+
+    fn beta(&self) -> DMatrix<f64> {
+        let m = self.sys.b.len();
+        DMatrix::from_fn(m, m, |i, j| self.value(&self.sys.beta[i][j]))
+    }
+}
+
+/// Analyses the zero dynamics of one system at the reference `y_ref`, starting the equilibrium search at `start` (states of `sys.vars`).
+pub fn analyse(
+    sys: &System,
+    names: &[String],
+    out_names: &[String],
+    params: &[f64],
+    y_ref: &[f64],
+    start: &[f64],
+) -> ZeroDynamics {
+    let n = sys.vars.len();
+    let k = sys.dim;
+    let reference: Vec<(String, f64)> = out_names.iter().cloned().zip(y_ref.iter().copied()).collect();
+    let mut zd = ZeroDynamics {
+        dimension: k,
+        reference,
+        equilibrium: None,
+        coordinates: vec![],
+        eigenvalues: vec![],
+        minimum_phase: if k == 0 { Some(true) } else { None },
+        note: String::new(),
+    };
+    if k == 0 {
+        zd.note = "dimension 0: the normal form accounts for every state".into();
+        return zd;
+    }
+    let mut pt = Point {
+        sys,
+        vals: params.to_vec(),
+    };
+    let Some(x) = equilibrium(&mut pt, y_ref, start) else {
+        zd.note = "no equilibrium with the outputs at the reference: holding y there needs the internal states to move (the reference is not reachable as a steady state)".into();
+        return zd;
+    };
+    // The search stops at about 1e-10 of the state's size: what is below that is rounding, shown as the zero it is.
+    let floor = 1e-9 * x.amax().max(1.0);
+    let shown = x.iter().map(|&v| if v.abs() < floor { 0.0 } else { v });
+    zd.equilibrium = Some(names.iter().cloned().zip(shown).collect());
+    pt.set(&x);
+    let (b, beta) = (pt.vector(&sys.b), pt.beta());
+    let near_factor = sys
+        .factors
+        .iter()
+        .any(|(e, scale)| !(pt.value(e).abs() / scale > SINGULAR_AT));
+    let Some(beta_lu) = invertible(&beta).filter(|_| !near_factor) else {
+        zd.note = "the equilibrium lies in the singular set (beta is singular there): the relative degree, and so the zero dynamics, are not defined at it".into();
+        return zd;
+    };
+    let alpha = -beta_lu.solve(&b).unwrap_or_else(|| DVector::zeros(b.len()));
+    let jt = pt.jacobian(&sys.t);
+    let Some((chosen, jphi)) = complement(&jt, n) else {
+        zd.note = "dT/dx does not have full rank at the equilibrium: the normal-form coordinates are not a local diffeomorphism there".into();
+        return zd;
+    };
+    zd.coordinates = chosen.iter().map(|&j| names[j].clone()).collect();
+    let Some(jphi_inv) = jphi.try_inverse() else {
+        zd.note = "the completed normal-form coordinates are not invertible at the equilibrium".into();
+        return zd;
+    };
+    let tangent = jphi_inv.columns(n - k, k).into_owned();
+    let jcl = closed_loop_jacobian(&pt, &alpha, &beta_lu);
+    let p = DMatrix::from_fn(k, n, |i, j| if chosen[i] == j { 1.0 } else { 0.0 });
+    let a = &p * jcl * tangent;
+    let Some(eig) = eigenvalues(&a) else {
+        zd.note = "the eigenvalue computation did not converge".into();
+        return zd;
+    };
+    let tol = 1e-6 * a.norm().max(1.0);
+    zd.minimum_phase = if eig.iter().any(|e| e.0 > tol) {
+        Some(false)
+    } else if eig.iter().all(|e| e.0 < -tol) {
+        Some(true)
+    } else {
+        None
+    };
+    zd.note = match zd.minimum_phase {
+        Some(true) => "every eigenvalue has negative real part: locally exponentially stable".into(),
+        Some(false) => "an eigenvalue has positive real part: an internal state runs away while the outputs track".into(),
+        None => format!("eigenvalues on the imaginary axis (|re| <= {tol:.1e}): the linearisation does not decide; simulate and watch the internal states"),
+    };
+    zd.eigenvalues = eig;
+    zd
+}
+
+/// A factor of det beta below this fraction of its typical size counts as zero at the equilibrium, which the search finds to about 1e-10.
+const SINGULAR_AT: f64 = 1e-8;
+
+/// LU of a square matrix, unless it is numerically singular (reciprocal condition below 1e-12).
+fn invertible(a: &DMatrix<f64>) -> Option<nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>> {
+    if !a.iter().all(|v| v.is_finite()) {
+        return None;
+    }
+    let s = a.clone().svd(false, false).singular_values;
+    let (smax, smin) = (s.max(), s.min());
+    (smax > 0.0 && smin > 1e-12 * smax).then(|| a.clone().lu())
+}
+
+/// Levenberg-Marquardt on R(x, u) = [F(x) + G(x) u; h(x) - y_ref], from `start` and u = 0; the state when |R| falls to rounding level.
+fn equilibrium(pt: &mut Point, y_ref: &[f64], start: &[f64]) -> Option<DVector<f64>> {
+    let (n, m) = (pt.sys.vars.len(), pt.sys.cols.len());
+    let mut z = DVector::zeros(n + m);
+    for (i, &s) in start.iter().enumerate().take(n) {
+        z[i] = s;
+    }
+    let residual = |pt: &mut Point, z: &DVector<f64>| -> (DVector<f64>, DMatrix<f64>) {
+        let u = z.rows(n, m).into_owned();
+        pt.set(&z.rows(0, n).into_owned());
+        let (sys, g) = (pt.sys, pt.g());
+        let mut r = DVector::zeros(n + m);
+        r.rows_mut(0, n).copy_from(&(pt.vector(&sys.drift) + &g * &u));
+        r.rows_mut(n, m)
+            .copy_from(&(pt.vector(&sys.outputs) - DVector::from_column_slice(y_ref)));
+        let mut jx = pt.jacobian(&sys.drift);
+        for (c, col) in sys.cols.iter().enumerate() {
+            jx += pt.jacobian(col) * u[c];
+        }
+        let mut j = DMatrix::zeros(n + m, n + m);
+        j.view_mut((0, 0), (n, n)).copy_from(&jx);
+        j.view_mut((0, n), (n, m)).copy_from(&g);
+        j.view_mut((n, 0), (m, n)).copy_from(&pt.jacobian(&sys.outputs));
+        (r, j)
+    };
+    let (mut r, mut j) = residual(pt, &z);
+    let mut mu = 1e-3;
+    for _ in 0..400 {
+        let cost = r.norm_squared();
+        let tol = 1e-10 * (1.0 + z.amax());
+        if !cost.is_finite() {
+            return None;
+        }
+        if r.amax() <= tol {
+            return Some(z.rows(0, n).into_owned());
+        }
+        let jtj = j.transpose() * &j;
+        let scale = jtj.diagonal().map(|d| d.max(1e-12));
+        let step = (jtj + DMatrix::from_diagonal(&scale) * mu)
+            .lu()
+            .solve(&(-(j.transpose() * &r)))?;
+        let trial = &z + &step;
+        let (rt, jt) = residual(pt, &trial);
+        if rt.norm_squared().is_finite() && rt.norm_squared() < cost {
+            (z, r, j) = (trial, rt, jt);
+            mu = (mu / 3.0).max(1e-12);
+        } else {
+            mu *= 4.0;
+            if mu > 1e12 || step.amax() <= 1e-15 * (1.0 + z.amax()) {
+                return None;
+            }
+        }
+    }
+    None
+}
+
+/// The states completing dT/dx to a nonsingular matrix at the point, chosen in spec order, with the completed Jacobian [dT/dx; P].
+fn complement(jt: &DMatrix<f64>, n: usize) -> Option<(Vec<usize>, DMatrix<f64>)> {
+    let rank = |a: &DMatrix<f64>| {
+        let s = a.clone().svd(false, false).singular_values;
+        let smax = s.max();
+        s.iter().filter(|&&v| v > 1e-9 * smax.max(1e-300)).count()
+    };
+    if rank(jt) < jt.nrows() {
+        return None;
+    }
+    let mut rows = jt.clone();
+    let mut chosen = vec![];
+    for j in 0..n {
+        if rows.nrows() == n {
+            break;
+        }
+        let mut trial = rows.clone().insert_row(rows.nrows(), 0.0);
+        let last = trial.nrows() - 1;
+        trial[(last, j)] = 1.0;
+        if rank(&trial) == trial.nrows() {
+            rows = trial;
+            chosen.push(j);
+        }
+    }
+    (rows.nrows() == n).then_some((chosen, rows))
+}
+
+/// Jacobian of the closed loop F + G alpha(x) at the point, alpha = -beta^-1 b: d alpha = -beta^-1 (db + dbeta alpha).
+fn closed_loop_jacobian(
+    pt: &Point,
+    alpha: &DVector<f64>,
+    beta_lu: &nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>,
+) -> DMatrix<f64> {
+    let sys = pt.sys;
+    let (n, m) = (sys.vars.len(), sys.cols.len());
+    let g = pt.g();
+    let mut jcl = DMatrix::zeros(n, n);
+    for j in 0..n {
+        let db = DVector::from_iterator(m, sys.b.iter().map(|e| pt.partial(e, j)));
+        let dbeta = DMatrix::from_fn(m, m, |r, c| pt.partial(&sys.beta[r][c], j));
+        let dalpha = -beta_lu
+            .solve(&(db + dbeta * alpha))
+            .unwrap_or_else(|| DVector::zeros(m));
+        let df = DVector::from_iterator(n, sys.drift.iter().map(|e| pt.partial(e, j)));
+        let dg = DMatrix::from_fn(n, m, |r, c| pt.partial(&sys.cols[c][r], j));
+        let col = df + dg * alpha + &g * dalpha;
+        jcl.set_column(j, &col);
+    }
+    jcl
+}
+
+/// Eigenvalues (re, im) sorted by real part, then imaginary part.
+fn eigenvalues(a: &DMatrix<f64>) -> Option<Vec<(f64, f64)>> {
+    let schur = nalgebra::linalg::Schur::try_new(a.clone(), 1e-15, 10_000)?;
+    let mut e: Vec<(f64, f64)> = schur
+        .complex_eigenvalues()
+        .iter()
+        .map(|c| (c.re, c.im))
+        .collect();
+    e.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    Some(e)
+}
+
+/// The zero dynamics of a model's plant and (with actuators) full system, at the scenario's reference (else y = 0), with a warning for each
+/// system that is not minimum phase.
+pub fn of_model(m: &Model, d: &Derivation) -> (Analysis, Vec<crate::error::Diagnostic>) {
+    let vals: Vec<f64> = d
+        .syms
+        .iter()
+        .map(|s| if s.kind == crate::model::Kind::Param { s.default } else { 0.0 })
+        .collect();
+    let nx = m.states.len();
+    let sc = m.scenario.clone().unwrap_or_default();
+    let mut x0 = vec![0.0; nx];
+    for &(i, v) in &sc.initial {
+        x0[i] = v;
+    }
+    let mut start = x0.clone();
+    for &(i, v) in &sc.trim {
+        start[i] = v;
+    }
+    // Unnamed outputs keep their initial value, as in the simulation; without a scenario every output is held at 0.
+    let mut at0 = vals.clone();
+    for (&k, &v) in m.states.iter().zip(&x0) {
+        at0[k] = v;
+    }
+    let mut y_ref: Vec<f64> = if m.scenario.is_some() {
+        d.h.iter().map(|t| t.expr.eval(&at0)).collect()
+    } else {
+        vec![0.0; d.h.len()]
+    };
+    for &(i, v) in &sc.reference {
+        y_ref[i] = v;
+    }
+    let names = |ks: &[SymId]| -> Vec<String> { ks.iter().map(|&k| m.sym_name(k).to_string()).collect() };
+    let outs: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
+    let plant = analyse(&System::plant(m, d), &names(&m.states), &outs, &vals, &y_ref, &start);
+    let full = System::full(m, d).map(|sys| {
+        let all: Vec<SymId> = m.states.iter().chain(&m.act_states).copied().collect();
+        let mut st = start.clone();
+        st.resize(all.len(), 0.0);
+        analyse(&sys, &names(&all), &outs, &vals, &y_ref, &st)
+    });
+    let at = m.outputs.first().map_or(0, |o| o.offset);
+    let mut warnings = vec![];
+    for (what, zd) in std::iter::once(("plant", &plant)).chain(full.iter().map(|z| ("full system (plant plus actuators)", z))) {
+        if zd.minimum_phase == Some(false) {
+            let worst = zd.eigenvalues.iter().map(|e| e.0).fold(f64::NEG_INFINITY, f64::max);
+            let mut diag = m
+                .src
+                .error(at, crate::error::Problem::NotMinimumPhase { system: what.into(), eigenvalue: worst })
+                .as_warning();
+            diag.notes.push(format!("zero dynamics: {}", zd.verdict()));
+            diag.notes.push("the exact law makes the outputs track while an internal state runs away: choose other outputs, or expect the simulation to report internal_stable = false".into());
+            warnings.push(diag);
+        }
+    }
+    (Analysis { plant, full }, warnings)
+}
+
+/// The zero dynamics of the plant and of the full system.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Analysis {
+    pub plant: ZeroDynamics,
+    pub full: Option<ZeroDynamics>,
+}
