@@ -13,6 +13,13 @@
 //! c = |det Z|^(-1/2n) (Byers 1987), which converges globally when H has no eigenvalue on the
 //! imaginary axis. Picking eigenvectors of H directly is avoided: it is fragile for repeated
 //! or close eigenvalues, which integrator chains produce.
+//!
+//! Scale invariance: before the iteration the equation is rescaled by powers of two (so the
+//! rescaling is exact): X = alpha Xs makes ||G|| and ||Q|| equal, and a diagonal change of state
+//! units balances H, so weights or states in mixed units do not inflate ||H|| and with it the
+//! rounding errors and the imaginary-axis tolerance. Afterwards Newton (Kleinman) steps, each
+//! a Lyapunov equation, bring the residual to rounding level; the residual is measured relative
+//! to the norms of A, G, Q and X.
 
 use super::statespace::{eigenvalues, spectral_abscissa};
 use nalgebra::{Complex, DMatrix};
@@ -71,7 +78,8 @@ impl std::error::Error for RiccatiError {}
 pub struct CareSolution {
     /// Symmetric stabilising solution.
     pub x: DMatrix<f64>,
-    /// ||residual||_F divided by the sum of the Frobenius norms of the equation's terms.
+    /// ||A'X + XA - XGX + Q||_F / (2 ||A||_F ||X||_F + ||G||_F ||X||_F^2 + ||Q||_F), G = B R^-1 B':
+    /// the residual relative to the problem's own scale, a few eps for a backward stable answer.
     pub residual: f64,
     /// Largest real part of the closed-loop eigenvalues (negative).
     pub closed_loop_abscissa: f64,
@@ -139,62 +147,24 @@ pub fn care_with_g(
         return Err(RiccatiError::Dimension("non-finite entries".into()));
     }
     let (g, q) = (symmetrise(g), symmetrise(q));
-    let n2 = 2 * n;
-    let mut h = DMatrix::zeros(n2, n2);
-    h.view_mut((0, 0), (n, n)).copy_from(a);
-    h.view_mut((0, n), (n, n)).copy_from(&(-&g));
-    h.view_mut((n, 0), (n, n)).copy_from(&(-&q));
-    h.view_mut((n, n), (n, n)).copy_from(&(-a.transpose()));
+    let scaling = Scaling::new(a, &g, &q);
+    let (sa, sg, sq) = scaling.apply(a, &g, &q);
+    let h = hamiltonian(&sa, &sg, &sq);
 
     // The sign iteration stalls or wanders when H has eigenvalues on the axis; say so up front.
-    // sqrt(eps) relative to ||H|| is the size a defective axis eigenvalue can move by rounding.
-    let axis_tol = f64::EPSILON.sqrt() * h.norm().max(1.0);
+    // sqrt(eps) relative to ||H|| is the size a defective axis eigenvalue can move by rounding;
+    // measured on the scaled H, so weights in large or small units do not widen the band.
+    let axis_tol = f64::EPSILON.sqrt() * h.norm();
     let eigs = eigenvalues(&h).map_err(|_| RiccatiError::Eigen)?;
     if let Some(e) = eigs.iter().find(|e| e.re.abs() <= axis_tol) {
         return Err(RiccatiError::ImaginaryAxisEigenvalue(*e));
     }
 
     let (s, iterations) = matrix_sign(h)?;
-
-    // (S + I) [I; X] = 0  =>  [S12; S22 + I] X = -[S11 + I; S21].
-    let mut m = DMatrix::zeros(n2, n);
-    m.view_mut((0, 0), (n, n))
-        .copy_from(&s.view((0, n), (n, n)));
-    m.view_mut((n, 0), (n, n))
-        .copy_from(&(s.view((n, n), (n, n)) + DMatrix::identity(n, n)));
-    let mut rhs = DMatrix::zeros(n2, n);
-    rhs.view_mut((0, 0), (n, n))
-        .copy_from(&(-(s.view((0, 0), (n, n)) + DMatrix::identity(n, n))));
-    rhs.view_mut((n, 0), (n, n))
-        .copy_from(&(-s.view((n, 0), (n, n))));
-    let svd = m.svd(true, true);
-    let smax = svd.singular_values.max();
-    let smin = svd.singular_values.min();
-    if smin.is_nan() || smin <= 1e-10 * smax {
-        return Err(RiccatiError::NoStabilisingSolution(
-            "an unstable mode is not stabilisable (or not detectable, for the filter form)".into(),
-        ));
-    }
-    let x = svd
-        .solve(&rhs, 0.0)
-        .map_err(|m| RiccatiError::NoStabilisingSolution(m.to_string()))?;
-    let mut x = symmetrise(&x);
-    let mut residual = relative_residual(a, &g, &q, &x);
-    // Newton (Kleinman) refinement: the sign function leaves a residual near 1e-12, one or two
-    // Newton steps bring it to rounding level. A step is kept only if it helps.
-    if n <= MAX_REFINE_ORDER {
-        for _ in 0..2 {
-            let Some(cand) = newton_step(a, &g, &q, &x) else {
-                break;
-            };
-            let r = relative_residual(a, &g, &q, &cand);
-            if r.is_nan() || r >= residual {
-                break;
-            }
-            x = cand;
-            residual = r;
-        }
-    }
+    let xs = graph_of_stable_subspace(&s)?;
+    let xs = refine(&sa, &sg, &sq, xs);
+    let x = scaling.unscale(&xs);
+    let residual = relative_residual(a, &g, &q, &x);
     if residual.is_nan() || residual > MAX_RESIDUAL {
         return Err(RiccatiError::Residual(residual));
     }
@@ -211,6 +181,164 @@ pub fn care_with_g(
     })
 }
 
+fn hamiltonian(a: &DMatrix<f64>, g: &DMatrix<f64>, q: &DMatrix<f64>) -> DMatrix<f64> {
+    let n = a.nrows();
+    let mut h = DMatrix::zeros(2 * n, 2 * n);
+    h.view_mut((0, 0), (n, n)).copy_from(a);
+    h.view_mut((0, n), (n, n)).copy_from(&(-g));
+    h.view_mut((n, 0), (n, n)).copy_from(&(-q));
+    h.view_mut((n, n), (n, n)).copy_from(&(-a.transpose()));
+    h
+}
+
+/// Scaling by powers of two (exact in floating point, so undoing it adds no rounding): the
+/// state change x = D z with D = diag(d), and X = alpha Xs, give the equivalent equation
+///   As'Xs + Xs As - Xs Gs Xs + Qs = 0,  As = D^-1 A D,  Gs = alpha D^-1 G D^-1,  Qs = D Q D / alpha,
+/// with X = alpha D^-1 Xs D^-1. Its Hamiltonian is similar to the original one (same
+/// eigenvalues), but alpha makes ||Gs|| = ||Qs|| and D balances the rows and columns of the
+/// Hamiltonian, so its norm, which sets every rounding error of the sign iteration, is as small
+/// as the problem allows whatever units the states and weights are in.
+struct Scaling {
+    d: Vec<f64>,
+    alpha: f64,
+}
+
+/// Balancing sweeps; each one only accepts changes that shrink ||H||_F, so this is a cap.
+const MAX_BALANCE_SWEEPS: usize = 40;
+
+fn power_of_two(v: f64) -> f64 {
+    if v.is_finite() && v > 0.0 {
+        2f64.powi(v.log2().round().clamp(-500.0, 500.0) as i32)
+    } else {
+        1.0
+    }
+}
+
+impl Scaling {
+    fn new(a: &DMatrix<f64>, g: &DMatrix<f64>, q: &DMatrix<f64>) -> Self {
+        let n = a.nrows();
+        let mut s = Scaling {
+            d: vec![1.0; n],
+            alpha: 1.0,
+        };
+        s.alpha = Self::norm_ratio(g, q);
+        // Balance with the weights already matched, so D fixes the states' units rather than
+        // the weights' overall size; then match the weights again for the balanced D.
+        let (gs, qs) = (g * s.alpha, q / s.alpha);
+        for _ in 0..MAX_BALANCE_SWEEPS {
+            let mut changed = false;
+            for i in 0..n {
+                let sq = |v: f64| v * v;
+                // Multiplying d_i by f scales column i of As and of Qs, and row i of Qs, by f, and
+                // row i of As and row and column i of Gs by 1/f (the diagonal entries twice). Both
+                // A blocks of H move alike, so each term below counts A once.
+                let (mut grow, mut shrink) = (0.0, 0.0);
+                for j in (0..n).filter(|&j| j != i) {
+                    let (di, dj) = (s.d[i], s.d[j]);
+                    grow += sq(a[(j, i)] * di / dj) + 2.0 * sq(qs[(i, j)] * di * dj);
+                    shrink += sq(a[(i, j)] * dj / di) + 2.0 * sq(gs[(i, j)] / (di * dj));
+                }
+                let qd = sq(qs[(i, i)] * s.d[i] * s.d[i]);
+                let gd = sq(gs[(i, i)] / (s.d[i] * s.d[i]));
+                let cost = |f: f64| {
+                    let f2 = f * f;
+                    grow * f2 + qd * f2 * f2 + (shrink + gd / f2) / f2
+                };
+                let before = cost(1.0);
+                if before == 0.0 || !before.is_finite() {
+                    continue;
+                }
+                let (up, down) = (grow + 2.0 * qd, shrink + 2.0 * gd);
+                if up == 0.0 || down == 0.0 {
+                    continue;
+                }
+                let f = power_of_two((down / up).powf(0.25));
+                if f != 1.0 && cost(f) < 0.95 * before {
+                    s.d[i] *= f;
+                    changed = true;
+                }
+            }
+            if !changed {
+                break;
+            }
+        }
+        let (_, gd, qd) = s.congruence(a, g, q);
+        s.alpha = Self::norm_ratio(&gd, &qd);
+        s
+    }
+
+    /// The power of two nearest sqrt(||Q|| / ||G||), 1 when either is zero.
+    fn norm_ratio(g: &DMatrix<f64>, q: &DMatrix<f64>) -> f64 {
+        let (gn, qn) = (g.norm(), q.norm());
+        if gn > 0.0 && qn > 0.0 {
+            power_of_two((qn / gn).sqrt())
+        } else {
+            1.0
+        }
+    }
+
+    /// D^-1 A D, D^-1 G D^-1 and D Q D.
+    fn congruence(
+        &self,
+        a: &DMatrix<f64>,
+        g: &DMatrix<f64>,
+        q: &DMatrix<f64>,
+    ) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
+        let d = &self.d;
+        let n = a.nrows();
+        (
+            DMatrix::from_fn(n, n, |i, j| a[(i, j)] * d[j] / d[i]),
+            DMatrix::from_fn(n, n, |i, j| g[(i, j)] / (d[i] * d[j])),
+            DMatrix::from_fn(n, n, |i, j| q[(i, j)] * d[i] * d[j]),
+        )
+    }
+
+    fn apply(
+        &self,
+        a: &DMatrix<f64>,
+        g: &DMatrix<f64>,
+        q: &DMatrix<f64>,
+    ) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
+        let (a, g, q) = self.congruence(a, g, q);
+        (a, g * self.alpha, q / self.alpha)
+    }
+
+    fn unscale(&self, xs: &DMatrix<f64>) -> DMatrix<f64> {
+        let d = &self.d;
+        DMatrix::from_fn(xs.nrows(), xs.ncols(), |i, j| {
+            xs[(i, j)] * self.alpha / (d[i] * d[j])
+        })
+    }
+}
+
+/// X from S = sign(H): (S + I) [I; X] = 0, i.e. [S12; S22 + I] X = -[S11 + I; S21], solved in
+/// the least-squares sense.
+fn graph_of_stable_subspace(s: &DMatrix<f64>) -> Result<DMatrix<f64>, RiccatiError> {
+    let n = s.nrows() / 2;
+    let mut m = DMatrix::zeros(2 * n, n);
+    m.view_mut((0, 0), (n, n))
+        .copy_from(&s.view((0, n), (n, n)));
+    m.view_mut((n, 0), (n, n))
+        .copy_from(&(s.view((n, n), (n, n)) + DMatrix::identity(n, n)));
+    let mut rhs = DMatrix::zeros(2 * n, n);
+    rhs.view_mut((0, 0), (n, n))
+        .copy_from(&(-(s.view((0, 0), (n, n)) + DMatrix::identity(n, n))));
+    rhs.view_mut((n, 0), (n, n))
+        .copy_from(&(-s.view((n, 0), (n, n))));
+    let svd = m.svd(true, true);
+    let smax = svd.singular_values.max();
+    let smin = svd.singular_values.min();
+    if smin.is_nan() || smin <= 1e-10 * smax {
+        return Err(RiccatiError::NoStabilisingSolution(
+            "an unstable mode is not stabilisable (or not detectable, for the filter form)".into(),
+        ));
+    }
+    let x = svd
+        .solve(&rhs, 0.0)
+        .map_err(|m| RiccatiError::NoStabilisingSolution(m.to_string()))?;
+    Ok(symmetrise(&x))
+}
+
 fn riccati_residual(
     a: &DMatrix<f64>,
     g: &DMatrix<f64>,
@@ -218,9 +346,12 @@ fn riccati_residual(
     x: &DMatrix<f64>,
 ) -> (DMatrix<f64>, f64) {
     let ax = a.transpose() * x;
-    let xgx = x * g * x;
-    let res = &ax + ax.transpose() - &xgx + q;
-    let scale = 2.0 * ax.norm() + xgx.norm() + q.norm();
+    let res = &ax + ax.transpose() - x * g * x + q;
+    // Norms of the factors, not of the products: a product like A'X can be small by
+    // cancellation while its rounding error is still of order eps ||A|| ||X||, so scaling by
+    // the products would put a floor far above eps under the residual of an exact solution.
+    let xn = x.norm();
+    let scale = 2.0 * a.norm() * xn + g.norm() * xn * xn + q.norm();
     (res, scale)
 }
 
@@ -238,27 +369,104 @@ fn relative_residual(
     }
 }
 
-/// The refinement solves an n^2 x n^2 system; above this order it is skipped as too costly.
-const MAX_REFINE_ORDER: usize = 20;
+/// Up to this order the Newton step's Lyapunov equation is solved as one n^2 x n^2 system;
+/// above it, by Bartels-Stewart on a complex Schur form.
+const MAX_KRONECKER_ORDER: usize = 20;
 
-/// One Newton step: D solves (A - GX)'D + D(A - GX) = -Res(X) (a Lyapunov equation, solved
-/// in Kronecker form), and X + D is returned.
+/// Newton steps after the sign function. Each step at least squares the error, so from the sign
+/// function's answer two or three reach rounding level even on ill-conditioned problems; the cap
+/// is for safety.
+const MAX_NEWTON_STEPS: usize = 8;
+
+/// Newton (Kleinman) refinement: the sign function's answer is accurate to about
+/// eps * cond(H), which on ill-conditioned problems leaves residuals far above rounding level;
+/// Newton steps from it converge quadratically. A step is kept only if it lowers the residual,
+/// and the steps stop once the decrease stalls (rounding level reached).
+fn refine(
+    a: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    mut x: DMatrix<f64>,
+) -> DMatrix<f64> {
+    let mut residual = relative_residual(a, g, q, &x);
+    for _ in 0..MAX_NEWTON_STEPS {
+        if residual.is_nan() || residual == 0.0 {
+            break;
+        }
+        let Some(cand) = newton_step(a, g, q, &x) else {
+            break;
+        };
+        let r = relative_residual(a, g, q, &cand);
+        if r.is_nan() || r >= residual {
+            break;
+        }
+        x = cand;
+        // Less than a halving means the residual is rounding noise now.
+        let stalled = r > 0.5 * residual;
+        residual = r;
+        if stalled {
+            break;
+        }
+    }
+    x
+}
+
+/// One Newton step: D solves (A - GX)'D + D(A - GX) = -Res(X) (a Lyapunov equation), and
+/// X + D is returned.
 fn newton_step(
     a: &DMatrix<f64>,
     g: &DMatrix<f64>,
     q: &DMatrix<f64>,
     x: &DMatrix<f64>,
 ) -> Option<DMatrix<f64>> {
-    let n = a.nrows();
-    let act = (a - g * x).transpose();
+    let f = a - g * x;
+    let (res, _) = riccati_residual(a, g, q, x);
+    let d = if a.nrows() <= MAX_KRONECKER_ORDER {
+        lyapunov_kronecker(&f, &(-res))?
+    } else {
+        lyapunov_schur(&f, &(-res))?
+    };
+    Some(symmetrise(&(x + d)))
+}
+
+/// F'D + DF = C through the Kronecker form (I kron F' + F' kron I) vec(D) = vec(C).
+fn lyapunov_kronecker(f: &DMatrix<f64>, c: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let n = f.nrows();
+    let ft = f.transpose();
     let eye = DMatrix::<f64>::identity(n, n);
     // Column-major vec: vec(M D N) = (N' kron M) vec(D).
-    let op = eye.kronecker(&act) + act.kronecker(&eye);
-    let (res, _) = riccati_residual(a, g, q, x);
-    let rhs = DMatrix::from_column_slice(n * n, 1, (-res).as_slice());
+    let op = eye.kronecker(&ft) + ft.kronecker(&eye);
+    let rhs = DMatrix::from_column_slice(n * n, 1, c.as_slice());
     let d = op.lu().solve(&rhs)?;
-    let d = DMatrix::from_column_slice(n, n, d.as_slice());
-    Some(symmetrise(&(x + d)))
+    Some(DMatrix::from_column_slice(n, n, d.as_slice()))
+}
+
+/// F'D + DF = C by Bartels-Stewart: with F = U T U^H (complex Schur, T upper triangular) and
+/// Y = U^H D U, T^H Y + Y T = U^H C U, whose column j is the lower triangular system
+/// (T^H + t_jj I) y_j = c_j - sum_{k<j} t_kj y_k. A complex Schur form avoids the 2 x 2 blocks
+/// of the real one; D is real up to rounding.
+fn lyapunov_schur(f: &DMatrix<f64>, c: &DMatrix<f64>) -> Option<DMatrix<f64>> {
+    let n = f.nrows();
+    let fc = f.map(|v| Complex::new(v, 0.0));
+    let cap = 1000 * n.max(10);
+    let (u, t) = nalgebra::linalg::Schur::try_new(fc, f64::EPSILON, cap)?.unpack();
+    let ct = u.adjoint() * c.map(|v| Complex::new(v, 0.0)) * &u;
+    let th = t.adjoint();
+    let mut y = DMatrix::<Complex<f64>>::zeros(n, n);
+    for j in 0..n {
+        let mut rhs = ct.column(j).into_owned();
+        for k in 0..j {
+            rhs -= y.column(k) * t[(k, j)];
+        }
+        let mut lhs = th.clone();
+        for i in 0..n {
+            lhs[(i, i)] += t[(j, j)];
+        }
+        let col = lhs.solve_lower_triangular(&rhs)?;
+        y.set_column(j, &col);
+    }
+    let d = &u * y * u.adjoint();
+    Some(d.map(|v| v.re))
 }
 
 /// Newton iteration for sign(H) with determinant scaling, switched off near convergence so
@@ -415,6 +623,40 @@ mod tests {
         );
         let cl = &a - z * &b * &rinv * b.transpose();
         assert!(spectral_abscissa(&cl).unwrap() < 0.0);
+    }
+
+    #[test]
+    fn bartels_stewart_and_kronecker_lyapunov_solutions_agree() {
+        let mut seed = 11u64;
+        for n in [1, 3, 7, 12] {
+            // A shift to the left keeps F Hurwitz, so the Lyapunov equation is nonsingular.
+            let f = DMatrix::from_fn(n, n, |i, j| lcg(&mut seed) - if i == j { 2.0 } else { 0.0 });
+            let c = DMatrix::from_fn(n, n, |_, _| lcg(&mut seed));
+            let c = &c + c.transpose();
+            let k = lyapunov_kronecker(&f, &c).unwrap();
+            let s = lyapunov_schur(&f, &c).unwrap();
+            assert!((&k - &s).norm() < 1e-12 * k.norm(), "n={n}");
+            let res = f.transpose() * &s + &s * &f - &c;
+            assert!(res.norm() < 1e-12 * c.norm(), "n={n}");
+        }
+    }
+
+    #[test]
+    fn order_above_the_kronecker_limit_is_refined_to_rounding_level() {
+        let mut seed = 5u64;
+        let n = MAX_KRONECKER_ORDER + 6;
+        let a = DMatrix::from_fn(n, n, |_, _| lcg(&mut seed) * 2.0 / (n as f64).sqrt());
+        let b = DMatrix::from_fn(n, n / 2, |_, _| lcg(&mut seed));
+        let c = DMatrix::from_fn(n / 2, n, |_, _| lcg(&mut seed));
+        let sol = care(
+            &a,
+            &b,
+            &(c.transpose() * c),
+            &DMatrix::identity(n / 2, n / 2),
+        )
+        .unwrap();
+        assert!(sol.residual < 1e-15, "residual {}", sol.residual);
+        assert!(sol.closed_loop_abscissa < 0.0);
     }
 
     #[test]
