@@ -74,6 +74,7 @@ fn program_name(arg0: Option<&std::ffi::OsString>) -> String {
 }
 
 /// The clap command for `models`: program name, model names as the possible values of MODEL (so completions and errors list them), examples naming the first model.
+/// The run options' defaults depend on the model being run (its `[scenario]`), so they are stated in each flag's help, not given to clap.
 fn command(name: &str, models: Models) -> clap::Command {
     let names: Vec<&'static str> = models.iter().map(|m| m.info().name).collect();
     let example = names.first().copied().unwrap_or("MODEL");
@@ -97,18 +98,6 @@ fn command(name: &str, models: Models) -> clap::Command {
                 c
             }
         });
-    }
-    // Defaults of the run options, shown by --help, come from the simulation's own defaults.
-    if let Some(m) = models.first() {
-        let d = crate::sim::Config::new(*m, crate::sim::Case::PlantOnly);
-        for sub in ["simulate", "sweep"] {
-            cmd = cmd.mut_subcommand(sub, |c| {
-                c.mut_arg("inner_gain", |a| a.default_value(d.inner_gain.to_string()))
-                    .mut_arg("filter_tau", |a| a.default_value(d.filter_tau.to_string()))
-                    .mut_arg("dt", |a| a.default_value(d.dt.to_string()))
-                    .mut_arg("t_end", |a| a.default_value(d.t_end.to_string()))
-            });
-        }
     }
     cmd
 }

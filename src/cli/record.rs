@@ -2,7 +2,7 @@
 //!
 //! The configuration is taken apart field by field without `..`, so a field added to [`Config`] does not compile here until it is recorded (and repeated by [`command`]).
 
-use crate::sim::{Case, Config, Integrator};
+use crate::sim::{Case, Config, Integrator, Scenario};
 use crate::Model;
 use serde_json::{json, Map, Value};
 
@@ -49,6 +49,9 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
         integral,
         sample_rate,
         limits,
+        // Recorded as the start and reference they give (scenario_json) and repeated by `command`.
+        initial: _,
+        target: _,
     } = cfg;
     let wc_used = wc.clone().unwrap_or_else(|| crate::sim::default_wc(model));
     let integrator = match integrator {
@@ -71,8 +74,8 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
         "output_dt": output_dt,
         "state_bound": state_bound,
         "error_bound": error_bound,
-        "reference": reference.name(),
-        "reference_shape": format!("{reference_shape:?}"),
+        "reference_shape": reference.name(),
+        "reference_timing": {"duration_s": reference_shape.duration, "period_s": reference_shape.period, "radius": reference_shape.radius},
         "integral": integral,
         "sample_rate_hz": sample_rate,
         "actuator_limits": {"input": limits.input.iter().map(|(a, b)| json!([num(*a), num(*b)])).collect::<Vec<_>>(),
@@ -84,6 +87,39 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
             "model_error_pct": ov.model_error,
         },
     })
+}
+
+/// Values by name.
+fn by_name(names: &[&str], values: &[f64]) -> Value {
+    Value::Object(
+        names
+            .iter()
+            .zip(values)
+            .map(|(n, v)| (n.to_string(), num(*v)))
+            .collect(),
+    )
+}
+
+/// Where a run started and what it tracked, as plain JSON objects by name: `initial_state`, `initial_actuator_state` (models with actuators),
+/// `reference` (per output), `reference_reachable`, the `equilibrium` (state and input) that holds the reference or null, and the set-up's `warnings`.
+pub fn scenario_json(model: &dyn Model, sc: &Scenario) -> Map<String, Value> {
+    let info = model.info();
+    let mut m = Map::new();
+    m.insert("initial_state".into(), by_name(info.state_names, &sc.x0));
+    if info.has_actuators {
+        m.insert(
+            "initial_actuator_state".into(),
+            by_name(info.actuator_state_names, &sc.xa0),
+        );
+    }
+    m.insert("reference".into(), by_name(info.output_names, &sc.y_ref));
+    m.insert("reference_reachable".into(), json!(sc.reachable()));
+    let eq = sc.equilibrium.as_ref().map_or(Value::Null, |e| {
+        json!({"state": by_name(info.state_names, &e.x), "input": by_name(info.input_names, &e.u)})
+    });
+    m.insert("equilibrium".into(), eq);
+    m.insert("warnings".into(), json!(sc.warnings));
+    m
 }
 
 /// The arguments (after the program name, before `--out-dir`) that repeat a run: every value written out, so a later change of a default does not change the repeat.
@@ -121,6 +157,13 @@ pub fn command(
     };
     push("--integrator", method.into());
     push("--t-end", cfg.t_end.to_string());
+    let info = model.info();
+    for &(i, v) in &cfg.initial {
+        push("--initial", format!("{}={v}", info.state_names[i]));
+    }
+    for &(i, v) in &cfg.target {
+        push("--target", format!("{}={v}", info.output_names[i]));
+    }
     for (n, v) in &ov.params {
         push("--param", format!("{n}={v}"));
     }

@@ -17,7 +17,7 @@ pub const MAX_STEPS: f64 = 1e7;
 /// Most output samples a run may keep (t_end / output_dt): 1000 s at the 10 ms grid, about 150 MB for the tri-rotor.
 pub const MAX_SAMPLES: f64 = 1e5;
 
-/// Options of `simulate` and `sweep`. Defaults shown by `--help` come from [`Config::new`].
+/// Options of `simulate` and `sweep`. Defaults come from [`Config::new`] for the model being run (its `[scenario]`), so the flags have no clap defaults.
 #[derive(clap::Args, Clone, Debug)]
 pub struct RunOpts {
     /// Folder for CSV, figures and summary.json (created if missing)
@@ -29,24 +29,30 @@ pub struct RunOpts {
     /// Outer-loop design
     #[arg(long, value_enum, default_value_t = Controller::Lsdp)]
     pub controller: Controller,
-    /// Crossover per output channel [rad/s], comma-separated (default: 2 on attitude and 1 on position for the tri-rotor, 1 elsewhere)
+    /// Crossover per output channel [rad/s], comma-separated (default: from the model's [scenario.crossover], else 1 for every output; the tri-rotor's: 2 on attitude, 1 on position)
     #[arg(long, value_name = "W1,W2,...", value_delimiter = ',', value_parser = values::positive)]
     pub wc: Option<Vec<f64>>,
-    /// Inner backstepping gain c (Case 3) [1/s]
+    /// Inner backstepping gain c (Case 3) [1/s] (default: 150)
     #[arg(long = "c", value_name = "C", value_parser = values::positive)]
     pub inner_gain: Option<f64>,
-    /// Command-filter time constant for actuators of relative degree 2 (Case 3) [s]
+    /// Command-filter time constant for actuators of relative degree 2 (Case 3) [s] (default: 0.005)
     #[arg(long, value_name = "T", value_parser = values::positive)]
     pub filter_tau: Option<f64>,
-    /// RK4 step [s]
+    /// RK4 step [s] (default: 0.001)
     #[arg(long, value_name = "DT", value_parser = values::positive)]
     pub dt: Option<f64>,
     /// Integrator
     #[arg(long, value_enum, default_value_t = IntegratorArg::Rk4)]
     pub integrator: IntegratorArg,
-    /// End time [s]
+    /// End time [s] (default: from the model's [scenario] t_end, else 15)
     #[arg(long, value_name = "T", value_parser = values::positive)]
     pub t_end: Option<f64>,
+    /// Set a plant state of the start over the scenario's (repeatable; default: the model's [scenario.initial], else at rest near 0)
+    #[arg(long, value_name = "NAME=VALUE", value_parser = values::named_value)]
+    pub initial: Vec<(String, f64)>,
+    /// Set an output's reference over the scenario's (repeatable; default: the model's [scenario.reference], else a step of 0.2 on every output that has an equilibrium there)
+    #[arg(long, value_name = "NAME=VALUE", value_parser = values::named_value)]
+    pub target: Vec<(String, f64)>,
     /// Set a parameter of plant and controller (repeatable)
     #[arg(long, value_name = "NAME=VALUE", value_parser = values::param)]
     pub param: Vec<(String, f64)>,
@@ -122,6 +128,14 @@ pub fn config(model: &dyn Model, o: &RunOpts, case: Case) -> Result<(Config, Ove
     if let Some(pct) = o.model_error {
         cfg.model_error(pct);
     }
+    for (n, v) in &o.initial {
+        cfg.set_initial(model, n, *v)
+            .map_err(|e| CliError::Usage(format!("--initial: {e}")))?;
+    }
+    for (n, v) in &o.target {
+        cfg.set_target(model, n, *v)
+            .map_err(|e| CliError::Usage(format!("--target: {e}")))?;
+    }
     cfg.reference = o.reference.clone();
     cfg.integral = o.integral;
     cfg.sample_rate = o.sample_rate;
@@ -179,6 +193,9 @@ fn run_case(
     );
     let csv = format!("{stem}.csv");
     write_file(&o.out_dir.join(&csv), &report::csv(model, &run))?;
+    for w in &run.scenario.warnings {
+        eprintln!("case {case}: warning: {w}");
+    }
     if let Some(msg) = &run.summary.message {
         eprintln!("case {case}: {msg}");
     }
@@ -198,6 +215,14 @@ fn run_case(
     let mut rec = run.summary.json();
     rec["model"] = json!(model.info().name);
     rec["config"] = record::config_json(model, &cfg, &ov);
+    let start = record::scenario_json(model, &run.scenario);
+    // Also at the top level, where the summary's own `reference` is the reference's name.
+    rec["initial_state"] = start["initial_state"].clone();
+    rec["reference_values"] = start["reference"].clone();
+    rec["warnings"] = start["warnings"].clone();
+    for (k, v) in start {
+        rec["config"][k] = v;
+    }
     rec["command"] = json!(record::command(
         "simulate",
         model,

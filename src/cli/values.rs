@@ -71,6 +71,17 @@ pub fn param(s: &str) -> Result<(String, f64), String> {
     Ok((n.trim().to_string(), number(v)?))
 }
 
+/// `NAME=VALUE` of a state or output, with a finite value; the name is checked against the model later.
+pub fn named_value(s: &str) -> Result<(String, f64), String> {
+    let (n, v) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}` is not NAME=VALUE"))?;
+    if n.trim().is_empty() {
+        return Err(format!("`{s}` has no name before `=`"));
+    }
+    Ok((n.trim().to_string(), number(v)?))
+}
+
 /// A folder that is not the empty string (which would silently mean the current folder).
 pub fn out_dir(s: &str) -> Result<PathBuf, String> {
     if s.is_empty() {

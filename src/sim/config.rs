@@ -121,9 +121,22 @@ pub struct Config {
     pub sample_rate: Option<f64>,
     /// Actuator limits applied in cases 2-4 (default: none; [`Config::spec_limits`] takes the spec's `[actuators.limits]`, `--limits` on the command line).
     pub limits: Limits,
+    /// Plant states of the start set over the scenario's (`--initial NAME=VALUE`): (index in `[states]` order, value), in the order given.
+    pub initial: Vec<(usize, f64)>,
+    /// Outputs of the reference set over the scenario's (`--target NAME=VALUE`): (index in `[outputs]` order, value).
+    pub target: Vec<(usize, f64)>,
 }
 
 impl Config {
+    /// End time of a model whose spec has no `[scenario] t_end` [s].
+    pub const DEFAULT_T_END: f64 = 15.0;
+    /// RK4 step [s] (no spec sets one).
+    pub const DEFAULT_DT: f64 = 1e-3;
+    /// Case 3's backstepping gain c [1/s].
+    pub const DEFAULT_INNER_GAIN: f64 = 150.0;
+    /// Case 3's command-filter time constant [s].
+    pub const DEFAULT_FILTER_TAU: f64 = 0.005;
+
     /// The defaults of `feedlin simulate MODEL --case N`.
     pub fn new(model: &dyn Model, case: Case) -> Config {
         let p = model.info().param_defaults.to_vec();
@@ -132,15 +145,15 @@ impl Config {
             from_rest: false,
             controller: ControllerKind::Lsdp,
             wc: None,
-            inner_gain: 150.0,
-            filter_tau: 0.005,
-            dt: 1e-3,
+            inner_gain: Config::DEFAULT_INNER_GAIN,
+            filter_tau: Config::DEFAULT_FILTER_TAU,
+            dt: Config::DEFAULT_DT,
             integrator: Integrator::Rk4,
             t_end: model
                 .info()
                 .scenario
                 .and_then(|sc| sc.t_end)
-                .unwrap_or(15.0),
+                .unwrap_or(Config::DEFAULT_T_END),
             output_dt: 0.01,
             plant_params: p.clone(),
             ctrl_params: p,
@@ -151,7 +164,25 @@ impl Config {
             integral: false,
             sample_rate: None,
             limits: Limits::free(model.info()),
+            initial: vec![],
+            target: vec![],
         }
+    }
+
+    /// Sets a plant state of the start by name (over the scenario's).
+    pub fn set_initial(&mut self, model: &dyn Model, name: &str, value: f64) -> Result<(), String> {
+        let info = model.info();
+        let i = by_name(info.state_names, name, "state", info.name)?;
+        self.initial.push((i, value));
+        Ok(())
+    }
+
+    /// Sets an output's reference by name (over the scenario's).
+    pub fn set_target(&mut self, model: &dyn Model, name: &str, value: f64) -> Result<(), String> {
+        let info = model.info();
+        let i = by_name(info.output_names, name, "output", info.name)?;
+        self.target.push((i, value));
+        Ok(())
     }
 
     /// Applies the actuator limits declared in the spec (no change for a spec without them).
@@ -180,6 +211,16 @@ impl Config {
             .map(|p| p * (1.0 + pct / 100.0))
             .collect();
     }
+}
+
+/// The index of `name` in `names`, or a message listing the valid names.
+fn by_name(names: &[&str], name: &str, what: &str, model: &str) -> Result<usize, String> {
+    names.iter().position(|n| *n == name).ok_or_else(|| {
+        format!(
+            "model {model} has no {what} `{name}` ({what}s: {})",
+            names.join(", ")
+        )
+    })
 }
 
 /// Which integrator a run uses.

@@ -1,6 +1,7 @@
-//! What a run is judged by: the one-line [`Summary`] (DESIGN.md section 4) and the metrics that fill it: how the run ended, settling time, final, tracking and inner-loop errors, and the time spent at actuator limits.
+//! What a run is judged by: the one-line [`Summary`] (DESIGN.md section 4) and the metrics that fill it: how the run ended, settling time, final, tracking and inner-loop errors, the time spent at actuator limits, and the verdict on every state ([`super::internal`]).
 
 use super::closed::Stop;
+use super::internal::Internal;
 use super::outer::LsdpMargins;
 use super::{Case, Config, Run};
 
@@ -34,6 +35,14 @@ pub struct Summary {
     pub integral: bool,
     /// Controller sample rate, None for continuous time.
     pub sample_rate_hz: Option<f64>,
+    /// No state diverged or left its bound, and none that is not an output still grows at the end ([`super::internal`]).
+    pub internal_stable: bool,
+    /// Per plant state (by name), the largest |value| over the run.
+    pub state_max_abs: Vec<(String, f64)>,
+    /// Per actuator state, the same (cases 2-4; empty in case 1).
+    pub actuator_state_max_abs: Vec<(String, f64)>,
+    /// Whether the reference is an equilibrium of the plant ([`super::equilibrium`]).
+    pub reference_reachable: bool,
 }
 
 /// Case 3's inner-error metric skips the first 0.05 s: the scenario starts the actuators at trim, not at y_d(0), and that initial mismatch is the same whatever c is; after 0.05 s the metric shows how far it has decayed (as exp(-c t)) plus the tracking lag.
@@ -52,7 +61,7 @@ impl Summary {
         let named = |list: &[(String, f64)]| {
             serde_json::Value::Object(
                 list.iter()
-                    .map(|(n, v)| (n.clone(), serde_json::json!(v)))
+                    .map(|(n, v)| (n.clone(), finite_or_null(*v)))
                     .collect(),
             )
         };
@@ -73,6 +82,10 @@ impl Summary {
             "state_limit_time_s": named(&self.state_limit_time_s),
             "integral": self.integral,
             "sample_rate_hz": self.sample_rate_hz,
+            "internal_stable": self.internal_stable,
+            "state_max_abs": named(&self.state_max_abs),
+            "actuator_state_max_abs": named(&self.actuator_state_max_abs),
+            "reference_reachable": self.reference_reachable,
         })
     }
 }
@@ -97,6 +110,46 @@ impl Summary {
             state_limit_time_s: vec![],
             integral: cfg.integral,
             sample_rate_hz: cfg.sample_rate,
+            internal_stable: true,
+            state_max_abs: vec![],
+            actuator_state_max_abs: vec![],
+            reference_reachable: true,
+        }
+    }
+
+    /// Takes the verdict on every state: a state outside its bound makes the run diverged (if nothing stopped it earlier),
+    /// and a run that diverged or has a state still growing is not internally stable and never settled.
+    pub(super) fn record_internal(
+        &mut self,
+        v: &Internal,
+        state_names: &[&str],
+        actuator_names: &[&str],
+    ) {
+        let named = |names: &[&str], vals: &[f64]| -> Vec<(String, f64)> {
+            names
+                .iter()
+                .zip(vals)
+                .map(|(n, v)| (n.to_string(), *v))
+                .collect()
+        };
+        self.state_max_abs = named(state_names, &v.state_max_abs);
+        self.actuator_state_max_abs = named(actuator_names, &v.actuator_state_max_abs);
+        if let Some((t, msg)) = &v.escaped {
+            if !self.diverged && !self.singular {
+                self.diverged = true;
+                self.t_diverged = Some(*t);
+                self.message = Some(format!("diverged: {msg}"));
+            }
+        }
+        if !v.growing.is_empty() && self.message.is_none() {
+            self.message = Some(format!(
+                "not internally stable: {} still growing at the end of the run",
+                v.growing.join(", ")
+            ));
+        }
+        self.internal_stable = !self.diverged && v.escaped.is_none() && v.growing.is_empty();
+        if !self.internal_stable {
+            self.settling_time_s = None;
         }
     }
 

@@ -25,7 +25,10 @@
 //! Scenario: the spec's `[scenario]` or the generic rule ([`scenario()`]).
 //!
 //! Divergence: any plant state above `state_bound` (1e4) or any output error above `error_bound`
-//! (100) at a sample. A law that cannot be evaluated ends the run as singular.
+//! (100) at a sample ends the run; any plant or actuator state outside its own bound
+//! ([`internal`]) makes it diverged too (without ending it, so the figure shows where it went), and `internal_stable` also watches the states the outputs do not show
+//! (zero dynamics). A law that cannot be evaluated ends the run as singular. Every reference is
+//! checked for an equilibrium of the plant that holds it ([`equilibrium`]).
 //!
 //! Beyond the paper (all off by default, so the paper's runs are unchanged): references with
 //! derivatives ([`mod@reference`], v = y_d^(r) + feedback on the error), integral action in every
@@ -35,8 +38,10 @@
 
 pub mod closed;
 pub mod config;
+pub mod equilibrium;
 pub mod flight;
 pub mod inner;
+pub mod internal;
 pub mod metrics;
 pub mod outer;
 pub mod reference;
@@ -76,6 +81,8 @@ pub struct Run {
     pub y_des: Vec<Vec<f64>>,
     /// The scenario's final reference.
     pub y_ref: Vec<f64>,
+    /// Where the run started, what it tracked and the equilibrium that holds it.
+    pub scenario: Scenario,
     pub summary: Summary,
 }
 
@@ -184,6 +191,7 @@ impl Samples {
             yd: vec![],
             y_des: vec![],
             y_ref: sc.y_ref.clone(),
+            scenario: sc.clone(),
             // Filled in by `finish`.
             summary: Summary::new(cl.cfg, vec![]),
         };
@@ -206,6 +214,7 @@ impl Samples {
             )));
         }
         let mut b = cl.buf.borrow_mut();
+        let act = cl.uses_actuators();
         if cfg.sample_rate.is_some() {
             cl.measure(t, s, &mut b)?;
         } else {
@@ -223,7 +232,6 @@ impl Samples {
         let run = &mut self.run;
         run.t.push(t);
         run.x.push(x.to_vec());
-        let act = cl.uses_actuators();
         run.xa.push(if act { b.xa.clone() } else { vec![] });
         run.y.push(b.y.clone());
         run.y_des.push(y_des);
@@ -255,6 +263,7 @@ impl Samples {
         let (model, cfg) = (cl.m, cl.cfg);
         let mut sm = Summary::new(cfg, cl.outer.margins.clone());
         sm.record_end(stop.as_ref(), ended.as_ref());
+        sm.reference_reachable = sc.reachable();
         let start = || {
             let a = Args {
                 x: &sc.x0,
@@ -264,8 +273,11 @@ impl Samples {
             Ok((call(model, Function::H, &a)?, cl.traj.values(0.0)))
         };
         sm.record_errors(&self.run, &self.ya, start)?;
+        let complete = stop.is_none() && ended.is_none();
+        let verdict = internal::judge(model, cfg, &self.run, sc, complete);
+        let info = model.info();
+        sm.record_internal(&verdict, info.state_names, info.actuator_state_names);
         if cl.uses_actuators() {
-            let info = model.info();
             let dt = cfg.output_dt;
             sm.saturation_time_s =
                 metrics::limit_times(&self.sat, info.actuator_input_names, &cl.limits.input, dt);

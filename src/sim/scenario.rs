@@ -10,7 +10,16 @@
 //! same outputs (all output derivatives zero: for maglev the current that holds the ball) where
 //! T determines the state; the reference is the initial outputs plus 0.2, and the actuators start
 //! at the trim of alpha(x0). `--from-rest` starts all actuator states at zero.
+//!
+//! On top of either: [`Config::initial`] (`--initial NAME=VALUE`) sets plant states of the start and
+//! [`Config::target`] (`--target NAME=VALUE`) outputs of the reference (unnamed outputs keep their
+//! scenario value, or without a `[scenario]` their initial value). Every reference is checked for an
+//! equilibrium ([`equilibrium::find`]): one that has none is run anyway with a warning and
+//! [`Scenario::equilibrium`] `None`. The generic step is chosen so that it has one: every output
+//! stepped by 0.2 if that is an equilibrium, else only the outputs whose step alone is, else the
+//! initial outputs held, each with a note saying so.
 
+use super::equilibrium::{self, Equilibrium};
 use super::Config;
 use crate::eval::call;
 use crate::solve::{Newton, NewtonError};
@@ -22,6 +31,19 @@ pub struct Scenario {
     pub x0: Vec<f64>,
     pub xa0: Vec<f64>,
     pub y_ref: Vec<f64>,
+    /// A state and input that hold the outputs at `y_ref`; `None` when there is none (the reference is not reachable).
+    pub equilibrium: Option<Equilibrium>,
+    /// The actuators' trim at the equilibrium's input (models with actuators).
+    pub xa_eq: Option<Vec<f64>>,
+    /// What the set-up decided or found that the user should be told (printed on stderr, kept in the run record).
+    pub warnings: Vec<String>,
+}
+
+impl Scenario {
+    /// Whether the reference is an equilibrium of the plant.
+    pub fn reachable(&self) -> bool {
+        self.equilibrium.is_some()
+    }
 }
 
 /// Arguments with the plant state and parameters only.
@@ -40,9 +62,15 @@ pub fn scenario(model: &dyn Model, cfg: &Config) -> Result<Scenario, String> {
     let spec_scenario = info
         .scenario
         .filter(|sc| !sc.initial.is_empty() || !sc.reference.is_empty());
-    let Start { x0, y_ref, x_trim } = match spec_scenario {
-        Some(sc) => from_spec(model, p, &sc)?,
-        None => generic(model, p)?,
+    let Start {
+        x0,
+        y_ref,
+        x_trim,
+        equilibrium,
+        warnings,
+    } = match spec_scenario {
+        Some(sc) => from_spec(model, p, &sc, cfg)?,
+        None => generic(model, p, cfg)?,
     };
     let xa0 = if !info.has_actuators || cfg.from_rest {
         vec![0.0; info.actuator_state_names.len()]
@@ -51,7 +79,59 @@ pub fn scenario(model: &dyn Model, cfg: &Config) -> Result<Scenario, String> {
             .map_err(|e| format!("hover input: {e}"))?;
         trim(model, &u, p)?
     };
-    Ok(Scenario { x0, xa0, y_ref })
+    let xa_eq = equilibrium
+        .as_ref()
+        .filter(|_| info.has_actuators)
+        .and_then(|e| trim(model, &e.u, p).ok());
+    Ok(Scenario {
+        x0,
+        xa0,
+        y_ref,
+        equilibrium,
+        xa_eq,
+        warnings,
+    })
+}
+
+/// Index and value pairs written over `v`.
+fn apply(v: &mut [f64], overrides: &[(usize, f64)]) {
+    for &(i, x) in overrides {
+        v[i] = x;
+    }
+}
+
+/// `name = value, ...` of the entries of `v`, for messages.
+fn listed(names: &[&str], v: &[f64], which: impl Fn(usize) -> bool) -> String {
+    let parts: Vec<String> = (0..v.len())
+        .filter(|&i| which(i))
+        .map(|i| format!("{} = {}", names[i], v[i]))
+        .collect();
+    parts.join(", ")
+}
+
+/// The equilibrium for a reference the user (or the spec) chose, with a warning when there is none or when the law is singular there.
+fn checked(
+    model: &dyn Model,
+    p: &[f64],
+    x0: &[f64],
+    y_ref: &[f64],
+) -> (Option<Equilibrium>, Vec<String>) {
+    let info = model.info();
+    let eq = equilibrium::find(model, p, x0, y_ref);
+    let mut warnings = vec![];
+    match &eq {
+        None => warnings.push(format!(
+            "the reference ({}) is not an equilibrium of the plant: no state and input give f(x) + G(x) u = 0 with these outputs \
+             (its zero dynamics have no equilibrium there), so holding the outputs there drives other states away; running anyway",
+            listed(info.output_names, y_ref, |_| true)
+        )),
+        Some(e) if equilibrium::singular_at(model, p, e) => warnings.push(format!(
+            "the law cannot be evaluated at the equilibrium that holds the reference (singular set: {}), so it cannot hold the outputs there",
+            info.singular_set
+        )),
+        Some(_) => {}
+    }
+    (eq, warnings)
 }
 
 /// The plant's side of a scenario: initial state, output reference, and the state whose trim the actuators start at.
@@ -59,36 +139,42 @@ struct Start {
     x0: Vec<f64>,
     y_ref: Vec<f64>,
     x_trim: Vec<f64>,
+    equilibrium: Option<Equilibrium>,
+    warnings: Vec<String>,
 }
 
-/// The spec's scenario: initial state, reference and trim state.
-fn from_spec(model: &dyn Model, p: &[f64], sc: &feedlin_model::Scenario) -> Result<Start, String> {
+/// The spec's scenario with the command line's overrides: initial state, reference and trim state.
+fn from_spec(
+    model: &dyn Model,
+    p: &[f64],
+    sc: &feedlin_model::Scenario,
+    cfg: &Config,
+) -> Result<Start, String> {
     let n = model.info().state_names.len();
     let mut x0 = vec![0.0; n];
-    for &(i, v) in sc.initial {
-        x0[i] = v;
-    }
+    apply(&mut x0, sc.initial);
+    apply(&mut x0, &cfg.initial);
     let mut y_ref = call(model, Function::H, &at_x(&x0, p))?;
-    for &(i, v) in sc.reference {
-        y_ref[i] = v;
-    }
+    apply(&mut y_ref, sc.reference);
+    apply(&mut y_ref, &cfg.target);
     let mut trim = if sc.trim.is_empty() {
         x0.clone()
     } else {
         vec![0.0; n]
     };
-    for &(i, v) in sc.trim {
-        trim[i] = v;
-    }
+    apply(&mut trim, sc.trim);
+    let (equilibrium, warnings) = checked(model, p, &x0, &y_ref);
     Ok(Start {
         x0,
         y_ref,
         x_trim: trim,
+        equilibrium,
+        warnings,
     })
 }
 
-/// The generic scenario: at rest near 0, every output stepped by 0.2; the trim state is the initial state.
-fn generic(model: &dyn Model, p: &[f64]) -> Result<Start, String> {
+/// The generic scenario: at rest near 0 (then the `--initial` overrides), the reference the `--target` overrides or a reachable step ([`default_step`]); the trim state is the initial state.
+fn generic(model: &dyn Model, p: &[f64], cfg: &Config) -> Result<Start, String> {
     let n = model.info().state_names.len();
     let alpha_ok = |x: &[f64]| call(model, Function::Alpha(System::Plant), &at_x(x, p)).is_ok();
     let mut x0 = vec![0.0; n];
@@ -99,14 +185,74 @@ fn generic(model: &dyn Model, p: &[f64]) -> Result<Start, String> {
     if let Some(x) = rest_state(model, p, &x0).filter(|x| alpha_ok(x)) {
         x0 = x;
     }
+    apply(&mut x0, &cfg.initial);
     let y0 = call(model, Function::H, &at_x(&x0, p))?;
-    let y_ref = y0.iter().map(|y| y + 0.2).collect();
+    let (y_ref, equilibrium, warnings) = if cfg.target.is_empty() {
+        default_step(model, p, &x0, &y0)
+    } else {
+        let mut y_ref = y0;
+        apply(&mut y_ref, &cfg.target);
+        let (eq, w) = checked(model, p, &x0, &y_ref);
+        (y_ref, eq, w)
+    };
     Ok(Start {
         x_trim: x0.clone(),
         x0,
         y_ref,
+        equilibrium,
+        warnings,
     })
 }
+
+/// The generic step, [`DEFAULT_STEP`] on every output, if it is an equilibrium; else the step on only those outputs whose own step is one; else the initial outputs held.
+/// When none of these is an equilibrium, the full step with the warning of [`checked`].
+fn default_step(
+    model: &dyn Model,
+    p: &[f64],
+    x0: &[f64],
+    y0: &[f64],
+) -> (Vec<f64>, Option<Equilibrium>, Vec<String>) {
+    let names = model.info().output_names;
+    let step = |which: &dyn Fn(usize) -> bool| -> Vec<f64> {
+        (0..y0.len())
+            .map(|i| y0[i] + if which(i) { DEFAULT_STEP } else { 0.0 })
+            .collect()
+    };
+    let full = step(&|_| true);
+    if let Some(eq) = equilibrium::find(model, p, x0, &full) {
+        return (full, Some(eq), vec![]);
+    }
+    let alone: Vec<bool> = (0..y0.len())
+        .map(|i| equilibrium::find(model, p, x0, &step(&|j| j == i)).is_some())
+        .collect();
+    let partial = step(&|i| alone[i]);
+    let why = format!(
+        "the default step of every output by {DEFAULT_STEP} ({}) is not an equilibrium of the plant (its zero dynamics have no equilibrium there)",
+        listed(names, &full, |_| true)
+    );
+    let (y_ref, what) = if alone.iter().any(|&a| a) {
+        let what = format!("stepping only {}", listed(names, &partial, |i| alone[i]));
+        (partial, what)
+    } else {
+        (
+            y0.to_vec(),
+            format!(
+                "holding the initial outputs ({})",
+                listed(names, y0, |_| true)
+            ),
+        )
+    };
+    match equilibrium::find(model, p, x0, &y_ref) {
+        Some(eq) => (y_ref, Some(eq), vec![format!("{why}; {what} instead")]),
+        None => {
+            let (eq, w) = checked(model, p, x0, &full);
+            (full, eq, w)
+        }
+    }
+}
+
+/// The generic reference step on each output, in the output's units.
+pub const DEFAULT_STEP: f64 = 0.2;
 
 /// The state with the outputs of `x0` and all their derivatives zero, found by Newton's method on the normal-form coordinates T(x);
 /// `None` when T does not determine the state (zero dynamics) or Newton does not converge.
