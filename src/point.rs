@@ -1,4 +1,4 @@
-//! Evaluation points: reads `POINT.json` (states, actuator states and parameters by name or as arrays) into the slices the generated functions take.
+//! Evaluation points: reads `POINT.json` (states, actuator states, parameters and the laws' virtual inputs `v` and `v_full`, by name or as arrays) into the slices the generated functions take.
 
 use feedlin_model::Model;
 use serde_json::Value;
@@ -9,6 +9,10 @@ pub struct Point {
     pub x: Vec<f64>,
     pub xa: Vec<f64>,
     pub p: Vec<f64>,
+    /// The plant law's virtual input, one per output (`"v"`), if given.
+    pub v: Option<Vec<f64>>,
+    /// The classical full law's virtual input (`"v_full"`, models with actuators), if given.
+    pub v_full: Option<Vec<f64>>,
 }
 
 fn read_group(
@@ -81,9 +85,9 @@ impl Point {
             return Err("the point must be a JSON object".into());
         };
         for k in o.keys() {
-            if !["states", "actuator_states", "parameters"].contains(&k.as_str()) {
+            if !["states", "actuator_states", "parameters", "v", "v_full"].contains(&k.as_str()) {
                 return Err(format!(
-                    "unknown key \"{k}\" (expected states, actuator_states, parameters)"
+                    "unknown key \"{k}\" (expected states, actuator_states, parameters, v, v_full)"
                 ));
             }
         }
@@ -110,6 +114,25 @@ impl Point {
             "parameters",
             Some(info.param_defaults),
         )?;
-        Ok(Point { x, xa, p })
+        let virtual_input = |key: &str| {
+            o.get(key)
+                .map(|v| read_group(Some(v), info.output_names, key, None))
+                .transpose()
+        };
+        let v = virtual_input("v")?;
+        if !info.has_actuators && o.contains_key("v_full") {
+            return Err(format!(
+                "model {} has no actuators, so no full law for \"v_full\"",
+                info.name
+            ));
+        }
+        let v_full = virtual_input("v_full")?;
+        Ok(Point {
+            x,
+            xa,
+            p,
+            v,
+            v_full,
+        })
     }
 }

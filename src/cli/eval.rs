@@ -9,7 +9,7 @@ pub struct EvalArgs {
     /// Model name (see `models`)
     #[arg(value_name = "MODEL")]
     model: String,
-    /// The point: {"states": ..., "actuator_states": ..., "parameters": ...}, by name or as arrays in spec order
+    /// The point: {"states": ..., "actuator_states": ..., "parameters": ..., "v": ..., "v_full": ...}, by name or as arrays in spec order
     #[arg(long, value_name = "POINT.json")]
     at: PathBuf,
 }

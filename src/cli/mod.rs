@@ -36,7 +36,7 @@ struct Cli {
 enum Command {
     /// List the compiled-in models, one per line
     Models(models::ModelsArgs),
-    /// Evaluate b, beta, det beta (and the full system's b_f, beta_f, N, C1, C2) at a point, as one JSON object
+    /// Evaluate b, beta, det beta, T, alpha, the singularity margin and, given v, the law (and the full system's likewise, with N, C1, C2) at a point, as one JSON object
     Eval(eval::EvalArgs),
     /// Check every generated function against central finite differences at random states (exit 1 on any failure)
     Verify(verify::VerifyArgs),
@@ -106,7 +106,7 @@ fn command(name: &str, models: Models) -> clap::Command {
 fn examples(name: &str, m: &str) -> Vec<(&'static str, String)> {
     vec![
         ("models", format!("Examples:\n  {name} models\n  {name} models --json")),
-        ("eval", format!("Examples:\n  {name} eval {m} --at point.json\n\nPOINT.json: {{\"states\": {{...}} or [...], \"actuator_states\": {{...}} or [...], \"parameters\": {{...}}}}, by name or in spec order; parameters default to the spec's values.")),
+        ("eval", format!("Examples:\n  {name} eval {m} --at point.json\n\nPOINT.json: {{\"states\": {{...}} or [...], \"actuator_states\": {{...}} or [...], \"parameters\": {{...}}, \"v\": [...], \"v_full\": [...]}}, by name or in spec order; parameters default to the spec's values;\nv (one per output) adds the plant law's u under \"plant\", v_full the classical full law's under \"full\".")),
         ("verify", format!("Examples:\n  {name} verify\n  {name} verify {m} --json")),
         ("simulate", format!("Examples:\n  {name} simulate {m} --case 3 --out-dir out/\n  {name} simulate {m} --all --out-dir out/ --format png\n  {name} simulate {m} --case 1 --t-end 5 --param NAME=VALUE --out-dir out/\n\nWrites CASE.csv, CASE.svg (or .png), CASE.json and summary.json (the run record: configuration and summary) into the folder;\nthe last stdout line is the one-line JSON summary. `command` in summary.json repeats the run.")),
         ("sweep", format!("Examples:\n  {name} sweep {m} --out-dir out/\n  {name} sweep {m} --out-dir out/ --t-end 10 --json")),
