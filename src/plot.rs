@@ -136,9 +136,13 @@ fn padded(lo: f64, hi: f64) -> (f64, f64) {
 
 const PANEL_HEIGHT: u32 = 260;
 const WIDTH: u32 = 1000;
+/// Width of the strip right of each panel that holds its legend, so a legend never covers a trace.
+const LEGEND_WIDTH: u32 = 190;
+/// Vertical spacing of legend entries [px].
+const LEGEND_ROW: i32 = 17;
 
 /// Writes `panels` stacked vertically into an SVG at `path`, all sharing the time range of the
-/// data, each with its own legend.
+/// data, each with its own legend in a strip to the right of its plot area.
 pub fn plot_panels(path: &Path, title: &str, panels: &[Panel]) -> Result<(), PlotError> {
     if panels.is_empty() {
         return Err(PlotError::Shape("no panels".into()));
@@ -197,7 +201,8 @@ fn draw_panels<DB: DrawingBackend>(
     let body = root.titled(title, ("sans-serif", 26)).map_err(draw_err)?;
     let areas = body.split_evenly((panels.len(), 1));
     for ((area, panel), &(y_lo, y_hi)) in areas.iter().zip(panels).zip(y_ranges) {
-        let mut chart = ChartBuilder::on(area)
+        let (plot_area, strip) = area.split_horizontally(WIDTH - LEGEND_WIDTH);
+        let mut chart = ChartBuilder::on(&plot_area)
             .caption(&panel.title, ("sans-serif", 18))
             .margin(8)
             .x_label_area_size(36)
@@ -212,19 +217,14 @@ fn draw_panels<DB: DrawingBackend>(
             .y_desc(panel.y_label.as_str())
             .draw()
             .map_err(draw_err)?;
-        for (i, (name, pts)) in panel.series.iter().enumerate() {
-            let color = Palette99::pick(i).to_rgba();
+        for (i, (_, pts)) in panel.series.iter().enumerate() {
+            let style = Palette99::pick(i).to_rgba().stroke_width(2);
             if !panel.distinct {
                 chart
-                    .draw_series(LineSeries::new(pts.iter().copied(), color.stroke_width(2)))
-                    .map_err(draw_err)?
-                    .label(name.as_str())
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                    });
+                    .draw_series(LineSeries::new(pts.iter().copied(), style))
+                    .map_err(draw_err)?;
                 continue;
             }
-            let style = color.stroke_width(2);
             match STROKES[i % STROKES.len()] {
                 None => chart.draw_series(LineSeries::new(pts.iter().copied(), style)),
                 Some((d, g)) => {
@@ -241,34 +241,51 @@ fn draw_panels<DB: DrawingBackend>(
                 .skip(first)
                 .step_by(every)
                 .map(|&p| EmptyElement::at(p) + PathElement::new(shape.clone(), style));
-            let (pieces, shape) = (legend_pieces(i), marker(i));
-            chart
-                .draw_series(marks)
-                .map_err(draw_err)?
-                .label(name.as_str())
-                .legend(move |(x, y)| {
-                    let [a, b, c] = pieces.clone();
-                    EmptyElement::at((x, y))
-                        + PathElement::new(a, style)
-                        + PathElement::new(b, style)
-                        + PathElement::new(c, style)
-                        + PathElement::new(
-                            shape.iter().map(|&(u, v)| (u + 14, v)).collect::<Vec<_>>(),
-                            style,
-                        )
-                });
+            chart.draw_series(marks).map_err(draw_err)?;
         }
-        if !panel.series.is_empty() {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(draw_err)?;
-        }
+        draw_legend(&strip, panel)?;
     }
     root.present().map_err(draw_err)
+}
+
+/// The legend of a panel in its strip: per series its line (with dash pattern and marker when the panel is `distinct`) and its name.
+fn draw_legend<DB: DrawingBackend>(
+    strip: &DrawingArea<DB, Shift>,
+    panel: &Panel,
+) -> Result<(), PlotError> {
+    // Start level with the top of the plot area, below the panel's caption.
+    let top = 40;
+    for (i, (name, _)) in panel.series.iter().enumerate() {
+        let y = top + LEGEND_ROW * i as i32;
+        let style = Palette99::pick(i).to_rgba().stroke_width(2);
+        let at = |pts: &[(i32, i32)], dx: i32| {
+            pts.iter()
+                .map(|&(u, v)| (u + dx, v + y))
+                .collect::<Vec<_>>()
+        };
+        if panel.distinct {
+            for piece in legend_pieces(i) {
+                strip
+                    .draw(&PathElement::new(at(&piece, 6), style))
+                    .map_err(draw_err)?;
+            }
+            strip
+                .draw(&PathElement::new(at(&marker(i), 20), style))
+                .map_err(draw_err)?;
+        } else {
+            strip
+                .draw(&PathElement::new(vec![(6, y), (32, y)], style))
+                .map_err(draw_err)?;
+        }
+        strip
+            .draw(&Text::new(
+                name.clone(),
+                (42, y - 7),
+                ("sans-serif", 13).into_font().color(&BLACK),
+            ))
+            .map_err(draw_err)?;
+    }
+    Ok(())
 }
 
 /// Labels of a heat map's colour scale.

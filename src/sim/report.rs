@@ -1,4 +1,4 @@
-//! Files of a simulation run: the trajectory CSV, the per-case figure (panels like the paper's Figures 3-6) and the four-case comparison figure.
+//! Files of a simulation run: the trajectory CSV, the per-case figure (panels like the paper's Figures 3-6, plus every plant state, with the spec's units on the axes) and the four-case comparison figure.
 
 use super::Run;
 use crate::plot::{plot_panels, Panel};
@@ -84,68 +84,119 @@ fn prefix(name: &str) -> &str {
     name.trim_end_matches(|c: char| c.is_ascii_digit())
 }
 
-/// Writes the case figure: outputs in panels of at most three (tri-rotor: attitude, then position), actuator states grouped by name prefix (motor speeds, servo angles), and the plant inputs.
+/// Names grouped by key, in order of first appearance.
+fn grouped<K: PartialEq>(keys: impl Iterator<Item = K>) -> Vec<(K, Vec<usize>)> {
+    let mut groups: Vec<(K, Vec<usize>)> = Vec::new();
+    for (i, k) in keys.enumerate() {
+        match groups.iter_mut().find(|(g, _)| *g == k) {
+            Some(g) => g.1.push(i),
+            None => groups.push((k, vec![i])),
+        }
+    }
+    groups
+}
+
+/// `what [unit]`, or `what` for a missing unit.
+fn axis(what: &str, unit: Option<&str>) -> String {
+    unit.map_or_else(|| what.to_string(), |u| format!("{what} [{u}]"))
+}
+
+/// One panel per unit: the series `rows[.][i]` of every index with that unit, the title `title` and the axis `what [unit]`.
+fn by_unit(
+    run: &Run,
+    rows: &[Vec<f64>],
+    names: &[&str],
+    descriptions: &[&str],
+    title: &str,
+    what: &str,
+) -> Vec<Panel> {
+    let units = (0..names.len()).map(|i| descriptions.get(i).and_then(|d| unit(d)));
+    grouped(units)
+        .into_iter()
+        .map(|(u, ids)| Panel {
+            distinct: false,
+            title: axis(title, u),
+            y_label: axis(what, u),
+            series: ids
+                .iter()
+                .map(|&i| (names[i].to_string(), series(&run.t, rows, i)))
+                .collect(),
+        })
+        .collect()
+}
+
+/// The output panels: at most three outputs each (tri-rotor: attitude, then position) with their references; an output that is a state carries that state's unit.
+fn output_panels(model: &dyn Model, run: &Run) -> Vec<Panel> {
+    let info = model.info();
+    let of_state = super::internal::output_states(model, info.param_defaults);
+    let unit_of = |j: usize| of_state[j].and_then(|i| unit(info.state_descriptions[i]));
+    let no = info.output_names.len();
+    (0..no)
+        .collect::<Vec<_>>()
+        .chunks(3)
+        .map(|chunk| {
+            let mut s: Vec<(String, Vec<(f64, f64)>)> = chunk
+                .iter()
+                .map(|&i| (info.output_names[i].to_string(), series(&run.t, &run.y, i)))
+                .collect();
+            for &i in chunk {
+                let r = run.y_ref[i];
+                let line = if run.summary.reference == "step" {
+                    vec![(run.t[0], r), (*run.t.last().unwrap_or(&0.0), r)]
+                } else {
+                    series(&run.t, &run.y_des, i)
+                };
+                s.push((format!("{} ref", info.output_names[i]), line));
+            }
+            let u = unit_of(chunk[0]).filter(|u| chunk.iter().all(|&j| unit_of(j) == Some(*u)));
+            Panel {
+                distinct: false,
+                title: "Outputs".into(),
+                y_label: axis("output", u),
+                series: s,
+            }
+        })
+        .collect()
+}
+
+/// Writes the case figure: the outputs, every plant state (a panel per unit of the spec's descriptions), the actuator states grouped by name prefix (motor speeds, servo angles), and the plant inputs (a panel per unit).
 pub fn plot_run(model: &dyn Model, run: &Run, path: &Path, title: &str) -> Result<(), String> {
     let info = model.info();
     if run.t.is_empty() {
         return Err("no samples to plot".into());
     }
-    let mut panels = Vec::new();
-    let no = info.output_names.len();
-    for chunk in (0..no).collect::<Vec<_>>().chunks(3) {
-        let mut s: Vec<(String, Vec<(f64, f64)>)> = chunk
-            .iter()
-            .map(|&i| (info.output_names[i].to_string(), series(&run.t, &run.y, i)))
-            .collect();
-        for &i in chunk {
-            let r = run.y_ref[i];
-            let line = if run.summary.reference == "step" {
-                vec![(run.t[0], r), (*run.t.last().unwrap_or(&0.0), r)]
-            } else {
-                series(&run.t, &run.y_des, i)
-            };
-            s.push((format!("{} ref", info.output_names[i]), line));
-        }
-        panels.push(Panel {
-            distinct: false,
-            title: "Outputs".into(),
-            y_label: "output".into(),
-            series: s,
-        });
-    }
+    let mut panels = output_panels(model, run);
+    panels.extend(by_unit(
+        run,
+        &run.x,
+        info.state_names,
+        info.state_descriptions,
+        "Plant states",
+        "state",
+    ));
     if run.xa.first().is_some_and(|r| !r.is_empty()) {
-        let mut groups: Vec<(&str, Vec<usize>)> = Vec::new();
-        for (i, n) in info.actuator_state_names.iter().enumerate() {
-            match groups.iter_mut().find(|(p, _)| *p == prefix(n)) {
-                Some(g) => g.1.push(i),
-                None => groups.push((prefix(n), vec![i])),
-            }
-        }
-        for (p, ids) in groups {
+        let names = info.actuator_state_names;
+        for (p, ids) in grouped(names.iter().map(|n| prefix(n))) {
+            let u = unit(info.actuator_state_descriptions[ids[0]]);
             panels.push(Panel {
                 distinct: false,
                 title: format!("Actuator states {p}*"),
-                y_label: p.to_string(),
+                y_label: axis(p, u),
                 series: ids
                     .iter()
-                    .map(|&i| {
-                        (
-                            info.actuator_state_names[i].to_string(),
-                            series(&run.t, &run.xa, i),
-                        )
-                    })
+                    .map(|&i| (names[i].to_string(), series(&run.t, &run.xa, i)))
                     .collect(),
             });
         }
     }
-    panels.push(Panel {
-        distinct: false,
-        title: "Plant inputs".into(),
-        y_label: "u".into(),
-        series: (0..info.input_names.len())
-            .map(|i| (info.input_names[i].to_string(), series(&run.t, &run.u, i)))
-            .collect(),
-    });
+    panels.extend(by_unit(
+        run,
+        &run.u,
+        info.input_names,
+        info.input_descriptions,
+        "Plant inputs",
+        "u",
+    ));
     plot_panels(path, title, &panels).map_err(|e| e.to_string())
 }
 
