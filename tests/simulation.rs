@@ -59,7 +59,17 @@ fn with_parameter_errors_up_to_ten_percent_the_two_stage_loop_stays_bounded_and_
 #[test]
 fn generic_scenario_starts_at_rest_so_case1_converges_for_every_plant_without_actuators() {
     // Rest means every output derivative is zero at t = 0: the normal-form coordinates beyond the outputs vanish.
-    for m in feedlin::MODELS.iter().filter(|m| !m.info().has_actuators) {
+    // Models whose [scenario] sets a start or a reference (pvtol, ball_beam) do not use the generic rule.
+    let generic = |m: &&&dyn feedlin::Model| {
+        m.info()
+            .scenario
+            .is_none_or(|sc| sc.initial.is_empty() && sc.reference.is_empty())
+    };
+    for m in feedlin::MODELS
+        .iter()
+        .filter(|m| !m.info().has_actuators)
+        .filter(generic)
+    {
         let info = m.info();
         let cfg = Config::new(*m, Case::PlantOnly);
         let sc = feedlin::sim::scenario(*m, &cfg).unwrap();

@@ -3,6 +3,9 @@
 use std::path::Path;
 use std::process::Command;
 
+/// Keys of `feedlin eval` that the independent derivation does not compute (the normal-form coordinates, alpha, the pivot-ratio margin and the law's verdicts, DESIGN.md 4c); `close` skips them instead of reporting them missing.
+pub const NOT_DERIVED: [&str; 5] = ["t", "alpha", "singularity_margin", "singular", "law"];
+
 /// Compares two JSON documents number by number to 1e-8 relative (with a floor of 1e-3 of each array's largest entry), collecting mismatches.
 pub fn close(a: &serde_json::Value, b: &serde_json::Value, path: &str, errs: &mut Vec<String>) {
     match (a, b) {
@@ -29,7 +32,7 @@ pub fn close(a: &serde_json::Value, b: &serde_json::Value, path: &str, errs: &mu
             }
         }
         (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
-            for (k, v) in x {
+            for (k, v) in x.iter().filter(|(k, _)| !NOT_DERIVED.contains(&k.as_str())) {
                 match y.get(k) {
                     Some(w) => close(v, w, &format!("{path}.{k}"), errs),
                     None => errs.push(format!("{path}.{k}: missing in the independent derivation")),
