@@ -37,7 +37,7 @@ struct Cli {
 enum Command {
     /// List the compiled-in models, one per line
     Models(models::ModelsArgs),
-    /// Evaluate b, beta, det beta (and the full system's b_f, beta_f, N, C1, C2) at a point, as one JSON object
+    /// Evaluate b, beta, det beta, T, alpha, the singularity margin and, given v, the law (and the full system's likewise, with N, C1, C2) at a point, as one JSON object
     Eval(eval::EvalArgs),
     /// The generator's report of a model (relative degrees, zero dynamics, determinants, singular sets, operation counts), embedded at build time
     Report(report::ReportArgs),
@@ -77,6 +77,7 @@ fn program_name(arg0: Option<&std::ffi::OsString>) -> String {
 }
 
 /// The clap command for `models`: program name, model names as the possible values of MODEL (so completions and errors list them), examples naming the first model.
+/// The run options' defaults depend on the model being run (its `[scenario]`), so they are stated in each flag's help, not given to clap.
 fn command(name: &str, models: Models) -> clap::Command {
     let names: Vec<&'static str> = models.iter().map(|m| m.info().name).collect();
     let example = names.first().copied().unwrap_or("MODEL");
@@ -101,18 +102,6 @@ fn command(name: &str, models: Models) -> clap::Command {
             }
         });
     }
-    // Defaults of the run options, shown by --help, come from the simulation's own defaults.
-    if let Some(m) = models.first() {
-        let d = crate::sim::Config::new(*m, crate::sim::Case::PlantOnly);
-        for sub in ["simulate", "sweep"] {
-            cmd = cmd.mut_subcommand(sub, |c| {
-                c.mut_arg("inner_gain", |a| a.default_value(d.inner_gain.to_string()))
-                    .mut_arg("filter_tau", |a| a.default_value(d.filter_tau.to_string()))
-                    .mut_arg("dt", |a| a.default_value(d.dt.to_string()))
-                    .mut_arg("t_end", |a| a.default_value(d.t_end.to_string()))
-            });
-        }
-    }
     cmd
 }
 
@@ -120,7 +109,7 @@ fn command(name: &str, models: Models) -> clap::Command {
 fn examples(name: &str, m: &str) -> Vec<(&'static str, String)> {
     vec![
         ("models", format!("Examples:\n  {name} models\n  {name} models --json")),
-        ("eval", format!("Examples:\n  {name} eval {m} --at point.json\n\nPOINT.json: {{\"states\": {{...}} or [...], \"actuator_states\": {{...}} or [...], \"parameters\": {{...}}}}, by name or in spec order; parameters default to the spec's values.")),
+        ("eval", format!("Examples:\n  {name} eval {m} --at point.json\n\nPOINT.json: {{\"states\": {{...}} or [...], \"actuator_states\": {{...}} or [...], \"parameters\": {{...}}, \"v\": [...], \"v_full\": [...]}}, by name or in spec order; parameters default to the spec's values;\nv (one per output) adds the plant law's u under \"plant\", v_full the classical full law's under \"full\".")),
         ("verify", format!("Examples:\n  {name} verify\n  {name} verify {m} --json")),
         ("report", format!("Examples:\n  {name} report {m}\n  {name} report {m} --json")),
         ("simulate", format!("Examples:\n  {name} simulate {m} --case 3 --out-dir out/\n  {name} simulate {m} --all --out-dir out/ --format png\n  {name} simulate {m} --case 1 --t-end 5 --param NAME=VALUE --out-dir out/\n\nWrites CASE.csv, CASE.svg (or .png), CASE.json and summary.json (the run record: configuration and summary) into the folder;\nthe last stdout line is the one-line JSON summary. `command` in summary.json repeats the run.")),
