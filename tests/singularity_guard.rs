@@ -62,8 +62,15 @@ fn assert_singular(name: &str, set: &[(&str, f64)]) {
     let v = vec![0.3; m.info().output_names.len()];
     match law(m, &x, &v) {
         Err(LawError::Singular { margin: mg }) => {
-            assert!(mg < feedlin_model::SINGULARITY_TOLERANCE, "{name} {set:?}: margin {mg}");
-            assert_eq!(mg, margin(m, &x), "{name}: the error carries singularity_margin's value");
+            assert!(
+                mg < feedlin_model::SINGULARITY_TOLERANCE,
+                "{name} {set:?}: margin {mg}"
+            );
+            assert_eq!(
+                mg,
+                margin(m, &x),
+                "{name}: the error carries singularity_margin's value"
+            );
         }
         other => panic!("{name} at {set:?}: expected Singular, got {other:?}"),
     }
@@ -75,7 +82,11 @@ fn assert_regular(name: &str, set: &[(&str, f64)]) {
     let v = vec![0.3; m.info().output_names.len()];
     let u = law(m, &x, &v).unwrap_or_else(|e| panic!("{name} at {set:?}: {e}"));
     assert!(u.iter().all(|u| u.is_finite()));
-    assert!(margin(m, &x) > 1e-6, "{name} at {set:?}: margin {}", margin(m, &x));
+    assert!(
+        margin(m, &x) > 1e-6,
+        "{name} at {set:?}: margin {}",
+        margin(m, &x)
+    );
 }
 
 #[test]
@@ -97,7 +108,10 @@ fn cart_pole_refuses_with_the_pole_horizontal_and_answers_at_0_3_rad() {
 fn extended_quadrotor_refuses_at_thrust_1e_13_and_answers_at_hover_thrust() {
     // The dynamic extension's det beta carries the thrust state T as a factor.
     let m = model("quadrotor");
-    assert!(m.info().state_names.contains(&"T"), "the quadrotor is extended by its thrust T");
+    assert!(
+        m.info().state_names.contains(&"T"),
+        "the quadrotor is extended by its thrust T"
+    );
     assert_singular("quadrotor", &[("T", 1e-13)]);
     assert_regular("quadrotor", &[("T", 4.6), ("phi", 0.1), ("theta", -0.1)]);
 }
@@ -116,8 +130,16 @@ fn denominator_factors_are_reported_as_undefined_not_singular() {
         "the singular set holds only positive-exponent factors: {}",
         info.singular_set
     );
-    assert!(info.singular_set.contains("cos(theta)"), "{}", info.singular_set);
-    assert!(info.undefined_where.contains("sin(theta)"), "{}", info.undefined_where);
+    assert!(
+        info.singular_set.contains("cos(theta)"),
+        "{}",
+        info.singular_set
+    );
+    assert!(
+        info.undefined_where.contains("sin(theta)"),
+        "{}",
+        info.undefined_where
+    );
 }
 
 /// |beta u + b - v| relative to |b| + |v| + |beta| |u| (infinity norms) at x, evaluated with the table's b and beta.
@@ -134,14 +156,26 @@ fn backward_error(m: &dyn Model, x: &[f64], v: &[f64], u: &[f64]) -> f64 {
     };
     let mut b = vec![0.0; ny];
     let mut beta = vec![0.0; ny * u.len()];
-    m.call_fn(Function::B(System::Plant), &a, &mut b).expect("b");
-    m.call_fn(Function::Beta(System::Plant), &a, &mut beta).expect("beta");
+    m.call_fn(Function::B(System::Plant), &a, &mut b)
+        .expect("b");
+    m.call_fn(Function::Beta(System::Plant), &a, &mut beta)
+        .expect("beta");
     let amax = |s: &[f64]| s.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let row_sum = (0..ny)
-        .map(|i| (0..u.len()).map(|j| beta[i * u.len() + j].abs()).sum::<f64>())
+        .map(|i| {
+            (0..u.len())
+                .map(|j| beta[i * u.len() + j].abs())
+                .sum::<f64>()
+        })
         .fold(0.0f64, f64::max);
     let res: Vec<f64> = (0..ny)
-        .map(|i| (0..u.len()).map(|j| beta[i * u.len() + j] * u[j]).sum::<f64>() + b[i] - v[i])
+        .map(|i| {
+            (0..u.len())
+                .map(|j| beta[i * u.len() + j] * u[j])
+                .sum::<f64>()
+                + b[i]
+                - v[i]
+        })
         .collect();
     amax(&res) / (amax(&b) + amax(v) + row_sum * amax(u))
 }
@@ -168,4 +202,22 @@ fn every_ok_plant_law_is_backward_stable_at_random_states() {
         assert!(worst < 1e-10, "{}: backward error {worst:e}", info.name);
     }
     assert!(oks > 1000, "most random states are regular ({oks} Ok laws)");
+}
+
+#[test]
+fn a_run_that_steps_across_the_singular_set_ends_singular_and_not_internally_stable() {
+    // The ball and beam's rate dtheta passes through 0 between two samples; no sample is near enough for the guard, det beta changes sign.
+    let dir = std::env::temp_dir().join(format!("feedlin-bb-cross-{}", std::process::id()));
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_feedlin"))
+        .args(["simulate", "ball_beam", "--case", "1", "--out-dir"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "a singular run is a result");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let summary: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    assert_eq!(summary["singular"], true, "{summary}");
+    assert_eq!(summary["internal_stable"], false, "{summary}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("det beta changed sign"));
+    let _ = std::fs::remove_dir_all(&dir);
 }

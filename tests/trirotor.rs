@@ -113,9 +113,16 @@ fn determinants_match_the_reference_closed_forms_at_random_states() {
 
 #[test]
 fn singular_sets_are_the_ones_the_paper_names() {
+    // Eq. 35: beta is nonsingular everywhere; cos(theta) = 0 is where Psi (and so beta) is undefined: a denominator factor of det beta.
     let i = model().info();
-    assert_eq!(i.singular_set, "cos(theta) = 0");
-    for s in ["cos(theta) = 0", "wm1 = 0", "wm2 = 0", "wm3 = 0"] {
+    assert!(
+        i.singular_set.starts_with("never singular"),
+        "{}",
+        i.singular_set
+    );
+    assert_eq!(i.undefined_where, "cos(theta) = 0");
+    assert_eq!(i.full_undefined_where, "cos(theta) = 0");
+    for s in ["wm1 = 0", "wm2 = 0", "wm3 = 0"] {
         assert!(
             i.full_singular_set.contains(s),
             "full singular set `{}` lacks `{s}`",
@@ -124,7 +131,7 @@ fn singular_sets_are_the_ones_the_paper_names() {
     }
     assert_eq!(
         i.full_singular_set.matches(" or ").count(),
-        3,
+        2,
         "{}",
         i.full_singular_set
     );

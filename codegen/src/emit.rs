@@ -847,7 +847,13 @@ fn factor_margin_item(cx: &Cx, d: &Derivation, s: System, l: &Lowered) -> TokenS
     let ft = &cx.ft;
     let list: Vec<String> = det
         .singular_factors()
-        .map(|f| format!("`{}` (typical size {:.4e})", crate::pretty::pretty(&f.expr, cx.syms, 120), f.scale))
+        .map(|f| {
+            format!(
+                "`{}` (typical size {:.4e})",
+                crate::pretty::pretty(&f.expr, cx.syms, 120),
+                f.scale
+            )
+        })
         .collect();
     let checks = det.singular_factors().zip(&outs).map(|(f, o)| {
         let inv = lit(1.0 / f.scale);

@@ -629,8 +629,18 @@ pub fn det_text(det: &Det, syms: &[Symbol]) -> String {
             format!("{t}^{power}")
         }
     };
-    let num: Vec<String> = det.factors.iter().filter(|f| f.exponent > 0).map(|f| show(&f.expr, f.exponent)).collect();
-    let den: Vec<String> = det.factors.iter().filter(|f| f.exponent < 0).map(|f| show(&f.expr, -f.exponent)).collect();
+    let num: Vec<String> = det
+        .factors
+        .iter()
+        .filter(|f| f.exponent > 0)
+        .map(|f| show(&f.expr, f.exponent))
+        .collect();
+    let den: Vec<String> = det
+        .factors
+        .iter()
+        .filter(|f| f.exponent < 0)
+        .map(|f| show(&f.expr, -f.exponent))
+        .collect();
     let c = det.coefficient;
     let coef = format!("{}", c.abs());
     let mut s = String::new();

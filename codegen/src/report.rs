@@ -82,11 +82,17 @@ impl Report {
             s.push_str(&extension_text(x));
         }
         let sys = |s: &mut String, title: &str, r: &SystemReport| {
-            s.push_str(&format!("\n{title}\n  relative degrees: {:?}\n  zero dynamics dimension: {}\n", r.relative_degrees, r.zero_dynamics_dim));
+            s.push_str(&format!(
+                "\n{title}\n  relative degrees: {:?}\n  zero dynamics dimension: {}\n",
+                r.relative_degrees, r.zero_dynamics_dim
+            ));
             if let Some(z) = &r.zero_dynamics {
                 s.push_str(&format!("  zero dynamics: {}\n", z.verdict()));
             }
-            s.push_str(&format!("  det beta = {}\n  singular set: {}\n", r.det_factored, r.singular_set));
+            s.push_str(&format!(
+                "  det beta = {}\n  singular set: {}\n",
+                r.det_factored, r.singular_set
+            ));
             if !r.undefined_where.is_empty() {
                 s.push_str(&format!("  undefined where: {} (a factor of det beta's denominator: beta is not finite there)\n", r.undefined_where));
             }

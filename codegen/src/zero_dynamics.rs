@@ -114,7 +114,13 @@ fn exprs(ts: &[Term]) -> Vec<Expr> {
 }
 
 impl System {
-    fn of(vars: Vec<SymId>, drift: Vec<Expr>, cols: Vec<Vec<Expr>>, outputs: &[Term], fl: &Fl) -> System {
+    fn of(
+        vars: Vec<SymId>,
+        drift: Vec<Expr>,
+        cols: Vec<Vec<Expr>>,
+        outputs: &[Term],
+        fl: &Fl,
+    ) -> System {
         System {
             vars,
             drift,
@@ -123,7 +129,11 @@ impl System {
             t: fl.lie.iter().flat_map(|r| exprs(r)).collect(),
             b: exprs(&fl.b),
             beta: fl.beta.iter().map(|r| exprs(r)).collect(),
-            factors: fl.det.singular_factors().map(|f| (f.expr.clone(), f.scale)).collect(),
+            factors: fl
+                .det
+                .singular_factors()
+                .map(|f| (f.expr.clone(), f.scale))
+                .collect(),
             dim: fl.zero_dynamics_dim(),
         }
     }
@@ -138,11 +148,14 @@ impl System {
     pub fn full(m: &Model, d: &Derivation) -> Option<System> {
         let a = d.act.as_ref()?;
         let vars = m.states.iter().chain(&m.act_states).copied().collect();
-        let cols = a
-            .ga
-            .iter()
-            .map(|c| std::iter::repeat_n(Expr::int(0), m.states.len()).chain(exprs(c)).collect())
-            .collect();
+        let cols =
+            a.ga.iter()
+                .map(|c| {
+                    std::iter::repeat_n(Expr::int(0), m.states.len())
+                        .chain(exprs(c))
+                        .collect()
+                })
+                .collect();
         Some(System::of(vars, exprs(&a.big_f), cols, &d.h, &a.full))
     }
 }
@@ -172,7 +185,9 @@ impl Point<'_> {
     }
 
     fn jacobian(&self, es: &[Expr]) -> DMatrix<f64> {
-        DMatrix::from_fn(es.len(), self.sys.vars.len(), |i, j| self.partial(&es[i], j))
+        DMatrix::from_fn(es.len(), self.sys.vars.len(), |i, j| {
+            self.partial(&es[i], j)
+        })
     }
 
     fn vector(&self, es: &[Expr]) -> DVector<f64> {
@@ -201,7 +216,11 @@ pub fn analyse(
 ) -> ZeroDynamics {
     let n = sys.vars.len();
     let k = sys.dim;
-    let reference: Vec<(String, f64)> = out_names.iter().cloned().zip(y_ref.iter().copied()).collect();
+    let reference: Vec<(String, f64)> = out_names
+        .iter()
+        .cloned()
+        .zip(y_ref.iter().copied())
+        .collect();
     let mut zd = ZeroDynamics {
         dimension: k,
         reference,
@@ -232,7 +251,10 @@ pub fn analyse(
     let near_factor = sys
         .factors
         .iter()
-        .any(|(e, scale)| !(pt.value(e).abs() / scale > SINGULAR_AT));
+        .any(|(e, scale)| {
+            let m = pt.value(e).abs() / scale;
+            m.is_nan() || m <= SINGULAR_AT
+        });
     let Some(beta_lu) = invertible(&beta).filter(|_| !near_factor) else {
         zd.note = "the equilibrium lies in the singular set (beta is singular there): the relative degree, and so the zero dynamics, are not defined at it".into();
         return zd;
@@ -245,7 +267,8 @@ pub fn analyse(
     };
     zd.coordinates = chosen.iter().map(|&j| names[j].clone()).collect();
     let Some(jphi_inv) = jphi.try_inverse() else {
-        zd.note = "the completed normal-form coordinates are not invertible at the equilibrium".into();
+        zd.note =
+            "the completed normal-form coordinates are not invertible at the equilibrium".into();
         return zd;
     };
     let tangent = jphi_inv.columns(n - k, k).into_owned();
@@ -273,7 +296,8 @@ pub fn analyse(
     zd
 }
 
-/// A factor of det beta below this fraction of its typical size counts as zero at the equilibrium, which the search finds to about 1e-10.
+/// A factor of det beta below this fraction of its typical size counts as zero at the equilibrium (found to rounding level where it is isolated,
+/// to about 1e-9 where the search stalls).
 const SINGULAR_AT: f64 = 1e-8;
 
 /// LU of a square matrix, unless it is numerically singular (reciprocal condition below 1e-12).
@@ -298,7 +322,8 @@ fn equilibrium(pt: &mut Point, y_ref: &[f64], start: &[f64]) -> Option<DVector<f
         pt.set(&z.rows(0, n).into_owned());
         let (sys, g) = (pt.sys, pt.g());
         let mut r = DVector::zeros(n + m);
-        r.rows_mut(0, n).copy_from(&(pt.vector(&sys.drift) + &g * &u));
+        r.rows_mut(0, n)
+            .copy_from(&(pt.vector(&sys.drift) + &g * &u));
         r.rows_mut(n, m)
             .copy_from(&(pt.vector(&sys.outputs) - DVector::from_column_slice(y_ref)));
         let mut jx = pt.jacobian(&sys.drift);
@@ -308,14 +333,16 @@ fn equilibrium(pt: &mut Point, y_ref: &[f64], start: &[f64]) -> Option<DVector<f
         let mut j = DMatrix::zeros(n + m, n + m);
         j.view_mut((0, 0), (n, n)).copy_from(&jx);
         j.view_mut((0, n), (n, m)).copy_from(&g);
-        j.view_mut((n, 0), (m, n)).copy_from(&pt.jacobian(&sys.outputs));
+        j.view_mut((n, 0), (m, n))
+            .copy_from(&pt.jacobian(&sys.outputs));
         (r, j)
     };
     let (mut r, mut j) = residual(pt, &z);
     let mut mu = 1e-3;
     for _ in 0..400 {
         let cost = r.norm_squared();
-        let tol = 1e-10 * (1.0 + z.amax());
+        // Newton's last steps are quadratic: iterate to rounding level, and accept a stall there.
+        let tol = 1e-14 * (1.0 + z.amax());
         if !cost.is_finite() {
             return None;
         }
@@ -335,7 +362,8 @@ fn equilibrium(pt: &mut Point, y_ref: &[f64], start: &[f64]) -> Option<DVector<f
         } else {
             mu *= 4.0;
             if mu > 1e12 || step.amax() <= 1e-15 * (1.0 + z.amax()) {
-                return None;
+                let stalled_at_rounding = r.amax() <= 1e-9 * (1.0 + z.amax());
+                return stalled_at_rounding.then(|| z.rows(0, n).into_owned());
             }
         }
     }
@@ -411,7 +439,13 @@ pub fn of_model(m: &Model, d: &Derivation) -> (Analysis, Vec<crate::error::Diagn
     let vals: Vec<f64> = d
         .syms
         .iter()
-        .map(|s| if s.kind == crate::model::Kind::Param { s.default } else { 0.0 })
+        .map(|s| {
+            if s.kind == crate::model::Kind::Param {
+                s.default
+            } else {
+                0.0
+            }
+        })
         .collect();
     let nx = m.states.len();
     let sc = m.scenario.clone().unwrap_or_default();
@@ -436,9 +470,17 @@ pub fn of_model(m: &Model, d: &Derivation) -> (Analysis, Vec<crate::error::Diagn
     for &(i, v) in &sc.reference {
         y_ref[i] = v;
     }
-    let names = |ks: &[SymId]| -> Vec<String> { ks.iter().map(|&k| m.sym_name(k).to_string()).collect() };
+    let names =
+        |ks: &[SymId]| -> Vec<String> { ks.iter().map(|&k| m.sym_name(k).to_string()).collect() };
     let outs: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
-    let plant = analyse(&System::plant(m, d), &names(&m.states), &outs, &vals, &y_ref, &start);
+    let plant = analyse(
+        &System::plant(m, d),
+        &names(&m.states),
+        &outs,
+        &vals,
+        &y_ref,
+        &start,
+    );
     let full = System::full(m, d).map(|sys| {
         let all: Vec<SymId> = m.states.iter().chain(&m.act_states).copied().collect();
         let mut st = start.clone();
@@ -447,12 +489,25 @@ pub fn of_model(m: &Model, d: &Derivation) -> (Analysis, Vec<crate::error::Diagn
     });
     let at = m.outputs.first().map_or(0, |o| o.offset);
     let mut warnings = vec![];
-    for (what, zd) in std::iter::once(("plant", &plant)).chain(full.iter().map(|z| ("full system (plant plus actuators)", z))) {
+    for (what, zd) in std::iter::once(("plant", &plant)).chain(
+        full.iter()
+            .map(|z| ("full system (plant plus actuators)", z)),
+    ) {
         if zd.minimum_phase == Some(false) {
-            let worst = zd.eigenvalues.iter().map(|e| e.0).fold(f64::NEG_INFINITY, f64::max);
+            let worst = zd
+                .eigenvalues
+                .iter()
+                .map(|e| e.0)
+                .fold(f64::NEG_INFINITY, f64::max);
             let mut diag = m
                 .src
-                .error(at, crate::error::Problem::NotMinimumPhase { system: what.into(), eigenvalue: worst })
+                .error(
+                    at,
+                    crate::error::Problem::NotMinimumPhase {
+                        system: what.into(),
+                        eigenvalue: worst,
+                    },
+                )
                 .as_warning();
             diag.notes.push(format!("zero dynamics: {}", zd.verdict()));
             diag.notes.push("the exact law makes the outputs track while an internal state runs away: choose other outputs, or expect the simulation to report internal_stable = false".into());

@@ -80,7 +80,8 @@ fn report_json_prints_one_json_object_on_stdout() {
         v["full"]["relative_degrees"],
         serde_json::json!([3, 3, 3, 3, 3, 3])
     );
-    assert_eq!(v["plant"]["singular_set"], "cos(theta) = 0");
+    assert_eq!(v["plant"]["undefined_where"], "cos(theta) = 0");
+    assert_eq!(v["full"]["zero_dynamics"]["minimum_phase"], true);
     assert!(v["operation_counts"]
         .as_array()
         .is_some_and(|a| !a.is_empty()));
@@ -258,4 +259,38 @@ fn completions_name_every_subcommand() {
     for sub in ["check", "emit", "report", "new"] {
         assert!(s.contains(sub), "{sub}");
     }
+}
+
+#[test]
+fn symbolica_terms_are_one_line_of_ours_instead_of_its_banner() {
+    let out = bin()
+        .args(["check", "models/trirotor.toml"])
+        .env_remove("SYMBOLICA_LICENSE")
+        .env_remove("SYMBOLICA_HIDE_BANNER")
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let stderr = text(&out.stderr);
+    let mentions: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.to_lowercase().contains("symbolica"))
+        .collect();
+    assert_eq!(
+        mentions.len(),
+        1,
+        "one line about symbolica, not its banner:\n{stderr}"
+    );
+    assert!(mentions[0].contains("non-commercial") && mentions[0].contains("SYMBOLICA_LICENSE"));
+}
+
+#[test]
+fn check_warns_but_accepts_a_plant_that_is_not_minimum_phase() {
+    let out = bin().args(["check", "models/pvtol.toml"]).output().unwrap();
+    assert!(out.status.success(), "a warning does not fail");
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("warning: the plant is not minimum phase")
+            && stderr.contains("models/pvtol.toml:"),
+        "{stderr}"
+    );
 }

@@ -16,8 +16,12 @@ pub fn run(models: Models, a: &ReportArgs) -> Result<(), CliError> {
     let info = find(models, &a.model)?.info();
     if a.json {
         // The embedded text is pretty-printed; one line keeps stdout one JSON document per line like the other `--json` commands.
-        let v: serde_json::Value = serde_json::from_str(info.report_json)
-            .map_err(|e| CliError::Failed(format!("the embedded report of {} is not JSON: {e}", info.name)))?;
+        let v: serde_json::Value = serde_json::from_str(info.report_json).map_err(|e| {
+            CliError::Failed(format!(
+                "the embedded report of {} is not JSON: {e}",
+                info.name
+            ))
+        })?;
         println!("{v}");
     } else {
         print!("{}", info.report_text);

@@ -98,6 +98,8 @@ struct Ids {
     act_beta: Option<usize>,
     reference: Option<usize>,
     reference_jacobian: Option<usize>,
+    det: Option<usize>,
+    full_det: Option<usize>,
 }
 
 impl Ids {
@@ -124,6 +126,8 @@ impl Ids {
             act_beta: f(F::Beta(S::Actuator)),
             reference: f(F::Reference),
             reference_jacobian: f(F::ReferenceJacobian),
+            det: f(F::DetBeta(S::Plant)),
+            full_det: f(F::DetBeta(S::Full)),
         }
     }
 }
@@ -309,6 +313,29 @@ impl<'a> Closed<'a> {
         self.m
             .call(id, &Args { p, ..a }, out)
             .map_err(|e| Stop::Singular(format!("{}: {e}", self.m.info().functions[id].name)))
+    }
+
+    /// det beta of the system whose law this case evaluates (the full system's in Case 4, else the plant's), with the controller's
+    /// parameters, at state `s`; None where it is not finite. A sign change between samples means the run stepped across the singular set,
+    /// where no sample need come close enough to it for the laws' guard to refuse.
+    pub fn det_beta(&self, s: &[f64]) -> Option<f64> {
+        let n = self.n;
+        let (id, xa) = if self.cfg.case == Case::Classical {
+            (self.ids.full_det, &s[n..n + self.na])
+        } else {
+            (self.ids.det, &s[..0])
+        };
+        let a = Args {
+            x: &s[..n],
+            xa,
+            u: &[],
+            xdot: &[],
+            v: &[],
+            p: &[],
+        };
+        let mut out = [0.0];
+        self.call(id, a, false, &mut out).ok()?;
+        out[0].is_finite().then_some(out[0])
     }
 
     /// The actuator state as the loop sees it, clamped to its limits, into `b.xa`.

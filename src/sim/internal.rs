@@ -19,7 +19,7 @@
 //!   |xa0_i| + |c_i| + 1 with c their trim at the equilibrium's input.
 //!
 //! `internal_stable` is false when a run diverged (these bounds or the absolute ones of
-//! [`Config::state_bound`] and [`Config::error_bound`]) or a state is still growing.
+//! [`Config::state_bound`] and [`Config::error_bound`]), ended singular (not completed), or a state is still growing.
 
 use super::equilibrium;
 use super::{Config, Run, Scenario};

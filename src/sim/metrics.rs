@@ -147,7 +147,9 @@ impl Summary {
                 v.growing.join(", ")
             ));
         }
-        self.internal_stable = !self.diverged && v.escaped.is_none() && v.growing.is_empty();
+        // A run the law could not complete (singular) shows nothing about the states it did not reach.
+        self.internal_stable =
+            !self.diverged && !self.singular && v.escaped.is_none() && v.growing.is_empty();
         if !self.internal_stable {
             self.settling_time_s = None;
         }

@@ -323,7 +323,22 @@ fn run_loop(
     let mut rhs = |t: f64, s: &[f64], ds: &mut [f64]| -> Result<(), String> {
         cl.rhs(t, s, ds).map_err(keep)
     };
-    let mut on_sample = |t: f64, s: &[f64]| -> Result<(), String> { record(t, s).map_err(keep) };
+    let mut last_det: Option<(f64, f64)> = None;
+    let mut on_sample = |t: f64, s: &[f64]| -> Result<(), String> {
+        record(t, s).map_err(keep)?;
+        let det = cl.det_beta(s);
+        if let (Some((t0, d0)), Some(d)) = (last_det, det) {
+            if d0 * d < 0.0 {
+                return Err(keep(Stop::Singular(format!(
+                    "det beta changed sign between t = {t0:.3} s and t = {t:.3} s: the trajectory crossed the law's singular set, where its input is unbounded"
+                ))));
+            }
+        }
+        if let Some(d) = det.filter(|d| *d != 0.0) {
+            last_det = Some((t, d));
+        }
+        Ok(())
+    };
     let mut span = Span::new(0.0, cfg.t_end, cfg.output_dt);
     // A backstop against overflow between samples; the physical bounds are checked per sample.
     span.max_abs = 1e12;
