@@ -1205,10 +1205,10 @@ fn support_items(cx: &Cx) -> TokenStream {
 }
 
 /// `[actuators.limits]` as `feedlin_model::Limit` entries, for the runtime's input saturation and state stops.
-fn limit_tokens(m: &Model) -> Vec<TokenStream> {
+fn limit_tokens(m: &Model, rates: bool) -> Vec<TokenStream> {
     m.actuators
         .iter()
-        .flat_map(|a| &a.limits)
+        .flat_map(|a| if rates { &a.rate_limits } else { &a.limits })
         .map(|l| {
             let on = if l.input {
                 quote!(::feedlin_model::LimitOn::Input)
@@ -1294,7 +1294,7 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
     let zdf = n(d.act.as_ref().map_or(0, |a| a.full.zero_dynamics_dim()));
     let pdef: Vec<TokenStream> = m.params.iter().map(|&k| lit(m.syms[k].default)).collect();
     let (name, spec_path) = (&m.name, cx.spec_path);
-    let limits = limit_tokens(m);
+    let (limits, rate_limits) = (limit_tokens(m, false), limit_tokens(m, true));
     let scenario = scenario_tokens(m);
     quote! {
         /// This model in the registry.
@@ -1336,6 +1336,7 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
             functions: &[#(#infos),*],
             checks: &[#(#checks),*],
             actuator_limits: &[#(#limits),*],
+            actuator_rate_limits: &[#(#rate_limits),*],
             scenario: #scenario,
         };
         /// Parameters from a slice, refusing a wrong length.

@@ -72,6 +72,8 @@ pub struct Actuators {
     pub offset: usize,
     /// `[actuators.limits]`, validated, in file order.
     pub limits: Vec<Limit>,
+    /// `[actuators.rate_limits]` (rates in units per second), validated like the limits, in file order.
+    pub rate_limits: Vec<Limit>,
 }
 
 /// A validated actuator limit: min <= max, both finite.
@@ -571,7 +573,7 @@ fn scenario(
     sc
 }
 
-/// Checks `[actuators.limits]`: each name an actuator input or state (once), bounds finite, min <= max.
+/// Checks `[actuators.limits]` (and `[actuators.rate_limits]`): each name an actuator input or state (once), bounds finite, min <= max.
 fn limits(
     src: &SourceMap,
     errs: &mut Vec<Diagnostic>,
@@ -825,6 +827,9 @@ impl Builder<'_> {
             .reference
             .as_ref()
             .map(|list| self.reference(list, &outputs, aoff));
+        let rate_limits = limits(
+            self.src, self.errs, &a.rate_limits, &self.syms, act_inputs, act_states,
+        );
         let limits = limits(
             self.src, self.errs, &a.limits, &self.syms, act_inputs, act_states,
         );
@@ -835,6 +840,7 @@ impl Builder<'_> {
             reference,
             offset: aoff,
             limits,
+            rate_limits,
         })
     }
 

@@ -69,6 +69,8 @@ pub struct RawActuators {
     pub reference: Option<Vec<Entry>>,
     /// `[actuators.limits]`: `name = [min, max]` per actuator input or state.
     pub limits: Vec<LimitEntry>,
+    /// `[actuators.rate_limits]`: `name = [min, max]` rates (units per second) per actuator input or state.
+    pub rate_limits: Vec<LimitEntry>,
 }
 
 /// One `name = [min, max]` entry of `[actuators.limits]`; the bounds are checked in the model stage.
@@ -104,6 +106,7 @@ const ACT: &[&str] = &[
     "outputs",
     "reference",
     "limits",
+    "rate_limits",
 ];
 
 /// Reads the TOML structure; every problem found is pushed to `errs`.
@@ -205,6 +208,10 @@ fn actuators(
         };
         if sub == "limits" {
             act.limits = limit_entries(src, st, errs);
+            continue;
+        }
+        if sub == "rate_limits" {
+            act.rate_limits = limit_entries(src, st, errs);
             continue;
         }
         let entries = entries(src, st, errs);

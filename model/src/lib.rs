@@ -190,6 +190,8 @@ pub struct ModelInfo {
     pub checks: &'static [Check],
     /// The spec's `[actuators.limits]`, in file order (empty without).
     pub actuator_limits: &'static [Limit],
+    /// The spec's `[actuators.rate_limits]`: bounds on the rate (units per second) of actuator inputs or states, for command filters.
+    pub actuator_rate_limits: &'static [Limit],
     /// The spec's `[scenario]`, if it has one.
     pub scenario: Option<Scenario>,
 }
