@@ -27,6 +27,17 @@ pub struct Builder {
     include_file: String,
     options: Options,
     cargo_metadata: bool,
+    lang: Lang,
+}
+
+/// The language [`Builder::compile`] writes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Lang {
+    /// `NAME.rs` per spec and the include file (the default).
+    #[default]
+    Rust,
+    /// `NAME.h` and `NAME.c` per spec (C99, `<math.h>` and `<stdint.h>` only), for a CMake or Make project to take; no include file.
+    C,
 }
 
 impl Default for Builder {
@@ -39,6 +50,7 @@ impl Default for Builder {
             include_file: "feedlin_models.rs".into(),
             options: Options::default(),
             cargo_metadata: true,
+            lang: Lang::Rust,
         }
     }
 }
@@ -109,6 +121,12 @@ impl Builder {
         self
     }
 
+    /// The output language (default Rust); with [`Lang::C`], the `float` option chooses `double` or `float`, the others do not apply.
+    pub fn lang(mut self, lang: Lang) -> Self {
+        self.lang = lang;
+        self
+    }
+
     /// Generates every spec of the folder; writes nothing unless all succeed. The error's `Display` is the rendered, located messages.
     pub fn compile(&self) -> Result<CompileReport, Errors> {
         let out = match &self.out_dir {
@@ -133,14 +151,23 @@ impl Builder {
             println!("cargo:rerun-if-changed={}", self.specs_dir.display());
             println!("cargo:rerun-if-env-changed=FEEDLIN_LOCK_DIR");
         }
-        let result = crate::compile_dir_with(
-            &self.specs_dir,
-            &self.files,
-            &prefix,
-            &out,
-            &self.options,
-            &self.include_file,
-        );
+        let result = match self.lang {
+            Lang::Rust => crate::compile_dir_with(
+                &self.specs_dir,
+                &self.files,
+                &prefix,
+                &out,
+                &self.options,
+                &self.include_file,
+            ),
+            Lang::C => crate::compile_dir_c(
+                &self.specs_dir,
+                &self.files,
+                &prefix,
+                &out,
+                self.options.float,
+            ),
+        };
         if self.cargo_metadata {
             if let Ok(report) = &result {
                 for f in &report.inputs {

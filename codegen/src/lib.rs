@@ -28,6 +28,7 @@ pub mod chain;
 mod builder;
 pub mod derive;
 pub mod emit;
+pub mod emit_c;
 pub mod emit_extension;
 pub mod error;
 pub mod expr;
@@ -46,7 +47,7 @@ pub mod sym;
 pub mod zero;
 pub mod zero_dynamics;
 
-pub use builder::Builder;
+pub use builder::{Builder, Lang};
 pub use emit::{Float, Options};
 
 use error::{Diagnostic, Errors, Problem, SourceMap};
@@ -123,6 +124,33 @@ pub fn generate_with(
         warnings: d.warnings,
         has_model: emitted.has_model,
     })
+}
+
+/// Generates the C99 header and source of one model (`emit --lang c`): the same derivation, plan and lowered functions as [`generate_with`].
+pub fn generate_c(
+    display_path: &str,
+    text: &str,
+    cas: &sym::Cas,
+    float: Float,
+) -> Result<(String, emit_c::CFiles), Errors> {
+    let src = SourceMap::new(display_path, text);
+    let (raw, model) = read_model(&src)?;
+    let stage = Stage { src: &src, cas };
+    cas.begin();
+    let (model, _, _) = stage.derive("extending the plant", || extend::apply(cas, model, &raw))?;
+    let d = stage.derive("deriving the laws", || derive::derive(cas, &model))?;
+    let plan = plan::plan(&model, &d);
+    let shown = ident::printable(display_path, false);
+    let (files, ()) = stage
+        .lower_and_emit(|| {
+            let lowered = lower::lower(&model, &d, &plan);
+            (
+                emit_c::emit(&model, &d, &plan, &lowered, &shown, float),
+                Ok(String::new()),
+            )
+        })
+        .map(|(f, _)| (f, ()))?;
+    Ok((model.name.clone(), files))
 }
 
 /// The first two stages: the TOML structure ([`spec::read`]) and the validated model ([`model::build`]), named after the file stem; every spec error of both stages at once.
@@ -242,6 +270,46 @@ pub fn compile_dir_with(
     opts: &Options,
     include_file: &str,
 ) -> Result<CompileReport, Errors> {
+    let files = selected_files(models_dir, only)?;
+    let cas = sym::Cas::acquire()
+        .map_err(|e| Errors(vec![plain(&models_dir.display().to_string(), e)]))?;
+    let models = generate_files(&files, display_prefix, |d, t| {
+        generate_with(d, t, &cas, opts)
+    })?;
+    write_all(&models, out_dir, include_file).map_err(|e| Errors(vec![io_diag(out_dir, &e)]))?;
+    Ok(CompileReport {
+        inputs: with_dir(models_dir, files),
+        models,
+    })
+}
+
+/// [`compile_dir_with`] for C: `NAME.h` and `NAME.c` per spec ([`generate_c`]), no include file; the report lists no Rust models.
+pub fn compile_dir_c(
+    models_dir: &Path,
+    only: &[String],
+    display_prefix: &str,
+    out_dir: &Path,
+    float: Float,
+) -> Result<CompileReport, Errors> {
+    let files = selected_files(models_dir, only)?;
+    let cas = sym::Cas::acquire()
+        .map_err(|e| Errors(vec![plain(&models_dir.display().to_string(), e)]))?;
+    let made = generate_files(&files, display_prefix, |d, t| generate_c(d, t, &cas, float))?;
+    write_c(&made, out_dir).map_err(|e| Errors(vec![io_diag(out_dir, &e)]))?;
+    Ok(CompileReport {
+        inputs: with_dir(models_dir, files),
+        models: vec![],
+    })
+}
+
+/// The folder, then every spec read (what `rerun-if-changed` needs).
+fn with_dir(models_dir: &Path, mut files: Vec<PathBuf>) -> Vec<PathBuf> {
+    files.insert(0, models_dir.to_path_buf());
+    files
+}
+
+/// The specs of a folder, or the named ones (all `*.toml` when `only` is empty); a name that is not there is an error.
+fn selected_files(models_dir: &Path, only: &[String]) -> Result<Vec<PathBuf>, Errors> {
     let mut files = spec_files(models_dir).map_err(|e| Errors(vec![io_diag(models_dir, &e)]))?;
     if !only.is_empty() {
         for name in only {
@@ -261,30 +329,43 @@ pub fn compile_dir_with(
                 .is_some_and(|n| only.iter().any(|o| o == n))
         });
     }
-    let cas = sym::Cas::acquire()
-        .map_err(|e| Errors(vec![plain(&models_dir.display().to_string(), e)]))?;
+    Ok(files)
+}
+
+/// Generates each file with `gen(display path, text)`; every spec error of every file, or all results.
+fn generate_files<T>(
+    files: &[PathBuf],
+    display_prefix: &str,
+    gen: impl Fn(&str, &str) -> Result<T, Errors>,
+) -> Result<Vec<T>, Errors> {
     let mut all_errs = vec![];
-    let mut models = vec![];
-    for f in &files {
+    let mut out = vec![];
+    for f in files {
         let name = f.file_name().and_then(|s| s.to_str()).unwrap_or_default();
         let display = format!("{display_prefix}/{name}");
         match std::fs::read(f) {
-            Ok(bytes) => match decode(&display, &bytes)
-                .and_then(|text| generate_with(&display, &text, &cas, opts))
-            {
-                Ok(g) => models.push(g),
+            Ok(bytes) => match decode(&display, &bytes).and_then(|text| gen(&display, &text)) {
+                Ok(g) => out.push(g),
                 Err(e) => all_errs.extend(e.0),
             },
             Err(e) => all_errs.push(io_diag(f, &e)),
         }
     }
-    if !all_errs.is_empty() {
-        return Err(Errors(all_errs));
+    if all_errs.is_empty() {
+        Ok(out)
+    } else {
+        Err(Errors(all_errs))
     }
-    write_all(&models, out_dir, include_file).map_err(|e| Errors(vec![io_diag(out_dir, &e)]))?;
-    let mut inputs = files;
-    inputs.insert(0, models_dir.to_path_buf());
-    Ok(CompileReport { inputs, models })
+}
+
+/// Writes `NAME.h` and `NAME.c` of each model, leaving unchanged files untouched.
+pub fn write_c(models: &[(String, emit_c::CFiles)], out_dir: &Path) -> std::io::Result<()> {
+    std::fs::create_dir_all(out_dir)?;
+    for (name, f) in models {
+        write_if_changed(&out_dir.join(format!("{name}.h")), &f.header)?;
+        write_if_changed(&out_dir.join(format!("{name}.c")), &f.source)?;
+    }
+    Ok(())
 }
 
 /// The text of a spec file; bytes that are not UTF-8 are a spec error at the line and column where they start.

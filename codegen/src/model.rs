@@ -828,7 +828,12 @@ impl Builder<'_> {
             .as_ref()
             .map(|list| self.reference(list, &outputs, aoff));
         let rate_limits = limits(
-            self.src, self.errs, &a.rate_limits, &self.syms, act_inputs, act_states,
+            self.src,
+            self.errs,
+            &a.rate_limits,
+            &self.syms,
+            act_inputs,
+            act_states,
         );
         let limits = limits(
             self.src, self.errs, &a.limits, &self.syms, act_inputs, act_states,

@@ -248,13 +248,10 @@ pub fn analyse(
     zd.equilibrium = Some(names.iter().cloned().zip(shown).collect());
     pt.set(&x);
     let (b, beta) = (pt.vector(&sys.b), pt.beta());
-    let near_factor = sys
-        .factors
-        .iter()
-        .any(|(e, scale)| {
-            let m = pt.value(e).abs() / scale;
-            m.is_nan() || m <= SINGULAR_AT
-        });
+    let near_factor = sys.factors.iter().any(|(e, scale)| {
+        let m = pt.value(e).abs() / scale;
+        m.is_nan() || m <= SINGULAR_AT
+    });
     let Some(beta_lu) = invertible(&beta).filter(|_| !near_factor) else {
         zd.note = "the equilibrium lies in the singular set (beta is singular there): the relative degree, and so the zero dynamics, are not defined at it".into();
         return zd;

@@ -85,6 +85,16 @@ struct EmitArgs {
     /// Float type of the laws (f32 output is standalone)
     #[arg(long, value_enum, default_value_t = FloatArg::F64)]
     float: FloatArg,
+    /// Output language: Rust (NAME.rs and feedlin_models.rs), or C99 (NAME.h and NAME.c, only <math.h> and <stdint.h>)
+    #[arg(long, value_enum, default_value_t = LangArg::Rust)]
+    lang: LangArg,
+}
+
+/// `--lang` values.
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum LangArg {
+    Rust,
+    C,
 }
 
 /// `--float` values.
@@ -259,6 +269,9 @@ fn check(a: &CheckArgs) -> Result<(), Failure> {
 }
 
 fn emit(a: &EmitArgs) -> Result<(), Failure> {
+    if a.lang == LangArg::C {
+        return emit_c(a);
+    }
     let cas = start_symbolica().map_err(Failure::Failed)?;
     let (models, errors) = generate_all(&a.specs, &cas, &a.options())?;
     eprint!("{errors}");
@@ -272,6 +285,43 @@ fn emit(a: &EmitArgs) -> Result<(), Failure> {
     names.dedup();
     for n in names {
         eprintln!("wrote {}", a.out_dir.join(format!("{n}.rs")).display());
+    }
+    Ok(())
+}
+
+/// `emit --lang c`: NAME.h and NAME.c per spec, nothing written unless every spec generates.
+fn emit_c(a: &EmitArgs) -> Result<(), Failure> {
+    let cas = start_symbolica().map_err(Failure::Failed)?;
+    let mut files = vec![];
+    let mut failed = false;
+    for spec in &a.specs {
+        let text = std::fs::read_to_string(spec)
+            .map_err(|e| Failure::Failed(format!("cannot read {}: {e}", spec.display())))?;
+        match feedlin_codegen::generate_c(
+            &spec.display().to_string(),
+            &text,
+            &cas,
+            a.options().float,
+        ) {
+            Ok(f) => files.push(f),
+            Err(e) => {
+                eprint!("{e}");
+                failed = true;
+            }
+        }
+    }
+    if failed {
+        return Err(Failure::Failed(String::new()));
+    }
+    std::fs::create_dir_all(&a.out_dir)
+        .map_err(|e| Failure::Failed(format!("cannot create {}: {e}", a.out_dir.display())))?;
+    for (name, f) in files {
+        for (ext, text) in [("h", &f.header), ("c", &f.source)] {
+            let path = a.out_dir.join(format!("{name}.{ext}"));
+            std::fs::write(&path, text)
+                .map_err(|e| Failure::Failed(format!("cannot write {}: {e}", path.display())))?;
+            eprintln!("wrote {}", path.display());
+        }
     }
     Ok(())
 }

@@ -1,0 +1,699 @@
+//! C99 back end of the emitter: `NAME.h` and `NAME.c` from the same lowered functions as the Rust output (so they cost the same), with only
+//! `<math.h>` and `<stdint.h>`, no allocation and no state: a parameter struct with the spec's defaults, every table function as
+//! `int NAME_fn(inputs..., const NAME_params *p, outputs...)` returning 0 or a documented error code, row-major outputs, and `NAME_call`,
+//! the same function table by index as the Rust `Model::call`.
+
+use crate::derive::Derivation;
+use crate::emit::Float;
+use crate::expr::{Func, SymId};
+use crate::lower::{Lowered, LoweredPlan};
+use crate::model::{Kind, Model, Symbol};
+use crate::optimize::{Dag, Id, Node};
+use crate::plan::{
+    describe, det_text, linearisation, singular_set, undefined_where, Arg, Item, Plan, System,
+};
+use std::fmt::Write as _;
+
+/// The header and the source of one model.
+pub struct CFiles {
+    pub header: String,
+    pub source: String,
+}
+
+/// C99 keywords and the names `<math.h>` declares that a spec name could collide with.
+const RESERVED: &[&str] = &[
+    "auto",
+    "break",
+    "case",
+    "char",
+    "const",
+    "continue",
+    "default",
+    "do",
+    "double",
+    "else",
+    "enum",
+    "extern",
+    "float",
+    "for",
+    "goto",
+    "if",
+    "inline",
+    "int",
+    "long",
+    "register",
+    "restrict",
+    "return",
+    "short",
+    "signed",
+    "sizeof",
+    "static",
+    "struct",
+    "switch",
+    "typedef",
+    "union",
+    "unsigned",
+    "void",
+    "volatile",
+    "while",
+    "_Bool",
+    "_Complex",
+    "_Imaginary",
+    "sin",
+    "cos",
+    "tan",
+    "exp",
+    "log",
+    "sqrt",
+    "atan",
+    "sinh",
+    "cosh",
+    "tanh",
+    "pow",
+    "fabs",
+    "p",
+    "x",
+    "xa",
+    "u",
+    "v",
+    "xdot",
+    "out",
+];
+
+/// A spec name as a C identifier (spec names are ASCII identifiers; reserved ones get a trailing underscore).
+pub fn c_name(name: &str) -> String {
+    if RESERVED.contains(&name) {
+        format!("{name}_")
+    } else {
+        name.to_string()
+    }
+}
+
+struct Cx<'a> {
+    m: &'a Model,
+    d: &'a Derivation,
+    syms: &'a [Symbol],
+    /// `NAME_` prefix of every global symbol.
+    pre: String,
+    ft: &'static str,
+    f32: bool,
+}
+
+impl Cx<'_> {
+    fn fun(&self, f: Func) -> String {
+        let base = match f {
+            Func::Log => "log",
+            other => other.name(),
+        };
+        format!("{base}{}", if self.f32 { "f" } else { "" })
+    }
+
+    fn num(&self, v: f64) -> String {
+        let s = if v.is_finite() && v == v.trunc() && v.abs() < 1e15 {
+            format!("{v:.1}")
+        } else {
+            format!("{v:e}")
+        };
+        let s = if self.f32 { format!("{s}f") } else { s };
+        if v < 0.0 {
+            format!("({s})")
+        } else {
+            s
+        }
+    }
+
+    /// The C expression reading symbol k from the function's arguments.
+    fn var(&self, k: SymId) -> String {
+        let s = &self.syms[k];
+        let pos = |list: &[SymId]| list.iter().position(|&j| j == k).unwrap_or(0);
+        match s.kind {
+            Kind::Param => format!("p->{}", c_name(&s.name)),
+            Kind::State => format!("x[{}]", pos(&self.m.states)),
+            Kind::Input => format!("u[{}]", pos(&self.m.inputs)),
+            Kind::ActState => format!("xa[{}]", pos(&self.m.act_states)),
+            Kind::StateRate => format!("xdot[{}]", pos(&self.d.xdot_syms)),
+            _ => format!("ua[{}]", pos(&self.m.act_inputs)),
+        }
+    }
+
+    /// Statements computing the roots (shared nodes in temporaries `t<k>`), and each root's expression.
+    fn lower(&self, dag: &Dag, roots: &[Id]) -> (String, Vec<String>) {
+        let mut uses = vec![0usize; dag.nodes.len()];
+        let mut order = vec![];
+        let mut seen = vec![false; dag.nodes.len()];
+        fn visit(dag: &Dag, id: Id, uses: &mut [usize], seen: &mut [bool], order: &mut Vec<Id>) {
+            uses[id] += 1;
+            if std::mem::replace(&mut seen[id], true) {
+                return;
+            }
+            for c in dag.children(id) {
+                visit(dag, c, uses, seen, order);
+            }
+            order.push(id);
+        }
+        for &r in roots {
+            visit(dag, r, &mut uses, &mut seen, &mut order);
+        }
+        let mut names: Vec<Option<String>> = vec![None; dag.nodes.len()];
+        let mut body = String::new();
+        let mut count = 0;
+        for &id in &order {
+            match &dag.nodes[id] {
+                Node::Var(k) => names[id] = Some(self.var(*k)),
+                Node::Const(b) => names[id] = Some(self.num(f64::from_bits(*b))),
+                _ if uses[id] > 1 => {
+                    let e = self.expr(dag, id, &names);
+                    let _ = writeln!(body, "    const {} t{count} = {e};", self.ft);
+                    names[id] = Some(format!("t{count}"));
+                    count += 1;
+                }
+                _ => {}
+            }
+        }
+        let outs = roots.iter().map(|&r| self.expr(dag, r, &names)).collect();
+        (body, outs)
+    }
+
+    /// A node as a fully parenthesised C expression (shared nodes by name).
+    fn expr(&self, dag: &Dag, id: Id, names: &[Option<String>]) -> String {
+        if let Some(n) = &names[id] {
+            return n.clone();
+        }
+        let sub = |c: Id| self.expr(dag, c, names);
+        match &dag.nodes[id] {
+            Node::Add(v) => format!(
+                "({})",
+                v.iter().map(|&c| sub(c)).collect::<Vec<_>>().join(" + ")
+            ),
+            Node::Mul(v) => format!(
+                "({})",
+                v.iter().map(|&c| sub(c)).collect::<Vec<_>>().join(" * ")
+            ),
+            Node::Neg(a) => format!("(-{})", sub(*a)),
+            Node::Div(a, b) => format!("({} / {})", sub(*a), sub(*b)),
+            Node::Powf(a, b) => format!(
+                "pow{}({}, {})",
+                if self.f32 { "f" } else { "" },
+                sub(*a),
+                sub(*b)
+            ),
+            Node::Call(f, a) => format!("{}({})", self.fun(*f), sub(*a)),
+            Node::Var(_) | Node::Const(_) => unreachable!("leaves are always named"),
+        }
+    }
+
+    /// `const double *x, const NAME_params *p` and friends for a list of arguments.
+    fn params(&self, args: &[Arg]) -> Vec<String> {
+        args.iter()
+            .map(|a| match a {
+                Arg::P => format!("const {}params *p", self.pre),
+                other => format!("const {} *{}", self.ft, other.name()),
+            })
+            .collect()
+    }
+}
+
+/// A `/* ... */` block of documentation lines (no `*/` can appear: spec text is printed with it broken).
+fn comment(text: &str) -> String {
+    let mut s = String::from("/*\n");
+    for l in text.replace("*/", "* /").lines() {
+        let _ = writeln!(s, " * {l}");
+    }
+    s.push_str(" */\n");
+    s
+}
+
+/// One C function: its doc comment, prototype and body.
+struct CFn {
+    doc: String,
+    proto: String,
+    body: String,
+    /// Index in the Rust function table and the output length, for `NAME_call`; None for helpers outside the table.
+    table: Option<(usize, usize, Vec<Arg>)>,
+    name: String,
+}
+
+/// Emits the C header and source of one model from its lowered plan.
+pub fn emit(
+    m: &Model,
+    d: &Derivation,
+    plan: &Plan,
+    lowered: &LoweredPlan,
+    spec_path: &str,
+    float: Float,
+) -> CFiles {
+    let f32 = float == Float::F32;
+    let cx = Cx {
+        m,
+        d,
+        syms: &d.syms,
+        pre: format!("{}_", m.name),
+        ft: if f32 { "float" } else { "double" },
+        f32,
+    };
+    let mut fns: Vec<CFn> = vec![];
+    let mut index = 0usize;
+    for (item, l) in &lowered.items {
+        let table = item.id().is_some();
+        let mut f = match (item, l) {
+            (Item::Matrix(f), Some(l)) => matrix_fn(&cx, f, l),
+            (Item::BBeta(s), Some(l)) => b_beta_fn(&cx, *s, l),
+            (Item::Det(s), Some(l)) => det_fn(&cx, *s, l),
+            (Item::FactorMargin(s), Some(l)) => factor_margin_fn(&cx, *s, l),
+            (Item::Law(_) | Item::Alpha(_) | Item::Margin(_), _) => law_fn(&cx, item),
+            _ => continue,
+        };
+        if table {
+            let len = f.table.as_ref().map_or(0, |t| t.1);
+            f.table = Some((index, len, f.table.take().map(|t| t.2).unwrap_or_default()));
+            index += 1;
+        }
+        fns.push(f);
+    }
+    let sizes: std::collections::BTreeSet<usize> = plan
+        .systems
+        .iter()
+        .map(|&s| linearisation(d, s).map_or(0, |fl| fl.b.len()))
+        .collect();
+    CFiles {
+        header: header(&cx, &fns, spec_path),
+        source: source(&cx, &fns, &sizes, spec_path),
+    }
+}
+
+fn matrix_fn(cx: &Cx, f: &crate::plan::FnDef, l: &Lowered) -> CFn {
+    let name = f.id.name().to_string();
+    let (body, outs) = cx.lower(&l.dag, &l.roots);
+    let mut b = body;
+    for (k, o) in outs.iter().enumerate() {
+        let _ = writeln!(b, "    out[{k}] = {o};");
+    }
+    let mut params = cx.params(&f.args);
+    params.push(format!("{} *out", cx.ft));
+    CFn {
+        doc: format!(
+            "{}\nOutput: {} x {}, row-major ({} entries). Returns 0.",
+            f.doc,
+            f.rows,
+            f.cols,
+            f.rows * f.cols
+        ),
+        proto: format!("int {}{name}({})", cx.pre, params.join(", ")),
+        body: format!("{b}    return 0;\n"),
+        table: Some((0, f.rows * f.cols, f.args.clone())),
+        name,
+    }
+}
+
+fn system_args(s: System) -> Vec<Arg> {
+    let mut a = crate::plan::state_args(s);
+    a.push(Arg::P);
+    a
+}
+
+fn b_beta_fn(cx: &Cx, s: System, l: &Lowered) -> CFn {
+    let m = linearisation(cx.d, s).expect("planned").b.len();
+    let (body, outs) = cx.lower(&l.dag, &l.roots);
+    let mut b = body;
+    for (k, o) in outs.iter().enumerate() {
+        if k < m {
+            let _ = writeln!(b, "    b[{k}] = {o};");
+        } else {
+            let _ = writeln!(b, "    beta[{}] = {o};", k - m);
+        }
+    }
+    let mut params = cx.params(&system_args(s));
+    params.push(format!("{} *b", cx.ft));
+    params.push(format!("{} *beta", cx.ft));
+    CFn {
+        doc: format!("b ({m}) and beta ({m} x {m}, row-major) of the {} together, with shared subexpressions. Returns 0.", describe(s)),
+        proto: format!("int {}{}b_beta({})", cx.pre, s.prefix(), params.join(", ")),
+        body: format!("{b}    return 0;\n"),
+        table: None,
+        name: format!("{}b_beta", s.prefix()),
+    }
+}
+
+fn det_fn(cx: &Cx, s: System, l: &Lowered) -> CFn {
+    let det = &linearisation(cx.d, s).expect("planned").det;
+    let (body, outs) = cx.lower(&l.dag, &l.roots);
+    let mut params = cx.params(&system_args(s));
+    params.push(format!("{} *out", cx.ft));
+    let name = format!("{}det_beta", s.prefix());
+    CFn {
+        doc: format!(
+            "det beta of the {}, from its factored form: {}.\nSingular set: {}.\nWrites out[0]; returns 0.",
+            describe(s),
+            det_text(det, cx.syms),
+            singular_set(det, cx.syms)
+        ),
+        proto: format!("int {}{name}({})", cx.pre, params.join(", ")),
+        body: format!("{body}    out[0] = {};\n    return 0;\n", outs[0]),
+        table: Some((0, 1, system_args(s))),
+        name,
+    }
+}
+
+fn factor_margin_fn(cx: &Cx, s: System, l: &Lowered) -> CFn {
+    let det = &linearisation(cx.d, s).expect("planned").det;
+    let (body, outs) = cx.lower(&l.dag, &l.roots);
+    let abs = if cx.f32 { "fabsf" } else { "fabs" };
+    let mut b = format!("{body}    {} m = {};\n", cx.ft, cx.num(1.0));
+    for (f, o) in det.singular_factors().zip(&outs) {
+        let _ = writeln!(
+            b,
+            "    {{\n        const {} a = {abs}({o}) * {};\n        if (a < m || a != a) m = a; /* a NaN factor counts as singular */\n    }}",
+            cx.ft,
+            cx.num(1.0 / f.scale)
+        );
+    }
+    b.push_str(&format!("    return m == m ? m : {};\n", cx.num(0.0)));
+    let name = format!("{}singular_factor_margin", s.prefix());
+    CFn {
+        doc: format!(
+            "Singularity guard of the {}'s laws, in [0, 1]: the smallest |f_k| / s_k over det beta's state-dependent factors with positive exponent, each relative to its typical size (see the Rust docs), 0 where a factor is not finite.",
+            describe(s)
+        ),
+        proto: format!("static {} {}{name}({})", cx.ft, cx.pre, cx.params(&system_args(s)).join(", ")),
+        body: b,
+        table: None,
+        name,
+    }
+}
+
+fn law_fn(cx: &Cx, item: &Item) -> CFn {
+    let s = match item {
+        Item::Law(s) | Item::Alpha(s) | Item::Margin(s) => *s,
+        _ => unreachable!("law_fn takes laws"),
+    };
+    let fl = linearisation(cx.d, s).expect("planned");
+    let n = fl.b.len();
+    let pre = &cx.pre;
+    let sp = s.prefix();
+    let args = system_args(s);
+    let call: Vec<&str> = args.iter().map(|a| a.name()).collect();
+    let call = call.join(", ");
+    let guarded = crate::plan::has_factor_margin(cx.d, s);
+    let ft = cx.ft;
+    let mut b = format!("    {ft} b[{n}], beta[{}], rhs[{n}], fm = {}, pivot;\n    int rc;\n    {pre}{sp}b_beta({call}, b, beta);\n", n * n, cx.num(1.0));
+    if guarded {
+        let _ = writeln!(b, "    fm = {pre}{sp}singular_factor_margin({call});");
+    }
+    let sing = singular_set(&fl.det, cx.syms);
+    let undef = undefined_where(&fl.det, cx.syms);
+    let undef = if undef.is_empty() {
+        String::new()
+    } else {
+        format!("\nUndefined where {undef} (beta is not finite there).")
+    };
+    match item {
+        Item::Margin(_) => {
+            b.push_str(&format!("    (void)rhs;\n    (void)rc;\n    pivot = {pre}margin_{n}(beta);\n    out[0] = fm < pivot ? fm : pivot;\n    return 0;\n"));
+            let mut params = cx.params(&args);
+            params.push(format!("{ft} *out"));
+            CFn {
+                doc: format!("Scale-free singularity margin of the {}'s beta in [0, 1]: the smaller of the row-equilibrated LU pivot ratio and the factor margin. The laws refuse below {pre}SINGULARITY_TOLERANCE.\nSingular set: {sing}.{undef}\nWrites out[0]; returns 0.", describe(s)),
+                proto: format!("int {pre}{sp}singularity_margin({})", params.join(", ")),
+                body: b,
+                table: Some((0, 1, args)),
+                name: format!("{sp}singularity_margin"),
+            }
+        }
+        _ => {
+            let law = matches!(item, Item::Law(_));
+            for i in 0..n {
+                let _ = writeln!(
+                    b,
+                    "    rhs[{i}] = {}b[{i}];",
+                    if law {
+                        format!("v[{i}] - ")
+                    } else {
+                        "-".into()
+                    }
+                );
+            }
+            b.push_str(&format!(
+                "    if (fm < {pre}SINGULARITY_TOLERANCE) {{\n        if (margin) *margin = fm;\n        return {pre}ERR_SINGULAR;\n    }}\n    rc = {pre}solve_{n}(beta, rhs, u, &pivot);\n    if (margin) *margin = fm < pivot ? fm : pivot;\n    return rc;\n"
+            ));
+            let mut params = cx.params(&args);
+            let mut table_args = args.clone();
+            if law {
+                params.push(format!("const {ft} *v"));
+                table_args.push(Arg::V);
+            }
+            params.push(format!("{ft} *u"));
+            params.push(format!("{ft} *margin"));
+            let (fname, what) = if law {
+                (
+                    format!("{sp}law"),
+                    "Feedback-linearising law: u with beta u = v - b, so that y^(r) = v.",
+                )
+            } else {
+                (
+                    format!("{sp}alpha"),
+                    "alpha = -beta^-1 b (the law at v = 0).",
+                )
+            };
+            CFn {
+                doc: format!("{what} System: the {}.\nReturns 0, {pre}ERR_SINGULAR where the singularity margin is below {pre}SINGULARITY_TOLERANCE, or {pre}ERR_NONFINITE; writes the margin to *margin when margin is not NULL (u is left unspecified on error).\nSingular set: {sing}.{undef}", describe(s)),
+                proto: format!("int {pre}{fname}({})", params.join(", ")),
+                body: b,
+                table: Some((0, n, table_args)),
+                name: fname,
+            }
+        }
+    }
+}
+
+fn header(cx: &Cx, fns: &[CFn], spec_path: &str) -> String {
+    let (m, pre) = (cx.m, &cx.pre);
+    let up = m.name.to_uppercase();
+    let mut h = format!("/* @generated by feedlin-codegen from {spec_path} (`feedlin-codegen emit {spec_path} --lang c`). Do not edit; edit the spec. */\n");
+    h.push_str(&comment(&format!(
+        "Model `{}`: {}\n\nC99, <math.h> and <stdint.h> only, no allocation, no state. Arrays are row-major; states, inputs and parameters in spec order.\nStates: {}.\nInputs: {}.\nOutputs: {}.",
+        m.name,
+        m.doc,
+        names(m, &m.states).join(", "),
+        names(m, &m.inputs).join(", "),
+        m.outputs.iter().map(|o| format!("{} = {}", o.name, o.text)).collect::<Vec<_>>().join(", ")
+    )));
+    let _ = writeln!(
+        h,
+        "#ifndef FEEDLIN_{up}_H\n#define FEEDLIN_{up}_H\n\n#include <stdint.h>\n"
+    );
+    let na = m.act_states.len();
+    let dims = [
+        ("NX", m.states.len()),
+        ("NU", m.inputs.len()),
+        ("NA", na),
+        ("NUA", m.act_inputs.len()),
+        ("NP", m.params.len()),
+    ];
+    for (k, v) in dims {
+        let _ = writeln!(h, "#define {pre}{k} {v}");
+    }
+    let tol = if cx.f32 {
+        1e-12 / f64::EPSILON * f32::EPSILON as f64
+    } else {
+        1e-12
+    };
+    let _ = writeln!(h, "/* Laws refuse where the singularity margin is below this. */\n#define {pre}SINGULARITY_TOLERANCE {}\n/* Return codes. */\n#define {pre}OK 0\n#define {pre}ERR_SINGULAR 1\n#define {pre}ERR_NONFINITE 2\n#define {pre}ERR_NO_FUNCTION 3\n", cx.num(tol));
+    let _ = writeln!(h, "/* Parameters, named as in the spec (a C keyword gets a trailing underscore). */\ntypedef struct {{");
+    for &k in &m.params {
+        let _ = writeln!(
+            h,
+            "    {} {}; /* default {} */",
+            cx.ft,
+            c_name(m.sym_name(k)),
+            m.syms[k].default
+        );
+    }
+    if m.params.is_empty() {
+        let _ = writeln!(h, "    {} unused_; /* the spec has no parameters */", cx.ft);
+    }
+    let _ = writeln!(h, "}} {pre}params;\n\n/* Fills p with the spec's defaults. */\nvoid {pre}params_default({pre}params *p);\n");
+    for f in fns.iter().filter(|f| !f.proto.starts_with("static")) {
+        h.push_str(&comment(&f.doc));
+        let _ = writeln!(h, "{};\n", f.proto);
+    }
+    let n_table = fns.iter().filter(|f| f.table.is_some()).count();
+    let _ = writeln!(h, "/* The function table, in the order of the Rust `Model::call` (index: name). */\n#define {pre}FN_COUNT {n_table}");
+    for f in fns {
+        if let Some((i, _, _)) = &f.table {
+            let _ = writeln!(h, "#define {pre}FN_{} {i}", f.name.to_uppercase());
+        }
+    }
+    let _ = writeln!(h, "/* Output length of table function fn, 0 for an unknown index. */\nint {pre}fn_len(int fn);");
+    let _ = writeln!(h, "/* Table function fn with every argument given (unused ones may be NULL): returns its code, or {pre}ERR_NO_FUNCTION. For laws out receives u. */");
+    let _ = writeln!(h, "int {pre}call(int fn, const {ft} *x, const {ft} *xa, const {ft} *u, const {ft} *xdot, const {ft} *v, const {pre}params *p, {ft} *out);\n\n#endif", ft = cx.ft);
+    h
+}
+
+fn names(m: &Model, list: &[SymId]) -> Vec<String> {
+    list.iter()
+        .map(|&k| format!("{} {}", m.sym_name(k), m.syms[k].desc))
+        .collect()
+}
+
+/// The guarded LU solve and pivot-ratio margin for an n x n row-major matrix (the Rust interface's `solve` and `margin`, in C).
+fn solve_fns(cx: &Cx, n: usize) -> String {
+    let (pre, ft) = (&cx.pre, cx.ft);
+    let abs = if cx.f32 { "fabsf" } else { "fabs" };
+    let zero = cx.num(0.0);
+    let one = cx.num(1.0);
+    format!(
+        "/* LU with partial pivoting of the row-equilibrated {n} x {n} matrix a (row-major) in place of m; returns the pivot ratio (0 when singular or not finite). */
+static {ft} {pre}lu_{n}(const {ft} *a, {ft} m[{n}][{n}], int perm[{n}], {ft} scale[{n}]) {{
+    int i, j, k;
+    {ft} pmin = {zero}, pmax = {zero};
+    for (i = 0; i < {n}; i++) {{
+        {ft} amax = {zero};
+        for (j = 0; j < {n}; j++) {{
+            if (!(a[i * {n} + j] - a[i * {n} + j] == {zero})) return {zero};
+            if ({abs}(a[i * {n} + j]) > amax) amax = {abs}(a[i * {n} + j]);
+        }}
+        scale[i] = amax > {zero} ? {one} / amax : {one};
+        for (j = 0; j < {n}; j++) m[i][j] = a[i * {n} + j] * scale[i];
+        perm[i] = i;
+    }}
+    for (k = 0; k < {n}; k++) {{
+        int piv = k;
+        {ft} d;
+        /* The last of equal candidates, as Rust's max_by: row equilibration makes exact ties (entries of 1) common. */
+        for (i = k + 1; i < {n}; i++) if ({abs}(m[i][k]) >= {abs}(m[piv][k])) piv = i;
+        if (piv != k) {{
+            int t = perm[k];
+            perm[k] = perm[piv];
+            perm[piv] = t;
+            for (j = 0; j < {n}; j++) {{ {ft} s = m[k][j]; m[k][j] = m[piv][j]; m[piv][j] = s; }}
+        }}
+        d = m[k][k];
+        if (k == 0 || {abs}(d) < pmin) pmin = {abs}(d);
+        if ({abs}(d) > pmax) pmax = {abs}(d);
+        if (d == {zero}) continue;
+        for (i = k + 1; i < {n}; i++) {{
+            {ft} l = m[i][k] / d;
+            m[i][k] = l;
+            for (j = k + 1; j < {n}; j++) m[i][j] -= l * m[k][j];
+        }}
+    }}
+    return pmax > {zero} ? pmin / pmax : {zero};
+}}
+
+static {ft} {pre}margin_{n}(const {ft} *a) {{
+    {ft} m[{n}][{n}], scale[{n}];
+    int perm[{n}];
+    return {pre}lu_{n}(a, m, perm, scale);
+}}
+
+/* Solves a u = rhs; {pre}ERR_SINGULAR where the pivot ratio (written to *ratio) is below the tolerance. */
+static int {pre}solve_{n}(const {ft} *a, const {ft} *rhs, {ft} *u, {ft} *ratio) {{
+    {ft} m[{n}][{n}], scale[{n}], y[{n}];
+    int perm[{n}], i, j;
+    for (i = 0; i < {n}; i++) if (!(rhs[i] - rhs[i] == {zero})) {{ *ratio = {zero}; return {pre}ERR_NONFINITE; }}
+    *ratio = {pre}lu_{n}(a, m, perm, scale);
+    if (!(*ratio >= {pre}SINGULARITY_TOLERANCE)) return {pre}ERR_SINGULAR;
+    for (i = 0; i < {n}; i++) {{
+        {ft} s = rhs[perm[i]] * scale[perm[i]];
+        for (j = 0; j < i; j++) s -= m[i][j] * y[j];
+        y[i] = s;
+    }}
+    for (i = {n} - 1; i >= 0; i--) {{
+        {ft} s = y[i];
+        for (j = i + 1; j < {n}; j++) s -= m[i][j] * u[j];
+        u[i] = s / m[i][i];
+    }}
+    for (i = 0; i < {n}; i++) if (!(u[i] - u[i] == {zero})) return {pre}ERR_NONFINITE;
+    return {pre}OK;
+}}
+
+"
+    )
+}
+
+fn source(
+    cx: &Cx,
+    fns: &[CFn],
+    sizes: &std::collections::BTreeSet<usize>,
+    spec_path: &str,
+) -> String {
+    let (m, pre, ft) = (cx.m, &cx.pre, cx.ft);
+    let mut c = format!("/* @generated by feedlin-codegen from {spec_path}. Do not edit; edit the spec. */\n#include <math.h>\n#include <stdint.h>\n#include \"{}.h\"\n\n", m.name);
+    let _ = writeln!(c, "void {pre}params_default({pre}params *p) {{");
+    for &k in &m.params {
+        let _ = writeln!(
+            c,
+            "    p->{} = {};",
+            c_name(m.sym_name(k)),
+            cx.num(m.syms[k].default)
+        );
+    }
+    if m.params.is_empty() {
+        let _ = writeln!(c, "    p->unused_ = {};", cx.num(0.0));
+    }
+    c.push_str("}\n\n");
+    for &n in sizes {
+        c.push_str(&solve_fns(cx, n));
+    }
+    // Helpers first (they are static), then the rest in plan order.
+    for f in fns.iter().filter(|f| f.proto.starts_with("static")) {
+        let _ = writeln!(
+            c,
+            "{} {{\n{}}}\n",
+            f.proto,
+            silence_unused(&f.proto, &f.body)
+        );
+    }
+    for f in fns.iter().filter(|f| !f.proto.starts_with("static")) {
+        let body = silence_unused(&f.proto, &f.body);
+        let _ = writeln!(c, "{} {{\n{body}}}\n", f.proto);
+    }
+    let _ = writeln!(c, "int {pre}fn_len(int fn) {{\n    switch (fn) {{");
+    for f in fns {
+        if let Some((i, len, _)) = &f.table {
+            let _ = writeln!(c, "    case {i}: return {len};");
+        }
+    }
+    c.push_str("    default: return 0;\n    }\n}\n\n");
+    let _ = writeln!(c, "int {pre}call(int fn, const {ft} *x, const {ft} *xa, const {ft} *u, const {ft} *xdot, const {ft} *v, const {pre}params *p, {ft} *out) {{");
+    c.push_str("    (void)x; (void)xa; (void)u; (void)xdot; (void)v;\n    switch (fn) {\n");
+    for f in fns {
+        if let Some((i, _, args)) = &f.table {
+            let mut a: Vec<&str> = args.iter().map(|a| a.name()).collect();
+            a.push("out");
+            if f.name.ends_with("law") || f.name.ends_with("alpha") {
+                a.push("0");
+            }
+            let _ = writeln!(c, "    case {i}: return {pre}{}({});", f.name, a.join(", "));
+        }
+    }
+    let _ = writeln!(c, "    default: return {pre}ERR_NO_FUNCTION;\n    }}\n}}");
+    c
+}
+
+/// `(void)name;` for each pointer argument the body never reads, so `-Wall -Wextra -Werror` accepts functions that ignore an argument.
+fn silence_unused(proto: &str, body: &str) -> String {
+    let args = proto
+        .split_once('(')
+        .map(|(_, a)| a.trim_end_matches(')'))
+        .unwrap_or("");
+    let mut pre = String::new();
+    for a in args.split(", ") {
+        let name = a.rsplit(['*', ' ']).next().unwrap_or("");
+        let used = body.match_indices(name).any(|(i, _)| {
+            let before = body[..i]
+                .chars()
+                .last()
+                .is_none_or(|c| !(c.is_alphanumeric() || c == '_'));
+            let after = body[i + name.len()..]
+                .chars()
+                .next()
+                .is_none_or(|c| !(c.is_alphanumeric() || c == '_'));
+            before && after
+        });
+        if !name.is_empty() && !used {
+            let _ = writeln!(pre, "    (void){name};");
+        }
+    }
+    format!("{pre}{body}")
+}

@@ -1,0 +1,218 @@
+//! The C99 output of every bundled model (`feedlin-codegen emit --lang c`) compiles with the system C compiler under
+//! `-Wall -Wextra -Werror -std=c99 -pedantic` and computes what the Rust laws compute: every table function at random states through
+//! `NAME_call`, to 1e-12 (f64) and within single precision (f32), with the same refusals.
+
+use feedlin::verify::{Rng, Sample};
+use feedlin::{Args, MODELS};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const FLAGS: &[&str] = &[
+    "-Wall",
+    "-Wextra",
+    "-Werror",
+    "-std=c99",
+    "-pedantic",
+    "-O2",
+];
+
+fn cc() -> String {
+    std::env::var("CC").unwrap_or_else(|_| "cc".into())
+}
+
+/// Emits every bundled model's C files into a fresh folder.
+fn emit(float: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("feedlin-c-{float}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let codegen = Path::new(env!("CARGO_BIN_EXE_feedlin")).with_file_name("feedlin-codegen");
+    let specs: Vec<PathBuf> = MODELS
+        .iter()
+        .map(|m| root.join("models").join(format!("{}.toml", m.info().name)))
+        .collect();
+    let out = Command::new(&codegen)
+        .current_dir(root)
+        .arg("emit")
+        .args(&specs)
+        .args(["--lang", "c", "--float", float, "--out-dir"])
+        .arg(&dir)
+        .output()
+        .expect("feedlin-codegen runs (cargo test --workspace builds it)");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    dir
+}
+
+/// A driver that reads argument vectors from stdin and prints each table function's return code and outputs.
+fn driver(name: &str, ft: &str) -> String {
+    let fmt = if ft == "float" { "%f" } else { "%lf" };
+    format!(
+        "#include <stdio.h>\n#include \"{name}.h\"\n\
+         static int rd({ft} *a, int n) {{ int i; for (i = 0; i < n; i++) if (scanf(\"{fmt}\", &a[i]) != 1) return 0; return 1; }}\n\
+         int main(void) {{\n  {ft} x[{name}_NX + 1], xa[{name}_NA + 1], u[{name}_NU + {name}_NUA + 1], xdot[{name}_NX + 1], v[{name}_NU + {name}_NUA + 1], out[512];\n\
+           {name}_params p; {ft} *pv = ({ft} *)&p; int fn, i;\n\
+           while (scanf(\"%d\", &fn) == 1) {{\n\
+             int nu = {name}_NU > {name}_NUA ? {name}_NU : {name}_NUA, rc;\n\
+             if (!rd(x, {name}_NX) || !rd(xa, {name}_NA) || !rd(u, {name}_NU) || !rd(xdot, {name}_NX) || !rd(v, nu) || !rd(pv, {name}_NP)) return 1;\n\
+             rc = {name}_call(fn, x, xa, u, xdot, v, &p, out);\n\
+             printf(\"%d\", rc);\n\
+             for (i = 0; i < {name}_fn_len(fn); i++) printf(\" %.17g\", (double)out[i]);\n\
+             printf(\"\\n\");\n\
+           }}\n  return 0;\n}}\n"
+    )
+}
+
+fn compile(dir: &Path, name: &str, ft: &str) -> PathBuf {
+    let drv = dir.join(format!("{name}_driver.c"));
+    std::fs::write(&drv, driver(name, ft)).unwrap();
+    let exe = dir.join(format!("{name}_driver"));
+    let out = Command::new(cc())
+        .args(FLAGS)
+        .arg(&drv)
+        .arg(dir.join(format!("{name}.c")))
+        .arg("-I")
+        .arg(dir)
+        .arg("-lm")
+        .arg("-o")
+        .arg(&exe)
+        .output()
+        .expect("a C compiler (cc)");
+    assert!(
+        out.status.success(),
+        "{name}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    exe
+}
+
+/// Runs the driver over the samples; per call its return code and outputs.
+fn run_c(exe: &Path, calls: &[(usize, Sample)]) -> Vec<(i32, Vec<f64>)> {
+    let mut input = String::new();
+    for (f, s) in calls {
+        let _ = write!(input, "{f}");
+        for v in
+            s.x.iter()
+                .chain(&s.xa)
+                .chain(&s.u)
+                .chain(&s.xdot)
+                .chain(&s.v)
+                .chain(&s.p)
+        {
+            let _ = write!(input, " {v:e}");
+        }
+        input.push('\n');
+    }
+    let mut child = Command::new(exe)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Written from a thread: the driver's output can fill the pipe before it has read all of its input.
+    let mut stdin = child.stdin.take().unwrap();
+    let writer = std::thread::spawn(move || {
+        use std::io::Write;
+        stdin.write_all(input.as_bytes()).unwrap();
+    });
+    let out = child.wait_with_output().unwrap();
+    writer.join().unwrap();
+    assert!(out.status.success());
+    String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut it = l.split_whitespace();
+            let rc = it.next().unwrap().parse().unwrap();
+            (rc, it.map(|v| v.parse().unwrap()).collect())
+        })
+        .collect()
+}
+
+/// Compares every table function of every model, C against Rust; returns the worst relative difference of the Ok results.
+fn compare(float: &str, tol: f64) -> f64 {
+    let dir = emit(float);
+    let ft = if float == "f32" { "float" } else { "double" };
+    let mut rng = Rng(0xC0DE_C99);
+    let mut worst = 0.0f64;
+    for m in MODELS {
+        let info = m.info();
+        let exe = compile(&dir, info.name, ft);
+        let mut calls = vec![];
+        for _ in 0..40 {
+            let s = Sample::random(*m, &mut rng);
+            for f in 0..info.functions.len() {
+                calls.push((f, s.clone()));
+            }
+        }
+        let c = run_c(&exe, &calls);
+        assert_eq!(c.len(), calls.len(), "{}: one line per call", info.name);
+        for ((f, s), (rc, cv)) in calls.iter().zip(&c) {
+            let fi = &info.functions[*f];
+            let mut out = vec![0.0; fi.rows * fi.cols];
+            let a = Args {
+                x: &s.x,
+                xa: &s.xa,
+                u: &s.u,
+                xdot: &s.xdot,
+                v: &s.v,
+                p: &s.p,
+            };
+            let rust = m.call(*f, &a, &mut out);
+            match rust {
+                Err(e) => assert_ne!(
+                    *rc, 0,
+                    "{} {}: Rust refuses ({e}), C answers {cv:?}",
+                    info.name, fi.name
+                ),
+                Ok(()) if *rc != 0 => {
+                    // f32 may refuse a little earlier than f64: its tolerance is scaled to its epsilon.
+                    assert_eq!(
+                        float, "f32",
+                        "{} {}: C refuses ({rc}), Rust answers {out:?}",
+                        info.name, fi.name
+                    );
+                }
+                Ok(()) if float == "f32" && fi.name.ends_with("singularity_margin") => {
+                    // The pivot ratio depends on which pivots partial pivoting picks, and f32 rounding can pick others among near-equal candidates.
+                    assert!(
+                        (0.0..=1.0).contains(&cv[0]),
+                        "{} {}: margin {cv:?}",
+                        info.name,
+                        fi.name
+                    );
+                }
+                Ok(()) => {
+                    let scale = out.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+                    for (r, c) in out.iter().zip(cv) {
+                        let d = (r - c).abs() / scale.max(f64::MIN_POSITIVE);
+                        assert!(
+                            d <= tol,
+                            "{} {}: Rust {r} C {c} (relative {d:e})",
+                            info.name,
+                            fi.name
+                        );
+                        worst = worst.max(d);
+                    }
+                }
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    worst
+}
+
+#[test]
+fn c99_output_of_every_model_compiles_with_werror_and_equals_the_rust_laws_to_1e_12() {
+    let worst = compare("f64", 1e-12);
+    println!("worst relative difference C f64 vs Rust: {worst:e}");
+}
+
+#[test]
+fn c99_f32_output_compiles_and_agrees_with_the_f64_laws_within_single_precision() {
+    // f32 rounding grows with beta's condition number; measured worst 1.2e-5 relative to the output's size at these states.
+    let worst = compare("f32", 1e-4);
+    println!("worst relative difference C f32 vs Rust f64: {worst:e}");
+}
