@@ -80,9 +80,11 @@ def ops(f):
     return n
 
 
-def main():
-    spec_path, out = Path(sys.argv[1]), Path(sys.argv[2])
-    spec = tomllib.loads(spec_path.read_text())
+def kernels(spec_path):
+    """The spec's kernels as CasADi SX functions [plant_bb, full_bb, two_aux] and the relative degrees found ({"relative_degrees": ...}).
+
+    Also used by python/bench/vs_casadi.py, which maps plant_bb over a batch of states."""
+    spec = tomllib.loads(Path(spec_path).read_text())
     act = spec["actuators"]
     params = list(spec.get("parameters", {}))
     states, inputs = list(spec["states"]), list(spec["inputs"])
@@ -132,14 +134,21 @@ def main():
         ca.Function("two_aux", [x, xa, u, p],
                     [ca.densify(b_dot), rm(beta_dot), ca.densify(ref), rm(ref_jac), ca.densify(ba), rm(betaa)]),
     ]
+    degrees = {"relative_degrees": r, "full_relative_degrees": rf, "actuator_relative_degrees": ra}
+    return fns, degrees
+
+
+def main():
+    spec_path, out = Path(sys.argv[1]), Path(sys.argv[2])
+    fns, degrees = kernels(spec_path)
     out.mkdir(parents=True, exist_ok=True)
     cg = ca.CodeGenerator("casadi_kernels.c", {"with_header": False})
     for fn in fns:
         cg.add(fn)
     cg.generate(str(out) + "/")
     counts = {fn.name(): ops(fn) for fn in fns}
-    counts.update({"relative_degrees": r, "full_relative_degrees": rf, "actuator_relative_degrees": ra,
-                   "casadi_version": ca.__version__})
+    counts.update(degrees)
+    counts["casadi_version"] = ca.__version__
     (out / "casadi_ops.json").write_text(json.dumps(counts, indent=1) + "\n")
     print(json.dumps(counts))
 

@@ -16,6 +16,9 @@ mod sweep;
 mod values;
 mod verify;
 
+/// The limits `simulate` refuses runs beyond (also applied by the Python package's `Model.simulate`).
+pub use simulate::{MAX_SAMPLES, MAX_STEPS};
+
 use crate::Model;
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use std::process::ExitCode;

@@ -1,0 +1,220 @@
+//! `Model.simulate`: the options of `feedlin simulate` as keyword arguments, turned into a `feedlin::sim::Config` by the same
+//! library calls in the same order as the command line (src/cli/simulate.rs), run with the GIL released, and returned as numpy
+//! arrays plus the summary dict (the CLI's one-line JSON summary, parsed).
+
+use crate::errors::FeedlinError;
+use feedlin::sim::{simulate, Case, Config, ControllerKind, Integrator, ReferenceKind};
+use feedlin::Model;
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// The keyword arguments of `simulate`, one per flag of `feedlin simulate` (None: the model's default, as when the flag is left out).
+pub struct Options {
+    pub case: u8,
+    pub reference: String,
+    pub integral: bool,
+    pub from_rest: bool,
+    pub controller: String,
+    pub wc: Option<Vec<f64>>,
+    pub inner_gain: Option<f64>,
+    pub filter_tau: Option<f64>,
+    pub dt: Option<f64>,
+    pub integrator: String,
+    pub t_end: Option<f64>,
+    pub initial: Vec<(String, f64)>,
+    pub target: Vec<(String, f64)>,
+    pub params: Vec<(String, f64)>,
+    pub model_error: Option<f64>,
+    pub sample_rate: Option<f64>,
+    pub limits: bool,
+}
+
+fn bad(msg: String) -> PyErr {
+    PyValueError::new_err(msg)
+}
+
+/// The CLI's check of `--dt`, `--t-end`, `--c`, ...: finite and above zero.
+fn positive(what: &str, v: Option<f64>) -> PyResult<Option<f64>> {
+    match v {
+        Some(x) if !(x.is_finite() && x > 0.0) => Err(bad(format!(
+            "{what} must be a positive finite number, not {x}"
+        ))),
+        _ => Ok(v),
+    }
+}
+
+fn finite(what: &str, list: &[(String, f64)]) -> PyResult<()> {
+    match list.iter().find(|(_, v)| !v.is_finite()) {
+        Some((n, v)) => Err(bad(format!("{what}: `{n}` = {v} is not finite"))),
+        None => Ok(()),
+    }
+}
+
+/// The run's configuration: what `feedlin simulate` builds from the same flags (src/cli/simulate.rs `config`), step for step.
+pub fn config(model: &dyn Model, o: &Options) -> PyResult<Config> {
+    let info = model.info();
+    let case = Case::try_from(o.case).map_err(bad)?;
+    if let Some(why) = case.unsupported(info) {
+        return Err(bad(why));
+    }
+    let mut cfg = Config::new(model, case);
+    cfg.from_rest = o.from_rest;
+    cfg.controller = match o.controller.as_str() {
+        "lsdp" => ControllerKind::Lsdp,
+        "lqr" => ControllerKind::Lqr,
+        "place" => ControllerKind::Place,
+        other => {
+            return Err(bad(format!(
+                "controller must be \"lsdp\", \"lqr\" or \"place\", not {other:?}"
+            )))
+        }
+    };
+    cfg.integrator = match o.integrator.as_str() {
+        "rk4" => Integrator::Rk4,
+        // The tolerance of `--integrator dp45`.
+        "dp45" => Integrator::Dp45 { rtol: 1e-8 },
+        other => {
+            return Err(bad(format!(
+                "integrator must be \"rk4\" or \"dp45\", not {other:?}"
+            )))
+        }
+    };
+    if let Some(wc) = &o.wc {
+        if wc.len() != info.output_names.len() {
+            return Err(bad(format!(
+                "wc needs one crossover per output: {} values for {} ({})",
+                info.output_names.len(),
+                info.name,
+                info.output_names.join(", ")
+            )));
+        }
+        for w in wc {
+            positive("wc", Some(*w))?;
+        }
+        cfg.wc = Some(wc.clone());
+    }
+    cfg.inner_gain = positive("c", o.inner_gain)?.unwrap_or(cfg.inner_gain);
+    cfg.filter_tau = positive("filter_tau", o.filter_tau)?.unwrap_or(cfg.filter_tau);
+    cfg.dt = positive("dt", o.dt)?.unwrap_or(cfg.dt);
+    cfg.t_end = positive("t_end", o.t_end)?.unwrap_or(cfg.t_end);
+    finite("params", &o.params)?;
+    for (n, v) in &o.params {
+        cfg.set_param(model, n, *v).map_err(|_| {
+            pyo3::exceptions::PyKeyError::new_err(format!(
+                "params: model {} has no parameter `{n}` (parameters: {})",
+                info.name,
+                info.param_names.join(", ")
+            ))
+        })?;
+    }
+    if let Some(pct) = o.model_error {
+        if !(pct.is_finite() && pct > -100.0) {
+            return Err(bad(format!(
+                "model_error must be above -100 (percent), not {pct}"
+            )));
+        }
+        cfg.model_error(pct);
+    }
+    finite("initial", &o.initial)?;
+    for (n, v) in &o.initial {
+        cfg.set_initial(model, n, *v)
+            .map_err(|e| bad(format!("initial: {e}")))?;
+    }
+    finite("target", &o.target)?;
+    for (n, v) in &o.target {
+        cfg.set_target(model, n, *v)
+            .map_err(|e| bad(format!("target: {e}")))?;
+    }
+    cfg.reference = o.reference.parse::<ReferenceKind>().map_err(bad)?;
+    cfg.integral = o.integral;
+    cfg.sample_rate = positive("sample_rate", o.sample_rate)?;
+    if o.limits {
+        cfg.spec_limits(model);
+    }
+    // The command line's limits on a run kept in memory.
+    if cfg.integrator == Integrator::Rk4 && cfg.t_end / cfg.dt > feedlin::cli::MAX_STEPS {
+        return Err(bad(format!(
+            "t_end {} / dt {} is {:.3e} steps, more than the limit of {:e}",
+            cfg.t_end,
+            cfg.dt,
+            cfg.t_end / cfg.dt,
+            feedlin::cli::MAX_STEPS
+        )));
+    }
+    if cfg.t_end / cfg.output_dt > feedlin::cli::MAX_SAMPLES {
+        return Err(bad(format!(
+            "t_end {} s gives {:.3e} output samples, more than the limit of {:e}",
+            cfg.t_end,
+            cfg.t_end / cfg.output_dt,
+            feedlin::cli::MAX_SAMPLES
+        )));
+    }
+    Ok(cfg)
+}
+
+/// JSON text as Python objects (the json module parses exactly what serde_json printed, so the numbers are the CLI's).
+pub fn json_to_py<'py>(py: Python<'py>, text: &str) -> PyResult<Bound<'py, PyAny>> {
+    py.import("json")?.call_method1("loads", (text,))
+}
+
+/// Samples as a (T, width) array; `width` is used when there are no samples.
+fn matrix<'py>(
+    py: Python<'py>,
+    rows: &[Vec<f64>],
+    width: usize,
+    what: &str,
+) -> PyResult<Bound<'py, PyAny>> {
+    let w = rows.first().map_or(width, Vec::len);
+    let flat: Vec<f64> = rows.iter().flatten().copied().collect();
+    let a = Array2::from_shape_vec((rows.len(), w), flat)
+        .map_err(|e| FeedlinError::new_err(format!("{what}: rows of unequal length ({e})")))?;
+    Ok(a.into_pyarray(py).into_any())
+}
+
+/// Runs the case and returns `{"t", "y", "x", "xa", "u", "ua", "yd", "y_des", "y_ref", "x0", "xa0", "warnings", "summary"}`.
+pub fn run<'py>(
+    py: Python<'py>,
+    model: &'static dyn Model,
+    o: &Options,
+) -> PyResult<Bound<'py, PyDict>> {
+    let cfg = config(model, o)?;
+    let r = py
+        .detach(|| simulate(model, &cfg))
+        .map_err(FeedlinError::new_err)?;
+    let info = model.info();
+    let act = cfg.case.uses_actuators();
+    let (na, nua) = if act {
+        (
+            info.actuator_state_names.len(),
+            info.actuator_input_names.len(),
+        )
+    } else {
+        (0, 0)
+    };
+    let nyd = if cfg.case == Case::TwoStage {
+        info.actuator_output_names.len()
+    } else {
+        0
+    };
+    let d = PyDict::new(py);
+    d.set_item("t", PyArray1::from_slice(py, &r.t))?;
+    d.set_item("y", matrix(py, &r.y, info.output_names.len(), "y")?)?;
+    d.set_item("x", matrix(py, &r.x, info.state_names.len(), "x")?)?;
+    d.set_item("xa", matrix(py, &r.xa, na, "xa")?)?;
+    d.set_item("u", matrix(py, &r.u, info.input_names.len(), "u")?)?;
+    d.set_item("ua", matrix(py, &r.ua, nua, "ua")?)?;
+    d.set_item("yd", matrix(py, &r.yd, nyd, "yd")?)?;
+    d.set_item(
+        "y_des",
+        matrix(py, &r.y_des, info.output_names.len(), "y_des")?,
+    )?;
+    d.set_item("y_ref", PyArray1::from_slice(py, &r.y_ref))?;
+    d.set_item("x0", PyArray1::from_slice(py, &r.scenario.x0))?;
+    d.set_item("xa0", PyArray1::from_slice(py, &r.scenario.xa0))?;
+    d.set_item("warnings", r.scenario.warnings.clone())?;
+    d.set_item("summary", json_to_py(py, &r.summary.json().to_string())?)?;
+    Ok(d)
+}

@@ -1,0 +1,92 @@
+"""`Model.simulate` is the run `feedlin simulate` makes: the summary equals the CLI's one-line JSON summary, the trajectory equals its
+CSV (to the CSV's 10 significant digits), options map to the flags, and refusals are exceptions."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+import feedlin
+
+
+def cli_run(cli, tmp_path, model, case, *flags):
+    """The CLI's one-line summary (its last stdout line) and its CSV (header, rows)."""
+    out = tmp_path / f"{model}-{case}"
+    stdout = cli("simulate", model, "--case", case, "--out-dir", out, *flags)
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    stem = f"case{case}_from_rest" if "--from-rest" in flags else f"case{case}"
+    with open(out / f"{stem}.csv") as fh:
+        rows = list(csv.reader(fh))
+    header, data = rows[0], np.array(rows[1:], dtype=float)
+    return summary, header, data
+
+
+def columns(header, data, names):
+    """The CSV columns of these names (headers carry units: `phi [rad]`)."""
+    index = [next(i for i, h in enumerate(header) if h.split(" [")[0] == n) for n in names]
+    return data[:, index]
+
+
+@pytest.mark.parametrize(
+    "model,case,kwargs,flags",
+    [
+        ("trirotor", 3, {"reference": "circle", "integral": True, "t_end": 2.0},
+         ["--reference", "circle", "--integral", "--t-end", "2"]),
+        ("trirotor", 4, {"t_end": 1.5, "params": {"tau_m": 0.03}, "model_error": 5.0},
+         ["--t-end", "1.5", "--param", "tau_m=0.03", "--model-error", "5"]),
+        ("pvtol", 1, {"t_end": 3.0, "controller": "lqr", "initial": {"x": 0.1}},
+         ["--t-end", "3", "--controller", "lqr", "--initial", "x=0.1"]),
+        ("arm_servo", 3, {"t_end": 1.0, "sample_rate": 200.0, "c": 120.0},
+         ["--t-end", "1", "--sample-rate", "200", "--c", "120"]),
+    ],
+)
+def test_simulate_equals_the_cli_summary_and_csv(cli, tmp_path, model, case, kwargs, flags):
+    m = feedlin.model(model)
+    run = m.simulate(case, **kwargs)
+    summary, header, data = cli_run(cli, tmp_path, model, case, *flags)
+    assert run["summary"] == summary
+    assert run["t"].shape == (len(data),)
+    np.testing.assert_allclose(run["t"], data[:, 0], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(run["x"], columns(header, data, m.state_names), rtol=1e-9, atol=1e-300)
+    np.testing.assert_allclose(run["y"], columns(header, data, m.output_names), rtol=1e-9, atol=1e-300)
+    np.testing.assert_allclose(run["u"], columns(header, data, m.input_names), rtol=1e-9, atol=1e-300)
+    if case > 1:
+        assert run["xa"].shape == (len(data), m.n_actuator_states)
+        np.testing.assert_allclose(run["xa"], columns(header, data, m.actuator_state_names), rtol=1e-9, atol=1e-300)
+    else:
+        assert run["xa"].shape == (len(data), 0)
+
+
+def test_the_summary_has_the_contract_keys_and_the_trajectory_the_model_dimensions():
+    m = feedlin.model("trirotor")
+    run = m.simulate(1, t_end=1.0)
+    for key in ["case", "diverged", "t_diverged", "settling_time_s", "final_error", "internal_stable", "state_max_abs"]:
+        assert key in run["summary"]
+    assert run["summary"]["case"] == 1
+    n = len(run["t"])
+    assert run["x"].shape == (n, m.n_states) and run["y"].shape == (n, m.n_outputs)
+    np.testing.assert_array_equal(run["x"][0], run["x0"])
+
+
+def test_unsupported_cases_and_bad_options_are_refused():
+    with pytest.raises(ValueError, match="actuator"):
+        feedlin.model("pvtol").simulate(3)
+    m = feedlin.model("trirotor")
+    with pytest.raises(ValueError):
+        m.simulate(5)
+    with pytest.raises(ValueError):
+        m.simulate(1, dt=-1.0)
+    with pytest.raises(ValueError):
+        m.simulate(1, reference="spiral")
+    with pytest.raises(KeyError):
+        m.simulate(1, params={"no_such_parameter": 1.0})
+    with pytest.raises(ValueError):
+        m.simulate(1, t_end=1e4, dt=1e-4)
+
+
+def test_from_rest_classical_run_ends_singular_as_the_cli_does(cli, tmp_path):
+    run = feedlin.model("trirotor").simulate(4, from_rest=True, t_end=1.0)
+    summary, _, _ = cli_run(cli, tmp_path, "trirotor", 4, "--from-rest", "--t-end", "1")
+    assert run["summary"] == summary
+    assert run["summary"]["singular"] is True
