@@ -112,29 +112,36 @@ def main():
             assert np.allclose(b, cb.T, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(b).max()))
             assert np.allclose(beta.reshape(n, -1), cbeta.T, rtol=1e-9, atol=1e-9 * scale)
 
+            xd, pd = ca.DM(xt), ca.DM(p)
             row = {"n": n, "feedlin": n / best(ours, a.repeats)}
             row["feedlin_1_thread"] = n / best(lambda: m.b_beta(x, threads=1), a.repeats)
             row["casadi_vm"] = n / best(theirs, a.repeats)
+            row["casadi_vm_dm"] = n / best(lambda: vm(xd, pd), a.repeats)
             if c_map is not None:
                 row["casadi_c"] = n / best(lambda: theirs(c_map), a.repeats)
+                row["casadi_c_dm"] = n / best(lambda: c_map(xd, pd), a.repeats)
             rows.append(row)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
     cores = os.cpu_count()
-    print(f"tri-rotor b, beta from numpy states: million points per second (best of {a.repeats}; {cores} cores; casadi {ca.__version__})")
-    head = "| N | feedlin b_beta (all cores) | feedlin, 1 thread | CasADi map(N, \"thread\", 2), SX VM | feedlin / CasADi VM |"
-    line = "|---|---|---|---|---|"
-    if any("casadi_c" in r for r in rows):
-        head += " CasADi map(N, \"thread\", 2), C (gcc -O3) | feedlin / CasADi C |"
-        line += "---|---|"
-    print(head)
-    print(line)
-    for r in rows:
-        s = f"| {r['n']} | {r['feedlin'] / 1e6:.2f} | {r['feedlin_1_thread'] / 1e6:.2f} | {r['casadi_vm'] / 1e6:.3f} | {r['feedlin'] / r['casadi_vm']:.1f}x |"
-        if "casadi_c" in r:
-            s += f" {r['casadi_c'] / 1e6:.2f} | {r['feedlin'] / r['casadi_c']:.2f}x |"
-        print(s)
+    labels = [
+        ("feedlin", "feedlin `m.b_beta(X)`, all cores, numpy in and out"),
+        ("feedlin_1_thread", "feedlin `m.b_beta(X, threads=1)`"),
+        ("casadi_vm", 'CasADi SX `map(N, "thread", 2)`, numpy in and out'),
+        ("casadi_vm_dm", "the same, DM in and out (evaluation only)"),
+        ("casadi_c", 'CasADi C (gcc -O3, `external`) `map(N, "thread", 2)`, numpy in and out'),
+        ("casadi_c_dm", "the same, DM in and out (evaluation only)"),
+    ]
+    print(f"tri-rotor b, beta on N flight-like states: million points per second (best of {a.repeats}; {cores} cores; CasADi {ca.__version__})")
+    print("| | " + " | ".join(f"N = {r['n']}" for r in rows) + " |")
+    print("|---|" + "---|" * len(rows))
+    for key, label in labels:
+        if all(key in r for r in rows):
+            print(f"| {label} | " + " | ".join(f"{r[key] / 1e6:.3g}" for r in rows) + " |")
+    print("| **feedlin / CasADi SX, numpy in and out** | " + " | ".join(f"**{r['feedlin'] / r['casadi_vm']:.1f}x**" for r in rows) + " |")
+    fastest = [max(r[k] for k in ("casadi_vm", "casadi_vm_dm", "casadi_c", "casadi_c_dm") if k in r) for r in rows]
+    print("| feedlin / fastest CasADi row | " + " | ".join(f"{r['feedlin'] / f:.1f}x" for r, f in zip(rows, fastest)) + " |")
     if a.json:
         Path(a.json).write_text(json.dumps({"cores": cores, "casadi": ca.__version__, "rows": rows}, indent=1) + "\n")
     return 0

@@ -14,8 +14,9 @@ pub enum OnSingular {
     Nan,
 }
 
-/// Fewer rows than this per thread are not worth a thread: spawning one costs about as much as a few hundred law evaluations.
-const MIN_ROWS_PER_THREAD: usize = 256;
+/// Fewer rows than this per thread are not worth a thread: spawning and joining one costs tens of microseconds, and with 1000
+/// tri-rotor b, beta points (about 250 us) two threads only broke even with one (python/bench/vs_casadi.py).
+pub const MIN_ROWS_PER_THREAD: usize = 1024;
 
 /// The arguments of every row: each kind the same for all rows or one row per point.
 #[derive(Clone, Copy, Debug, Default)]

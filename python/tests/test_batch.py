@@ -11,8 +11,10 @@ import feedlin
 
 from helpers import arguments
 
-# More rows than two threads' minimum chunk (256 rows each), so the batch really is split across threads.
-ROWS = 700
+# More rows than two threads' minimum chunk (1024 rows each, python/src/batch.rs), so the batch really is split across threads.
+ROWS = 2100
+# Rows compared one by one with the single call: a spread, and both sides of every chunk boundary for 2 and 3 threads.
+CHECKED = sorted(set(range(0, ROWS, 13)) | {ROWS // 2 - 1, ROWS // 2, ROWS // 2 + 1, 699, 700, 701, 1399, 1400, 1401, ROWS - 1})
 
 
 @pytest.mark.parametrize("name", feedlin.models())
@@ -28,7 +30,7 @@ def test_batched_rows_equal_single_calls_for_every_function(name):
         for k, out in enumerate(outs):
             shape = fn.shape[k] if isinstance(batch, tuple) else fn.shape
             assert out.shape == (ROWS, *shape), f
-        for i in range(ROWS):
+        for i in CHECKED:
             single, r = fn(*[a[i] for a in args], on_singular="nan")
             assert r == refused[i]
             singles = single if isinstance(single, tuple) else (single,)
@@ -52,7 +54,7 @@ def test_parameters_per_row_equal_single_calls_with_those_parameters():
     x = rng.uniform(-1, 1, (ROWS, m.n_states))
     p = np.array(m.params()) * rng.uniform(0.8, 1.2, (ROWS, m.n_params))
     b, beta = m.b_beta(x, params=p)
-    for i in range(0, ROWS, 37):
+    for i in CHECKED:
         bi, betai = m.b_beta(x[i], params=p[i])
         np.testing.assert_array_equal(b[i], bi)
         np.testing.assert_array_equal(beta[i], betai)

@@ -34,20 +34,21 @@ def test_law_on_the_singular_set_raises_with_the_cli_margin(cli_eval, on_set):
 
 def test_a_batch_raises_for_its_first_singular_row():
     rng = np.random.default_rng(11)
-    x = regular(rng, 1000)
-    x[[617, 420], [R, DTHETA]] = 0.0
+    # 3000 rows: two threads of 1500, a singular row in each; the first one is named.
+    x = regular(rng, 3000)
+    x[[2617, 1420], [R, DTHETA]] = 0.0
     with pytest.raises(feedlin.SingularError) as e:
         M.law(x, [0.5])
-    assert e.value.index == 420
+    assert e.value.index == 1420
     with pytest.raises(feedlin.SingularError) as single:
-        M.law(x[420], [0.5])
+        M.law(x[1420], [0.5])
     assert e.value.margin == single.value.margin
 
 
 def test_nan_mode_flags_exactly_the_singular_rows_and_keeps_the_others():
     rng = np.random.default_rng(12)
-    x = regular(rng, 1000)
-    bad = [3, 420, 617, 999]
+    x = regular(rng, 3000)
+    bad = [3, 1420, 1617, 2999]
     x[bad, R] = 0.0
     u, refused = M.law(x, [0.5], on_singular="nan")
     assert np.flatnonzero(refused).tolist() == bad
