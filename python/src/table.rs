@@ -157,6 +157,13 @@ impl PyFunction {
     }
 }
 
+/// The number of cores, asked once: `available_parallelism` reads the cgroup's CPU quota from files on Linux, which cost about as
+/// much as a thousand points (measured by python/bench/vs_casadi.py at N = 1000).
+fn cores() -> usize {
+    static CORES: std::sync::OnceLock<usize> = std::sync::OnceLock::new();
+    *CORES.get_or_init(|| std::thread::available_parallelism().map_or(1, |t| t.get()))
+}
+
 /// The shape of one point's value: matrices 2-D, determinants and margins scalars, everything else a vector.
 fn shape_of(f: &FnInfo) -> Vec<usize> {
     use Function::*;
@@ -236,9 +243,7 @@ impl PyFunction {
             fns: &fns,
             views,
         };
-        let threads = threads
-            .or_else(|| std::thread::available_parallelism().ok().map(|t| t.get()))
-            .unwrap_or(1);
+        let threads = threads.unwrap_or_else(cores);
         let points = n.unwrap_or(1);
         let out = py
             .detach(|| batch::run(&job, points, mode, threads))
