@@ -137,7 +137,11 @@ fn integral_action_removes_case3_offset_under_ten_percent_model_error() {
 #[test]
 fn spec_limits_saturate_case3_commands_and_the_summary_reports_it() {
     let m = tri();
-    let r = run(Case::TwoStage, |c| c.spec_limits(m));
+    // The law before issue 22 (commands clipped); the command filter is tests/command_filter.rs's.
+    let r = run(Case::TwoStage, |c| {
+        c.spec_limits(m);
+        c.limits_method = feedlin::sim::LimitsMethod::Saturate;
+    });
     let lim = feedlin::sim::Limits::from_spec(m.info());
     assert!(!lim.is_free(), "trirotor.toml declares limits");
     for ua in &r.ua {

@@ -49,6 +49,8 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
         integral,
         sample_rate,
         limits,
+        limits_method,
+        command_filter,
         // Recorded as the start and reference they give (scenario_json) and repeated by `command`.
         initial: _,
         target: _,
@@ -79,7 +81,10 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
         "integral": integral,
         "sample_rate_hz": sample_rate,
         "actuator_limits": {"input": limits.input.iter().map(|(a, b)| json!([num(*a), num(*b)])).collect::<Vec<_>>(),
-                            "state": limits.state.iter().map(|(a, b)| json!([num(*a), num(*b)])).collect::<Vec<_>>()},
+                            "state": limits.state.iter().map(|(a, b)| json!([num(*a), num(*b)])).collect::<Vec<_>>(),
+                            "state_rate": limits.rate.iter().map(|(a, b)| json!([num(*a), num(*b)])).collect::<Vec<_>>()},
+        "limits_method": limits_method.name(),
+        "command_filter": {"wn": command_filter.wn, "zeta": command_filter.zeta},
         "parameters": {
             "plant": named(model, plant_params),
             "controller": named(model, ctrl_params),
@@ -186,9 +191,16 @@ pub fn command(
         .input
         .iter()
         .chain(&cfg.limits.state)
+        .chain(&cfg.limits.rate)
         .any(|(lo, hi)| lo.is_finite() || hi.is_finite())
     {
         a.push("--limits".into());
+        a.push("--limits-method".into());
+        a.push(cfg.limits_method.name().into());
+        a.push("--filter-wn".into());
+        a.push(cfg.command_filter.wn.to_string());
+        a.push("--filter-zeta".into());
+        a.push(cfg.command_filter.zeta.to_string());
     }
     a
 }

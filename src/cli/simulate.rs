@@ -7,7 +7,7 @@
 use super::record::{self, Overrides};
 use super::values::{self, Controller, Format, IntegratorArg};
 use super::{find, CliError, Models};
-use crate::sim::{report, simulate, Case, Config, Integrator, Run};
+use crate::sim::{report, simulate, Case, Config, Integrator, LimitsMethod, Run};
 use crate::Model;
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
@@ -68,15 +68,42 @@ pub struct RunOpts {
     /// Run the controller sampled at HZ with a zero-order hold (the plant stays continuous)
     #[arg(long, value_name = "HZ", value_parser = values::positive)]
     pub sample_rate: Option<f64>,
-    /// Apply the spec's [actuators.limits] (input saturation, state stops) in cases 2-4
+    /// Apply the spec's [actuators.limits] and [actuators.rate_limits] (input saturation, state stops, slew rates) in cases 2-4
     #[arg(long)]
     pub limits: bool,
+    /// How Case 3 meets the limits: filter (command-filtered backstepping with anti-windup) or saturate (commands clipped, the earlier law)
+    #[arg(long, value_enum, default_value_t = LimitsMethodArg::Filter, requires = "limits")]
+    pub limits_method: LimitsMethodArg,
+    /// Natural frequency of Case 3's command filters under --limits [rad/s] (default: 40)
+    #[arg(long, value_name = "WN", value_parser = values::positive, requires = "limits")]
+    pub filter_wn: Option<f64>,
+    /// Damping ratio of Case 3's command filters under --limits (default: 1)
+    #[arg(long, value_name = "ZETA", value_parser = values::positive, requires = "limits")]
+    pub filter_zeta: Option<f64>,
     /// Figure format
     #[arg(long, value_enum, default_value_t = Format::Svg)]
     pub format: Format,
     /// Print one JSON document on stdout (the run record: summary plus configuration) instead of the summary lines
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--limits-method`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum LimitsMethodArg {
+    /// Command-filtered backstepping: filtered actuator references within the magnitude and rate bounds, compensated outer errors (anti-windup)
+    Filter,
+    /// Clip the commands and nothing else (the law before issue 22)
+    Saturate,
+}
+
+impl From<LimitsMethodArg> for LimitsMethod {
+    fn from(m: LimitsMethodArg) -> LimitsMethod {
+        match m {
+            LimitsMethodArg::Filter => LimitsMethod::Filter,
+            LimitsMethodArg::Saturate => LimitsMethod::Saturate,
+        }
+    }
 }
 
 #[derive(clap::Args)]
@@ -141,6 +168,14 @@ pub fn config(model: &dyn Model, o: &RunOpts, case: Case) -> Result<(Config, Ove
     cfg.sample_rate = o.sample_rate;
     if o.limits {
         cfg.spec_limits(model);
+    }
+    cfg.limits_method = o.limits_method.into();
+    cfg.command_filter.wn = o.filter_wn.unwrap_or(cfg.command_filter.wn);
+    cfg.command_filter.zeta = o.filter_zeta.unwrap_or(cfg.command_filter.zeta);
+    if crate::sim::closed::Closed::filtered(&cfg) && cfg.sample_rate.is_some() {
+        return Err(CliError::Usage(
+            "--sample-rate: the command filter (Case 3 under --limits) runs in continuous time only; drop --sample-rate or add --limits-method saturate".into(),
+        ));
     }
     check_limits(&cfg)?;
     let ov = Overrides {

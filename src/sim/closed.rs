@@ -8,13 +8,24 @@
 //! Actuator limits ([`Limits`]): actuator commands saturate at their bounds; a bounded actuator
 //! state is a hard stop: every use of the state sees it clamped to its bounds, and its rate is
 //! set to zero while it pushes outwards at a bound, so the state stays there (up to one
-//! integration step of overshoot, which the clamp hides) until the dynamics turn it back.
+//! integration step of overshoot, which the clamp hides) until the dynamics turn it back; a
+//! state with a rate bound (`[actuators.rate_limits]`, the hardware's slew rate) moves no faster.
+//!
+//! Case 3 under limits with [`LimitsMethod::Filter`] (the default) is command-filtered
+//! backstepping ([`command_filter`]): the inner loop tracks the filtered references y_c (filter
+//! states, exact derivatives) instead of reference(u), and the outer loop runs on the compensated
+//! errors of [`Outer::v_compensated`], driven by dv = beta (u_c - u) with u_c the plant input that
+//! y_c gives (drive of the actuator state whose normal-form coordinates are the filter's).
 
+use super::command_filter::{self, ChannelBounds, FilterSettings};
 use super::reference::Trajectory;
-use super::{inner, Case, Config, Outer};
+use super::{inner, Case, Config, LimitsMethod, Outer};
 use crate::solve::{lu_solve, Newton, NewtonError};
 use feedlin_model::{Args, Model, ModelInfo};
 use std::cell::RefCell;
+
+/// The fraction of an actuator's achievable rate the command filter may ask for ([`Closed::achievable`]).
+pub const RATE_MARGIN: f64 = 0.8;
 
 /// Why the right-hand side stopped.
 #[derive(Clone, Debug)]
@@ -37,15 +48,17 @@ impl Stop {
     }
 }
 
-/// Bounds per actuator input and state, (min, max), infinite where the spec declares none.
+/// Bounds per actuator input and state, and on each actuator state's rate, (min, max), infinite where the spec declares none.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Limits {
     pub input: Vec<(f64, f64)>,
     pub state: Vec<(f64, f64)>,
+    /// Rate bounds per actuator state [units per second] (`[actuators.rate_limits]`).
+    pub rate: Vec<(f64, f64)>,
 }
 
 impl Limits {
-    /// The spec's `[actuators.limits]`.
+    /// The spec's `[actuators.limits]` and the state entries of `[actuators.rate_limits]` (rate bounds on inputs are not used).
     pub fn from_spec(info: &ModelInfo) -> Limits {
         let mut l = Limits::free(info);
         for lim in info.actuator_limits {
@@ -54,6 +67,11 @@ impl Limits {
                 feedlin_model::LimitOn::State => &mut l.state[lim.index],
             };
             *slot = (lim.min, lim.max);
+        }
+        for lim in info.actuator_rate_limits {
+            if lim.on == feedlin_model::LimitOn::State {
+                l.rate[lim.index] = (lim.min, lim.max);
+            }
         }
         l
     }
@@ -64,6 +82,7 @@ impl Limits {
         Limits {
             input: vec![free; info.actuator_input_names.len()],
             state: vec![free; info.actuator_state_names.len()],
+            rate: vec![free; info.actuator_state_names.len()],
         }
     }
 
@@ -72,6 +91,7 @@ impl Limits {
         self.input
             .iter()
             .chain(&self.state)
+            .chain(&self.rate)
             .all(|(a, b)| a.is_infinite() && b.is_infinite())
     }
 }
@@ -100,6 +120,7 @@ struct Ids {
     reference_jacobian: Option<usize>,
     det: Option<usize>,
     full_det: Option<usize>,
+    n: Option<usize>,
 }
 
 impl Ids {
@@ -128,6 +149,7 @@ impl Ids {
             reference_jacobian: f(F::ReferenceJacobian),
             det: f(F::DetBeta(S::Plant)),
             full_det: f(F::DetBeta(S::Full)),
+            n: f(F::N),
         }
     }
 }
@@ -165,9 +187,20 @@ pub struct Buf {
     b_dot: Vec<f64>,
     beta_dot: Vec<f64>,
     rhs: Vec<f64>,
-    /// Case 3: inner reference y_d = reference(u) and the tracked actuator outputs.
+    /// Case 3: inner reference (y_d = reference(u), or the filtered y_c with the command filter) and the tracked actuator outputs.
     pub yd: Vec<f64>,
     pub ya: Vec<f64>,
+    /// Case 3 with the command filter: per channel, whether a magnitude or rate bound clipped the filter's input.
+    pub yc_limited: Vec<bool>,
+    /// Rates of the command filters and the compensator.
+    dxc: Vec<f64>,
+    /// The plant input the filtered references give, and its effect beta (u_c - u) on the outputs' top derivatives.
+    u_c: Vec<f64>,
+    dv: Vec<f64>,
+    /// The command filters' work: per channel the bounds in force, N (drive's Jacobian) and the box-constrained least squares.
+    cf_bounds: Vec<ChannelBounds>,
+    cf_n: Vec<f64>,
+    lsq: command_filter::BoxLeastSquares,
     jac: Vec<f64>,
     zeta_a: Vec<f64>,
     act_b: Vec<f64>,
@@ -196,6 +229,12 @@ pub struct Closed<'a> {
     pub nk: usize,
     /// Number of command-filter states (Case 3 with r_a = 2).
     pub nf: usize,
+    /// Number of states of the limits-aware law (Case 3 with [`LimitsMethod::Filter`]): two per actuator channel, then the compensator's, one per normal-form coordinate.
+    pub nc: usize,
+    /// The command filters' settings and per-channel bounds, when that law runs.
+    cf: Option<(FilterSettings, Vec<ChannelBounds>)>,
+    /// Whether the tracked actuator outputs are the actuator states themselves (relative degree 1), so that the magnitude bounds can act on all channels together ([`Closed::project_magnitude`]).
+    outputs_are_states: bool,
     ra: Vec<usize>,
     ids: Ids,
     pub buf: RefCell<Buf>,
@@ -231,6 +270,11 @@ impl<'a> Closed<'a> {
         } else {
             info.relative_degrees.iter().sum()
         };
+        let cf = Closed::filtered(cfg).then(|| {
+            let b = command_filter::channel_bounds(info, &limits);
+            (cfg.command_filter, b)
+        });
+        let nc = if cf.is_some() { 2 * nua + nz } else { 0 };
         let z = |k: usize| vec![0.0; k];
         let buf = Buf {
             y: z(ny),
@@ -257,6 +301,19 @@ impl<'a> Closed<'a> {
             rhs: z(nu.max(nua).max(na)),
             yd: z(nua),
             ya: z(nua),
+            yc_limited: vec![false; nua],
+            dxc: z(nc),
+            u_c: z(nu),
+            dv: z(ny),
+            cf_bounds: vec![
+                ChannelBounds {
+                    magnitude: (0.0, 0.0),
+                    rate: (0.0, 0.0)
+                };
+                nua
+            ],
+            cf_n: z(nu * na),
+            lsq: command_filter::BoxLeastSquares::new(nua, ny),
             jac: z(nua * nu),
             zeta_a: z(nzeta_a),
             act_b: z(nua),
@@ -280,10 +337,21 @@ impl<'a> Closed<'a> {
             n,
             na,
             nf,
+            nc,
+            cf,
+            outputs_are_states: info.actuator_output_names == info.actuator_state_names
+                && info.actuator_relative_degrees.iter().all(|&r| r == 1),
             ra,
             ids: Ids::resolve(info),
             buf: RefCell::new(buf),
         }
+    }
+
+    /// Whether a run of `cfg` uses the limits-aware two-stage law: Case 3, finite limits, [`LimitsMethod::Filter`].
+    pub fn filtered(cfg: &Config) -> bool {
+        cfg.case == Case::TwoStage
+            && cfg.limits_method == LimitsMethod::Filter
+            && !cfg.limits.is_free()
     }
 
     /// Whether the actuators are simulated (cases 2-4).
@@ -357,11 +425,12 @@ impl<'a> Closed<'a> {
             self.clamp_state(&s[n..n + na], b);
         }
         let off_k = self.off_k();
-        let (xk, xf) = (&s[off_k..off_k + nk], &s[off_k + nk..off_k + nk + self.nf]);
+        let (xk, rest) = s[off_k..].split_at(nk);
+        let (xf, xc) = rest[..self.nf + self.nc].split_at(self.nf);
         // The clamped actuator state is read while the rest of the buffers are written.
         let xa_vec = std::mem::take(&mut b.xa);
         let xa: &[f64] = if self.uses_actuators() { &xa_vec } else { &[] };
-        let r = self.control_at(t, &s[..n], xa, xk, xf, b);
+        let r = self.control_at(t, &s[..n], xa, (xk, xf, xc), b);
         b.xa = xa_vec;
         r
     }
@@ -405,14 +474,13 @@ impl<'a> Closed<'a> {
         }
     }
 
-    #[allow(clippy::too_many_arguments, reason = "state parts of one evaluation")]
+    /// The controller at plant state `x`, clamped actuator state `xa` and controller states `(xk, xf, xc)` (outer, r_a = 2 filters, limits-aware law).
     fn control_at(
         &self,
         t: f64,
         x: &[f64],
         xa: &[f64],
-        xk: &[f64],
-        xf: &[f64],
+        (xk, xf, xc): (&[f64], &[f64], &[f64]),
         b: &mut Buf,
     ) -> Result<(), Stop> {
         let ids = self.ids;
@@ -433,7 +501,10 @@ impl<'a> Closed<'a> {
             };
             self.call(zid, ax, false, &mut b.z)?;
         }
-        self.outer.v(xk, &b.z, &b.yr, stride, &mut b.v);
+        // The compensator's states (empty unless the limits-aware law runs).
+        let xi = xc.get(2 * b.yd.len()..).unwrap_or(&[]);
+        self.outer
+            .v_compensated(xk, &b.z, &b.yr, stride, xi, &mut b.v);
         match self.cfg.case {
             Case::PlantOnly => {
                 self.call(ids.law, Args { v: &b.v, ..ax }, false, &mut b.u_law)?;
@@ -457,7 +528,10 @@ impl<'a> Closed<'a> {
                 self.call(ids.law, Args { v: &b.v, ..ax }, false, &mut b.u_law)?;
                 self.call(ids.drive, ax, true, &mut b.u)?;
                 self.call(ids.xdot, Args { u: &b.u, ..ax }, true, &mut b.xdot)?;
-                self.two_stage(ax, xk, xf, b)?;
+                match &self.cf {
+                    Some(cf) => self.two_stage_filtered(ax, cf, xc, b)?,
+                    None => self.two_stage(ax, xk, xf, b)?,
+                }
             }
             Case::Classical => {
                 self.call(ids.full_law, Args { v: &b.v, ..ax }, false, &mut b.ua)?;
@@ -472,7 +546,8 @@ impl<'a> Closed<'a> {
                 *u = u.clamp(lo, hi);
             }
         }
-        self.outer.deriv(xk, &b.y, &b.yr, stride, &mut b.dxk);
+        self.outer
+            .deriv_compensated(xk, &b.y, &b.yr, stride, xi, &mut b.dxk);
         Ok(())
     }
 
@@ -579,6 +654,201 @@ impl<'a> Closed<'a> {
             .map_err(|e| Stop::Singular(format!("actuator law: act_beta {e}")))
     }
 
+    /// Case 3 with command filters: the filters' rates from reference(u), the inner loop on the filtered references (y_c, y_c', y_c''
+    /// from the filter states), u_a into `b.ua`, and the compensator's rates; `b.yd` records y_c, the reference the inner loop tracks.
+    fn two_stage_filtered(
+        &self,
+        ax: Args<'_>,
+        (settings, bounds): &(FilterSettings, Vec<ChannelBounds>),
+        xc: &[f64],
+        b: &mut Buf,
+    ) -> Result<(), Stop> {
+        let ids = self.ids;
+        self.call(ids.reference, Args { u: &b.u_law, ..ax }, false, &mut b.yd)?;
+        self.call(ids.act_t, ax, false, &mut b.zeta_a)?;
+        self.call(ids.act_b, ax, false, &mut b.act_b)?;
+        self.call(ids.act_beta, ax, false, &mut b.act_beta)?;
+        self.filter_rates(ax, settings, bounds, xc, b)?;
+        let ma = b.yd.len();
+        let mut row = 0;
+        for (i, &r) in self.ra.iter().enumerate() {
+            let (x1, x2) = (xc[2 * i], xc[2 * i + 1]);
+            let d = [x1, x2, b.dxc[2 * i + 1]];
+            let (g, w) = (&b.gains[..r], &mut b.work);
+            b.va[i] = inner::backstep_in(&b.zeta_a[row..row + r], &d[..r + 1], g, w);
+            b.ya[i] = b.zeta_a[row];
+            // The normal-form coordinates of the actuator state that would deliver y_c (r_a <= 2 in Case 3).
+            b.n_target[row] = x1;
+            if r == 2 {
+                b.n_target[row + 1] = x2;
+            }
+            row += r;
+        }
+        for i in 0..ma {
+            b.ua[i] = b.va[i] - b.act_b[i];
+            b.yd[i] = xc[2 * i];
+        }
+        lu_solve(&b.act_beta, &mut b.ua)
+            .map_err(|e| Stop::Singular(format!("actuator law: act_beta {e}")))?;
+        self.compensation(ax, &xc[2 * ma..], b)
+    }
+
+    /// The filters' rates into `b.dxc[..2 ma]` and whether a bound was active into `b.yc_limited`: S_R clips each channel's rate
+    /// (within what the actuator can deliver, [`Closed::achievable`]); S_M clips each channel too, except where the tracked outputs
+    /// are the actuator states (relative degree 1), where it acts on all channels together ([`Closed::project_magnitude`]).
+    fn filter_rates(
+        &self,
+        ax: Args<'_>,
+        s: &FilterSettings,
+        bounds: &[ChannelBounds],
+        xc: &[f64],
+        b: &mut Buf,
+    ) -> Result<(), Stop> {
+        for (i, &r) in self.ra.iter().enumerate() {
+            b.cf_bounds[i] = self.achievable(i, r, &bounds[i], b);
+        }
+        let projected = self.outputs_are_states && self.project_magnitude(ax, b)?;
+        for i in 0..b.yd.len() {
+            let fr = command_filter::rates(*s, &b.cf_bounds[i], xc[2 * i], xc[2 * i + 1], b.yd[i]);
+            (b.dxc[2 * i], b.dxc[2 * i + 1]) = (fr.dx1, fr.dx2);
+            b.yc_limited[i] = fr.limited || projected;
+        }
+        Ok(())
+    }
+
+    /// Channel `i`'s bounds with the rate bound narrowed to what the actuator can deliver from its present state with its bounded
+    /// input, times [`RATE_MARGIN`] (so the inner loop keeps authority to correct its error): for a channel of relative degree 1
+    /// whose input enters only its own output (act_beta diagonal in that row), y_a' = act_b + act_beta u_a over u_a in the input's
+    /// bounds. A first-order servo near its stop can move only slowly towards it ((0.5 - a) / tau_s for the tri-rotor's), whatever
+    /// its declared slew rate.
+    fn achievable(&self, i: usize, r: usize, bi: &ChannelBounds, b: &Buf) -> ChannelBounds {
+        let ma = b.act_b.len();
+        let row = &b.act_beta[i * ma..(i + 1) * ma];
+        let (lo, hi) = self
+            .limits
+            .input
+            .get(i)
+            .copied()
+            .unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+        let own = row.iter().enumerate().all(|(j, v)| j == i || *v == 0.0);
+        if r != 1 || !own || !lo.is_finite() || !hi.is_finite() {
+            return *bi;
+        }
+        let (ra, rb) = (b.act_b[i] + row[i] * lo, b.act_b[i] + row[i] * hi);
+        let (rlo, rhi) = (RATE_MARGIN * ra.min(rb), RATE_MARGIN * ra.max(rb));
+        ChannelBounds {
+            magnitude: bi.magnitude,
+            rate: (bi.rate.0.max(rlo).min(0.0), bi.rate.1.min(rhi).max(0.0)),
+        }
+    }
+
+    /// S_M as a projection in the outer law's coordinates: where reference(u) leaves the magnitude bounds, `b.yd` becomes the y
+    /// in the bounds whose plant input drive(y) comes closest to u in its effect on the outputs' top derivatives,
+    /// min |beta (drive(y) - u)| ([`command_filter::BoxLeastSquares`] from the clipped y_d). Clipping each actuator on its own
+    /// would instead keep a motor's speed while its servo stops, which turns the rotor's thrust: on the tri-rotor tens of rad/s^2
+    /// of spurious roll and pitch acceleration. Returns whether y_d left the bounds.
+    fn project_magnitude(&self, ax: Args<'_>, b: &mut Buf) -> Result<bool, Stop> {
+        let inside = b.yd.iter().zip(&b.cf_bounds).all(|(y, c)| {
+            let (lo, hi) = c.magnitude;
+            lo <= *y && *y <= hi
+        });
+        if inside {
+            return Ok(false);
+        }
+        for (y, c) in b.yd.iter_mut().zip(&b.cf_bounds) {
+            *y = y.clamp(c.magnitude.0, c.magnitude.1);
+        }
+        self.call(self.ids.beta, ax, false, &mut b.beta)?;
+        let Buf {
+            yd,
+            cf_bounds,
+            lsq,
+            u_c,
+            u_law,
+            beta,
+            cf_n,
+            ..
+        } = b;
+        let m = u_law.len();
+        lsq.solve(
+            yd,
+            |k| cf_bounds[k].magnitude,
+            |y, r, j| {
+                let a = Args { xa: y, ..ax };
+                self.call(self.ids.drive, a, false, u_c)?;
+                self.call(self.ids.n, a, false, cf_n)?;
+                let na = y.len();
+                for i in 0..r.len() {
+                    r[i] = (0..m).map(|l| beta[i * m + l] * (u_c[l] - u_law[l])).sum();
+                    for k in 0..na {
+                        j[i * na + k] = (0..m).map(|l| beta[i * m + l] * cf_n[l * na + k]).sum();
+                    }
+                }
+                Ok(())
+            },
+        )?;
+        Ok(true)
+    }
+
+    /// dv = beta (u_c - u), u_c = drive(x_a,c) with T_a(x_a,c) = the filter states (Newton on act_t from the measured actuator state), and the compensator's rates.
+    fn compensation(&self, ax: Args<'_>, xi: &[f64], b: &mut Buf) -> Result<(), Stop> {
+        let ids = self.ids;
+        b.n_xa.copy_from_slice(ax.xa);
+        let at = |xa: &[f64], out: &mut [f64]| {
+            let a = Args {
+                xa,
+                ..Default::default()
+            };
+            self.call(ids.act_t, a, false, out)
+        };
+        b.newton
+            .solve(at, &b.n_target, &mut b.n_xa)
+            .map_err(|e| match e {
+                NewtonError::Eval(stop) => stop,
+                e => Stop::Singular(format!("filtered actuator state: Newton on act_t: {e}")),
+            })?;
+        let xa_c = std::mem::take(&mut b.n_xa);
+        let r = self.call(ids.drive, Args { xa: &xa_c, ..ax }, false, &mut b.u_c);
+        b.n_xa = xa_c;
+        r?;
+        self.call(ids.beta, ax, false, &mut b.beta)?;
+        let m = b.u_c.len();
+        for i in 0..b.dv.len() {
+            let mut acc = 0.0;
+            for j in 0..m {
+                acc += b.beta[i * m + j] * (b.u_c[j] - b.u_law[j]);
+            }
+            b.dv[i] = acc;
+        }
+        let ma = b.yd.len();
+        self.outer
+            .compensator_rates(xi, &b.dv, &mut b.dxc[2 * ma..]);
+        Ok(())
+    }
+
+    /// The limits-aware law's filter states at the start: each filter at its actuator's output and rate (so the inner loop starts without error); the compensator at zero.
+    pub fn command_filter_start(&self, s: &mut [f64]) -> Result<(), String> {
+        if self.nc == 0 {
+            return Ok(());
+        }
+        let mut zeta = vec![0.0; self.ra.iter().sum()];
+        let xa = &s[self.n..self.n + self.na];
+        let a = Args {
+            xa,
+            ..Default::default()
+        };
+        self.call(self.ids.act_t, a, false, &mut zeta)
+            .map_err(|e| e.to_string())?;
+        let off = self.off_k() + self.nk + self.nf;
+        let mut row = 0;
+        for (i, &r) in self.ra.iter().enumerate() {
+            s[off + 2 * i] = zeta[row];
+            s[off + 2 * i + 1] = if r == 2 { zeta[row + 1] } else { 0.0 };
+            row += r;
+        }
+        Ok(())
+    }
+
     /// Plant and actuator rates for the commands in `b` (u_law in Case 1, ua otherwise), into `dx[..n + na]`; recomputes x' unless `have_xdot`.
     pub fn plant_rate(
         &self,
@@ -634,6 +904,9 @@ impl<'a> Closed<'a> {
                 if (xi >= hi && r > 0.0) || (xi <= lo && r < 0.0) {
                     r = 0.0;
                 }
+                // The hardware's slew rate.
+                let (rlo, rhi) = self.limits.rate[i];
+                r = r.clamp(rlo, rhi);
             }
             dx[n + i] = r;
         }
@@ -647,7 +920,9 @@ impl<'a> Closed<'a> {
         self.plant_rate(s, &mut b, true, dx)?;
         let off_k = self.off_k();
         dx[off_k..off_k + self.nk].copy_from_slice(&b.dxk);
-        dx[off_k + self.nk..].copy_from_slice(&b.dxf);
+        let off_f = off_k + self.nk;
+        dx[off_f..off_f + self.nf].copy_from_slice(&b.dxf);
+        dx[off_f + self.nf..].copy_from_slice(&b.dxc);
         Ok(())
     }
 
@@ -657,7 +932,7 @@ impl<'a> Closed<'a> {
             return Ok(());
         }
         // With the filter at 0 the recorded y_d' is not affected, so evaluate once and read it back.
-        let off = s.len() - self.nf;
+        let off = self.off_k() + self.nk;
         let mut dx = vec![0.0; s.len()];
         self.rhs(0.0, s, &mut dx)?;
         for k in 0..self.nf {

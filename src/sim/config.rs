@@ -1,6 +1,7 @@
 //! What a run is: the paper's case ([`Case`]), the controller and integrator settings, the parameters of plant and controller and the optional flight-engineering features ([`Config`]).
 
 use super::closed::Limits;
+use super::command_filter::FilterSettings;
 use super::outer::ControllerKind;
 use super::reference::{ReferenceKind, Shape};
 use feedlin_model::{Model, ModelInfo};
@@ -119,8 +120,12 @@ pub struct Config {
     pub integral: bool,
     /// Controller sample rate in Hz with zero-order hold (`--sample-rate`); None runs the controller in continuous time.
     pub sample_rate: Option<f64>,
-    /// Actuator limits applied in cases 2-4 (default: none; [`Config::spec_limits`] takes the spec's `[actuators.limits]`, `--limits` on the command line).
+    /// Actuator limits applied in cases 2-4 (default: none; [`Config::spec_limits`] takes the spec's `[actuators.limits]` and `[actuators.rate_limits]`, `--limits` on the command line).
     pub limits: Limits,
+    /// How Case 3 meets the limits (`--limits-method`; default the command filter). Without limits it has no effect.
+    pub limits_method: LimitsMethod,
+    /// Natural frequency and damping of Case 3's command filters (`--filter-wn`, `--filter-zeta`).
+    pub command_filter: FilterSettings,
     /// Plant states of the start set over the scenario's (`--initial NAME=VALUE`): (index in `[states]` order, value), in the order given.
     pub initial: Vec<(usize, f64)>,
     /// Outputs of the reference set over the scenario's (`--target NAME=VALUE`): (index in `[outputs]` order, value).
@@ -164,6 +169,8 @@ impl Config {
             integral: false,
             sample_rate: None,
             limits: Limits::free(model.info()),
+            limits_method: LimitsMethod::Filter,
+            command_filter: FilterSettings::DEFAULT,
             initial: vec![],
             target: vec![],
         }
@@ -221,6 +228,25 @@ fn by_name(names: &[&str], name: &str, what: &str, model: &str) -> Result<usize,
             names.join(", ")
         )
     })
+}
+
+/// How the two-stage law (Case 3) meets the actuator limits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LimitsMethod {
+    /// Command-filtered backstepping ([`super::command_filter`]): the actuator references are filtered with the limits' magnitude and rate bounds, the inner loop tracks the filtered references with their exact derivatives, and the outer loop runs on compensated errors (anti-windup).
+    Filter,
+    /// The commands saturate and nothing else changes (the law of the earlier rounds, kept for comparison).
+    Saturate,
+}
+
+impl LimitsMethod {
+    /// The name on the command line and in run records.
+    pub const fn name(self) -> &'static str {
+        match self {
+            LimitsMethod::Filter => "filter",
+            LimitsMethod::Saturate => "saturate",
+        }
+    }
 }
 
 /// Which integrator a run uses.

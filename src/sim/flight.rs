@@ -219,7 +219,7 @@ fn groups(info: &feedlin_model::ModelInfo) -> Vec<String> {
     g
 }
 
-/// The spec's limits with group k's bounds multiplied by `scale[k]`.
+/// The spec's limits with group k's bounds (magnitudes and slew rates) multiplied by `scale[k]`.
 fn scaled(info: &feedlin_model::ModelInfo, spec: &Limits, scale: &[f64]) -> Limits {
     let gs = groups(info);
     let f = |name: &str| {
@@ -237,6 +237,10 @@ fn scaled(info: &feedlin_model::ModelInfo, spec: &Limits, scale: &[f64]) -> Limi
         *b = (b.0 * f(n), b.1 * f(n));
     }
     for (b, n) in l.state.iter_mut().zip(info.actuator_state_names) {
+        *b = (b.0 * f(n), b.1 * f(n));
+    }
+    // The slew rates scale with the range (a larger actuator of the same speed).
+    for (b, n) in l.rate.iter_mut().zip(info.actuator_state_names) {
         *b = (b.0 * f(n), b.1 * f(n));
     }
     l

@@ -32,6 +32,8 @@ pub struct Summary {
     pub saturation_time_s: Vec<(String, f64)>,
     /// Per bounded actuator state, the time it sat at a bound.
     pub state_limit_time_s: Vec<(String, f64)>,
+    /// Case 3 with the command filter: per actuator output, the time the filter's magnitude or rate bound was active; empty otherwise.
+    pub filter_limited_time_s: Vec<(String, f64)>,
     pub integral: bool,
     /// Controller sample rate, None for continuous time.
     pub sample_rate_hz: Option<f64>,
@@ -65,7 +67,7 @@ impl Summary {
                     .collect(),
             )
         };
-        serde_json::json!({
+        let mut j = serde_json::json!({
             "case": self.case.number(),
             "diverged": self.diverged,
             "t_diverged": self.t_diverged,
@@ -86,7 +88,12 @@ impl Summary {
             "state_max_abs": named(&self.state_max_abs),
             "actuator_state_max_abs": named(&self.actuator_state_max_abs),
             "reference_reachable": self.reference_reachable,
-        })
+        });
+        // Only where the limits-aware law ran, so every other summary keeps its keys.
+        if !self.filter_limited_time_s.is_empty() {
+            j["filter_limited_time_s"] = named(&self.filter_limited_time_s);
+        }
+        j
     }
 }
 
@@ -108,6 +115,7 @@ impl Summary {
             tracking_max: vec![],
             saturation_time_s: vec![],
             state_limit_time_s: vec![],
+            filter_limited_time_s: vec![],
             integral: cfg.integral,
             sample_rate_hz: cfg.sample_rate,
             internal_stable: true,

@@ -37,6 +37,7 @@
 //! [`sampled`]). [`closed`] holds the right-hand side, which neither allocates nor looks names up.
 
 pub mod closed;
+pub mod command_filter;
 pub mod config;
 pub mod equilibrium;
 pub mod flight;
@@ -54,7 +55,8 @@ use crate::eval::call;
 use crate::integrate::{dp45, rk4, Dp45Options, EventKind, Span};
 pub use closed::Limits;
 use closed::{Closed, Stop};
-pub use config::{default_wc, Case, Config, Integrator};
+pub use command_filter::FilterSettings;
+pub use config::{default_wc, Case, Config, Integrator, LimitsMethod};
 use feedlin_model::{Args, Function, Model};
 pub use metrics::{settling_time, settling_time_tracking, Summary, INNER_SKIP, SETTLING_BAND};
 pub use outer::ControllerKind;
@@ -101,6 +103,12 @@ fn setup<'a>(model: &'a dyn Model, cfg: &'a Config, sc: &Scenario) -> Result<Clo
     };
     let wc = cfg.wc.clone().unwrap_or_else(|| default_wc(model));
     let mut outer = Outer::design(cfg.controller, degrees, &wc, cfg.integral)?;
+    let filtered = Closed::filtered(cfg);
+    if filtered && cfg.sample_rate.is_some() {
+        return Err(
+            "the command filter (Case 3 under --limits) runs in continuous time only: drop --sample-rate or use --limits-method saturate".into(),
+        );
+    }
     if let Some(rate) = cfg.sample_rate {
         if !(rate > 0.0 && rate.is_finite()) {
             return Err(format!("sample rate {rate} must be positive"));
@@ -125,7 +133,8 @@ fn setup<'a>(model: &'a dyn Model, cfg: &'a Config, sc: &Scenario) -> Result<Clo
         &sc.y_ref,
         order,
     )?;
-    let nf = if cfg.case == Case::TwoStage {
+    // The limits-aware law's second-order filters give y_c'' themselves.
+    let nf = if cfg.case == Case::TwoStage && !filtered {
         info.actuator_relative_degrees
             .iter()
             .filter(|&&r| r == 2)
@@ -144,18 +153,19 @@ pub fn closed_loop<'a>(
     check_case(model.info(), cfg)?;
     let sc = scenario(model, cfg)?;
     let cl = setup(model, cfg, &sc)?;
-    let s0 = initial_state(&cl, &sc);
+    let s0 = initial_state(&cl, &sc)?;
     Ok((cl, s0))
 }
 
-/// The state vector at t = 0: plant, then the actuators (cases 2-4), then the controller and command-filter states at zero.
-fn initial_state(cl: &Closed<'_>, sc: &Scenario) -> Vec<f64> {
+/// The state vector at t = 0: plant, then the actuators (cases 2-4), then the controller and command-filter states at zero, then the limits-aware law's filters at the actuators' outputs and its compensator at zero.
+fn initial_state(cl: &Closed<'_>, sc: &Scenario) -> Result<Vec<f64>, String> {
     let mut s0 = sc.x0.clone();
     if cl.uses_actuators() {
         s0.extend(&sc.xa0);
     }
-    s0.extend(std::iter::repeat_n(0.0, cl.nk + cl.nf));
-    s0
+    s0.extend(std::iter::repeat_n(0.0, cl.nk + cl.nf + cl.nc));
+    cl.command_filter_start(&mut s0)?;
+    Ok(s0)
 }
 
 /// Runs one case on `model`.
@@ -163,7 +173,7 @@ pub fn simulate(model: &dyn Model, cfg: &Config) -> Result<Run, String> {
     check_case(model.info(), cfg)?;
     let sc = scenario(model, cfg)?;
     let cl = setup(model, cfg, &sc)?;
-    let mut s0 = initial_state(&cl, &sc);
+    let mut s0 = initial_state(&cl, &sc)?;
     let stop: RefCell<Option<Stop>> = RefCell::new(None);
     let mut samples = Samples::new(&cl, &sc);
     let ended = run_loop(&cl, &mut s0, &stop, &mut |t, s| samples.record(&cl, t, s))?;
@@ -177,6 +187,8 @@ struct Samples {
     ya: Vec<Vec<f64>>,
     sat: Vec<usize>,
     at_lim: Vec<usize>,
+    /// Per actuator channel, samples at which the command filter's bounds were active.
+    filter_lim: Vec<usize>,
 }
 
 impl Samples {
@@ -200,6 +212,14 @@ impl Samples {
             ya: vec![],
             sat: vec![0; cl.limits.input.len()],
             at_lim: vec![0; cl.na],
+            filter_lim: vec![
+                0;
+                if cl.nc > 0 {
+                    cl.m.info().actuator_output_names.len()
+                } else {
+                    0
+                }
+            ],
         }
     }
 
@@ -248,6 +268,9 @@ impl Samples {
             };
             count(&mut self.sat, &b.ua_saturated);
             count(&mut self.at_lim, &b.xa_at_limit);
+            if cl.nc > 0 {
+                count(&mut self.filter_lim, &b.yc_limited);
+            }
         }
         Ok(())
     }
@@ -287,6 +310,12 @@ impl Samples {
                 &cl.limits.state,
                 dt,
             );
+            sm.filter_limited_time_s = info
+                .actuator_output_names
+                .iter()
+                .zip(&self.filter_lim)
+                .map(|(n, c)| (n.to_string(), *c as f64 * dt))
+                .collect();
         }
         self.run.summary = sm;
         Ok(self.run)

@@ -74,6 +74,8 @@ pub struct Outer {
     /// Whether the design has integral action.
     pub integral: bool,
     nk: usize,
+    /// Per channel, the anti-windup compensator's gains (all r poles at -wc; see [`Outer::compensator_rates`]).
+    aw: Vec<Vec<f64>>,
 }
 
 impl Outer {
@@ -155,6 +157,11 @@ impl Outer {
             degrees: degrees.to_vec(),
             integral,
             nk,
+            aw: degrees
+                .iter()
+                .zip(wc)
+                .map(|(&r, &w)| chain_gains_repeated(r, w))
+                .collect(),
         })
     }
 
@@ -190,6 +197,20 @@ impl Outer {
 
     /// v into `out`.
     pub fn v(&self, xk: &[f64], z: &[f64], yd: &[f64], stride: usize, out: &mut [f64]) {
+        self.v_compensated(xk, z, yd, stride, &[], out);
+    }
+
+    /// v on compensated errors (see [`Outer::compensator_rates`]): the controller acts on z_bar = e - xi (and its derivatives), and the
+    /// compensator's own feedback -k_aw . xi is added; `xi` empty is [`Outer::v`] (the same arithmetic, the same bits).
+    pub fn v_compensated(
+        &self,
+        xk: &[f64],
+        z: &[f64],
+        yd: &[f64],
+        stride: usize,
+        xi: &[f64],
+        out: &mut [f64],
+    ) {
         let mut row = 0;
         for (i, (ch, &r)) in self.channels.iter().zip(&self.degrees).enumerate() {
             let d = &yd[i * stride..];
@@ -205,11 +226,31 @@ impl Outer {
                     let (k, q) = split(gains, *integral, xk);
                     let mut acc = 0.0;
                     for j in 0..r {
-                        acc += k[j] * (z[row + j] - d[j]);
+                        let e = z[row + j] - d[j];
+                        acc += k[j] * if xi.is_empty() { e } else { e - xi[row + j] };
                     }
                     d[r] - (q + acc)
                 }
             };
+            if !xi.is_empty() {
+                out[i] -= dot(&self.aw[i], &xi[row..row + r]);
+            }
+            row += r;
+        }
+    }
+
+    /// The anti-windup compensator of the command-filtered law, per channel a copy of the chain
+    /// xi^(r) = -k_aw . (xi, xi', ..., xi^(r-1)) + dv (Farrell et al. 2009's xi' = -K xi + the achieved minus the wanted input's effect),
+    /// with dv = beta (u_achieved - u_wanted) and k_aw the chain gains with all r poles at -wc: its rates into `dxi` (rows as in `z`).
+    /// With e^(r) = v - y_d^(r) + dv, the compensated error z_bar = e - xi obeys the nominal loop (controller on z_bar, v from
+    /// [`Outer::v_compensated`]) whatever the limits do, so no controller state (integrators included) winds up, and xi decays
+    /// at the poles -wc once the limits let go.
+    pub fn compensator_rates(&self, xi: &[f64], dv: &[f64], dxi: &mut [f64]) {
+        let mut row = 0;
+        for (i, &r) in self.degrees.iter().enumerate() {
+            let x = &xi[row..row + r];
+            dxi[row..row + r - 1].copy_from_slice(&x[1..]);
+            dxi[row + r - 1] = dv[i] - dot(&self.aw[i], x);
             row += r;
         }
     }
@@ -264,8 +305,26 @@ impl Outer {
 
     /// Controller state derivative, written into `dxk`.
     pub fn deriv(&self, xk: &[f64], y: &[f64], yd: &[f64], stride: usize, dxk: &mut [f64]) {
+        self.deriv_compensated(xk, y, yd, stride, &[], dxk);
+    }
+
+    /// [`Outer::deriv`] driven by the compensated error z_bar = e - xi (`xi` empty: by e, the same bits).
+    pub fn deriv_compensated(
+        &self,
+        xk: &[f64],
+        y: &[f64],
+        yd: &[f64],
+        stride: usize,
+        xi: &[f64],
+        dxk: &mut [f64],
+    ) {
+        let mut row = 0;
         for (i, ch) in self.channels.iter().enumerate() {
-            let e = y[i] - yd[i * stride];
+            let mut e = y[i] - yd[i * stride];
+            if !xi.is_empty() {
+                e -= xi[row];
+            }
+            row += self.degrees[i];
             match ch {
                 Channel::Dynamic { ss, off, .. } => {
                     let n = ss.nx();
@@ -319,6 +378,10 @@ impl Outer {
             }
         }
     }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(a, b)| a * b).sum()
 }
 
 /// The state gains (after the integral gain, if any) and the integral term k_I q.
