@@ -1,21 +1,33 @@
 """Type stubs of feedlin's Python package (the extension module feedlin._feedlin, re-exported by feedlin)."""
 
-from typing import Any, Literal, Mapping, Optional, Sequence, TypedDict, Union, overload
+from typing import Any, Literal, Mapping, Optional, Sequence, TypedDict, Union, final, overload
 
 import numpy as np
 import numpy.typing as npt
+
+__all__ = [
+    "SINGULARITY_TOLERANCE",
+    "FeedlinError",
+    "Function",
+    "Model",
+    "NonFiniteError",
+    "SingularError",
+    "__version__",
+    "model",
+    "models",
+]
 
 __version__: str
 SINGULARITY_TOLERANCE: float
 """A law refuses a point whose singularity margin is below this (1e-12)."""
 
-Array = npt.NDArray[np.float64]
-ArrayLike = npt.ArrayLike
-Scalar = Union[float, Array]
+_Array = npt.NDArray[np.float64]
+_ArrayLike = npt.ArrayLike
+_Scalar = Union[float, _Array]
 """A float for one point, an (N,) array for a batch."""
-Refused = Union[bool, npt.NDArray[np.bool_]]
+_Refused = Union[bool, npt.NDArray[np.bool_]]
 """on_singular="nan": whether a law refused the point (one bool, or one per row)."""
-Params = Union[None, Mapping[str, float], ArrayLike]
+_Params = Union[None, Mapping[str, float], _ArrayLike]
 """None (the spec's defaults), a dict of overrides by name, or every parameter in spec order (1-D, or one row per point)."""
 
 def models() -> list[str]:
@@ -39,10 +51,11 @@ class SingularError(FeedlinError):
 class NonFiniteError(FeedlinError):
     """Some entry of b or beta is not finite at this point."""
 
+@final
 class Function:
     """A generated function of a model: `m.law(x, v, params=None, *, on_singular="raise", threads=None)`.
 
-    Array arguments (positional or by name, in `args` order): one point (1-D) or N points as the rows of a 2-D array; then every
+    _Array arguments (positional or by name, in `args` order): one point (1-D) or N points as the rows of a 2-D array; then every
     output gains a leading axis of N and row i equals the single call on row i; 1-D arguments are shared by all rows.
     on_singular="raise": SingularError for the first refused point; "nan": refused rows are NaN and the call returns
     (result, refused). threads: at most this many threads for a batch (default: all cores; the GIL is released)."""
@@ -51,36 +64,37 @@ class Function:
     args: list[str]
     shape: Any
     """The shape of one point's value (a tuple of shapes for a b/beta pair)."""
-    def __call__(self, *args: ArrayLike, params: Params = None, on_singular: Literal["raise", "nan"] = "raise",
-                 threads: Optional[int] = None, **kwargs: ArrayLike) -> Any: ...
+    def __call__(self, *args: _ArrayLike, params: _Params = None, on_singular: Literal["raise", "nan"] = "raise",
+                 threads: Optional[int] = None, **kwargs: _ArrayLike) -> Any: ...
 
 class Run(TypedDict):
     """What Model.simulate returns: the trajectory on the 10 ms output grid and the summary."""
-    t: Array
+    t: _Array
     """(T,) sample times [s]."""
-    y: Array
+    y: _Array
     """(T, n_outputs) outputs."""
-    x: Array
+    x: _Array
     """(T, n_states) plant states."""
-    xa: Array
+    xa: _Array
     """(T, n_actuator_states) actuator states ((T, 0) in case 1)."""
-    u: Array
+    u: _Array
     """(T, n_inputs) plant input applied."""
-    ua: Array
+    ua: _Array
     """(T, n_actuator_inputs) actuator commands ((T, 0) in case 1)."""
-    yd: Array
+    yd: _Array
     """(T, actuator outputs) inner-loop reference of case 3 ((T, 0) otherwise)."""
-    y_des: Array
+    y_des: _Array
     """(T, n_outputs) outer reference y_d(t)."""
-    y_ref: Array
+    y_ref: _Array
     """(n_outputs,) the final reference."""
-    x0: Array
-    xa0: Array
+    x0: _Array
+    xa0: _Array
     warnings: list[str]
     summary: dict[str, Any]
     """The one-line JSON summary `feedlin simulate` prints (case, diverged, t_diverged, settling_time_s, final_error, singular,
     internal_stable, state_max_abs, reference_reachable, ...)."""
 
+@final
 class Model:
     """A compiled-in model: names, dimensions, defaults, descriptions and report as attributes; one method per function of its
     table (see `functions`), each on one point or N points as rows; params(**overrides); simulate(case, ...)."""
@@ -124,7 +138,7 @@ class Model:
     cases: list[int]
     """The paper's cases (1-4) it can simulate."""
 
-    def params(self, **overrides: float) -> Array:
+    def params(self, **overrides: float) -> _Array:
         """The parameter vector in spec order: the defaults with overrides by name (KeyError for an unknown name)."""
 
     def simulate(self, case: int, *, reference: str = "step", integral: bool = False, from_rest: bool = False,
@@ -142,204 +156,204 @@ class Model:
     def __getattr__(self, name: str) -> Function: ...
 
     # The function methods (a model has those its `functions` lists; the others raise AttributeError). With a 2-D argument of
-    # N rows each result gains a leading axis of N (a Scalar becomes an (N,) array).
+    # N rows each result gains a leading axis of N (a _Scalar becomes an (N,) array).
     @overload
-    def f(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def f(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Drift f(x) of x' = f(x) + G(x) u."""
     @overload
-    def f(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def f(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def g(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def g(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Input matrix G(x) (column j multiplies input j)."""
     @overload
-    def g(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def g(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def xdot(self, x: ArrayLike, u: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def xdot(self, x: _ArrayLike, u: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """State derivative x' = f(x) + G(x) u."""
     @overload
-    def xdot(self, x: ArrayLike, u: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def xdot(self, x: _ArrayLike, u: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def h(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def h(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Outputs y = h(x)."""
     @overload
-    def h(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def h(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def t(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def t(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Normal-form coordinates of the plant: each output and its Lie derivatives L_F^k h_i, k < r_i (relative degrees [2, 2])."""
     @overload
-    def t(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def t(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def b(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def b(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Drift b_i = L_F^(r_i) h_i of the plant, so y^(r) = b + beta u."""
     @overload
-    def b(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def b(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def beta(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def beta(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Decoupling matrix beta_ij = L_(G_j) L_F^(r_i - 1) h_i of the plant."""
     @overload
-    def beta(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def beta(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def b_beta(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> tuple[Array, Array]:
+    def b_beta(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> tuple[_Array, _Array]:
         """b and beta in one call, returned as (b, beta): Drift b_i = L_F^(r_i) h_i of the plant, so y^(r) = b + beta u."""
     @overload
-    def b_beta(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[tuple[Array, Array], Refused]: ...
+    def b_beta(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[tuple[_Array, _Array], _Refused]: ...
     @overload
-    def det_beta(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Scalar:
+    def det_beta(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Scalar:
         """determinant of the plant's decoupling matrix."""
     @overload
-    def det_beta(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Scalar, Refused]: ...
+    def det_beta(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Scalar, _Refused]: ...
     @overload
-    def law(self, x: ArrayLike, v: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def law(self, x: _ArrayLike, v: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """feedback-linearising law u = beta^-1 (v - b)."""
     @overload
-    def law(self, x: ArrayLike, v: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def law(self, x: _ArrayLike, v: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def alpha(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def alpha(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """alpha = -beta^-1 b."""
     @overload
-    def alpha(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def alpha(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def singularity_margin(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Scalar:
+    def singularity_margin(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Scalar:
         """scale-free singularity margin of beta."""
     @overload
-    def singularity_margin(self, x: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Scalar, Refused]: ...
+    def singularity_margin(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Scalar, _Refused]: ...
     @overload
-    def b_dot(self, x: ArrayLike, xdot: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def b_dot(self, x: _ArrayLike, xdot: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Directional derivative of b along a state velocity: (db/dx) xdot."""
     @overload
-    def b_dot(self, x: ArrayLike, xdot: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def b_dot(self, x: _ArrayLike, xdot: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def beta_dot(self, x: ArrayLike, xdot: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def beta_dot(self, x: _ArrayLike, xdot: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Directional derivative of beta along a state velocity: sum_k (dbeta/dx_k) xdot_k."""
     @overload
-    def beta_dot(self, x: ArrayLike, xdot: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def beta_dot(self, x: _ArrayLike, xdot: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def drive(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def drive(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Drive map: plant inputs u = d(x_a) produced by the actuators."""
     @overload
-    def drive(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def drive(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def fa(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def fa(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Actuator drift f_a(x_a) of x_a' = f_a(x_a) + G_a(x_a) u_a."""
     @overload
-    def fa(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def fa(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def ga(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def ga(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Actuator input matrix G_a(x_a)."""
     @overload
-    def ga(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def ga(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def n(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def n(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """N = d drive / d x_a (the paper's eq."""
     @overload
-    def n(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def n(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def big_f(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def big_f(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Drift of plant plus actuators, F(x, x_a) = [f(x) + G(x) d(x_a); f_a(x_a)]."""
     @overload
-    def big_f(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def big_f(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def big_g(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def big_g(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Input matrix of plant plus actuators, [0; G_a(x_a)]."""
     @overload
-    def big_g(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def big_g(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def full_t(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def full_t(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Normal-form coordinates of the full system (plant plus actuators): each output and its Lie derivatives L_F^k h_i, k < r_i (relative degrees [4, 4])."""
     @overload
-    def full_t(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def full_t(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def full_b(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def full_b(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Drift b_i = L_F^(r_i) h_i of the full system (plant plus actuators), so y^(r) = b + beta u."""
     @overload
-    def full_b(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def full_b(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def full_beta(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def full_beta(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Decoupling matrix beta_ij = L_(G_j) L_F^(r_i - 1) h_i of the full system (plant plus actuators)."""
     @overload
-    def full_beta(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def full_beta(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def full_b_beta(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> tuple[Array, Array]:
+    def full_b_beta(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> tuple[_Array, _Array]:
         """b and beta in one call, returned as (b, beta): Drift b_i = L_F^(r_i) h_i of the full system (plant plus actuators), so y^(r) = b + beta u."""
     @overload
-    def full_b_beta(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[tuple[Array, Array], Refused]: ...
+    def full_b_beta(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[tuple[_Array, _Array], _Refused]: ...
     @overload
-    def full_det_beta(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Scalar:
+    def full_det_beta(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Scalar:
         """determinant of the full system's decoupling matrix."""
     @overload
-    def full_det_beta(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Scalar, Refused]: ...
+    def full_det_beta(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Scalar, _Refused]: ...
     @overload
-    def full_law(self, x: ArrayLike, xa: ArrayLike, v: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def full_law(self, x: _ArrayLike, xa: _ArrayLike, v: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """feedback-linearising law u = beta^-1 (v - b)."""
     @overload
-    def full_law(self, x: ArrayLike, xa: ArrayLike, v: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def full_law(self, x: _ArrayLike, xa: _ArrayLike, v: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def full_alpha(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def full_alpha(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """alpha = -beta^-1 b."""
     @overload
-    def full_alpha(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def full_alpha(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def full_singularity_margin(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Scalar:
+    def full_singularity_margin(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Scalar:
         """scale-free singularity margin of beta."""
     @overload
-    def full_singularity_margin(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Scalar, Refused]: ...
+    def full_singularity_margin(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Scalar, _Refused]: ...
     @overload
-    def c1(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def c1(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """C1(x, x_a) = (db/dx) G + sum_k (dbeta/dx_k) x'_k with x' = f + G d(x_a), so that b_f = C1 u + C2 (eqs."""
     @overload
-    def c1(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def c1(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def c2(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def c2(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """C2(x, x_a) = (db/dx) f + beta N f_a (eqs."""
     @overload
-    def c2(self, x: ArrayLike, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def c2(self, x: _ArrayLike, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def act_t(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def act_t(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Normal-form coordinates of the actuator subsystem: each output and its Lie derivatives L_F^k h_i, k < r_i (relative degrees [2, 2])."""
     @overload
-    def act_t(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def act_t(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def act_b(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def act_b(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Drift b_i = L_F^(r_i) h_i of the actuator subsystem, so y^(r) = b + beta u."""
     @overload
-    def act_b(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def act_b(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def act_beta(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def act_beta(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Decoupling matrix beta_ij = L_(G_j) L_F^(r_i - 1) h_i of the actuator subsystem."""
     @overload
-    def act_beta(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def act_beta(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def act_b_beta(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> tuple[Array, Array]:
+    def act_b_beta(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> tuple[_Array, _Array]:
         """b and beta in one call, returned as (b, beta): Drift b_i = L_F^(r_i) h_i of the actuator subsystem, so y^(r) = b + beta u."""
     @overload
-    def act_b_beta(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[tuple[Array, Array], Refused]: ...
+    def act_b_beta(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[tuple[_Array, _Array], _Refused]: ...
     @overload
-    def act_det_beta(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Scalar:
+    def act_det_beta(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Scalar:
         """determinant of the actuator subsystem's decoupling matrix."""
     @overload
-    def act_det_beta(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Scalar, Refused]: ...
+    def act_det_beta(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Scalar, _Refused]: ...
     @overload
-    def act_law(self, xa: ArrayLike, v: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def act_law(self, xa: _ArrayLike, v: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """feedback-linearising law u = beta^-1 (v - b)."""
     @overload
-    def act_law(self, xa: ArrayLike, v: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def act_law(self, xa: _ArrayLike, v: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def act_alpha(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def act_alpha(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """alpha = -beta^-1 b."""
     @overload
-    def act_alpha(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def act_alpha(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def act_singularity_margin(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Scalar:
+    def act_singularity_margin(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Scalar:
         """scale-free singularity margin of beta."""
     @overload
-    def act_singularity_margin(self, xa: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Scalar, Refused]: ...
+    def act_singularity_margin(self, xa: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Scalar, _Refused]: ...
     @overload
-    def reference(self, u: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def reference(self, u: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Reference map y_a,d = reference(u): the actuator outputs that produce plant input u (inverse of the drive map)."""
     @overload
-    def reference(self, u: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def reference(self, u: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
-    def reference_jacobian(self, u: ArrayLike, params: Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> Array:
+    def reference_jacobian(self, u: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """d reference / d u, for y_a,d' = (d reference / d u) u'."""
     @overload
-    def reference_jacobian(self, u: ArrayLike, params: Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[Array, Refused]: ...
+    def reference_jacobian(self, u: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
