@@ -231,7 +231,8 @@ impl PyModel {
     /// and returns the trajectory as numpy arrays with the summary dict; see the stubs for the keys and the options.
     #[pyo3(signature = (case, *, reference = "step", integral = false, from_rest = false, controller = "lsdp",
         wc = None, c = None, filter_tau = None, dt = None, integrator = "rk4", t_end = None, initial = None, target = None,
-        params = None, model_error = None, sample_rate = None, limits = false))]
+        params = None, model_error = None, sample_rate = None, limits = false, limits_method = "filter", filter_wn = None,
+        filter_zeta = None))]
     #[allow(clippy::too_many_arguments)]
     fn simulate<'py>(
         &self,
@@ -253,6 +254,9 @@ impl PyModel {
         model_error: Option<f64>,
         sample_rate: Option<f64>,
         limits: bool,
+        limits_method: &str,
+        filter_wn: Option<f64>,
+        filter_zeta: Option<f64>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let named = |d: Option<&Bound<'py, PyDict>>, what| {
             d.map_or(Ok(vec![]), |d| crate::args::named_values(d, what))
@@ -275,6 +279,9 @@ impl PyModel {
             model_error,
             sample_rate,
             limits,
+            limits_method: limits_method.to_string(),
+            filter_wn,
+            filter_zeta,
         };
         simulate::run(py, self.model, &o)
     }

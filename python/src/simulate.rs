@@ -3,7 +3,9 @@
 //! arrays plus the summary dict (the CLI's one-line JSON summary, parsed).
 
 use crate::errors::FeedlinError;
-use feedlin::sim::{simulate, Case, Config, ControllerKind, Integrator, ReferenceKind};
+use feedlin::sim::{
+    simulate, Case, Config, ControllerKind, Integrator, LimitsMethod, ReferenceKind,
+};
 use feedlin::Model;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1};
@@ -30,6 +32,9 @@ pub struct Options {
     pub model_error: Option<f64>,
     pub sample_rate: Option<f64>,
     pub limits: bool,
+    pub limits_method: String,
+    pub filter_wn: Option<f64>,
+    pub filter_zeta: Option<f64>,
 }
 
 fn bad(msg: String) -> PyErr {
@@ -133,6 +138,31 @@ pub fn config(model: &dyn Model, o: &Options) -> PyResult<Config> {
     cfg.sample_rate = positive("sample_rate", o.sample_rate)?;
     if o.limits {
         cfg.spec_limits(model);
+    }
+    // `--limits-method`, `--filter-wn` and `--filter-zeta` need `--limits` on the command line (clap's `requires`).
+    if !o.limits
+        && (o.limits_method != "filter" || o.filter_wn.is_some() || o.filter_zeta.is_some())
+    {
+        return Err(bad(
+            "limits_method, filter_wn and filter_zeta need limits=True".into(),
+        ));
+    }
+    cfg.limits_method = match o.limits_method.as_str() {
+        "filter" => LimitsMethod::Filter,
+        "saturate" => LimitsMethod::Saturate,
+        other => {
+            return Err(bad(format!(
+                "limits_method must be \"filter\" or \"saturate\", not {other:?}"
+            )))
+        }
+    };
+    cfg.command_filter.wn = positive("filter_wn", o.filter_wn)?.unwrap_or(cfg.command_filter.wn);
+    cfg.command_filter.zeta =
+        positive("filter_zeta", o.filter_zeta)?.unwrap_or(cfg.command_filter.zeta);
+    if feedlin::sim::closed::Closed::filtered(&cfg) && cfg.sample_rate.is_some() {
+        return Err(bad(
+            "sample_rate: the command filter (Case 3 under limits) runs in continuous time only; drop sample_rate or use limits_method=\"saturate\"".into(),
+        ));
     }
     // The command line's limits on a run kept in memory.
     if cfg.integrator == Integrator::Rk4 && cfg.t_end / cfg.dt > feedlin::cli::MAX_STEPS {

@@ -39,6 +39,10 @@ def columns(header, data, names):
          ["--t-end", "3", "--controller", "lqr", "--initial", "x=0.1"]),
         ("arm_servo", 3, {"t_end": 1.0, "sample_rate": 200.0, "c": 120.0},
          ["--t-end", "1", "--sample-rate", "200", "--c", "120"]),
+        ("trirotor", 3, {"t_end": 1.5, "limits": True, "filter_wn": 30.0},
+         ["--t-end", "1.5", "--limits", "--filter-wn", "30"]),
+        ("trirotor", 3, {"t_end": 1.0, "limits": True, "limits_method": "saturate", "reference": "smooth"},
+         ["--t-end", "1", "--limits", "--limits-method", "saturate", "--reference", "smooth"]),
     ],
 )
 def test_simulate_equals_the_cli_summary_and_csv(cli, tmp_path, model, case, kwargs, flags):
@@ -83,6 +87,10 @@ def test_unsupported_cases_and_bad_options_are_refused():
         m.simulate(1, params={"no_such_parameter": 1.0})
     with pytest.raises(ValueError):
         m.simulate(1, t_end=1e4, dt=1e-4)
+    with pytest.raises(ValueError, match="limits"):
+        m.simulate(3, filter_wn=30.0)
+    with pytest.raises(ValueError, match="continuous time"):
+        m.simulate(3, limits=True, sample_rate=100.0)
 
 
 def test_from_rest_classical_run_ends_singular_as_the_cli_does(cli, tmp_path):
