@@ -98,3 +98,18 @@ def test_from_rest_classical_run_ends_singular_as_the_cli_does(cli, tmp_path):
     summary, _, _ = cli_run(cli, tmp_path, "trirotor", 4, "--from-rest", "--t-end", "1")
     assert run["summary"] == summary
     assert run["summary"]["singular"] is True
+
+
+def test_simulate_takes_every_run_flag_of_the_cli(cli):
+    """A flag added to `feedlin simulate` must reach Model.simulate too (files, formats and --all are the CLI's own business)."""
+    import inspect
+    import re
+
+    flags = set(re.findall(r"^\s+(?:-\w, )?--([a-z0-9-]+)", cli("simulate", "--help"), re.M))
+    cli_only = {"case", "all", "out-dir", "format", "json", "help"}
+    renamed = {"param": "params"}
+    kwargs = set(inspect.signature(feedlin.Model.simulate).parameters) - {"self"}
+    wanted = {renamed.get(f, f.replace("-", "_")) for f in flags - cli_only}
+    assert {"reference", "integral", "t_end", "limits"} <= wanted, "the help text was read"
+    assert wanted <= kwargs, f"flags without a keyword: {sorted(wanted - kwargs)}"
+    assert "case" in kwargs
