@@ -135,7 +135,7 @@ fn run_c(exe: &Path, calls: &[(usize, Sample)]) -> Vec<(i32, Vec<f64>)> {
 fn compare(float: &str, tol: f64) -> f64 {
     let dir = emit(float);
     let ft = if float == "f32" { "float" } else { "double" };
-    let mut rng = Rng(0xC0DE_C99);
+    let mut rng = Rng(0x0C0D_EC99);
     let mut worst = 0.0f64;
     for m in MODELS {
         let info = m.info();

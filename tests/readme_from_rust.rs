@@ -6,7 +6,9 @@ use feedlin_model::nalgebra::SVector;
 #[test]
 fn readme_from_rust_example_runs_and_its_law_inverts_b_beta() {
     let p = Params::default();
-    let x = SVector::<f64, { trirotor::NX }>::from([0.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.2, -0.2, 0.3, 1.0, -1.0, 3.0]);
+    let x = SVector::<f64, { trirotor::NX }>::from([
+        0.0, 0.0, 0.0, 0.1, 0.0, 0.0, 0.2, -0.2, 0.3, 1.0, -1.0, 3.0,
+    ]);
     let (b, beta) = trirotor::b_beta(&x, &p);
     let v = SVector::<f64, 6>::repeat(0.1);
     let u = trirotor::law(&x, &p, &v).expect("a regular state");

@@ -182,7 +182,7 @@ fn backward_error(m: &dyn Model, x: &[f64], v: &[f64], u: &[f64]) -> f64 {
 
 #[test]
 fn every_ok_plant_law_is_backward_stable_at_random_states() {
-    let mut rng = feedlin::verify::Rng(0xB5_7AB1E);
+    let mut rng = feedlin::verify::Rng(0x0B57_AB1E);
     let mut oks = 0;
     for m in MODELS {
         let info = m.info();

@@ -327,22 +327,7 @@ impl Cx<'_> {
         dag: &Dag,
         roots: &[Id],
     ) -> (Vec<TokenStream>, Vec<TokenStream>, Vec<usize>) {
-        let mut uses = vec![0usize; dag.nodes.len()];
-        let mut order = vec![];
-        let mut seen = vec![false; dag.nodes.len()];
-        fn visit(dag: &Dag, id: Id, uses: &mut [usize], seen: &mut [bool], order: &mut Vec<Id>) {
-            uses[id] += 1;
-            if std::mem::replace(&mut seen[id], true) {
-                return;
-            }
-            for c in dag.children(id) {
-                visit(dag, c, uses, seen, order);
-            }
-            order.push(id);
-        }
-        for &r in roots {
-            visit(dag, r, &mut uses, &mut seen, &mut order);
-        }
+        let (order, uses) = dag.evaluation_order(roots);
         let mut vars: Vec<SymId> = order
             .iter()
             .filter_map(|&id| {

@@ -138,22 +138,7 @@ impl Cx<'_> {
 
     /// Statements computing the roots (shared nodes in temporaries `t<k>`), and each root's expression.
     fn lower(&self, dag: &Dag, roots: &[Id]) -> (String, Vec<String>) {
-        let mut uses = vec![0usize; dag.nodes.len()];
-        let mut order = vec![];
-        let mut seen = vec![false; dag.nodes.len()];
-        fn visit(dag: &Dag, id: Id, uses: &mut [usize], seen: &mut [bool], order: &mut Vec<Id>) {
-            uses[id] += 1;
-            if std::mem::replace(&mut seen[id], true) {
-                return;
-            }
-            for c in dag.children(id) {
-                visit(dag, c, uses, seen, order);
-            }
-            order.push(id);
-        }
-        for &r in roots {
-            visit(dag, r, &mut uses, &mut seen, &mut order);
-        }
+        let (order, uses) = dag.evaluation_order(roots);
         let mut names: Vec<Option<String>> = vec![None; dag.nodes.len()];
         let mut body = String::new();
         let mut count = 0;

@@ -477,6 +477,28 @@ impl Dag {
         }
     }
 
+    /// The nodes reachable from `roots` in evaluation order (children before parents, depth first from each root in turn), and how many
+    /// times each node is referenced (by parents and roots): what the emitters need to name shared values and order statements.
+    pub fn evaluation_order(&self, roots: &[Id]) -> (Vec<Id>, Vec<usize>) {
+        let mut uses = vec![0usize; self.nodes.len()];
+        let mut order = vec![];
+        let mut seen = vec![false; self.nodes.len()];
+        fn visit(dag: &Dag, id: Id, uses: &mut [usize], seen: &mut [bool], order: &mut Vec<Id>) {
+            uses[id] += 1;
+            if std::mem::replace(&mut seen[id], true) {
+                return;
+            }
+            for c in dag.children(id) {
+                visit(dag, c, uses, seen, order);
+            }
+            order.push(id);
+        }
+        for &r in roots {
+            visit(self, r, &mut uses, &mut seen, &mut order);
+        }
+        (order, uses)
+    }
+
     /// Every node reachable from `roots`, each once.
     pub fn reachable(&self, roots: &[Id]) -> Vec<Id> {
         let mut seen = vec![false; self.nodes.len()];
