@@ -1237,6 +1237,23 @@ fn scenario_tokens(m: &Model) -> TokenStream {
     }
 }
 
+/// The spec's `[uncertainty]` as `feedlin_model::Dispersion` values.
+fn dispersion_tokens(m: &Model) -> Vec<TokenStream> {
+    m.uncertainty
+        .iter()
+        .map(|d| {
+            let on = if d.initial { quote!(Initial) } else { quote!(Param) };
+            let (i, a, b, known) = (Literal::usize_unsuffixed(d.index), lit(d.a), lit(d.b), d.known);
+            let dist = if d.normal {
+                quote!(Normal { mean: #a, sd: #b })
+            } else {
+                quote!(Uniform { lo: #a, hi: #b })
+            };
+            quote!(::feedlin_model::Dispersion { on: ::feedlin_model::DispersionOn::#on, index: #i, distribution: ::feedlin_model::Distribution::#dist, known: #known })
+        })
+        .collect()
+}
+
 /// The `Model` implementation: the function table, the check relations and the slice-level dispatch.
 fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) -> TokenStream {
     let m = cx.m;
@@ -1281,6 +1298,7 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
     let (name, spec_path) = (&m.name, cx.spec_path);
     let (limits, rate_limits) = (limit_tokens(m, false), limit_tokens(m, true));
     let scenario = scenario_tokens(m);
+    let uncertainty = dispersion_tokens(m);
     quote! {
         /// This model in the registry.
         pub struct ThisModel;
@@ -1323,6 +1341,7 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
             actuator_limits: &[#(#limits),*],
             actuator_rate_limits: &[#(#rate_limits),*],
             scenario: #scenario,
+            uncertainty: &[#(#uncertainty),*],
         };
         /// Parameters from a slice, refusing a wrong length.
         fn params_from(p: &[f64]) -> Result<Params, ::feedlin_model::LawError> {

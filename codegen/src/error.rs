@@ -180,6 +180,14 @@ pub enum Problem {
     ScenarioBadHorizon { t_end: f64 },
     /// A limit that is not `[min, max]`.
     LimitShape { name: String },
+    /// An `[uncertainty]` entry that is not `{ normal = [a, b] }` or `{ uniform = [a, b] }` (with an optional `known = true`).
+    UncertaintyShape { name: String },
+    /// An `[uncertainty]` entry for a name that is not a parameter (or, after `initial.`, a plant state).
+    UncertaintyForUnknown { name: String, what: &'static str },
+    /// A dispersion with a non-finite number, a negative standard deviation or lo above hi.
+    UncertaintyInvalid { name: String, detail: String },
+    /// Two `[uncertainty]` entries for one name.
+    DuplicateUncertainty { name: String },
     /// A limit for a name that is not an actuator input or state.
     LimitForUnknown { name: String },
     /// A limit with a non-finite bound.
@@ -274,6 +282,10 @@ impl Problem {
             ScenarioNotNumber { .. } => "scenario_not_number",
             ScenarioBadHorizon { .. } => "scenario_bad_horizon",
             LimitShape { .. } => "limit_shape",
+            UncertaintyShape { .. } => "uncertainty_shape",
+            UncertaintyForUnknown { .. } => "uncertainty_for_unknown",
+            UncertaintyInvalid { .. } => "uncertainty_invalid",
+            DuplicateUncertainty { .. } => "duplicate_uncertainty",
             LimitForUnknown { .. } => "limit_for_unknown",
             LimitNotFinite { .. } => "limit_not_finite",
             LimitInverted { .. } => "limit_inverted",
@@ -338,6 +350,10 @@ impl fmt::Display for Problem {
             ScenarioNotNumber { name, positive } => write!(f, "scenario: `{name}` must be a {}finite number", if *positive { "positive " } else { "" }),
             ScenarioBadHorizon { t_end } => write!(f, "scenario: t_end must be a positive number of seconds, not {t_end}"),
             LimitShape { name } => write!(f, "limit `{name}` must be an array [min, max] of two numbers"),
+            UncertaintyShape { name } => write!(f, "dispersion `{name}` must be {{ normal = [mean, sd] }} or {{ uniform = [lo, hi] }}"),
+            UncertaintyForUnknown { name, what } => write!(f, "dispersion for unknown {what} `{name}`"),
+            UncertaintyInvalid { name, detail } => write!(f, "dispersion `{name}`: {detail}"),
+            DuplicateUncertainty { name } => write!(f, "duplicate dispersion `{name}`"),
             LimitForUnknown { name } => write!(f, "limit for unknown actuator input or state `{name}`"),
             LimitNotFinite { name, min, max } => write!(f, "limit `{name}` must be finite, not [{min}, {max}]"),
             LimitInverted { name, min, max } => write!(f, "limit `{name}` has min {min} above max {max}"),

@@ -105,6 +105,22 @@ pub struct Model {
     pub actuators: Option<Actuators>,
     /// The spec's `[scenario]`, validated.
     pub scenario: Option<Scenario>,
+    /// The spec's `[uncertainty]`, validated, in file order.
+    pub uncertainty: Vec<Dispersion>,
+}
+
+/// A validated `[uncertainty]` entry.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Dispersion {
+    /// True: a plant state's initial value (index in `[states]` order, values absolute); false: a parameter (index in `[parameters]` order, values factors of its default).
+    pub initial: bool,
+    pub index: usize,
+    /// True: normal with mean `a` and standard deviation `b`; false: uniform on [a, b].
+    pub normal: bool,
+    pub a: f64,
+    pub b: f64,
+    /// The controller is given the drawn value (parameters only).
+    pub known: bool,
 }
 
 /// A simulation scenario from the spec: values by index (plant states for `initial` and `trim`, outputs for `reference` and `crossover`).
@@ -703,6 +719,7 @@ pub fn build(
         let outs: Vec<&str> = outputs.iter().map(|o| o.name.as_str()).collect();
         scenario(src, b.errs, sc, &st, &outs)
     });
+    let uncertainty = dispersions(src, b.errs, &raw.uncertainty, &b.syms, &params, &states);
     if b.errs.len() > before || (raw.actuators.is_some() && actuators.is_none()) {
         return None;
     }
@@ -720,7 +737,46 @@ pub fn build(
         outputs,
         actuators,
         scenario,
+        uncertainty,
     })
+}
+
+/// `[uncertainty]`: every name resolved (a parameter, or after `initial.` a plant state), numbers finite, sd >= 0, lo <= hi.
+fn dispersions(
+    src: &SourceMap,
+    errs: &mut Vec<Diagnostic>,
+    raw: &[crate::spec::UncertaintyEntry],
+    syms: &[Symbol],
+    params: &[SymId],
+    states: &[SymId],
+) -> Vec<Dispersion> {
+    let mut out: Vec<Dispersion> = Vec::new();
+    for e in raw {
+        let (list, what) = if e.initial { (states, "state") } else { (params, "parameter") };
+        let Some(index) = list.iter().position(|&k| syms[k].name == e.name) else {
+            let names: Vec<&str> = list.iter().map(|&k| syms[k].name.as_str()).collect();
+            errs.push(
+                src.error(e.key_offset, Problem::UncertaintyForUnknown { name: e.name.clone(), what })
+                    .with_note(format!("{what}s: {}{}", names.join(", "), if e.initial { "" } else { " (a state's initial value is `\"initial.STATE\"`)" })),
+            );
+            continue;
+        };
+        let invalid = |detail: String| src.error(e.key_offset, Problem::UncertaintyInvalid { name: e.name.clone(), detail });
+        if !(e.a.is_finite() && e.b.is_finite()) {
+            errs.push(invalid(format!("[{}, {}] must be finite", e.a, e.b)));
+        } else if e.normal && e.b < 0.0 {
+            errs.push(invalid(format!("standard deviation {} is negative", e.b)));
+        } else if !e.normal && e.a > e.b {
+            errs.push(invalid(format!("lower bound {} is above upper bound {}", e.a, e.b)));
+        } else if e.known && e.initial {
+            errs.push(invalid("`known` applies to parameters only (the controller measures the state)".to_string()));
+        } else if out.iter().any(|d| d.initial == e.initial && d.index == index) {
+            errs.push(src.error(e.key_offset, Problem::DuplicateUncertainty { name: e.name.clone() }));
+        } else {
+            out.push(Dispersion { initial: e.initial, index, normal: e.normal, a: e.a, b: e.b, known: e.known });
+        }
+    }
+    out
 }
 
 /// The model-level steps of [`build`], each reading the raw entries of one part of the spec.

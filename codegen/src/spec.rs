@@ -41,6 +41,24 @@ pub struct RawSpec {
     pub extension: Option<(Vec<Entry>, usize)>,
     /// `[scenario]`: the simulation scenario the spec carries.
     pub scenario: Option<RawScenario>,
+    /// `[uncertainty]`: dispersions for Monte Carlo campaigns, in file order.
+    pub uncertainty: Vec<UncertaintyEntry>,
+}
+
+/// One entry of `[uncertainty]`: `NAME = { normal = [a, b] }` or `{ uniform = [a, b] }`, optionally `known = true`;
+/// `"initial.STATE"` (or a nested `initial` table) disperses a plant state's initial value. Names are resolved in the model stage.
+#[derive(Clone, Debug)]
+pub struct UncertaintyEntry {
+    pub name: String,
+    pub key_offset: usize,
+    /// True for `initial.STATE` (absolute values in the state's unit), false for a parameter (factors of its nominal value).
+    pub initial: bool,
+    /// True for `normal = [mean, sd]`, false for `uniform = [lo, hi]`.
+    pub normal: bool,
+    pub a: f64,
+    pub b: f64,
+    /// `known = true`: the controller is given the drawn value (else it keeps the nominal one).
+    pub known: bool,
 }
 
 /// The `[scenario]` table: `[scenario.initial]`, `[scenario.reference]`, `[scenario.trim]`, `[scenario.crossover]` (name = number) and `t_end`.
@@ -95,6 +113,7 @@ const TOP: &[&str] = &[
     "actuators",
     "extension",
     "scenario",
+    "uncertainty",
 ];
 const SCENARIO: &[&str] = &["initial", "reference", "trim", "crossover", "t_end"];
 const ACT: &[&str] = &[
@@ -155,6 +174,13 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
         }
         if key == "scenario" {
             spec.scenario = scenario(src, item, off, errs);
+            continue;
+        }
+        if key == "uncertainty" {
+            match item.as_table_like() {
+                Some(t) => uncertainty(src, t, false, errs, &mut spec.uncertainty),
+                None => errs.push(src.error(off, wrong_type(key, "a table"))),
+            }
             continue;
         }
         let Some(t) = item.as_table() else {
@@ -321,6 +347,64 @@ fn limit_entries(src: &SourceMap, t: &Table, errs: &mut Vec<Diagnostic>) -> Vec<
         }
     }
     out
+}
+
+/// Reads `[uncertainty]` entries (`initial` may be a nested table of state dispersions); a value of another shape is an error at its key.
+fn uncertainty(
+    src: &SourceMap,
+    t: &dyn toml_edit::TableLike,
+    initial: bool,
+    errs: &mut Vec<Diagnostic>,
+    out: &mut Vec<UncertaintyEntry>,
+) {
+    for (name, item) in t.iter() {
+        let key_offset = t
+            .key(name)
+            .and_then(|k| k.span())
+            .map_or(0, |s| s.start);
+        let dist = item.as_table_like().filter(|d| d.contains_key("normal") || d.contains_key("uniform"));
+        if !initial && name == "initial" && dist.is_none() {
+            if let Some(inner) = item.as_table_like() {
+                uncertainty(src, inner, true, errs, out);
+                continue;
+            }
+        }
+        let (initial, name) = match name.strip_prefix("initial.") {
+            Some(state) if !initial => (true, state),
+            _ => (initial, name),
+        };
+        let shape_error = || {
+            src.error(key_offset, Problem::UncertaintyShape { name: name.to_string() })
+                .with_note("for example `m = { normal = [1.0, 0.1] }` (factors of the nominal value) or `\"initial.x\" = { uniform = [-0.1, 0.1] }` (absolute); add `known = true` when the controller is given the drawn value")
+        };
+        let Some(d) = dist else {
+            errs.push(shape_error());
+            continue;
+        };
+        let num = |v: &toml_edit::Value| v.as_float().or_else(|| v.as_integer().map(|i| i as f64));
+        let pair = |key: &str| {
+            d.get(key).and_then(|i| i.as_array()).and_then(|a| {
+                let v: Vec<f64> = a.iter().map_while(num).collect();
+                (a.len() == 2 && v.len() == 2).then(|| (v[0], v[1]))
+            })
+        };
+        let known = d.get("known").map(|k| k.as_bool());
+        let unknown_key = d.iter().any(|(k, _)| !["normal", "uniform", "known"].contains(&k));
+        let both = d.contains_key("normal") && d.contains_key("uniform");
+        let ab = if d.contains_key("normal") { pair("normal") } else { pair("uniform") };
+        match (ab, known) {
+            (Some((a, b)), None | Some(Some(_))) if !both && !unknown_key => out.push(UncertaintyEntry {
+                name: name.to_string(),
+                key_offset,
+                initial,
+                normal: d.contains_key("normal"),
+                a,
+                b,
+                known: known.flatten().unwrap_or(false),
+            }),
+            _ => errs.push(shape_error()),
+        }
+    }
 }
 
 fn key_offset(t: &Table, key: &str) -> usize {

@@ -146,6 +146,33 @@ pub struct Scenario {
     pub t_end: Option<f64>,
 }
 
+/// The law of one dispersed quantity in a Monte Carlo campaign.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Distribution {
+    Normal { mean: f64, sd: f64 },
+    /// Uniform on [lo, hi].
+    Uniform { lo: f64, hi: f64 },
+}
+
+/// What a dispersion draws.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DispersionOn {
+    /// A parameter (index in `[parameters]` order); the distribution is of a factor of its nominal value.
+    Param,
+    /// A plant state's initial value (index in `[states]` order); the distribution is of the value itself, in the state's unit.
+    Initial,
+}
+
+/// One entry of the spec's `[uncertainty]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Dispersion {
+    pub on: DispersionOn,
+    pub index: usize,
+    pub distribution: Distribution,
+    /// The controller is given the drawn value (`known = true`); otherwise it keeps the nominal one.
+    pub known: bool,
+}
+
 /// Static description of a model.
 #[derive(Debug)]
 pub struct ModelInfo {
@@ -194,6 +221,8 @@ pub struct ModelInfo {
     pub actuator_rate_limits: &'static [Limit],
     /// The spec's `[scenario]`, if it has one.
     pub scenario: Option<Scenario>,
+    /// The spec's `[uncertainty]`, in file order (empty without).
+    pub uncertainty: &'static [Dispersion],
 }
 
 impl ModelInfo {
