@@ -73,6 +73,62 @@ impl Fl {
     }
 }
 
+/// For a square mechanics model (as many outputs and inputs as coordinates) whose outputs depend on coordinates and parameters only:
+/// relative degree 1 per output as the "pieces" marker of [`linearise`], which then skips the determinant when every degree is 2.
+fn mechanics_det_pieces(m: &Model) -> Option<Vec<usize>> {
+    let mech = m.mechanics.as_ref()?;
+    let n = mech.coordinates.len();
+    let only_q = m.outputs.iter().all(|o| {
+        let mut used = vec![];
+        o.expr.symbols(&mut used);
+        used.iter().all(|k| m.syms[*k].kind == Kind::Param || mech.coordinates.contains(k))
+    });
+    (only_q && m.outputs.len() == n && m.inputs.len() == n).then(|| vec![1; n])
+}
+
+/// det beta = det(dh/dq) det(dQ/du) / det M.
+fn mechanics_det(c: &Ctx, m: &Model, h: &[Term]) -> Result<Det, Problem> {
+    let (Some(mech), Some(eq)) = (
+        m.mechanics.as_ref(),
+        m.mechanics.as_ref().and_then(|x| x.equations.as_ref()),
+    ) else {
+        return Err(Problem::Unreadable {
+            detail: "mechanics determinant without equations".to_string(),
+        });
+    };
+    let j = jacobian(c, h, &mech.coordinates)?;
+    let q: Vec<Term> = eq.forces.iter().map(|e| c.term_of(e)).collect::<Result<_, _>>()?;
+    let b = jacobian(c, &q, &m.inputs)?;
+    let mass: Vec<Vec<Term>> = eq
+        .mass
+        .iter()
+        .map(|r| r.iter().map(|e| c.term_of(e)).collect())
+        .collect::<Result<_, _>>()?;
+    let (dj, db, dm) = (c.det(&j)?, c.det(&b)?, c.det(&mass)?);
+    let quotient = c.cas.atom(&Expr::Div(
+        Box::new(Expr::Mul(vec![dj.expr.clone(), db.expr.clone()])),
+        Box::new(dm.expr.clone()),
+    ))?;
+    let mut det = dj;
+    det.expr = crate::pretty::canonical(&c.cas.expr(&quotient)?, &c.syms);
+    merge_det(&mut det, db);
+    let inverse = Det {
+        expr: Expr::int(1),
+        coefficient: 1.0 / dm.coefficient,
+        factors: dm
+            .factors
+            .into_iter()
+            .map(|f| Factor {
+                exponent: -f.exponent,
+                ..f
+            })
+            .collect(),
+    };
+    merge_det(&mut det, inverse);
+    sort_factors(&mut det.factors, &c.syms);
+    Ok(det)
+}
+
 /// The actuator-related derivations.
 #[derive(Clone, Debug)]
 pub struct ActDerivation {
@@ -709,9 +765,15 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
     let out_off = offs.first().copied().unwrap_or(0);
     let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
+    // A mechanical plant whose outputs are functions of the coordinates has beta = (dh/dq) M^-1 (dQ/du) at relative degree 2: its determinant
+    // comes from the three small ones, where factoring det(M^-1 ...) expanded would exceed the budget from three coordinates on.
+    let pieces = mechanics_det_pieces(m);
     let mut plant = linearise(
-        &c, &m.states, &f, &g, &h, &names, &offs, "output", out_off, None,
+        &c, &m.states, &f, &g, &h, &names, &offs, "output", out_off, pieces.as_deref(),
     )?;
+    if pieces.is_some() && plant.det.coefficient == 0.0 && plant.det.factors.is_empty() {
+        plant.det = mechanics_det(&c, m, &h).map_err(|e| fail(out_off, e))?;
+    }
     for t in plant.b.iter_mut().chain(plant.beta.iter_mut().flatten()) {
         *t = c.without_unused_states(t, &m.states);
     }

@@ -186,6 +186,20 @@ pub enum Problem {
     UncertaintyForUnknown { name: String, what: &'static str },
     /// A dispersion with a non-finite number, a negative standard deviation or lo above hi.
     UncertaintyInvalid { name: String, detail: String },
+    /// A spec with `[lagrangian]` (or `[coordinates]`) that also has `[states]` or `[dynamics]`.
+    MechanicsWithDynamics { table: &'static str },
+    /// `[coordinates]` or `[forces]` without `[lagrangian]`, or a `[lagrangian]` with neither or both of `kinetic` and `mass_matrix`.
+    MechanicsIncomplete { detail: String },
+    /// A kinetic energy that is not a quadratic form in the velocities.
+    KineticNotQuadratic,
+    /// A mass matrix that is not n x n for n coordinates.
+    MassMatrixShape { n: usize },
+    /// A mass matrix with M[i][j] != M[j][i].
+    MassMatrixNotSymmetric { i: usize, j: usize },
+    /// A mass matrix or potential that depends on a velocity.
+    DependsOnVelocity { what: &'static str, velocity: String },
+    /// A mass matrix that is not positive definite at a probed configuration.
+    MassMatrixNotPositive { at: String },
     /// Two `[uncertainty]` entries for one name.
     DuplicateUncertainty { name: String },
     /// A limit for a name that is not an actuator input or state.
@@ -286,6 +300,13 @@ impl Problem {
             UncertaintyForUnknown { .. } => "uncertainty_for_unknown",
             UncertaintyInvalid { .. } => "uncertainty_invalid",
             DuplicateUncertainty { .. } => "duplicate_uncertainty",
+            MechanicsWithDynamics { .. } => "mechanics_with_dynamics",
+            MechanicsIncomplete { .. } => "mechanics_incomplete",
+            KineticNotQuadratic => "kinetic_not_quadratic",
+            MassMatrixShape { .. } => "mass_matrix_shape",
+            MassMatrixNotSymmetric { .. } => "mass_matrix_not_symmetric",
+            DependsOnVelocity { .. } => "depends_on_velocity",
+            MassMatrixNotPositive { .. } => "mass_matrix_not_positive",
             LimitForUnknown { .. } => "limit_for_unknown",
             LimitNotFinite { .. } => "limit_not_finite",
             LimitInverted { .. } => "limit_inverted",
@@ -354,6 +375,13 @@ impl fmt::Display for Problem {
             UncertaintyForUnknown { name, what } => write!(f, "dispersion for unknown {what} `{name}`"),
             UncertaintyInvalid { name, detail } => write!(f, "dispersion `{name}`: {detail}"),
             DuplicateUncertainty { name } => write!(f, "duplicate dispersion `{name}`"),
+            MechanicsWithDynamics { table } => write!(f, "a spec with [lagrangian] derives its dynamics: it cannot also have {table}"),
+            MechanicsIncomplete { detail } => write!(f, "incomplete mechanics spec: {detail}"),
+            KineticNotQuadratic => write!(f, "the kinetic energy is not a quadratic form in the velocities (T = q'^T M(q) q' / 2)"),
+            MassMatrixShape { n } => write!(f, "the mass matrix must be {n} x {n}, one row and one column per coordinate"),
+            MassMatrixNotSymmetric { i, j } => write!(f, "the mass matrix is not symmetric: mass_matrix[{i}][{j}] differs from mass_matrix[{j}][{i}]"),
+            DependsOnVelocity { what, velocity } => write!(f, "the {what} depends on the velocity `{velocity}`; it may depend on coordinates and parameters only"),
+            MassMatrixNotPositive { at } => write!(f, "the mass matrix is not positive definite at {at}"),
             LimitForUnknown { name } => write!(f, "limit for unknown actuator input or state `{name}`"),
             LimitNotFinite { name, min, max } => write!(f, "limit `{name}` must be finite, not [{min}, {max}]"),
             LimitInverted { name, min, max } => write!(f, "limit `{name}` has min {min} above max {max}"),

@@ -36,6 +36,7 @@ pub mod extend;
 pub mod ident;
 pub mod lower;
 pub mod lu;
+pub mod mechanics;
 pub mod model;
 pub mod optimize;
 pub mod plan;
@@ -95,6 +96,7 @@ pub fn generate_with(
     let (raw, model) = read_model(&src)?;
     let stage = Stage { src: &src, cas };
     cas.begin();
+    let model = stage.derive("deriving the equations of motion", || mechanics::equations(cas, model))?;
     // A plant whose beta is singular everywhere (or a spec with [extension]) is extended first; the extended model is an ordinary model.
     let (model, extension, ext_warnings) =
         stage.derive("extending the plant", || extend::apply(cas, model, &raw))?;
@@ -126,6 +128,16 @@ pub fn generate_with(
     })
 }
 
+/// The validated model of a spec after the mechanics stage (for a `[lagrangian]` spec: with the velocity rows M^-1 (Q - h) in its dynamics), for tools and tests
+/// that check the equations of motion by a route of their own.
+pub fn equations_of_motion(display_path: &str, text: &str, cas: &sym::Cas) -> Result<model::Model, Errors> {
+    let src = SourceMap::new(display_path, text);
+    let (_, model) = read_model(&src)?;
+    let stage = Stage { src: &src, cas };
+    cas.begin();
+    stage.derive("deriving the equations of motion", || mechanics::equations(cas, model))
+}
+
 /// Generates the C99 header and source of one model (`emit --lang c`): the same derivation, plan and lowered functions as [`generate_with`].
 pub fn generate_c(
     display_path: &str,
@@ -137,6 +149,7 @@ pub fn generate_c(
     let (raw, model) = read_model(&src)?;
     let stage = Stage { src: &src, cas };
     cas.begin();
+    let model = stage.derive("deriving the equations of motion", || mechanics::equations(cas, model))?;
     let (model, _, _) = stage.derive("extending the plant", || extend::apply(cas, model, &raw))?;
     let d = stage.derive("deriving the laws", || derive::derive(cas, &model))?;
     let plan = plan::plan(&model, &d);

@@ -107,6 +107,28 @@ pub struct Model {
     pub scenario: Option<Scenario>,
     /// The spec's `[uncertainty]`, validated, in file order.
     pub uncertainty: Vec<Dispersion>,
+    /// A mechanics spec's energies and forces ([`crate::mechanics`] turns them into the velocity rows of `dynamics`).
+    pub mechanics: Option<Mechanics>,
+}
+
+/// The mechanics part of a spec: `[coordinates]`, `[velocities]`, `[lagrangian]`, `[forces]`, validated.
+#[derive(Clone, Debug)]
+pub struct Mechanics {
+    /// The generalised coordinates q (the first plant states) and their rates q' (the next ones), in `[coordinates]` order.
+    pub coordinates: Vec<SymId>,
+    pub velocities: Vec<SymId>,
+    /// T(q, q'), unless the mass matrix is given.
+    pub kinetic: Option<Named>,
+    /// M(q), rows of entries, unless `kinetic` is given.
+    pub mass_matrix: Option<Vec<Vec<Named>>>,
+    pub potential: Option<Named>,
+    pub dissipation: Option<Named>,
+    /// The generalised force on each coordinate (`None`: zero).
+    pub forces: Vec<Option<Named>>,
+    /// Offset of the `[lagrangian]` header.
+    pub offset: usize,
+    /// The equations of motion once derived.
+    pub equations: Option<crate::mechanics::Equations>,
 }
 
 /// A validated `[uncertainty]` entry.
@@ -680,9 +702,15 @@ pub fn build(
         metrics: vec![],
     };
     let params = b.declare_all(&raw.parameters, Param);
-    let states = b.declare_all(&raw.states, State);
+    let mech = raw.lagrangian.is_some() || !raw.coordinates.is_empty() || !raw.forces.is_empty();
+    let (states, coords) = if mech {
+        b.mechanics_states(raw)
+    } else {
+        (b.declare_all(&raw.states, State), vec![])
+    };
     let inputs = b.declare_all(&raw.inputs, Input);
-    for (list, section) in [(&states, "[states]"), (&inputs, "[inputs]")] {
+    let states_section = if mech { "[coordinates]" } else { "[states]" };
+    for (list, section) in [(&states, states_section), (&inputs, "[inputs]")] {
         if list.is_empty() {
             b.errs
                 .push(src.error(0, Problem::NothingDeclared { section }));
@@ -696,14 +724,30 @@ pub fn build(
         None => (vec![], vec![]),
     };
     b.definitions(&raw.definitions, Def, &[Param, State, Input]);
-    let dynamics = b.per_symbol(
-        &raw.dynamics,
-        &states,
-        &[Param, State, Input, Def],
-        "dynamics",
-        "no [dynamics] entry for state",
-        None,
-    );
+    let (dynamics, mechanics) = if mech {
+        let m = b.mechanics(raw, &states, coords.len());
+        // q' = q_dot; the velocity rows come from the Euler-Lagrange equations (crate::mechanics).
+        let rows = (0..coords.len())
+            .map(|i| Named {
+                name: b.syms[states[i]].name.clone(),
+                expr: Expr::Sym(states[coords.len() + i]),
+                offset: coords[i],
+                line: b.src.loc(coords[i]).line,
+                text: b.syms[states[coords.len() + i]].name.clone(),
+            })
+            .collect();
+        (m.is_some().then_some(rows), m)
+    } else {
+        let d = b.per_symbol(
+            &raw.dynamics,
+            &states,
+            &[Param, State, Input, Def],
+            "dynamics",
+            "no [dynamics] entry for state",
+            None,
+        );
+        (d, None)
+    };
     let outputs = b.outputs(&raw.outputs);
     b.check_square(&raw.outputs, inputs.len());
     let actuators = raw
@@ -738,6 +782,7 @@ pub fn build(
         actuators,
         scenario,
         uncertainty,
+        mechanics,
     })
 }
 
@@ -781,6 +826,126 @@ fn dispersions(
 
 /// The model-level steps of [`build`], each reading the raw entries of one part of the spec.
 impl Builder<'_> {
+    /// The states of a mechanics spec: the coordinates, then one velocity each (named by `[velocities]`, else `<coordinate>_dot`);
+    /// also the key offsets of the coordinates.
+    fn mechanics_states(&mut self, raw: &RawSpec) -> (Vec<SymId>, Vec<usize>) {
+        for (off, table) in [(raw.states_offset, "[states]"), (raw.dynamics_offset, "[dynamics]")] {
+            if let Some(off) = off {
+                self.errs.push(
+                    self.src
+                        .error(off, Problem::MechanicsWithDynamics { table })
+                        .with_note("the states of a mechanics spec are its coordinates followed by their velocities"),
+                );
+            }
+        }
+        let coords = self.declare_all(&raw.coordinates, Kind::State);
+        let offsets: Vec<usize> = raw
+            .coordinates
+            .iter()
+            .filter(|e| coords.iter().any(|&k| self.syms[k].name == e.name))
+            .map(|e| e.key_offset)
+            .collect();
+        for e in &raw.velocities {
+            if !coords.iter().any(|&k| self.syms[k].name == e.name) {
+                self.errs.push(self.src.error(
+                    e.key_offset,
+                    Problem::EntryForUnknownName { what: "velocity".to_string(), name: e.name.clone() },
+                ));
+            } else if !matches!(e.value, Value::Str(_)) {
+                self.errs.push(self.src.error(
+                    e.key_offset,
+                    Problem::WrongType { entry: e.name.clone(), expected: "a string (the name of the coordinate's rate)" },
+                ));
+            }
+        }
+        let mut states = coords.clone();
+        for (i, &q) in coords.iter().enumerate() {
+            let (qname, qdesc) = (self.syms[q].name.clone(), self.syms[q].desc.clone());
+            let given = raw.velocities.iter().find(|e| e.name == qname);
+            let name = match given.map(|e| &e.value) {
+                Some(Value::Str(s)) => s.clone(),
+                _ => format!("{qname}_dot"),
+            };
+            // "shoulder angle [rad]" -> "rate of shoulder angle [rad/s]"
+            let desc = match (qdesc.rfind('['), qdesc.rfind(']')) {
+                (Some(a), Some(z)) if a < z => format!("rate of {} [{}/s]", qdesc[..a].trim_end(), &qdesc[a + 1..z]),
+                _ if qdesc.is_empty() => format!("rate of {qname}"),
+                _ => format!("rate of {qdesc}"),
+            };
+            let e = Entry {
+                name,
+                key_offset: given.map_or(offsets[i], |e| e.value_offset),
+                value: Value::Str(desc),
+                value_offset: given.map_or(offsets[i], |e| e.value_offset),
+                exact_offsets: false,
+            };
+            states.extend(self.declare(&e, Kind::State));
+        }
+        (states, offsets)
+    }
+
+    /// `[lagrangian]` and `[forces]`, parsed: energies over parameters, states and definitions; forces also over inputs.
+    fn mechanics(&mut self, raw: &RawSpec, states: &[SymId], n: usize) -> Option<Mechanics> {
+        use Kind::*;
+        let before = self.errs.len();
+        let Some(lag) = &raw.lagrangian else {
+            let off = raw.coordinates.first().or(raw.forces.first()).map_or(0, |e| e.key_offset);
+            self.errs.push(self.src.error(off, Problem::MechanicsIncomplete { detail: "no [lagrangian] table".to_string() }).with_note("give `kinetic = \"...\"` (or `mass_matrix = [[...]]`) and optionally `potential` and `dissipation` under [lagrangian]"));
+            return None;
+        };
+        if states.len() != 2 * n {
+            return None;
+        }
+        let energy = [Param, State, Def];
+        let kinetic = lag.kinetic.as_ref().and_then(|e| self.named(e, &energy, "kinetic energy"));
+        let potential = lag.potential.as_ref().and_then(|e| self.named(e, &energy, "potential energy"));
+        let dissipation = lag.dissipation.as_ref().and_then(|e| self.named(e, &energy, "dissipation function"));
+        let mass_matrix = match &lag.mass_matrix {
+            Some((rows, off)) => {
+                if rows.len() != n || rows.iter().any(|r| r.len() != n) {
+                    self.errs.push(self.src.error(*off, Problem::MassMatrixShape { n }));
+                    None
+                } else {
+                    let parsed: Vec<Vec<Option<Named>>> = rows
+                        .iter()
+                        .map(|r| r.iter().map(|e| self.named(e, &energy, "mass matrix entry")).collect())
+                        .collect();
+                    parsed.into_iter().map(|r| r.into_iter().collect::<Option<Vec<_>>>()).collect::<Option<Vec<_>>>()
+                }
+            }
+            None => None,
+        };
+        match (&lag.kinetic, &lag.mass_matrix) {
+            (None, None) => self.errs.push(self.src.error(lag.offset, Problem::MechanicsIncomplete { detail: "[lagrangian] has neither `kinetic` nor `mass_matrix`".to_string() })),
+            (Some(_), Some((_, off))) => self.errs.push(self.src.error(*off, Problem::MechanicsIncomplete { detail: "[lagrangian] has both `kinetic` and `mass_matrix`; give one".to_string() })),
+            _ => {}
+        }
+        let coords = &states[..n];
+        let mut forces: Vec<Option<Named>> = vec![None; n];
+        for e in &raw.forces {
+            match coords.iter().position(|&k| self.syms[k].name == e.name) {
+                Some(i) if forces[i].is_none() => forces[i] = self.named(e, &[Param, State, Input, Def], "force"),
+                Some(_) => self.errs.push(self.src.error(e.key_offset, Problem::DuplicateEntry { what: "force".to_string(), name: e.name.clone() })),
+                None => self.errs.push(
+                    self.src
+                        .error(e.key_offset, Problem::EntryForUnknownName { what: "force".to_string(), name: e.name.clone() })
+                        .with_note("[forces] names a coordinate: the generalised force acting on it"),
+                ),
+            }
+        }
+        (self.errs.len() == before).then(|| Mechanics {
+            coordinates: coords.to_vec(),
+            velocities: states[n..].to_vec(),
+            kinetic,
+            mass_matrix,
+            potential,
+            dissipation,
+            forces,
+            offset: lag.offset,
+            equations: None,
+        })
+    }
+
     fn declare_all(&mut self, list: &[Entry], kind: Kind) -> Vec<SymId> {
         list.iter().filter_map(|e| self.declare(e, kind)).collect()
     }

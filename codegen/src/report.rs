@@ -30,6 +30,94 @@ pub struct Report {
     pub ops: Vec<(String, usize, usize)>,
     /// The dynamic extension, when the model was extended (the systems above are then the extended system's).
     pub extension: Option<crate::extend::Extension>,
+    /// The equations of motion of a mechanics spec.
+    pub mechanics: Option<MechanicsReport>,
+}
+
+/// M(q) q'' + h(q, q') = Q(q, q', u) as derived from a `[lagrangian]` spec, printed.
+pub struct MechanicsReport {
+    pub coordinates: Vec<String>,
+    pub velocities: Vec<String>,
+    pub mass_matrix: Vec<Vec<String>>,
+    pub h: Vec<String>,
+    pub forces: Vec<String>,
+    pub det: String,
+    /// Rank of dQ/du and the number of coordinates: fully actuated when equal.
+    pub actuated: usize,
+    pub inverse: String,
+}
+
+impl MechanicsReport {
+    fn new(m: &Model) -> Option<MechanicsReport> {
+        let mech = m.mechanics.as_ref()?;
+        let eq = mech.equations.as_ref()?;
+        let p = |e: &crate::expr::Expr| crate::pretty::pretty(e, &m.syms, 400);
+        let names = |v: &[crate::expr::SymId]| v.iter().map(|&k| m.sym_name(k).to_string()).collect();
+        Some(MechanicsReport {
+            coordinates: names(&mech.coordinates),
+            velocities: names(&mech.velocities),
+            mass_matrix: eq.mass.iter().map(|r| r.iter().map(p).collect()).collect(),
+            h: eq.h.iter().map(p).collect(),
+            forces: eq.forces.iter().map(p).collect(),
+            det: p(&eq.det),
+            actuated: eq.actuated,
+            inverse: eq.inverse.to_string(),
+        })
+    }
+
+    fn structure(&self) -> String {
+        let n = self.coordinates.len();
+        if self.actuated == n {
+            format!("{n} coordinates, fully actuated (dQ/du has rank {n})")
+        } else {
+            format!("{n} coordinates, underactuated (dQ/du has rank {} < {n})", self.actuated)
+        }
+    }
+
+    fn text(&self) -> String {
+        let mut s = format!(
+            "
+equations of motion (Euler-Lagrange): M(q) q'' + h(q, q') = Q(q, q', u)
+  q = ({}), q' = ({})
+  structure: {}
+",
+            self.coordinates.join(", "),
+            self.velocities.join(", "),
+            self.structure()
+        );
+        for (i, row) in self.mass_matrix.iter().enumerate() {
+            for (j, e) in row.iter().enumerate().skip(i) {
+                s.push_str(&format!("  M[{}][{}] = {e}
+", i + 1, j + 1));
+            }
+        }
+        for (i, e) in self.h.iter().enumerate() {
+            s.push_str(&format!("  h[{}] = {e}
+", i + 1));
+        }
+        for (i, e) in self.forces.iter().enumerate() {
+            s.push_str(&format!("  Q[{}] = {e}
+", i + 1));
+        }
+        s.push_str(&format!("  det M = {}
+  q'' = M^-1 (Q - h): {}
+", self.det, self.inverse));
+        s
+    }
+
+    fn json(&self) -> Value {
+        json!({
+            "coordinates": self.coordinates,
+            "velocities": self.velocities,
+            "mass_matrix": self.mass_matrix,
+            "h": self.h,
+            "forces": self.forces,
+            "det_mass_matrix": self.det,
+            "actuated_rank": self.actuated,
+            "structure": self.structure(),
+            "inverse": self.inverse,
+        })
+    }
 }
 
 fn system(fl: &Fl, m: &Model, zd: Option<&ZeroDynamics>) -> SystemReport {
@@ -72,6 +160,7 @@ impl Report {
                 .map(|o| (o.name.clone(), o.before, o.after))
                 .collect(),
             extension: None,
+            mechanics: MechanicsReport::new(m),
         }
     }
 
@@ -80,6 +169,9 @@ impl Report {
         let mut s = format!("model {}\n", self.name);
         if let Some(x) = &self.extension {
             s.push_str(&extension_text(x));
+        }
+        if let Some(mr) = &self.mechanics {
+            s.push_str(&mr.text());
         }
         let sys = |s: &mut String, title: &str, r: &SystemReport| {
             s.push_str(&format!(
@@ -151,6 +243,9 @@ impl Report {
         // Only extended models carry the key, so the other models' reports are unchanged.
         if let Some(x) = &self.extension {
             v["extension"] = extension_json(x);
+        }
+        if let Some(mr) = &self.mechanics {
+            v["mechanics"] = mr.json();
         }
         v
     }

@@ -43,6 +43,28 @@ pub struct RawSpec {
     pub scenario: Option<RawScenario>,
     /// `[uncertainty]`: dispersions for Monte Carlo campaigns, in file order.
     pub uncertainty: Vec<UncertaintyEntry>,
+    /// `[coordinates]` of a mechanics spec: generalised coordinate = description.
+    pub coordinates: Vec<Entry>,
+    /// `[velocities]`: coordinate = name of its rate.
+    pub velocities: Vec<Entry>,
+    /// `[lagrangian]`: the energies (or the mass matrix) of a mechanics spec.
+    pub lagrangian: Option<RawLagrangian>,
+    /// `[forces]`: coordinate = generalised force.
+    pub forces: Vec<Entry>,
+    /// Offsets of the `[states]` and `[dynamics]` headers, for the error of a spec that has them beside `[lagrangian]`.
+    pub states_offset: Option<usize>,
+    pub dynamics_offset: Option<usize>,
+}
+
+/// The `[lagrangian]` table: `kinetic` or `mass_matrix` (rows of strings), optional `potential` and `dissipation`.
+#[derive(Clone, Debug, Default)]
+pub struct RawLagrangian {
+    pub offset: usize,
+    pub kinetic: Option<Entry>,
+    /// Rows of entries named `mass_matrix[i][j]`, and the offset of the key.
+    pub mass_matrix: Option<(Vec<Vec<Entry>>, usize)>,
+    pub potential: Option<Entry>,
+    pub dissipation: Option<Entry>,
 }
 
 /// One entry of `[uncertainty]`: `NAME = { normal = [a, b] }` or `{ uniform = [a, b] }`, optionally `known = true`;
@@ -114,7 +136,12 @@ const TOP: &[&str] = &[
     "extension",
     "scenario",
     "uncertainty",
+    "coordinates",
+    "velocities",
+    "lagrangian",
+    "forces",
 ];
+const LAGRANGIAN: &[&str] = &["kinetic", "mass_matrix", "potential", "dissipation"];
 const SCENARIO: &[&str] = &["initial", "reference", "trim", "crossover", "t_end"];
 const ACT: &[&str] = &[
     "states",
@@ -187,18 +214,91 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
             errs.push(src.error(off, wrong_type(key, "a table")));
             continue;
         };
+        if key == "lagrangian" {
+            spec.lagrangian = Some(lagrangian(src, t, off, errs));
+            continue;
+        }
         let es = entries(src, t, errs);
         match key {
+            "coordinates" => spec.coordinates = es,
+            "velocities" => spec.velocities = es,
+            "forces" => spec.forces = es,
             "parameters" => spec.parameters = es,
-            "states" => spec.states = es,
+            "states" => {
+                spec.states_offset = Some(off);
+                spec.states = es
+            }
             "inputs" => spec.inputs = es,
             "definitions" => spec.definitions = es,
-            "dynamics" => spec.dynamics = es,
+            "dynamics" => {
+                spec.dynamics_offset = Some(off);
+                spec.dynamics = es
+            }
             "extension" => spec.extension = Some((es, off)),
             _ => spec.outputs = es,
         }
     }
     Some(spec)
+}
+
+/// Reads `[lagrangian]`: string entries, and `mass_matrix` as an array of rows of strings (each element an entry of its own, so errors point into it).
+fn lagrangian(src: &SourceMap, t: &Table, offset: usize, errs: &mut Vec<Diagnostic>) -> RawLagrangian {
+    let mut lag = RawLagrangian { offset, ..Default::default() };
+    let strings = entries(src, t, errs);
+    for (key, item) in t.iter() {
+        let off = key_offset(t, key);
+        if !LAGRANGIAN.contains(&key) {
+            errs.push(
+                src.error(off, Problem::UnknownKey { place: "[lagrangian] entry", key: key.to_string() })
+                    .with_note(format!("expected one of: {}", LAGRANGIAN.join(", "))),
+            );
+            continue;
+        }
+        if key == "mass_matrix" {
+            let rows = item.as_array().and_then(|rows| {
+                rows.iter()
+                    .enumerate()
+                    .map(|(i, row)| {
+                        row.as_array()?
+                            .iter()
+                            .enumerate()
+                            .map(|(j, v)| {
+                                let s = v.as_str()?;
+                                let span = v.span().unwrap_or(off..off);
+                                check_text(src, s, Some(span.clone()), errs);
+                                let raw = &src.text[span.clone()];
+                                let exact = raw.len() >= 2 && raw.starts_with('"') && !raw.starts_with("\"\"\"") && &raw[1..raw.len() - 1] == s;
+                                Some(Entry {
+                                    name: format!("mass_matrix[{i}][{j}]"),
+                                    key_offset: span.start,
+                                    value: Value::Str(s.to_string()),
+                                    value_offset: span.start + 1,
+                                    exact_offsets: exact,
+                                })
+                            })
+                            .collect::<Option<Vec<Entry>>>()
+                    })
+                    .collect::<Option<Vec<Vec<Entry>>>>()
+            });
+            match rows {
+                Some(rows) => lag.mass_matrix = Some((rows, off)),
+                None => errs.push(
+                    src.error(off, wrong_type("mass_matrix", "an array of rows of strings"))
+                        .with_note("for example `mass_matrix = [[\"m1 + m2\", \"m2*l*cos(q2)\"], [\"m2*l*cos(q2)\", \"m2*l^2\"]]`"),
+                ),
+            }
+            continue;
+        }
+        match strings.iter().find(|e| e.name == key).cloned() {
+            Some(e) if matches!(e.value, Value::Str(_)) => match key {
+                "kinetic" => lag.kinetic = Some(e),
+                "potential" => lag.potential = Some(e),
+                _ => lag.dissipation = Some(e),
+            },
+            _ => errs.push(src.error(off, wrong_type(key, "a string (an expression)"))),
+        }
+    }
+    lag
 }
 
 /// Reads `[actuators]`: its sub-tables (states, inputs, definitions, dynamics, drive, outputs, reference, limits).

@@ -177,6 +177,14 @@ impl Cas {
         Sym(a.0.factor())
     }
 
+    /// The expanded atom; unchanged when the expansion is over the budget.
+    pub fn expand(&self, a: &Sym) -> Sym {
+        if !self.affordable_expansion(&a.0) {
+            return a.clone();
+        }
+        Sym(a.0.expand())
+    }
+
     /// An integer.
     pub fn int(&self, n: i64) -> Sym {
         Sym(Atom::num(n))

@@ -1,0 +1,413 @@
+//! Mechanics stage: the Euler-Lagrange equations M(q) q'' + h(q, q') = Q(q, q', u) of a `[lagrangian]` spec, solved for q'' as the velocity rows of the model's dynamics.
+//!
+//! M = d2T/dq'2 (or the spec's mass matrix), h_i = sum_jk (dM_ij/dq_k - dM_jk/dq_i / 2) q'_j q'_k + dV/dq_i + dD/dq'_i (Coriolis and
+//! centrifugal terms from M alone, so both ways of giving T lead to the same h), Q the spec's generalised forces. q'' = M^-1 (Q - h) is
+//! written with the adjugate over det M, one common denominator, so the derivation downstream sees an ordinary input-affine model.
+
+use crate::derive::Failure;
+use crate::error::Problem;
+use crate::expr::{Expr, SymId};
+use crate::model::{Kind, Model, Named};
+use crate::sym::{Cas, Sym};
+use std::collections::HashMap;
+
+/// The equations of motion of a mechanics spec, for the report.
+#[derive(Clone, Debug)]
+pub struct Equations {
+    /// M(q), n x n.
+    pub mass: Vec<Vec<Expr>>,
+    /// h(q, q'): Coriolis, centrifugal, gravity and dissipation terms.
+    pub h: Vec<Expr>,
+    /// Q(q, q', u): the generalised forces.
+    pub forces: Vec<Expr>,
+    /// det M (the denominator of q'').
+    pub det: Expr,
+    /// Rank of dQ/du at a probed state, against the number of coordinates.
+    pub actuated: usize,
+    /// How q'' is formed from M, for the report.
+    pub inverse: &'static str,
+}
+
+/// Probed configurations: parameters at their defaults (the physical machine), coordinates and velocities spread over [-3, 3].
+fn probe_points(m: &Model) -> Vec<Vec<f64>> {
+    let mut rng = feedlin_model::Rng(0x00E1_1A6A);
+    (0..8)
+        .map(|_| {
+            m.syms
+                .iter()
+                .map(|s| match s.kind {
+                    Kind::Param => s.default,
+                    _ => 6.0 * rng.uniform() - 3.0,
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// True when `e` is zero at every probe point where it is finite, relative to its own magnitude scale, and finite somewhere.
+fn vanishes(e: &Expr, points: &[Vec<f64>]) -> bool {
+    let mut finite = 0;
+    for p in points {
+        let (v, s) = e.eval_scaled(p);
+        if v.is_finite() && s.is_finite() {
+            finite += 1;
+            if v.abs() > 1e-9 * s.max(1e-300) {
+                return false;
+            }
+        }
+    }
+    finite > 0
+}
+
+fn fail(offset: usize, problem: Problem) -> Failure {
+    Failure {
+        offset,
+        problem,
+        notes: vec![],
+    }
+}
+
+/// Symbolic work of the stage: atoms in and out of symbolica, errors located at one offset.
+struct Work<'a> {
+    cas: &'a Cas,
+    offset: usize,
+}
+
+impl Work<'_> {
+    fn atom(&self, e: &Expr) -> Result<Sym, Failure> {
+        self.cas.atom(e).map_err(|p| fail(self.offset, p))
+    }
+    fn expr(&self, a: &Sym) -> Result<Expr, Failure> {
+        self.cas.expr(a).map_err(|p| fail(self.offset, p))
+    }
+    fn d(&self, a: &Sym, k: SymId) -> Sym {
+        self.cas.derivative(a, k)
+    }
+}
+
+/// Fills in the velocity rows of a mechanics model's dynamics (a model without `[lagrangian]` is returned unchanged).
+pub fn equations(cas: &Cas, mut m: Model) -> Result<Model, Failure> {
+    let Some(mech) = m.mechanics.clone() else {
+        return Ok(m);
+    };
+    let (q, qd) = (&mech.coordinates, &mech.velocities);
+    let n = q.len();
+    let points = probe_points(&m);
+    let zero = Expr::int(0);
+    let energy_offset = match (&mech.kinetic, &mech.mass_matrix) {
+        (Some(k), _) => k.offset,
+        (None, Some(rows)) => rows[0][0].offset,
+        _ => mech.offset,
+    };
+    let w = Work {
+        cas,
+        offset: energy_offset,
+    };
+    let mass: Vec<Vec<Expr>> = mass_matrix(&w, &m, &mech, &points)?
+        .iter()
+        .map(|r| r.iter().map(|e| w.expr(&cas.factor(&w.atom(e)?))).collect())
+        .collect::<Result<_, _>>()?;
+    positive_definite(&m, &mass, q, energy_offset, &points)?;
+    let mass_atoms: Vec<Vec<Sym>> = mass
+        .iter()
+        .map(|r| r.iter().map(|e| w.atom(e)).collect())
+        .collect::<Result<_, _>>()?;
+    let half = w.atom(&Expr::Num(0.5, "1/2".to_string()))?;
+    let vel: Vec<Sym> = qd.iter().map(|&k| w.atom(&Expr::Sym(k))).collect::<Result<_, _>>()?;
+    let potential = match &mech.potential {
+        Some(v) => {
+            no_velocity(&m, &v.expr, qd, "potential energy", v.offset)?;
+            Some(w.atom(&v.expr)?)
+        }
+        None => None,
+    };
+    let dissipation = match &mech.dissipation {
+        Some(d) => Some(w.atom(&d.expr)?),
+        None => None,
+    };
+    // dM[i][j][k] = dM_ij / dq_k, each computed once.
+    let dm: Vec<Vec<Vec<Sym>>> = mass_atoms
+        .iter()
+        .map(|r| r.iter().map(|a| q.iter().map(|&k| w.d(a, k)).collect()).collect())
+        .collect();
+    let mut h = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut acc = cas.int(0);
+        for j in 0..n {
+            for k in j..n {
+                // The coefficient of q'_j q'_k, both orders at once and factored, so terms that cancel (dM_ij/dq_k against its mirror) do.
+                let mut c = dm[i][j][k].clone() - &half * &dm[j][k][i];
+                if k != j {
+                    c += dm[i][k][j].clone() - &half * &dm[k][j][i];
+                }
+                let c = cas.factor(&cas.expand(&c));
+                if !c.is_zero() {
+                    acc += c * &vel[j] * &vel[k];
+                }
+            }
+        }
+        if let Some(v) = &potential {
+            acc += w.d(v, q[i]);
+        }
+        if let Some(d) = &dissipation {
+            acc += w.d(d, qd[i]);
+        }
+        h.push(acc);
+    }
+    let forces: Vec<Expr> = mech
+        .forces
+        .iter()
+        .map(|f| f.as_ref().map_or(zero.clone(), |f| f.expr.clone()))
+        .collect();
+    let actuated = affine_forces(&w, &m, &mech.forces, &points)?;
+    let h_expr: Vec<Expr> = h.iter().map(|a| w.expr(a)).collect::<Result<_, _>>()?;
+    let rhs: Vec<Expr> = (0..n)
+        .map(|i| {
+            let r = w.atom(&forces[i])? - h[i].clone();
+            w.expr(&r)
+        })
+        .collect::<Result<_, _>>()?;
+    let (rows, det) = solve_explicit(&w, &mass, &rhs)?;
+    for (i, row) in rows.into_iter().enumerate() {
+        let name = m.syms[qd[i]].name.clone();
+        m.dynamics.push(Named {
+            name: name.clone(),
+            expr: row,
+            offset: energy_offset,
+            line: m.src.loc(energy_offset).line,
+            text: format!("row {} of M^-1 (Q - h)", i + 1),
+        });
+    }
+    if let Some(mm) = m.mechanics.as_mut() {
+        mm.equations = Some(Equations {
+            mass,
+            h: h_expr,
+            forces,
+            det,
+            actuated,
+            inverse: "explicit: adjugate over det M, one common denominator",
+        });
+    }
+    Ok(m)
+}
+
+/// M from `mass_matrix` (checked symmetric and free of velocities) or as d2T/dq'2 of `kinetic` (checked to be a quadratic form).
+fn mass_matrix(
+    w: &Work,
+    m: &Model,
+    mech: &crate::model::Mechanics,
+    points: &[Vec<f64>],
+) -> Result<Vec<Vec<Expr>>, Failure> {
+    let (q, qd) = (&mech.coordinates, &mech.velocities);
+    let n = q.len();
+    if let Some(rows) = &mech.mass_matrix {
+        for (i, row) in rows.iter().enumerate() {
+            for (j, e) in row.iter().enumerate() {
+                no_velocity(m, &e.expr, qd, "mass matrix", e.offset)?;
+                if j > i {
+                    let diff = Expr::Add(vec![
+                        e.expr.clone(),
+                        Expr::Neg(Box::new(rows[j][i].expr.clone())),
+                    ]);
+                    if !vanishes(&diff, points) {
+                        return Err(fail(e.offset, Problem::MassMatrixNotSymmetric { i, j }));
+                    }
+                }
+            }
+        }
+        return Ok(rows
+            .iter()
+            .map(|r| r.iter().map(|e| e.expr.clone()).collect())
+            .collect());
+    }
+    let Some(t) = &mech.kinetic else {
+        return Err(fail(mech.offset, Problem::MechanicsIncomplete { detail: "no kinetic energy".to_string() }));
+    };
+    let ta = w.atom(&t.expr)?;
+    let grad: Vec<Sym> = qd.iter().map(|&k| w.d(&ta, k)).collect();
+    let mut mass = vec![vec![Expr::int(0); n]; n];
+    for i in 0..n {
+        for j in i..n {
+            let e = w.expr(&w.d(&grad[i], qd[j]))?;
+            mass[i][j] = e.clone();
+            mass[j][i] = e;
+        }
+    }
+    // T - q'^T M q' / 2 must vanish: no term of degree 0, 1 or 3 and more in the velocities.
+    let mut terms = vec![t.expr.clone()];
+    for i in 0..n {
+        for j in 0..n {
+            terms.push(Expr::Mul(vec![
+                Expr::Num(-0.5, "-1/2".to_string()),
+                mass[i][j].clone(),
+                Expr::Sym(qd[i]),
+                Expr::Sym(qd[j]),
+            ]));
+        }
+    }
+    let quadratic = vanishes(&Expr::Add(terms), points)
+        && mass
+            .iter()
+            .flatten()
+            .all(|e| no_velocity(m, e, qd, "", 0).is_ok());
+    if !quadratic {
+        let mut f = fail(t.offset, Problem::KineticNotQuadratic);
+        f.notes.push("a mechanics spec needs T = q'^T M(q) q' / 2 with M free of velocities; give `mass_matrix` where T has other terms".to_string());
+        return Err(f);
+    }
+    Ok(mass)
+}
+
+/// Refuses an expression that depends on a velocity.
+fn no_velocity(m: &Model, e: &Expr, qd: &[SymId], what: &'static str, offset: usize) -> Result<(), Failure> {
+    let mut used = vec![];
+    e.symbols(&mut used);
+    match qd.iter().find(|k| used.contains(k)) {
+        Some(&k) => Err(fail(
+            offset,
+            Problem::DependsOnVelocity {
+                what,
+                velocity: m.sym_name(k).to_string(),
+            },
+        )),
+        None => Ok(()),
+    }
+}
+
+/// M must be positive definite at every probed configuration (a Cholesky factorisation exists).
+fn positive_definite(
+    m: &Model,
+    mass: &[Vec<Expr>],
+    q: &[SymId],
+    offset: usize,
+    points: &[Vec<f64>],
+) -> Result<(), Failure> {
+    let n = mass.len();
+    for p in points {
+        let mm = nalgebra::DMatrix::from_fn(n, n, |i, j| mass[i][j].eval(p));
+        if mm.iter().all(|v| v.is_finite()) && mm.clone().cholesky().is_none() {
+            let at: Vec<String> = q
+                .iter()
+                .map(|&k| format!("{} = {:.3}", m.sym_name(k), p[k.index()]))
+                .collect();
+            let mut f = fail(
+                offset,
+                Problem::MassMatrixNotPositive {
+                    at: at.join(", "),
+                },
+            );
+            f.notes.push("with every parameter at its default; a kinetic energy is positive for every nonzero velocity".to_string());
+            return Err(f);
+        }
+    }
+    Ok(())
+}
+
+/// Every force affine in the inputs (d2Q/du2 = 0); returns the rank of dQ/du at a probed state.
+fn affine_forces(
+    w: &Work,
+    m: &Model,
+    forces: &[Option<Named>],
+    points: &[Vec<f64>],
+) -> Result<usize, Failure> {
+    let mut b = nalgebra::DMatrix::zeros(forces.len(), m.inputs.len());
+    for (i, f) in forces.iter().enumerate() {
+        let Some(f) = f else { continue };
+        let w = Work {
+            cas: w.cas,
+            offset: f.offset,
+        };
+        let a = w.atom(&f.expr)?;
+        for (j, &u) in m.inputs.iter().enumerate() {
+            let du = w.d(&a, u);
+            let due = w.expr(&du)?;
+            b[(i, j)] = due.eval(&points[0]);
+            for &u2 in &m.inputs {
+                let second = w.expr(&w.d(&du, u2))?;
+                if !second.is_zero_literal() && !vanishes(&second, points) {
+                    return Err(fail(
+                        f.offset,
+                        Problem::NotAffine {
+                            what: "force".to_string(),
+                            name: f.name.clone(),
+                            input: m.sym_name(u).to_string(),
+                        },
+                    ));
+                }
+            }
+        }
+    }
+    Ok(b.rank(1e-9 * b.amax().max(f64::MIN_POSITIVE)))
+}
+
+/// q'' = adj(M) (Q - h) / det M, every row over the one determinant; also det M.
+fn solve_explicit(w: &Work, mass: &[Vec<Expr>], rhs: &[Expr]) -> Result<(Vec<Expr>, Expr), Failure> {
+    let n = mass.len();
+    let all: Vec<usize> = (0..n).collect();
+    let mut memo = HashMap::new();
+    let det = minor(mass, &all, &all, &mut memo);
+    let det = w.expr(&w.atom(&det)?)?;
+    let mut rows = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut terms = vec![];
+        for (j, r) in rhs.iter().enumerate() {
+            if r.is_zero_literal() {
+                continue;
+            }
+            // adj(M)_ij = (-1)^(i+j) det of M without row j and column i.
+            let cof = if n == 1 {
+                Expr::int(1)
+            } else {
+                let rows_k: Vec<usize> = all.iter().copied().filter(|&k| k != j).collect();
+                let cols_k: Vec<usize> = all.iter().copied().filter(|&k| k != i).collect();
+                minor(mass, &rows_k, &cols_k, &mut memo)
+            };
+            let term = Expr::Mul(vec![cof, r.clone()]);
+            terms.push(if (i + j) % 2 == 1 {
+                Expr::Neg(Box::new(term))
+            } else {
+                term
+            });
+        }
+        let num = w.expr(&w.atom(&Expr::Add(terms))?)?;
+        rows.push(if num.is_zero_literal() {
+            num
+        } else {
+            Expr::Div(Box::new(num), Box::new(det.clone()))
+        });
+    }
+    Ok((rows, det))
+}
+
+/// The determinant of M restricted to `rows` x `cols`, by expansion along the first row, each sub-minor computed once.
+fn minor(
+    mass: &[Vec<Expr>],
+    rows: &[usize],
+    cols: &[usize],
+    memo: &mut HashMap<(Vec<usize>, Vec<usize>), Expr>,
+) -> Expr {
+    if rows.len() == 1 {
+        return mass[rows[0]][cols[0]].clone();
+    }
+    let key = (rows.to_vec(), cols.to_vec());
+    if let Some(e) = memo.get(&key) {
+        return e.clone();
+    }
+    let mut terms = vec![];
+    for (c, &col) in cols.iter().enumerate() {
+        let a = &mass[rows[0]][col];
+        if a.is_zero_literal() {
+            continue;
+        }
+        let rest: Vec<usize> = cols.iter().copied().filter(|&k| k != col).collect();
+        let t = Expr::Mul(vec![a.clone(), minor(mass, &rows[1..], &rest, memo)]);
+        terms.push(if c % 2 == 1 { Expr::Neg(Box::new(t)) } else { t });
+    }
+    let e = if terms.is_empty() {
+        Expr::int(0)
+    } else {
+        Expr::Add(terms)
+    };
+    memo.insert(key, e.clone());
+    e
+}
