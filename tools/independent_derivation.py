@@ -301,6 +301,14 @@ class Spec:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 line, col = loc.entry("parameters", k)
                 raise SpecError(f"parameter `{k}` must be a number", line, col)
+        # A mechanics spec ([lagrangian]): the states are the coordinates, then their velocities ([velocities] or <coordinate>_dot).
+        self.mechanics = "lagrangian" in d
+        if self.mechanics:
+            self.coords = list(ordered(d.get("coordinates"), "coordinates", loc, "coordinates"))
+            vel = d.get("velocities") or {}
+            self.vels = [vel.get(q, f"{q}_dot") for q in self.coords]
+            d = dict(d)
+            d["states"] = {n: "" for n in self.coords + self.vels}
         self.states = list(ordered(d.get("states"), "states", loc, "states"))
         self.inputs = list(ordered(d.get("inputs"), "inputs", loc, "inputs"))
         self.defs = ordered(d.get("definitions"), "definitions", loc, "definitions")
@@ -316,7 +324,7 @@ class Spec:
         self.drive = ordered(act.get("drive"), "", loc, "actuators.drive")
         self.a_outs = act.get("outputs")
         self.reference = ordered(act.get("reference"), "", loc, "actuators.reference")
-        for table, tab in (("states", d.get("states")), ("inputs", d.get("inputs")),
+        for table, tab in (("states", None if self.mechanics else d.get("states")), ("inputs", d.get("inputs")),
                            ("actuators.states", act.get("states")), ("actuators.inputs", act.get("inputs"))):
             for k, v in (tab or {}).items():
                 if not isinstance(v, str):
@@ -358,6 +366,8 @@ class Spec:
         scope = {**self.p_syms, **self.x_syms, **self.u_syms}
         for k in self.defs:
             scope[k] = self.parse("definitions", k, scope)
+        if self.mechanics:
+            self.dyn = {s: None for s in self.states}
         # dynamics
         for k in self.dyn:
             if k not in self.x_syms:
@@ -369,7 +379,10 @@ class Spec:
                 raise SpecError(f"state `{s}` has no dynamics", line, col)
         if not self.states:
             raise SpecError("spec has no states", *loc.header("states"))
-        self.xdot = [self.parse("dynamics", s, scope) for s in self.states]
+        if self.mechanics:
+            self.xdot = self.lagrange_equations(scope)
+        else:
+            self.xdot = [self.parse("dynamics", s, scope) for s in self.states]
         self.prolong()
         U = list(self.u_syms.values())
         self.X = list(self.x_syms.values())
@@ -389,6 +402,43 @@ class Spec:
         self.scope = scope
         if self.has_act:
             self.build_actuators()
+
+    def lagrange_equations(self, scope):
+        """x' = (q', q'') by sympy.physics.mechanics' LagrangesMethod on L = T - V with the coordinates as functions of time,
+        plus the spec's generalised forces and the Rayleigh dissipation: M q'' = forcing + Q - dD/dq', solved by LU."""
+        from sympy.physics.mechanics import LagrangesMethod, dynamicsymbols
+        lag = self.data["lagrangian"]
+        t = dynamicsymbols._t
+        qs = [dynamicsymbols(f"q_{i}") for i in range(len(self.coords))]
+        to_time = {}
+        for i, (q, v) in enumerate(zip(self.coords, self.vels)):
+            to_time[self.x_syms[q]] = qs[i]
+            to_time[self.x_syms[v]] = qs[i].diff(t)
+        expr = lambda text, key: Parser(text, scope, ("lagrangian", key, self.loc)).parse()
+        if "kinetic" in lag:
+            kinetic = expr(lag["kinetic"], "kinetic")
+        else:
+            mm = sp.Matrix([[Parser(e, scope, ("lagrangian", "mass_matrix", self.loc)).parse() for e in row] for row in lag["mass_matrix"]])
+            qd = sp.Matrix([self.x_syms[v] for v in self.vels])
+            kinetic = (qd.T * mm * qd)[0, 0] / 2
+        potential = expr(lag["potential"], "potential") if "potential" in lag else sp.Integer(0)
+        dissipation = expr(lag["dissipation"], "dissipation") if "dissipation" in lag else sp.Integer(0)
+        L = (kinetic - potential).xreplace(to_time)
+        lm = LagrangesMethod(L, qs)
+        lm.form_lagranges_equations()
+        forces = self.data.get("forces") or {}
+        D = dissipation.xreplace(to_time)
+        rhs = []
+        for i, q in enumerate(self.coords):
+            Q = Parser(forces[q], scope, ("forces", q, self.loc)).parse().xreplace(to_time) if q in forces else sp.Integer(0)
+            rhs.append(lm.forcing[i] + Q - D.diff(qs[i].diff(t)))
+        qdd = lm.mass_matrix.LUsolve(sp.Matrix(rhs))
+        back = {}
+        for i, (q, v) in enumerate(zip(self.coords, self.vels)):
+            back[qs[i].diff(t)] = self.x_syms[v]
+        back2 = {qs[i]: self.x_syms[q] for i, q in enumerate(self.coords)}
+        acc = [e.subs(back).subs(back2) for e in qdd]
+        return [self.x_syms[v] for v in self.vels] + acc
 
     def prolong(self):
         """Dynamic extension as stated in [extension] (or --extension): input u with k integrators becomes the state u with
