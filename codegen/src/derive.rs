@@ -81,7 +81,8 @@ fn mechanics_det_pieces(m: &Model) -> Option<Vec<usize>> {
     let only_q = m.outputs.iter().all(|o| {
         let mut used = vec![];
         o.expr.symbols(&mut used);
-        used.iter().all(|k| m.syms[*k].kind == Kind::Param || mech.coordinates.contains(k))
+        used.iter()
+            .all(|k| m.syms[*k].kind == Kind::Param || mech.coordinates.contains(k))
     });
     (only_q && m.outputs.len() == n && m.inputs.len() == n).then(|| vec![1; n])
 }
@@ -97,7 +98,11 @@ fn mechanics_det(c: &Ctx, m: &Model, h: &[Term]) -> Result<Det, Problem> {
         });
     };
     let j = jacobian(c, h, &mech.coordinates)?;
-    let q: Vec<Term> = eq.forces.iter().map(|e| c.term_of(e)).collect::<Result<_, _>>()?;
+    let q: Vec<Term> = eq
+        .forces
+        .iter()
+        .map(|e| c.term_of(e))
+        .collect::<Result<_, _>>()?;
     let b = jacobian(c, &q, &m.inputs)?;
     let mass: Vec<Vec<Term>> = eq
         .mass
@@ -769,7 +774,16 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
     // comes from the three small ones, where factoring det(M^-1 ...) expanded would exceed the budget from three coordinates on.
     let pieces = mechanics_det_pieces(m);
     let mut plant = linearise(
-        &c, &m.states, &f, &g, &h, &names, &offs, "output", out_off, pieces.as_deref(),
+        &c,
+        &m.states,
+        &f,
+        &g,
+        &h,
+        &names,
+        &offs,
+        "output",
+        out_off,
+        pieces.as_deref(),
     )?;
     if pieces.is_some() && plant.det.coefficient == 0.0 && plant.det.factors.is_empty() {
         plant.det = mechanics_det(&c, m, &h).map_err(|e| fail(out_off, e))?;

@@ -197,7 +197,10 @@ pub enum Problem {
     /// A mass matrix with M[i][j] != M[j][i].
     MassMatrixNotSymmetric { i: usize, j: usize },
     /// A mass matrix or potential that depends on a velocity.
-    DependsOnVelocity { what: &'static str, velocity: String },
+    DependsOnVelocity {
+        what: &'static str,
+        velocity: String,
+    },
     /// A mass matrix that is not positive definite at a probed configuration.
     MassMatrixNotPositive { at: String },
     /// Two `[uncertainty]` entries for one name.

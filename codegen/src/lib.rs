@@ -96,7 +96,9 @@ pub fn generate_with(
     let (raw, model) = read_model(&src)?;
     let stage = Stage { src: &src, cas };
     cas.begin();
-    let model = stage.derive("deriving the equations of motion", || mechanics::equations(cas, model))?;
+    let model = stage.derive("deriving the equations of motion", || {
+        mechanics::equations(cas, model)
+    })?;
     // A plant whose beta is singular everywhere (or a spec with [extension]) is extended first; the extended model is an ordinary model.
     let (model, extension, ext_warnings) =
         stage.derive("extending the plant", || extend::apply(cas, model, &raw))?;
@@ -130,12 +132,18 @@ pub fn generate_with(
 
 /// The validated model of a spec after the mechanics stage (for a `[lagrangian]` spec: with the velocity rows M^-1 (Q - h) in its dynamics), for tools and tests
 /// that check the equations of motion by a route of their own.
-pub fn equations_of_motion(display_path: &str, text: &str, cas: &sym::Cas) -> Result<model::Model, Errors> {
+pub fn equations_of_motion(
+    display_path: &str,
+    text: &str,
+    cas: &sym::Cas,
+) -> Result<model::Model, Errors> {
     let src = SourceMap::new(display_path, text);
     let (_, model) = read_model(&src)?;
     let stage = Stage { src: &src, cas };
     cas.begin();
-    stage.derive("deriving the equations of motion", || mechanics::equations(cas, model))
+    stage.derive("deriving the equations of motion", || {
+        mechanics::equations(cas, model)
+    })
 }
 
 /// Generates the C99 header and source of one model (`emit --lang c`): the same derivation, plan and lowered functions as [`generate_with`].
@@ -149,7 +157,9 @@ pub fn generate_c(
     let (raw, model) = read_model(&src)?;
     let stage = Stage { src: &src, cas };
     cas.begin();
-    let model = stage.derive("deriving the equations of motion", || mechanics::equations(cas, model))?;
+    let model = stage.derive("deriving the equations of motion", || {
+        mechanics::equations(cas, model)
+    })?;
     let (model, _, _) = stage.derive("extending the plant", || extend::apply(cas, model, &raw))?;
     let d = stage.derive("deriving the laws", || derive::derive(cas, &model))?;
     let plan = plan::plan(&model, &d);

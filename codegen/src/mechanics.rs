@@ -113,7 +113,10 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Model, Failure> {
         .map(|r| r.iter().map(|e| w.atom(e)).collect())
         .collect::<Result<_, _>>()?;
     let half = w.atom(&Expr::Num(0.5, "1/2".to_string()))?;
-    let vel: Vec<Sym> = qd.iter().map(|&k| w.atom(&Expr::Sym(k))).collect::<Result<_, _>>()?;
+    let vel: Vec<Sym> = qd
+        .iter()
+        .map(|&k| w.atom(&Expr::Sym(k)))
+        .collect::<Result<_, _>>()?;
     let potential = match &mech.potential {
         Some(v) => {
             no_velocity(&m, &v.expr, qd, "potential energy", v.offset)?;
@@ -128,7 +131,11 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Model, Failure> {
     // dM[i][j][k] = dM_ij / dq_k, each computed once.
     let dm: Vec<Vec<Vec<Sym>>> = mass_atoms
         .iter()
-        .map(|r| r.iter().map(|a| q.iter().map(|&k| w.d(a, k)).collect()).collect())
+        .map(|r| {
+            r.iter()
+                .map(|a| q.iter().map(|&k| w.d(a, k)).collect())
+                .collect()
+        })
         .collect();
     let mut h = Vec::with_capacity(n);
     for i in 0..n {
@@ -221,7 +228,12 @@ fn mass_matrix(
             .collect());
     }
     let Some(t) = &mech.kinetic else {
-        return Err(fail(mech.offset, Problem::MechanicsIncomplete { detail: "no kinetic energy".to_string() }));
+        return Err(fail(
+            mech.offset,
+            Problem::MechanicsIncomplete {
+                detail: "no kinetic energy".to_string(),
+            },
+        ));
     };
     let ta = w.atom(&t.expr)?;
     let grad: Vec<Sym> = qd.iter().map(|&k| w.d(&ta, k)).collect();
@@ -259,7 +271,13 @@ fn mass_matrix(
 }
 
 /// Refuses an expression that depends on a velocity.
-fn no_velocity(m: &Model, e: &Expr, qd: &[SymId], what: &'static str, offset: usize) -> Result<(), Failure> {
+fn no_velocity(
+    m: &Model,
+    e: &Expr,
+    qd: &[SymId],
+    what: &'static str,
+    offset: usize,
+) -> Result<(), Failure> {
     let mut used = vec![];
     e.symbols(&mut used);
     match qd.iter().find(|k| used.contains(k)) {
@@ -290,12 +308,7 @@ fn positive_definite(
                 .iter()
                 .map(|&k| format!("{} = {:.3}", m.sym_name(k), p[k.index()]))
                 .collect();
-            let mut f = fail(
-                offset,
-                Problem::MassMatrixNotPositive {
-                    at: at.join(", "),
-                },
-            );
+            let mut f = fail(offset, Problem::MassMatrixNotPositive { at: at.join(", ") });
             f.notes.push("with every parameter at its default; a kinetic energy is positive for every nonzero velocity".to_string());
             return Err(f);
         }
@@ -341,7 +354,11 @@ fn affine_forces(
 }
 
 /// q'' = adj(M) (Q - h) / det M, every row over the one determinant; also det M.
-fn solve_explicit(w: &Work, mass: &[Vec<Expr>], rhs: &[Expr]) -> Result<(Vec<Expr>, Expr), Failure> {
+fn solve_explicit(
+    w: &Work,
+    mass: &[Vec<Expr>],
+    rhs: &[Expr],
+) -> Result<(Vec<Expr>, Expr), Failure> {
     let n = mass.len();
     let all: Vec<usize> = (0..n).collect();
     let mut memo = HashMap::new();
@@ -401,7 +418,11 @@ fn minor(
         }
         let rest: Vec<usize> = cols.iter().copied().filter(|&k| k != col).collect();
         let t = Expr::Mul(vec![a.clone(), minor(mass, &rows[1..], &rest, memo)]);
-        terms.push(if c % 2 == 1 { Expr::Neg(Box::new(t)) } else { t });
+        terms.push(if c % 2 == 1 {
+            Expr::Neg(Box::new(t))
+        } else {
+            t
+        });
     }
     let e = if terms.is_empty() {
         Expr::int(0)

@@ -726,8 +726,9 @@ pub fn build(
     b.definitions(&raw.definitions, Def, &[Param, State, Input]);
     let (dynamics, mechanics) = if mech {
         let m = b.mechanics(raw, &states, coords.len());
+        let n = if m.is_some() { coords.len() } else { 0 };
         // q' = q_dot; the velocity rows come from the Euler-Lagrange equations (crate::mechanics).
-        let rows = (0..coords.len())
+        let rows = (0..n)
             .map(|i| Named {
                 name: b.syms[states[i]].name.clone(),
                 expr: Expr::Sym(states[coords.len() + i]),
@@ -797,28 +798,75 @@ fn dispersions(
 ) -> Vec<Dispersion> {
     let mut out: Vec<Dispersion> = Vec::new();
     for e in raw {
-        let (list, what) = if e.initial { (states, "state") } else { (params, "parameter") };
+        let (list, what) = if e.initial {
+            (states, "state")
+        } else {
+            (params, "parameter")
+        };
         let Some(index) = list.iter().position(|&k| syms[k].name == e.name) else {
             let names: Vec<&str> = list.iter().map(|&k| syms[k].name.as_str()).collect();
             errs.push(
-                src.error(e.key_offset, Problem::UncertaintyForUnknown { name: e.name.clone(), what })
-                    .with_note(format!("{what}s: {}{}", names.join(", "), if e.initial { "" } else { " (a state's initial value is `\"initial.STATE\"`)" })),
+                src.error(
+                    e.key_offset,
+                    Problem::UncertaintyForUnknown {
+                        name: e.name.clone(),
+                        what,
+                    },
+                )
+                .with_note(format!(
+                    "{what}s: {}{}",
+                    names.join(", "),
+                    if e.initial {
+                        ""
+                    } else {
+                        " (a state's initial value is `\"initial.STATE\"`)"
+                    }
+                )),
             );
             continue;
         };
-        let invalid = |detail: String| src.error(e.key_offset, Problem::UncertaintyInvalid { name: e.name.clone(), detail });
+        let invalid = |detail: String| {
+            src.error(
+                e.key_offset,
+                Problem::UncertaintyInvalid {
+                    name: e.name.clone(),
+                    detail,
+                },
+            )
+        };
         if !(e.a.is_finite() && e.b.is_finite()) {
             errs.push(invalid(format!("[{}, {}] must be finite", e.a, e.b)));
         } else if e.normal && e.b < 0.0 {
             errs.push(invalid(format!("standard deviation {} is negative", e.b)));
         } else if !e.normal && e.a > e.b {
-            errs.push(invalid(format!("lower bound {} is above upper bound {}", e.a, e.b)));
+            errs.push(invalid(format!(
+                "lower bound {} is above upper bound {}",
+                e.a, e.b
+            )));
         } else if e.known && e.initial {
-            errs.push(invalid("`known` applies to parameters only (the controller measures the state)".to_string()));
-        } else if out.iter().any(|d| d.initial == e.initial && d.index == index) {
-            errs.push(src.error(e.key_offset, Problem::DuplicateUncertainty { name: e.name.clone() }));
+            errs.push(invalid(
+                "`known` applies to parameters only (the controller measures the state)"
+                    .to_string(),
+            ));
+        } else if out
+            .iter()
+            .any(|d| d.initial == e.initial && d.index == index)
+        {
+            errs.push(src.error(
+                e.key_offset,
+                Problem::DuplicateUncertainty {
+                    name: e.name.clone(),
+                },
+            ));
         } else {
-            out.push(Dispersion { initial: e.initial, index, normal: e.normal, a: e.a, b: e.b, known: e.known });
+            out.push(Dispersion {
+                initial: e.initial,
+                index,
+                normal: e.normal,
+                a: e.a,
+                b: e.b,
+                known: e.known,
+            });
         }
     }
     out
@@ -829,7 +877,10 @@ impl Builder<'_> {
     /// The states of a mechanics spec: the coordinates, then one velocity each (named by `[velocities]`, else `<coordinate>_dot`);
     /// also the key offsets of the coordinates.
     fn mechanics_states(&mut self, raw: &RawSpec) -> (Vec<SymId>, Vec<usize>) {
-        for (off, table) in [(raw.states_offset, "[states]"), (raw.dynamics_offset, "[dynamics]")] {
+        for (off, table) in [
+            (raw.states_offset, "[states]"),
+            (raw.dynamics_offset, "[dynamics]"),
+        ] {
             if let Some(off) = off {
                 self.errs.push(
                     self.src
@@ -849,12 +900,18 @@ impl Builder<'_> {
             if !coords.iter().any(|&k| self.syms[k].name == e.name) {
                 self.errs.push(self.src.error(
                     e.key_offset,
-                    Problem::EntryForUnknownName { what: "velocity".to_string(), name: e.name.clone() },
+                    Problem::EntryForUnknownName {
+                        what: "velocity".to_string(),
+                        name: e.name.clone(),
+                    },
                 ));
             } else if !matches!(e.value, Value::Str(_)) {
                 self.errs.push(self.src.error(
                     e.key_offset,
-                    Problem::WrongType { entry: e.name.clone(), expected: "a string (the name of the coordinate's rate)" },
+                    Problem::WrongType {
+                        entry: e.name.clone(),
+                        expected: "a string (the name of the coordinate's rate)",
+                    },
                 ));
             }
         }
@@ -868,7 +925,9 @@ impl Builder<'_> {
             };
             // "shoulder angle [rad]" -> "rate of shoulder angle [rad/s]"
             let desc = match (qdesc.rfind('['), qdesc.rfind(']')) {
-                (Some(a), Some(z)) if a < z => format!("rate of {} [{}/s]", qdesc[..a].trim_end(), &qdesc[a + 1..z]),
+                (Some(a), Some(z)) if a < z => {
+                    format!("rate of {} [{}/s]", qdesc[..a].trim_end(), &qdesc[a + 1..z])
+                }
                 _ if qdesc.is_empty() => format!("rate of {qname}"),
                 _ => format!("rate of {qdesc}"),
             };
@@ -889,7 +948,11 @@ impl Builder<'_> {
         use Kind::*;
         let before = self.errs.len();
         let Some(lag) = &raw.lagrangian else {
-            let off = raw.coordinates.first().or(raw.forces.first()).map_or(0, |e| e.key_offset);
+            let off = raw
+                .coordinates
+                .first()
+                .or(raw.forces.first())
+                .map_or(0, |e| e.key_offset);
             self.errs.push(self.src.error(off, Problem::MechanicsIncomplete { detail: "no [lagrangian] table".to_string() }).with_note("give `kinetic = \"...\"` (or `mass_matrix = [[...]]`) and optionally `potential` and `dissipation` under [lagrangian]"));
             return None;
         };
@@ -897,39 +960,83 @@ impl Builder<'_> {
             return None;
         }
         let energy = [Param, State, Def];
-        let kinetic = lag.kinetic.as_ref().and_then(|e| self.named(e, &energy, "kinetic energy"));
-        let potential = lag.potential.as_ref().and_then(|e| self.named(e, &energy, "potential energy"));
-        let dissipation = lag.dissipation.as_ref().and_then(|e| self.named(e, &energy, "dissipation function"));
+        let kinetic = lag
+            .kinetic
+            .as_ref()
+            .and_then(|e| self.named(e, &energy, "kinetic energy"));
+        let potential = lag
+            .potential
+            .as_ref()
+            .and_then(|e| self.named(e, &energy, "potential energy"));
+        let dissipation = lag
+            .dissipation
+            .as_ref()
+            .and_then(|e| self.named(e, &energy, "dissipation function"));
         let mass_matrix = match &lag.mass_matrix {
             Some((rows, off)) => {
                 if rows.len() != n || rows.iter().any(|r| r.len() != n) {
-                    self.errs.push(self.src.error(*off, Problem::MassMatrixShape { n }));
+                    self.errs
+                        .push(self.src.error(*off, Problem::MassMatrixShape { n }));
                     None
                 } else {
                     let parsed: Vec<Vec<Option<Named>>> = rows
                         .iter()
-                        .map(|r| r.iter().map(|e| self.named(e, &energy, "mass matrix entry")).collect())
+                        .map(|r| {
+                            r.iter()
+                                .map(|e| self.named(e, &energy, "mass matrix entry"))
+                                .collect()
+                        })
                         .collect();
-                    parsed.into_iter().map(|r| r.into_iter().collect::<Option<Vec<_>>>()).collect::<Option<Vec<_>>>()
+                    parsed
+                        .into_iter()
+                        .map(|r| r.into_iter().collect::<Option<Vec<_>>>())
+                        .collect::<Option<Vec<_>>>()
                 }
             }
             None => None,
         };
         match (&lag.kinetic, &lag.mass_matrix) {
-            (None, None) => self.errs.push(self.src.error(lag.offset, Problem::MechanicsIncomplete { detail: "[lagrangian] has neither `kinetic` nor `mass_matrix`".to_string() })),
-            (Some(_), Some((_, off))) => self.errs.push(self.src.error(*off, Problem::MechanicsIncomplete { detail: "[lagrangian] has both `kinetic` and `mass_matrix`; give one".to_string() })),
+            (None, None) => self.errs.push(self.src.error(
+                lag.offset,
+                Problem::MechanicsIncomplete {
+                    detail: "[lagrangian] has neither `kinetic` nor `mass_matrix`".to_string(),
+                },
+            )),
+            (Some(_), Some((_, off))) => self.errs.push(self.src.error(
+                *off,
+                Problem::MechanicsIncomplete {
+                    detail:
+                        "[lagrangian] has both `kinetic` and `mass_matrix`; give one".to_string(),
+                },
+            )),
             _ => {}
         }
         let coords = &states[..n];
         let mut forces: Vec<Option<Named>> = vec![None; n];
         for e in &raw.forces {
             match coords.iter().position(|&k| self.syms[k].name == e.name) {
-                Some(i) if forces[i].is_none() => forces[i] = self.named(e, &[Param, State, Input, Def], "force"),
-                Some(_) => self.errs.push(self.src.error(e.key_offset, Problem::DuplicateEntry { what: "force".to_string(), name: e.name.clone() })),
+                Some(i) if forces[i].is_none() => {
+                    forces[i] = self.named(e, &[Param, State, Input, Def], "force")
+                }
+                Some(_) => self.errs.push(self.src.error(
+                    e.key_offset,
+                    Problem::DuplicateEntry {
+                        what: "force".to_string(),
+                        name: e.name.clone(),
+                    },
+                )),
                 None => self.errs.push(
                     self.src
-                        .error(e.key_offset, Problem::EntryForUnknownName { what: "force".to_string(), name: e.name.clone() })
-                        .with_note("[forces] names a coordinate: the generalised force acting on it"),
+                        .error(
+                            e.key_offset,
+                            Problem::EntryForUnknownName {
+                                what: "force".to_string(),
+                                name: e.name.clone(),
+                            },
+                        )
+                        .with_note(
+                            "[forces] names a coordinate: the generalised force acting on it",
+                        ),
                 ),
             }
         }

@@ -52,7 +52,8 @@ impl MechanicsReport {
         let mech = m.mechanics.as_ref()?;
         let eq = mech.equations.as_ref()?;
         let p = |e: &crate::expr::Expr| crate::pretty::pretty(e, &m.syms, 400);
-        let names = |v: &[crate::expr::SymId]| v.iter().map(|&k| m.sym_name(k).to_string()).collect();
+        let names =
+            |v: &[crate::expr::SymId]| v.iter().map(|&k| m.sym_name(k).to_string()).collect();
         Some(MechanicsReport {
             coordinates: names(&mech.coordinates),
             velocities: names(&mech.velocities),
@@ -70,7 +71,10 @@ impl MechanicsReport {
         if self.actuated == n {
             format!("{n} coordinates, fully actuated (dQ/du has rank {n})")
         } else {
-            format!("{n} coordinates, underactuated (dQ/du has rank {} < {n})", self.actuated)
+            format!(
+                "{n} coordinates, underactuated (dQ/du has rank {} < {n})",
+                self.actuated
+            )
         }
     }
 
@@ -87,21 +91,34 @@ equations of motion (Euler-Lagrange): M(q) q'' + h(q, q') = Q(q, q', u)
         );
         for (i, row) in self.mass_matrix.iter().enumerate() {
             for (j, e) in row.iter().enumerate().skip(i) {
-                s.push_str(&format!("  M[{}][{}] = {e}
-", i + 1, j + 1));
+                s.push_str(&format!(
+                    "  M[{}][{}] = {e}
+",
+                    i + 1,
+                    j + 1
+                ));
             }
         }
         for (i, e) in self.h.iter().enumerate() {
-            s.push_str(&format!("  h[{}] = {e}
-", i + 1));
+            s.push_str(&format!(
+                "  h[{}] = {e}
+",
+                i + 1
+            ));
         }
         for (i, e) in self.forces.iter().enumerate() {
-            s.push_str(&format!("  Q[{}] = {e}
-", i + 1));
+            s.push_str(&format!(
+                "  Q[{}] = {e}
+",
+                i + 1
+            ));
         }
-        s.push_str(&format!("  det M = {}
+        s.push_str(&format!(
+            "  det M = {}
   q'' = M^-1 (Q - h): {}
-", self.det, self.inverse));
+",
+            self.det, self.inverse
+        ));
         s
     }
 

@@ -242,15 +242,29 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
 }
 
 /// Reads `[lagrangian]`: string entries, and `mass_matrix` as an array of rows of strings (each element an entry of its own, so errors point into it).
-fn lagrangian(src: &SourceMap, t: &Table, offset: usize, errs: &mut Vec<Diagnostic>) -> RawLagrangian {
-    let mut lag = RawLagrangian { offset, ..Default::default() };
+fn lagrangian(
+    src: &SourceMap,
+    t: &Table,
+    offset: usize,
+    errs: &mut Vec<Diagnostic>,
+) -> RawLagrangian {
+    let mut lag = RawLagrangian {
+        offset,
+        ..Default::default()
+    };
     let strings = entries(src, t, errs);
     for (key, item) in t.iter() {
         let off = key_offset(t, key);
         if !LAGRANGIAN.contains(&key) {
             errs.push(
-                src.error(off, Problem::UnknownKey { place: "[lagrangian] entry", key: key.to_string() })
-                    .with_note(format!("expected one of: {}", LAGRANGIAN.join(", "))),
+                src.error(
+                    off,
+                    Problem::UnknownKey {
+                        place: "[lagrangian] entry",
+                        key: key.to_string(),
+                    },
+                )
+                .with_note(format!("expected one of: {}", LAGRANGIAN.join(", "))),
             );
             continue;
         }
@@ -267,7 +281,10 @@ fn lagrangian(src: &SourceMap, t: &Table, offset: usize, errs: &mut Vec<Diagnost
                                 let span = v.span().unwrap_or(off..off);
                                 check_text(src, s, Some(span.clone()), errs);
                                 let raw = &src.text[span.clone()];
-                                let exact = raw.len() >= 2 && raw.starts_with('"') && !raw.starts_with("\"\"\"") && &raw[1..raw.len() - 1] == s;
+                                let exact = raw.len() >= 2
+                                    && raw.starts_with('"')
+                                    && !raw.starts_with("\"\"\"")
+                                    && &raw[1..raw.len() - 1] == s;
                                 Some(Entry {
                                     name: format!("mass_matrix[{i}][{j}]"),
                                     key_offset: span.start,
@@ -458,11 +475,10 @@ fn uncertainty(
     out: &mut Vec<UncertaintyEntry>,
 ) {
     for (name, item) in t.iter() {
-        let key_offset = t
-            .key(name)
-            .and_then(|k| k.span())
-            .map_or(0, |s| s.start);
-        let dist = item.as_table_like().filter(|d| d.contains_key("normal") || d.contains_key("uniform"));
+        let key_offset = t.key(name).and_then(|k| k.span()).map_or(0, |s| s.start);
+        let dist = item
+            .as_table_like()
+            .filter(|d| d.contains_key("normal") || d.contains_key("uniform"));
         if !initial && name == "initial" && dist.is_none() {
             if let Some(inner) = item.as_table_like() {
                 uncertainty(src, inner, true, errs, out);
@@ -489,19 +505,27 @@ fn uncertainty(
             })
         };
         let known = d.get("known").map(|k| k.as_bool());
-        let unknown_key = d.iter().any(|(k, _)| !["normal", "uniform", "known"].contains(&k));
+        let unknown_key = d
+            .iter()
+            .any(|(k, _)| !["normal", "uniform", "known"].contains(&k));
         let both = d.contains_key("normal") && d.contains_key("uniform");
-        let ab = if d.contains_key("normal") { pair("normal") } else { pair("uniform") };
+        let ab = if d.contains_key("normal") {
+            pair("normal")
+        } else {
+            pair("uniform")
+        };
         match (ab, known) {
-            (Some((a, b)), None | Some(Some(_))) if !both && !unknown_key => out.push(UncertaintyEntry {
-                name: name.to_string(),
-                key_offset,
-                initial,
-                normal: d.contains_key("normal"),
-                a,
-                b,
-                known: known.flatten().unwrap_or(false),
-            }),
+            (Some((a, b)), None | Some(Some(_))) if !both && !unknown_key => {
+                out.push(UncertaintyEntry {
+                    name: name.to_string(),
+                    key_offset,
+                    initial,
+                    normal: d.contains_key("normal"),
+                    a,
+                    b,
+                    known: known.flatten().unwrap_or(false),
+                })
+            }
             _ => errs.push(shape_error()),
         }
     }

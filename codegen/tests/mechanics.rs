@@ -138,11 +138,17 @@ fn euler_lagrange_residual(m: &Model, vals: &[f64]) -> f64 {
     let kinetic = |v: &[f64]| match (&mech.kinetic, &mech.mass_matrix) {
         (Some(t), _) => t.expr.eval(v),
         (None, Some(mm)) => (0..n)
-            .map(|i| (0..n).map(|j| 0.5 * mm[i][j].expr.eval(v) * v[qd[i].index()] * v[qd[j].index()]).sum::<f64>())
+            .map(|i| {
+                (0..n)
+                    .map(|j| 0.5 * mm[i][j].expr.eval(v) * v[qd[i].index()] * v[qd[j].index()])
+                    .sum::<f64>()
+            })
             .sum(),
         _ => unreachable!(),
     };
-    let value = |e: &Option<feedlin_codegen::model::Named>, v: &[f64]| e.as_ref().map_or(0.0, |e| e.expr.eval(v));
+    let value = |e: &Option<feedlin_codegen::model::Named>, v: &[f64]| {
+        e.as_ref().map_or(0.0, |e| e.expr.eval(v))
+    };
     let lagrangian = |v: &[f64]| kinetic(v) - value(&mech.potential, v);
     let partial = |f: &dyn Fn(&[f64]) -> f64, v: &[f64], k: usize, h: f64| {
         let (mut a, mut b) = (v.to_vec(), v.to_vec());
@@ -168,7 +174,12 @@ fn euler_lagrange_residual(m: &Model, vals: &[f64]) -> f64 {
         let dissipation = |v: &[f64]| value(&mech.dissipation, v);
         let dddq = partial(&dissipation, vals, qd[i].index(), 1e-5);
         let force = mech.forces[i].as_ref().map_or(0.0, |f| f.expr.eval(vals));
-        let scale = dpdt.abs().max(dldq.abs()).max(dddq.abs()).max(force.abs()).max(1.0);
+        let scale = dpdt
+            .abs()
+            .max(dldq.abs())
+            .max(dddq.abs())
+            .max(force.abs())
+            .max(1.0);
         worst = worst.max((dpdt - dldq + dddq - force).abs() / scale);
     }
     worst
@@ -179,7 +190,10 @@ fn derived_accelerations_satisfy_euler_lagrange_by_finite_differences_of_the_ene
     let cas = Cas::acquire().unwrap();
     let specs = [
         ("arm_lagrange.toml", read("models/arm_lagrange.toml")),
-        ("cart_double_pendulum.toml", read("models/cart_double_pendulum.toml")),
+        (
+            "cart_double_pendulum.toml",
+            read("models/cart_double_pendulum.toml"),
+        ),
         ("acrobot.toml", ACROBOT.to_string()),
         ("cart_pole_mass.toml", CART_POLE_MASS.to_string()),
         ("arm3_friction.toml", ARM3_FRICTION.to_string()),
@@ -187,11 +201,18 @@ fn derived_accelerations_satisfy_euler_lagrange_by_finite_differences_of_the_ene
     let mut next = rng(0x1A6_0019);
     for (name, text) in &specs {
         let m = equations_of_motion(name, text, &cas).unwrap_or_else(|e| panic!("{name}: {e}"));
-        assert_eq!(m.dynamics.len(), m.states.len(), "{name}: one row per state");
+        assert_eq!(
+            m.dynamics.len(),
+            m.states.len(),
+            "{name}: one row per state"
+        );
         for _ in 0..20 {
             let vals = random_values(&m, &mut next);
             let r = euler_lagrange_residual(&m, &vals);
-            assert!(r < 1e-6, "{name}: Euler-Lagrange residual {r:e} at {vals:?}");
+            assert!(
+                r < 1e-6,
+                "{name}: Euler-Lagrange residual {r:e} at {vals:?}"
+            );
         }
     }
 }
@@ -210,9 +231,16 @@ fn same_dynamics(a: &Model, b: &Model, what: &str) {
         }
         for (i, d) in a.dynamics.iter().enumerate() {
             let name = &a.syms[a.states[i].index()].name;
-            let j = b.states.iter().position(|k| &b.syms[k.index()].name == name).unwrap_or_else(|| panic!("{what}: no state {name}"));
+            let j = b
+                .states
+                .iter()
+                .position(|k| &b.syms[k.index()].name == name)
+                .unwrap_or_else(|| panic!("{what}: no state {name}"));
             let (x, y) = (d.expr.eval(&va), b.dynamics[j].expr.eval(&vb));
-            assert!((x - y).abs() <= 1e-12 * x.abs().max(y.abs()).max(1.0), "{what}: {name}' = {x} against {y}");
+            assert!(
+                (x - y).abs() <= 1e-12 * x.abs().max(y.abs()).max(1.0),
+                "{what}: {name}' = {x} against {y}"
+            );
         }
     }
 }
@@ -220,12 +248,17 @@ fn same_dynamics(a: &Model, b: &Model, what: &str) {
 #[test]
 fn energies_give_the_same_dynamics_as_the_hand_derived_models() {
     let cas = Cas::acquire().unwrap();
-    let lag = equations_of_motion("arm_lagrange.toml", &read("models/arm_lagrange.toml"), &cas).unwrap();
+    let lag =
+        equations_of_motion("arm_lagrange.toml", &read("models/arm_lagrange.toml"), &cas).unwrap();
     let hand = equations_of_motion("arm_servo.toml", &read("models/arm_servo.toml"), &cas).unwrap();
     same_dynamics(&lag, &hand, "arm_lagrange against arm_servo");
     let mass = equations_of_motion("cart_pole_mass.toml", CART_POLE_MASS, &cas).unwrap();
     let hand = equations_of_motion("cart_pole.toml", &read("models/cart_pole.toml"), &cas).unwrap();
-    same_dynamics(&mass, &hand, "cart-pole from its mass matrix against models/cart_pole.toml");
+    same_dynamics(
+        &mass,
+        &hand,
+        "cart-pole from its mass matrix against models/cart_pole.toml",
+    );
 }
 
 #[test]
@@ -238,10 +271,25 @@ fn unseen_mechanics_specs_build_and_report_their_mass_matrix_and_degrees() {
     ] {
         let g = generate(name, text, &cas).unwrap_or_else(|e| panic!("{name}: {e}"));
         let j = g.report.json();
-        assert_eq!(j["plant"]["relative_degrees"], serde_json::json!(degrees), "{name}");
-        let mm = j["mechanics"]["mass_matrix"].as_array().expect("mass matrix in the report");
+        assert_eq!(
+            j["plant"]["relative_degrees"],
+            serde_json::json!(degrees),
+            "{name}"
+        );
+        let mm = j["mechanics"]["mass_matrix"]
+            .as_array()
+            .expect("mass matrix in the report");
         let coordinates = j["mechanics"]["coordinates"].as_array().unwrap().len();
-        assert!(mm.len() == coordinates && mm.iter().all(|r| r.as_array().unwrap().len() == coordinates), "{name}: M is n x n");
-        assert!(g.report.text().contains("M[1][1] = "), "{name}: text report shows M");
+        assert!(
+            mm.len() == coordinates
+                && mm
+                    .iter()
+                    .all(|r| r.as_array().unwrap().len() == coordinates),
+            "{name}: M is n x n"
+        );
+        assert!(
+            g.report.text().contains("M[1][1] = "),
+            "{name}: text report shows M"
+        );
     }
 }
