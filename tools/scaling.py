@@ -7,6 +7,8 @@ classical law's full_b_beta (`feedlin-codegen report --json`), and ns per `full_
 scratch crate whose only dependency is nalgebra). Prints a Markdown table and the fitted log-log exponents, writes an SVG plot.
 
 Usage: python3 tools/scaling.py OUT.svg [N ...]     (needs cargo; run from the repository root)
+       python3 tools/scaling.py --arm OUT.svg [N ...] the planar n-link arm from its energies (tools/nlink_arm.py, issue 19): generator
+                                                     time, b_beta operations and ns per plant `law` call
 The specs and the scratch crate live in a temporary directory; nothing is added to models/.
 """
 
@@ -43,6 +45,25 @@ def spec(n):
     return "\n".join(out) + "\n"
 
 
+# The family measured: (spec of n, function timed, its call, operation count read, x-axis label).
+ARM = "--arm" in sys.argv
+
+
+def family(n):
+    if ARM:
+        sys.path.insert(0, str(ROOT / "tools"))
+        import nlink_arm
+        # SCALING_INVERSE=explicit|implicit forces how q'' is formed (default: the generator's choice), to measure both ways.
+        return nlink_arm.spec(n, os.environ.get("SCALING_INVERSE"))
+    return spec(n)
+
+
+TIMED = "law" if ARM else "full_law"
+CALL = "md::law(black_box(x), &p, v)" if ARM else "md::full_law(black_box(x), xa, &p, v)"
+OPS = "b_beta" if ARM else "full_b_beta"
+XLABEL = "n (links; 2n states, n torques), log scale" if ARM else "n (pendula; 2n plant states, n inputs, n actuators), log scale"
+
+
 def codegen(*args):
     return subprocess.run(["cargo", "run", "--quiet", "--release", "-p", "feedlin-codegen", "--", *args],
                           cwd=ROOT, check=True, capture_output=True, text=True)
@@ -76,7 +97,7 @@ def scratch_crate(tmp, names):
         let mut rounds = vec![];
         for _ in 0..41 {{
             let t = Instant::now();
-            for (x, xa, v) in &states {{ let _ = black_box(md::full_law(black_box(x), xa, &p, v)); }}
+            for (x, xa, v) in &states {{ let _ = (black_box(xa), black_box({CALL})); }}
             rounds.push(t.elapsed().as_nanos() as f64 / states.len() as f64);
         }}
         rounds.sort_by(f64::total_cmp);
@@ -110,7 +131,7 @@ def svg(path, ns, series):
            f'<rect width="{w}" height="{h}" fill="white"/>',
            f'<line x1="{m}" y1="{h - m}" x2="{w - m}" y2="{h - m}" stroke="black"/>',
            f'<line x1="{m}" y1="{m}" x2="{m}" y2="{h - m}" stroke="black"/>',
-           f'<text x="{w / 2}" y="{h - 20}" text-anchor="middle">n (pendula; 2n plant states, n inputs, n actuators), log scale</text>',
+           f'<text x="{w / 2}" y="{h - 20}" text-anchor="middle">{XLABEL}</text>',
            f'<text x="16" y="{h / 2}" transform="rotate(-90 16 {h / 2})" text-anchor="middle">relative to n = {ns[0]}, log scale</text>']
     for n in ns:
         out.append(f'<text x="{px(n)}" y="{h - m + 16}" text-anchor="middle">{n}</text>')
@@ -128,8 +149,9 @@ def svg(path, ns, series):
 
 
 def main():
-    out_svg = sys.argv[1]
-    ns = [int(a) for a in sys.argv[2:]] or [2, 4, 8, 16, 32]
+    args = [a for a in sys.argv[1:] if a != "--arm"]
+    out_svg = args[0]
+    ns = [int(a) for a in args[1:]] or ([2, 3, 4, 6, 8] if ARM else [2, 4, 8, 16, 32])
     exe = generator_binary()
     tmp = Path(tempfile.mkdtemp(prefix="feedlin-scaling-"))
     try:
@@ -137,7 +159,7 @@ def main():
         gen_ms, ops = [], []
         for n in ns:
             f = tmp / f"chain{n}.toml"
-            f.write_text(spec(n))
+            f.write_text(family(n))
             best = math.inf
             for _ in range(3):
                 t = time.perf_counter()
@@ -145,7 +167,7 @@ def main():
                 best = min(best, time.perf_counter() - t)
             gen_ms.append(best * 1e3)
             rep = json.loads(subprocess.run([exe, "report", str(f), "--json"], check=True, capture_output=True, text=True).stdout)
-            ops.append(next(o["after"] for o in rep["operation_counts"] if o["function"] == "full_b_beta"))
+            ops.append(next(o["after"] for o in rep["operation_counts"] if o["function"] == OPS))
         names = [f"chain{n}" for n in ns]
         crate = scratch_crate(tmp, names)
         env = dict(os.environ)
@@ -155,11 +177,11 @@ def main():
         target = Path(env.get("CARGO_TARGET_DIR", crate / "target"))
         run = subprocess.run([target / "release" / "scratch"], check=True, capture_output=True, text=True).stdout
         law_ns = [float(line.split()[1]) for line in run.strip().splitlines()]
-        print("| n | plant states | generate ms | full_b_beta ops | full_law ns |")
+        print(f"| n | plant states | generate ms | {OPS} ops | {TIMED} ns |")
         print("|---|---|---|---|---|")
         for n, g, o, l in zip(ns, gen_ms, ops, law_ns):
             print(f"| {n} | {2 * n} | {g:.0f} | {o} | {l:.0f} |")
-        series = [("generator time", gen_ms, fit(ns, gen_ms)), ("full_b_beta ops", ops, fit(ns, ops)), ("full_law ns", law_ns, fit(ns, law_ns))]
+        series = [("generator time", gen_ms, fit(ns, gen_ms)), (f"{OPS} ops", ops, fit(ns, ops)), (f"{TIMED} ns", law_ns, fit(ns, law_ns))]
         for name, _, e in series:
             print(f"fitted exponent ({name} ~ n^k): k = {e:.2f}")
         print(f"(scratch crate with all {len(ns)} modules compiled in {build_s:.1f} s)")

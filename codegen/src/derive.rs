@@ -73,6 +73,45 @@ impl Fl {
     }
 }
 
+/// dW/dq_k = -W (dM/dq_k) W and d det M / dq_k = det M tr(W dM/dq_k) for every coordinate q_k, as atoms over W's symbols.
+fn implicit_rates(
+    cas: &Cas,
+    inv: &crate::implicit::InverseMass,
+) -> Vec<(SymId, Vec<(SymId, Sym)>)> {
+    let atoms: Vec<Vec<Option<Sym>>> = inv
+        .mass
+        .iter()
+        .map(|r| r.iter().map(|e| cas.atom(e).ok()).collect())
+        .collect();
+    inv.coordinates
+        .iter()
+        .map(|&k| {
+            let dm: Vec<Vec<Expr>> = atoms
+                .iter()
+                .map(|r| {
+                    r.iter()
+                        .map(|a| {
+                            a.as_ref()
+                                .and_then(|a| cas.expr(&cas.derivative(a, k)).ok())
+                                .unwrap_or(Expr::int(0))
+                        })
+                        .collect()
+                })
+                .collect();
+            let mut rates: Vec<(SymId, Sym)> = inv
+                .symbols
+                .iter()
+                .zip(inv.rates(&dm))
+                .filter_map(|(&w, e)| Some((w, cas.atom(&e).ok()?)))
+                .collect();
+            if let Ok(a) = cas.atom(&inv.det_rate(&dm)) {
+                rates.push((inv.det, a));
+            }
+            (k, rates)
+        })
+        .collect()
+}
+
 /// For a square mechanics model (as many outputs and inputs as coordinates) whose outputs depend on coordinates and parameters only:
 /// relative degree 1 per output as the "pieces" marker of [`linearise`], which then skips the determinant when every degree is 2.
 fn mechanics_det_pieces(m: &Model) -> Option<Vec<usize>> {
@@ -109,7 +148,21 @@ fn mechanics_det(c: &Ctx, m: &Model, h: &[Term]) -> Result<Det, Problem> {
         .iter()
         .map(|r| r.iter().map(|e| c.term_of(e)).collect())
         .collect::<Result<_, _>>()?;
-    let (dj, db, dm) = (c.det(&j)?, c.det(&b)?, c.det(&mass)?);
+    let (dj, db) = (c.det(&j)?, c.det(&b)?);
+    // An implicit M^-1 has det M as a symbol of its own (positive); factoring the symbolic determinant is what it avoids.
+    let dm = match &m.implicit {
+        Some(inv) => Det {
+            expr: Expr::Sym(inv.det),
+            coefficient: 1.0,
+            factors: vec![Factor {
+                expr: Expr::Sym(inv.det),
+                exponent: 1,
+                depends_on_state: true,
+                scale: c.typical_size(&Expr::Sym(inv.det)),
+            }],
+        },
+        None => c.det(&mass)?,
+    };
     let quotient = c.cas.atom(&Expr::Div(
         Box::new(Expr::Mul(vec![dj.expr.clone(), db.expr.clone()])),
         Box::new(dm.expr.clone()),
@@ -186,6 +239,8 @@ pub struct Ctx<'a> {
     pub cas: &'a Cas,
     pub syms: Vec<Symbol>,
     points: Vec<Vec<f64>>,
+    /// For an implicit M^-1 ([`crate::implicit`]): per coordinate, the derivative of each of W's symbols (and det M's) along it.
+    implicit_rates: Vec<(SymId, Vec<(SymId, Sym)>)>,
 }
 
 impl<'a> Ctx<'a> {
@@ -206,7 +261,28 @@ impl<'a> Ctx<'a> {
                     .collect()
             })
             .collect();
-        Ctx { cas, syms, points }
+        let implicit_rates =
+            crate::implicit::current().map_or(vec![], |inv| implicit_rates(cas, &inv));
+        Ctx {
+            cas,
+            syms,
+            points,
+            implicit_rates,
+        }
+    }
+
+    /// The total derivative d a / d symbol k: with an implicit M^-1, W's dependence on the coordinates by the chain rule.
+    fn d(&self, a: &Sym, k: SymId) -> Sym {
+        let mut r = self.cas.derivative(a, k);
+        if let Some((_, rates)) = self.implicit_rates.iter().find(|(q, _)| *q == k) {
+            for (w, rate) in rates {
+                let p = self.cas.derivative(a, *w);
+                if !p.is_zero() {
+                    r += p * rate;
+                }
+            }
+        }
+        r
     }
 
     fn term(&self, atom: Sym) -> Result<Term, Problem> {
@@ -288,7 +364,7 @@ impl<'a> Ctx<'a> {
     fn prune(&self, t: &Term, candidates: &[SymId]) -> Option<Term> {
         let mut unused = vec![];
         for &k in candidates {
-            let d = self.term(self.cas.derivative(&t.atom, k)).ok()?;
+            let d = self.term(self.d(&t.atom, k)).ok()?;
             // Undecided is not unused.
             if matches!(self.is_zero(&d), Ok(true)) {
                 unused.push(k);
@@ -326,7 +402,7 @@ impl<'a> Ctx<'a> {
             if fk.atom.is_zero() {
                 continue;
             }
-            let d = self.cas.derivative(&t.atom, *k);
+            let d = self.d(&t.atom, *k);
             if d.is_zero() {
                 continue;
             }
@@ -336,7 +412,7 @@ impl<'a> Ctx<'a> {
     }
 
     fn diff(&self, t: &Term, k: SymId) -> Result<Term, Problem> {
-        self.term(self.cas.derivative(&t.atom, k))
+        self.term(self.d(&t.atom, k))
     }
 
     /// Substitutes symbols by atoms.
@@ -506,6 +582,8 @@ pub fn never_zero(e: &Expr) -> bool {
         match e {
             Expr::Num(v, _) => *v > 0.0,
             Expr::Call(Func::Exp | Func::Cosh, _) => true,
+            // det M of an implicit mechanics model: M is positive definite.
+            Expr::Sym(k) => crate::implicit::current().is_some_and(|inv| inv.is_det(*k)),
             Expr::Mul(ts) => ts.iter().all(positive),
             Expr::Add(ts) => ts.iter().all(nonnegative) && ts.iter().any(positive),
             _ => false,
@@ -797,20 +875,27 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
         .map(|&k| c.term_of(&Expr::Sym(k)))
         .collect::<Result<_, _>>()
         .map_err(|e| fail(0, e))?;
+    // The emitted b_dot and beta_dot are forward mode on the DAG of b and beta (crate::chain::directional); these symbolic ones serve the
+    // documentation and the "before" operation counts only. With an implicit M^-1 they would be the largest expressions of the
+    // derivation (every W differentiated by the chain rule), so they are left as zero there and the documentation says so.
+    let symbolic_rates = m.implicit.is_none();
+    let lie_or_zero = |t: &Term| {
+        if symbolic_rates {
+            c.lie(t, &m.states, &xdot_terms)
+        } else {
+            Ok(c.zero_term())
+        }
+    };
     let b_dot = plant
         .b
         .iter()
-        .map(|bi| c.lie(bi, &m.states, &xdot_terms))
+        .map(lie_or_zero)
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| fail(out_off, e))?;
     let beta_dot = plant
         .beta
         .iter()
-        .map(|row| {
-            row.iter()
-                .map(|bij| c.lie(bij, &m.states, &xdot_terms))
-                .collect::<Result<Vec<_>, _>>()
-        })
+        .map(|row| row.iter().map(lie_or_zero).collect::<Result<Vec<_>, _>>())
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| fail(out_off, e))?;
     let mut warnings = vec![];

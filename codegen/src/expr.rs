@@ -161,7 +161,10 @@ impl Expr {
     pub fn eval_scaled(&self, vals: &[f64]) -> (f64, f64) {
         match self {
             Expr::Num(v, _) => (*v, v.abs()),
-            Expr::Sym(k) => (vals[*k], vals[*k].abs()),
+            Expr::Sym(k) => match crate::implicit::value(*k, vals) {
+                Some(v) => (v, v.abs()),
+                None => (vals[*k], vals[*k].abs()),
+            },
             Expr::Add(ts) => ts.iter().fold((0.0, 0.0), |(v, s), t| {
                 let (tv, ts) = t.eval_scaled(vals);
                 (v + tv, s + ts)
@@ -198,7 +201,9 @@ impl Expr {
     pub fn eval_tangent(&self, vals: &[f64], dvals: &[f64]) -> (f64, f64) {
         match self {
             Expr::Num(v, _) => (*v, 0.0),
-            Expr::Sym(k) => (vals[*k], dvals[*k]),
+            Expr::Sym(k) => {
+                crate::implicit::tangent(*k, vals, dvals).unwrap_or((vals[*k], dvals[*k]))
+            }
             Expr::Add(ts) => ts.iter().fold((0.0, 0.0), |(v, d), t| {
                 let (tv, td) = t.eval_tangent(vals, dvals);
                 (v + tv, d + td)

@@ -34,6 +34,7 @@ pub mod error;
 pub mod expr;
 pub mod extend;
 pub mod ident;
+pub mod implicit;
 pub mod lower;
 pub mod lu;
 pub mod mechanics;
@@ -99,6 +100,8 @@ pub fn generate_with(
     let model = stage.derive("deriving the equations of motion", || {
         mechanics::equations(cas, model)
     })?;
+    // W = M^-1 of an implicit mechanics model means what it stands for in every stage below, until this guard drops.
+    let _inverse_mass = implicit::install(model.implicit.clone());
     // A plant whose beta is singular everywhere (or a spec with [extension]) is extended first; the extended model is an ordinary model.
     let (model, extension, ext_warnings) =
         stage.derive("extending the plant", || extend::apply(cas, model, &raw))?;
@@ -160,6 +163,7 @@ pub fn generate_c(
     let model = stage.derive("deriving the equations of motion", || {
         mechanics::equations(cas, model)
     })?;
+    let _inverse_mass = implicit::install(model.implicit.clone());
     let (model, _, _) = stage.derive("extending the plant", || extend::apply(cas, model, &raw))?;
     let d = stage.derive("deriving the laws", || derive::derive(cas, &model))?;
     let plan = plan::plan(&model, &d);

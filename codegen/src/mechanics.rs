@@ -174,7 +174,35 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Model, Failure> {
             w.expr(&r)
         })
         .collect::<Result<_, _>>()?;
-    let (rows, det) = solve_explicit(&w, &mass, &rhs)?;
+    let implicit = mech.implicit.unwrap_or(n > EXPLICIT_MAX);
+    let (rows, det, inverse) = if implicit {
+        let inv = implicit_inverse(&mut m, &mass, q);
+        let rows = (0..n)
+            .map(|i| {
+                let terms: Vec<Expr> = rhs
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, r)| !r.is_zero_literal())
+                    .map(|(j, r)| Expr::Mul(vec![Expr::Sym(inv.symbol(i, j)), r.clone()]))
+                    .collect();
+                if terms.is_empty() {
+                    Expr::int(0)
+                } else {
+                    Expr::Add(terms)
+                }
+            })
+            .collect();
+        let det = Expr::Sym(inv.det);
+        m.implicit = Some(inv);
+        (rows, det, "implicit: M(q) evaluated and factored M = L D L^T in straight-line code, W = M^-1 from the factors, q'' = W (Q - h); derivatives by dW/dq = -W (dM/dq) W")
+    } else {
+        let (rows, det) = solve_explicit(&w, &mass, &rhs)?;
+        (
+            rows,
+            det,
+            "explicit: adjugate over det M, one common denominator",
+        )
+    };
     for (i, row) in rows.into_iter().enumerate() {
         let name = m.syms[qd[i]].name.clone();
         m.dynamics.push(Named {
@@ -192,10 +220,58 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Model, Failure> {
             forces,
             det,
             actuated,
-            inverse: "explicit: adjugate over det M, one common denominator",
+            inverse,
         });
     }
     Ok(m)
+}
+
+/// Most coordinates for which q'' is formed with the explicit adjugate by default (`inverse = "auto"`): the sizes measured in the
+/// README ("Mechanical plants") make the implicit form the smaller one from four coordinates on.
+pub const EXPLICIT_MAX: usize = 3;
+
+/// W = M^-1 as symbols of the model (one per entry a <= b, and det M), appended to its symbol table.
+fn implicit_inverse(
+    m: &mut Model,
+    mass: &[Vec<Expr>],
+    q: &[SymId],
+) -> crate::implicit::InverseMass {
+    let n = mass.len();
+    let mut symbols = vec![];
+    let mut pairs = vec![];
+    let add = |m: &mut Model, name: String, desc: String| {
+        let k = SymId::new(m.syms.len());
+        m.syms.push(crate::model::Symbol {
+            name,
+            kind: Kind::Implicit,
+            desc,
+            default: 0.0,
+            line: 0,
+        });
+        k
+    };
+    for a in 0..n {
+        for b in a..n {
+            symbols.push(add(
+                m,
+                format!("Minv_{}_{}", a + 1, b + 1),
+                format!("entry ({}, {}) of M(q)^-1", a + 1, b + 1),
+            ));
+            pairs.push((a, b));
+        }
+    }
+    let det = add(
+        m,
+        "det_M".to_string(),
+        "det M(q) (positive: M is positive definite)".to_string(),
+    );
+    crate::implicit::InverseMass {
+        mass: mass.to_vec(),
+        symbols,
+        pairs,
+        coordinates: q.to_vec(),
+        det,
+    }
 }
 
 /// M from `mass_matrix` (checked symmetric and free of velocities) or as d2T/dq'2 of `kinetic` (checked to be a quadratic form).

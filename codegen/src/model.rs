@@ -17,6 +17,8 @@ pub enum Kind {
     ActDef,
     /// The time derivative of a plant state along which b' and beta' are taken (not in the spec: see [`Model::with_state_rates`]).
     StateRate,
+    /// An entry of a mechanics model's implicit M(q)^-1 (not in the spec: see [`crate::implicit`]); a function of coordinates and parameters.
+    Implicit,
 }
 
 impl Kind {
@@ -30,6 +32,7 @@ impl Kind {
             Kind::Def => "definition",
             Kind::ActDef => "actuator definition",
             Kind::StateRate => "state rate",
+            Kind::Implicit => "entry of the inverse mass matrix",
         }
     }
 }
@@ -109,6 +112,8 @@ pub struct Model {
     pub uncertainty: Vec<Dispersion>,
     /// A mechanics spec's energies and forces ([`crate::mechanics`] turns them into the velocity rows of `dynamics`).
     pub mechanics: Option<Mechanics>,
+    /// The implicit M^-1 the velocity rows are written with, when the mechanics stage chose it.
+    pub implicit: Option<crate::implicit::InverseMass>,
 }
 
 /// The mechanics part of a spec: `[coordinates]`, `[velocities]`, `[lagrangian]`, `[forces]`, validated.
@@ -127,6 +132,8 @@ pub struct Mechanics {
     pub forces: Vec<Option<Named>>,
     /// Offset of the `[lagrangian]` header.
     pub offset: usize,
+    /// `inverse = "explicit"` (Some(false)), `"implicit"` (Some(true)) or `"auto"`/absent (None: [`crate::mechanics`] chooses).
+    pub implicit: Option<bool>,
     /// The equations of motion once derived.
     pub equations: Option<crate::mechanics::Equations>,
 }
@@ -784,6 +791,7 @@ pub fn build(
         scenario,
         uncertainty,
         mechanics,
+        implicit: None,
     })
 }
 
@@ -1040,7 +1048,24 @@ impl Builder<'_> {
                 ),
             }
         }
+        let implicit = match lag.inverse.as_ref().map(|e| (&e.value, e.key_offset)) {
+            None => None,
+            Some((Value::Str(s), _)) if s == "auto" => None,
+            Some((Value::Str(s), _)) if s == "explicit" => Some(false),
+            Some((Value::Str(s), _)) if s == "implicit" => Some(true),
+            Some((_, off)) => {
+                self.errs.push(self.src.error(
+                    off,
+                    Problem::WrongType {
+                        entry: "inverse".to_string(),
+                        expected: "one of \"auto\", \"explicit\", \"implicit\"",
+                    },
+                ));
+                None
+            }
+        };
         (self.errs.len() == before).then(|| Mechanics {
+            implicit,
             coordinates: coords.to_vec(),
             velocities: states[n..].to_vec(),
             kinetic,

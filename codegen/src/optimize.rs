@@ -40,6 +40,8 @@ pub struct Dag {
     pub invariant_syms: Vec<bool>,
     /// Per node: depends only on constants and invariant symbols.
     invariant: Vec<bool>,
+    /// The entries of M^-1 (row-major) once a symbol of the implicit inverse mass matrix was lowered ([`crate::implicit`]).
+    inverse_mass: Option<Vec<Id>>,
 }
 
 fn mix(a: u64, b: u64) -> u64 {
@@ -280,10 +282,97 @@ impl Dag {
     }
 
     /// Adds an expression; `sym` maps symbol numbers to the node standing for them.
+    /// M^-1 in straight-line code, once per DAG: M = L D L^T (unit lower L, no square roots), X = L^-1, W_ab = sum_k X_ka X_kb / d_k;
+    /// row-major, followed by det M = prod d_k.
+    fn inverse_mass(&mut self, inv: &crate::implicit::InverseMass) -> Vec<Id> {
+        if let Some(w) = &self.inverse_mass {
+            return w.clone();
+        }
+        let n = inv.mass.len();
+        let m: Vec<Vec<Id>> = inv
+            .mass
+            .iter()
+            .map(|r| r.iter().map(|e| self.add_expr(e)).collect())
+            .collect();
+        let mut l = vec![vec![None::<Id>; n]; n];
+        let mut d = Vec::with_capacity(n);
+        let mut recip = Vec::with_capacity(n);
+        let one = self.num(1.0);
+        for j in 0..n {
+            // d_j = M_jj - sum_k L_jk^2 d_k
+            let mut terms = vec![m[j][j]];
+            for k in 0..j {
+                if let Some(ljk) = l[j][k] {
+                    let t = self.mul(vec![ljk, ljk, d[k]]);
+                    terms.push(self.neg(t));
+                }
+            }
+            let dj = self.add(terms);
+            d.push(dj);
+            recip.push(self.div(one, dj));
+            for i in j + 1..n {
+                let mut terms = vec![m[i][j]];
+                for k in 0..j {
+                    if let (Some(lik), Some(ljk)) = (l[i][k], l[j][k]) {
+                        let t = self.mul(vec![lik, ljk, d[k]]);
+                        terms.push(self.neg(t));
+                    }
+                }
+                let s = self.add(terms);
+                l[i][j] = (self.constant(s) != Some(0.0)).then(|| self.mul(vec![s, recip[j]]));
+            }
+        }
+        // X = L^-1: unit lower triangular, X_ij = -sum_{k=j}^{i-1} L_ik X_kj.
+        let mut x = vec![vec![None::<Id>; n]; n];
+        for i in 0..n {
+            x[i][i] = Some(one);
+            for j in 0..i {
+                let mut terms = vec![];
+                for k in j..i {
+                    if let (Some(lik), Some(xkj)) = (l[i][k], x[k][j]) {
+                        let t = self.mul(vec![lik, xkj]);
+                        terms.push(self.neg(t));
+                    }
+                }
+                x[i][j] = (!terms.is_empty()).then(|| self.add(terms));
+            }
+        }
+        let mut w = vec![one; n * n];
+        for a in 0..n {
+            for b in a..n {
+                let mut terms = vec![];
+                for k in b..n {
+                    if let (Some(xka), Some(xkb)) = (x[k][a], x[k][b]) {
+                        terms.push(self.mul(vec![xka, xkb, recip[k]]));
+                    }
+                }
+                let e = self.add(terms);
+                w[a * n + b] = e;
+                w[b * n + a] = e;
+            }
+        }
+        // det M = prod d_j, after W's entries.
+        let det = self.mul(d.clone());
+        w.push(det);
+        self.inverse_mass = Some(w.clone());
+        w
+    }
+
     pub fn add_expr(&mut self, e: &Expr) -> Id {
         match e {
             Expr::Num(v, _) => self.num(*v),
-            Expr::Sym(k) => self.intern(Node::Var(*k)),
+            Expr::Sym(k) => match crate::implicit::current() {
+                Some(inv) if inv.is_det(*k) => {
+                    let n = inv.mass.len();
+                    self.inverse_mass(&inv)[n * n]
+                }
+                Some(inv) if inv.entry(*k).is_some() => {
+                    let (a, b) = inv.entry(*k).expect("checked");
+                    let n = inv.mass.len();
+                    self.inverse_mass(&inv)[a * n + b]
+                }
+                _ => self.intern(Node::Var(*k)),
+            },
             Expr::Add(ts) => {
                 let ids = ts.iter().map(|t| self.add_expr(t)).collect();
                 self.add(ids)

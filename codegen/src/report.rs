@@ -60,7 +60,12 @@ impl MechanicsReport {
             mass_matrix: eq.mass.iter().map(|r| r.iter().map(p).collect()).collect(),
             h: eq.h.iter().map(p).collect(),
             forces: eq.forces.iter().map(p).collect(),
-            det: p(&eq.det),
+            det: if m.implicit.is_some() {
+                "product of the L D L^T pivots, evaluated (positive: M is positive definite)"
+                    .to_string()
+            } else {
+                p(&eq.det)
+            },
             actuated: eq.actuated,
             inverse: eq.inverse.to_string(),
         })

@@ -65,6 +65,8 @@ pub struct RawLagrangian {
     pub mass_matrix: Option<(Vec<Vec<Entry>>, usize)>,
     pub potential: Option<Entry>,
     pub dissipation: Option<Entry>,
+    /// `inverse = "auto" | "explicit" | "implicit"`: how q'' = M^-1 (Q - h) is formed.
+    pub inverse: Option<Entry>,
 }
 
 /// One entry of `[uncertainty]`: `NAME = { normal = [a, b] }` or `{ uniform = [a, b] }`, optionally `known = true`;
@@ -141,7 +143,13 @@ const TOP: &[&str] = &[
     "lagrangian",
     "forces",
 ];
-const LAGRANGIAN: &[&str] = &["kinetic", "mass_matrix", "potential", "dissipation"];
+const LAGRANGIAN: &[&str] = &[
+    "kinetic",
+    "mass_matrix",
+    "potential",
+    "dissipation",
+    "inverse",
+];
 const SCENARIO: &[&str] = &["initial", "reference", "trim", "crossover", "t_end"];
 const ACT: &[&str] = &[
     "states",
@@ -310,6 +318,7 @@ fn lagrangian(
             Some(e) if matches!(e.value, Value::Str(_)) => match key {
                 "kinetic" => lag.kinetic = Some(e),
                 "potential" => lag.potential = Some(e),
+                "inverse" => lag.inverse = Some(e),
                 _ => lag.dissipation = Some(e),
             },
             _ => errs.push(src.error(off, wrong_type(key, "a string (an expression)"))),

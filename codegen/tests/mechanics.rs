@@ -116,6 +116,15 @@ y2 = "q2"
 y3 = "q3"
 "#;
 
+/// The spec with `inverse = "implicit"` under [lagrangian].
+fn implicit(text: &str) -> String {
+    text.replacen(
+        "[lagrangian]\n",
+        "[lagrangian]\ninverse = \"implicit\"\n",
+        1,
+    )
+}
+
 fn rng(seed: u64) -> impl FnMut() -> f64 {
     let mut r = feedlin_model::Rng(seed);
     move || 2.0 * r.uniform() - 1.0
@@ -197,10 +206,27 @@ fn derived_accelerations_satisfy_euler_lagrange_by_finite_differences_of_the_ene
         ("acrobot.toml", ACROBOT.to_string()),
         ("cart_pole_mass.toml", CART_POLE_MASS.to_string()),
         ("arm3_friction.toml", ARM3_FRICTION.to_string()),
+        (
+            "arm3_friction_bundled.toml",
+            read("models/arm3_friction.toml"),
+        ),
+        // The implicit M^-1 (W's symbols evaluated from M at the point) for the underactuated and the mass-matrix specs too.
+        (
+            "cart_double_pendulum_implicit.toml",
+            implicit(&read("models/cart_double_pendulum.toml")),
+        ),
+        ("cart_pole_mass_implicit.toml", implicit(CART_POLE_MASS)),
+        ("acrobot_implicit.toml", implicit(ACROBOT)),
     ];
     let mut next = rng(0x1A6_0019);
     for (name, text) in &specs {
         let m = equations_of_motion(name, text, &cas).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let _w = feedlin_codegen::implicit::install(m.implicit.clone());
+        assert_eq!(
+            m.implicit.is_some(),
+            name.contains("implicit") || name.contains("bundled"),
+            "{name}: the inverse asked for"
+        );
         assert_eq!(
             m.dynamics.len(),
             m.states.len(),
@@ -259,6 +285,13 @@ fn energies_give_the_same_dynamics_as_the_hand_derived_models() {
         &hand,
         "cart-pole from its mass matrix against models/cart_pole.toml",
     );
+    let inv = equations_of_motion("cart_pole_mass.toml", &implicit(CART_POLE_MASS), &cas).unwrap();
+    let _w = feedlin_codegen::implicit::install(inv.implicit.clone());
+    same_dynamics(
+        &inv,
+        &hand,
+        "cart-pole with an implicit M^-1 against models/cart_pole.toml",
+    );
 }
 
 #[test]
@@ -268,6 +301,7 @@ fn unseen_mechanics_specs_build_and_report_their_mass_matrix_and_degrees() {
         ("acrobot.toml", ACROBOT, vec![2]),
         ("cart_pole_mass.toml", CART_POLE_MASS, vec![2]),
         ("arm3_friction.toml", ARM3_FRICTION, vec![2, 2, 2]),
+        ("acrobot_implicit.toml", &implicit(ACROBOT), vec![2]),
     ] {
         let g = generate(name, text, &cas).unwrap_or_else(|e| panic!("{name}: {e}"));
         let j = g.report.json();
