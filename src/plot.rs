@@ -696,3 +696,194 @@ mod tests {
         );
     }
 }
+
+/// One histogram panel of a campaign figure: the values of one metric over the runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Histogram {
+    pub title: String,
+    /// X axis description, with unit.
+    pub x_label: String,
+    pub values: Vec<f64>,
+    /// Number of bins (at least 1).
+    pub bins: usize,
+}
+
+/// Writes histograms side by side (one row of panels) into `path`; a panel without values says so.
+pub fn plot_histograms(path: &Path, title: &str, panels: &[Histogram]) -> Result<(), PlotError> {
+    if panels.is_empty() {
+        return Err(PlotError::Shape("no panels".into()));
+    }
+    for p in panels {
+        if p.values.iter().any(|v| !v.is_finite()) {
+            return Err(PlotError::NonFinite(format!("histogram '{}'", p.title)));
+        }
+    }
+    with_backend!(path, (WIDTH, 420), |root| draw_histograms(
+        root, title, panels
+    ))
+}
+
+fn draw_histograms<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    panels: &[Histogram],
+) -> Result<(), PlotError> {
+    root.fill(&WHITE).map_err(draw_err)?;
+    let body = root.titled(title, ("sans-serif", 22)).map_err(draw_err)?;
+    let areas = body.split_evenly((1, panels.len()));
+    for (area, p) in areas.iter().zip(panels) {
+        let (lo, hi) = p
+            .values
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| {
+                (a.min(*v), b.max(*v))
+            });
+        let (lo, hi) = if lo > hi {
+            (0.0, 1.0)
+        } else if hi > lo {
+            (lo, hi)
+        } else {
+            padded(lo, hi)
+        };
+        let bins = p.bins.max(1);
+        let width = (hi - lo) / bins as f64;
+        let mut counts = vec![0usize; bins];
+        for v in &p.values {
+            let k = (((v - lo) / width).floor() as usize).min(bins - 1);
+            counts[k] += 1;
+        }
+        let top = counts.iter().copied().max().unwrap_or(0).max(1) as f64 * 1.08;
+        let caption = if p.values.is_empty() {
+            format!("{} (no values)", p.title)
+        } else {
+            format!("{} ({} runs)", p.title, p.values.len())
+        };
+        let mut chart = ChartBuilder::on(area)
+            .caption(caption, ("sans-serif", 16))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(lo..hi, 0.0..top)
+            .map_err(draw_err)?;
+        chart
+            .configure_mesh()
+            .label_style(("sans-serif", 12))
+            .axis_desc_style(("sans-serif", 14))
+            .x_desc(p.x_label.as_str())
+            .y_desc("runs")
+            .draw()
+            .map_err(draw_err)?;
+        let fill = RGBColor(59, 82, 139).mix(0.75).filled();
+        chart
+            .draw_series(counts.iter().enumerate().map(|(k, &c)| {
+                let x0 = lo + k as f64 * width;
+                Rectangle::new([(x0, 0.0), (x0 + width, c as f64)], fill)
+            }))
+            .map_err(draw_err)?;
+    }
+    root.present().map_err(draw_err)
+}
+
+/// One scatter panel: named groups of points, each group with its own colour (group 0 green, 1 red, then the palette).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scatter {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub groups: Vec<(String, Vec<(f64, f64)>)>,
+}
+
+/// Writes scatter panels in a grid of two columns into `path`.
+pub fn plot_scatter(path: &Path, title: &str, panels: &[Scatter]) -> Result<(), PlotError> {
+    if panels.is_empty() {
+        return Err(PlotError::Shape("no panels".into()));
+    }
+    for p in panels {
+        for (name, pts) in &p.groups {
+            if pts.iter().any(|(x, y)| !(x.is_finite() && y.is_finite())) {
+                return Err(PlotError::NonFinite(format!(
+                    "group '{name}' of '{}'",
+                    p.title
+                )));
+            }
+        }
+    }
+    let rows = panels.len().div_ceil(2);
+    with_backend!(path, (WIDTH, 380 * rows as u32 + 40), |root| draw_scatter(
+        root, title, panels, rows
+    ))
+}
+
+fn group_colour(k: usize) -> RGBColor {
+    match k {
+        0 => RGBColor(40, 150, 60),
+        1 => RGBColor(210, 40, 40),
+        k => {
+            let c = Palette99::pick(k).to_rgba();
+            RGBColor(c.0, c.1, c.2)
+        }
+    }
+}
+
+fn draw_scatter<DB: DrawingBackend>(
+    root: DrawingArea<DB, Shift>,
+    title: &str,
+    panels: &[Scatter],
+    rows: usize,
+) -> Result<(), PlotError> {
+    root.fill(&WHITE).map_err(draw_err)?;
+    let body = root.titled(title, ("sans-serif", 22)).map_err(draw_err)?;
+    let cols = if panels.len() == 1 { 1 } else { 2 };
+    let areas = body.split_evenly((rows, cols));
+    for (area, p) in areas.iter().zip(panels) {
+        let pts = p.groups.iter().flat_map(|(_, v)| v.iter());
+        let (mut xl, mut xh, mut yl, mut yh) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for &(x, y) in pts {
+            xl = xl.min(x);
+            xh = xh.max(x);
+            yl = yl.min(y);
+            yh = yh.max(y);
+        }
+        let (xl, xh) = if xl > xh { (0.0, 1.0) } else { padded(xl, xh) };
+        let (yl, yh) = if yl > yh { (0.0, 1.0) } else { padded(yl, yh) };
+        let mut chart = ChartBuilder::on(area)
+            .caption(p.title.as_str(), ("sans-serif", 15))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(xl..xh, yl..yh)
+            .map_err(draw_err)?;
+        chart
+            .configure_mesh()
+            .label_style(("sans-serif", 12))
+            .axis_desc_style(("sans-serif", 14))
+            .x_desc(p.x_label.as_str())
+            .y_desc(p.y_label.as_str())
+            .draw()
+            .map_err(draw_err)?;
+        for (k, (name, v)) in p.groups.iter().enumerate() {
+            let c = group_colour(k);
+            chart
+                .draw_series(
+                    v.iter()
+                        .map(|&(x, y)| Circle::new((x, y), 2, c.mix(0.6).filled())),
+                )
+                .map_err(draw_err)?
+                .label(format!("{name} ({})", v.len()))
+                .legend(move |(x, y)| Circle::new((x + 8, y), 4, c.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .label_font(("sans-serif", 12))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(draw_err)?;
+    }
+    root.present().map_err(draw_err)
+}

@@ -9,6 +9,7 @@
 
 mod eval;
 mod models;
+mod montecarlo;
 mod record;
 mod report;
 mod simulate;
@@ -50,6 +51,10 @@ enum Command {
     Simulate(simulate::SimulateArgs),
     /// Stability sweeps over actuator lags, outer bandwidth and inner gain, on all cores: CSVs, heat maps and summary.json
     Sweep(sweep::SweepArgs),
+    /// Monte Carlo campaign of one case with dispersed parameters and initial states, on all cores, shardable: runs.csv, summary.json (success probability, Wilson 95 % interval, quantiles, worst runs), figures
+    Montecarlo(montecarlo::MontecarloArgs),
+    /// Combine the output folders of the shards of a campaign into the files one unsharded `montecarlo` run writes
+    MontecarloMerge(montecarlo::MergeArgs),
     /// Print a shell completion script on stdout
     Completions {
         /// The shell to generate completions for
@@ -117,6 +122,8 @@ fn examples(name: &str, m: &str) -> Vec<(&'static str, String)> {
         ("report", format!("Examples:\n  {name} report {m}\n  {name} report {m} --json")),
         ("simulate", format!("Examples:\n  {name} simulate {m} --case 3 --out-dir out/\n  {name} simulate {m} --all --out-dir out/ --format png\n  {name} simulate {m} --case 1 --t-end 5 --param NAME=VALUE --out-dir out/\n\nWrites CASE.csv, CASE.svg (or .png), CASE.json and summary.json (the run record: configuration and summary) into the folder;\nthe last stdout line is the one-line JSON summary. `command` in summary.json repeats the run.")),
         ("sweep", format!("Examples:\n  {name} sweep {m} --out-dir out/\n  {name} sweep {m} --out-dir out/ --t-end 10 --json")),
+        ("montecarlo", format!("Examples:\n  {name} montecarlo {m} --case 3 --runs 1000 --seed 1 --out-dir mc/\n  {name} montecarlo {m} --case 3 --runs 10000 --shard 0/4 --out-dir mc/shard0\n  {name} montecarlo {m} --case 1 --runs 200 --disperse-params 10 --out-dir mc/\n\nSuccess: {}.\nRun i draws from a generator seeded by (seed, i) only: the same whatever --threads and --shard.\nWrites runs.csv, summary.json, run-NNNNNN.json (the worst runs; replay one with `cd DIR && {name} simulate ... --replay run-NNNNNN.json`), histogram.svg and scatter.svg.", crate::sim::montecarlo::SUCCESS_CRITERION)),
+        ("montecarlo-merge", format!("Examples:\n  {name} montecarlo-merge mc/shard0 mc/shard1 mc/shard2 mc/shard3 --out-dir mc/all\n\nThe merged folder holds the files one unsharded run of the same campaign writes, byte for byte.")),
         ("completions", format!("Examples:\n  {name} completions bash > ~/.local/share/bash-completion/completions/{name}\n  {name} completions zsh > ~/.zfunc/_{name}\n  {name} completions fish > ~/.config/fish/completions/{name}.fish")),
     ]
 }
@@ -154,6 +161,8 @@ where
         Command::Report(a) => ("report", report::run(models, &a)),
         Command::Simulate(a) => ("simulate", simulate::run(models, &name, &a)),
         Command::Sweep(a) => ("sweep", sweep::run(models, &name, &a)),
+        Command::Montecarlo(a) => ("montecarlo", montecarlo::run(models, &name, &a)),
+        Command::MontecarloMerge(a) => ("montecarlo-merge", montecarlo::merge(models, &name, &a)),
         Command::Completions { shell } => {
             clap_complete::generate(shell, &mut cmd, name.clone(), &mut std::io::stdout());
             ("completions", Ok(()))
@@ -175,6 +184,25 @@ where
             ExitCode::FAILURE
         }
         Err(CliError::Reported) => ExitCode::FAILURE,
+    }
+}
+
+/// Parses `argv` (program name, `montecarlo`, then its flags) as the command line does: for `montecarlo-merge`, which re-reads a campaign's flags from its summary.
+pub(crate) fn parse_montecarlo(
+    models: Models,
+    program: &str,
+    argv: &[String],
+) -> Result<montecarlo::MontecarloArgs, String> {
+    let mut cmd = command(program, models);
+    let m = cmd
+        .try_get_matches_from_mut(argv)
+        .map_err(|e| e.to_string())?;
+    match Cli::from_arg_matches(&m)
+        .map_err(|e| e.to_string())?
+        .command
+    {
+        Command::Montecarlo(a) => Ok(a),
+        _ => Err("not a montecarlo command".into()),
     }
 }
 

@@ -25,6 +25,8 @@ pub struct Overrides {
     pub params: Vec<(String, f64)>,
     /// `--model-error PCT`.
     pub model_error: Option<f64>,
+    /// `simulate --replay FILE` (a Monte Carlo run's parameters and initial states), as given.
+    pub replay: Option<String>,
 }
 
 /// The configuration of a run as JSON, every field of [`Config`] included.
@@ -180,6 +182,9 @@ pub fn command(
         push("--sample-rate", r.to_string());
     }
     push("--format", format.into());
+    if let Some(r) = &ov.replay {
+        push("--replay", r.clone());
+    }
     if cfg.from_rest {
         a.push("--from-rest".into());
     }
@@ -333,6 +338,7 @@ mod tests {
         let ov = Overrides {
             params: vec![("tau_s".into(), 0.2)],
             model_error: Some(5.0),
+            replay: None,
         };
         let v = config_json(m, &cfg, &ov);
         assert_eq!(v["parameters"]["plant"]["tau_s"], 0.2);

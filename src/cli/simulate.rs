@@ -117,6 +117,9 @@ pub struct SimulateArgs {
     /// Every case the model supports, plus a comparison figure
     #[arg(long)]
     all: bool,
+    /// Replay one run of a Monte Carlo campaign: its plant and controller parameters and initial states from FILE (a `run-NNNNNN.json` that `montecarlo` wrote), over every other flag
+    #[arg(long, value_name = "FILE")]
+    replay: Option<PathBuf>,
     #[command(flatten)]
     opts: RunOpts,
 }
@@ -181,6 +184,7 @@ pub fn config(model: &dyn Model, o: &RunOpts, case: Case) -> Result<(Config, Ove
     let ov = Overrides {
         params: o.param.clone(),
         model_error: o.model_error,
+        replay: None,
     };
     Ok((cfg, ov))
 }
@@ -219,8 +223,13 @@ fn run_case(
     model: &dyn Model,
     o: &RunOpts,
     case: Case,
+    replay: Option<&Path>,
 ) -> Result<(Run, Value), CliError> {
-    let (cfg, ov) = config(model, o, case)?;
+    let (mut cfg, mut ov) = config(model, o, case)?;
+    if let Some(path) = replay {
+        apply_replay(model, &mut cfg, path)?;
+        ov.replay = Some(path.display().to_string());
+    }
     let run = simulate(model, &cfg).map_err(CliError::Failed)?;
     let stem = format!(
         "case{case}{}",
@@ -272,6 +281,18 @@ fn run_case(
     Ok((run, rec))
 }
 
+/// `--replay FILE`: the run's every plant and controller parameter, and its initial states over the case's.
+fn apply_replay(model: &dyn Model, cfg: &mut Config, path: &Path) -> Result<(), CliError> {
+    let r = super::montecarlo::read_replay(model, path)?;
+    cfg.plant_params = r.plant;
+    cfg.ctrl_params = r.ctrl;
+    for (n, v) in r.initial {
+        cfg.set_initial(model, &n, v)
+            .map_err(|e| CliError::Usage(format!("--replay: {e}")))?;
+    }
+    Ok(())
+}
+
 fn write_file(path: &Path, text: &str) -> Result<(), CliError> {
     std::fs::write(path, text)
         .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", path.display())))
@@ -303,7 +324,7 @@ pub fn run(models: Models, program: &str, a: &SimulateArgs) -> Result<(), CliErr
     let mut runs = Vec::new();
     let mut recs = Vec::new();
     for &c in &cases {
-        let (run, rec) = run_case(program, m, o, c)?;
+        let (run, rec) = run_case(program, m, o, c, a.replay.as_deref())?;
         runs.push(run);
         recs.push(rec);
     }

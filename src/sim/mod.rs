@@ -44,6 +44,7 @@ pub mod flight;
 pub mod inner;
 pub mod internal;
 pub mod metrics;
+pub mod montecarlo;
 pub mod outer;
 pub mod reference;
 pub mod report;

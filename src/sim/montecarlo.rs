@@ -1,0 +1,520 @@
+//! Monte Carlo campaigns (issue 21): closed-loop runs of one case with dispersed parameters and initial states, each run drawn from a
+//! generator seeded by the campaign seed and the run's index only, judged by one documented success criterion, and the statistics of
+//! a campaign (success probability with its Wilson interval, quantiles, the most influential dispersions, the worst runs).
+//!
+//! - **Dispersions** ([`Draw`]): the spec's `[uncertainty]` ([`feedlin_model::Dispersion`]: a parameter as a factor of its nominal
+//!   value, or a plant state's initial value in its own unit) and, for every parameter the spec does not disperse, an optional
+//!   normal factor N(1, (PCT/100)^2) (`--disperse-params PCT`). A parameter's factor drawn from a normal distribution is redrawn while
+//!   it is not positive (a truncated normal: a factor of zero or below would flip the sign of a mass or a time constant).
+//!   A dispersed parameter changes the plant; the controller is given the drawn value only where the spec says `known = true`,
+//!   otherwise it keeps its nominal value (the value after `--param` and `--model-error`). An initial value replaces the case's.
+//! - **Seeding**: run i draws from [`run_rng`]`(seed, i)`, SplitMix64 started at mix(mix(seed) + i) (mix: SplitMix64's finaliser, a
+//!   bijection), in the order of [`Draw`]s (spec entries in file order, then the `--disperse-params` ones in `[parameters]` order); a
+//!   normal value takes two uniforms (Box-Muller, cosine branch). So run i is the same whatever the sharding or the thread count.
+//! - **Success** ([`SUCCESS_CRITERION`]): not diverged, not singular, internally stable (every state within its bound and none still
+//!   growing, [`super::internal`]), and the final error (largest output error at the end) below the tolerance.
+
+use super::{simulate, Config};
+use feedlin_model::{DispersionOn, Distribution, Model, Rng};
+
+/// The success criterion in words (recorded in `summary.json`).
+pub const SUCCESS_CRITERION: &str = "not diverged (no state above 1e4, no output error above 100, every state within its bound), not singular (the law could be evaluated everywhere), internally stable (no state that is not an output still growing at the end), and final error (largest |y - y_d| at the end) below tol";
+
+/// The 97.5 % quantile of the standard normal distribution (two-sided 95 %).
+pub const Z95: f64 = 1.959_963_984_540_054;
+
+/// One dispersed quantity of a campaign.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Draw {
+    /// Column name: the parameter's name, or `initial.STATE`.
+    pub name: String,
+    pub on: DispersionOn,
+    /// Index in `[parameters]` or `[states]` order.
+    pub index: usize,
+    pub distribution: Distribution,
+    /// The controller is given the drawn parameter value.
+    pub known: bool,
+    /// Where it comes from: `spec` (the spec's `[uncertainty]`) or `--disperse-params`.
+    pub source: &'static str,
+}
+
+impl Draw {
+    /// The distribution as text, e.g. `normal(1, 0.1) x nominal`.
+    pub fn describe(&self) -> String {
+        let d = match self.distribution {
+            Distribution::Normal { mean, sd } => format!("normal(mean {mean}, sd {sd})"),
+            Distribution::Uniform { lo, hi } => format!("uniform({lo}, {hi})"),
+        };
+        match self.on {
+            DispersionOn::Param => format!("{d} x nominal"),
+            DispersionOn::Initial => d,
+        }
+    }
+}
+
+/// The dispersions of a campaign: the spec's `[uncertainty]` unless `spec` is false, then a normal factor with sd `pct` % on every parameter not already dispersed.
+pub fn draws(model: &dyn Model, spec: bool, pct: Option<f64>) -> Vec<Draw> {
+    let info = model.info();
+    let mut out: Vec<Draw> = Vec::new();
+    if spec {
+        for d in info.uncertainty {
+            let name = match d.on {
+                DispersionOn::Param => info.param_names[d.index].to_string(),
+                DispersionOn::Initial => format!("initial.{}", info.state_names[d.index]),
+            };
+            out.push(Draw {
+                name,
+                on: d.on,
+                index: d.index,
+                distribution: d.distribution,
+                known: d.known,
+                source: "spec",
+            });
+        }
+    }
+    if let Some(pct) = pct.filter(|p| *p > 0.0) {
+        for (i, n) in info.param_names.iter().enumerate() {
+            if out
+                .iter()
+                .any(|d| d.on == DispersionOn::Param && d.index == i)
+            {
+                continue;
+            }
+            out.push(Draw {
+                name: n.to_string(),
+                on: DispersionOn::Param,
+                index: i,
+                distribution: Distribution::Normal {
+                    mean: 1.0,
+                    sd: pct / 100.0,
+                },
+                known: false,
+                source: "--disperse-params",
+            });
+        }
+    }
+    out
+}
+
+/// SplitMix64's finaliser: a bijection of u64 that mixes every bit.
+pub fn mix(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The generator of run `i` of a campaign with seed `seed`: depends on these two numbers only.
+pub fn run_rng(seed: u64, i: u64) -> Rng {
+    Rng(mix(mix(seed).wrapping_add(i)))
+}
+
+/// A standard normal value (Box-Muller, cosine branch: two uniforms per value).
+pub fn normal(rng: &mut Rng) -> f64 {
+    let u1 = 1.0 - rng.uniform(); // (0, 1]
+    let u2 = rng.uniform();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A value of `d`; a parameter factor from a normal distribution is redrawn while it is not positive (at most 1000 times, then the mean).
+fn sample(rng: &mut Rng, d: &Draw) -> f64 {
+    match d.distribution {
+        Distribution::Uniform { lo, hi } => rng.range(lo, hi),
+        Distribution::Normal { mean, sd } => {
+            for _ in 0..1000 {
+                let v = mean + sd * normal(rng);
+                if d.on == DispersionOn::Initial || v > 0.0 {
+                    return v;
+                }
+            }
+            mean
+        }
+    }
+}
+
+/// The drawn values of run `i`: per [`Draw`], the parameter's value (nominal times the drawn factor) or the initial state's value.
+pub fn draw_values(base: &Config, draws: &[Draw], seed: u64, i: u64) -> Vec<f64> {
+    let mut rng = run_rng(seed, i);
+    draws
+        .iter()
+        .map(|d| {
+            let v = sample(&mut rng, d);
+            match d.on {
+                DispersionOn::Param => base.plant_params[d.index] * v,
+                DispersionOn::Initial => v,
+            }
+        })
+        .collect()
+}
+
+/// The configuration of one run: `base` with the drawn values applied (plant parameters, the controller's where known, initial states over the case's).
+pub fn apply(base: &Config, draws: &[Draw], values: &[f64]) -> Config {
+    let mut cfg = base.clone();
+    for (d, &v) in draws.iter().zip(values) {
+        match d.on {
+            DispersionOn::Param => {
+                cfg.plant_params[d.index] = v;
+                if d.known {
+                    cfg.ctrl_params[d.index] = v;
+                }
+            }
+            DispersionOn::Initial => cfg.initial.push((d.index, v)),
+        }
+    }
+    cfg
+}
+
+/// Why a run is not a success (or `ok`).
+pub const REASONS: [&str; 6] = [
+    "ok",
+    "diverged",
+    "singular",
+    "not_internally_stable",
+    "final_error_above_tol",
+    "setup_failed",
+];
+
+/// The result of one run: one row of `runs.csv`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunResult {
+    pub run: u64,
+    pub success: bool,
+    /// One of [`REASONS`].
+    pub reason: String,
+    pub diverged: bool,
+    pub singular: bool,
+    pub internal_stable: bool,
+    pub t_diverged: Option<f64>,
+    pub settling_time_s: Option<f64>,
+    /// None when the run could not be set up.
+    pub final_error: Option<f64>,
+    /// The largest per-output tracking RMS.
+    pub tracking_rms_max: Option<f64>,
+    pub inner_error_max: Option<f64>,
+    /// The drawn values, per [`Draw`].
+    pub drawn: Vec<f64>,
+}
+
+/// Runs run `i` (no file output) and judges it.
+pub fn run_one(
+    model: &dyn Model,
+    base: &Config,
+    draws: &[Draw],
+    seed: u64,
+    tol: f64,
+    i: u64,
+) -> RunResult {
+    let drawn = draw_values(base, draws, seed, i);
+    let cfg = apply(base, draws, &drawn);
+    match simulate(model, &cfg) {
+        Err(_) => RunResult {
+            run: i,
+            success: false,
+            reason: "setup_failed".into(),
+            diverged: false,
+            singular: false,
+            internal_stable: false,
+            t_diverged: None,
+            settling_time_s: None,
+            final_error: None,
+            tracking_rms_max: None,
+            inner_error_max: None,
+            drawn,
+        },
+        Ok(r) => {
+            let s = &r.summary;
+            let fe = s.final_error.is_finite().then_some(s.final_error);
+            let reason = if s.diverged {
+                "diverged"
+            } else if s.singular {
+                "singular"
+            } else if !s.internal_stable {
+                "not_internally_stable"
+            } else if fe.is_none_or(|e| e >= tol) {
+                "final_error_above_tol"
+            } else {
+                "ok"
+            };
+            let rms = s
+                .tracking_rms
+                .iter()
+                .copied()
+                .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.max(v))));
+            RunResult {
+                run: i,
+                success: reason == "ok",
+                reason: reason.into(),
+                diverged: s.diverged,
+                singular: s.singular,
+                internal_stable: s.internal_stable,
+                t_diverged: s.t_diverged,
+                settling_time_s: s.settling_time_s,
+                final_error: fe,
+                tracking_rms_max: rms.filter(|v| v.is_finite()),
+                inner_error_max: s.inner_error_max.filter(|v| v.is_finite()),
+                drawn,
+            }
+        }
+    }
+}
+
+/// The run indices of shard `index` of `count` among `runs`: i with i mod count = index.
+pub fn shard_runs(runs: u64, index: u64, count: u64) -> impl Iterator<Item = u64> {
+    (index..runs).step_by(count.max(1) as usize)
+}
+
+/// Runs `indices` on `threads` threads (each pulls the next index from a shared counter) and returns the results in index order, whatever the thread count; `step` is called after each run.
+pub fn run_all(
+    model: &dyn Model,
+    base: &Config,
+    draws: &[Draw],
+    seed: u64,
+    tol: f64,
+    indices: &[u64],
+    threads: usize,
+    step: &(dyn Fn() + Sync),
+) -> Vec<RunResult> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let next = AtomicUsize::new(0);
+    let threads = threads.max(1).min(indices.len().max(1));
+    let mut all: Vec<(usize, RunResult)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let k = next.fetch_add(1, Ordering::Relaxed);
+                        if k >= indices.len() {
+                            break mine;
+                        }
+                        mine.push((k, run_one(model, base, draws, seed, tol, indices[k])));
+                        step();
+                    }
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .collect()
+    });
+    all.sort_by_key(|(k, _)| *k);
+    all.into_iter().map(|(_, r)| r).collect()
+}
+
+/// The Wilson score interval for `successes` out of `n` at normal quantile `z`: the p with (p_hat - p)^2 = z^2 p (1 - p) / n.
+pub fn wilson(successes: u64, n: u64, z: f64) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let (s, n) = (successes as f64, n as f64);
+    let p = s / n;
+    let z2 = z * z;
+    let denom = 1.0 + z2 / n;
+    let centre = (p + z2 / (2.0 * n)) / denom;
+    let half = z / denom * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt();
+    // The exact ends at 0 and n successes.
+    let lo = if successes == 0 {
+        0.0
+    } else {
+        (centre - half).max(0.0)
+    };
+    let hi = if successes as f64 == n {
+        1.0
+    } else {
+        (centre + half).min(1.0)
+    };
+    (lo, hi)
+}
+
+/// The q-quantile (0 <= q <= 1) of sorted values, linear between order statistics (Hyndman and Fan type 7, numpy's default); None when empty.
+pub fn quantile(sorted: &[f64], q: f64) -> Option<f64> {
+    let n = sorted.len();
+    if n == 0 {
+        return None;
+    }
+    let h = (n - 1) as f64 * q.clamp(0.0, 1.0);
+    let lo = h.floor() as usize;
+    let hi = (lo + 1).min(n - 1);
+    Some(sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo]))
+}
+
+/// Pearson's correlation of two series of equal length; None when either is constant or there are fewer than 3 points.
+pub fn correlation(a: &[f64], b: &[f64]) -> Option<f64> {
+    let n = a.len();
+    if n < 3 || b.len() != n {
+        return None;
+    }
+    let ma = a.iter().sum::<f64>() / n as f64;
+    let mb = b.iter().sum::<f64>() / n as f64;
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        sab += (x - ma) * (y - mb);
+        saa += (x - ma) * (x - ma);
+        sbb += (y - mb) * (y - mb);
+    }
+    (saa > 0.0 && sbb > 0.0).then(|| sab / (saa * sbb).sqrt())
+}
+
+/// How strongly each dispersion goes with the outcome, strongest first: where some runs failed and some succeeded, the correlation of
+/// the drawn value with failure (point-biserial; positive: larger values fail more often), otherwise with log10 of the final error.
+/// Returns (draw index, correlation, what it is correlated with).
+pub fn influence(rows: &[RunResult], ndraws: usize) -> (Vec<(usize, f64)>, &'static str) {
+    let failed = rows.iter().filter(|r| !r.success).count();
+    let against_failure = failed > 0 && failed < rows.len();
+    let (ys, pick): (Vec<f64>, Vec<&RunResult>) = if against_failure {
+        (
+            rows.iter()
+                .map(|r| f64::from(u8::from(!r.success)))
+                .collect(),
+            rows.iter().collect(),
+        )
+    } else {
+        let kept: Vec<&RunResult> = rows
+            .iter()
+            .filter(|r| r.final_error.is_some_and(|e| e > 0.0))
+            .collect();
+        (
+            kept.iter()
+                .map(|r| r.final_error.unwrap_or(1.0).log10())
+                .collect(),
+            kept,
+        )
+    };
+    let mut out: Vec<(usize, f64)> = (0..ndraws)
+        .filter_map(|k| {
+            let xs: Vec<f64> = pick.iter().map(|r| r.drawn[k]).collect();
+            correlation(&xs, &ys).map(|c| (k, c))
+        })
+        .collect();
+    out.sort_by(|a, b| b.1.abs().total_cmp(&a.1.abs()).then(a.0.cmp(&b.0)));
+    (
+        out,
+        if against_failure {
+            "failure"
+        } else {
+            "log10 final error"
+        },
+    )
+}
+
+/// Orders runs worst first: failures before successes (in [`REASONS`] order reversed: setup failures, then final error, internal
+/// stability, singular, diverged, earliest divergence first), then by final error, largest first; ties by run index.
+pub fn worst_first(rows: &[RunResult]) -> Vec<usize> {
+    let rank = |r: &RunResult| -> u8 {
+        match r.reason.as_str() {
+            "setup_failed" => 0,
+            "diverged" => 1,
+            "singular" => 2,
+            "not_internally_stable" => 3,
+            "final_error_above_tol" => 4,
+            _ => 5,
+        }
+    };
+    let mut idx: Vec<usize> = (0..rows.len()).collect();
+    idx.sort_by(|&a, &b| {
+        let (ra, rb) = (&rows[a], &rows[b]);
+        rank(ra)
+            .cmp(&rank(rb))
+            .then_with(|| {
+                let ta = ra.t_diverged.unwrap_or(f64::INFINITY);
+                let tb = rb.t_diverged.unwrap_or(f64::INFINITY);
+                ta.total_cmp(&tb)
+            })
+            .then_with(|| {
+                let ea = ra.final_error.unwrap_or(f64::INFINITY);
+                let eb = rb.final_error.unwrap_or(f64::INFINITY);
+                eb.total_cmp(&ea)
+            })
+            .then(ra.run.cmp(&rb.run))
+    });
+    idx
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_bounds_solve_the_score_equation_and_contain_the_estimate() {
+        for &(s, n) in &[
+            (1u64, 10u64),
+            (5, 10),
+            (9, 10),
+            (37, 40),
+            (9_500, 10_000),
+            (3, 1000),
+        ] {
+            let (lo, hi) = wilson(s, n, Z95);
+            let p = s as f64 / n as f64;
+            assert!(lo < p && p < hi, "{s}/{n}: [{lo}, {hi}]");
+            for b in [lo, hi] {
+                let lhs = (p - b).powi(2);
+                let rhs = Z95 * Z95 * b * (1.0 - b) / n as f64;
+                assert!(
+                    (lhs - rhs).abs() <= 1e-12 * rhs.max(1e-300),
+                    "{s}/{n} bound {b}: {lhs} vs {rhs}"
+                );
+            }
+            // Symmetry: failures have the mirrored interval.
+            let (lo2, hi2) = wilson(n - s, n, Z95);
+            assert!((lo2 - (1.0 - hi)).abs() < 1e-12 && (hi2 - (1.0 - lo)).abs() < 1e-12);
+        }
+        let (lo, hi) = wilson(0, 20, Z95);
+        assert_eq!(lo, 0.0);
+        assert!(hi > 0.0 && hi < 1.0);
+        assert_eq!(wilson(20, 20, Z95).1, 1.0);
+    }
+
+    #[test]
+    fn run_streams_depend_on_seed_and_index_only_and_differ_between_runs() {
+        let a: Vec<f64> = (0..4).map(|_| run_rng(7, 123).uniform()).collect();
+        assert!(
+            a.windows(2).all(|w| w[0] == w[1]),
+            "same (seed, i), same first draw"
+        );
+        let firsts: Vec<u64> = (0..1000)
+            .map(|i| run_rng(7, i).uniform().to_bits())
+            .collect();
+        let mut sorted = firsts.clone();
+        sorted.sort_unstable();
+        sorted.dedup();
+        assert_eq!(
+            sorted.len(),
+            firsts.len(),
+            "distinct runs start differently"
+        );
+        assert_ne!(run_rng(7, 5).uniform(), run_rng(8, 5).uniform());
+    }
+
+    #[test]
+    fn normal_draws_have_the_moments_of_a_standard_normal() {
+        let n = 200_000;
+        let mut rng = run_rng(1, 0);
+        let v: Vec<f64> = (0..n).map(|_| normal(&mut rng)).collect();
+        let mean = v.iter().sum::<f64>() / n as f64;
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
+        let kurt = v.iter().map(|x| (x - mean).powi(4)).sum::<f64>() / n as f64 / (var * var);
+        // Standard errors: mean 1/sqrt(n) = 0.0022, variance sqrt(2/n) = 0.0032, kurtosis sqrt(24/n) = 0.011.
+        assert!(mean.abs() < 0.01, "{mean}");
+        assert!((var - 1.0).abs() < 0.015, "{var}");
+        assert!((kurt - 3.0).abs() < 0.06, "{kurt}");
+    }
+
+    #[test]
+    fn quantiles_interpolate_between_order_statistics() {
+        let v = [1.0, 2.0, 3.0, 4.0, 5.0];
+        assert_eq!(quantile(&v, 0.0), Some(1.0));
+        assert_eq!(quantile(&v, 1.0), Some(5.0));
+        assert_eq!(quantile(&v, 0.5), Some(3.0));
+        assert_eq!(quantile(&v, 0.125), Some(1.5));
+        assert_eq!(quantile(&[], 0.5), None);
+    }
+
+    #[test]
+    fn shards_partition_the_runs() {
+        let runs = 23;
+        let mut all: Vec<u64> = (0..4).flat_map(|i| shard_runs(runs, i, 4)).collect();
+        all.sort_unstable();
+        assert_eq!(all, (0..runs).collect::<Vec<_>>());
+    }
+}
