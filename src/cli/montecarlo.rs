@@ -114,7 +114,9 @@ impl Campaign<'_> {
         if let Some(why) = a.case.unsupported(model.info()) {
             return Err(CliError::Usage(why));
         }
-        let (base, ov) = config(model, &a.opts, a.case)?;
+        let (mut base, ov) = config(model, &a.opts, a.case)?;
+        // Campaign runs use the fused kernels unless told otherwise.
+        base.fused = a.opts.kernels != Some(super::simulate::KernelsArg::Table);
         let draws = mc::draws(model, !a.no_spec_dispersions, a.disperse_params);
         Ok(Campaign {
             program,
@@ -152,6 +154,10 @@ impl Campaign<'_> {
         }
         if a.no_spec_dispersions {
             c.push("--no-spec-dispersions".into());
+        }
+        if !self.base.fused {
+            c.push("--kernels".into());
+            c.push("table".into());
         }
         c
     }

@@ -56,6 +56,7 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
         // Recorded as the start and reference they give (scenario_json) and repeated by `command`.
         initial: _,
         target: _,
+        fused,
     } = cfg;
     let wc_used = wc.clone().unwrap_or_else(|| crate::sim::default_wc(model));
     let integrator = match integrator {
@@ -64,7 +65,7 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
             json!({"method": "dp45", "rtol": rtol, "atol": rtol * 1e-3, "h_max": output_dt})
         }
     };
-    json!({
+    let mut j = json!({
         "case": case.number(),
         "from_rest": from_rest,
         "controller": super::values::controller_name(*controller),
@@ -93,7 +94,12 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
             "overrides": ov.params.iter().map(|(n, v)| (n.clone(), json!(v))).collect::<Map<_, _>>(),
             "model_error_pct": ov.model_error,
         },
-    })
+    });
+    // Only when on, so a table run's record keeps its keys.
+    if *fused {
+        j["kernels"] = json!("fused");
+    }
+    j
 }
 
 /// Values by name.
@@ -182,6 +188,9 @@ pub fn command(
         push("--sample-rate", r.to_string());
     }
     push("--format", format.into());
+    if cfg.fused {
+        push("--kernels", "fused".into());
+    }
     if let Some(r) = &ov.replay {
         push("--replay", r.clone());
     }

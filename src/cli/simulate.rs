@@ -80,12 +80,24 @@ pub struct RunOpts {
     /// Damping ratio of Case 3's command filters under --limits (default: 1)
     #[arg(long, value_name = "ZETA", value_parser = values::positive, requires = "limits")]
     pub filter_zeta: Option<f64>,
+    /// Function calls of Case 3: table (the generated function table, one call per function; simulate's default) or fused (the typed fused kernels where the model has them, the tri-rotor: b_beta once, b_beta_u_dot, reference_with_jacobian, act_b_beta and the unrolled solves; montecarlo's default). They agree to rounding, not bit for bit
+    #[arg(long, value_enum, value_name = "KIND")]
+    pub kernels: Option<KernelsArg>,
     /// Figure format
     #[arg(long, value_enum, default_value_t = Format::Svg)]
     pub format: Format,
     /// Print one JSON document on stdout (the run record: summary plus configuration) instead of the summary lines
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--kernels`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum KernelsArg {
+    /// The generated function table (one call per function)
+    Table,
+    /// The typed fused kernels where the model has them (else the table)
+    Fused,
 }
 
 /// `--limits-method`.
@@ -173,6 +185,7 @@ pub fn config(model: &dyn Model, o: &RunOpts, case: Case) -> Result<(Config, Ove
         cfg.spec_limits(model);
     }
     cfg.limits_method = o.limits_method.into();
+    cfg.fused = o.kernels == Some(KernelsArg::Fused);
     cfg.command_filter.wn = o.filter_wn.unwrap_or(cfg.command_filter.wn);
     cfg.command_filter.zeta = o.filter_zeta.unwrap_or(cfg.command_filter.zeta);
     if crate::sim::closed::Closed::filtered(&cfg) && cfg.sample_rate.is_some() {

@@ -238,6 +238,9 @@ pub struct Closed<'a> {
     ra: Vec<usize>,
     ids: Ids,
     pub buf: RefCell<Buf>,
+    /// Case 3's typed fused kernels ([`super::fused`]), where the configuration asks for them and the model has them.
+    #[cfg(feature = "bundled")]
+    fused: Option<RefCell<Box<dyn super::fused::Kernels>>>,
 }
 
 fn need(id: Option<usize>) -> Result<usize, Stop> {
@@ -341,10 +344,27 @@ impl<'a> Closed<'a> {
             cf,
             outputs_are_states: info.actuator_output_names == info.actuator_state_names
                 && info.actuator_relative_degrees.iter().all(|&r| r == 1),
+            #[cfg(feature = "bundled")]
+            fused: (cfg.fused
+                && cfg.case == Case::TwoStage
+                && !Closed::filtered(cfg)
+                && nf == 0
+                && ra.iter().all(|&r| r == 1))
+            .then(|| super::fused::kernels(m, &cfg.plant_params, &cfg.ctrl_params))
+            .flatten()
+            .map(RefCell::new),
             ra,
             ids: Ids::resolve(info),
             buf: RefCell::new(buf),
         }
+    }
+
+    /// Whether this run uses the fused kernels.
+    pub fn is_fused(&self) -> bool {
+        #[cfg(feature = "bundled")]
+        return self.fused.is_some();
+        #[cfg(not(feature = "bundled"))]
+        false
     }
 
     /// Whether a run of `cfg` uses the limits-aware two-stage law: Case 3, finite limits, [`LimitsMethod::Filter`].
@@ -489,6 +509,10 @@ impl<'a> Closed<'a> {
             xa,
             ..Default::default()
         };
+        #[cfg(feature = "bundled")]
+        if let Some(k) = &self.fused {
+            return self.control_fused(&mut **k.borrow_mut(), t, (x, xa), (xk, xf, xc), b);
+        }
         // Measurements are physical, so they use the plant's parameters.
         self.call(ids.h, ax, true, &mut b.y)?;
         self.traj.eval(t, &mut b.yr);
@@ -539,6 +563,81 @@ impl<'a> Closed<'a> {
                 self.call(ids.xdot, Args { u: &b.u, ..ax }, true, &mut b.xdot)?;
             }
         }
+        if self.limited {
+            for (i, u) in b.ua.iter_mut().enumerate() {
+                let (lo, hi) = self.limits.input[i];
+                b.ua_saturated[i] = *u < lo || *u > hi;
+                *u = u.clamp(lo, hi);
+            }
+        }
+        self.outer
+            .deriv_compensated(xk, &b.y, &b.yr, stride, xi, &mut b.dxk);
+        Ok(())
+    }
+
+    /// [`Closed::control_at`] for Case 3 with the fused kernels (no command filter, first-order actuator channels): the same steps and the same order, typed calls.
+    #[cfg(feature = "bundled")]
+    fn control_fused(
+        &self,
+        k: &mut dyn super::fused::Kernels,
+        t: f64,
+        (x, xa): (&[f64], &[f64]),
+        (xk, _xf, xc): (&[f64], &[f64], &[f64]),
+        b: &mut Buf,
+    ) -> Result<(), Stop> {
+        let singular =
+            |what: &str, e: feedlin_model::LawError| Stop::Singular(format!("{what}: {e}"));
+        k.h(x, &mut b.y);
+        self.traj.eval(t, &mut b.yr);
+        let stride = self.traj.order + 1;
+        if self.outer.needs_z() {
+            self.call(
+                self.ids.t,
+                Args {
+                    x,
+                    xa,
+                    ..Default::default()
+                },
+                false,
+                &mut b.z,
+            )?;
+        }
+        let xi = xc.get(2 * b.yd.len()..).unwrap_or(&[]);
+        self.outer
+            .v_compensated(xk, &b.z, &b.yr, stride, xi, &mut b.v);
+        k.law(x, &b.v, &mut b.u_law, &mut b.b, &mut b.beta)
+            .map_err(|e| singular("law", e))?;
+        k.drive_xdot(x, xa, &mut b.u, &mut b.xdot);
+        let m = b.u_law.len();
+        for i in 0..m {
+            let mut acc = 0.0;
+            for j in 0..m {
+                acc += b.beta[i * m + j] * b.u[j];
+            }
+            b.y_top[i] = b.b[i] + acc;
+        }
+        self.outer
+            .v_dot(xk, &b.y, &b.z, &b.yr, stride, &b.y_top, &mut b.v_dot);
+        b.rhs[..m].copy_from_slice(&b.v_dot);
+        k.u_dot(x, &b.xdot, &b.u_law, &mut b.rhs[..m])
+            .map_err(|e| singular("u': beta", e))?;
+        k.reference(&b.u_law, &mut b.yd, &mut b.jac);
+        k.act(xa, &mut b.zeta_a, &mut b.act_b, &mut b.act_beta);
+        for i in 0..b.yd.len() {
+            let mut yd_dot = 0.0;
+            for j in 0..m {
+                yd_dot += b.jac[i * m + j] * b.rhs[j];
+            }
+            let d = [b.yd[i], yd_dot];
+            let (g, w) = (&b.gains[..1], &mut b.work);
+            b.va[i] = inner::backstep_in(&b.zeta_a[i..i + 1], &d, g, w);
+            b.ya[i] = b.zeta_a[i];
+        }
+        for i in 0..b.yd.len() {
+            b.ua[i] = b.va[i] - b.act_b[i];
+        }
+        k.act_solve(&b.act_beta, &mut b.ua)
+            .map_err(|e| singular("actuator law: act_beta", e))?;
         if self.limited {
             for (i, u) in b.ua.iter_mut().enumerate() {
                 let (lo, hi) = self.limits.input[i];
@@ -883,13 +982,26 @@ impl<'a> Closed<'a> {
             self.call(ids.xdot, Args { u: &b.u, ..a }, true, &mut b.xdot)?;
         }
         dx[..n].copy_from_slice(&b.xdot);
+        #[cfg(feature = "bundled")]
+        let done = match &self.fused {
+            Some(k) => {
+                let Buf { xa, fa, ga, .. } = b;
+                k.borrow().fa_ga(xa, fa, ga);
+                true
+            }
+            None => false,
+        };
+        #[cfg(not(feature = "bundled"))]
+        let done = false;
         let a = Args {
             x,
             xa: &b.xa,
             ..Default::default()
         };
-        self.call(ids.fa, a, true, &mut b.fa)?;
-        self.call(ids.ga, a, true, &mut b.ga)?;
+        if !done {
+            self.call(ids.fa, a, true, &mut b.fa)?;
+            self.call(ids.ga, a, true, &mut b.ga)?;
+        }
         let nua = b.ua.len();
         for i in 0..na {
             let mut acc = 0.0;

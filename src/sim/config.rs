@@ -130,6 +130,8 @@ pub struct Config {
     pub initial: Vec<(usize, f64)>,
     /// Outputs of the reference set over the scenario's (`--target NAME=VALUE`): (index in `[outputs]` order, value).
     pub target: Vec<(usize, f64)>,
+    /// Case 3 with the generated typed kernels where the model has them ([`super::fused`], `--kernels fused`); off: the function table.
+    pub fused: bool,
 }
 
 impl Config {
@@ -173,6 +175,7 @@ impl Config {
             command_filter: FilterSettings::DEFAULT,
             initial: vec![],
             target: vec![],
+            fused: false,
         }
     }
 

@@ -41,6 +41,8 @@ pub mod command_filter;
 pub mod config;
 pub mod equilibrium;
 pub mod flight;
+#[cfg(feature = "bundled")]
+pub mod fused;
 pub mod inner;
 pub mod internal;
 pub mod metrics;

@@ -1,0 +1,183 @@
+//! Case 3 with the generated typed kernels instead of the function table (issue 21's throughput): for a bundled model that has them
+//! (the tri-rotor), the two-stage step calls `b_beta` once (instead of `b` and `beta` after `law`), `b_beta_u_dot` (instead of `b_dot` and
+//! `beta_dot` and a product), `beta_factor_solve` for u' (instead of the runtime's general LU), `reference_with_jacobian`,
+//! `act_b_beta` and the pattern-specialised `act_beta_solve`, with the parameters converted once per run instead of once per call.
+//!
+//! h, drive, x', f_a, G_a are the same functions as the table's, so those agree bit for bit, and u is the tri-rotor's `law`
+//! (b_beta, then the guarded unrolled solve) with the factorisation kept; b and beta from `b_beta`, b' + beta' u, the solves and the actuator functions agree with the table calls to
+//! rounding (tested to 1e-12 relative in `tests/fused.rs`), so a fused run is not bit-identical to a table run. `simulate` uses the
+//! table unless `--kernels fused`; `montecarlo` uses the fused kernels unless `--kernels table`, and its replay commands say which.
+
+use feedlin_model::{LawError, Model};
+
+/// The typed kernels of Case 3 for one model, with the plant's and the controller's parameters bound.
+pub trait Kernels {
+    /// y = h(x) (plant parameters).
+    fn h(&self, x: &[f64], y: &mut [f64]);
+    /// u = law(x, v) and b, beta = b_beta(x) (controller parameters); the factorisation of beta is kept for [`Kernels::u_dot`].
+    fn law(
+        &mut self,
+        x: &[f64],
+        v: &[f64],
+        u: &mut [f64],
+        b: &mut [f64],
+        beta: &mut [f64],
+    ) -> Result<(), LawError>;
+    /// The applied input u = drive(x_a) and x' = xdot(x, u) (plant parameters).
+    fn drive_xdot(&self, x: &[f64], xa: &[f64], u: &mut [f64], xdot: &mut [f64]);
+    /// u' = beta^-1 (v' - b' - beta' u) along x' (controller parameters), into `rhs` (which holds v' on entry).
+    fn u_dot(
+        &mut self,
+        x: &[f64],
+        xdot: &[f64],
+        u: &[f64],
+        rhs: &mut [f64],
+    ) -> Result<(), LawError>;
+    /// y_d = reference(u) and its Jacobian.
+    fn reference(&self, u: &[f64], yd: &mut [f64], jac: &mut [f64]);
+    /// act_t, act_b and act_beta at x_a.
+    fn act(&self, xa: &[f64], zeta: &mut [f64], b: &mut [f64], beta: &mut [f64]);
+    /// u_a = act_beta^-1 rhs in place.
+    fn act_solve(&self, beta: &[f64], rhs: &mut [f64]) -> Result<(), LawError>;
+    /// f_a and G_a at x_a (plant parameters).
+    fn fa_ga(&self, xa: &[f64], fa: &mut [f64], ga: &mut [f64]);
+}
+
+/// Copies a row-major slice into a fixed-size matrix.
+macro_rules! mat {
+    ($s:expr, $r:expr, $c:expr) => {{
+        let s: &[f64] = $s;
+        nalgebra::SMatrix::<f64, $r, $c>::from_fn(|i, j| s[i * $c + j])
+    }};
+}
+
+/// Writes a fixed-size matrix into a row-major slice.
+fn put<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>, out: &mut [f64]) {
+    for i in 0..R {
+        for j in 0..C {
+            out[i * C + j] = m[(i, j)];
+        }
+    }
+}
+
+macro_rules! kernels {
+    ($name:literal, $m:ident, $ty:ident) => {
+        struct $ty {
+            p: feedlin_generated::$m::Params,
+            pc: feedlin_generated::$m::Params,
+            lu: Option<feedlin_generated::$m::BetaLu>,
+            beta: nalgebra::SMatrix<
+                f64,
+                { feedlin_generated::$m::NU },
+                { feedlin_generated::$m::NU },
+            >,
+        }
+
+        impl Kernels for $ty {
+            fn h(&self, x: &[f64], y: &mut [f64]) {
+                use feedlin_generated::$m as g;
+                put(&g::h(&mat!(x, { g::NX }, 1), &self.p), y);
+            }
+            fn law(
+                &mut self,
+                x: &[f64],
+                v: &[f64],
+                u: &mut [f64],
+                b: &mut [f64],
+                beta: &mut [f64],
+            ) -> Result<(), LawError> {
+                use feedlin_generated::$m as g;
+                // The model's law is b_beta then the unrolled guarded solve (no singular-factor guard: its det beta has none with a
+                // positive exponent); beta_factor_solve is that solve keeping its factorisation, so u has the table's bits.
+                let (bb, be) = g::b_beta(&mat!(x, { g::NX }, 1), &self.pc);
+                put(&bb, b);
+                put(&be, beta);
+                self.lu = None;
+                let (sol, lu) = g::beta_factor_solve(&be, &(mat!(v, { g::NU }, 1) - bb))?;
+                put(&sol, u);
+                self.lu = Some(lu);
+                self.beta = be;
+                Ok(())
+            }
+            fn drive_xdot(&self, x: &[f64], xa: &[f64], u: &mut [f64], xdot: &mut [f64]) {
+                use feedlin_generated::$m as g;
+                let ud = g::drive(&mat!(xa, { g::NA }, 1), &self.p);
+                put(&ud, u);
+                put(&g::xdot(&mat!(x, { g::NX }, 1), &ud, &self.p), xdot);
+            }
+            fn u_dot(
+                &mut self,
+                x: &[f64],
+                xdot: &[f64],
+                u: &[f64],
+                rhs: &mut [f64],
+            ) -> Result<(), LawError> {
+                use feedlin_generated::$m as g;
+                let d = g::b_beta_u_dot(
+                    &mat!(x, { g::NX }, 1),
+                    &mat!(xdot, { g::NX }, 1),
+                    &mat!(u, { g::NU }, 1),
+                    &self.pc,
+                );
+                let r = mat!(rhs, { g::NU }, 1) - d;
+                let sol = match &self.lu {
+                    Some(lu) => lu.solve(&r)?,
+                    None => {
+                        let (sol, lu) = g::beta_factor_solve(&self.beta, &r)?;
+                        self.lu = Some(lu);
+                        sol
+                    }
+                };
+                put(&sol, rhs);
+                Ok(())
+            }
+            fn reference(&self, u: &[f64], yd: &mut [f64], jac: &mut [f64]) {
+                use feedlin_generated::$m as g;
+                let (y, j) = g::reference_with_jacobian(&mat!(u, { g::NU }, 1), &self.pc);
+                put(&y, yd);
+                put(&j, jac);
+            }
+            fn act(&self, xa: &[f64], zeta: &mut [f64], b: &mut [f64], beta: &mut [f64]) {
+                use feedlin_generated::$m as g;
+                let xa = mat!(xa, { g::NA }, 1);
+                put(&g::act_t(&xa, &self.pc), zeta);
+                let (ab, abeta) = g::act_b_beta(&xa, &self.pc);
+                put(&ab, b);
+                put(&abeta, beta);
+            }
+            fn act_solve(&self, beta: &[f64], rhs: &mut [f64]) -> Result<(), LawError> {
+                use feedlin_generated::$m as g;
+                let s = g::act_beta_solve(
+                    &mat!(beta, { g::NUA }, { g::NUA }),
+                    &mat!(rhs, { g::NUA }, 1),
+                )?;
+                put(&s, rhs);
+                Ok(())
+            }
+            fn fa_ga(&self, xa: &[f64], fa: &mut [f64], ga: &mut [f64]) {
+                use feedlin_generated::$m as g;
+                let xa = mat!(xa, { g::NA }, 1);
+                put(&g::fa(&xa, &self.p), fa);
+                put(&g::ga(&xa, &self.p), ga);
+            }
+        }
+    };
+}
+
+kernels!("trirotor", trirotor, Trirotor);
+
+/// The fused Case 3 kernels of `model` with these parameters, where the model has them (a bundled model with the typed two-stage
+/// kernels and first-order actuators: the tri-rotor); None otherwise.
+pub fn kernels(model: &dyn Model, plant: &[f64], ctrl: &[f64]) -> Option<Box<dyn Kernels>> {
+    use feedlin_generated::trirotor as g;
+    // The bundled tri-rotor, recognised by its compiled description (a downstream model of the same name is another model).
+    if !std::ptr::eq(model.info(), feedlin_generated::trirotor::ThisModel.info()) {
+        return None;
+    }
+    Some(Box::new(Trirotor {
+        p: g::Params::from_slice(plant),
+        pc: g::Params::from_slice(ctrl),
+        lu: None,
+        beta: Default::default(),
+    }))
+}

@@ -1,0 +1,179 @@
+//! The fused Case 3 kernels (src/sim/fused.rs) against the function table: every quantity of the two-stage step agrees to 1e-12
+//! relative at random states, and a fused Case 3 run's summary agrees with the table run's.
+
+use feedlin::sim::fused::kernels;
+use feedlin::sim::{simulate, Case, Config};
+use feedlin::{Args, Function, System};
+use feedlin_model::Rng;
+
+fn table(m: &dyn feedlin::Model, id: Function, a: &Args<'_>) -> Vec<f64> {
+    let f = m.info().get(id).unwrap();
+    let mut out = vec![0.0; f.rows * f.cols];
+    m.call_fn(id, a, &mut out).unwrap();
+    out
+}
+
+/// Arguments with the plant state and parameters.
+fn at<'a>(x: &'a [f64], p: &'a [f64]) -> Args<'a> {
+    Args {
+        x,
+        p,
+        ..Default::default()
+    }
+}
+
+fn close(what: &str, a: &[f64], b: &[f64]) {
+    close_to(what, a, b, 1e-12)
+}
+
+fn close_to(what: &str, a: &[f64], b: &[f64], tol: f64) {
+    let scale = b.iter().fold(0.0f64, |s, v| s.max(v.abs())).max(1e-300);
+    for (x, y) in a.iter().zip(b) {
+        assert!(
+            (x - y).abs() <= tol * scale,
+            "{what}: {x} vs {y} (scale {scale})"
+        );
+    }
+}
+
+#[test]
+fn fused_kernels_agree_with_the_table_to_1e_12_relative() {
+    let m = feedlin::find("trirotor").unwrap();
+    let info = m.info();
+    let p = info.param_defaults.to_vec();
+    let mut pc = p.clone();
+    pc[1] *= 1.07; // controller parameters other than the plant's, as in a campaign
+    let mut k = kernels(m, &p, &pc).expect("the tri-rotor has fused kernels");
+    assert!(kernels(feedlin::find("pendulum_motor").unwrap(), &[], &[]).is_none());
+    let mut rng = Rng(2024);
+    for _ in 0..200 {
+        let x: Vec<f64> = (0..12).map(|_| rng.range(-0.4, 0.4)).collect();
+        let xa: Vec<f64> = (0..6)
+            .map(|i| {
+                if i < 3 {
+                    rng.range(400.0, 800.0)
+                } else {
+                    rng.range(-0.2, 0.2)
+                }
+            })
+            .collect();
+        let v: Vec<f64> = (0..6).map(|_| rng.range(-2.0, 2.0)).collect();
+        let vdot: Vec<f64> = (0..6).map(|_| rng.range(-2.0, 2.0)).collect();
+        let (mut u, mut b, mut beta) = (vec![0.0; 6], vec![0.0; 6], vec![0.0; 36]);
+        k.law(&x, &v, &mut u, &mut b, &mut beta).unwrap();
+        close(
+            "law",
+            &u,
+            &table(
+                m,
+                Function::Law(System::Plant),
+                &Args {
+                    v: &v,
+                    ..at(&x, &pc)
+                },
+            ),
+        );
+        close("b", &b, &table(m, Function::B(System::Plant), &at(&x, &pc)));
+        close(
+            "beta",
+            &beta,
+            &table(m, Function::Beta(System::Plant), &at(&x, &pc)),
+        );
+        let (mut ud, mut xdot) = (vec![0.0; 6], vec![0.0; 12]);
+        k.drive_xdot(&x, &xa, &mut ud, &mut xdot);
+        let plant = Args {
+            x: &x,
+            xa: &xa,
+            p: &p,
+            ..Default::default()
+        };
+        assert_eq!(ud, table(m, Function::Drive, &plant));
+        assert_eq!(xdot, table(m, Function::Xdot, &Args { u: &ud, ..plant }));
+        // u' = beta^-1 (v' - b' - beta' u) from the table's b_dot, beta_dot and the runtime's solve.
+        let bd = table(
+            m,
+            Function::BDot,
+            &Args {
+                xdot: &xdot,
+                ..at(&x, &pc)
+            },
+        );
+        let betad = table(
+            m,
+            Function::BetaDot,
+            &Args {
+                xdot: &xdot,
+                ..at(&x, &pc)
+            },
+        );
+        let mut rhs: Vec<f64> = (0..6)
+            .map(|i| vdot[i] - bd[i] - (0..6).map(|j| betad[i * 6 + j] * u[j]).sum::<f64>())
+            .collect();
+        feedlin::solve::lu_solve(&beta, &mut rhs).unwrap();
+        let mut fused_rhs = vdot.clone();
+        k.u_dot(&x, &xdot, &u, &mut fused_rhs).unwrap();
+        close("u'", &fused_rhs, &rhs);
+        let (mut yd, mut jac) = (vec![0.0; 6], vec![0.0; 36]);
+        k.reference(&u, &mut yd, &mut jac);
+        let au = Args {
+            u: &u,
+            p: &pc,
+            ..Default::default()
+        };
+        close("reference", &yd, &table(m, Function::Reference, &au));
+        close(
+            "reference_jacobian",
+            &jac,
+            &table(m, Function::ReferenceJacobian, &au),
+        );
+        let (mut z, mut ab, mut abeta) = (vec![0.0; 6], vec![0.0; 6], vec![0.0; 36]);
+        k.act(&xa, &mut z, &mut ab, &mut abeta);
+        let aa = Args {
+            xa: &xa,
+            p: &pc,
+            ..Default::default()
+        };
+        close("act_t", &z, &table(m, Function::T(System::Actuator), &aa));
+        close("act_b", &ab, &table(m, Function::B(System::Actuator), &aa));
+        close(
+            "act_beta",
+            &abeta,
+            &table(m, Function::Beta(System::Actuator), &aa),
+        );
+        let mut s1 = v.clone();
+        k.act_solve(&abeta, &mut s1).unwrap();
+        let mut s2 = v.clone();
+        feedlin::solve::lu_solve(&abeta, &mut s2).unwrap();
+        close("act_beta solve", &s1, &s2);
+        let (mut fa, mut ga) = (vec![0.0; 6], vec![0.0; 36]);
+        k.fa_ga(&xa, &mut fa, &mut ga);
+        let ap = Args {
+            xa: &xa,
+            p: &p,
+            ..Default::default()
+        };
+        assert_eq!(fa, table(m, Function::Fa, &ap));
+        assert_eq!(ga, table(m, Function::Ga, &ap));
+    }
+}
+
+#[test]
+fn fused_case_3_run_agrees_with_the_table_run() {
+    let m = feedlin::find("trirotor").unwrap();
+    let mut cfg = Config::new(m, Case::TwoStage);
+    cfg.model_error(3.0);
+    let a = simulate(m, &cfg).unwrap();
+    cfg.fused = true;
+    let b = simulate(m, &cfg).unwrap();
+    let (sa, sb) = (&a.summary, &b.summary);
+    assert_eq!(
+        (sa.diverged, sa.singular, sa.internal_stable),
+        (sb.diverged, sb.singular, sb.internal_stable)
+    );
+    assert_eq!(sa.settling_time_s, sb.settling_time_s);
+    assert!((sa.final_error - sb.final_error).abs() <= 1e-9 * sa.final_error.abs());
+    // Rounding-level differences in the step, carried by a stable loop over 15 s.
+    for (ra, rb) in a.x.iter().zip(&b.x) {
+        close_to("trajectory", rb, ra, 1e-9);
+    }
+}
