@@ -3,6 +3,10 @@
 //! Every dense solve (in the laws and, for CasADi, after its b and beta) is the same unrolled LU, `tr::lu_solve6`, and both two-stage steps factorise the plant's beta once
 //! for u and u' (`tr::beta_factor_solve`, `BetaLu::solve`); feedlin's two-stage inner law solves with the actuator's diagonal beta_a through `act_law` (the pattern-specialised `act_beta_solve`).
 //! Both sides are checked to agree to 1e-10 relative before anything is timed; kernels are timed round-robin (one pass over all states per kernel per round), and the table shows the median and the 10-90 % spread over rounds.
+//! Peers (issue 23): `PEER_KERNELS=name=lib.so:prefix,...` adds other generators' plant and full-system kernels (wrenfold's Rust and C++, SymForce's C++; tools/bench_vs_casadi.sh builds them),
+//! each exporting `{prefix}plant_bb(x, p, b, beta)` and `{prefix}full_bb(x, xa, p, b, beta)` (beta row-major), checked against CasADi to 1e-10 before timing and timed in the same round-robin;
+//! their law rows are their b and beta followed by the same `lu_solve6` (behind the non-inlined `unrolled_solve`, as CasADi's, so that callgrind can attribute it). `TIMES_JSON=path` writes the medians; `COUNT_KERNEL="row|column"` runs only that kernel through `fl_measure`
+//! (`COUNT_ROUNDS` passes, nothing timed) for `valgrind --tool=callgrind --toggle-collect=fl_measure`, which the script uses for instruction counts per call.
 
 use feedlin::verify::Rng;
 use feedlin_generated::trirotor as tr;
@@ -135,6 +139,127 @@ impl Cas {
         row_major(&mut a.betaa, &o.5);
         a
     }
+}
+
+/// A peer generator's kernels from its shared library: `{prefix}plant_bb(x, p, b, beta)` and `{prefix}full_bb(x, xa, p, b, beta)`, beta row-major.
+struct Peer {
+    name: String,
+    plant: PeerPlant,
+    full: PeerFull,
+}
+
+type PeerPlant = unsafe extern "C" fn(*const f64, *const f64, *mut f64, *mut f64);
+type PeerFull = unsafe extern "C" fn(*const f64, *const f64, *const f64, *mut f64, *mut f64);
+
+/// Result buffers for the peers, 32-byte aligned (SymForce writes Eigen's fixed-size matrices in place).
+#[repr(C, align(32))]
+struct PeerOut {
+    b: [f64; 8],
+    beta: [f64; 36],
+}
+
+impl Peer {
+    /// `spec` is `name=path:prefix`.
+    fn load(spec: &str) -> Peer {
+        let (name, rest) = spec
+            .split_once('=')
+            .expect("PEER_KERNELS entries are name=lib.so:prefix");
+        let (path, prefix) = rest
+            .rsplit_once(':')
+            .expect("PEER_KERNELS entries are name=lib.so:prefix");
+        let c = CString::new(path).unwrap();
+        // SAFETY: dlopen with a NUL-terminated path.
+        let lib = unsafe { libc::dlopen(c.as_ptr(), libc::RTLD_NOW) };
+        assert!(!lib.is_null(), "cannot dlopen {path}");
+        let sym = |n: String| {
+            let c = CString::new(n.clone()).unwrap();
+            // SAFETY: dlsym on a handle returned by dlopen, with a NUL-terminated name.
+            let p = unsafe { libc::dlsym(lib, c.as_ptr()) };
+            assert!(!p.is_null(), "symbol {n} not found in {path}");
+            p
+        };
+        // SAFETY: the peer scripts export exactly these C signatures.
+        unsafe {
+            Peer {
+                name: name.to_string(),
+                plant: std::mem::transmute::<*mut libc::c_void, PeerPlant>(sym(format!(
+                    "{prefix}plant_bb"
+                ))),
+                full: std::mem::transmute::<*mut libc::c_void, PeerFull>(sym(format!(
+                    "{prefix}full_bb"
+                ))),
+            }
+        }
+    }
+    #[inline(never)]
+    fn b_beta(&self, x: &X, p: &[f64]) -> (V6, M6) {
+        let mut o = PeerOut {
+            b: [0.0; 8],
+            beta: [0.0; 36],
+        };
+        // SAFETY: input and output buffers have the sizes the peer was generated for.
+        unsafe {
+            (self.plant)(
+                x.as_ptr(),
+                p.as_ptr(),
+                o.b.as_mut_ptr(),
+                o.beta.as_mut_ptr(),
+            )
+        };
+        (
+            V6::from_column_slice(&o.b[..6]),
+            M6::from_row_slice(&o.beta),
+        )
+    }
+    #[inline(never)]
+    fn full_b_beta(&self, x: &X, xa: &Xa, p: &[f64]) -> (V6, M6) {
+        let mut o = PeerOut {
+            b: [0.0; 8],
+            beta: [0.0; 36],
+        };
+        // SAFETY: as above.
+        unsafe {
+            (self.full)(
+                x.as_ptr(),
+                xa.as_ptr(),
+                p.as_ptr(),
+                o.b.as_mut_ptr(),
+                o.beta.as_mut_ptr(),
+            )
+        };
+        (
+            V6::from_column_slice(&o.b[..6]),
+            M6::from_row_slice(&o.beta),
+        )
+    }
+}
+
+/// Worst relative error of a peer against CasADi over the states: b, beta, b_f, beta_f.
+fn peer_agreement(peer: &Peer, c: &mut Cas, ss: &[State], pv: &[f64]) -> [f64; 4] {
+    let mut w = [0.0f64; 4];
+    for s in ss {
+        let (pb, pbeta) = peer.b_beta(&s.x, pv);
+        let (cb, cbeta) = c.b_beta(&s.x, pv);
+        let (pfb, pfbeta) = peer.full_b_beta(&s.x, &s.xa, pv);
+        let (cfb, cfbeta) = c.full_b_beta(&s.x, &s.xa, pv);
+        let e = [
+            rel_err(&pb, &cb),
+            rel_err(&pbeta, &cbeta),
+            rel_err(&pfb, &cfb),
+            rel_err(&pfbeta, &cfbeta),
+        ];
+        for (w, e) in w.iter_mut().zip(e) {
+            *w = w.max(e);
+        }
+    }
+    w
+}
+
+/// The trampoline every kernel goes through in the instruction-count mode (`COUNT_KERNEL`): callgrind collects only inside it.
+#[no_mangle]
+#[inline(never)]
+fn fl_measure(f: &mut dyn FnMut(&State), s: &State) {
+    f(s)
 }
 
 /// One sample: plant and actuator state, virtual input and its rate.
@@ -329,21 +454,42 @@ fn main() {
         full: Kernel::load(lib, "full_bb"),
         aux: Kernel::load(lib, "two_aux"),
     };
+    let peers: Vec<Peer> = std::env::var("PEER_KERNELS")
+        .unwrap_or_default()
+        .split(',')
+        .filter(|e| !e.is_empty())
+        .map(Peer::load)
+        .collect();
     let p = tr::Params::default();
     let pv = p.to_array();
     let ss = states(256);
-    let agree = agreement(&mut cas, &ss, &p, &pv);
-    println!(
-        "agreement over {} states (worst relative error, max-norm scaled):",
-        ss.len()
-    );
-    for (n, e) in &agree {
-        println!("  {n:<14} {e:.2e}");
+    let count_kernel = std::env::var("COUNT_KERNEL").ok();
+    if count_kernel.is_none() {
+        let agree = agreement(&mut cas, &ss, &p, &pv);
+        println!(
+            "agreement over {} states (worst relative error, max-norm scaled):",
+            ss.len()
+        );
+        for (n, e) in &agree {
+            println!("  {n:<14} {e:.2e}");
+        }
+        assert!(
+            agree.iter().all(|(_, e)| *e < 1e-10),
+            "feedlin and CasADi disagree beyond 1e-10 relative: not timing"
+        );
+        for peer in &peers {
+            let w = peer_agreement(peer, &mut cas, &ss, &pv);
+            println!(
+                "  {} against CasADi: b {:.2e}, beta {:.2e}, b_f {:.2e}, beta_f {:.2e}",
+                peer.name, w[0], w[1], w[2], w[3]
+            );
+            assert!(
+                w.iter().all(|e| *e < 1e-10),
+                "{} and CasADi disagree beyond 1e-10 relative: not timing",
+                peer.name
+            );
+        }
     }
-    assert!(
-        agree.iter().all(|(_, e)| *e < 1e-10),
-        "feedlin and CasADi disagree beyond 1e-10 relative: not timing"
-    );
     let rounds: usize = std::env::var("ROUNDS")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -370,58 +516,153 @@ fn main() {
         .map(|s| tr::xdot(&s.x, &tr::drive(&s.xa, pp), pp))
         .collect();
     let xds = &xdots;
-    let mut kernels: Vec<Timed> = vec![
+    let rows = [
+        "plant b + beta",
+        "full b_f + beta_f",
+        "plant law (solve included)",
+        "classical full law",
+        "two-stage step",
+    ];
+    let mut columns = vec!["feedlin".to_string(), "CasADi".to_string()];
+    columns.extend(peers.iter().map(|q| q.name.clone()));
+    // (row, column, kernel): the table's cells.
+    let mut cells: Vec<(usize, usize, Timed)> = vec![
         (
-            "feedlin b_beta",
-            Box::new(|s: &State| consume(black_box(bb(&s.x, pp)))),
+            0,
+            0,
+            (
+                "feedlin b_beta",
+                Box::new(|s: &State| consume(black_box(bb(&s.x, pp)))),
+            ),
         ),
         (
-            "casadi plant_bb",
-            Box::new(|s: &State| consume(black_box(cas.borrow_mut().b_beta(&s.x, pvs)))),
+            0,
+            1,
+            (
+                "casadi plant_bb",
+                Box::new(|s: &State| consume(black_box(cas.borrow_mut().b_beta(&s.x, pvs)))),
+            ),
         ),
         (
-            "feedlin full_b_beta",
-            Box::new(|s: &State| consume(black_box(fbb(&s.x, &s.xa, pp)))),
+            1,
+            0,
+            (
+                "feedlin full_b_beta",
+                Box::new(|s: &State| consume(black_box(fbb(&s.x, &s.xa, pp)))),
+            ),
         ),
         (
-            "casadi full_bb",
-            Box::new(|s: &State| {
-                consume(black_box(cas.borrow_mut().full_b_beta(&s.x, &s.xa, pvs)))
-            }),
+            1,
+            1,
+            (
+                "casadi full_bb",
+                Box::new(|s: &State| {
+                    consume(black_box(cas.borrow_mut().full_b_beta(&s.x, &s.xa, pvs)))
+                }),
+            ),
         ),
         (
-            "feedlin law",
-            Box::new(|s: &State| consume(black_box(law(&s.x, pp, &s.v)))),
+            2,
+            0,
+            (
+                "feedlin law",
+                Box::new(|s: &State| consume(black_box(law(&s.x, pp, &s.v)))),
+            ),
         ),
         (
-            "casadi plant_bb + solve",
-            Box::new(|s: &State| {
-                let (b, beta) = cas.borrow_mut().b_beta(&s.x, pvs);
-                consume(black_box(tr::lu_solve6(&beta, &(s.v - b))))
-            }),
+            2,
+            1,
+            (
+                "casadi plant_bb + solve",
+                Box::new(|s: &State| {
+                    let (b, beta) = cas.borrow_mut().b_beta(&s.x, pvs);
+                    consume(black_box(unrolled_solve(&beta, &(s.v - b))))
+                }),
+            ),
         ),
         (
-            "feedlin full_law",
-            Box::new(|s: &State| consume(black_box(full_law(&s.x, &s.xa, pp, &s.v)))),
+            3,
+            0,
+            (
+                "feedlin full_law",
+                Box::new(|s: &State| consume(black_box(full_law(&s.x, &s.xa, pp, &s.v)))),
+            ),
         ),
         (
-            "casadi full_bb + solve",
-            Box::new(|s: &State| {
-                let (b, beta) = cas.borrow_mut().full_b_beta(&s.x, &s.xa, pvs);
-                consume(black_box(tr::lu_solve6(&beta, &(s.v - b))))
-            }),
+            3,
+            1,
+            (
+                "casadi full_bb + solve",
+                Box::new(|s: &State| {
+                    let (b, beta) = cas.borrow_mut().full_b_beta(&s.x, &s.xa, pvs);
+                    consume(black_box(unrolled_solve(&beta, &(s.v - b))))
+                }),
+            ),
         ),
         (
-            "feedlin two-stage",
-            Box::new(|s: &State| consume(black_box(feedlin_two_stage(s, pp)))),
+            4,
+            0,
+            (
+                "feedlin two-stage",
+                Box::new(|s: &State| consume(black_box(feedlin_two_stage(s, pp)))),
+            ),
         ),
         (
-            "casadi two-stage",
-            Box::new(|s: &State| {
-                consume(black_box(casadi_two_stage(&mut cas.borrow_mut(), s, pvs)))
-            }),
+            4,
+            1,
+            (
+                "casadi two-stage",
+                Box::new(|s: &State| {
+                    consume(black_box(casadi_two_stage(&mut cas.borrow_mut(), s, pvs)))
+                }),
+            ),
         ),
     ];
+    for (k, q) in peers.iter().enumerate() {
+        let col = 2 + k;
+        cells.push((
+            0,
+            col,
+            (
+                "peer plant_bb",
+                Box::new(move |s: &State| consume(black_box(q.b_beta(&s.x, pvs)))),
+            ),
+        ));
+        cells.push((
+            1,
+            col,
+            (
+                "peer full_bb",
+                Box::new(move |s: &State| consume(black_box(q.full_b_beta(&s.x, &s.xa, pvs)))),
+            ),
+        ));
+        cells.push((
+            2,
+            col,
+            (
+                "peer plant_bb + solve",
+                Box::new(move |s: &State| {
+                    let (b, beta) = q.b_beta(&s.x, pvs);
+                    consume(black_box(unrolled_solve(&beta, &(s.v - b))))
+                }),
+            ),
+        ));
+        cells.push((
+            3,
+            col,
+            (
+                "peer full_bb + solve",
+                Box::new(move |s: &State| {
+                    let (b, beta) = q.full_b_beta(&s.x, &s.xa, pvs);
+                    consume(black_box(unrolled_solve(&beta, &(s.v - b))))
+                }),
+            ),
+        ));
+    }
+    let ncells = cells.len();
+    let cell_at: Vec<(usize, usize)> = cells.iter().map(|c| (c.0, c.1)).collect();
+    let mut kernels: Vec<Timed> = cells.into_iter().map(|c| c.2).collect();
+    let solve_at = kernels.len();
     kernels.push((
         "generic solve",
         Box::new(move |s: &State| {
@@ -492,46 +733,99 @@ fn main() {
             "act_law",
             Box::new(|s: &State| consume(black_box(tr::act_law(&s.xa, pp, &s.v)))),
         ),
+        (
+            "libm sin_cos, the 3 plant angles",
+            Box::new(|s: &State| consume(black_box(trig_floor::<3>(&[s.x[6], s.x[7], s.x[8]])))),
+        ),
+        (
+            "libm sin_cos, the 6 full angles",
+            Box::new(|s: &State| {
+                consume(black_box(trig_floor::<6>(&[
+                    s.x[6], s.x[7], s.x[8], s.xa[3], s.xa[4], s.xa[5],
+                ])))
+            }),
+        ),
     ];
     let npieces = pieces.len();
     kernels.extend(pieces);
+    if let Some(which) = count_kernel {
+        // Instruction-count mode: one kernel, every call through fl_measure, nothing timed or printed but the call count.
+        let k = (0..ncells)
+            .find(|&k| format!("{}|{}", rows[cell_at[k].0], columns[cell_at[k].1]) == which)
+            .unwrap_or_else(|| panic!("COUNT_KERNEL {which:?} is no table cell"));
+        let n: usize = std::env::var("COUNT_ROUNDS")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(4);
+        let f = &mut kernels[k].1;
+        for _ in 0..n {
+            for s in &ss {
+                fl_measure(f, black_box(s));
+            }
+        }
+        println!("calls {}", n * ss.len());
+        return;
+    }
     let samples = time_round_robin(&mut kernels, &ss, rounds);
     let med: Vec<f64> = samples.iter().map(|s| quantile(s, 0.5)).collect();
     println!(
         "\n{rounds} rounds over {} states; ns/call: median (10 %-90 % of rounds)\n",
         ss.len()
     );
-    println!("| quantity | feedlin ns | CasADi ns | feedlin / CasADi |");
-    println!("|---|---|---|---|");
-    let rows = [
-        "plant b + beta",
-        "full b_f + beta_f",
-        "plant law (solve included)",
-        "classical full law",
-        "two-stage step",
-    ];
-    for (i, name) in rows.iter().enumerate() {
-        let (f, c) = (2 * i, 2 * i + 1);
-        let cell = |k: usize| {
-            format!(
-                "{:.1} ({:.1}-{:.1})",
-                med[k],
-                quantile(&samples[k], 0.1),
-                quantile(&samples[k], 0.9)
-            )
-        };
+    let cell = |k: usize| {
+        format!(
+            "{:.1} ({:.1}-{:.1})",
+            med[k],
+            quantile(&samples[k], 0.1),
+            quantile(&samples[k], 0.9)
+        )
+    };
+    println!(
+        "| quantity | {} ns | feedlin / CasADi | feedlin / best peer |",
+        columns.join(" ns | ")
+    );
+    println!("|---|{}---|---|", "---|".repeat(columns.len()));
+    let mut json = String::from("{");
+    for (r, name) in rows.iter().enumerate() {
+        let ks: Vec<Option<usize>> = (0..columns.len())
+            .map(|col| (0..ncells).find(|&k| cell_at[k] == (r, col)))
+            .collect();
+        let text: Vec<String> = ks.iter().map(|k| k.map_or("".into(), cell)).collect();
+        let f = med[ks[0].unwrap()];
+        let best = ks[1..]
+            .iter()
+            .flatten()
+            .map(|&k| med[k])
+            .fold(f64::INFINITY, f64::min);
         println!(
-            "| {name} | {} | {} | {:.2} |",
-            cell(f),
-            cell(c),
-            med[f] / med[c]
+            "| {name} | {} | {:.2} | {:.2} |",
+            text.join(" | "),
+            f / med[ks[1].unwrap()],
+            f / best
         );
+        for (col, k) in ks.iter().enumerate() {
+            if let Some(k) = k {
+                json += &format!(
+                    "{}\"{}|{}\": [{:.2}, {:.2}, {:.2}]",
+                    if json.len() > 1 { ", " } else { "" },
+                    name,
+                    columns[col],
+                    med[*k],
+                    quantile(&samples[*k], 0.1),
+                    quantile(&samples[*k], 0.9)
+                );
+            }
+        }
+    }
+    json += "}";
+    if let Ok(out) = std::env::var("TIMES_JSON") {
+        std::fs::write(out, json + "\n").expect("TIMES_JSON is writable");
     }
     println!(
         "\nsolve alone (6 x 6, the states' beta and v - b): generic solve {:.1} ns, unrolled lu_solve6 {:.1} ns",
-        med[10], med[11]
+        med[solve_at], med[solve_at + 1]
     );
-    println!("\ntwo-stage pieces (feedlin), ns/call:");
+    println!("\ntwo-stage pieces (feedlin) and the libm floor, ns/call:");
     for k in kernels.len() - npieces..kernels.len() {
         println!("  {:<30} {:.1}", kernels[k].0, med[k]);
     }
@@ -560,6 +854,12 @@ fn law(x: &X, p: &tr::Params, v: &V6) -> Result<V6, feedlin_generated::LawError>
 #[inline(never)]
 fn full_law(x: &X, xa: &Xa, p: &tr::Params, v: &V6) -> Result<V6, feedlin_generated::LawError> {
     tr::full_law(x, xa, p, v)
+}
+
+/// The trigonometric floor of the kernels: one `sin_cos` (one libm sincos) per angle the tri-rotor's b, beta (3) and b_f, beta_f (6) need.
+#[inline(never)]
+fn trig_floor<const N: usize>(a: &[f64; N]) -> [(f64, f64); N] {
+    a.map(f64::sin_cos)
 }
 
 /// Keeps a result alive for the optimiser without `drop` on `Copy` values.
