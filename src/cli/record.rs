@@ -25,6 +25,8 @@ pub struct Overrides {
     pub params: Vec<(String, f64)>,
     /// `--model-error PCT`.
     pub model_error: Option<f64>,
+    /// `simulate --replay FILE` (a Monte Carlo run's parameters and initial states), as given.
+    pub replay: Option<String>,
 }
 
 /// The configuration of a run as JSON, every field of [`Config`] included.
@@ -54,6 +56,7 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
         // Recorded as the start and reference they give (scenario_json) and repeated by `command`.
         initial: _,
         target: _,
+        fused,
     } = cfg;
     let wc_used = wc.clone().unwrap_or_else(|| crate::sim::default_wc(model));
     let integrator = match integrator {
@@ -62,7 +65,7 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
             json!({"method": "dp45", "rtol": rtol, "atol": rtol * 1e-3, "h_max": output_dt})
         }
     };
-    json!({
+    let mut j = json!({
         "case": case.number(),
         "from_rest": from_rest,
         "controller": super::values::controller_name(*controller),
@@ -91,7 +94,12 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
             "overrides": ov.params.iter().map(|(n, v)| (n.clone(), json!(v))).collect::<Map<_, _>>(),
             "model_error_pct": ov.model_error,
         },
-    })
+    });
+    // Only when on, so a table run's record keeps its keys.
+    if *fused {
+        j["kernels"] = json!("fused");
+    }
+    j
 }
 
 /// Values by name.
@@ -180,6 +188,12 @@ pub fn command(
         push("--sample-rate", r.to_string());
     }
     push("--format", format.into());
+    if cfg.fused {
+        push("--kernels", "fused".into());
+    }
+    if let Some(r) = &ov.replay {
+        push("--replay", r.clone());
+    }
     if cfg.from_rest {
         a.push("--from-rest".into());
     }
@@ -333,6 +347,7 @@ mod tests {
         let ov = Overrides {
             params: vec![("tau_s".into(), 0.2)],
             model_error: Some(5.0),
+            replay: None,
         };
         let v = config_json(m, &cfg, &ov);
         assert_eq!(v["parameters"]["plant"]["tau_s"], 0.2);

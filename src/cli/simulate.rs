@@ -80,12 +80,24 @@ pub struct RunOpts {
     /// Damping ratio of Case 3's command filters under --limits (default: 1)
     #[arg(long, value_name = "ZETA", value_parser = values::positive, requires = "limits")]
     pub filter_zeta: Option<f64>,
+    /// Function calls of Case 3: table (the generated function table, one call per function; simulate's default) or fused (the typed fused kernels where the model has them, the tri-rotor: b_beta once, b_beta_u_dot, reference_with_jacobian, act_b_beta and the unrolled solves; montecarlo's default). They agree to rounding, not bit for bit
+    #[arg(long, value_enum, value_name = "KIND")]
+    pub kernels: Option<KernelsArg>,
     /// Figure format
     #[arg(long, value_enum, default_value_t = Format::Svg)]
     pub format: Format,
     /// Print one JSON document on stdout (the run record: summary plus configuration) instead of the summary lines
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--kernels`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum KernelsArg {
+    /// The generated function table (one call per function)
+    Table,
+    /// The typed fused kernels where the model has them (else the table)
+    Fused,
 }
 
 /// `--limits-method`.
@@ -117,6 +129,9 @@ pub struct SimulateArgs {
     /// Every case the model supports, plus a comparison figure
     #[arg(long)]
     all: bool,
+    /// Replay one run of a Monte Carlo campaign: its plant and controller parameters and initial states from FILE (a `run-NNNNNN.json` that `montecarlo` wrote), over every other flag
+    #[arg(long, value_name = "FILE")]
+    replay: Option<PathBuf>,
     #[command(flatten)]
     opts: RunOpts,
 }
@@ -170,6 +185,7 @@ pub fn config(model: &dyn Model, o: &RunOpts, case: Case) -> Result<(Config, Ove
         cfg.spec_limits(model);
     }
     cfg.limits_method = o.limits_method.into();
+    cfg.fused = o.kernels == Some(KernelsArg::Fused);
     cfg.command_filter.wn = o.filter_wn.unwrap_or(cfg.command_filter.wn);
     cfg.command_filter.zeta = o.filter_zeta.unwrap_or(cfg.command_filter.zeta);
     if crate::sim::closed::Closed::filtered(&cfg) && cfg.sample_rate.is_some() {
@@ -181,6 +197,7 @@ pub fn config(model: &dyn Model, o: &RunOpts, case: Case) -> Result<(Config, Ove
     let ov = Overrides {
         params: o.param.clone(),
         model_error: o.model_error,
+        replay: None,
     };
     Ok((cfg, ov))
 }
@@ -219,8 +236,13 @@ fn run_case(
     model: &dyn Model,
     o: &RunOpts,
     case: Case,
+    replay: Option<&Path>,
 ) -> Result<(Run, Value), CliError> {
-    let (cfg, ov) = config(model, o, case)?;
+    let (mut cfg, mut ov) = config(model, o, case)?;
+    if let Some(path) = replay {
+        apply_replay(model, &mut cfg, path)?;
+        ov.replay = Some(path.display().to_string());
+    }
     let run = simulate(model, &cfg).map_err(CliError::Failed)?;
     let stem = format!(
         "case{case}{}",
@@ -272,6 +294,18 @@ fn run_case(
     Ok((run, rec))
 }
 
+/// `--replay FILE`: the run's every plant and controller parameter, and its initial states over the case's.
+fn apply_replay(model: &dyn Model, cfg: &mut Config, path: &Path) -> Result<(), CliError> {
+    let r = super::montecarlo::read_replay(model, path)?;
+    cfg.plant_params = r.plant;
+    cfg.ctrl_params = r.ctrl;
+    for (n, v) in r.initial {
+        cfg.set_initial(model, &n, v)
+            .map_err(|e| CliError::Usage(format!("--replay: {e}")))?;
+    }
+    Ok(())
+}
+
 fn write_file(path: &Path, text: &str) -> Result<(), CliError> {
     std::fs::write(path, text)
         .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", path.display())))
@@ -303,7 +337,7 @@ pub fn run(models: Models, program: &str, a: &SimulateArgs) -> Result<(), CliErr
     let mut runs = Vec::new();
     let mut recs = Vec::new();
     for &c in &cases {
-        let (run, rec) = run_case(program, m, o, c)?;
+        let (run, rec) = run_case(program, m, o, c, a.replay.as_deref())?;
         runs.push(run);
         recs.push(rec);
     }

@@ -41,9 +41,12 @@ pub mod command_filter;
 pub mod config;
 pub mod equilibrium;
 pub mod flight;
+#[cfg(feature = "bundled")]
+pub mod fused;
 pub mod inner;
 pub mod internal;
 pub mod metrics;
+pub mod montecarlo;
 pub mod outer;
 pub mod reference;
 pub mod report;
