@@ -520,6 +520,7 @@ impl<'a> Ctx<'a> {
                 }
             }
         }
+        self.det_mass_factors(&mut factors, &mut coefficient);
         factors.retain(|f| f.exponent != 0);
         sort_factors(&mut factors, &self.syms);
         Ok(Det {
@@ -527,6 +528,40 @@ impl<'a> Ctx<'a> {
             coefficient,
             factors,
         })
+    }
+
+    /// With an implicit M^-1, a factor over W's entries alone that is c / det M at every probe point (det W, from a full system's beta) is
+    /// replaced by det M to the opposite power: det M is positive, so that factor never vanishes, and the verdict says so.
+    fn det_mass_factors(&self, factors: &mut Vec<Factor>, coefficient: &mut f64) {
+        let Some(inv) = crate::implicit::current() else {
+            return;
+        };
+        let det = Expr::Sym(inv.det);
+        let mut extra: Vec<Factor> = vec![];
+        for f in factors.iter_mut() {
+            let mut used = vec![];
+            f.expr.symbols(&mut used);
+            let over_w = used.iter().all(|k| inv.entry(*k).is_some() || self.syms[*k].kind == Kind::Param);
+            if !over_w || !used.iter().any(|k| inv.entry(*k).is_some()) {
+                continue;
+            }
+            if let Some(c) = self.constant_value(&Expr::Mul(vec![f.expr.clone(), det.clone()])) {
+                *coefficient *= c.powi(f.exponent as i32);
+                extra.push(Factor {
+                    expr: det.clone(),
+                    exponent: -f.exponent,
+                    depends_on_state: true,
+                    scale: self.typical_size(&det),
+                });
+                f.exponent = 0;
+            }
+        }
+        for x in extra {
+            match factors.iter_mut().find(|f| f.expr == x.expr) {
+                Some(f) => f.exponent += x.exponent,
+                None => factors.push(x),
+            }
+        }
     }
 
     /// Root mean square of an expression over the probe points (finite values only), 1 when none is finite and nonzero.
