@@ -108,59 +108,7 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Model, Failure> {
         .map(|r| r.iter().map(|e| w.expr(&cas.factor(&w.atom(e)?))).collect())
         .collect::<Result<_, _>>()?;
     positive_definite(&m, &mass, q, energy_offset, &points)?;
-    let mass_atoms: Vec<Vec<Sym>> = mass
-        .iter()
-        .map(|r| r.iter().map(|e| w.atom(e)).collect())
-        .collect::<Result<_, _>>()?;
-    let half = w.atom(&Expr::Num(0.5, "1/2".to_string()))?;
-    let vel: Vec<Sym> = qd
-        .iter()
-        .map(|&k| w.atom(&Expr::Sym(k)))
-        .collect::<Result<_, _>>()?;
-    let potential = match &mech.potential {
-        Some(v) => {
-            no_velocity(&m, &v.expr, qd, "potential energy", v.offset)?;
-            Some(w.atom(&v.expr)?)
-        }
-        None => None,
-    };
-    let dissipation = match &mech.dissipation {
-        Some(d) => Some(w.atom(&d.expr)?),
-        None => None,
-    };
-    // dM[i][j][k] = dM_ij / dq_k, each computed once.
-    let dm: Vec<Vec<Vec<Sym>>> = mass_atoms
-        .iter()
-        .map(|r| {
-            r.iter()
-                .map(|a| q.iter().map(|&k| w.d(a, k)).collect())
-                .collect()
-        })
-        .collect();
-    let mut h = Vec::with_capacity(n);
-    for i in 0..n {
-        let mut acc = cas.int(0);
-        for j in 0..n {
-            for k in j..n {
-                // The coefficient of q'_j q'_k, both orders at once and factored, so terms that cancel (dM_ij/dq_k against its mirror) do.
-                let mut c = dm[i][j][k].clone() - &half * &dm[j][k][i];
-                if k != j {
-                    c += dm[i][k][j].clone() - &half * &dm[k][j][i];
-                }
-                let c = cas.factor(&cas.expand(&c));
-                if !c.is_zero() {
-                    acc += c * &vel[j] * &vel[k];
-                }
-            }
-        }
-        if let Some(v) = &potential {
-            acc += w.d(v, q[i]);
-        }
-        if let Some(d) = &dissipation {
-            acc += w.d(d, qd[i]);
-        }
-        h.push(acc);
-    }
+    let h = coriolis_gravity_dissipation(&w, &m, &mech, &mass)?;
     let forces: Vec<Expr> = mech
         .forces
         .iter()
@@ -224,6 +172,72 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Model, Failure> {
         });
     }
     Ok(m)
+}
+
+/// h_i = sum_jk (dM_ij/dq_k - dM_jk/dq_i / 2) q'_j q'_k + dV/dq_i + dD/dq'_i, as atoms.
+fn coriolis_gravity_dissipation(
+    w: &Work,
+    m: &Model,
+    mech: &crate::model::Mechanics,
+    mass: &[Vec<Expr>],
+) -> Result<Vec<Sym>, Failure> {
+    let cas = w.cas;
+    let (q, qd) = (&mech.coordinates, &mech.velocities);
+    let n = q.len();
+    let mass_atoms: Vec<Vec<Sym>> = mass
+        .iter()
+        .map(|r| r.iter().map(|e| w.atom(e)).collect())
+        .collect::<Result<_, _>>()?;
+    let half = w.atom(&Expr::Num(0.5, "1/2".to_string()))?;
+    let vel: Vec<Sym> = qd
+        .iter()
+        .map(|&k| w.atom(&Expr::Sym(k)))
+        .collect::<Result<_, _>>()?;
+    let potential = match &mech.potential {
+        Some(v) => {
+            no_velocity(m, &v.expr, qd, "potential energy", v.offset)?;
+            Some(w.atom(&v.expr)?)
+        }
+        None => None,
+    };
+    let dissipation = match &mech.dissipation {
+        Some(d) => Some(w.atom(&d.expr)?),
+        None => None,
+    };
+    // dM[i][j][k] = dM_ij / dq_k, each computed once.
+    let dm: Vec<Vec<Vec<Sym>>> = mass_atoms
+        .iter()
+        .map(|r| {
+            r.iter()
+                .map(|a| q.iter().map(|&k| w.d(a, k)).collect())
+                .collect()
+        })
+        .collect();
+    let mut h = Vec::with_capacity(n);
+    for i in 0..n {
+        let mut acc = cas.int(0);
+        for j in 0..n {
+            for k in j..n {
+                // The coefficient of q'_j q'_k, both orders at once and factored, so terms that cancel (dM_ij/dq_k against its mirror) do.
+                let mut c = dm[i][j][k].clone() - &half * &dm[j][k][i];
+                if k != j {
+                    c += dm[i][k][j].clone() - &half * &dm[k][j][i];
+                }
+                let c = cas.factor(&cas.expand(&c));
+                if !c.is_zero() {
+                    acc += c * &vel[j] * &vel[k];
+                }
+            }
+        }
+        if let Some(v) = &potential {
+            acc += w.d(v, q[i]);
+        }
+        if let Some(d) = &dissipation {
+            acc += w.d(d, qd[i]);
+        }
+        h.push(acc);
+    }
+    Ok(h)
 }
 
 /// Most coordinates for which q'' is formed with the explicit adjugate by default (`inverse = "auto"`): the sizes measured in the
