@@ -951,6 +951,39 @@ impl Builder<'_> {
         (states, offsets)
     }
 
+    /// `mass_matrix`: n x n rows of expressions over parameters, states and definitions.
+    fn mass_matrix_entries(
+        &mut self,
+        lag: &crate::spec::RawLagrangian,
+        n: usize,
+    ) -> Option<Vec<Vec<Named>>> {
+        use Kind::*;
+        let energy = [Param, State, Def];
+        match &lag.mass_matrix {
+            Some((rows, off)) => {
+                if rows.len() != n || rows.iter().any(|r| r.len() != n) {
+                    self.errs
+                        .push(self.src.error(*off, Problem::MassMatrixShape { n }));
+                    None
+                } else {
+                    let parsed: Vec<Vec<Option<Named>>> = rows
+                        .iter()
+                        .map(|r| {
+                            r.iter()
+                                .map(|e| self.named(e, &energy, "mass matrix entry"))
+                                .collect()
+                        })
+                        .collect();
+                    parsed
+                        .into_iter()
+                        .map(|r| r.into_iter().collect::<Option<Vec<_>>>())
+                        .collect::<Option<Vec<_>>>()
+                }
+            }
+            None => None,
+        }
+    }
+
     /// `[lagrangian]` and `[forces]`, parsed: energies over parameters, states and definitions; forces also over inputs.
     fn mechanics(&mut self, raw: &RawSpec, states: &[SymId], n: usize) -> Option<Mechanics> {
         use Kind::*;
@@ -980,29 +1013,7 @@ impl Builder<'_> {
             .dissipation
             .as_ref()
             .and_then(|e| self.named(e, &energy, "dissipation function"));
-        let mass_matrix = match &lag.mass_matrix {
-            Some((rows, off)) => {
-                if rows.len() != n || rows.iter().any(|r| r.len() != n) {
-                    self.errs
-                        .push(self.src.error(*off, Problem::MassMatrixShape { n }));
-                    None
-                } else {
-                    let parsed: Vec<Vec<Option<Named>>> = rows
-                        .iter()
-                        .map(|r| {
-                            r.iter()
-                                .map(|e| self.named(e, &energy, "mass matrix entry"))
-                                .collect()
-                        })
-                        .collect();
-                    parsed
-                        .into_iter()
-                        .map(|r| r.into_iter().collect::<Option<Vec<_>>>())
-                        .collect::<Option<Vec<_>>>()
-                }
-            }
-            None => None,
-        };
+        let mass_matrix = self.mass_matrix_entries(lag, n);
         match (&lag.kinetic, &lag.mass_matrix) {
             (None, None) => self.errs.push(self.src.error(
                 lag.offset,
