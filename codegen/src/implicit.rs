@@ -140,10 +140,13 @@ impl InverseMass {
     }
 }
 
+/// W = M^-1 at a point, with det M appended as row n (column 0); and the same for their tangents.
+type Evaluated = (nalgebra::DMatrix<f64>, nalgebra::DMatrix<f64>);
+
 thread_local! {
     static CURRENT: RefCell<Option<Rc<InverseMass>>> = const { RefCell::new(None) };
     /// W (and its tangent) by the bits of the values it was computed at: expressions evaluate W_ab once per occurrence.
-    static CACHE: RefCell<HashMap<Vec<u64>, Rc<(nalgebra::DMatrix<f64>, nalgebra::DMatrix<f64>)>>> = RefCell::new(HashMap::new());
+    static CACHE: RefCell<HashMap<Vec<u64>, Rc<Evaluated>>> = RefCell::new(HashMap::new());
 }
 
 /// Uninstalls the model's inverse mass matrix when dropped.

@@ -324,6 +324,10 @@ impl Dag {
         }
         // X = L^-1: unit lower triangular, X_ij = -sum_{k=j}^{i-1} L_ik X_kj.
         let mut x = vec![vec![None::<Id>; n]; n];
+        #[allow(
+            clippy::needless_range_loop,
+            reason = "X is filled row by row from its earlier rows"
+        )]
         for i in 0..n {
             x[i][i] = Some(one);
             for j in 0..i {
