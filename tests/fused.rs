@@ -89,6 +89,19 @@ fn fused_kernels_agree_with_the_table_to_1e_12_relative() {
         };
         assert_eq!(ud, table(m, Function::Drive, &plant));
         assert_eq!(xdot, table(m, Function::Xdot, &Args { u: &ud, ..plant }));
+        // The top derivatives b + beta u_applied from the law's b and beta, bit for bit the runtime's product.
+        let mut y_top = vec![0.0; 6];
+        k.y_top(&ud, &mut y_top);
+        let runtime_y_top: Vec<f64> = (0..6)
+            .map(|i| {
+                let mut acc = 0.0;
+                for j in 0..6 {
+                    acc += beta[i * 6 + j] * ud[j];
+                }
+                b[i] + acc
+            })
+            .collect();
+        assert_eq!(y_top, runtime_y_top);
         // u' = beta^-1 (v' - b' - beta' u) from the table's b_dot, beta_dot and the runtime's solve.
         let bd = table(
             m,
@@ -113,19 +126,19 @@ fn fused_kernels_agree_with_the_table_to_1e_12_relative() {
         let mut fused_rhs = vdot.clone();
         k.u_dot(&x, &xdot, &u, &mut fused_rhs).unwrap();
         close("u'", &fused_rhs, &rhs);
-        let (mut yd, mut jac) = (vec![0.0; 6], vec![0.0; 36]);
-        k.reference(&u, &mut yd, &mut jac);
+        let (mut yd, mut yd_dot) = (vec![0.0; 6], vec![0.0; 6]);
+        k.reference(&u, &fused_rhs, &mut yd, &mut yd_dot);
         let au = Args {
             u: &u,
             p: &pc,
             ..Default::default()
         };
         close("reference", &yd, &table(m, Function::Reference, &au));
-        close(
-            "reference_jacobian",
-            &jac,
-            &table(m, Function::ReferenceJacobian, &au),
-        );
+        let jac = table(m, Function::ReferenceJacobian, &au);
+        let table_yd_dot: Vec<f64> = (0..6)
+            .map(|i| (0..6).map(|j| jac[i * 6 + j] * fused_rhs[j]).sum::<f64>())
+            .collect();
+        close("reference rate J_ref u'", &yd_dot, &table_yd_dot);
         let (mut z, mut ab, mut abeta) = (vec![0.0; 6], vec![0.0; 6], vec![0.0; 36]);
         k.act(&xa, &mut z, &mut ab, &mut abeta);
         let aa = Args {
@@ -154,6 +167,19 @@ fn fused_kernels_agree_with_the_table_to_1e_12_relative() {
         };
         assert_eq!(fa, table(m, Function::Fa, &ap));
         assert_eq!(ga, table(m, Function::Ga, &ap));
+        // The actuator rates f_a + G_a u_a: bit for bit the runtime's product of the table's f_a and G_a.
+        let mut rate = vec![0.0; 6];
+        k.act_rate(&xa, &s1, &mut rate);
+        let runtime_rate: Vec<f64> = (0..6)
+            .map(|i| {
+                let mut acc = 0.0;
+                for j in 0..6 {
+                    acc += ga[i * 6 + j] * s1[j];
+                }
+                fa[i] + acc
+            })
+            .collect();
+        assert_eq!(rate, runtime_rate);
     }
 }
 

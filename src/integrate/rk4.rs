@@ -38,17 +38,18 @@ pub fn rk4(
             let t = ta + j as f64 * h;
             let stats = &mut rec.traj.stats;
             let step = (|| {
+                // Elementwise over zipped slices (no bounds checks, so the loops vectorise), the same expressions.
                 eval(rhs, t, &x, &mut k1, stats)?;
-                for i in 0..n {
-                    tmp[i] = x[i] + 0.5 * h * k1[i];
+                for ((s, x), k) in tmp.iter_mut().zip(&x).zip(&k1) {
+                    *s = x + 0.5 * h * k;
                 }
                 eval(rhs, t + 0.5 * h, &tmp, &mut k2, stats)?;
-                for i in 0..n {
-                    tmp[i] = x[i] + 0.5 * h * k2[i];
+                for ((s, x), k) in tmp.iter_mut().zip(&x).zip(&k2) {
+                    *s = x + 0.5 * h * k;
                 }
                 eval(rhs, t + 0.5 * h, &tmp, &mut k3, stats)?;
-                for i in 0..n {
-                    tmp[i] = x[i] + h * k3[i];
+                for ((s, x), k) in tmp.iter_mut().zip(&x).zip(&k3) {
+                    *s = x + h * k;
                 }
                 eval(rhs, t + h, &tmp, &mut k4, stats)?;
                 Ok(())
@@ -56,8 +57,8 @@ pub fn rk4(
             if let Err(ev) = step {
                 return Ok(rec.finish(Some(ev)));
             }
-            for i in 0..n {
-                x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+            for ((((x, a), b), c), d) in x.iter_mut().zip(&k1).zip(&k2).zip(&k3).zip(&k4) {
+                *x += h / 6.0 * (a + 2.0 * b + 2.0 * c + d);
             }
             rec.traj.stats.steps += 1;
             let t_next = if j + 1 == substeps { tb } else { t + h };

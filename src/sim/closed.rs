@@ -189,6 +189,8 @@ pub struct Buf {
     rhs: Vec<f64>,
     /// Case 3: inner reference (y_d = reference(u), or the filtered y_c with the command filter) and the tracked actuator outputs.
     pub yd: Vec<f64>,
+    /// Case 3 with the fused kernels: y_d' = J_ref(u) u'.
+    yd_dot: Vec<f64>,
     pub ya: Vec<f64>,
     /// Case 3 with the command filter: per channel, whether a magnitude or rate bound clipped the filter's input.
     pub yc_limited: Vec<bool>,
@@ -303,6 +305,7 @@ impl<'a> Closed<'a> {
             beta_dot: z(ny * nu),
             rhs: z(nu.max(nua).max(na)),
             yd: z(nua),
+            yd_dot: z(nua),
             ya: z(nua),
             yc_limited: vec![false; nua],
             dxc: z(nc),
@@ -529,6 +532,9 @@ impl<'a> Closed<'a> {
         let xi = xc.get(2 * b.yd.len()..).unwrap_or(&[]);
         self.outer
             .v_compensated(xk, &b.z, &b.yr, stride, xi, &mut b.v);
+        // The controller rates now: v' (Case 3) reuses them.
+        self.outer
+            .deriv_compensated(xk, &b.y, &b.yr, stride, xi, &mut b.dxk);
         match self.cfg.case {
             Case::PlantOnly => {
                 self.call(ids.law, Args { v: &b.v, ..ax }, false, &mut b.u_law)?;
@@ -554,7 +560,7 @@ impl<'a> Closed<'a> {
                 self.call(ids.xdot, Args { u: &b.u, ..ax }, true, &mut b.xdot)?;
                 match &self.cf {
                     Some(cf) => self.two_stage_filtered(ax, cf, xc, b)?,
-                    None => self.two_stage(ax, xk, xf, b)?,
+                    None => self.two_stage(ax, xf, b)?,
                 }
             }
             Case::Classical => {
@@ -570,8 +576,6 @@ impl<'a> Closed<'a> {
                 *u = u.clamp(lo, hi);
             }
         }
-        self.outer
-            .deriv_compensated(xk, &b.y, &b.yr, stride, xi, &mut b.dxk);
         Ok(())
     }
 
@@ -605,30 +609,22 @@ impl<'a> Closed<'a> {
         let xi = xc.get(2 * b.yd.len()..).unwrap_or(&[]);
         self.outer
             .v_compensated(xk, &b.z, &b.yr, stride, xi, &mut b.v);
+        self.outer
+            .deriv_compensated(xk, &b.y, &b.yr, stride, xi, &mut b.dxk);
         k.law(x, &b.v, &mut b.u_law, &mut b.b, &mut b.beta)
             .map_err(|e| singular("law", e))?;
         k.drive_xdot(x, xa, &mut b.u, &mut b.xdot);
         let m = b.u_law.len();
-        for i in 0..m {
-            let mut acc = 0.0;
-            for j in 0..m {
-                acc += b.beta[i * m + j] * b.u[j];
-            }
-            b.y_top[i] = b.b[i] + acc;
-        }
+        k.y_top(&b.u, &mut b.y_top);
         self.outer
-            .v_dot(xk, &b.y, &b.z, &b.yr, stride, &b.y_top, &mut b.v_dot);
+            .v_dot(&b.dxk, &b.y, &b.z, &b.yr, stride, &b.y_top, &mut b.v_dot);
         b.rhs[..m].copy_from_slice(&b.v_dot);
         k.u_dot(x, &b.xdot, &b.u_law, &mut b.rhs[..m])
             .map_err(|e| singular("u': beta", e))?;
-        k.reference(&b.u_law, &mut b.yd, &mut b.jac);
+        k.reference(&b.u_law, &b.rhs[..m], &mut b.yd, &mut b.yd_dot);
         k.act(xa, &mut b.zeta_a, &mut b.act_b, &mut b.act_beta);
         for i in 0..b.yd.len() {
-            let mut yd_dot = 0.0;
-            for j in 0..m {
-                yd_dot += b.jac[i * m + j] * b.rhs[j];
-            }
-            let d = [b.yd[i], yd_dot];
+            let d = [b.yd[i], b.yd_dot[i]];
             let (g, w) = (&b.gains[..1], &mut b.work);
             b.va[i] = inner::backstep_in(&b.zeta_a[i..i + 1], &d, g, w);
             b.ya[i] = b.zeta_a[i];
@@ -645,8 +641,6 @@ impl<'a> Closed<'a> {
                 *u = u.clamp(lo, hi);
             }
         }
-        self.outer
-            .deriv_compensated(xk, &b.y, &b.yr, stride, xi, &mut b.dxk);
         Ok(())
     }
 
@@ -674,7 +668,7 @@ impl<'a> Closed<'a> {
     }
 
     /// Case 3's inner loop: u_a into `b.ua`, the command-filter rates into `b.dxf`, y_d and y_a recorded.
-    fn two_stage(&self, ax: Args<'_>, xk: &[f64], xf: &[f64], b: &mut Buf) -> Result<(), Stop> {
+    fn two_stage(&self, ax: Args<'_>, xf: &[f64], b: &mut Buf) -> Result<(), Stop> {
         let ids = self.ids;
         let m = b.u_law.len();
         let stride = self.traj.order + 1;
@@ -689,7 +683,7 @@ impl<'a> Closed<'a> {
             b.y_top[i] = b.b[i] + acc;
         }
         self.outer
-            .v_dot(xk, &b.y, &b.z, &b.yr, stride, &b.y_top, &mut b.v_dot);
+            .v_dot(&b.dxk, &b.y, &b.z, &b.yr, stride, &b.y_top, &mut b.v_dot);
         self.call(
             ids.b_dot,
             Args {
@@ -985,31 +979,33 @@ impl<'a> Closed<'a> {
         #[cfg(feature = "bundled")]
         let done = match &self.fused {
             Some(k) => {
-                let Buf { xa, fa, ga, .. } = b;
-                k.borrow().fa_ga(xa, fa, ga);
+                k.borrow().act_rate(&b.xa, &b.ua, &mut dx[n..n + na]);
                 true
             }
             None => false,
         };
         #[cfg(not(feature = "bundled"))]
         let done = false;
-        let a = Args {
-            x,
-            xa: &b.xa,
-            ..Default::default()
-        };
         if !done {
+            let a = Args {
+                x,
+                xa: &b.xa,
+                ..Default::default()
+            };
             self.call(ids.fa, a, true, &mut b.fa)?;
             self.call(ids.ga, a, true, &mut b.ga)?;
-        }
-        let nua = b.ua.len();
-        for i in 0..na {
-            let mut acc = 0.0;
-            for j in 0..nua {
-                acc += b.ga[i * nua + j] * b.ua[j];
+            let nua = b.ua.len();
+            for i in 0..na {
+                let mut acc = 0.0;
+                for j in 0..nua {
+                    acc += b.ga[i * nua + j] * b.ua[j];
+                }
+                dx[n + i] = b.fa[i] + acc;
             }
-            let mut r = b.fa[i] + acc;
-            if self.limited {
+        }
+        if self.limited {
+            for i in 0..na {
+                let mut r = dx[n + i];
                 // A hard stop: no motion outwards at a bound.
                 let (lo, hi) = self.limits.state[i];
                 let xi = s[n + i];
@@ -1019,8 +1015,8 @@ impl<'a> Closed<'a> {
                 // The hardware's slew rate.
                 let (rlo, rhi) = self.limits.rate[i];
                 r = r.clamp(rlo, rhi);
+                dx[n + i] = r;
             }
-            dx[n + i] = r;
         }
         Ok(())
     }

@@ -23,6 +23,9 @@ pub trait Kernels {
         b: &mut [f64],
         beta: &mut [f64],
     ) -> Result<(), LawError>;
+    /// The outputs' top derivatives b + beta u for the applied input `u`, with b and beta of the last [`Kernels::law`] (each row summed from
+    /// the first column up, then added to b).
+    fn y_top(&self, u: &[f64], out: &mut [f64]);
     /// The applied input u = drive(x_a) and x' = xdot(x, u) (plant parameters).
     fn drive_xdot(&self, x: &[f64], xa: &[f64], u: &mut [f64], xdot: &mut [f64]);
     /// u' = beta^-1 (v' - b' - beta' u) along x' (controller parameters), into `rhs` (which holds v' on entry).
@@ -33,14 +36,16 @@ pub trait Kernels {
         u: &[f64],
         rhs: &mut [f64],
     ) -> Result<(), LawError>;
-    /// y_d = reference(u) and its Jacobian.
-    fn reference(&self, u: &[f64], yd: &mut [f64], jac: &mut [f64]);
+    /// y_d = reference(u) and its rate y_d' = J_ref(u) u' (each row summed from the first column up).
+    fn reference(&self, u: &[f64], u_dot: &[f64], yd: &mut [f64], yd_dot: &mut [f64]);
     /// act_t, act_b and act_beta at x_a.
     fn act(&self, xa: &[f64], zeta: &mut [f64], b: &mut [f64], beta: &mut [f64]);
     /// u_a = act_beta^-1 rhs in place.
     fn act_solve(&self, beta: &[f64], rhs: &mut [f64]) -> Result<(), LawError>;
     /// f_a and G_a at x_a (plant parameters).
     fn fa_ga(&self, xa: &[f64], fa: &mut [f64], ga: &mut [f64]);
+    /// The actuator rates f_a + G_a u_a at x_a (plant parameters; each row of G_a u_a summed from the first column up, then added to f_a).
+    fn act_rate(&self, xa: &[f64], ua: &[f64], out: &mut [f64]);
 }
 
 /// Copies a row-major slice into a fixed-size matrix.
@@ -52,6 +57,7 @@ macro_rules! mat {
 }
 
 /// Writes a fixed-size matrix into a row-major slice.
+#[inline(always)]
 fn put<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>, out: &mut [f64]) {
     for i in 0..R {
         for j in 0..C {
@@ -66,6 +72,7 @@ macro_rules! kernels {
             p: feedlin_generated::$m::Params,
             pc: feedlin_generated::$m::Params,
             lu: Option<feedlin_generated::$m::BetaLu>,
+            b: nalgebra::SMatrix<f64, { feedlin_generated::$m::NU }, 1>,
             beta: nalgebra::SMatrix<
                 f64,
                 { feedlin_generated::$m::NU },
@@ -96,8 +103,20 @@ macro_rules! kernels {
                 let (sol, lu) = g::beta_factor_solve(&be, &(mat!(v, { g::NU }, 1) - bb))?;
                 put(&sol, u);
                 self.lu = Some(lu);
+                self.b = bb;
                 self.beta = be;
                 Ok(())
+            }
+            fn y_top(&self, u: &[f64], out: &mut [f64]) {
+                use feedlin_generated::$m as g;
+                let u: &[f64; g::NU] = u.try_into().expect("NU inputs");
+                for (i, o) in out[..g::NU].iter_mut().enumerate() {
+                    let mut acc = 0.0;
+                    for j in 0..g::NU {
+                        acc += self.beta[(i, j)] * u[j];
+                    }
+                    *o = self.b[i] + acc;
+                }
             }
             fn drive_xdot(&self, x: &[f64], xa: &[f64], u: &mut [f64], xdot: &mut [f64]) {
                 use feedlin_generated::$m as g;
@@ -131,11 +150,18 @@ macro_rules! kernels {
                 put(&sol, rhs);
                 Ok(())
             }
-            fn reference(&self, u: &[f64], yd: &mut [f64], jac: &mut [f64]) {
+            fn reference(&self, u: &[f64], u_dot: &[f64], yd: &mut [f64], yd_dot: &mut [f64]) {
                 use feedlin_generated::$m as g;
-                let (y, j) = g::reference_with_jacobian(&mat!(u, { g::NU }, 1), &self.pc);
+                let (y, jac) = g::reference_with_jacobian(&mat!(u, { g::NU }, 1), &self.pc);
                 put(&y, yd);
-                put(&j, jac);
+                let u_dot: &[f64; g::NU] = u_dot.try_into().expect("NU inputs");
+                for (i, o) in yd_dot[..g::NUA].iter_mut().enumerate() {
+                    let mut acc = 0.0;
+                    for j in 0..g::NU {
+                        acc += jac[(i, j)] * u_dot[j];
+                    }
+                    *o = acc;
+                }
             }
             fn act(&self, xa: &[f64], zeta: &mut [f64], b: &mut [f64], beta: &mut [f64]) {
                 use feedlin_generated::$m as g;
@@ -160,6 +186,19 @@ macro_rules! kernels {
                 put(&g::fa(&xa, &self.p), fa);
                 put(&g::ga(&xa, &self.p), ga);
             }
+            fn act_rate(&self, xa: &[f64], ua: &[f64], out: &mut [f64]) {
+                use feedlin_generated::$m as g;
+                let xa = mat!(xa, { g::NA }, 1);
+                let (fa, ga) = (g::fa(&xa, &self.p), g::ga(&xa, &self.p));
+                let ua: &[f64; g::NUA] = ua.try_into().expect("NUA actuator inputs");
+                for (i, o) in out[..g::NA].iter_mut().enumerate() {
+                    let mut acc = 0.0;
+                    for j in 0..g::NUA {
+                        acc += ga[(i, j)] * ua[j];
+                    }
+                    *o = fa[i] + acc;
+                }
+            }
         }
     };
 }
@@ -178,6 +217,7 @@ pub fn kernels(model: &dyn Model, plant: &[f64], ctrl: &[f64]) -> Option<Box<dyn
         p: g::Params::from_slice(plant),
         pc: g::Params::from_slice(ctrl),
         lu: None,
+        b: Default::default(),
         beta: Default::default(),
     }))
 }

@@ -17,9 +17,17 @@ pub fn backstep(xi: &[f64], yd: &[f64], c: &[f64]) -> f64 {
 }
 
 /// [`backstep`] with caller-provided scratch of length at least 3 r, so the closed loop's right-hand side does not allocate.
+#[inline]
 pub fn backstep_in(xi: &[f64], yd: &[f64], c: &[f64], work: &mut [f64]) -> f64 {
     let r = xi.len();
     debug_assert!(yd.len() == r + 1 && c.len() == r && work.len() >= 3 * r);
+    if r == 1 {
+        // The loop below at r = 1, operation for operation (so the same bits), without its scratch: e_1 = xi_1 - 0 - y_d,
+        // z_1 = (0 - c_1) e_1 summed as the loop sums it.
+        let e = xi[0] - 0.0 - yd[0];
+        let z: f64 = std::iter::once((0.0 - c[0]) * e).sum();
+        return z + yd[1];
+    }
     let (e, rest) = work.split_at_mut(r);
     // Coefficients of z_(k-1) over e (z_0 = 0), and of z_(k-1)' while z_k is formed.
     let (z_prev, rest) = rest.split_at_mut(r);

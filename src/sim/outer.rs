@@ -35,10 +35,12 @@ pub enum ControllerKind {
 )]
 enum Channel {
     /// v = y_d^(r) + C x_k with x_k' = A x_k + B e; `zoh` = (A_d, B_d) once discretised.
+    /// `flat` holds A (row-major), B and C as plain slices for the right-hand side, which runs them every evaluation.
     Dynamic {
         ss: StateSpace,
         off: usize,
         zoh: Option<(DMatrix<f64>, DMatrix<f64>)>,
+        flat: Flat,
     },
     /// v = y_d^(r) - sum_j k_j (zeta_j - y_d^(j)), preceded by - k_I q with q' = e when `integral` holds q's offset.
     Static {
@@ -117,6 +119,7 @@ impl Outer {
                     }
                     let n = ss.nx();
                     channels.push(Channel::Dynamic {
+                        flat: Flat::of(&ss),
                         ss,
                         off: nk,
                         zoh: None,
@@ -215,13 +218,7 @@ impl Outer {
         for (i, (ch, &r)) in self.channels.iter().zip(&self.degrees).enumerate() {
             let d = &yd[i * stride..];
             out[i] = match ch {
-                Channel::Dynamic { ss, off, .. } => {
-                    let mut acc = 0.0;
-                    for j in 0..ss.nx() {
-                        acc += ss.c[(0, j)] * xk[off + j];
-                    }
-                    d[r] + acc
-                }
+                Channel::Dynamic { flat, off, .. } => d[r] + flat.c_dot(&xk[*off..]),
                 Channel::Static { gains, integral } => {
                     let (k, q) = split(gains, *integral, xk);
                     let mut acc = 0.0;
@@ -255,11 +252,12 @@ impl Outer {
         }
     }
 
-    /// v' into `out`, given the channels' top derivatives `y_top[i] = y_i^(r_i)`.
+    /// v' into `out`, given the channels' top derivatives `y_top[i] = y_i^(r_i)` and the controller rates `dxk` that
+    /// [`Outer::deriv`] gave for the same x_k, y and reference: v' = C x_k' = C (A x_k + B e), so A x_k is formed once per evaluation.
     #[allow(clippy::too_many_arguments, reason = "signals of one evaluation")]
     pub fn v_dot(
         &self,
-        xk: &[f64],
+        dxk: &[f64],
         y: &[f64],
         z: &[f64],
         yd: &[f64],
@@ -272,20 +270,13 @@ impl Outer {
             let d = &yd[i * stride..];
             let e = y[i] - d[0];
             out[i] = match ch {
-                Channel::Dynamic { ss, off, .. } => {
-                    let n = ss.nx();
-                    let mut acc = 0.0;
-                    for a in 0..n {
-                        let mut dx = 0.0;
-                        for j in 0..n {
-                            dx += ss.a[(a, j)] * xk[off + j];
-                        }
-                        acc += ss.c[(0, a)] * (dx + ss.b[(a, 0)] * e);
-                    }
-                    d[r + 1] + acc
-                }
+                Channel::Dynamic { flat, off, .. } => d[r + 1] + flat.c_dot(&dxk[*off..]),
                 Channel::Static { gains, integral } => {
-                    let (k, _) = split(gains, *integral, xk);
+                    let k = if integral.is_some() {
+                        &gains[1..]
+                    } else {
+                        &gains[..]
+                    };
                     let qd = if integral.is_some() {
                         gains[0] * e
                     } else {
@@ -326,15 +317,8 @@ impl Outer {
             }
             row += self.degrees[i];
             match ch {
-                Channel::Dynamic { ss, off, .. } => {
-                    let n = ss.nx();
-                    for a in 0..n {
-                        let mut acc = 0.0;
-                        for j in 0..n {
-                            acc += ss.a[(a, j)] * xk[off + j];
-                        }
-                        dxk[off + a] = acc + ss.b[(a, 0)] * e;
-                    }
+                Channel::Dynamic { flat, off, .. } => {
+                    flat.rates(&xk[*off..*off + flat.n], e, &mut dxk[*off..*off + flat.n])
                 }
                 Channel::Static {
                     integral: Some(off),
@@ -358,7 +342,7 @@ impl Outer {
         for (i, ch) in self.channels.iter().enumerate() {
             let e = y[i] - yd[i * stride];
             match ch {
-                Channel::Dynamic { ss, off, zoh } => {
+                Channel::Dynamic { ss, off, zoh, .. } => {
                     let (ad, bd) = zoh.as_ref().expect("discretise before step");
                     let n = ss.nx();
                     for a in 0..n {
@@ -377,6 +361,88 @@ impl Outer {
                 Channel::Static { integral: None, .. } => {}
             }
         }
+    }
+}
+
+/// A strictly proper channel's A (row-major), B and C as plain slices: the same products in the same order as the matrix
+/// entries, without the dynamic matrices' index arithmetic and bounds checks.
+#[derive(Clone, Debug)]
+struct Flat {
+    n: usize,
+    a: Vec<f64>,
+    b: Vec<f64>,
+    c: Vec<f64>,
+}
+
+impl Flat {
+    fn of(ss: &StateSpace) -> Flat {
+        let n = ss.nx();
+        Flat {
+            n,
+            a: (0..n * n).map(|k| ss.a[(k / n, k % n)]).collect(),
+            b: (0..n).map(|k| ss.b[(k, 0)]).collect(),
+            c: (0..n).map(|k| ss.c[(0, k)]).collect(),
+        }
+    }
+
+    /// C w for the channel's first n entries of `w`, summed from j = 0 up.
+    #[inline(always)]
+    fn c_dot(&self, w: &[f64]) -> f64 {
+        match self.n {
+            1 => dot_n::<1>(&self.c, w),
+            2 => dot_n::<2>(&self.c, w),
+            3 => dot_n::<3>(&self.c, w),
+            4 => dot_n::<4>(&self.c, w),
+            5 => dot_n::<5>(&self.c, w),
+            6 => dot_n::<6>(&self.c, w),
+            _ => dot_seq(&self.c, &w[..self.n]),
+        }
+    }
+
+    /// x' = A x + B e into `dx`: per row the sum of A_aj x_j from j = 0 up, then B_a e.
+    fn rates(&self, x: &[f64], e: f64, dx: &mut [f64]) {
+        match self.n {
+            1 => rates_n::<1>(self, x, e, dx),
+            2 => rates_n::<2>(self, x, e, dx),
+            3 => rates_n::<3>(self, x, e, dx),
+            4 => rates_n::<4>(self, x, e, dx),
+            5 => rates_n::<5>(self, x, e, dx),
+            6 => rates_n::<6>(self, x, e, dx),
+            n => {
+                for ((dx, a_row), b) in dx.iter_mut().zip(self.a.chunks_exact(n)).zip(&self.b) {
+                    *dx = dot_seq(a_row, x) + b * e;
+                }
+            }
+        }
+    }
+}
+
+/// Sum of a_j b_j from j = 0 up, starting at 0.
+fn dot_seq(a: &[f64], b: &[f64]) -> f64 {
+    let mut acc = 0.0;
+    for (a, b) in a.iter().zip(b) {
+        acc += a * b;
+    }
+    acc
+}
+
+/// [`dot_seq`] of the first N entries, with N known to the compiler (unrolled, no bounds checks in the loop).
+#[inline(always)]
+fn dot_n<const N: usize>(a: &[f64], b: &[f64]) -> f64 {
+    let (a, b): (&[f64; N], &[f64; N]) = (a[..N].try_into().unwrap(), b[..N].try_into().unwrap());
+    let mut acc = 0.0;
+    for j in 0..N {
+        acc += a[j] * b[j];
+    }
+    acc
+}
+
+/// [`Flat::rates`] for n = N.
+#[inline(always)]
+fn rates_n<const N: usize>(f: &Flat, x: &[f64], e: f64, dx: &mut [f64]) {
+    let dx: &mut [f64; N] = (&mut dx[..N]).try_into().unwrap();
+    for (a, dx) in dx.iter_mut().enumerate() {
+        *dx = dot_n::<N>(&f.a[a * N..], x) + f.b[a] * e;
     }
 }
 
@@ -419,7 +485,7 @@ mod tests {
             o.v(&xp, &[], &yd, 5, &mut vp);
             o.v(&xm, &[], &yd, 5, &mut vm);
             let mut vd = vec![0.0; 2];
-            o.v_dot(&xk, &y, &[], &yd, 5, &[0.0, 0.0], &mut vd);
+            o.v_dot(&d, &y, &[], &yd, 5, &[0.0, 0.0], &mut vd);
             for i in 0..2 {
                 let fd = (vp[i] - vm[i]) / (2.0 * h);
                 assert!(
