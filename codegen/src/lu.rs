@@ -421,63 +421,89 @@ pub fn solve_tokens(
     }
 }
 
-/// Tokens of `pub fn NAME(a, rhs) -> Result<(SVector, TY), LawError>`, the solve of [`solve_tokens`] for pattern `pat` that also returns its factors,
-/// and of `pub struct TY` with `TY::solve(&self, rhs)`, which solves with the same matrix for another right-hand side: the right-hand-side half of
-/// the fused solve (scaling, the recorded swaps, the eliminations, back substitution), in the same order, so the result is bit for bit what the
-/// fused solve gives for that right-hand side. Both are `#[inline(always)]`: with two call sites in one binary (the benchmark's two steps) LLVM
-/// stopped inlining them, the factors then went through memory, and the tri-rotor step took 337 instead of 300 ns.
-pub fn factor_solve_tokens(
-    pat: &[Vec<bool>],
-    name: &Ident,
-    ty: &Ident,
-    what: &str,
-    iface: &TokenStream,
-    ft: &TokenStream,
-) -> TokenStream {
-    let n = pat.len();
-    let nn = proc_macro2::Literal::usize_unsuffixed(n);
-    let (mut body, outs, steps, fin) = fused_solve(pat, iface, ft, true);
-    // The factors, in schedule order: multipliers of the eliminations, conditional swaps, upper entries row by row.
-    let scales: Vec<Ident> = (0..n).map(|i| format_ident!("s{}", i)).collect();
-    let invs: Vec<Ident> = (0..n).map(|i| format_ident!("inv{}", i)).collect();
-    let swaps: Vec<Ident> = (0..steps
-        .iter()
-        .filter(|s| matches!(s, Step::Swap { cond: true, .. }))
-        .count())
-        .map(|c| format_ident!("sw{}", c))
-        .collect();
-    let muls: Vec<Ident> = steps
-        .iter()
-        .filter_map(|s| match s {
-            Step::Elim { i, k, .. } => Some(format_ident!("l{}_{}", i, k)),
-            _ => None,
-        })
-        .collect();
-    let upper_at: Vec<(usize, usize)> = (0..n)
-        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
-        .filter(|&(i, j)| fin[i][j])
-        .collect();
-    let uppers: Vec<Ident> = upper_at.iter().map(|&(i, j)| a(i, j)).collect();
-    let (ns, nl, nu) = (lit(swaps.len()), lit(muls.len()), lit(upper_at.len()));
-    // Kinds of factor a pattern has none of (no conditional swap, no multiplier, no upper entry: a diagonal beta) get no field.
-    let mut decls = vec![quote!(s: [#ft; #nn])];
-    let mut inits = vec![quote!(s: [#(#scales),*])];
-    for (field, kind, vals, len) in [
-        (quote!(sw), quote!(bool), &swaps, &ns),
-        (quote!(l), ft.clone(), &muls, &nl),
-        (quote!(u), ft.clone(), &uppers, &nu),
-    ] {
-        if !vals.is_empty() {
-            decls.push(quote!(#field: [#kind; #len]));
-            inits.push(quote!(#field: [#(#vals),*]));
+/// The names of the factors [`factor_solve_tokens`] keeps, in schedule order, and where each upper entry sits.
+struct Factors {
+    scales: Vec<Ident>,
+    invs: Vec<Ident>,
+    /// Decisions of the conditional swaps.
+    swaps: Vec<Ident>,
+    /// Multipliers of the eliminations.
+    muls: Vec<Ident>,
+    /// Upper entries row by row, and their (row, column).
+    uppers: Vec<Ident>,
+    upper_at: Vec<(usize, usize)>,
+}
+
+impl Factors {
+    fn new(n: usize, steps: &[Step], fin: &[Vec<bool>]) -> Factors {
+        let swaps: Vec<Ident> = (0..steps
+            .iter()
+            .filter(|s| matches!(s, Step::Swap { cond: true, .. }))
+            .count())
+            .map(|c| format_ident!("sw{}", c))
+            .collect();
+        let muls: Vec<Ident> = steps
+            .iter()
+            .filter_map(|s| match s {
+                Step::Elim { i, k, .. } => Some(format_ident!("l{}_{}", i, k)),
+                _ => None,
+            })
+            .collect();
+        let upper_at: Vec<(usize, usize)> = (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .filter(|&(i, j)| fin[i][j])
+            .collect();
+        Factors {
+            scales: (0..n).map(|i| format_ident!("s{}", i)).collect(),
+            invs: (0..n).map(|i| format_ident!("inv{}", i)).collect(),
+            swaps,
+            muls,
+            uppers: upper_at.iter().map(|&(i, j)| a(i, j)).collect(),
+            upper_at,
         }
     }
-    decls.push(quote!(inv: [#ft; #nn]));
-    inits.push(quote!(inv: [#(#invs),*]));
-    body.push(quote! {
-        let factors = #ty { #(#inits),* };
-    });
-    // The replay: the right-hand side's statements of the fused solve, with the factors read from `self`.
+
+    /// The struct's field declarations and their initialisers from the fused solve's locals.
+    fn fields(
+        &self,
+        ft: &TokenStream,
+        nn: &proc_macro2::Literal,
+    ) -> (Vec<TokenStream>, Vec<TokenStream>) {
+        let (scales, invs) = (&self.scales, &self.invs);
+        let (ns, nl, nu) = (
+            lit(self.swaps.len()),
+            lit(self.muls.len()),
+            lit(self.upper_at.len()),
+        );
+        // Kinds of factor a pattern has none of (no conditional swap, no multiplier, no upper entry: a diagonal beta) get no field.
+        let mut decls = vec![quote!(s: [#ft; #nn])];
+        let mut inits = vec![quote!(s: [#(#scales),*])];
+        for (field, kind, vals, len) in [
+            (quote!(sw), quote!(bool), &self.swaps, &ns),
+            (quote!(l), ft.clone(), &self.muls, &nl),
+            (quote!(u), ft.clone(), &self.uppers, &nu),
+        ] {
+            if !vals.is_empty() {
+                decls.push(quote!(#field: [#kind; #len]));
+                inits.push(quote!(#field: [#(#vals),*]));
+            }
+        }
+        decls.push(quote!(inv: [#ft; #nn]));
+        inits.push(quote!(inv: [#(#invs),*]));
+        (decls, inits)
+    }
+}
+
+/// The body of `TY::solve`: the right-hand side's statements of the fused solve, with the factors read from `self`.
+fn replay_tokens(
+    n: usize,
+    steps: &[Step],
+    fin: &[Vec<bool>],
+    f: &Factors,
+    iface: &TokenStream,
+    ft: &TokenStream,
+) -> Vec<TokenStream> {
+    let nn = proc_macro2::Literal::usize_unsuffixed(n);
     let r = |i: usize| format_ident!("r{}", i);
     let mut replay = vec![];
     let rs: Vec<Ident> = (0..n).map(r).collect();
@@ -490,7 +516,7 @@ pub fn factor_solve_tokens(
         #(#rs *= self.s[#idx];)*
     });
     let (mut c_sw, mut c_l) = (0usize, 0usize);
-    for st in &steps {
+    for st in steps {
         match st {
             Step::Swap { k, i, cond, .. } => {
                 let (x, y) = (r(*k), r(*i));
@@ -516,14 +542,15 @@ pub fn factor_solve_tokens(
         }
     }
     let outs_replay = back_substitute(
-        &fin,
+        fin,
         &mut replay,
         &|i| {
             let v = r(i);
             quote!(#v)
         },
         &|i, j| {
-            let c = lit(upper_at
+            let c = lit(f
+                .upper_at
                 .iter()
                 .position(|&p| p == (i, j))
                 .expect("an upper entry"));
@@ -535,11 +562,37 @@ pub fn factor_solve_tokens(
         },
     );
     replay.push(finish(&outs_replay, iface, ft, &nn));
+    replay
+}
+
+/// Tokens of `pub fn NAME(a, rhs) -> Result<(SVector, TY), LawError>`, the solve of [`solve_tokens`] for pattern `pat` that also returns its factors,
+/// and of `pub struct TY` with `TY::solve(&self, rhs)`, which solves with the same matrix for another right-hand side: the right-hand-side half of
+/// the fused solve (scaling, the recorded swaps, the eliminations, back substitution), in the same order, so the result is bit for bit what the
+/// fused solve gives for that right-hand side. Both are `#[inline(always)]`: with two call sites in one binary (the benchmark's two steps) LLVM
+/// stopped inlining them, the factors then went through memory, and the tri-rotor step took 337 instead of 300 ns.
+pub fn factor_solve_tokens(
+    pat: &[Vec<bool>],
+    name: &Ident,
+    ty: &Ident,
+    what: &str,
+    iface: &TokenStream,
+    ft: &TokenStream,
+) -> TokenStream {
+    let n = pat.len();
+    let nn = proc_macro2::Literal::usize_unsuffixed(n);
+    let (mut body, outs, steps, fin) = fused_solve(pat, iface, ft, true);
+    // The factors, in schedule order: multipliers of the eliminations, conditional swaps, upper entries row by row.
+    let f = Factors::new(n, &steps, &fin);
+    let (decls, inits) = f.fields(ft, &nn);
+    body.push(quote! {
+        let factors = #ty { #(#inits),* };
+    });
+    let replay = replay_tokens(n, &steps, &fin, &f, iface, ft);
     let doc_fn = format!(
         " Solves a u = rhs for {what} ({n} x {n}) as `{solve}` does, bit for bit, and also returns the factorisation, so that a second right-hand side with the same matrix costs only its substitutions ([`{ty}::solve`]): the two-stage law solves for u and then for u', whose right-hand side needs u.",
         solve = if has_zeros(pat) { "the pattern-specialised solve".to_string() } else { solve_name(n).to_string() }
     );
-    let doc_ty = format!(" The factorisation of {what} ({n} x {n}) that `{name}` computed: row scales, the decisions of its {} conditional row swaps, {} multipliers, {} entries of the upper factor and the pivot reciprocals.", swaps.len(), muls.len(), upper_at.len());
+    let doc_ty = format!(" The factorisation of {what} ({n} x {n}) that `{name}` computed: row scales, the decisions of its {} conditional row swaps, {} multipliers, {} entries of the upper factor and the pivot reciprocals.", f.swaps.len(), f.muls.len(), f.upper_at.len());
     let extra = if has_zeros(pat) {
         quote!(unused_assignments,)
     } else {
