@@ -121,6 +121,8 @@ struct Cx<'a> {
     libm: bool,
     f32: bool,
     spec_path: &'a str,
+    /// Set when a function calls `sincos_lanes`, so that the module gets the helper (codegen/src/lanes.rs).
+    lanes_used: std::cell::Cell<bool>,
 }
 
 impl Cx<'_> {
@@ -128,7 +130,7 @@ impl Cx<'_> {
         format_ident!("{}{}", base, if self.f32 { "f" } else { "" })
     }
 
-    /// `let (s, c) = ...` for a shared sine and cosine.
+    /// `let (s, c) = ...` for a shared sine and cosine of a computed argument (or of any argument in f32).
     fn sin_cos(
         &self,
         sn: &Ident,
@@ -296,7 +298,8 @@ impl Cx<'_> {
         }
     }
 
-    /// Statements computing the roots, and the expression of each root; nodes used more than once become `let` temporaries, and sin/cos of one argument use one `sin_cos`.
+    /// Statements computing the roots, and the expression of each root; nodes used more than once become `let` temporaries; in f64 the sin and
+    /// cos of every input angle come from one `sincos_lanes` call after the loads ([`Cx::lanes_call`]), and sin/cos of one computed argument use one `sin_cos`.
     fn lower(&self, dag: &Dag, roots: &[Id]) -> (TokenStream, Vec<TokenStream>) {
         let (stmts, outs, _) = self.lower_stmts(dag, roots);
         (quote!(#(#stmts)*), outs)
@@ -354,6 +357,12 @@ impl Cx<'_> {
         }
         let mut names: Vec<Option<TokenStream>> = vec![None; dag.nodes.len()];
         let mut count = 0usize;
+        // f64: the sin and cos of every argument that is an input (a variable: its load is among the bindings above) in one
+        // `sincos_lanes` call right after the loads; computed arguments keep their `sin_cos` where they are first needed.
+        if !self.f32 {
+            let lanes = self.lanes_call(dag, &order, &trig, &mut names, &mut count);
+            stmts.extend(lanes);
+        }
         // Statements emitted up to and including each node of `order`.
         let mut done = vec![0usize; dag.nodes.len()];
         for (oi, &id) in order.iter().enumerate() {
@@ -404,6 +413,51 @@ impl Cx<'_> {
             .collect();
         let ready = roots.iter().map(|&r| done[r]).collect();
         (stmts, outs, ready)
+    }
+
+    /// The `sincos_lanes` statement of [`Cx::lower_stmts`] (none without such angles), naming the sin and cos nodes it computes.
+    /// Angles in order of first use; an angle of which only sin or only cos is used joins too (the kernels compute both).
+    fn lanes_call(
+        &self,
+        dag: &Dag,
+        order: &[Id],
+        trig: &std::collections::HashMap<Id, (Option<Id>, Option<Id>)>,
+        names: &mut [Option<TokenStream>],
+        count: &mut usize,
+    ) -> Option<TokenStream> {
+        let mut angles: Vec<Id> = vec![];
+        for &id in order {
+            if let Node::Call(Func::Sin | Func::Cos, a) = dag.nodes[id] {
+                if matches!(dag.nodes[a], Node::Var(_)) && !angles.contains(&a) {
+                    angles.push(a);
+                }
+            }
+        }
+        if angles.is_empty() {
+            return None;
+        }
+        let (mut ss, mut cs, mut args) = (vec![], vec![], vec![]);
+        for &a in &angles {
+            let Node::Var(k) = dag.nodes[a] else {
+                unreachable!("angles are variables")
+            };
+            let (sn, cn) = (format_ident!("s{}", *count), format_ident!("c{}", *count));
+            *count += 1;
+            let (s, c) = trig[&a];
+            // An unused half of a lone sin or cos is `_`.
+            ss.push(s.map_or(quote!(_), |_| quote!(#sn)));
+            cs.push(c.map_or(quote!(_), |_| quote!(#cn)));
+            if let Some(s) = s {
+                names[s] = Some(quote!(#sn));
+            }
+            if let Some(c) = c {
+                names[c] = Some(quote!(#cn));
+            }
+            let l = self.local(k);
+            args.push(quote!(#l));
+        }
+        self.lanes_used.set(true);
+        Some(quote!(let ([#(#ss),*], [#(#cs),*]) = sincos_lanes([#(#args),*]);))
     }
 
     /// Tokens of a node, parenthesised when its precedence is below `min` (1 sum, 2 product, 3 unary, 4 method receiver).
@@ -1450,6 +1504,7 @@ pub fn emit(
         libm: opts.no_std,
         f32: opts.float == Float::F32,
         spec_path,
+        lanes_used: Default::default(),
     };
     // Through feedlin-model's re-export, so a user crate needs no nalgebra dependency of its own (and cannot get a mismatched one).
     let mut items = if self_contained {
@@ -1477,6 +1532,10 @@ pub fn emit(
     }
     items.extend(solve_items(&cx, d, plan));
     items.push(zero_dynamics_items(&cx, d));
+    // After every lowered function (the zero dynamics' too): one private helper per module that uses it.
+    if cx.lanes_used.get() {
+        items.push(crate::lanes::helper_tokens(cx.libm));
+    }
     let module_doc = module_doc(m, d, &d.syms, spec_path);
     let has_model = !self_contained;
     if has_model {

@@ -35,6 +35,7 @@ pub mod expr;
 pub mod extend;
 pub mod ident;
 pub mod implicit;
+pub mod lanes;
 pub mod lower;
 pub mod lu;
 pub mod mechanics;
