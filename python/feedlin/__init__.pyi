@@ -149,11 +149,11 @@ class Model:
                  params: Optional[Mapping[str, float]] = None, model_error: Optional[float] = None,
                  sample_rate: Optional[float] = None, limits: bool = False,
                  limits_method: Literal["filter", "saturate"] = "filter", filter_wn: Optional[float] = None,
-                 filter_zeta: Optional[float] = None) -> Run:
+                 filter_zeta: Optional[float] = None, kernels: Literal["table", "fused"] = "table") -> Run:
         """The run `feedlin simulate MODEL --case CASE` makes with the same flags (`--reference`, `--integral`, `--from-rest`,
         `--controller`, `--wc`, `--c`, `--filter-tau`, `--dt`, `--integrator`, `--t-end`, `--initial NAME=VALUE`,
         `--target NAME=VALUE`, `--param NAME=VALUE`, `--model-error`, `--sample-rate`, `--limits`, `--limits-method`,
-        `--filter-wn`, `--filter-zeta`), with the GIL released;
+        `--filter-wn`, `--filter-zeta`, `--kernels`), with the GIL released;
         the same numbers and summary. ValueError for what the CLI refuses as a usage error; no files are written."""
 
     def __getattr__(self, name: str) -> Function: ...

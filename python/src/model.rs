@@ -232,7 +232,7 @@ impl PyModel {
     #[pyo3(signature = (case, *, reference = "step", integral = false, from_rest = false, controller = "lsdp",
         wc = None, c = None, filter_tau = None, dt = None, integrator = "rk4", t_end = None, initial = None, target = None,
         params = None, model_error = None, sample_rate = None, limits = false, limits_method = "filter", filter_wn = None,
-        filter_zeta = None))]
+        filter_zeta = None, kernels = "table"))]
     #[allow(clippy::too_many_arguments)]
     fn simulate<'py>(
         &self,
@@ -257,6 +257,7 @@ impl PyModel {
         limits_method: &str,
         filter_wn: Option<f64>,
         filter_zeta: Option<f64>,
+        kernels: &str,
     ) -> PyResult<Bound<'py, PyDict>> {
         let named = |d: Option<&Bound<'py, PyDict>>, what| {
             d.map_or(Ok(vec![]), |d| crate::args::named_values(d, what))
@@ -282,6 +283,7 @@ impl PyModel {
             limits_method: limits_method.to_string(),
             filter_wn,
             filter_zeta,
+            kernels: kernels.to_string(),
         };
         simulate::run(py, self.model, &o)
     }

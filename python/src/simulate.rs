@@ -35,6 +35,8 @@ pub struct Options {
     pub limits_method: String,
     pub filter_wn: Option<f64>,
     pub filter_zeta: Option<f64>,
+    /// `--kernels`: "table" (the function table) or "fused" (the typed fused kernels where the model has them).
+    pub kernels: String,
 }
 
 fn bad(msg: String) -> PyErr {
@@ -153,6 +155,15 @@ pub fn config(model: &dyn Model, o: &Options) -> PyResult<Config> {
         other => {
             return Err(bad(format!(
                 "limits_method must be \"filter\" or \"saturate\", not {other:?}"
+            )))
+        }
+    };
+    cfg.fused = match o.kernels.as_str() {
+        "table" => false,
+        "fused" => true,
+        other => {
+            return Err(bad(format!(
+                "kernels must be \"table\" or \"fused\", not {other:?}"
             )))
         }
     };

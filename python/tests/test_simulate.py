@@ -106,7 +106,8 @@ def test_simulate_takes_every_run_flag_of_the_cli(cli):
     import re
 
     flags = set(re.findall(r"^\s+(?:-\w, )?--([a-z0-9-]+)", cli("simulate", "--help"), re.M))
-    cli_only = {"case", "all", "out-dir", "format", "json", "help"}
+    # --replay reads a campaign's run file (montecarlo's business, like files and formats).
+    cli_only = {"case", "all", "out-dir", "format", "json", "help", "replay"}
     renamed = {"param": "params"}
     kwargs = set(inspect.signature(feedlin.Model.simulate).parameters) - {"self"}
     wanted = {renamed.get(f, f.replace("-", "_")) for f in flags - cli_only}
