@@ -78,6 +78,8 @@ pub struct Outer {
     nk: usize,
     /// Per channel, the anti-windup compensator's gains (all r poles at -wc; see [`Outer::compensator_rates`]).
     aw: Vec<Vec<f64>>,
+    /// The channels side by side where they allow it ([`Packed`]): the right-hand side's fast path.
+    packed: Option<Packed>,
 }
 
 impl Outer {
@@ -155,6 +157,7 @@ impl Outer {
             }
         }
         Ok(Outer {
+            packed: Packed::of(&channels),
             channels,
             margins,
             degrees: degrees.to_vec(),
@@ -214,6 +217,9 @@ impl Outer {
         xi: &[f64],
         out: &mut [f64],
     ) {
+        if let (Some(p), true) = (&self.packed, xi.is_empty()) {
+            return p.outputs(&self.degrees, 0, xk, yd, stride, out);
+        }
         let mut row = 0;
         for (i, (ch, &r)) in self.channels.iter().zip(&self.degrees).enumerate() {
             let d = &yd[i * stride..];
@@ -265,6 +271,9 @@ impl Outer {
         y_top: &[f64],
         out: &mut [f64],
     ) {
+        if let Some(p) = &self.packed {
+            return p.outputs(&self.degrees, 1, dxk, yd, stride, out);
+        }
         let mut row = 0;
         for (i, (ch, &r)) in self.channels.iter().zip(&self.degrees).enumerate() {
             let d = &yd[i * stride..];
@@ -309,6 +318,9 @@ impl Outer {
         xi: &[f64],
         dxk: &mut [f64],
     ) {
+        if let (Some(p), true) = (&self.packed, xi.is_empty()) {
+            return p.rates(xk, y, yd, stride, dxk);
+        }
         let mut row = 0;
         for (i, ch) in self.channels.iter().enumerate() {
             let mut e = y[i] - yd[i * stride];
@@ -364,12 +376,13 @@ impl Outer {
     }
 }
 
-/// A strictly proper channel's A (row-major), B and C as plain slices: the same products in the same order as the matrix
+/// A strictly proper channel's A (column by column), B and C as plain slices: the same products in the same order as the matrix
 /// entries, without the dynamic matrices' index arithmetic and bounds checks.
 #[derive(Clone, Debug)]
 struct Flat {
     n: usize,
-    a: Vec<f64>,
+    /// A by columns: `a_cols[j * n + a]` = A_aj, so x' = A x accumulates all rows at once, column after column.
+    a_cols: Vec<f64>,
     b: Vec<f64>,
     c: Vec<f64>,
 }
@@ -379,7 +392,7 @@ impl Flat {
         let n = ss.nx();
         Flat {
             n,
-            a: (0..n * n).map(|k| ss.a[(k / n, k % n)]).collect(),
+            a_cols: (0..n * n).map(|k| ss.a[(k % n, k / n)]).collect(),
             b: (0..n).map(|k| ss.b[(k, 0)]).collect(),
             c: (0..n).map(|k| ss.c[(0, k)]).collect(),
         }
@@ -399,7 +412,7 @@ impl Flat {
         }
     }
 
-    /// x' = A x + B e into `dx`: per row the sum of A_aj x_j from j = 0 up, then B_a e.
+    /// x' = A x + B e into `dx`: per row the sum of A_aj x_j from j = 0 up (starting at 0), then B_a e.
     fn rates(&self, x: &[f64], e: f64, dx: &mut [f64]) {
         match self.n {
             1 => rates_n::<1>(self, x, e, dx),
@@ -409,10 +422,135 @@ impl Flat {
             5 => rates_n::<5>(self, x, e, dx),
             6 => rates_n::<6>(self, x, e, dx),
             n => {
-                for ((dx, a_row), b) in dx.iter_mut().zip(self.a.chunks_exact(n)).zip(&self.b) {
-                    *dx = dot_seq(a_row, x) + b * e;
+                dx[..n].fill(0.0);
+                for (col, xj) in self.a_cols.chunks_exact(n).zip(x) {
+                    for (dx, a) in dx.iter_mut().zip(col) {
+                        *dx += a * xj;
+                    }
+                }
+                for (dx, b) in dx.iter_mut().zip(&self.b) {
+                    *dx += b * e;
                 }
             }
+        }
+    }
+}
+
+/// Every channel dynamic with the same state count n <= 8 and its states at n i (the loop-shaping design, without integral
+/// states of static channels between them): A, B and C of all channels in one array each, so that the right-hand side runs
+/// fixed-size loops with one dispatch on n per call, the same products in the same order as [`Flat`] (the same bits).
+#[derive(Clone, Debug)]
+struct Packed {
+    n: usize,
+    /// Channel after channel, A by columns ([`Flat::a_cols`]).
+    a_cols: Vec<f64>,
+    b: Vec<f64>,
+    c: Vec<f64>,
+}
+
+impl Packed {
+    fn of(channels: &[Channel]) -> Option<Packed> {
+        let mut p = Packed {
+            n: 0,
+            a_cols: vec![],
+            b: vec![],
+            c: vec![],
+        };
+        for (i, ch) in channels.iter().enumerate() {
+            let Channel::Dynamic { flat, off, .. } = ch else {
+                return None;
+            };
+            if i == 0 {
+                p.n = flat.n;
+            }
+            if flat.n != p.n || *off != i * p.n || !(1..=8).contains(&p.n) {
+                return None;
+            }
+            p.a_cols.extend(&flat.a_cols);
+            p.b.extend(&flat.b);
+            p.c.extend(&flat.c);
+        }
+        Some(p)
+    }
+
+    /// out_i = y_d,i^(r_i + k) + C_i w_i: v (k = 0, w = x_k) or v' (k = 1, w = x_k').
+    fn outputs(
+        &self,
+        degrees: &[usize],
+        k: usize,
+        w: &[f64],
+        yd: &[f64],
+        stride: usize,
+        out: &mut [f64],
+    ) {
+        fn go<const N: usize>(
+            p: &Packed,
+            degrees: &[usize],
+            k: usize,
+            w: &[f64],
+            yd: &[f64],
+            stride: usize,
+            out: &mut [f64],
+        ) {
+            let (c, _) = p.c.as_chunks::<N>();
+            let (w, _) = w.as_chunks::<N>();
+            for (i, ((o, c), w)) in out.iter_mut().zip(c).zip(w).enumerate() {
+                let mut acc = 0.0;
+                for j in 0..N {
+                    acc += c[j] * w[j];
+                }
+                *o = yd[i * stride + degrees[i] + k] + acc;
+            }
+        }
+        match self.n {
+            1 => go::<1>(self, degrees, k, w, yd, stride, out),
+            2 => go::<2>(self, degrees, k, w, yd, stride, out),
+            3 => go::<3>(self, degrees, k, w, yd, stride, out),
+            4 => go::<4>(self, degrees, k, w, yd, stride, out),
+            5 => go::<5>(self, degrees, k, w, yd, stride, out),
+            6 => go::<6>(self, degrees, k, w, yd, stride, out),
+            7 => go::<7>(self, degrees, k, w, yd, stride, out),
+            _ => go::<8>(self, degrees, k, w, yd, stride, out),
+        }
+    }
+
+    /// x_k' = A x_k + B e, e_i = y_i - y_d,i, channel by channel ([`rates_n`]'s arithmetic).
+    fn rates(&self, xk: &[f64], y: &[f64], yd: &[f64], stride: usize, dxk: &mut [f64]) {
+        fn go<const N: usize>(
+            p: &Packed,
+            xk: &[f64],
+            y: &[f64],
+            yd: &[f64],
+            stride: usize,
+            dxk: &mut [f64],
+        ) {
+            let (a, _) = p.a_cols.as_chunks::<N>();
+            let (b, _) = p.b.as_chunks::<N>();
+            let (x, _) = xk.as_chunks::<N>();
+            let (dx, _) = dxk.as_chunks_mut::<N>();
+            for (i, (((a, b), x), dx)) in a.chunks_exact(N).zip(b).zip(x).zip(dx).enumerate() {
+                let e = y[i] - yd[i * stride];
+                let a: &[[f64; N]; N] = a.try_into().unwrap();
+                let mut acc = [0.0; N];
+                for (col, xj) in a.iter().zip(x) {
+                    for r in 0..N {
+                        acc[r] += col[r] * xj;
+                    }
+                }
+                for r in 0..N {
+                    dx[r] = acc[r] + b[r] * e;
+                }
+            }
+        }
+        match self.n {
+            1 => go::<1>(self, xk, y, yd, stride, dxk),
+            2 => go::<2>(self, xk, y, yd, stride, dxk),
+            3 => go::<3>(self, xk, y, yd, stride, dxk),
+            4 => go::<4>(self, xk, y, yd, stride, dxk),
+            5 => go::<5>(self, xk, y, yd, stride, dxk),
+            6 => go::<6>(self, xk, y, yd, stride, dxk),
+            7 => go::<7>(self, xk, y, yd, stride, dxk),
+            _ => go::<8>(self, xk, y, yd, stride, dxk),
         }
     }
 }
@@ -437,12 +575,22 @@ fn dot_n<const N: usize>(a: &[f64], b: &[f64]) -> f64 {
     acc
 }
 
-/// [`Flat::rates`] for n = N.
+/// [`Flat::rates`] for n = N: the rows accumulate side by side (each row's sum in the same order as [`dot_n`], so the same bits),
+/// which the compiler turns into vector operations across rows.
 #[inline(always)]
 fn rates_n<const N: usize>(f: &Flat, x: &[f64], e: f64, dx: &mut [f64]) {
+    let x: &[f64; N] = x[..N].try_into().unwrap();
+    let b: &[f64; N] = f.b[..N].try_into().unwrap();
+    let cols: &[[f64; N]; N] = f.a_cols.as_chunks::<N>().0[..N].try_into().unwrap();
+    let mut acc = [0.0; N];
+    for (col, xj) in cols.iter().zip(x) {
+        for a in 0..N {
+            acc[a] += col[a] * xj;
+        }
+    }
     let dx: &mut [f64; N] = (&mut dx[..N]).try_into().unwrap();
-    for (a, dx) in dx.iter_mut().enumerate() {
-        *dx = dot_n::<N>(&f.a[a * N..], x) + f.b[a] * e;
+    for a in 0..N {
+        dx[a] = acc[a] + b[a] * e;
     }
 }
 
@@ -467,6 +615,38 @@ mod tests {
         let mut v = vec![0.0; o.degrees.len()];
         o.v(xk, z, yd, 4, &mut v);
         v
+    }
+
+    #[test]
+    fn packed_channels_give_the_per_channel_bits() {
+        // Loop-shaping designs of several orders (relative degrees 1 to 3, with and without integral action): the packed
+        // right-hand side must reproduce the channel-by-channel arithmetic exactly, since runs are compared byte for byte.
+        for (r, integral) in [(1, false), (2, false), (2, true), (3, false), (3, true)] {
+            let o = Outer::design(ControllerKind::Lsdp, &[r, r, r], &[1.5, 2.0, 3.0], integral)
+                .unwrap();
+            let mut slow = o.clone();
+            slow.packed = None;
+            let n = o.nk() / 3;
+            assert_eq!(
+                o.packed.is_some(),
+                n <= 8,
+                "r = {r}, integral {integral}, n = {n}"
+            );
+            let stride = r + 2;
+            let mut rng = crate::verify::Rng(7 + r as u64);
+            let xk: Vec<f64> = (0..o.nk()).map(|_| rng.range(-2.0, 2.0)).collect();
+            let y: Vec<f64> = (0..3).map(|_| rng.range(-1.0, 1.0)).collect();
+            let yd: Vec<f64> = (0..3 * stride).map(|_| rng.range(-1.0, 1.0)).collect();
+            let run = |o: &Outer| {
+                let (mut v, mut dxk, mut vd) = (vec![0.0; 3], vec![0.0; o.nk()], vec![0.0; 3]);
+                o.v_compensated(&xk, &[], &yd, stride, &[], &mut v);
+                o.deriv_compensated(&xk, &y, &yd, stride, &[], &mut dxk);
+                o.v_dot(&dxk, &y, &[], &yd, stride, &[0.0; 3], &mut vd);
+                let bits = |w: &[f64]| w.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                (bits(&v), bits(&dxk), bits(&vd))
+            };
+            assert_eq!(run(&o), run(&slow), "r = {r}, integral {integral}");
+        }
     }
 
     #[test]
