@@ -524,19 +524,23 @@ impl Packed {
             stride: usize,
             dxk: &mut [f64],
         ) {
-            let (a, _) = p.a_cols.as_chunks::<N>();
-            let (b, _) = p.b.as_chunks::<N>();
-            let (x, _) = xk.as_chunks::<N>();
-            let (dx, _) = dxk.as_chunks_mut::<N>();
-            for (i, (((a, b), x), dx)) in a.chunks_exact(N).zip(b).zip(x).zip(dx).enumerate() {
+            for i in 0..p.b.len() / N {
+                let a: &[[f64; N]; N] = p.a_cols[i * N * N..(i + 1) * N * N]
+                    .as_chunks::<N>()
+                    .0
+                    .try_into()
+                    .unwrap();
+                let b: &[f64; N] = p.b[i * N..(i + 1) * N].try_into().unwrap();
+                let x: &[f64; N] = xk[i * N..(i + 1) * N].try_into().unwrap();
                 let e = y[i] - yd[i * stride];
-                let a: &[[f64; N]; N] = a.try_into().unwrap();
                 let mut acc = [0.0; N];
-                for (col, xj) in a.iter().zip(x) {
+                for j in 0..N {
+                    let xj = x[j];
                     for r in 0..N {
-                        acc[r] += col[r] * xj;
+                        acc[r] += a[j][r] * xj;
                     }
                 }
+                let dx: &mut [f64; N] = (&mut dxk[i * N..(i + 1) * N]).try_into().unwrap();
                 for r in 0..N {
                     dx[r] = acc[r] + b[r] * e;
                 }
