@@ -261,9 +261,12 @@ impl Trajectory {
         debug_assert_eq!(out.len(), self.outputs * s);
         match &self.kind {
             Built::Step(r) => {
-                for (i, r) in r.iter().enumerate() {
-                    out[i * s] = *r;
-                    out[i * s + 1..(i + 1) * s].fill(0.0);
+                // Element by element: `fill` on these few entries is a memset call per output, at every evaluation.
+                for (row, r) in out.chunks_exact_mut(s).zip(r) {
+                    row[0] = *r;
+                    for d in &mut row[1..] {
+                        *d = 0.0;
+                    }
                 }
             }
             Built::Blend {
