@@ -1,6 +1,7 @@
 //! Campaign throughput (issue 21): tri-rotor Cases 1, 3 and 4 (15 s, RK4 1 ms) on one thread, per run: as `simulate` runs them
-//! with its files (CSV and figure), without files (what `montecarlo` does per run), and with the fused Case 3 kernels. Prints a table
-//! of milliseconds per run and runs per second per core (thread CPU time where the platform gives it, else wall time).
+//! with its files (CSV and figure), without files (what `montecarlo` does per run), and with the fused Case 3 kernels; then Case 3 of
+//! the other bundled models with fused kernels (their own scenario length), table against fused. Prints tables of milliseconds per run
+//! and runs per second per core (thread CPU time where the platform gives it, else wall time).
 //!
 //! `cargo bench --bench montecarlo` (FEEDLIN_BENCH_RUNS=N runs per cell, default 5).
 
@@ -63,6 +64,29 @@ fn main() {
             cell(table),
             cell(fused),
             with_files / fused
+        );
+    }
+    println!();
+    println!("Case 3 of the other models with fused kernels, RK4 dt = 1 ms, their scenario's length, no files");
+    println!("| model | t_end | table kernels | fused kernels | speed-up |");
+    println!("|---|---|---|---|---|");
+    for name in ["arm_servo", "arm_lagrange", "pendulum_motor"] {
+        let m = feedlin::find(name).expect("bundled model");
+        let mut cfg = Config::new(m, Case::TwoStage);
+        let table = per_run(runs, || {
+            std::hint::black_box(simulate(m, &cfg).unwrap().summary);
+        });
+        cfg.fused = true;
+        let fused = per_run(runs, || {
+            std::hint::black_box(simulate(m, &cfg).unwrap().summary);
+        });
+        let cell = |s: f64| format!("{:.1} ms ({:.1}/s)", 1e3 * s, 1.0 / s);
+        println!(
+            "| {name} | {} s | {} | {} | {:.2}x |",
+            cfg.t_end,
+            cell(table),
+            cell(fused),
+            table / fused
         );
     }
     let _ = std::fs::remove_dir_all(&dir);

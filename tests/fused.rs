@@ -1,5 +1,5 @@
-//! The fused Case 3 kernels (src/sim/fused.rs) against the function table: every quantity of the two-stage step agrees to 1e-12
-//! relative at random states, and a fused Case 3 run's summary agrees with the table run's.
+//! The fused Case 3 kernels (src/sim/fused.rs) of every bundled model with the two-stage law against the function table: every quantity
+//! of the two-stage step agrees to 1e-12 relative at random states, and a fused Case 3 run's summary agrees with the table run's.
 
 use feedlin::sim::fused::kernels;
 use feedlin::sim::{simulate, Case, Config};
@@ -36,30 +36,71 @@ fn close_to(what: &str, a: &[f64], b: &[f64], tol: f64) {
     }
 }
 
+/// The bundled models with the two-stage law, which have fused kernels.
+const WITH_KERNELS: [&str; 4] = ["trirotor", "arm_servo", "arm_lagrange", "pendulum_motor"];
+
+#[test]
+fn models_without_the_two_stage_law_have_no_fused_kernels() {
+    for m in feedlin::MODELS {
+        let info = m.info();
+        let p = info.param_defaults.to_vec();
+        assert_eq!(
+            kernels(*m, &p, &p).is_some(),
+            WITH_KERNELS.contains(&info.name),
+            "{}",
+            info.name
+        );
+    }
+}
+
 #[test]
 fn fused_kernels_agree_with_the_table_to_1e_12_relative() {
-    let m = feedlin::find("trirotor").unwrap();
+    for name in WITH_KERNELS {
+        kernels_agree(name);
+    }
+}
+
+fn kernels_agree(name: &str) {
+    let m = feedlin::find(name).unwrap();
     let info = m.info();
+    // Kernels::law is b_beta and the unrolled solve: right only for a law without the singular-factor guard, which the generator
+    // adds where det beta has a state-dependent factor with a positive exponent.
+    let report: serde_json::Value = serde_json::from_str(info.report_json).unwrap();
+    let guarded = report["plant"]["factors"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|f| f["depends_on_state"].as_bool().unwrap() && f["exponent"].as_i64().unwrap() > 0);
+    assert!(
+        !guarded,
+        "{name}: its law has a singular-factor guard that the fused law lacks"
+    );
+    let (nx, nu, na) = (
+        info.state_names.len(),
+        info.input_names.len(),
+        info.actuator_state_names.len(),
+    );
+    let nua = info.actuator_input_names.len();
     let p = info.param_defaults.to_vec();
     let mut pc = p.clone();
     pc[1] *= 1.07; // controller parameters other than the plant's, as in a campaign
-    let mut k = kernels(m, &p, &pc).expect("the tri-rotor has fused kernels");
-    assert!(kernels(feedlin::find("pendulum_motor").unwrap(), &[], &[]).is_none());
+    let mut k = kernels(m, &p, &pc).expect("a model with the two-stage law");
     let mut rng = Rng(2024);
     for _ in 0..200 {
-        let x: Vec<f64> = (0..12).map(|_| rng.range(-0.4, 0.4)).collect();
-        let xa: Vec<f64> = (0..6)
+        let x: Vec<f64> = (0..nx).map(|_| rng.range(-0.4, 0.4)).collect();
+        // The tri-rotor's motors turn (its full law is undefined at rest); the other actuator states are small.
+        let xa: Vec<f64> = (0..na)
             .map(|i| {
-                if i < 3 {
+                if name == "trirotor" && i < 3 {
                     rng.range(400.0, 800.0)
                 } else {
                     rng.range(-0.2, 0.2)
                 }
             })
             .collect();
-        let v: Vec<f64> = (0..6).map(|_| rng.range(-2.0, 2.0)).collect();
-        let vdot: Vec<f64> = (0..6).map(|_| rng.range(-2.0, 2.0)).collect();
-        let (mut u, mut b, mut beta) = (vec![0.0; 6], vec![0.0; 6], vec![0.0; 36]);
+        let v: Vec<f64> = (0..nu).map(|_| rng.range(-2.0, 2.0)).collect();
+        let vdot: Vec<f64> = (0..nu).map(|_| rng.range(-2.0, 2.0)).collect();
+        let (mut u, mut b, mut beta) = (vec![0.0; nu], vec![0.0; nu], vec![0.0; nu * nu]);
         k.law(&x, &v, &mut u, &mut b, &mut beta).unwrap();
         close(
             "law",
@@ -79,7 +120,7 @@ fn fused_kernels_agree_with_the_table_to_1e_12_relative() {
             &beta,
             &table(m, Function::Beta(System::Plant), &at(&x, &pc)),
         );
-        let (mut ud, mut xdot) = (vec![0.0; 6], vec![0.0; 12]);
+        let (mut ud, mut xdot) = (vec![0.0; nu], vec![0.0; nx]);
         k.drive_xdot(&x, &xa, &mut ud, &mut xdot);
         let plant = Args {
             x: &x,
@@ -90,13 +131,13 @@ fn fused_kernels_agree_with_the_table_to_1e_12_relative() {
         assert_eq!(ud, table(m, Function::Drive, &plant));
         assert_eq!(xdot, table(m, Function::Xdot, &Args { u: &ud, ..plant }));
         // The top derivatives b + beta u_applied from the law's b and beta, bit for bit the runtime's product.
-        let mut y_top = vec![0.0; 6];
+        let mut y_top = vec![0.0; nu];
         k.y_top(&ud, &mut y_top);
-        let runtime_y_top: Vec<f64> = (0..6)
+        let runtime_y_top: Vec<f64> = (0..nu)
             .map(|i| {
                 let mut acc = 0.0;
-                for j in 0..6 {
-                    acc += beta[i * 6 + j] * ud[j];
+                for j in 0..nu {
+                    acc += beta[i * nu + j] * ud[j];
                 }
                 b[i] + acc
             })
@@ -119,14 +160,14 @@ fn fused_kernels_agree_with_the_table_to_1e_12_relative() {
                 ..at(&x, &pc)
             },
         );
-        let mut rhs: Vec<f64> = (0..6)
-            .map(|i| vdot[i] - bd[i] - (0..6).map(|j| betad[i * 6 + j] * u[j]).sum::<f64>())
+        let mut rhs: Vec<f64> = (0..nu)
+            .map(|i| vdot[i] - bd[i] - (0..nu).map(|j| betad[i * nu + j] * u[j]).sum::<f64>())
             .collect();
         feedlin::solve::lu_solve(&beta, &mut rhs).unwrap();
         let mut fused_rhs = vdot.clone();
         k.u_dot(&x, &xdot, &u, &mut fused_rhs).unwrap();
         close("u'", &fused_rhs, &rhs);
-        let (mut yd, mut yd_dot) = (vec![0.0; 6], vec![0.0; 6]);
+        let (mut yd, mut yd_dot) = (vec![0.0; nua], vec![0.0; nua]);
         k.reference(&u, &fused_rhs, &mut yd, &mut yd_dot);
         let au = Args {
             u: &u,
@@ -135,11 +176,11 @@ fn fused_kernels_agree_with_the_table_to_1e_12_relative() {
         };
         close("reference", &yd, &table(m, Function::Reference, &au));
         let jac = table(m, Function::ReferenceJacobian, &au);
-        let table_yd_dot: Vec<f64> = (0..6)
-            .map(|i| (0..6).map(|j| jac[i * 6 + j] * fused_rhs[j]).sum::<f64>())
+        let table_yd_dot: Vec<f64> = (0..nua)
+            .map(|i| (0..nu).map(|j| jac[i * nu + j] * fused_rhs[j]).sum::<f64>())
             .collect();
         close("reference rate J_ref u'", &yd_dot, &table_yd_dot);
-        let (mut z, mut ab, mut abeta) = (vec![0.0; 6], vec![0.0; 6], vec![0.0; 36]);
+        let (mut z, mut ab, mut abeta) = (vec![0.0; na], vec![0.0; nua], vec![0.0; nua * nua]);
         k.act(&xa, &mut z, &mut ab, &mut abeta);
         let aa = Args {
             xa: &xa,
@@ -153,12 +194,13 @@ fn fused_kernels_agree_with_the_table_to_1e_12_relative() {
             &abeta,
             &table(m, Function::Beta(System::Actuator), &aa),
         );
-        let mut s1 = v.clone();
+        let w: Vec<f64> = (0..nua).map(|_| rng.range(-2.0, 2.0)).collect();
+        let mut s1 = w.clone();
         k.act_solve(&abeta, &mut s1).unwrap();
-        let mut s2 = v.clone();
+        let mut s2 = w.clone();
         feedlin::solve::lu_solve(&abeta, &mut s2).unwrap();
         close("act_beta solve", &s1, &s2);
-        let (mut fa, mut ga) = (vec![0.0; 6], vec![0.0; 36]);
+        let (mut fa, mut ga) = (vec![0.0; na], vec![0.0; na * nua]);
         k.fa_ga(&xa, &mut fa, &mut ga);
         let ap = Args {
             xa: &xa,
@@ -168,13 +210,13 @@ fn fused_kernels_agree_with_the_table_to_1e_12_relative() {
         assert_eq!(fa, table(m, Function::Fa, &ap));
         assert_eq!(ga, table(m, Function::Ga, &ap));
         // The actuator rates f_a + G_a u_a: bit for bit the runtime's product of the table's f_a and G_a.
-        let mut rate = vec![0.0; 6];
+        let mut rate = vec![0.0; na];
         k.act_rate(&xa, &s1, &mut rate);
-        let runtime_rate: Vec<f64> = (0..6)
+        let runtime_rate: Vec<f64> = (0..na)
             .map(|i| {
                 let mut acc = 0.0;
-                for j in 0..6 {
-                    acc += ga[i * 6 + j] * s1[j];
+                for j in 0..nua {
+                    acc += ga[i * nua + j] * s1[j];
                 }
                 fa[i] + acc
             })
@@ -185,21 +227,29 @@ fn fused_kernels_agree_with_the_table_to_1e_12_relative() {
 
 #[test]
 fn fused_case_3_run_agrees_with_the_table_run() {
-    let m = feedlin::find("trirotor").unwrap();
-    let mut cfg = Config::new(m, Case::TwoStage);
-    cfg.model_error(3.0);
-    let a = simulate(m, &cfg).unwrap();
-    cfg.fused = true;
-    let b = simulate(m, &cfg).unwrap();
-    let (sa, sb) = (&a.summary, &b.summary);
-    assert_eq!(
-        (sa.diverged, sa.singular, sa.internal_stable),
-        (sb.diverged, sb.singular, sb.internal_stable)
-    );
-    assert_eq!(sa.settling_time_s, sb.settling_time_s);
-    assert!((sa.final_error - sb.final_error).abs() <= 1e-9 * sa.final_error.abs());
-    // Rounding-level differences in the step, carried by a stable loop over 15 s.
-    for (ra, rb) in a.x.iter().zip(&b.x) {
-        close_to("trajectory", rb, ra, 1e-9);
+    for name in WITH_KERNELS {
+        let m = feedlin::find(name).unwrap();
+        let mut cfg = Config::new(m, Case::TwoStage);
+        cfg.model_error(3.0);
+        let a = simulate(m, &cfg).unwrap();
+        cfg.fused = true;
+        let b = simulate(m, &cfg).unwrap();
+        let (sa, sb) = (&a.summary, &b.summary);
+        assert_eq!(
+            (sa.diverged, sa.singular, sa.internal_stable),
+            (sb.diverged, sb.singular, sb.internal_stable),
+            "{name}"
+        );
+        assert_eq!(sa.settling_time_s, sb.settling_time_s, "{name}");
+        assert!(
+            (sa.final_error - sb.final_error).abs() <= 1e-9 * sa.final_error.abs(),
+            "{name}: final error {} against {}",
+            sa.final_error,
+            sb.final_error
+        );
+        // Rounding-level differences in the step, carried by a stable loop over the run.
+        for (ra, rb) in a.x.iter().zip(&b.x) {
+            close_to(name, rb, ra, 1e-9);
+        }
     }
 }

@@ -351,8 +351,7 @@ impl<'a> Closed<'a> {
             fused: (cfg.fused
                 && cfg.case == Case::TwoStage
                 && !Closed::filtered(cfg)
-                && nf == 0
-                && ra.iter().all(|&r| r == 1))
+                && ra.iter().all(|&r| r <= 2))
             .then(|| super::fused::kernels(m, &cfg.plant_params, &cfg.ctrl_params))
             .flatten()
             .map(RefCell::new),
@@ -579,14 +578,15 @@ impl<'a> Closed<'a> {
         Ok(())
     }
 
-    /// [`Closed::control_at`] for Case 3 with the fused kernels (no command filter, first-order actuator channels): the same steps and the same order, typed calls.
+    /// [`Closed::control_at`] for Case 3 with the fused kernels (no limits-aware command filter; actuator channels of relative degree 1
+    /// or 2, the latter with y_d'' from the first-order filter on y_d' as in [`Closed::two_stage`]): the same steps and the same order, typed calls.
     #[cfg(feature = "bundled")]
     fn control_fused(
         &self,
         k: &mut dyn super::fused::Kernels,
         t: f64,
         (x, xa): (&[f64], &[f64]),
-        (xk, _xf, xc): (&[f64], &[f64], &[f64]),
+        (xk, xf, xc): (&[f64], &[f64], &[f64]),
         b: &mut Buf,
     ) -> Result<(), Stop> {
         let singular =
@@ -623,11 +623,19 @@ impl<'a> Closed<'a> {
             .map_err(|e| singular("u': beta", e))?;
         k.reference(&b.u_law, &b.rhs[..m], &mut b.yd, &mut b.yd_dot);
         k.act(xa, &mut b.zeta_a, &mut b.act_b, &mut b.act_beta);
-        for i in 0..b.yd.len() {
-            let d = [b.yd[i], b.yd_dot[i]];
-            let (g, w) = (&b.gains[..1], &mut b.work);
-            b.va[i] = inner::backstep_in(&b.zeta_a[i..i + 1], &d, g, w);
-            b.ya[i] = b.zeta_a[i];
+        let (mut row, mut f) = (0, 0);
+        for (i, &r) in self.ra.iter().enumerate() {
+            let mut d = [b.yd[i], b.yd_dot[i], 0.0];
+            if r == 2 {
+                let dd = (b.yd_dot[i] - xf[f]) / self.cfg.filter_tau;
+                b.dxf[f] = dd;
+                d[2] = dd;
+                f += 1;
+            }
+            let (g, w) = (&b.gains[..r], &mut b.work);
+            b.va[i] = inner::backstep_in(&b.zeta_a[row..row + r], &d[..r + 1], g, w);
+            b.ya[i] = b.zeta_a[row];
+            row += r;
         }
         for i in 0..b.yd.len() {
             b.ua[i] = b.va[i] - b.act_b[i];

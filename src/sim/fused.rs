@@ -1,9 +1,10 @@
-//! Case 3 with the generated typed kernels instead of the function table (issue 21's throughput): for a bundled model that has them
-//! (the tri-rotor), the two-stage step calls `b_beta` once (instead of `b` and `beta` after `law`), `b_beta_u_dot` (instead of `b_dot` and
-//! `beta_dot` and a product), `beta_factor_solve` for u' (instead of the runtime's general LU), `reference_with_jacobian`,
-//! `act_b_beta` and the pattern-specialised `act_beta_solve`, with the parameters converted once per run instead of once per call.
+//! Case 3 with the generated typed kernels instead of the function table (issue 21's throughput): for the bundled models with the
+//! two-stage law (the tri-rotor, arm_servo, arm_lagrange, pendulum_motor), the step calls `b_beta` once (instead of `b` and `beta` after `law`),
+//! `b_beta_u_dot` (instead of `b_dot` and `beta_dot` and a product), `beta_factor_solve` for u' (instead of the runtime's general LU),
+//! `reference_with_jacobian`, `act_b_beta` and the actuator subsystem's unrolled (pattern-specialised where emitted) solve, with the
+//! parameters converted once per run instead of once per call.
 //!
-//! h, drive, x', f_a, G_a are the same functions as the table's, so those agree bit for bit, and u is the tri-rotor's `law`
+//! h, drive, x', f_a, G_a and act_t are the same functions as the table's, so those agree bit for bit, and u is the model's `law`
 //! (b_beta, then the guarded unrolled solve) with the factorisation kept; b and beta from `b_beta`, b' + beta' u, the solves and the actuator functions agree with the table calls to
 //! rounding (tested to 1e-12 relative in `tests/fused.rs`), so a fused run is not bit-identical to a table run. `simulate` uses the
 //! table unless `--kernels fused`; `montecarlo` uses the fused kernels unless `--kernels table`, and its replay commands say which.
@@ -66,8 +67,10 @@ fn put<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>, out: &m
     }
 }
 
+/// The [`Kernels`] of bundled model `$m` as type `$ty`, with `$act_solve` its solve of the actuator subsystem's beta (the
+/// pattern-specialised `act_beta_solve` where the generator emits one, else the unrolled `lu_solveN`).
 macro_rules! kernels {
-    ($name:literal, $m:ident, $ty:ident) => {
+    ($m:ident, $ty:ident, $act_solve:ident) => {
         struct $ty {
             p: feedlin_generated::$m::Params,
             pc: feedlin_generated::$m::Params,
@@ -173,7 +176,7 @@ macro_rules! kernels {
             }
             fn act_solve(&self, beta: &[f64], rhs: &mut [f64]) -> Result<(), LawError> {
                 use feedlin_generated::$m as g;
-                let s = g::act_beta_solve(
+                let s = g::$act_solve(
                     &mat!(beta, { g::NUA }, { g::NUA }),
                     &mat!(rhs, { g::NUA }, 1),
                 )?;
@@ -203,21 +206,34 @@ macro_rules! kernels {
     };
 }
 
-kernels!("trirotor", trirotor, Trirotor);
+/// The bundled models with the two-stage law: (module, type, actuator solve). Each law is `b_beta` then the unrolled solve, without a
+/// singular-factor guard (no state-dependent factor of det beta with a positive exponent), which [`Kernels::law`] repeats.
+macro_rules! bundled_kernels {
+    ($(($m:ident, $ty:ident, $act_solve:ident)),* $(,)?) => {
+        $(kernels!($m, $ty, $act_solve);)*
 
-/// The fused Case 3 kernels of `model` with these parameters, where the model has them (a bundled model with the typed two-stage
-/// kernels and first-order actuators: the tri-rotor); None otherwise.
-pub fn kernels(model: &dyn Model, plant: &[f64], ctrl: &[f64]) -> Option<Box<dyn Kernels>> {
-    use feedlin_generated::trirotor as g;
-    // The bundled tri-rotor, recognised by its compiled description (a downstream model of the same name is another model).
-    if !std::ptr::eq(model.info(), feedlin_generated::trirotor::ThisModel.info()) {
-        return None;
-    }
-    Some(Box::new(Trirotor {
-        p: g::Params::from_slice(plant),
-        pc: g::Params::from_slice(ctrl),
-        lu: None,
-        b: Default::default(),
-        beta: Default::default(),
-    }))
+        /// The fused Case 3 kernels of `model` with these parameters, where the model has them (a bundled model with the two-stage law:
+        /// recognised by its compiled description, so a downstream model of the same name is another model); None otherwise.
+        pub fn kernels(model: &dyn Model, plant: &[f64], ctrl: &[f64]) -> Option<Box<dyn Kernels>> {
+            $(
+                if std::ptr::eq(model.info(), feedlin_generated::$m::ThisModel.info()) {
+                    return Some(Box::new($ty {
+                        p: feedlin_generated::$m::Params::from_slice(plant),
+                        pc: feedlin_generated::$m::Params::from_slice(ctrl),
+                        lu: None,
+                        b: Default::default(),
+                        beta: Default::default(),
+                    }));
+                }
+            )*
+            None
+        }
+    };
 }
+
+bundled_kernels!(
+    (trirotor, Trirotor, act_beta_solve),
+    (arm_servo, ArmServo, act_beta_solve),
+    (arm_lagrange, ArmLagrange, act_beta_solve),
+    (pendulum_motor, PendulumMotor, lu_solve1),
+);
