@@ -625,15 +625,18 @@ impl<'a> Closed<'a> {
         k.act(xa, &mut b.zeta_a, &mut b.act_b, &mut b.act_beta);
         let (mut row, mut f) = (0, 0);
         for (i, &r) in self.ra.iter().enumerate() {
-            let mut d = [b.yd[i], b.yd_dot[i], 0.0];
-            if r == 2 {
+            let w = &mut b.work;
+            // Each order at its compile-time size (a first-order channel's backstepping is a few operations).
+            b.va[i] = if r == 1 {
+                let d = [b.yd[i], b.yd_dot[i]];
+                inner::backstep_in(&b.zeta_a[row..row + 1], &d, &b.gains[..1], w)
+            } else {
                 let dd = (b.yd_dot[i] - xf[f]) / self.cfg.filter_tau;
                 b.dxf[f] = dd;
-                d[2] = dd;
                 f += 1;
-            }
-            let (g, w) = (&b.gains[..r], &mut b.work);
-            b.va[i] = inner::backstep_in(&b.zeta_a[row..row + r], &d[..r + 1], g, w);
+                let d = [b.yd[i], b.yd_dot[i], dd];
+                inner::backstep_in(&b.zeta_a[row..row + 2], &d, &b.gains[..2], w)
+            };
             b.ya[i] = b.zeta_a[row];
             row += r;
         }
