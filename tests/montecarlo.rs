@@ -1,6 +1,6 @@
 //! `feedlin montecarlo` and `montecarlo-merge` (issue 21): sharded and merged campaigns equal the unsharded one byte for byte, results
-//! do not depend on the thread count, a worst run replays alone with `simulate --replay`, the summary's statistics follow from the
-//! rows, and every bundled model runs a campaign.
+//! do not depend on the thread count, a worst run replays alone with `simulate --replay` (bit for bit: drawn values are parsed exactly),
+//! the summary's statistics follow from the rows, and every bundled model runs a campaign.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -342,4 +342,71 @@ fn usage_errors_exit_2() {
     ] {
         assert_eq!(feedlin(&args).status.code(), Some(2), "{args:?}");
     }
+}
+
+#[test]
+fn replay_reproduces_a_run_whose_drawn_values_need_exact_float_parsing() {
+    // Run 3348 of this 30 s campaign draws Ix = 0.014414000350613597, which serde_json's default (fast) float parser reads one ulp
+    // low; the replay then differed from the campaign's row in the 15th digit. The run alone, as shard 3348 of 10000.
+    let d = dir("exact");
+    let mut args = with(
+        &[
+            "montecarlo",
+            "trirotor",
+            "--case",
+            "3",
+            "--runs",
+            "10000",
+            "--seed",
+            "1",
+            "--integral",
+            "--t-end",
+            "30",
+            "--threads",
+            "1",
+            "--shard",
+            "3348/10000",
+            "--worst",
+            "1",
+        ],
+        &[],
+        &d,
+    );
+    run(&args);
+    let worst = &summary(&d)["worst"][0];
+    assert_eq!(worst["run"], 3348);
+    let file = d.join(worst["replay_file"].as_str().unwrap());
+    // Every number of the run file reads back as the value its text denotes.
+    let text = std::fs::read_to_string(&file).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let ix = v["plant_parameters"]["Ix"].as_f64().unwrap();
+    let printed = serde_json::to_string(&v["plant_parameters"]["Ix"]).unwrap();
+    assert_eq!(ix.to_bits(), printed.parse::<f64>().unwrap().to_bits());
+    let out = dir("exact-replay");
+    args = worst["replay_command"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a.as_str().unwrap().to_string())
+        .map(|a| {
+            if a.starts_with("run-") {
+                file.display().to_string()
+            } else {
+                a
+            }
+        })
+        .collect();
+    args.push("--out-dir".into());
+    args.push(out.display().to_string());
+    let stdout = run(&args);
+    let line: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    for k in ["diverged", "t_diverged", "final_error", "inner_error_max"] {
+        assert_eq!(
+            line[k], worst[k],
+            "{k}: replay {} vs campaign {}",
+            line[k], worst[k]
+        );
+    }
+    let _ = std::fs::remove_dir_all(&d);
+    let _ = std::fs::remove_dir_all(&out);
 }
