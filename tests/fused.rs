@@ -1,10 +1,27 @@
-//! The fused Case 3 kernels (src/sim/fused.rs) of every bundled model with the two-stage law against the function table: every quantity
-//! of the two-stage step agrees to 1e-12 relative at random states, and a fused Case 3 run's summary agrees with the table run's.
+//! The two-stage law's typed kernels (`feedlin_model::TwoStageKernels`, emitted by codegen/src/emit_kernels.rs) of every bundled model
+//! that has them, against the function table: every quantity of the two-stage step agrees to 1e-12 relative at random states (the law and
+//! the plant's functions bit for bit), and a fused Case 3 run's summary agrees with the table run's.
 
-use feedlin::sim::fused::kernels;
 use feedlin::sim::{simulate, Case, Config};
 use feedlin::{Args, Function, System};
-use feedlin_model::Rng;
+use feedlin_model::{Rng, TwoStageKernels};
+
+/// Runs `f` with the model's kernels for these parameters; None where it lends none.
+fn with_kernels<R>(
+    m: &dyn feedlin::Model,
+    p: &[f64],
+    pc: &[f64],
+    f: impl FnOnce(&mut dyn TwoStageKernels) -> R,
+) -> Option<R> {
+    let (mut f, mut out) = (Some(f), None);
+    let lent = m.with_two_stage_kernels(p, pc, &mut |k| out = f.take().map(|f| f(k)));
+    assert_eq!(
+        lent,
+        out.is_some(),
+        "lent kernels exactly when it called back"
+    );
+    out
+}
 
 fn table(m: &dyn feedlin::Model, id: Function, a: &Args<'_>) -> Vec<f64> {
     let f = m.info().get(id).unwrap();
@@ -36,17 +53,27 @@ fn close_to(what: &str, a: &[f64], b: &[f64], tol: f64) {
     }
 }
 
-/// The bundled models with the two-stage law, which have fused kernels.
-const WITH_KERNELS: [&str; 4] = ["trirotor", "arm_servo", "arm_lagrange", "pendulum_motor"];
+/// The bundled models whose generated module has the kernels: by the generator's rule (an actuator subsystem and a reference map; every
+/// bundled plant beta is small enough to unroll), read off each model's description rather than listed.
+fn with_two_stage_law() -> Vec<&'static str> {
+    feedlin::MODELS
+        .iter()
+        .map(|m| m.info())
+        .filter(|i| i.has_actuators && i.has_reference)
+        .map(|i| i.name)
+        .collect()
+}
 
 #[test]
-fn models_without_the_two_stage_law_have_no_fused_kernels() {
+fn exactly_the_models_with_the_two_stage_law_lend_kernels() {
+    let expected = with_two_stage_law();
+    assert!(expected.contains(&"trirotor"), "{expected:?}");
     for m in feedlin::MODELS {
         let info = m.info();
         let p = info.param_defaults.to_vec();
         assert_eq!(
-            kernels(*m, &p, &p).is_some(),
-            WITH_KERNELS.contains(&info.name),
+            with_kernels(*m, &p, &p, |_| ()).is_some(),
+            expected.contains(&info.name),
             "{}",
             info.name
         );
@@ -54,37 +81,44 @@ fn models_without_the_two_stage_law_have_no_fused_kernels() {
 }
 
 #[test]
+fn parameters_of_the_wrong_length_get_no_kernels() {
+    let m = feedlin::find("trirotor").unwrap();
+    let p = m.info().param_defaults.to_vec();
+    assert!(with_kernels(m, &p[1..], &p, |_| ()).is_none());
+    assert!(with_kernels(m, &p, &[], |_| ()).is_none());
+}
+
+#[test]
 fn fused_kernels_agree_with_the_table_to_1e_12_relative() {
-    for name in WITH_KERNELS {
+    for name in with_two_stage_law() {
         kernels_agree(name);
     }
 }
 
 fn kernels_agree(name: &str) {
     let m = feedlin::find(name).unwrap();
+    let p = m.info().param_defaults.to_vec();
+    let mut pc = p.clone();
+    pc[1] *= 1.07; // controller parameters other than the plant's, as in a campaign
+    with_kernels(m, &p, &pc, |k| step_agrees(m, name, k, &p, &pc))
+        .expect("a model with the two-stage law");
+}
+
+/// One kernel set against the table at 200 random states.
+fn step_agrees(
+    m: &dyn feedlin::Model,
+    name: &str,
+    k: &mut dyn TwoStageKernels,
+    p: &[f64],
+    pc: &[f64],
+) {
     let info = m.info();
-    // Kernels::law is b_beta and the unrolled solve: right only for a law without the singular-factor guard, which the generator
-    // adds where det beta has a state-dependent factor with a positive exponent.
-    let report: serde_json::Value = serde_json::from_str(info.report_json).unwrap();
-    let guarded = report["plant"]["factors"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .any(|f| f["depends_on_state"].as_bool().unwrap() && f["exponent"].as_i64().unwrap() > 0);
-    assert!(
-        !guarded,
-        "{name}: its law has a singular-factor guard that the fused law lacks"
-    );
     let (nx, nu, na) = (
         info.state_names.len(),
         info.input_names.len(),
         info.actuator_state_names.len(),
     );
     let nua = info.actuator_input_names.len();
-    let p = info.param_defaults.to_vec();
-    let mut pc = p.clone();
-    pc[1] *= 1.07; // controller parameters other than the plant's, as in a campaign
-    let mut k = kernels(m, &p, &pc).expect("a model with the two-stage law");
     let mut rng = Rng(2024);
     for _ in 0..200 {
         let x: Vec<f64> = (0..nx).map(|_| rng.range(-0.4, 0.4)).collect();
@@ -102,30 +136,31 @@ fn kernels_agree(name: &str) {
         let vdot: Vec<f64> = (0..nu).map(|_| rng.range(-2.0, 2.0)).collect();
         let (mut u, mut b, mut beta) = (vec![0.0; nu], vec![0.0; nu], vec![0.0; nu * nu]);
         k.law(&x, &v, &mut u, &mut b, &mut beta).unwrap();
-        close(
-            "law",
-            &u,
-            &table(
+        // The model's own law (guard, b_beta, unrolled solve): the same bits.
+        assert_eq!(
+            u,
+            table(
                 m,
                 Function::Law(System::Plant),
                 &Args {
                     v: &v,
-                    ..at(&x, &pc)
+                    ..at(&x, pc)
                 },
             ),
+            "{name}: law"
         );
-        close("b", &b, &table(m, Function::B(System::Plant), &at(&x, &pc)));
+        close("b", &b, &table(m, Function::B(System::Plant), &at(&x, pc)));
         close(
             "beta",
             &beta,
-            &table(m, Function::Beta(System::Plant), &at(&x, &pc)),
+            &table(m, Function::Beta(System::Plant), &at(&x, pc)),
         );
         let (mut ud, mut xdot) = (vec![0.0; nu], vec![0.0; nx]);
         k.drive_xdot(&x, &xa, &mut ud, &mut xdot);
         let plant = Args {
             x: &x,
             xa: &xa,
-            p: &p,
+            p,
             ..Default::default()
         };
         assert_eq!(ud, table(m, Function::Drive, &plant));
@@ -149,7 +184,7 @@ fn kernels_agree(name: &str) {
             Function::BDot,
             &Args {
                 xdot: &xdot,
-                ..at(&x, &pc)
+                ..at(&x, pc)
             },
         );
         let betad = table(
@@ -157,7 +192,7 @@ fn kernels_agree(name: &str) {
             Function::BetaDot,
             &Args {
                 xdot: &xdot,
-                ..at(&x, &pc)
+                ..at(&x, pc)
             },
         );
         let mut rhs: Vec<f64> = (0..nu)
@@ -171,7 +206,7 @@ fn kernels_agree(name: &str) {
         k.reference(&u, &fused_rhs, &mut yd, &mut yd_dot);
         let au = Args {
             u: &u,
-            p: &pc,
+            p: pc,
             ..Default::default()
         };
         close("reference", &yd, &table(m, Function::Reference, &au));
@@ -184,7 +219,7 @@ fn kernels_agree(name: &str) {
         k.act(&xa, &mut z, &mut ab, &mut abeta);
         let aa = Args {
             xa: &xa,
-            p: &pc,
+            p: pc,
             ..Default::default()
         };
         close("act_t", &z, &table(m, Function::T(System::Actuator), &aa));
@@ -196,7 +231,7 @@ fn kernels_agree(name: &str) {
         );
         let w: Vec<f64> = (0..nua).map(|_| rng.range(-2.0, 2.0)).collect();
         let mut s1 = w.clone();
-        k.act_solve(&abeta, &mut s1).unwrap();
+        k.act_solve(&xa, &abeta, &mut s1).unwrap();
         let mut s2 = w.clone();
         feedlin::solve::lu_solve(&abeta, &mut s2).unwrap();
         close("act_beta solve", &s1, &s2);
@@ -204,7 +239,7 @@ fn kernels_agree(name: &str) {
         k.fa_ga(&xa, &mut fa, &mut ga);
         let ap = Args {
             xa: &xa,
-            p: &p,
+            p,
             ..Default::default()
         };
         assert_eq!(fa, table(m, Function::Fa, &ap));
@@ -227,7 +262,7 @@ fn kernels_agree(name: &str) {
 
 #[test]
 fn fused_case_3_run_agrees_with_the_table_run() {
-    for name in WITH_KERNELS {
+    for name in with_two_stage_law() {
         let m = feedlin::find(name).unwrap();
         let mut cfg = Config::new(m, Case::TwoStage);
         cfg.model_error(3.0);

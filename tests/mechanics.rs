@@ -12,10 +12,15 @@ fn model(name: &str) -> &'static dyn Model {
 fn arm_from_its_energies_equals_the_hand_derived_arm_in_every_function() {
     let (lag, hand) = (model("arm_lagrange"), model("arm_servo"));
     let (il, ih) = (lag.info(), hand.info());
-    assert_eq!(il.state_names, ih.state_names, "same states in the same order");
+    assert_eq!(
+        il.state_names, ih.state_names,
+        "same states in the same order"
+    );
     assert_eq!(il.param_names, ih.param_names, "same parameters");
     let mut rng = Rng(0xA12_0019);
-    let mut draw = |n: usize, s: f64| -> Vec<f64> { (0..n).map(|_| s * (2.0 * rng.uniform() - 1.0)).collect() };
+    let mut draw = |n: usize, s: f64| -> Vec<f64> {
+        (0..n).map(|_| s * (2.0 * rng.uniform() - 1.0)).collect()
+    };
     let mut compared = 0;
     for _ in 0..40 {
         let x = draw(il.state_names.len(), 1.2);
@@ -27,7 +32,14 @@ fn arm_from_its_energies_equals_the_hand_derived_arm_in_every_function() {
         let v = draw(il.output_names.len(), 3.0);
         for (fi, f) in il.functions.iter().enumerate() {
             let Some(hi) = ih.index(f.id) else { continue };
-            let args = |p| Args { x: &x, xa: &xa, u: &u, xdot: &xdot, v: &v, p };
+            let args = |p| Args {
+                x: &x,
+                xa: &xa,
+                u: &u,
+                xdot: &xdot,
+                v: &v,
+                p,
+            };
             let mut a = vec![0.0; f.rows * f.cols];
             let mut b = vec![0.0; f.rows * f.cols];
             let ra = lag.call(fi, &args(il.param_defaults), &mut a);
@@ -36,12 +48,24 @@ fn arm_from_its_energies_equals_the_hand_derived_arm_in_every_function() {
                 (Ok(()), Ok(())) => {
                     for (k, (p, q)) in a.iter().zip(&b).enumerate() {
                         let scale = b.iter().fold(1.0f64, |m, y| m.max(y.abs()));
-                        assert!((p - q).abs() <= 1e-12 * scale, "{}[{k}]: {p} from the energies against {q} by hand", f.name);
+                        assert!(
+                            (p - q).abs() <= 1e-12 * scale,
+                            "{}[{k}]: {p} from the energies against {q} by hand",
+                            f.name
+                        );
                     }
                     compared += 1;
                 }
-                (Err(e), Err(g)) => assert_eq!(format!("{e:?}").split('(').next(), format!("{g:?}").split('(').next(), "{}", f.name),
-                (ra, rb) => panic!("{}: {ra:?} from the energies against {rb:?} by hand", f.name),
+                (Err(e), Err(g)) => assert_eq!(
+                    format!("{e:?}").split('(').next(),
+                    format!("{g:?}").split('(').next(),
+                    "{}",
+                    f.name
+                ),
+                (ra, rb) => panic!(
+                    "{}: {ra:?} from the energies against {rb:?} by hand",
+                    f.name
+                ),
             }
         }
     }

@@ -541,7 +541,9 @@ impl<'a> Ctx<'a> {
         for f in factors.iter_mut() {
             let mut used = vec![];
             f.expr.symbols(&mut used);
-            let over_w = used.iter().all(|k| inv.entry(*k).is_some() || self.syms[*k].kind == Kind::Param);
+            let over_w = used
+                .iter()
+                .all(|k| inv.entry(*k).is_some() || self.syms[*k].kind == Kind::Param);
             if !over_w || !used.iter().any(|k| inv.entry(*k).is_some()) {
                 continue;
             }

@@ -1309,8 +1309,20 @@ fn dispersion_tokens(m: &Model) -> Vec<TokenStream> {
 }
 
 /// The `Model` implementation: the function table, the check relations and the slice-level dispatch.
-fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) -> TokenStream {
+fn model_impl(
+    cx: &Cx,
+    d: &Derivation,
+    plan: &Plan,
+    doc: &str,
+    spec_hash: &str,
+    kernels: bool,
+) -> TokenStream {
     let m = cx.m;
+    let kernels_method = if kernels {
+        crate::emit_kernels::model_method()
+    } else {
+        quote!()
+    };
     let (mut arms, mut infos) = (vec![], vec![]);
     for item in &plan.items {
         if let Some((arm, info)) = table_entry(cx, d, item, infos.len()) {
@@ -1415,6 +1427,7 @@ fn model_impl(cx: &Cx, d: &Derivation, plan: &Plan, doc: &str, spec_hash: &str) 
                 }
                 Ok(())
             }
+            #kernels_method
         }
     }
 }
@@ -1531,6 +1544,14 @@ pub fn emit(
         });
     }
     items.extend(solve_items(&cx, d, plan));
+    let kernels = if self_contained {
+        None
+    } else {
+        kernel_spec(&cx, d, plan)
+    };
+    if let Some(k) = &kernels {
+        items.push(crate::emit_kernels::items(k));
+    }
     items.push(zero_dynamics_items(&cx, d));
     // After every lowered function (the zero dynamics' too): one private helper per module that uses it.
     if cx.lanes_used.get() {
@@ -1539,7 +1560,14 @@ pub fn emit(
     let module_doc = module_doc(m, d, &d.syms, spec_path);
     let has_model = !self_contained;
     if has_model {
-        items.push(model_impl(&cx, d, plan, &module_doc, spec_hash));
+        items.push(model_impl(
+            &cx,
+            d,
+            plan,
+            &module_doc,
+            spec_hash,
+            kernels.is_some(),
+        ));
     }
     Emitted {
         tokens: quote!(#(#items)*),
@@ -1652,6 +1680,28 @@ fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
         ));
     }
     items
+}
+
+/// The two-stage kernels' calls (codegen/src/emit_kernels.rs), for a model whose module has everything they use: the actuator subsystem's law,
+/// the reference map with its Jacobian, and `beta_factor_solve` (the plant solve unrolled); f64 only, as the interface's slices are.
+fn kernel_spec(cx: &Cx, d: &Derivation, plan: &Plan) -> Option<crate::emit_kernels::KernelSpec> {
+    let ready = !cx.f32
+        && plan.items.iter().any(|i| matches!(i, Item::BBetaRates))
+        && plan
+            .items
+            .iter()
+            .any(|i| matches!(i, Item::ReferenceWithJacobian))
+        && plan.systems.contains(&System::Actuator)
+        && crate::lu::worth_unrolling(&beta_pattern(d, System::Plant));
+    let guard = |s: System| {
+        crate::plan::has_factor_margin(d, s)
+            .then(|| format_ident!("{}singular_factor_margin", s.prefix()))
+    };
+    ready.then(|| crate::emit_kernels::KernelSpec {
+        plant_guard: guard(System::Plant),
+        act_guard: guard(System::Actuator),
+        act_solve: system_solve(cx, d, System::Actuator),
+    })
 }
 
 /// Structural pattern of a system's beta: false where the symbolic entry is the literal 0.

@@ -30,6 +30,7 @@ pub mod derive;
 pub mod emit;
 pub mod emit_c;
 pub mod emit_extension;
+pub mod emit_kernels;
 pub mod error;
 pub mod expr;
 pub mod extend;

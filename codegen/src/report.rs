@@ -52,7 +52,9 @@ impl MechanicsReport {
         let mech = m.mechanics.as_ref()?;
         let eq = mech.equations.as_ref()?;
         // Canonical order first: symbolica prints terms in symbol-creation order, which differs between one spec alone and a build of many.
-        let p = |e: &crate::expr::Expr| crate::pretty::pretty(&crate::pretty::canonical(e, &m.syms), &m.syms, 400);
+        let p = |e: &crate::expr::Expr| {
+            crate::pretty::pretty(&crate::pretty::canonical(e, &m.syms), &m.syms, 400)
+        };
         let names =
             |v: &[crate::expr::SymId]| v.iter().map(|&k| m.sym_name(k).to_string()).collect();
         Some(MechanicsReport {

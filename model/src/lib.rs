@@ -9,10 +9,12 @@
 pub use nalgebra;
 
 mod function;
+mod kernels;
 mod rng;
 mod solve;
 
 pub use function::{Along, Arg, Check, Function, System, Wrt};
+pub use kernels::TwoStageKernels;
 pub use rng::Rng;
 pub use solve::{margin, solve, SINGULARITY_TOLERANCE};
 
@@ -149,9 +151,15 @@ pub struct Scenario {
 /// The law of one dispersed quantity in a Monte Carlo campaign.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Distribution {
-    Normal { mean: f64, sd: f64 },
+    Normal {
+        mean: f64,
+        sd: f64,
+    },
     /// Uniform on [lo, hi].
-    Uniform { lo: f64, hi: f64 },
+    Uniform {
+        lo: f64,
+        hi: f64,
+    },
 }
 
 /// What a dispersion draws.
@@ -255,6 +263,19 @@ pub trait Model: Sync {
     fn call_fn(&self, id: Function, a: &Args<'_>, out: &mut [f64]) -> Result<(), LawError> {
         let i = self.info().index(id).ok_or(LawError::Missing(id))?;
         self.call(i, a, out)
+    }
+
+    /// Calls `f` with this model's [`TwoStageKernels`] for these plant and controller parameters (each `info().param_names.len()` long) and
+    /// returns true, or returns false without calling it where the generator emitted none (no actuator subsystem or reference map, or a
+    /// plant beta too large to unroll). A callback rather than a returned box keeps this crate free of an allocator.
+    fn with_two_stage_kernels(
+        &self,
+        plant: &[f64],
+        ctrl: &[f64],
+        f: &mut dyn FnMut(&mut dyn TwoStageKernels),
+    ) -> bool {
+        let _ = (plant, ctrl, f);
+        false
     }
 }
 

@@ -21,7 +21,7 @@ use super::command_filter::{self, ChannelBounds, FilterSettings};
 use super::reference::Trajectory;
 use super::{inner, Case, Config, LimitsMethod, Outer};
 use crate::solve::{lu_solve, Newton, NewtonError};
-use feedlin_model::{Args, Model, ModelInfo};
+use feedlin_model::{Args, Model, ModelInfo, TwoStageKernels};
 use std::cell::RefCell;
 
 /// The fraction of an actuator's achievable rate the command filter may ask for ([`Closed::achievable`]).
@@ -240,9 +240,8 @@ pub struct Closed<'a> {
     ra: Vec<usize>,
     ids: Ids,
     pub buf: RefCell<Buf>,
-    /// Case 3's typed fused kernels ([`super::fused`]), where the configuration asks for them and the model has them.
-    #[cfg(feature = "bundled")]
-    fused: Option<RefCell<Box<dyn super::fused::Kernels>>>,
+    /// Case 3's typed kernels (`feedlin_model::TwoStageKernels`, emitted per model), where [`Closed::wants_kernels`] and the model has them.
+    fused: Option<RefCell<&'a mut dyn TwoStageKernels>>,
 }
 
 fn need(id: Option<usize>) -> Result<usize, Stop> {
@@ -257,6 +256,7 @@ impl<'a> Closed<'a> {
         outer: Outer,
         traj: Trajectory,
         nf: usize,
+        kernels: Option<&'a mut dyn TwoStageKernels>,
     ) -> Closed<'a> {
         let info = m.info();
         let (n, na) = (info.state_names.len(), info.actuator_state_names.len());
@@ -347,14 +347,9 @@ impl<'a> Closed<'a> {
             cf,
             outputs_are_states: info.actuator_output_names == info.actuator_state_names
                 && info.actuator_relative_degrees.iter().all(|&r| r == 1),
-            #[cfg(feature = "bundled")]
-            fused: (cfg.fused
-                && cfg.case == Case::TwoStage
-                && !Closed::filtered(cfg)
-                && ra.iter().all(|&r| r <= 2))
-            .then(|| super::fused::kernels(m, &cfg.plant_params, &cfg.ctrl_params))
-            .flatten()
-            .map(RefCell::new),
+            fused: kernels
+                .filter(|_| Closed::wants_kernels(info, cfg))
+                .map(RefCell::new),
             ra,
             ids: Ids::resolve(info),
             buf: RefCell::new(buf),
@@ -363,10 +358,16 @@ impl<'a> Closed<'a> {
 
     /// Whether this run uses the fused kernels.
     pub fn is_fused(&self) -> bool {
-        #[cfg(feature = "bundled")]
-        return self.fused.is_some();
-        #[cfg(not(feature = "bundled"))]
-        false
+        self.fused.is_some()
+    }
+
+    /// Whether a run of this configuration would use a model's [`TwoStageKernels`]: Case 3 with `--kernels fused`, without the
+    /// limits-aware command filter, actuator channels of relative degree 1 or 2.
+    pub fn wants_kernels(info: &feedlin_model::ModelInfo, cfg: &Config) -> bool {
+        cfg.fused
+            && cfg.case == Case::TwoStage
+            && !Closed::filtered(cfg)
+            && info.actuator_relative_degrees.iter().all(|&r| r <= 2)
     }
 
     /// Whether a run of `cfg` uses the limits-aware two-stage law: Case 3, finite limits, [`LimitsMethod::Filter`].
@@ -511,7 +512,6 @@ impl<'a> Closed<'a> {
             xa,
             ..Default::default()
         };
-        #[cfg(feature = "bundled")]
         if let Some(k) = &self.fused {
             return self.control_fused(&mut **k.borrow_mut(), t, (x, xa), (xk, xf, xc), b);
         }
@@ -580,10 +580,9 @@ impl<'a> Closed<'a> {
 
     /// [`Closed::control_at`] for Case 3 with the fused kernels (no limits-aware command filter; actuator channels of relative degree 1
     /// or 2, the latter with y_d'' from the first-order filter on y_d' as in [`Closed::two_stage`]): the same steps and the same order, typed calls.
-    #[cfg(feature = "bundled")]
     fn control_fused(
         &self,
-        k: &mut dyn super::fused::Kernels,
+        k: &mut dyn TwoStageKernels,
         t: f64,
         (x, xa): (&[f64], &[f64]),
         (xk, xf, xc): (&[f64], &[f64], &[f64]),
@@ -643,7 +642,7 @@ impl<'a> Closed<'a> {
         for i in 0..b.yd.len() {
             b.ua[i] = b.va[i] - b.act_b[i];
         }
-        k.act_solve(&b.act_beta, &mut b.ua)
+        k.act_solve(xa, &b.act_beta, &mut b.ua)
             .map_err(|e| singular("actuator law: act_beta", e))?;
         if self.limited {
             for (i, u) in b.ua.iter_mut().enumerate() {
@@ -987,7 +986,6 @@ impl<'a> Closed<'a> {
             self.call(ids.xdot, Args { u: &b.u, ..a }, true, &mut b.xdot)?;
         }
         dx[..n].copy_from_slice(&b.xdot);
-        #[cfg(feature = "bundled")]
         let done = match &self.fused {
             Some(k) => {
                 k.borrow().act_rate(&b.xa, &b.ua, &mut dx[n..n + na]);
@@ -995,8 +993,6 @@ impl<'a> Closed<'a> {
             }
             None => false,
         };
-        #[cfg(not(feature = "bundled"))]
-        let done = false;
         if !done {
             let a = Args {
                 x,

@@ -41,8 +41,6 @@ pub mod command_filter;
 pub mod config;
 pub mod equilibrium;
 pub mod flight;
-#[cfg(feature = "bundled")]
-pub mod fused;
 pub mod inner;
 pub mod internal;
 pub mod metrics;
@@ -60,7 +58,7 @@ pub use closed::Limits;
 use closed::{Closed, Stop};
 pub use command_filter::FilterSettings;
 pub use config::{default_wc, Case, Config, Integrator, LimitsMethod};
-use feedlin_model::{Args, Function, Model};
+use feedlin_model::{Args, Function, Model, TwoStageKernels};
 pub use metrics::{settling_time, settling_time_tracking, Summary, INNER_SKIP, SETTLING_BAND};
 pub use outer::ControllerKind;
 use outer::Outer;
@@ -97,7 +95,12 @@ fn check_case(info: &feedlin_model::ModelInfo, cfg: &Config) -> Result<(), Strin
 }
 
 /// Builds the closed loop of a run: outer design (discretised for a sampled controller), reference, buffers.
-fn setup<'a>(model: &'a dyn Model, cfg: &'a Config, sc: &Scenario) -> Result<Closed<'a>, String> {
+fn setup<'a>(
+    model: &'a dyn Model,
+    cfg: &'a Config,
+    sc: &Scenario,
+    kernels: Option<&'a mut dyn TwoStageKernels>,
+) -> Result<Closed<'a>, String> {
     let info = model.info();
     let degrees = if cfg.case == Case::Classical {
         info.full_relative_degrees
@@ -145,17 +148,18 @@ fn setup<'a>(model: &'a dyn Model, cfg: &'a Config, sc: &Scenario) -> Result<Clo
     } else {
         0
     };
-    Ok(Closed::new(model, cfg, outer, traj, nf))
+    Ok(Closed::new(model, cfg, outer, traj, nf, kernels))
 }
 
-/// The closed loop of a run and its initial state (plant, actuators, controller, filters), for benchmarks and tests of the right-hand side.
+/// The closed loop of a run and its initial state (plant, actuators, controller, filters), for benchmarks and tests of the right-hand side
+/// (with the function table: the typed two-stage kernels live only inside [`simulate`]'s call).
 pub fn closed_loop<'a>(
     model: &'a dyn Model,
     cfg: &'a Config,
 ) -> Result<(Closed<'a>, Vec<f64>), String> {
     check_case(model.info(), cfg)?;
     let sc = scenario(model, cfg)?;
-    let cl = setup(model, cfg, &sc)?;
+    let cl = setup(model, cfg, &sc, None)?;
     let s0 = initial_state(&cl, &sc)?;
     Ok((cl, s0))
 }
@@ -175,12 +179,31 @@ fn initial_state(cl: &Closed<'_>, sc: &Scenario) -> Result<Vec<f64>, String> {
 pub fn simulate(model: &dyn Model, cfg: &Config) -> Result<Run, String> {
     check_case(model.info(), cfg)?;
     let sc = scenario(model, cfg)?;
-    let cl = setup(model, cfg, &sc)?;
-    let mut s0 = initial_state(&cl, &sc)?;
+    if Closed::wants_kernels(model.info(), cfg) {
+        let mut run = None;
+        let lent = model.with_two_stage_kernels(&cfg.plant_params, &cfg.ctrl_params, &mut |k| {
+            run = Some(simulate_with(model, cfg, &sc, Some(k)));
+        });
+        if let (true, Some(run)) = (lent, run) {
+            return run;
+        }
+    }
+    simulate_with(model, cfg, &sc, None)
+}
+
+/// [`simulate`] with the model's two-stage kernels where it lent them.
+fn simulate_with<'a>(
+    model: &'a dyn Model,
+    cfg: &'a Config,
+    sc: &Scenario,
+    kernels: Option<&'a mut dyn TwoStageKernels>,
+) -> Result<Run, String> {
+    let cl = setup(model, cfg, sc, kernels)?;
+    let mut s0 = initial_state(&cl, sc)?;
     let stop: RefCell<Option<Stop>> = RefCell::new(None);
-    let mut samples = Samples::new(&cl, &sc);
+    let mut samples = Samples::new(&cl, sc);
     let ended = run_loop(&cl, &mut s0, &stop, &mut |t, s| samples.record(&cl, t, s))?;
-    samples.finish(&cl, &sc, ended, stop.into_inner())
+    samples.finish(&cl, sc, ended, stop.into_inner())
 }
 
 /// The rows a run records on the output grid, and per actuator input and state the number of samples at a limit.

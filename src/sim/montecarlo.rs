@@ -262,7 +262,10 @@ pub fn shard_runs(runs: u64, index: u64, count: u64) -> impl Iterator<Item = u64
     (index..runs).step_by(count.max(1) as usize)
 }
 
-#[allow(clippy::too_many_arguments, reason = "the campaign's settings, one call per campaign")]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the campaign's settings, one call per campaign"
+)]
 /// Runs `indices` on `threads` threads (each pulls the next index from a shared counter) and returns the results in index order, whatever the thread count; `step` is called after each run.
 pub fn run_all(
     model: &dyn Model,

@@ -1,0 +1,196 @@
+//! Emission of the two-stage law's typed kernels (beside [`crate::emit`]): a `pub struct Kernels` that binds the plant's and the controller's
+//! parameters and implements `feedlin_model::TwoStageKernels` with the module's own typed functions, and the `Model` method that lends it out.
+//!
+//! Every model with an actuator subsystem, a reference map and an unrolled plant solve gets it, so a simulation of Case 3 on any such model
+//! (a downstream crate's too) runs without the function table; before, the runtime held hand-written glue for four bundled models.
+
+use proc_macro2::{Ident, TokenStream};
+use quote::quote;
+
+/// What the kernels call beyond the functions every two-stage model has.
+pub struct KernelSpec {
+    /// The plant law's singular-factor margin function, where its det beta has a vanishing state-dependent factor (the law checks it first).
+    pub plant_guard: Option<Ident>,
+    /// The actuator law's, likewise.
+    pub act_guard: Option<Ident>,
+    /// The actuator law's solve (pattern-specialised, dense unrolled or the interface's generic one), called as `solve(&beta, &rhs)`.
+    pub act_solve: TokenStream,
+}
+
+/// `if margin < tolerance { refuse }` for a law with a singular-factor guard, nothing without one.
+fn guard(f: &Option<Ident>, arg: TokenStream) -> TokenStream {
+    match f {
+        Some(f) => quote! {
+            let fm = #f(&#arg, &self.pc);
+            if fm < ::feedlin_model::SINGULARITY_TOLERANCE {
+                return Err(::feedlin_model::LawError::Singular { margin: fm });
+            }
+        },
+        None => quote!(),
+    }
+}
+
+/// The helpers, `Kernels` and its trait impl (module items).
+pub fn items(spec: &KernelSpec) -> TokenStream {
+    let law_guard = guard(&spec.plant_guard, quote!(x));
+    // The state enters the actuator solve only through its guard.
+    let (xa_arg, act_guard) = match &spec.act_guard {
+        Some(_) => {
+            let g = guard(&spec.act_guard, quote!(xa));
+            (quote!(xa), quote!(let xa = kernel_vector::<NA>(xa); #g))
+        }
+        None => (quote!(_xa), quote!()),
+    };
+    let act_solve = &spec.act_solve;
+    quote! {
+        /// A fixed-size vector from the first N entries of a slice.
+        #[inline(always)]
+        fn kernel_vector<const N: usize>(s: &[f64]) -> nalgebra::SVector<f64, N> {
+            nalgebra::SVector::<f64, N>::from_fn(|i, _| s[i])
+        }
+        /// An N x N matrix from a row-major slice.
+        #[inline(always)]
+        fn kernel_matrix<const N: usize>(s: &[f64]) -> nalgebra::SMatrix<f64, N, N> {
+            nalgebra::SMatrix::<f64, N, N>::from_fn(|i, j| s[i * N + j])
+        }
+        /// Writes a fixed-size matrix into a row-major slice.
+        #[inline(always)]
+        fn kernel_put<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>, out: &mut [f64]) {
+            for i in 0..R {
+                for j in 0..C {
+                    out[i * C + j] = m[(i, j)];
+                }
+            }
+        }
+
+        /// The two-stage law's step as typed kernels (`feedlin_model::TwoStageKernels`), with the plant's parameters (the plant's and
+        /// actuators' motion: h, drive, x', f_a, G_a) and the controller's (its model: b, beta, their rates, the reference map, the actuator law)
+        /// bound, and beta's factorisation from the last `law` kept for `u_dot`.
+        pub struct Kernels {
+            p: Params,
+            pc: Params,
+            lu: Option<BetaLu>,
+            b: nalgebra::SVector<f64, NU>,
+            beta: nalgebra::SMatrix<f64, NU, NU>,
+        }
+
+        impl Kernels {
+            /// The kernels for the plant's parameters `plant` and the controller's `ctrl`.
+            pub fn new(plant: Params, ctrl: Params) -> Kernels {
+                Kernels {
+                    p: plant,
+                    pc: ctrl,
+                    lu: None,
+                    b: nalgebra::SVector::<f64, NU>::zeros(),
+                    beta: nalgebra::SMatrix::<f64, NU, NU>::zeros(),
+                }
+            }
+        }
+
+        impl ::feedlin_model::TwoStageKernels for Kernels {
+            fn h(&self, x: &[f64], y: &mut [f64]) {
+                kernel_put(&h(&kernel_vector::<NX>(x), &self.p), y);
+            }
+            fn law(&mut self, x: &[f64], v: &[f64], u: &mut [f64], b: &mut [f64], beta: &mut [f64]) -> Result<(), ::feedlin_model::LawError> {
+                let x = kernel_vector::<NX>(x);
+                // The model's `law`: its guard, b_beta, then its unrolled solve, here the variant that keeps the factors (the same bits).
+                #law_guard
+                let (bb, be) = b_beta(&x, &self.pc);
+                kernel_put(&bb, b);
+                kernel_put(&be, beta);
+                self.lu = None;
+                let (sol, lu) = beta_factor_solve(&be, &(kernel_vector::<NU>(v) - bb))?;
+                kernel_put(&sol, u);
+                self.lu = Some(lu);
+                self.b = bb;
+                self.beta = be;
+                Ok(())
+            }
+            fn y_top(&self, u: &[f64], out: &mut [f64]) {
+                let u: &[f64; NU] = u.try_into().expect("NU inputs");
+                for (i, o) in out[..NU].iter_mut().enumerate() {
+                    let mut acc = 0.0;
+                    for j in 0..NU {
+                        acc += self.beta[(i, j)] * u[j];
+                    }
+                    *o = self.b[i] + acc;
+                }
+            }
+            fn drive_xdot(&self, x: &[f64], xa: &[f64], u_out: &mut [f64], xdot_out: &mut [f64]) {
+                let ud = drive(&kernel_vector::<NA>(xa), &self.p);
+                kernel_put(&ud, u_out);
+                kernel_put(&xdot(&kernel_vector::<NX>(x), &ud, &self.p), xdot_out);
+            }
+            fn u_dot(&mut self, x: &[f64], x_rate: &[f64], u: &[f64], rhs: &mut [f64]) -> Result<(), ::feedlin_model::LawError> {
+                let d = b_beta_u_dot(&kernel_vector::<NX>(x), &kernel_vector::<NX>(x_rate), &kernel_vector::<NU>(u), &self.pc);
+                let r = kernel_vector::<NU>(rhs) - d;
+                let sol = match &self.lu {
+                    Some(lu) => lu.solve(&r)?,
+                    None => {
+                        let (sol, lu) = beta_factor_solve(&self.beta, &r)?;
+                        self.lu = Some(lu);
+                        sol
+                    }
+                };
+                kernel_put(&sol, rhs);
+                Ok(())
+            }
+            fn reference(&self, u: &[f64], u_dot: &[f64], yd: &mut [f64], yd_dot: &mut [f64]) {
+                let (y, jac) = reference_with_jacobian(&kernel_vector::<NU>(u), &self.pc);
+                kernel_put(&y, yd);
+                let u_dot: &[f64; NU] = u_dot.try_into().expect("NU inputs");
+                for (i, o) in yd_dot[..NUA].iter_mut().enumerate() {
+                    let mut acc = 0.0;
+                    for j in 0..NU {
+                        acc += jac[(i, j)] * u_dot[j];
+                    }
+                    *o = acc;
+                }
+            }
+            fn act(&self, xa: &[f64], zeta: &mut [f64], b: &mut [f64], beta: &mut [f64]) {
+                let xa = kernel_vector::<NA>(xa);
+                kernel_put(&act_t(&xa, &self.pc), zeta);
+                let (ab, abeta) = act_b_beta(&xa, &self.pc);
+                kernel_put(&ab, b);
+                kernel_put(&abeta, beta);
+            }
+            fn act_solve(&self, #xa_arg: &[f64], beta: &[f64], rhs: &mut [f64]) -> Result<(), ::feedlin_model::LawError> {
+                #act_guard
+                let s = #act_solve(&kernel_matrix::<NUA>(beta), &kernel_vector::<NUA>(rhs))?;
+                kernel_put(&s, rhs);
+                Ok(())
+            }
+            fn fa_ga(&self, xa: &[f64], fa_out: &mut [f64], ga_out: &mut [f64]) {
+                let xa = kernel_vector::<NA>(xa);
+                kernel_put(&fa(&xa, &self.p), fa_out);
+                kernel_put(&ga(&xa, &self.p), ga_out);
+            }
+            fn act_rate(&self, xa: &[f64], ua: &[f64], out: &mut [f64]) {
+                let xa = kernel_vector::<NA>(xa);
+                let (f, g) = (fa(&xa, &self.p), ga(&xa, &self.p));
+                let ua: &[f64; NUA] = ua.try_into().expect("NUA actuator inputs");
+                for (i, o) in out[..NA].iter_mut().enumerate() {
+                    let mut acc = 0.0;
+                    for j in 0..NUA {
+                        acc += g[(i, j)] * ua[j];
+                    }
+                    *o = f[i] + acc;
+                }
+            }
+        }
+    }
+}
+
+/// `Model::with_two_stage_kernels` for a module with [`items`].
+pub fn model_method() -> TokenStream {
+    quote! {
+        fn with_two_stage_kernels(&self, plant: &[f64], ctrl: &[f64], f: &mut dyn FnMut(&mut dyn ::feedlin_model::TwoStageKernels)) -> bool {
+            // A wrong length is left to the function table, which reports it.
+            if plant.len() != NP || ctrl.len() != NP {
+                return false;
+            }
+            f(&mut Kernels::new(Params::from_slice(plant), Params::from_slice(ctrl)));
+            true
+        }
+    }
+}
