@@ -134,27 +134,21 @@ fn step_agrees(
             .collect();
         let v: Vec<f64> = (0..nu).map(|_| rng.range(-2.0, 2.0)).collect();
         let vdot: Vec<f64> = (0..nu).map(|_| rng.range(-2.0, 2.0)).collect();
-        let (mut u, mut b, mut beta) = (vec![0.0; nu], vec![0.0; nu], vec![0.0; nu * nu]);
-        k.law(&x, &v, &mut u, &mut b, &mut beta).unwrap();
-        // The model's own law (guard, b_beta, unrolled solve): the same bits.
-        assert_eq!(
-            u,
-            table(
-                m,
-                Function::Law(System::Plant),
-                &Args {
-                    v: &v,
-                    ..at(&x, pc)
-                },
-            ),
-            "{name}: law"
+        let mut u = vec![0.0; nu];
+        k.law(&x, &v, &mut u).unwrap();
+        // The model's own law (guard, b_beta, unrolled solve): the same bits where beta is factored whole, to rounding where the kernels
+        // factor beta = L K (a constant input matrix, the tri-rotor's).
+        let table_law = table(
+            m,
+            Function::Law(System::Plant),
+            &Args {
+                v: &v,
+                ..at(&x, pc)
+            },
         );
-        close("b", &b, &table(m, Function::B(System::Plant), &at(&x, pc)));
-        close(
-            "beta",
-            &beta,
-            &table(m, Function::Beta(System::Plant), &at(&x, pc)),
-        );
+        close("law", &u, &table_law);
+        let b = table(m, Function::B(System::Plant), &at(&x, pc));
+        let beta = table(m, Function::Beta(System::Plant), &at(&x, pc));
         let (mut ud, mut xdot) = (vec![0.0; nu], vec![0.0; nx]);
         k.drive_xdot(&x, &xa, &mut ud, &mut xdot);
         let plant = Args {
@@ -165,10 +159,10 @@ fn step_agrees(
         };
         assert_eq!(ud, table(m, Function::Drive, &plant));
         assert_eq!(xdot, table(m, Function::Xdot, &Args { u: &ud, ..plant }));
-        // The top derivatives b + beta u_applied from the law's b and beta, bit for bit the runtime's product.
+        // The top derivatives b + beta u_applied from the law's factors, against the table's b and beta.
         let mut y_top = vec![0.0; nu];
         k.y_top(&ud, &mut y_top);
-        let runtime_y_top: Vec<f64> = (0..nu)
+        let table_y_top: Vec<f64> = (0..nu)
             .map(|i| {
                 let mut acc = 0.0;
                 for j in 0..nu {
@@ -177,7 +171,7 @@ fn step_agrees(
                 b[i] + acc
             })
             .collect();
-        assert_eq!(y_top, runtime_y_top);
+        close("b + beta u", &y_top, &table_y_top);
         // u' = beta^-1 (v' - b' - beta' u) from the table's b_dot, beta_dot and the runtime's solve.
         let bd = table(
             m,
@@ -216,7 +210,8 @@ fn step_agrees(
             .collect();
         close("reference rate J_ref u'", &yd_dot, &table_yd_dot);
         let (mut z, mut ab, mut abeta) = (vec![0.0; na], vec![0.0; nua], vec![0.0; nua * nua]);
-        k.act(&xa, &mut z, &mut ab, &mut abeta);
+        k.act(&xa, &mut z, &mut ab);
+        k.act_beta(&mut abeta);
         let aa = Args {
             xa: &xa,
             p: pc,
@@ -231,7 +226,7 @@ fn step_agrees(
         );
         let w: Vec<f64> = (0..nua).map(|_| rng.range(-2.0, 2.0)).collect();
         let mut s1 = w.clone();
-        k.act_solve(&xa, &abeta, &mut s1).unwrap();
+        k.act_solve(&xa, &mut s1).unwrap();
         let mut s2 = w.clone();
         feedlin::solve::lu_solve(&abeta, &mut s2).unwrap();
         close("act_beta solve", &s1, &s2);

@@ -31,7 +31,7 @@ pub fn full_b_beta(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
         }
     }
     let build = |dag: &mut Dag, src: &[Source]| -> Vec<Vec<Id>> {
-        let e = outputs_rate(dag, d, src, &field, &drive);
+        let e = outputs_rate(dag, d, src, &field, &d.plant.beta, &drive);
         let b_f = lie_along(dag, &e, &field);
         // beta_f column j: derivative of E along column j of G_a (only x_a moves, so this is beta N G_a).
         let cols: Vec<Vec<Id>> =
@@ -171,7 +171,7 @@ pub fn b_beta_u_dot(m: &Model, d: &Derivation) -> (Dag, Vec<Id>) {
         .map(|(&k, &xd)| (k, dag.add_expr(&crate::expr::Expr::Sym(xd))))
         .collect();
     let build = |dag: &mut Dag, src: &[Source]| -> Vec<Vec<Id>> {
-        let e = outputs_rate(dag, d, src, &velocity, &u);
+        let e = outputs_rate(dag, d, src, &velocity, &d.plant.beta, &u);
         lie_along(dag, &e, &dir)
             .into_iter()
             .map(|t| vec![t])
@@ -179,6 +179,42 @@ pub fn b_beta_u_dot(m: &Model, d: &Derivation) -> (Dag, Vec<Id>) {
     };
     let rows = cheapest_rows(&mut dag, m.inputs.len(), &build);
     (dag, rows.into_iter().map(|r| r[0]).collect())
+}
+
+/// The DAG and roots of (b + L w)' = b_dot + L_dot w along the auxiliary x' symbols for w held fixed, where beta = L K with a constant K
+/// ([`crate::derive::InputSplit`]): with w = K u this is [`b_beta_u_dot`]'s b' + beta' u, since K' = 0. The inputs' symbols stand for w, and
+/// the velocity x' = f + G u becomes f with w_k added to the rate of state S_k, so neither G nor beta appears. None without the split.
+pub fn b_left_w_dot(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
+    let split = d.plant_split.as_ref()?;
+    let mut dag = invariant_dag(m);
+    let w: Vec<Id> = m
+        .inputs
+        .iter()
+        .map(|&k| dag.add_expr(&crate::expr::Expr::Sym(k)))
+        .collect();
+    let mut velocity: HashMap<SymId, Id> = HashMap::new();
+    for (i, &k) in m.states.iter().enumerate() {
+        let mut ts = vec![dag.add_expr(&d.f[i].expr)];
+        if let Some(j) = split.rows.iter().position(|&r| r == i) {
+            ts.push(w[j]);
+        }
+        velocity.insert(k, dag.add(ts));
+    }
+    let dir: HashMap<SymId, Id> = m
+        .states
+        .iter()
+        .zip(&d.xdot_syms)
+        .map(|(&k, &xd)| (k, dag.add_expr(&crate::expr::Expr::Sym(xd))))
+        .collect();
+    let build = |dag: &mut Dag, src: &[Source]| -> Vec<Vec<Id>> {
+        let e = outputs_rate(dag, d, src, &velocity, &split.l, &w);
+        lie_along(dag, &e, &dir)
+            .into_iter()
+            .map(|t| vec![t])
+            .collect()
+    };
+    let rows = cheapest_rows(&mut dag, m.inputs.len(), &build);
+    Some((dag, rows.into_iter().map(|r| r[0]).collect()))
 }
 
 /// A DAG that groups parameter-only factors of products (see [`Dag::invariant_syms`]).
@@ -247,12 +283,14 @@ enum Source {
     Expanded,
 }
 
-/// y^(r) = b + beta u along `velocity` (the plant states' derivatives, in which `inputs` stand for u), each output from its source.
+/// y^(r) = b + beta u along `velocity` (the plant states' derivatives, in which `inputs` stand for u), each output from its source; the
+/// expanded source multiplies `inputs` by `matrix` (beta, or L of the split beta = L K with `inputs` standing for K u).
 fn outputs_rate(
     dag: &mut Dag,
     d: &Derivation,
     src: &[Source],
     velocity: &HashMap<SymId, Id>,
+    matrix: &[Vec<crate::derive::Term>],
     inputs: &[Id],
 ) -> Vec<Id> {
     let phi = phi_nodes(dag, d);
@@ -262,7 +300,7 @@ fn outputs_rate(
             Source::Phi => along[i],
             Source::Expanded => {
                 let mut ts = vec![dag.add_expr(&d.plant.b[i].expr)];
-                for (t, &uj) in d.plant.beta[i].iter().zip(inputs) {
+                for (t, &uj) in matrix[i].iter().zip(inputs) {
                     if !t.expr.is_zero_literal() {
                         let bij = dag.add_expr(&t.expr);
                         ts.push(dag.mul(vec![bij, uj]));

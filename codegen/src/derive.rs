@@ -217,6 +217,8 @@ pub struct Derivation {
     pub g: Vec<Vec<Term>>,
     pub h: Vec<Term>,
     pub plant: Fl,
+    /// beta = L(x) K with K constant, where the plant's inputs enter through a constant G ([`InputSplit`]); None otherwise.
+    pub plant_split: Option<InputSplit>,
     /// db/dx . xdot and dbeta/dx . xdot with `xdot` the auxiliary symbols (directional derivatives along x').
     pub b_dot: Vec<Term>,
     pub beta_dot: Vec<Vec<Term>>,
@@ -229,6 +231,62 @@ pub struct Derivation {
     pub warnings: Vec<Diagnostic>,
     /// The zero dynamics at the output reference ([`crate::zero_dynamics`]).
     pub zero_dynamics: crate::zero_dynamics::Analysis,
+}
+
+/// The plant's beta split as beta(x) = L(x) K where the inputs enter through a constant G (a rigid body driven by body-frame forces and
+/// torques: the tri-rotor): with S the `rows` of G that are not identically zero, one per input, K = G[S, :] holds only parameters and
+/// L_ik = d phi_i / d x_{S_k} with phi_i = L_F^{r_i - 1} h_i, since beta_ij = sum_s (d phi_i / d x_s) G_sj. The two-stage kernels then factor
+/// K once per parameter set and solve with L, which has the structural zeros beta lacks (the tri-rotor's L is two 3 x 3 blocks).
+#[derive(Clone, Debug)]
+pub struct InputSplit {
+    /// The state indices S, in increasing order.
+    pub rows: Vec<usize>,
+    /// L, nu x nu.
+    pub l: Vec<Vec<Term>>,
+}
+
+/// The plant's [`InputSplit`], where it exists and L K reproduces beta at every probe point; None otherwise (an optimisation only).
+fn input_split(c: &Ctx, m: &Model, plant: &Fl, g: &[Vec<Term>]) -> Option<InputSplit> {
+    let nu = g.len();
+    if m.implicit.is_some() || g.iter().flatten().any(|t| c.depends_on_state(&t.expr)) {
+        return None;
+    }
+    let rows: Vec<usize> = (0..m.states.len())
+        .filter(|&k| g.iter().any(|col| !col[k].atom.is_zero()))
+        .collect();
+    if rows.len() != nu || plant.beta.len() != nu {
+        return None;
+    }
+    let l = plant
+        .lie
+        .iter()
+        .map(|levels| {
+            let phi = levels.last()?;
+            rows.iter()
+                .map(|&k| {
+                    let t = c.diff(phi, m.states[k]).ok()?;
+                    Some(if c.is_zero(&t).ok()? {
+                        c.zero_term()
+                    } else {
+                        c.without_unused_states(&t, &m.states)
+                    })
+                })
+                .collect::<Option<Vec<Term>>>()
+        })
+        .collect::<Option<Vec<Vec<Term>>>>()?;
+    let agrees = c.points.iter().all(|p| {
+        (0..nu).all(|i| {
+            (0..nu).all(|j| {
+                let (want, scale) = plant.beta[i][j].expr.eval_scaled(p);
+                let got: f64 = (0..nu)
+                    .map(|k| l[i][k].expr.eval(p) * g[j][rows[k]].expr.eval(p))
+                    .sum();
+                !(want.is_finite() && scale.is_finite())
+                    || (got - want).abs() <= 1e-9 * scale.max(want.abs()).max(f64::MIN_POSITIVE)
+            })
+        })
+    });
+    agrees.then_some(InputSplit { rows, l })
 }
 
 /// Largest expression (tree nodes) whose unused states [`Ctx::without_unused_states`] looks for: the tri-rotor's b entries have a few hundred.
@@ -935,6 +993,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
         .map(|row| row.iter().map(lie_or_zero).collect::<Result<Vec<_>, _>>())
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| fail(out_off, e))?;
+    let plant_split = input_split(&c, m, &plant, &g);
     let mut warnings = vec![];
     let act = match &m.actuators {
         None => None,
@@ -945,6 +1004,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
         g,
         h,
         plant,
+        plant_split,
         b_dot,
         beta_dot,
         xdot_syms,

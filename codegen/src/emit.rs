@@ -717,6 +717,51 @@ fn b_beta_item(cx: &Cx, d: &Derivation, s: System, l: &Lowered) -> TokenStream {
     }
 }
 
+/// `b_beta_left(x, p)`: b and the left factor L of beta = L K (K the rows `INPUT_ROWS` of the constant G), and `INPUT_ROWS`.
+fn b_beta_left_item(cx: &Cx, d: &Derivation, l: &Lowered) -> TokenStream {
+    let nu = cx.m.inputs.len();
+    let split = d.plant_split.as_ref().expect("planned for a split beta");
+    let names: Vec<&str> = split
+        .rows
+        .iter()
+        .map(|&k| cx.syms[cx.m.states[k]].name.as_str())
+        .collect();
+    let doc = format!(
+        "b and the left factor L of the plant's beta = L K, evaluated together: the inputs enter through a constant G, so with K = G[INPUT_ROWS, :] (parameters only) L_ik = d phi_i / d x_k over the states {} (phi_i = L_f^(r_i - 1) h_i). The two-stage kernels factor K once per parameter set and solve with L, whose structural zeros beta lacks.",
+        names.join(", ")
+    );
+    let f = Fused {
+        name: "b_beta_left",
+        doc: &doc,
+        args: &[Arg::X, Arg::P],
+        shapes: &[(nu, 1), (nu, nu)],
+    };
+    let item = fused_item(cx, f, l);
+    let rows: Vec<Literal> = split
+        .rows
+        .iter()
+        .map(|&k| Literal::usize_unsuffixed(k))
+        .collect();
+    let rows_doc = docs(&format!("The states whose rates the inputs enter (the rows of G that are not identically zero): {}.", names.join(", ")));
+    quote! {
+        #rows_doc
+        pub const INPUT_ROWS: [usize; NU] = [#(#rows),*];
+        #item
+    }
+}
+
+/// `b_left_w_dot(x, xdot, u, p)` with `u` standing for w = K u: (b + L w)' along xdot (codegen/src/chain.rs).
+fn b_left_w_dot_item(cx: &Cx, l: &Lowered) -> TokenStream {
+    let nu = cx.m.inputs.len();
+    let f = Fused {
+        name: "b_left_w_dot",
+        doc: "(b + L w)' along a state velocity for a fixed w, where beta = L K with the constant K = G[INPUT_ROWS, :] (`b_beta_left`): with `u` the vector w = K u this is b_dot(x, xdot) + beta_dot(x, xdot) u, what `b_beta_u_dot` gives, from a smaller forward-mode pass (neither G nor beta appears).",
+        args: &[Arg::X, Arg::Xdot, Arg::U, Arg::P],
+        shapes: &[(nu, 1)],
+    };
+    fused_item(cx, f, l)
+}
+
 /// `b_beta_u_dot(x, xdot, u, p)`: (b + beta u)' along xdot for a fixed u (codegen/src/chain.rs), the plant's b_dot + beta_dot u in one function.
 fn b_beta_u_dot_item(cx: &Cx, l: &Lowered) -> TokenStream {
     let nu = cx.m.inputs.len();
@@ -1008,6 +1053,8 @@ fn table_entry(
         | Item::BBetaUDot
         | Item::BBetaRates
         | Item::ReferenceWithJacobian
+        | Item::BBetaLeft
+        | Item::BLeftWDot
         | Item::FactorMargin(_) => return None,
     };
     let len = rows * cols;
@@ -1538,6 +1585,8 @@ pub fn emit(
             (Item::BBetaUDot, Some(l)) => b_beta_u_dot_item(&cx, l),
             (Item::BBetaRates, Some(l)) => b_beta_rates_item(&cx, l),
             (Item::ReferenceWithJacobian, Some(l)) => reference_with_jacobian_item(&cx, l),
+            (Item::BBetaLeft, Some(l)) => b_beta_left_item(&cx, d, l),
+            (Item::BLeftWDot, Some(l)) => b_left_w_dot_item(&cx, l),
             (Item::Det(s), Some(l)) => det_item(&cx, d, *s, l),
             (Item::FactorMargin(s), Some(l)) => factor_margin_item(&cx, d, *s, l),
             (law, _) => law_item(&cx, d, law),
@@ -1679,7 +1728,49 @@ fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
             &cx.ft,
         ));
     }
+    // The split beta = L K's two factorisations, for the two-stage kernels.
+    if let Some((lp, kp)) = split_patterns(d, plan) {
+        items.push(crate::lu::factor_solve_tokens(
+            &lp,
+            &format_ident!("left_factor_solve"),
+            &format_ident!("LeftLu"),
+            "the left factor L of the plant's beta = L K (`b_beta_left`)",
+            &cx.iface,
+            &cx.ft,
+        ));
+        items.push(crate::lu::factor_solve_tokens(
+            &kp,
+            &format_ident!("input_factor_solve"),
+            &format_ident!("InputLu"),
+            "the constant factor K = G[INPUT_ROWS, :] of the plant's beta = L K",
+            &cx.iface,
+            &cx.ft,
+        ));
+    }
     items
+}
+
+/// The structural patterns of L and K where the plan has the split beta = L K and both solves unroll.
+fn split_patterns(d: &Derivation, plan: &Plan) -> Option<(Vec<Vec<bool>>, Vec<Vec<bool>>)> {
+    if !plan.items.iter().any(|i| matches!(i, Item::BBetaLeft)) {
+        return None;
+    }
+    let split = d.plant_split.as_ref()?;
+    let lp: Vec<Vec<bool>> = split
+        .l
+        .iter()
+        .map(|r| r.iter().map(|t| !t.expr.is_zero_literal()).collect())
+        .collect();
+    let kp: Vec<Vec<bool>> = split
+        .rows
+        .iter()
+        .map(|&k| {
+            d.g.iter()
+                .map(|col| !col[k].expr.is_zero_literal())
+                .collect()
+        })
+        .collect();
+    (crate::lu::worth_unrolling(&lp) && crate::lu::worth_unrolling(&kp)).then_some((lp, kp))
 }
 
 /// The two-stage kernels' calls (codegen/src/emit_kernels.rs), for a model whose module has everything they use: the actuator subsystem's law,
@@ -1701,6 +1792,7 @@ fn kernel_spec(cx: &Cx, d: &Derivation, plan: &Plan) -> Option<crate::emit_kerne
         plant_guard: guard(System::Plant),
         act_guard: guard(System::Actuator),
         act_solve: system_solve(cx, d, System::Actuator),
+        split: split_patterns(d, plan).is_some(),
     })
 }
 

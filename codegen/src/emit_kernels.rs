@@ -15,6 +15,9 @@ pub struct KernelSpec {
     pub act_guard: Option<Ident>,
     /// The actuator law's solve (pattern-specialised, dense unrolled or the interface's generic one), called as `solve(&beta, &rhs)`.
     pub act_solve: TokenStream,
+    /// The module has the split beta = L K (`b_beta_left`, `INPUT_ROWS`, `left_factor_solve`, `input_factor_solve`): the kernels factor K once
+    /// when built and solve with L per evaluation, instead of factoring the dense beta.
+    pub split: bool,
 }
 
 /// `if margin < tolerance { refuse }` for a law with a singular-factor guard, nothing without one.
@@ -42,16 +45,16 @@ pub fn items(spec: &KernelSpec) -> TokenStream {
         None => (quote!(_xa), quote!()),
     };
     let act_solve = &spec.act_solve;
+    let (core, law, u_dot) = if spec.split {
+        split_core(&law_guard)
+    } else {
+        dense_core(&law_guard)
+    };
     quote! {
         /// A fixed-size vector from the first N entries of a slice.
         #[inline(always)]
         fn kernel_vector<const N: usize>(s: &[f64]) -> nalgebra::SVector<f64, N> {
             nalgebra::SVector::<f64, N>::from_fn(|i, _| s[i])
-        }
-        /// An N x N matrix from a row-major slice.
-        #[inline(always)]
-        fn kernel_matrix<const N: usize>(s: &[f64]) -> nalgebra::SMatrix<f64, N, N> {
-            nalgebra::SMatrix::<f64, N, N>::from_fn(|i, j| s[i * N + j])
         }
         /// Writes a fixed-size matrix into a row-major slice.
         #[inline(always)]
@@ -63,78 +66,19 @@ pub fn items(spec: &KernelSpec) -> TokenStream {
             }
         }
 
-        /// The two-stage law's step as typed kernels (`feedlin_model::TwoStageKernels`), with the plant's parameters (the plant's and
-        /// actuators' motion: h, drive, x', f_a, G_a) and the controller's (its model: b, beta, their rates, the reference map, the actuator law)
-        /// bound, and beta's factorisation from the last `law` kept for `u_dot`.
-        pub struct Kernels {
-            p: Params,
-            pc: Params,
-            lu: Option<BetaLu>,
-            b: nalgebra::SVector<f64, NU>,
-            beta: nalgebra::SMatrix<f64, NU, NU>,
-        }
-
-        impl Kernels {
-            /// The kernels for the plant's parameters `plant` and the controller's `ctrl`.
-            pub fn new(plant: Params, ctrl: Params) -> Kernels {
-                Kernels {
-                    p: plant,
-                    pc: ctrl,
-                    lu: None,
-                    b: nalgebra::SVector::<f64, NU>::zeros(),
-                    beta: nalgebra::SMatrix::<f64, NU, NU>::zeros(),
-                }
-            }
-        }
+        #core
 
         impl ::feedlin_model::TwoStageKernels for Kernels {
             fn h(&self, x: &[f64], y: &mut [f64]) {
                 kernel_put(&h(&kernel_vector::<NX>(x), &self.p), y);
             }
-            fn law(&mut self, x: &[f64], v: &[f64], u: &mut [f64], b: &mut [f64], beta: &mut [f64]) -> Result<(), ::feedlin_model::LawError> {
-                let x = kernel_vector::<NX>(x);
-                // The model's `law`: its guard, b_beta, then its unrolled solve, here the variant that keeps the factors (the same bits).
-                #law_guard
-                let (bb, be) = b_beta(&x, &self.pc);
-                kernel_put(&bb, b);
-                kernel_put(&be, beta);
-                self.lu = None;
-                let (sol, lu) = beta_factor_solve(&be, &(kernel_vector::<NU>(v) - bb))?;
-                kernel_put(&sol, u);
-                self.lu = Some(lu);
-                self.b = bb;
-                self.beta = be;
-                Ok(())
-            }
-            fn y_top(&self, u: &[f64], out: &mut [f64]) {
-                let u: &[f64; NU] = u.try_into().expect("NU inputs");
-                for (i, o) in out[..NU].iter_mut().enumerate() {
-                    let mut acc = 0.0;
-                    for j in 0..NU {
-                        acc += self.beta[(i, j)] * u[j];
-                    }
-                    *o = self.b[i] + acc;
-                }
-            }
+            #law
             fn drive_xdot(&self, x: &[f64], xa: &[f64], u_out: &mut [f64], xdot_out: &mut [f64]) {
                 let ud = drive(&kernel_vector::<NA>(xa), &self.p);
                 kernel_put(&ud, u_out);
                 kernel_put(&xdot(&kernel_vector::<NX>(x), &ud, &self.p), xdot_out);
             }
-            fn u_dot(&mut self, x: &[f64], x_rate: &[f64], u: &[f64], rhs: &mut [f64]) -> Result<(), ::feedlin_model::LawError> {
-                let d = b_beta_u_dot(&kernel_vector::<NX>(x), &kernel_vector::<NX>(x_rate), &kernel_vector::<NU>(u), &self.pc);
-                let r = kernel_vector::<NU>(rhs) - d;
-                let sol = match &self.lu {
-                    Some(lu) => lu.solve(&r)?,
-                    None => {
-                        let (sol, lu) = beta_factor_solve(&self.beta, &r)?;
-                        self.lu = Some(lu);
-                        sol
-                    }
-                };
-                kernel_put(&sol, rhs);
-                Ok(())
-            }
+            #u_dot
             fn reference(&self, u: &[f64], u_dot: &[f64], yd: &mut [f64], yd_dot: &mut [f64]) {
                 let (y, jac) = reference_with_jacobian(&kernel_vector::<NU>(u), &self.pc);
                 kernel_put(&y, yd);
@@ -147,18 +91,21 @@ pub fn items(spec: &KernelSpec) -> TokenStream {
                     *o = acc;
                 }
             }
-            fn act(&self, xa: &[f64], zeta: &mut [f64], b: &mut [f64], beta: &mut [f64]) {
+            fn act(&mut self, xa: &[f64], zeta: &mut [f64], b: &mut [f64]) {
                 let xa = kernel_vector::<NA>(xa);
                 kernel_put(&act_t(&xa, &self.pc), zeta);
                 let (ab, abeta) = act_b_beta(&xa, &self.pc);
                 kernel_put(&ab, b);
-                kernel_put(&abeta, beta);
+                self.act_beta = abeta;
             }
-            fn act_solve(&self, #xa_arg: &[f64], beta: &[f64], rhs: &mut [f64]) -> Result<(), ::feedlin_model::LawError> {
+            fn act_solve(&self, #xa_arg: &[f64], rhs: &mut [f64]) -> Result<(), ::feedlin_model::LawError> {
                 #act_guard
-                let s = #act_solve(&kernel_matrix::<NUA>(beta), &kernel_vector::<NUA>(rhs))?;
+                let s = #act_solve(&self.act_beta, &kernel_vector::<NUA>(rhs))?;
                 kernel_put(&s, rhs);
                 Ok(())
+            }
+            fn act_beta(&self, beta: &mut [f64]) {
+                kernel_put(&self.act_beta, beta);
             }
             fn fa_ga(&self, xa: &[f64], fa_out: &mut [f64], ga_out: &mut [f64]) {
                 let xa = kernel_vector::<NA>(xa);
@@ -179,6 +126,190 @@ pub fn items(spec: &KernelSpec) -> TokenStream {
             }
         }
     }
+}
+
+/// What depends on how beta is solved: the struct with `new`; the trait's `law` and `y_top`; its `u_dot`. Dense: beta factored per evaluation (the model's `law`, bit for bit).
+fn dense_core(law_guard: &TokenStream) -> (TokenStream, TokenStream, TokenStream) {
+    let head = quote! {
+        /// The two-stage law's step as typed kernels (`feedlin_model::TwoStageKernels`), with the plant's parameters (the plant's and
+        /// actuators' motion: h, drive, x', f_a, G_a) and the controller's (its model: b, beta, their rates, the reference map, the actuator law)
+        /// bound, and beta's factorisation from the last `law` kept for `u_dot`. Its law is the model's `law` (guard, `b_beta`, the unrolled solve).
+        pub struct Kernels {
+            p: Params,
+            pc: Params,
+            lu: Option<BetaLu>,
+            b: nalgebra::SVector<f64, NU>,
+            beta: nalgebra::SMatrix<f64, NU, NU>,
+            act_beta: nalgebra::SMatrix<f64, NUA, NUA>,
+        }
+
+        impl Kernels {
+            /// The kernels for the plant's parameters `plant` and the controller's `ctrl`.
+            pub fn new(plant: Params, ctrl: Params) -> Kernels {
+                Kernels {
+                    p: plant,
+                    pc: ctrl,
+                    lu: None,
+                    b: nalgebra::SVector::<f64, NU>::zeros(),
+                    beta: nalgebra::SMatrix::<f64, NU, NU>::zeros(),
+                    act_beta: nalgebra::SMatrix::<f64, NUA, NUA>::zeros(),
+                }
+            }
+        }
+
+    };
+    let law = quote! {
+            fn law(&mut self, x: &[f64], v: &[f64], u: &mut [f64]) -> Result<(), ::feedlin_model::LawError> {
+                let x = kernel_vector::<NX>(x);
+                // The model's `law`: its guard, b_beta, then its unrolled solve, here the variant that keeps the factors (the same bits).
+                #law_guard
+                let (bb, be) = b_beta(&x, &self.pc);
+                self.lu = None;
+                let (sol, lu) = beta_factor_solve(&be, &(kernel_vector::<NU>(v) - bb))?;
+                kernel_put(&sol, u);
+                self.lu = Some(lu);
+                self.b = bb;
+                self.beta = be;
+                Ok(())
+            }
+            fn y_top(&self, u: &[f64], out: &mut [f64]) {
+                let u: &[f64; NU] = u.try_into().expect("NU inputs");
+                for (i, o) in out[..NU].iter_mut().enumerate() {
+                    let mut acc = 0.0;
+                    for j in 0..NU {
+                        acc += self.beta[(i, j)] * u[j];
+                    }
+                    *o = self.b[i] + acc;
+                }
+            }
+    };
+    let u_dot = quote! {
+        fn u_dot(&mut self, x: &[f64], x_rate: &[f64], u: &[f64], rhs: &mut [f64]) -> Result<(), ::feedlin_model::LawError> {
+            let d = b_beta_u_dot(&kernel_vector::<NX>(x), &kernel_vector::<NX>(x_rate), &kernel_vector::<NU>(u), &self.pc);
+            let r = kernel_vector::<NU>(rhs) - d;
+            let sol = match &self.lu {
+                Some(lu) => lu.solve(&r)?,
+                None => {
+                    let (sol, lu) = beta_factor_solve(&self.beta, &r)?;
+                    self.lu = Some(lu);
+                    sol
+                }
+            };
+            kernel_put(&sol, rhs);
+            Ok(())
+        }
+    };
+    (head, law, u_dot)
+}
+
+/// [`dense_core`] for a split beta = L K: K = G[INPUT_ROWS, :] is inverted once in `new` (by its guarded solve), and each evaluation factors
+/// only L (`b_beta_left`), so u = K^-1 L^-1 (v - b) and u' = K^-1 L^-1 (v' - b' - beta' u). The law then refuses where L's pivot ratio (or K's, for every state) is
+/// below the tolerance, and agrees with the model's `law` to rounding, not bit for bit.
+fn split_core(law_guard: &TokenStream) -> (TokenStream, TokenStream, TokenStream) {
+    let head = quote! {
+        /// The two-stage law's step as typed kernels (`feedlin_model::TwoStageKernels`), with the plant's parameters (the plant's and
+        /// actuators' motion: h, drive, x', f_a, G_a) and the controller's (its model: b, beta, their rates, the reference map, the actuator law)
+        /// bound. beta = L(x) K with K constant (`b_beta_left`): K is inverted here once (by its guarded solve), L factored per `law`, and L's factors are kept for `u_dot`.
+        /// Its law agrees with the model's `law` to rounding (the same guard; the solves refuse where L or K is numerically singular).
+        pub struct Kernels {
+            p: Params,
+            pc: Params,
+            lu: Option<LeftLu>,
+            k: nalgebra::SMatrix<f64, NU, NU>,
+            k_inv: Result<nalgebra::SMatrix<f64, NU, NU>, ::feedlin_model::LawError>,
+            b: nalgebra::SVector<f64, NU>,
+            left: nalgebra::SMatrix<f64, NU, NU>,
+            act_beta: nalgebra::SMatrix<f64, NUA, NUA>,
+        }
+
+        impl Kernels {
+            /// The kernels for the plant's parameters `plant` and the controller's `ctrl` (K inverted here; a singular K makes every law refuse).
+            pub fn new(plant: Params, ctrl: Params) -> Kernels {
+                let g0 = g(&nalgebra::SVector::<f64, NX>::zeros(), &ctrl);
+                let k = nalgebra::SMatrix::<f64, NU, NU>::from_fn(|i, j| g0[(INPUT_ROWS[i], j)]);
+                // K^-1 column by column from K's guarded solve: a product per evaluation instead of replaying the factorisation's
+                // row swaps (K is the same for the whole run).
+                let k_inv = input_factor_solve(&k, &nalgebra::SVector::<f64, NU>::zeros()).and_then(|(_, f)| {
+                    let mut inv = nalgebra::SMatrix::<f64, NU, NU>::zeros();
+                    for j in 0..NU {
+                        let mut e = nalgebra::SVector::<f64, NU>::zeros();
+                        e[j] = 1.0;
+                        inv.set_column(j, &f.solve(&e)?);
+                    }
+                    Ok(inv)
+                });
+                Kernels {
+                    p: plant,
+                    pc: ctrl,
+                    lu: None,
+                    k,
+                    k_inv,
+                    b: nalgebra::SVector::<f64, NU>::zeros(),
+                    left: nalgebra::SMatrix::<f64, NU, NU>::zeros(),
+                    act_beta: nalgebra::SMatrix::<f64, NUA, NUA>::zeros(),
+                }
+            }
+        }
+
+    };
+    let law = quote! {
+            fn law(&mut self, x: &[f64], v: &[f64], u: &mut [f64]) -> Result<(), ::feedlin_model::LawError> {
+                let x = kernel_vector::<NX>(x);
+                #law_guard
+                let k_inv = match &self.k_inv {
+                    Ok(m) => m,
+                    Err(e) => return Err(e.clone()),
+                };
+                let (bb, left) = b_beta_left(&x, &self.pc);
+                self.lu = None;
+                let (w, lu) = left_factor_solve(&left, &(kernel_vector::<NU>(v) - bb))?;
+                kernel_put(&(k_inv * w), u);
+                self.lu = Some(lu);
+                self.b = bb;
+                self.left = left;
+                Ok(())
+            }
+            fn y_top(&self, u: &[f64], out: &mut [f64]) {
+                let u: &[f64; NU] = u.try_into().expect("NU inputs");
+                // beta u = L (K u).
+                let mut ku = [0.0; NU];
+                for (i, o) in ku.iter_mut().enumerate() {
+                    for j in 0..NU {
+                        *o += self.k[(i, j)] * u[j];
+                    }
+                }
+                for (i, o) in out[..NU].iter_mut().enumerate() {
+                    let mut acc = 0.0;
+                    for j in 0..NU {
+                        acc += self.left[(i, j)] * ku[j];
+                    }
+                    *o = self.b[i] + acc;
+                }
+            }
+    };
+    let u_dot = quote! {
+        fn u_dot(&mut self, x: &[f64], x_rate: &[f64], u: &[f64], rhs: &mut [f64]) -> Result<(), ::feedlin_model::LawError> {
+            let k_inv = match &self.k_inv {
+                Ok(m) => *m,
+                Err(e) => return Err(e.clone()),
+            };
+            // b' + beta' u = (b + L w)' at w = K u, K being constant.
+            let ku = self.k * kernel_vector::<NU>(u);
+            let d = b_left_w_dot(&kernel_vector::<NX>(x), &kernel_vector::<NX>(x_rate), &ku, &self.pc);
+            let r = kernel_vector::<NU>(rhs) - d;
+            let w = match &self.lu {
+                Some(lu) => lu.solve(&r)?,
+                None => {
+                    let (w, lu) = left_factor_solve(&self.left, &r)?;
+                    self.lu = Some(lu);
+                    w
+                }
+            };
+            kernel_put(&(k_inv * w), rhs);
+            Ok(())
+        }
+    };
+    (head, law, u_dot)
 }
 
 /// `Model::with_two_stage_kernels` for a module with [`items`].

@@ -40,6 +40,8 @@ pub fn lower<'p>(m: &Model, d: &Derivation, plan: &'p Plan) -> LoweredPlan<'p> {
                 Item::BBetaUDot => Some(b_beta_u_dot(m, d)),
                 Item::BBetaRates => Some(b_beta_rates(m, d)),
                 Item::ReferenceWithJacobian => Some(reference_with_jacobian(d)),
+                Item::BBetaLeft => Some(b_beta_left(d)),
+                Item::BLeftWDot => Some(b_left_w_dot(m, d)),
                 Item::Det(s) => Some(det(d, *s)),
                 Item::FactorMargin(s) => Some(factors(d, *s)),
                 Item::Law(_) | Item::Alpha(_) | Item::Margin(_) => None,
@@ -129,6 +131,25 @@ fn b_beta_rates(m: &Model, d: &Derivation) -> Lowered {
         + tree_ops(d.beta_dot.iter().flatten());
     let built = crate::chain::b_beta_rates(m, d).expect("planned for models with actuators");
     counted("b_beta_rates", before, built)
+}
+
+/// The plant's b and beta's left factor L from one DAG; "before" is b and L as derived.
+fn b_beta_left(d: &Derivation) -> Lowered {
+    let split = d.plant_split.as_ref().expect("planned for a split beta");
+    let terms = || d.plant.b.iter().chain(split.l.iter().flatten());
+    counted(
+        "b_beta_left",
+        tree_ops(terms()),
+        from_exprs(terms().map(|t| &t.expr)),
+    )
+}
+
+/// (b + L w)' along xdot in one forward-mode pass; "before" as for [`b_beta_u_dot`].
+fn b_left_w_dot(m: &Model, d: &Derivation) -> Lowered {
+    let nu = m.inputs.len();
+    let before = tree_ops(d.b_dot.iter()) + tree_ops(d.beta_dot.iter().flatten()) + 2 * nu * nu;
+    let built = crate::chain::b_left_w_dot(m, d).expect("planned for a split beta");
+    counted("b_left_w_dot", before, built)
 }
 
 /// The reference map and its Jacobian from one DAG.

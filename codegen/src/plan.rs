@@ -20,6 +20,11 @@ pub enum Item {
     BBetaRates,
     /// The actuator reference map and its Jacobian in one function (models with a reference map; typed only).
     ReferenceWithJacobian,
+    /// The plant's b and the left factor L of beta = L K where the inputs enter through a constant G ([`crate::derive::InputSplit`]; models with
+    /// the two-stage law; typed only: its kernels solve with L and K).
+    BBetaLeft,
+    /// (b + L w)' along a state velocity for a fixed w = K u (with [`Item::BBetaLeft`]; typed only: the kernels' u').
+    BLeftWDot,
     /// The law u = beta^-1 (v - b) of one system.
     Law(System),
     /// alpha = -beta^-1 b of one system.
@@ -37,9 +42,12 @@ impl Item {
     pub fn id(&self) -> Option<Function> {
         Some(match self {
             Item::Matrix(f) => f.id,
-            Item::BBeta(_) | Item::BBetaUDot | Item::BBetaRates | Item::ReferenceWithJacobian => {
-                return None
-            }
+            Item::BBeta(_)
+            | Item::BBetaUDot
+            | Item::BBetaRates
+            | Item::ReferenceWithJacobian
+            | Item::BBetaLeft
+            | Item::BLeftWDot => return None,
             Item::FactorMargin(_) => return None,
             Item::Law(s) => Function::Law(*s),
             Item::Alpha(s) => Function::Alpha(*s),
@@ -100,6 +108,9 @@ pub fn plan(m: &Model, d: &Derivation) -> Plan {
                 items.push(Item::BBetaRates);
                 if a.reference.is_some() {
                     items.push(Item::ReferenceWithJacobian);
+                    if d.plant_split.is_some() {
+                        items.extend([Item::BBetaLeft, Item::BLeftWDot]);
+                    }
                 }
             }
         }

@@ -8,24 +8,17 @@ use crate::LawError;
 ///
 /// Why it exists: the function table evaluates b and beta (then b' and beta') as separate functions and factors beta in the runtime's general
 /// solve; these kernels evaluate b and beta together, factor beta once per evaluation and reuse the factors for u', at compile-time sizes.
-/// h, drive, x', f_a, G_a and act_t are the table's functions and u is the model's `law` (its guard, then `b_beta` and its unrolled
-/// solve), so those give the table's bits; the rest agree with the table to rounding.
+/// h, drive, x', f_a, G_a and act_t are the table's functions, so those give the table's bits. u is the model's `law` (its guard, then
+/// `b_beta` and its unrolled solve) bit for bit, except where beta = L(x) K with a constant K (the inputs enter through a constant G): there
+/// K is factored once per parameter set and only L per evaluation, which agrees with the law to rounding. The rest agree with the table to rounding.
 ///
 /// Slices have the model's sizes (states, inputs, actuator states and inputs); a wrong length panics.
 pub trait TwoStageKernels {
     /// y = h(x) (plant parameters).
     fn h(&self, x: &[f64], y: &mut [f64]);
-    /// u = law(x, v) and b, beta = b_beta(x) (controller parameters); the factorisation of beta is kept for [`TwoStageKernels::u_dot`].
-    fn law(
-        &mut self,
-        x: &[f64],
-        v: &[f64],
-        u: &mut [f64],
-        b: &mut [f64],
-        beta: &mut [f64],
-    ) -> Result<(), LawError>;
-    /// The outputs' top derivatives b + beta u for the applied input `u`, with b and beta of the last [`TwoStageKernels::law`] (each row
-    /// summed from the first column up, then added to b).
+    /// u = law(x, v) (controller parameters), with b, beta and beta's factorisation kept for [`TwoStageKernels::y_top`] and [`TwoStageKernels::u_dot`].
+    fn law(&mut self, x: &[f64], v: &[f64], u: &mut [f64]) -> Result<(), LawError>;
+    /// The outputs' top derivatives b + beta u for the applied input `u`, with b and beta of the last [`TwoStageKernels::law`].
     fn y_top(&self, u: &[f64], out: &mut [f64]);
     /// The applied input u = drive(x_a) and x' = xdot(x, u) (plant parameters).
     fn drive_xdot(&self, x: &[f64], xa: &[f64], u: &mut [f64], xdot: &mut [f64]);
@@ -39,10 +32,13 @@ pub trait TwoStageKernels {
     ) -> Result<(), LawError>;
     /// y_d = reference(u) and its rate y_d' = J_ref(u) u' (each row summed from the first column up).
     fn reference(&self, u: &[f64], u_dot: &[f64], yd: &mut [f64], yd_dot: &mut [f64]);
-    /// act_t, act_b and act_beta at x_a (controller parameters).
-    fn act(&self, xa: &[f64], zeta: &mut [f64], b: &mut [f64], beta: &mut [f64]);
-    /// u_a = act_beta^-1 rhs in place, with the actuator law's solve (and its guard where it has one).
-    fn act_solve(&self, xa: &[f64], beta: &[f64], rhs: &mut [f64]) -> Result<(), LawError>;
+    /// act_t and act_b at x_a (controller parameters), with act_beta kept for [`TwoStageKernels::act_solve`].
+    fn act(&mut self, xa: &[f64], zeta: &mut [f64], b: &mut [f64]);
+    /// u_a = act_beta^-1 rhs in place with the act_beta of the last [`TwoStageKernels::act`] at this `xa`, by the actuator law's solve (and its
+    /// guard where it has one).
+    fn act_solve(&self, xa: &[f64], rhs: &mut [f64]) -> Result<(), LawError>;
+    /// act_beta of the last [`TwoStageKernels::act`], row-major.
+    fn act_beta(&self, beta: &mut [f64]);
     /// f_a and G_a at x_a (plant parameters).
     fn fa_ga(&self, xa: &[f64], fa: &mut [f64], ga: &mut [f64]);
     /// The actuator rates f_a + G_a u_a at x_a (plant parameters; each row of G_a u_a summed from the first column up, then added to f_a).

@@ -610,7 +610,7 @@ impl<'a> Closed<'a> {
             .v_compensated(xk, &b.z, &b.yr, stride, xi, &mut b.v);
         self.outer
             .deriv_compensated(xk, &b.y, &b.yr, stride, xi, &mut b.dxk);
-        k.law(x, &b.v, &mut b.u_law, &mut b.b, &mut b.beta)
+        k.law(x, &b.v, &mut b.u_law)
             .map_err(|e| singular("law", e))?;
         k.drive_xdot(x, xa, &mut b.u, &mut b.xdot);
         let m = b.u_law.len();
@@ -621,7 +621,7 @@ impl<'a> Closed<'a> {
         k.u_dot(x, &b.xdot, &b.u_law, &mut b.rhs[..m])
             .map_err(|e| singular("u': beta", e))?;
         k.reference(&b.u_law, &b.rhs[..m], &mut b.yd, &mut b.yd_dot);
-        k.act(xa, &mut b.zeta_a, &mut b.act_b, &mut b.act_beta);
+        k.act(xa, &mut b.zeta_a, &mut b.act_b);
         let (mut row, mut f) = (0, 0);
         for (i, &r) in self.ra.iter().enumerate() {
             let w = &mut b.work;
@@ -642,7 +642,7 @@ impl<'a> Closed<'a> {
         for i in 0..b.yd.len() {
             b.ua[i] = b.va[i] - b.act_b[i];
         }
-        k.act_solve(xa, &b.act_beta, &mut b.ua)
+        k.act_solve(xa, &mut b.ua)
             .map_err(|e| singular("actuator law: act_beta", e))?;
         if self.limited {
             for (i, u) in b.ua.iter_mut().enumerate() {
