@@ -2,6 +2,7 @@
 //! Also the two-stage law's fused functions against the functions they replace (which the finite-difference tests verify): `b_beta_rates` and `b_beta_u_dot`
 //! against `b_beta`, `xdot`, `drive`, `b_dot`, `beta_dot`; `reference_with_jacobian` against `reference` and `reference_jacobian`; the pattern-specialised
 //! actuator solve (`act_law`) against the generic solve; `beta_factor_solve` and `BetaLu::solve` against the law's solve and the fused solve, bit for bit.
+//! And the split beta = L K (`b_beta_left`, `b_left_w_dot`) against `b_beta` and `b_beta_u_dot` where the inputs enter through a constant G.
 
 use feedlin::verify::{Rng, Sample};
 use nalgebra::SVector;
@@ -177,3 +178,48 @@ fn trirotor_position_rows_of_b_are_exactly_minus_g_e3() {
         assert_eq!([b[3], b[4], b[5]], [0.0, 0.0, -p.g], "b = {b}");
     }
 }
+
+/// The split beta = L K of a plant whose inputs enter through a constant G (codegen `derive::InputSplit`), for the two models that have it:
+/// `b_beta_left` gives the same b as `b_beta` and an L with L K = beta (K = G[INPUT_ROWS, :]), and `b_left_w_dot` at w = K u gives what
+/// `b_beta_u_dot` gives at u, to 1e-12 relative at random states.
+macro_rules! check_split {
+    ($test:ident, $m:ident) => {
+        #[test]
+        fn $test() {
+            use feedlin_generated::$m as md;
+            let model = feedlin_generated::find(stringify!($m)).unwrap();
+            let mut rng = Rng(33);
+            let (mut worst_b, mut worst_beta, mut worst_rate) = (0.0f64, 0.0f64, 0.0f64);
+            for _ in 0..200 {
+                let s = Sample::random(model, &mut rng);
+                let x = SVector::<f64, { md::NX }>::from_column_slice(&s.x);
+                let xdot = SVector::<f64, { md::NX }>::from_column_slice(&s.xdot);
+                let u = SVector::<f64, { md::NU }>::from_column_slice(&s.u);
+                let p = md::Params::from_slice(&s.p);
+                let g = md::g(&x, &p);
+                let k = nalgebra::SMatrix::<f64, { md::NU }, { md::NU }>::from_fn(|i, j| {
+                    g[(md::INPUT_ROWS[i], j)]
+                });
+                let (b, beta) = md::b_beta(&x, &p);
+                let (bl, left) = md::b_beta_left(&x, &p);
+                worst_b = worst_b.max(rel(&bl, &b));
+                worst_beta = worst_beta.max(rel(&(left * k), &beta));
+                let rate = md::b_beta_u_dot(&x, &xdot, &u, &p);
+                worst_rate = worst_rate.max(rel(&md::b_left_w_dot(&x, &xdot, &(k * u), &p), &rate));
+            }
+            for (what, w) in [
+                ("b", worst_b),
+                ("L K against beta", worst_beta),
+                ("(b + L K u)'", worst_rate),
+            ] {
+                assert!(w < 1e-12, "{what}: {w:e} relative");
+            }
+        }
+    };
+}
+
+check_split!(trirotor_split_beta_reproduces_beta_and_its_rate, trirotor);
+check_split!(
+    pendulum_motor_split_beta_reproduces_beta_and_its_rate,
+    pendulum_motor
+);
