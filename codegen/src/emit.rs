@@ -1750,18 +1750,21 @@ fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
     items
 }
 
+/// A matrix's structural pattern: true where an entry may be nonzero.
+type Pattern = Vec<Vec<bool>>;
+
 /// The structural patterns of L and K where the plan has the split beta = L K and both solves unroll.
-fn split_patterns(d: &Derivation, plan: &Plan) -> Option<(Vec<Vec<bool>>, Vec<Vec<bool>>)> {
+fn split_patterns(d: &Derivation, plan: &Plan) -> Option<(Pattern, Pattern)> {
     if !plan.items.iter().any(|i| matches!(i, Item::BBetaLeft)) {
         return None;
     }
     let split = d.plant_split.as_ref()?;
-    let lp: Vec<Vec<bool>> = split
+    let lp: Pattern = split
         .l
         .iter()
         .map(|r| r.iter().map(|t| !t.expr.is_zero_literal()).collect())
         .collect();
-    let kp: Vec<Vec<bool>> = split
+    let kp: Pattern = split
         .rows
         .iter()
         .map(|&k| {
