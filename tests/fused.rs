@@ -1,6 +1,6 @@
 //! The two-stage law's typed kernels (`feedlin_model::TwoStageKernels`, emitted by codegen/src/emit_kernels.rs) of every bundled model
 //! that has them, against the function table: every quantity of the two-stage step agrees to 1e-12 relative at random states (the law and
-//! the plant's functions bit for bit), and a fused Case 3 run's summary agrees with the table run's.
+//! the plant's functions bit for bit), and fused Case 1 and Case 3 runs agree with the table runs.
 
 use feedlin::sim::{simulate, Case, Config};
 use feedlin::{Args, Function, System};
@@ -258,28 +258,49 @@ fn step_agrees(
 #[test]
 fn fused_case_3_run_agrees_with_the_table_run() {
     for name in with_two_stage_law() {
-        let m = feedlin::find(name).unwrap();
-        let mut cfg = Config::new(m, Case::TwoStage);
-        cfg.model_error(3.0);
-        let a = simulate(m, &cfg).unwrap();
-        cfg.fused = true;
-        let b = simulate(m, &cfg).unwrap();
-        let (sa, sb) = (&a.summary, &b.summary);
-        assert_eq!(
-            (sa.diverged, sa.singular, sa.internal_stable),
-            (sb.diverged, sb.singular, sb.internal_stable),
-            "{name}"
-        );
-        assert_eq!(sa.settling_time_s, sb.settling_time_s, "{name}");
+        runs_agree(name, Case::TwoStage);
+    }
+}
+
+#[test]
+fn fused_case_1_run_agrees_with_the_table_run() {
+    for name in with_two_stage_law() {
+        runs_agree(name, Case::PlantOnly);
+    }
+}
+
+/// A run of `case` with the kernels against the table run: the same verdicts and settling time, the final error and every state to 1e-9.
+fn runs_agree(name: &str, case: Case) {
+    let m = feedlin::find(name).unwrap();
+    let mut cfg = Config::new(m, case);
+    cfg.model_error(3.0);
+    let a = simulate(m, &cfg).unwrap();
+    cfg.fused = true;
+    let b = simulate(m, &cfg).unwrap();
+    let (sa, sb) = (&a.summary, &b.summary);
+    let what = format!("{name}, case {}", case.number());
+    assert_eq!(
+        (sa.diverged, sa.singular, sa.internal_stable),
+        (sb.diverged, sb.singular, sb.internal_stable),
+        "{what}"
+    );
+    assert_eq!(sa.settling_time_s, sb.settling_time_s, "{what}");
+    assert!(
+        (sa.final_error - sb.final_error).abs() <= 1e-9 * sa.final_error.abs(),
+        "{what}: final error {} against {}",
+        sa.final_error,
+        sb.final_error
+    );
+    // Rounding-level differences in the step, carried by a stable loop over the run.
+    for (ra, rb) in a.x.iter().zip(&b.x) {
+        close_to(&what, rb, ra, 1e-9);
+    }
+    // The tri-rotor's kernels solve its split beta = L K, whose rounding differs from the table law's: equal states would mean the
+    // fused run never took the kernels' path.
+    if name == "trirotor" {
         assert!(
-            (sa.final_error - sb.final_error).abs() <= 1e-9 * sa.final_error.abs(),
-            "{name}: final error {} against {}",
-            sa.final_error,
-            sb.final_error
+            a.x != b.x,
+            "{what}: the fused run gave the table run's bits"
         );
-        // Rounding-level differences in the step, carried by a stable loop over the run.
-        for (ra, rb) in a.x.iter().zip(&b.x) {
-            close_to(name, rb, ra, 1e-9);
-        }
     }
 }

@@ -73,6 +73,9 @@ pub fn items(spec: &KernelSpec) -> TokenStream {
                 kernel_put(&h(&kernel_vector::<NX>(x), &self.p), y);
             }
             #law
+            fn xdot(&self, x: &[f64], u: &[f64], out: &mut [f64]) {
+                kernel_put(&xdot(&kernel_vector::<NX>(x), &kernel_vector::<NU>(u), &self.p), out);
+            }
             fn drive_xdot(&self, x: &[f64], xa: &[f64], u_out: &mut [f64], xdot_out: &mut [f64]) {
                 let ud = drive(&kernel_vector::<NA>(xa), &self.p);
                 kernel_put(&ud, u_out);

@@ -2,8 +2,8 @@
 
 use crate::LawError;
 
-/// The kernels of one step of the two-stage law, with the plant's and the controller's parameters bound, for a simulation that calls them in
-/// this order per evaluation: [`law`](TwoStageKernels::law), [`drive_xdot`](TwoStageKernels::drive_xdot), [`y_top`](TwoStageKernels::y_top),
+/// The kernels of one step of the two-stage law (and of the plant-only Case 1: `h`, `law`, `xdot`), with the plant's and the controller's
+/// parameters bound, for a simulation that calls them in this order per evaluation: [`law`](TwoStageKernels::law), [`drive_xdot`](TwoStageKernels::drive_xdot), [`y_top`](TwoStageKernels::y_top),
 /// [`u_dot`](TwoStageKernels::u_dot), [`reference`](TwoStageKernels::reference), [`act`](TwoStageKernels::act), [`act_solve`](TwoStageKernels::act_solve).
 ///
 /// Why it exists: the function table evaluates b and beta (then b' and beta') as separate functions and factors beta in the runtime's general
@@ -20,6 +20,8 @@ pub trait TwoStageKernels {
     fn law(&mut self, x: &[f64], v: &[f64], u: &mut [f64]) -> Result<(), LawError>;
     /// The outputs' top derivatives b + beta u for the applied input `u`, with b and beta of the last [`TwoStageKernels::law`].
     fn y_top(&self, u: &[f64], out: &mut [f64]);
+    /// x' = xdot(x, u) for a given plant input (plant parameters): Case 1, where the law's u is applied directly.
+    fn xdot(&self, x: &[f64], u: &[f64], out: &mut [f64]);
     /// The applied input u = drive(x_a) and x' = xdot(x, u) (plant parameters).
     fn drive_xdot(&self, x: &[f64], xa: &[f64], u: &mut [f64], xdot: &mut [f64]);
     /// u' = beta^-1 (v' - b' - beta' u) along x' (controller parameters), into `rhs` (which holds v' on entry).

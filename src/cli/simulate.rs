@@ -80,7 +80,7 @@ pub struct RunOpts {
     /// Damping ratio of Case 3's command filters under --limits (default: 1)
     #[arg(long, value_name = "ZETA", value_parser = values::positive, requires = "limits")]
     pub filter_zeta: Option<f64>,
-    /// Function calls of Case 3: table (the generated function table, one call per function; simulate's default) or fused (the typed two-stage kernels the generator emits for every model with an actuator subsystem and a reference map: b_beta once, b_beta_u_dot, reference_with_jacobian, act_b_beta and the unrolled solves; montecarlo's default). They agree to rounding, not bit for bit
+    /// Function calls of Cases 1 and 3: table (the generated function table, one call per function; simulate's default) or fused (the typed two-stage kernels the generator emits for every model with an actuator subsystem and a reference map: b_beta once, b_beta_u_dot, reference_with_jacobian, act_b_beta and the unrolled solves, or the split beta = L K where G is constant; montecarlo's default). They agree to rounding, not bit for bit
     #[arg(long, value_enum, value_name = "KIND")]
     pub kernels: Option<KernelsArg>,
     /// Figure format

@@ -361,13 +361,17 @@ impl<'a> Closed<'a> {
         self.fused.is_some()
     }
 
-    /// Whether a run of this configuration would use a model's [`TwoStageKernels`]: Case 3 with `--kernels fused`, without the
-    /// limits-aware command filter, actuator channels of relative degree 1 or 2.
+    /// Whether a run of this configuration would use a model's [`TwoStageKernels`]: `--kernels fused` in Case 1 (the law and x'), or in
+    /// Case 3 without the limits-aware command filter and with actuator channels of relative degree 1 or 2.
     pub fn wants_kernels(info: &feedlin_model::ModelInfo, cfg: &Config) -> bool {
         cfg.fused
-            && cfg.case == Case::TwoStage
-            && !Closed::filtered(cfg)
-            && info.actuator_relative_degrees.iter().all(|&r| r <= 2)
+            && match cfg.case {
+                Case::PlantOnly => true,
+                Case::TwoStage => {
+                    !Closed::filtered(cfg) && info.actuator_relative_degrees.iter().all(|&r| r <= 2)
+                }
+                _ => false,
+            }
     }
 
     /// Whether a run of `cfg` uses the limits-aware two-stage law: Case 3, finite limits, [`LimitsMethod::Filter`].
@@ -513,7 +517,11 @@ impl<'a> Closed<'a> {
             ..Default::default()
         };
         if let Some(k) = &self.fused {
-            return self.control_fused(&mut **k.borrow_mut(), t, (x, xa), (xk, xf, xc), b);
+            let k = &mut **k.borrow_mut();
+            return match self.cfg.case {
+                Case::PlantOnly => self.control_fused_plant(k, t, x, xk, b),
+                _ => self.control_fused(k, t, (x, xa), (xk, xf, xc), b),
+            };
         }
         // Measurements are physical, so they use the plant's parameters.
         self.call(ids.h, ax, true, &mut b.y)?;
@@ -575,6 +583,40 @@ impl<'a> Closed<'a> {
                 *u = u.clamp(lo, hi);
             }
         }
+        Ok(())
+    }
+
+    /// [`Closed::control_at`] for Case 1 with the fused kernels: the same steps as the table path (h, the outer law, the law, x'), typed.
+    fn control_fused_plant(
+        &self,
+        k: &mut dyn TwoStageKernels,
+        t: f64,
+        x: &[f64],
+        xk: &[f64],
+        b: &mut Buf,
+    ) -> Result<(), Stop> {
+        k.h(x, &mut b.y);
+        self.traj.eval(t, &mut b.yr);
+        let stride = self.traj.order + 1;
+        if self.outer.needs_z() {
+            self.call(
+                self.ids.t,
+                Args {
+                    x,
+                    ..Default::default()
+                },
+                false,
+                &mut b.z,
+            )?;
+        }
+        self.outer
+            .v_compensated(xk, &b.z, &b.yr, stride, &[], &mut b.v);
+        self.outer
+            .deriv_compensated(xk, &b.y, &b.yr, stride, &[], &mut b.dxk);
+        k.law(x, &b.v, &mut b.u_law)
+            .map_err(|e| Stop::Singular(format!("law: {e}")))?;
+        b.u.copy_from_slice(&b.u_law);
+        k.xdot(x, &b.u, &mut b.xdot);
         Ok(())
     }
 
