@@ -1,7 +1,7 @@
 //! Emission of the two-stage law's typed kernels (beside [`crate::emit`]): a `pub struct Kernels` that binds the plant's and the controller's
 //! parameters and implements `feedlin_model::TwoStageKernels` with the module's own typed functions, and the `Model` method that lends it out.
 //!
-//! Every model with an actuator subsystem, a reference map and an unrolled plant solve gets it, so a simulation of Case 3 on any such model
+//! Every model with an actuator subsystem, a reference map and an unrolled plant solve gets it, so a simulation of Case 1 or 3 on any such model
 //! (a downstream crate's too) runs without the function table; before, the runtime held hand-written glue for four bundled models.
 
 use proc_macro2::{Ident, TokenStream};

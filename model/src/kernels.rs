@@ -1,4 +1,4 @@
-//! The two-stage law's typed kernels (Case 3's step without the function table), which the generator emits for every model with an actuator subsystem and a reference map.
+//! The two-stage law's typed kernels (Case 3's step, and Case 1's law and x', without the function table), which the generator emits for every model with an actuator subsystem and a reference map.
 
 use crate::LawError;
 
@@ -10,7 +10,7 @@ use crate::LawError;
 /// solve; these kernels evaluate b and beta together, factor beta once per evaluation and reuse the factors for u', at compile-time sizes.
 /// h, drive, x', f_a, G_a and act_t are the table's functions, so those give the table's bits. u is the model's `law` (its guard, then
 /// `b_beta` and its unrolled solve) bit for bit, except where beta = L(x) K with a constant K (the inputs enter through a constant G): there
-/// K is factored once per parameter set and only L per evaluation, which agrees with the law to rounding. The rest agree with the table to rounding.
+/// K is inverted once per parameter set (by its guarded solve) and only L is factored per evaluation, which agrees with the law to rounding. The rest agree with the table to rounding.
 ///
 /// Slices have the model's sizes (states, inputs, actuator states and inputs); a wrong length panics.
 pub trait TwoStageKernels {

@@ -240,7 +240,7 @@ pub struct Closed<'a> {
     ra: Vec<usize>,
     ids: Ids,
     pub buf: RefCell<Buf>,
-    /// Case 3's typed kernels (`feedlin_model::TwoStageKernels`, emitted per model), where [`Closed::wants_kernels`] and the model has them.
+    /// The typed kernels of Cases 1 and 3 (`feedlin_model::TwoStageKernels`, emitted per model), where [`Closed::wants_kernels`] and the model has them.
     fused: Option<RefCell<&'a mut dyn TwoStageKernels>>,
 }
 
