@@ -159,6 +159,78 @@ fn sharded_and_merged_campaign_equals_the_unsharded_one_byte_for_byte_whatever_t
 }
 
 #[test]
+fn two_runs_per_thread_on_the_lane_kernels_write_the_same_files_as_one_at_a_time() {
+    // Wide dispersions, so that some pairs run on lanes and some fall back (a run that diverges or stops as singular ends its pair's
+    // lane run), and an odd count, so that the last run has no partner; the shard too.
+    let mut base: Vec<&str> = [CAMPAIGN, &["--disperse-params", "40"]].concat();
+    let runs = base.iter().position(|a| *a == "--runs").unwrap() + 1;
+    base[runs] = "17";
+    for extra in [&[][..], &["--shard", "1/2"]] {
+        let (one, two) = (dir("lanes1"), dir("lanes2"));
+        run(&with(
+            &base,
+            &[extra, &["--lanes", "1", "--threads", "2"]].concat(),
+            &one,
+        ));
+        run(&with(
+            &base,
+            &[extra, &["--lanes", "2", "--threads", "2"]].concat(),
+            &two,
+        ));
+        let (a, b) = (files(&one), files(&two));
+        assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+        for (name, bytes) in &a {
+            assert!(
+                bytes == &b[name],
+                "{name} differs between --lanes 1 and --lanes 2 ({extra:?})"
+            );
+        }
+        let f = &summary(&one)["failures"];
+        if extra.is_empty() {
+            assert!(
+                f["diverged"].as_u64().unwrap() + f["singular"].as_u64().unwrap() > 0,
+                "the campaign has runs that end early: {f}"
+            );
+        }
+        let _ = (std::fs::remove_dir_all(&one), std::fs::remove_dir_all(&two));
+    }
+    // A model without lane kernels runs the same way with either setting.
+    let (p1, p2) = (dir("pvtol-lanes1"), dir("pvtol-lanes2"));
+    for (lanes, d) in [("1", &p1), ("2", &p2)] {
+        ok(&[
+            "montecarlo",
+            "pvtol",
+            "--case",
+            "1",
+            "--runs",
+            "3",
+            "--lanes",
+            lanes,
+            "--out-dir",
+            &d.display().to_string(),
+        ]);
+    }
+    assert!(
+        files(&p1) == files(&p2),
+        "pvtol's campaign files depend on --lanes"
+    );
+    let o = feedlin(&[
+        "montecarlo",
+        "trirotor",
+        "--case",
+        "3",
+        "--runs",
+        "2",
+        "--lanes",
+        "3",
+        "--out-dir",
+        "x",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "--lanes 3 is a usage error");
+    let _ = (std::fs::remove_dir_all(&p1), std::fs::remove_dir_all(&p2));
+}
+
+#[test]
 fn summary_statistics_follow_from_the_rows_and_the_wilson_interval_holds_the_estimate() {
     let d = dir("stats");
     run(&with(CAMPAIGN, &[], &d));

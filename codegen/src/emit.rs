@@ -123,9 +123,23 @@ struct Cx<'a> {
     spec_path: &'a str,
     /// Set when a function calls `sincos_lanes`, so that the module gets the helper (codegen/src/lanes.rs).
     lanes_used: std::cell::Cell<bool>,
+    /// Two-lane output (`pub mod lanes`, [`lane_module`]): every value an `F2`, vectors and matrices plain arrays, transcendental
+    /// functions lane by lane with std's (so each lane has the f64 function's bits).
+    lanes: bool,
 }
 
 impl Cx<'_> {
+    /// The f64 function a two-lane value maps lane by lane: `f64::STD` with std, `libm::LIBM` for no_std output.
+    fn lane_fn(&self, std: &str, libm: &str) -> TokenStream {
+        if self.libm {
+            let f = format_ident!("{}", libm);
+            quote!(libm::#f)
+        } else {
+            let f = format_ident!("{}", std);
+            quote!(f64::#f)
+        }
+    }
+
     fn libm_name(&self, base: &str) -> Ident {
         format_ident!("{}{}", base, if self.f32 { "f" } else { "" })
     }
@@ -139,10 +153,14 @@ impl Cx<'_> {
         a: Id,
         names: &[Option<TokenStream>],
     ) -> TokenStream {
-        if self.libm {
+        if self.libm && !self.lanes {
             let arg = self.expr_of(dag, a, names, 0);
             let f = self.libm_name("sincos");
             quote!(let (#sn, #cn) = libm::#f(#arg);)
+        } else if self.lanes {
+            let arg = self.expr_of(dag, a, names, 4);
+            let f = self.lane_fn("sin_cos", "sincos");
+            quote!(let (#sn, #cn) = #arg.map_pair(#f);)
         } else {
             let arg = self.expr_of(dag, a, names, 4);
             quote!(let (#sn, #cn) = #arg.sin_cos();)
@@ -151,12 +169,18 @@ impl Cx<'_> {
 
     fn vector(&self, n: TokenStream) -> TokenStream {
         let (na, ft) = (&self.na, &self.ft);
+        if self.lanes {
+            return quote!([#ft; #n]);
+        }
         quote!(#na::SVector<#ft, #n>)
     }
 
     fn matrix(&self, r: usize, c: usize) -> TokenStream {
         let (na, ft) = (&self.na, &self.ft);
         let (r, c) = (Literal::usize_unsuffixed(r), Literal::usize_unsuffixed(c));
+        if self.lanes {
+            return quote!([[#ft; #c]; #r]);
+        }
         quote!(#na::SMatrix<#ft, #r, #c>)
     }
 
@@ -178,16 +202,30 @@ impl Cx<'_> {
                 .iter()
                 .any(|&x| dag.constant(x) != Some(0.0));
             at += r * c;
-            decls.push(if assigned {
-                quote!(let mut #m = <#ty>::zeros();)
+            let zeros = if self.lanes {
+                let (ft, rl, cl) = (
+                    &self.ft,
+                    Literal::usize_unsuffixed(r),
+                    Literal::usize_unsuffixed(c),
+                );
+                quote!([[#ft::ZERO; #cl]; #rl])
             } else {
-                quote!(let #m = <#ty>::zeros();)
+                quote!(<#ty>::zeros())
+            };
+            decls.push(if assigned {
+                quote!(let mut #m = #zeros;)
+            } else {
+                quote!(let #m = #zeros;)
             });
             names.push(quote!(#m));
             for i in 0..r {
                 for j in 0..c {
                     let (il, jl) = (Literal::usize_unsuffixed(i), Literal::usize_unsuffixed(j));
-                    targets.push(quote!(#m[(#il, #jl)]));
+                    targets.push(if self.lanes {
+                        quote!(#m[#il][#jl])
+                    } else {
+                        quote!(#m[(#il, #jl)])
+                    });
                 }
             }
         }
@@ -310,8 +348,15 @@ impl Cx<'_> {
     fn lower_into(&self, dag: &Dag, roots: &[Id], targets: &[Option<TokenStream>]) -> TokenStream {
         let (stmts, outs, ready) = self.lower_stmts(dag, roots);
         let mut after: Vec<Vec<TokenStream>> = vec![vec![]; stmts.len() + 1];
-        for ((t, o), &r) in targets.iter().zip(outs).zip(&ready) {
+        for (((t, o), &r), &root) in targets.iter().zip(outs).zip(&ready).zip(roots) {
             if let Some(t) = t {
+                // A constant entry is an f64 literal; a lane entry holds it in both lanes.
+                let o = if self.lanes && dag.constant(root).is_some() {
+                    let ft = &self.ft;
+                    quote!(#ft::splat(#o))
+                } else {
+                    o
+                };
                 after[r].push(quote!(#t = #o;));
             }
         }
@@ -457,6 +502,9 @@ impl Cx<'_> {
             args.push(quote!(#l));
         }
         self.lanes_used.set(true);
+        if self.lanes {
+            return Some(lanes_sincos_f2(&ss, &cs, &args, &self.ft));
+        }
         Some(quote!(let ([#(#ss),*], [#(#cs),*]) = sincos_lanes([#(#args),*]);))
     }
 
@@ -502,6 +550,22 @@ impl Cx<'_> {
                 let y = self.expr_of(dag, *b, names, 3);
                 (quote!(#x / #y), 2)
             }
+            // Two lanes: the f64 output's function lane by lane (std's, or the libm crate's for no_std output).
+            Node::Powf(a, b) if self.lanes => {
+                let x = self.expr_of(dag, *a, names, 4);
+                let y = self.expr_of(dag, *b, names, 0);
+                let (ft, f) = (&self.ft, self.lane_fn("powf", "pow"));
+                (quote!(#x.zip_map(#ft::from(#y), #f)), 4)
+            }
+            Node::Call(Func::Sqrt, a) if self.lanes => {
+                let x = self.expr_of(dag, *a, names, 4);
+                (quote!(#x.sqrt()), 4)
+            }
+            Node::Call(f, a) if self.lanes => {
+                let x = self.expr_of(dag, *a, names, 4);
+                let f = self.lane_fn(f.name(), libm_base(*f));
+                (quote!(#x.map(#f)), 4)
+            }
             Node::Powf(a, b) if self.libm => {
                 let x = self.expr_of(dag, *a, names, 0);
                 let y = self.expr_of(dag, *b, names, 0);
@@ -542,6 +606,176 @@ impl Cx<'_> {
             quote!((#ts))
         } else {
             ts
+        }
+    }
+}
+
+/// [`Cx::lanes_call`] in two-lane output: one `sincos_lanes` call per lane over that lane's angles, then each sine and cosine put back
+/// together as an `F2`. Not one call over both lanes: `sincos_lanes` picks its range reduction for all the angles of a call together,
+/// so each lane must be grouped as the f64 function groups it to get its bits. (A helper that shares one kernel call between the lanes
+/// where both take the same path executed as many instructions on the tri-rotor's campaign run, so it was dropped.)
+fn lanes_sincos_f2(
+    ss: &[TokenStream],
+    cs: &[TokenStream],
+    args: &[TokenStream],
+    ft: &TokenStream,
+) -> TokenStream {
+    let lane_name = |name: &TokenStream, l: usize| -> TokenStream {
+        if name.to_string() == "_" {
+            quote!(_)
+        } else {
+            let id = format_ident!("{}_{}", name.to_string(), l);
+            quote!(#id)
+        }
+    };
+    let mut calls = vec![];
+    for l in 0..2usize {
+        let li = Literal::usize_unsuffixed(l);
+        let a: Vec<TokenStream> = args.iter().map(|a| quote!(#a.lane(#li))).collect();
+        let sl: Vec<TokenStream> = ss.iter().map(|n| lane_name(n, l)).collect();
+        let cl: Vec<TokenStream> = cs.iter().map(|n| lane_name(n, l)).collect();
+        calls.push(quote!(let ([#(#sl),*], [#(#cl),*]) = super::sincos_lanes([#(#a),*]);));
+    }
+    let mut join = vec![];
+    for name in ss.iter().chain(cs) {
+        if name.to_string() != "_" {
+            let (l0, l1) = (lane_name(name, 0), lane_name(name, 1));
+            join.push(quote!(let #name = #ft::new(#l0, #l1);));
+        }
+    }
+    quote!(#(#calls)* #(#join)*)
+}
+
+/// `pub mod lanes`: the functions the two-stage kernels call, in two-lane output (every value an `F2`, lane k of run k), the lane
+/// `Params`, and `Kernels2` ([`crate::emit_kernels::lane_items`]). The solves and guards stay the f64 module's, called lane by lane.
+fn lane_module(
+    cx: &Cx,
+    d: &Derivation,
+    plan: &Plan,
+    lowered: &LoweredPlan,
+    spec: &crate::emit_kernels::KernelSpec,
+) -> TokenStream {
+    let ft = quote!(::feedlin_model::F2);
+    let lx = Cx {
+        syms: cx.syms,
+        m: cx.m,
+        d: cx.d,
+        ft: ft.clone(),
+        na: cx.na.clone(),
+        iface: cx.iface.clone(),
+        libm: cx.libm,
+        f32: false,
+        spec_path: cx.spec_path,
+        lanes_used: Default::default(),
+        lanes: true,
+    };
+    use feedlin_model::{Function as F, System as S};
+    let wanted = [F::H, F::Xdot, F::Drive, F::T(S::Actuator), F::Fa, F::Ga];
+    let mut items = vec![];
+    for (item, l) in &lowered.items {
+        let Some(l) = l else { continue };
+        items.push(match item {
+            Item::Matrix(f) if wanted.contains(&f.id) => matrix_item(&lx, f, l),
+            Item::BBeta(s @ (System::Plant | System::Actuator)) => b_beta_item(&lx, d, *s, l),
+            Item::BBetaUDot if !spec.split => b_beta_u_dot_item(&lx, l),
+            Item::ReferenceWithJacobian => reference_with_jacobian_item(&lx, l),
+            Item::BBetaLeft if spec.split => {
+                let nu = cx.m.inputs.len();
+                let f = Fused {
+                    name: "b_beta_left",
+                    doc: "`super::b_beta_left` on two lanes.",
+                    args: &[Arg::X, Arg::P],
+                    shapes: &[(nu, 1), (nu, nu)],
+                };
+                fused_item(&lx, f, l)
+            }
+            Item::BLeftWDot if spec.split => b_left_w_dot_item(&lx, l),
+            _ => continue,
+        });
+    }
+    if lx.lanes_used.get() {
+        cx.lanes_used.set(true);
+    }
+    // The solves the kernels call, on lanes (crate::lu::Flavour::Lanes): the plant's factor-once solve and the actuator law's where unrolled.
+    let lane_solve = |pat: &[Vec<bool>], name: &str, ty: &str, what: &str| {
+        crate::lu::factor_solve_tokens(
+            pat,
+            &format_ident!("{}", name),
+            &format_ident!("{}", ty),
+            what,
+            &cx.iface,
+            &ft,
+            crate::lu::Flavour::Lanes,
+        )
+    };
+    if spec.split {
+        let (lp, _) = split_patterns(d, plan).expect("a split kernel set has both patterns");
+        items.push(lane_solve(
+            &lp,
+            "left_factor_solve",
+            "LeftLu",
+            "L of the plant's beta = L K, on two lanes",
+        ));
+    } else {
+        items.push(lane_solve(
+            &beta_pattern(d, System::Plant),
+            "beta_factor_solve",
+            "BetaLu",
+            "the plant's beta, on two lanes",
+        ));
+    }
+    let act_pat = beta_pattern(d, System::Actuator);
+    let na = act_pat.len();
+    let act_lanes = if crate::lu::has_zeros(&act_pat) && crate::lu::worth_unrolling(&act_pat) {
+        items.push(crate::lu::solve_tokens(
+            &act_pat,
+            &pattern_solve_name(System::Actuator),
+            "the actuators' beta, on two lanes",
+            &cx.iface,
+            &ft,
+            crate::lu::Flavour::Lanes,
+        ));
+        true
+    } else if na <= crate::lu::MAX_UNROLLED {
+        items.push(crate::lu::solve_tokens(
+            &crate::lu::dense(na),
+            &crate::lu::solve_name(na),
+            "",
+            &cx.iface,
+            &ft,
+            crate::lu::Flavour::Lanes,
+        ));
+        true
+    } else {
+        false
+    };
+    let m = cx.m;
+    let pfields: Vec<Ident> = m.params.iter().map(|&k| ident(m.sym_name(k))).collect();
+    let kernels = crate::emit_kernels::lane_items(spec, act_lanes);
+    quote! {
+        /// The two-stage kernels for two runs at once (`Kernels2`, `feedlin_model::TwoStageKernels2`): the functions they call on
+        /// `F2` values whose lane k belongs to run k, each lane computing exactly the f64 function's bits (the same operations in the
+        /// same order; sine and cosine by the module's `sincos_lanes` over both lanes, the other transcendental functions lane by lane).
+        pub mod lanes {
+            use super::{NA, NU, NUA, NX};
+            use ::feedlin_model::F2;
+
+            /// Two runs' parameters: lane k of each field is run k's.
+            #[derive(Clone, Copy, Debug)]
+            pub struct Params {
+                #(pub #pfields: #ft,)*
+            }
+
+            impl Params {
+                /// Lane 0 from `a`, lane 1 from `b`.
+                pub fn from_pair(a: &super::Params, b: &super::Params) -> Params {
+                    Params { #(#pfields: F2::new(a.#pfields, b.#pfields),)* }
+                }
+            }
+
+            #(#items)*
+
+            #kernels
         }
     }
 }
@@ -1366,7 +1600,11 @@ fn model_impl(
 ) -> TokenStream {
     let m = cx.m;
     let kernels_method = if kernels {
-        crate::emit_kernels::model_method()
+        let (one, two) = (
+            crate::emit_kernels::model_method(),
+            crate::emit_kernels::lane_model_method(),
+        );
+        quote!(#one #two)
     } else {
         quote!()
     };
@@ -1565,6 +1803,7 @@ pub fn emit(
         f32: opts.float == Float::F32,
         spec_path,
         lanes_used: Default::default(),
+        lanes: false,
     };
     // Through feedlin-model's re-export, so a user crate needs no nalgebra dependency of its own (and cannot get a mismatched one).
     let mut items = if self_contained {
@@ -1600,6 +1839,7 @@ pub fn emit(
     };
     if let Some(k) = &kernels {
         items.push(crate::emit_kernels::items(k));
+        items.push(lane_module(&cx, d, plan, lowered, k));
     }
     items.push(zero_dynamics_items(&cx, d));
     // After every lowered function (the zero dynamics' too): one private helper per module that uses it.
@@ -1699,6 +1939,7 @@ fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
                 "",
                 &cx.iface,
                 &cx.ft,
+                crate::lu::Flavour::Scalar,
             )
         })
         .collect();
@@ -1712,6 +1953,7 @@ fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
                 &what,
                 &cx.iface,
                 &cx.ft,
+                crate::lu::Flavour::Scalar,
             ));
         }
     }
@@ -1726,6 +1968,7 @@ fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
             &format!("the {}'s beta", describe(System::Plant)),
             &cx.iface,
             &cx.ft,
+            crate::lu::Flavour::Scalar,
         ));
     }
     // The split beta = L K's two factorisations, for the two-stage kernels.
@@ -1737,6 +1980,7 @@ fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
             "the left factor L of the plant's beta = L K (`b_beta_left`)",
             &cx.iface,
             &cx.ft,
+            crate::lu::Flavour::Scalar,
         ));
         items.push(crate::lu::factor_solve_tokens(
             &kp,
@@ -1745,6 +1989,7 @@ fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
             "the constant factor K = G[INPUT_ROWS, :] of the plant's beta = L K",
             &cx.iface,
             &cx.ft,
+            crate::lu::Flavour::Scalar,
         ));
     }
     items

@@ -328,3 +328,363 @@ pub fn model_method() -> TokenStream {
         }
     }
 }
+
+/// `if margin < tolerance { refuse }` of [`guard`] for lane `k` of a lane vector `arg` (the f64 guard, on that lane's state and parameters).
+fn lane_guard(f: &Option<Ident>, arg: TokenStream, n: TokenStream) -> TokenStream {
+    match f {
+        Some(f) => quote! {
+            for k in 0..2 {
+                let fm = super::#f(&lane_vector::<#n>(#arg, k), &self.pcs[k]);
+                if fm < ::feedlin_model::SINGULARITY_TOLERANCE {
+                    return Err(::feedlin_model::LawError::Singular { margin: fm });
+                }
+            }
+        },
+        None => quote!(),
+    }
+}
+
+/// `Kernels2` and its `feedlin_model::TwoStageKernels2` impl, items of the lane module (codegen/src/emit.rs `lane_module`): the f64
+/// kernels' steps on two lanes, with the module's lane solves (the same pivot decisions per lane, as selects) and lane by lane the f64
+/// guards, so that lane k's results are the f64 kernels' for run k bit for bit. `act_lanes`: the actuator solve has a lane version
+/// (otherwise it runs lane by lane).
+pub fn lane_items(spec: &KernelSpec, act_lanes: bool) -> TokenStream {
+    // Lane by lane, the f64 module's solve: its own (`super::`) or the interface's.
+    let act_f64 = {
+        let t = &spec.act_solve;
+        if t.to_string().starts_with("::") {
+            t.clone()
+        } else {
+            quote!(super::#t)
+        }
+    };
+    let law_guard = lane_guard(&spec.plant_guard, quote!(x), quote!(NX));
+    let act_guard = lane_guard(&spec.act_guard, quote!(xa), quote!(NA));
+    let xa_arg = if spec.act_guard.is_some() {
+        quote!(xa)
+    } else {
+        quote!(_xa)
+    };
+    let act_solve = &spec.act_solve;
+    let act_solve_body = if act_lanes {
+        quote! {
+            let s = #act_solve(&self.act_beta, &lane_array::<NUA>(rhs))?;
+            rhs[..NUA].copy_from_slice(&s);
+        }
+    } else {
+        quote! {
+            let m = |k: usize| nalgebra::SMatrix::<f64, NUA, NUA>::from_fn(|i, j| self.act_beta[i][j].lane(k));
+            let s0 = #act_f64(&m(0), &lane_vector::<NUA>(rhs, 0))?;
+            let s1 = #act_f64(&m(1), &lane_vector::<NUA>(rhs, 1))?;
+            for i in 0..NUA {
+                rhs[i] = F2::new(s0[i], s1[i]);
+            }
+        }
+    };
+    let guards = spec.plant_guard.is_some() || spec.act_guard.is_some();
+    let lane_vector = if guards || !act_lanes {
+        quote! {
+            /// The entries of lane `k` of a lane slice as a fixed-size vector.
+            #[inline(always)]
+            fn lane_vector<const N: usize>(s: &[F2], k: usize) -> super::nalgebra::SVector<f64, N> {
+                super::nalgebra::SVector::<f64, N>::from_fn(|i, _| s[i].lane(k))
+            }
+        }
+    } else {
+        quote!()
+    };
+    // Each run's f64 controller parameters, for the guards.
+    let (pcs_field, pcs_init) = if guards {
+        (quote!(pcs: [super::Params; 2],), quote!(pcs: ctrl,))
+    } else {
+        (quote!(), quote!())
+    };
+    let (head, law, u_dot) = if spec.split {
+        lane_split_core(&law_guard, &pcs_field, &pcs_init)
+    } else {
+        lane_dense_core(&law_guard, &pcs_field, &pcs_init)
+    };
+    quote! {
+        #lane_vector
+        /// The first N entries of a lane slice.
+        #[inline(always)]
+        fn lane_array<const N: usize>(s: &[F2]) -> [F2; N] {
+            core::array::from_fn(|i| s[i])
+        }
+        /// A lane column as a vector.
+        #[inline(always)]
+        fn column<const N: usize>(m: &[[F2; 1]; N]) -> [F2; N] {
+            core::array::from_fn(|i| m[i][0])
+        }
+        /// Writes a lane column into a lane slice.
+        #[inline(always)]
+        fn put_column<const N: usize>(m: &[[F2; 1]; N], out: &mut [F2]) {
+            for i in 0..N {
+                out[i] = m[i][0];
+            }
+        }
+
+        #head
+
+        impl ::feedlin_model::TwoStageKernels2 for Kernels2 {
+            fn h(&self, x: &[F2], y: &mut [F2]) {
+                put_column(&h(&lane_array::<NX>(x), &self.p), y);
+            }
+            #law
+            fn drive_xdot(&self, x: &[F2], xa: &[F2], u_out: &mut [F2], xdot_out: &mut [F2]) {
+                let ud = column(&drive(&lane_array::<NA>(xa), &self.p));
+                put_column(&xdot(&lane_array::<NX>(x), &ud, &self.p), xdot_out);
+                u_out[..NU].copy_from_slice(&ud);
+            }
+            #u_dot
+            fn reference(&self, u: &[F2], u_dot: &[F2], yd: &mut [F2], yd_dot: &mut [F2]) {
+                let (y, jac) = reference_with_jacobian(&lane_array::<NU>(u), &self.pc);
+                put_column(&y, yd);
+                for (i, o) in yd_dot[..NUA].iter_mut().enumerate() {
+                    let mut acc = F2::ZERO;
+                    for j in 0..NU {
+                        acc += jac[i][j] * u_dot[j];
+                    }
+                    *o = acc;
+                }
+            }
+            fn act(&mut self, xa: &[F2], zeta: &mut [F2], b: &mut [F2]) {
+                let xa = lane_array::<NA>(xa);
+                put_column(&act_t(&xa, &self.pc), zeta);
+                let (ab, abeta) = act_b_beta(&xa, &self.pc);
+                put_column(&ab, b);
+                self.act_beta = abeta;
+            }
+            fn act_solve(&self, #xa_arg: &[F2], rhs: &mut [F2]) -> Result<(), ::feedlin_model::LawError> {
+                #act_guard
+                #act_solve_body
+                Ok(())
+            }
+            fn act_rate(&self, xa: &[F2], ua: &[F2], out: &mut [F2]) {
+                let xa = lane_array::<NA>(xa);
+                let (f, g) = (fa(&xa, &self.p), ga(&xa, &self.p));
+                for (i, o) in out[..NA].iter_mut().enumerate() {
+                    let mut acc = F2::ZERO;
+                    for j in 0..NUA {
+                        acc += g[i][j] * ua[j];
+                    }
+                    *o = f[i][0] + acc;
+                }
+            }
+        }
+    }
+}
+
+/// The struct and `new`, `law` with `y_top`, and `u_dot` of [`lane_items`] where beta is factored per evaluation ([`dense_core`] on lanes).
+fn lane_dense_core(
+    law_guard: &TokenStream,
+    pcs_field: &TokenStream,
+    pcs_init: &TokenStream,
+) -> (TokenStream, TokenStream, TokenStream) {
+    let head = quote! {
+        /// The two-stage kernels of two runs at once (`feedlin_model::TwoStageKernels2`): lane k is run k, with run k's plant and
+        /// controller parameters; each lane's results are that run's f64 `Kernels`' bits.
+        pub struct Kernels2 {
+            p: Params,
+            pc: Params,
+            #pcs_field
+            lu: Option<BetaLu>,
+            b: [F2; NU],
+            beta: [[F2; NU]; NU],
+            act_beta: [[F2; NUA]; NUA],
+        }
+
+        impl Kernels2 {
+            /// The kernels of two runs: run k's plant parameters `plant[k]` and controller parameters `ctrl[k]`.
+            pub fn new(plant: [super::Params; 2], ctrl: [super::Params; 2]) -> Kernels2 {
+                Kernels2 {
+                    p: Params::from_pair(&plant[0], &plant[1]),
+                    pc: Params::from_pair(&ctrl[0], &ctrl[1]),
+                    #pcs_init
+                    lu: None,
+                    b: [F2::ZERO; NU],
+                    beta: [[F2::ZERO; NU]; NU],
+                    act_beta: [[F2::ZERO; NUA]; NUA],
+                }
+            }
+        }
+    };
+    let law = quote! {
+        fn law(&mut self, x: &[F2], v: &[F2], u: &mut [F2]) -> Result<(), ::feedlin_model::LawError> {
+            #law_guard
+            let (bb, be) = b_beta(&lane_array::<NX>(x), &self.pc);
+            let bb = column(&bb);
+            self.lu = None;
+            let r: [F2; NU] = core::array::from_fn(|i| v[i] - bb[i]);
+            let (sol, lu) = beta_factor_solve(&be, &r)?;
+            u[..NU].copy_from_slice(&sol);
+            self.lu = Some(lu);
+            self.b = bb;
+            self.beta = be;
+            Ok(())
+        }
+        fn y_top(&self, u: &[F2], out: &mut [F2]) {
+            for (i, o) in out[..NU].iter_mut().enumerate() {
+                let mut acc = F2::ZERO;
+                for j in 0..NU {
+                    acc += self.beta[i][j] * u[j];
+                }
+                *o = self.b[i] + acc;
+            }
+        }
+    };
+    let u_dot = quote! {
+        fn u_dot(&mut self, x: &[F2], x_rate: &[F2], u: &[F2], rhs: &mut [F2]) -> Result<(), ::feedlin_model::LawError> {
+            let d = column(&b_beta_u_dot(&lane_array::<NX>(x), &lane_array::<NX>(x_rate), &lane_array::<NU>(u), &self.pc));
+            let r: [F2; NU] = core::array::from_fn(|i| rhs[i] - d[i]);
+            let sol = match &self.lu {
+                Some(lu) => lu.solve(&r)?,
+                None => {
+                    let (sol, lu) = beta_factor_solve(&self.beta, &r)?;
+                    self.lu = Some(lu);
+                    sol
+                }
+            };
+            rhs[..NU].copy_from_slice(&sol);
+            Ok(())
+        }
+    };
+    (head, law, u_dot)
+}
+
+/// [`lane_dense_core`] for a split beta = L K ([`split_core`] on lanes; K and K^-1 from each run's f64 `Kernels::new`).
+fn lane_split_core(
+    law_guard: &TokenStream,
+    pcs_field: &TokenStream,
+    pcs_init: &TokenStream,
+) -> (TokenStream, TokenStream, TokenStream) {
+    let head = quote! {
+        /// m w with each row summed as nalgebra's product of the f64 kernels sums it (the first product, then the others in order).
+        #[inline(always)]
+        fn mat_vec<const N: usize>(m: &[[F2; N]; N], w: &[F2; N]) -> [F2; N] {
+            // A loop rather than `array::from_fn`, whose closure was not inlined here.
+            let mut out = [F2::ZERO; N];
+            for (o, row) in out.iter_mut().zip(m) {
+                let mut acc = row[0] * w[0];
+                for j in 1..N {
+                    acc = row[j] * w[j] + acc;
+                }
+                *o = acc;
+            }
+            out
+        }
+        /// Two f64 matrices as one lane matrix.
+        #[inline(always)]
+        fn lanes_of<const R: usize, const C: usize>(a: &super::nalgebra::SMatrix<f64, R, C>, b: &super::nalgebra::SMatrix<f64, R, C>) -> [[F2; C]; R] {
+            core::array::from_fn(|i| core::array::from_fn(|j| F2::new(a[(i, j)], b[(i, j)])))
+        }
+
+        /// The two-stage kernels of two runs at once (`feedlin_model::TwoStageKernels2`): lane k is run k, with run k's plant and
+        /// controller parameters; K and K^-1 are each run's f64 `Kernels`' (formed once), L is factored on both lanes per `law`, and
+        /// each lane's results are that run's f64 `Kernels`' bits.
+        pub struct Kernels2 {
+            p: Params,
+            pc: Params,
+            #pcs_field
+            lu: Option<LeftLu>,
+            k: [[F2; NU]; NU],
+            k_inv: Result<[[F2; NU]; NU], ::feedlin_model::LawError>,
+            b: [F2; NU],
+            left: [[F2; NU]; NU],
+            act_beta: [[F2; NUA]; NUA],
+        }
+
+        impl Kernels2 {
+            /// The kernels of two runs: run k's plant parameters `plant[k]` and controller parameters `ctrl[k]`.
+            pub fn new(plant: [super::Params; 2], ctrl: [super::Params; 2]) -> Kernels2 {
+                let s = [super::Kernels::new(plant[0], ctrl[0]), super::Kernels::new(plant[1], ctrl[1])];
+                let k_inv = match (&s[0].k_inv, &s[1].k_inv) {
+                    (Ok(a), Ok(b)) => Ok(lanes_of(a, b)),
+                    (Err(e), _) | (_, Err(e)) => Err(e.clone()),
+                };
+                Kernels2 {
+                    p: Params::from_pair(&plant[0], &plant[1]),
+                    pc: Params::from_pair(&ctrl[0], &ctrl[1]),
+                    #pcs_init
+                    lu: None,
+                    k: lanes_of(&s[0].k, &s[1].k),
+                    k_inv,
+                    b: [F2::ZERO; NU],
+                    left: [[F2::ZERO; NU]; NU],
+                    act_beta: [[F2::ZERO; NUA]; NUA],
+                }
+            }
+        }
+    };
+    let law = quote! {
+        fn law(&mut self, x: &[F2], v: &[F2], u: &mut [F2]) -> Result<(), ::feedlin_model::LawError> {
+            #law_guard
+            let k_inv = match &self.k_inv {
+                Ok(m) => m,
+                Err(e) => return Err(e.clone()),
+            };
+            let (bb, left) = b_beta_left(&lane_array::<NX>(x), &self.pc);
+            let bb = column(&bb);
+            self.lu = None;
+            let r: [F2; NU] = core::array::from_fn(|i| v[i] - bb[i]);
+            let (w, lu) = left_factor_solve(&left, &r)?;
+            u[..NU].copy_from_slice(&mat_vec(k_inv, &w));
+            self.lu = Some(lu);
+            self.b = bb;
+            self.left = left;
+            Ok(())
+        }
+        fn y_top(&self, u: &[F2], out: &mut [F2]) {
+            // beta u = L (K u), the f64 kernels' order.
+            let mut ku = [F2::ZERO; NU];
+            for (i, o) in ku.iter_mut().enumerate() {
+                for j in 0..NU {
+                    *o += self.k[i][j] * u[j];
+                }
+            }
+            for (i, o) in out[..NU].iter_mut().enumerate() {
+                let mut acc = F2::ZERO;
+                for j in 0..NU {
+                    acc += self.left[i][j] * ku[j];
+                }
+                *o = self.b[i] + acc;
+            }
+        }
+    };
+    let u_dot = quote! {
+        fn u_dot(&mut self, x: &[F2], x_rate: &[F2], u: &[F2], rhs: &mut [F2]) -> Result<(), ::feedlin_model::LawError> {
+            let k_inv = match &self.k_inv {
+                Ok(m) => *m,
+                Err(e) => return Err(e.clone()),
+            };
+            let ku = mat_vec(&self.k, &lane_array::<NU>(u));
+            let d = column(&b_left_w_dot(&lane_array::<NX>(x), &lane_array::<NX>(x_rate), &ku, &self.pc));
+            let r: [F2; NU] = core::array::from_fn(|i| rhs[i] - d[i]);
+            let w = match &self.lu {
+                Some(lu) => lu.solve(&r)?,
+                None => {
+                    let (w, lu) = left_factor_solve(&self.left, &r)?;
+                    self.lu = Some(lu);
+                    w
+                }
+            };
+            rhs[..NU].copy_from_slice(&mat_vec(&k_inv, &w));
+            Ok(())
+        }
+    };
+    (head, law, u_dot)
+}
+
+/// `Model::with_two_stage_kernels2` for a module with [`lane_items`].
+pub fn lane_model_method() -> TokenStream {
+    quote! {
+        fn with_two_stage_kernels2(&self, plant: [&[f64]; 2], ctrl: [&[f64]; 2], f: &mut dyn FnMut(&mut dyn ::feedlin_model::TwoStageKernels2)) -> bool {
+            if plant.iter().chain(&ctrl).any(|p| p.len() != NP) {
+                return false;
+            }
+            let (p, c) = (plant.map(Params::from_slice), ctrl.map(Params::from_slice));
+            f(&mut lanes::Kernels2::new(p, c));
+            true
+        }
+    }
+}

@@ -70,6 +70,75 @@ pub fn has_zeros(pat: &[Vec<bool>]) -> bool {
     pat.iter().flatten().any(|&nz| !nz)
 }
 
+/// How the solve's values are typed: f64 (or f32) scalars, or two lanes (`feedlin_model::F2`, lane k of run k) where every comparison is
+/// per lane and becomes a select, so that each lane takes the scalar solve's decisions and gets its bits; a refusal then refuses both lanes.
+#[derive(Clone, Copy, PartialEq)]
+pub enum Flavour {
+    Scalar,
+    Lanes,
+}
+
+impl Flavour {
+    /// `if cond { a } else { b }` (per lane).
+    fn sel(self, cond: TokenStream, a: TokenStream, b: TokenStream) -> TokenStream {
+        match self {
+            Flavour::Scalar => quote!(if #cond { #a } else { #b }),
+            Flavour::Lanes => quote!(::feedlin_model::F2::select(#cond, #a, #b)),
+        }
+    }
+    /// `a OP b` for OP one of `>`, `<`, `>=` (per lane: a mask).
+    fn cmp(self, a: TokenStream, op: &str, b: TokenStream) -> TokenStream {
+        match (self, op) {
+            (Flavour::Scalar, ">") => quote!(#a > #b),
+            (Flavour::Scalar, "<") => quote!(#a < #b),
+            (Flavour::Scalar, _) => quote!(#a >= #b),
+            (Flavour::Lanes, ">") => quote!(#a.gt(#b)),
+            (Flavour::Lanes, "<") => quote!(#a.lt(#b)),
+            (Flavour::Lanes, _) => quote!(#a.ge(#b)),
+        }
+    }
+    /// The constant `v` as a value.
+    fn konst(self, v: f64) -> TokenStream {
+        let l = proc_macro2::Literal::f64_unsuffixed(v);
+        match self {
+            Flavour::Scalar => quote!(#l),
+            Flavour::Lanes => quote!(::feedlin_model::F2::splat(#l)),
+        }
+    }
+    /// Entry (i, j) of the matrix argument `a`.
+    fn entry(self, i: usize, j: usize) -> TokenStream {
+        let (il, jl) = (lit(i), lit(j));
+        match self {
+            Flavour::Scalar => quote!(a[(#il, #jl)]),
+            Flavour::Lanes => quote!(a[#il][#jl]),
+        }
+    }
+    /// The types of the matrix and vector arguments and of the solution.
+    fn types(self, ft: &TokenStream, nn: &proc_macro2::Literal) -> (TokenStream, TokenStream) {
+        match self {
+            Flavour::Scalar => (
+                quote!(nalgebra::SMatrix<#ft, #nn, #nn>),
+                quote!(nalgebra::SVector<#ft, #nn>),
+            ),
+            Flavour::Lanes => (quote!([[#ft; #nn]; #nn]), quote!([#ft; #nn])),
+        }
+    }
+    /// The solution vector from its entries.
+    fn vector(self, ft: &TokenStream, nn: &proc_macro2::Literal, outs: &[Ident]) -> TokenStream {
+        match self {
+            Flavour::Scalar => quote!(nalgebra::SVector::<#ft, #nn>::from([#(#outs),*])),
+            Flavour::Lanes => quote!([#(#outs),*]),
+        }
+    }
+    /// The type of a swap decision.
+    fn decision(self) -> TokenStream {
+        match self {
+            Flavour::Scalar => quote!(bool),
+            Flavour::Lanes => quote!(::feedlin_model::Mask2),
+        }
+    }
+}
+
 /// One step of the elimination schedule, decided at generation time from the pattern.
 enum Step {
     /// Rows k and i exchange their entries in `cols` (from column k on, where either can be nonzero) and their right-hand sides: `cond` is false for a swap that always happens.
@@ -142,18 +211,20 @@ fn load_matrix(
     body: &mut Vec<TokenStream>,
     finite: &mut Vec<TokenStream>,
     rhs: bool,
+    fl: Flavour,
 ) {
     let n = pat.len();
     for (i, row) in pat.iter().enumerate() {
         for (j, &nz) in row.iter().enumerate() {
             let v = a(i, j);
-            let (il, jl) = (lit(i), lit(j));
             if nz {
-                body.push(quote!(let mut #v = a[(#il, #jl)];));
+                let e = fl.entry(i, j);
+                body.push(quote!(let mut #v = #e;));
                 finite.push(quote!(#v.is_finite()));
             } else if touched[i][j] {
                 // A structural zero that fill-in or a swap will write.
-                body.push(quote!(let mut #v = 0.0;));
+                let z = fl.konst(0.0);
+                body.push(quote!(let mut #v = #z;));
             }
         }
         if rhs {
@@ -166,13 +237,14 @@ fn load_matrix(
 }
 
 /// Row equilibration of the loaded entries (and the right-hand side column when `rhs`): each row scaled by the reciprocal of its largest magnitude, kept in `sI`.
-fn equilibrate(pat: &[Vec<bool>], body: &mut Vec<TokenStream>, rhs: bool) {
+fn equilibrate(pat: &[Vec<bool>], body: &mut Vec<TokenStream>, rhs: bool, fl: Flavour) {
     let n = pat.len();
     for (i, row) in pat.iter().enumerate() {
         let cols: Vec<Ident> = (0..n).filter(|&j| row[j]).map(|j| a(i, j)).collect();
         let s = format_ident!("s{}", i);
         let Some((first, rest)) = cols.split_first() else {
-            body.push(quote!(let #s = 1.0;));
+            let one = fl.konst(1.0);
+            body.push(quote!(let #s = #one;));
             continue;
         };
         let mut scaled = cols.clone();
@@ -182,11 +254,14 @@ fn equilibrate(pat: &[Vec<bool>], body: &mut Vec<TokenStream>, rhs: bool) {
         // Plain comparisons rather than f64::max: the inputs are finite here, and max's NaN handling costs several instructions per step of this chain.
         let mut amax = quote!(#first.abs());
         for c in rest {
-            amax = quote!({ let m = #amax; let c = #c.abs(); if c > m { c } else { m } });
+            let pick = fl.sel(fl.cmp(quote!(c), ">", quote!(m)), quote!(c), quote!(m));
+            amax = quote!({ let m = #amax; let c = #c.abs(); #pick });
         }
+        let (zero, one) = (fl.konst(0.0), fl.konst(1.0));
+        let scale = fl.sel(fl.cmp(quote!(#s), ">", zero), quote!(1.0 / #s), one);
         body.push(quote! {
             let #s = #amax;
-            let #s = if #s > 0.0 { 1.0 / #s } else { 1.0 };
+            let #s = #scale;
             #(#scaled *= #s;)*
         });
     }
@@ -201,11 +276,17 @@ fn eliminate(
     body: &mut Vec<TokenStream>,
     rhs: bool,
     keep_swaps: bool,
+    fl: Flavour,
 ) {
     let mut kept = 0usize;
+    let zero = fl.konst(0.0);
+    let inf = match fl {
+        Flavour::Scalar => quote!(#ft::INFINITY),
+        Flavour::Lanes => quote!(::feedlin_model::F2::splat(f64::INFINITY)),
+    };
     body.push(quote! {
-        let mut pmin = #ft::INFINITY;
-        let mut pmax: #ft = 0.0;
+        let mut pmin = #inf;
+        let mut pmax: #ft = #zero;
     });
     for st in steps {
         match st {
@@ -222,15 +303,20 @@ fn eliminate(
                         .iter()
                         .map(|&j| {
                             let (x, y) = (a(k, j), a(i, j));
+                            let (sx, sy) = (
+                                fl.sel(quote!(swap), quote!(#y), quote!(#x)),
+                                fl.sel(quote!(swap), quote!(t), quote!(#y)),
+                            );
                             quote! {
                                 let t = #x;
-                                #x = if swap { #y } else { #x };
-                                #y = if swap { t } else { #y };
+                                #x = #sx;
+                                #y = #sy;
                             }
                         })
                         .collect();
+                    let test = fl.cmp(quote!(#ai.abs()), ">=", quote!(#ak.abs()));
                     body.push(quote! {
-                        let swap = #ai.abs() >= #ak.abs();
+                        let swap = #test;
                         #(#swaps)*
                     });
                     if keep_swaps {
@@ -252,10 +338,20 @@ fn eliminate(
             Step::Pivot(k) => {
                 let d = a(*k, *k);
                 let inv = format_ident!("inv{}", k);
+                let lo = fl.sel(
+                    fl.cmp(quote!(d), "<", quote!(pmin)),
+                    quote!(d),
+                    quote!(pmin),
+                );
+                let hi = fl.sel(
+                    fl.cmp(quote!(d), ">", quote!(pmax)),
+                    quote!(d),
+                    quote!(pmax),
+                );
                 body.push(quote! {
                     let d = #d.abs();
-                    pmin = if d < pmin { d } else { pmin };
-                    pmax = if d > pmax { d } else { pmax };
+                    pmin = #lo;
+                    pmax = #hi;
                     let #inv = 1.0 / #d;
                 });
             }
@@ -283,12 +379,23 @@ fn eliminate(
 }
 
 /// The refusal when the pivot ratio is below the tolerance.
-fn ratio_check(iface: &TokenStream) -> TokenStream {
-    quote! {
-        let ratio = if pmax > 0.0 { pmin / pmax } else { 0.0 };
-        if ratio < #iface SINGULARITY_TOLERANCE {
-            return Err(#iface LawError::Singular { margin: ratio });
-        }
+fn ratio_check(iface: &TokenStream, fl: Flavour) -> TokenStream {
+    match fl {
+        Flavour::Scalar => quote! {
+            let ratio = if pmax > 0.0 { pmin / pmax } else { 0.0 };
+            if ratio < #iface SINGULARITY_TOLERANCE {
+                return Err(#iface LawError::Singular { margin: ratio });
+            }
+        },
+        Flavour::Lanes => quote! {
+            let zero = ::feedlin_model::F2::ZERO;
+            let ratio = ::feedlin_model::F2::select(pmax.gt(zero), pmin / pmax, zero);
+            let low = ratio.lt(::feedlin_model::F2::splat(#iface SINGULARITY_TOLERANCE));
+            if low.any() {
+                let margin = ratio.lane(if low.lane(0) { 0 } else { 1 });
+                return Err(#iface LawError::Singular { margin });
+            }
+        },
     }
 }
 
@@ -326,9 +433,11 @@ fn finish(
     iface: &TokenStream,
     ft: &TokenStream,
     nn: &proc_macro2::Literal,
+    fl: Flavour,
 ) -> TokenStream {
+    let v = fl.vector(ft, nn, outs);
     quote! {
-        let u = nalgebra::SVector::<#ft, #nn>::from([#(#outs),*]);
+        let u = #v;
         if u.iter().all(|v| v.is_finite()) {
             Ok(u)
         } else {
@@ -345,21 +454,22 @@ fn fused_solve(
     iface: &TokenStream,
     ft: &TokenStream,
     keep_swaps: bool,
+    fl: Flavour,
 ) -> (Vec<TokenStream>, Vec<Ident>, Vec<Step>, Vec<Vec<bool>>) {
     let n = pat.len();
     let (steps, fin, touched) = schedule(pat);
     let mut body = vec![];
     let mut finite = vec![];
-    load_matrix(pat, &touched, &mut body, &mut finite, true);
+    load_matrix(pat, &touched, &mut body, &mut finite, true, fl);
     body.push(quote! {
         // `&`, not `&&`: one test of all flags instead of a branch per entry.
         if !(#(#finite)&*) {
             return Err(#iface LawError::NonFinite);
         }
     });
-    equilibrate(pat, &mut body, true);
-    eliminate(n, ft, &steps, &mut body, true, keep_swaps);
-    body.push(ratio_check(iface));
+    equilibrate(pat, &mut body, true, fl);
+    eliminate(n, ft, &steps, &mut body, true, keep_swaps, fl);
+    body.push(ratio_check(iface, fl));
     let outs = back_substitute(
         &fin,
         &mut body,
@@ -388,11 +498,13 @@ pub fn solve_tokens(
     what: &str,
     iface: &TokenStream,
     ft: &TokenStream,
+    fl: Flavour,
 ) -> TokenStream {
     let n = pat.len();
     let nn = proc_macro2::Literal::usize_unsuffixed(n);
-    let (mut body, outs, _, _) = fused_solve(pat, iface, ft, false);
-    body.push(finish(&outs, iface, ft, &nn));
+    let (mut body, outs, _, _) = fused_solve(pat, iface, ft, false, fl);
+    body.push(finish(&outs, iface, ft, &nn, fl));
+    let (mty, vty) = fl.types(ft, &nn);
     let doc = if has_zeros(pat) {
         format!(
             " Solves a u = rhs for {what} ({n} x {n}): the generic `solve` of the interface (row-equilibrated LU with partial pivoting, refusing when the pivot ratio is below `SINGULARITY_TOLERANCE` or anything is not finite), unrolled, with the structural zeros of that matrix skipped (only its structurally nonzero entries are read)."
@@ -413,9 +525,9 @@ pub fn solve_tokens(
         #[inline]
         #[allow(clippy::all, unused_mut, #extra reason = "generated straight-line code")]
         pub fn #name(
-            a: &nalgebra::SMatrix<#ft, #nn, #nn>,
-            rhs: &nalgebra::SVector<#ft, #nn>,
-        ) -> Result<nalgebra::SVector<#ft, #nn>, #iface LawError> {
+            a: &#mty,
+            rhs: &#vty,
+        ) -> Result<#vty, #iface LawError> {
             #(#body)*
         }
     }
@@ -468,6 +580,7 @@ impl Factors {
         &self,
         ft: &TokenStream,
         nn: &proc_macro2::Literal,
+        fl: Flavour,
     ) -> (Vec<TokenStream>, Vec<TokenStream>) {
         let (scales, invs) = (&self.scales, &self.invs);
         let (ns, nl, nu) = (
@@ -479,7 +592,7 @@ impl Factors {
         let mut decls = vec![quote!(s: [#ft; #nn])];
         let mut inits = vec![quote!(s: [#(#scales),*])];
         for (field, kind, vals, len) in [
-            (quote!(sw), quote!(bool), &self.swaps, &ns),
+            (quote!(sw), fl.decision(), &self.swaps, &ns),
             (quote!(l), ft.clone(), &self.muls, &nl),
             (quote!(u), ft.clone(), &self.uppers, &nu),
         ] {
@@ -502,6 +615,7 @@ fn replay_tokens(
     f: &Factors,
     iface: &TokenStream,
     ft: &TokenStream,
+    fl: Flavour,
 ) -> Vec<TokenStream> {
     let nn = proc_macro2::Literal::usize_unsuffixed(n);
     let r = |i: usize| format_ident!("r{}", i);
@@ -523,11 +637,15 @@ fn replay_tokens(
                 if *cond {
                     let c = lit(c_sw);
                     c_sw += 1;
+                    let (sx, sy) = (
+                        fl.sel(quote!(swap), quote!(#y), quote!(#x)),
+                        fl.sel(quote!(swap), quote!(t), quote!(#y)),
+                    );
                     replay.push(quote! {
                         let swap = self.sw[#c];
                         let t = #x;
-                        #x = if swap { #y } else { #x };
-                        #y = if swap { t } else { #y };
+                        #x = #sx;
+                        #y = #sy;
                     });
                 } else {
                     replay.push(quote!(core::mem::swap(&mut #x, &mut #y);));
@@ -561,7 +679,7 @@ fn replay_tokens(
             quote!(self.inv[#c])
         },
     );
-    replay.push(finish(&outs_replay, iface, ft, &nn));
+    replay.push(finish(&outs_replay, iface, ft, &nn, fl));
     replay
 }
 
@@ -577,17 +695,20 @@ pub fn factor_solve_tokens(
     what: &str,
     iface: &TokenStream,
     ft: &TokenStream,
+    fl: Flavour,
 ) -> TokenStream {
     let n = pat.len();
     let nn = proc_macro2::Literal::usize_unsuffixed(n);
-    let (mut body, outs, steps, fin) = fused_solve(pat, iface, ft, true);
+    let (mut body, outs, steps, fin) = fused_solve(pat, iface, ft, true, fl);
+    let (mty, vty) = fl.types(ft, &nn);
     // The factors, in schedule order: multipliers of the eliminations, conditional swaps, upper entries row by row.
     let f = Factors::new(n, &steps, &fin);
-    let (decls, inits) = f.fields(ft, &nn);
+    let (decls, inits) = f.fields(ft, &nn, fl);
     body.push(quote! {
         let factors = #ty { #(#inits),* };
     });
-    let replay = replay_tokens(n, &steps, &fin, &f, iface, ft);
+    let replay = replay_tokens(n, &steps, &fin, &f, iface, ft, fl);
+    let vv = fl.vector(ft, &nn, &outs);
     let doc_fn = format!(
         " Solves a u = rhs for {what} ({n} x {n}) as `{solve}` does, bit for bit, and also returns the factorisation, so that a second right-hand side with the same matrix costs only its substitutions ([`{ty}::solve`]): the two-stage law solves for u and then for u', whose right-hand side needs u.",
         solve = if has_zeros(pat) { "the pattern-specialised solve".to_string() } else { solve_name(n).to_string() }
@@ -609,8 +730,8 @@ pub fn factor_solve_tokens(
             #[allow(clippy::all, unused_mut, reason = "generated straight-line code")]
             pub fn solve(
                 &self,
-                rhs: &nalgebra::SVector<#ft, #nn>,
-            ) -> Result<nalgebra::SVector<#ft, #nn>, #iface LawError> {
+                rhs: &#vty,
+            ) -> Result<#vty, #iface LawError> {
                 #(#replay)*
             }
         }
@@ -619,11 +740,11 @@ pub fn factor_solve_tokens(
         #[inline(always)]
         #[allow(clippy::all, unused_mut, #extra reason = "generated straight-line code")]
         pub fn #name(
-            a: &nalgebra::SMatrix<#ft, #nn, #nn>,
-            rhs: &nalgebra::SVector<#ft, #nn>,
-        ) -> Result<(nalgebra::SVector<#ft, #nn>, #ty), #iface LawError> {
+            a: &#mty,
+            rhs: &#vty,
+        ) -> Result<(#vty, #ty), #iface LawError> {
             #(#body)*
-            let u = nalgebra::SVector::<#ft, #nn>::from([#(#outs),*]);
+            let u = #vv;
             if u.iter().all(|v| v.is_finite()) {
                 Ok((u, factors))
             } else {

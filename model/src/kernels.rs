@@ -46,3 +46,53 @@ pub trait TwoStageKernels {
     /// The actuator rates f_a + G_a u_a at x_a (plant parameters; each row of G_a u_a summed from the first column up, then added to f_a).
     fn act_rate(&self, xa: &[f64], ua: &[f64], out: &mut [f64]);
 }
+
+/// [`TwoStageKernels`] for two runs at once: every slice entry is an [`F2`](crate::F2) whose lane k belongs to run k, each run with its
+/// own plant and controller parameters. Lane k computes exactly the bits that [`TwoStageKernels`] computes for run k (the same
+/// operations in the same order), so a campaign may step two runs together without changing any result.
+///
+/// A call that fails does so when either lane would (the error is the first failing lane's): the caller then runs the two runs
+/// alone, where each one fails or not as it would have.
+pub trait TwoStageKernels2 {
+    /// y = h(x).
+    fn h(&self, x: &[crate::F2], y: &mut [crate::F2]);
+    /// u = law(x, v), keeping what [`TwoStageKernels2::y_top`] and [`TwoStageKernels2::u_dot`] need.
+    fn law(
+        &mut self,
+        x: &[crate::F2],
+        v: &[crate::F2],
+        u: &mut [crate::F2],
+    ) -> Result<(), LawError>;
+    /// b + beta u with b and beta of the last [`TwoStageKernels2::law`].
+    fn y_top(&self, u: &[crate::F2], out: &mut [crate::F2]);
+    /// u = drive(x_a) and x' = xdot(x, u).
+    fn drive_xdot(
+        &self,
+        x: &[crate::F2],
+        xa: &[crate::F2],
+        u: &mut [crate::F2],
+        xdot: &mut [crate::F2],
+    );
+    /// u' into `rhs` (v' on entry).
+    fn u_dot(
+        &mut self,
+        x: &[crate::F2],
+        xdot: &[crate::F2],
+        u: &[crate::F2],
+        rhs: &mut [crate::F2],
+    ) -> Result<(), LawError>;
+    /// y_d = reference(u) and y_d' = J_ref(u) u'.
+    fn reference(
+        &self,
+        u: &[crate::F2],
+        u_dot: &[crate::F2],
+        yd: &mut [crate::F2],
+        yd_dot: &mut [crate::F2],
+    );
+    /// act_t and act_b at x_a, keeping act_beta for [`TwoStageKernels2::act_solve`].
+    fn act(&mut self, xa: &[crate::F2], zeta: &mut [crate::F2], b: &mut [crate::F2]);
+    /// u_a = act_beta^-1 rhs in place.
+    fn act_solve(&self, xa: &[crate::F2], rhs: &mut [crate::F2]) -> Result<(), LawError>;
+    /// f_a + G_a u_a at x_a.
+    fn act_rate(&self, xa: &[crate::F2], ua: &[crate::F2], out: &mut [crate::F2]);
+}

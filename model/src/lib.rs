@@ -10,11 +10,13 @@ pub use nalgebra;
 
 mod function;
 mod kernels;
+mod lanes;
 mod rng;
 mod solve;
 
 pub use function::{Along, Arg, Check, Function, System, Wrt};
-pub use kernels::TwoStageKernels;
+pub use kernels::{TwoStageKernels, TwoStageKernels2};
+pub use lanes::{Mask2, F2};
 pub use rng::Rng;
 pub use solve::{margin, solve, SINGULARITY_TOLERANCE};
 
@@ -273,6 +275,18 @@ pub trait Model: Sync {
         plant: &[f64],
         ctrl: &[f64],
         f: &mut dyn FnMut(&mut dyn TwoStageKernels),
+    ) -> bool {
+        let _ = (plant, ctrl, f);
+        false
+    }
+
+    /// [`Model::with_two_stage_kernels`] for two runs at once ([`TwoStageKernels2`]): run k's plant and controller parameters are
+    /// `plant[k]` and `ctrl[k]`. False without calling `f` where the model has no such kernels.
+    fn with_two_stage_kernels2(
+        &self,
+        plant: [&[f64]; 2],
+        ctrl: [&[f64]; 2],
+        f: &mut dyn FnMut(&mut dyn TwoStageKernels2),
     ) -> bool {
         let _ = (plant, ctrl, f);
         false

@@ -56,6 +56,10 @@ pub struct MontecarloArgs {
     /// Worker threads (default: every core); the results do not depend on it
     #[arg(long, value_name = "T", value_parser = clap::value_parser!(u64).range(1..=1024))]
     pub threads: Option<u64>,
+    /// Runs each thread steps together on the model's two-lane kernels: 2 (where the runs' configuration has them: Case 3 on the fused
+    /// kernels, RK4, no limits) or 1; the results do not depend on it
+    #[arg(long, value_name = "L", default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=2))]
+    pub lanes: u64,
     #[command(flatten)]
     pub opts: RunOpts,
 }
@@ -603,7 +607,15 @@ pub fn run(models: Models, program: &str, a: &MontecarloArgs) -> Result<(), CliE
     let started = std::time::Instant::now();
     let cpu0 = cpu_seconds();
     let rows = mc::run_all(
-        c.model, &c.base, &c.draws, a.seed, a.tol, &indices, threads, &step,
+        c.model,
+        &c.base,
+        &c.draws,
+        a.seed,
+        a.tol,
+        &indices,
+        threads,
+        a.lanes as usize,
+        &step,
     );
     let wall = started.elapsed().as_secs_f64();
     let cpu = cpu_seconds().zip(cpu0).map(|(b, a)| b - a);

@@ -25,7 +25,7 @@ mod tableau;
 mod test_odes;
 
 pub use dp45::{dp45, Dp45Options};
-pub use rk4::rk4;
+pub use rk4::{rk4, rk4_pair};
 
 /// Right-hand side `x' = f(t, x)`, written into the third argument.
 pub type RhsFn<'a> = dyn FnMut(f64, &[f64], &mut [f64]) -> Result<(), String> + 'a;

@@ -24,6 +24,9 @@ use crate::solve::{lu_solve, Newton, NewtonError};
 use feedlin_model::{Args, Model, ModelInfo, TwoStageKernels};
 use std::cell::RefCell;
 
+mod lanes;
+pub use lanes::Closed2;
+
 /// The fraction of an actuator's achievable rate the command filter may ask for ([`Closed::achievable`]).
 pub const RATE_MARGIN: f64 = 0.8;
 

@@ -10,6 +10,8 @@
 //! The reference derivatives y_d', ..., y_d^(r_a) are the caller's business: the simulation gives
 //! y_d' exactly and, for r_a = 2, y_d'' from a first-order command filter (see `super`).
 
+use feedlin_model::F2;
+
 /// v_a for one channel: `xi` = (y_a, y_a', ..., y_a^(r-1)), `yd` = (y_d, y_d', ..., y_d^(r)), `c` = (c_1, ..., c_r).
 pub fn backstep(xi: &[f64], yd: &[f64], c: &[f64]) -> f64 {
     let mut work = vec![0.0; 3 * xi.len()];
@@ -58,9 +60,65 @@ pub fn backstep_in(xi: &[f64], yd: &[f64], c: &[f64], work: &mut [f64]) -> f64 {
     z_val + yd[r]
 }
 
+/// [`backstep_in`] for channels of order 1 or 2 on two lanes (lane k of run k, both with the gains `c`): [`backstep_in`]'s loop unrolled
+/// for these orders, operation for operation (its sums start at -0.0, as std's `f64` sums do), so each lane is the f64 function's bits.
+/// The coefficients of z_k over e depend on the gains only and stay f64.
+#[inline]
+pub fn backstep_in2(xi: &[F2], yd: &[F2], c: &[f64]) -> F2 {
+    let e0 = xi[0] - 0.0 - yd[0];
+    let a = 0.0 - c[0];
+    let z_val = F2::splat(-0.0) + a * e0;
+    if xi.len() == 1 {
+        return z_val + yd[1];
+    }
+    debug_assert!(xi.len() == 2 && yd.len() == 3 && c.len() == 2);
+    let e1 = xi[1] - z_val - yd[1];
+    // z_1' over (e_1, e_2): the loop's z[0] -= a c_1, z[1] += a, then z[0] -= 1, z[1] -= c_2.
+    let z0 = (0.0 - a * c[0]) - 1.0;
+    let z1 = (0.0 + a) - c[1];
+    let z_val = (F2::splat(-0.0) + z0 * e0) + z1 * e1;
+    z_val + yd[2]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn two_lane_backstepping_is_the_f64_loop_bit_for_bit() {
+        let mut rng = feedlin_model::Rng(5);
+        let mut work = vec![0.0; 6];
+        for r in 1..=2 {
+            for _ in 0..10_000 {
+                let c: Vec<f64> = (0..r).map(|_| rng.range(0.5, 200.0)).collect();
+                let mut draw = |n: usize| -> Vec<f64> {
+                    (0..n)
+                        .map(|_| {
+                            if rng.range(0.0, 1.0) < 0.05 {
+                                0.0
+                            } else {
+                                rng.range(-50.0, 50.0)
+                            }
+                        })
+                        .collect()
+                };
+                let (xa, xb, da, db) = (draw(r), draw(r), draw(r + 1), draw(r + 1));
+                let lanes = |a: &[f64], b: &[f64]| -> Vec<F2> {
+                    a.iter().zip(b).map(|(&a, &b)| F2::new(a, b)).collect()
+                };
+                let v = backstep_in2(&lanes(&xa, &xb), &lanes(&da, &db), &c);
+                let want = [
+                    backstep_in(&xa, &da, &c, &mut work),
+                    backstep_in(&xb, &db, &c, &mut work),
+                ];
+                assert_eq!(
+                    v.to_array().map(f64::to_bits),
+                    want.map(f64::to_bits),
+                    "r = {r}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn first_order_channel_is_eq_41() {

@@ -53,12 +53,12 @@ pub mod scenario;
 pub mod sweep;
 
 use crate::eval::call;
-use crate::integrate::{dp45, rk4, Dp45Options, EventKind, Span};
+use crate::integrate::{dp45, rk4, rk4_pair, Dp45Options, EventKind, Span};
 pub use closed::Limits;
 use closed::{Closed, Stop};
 pub use command_filter::FilterSettings;
 pub use config::{default_wc, Case, Config, Integrator, LimitsMethod};
-use feedlin_model::{Args, Function, Model, TwoStageKernels};
+use feedlin_model::{Args, Function, Model, TwoStageKernels, F2};
 pub use metrics::{settling_time, settling_time_tracking, Summary, INNER_SKIP, SETTLING_BAND};
 pub use outer::ControllerKind;
 use outer::Outer;
@@ -348,6 +348,102 @@ impl Samples {
     }
 }
 
+/// What a continuous-time run checks at each sample after recording it: det beta (`last_det`: the last nonzero one and its time) must
+/// not change sign between samples.
+fn det_sign_check(
+    cl: &Closed<'_>,
+    last_det: &mut Option<(f64, f64)>,
+    t: f64,
+    s: &[f64],
+) -> Result<(), Stop> {
+    let det = cl.det_beta(s);
+    if let (Some((t0, d0)), Some(d)) = (*last_det, det) {
+        if d0 * d < 0.0 {
+            return Err(Stop::Singular(format!(
+                "det beta changed sign between t = {t0:.3} s and t = {t:.3} s: the trajectory crossed the law's singular set, where its input is unbounded"
+            )));
+        }
+    }
+    if let Some(d) = det.filter(|d| *d != 0.0) {
+        *last_det = Some((t, d));
+    }
+    Ok(())
+}
+
+/// Two runs stepped together on the model's two-lane kernels ([`closed::Closed2`], [`crate::integrate::rk4_pair`]): each run's result is
+/// exactly what [`simulate`] gives it (the same bits in every sample, so the same summary). None where the pair cannot run that way (not the
+/// fused Case 3 path with RK4 and no limits, different controllers or step settings, a model without two-lane kernels) or where either run
+/// ends before `t_end` (diverged, singular): then run each with [`simulate`].
+pub fn simulate_pair(model: &dyn Model, cfgs: [&Config; 2]) -> Option<[Result<Run, String>; 2]> {
+    let info = model.info();
+    let [c0, c1] = cfgs;
+    let stepping = |c: &Config| {
+        Closed::wants_kernels(info, c)
+            && c.case == Case::TwoStage
+            && c.sample_rate.is_none()
+            && c.integrator == Integrator::Rk4
+    };
+    let same_grid = c0.dt.to_bits() == c1.dt.to_bits()
+        && c0.t_end.to_bits() == c1.t_end.to_bits()
+        && c0.output_dt.to_bits() == c1.output_dt.to_bits();
+    if !(stepping(c0) && stepping(c1) && same_grid) {
+        return None;
+    }
+    check_case(info, c0).ok()?;
+    check_case(info, c1).ok()?;
+    let (sc0, sc1) = (scenario(model, c0).ok()?, scenario(model, c1).ok()?);
+    let mut out = None;
+    model.with_two_stage_kernels(&c0.plant_params, &c0.ctrl_params, &mut |k0| {
+        model.with_two_stage_kernels(&c1.plant_params, &c1.ctrl_params, &mut |k1| {
+            let (p, c) = (
+                [&c0.plant_params[..], &c1.plant_params],
+                [&c0.ctrl_params[..], &c1.ctrl_params],
+            );
+            model.with_two_stage_kernels2(p, c, &mut |kl| {
+                out = pair_with(model, cfgs, [&sc0, &sc1], [&mut *k0, &mut *k1], kl);
+            });
+        });
+    });
+    out
+}
+
+/// [`simulate_pair`] with both runs' kernels and the two-lane ones.
+fn pair_with<'a>(
+    model: &'a dyn Model,
+    [c0, c1]: [&'a Config; 2],
+    [sc0, sc1]: [&Scenario; 2],
+    [k0, k1]: [&'a mut dyn TwoStageKernels; 2],
+    kl: &'a mut dyn feedlin_model::TwoStageKernels2,
+) -> Option<[Result<Run, String>; 2]> {
+    let cl0 = setup(model, c0, sc0, Some(k0)).ok()?;
+    let cl1 = setup(model, c1, sc1, Some(k1)).ok()?;
+    let (mut s0, mut s1) = (
+        initial_state(&cl0, sc0).ok()?,
+        initial_state(&cl1, sc1).ok()?,
+    );
+    cl0.filter_init(&mut s0).ok()?;
+    cl1.filter_init(&mut s1).ok()?;
+    let lanes = closed::Closed2::new([&cl0, &cl1], kl)?;
+    let mut samples = [Samples::new(&cl0, sc0), Samples::new(&cl1, sc1)];
+    let mut last_det = [None, None];
+    let cls = [&cl0, &cl1];
+    let mut on_sample = |k: usize, t: f64, s: &[f64]| {
+        samples[k].record(cls[k], t, s).is_ok()
+            && det_sign_check(cls[k], &mut last_det[k], t, s).is_ok()
+    };
+    let mut span = Span::new(0.0, c0.t_end, c0.output_dt);
+    span.max_abs = 1e12;
+    let mut rhs = |t: f64, s: &[F2], ds: &mut [F2]| lanes.rhs(t, s, ds).is_ok();
+    if !rk4_pair(&mut rhs, [&s0, &s1], &span, c0.dt, &mut on_sample) {
+        return None;
+    }
+    let [a, b] = samples;
+    Some([
+        a.finish(&cl0, sc0, None, None),
+        b.finish(&cl1, sc1, None, None),
+    ])
+}
+
 /// Where and how a run ended early: the integrator's time, and whether an event came from outside the right-hand side (overflow).
 type Ended = Option<(f64, Option<String>)>;
 
@@ -381,18 +477,7 @@ fn run_loop(
     let mut last_det: Option<(f64, f64)> = None;
     let mut on_sample = |t: f64, s: &[f64]| -> Result<(), String> {
         record(t, s).map_err(keep)?;
-        let det = cl.det_beta(s);
-        if let (Some((t0, d0)), Some(d)) = (last_det, det) {
-            if d0 * d < 0.0 {
-                return Err(keep(Stop::Singular(format!(
-                    "det beta changed sign between t = {t0:.3} s and t = {t:.3} s: the trajectory crossed the law's singular set, where its input is unbounded"
-                ))));
-            }
-        }
-        if let Some(d) = det.filter(|d| *d != 0.0) {
-            last_det = Some((t, d));
-        }
-        Ok(())
+        det_sign_check(cl, &mut last_det, t, s).map_err(keep)
     };
     let mut span = Span::new(0.0, cfg.t_end, cfg.output_dt);
     // A backstop against overflow between samples; the physical bounds are checked per sample.

@@ -205,7 +205,33 @@ pub fn run_one(
 ) -> RunResult {
     let drawn = draw_values(base, draws, seed, i);
     let cfg = apply(base, draws, &drawn);
-    match simulate(model, &cfg) {
+    judge(i, drawn, simulate(model, &cfg), tol)
+}
+
+/// Runs `i` and `i + 1` together on the model's two-lane kernels where the pair can run that way ([`super::simulate_pair`]: exactly the
+/// results of two [`run_one`] calls), otherwise one after the other.
+pub fn run_two(
+    model: &dyn Model,
+    base: &Config,
+    draws: &[Draw],
+    seed: u64,
+    tol: f64,
+    i: [u64; 2],
+) -> [RunResult; 2] {
+    let drawn = i.map(|i| draw_values(base, draws, seed, i));
+    let cfgs = [apply(base, draws, &drawn[0]), apply(base, draws, &drawn[1])];
+    match super::simulate_pair(model, [&cfgs[0], &cfgs[1]]) {
+        Some([a, b]) => {
+            let [d0, d1] = drawn;
+            [judge(i[0], d0, a, tol), judge(i[1], d1, b, tol)]
+        }
+        None => i.map(|i| run_one(model, base, draws, seed, tol, i)),
+    }
+}
+
+/// Judges run `i`'s simulation.
+fn judge(i: u64, drawn: Vec<f64>, sim: Result<super::Run, String>, tol: f64) -> RunResult {
+    match sim {
         Err(_) => RunResult {
             run: i,
             success: false,
@@ -266,7 +292,9 @@ pub fn shard_runs(runs: u64, index: u64, count: u64) -> impl Iterator<Item = u64
     clippy::too_many_arguments,
     reason = "the campaign's settings, one call per campaign"
 )]
-/// Runs `indices` on `threads` threads (each pulls the next index from a shared counter) and returns the results in index order, whatever the thread count; `step` is called after each run.
+/// Runs `indices` on `threads` threads (each pulls the next index, or with `lanes` = 2 the next two, from a shared counter and runs two
+/// together with [`run_two`]) and returns the results in index order, whatever the thread count or lanes (a run's result does not depend
+/// on either); `step` is called after each run.
 pub fn run_all(
     model: &dyn Model,
     base: &Config,
@@ -275,8 +303,10 @@ pub fn run_all(
     tol: f64,
     indices: &[u64],
     threads: usize,
+    lanes: usize,
     step: &(dyn Fn() + Sync),
 ) -> Vec<RunResult> {
+    let chunk = lanes.clamp(1, 2);
     use std::sync::atomic::{AtomicUsize, Ordering};
     let next = AtomicUsize::new(0);
     let threads = threads.max(1).min(indices.len().max(1));
@@ -286,11 +316,25 @@ pub fn run_all(
                 scope.spawn(|| {
                     let mut mine = Vec::new();
                     loop {
-                        let k = next.fetch_add(1, Ordering::Relaxed);
+                        let k = next.fetch_add(chunk, Ordering::Relaxed);
                         if k >= indices.len() {
                             break mine;
                         }
-                        mine.push((k, run_one(model, base, draws, seed, tol, indices[k])));
+                        if chunk == 2 && k + 1 < indices.len() {
+                            let [a, b] = run_two(
+                                model,
+                                base,
+                                draws,
+                                seed,
+                                tol,
+                                [indices[k], indices[k + 1]],
+                            );
+                            mine.push((k, a));
+                            step();
+                            mine.push((k + 1, b));
+                        } else {
+                            mine.push((k, run_one(model, base, draws, seed, tol, indices[k])));
+                        }
                         step();
                     }
                 })

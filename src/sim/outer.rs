@@ -15,6 +15,7 @@
 use crate::control::lqr::chain_gains_repeated;
 use crate::control::lsdp::{integral_chain_design, integrator_chain_design};
 use crate::control::statespace::StateSpace;
+use feedlin_model::F2;
 use nalgebra::DMatrix;
 
 /// Which outer-loop design to use.
@@ -446,11 +447,14 @@ struct Packed {
     a_cols: Vec<f64>,
     b: Vec<f64>,
     c: Vec<f64>,
+    /// The same entries in both lanes of an F2, for [`Outer::all2`]: one aligned load per product instead of a load and a shuffle.
+    lanes: [Vec<F2>; 3],
 }
 
 impl Packed {
     fn of(channels: &[Channel]) -> Option<Packed> {
         let mut p = Packed {
+            lanes: [vec![], vec![], vec![]],
             n: 0,
             a_cols: vec![],
             b: vec![],
@@ -470,6 +474,8 @@ impl Packed {
             p.b.extend(&flat.b);
             p.c.extend(&flat.c);
         }
+        let splat = |v: &[f64]| v.iter().map(|&x| F2::splat(x)).collect();
+        p.lanes = [splat(&p.a_cols), splat(&p.b), splat(&p.c)];
         Some(p)
     }
 
@@ -555,6 +561,97 @@ impl Packed {
             6 => go::<6>(self, xk, y, yd, stride, dxk),
             7 => go::<7>(self, xk, y, yd, stride, dxk),
             _ => go::<8>(self, xk, y, yd, stride, dxk),
+        }
+    }
+}
+
+/// The packed controller on two runs at once ([`feedlin_model::F2`], lane k of run k, both runs with this controller): the same products
+/// in the same order as [`Packed::outputs`] and [`Packed::rates`], so each lane has the f64 path's bits.
+impl Outer {
+    /// Whether the two-lane right-hand side can run this controller: channels packed, and `o` the same controller.
+    pub fn lanes_with(&self, o: &Outer) -> bool {
+        match (&self.packed, &o.packed) {
+            (Some(a), Some(b)) => {
+                a.n == b.n
+                    && a.a_cols == b.a_cols
+                    && a.b == b.b
+                    && a.c == b.c
+                    && self.degrees == o.degrees
+                    && self.nk == o.nk
+            }
+            _ => false,
+        }
+    }
+
+    /// [`Outer::v`] into `v`, [`Outer::deriv`] into `dxk` and [`Outer::v_dot`] into `v_dot` on two lanes in one pass over the channels
+    /// (each entry's arithmetic that of [`Packed::outputs`] and [`Packed::rates`], so each lane has the f64 path's bits); packed controllers only.
+    #[allow(clippy::too_many_arguments, reason = "signals of one evaluation")]
+    pub fn all2(
+        &self,
+        xk: &[F2],
+        y: &[F2],
+        yd: &[F2],
+        stride: usize,
+        v: &mut [F2],
+        dxk: &mut [F2],
+        v_dot: &mut [F2],
+    ) {
+        #[allow(clippy::too_many_arguments, reason = "as above")]
+        fn go<const N: usize>(
+            p: &Packed,
+            degrees: &[usize],
+            xk: &[F2],
+            y: &[F2],
+            yd: &[F2],
+            stride: usize,
+            v: &mut [F2],
+            dxk: &mut [F2],
+            v_dot: &mut [F2],
+        ) {
+            let channels = p.b.len() / N;
+            let (a_all, _) = p.lanes[0].as_chunks::<N>();
+            let (b_all, _) = p.lanes[1].as_chunks::<N>();
+            let (c_all, _) = p.lanes[2].as_chunks::<N>();
+            let (x_all, _) = xk.as_chunks::<N>();
+            let (dx_all, _) = dxk.as_chunks_mut::<N>();
+            for i in 0..channels {
+                let (a, b, c, x) = (&a_all[i * N..(i + 1) * N], &b_all[i], &c_all[i], &x_all[i]);
+                let row = &yd[i * stride..];
+                let mut acc = F2::ZERO;
+                for j in 0..N {
+                    acc += c[j] * x[j];
+                }
+                v[i] = row[degrees[i]] + acc;
+                let e = y[i] - row[0];
+                let mut acc = [F2::ZERO; N];
+                for j in 0..N {
+                    let xj = x[j];
+                    for r in 0..N {
+                        acc[r] += a[j][r] * xj;
+                    }
+                }
+                let dx = &mut dx_all[i];
+                for r in 0..N {
+                    dx[r] = acc[r] + b[r] * e;
+                }
+                let mut acc = F2::ZERO;
+                for j in 0..N {
+                    acc += c[j] * dx[j];
+                }
+                v_dot[i] = row[degrees[i] + 1] + acc;
+            }
+        }
+        let p = self.packed.as_ref().expect("a packed controller");
+        let d = &self.degrees;
+        match p.n {
+            1 => go::<1>(p, d, xk, y, yd, stride, v, dxk, v_dot),
+            2 => go::<2>(p, d, xk, y, yd, stride, v, dxk, v_dot),
+            3 => go::<3>(p, d, xk, y, yd, stride, v, dxk, v_dot),
+            4 => go::<4>(p, d, xk, y, yd, stride, v, dxk, v_dot),
+            5 => go::<5>(p, d, xk, y, yd, stride, v, dxk, v_dot),
+            6 => go::<6>(p, d, xk, y, yd, stride, v, dxk, v_dot),
+            7 => go::<7>(p, d, xk, y, yd, stride, v, dxk, v_dot),
+            _ => go::<8>(p, d, xk, y, yd, stride, v, dxk, v_dot),
         }
     }
 }

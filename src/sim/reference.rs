@@ -255,6 +255,11 @@ impl Trajectory {
         })
     }
 
+    /// Whether [`Trajectory::eval`] gives the same values at every time (a step).
+    pub fn is_constant(&self) -> bool {
+        matches!(self.kind, Built::Step(_))
+    }
+
     /// Values per output and derivative: `out[i * (order + 1) + k]` = y_d,i^(k)(t).
     pub fn eval(&self, t: f64, out: &mut [f64]) {
         let s = self.order + 1;
