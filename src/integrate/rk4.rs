@@ -79,6 +79,8 @@ pub type PairRhsFn<'a> = dyn FnMut(f64, &[F2], &mut [F2]) -> bool + 'a;
 
 /// [`rk4`] for two runs at once: lane k of `x0`'s F2 state is run k's `x0[k]`, `rhs` evaluates both runs' right-hand sides together,
 /// and `on_sample(k, t, x)` sees run k's samples. Every step is [`rk4`]'s arithmetic, so each lane's states are that run's bits.
+/// At each sample the right-hand side is evaluated before `on_sample` (which may read what it computed there) and its result is the
+/// next step's first stage, so a sample costs no evaluation of its own.
 ///
 /// Returns false as soon as either run would have ended before `t_end` (its right-hand side failed, a state broke a rule, a sample was
 /// rejected) or the run could not start: the caller then runs each one alone, which reports how it ended.
@@ -116,7 +118,7 @@ pub fn rk4_pair(
             state_violation(&lanes[k], max_abs).is_none() && on_sample(k, t, &lanes[k])
         })
     };
-    if !push(span.t0, &x) {
+    if !(rhs(span.t0, &x, &mut k1) && push(span.t0, &x)) {
         return false;
     }
     for pair in times.windows(2) {
@@ -125,7 +127,8 @@ pub fn rk4_pair(
         let h = (tb - ta) / substeps as f64;
         for j in 0..substeps {
             let t = ta + j as f64 * h;
-            if !rhs(t, &x, &mut k1) {
+            // At j = 0, k1 is the sample's evaluation at (ta, x).
+            if j > 0 && !rhs(t, &x, &mut k1) {
                 return false;
             }
             for ((s, x), k) in tmp.iter_mut().zip(&x).zip(&k1) {
@@ -160,7 +163,7 @@ pub fn rk4_pair(
                 return false;
             }
         }
-        if !push(tb, &x) {
+        if !(rhs(tb, &x, &mut k1) && push(tb, &x)) {
             return false;
         }
     }

@@ -251,6 +251,23 @@ impl Samples {
 
     /// Checks the bounds at a sample and records it; in a sampled run the commands are the held ones.
     fn record(&mut self, cl: &Closed<'_>, t: f64, s: &[f64]) -> Result<(), Stop> {
+        self.record_with(cl, t, s, &mut |b| {
+            if cl.cfg.sample_rate.is_some() {
+                cl.measure(t, s, b)
+            } else {
+                cl.control(t, s, b)
+            }
+        })
+    }
+
+    /// [`Samples::record`] with the controller's signals at (t, s) put into the run's buffer by `fill` (the two-lane loop has them already).
+    fn record_with(
+        &mut self,
+        cl: &Closed<'_>,
+        t: f64,
+        s: &[f64],
+        fill: &mut dyn FnMut(&mut closed::Buf) -> Result<(), Stop>,
+    ) -> Result<(), Stop> {
         let (cfg, info, n) = (cl.cfg, cl.m.info(), cl.n);
         let x = &s[..n];
         if let Some(i) = (0..n).find(|&i| x[i].abs() > cfg.state_bound) {
@@ -261,11 +278,7 @@ impl Samples {
         }
         let mut b = cl.buf.borrow_mut();
         let act = cl.uses_actuators();
-        if cfg.sample_rate.is_some() {
-            cl.measure(t, s, &mut b)?;
-        } else {
-            cl.control(t, s, &mut b)?;
-        }
+        fill(&mut b)?;
         let y_des: Vec<f64> = b.yr.iter().step_by(cl.traj.order + 1).copied().collect();
         if let Some(i) = (0..b.y.len()).find(|&i| (b.y[i] - y_des[i]).abs() > cfg.error_bound) {
             return Err(Stop::Diverged(format!(
@@ -427,8 +440,13 @@ fn pair_with<'a>(
     let mut samples = [Samples::new(&cl0, sc0), Samples::new(&cl1, sc1)];
     let mut last_det = [None, None];
     let cls = [&cl0, &cl1];
+    // rk4_pair calls this right after the right-hand side at (t, both lanes' states), so the controller's signals are the lanes' last ones.
     let mut on_sample = |k: usize, t: f64, s: &[f64]| {
-        samples[k].record(cls[k], t, s).is_ok()
+        let mut fill = |b: &mut closed::Buf| {
+            lanes.signals(k, s, b);
+            Ok(())
+        };
+        samples[k].record_with(cls[k], t, s, &mut fill).is_ok()
             && det_sign_check(cls[k], &mut last_det[k], t, s).is_ok()
     };
     let mut span = Span::new(0.0, c0.t_end, c0.output_dt);

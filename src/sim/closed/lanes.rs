@@ -4,7 +4,7 @@
 //! Only the common campaign configuration runs this way (the fused Case 3 path, no actuator limits, a packed controller without
 //! compensator, the same controller in both runs); [`Closed2::new`] says None otherwise, and the caller runs each run alone.
 
-use super::{inner, Closed, Stop};
+use super::{inner, Buf, Closed, Stop};
 use crate::sim::Case;
 use feedlin_model::{TwoStageKernels2, F2};
 use std::cell::RefCell;
@@ -103,6 +103,29 @@ impl<'a> Closed2<'a> {
             buf: RefCell::new(buf),
             constant_reference,
         })
+    }
+
+    /// Lane `k`'s signals of the last [`Closed2::rhs`] (at that run's state `s`) into its run's buffer: what [`Closed::control`] writes
+    /// there and a sample records (y, the reference, the applied input, the commands, the actuator state, y_d and the tracked outputs).
+    pub fn signals(&self, k: usize, s: &[f64], out: &mut Buf) {
+        let b = self.buf.borrow();
+        let c = self.cl[k];
+        let lane = |from: &[F2], to: &mut [f64]| {
+            for (o, v) in to.iter_mut().zip(from) {
+                *o = v.lane(k);
+            }
+        };
+        lane(&b.y, &mut out.y);
+        out.yr.copy_from_slice(&b.yr_lane[k]);
+        lane(&b.u, &mut out.u);
+        lane(&b.ua, &mut out.ua);
+        out.xa.copy_from_slice(&s[c.n..c.n + c.na]);
+        lane(&b.yd, &mut out.yd);
+        let mut row = 0;
+        for (ya, &r) in out.ya.iter_mut().zip(&c.ra) {
+            *ya = b.zeta_a[row].lane(k);
+            row += r;
+        }
     }
 
     /// Both runs' [`Closed::rhs`] at time `t` on the lane state `s` (plant, actuators, controller, filters), into `dx`: the same steps in
