@@ -12,24 +12,6 @@
 #[inline(always)]
 #[allow(clippy::all, reason = "generated kernel")]
 fn sincos_lanes<const N: usize>(x: [f64; N]) -> ([f64; N], [f64; N]) {
-    sincos_finish(x, sincos_path(&x))
-}
-
-/// Which of [`sincos_lanes`]' paths a call with these angles takes (all its lanes take the same one), with the reduced arguments.
-#[allow(clippy::all, reason = "generated kernel")]
-enum SincosPath<const N: usize> {
-    /// Every |x| <= pi/4: no reduction.
-    Small,
-    /// Below 1024 and no cancellation: the remainders, their tails and the quadrants' bits.
-    Reduced([f64; N], [f64; N], [u64; N]),
-    /// libm.
-    Cold,
-}
-
-/// [`sincos_lanes`]' choice of path for the angles `x`, and its range reduction.
-#[inline(always)]
-#[allow(clippy::all, reason = "generated kernel")]
-fn sincos_path<const N: usize>(x: &[f64; N]) -> SincosPath<N> {
     const PIO4: f64 = 0.7853981633974483;
     const INVPIO2: f64 = 0.6366197723675814;
     const PIO2_1: f64 = 1.5707963267341256;
@@ -37,16 +19,16 @@ fn sincos_path<const N: usize>(x: &[f64; N]) -> SincosPath<N> {
     // 1.5 * 2^52: x * 2/pi + TOINT rounds to the nearest integer n, and the low bits of its representation are n's (the quadrant).
     const TOINT: f64 = 6755399441055744.0;
     let (mut small, mut medium) = (true, true);
-    for &v in x {
+    for v in x {
         // Comparisons, not abs(): NaN fails both, and no std float method is needed.
         small &= v <= PIO4 && v >= -PIO4;
         medium &= v < 1024.0 && v > -1024.0;
     }
     if small {
-        return SincosPath::Small;
+        return sincos_kernels::<N, false>(x, [0.0; N], [0; N]);
     }
     if !medium {
-        return SincosPath::Cold;
+        return sincos_cold(x);
     }
     let (mut y, mut tail, mut q) = ([0.0; N], [0.0; N], [0u64; N]);
     let mut cancelled = false;
@@ -62,20 +44,9 @@ fn sincos_path<const N: usize>(x: &[f64; N]) -> SincosPath<N> {
         cancelled |= y0 * y0 * 4294967296.0 < x[i] * x[i];
     }
     if cancelled {
-        return SincosPath::Cold;
+        return sincos_cold(x);
     }
-    SincosPath::Reduced(y, tail, q)
-}
-
-/// Sine and cosine of `x` on the path [`sincos_path`] chose for it.
-#[inline(always)]
-#[allow(clippy::all, reason = "generated kernel")]
-fn sincos_finish<const N: usize>(x: [f64; N], path: SincosPath<N>) -> ([f64; N], [f64; N]) {
-    match path {
-        SincosPath::Small => sincos_kernels::<N, false>(x, [0.0; N], [0; N]),
-        SincosPath::Reduced(y, tail, q) => sincos_kernels::<N, true>(y, tail, q),
-        SincosPath::Cold => sincos_cold(x),
-    }
+    sincos_kernels::<N, true>(y, tail, q)
 }
 
 /// fdlibm's `__kernel_sin` and `__kernel_cos` at |y| <= pi/4 (with the remainder's tail where `TAIL`), then quadrant q's swap and signs,

@@ -20,12 +20,14 @@ use std::fmt;
 
 mod dp45;
 mod rk4;
+mod rk4_pair;
 mod tableau;
 #[cfg(test)]
 mod test_odes;
 
 pub use dp45::{dp45, Dp45Options};
-pub use rk4::{rk4, rk4_pair};
+pub use rk4::rk4;
+pub use rk4_pair::{rk4_pair, PairRhsFn};
 
 /// Right-hand side `x' = f(t, x)`, written into the third argument.
 pub type RhsFn<'a> = dyn FnMut(f64, &[f64], &mut [f64]) -> Result<(), String> + 'a;

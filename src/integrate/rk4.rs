@@ -2,7 +2,6 @@
 
 use super::{check_initial, eval, new_recorder, output_times, state_violation};
 use super::{Event, IntegrateError, RhsFn, SampleFn, Span, Trajectory};
-use feedlin_model::F2;
 
 /// Classical fourth-order Runge-Kutta with step at most `dt`, stepping to each output sample.
 ///
@@ -72,102 +71,6 @@ pub fn rk4(
         }
     }
     Ok(rec.finish(None))
-}
-
-/// The right-hand side of two runs at once on lanes ([`rk4_pair`]): false where it failed for either.
-pub type PairRhsFn<'a> = dyn FnMut(f64, &[F2], &mut [F2]) -> bool + 'a;
-
-/// [`rk4`] for two runs at once: lane k of `x0`'s F2 state is run k's `x0[k]`, `rhs` evaluates both runs' right-hand sides together,
-/// and `on_sample(k, t, x)` sees run k's samples. Every step is [`rk4`]'s arithmetic, so each lane's states are that run's bits.
-/// At each sample the right-hand side is evaluated before `on_sample` (which may read what it computed there) and its result is the
-/// next step's first stage, so a sample costs no evaluation of its own.
-///
-/// Returns false as soon as either run would have ended before `t_end` (its right-hand side failed, a state broke a rule, a sample was
-/// rejected) or the run could not start: the caller then runs each one alone, which reports how it ended.
-pub fn rk4_pair(
-    rhs: &mut PairRhsFn,
-    x0: [&[f64]; 2],
-    span: &Span,
-    dt: f64,
-    on_sample: &mut dyn FnMut(usize, f64, &[f64]) -> bool,
-) -> bool {
-    let Ok(times) = output_times(span) else {
-        return false;
-    };
-    let n = x0[0].len();
-    if !(dt > 0.0 && dt.is_finite())
-        || x0[1].len() != n
-        || x0.iter().any(|x| check_initial(x).is_err())
-    {
-        return false;
-    }
-    let mut x: Vec<F2> = x0[0]
-        .iter()
-        .zip(x0[1])
-        .map(|(&a, &b)| F2::new(a, b))
-        .collect();
-    let z = || vec![F2::ZERO; n];
-    let (mut k1, mut k2, mut k3, mut k4, mut tmp) = (z(), z(), z(), z(), z());
-    let mut lanes = [vec![0.0; n], vec![0.0; n]];
-    let max_abs = span.max_abs;
-    let mut push = |t: f64, x: &[F2]| {
-        (0..2).all(|k| {
-            for (o, v) in lanes[k].iter_mut().zip(x) {
-                *o = v.lane(k);
-            }
-            state_violation(&lanes[k], max_abs).is_none() && on_sample(k, t, &lanes[k])
-        })
-    };
-    if !(rhs(span.t0, &x, &mut k1) && push(span.t0, &x)) {
-        return false;
-    }
-    for pair in times.windows(2) {
-        let (ta, tb) = (pair[0], pair[1]);
-        let substeps = (((tb - ta) / dt) - 1e-9).ceil().max(1.0) as usize;
-        let h = (tb - ta) / substeps as f64;
-        for j in 0..substeps {
-            let t = ta + j as f64 * h;
-            // At j = 0, k1 is the sample's evaluation at (ta, x).
-            if j > 0 && !rhs(t, &x, &mut k1) {
-                return false;
-            }
-            for ((s, x), k) in tmp.iter_mut().zip(&x).zip(&k1) {
-                *s = *x + 0.5 * h * *k;
-            }
-            if !rhs(t + 0.5 * h, &tmp, &mut k2) {
-                return false;
-            }
-            for ((s, x), k) in tmp.iter_mut().zip(&x).zip(&k2) {
-                *s = *x + 0.5 * h * *k;
-            }
-            if !rhs(t + 0.5 * h, &tmp, &mut k3) {
-                return false;
-            }
-            for ((s, x), k) in tmp.iter_mut().zip(&x).zip(&k3) {
-                *s = *x + h * *k;
-            }
-            if !rhs(t + h, &tmp, &mut k4) {
-                return false;
-            }
-            for ((((x, a), b), c), d) in x.iter_mut().zip(&k1).zip(&k2).zip(&k3).zip(&k4) {
-                *x += h / 6.0 * (*a + 2.0 * *b + 2.0 * *c + *d);
-            }
-            // The step's state breaks a rule in a lane: that run ends here.
-            let mut bad = false;
-            for v in &x {
-                let [a, b] = v.abs().to_array();
-                // NaN fails the comparisons too.
-                bad |= !(a <= max_abs && b <= max_abs && a.is_finite() && b.is_finite());
-            }
-            if bad {
-                return false;
-            }
-        }
-        if !(rhs(tb, &x, &mut k1) && push(tb, &x)) {
-            return false;
-        }
-    }
-    true
 }
 
 #[cfg(test)]

@@ -35,6 +35,9 @@
 //! outer design ([`Config::integral`], [`outer`]), the spec's actuator limits ([`Config::limits`],
 //! [`closed`]) and a sampled-data controller with zero-order hold ([`Config::sample_rate`],
 //! [`sampled`]). [`closed`] holds the right-hand side, which neither allocates nor looks names up.
+//!
+//! Campaigns ([`montecarlo`]) step two runs together where they can ([`simulate_pair`]: the model's two-lane kernels and
+//! [`closed::Closed2`]), with the results of two [`simulate`] calls bit for bit.
 
 pub mod closed;
 pub mod command_filter;
@@ -46,6 +49,7 @@ pub mod internal;
 pub mod metrics;
 pub mod montecarlo;
 pub mod outer;
+mod pair;
 pub mod reference;
 pub mod report;
 pub mod sampled;
@@ -53,15 +57,16 @@ pub mod scenario;
 pub mod sweep;
 
 use crate::eval::call;
-use crate::integrate::{dp45, rk4, rk4_pair, Dp45Options, EventKind, Span};
+use crate::integrate::{dp45, rk4, Dp45Options, EventKind, Span};
 pub use closed::Limits;
 use closed::{Closed, Stop};
 pub use command_filter::FilterSettings;
 pub use config::{default_wc, Case, Config, Integrator, LimitsMethod};
-use feedlin_model::{Args, Function, Model, TwoStageKernels, F2};
+use feedlin_model::{Args, Function, Model, TwoStageKernels};
 pub use metrics::{settling_time, settling_time_tracking, Summary, INNER_SKIP, SETTLING_BAND};
 pub use outer::ControllerKind;
 use outer::Outer;
+pub use pair::simulate_pair;
 use reference::Trajectory;
 pub use reference::{ReferenceKind, Shape};
 pub use scenario::{scenario, Scenario};
@@ -383,84 +388,8 @@ fn det_sign_check(
     Ok(())
 }
 
-/// Two runs stepped together on the model's two-lane kernels ([`closed::Closed2`], [`crate::integrate::rk4_pair`]): each run's result is
-/// exactly what [`simulate`] gives it (the same bits in every sample, so the same summary). None where the pair cannot run that way (not the
-/// fused Case 3 path with RK4 and no limits, different controllers or step settings, a model without two-lane kernels) or where either run
-/// ends before `t_end` (diverged, singular): then run each with [`simulate`].
-pub fn simulate_pair(model: &dyn Model, cfgs: [&Config; 2]) -> Option<[Result<Run, String>; 2]> {
-    let info = model.info();
-    let [c0, c1] = cfgs;
-    let stepping = |c: &Config| {
-        Closed::wants_kernels(info, c)
-            && c.case == Case::TwoStage
-            && c.sample_rate.is_none()
-            && c.integrator == Integrator::Rk4
-    };
-    let same_grid = c0.dt.to_bits() == c1.dt.to_bits()
-        && c0.t_end.to_bits() == c1.t_end.to_bits()
-        && c0.output_dt.to_bits() == c1.output_dt.to_bits();
-    if !(stepping(c0) && stepping(c1) && same_grid) {
-        return None;
-    }
-    check_case(info, c0).ok()?;
-    check_case(info, c1).ok()?;
-    let (sc0, sc1) = (scenario(model, c0).ok()?, scenario(model, c1).ok()?);
-    let mut out = None;
-    model.with_two_stage_kernels(&c0.plant_params, &c0.ctrl_params, &mut |k0| {
-        model.with_two_stage_kernels(&c1.plant_params, &c1.ctrl_params, &mut |k1| {
-            let (p, c) = (
-                [&c0.plant_params[..], &c1.plant_params],
-                [&c0.ctrl_params[..], &c1.ctrl_params],
-            );
-            model.with_two_stage_kernels2(p, c, &mut |kl| {
-                out = pair_with(model, cfgs, [&sc0, &sc1], [&mut *k0, &mut *k1], kl);
-            });
-        });
-    });
-    out
-}
-
-/// [`simulate_pair`] with both runs' kernels and the two-lane ones.
-fn pair_with<'a>(
-    model: &'a dyn Model,
-    [c0, c1]: [&'a Config; 2],
-    [sc0, sc1]: [&Scenario; 2],
-    [k0, k1]: [&'a mut dyn TwoStageKernels; 2],
-    kl: &'a mut dyn feedlin_model::TwoStageKernels2,
-) -> Option<[Result<Run, String>; 2]> {
-    let cl0 = setup(model, c0, sc0, Some(k0)).ok()?;
-    let cl1 = setup(model, c1, sc1, Some(k1)).ok()?;
-    let (mut s0, mut s1) = (
-        initial_state(&cl0, sc0).ok()?,
-        initial_state(&cl1, sc1).ok()?,
-    );
-    cl0.filter_init(&mut s0).ok()?;
-    cl1.filter_init(&mut s1).ok()?;
-    let lanes = closed::Closed2::new([&cl0, &cl1], kl)?;
-    let mut samples = [Samples::new(&cl0, sc0), Samples::new(&cl1, sc1)];
-    let mut last_det = [None, None];
-    let cls = [&cl0, &cl1];
-    // rk4_pair calls this right after the right-hand side at (t, both lanes' states), so the controller's signals are the lanes' last ones.
-    let mut on_sample = |k: usize, t: f64, s: &[f64]| {
-        let mut fill = |b: &mut closed::Buf| {
-            lanes.signals(k, s, b);
-            Ok(())
-        };
-        samples[k].record_with(cls[k], t, s, &mut fill).is_ok()
-            && det_sign_check(cls[k], &mut last_det[k], t, s).is_ok()
-    };
-    let mut span = Span::new(0.0, c0.t_end, c0.output_dt);
-    span.max_abs = 1e12;
-    let mut rhs = |t: f64, s: &[F2], ds: &mut [F2]| lanes.rhs(t, s, ds).is_ok();
-    if !rk4_pair(&mut rhs, [&s0, &s1], &span, c0.dt, &mut on_sample) {
-        return None;
-    }
-    let [a, b] = samples;
-    Some([
-        a.finish(&cl0, sc0, None, None),
-        b.finish(&cl1, sc1, None, None),
-    ])
-}
+/// A backstop against overflow between samples (the integrator's [`Span::max_abs`]); the physical bounds are checked per sample.
+const OVERFLOW_BOUND: f64 = 1e12;
 
 /// Where and how a run ended early: the integrator's time, and whether an event came from outside the right-hand side (overflow).
 type Ended = Option<(f64, Option<String>)>;
@@ -498,8 +427,7 @@ fn run_loop(
         det_sign_check(cl, &mut last_det, t, s).map_err(keep)
     };
     let mut span = Span::new(0.0, cfg.t_end, cfg.output_dt);
-    // A backstop against overflow between samples; the physical bounds are checked per sample.
-    span.max_abs = 1e12;
+    span.max_abs = OVERFLOW_BOUND;
     let traj = match cfg.integrator {
         Integrator::Rk4 => rk4(&mut rhs, s0, &span, cfg.dt, Some(&mut on_sample)),
         Integrator::Dp45 { rtol } => {
