@@ -3,6 +3,10 @@
 //! where each item, its dispatch arm and its table entry are produced from the same plan entry.
 //!
 //! [`Options`] select the float type, standalone output (everything the laws need inside the file, no feedlin crate) and `no_std` (libm).
+//!
+//! A model with the two-stage kernels also gets `pub mod lanes` (`lane_module`): the functions its kernels call, emitted again with
+//! every value a `feedlin_model::F2` (two runs' values in one register, each lane the f64 function's bits), for campaigns that step
+//! two runs at once.
 
 use crate::derive::Derivation;
 use crate::expr::{Func, SymId};

@@ -3,6 +3,9 @@
 //!
 //! Every model with an actuator subsystem, a reference map and an unrolled plant solve gets it, so a simulation of Case 1 or 3 on any such model
 //! (a downstream crate's too) runs without the function table; before, the runtime held hand-written glue for four bundled models.
+//!
+//! [`lane_items`] adds `lanes::Kernels2`, the same kernels for two runs at once (`feedlin_model::TwoStageKernels2`), and
+//! [`lane_model_method`] the `Model` method that lends it.
 
 use proc_macro2::{Ident, TokenStream};
 use quote::quote;

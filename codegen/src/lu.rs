@@ -14,6 +14,9 @@
 //! right-hand-side operations of the fused solve, so both give the same bits. Third round, tri-rotor step: 318-320 ns against 352-358 ns with two fused
 //! solves (a standalone harness, three runs; the second round's version of this split, 433 against 423 ns, kept the factors in larger arrays built
 //! up in memory, and its `solve` was slower than the fused one's right-hand-side work).
+//!
+//! [`Flavour::Lanes`] emits the same solves on two lanes (`feedlin_model::F2`): each pivot test becomes a compare mask and a select, so
+//! each lane makes the f64 solve's decisions and gets its bits, and a refusal in either lane refuses the pair.
 
 use proc_macro2::{Ident, TokenStream};
 use quote::{format_ident, quote};
