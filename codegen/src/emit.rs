@@ -728,34 +728,33 @@ fn lane_module(
             "the plant's beta, on two lanes",
         ));
     }
+    // The actuator law's solve under the f64 module's name (`spec.act_solve`): pattern-specialised, or dense (`lanes_ready`: unrolled).
     let act_pat = beta_pattern(d, System::Actuator);
-    let na = act_pat.len();
-    let act_lanes = if crate::lu::has_zeros(&act_pat) && crate::lu::worth_unrolling(&act_pat) {
-        items.push(crate::lu::solve_tokens(
-            &act_pat,
-            &pattern_solve_name(System::Actuator),
-            "the actuators' beta, on two lanes",
-            &cx.iface,
-            &ft,
-            crate::lu::Flavour::Lanes,
-        ));
-        true
-    } else if na <= crate::lu::MAX_UNROLLED {
-        items.push(crate::lu::solve_tokens(
-            &crate::lu::dense(na),
-            &crate::lu::solve_name(na),
-            "",
-            &cx.iface,
-            &ft,
-            crate::lu::Flavour::Lanes,
-        ));
-        true
-    } else {
-        false
-    };
+    let (pat, name, what) =
+        if crate::lu::has_zeros(&act_pat) && crate::lu::worth_unrolling(&act_pat) {
+            (
+                act_pat.clone(),
+                pattern_solve_name(System::Actuator),
+                "the actuators' beta, on two lanes",
+            )
+        } else {
+            (
+                crate::lu::dense(act_pat.len()),
+                crate::lu::solve_name(act_pat.len()),
+                "",
+            )
+        };
+    items.push(crate::lu::solve_tokens(
+        &pat,
+        &name,
+        what,
+        &cx.iface,
+        &ft,
+        crate::lu::Flavour::Lanes,
+    ));
     let m = cx.m;
     let pfields: Vec<Ident> = m.params.iter().map(|&k| ident(m.sym_name(k))).collect();
-    let kernels = crate::emit_kernels::lane_items(spec, act_lanes);
+    let kernels = crate::emit_kernels::lane_items(spec);
     quote! {
         /// The two-stage kernels for two runs at once (`Kernels2`, `feedlin_model::TwoStageKernels2`): the functions they call on
         /// `F2` values whose lane k belongs to run k, each lane computing exactly the f64 function's bits (the same operations in the
@@ -1600,18 +1599,20 @@ fn model_impl(
     plan: &Plan,
     doc: &str,
     spec_hash: &str,
-    kernels: bool,
+    (kernels, lanes): (bool, bool),
 ) -> TokenStream {
     let m = cx.m;
-    let kernels_method = if kernels {
-        let (one, two) = (
-            crate::emit_kernels::model_method(),
-            crate::emit_kernels::lane_model_method(),
-        );
-        quote!(#one #two)
+    let one = if kernels {
+        crate::emit_kernels::model_method()
     } else {
         quote!()
     };
+    let two = if lanes {
+        crate::emit_kernels::lane_model_method()
+    } else {
+        quote!()
+    };
+    let kernels_method = quote!(#one #two);
     let (mut arms, mut infos) = (vec![], vec![]);
     for item in &plan.items {
         if let Some((arm, info)) = table_entry(cx, d, item, infos.len()) {
@@ -1841,8 +1842,17 @@ pub fn emit(
     } else {
         kernel_spec(&cx, d, plan)
     };
+    // Two-lane kernels where every solve they call unrolls (the actuator law's too: beyond MAX_UNROLLED inputs it is the interface's
+    // generic solve, which has no lane version); without them a campaign runs one run at a time.
+    let lanes = kernels.as_ref().filter(|_| {
+        let pat = beta_pattern(d, System::Actuator);
+        (crate::lu::has_zeros(&pat) && crate::lu::worth_unrolling(&pat))
+            || pat.len() <= crate::lu::MAX_UNROLLED
+    });
     if let Some(k) = &kernels {
         items.push(crate::emit_kernels::items(k));
+    }
+    if let Some(k) = lanes {
         items.push(lane_module(&cx, d, plan, lowered, k));
     }
     items.push(zero_dynamics_items(&cx, d));
@@ -1859,7 +1869,7 @@ pub fn emit(
             plan,
             &module_doc,
             spec_hash,
-            kernels.is_some(),
+            (kernels.is_some(), lanes.is_some()),
         ));
     }
     Emitted {

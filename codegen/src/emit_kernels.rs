@@ -349,18 +349,9 @@ fn lane_guard(f: &Option<Ident>, arg: TokenStream, n: TokenStream) -> TokenStrea
 
 /// `Kernels2` and its `feedlin_model::TwoStageKernels2` impl, items of the lane module (codegen/src/emit.rs `lane_module`): the f64
 /// kernels' steps on two lanes, with the module's lane solves (the same pivot decisions per lane, as selects) and lane by lane the f64
-/// guards, so that lane k's results are the f64 kernels' for run k bit for bit. `act_lanes`: the actuator solve has a lane version
-/// (otherwise it runs lane by lane).
-pub fn lane_items(spec: &KernelSpec, act_lanes: bool) -> TokenStream {
-    // Lane by lane, the f64 module's solve: its own (`super::`) or the interface's.
-    let act_f64 = {
-        let t = &spec.act_solve;
-        if t.to_string().starts_with("::") {
-            t.clone()
-        } else {
-            quote!(super::#t)
-        }
-    };
+/// guards, so that lane k's results are the f64 kernels' for run k bit for bit. The lane module has the actuator law's solve on lanes
+/// under the f64 one's name.
+pub fn lane_items(spec: &KernelSpec) -> TokenStream {
     let law_guard = lane_guard(&spec.plant_guard, quote!(x), quote!(NX));
     let act_guard = lane_guard(&spec.act_guard, quote!(xa), quote!(NA));
     let xa_arg = if spec.act_guard.is_some() {
@@ -369,23 +360,12 @@ pub fn lane_items(spec: &KernelSpec, act_lanes: bool) -> TokenStream {
         quote!(_xa)
     };
     let act_solve = &spec.act_solve;
-    let act_solve_body = if act_lanes {
-        quote! {
-            let s = #act_solve(&self.act_beta, &lane_array::<NUA>(rhs))?;
-            rhs[..NUA].copy_from_slice(&s);
-        }
-    } else {
-        quote! {
-            let m = |k: usize| nalgebra::SMatrix::<f64, NUA, NUA>::from_fn(|i, j| self.act_beta[i][j].lane(k));
-            let s0 = #act_f64(&m(0), &lane_vector::<NUA>(rhs, 0))?;
-            let s1 = #act_f64(&m(1), &lane_vector::<NUA>(rhs, 1))?;
-            for i in 0..NUA {
-                rhs[i] = F2::new(s0[i], s1[i]);
-            }
-        }
+    let act_solve_body = quote! {
+        let s = #act_solve(&self.act_beta, &lane_array::<NUA>(rhs))?;
+        rhs[..NUA].copy_from_slice(&s);
     };
     let guards = spec.plant_guard.is_some() || spec.act_guard.is_some();
-    let lane_vector = if guards || !act_lanes {
+    let lane_vector = if guards {
         quote! {
             /// The entries of lane `k` of a lane slice as a fixed-size vector.
             #[inline(always)]
