@@ -232,7 +232,7 @@ fn unknown_initial_or_target_names_are_usage_errors_listing_the_valid_names() {
 }
 
 #[test]
-fn a_target_that_is_no_equilibrium_is_run_with_a_warning_and_reference_reachable_false() {
+fn a_target_with_no_equilibrium_found_is_run_with_a_warning_and_reference_reachable_null() {
     let (s, rec, err, dir) = simulate(
         "unreachable",
         &[
@@ -245,13 +245,15 @@ fn a_target_that_is_no_equilibrium_is_run_with_a_warning_and_reference_reachable
             "angle=0.2",
         ],
     );
-    assert_eq!(s["reference_reachable"], false, "{s}");
-    assert_eq!(rec["config"]["reference_reachable"], false);
+    // Not found is not proven absent: null, and the warning says what was tried.
+    assert!(s["reference_reachable"].is_null(), "{s}");
+    assert!(rec["config"]["reference_reachable"].is_null());
     assert!(rec["config"]["equilibrium"].is_null());
     assert!(
-        err.contains("warning") && err.contains("not an equilibrium"),
+        err.contains("warning") && err.contains("no equilibrium") && err.contains("none found from"),
         "{err}"
     );
+    assert!(!err.contains("does not exist") && !err.contains("no state and input give"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
     // Without --target the default step is chosen so that it is reachable, and the run says how.
     let (s, rec, err, dir) = simulate(
@@ -260,7 +262,7 @@ fn a_target_that_is_no_equilibrium_is_run_with_a_warning_and_reference_reachable
     );
     assert_eq!(s["reference_reachable"], true, "{s}");
     assert!(
-        err.contains("not an equilibrium") && err.contains("instead"),
+        err.contains("no equilibrium") && err.contains("instead"),
         "{err}"
     );
     // The held reference keeps every state near the start: the cart does not run off.

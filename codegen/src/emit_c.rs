@@ -562,7 +562,11 @@ static {ft} {pre}lu_{n}(const {ft} *a, {ft} m[{n}][{n}], int perm[{n}], {ft} sca
             for (j = k + 1; j < {n}; j++) m[i][j] -= l * m[k][j];
         }}
     }}
-    return pmax > {zero} ? pmin / pmax : {zero};
+    /* A NaN ratio (a row whose largest entry is subnormal: its reciprocal overflows) is a singular matrix. */
+    {{
+        {ft} r = pmax > {zero} ? pmin / pmax : {zero};
+        return r == r ? r : {zero};
+    }}
 }}
 
 static {ft} {pre}margin_{n}(const {ft} *a) {{

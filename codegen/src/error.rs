@@ -203,6 +203,8 @@ pub enum Problem {
     },
     /// A mass matrix that is not positive definite at a probed configuration.
     MassMatrixNotPositive { at: String },
+    /// The mass matrix is not finite at any probed configuration (its expressions leave their domain there).
+    MassMatrixNotFinite { probes: usize },
     /// Two `[uncertainty]` entries for one name.
     DuplicateUncertainty { name: String },
     /// A limit for a name that is not an actuator input or state.
@@ -310,6 +312,7 @@ impl Problem {
             MassMatrixNotSymmetric { .. } => "mass_matrix_not_symmetric",
             DependsOnVelocity { .. } => "depends_on_velocity",
             MassMatrixNotPositive { .. } => "mass_matrix_not_positive",
+            MassMatrixNotFinite { .. } => "mass_matrix_not_finite",
             LimitForUnknown { .. } => "limit_for_unknown",
             LimitNotFinite { .. } => "limit_not_finite",
             LimitInverted { .. } => "limit_inverted",
@@ -385,6 +388,7 @@ impl fmt::Display for Problem {
             MassMatrixNotSymmetric { i, j } => write!(f, "the mass matrix is not symmetric: mass_matrix[{i}][{j}] differs from mass_matrix[{j}][{i}]"),
             DependsOnVelocity { what, velocity } => write!(f, "the {what} depends on the velocity `{velocity}`; it may depend on coordinates and parameters only"),
             MassMatrixNotPositive { at } => write!(f, "the mass matrix is not positive definite at {at}"),
+            MassMatrixNotFinite { probes } => write!(f, "the mass matrix is not finite at any of the {probes} probed configurations"),
             LimitForUnknown { name } => write!(f, "limit for unknown actuator input or state `{name}`"),
             LimitNotFinite { name, min, max } => write!(f, "limit `{name}` must be finite, not [{min}, {max}]"),
             LimitInverted { name, min, max } => write!(f, "limit `{name}` has min {min} above max {max}"),

@@ -26,15 +26,17 @@ pub struct InverseMass {
 }
 
 impl InverseMass {
-    /// The symbol of entry (a, b) of W (either order).
-    pub fn symbol(&self, a: usize, b: usize) -> SymId {
+    /// The symbol of entry (a, b) of W (either order); None where the entry is structurally zero (a and b in different diagonal blocks
+    /// of M: the inverse of a block-diagonal matrix is block-diagonal, so such an entry is 0 exactly, not a symbol to be probed).
+    pub fn symbol(&self, a: usize, b: usize) -> Option<SymId> {
         let (a, b) = (a.min(b), a.max(b));
-        let k = self
-            .pairs
-            .iter()
-            .position(|&p| p == (a, b))
-            .expect("every entry has a symbol");
-        self.symbols[k]
+        let k = self.pairs.iter().position(|&p| p == (a, b))?;
+        Some(self.symbols[k])
+    }
+
+    /// Entry (a, b) of W as an expression: its symbol, or 0 where it is structurally zero.
+    pub fn entry_expr(&self, a: usize, b: usize) -> Expr {
+        self.symbol(a, b).map_or_else(|| Expr::int(0), Expr::Sym)
     }
 
     /// True for the symbol of det M.
@@ -59,14 +61,17 @@ impl InverseMass {
                 let mut terms = vec![];
                 for (c, row) in dm.iter().enumerate() {
                     for (d, e) in row.iter().enumerate() {
+                        let (Some(wac), Some(wdb)) = (self.symbol(a, c), self.symbol(d, b)) else {
+                            continue;
+                        };
                         if e.is_zero_literal() {
                             continue;
                         }
                         terms.push(Expr::Mul(vec![
                             Expr::int(-1),
-                            Expr::Sym(self.symbol(a, c)),
+                            Expr::Sym(wac),
                             e.clone(),
-                            Expr::Sym(self.symbol(d, b)),
+                            Expr::Sym(wdb),
                         ]));
                     }
                 }
@@ -84,10 +89,10 @@ impl InverseMass {
         let mut terms = vec![];
         for (c, row) in dm.iter().enumerate() {
             for (d, e) in row.iter().enumerate() {
-                if !e.is_zero_literal() {
+                if let (false, Some(wdc)) = (e.is_zero_literal(), self.symbol(d, c)) {
                     terms.push(Expr::Mul(vec![
                         Expr::Sym(self.det),
-                        Expr::Sym(self.symbol(d, c)),
+                        Expr::Sym(wdc),
                         e.clone(),
                     ]));
                 }

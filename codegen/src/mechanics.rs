@@ -131,7 +131,7 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Model, Failure> {
                     .iter()
                     .enumerate()
                     .filter(|(_, r)| !r.is_zero_literal())
-                    .map(|(j, r)| Expr::Mul(vec![Expr::Sym(inv.symbol(i, j)), r.clone()]))
+                    .filter_map(|(j, r)| Some(Expr::Mul(vec![Expr::Sym(inv.symbol(i, j)?), r.clone()])))
                     .collect();
                 if terms.is_empty() {
                     Expr::int(0)
@@ -264,8 +264,12 @@ fn implicit_inverse(
         });
         k
     };
+    let block = diagonal_blocks(mass);
     for a in 0..n {
         for b in a..n {
+            if block[a] != block[b] {
+                continue;
+            }
             symbols.push(add(
                 m,
                 format!("Minv_{}_{}", a + 1, b + 1),
@@ -286,6 +290,29 @@ fn implicit_inverse(
         coordinates: q.to_vec(),
         det,
     }
+}
+
+/// The diagonal block of each coordinate: the connected components of M's structural nonzeros (coordinates a and b are coupled when
+/// M_ab is not the literal 0). W = M^-1 has the same blocks, so its entries between two blocks are exactly zero.
+fn diagonal_blocks(mass: &[Vec<Expr>]) -> Vec<usize> {
+    let n = mass.len();
+    let mut block: Vec<usize> = (0..n).collect();
+    fn root(block: &mut [usize], mut i: usize) -> usize {
+        while block[i] != i {
+            block[i] = block[block[i]];
+            i = block[i];
+        }
+        i
+    }
+    for a in 0..n {
+        for b in a + 1..n {
+            if !(mass[a][b].is_zero_literal() && mass[b][a].is_zero_literal()) {
+                let (ra, rb) = (root(&mut block, a), root(&mut block, b));
+                block[ra.max(rb)] = ra.min(rb);
+            }
+        }
+    }
+    (0..n).map(|i| root(&mut block, i)).collect()
 }
 
 /// M from `mass_matrix` (checked symmetric and free of velocities) or as d2T/dq'2 of `kinetic` (checked to be a quadratic form).
@@ -391,6 +418,12 @@ fn positive_definite(
     points: &[Vec<f64>],
 ) -> Result<(), Failure> {
     let n = mass.len();
+    let finite = |p: &Vec<f64>| mass.iter().flatten().all(|e| e.eval(p).is_finite());
+    if !points.iter().any(finite) {
+        let mut f = fail(offset, Problem::MassMatrixNotFinite { probes: points.len() });
+        f.notes.push("the mechanics front end probes every coordinate and velocity uniformly in [-3, 3] with every parameter at its default; an expression such as sqrt(q - 5) is undefined at all of those points".to_string());
+        return Err(f);
+    }
     for p in points {
         let mm = nalgebra::DMatrix::from_fn(n, n, |i, j| mass[i][j].eval(p));
         if mm.iter().all(|v| v.is_finite()) && mm.clone().cholesky().is_none() {

@@ -3,7 +3,7 @@
 use crate::derive::{Derivation, Fl};
 use crate::model::Model;
 use crate::optimize::OpCount;
-use crate::plan::{det_text, singular_set, undefined_where};
+use crate::plan::{det_text, det_text_full, singular_set, singular_set_full, undefined_where, undefined_where_full};
 use crate::zero_dynamics::ZeroDynamics;
 use serde_json::{json, Value};
 
@@ -16,6 +16,10 @@ pub struct SystemReport {
     /// Where det beta is undefined (a denominator factor vanishes); empty when nowhere.
     pub undefined_where: String,
     pub factors: Vec<(String, i64, bool)>,
+    /// The three texts above with every factor whole: JSON is never shortened (the text report may be).
+    pub det_factored_full: String,
+    pub singular_set_full: String,
+    pub undefined_where_full: String,
     /// The zero dynamics at the reference (plant and full system; the actuator subsystem has none analysed).
     pub zero_dynamics: Option<ZeroDynamics>,
 }
@@ -153,13 +157,16 @@ fn system(fl: &Fl, m: &Model, zd: Option<&ZeroDynamics>) -> SystemReport {
         zero_dynamics_dim: fl.zero_dynamics_dim(),
         det_factored: det_text(&fl.det, &m.syms),
         singular_set: singular_set(&fl.det, &m.syms),
+        det_factored_full: det_text_full(&fl.det, &m.syms),
+        singular_set_full: singular_set_full(&fl.det, &m.syms),
+        undefined_where_full: undefined_where_full(&fl.det, &m.syms),
         factors: fl
             .det
             .factors
             .iter()
             .map(|f| {
                 (
-                    crate::pretty::pretty(&f.expr, &m.syms, 200),
+                    crate::pretty::full(&f.expr, &m.syms),
                     f.exponent,
                     f.depends_on_state,
                 )
@@ -205,6 +212,13 @@ impl Report {
             ));
             if let Some(z) = &r.zero_dynamics {
                 s.push_str(&format!("  zero dynamics: {}\n", z.verdict()));
+                if z.dimension > 0 && !z.equilibria.is_empty() {
+                    s.push_str(&format!(
+                        "  equilibria found for the reference ({} starts; * = the verdict's):\n{}",
+                        z.starts,
+                        z.equilibria_text()
+                    ));
+                }
             }
             s.push_str(&format!(
                 "  det beta = {}\n  singular set: {}\n",
@@ -250,11 +264,12 @@ impl Report {
             json!({
                 "relative_degrees": r.relative_degrees,
                 "zero_dynamics_dim": r.zero_dynamics_dim,
-                "det_beta_factored": r.det_factored,
-                "singular_set": r.singular_set,
-                "undefined_where": r.undefined_where,
+                "det_beta_factored": r.det_factored_full,
+                "singular_set": r.singular_set_full,
+                "undefined_where": r.undefined_where_full,
                 "factors": r.factors.iter().map(|(e, p, s)| json!({"factor": e, "exponent": p, "depends_on_state": s})).collect::<Vec<_>>(),
                 "zero_dynamics": r.zero_dynamics.as_ref().map(ZeroDynamics::json),
+                "equilibria": r.zero_dynamics.as_ref().map(ZeroDynamics::equilibria_json),
             })
         };
         let mut v = json!({
@@ -298,7 +313,7 @@ fn extension_text(x: &crate::extend::Extension) -> String {
     }
     let comp: Vec<&str> = x.compensator.iter().map(|(_, n)| n.as_str()).collect();
     s.push_str(&format!(
-        "  compensator states: {} (x_e = (x, zeta), {} + {} = {} states)\n  new inputs w: {}\n  {}\n  the systems below are the extended system's\n",
+        "  compensator states: {} (x_e = (x, zeta), {} + {} = {} states)\n  new inputs (the extended system's): {}\n  {}\n  the systems below are the extended system's\n",
         comp.join(", "),
         x.plant_nx,
         comp.len(),

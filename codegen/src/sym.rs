@@ -88,6 +88,30 @@ fn quiet_banner() {
     }
 }
 
+/// Takes std's advisory lock on the file (flock on Unix, LockFileEx on Windows), blocking until the other process releases it; a
+/// wait of more than a second is said on stderr once, so a build that seems to hang says what it waits for.
+fn wait_for_lock(f: &std::fs::File, path: &std::path::Path) -> Result<(), String> {
+    let start = std::time::Instant::now();
+    loop {
+        match f.try_lock() {
+            Ok(()) => return Ok(()),
+            Err(std::fs::TryLockError::WouldBlock) if start.elapsed().as_secs_f64() < 1.0 => {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+            Err(std::fs::TryLockError::WouldBlock) => break,
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(format!("cannot lock {}: {e}", path.display()))
+            }
+        }
+    }
+    eprintln!(
+        "waiting for another feedlin-codegen process to release {}",
+        path.display()
+    );
+    f.lock()
+        .map_err(|e| format!("cannot lock {}: {e}", path.display()))
+}
+
 impl Cas {
     /// Waits until this process may use symbolica, then returns the token.
     /// Threads of one process must use symbolica one after another (the test harness with one test thread does), never at the same time.
@@ -103,9 +127,7 @@ impl Cas {
                 .write(true)
                 .open(&path)
                 .map_err(|e| format!("cannot open lock file {}: {e}", path.display()))?;
-            // std's advisory lock (flock on Unix, LockFileEx on Windows): blocks until the other process exits.
-            f.lock()
-                .map_err(|e| format!("cannot lock {}: {e}", path.display()))?;
+            wait_for_lock(&f, &path)?;
             *guard = Some(f);
             quiet_banner();
         }

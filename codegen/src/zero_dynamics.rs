@@ -36,6 +36,73 @@ pub struct ZeroDynamics {
     pub minimum_phase: Option<bool>,
     /// Why the verdict is undecided or what it rests on, for people.
     pub note: String,
+    /// Every equilibrium the search found for the reference, each with its own verdict (the one above is among them).
+    pub equilibria: Vec<EquilibriumVerdict>,
+    /// Why the verdict is for [`ZeroDynamics::equilibrium`]: the scenario's trim, the nearest to the initial state, the only one.
+    pub chosen_because: String,
+    /// How many starts the equilibrium search ran from, and the smallest residual |f + G u|, |h - y_ref| it reached.
+    pub starts: usize,
+    pub best_residual: f64,
+}
+
+/// One equilibrium found for the reference, with the zero dynamics' linearisation there.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct EquilibriumVerdict {
+    /// The state (name, value).
+    pub state: Vec<(String, f64)>,
+    /// The input that holds it, in input order.
+    pub input: Vec<f64>,
+    /// The complementary coordinates eta chosen there.
+    pub coordinates: Vec<String>,
+    /// Eigenvalues (re, im) of the zero dynamics' linearisation there, sorted by real part.
+    pub eigenvalues: Vec<(f64, f64)>,
+    pub minimum_phase: Option<bool>,
+    pub note: String,
+}
+
+impl EquilibriumVerdict {
+    /// One entry of `"equilibria"` in `report --json` (DESIGN.md section 4d).
+    pub fn json(&self) -> Value {
+        json!({
+            "state": self.state.iter().map(|(n, v)| (n.clone(), json!(v))).collect::<serde_json::Map<_, _>>(),
+            "input": self.input,
+            "coordinates": self.coordinates,
+            "eigenvalues": self.eigenvalues.iter().map(|&(re, im)| json!([re, im])).collect::<Vec<_>>(),
+            "minimum_phase": self.minimum_phase,
+            "note": self.note,
+        })
+    }
+
+    /// The state as `name = value` pairs.
+    fn state_text(&self) -> String {
+        self.state
+            .iter()
+            .map(|(n, v)| format!("{n} = {v:.6}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+/// A verdict as a word.
+fn verdict_word(mp: Option<bool>) -> &'static str {
+    match mp {
+        Some(true) => "minimum phase",
+        Some(false) => "NOT minimum phase",
+        None => "undecided",
+    }
+}
+
+fn eigen_text(eig: &[(f64, f64)]) -> String {
+    eig.iter()
+        .map(|&(re, im)| {
+            if im == 0.0 {
+                format!("{re:.4}")
+            } else {
+                format!("{re:.4}{:+.4}i", im)
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 impl ZeroDynamics {
@@ -49,7 +116,40 @@ impl ZeroDynamics {
             "eigenvalues": self.eigenvalues.iter().map(|&(re, im)| json!([re, im])).collect::<Vec<_>>(),
             "minimum_phase": self.minimum_phase,
             "note": self.note,
+            "chosen_because": self.chosen_because,
+            "search": {"starts": self.starts, "smallest_residual": if self.best_residual.is_finite() { json!(self.best_residual) } else { Value::Null }},
         })
+    }
+
+    /// The `equilibria` list of `report --json` (DESIGN.md section 4d).
+    pub fn equilibria_json(&self) -> Value {
+        Value::Array(self.equilibria.iter().map(EquilibriumVerdict::json).collect())
+    }
+
+    /// One line per equilibrium found, marking the one the verdict is for; empty for dimension 0.
+    pub fn equilibria_text(&self) -> String {
+        if self.dimension == 0 {
+            return String::new();
+        }
+        let mut s = String::new();
+        for e in &self.equilibria {
+            let chosen = self.equilibrium.as_ref().is_some_and(|c| same_state(c, &e.state));
+            s.push_str(&format!(
+                "    {} {}: {}; eigenvalues [{}]\n",
+                if chosen { "*" } else { "-" },
+                e.state_text(),
+                verdict_word(e.minimum_phase),
+                eigen_text(&e.eigenvalues)
+            ));
+        }
+        s
+    }
+
+    /// True where the equilibria found do not all get the same verdict.
+    pub fn verdicts_differ(&self) -> bool {
+        self.equilibria
+            .windows(2)
+            .any(|w| w[0].minimum_phase != w[1].minimum_phase)
     }
 
     /// One line for people: the verdict and what it rests on.
@@ -63,29 +163,23 @@ impl ZeroDynamics {
         if self.dimension == 0 {
             return v.to_string();
         }
-        let eig: Vec<String> = self
-            .eigenvalues
-            .iter()
-            .map(|&(re, im)| {
-                if im == 0.0 {
-                    format!("{re:.4}")
-                } else {
-                    format!("{re:.4}{:+.4}i", im)
-                }
-            })
-            .collect();
         let eq = match &self.equilibrium {
             Some(e) => e
                 .iter()
                 .map(|(n, v)| format!("{n} = {v:.6}"))
                 .collect::<Vec<_>>()
                 .join(", "),
-            None => "none found".into(),
+            None => format!("none found from {} starts", self.starts),
+        };
+        let why = if self.chosen_because.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", self.chosen_because)
         };
         format!(
-            "{v}; eta = ({}); equilibrium {eq}; eigenvalues [{}]; {}",
+            "{v}; eta = ({}); equilibrium {eq}{why}; eigenvalues [{}]; {}",
             self.coordinates.join(", "),
-            eig.join(", "),
+            eigen_text(&self.eigenvalues),
             self.note
         )
     }
@@ -205,16 +299,29 @@ impl Point<'_> {
     }
 }
 
-/// Analyses the zero dynamics of one system at the reference `y_ref`, starting the equilibrium search at `start` (states of `sys.vars`).
+/// Where the equilibrium search starts, and which equilibrium the verdict is for.
+pub struct Starts<'a> {
+    /// The scenario's initial state (states of `sys.vars`).
+    pub initial: &'a [f64],
+    /// The scenario's trim (the initial state with `[scenario.trim]`'s values), when the spec gives one.
+    pub trim: Option<&'a [f64]>,
+}
+
+/// Probe starts besides the scenario's: states within +-[0.3, 1.5] of the scenario's start (both signs, so that both sides of a
+/// singular-set factor through the origin are tried), from a fixed seed so the report is deterministic.
+const PROBE_STARTS: usize = 12;
+
+/// Analyses the zero dynamics of one system at the reference `y_ref`: every equilibrium found from the scenario's trim, its initial state
+/// and probe starts, each with its verdict; the verdict of the one the scenario declares (the trim's, else the nearest to the initial
+/// state in scaled distance) is the system's.
 pub fn analyse(
     sys: &System,
     names: &[String],
     out_names: &[String],
     params: &[f64],
     y_ref: &[f64],
-    start: &[f64],
+    starts: &Starts,
 ) -> ZeroDynamics {
-    let n = sys.vars.len();
     let k = sys.dim;
     let reference: Vec<(String, f64)> = out_names
         .iter()
@@ -224,11 +331,9 @@ pub fn analyse(
     let mut zd = ZeroDynamics {
         dimension: k,
         reference,
-        equilibrium: None,
-        coordinates: vec![],
-        eigenvalues: vec![],
         minimum_phase: if k == 0 { Some(true) } else { None },
-        note: String::new(),
+        best_residual: f64::NAN,
+        ..Default::default()
     };
     if k == 0 {
         zd.note = "dimension 0: the normal form accounts for every state".into();
@@ -238,59 +343,190 @@ pub fn analyse(
         sys,
         vals: params.to_vec(),
     };
-    let Some(x) = equilibrium(&mut pt, y_ref, start) else {
-        zd.note = "no equilibrium with the outputs at the reference: holding y there needs the internal states to move (the reference is not reachable as a steady state)".into();
+    let search = search(&mut pt, y_ref, starts);
+    zd.starts = search.starts;
+    zd.best_residual = search.best_residual;
+    let verdicts: Vec<EquilibriumVerdict> = search
+        .found
+        .iter()
+        .map(|(x, u)| verdict_at(&mut pt, names, x, u))
+        .collect();
+    let Some((chosen, because)) = choose(&search.found, starts) else {
+        zd.note = format!(
+            "no equilibrium with the outputs at the reference found from {} starts (smallest residual {:.1e}): holding y there may need the internal states to move (not shown to be impossible)",
+            search.starts, search.best_residual
+        );
         return zd;
     };
+    let c = &verdicts[chosen];
+    zd.equilibrium = Some(c.state.clone());
+    zd.coordinates = c.coordinates.clone();
+    zd.eigenvalues = c.eigenvalues.clone();
+    zd.minimum_phase = c.minimum_phase;
+    zd.note = c.note.clone();
+    zd.chosen_because = because;
+    zd.equilibria = verdicts;
+    zd
+}
+
+/// What the equilibrium search found: the distinct equilibria (state, input), in the order found, and what it tried.
+struct Search {
+    found: Vec<(DVector<f64>, DVector<f64>)>,
+    starts: usize,
+    best_residual: f64,
+}
+
+/// Levenberg-Marquardt from the trim, the initial state and the probe starts, each with the input that best balances the drift there;
+/// the roots deduplicated (equal where they differ by less than 1e-6 of the state's size, or only along directions the equations
+/// leave free, such as a cart's position).
+fn search(pt: &mut Point, y_ref: &[f64], starts: &Starts) -> Search {
+    let n = pt.sys.vars.len();
+    let mut list: Vec<Vec<f64>> = vec![];
+    if let Some(t) = starts.trim {
+        list.push(t.to_vec());
+    }
+    list.push(starts.initial.to_vec());
+    let mut base = starts.trim.unwrap_or(starts.initial).to_vec();
+    // Outputs that are states are put at their reference: the search then starts on the output's side of a singular set.
+    for (e, &y) in pt.sys.outputs.iter().zip(y_ref) {
+        if let Expr::Sym(k) = e {
+            if let Some(i) = pt.sys.vars.iter().position(|v| v == k) {
+                base[i] = y;
+            }
+        }
+    }
+    list.push(base.clone());
+    let mut rng = feedlin_model::Rng(0x0E9A_11B1);
+    for _ in 0..PROBE_STARTS {
+        list.push(
+            (0..n)
+                .map(|i| base[i] + rng.signed(0.3, 1.5) * base[i].abs().max(1.0))
+                .collect(),
+        );
+    }
+    let mut out = Search {
+        found: vec![],
+        starts: list.len(),
+        best_residual: f64::INFINITY,
+    };
+    for x0 in &list {
+        let (root, residual) = equilibrium(pt, y_ref, x0);
+        out.best_residual = out.best_residual.min(residual);
+        let Some((x, u, jac)) = root else { continue };
+        let dup = out.found.iter().any(|(y, _)| same_root(&x, y, &jac));
+        if !dup {
+            out.found.push((x, u));
+        }
+    }
+    out
+}
+
+/// Two roots are one where they differ by less than 1e-6 of their size, or only along the null space of the equations' Jacobian at
+/// `x` (a family of equilibria, such as a cart at any position: the search keeps the start's value of such a coordinate).
+fn same_root(x: &DVector<f64>, y: &DVector<f64>, jac: &DMatrix<f64>) -> bool {
+    let n = x.len();
+    let d = x - y;
+    let size = 1.0 + x.amax().max(y.amax());
+    if d.amax() <= 1e-6 * size {
+        return true;
+    }
+    // The state block of the Jacobian's row space: a difference it does not see is a free direction.
+    let jx = jac.columns(0, n).into_owned();
+    let svd = jx.clone().svd(false, true);
+    let Some(vt) = svd.v_t else { return false };
+    let smax = svd.singular_values.max().max(1e-300);
+    let mut seen = 0.0f64;
+    for (r, &sv) in svd.singular_values.iter().enumerate() {
+        if sv > 1e-9 * smax {
+            seen = seen.max((vt.row(r) * &d)[0].abs());
+        }
+    }
+    seen <= 1e-6 * size
+}
+
+/// The equilibrium the verdict is for, and why: the trim (the found one nearest it) when the spec gives one, else the nearest to the
+/// initial state in scaled distance (each state's difference over 1 + |its initial value|), else the only one.
+fn choose(found: &[(DVector<f64>, DVector<f64>)], starts: &Starts) -> Option<(usize, String)> {
+    let nearest = |to: &[f64]| {
+        let dist = |x: &DVector<f64>| {
+            x.iter()
+                .zip(to)
+                .map(|(a, b)| ((a - b) / (1.0 + b.abs())).powi(2))
+                .sum::<f64>()
+        };
+        (0..found.len()).min_by(|&a, &b| dist(&found[a].0).total_cmp(&dist(&found[b].0)))
+    };
+    let i = nearest(starts.trim.unwrap_or(starts.initial))?;
+    let because = match (found.len(), starts.trim) {
+        (1, _) => "the only equilibrium found".to_string(),
+        (k, Some(_)) => format!("the nearest of the {k} equilibria found to the scenario's trim"),
+        (k, None) => format!("the nearest of the {k} equilibria found to the scenario's initial state"),
+    };
+    Some((i, because))
+}
+
+/// The zero dynamics' linearisation and verdict at one equilibrium.
+fn verdict_at(pt: &mut Point, names: &[String], x: &DVector<f64>, u: &DVector<f64>) -> EquilibriumVerdict {
+    let sys = pt.sys;
+    let (n, k) = (sys.vars.len(), sys.dim);
     // The search stops at about 1e-10 of the state's size: what is below that is rounding, shown as the zero it is.
     let floor = 1e-9 * x.amax().max(1.0);
-    let shown = x.iter().map(|&v| if v.abs() < floor { 0.0 } else { v });
-    zd.equilibrium = Some(names.iter().cloned().zip(shown).collect());
-    pt.set(&x);
+    let shown = |v: f64| if v.abs() < floor { 0.0 } else { v };
+    let ufloor = 1e-9 * u.amax().max(1.0);
+    let mut v = EquilibriumVerdict {
+        state: names.iter().cloned().zip(x.iter().map(|&v| shown(v))).collect(),
+        input: u.iter().map(|&v| if v.abs() < ufloor { 0.0 } else { v }).collect(),
+        ..Default::default()
+    };
+    pt.set(x);
     let (b, beta) = (pt.vector(&sys.b), pt.beta());
     let near_factor = sys.factors.iter().any(|(e, scale)| {
         let m = pt.value(e).abs() / scale;
         m.is_nan() || m <= SINGULAR_AT
     });
     let Some(beta_lu) = invertible(&beta).filter(|_| !near_factor) else {
-        zd.note = "the equilibrium lies in the singular set (beta is singular there): the relative degree, and so the zero dynamics, are not defined at it".into();
-        return zd;
+        v.note = "the equilibrium lies in the singular set (beta is singular there): the relative degree, and so the zero dynamics, are not defined at it".into();
+        return v;
     };
     let alpha = -beta_lu.solve(&b).unwrap_or_else(|| DVector::zeros(b.len()));
     let jt = pt.jacobian(&sys.t);
     let Some((chosen, jphi)) = complement(&jt, n) else {
-        zd.note = "dT/dx does not have full rank at the equilibrium: the normal-form coordinates are not a local diffeomorphism there".into();
-        return zd;
+        v.note = "dT/dx does not have full rank at the equilibrium: the normal-form coordinates are not a local diffeomorphism there".into();
+        return v;
     };
-    zd.coordinates = chosen.iter().map(|&j| names[j].clone()).collect();
+    v.coordinates = chosen.iter().map(|&j| names[j].clone()).collect();
     let Some(jphi_inv) = jphi.try_inverse() else {
-        zd.note =
-            "the completed normal-form coordinates are not invertible at the equilibrium".into();
-        return zd;
+        v.note = "the completed normal-form coordinates are not invertible at the equilibrium".into();
+        return v;
     };
     let tangent = jphi_inv.columns(n - k, k).into_owned();
-    let jcl = closed_loop_jacobian(&pt, &alpha, &beta_lu);
+    let jcl = closed_loop_jacobian(pt, &alpha, &beta_lu);
     let p = DMatrix::from_fn(k, n, |i, j| if chosen[i] == j { 1.0 } else { 0.0 });
     let a = &p * jcl * tangent;
     let Some(eig) = eigenvalues(&a) else {
-        zd.note = "the eigenvalue computation did not converge".into();
-        return zd;
+        v.note = "the eigenvalue computation did not converge".into();
+        return v;
     };
     let tol = 1e-6 * a.norm().max(1.0);
-    zd.minimum_phase = if eig.iter().any(|e| e.0 > tol) {
+    v.minimum_phase = if eig.iter().any(|e| e.0 > tol) {
         Some(false)
     } else if eig.iter().all(|e| e.0 < -tol) {
         Some(true)
     } else {
         None
     };
-    zd.note = match zd.minimum_phase {
+    v.note = match v.minimum_phase {
         Some(true) => "every eigenvalue has negative real part: locally exponentially stable".into(),
         Some(false) => "an eigenvalue has positive real part: an internal state runs away while the outputs track".into(),
         None => format!("eigenvalues on the imaginary axis (|re| <= {tol:.1e}): the linearisation does not decide; simulate and watch the internal states"),
     };
-    zd.eigenvalues = eig;
-    zd
+    v.eigenvalues = eig;
+    v
+}
+
+/// True when two named states are the same point (the chosen equilibrium among the list).
+fn same_state(a: &[(String, f64)], b: &[(String, f64)]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.0 == y.0 && x.1.to_bits() == y.1.to_bits())
 }
 
 /// A factor of det beta below this fraction of its typical size counts as zero at the equilibrium (found to rounding level where it is isolated,
@@ -307,13 +543,34 @@ fn invertible(a: &DMatrix<f64>) -> Option<nalgebra::LU<f64, nalgebra::Dyn, nalge
     (smax > 0.0 && smin > 1e-12 * smax).then(|| a.clone().lu())
 }
 
-/// Levenberg-Marquardt on R(x, u) = [F(x) + G(x) u; h(x) - y_ref], from `start` and u = 0; the state when |R| falls to rounding level.
-fn equilibrium(pt: &mut Point, y_ref: &[f64], start: &[f64]) -> Option<DVector<f64>> {
+/// A root of the equilibrium equations: state, input, and the equations' Jacobian there (for telling families apart).
+type Root = (DVector<f64>, DVector<f64>, DMatrix<f64>);
+
+/// Levenberg-Marquardt on R(x, u) = [F(x) + G(x) u; h(x) - y_ref], from `start` and the input that best balances the drift there
+/// (least squares on F + G u = 0; 0 where G is not finite); the root when |R| falls to rounding level, and the smallest max |R| reached.
+fn equilibrium(pt: &mut Point, y_ref: &[f64], start: &[f64]) -> (Option<Root>, f64) {
     let (n, m) = (pt.sys.vars.len(), pt.sys.cols.len());
     let mut z = DVector::zeros(n + m);
     for (i, &s) in start.iter().enumerate().take(n) {
         z[i] = s;
     }
+    pt.set(&z.rows(0, n).into_owned());
+    let (g, f0) = (pt.g(), pt.vector(&pt.sys.drift));
+    if g.iter().chain(f0.iter()).all(|v| v.is_finite()) {
+        if let Ok(u0) = g.clone().svd(true, true).solve(&(-f0), 1e-12) {
+            if u0.iter().all(|v| v.is_finite()) {
+                z.rows_mut(n, m).copy_from(&u0);
+            }
+        }
+    }
+    let mut best = f64::INFINITY;
+    let root = lm(pt, y_ref, &mut z, &mut best);
+    (root, best)
+}
+
+fn lm(pt: &mut Point, y_ref: &[f64], z: &mut DVector<f64>, best: &mut f64) -> Option<Root> {
+    let (n, m) = (pt.sys.vars.len(), pt.sys.cols.len());
+    let done = |z: &DVector<f64>, j: DMatrix<f64>| Some((z.rows(0, n).into_owned(), z.rows(n, m).into_owned(), j));
     let residual = |pt: &mut Point, z: &DVector<f64>| -> (DVector<f64>, DMatrix<f64>) {
         let u = z.rows(n, m).into_owned();
         pt.set(&z.rows(0, n).into_owned());
@@ -334,7 +591,7 @@ fn equilibrium(pt: &mut Point, y_ref: &[f64], start: &[f64]) -> Option<DVector<f
             .copy_from(&pt.jacobian(&sys.outputs));
         (r, j)
     };
-    let (mut r, mut j) = residual(pt, &z);
+    let (mut r, mut j) = residual(pt, z);
     let mut mu = 1e-3;
     for _ in 0..400 {
         let cost = r.norm_squared();
@@ -343,24 +600,25 @@ fn equilibrium(pt: &mut Point, y_ref: &[f64], start: &[f64]) -> Option<DVector<f
         if !cost.is_finite() {
             return None;
         }
+        *best = best.min(r.amax());
         if r.amax() <= tol {
-            return Some(z.rows(0, n).into_owned());
+            return done(z, j);
         }
         let jtj = j.transpose() * &j;
         let scale = jtj.diagonal().map(|d| d.max(1e-12));
         let step = (jtj + DMatrix::from_diagonal(&scale) * mu)
             .lu()
             .solve(&(-(j.transpose() * &r)))?;
-        let trial = &z + &step;
+        let trial = &*z + &step;
         let (rt, jt) = residual(pt, &trial);
         if rt.norm_squared().is_finite() && rt.norm_squared() < cost {
-            (z, r, j) = (trial, rt, jt);
+            (*z, r, j) = (trial, rt, jt);
             mu = (mu / 3.0).max(1e-12);
         } else {
             mu *= 4.0;
             if mu > 1e12 || step.amax() <= 1e-15 * (1.0 + z.amax()) {
                 let stalled_at_rounding = r.amax() <= 1e-9 * (1.0 + z.amax());
-                return stalled_at_rounding.then(|| z.rows(0, n).into_owned());
+                return if stalled_at_rounding { done(z, j) } else { None };
             }
         }
     }
@@ -450,10 +708,11 @@ pub fn of_model(m: &Model, d: &Derivation) -> (Analysis, Vec<crate::error::Diagn
     for &(i, v) in &sc.initial {
         x0[i] = v;
     }
-    let mut start = x0.clone();
+    let mut trim = x0.clone();
     for &(i, v) in &sc.trim {
-        start[i] = v;
+        trim[i] = v;
     }
+    let trim = (!sc.trim.is_empty()).then_some(trim);
     // Unnamed outputs keep their initial value, as in the simulation; without a scenario every output is held at 0.
     let mut at0 = vals.clone();
     for (&k, &v) in m.states.iter().zip(&x0) {
@@ -476,13 +735,24 @@ pub fn of_model(m: &Model, d: &Derivation) -> (Analysis, Vec<crate::error::Diagn
         &outs,
         &vals,
         &y_ref,
-        &start,
+        &Starts {
+            initial: &x0,
+            trim: trim.as_deref(),
+        },
     );
     let full = System::full(m, d).map(|sys| {
         let all: Vec<SymId> = m.states.iter().chain(&m.act_states).copied().collect();
-        let mut st = start.clone();
-        st.resize(all.len(), 0.0);
-        analyse(&sys, &names(&all), &outs, &vals, &y_ref, &st)
+        let widen = |v: &[f64]| {
+            let mut w = v.to_vec();
+            w.resize(all.len(), 0.0);
+            w
+        };
+        let (x0f, trimf) = (widen(&x0), trim.as_deref().map(widen));
+        let starts = Starts {
+            initial: &x0f,
+            trim: trimf.as_deref(),
+        };
+        analyse(&sys, &names(&all), &outs, &vals, &y_ref, &starts)
     });
     let at = m.outputs.first().map_or(0, |o| o.offset);
     let mut warnings = vec![];
@@ -507,6 +777,10 @@ pub fn of_model(m: &Model, d: &Derivation) -> (Analysis, Vec<crate::error::Diagn
                 )
                 .as_warning();
             diag.notes.push(format!("zero dynamics: {}", zd.verdict()));
+            if zd.verdicts_differ() {
+                diag.notes.push("the verdicts differ between the equilibria found for this reference (the verdict is for the one marked *):".into());
+                diag.notes.extend(zd.equilibria_text().lines().map(|l| l.trim().to_string()));
+            }
             diag.notes.push("the exact law makes the outputs track while an internal state runs away: choose other outputs, or expect the simulation to report internal_stable = false".into());
             warnings.push(diag);
         }

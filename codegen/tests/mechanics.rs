@@ -327,3 +327,67 @@ fn unseen_mechanics_specs_build_and_report_their_mass_matrix_and_degrees() {
         );
     }
 }
+
+/// `n` uncoupled pendula (a block-diagonal mass matrix: every off-diagonal entry structurally zero), one torque each.
+fn decoupled_pendula(n: usize, inverse: &str) -> String {
+    let mut s = String::from("[parameters]\ng = 9.81\n");
+    for i in 1..=n {
+        s.push_str(&format!("m{i} = {}.0\nl{i} = 0.{i}\n", i));
+    }
+    s.push_str("\n[coordinates]\n");
+    for i in 1..=n {
+        s.push_str(&format!("q{i} = \"angle {i} [rad]\"\n"));
+    }
+    s.push_str("\n[inputs]\n");
+    for i in 1..=n {
+        s.push_str(&format!("t{i} = \"torque {i} [N m]\"\n"));
+    }
+    let kinetic: Vec<String> = (1..=n).map(|i| format!("m{i}*l{i}^2*q{i}_dot^2/2")).collect();
+    let potential: Vec<String> = (1..=n).map(|i| format!("-m{i}*g*l{i}*cos(q{i})")).collect();
+    s.push_str(&format!(
+        "\n[lagrangian]\ninverse = \"{inverse}\"\nkinetic = \"{}\"\npotential = \"{}\"\n\n[forces]\n",
+        kinetic.join(" + "),
+        potential.join(" ")
+    ));
+    for i in 1..=n {
+        s.push_str(&format!("q{i} = \"t{i}\"\n"));
+    }
+    s.push_str("\n[outputs]\n");
+    for i in 1..=n {
+        s.push_str(&format!("y{i} = \"q{i}\"\n"));
+    }
+    s
+}
+
+#[test]
+fn a_block_diagonal_mass_matrix_builds_with_the_implicit_inverse_and_matches_the_explicit_one() {
+    let cas = Cas::acquire().unwrap();
+    for n in [2, 4] {
+        let imp = decoupled_pendula(n, "implicit");
+        let g = generate("pendula_implicit.toml", &imp, &cas).unwrap_or_else(|e| panic!("n = {n}: {e}"));
+        let r = g.report.json();
+        assert_eq!(r["plant"]["relative_degrees"], serde_json::json!(vec![2; n]));
+        // det M is positive definite: never a place where beta is undefined.
+        assert_eq!(r["plant"]["undefined_where"], "", "{}", r["plant"]);
+        let m = equations_of_motion("pendula_implicit.toml", &imp, &cas).unwrap();
+        let e = equations_of_motion("pendula_explicit.toml", &decoupled_pendula(n, "explicit"), &cas).unwrap();
+        // Only the diagonal of W is a symbol: the entries between blocks are zero, not probed.
+        let inv = m.implicit.clone().expect("implicit");
+        assert_eq!(inv.symbols.len(), n, "one W entry per block of size 1");
+        let _w = feedlin_codegen::implicit::install(m.implicit.clone());
+        same_dynamics(&m, &e, "implicit vs explicit, block-diagonal M");
+    }
+}
+
+#[test]
+fn a_mass_matrix_not_finite_at_any_probe_is_refused_at_its_line() {
+    let cas = Cas::acquire().unwrap();
+    let spec = "[parameters]\nm = 1.0\n\n[coordinates]\nq1 = \"q\"\n\n[inputs]\nu = \"u\"\n\n[lagrangian]\nmass_matrix = [[\"sqrt(q1 - 5) - 1\"]]\n\n[forces]\nq1 = \"u\"\n\n[outputs]\ny = \"q1\"\n";
+    let err = match generate("nan_mass.toml", spec, &cas) {
+        Ok(_) => panic!("a mass matrix undefined everywhere probed must be refused"),
+        Err(e) => e.to_string(),
+    };
+    assert!(err.contains("not finite at any of the"), "{err}");
+    // The location is the [lagrangian] entry's line (11: mass_matrix), not the outputs'.
+    assert!(err.contains("nan_mass.toml:11:"), "{err}");
+}

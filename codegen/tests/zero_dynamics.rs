@@ -163,3 +163,102 @@ fn outputs_that_account_for_every_state_give_dimension_zero_and_minimum_phase() 
         .unwrap()
         .contains("wm1 = 0"));
 }
+
+/// Every `equilibria` entry's value of one state.
+fn equilibria_of(g: &Generated, state: &str) -> Vec<f64> {
+    g.report.json()["plant"]["equilibria"]
+        .as_array()
+        .expect("equilibria")
+        .iter()
+        .map(|e| e["state"][state].as_f64().unwrap())
+        .collect()
+}
+
+/// The van de Vusse reactor with its scenario's `[scenario.initial]` replaced, and a `[scenario.trim]` where given.
+fn reactor(initial: &str, trim: Option<&str>) -> String {
+    let base = bundled("van_de_vusse");
+    let i = base.find("[scenario.initial]").unwrap();
+    let j = base.find("[scenario.reference]").unwrap();
+    let trim = trim.map_or(String::new(), |t| format!("[scenario.trim]\n{t}\n\n"));
+    format!("{}[scenario.initial]\n{initial}\n\n{trim}{}", &base[..i], &base[j..])
+}
+
+#[test]
+fn reactor_lists_both_steady_states_and_judges_the_stable_branch_it_starts_on() {
+    // c_B = 1.25: q(c_A) = -50 (c_A - 4)(c_A - 5), so c_A = 4 (zero dynamics +50, unstable) and c_A = 5 (-50, stable).
+    let g = gen("van_de_vusse", &bundled("van_de_vusse"));
+    let mut found = equilibria_of(&g, "c_A");
+    found.sort_by(f64::total_cmp);
+    assert_eq!(found.len(), 2, "{found:?}");
+    assert!((found[0] - 4.0).abs() < 1e-9 && (found[1] - 5.0).abs() < 1e-9, "{found:?}");
+    let z = zd(&g);
+    assert!((z["equilibrium"]["c_A"].as_f64().unwrap() - 5.0).abs() < 1e-9, "{z}");
+    assert_eq!(z["minimum_phase"], true, "{z}");
+    assert!((eigen_re(&z)[0] + 50.0).abs() < 1e-6, "{z}");
+    assert!(z["chosen_because"].as_str().unwrap().contains("initial state"), "{z}");
+    assert!(!not_minimum_phase_warned(&g), "no build warning on the stable branch");
+    // The unstable branch is listed with its own verdict.
+    let list = g.report.json()["plant"]["equilibria"].clone();
+    let at4 = list.as_array().unwrap().iter().find(|e| (e["state"]["c_A"].as_f64().unwrap() - 4.0).abs() < 1e-9).unwrap().clone();
+    assert_eq!(at4["minimum_phase"], false, "{at4}");
+    assert!((at4["input"][0].as_f64().unwrap() - 60.0).abs() < 1e-6, "dilution 60 1/h there: {at4}");
+    assert!(g.report.text().contains("equilibria found for the reference"));
+}
+
+#[test]
+fn reactor_verdict_follows_the_declared_operating_point_exactly_at_an_equilibrium_and_by_trim() {
+    // Started exactly at the stable steady state: that one, not the other.
+    let g = gen("vdv_at5", &reactor("c_A = 5.0\nc_B = 1.25", None));
+    assert_eq!(zd(&g)["minimum_phase"], true);
+    // Started near the unstable one: the verdict (and the build warning) are for c_A = 4, and the warning names both branches.
+    let g = gen("vdv_at4", &reactor("c_A = 3.9\nc_B = 1.2", None));
+    let z = zd(&g);
+    assert!((z["equilibrium"]["c_A"].as_f64().unwrap() - 4.0).abs() < 1e-9, "{z}");
+    assert_eq!(z["minimum_phase"], false);
+    assert!(not_minimum_phase_warned(&g));
+    let w = g.warnings.iter().find(|w| matches!(w.problem, Problem::NotMinimumPhase { .. })).unwrap();
+    assert!(w.notes.iter().any(|n| n.contains("verdicts differ")), "{:?}", w.notes);
+    // A trim decides over the initial state.
+    let g = gen("vdv_trim5", &reactor("c_A = 3.9\nc_B = 1.2", Some("c_A = 5.0")));
+    let z = zd(&g);
+    assert!((z["equilibrium"]["c_A"].as_f64().unwrap() - 5.0).abs() < 1e-9, "{z}");
+    assert!(z["chosen_because"].as_str().unwrap().contains("trim"), "{z}");
+    assert_eq!(z["minimum_phase"], true);
+}
+
+#[test]
+fn an_unreachable_reference_says_none_found_with_the_starts_and_residual_not_none_exists() {
+    let held = format!(
+        "{}\n[scenario]\n[scenario.reference]\nangle = 0.2\n",
+        bundled("cart_pole")
+    );
+    let z = zd(&gen("cart_pole_held2", &held));
+    let note = z["note"].as_str().unwrap();
+    assert!(note.contains("found from") && note.contains("smallest residual"), "{note}");
+    assert!(z["search"]["starts"].as_u64().unwrap() > 2, "{z}");
+    assert!(z["search"]["smallest_residual"].as_f64().unwrap() > 1e-6, "{z}");
+}
+
+#[test]
+fn report_json_never_shortens_determinants_or_sets() {
+    // One state whose input gain is a long polynomial in it: det beta is that polynomial (over 120 characters printed), in the
+    // numerator (singular set) and, divided, in the denominator (undefined where). The text may cut it; the JSON never does.
+    let poly: Vec<String> = (0..14).map(|k| format!("c{k}*x^{k}")).collect();
+    let params: String = (0..14).map(|k| format!("c{k} = {}.5\n", k + 1)).collect();
+    let poly = poly.join(" + ");
+    let polz = poly.replace("*x^", "*z^");
+    let spec = format!(
+        "[parameters]\n{params}[states]\nx = \"x\"\nz = \"z\"\n[inputs]\nu = \"u\"\nw = \"w\"\n[dynamics]\nx = \"({poly})*u\"\nz = \"w/({polz})\"\n[outputs]\ny = \"x\"\nq = \"z\"\n"
+    );
+    let g = gen("long_det", &spec);
+    let j = g.report.json();
+    let factored = j["plant"]["det_beta_factored"].as_str().unwrap();
+    assert!(factored.len() > 240, "the test needs a long determinant: {factored}");
+    for key in ["det_beta_factored", "singular_set", "undefined_where"] {
+        let s = j["plant"][key].as_str().unwrap();
+        assert!(!s.contains("..."), "{key}: {s}");
+    }
+    for f in j["plant"]["factors"].as_array().unwrap() {
+        assert!(!f["factor"].as_str().unwrap().contains("..."), "{f}");
+    }
+}

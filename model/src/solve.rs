@@ -66,7 +66,17 @@ pub fn margin<const N: usize>(a: &SMatrix<f64, N, N>) -> f64 {
     if !a.iter().all(|v| v.is_finite()) {
         return 0.0;
     }
-    lu(a).3
+    as_margin(lu(a).3)
+}
+
+/// The pivot ratio as a margin in [0, 1]: a NaN (a row whose largest entry is subnormal, so its reciprocal overflows) is a
+/// singular matrix, 0, never a NaN reported with OK.
+fn as_margin(ratio: f64) -> f64 {
+    if ratio.is_nan() {
+        0.0
+    } else {
+        ratio
+    }
 }
 
 /// Solves a u = rhs, refusing when a is numerically singular or not finite.
@@ -78,6 +88,7 @@ pub fn solve<const N: usize>(
         return Err(LawError::NonFinite);
     }
     let (m, perm, scale, ratio) = lu(a);
+    let ratio = as_margin(ratio);
     if ratio < SINGULARITY_TOLERANCE {
         return Err(LawError::Singular { margin: ratio });
     }
@@ -101,5 +112,20 @@ pub fn solve<const N: usize>(
         Ok(u)
     } else {
         Err(LawError::NonFinite)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_subnormal_row_is_singular_with_margin_zero_not_nan() {
+        // 1 / 1e-310 overflows: the equilibrated row is inf and the pivot ratio NaN without the guard.
+        let a = nalgebra::Matrix2::new(1e-310, 2e-310, 1.0, 0.5);
+        let m = margin(&a);
+        assert!(m == 0.0, "margin {m}");
+        let r = solve(&a, &nalgebra::Vector2::new(1.0, 1.0));
+        assert!(matches!(r, Err(LawError::Singular { margin }) if margin == 0.0), "{r:?}");
     }
 }

@@ -261,12 +261,39 @@ pub enum Integrator {
     Dp45 { rtol: f64 },
 }
 
-/// Default crossovers: the spec's `[scenario.crossover]` (the tri-rotor's: 2 rad/s on attitude, 1 rad/s on position, trirotor-reference.md section 5), 1 rad/s for every output it does not name.
+/// Default crossovers: the spec's `[scenario.crossover]` (the tri-rotor's: 2 rad/s on attitude, 1 rad/s on position, trirotor-reference.md
+/// section 5), and for every output it does not name a rate from the plant's own ([`super::timescale`]: a decade below the spectral
+/// radius of its linearisation at the default operating point, between 1 rad/s and 0.05 / dt, below a third of the actuators' slowest rate).
+/// Computed once per model (the default scenario's equilibrium search is not repeated for every run of a campaign).
 pub fn default_wc(model: &dyn Model) -> Vec<f64> {
     let info = model.info();
-    let mut wc = vec![1.0; info.output_names.len()];
-    for &(i, w) in info.scenario.map_or(&[][..], |sc| sc.crossover) {
+    let spec = info.scenario.map_or(&[][..], |sc| sc.crossover);
+    let named = |i: usize| spec.iter().any(|&(j, _)| j == i);
+    let fill = if (0..info.output_names.len()).all(named) {
+        1.0
+    } else {
+        plant_crossover(model)
+    };
+    let mut wc = vec![fill; info.output_names.len()];
+    for &(i, w) in spec {
         wc[i] = w;
     }
     wc
+}
+
+/// [`super::timescale::of_model`]'s crossover, cached by model name.
+fn plant_crossover(model: &dyn Model) -> f64 {
+    use std::collections::HashMap;
+    use std::sync::{Mutex, OnceLock};
+    static CACHE: OnceLock<Mutex<HashMap<String, f64>>> = OnceLock::new();
+    let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
+    let name = model.info().name;
+    if let Some(&w) = cache.lock().ok().as_ref().and_then(|c| c.get(name)) {
+        return w;
+    }
+    let w = super::timescale::of_model(model).crossover;
+    if let Ok(mut c) = cache.lock() {
+        c.insert(name.to_string(), w);
+    }
+    w
 }

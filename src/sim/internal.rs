@@ -46,6 +46,8 @@ pub struct Internal {
     pub escaped: Option<(f64, String)>,
     /// The states still growing at the end, by name.
     pub growing: Vec<String>,
+    /// The states that integrate an output (exempt from the bound and the growth test), with what they integrate.
+    pub integrating: Vec<(String, String)>,
 }
 
 /// Per output, the plant state it equals (y_j = x_i at three random states), if any.
@@ -76,6 +78,178 @@ pub fn output_states(model: &dyn Model, p: &[f64]) -> Vec<Option<usize>> {
         .collect()
 }
 
+/// What a plant state is to the loop, read from the normal-form coordinates T(x) = (y_j, y_j', ..., y_j^(r_j - 1)) of the plant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Role {
+    /// Derivative `d` (0: the output itself) of output `j`: a normal-form coordinate, which the loop drives.
+    Coordinate { output: usize, derivative: usize },
+    /// Not a coordinate, but fixed by them: e_i lies in the row space of dT/dx (with no zero dynamics, every state).
+    Determined,
+    /// A coordinate nothing depends on (f, G and h do not change with it) whose rate is a normal-form coordinate: it integrates a
+    /// tracked output (a motor's angle under a speed output), so it drifts exactly as the reference asks, like a clock.
+    Integrates { output: usize, derivative: usize },
+    /// An internal state: the zero dynamics decide where it goes.
+    Internal,
+}
+
+impl Role {
+    /// What the state is, for messages: "output y_speed", "the first derivative of output x", "an internal state (zero dynamics)".
+    pub fn describe(self, outputs: &[&str]) -> String {
+        let nth = |d: usize| match d {
+            1 => "first".to_string(),
+            2 => "second".to_string(),
+            3 => "third".to_string(),
+            d => format!("{d}th"),
+        };
+        match self {
+            Role::Coordinate { output, derivative: 0 } => format!("output {}", outputs[output]),
+            Role::Coordinate { output, derivative } => {
+                format!("the {} derivative of output {}", nth(derivative), outputs[output])
+            }
+            Role::Determined => "fixed by the outputs and their derivatives".into(),
+            Role::Integrates { output, derivative: 0 } => format!("the integral of output {}", outputs[output]),
+            Role::Integrates { output, derivative } => format!(
+                "the integral of the {} derivative of output {}",
+                nth(derivative),
+                outputs[output]
+            ),
+            Role::Internal => "an internal state (zero dynamics)".into(),
+        }
+    }
+
+    /// Whether the loop (the outputs' tracking) decides this state, rather than the zero dynamics.
+    pub fn loop_decides(self) -> bool {
+        matches!(self, Role::Coordinate { .. } | Role::Determined)
+    }
+}
+
+/// The role of every plant state (see [`Role`]): coordinates and integrators by comparing values at three random states (and
+/// inputs), determined or internal by the rank of dT/dx (central differences) at `at`.
+pub fn roles(model: &dyn Model, p: &[f64], at: &[f64]) -> Vec<Role> {
+    let info = model.info();
+    let (n, m) = (info.state_names.len(), info.input_names.len());
+    let degrees = info.relative_degrees;
+    let which: Vec<(usize, usize)> = degrees
+        .iter()
+        .enumerate()
+        .flat_map(|(j, &r)| (0..r).map(move |d| (j, d)))
+        .collect();
+    let t_at = |x: &[f64]| {
+        call(
+            model,
+            Function::T(feedlin_model::System::Plant),
+            &Args {
+                x,
+                p,
+                ..Default::default()
+            },
+        )
+        .ok()
+        .filter(|t| t.len() == which.len())
+    };
+    let xdot_h = |x: &[f64], u: &[f64]| -> Option<Vec<f64>> {
+        let a = Args {
+            x,
+            u,
+            p,
+            ..Default::default()
+        };
+        let mut v = call(model, Function::Xdot, &a).ok()?;
+        v.extend(call(model, Function::H, &a).ok()?);
+        Some(v)
+    };
+    let mut rng = Rng(0x5eed);
+    let points: Vec<(Vec<f64>, Vec<f64>, Vec<f64>)> = (0..3)
+        .filter_map(|_| {
+            let x: Vec<f64> = (0..n).map(|_| rng.signed(0.1, 1.0)).collect();
+            let u: Vec<f64> = (0..m).map(|_| rng.signed(0.1, 1.0)).collect();
+            Some((t_at(&x)?, x, u))
+        })
+        .collect();
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-12 * (1.0 + a.abs().max(b.abs()));
+    let complete = points.len() == 3;
+    let coordinate = |i: usize| {
+        (0..which.len()).find(|&k| complete && points.iter().all(|(t, x, _)| close(t[k], x[i])))
+    };
+    // x_i integrates coordinate k when nothing depends on x_i and x_i' = T_k(x) whatever u is.
+    let integrates = |i: usize| -> Option<usize> {
+        if !complete {
+            return None;
+        }
+        let cyclic = points.iter().all(|(_, x, u)| {
+            let Some(base) = xdot_h(x, u) else { return false };
+            [0.37, -1.1].iter().all(|&dx| {
+                let mut y = x.clone();
+                y[i] += dx;
+                xdot_h(&y, u).is_some_and(|v| v.iter().zip(&base).all(|(a, b)| close(*a, *b)))
+            })
+        });
+        if !cyclic {
+            return None;
+        }
+        (0..which.len()).find(|&k| {
+            points.iter().all(|(t, x, u)| {
+                let u2: Vec<f64> = u.iter().map(|v| 2.0 * v + 0.5).collect();
+                match (xdot_h(x, u), xdot_h(x, &u2)) {
+                    (Some(a), Some(b)) => close(a[i], t[k]) && close(b[i], t[k]),
+                    _ => false,
+                }
+            })
+        })
+    };
+    let jt = t_jacobian(&t_at, at, which.len());
+    (0..n)
+        .map(|i| {
+            if let Some(k) = coordinate(i) {
+                let (output, derivative) = which[k];
+                return Role::Coordinate { output, derivative };
+            }
+            if let Some(k) = integrates(i) {
+                let (output, derivative) = which[k];
+                return Role::Integrates { output, derivative };
+            }
+            match &jt {
+                _ if which.len() == n => Role::Determined,
+                Some(j) if in_row_space(j, i) => Role::Determined,
+                _ => Role::Internal,
+            }
+        })
+        .collect()
+}
+
+/// dT/dx at `x` by central differences (rows: coordinates), where T can be evaluated around it.
+fn t_jacobian(
+    t_at: &dyn Fn(&[f64]) -> Option<Vec<f64>>,
+    x: &[f64],
+    rows: usize,
+) -> Option<nalgebra::DMatrix<f64>> {
+    let n = x.len();
+    let mut j = nalgebra::DMatrix::zeros(rows, n);
+    for c in 0..n {
+        let h = 1e-6 * (1.0 + x[c].abs());
+        let (mut a, mut b) = (x.to_vec(), x.to_vec());
+        a[c] += h;
+        b[c] -= h;
+        let (ta, tb) = (t_at(&a)?, t_at(&b)?);
+        for r in 0..rows {
+            j[(r, c)] = (ta[r] - tb[r]) / (2.0 * h);
+        }
+    }
+    j.iter().all(|v| v.is_finite()).then_some(j)
+}
+
+/// Whether the unit vector e_i lies in the row space of `j` (to 1e-6 of its largest singular value).
+fn in_row_space(j: &nalgebra::DMatrix<f64>, i: usize) -> bool {
+    let rank = |a: &nalgebra::DMatrix<f64>| {
+        let s = a.clone().svd(false, false).singular_values;
+        let top = s.max().max(1e-300);
+        s.iter().filter(|&&v| v > 1e-6 * top).count()
+    };
+    let mut with = j.clone().insert_row(j.nrows(), 0.0);
+    with[(j.nrows(), i)] = 1.0;
+    rank(&with) == rank(j)
+}
+
 /// One group of watched states: names, samples, start, centre (equilibrium or start) and whether the growth test applies.
 struct Group<'a> {
     names: &'a [&'a str],
@@ -83,6 +257,10 @@ struct Group<'a> {
     x0: &'a [f64],
     centre: &'a [f64],
     growth: Vec<bool>,
+    /// Per state: exempt from the bound (a state that integrates an output drifts as far as the reference asks).
+    exempt: Vec<bool>,
+    /// Per state, what it is to the loop (plant states; empty for actuator states).
+    roles: Vec<Role>,
     /// The travel term of the scale (D w^(r-1) for plant states, 0 for actuator states).
     travel: f64,
     /// An absolute bound instead of the relative one (actuator states).
@@ -114,7 +292,7 @@ impl Group<'_> {
     fn escape(&self) -> Option<(usize, usize)> {
         self.rows.iter().enumerate().find_map(|(k, r)| {
             (0..r.len())
-                .find(|&i| r[i].is_nan() || r[i].abs() > self.bound(i))
+                .find(|&i| r[i].is_nan() || (!self.exempt.get(i).copied().unwrap_or(false) && r[i].abs() > self.bound(i)))
                 .map(|i| (k, i))
         })
     }
@@ -192,19 +370,23 @@ pub fn judge(
         )
         .unwrap_or_else(|_| run.y_ref.clone()),
     };
-    let outputs = output_states(model, p);
     let centre = sc
         .equilibrium
         .as_ref()
         .map_or(&sc.x0, |e: &equilibrium::Equilibrium| &e.x);
+    let roles = roles(model, p, centre);
     let plant = Group {
         names: info.state_names,
         rows: &run.x,
         x0: &sc.x0,
         centre,
-        growth: (0..sc.x0.len())
-            .map(|i| !outputs.contains(&Some(i)))
+        // Outputs are judged by their tracking error; a state that integrates one drifts as the reference asks.
+        growth: roles
+            .iter()
+            .map(|r| !matches!(r, Role::Coordinate { derivative: 0, .. } | Role::Integrates { .. }))
             .collect(),
+        exempt: roles.iter().map(|r| matches!(r, Role::Integrates { .. })).collect(),
+        roles: roles.clone(),
         travel: travel(model, cfg, run, &y0),
         absolute: None,
     };
@@ -215,6 +397,8 @@ pub fn judge(
         x0: &sc.xa0,
         centre: sc.xa_eq.as_deref().unwrap_or(&sc.xa0),
         growth: vec![true; sc.xa0.len()],
+        exempt: vec![],
+        roles: vec![],
         travel: 0.0,
         absolute: Some(cfg.state_bound),
     };
@@ -225,8 +409,16 @@ pub fn judge(
         } else {
             format!("{BOUND_FACTOR} x (|x0| + |x*| + 1 + reference travel x crossover^(r-1))")
         };
+        let blame = match g.roles.get(i) {
+            None => "it is an actuator state".to_string(),
+            Some(r) if r.loop_decides() => format!(
+                "it is {}, so the outer loop did not track (crossover, gains, or a start far from the reference), not the zero dynamics",
+                r.describe(info.output_names)
+            ),
+            Some(r) => format!("it is {}: the internal dynamics are unstable", r.describe(info.output_names)),
+        };
         let msg = format!(
-            "state {} = {:.3e} left its bound {:.3e} ({how}) at t = {:.3} s: the internal dynamics are unstable",
+            "state {} = {:.3e} left its bound {:.3e} ({how}) at t = {:.3} s; {blame}",
             g.names[i],
             g.rows[k][i],
             g.bound(i),
@@ -241,11 +433,18 @@ pub fn judge(
     } else {
         vec![]
     };
+    let integrating = roles
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| matches!(r, Role::Integrates { .. }))
+        .map(|(i, r)| (info.state_names[i].to_string(), r.describe(info.output_names)))
+        .collect();
     Internal {
         state_max_abs: plant.max_abs(),
         actuator_state_max_abs: if acts { act.max_abs() } else { vec![] },
         escaped,
         growing,
+        integrating,
     }
 }
 
@@ -273,6 +472,8 @@ mod tests {
             x0: &[0.0, 1.0],
             centre: &[0.0, 0.0],
             growth: vec![true, true],
+            exempt: vec![],
+            roles: vec![],
             travel: 0.2,
             absolute: None,
         };

@@ -43,8 +43,14 @@ pub struct Summary {
     pub state_max_abs: Vec<(String, f64)>,
     /// Per actuator state, the same (cases 2-4; empty in case 1).
     pub actuator_state_max_abs: Vec<(String, f64)>,
-    /// Whether the reference is an equilibrium of the plant ([`super::equilibrium`]).
-    pub reference_reachable: bool,
+    /// Whether the reference is an equilibrium of the plant ([`super::equilibrium`]): true where one was found, None (JSON null)
+    /// where the search found none; false is kept for a proof that none exists, which the search does not give.
+    pub reference_reachable: Option<bool>,
+    /// Plant states that integrate an output (a motor's angle under a speed output), with what they integrate: they drift as the
+    /// reference asks and are exempt from the bound and the growth test ([`super::internal::Role::Integrates`]).
+    pub integrating_states: Vec<(String, String)>,
+    /// The outer loop's crossover per output [rad/s]: `--wc`, else the defaults ([`super::default_wc`]).
+    pub crossover: Vec<f64>,
 }
 
 /// Case 3's inner-error metric skips the first 0.05 s: the scenario starts the actuators at trim, not at y_d(0), and that initial mismatch is the same whatever c is; after 0.05 s the metric shows how far it has decayed (as exp(-c t)) plus the tracking lag.
@@ -88,7 +94,17 @@ impl Summary {
             "state_max_abs": named(&self.state_max_abs),
             "actuator_state_max_abs": named(&self.actuator_state_max_abs),
             "reference_reachable": self.reference_reachable,
+            "crossover": self.crossover,
         });
+        // Only where a state integrates an output, so every other summary keeps its keys.
+        if !self.integrating_states.is_empty() {
+            j["integrating_states"] = serde_json::Value::Object(
+                self.integrating_states
+                    .iter()
+                    .map(|(n, w)| (n.clone(), serde_json::json!(w)))
+                    .collect(),
+            );
+        }
         // Only where the limits-aware law ran, so every other summary keeps its keys.
         if !self.filter_limited_time_s.is_empty() {
             j["filter_limited_time_s"] = named(&self.filter_limited_time_s);
@@ -121,7 +137,9 @@ impl Summary {
             internal_stable: true,
             state_max_abs: vec![],
             actuator_state_max_abs: vec![],
-            reference_reachable: true,
+            reference_reachable: Some(true),
+            integrating_states: vec![],
+            crossover: cfg.wc.clone().unwrap_or_default(),
         }
     }
 
@@ -142,6 +160,7 @@ impl Summary {
         };
         self.state_max_abs = named(state_names, &v.state_max_abs);
         self.actuator_state_max_abs = named(actuator_names, &v.actuator_state_max_abs);
+        self.integrating_states = v.integrating.clone();
         if let Some((t, msg)) = &v.escaped {
             if !self.diverged && !self.singular {
                 self.diverged = true;

@@ -55,6 +55,7 @@ pub mod report;
 pub mod sampled;
 pub mod scenario;
 pub mod sweep;
+pub mod timescale;
 
 use crate::eval::call;
 use crate::integrate::{dp45, rk4, Dp45Options, EventKind, Span};
@@ -331,6 +332,7 @@ impl Samples {
         let mut sm = Summary::new(cfg, cl.outer.margins.clone());
         sm.record_end(stop.as_ref(), ended.as_ref());
         sm.reference_reachable = sc.reachable();
+        sm.crossover = cfg.wc.clone().unwrap_or_else(|| default_wc(model));
         let start = || {
             let a = Args {
                 x: &sc.x0,
@@ -394,6 +396,28 @@ const OVERFLOW_BOUND: f64 = 1e12;
 /// Where and how a run ended early: the integrator's time, and whether an event came from outside the right-hand side (overflow).
 type Ended = Option<(f64, Option<String>)>;
 
+/// What an integrator's overflow event says: the bound, and the state that was largest at the last sample (the one running away).
+fn overflow_message(cl: &Closed<'_>, kind: &EventKind, last: Option<&(f64, Vec<f64>)>) -> String {
+    let what = match kind {
+        EventKind::Nonfinite => "a state became NaN or infinite".to_string(),
+        _ => format!("a state exceeded {OVERFLOW_BOUND:e} in magnitude"),
+    };
+    let info = cl.m.info();
+    let names = info.state_names.iter().chain(info.actuator_state_names.iter());
+    let Some((t, x)) = last else {
+        return format!("{what} between samples");
+    };
+    let worst = names
+        .zip(x.iter())
+        .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()));
+    match worst {
+        Some((name, v)) => format!(
+            "{what} between samples; at the last sample (t = {t:.3} s) the largest state was {name} = {v:.3e}"
+        ),
+        None => format!("{what} between samples"),
+    }
+}
+
 /// Runs the continuous-time or sampled-data loop from `s0`, calling `record` on the output grid.
 fn run_loop(
     cl: &Closed<'_>,
@@ -441,9 +465,11 @@ fn run_loop(
         }
     }
     .map_err(|e| e.to_string())?;
+    let last = traj.x.last().map(|x| (traj.t.last().copied().unwrap_or(0.0), x.clone()));
     Ok(traj.event.map(|ev| {
         let outside = match ev.kind {
             EventKind::RhsFailed(_) => None,
+            EventKind::Diverged | EventKind::Nonfinite => Some(overflow_message(cl, &ev.kind, last.as_ref())),
             k => Some(format!("{k:?}")),
         };
         (ev.t, outside)

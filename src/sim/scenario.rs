@@ -31,7 +31,7 @@ pub struct Scenario {
     pub x0: Vec<f64>,
     pub xa0: Vec<f64>,
     pub y_ref: Vec<f64>,
-    /// A state and input that hold the outputs at `y_ref`; `None` when there is none (the reference is not reachable).
+    /// A state and input that hold the outputs at `y_ref`; `None` when the search found none (not a proof that none exists).
     pub equilibrium: Option<Equilibrium>,
     /// The actuators' trim at the equilibrium's input (models with actuators).
     pub xa_eq: Option<Vec<f64>>,
@@ -40,9 +40,10 @@ pub struct Scenario {
 }
 
 impl Scenario {
-    /// Whether the reference is an equilibrium of the plant.
-    pub fn reachable(&self) -> bool {
-        self.equilibrium.is_some()
+    /// Whether the reference is an equilibrium of the plant: true where one was found, None where the search found none (it may
+    /// still exist: the search does not prove absence, so it never says false).
+    pub fn reachable(&self) -> Option<bool> {
+        self.equilibrium.is_some().then_some(true)
     }
 }
 
@@ -100,11 +101,23 @@ fn apply(v: &mut [f64], overrides: &[(usize, f64)]) {
     }
 }
 
+/// A value for messages: as typed where that is short (0.2, 40), else to 6 significant digits; rounding-level values as 0.
+fn shown(v: f64) -> String {
+    let plain = format!("{v}");
+    if v.abs() < 1e-12 {
+        "0".into()
+    } else if plain.len() <= 10 {
+        plain
+    } else {
+        format!("{v:.6e}")
+    }
+}
+
 /// `name = value, ...` of the entries of `v`, for messages.
 fn listed(names: &[&str], v: &[f64], which: impl Fn(usize) -> bool) -> String {
     let parts: Vec<String> = (0..v.len())
         .filter(|&i| which(i))
-        .map(|i| format!("{} = {}", names[i], v[i]))
+        .map(|i| format!("{} = {}", names[i], shown(v[i])))
         .collect();
     parts.join(", ")
 }
@@ -117,21 +130,31 @@ fn checked(
     y_ref: &[f64],
 ) -> (Option<Equilibrium>, Vec<String>) {
     let info = model.info();
-    let eq = equilibrium::find(model, p, x0, y_ref);
-    let mut warnings = vec![];
-    match &eq {
-        None => warnings.push(format!(
-            "the reference ({}) is not an equilibrium of the plant: no state and input give f(x) + G(x) u = 0 with these outputs \
-             (its zero dynamics have no equilibrium there), so holding the outputs there drives other states away; running anyway",
-            listed(info.output_names, y_ref, |_| true)
-        )),
-        Some(e) if equilibrium::singular_at(model, p, e) => warnings.push(format!(
-            "the law cannot be evaluated at the equilibrium that holds the reference (singular set: {}), so it cannot hold the outputs there",
-            info.singular_set
-        )),
-        Some(_) => {}
-    }
+    let (eq, mut warnings) = match equilibrium::search(model, p, x0, y_ref) {
+        Ok(e) => (Some(e), vec![]),
+        Err(none) => (
+            None,
+            vec![format!(
+                "no equilibrium of the plant was found for the reference ({}): {} for f(x) + G(x) u = 0 with these outputs; \
+                 if there is none, holding the outputs there drives the internal states away; running anyway",
+                listed(info.output_names, y_ref, |_| true),
+                none.describe()
+            )],
+        ),
+    };
+    warnings.extend(singular_warning(model, p, eq.as_ref()));
     (eq, warnings)
+}
+
+/// The warning for an equilibrium in the singular set, where there is one.
+fn singular_warning(model: &dyn Model, p: &[f64], eq: Option<&Equilibrium>) -> Option<String> {
+    let e = eq.filter(|e| equilibrium::singular_at(model, p, e))?;
+    let info = model.info();
+    Some(format!(
+        "the law cannot be evaluated at the equilibrium that holds the reference ({}; singular set: {}), so it cannot hold the outputs there",
+        listed(info.state_names, &e.x, |_| true),
+        info.singular_set
+    ))
 }
 
 /// The plant's side of a scenario: initial state, output reference, and the state whose trim the actuators start at.
@@ -220,14 +243,15 @@ fn default_step(
     };
     let full = step(&|_| true);
     if let Some(eq) = equilibrium::find(model, p, x0, &full) {
-        return (full, Some(eq), vec![]);
+        let w = singular_warning(model, p, Some(&eq)).into_iter().collect();
+        return (full, Some(eq), w);
     }
     let alone: Vec<bool> = (0..y0.len())
         .map(|i| equilibrium::find(model, p, x0, &step(&|j| j == i)).is_some())
         .collect();
     let partial = step(&|i| alone[i]);
     let why = format!(
-        "the default step of every output by {DEFAULT_STEP} ({}) is not an equilibrium of the plant (its zero dynamics have no equilibrium there)",
+        "no equilibrium of the plant was found for the default step of every output by {DEFAULT_STEP} ({})",
         listed(names, &full, |_| true)
     );
     let (y_ref, what) = if alone.iter().any(|&a| a) {
@@ -243,7 +267,11 @@ fn default_step(
         )
     };
     match equilibrium::find(model, p, x0, &y_ref) {
-        Some(eq) => (y_ref, Some(eq), vec![format!("{why}; {what} instead")]),
+        Some(eq) => {
+            let mut w = vec![format!("{why}; {what} instead")];
+            w.extend(singular_warning(model, p, Some(&eq)));
+            (y_ref, Some(eq), w)
+        }
         None => {
             let (eq, w) = checked(model, p, x0, &full);
             (full, eq, w)
