@@ -13,6 +13,7 @@ mod montecarlo;
 mod record;
 mod report;
 mod simulate;
+mod staging;
 mod sweep;
 mod values;
 mod verify;

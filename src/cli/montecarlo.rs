@@ -9,7 +9,8 @@
 //! run's values from the seed and checks them against the shards' rows, and writes the files as one unsharded run would.
 
 use super::record::{self, Overrides};
-use super::simulate::{config, make_dir, RunOpts};
+use super::simulate::{config, RunOpts};
+use super::staging::{self, Kind, Staging};
 use super::values;
 use super::{find, CliError, Models};
 use crate::plot::{plot_histograms, plot_scatter, Histogram, Scatter};
@@ -32,8 +33,8 @@ pub struct MontecarloArgs {
     /// The paper's case: 1 plant alone, 2 actuators ignored, 3 two-stage, 4 classical
     #[arg(long, value_name = "N", value_parser = values::case)]
     pub case: Case,
-    /// Number of runs of the whole campaign (run indices 0 to K-1)
-    #[arg(long, value_name = "K", default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=100_000_000))]
+    /// Number of runs of the whole campaign (run indices 0 to K-1), at most 1,000,000 (every row stays in memory for the summary's exact quantiles)
+    #[arg(long, value_name = "K", default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..=MAX_RUNS))]
     pub runs: u64,
     /// Campaign seed: run i draws from a generator seeded by (seed, i) only
     #[arg(long, value_name = "S", default_value_t = 1)]
@@ -44,8 +45,8 @@ pub struct MontecarloArgs {
     /// Success needs a final error (largest |y - y_d| at the end, in the outputs' units) below TOL
     #[arg(long, value_name = "TOL", default_value_t = 0.1, value_parser = values::positive)]
     pub tol: f64,
-    /// Also disperse every parameter the spec's [uncertainty] does not: a factor normal(1, PCT/100) of its nominal value, truncated at 0; the controller keeps the nominal value
-    #[arg(long, value_name = "PCT", value_parser = values::positive)]
+    /// Also disperse every parameter the spec's [uncertainty] does not: a factor normal(1, PCT/100) of its nominal value, truncated at 0 (redrawn while not positive), PCT in (0, 50); the controller keeps the nominal value
+    #[arg(long, value_name = "PCT", value_parser = values::disperse_pct)]
     pub disperse_params: Option<f64>,
     /// Ignore the spec's [uncertainty] table (then only --disperse-params disperses)
     #[arg(long)]
@@ -76,6 +77,10 @@ pub struct MergeArgs {
     #[arg(long)]
     pub json: bool,
 }
+
+/// Most runs a campaign may have: `montecarlo` and `montecarlo-merge` keep every row (about 200 bytes plus 8 per dispersion) for the
+/// summary's exact quantiles, the worst-run ranking and the figures, so 1e6 runs of the tri-rotor need about 0.4 GB.
+pub const MAX_RUNS: u64 = 1_000_000;
 
 /// `I/N` with I < N.
 fn shard(s: &str) -> Result<(u64, u64), String> {
@@ -215,38 +220,70 @@ const CSV_FIXED: [&str; 11] = [
     "inner_error_max",
 ];
 
-/// `runs.csv`: a header, then one row per run in run order; numbers in Rust's shortest round-trip form (so a merge reads back the same bits), empty for none.
-fn csv(draws: &[Draw], rows: &[RunResult]) -> String {
-    let mut s = CSV_FIXED.join(",");
+/// `runs.csv`: a header, then one row per run in run order; numbers in Rust's shortest round-trip form (so a merge reads back the same
+/// bits), empty for none. Written row by row, so the file is never a second copy of the rows in memory.
+fn write_csv(path: &Path, draws: &[Draw], rows: &[RunResult]) -> Result<(), CliError> {
+    use std::io::Write;
+    let fail = |e: std::io::Error| CliError::Failed(format!("cannot write {}: {e}", path.display()));
+    let file = std::fs::File::create(path).map_err(fail)?;
+    let mut w = std::io::BufWriter::new(file);
+    let mut header = CSV_FIXED.join(",");
     for d in draws {
-        s.push(',');
-        s.push_str(&d.name);
+        header.push(',');
+        header.push_str(&d.name);
     }
-    s.push('\n');
+    writeln!(w, "{header}").map_err(fail)?;
     let o = |v: Option<f64>| v.map_or(String::new(), |v| v.to_string());
     for r in rows {
-        let mut cells = vec![
-            r.run.to_string(),
-            r.success.to_string(),
-            r.reason.clone(),
-            r.diverged.to_string(),
-            r.singular.to_string(),
-            r.internal_stable.to_string(),
+        write!(
+            w,
+            "{},{},{},{},{},{},{},{},{},{},{}",
+            r.run,
+            r.success,
+            r.reason,
+            r.diverged,
+            r.singular,
+            r.internal_stable,
             o(r.t_diverged),
             o(r.settling_time_s),
             o(r.final_error),
             o(r.tracking_rms_max),
-            o(r.inner_error_max),
-        ];
-        cells.extend(r.drawn.iter().map(|v| v.to_string()));
-        s.push_str(&cells.join(","));
-        s.push('\n');
+            o(r.inner_error_max)
+        )
+        .map_err(fail)?;
+        for v in &r.drawn {
+            write!(w, ",{v}").map_err(fail)?;
+        }
+        writeln!(w).map_err(fail)?;
     }
-    s
+    w.flush().map_err(fail)
 }
 
-/// Reads `runs.csv` back (the inverse of [`csv`]).
-fn parse_csv(text: &str, draws: &[Draw], path: &Path) -> Result<Vec<RunResult>, CliError> {
+/// The reason [`mc`]'s judge gives a run with these fields (the inverse check of a row read back).
+fn reason_of(diverged: bool, singular: bool, internal_stable: bool, final_error: Option<f64>, tol: f64) -> &'static str {
+    if diverged {
+        "diverged"
+    } else if singular {
+        "singular"
+    } else if !internal_stable {
+        "not_internally_stable"
+    } else if final_error.is_none_or(|e| e >= tol) {
+        "final_error_above_tol"
+    } else {
+        "ok"
+    }
+}
+
+/// Reads `runs.csv` back (the inverse of [`write_csv`]) and checks every row: each cell parses, the numbers are finite and not
+/// negative where they must be, the flags agree with the reason as the campaign's judge gives it (with `tol`), and every run index is
+/// one of `allowed` (the shard's runs). Returns each row with its line number; an error names `PATH:LINE`.
+fn parse_csv(
+    text: &str,
+    draws: &[Draw],
+    path: &Path,
+    tol: f64,
+    allowed: &dyn Fn(u64) -> Result<(), String>,
+) -> Result<Vec<(usize, RunResult)>, CliError> {
     let bad = |line: usize, why: String| {
         CliError::Failed(format!("{}:{}: {why}", path.display(), line + 1))
     };
@@ -258,7 +295,8 @@ fn parse_csv(text: &str, draws: &[Draw], path: &Path) -> Result<Vec<RunResult>, 
         return Err(bad(
             0,
             format!(
-                "header `{header}` is not this campaign's (`{}`)",
+                "header `{}` is not this campaign's (`{}`)",
+                values::clip(header),
                 want.join(",")
             ),
         ));
@@ -270,43 +308,96 @@ fn parse_csv(text: &str, draws: &[Draw], path: &Path) -> Result<Vec<RunResult>, 
         if c.len() != want.len() {
             return Err(bad(
                 k,
-                format!("{} cells, expected {}", c.len(), want.len()),
+                format!("{} cells, the header has {}", c.len(), want.len()),
             ));
         }
-        let b = |s: &str| -> Result<bool, CliError> {
-            s.parse()
-                .map_err(|_| bad(k, format!("`{s}` is not true or false")))
+        let b = |col: usize| -> Result<bool, CliError> {
+            c[col].parse().map_err(|_| {
+                bad(k, format!("{}: `{}` is not true or false", CSV_FIXED[col], values::clip(c[col])))
+            })
         };
-        let f = |s: &str| -> Result<f64, CliError> {
-            s.parse()
-                .map_err(|_| bad(k, format!("`{s}` is not a number")))
-        };
-        let o = |s: &str| -> Result<Option<f64>, CliError> {
-            if s.is_empty() {
-                Ok(None)
+        let f = |name: &str, s: &str| -> Result<f64, CliError> {
+            let v: f64 = s
+                .parse()
+                .map_err(|_| bad(k, format!("{name}: `{}` is not a number", values::clip(s))))?;
+            if v.is_finite() {
+                Ok(v)
             } else {
-                f(s).map(Some)
+                Err(bad(k, format!("{name}: `{}` is not finite", values::clip(s))))
             }
         };
-        if !REASONS.contains(&c[2]) {
-            return Err(bad(k, format!("unknown reason `{}`", c[2])));
+        // A metric: empty for none, else finite and not negative.
+        let o = |col: usize| -> Result<Option<f64>, CliError> {
+            if c[col].is_empty() {
+                return Ok(None);
+            }
+            let v = f(CSV_FIXED[col], c[col])?;
+            if v < 0.0 {
+                return Err(bad(k, format!("{}: {v} is negative", CSV_FIXED[col])));
+            }
+            Ok(Some(v))
+        };
+        let reason = REASONS
+            .iter()
+            .copied()
+            .find(|r| *r == c[2])
+            .ok_or_else(|| bad(k, format!("reason: unknown reason `{}`", values::clip(c[2]))))?;
+        let run: u64 = c[0]
+            .parse()
+            .map_err(|_| bad(k, format!("run: `{}` is not a run index", values::clip(c[0]))))?;
+        allowed(run).map_err(|why| bad(k, format!("run {run}: {why}")))?;
+        let r = RunResult {
+            run,
+            success: b(1)?,
+            reason,
+            diverged: b(3)?,
+            singular: b(4)?,
+            internal_stable: b(5)?,
+            t_diverged: o(6)?,
+            settling_time_s: o(7)?,
+            final_error: o(8)?,
+            tracking_rms_max: o(9)?,
+            inner_error_max: o(10)?,
+            drawn: draws
+                .iter()
+                .zip(&c[11..])
+                .map(|(d, s)| f(&d.name, s))
+                .collect::<Result<_, _>>()?,
+        };
+        if r.success != (reason == "ok") {
+            return Err(bad(
+                k,
+                format!("success is {} but the reason is `{reason}`", r.success),
+            ));
         }
-        rows.push(RunResult {
-            run: c[0]
-                .parse()
-                .map_err(|_| bad(k, format!("`{}` is not a run index", c[0])))?,
-            success: b(c[1])?,
-            reason: c[2].to_string(),
-            diverged: b(c[3])?,
-            singular: b(c[4])?,
-            internal_stable: b(c[5])?,
-            t_diverged: o(c[6])?,
-            settling_time_s: o(c[7])?,
-            final_error: o(c[8])?,
-            tracking_rms_max: o(c[9])?,
-            inner_error_max: o(c[10])?,
-            drawn: c[11..].iter().map(|s| f(s)).collect::<Result<_, _>>()?,
-        });
+        let expected = if reason == "setup_failed" {
+            let empty = !r.diverged
+                && !r.singular
+                && !r.internal_stable
+                && [r.t_diverged, r.settling_time_s, r.final_error, r.tracking_rms_max, r.inner_error_max]
+                    .iter()
+                    .all(Option::is_none);
+            if empty { "setup_failed" } else { "" }
+        } else {
+            reason_of(r.diverged, r.singular, r.internal_stable, r.final_error, tol)
+        };
+        if expected != reason {
+            return Err(bad(
+                k,
+                format!(
+                    "reason `{reason}` does not follow from the row (diverged {}, singular {}, internal_stable {}, final_error {} against tol {tol}): {}",
+                    r.diverged,
+                    r.singular,
+                    r.internal_stable,
+                    r.final_error.map_or("none".into(), |e| e.to_string()),
+                    if expected.is_empty() { "a setup failure has no results".to_string() } else { format!("the judge gives `{expected}`") }
+                ),
+            ));
+        }
+        if !r.diverged && r.t_diverged.is_some() {
+            return Err(bad(k, "t_diverged is set but diverged is false".into()));
+        }
+        rows.push((k + 1, r));
     }
     Ok(rows)
 }
@@ -492,8 +583,9 @@ fn figures(c: &Campaign<'_>, rows: &[RunResult], dir: &Path) -> Result<(), CliEr
             bins: 30,
         },
     ];
-    plot_histograms(&dir.join(format!("histogram.{ext}")), &title, &hist)
-        .map_err(|e| CliError::Failed(format!("histogram: {e}")))?;
+    let path = dir.join(format!("histogram.{ext}"));
+    plot_histograms(&path, &title, &hist)
+        .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", path.display())))?;
     let (infl, _) = mc::influence(rows, c.draws.len());
     let mut panels: Vec<Scatter> = infl
         .iter()
@@ -542,24 +634,19 @@ fn figures(c: &Campaign<'_>, rows: &[RunResult], dir: &Path) -> Result<(), CliEr
             ],
         });
     }
-    plot_scatter(&dir.join(format!("scatter.{ext}")), &title, &panels)
-        .map_err(|e| CliError::Failed(format!("scatter: {e}")))
-}
-
-fn write_text(path: &Path, text: &str) -> Result<(), CliError> {
-    std::fs::write(path, text)
+    let path = dir.join(format!("scatter.{ext}"));
+    plot_scatter(&path, &title, &panels)
         .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", path.display())))
 }
 
-/// Writes every file of a campaign (or of one shard) from its rows; returns the summary.
+/// Writes every file of a campaign (or of one shard) from its rows into `dir` (a staging folder); returns the summary.
 fn write_all(
     c: &Campaign<'_>,
     rows: &[RunResult],
     shard: Option<(u64, u64)>,
     dir: &Path,
 ) -> Result<Value, CliError> {
-    make_dir(dir)?;
-    write_text(&dir.join("runs.csv"), &csv(&c.draws, rows))?;
+    write_csv(&dir.join("runs.csv"), &c.draws, rows)?;
     let s = summary(c, rows, shard);
     for &k in mc::worst_first(rows).iter().take(c.args.worst) {
         record::write(&dir.join(run_file(rows[k].run)), &run_record(c, &rows[k]))?;
@@ -579,6 +666,8 @@ pub fn run(models: Models, program: &str, a: &MontecarloArgs) -> Result<(), CliE
     let c = Campaign::new(program, models, a)?;
     let (si, sn) = a.shard.unwrap_or((0, 1));
     let indices: Vec<u64> = mc::shard_runs(a.runs, si, sn).collect();
+    // Refuse a folder in the way before the campaign runs, not after.
+    let st = Staging::new(&a.opts.out_dir, Kind::Campaign)?;
     let threads = a.threads.map_or_else(
         || std::thread::available_parallelism().map_or(1, |n| n.get()),
         |t| t as usize,
@@ -617,26 +706,21 @@ pub fn run(models: Models, program: &str, a: &MontecarloArgs) -> Result<(), CliE
         a.lanes as usize,
         &step,
     );
-    let wall = started.elapsed().as_secs_f64();
-    let cpu = cpu_seconds().zip(cpu0).map(|(b, a)| b - a);
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    let s = write_all(&c, &rows, a.shard, &a.opts.out_dir)?;
-    let per = |t: f64| {
-        if t > 0.0 {
-            rows.len() as f64 / t
-        } else {
-            f64::NAN
-        }
-    };
+    let rows = rows.map_err(|e| CliError::Failed(format!("the campaign's values cannot be drawn: {e}")))?;
+    let wall = started.elapsed().as_secs_f64();
+    let cpu = cpu_seconds().zip(cpu0).map(|(b, a)| b - a);
+    let s = write_all(&c, &rows, a.shard, st.dir())?;
+    st.commit()?;
     eprintln!(
-        "{} runs in {wall:.2} s wall on {threads} threads ({:.1} runs/s){}; wrote {}",
+        "{} runs in {wall:.2} s wall on {threads} threads ({}){}; wrote {}",
         rows.len(),
-        per(wall),
+        rate(rows.len(), wall, "runs/s", "the clock"),
         cpu.map_or(String::new(), |t| format!(
-            ", {t:.2} s CPU ({:.1} runs per CPU second)",
-            per(t)
+            ", {t:.2} s CPU ({})",
+            rate(rows.len(), t, "runs per CPU second", "the 10 ms CPU clock")
         )),
         a.opts.out_dir.display()
     );
@@ -665,6 +749,15 @@ pub fn run(models: Models, program: &str, a: &MontecarloArgs) -> Result<(), CliE
         println!("{}", digest(&s));
     }
     Ok(())
+}
+
+/// `n` per `t` seconds, or, when `t` is below what `clock` resolves, that the rate is beyond measurement (never NaN or inf).
+fn rate(n: usize, t: f64, unit: &str, clock: &str) -> String {
+    if t > 0.0 {
+        format!("{:.1} {unit}", n as f64 / t)
+    } else {
+        format!("too fast for {clock} to time")
+    }
 }
 
 /// CPU time of this process (user + system) in seconds, from /proc/self/stat; None elsewhere.
@@ -697,6 +790,7 @@ fn read_shard(dir: &Path) -> Result<(Value, String), CliError> {
 }
 
 pub fn merge(models: Models, program: &str, a: &MergeArgs) -> Result<(), CliError> {
+    staging::check(&a.out_dir, Kind::Campaign)?;
     let mut shards = Vec::new();
     for d in &a.dirs {
         shards.push((d, read_shard(d)?));
@@ -746,44 +840,94 @@ pub fn merge(models: Models, program: &str, a: &MergeArgs) -> Result<(), CliErro
             first["provenance"]["model_fingerprint"]
         )));
     }
-    let mut rows: Vec<RunResult> = Vec::new();
-    for (d, (_, text)) in &shards {
-        rows.extend(parse_csv(text, &c.draws, &d.join("runs.csv"))?);
-    }
-    rows.sort_by_key(|r| r.run);
     let k = ma.runs;
-    for (j, r) in rows.iter().enumerate() {
-        if r.run != j as u64 {
-            let why = if j > 0 && rows[j - 1].run == r.run {
-                format!("run {} is in more than one shard", r.run)
-            } else {
-                format!("run {j} is in no shard")
-            };
-            return Err(CliError::Failed(why));
+    let mut rows: Vec<(PathBuf, usize, RunResult)> = Vec::new();
+    for (d, (s, text)) in &shards {
+        let path = d.join("runs.csv");
+        let shard = match (s["shard"][0].as_u64(), s["shard"][1].as_u64()) {
+            (Some(i), Some(n)) if i < n => Some((i, n)),
+            _ if s["shard"].is_null() => None,
+            _ => {
+                return Err(CliError::Failed(format!(
+                    "{}: `shard` is {}, not [I, N] with I < N or null",
+                    d.join("summary.json").display(),
+                    s["shard"]
+                )))
+            }
+        };
+        let allowed = |run: u64| -> Result<(), String> {
+            if run >= k {
+                return Err(format!("out of range: the campaign's runs are 0 to {}", k - 1));
+            }
+            match shard {
+                Some((i, n)) if run % n != i => Err(format!(
+                    "not a run of shard {i}/{n} (its runs are i with i mod {n} = {i})"
+                )),
+                _ => Ok(()),
+            }
+        };
+        for (line, r) in parse_csv(text, &c.draws, &path, ma.tol, &allowed)? {
+            rows.push((path.clone(), line, r));
+        }
+    }
+    rows.sort_by_key(|(_, _, r)| r.run);
+    for w in rows.windows(2) {
+        if w[0].2.run == w[1].2.run {
+            return Err(CliError::Failed(format!(
+                "{}:{}: run {} is a duplicate: it is also at {}:{}",
+                w[1].0.display(),
+                w[1].1,
+                w[1].2.run,
+                w[0].0.display(),
+                w[0].1
+            )));
         }
     }
     if rows.len() as u64 != k {
+        // Every index is unique and in range, so some are missing: name the first few.
+        let mut missing = Vec::new();
+        let mut next = 0u64;
+        for (_, _, r) in &rows {
+            while next < r.run && missing.len() < 5 {
+                missing.push(next);
+                next += 1;
+            }
+            next = r.run + 1;
+        }
+        while next < k && missing.len() < 5 {
+            missing.push(next);
+            next += 1;
+        }
+        let list: Vec<String> = missing.iter().map(u64::to_string).collect();
         return Err(CliError::Failed(format!(
-            "the shards hold {} runs, the campaign has {k} (runs {} to {} are missing)",
+            "the shards hold {} runs, the campaign has {k}: {} missing (run{} {}{})",
             rows.len(),
-            rows.len(),
-            k - 1
+            k - rows.len() as u64,
+            if k - rows.len() as u64 == 1 { "" } else { "s" },
+            list.join(", "),
+            if (k - rows.len() as u64) > missing.len() as u64 { ", ..." } else { "" }
         )));
     }
-    for r in &rows {
-        let again = mc::draw_values(&c.base, &c.draws, ma.seed, r.run);
+    for (path, line, r) in &rows {
+        let again = mc::draw_values(&c.base, &c.draws, ma.seed, r.run).map_err(|e| {
+            CliError::Failed(format!("{}:{line}: the campaign's values cannot be drawn: {e}", path.display()))
+        })?;
         if again
             .iter()
             .map(|v| v.to_bits())
             .ne(r.drawn.iter().map(|v| v.to_bits()))
         {
             return Err(CliError::Failed(format!(
-                "run {}: the drawn values in the shard differ from the seed's (another generator or build?)",
+                "{}:{line}: run {}: the drawn values differ from the seed's (another generator or build?)",
+                path.display(),
                 r.run
             )));
         }
     }
-    let s = write_all(&c, &rows, None, &a.out_dir)?;
+    let rows: Vec<RunResult> = rows.into_iter().map(|(_, _, r)| r).collect();
+    let st = Staging::new(&a.out_dir, Kind::Campaign)?;
+    let s = write_all(&c, &rows, None, st.dir())?;
+    st.commit()?;
     if a.json {
         println!("{s}");
     } else {
@@ -799,38 +943,77 @@ pub struct Replay {
     pub initial: Vec<(String, f64)>,
 }
 
+/// Every field is checked (exit 2 naming the file and the key): the parameters are finite numbers, one per parameter of the model and
+/// no other, and `initial` is an object of finite numbers by state name (a wrong type is refused, never ignored).
 pub fn read_replay(model: &dyn Model, path: &Path) -> Result<Replay, CliError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| CliError::Usage(format!("--replay: cannot read {}: {e}", path.display())))?;
-    let v: Value = serde_json::from_str(&text)
-        .map_err(|e| CliError::Usage(format!("--replay: {} is not JSON: {e}", path.display())))?;
+    let at = |why: String| CliError::Usage(format!("--replay: {}: {why}", path.display()));
+    let text = std::fs::read_to_string(path).map_err(|e| at(format!("cannot read it: {e}")))?;
+    let v: Value = serde_json::from_str(&text).map_err(|e| at(format!("not JSON: {e}")))?;
     let info = model.info();
     if v["model"] != info.name {
-        return Err(CliError::Usage(format!(
-            "--replay: {} is a run of model {}, not {}",
-            path.display(),
+        return Err(at(format!(
+            "a run of model {}, not {}",
             v["model"],
             info.name
         )));
     }
+    let number = |key: &str, x: &Value| -> Result<f64, CliError> {
+        match x.as_f64() {
+            Some(f) if x.is_number() && f.is_finite() => Ok(f),
+            _ => Err(at(format!("{key} is {}, not a finite number", values::clip(&x.to_string())))),
+        }
+    };
     let params = |key: &str| -> Result<Vec<f64>, CliError> {
+        let obj = v[key]
+            .as_object()
+            .ok_or_else(|| at(format!("{key} is {}, not an object of parameters by name", values::clip(&v[key].to_string()))))?;
+        if let Some(extra) = obj.keys().find(|k| !info.param_names.contains(&k.as_str())) {
+            return Err(at(format!(
+                "{key}.{extra}: model {} has no such parameter (parameters: {})",
+                info.name,
+                info.param_names.join(", ")
+            )));
+        }
         info.param_names
             .iter()
-            .map(|n| {
-                v[key][*n].as_f64().ok_or_else(|| {
-                    CliError::Usage(format!("--replay: {} has no {key}.{n}", path.display()))
-                })
+            .map(|n| match obj.get(*n) {
+                Some(x) => number(&format!("{key}.{n}"), x),
+                None => Err(at(format!("{key}.{n} is missing"))),
             })
             .collect()
     };
-    let initial = v["initial"]
-        .as_object()
-        .map(|m| {
-            m.iter()
-                .map(|(k, x)| (k.clone(), x.as_f64().unwrap_or(f64::NAN)))
-                .collect()
-        })
-        .unwrap_or_default();
+    let initial = match &v["initial"] {
+        Value::Null if v.get("initial").is_none() => Vec::new(),
+        Value::Object(m) => {
+            let mut out = Vec::new();
+            for (k, x) in m {
+                let key = format!("initial.{k}");
+                if !info.state_names.contains(&k.as_str()) {
+                    return Err(at(format!(
+                        "{key}: model {} has no such state (states: {})",
+                        info.name,
+                        info.state_names.join(", ")
+                    )));
+                }
+                let f = number(&key, x)?;
+                if f.abs() > values::STATE_LIMIT {
+                    return Err(at(format!(
+                        "{key} = {} is beyond the absolute state limit {:e}",
+                        values::short(f),
+                        values::STATE_LIMIT
+                    )));
+                }
+                out.push((k.clone(), f));
+            }
+            out
+        }
+        other => {
+            return Err(at(format!(
+                "initial is {}, not an object of initial states by name",
+                values::clip(&other.to_string())
+            )))
+        }
+    };
     Ok(Replay {
         plant: params("plant_parameters")?,
         ctrl: params("controller_parameters")?,

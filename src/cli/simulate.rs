@@ -4,7 +4,9 @@
 //! at most [`MAX_STEPS`] integration steps (t_end / dt) and [`MAX_SAMPLES`] output samples (t_end / output_dt),
 //! since a run keeps its trajectory in memory.
 
+use super::montecarlo::{read_replay, Replay};
 use super::record::{self, Overrides};
+use super::staging::{Kind, Staging};
 use super::values::{self, Controller, Format, IntegratorArg};
 use super::{find, CliError, Models};
 use crate::sim::{report, simulate, Case, Config, Integrator, LimitsMethod, Run};
@@ -29,34 +31,34 @@ pub struct RunOpts {
     /// Outer-loop design
     #[arg(long, value_enum, default_value_t = Controller::Lsdp)]
     pub controller: Controller,
-    /// Crossover per output channel [rad/s], comma-separated (default: from the model's [scenario.crossover], else 1 for every output; the tri-rotor's: 2 on attitude, 1 on position)
-    #[arg(long, value_name = "W1,W2,...", value_delimiter = ',', value_parser = values::positive)]
+    /// Crossover per output channel [rad/s], each in (0, 1e6], comma-separated (default: from the model's [scenario.crossover], else 1 for every output; the tri-rotor's: 2 on attitude, 1 on position)
+    #[arg(long, value_name = "W1,W2,...", value_delimiter = ',', value_parser = values::crossover)]
     pub wc: Option<Vec<f64>>,
-    /// Inner backstepping gain c (Case 3) [1/s] (default: 150)
-    #[arg(long = "c", value_name = "C", value_parser = values::positive)]
+    /// Inner backstepping gain c (Case 3) [1/s], in (0, 1e6] (default: 150)
+    #[arg(long = "c", value_name = "C", value_parser = values::rate)]
     pub inner_gain: Option<f64>,
-    /// Command-filter time constant for actuators of relative degree 2 (Case 3) [s] (default: 0.005)
-    #[arg(long, value_name = "T", value_parser = values::positive)]
+    /// Command-filter time constant for actuators of relative degree 2 (Case 3) [s], in [1e-6, 1e3] (default: 0.005)
+    #[arg(long, value_name = "T", value_parser = values::time_constant)]
     pub filter_tau: Option<f64>,
-    /// RK4 step [s] (default: 0.001)
+    /// RK4 step [s], at most the 0.01 s output grid and at least t_end / 1e7 (default: 0.001)
     #[arg(long, value_name = "DT", value_parser = values::positive)]
     pub dt: Option<f64>,
     /// Integrator
     #[arg(long, value_enum, default_value_t = IntegratorArg::Rk4)]
     pub integrator: IntegratorArg,
-    /// End time [s] (default: from the model's [scenario] t_end, else 15)
+    /// End time [s], at most 1000 (1e5 samples of the 0.01 s output grid) (default: from the model's [scenario] t_end, else 15)
     #[arg(long, value_name = "T", value_parser = values::positive)]
     pub t_end: Option<f64>,
-    /// Set a plant state of the start over the scenario's (repeatable; default: the model's [scenario.initial], else at rest near 0)
+    /// Set a plant state of the start over the scenario's, |VALUE| <= 1e4 (repeatable; default: the model's [scenario.initial], else at rest near 0)
     #[arg(long, value_name = "NAME=VALUE", value_parser = values::named_value)]
     pub initial: Vec<(String, f64)>,
-    /// Set an output's reference over the scenario's (repeatable; default: the model's [scenario.reference], else a step of 0.2 on every output that has an equilibrium there)
+    /// Set an output's reference over the scenario's, |VALUE| <= 1e4 (repeatable; default: the model's [scenario.reference], else a step of 0.2 on every output that has an equilibrium there)
     #[arg(long, value_name = "NAME=VALUE", value_parser = values::named_value)]
     pub target: Vec<(String, f64)>,
-    /// Set a parameter of plant and controller (repeatable)
+    /// Set a parameter of plant and controller, |VALUE| <= 1e12 (repeatable)
     #[arg(long, value_name = "NAME=VALUE", value_parser = values::param)]
     pub param: Vec<(String, f64)>,
-    /// Controller parameters = plant parameters * (1 + PCT/100), after every --param
+    /// Controller parameters = plant parameters * (1 + PCT/100), after every --param; PCT in (-100, 1000]
     #[arg(long, value_name = "PCT", value_parser = values::percent, allow_negative_numbers = true)]
     pub model_error: Option<f64>,
     /// Output reference: step (the paper's), smooth (minimum snap), circle, figure8, or a CSV file of samples
@@ -65,7 +67,7 @@ pub struct RunOpts {
     /// Integral action in the outer loop (off by default, so the paper's figures reproduce)
     #[arg(long)]
     pub integral: bool,
-    /// Run the controller sampled at HZ with a zero-order hold (the plant stays continuous)
+    /// Run the controller sampled at HZ with a zero-order hold (the plant stays continuous); the sample period must be at most t_end, and t_end * HZ at most 1e7 control updates
     #[arg(long, value_name = "HZ", value_parser = values::positive)]
     pub sample_rate: Option<f64>,
     /// Apply the spec's [actuators.limits] and [actuators.rate_limits] (input saturation, state stops, slew rates) in cases 2-4
@@ -74,11 +76,11 @@ pub struct RunOpts {
     /// How Case 3 meets the limits: filter (command-filtered backstepping with anti-windup) or saturate (commands clipped, the earlier law)
     #[arg(long, value_enum, default_value_t = LimitsMethodArg::Filter, requires = "limits")]
     pub limits_method: LimitsMethodArg,
-    /// Natural frequency of Case 3's command filters under --limits [rad/s] (default: 40)
-    #[arg(long, value_name = "WN", value_parser = values::positive, requires = "limits")]
+    /// Natural frequency of Case 3's command filters under --limits [rad/s], in (0, 1e6] (default: 40)
+    #[arg(long, value_name = "WN", value_parser = values::rate, requires = "limits")]
     pub filter_wn: Option<f64>,
-    /// Damping ratio of Case 3's command filters under --limits (default: 1)
-    #[arg(long, value_name = "ZETA", value_parser = values::positive, requires = "limits")]
+    /// Damping ratio of Case 3's command filters under --limits, in (0, 1e3] (default: 1)
+    #[arg(long, value_name = "ZETA", value_parser = values::damping, requires = "limits")]
     pub filter_zeta: Option<f64>,
     /// Function calls of Cases 1 and 3: table (the generated function table, one call per function; simulate's default) or fused (the typed two-stage kernels the generator emits for every model with an actuator subsystem and a reference map: b_beta once, b_beta_u_dot, reference_with_jacobian, act_b_beta and the unrolled solves, or the split beta = L K where G is constant; montecarlo's default). They agree to rounding, not bit for bit
     #[arg(long, value_enum, value_name = "KIND")]
@@ -212,6 +214,35 @@ fn check_limits(cfg: &Config) -> Result<(), CliError> {
             cfg.t_end / cfg.dt
         )));
     }
+    if cfg.integrator == Integrator::Rk4 && cfg.dt > cfg.output_dt {
+        return Err(CliError::Usage(format!(
+            "--dt {} is longer than the {} s output grid: the step must be at most {} s",
+            values::short(cfg.dt),
+            cfg.output_dt,
+            cfg.output_dt
+        )));
+    }
+    if let Some(rate) = cfg.sample_rate {
+        // The sampled loop takes at least one RK4 step per control period, so its count is bounded like the step count.
+        let updates = cfg.t_end * rate;
+        if updates > MAX_STEPS {
+            return Err(CliError::Usage(format!(
+                "--sample-rate {} Hz over --t-end {} s is {updates:.3e} control updates, more than the limit of {MAX_STEPS:e}: at most {} Hz",
+                values::short(rate),
+                values::short(cfg.t_end),
+                values::short(MAX_STEPS / cfg.t_end)
+            )));
+        }
+        if 1.0 / rate > cfg.t_end {
+            return Err(CliError::Usage(format!(
+                "--sample-rate {} Hz: the sample period {} s is longer than the run (--t-end {} s): at least {} Hz",
+                values::short(rate),
+                values::short(1.0 / rate),
+                values::short(cfg.t_end),
+                values::short(1.0 / cfg.t_end)
+            )));
+        }
+    }
     if cfg.t_end / cfg.output_dt > MAX_SAMPLES {
         return Err(CliError::Usage(format!(
             "--t-end {} s gives {:.3e} output samples (every {} s), more than the limit of {MAX_SAMPLES:e}: lower --t-end to at most {} s",
@@ -224,32 +255,32 @@ fn check_limits(cfg: &Config) -> Result<(), CliError> {
     Ok(())
 }
 
-/// Creates the output folder.
-pub fn make_dir(dir: &Path) -> Result<(), CliError> {
-    std::fs::create_dir_all(dir)
-        .map_err(|e| CliError::Failed(format!("cannot create {}: {e}", dir.display())))
-}
-
-/// Runs one case and writes its CSV, figure and record; returns the run and its record.
+/// Runs one case and writes its CSV, figure and record into `dir`; returns the run and its record.
 fn run_case(
     program: &str,
     model: &dyn Model,
     o: &RunOpts,
     case: Case,
-    replay: Option<&Path>,
+    replay: Option<(&Path, &Replay)>,
+    dir: &Path,
 ) -> Result<(Run, Value), CliError> {
     let (mut cfg, mut ov) = config(model, o, case)?;
-    if let Some(path) = replay {
-        apply_replay(model, &mut cfg, path)?;
+    if let Some((path, r)) = replay {
+        apply_replay(model, &mut cfg, path, r)?;
         ov.replay = Some(path.display().to_string());
     }
-    let run = simulate(model, &cfg).map_err(CliError::Failed)?;
+    let mut run = simulate(model, &cfg).map_err(CliError::Failed)?;
+    if run.summary.diverged && run.t.is_empty() {
+        // Stopped before the first sample: the final error the summary holds is the start's, which is no measurement of the
+        // run (and 0 when the start is non-finite); null says there is none.
+        run.summary.final_error = f64::NAN;
+    }
     let stem = format!(
         "case{case}{}",
         if cfg.from_rest { "_from_rest" } else { "" }
     );
     let csv = format!("{stem}.csv");
-    write_file(&o.out_dir.join(&csv), &report::csv(model, &run))?;
+    write_file(&dir.join(&csv), &report::csv(model, &run))?;
     for w in &run.scenario.warnings {
         eprintln!("case {case}: warning: {w}");
     }
@@ -266,7 +297,9 @@ fn run_case(
             if cfg.from_rest { " (from rest)" } else { "" }
         );
         let name = format!("{stem}.{}", o.format.ext());
-        report::plot_run(model, &run, &o.out_dir.join(&name), &title).map_err(CliError::Failed)?;
+        let path = dir.join(&name);
+        report::plot_run(model, &run, &path, &title)
+            .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", path.display())))?;
         Some(name)
     };
     let mut rec = run.summary.json();
@@ -290,18 +323,23 @@ fn run_case(
     ));
     rec["provenance"] = record::provenance(program, model);
     rec["files"] = json!({"csv": csv, "figure": figure, "record": format!("{stem}.json")});
-    record::write(&o.out_dir.join(format!("{stem}.json")), &rec)?;
+    record::write(&dir.join(format!("{stem}.json")), &rec)?;
     Ok((run, rec))
 }
 
 /// `--replay FILE`: the run's every plant and controller parameter, and its initial states over the case's.
-fn apply_replay(model: &dyn Model, cfg: &mut Config, path: &Path) -> Result<(), CliError> {
-    let r = super::montecarlo::read_replay(model, path)?;
-    cfg.plant_params = r.plant;
-    cfg.ctrl_params = r.ctrl;
-    for (n, v) in r.initial {
-        cfg.set_initial(model, &n, v)
-            .map_err(|e| CliError::Usage(format!("--replay: {e}")))?;
+fn apply_replay(
+    model: &dyn Model,
+    cfg: &mut Config,
+    path: &Path,
+    r: &Replay,
+) -> Result<(), CliError> {
+    cfg.plant_params = r.plant.clone();
+    cfg.ctrl_params = r.ctrl.clone();
+    for (n, v) in &r.initial {
+        cfg.set_initial(model, n, *v).map_err(|e| {
+            CliError::Usage(format!("--replay: {}: initial.{n}: {e}", path.display()))
+        })?;
     }
     Ok(())
 }
@@ -331,19 +369,30 @@ pub fn run(models: Models, program: &str, a: &SimulateArgs) -> Result<(), CliErr
             .filter(|c| c.unsupported(m.info()).is_none())
             .collect(),
     };
-    // Validate once before creating anything.
-    config(m, o, cases[0])?;
-    make_dir(&o.out_dir)?;
+    // Validate everything (flags, the replay file) before creating anything.
+    let replay = match &a.replay {
+        Some(p) => Some((p.as_path(), read_replay(m, p)?)),
+        None => None,
+    };
+    for &c in &cases {
+        let (mut cfg, _) = config(m, o, c)?;
+        if let Some((p, r)) = &replay {
+            apply_replay(m, &mut cfg, p, r)?;
+        }
+    }
+    let st = Staging::new(&o.out_dir, Kind::Simulate)?;
+    let dir = st.dir().to_path_buf();
     let mut runs = Vec::new();
     let mut recs = Vec::new();
     for &c in &cases {
-        let (run, rec) = run_case(program, m, o, c, a.replay.as_deref())?;
+        let (run, rec) = run_case(program, m, o, c, replay.as_ref().map(|(p, r)| (*p, r)), &dir)?;
         runs.push(run);
         recs.push(rec);
     }
     if !a.all {
         let rec = recs.remove(0);
-        record::write(&o.out_dir.join("summary.json"), &rec)?;
+        record::write(&dir.join("summary.json"), &rec)?;
+        st.commit()?;
         if o.json {
             println!("{rec}");
         } else {
@@ -353,14 +402,17 @@ pub fn run(models: Models, program: &str, a: &SimulateArgs) -> Result<(), CliErr
     }
     let suffix = if o.from_rest { "_from_rest" } else { "" };
     let comparison = format!("comparison{suffix}.{}", o.format.ext());
-    report::plot_comparison(m, &runs, &o.out_dir.join(&comparison)).map_err(CliError::Failed)?;
+    let path = dir.join(&comparison);
+    report::plot_comparison(m, &runs, &path)
+        .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", path.display())))?;
     let all = json!({
         "case": "all",
         "cases": recs,
         "provenance": record::provenance(program, m),
         "files": {"comparison": comparison},
     });
-    record::write(&o.out_dir.join("summary.json"), &all)?;
+    record::write(&dir.join("summary.json"), &all)?;
+    st.commit()?;
     if o.json {
         println!("{all}");
     } else {

@@ -1,7 +1,8 @@
 //! `feedlin sweep MODEL --out-dir DIR`: the stability sweeps of [`crate::sim::sweep`] on all cores, with a progress bar when stderr is a terminal, and their run record.
 
 use super::record::{self, Overrides};
-use super::simulate::{config, make_dir, RunOpts};
+use super::simulate::{config, RunOpts};
+use super::staging::{Kind, Staging};
 use super::{find, CliError, Models};
 use crate::sim::sweep::{sweep, unsupported, Grid, Progress, Silent};
 use crate::sim::Case;
@@ -68,15 +69,17 @@ pub fn run(models: Models, program: &str, a: &SweepArgs) -> Result<(), CliError>
     }
     let o = &a.opts;
     let (base, ov): (_, Overrides) = config(m, o, Case::ActuatorsIgnored)?;
-    make_dir(&o.out_dir)?;
+    let st = Staging::new(&o.out_dir, Kind::Sweep)?;
+    let dir = st.dir().to_path_buf();
     if a.flight {
-        return crate::sim::flight::figures(m, &o.out_dir, &base).map_err(CliError::Failed);
+        crate::sim::flight::figures(m, &dir, &base).map_err(CliError::Failed)?;
+        return st.commit();
     }
     let started = std::time::Instant::now();
     let grids = if std::io::stderr().is_terminal() {
-        sweep(m, &o.out_dir, &base, o.format.ext(), &Bar(Mutex::new(None)))
+        sweep(m, &dir, &base, o.format.ext(), &Bar(Mutex::new(None)))
     } else {
-        sweep(m, &o.out_dir, &base, o.format.ext(), &Silent)
+        sweep(m, &dir, &base, o.format.ext(), &Silent)
     }
     .map_err(CliError::Failed)?;
     let runs: usize = grids.iter().map(|g| g.xs.len() * g.ys.len()).sum();
@@ -95,7 +98,8 @@ pub fn run(models: Models, program: &str, a: &SweepArgs) -> Result<(), CliError>
         "grids": grids.iter().map(grid_json).collect::<Vec<_>>(),
         "files": grids.iter().flat_map(|g| [format!("{}.csv", g.stem), format!("{}.{}", g.stem, o.format.ext())]).collect::<Vec<_>>(),
     });
-    record::write(&o.out_dir.join("summary.json"), &rec)?;
+    record::write(&dir.join("summary.json"), &rec)?;
+    st.commit()?;
     if o.json {
         println!("{rec}");
     } else {

@@ -9,11 +9,20 @@ fn number(s: &str) -> Result<f64, String> {
     let v: f64 = s
         .trim()
         .parse()
-        .map_err(|_| format!("`{s}` is not a number"))?;
+        .map_err(|_| format!("`{}` is not a number", clip(s)))?;
     if v.is_finite() {
         Ok(v)
     } else {
-        Err(format!("`{s}` is not finite"))
+        Err(format!("`{}` is not finite", clip(s)))
+    }
+}
+
+/// The text of a value for a message, cut to 40 characters (a 301-digit number or a pasted file does not fill the terminal).
+pub fn clip(s: &str) -> String {
+    if s.chars().count() <= 40 {
+        s.to_string()
+    } else {
+        format!("{}... ({} characters)", s.chars().take(24).collect::<String>(), s.chars().count())
     }
 }
 
@@ -33,10 +42,31 @@ pub fn case(s: &str) -> Result<Case, String> {
 
 /// A number for a message: plain in the everyday range, in exponent form outside it.
 pub fn short(v: f64) -> String {
+    let trim = |s: String| {
+        if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            s
+        }
+    };
     if v == 0.0 || (1e-4..1e6).contains(&v.abs()) {
-        format!("{v}")
+        let s = format!("{v}");
+        if s.len() <= 10 {
+            s
+        } else {
+            trim(format!("{v:.6}"))
+        }
     } else {
-        format!("{v:e}")
+        let s = format!("{v:e}");
+        if s.len() <= 10 {
+            s
+        } else {
+            let (m, e) = format!("{v:.4e}")
+                .split_once('e')
+                .map(|(m, e)| (m.to_string(), e.to_string()))
+                .unwrap_or_default();
+            format!("{}e{e}", trim(m))
+        }
     }
 }
 
@@ -50,17 +80,82 @@ pub fn positive(s: &str) -> Result<f64, String> {
     }
 }
 
-/// A finite percentage above -100 (a parameter scale factor 1 + pct/100 that stays positive).
-pub fn percent(s: &str) -> Result<f64, String> {
-    let v = number(s)?;
-    if v > -100.0 {
+/// A positive number at most `hi` (a rate or gain beyond which RK4 at any sensible step, or the loop-shaping design, breaks down).
+fn positive_up_to(s: &str, hi: f64, what: &str) -> Result<f64, String> {
+    let v = positive(s)?;
+    if v <= hi {
         Ok(v)
     } else {
-        Err(format!("`{s}` must be above -100 (the controller's parameters become the plant's times 1 + PCT/100)"))
+        Err(format!("`{}` is above {hi:e}, the largest {what} accepted", short(v)))
     }
 }
 
-/// `NAME=VALUE` with a finite value; the name is checked against the model later.
+/// Largest crossover frequency `--wc` accepts [rad/s].
+pub const MAX_CROSSOVER: f64 = 1e6;
+/// Largest inner gain `--c` and command-filter frequency `--filter-wn` [1/s, rad/s].
+pub const MAX_RATE: f64 = 1e6;
+/// The range of `--filter-tau` [s].
+pub const FILTER_TAU_RANGE: (f64, f64) = (1e-6, 1e3);
+/// Largest damping ratio `--filter-zeta`.
+pub const MAX_ZETA: f64 = 1e3;
+/// Largest `--model-error` [%].
+pub const MAX_MODEL_ERROR: f64 = 1e3;
+/// Largest magnitude of a `--param` value.
+pub const MAX_PARAM: f64 = 1e12;
+/// Largest magnitude of an `--initial` or `--target` value: the absolute state limit a run stops at (diverged).
+pub const STATE_LIMIT: f64 = 1e4;
+/// `--disperse-params` stays below this [%]: at 50 % a factor of zero is only two standard deviations away (2.3 % of draws).
+pub const MAX_DISPERSE_PCT: f64 = 50.0;
+
+/// `--wc`: a crossover in (0, 1e6] rad/s.
+pub fn crossover(s: &str) -> Result<f64, String> {
+    positive_up_to(s, MAX_CROSSOVER, "crossover [rad/s]")
+}
+
+/// `--c` and `--filter-wn`: a rate in (0, 1e6].
+pub fn rate(s: &str) -> Result<f64, String> {
+    positive_up_to(s, MAX_RATE, "value")
+}
+
+/// `--filter-zeta`: a damping ratio in (0, 1e3].
+pub fn damping(s: &str) -> Result<f64, String> {
+    positive_up_to(s, MAX_ZETA, "damping ratio")
+}
+
+/// `--filter-tau`: a time constant in [1e-6, 1e3] s.
+pub fn time_constant(s: &str) -> Result<f64, String> {
+    let v = positive(s)?;
+    let (lo, hi) = FILTER_TAU_RANGE;
+    if (lo..=hi).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("`{}` is outside the range of time constants, [{lo:e}, {hi:e}] s", short(v)))
+    }
+}
+
+/// `--disperse-params`: a percentage in (0, 50).
+pub fn disperse_pct(s: &str) -> Result<f64, String> {
+    let v = positive(s)?;
+    if v < MAX_DISPERSE_PCT {
+        Ok(v)
+    } else {
+        Err(format!("`{}` must be below {MAX_DISPERSE_PCT} (the factor is a normal of mean 1 and sd PCT/100, truncated at 0: at 50 % or more a non-positive factor is drawn too often for the truncation to be a small correction)", short(v)))
+    }
+}
+
+/// A finite percentage in (-100, 1000] (a parameter scale factor 1 + pct/100 that stays positive and sane).
+pub fn percent(s: &str) -> Result<f64, String> {
+    let v = number(s)?;
+    if v <= -100.0 {
+        Err(format!("`{s}` must be above -100 (the controller's parameters become the plant's times 1 + PCT/100)"))
+    } else if v > MAX_MODEL_ERROR {
+        Err(format!("`{}` is beyond {MAX_MODEL_ERROR} % (the controller's parameters become the plant's times 1 + PCT/100)", short(v)))
+    } else {
+        Ok(v)
+    }
+}
+
+/// `NAME=VALUE` with a finite value of magnitude at most 1e12; the name is checked against the model later.
 pub fn param(s: &str) -> Result<(String, f64), String> {
     let (n, v) = s
         .split_once('=')
@@ -68,10 +163,14 @@ pub fn param(s: &str) -> Result<(String, f64), String> {
     if n.trim().is_empty() {
         return Err(format!("`{s}` has no parameter name"));
     }
-    Ok((n.trim().to_string(), number(v)?))
+    let v = number(v)?;
+    if v.abs() > MAX_PARAM {
+        return Err(format!("`{}={}`: a parameter's magnitude must be at most {MAX_PARAM:e}", n.trim(), short(v)));
+    }
+    Ok((n.trim().to_string(), v))
 }
 
-/// `NAME=VALUE` of a state or output, with a finite value; the name is checked against the model later.
+/// `NAME=VALUE` of a state or output, with a finite value of magnitude at most the state limit 1e4; the name is checked against the model later.
 pub fn named_value(s: &str) -> Result<(String, f64), String> {
     let (n, v) = s
         .split_once('=')
@@ -79,7 +178,15 @@ pub fn named_value(s: &str) -> Result<(String, f64), String> {
     if n.trim().is_empty() {
         return Err(format!("`{s}` has no name before `=`"));
     }
-    Ok((n.trim().to_string(), number(v)?))
+    let v = number(v)?;
+    if v.abs() > STATE_LIMIT {
+        return Err(format!(
+            "`{}={}`: the magnitude must be at most {STATE_LIMIT:e}, the absolute state limit at which a run counts as diverged",
+            n.trim(),
+            short(v)
+        ));
+    }
+    Ok((n.trim().to_string(), v))
 }
 
 /// A folder that is not the empty string (which would silently mean the current folder).
@@ -184,5 +291,22 @@ mod tests {
         assert_eq!(case("3"), Ok(Case::TwoStage));
         assert_eq!(short(1e-300), "1e-300");
         assert_eq!(short(0.001), "0.001");
+        assert_eq!(short(2.0 / 3.0 * 1e6 - 1.0), "666665.666667");
+        assert_eq!(short(1.0 / 1e-300), "1e300");
+        assert_eq!(short(1.0 / 3.0 * 1e301), "3.3333e300");
+        for bad in ["1e300", "1e7"] {
+            assert!(crossover(bad).is_err(), "{bad} accepted");
+        }
+        assert_eq!(crossover("1e6"), Ok(1e6));
+        assert!(named_value("theta=1e308").is_err() && named_value("theta=-10001").is_err());
+        assert_eq!(named_value("theta=-1e4"), Ok(("theta".to_string(), -1e4)));
+        assert!(param("m=1e13").is_err());
+        assert!(percent("1001").is_err());
+        for bad in ["50", "75", "0", "nan"] {
+            assert!(disperse_pct(bad).is_err(), "{bad} accepted");
+        }
+        assert_eq!(disperse_pct("49.9"), Ok(49.9));
+        assert!(time_constant("1e-7").is_err() && time_constant("1e4").is_err());
+        assert!(clip(&"1".repeat(301)).len() < 60);
     }
 }

@@ -5,7 +5,10 @@
 //! - **Dispersions** ([`Draw`]): the spec's `[uncertainty]` ([`feedlin_model::Dispersion`]: a parameter as a factor of its nominal
 //!   value, or a plant state's initial value in its own unit) and, for every parameter the spec does not disperse, an optional
 //!   normal factor N(1, (PCT/100)^2) (`--disperse-params PCT`). A parameter's factor drawn from a normal distribution is redrawn while
-//!   it is not positive (a truncated normal: a factor of zero or below would flip the sign of a mass or a time constant).
+//!   it is not positive (a truncated normal: a factor of zero or below would flip the sign of a mass or a time constant); after
+//!   [`MAX_REDRAWS`] draws in a row that are not, the draw fails and so does the campaign ([`draw_values`] says which parameter and
+//!   distribution), never a silent fallback. Whatever the distribution, a parameter whose nominal value is positive never runs with a
+//!   drawn value that is not positive and finite: such a draw is an error too.
 //!   A dispersed parameter changes the plant; the controller is given the drawn value only where the spec says `known = true`,
 //!   otherwise it keeps its nominal value (the value after `--param` and `--model-error`). An initial value replaces the case's.
 //! - **Seeding**: run i draws from [`run_rng`]`(seed, i)`, SplitMix64 started at mix(mix(seed) + i) (mix: SplitMix64's finaliser, a
@@ -115,32 +118,55 @@ pub fn normal(rng: &mut Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-/// A value of `d`; a parameter factor from a normal distribution is redrawn while it is not positive (at most 1000 times, then the mean).
-fn sample(rng: &mut Rng, d: &Draw) -> f64 {
+/// How many draws in a row a parameter factor from a normal distribution may be non-positive before the draw fails.
+pub const MAX_REDRAWS: usize = 1000;
+
+/// A value of `d`; a parameter factor from a normal distribution is redrawn while it is not positive, at most [`MAX_REDRAWS`] times.
+fn sample(rng: &mut Rng, d: &Draw) -> Result<f64, String> {
     match d.distribution {
-        Distribution::Uniform { lo, hi } => rng.range(lo, hi),
+        Distribution::Uniform { lo, hi } => Ok(rng.range(lo, hi)),
         Distribution::Normal { mean, sd } => {
-            for _ in 0..1000 {
+            for _ in 0..MAX_REDRAWS {
                 let v = mean + sd * normal(rng);
                 if d.on == DispersionOn::Initial || v > 0.0 {
-                    return v;
+                    return Ok(v);
                 }
             }
-            mean
+            Err(format!(
+                "{MAX_REDRAWS} draws in a row of {} were not positive: this distribution leaves the parameter's domain; narrow it or move its mean away from 0",
+                d.describe()
+            ))
         }
     }
 }
 
 /// The drawn values of run `i`: per [`Draw`], the parameter's value (nominal times the drawn factor) or the initial state's value.
-pub fn draw_values(base: &Config, draws: &[Draw], seed: u64, i: u64) -> Vec<f64> {
+/// Fails, naming the run, the dispersion and its distribution, when a factor cannot be drawn or when a parameter whose nominal value is
+/// positive would get a value that is not positive and finite (a uniform factor range reaching 0, an overflow).
+pub fn draw_values(base: &Config, draws: &[Draw], seed: u64, i: u64) -> Result<Vec<f64>, String> {
     let mut rng = run_rng(seed, i);
     draws
         .iter()
         .map(|d| {
-            let v = sample(&mut rng, d);
+            let why = |e: String| format!("run {i}: {}: {e}", d.name);
+            let v = sample(&mut rng, d).map_err(why)?;
             match d.on {
-                DispersionOn::Param => base.plant_params[d.index] * v,
-                DispersionOn::Initial => v,
+                DispersionOn::Param => {
+                    let nominal = base.plant_params[d.index];
+                    let value = nominal * v;
+                    if nominal > 0.0 && !(value > 0.0 && value.is_finite()) {
+                        return Err(why(format!(
+                            "drew the factor {v:e} of {}, which makes the value {value:e} of a parameter whose nominal value {nominal:e} is positive",
+                            d.describe()
+                        )));
+                    }
+                    Ok(value)
+                }
+                DispersionOn::Initial if !v.is_finite() => Err(why(format!(
+                    "drew {v} from {}",
+                    d.describe()
+                ))),
+                DispersionOn::Initial => Ok(v),
             }
         })
         .collect()
@@ -179,7 +205,7 @@ pub struct RunResult {
     pub run: u64,
     pub success: bool,
     /// One of [`REASONS`].
-    pub reason: String,
+    pub reason: &'static str,
     pub diverged: bool,
     pub singular: bool,
     pub internal_stable: bool,
@@ -202,10 +228,10 @@ pub fn run_one(
     seed: u64,
     tol: f64,
     i: u64,
-) -> RunResult {
-    let drawn = draw_values(base, draws, seed, i);
+) -> Result<RunResult, String> {
+    let drawn = draw_values(base, draws, seed, i)?;
     let cfg = apply(base, draws, &drawn);
-    judge(i, drawn, simulate(model, &cfg), tol)
+    Ok(judge(i, drawn, simulate(model, &cfg), tol))
 }
 
 /// Runs `i` and `i + 1` together on the model's two-lane kernels where the pair can run that way ([`super::simulate_pair`]: exactly the
@@ -217,15 +243,21 @@ pub fn run_two(
     seed: u64,
     tol: f64,
     i: [u64; 2],
-) -> [RunResult; 2] {
-    let drawn = i.map(|i| draw_values(base, draws, seed, i));
+) -> Result<[RunResult; 2], String> {
+    let drawn = [
+        draw_values(base, draws, seed, i[0])?,
+        draw_values(base, draws, seed, i[1])?,
+    ];
     let cfgs = [apply(base, draws, &drawn[0]), apply(base, draws, &drawn[1])];
     match super::simulate_pair(model, [&cfgs[0], &cfgs[1]]) {
         Some([a, b]) => {
             let [d0, d1] = drawn;
-            [judge(i[0], d0, a, tol), judge(i[1], d1, b, tol)]
+            Ok([judge(i[0], d0, a, tol), judge(i[1], d1, b, tol)])
         }
-        None => i.map(|i| run_one(model, base, draws, seed, tol, i)),
+        None => Ok([
+            run_one(model, base, draws, seed, tol, i[0])?,
+            run_one(model, base, draws, seed, tol, i[1])?,
+        ]),
     }
 }
 
@@ -235,7 +267,7 @@ fn judge(i: u64, drawn: Vec<f64>, sim: Result<super::Run, String>, tol: f64) -> 
         Err(_) => RunResult {
             run: i,
             success: false,
-            reason: "setup_failed".into(),
+            reason: "setup_failed",
             diverged: false,
             singular: false,
             internal_stable: false,
@@ -248,7 +280,9 @@ fn judge(i: u64, drawn: Vec<f64>, sim: Result<super::Run, String>, tol: f64) -> 
         },
         Ok(r) => {
             let s = &r.summary;
-            let fe = s.final_error.is_finite().then_some(s.final_error);
+            // A run stopped before its first sample has no final error of its own (the summary's is the start's).
+            let fe = (s.final_error.is_finite() && !(s.diverged && r.t.is_empty()))
+                .then_some(s.final_error);
             let reason = if s.diverged {
                 "diverged"
             } else if s.singular {
@@ -268,7 +302,7 @@ fn judge(i: u64, drawn: Vec<f64>, sim: Result<super::Run, String>, tol: f64) -> 
             RunResult {
                 run: i,
                 success: reason == "ok",
-                reason: reason.into(),
+                reason,
                 diverged: s.diverged,
                 singular: s.singular,
                 internal_stable: s.internal_stable,
@@ -294,7 +328,8 @@ pub fn shard_runs(runs: u64, index: u64, count: u64) -> impl Iterator<Item = u64
 )]
 /// Runs `indices` on `threads` threads (each pulls the next index, or with `lanes` = 2 the next two, from a shared counter and runs two
 /// together with [`run_two`]) and returns the results in index order, whatever the thread count or lanes (a run's result does not depend
-/// on either); `step` is called after each run.
+/// on either); `step` is called after each run. A run whose values cannot be drawn stops every thread and is the error (the earliest
+/// such run among those the threads reached).
 pub fn run_all(
     model: &dyn Model,
     base: &Config,
@@ -305,21 +340,27 @@ pub fn run_all(
     threads: usize,
     lanes: usize,
     step: &(dyn Fn() + Sync),
-) -> Vec<RunResult> {
+) -> Result<Vec<RunResult>, String> {
     let chunk = lanes.clamp(1, 2);
-    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
     let next = AtomicUsize::new(0);
+    let stop = AtomicBool::new(false);
     let threads = threads.max(1).min(indices.len().max(1));
-    let mut all: Vec<(usize, RunResult)> = std::thread::scope(|scope| {
+    type Mine = Result<Vec<(usize, RunResult)>, (usize, String)>;
+    let parts: Vec<Mine> = std::thread::scope(|scope| {
         let workers: Vec<_> = (0..threads)
             .map(|_| {
-                scope.spawn(|| {
+                scope.spawn(|| -> Mine {
                     let mut mine = Vec::new();
                     loop {
                         let k = next.fetch_add(chunk, Ordering::Relaxed);
-                        if k >= indices.len() {
-                            break mine;
+                        if k >= indices.len() || stop.load(Ordering::Relaxed) {
+                            break Ok(mine);
                         }
+                        let failed = |e: String| {
+                            stop.store(true, Ordering::Relaxed);
+                            (k, e)
+                        };
                         if chunk == 2 && k + 1 < indices.len() {
                             let [a, b] = run_two(
                                 model,
@@ -328,12 +369,15 @@ pub fn run_all(
                                 seed,
                                 tol,
                                 [indices[k], indices[k + 1]],
-                            );
+                            )
+                            .map_err(failed)?;
                             mine.push((k, a));
                             step();
                             mine.push((k + 1, b));
                         } else {
-                            mine.push((k, run_one(model, base, draws, seed, tol, indices[k])));
+                            let r = run_one(model, base, draws, seed, tol, indices[k])
+                                .map_err(failed)?;
+                            mine.push((k, r));
                         }
                         step();
                     }
@@ -342,11 +386,26 @@ pub fn run_all(
             .collect();
         workers
             .into_iter()
-            .flat_map(|w| w.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+            .map(|w| w.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
             .collect()
     });
+    let mut all = Vec::with_capacity(indices.len());
+    let mut first_err: Option<(usize, String)> = None;
+    for p in parts {
+        match p {
+            Ok(mut v) => all.append(&mut v),
+            Err(e) => {
+                if first_err.as_ref().is_none_or(|f| e.0 < f.0) {
+                    first_err = Some(e);
+                }
+            }
+        }
+    }
+    if let Some((_, e)) = first_err {
+        return Err(e);
+    }
     all.sort_by_key(|(k, _)| *k);
-    all.into_iter().map(|(_, r)| r).collect()
+    Ok(all.into_iter().map(|(_, r)| r).collect())
 }
 
 /// The Wilson score interval for `successes` out of `n` at normal quantile `z`: the p with (p_hat - p)^2 = z^2 p (1 - p) / n.
@@ -449,7 +508,7 @@ pub fn influence(rows: &[RunResult], ndraws: usize) -> (Vec<(usize, f64)>, &'sta
 /// stability, singular, diverged, earliest divergence first), then by final error, largest first; ties by run index.
 pub fn worst_first(rows: &[RunResult]) -> Vec<usize> {
     let rank = |r: &RunResult| -> u8 {
-        match r.reason.as_str() {
+        match r.reason {
             "setup_failed" => 0,
             "diverged" => 1,
             "singular" => 2,
@@ -556,6 +615,49 @@ mod tests {
         assert_eq!(quantile(&v, 0.5), Some(3.0));
         assert_eq!(quantile(&v, 0.125), Some(1.5));
         assert_eq!(quantile(&[], 0.5), None);
+    }
+
+    fn draw(distribution: Distribution) -> (Config, Draw) {
+        let m = crate::find("cart_pole").unwrap();
+        let base = Config::new(m, super::super::Case::PlantOnly);
+        let index = (0..base.plant_params.len())
+            .find(|&k| base.plant_params[k] > 0.0)
+            .unwrap();
+        let d = Draw {
+            name: m.info().param_names[index].to_string(),
+            on: DispersionOn::Param,
+            index,
+            distribution,
+            known: false,
+            source: "spec",
+        };
+        (base, d)
+    }
+
+    #[test]
+    fn a_factor_that_cannot_be_drawn_positive_is_an_error_naming_the_parameter_and_distribution() {
+        // A normal far below 0: every one of the 1000 redraws is negative, so the draw must fail (it used to fall back to the mean).
+        let (base, d) = draw(Distribution::Normal { mean: -1.0, sd: 0.1 });
+        let e = draw_values(&base, std::slice::from_ref(&d), 1, 7).unwrap_err();
+        assert!(e.starts_with(&format!("run 7: {}: ", d.name)), "{e}");
+        assert!(e.contains("normal(mean -1, sd 0.1)") && e.contains("1000 draws"), "{e}");
+        // A uniform factor range reaching below 0 would give a non-positive value: an error, not a run.
+        let (base, d) = draw(Distribution::Uniform { lo: -2.0, hi: -1.0 });
+        let e = draw_values(&base, std::slice::from_ref(&d), 1, 0).unwrap_err();
+        assert!(e.contains("uniform(-2, -1)") && e.contains("is positive"), "{e}");
+    }
+
+    #[test]
+    fn a_truncated_normal_factor_never_gives_a_non_positive_parameter() {
+        // sd 0.45: about 1.3 % of the raw draws are not positive, every one of them must be redrawn.
+        let (base, d) = draw(Distribution::Normal { mean: 1.0, sd: 0.45 });
+        let nominal = base.plant_params[d.index];
+        let mut min = f64::INFINITY;
+        for i in 0..20_000 {
+            let v = draw_values(&base, std::slice::from_ref(&d), 3, i).unwrap()[0];
+            min = min.min(v / nominal);
+        }
+        assert!(min > 0.0 && min < 0.05, "smallest factor {min}: the tail near 0 is drawn, never crossed");
     }
 
     #[test]
