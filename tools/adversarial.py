@@ -5,6 +5,11 @@ Writes several hundred specs into OUT (mutations of models/*.toml plus hand-writ
 expansion blow-ups, hostile text, keyword names), then runs the given binary's `check` on each, one at a time, under a 4 GiB address-space
 limit and a 30 s timeout, and prints a table: accepted, rejected with exit 1 and a location, and every failure (panic exit 101, signal,
 timeout, exit 1 without a `-->` location). Usage: adversarial.py BINARY OUT [--count N] [--seed S] [--only-generate]
+
+`adversarial.py --cli FEEDLIN OUT` instead runs the `feedlin` binary's hostile command lines and files (issue 31): numeric flags out of
+range (exit 2 naming the flag, in 20 s, nothing created, no 20-digit numbers), doctored `runs.csv` rows for `montecarlo-merge` (exit 1
+naming PATH:LINE, nothing written), output folders in the way or reused (nothing left behind, no stale run files), and `--replay`
+files with bad fields (exit 2 naming the file and key, nothing created). It prints one line per failure and exits 1 if there is any.
 """
 import os, random, re, subprocess, sys, time
 
@@ -115,8 +120,107 @@ def run(binary, files):
         print(f"FAIL {n}: {k}: {' | '.join(tail)}")
     return 1 if bad else 0
 
+def cli(binary, out):
+    """The CLI sections; returns the failures as (section, case, why)."""
+    import json, shutil
+    bad = []
+    def run(args, timeout=20):
+        try:
+            return subprocess.run([binary, *args], capture_output=True, text=True, errors="replace", timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return None
+    def fresh(p):
+        shutil.rmtree(p, ignore_errors=True)
+        return p
+    # Numeric flags: (args, flag the message must name).
+    d = fresh(os.path.join(out, "flags"))
+    sim = ["simulate", "cart_pole", "--case", "1"]
+    mc = ["montecarlo", "cart_pole", "--case", "1"]
+    flags = [(sim + ["--sample-rate", v], "--sample-rate") for v in ["1e300", "1e-300", "nan", "-1"]]
+    flags += [(sim + ["--wc", v], "--wc") for v in ["1e300", "1e7", "0", "inf", "1e" + "0" * 300]]
+    flags += [(sim + [f, v], f) for f in ["--t-end", "--dt", "--c", "--filter-tau"] for v in ["nan", "inf", "-1", "0", "1e300"]]
+    flags += [(sim + ["--initial", v], "--initial") for v in ["theta=1e308", "theta=-1e5", "theta=nan"]]
+    flags += [(sim + ["--target", "angle=1e9"], "--target"), (sim + ["--param", "m=1e300"], "--param"), (sim + ["--param", "m=inf"], "--param")]
+    flags += [(sim + ["--model-error", v], "--model-error") for v in ["1e300", "-100", "nan"]]
+    flags += [(sim + ["--limits", f, v], f) for f in ["--filter-wn", "--filter-zeta"] for v in ["1e300", "0", "nan"]]
+    flags += [(mc + [f, v], f) for f, v in [("--runs", "100000000"), ("--runs", "0"), ("--threads", "0"), ("--threads", "1e9"),
+                                           ("--disperse-params", "50"), ("--disperse-params", "1e300"), ("--tol", "nan"), ("--lanes", "3")]]
+    for args, flag in flags:
+        r = run(args + ["--out-dir", d])
+        case = " ".join(args[4:])
+        if r is None:
+            bad.append(("flags", case, "still running after 20 s"))
+        elif r.returncode != 2 or flag not in r.stderr:
+            bad.append(("flags", case, f"exit {r.returncode}, {r.stderr.strip()[:160]!r}"))
+        elif re.search(r"\d{20}", r.stderr):
+            bad.append(("flags", case, "a 20-digit number in the message"))
+        if os.path.exists(d):
+            bad.append(("flags", case, "created the out-dir")); shutil.rmtree(d)
+    # Merge files: two shards, then one doctored cell or row at a time.
+    root = fresh(os.path.join(out, "merge"))
+    shards = [os.path.join(root, f"s{i}") for i in range(2)]
+    for i, sd in enumerate(shards):
+        r = run(mc + ["--runs", "8", "--seed", "3", "--t-end", "0.5", "--disperse-params", "10", "--shard", f"{i}/2", "--out-dir", sd], 120)
+        if r is None or r.returncode != 0:
+            bad.append(("merge", "shard run", r.stderr[-300:] if r else "timeout")); return bad
+    csv = os.path.join(shards[0], "runs.csv")
+    orig = open(csv).read()
+    lines = orig.splitlines()
+    def cell(col, v):
+        c = lines[1].split(","); c[col] = v
+        return "\n".join([lines[0], ",".join(c)] + lines[2:]) + "\n"
+    doctored = {"nan final_error": cell(8, "NaN"), "inf final_error": cell(8, "inf"), "negative error": cell(8, "-1"),
+                "text drawn value": cell(11, "x"), "empty run": cell(0, ""), "unknown reason": cell(2, "fine"),
+                "success with reason diverged": "\n".join([lines[0], ",".join(lines[1].split(",")[:1] + ["true", "diverged"] + lines[1].split(",")[3:])] + lines[2:]) + "\n",
+                "duplicate row": "\n".join(lines[:2] + lines[1:]) + "\n", "out of range run": cell(0, "9"), "other shard's run": cell(0, "1"),
+                "missing cell": "\n".join([lines[0], lines[1].rsplit(",", 1)[0]] + lines[2:]) + "\n", "header": orig.replace("final_error", "final")}
+    mout = os.path.join(root, "out")
+    for case, text in doctored.items():
+        open(csv, "w").write(text)
+        r = run(["montecarlo-merge", *shards, "--out-dir", mout])
+        if r is None or r.returncode != 1 or not re.search(re.escape(csv) + r":\d+:", r.stderr):
+            bad.append(("merge", case, f"exit {r.returncode if r else 'timeout'}, {r.stderr.strip()[:160]!r}" if r else "timeout"))
+        if os.path.exists(mout):
+            bad.append(("merge", case, "wrote the out-dir")); shutil.rmtree(mout)
+    open(csv, "w").write(orig)
+    # Out-dirs: a folder in the way of summary.json; a reused folder.
+    od = fresh(os.path.join(out, "outdir"))
+    os.makedirs(os.path.join(od, "summary.json"))
+    for args in [mc + ["--runs", "4", "--t-end", "0.5"], sim + ["--t-end", "0.5"], ["sweep", "trirotor", "--t-end", "0.1"]]:
+        r = run(args + ["--out-dir", od], 120)
+        left = sorted(os.listdir(od))
+        if r is None or r.returncode != 1 or "summary.json" not in r.stderr or left != ["summary.json"]:
+            bad.append(("outdir", " ".join(args[:2]) + " with a folder in the way", f"exit {r.returncode if r else 'timeout'}, left {left}"))
+    od = fresh(os.path.join(out, "reuse"))
+    for runs, worst in [("12", "6"), ("3", "2")]:
+        run(mc + ["--runs", runs, "--worst", worst, "--t-end", "0.5", "--disperse-params", "10", "--out-dir", od], 120)
+    left = [f for f in os.listdir(od) if f.startswith("run-")]
+    if len(left) != 2:
+        bad.append(("outdir", "reused campaign folder", f"{len(left)} run files, the second campaign wrote 2"))
+    # Replay files.
+    rp = fresh(os.path.join(out, "replay"))
+    run(mc + ["--runs", "2", "--worst", "1", "--t-end", "0.5", "--out-dir", rp])
+    good = json.load(open(os.path.join(rp, [f for f in os.listdir(rp) if f.startswith("run-")][0])))
+    for key, value in [("initial", {"theta": "abc"}), ("initial", None), ("initial", [1, 2]), ("initial", {"nosuch": 1}),
+                       ("initial", {"theta": 1e300}), ("plant_parameters", {"m": 1}), ("plant_parameters", 3), ("model", "other")]:
+        v = dict(good); v[key] = value
+        f = os.path.join(rp, "bad.json"); json.dump(v, open(f, "w"))
+        ro = os.path.join(rp, "out")
+        r = run(sim + ["--replay", f, "--out-dir", ro])
+        if r is None or r.returncode != 2 or f not in r.stderr:
+            bad.append(("replay", f"{key} = {value!r}", f"exit {r.returncode if r else 'timeout'}, {r.stderr.strip()[:160]!r}" if r else "timeout"))
+        if os.path.exists(ro):
+            bad.append(("replay", f"{key} = {value!r}", "created the out-dir")); shutil.rmtree(ro)
+    return bad
+
 if __name__ == "__main__":
     args = sys.argv[1:]
+    if args and args[0] == "--cli":
+        failures = cli(args[1], args[2])
+        for section, case, why in failures:
+            print(f"FAIL {section}: {case}: {why}")
+        print(f"cli: {len(failures)} failures")
+        sys.exit(1 if failures else 0)
     count = int(args[args.index("--count") + 1]) if "--count" in args else 400
     seed = int(args[args.index("--seed") + 1]) if "--seed" in args else 11
     files = generate(args[1], count, seed)

@@ -79,7 +79,8 @@ pub struct MergeArgs {
 }
 
 /// Most runs a campaign may have: `montecarlo` and `montecarlo-merge` keep every row (about 200 bytes plus 8 per dispersion) for the
-/// summary's exact quantiles, the worst-run ranking and the figures, so 1e6 runs of the tri-rotor need about 0.4 GB.
+/// summary's exact quantiles, the worst-run ranking and the figures: 1e5 runs of cart_pole Case 1 peaked at 84 MB resident, so 1e6
+/// runs need about 0.8 GB.
 pub const MAX_RUNS: u64 = 1_000_000;
 
 /// `I/N` with I < N.
