@@ -67,6 +67,8 @@ fn numeric_flags_out_of_range_are_usage_errors_naming_the_flag_and_create_nothin
         (sim(&["--sample-rate", "1e-300"]), "--sample-rate"),
         // Used to fail (exit 1) with a 301-digit crossover.
         (sim(&["--wc", "1e300"]), "--wc"),
+        // 1e300 typed out: the message must not echo 301 digits.
+        (sim(&["--wc", Box::leak(format!("1{}", "0".repeat(300)).into_boxed_str())]), "--wc"),
         // Used to diverge at t = 0 and report a final error of 0.
         (sim(&["--initial", "theta=1e308"]), "--initial"),
         (sim(&["--target", "angle=1e9"]), "--target"),

@@ -136,9 +136,10 @@ def cli(binary, out):
     d = fresh(os.path.join(out, "flags"))
     sim = ["simulate", "cart_pole", "--case", "1"]
     mc = ["montecarlo", "cart_pole", "--case", "1"]
-    flags = [(sim + ["--sample-rate", v], "--sample-rate") for v in ["1e300", "1e-300", "nan", "-1"]]
-    flags += [(sim + ["--wc", v], "--wc") for v in ["1e300", "1e7", "0", "inf", "1e" + "0" * 300]]
-    flags += [(sim + [f, v], f) for f in ["--t-end", "--dt", "--c", "--filter-tau"] for v in ["nan", "inf", "-1", "0", "1e300"]]
+    flags = [(sim + ["--sample-rate", v], "--sample-rate") for v in ["1e300", "1e-300"]]
+    flags += [(sim + ["--wc", v], "--wc") for v in ["1e300", "1e7", "0", "inf", "1" + "0" * 300]]
+    # `--flag=-1`: as two arguments clap takes -1 for a flag of its own.
+    flags += [(sim + [f"{f}={v}"], f) for f in ["--t-end", "--dt", "--c", "--filter-tau", "--sample-rate"] for v in ["nan", "inf", "-1", "0", "1e300"]]
     flags += [(sim + ["--initial", v], "--initial") for v in ["theta=1e308", "theta=-1e5", "theta=nan"]]
     flags += [(sim + ["--target", "angle=1e9"], "--target"), (sim + ["--param", "m=1e300"], "--param"), (sim + ["--param", "m=inf"], "--param")]
     flags += [(sim + ["--model-error", v], "--model-error") for v in ["1e300", "-100", "nan"]]
@@ -147,7 +148,7 @@ def cli(binary, out):
                                            ("--disperse-params", "50"), ("--disperse-params", "1e300"), ("--tol", "nan"), ("--lanes", "3")]]
     for args, flag in flags:
         r = run(args + ["--out-dir", d])
-        case = " ".join(args[4:])
+        case = " ".join(args[4:])[:60]
         if r is None:
             bad.append(("flags", case, "still running after 20 s"))
         elif r.returncode != 2 or flag not in r.stderr:

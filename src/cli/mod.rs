@@ -151,7 +151,14 @@ where
         Err(e) => {
             // --help and --version arrive here too, with exit code 0 and text for stdout.
             let code = e.exit_code().clamp(0, 255) as u8;
-            let _ = e.format(&mut cmd).print();
+            let e = e.format(&mut cmd);
+            let plain = e.render().to_string();
+            if e.use_stderr() && has_long_number(&plain) {
+                // clap repeats the value as typed: a 301-digit number is cut here, as every message of ours cuts it.
+                eprint!("{}", cut_long_numbers(&plain));
+            } else {
+                let _ = e.print();
+            }
             return ExitCode::from(code);
         }
     };
@@ -186,6 +193,37 @@ where
         }
         Err(CliError::Reported) => ExitCode::FAILURE,
     }
+}
+
+/// Longest run of digits a message shows whole.
+const LONG_NUMBER: usize = 20;
+
+fn has_long_number(s: &str) -> bool {
+    s.split(|c: char| !c.is_ascii_digit()).any(|d| d.len() >= LONG_NUMBER)
+}
+
+/// Replaces each run of 20 digits or more by its first 6 and its length.
+fn cut_long_numbers(s: &str) -> String {
+    let mut out = String::with_capacity(s.len());
+    let mut digits = String::new();
+    let flush = |d: &mut String, out: &mut String| {
+        if d.len() >= LONG_NUMBER {
+            out.push_str(&format!("{}...({} digits)", &d[..6], d.len()));
+        } else {
+            out.push_str(d);
+        }
+        d.clear();
+    };
+    for c in s.chars() {
+        if c.is_ascii_digit() {
+            digits.push(c);
+        } else {
+            flush(&mut digits, &mut out);
+            out.push(c);
+        }
+    }
+    flush(&mut digits, &mut out);
+    out
 }
 
 /// Parses `argv` (program name, `montecarlo`, then its flags) as the command line does: for `montecarlo-merge`, which re-reads a campaign's flags from its summary.
