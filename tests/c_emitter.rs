@@ -216,3 +216,54 @@ fn c99_f32_output_compiles_and_agrees_with_the_f64_laws_within_single_precision(
     let worst = compare("f32", 1e-4);
     println!("worst relative difference C f32 vs Rust f64: {worst:e}");
 }
+
+#[test]
+fn singularity_margins_are_numbers_in_zero_one_at_subnormal_states_in_rust_and_c() {
+    // A state at 1e-310 makes a row of beta subnormal: its reciprocal overflows in the row equilibration, and the pivot ratio was
+    // NaN while the function returned OK (ball_beam at dtheta = 1e-310, maglev, quadrotor, the tri-rotor's full system).
+    let dir = emit("f64");
+    let mut rng = Rng(0x5B_0310);
+    for m in MODELS {
+        let info = m.info();
+        let margins: Vec<usize> = (0..info.functions.len())
+            .filter(|&f| info.functions[f].name.ends_with("singularity_margin"))
+            .collect();
+        if margins.is_empty() {
+            continue;
+        }
+        let exe = compile(&dir, info.name, "double");
+        let mut calls = vec![];
+        for k in 0..info.state_names.len() + info.actuator_state_names.len() {
+            let mut s = Sample::random(*m, &mut rng);
+            let nx = s.x.len();
+            if k < nx {
+                s.x[k] = 1e-310;
+            } else {
+                s.xa[k - nx] = 1e-310;
+            }
+            for &f in &margins {
+                calls.push((f, s.clone()));
+            }
+        }
+        let c = run_c(&exe, &calls);
+        for ((f, s), (rc, cv)) in calls.iter().zip(&c) {
+            let name = &info.functions[*f].name;
+            let a = Args {
+                x: &s.x,
+                xa: &s.xa,
+                u: &s.u,
+                xdot: &s.xdot,
+                v: &s.v,
+                p: &s.p,
+            };
+            let mut out = [f64::NAN];
+            if m.call(*f, &a, &mut out).is_ok() {
+                assert!((0.0..=1.0).contains(&out[0]), "{} {name} (Rust) at {:?} {:?}: {}", info.name, s.x, s.xa, out[0]);
+            }
+            if *rc == 0 {
+                assert!((0.0..=1.0).contains(&cv[0]), "{} {name} (C) at {:?} {:?}: {cv:?}", info.name, s.x, s.xa);
+            }
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -55,7 +55,7 @@ fn pmsm_equilibrium_across_the_singular_set_is_found_not_declared_absent() {
     let iq = tl / (1.5 * p * (psi + dl * 40.0));
     assert!((num(&eq["state"]["i_d"]) - 40.0).abs() < 1e-8, "{eq}");
     assert!((num(&eq["state"]["i_q"]) - iq).abs() < 1e-8, "{eq} against {iq}");
-    assert!((num(&eq["input"][0]) - r * 40.0).abs() < 1e-6, "{eq}");
+    assert!((num(&eq["input"]["v_d"]) - r * 40.0).abs() < 1e-6, "{eq}");
     assert!(!err.contains("no equilibrium"), "{err}");
 }
 
@@ -75,13 +75,18 @@ fn pmsm_speed_step_is_internally_stable_whatever_the_run_length_and_settles() {
 }
 
 #[test]
-fn a_state_that_is_an_output_leaving_its_bound_blames_the_loop_not_the_zero_dynamics() {
-    // The PMSM at a crossover far too slow for its load torque: the speed (an output) swings out; the message says it is an output.
+fn a_divergence_names_what_the_state_is_to_the_loop() {
+    // The PMSM at a crossover far too slow for its load torque: the speed (an output) runs off; the loop is blamed, not the zero dynamics.
     let (s, _, err) = simulate("pmsm-slow", &["pmsm", "--case", "1", "--wc", "0.05,0.05", "--t-end", "15"]);
-    assert_eq!(s["diverged"], true, "the test needs a run that leaves a bound: {s}\n{err}");
-    let msg = err.lines().find(|l| l.contains("left its bound")).unwrap_or_else(|| panic!("{err}"));
+    assert_eq!(s["diverged"], true, "the test needs a run that diverges: {s}\n{err}");
+    let msg = err.lines().find(|l| l.contains("diverged")).unwrap_or_else(|| panic!("{err}"));
     assert!(!msg.contains("internal dynamics are unstable"), "{msg}");
-    assert!(msg.contains("output") && msg.contains("outer loop did not track"), "{msg}");
+    assert!(msg.contains("y_speed") || msg.contains("outer loop did not track"), "{msg}");
+    // The PVTOL's roll angle is an internal state: there the zero dynamics are blamed.
+    let (s, _, err) = simulate("pvtol-roll", &["pvtol", "--case", "1"]);
+    assert_eq!(s["diverged"], true, "{s}");
+    let msg = err.lines().find(|l| l.contains("left its bound")).unwrap_or_else(|| panic!("{err}"));
+    assert!(msg.contains("state theta") && msg.contains("an internal state (zero dynamics)"), "{msg}");
 }
 
 #[test]

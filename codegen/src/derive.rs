@@ -24,6 +24,8 @@ pub struct Factor {
     /// Root mean square of the factor over the generator's probe points (states in +-[0.3, 1.5] in spec units, parameters within 40 % of their
     /// defaults): its typical size, which makes the laws' factor margin |factor| / scale scale-free. 1 where the probes give nothing finite.
     pub scale: f64,
+    /// Known positive, so never zero: a factor of det M of a mechanics model (M is positive definite).
+    pub positive: bool,
 }
 
 /// A factored determinant.
@@ -39,14 +41,14 @@ impl Det {
     pub fn singular_factors(&self) -> impl Iterator<Item = &Factor> {
         self.factors
             .iter()
-            .filter(|f| f.exponent > 0 && f.depends_on_state && !never_zero(&f.expr))
+            .filter(|f| f.exponent > 0 && f.depends_on_state && !f.positive && !never_zero(&f.expr))
     }
 
     /// The state-dependent factors with negative exponent that can vanish: where one is zero, det beta (and beta) is undefined, not singular.
     pub fn undefined_factors(&self) -> impl Iterator<Item = &Factor> {
         self.factors
             .iter()
-            .filter(|f| f.exponent < 0 && f.depends_on_state && !never_zero(&f.expr))
+            .filter(|f| f.exponent < 0 && f.depends_on_state && !f.positive && !never_zero(&f.expr))
     }
 }
 
@@ -159,6 +161,7 @@ fn mechanics_det(c: &Ctx, m: &Model, h: &[Term]) -> Result<Det, Problem> {
                 exponent: 1,
                 depends_on_state: true,
                 scale: c.typical_size(&Expr::Sym(inv.det)),
+                positive: true,
             }],
         },
         None => c.det(&mass)?,
@@ -178,6 +181,8 @@ fn mechanics_det(c: &Ctx, m: &Model, h: &[Term]) -> Result<Det, Problem> {
             .into_iter()
             .map(|f| Factor {
                 exponent: -f.exponent,
+                // A factor of det M: M is positive definite, so det M and (up to sign, which the coefficient carries) its factors do not vanish.
+                positive: f.depends_on_state,
                 ..f
             })
             .collect(),
@@ -299,6 +304,8 @@ pub struct Ctx<'a> {
     points: Vec<Vec<f64>>,
     /// For an implicit M^-1 ([`crate::implicit`]): per coordinate, the derivative of each of W's symbols (and det M's) along it.
     implicit_rates: Vec<(SymId, Vec<(SymId, Sym)>)>,
+    /// det M of a mechanics model with the explicit inverse (positive: M is positive definite), for [`Ctx::divides_mass_det`].
+    mass_det: Option<Expr>,
 }
 
 impl<'a> Ctx<'a> {
@@ -321,12 +328,41 @@ impl<'a> Ctx<'a> {
             .collect();
         let implicit_rates =
             crate::implicit::current().map_or(vec![], |inv| implicit_rates(cas, &inv));
+        let mass_det = m
+            .mechanics
+            .as_ref()
+            .and_then(|mech| mech.equations.as_ref())
+            .map(|q| q.det.clone())
+            .filter(|d| !matches!(d, Expr::Sym(_)));
         Ctx {
             cas,
             syms,
             points,
             implicit_rates,
+            mass_det,
         }
+    }
+
+    /// True when the explicit det M divided by `e` does not depend on the states (the same value at every probe point with the states
+    /// of any other probe point): `e` is det M or one of its factors, so it never vanishes (M is positive definite).
+    fn divides_mass_det(&self, e: &Expr) -> bool {
+        let Some(d) = &self.mass_det else { return false };
+        let ratio = |p: &[f64]| d.eval(p) / e.eval(p);
+        self.points.iter().all(|p| {
+            let r = ratio(p);
+            r.is_finite()
+                && r != 0.0
+                && self.points.iter().all(|q| {
+                    let mixed: Vec<f64> = p
+                        .iter()
+                        .zip(q)
+                        .zip(&self.syms)
+                        .map(|((a, b), s)| if s.kind == Kind::Param { *a } else { *b })
+                        .collect();
+                    let rm = ratio(&mixed);
+                    (rm - r).abs() <= 1e-9 * r.abs()
+                })
+        })
     }
 
     /// The total derivative d a / d symbol k: with an implicit M^-1, W's dependence on the coordinates by the chain rule.
@@ -568,11 +604,13 @@ impl<'a> Ctx<'a> {
                         f.exponent += p;
                     } else {
                         let scale = self.typical_size(&e);
+                        let positive = depends_on_state && self.divides_mass_det(&e);
                         factors.push(Factor {
                             expr: e,
                             exponent: p,
                             depends_on_state,
                             scale,
+                            positive,
                         });
                     }
                 }
@@ -612,8 +650,53 @@ impl<'a> Ctx<'a> {
                     exponent: -f.exponent,
                     depends_on_state: true,
                     scale: self.typical_size(&det),
+                    positive: true,
                 });
                 f.exponent = 0;
+            }
+        }
+        // Factors over W that are c / det M only together (a block-diagonal M: det beta = W_11 W_22 = 1 / (M_11 M_22)).
+        let over_w: Vec<usize> = (0..factors.len())
+            .filter(|&i| {
+                let f = &factors[i];
+                let mut used = vec![];
+                f.expr.symbols(&mut used);
+                f.exponent != 0
+                    && used.iter().any(|k| inv.entry(*k).is_some())
+                    && used
+                        .iter()
+                        .all(|k| inv.entry(*k).is_some() || self.syms[*k].kind == Kind::Param)
+            })
+            .collect();
+        if over_w.len() > 1 {
+            let product = Expr::Mul(
+                over_w
+                    .iter()
+                    .map(|&i| {
+                        let f = &factors[i];
+                        Expr::Pow(Box::new(f.expr.clone()), Box::new(Expr::int(f.exponent)))
+                    })
+                    .collect(),
+            );
+            for power in [1i64, -1] {
+                let scaled = Expr::Mul(vec![
+                    product.clone(),
+                    Expr::Pow(Box::new(det.clone()), Box::new(Expr::int(power))),
+                ]);
+                if let Some(c) = self.constant_value(&scaled) {
+                    *coefficient *= c;
+                    for &i in &over_w {
+                        factors[i].exponent = 0;
+                    }
+                    extra.push(Factor {
+                        expr: det.clone(),
+                        exponent: -power,
+                        depends_on_state: true,
+                        scale: self.typical_size(&det),
+                        positive: true,
+                    });
+                    break;
+                }
             }
         }
         for x in extra {

@@ -453,6 +453,30 @@ mod tests {
     use super::*;
 
     #[test]
+    fn pmsm_roles_are_outputs_a_determined_current_and_the_angle_integrating_the_speed() {
+        let m = crate::find("pmsm").unwrap();
+        let p = m.info().param_defaults;
+        let r = roles(m, p, &[0.0, 0.1667, 0.0, 0.0]);
+        assert_eq!(
+            r,
+            vec![
+                Role::Coordinate { output: 0, derivative: 0 },
+                Role::Determined,
+                Role::Coordinate { output: 1, derivative: 0 },
+                Role::Integrates { output: 1, derivative: 0 },
+            ]
+        );
+        let outs = m.info().output_names;
+        assert_eq!(r[2].describe(outs), "output y_speed");
+        assert!(r[2].loop_decides() && r[1].loop_decides() && !r[3].loop_decides());
+        // The PVTOL's roll angle and rate are the zero dynamics.
+        let pv = crate::find("pvtol").unwrap();
+        let r = roles(pv, pv.info().param_defaults, &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(r[4], Role::Internal);
+        assert_eq!(r[1], Role::Coordinate { output: 0, derivative: 1 });
+    }
+
+    #[test]
     fn outputs_that_are_states_are_found_and_others_are_not() {
         let m = crate::find("pvtol").unwrap();
         // out_x = x (state 0), out_z = z (state 2).
