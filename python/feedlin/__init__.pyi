@@ -58,7 +58,9 @@ class Function:
     _Array arguments (positional or by name, in `args` order): one point (1-D) or N points as the rows of a 2-D array; then every
     output gains a leading axis of N and row i equals the single call on row i; 1-D arguments are shared by all rows.
     on_singular="raise": SingularError for the first refused point; "nan": refused rows are NaN and the call returns
-    (result, refused). threads: at most this many threads for a batch (default: all cores; the GIL is released)."""
+    (result, refused). threads: at most this many threads for a batch (default: all cores; the GIL is released).
+    Arrays of float or integer dtype in any layout; NaN or infinity in an argument, or a wrong width (also in an empty batch), is a
+    ValueError naming the argument; None, bool, complex, object or string arrays a TypeError."""
     name: str
     doc: str
     args: list[str]

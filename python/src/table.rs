@@ -77,6 +77,30 @@ impl PyFunction {
         &self.model.info().functions[self.fns[k]]
     }
 
+    /// The entries per point of an array argument, and their names.
+    fn width(&self, arg: Arg) -> (usize, &'static [&'static str]) {
+        let info = self.model.info();
+        match arg {
+            Arg::X | Arg::Xdot => (info.state_names.len(), info.state_names),
+            Arg::Xa => (info.actuator_state_names.len(), info.actuator_state_names),
+            Arg::U => (info.input_names.len(), info.input_names),
+            Arg::P | Arg::Out => (info.param_names.len(), info.param_names),
+            // v of a law has one entry per output of its system: the rows of that system's beta (the generated law's `vector::<NR>`).
+            Arg::V => {
+                let f = self.info(0);
+                let (rows, names) = match f.id {
+                    Function::Law(System::Actuator) => (
+                        info.get(Function::Beta(System::Actuator)).map(|b| b.rows),
+                        info.actuator_output_names,
+                    ),
+                    Function::Law(s) => (info.get(Function::Beta(s)).map(|b| b.rows), info.output_names),
+                    _ => (None, info.output_names),
+                };
+                (rows.unwrap_or(f.rows * f.cols), names)
+            }
+        }
+    }
+
     /// `law(x, v, params=None)`.
     fn signature(&self) -> String {
         let mut parts: Vec<&str> = self.args.iter().map(|a| a.name()).collect();
@@ -204,8 +228,27 @@ impl PyFunction {
             }
             _ => (args.clone(), params.cloned()),
         };
+        if threads == Some(0) {
+            return Err(PyValueError::new_err(format!(
+                "{}: threads must be at least 1",
+                self.name
+            )));
+        }
         let mut ops = self.operands(&args, kwargs)?;
         ops.push(args::params(info, params.as_ref())?);
+        // Checked here, not only by the generated function: an empty batch calls it on no row, and must still refuse a wrong width.
+        for (op, arg) in ops.iter().zip(&self.args) {
+            let (want, names) = self.width(*arg);
+            if op.width != want {
+                return Err(PyValueError::new_err(format!(
+                    "{}: argument `{}` has {} entries per point, expected {want} ({})",
+                    self.name,
+                    op.name,
+                    op.width,
+                    names.join(", ")
+                )));
+            }
+        }
         // A batch is any 2-D argument; every 2-D argument must have the same number of rows.
         let mut n: Option<usize> = None;
         for op in &ops {
