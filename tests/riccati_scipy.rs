@@ -1,4 +1,4 @@
-//! Cross-checks `feedlin::control::riccati::care` against SciPy's `solve_continuous_are` on seeded random, integrator-chain and badly scaled problems, and checks feedlin's own solutions when SciPy is absent.
+//! Cross-checks `feedlin::control::riccati::care` against SciPy's `solve_continuous_are` on seeded random, integrator-chain and badly scaled problems (three seeds of 101), and on lightly damped modes that Q does not see, and checks feedlin's own solutions when SciPy is absent.
 //!
 //! Every problem is stabilisable and detectable (random B and C are controllable and observable
 //! with probability one; the chains are by construction), so a stabilising solution exists and
@@ -89,10 +89,87 @@ fn chain_problem(r: usize, full_q: bool) -> Problem {
     }
 }
 
+/// Lightly damped modes on the imaginary axis's doorstep that Q does not see: in coordinates z = U'x (U a random orthogonal
+/// matrix) A = [L, M; 0, A22] with L = diag of `blocks` rotations [s d, w; -w, s d] (w = 1, s = -1 stable or +1 unstable), so
+/// span of the first 2 blocks coordinates is A-invariant and C = [0, C2] U' leaves it unobserved. The Hamiltonian keeps the
+/// eigenvalues +-d +-i w: a stabilising solution exists for every d > 0 (an unstable light mode is controllable through the
+/// random B, its mirror image is stable), and it is computable as long as d is above rounding of ||H||.
+fn near_axis_problem(rng: &mut Rng, n: usize, blocks: usize, d: f64, unstable: bool) -> Problem {
+    let k = 2 * blocks;
+    let mut a = rng.matrix(n, n) / (n as f64).sqrt();
+    for i in k..n {
+        for j in 0..k {
+            a[(i, j)] = 0.0;
+        }
+    }
+    for b in 0..blocks {
+        let (i, sign) = (2 * b, if unstable && b == 0 { 1.0 } else { -1.0 });
+        for j in 0..k {
+            a[(i, j)] = 0.0;
+            a[(i + 1, j)] = 0.0;
+        }
+        a[(i, i)] = sign * d;
+        a[(i + 1, i + 1)] = sign * d;
+        a[(i, i + 1)] = 1.0 + b as f64;
+        a[(i + 1, i)] = -(1.0 + b as f64);
+    }
+    let u = rng.matrix(n, n).qr().q();
+    let m = 2.min(n);
+    let b = rng.matrix(n, m);
+    let mut c = rng.matrix(2, n);
+    for i in 0..2 {
+        for j in 0..k {
+            c[(i, j)] = 0.0;
+        }
+    }
+    let c = c * u.transpose();
+    Problem {
+        name: format!("near axis n={n} blocks={blocks} d={d:e} unstable={unstable}"),
+        a: &u * a * u.transpose(),
+        b: &u * b,
+        q: c.transpose() * c,
+        r: DMatrix::identity(m, m),
+    }
+}
+
+/// 16 problems with Hamiltonian eigenvalues +-d +-i w, d = 1e-5 and 1e-7 (||H|| is about 10): the earlier axis band,
+/// sqrt(eps) ||H|| = 1.5e-7, refused every d = 1e-7 one.
+fn near_axis_problems() -> Vec<Problem> {
+    let mut rng = Rng(0xa815);
+    let mut out = Vec::new();
+    for d in [1e-5, 1e-7] {
+        for (n, blocks) in [(4, 1), (8, 2)] {
+            for unstable in [false, true] {
+                for _ in 0..2 {
+                    out.push(near_axis_problem(&mut rng, n, blocks, d, unstable));
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The seeds of the benchmark: the first one is the original 101 problems'; 35 is the first of 400 small seeds (0..400, each
+/// 101 problems) on which care refused a problem SciPy solves (nalgebra's QR iteration gave up on the Hamiltonian's eigenvalues).
+const SEEDS: [u64; 3] = [0x5eed_2024, 0x5eed_2025, 35];
+
+/// The benchmark: 101 problems for each of the three seeds.
+fn problems() -> Vec<Problem> {
+    SEEDS
+        .iter()
+        .flat_map(|&seed| {
+            problems_seeded(seed).into_iter().map(move |mut p| {
+                p.name = format!("seed {seed:#x}: {}", p.name);
+                p
+            })
+        })
+        .collect()
+}
+
 /// 101 problems: three random ones for each n in 2..=20, twenty integrator chains, and 24 with
 /// Q or R scaled by 1e6 or 1e-4 (weights in mixed units).
-fn problems() -> Vec<Problem> {
-    let mut rng = Rng(0x5eed_2024);
+fn problems_seeded(seed: u64) -> Vec<Problem> {
+    let mut rng = Rng(seed);
     let mut out = Vec::new();
     for n in 2..=20 {
         for k in 0..3 {
@@ -305,15 +382,24 @@ fn care_answers_every_problem_scipy_solves_and_agrees_to_1e8() {
     let mut failures = Vec::new();
     let mut diffs = Vec::new();
     let mut worst = (0.0, "");
+    let mut worst_own: f64 = 0.0;
     for ((p, want), got) in problems.iter().zip(&reference).zip(care_answers(&problems)) {
         let Some(want) = want else { continue };
         match got {
             Err(e) => failures.push(format!("{}: scipy solves it, care refused: {e}", p.name)),
             Ok(x) => {
                 let diff = (&x - want).norm() / want.norm();
-                if diff.is_nan() || diff > AGREEMENT {
-                    failures.push(format!("{}: relative difference {diff:e}", p.name));
+                // SciPy's answer is not refined: where one Newton step on it (computed here, independently of care) moves it
+                // by more than AGREEMENT, SciPy's own error is the limit of the comparison.
+                let own = scipy_error(p, want);
+                let tol = AGREEMENT + 4.0 * own;
+                if diff.is_nan() || diff > tol {
+                    failures.push(format!(
+                        "{}: relative difference {diff:e} (tolerance {tol:e}; scipy's Newton correction {own:e})",
+                        p.name
+                    ));
                 }
+                worst_own = worst_own.max(own);
                 if diff > worst.0 {
                     worst = (diff, p.name.as_str());
                 }
@@ -323,7 +409,7 @@ fn care_answers_every_problem_scipy_solves_and_agrees_to_1e8() {
     }
     let solved = reference.iter().filter(|x| x.is_some()).count();
     eprintln!(
-        "scipy solved {solved} of {} problems; care answered {} of them: relative difference median {:.1e}, worst {:.1e} ({})",
+        "scipy solved {solved} of {} problems; care answered {} of them: relative difference median {:.1e}, worst {:.1e} ({}); largest Newton correction of scipy's answer {worst_own:.1e}",
         problems.len(),
         diffs.len(),
         median(&mut diffs),
@@ -331,6 +417,23 @@ fn care_answers_every_problem_scipy_solves_and_agrees_to_1e8() {
         worst.1
     );
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// ||D|| / ||X||, D the Newton correction of X: (A - GX)'D + D(A - GX) = -Res(X), solved here through the Kronecker form
+/// (every benchmark problem has n <= 20): to first order the forward error of X.
+fn scipy_error(p: &Problem, x: &DMatrix<f64>) -> f64 {
+    let n = p.a.nrows();
+    let g = &p.b * p.r.clone().cholesky().unwrap().solve(&p.b.transpose());
+    let ax = p.a.transpose() * x;
+    let res = &ax + ax.transpose() - x * &g * x + &p.q;
+    let ft = (&p.a - &g * x).transpose();
+    let eye = DMatrix::<f64>::identity(n, n);
+    let op = eye.kronecker(&ft) + ft.kronecker(&eye);
+    let rhs = DMatrix::from_column_slice(n * n, 1, (-res).as_slice());
+    match op.lu().solve(&rhs) {
+        Some(d) => d.norm() / x.norm(),
+        None => f64::INFINITY,
+    }
 }
 
 /// care's answers, or its refusals as text, so the comparison can report every problem at once.
@@ -391,4 +494,36 @@ fn diagonal_change_of_state_units_transforms_x_by_congruence() {
         let diff = (&back - &x).norm() / x.norm();
         assert!(diff < 1e-9, "{}: relative difference {diff:e}", z.name);
     }
+}
+
+#[test]
+fn light_modes_that_q_does_not_see_are_solved_and_agree_with_scipy() {
+    let problems = near_axis_problems();
+    let reference = if scipy_importable() {
+        scipy_solutions(&problems)
+    } else {
+        eprintln!("SciPy comparison skipped (python3 cannot import scipy): checking residual and closed loop only");
+        vec![None; problems.len()]
+    };
+    let mut failures = Vec::new();
+    for (p, want) in problems.iter().zip(&reference) {
+        match care(&p.a, &p.b, &p.q, &p.r) {
+            Err(e) => failures.push(format!("{}: refused: {e}", p.name)),
+            Ok(sol) => {
+                let res = scaled_residual(p, &sol.x);
+                let abscissa = spectral_abscissa(&closed_loop(p, &sol.x));
+                if res > RESIDUAL || abscissa >= 0.0 {
+                    failures.push(format!("{}: residual {res:e}, closed-loop abscissa {abscissa:e}", p.name));
+                }
+                if let Some(want) = want {
+                    let diff = (&sol.x - want).norm() / want.norm();
+                    let tol = AGREEMENT + 4.0 * scipy_error(p, want);
+                    if diff.is_nan() || diff > tol {
+                        failures.push(format!("{}: relative difference {diff:e} (tolerance {tol:e})", p.name));
+                    }
+                }
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }

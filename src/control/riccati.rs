@@ -20,6 +20,13 @@
 //! rounding errors and the imaginary-axis tolerance. Afterwards Newton (Kleinman) steps, each
 //! a Lyapunov equation, bring the residual to rounding level; the residual is measured relative
 //! to the norms of A, G, Q and X.
+//!
+//! Refusals: up front only for an eigenvalue of H within rounding of the axis (100 (2n) eps ||H||);
+//! H's eigenvalues near the axis can be far less accurate than that, so the verdict is taken on
+//! the answer: a rounding-level residual and a closed loop certified stable with a margin above
+//! rounding (a positive definite Lyapunov solution P, distance to instability >= 1/(2 ||P||)).
+//! Where the sign function's answer fails that, Newton steps from the stabilising solution of a
+//! shifted equation (A + sigma I) are tried before refusing.
 
 use super::statespace::{eigenvalues, spectral_abscissa};
 use nalgebra::{Complex, DMatrix};
@@ -41,7 +48,8 @@ pub enum RiccatiError {
     NoStabilisingSolution(String),
     /// The sign iteration did not converge in this many steps.
     NoConvergence(usize),
-    /// The solution's closed loop has this spectral abscissa, not negative.
+    /// The solution's closed loop has this spectral abscissa: not negative, or closer to the axis
+    /// than rounding can tell apart from it.
     NotStabilising(f64),
     /// The relative residual is this large; the problem is too ill-conditioned for this method.
     Residual(f64),
@@ -81,7 +89,8 @@ pub struct CareSolution {
     /// ||A'X + XA - XGX + Q||_F / (2 ||A||_F ||X||_F + ||G||_F ||X||_F^2 + ||Q||_F), G = B R^-1 B':
     /// the residual relative to the problem's own scale, a few eps for a backward stable answer.
     pub residual: f64,
-    /// Largest real part of the closed-loop eigenvalues (negative).
+    /// Largest real part of the closed-loop eigenvalues (negative); where the eigenvalue iteration
+    /// fails on the closed loop, the stability certificate's upper bound -1/(2 ||P||_2) instead.
     pub closed_loop_abscissa: f64,
     /// Newton steps of the sign iteration.
     pub iterations: usize,
@@ -151,34 +160,157 @@ pub fn care_with_g(
     let (sa, sg, sq) = scaling.apply(a, &g, &q);
     let h = hamiltonian(&sa, &sg, &sq);
 
-    // The sign iteration stalls or wanders when H has eigenvalues on the axis; say so up front.
-    // sqrt(eps) relative to ||H|| is the size a defective axis eigenvalue can move by rounding;
-    // measured on the scaled H, so weights in large or small units do not widen the band.
-    let axis_tol = f64::EPSILON.sqrt() * h.norm();
-    let eigs = eigenvalues(&h).map_err(|_| RiccatiError::Eigen)?;
-    if let Some(e) = eigs.iter().find(|e| e.re.abs() <= axis_tol) {
-        return Err(RiccatiError::ImaginaryAxisEigenvalue(*e));
+    // Eigenvalues exactly on the axis (to rounding) mean no stabilising solution: say so up front, since the sign iteration
+    // stalls or wanders there. The band is rounding of ||H|| only: an eigenvalue of H can be computed far less accurately than
+    // that (a light mode that Q does not see gives the nearly defective pair d +- i w, -d +- i w, computed to about
+    // sqrt(eps ||H||)), so a wider band refused problems whose stabilising solution is well defined. Whether one was found is
+    // decided on the computed solution below. Measured on the scaled H, so weights in large or small units do not widen it.
+    let axis_tol = AXIS_BAND * (2 * n) as f64 * f64::EPSILON * h.norm();
+    // Where the QR iteration gives up, the sign iteration and the checks on its answer still decide.
+    if let Ok(eigs) = eigenvalues(&h) {
+        if let Some(e) = eigs.iter().find(|e| e.re.abs() <= axis_tol) {
+            return Err(RiccatiError::ImaginaryAxisEigenvalue(*e));
+        }
     }
 
-    let (s, iterations) = matrix_sign(h)?;
-    let xs = graph_of_stable_subspace(&s)?;
-    let xs = refine(&sa, &sg, &sq, xs);
+    let direct = sign_solution(&sa, &sg, &sq, h);
+    let (xs, iterations) = match direct {
+        Ok(found) => found,
+        // Near the axis (|Re lambda| far below sqrt(eps) ||H||) the sign function's stable subspace is only as accurate as H's
+        // nearly defective eigenvalues, and Newton steps from it may converge to a solution that is not the stabilising one.
+        Err(first) => match shifted_start(&sa, &sg, &sq) {
+            Some(found) => found,
+            None => return Err(first),
+        },
+    };
     let x = scaling.unscale(&xs);
     let residual = relative_residual(a, &g, &q, &x);
     if residual.is_nan() || residual > MAX_RESIDUAL {
         return Err(RiccatiError::Residual(residual));
     }
-    let closed_loop_abscissa =
-        spectral_abscissa(&(a - &g * &x)).map_err(|_| RiccatiError::Eigen)?;
-    if closed_loop_abscissa.is_nan() || closed_loop_abscissa >= 0.0 {
-        return Err(RiccatiError::NotStabilising(closed_loop_abscissa));
-    }
+    let closed_loop_abscissa = stability_certificate(&(&sa - &sg * &xs))?;
     Ok(CareSolution {
         x,
         residual,
         closed_loop_abscissa,
         iterations,
     })
+}
+
+/// The stabilising solution of the scaled equation from the sign function of its Hamiltonian `h`, refined by Newton steps and
+/// checked (residual, stability certificate); the sign iteration's step count.
+fn sign_solution(
+    a: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    h: DMatrix<f64>,
+) -> Result<(DMatrix<f64>, usize), RiccatiError> {
+    let (s, iterations) = matrix_sign(h)?;
+    let x = refine(a, g, q, graph_of_stable_subspace(&s)?);
+    let residual = relative_residual(a, g, q, &x);
+    if residual.is_nan() || residual > MAX_RESIDUAL {
+        return Err(RiccatiError::Residual(residual));
+    }
+    stability_certificate(&(a - g * &x))?;
+    Ok((x, iterations))
+}
+
+/// Shifts tried for the fallback start, as fractions of ||H||_F / sqrt(2n) (the size of a typical eigenvalue of H).
+const SHIFTS: [f64; 3] = [1e-2, 1e-1, 1.0];
+
+/// Newton (Kleinman) steps of the fallback: each at least halves the distance to the stabilising solution even where its
+/// Lyapunov operator is nearly singular (the convergence is then linear), so 200 steps go from a shift of 1 to below 1e-60.
+const MAX_KLEINMAN_STEPS: usize = 200;
+
+/// The fallback: the stabilising solution of the shifted equation (A + sigma I in place of A, whose Hamiltonian has its
+/// eigenvalues sigma away from where A's light modes put them) makes A - G X stable with abscissa below -sigma, so it is a
+/// stabilising start, and from a stabilising start Newton's method (Kleinman 1968) stays stabilising and converges to the
+/// stabilising solution of the original equation, however close to the axis its closed-loop eigenvalues are. The answer is
+/// checked like the direct one by the caller.
+fn shifted_start(
+    a: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+) -> Option<(DMatrix<f64>, usize)> {
+    let n = a.nrows();
+    let typical = hamiltonian(a, g, q).norm() / ((2 * n) as f64).sqrt();
+    SHIFTS.iter().find_map(|&fraction| {
+        let shifted = a + DMatrix::<f64>::identity(n, n) * (fraction * typical);
+        let (x0, iterations) = sign_solution(&shifted, g, q, hamiltonian(&shifted, g, q)).ok()?;
+        stability_certificate(&(a - g * &x0)).ok()?;
+        kleinman(a, g, q, x0).map(|x| (x, iterations))
+    })
+}
+
+/// Newton steps X <- X + D, (A - GX)'D + D(A - GX) = -Res(X), from a stabilising X until the step stops shrinking (rounding
+/// level) or is below eps ||X||; None when a Lyapunov solve fails or the steps do not settle.
+fn kleinman(
+    a: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    mut x: DMatrix<f64>,
+) -> Option<DMatrix<f64>> {
+    let mut last_step = f64::INFINITY;
+    for _ in 0..MAX_KLEINMAN_STEPS {
+        let next = newton_step(a, g, q, &x)?;
+        let step = (&next - &x).norm();
+        if !step.is_finite() {
+            return None;
+        }
+        x = next;
+        if step <= f64::EPSILON * x.norm() || (step >= last_step && step <= 1e-8 * x.norm()) {
+            return Some(x);
+        }
+        last_step = step;
+    }
+    None
+}
+
+/// Width of the band around the imaginary axis, in units of (2n) eps ||H||, where an eigenvalue of H counts as on it.
+const AXIS_BAND: f64 = 100.0;
+
+/// The closed loop must stay stable under every perturbation up to this many (n eps ||F||): rounding in forming F = A - G X
+/// and in X itself is of that order, so a loop closer to instability is stable only by accident of rounding.
+const STABILITY_BAND: f64 = 100.0;
+
+/// The spectral abscissa of the closed loop F, checked to be stable with a margin above rounding: P solving the Lyapunov
+/// equation F'P + PF = -I must be positive definite, and 1/(2 ||P||_2), a lower bound on the distance from F to the nearest
+/// matrix with an eigenvalue on the axis (if (F + E) v = i w v then |v|^2 = 2 Re v*PEv <= 2 ||P|| ||E|| |v|^2), must exceed
+/// STABILITY_BAND n eps ||F||. This is what "stabilising to working precision" means for the answer; eigenvalues alone would
+/// accept a loop whose eigenvalue lies within rounding of the axis. Where the QR iteration fails on F, the certificate's
+/// bound -1/(2 ||P||_2) (the abscissa is at most minus the distance to instability) is reported instead.
+fn stability_certificate(f: &DMatrix<f64>) -> Result<f64, RiccatiError> {
+    let n = f.nrows();
+    let rhs = -DMatrix::<f64>::identity(n, n);
+    let p = if n <= MAX_KRONECKER_ORDER {
+        lyapunov_kronecker(f, &rhs)
+    } else {
+        lyapunov_schur(f, &rhs)
+    };
+    let abscissa = spectral_abscissa(f).ok();
+    let not_stabilising = |margin: f64| {
+        RiccatiError::NotStabilising(abscissa.unwrap_or(if margin.is_finite() { -margin } else { f64::NAN }))
+    };
+    let Some(p) = p.map(|p| symmetrise(&p)) else {
+        return Err(not_stabilising(f64::NAN));
+    };
+    if p.iter().any(|v| !v.is_finite()) {
+        return Err(not_stabilising(f64::NAN));
+    }
+    let eig = p.symmetric_eigenvalues();
+    let (pmin, pmax) = (eig.min(), eig.max());
+    let margin = 0.5 / pmax;
+    if !(pmin > 0.0) {
+        return Err(not_stabilising(f64::NAN));
+    }
+    if !(margin > STABILITY_BAND * n as f64 * f64::EPSILON * f.norm()) {
+        return Err(not_stabilising(margin));
+    }
+    match abscissa {
+        Some(a) if a.is_nan() || a >= 0.0 => Err(RiccatiError::NotStabilising(a)),
+        Some(a) => Ok(a),
+        None => Ok(-margin),
+    }
 }
 
 fn hamiltonian(a: &DMatrix<f64>, g: &DMatrix<f64>, q: &DMatrix<f64>) -> DMatrix<f64> {
