@@ -300,10 +300,10 @@ fn stability_certificate(f: &DMatrix<f64>) -> Result<f64, RiccatiError> {
     let eig = p.symmetric_eigenvalues();
     let (pmin, pmax) = (eig.min(), eig.max());
     let margin = 0.5 / pmax;
-    if !(pmin > 0.0) {
+    if pmin.is_nan() || pmin <= 0.0 {
         return Err(not_stabilising(f64::NAN));
     }
-    if !(margin > STABILITY_BAND * n as f64 * f64::EPSILON * f.norm()) {
+    if margin.is_nan() || margin <= STABILITY_BAND * n as f64 * f64::EPSILON * f.norm() {
         return Err(not_stabilising(margin));
     }
     match abscissa {
