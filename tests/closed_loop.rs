@@ -17,8 +17,14 @@ fn the_plant_law_makes_each_output_an_integrator_chain_driven_by_v() {
         let p = info.param_defaults.to_vec();
         let nx = info.state_names.len();
         let nu = info.input_names.len();
-        // A generic state away from singular sets; angles small.
-        let x0: Vec<f64> = (0..nx).map(|i| 0.2 + 0.05 * i as f64).collect();
+        // A generic state away from singular sets; angles small. A spec's scenario start overrides it where given: a plant whose
+        // generic state is outside its physical domain (the reactor at c_B = 0.25 needs a negative dilution) starts where it operates.
+        let mut x0: Vec<f64> = (0..nx).map(|i| 0.2 + 0.05 * i as f64).collect();
+        if let Some(sc) = info.scenario {
+            for &(i, v) in sc.initial {
+                x0[i] = v;
+            }
+        }
         // Small v over a short horizon keeps the state away from singular sets the chain could drive into (maglev: zero coil current).
         let v: Vec<f64> = (0..nu).map(|i| 0.05 - 0.03 * i as f64).collect();
         let t0 = call(

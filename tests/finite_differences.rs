@@ -41,7 +41,9 @@ fn every_function_in_the_table_is_checked_or_is_a_spec_primitive() {
         for f in info.functions {
             let checked = rows.iter().any(|r| r.function == f.name || r.function.split(", ").any(|n| n == f.name))
                 // The margin is a property of beta, not a derived quantity with a finite-difference counterpart.
-                || f.name.ends_with("singularity_margin");
+                || f.name.ends_with("singularity_margin")
+                // With every relative degree 1, T is h itself (no Lie derivative below the degree): the spec's outputs.
+                || (f.name == "t" && info.relative_degrees.iter().all(|&r| r == 1));
             assert!(
                 checked || PRIMITIVES.contains(&f.name),
                 "{}: function {} has no verification relation",

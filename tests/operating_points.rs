@@ -77,7 +77,9 @@ fn pmsm_speed_step_is_internally_stable_whatever_the_run_length_and_settles() {
 #[test]
 fn a_divergence_names_what_the_state_is_to_the_loop() {
     // The PMSM at a crossover far too slow for its load torque: the speed (an output) runs off; the loop is blamed, not the zero dynamics.
-    let (s, _, err) = simulate("pmsm-slow", &["pmsm", "--case", "1", "--wc", "0.05,0.05", "--t-end", "15"]);
+    // Started off rest (no current to hold the load torque), so the speed runs off before the loop acts.
+    let (s, _, err) =
+        simulate("pmsm-slow", &["pmsm", "--case", "1", "--wc", "0.05,0.05", "--t-end", "15", "--initial", "i_q=0"]);
     assert_eq!(s["diverged"], true, "the test needs a run that diverges: {s}\n{err}");
     let msg = err.lines().find(|l| l.contains("diverged")).unwrap_or_else(|| panic!("{err}"));
     assert!(!msg.contains("internal dynamics are unstable"), "{msg}");

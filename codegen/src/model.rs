@@ -913,10 +913,10 @@ fn out_of_domain(e: &crate::spec::UncertaintyEntry, nominal: f64) -> Option<Stri
         Some(format!("mean factor {} is not positive: {keep_sign}", e.a))
     } else if e.normal && e.a < 3.0 * e.b {
         Some(format!(
-            "standard deviation {} is more than a third of the mean {}: {:.1} % of the draws would make the factor non-positive ({keep_sign}); use a smaller sd or a uniform factor",
+            "standard deviation {} is more than a third of the mean {}: the mean is {:.2} standard deviations from zero, so more than 0.13 % of the draws would make the factor non-positive ({keep_sign}); use a smaller sd or a uniform factor",
             e.b,
             e.a,
-            100.0 * 0.5 * libm::erfc(e.a / (e.b * std::f64::consts::SQRT_2))
+            e.a / e.b
         ))
     } else if hi > FACTOR_MAX {
         Some(format!("{spread} reaches a factor of {hi:e}, beyond {FACTOR_MAX:e} x nominal"))

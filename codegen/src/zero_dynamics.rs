@@ -40,7 +40,8 @@ pub struct ZeroDynamics {
     pub equilibria: Vec<EquilibriumVerdict>,
     /// Why the verdict is for [`ZeroDynamics::equilibrium`]: the scenario's trim, the nearest to the initial state, the only one.
     pub chosen_because: String,
-    /// How many starts the equilibrium search ran from, and the smallest residual |f + G u|, |h - y_ref| it reached.
+    /// How many starts the equilibrium search ran from, and (where it found none) the smallest residual |f + G u|, |h - y_ref| it
+    /// reached (NaN, JSON null, where it found one).
     pub starts: usize,
     pub best_residual: f64,
 }
@@ -345,7 +346,12 @@ pub fn analyse(
     };
     let search = search(&mut pt, y_ref, starts);
     zd.starts = search.starts;
-    zd.best_residual = search.best_residual;
+    // The residual matters where nothing was found; where something was, it is rounding noise that would differ between processes.
+    zd.best_residual = if search.found.is_empty() {
+        digits(search.best_residual, 2)
+    } else {
+        f64::NAN
+    };
     let verdicts: Vec<EquilibriumVerdict> = search
         .found
         .iter()
@@ -470,12 +476,14 @@ fn verdict_at(pt: &mut Point, names: &[String], x: &DVector<f64>, u: &DVector<f6
     let sys = pt.sys;
     let (n, k) = (sys.vars.len(), sys.dim);
     // The search stops at about 1e-10 of the state's size: what is below that is rounding, shown as the zero it is.
+    // Shown to 12 significant digits: the last bits depend on the order of terms symbolica printed, which depends on what the process
+    // derived before (a build script derives every model, `feedlin-codegen report` one), and the report must not.
     let floor = 1e-9 * x.amax().max(1.0);
-    let shown = |v: f64| if v.abs() < floor { 0.0 } else { v };
+    let shown = |v: f64| if v.abs() < floor { 0.0 } else { digits(v, 12) };
     let ufloor = 1e-9 * u.amax().max(1.0);
     let mut v = EquilibriumVerdict {
         state: names.iter().cloned().zip(x.iter().map(|&v| shown(v))).collect(),
-        input: u.iter().map(|&v| if v.abs() < ufloor { 0.0 } else { v }).collect(),
+        input: u.iter().map(|&v| if v.abs() < ufloor { 0.0 } else { digits(v, 12) }).collect(),
         ..Default::default()
     };
     pt.set(x);
@@ -520,8 +528,23 @@ fn verdict_at(pt: &mut Point, names: &[String], x: &DVector<f64>, u: &DVector<f6
         Some(false) => "an eigenvalue has positive real part: an internal state runs away while the outputs track".into(),
         None => format!("eigenvalues on the imaginary axis (|re| <= {tol:.1e}): the linearisation does not decide; simulate and watch the internal states"),
     };
-    v.eigenvalues = eig;
+    v.eigenvalues = eig.iter().map(|&(re, im)| (digits(re, 12), digits(im, 12))).collect();
     v
+}
+
+/// `v` rounded to `n` significant decimal digits (0 and non-finite values unchanged).
+fn digits(v: f64, n: i32) -> f64 {
+    if v == 0.0 || !v.is_finite() {
+        return v;
+    }
+    let e = n - 1 - v.abs().log10().floor() as i32;
+    if e >= 0 {
+        let s = 10f64.powi(e);
+        (v * s).round() / s
+    } else {
+        let s = 10f64.powi(-e);
+        (v / s).round() * s
+    }
 }
 
 /// True when two named states are the same point (the chosen equilibrium among the list).

@@ -24,8 +24,8 @@
 //!
 //! Scenario: the spec's `[scenario]` or the generic rule ([`scenario()`]).
 //!
-//! Divergence: any plant state above `state_bound` (1e4) or any output error above `error_bound`
-//! (100) at a sample ends the run; any plant or actuator state outside its own bound
+//! Divergence: any plant state above `state_bound` (1e4) or any output error above `error_bound` (100, or ten times the largest
+//! reference step where that is larger) at a sample ends the run; any plant or actuator state outside its own bound
 //! ([`internal`]) makes it diverged too (without ending it, so the figure shows where it went), and `internal_stable` also watches the states the outputs do not show
 //! (zero dynamics). A law that cannot be evaluated ends the run as singular. Every reference is
 //! checked for an equilibrium of the plant that holds it ([`equilibrium`]).
@@ -221,6 +221,9 @@ struct Samples {
     at_lim: Vec<usize>,
     /// Per actuator channel, samples at which the command filter's bounds were active.
     filter_lim: Vec<usize>,
+    /// The output-error bound of this run: [`Config::error_bound`], or ten times the largest reference step where that is larger
+    /// (a speed step of 100 rad/s starts with an error of 100, which is no divergence).
+    error_bound: f64,
 }
 
 impl Samples {
@@ -239,7 +242,23 @@ impl Samples {
             // Filled in by `finish`.
             summary: Summary::new(cl.cfg, vec![]),
         };
+        let y0 = call(
+            cl.m,
+            Function::H,
+            &Args {
+                x: &sc.x0,
+                p: &cl.cfg.plant_params,
+                ..Default::default()
+            },
+        )
+        .unwrap_or_else(|_| sc.y_ref.clone());
+        let step = y0
+            .iter()
+            .zip(&sc.y_ref)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         Samples {
+            error_bound: cl.cfg.error_bound.max(10.0 * step),
             run,
             ya: vec![],
             sat: vec![0; cl.limits.input.len()],
@@ -286,12 +305,12 @@ impl Samples {
         let act = cl.uses_actuators();
         fill(&mut b)?;
         let y_des: Vec<f64> = b.yr.iter().step_by(cl.traj.order + 1).copied().collect();
-        if let Some(i) = (0..b.y.len()).find(|&i| (b.y[i] - y_des[i]).abs() > cfg.error_bound) {
+        let bound = self.error_bound;
+        if let Some(i) = (0..b.y.len()).find(|&i| (b.y[i] - y_des[i]).abs() > bound) {
             return Err(Stop::Diverged(format!(
-                "output {} error {:.3e} exceeds {} at t = {t:.3} s",
+                "output {} error {:.3e} exceeds {bound} at t = {t:.3} s: the outer loop did not track it",
                 info.output_names[i],
                 b.y[i] - y_des[i],
-                cfg.error_bound
             )));
         }
         let run = &mut self.run;

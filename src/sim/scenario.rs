@@ -8,7 +8,8 @@
 //! Without one: the initial state is 0 (or 0.1 in every component where the law cannot be
 //! evaluated at 0, e.g. a magnet gap of zero), moved by Newton's method on T(x) to rest at the
 //! same outputs (all output derivatives zero: for maglev the current that holds the ball) where
-//! T determines the state; the reference is the initial outputs plus 0.2, and the actuators start
+//! T determines the state, else (zero dynamics) to the equilibrium nearest it at the same outputs
+//! where it is not at rest already (the PMSM's current that holds its load torque); the reference is the initial outputs plus 0.2, and the actuators start
 //! at the trim of alpha(x0). `--from-rest` starts all actuator states at zero.
 //!
 //! On top of either: [`Config::initial`] (`--initial NAME=VALUE`) sets plant states of the start and
@@ -207,6 +208,9 @@ fn generic(model: &dyn Model, p: &[f64], cfg: &Config) -> Result<Start, String> 
     // Start at rest: the same outputs with every output derivative zero (an equilibrium, e.g. the levitated ball's balancing current), where T(x) determines the state.
     if let Some(x) = rest_state(model, p, &x0).filter(|x| alpha_ok(x)) {
         x0 = x;
+    } else if let Some(x) = rest_equilibrium(model, p, &x0).filter(|x| alpha_ok(x)) {
+        // Zero dynamics: T does not fix the state, so rest is the equilibrium at the same outputs (the PMSM's load-holding current).
+        x0 = x;
     }
     apply(&mut x0, &cfg.initial);
     let y0 = call(model, Function::H, &at_x(&x0, p))?;
@@ -300,6 +304,25 @@ fn rest_state(model: &dyn Model, p: &[f64], x0: &[f64]) -> Option<Vec<f64>> {
     let mut x = x0.to_vec();
     Newton::new(n).solve(t, &target, &mut x).ok()?;
     Some(x)
+}
+
+/// Where `x0` is not at rest under alpha(x0) (some rate is nonzero), the equilibrium nearest it with the same outputs; None where it
+/// already is at rest (kept bit for bit) or no equilibrium is found.
+fn rest_equilibrium(model: &dyn Model, p: &[f64], x0: &[f64]) -> Option<Vec<f64>> {
+    let u = call(model, Function::Alpha(System::Plant), &at_x(x0, p)).ok()?;
+    let a = Args {
+        x: x0,
+        u: &u,
+        p,
+        ..Default::default()
+    };
+    let xdot = call(model, Function::Xdot, &a).ok()?;
+    let scale = 1.0 + x0.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if xdot.iter().all(|v| v.abs() <= 1e-12 * scale) {
+        return None;
+    }
+    let y0 = call(model, Function::H, &at_x(x0, p)).ok()?;
+    equilibrium::find(model, p, x0, &y0).map(|e| e.x)
 }
 
 /// The actuator normal-form coordinates (y_a, 0, ..., 0) per channel, into `target`: the actuators at rest at outputs `ya`.

@@ -4,7 +4,7 @@
 //! plant, so the outer loop fights dynamics it could have cancelled. The default crossover of an output the spec does not name in
 //! `[scenario.crossover]` is therefore
 //!
-//!   w = clamp(rho / [`DECADE`], 1, [`MAX_PER_DT`] / dt), rho = max |lambda_i(A)|, A = d(f + G u*)/dx at (x*, u*),
+//!   w = clamp(rho / [`DECADE`], 1, [`MAX_PER_DT`] / dt) to three significant digits, rho = max |lambda_i(A)|, A = d(f + G u*)/dx at (x*, u*),
 //!
 //! a decade below the spectral radius of the open-loop linearisation at the default scenario's operating point (the equilibrium
 //! that holds its reference where one is found, else its start with u = alpha(x0)), at the default parameters: inside the plant's
@@ -95,7 +95,21 @@ pub fn of_model(model: &dyn Model) -> TimeScale {
     TimeScale {
         plant_rate,
         actuator_rate,
-        crossover: w,
+        crossover: three_digits(w),
+    }
+}
+
+/// Rounded to three significant digits: the rate comes from finite differences (25 reads 24.9987), and a design parameter that
+/// prints as typed is easier to quote and to repeat with `--wc`.
+fn three_digits(w: f64) -> f64 {
+    let e = w.abs().log10().floor() as i32 - 2;
+    // Dividing by an exact power of ten (rather than multiplying by an inexact 0.01) gives the decimal that prints as 4.66.
+    if e < 0 {
+        let s = 10f64.powi(-e);
+        (w * s).round() / s
+    } else {
+        let s = 10f64.powi(e);
+        (w / s).round() * s
     }
 }
 
@@ -146,7 +160,7 @@ mod tests {
         let ts = of_model(crate::find("maglev").unwrap());
         let rho = ts.plant_rate.expect("linearisation at the levitation point");
         assert!(rho > 20.0, "{ts:?}");
-        assert_eq!(ts.crossover, (rho / DECADE).clamp(1.0, MAX_PER_DT / Config::DEFAULT_DT));
+        assert_eq!(ts.crossover, three_digits((rho / DECADE).clamp(1.0, MAX_PER_DT / Config::DEFAULT_DT)));
         assert!(ts.crossover > 1.0);
     }
 }
