@@ -94,7 +94,11 @@ class Run(TypedDict):
     warnings: list[str]
     summary: dict[str, Any]
     """The one-line JSON summary `feedlin simulate` prints (case, diverged, t_diverged, settling_time_s, final_error, singular,
-    internal_stable, state_max_abs, reference_reachable, ...)."""
+    internal_stable, state_max_abs, reference_reachable, crossover, ...). final_error is None where the run stopped before its
+    first sample. reference_reachable is True where an equilibrium of the plant was found for the reference and None where the
+    search found none (not found is not proven absent: never False). crossover: the outer loop's crossover per output [rad/s]
+    (`wc`, else the model's defaults). integrating_states (only where some plant state integrates an output, such as a motor's
+    angle under a speed output): {state: output it integrates}; those states are exempt from the bound and growth tests."""
 
 @final
 class Model:
@@ -156,7 +160,12 @@ class Model:
         `--controller`, `--wc`, `--c`, `--filter-tau`, `--dt`, `--integrator`, `--t-end`, `--initial NAME=VALUE`,
         `--target NAME=VALUE`, `--param NAME=VALUE`, `--model-error`, `--sample-rate`, `--limits`, `--limits-method`,
         `--filter-wn`, `--filter-zeta`, `--kernels`), with the GIL released;
-        the same numbers and summary. ValueError for what the CLI refuses as a usage error; no files are written."""
+        the same numbers and summary; no files are written. ValueError naming the keyword for what the CLI refuses as a usage
+        error: wc (each), c and filter_wn in (0, 1e6]; filter_zeta in (0, 1e3]; filter_tau in [1e-6, 1e3]; dt, t_end and
+        sample_rate positive; model_error in (-100, 1000]; |initial| and |target| values at most 1e4 (the state limit), |params|
+        values at most 1e12; every number finite; with rk4 dt at most the 0.01 s output grid and t_end / dt at most 1e7 steps;
+        t_end at most 1000 s (1e5 samples); t_end * sample_rate at most 1e7 and the sample period at most t_end. An unknown state
+        or output name is a ValueError too, an unknown parameter name a KeyError."""
 
     def __getattr__(self, name: str) -> Function: ...
 

@@ -43,21 +43,69 @@ fn bad(msg: String) -> PyErr {
     PyValueError::new_err(msg)
 }
 
-/// The CLI's check of `--dt`, `--t-end`, `--c`, ...: finite and above zero.
-fn positive(what: &str, v: Option<f64>) -> PyResult<Option<f64>> {
+/// The ranges of `feedlin simulate`'s numeric flags (src/cli/values.rs). That module is private to `feedlin::cli`, so the bounds
+/// are restated here; python/tests/test_simulate_ranges.py runs the binary on both sides of every bound, so a change to the CLI's
+/// ranges that is not made here too fails that test.
+mod range {
+    /// `--wc` [rad/s].
+    pub const MAX_CROSSOVER: f64 = 1e6;
+    /// `--c` [1/s] and `--filter-wn` [rad/s].
+    pub const MAX_RATE: f64 = 1e6;
+    /// `--filter-tau` [s].
+    pub const FILTER_TAU: (f64, f64) = (1e-6, 1e3);
+    /// `--filter-zeta`.
+    pub const MAX_ZETA: f64 = 1e3;
+    /// `--model-error` [%], above -100.
+    pub const MAX_MODEL_ERROR: f64 = 1e3;
+    /// |`--param` value|.
+    pub const MAX_PARAM: f64 = 1e12;
+    /// |`--initial` or `--target` value|: the absolute state limit at which a run counts as diverged.
+    pub const STATE_LIMIT: f64 = 1e4;
+}
+
+/// A keyword argument of `--dt`, `--t-end`, `--c`, ...: finite, above zero and at most `hi`.
+fn positive_up_to(what: &str, v: Option<f64>, hi: f64) -> PyResult<Option<f64>> {
     match v {
         Some(x) if !(x.is_finite() && x > 0.0) => Err(bad(format!(
-            "{what} must be a positive finite number, not {x}"
+            "{what} must be a positive finite number, not {x:?}"
+        ))),
+        Some(x) if x > hi => Err(bad(format!(
+            "{what} = {x:?} is above {hi:e}, the largest value accepted"
         ))),
         _ => Ok(v),
     }
 }
 
-fn finite(what: &str, list: &[(String, f64)]) -> PyResult<()> {
-    match list.iter().find(|(_, v)| !v.is_finite()) {
-        Some((n, v)) => Err(bad(format!("{what}: `{n}` = {v} is not finite"))),
-        None => Ok(()),
+fn positive(what: &str, v: Option<f64>) -> PyResult<Option<f64>> {
+    positive_up_to(what, v, f64::INFINITY)
+}
+
+/// `filter_tau` (`--filter-tau`): a time constant in [1e-6, 1e3] s.
+fn time_constant(what: &str, v: Option<f64>) -> PyResult<Option<f64>> {
+    let (lo, hi) = range::FILTER_TAU;
+    match positive(what, v)? {
+        Some(x) if !(lo..=hi).contains(&x) => Err(bad(format!(
+            "{what} = {x:?} is outside the range of time constants, [{lo:e}, {hi:e}] s"
+        ))),
+        v => Ok(v),
     }
+}
+
+const STATE_LIMIT_WHY: &str = ", the absolute state limit at which a run counts as diverged";
+
+/// `NAME: VALUE` pairs of `initial`, `target` or `params`: finite and of magnitude at most `max`.
+fn bounded(what: &str, list: &[(String, f64)], max: f64, why: &str) -> PyResult<()> {
+    for (n, v) in list {
+        if !v.is_finite() {
+            return Err(bad(format!("{what}: `{n}` = {v} is not finite")));
+        }
+        if v.abs() > max {
+            return Err(bad(format!(
+                "{what}: `{n}` = {v:?}: the magnitude must be at most {max:e}{why}"
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// The run's configuration: what `feedlin simulate` builds from the same flags (src/cli/simulate.rs `config`), step for step.
@@ -99,15 +147,15 @@ pub fn config(model: &dyn Model, o: &Options) -> PyResult<Config> {
             )));
         }
         for w in wc {
-            positive("wc", Some(*w))?;
+            positive_up_to("wc", Some(*w), range::MAX_CROSSOVER)?;
         }
         cfg.wc = Some(wc.clone());
     }
-    cfg.inner_gain = positive("c", o.inner_gain)?.unwrap_or(cfg.inner_gain);
-    cfg.filter_tau = positive("filter_tau", o.filter_tau)?.unwrap_or(cfg.filter_tau);
+    cfg.inner_gain = positive_up_to("c", o.inner_gain, range::MAX_RATE)?.unwrap_or(cfg.inner_gain);
+    cfg.filter_tau = time_constant("filter_tau", o.filter_tau)?.unwrap_or(cfg.filter_tau);
     cfg.dt = positive("dt", o.dt)?.unwrap_or(cfg.dt);
     cfg.t_end = positive("t_end", o.t_end)?.unwrap_or(cfg.t_end);
-    finite("params", &o.params)?;
+    bounded("params", &o.params, range::MAX_PARAM, "")?;
     for (n, v) in &o.params {
         cfg.set_param(model, n, *v).map_err(|_| {
             pyo3::exceptions::PyKeyError::new_err(format!(
@@ -118,19 +166,20 @@ pub fn config(model: &dyn Model, o: &Options) -> PyResult<Config> {
         })?;
     }
     if let Some(pct) = o.model_error {
-        if !(pct.is_finite() && pct > -100.0) {
+        if !(pct.is_finite() && pct > -100.0 && pct <= range::MAX_MODEL_ERROR) {
             return Err(bad(format!(
-                "model_error must be above -100 (percent), not {pct}"
+                "model_error must be above -100 and at most {} (percent; the controller's parameters become the plant's times 1 + model_error/100), not {pct:?}",
+                range::MAX_MODEL_ERROR
             )));
         }
         cfg.model_error(pct);
     }
-    finite("initial", &o.initial)?;
+    bounded("initial", &o.initial, range::STATE_LIMIT, STATE_LIMIT_WHY)?;
     for (n, v) in &o.initial {
         cfg.set_initial(model, n, *v)
             .map_err(|e| bad(format!("initial: {e}")))?;
     }
-    finite("target", &o.target)?;
+    bounded("target", &o.target, range::STATE_LIMIT, STATE_LIMIT_WHY)?;
     for (n, v) in &o.target {
         cfg.set_target(model, n, *v)
             .map_err(|e| bad(format!("target: {e}")))?;
@@ -167,33 +216,66 @@ pub fn config(model: &dyn Model, o: &Options) -> PyResult<Config> {
             )))
         }
     };
-    cfg.command_filter.wn = positive("filter_wn", o.filter_wn)?.unwrap_or(cfg.command_filter.wn);
-    cfg.command_filter.zeta =
-        positive("filter_zeta", o.filter_zeta)?.unwrap_or(cfg.command_filter.zeta);
+    cfg.command_filter.wn =
+        positive_up_to("filter_wn", o.filter_wn, range::MAX_RATE)?.unwrap_or(cfg.command_filter.wn);
+    cfg.command_filter.zeta = positive_up_to("filter_zeta", o.filter_zeta, range::MAX_ZETA)?
+        .unwrap_or(cfg.command_filter.zeta);
     if feedlin::sim::closed::Closed::filtered(&cfg) && cfg.sample_rate.is_some() {
         return Err(bad(
             "sample_rate: the command filter (Case 3 under limits) runs in continuous time only; drop sample_rate or use limits_method=\"saturate\"".into(),
         ));
     }
-    // The command line's limits on a run kept in memory.
-    if cfg.integrator == Integrator::Rk4 && cfg.t_end / cfg.dt > feedlin::cli::MAX_STEPS {
+    check_limits(&cfg)?;
+    Ok(cfg)
+}
+
+/// The command line's limits on a run kept in memory, in its order (src/cli/simulate.rs `check_limits`, private to the CLI;
+/// only MAX_STEPS and MAX_SAMPLES are exported).
+fn check_limits(cfg: &Config) -> PyResult<()> {
+    use feedlin::cli::{MAX_SAMPLES, MAX_STEPS};
+    if cfg.integrator == Integrator::Rk4 && cfg.t_end / cfg.dt > MAX_STEPS {
         return Err(bad(format!(
-            "t_end {} / dt {} is {:.3e} steps, more than the limit of {:e}",
+            "t_end {:?} / dt {:?} is {:.3e} steps, more than the limit of {MAX_STEPS:e}: raise dt or lower t_end",
             cfg.t_end,
             cfg.dt,
-            cfg.t_end / cfg.dt,
-            feedlin::cli::MAX_STEPS
+            cfg.t_end / cfg.dt
         )));
     }
-    if cfg.t_end / cfg.output_dt > feedlin::cli::MAX_SAMPLES {
+    if cfg.integrator == Integrator::Rk4 && cfg.dt > cfg.output_dt {
         return Err(bad(format!(
-            "t_end {} s gives {:.3e} output samples, more than the limit of {:e}",
+            "dt {:?} is longer than the {} s output grid: the step must be at most {} s",
+            cfg.dt, cfg.output_dt, cfg.output_dt
+        )));
+    }
+    if let Some(rate) = cfg.sample_rate {
+        // The sampled loop takes at least one RK4 step per control period, so its count is bounded like the step count.
+        let updates = cfg.t_end * rate;
+        if updates > MAX_STEPS {
+            return Err(bad(format!(
+                "sample_rate {rate:?} Hz over t_end {:?} s is {updates:.3e} control updates, more than the limit of {MAX_STEPS:e}: at most {:?} Hz",
+                cfg.t_end,
+                MAX_STEPS / cfg.t_end
+            )));
+        }
+        if 1.0 / rate > cfg.t_end {
+            return Err(bad(format!(
+                "sample_rate {rate:?} Hz: the sample period {:?} s is longer than the run (t_end {:?} s): at least {:?} Hz",
+                1.0 / rate,
+                cfg.t_end,
+                1.0 / cfg.t_end
+            )));
+        }
+    }
+    if cfg.t_end / cfg.output_dt > MAX_SAMPLES {
+        return Err(bad(format!(
+            "t_end {:?} s gives {:.3e} output samples (every {} s), more than the limit of {MAX_SAMPLES:e}: lower t_end to at most {} s",
             cfg.t_end,
             cfg.t_end / cfg.output_dt,
-            feedlin::cli::MAX_SAMPLES
+            cfg.output_dt,
+            MAX_SAMPLES * cfg.output_dt
         )));
     }
-    Ok(cfg)
+    Ok(())
 }
 
 /// JSON text as Python objects (the json module parses exactly what serde_json printed, so the numbers are the CLI's).
@@ -222,9 +304,14 @@ pub fn run<'py>(
     o: &Options,
 ) -> PyResult<Bound<'py, PyDict>> {
     let cfg = config(model, o)?;
-    let r = py
+    let mut r = py
         .detach(|| simulate(model, &cfg))
         .map_err(FeedlinError::new_err)?;
+    if r.summary.diverged && r.t.is_empty() {
+        // As `feedlin simulate` does (src/cli/simulate.rs `run_case`): stopped before the first sample, the summary's final error
+        // is the start's, no measurement of the run (and 0 when the start is non-finite); None says there is none.
+        r.summary.final_error = f64::NAN;
+    }
     let info = model.info();
     let act = cfg.case.uses_actuators();
     let (na, nua) = if act {

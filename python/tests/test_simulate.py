@@ -65,7 +65,8 @@ def test_simulate_equals_the_cli_summary_and_csv(cli, tmp_path, model, case, kwa
 def test_the_summary_has_the_contract_keys_and_the_trajectory_the_model_dimensions():
     m = feedlin.model("trirotor")
     run = m.simulate(1, t_end=1.0)
-    for key in ["case", "diverged", "t_diverged", "settling_time_s", "final_error", "internal_stable", "state_max_abs"]:
+    for key in ["case", "diverged", "t_diverged", "settling_time_s", "final_error", "internal_stable", "state_max_abs",
+                "reference_reachable", "crossover"]:
         assert key in run["summary"]
     assert run["summary"]["case"] == 1
     n = len(run["t"])
@@ -114,3 +115,52 @@ def test_simulate_takes_every_run_flag_of_the_cli(cli):
     assert {"reference", "integral", "t_end", "limits"} <= wanted, "the help text was read"
     assert wanted <= kwargs, f"flags without a keyword: {sorted(wanted - kwargs)}"
     assert "case" in kwargs
+
+
+def test_a_run_stopped_before_its_first_sample_has_no_final_error_as_in_the_cli(cli, tmp_path):
+    """r = 5000 is within the state limit but 5000 from the reference: the run stops at t = 0 with no sample to measure, so
+    final_error is None (the start's error is no measurement of the run), as the CLI prints null."""
+    run = feedlin.model("ball_beam").simulate(1, initial={"r": 5000.0})
+    summary, _, _ = cli_run(cli, tmp_path, "ball_beam", 1, "--initial", "r=5000")
+    assert run["summary"]["diverged"] is True and run["summary"]["t_diverged"] == 0.0
+    assert run["summary"]["final_error"] is None
+    assert run["summary"] == summary
+    assert run["t"].shape == (0,)
+
+
+def test_reference_reachable_is_true_or_none_never_false(cli, tmp_path):
+    """True where an equilibrium was found, None where the search found none (not found is not proven absent)."""
+    for name in feedlin.models():
+        m = feedlin.model(name)
+        got = m.simulate(m.cases[0], t_end=0.05)["summary"]["reference_reachable"]
+        assert got is True or got is None, f"{name}: reference_reachable = {got!r}"
+    # The cart cannot hold the pole at 0.2 rad still: no equilibrium there.
+    run = feedlin.model("cart_pole").simulate(1, target={"angle": 0.2}, t_end=0.5)
+    summary, _, _ = cli_run(cli, tmp_path, "cart_pole", 1, "--target", "angle=0.2", "--t-end", "0.5")
+    assert run["summary"]["reference_reachable"] is None
+    assert any("no equilibrium" in w for w in run["warnings"]), run["warnings"]
+    assert run["summary"] == summary
+    assert feedlin.model("pvtol").simulate(1, t_end=0.05)["summary"]["reference_reachable"] is True
+
+
+def test_the_crossover_is_wc_else_the_default_the_cli_uses(cli, tmp_path):
+    m = feedlin.model("pvtol")
+    assert m.simulate(1, t_end=0.05, wc=[2.0, 3.5])["summary"]["crossover"] == [2.0, 3.5]
+    for name, case in [("pmsm", 1), ("trirotor", 3)]:
+        run = feedlin.model(name).simulate(case, t_end=0.05)
+        summary, _, _ = cli_run(cli, tmp_path, name, case, "--t-end", "0.05")
+        w = run["summary"]["crossover"]
+        assert len(w) == feedlin.model(name).n_outputs and all(v > 0 for v in w), w
+        assert w == summary["crossover"]
+
+
+def test_integrating_states_appear_only_where_a_state_integrates_an_output(cli, tmp_path):
+    """The PMSM's rotor angle integrates its speed output (its zero dynamics are theta' = w): the summary names it with what it
+    integrates (the speed output), as the CLI's does; a model without such a state has no integrating_states key at all."""
+    m = feedlin.model("pmsm")
+    run = m.simulate(1, t_end=0.05)
+    summary, _, _ = cli_run(cli, tmp_path, "pmsm", 1, "--t-end", "0.05")
+    got = run["summary"]["integrating_states"]
+    assert list(got) == ["theta"] and "y_speed" in got["theta"], got
+    assert run["summary"] == summary
+    assert "integrating_states" not in feedlin.model("pvtol").simulate(1, t_end=0.05)["summary"]
