@@ -59,21 +59,37 @@ impl Options {
     pub fn self_contained(&self) -> bool {
         self.standalone || self.float == Float::F32
     }
+
+    /// True for output meant to be vendored (standalone, f32 or no_std): the file is a module of its own (`mod NAME;`), so it carries
+    /// its documentation and lint allowances as inner attributes, and the include file declares it with `#[path]` (an `include!`d
+    /// file cannot hold inner attributes).
+    pub fn own_module(&self) -> bool {
+        self.self_contained() || self.no_std
+    }
 }
 
 /// Everything the emitter produces for one model.
 pub struct Emitted {
     pub tokens: TokenStream,
-    /// Documentation of the module (goes on its `mod` item, since an included file cannot hold inner attributes).
+    /// Documentation of the module (goes on its `mod` item, since an included file cannot hold inner attributes; an own module also
+    /// carries it inside, see [`Options::own_module`]).
     pub module_doc: String,
     /// True when the module implements `feedlin_model::Model` (has `MODEL`).
     pub has_model: bool,
+    /// True when the tokens start with the module's inner attributes ([`Options::own_module`]).
+    pub own_module: bool,
 }
 
 /// Doc attributes, one per line with a leading space, so they render as `/// line` comments.
 pub fn docs(s: &str) -> TokenStream {
+    let lines = doc_lines(s);
+    quote!(#(#[doc = #lines])*)
+}
+
+/// The text of doc attributes: one per line, with a leading space.
+fn doc_lines(s: &str) -> Vec<String> {
     // Control and bidi characters are escaped, so spec text cannot end a comment or reorder what a reviewer sees.
-    let lines = printable(s, true)
+    printable(s, true)
         .lines()
         .map(|l| {
             if l.is_empty() {
@@ -82,8 +98,23 @@ pub fn docs(s: &str) -> TokenStream {
                 format!(" {l}")
             }
         })
-        .collect::<Vec<_>>();
-    quote!(#(#[doc = #lines])*)
+        .collect()
+}
+
+/// The inner attributes of a file that is a module of its own: its documentation (`//!`) and the lints that spec names and generated
+/// bodies trip in a crate that vendors it as `mod NAME;` (under `-D warnings` too). Spec names keep their case (`Ix`, `M`), and a
+/// firmware crate uses a few of the functions, so the rest must not be dead code to it; clippy's style lints do not fit generated code.
+fn own_module_attributes(module_doc: &str) -> TokenStream {
+    let lines = doc_lines(module_doc);
+    quote! {
+        #(#![doc = #lines])*
+        #![allow(
+            non_snake_case,
+            dead_code,
+            clippy::all,
+            reason = "generated code: spec names keep their case, a crate uses some of the functions, long expressions"
+        )]
+    }
 }
 
 fn lit(v: f64) -> TokenStream {
@@ -1872,10 +1903,17 @@ pub fn emit(
             (kernels.is_some(), lanes.is_some()),
         ));
     }
+    let own_module = opts.own_module();
+    let inner = if own_module {
+        own_module_attributes(&module_doc)
+    } else {
+        quote!()
+    };
     Emitted {
-        tokens: quote!(#(#items)*),
+        tokens: quote!(#inner #(#items)*),
         module_doc,
         has_model,
+        own_module,
     }
 }
 

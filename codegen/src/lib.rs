@@ -71,6 +71,9 @@ pub struct Generated {
     pub warnings: Vec<Diagnostic>,
     /// True when the module implements `feedlin_model::Model` (exports `MODEL`).
     pub has_model: bool,
+    /// True when the file is a module of its own with its inner attributes (standalone, f32 or no_std output): the include file
+    /// declares it `#[path = "NAME.rs"] pub mod NAME;` rather than including it.
+    pub own_module: bool,
 }
 
 /// FNV-1a hash of a spec's text, as 16 hex digits (recorded in the generated `ModelInfo`, so run records name the exact spec).
@@ -132,6 +135,7 @@ pub fn generate_with(
         report,
         warnings: d.warnings,
         has_model: emitted.has_model,
+        own_module: emitted.own_module,
     })
 }
 

@@ -23,12 +23,19 @@ fn header(spec_path: &str) -> String {
     )
 }
 
-/// The file a crate includes: one `mod` per model (including its generated file, which sits beside this one) and the list of all models that implement `feedlin_model::Model`.
+/// The file a crate includes: one `mod` per model (including its generated file, which sits beside this one, or declaring it where it is a module of its own) and the list of all models that implement `feedlin_model::Model`.
 /// Model names are file stems: keywords become raw identifiers (`r#fn`), and a file that does not parse is an error, never an empty file.
 pub fn include_file(models: &[Generated]) -> Result<String, syn::Error> {
     let mods = models.iter().map(|g| {
         let name = ident(&g.name);
         let file = format!("{}.rs", g.name);
+        if g.own_module {
+            // The file holds its documentation and allowances itself; `#[path]` resolves beside this file, wherever it is included from.
+            return quote! {
+                #[path = #file]
+                pub mod #name;
+            };
+        }
         let doc = crate::emit::docs(&g.module_doc);
         quote! {
             #doc
@@ -55,9 +62,16 @@ pub fn include_file(models: &[Generated]) -> Result<String, syn::Error> {
     } else {
         quote!()
     };
+    // Vendored output may be included into a private module of a crate that never reads the list.
+    let unused_ok = if models.iter().any(|g| g.own_module) {
+        quote!(#[allow(dead_code, reason = "vendored: a crate may use only the models' functions")])
+    } else {
+        quote!()
+    };
     let tokens = quote! {
         #(#mods)*
         /// The names of the generated models (the spec file stems), sorted.
+        #unused_ok
         pub const MODEL_NAMES: &[&str] = &[#(#names),*];
         #list
     };

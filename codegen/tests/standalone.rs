@@ -1,6 +1,7 @@
 //! `feedlin-codegen emit --standalone --no-std` output builds in a fresh `#![no_std]` crate whose only dependencies are nalgebra
 //! (no default features, `libm`) and libm, in f64 and f32: no feedlin crate, no symbolica, no `std::` path. And `emit --no-std`
 //! (the feedlin-model interface, with the two-stage kernels and their two-lane module) builds under `#![no_std]` without warnings.
+//! Both are plain private modules of the crate (`mod NAME;`, no wrapper): each file carries its own lint allowances.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -54,7 +55,7 @@ fn standalone_no_std_emission_builds_in_a_fresh_no_std_crate_with_only_nalgebra_
     .unwrap();
     std::fs::write(
         src.join("lib.rs"),
-        "#![no_std]\n#![deny(warnings)]\n#[allow(non_snake_case, clippy::all)]\npub mod f64 { include!(\"f64/trirotor.rs\"); }\n#[allow(non_snake_case, clippy::all)]\npub mod f32 { include!(\"f32/trirotor.rs\"); }\n\n/// Forces code generation of the laws, not only type checking.\npub fn step(x: &nalgebra::SVector<f32, 12>, v: &nalgebra::SVector<f32, 6>) -> Option<nalgebra::SVector<f32, 6>> {\n    f32::law(x, &f32::Params::default(), v).ok()\n}\n",
+        "#![no_std]\n#![deny(warnings)]\n#[path = \"f64/trirotor.rs\"]\nmod f64;\n#[path = \"f32/trirotor.rs\"]\nmod f32;\n\n/// Forces code generation of the laws, not only type checking.\npub fn step(x: &nalgebra::SVector<f32, 12>, v: &nalgebra::SVector<f32, 6>) -> Option<nalgebra::SVector<f32, 6>> {\n    f32::law(x, &f32::Params::default(), v).ok()\n}\n",
     )
     .unwrap();
     // Pin the same dependency versions as this workspace.
@@ -101,7 +102,7 @@ fn no_std_emission_with_the_interface_builds_its_kernels_and_lane_kernels_under_
     .unwrap();
     std::fs::write(
         src.join("lib.rs"),
-        "#![no_std]\n#![deny(warnings)]\n#[allow(non_snake_case, clippy::all)]\npub mod trirotor { include!(\"trirotor.rs\"); }\n\n/// Forces code generation of both kernel sets, not only type checking.\npub fn kernels(p: trirotor::Params) -> (trirotor::Kernels, trirotor::lanes::Kernels2) {\n    (trirotor::Kernels::new(p, p), trirotor::lanes::Kernels2::new([p, p], [p, p]))\n}\n",
+        "#![no_std]\n#![deny(warnings)]\nmod trirotor;\n\n/// Forces code generation of both kernel sets, not only type checking.\npub fn kernels(p: trirotor::Params) -> (trirotor::Kernels, trirotor::lanes::Kernels2) {\n    (trirotor::Kernels::new(p, p), trirotor::lanes::Kernels2::new([p, p], [p, p]))\n}\n",
     )
     .unwrap();
     std::fs::copy(root.join("Cargo.lock"), dir.join("Cargo.lock")).unwrap();
