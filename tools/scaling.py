@@ -80,7 +80,8 @@ def scratch_crate(tmp, names):
     """A crate holding the emitted modules (standalone output: each carries its own error type and solve, so nalgebra is the only dependency)."""
     crate = tmp / "scratch"
     (crate / "src").mkdir(parents=True)
-    mods = "".join(f'#[allow(non_snake_case, clippy::all, unused)]\npub mod {n} {{ include!("{tmp}/gen/{n}.rs"); }}\n' for n in names)
+    # Standalone files are modules of their own (their inner attributes allow the spec's names), so they are declared, not included.
+    mods = "".join(f'#[path = "{tmp}/gen/{n}.rs"]\npub mod {n};\n' for n in names)
     (crate / "src/lib.rs").write_text("#![allow(dead_code)]\n" + mods)
     bench = ["use std::hint::black_box;", "use std::time::Instant;", "fn main() {"]
     for n in names:
