@@ -312,6 +312,10 @@ pub struct Starts<'a> {
 /// singular-set factor through the origin are tried), from a fixed seed so the report is deterministic.
 const PROBE_STARTS: usize = 12;
 
+/// Levenberg-Marquardt iterations from a declared start (trim, initial state, outputs at the reference) and from a probe.
+const LM_ITERATIONS: usize = 400;
+const PROBE_ITERATIONS: usize = 60;
+
 /// Analyses the zero dynamics of one system at the reference `y_ref`: every equilibrium found from the scenario's trim, its initial state
 /// and probe starts, each with its verdict; the verdict of the one the scenario declares (the trim's, else the nearest to the initial
 /// state in scaled distance) is the system's.
@@ -415,8 +419,12 @@ fn search(pt: &mut Point, y_ref: &[f64], starts: &Starts) -> Search {
         starts: list.len(),
         best_residual: f64::INFINITY,
     };
-    for x0 in &list {
-        let (root, residual) = equilibrium(pt, y_ref, x0);
+    let declared = list.len() - PROBE_STARTS;
+    for (k, x0) in list.iter().enumerate() {
+        // A probe gets fewer iterations: near a root Levenberg-Marquardt converges in a few, and a probe far from every root
+        // must not cost a large plant (tens of states) what the declared starts do.
+        let budget = if k < declared { LM_ITERATIONS } else { PROBE_ITERATIONS };
+        let (root, residual) = equilibrium(pt, y_ref, x0, budget);
         out.best_residual = out.best_residual.min(residual);
         let Some((x, u, jac)) = root else { continue };
         let dup = out.found.iter().any(|(y, _)| same_root(&x, y, &jac));
@@ -571,7 +579,7 @@ type Root = (DVector<f64>, DVector<f64>, DMatrix<f64>);
 
 /// Levenberg-Marquardt on R(x, u) = [F(x) + G(x) u; h(x) - y_ref], from `start` and the input that best balances the drift there
 /// (least squares on F + G u = 0; 0 where G is not finite); the root when |R| falls to rounding level, and the smallest max |R| reached.
-fn equilibrium(pt: &mut Point, y_ref: &[f64], start: &[f64]) -> (Option<Root>, f64) {
+fn equilibrium(pt: &mut Point, y_ref: &[f64], start: &[f64], budget: usize) -> (Option<Root>, f64) {
     let (n, m) = (pt.sys.vars.len(), pt.sys.cols.len());
     let mut z = DVector::zeros(n + m);
     for (i, &s) in start.iter().enumerate().take(n) {
@@ -587,11 +595,11 @@ fn equilibrium(pt: &mut Point, y_ref: &[f64], start: &[f64]) -> (Option<Root>, f
         }
     }
     let mut best = f64::INFINITY;
-    let root = lm(pt, y_ref, &mut z, &mut best);
+    let root = lm(pt, y_ref, &mut z, &mut best, budget);
     (root, best)
 }
 
-fn lm(pt: &mut Point, y_ref: &[f64], z: &mut DVector<f64>, best: &mut f64) -> Option<Root> {
+fn lm(pt: &mut Point, y_ref: &[f64], z: &mut DVector<f64>, best: &mut f64, budget: usize) -> Option<Root> {
     let (n, m) = (pt.sys.vars.len(), pt.sys.cols.len());
     let done = |z: &DVector<f64>, j: DMatrix<f64>| Some((z.rows(0, n).into_owned(), z.rows(n, m).into_owned(), j));
     let residual = |pt: &mut Point, z: &DVector<f64>| -> (DVector<f64>, DMatrix<f64>) {
@@ -616,7 +624,7 @@ fn lm(pt: &mut Point, y_ref: &[f64], z: &mut DVector<f64>, best: &mut f64) -> Op
     };
     let (mut r, mut j) = residual(pt, z);
     let mut mu = 1e-3;
-    for _ in 0..400 {
+    for _ in 0..budget {
         let cost = r.norm_squared();
         // Newton's last steps are quadratic: iterate to rounding level, and accept a stall there.
         let tol = 1e-14 * (1.0 + z.amax());

@@ -25,7 +25,7 @@
 //! Scenario: the spec's `[scenario]` or the generic rule ([`scenario()`]).
 //!
 //! Divergence: any plant state above `state_bound` (1e4) or any output error above `error_bound` (100, or ten times the largest
-//! reference step where that is larger) at a sample ends the run; any plant or actuator state outside its own bound
+//! |reference| where that is larger) at a sample ends the run; any plant or actuator state outside its own bound
 //! ([`internal`]) makes it diverged too (without ending it, so the figure shows where it went), and `internal_stable` also watches the states the outputs do not show
 //! (zero dynamics). A law that cannot be evaluated ends the run as singular. Every reference is
 //! checked for an equilibrium of the plant that holds it ([`equilibrium`]).
@@ -221,8 +221,8 @@ struct Samples {
     at_lim: Vec<usize>,
     /// Per actuator channel, samples at which the command filter's bounds were active.
     filter_lim: Vec<usize>,
-    /// The output-error bound of this run: [`Config::error_bound`], or ten times the largest reference step where that is larger
-    /// (a speed step of 100 rad/s starts with an error of 100, which is no divergence).
+    /// The output-error bound of this run: [`Config::error_bound`], or ten times the largest |reference| where that is larger (a
+    /// speed step to 100 rad/s starts with an error of 100, which is no divergence; a ball 5000 m from a 0.2 m reference is).
     error_bound: f64,
 }
 
@@ -242,23 +242,10 @@ impl Samples {
             // Filled in by `finish`.
             summary: Summary::new(cl.cfg, vec![]),
         };
-        let y0 = call(
-            cl.m,
-            Function::H,
-            &Args {
-                x: &sc.x0,
-                p: &cl.cfg.plant_params,
-                ..Default::default()
-            },
-        )
-        .unwrap_or_else(|_| sc.y_ref.clone());
-        let step = y0
-            .iter()
-            .zip(&sc.y_ref)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
+        // The bound is in the outputs' own units: ten times the largest reference magnitude where that is above 100.
+        let size = sc.y_ref.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         Samples {
-            error_bound: cl.cfg.error_bound.max(10.0 * step),
+            error_bound: cl.cfg.error_bound.max(10.0 * size),
             run,
             ya: vec![],
             sat: vec![0; cl.limits.input.len()],

@@ -21,7 +21,7 @@ use super::{simulate, Config};
 use feedlin_model::{DispersionOn, Distribution, Model, Rng};
 
 /// The success criterion in words (recorded in `summary.json`).
-pub const SUCCESS_CRITERION: &str = "not diverged (no state above 1e4, no output error above 100 or ten times the largest reference step, every state within its bound), not singular (the law could be evaluated everywhere), internally stable (no state that is not an output still growing at the end), and final error (largest |y - y_d| at the end) below tol";
+pub const SUCCESS_CRITERION: &str = "not diverged (no state above 1e4, no output error above 100 or ten times the largest |reference|, every state within its bound), not singular (the law could be evaluated everywhere), internally stable (no state that is not an output still growing at the end), and final error (largest |y - y_d| at the end) below tol";
 
 /// The 97.5 % quantile of the standard normal distribution (two-sided 95 %).
 pub const Z95: f64 = 1.959_963_984_540_054;
