@@ -314,7 +314,7 @@ const PROBE_STARTS: usize = 12;
 
 /// Levenberg-Marquardt iterations from a declared start (trim, initial state, outputs at the reference) and from a probe.
 const LM_ITERATIONS: usize = 400;
-const PROBE_ITERATIONS: usize = 60;
+const PROBE_ITERATIONS: usize = 200;
 
 /// Analyses the zero dynamics of one system at the reference `y_ref`: every equilibrium found from the scenario's trim, its initial state
 /// and probe starts, each with its verdict; the verdict of the one the scenario declares (the trim's, else the nearest to the initial
