@@ -4,6 +4,7 @@
 #[cfg(feature = "cli")]
 pub mod cli;
 pub mod control;
+pub mod estimate;
 pub mod eval;
 pub mod integrate;
 pub mod plot;
