@@ -253,8 +253,8 @@ fn pendulum_nees_test_detects_an_overconfident_filter() {
 
 #[test]
 fn covariance_stays_exactly_symmetric_and_positive_definite_with_a_very_accurate_sensor() {
-    // A wide prior against a 1e-6 rad sensor (an encoder): the update removes eight orders of magnitude from P's angle
-    // variance, the regime where the short-form update loses positivity to rounding.
+    // A wide prior against a 1e-6 rad sensor (an encoder): each update removes many orders of magnitude from P's angle
+    // variance, and P must stay exactly symmetric and definite through predict and update alike.
     let p0 = DMatrix::from_diagonal(&DVector::from_column_slice(&[1.0, 4.0]));
     let q = DMatrix::from_diagonal(&DVector::from_column_slice(&[0.0, 1e-4]));
     let r = DMatrix::from_element(1, 1, 1e-12);
@@ -276,6 +276,21 @@ fn covariance_stays_exactly_symmetric_and_positive_definite_with_a_very_accurate
         ekf.update(&[truth[0] + 1e-6 * gauss(&mut rng)], &r).unwrap();
         check(ekf.p(), &format!("update {k}"));
     }
+}
+
+#[test]
+fn joseph_update_keeps_p_definite_where_the_short_form_does_not() {
+    // A measurement so accurate that S = P00 + R rounds to P00: the short form (I - K H) P leaves a zero angle variance,
+    // the Joseph form keeps K R K^T.
+    let p0 = DMatrix::identity(2, 2);
+    let r = DMatrix::from_element(1, 1, 1e-17);
+    let mut ekf = Ekf::new(pendulum(), &[0.5, 0.0], &p0, &DMatrix::zeros(2, 2)).unwrap();
+    ekf.update(&[0.5], &r).unwrap();
+    assert!(ekf.p().clone().cholesky().is_some(), "Joseph-form P not positive definite: {}", ekf.p());
+    let h = DMatrix::from_row_slice(1, 2, &[1.0, 0.0]);
+    let k = &p0 * h.transpose() * (&h * &p0 * h.transpose() + &r).try_inverse().unwrap();
+    let short = (DMatrix::identity(2, 2) - &k * &h) * &p0;
+    assert!(short.cholesky().is_none(), "the short form stayed definite: the case no longer separates the two");
 }
 
 #[test]
