@@ -145,6 +145,7 @@ fn ekf_on_linear_plant_equals_discrete_kalman_filter_with_van_loan_discretisatio
         worst.0 = worst.0.max((ekf.x() - &xk).amax());
         worst.1 = worst.1.max((ekf.p() - &pk).amax());
     }
+    eprintln!("EKF vs discrete KF over 500 updates: state {:e}, covariance {:e}", worst.0, worst.1);
     assert!(worst.0 < 1e-9 && worst.1 < 1e-9, "EKF differs from the discrete KF: state {:e}, covariance {:e}", worst.0, worst.1);
 }
 
@@ -235,6 +236,7 @@ fn pendulum_nees_averaged_over_200_runs_lies_in_the_chi_square_band() {
     assert!(lo <= last && last <= hi, "final-time NEES {last} outside the 95 % band [{lo}, {hi}]");
     // A consistent filter stays in the band at about 95 % of the sample times; 90 % allows for their correlation.
     let inside = mean.iter().filter(|e| lo <= **e && **e <= hi).count() as f64 / mean.len() as f64;
+    eprintln!("NEES band [{lo:.4}, {hi:.4}], final {last:.4}, inside at {:.0} % of sample times", 100.0 * inside);
     assert!(inside >= 0.9, "NEES in the band at only {:.0} % of the sample times: {mean:?}", 100.0 * inside);
 }
 
