@@ -219,7 +219,12 @@ fn factor(buf: &mut DMatrix<f64>, src: &DMatrix<f64>) -> Option<Cholesky<f64, na
 impl<M: EkfModel> Ekf<M> {
     /// A filter at estimate `x0` with covariance `p0` (symmetric positive definite) and process noise spectral density `q`
     /// (symmetric, n x n, nonnegative diagonal).
-    pub fn new(model: M, x0: &[f64], p0: &DMatrix<f64>, q: &DMatrix<f64>) -> Result<Self, EstimateError> {
+    pub fn new(
+        model: M,
+        x0: &[f64],
+        p0: &DMatrix<f64>,
+        q: &DMatrix<f64>,
+    ) -> Result<Self, EstimateError> {
         let n = model.states();
         let m = model.measurements();
         if x0.len() != n {
@@ -292,7 +297,8 @@ impl<M: EkfModel> Ekf<M> {
     /// Slope of (x, P) at the stage (self.xs, self.ps) into kx[i], kp[i].
     fn slope(&mut self, i: usize, u: &[f64]) -> Result<(), EstimateError> {
         let n = self.x.len();
-        self.model.xdot(self.xs.as_slice(), u, self.kx[i].as_mut_slice());
+        self.model
+            .xdot(self.xs.as_slice(), u, self.kx[i].as_mut_slice());
         if !all_finite(self.kx[i].iter()) {
             return Err(EstimateError::NonFinite("xdot"));
         }
@@ -316,7 +322,11 @@ impl<M: EkfModel> Ekf<M> {
     /// longer than the dynamics allow).
     pub fn predict(&mut self, u: &[f64], dt: f64) -> Result<(), EstimateError> {
         if u.len() != self.model.inputs() {
-            return Err(EstimateError::Dimension("input", self.model.inputs(), u.len()));
+            return Err(EstimateError::Dimension(
+                "input",
+                self.model.inputs(),
+                u.len(),
+            ));
         }
         if !all_finite(u) {
             return Err(EstimateError::NonFinite("input"));
@@ -352,7 +362,11 @@ impl<M: EkfModel> Ekf<M> {
         // indefinite. Refuse it rather than carry it into the next update.
         match factor(&mut self.pchol, &self.p_new) {
             Some(c) => self.pchol = c.unpack(),
-            None => return Err(EstimateError::NotPositiveDefinite("predicted covariance P (shorten the step)")),
+            None => {
+                return Err(EstimateError::NotPositiveDefinite(
+                    "predicted covariance P (shorten the step)",
+                ))
+            }
         }
         std::mem::swap(&mut self.x, &mut self.x_new);
         std::mem::swap(&mut self.p, &mut self.p_new);
@@ -382,8 +396,8 @@ impl<M: EkfModel> Ekf<M> {
         if !all_finite(self.h.iter()) {
             return Err(EstimateError::NonFinite("meas_jacobian"));
         }
-        for i in 0..m {
-            self.nu[i] = y[i] - self.hx[i];
+        for ((nu, y), hx) in self.nu.iter_mut().zip(y).zip(self.hx.iter()) {
+            *nu = y - hx;
         }
         self.h.transpose_to(&mut self.ht);
         self.pht.gemm(1.0, &self.p, &self.ht, 0.0);
@@ -391,7 +405,9 @@ impl<M: EkfModel> Ekf<M> {
         self.s += r;
         symmetrise(&mut self.s);
         let Some(chol) = factor(&mut self.chol, &self.s) else {
-            return Err(EstimateError::NotPositiveDefinite("innovation covariance S"));
+            return Err(EstimateError::NotPositiveDefinite(
+                "innovation covariance S",
+            ));
         };
         // K^T = S^-1 H P (P symmetric), so K needs no explicit inverse.
         self.pht.transpose_to(&mut self.kt);
@@ -419,7 +435,11 @@ impl<M: EkfModel> Ekf<M> {
         symmetrise(&mut self.p_new);
         std::mem::swap(&mut self.x, &mut self.x_new);
         std::mem::swap(&mut self.p, &mut self.p_new);
-        Ok(Innovation { nu: &self.nu, s: &self.s, nis })
+        Ok(Innovation {
+            nu: &self.nu,
+            s: &self.s,
+            nis,
+        })
     }
 
     /// Normalised estimation error squared (x_true - x)^T P^-1 (x_true - x), the Monte Carlo consistency statistic
@@ -432,8 +452,8 @@ impl<M: EkfModel> Ekf<M> {
         if !all_finite(x_true) {
             return Err(EstimateError::NonFinite("true state"));
         }
-        for i in 0..n {
-            self.e[i] = x_true[i] - self.x[i];
+        for ((e, t), x) in self.e.iter_mut().zip(x_true).zip(self.x.iter()) {
+            *e = t - x;
         }
         let Some(chol) = factor(&mut self.pchol, &self.p) else {
             return Err(EstimateError::NotPositiveDefinite("covariance P"));

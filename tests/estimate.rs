@@ -5,6 +5,35 @@ use feedlin::estimate::{ClosureModel, Ekf, EkfModel, EstimateError};
 use feedlin::model::Rng;
 use feedlin::nalgebra::{DMatrix, DVector};
 
+/// Counts this thread's allocations, so a test can assert that a filter step allocates nothing (other test threads keep
+/// their own counts).
+struct CountingAlloc;
+
+thread_local! {
+    static ALLOCATIONS: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+unsafe impl std::alloc::GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: std::alloc::Layout) -> *mut u8 {
+        ALLOCATIONS.with(|c| c.set(c.get() + 1));
+        unsafe { std::alloc::System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: std::alloc::Layout) {
+        unsafe { std::alloc::System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: std::alloc::Layout, size: usize) -> *mut u8 {
+        ALLOCATIONS.with(|c| c.set(c.get() + 1));
+        unsafe { std::alloc::System.realloc(ptr, layout, size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAlloc = CountingAlloc;
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(|c| c.get())
+}
+
 /// Standard normal sample (Box-Muller on the toolkit's SplitMix64).
 fn gauss(rng: &mut Rng) -> f64 {
     let u1 = 1.0 - rng.uniform(); // (0, 1]: ln is finite
@@ -145,8 +174,16 @@ fn ekf_on_linear_plant_equals_discrete_kalman_filter_with_van_loan_discretisatio
         worst.0 = worst.0.max((ekf.x() - &xk).amax());
         worst.1 = worst.1.max((ekf.p() - &pk).amax());
     }
-    eprintln!("EKF vs discrete KF over 500 updates: state {:e}, covariance {:e}", worst.0, worst.1);
-    assert!(worst.0 < 1e-9 && worst.1 < 1e-9, "EKF differs from the discrete KF: state {:e}, covariance {:e}", worst.0, worst.1);
+    eprintln!(
+        "EKF vs discrete KF over 500 updates: state {:e}, covariance {:e}",
+        worst.0, worst.1
+    );
+    assert!(
+        worst.0 < 1e-9 && worst.1 < 1e-9,
+        "EKF differs from the discrete KF: state {:e}, covariance {:e}",
+        worst.0,
+        worst.1
+    );
 }
 
 // ---------------------------------------------------------------------------------------------------------------------
@@ -183,7 +220,10 @@ fn pendulum_campaign(runs: usize, q_true: f64, q_filter: f64) -> Vec<f64> {
     let predict_steps = 5;
     let truth_steps = 50;
     let samples = 100;
-    let p0 = DMatrix::from_diagonal(&DVector::from_column_slice(&[0.1f64.powi(2), 0.3f64.powi(2)]));
+    let p0 = DMatrix::from_diagonal(&DVector::from_column_slice(&[
+        0.1f64.powi(2),
+        0.3f64.powi(2),
+    ]));
     let q = DMatrix::from_diagonal(&DVector::from_column_slice(&[0.0, q_filter]));
     let r = DMatrix::from_element(1, 1, sd * sd);
     let l0 = sym_l(&p0);
@@ -194,7 +234,7 @@ fn pendulum_campaign(runs: usize, q_true: f64, q_filter: f64) -> Vec<f64> {
         let dx = &l0 * DVector::from_fn(2, |_, _| gauss(&mut rng));
         let mut truth = [xhat0[0] + dx[0], xhat0[1] + dx[1]];
         let mut ekf = Ekf::new(pendulum(), &xhat0, &p0, &q).unwrap();
-        for k in 0..samples {
+        for (k, mean_k) in mean.iter_mut().enumerate() {
             let u = 0.5 * (1.3 * k as f64 * period).cos();
             // Truth: RK4 on the drift with fine steps, plus the Wiener increment of the rate noise on each.
             let h = period / truth_steps as f64;
@@ -213,7 +253,7 @@ fn pendulum_campaign(runs: usize, q_true: f64, q_filter: f64) -> Vec<f64> {
             }
             let y = truth[0] + sd * gauss(&mut rng);
             ekf.update(&[y], &r).unwrap();
-            mean[k] += ekf.nees(&truth).unwrap() / runs as f64;
+            *mean_k += ekf.nees(&truth).unwrap() / runs as f64;
         }
     }
     mean
@@ -222,22 +262,38 @@ fn pendulum_campaign(runs: usize, q_true: f64, q_filter: f64) -> Vec<f64> {
 /// Bar-Shalom's two-sided 95 % band for the run-averaged NEES: chi-square quantiles of n * runs degrees of freedom over runs.
 fn nees_band(n: usize, runs: usize) -> (f64, f64) {
     let k = (n * runs) as f64;
-    (chi2_quantile(k, 0.025) / runs as f64, chi2_quantile(k, 0.975) / runs as f64)
+    (
+        chi2_quantile(k, 0.025) / runs as f64,
+        chi2_quantile(k, 0.975) / runs as f64,
+    )
 }
 
 #[test]
 fn pendulum_nees_averaged_over_200_runs_lies_in_the_chi_square_band() {
     let (runs, n) = (200, 2);
     let (lo, hi) = nees_band(n, runs);
-    assert!(lo < n as f64 && (n as f64) < hi && lo > 0.0, "band [{lo}, {hi}] does not contain n");
+    assert!(
+        lo < n as f64 && (n as f64) < hi && lo > 0.0,
+        "band [{lo}, {hi}] does not contain n"
+    );
     let q = 0.05;
     let mean = pendulum_campaign(runs, q, q);
     let last = *mean.last().unwrap();
-    assert!(lo <= last && last <= hi, "final-time NEES {last} outside the 95 % band [{lo}, {hi}]");
+    assert!(
+        lo <= last && last <= hi,
+        "final-time NEES {last} outside the 95 % band [{lo}, {hi}]"
+    );
     // A consistent filter stays in the band at about 95 % of the sample times; 90 % allows for their correlation.
     let inside = mean.iter().filter(|e| lo <= **e && **e <= hi).count() as f64 / mean.len() as f64;
-    eprintln!("NEES band [{lo:.4}, {hi:.4}], final {last:.4}, inside at {:.0} % of sample times", 100.0 * inside);
-    assert!(inside >= 0.9, "NEES in the band at only {:.0} % of the sample times: {mean:?}", 100.0 * inside);
+    eprintln!(
+        "NEES band [{lo:.4}, {hi:.4}], final {last:.4}, inside at {:.0} % of sample times",
+        100.0 * inside
+    );
+    assert!(
+        inside >= 0.9,
+        "NEES in the band at only {:.0} % of the sample times: {mean:?}",
+        100.0 * inside
+    );
 }
 
 #[test]
@@ -247,7 +303,10 @@ fn pendulum_nees_test_detects_an_overconfident_filter() {
     let (_, hi) = nees_band(n, runs);
     let mean = pendulum_campaign(runs, 0.05, 0.005);
     let above = mean.iter().filter(|e| **e > hi).count();
-    assert!(above > mean.len() / 2, "an overconfident filter passed the NEES test: {mean:?}");
+    assert!(
+        above > mean.len() / 2,
+        "an overconfident filter passed the NEES test: {mean:?}"
+    );
 }
 
 // ---------------------------------------------------------------------------------------------------------------------
@@ -275,7 +334,8 @@ fn covariance_stays_exactly_symmetric_and_positive_definite_with_a_very_accurate
             ekf.predict(&[0.0], 0.002).unwrap();
         }
         check(ekf.p(), &format!("predict {k}"));
-        ekf.update(&[truth[0] + 1e-6 * gauss(&mut rng)], &r).unwrap();
+        ekf.update(&[truth[0] + 1e-6 * gauss(&mut rng)], &r)
+            .unwrap();
         check(ekf.p(), &format!("update {k}"));
     }
 }
@@ -288,11 +348,18 @@ fn joseph_update_keeps_p_definite_where_the_short_form_does_not() {
     let r = DMatrix::from_element(1, 1, 1e-17);
     let mut ekf = Ekf::new(pendulum(), &[0.5, 0.0], &p0, &DMatrix::zeros(2, 2)).unwrap();
     ekf.update(&[0.5], &r).unwrap();
-    assert!(ekf.p().clone().cholesky().is_some(), "Joseph-form P not positive definite: {}", ekf.p());
+    assert!(
+        ekf.p().clone().cholesky().is_some(),
+        "Joseph-form P not positive definite: {}",
+        ekf.p()
+    );
     let h = DMatrix::from_row_slice(1, 2, &[1.0, 0.0]);
     let k = &p0 * h.transpose() * (&h * &p0 * h.transpose() + &r).try_inverse().unwrap();
     let short = (DMatrix::identity(2, 2) - &k * &h) * &p0;
-    assert!(short.cholesky().is_none(), "the short form stayed definite: the case no longer separates the two");
+    assert!(
+        short.cholesky().is_none(),
+        "the short form stayed definite: the case no longer separates the two"
+    );
 }
 
 #[test]
@@ -307,7 +374,10 @@ fn a_prediction_that_would_make_p_indefinite_is_refused() {
     for _ in 0..50 {
         let before = (ekf.x().clone(), ekf.p().clone());
         match ekf.predict(&[0.0], 0.002) {
-            Ok(()) => assert!(ekf.p().clone().cholesky().is_some(), "predict returned an indefinite P"),
+            Ok(()) => assert!(
+                ekf.p().clone().cholesky().is_some(),
+                "predict returned an indefinite P"
+            ),
             Err(e) => {
                 assert!(matches!(e, EstimateError::NotPositiveDefinite(_)), "{e}");
                 assert_eq!((ekf.x(), ekf.p()), (&before.0, &before.1));
@@ -316,7 +386,10 @@ fn a_prediction_that_would_make_p_indefinite_is_refused() {
             }
         }
     }
-    assert!(refused, "no step of this ill-conditioned case was refused: the test no longer exercises the check");
+    assert!(
+        refused,
+        "no step of this ill-conditioned case was refused: the test no longer exercises the check"
+    );
 }
 
 // ---------------------------------------------------------------------------------------------------------------------
@@ -331,16 +404,41 @@ fn non_finite_measurement_input_or_step_is_an_error_and_leaves_the_filter_unchan
     ekf.predict(&[0.0], 0.01).unwrap();
     let (x, p) = (ekf.x().clone(), ekf.p().clone());
     for y in [f64::NAN, f64::INFINITY] {
-        assert_eq!(ekf.update(&[y], &r).unwrap_err(), EstimateError::NonFinite("measurement"));
+        assert_eq!(
+            ekf.update(&[y], &r).unwrap_err(),
+            EstimateError::NonFinite("measurement")
+        );
     }
-    assert_eq!(ekf.predict(&[f64::NAN], 0.01).unwrap_err(), EstimateError::NonFinite("input"));
-    assert_eq!(ekf.predict(&[0.0], f64::NAN).unwrap_err(), EstimateError::NonFinite("time step"));
-    assert_eq!(ekf.predict(&[0.0], -0.01).unwrap_err(), EstimateError::NegativeStep(-0.01));
-    assert!(matches!(ekf.update(&[0.1, 0.2], &r), Err(EstimateError::Dimension("measurement", 1, 2))));
+    assert_eq!(
+        ekf.predict(&[f64::NAN], 0.01).unwrap_err(),
+        EstimateError::NonFinite("input")
+    );
+    assert_eq!(
+        ekf.predict(&[0.0], f64::NAN).unwrap_err(),
+        EstimateError::NonFinite("time step")
+    );
+    assert_eq!(
+        ekf.predict(&[0.0], -0.01).unwrap_err(),
+        EstimateError::NegativeStep(-0.01)
+    );
+    assert!(matches!(
+        ekf.update(&[0.1, 0.2], &r),
+        Err(EstimateError::Dimension("measurement", 1, 2))
+    ));
     let r_nan = DMatrix::from_element(1, 1, f64::NAN);
-    assert_eq!(ekf.update(&[0.1], &r_nan).unwrap_err(), EstimateError::NonFinite("measurement noise"));
-    assert_eq!(ekf.nees(&[f64::NAN, 0.0]).unwrap_err(), EstimateError::NonFinite("true state"));
-    assert_eq!((ekf.x(), ekf.p()), (&x, &p), "a refused step changed the filter");
+    assert_eq!(
+        ekf.update(&[0.1], &r_nan).unwrap_err(),
+        EstimateError::NonFinite("measurement noise")
+    );
+    assert_eq!(
+        ekf.nees(&[f64::NAN, 0.0]).unwrap_err(),
+        EstimateError::NonFinite("true state")
+    );
+    assert_eq!(
+        (ekf.x(), ekf.p()),
+        (&x, &p),
+        "a refused step changed the filter"
+    );
     // The filter still works afterwards.
     ekf.update(&[0.2], &r).unwrap();
     assert!(ekf.x().iter().all(|v| v.is_finite()));
@@ -354,12 +452,23 @@ fn model_returning_nan_is_an_error_not_a_nan_estimate() {
         inputs: 0,
         m: 1,
         f: |x: &[f64], _: &[f64], xd: &mut [f64]| xd[0] = (1.0 - x[0] * x[0]).sqrt(),
-        a: |x: &[f64], _: &[f64], a: &mut DMatrix<f64>| a[(0, 0)] = -x[0] / (1.0 - x[0] * x[0]).sqrt(),
+        a: |x: &[f64], _: &[f64], a: &mut DMatrix<f64>| {
+            a[(0, 0)] = -x[0] / (1.0 - x[0] * x[0]).sqrt()
+        },
         h: |x: &[f64], y: &mut [f64]| y[0] = x[0],
         h_jacobian: |_: &[f64], h: &mut DMatrix<f64>| h[(0, 0)] = 1.0,
     };
-    let mut ekf = Ekf::new(model, &[1.5], &DMatrix::identity(1, 1), &DMatrix::zeros(1, 1)).unwrap();
-    assert_eq!(ekf.predict(&[], 0.1).unwrap_err(), EstimateError::NonFinite("xdot"));
+    let mut ekf = Ekf::new(
+        model,
+        &[1.5],
+        &DMatrix::identity(1, 1),
+        &DMatrix::zeros(1, 1),
+    )
+    .unwrap();
+    assert_eq!(
+        ekf.predict(&[], 0.1).unwrap_err(),
+        EstimateError::NonFinite("xdot")
+    );
     assert_eq!(ekf.x()[0], 1.5);
 }
 
@@ -384,7 +493,13 @@ fn singular_innovation_covariance_is_an_error_and_leaves_the_filter_unchanged() 
         },
         h_jacobian: |_: &[f64], h: &mut DMatrix<f64>| h[(0, 0)] = 1.0,
     };
-    let mut ekf = Ekf::new(model, &[0.1, 0.0], &DMatrix::identity(2, 2), &DMatrix::zeros(2, 2)).unwrap();
+    let mut ekf = Ekf::new(
+        model,
+        &[0.1, 0.0],
+        &DMatrix::identity(2, 2),
+        &DMatrix::zeros(2, 2),
+    )
+    .unwrap();
     let (x, p) = (ekf.x().clone(), ekf.p().clone());
     let r = DMatrix::from_diagonal(&DVector::from_column_slice(&[1e-2, 0.0]));
     assert_eq!(
@@ -395,7 +510,11 @@ fn singular_innovation_covariance_is_an_error_and_leaves_the_filter_unchanged() 
     // With noise on the second sensor S is positive definite again and the same buffers serve the next update.
     let r_ok = DMatrix::from_diagonal(&DVector::from_column_slice(&[1e-2, 1e-2]));
     let innovation = ekf.update(&[0.2, 0.0], &r_ok).unwrap();
-    assert!((innovation.nu[0] - 0.1).abs() < 1e-15 && innovation.nis.is_finite() && innovation.s[(1, 1)] == 1e-2);
+    assert!(
+        (innovation.nu[0] - 0.1).abs() < 1e-15
+            && innovation.nis.is_finite()
+            && innovation.s[(1, 1)] == 1e-2
+    );
 }
 
 #[test]
@@ -420,6 +539,32 @@ fn nis_returned_by_update_is_the_innovation_quadratic_form() {
     let mut ekf = Ekf::new(lti_model(), &[0.3, -0.2, 0.1], &p0, &q).unwrap();
     ekf.predict(&[0.5], 0.05).unwrap();
     let innovation = ekf.update(&[0.9, -0.4], &r).unwrap();
-    let direct = (innovation.nu.transpose() * innovation.s.clone().try_inverse().unwrap() * innovation.nu)[(0, 0)];
-    assert!((innovation.nis - direct).abs() <= 1e-12 * direct, "NIS {} vs {}", innovation.nis, direct);
+    let direct = (innovation.nu.transpose()
+        * innovation.s.clone().try_inverse().unwrap()
+        * innovation.nu)[(0, 0)];
+    assert!(
+        (innovation.nis - direct).abs() <= 1e-12 * direct,
+        "NIS {} vs {}",
+        innovation.nis,
+        direct
+    );
+}
+
+#[test]
+fn predict_update_and_nees_allocate_nothing() {
+    let p0 = DMatrix::from_row_slice(3, 3, &[0.5, 0.1, 0.0, 0.1, 0.4, 0.05, 0.0, 0.05, 0.3]);
+    let q = DMatrix::identity(3, 3) * 0.01;
+    let r = DMatrix::from_row_slice(2, 2, &[0.04, 0.01, 0.01, 0.09]);
+    let mut ekf = Ekf::new(lti_model(), &[0.3, -0.2, 0.1], &p0, &q).unwrap();
+    let truth = [0.25, -0.1, 0.12];
+    let before = allocations();
+    let mut nis_sum = 0.0;
+    for k in 0..100 {
+        ekf.predict(&[0.5], 0.01).unwrap();
+        nis_sum += ekf.update(&[0.3 + 0.001 * k as f64, -0.2], &r).unwrap().nis;
+        nis_sum += ekf.nees(&truth).unwrap();
+    }
+    let count = allocations() - before;
+    assert!(nis_sum.is_finite());
+    assert_eq!(count, 0, "100 filter steps allocated {count} times");
 }
