@@ -43,25 +43,9 @@ fn bad(msg: String) -> PyErr {
     PyValueError::new_err(msg)
 }
 
-/// The ranges of `feedlin simulate`'s numeric flags (src/cli/values.rs). That module is private to `feedlin::cli`, so the bounds
-/// are restated here; python/tests/test_simulate_ranges.py runs the binary on both sides of every bound, so a change to the CLI's
-/// ranges that is not made here too fails that test.
-mod range {
-    /// `--wc` [rad/s].
-    pub const MAX_CROSSOVER: f64 = 1e6;
-    /// `--c` [1/s] and `--filter-wn` [rad/s].
-    pub const MAX_RATE: f64 = 1e6;
-    /// `--filter-tau` [s].
-    pub const FILTER_TAU: (f64, f64) = (1e-6, 1e3);
-    /// `--filter-zeta`.
-    pub const MAX_ZETA: f64 = 1e3;
-    /// `--model-error` [%], above -100.
-    pub const MAX_MODEL_ERROR: f64 = 1e3;
-    /// |`--param` value|.
-    pub const MAX_PARAM: f64 = 1e12;
-    /// |`--initial` or `--target` value|: the absolute state limit at which a run counts as diverged.
-    pub const STATE_LIMIT: f64 = 1e4;
-}
+// The ranges of `feedlin simulate`'s numeric flags: the command line's own (python/tests/test_simulate_ranges.py runs the binary on
+// both sides of every bound).
+use feedlin::cli::values as range;
 
 /// A keyword argument of `--dt`, `--t-end`, `--c`, ...: finite, above zero and at most `hi`.
 fn positive_up_to(what: &str, v: Option<f64>, hi: f64) -> PyResult<Option<f64>> {
@@ -82,7 +66,7 @@ fn positive(what: &str, v: Option<f64>) -> PyResult<Option<f64>> {
 
 /// `filter_tau` (`--filter-tau`): a time constant in [1e-6, 1e3] s.
 fn time_constant(what: &str, v: Option<f64>) -> PyResult<Option<f64>> {
-    let (lo, hi) = range::FILTER_TAU;
+    let (lo, hi) = range::FILTER_TAU_RANGE;
     match positive(what, v)? {
         Some(x) if !(lo..=hi).contains(&x) => Err(bad(format!(
             "{what} = {x:?} is outside the range of time constants, [{lo:e}, {hi:e}] s"

@@ -15,7 +15,8 @@ mod report;
 mod simulate;
 mod staging;
 mod sweep;
-mod values;
+/// The command line's value parsers and numeric ranges (public: the Python package refuses the same ranges).
+pub mod values;
 mod verify;
 
 /// The limits `simulate` refuses runs beyond (also applied by the Python package's `Model.simulate`).

@@ -197,7 +197,7 @@ pub fn roles(model: &dyn Model, p: &[f64], at: &[f64]) -> Vec<Role> {
             })
         })
     };
-    let jt = t_jacobian(&t_at, at, which.len());
+    let jt = super::timescale::jacobian(at, which.len(), &t_at);
     (0..n)
         .map(|i| {
             if let Some(k) = coordinate(i) {
@@ -215,27 +215,6 @@ pub fn roles(model: &dyn Model, p: &[f64], at: &[f64]) -> Vec<Role> {
             }
         })
         .collect()
-}
-
-/// dT/dx at `x` by central differences (rows: coordinates), where T can be evaluated around it.
-fn t_jacobian(
-    t_at: &dyn Fn(&[f64]) -> Option<Vec<f64>>,
-    x: &[f64],
-    rows: usize,
-) -> Option<nalgebra::DMatrix<f64>> {
-    let n = x.len();
-    let mut j = nalgebra::DMatrix::zeros(rows, n);
-    for c in 0..n {
-        let h = 1e-6 * (1.0 + x[c].abs());
-        let (mut a, mut b) = (x.to_vec(), x.to_vec());
-        a[c] += h;
-        b[c] -= h;
-        let (ta, tb) = (t_at(&a)?, t_at(&b)?);
-        for r in 0..rows {
-            j[(r, c)] = (ta[r] - tb[r]) / (2.0 * h);
-        }
-    }
-    j.iter().all(|v| v.is_finite()).then_some(j)
 }
 
 /// Whether the unit vector e_i lies in the row space of `j` (to 1e-6 of its largest singular value).

@@ -54,7 +54,7 @@ pub fn of_model(model: &dyn Model) -> TimeScale {
                 (sc.x0.clone(), call(model, Function::Alpha(System::Plant), &a).ok()?)
             }
         };
-        let a = jacobian(&x, |x| {
+        let a = jacobian(&x, x.len(), |x| {
             call(
                 model,
                 Function::Xdot,
@@ -71,7 +71,7 @@ pub fn of_model(model: &dyn Model) -> TimeScale {
     });
     let actuator_rate = sc.as_ref().filter(|_| model.info().has_actuators).and_then(|sc| {
         let xa = sc.xa_eq.clone().unwrap_or_else(|| sc.xa0.clone());
-        let a = jacobian(&xa, |xa| {
+        let a = jacobian(&xa, xa.len(), |xa| {
             call(
                 model,
                 Function::Fa,
@@ -113,20 +113,25 @@ fn three_digits(w: f64) -> f64 {
     }
 }
 
-/// Central-difference Jacobian of `f` at `x` (square), where `f` can be evaluated around it and every entry is finite.
-fn jacobian(x: &[f64], f: impl Fn(&[f64]) -> Option<Vec<f64>>) -> Option<DMatrix<f64>> {
+/// Central-difference Jacobian (`rows` x len(x)) of `f` at `x`, where `f` can be evaluated around it with `rows` values and every
+/// entry is finite.
+pub(super) fn jacobian(
+    x: &[f64],
+    rows: usize,
+    f: impl Fn(&[f64]) -> Option<Vec<f64>>,
+) -> Option<DMatrix<f64>> {
     let n = x.len();
-    let mut j = DMatrix::zeros(n, n);
+    let mut j = DMatrix::zeros(rows, n);
     for c in 0..n {
         let h = 1e-6 * (1.0 + x[c].abs());
         let (mut a, mut b) = (x.to_vec(), x.to_vec());
         a[c] += h;
         b[c] -= h;
         let (fa, fb) = (f(&a)?, f(&b)?);
-        if fa.len() != n || fb.len() != n {
+        if fa.len() != rows || fb.len() != rows {
             return None;
         }
-        for r in 0..n {
+        for r in 0..rows {
             j[(r, c)] = (fa[r] - fb[r]) / (2.0 * h);
         }
     }
