@@ -57,13 +57,27 @@ pub fn search(
     x_start: &[f64],
     y_ref: &[f64],
 ) -> Result<Equilibrium, NotFound> {
+    search_near(model, p, x_start, y_ref, None)
+}
+
+/// [`search`], with the root nearest `trim` where the spec declares one (as the generator's report chooses): the trim is tried as
+/// a start of its own, before the others.
+pub fn search_near(
+    model: &dyn Model,
+    p: &[f64],
+    x_start: &[f64],
+    y_ref: &[f64],
+    trim: Option<&[f64]>,
+) -> Result<Equilibrium, NotFound> {
+    let near = trim.unwrap_or(x_start);
     let mut base = x_start.to_vec();
     for (j, i) in super::internal::output_states(model, p).into_iter().enumerate() {
         if let Some(i) = i {
             base[i] = y_ref[j];
         }
     }
-    let mut starts = vec![x_start.to_vec()];
+    let mut starts: Vec<Vec<f64>> = trim.map(|t| t.to_vec()).into_iter().collect();
+    starts.push(x_start.to_vec());
     if base != x_start {
         starts.push(base.clone());
     }
@@ -99,7 +113,7 @@ pub fn search(
     }
     let dist = |e: &Equilibrium| {
         e.x.iter()
-            .zip(x_start)
+            .zip(near)
             .map(|(a, b)| ((a - b) / (1.0 + b.abs())).powi(2))
             .sum::<f64>()
     };
@@ -208,6 +222,17 @@ mod tests {
         let xdot = call(m, Function::Xdot, &a).unwrap();
         assert!(xdot.iter().all(|v| v.abs() < 1e-9), "{xdot:?}");
         assert!((eq.x[0] - 1.0).abs() < 1e-9 && eq.x[2].abs() < 1e-9);
+    }
+
+    #[test]
+    fn reactor_equilibrium_is_the_one_nearest_the_start_or_the_declared_trim() {
+        // c_B = 1.25: steady states at c_A = 4 and c_A = 5 (q(c_A) = -50 (c_A - 4)(c_A - 5)).
+        let m = crate::find("van_de_vusse").unwrap();
+        let p = m.info().param_defaults;
+        let near = |x: &[f64], trim: Option<&[f64]>| search_near(m, p, x, &[1.25], trim).unwrap().x[0];
+        assert!((near(&[5.1, 1.2], None) - 5.0).abs() < 1e-8);
+        assert!((near(&[3.9, 1.2], None) - 4.0).abs() < 1e-8);
+        assert!((near(&[5.1, 1.2], Some(&[4.0, 1.2])) - 4.0).abs() < 1e-8, "the trim decides");
     }
 
     #[test]

@@ -129,9 +129,10 @@ fn checked(
     p: &[f64],
     x0: &[f64],
     y_ref: &[f64],
+    trim: Option<&[f64]>,
 ) -> (Option<Equilibrium>, Vec<String>) {
     let info = model.info();
-    let (eq, mut warnings) = match equilibrium::search(model, p, x0, y_ref) {
+    let (eq, mut warnings) = match equilibrium::search_near(model, p, x0, y_ref, trim) {
         Ok(e) => (Some(e), vec![]),
         Err(none) => (
             None,
@@ -187,7 +188,13 @@ fn from_spec(
         vec![0.0; n]
     };
     apply(&mut trim, sc.trim);
-    let (equilibrium, warnings) = checked(model, p, &x0, &y_ref);
+    // The declared operating point: the start with the trim's values, as the generator's zero-dynamics verdict takes it.
+    let declared = (!sc.trim.is_empty()).then(|| {
+        let mut t = x0.clone();
+        apply(&mut t, sc.trim);
+        t
+    });
+    let (equilibrium, warnings) = checked(model, p, &x0, &y_ref, declared.as_deref());
     Ok(Start {
         x0,
         y_ref,
@@ -219,7 +226,7 @@ fn generic(model: &dyn Model, p: &[f64], cfg: &Config) -> Result<Start, String> 
     } else {
         let mut y_ref = y0;
         apply(&mut y_ref, &cfg.target);
-        let (eq, w) = checked(model, p, &x0, &y_ref);
+        let (eq, w) = checked(model, p, &x0, &y_ref, None);
         (y_ref, eq, w)
     };
     Ok(Start {
@@ -277,7 +284,7 @@ fn default_step(
             (y_ref, Some(eq), w)
         }
         None => {
-            let (eq, w) = checked(model, p, x0, &full);
+            let (eq, w) = checked(model, p, x0, &full, None);
             (full, eq, w)
         }
     }
