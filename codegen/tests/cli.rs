@@ -294,3 +294,29 @@ fn check_warns_but_accepts_a_plant_that_is_not_minimum_phase() {
         "{stderr}"
     );
 }
+
+#[test]
+fn a_generator_waiting_on_the_symbolica_lock_says_so_after_a_second() {
+    // This process holds the lock file (it never uses symbolica); a `check` run started meanwhile must say what it waits for.
+    let dir = std::env::temp_dir().join(format!("feedlin-lockwait-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("feedlin-symbolica.lock");
+    let f = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(&path).unwrap();
+    f.lock().unwrap();
+    let child = bin()
+        .args(["check", "models/pmsm.toml"])
+        .env("FEEDLIN_LOCK_DIR", &dir)
+        .stderr(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(2500));
+    f.unlock().unwrap();
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let line = format!("waiting for another feedlin-codegen process to release {}", path.display());
+    assert_eq!(err.matches(&line).count(), 1, "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
