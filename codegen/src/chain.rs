@@ -13,15 +13,17 @@
 
 use crate::derive::Derivation;
 use crate::expr::SymId;
+use crate::mechanics::Plant;
 use crate::model::Model;
 use crate::optimize::{Dag, Id};
 use std::collections::HashMap;
 
 /// The DAG and roots (b_f, then beta_f row-major) of the full system's b and beta by the chain rule, or None where the full degrees are not the plant's plus one.
-pub fn full_b_beta(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
+pub fn full_b_beta(p: &Plant, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
+    let m = &p.model;
     let a = d.act.as_ref()?;
     a.c1c2.as_ref()?;
-    let mut dag = invariant_dag(m);
+    let mut dag = invariant_dag(p);
     let nu = m.inputs.len();
     let (drive, mut field) = plant_field(&mut dag, m, d)?;
     for (i, &k) in m.act_states.iter().enumerate() {
@@ -64,13 +66,14 @@ pub fn full_b_beta(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
 
 /// The DAG and roots of the directional derivatives `b_dot` (m) or `beta_dot` (m x m, row-major) along the auxiliary x' symbols, by forward mode on the DAG of b and beta;
 /// None for every other function name. The symbolic versions (differentiated expanded expressions) are several times larger.
-pub fn directional(name: &str, m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
+pub fn directional(name: &str, p: &Plant, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
+    let m = &p.model;
     let exprs: Vec<&crate::expr::Expr> = match name {
         "b_dot" => d.plant.b.iter().map(|t| &t.expr).collect(),
         "beta_dot" => d.plant.beta.iter().flatten().map(|t| &t.expr).collect(),
         _ => return None,
     };
-    let mut dag = invariant_dag(m);
+    let mut dag = invariant_dag(p);
     let roots: Vec<Id> = exprs.iter().map(|e| dag.add_expr(e)).collect();
     let mut dir: HashMap<SymId, Id> = HashMap::new();
     for (&k, &xd) in m.states.iter().zip(&d.xdot_syms) {
@@ -104,8 +107,9 @@ fn plant_field(dag: &mut Dag, m: &Model, d: &Derivation) -> Option<(Vec<Id>, Has
 /// The DAG and roots of the plant's b, beta (row-major), b' and beta' (row-major) along the plant velocity x' = f(x) + G(x) d(x_a) that the actuator state drives, or None without actuators.
 /// Everything the two-stage law needs from the plant besides the solves, in one function: the trigonometry of the state (and of the drive) is computed once
 /// instead of once in `b_beta`, once in `xdot` and once in `b_dot` / `beta_dot`; each output's b and beta from phi (`b_beta_from_phi`) or symbolica, whichever makes the function cheaper (`cheapest_rows`).
-pub fn b_beta_rates(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
-    let mut dag = invariant_dag(m);
+pub fn b_beta_rates(p: &Plant, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
+    let m = &p.model;
+    let mut dag = invariant_dag(p);
     let (_, field) = plant_field(&mut dag, m, d)?;
     let nu = m.inputs.len();
     let build = |dag: &mut Dag, src: &[Source]| -> Vec<Vec<Id>> {
@@ -145,8 +149,9 @@ pub fn b_beta_rates(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
 /// the two-stage law's u' = beta^-1 (v' - b' - beta' u) needs only this product, and differentiating b + beta u (= L_{f + G u} phi) once shares what
 /// b_dot and beta_dot would compute twice and skips the m x m matrix beta_dot (tri-rotor: 421 operations with each output from its cheaper source,
 /// 928 from the unpruned b + beta u).
-pub fn b_beta_u_dot(m: &Model, d: &Derivation) -> (Dag, Vec<Id>) {
-    let mut dag = invariant_dag(m);
+pub fn b_beta_u_dot(p: &Plant, d: &Derivation) -> (Dag, Vec<Id>) {
+    let m = &p.model;
+    let mut dag = invariant_dag(p);
     // x' = f + G u with u the plant input symbols, so that L_{x'} phi = b + beta u.
     let u: Vec<Id> = m
         .inputs
@@ -184,9 +189,10 @@ pub fn b_beta_u_dot(m: &Model, d: &Derivation) -> (Dag, Vec<Id>) {
 /// The DAG and roots of (b + L w)' = b_dot + L_dot w along the auxiliary x' symbols for w held fixed, where beta = L K with a constant K
 /// ([`crate::derive::InputSplit`]): with w = K u this is [`b_beta_u_dot`]'s b' + beta' u, since K' = 0. The inputs' symbols stand for w, and
 /// the velocity x' = f + G u becomes f with w_k added to the rate of state S_k, so neither G nor beta appears. None without the split.
-pub fn b_left_w_dot(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
+pub fn b_left_w_dot(p: &Plant, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
+    let m = &p.model;
     let split = d.plant_split.as_ref()?;
-    let mut dag = invariant_dag(m);
+    let mut dag = invariant_dag(p);
     let w: Vec<Id> = m
         .inputs
         .iter()
@@ -218,12 +224,14 @@ pub fn b_left_w_dot(m: &Model, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
 }
 
 /// A DAG that groups parameter-only factors of products (see [`Dag::invariant_syms`]).
-fn invariant_dag(m: &Model) -> Dag {
+fn invariant_dag(p: &Plant) -> Dag {
     Dag::with_invariant(
-        m.syms
+        p.model
+            .syms
             .iter()
             .map(|s| s.kind == crate::model::Kind::Param)
             .collect(),
+        p.inverse_mass.clone(),
     )
 }
 

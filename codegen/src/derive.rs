@@ -1,10 +1,12 @@
 //! Third pipeline stage: symbolic derivation. Splits the dynamics into f and G, computes Lie derivatives, relative degrees, b, beta (with the states they provably do not depend on pruned), normal-form coordinates and det beta with its factors, for the plant, the actuators and the plant plus actuators (C1, C2, N, directional derivatives, reference Jacobian).
 
-use crate::error::{Diagnostic, Problem};
+use crate::error::{Diagnostic, Failure, Problem};
+use crate::implicit::InverseMass;
+use crate::mechanics::Plant;
 use crate::expr::{Expr, Func, SymId};
 use crate::model::{Kind, Model, Symbol};
-use crate::sym::Cas;
-use crate::sym::Sym;
+use crate::sym::{Cas, Sym};
+use std::rc::Rc;
 
 /// An expression held both as a symbolic expression of [`crate::sym`] (for further differentiation) and as a tree (for probing and emission).
 #[derive(Clone, Debug)]
@@ -41,14 +43,14 @@ impl Det {
     pub fn singular_factors(&self) -> impl Iterator<Item = &Factor> {
         self.factors
             .iter()
-            .filter(|f| f.exponent > 0 && f.depends_on_state && !f.positive && !never_zero(&f.expr))
+            .filter(|f| f.exponent > 0 && f.depends_on_state && !f.positive && !never_zero(&f.expr, None))
     }
 
     /// The state-dependent factors with negative exponent that can vanish: where one is zero, det beta (and beta) is undefined, not singular.
     pub fn undefined_factors(&self) -> impl Iterator<Item = &Factor> {
         self.factors
             .iter()
-            .filter(|f| f.exponent < 0 && f.depends_on_state && !f.positive && !never_zero(&f.expr))
+            .filter(|f| f.exponent < 0 && f.depends_on_state && !f.positive && !never_zero(&f.expr, None))
     }
 }
 
@@ -129,11 +131,9 @@ fn mechanics_det_pieces(m: &Model) -> Option<Vec<usize>> {
 }
 
 /// det beta = det(dh/dq) det(dQ/du) / det M.
-fn mechanics_det(c: &Ctx, m: &Model, h: &[Term]) -> Result<Det, Problem> {
-    let (Some(mech), Some(eq)) = (
-        m.mechanics.as_ref(),
-        m.mechanics.as_ref().and_then(|x| x.equations.as_ref()),
-    ) else {
+fn mechanics_det(c: &Ctx, p: &Plant, h: &[Term]) -> Result<Det, Problem> {
+    let m = &p.model;
+    let (Some(mech), Some(eq)) = (m.mechanics.as_ref(), p.equations.as_ref()) else {
         return Err(Problem::Unreadable {
             detail: "mechanics determinant without equations".to_string(),
         });
@@ -152,7 +152,7 @@ fn mechanics_det(c: &Ctx, m: &Model, h: &[Term]) -> Result<Det, Problem> {
         .collect::<Result<_, _>>()?;
     let (dj, db) = (c.det(&j)?, c.det(&b)?);
     // An implicit M^-1 has det M as a symbol of its own (positive); factoring the symbolic determinant is what it avoids.
-    let dm = match &m.implicit {
+    let dm = match p.w() {
         Some(inv) => Det {
             expr: Expr::Sym(inv.det),
             coefficient: 1.0,
@@ -232,10 +232,8 @@ pub struct Derivation {
     /// The symbol table the derived expressions refer to: the model's, followed by the state rates.
     pub syms: Vec<Symbol>,
     pub act: Option<ActDerivation>,
-    /// Non-fatal findings (reference map mismatch, not minimum phase...).
+    /// Non-fatal findings (reference map mismatch...).
     pub warnings: Vec<Diagnostic>,
-    /// The zero dynamics at the output reference ([`crate::zero_dynamics`]).
-    pub zero_dynamics: crate::zero_dynamics::Analysis,
 }
 
 /// The plant's beta split as beta(x) = L(x) K where the inputs enter through a constant G (a rigid body driven by body-frame forces and
@@ -253,7 +251,7 @@ pub struct InputSplit {
 /// The plant's [`InputSplit`], where it exists and L K reproduces beta at every probe point; None otherwise (an optimisation only).
 fn input_split(c: &Ctx, m: &Model, plant: &Fl, g: &[Vec<Term>]) -> Option<InputSplit> {
     let nu = g.len();
-    if m.implicit.is_some() || g.iter().flatten().any(|t| c.depends_on_state(&t.expr)) {
+    if c.w().is_some() || g.iter().flatten().any(|t| c.depends_on_state(&t.expr)) {
         return None;
     }
     let rows: Vec<usize> = (0..m.states.len())
@@ -282,9 +280,9 @@ fn input_split(c: &Ctx, m: &Model, plant: &Fl, g: &[Vec<Term>]) -> Option<InputS
     let agrees = c.points.iter().all(|p| {
         (0..nu).all(|i| {
             (0..nu).all(|j| {
-                let (want, scale) = plant.beta[i][j].expr.eval_scaled(p);
+                let (want, scale) = plant.beta[i][j].expr.eval_scaled(p, c.w());
                 let got: f64 = (0..nu)
-                    .map(|k| l[i][k].expr.eval(p) * g[j][rows[k]].expr.eval(p))
+                    .map(|k| l[i][k].expr.eval(p, c.w()) * g[j][rows[k]].expr.eval(p, c.w()))
                     .sum();
                 !(want.is_finite() && scale.is_finite())
                     || (got - want).abs() <= 1e-9 * scale.max(want.abs()).max(f64::MIN_POSITIVE)
@@ -306,10 +304,18 @@ pub struct Ctx<'a> {
     implicit_rates: Vec<(SymId, Vec<(SymId, Sym)>)>,
     /// det M of a mechanics model with the explicit inverse (positive: M is positive definite), for [`Ctx::divides_mass_det`].
     mass_det: Option<Expr>,
+    /// The implicit inverse mass matrix the model's expressions are written over, if any.
+    inverse_mass: Option<Rc<InverseMass>>,
 }
 
 impl<'a> Ctx<'a> {
-    fn new(cas: &'a Cas, m: &Model) -> Ctx<'a> {
+    /// The implicit inverse mass matrix, for numeric evaluation.
+    fn w(&self) -> Option<&InverseMass> {
+        self.inverse_mass.as_deref()
+    }
+
+    fn new(cas: &'a Cas, p: &Plant) -> Ctx<'a> {
+        let m = &p.model;
         let (syms, _) = m.with_state_rates();
         // The toolkit's one deterministic generator, so generated output never depends on a clock.
         let mut rng = feedlin_model::Rng(0x5EED_F00D);
@@ -326,12 +332,10 @@ impl<'a> Ctx<'a> {
                     .collect()
             })
             .collect();
-        let implicit_rates =
-            crate::implicit::current().map_or(vec![], |inv| implicit_rates(cas, &inv));
-        let mass_det = m
-            .mechanics
+        let implicit_rates = p.w().map_or(vec![], |inv| implicit_rates(cas, inv));
+        let mass_det = p
+            .equations
             .as_ref()
-            .and_then(|mech| mech.equations.as_ref())
             .map(|q| q.det.clone())
             .filter(|d| !matches!(d, Expr::Sym(_)));
         Ctx {
@@ -340,6 +344,7 @@ impl<'a> Ctx<'a> {
             points,
             implicit_rates,
             mass_det,
+            inverse_mass: p.inverse_mass.clone(),
         }
     }
 
@@ -347,7 +352,7 @@ impl<'a> Ctx<'a> {
     /// of any other probe point): `e` is det M or one of its factors, so it never vanishes (M is positive definite).
     fn divides_mass_det(&self, e: &Expr) -> bool {
         let Some(d) = &self.mass_det else { return false };
-        let ratio = |p: &[f64]| d.eval(p) / e.eval(p);
+        let ratio = |p: &[f64]| d.eval(p, self.w()) / e.eval(p, self.w());
         self.points.iter().all(|p| {
             let r = ratio(p);
             r.is_finite()
@@ -396,7 +401,7 @@ impl<'a> Ctx<'a> {
         }
         let mut finite = 0;
         for p in &self.points {
-            let (v, s) = t.expr.eval_scaled(p);
+            let (v, s) = t.expr.eval_scaled(p, self.w());
             if v.is_finite() && s.is_finite() {
                 finite += 1;
                 if v.abs() > 1e-10 * s.max(f64::MIN_POSITIVE) {
@@ -449,7 +454,7 @@ impl<'a> Ctx<'a> {
             let (mut lo, mut hi) = (p.clone(), p.clone());
             lo[k.index()] -= h;
             hi[k.index()] += h;
-            let ((a, sa), (b, sb)) = (e.eval_scaled(&lo), e.eval_scaled(&hi));
+            let ((a, sa), (b, sb)) = (e.eval_scaled(&lo, self.w()), e.eval_scaled(&hi, self.w()));
             a.is_finite() && b.is_finite() && (a - b).abs() > 1e-8 * sa.max(sb)
         })
     }
@@ -474,7 +479,7 @@ impl<'a> Ctx<'a> {
             }
             let cand = self.term(a).ok()?;
             let agrees = self.points.iter().all(|p| {
-                let ((x, sx), (y, sy)) = (t.expr.eval_scaled(p), cand.expr.eval_scaled(p));
+                let ((x, sx), (y, sy)) = (t.expr.eval_scaled(p, self.w()), cand.expr.eval_scaled(p, self.w()));
                 !(x.is_finite() && sx.is_finite())
                     || (y.is_finite() && (x - y).abs() <= 1e-9 * sx.max(sy).max(f64::MIN_POSITIVE))
             });
@@ -604,7 +609,10 @@ impl<'a> Ctx<'a> {
                         f.exponent += p;
                     } else {
                         let scale = self.typical_size(&e);
-                        let positive = depends_on_state && self.divides_mass_det(&e);
+                        // Known positive: a factor of det M (explicit inverse), or det M's own symbol in a positive
+                        // position (implicit inverse); the Det's singular sets are then decided without the inverse mass.
+                        let positive = depends_on_state
+                            && (self.divides_mass_det(&e) || self.w().is_some() && never_zero(&e, self.w()));
                         factors.push(Factor {
                             expr: e,
                             exponent: p,
@@ -629,7 +637,7 @@ impl<'a> Ctx<'a> {
     /// With an implicit M^-1, a factor over W's entries alone that is c / det M at every probe point (det W, from a full system's beta) is
     /// replaced by det M to the opposite power: det M is positive, so that factor never vanishes, and the verdict says so.
     fn det_mass_factors(&self, factors: &mut Vec<Factor>, coefficient: &mut f64) {
-        let Some(inv) = crate::implicit::current() else {
+        let Some(inv) = self.w() else {
             return;
         };
         let det = Expr::Sym(inv.det);
@@ -712,7 +720,7 @@ impl<'a> Ctx<'a> {
         let vals: Vec<f64> = self
             .points
             .iter()
-            .map(|p| e.eval(p))
+            .map(|p| e.eval(p, self.w()))
             .filter(|v| v.is_finite())
             .collect();
         let rms = (vals.iter().map(|v| v * v).sum::<f64>() / vals.len().max(1) as f64).sqrt();
@@ -725,7 +733,7 @@ impl<'a> Ctx<'a> {
 
     /// The value of an expression that is the same at every probe point, if it is.
     fn constant_value(&self, e: &Expr) -> Option<f64> {
-        let vals: Vec<f64> = self.points.iter().map(|p| e.eval(p)).collect();
+        let vals: Vec<f64> = self.points.iter().map(|p| e.eval(p, self.w())).collect();
         let v0 = vals[0];
         let same = vals
             .iter()
@@ -742,8 +750,9 @@ fn snap(v: f64) -> f64 {
         .unwrap_or(v)
 }
 
-/// True for expressions that provably never vanish for real arguments: exp and cosh of anything, nonzero constants, and sums of such positive terms with squares.
-pub fn never_zero(e: &Expr) -> bool {
+/// True for expressions that provably never vanish for real arguments: exp and cosh of anything, nonzero constants, and sums of such
+/// positive terms with squares; with an implicit inverse mass `w`, also its det M symbol (M is positive definite).
+pub fn never_zero(e: &Expr, w: Option<&InverseMass>) -> bool {
     fn nonnegative(e: &Expr) -> bool {
         match e {
             Expr::Num(v, _) => *v >= 0.0,
@@ -756,23 +765,22 @@ pub fn never_zero(e: &Expr) -> bool {
             _ => false,
         }
     }
-    fn positive(e: &Expr) -> bool {
+    fn positive(e: &Expr, w: Option<&InverseMass>) -> bool {
         match e {
             Expr::Num(v, _) => *v > 0.0,
             Expr::Call(Func::Exp | Func::Cosh, _) => true,
-            // det M of an implicit mechanics model: M is positive definite.
-            Expr::Sym(k) => crate::implicit::current().is_some_and(|inv| inv.is_det(*k)),
-            Expr::Mul(ts) => ts.iter().all(positive),
-            Expr::Add(ts) => ts.iter().all(nonnegative) && ts.iter().any(positive),
+            Expr::Sym(k) => w.is_some_and(|inv| inv.is_det(*k)),
+            Expr::Mul(ts) => ts.iter().all(|t| positive(t, w)),
+            Expr::Add(ts) => ts.iter().all(nonnegative) && ts.iter().any(|t| positive(t, w)),
             _ => false,
         }
     }
     match e {
         Expr::Num(v, _) => *v != 0.0,
-        Expr::Neg(a) => never_zero(a),
-        Expr::Pow(a, _) => never_zero(a),
-        Expr::Mul(ts) => ts.iter().all(never_zero),
-        other => positive(other),
+        Expr::Neg(a) => never_zero(a, w),
+        Expr::Pow(a, _) => never_zero(a, w),
+        Expr::Mul(ts) => ts.iter().all(|t| never_zero(t, w)),
+        other => positive(other, w),
     }
 }
 
@@ -821,13 +829,6 @@ fn flatten(e: &Expr, p: i64, out: &mut Vec<(Expr, i64)>) {
         },
         _ => out.push((e.clone(), p)),
     }
-}
-
-/// Why a derivation failed, with the spec offset to point at.
-pub struct Failure {
-    pub offset: usize,
-    pub problem: Problem,
-    pub notes: Vec<String>,
 }
 
 fn fail(offset: usize, problem: Problem) -> Failure {
@@ -970,7 +971,7 @@ fn linearise(
     let mut singular_everywhere = true;
     for p in &c.points {
         let mut m =
-            nalgebra::DMatrix::from_fn(beta.len(), beta.len(), |i, j| beta[i][j].expr.eval(p));
+            nalgebra::DMatrix::from_fn(beta.len(), beta.len(), |i, j| beta[i][j].expr.eval(p, c.w()));
         // Rows are equilibrated first, so physical scale differences between outputs (kf / M ~ 1e-5 beside 1) do not look like rank loss.
         for mut row in m.row_iter_mut() {
             let amax = row.amax();
@@ -1019,8 +1020,9 @@ fn linearise(
 }
 
 /// Runs every derivation of a model.
-pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
-    let c = Ctx::new(cas, m);
+pub fn derive(cas: &Cas, p: &Plant) -> Result<Derivation, Failure> {
+    let m = &p.model;
+    let c = Ctx::new(cas, p);
     let (f, g) = split_affine(&c, &m.dynamics, &m.inputs, "dynamics")?;
     let h = terms_of(&c, &m.outputs)?;
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
@@ -1042,7 +1044,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
         pieces.as_deref(),
     )?;
     if pieces.is_some() && plant.det.coefficient == 0.0 && plant.det.factors.is_empty() {
-        plant.det = mechanics_det(&c, m, &h).map_err(|e| fail(out_off, e))?;
+        plant.det = mechanics_det(&c, p, &h).map_err(|e| fail(out_off, e))?;
     }
     for t in plant.b.iter_mut().chain(plant.beta.iter_mut().flatten()) {
         *t = c.without_unused_states(t, &m.states);
@@ -1056,7 +1058,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
     // The emitted b_dot and beta_dot are forward mode on the DAG of b and beta (crate::chain::directional); these symbolic ones serve the
     // documentation and the "before" operation counts only. With an implicit M^-1 they would be the largest expressions of the
     // derivation (every W differentiated by the chain rule), so they are left as zero there and the documentation says so.
-    let symbolic_rates = m.implicit.is_none();
+    let symbolic_rates = p.inverse_mass.is_none();
     let lie_or_zero = |t: &Term| {
         if symbolic_rates {
             c.lie(t, &m.states, &xdot_terms)
@@ -1082,7 +1084,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
         None => None,
         Some(a) => Some(derive_actuated(&c, m, a, &f, &g, &plant, &mut warnings)?),
     };
-    let mut d = Derivation {
+    let d = Derivation {
         f,
         g,
         h,
@@ -1094,11 +1096,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
         syms,
         act,
         warnings,
-        zero_dynamics: Default::default(),
     };
-    let (zd, zd_warnings) = crate::zero_dynamics::of_model(m, &d);
-    d.zero_dynamics = zd;
-    d.warnings.extend(zd_warnings);
     Ok(d)
 }
 
@@ -1341,11 +1339,11 @@ fn check_reference(
             vals[k] = vals[k].abs();
         }
         for (j, &u) in m.inputs.iter().enumerate() {
-            vals[u] = drive[j].expr.eval(&vals);
+            vals[u] = drive[j].expr.eval(&vals, c.w());
         }
         for (i, r) in refs.iter().enumerate() {
-            let want = ha[i].expr.eval(&vals);
-            let got = r.expr.eval(&vals);
+            let want = ha[i].expr.eval(&vals, c.w());
+            let got = r.expr.eval(&vals, c.w());
             let err = (got - want).abs() / want.abs().max(1e-12);
             if err.is_finite() && err > worst.0 {
                 worst = (err, i);
@@ -1383,8 +1381,9 @@ pub struct Probe {
 }
 
 /// Computes the plant's relative degrees and beta; fails only where [`derive()`] fails before its rank test.
-pub fn probe(cas: &Cas, m: &Model) -> Result<Probe, Failure> {
-    let c = Ctx::new(cas, m);
+pub fn probe(cas: &Cas, p: &Plant) -> Result<Probe, Failure> {
+    let m = &p.model;
+    let c = Ctx::new(cas, p);
     let (f, g) = split_affine(&c, &m.dynamics, &m.inputs, "dynamics")?;
     let h = terms_of(&c, &m.outputs)?;
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
@@ -1397,7 +1396,7 @@ pub fn probe(cas: &Cas, m: &Model) -> Result<Probe, Failure> {
     let values = c
         .points
         .iter()
-        .map(|p| nalgebra::DMatrix::from_fn(beta.len(), m.inputs.len(), |i, j| beta[i][j].eval(p)))
+        .map(|pt| nalgebra::DMatrix::from_fn(beta.len(), m.inputs.len(), |i, j| beta[i][j].eval(pt, c.w())))
         .filter(|v| v.iter().all(|x| x.is_finite()))
         .collect();
     Ok(Probe { r, beta, values })

@@ -8,6 +8,7 @@
 //! every value a `feedlin_model::F2` (two runs' values in one register, each lane the f64 function's bits), for campaigns that step
 //! two runs at once.
 
+use crate::zero_dynamics::{Analysis, ZeroDynamics};
 use crate::derive::Derivation;
 use crate::expr::{Func, SymId};
 use crate::ident::{ident, printable};
@@ -1754,7 +1755,13 @@ fn model_impl(
 }
 
 /// Module documentation: what the model is, its dimensions, degrees, determinants and singular sets.
-fn module_doc(m: &Model, d: &Derivation, syms: &[Symbol], spec_path: &str) -> String {
+fn module_doc(
+    m: &Model,
+    d: &Derivation,
+    zd: &ZeroDynamics,
+    syms: &[Symbol],
+    spec_path: &str,
+) -> String {
     let list = |ns: &[String], ds: &[String]| {
         ns.iter()
             .zip(ds)
@@ -1799,7 +1806,7 @@ fn module_doc(m: &Model, d: &Derivation, syms: &[Symbol], spec_path: &str) -> St
         list(&inn, &ind),
         d.plant.r,
         d.plant.zero_dynamics_dim(),
-        d.zero_dynamics.plant.verdict(),
+        zd.verdict(),
         det_text(&d.plant.det, syms),
         singular_set(&d.plant.det, syms),
         match crate::plan::undefined_where(&d.plant.det, syms) {
@@ -1815,6 +1822,7 @@ pub fn emit(
     d: &Derivation,
     plan: &Plan,
     lowered: &LoweredPlan,
+    zero_dynamics: &Analysis,
     spec_path: &str,
     spec_hash: &str,
     opts: &Options,
@@ -1886,12 +1894,12 @@ pub fn emit(
     if let Some(k) = lanes {
         items.push(lane_module(&cx, d, plan, lowered, k));
     }
-    items.push(zero_dynamics_items(&cx, d));
+    items.push(zero_dynamics_items(&cx, &zero_dynamics.plant));
     // After every lowered function (the zero dynamics' too): one private helper per module that uses it.
     if cx.lanes_used.get() {
         items.push(crate::lanes::helper_tokens(cx.libm));
     }
-    let module_doc = module_doc(m, d, &d.syms, spec_path);
+    let module_doc = module_doc(m, d, &zero_dynamics.plant, &d.syms, spec_path);
     let has_model = !self_contained;
     if has_model {
         items.push(model_impl(
@@ -1918,8 +1926,7 @@ pub fn emit(
 }
 
 /// The plant's zero-dynamics vector field in its complementary coordinates (models with zero dynamics whose coordinates were found).
-fn zero_dynamics_items(cx: &Cx, d: &Derivation) -> TokenStream {
-    let zd = &d.zero_dynamics.plant;
+fn zero_dynamics_items(cx: &Cx, zd: &ZeroDynamics) -> TokenStream {
     if zd.dimension == 0 || zd.coordinates.is_empty() {
         return quote!();
     }

@@ -25,6 +25,13 @@ pub struct Diagnostic {
     pub warning: bool,
 }
 
+/// Why a symbolic stage failed, with the spec offset to point at (the pipeline turns it into a located [`Diagnostic`]).
+pub struct Failure {
+    pub offset: usize,
+    pub problem: Problem,
+    pub notes: Vec<String>,
+}
+
 /// All diagnostics of one run.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Errors(pub Vec<Diagnostic>);

@@ -1,5 +1,6 @@
 //! Expression tree of the generator: parsed from spec strings and from symbolica's printed output, evaluated in f64 for numeric probing, printed back for symbolica.
 
+use crate::implicit::InverseMass;
 use std::fmt::Write as _;
 
 /// Elementary functions a spec may use; each has a known derivative.
@@ -152,44 +153,45 @@ impl Expr {
         matches!(self, Expr::Num(v, _) if *v == 0.0)
     }
 
-    /// Evaluates in f64; `vals[k]` is the value of symbol k.
-    pub fn eval(&self, vals: &[f64]) -> f64 {
-        self.eval_scaled(vals).0
+    /// Evaluates in f64; `vals[k]` is the value of symbol k, except for the symbols of `w`, the model's implicit inverse mass
+    /// matrix (if it has one), which stand for W = M^-1 and det M computed from M at the point.
+    pub fn eval(&self, vals: &[f64], w: Option<&InverseMass>) -> f64 {
+        self.eval_scaled(vals, w).0
     }
 
     /// Value and a magnitude scale (the same expression with every sum taken in absolute values), used to judge whether a computed value is zero up to rounding.
-    pub fn eval_scaled(&self, vals: &[f64]) -> (f64, f64) {
+    pub fn eval_scaled(&self, vals: &[f64], w: Option<&InverseMass>) -> (f64, f64) {
         match self {
             Expr::Num(v, _) => (*v, v.abs()),
-            Expr::Sym(k) => match crate::implicit::value(*k, vals) {
+            Expr::Sym(k) => match w.and_then(|w| w.value(*k, vals)) {
                 Some(v) => (v, v.abs()),
                 None => (vals[*k], vals[*k].abs()),
             },
             Expr::Add(ts) => ts.iter().fold((0.0, 0.0), |(v, s), t| {
-                let (tv, ts) = t.eval_scaled(vals);
+                let (tv, ts) = t.eval_scaled(vals, w);
                 (v + tv, s + ts)
             }),
             Expr::Mul(ts) => ts.iter().fold((1.0, 1.0), |(v, s), t| {
-                let (tv, ts) = t.eval_scaled(vals);
+                let (tv, ts) = t.eval_scaled(vals, w);
                 (v * tv, s * ts)
             }),
             Expr::Neg(a) => {
-                let (v, s) = a.eval_scaled(vals);
+                let (v, s) = a.eval_scaled(vals, w);
                 (-v, s)
             }
             Expr::Div(a, b) => {
-                let (av, as_) = a.eval_scaled(vals);
-                let (bv, _) = b.eval_scaled(vals);
+                let (av, as_) = a.eval_scaled(vals, w);
+                let (bv, _) = b.eval_scaled(vals, w);
                 (av / bv, as_ / bv.abs())
             }
             Expr::Pow(a, b) => {
-                let (av, as_) = a.eval_scaled(vals);
-                let (bv, _) = b.eval_scaled(vals);
+                let (av, as_) = a.eval_scaled(vals, w);
+                let (bv, _) = b.eval_scaled(vals, w);
                 let v = powf(av, bv);
                 (v, powf(as_, bv).abs().max(v.abs()))
             }
             Expr::Call(f, a) => {
-                let (av, _) = a.eval_scaled(vals);
+                let (av, _) = a.eval_scaled(vals, w);
                 let v = f.apply(av);
                 (v, v.abs())
             }
@@ -198,32 +200,32 @@ impl Expr {
 
     /// Value and directional derivative (forward mode): `dvals[k]` is the tangent of symbol k. Exact up to rounding, for the
     /// generator's numeric analyses (zero dynamics), where finite differences would split repeated eigenvalues.
-    pub fn eval_tangent(&self, vals: &[f64], dvals: &[f64]) -> (f64, f64) {
+    pub fn eval_tangent(&self, vals: &[f64], dvals: &[f64], w: Option<&InverseMass>) -> (f64, f64) {
         match self {
             Expr::Num(v, _) => (*v, 0.0),
-            Expr::Sym(k) => {
-                crate::implicit::tangent(*k, vals, dvals).unwrap_or((vals[*k], dvals[*k]))
-            }
+            Expr::Sym(k) => w
+                .and_then(|w| w.tangent(*k, vals, dvals))
+                .unwrap_or((vals[*k], dvals[*k])),
             Expr::Add(ts) => ts.iter().fold((0.0, 0.0), |(v, d), t| {
-                let (tv, td) = t.eval_tangent(vals, dvals);
+                let (tv, td) = t.eval_tangent(vals, dvals, w);
                 (v + tv, d + td)
             }),
             Expr::Mul(ts) => ts.iter().fold((1.0, 0.0), |(v, d), t| {
-                let (tv, td) = t.eval_tangent(vals, dvals);
+                let (tv, td) = t.eval_tangent(vals, dvals, w);
                 (v * tv, d * tv + v * td)
             }),
             Expr::Neg(a) => {
-                let (v, d) = a.eval_tangent(vals, dvals);
+                let (v, d) = a.eval_tangent(vals, dvals, w);
                 (-v, -d)
             }
             Expr::Div(a, b) => {
-                let (av, ad) = a.eval_tangent(vals, dvals);
-                let (bv, bd) = b.eval_tangent(vals, dvals);
+                let (av, ad) = a.eval_tangent(vals, dvals, w);
+                let (bv, bd) = b.eval_tangent(vals, dvals, w);
                 (av / bv, (ad * bv - av * bd) / (bv * bv))
             }
             Expr::Pow(a, b) => {
-                let (av, ad) = a.eval_tangent(vals, dvals);
-                let (bv, bd) = b.eval_tangent(vals, dvals);
+                let (av, ad) = a.eval_tangent(vals, dvals, w);
+                let (bv, bd) = b.eval_tangent(vals, dvals, w);
                 let v = powf(av, bv);
                 let d = if bd == 0.0 {
                     if ad == 0.0 {
@@ -237,7 +239,7 @@ impl Expr {
                 (v, d)
             }
             Expr::Call(f, a) => {
-                let (av, ad) = a.eval_tangent(vals, dvals);
+                let (av, ad) = a.eval_tangent(vals, dvals, w);
                 (f.apply(av), f.slope(av) * ad)
             }
         }
@@ -343,7 +345,7 @@ impl Expr {
     pub fn constant_value(&self) -> Option<f64> {
         let mut syms = vec![];
         self.symbols(&mut syms);
-        syms.is_empty().then(|| self.eval(&[]))
+        syms.is_empty().then(|| self.eval(&[], None))
     }
 
     /// Size measures of the expression after definitions are substituted: `defs[k]` holds those of definition symbol k.
@@ -877,7 +879,7 @@ mod tests {
     #[test]
     fn precedence_and_associativity_follow_usual_rules() {
         let e = parse("-x^2 + 2*y/z - 2^3^0.5", &names, false).unwrap();
-        let v = e.eval(&[1.5, 2.0, 4.0]);
+        let v = e.eval(&[1.5, 2.0, 4.0], None);
         let expect = -(1.5f64.powi(2)) + 2.0 * 2.0 / 4.0 - 2f64.powf(3f64.powf(0.5));
         assert!((v - expect).abs() < 1e-12, "{v} vs {expect}");
     }
@@ -922,6 +924,6 @@ mod tests {
         let (a, b, c) = (0.3f64, 0.7f64, 1.1f64);
         let expect =
             2.0 * a * b.tan() + 1.0 / a.cos().powi(2) - a.exp() / (1.0 + c * c) + 0.75 * c * c;
-        assert!((e.eval(&[a, b, c]) - expect).abs() < 1e-12);
+        assert!((e.eval(&[a, b, c], None) - expect).abs() < 1e-12);
     }
 }

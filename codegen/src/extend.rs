@@ -8,11 +8,12 @@
 //! (the quadrotor's torques) appear at the higher derivative. When every input enters the dependent rows, a prolongation would only raise every degree by one
 //! and leave beta as it is: no extension by integrators helps (the outputs are not independent, or an input transformation would be needed), and the spec is rejected.
 
-use crate::derive::{self, Failure};
-use crate::error::Problem;
+use crate::derive;
+use crate::error::{Failure, Problem};
 use crate::expr::{Expr, SymId};
 use crate::model::{Kind, Model, Named, Symbol};
 use crate::spec::{RawSpec, Value};
+use crate::mechanics::Plant;
 use crate::sym::Cas;
 
 /// One step of the extension algorithm, for the report.
@@ -268,8 +269,9 @@ struct Analysis {
     entering: Vec<usize>,
 }
 
-fn analyse(cas: &Cas, m: &Model) -> Result<Analysis, Failure> {
-    let p = derive::probe(cas, m)?;
+/// The relative degrees and beta's rank of `m`, a model with the inverse mass matrix (if any) of `plant`.
+fn analyse(cas: &Cas, plant: &Plant, m: &Model) -> Result<Analysis, Failure> {
+    let p = derive::probe(cas, &plant.with_model(m.clone()))?;
     let rows: Vec<usize> = (0..p.r.len()).collect();
     let full = rank(&p.values, &rows);
     let mut order = rows.clone();
@@ -312,7 +314,8 @@ fn quoted(v: &[String]) -> String {
 }
 
 /// Runs the automatic algorithm: integrators per plant input and the steps taken, or the located reason no extension helps.
-pub fn automatic(cas: &Cas, m: &Model, raw: &RawSpec) -> Result<(Vec<usize>, Vec<Step>), Failure> {
+pub fn automatic(cas: &Cas, plant: &Plant, raw: &RawSpec) -> Result<(Vec<usize>, Vec<Step>), Failure> {
+    let m = &plant.model;
     let mu = m.inputs.len();
     let mut counts = vec![0; mu];
     let mut steps: Vec<Step> = vec![];
@@ -322,7 +325,7 @@ pub fn automatic(cas: &Cas, m: &Model, raw: &RawSpec) -> Result<(Vec<usize>, Vec
     // Each step adds at least one compensator state; the Descusse-Moog algorithm needs at most n steps, so n integrators in all bound it.
     let bound = m.states.len();
     loop {
-        let a = analyse(cas, &cur)?;
+        let a = analyse(cas, plant, &cur)?;
         if a.rank == mu {
             return Ok((counts, steps));
         }
@@ -426,14 +429,15 @@ fn stated(m: &Model, raw: &RawSpec) -> Result<Option<(Vec<usize>, usize)>, Failu
 /// else the extended model with its description, plus warnings (a stated extension that differs from the automatic one).
 pub fn apply(
     cas: &Cas,
-    m: Model,
+    p: Plant,
     raw: &RawSpec,
-) -> Result<(Model, Option<Extension>, Vec<crate::error::Diagnostic>), Failure> {
-    let stated = stated(&m, raw)?;
-    let plant = analyse(cas, &m)?;
+) -> Result<(Plant, Option<Extension>, Vec<crate::error::Diagnostic>), Failure> {
+    let m = &p.model;
+    let stated = stated(m, raw)?;
+    let plant = analyse(cas, &p, m)?;
     let mu = m.inputs.len();
     if plant.rank == mu && stated.is_none() {
-        return Ok((m, None, vec![]));
+        return Ok((p, None, vec![]));
     }
     if m.actuators.is_some() {
         return Err(Failure {
@@ -445,7 +449,7 @@ pub fn apply(
     let auto = if plant.rank == mu {
         Some(Ok((vec![0; mu], vec![])))
     } else {
-        Some(automatic(cas, &m, raw))
+        Some(automatic(cas, &p, raw))
     };
     let mut warnings = vec![];
     let (counts, steps, was_stated) = match (stated, auto) {
@@ -457,7 +461,7 @@ pub fn apply(
             match &a {
                 Some(Ok((ac, _))) if *ac != c => {
                     let mut d = m.src.error(header, Problem::ExtensionDiffers).as_warning();
-                    d.notes.push(format!("automatic: {}", describe(&m, ac)));
+                    d.notes.push(format!("automatic: {}", describe(m, ac)));
                     warnings.push(d);
                 }
                 Some(Err(f)) => {
@@ -471,17 +475,17 @@ pub fn apply(
                 _ => {}
             }
             let steps = a.and_then(|r| r.ok()).map(|(_, s)| s).unwrap_or_default();
-            check_stated(cas, &m, raw, &c, header)?;
+            check_stated(cas, &p, raw, &c, header)?;
             (c, steps, true)
         }
         (None, None) => unreachable!("auto is always computed"),
     };
-    let (e, mut ext) = build(&m, raw, &counts)?;
+    let (e, mut ext) = build(m, raw, &counts)?;
     ext.plant_relative_degrees = plant.r;
     ext.plant_rank = plant.rank;
     ext.steps = steps;
     ext.stated = was_stated;
-    Ok((e, Some(ext), warnings))
+    Ok((p.with_model(e), Some(ext), warnings))
 }
 
 fn describe(m: &Model, counts: &[usize]) -> String {
@@ -502,13 +506,14 @@ fn describe(m: &Model, counts: &[usize]) -> String {
 /// A stated extension must make beta nonsingular at generic states.
 fn check_stated(
     cas: &Cas,
-    m: &Model,
+    plant: &Plant,
     raw: &RawSpec,
     counts: &[usize],
     header: usize,
 ) -> Result<(), Failure> {
+    let m = &plant.model;
     let (e, _) = build(m, raw, counts)?;
-    let a = analyse(cas, &e).map_err(|mut f| {
+    let a = analyse(cas, plant, &e).map_err(|mut f| {
         f.notes.push(format!(
             "while deriving the system extended as stated in [extension] ({})",
             describe(m, counts)

@@ -2,9 +2,9 @@
 //!
 //! With more coordinates than the explicit adjugate affords, q'' = W (Q - h) is written over the symbols W_ab (W symmetric, one symbol per
 //! a <= b). Each consumer gives them their meaning: the derivation differentiates them by dW/dq_k = -W (dM/dq_k) W ([`InverseMass::rates`]),
-//! numeric evaluation computes W from M at the point (Cholesky, [`value`] and [`tangent`]), and the DAG lowers them to an LDL^T factorisation
-//! of M evaluated in straight-line code ([`crate::optimize::Dag::add_expr`]). The model being generated is installed for the thread with
-//! [`install`]; a model without one leaves every symbol an ordinary one.
+//! numeric evaluation computes W from M at the point (Cholesky, [`InverseMass::value`] and [`InverseMass::tangent`]), and the DAG lowers
+//! them to an LDL^T factorisation of M evaluated in straight-line code. Every consumer is handed the model's `InverseMass` explicitly
+//! (a model without one has none, and every symbol is an ordinary one).
 
 use crate::expr::{Expr, SymId};
 use std::cell::RefCell;
@@ -23,6 +23,8 @@ pub struct InverseMass {
     pub coordinates: Vec<SymId>,
     /// The symbol standing for det M (positive: M is positive definite), lowered as the product of the LDL^T pivots.
     pub det: SymId,
+    /// Numeric W at the points it was evaluated at.
+    pub cache: EvalCache,
 }
 
 impl InverseMass {
@@ -118,11 +120,11 @@ impl InverseMass {
             for j in 0..n {
                 match dvals {
                     Some(d) => {
-                        let (v, t) = self.mass[i][j].eval_tangent(vals, d);
+                        let (v, t) = self.mass[i][j].eval_tangent(vals, d, None);
                         m[(i, j)] = v;
                         dm[(i, j)] = t;
                     }
-                    None => m[(i, j)] = self.mass[i][j].eval(vals),
+                    None => m[(i, j)] = self.mass[i][j].eval(vals, None),
                 }
             }
         }
@@ -148,79 +150,69 @@ impl InverseMass {
 /// W = M^-1 at a point, with det M appended as row n (column 0); and the same for their tangents.
 type Evaluated = (nalgebra::DMatrix<f64>, nalgebra::DMatrix<f64>);
 
-thread_local! {
-    static CURRENT: RefCell<Option<Rc<InverseMass>>> = const { RefCell::new(None) };
-    /// W (and its tangent) by the bits of the values it was computed at: expressions evaluate W_ab once per occurrence.
-    static CACHE: RefCell<HashMap<Vec<u64>, Rc<Evaluated>>> = RefCell::new(HashMap::new());
-}
+/// W (and its tangent) by the bits of the values it was computed at: an expression evaluates W_ab once per occurrence, so the
+/// factorisation is shared by every entry at the same point. A cache only: clones start empty and equality ignores it.
+#[derive(Default)]
+pub struct EvalCache(RefCell<HashMap<Vec<u64>, Rc<Evaluated>>>);
 
-/// Uninstalls the model's inverse mass matrix when dropped.
-pub struct Installed(());
-
-impl Drop for Installed {
-    fn drop(&mut self) {
-        CURRENT.with(|c| *c.borrow_mut() = None);
-        CACHE.with(|c| c.borrow_mut().clear());
+impl Clone for EvalCache {
+    fn clone(&self) -> Self {
+        EvalCache::default()
     }
 }
 
-/// Gives W's symbols their meaning on this thread until the guard drops (`None`: a model without one).
-pub fn install(inv: Option<InverseMass>) -> Installed {
-    CURRENT.with(|c| *c.borrow_mut() = inv.map(Rc::new));
-    CACHE.with(|c| c.borrow_mut().clear());
-    Installed(())
+impl PartialEq for EvalCache {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
-/// The installed inverse mass matrix, if any.
-pub fn current() -> Option<Rc<InverseMass>> {
-    CURRENT.with(|c| c.borrow().clone())
+impl std::fmt::Debug for EvalCache {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("EvalCache")
+    }
 }
 
-fn cached(
-    inv: &InverseMass,
-    vals: &[f64],
-    dvals: Option<&[f64]>,
-) -> Option<Rc<(nalgebra::DMatrix<f64>, nalgebra::DMatrix<f64>)>> {
-    let mut key: Vec<u64> = vals.iter().map(|v| v.to_bits()).collect();
-    if let Some(d) = dvals {
-        key.push(u64::MAX);
-        key.extend(d.iter().map(|v| v.to_bits()));
-    }
-    if let Some(hit) = CACHE.with(|c| c.borrow().get(&key).cloned()) {
-        return Some(hit);
-    }
-    let r = Rc::new(inv.evaluate(vals, dvals)?);
-    CACHE.with(|c| {
-        let mut c = c.borrow_mut();
+impl InverseMass {
+    fn cached(&self, vals: &[f64], dvals: Option<&[f64]>) -> Option<Rc<Evaluated>> {
+        let mut key: Vec<u64> = vals.iter().map(|v| v.to_bits()).collect();
+        if let Some(d) = dvals {
+            key.push(u64::MAX);
+            key.extend(d.iter().map(|v| v.to_bits()));
+        }
+        if let Some(hit) = self.cache.0.borrow().get(&key).cloned() {
+            return Some(hit);
+        }
+        let r = Rc::new(self.evaluate(vals, dvals)?);
+        let mut c = self.cache.0.borrow_mut();
         if c.len() > 4096 {
             c.clear();
         }
         c.insert(key, r.clone());
-    });
-    Some(r)
-}
+        Some(r)
+    }
 
-/// The value of symbol k at a point if it is an entry of the installed W (NaN where M is not positive definite).
-pub fn value(k: SymId, vals: &[f64]) -> Option<f64> {
-    let inv = current()?;
-    let (a, b) = if inv.is_det(k) {
-        (inv.mass.len(), 0)
-    } else {
-        inv.entry(k)?
-    };
-    Some(cached(&inv, vals, None).map_or(f64::NAN, |r| r.0[(a, b)]))
-}
+    /// Where symbol k stands in [`Evaluated`], if it is W's or det M's.
+    fn slot(&self, k: SymId) -> Option<(usize, usize)> {
+        if self.is_det(k) {
+            Some((self.mass.len(), 0))
+        } else {
+            self.entry(k)
+        }
+    }
 
-/// Value and tangent of symbol k if it is an entry of the installed W.
-pub fn tangent(k: SymId, vals: &[f64], dvals: &[f64]) -> Option<(f64, f64)> {
-    let inv = current()?;
-    let (a, b) = if inv.is_det(k) {
-        (inv.mass.len(), 0)
-    } else {
-        inv.entry(k)?
-    };
-    Some(
-        cached(&inv, vals, Some(dvals))
-            .map_or((f64::NAN, f64::NAN), |r| (r.0[(a, b)], r.1[(a, b)])),
-    )
+    /// The value of symbol k at a point if it is an entry of W or det M (NaN where M is not positive definite).
+    pub fn value(&self, k: SymId, vals: &[f64]) -> Option<f64> {
+        let (a, b) = self.slot(k)?;
+        Some(self.cached(vals, None).map_or(f64::NAN, |r| r.0[(a, b)]))
+    }
+
+    /// Value and tangent of symbol k if it is an entry of W or det M.
+    pub fn tangent(&self, k: SymId, vals: &[f64], dvals: &[f64]) -> Option<(f64, f64)> {
+        let (a, b) = self.slot(k)?;
+        Some(
+            self.cached(vals, Some(dvals))
+                .map_or((f64::NAN, f64::NAN), |r| (r.0[(a, b)], r.1[(a, b)])),
+        )
+    }
 }

@@ -91,7 +91,8 @@ pub fn generate(display_path: &str, text: &str, cas: &sym::Cas) -> Result<Genera
     generate_with(display_path, text, cas, &Options::default())
 }
 
-/// Generates one model from spec text: spec -> model -> (extended model) -> derivation -> plan -> lowered DAGs -> tokens -> text.
+/// Generates one model from spec text: spec -> model -> plant (equations of motion) -> (extended plant) -> derivation ->
+/// zero dynamics -> plan -> lowered DAGs -> tokens -> text.
 pub fn generate_with(
     display_path: &str,
     text: &str,
@@ -99,27 +100,31 @@ pub fn generate_with(
     opts: &Options,
 ) -> Result<Generated, Errors> {
     let src = SourceMap::new(display_path, text);
-    let (raw, model) = read_model(&src)?;
     let stage = Stage { src: &src, cas };
-    cas.begin();
-    let model = stage.derive("deriving the equations of motion", || {
-        mechanics::equations(cas, model)
-    })?;
-    // W = M^-1 of an implicit mechanics model means what it stands for in every stage below, until this guard drops.
-    let _inverse_mass = implicit::install(model.implicit.clone());
-    // A plant whose beta is singular everywhere (or a spec with [extension]) is extended first; the extended model is an ordinary model.
-    let (model, extension, ext_warnings) =
-        stage.derive("extending the plant", || extend::apply(cas, model, &raw))?;
-    let mut d = stage.derive("deriving the laws", || derive::derive(cas, &model))?;
-    d.warnings.extend(ext_warnings);
-    let plan = plan::plan(&model, &d);
+    let derived = stage.symbolic()?;
+    let Derived {
+        plant,
+        extension,
+        derivation: d,
+        zero_dynamics,
+        warnings,
+    } = derived;
+    let plan = plan::plan(&plant.model, &d);
     // The path is the user's: generated comments and strings get it with anything unprintable escaped.
     let shown = ident::printable(display_path, false);
     let ((report, emitted), code) = stage.lower_and_emit(|| {
-        let lowered = lower::lower(&model, &d, &plan);
-        let mut report = report::Report::new(&model, &d, &lowered.ops());
-        report.extension = extension;
-        let mut emitted = emit::emit(&model, &d, &plan, &lowered, &shown, &spec_hash(text), opts);
+        let lowered = lower::lower(&plant, &d, &plan);
+        let report = report::Report::new(&plant, &d, &zero_dynamics, extension, &lowered.ops());
+        let mut emitted = emit::emit(
+            &plant.model,
+            &d,
+            &plan,
+            &lowered,
+            &zero_dynamics,
+            &shown,
+            &spec_hash(text),
+            opts,
+        );
         if let Some(x) = &report.extension {
             emitted.tokens.extend(emit_extension::tokens(x, &shown));
         }
@@ -129,23 +134,24 @@ pub fn generate_with(
         ((report, emitted), code)
     })?;
     Ok(Generated {
-        name: model.name.clone(),
+        name: plant.model.name.clone(),
         module_doc: emitted.module_doc,
         code,
         report,
-        warnings: d.warnings,
+        warnings,
         has_model: emitted.has_model,
         own_module: emitted.own_module,
     })
 }
 
-/// The validated model of a spec after the mechanics stage (for a `[lagrangian]` spec: with the velocity rows M^-1 (Q - h) in its dynamics), for tools and tests
-/// that check the equations of motion by a route of their own.
+/// The validated model of a spec after the mechanics stage (for a `[lagrangian]` spec: with the velocity rows M^-1 (Q - h) in its
+/// dynamics, its equations of motion and, where q'' is written over it, the implicit inverse mass matrix), for tools and tests that
+/// check the equations of motion by a route of their own.
 pub fn equations_of_motion(
     display_path: &str,
     text: &str,
     cas: &sym::Cas,
-) -> Result<model::Model, Errors> {
+) -> Result<mechanics::Plant, Errors> {
     let src = SourceMap::new(display_path, text);
     let (_, model) = read_model(&src)?;
     let stage = Stage { src: &src, cas };
@@ -163,27 +169,34 @@ pub fn generate_c(
     float: Float,
 ) -> Result<(String, emit_c::CFiles), Errors> {
     let src = SourceMap::new(display_path, text);
-    let (raw, model) = read_model(&src)?;
     let stage = Stage { src: &src, cas };
-    cas.begin();
-    let model = stage.derive("deriving the equations of motion", || {
-        mechanics::equations(cas, model)
-    })?;
-    let _inverse_mass = implicit::install(model.implicit.clone());
-    let (model, _, _) = stage.derive("extending the plant", || extend::apply(cas, model, &raw))?;
-    let d = stage.derive("deriving the laws", || derive::derive(cas, &model))?;
-    let plan = plan::plan(&model, &d);
+    let Derived {
+        plant,
+        derivation: d,
+        ..
+    } = stage.symbolic()?;
+    let plan = plan::plan(&plant.model, &d);
     let shown = ident::printable(display_path, false);
     let (files, ()) = stage
         .lower_and_emit(|| {
-            let lowered = lower::lower(&model, &d, &plan);
+            let lowered = lower::lower(&plant, &d, &plan);
             (
-                emit_c::emit(&model, &d, &plan, &lowered, &shown, float),
+                emit_c::emit(&plant.model, &d, &plan, &lowered, &shown, float),
                 Ok(String::new()),
             )
         })
         .map(|(f, _)| (f, ()))?;
-    Ok((model.name.clone(), files))
+    Ok((plant.model.name.clone(), files))
+}
+
+/// What the symbolic stages and the analysis make of a spec, for every backend.
+struct Derived {
+    plant: mechanics::Plant,
+    extension: Option<extend::Extension>,
+    derivation: derive::Derivation,
+    zero_dynamics: zero_dynamics::Analysis,
+    /// Every non-fatal finding of the stages, in order.
+    warnings: Vec<Diagnostic>,
 }
 
 /// The first two stages: the TOML structure ([`spec::read`]) and the validated model ([`model::build`]), named after the file stem; every spec error of both stages at once.
@@ -214,6 +227,33 @@ struct Stage<'a> {
 }
 
 impl Stage<'_> {
+    /// The spec read and validated, its equations of motion, the extension it needs, the derivation and the zero dynamics.
+    fn symbolic(&self) -> Result<Derived, Errors> {
+        let (raw, model) = read_model(self.src)?;
+        let cas = self.cas;
+        cas.begin();
+        let plant = self.derive("deriving the equations of motion", || {
+            mechanics::equations(cas, model)
+        })?;
+        // A plant whose beta is singular everywhere (or a spec with [extension]) is extended first; the extended plant is an ordinary one.
+        let (plant, extension, ext_warnings) =
+            self.derive("extending the plant", || extend::apply(cas, plant, &raw))?;
+        let derivation = self.derive("deriving the laws", || derive::derive(cas, &plant))?;
+        // Numeric analysis of the derived laws (no symbolica), contained like the symbolic stages so a bug is an internal error.
+        let (zero_dynamics, zd_warnings) = sym::contain(|| zero_dynamics::of_model(&plant, &derivation))
+            .map_err(|e| self.internal("analysing the zero dynamics", e))?;
+        let mut warnings = derivation.warnings.clone();
+        warnings.extend(zd_warnings);
+        warnings.extend(ext_warnings);
+        Ok(Derived {
+            plant,
+            extension,
+            derivation,
+            zero_dynamics,
+            warnings,
+        })
+    }
+
     fn internal(&self, during: &str, detail: String) -> Errors {
         Errors(vec![self
             .src
@@ -232,7 +272,7 @@ impl Stage<'_> {
     fn derive<T>(
         &self,
         during: &str,
-        f: impl FnOnce() -> Result<T, derive::Failure>,
+        f: impl FnOnce() -> Result<T, error::Failure>,
     ) -> Result<T, Errors> {
         self.cas
             .contain(f)

@@ -1,7 +1,7 @@
 //! Fourth pipeline stage: every computed function of the plan as a DAG (hash-consed and constant-folded, one reciprocal per denominator; forward-mode derivatives where the chain rule applies, [`crate::chain`]) with its operation counts. The emitter only turns these into tokens.
 
 use crate::derive::Derivation;
-use crate::model::Model;
+use crate::mechanics::Plant;
 use crate::optimize::{tree_op_count, Dag, Id, OpCount};
 use crate::plan::{det_expr, linearisation, FnDef, Item, Plan};
 use feedlin_model::System;
@@ -29,21 +29,21 @@ impl LoweredPlan<'_> {
 }
 
 /// Lowers every computed item of the plan.
-pub fn lower<'p>(m: &Model, d: &Derivation, plan: &'p Plan) -> LoweredPlan<'p> {
+pub fn lower<'p>(p: &Plant, d: &Derivation, plan: &'p Plan) -> LoweredPlan<'p> {
     let items = plan
         .items
         .iter()
         .map(|item| {
             let lowered = match item {
-                Item::Matrix(f) => Some(matrix(m, d, f)),
-                Item::BBeta(s) => Some(b_beta(m, d, *s)),
-                Item::BBetaUDot => Some(b_beta_u_dot(m, d)),
-                Item::BBetaRates => Some(b_beta_rates(m, d)),
-                Item::ReferenceWithJacobian => Some(reference_with_jacobian(d)),
-                Item::BBetaLeft => Some(b_beta_left(d)),
-                Item::BLeftWDot => Some(b_left_w_dot(m, d)),
-                Item::Det(s) => Some(det(d, *s)),
-                Item::FactorMargin(s) => Some(factors(d, *s)),
+                Item::Matrix(f) => Some(matrix(p, d, f)),
+                Item::BBeta(s) => Some(b_beta(p, d, *s)),
+                Item::BBetaUDot => Some(b_beta_u_dot(p, d)),
+                Item::BBetaRates => Some(b_beta_rates(p, d)),
+                Item::ReferenceWithJacobian => Some(reference_with_jacobian(p, d)),
+                Item::BBetaLeft => Some(b_beta_left(p, d)),
+                Item::BLeftWDot => Some(b_left_w_dot(p, d)),
+                Item::Det(s) => Some(det(p, d, *s)),
+                Item::FactorMargin(s) => Some(factors(p, d, *s)),
                 Item::Law(_) | Item::Alpha(_) | Item::Margin(_) => None,
             };
             (item, lowered)
@@ -53,8 +53,8 @@ pub fn lower<'p>(m: &Model, d: &Derivation, plan: &'p Plan) -> LoweredPlan<'p> {
 }
 
 /// A DAG of expressions, one root each.
-fn from_exprs<'e>(exprs: impl Iterator<Item = &'e crate::expr::Expr>) -> (Dag, Vec<Id>) {
-    let mut dag = Dag::default();
+fn from_exprs<'e>(p: &Plant, exprs: impl Iterator<Item = &'e crate::expr::Expr>) -> (Dag, Vec<Id>) {
+    let mut dag = Dag::with_inverse_mass(p.inverse_mass.clone());
     let roots = exprs.map(|e| dag.add_expr(e)).collect();
     (dag, roots)
 }
@@ -71,44 +71,44 @@ fn counted(name: &str, before: usize, (mut dag, roots): (Dag, Vec<Id>)) -> Lower
 }
 
 /// A matrix function: b_dot and beta_dot by forward mode on the DAG of b and beta, the others from their expressions.
-fn matrix(m: &Model, d: &Derivation, f: &FnDef) -> Lowered {
+fn matrix(p: &Plant, d: &Derivation, f: &FnDef) -> Lowered {
     let built =
-        crate::chain::directional(f.id.name(), m, d).unwrap_or_else(|| from_exprs(f.exprs.iter()));
+        crate::chain::directional(f.id.name(), p, d).unwrap_or_else(|| from_exprs(p, f.exprs.iter()));
     counted(f.id.name(), f.exprs.iter().map(tree_op_count).sum(), built)
 }
 
 /// b and beta of one system together; the full system's by the chain rule on the plant's pieces where it applies.
-fn b_beta(m: &Model, d: &Derivation, s: System) -> Lowered {
+fn b_beta(p: &Plant, d: &Derivation, s: System) -> Lowered {
     let fl = linearisation(d, s).expect("planned systems exist");
     let terms = || fl.b.iter().chain(fl.beta.iter().flatten());
     let chained = (s == System::Full)
-        .then(|| crate::chain::full_b_beta(m, d))
+        .then(|| crate::chain::full_b_beta(p, d))
         .flatten();
-    let built = chained.unwrap_or_else(|| from_exprs(terms().map(|t| &t.expr)));
+    let built = chained.unwrap_or_else(|| from_exprs(p, terms().map(|t| &t.expr)));
     let before = terms().map(|t| tree_op_count(&t.expr)).sum();
     counted(&format!("{}b_beta", s.prefix()), before, built)
 }
 
 /// det beta of one system, from its factored form.
-fn det(d: &Derivation, s: System) -> Lowered {
+fn det(p: &Plant, d: &Derivation, s: System) -> Lowered {
     let det = &linearisation(d, s).expect("planned").det;
     let e = det_expr(det);
     counted(
         feedlin_model::Function::DetBeta(s).name(),
         tree_op_count(&det.expr),
-        from_exprs(std::iter::once(&e)),
+        from_exprs(p, std::iter::once(&e)),
     )
 }
 
 /// The singular factors of one system's det beta, one root each (the guard of its laws).
-fn factors(d: &Derivation, s: System) -> Lowered {
+fn factors(p: &Plant, d: &Derivation, s: System) -> Lowered {
     let det = &linearisation(d, s).expect("planned").det;
     let exprs: Vec<&crate::expr::Expr> = det.singular_factors().map(|f| &f.expr).collect();
     let name = format!("{}singular_factor_margin", s.prefix());
     counted(
         &name,
         exprs.iter().map(|e| tree_op_count(e)).sum(),
-        from_exprs(exprs.into_iter()),
+        from_exprs(p, exprs.into_iter()),
     )
 }
 
@@ -118,48 +118,48 @@ fn tree_ops<'t>(terms: impl Iterator<Item = &'t crate::derive::Term>) -> usize {
 }
 
 /// The plant's (b + beta u)' along xdot in one forward-mode pass; "before" is what b_dot and beta_dot cost separately plus the product beta_dot u.
-fn b_beta_u_dot(m: &Model, d: &Derivation) -> Lowered {
-    let nu = m.inputs.len();
+fn b_beta_u_dot(p: &Plant, d: &Derivation) -> Lowered {
+    let nu = p.model.inputs.len();
     let before = tree_ops(d.b_dot.iter()) + tree_ops(d.beta_dot.iter().flatten()) + 2 * nu * nu;
-    counted("b_beta_u_dot", before, crate::chain::b_beta_u_dot(m, d))
+    counted("b_beta_u_dot", before, crate::chain::b_beta_u_dot(p, d))
 }
 
 /// The plant's b, beta, b', beta' along x' = f + G d(x_a) from one DAG.
-fn b_beta_rates(m: &Model, d: &Derivation) -> Lowered {
+fn b_beta_rates(p: &Plant, d: &Derivation) -> Lowered {
     let before = tree_ops(d.plant.b.iter().chain(d.plant.beta.iter().flatten()))
         + tree_ops(d.b_dot.iter())
         + tree_ops(d.beta_dot.iter().flatten());
-    let built = crate::chain::b_beta_rates(m, d).expect("planned for models with actuators");
+    let built = crate::chain::b_beta_rates(p, d).expect("planned for models with actuators");
     counted("b_beta_rates", before, built)
 }
 
 /// The plant's b and beta's left factor L from one DAG; "before" is b and L as derived.
-fn b_beta_left(d: &Derivation) -> Lowered {
+fn b_beta_left(p: &Plant, d: &Derivation) -> Lowered {
     let split = d.plant_split.as_ref().expect("planned for a split beta");
     let terms = || d.plant.b.iter().chain(split.l.iter().flatten());
     counted(
         "b_beta_left",
         tree_ops(terms()),
-        from_exprs(terms().map(|t| &t.expr)),
+        from_exprs(p, terms().map(|t| &t.expr)),
     )
 }
 
 /// (b + L w)' along xdot in one forward-mode pass; "before" as for [`b_beta_u_dot`].
-fn b_left_w_dot(m: &Model, d: &Derivation) -> Lowered {
-    let nu = m.inputs.len();
+fn b_left_w_dot(p: &Plant, d: &Derivation) -> Lowered {
+    let nu = p.model.inputs.len();
     let before = tree_ops(d.b_dot.iter()) + tree_ops(d.beta_dot.iter().flatten()) + 2 * nu * nu;
-    let built = crate::chain::b_left_w_dot(m, d).expect("planned for a split beta");
+    let built = crate::chain::b_left_w_dot(p, d).expect("planned for a split beta");
     counted("b_left_w_dot", before, built)
 }
 
 /// The reference map and its Jacobian from one DAG.
-fn reference_with_jacobian(d: &Derivation) -> Lowered {
+fn reference_with_jacobian(p: &Plant, d: &Derivation) -> Lowered {
     let (r, j) = d
         .act
         .as_ref()
         .and_then(|a| a.reference.as_ref())
         .expect("planned for models with a reference map");
     let terms = || r.iter().chain(j.iter().flatten());
-    let built = from_exprs(terms().map(|t| &t.expr));
+    let built = from_exprs(p, terms().map(|t| &t.expr));
     counted("reference_with_jacobian", tree_ops(terms()), built)
 }

@@ -4,12 +4,49 @@
 //! centrifugal terms from M alone, so both ways of giving T lead to the same h), Q the spec's generalised forces. q'' = M^-1 (Q - h) is
 //! written with the adjugate over det M, one common denominator, so the derivation downstream sees an ordinary input-affine model.
 
-use crate::derive::Failure;
-use crate::error::Problem;
+use crate::error::{Failure, Problem};
 use crate::expr::{Expr, SymId};
 use crate::model::{Kind, Model, Named};
+use crate::implicit::InverseMass;
 use crate::sym::{Cas, Sym};
 use std::collections::HashMap;
+use std::rc::Rc;
+
+/// What the symbolic stages work on: the validated model with its dynamics complete (for a mechanics spec, the velocity rows
+/// M^-1 (Q - h) filled in), its equations of motion, and the implicit inverse mass matrix those rows are written over, if any.
+#[derive(Clone, Debug)]
+pub struct Plant {
+    pub model: Model,
+    /// The Euler-Lagrange equations of a `[lagrangian]` spec.
+    pub equations: Option<Equations>,
+    /// W = M^-1 as symbols of the model, when the velocity rows are written with it ([`crate::implicit`]).
+    pub inverse_mass: Option<Rc<InverseMass>>,
+}
+
+impl Plant {
+    /// A plant whose dynamics the spec gives directly.
+    pub fn of(model: Model) -> Plant {
+        Plant {
+            model,
+            equations: None,
+            inverse_mass: None,
+        }
+    }
+
+    /// The same equations of motion under another model (the plant extended by integrators: its first states are the plant's).
+    pub fn with_model(&self, model: Model) -> Plant {
+        Plant {
+            model,
+            equations: self.equations.clone(),
+            inverse_mass: self.inverse_mass.clone(),
+        }
+    }
+
+    /// The implicit inverse mass matrix, for numeric evaluation ([`Expr::eval`]).
+    pub fn w(&self) -> Option<&InverseMass> {
+        self.inverse_mass.as_deref()
+    }
+}
 
 /// The equations of motion of a mechanics spec, for the report.
 #[derive(Clone, Debug)]
@@ -48,7 +85,7 @@ fn probe_points(m: &Model) -> Vec<Vec<f64>> {
 fn vanishes(e: &Expr, points: &[Vec<f64>]) -> bool {
     let mut finite = 0;
     for p in points {
-        let (v, s) = e.eval_scaled(p);
+        let (v, s) = e.eval_scaled(p, None);
         if v.is_finite() && s.is_finite() {
             finite += 1;
             if v.abs() > 1e-9 * s.max(1e-300) {
@@ -85,10 +122,10 @@ impl Work<'_> {
     }
 }
 
-/// Fills in the velocity rows of a mechanics model's dynamics (a model without `[lagrangian]` is returned unchanged).
-pub fn equations(cas: &Cas, mut m: Model) -> Result<Model, Failure> {
+/// Fills in the velocity rows of a mechanics model's dynamics (a model without `[lagrangian]` becomes a plant unchanged).
+pub fn equations(cas: &Cas, mut m: Model) -> Result<Plant, Failure> {
     let Some(mech) = m.mechanics.clone() else {
-        return Ok(m);
+        return Ok(Plant::of(m));
     };
     let (q, qd) = (&mech.coordinates, &mech.velocities);
     let n = q.len();
@@ -123,6 +160,7 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Model, Failure> {
         })
         .collect::<Result<_, _>>()?;
     let implicit = mech.implicit.unwrap_or(n > EXPLICIT_MAX);
+    let mut inverse_mass = None;
     let (rows, det, inverse) = if implicit {
         let inv = implicit_inverse(&mut m, &mass, q);
         let rows = (0..n)
@@ -141,7 +179,7 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Model, Failure> {
             })
             .collect();
         let det = Expr::Sym(inv.det);
-        m.implicit = Some(inv);
+        inverse_mass = Some(Rc::new(inv));
         (rows, det, "implicit: M(q) evaluated and factored M = L D L^T in straight-line code, W = M^-1 from the factors, q'' = W (Q - h); derivatives by dW/dq = -W (dM/dq) W")
     } else {
         let (rows, det) = solve_explicit(&w, &mass, &rhs)?;
@@ -161,17 +199,18 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Model, Failure> {
             text: format!("row {} of M^-1 (Q - h)", i + 1),
         });
     }
-    if let Some(mm) = m.mechanics.as_mut() {
-        mm.equations = Some(Equations {
+    Ok(Plant {
+        model: m,
+        equations: Some(Equations {
             mass,
             h: h_expr,
             forces,
             det,
             actuated,
             inverse,
-        });
-    }
-    Ok(m)
+        }),
+        inverse_mass,
+    })
 }
 
 /// h_i = sum_jk (dM_ij/dq_k - dM_jk/dq_i / 2) q'_j q'_k + dV/dq_i + dD/dq'_i, as atoms.
@@ -249,7 +288,7 @@ fn implicit_inverse(
     m: &mut Model,
     mass: &[Vec<Expr>],
     q: &[SymId],
-) -> crate::implicit::InverseMass {
+) -> InverseMass {
     let n = mass.len();
     let mut symbols = vec![];
     let mut pairs = vec![];
@@ -283,12 +322,13 @@ fn implicit_inverse(
         "det_M".to_string(),
         "det M(q) (positive: M is positive definite)".to_string(),
     );
-    crate::implicit::InverseMass {
+    InverseMass {
         mass: mass.to_vec(),
         symbols,
         pairs,
         coordinates: q.to_vec(),
         det,
+        cache: Default::default(),
     }
 }
 
@@ -418,14 +458,14 @@ fn positive_definite(
     points: &[Vec<f64>],
 ) -> Result<(), Failure> {
     let n = mass.len();
-    let finite = |p: &Vec<f64>| mass.iter().flatten().all(|e| e.eval(p).is_finite());
+    let finite = |p: &Vec<f64>| mass.iter().flatten().all(|e| e.eval(p, None).is_finite());
     if !points.iter().any(finite) {
         let mut f = fail(offset, Problem::MassMatrixNotFinite { probes: points.len() });
         f.notes.push("the mechanics front end probes every coordinate and velocity uniformly in [-3, 3] with every parameter at its default; an expression such as sqrt(q - 5) is undefined at all of those points".to_string());
         return Err(f);
     }
     for p in points {
-        let mm = nalgebra::DMatrix::from_fn(n, n, |i, j| mass[i][j].eval(p));
+        let mm = nalgebra::DMatrix::from_fn(n, n, |i, j| mass[i][j].eval(p, None));
         if mm.iter().all(|v| v.is_finite()) && mm.clone().cholesky().is_none() {
             let at: Vec<String> = q
                 .iter()
@@ -457,7 +497,7 @@ fn affine_forces(
         for (j, &u) in m.inputs.iter().enumerate() {
             let du = w.d(&a, u);
             let due = w.expr(&du)?;
-            b[(i, j)] = due.eval(&points[0]);
+            b[(i, j)] = due.eval(&points[0], None);
             for &u2 in &m.inputs {
                 let second = w.expr(&w.d(&du, u2))?;
                 if !second.is_zero_literal() && !vanishes(&second, points) {

@@ -112,8 +112,6 @@ pub struct Model {
     pub uncertainty: Vec<Dispersion>,
     /// A mechanics spec's energies and forces ([`crate::mechanics`] turns them into the velocity rows of `dynamics`).
     pub mechanics: Option<Mechanics>,
-    /// The implicit M^-1 the velocity rows are written with, when the mechanics stage chose it.
-    pub implicit: Option<crate::implicit::InverseMass>,
 }
 
 /// The mechanics part of a spec: `[coordinates]`, `[velocities]`, `[lagrangian]`, `[forces]`, validated.
@@ -134,8 +132,6 @@ pub struct Mechanics {
     pub offset: usize,
     /// `inverse = "explicit"` (Some(false)), `"implicit"` (Some(true)) or `"auto"`/absent (None: [`crate::mechanics`] chooses).
     pub implicit: Option<bool>,
-    /// The equations of motion once derived.
-    pub equations: Option<crate::mechanics::Equations>,
 }
 
 /// A validated `[uncertainty]` entry.
@@ -424,7 +420,7 @@ impl Builder<'_> {
         let value = match x {
             Expr::Num(v, _) => Some(*v),
             Expr::Sym(_) => None,
-            _ if kids.iter().all(Option::is_some) => Some(x.eval(&[])),
+            _ if kids.iter().all(Option::is_some) => Some(x.eval(&[], None)),
             _ => None,
         };
         if let Some(v) = value.filter(|v| !v.is_finite()) {
@@ -791,7 +787,6 @@ pub fn build(
         scenario,
         uncertainty,
         mechanics,
-        implicit: None,
     })
 }
 
@@ -1130,7 +1125,6 @@ impl Builder<'_> {
             dissipation,
             forces,
             offset: lag.offset,
-            equations: None,
         })
     }
 

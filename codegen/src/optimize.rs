@@ -1,7 +1,9 @@
 //! Fourth pipeline stage: turns expression trees into a shared DAG (hash-consed, constants folded, integer powers as multiplications), picks common subexpressions and counts operations before and after.
 
 use crate::expr::{Expr, Func, SymId};
+use crate::implicit::InverseMass;
 use std::collections::HashMap;
+use std::rc::Rc;
 
 /// Index of a DAG node.
 pub type Id = usize;
@@ -40,7 +42,9 @@ pub struct Dag {
     pub invariant_syms: Vec<bool>,
     /// Per node: depends only on constants and invariant symbols.
     invariant: Vec<bool>,
-    /// The entries of M^-1 (row-major) once a symbol of the implicit inverse mass matrix was lowered ([`crate::implicit`]).
+    /// The implicit inverse mass matrix whose symbols this DAG lowers to a factorisation of M ([`crate::implicit`]), if any.
+    implicit: Option<Rc<InverseMass>>,
+    /// The entries of M^-1 (row-major) once a symbol of the implicit inverse mass matrix was lowered.
     inverse_mass: Option<Vec<Id>>,
 }
 
@@ -56,9 +60,19 @@ fn mix(a: u64, b: u64) -> u64 {
 
 impl Dag {
     /// A DAG that keeps the parameter-only factors of products together; `invariant_syms[k]` is true for parameter symbols.
-    pub fn with_invariant(invariant_syms: Vec<bool>) -> Dag {
+    /// `implicit` gives the symbols of a model's implicit inverse mass matrix their meaning (W = M^-1 from M's factors).
+    pub fn with_invariant(invariant_syms: Vec<bool>, implicit: Option<Rc<InverseMass>>) -> Dag {
         Dag {
             invariant_syms,
+            implicit,
+            ..Dag::default()
+        }
+    }
+
+    /// A DAG for the expressions of a model with the implicit inverse mass matrix `implicit`, if it has one.
+    pub fn with_inverse_mass(implicit: Option<Rc<InverseMass>>) -> Dag {
+        Dag {
+            implicit,
             ..Dag::default()
         }
     }
@@ -276,7 +290,7 @@ impl Dag {
 
     pub fn call(&mut self, f: Func, a: Id) -> Id {
         if let Some(v) = self.constant(a) {
-            return self.num(Expr::Call(f, Box::new(Expr::Num(v, String::new()))).eval(&[]));
+            return self.num(Expr::Call(f, Box::new(Expr::Num(v, String::new()))).eval(&[], None));
         }
         self.intern(Node::Call(f, a))
     }
@@ -284,7 +298,7 @@ impl Dag {
     /// Adds an expression; `sym` maps symbol numbers to the node standing for them.
     /// M^-1 in straight-line code, once per DAG: M = L D L^T (unit lower L, no square roots), X = L^-1, W_ab = sum_k X_ka X_kb / d_k;
     /// row-major, followed by det M = prod d_k.
-    fn inverse_mass(&mut self, inv: &crate::implicit::InverseMass) -> Vec<Id> {
+    fn inverse_mass(&mut self, inv: &InverseMass) -> Vec<Id> {
         if let Some(w) = &self.inverse_mass {
             return w.clone();
         }
@@ -365,7 +379,7 @@ impl Dag {
     pub fn add_expr(&mut self, e: &Expr) -> Id {
         match e {
             Expr::Num(v, _) => self.num(*v),
-            Expr::Sym(k) => match crate::implicit::current() {
+            Expr::Sym(k) => match self.implicit.clone() {
                 Some(inv) if inv.is_det(*k) => {
                     let n = inv.mass.len();
                     self.inverse_mass(&inv)[n * n]
@@ -834,7 +848,7 @@ mod tests {
             Node::Div(a, b) => eval(d, *a, vals) / eval(d, *b, vals),
             Node::Powf(a, b) => eval(d, *a, vals).powf(eval(d, *b, vals)),
             Node::Call(f, a) => {
-                Expr::Call(*f, Box::new(Expr::Num(eval(d, *a, vals), String::new()))).eval(&[])
+                Expr::Call(*f, Box::new(Expr::Num(eval(d, *a, vals), String::new()))).eval(&[], None)
             }
         }
     }

@@ -4,7 +4,9 @@ use crate::derive::{Derivation, Fl};
 use crate::model::Model;
 use crate::optimize::OpCount;
 use crate::plan::{det_text, det_text_full, singular_set, singular_set_full, undefined_where, undefined_where_full};
-use crate::zero_dynamics::ZeroDynamics;
+use crate::extend::Extension;
+use crate::mechanics::Plant;
+use crate::zero_dynamics::{Analysis, ZeroDynamics};
 use serde_json::{json, Value};
 
 /// The facts of one linearisation.
@@ -52,9 +54,10 @@ pub struct MechanicsReport {
 }
 
 impl MechanicsReport {
-    fn new(m: &Model) -> Option<MechanicsReport> {
+    fn new(plant: &Plant) -> Option<MechanicsReport> {
+        let m = &plant.model;
         let mech = m.mechanics.as_ref()?;
-        let eq = mech.equations.as_ref()?;
+        let eq = plant.equations.as_ref()?;
         // Canonical order first: symbolica prints terms in symbol-creation order, which differs between one spec alone and a build of many.
         let p = |e: &crate::expr::Expr| {
             crate::pretty::pretty(&crate::pretty::canonical(e, &m.syms), &m.syms, 400)
@@ -67,7 +70,7 @@ impl MechanicsReport {
             mass_matrix: eq.mass.iter().map(|r| r.iter().map(p).collect()).collect(),
             h: eq.h.iter().map(p).collect(),
             forces: eq.forces.iter().map(p).collect(),
-            det: if m.implicit.is_some() {
+            det: if plant.inverse_mass.is_some() {
                 "product of the L D L^T pivots, evaluated (positive: M is positive definite)"
                     .to_string()
             } else {
@@ -176,23 +179,30 @@ fn system(fl: &Fl, m: &Model, zd: Option<&ZeroDynamics>) -> SystemReport {
 }
 
 impl Report {
-    /// Summarises a derivation.
-    pub fn new(m: &Model, d: &Derivation, ops: &[OpCount]) -> Report {
+    /// Summarises a derivation, its zero-dynamics analysis and the extension the plant needed (if any).
+    pub fn new(
+        p: &Plant,
+        d: &Derivation,
+        zd: &Analysis,
+        extension: Option<Extension>,
+        ops: &[OpCount],
+    ) -> Report {
+        let m = &p.model;
         Report {
             name: m.name.clone(),
-            plant: system(&d.plant, m, Some(&d.zero_dynamics.plant)),
+            plant: system(&d.plant, m, Some(&zd.plant)),
             actuators: d.act.as_ref().map(|a| system(&a.act, m, None)),
             full: d
                 .act
                 .as_ref()
-                .map(|a| system(&a.full, m, d.zero_dynamics.full.as_ref())),
+                .map(|a| system(&a.full, m, zd.full.as_ref())),
             c1c2: d.act.as_ref().is_some_and(|a| a.c1c2.is_some()),
             ops: ops
                 .iter()
                 .map(|o| (o.name.clone(), o.before, o.after))
                 .collect(),
-            extension: None,
-            mechanics: MechanicsReport::new(m),
+            extension,
+            mechanics: MechanicsReport::new(p),
         }
     }
 

@@ -15,7 +15,9 @@
 
 use crate::derive::{Derivation, Fl, Term};
 use crate::expr::{Expr, SymId};
-use crate::model::Model;
+use crate::implicit::InverseMass;
+use crate::mechanics::Plant;
+use std::rc::Rc;
 use nalgebra::{DMatrix, DVector};
 use serde_json::{json, Value};
 
@@ -202,6 +204,8 @@ pub struct System {
     pub factors: Vec<(Expr, f64)>,
     /// n - sum r.
     pub dim: usize,
+    /// The implicit inverse mass matrix the expressions are written over, if any.
+    pub inverse_mass: Option<Rc<InverseMass>>,
 }
 
 fn exprs(ts: &[Term]) -> Vec<Expr> {
@@ -210,6 +214,7 @@ fn exprs(ts: &[Term]) -> Vec<Expr> {
 
 impl System {
     fn of(
+        p: &Plant,
         vars: Vec<SymId>,
         drift: Vec<Expr>,
         cols: Vec<Vec<Expr>>,
@@ -230,17 +235,19 @@ impl System {
                 .map(|f| (f.expr.clone(), f.scale))
                 .collect(),
             dim: fl.zero_dynamics_dim(),
+            inverse_mass: p.inverse_mass.clone(),
         }
     }
 
     /// The plant of a derivation.
-    pub fn plant(m: &Model, d: &Derivation) -> System {
+    pub fn plant(p: &Plant, d: &Derivation) -> System {
         let cols = d.g.iter().map(|c| exprs(c)).collect();
-        System::of(m.states.clone(), exprs(&d.f), cols, &d.h, &d.plant)
+        System::of(p, p.model.states.clone(), exprs(&d.f), cols, &d.h, &d.plant)
     }
 
     /// The plant plus actuators (states [x; x_a], inputs u_a), for models with actuators.
-    pub fn full(m: &Model, d: &Derivation) -> Option<System> {
+    pub fn full(p: &Plant, d: &Derivation) -> Option<System> {
+        let m = &p.model;
         let a = d.act.as_ref()?;
         let vars = m.states.iter().chain(&m.act_states).copied().collect();
         let cols =
@@ -251,7 +258,7 @@ impl System {
                         .collect()
                 })
                 .collect();
-        Some(System::of(vars, exprs(&a.big_f), cols, &d.h, &a.full))
+        Some(System::of(p, vars, exprs(&a.big_f), cols, &d.h, &a.full))
     }
 }
 
@@ -269,14 +276,14 @@ impl Point<'_> {
     }
 
     fn value(&self, e: &Expr) -> f64 {
-        e.eval(&self.vals)
+        e.eval(&self.vals, self.sys.inverse_mass.as_deref())
     }
 
     /// d e / d x_j, exact by forward mode.
     fn partial(&self, e: &Expr, j: usize) -> f64 {
         let mut dv = vec![0.0; self.vals.len()];
         dv[self.sys.vars[j]] = 1.0;
-        e.eval_tangent(&self.vals, &dv).1
+        e.eval_tangent(&self.vals, &dv, self.sys.inverse_mass.as_deref()).1
     }
 
     fn jacobian(&self, es: &[Expr]) -> DMatrix<f64> {
@@ -721,7 +728,8 @@ fn eigenvalues(a: &DMatrix<f64>) -> Option<Vec<(f64, f64)>> {
 
 /// The zero dynamics of a model's plant and (with actuators) full system, at the scenario's reference (else y = 0), with a warning for each
 /// system that is not minimum phase.
-pub fn of_model(m: &Model, d: &Derivation) -> (Analysis, Vec<crate::error::Diagnostic>) {
+pub fn of_model(p: &Plant, d: &Derivation) -> (Analysis, Vec<crate::error::Diagnostic>) {
+    let m = &p.model;
     let vals: Vec<f64> = d
         .syms
         .iter()
@@ -750,7 +758,7 @@ pub fn of_model(m: &Model, d: &Derivation) -> (Analysis, Vec<crate::error::Diagn
         at0[k] = v;
     }
     let mut y_ref: Vec<f64> = if m.scenario.is_some() {
-        d.h.iter().map(|t| t.expr.eval(&at0)).collect()
+        d.h.iter().map(|t| t.expr.eval(&at0, p.w())).collect()
     } else {
         vec![0.0; d.h.len()]
     };
@@ -761,7 +769,7 @@ pub fn of_model(m: &Model, d: &Derivation) -> (Analysis, Vec<crate::error::Diagn
         |ks: &[SymId]| -> Vec<String> { ks.iter().map(|&k| m.sym_name(k).to_string()).collect() };
     let outs: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
     let plant = analyse(
-        &System::plant(m, d),
+        &System::plant(p, d),
         &names(&m.states),
         &outs,
         &vals,
@@ -771,7 +779,7 @@ pub fn of_model(m: &Model, d: &Derivation) -> (Analysis, Vec<crate::error::Diagn
             trim: trim.as_deref(),
         },
     );
-    let full = System::full(m, d).map(|sys| {
+    let full = System::full(p, d).map(|sys| {
         let all: Vec<SymId> = m.states.iter().chain(&m.act_states).copied().collect();
         let widen = |v: &[f64]| {
             let mut w = v.to_vec();

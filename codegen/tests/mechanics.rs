@@ -1,6 +1,7 @@
 //! Mechanics specs (issue 19): the derived q'' satisfies the Euler-Lagrange equations by finite differences of the spec's own energies,
 //! agrees with hand-derived models of the same machines, and specs the generator has not seen build with a report of M.
 
+use feedlin_codegen::mechanics::Plant;
 use feedlin_codegen::model::Model;
 use feedlin_codegen::sym::Cas;
 use feedlin_codegen::{equations_of_motion, generate};
@@ -140,23 +141,24 @@ fn random_values(m: &Model, next: &mut impl FnMut() -> f64) -> Vec<f64> {
 }
 
 /// max_i |M q'' + h - Q|_i / scale, with every term of the Euler-Lagrange equations by central differences of the spec's L = T - V and D.
-fn euler_lagrange_residual(m: &Model, vals: &[f64]) -> f64 {
+fn euler_lagrange_residual(p: &Plant, vals: &[f64]) -> f64 {
+    let m = &p.model;
     let mech = m.mechanics.as_ref().unwrap();
     let (q, qd) = (&mech.coordinates, &mech.velocities);
     let n = q.len();
     let kinetic = |v: &[f64]| match (&mech.kinetic, &mech.mass_matrix) {
-        (Some(t), _) => t.expr.eval(v),
+        (Some(t), _) => t.expr.eval(v, None),
         (None, Some(mm)) => (0..n)
             .map(|i| {
                 (0..n)
-                    .map(|j| 0.5 * mm[i][j].expr.eval(v) * v[qd[i].index()] * v[qd[j].index()])
+                    .map(|j| 0.5 * mm[i][j].expr.eval(v, None) * v[qd[i].index()] * v[qd[j].index()])
                     .sum::<f64>()
             })
             .sum(),
         _ => unreachable!(),
     };
     let value = |e: &Option<feedlin_codegen::model::Named>, v: &[f64]| {
-        e.as_ref().map_or(0.0, |e| e.expr.eval(v))
+        e.as_ref().map_or(0.0, |e| e.expr.eval(v, None))
     };
     let lagrangian = |v: &[f64]| kinetic(v) - value(&mech.potential, v);
     let partial = |f: &dyn Fn(&[f64]) -> f64, v: &[f64], k: usize, h: f64| {
@@ -166,7 +168,7 @@ fn euler_lagrange_residual(m: &Model, vals: &[f64]) -> f64 {
         (f(&a) - f(&b)) / (2.0 * h)
     };
     // x' = (q', q'') from the derived dynamics.
-    let xdot: Vec<f64> = m.dynamics.iter().map(|d| d.expr.eval(vals)).collect();
+    let xdot: Vec<f64> = m.dynamics.iter().map(|d| d.expr.eval(vals, p.w())).collect();
     let ht = 1e-4;
     let mut worst: f64 = 0.0;
     for i in 0..n {
@@ -182,7 +184,7 @@ fn euler_lagrange_residual(m: &Model, vals: &[f64]) -> f64 {
         let dldq = partial(&lagrangian, vals, q[i].index(), 1e-5);
         let dissipation = |v: &[f64]| value(&mech.dissipation, v);
         let dddq = partial(&dissipation, vals, qd[i].index(), 1e-5);
-        let force = mech.forces[i].as_ref().map_or(0.0, |f| f.expr.eval(vals));
+        let force = mech.forces[i].as_ref().map_or(0.0, |f| f.expr.eval(vals, None));
         let scale = dpdt
             .abs()
             .max(dldq.abs())
@@ -220,10 +222,10 @@ fn derived_accelerations_satisfy_euler_lagrange_by_finite_differences_of_the_ene
     ];
     let mut next = rng(0x1A6_0019);
     for (name, text) in &specs {
-        let m = equations_of_motion(name, text, &cas).unwrap_or_else(|e| panic!("{name}: {e}"));
-        let _w = feedlin_codegen::implicit::install(m.implicit.clone());
+        let p = equations_of_motion(name, text, &cas).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let m = &p.model;
         assert_eq!(
-            m.implicit.is_some(),
+            p.inverse_mass.is_some(),
             name.contains("implicit") || name.contains("bundled"),
             "{name}: the inverse asked for"
         );
@@ -233,8 +235,8 @@ fn derived_accelerations_satisfy_euler_lagrange_by_finite_differences_of_the_ene
             "{name}: one row per state"
         );
         for _ in 0..20 {
-            let vals = random_values(&m, &mut next);
-            let r = euler_lagrange_residual(&m, &vals);
+            let vals = random_values(m, &mut next);
+            let r = euler_lagrange_residual(&p, &vals);
             assert!(
                 r < 1e-6,
                 "{name}: Euler-Lagrange residual {r:e} at {vals:?}"
@@ -244,7 +246,8 @@ fn derived_accelerations_satisfy_euler_lagrange_by_finite_differences_of_the_ene
 }
 
 /// The rate of every state of `a`, and of the state of `b` with the same name, agree at random points (inputs matched by name too).
-fn same_dynamics(a: &Model, b: &Model, what: &str) {
+fn same_dynamics(pa: &Plant, pb: &Plant, what: &str) {
+    let (a, b) = (&pa.model, &pb.model);
     let mut next = rng(0xC0_4415);
     let by_name = |m: &Model, name: &str| m.syms.iter().position(|s| s.name == name);
     for _ in 0..50 {
@@ -262,7 +265,7 @@ fn same_dynamics(a: &Model, b: &Model, what: &str) {
                 .iter()
                 .position(|k| &b.syms[k.index()].name == name)
                 .unwrap_or_else(|| panic!("{what}: no state {name}"));
-            let (x, y) = (d.expr.eval(&va), b.dynamics[j].expr.eval(&vb));
+            let (x, y) = (d.expr.eval(&va, pa.w()), b.dynamics[j].expr.eval(&vb, pb.w()));
             assert!(
                 (x - y).abs() <= 1e-12 * x.abs().max(y.abs()).max(1.0),
                 "{what}: {name}' = {x} against {y}"
@@ -286,7 +289,6 @@ fn energies_give_the_same_dynamics_as_the_hand_derived_models() {
         "cart-pole from its mass matrix against models/cart_pole.toml",
     );
     let inv = equations_of_motion("cart_pole_mass.toml", &implicit(CART_POLE_MASS), &cas).unwrap();
-    let _w = feedlin_codegen::implicit::install(inv.implicit.clone());
     same_dynamics(
         &inv,
         &hand,
@@ -372,9 +374,8 @@ fn a_block_diagonal_mass_matrix_builds_with_the_implicit_inverse_and_matches_the
         let m = equations_of_motion("pendula_implicit.toml", &imp, &cas).unwrap();
         let e = equations_of_motion("pendula_explicit.toml", &decoupled_pendula(n, "explicit"), &cas).unwrap();
         // Only the diagonal of W is a symbol: the entries between blocks are zero, not probed.
-        let inv = m.implicit.clone().expect("implicit");
+        let inv = m.inverse_mass.clone().expect("implicit");
         assert_eq!(inv.symbols.len(), n, "one W entry per block of size 1");
-        let _w = feedlin_codegen::implicit::install(m.implicit.clone());
         same_dynamics(&m, &e, "implicit vs explicit, block-diagonal M");
     }
 }
