@@ -48,6 +48,7 @@ pub mod render;
 pub mod report;
 pub mod spec;
 pub mod sym;
+pub mod trig;
 pub mod zero;
 pub mod zero_dynamics;
 

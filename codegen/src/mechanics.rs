@@ -105,7 +105,7 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Model, Failure> {
     };
     let mass: Vec<Vec<Expr>> = mass_matrix(&w, &m, &mech, &points)?
         .iter()
-        .map(|r| r.iter().map(|e| w.expr(&cas.factor(&w.atom(e)?))).collect())
+        .map(|r| r.iter().map(|e| w.expr(&cas.factor(&w.atom(&crate::trig::arguments(e))?))).collect())
         .collect::<Result<_, _>>()?;
     positive_definite(&m, &mass, q, energy_offset, &points)?;
     let h = coriolis_gravity_dissipation(&w, &m, &mech, &mass)?;
@@ -352,16 +352,24 @@ fn mass_matrix(
             },
         ));
     };
-    let ta = w.atom(&t.expr)?;
-    let grad: Vec<Sym> = qd.iter().map(|&k| w.d(&ta, k)).collect();
-    let mut mass = vec![vec![Expr::int(0); n]; n];
-    for i in 0..n {
-        for j in i..n {
-            let e = w.expr(&w.d(&grad[i], qd[j]))?;
-            mass[i][j] = e.clone();
-            mass[j][i] = e;
+    // T written from velocity components holds products of sines and cosines: its trigonometric normal form gives M with the identities
+    // applied, as if written by hand (issue 34); T without such products is differentiated as written.
+    let mass = match crate::trig::mass_matrix(&t.expr, qd) {
+        Some(mass) => mass,
+        None => {
+            let ta = w.atom(&t.expr)?;
+            let grad: Vec<Sym> = qd.iter().map(|&k| w.d(&ta, k)).collect();
+            let mut mass = vec![vec![Expr::int(0); n]; n];
+            for i in 0..n {
+                for j in i..n {
+                    let e = w.expr(&w.d(&grad[i], qd[j]))?;
+                    mass[i][j] = e.clone();
+                    mass[j][i] = e;
+                }
+            }
+            mass
         }
-    }
+    };
     // T - q'^T M q' / 2 must vanish: no term of degree 0, 1 or 3 and more in the velocities.
     let mut terms = vec![t.expr.clone()];
     for i in 0..n {
