@@ -838,6 +838,28 @@ fn fail(offset: usize, problem: Problem) -> Failure {
     }
 }
 
+thread_local! {
+    /// The plant's last split (keyed by its dynamics, inputs and parameter defaults): the extension stage's probe and the derivation split the
+    /// same rows, the largest read-backs of a mechanics model (each velocity row of M^-1 (Q - h) carries all of h), so the second is reused.
+    static SPLIT: std::cell::RefCell<Option<(String, SplitPlant)>> = const { std::cell::RefCell::new(None) };
+}
+
+type SplitPlant = (Vec<Term>, Vec<Vec<Term>>);
+
+/// [`split_affine`] of the plant's dynamics, once per model.
+fn split_plant(c: &Ctx, m: &Model) -> Result<SplitPlant, Failure> {
+    let mut key: Vec<String> = m.dynamics.iter().map(|d| d.expr.to_symbolica()).collect();
+    key.extend(m.inputs.iter().map(|u| u.to_string()));
+    key.extend(m.syms.iter().map(|s| format!("{:?}", s.default.to_bits())));
+    let key = key.join(";");
+    if let Some(hit) = SPLIT.with(|s| s.borrow().as_ref().filter(|(k, _)| *k == key).map(|(_, v)| v.clone())) {
+        return Ok(hit);
+    }
+    let split = split_affine(c, &m.dynamics, &m.inputs, "dynamics")?;
+    SPLIT.with(|s| *s.borrow_mut() = Some((key, split.clone())));
+    Ok(split)
+}
+
 /// Splits affine dynamics d(x, u) into f(x) = d(x, 0) and columns G_j = dd/du_j, checking that no G_j depends on an input.
 fn split_affine(
     c: &Ctx,
@@ -1021,7 +1043,7 @@ fn linearise(
 /// Runs every derivation of a model.
 pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
     let c = Ctx::new(cas, m);
-    let (f, g) = split_affine(&c, &m.dynamics, &m.inputs, "dynamics")?;
+    let (f, g) = split_plant(&c, m)?;
     let h = terms_of(&c, &m.outputs)?;
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
     let out_off = offs.first().copied().unwrap_or(0);
@@ -1385,7 +1407,7 @@ pub struct Probe {
 /// Computes the plant's relative degrees and beta; fails only where [`derive()`] fails before its rank test.
 pub fn probe(cas: &Cas, m: &Model) -> Result<Probe, Failure> {
     let c = Ctx::new(cas, m);
-    let (f, g) = split_affine(&c, &m.dynamics, &m.inputs, "dynamics")?;
+    let (f, g) = split_plant(&c, m)?;
     let h = terms_of(&c, &m.outputs)?;
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
     let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();
