@@ -391,3 +391,24 @@ fn a_mass_matrix_not_finite_at_any_probe_is_refused_at_its_line() {
     // The location is the [lagrangian] entry's line (11: mass_matrix), not the outputs'.
     assert!(err.contains("nan_mass.toml:11:"), "{err}");
 }
+
+/// Issue 34: one arm with distinct links (tools/nlink_arm.py --links 3), T written from the centre-of-mass velocity components and by hand
+/// with cos(th_a - th_b), gives the same mass matrix and the same emitted operation counts, and the same accelerations at random states.
+#[test]
+fn an_arm_written_from_velocity_components_generates_what_the_hand_simplified_writing_does() {
+    let cas = Cas::acquire().unwrap();
+    let components = include_str!("arms/arm3_links_components.toml");
+    let hand = include_str!("arms/arm3_links_hand.toml");
+    let gc = generate("arm3_links_components.toml", components, &cas).unwrap_or_else(|e| panic!("{e}"));
+    let gh = generate("arm3_links_hand.toml", hand, &cas).unwrap_or_else(|e| panic!("{e}"));
+    let (mc, mh) = (gc.report.mechanics.as_ref().unwrap(), gh.report.mechanics.as_ref().unwrap());
+    assert_eq!(mc.mass_matrix, mh.mass_matrix, "the same M, entry by entry");
+    // Within 5 % in every function (the issue's criterion; the two DAGs may share one subexpression differently).
+    for ((f, _, a), (_, _, b)) in gc.report.ops.iter().zip(&gh.report.ops) {
+        assert!(a.abs_diff(*b) * 20 <= *b.max(&1), "{f}: {a} operations from components, {b} by hand");
+    }
+    let a = equations_of_motion("c.toml", components, &cas).unwrap();
+    let b = equations_of_motion("h.toml", hand, &cas).unwrap();
+    same_dynamics(&a, &b, "arm3 links: components against hand");
+    assert!(euler_lagrange_residual(&a, &random_values(&a, &mut rng(34))) < 1e-6);
+}
