@@ -839,6 +839,21 @@ fn fail(offset: usize, problem: Problem) -> Failure {
     }
 }
 
+/// The plant's dynamics split into f and the columns of G ([`split_affine`]), computed once by [`split`] and handed to [`probe`] and
+/// [`derive()`]: the extension stage's probe and the derivation split the same rows, the largest read-backs of a mechanics model (each
+/// velocity row of M^-1 (Q - h) carries all of h).
+pub struct Affine {
+    f: Vec<Term>,
+    g: Vec<Vec<Term>>,
+}
+
+/// The split of `p`'s dynamics.
+pub fn split(cas: &Cas, p: &Plant) -> Result<Affine, Failure> {
+    let c = Ctx::new(cas, p);
+    let (f, g) = split_affine(&c, &p.model.dynamics, &p.model.inputs, "dynamics")?;
+    Ok(Affine { f, g })
+}
+
 /// Splits affine dynamics d(x, u) into f(x) = d(x, 0) and columns G_j = dd/du_j, checking that no G_j depends on an input.
 fn split_affine(
     c: &Ctx,
@@ -1020,10 +1035,10 @@ fn linearise(
 }
 
 /// Runs every derivation of a model.
-pub fn derive(cas: &Cas, p: &Plant) -> Result<Derivation, Failure> {
+pub fn derive(cas: &Cas, p: &Plant, split: Affine) -> Result<Derivation, Failure> {
     let m = &p.model;
     let c = Ctx::new(cas, p);
-    let (f, g) = split_affine(&c, &m.dynamics, &m.inputs, "dynamics")?;
+    let Affine { f, g } = split;
     let h = terms_of(&c, &m.outputs)?;
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
     let out_off = offs.first().copied().unwrap_or(0);
@@ -1381,10 +1396,10 @@ pub struct Probe {
 }
 
 /// Computes the plant's relative degrees and beta; fails only where [`derive()`] fails before its rank test.
-pub fn probe(cas: &Cas, p: &Plant) -> Result<Probe, Failure> {
+pub fn probe(cas: &Cas, p: &Plant, split: &Affine) -> Result<Probe, Failure> {
     let m = &p.model;
     let c = Ctx::new(cas, p);
-    let (f, g) = split_affine(&c, &m.dynamics, &m.inputs, "dynamics")?;
+    let Affine { f, g } = split;
     let h = terms_of(&c, &m.outputs)?;
     let offs: Vec<usize> = m.outputs.iter().map(|o| o.offset).collect();
     let names: Vec<String> = m.outputs.iter().map(|o| o.name.clone()).collect();

@@ -8,7 +8,7 @@
 //! (the quadrotor's torques) appear at the higher derivative. When every input enters the dependent rows, a prolongation would only raise every degree by one
 //! and leave beta as it is: no extension by integrators helps (the outputs are not independent, or an input transformation would be needed), and the spec is rejected.
 
-use crate::derive;
+use crate::derive::{self, Affine};
 use crate::error::{Failure, Problem};
 use crate::expr::{Expr, SymId};
 use crate::model::{Kind, Model, Named, Symbol};
@@ -269,9 +269,19 @@ struct Analysis {
     entering: Vec<usize>,
 }
 
-/// The relative degrees and beta's rank of `m`, a model with the inverse mass matrix (if any) of `plant`.
-fn analyse(cas: &Cas, plant: &Plant, m: &Model) -> Result<Analysis, Failure> {
-    let p = derive::probe(cas, &plant.with_model(m.clone()))?;
+/// The relative degrees and beta's rank of `m`, a model with the inverse mass matrix (if any) of `plant`; `split` is m's dynamics
+/// already split, where the caller has it.
+fn analyse(cas: &Cas, plant: &Plant, m: &Model, split: Option<&Affine>) -> Result<Analysis, Failure> {
+    let pm = plant.with_model(m.clone());
+    let own;
+    let split = match split {
+        Some(s) => s,
+        None => {
+            own = derive::split(cas, &pm)?;
+            &own
+        }
+    };
+    let p = derive::probe(cas, &pm, split)?;
     let rows: Vec<usize> = (0..p.r.len()).collect();
     let full = rank(&p.values, &rows);
     let mut order = rows.clone();
@@ -325,7 +335,7 @@ pub fn automatic(cas: &Cas, plant: &Plant, raw: &RawSpec) -> Result<(Vec<usize>,
     // Each step adds at least one compensator state; the Descusse-Moog algorithm needs at most n steps, so n integrators in all bound it.
     let bound = m.states.len();
     loop {
-        let a = analyse(cas, plant, &cur)?;
+        let a = analyse(cas, plant, &cur, None)?;
         if a.rank == mu {
             return Ok((counts, steps));
         }
@@ -431,10 +441,11 @@ pub fn apply(
     cas: &Cas,
     p: Plant,
     raw: &RawSpec,
+    split: &Affine,
 ) -> Result<(Plant, Option<Extension>, Vec<crate::error::Diagnostic>), Failure> {
     let m = &p.model;
     let stated = stated(m, raw)?;
-    let plant = analyse(cas, &p, m)?;
+    let plant = analyse(cas, &p, m, Some(split))?;
     let mu = m.inputs.len();
     if plant.rank == mu && stated.is_none() {
         return Ok((p, None, vec![]));
@@ -513,7 +524,7 @@ fn check_stated(
 ) -> Result<(), Failure> {
     let m = &plant.model;
     let (e, _) = build(m, raw, counts)?;
-    let a = analyse(cas, plant, &e).map_err(|mut f| {
+    let a = analyse(cas, plant, &e, None).map_err(|mut f| {
         f.notes.push(format!(
             "while deriving the system extended as stated in [extension] ({})",
             describe(m, counts)

@@ -48,6 +48,7 @@ pub mod render;
 pub mod report;
 pub mod spec;
 pub mod sym;
+pub mod trig;
 pub mod zero;
 pub mod zero_dynamics;
 
@@ -236,9 +237,15 @@ impl Stage<'_> {
             mechanics::equations(cas, model)
         })?;
         // A plant whose beta is singular everywhere (or a spec with [extension]) is extended first; the extended plant is an ordinary one.
+        let split = self.derive("extending the plant", || derive::split(cas, &plant))?;
         let (plant, extension, ext_warnings) =
-            self.derive("extending the plant", || extend::apply(cas, plant, &raw))?;
-        let derivation = self.derive("deriving the laws", || derive::derive(cas, &plant))?;
+            self.derive("extending the plant", || extend::apply(cas, plant, &raw, &split))?;
+        // The extended plant has dynamics of its own; the plant's split serves the derivation where there was no extension.
+        let split = match extension {
+            Some(_) => self.derive("deriving the laws", || derive::split(cas, &plant))?,
+            None => split,
+        };
+        let derivation = self.derive("deriving the laws", || derive::derive(cas, &plant, split))?;
         // Numeric analysis of the derived laws (no symbolica), contained like the symbolic stages so a bug is an internal error.
         let (zero_dynamics, zd_warnings) = sym::contain(|| zero_dynamics::of_model(&plant, &derivation))
             .map_err(|e| self.internal("analysing the zero dynamics", e))?;
