@@ -464,3 +464,84 @@ impl<M: EkfModel> Ekf<M> {
         Ok(self.e.dot(&self.x_new))
     }
 }
+
+/// An [`EkfModel`] over a generated model's `xdot`, `xdot_jacobian`, `meas` and `meas_jacobian` (models with `[measurements]`),
+/// at fixed parameters. Each call writes into a scratch buffer allocated once, then into the filter's column-major matrix.
+pub struct ModelEkf<'a> {
+    model: &'a dyn feedlin_model::Model,
+    params: Vec<f64>,
+    ids: [usize; 4],
+    n: usize,
+    nu: usize,
+    m: usize,
+    scratch: std::cell::RefCell<Vec<f64>>,
+}
+
+impl<'a> ModelEkf<'a> {
+    /// The filter model of `model` at parameters `params` (spec order); an error naming what is missing for a model without `[measurements]`.
+    pub fn new(model: &'a dyn feedlin_model::Model, params: &[f64]) -> Result<ModelEkf<'a>, String> {
+        use feedlin_model::Function as F;
+        let info = model.info();
+        let est = model
+            .estimation()
+            .ok_or_else(|| format!("model {} declares no [measurements]: it has no estimator", info.name))?;
+        let id = |f: F| info.index(f).ok_or_else(|| format!("model {} has no generated `{}`", info.name, f.name()));
+        let ids = [id(F::Xdot)?, id(F::XdotJacobian)?, id(F::Meas)?, id(F::MeasJacobian)?];
+        if params.len() != info.param_names.len() {
+            return Err(format!("{} parameters given, model {} has {}", params.len(), info.name, info.param_names.len()));
+        }
+        let (n, m) = (info.state_names.len(), est.measurements.len());
+        Ok(ModelEkf {
+            model,
+            params: params.to_vec(),
+            ids,
+            n,
+            nu: info.input_names.len(),
+            m,
+            scratch: std::cell::RefCell::new(vec![0.0; n * n.max(m)]),
+        })
+    }
+
+    fn call(&self, which: usize, x: &[f64], u: &[f64], out: &mut [f64]) {
+        let a = feedlin_model::Args { x, u, p: &self.params, ..Default::default() };
+        // A refused call (wrong length) leaves NaN, which the filter reports as a non-finite model value.
+        if self.model.call(self.ids[which], &a, out).is_err() {
+            out.fill(f64::NAN);
+        }
+    }
+
+    fn matrix(&self, which: usize, x: &[f64], u: &[f64], rows: usize, dst: &mut DMatrix<f64>) {
+        let mut s = self.scratch.borrow_mut();
+        let buf = &mut s[..rows * self.n];
+        self.call(which, x, u, buf);
+        for i in 0..rows {
+            for j in 0..self.n {
+                dst[(i, j)] = buf[i * self.n + j];
+            }
+        }
+    }
+}
+
+impl EkfModel for ModelEkf<'_> {
+    fn states(&self) -> usize {
+        self.n
+    }
+    fn inputs(&self) -> usize {
+        self.nu
+    }
+    fn measurements(&self) -> usize {
+        self.m
+    }
+    fn xdot(&self, x: &[f64], u: &[f64], xdot: &mut [f64]) {
+        self.call(0, x, u, xdot)
+    }
+    fn xdot_jacobian(&self, x: &[f64], u: &[f64], a: &mut DMatrix<f64>) {
+        self.matrix(1, x, u, self.n, a)
+    }
+    fn meas(&self, x: &[f64], y: &mut [f64]) {
+        self.call(2, x, &[], y)
+    }
+    fn meas_jacobian(&self, x: &[f64], h: &mut DMatrix<f64>) {
+        self.matrix(3, x, &[], self.m, h)
+    }
+}

@@ -14,7 +14,7 @@ pub mod solve;
 pub mod verify;
 
 pub use feedlin_model::{
-    self as model, Along, Arg, Args, Check, FnInfo, Function, LawError, Model, ModelInfo, System,
+    self as model, Along, Arg, Args, Check, Estimation, FnInfo, Function, LawError, Measurement, Model, ModelInfo, System,
     Wrt,
 };
 pub use nalgebra;

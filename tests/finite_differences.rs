@@ -34,6 +34,7 @@ fn every_function_in_the_table_is_checked_or_is_a_spec_primitive() {
         "big_g",
         "reference",
         "act_t",
+        "meas",
     ];
     for m in feedlin::MODELS {
         let info = m.info();

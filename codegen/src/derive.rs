@@ -236,6 +236,8 @@ pub struct Derivation {
     pub warnings: Vec<Diagnostic>,
     /// The zero dynamics at the output reference ([`crate::zero_dynamics`]).
     pub zero_dynamics: crate::zero_dynamics::Analysis,
+    /// The estimator's measurement and dynamics Jacobians ([`crate::measurements`]); None without `[measurements]`.
+    pub estimation: Option<crate::measurements::Derived>,
 }
 
 /// The plant's beta split as beta(x) = L(x) K where the inputs enter through a constant G (a rigid body driven by body-frame forces and
@@ -384,7 +386,7 @@ impl<'a> Ctx<'a> {
         Ok(Term { atom, expr })
     }
 
-    fn term_of(&self, e: &Expr) -> Result<Term, Problem> {
+    pub(crate) fn term_of(&self, e: &Expr) -> Result<Term, Problem> {
         let atom = self.cas.atom(e)?;
         self.term(atom)
     }
@@ -505,7 +507,7 @@ impl<'a> Ctx<'a> {
         self.term(acc)
     }
 
-    fn diff(&self, t: &Term, k: SymId) -> Result<Term, Problem> {
+    pub(crate) fn diff(&self, t: &Term, k: SymId) -> Result<Term, Problem> {
         self.term(self.d(&t.atom, k))
     }
 
@@ -1082,6 +1084,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
         None => None,
         Some(a) => Some(derive_actuated(&c, m, a, &f, &g, &plant, &mut warnings)?),
     };
+    let estimation = crate::measurements::derive(&c, m, &f, &g)?;
     let mut d = Derivation {
         f,
         g,
@@ -1095,6 +1098,7 @@ pub fn derive(cas: &Cas, m: &Model) -> Result<Derivation, Failure> {
         act,
         warnings,
         zero_dynamics: Default::default(),
+        estimation,
     };
     let (zd, zd_warnings) = crate::zero_dynamics::of_model(m, &d);
     d.zero_dynamics = zd;

@@ -1686,6 +1686,7 @@ fn model_impl(
     let (limits, rate_limits) = (limit_tokens(m, false), limit_tokens(m, true));
     let scenario = scenario_tokens(m);
     let uncertainty = dispersion_tokens(m);
+    let estimation_method = crate::measurements::model_method(m);
     quote! {
         /// This model in the registry.
         pub struct ThisModel;
@@ -1749,6 +1750,7 @@ fn model_impl(
                 Ok(())
             }
             #kernels_method
+            #estimation_method
         }
     }
 }

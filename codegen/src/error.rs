@@ -186,6 +186,16 @@ pub enum Problem {
     UncertaintyForUnknown { name: String, what: &'static str },
     /// A dispersion with a non-finite number, a negative standard deviation or lo above hi.
     UncertaintyInvalid { name: String, detail: String },
+    /// A `[measurements]` entry that is not `{ expr = "EXPR", sd = SD }`.
+    MeasurementShape { name: String },
+    /// A measurement whose expression (definitions substituted) depends on an input.
+    MeasurementDependsOnInput { name: String, input: String },
+    /// A measurement's sd or a process-noise intensity that is not a finite number in range.
+    EstimationValue { name: String, what: &'static str, value: f64 },
+    /// A `[process_noise]` key that is not a plant state.
+    ProcessNoiseNotState { name: String },
+    /// `[process_noise]` without `[measurements]`, or a `[measurements]` table without entries.
+    EstimationIncomplete { detail: String },
     /// A spec with `[lagrangian]` (or `[coordinates]`) that also has `[states]` or `[dynamics]`.
     MechanicsWithDynamics { table: &'static str },
     /// `[coordinates]` or `[forces]` without `[lagrangian]`, or a `[lagrangian]` with neither or both of `kinetic` and `mass_matrix`.
@@ -305,6 +315,11 @@ impl Problem {
             UncertaintyForUnknown { .. } => "uncertainty_for_unknown",
             UncertaintyInvalid { .. } => "uncertainty_invalid",
             DuplicateUncertainty { .. } => "duplicate_uncertainty",
+            MeasurementShape { .. } => "measurement_shape",
+            MeasurementDependsOnInput { .. } => "measurement_depends_on_input",
+            EstimationValue { .. } => "estimation_value",
+            ProcessNoiseNotState { .. } => "process_noise_not_state",
+            EstimationIncomplete { .. } => "estimation_incomplete",
             MechanicsWithDynamics { .. } => "mechanics_with_dynamics",
             MechanicsIncomplete { .. } => "mechanics_incomplete",
             KineticNotQuadratic => "kinetic_not_quadratic",
@@ -381,6 +396,11 @@ impl fmt::Display for Problem {
             UncertaintyForUnknown { name, what } => write!(f, "dispersion for unknown {what} `{name}`"),
             UncertaintyInvalid { name, detail } => write!(f, "dispersion `{name}`: {detail}"),
             DuplicateUncertainty { name } => write!(f, "duplicate dispersion `{name}`"),
+            MeasurementShape { name } => write!(f, "measurement `{name}` must be {{ expr = \"EXPR\", sd = SD }}"),
+            MeasurementDependsOnInput { name, input } => write!(f, "measurement `{name}` depends on the input `{input}`; a measurement is a function of states and parameters only"),
+            EstimationValue { name, what, value } => write!(f, "`{name}`: {what} {value} {}", if what.starts_with('s') { "must be a finite positive number" } else { "must be a finite number >= 0" }),
+            ProcessNoiseNotState { name } => write!(f, "process noise for `{name}`, which is not a plant state"),
+            EstimationIncomplete { detail } => write!(f, "incomplete estimation spec: {detail}"),
             MechanicsWithDynamics { table } => write!(f, "a spec with [lagrangian] derives its dynamics: it cannot also have {table}"),
             MechanicsIncomplete { detail } => write!(f, "incomplete mechanics spec: {detail}"),
             KineticNotQuadratic => write!(f, "the kinetic energy is not a quadratic form in the velocities (T = q'^T M(q) q' / 2)"),

@@ -39,6 +39,7 @@ pub mod implicit;
 pub mod lanes;
 pub mod lower;
 pub mod lu;
+pub mod measurements;
 pub mod mechanics;
 pub mod model;
 pub mod optimize;

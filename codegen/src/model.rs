@@ -114,6 +114,8 @@ pub struct Model {
     pub mechanics: Option<Mechanics>,
     /// The implicit M^-1 the velocity rows are written with, when the mechanics stage chose it.
     pub implicit: Option<crate::implicit::InverseMass>,
+    /// `[measurements]` and `[process_noise]`, when the spec declares measurements.
+    pub estimation: Option<crate::measurements::Estimation>,
 }
 
 /// The mechanics part of a spec: `[coordinates]`, `[velocities]`, `[lagrangian]`, `[forces]`, validated.
@@ -200,10 +202,10 @@ pub const MAX_SYMBOLICA_LEN: usize = 1 << 20;
 /// Largest magnitude of a constant exponent of a non-constant base: higher powers make expansion and factoring explode.
 pub const MAX_EXPONENT: f64 = 100.0;
 
-struct Builder<'a> {
-    src: &'a SourceMap,
-    errs: &'a mut Vec<Diagnostic>,
-    syms: Vec<Symbol>,
+pub(crate) struct Builder<'a> {
+    pub(crate) src: &'a SourceMap,
+    pub(crate) errs: &'a mut Vec<Diagnostic>,
+    pub(crate) syms: Vec<Symbol>,
     /// Expanded value of each definition symbol.
     defs: Vec<Option<Expr>>,
     /// Size measures of each expanded definition.
@@ -457,7 +459,7 @@ impl Builder<'_> {
         }
     }
 
-    fn named(&mut self, e: &Entry, allowed: &[Kind], what: &str) -> Option<Named> {
+    pub(crate) fn named(&mut self, e: &Entry, allowed: &[Kind], what: &str) -> Option<Named> {
         let expr = self.parse(e, allowed, what)?;
         let text = match &e.value {
             Value::Str(s) => s.clone(),
@@ -757,6 +759,7 @@ pub fn build(
         (d, None)
     };
     let outputs = b.outputs(&raw.outputs);
+    let estimation = crate::measurements::resolve(&mut b, &raw.estimation, &states);
     b.check_square(&raw.outputs, inputs.len());
     let actuators = raw
         .actuators
@@ -792,6 +795,7 @@ pub fn build(
         uncertainty,
         mechanics,
         implicit: None,
+        estimation,
     })
 }
 

@@ -94,7 +94,8 @@ pub fn state_args(s: System) -> Vec<Arg> {
 
 /// Plans a model module: the matrix functions, then b_beta, law, alpha and margin per system, then the determinants.
 pub fn plan(m: &Model, d: &Derivation) -> Plan {
-    let (fns, checks) = matrix_functions(m, d);
+    let (mut fns, mut checks) = matrix_functions(m, d);
+    crate::measurements::plan(m, d, &mut fns, &mut checks);
     let systems: Vec<System> = [System::Plant, System::Full, System::Actuator]
         .into_iter()
         .filter(|&s| linearisation(d, s).is_some())

@@ -36,6 +36,8 @@ pub struct Report {
     pub extension: Option<crate::extend::Extension>,
     /// The equations of motion of a mechanics spec.
     pub mechanics: Option<MechanicsReport>,
+    /// Sensors, process noise and local observability, for models with `[measurements]`.
+    pub estimation: Option<crate::measurements::Observability>,
 }
 
 /// M(q) q'' + h(q, q') = Q(q, q', u) as derived from a `[lagrangian]` spec, printed.
@@ -193,6 +195,7 @@ impl Report {
                 .collect(),
             extension: None,
             mechanics: MechanicsReport::new(m),
+            estimation: crate::measurements::Observability::of(m, d),
         }
     }
 
@@ -251,6 +254,9 @@ impl Report {
                 }
             ));
         }
+        if let Some(e) = &self.estimation {
+            s.push_str(&e.text());
+        }
         s.push_str("\noperation counts (naive tree -> optimized DAG)\n");
         for (n, b, a) in &self.ops {
             s.push_str(&format!("  {n:<22} {b:>8} -> {a:>6}\n"));
@@ -286,6 +292,9 @@ impl Report {
         }
         if let Some(mr) = &self.mechanics {
             v["mechanics"] = mr.json();
+        }
+        if let Some(e) = &self.estimation {
+            v["estimation"] = e.json();
         }
         v
     }

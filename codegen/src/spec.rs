@@ -54,6 +54,8 @@ pub struct RawSpec {
     /// Offsets of the `[states]` and `[dynamics]` headers, for the error of a spec that has them beside `[lagrangian]`.
     pub states_offset: Option<usize>,
     pub dynamics_offset: Option<usize>,
+    /// `[measurements]` and `[process_noise]` ([`crate::measurements`]).
+    pub estimation: crate::measurements::RawEstimation,
 }
 
 /// The `[lagrangian]` table: `kinetic` or `mass_matrix` (rows of strings), optional `potential` and `dissipation`.
@@ -142,6 +144,8 @@ const TOP: &[&str] = &[
     "velocities",
     "lagrangian",
     "forces",
+    "measurements",
+    "process_noise",
 ];
 const LAGRANGIAN: &[&str] = &[
     "kinetic",
@@ -209,6 +213,10 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
         }
         if key == "scenario" {
             spec.scenario = scenario(src, item, off, errs);
+            continue;
+        }
+        if key == "measurements" || key == "process_noise" {
+            crate::measurements::read(src, key, item, off, errs, &mut spec.estimation);
             continue;
         }
         if key == "uncertainty" {

@@ -71,6 +71,12 @@ pub enum Function {
     Reference,
     /// d reference / d u.
     ReferenceJacobian,
+    /// Measurements y_m = h_m(x) of the spec's `[measurements]` (models that declare them).
+    Meas,
+    /// H = d h_m / dx (m x n).
+    MeasJacobian,
+    /// A = d(f + G u)/dx (n x n), the dynamics' state Jacobian an extended Kalman filter propagates its covariance with.
+    XdotJacobian,
 }
 
 impl Function {
@@ -116,6 +122,9 @@ impl Function {
             C2 => "c2",
             Reference => "reference",
             ReferenceJacobian => "reference_jacobian",
+            Meas => "meas",
+            MeasJacobian => "meas_jacobian",
+            XdotJacobian => "xdot_jacobian",
         }
     }
 }

@@ -184,6 +184,26 @@ pub struct Dispersion {
     pub known: bool,
 }
 
+/// One sensor of the spec's `[measurements]`: y = expr(x) + v, v ~ N(0, sd^2) per sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Measurement {
+    pub name: &'static str,
+    /// The expression as written in the spec.
+    pub expr: &'static str,
+    /// Noise standard deviation, in the expression's unit (positive).
+    pub sd: f64,
+}
+
+/// What an estimator of a model needs beyond its generated `meas`, `meas_jacobian` and `xdot_jacobian`: the spec's
+/// `[measurements]` (in file order, the rows of `meas`) and `[process_noise]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Estimation {
+    pub measurements: &'static [Measurement],
+    /// (state index in `[states]` order, q): white noise of intensity q (the state's rate unit per sqrt(Hz)) on that state's rate,
+    /// so the filter's spectral density is q^2; unnamed states have none.
+    pub process_noise: &'static [(usize, f64)],
+}
+
 /// Static description of a model.
 #[derive(Debug)]
 pub struct ModelInfo {
@@ -261,6 +281,13 @@ pub trait Model: Sync {
     /// Evaluates function `f` (an index into `info().functions`) into `out` (row-major, exactly rows x cols entries).
     /// Wrong slice lengths give [`LawError::WrongLength`], never a panic.
     fn call(&self, f: usize, a: &Args<'_>, out: &mut [f64]) -> Result<(), LawError>;
+
+    /// The spec's `[measurements]` and `[process_noise]`, for models that declare measurements (they also have `meas`,
+    /// `meas_jacobian` and `xdot_jacobian`). A method rather than a [`ModelInfo`] field, so the generated code of every model
+    /// without measurements stays as it was.
+    fn estimation(&self) -> Option<&'static Estimation> {
+        None
+    }
 
     /// Evaluates a function by id (one linear search of a short table: resolve [`ModelInfo::index`] once in hot loops).
     fn call_fn(&self, id: Function, a: &Args<'_>, out: &mut [f64]) -> Result<(), LawError> {

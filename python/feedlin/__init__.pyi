@@ -155,11 +155,15 @@ class Model:
                  params: Optional[Mapping[str, float]] = None, model_error: Optional[float] = None,
                  sample_rate: Optional[float] = None, limits: bool = False,
                  limits_method: Literal["filter", "saturate"] = "filter", filter_wn: Optional[float] = None,
-                 filter_zeta: Optional[float] = None, kernels: Literal["table", "fused"] = "table") -> Run:
+                 filter_zeta: Optional[float] = None, kernels: Literal["table", "fused"] = "table",
+                 estimator: Optional[Literal["ekf"]] = None, measurement_rate: Optional[float] = None,
+                 noise_seed: Optional[int] = None, initial_estimate: Optional[Mapping[str, float]] = None) -> Run:
         """The run `feedlin simulate MODEL --case CASE` makes with the same flags (`--reference`, `--integral`, `--from-rest`,
         `--controller`, `--wc`, `--c`, `--filter-tau`, `--dt`, `--integrator`, `--t-end`, `--initial NAME=VALUE`,
         `--target NAME=VALUE`, `--param NAME=VALUE`, `--model-error`, `--sample-rate`, `--limits`, `--limits-method`,
-        `--filter-wn`, `--filter-zeta`, `--kernels`), with the GIL released;
+        `--filter-wn`, `--filter-zeta`, `--kernels`, `--estimator`, `--measurement-rate`, `--noise-seed`,
+        `--initial-estimate NAME=VALUE`), with the GIL released; with estimator="ekf" the run also has "x_hat" and "x_sd" (the
+        filter's estimate and standard deviations on the output grid) and the summary an "estimation" dict;
         the same numbers and summary; no files are written. ValueError naming the keyword for what the CLI refuses as a usage
         error: wc (each), c and filter_wn in (0, 1e6]; filter_zeta in (0, 1e3]; filter_tau in [1e-6, 1e3]; dt, t_end and
         sample_rate positive; model_error in (-100, 1000]; |initial| and |target| values at most 1e4 (the state limit), |params|
@@ -191,6 +195,22 @@ class Model:
         """Outputs y = h(x)."""
     @overload
     def h(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
+    # Models with [measurements] only (the extended Kalman filter's functions).
+    @overload
+    def meas(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
+        """Measurements y_m = h_m(x) of the spec's [measurements] (noise-free)."""
+    @overload
+    def meas(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
+    @overload
+    def meas_jacobian(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
+        """H = d h_m / dx, the measurement Jacobian (one row per measurement, one column per state)."""
+    @overload
+    def meas_jacobian(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
+    @overload
+    def xdot_jacobian(self, x: _ArrayLike, u: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
+        """A = d(f + G u)/dx, the state Jacobian of the dynamics at (x, u)."""
+    @overload
+    def xdot_jacobian(self, x: _ArrayLike, u: _ArrayLike, params: _Params = None, *, on_singular: Literal["nan"], threads: Optional[int] = None) -> tuple[_Array, _Refused]: ...
     @overload
     def t(self, x: _ArrayLike, params: _Params = None, *, on_singular: Literal["raise"] = "raise", threads: Optional[int] = None) -> _Array:
         """Normal-form coordinates of the plant: each output and its Lie derivatives L_F^k h_i, k < r_i (relative degrees [2, 2])."""

@@ -232,7 +232,8 @@ impl PyModel {
     #[pyo3(signature = (case, *, reference = "step", integral = false, from_rest = false, controller = "lsdp",
         wc = None, c = None, filter_tau = None, dt = None, integrator = "rk4", t_end = None, initial = None, target = None,
         params = None, model_error = None, sample_rate = None, limits = false, limits_method = "filter", filter_wn = None,
-        filter_zeta = None, kernels = "table"))]
+        filter_zeta = None, kernels = "table", estimator = None, measurement_rate = None, noise_seed = None,
+        initial_estimate = None))]
     #[allow(clippy::too_many_arguments)]
     fn simulate<'py>(
         &self,
@@ -258,6 +259,10 @@ impl PyModel {
         filter_wn: Option<f64>,
         filter_zeta: Option<f64>,
         kernels: &str,
+        estimator: Option<&str>,
+        measurement_rate: Option<f64>,
+        noise_seed: Option<u64>,
+        initial_estimate: Option<&Bound<'py, PyDict>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let named = |d: Option<&Bound<'py, PyDict>>, what| {
             d.map_or(Ok(vec![]), |d| crate::args::named_values(d, what))
@@ -284,6 +289,10 @@ impl PyModel {
             filter_wn,
             filter_zeta,
             kernels: kernels.to_string(),
+            estimator: estimator.map(str::to_string),
+            measurement_rate,
+            noise_seed,
+            initial_estimate: named(initial_estimate, "initial_estimate")?,
         };
         simulate::run(py, self.model, &o)
     }

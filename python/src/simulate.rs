@@ -37,6 +37,11 @@ pub struct Options {
     pub filter_zeta: Option<f64>,
     /// `--kernels`: "table" (the function table) or "fused" (the typed fused kernels where the model has them).
     pub kernels: String,
+    /// `--estimator`: None or "ekf", with `--measurement-rate`, `--noise-seed` and `--initial-estimate`.
+    pub estimator: Option<String>,
+    pub measurement_rate: Option<f64>,
+    pub noise_seed: Option<u64>,
+    pub initial_estimate: Vec<(String, f64)>,
 }
 
 fn bad(msg: String) -> PyErr {
@@ -209,6 +214,16 @@ pub fn config(model: &dyn Model, o: &Options) -> PyResult<Config> {
             "sample_rate: the command filter (Case 3 under limits) runs in continuous time only; drop sample_rate or use limits_method=\"saturate\"".into(),
         ));
     }
+    match o.estimator.as_deref() {
+        None => {
+            if o.measurement_rate.is_some() || o.noise_seed.is_some() || !o.initial_estimate.is_empty() {
+                return Err(bad("measurement_rate, noise_seed and initial_estimate need estimator=\"ekf\"".into()));
+            }
+        }
+        Some("ekf") => feedlin::sim::estimated::configure(model, &mut cfg, o.sample_rate, o.measurement_rate, o.noise_seed, &o.initial_estimate)
+            .map_err(|e| bad(format!("estimator: {e}")))?,
+        Some(other) => return Err(bad(format!("estimator must be \"ekf\" or None, not {other:?}"))),
+    }
     check_limits(&cfg)?;
     Ok(cfg)
 }
@@ -328,5 +343,10 @@ pub fn run<'py>(
     d.set_item("xa0", PyArray1::from_slice(py, &r.scenario.xa0))?;
     d.set_item("warnings", r.scenario.warnings.clone())?;
     d.set_item("summary", json_to_py(py, &r.summary.json().to_string())?)?;
+    // Runs on the estimate: the filter's estimate and its standard deviations on the output grid ("x_hat", "x_sd").
+    if let Some(tr) = &r.estimate {
+        d.set_item("x_hat", matrix(py, &tr.x_hat, info.state_names.len(), "x_hat")?)?;
+        d.set_item("x_sd", matrix(py, &tr.sd, info.state_names.len(), "x_sd")?)?;
+    }
     Ok(d)
 }

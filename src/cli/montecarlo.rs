@@ -221,14 +221,20 @@ const CSV_FIXED: [&str; 11] = [
     "inner_error_max",
 ];
 
+/// The columns a campaign on the estimate (`--estimator`) has after [`CSV_FIXED`].
+const CSV_ESTIMATION: [&str; 2] = ["nees_mean", "nis_mean"];
+
 /// `runs.csv`: a header, then one row per run in run order; numbers in Rust's shortest round-trip form (so a merge reads back the same
 /// bits), empty for none. Written row by row, so the file is never a second copy of the rows in memory.
-fn write_csv(path: &Path, draws: &[Draw], rows: &[RunResult]) -> Result<(), CliError> {
+fn write_csv(path: &Path, draws: &[Draw], rows: &[RunResult], est: bool) -> Result<(), CliError> {
     use std::io::Write;
     let fail = |e: std::io::Error| CliError::Failed(format!("cannot write {}: {e}", path.display()));
     let file = std::fs::File::create(path).map_err(fail)?;
     let mut w = std::io::BufWriter::new(file);
     let mut header = CSV_FIXED.join(",");
+    if est {
+        header.push_str(&format!(",{}", CSV_ESTIMATION.join(",")));
+    }
     for d in draws {
         header.push(',');
         header.push_str(&d.name);
@@ -252,6 +258,9 @@ fn write_csv(path: &Path, draws: &[Draw], rows: &[RunResult]) -> Result<(), CliE
             o(r.inner_error_max)
         )
         .map_err(fail)?;
+        if est {
+            write!(w, ",{},{}", o(r.nees_mean), o(r.nis_mean)).map_err(fail)?;
+        }
         for v in &r.drawn {
             write!(w, ",{v}").map_err(fail)?;
         }
@@ -284,6 +293,7 @@ fn parse_csv(
     path: &Path,
     tol: f64,
     allowed: &dyn Fn(u64) -> Result<(), String>,
+    est: bool,
 ) -> Result<Vec<(usize, RunResult)>, CliError> {
     let bad = |line: usize, why: String| {
         CliError::Failed(format!("{}:{}: {why}", path.display(), line + 1))
@@ -291,6 +301,10 @@ fn parse_csv(
     let mut lines = text.lines();
     let header = lines.next().unwrap_or_default();
     let mut want: Vec<String> = CSV_FIXED.iter().map(|s| s.to_string()).collect();
+    if est {
+        want.extend(CSV_ESTIMATION.iter().map(|s| s.to_string()));
+    }
+    let first_drawn = CSV_FIXED.len() + if est { CSV_ESTIMATION.len() } else { 0 };
     want.extend(draws.iter().map(|d| d.name.clone()));
     if header != want.join(",") {
         return Err(bad(
@@ -332,9 +346,9 @@ fn parse_csv(
             if c[col].is_empty() {
                 return Ok(None);
             }
-            let v = f(CSV_FIXED[col], c[col])?;
+            let v = f(&want[col], c[col])?;
             if v < 0.0 {
-                return Err(bad(k, format!("{}: {v} is negative", CSV_FIXED[col])));
+                return Err(bad(k, format!("{}: {v} is negative", want[col])));
             }
             Ok(Some(v))
         };
@@ -359,9 +373,11 @@ fn parse_csv(
             final_error: o(8)?,
             tracking_rms_max: o(9)?,
             inner_error_max: o(10)?,
+            nees_mean: if est { o(11)? } else { None },
+            nis_mean: if est { o(12)? } else { None },
             drawn: draws
                 .iter()
-                .zip(&c[11..])
+                .zip(&c[first_drawn..])
                 .map(|(d, s)| f(&d.name, s))
                 .collect::<Result<_, _>>()?,
         };
@@ -519,7 +535,7 @@ fn summary(c: &Campaign<'_>, rows: &[RunResult], shard: Option<(u64, u64)>) -> V
             cfg[k] = v;
         }
     }
-    json!({
+    let mut v = json!({
         "campaign": "montecarlo",
         "model": info.name,
         "case": a.case.number(),
@@ -547,6 +563,35 @@ fn summary(c: &Campaign<'_>, rows: &[RunResult], shard: Option<(u64, u64)>) -> V
         "provenance": record::provenance(c.program, c.model),
         "files": {"runs": "runs.csv", "histogram": format!("histogram.{}", a.opts.format.ext()), "scatter": format!("scatter.{}", a.opts.format.ext()),
                   "worst_runs": order.iter().take(a.worst).map(|&k| run_file(rows[k].run)).collect::<Vec<_>>()},
+    });
+    // Only campaigns on the estimate carry it, so every other summary keeps its keys.
+    if c.base.estimator.is_some() {
+        v["estimation"] = estimation_json(c, rows);
+    }
+    v
+}
+
+/// A campaign's filter consistency: the run- and time-averaged NEES (each run's NEES averaged over its updates, then over the runs
+/// that made any) against its 95 % chi-square band for that run count, and the same average of the NIS.
+fn estimation_json(c: &Campaign<'_>, rows: &[RunResult]) -> Value {
+    let n = c.model.info().state_names.len();
+    let m = c.model.estimation().map_or(0, |e| e.measurements.len());
+    let nees: Vec<f64> = rows.iter().filter_map(|r| r.nees_mean).collect();
+    let nis: Vec<f64> = rows.iter().filter_map(|r| r.nis_mean).collect();
+    let mean = |v: &[f64]| (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64);
+    let band = (!nees.is_empty()).then(|| mc::nees_band95(nees.len(), n));
+    let consistent = match (mean(&nees), band) {
+        (Some(x), Some((lo, hi))) => json!(x >= lo && x <= hi),
+        _ => Value::Null,
+    };
+    json!({
+        "nees_mean": mean(&nees),
+        "nis_mean": mean(&nis),
+        "nees_band95": band.map(|(lo, hi)| json!([lo, hi])),
+        "nees_consistent": consistent,
+        "runs_with_estimate": nees.len(),
+        "states": n,
+        "measurements": m,
     })
 }
 
@@ -647,7 +692,7 @@ fn write_all(
     shard: Option<(u64, u64)>,
     dir: &Path,
 ) -> Result<Value, CliError> {
-    write_csv(&dir.join("runs.csv"), &c.draws, rows)?;
+    write_csv(&dir.join("runs.csv"), &c.draws, rows, c.base.estimator.is_some())?;
     let s = summary(c, rows, shard);
     for &k in mc::worst_first(rows).iter().take(c.args.worst) {
         record::write(&dir.join(run_file(rows[k].run)), &run_record(c, &rows[k]))?;
@@ -658,9 +703,13 @@ fn write_all(
 }
 
 fn digest(s: &Value) -> Value {
-    json!({"campaign": "montecarlo", "model": s["model"], "case": s["case"], "runs": s["runs"], "shard": s["shard"],
+    let mut d = json!({"campaign": "montecarlo", "model": s["model"], "case": s["case"], "runs": s["runs"], "shard": s["shard"],
            "runs_here": s["runs_here"], "success_probability": s["success_probability"], "success_wilson95": s["success_wilson95"],
-           "failures": s["failures"]})
+           "failures": s["failures"]});
+    if s.get("estimation").is_some() {
+        d["estimation"] = s["estimation"].clone();
+    }
+    d
 }
 
 pub fn run(models: Models, program: &str, a: &MontecarloArgs) -> Result<(), CliError> {
@@ -867,7 +916,7 @@ pub fn merge(models: Models, program: &str, a: &MergeArgs) -> Result<(), CliErro
                 _ => Ok(()),
             }
         };
-        for (line, r) in parse_csv(text, &c.draws, &path, ma.tol, &allowed)? {
+        for (line, r) in parse_csv(text, &c.draws, &path, ma.tol, &allowed, c.base.estimator.is_some())? {
             rows.push((path.clone(), line, r));
         }
     }

@@ -57,6 +57,7 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
         initial: _,
         target: _,
         fused,
+        estimator,
     } = cfg;
     let wc_used = wc.clone().unwrap_or_else(|| crate::sim::default_wc(model));
     let integrator = match integrator {
@@ -98,6 +99,10 @@ pub fn config_json(model: &dyn Model, cfg: &Config, ov: &Overrides) -> Value {
     // Only when on, so a table run's record keeps its keys.
     if *fused {
         j["kernels"] = json!("fused");
+    }
+    // Only runs on the estimate, so every other record keeps its keys.
+    if let Some(est) = estimator {
+        j["estimator"] = est.json(model);
     }
     j
 }
@@ -184,8 +189,20 @@ pub fn command(
         push("--model-error", p.to_string());
     }
     push("--reference", cfg.reference.name());
-    if let Some(r) = cfg.sample_rate {
-        push("--sample-rate", r.to_string());
+    match &cfg.estimator {
+        Some(est) => {
+            push("--estimator", "ekf".into());
+            push("--measurement-rate", est.rate.to_string());
+            push("--noise-seed", est.noise_seed.to_string());
+            for &(i, v) in &est.initial_estimate {
+                push("--initial-estimate", format!("{}={v}", info.state_names[i]));
+            }
+        }
+        None => {
+            if let Some(r) = cfg.sample_rate {
+                push("--sample-rate", r.to_string());
+            }
+        }
     }
     push("--format", format.into());
     if cfg.fused {

@@ -85,12 +85,31 @@ pub struct RunOpts {
     /// Function calls of Cases 1 and 3: table (the generated function table, one call per function; simulate's default) or fused (the typed two-stage kernels the generator emits for every model with an actuator subsystem and a reference map: b_beta once, b_beta_u_dot, reference_with_jacobian, act_b_beta and the unrolled solves, or the split beta = L K where G is constant; montecarlo's default). They agree to rounding, not bit for bit
     #[arg(long, value_enum, value_name = "KIND")]
     pub kernels: Option<KernelsArg>,
+    /// Close the loop on a state estimate: ekf (an extended Kalman filter on the spec's [measurements], with its [process_noise] on the plant); the controller then runs at the measurement rate on the estimate
+    #[arg(long, value_enum, value_name = "KIND")]
+    pub estimator: Option<EstimatorArg>,
+    /// Measurement (and controller) rate of --estimator [Hz], in (0, 1e5] (default: 200)
+    #[arg(long, value_name = "HZ", value_parser = values::positive, requires = "estimator")]
+    pub measurement_rate: Option<f64>,
+    /// Seed of --estimator's process and measurement noise (default: 1; a campaign derives each run's from its --seed)
+    #[arg(long, value_name = "N", requires = "estimator")]
+    pub noise_seed: Option<u64>,
+    /// Set a plant state of the filter's initial estimate over the true initial state, |VALUE| <= 1e4 (repeatable)
+    #[arg(long, value_name = "STATE=VALUE", value_parser = values::named_value, requires = "estimator")]
+    pub initial_estimate: Vec<(String, f64)>,
     /// Figure format
     #[arg(long, value_enum, default_value_t = Format::Svg)]
     pub format: Format,
     /// Print one JSON document on stdout (the run record: summary plus configuration) instead of the summary lines
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--estimator`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EstimatorArg {
+    /// Continuous-discrete extended Kalman filter on the generated meas, meas_jacobian and xdot_jacobian
+    Ekf,
 }
 
 /// `--kernels`.
@@ -195,6 +214,9 @@ pub fn config(model: &dyn Model, o: &RunOpts, case: Case) -> Result<(Config, Ove
             "--sample-rate: the command filter (Case 3 under --limits) runs in continuous time only; drop --sample-rate or add --limits-method saturate".into(),
         ));
     }
+    if let Some(EstimatorArg::Ekf) = o.estimator {
+        estimator_config(model, o, &mut cfg)?;
+    }
     check_limits(&cfg)?;
     let ov = Overrides {
         params: o.param.clone(),
@@ -202,6 +224,12 @@ pub fn config(model: &dyn Model, o: &RunOpts, case: Case) -> Result<(Config, Ove
         replay: None,
     };
     Ok((cfg, ov))
+}
+
+/// `--estimator ekf` and its options ([`crate::sim::estimated::configure`]); every refusal is a usage error.
+fn estimator_config(model: &dyn Model, o: &RunOpts, cfg: &mut Config) -> Result<(), CliError> {
+    crate::sim::estimated::configure(model, cfg, o.sample_rate, o.measurement_rate, o.noise_seed, &o.initial_estimate)
+        .map_err(|e| CliError::Usage(format!("--estimator: {e}")))
 }
 
 /// Refuses runs whose step count or trajectory size is beyond the documented limits.
@@ -302,9 +330,21 @@ fn run_case(
             .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", path.display())))?;
         Some(name)
     };
+    let mut estimate_figures = vec![];
+    if run.estimate.as_ref().is_some_and(|e| !e.x_hat.is_empty()) {
+        for (suffix, error) in [("estimate", false), ("estimate_error", true)] {
+            let name = format!("{stem}_{suffix}.{}", o.format.ext());
+            let path = dir.join(&name);
+            let title = format!("{} case {case} on the EKF's estimate", model.info().name);
+            report::plot_estimate(model, &run, &path, &title, error)
+                .map_err(|e| CliError::Failed(format!("cannot write {}: {e}", path.display())))?;
+            estimate_figures.push(name);
+        }
+    }
     let mut rec = run.summary.json();
     rec["model"] = json!(model.info().name);
     rec["config"] = record::config_json(model, &cfg, &ov);
+
     let start = record::scenario_json(model, &run.scenario);
     // Also at the top level, where the summary's own `reference` is the reference's name.
     rec["initial_state"] = start["initial_state"].clone();
@@ -323,6 +363,9 @@ fn run_case(
     ));
     rec["provenance"] = record::provenance(program, model);
     rec["files"] = json!({"csv": csv, "figure": figure, "record": format!("{stem}.json")});
+    if !estimate_figures.is_empty() {
+        rec["files"]["estimate_figures"] = json!(estimate_figures);
+    }
     record::write(&dir.join(format!("{stem}.json")), &rec)?;
     Ok((run, rec))
 }

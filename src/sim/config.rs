@@ -132,6 +132,9 @@ pub struct Config {
     pub target: Vec<(usize, f64)>,
     /// Case 3 with the generated typed kernels where the model has them ([`super::fused`], `--kernels fused`); off: the function table.
     pub fused: bool,
+    /// Close the loop on an extended Kalman filter's estimate ([`super::estimated`], `--estimator ekf`); None: on the true state.
+    /// The controller then runs sampled at the measurement rate, which [`Config::sample_rate`] holds.
+    pub estimator: Option<super::estimated::EstimatorConfig>,
 }
 
 impl Config {
@@ -176,6 +179,7 @@ impl Config {
             initial: vec![],
             target: vec![],
             fused: false,
+            estimator: None,
         }
     }
 

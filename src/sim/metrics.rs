@@ -51,6 +51,8 @@ pub struct Summary {
     pub integrating_states: Vec<(String, String)>,
     /// The outer loop's crossover per output [rad/s]: `--wc`, else the defaults ([`super::default_wc`]).
     pub crossover: Vec<f64>,
+    /// Runs closed on the estimate: the filter's errors and consistency ([`super::estimated`]).
+    pub estimation: Option<super::estimated::EstimationSummary>,
 }
 
 /// Case 3's inner-error metric skips the first 0.05 s: the scenario starts the actuators at trim, not at y_d(0), and that initial mismatch is the same whatever c is; after 0.05 s the metric shows how far it has decayed (as exp(-c t)) plus the tracking lag.
@@ -105,6 +107,10 @@ impl Summary {
                     .collect(),
             );
         }
+        // Only runs on the estimate carry it, so every other summary keeps its keys.
+        if let Some(e) = &self.estimation {
+            j["estimation"] = e.json();
+        }
         // Only where the limits-aware law ran, so every other summary keeps its keys.
         if !self.filter_limited_time_s.is_empty() {
             j["filter_limited_time_s"] = named(&self.filter_limited_time_s);
@@ -140,6 +146,7 @@ impl Summary {
             reference_reachable: Some(true),
             integrating_states: vec![],
             crossover: cfg.wc.clone().unwrap_or_default(),
+            estimation: None,
         }
     }
 

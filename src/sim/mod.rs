@@ -43,6 +43,7 @@ pub mod closed;
 pub mod command_filter;
 pub mod config;
 pub mod equilibrium;
+pub mod estimated;
 pub mod flight;
 pub mod inner;
 pub mod internal;
@@ -93,6 +94,8 @@ pub struct Run {
     /// Where the run started, what it tracked and the equilibrium that holds it.
     pub scenario: Scenario,
     pub summary: Summary,
+    /// Runs on the estimate: the filter's estimate and 3-sigma data on the output grid ([`estimated`]).
+    pub estimate: Option<estimated::Trace>,
 }
 
 /// Checks a case against the model before a run.
@@ -208,6 +211,23 @@ fn simulate_with<'a>(
     let mut s0 = initial_state(&cl, sc)?;
     let stop: RefCell<Option<Stop>> = RefCell::new(None);
     let mut samples = Samples::new(&cl, sc);
+    if let Some(est) = &cfg.estimator {
+        if let Err(st) = cl.filter_init(&mut s0) {
+            return samples.finish(&cl, sc, Some((0.0, None)), Some(st));
+        }
+        let (early, trace, summary) = {
+            let mut rec = |t: f64, s: &[f64]| samples.record(&cl, t, s);
+            estimated::run(&cl, &s0, est, &mut rec)?
+        };
+        let (ended, stop) = match early {
+            Some((t, st)) => (Some((t, None)), Some(st)),
+            None => (None, None),
+        };
+        let mut run = samples.finish(&cl, sc, ended, stop)?;
+        run.summary.estimation = summary;
+        run.estimate = Some(trace);
+        return Ok(run);
+    }
     let ended = run_loop(&cl, &mut s0, &stop, &mut |t, s| samples.record(&cl, t, s))?;
     samples.finish(&cl, sc, ended, stop.into_inner())
 }
@@ -241,6 +261,7 @@ impl Samples {
             scenario: sc.clone(),
             // Filled in by `finish`.
             summary: Summary::new(cl.cfg, vec![]),
+            estimate: None,
         };
         // The bound is in the outputs' own units: ten times the largest reference magnitude where that is above 100.
         let size = sc.y_ref.iter().fold(0.0f64, |m, v| m.max(v.abs()));

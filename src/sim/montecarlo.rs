@@ -218,6 +218,9 @@ pub struct RunResult {
     pub inner_error_max: Option<f64>,
     /// The drawn values, per [`Draw`].
     pub drawn: Vec<f64>,
+    /// Runs on the estimate: the run's time-averaged NEES and NIS (None otherwise, or where the filter made no update).
+    pub nees_mean: Option<f64>,
+    pub nis_mean: Option<f64>,
 }
 
 /// Runs run `i` (no file output) and judges it.
@@ -230,8 +233,18 @@ pub fn run_one(
     i: u64,
 ) -> Result<RunResult, String> {
     let drawn = draw_values(base, draws, seed, i)?;
-    let cfg = apply(base, draws, &drawn);
+    let mut cfg = apply(base, draws, &drawn);
+    if let Some(e) = &mut cfg.estimator {
+        // Each run its own noise and its own initial estimate error, from (noise seed, campaign seed, run) only.
+        e.noise_seed = run_noise_seed(e.noise_seed, seed, i);
+        e.draw_initial = true;
+    }
     Ok(judge(i, drawn, simulate(model, &cfg), tol))
+}
+
+/// The noise seed of run `i` of a campaign on the estimate.
+pub fn run_noise_seed(noise_seed: u64, seed: u64, i: u64) -> u64 {
+    mix(mix(noise_seed ^ mix(seed)).wrapping_add(i))
 }
 
 /// Runs `i` and `i + 1` together on the model's two-lane kernels where the pair can run that way ([`super::simulate_pair`]: exactly the
@@ -244,6 +257,10 @@ pub fn run_two(
     tol: f64,
     i: [u64; 2],
 ) -> Result<[RunResult; 2], String> {
+    if base.estimator.is_some() {
+        // The two-lane loop has no estimator.
+        return Ok([run_one(model, base, draws, seed, tol, i[0])?, run_one(model, base, draws, seed, tol, i[1])?]);
+    }
     let drawn = [
         draw_values(base, draws, seed, i[0])?,
         draw_values(base, draws, seed, i[1])?,
@@ -277,6 +294,8 @@ fn judge(i: u64, drawn: Vec<f64>, sim: Result<super::Run, String>, tol: f64) -> 
             tracking_rms_max: None,
             inner_error_max: None,
             drawn,
+            nees_mean: None,
+            nis_mean: None,
         },
         Ok(r) => {
             let s = &r.summary;
@@ -312,6 +331,8 @@ fn judge(i: u64, drawn: Vec<f64>, sim: Result<super::Run, String>, tol: f64) -> 
                 tracking_rms_max: rms.filter(|v| v.is_finite()),
                 inner_error_max: s.inner_error_max.filter(|v| v.is_finite()),
                 drawn,
+                nees_mean: s.estimation.as_ref().map(|e| e.nees_mean).filter(|v| v.is_finite()),
+                nis_mean: s.estimation.as_ref().map(|e| e.nis_mean).filter(|v| v.is_finite()),
             }
         }
     }
@@ -667,4 +688,13 @@ mod tests {
         all.sort_unstable();
         assert_eq!(all, (0..runs).collect::<Vec<_>>());
     }
+}
+
+/// The 95 % two-sided band of the run-averaged NEES of `runs` runs of an n-state filter: chi-square(runs n) / runs at 2.5 % and
+/// 97.5 % (Bar-Shalom, Li and Kirubarajan, Estimation with Applications to Tracking and Navigation, 2001, section 5.4.2), by the
+/// Wilson-Hilferty approximation chi2_p(k) = k (1 - 2/(9k) + z_p sqrt(2/(9k)))^3 (relative error below 1e-3 from k = 10 on).
+pub fn nees_band95(runs: usize, n: usize) -> (f64, f64) {
+    let k = (runs * n) as f64;
+    let q = |z: f64| k * (1.0 - 2.0 / (9.0 * k) + z * (2.0 / (9.0 * k)).sqrt()).powi(3);
+    (q(-Z95) / runs as f64, q(Z95) / runs as f64)
 }

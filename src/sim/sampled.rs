@@ -75,13 +75,13 @@ pub fn run(
 }
 
 /// RK4 on the plant and actuator states with the commands held in the closed loop's buffers.
-struct Stepper {
+pub(super) struct Stepper {
     k: [Vec<f64>; 4],
     tmp: Vec<f64>,
 }
 
 impl Stepper {
-    fn new(len: usize) -> Stepper {
+    pub(super) fn new(len: usize) -> Stepper {
         Stepper {
             k: std::array::from_fn(|_| vec![0.0; len]),
             tmp: vec![0.0; len],
@@ -89,7 +89,7 @@ impl Stepper {
     }
 
     /// From ta to tb in equal steps of at most dt; stops at a law failure, a non-finite state or one above 1e12.
-    fn advance(
+    pub(super) fn advance(
         &mut self,
         cl: &Closed<'_>,
         x: &mut [f64],
