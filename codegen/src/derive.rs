@@ -234,6 +234,8 @@ pub struct Derivation {
     pub act: Option<ActDerivation>,
     /// Non-fatal findings (reference map mismatch...).
     pub warnings: Vec<Diagnostic>,
+    /// The estimator's measurement and dynamics Jacobians ([`crate::measurements`]); None without `[measurements]`.
+    pub estimation: Option<crate::measurements::Derived>,
 }
 
 /// The plant's beta split as beta(x) = L(x) K where the inputs enter through a constant G (a rigid body driven by body-frame forces and
@@ -389,7 +391,7 @@ impl<'a> Ctx<'a> {
         Ok(Term { atom, expr })
     }
 
-    fn term_of(&self, e: &Expr) -> Result<Term, Problem> {
+    pub(crate) fn term_of(&self, e: &Expr) -> Result<Term, Problem> {
         let atom = self.cas.atom(e)?;
         self.term(atom)
     }
@@ -510,7 +512,7 @@ impl<'a> Ctx<'a> {
         self.term(acc)
     }
 
-    fn diff(&self, t: &Term, k: SymId) -> Result<Term, Problem> {
+    pub(crate) fn diff(&self, t: &Term, k: SymId) -> Result<Term, Problem> {
         self.term(self.d(&t.atom, k))
     }
 
@@ -1099,6 +1101,7 @@ pub fn derive(cas: &Cas, p: &Plant, split: Affine) -> Result<Derivation, Failure
         None => None,
         Some(a) => Some(derive_actuated(&c, m, a, &f, &g, &plant, &mut warnings)?),
     };
+    let estimation = crate::measurements::derive(&c, m, &f, &g)?;
     let d = Derivation {
         f,
         g,
@@ -1111,6 +1114,7 @@ pub fn derive(cas: &Cas, p: &Plant, split: Affine) -> Result<Derivation, Failure
         syms,
         act,
         warnings,
+        estimation,
     };
     Ok(d)
 }

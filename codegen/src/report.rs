@@ -38,6 +38,8 @@ pub struct Report {
     pub extension: Option<crate::extend::Extension>,
     /// The equations of motion of a mechanics spec.
     pub mechanics: Option<MechanicsReport>,
+    /// Sensors, process noise and local observability, for models with `[measurements]`.
+    pub estimation: Option<crate::measurements::Observability>,
 }
 
 /// M(q) q'' + h(q, q') = Q(q, q', u) as derived from a `[lagrangian]` spec, printed.
@@ -203,6 +205,7 @@ impl Report {
                 .collect(),
             extension,
             mechanics: MechanicsReport::new(p),
+            estimation: crate::measurements::Observability::of(p, d, zd),
         }
     }
 
@@ -261,6 +264,9 @@ impl Report {
                 }
             ));
         }
+        if let Some(e) = &self.estimation {
+            s.push_str(&e.text());
+        }
         s.push_str("\noperation counts (naive tree -> optimized DAG)\n");
         for (n, b, a) in &self.ops {
             s.push_str(&format!("  {n:<22} {b:>8} -> {a:>6}\n"));
@@ -296,6 +302,9 @@ impl Report {
         }
         if let Some(mr) = &self.mechanics {
             v["mechanics"] = mr.json();
+        }
+        if let Some(e) = &self.estimation {
+            v["estimation"] = e.json();
         }
         v
     }
