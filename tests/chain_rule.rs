@@ -1,4 +1,4 @@
-//! The fused `full_b_beta` (chain rule on the plant's b and beta, forward-mode on the DAG: codegen/src/chain.rs) against `full_b` and `full_beta` (symbolic full-system Lie derivatives, expanded), and the unrolled `lu_solveN` against the interface's generic `solve`, for every model with actuators.
+//! The fused `full_b_beta` (chain rule on the plant's b and beta, forward-mode on the DAG: codegen/src/lower/chain.rs) against `full_b` and `full_beta` (symbolic full-system Lie derivatives, expanded), and the unrolled `lu_solveN` against the interface's generic `solve`, for every model with actuators.
 //! Also the two-stage law's fused functions against the functions they replace (which the finite-difference tests verify): `b_beta_rates` and `b_beta_u_dot`
 //! against `b_beta`, `xdot`, `drive`, `b_dot`, `beta_dot`; `reference_with_jacobian` against `reference` and `reference_jacobian`; the pattern-specialised
 //! actuator solve (`act_law`) against the generic solve; `beta_factor_solve` and `BetaLu::solve` against the law's solve and the fused solve, bit for bit.

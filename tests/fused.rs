@@ -1,4 +1,4 @@
-//! The two-stage law's typed kernels (`feedlin_model::TwoStageKernels`, emitted by codegen/src/emit_kernels.rs) of every bundled model
+//! The two-stage law's typed kernels (`feedlin_model::TwoStageKernels`, emitted by codegen/src/backend/rust/kernels.rs) of every bundled model
 //! that has them, against the function table: every quantity of the two-stage step agrees to 1e-12 relative at random states (the law and
 //! the plant's functions bit for bit), and fused Case 1 and Case 3 runs agree with the table runs.
 

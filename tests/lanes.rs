@@ -1,4 +1,4 @@
-//! The two-lane kernels (`feedlin_model::TwoStageKernels2`, emitted as `lanes::Kernels2` by codegen/src/emit_kernels.rs) of every bundled
+//! The two-lane kernels (`feedlin_model::TwoStageKernels2`, emitted as `lanes::Kernels2` by codegen/src/backend/rust/kernels.rs) of every bundled
 //! model that has the two-stage law, against two f64 kernel sets: lane k of every result is bit for bit run k's f64 result, with each lane's
 //! own plant and controller parameters, at random states, through the whole step in the order a simulation calls it.
 

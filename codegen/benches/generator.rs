@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 fn main() {
-    let cas = feedlin_codegen::sym::Cas::acquire().expect("symbolica lock");
+    let cas = feedlin_codegen::symbolic::cas::Cas::acquire().expect("symbolica lock");
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
     println!("{:<16} {:>12} {:>12}", "spec", "generate ms", "(best of 3)");
     let mut reports = vec![];

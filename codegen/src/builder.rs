@@ -1,7 +1,7 @@
 //! The build-script API, in the manner of prost-build: a [`Builder`] naming a folder of specs, the output folder and the kind of code,
 //! whose [`Builder::compile`] generates every spec and tells Cargo what it read.
 
-use crate::emit::{Float, Options};
+use crate::backend::rust::{Float, Options};
 use crate::error::Errors;
 use crate::CompileReport;
 use std::path::{Path, PathBuf};

@@ -65,7 +65,7 @@ impl Diagnostic {
 impl fmt::Display for Diagnostic {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         // Spec text and paths are the user's: what could move the cursor, end a line or reorder text on a terminal is shown escaped.
-        let safe = |s: &str| crate::ident::printable(s, false).replace("\\u{9}", "\t");
+        let safe = |s: &str| crate::expr::ident::printable(s, false).replace("\\u{9}", "\t");
         let kind = if self.warning { "warning" } else { "error" };
         writeln!(f, "{kind}: {}", safe(&self.message()))?;
         let l = &self.loc;

@@ -23,40 +23,25 @@
     reason = "the examples are build scripts, whose main is the point"
 )]
 
-pub mod chain;
-
+pub mod analysis;
+pub mod backend;
 mod builder;
-pub mod derive;
-pub mod emit;
-pub mod emit_c;
-pub mod emit_extension;
-pub mod emit_kernels;
 pub mod error;
 pub mod expr;
-pub mod extend;
-pub mod ident;
-pub mod implicit;
-pub mod lanes;
+pub mod front;
 pub mod lower;
-pub mod lu;
-pub mod measurements;
-pub mod mechanics;
-pub mod model;
-pub mod optimize;
-pub mod plan;
-pub mod pretty;
-pub mod render;
-pub mod report;
-pub mod spec;
-pub mod sym;
-pub mod trig;
-pub mod zero;
-pub mod zero_dynamics;
+pub mod symbolic;
 
 pub use builder::{Builder, Lang};
-pub use emit::{Float, Options};
+pub use backend::rust::{Float, Options};
 
+use analysis::{report, zero_dynamics};
+use backend::{c, rust};
 use error::{Diagnostic, Errors, Problem, SourceMap};
+use expr::ident;
+use front::{model, spec};
+use lower::plan;
+use symbolic::{cas, derive, extend, mechanics};
 use std::path::{Path, PathBuf};
 
 /// The generated output of one spec.
@@ -89,7 +74,7 @@ pub fn spec_hash(text: &str) -> String {
 }
 
 /// Generates one model from spec text with the default options (f64, using feedlin-model). `display_path` is how the spec is named in messages and generated comments (keep it relative).
-pub fn generate(display_path: &str, text: &str, cas: &sym::Cas) -> Result<Generated, Errors> {
+pub fn generate(display_path: &str, text: &str, cas: &cas::Cas) -> Result<Generated, Errors> {
     generate_with(display_path, text, cas, &Options::default())
 }
 
@@ -98,7 +83,7 @@ pub fn generate(display_path: &str, text: &str, cas: &sym::Cas) -> Result<Genera
 pub fn generate_with(
     display_path: &str,
     text: &str,
-    cas: &sym::Cas,
+    cas: &cas::Cas,
     opts: &Options,
 ) -> Result<Generated, Errors> {
     let src = SourceMap::new(display_path, text);
@@ -117,7 +102,7 @@ pub fn generate_with(
     let ((report, emitted), code) = stage.lower_and_emit(|| {
         let lowered = lower::lower(&plant, &d, &plan);
         let report = report::Report::new(&plant, &d, &zero_dynamics, extension, &lowered.ops());
-        let mut emitted = emit::emit(
+        let mut emitted = rust::emit(
             &plant.model,
             &d,
             &plan,
@@ -128,11 +113,11 @@ pub fn generate_with(
             opts,
         );
         if let Some(x) = &report.extension {
-            emitted.tokens.extend(emit_extension::tokens(x, &shown));
+            emitted.tokens.extend(rust::extension::tokens(x, &shown));
         }
         // The report rides along in the module, so `feedlin report MODEL` needs no generator (and no symbolica) at run time.
-        emitted.tokens.extend(emit::report_items(&report));
-        let code = render::render(&shown, &emitted.tokens);
+        emitted.tokens.extend(rust::report_items(&report));
+        let code = rust::render::render(&shown, &emitted.tokens);
         ((report, emitted), code)
     })?;
     Ok(Generated {
@@ -152,7 +137,7 @@ pub fn generate_with(
 pub fn equations_of_motion(
     display_path: &str,
     text: &str,
-    cas: &sym::Cas,
+    cas: &cas::Cas,
 ) -> Result<mechanics::Plant, Errors> {
     let src = SourceMap::new(display_path, text);
     let (_, model) = read_model(&src)?;
@@ -167,9 +152,9 @@ pub fn equations_of_motion(
 pub fn generate_c(
     display_path: &str,
     text: &str,
-    cas: &sym::Cas,
+    cas: &cas::Cas,
     float: Float,
-) -> Result<(String, emit_c::CFiles), Errors> {
+) -> Result<(String, c::CFiles), Errors> {
     let src = SourceMap::new(display_path, text);
     let stage = Stage { src: &src, cas };
     let Derived {
@@ -183,7 +168,7 @@ pub fn generate_c(
         .lower_and_emit(|| {
             let lowered = lower::lower(&plant, &d, &plan);
             (
-                emit_c::emit(&plant.model, &d, &plan, &lowered, &shown, float),
+                c::emit(&plant.model, &d, &plan, &lowered, &shown, float),
                 Ok(String::new()),
             )
         })
@@ -225,7 +210,7 @@ fn read_model(src: &SourceMap) -> Result<(spec::RawSpec, model::Model), Errors> 
 /// Runs the symbolic stages with a panic inside symbolica turned into an internal error, and a located failure into a diagnostic.
 struct Stage<'a> {
     src: &'a SourceMap,
-    cas: &'a sym::Cas,
+    cas: &'a cas::Cas,
 }
 
 impl Stage<'_> {
@@ -248,7 +233,7 @@ impl Stage<'_> {
         };
         let derivation = self.derive("deriving the laws", || derive::derive(cas, &plant, split))?;
         // Numeric analysis of the derived laws (no symbolica), contained like the symbolic stages so a bug is an internal error.
-        let (zero_dynamics, zd_warnings) = sym::contain(|| zero_dynamics::of_model(&plant, &derivation))
+        let (zero_dynamics, zd_warnings) = cas::contain(|| zero_dynamics::of_model(&plant, &derivation))
             .map_err(|e| self.internal("analysing the zero dynamics", e))?;
         let mut warnings = derivation.warnings.clone();
         warnings.extend(zd_warnings);
@@ -297,7 +282,7 @@ impl Stage<'_> {
         &self,
         f: impl FnOnce() -> (T, Result<String, syn::Error>),
     ) -> Result<(T, String), Errors> {
-        let (emitted, code) = sym::contain(f).map_err(|e| self.internal("emitting code", e))?;
+        let (emitted, code) = cas::contain(f).map_err(|e| self.internal("emitting code", e))?;
         let code = code.map_err(|e| {
             self.internal(
                 "formatting code",
@@ -352,7 +337,7 @@ pub fn compile_dir_with(
     include_file: &str,
 ) -> Result<CompileReport, Errors> {
     let files = selected_files(models_dir, only)?;
-    let cas = sym::Cas::acquire()
+    let cas = cas::Cas::acquire()
         .map_err(|e| Errors(vec![plain(&models_dir.display().to_string(), e)]))?;
     let models = generate_files(&files, display_prefix, |d, t| {
         generate_with(d, t, &cas, opts)
@@ -373,7 +358,7 @@ pub fn compile_dir_c(
     float: Float,
 ) -> Result<CompileReport, Errors> {
     let files = selected_files(models_dir, only)?;
-    let cas = sym::Cas::acquire()
+    let cas = cas::Cas::acquire()
         .map_err(|e| Errors(vec![plain(&models_dir.display().to_string(), e)]))?;
     let made = generate_files(&files, display_prefix, |d, t| generate_c(d, t, &cas, float))?;
     write_c(&made, out_dir).map_err(|e| Errors(vec![io_diag(out_dir, &e)]))?;
@@ -440,7 +425,7 @@ fn generate_files<T>(
 }
 
 /// Writes `NAME.h` and `NAME.c` of each model, leaving unchanged files untouched.
-pub fn write_c(models: &[(String, emit_c::CFiles)], out_dir: &Path) -> std::io::Result<()> {
+pub fn write_c(models: &[(String, c::CFiles)], out_dir: &Path) -> std::io::Result<()> {
     std::fs::create_dir_all(out_dir)?;
     for (name, f) in models {
         write_if_changed(&out_dir.join(format!("{name}.h")), &f.header)?;
@@ -469,7 +454,7 @@ pub fn decode(display_path: &str, bytes: &[u8]) -> Result<String, Errors> {
 
 /// Writes each model's module and the file `include_file` that includes them all and lists the models; writes nothing if that file cannot be formatted.
 pub fn write_all(models: &[Generated], out_dir: &Path, include_file: &str) -> std::io::Result<()> {
-    let included = render::include_file(models).map_err(|e| {
+    let included = rust::render::include_file(models).map_err(|e| {
         std::io::Error::other(format!(
             "internal error: {include_file} does not parse: {e}"
         ))

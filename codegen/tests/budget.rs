@@ -2,7 +2,7 @@
 //! count against a spec nor make its next read-back fail, or an optimisation could refuse a spec that was accepted without it.
 
 use feedlin_codegen::expr::{Expr, SymId};
-use feedlin_codegen::sym::Cas;
+use feedlin_codegen::symbolic::cas::Cas;
 
 /// (v0 + ... + v9)^40: an expansion of about 2e9 terms, far over the budget, so the CAS refuses to expand it and flags the budget.
 fn too_big() -> Expr {

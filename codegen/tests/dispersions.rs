@@ -1,7 +1,7 @@
 //! `[uncertainty]` entries whose draws could leave the quantity's domain are refused at their line (issue 31 item 3): a parameter
 //! keeps its sign, a normal factor is not truncated noticeably, nothing beyond a million times nominal or the state limit.
 
-use feedlin_codegen::sym::Cas;
+use feedlin_codegen::symbolic::cas::Cas;
 use feedlin_codegen::generate;
 
 fn cart_pole_with(uncertainty: &str) -> String {

@@ -1,7 +1,7 @@
 //! Dynamic extension (issue 12): a quadrotor written independently of models/quadrotor.toml gets its thrust prolonged by two integrators automatically,
 //! the bundled spec's stated [extension] agrees with the automatic algorithm, and a stated extension that leaves beta singular is a located spec error.
 
-use feedlin_codegen::{error::Problem, generate, sym::Cas};
+use feedlin_codegen::{error::Problem, generate, symbolic::cas::Cas};
 use std::path::Path;
 
 fn fixture(rel: &str) -> (String, String) {

@@ -1,6 +1,6 @@
 //! Golden tests: emitted code for a small fixture spec, and the rendered diagnostics of every spec error kind (UPDATE_GOLDEN=1 rewrites the goldens).
 
-use feedlin_codegen::{error::Problem, generate, sym::Cas};
+use feedlin_codegen::{error::Problem, generate, symbolic::cas::Cas};
 use std::path::{Path, PathBuf};
 
 fn fixtures(kind: &str) -> Vec<PathBuf> {

@@ -1,7 +1,7 @@
 //! `[measurements]` and `[process_noise]` (issue 35): the estimator's functions appear only where a spec declares sensors, the
 //! report's local observability counts the rank and names the unobservable directions, and spec errors are located.
 
-use feedlin_codegen::{generate, sym::Cas};
+use feedlin_codegen::{generate, symbolic::cas::Cas};
 
 const PLANT: &str = r#"
 [states]

@@ -1,9 +1,9 @@
 //! Mechanics specs (issue 19): the derived q'' satisfies the Euler-Lagrange equations by finite differences of the spec's own energies,
 //! agrees with hand-derived models of the same machines, and specs the generator has not seen build with a report of M.
 
-use feedlin_codegen::mechanics::Plant;
-use feedlin_codegen::model::Model;
-use feedlin_codegen::sym::Cas;
+use feedlin_codegen::symbolic::mechanics::Plant;
+use feedlin_codegen::front::model::Model;
+use feedlin_codegen::symbolic::cas::Cas;
 use feedlin_codegen::{equations_of_motion, generate};
 
 fn read(path: &str) -> String {
@@ -157,7 +157,7 @@ fn euler_lagrange_residual(p: &Plant, vals: &[f64]) -> f64 {
             .sum(),
         _ => unreachable!(),
     };
-    let value = |e: &Option<feedlin_codegen::model::Named>, v: &[f64]| {
+    let value = |e: &Option<feedlin_codegen::front::model::Named>, v: &[f64]| {
         e.as_ref().map_or(0.0, |e| e.expr.eval(v, None))
     };
     let lagrangian = |v: &[f64]| kinetic(v) - value(&mech.potential, v);

@@ -2,9 +2,9 @@
 //! and text from a spec cannot break a doc comment or the generated file's header.
 
 use feedlin_codegen::expr;
-use feedlin_codegen::ident::{doc_text, ident, ident_text, is_name, printable};
-use feedlin_codegen::model::{Kind, Symbol};
-use feedlin_codegen::pretty;
+use feedlin_codegen::expr::ident::{doc_text, ident, ident_text, is_name, printable};
+use feedlin_codegen::front::model::{Kind, Symbol};
+use feedlin_codegen::expr::pretty;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
@@ -163,7 +163,7 @@ fn doc_text_survives_formatting_as_one_doc_attribute() {
             let file: syn::File = syn::parse_quote! { #[doc = #doc] pub fn f() {} };
             let text = prettyplease::unparse(&file);
             prop_assert!(
-                !text.contains('\r') && !text.chars().any(feedlin_codegen::ident::is_unsafe_char),
+                !text.contains('\r') && !text.chars().any(feedlin_codegen::expr::ident::is_unsafe_char),
                 "{:?}",
                 text
             );
@@ -199,7 +199,7 @@ fn doc_text_survives_formatting_as_one_doc_attribute() {
 fn a_spec_path_cannot_add_lines_to_the_generated_header() {
     runner(2000)
         .run(&hostile_text(), |path| {
-            let code = feedlin_codegen::render::render(
+            let code = feedlin_codegen::backend::rust::render::render(
                 &path,
                 &quote::quote!(
                     pub fn f() {}

@@ -1,8 +1,8 @@
-//! The lane sine and cosine the Rust emitter writes into f64 modules (codegen/src/sincos_lanes.rs, compiled here as
-//! `feedlin_codegen::lanes::imp`) against the platform libm's `f64::sin_cos`: within 1 ulp over [-1100, 1100] (every path: no
+//! The lane sine and cosine the Rust emitter writes into f64 modules (codegen/src/backend/rust/sincos_lanes.rs, compiled here as
+//! `feedlin_codegen::backend::rust::lanes::imp`) against the platform libm's `f64::sin_cos`: within 1 ulp over [-1100, 1100] (every path: no
 //! reduction, one Cody-Waite round, the libm fallback) and on the special values; every lane of a call is the same as alone.
 
-use feedlin_codegen::lanes::imp::lanes;
+use feedlin_codegen::backend::rust::lanes::imp::lanes;
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 
 /// Distance in units in the last place between two floats (+0 and -0 are 0 apart; checked bitwise where it matters); NaN to NaN is 0.

@@ -2,7 +2,7 @@
 //! come out exactly, and a kinetic energy written from velocity components gives the mass matrix of the hand-simplified writing.
 
 use feedlin_codegen::expr::{parse, Expr, SymId};
-use feedlin_codegen::trig::{arguments, mass_matrix, normal_form, quadratic_form, rewrite};
+use feedlin_codegen::expr::trig::{arguments, mass_matrix, normal_form, quadratic_form, rewrite};
 
 
 fn names(n: &str) -> Option<SymId> {

@@ -3,7 +3,7 @@
 
 use feedlin_codegen::error::Problem;
 use feedlin_codegen::generate;
-use feedlin_codegen::sym::Cas;
+use feedlin_codegen::symbolic::cas::Cas;
 use feedlin_codegen::Generated;
 
 fn bundled(name: &str) -> String {

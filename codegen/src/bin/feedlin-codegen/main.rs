@@ -7,7 +7,7 @@ mod new;
 
 use clap::{Args, CommandFactory, Parser, Subcommand};
 use feedlin_codegen::{
-    error::Errors, generate_with, sym::Cas, write_all, Float, Generated, Options,
+    error::Errors, generate_with, symbolic::cas::Cas, write_all, Float, Generated, Options,
 };
 use serde_json::json;
 use std::path::PathBuf;

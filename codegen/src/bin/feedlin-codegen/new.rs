@@ -47,7 +47,7 @@ const KEYWORDS: &[&str] = &[
 
 /// A model name the generator accepts as a file stem and that makes a plain module name.
 pub fn validate_name(name: &str) -> Result<(), String> {
-    if !feedlin_codegen::ident::is_module_name(name) || name == "_" {
+    if !feedlin_codegen::expr::ident::is_module_name(name) || name == "_" {
         return Err(format!(
             "invalid model name `{name}`: use a lowercase identifier such as `my_plant` (letters a-z, digits, `_`, not starting with a digit)"
         ));

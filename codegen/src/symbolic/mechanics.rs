@@ -6,9 +6,9 @@
 
 use crate::error::{Failure, Problem};
 use crate::expr::{Expr, SymId};
-use crate::model::{Kind, Model, Named};
-use crate::implicit::InverseMass;
-use crate::sym::{Cas, Sym};
+use crate::front::model::{Kind, Model, Named};
+use crate::expr::inverse_mass::InverseMass;
+use crate::symbolic::cas::{Cas, Sym};
 use std::collections::HashMap;
 use std::rc::Rc;
 
@@ -19,7 +19,7 @@ pub struct Plant {
     pub model: Model,
     /// The Euler-Lagrange equations of a `[lagrangian]` spec.
     pub equations: Option<Equations>,
-    /// W = M^-1 as symbols of the model, when the velocity rows are written with it ([`crate::implicit`]).
+    /// W = M^-1 as symbols of the model, when the velocity rows are written with it ([`crate::expr::inverse_mass`]).
     pub inverse_mass: Option<Rc<InverseMass>>,
 }
 
@@ -142,7 +142,7 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Plant, Failure> {
     };
     let mass: Vec<Vec<Expr>> = mass_matrix(&w, &m, &mech, &points)?
         .iter()
-        .map(|r| r.iter().map(|e| w.expr(&cas.factor(&w.atom(&crate::trig::arguments(e))?))).collect())
+        .map(|r| r.iter().map(|e| w.expr(&cas.factor(&w.atom(&crate::expr::trig::arguments(e))?))).collect())
         .collect::<Result<_, _>>()?;
     positive_definite(&m, &mass, q, energy_offset, &points)?;
     let h = coriolis_gravity_dissipation(&w, &m, &mech, &mass)?;
@@ -217,7 +217,7 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Plant, Failure> {
 fn coriolis_gravity_dissipation(
     w: &Work,
     m: &Model,
-    mech: &crate::model::Mechanics,
+    mech: &crate::front::model::Mechanics,
     mass: &[Vec<Expr>],
 ) -> Result<Vec<Sym>, Failure> {
     let cas = w.cas;
@@ -294,7 +294,7 @@ fn implicit_inverse(
     let mut pairs = vec![];
     let add = |m: &mut Model, name: String, desc: String| {
         let k = SymId::new(m.syms.len());
-        m.syms.push(crate::model::Symbol {
+        m.syms.push(crate::front::model::Symbol {
             name,
             kind: Kind::Implicit,
             desc,
@@ -359,7 +359,7 @@ fn diagonal_blocks(mass: &[Vec<Expr>]) -> Vec<usize> {
 fn mass_matrix(
     w: &Work,
     m: &Model,
-    mech: &crate::model::Mechanics,
+    mech: &crate::front::model::Mechanics,
     points: &[Vec<f64>],
 ) -> Result<Vec<Vec<Expr>>, Failure> {
     let (q, qd) = (&mech.coordinates, &mech.velocities);
@@ -394,7 +394,7 @@ fn mass_matrix(
     };
     // T written from velocity components holds products of sines and cosines: its trigonometric normal form gives M with the identities
     // applied, as if written by hand (issue 34); T without such products is differentiated as written.
-    let mass = match crate::trig::mass_matrix(&t.expr, qd) {
+    let mass = match crate::expr::trig::mass_matrix(&t.expr, qd) {
         Some(mass) => mass,
         None => {
             let ta = w.atom(&t.expr)?;

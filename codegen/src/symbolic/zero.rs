@@ -5,7 +5,7 @@
 //! A zero found this way is a proof (each t stands for a real angle); a nonzero result leaves the decision to the caller.
 
 use crate::expr::{Expr, Func, SymId};
-use crate::sym::Cas;
+use crate::symbolic::cas::Cas;
 
 /// True when `e` is proved identically zero after the half-angle substitution; symbols from `first_free` on must be unused by `e`.
 pub fn vanishes_by_trig(cas: &Cas, e: &Expr, first_free: usize) -> bool {

@@ -1,6 +1,6 @@
 //! Last pipeline stage: formats tokens into the text of a generated file (prettyplease) with its header, and writes the registry that includes every model.
 
-use crate::ident::{ident, printable};
+use crate::expr::ident::{ident, printable};
 use crate::Generated;
 use proc_macro2::TokenStream;
 use quote::quote;
@@ -36,7 +36,7 @@ pub fn include_file(models: &[Generated]) -> Result<String, syn::Error> {
                 pub mod #name;
             };
         }
-        let doc = crate::emit::docs(&g.module_doc);
+        let doc = crate::backend::rust::docs(&g.module_doc);
         quote! {
             #doc
             #[allow(non_snake_case, clippy::all, reason = "generated code: spec names and long expressions")]

@@ -13,10 +13,10 @@
 //! 4. the verdict: minimum phase when every eigenvalue has real part below -tol, not minimum phase when one is above tol, otherwise marginal
 //!    (null: decided by higher-order terms, not by the linearisation); tol = 1e-6 max(1, |A|_F).
 
-use crate::derive::{Derivation, Fl, Term};
+use crate::symbolic::derive::{Derivation, Fl, Term};
 use crate::expr::{Expr, SymId};
-use crate::implicit::InverseMass;
-use crate::mechanics::Plant;
+use crate::expr::inverse_mass::InverseMass;
+use crate::symbolic::mechanics::Plant;
 use std::rc::Rc;
 use nalgebra::{DMatrix, DVector};
 use serde_json::{json, Value};
@@ -734,7 +734,7 @@ pub fn of_model(p: &Plant, d: &Derivation) -> (Analysis, Vec<crate::error::Diagn
         .syms
         .iter()
         .map(|s| {
-            if s.kind == crate::model::Kind::Param {
+            if s.kind == crate::front::model::Kind::Param {
                 s.default
             } else {
                 0.0

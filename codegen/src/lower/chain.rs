@@ -11,11 +11,11 @@
 //! derivatives). The symbolic full-system derivation stays the reference: it decides the relative degrees, gives det beta_f and the `full_b` /
 //! `full_beta` functions, and tests check both agree.
 
-use crate::derive::Derivation;
+use crate::symbolic::derive::Derivation;
 use crate::expr::SymId;
-use crate::mechanics::Plant;
-use crate::model::Model;
-use crate::optimize::{Dag, Id};
+use crate::symbolic::mechanics::Plant;
+use crate::front::model::Model;
+use crate::lower::dag::{Dag, Id};
 use std::collections::HashMap;
 
 /// The DAG and roots (b_f, then beta_f row-major) of the full system's b and beta by the chain rule, or None where the full degrees are not the plant's plus one.
@@ -187,7 +187,7 @@ pub fn b_beta_u_dot(p: &Plant, d: &Derivation) -> (Dag, Vec<Id>) {
 }
 
 /// The DAG and roots of (b + L w)' = b_dot + L_dot w along the auxiliary x' symbols for w held fixed, where beta = L K with a constant K
-/// ([`crate::derive::InputSplit`]): with w = K u this is [`b_beta_u_dot`]'s b' + beta' u, since K' = 0. The inputs' symbols stand for w, and
+/// ([`crate::symbolic::derive::InputSplit`]): with w = K u this is [`b_beta_u_dot`]'s b' + beta' u, since K' = 0. The inputs' symbols stand for w, and
 /// the velocity x' = f + G u becomes f with w_k added to the rate of state S_k, so neither G nor beta appears. None without the split.
 pub fn b_left_w_dot(p: &Plant, d: &Derivation) -> Option<(Dag, Vec<Id>)> {
     let m = &p.model;
@@ -229,7 +229,7 @@ fn invariant_dag(p: &Plant) -> Dag {
         p.model
             .syms
             .iter()
-            .map(|s| s.kind == crate::model::Kind::Param)
+            .map(|s| s.kind == crate::front::model::Kind::Param)
             .collect(),
         p.inverse_mass.clone(),
     )
@@ -256,7 +256,7 @@ fn lie_along(dag: &mut Dag, roots: &[Id], field: &HashMap<SymId, Id>) -> Vec<Id>
 /// The plant's b (m) and beta (m x m, row-major) on `dag` by forward mode from the nodes of phi: b_i = L_f phi_i, beta_ij = L_(G_j) phi_i, the
 /// phi source of `b_beta_rates`. (`b_beta` itself stays symbolica's: before pruning 323 against 336 operations from phi on the tri-rotor.)
 fn b_beta_from_phi(dag: &mut Dag, m: &Model, d: &Derivation, phi: &[Id]) -> Vec<Id> {
-    let field_of = |dag: &mut Dag, col: &[crate::derive::Term]| -> HashMap<SymId, Id> {
+    let field_of = |dag: &mut Dag, col: &[crate::symbolic::derive::Term]| -> HashMap<SymId, Id> {
         m.states
             .iter()
             .zip(col)
@@ -298,7 +298,7 @@ fn outputs_rate(
     d: &Derivation,
     src: &[Source],
     velocity: &HashMap<SymId, Id>,
-    matrix: &[Vec<crate::derive::Term>],
+    matrix: &[Vec<crate::symbolic::derive::Term>],
     inputs: &[Id],
 ) -> Vec<Id> {
     let phi = phi_nodes(dag, d);

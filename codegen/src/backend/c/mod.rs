@@ -3,13 +3,13 @@
 //! `int NAME_fn(inputs..., const NAME_params *p, outputs...)` returning 0 or a documented error code, row-major outputs, and `NAME_call`,
 //! the same function table by index as the Rust `Model::call`.
 
-use crate::derive::Derivation;
-use crate::emit::Float;
+use crate::symbolic::derive::Derivation;
+use crate::backend::rust::Float;
 use crate::expr::{Func, SymId};
 use crate::lower::{Lowered, LoweredPlan};
-use crate::model::{Kind, Model, Symbol};
-use crate::optimize::{Dag, Id, Node};
-use crate::plan::{
+use crate::front::model::{Kind, Model, Symbol};
+use crate::lower::dag::{Dag, Id, Node};
+use crate::lower::plan::{
     describe, det_text, linearisation, singular_set, undefined_where, Arg, Item, Plan, System,
 };
 use std::fmt::Write as _;
@@ -266,7 +266,7 @@ pub fn emit(
     }
 }
 
-fn matrix_fn(cx: &Cx, f: &crate::plan::FnDef, l: &Lowered) -> CFn {
+fn matrix_fn(cx: &Cx, f: &crate::lower::plan::FnDef, l: &Lowered) -> CFn {
     let name = f.id.name().to_string();
     let (body, outs) = cx.lower(&l.dag, &l.roots);
     let mut b = body;
@@ -291,7 +291,7 @@ fn matrix_fn(cx: &Cx, f: &crate::plan::FnDef, l: &Lowered) -> CFn {
 }
 
 fn system_args(s: System) -> Vec<Arg> {
-    let mut a = crate::plan::state_args(s);
+    let mut a = crate::lower::plan::state_args(s);
     a.push(Arg::P);
     a
 }
@@ -378,7 +378,7 @@ fn law_fn(cx: &Cx, item: &Item) -> CFn {
     let args = system_args(s);
     let call: Vec<&str> = args.iter().map(|a| a.name()).collect();
     let call = call.join(", ");
-    let guarded = crate::plan::has_factor_margin(cx.d, s);
+    let guarded = crate::lower::plan::has_factor_margin(cx.d, s);
     let ft = cx.ft;
     let mut b = format!("    {ft} b[{n}], beta[{}], rhs[{n}], fm = {}, pivot;\n    int rc;\n    {pre}{sp}b_beta({call}, b, beta);\n", n * n, cx.num(1.0));
     if guarded {

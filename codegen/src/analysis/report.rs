@@ -1,12 +1,12 @@
 //! Human- and machine-readable summary of a derivation: relative degrees, zero dynamics, factored determinants, singular sets and operation counts.
 
-use crate::derive::{Derivation, Fl};
-use crate::model::Model;
-use crate::optimize::OpCount;
-use crate::plan::{det_text, det_text_full, singular_set, singular_set_full, undefined_where, undefined_where_full};
-use crate::extend::Extension;
-use crate::mechanics::Plant;
-use crate::zero_dynamics::{Analysis, ZeroDynamics};
+use crate::symbolic::derive::{Derivation, Fl};
+use crate::front::model::Model;
+use crate::lower::dag::OpCount;
+use crate::lower::plan::{det_text, det_text_full, singular_set, singular_set_full, undefined_where, undefined_where_full};
+use crate::symbolic::extend::Extension;
+use crate::symbolic::mechanics::Plant;
+use crate::analysis::zero_dynamics::{Analysis, ZeroDynamics};
 use serde_json::{json, Value};
 
 /// The facts of one linearisation.
@@ -35,11 +35,11 @@ pub struct Report {
     pub c1c2: bool,
     pub ops: Vec<(String, usize, usize)>,
     /// The dynamic extension, when the model was extended (the systems above are then the extended system's).
-    pub extension: Option<crate::extend::Extension>,
+    pub extension: Option<crate::symbolic::extend::Extension>,
     /// The equations of motion of a mechanics spec.
     pub mechanics: Option<MechanicsReport>,
     /// Sensors, process noise and local observability, for models with `[measurements]`.
-    pub estimation: Option<crate::measurements::Observability>,
+    pub estimation: Option<crate::symbolic::measurements::Observability>,
 }
 
 /// M(q) q'' + h(q, q') = Q(q, q', u) as derived from a `[lagrangian]` spec, printed.
@@ -62,7 +62,7 @@ impl MechanicsReport {
         let eq = plant.equations.as_ref()?;
         // Canonical order first: symbolica prints terms in symbol-creation order, which differs between one spec alone and a build of many.
         let p = |e: &crate::expr::Expr| {
-            crate::pretty::pretty(&crate::pretty::canonical(e, &m.syms), &m.syms, 400)
+            crate::expr::pretty::pretty(&crate::expr::pretty::canonical(e, &m.syms), &m.syms, 400)
         };
         let names =
             |v: &[crate::expr::SymId]| v.iter().map(|&k| m.sym_name(k).to_string()).collect();
@@ -171,7 +171,7 @@ fn system(fl: &Fl, m: &Model, zd: Option<&ZeroDynamics>) -> SystemReport {
             .iter()
             .map(|f| {
                 (
-                    crate::pretty::full(&f.expr, &m.syms),
+                    crate::expr::pretty::full(&f.expr, &m.syms),
                     f.exponent,
                     f.depends_on_state,
                 )
@@ -205,7 +205,7 @@ impl Report {
                 .collect(),
             extension,
             mechanics: MechanicsReport::new(p),
-            estimation: crate::measurements::Observability::of(p, d, zd),
+            estimation: crate::symbolic::measurements::Observability::of(p, d, zd),
         }
     }
 
@@ -311,7 +311,7 @@ impl Report {
 }
 
 /// The extension in words and numbers.
-fn extension_text(x: &crate::extend::Extension) -> String {
+fn extension_text(x: &crate::symbolic::extend::Extension) -> String {
     let mut s = format!(
         "\ndynamic extension (Descusse-Moog, Isidori section 5.4): {}\n  plant: relative degrees {:?}, beta has rank {} < {} at every state\n",
         x.summary(),
@@ -347,7 +347,7 @@ fn extension_text(x: &crate::extend::Extension) -> String {
     s
 }
 
-fn extension_json(x: &crate::extend::Extension) -> Value {
+fn extension_json(x: &crate::symbolic::extend::Extension) -> Value {
     json!({
         "summary": x.summary(),
         "integrators": x.integrators.iter().map(|(n, k)| json!({"input": n, "integrators": k})).collect::<Vec<_>>(),

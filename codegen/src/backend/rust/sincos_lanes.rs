@@ -1,5 +1,5 @@
 // The lane sine and cosine the Rust emitter writes into every f64 module whose functions take sin and cos of inputs (issue 23), once per
-// module and private. This file is the emitted text (codegen/src/lanes.rs parses it into tokens and adds the flavour's cold path,
+// module and private. This file is the emitted text (codegen/src/backend/rust/lanes.rs parses it into tokens and adds the flavour's cold path,
 // `sincos_cold`) and is also compiled into feedlin-codegen as `lanes::imp`, where codegen/tests/sincos_lanes.rs checks it against libm.
 // Only core: no inherent float method that needs std (so that the --no-std output can carry it unchanged).
 

@@ -8,13 +8,13 @@
 //! (the quadrotor's torques) appear at the higher derivative. When every input enters the dependent rows, a prolongation would only raise every degree by one
 //! and leave beta as it is: no extension by integrators helps (the outputs are not independent, or an input transformation would be needed), and the spec is rejected.
 
-use crate::derive::{self, Affine};
+use crate::symbolic::derive::{self, Affine};
 use crate::error::{Failure, Problem};
 use crate::expr::{Expr, SymId};
-use crate::model::{Kind, Model, Named, Symbol};
-use crate::spec::{RawSpec, Value};
-use crate::mechanics::Plant;
-use crate::sym::Cas;
+use crate::front::model::{Kind, Model, Named, Symbol};
+use crate::front::spec::{RawSpec, Value};
+use crate::symbolic::mechanics::Plant;
+use crate::symbolic::cas::Cas;
 
 /// One step of the extension algorithm, for the report.
 #[derive(Clone, Debug)]

@@ -1,6 +1,6 @@
 //! Emission safety: turns spec names into valid, unique Rust identifiers and spec text into text that cannot break a comment, doc string or literal.
 //!
-//! Used by [`crate::model`] (which rejects what cannot be made safe, with a location), [`crate::emit`] and [`crate::render`].
+//! Used by [`crate::front::model`] (which rejects what cannot be made safe, with a location), [`crate::backend::rust`] and [`crate::backend::rust::render`].
 
 use proc_macro2::{Ident, Span};
 

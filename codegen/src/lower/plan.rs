@@ -2,10 +2,10 @@
 //! expressions) and the finite-difference relations between them, as one typed list from which the emitter produces each item,
 //! its dispatch arm and its table entry together.
 
-use crate::derive::{Derivation, Det, Fl, Term};
+use crate::symbolic::derive::{Derivation, Det, Fl, Term};
 use crate::expr::{Expr, SymId};
-use crate::model::{Model, Symbol};
-use crate::pretty;
+use crate::front::model::{Model, Symbol};
+use crate::expr::pretty;
 pub use feedlin_model::{Along, Arg, Check, Function, System, Wrt};
 
 /// One planned item of a model module.
@@ -20,7 +20,7 @@ pub enum Item {
     BBetaRates,
     /// The actuator reference map and its Jacobian in one function (models with a reference map; typed only).
     ReferenceWithJacobian,
-    /// The plant's b and the left factor L of beta = L K where the inputs enter through a constant G ([`crate::derive::InputSplit`]; models with
+    /// The plant's b and the left factor L of beta = L K where the inputs enter through a constant G ([`crate::symbolic::derive::InputSplit`]; models with
     /// the two-stage law; typed only: its kernels solve with L and K).
     BBetaLeft,
     /// (b + L w)' along a state velocity for a fixed w = K u (with [`Item::BBetaLeft`]; typed only: the kernels' u').
@@ -95,7 +95,7 @@ pub fn state_args(s: System) -> Vec<Arg> {
 /// Plans a model module: the matrix functions, then b_beta, law, alpha and margin per system, then the determinants.
 pub fn plan(m: &Model, d: &Derivation) -> Plan {
     let (mut fns, mut checks) = matrix_functions(m, d);
-    crate::measurements::plan(m, d, &mut fns, &mut checks);
+    crate::symbolic::measurements::plan(m, d, &mut fns, &mut checks);
     let systems: Vec<System> = [System::Plant, System::Full, System::Actuator]
         .into_iter()
         .filter(|&s| linearisation(d, s).is_some())
@@ -344,7 +344,7 @@ fn actuator_functions(
     fs: &mut Vec<FnDef>,
     ck: &mut Vec<CheckDef>,
     m: &Model,
-    a: &crate::derive::ActDerivation,
+    a: &crate::symbolic::derive::ActDerivation,
     n: &Names,
 ) {
     use Arg::*;
@@ -443,7 +443,7 @@ fn coupling_and_reference_functions(
     fs: &mut Vec<FnDef>,
     ck: &mut Vec<CheckDef>,
     m: &Model,
-    a: &crate::derive::ActDerivation,
+    a: &crate::symbolic::derive::ActDerivation,
     n: &Names,
 ) {
     use Arg::*;
@@ -489,7 +489,7 @@ fn lin_fns(
     fs: &mut Vec<FnDef>,
     ck: &mut Vec<CheckDef>,
     system: System,
-    fl: &crate::derive::Fl,
+    fl: &crate::symbolic::derive::Fl,
     outn: &[String],
     inn: &[String],
     wrt: Wrt,

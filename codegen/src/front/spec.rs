@@ -54,8 +54,8 @@ pub struct RawSpec {
     /// Offsets of the `[states]` and `[dynamics]` headers, for the error of a spec that has them beside `[lagrangian]`.
     pub states_offset: Option<usize>,
     pub dynamics_offset: Option<usize>,
-    /// `[measurements]` and `[process_noise]` ([`crate::measurements`]).
-    pub estimation: crate::measurements::RawEstimation,
+    /// `[measurements]` and `[process_noise]` ([`crate::symbolic::measurements`]).
+    pub estimation: crate::symbolic::measurements::RawEstimation,
 }
 
 /// The `[lagrangian]` table: `kinetic` or `mass_matrix` (rows of strings), optional `potential` and `dissipation`.
@@ -216,7 +216,7 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
             continue;
         }
         if key == "measurements" || key == "process_noise" {
-            crate::measurements::read(src, key, item, off, errs, &mut spec.estimation);
+            crate::symbolic::measurements::read(src, key, item, off, errs, &mut spec.estimation);
             continue;
         }
         if key == "uncertainty" {
@@ -603,7 +603,7 @@ fn entries(src: &SourceMap, t: &Table, errs: &mut Vec<Diagnostic>) -> Vec<Entry>
     out
 }
 
-/// Refuses a string with characters that would break or disguise generated code (see [`crate::ident::is_unsafe_char`]);
+/// Refuses a string with characters that would break or disguise generated code (see [`crate::expr::ident::is_unsafe_char`]);
 /// points at the character itself where the string is a one-line literal equal to its source bytes, else at the string.
 fn check_text(
     src: &SourceMap,
@@ -611,7 +611,7 @@ fn check_text(
     span: Option<std::ops::Range<usize>>,
     errs: &mut Vec<Diagnostic>,
 ) {
-    let Some((i, c)) = crate::ident::first_unsafe_char(s) else {
+    let Some((i, c)) = crate::expr::ident::first_unsafe_char(s) else {
         return;
     };
     let span = span.unwrap_or(0..0);

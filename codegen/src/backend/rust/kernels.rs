@@ -1,4 +1,4 @@
-//! Emission of the two-stage law's typed kernels (beside [`crate::emit`]): a `pub struct Kernels` that binds the plant's and the controller's
+//! Emission of the two-stage law's typed kernels (beside [`crate::backend::rust`]): a `pub struct Kernels` that binds the plant's and the controller's
 //! parameters and implements `feedlin_model::TwoStageKernels` with the module's own typed functions, and the `Model` method that lends it out.
 //!
 //! Every model with an actuator subsystem, a reference map and an unrolled plant solve gets it, so a simulation of Case 1 or 3 on any such model
@@ -347,7 +347,7 @@ fn lane_guard(f: &Option<Ident>, arg: TokenStream, n: TokenStream) -> TokenStrea
     }
 }
 
-/// `Kernels2` and its `feedlin_model::TwoStageKernels2` impl, items of the lane module (codegen/src/emit.rs `lane_module`): the f64
+/// `Kernels2` and its `feedlin_model::TwoStageKernels2` impl, items of the lane module (codegen/src/backend/rust/mod.rs `lane_module`): the f64
 /// kernels' steps on two lanes, with the module's lane solves (the same pivot decisions per lane, as selects) and lane by lane the f64
 /// guards, so that lane k's results are the f64 kernels' for run k bit for bit. The lane module has the actuator law's solve on lanes
 /// under the f64 one's name.

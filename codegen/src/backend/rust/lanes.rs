@@ -1,6 +1,6 @@
 //! The lane sine and cosine of the f64 Rust output (issue 23): a function takes the sin and cos of all its angles that are inputs in
-//! one `let ([s0, ..], [c0, ..]) = sincos_lanes([x_theta, ..]);` after its input loads (codegen/src/emit.rs `Cx::lower_stmts`), and
-//! each module that does so carries one private copy of the text of codegen/src/sincos_lanes.rs ([`imp`]).
+//! one `let ([s0, ..], [c0, ..]) = sincos_lanes([x_theta, ..]);` after its input loads (codegen/src/backend/rust/mod.rs `Cx::lower_stmts`), and
+//! each module that does so carries one private copy of the text of codegen/src/backend/rust/sincos_lanes.rs ([`imp`]).
 
 use proc_macro2::TokenStream;
 
@@ -24,7 +24,7 @@ pub fn helper_tokens(libm: bool) -> TokenStream {
         TEXT.to_string()
     };
     text.parse()
-        .expect("codegen/src/sincos_lanes.rs is valid Rust")
+        .expect("codegen/src/backend/rust/sincos_lanes.rs is valid Rust")
 }
 
 /// The helper exactly as the std output emits it, compiled into the generator so that tests can evaluate it (codegen/tests/sincos_lanes.rs).

@@ -1,7 +1,7 @@
 //! Fourth pipeline stage: turns expression trees into a shared DAG (hash-consed, constants folded, integer powers as multiplications), picks common subexpressions and counts operations before and after.
 
 use crate::expr::{Expr, Func, SymId};
-use crate::implicit::InverseMass;
+use crate::expr::inverse_mass::InverseMass;
 use std::collections::HashMap;
 use std::rc::Rc;
 
@@ -42,7 +42,7 @@ pub struct Dag {
     pub invariant_syms: Vec<bool>,
     /// Per node: depends only on constants and invariant symbols.
     invariant: Vec<bool>,
-    /// The implicit inverse mass matrix whose symbols this DAG lowers to a factorisation of M ([`crate::implicit`]), if any.
+    /// The implicit inverse mass matrix whose symbols this DAG lowers to a factorisation of M ([`crate::expr::inverse_mass`]), if any.
     implicit: Option<Rc<InverseMass>>,
     /// The entries of M^-1 (row-major) once a symbol of the implicit inverse mass matrix was lowered.
     inverse_mass: Option<Vec<Id>>,

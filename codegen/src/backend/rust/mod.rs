@@ -8,18 +8,24 @@
 //! every value a `feedlin_model::F2` (two runs' values in one register, each lane the f64 function's bits), for campaigns that step
 //! two runs at once.
 
-use crate::zero_dynamics::{Analysis, ZeroDynamics};
-use crate::derive::Derivation;
+pub mod extension;
+pub mod kernels;
+pub mod lanes;
+pub mod lu;
+pub mod render;
+
+use crate::analysis::zero_dynamics::{Analysis, ZeroDynamics};
+use crate::symbolic::derive::Derivation;
 use crate::expr::{Func, SymId};
-use crate::ident::{ident, printable};
+use crate::expr::ident::{ident, printable};
 use crate::lower::{Lowered, LoweredPlan};
-use crate::model::{Kind, Model, Symbol};
-use crate::optimize::{Dag, Id, Node};
-use crate::plan::{
+use crate::front::model::{Kind, Model, Symbol};
+use crate::lower::dag::{Dag, Id, Node};
+use crate::lower::plan::{
     describe, det_text, linearisation, singular_set, state_args, Arg, Check, FnDef, Function, Item,
     Plan, System,
 };
-use crate::pretty;
+use crate::expr::pretty;
 use proc_macro2::{Ident, Literal, TokenStream};
 use quote::{format_ident, quote};
 
@@ -157,7 +163,7 @@ struct Cx<'a> {
     libm: bool,
     f32: bool,
     spec_path: &'a str,
-    /// Set when a function calls `sincos_lanes`, so that the module gets the helper (codegen/src/lanes.rs).
+    /// Set when a function calls `sincos_lanes`, so that the module gets the helper (codegen/src/backend/rust/lanes.rs).
     lanes_used: std::cell::Cell<bool>,
     /// Two-lane output (`pub mod lanes`, [`lane_module`]): every value an `F2`, vectors and matrices plain arrays, transcendental
     /// functions lane by lane with std's (so each lane has the f64 function's bits).
@@ -683,13 +689,13 @@ fn lanes_sincos_f2(
 }
 
 /// `pub mod lanes`: the functions the two-stage kernels call, in two-lane output (every value an `F2`, lane k of run k), the lane
-/// `Params`, and `Kernels2` ([`crate::emit_kernels::lane_items`]). The solves and guards stay the f64 module's, called lane by lane.
+/// `Params`, and `Kernels2` ([`crate::backend::rust::kernels::lane_items`]). The solves and guards stay the f64 module's, called lane by lane.
 fn lane_module(
     cx: &Cx,
     d: &Derivation,
     plan: &Plan,
     lowered: &LoweredPlan,
-    spec: &crate::emit_kernels::KernelSpec,
+    spec: &crate::backend::rust::kernels::KernelSpec,
 ) -> TokenStream {
     let ft = quote!(::feedlin_model::F2);
     let lx = Cx {
@@ -732,16 +738,16 @@ fn lane_module(
     if lx.lanes_used.get() {
         cx.lanes_used.set(true);
     }
-    // The solves the kernels call, on lanes (crate::lu::Flavour::Lanes): the plant's factor-once solve and the actuator law's where unrolled.
+    // The solves the kernels call, on lanes (crate::backend::rust::lu::Flavour::Lanes): the plant's factor-once solve and the actuator law's where unrolled.
     let lane_solve = |pat: &[Vec<bool>], name: &str, ty: &str, what: &str| {
-        crate::lu::factor_solve_tokens(
+        crate::backend::rust::lu::factor_solve_tokens(
             pat,
             &format_ident!("{}", name),
             &format_ident!("{}", ty),
             what,
             &cx.iface,
             &ft,
-            crate::lu::Flavour::Lanes,
+            crate::backend::rust::lu::Flavour::Lanes,
         )
     };
     if spec.split {
@@ -763,7 +769,7 @@ fn lane_module(
     // The actuator law's solve under the f64 module's name (`spec.act_solve`): pattern-specialised, or dense (`lanes_ready`: unrolled).
     let act_pat = beta_pattern(d, System::Actuator);
     let (pat, name, what) =
-        if crate::lu::has_zeros(&act_pat) && crate::lu::worth_unrolling(&act_pat) {
+        if crate::backend::rust::lu::has_zeros(&act_pat) && crate::backend::rust::lu::worth_unrolling(&act_pat) {
             (
                 act_pat.clone(),
                 pattern_solve_name(System::Actuator),
@@ -771,22 +777,22 @@ fn lane_module(
             )
         } else {
             (
-                crate::lu::dense(act_pat.len()),
-                crate::lu::solve_name(act_pat.len()),
+                crate::backend::rust::lu::dense(act_pat.len()),
+                crate::backend::rust::lu::solve_name(act_pat.len()),
                 "",
             )
         };
-    items.push(crate::lu::solve_tokens(
+    items.push(crate::backend::rust::lu::solve_tokens(
         &pat,
         &name,
         what,
         &cx.iface,
         &ft,
-        crate::lu::Flavour::Lanes,
+        crate::backend::rust::lu::Flavour::Lanes,
     ));
     let m = cx.m;
     let pfields: Vec<Ident> = m.params.iter().map(|&k| ident(m.sym_name(k))).collect();
-    let kernels = crate::emit_kernels::lane_items(spec);
+    let kernels = crate::backend::rust::kernels::lane_items(spec);
     quote! {
         /// The two-stage kernels for two runs at once (`Kernels2`, `feedlin_model::TwoStageKernels2`): the functions they call on
         /// `F2` values whose lane k belongs to run k, each lane computing exactly the f64 function's bits (the same operations in the
@@ -1019,7 +1025,7 @@ fn b_beta_left_item(cx: &Cx, d: &Derivation, l: &Lowered) -> TokenStream {
     }
 }
 
-/// `b_left_w_dot(x, xdot, u, p)` with `u` standing for w = K u: (b + L w)' along xdot (codegen/src/chain.rs).
+/// `b_left_w_dot(x, xdot, u, p)` with `u` standing for w = K u: (b + L w)' along xdot (codegen/src/lower/chain.rs).
 fn b_left_w_dot_item(cx: &Cx, l: &Lowered) -> TokenStream {
     let nu = cx.m.inputs.len();
     let f = Fused {
@@ -1031,7 +1037,7 @@ fn b_left_w_dot_item(cx: &Cx, l: &Lowered) -> TokenStream {
     fused_item(cx, f, l)
 }
 
-/// `b_beta_u_dot(x, xdot, u, p)`: (b + beta u)' along xdot for a fixed u (codegen/src/chain.rs), the plant's b_dot + beta_dot u in one function.
+/// `b_beta_u_dot(x, xdot, u, p)`: (b + beta u)' along xdot for a fixed u (codegen/src/lower/chain.rs), the plant's b_dot + beta_dot u in one function.
 fn b_beta_u_dot_item(cx: &Cx, l: &Lowered) -> TokenStream {
     let nu = cx.m.inputs.len();
     let f = Fused {
@@ -1074,7 +1080,7 @@ fn fused_item(cx: &Cx, f: Fused, l: &Lowered) -> TokenStream {
     }
 }
 
-/// `b_beta_rates(x, xa, p) -> (b, beta, b', beta')` along x' = f + G d(x_a) (codegen/src/chain.rs).
+/// `b_beta_rates(x, xa, p) -> (b, beta, b', beta')` along x' = f + G d(x_a) (codegen/src/lower/chain.rs).
 fn b_beta_rates_item(cx: &Cx, l: &Lowered) -> TokenStream {
     let nu = cx.m.inputs.len();
     let f = Fused {
@@ -1111,7 +1117,7 @@ fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
     let (vty, uty) = (cx.vector(usize_tokens(rows)), cx.vector(usize_tokens(cols)));
     let (iface, ft) = (&cx.iface, &cx.ft);
     let bb = format_ident!("{}b_beta", s.prefix());
-    // Unrolled LU per law size (codegen/src/lu.rs), emitted once per size by `emit`.
+    // Unrolled LU per law size (codegen/src/backend/rust/lu.rs), emitted once per size by `emit`.
     let solve = system_solve(cx, d, s);
     let name = format_ident!("{}", item.id().expect("laws are table items").name());
     let what = describe(s);
@@ -1122,7 +1128,7 @@ fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
         "[`feedlin_model::SINGULARITY_TOLERANCE`]".to_string()
     };
     // Where det beta has state-dependent factors, the guard also checks them: the pivot ratio of a 1 x 1 or (permuted) diagonal beta is 1 however close to singular it is.
-    let guarded = crate::plan::has_factor_margin(d, s);
+    let guarded = crate::lower::plan::has_factor_margin(d, s);
     let fm = format_ident!("{}singular_factor_margin", s.prefix());
     let guard = if guarded {
         quote! {
@@ -1203,7 +1209,7 @@ fn factor_margin_item(cx: &Cx, d: &Derivation, s: System, l: &Lowered) -> TokenS
         .map(|f| {
             format!(
                 "`{}` (typical size {:.4e})",
-                crate::pretty::pretty(&f.expr, cx.syms, 120),
+                crate::expr::pretty::pretty(&f.expr, cx.syms, 120),
                 f.scale
             )
         })
@@ -1513,7 +1519,7 @@ fn params_struct(cx: &Cx, opts: &Options) -> TokenStream {
 
 /// The error type, tolerance and guarded solve inside the file, for standalone and f32 output; the same code as feedlin-model's, in the chosen float type.
 fn support_items(cx: &Cx) -> TokenStream {
-    let src = include_str!("../../model/src/solve.rs");
+    let src = include_str!("../../../../model/src/solve.rs");
     let body: String = src
         .lines()
         .filter(|l| !l.starts_with("//!") && !l.starts_with("use "))
@@ -1635,12 +1641,12 @@ fn model_impl(
 ) -> TokenStream {
     let m = cx.m;
     let one = if kernels {
-        crate::emit_kernels::model_method()
+        crate::backend::rust::kernels::model_method()
     } else {
         quote!()
     };
     let two = if lanes {
-        crate::emit_kernels::lane_model_method()
+        crate::backend::rust::kernels::lane_model_method()
     } else {
         quote!()
     };
@@ -1663,7 +1669,7 @@ fn model_impl(
     let has_act = d.act.is_some();
     let has_c = d.act.as_ref().is_some_and(|a| a.c1c2.is_some());
     let has_ref = d.act.as_ref().is_some_and(|a| a.reference.is_some());
-    let text = |s: System, f: fn(&crate::derive::Det, &[Symbol]) -> String| {
+    let text = |s: System, f: fn(&crate::symbolic::derive::Det, &[Symbol]) -> String| {
         linearisation(d, s)
             .map(|fl| f(&fl.det, cx.syms))
             .unwrap_or_default()
@@ -1677,8 +1683,8 @@ fn model_impl(
         text(System::Full, singular_set),
     );
     let (plant_undef, full_undef) = (
-        text(System::Plant, crate::plan::undefined_where),
-        text(System::Full, crate::plan::undefined_where),
+        text(System::Plant, crate::lower::plan::undefined_where),
+        text(System::Full, crate::lower::plan::undefined_where),
     );
     let zd = n(d.plant.zero_dynamics_dim());
     let zdf = n(d.act.as_ref().map_or(0, |a| a.full.zero_dynamics_dim()));
@@ -1687,7 +1693,7 @@ fn model_impl(
     let (limits, rate_limits) = (limit_tokens(m, false), limit_tokens(m, true));
     let scenario = scenario_tokens(m);
     let uncertainty = dispersion_tokens(m);
-    let estimation_method = crate::measurements::model_method(m);
+    let estimation_method = crate::symbolic::measurements::model_method(m);
     quote! {
         /// This model in the registry.
         pub struct ThisModel;
@@ -1811,7 +1817,7 @@ fn module_doc(
         zd.verdict(),
         det_text(&d.plant.det, syms),
         singular_set(&d.plant.det, syms),
-        match crate::plan::undefined_where(&d.plant.det, syms) {
+        match crate::lower::plan::undefined_where(&d.plant.det, syms) {
             u if u.is_empty() => String::new(),
             u => format!("\n- undefined where {u} (a factor of det beta's denominator)"),
         },
@@ -1887,11 +1893,11 @@ pub fn emit(
     // generic solve, which has no lane version); without them a campaign runs one run at a time.
     let lanes = kernels.as_ref().filter(|_| {
         let pat = beta_pattern(d, System::Actuator);
-        (crate::lu::has_zeros(&pat) && crate::lu::worth_unrolling(&pat))
-            || pat.len() <= crate::lu::MAX_UNROLLED
+        (crate::backend::rust::lu::has_zeros(&pat) && crate::backend::rust::lu::worth_unrolling(&pat))
+            || pat.len() <= crate::backend::rust::lu::MAX_UNROLLED
     });
     if let Some(k) = &kernels {
-        items.push(crate::emit_kernels::items(k));
+        items.push(crate::backend::rust::kernels::items(k));
     }
     if let Some(k) = lanes {
         items.push(lane_module(&cx, d, plan, lowered, k));
@@ -1899,7 +1905,7 @@ pub fn emit(
     items.push(zero_dynamics_items(&cx, &zero_dynamics.plant));
     // After every lowered function (the zero dynamics' too): one private helper per module that uses it.
     if cx.lanes_used.get() {
-        items.push(crate::lanes::helper_tokens(cx.libm));
+        items.push(crate::backend::rust::lanes::helper_tokens(cx.libm));
     }
     let module_doc = module_doc(m, d, &zero_dynamics.plant, &d.syms, spec_path);
     let has_model = !self_contained;
@@ -1969,7 +1975,7 @@ fn zero_dynamics_items(cx: &Cx, zd: &ZeroDynamics) -> TokenStream {
 }
 
 /// The model's report (text and JSON) as constants, so the runtime's `report MODEL` needs no generator.
-pub fn report_items(r: &crate::report::Report) -> TokenStream {
+pub fn report_items(r: &crate::analysis::report::Report) -> TokenStream {
     let text = r.text();
     let json = serde_json::to_string_pretty(&r.json()).unwrap_or_default();
     quote! {
@@ -1980,77 +1986,77 @@ pub fn report_items(r: &crate::report::Report) -> TokenStream {
     }
 }
 
-/// The unrolled solves (codegen/src/lu.rs): a dense `lu_solveN` per law size and a pattern-specialised `PREFIXbeta_solve` for a system whose beta has structural zeros.
+/// The unrolled solves (codegen/src/backend/rust/lu.rs): a dense `lu_solveN` per law size and a pattern-specialised `PREFIXbeta_solve` for a system whose beta has structural zeros.
 /// Models with the two-stage fused functions also get `beta_factor_solve` and its `BetaLu` (one factorisation of the plant's beta for the law's u and u').
 fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
-    let unrolled = |s: &&System| crate::lu::worth_unrolling(&beta_pattern(d, **s));
+    let unrolled = |s: &&System| crate::backend::rust::lu::worth_unrolling(&beta_pattern(d, **s));
     let sizes: std::collections::BTreeSet<usize> = plan
         .systems
         .iter()
         .filter(unrolled)
-        .filter(|&&s| !crate::lu::has_zeros(&beta_pattern(d, s)))
+        .filter(|&&s| !crate::backend::rust::lu::has_zeros(&beta_pattern(d, s)))
         .map(|&s| beta_shape(d, s).0)
         .collect();
     let mut items: Vec<TokenStream> = sizes
         .into_iter()
         .map(|n| {
-            crate::lu::solve_tokens(
-                &crate::lu::dense(n),
-                &crate::lu::solve_name(n),
+            crate::backend::rust::lu::solve_tokens(
+                &crate::backend::rust::lu::dense(n),
+                &crate::backend::rust::lu::solve_name(n),
                 "",
                 &cx.iface,
                 &cx.ft,
-                crate::lu::Flavour::Scalar,
+                crate::backend::rust::lu::Flavour::Scalar,
             )
         })
         .collect();
     for &s in plan.systems.iter().filter(unrolled) {
         let pat = beta_pattern(d, s);
         let what = format!("the {}'s beta", describe(s));
-        if crate::lu::has_zeros(&pat) {
-            items.push(crate::lu::solve_tokens(
+        if crate::backend::rust::lu::has_zeros(&pat) {
+            items.push(crate::backend::rust::lu::solve_tokens(
                 &pat,
                 &pattern_solve_name(s),
                 &what,
                 &cx.iface,
                 &cx.ft,
-                crate::lu::Flavour::Scalar,
+                crate::backend::rust::lu::Flavour::Scalar,
             ));
         }
     }
     // The two-stage law's factor-once solve, beside its other fused functions.
     let two_stage = plan.items.iter().any(|i| matches!(i, Item::BBetaRates));
     let plant_pat = beta_pattern(d, System::Plant);
-    if two_stage && crate::lu::worth_unrolling(&plant_pat) {
-        items.push(crate::lu::factor_solve_tokens(
+    if two_stage && crate::backend::rust::lu::worth_unrolling(&plant_pat) {
+        items.push(crate::backend::rust::lu::factor_solve_tokens(
             &plant_pat,
             &format_ident!("beta_factor_solve"),
             &format_ident!("BetaLu"),
             &format!("the {}'s beta", describe(System::Plant)),
             &cx.iface,
             &cx.ft,
-            crate::lu::Flavour::Scalar,
+            crate::backend::rust::lu::Flavour::Scalar,
         ));
     }
     // The split beta = L K's two factorisations, for the two-stage kernels.
     if let Some((lp, kp)) = split_patterns(d, plan) {
-        items.push(crate::lu::factor_solve_tokens(
+        items.push(crate::backend::rust::lu::factor_solve_tokens(
             &lp,
             &format_ident!("left_factor_solve"),
             &format_ident!("LeftLu"),
             "the left factor L of the plant's beta = L K (`b_beta_left`)",
             &cx.iface,
             &cx.ft,
-            crate::lu::Flavour::Scalar,
+            crate::backend::rust::lu::Flavour::Scalar,
         ));
-        items.push(crate::lu::factor_solve_tokens(
+        items.push(crate::backend::rust::lu::factor_solve_tokens(
             &kp,
             &format_ident!("input_factor_solve"),
             &format_ident!("InputLu"),
             "the constant factor K = G[INPUT_ROWS, :] of the plant's beta = L K",
             &cx.iface,
             &cx.ft,
-            crate::lu::Flavour::Scalar,
+            crate::backend::rust::lu::Flavour::Scalar,
         ));
     }
     items
@@ -2079,12 +2085,12 @@ fn split_patterns(d: &Derivation, plan: &Plan) -> Option<(Pattern, Pattern)> {
                 .collect()
         })
         .collect();
-    (crate::lu::worth_unrolling(&lp) && crate::lu::worth_unrolling(&kp)).then_some((lp, kp))
+    (crate::backend::rust::lu::worth_unrolling(&lp) && crate::backend::rust::lu::worth_unrolling(&kp)).then_some((lp, kp))
 }
 
-/// The two-stage kernels' calls (codegen/src/emit_kernels.rs), for a model whose module has everything they use: the actuator subsystem's law,
+/// The two-stage kernels' calls (codegen/src/backend/rust/kernels.rs), for a model whose module has everything they use: the actuator subsystem's law,
 /// the reference map with its Jacobian, and `beta_factor_solve` (the plant solve unrolled); f64 only, as the interface's slices are.
-fn kernel_spec(cx: &Cx, d: &Derivation, plan: &Plan) -> Option<crate::emit_kernels::KernelSpec> {
+fn kernel_spec(cx: &Cx, d: &Derivation, plan: &Plan) -> Option<crate::backend::rust::kernels::KernelSpec> {
     let ready = !cx.f32
         && plan.items.iter().any(|i| matches!(i, Item::BBetaRates))
         && plan
@@ -2092,12 +2098,12 @@ fn kernel_spec(cx: &Cx, d: &Derivation, plan: &Plan) -> Option<crate::emit_kerne
             .iter()
             .any(|i| matches!(i, Item::ReferenceWithJacobian))
         && plan.systems.contains(&System::Actuator)
-        && crate::lu::worth_unrolling(&beta_pattern(d, System::Plant));
+        && crate::backend::rust::lu::worth_unrolling(&beta_pattern(d, System::Plant));
     let guard = |s: System| {
-        crate::plan::has_factor_margin(d, s)
+        crate::lower::plan::has_factor_margin(d, s)
             .then(|| format_ident!("{}singular_factor_margin", s.prefix()))
     };
-    ready.then(|| crate::emit_kernels::KernelSpec {
+    ready.then(|| crate::backend::rust::kernels::KernelSpec {
         plant_guard: guard(System::Plant),
         act_guard: guard(System::Actuator),
         act_solve: system_solve(cx, d, System::Actuator),
@@ -2123,11 +2129,11 @@ fn pattern_solve_name(s: System) -> Ident {
 fn system_solve(cx: &Cx, d: &Derivation, s: System) -> TokenStream {
     let n = beta_shape(d, s).0;
     let pat = beta_pattern(d, s);
-    if crate::lu::has_zeros(&pat) && crate::lu::worth_unrolling(&pat) {
+    if crate::backend::rust::lu::has_zeros(&pat) && crate::backend::rust::lu::worth_unrolling(&pat) {
         let f = pattern_solve_name(s);
         quote!(#f)
     } else {
-        crate::lu::solve_path(n, &cx.iface)
+        crate::backend::rust::lu::solve_path(n, &cx.iface)
     }
 }
 

@@ -1,14 +1,14 @@
 //! Third pipeline stage: symbolic derivation. Splits the dynamics into f and G, computes Lie derivatives, relative degrees, b, beta (with the states they provably do not depend on pruned), normal-form coordinates and det beta with its factors, for the plant, the actuators and the plant plus actuators (C1, C2, N, directional derivatives, reference Jacobian).
 
 use crate::error::{Diagnostic, Failure, Problem};
-use crate::implicit::InverseMass;
-use crate::mechanics::Plant;
+use crate::expr::inverse_mass::InverseMass;
+use crate::symbolic::mechanics::Plant;
 use crate::expr::{Expr, Func, SymId};
-use crate::model::{Kind, Model, Symbol};
-use crate::sym::{Cas, Sym};
+use crate::front::model::{Kind, Model, Symbol};
+use crate::symbolic::cas::{Cas, Sym};
 use std::rc::Rc;
 
-/// An expression held both as a symbolic expression of [`crate::sym`] (for further differentiation) and as a tree (for probing and emission).
+/// An expression held both as a symbolic expression of [`crate::symbolic::cas`] (for further differentiation) and as a tree (for probing and emission).
 #[derive(Clone, Debug)]
 pub struct Term {
     pub atom: Sym,
@@ -80,7 +80,7 @@ impl Fl {
 /// dW/dq_k = -W (dM/dq_k) W and d det M / dq_k = det M tr(W dM/dq_k) for every coordinate q_k, as atoms over W's symbols.
 fn implicit_rates(
     cas: &Cas,
-    inv: &crate::implicit::InverseMass,
+    inv: &crate::expr::inverse_mass::InverseMass,
 ) -> Vec<(SymId, Vec<(SymId, Sym)>)> {
     let atoms: Vec<Vec<Option<Sym>>> = inv
         .mass
@@ -171,7 +171,7 @@ fn mechanics_det(c: &Ctx, p: &Plant, h: &[Term]) -> Result<Det, Problem> {
         Box::new(dm.expr.clone()),
     ))?;
     let mut det = dj;
-    det.expr = crate::pretty::canonical(&c.cas.expr(&quotient)?, &c.syms);
+    det.expr = crate::expr::pretty::canonical(&c.cas.expr(&quotient)?, &c.syms);
     merge_det(&mut det, db);
     let inverse = Det {
         expr: Expr::int(1),
@@ -227,15 +227,15 @@ pub struct Derivation {
     /// db/dx . xdot and dbeta/dx . xdot with `xdot` the auxiliary symbols (directional derivatives along x').
     pub b_dot: Vec<Term>,
     pub beta_dot: Vec<Vec<Term>>,
-    /// Symbols standing for x' components in `b_dot` and `beta_dot` ([`crate::model::Kind::StateRate`], in `[states]` order).
+    /// Symbols standing for x' components in `b_dot` and `beta_dot` ([`crate::front::model::Kind::StateRate`], in `[states]` order).
     pub xdot_syms: Vec<SymId>,
     /// The symbol table the derived expressions refer to: the model's, followed by the state rates.
     pub syms: Vec<Symbol>,
     pub act: Option<ActDerivation>,
     /// Non-fatal findings (reference map mismatch...).
     pub warnings: Vec<Diagnostic>,
-    /// The estimator's measurement and dynamics Jacobians ([`crate::measurements`]); None without `[measurements]`.
-    pub estimation: Option<crate::measurements::Derived>,
+    /// The estimator's measurement and dynamics Jacobians ([`crate::symbolic::measurements`]); None without `[measurements]`.
+    pub estimation: Option<crate::symbolic::measurements::Derived>,
 }
 
 /// The plant's beta split as beta(x) = L(x) K where the inputs enter through a constant G (a rigid body driven by body-frame forces and
@@ -302,7 +302,7 @@ pub struct Ctx<'a> {
     pub cas: &'a Cas,
     pub syms: Vec<Symbol>,
     points: Vec<Vec<f64>>,
-    /// For an implicit M^-1 ([`crate::implicit`]): per coordinate, the derivative of each of W's symbols (and det M's) along it.
+    /// For an implicit M^-1 ([`crate::expr::inverse_mass`]): per coordinate, the derivative of each of W's symbols (and det M's) along it.
     implicit_rates: Vec<(SymId, Vec<(SymId, Sym)>)>,
     /// det M of a mechanics model with the explicit inverse (positive: M is positive definite), for [`Ctx::divides_mass_det`].
     mass_det: Option<Expr>,
@@ -411,13 +411,13 @@ impl<'a> Ctx<'a> {
                 }
             }
         }
-        // Expansion first; where the probes vanish but expansion does not, a trigonometric identity may be at work (crate::zero).
+        // Expansion first; where the probes vanish but expansion does not, a trigonometric identity may be at work (crate::symbolic::zero).
         let symbolic = self.cas.expands_to_zero(&t.atom)
             || (finite > 0
-                && crate::zero::vanishes_by_trig(self.cas, &t.expr, self.syms.len() + 1));
+                && crate::symbolic::zero::vanishes_by_trig(self.cas, &t.expr, self.syms.len() + 1));
         if !symbolic && finite > 0 {
             return Err(Problem::UndecidableZero {
-                expr: crate::pretty::pretty(&t.expr, &self.syms, 200),
+                expr: crate::expr::pretty::pretty(&t.expr, &self.syms, 200),
                 points: finite,
             });
         }
@@ -548,7 +548,7 @@ impl<'a> Ctx<'a> {
                 merge_det(&mut det, d);
             }
             let prod = self.cas.atom(&Expr::Mul(exprs))?;
-            det.expr = crate::pretty::canonical(&self.cas.expr(&prod)?, &self.syms);
+            det.expr = crate::expr::pretty::canonical(&self.cas.expr(&prod)?, &self.syms);
             sort_factors(&mut det.factors, &self.syms);
             return Ok(det);
         }
@@ -598,14 +598,14 @@ impl<'a> Ctx<'a> {
         let fe = self.cas.expr(&f)?;
         let mut list = vec![];
         flatten(&fe, 1, &mut list);
-        let expr = crate::pretty::canonical(&expr, &self.syms);
+        let expr = crate::expr::pretty::canonical(&expr, &self.syms);
         let mut coefficient = 1.0;
         let mut factors: Vec<Factor> = vec![];
         for (e, p) in list {
             match self.constant_value(&e) {
                 Some(v) => coefficient *= v.powi(p as i32),
                 None => {
-                    let e = crate::pretty::canonical(&e, &self.syms);
+                    let e = crate::expr::pretty::canonical(&e, &self.syms);
                     let depends_on_state = self.depends_on_state(&e);
                     if let Some(f) = factors.iter_mut().find(|f| f.expr == e) {
                         f.exponent += p;
@@ -802,7 +802,7 @@ fn merge_det(det: &mut Det, d: Det) {
 /// Orders factors canonically: parameter factors first, then state factors, each alphabetically.
 fn sort_factors(f: &mut [Factor], syms: &[Symbol]) {
     f.sort_by_key(|x| {
-        let s = crate::pretty::full(&x.expr, syms);
+        let s = crate::expr::pretty::full(&x.expr, syms);
         (x.depends_on_state, s.to_lowercase(), s)
     });
 }
@@ -859,7 +859,7 @@ pub fn split(cas: &Cas, p: &Plant) -> Result<Affine, Failure> {
 /// Splits affine dynamics d(x, u) into f(x) = d(x, 0) and columns G_j = dd/du_j, checking that no G_j depends on an input.
 fn split_affine(
     c: &Ctx,
-    dynamics: &[crate::model::Named],
+    dynamics: &[crate::front::model::Named],
     inputs: &[SymId],
     what: &str,
 ) -> Result<(Vec<Term>, Vec<Vec<Term>>), Failure> {
@@ -1072,7 +1072,7 @@ pub fn derive(cas: &Cas, p: &Plant, split: Affine) -> Result<Derivation, Failure
         .map(|&k| c.term_of(&Expr::Sym(k)))
         .collect::<Result<_, _>>()
         .map_err(|e| fail(0, e))?;
-    // The emitted b_dot and beta_dot are forward mode on the DAG of b and beta (crate::chain::directional); these symbolic ones serve the
+    // The emitted b_dot and beta_dot are forward mode on the DAG of b and beta (crate::lower::chain::directional); these symbolic ones serve the
     // documentation and the "before" operation counts only. With an implicit M^-1 they would be the largest expressions of the
     // derivation (every W differentiated by the chain rule), so they are left as zero there and the documentation says so.
     let symbolic_rates = p.inverse_mass.is_none();
@@ -1101,7 +1101,7 @@ pub fn derive(cas: &Cas, p: &Plant, split: Affine) -> Result<Derivation, Failure
         None => None,
         Some(a) => Some(derive_actuated(&c, m, a, &f, &g, &plant, &mut warnings)?),
     };
-    let estimation = crate::measurements::derive(&c, m, &f, &g)?;
+    let estimation = crate::symbolic::measurements::derive(&c, m, &f, &g)?;
     let d = Derivation {
         f,
         g,
@@ -1123,7 +1123,7 @@ pub fn derive(cas: &Cas, p: &Plant, split: Affine) -> Result<Derivation, Failure
 fn derive_actuated(
     c: &Ctx,
     m: &Model,
-    a: &crate::model::Actuators,
+    a: &crate::front::model::Actuators,
     f: &[Term],
     g: &[Vec<Term>],
     plant: &Fl,
@@ -1188,7 +1188,7 @@ fn derive_actuated(
 fn full_linearisation(
     c: &Ctx,
     m: &Model,
-    a: &crate::model::Actuators,
+    a: &crate::front::model::Actuators,
     big_f: &[Term],
     ga: &[Vec<Term>],
     plant_degrees: &[usize],
@@ -1223,7 +1223,7 @@ fn full_linearisation(
 }
 
 /// The terms of named spec expressions, a failure located at the entry.
-fn terms_of(c: &Ctx, named: &[crate::model::Named]) -> Result<Vec<Term>, Failure> {
+fn terms_of(c: &Ctx, named: &[crate::front::model::Named]) -> Result<Vec<Term>, Failure> {
     named
         .iter()
         .map(|o| c.term_of(&o.expr).map_err(|e| fail(o.offset, e)))
@@ -1333,7 +1333,7 @@ fn structured_full_det(
 fn reference_with_jacobian(
     c: &Ctx,
     m: &Model,
-    refs: &[crate::model::Named],
+    refs: &[crate::front::model::Named],
     offset: usize,
 ) -> Result<(Vec<Term>, Vec<Vec<Term>>), Failure> {
     let rt = terms_of(c, refs)?;
@@ -1347,7 +1347,7 @@ fn check_reference(
     m: &Model,
     drive: &[Term],
     ha: &[Term],
-    refs: &[crate::model::Named],
+    refs: &[crate::front::model::Named],
     warnings: &mut Vec<Diagnostic>,
 ) {
     let mut worst = (0.0f64, 0usize);
@@ -1388,7 +1388,7 @@ fn check_reference(
     }
 }
 
-// ---- Probe for dynamic extension (crate::extend): relative degrees and beta without the rank test. ----
+// ---- Probe for dynamic extension (crate::symbolic::extend): relative degrees and beta without the rank test. ----
 
 /// Relative degrees and decoupling matrix of a model's plant, with beta's values at the probe points.
 pub struct Probe {

@@ -1,6 +1,11 @@
 //! Expression tree of the generator: parsed from spec strings and from symbolica's printed output, evaluated in f64 for numeric probing, printed back for symbolica.
 
-use crate::implicit::InverseMass;
+pub mod ident;
+pub mod inverse_mass;
+pub mod pretty;
+pub mod trig;
+
+use crate::expr::inverse_mass::InverseMass;
 use std::fmt::Write as _;
 
 /// Elementary functions a spec may use; each has a known derivative.
@@ -84,7 +89,7 @@ impl Func {
     }
 }
 
-/// A symbol of the model: its position in the model's symbol table ([`crate::model::Model::syms`], followed by the derivation's state rates).
+/// A symbol of the model: its position in the model's symbol table ([`crate::front::model::Model::syms`], followed by the derivation's state rates).
 /// Tables and value vectors are indexed by it directly (`syms[k]`, `vals[k]`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct SymId(usize);
@@ -531,7 +536,7 @@ enum Tok {
     Op(char),
 }
 
-/// Splits into tokens. Spec literals must be finite f64 numbers; symbolica's exact integers may exceed f64 and are checked by the caller ([`crate::sym`]).
+/// Splits into tokens. Spec literals must be finite f64 numbers; symbolica's exact integers may exceed f64 and are checked by the caller ([`crate::symbolic::cas`]).
 fn tokenize(text: &str, symbolica_output: bool) -> Result<Vec<(Tok, usize)>, ParseError> {
     let mut toks = Vec::new();
     let chars: Vec<(usize, char)> = text.char_indices().collect();

@@ -2,8 +2,8 @@
 
 use crate::error::{Diagnostic, Problem, SourceMap};
 use crate::expr::{self, Expr, Metrics, ParseErrorKind, SymId};
-use crate::ident;
-use crate::spec::{Entry, RawActuators, RawSpec, Value};
+use crate::expr::ident;
+use crate::front::spec::{Entry, RawActuators, RawSpec, Value};
 
 /// What a named symbol stands for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -17,7 +17,7 @@ pub enum Kind {
     ActDef,
     /// The time derivative of a plant state along which b' and beta' are taken (not in the spec: see [`Model::with_state_rates`]).
     StateRate,
-    /// An entry of a mechanics model's implicit M(q)^-1 (not in the spec: see [`crate::implicit`]); a function of coordinates and parameters.
+    /// An entry of a mechanics model's implicit M(q)^-1 (not in the spec: see [`crate::expr::inverse_mass`]); a function of coordinates and parameters.
     Implicit,
 }
 
@@ -110,10 +110,10 @@ pub struct Model {
     pub scenario: Option<Scenario>,
     /// The spec's `[uncertainty]`, validated, in file order.
     pub uncertainty: Vec<Dispersion>,
-    /// A mechanics spec's energies and forces ([`crate::mechanics`] turns them into the velocity rows of `dynamics`).
+    /// A mechanics spec's energies and forces ([`crate::symbolic::mechanics`] turns them into the velocity rows of `dynamics`).
     pub mechanics: Option<Mechanics>,
     /// `[measurements]` and `[process_noise]`, when the spec declares measurements.
-    pub estimation: Option<crate::measurements::Estimation>,
+    pub estimation: Option<crate::symbolic::measurements::Estimation>,
 }
 
 /// The mechanics part of a spec: `[coordinates]`, `[velocities]`, `[lagrangian]`, `[forces]`, validated.
@@ -132,7 +132,7 @@ pub struct Mechanics {
     pub forces: Vec<Option<Named>>,
     /// Offset of the `[lagrangian]` header.
     pub offset: usize,
-    /// `inverse = "explicit"` (Some(false)), `"implicit"` (Some(true)) or `"auto"`/absent (None: [`crate::mechanics`] chooses).
+    /// `inverse = "explicit"` (Some(false)), `"implicit"` (Some(true)) or `"auto"`/absent (None: [`crate::symbolic::mechanics`] chooses).
     pub implicit: Option<bool>,
 }
 
@@ -413,7 +413,7 @@ impl Builder<'_> {
 
     /// Finds the first constant subexpression that is not finite (or a zero divisor, or a huge exponent); returns its value when constant.
     fn check_constants(&self, x: &Expr) -> Result<Option<f64>, String> {
-        let show = |e: &Expr| crate::pretty::pretty(e, &self.syms, 60);
+        let show = |e: &Expr| crate::expr::pretty::pretty(e, &self.syms, 60);
         let kids = x
             .children()
             .into_iter()
@@ -562,7 +562,7 @@ impl Builder<'_> {
 fn scenario(
     src: &SourceMap,
     errs: &mut Vec<Diagnostic>,
-    raw: &crate::spec::RawScenario,
+    raw: &crate::front::spec::RawScenario,
     states: &[&str],
     outputs: &[&str],
 ) -> Scenario {
@@ -587,7 +587,7 @@ fn scenario(
                 continue;
             };
             match e.value {
-                crate::spec::Value::Num(v) if v.is_finite() && (!positive || v > 0.0) => {
+                crate::front::spec::Value::Num(v) if v.is_finite() && (!positive || v > 0.0) => {
                     out.push((i, v))
                 }
                 _ => errs.push(src.error(
@@ -620,7 +620,7 @@ fn scenario(
 fn limits(
     src: &SourceMap,
     errs: &mut Vec<Diagnostic>,
-    raw: &[crate::spec::LimitEntry],
+    raw: &[crate::front::spec::LimitEntry],
     syms: &[Symbol],
     act_inputs: &[SymId],
     act_states: &[SymId],
@@ -732,7 +732,7 @@ pub fn build(
     let (dynamics, mechanics) = if mech {
         let m = b.mechanics(raw, &states, coords.len());
         let n = if m.is_some() { coords.len() } else { 0 };
-        // q' = q_dot; the velocity rows come from the Euler-Lagrange equations (crate::mechanics).
+        // q' = q_dot; the velocity rows come from the Euler-Lagrange equations (crate::symbolic::mechanics).
         let rows = (0..n)
             .map(|i| Named {
                 name: b.syms[states[i]].name.clone(),
@@ -755,7 +755,7 @@ pub fn build(
         (d, None)
     };
     let outputs = b.outputs(&raw.outputs);
-    let estimation = crate::measurements::resolve(&mut b, &raw.estimation, &states);
+    let estimation = crate::symbolic::measurements::resolve(&mut b, &raw.estimation, &states);
     b.check_square(&raw.outputs, inputs.len());
     let actuators = raw
         .actuators
@@ -798,7 +798,7 @@ pub fn build(
 fn dispersions(
     src: &SourceMap,
     errs: &mut Vec<Diagnostic>,
-    raw: &[crate::spec::UncertaintyEntry],
+    raw: &[crate::front::spec::UncertaintyEntry],
     syms: &[Symbol],
     params: &[SymId],
     states: &[SymId],
@@ -891,7 +891,7 @@ const INITIAL_MAX: f64 = 1e4;
 /// (a mass or a time constant through zero is another plant), so a uniform factor needs lo > 0 and a normal one a mean of at least
 /// three standard deviations (the campaign redraws a non-positive factor; at 3 sd that is 0.13 % of the draws, so what runs is the
 /// normal the spec wrote). A factor of a zero nominal value disperses nothing. Initial values stay within the simulation's state limit.
-fn out_of_domain(e: &crate::spec::UncertaintyEntry, nominal: f64) -> Option<String> {
+fn out_of_domain(e: &crate::front::spec::UncertaintyEntry, nominal: f64) -> Option<String> {
     let (lo, hi) = if e.normal {
         (e.a - 6.0 * e.b.abs(), e.a + 6.0 * e.b.abs())
     } else {
@@ -998,7 +998,7 @@ impl Builder<'_> {
     /// `mass_matrix`: n x n rows of expressions over parameters, states and definitions.
     fn mass_matrix_entries(
         &mut self,
-        lag: &crate::spec::RawLagrangian,
+        lag: &crate::front::spec::RawLagrangian,
         n: usize,
     ) -> Option<Vec<Vec<Named>>> {
         use Kind::*;

@@ -4,13 +4,13 @@
 //!
 //! Only models that declare `[measurements]` get any of this, so every other model's generated code is unchanged.
 
-use crate::derive::{Ctx, Derivation, Term};
+use crate::symbolic::derive::{Ctx, Derivation, Term};
 use crate::error::{Diagnostic, Failure, Problem, SourceMap};
 use crate::expr::{Expr, SymId};
-use crate::mechanics::Plant;
-use crate::model::{Kind, Model};
-use crate::plan::{Along, Arg, Check, FnDef, Function, Wrt};
-use crate::spec::{Entry, Value};
+use crate::symbolic::mechanics::Plant;
+use crate::front::model::{Kind, Model};
+use crate::lower::plan::{Along, Arg, Check, FnDef, Function, Wrt};
+use crate::front::spec::{Entry, Value};
 use serde_json::{json, Value as Json};
 use toml_edit::Item;
 
@@ -141,7 +141,7 @@ pub struct Estimation {
 
 /// Resolves the raw tables against the model's symbols (the model stage); None without `[measurements]` or on an error (pushed to `b.errs`).
 pub(crate) fn resolve(
-    b: &mut crate::model::Builder<'_>,
+    b: &mut crate::front::model::Builder<'_>,
     raw: &RawEstimation,
     states: &[SymId],
 ) -> Option<Estimation> {
@@ -168,7 +168,7 @@ pub(crate) fn resolve(
     let mut measurements = vec![];
     for rm in &raw.measurements {
         let e = &rm.expr;
-        if !crate::ident::is_name(&e.name) {
+        if !crate::expr::ident::is_name(&e.name) {
             b.errs.push(
                 b.src
                     .error(e.key_offset, Problem::InvalidName { name: e.name.clone() })
@@ -384,7 +384,7 @@ const RANK_TOL: f64 = 1e-9;
 impl Observability {
     /// Observability at the zero-dynamics analysis's equilibrium where it found one, else at the scenario's trim (its initial state with
     /// `[scenario.trim]` applied) with the input that comes closest to rest there (least squares on f + G u); None without measurements.
-    pub fn of(p: &Plant, d: &Derivation, zd: &crate::zero_dynamics::Analysis) -> Option<Observability> {
+    pub fn of(p: &Plant, d: &Derivation, zd: &crate::analysis::zero_dynamics::Analysis) -> Option<Observability> {
         let m = &p.model;
         let (est, x) = (m.estimation.as_ref()?, d.estimation.as_ref()?);
         let names: Vec<String> = m.states.iter().map(|&k| m.sym_name(k).to_string()).collect();

@@ -1,7 +1,7 @@
-//! Emission for dynamically extended models (beside [`crate::emit`], which emits the extended model like any other): a `pub mod extension` with the compensator's
+//! Emission for dynamically extended models (beside [`crate::backend::rust`], which emits the extended model like any other): a `pub mod extension` with the compensator's
 //! dimensions and names, its linear dynamics zeta' = A zeta + B w, and the maps between the extended state x_e = (x, zeta), the new inputs w and the plant's x and u.
 
-use crate::extend::{Extension, Source};
+use crate::symbolic::extend::{Extension, Source};
 use proc_macro2::{Literal, TokenStream};
 use quote::quote;
 

@@ -1,9 +1,13 @@
-//! Fourth pipeline stage: every computed function of the plan as a DAG (hash-consed and constant-folded, one reciprocal per denominator; forward-mode derivatives where the chain rule applies, [`crate::chain`]) with its operation counts. The emitter only turns these into tokens.
+//! Fourth pipeline stage: every computed function of the plan as a DAG (hash-consed and constant-folded, one reciprocal per denominator; forward-mode derivatives where the chain rule applies, [`crate::lower::chain`]) with its operation counts. The emitter only turns these into tokens.
 
-use crate::derive::Derivation;
-use crate::mechanics::Plant;
-use crate::optimize::{tree_op_count, Dag, Id, OpCount};
-use crate::plan::{det_expr, linearisation, FnDef, Item, Plan};
+pub mod chain;
+pub mod dag;
+pub mod plan;
+
+use crate::symbolic::derive::Derivation;
+use crate::symbolic::mechanics::Plant;
+use crate::lower::dag::{tree_op_count, Dag, Id, OpCount};
+use crate::lower::plan::{det_expr, linearisation, FnDef, Item, Plan};
 use feedlin_model::System;
 
 /// One function's shared computation: the DAG, one root per output entry (row-major), and the operation counts.
@@ -73,7 +77,7 @@ fn counted(name: &str, before: usize, (mut dag, roots): (Dag, Vec<Id>)) -> Lower
 /// A matrix function: b_dot and beta_dot by forward mode on the DAG of b and beta, the others from their expressions.
 fn matrix(p: &Plant, d: &Derivation, f: &FnDef) -> Lowered {
     let built =
-        crate::chain::directional(f.id.name(), p, d).unwrap_or_else(|| from_exprs(p, f.exprs.iter()));
+        crate::lower::chain::directional(f.id.name(), p, d).unwrap_or_else(|| from_exprs(p, f.exprs.iter()));
     counted(f.id.name(), f.exprs.iter().map(tree_op_count).sum(), built)
 }
 
@@ -82,7 +86,7 @@ fn b_beta(p: &Plant, d: &Derivation, s: System) -> Lowered {
     let fl = linearisation(d, s).expect("planned systems exist");
     let terms = || fl.b.iter().chain(fl.beta.iter().flatten());
     let chained = (s == System::Full)
-        .then(|| crate::chain::full_b_beta(p, d))
+        .then(|| crate::lower::chain::full_b_beta(p, d))
         .flatten();
     let built = chained.unwrap_or_else(|| from_exprs(p, terms().map(|t| &t.expr)));
     let before = terms().map(|t| tree_op_count(&t.expr)).sum();
@@ -113,7 +117,7 @@ fn factors(p: &Plant, d: &Derivation, s: System) -> Lowered {
 }
 
 /// Operations of expression trees as derived.
-fn tree_ops<'t>(terms: impl Iterator<Item = &'t crate::derive::Term>) -> usize {
+fn tree_ops<'t>(terms: impl Iterator<Item = &'t crate::symbolic::derive::Term>) -> usize {
     terms.map(|t| tree_op_count(&t.expr)).sum()
 }
 
@@ -121,7 +125,7 @@ fn tree_ops<'t>(terms: impl Iterator<Item = &'t crate::derive::Term>) -> usize {
 fn b_beta_u_dot(p: &Plant, d: &Derivation) -> Lowered {
     let nu = p.model.inputs.len();
     let before = tree_ops(d.b_dot.iter()) + tree_ops(d.beta_dot.iter().flatten()) + 2 * nu * nu;
-    counted("b_beta_u_dot", before, crate::chain::b_beta_u_dot(p, d))
+    counted("b_beta_u_dot", before, crate::lower::chain::b_beta_u_dot(p, d))
 }
 
 /// The plant's b, beta, b', beta' along x' = f + G d(x_a) from one DAG.
@@ -129,7 +133,7 @@ fn b_beta_rates(p: &Plant, d: &Derivation) -> Lowered {
     let before = tree_ops(d.plant.b.iter().chain(d.plant.beta.iter().flatten()))
         + tree_ops(d.b_dot.iter())
         + tree_ops(d.beta_dot.iter().flatten());
-    let built = crate::chain::b_beta_rates(p, d).expect("planned for models with actuators");
+    let built = crate::lower::chain::b_beta_rates(p, d).expect("planned for models with actuators");
     counted("b_beta_rates", before, built)
 }
 
@@ -148,7 +152,7 @@ fn b_beta_left(p: &Plant, d: &Derivation) -> Lowered {
 fn b_left_w_dot(p: &Plant, d: &Derivation) -> Lowered {
     let nu = p.model.inputs.len();
     let before = tree_ops(d.b_dot.iter()) + tree_ops(d.beta_dot.iter().flatten()) + 2 * nu * nu;
-    let built = crate::chain::b_left_w_dot(p, d).expect("planned for a split beta");
+    let built = crate::lower::chain::b_left_w_dot(p, d).expect("planned for a split beta");
     counted("b_left_w_dot", before, built)
 }
 

@@ -1,0 +1,5 @@
+//! Numeric analysis of a derivation and its description for people: the zero dynamics at the operating point ([`zero_dynamics`]) and
+//! the report ([`report`]).
+
+pub mod report;
+pub mod zero_dynamics;
