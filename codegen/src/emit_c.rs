@@ -89,14 +89,14 @@ pub fn c_name(name: &str) -> String {
     }
 }
 
-struct Cx<'a> {
-    m: &'a Model,
-    d: &'a Derivation,
+pub(crate) struct Cx<'a> {
+    pub(crate) m: &'a Model,
+    pub(crate) d: &'a Derivation,
     syms: &'a [Symbol],
     /// `NAME_` prefix of every global symbol.
-    pre: String,
-    ft: &'static str,
-    f32: bool,
+    pub(crate) pre: String,
+    pub(crate) ft: &'static str,
+    pub(crate) f32: bool,
 }
 
 impl Cx<'_> {
@@ -108,7 +108,7 @@ impl Cx<'_> {
         format!("{base}{}", if self.f32 { "f" } else { "" })
     }
 
-    fn num(&self, v: f64) -> String {
+    pub(crate) fn num(&self, v: f64) -> String {
         let s = if v.is_finite() && v == v.trunc() && v.abs() < 1e15 {
             format!("{v:.1}")
         } else {
@@ -123,7 +123,7 @@ impl Cx<'_> {
     }
 
     /// The C expression reading symbol k from the function's arguments.
-    fn var(&self, k: SymId) -> String {
+    pub(crate) fn var(&self, k: SymId) -> String {
         let s = &self.syms[k];
         let pos = |list: &[SymId]| list.iter().position(|&j| j == k).unwrap_or(0);
         match s.kind {
@@ -136,31 +136,14 @@ impl Cx<'_> {
         }
     }
 
-    /// Statements computing the roots (shared nodes in temporaries `t<k>`), and each root's expression.
+    /// Statements computing the roots (shared nodes in temporaries `t<k>`, input angles' sin and cos from the lane kernel), and each root's expression.
     fn lower(&self, dag: &Dag, roots: &[Id]) -> (String, Vec<String>) {
-        let (order, uses) = dag.evaluation_order(roots);
-        let mut names: Vec<Option<String>> = vec![None; dag.nodes.len()];
-        let mut body = String::new();
-        let mut count = 0;
-        for &id in &order {
-            match &dag.nodes[id] {
-                Node::Var(k) => names[id] = Some(self.var(*k)),
-                Node::Const(b) => names[id] = Some(self.num(f64::from_bits(*b))),
-                _ if uses[id] > 1 => {
-                    let e = self.expr(dag, id, &names);
-                    let _ = writeln!(body, "    const {} t{count} = {e};", self.ft);
-                    names[id] = Some(format!("t{count}"));
-                    count += 1;
-                }
-                _ => {}
-            }
-        }
-        let outs = roots.iter().map(|&r| self.expr(dag, r, &names)).collect();
-        (body, outs)
+        let (stmts, outs, _) = crate::c_lanes::lower_stmts(self, dag, roots);
+        (stmts.concat(), outs)
     }
 
     /// A node as a fully parenthesised C expression (shared nodes by name).
-    fn expr(&self, dag: &Dag, id: Id, names: &[Option<String>]) -> String {
+    pub(crate) fn expr(&self, dag: &Dag, id: Id, names: &[Option<String>]) -> String {
         if let Some(n) = &names[id] {
             return n.clone();
         }
@@ -188,7 +171,7 @@ impl Cx<'_> {
     }
 
     /// `const double *x, const NAME_params *p` and friends for a list of arguments.
-    fn params(&self, args: &[Arg]) -> Vec<String> {
+    pub(crate) fn params(&self, args: &[Arg]) -> Vec<String> {
         args.iter()
             .map(|a| match a {
                 Arg::P => format!("const {}params *p", self.pre),
@@ -199,7 +182,7 @@ impl Cx<'_> {
 }
 
 /// A `/* ... */` block of documentation lines (no `*/` can appear: spec text is printed with it broken).
-fn comment(text: &str) -> String {
+pub(crate) fn comment(text: &str) -> String {
     let mut s = String::from("/*\n");
     for l in text.replace("*/", "* /").lines() {
         let _ = writeln!(s, " * {l}");
@@ -246,6 +229,10 @@ pub fn emit(
             (Item::Det(s), Some(l)) => det_fn(&cx, *s, l),
             (Item::FactorMargin(s), Some(l)) => factor_margin_fn(&cx, *s, l),
             (Item::Law(_) | Item::Alpha(_) | Item::Margin(_), _) => law_fn(&cx, item),
+            (other, Some(l)) => match crate::c_extra::fused(&cx, other, l) {
+                Some((doc, proto, body, name)) => CFn { doc, proto, body, table: None, name },
+                None => continue,
+            },
             _ => continue,
         };
         if table {
@@ -260,19 +247,25 @@ pub fn emit(
         .iter()
         .map(|&s| linearisation(d, s).map_or(0, |fl| fl.b.len()))
         .collect();
-    CFiles {
-        header: header(&cx, &fns, spec_path),
-        source: source(&cx, &fns, &sizes, spec_path),
-    }
+    // Issue 32: the unrolled solves, the generic one only where a law still calls it, and the zero dynamics (codegen/src/c_lu.rs, c_extra.rs).
+    let generic: std::collections::BTreeSet<usize> =
+        sizes.iter().copied().filter(|&n| crate::c_lu::needs_generic(&cx.pre, d, plan, n)).collect();
+    let cs = crate::c_lu::CSolve { pre: &cx.pre, ft: cx.ft, f32 };
+    let (th, ts) = crate::c_lu::two_stage_solves(&cs, d, plan);
+    let mut unrolled = crate::c_lu::solves(&cs, d, plan);
+    unrolled.push_str(&ts);
+    let (zh, zs) = crate::c_extra::zero_dynamics(&cx, lowered);
+    let mut header = header(&cx, &fns, spec_path);
+    crate::c_extra::before_endif(&mut header, &format!("{th}{zh}"));
+    let mut source = source(&cx, &fns, (&sizes, &generic, &unrolled), spec_path);
+    source.push_str(&zs);
+    CFiles { header, source }
 }
 
 fn matrix_fn(cx: &Cx, f: &crate::plan::FnDef, l: &Lowered) -> CFn {
     let name = f.id.name().to_string();
-    let (body, outs) = cx.lower(&l.dag, &l.roots);
-    let mut b = body;
-    for (k, o) in outs.iter().enumerate() {
-        let _ = writeln!(b, "    out[{k}] = {o};");
-    }
+    let targets: Vec<String> = (0..l.roots.len()).map(|k| format!("out[{k}]")).collect();
+    let b = crate::c_lanes::lower_into(cx, &l.dag, &l.roots, &targets);
     let mut params = cx.params(&f.args);
     params.push(format!("{} *out", cx.ft));
     CFn {
@@ -298,15 +291,10 @@ fn system_args(s: System) -> Vec<Arg> {
 
 fn b_beta_fn(cx: &Cx, s: System, l: &Lowered) -> CFn {
     let m = linearisation(cx.d, s).expect("planned").b.len();
-    let (body, outs) = cx.lower(&l.dag, &l.roots);
-    let mut b = body;
-    for (k, o) in outs.iter().enumerate() {
-        if k < m {
-            let _ = writeln!(b, "    b[{k}] = {o};");
-        } else {
-            let _ = writeln!(b, "    beta[{}] = {o};", k - m);
-        }
-    }
+    let targets: Vec<String> = (0..l.roots.len())
+        .map(|k| if k < m { format!("b[{k}]") } else { format!("beta[{}]", k - m) })
+        .collect();
+    let b = crate::c_lanes::lower_into(cx, &l.dag, &l.roots, &targets);
     let mut params = cx.params(&system_args(s));
     params.push(format!("{} *b", cx.ft));
     params.push(format!("{} *beta", cx.ft));
@@ -379,6 +367,7 @@ fn law_fn(cx: &Cx, item: &Item) -> CFn {
     let call: Vec<&str> = args.iter().map(|a| a.name()).collect();
     let call = call.join(", ");
     let guarded = crate::plan::has_factor_margin(cx.d, s);
+    let solve = crate::c_lu::system_solve(pre, cx.d, s);
     let ft = cx.ft;
     let mut b = format!("    {ft} b[{n}], beta[{}], rhs[{n}], fm = {}, pivot;\n    int rc;\n    {pre}{sp}b_beta({call}, b, beta);\n", n * n, cx.num(1.0));
     if guarded {
@@ -418,7 +407,7 @@ fn law_fn(cx: &Cx, item: &Item) -> CFn {
                 );
             }
             b.push_str(&format!(
-                "    if (fm < {pre}SINGULARITY_TOLERANCE) {{\n        if (margin) *margin = fm;\n        return {pre}ERR_SINGULAR;\n    }}\n    rc = {pre}solve_{n}(beta, rhs, u, &pivot);\n    if (margin) *margin = fm < pivot ? fm : pivot;\n    return rc;\n"
+                "    if (fm < {pre}SINGULARITY_TOLERANCE) {{\n        if (margin) *margin = fm;\n        return {pre}ERR_SINGULAR;\n    }}\n    rc = {solve}(beta, rhs, u, &pivot);\n    if (margin) *margin = fm < pivot ? fm : pivot;\n    return rc;\n"
             ));
             let mut params = cx.params(&args);
             let mut table_args = args.clone();
@@ -521,12 +510,12 @@ fn names(m: &Model, list: &[SymId]) -> Vec<String> {
 }
 
 /// The guarded LU solve and pivot-ratio margin for an n x n row-major matrix (the Rust interface's `solve` and `margin`, in C).
-fn solve_fns(cx: &Cx, n: usize) -> String {
+fn solve_fns(cx: &Cx, n: usize, generic: bool) -> String {
     let (pre, ft) = (&cx.pre, cx.ft);
     let abs = if cx.f32 { "fabsf" } else { "fabs" };
     let zero = cx.num(0.0);
     let one = cx.num(1.0);
-    format!(
+    let text = format!(
         "/* LU with partial pivoting of the row-equilibrated {n} x {n} matrix a (row-major) in place of m; returns the pivot ratio (0 when singular or not finite). */
 static {ft} {pre}lu_{n}(const {ft} *a, {ft} m[{n}][{n}], int perm[{n}], {ft} scale[{n}]) {{
     int i, j, k;
@@ -597,13 +586,18 @@ static int {pre}solve_{n}(const {ft} *a, const {ft} *rhs, {ft} *u, {ft} *ratio) 
 }}
 
 "
-    )
+    );
+    // The generic solve only where a law calls it: the unrolled ones (codegen/src/c_lu.rs) replace it up to lu::MAX_UNROLLED and for sparse betas.
+    match text.find("/* Solves a u = rhs;") {
+        Some(at) if !generic => text[..at].to_string(),
+        _ => text,
+    }
 }
 
 fn source(
     cx: &Cx,
     fns: &[CFn],
-    sizes: &std::collections::BTreeSet<usize>,
+    (sizes, generic, unrolled): (&std::collections::BTreeSet<usize>, &std::collections::BTreeSet<usize>, &str),
     spec_path: &str,
 ) -> String {
     let (m, pre, ft) = (cx.m, &cx.pre, cx.ft);
@@ -621,9 +615,12 @@ fn source(
         let _ = writeln!(c, "    p->unused_ = {};", cx.num(0.0));
     }
     c.push_str("}\n\n");
+    let bodies: String = fns.iter().map(|f| f.body.as_str()).collect();
+    c.push_str(&crate::c_lanes::helper(&bodies));
     for &n in sizes {
-        c.push_str(&solve_fns(cx, n));
+        c.push_str(&solve_fns(cx, n, generic.contains(&n)));
     }
+    c.push_str(unrolled);
     // Helpers first (they are static), then the rest in plan order.
     for f in fns.iter().filter(|f| f.proto.starts_with("static")) {
         let _ = writeln!(

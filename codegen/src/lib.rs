@@ -29,6 +29,9 @@ mod builder;
 pub mod derive;
 pub mod emit;
 pub mod emit_c;
+mod c_extra;
+pub mod c_lanes;
+mod c_lu;
 pub mod emit_extension;
 pub mod emit_kernels;
 pub mod error;
@@ -170,17 +173,20 @@ pub fn generate_c(
         mechanics::equations(cas, model)
     })?;
     let _inverse_mass = implicit::install(model.implicit.clone());
-    let (model, _, _) = stage.derive("extending the plant", || extend::apply(cas, model, &raw))?;
+    let (model, extension, _) =
+        stage.derive("extending the plant", || extend::apply(cas, model, &raw))?;
     let d = stage.derive("deriving the laws", || derive::derive(cas, &model))?;
     let plan = plan::plan(&model, &d);
     let shown = ident::printable(display_path, false);
     let (files, ()) = stage
         .lower_and_emit(|| {
             let lowered = lower::lower(&model, &d, &plan);
-            (
-                emit_c::emit(&model, &d, &plan, &lowered, &shown, float),
-                Ok(String::new()),
-            )
+            let mut files = emit_c::emit(&model, &d, &plan, &lowered, &shown, float);
+            // The report the Rust module embeds, built as generate_with builds it.
+            let mut report = report::Report::new(&model, &d, &lowered.ops());
+            report.extension = extension;
+            c_extra::add_report(&mut files, &model.name, &report.text());
+            (files, Ok(String::new()))
         })
         .map(|(f, _)| (f, ()))?;
     Ok((model.name.clone(), files))

@@ -142,8 +142,8 @@ impl Flavour {
     }
 }
 
-/// One step of the elimination schedule, decided at generation time from the pattern.
-enum Step {
+/// One step of the elimination schedule, decided at generation time from the pattern (the C printer, codegen/src/c_lu.rs, walks it too).
+pub(crate) enum Step {
     /// Rows k and i exchange their entries in `cols` (from column k on, where either can be nonzero) and their right-hand sides: `cond` is false for a swap that always happens.
     Swap {
         k: usize,
@@ -163,7 +163,7 @@ enum Step {
 
 /// The elimination schedule of an n x n matrix with structural pattern `pat` (true: may be nonzero), and the final pattern of the working matrix (U above, L below the diagonal).
 /// Also which entries the elimination ever touches (the others are never declared).
-fn schedule(pat: &[Vec<bool>]) -> (Vec<Step>, Vec<Vec<bool>>, Vec<Vec<bool>>) {
+pub(crate) fn schedule(pat: &[Vec<bool>]) -> (Vec<Step>, Vec<Vec<bool>>, Vec<Vec<bool>>) {
     let n = pat.len();
     let mut p: Vec<Vec<bool>> = pat.to_vec();
     let mut touched: Vec<Vec<bool>> = pat.to_vec();
