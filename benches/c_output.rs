@@ -211,13 +211,44 @@ fn main() {
     let rows = ["b_beta", "full_b_beta", "law", "full_law"];
     let mut kernels: Vec<Timed> = vec![
         ("b_beta|Rust".into(), Box::new(|s: &State| { black_box(bb(&s.x, pp)); })),
-        ("b_beta|C".into(), Box::new(|s: &State| { black_box(cc.b_beta(&s.x)); })),
+        ("b_beta|C".into(), {
+            // Outputs into buffers the closure keeps (not zeroed and returned per call: that cost 200 instructions of harness per call).
+            let (mut b, mut beta) = ([0.0; 6], [0.0; 36]);
+            Box::new(move |s: &State| {
+                // SAFETY: buffers of the sizes trirotor.h documents.
+                unsafe { (cc.b_beta)(s.x.as_ptr(), cc.p.as_ptr(), b.as_mut_ptr(), beta.as_mut_ptr()) };
+                black_box((&b, &beta));
+            })
+        }),
         ("full_b_beta|Rust".into(), Box::new(|s: &State| { black_box(fbb(&s.x, &s.xa, pp)); })),
-        ("full_b_beta|C".into(), Box::new(|s: &State| { black_box(cc.full_b_beta(&s.x, &s.xa)); })),
+        ("full_b_beta|C".into(), {
+            let (mut b, mut beta) = ([0.0; 6], [0.0; 36]);
+            Box::new(move |s: &State| {
+                // SAFETY: as above.
+                unsafe { (cc.full_b_beta)(s.x.as_ptr(), s.xa.as_ptr(), cc.p.as_ptr(), b.as_mut_ptr(), beta.as_mut_ptr()) };
+                black_box((&b, &beta));
+            })
+        }),
         ("law|Rust".into(), Box::new(|s: &State| { let _ = black_box(law(&s.x, pp, &s.v)); })),
-        ("law|C".into(), Box::new(|s: &State| { let _ = black_box(cc.law(&s.x, &s.v)); })),
+        ("law|C".into(), {
+            let mut u = [0.0; 6];
+            Box::new(move |s: &State| {
+                // SAFETY: as above; a NULL margin is allowed.
+                let rc = unsafe { (cc.law)(s.x.as_ptr(), cc.p.as_ptr(), s.v.as_ptr(), u.as_mut_ptr(), std::ptr::null_mut()) };
+                black_box((rc, &u));
+            })
+        }),
         ("full_law|Rust".into(), Box::new(|s: &State| { let _ = black_box(full_law(&s.x, &s.xa, pp, &s.v)); })),
-        ("full_law|C".into(), Box::new(|s: &State| { let _ = black_box(cc.full_law(&s.x, &s.xa, &s.v)); })),
+        ("full_law|C".into(), {
+            let mut u = [0.0; 6];
+            Box::new(move |s: &State| {
+                // SAFETY: as above.
+                let rc = unsafe {
+                    (cc.full_law)(s.x.as_ptr(), s.xa.as_ptr(), cc.p.as_ptr(), s.v.as_ptr(), u.as_mut_ptr(), std::ptr::null_mut())
+                };
+                black_box((rc, &u));
+            })
+        }),
     ];
     if let Some(which) = count {
         let n: usize = std::env::var("COUNT_ROUNDS").ok().and_then(|s| s.parse().ok()).unwrap_or(4);

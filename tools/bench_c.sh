@@ -4,13 +4,15 @@
 # library, runs benches/c_output.rs (every function checked against Rust to 1e-14 first, all timed round-robin in one process), then
 # callgrind's instructions per call of each kernel (total, and within the generated code: the Rust wrappers and trirotor:: functions,
 # or the C library, libm excluded).
-# Usage: tools/bench_c.sh [ROUNDS]   (CC=compiler, CFLAGS to replace "-O3"; NO_CALLGRIND=1 skips the counts; COUNT_ROUNDS passes, default 4)
+# Usage: tools/bench_c.sh [ROUNDS]   (FEEDLIN_CODEGEN=generator binary, CC=compiler, CFLAGS to replace "-O3"; NO_CALLGRIND=1 skips the counts; COUNT_ROUNDS passes, default 4)
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 cd "$root"
-cargo run --quiet --release --bin feedlin-codegen -- emit models/trirotor.toml --lang c --out-dir "$work"
+# The generator: $FEEDLIN_CODEGEN, or cargo run.
+if [ -n "${FEEDLIN_CODEGEN:-}" ]; then gen=("$FEEDLIN_CODEGEN"); else gen=(cargo run --quiet --release -p feedlin-codegen --); fi
+"${gen[@]}" emit models/trirotor.toml --lang c --out-dir "$work"
 "${CC:-gcc}" ${CFLAGS:--O3} -fPIC -fno-semantic-interposition -shared -o "$work/libtrirotor_c.so" "$work/trirotor.c" -lm
 export FEEDLIN_C_LIB="$work/libtrirotor_c.so"
 TIMES_JSON="$work/times.json" ROUNDS="${1:-300}" cargo bench --quiet --bench c_output
