@@ -90,9 +90,9 @@ static FEEDLIN_INLINE void feedlin_sincos_lanes(int n, const double *x, double *
     uint64_t q[FEEDLIN_LANES_MAX];
     int small = 1, medium = 1, cancelled = 0, i;
     for (i = 0; i < n; i++) {
-        /* Comparisons, not fabs(): NaN fails both. */
-        small &= x[i] <= PIO4 && x[i] >= -PIO4;
-        medium &= x[i] < 1024.0 && x[i] > -1024.0;
+        /* Comparisons, not fabs(): NaN fails both; `&`, not `&&`: one test per lane instead of a branch per comparison. */
+        small &= (x[i] <= PIO4) & (x[i] >= -PIO4);
+        medium &= (x[i] < 1024.0) & (x[i] > -1024.0);
     }
     if (small) {
         for (i = 0; i < n; i++) q[i] = 0;
