@@ -340,7 +340,8 @@ fn c_report_text_is_the_rust_modules_and_c_zero_dynamics_are_the_rust_definition
             .unwrap();
         {
             use std::io::Write;
-            child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+            // A model without zero dynamics: the driver says "none" and exits without reading (a broken pipe here).
+            let _ = child.stdin.take().unwrap().write_all(input.as_bytes());
         }
         let out = String::from_utf8(child.wait_with_output().unwrap().stdout).unwrap();
         let mut lines = out.lines();
