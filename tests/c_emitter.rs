@@ -209,6 +209,11 @@ fn compare(float: &str, tol: f64) -> f64 {
 fn c99_output_of_every_model_compiles_with_werror_and_equals_the_rust_laws_to_1e_14() {
     let worst = compare("f64", 1e-14);
     println!("worst relative difference C f64 vs Rust: {worst:e}");
+    // On x86-64 neither compiler contracts a*b+c (no FMA in the baseline target, and -std=c99 turns contraction off): the same operations
+    // in the same order (the unrolled solves, the lane sine and cosine) give the same bits. The generic C LU and libm's sin and cos differed by 5.8e-15.
+    if cfg!(target_arch = "x86_64") {
+        assert_eq!(worst, 0.0, "C f64 and Rust differ in some bit");
+    }
 }
 
 #[test]
