@@ -20,9 +20,11 @@ type Xa = SVector<f64, { tr::NA }>;
 /// `int trirotor_b_beta(const double *x, const trirotor_params *p, double *b, double *beta)` and friends (the params struct is one
 /// double per spec parameter in spec order, so `Params::to_array` is its layout).
 type BBeta = unsafe extern "C" fn(*const f64, *const f64, *mut f64, *mut f64) -> i32;
-type FullBBeta = unsafe extern "C" fn(*const f64, *const f64, *const f64, *mut f64, *mut f64) -> i32;
+type FullBBeta =
+    unsafe extern "C" fn(*const f64, *const f64, *const f64, *mut f64, *mut f64) -> i32;
 type Law = unsafe extern "C" fn(*const f64, *const f64, *const f64, *mut f64, *mut f64) -> i32;
-type FullLaw = unsafe extern "C" fn(*const f64, *const f64, *const f64, *const f64, *mut f64, *mut f64) -> i32;
+type FullLaw =
+    unsafe extern "C" fn(*const f64, *const f64, *const f64, *const f64, *mut f64, *mut f64) -> i32;
 type ParamsDefault = unsafe extern "C" fn(*mut f64);
 
 struct C {
@@ -63,28 +65,66 @@ impl C {
     fn b_beta(&self, x: &X) -> ([f64; 6], [f64; 36]) {
         let (mut b, mut beta) = ([0.0; 6], [0.0; 36]);
         // SAFETY: buffers of the sizes trirotor.h documents.
-        unsafe { (self.b_beta)(x.as_ptr(), self.p.as_ptr(), b.as_mut_ptr(), beta.as_mut_ptr()) };
+        unsafe {
+            (self.b_beta)(
+                x.as_ptr(),
+                self.p.as_ptr(),
+                b.as_mut_ptr(),
+                beta.as_mut_ptr(),
+            )
+        };
         (b, beta)
     }
     fn full_b_beta(&self, x: &X, xa: &Xa) -> ([f64; 6], [f64; 36]) {
         let (mut b, mut beta) = ([0.0; 6], [0.0; 36]);
         // SAFETY: as above.
-        unsafe { (self.full_b_beta)(x.as_ptr(), xa.as_ptr(), self.p.as_ptr(), b.as_mut_ptr(), beta.as_mut_ptr()) };
+        unsafe {
+            (self.full_b_beta)(
+                x.as_ptr(),
+                xa.as_ptr(),
+                self.p.as_ptr(),
+                b.as_mut_ptr(),
+                beta.as_mut_ptr(),
+            )
+        };
         (b, beta)
     }
     fn law(&self, x: &X, v: &V6) -> Result<[f64; 6], i32> {
         let mut u = [0.0; 6];
         // SAFETY: as above; a NULL margin is allowed.
-        let rc = unsafe { (self.law)(x.as_ptr(), self.p.as_ptr(), v.as_ptr(), u.as_mut_ptr(), std::ptr::null_mut()) };
-        if rc == 0 { Ok(u) } else { Err(rc) }
+        let rc = unsafe {
+            (self.law)(
+                x.as_ptr(),
+                self.p.as_ptr(),
+                v.as_ptr(),
+                u.as_mut_ptr(),
+                std::ptr::null_mut(),
+            )
+        };
+        if rc == 0 {
+            Ok(u)
+        } else {
+            Err(rc)
+        }
     }
     fn full_law(&self, x: &X, xa: &Xa, v: &V6) -> Result<[f64; 6], i32> {
         let mut u = [0.0; 6];
         // SAFETY: as above.
         let rc = unsafe {
-            (self.full_law)(x.as_ptr(), xa.as_ptr(), self.p.as_ptr(), v.as_ptr(), u.as_mut_ptr(), std::ptr::null_mut())
+            (self.full_law)(
+                x.as_ptr(),
+                xa.as_ptr(),
+                self.p.as_ptr(),
+                v.as_ptr(),
+                u.as_mut_ptr(),
+                std::ptr::null_mut(),
+            )
         };
-        if rc == 0 { Ok(u) } else { Err(rc) }
+        if rc == 0 {
+            Ok(u)
+        } else {
+            Err(rc)
+        }
     }
 }
 
@@ -107,7 +147,13 @@ fn states(n: usize) -> Vec<State> {
     (0..n)
         .map(|_| {
             let x = X::from_fn(|_, _| rng.signed(0.05, 0.6));
-            let xa = Xa::from_fn(|i, _| if i < 3 { rng.range(450.0, 750.0) } else { rng.range(0.0, 0.15) });
+            let xa = Xa::from_fn(|i, _| {
+                if i < 3 {
+                    rng.range(450.0, 750.0)
+                } else {
+                    rng.range(0.0, 0.15)
+                }
+            });
             let v = V6::from_fn(|_, _| rng.signed(0.1, 1.0));
             let _vdot = V6::from_fn(|_, _| rng.signed(0.1, 1.0));
             State { x, xa, v }
@@ -118,7 +164,9 @@ fn states(n: usize) -> Vec<State> {
 /// Worst relative difference, max-norm scaled by the Rust value.
 fn rel(rust: &[f64], c: &[f64]) -> f64 {
     let scale = rust.iter().fold(f64::MIN_POSITIVE, |a, v| a.max(v.abs()));
-    rust.iter().zip(c).fold(0.0, |a, (r, c)| a.max((r - c).abs() / scale))
+    rust.iter()
+        .zip(c)
+        .fold(0.0, |a, (r, c)| a.max((r - c).abs() / scale))
 }
 
 /// Beta row-major from nalgebra's column-major matrix.
@@ -131,15 +179,22 @@ fn agreement(c: &C, ss: &[State], p: &tr::Params) -> [f64; 4] {
     for s in ss {
         let (rb, rbeta) = tr::b_beta(&s.x, p);
         let (cb, cbeta) = c.b_beta(&s.x);
-        w[0] = w[0].max(rel(rb.as_slice(), &cb)).max(rel(&rows(&rbeta), &cbeta));
+        w[0] = w[0]
+            .max(rel(rb.as_slice(), &cb))
+            .max(rel(&rows(&rbeta), &cbeta));
         let (rb, rbeta) = tr::full_b_beta(&s.x, &s.xa, p);
         let (cb, cbeta) = c.full_b_beta(&s.x, &s.xa);
-        w[1] = w[1].max(rel(rb.as_slice(), &cb)).max(rel(&rows(&rbeta), &cbeta));
+        w[1] = w[1]
+            .max(rel(rb.as_slice(), &cb))
+            .max(rel(&rows(&rbeta), &cbeta));
         match (tr::law(&s.x, p, &s.v), c.law(&s.x, &s.v)) {
             (Ok(r), Ok(cu)) => w[2] = w[2].max(rel(r.as_slice(), &cu)),
             (r, cu) => assert!(r.is_err() && cu.is_err(), "law: Rust {r:?}, C {cu:?}"),
         }
-        match (tr::full_law(&s.x, &s.xa, p, &s.v), c.full_law(&s.x, &s.xa, &s.v)) {
+        match (
+            tr::full_law(&s.x, &s.xa, p, &s.v),
+            c.full_law(&s.x, &s.xa, &s.v),
+        ) {
             (Ok(r), Ok(cu)) => w[3] = w[3].max(rel(r.as_slice(), &cu)),
             (r, cu) => assert!(r.is_err() && cu.is_err(), "full_law: Rust {r:?}, C {cu:?}"),
         }
@@ -205,54 +260,113 @@ fn main() {
     if count.is_none() {
         let w = agreement(&c, &ss, &p);
         println!("C against Rust over {} states (worst relative difference): b_beta {:.1e}, full_b_beta {:.1e}, law {:.1e}, full_law {:.1e}", ss.len(), w[0], w[1], w[2], w[3]);
-        assert!(w.iter().all(|e| *e <= 1e-14), "C and Rust disagree beyond 1e-14: not timing");
+        assert!(
+            w.iter().all(|e| *e <= 1e-14),
+            "C and Rust disagree beyond 1e-14: not timing"
+        );
     }
     let (pp, cc) = (&p, &c);
     let rows = ["b_beta", "full_b_beta", "law", "full_law"];
     let mut kernels: Vec<Timed> = vec![
-        ("b_beta|Rust".into(), Box::new(|s: &State| { black_box(bb(&s.x, pp)); })),
+        (
+            "b_beta|Rust".into(),
+            Box::new(|s: &State| {
+                black_box(bb(&s.x, pp));
+            }),
+        ),
         ("b_beta|C".into(), {
             // Outputs into buffers the closure keeps (not zeroed and returned per call: that cost 200 instructions of harness per call).
             let (mut b, mut beta) = ([0.0; 6], [0.0; 36]);
             Box::new(move |s: &State| {
                 // SAFETY: buffers of the sizes trirotor.h documents.
-                unsafe { (cc.b_beta)(s.x.as_ptr(), cc.p.as_ptr(), b.as_mut_ptr(), beta.as_mut_ptr()) };
+                unsafe {
+                    (cc.b_beta)(
+                        s.x.as_ptr(),
+                        cc.p.as_ptr(),
+                        b.as_mut_ptr(),
+                        beta.as_mut_ptr(),
+                    )
+                };
                 black_box((&b, &beta));
             })
         }),
-        ("full_b_beta|Rust".into(), Box::new(|s: &State| { black_box(fbb(&s.x, &s.xa, pp)); })),
+        (
+            "full_b_beta|Rust".into(),
+            Box::new(|s: &State| {
+                black_box(fbb(&s.x, &s.xa, pp));
+            }),
+        ),
         ("full_b_beta|C".into(), {
             let (mut b, mut beta) = ([0.0; 6], [0.0; 36]);
             Box::new(move |s: &State| {
                 // SAFETY: as above.
-                unsafe { (cc.full_b_beta)(s.x.as_ptr(), s.xa.as_ptr(), cc.p.as_ptr(), b.as_mut_ptr(), beta.as_mut_ptr()) };
+                unsafe {
+                    (cc.full_b_beta)(
+                        s.x.as_ptr(),
+                        s.xa.as_ptr(),
+                        cc.p.as_ptr(),
+                        b.as_mut_ptr(),
+                        beta.as_mut_ptr(),
+                    )
+                };
                 black_box((&b, &beta));
             })
         }),
-        ("law|Rust".into(), Box::new(|s: &State| { let _ = black_box(law(&s.x, pp, &s.v)); })),
+        (
+            "law|Rust".into(),
+            Box::new(|s: &State| {
+                let _ = black_box(law(&s.x, pp, &s.v));
+            }),
+        ),
         ("law|C".into(), {
             let mut u = [0.0; 6];
             Box::new(move |s: &State| {
                 // SAFETY: as above; a NULL margin is allowed.
-                let rc = unsafe { (cc.law)(s.x.as_ptr(), cc.p.as_ptr(), s.v.as_ptr(), u.as_mut_ptr(), std::ptr::null_mut()) };
+                let rc = unsafe {
+                    (cc.law)(
+                        s.x.as_ptr(),
+                        cc.p.as_ptr(),
+                        s.v.as_ptr(),
+                        u.as_mut_ptr(),
+                        std::ptr::null_mut(),
+                    )
+                };
                 black_box((rc, &u));
             })
         }),
-        ("full_law|Rust".into(), Box::new(|s: &State| { let _ = black_box(full_law(&s.x, &s.xa, pp, &s.v)); })),
+        (
+            "full_law|Rust".into(),
+            Box::new(|s: &State| {
+                let _ = black_box(full_law(&s.x, &s.xa, pp, &s.v));
+            }),
+        ),
         ("full_law|C".into(), {
             let mut u = [0.0; 6];
             Box::new(move |s: &State| {
                 // SAFETY: as above.
                 let rc = unsafe {
-                    (cc.full_law)(s.x.as_ptr(), s.xa.as_ptr(), cc.p.as_ptr(), s.v.as_ptr(), u.as_mut_ptr(), std::ptr::null_mut())
+                    (cc.full_law)(
+                        s.x.as_ptr(),
+                        s.xa.as_ptr(),
+                        cc.p.as_ptr(),
+                        s.v.as_ptr(),
+                        u.as_mut_ptr(),
+                        std::ptr::null_mut(),
+                    )
                 };
                 black_box((rc, &u));
             })
         }),
     ];
     if let Some(which) = count {
-        let n: usize = std::env::var("COUNT_ROUNDS").ok().and_then(|s| s.parse().ok()).unwrap_or(4);
-        let k = kernels.iter().position(|(name, _)| *name == which).unwrap_or_else(|| panic!("COUNT_KERNEL {which:?} is no kernel"));
+        let n: usize = std::env::var("COUNT_ROUNDS")
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(4);
+        let k = kernels
+            .iter()
+            .position(|(name, _)| *name == which)
+            .unwrap_or_else(|| panic!("COUNT_KERNEL {which:?} is no kernel"));
         let f = &mut kernels[k].1;
         for _ in 0..n {
             for s in &ss {
@@ -262,18 +376,39 @@ fn main() {
         println!("calls {}", n * ss.len());
         return;
     }
-    let rounds: usize = std::env::var("ROUNDS").ok().and_then(|s| s.parse().ok()).unwrap_or(300);
+    let rounds: usize = std::env::var("ROUNDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(300);
     let samples = time_round_robin(&mut kernels, &ss, rounds);
     let med: Vec<f64> = samples.iter().map(|s| quantile(s, 0.5)).collect();
-    println!("\n{rounds} rounds over {} states; ns/call: median (10 %-90 % of rounds)\n", ss.len());
+    println!(
+        "\n{rounds} rounds over {} states; ns/call: median (10 %-90 % of rounds)\n",
+        ss.len()
+    );
     println!("| function | Rust ns | C ns | C / Rust |");
     println!("|---|---|---|---|");
-    let cell = |k: usize| format!("{:.1} ({:.1}-{:.1})", med[k], quantile(&samples[k], 0.1), quantile(&samples[k], 0.9));
+    let cell = |k: usize| {
+        format!(
+            "{:.1} ({:.1}-{:.1})",
+            med[k],
+            quantile(&samples[k], 0.1),
+            quantile(&samples[k], 0.9)
+        )
+    };
     let mut json = vec![];
     for (r, name) in rows.iter().enumerate() {
         let (kr, kc) = (2 * r, 2 * r + 1);
-        println!("| {name} | {} | {} | {:.2} |", cell(kr), cell(kc), med[kc] / med[kr]);
-        json.push(format!("\"{name}|Rust\": {:.2}, \"{name}|C\": {:.2}", med[kr], med[kc]));
+        println!(
+            "| {name} | {} | {} | {:.2} |",
+            cell(kr),
+            cell(kc),
+            med[kc] / med[kr]
+        );
+        json.push(format!(
+            "\"{name}|Rust\": {:.2}, \"{name}|C\": {:.2}",
+            med[kr], med[kc]
+        ));
     }
     if let Ok(out) = std::env::var("TIMES_JSON") {
         std::fs::write(out, format!("{{{}}}\n", json.join(", "))).expect("TIMES_JSON is writable");

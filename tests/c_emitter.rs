@@ -264,10 +264,23 @@ fn singularity_margins_are_numbers_in_zero_one_at_subnormal_states_in_rust_and_c
             };
             let mut out = [f64::NAN];
             if m.call(*f, &a, &mut out).is_ok() {
-                assert!((0.0..=1.0).contains(&out[0]), "{} {name} (Rust) at {:?} {:?}: {}", info.name, s.x, s.xa, out[0]);
+                assert!(
+                    (0.0..=1.0).contains(&out[0]),
+                    "{} {name} (Rust) at {:?} {:?}: {}",
+                    info.name,
+                    s.x,
+                    s.xa,
+                    out[0]
+                );
             }
             if *rc == 0 {
-                assert!((0.0..=1.0).contains(&cv[0]), "{} {name} (C) at {:?} {:?}: {cv:?}", info.name, s.x, s.xa);
+                assert!(
+                    (0.0..=1.0).contains(&cv[0]),
+                    "{} {name} (C) at {:?} {:?}: {cv:?}",
+                    info.name,
+                    s.x,
+                    s.xa
+                );
             }
         }
     }
@@ -315,7 +328,11 @@ fn extras_driver(dir: &Path, name: &str) -> PathBuf {
         .arg(&exe)
         .output()
         .expect("a C compiler (cc)");
-    assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{name}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     exe
 }
 
@@ -329,7 +346,12 @@ fn c_report_text_is_the_rust_modules_and_c_zero_dynamics_are_the_rust_definition
         let exe = extras_driver(&dir, info.name);
         let report = Command::new(&exe).arg("report").output().unwrap();
         assert!(report.status.success());
-        assert_eq!(String::from_utf8(report.stdout).unwrap(), info.report_text, "{}: report text", info.name);
+        assert_eq!(
+            String::from_utf8(report.stdout).unwrap(),
+            info.report_text,
+            "{}: report text",
+            info.name
+        );
         let samples: Vec<Sample> = (0..40).map(|_| Sample::random(*m, &mut rng)).collect();
         let mut input = String::new();
         for s in &samples {
@@ -359,27 +381,54 @@ fn c_report_text_is_the_rust_modules_and_c_zero_dynamics_are_the_rust_definition
         let rows: Vec<usize> = head
             .split_whitespace()
             .skip(1)
-            .map(|c| info.state_names.iter().position(|s| s == &c).expect("a state"))
+            .map(|c| {
+                info.state_names
+                    .iter()
+                    .position(|s| s == &c)
+                    .expect("a state")
+            })
             .collect();
-        let (fa, fx) = (info.function("alpha").unwrap(), info.function("xdot").unwrap());
+        let (fa, fx) = (
+            info.function("alpha").unwrap(),
+            info.function("xdot").unwrap(),
+        );
         for (s, line) in samples.iter().zip(lines) {
             let mut it = line.split_whitespace();
             let rc: i32 = it.next().unwrap().parse().unwrap();
             let c: Vec<f64> = it.map(|v| v.parse().unwrap()).collect();
             let mut u = vec![0.0; info.input_names.len()];
-            let a = Args { x: &s.x, xa: &s.xa, u: &s.u, xdot: &s.xdot, v: &s.v, p: &s.p };
+            let a = Args {
+                x: &s.x,
+                xa: &s.xa,
+                u: &s.u,
+                xdot: &s.xdot,
+                v: &s.v,
+                p: &s.p,
+            };
             if m.call(fa, &a, &mut u).is_err() {
-                assert_ne!(rc, 0, "{}: Rust alpha refuses, C zero_dynamics answers {c:?}", info.name);
+                assert_ne!(
+                    rc, 0,
+                    "{}: Rust alpha refuses, C zero_dynamics answers {c:?}",
+                    info.name
+                );
                 continue;
             }
-            assert_eq!(rc, 0, "{}: C zero_dynamics refuses where Rust alpha answers", info.name);
+            assert_eq!(
+                rc, 0,
+                "{}: C zero_dynamics refuses where Rust alpha answers",
+                info.name
+            );
             let mut xd = vec![0.0; info.state_names.len()];
             let a = Args { u: &u, ..a };
             m.call(fx, &a, &mut xd).unwrap();
             let r: Vec<f64> = rows.iter().map(|&i| xd[i]).collect();
             let scale = r.iter().fold(f64::MIN_POSITIVE, |a, v| a.max(v.abs()));
             for (r, c) in r.iter().zip(&c) {
-                assert!((r - c).abs() / scale <= 1e-14, "{}: zero dynamics Rust {r} C {c}", info.name);
+                assert!(
+                    (r - c).abs() / scale <= 1e-14,
+                    "{}: zero dynamics Rust {r} C {c}",
+                    info.name
+                );
             }
         }
     }
@@ -418,14 +467,24 @@ fn c_two_stage_functions_of_the_trirotor_equal_the_rust_ones_to_1e_14() {
         .arg(&exe)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let p = tr::Params::default();
     let mut rng = Rng(0x75_7A6E);
     let mut input = String::new();
     let mut rust = vec![];
     for _ in 0..100 {
         let x = nalgebra::SVector::<f64, { tr::NX }>::from_fn(|_, _| rng.signed(0.05, 0.6));
-        let xa = nalgebra::SVector::<f64, { tr::NA }>::from_fn(|i, _| if i < 3 { rng.range(450.0, 750.0) } else { rng.range(0.0, 0.15) });
+        let xa = nalgebra::SVector::<f64, { tr::NA }>::from_fn(|i, _| {
+            if i < 3 {
+                rng.range(450.0, 750.0)
+            } else {
+                rng.range(0.0, 0.15)
+            }
+        });
         let v = nalgebra::SVector::<f64, 6>::from_fn(|_, _| rng.signed(0.1, 1.0));
         let vdot = nalgebra::SVector::<f64, 6>::from_fn(|_, _| rng.signed(0.1, 1.0));
         let (b, beta, bd, betad) = tr::b_beta_rates(&x, &xa, &p);
@@ -435,7 +494,15 @@ fn c_two_stage_functions_of_the_trirotor_equal_the_rust_ones_to_1e_14() {
         let (yd, jac) = tr::reference_with_jacobian(&u, &p);
         let row_major = |m: &nalgebra::SMatrix<f64, 6, 6>| m.transpose().as_slice().to_vec();
         let mut expect: Vec<f64> = b.as_slice().to_vec();
-        for part in [row_major(&beta), bd.as_slice().to_vec(), row_major(&betad), u.as_slice().to_vec(), u2.as_slice().to_vec(), yd.as_slice().to_vec(), row_major(&jac)] {
+        for part in [
+            row_major(&beta),
+            bd.as_slice().to_vec(),
+            row_major(&betad),
+            u.as_slice().to_vec(),
+            u2.as_slice().to_vec(),
+            yd.as_slice().to_vec(),
+            row_major(&jac),
+        ] {
             expect.extend(part);
         }
         rust.push(expect);
@@ -451,14 +518,31 @@ fn c_two_stage_functions_of_the_trirotor_equal_the_rust_ones_to_1e_14() {
         .unwrap();
     {
         use std::io::Write;
-        child.stdin.take().unwrap().write_all(input.as_bytes()).unwrap();
+        child
+            .stdin
+            .take()
+            .unwrap()
+            .write_all(input.as_bytes())
+            .unwrap();
     }
     let out = String::from_utf8(child.wait_with_output().unwrap().stdout).unwrap();
     assert_eq!(out.lines().count(), rust.len());
-    let names = ["b", "beta", "b_dot", "beta_dot", "u", "u'", "reference", "jacobian"];
+    let names = [
+        "b",
+        "beta",
+        "b_dot",
+        "beta_dot",
+        "u",
+        "u'",
+        "reference",
+        "jacobian",
+    ];
     let lens = [6, 36, 6, 36, 6, 6, 6, 36];
     for (line, expect) in out.lines().zip(&rust) {
-        let vals: Vec<f64> = line.split_whitespace().map(|v| v.parse().unwrap()).collect();
+        let vals: Vec<f64> = line
+            .split_whitespace()
+            .map(|v| v.parse().unwrap())
+            .collect();
         assert_eq!((vals[0], vals[1]), (0.0, 0.0), "both C solves answer");
         let mut at = 0;
         for (name, len) in names.iter().zip(lens) {

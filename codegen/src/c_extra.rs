@@ -35,7 +35,11 @@ pub(crate) fn zero_dynamics(cx: &Cx, lowered: &LoweredPlan) -> (String, String) 
     let call: Vec<&str> = args.iter().map(|a| a.name()).collect();
     let k = idx.len();
     let names: Vec<String> = zd.coordinates.iter().map(|c| format!("\"{c}\"")).collect();
-    let reference: Vec<String> = zd.reference.iter().map(|(n, v)| format!("{n} = {v}")).collect();
+    let reference: Vec<String> = zd
+        .reference
+        .iter()
+        .map(|(n, v)| format!("{n} = {v}"))
+        .collect();
     let mut h = String::new();
     let _ = writeln!(
         h,
@@ -49,7 +53,8 @@ pub(crate) fn zero_dynamics(cx: &Cx, lowered: &LoweredPlan) -> (String, String) 
         zd.verdict()
     )
     .replace("NAME_", pre);
-    let proto = format!("int {pre}zero_dynamics(const {ft} *x, const {pre}params *p, {ft} *eta_dot)");
+    let proto =
+        format!("int {pre}zero_dynamics(const {ft} *x, const {pre}params *p, {ft} *eta_dot)");
     let _ = writeln!(h, "{}{proto};\n", crate::emit_c::comment(&doc));
     let mut c = format!(
         "const char *const {pre}zero_dynamics_coordinates[{pre}NZ] = {{{}}};\n\n{proto} {{\n    {ft} u[{pre}NU], xd[{pre}NX];\n    const int rc = {pre}alpha(x, p, u, 0);\n    if (rc != {pre}OK) return rc;\n    {pre}xdot({}, xd);\n",
@@ -68,7 +73,10 @@ pub(crate) fn add_report(files: &mut CFiles, name: &str, text: &str) {
     let pre = format!("{name}_");
     let decl = format!("/* What `feedlin-codegen report` prints for this spec (relative degrees, zero dynamics, factored determinants, singular sets,\n * operation counts): the text the Rust module embeds as REPORT_TEXT. NUL-terminated, static. */\nconst char *{pre}report_text(void);\n\n");
     before_endif(&mut files.header, &decl);
-    let mut s = format!("static const unsigned char {pre}report_text_[{}] = {{", text.len() + 1);
+    let mut s = format!(
+        "static const unsigned char {pre}report_text_[{}] = {{",
+        text.len() + 1
+    );
     for (i, b) in text.bytes().chain([0]).enumerate() {
         if i % 24 == 0 {
             s.push_str("\n   ");
@@ -89,7 +97,11 @@ pub(crate) fn before_endif(header: &mut String, decls: &str) {
 /// One of the two-stage law's fused functions the Rust output has beside the table (`b_beta_rates`, `b_beta_u_dot`,
 /// `reference_with_jacobian`, `b_beta_left`, `b_left_w_dot`), as a C function writing its matrices (row-major) into the
 /// output arrays: its doc, prototype and body, and its name. None for items that are not such functions.
-pub(crate) fn fused(cx: &Cx, item: &Item, l: &crate::lower::Lowered) -> Option<(String, String, String, String)> {
+pub(crate) fn fused(
+    cx: &Cx,
+    item: &Item,
+    l: &crate::lower::Lowered,
+) -> Option<(String, String, String, String)> {
     use Arg::{Xa, Xdot, P, U, X};
     let (nu, ma) = (cx.m.inputs.len(), cx.m.act_inputs.len());
     let (name, args, outs, doc): (&str, Vec<Arg>, Vec<(&str, usize)>, &str) = match item {
@@ -114,7 +126,10 @@ pub(crate) fn fused(cx: &Cx, item: &Item, l: &crate::lower::Lowered) -> Option<(
     params.extend(outs.iter().map(|(o, _)| format!("{} *{o}", cx.ft)));
     let sizes: Vec<String> = outs.iter().map(|(o, n)| format!("{o} ({n})")).collect();
     Some((
-        format!("{doc}\nOutputs, row-major: {}. Returns 0.", sizes.join(", ")),
+        format!(
+            "{doc}\nOutputs, row-major: {}. Returns 0.",
+            sizes.join(", ")
+        ),
         format!("int {}{name}({})", cx.pre, params.join(", ")),
         format!("{body}    return 0;\n"),
         name.to_string(),

@@ -30,7 +30,11 @@ pub fn helper(source_bodies: &str) -> String {
 }
 
 /// Statements computing `roots`, each root's expression, and for each root the number of statements after which it can be evaluated.
-pub(crate) fn lower_stmts(cx: &Cx, dag: &Dag, roots: &[Id]) -> (Vec<String>, Vec<String>, Vec<usize>) {
+pub(crate) fn lower_stmts(
+    cx: &Cx,
+    dag: &Dag,
+    roots: &[Id],
+) -> (Vec<String>, Vec<String>, Vec<usize>) {
     let (order, uses) = dag.evaluation_order(roots);
     let mut names: Vec<Option<String>> = vec![None; dag.nodes.len()];
     let mut stmts = vec![];

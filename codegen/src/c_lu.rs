@@ -112,7 +112,13 @@ pub fn solve_fn(c: &CSolve, pat: &[Vec<bool>], name: &str, doc: &str) -> String 
 }
 
 /// [`solve_fn`], and with `keep` (the factor struct's type) the variant that also writes its factors to `lu` (see [`factor_solve`]).
-fn solve_fn_keeping(c: &CSolve, pat: &[Vec<bool>], name: &str, doc: &str, keep: Option<&str>) -> String {
+fn solve_fn_keeping(
+    c: &CSolve,
+    pat: &[Vec<bool>],
+    name: &str,
+    doc: &str,
+    keep: Option<&str>,
+) -> String {
     let n = pat.len();
     let (ft, pre) = (c.ft, c.pre);
     let (steps, fin, touched) = schedule(pat);
@@ -132,9 +138,16 @@ fn solve_fn_keeping(c: &CSolve, pat: &[Vec<bool>], name: &str, doc: &str, keep: 
         finite.push(c.finite(&a(i, n)));
     }
     let uses_swap = steps.iter().any(|s| matches!(s, Step::Swap { .. }));
-    let uses_cond = steps.iter().any(|s| matches!(s, Step::Swap { cond: true, .. }));
+    let uses_cond = steps
+        .iter()
+        .any(|s| matches!(s, Step::Swap { cond: true, .. }));
     let wide_row = pat.iter().any(|r| r.iter().filter(|&&z| z).count() > 1);
-    let mut scratch = vec![format!("pmin = {}", c.huge()), format!("pmax = {}", c.k("0.0")), "d".into(), "r".into()];
+    let mut scratch = vec![
+        format!("pmin = {}", c.huge()),
+        format!("pmax = {}", c.k("0.0")),
+        "d".into(),
+        "r".into(),
+    ];
     if uses_swap {
         scratch.push("t".into());
     }
@@ -169,7 +182,12 @@ fn solve_fn_keeping(c: &CSolve, pat: &[Vec<bool>], name: &str, doc: &str, keep: 
             z = c.k("0.0"),
             one = c.k("1.0")
         );
-        let scaled: Vec<String> = cols.iter().copied().chain([n]).map(|j| format!("{} *= {s};", a(i, j))).collect();
+        let scaled: Vec<String> = cols
+            .iter()
+            .copied()
+            .chain([n])
+            .map(|j| format!("{} *= {s};", a(i, j)))
+            .collect();
         let _ = writeln!(b, "    {}", scaled.join(" "));
     }
     // Elimination with the right-hand side as column n; swaps are selects, as in the Rust output.
@@ -179,14 +197,21 @@ fn solve_fn_keeping(c: &CSolve, pat: &[Vec<bool>], name: &str, doc: &str, keep: 
             Step::Swap { k, i, cond, cols } => {
                 let cs: Vec<usize> = cols.iter().copied().chain([n]).collect();
                 if *cond {
-                    let _ = write!(b, "    swap = {abs}({}) >= {abs}({});", a(*i, *k), a(*k, *k), abs = c.abs());
+                    let _ = write!(
+                        b,
+                        "    swap = {abs}({}) >= {abs}({});",
+                        a(*i, *k),
+                        a(*k, *k),
+                        abs = c.abs()
+                    );
                     if keep.is_some() {
                         let _ = write!(b, " lu->sw[{kept}] = swap;");
                         kept += 1;
                     }
                     for j in cs {
                         let (x, y) = (a(*k, j), a(*i, j));
-                        let _ = write!(b, " t = {x}; {x} = swap ? {y} : {x}; {y} = swap ? t : {y};");
+                        let _ =
+                            write!(b, " t = {x}; {x} = swap ? {y} : {x}; {y} = swap ? t : {y};");
                     }
                 } else {
                     b.push_str("   ");
@@ -250,8 +275,15 @@ fn solve_fn_keeping(c: &CSolve, pat: &[Vec<bool>], name: &str, doc: &str, keep: 
 }
 
 /// Where the factors of a schedule sit in the factor struct: multipliers in schedule order, upper entries row by row.
-fn factor_layout(n: usize, steps: &[Step], fin: &[Vec<bool>]) -> (usize, Vec<(usize, usize)>, Vec<(usize, usize)>) {
-    let swaps = steps.iter().filter(|s| matches!(s, Step::Swap { cond: true, .. })).count();
+fn factor_layout(
+    n: usize,
+    steps: &[Step],
+    fin: &[Vec<bool>],
+) -> (usize, Vec<(usize, usize)>, Vec<(usize, usize)>) {
+    let swaps = steps
+        .iter()
+        .filter(|s| matches!(s, Step::Swap { cond: true, .. }))
+        .count();
     let muls = steps
         .iter()
         .filter_map(|s| match s {
@@ -259,7 +291,10 @@ fn factor_layout(n: usize, steps: &[Step], fin: &[Vec<bool>]) -> (usize, Vec<(us
             _ => None,
         })
         .collect();
-    let uppers = (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).filter(|&(i, j)| fin[i][j]).collect();
+    let uppers = (0..n)
+        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+        .filter(|&(i, j)| fin[i][j])
+        .collect();
     (swaps, muls, uppers)
 }
 
@@ -269,7 +304,11 @@ fn store_factors(c: &CSolve, pat: &[Vec<bool>], steps: &[Step], fin: &[Vec<bool>
     let (_, muls, uppers) = factor_layout(n, steps, fin);
     let mut b = String::from("   ");
     for (i, row) in pat.iter().enumerate() {
-        let s = if row.iter().any(|&z| z) { format!("s{i}") } else { c.k("1.0") };
+        let s = if row.iter().any(|&z| z) {
+            format!("s{i}")
+        } else {
+            c.k("1.0")
+        };
         let _ = write!(b, " lu->s[{i}] = {s};");
     }
     for (q, (i, k)) in muls.iter().enumerate() {
@@ -289,14 +328,21 @@ fn store_factors(c: &CSolve, pat: &[Vec<bool>], steps: &[Step], fin: &[Vec<bool>
 /// factors, `int NAME(a, rhs, u, ratio, TY *lu)` (the fused solve, bit for bit [`solve_fn`]'s, that also writes its factors) and
 /// `int TY_solve(const TY *lu, rhs, u)` (the fused solve's right-hand-side operations replayed with the factors: the same bits for
 /// another right-hand side). Returns the header declarations and the source.
-pub fn factor_solve(c: &CSolve, pat: &[Vec<bool>], name: &str, ty: &str, what: &str) -> (String, String) {
+pub fn factor_solve(
+    c: &CSolve,
+    pat: &[Vec<bool>],
+    name: &str,
+    ty: &str,
+    what: &str,
+) -> (String, String) {
     let n = pat.len();
     let (ft, pre) = (c.ft, c.pre);
     let (steps, fin, _) = schedule(pat);
     let (swaps, muls, uppers) = factor_layout(n, &steps, &fin);
     // A kind of factor the pattern has none of gets a one-entry array (C99 has no empty arrays).
     let mut decl = format!("/* The factorisation of {what} ({n} x {n}) that {name} computes: row scales, the decisions of its {swaps} conditional row swaps, {} multipliers,\n * {} entries of the upper factor and the pivot reciprocals. */\ntypedef struct {{\n    {ft} s[{n}];\n    int sw[{}];\n    {ft} l[{}];\n    {ft} u[{}];\n    {ft} inv[{n}];\n}} {ty};\n", muls.len(), uppers.len(), swaps.max(1), muls.len().max(1), uppers.len().max(1));
-    let proto = format!("int {name}(const {ft} *a, const {ft} *rhs, {ft} *u, {ft} *ratio, {ty} *lu)");
+    let proto =
+        format!("int {name}(const {ft} *a, const {ft} *rhs, {ft} *u, {ft} *ratio, {ty} *lu)");
     let replay_proto = format!("int {ty}_solve(const {ty} *lu, const {ft} *rhs, {ft} *u)");
     let _ = writeln!(decl, "/* Solves a u = rhs for {what} as the unrolled solve does, bit for bit, and writes its factors to *lu (on {pre}OK), so that a second right-hand side\n * with the same matrix costs only its substitutions ({ty}_solve): the two-stage law solves for u and then for u', whose right-hand side needs u.\n * Returns {pre}OK, {pre}ERR_NONFINITE or {pre}ERR_SINGULAR; *ratio receives the pivot ratio. */\n{proto};\n/* Solves a u = rhs with the factorised matrix: the same bits as the fused solve for this right-hand side; {pre}ERR_NONFINITE (never NaN) where anything is not finite. */\n{replay_proto};\n");
     let doc = format!("The factor-once solve of {what}");
@@ -306,7 +352,11 @@ pub fn factor_solve(c: &CSolve, pat: &[Vec<bool>], name: &str, ty: &str, what: &
         let _ = writeln!(r, "    {ft} r{i} = rhs[{i}];");
     }
     let fins: Vec<String> = (0..n).map(|i| c.finite(&format!("r{i}"))).collect();
-    let _ = writeln!(r, "    if (!({})) return {pre}ERR_NONFINITE;", fins.join(" & "));
+    let _ = writeln!(
+        r,
+        "    if (!({})) return {pre}ERR_NONFINITE;",
+        fins.join(" & ")
+    );
     let scaled: Vec<String> = (0..n).map(|i| format!("r{i} *= lu->s[{i}];")).collect();
     let _ = writeln!(r, "    {}", scaled.join(" "));
     if steps.iter().any(|s| matches!(s, Step::Swap { .. })) {
@@ -334,7 +384,10 @@ pub fn factor_solve(c: &CSolve, pat: &[Vec<bool>], name: &str, ty: &str, what: &
     for i in (0..n).rev() {
         let mut e = format!("r{i}");
         for j in (i + 1..n).filter(|&j| fin[i][j]) {
-            let q = uppers.iter().position(|&p| p == (i, j)).expect("an upper entry");
+            let q = uppers
+                .iter()
+                .position(|&p| p == (i, j))
+                .expect("an upper entry");
             let _ = write!(e, " - lu->u[{q}] * u{j}");
         }
         let _ = writeln!(r, "    const {ft} u{i} = ({e}) * lu->inv[{i}];");
@@ -342,7 +395,11 @@ pub fn factor_solve(c: &CSolve, pat: &[Vec<bool>], name: &str, ty: &str, what: &
     let us: Vec<String> = (0..n).map(|i| format!("u[{i}] = u{i};")).collect();
     let _ = writeln!(r, "    {}", us.join(" "));
     let fins: Vec<String> = (0..n).map(|i| c.finite(&format!("u{i}"))).collect();
-    let _ = writeln!(r, "    return ({}) ? {pre}OK : {pre}ERR_NONFINITE;", fins.join(" & "));
+    let _ = writeln!(
+        r,
+        "    return ({}) ? {pre}OK : {pre}ERR_NONFINITE;",
+        fins.join(" & ")
+    );
     (decl, format!("{src}{replay_proto} {{\n{r}}}\n\n"))
 }
 
@@ -354,5 +411,11 @@ pub fn two_stage_solves(c: &CSolve, d: &Derivation, plan: &Plan) -> (String, Str
     if !(two_stage && crate::lu::worth_unrolling(&pat)) {
         return (String::new(), String::new());
     }
-    factor_solve(c, &pat, &format!("{}beta_factor_solve", c.pre), &format!("{}beta_lu", c.pre), &format!("the {}'s beta", describe(System::Plant)))
+    factor_solve(
+        c,
+        &pat,
+        &format!("{}beta_factor_solve", c.pre),
+        &format!("{}beta_lu", c.pre),
+        &format!("the {}'s beta", describe(System::Plant)),
+    )
 }

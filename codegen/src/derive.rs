@@ -346,7 +346,9 @@ impl<'a> Ctx<'a> {
     /// True when the explicit det M divided by `e` does not depend on the states (the same value at every probe point with the states
     /// of any other probe point): `e` is det M or one of its factors, so it never vanishes (M is positive definite).
     fn divides_mass_det(&self, e: &Expr) -> bool {
-        let Some(d) = &self.mass_det else { return false };
+        let Some(d) = &self.mass_det else {
+            return false;
+        };
         let ratio = |p: &[f64]| d.eval(p) / e.eval(p);
         self.points.iter().all(|p| {
             let r = ratio(p);

@@ -230,7 +230,13 @@ pub fn emit(
             (Item::FactorMargin(s), Some(l)) => factor_margin_fn(&cx, *s, l),
             (Item::Law(_) | Item::Alpha(_) | Item::Margin(_), _) => law_fn(&cx, item),
             (other, Some(l)) => match crate::c_extra::fused(&cx, other, l) {
-                Some((doc, proto, body, name)) => CFn { doc, proto, body, table: None, name },
+                Some((doc, proto, body, name)) => CFn {
+                    doc,
+                    proto,
+                    body,
+                    table: None,
+                    name,
+                },
                 None => continue,
             },
             _ => continue,
@@ -248,9 +254,16 @@ pub fn emit(
         .map(|&s| linearisation(d, s).map_or(0, |fl| fl.b.len()))
         .collect();
     // Issue 32: the unrolled solves, the generic one only where a law still calls it, and the zero dynamics (codegen/src/c_lu.rs, c_extra.rs).
-    let generic: std::collections::BTreeSet<usize> =
-        sizes.iter().copied().filter(|&n| crate::c_lu::needs_generic(&cx.pre, d, plan, n)).collect();
-    let cs = crate::c_lu::CSolve { pre: &cx.pre, ft: cx.ft, f32 };
+    let generic: std::collections::BTreeSet<usize> = sizes
+        .iter()
+        .copied()
+        .filter(|&n| crate::c_lu::needs_generic(&cx.pre, d, plan, n))
+        .collect();
+    let cs = crate::c_lu::CSolve {
+        pre: &cx.pre,
+        ft: cx.ft,
+        f32,
+    };
     let (th, ts) = crate::c_lu::two_stage_solves(&cs, d, plan);
     let mut unrolled = crate::c_lu::solves(&cs, d, plan);
     unrolled.push_str(&ts);
@@ -292,7 +305,13 @@ fn system_args(s: System) -> Vec<Arg> {
 fn b_beta_fn(cx: &Cx, s: System, l: &Lowered) -> CFn {
     let m = linearisation(cx.d, s).expect("planned").b.len();
     let targets: Vec<String> = (0..l.roots.len())
-        .map(|k| if k < m { format!("b[{k}]") } else { format!("beta[{}]", k - m) })
+        .map(|k| {
+            if k < m {
+                format!("b[{k}]")
+            } else {
+                format!("beta[{}]", k - m)
+            }
+        })
         .collect();
     let b = crate::c_lanes::lower_into(cx, &l.dag, &l.roots, &targets);
     let mut params = cx.params(&system_args(s));
@@ -597,7 +616,11 @@ static int {pre}solve_{n}(const {ft} *a, const {ft} *rhs, {ft} *u, {ft} *ratio) 
 fn source(
     cx: &Cx,
     fns: &[CFn],
-    (sizes, generic, unrolled): (&std::collections::BTreeSet<usize>, &std::collections::BTreeSet<usize>, &str),
+    (sizes, generic, unrolled): (
+        &std::collections::BTreeSet<usize>,
+        &std::collections::BTreeSet<usize>,
+        &str,
+    ),
     spec_path: &str,
 ) -> String {
     let (m, pre, ft) = (cx.m, &cx.pre, cx.ft);

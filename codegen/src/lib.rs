@@ -26,12 +26,12 @@
 pub mod chain;
 
 mod builder;
-pub mod derive;
-pub mod emit;
-pub mod emit_c;
 mod c_extra;
 pub mod c_lanes;
 mod c_lu;
+pub mod derive;
+pub mod emit;
+pub mod emit_c;
 pub mod emit_extension;
 pub mod emit_kernels;
 pub mod error;

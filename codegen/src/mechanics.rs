@@ -131,7 +131,9 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Model, Failure> {
                     .iter()
                     .enumerate()
                     .filter(|(_, r)| !r.is_zero_literal())
-                    .filter_map(|(j, r)| Some(Expr::Mul(vec![Expr::Sym(inv.symbol(i, j)?), r.clone()])))
+                    .filter_map(|(j, r)| {
+                        Some(Expr::Mul(vec![Expr::Sym(inv.symbol(i, j)?), r.clone()]))
+                    })
                     .collect();
                 if terms.is_empty() {
                     Expr::int(0)
@@ -420,7 +422,12 @@ fn positive_definite(
     let n = mass.len();
     let finite = |p: &Vec<f64>| mass.iter().flatten().all(|e| e.eval(p).is_finite());
     if !points.iter().any(finite) {
-        let mut f = fail(offset, Problem::MassMatrixNotFinite { probes: points.len() });
+        let mut f = fail(
+            offset,
+            Problem::MassMatrixNotFinite {
+                probes: points.len(),
+            },
+        );
         f.notes.push("the mechanics front end probes every coordinate and velocity uniformly in [-3, 3] with every parameter at its default; an expression such as sqrt(q - 5) is undefined at all of those points".to_string());
         return Err(f);
     }

@@ -898,17 +898,28 @@ fn out_of_domain(e: &crate::spec::UncertaintyEntry, nominal: f64) -> Option<Stri
     } else {
         (e.a, e.b)
     };
-    let spread = if e.normal { "mean +- 6 sd" } else { "the range" };
+    let spread = if e.normal {
+        "mean +- 6 sd"
+    } else {
+        "the range"
+    };
     if e.initial {
         return (lo.abs().max(hi.abs()) > INITIAL_MAX).then(|| {
-            format!("{spread} reaches {:e}, beyond the simulation's state limit {INITIAL_MAX:e}", if lo.abs() > hi.abs() { lo } else { hi })
+            format!(
+                "{spread} reaches {:e}, beyond the simulation's state limit {INITIAL_MAX:e}",
+                if lo.abs() > hi.abs() { lo } else { hi }
+            )
         });
     }
-    let keep_sign = "a dispersion is a factor of the nominal value and must keep the parameter's sign";
+    let keep_sign =
+        "a dispersion is a factor of the nominal value and must keep the parameter's sign";
     if nominal == 0.0 {
         Some("the nominal value is 0, and a factor of 0 is 0: give the parameter a nonzero default, or no dispersion".into())
     } else if !e.normal && e.a <= 0.0 {
-        Some(format!("factor lower bound {} is not positive: {keep_sign} (use lo > 0)", e.a))
+        Some(format!(
+            "factor lower bound {} is not positive: {keep_sign} (use lo > 0)",
+            e.a
+        ))
     } else if e.normal && e.a <= 0.0 {
         Some(format!("mean factor {} is not positive: {keep_sign}", e.a))
     } else if e.normal && e.a < 3.0 * e.b {
@@ -919,7 +930,9 @@ fn out_of_domain(e: &crate::spec::UncertaintyEntry, nominal: f64) -> Option<Stri
             e.a / e.b
         ))
     } else if hi > FACTOR_MAX {
-        Some(format!("{spread} reaches a factor of {hi:e}, beyond {FACTOR_MAX:e} x nominal"))
+        Some(format!(
+            "{spread} reaches a factor of {hi:e}, beyond {FACTOR_MAX:e} x nominal"
+        ))
     } else {
         None
     }

@@ -3,7 +3,9 @@
 use crate::derive::{Derivation, Fl};
 use crate::model::Model;
 use crate::optimize::OpCount;
-use crate::plan::{det_text, det_text_full, singular_set, singular_set_full, undefined_where, undefined_where_full};
+use crate::plan::{
+    det_text, det_text_full, singular_set, singular_set_full, undefined_where, undefined_where_full,
+};
 use crate::zero_dynamics::ZeroDynamics;
 use serde_json::{json, Value};
 

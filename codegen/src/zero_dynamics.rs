@@ -124,7 +124,12 @@ impl ZeroDynamics {
 
     /// The `equilibria` list of `report --json` (DESIGN.md section 4d).
     pub fn equilibria_json(&self) -> Value {
-        Value::Array(self.equilibria.iter().map(EquilibriumVerdict::json).collect())
+        Value::Array(
+            self.equilibria
+                .iter()
+                .map(EquilibriumVerdict::json)
+                .collect(),
+        )
     }
 
     /// One line per equilibrium found, marking the one the verdict is for; empty for dimension 0.
@@ -134,7 +139,10 @@ impl ZeroDynamics {
         }
         let mut s = String::new();
         for e in &self.equilibria {
-            let chosen = self.equilibrium.as_ref().is_some_and(|c| same_state(c, &e.state));
+            let chosen = self
+                .equilibrium
+                .as_ref()
+                .is_some_and(|c| same_state(c, &e.state));
             s.push_str(&format!(
                 "    {} {}: {}; eigenvalues [{}]\n",
                 if chosen { "*" } else { "-" },
@@ -423,7 +431,11 @@ fn search(pt: &mut Point, y_ref: &[f64], starts: &Starts) -> Search {
     for (k, x0) in list.iter().enumerate() {
         // A probe gets fewer iterations: near a root Levenberg-Marquardt converges in a few, and a probe far from every root
         // must not cost a large plant (tens of states) what the declared starts do.
-        let budget = if k < declared { LM_ITERATIONS } else { PROBE_ITERATIONS };
+        let budget = if k < declared {
+            LM_ITERATIONS
+        } else {
+            PROBE_ITERATIONS
+        };
         let (root, residual) = equilibrium(pt, y_ref, x0, budget);
         out.best_residual = out.best_residual.min(residual);
         let Some((x, u, jac)) = root else { continue };
@@ -474,13 +486,20 @@ fn choose(found: &[(DVector<f64>, DVector<f64>)], starts: &Starts) -> Option<(us
     let because = match (found.len(), starts.trim) {
         (1, _) => "the only equilibrium found".to_string(),
         (k, Some(_)) => format!("the nearest of the {k} equilibria found to the scenario's trim"),
-        (k, None) => format!("the nearest of the {k} equilibria found to the scenario's initial state"),
+        (k, None) => {
+            format!("the nearest of the {k} equilibria found to the scenario's initial state")
+        }
     };
     Some((i, because))
 }
 
 /// The zero dynamics' linearisation and verdict at one equilibrium.
-fn verdict_at(pt: &mut Point, names: &[String], x: &DVector<f64>, u: &DVector<f64>) -> EquilibriumVerdict {
+fn verdict_at(
+    pt: &mut Point,
+    names: &[String],
+    x: &DVector<f64>,
+    u: &DVector<f64>,
+) -> EquilibriumVerdict {
     let sys = pt.sys;
     let (n, k) = (sys.vars.len(), sys.dim);
     // The search stops at about 1e-10 of the state's size: what is below that is rounding, shown as the zero it is.
@@ -490,8 +509,15 @@ fn verdict_at(pt: &mut Point, names: &[String], x: &DVector<f64>, u: &DVector<f6
     let shown = |v: f64| if v.abs() < floor { 0.0 } else { digits(v, 12) };
     let ufloor = 1e-9 * u.amax().max(1.0);
     let mut v = EquilibriumVerdict {
-        state: names.iter().cloned().zip(x.iter().map(|&v| shown(v))).collect(),
-        input: u.iter().map(|&v| if v.abs() < ufloor { 0.0 } else { digits(v, 12) }).collect(),
+        state: names
+            .iter()
+            .cloned()
+            .zip(x.iter().map(|&v| shown(v)))
+            .collect(),
+        input: u
+            .iter()
+            .map(|&v| if v.abs() < ufloor { 0.0 } else { digits(v, 12) })
+            .collect(),
         ..Default::default()
     };
     pt.set(x);
@@ -512,7 +538,8 @@ fn verdict_at(pt: &mut Point, names: &[String], x: &DVector<f64>, u: &DVector<f6
     };
     v.coordinates = chosen.iter().map(|&j| names[j].clone()).collect();
     let Some(jphi_inv) = jphi.try_inverse() else {
-        v.note = "the completed normal-form coordinates are not invertible at the equilibrium".into();
+        v.note =
+            "the completed normal-form coordinates are not invertible at the equilibrium".into();
         return v;
     };
     let tangent = jphi_inv.columns(n - k, k).into_owned();
@@ -536,7 +563,10 @@ fn verdict_at(pt: &mut Point, names: &[String], x: &DVector<f64>, u: &DVector<f6
         Some(false) => "an eigenvalue has positive real part: an internal state runs away while the outputs track".into(),
         None => format!("eigenvalues on the imaginary axis (|re| <= {tol:.1e}): the linearisation does not decide; simulate and watch the internal states"),
     };
-    v.eigenvalues = eig.iter().map(|&(re, im)| (digits(re, 12), digits(im, 12))).collect();
+    v.eigenvalues = eig
+        .iter()
+        .map(|&(re, im)| (digits(re, 12), digits(im, 12)))
+        .collect();
     v
 }
 
@@ -557,7 +587,10 @@ fn digits(v: f64, n: i32) -> f64 {
 
 /// True when two named states are the same point (the chosen equilibrium among the list).
 fn same_state(a: &[(String, f64)], b: &[(String, f64)]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.0 == y.0 && x.1.to_bits() == y.1.to_bits())
+    a.len() == b.len()
+        && a.iter()
+            .zip(b)
+            .all(|(x, y)| x.0 == y.0 && x.1.to_bits() == y.1.to_bits())
 }
 
 /// A factor of det beta below this fraction of its typical size counts as zero at the equilibrium (found to rounding level where it is isolated,
@@ -599,9 +632,17 @@ fn equilibrium(pt: &mut Point, y_ref: &[f64], start: &[f64], budget: usize) -> (
     (root, best)
 }
 
-fn lm(pt: &mut Point, y_ref: &[f64], z: &mut DVector<f64>, best: &mut f64, budget: usize) -> Option<Root> {
+fn lm(
+    pt: &mut Point,
+    y_ref: &[f64],
+    z: &mut DVector<f64>,
+    best: &mut f64,
+    budget: usize,
+) -> Option<Root> {
     let (n, m) = (pt.sys.vars.len(), pt.sys.cols.len());
-    let done = |z: &DVector<f64>, j: DMatrix<f64>| Some((z.rows(0, n).into_owned(), z.rows(n, m).into_owned(), j));
+    let done = |z: &DVector<f64>, j: DMatrix<f64>| {
+        Some((z.rows(0, n).into_owned(), z.rows(n, m).into_owned(), j))
+    };
     let residual = |pt: &mut Point, z: &DVector<f64>| -> (DVector<f64>, DMatrix<f64>) {
         let u = z.rows(n, m).into_owned();
         pt.set(&z.rows(0, n).into_owned());
@@ -649,7 +690,11 @@ fn lm(pt: &mut Point, y_ref: &[f64], z: &mut DVector<f64>, best: &mut f64, budge
             mu *= 4.0;
             if mu > 1e12 || step.amax() <= 1e-15 * (1.0 + z.amax()) {
                 let stalled_at_rounding = r.amax() <= 1e-9 * (1.0 + z.amax());
-                return if stalled_at_rounding { done(z, j) } else { None };
+                return if stalled_at_rounding {
+                    done(z, j)
+                } else {
+                    None
+                };
             }
         }
     }
@@ -810,7 +855,8 @@ pub fn of_model(m: &Model, d: &Derivation) -> (Analysis, Vec<crate::error::Diagn
             diag.notes.push(format!("zero dynamics: {}", zd.verdict()));
             if zd.verdicts_differ() {
                 diag.notes.push("the verdicts differ between the equilibria found for this reference (the verdict is for the one marked *):".into());
-                diag.notes.extend(zd.equilibria_text().lines().map(|l| l.trim().to_string()));
+                diag.notes
+                    .extend(zd.equilibria_text().lines().map(|l| l.trim().to_string()));
             }
             diag.notes.push("the exact law makes the outputs track while an internal state runs away: choose other outputs, or expect the simulation to report internal_stable = false".into());
             warnings.push(diag);

@@ -11,7 +11,11 @@ use std::process::{Command, Stdio};
 
 fn ulps(a: f64, b: f64) -> u64 {
     if a.is_nan() || b.is_nan() {
-        return if a.is_nan() && b.is_nan() { 0 } else { u64::MAX };
+        return if a.is_nan() && b.is_nan() {
+            0
+        } else {
+            u64::MAX
+        };
     }
     let key = |v: f64| {
         let i = v.to_bits() as i64;
@@ -43,14 +47,25 @@ fn driver() -> PathBuf {
     let exe = dir.join("sincos");
     let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
     let out = Command::new(cc)
-        .args(["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2"])
+        .args([
+            "-std=c99",
+            "-pedantic",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-O2",
+        ])
         .arg(&c)
         .arg("-lm")
         .arg("-o")
         .arg(&exe)
         .output()
         .expect("a C compiler (cc)");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     exe
 }
 
@@ -72,7 +87,12 @@ fn run(calls: &[Vec<f64>]) -> Vec<(Vec<f64>, Vec<f64>)> {
     let mut stdin = child.stdin.take().unwrap();
     let writer = std::thread::spawn(move || stdin.write_all(&input).unwrap());
     let mut bytes = Vec::new();
-    child.stdout.take().unwrap().read_to_end(&mut bytes).unwrap();
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_end(&mut bytes)
+        .unwrap();
     writer.join().unwrap();
     assert!(child.wait().unwrap().success());
     let _ = std::fs::remove_dir_all(exe.parent().unwrap());
@@ -92,10 +112,22 @@ fn run(calls: &[Vec<f64>]) -> Vec<(Vec<f64>, Vec<f64>)> {
 /// The Rust kernel on a call of 1, 2, 3 or 6 lanes.
 fn rust(x: &[f64]) -> (Vec<f64>, Vec<f64>) {
     match x.len() {
-        1 => { let (s, c) = rust_lanes([x[0]]); (s.to_vec(), c.to_vec()) }
-        2 => { let (s, c) = rust_lanes([x[0], x[1]]); (s.to_vec(), c.to_vec()) }
-        3 => { let (s, c) = rust_lanes([x[0], x[1], x[2]]); (s.to_vec(), c.to_vec()) }
-        6 => { let (s, c) = rust_lanes(std::array::from_fn::<f64, 6, _>(|i| x[i])); (s.to_vec(), c.to_vec()) }
+        1 => {
+            let (s, c) = rust_lanes([x[0]]);
+            (s.to_vec(), c.to_vec())
+        }
+        2 => {
+            let (s, c) = rust_lanes([x[0], x[1]]);
+            (s.to_vec(), c.to_vec())
+        }
+        3 => {
+            let (s, c) = rust_lanes([x[0], x[1], x[2]]);
+            (s.to_vec(), c.to_vec())
+        }
+        6 => {
+            let (s, c) = rust_lanes(std::array::from_fn::<f64, 6, _>(|i| x[i]));
+            (s.to_vec(), c.to_vec())
+        }
         n => unreachable!("no call of {n} lanes"),
     }
 }
@@ -114,7 +146,11 @@ fn check(calls: &[Vec<f64>]) -> (u64, f64, usize) {
             }
         }
         let (rs, rc) = rust(x);
-        let same = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(p, q)| p.to_bits() == q.to_bits() || (p.is_nan() && q.is_nan()));
+        let same = |a: &[f64], b: &[f64]| {
+            a.iter()
+                .zip(b)
+                .all(|(p, q)| p.to_bits() == q.to_bits() || (p.is_nan() && q.is_nan()))
+        };
         if !(same(s, &rs) && same(c, &rc)) {
             differ += 1;
         }
@@ -142,7 +178,9 @@ fn c_lane_sin_cos_is_within_1_ulp_of_libm_over_minus_1100_to_1100_and_equals_the
         }
     }
     for _ in 0..200_000 {
-        let x: Vec<f64> = (0..6).map(|i| (2.0 * r() - 1.0) * [0.7, 0.7, 2.0, 6.0, 50.0, 1100.0][i]).collect();
+        let x: Vec<f64> = (0..6)
+            .map(|i| (2.0 * r() - 1.0) * [0.7, 0.7, 2.0, 6.0, 50.0, 1100.0][i])
+            .collect();
         calls.push(vec![x[0], x[1]]);
         calls.push(vec![x[2], x[3], x[4]]);
         calls.push(x);
@@ -155,7 +193,15 @@ fn c_lane_sin_cos_is_within_1_ulp_of_libm_over_minus_1100_to_1100_and_equals_the
 
 #[test]
 fn c_lane_sin_cos_of_special_values_matches_libm_alone_and_beside_other_lanes() {
-    let mut base = vec![FRAC_PI_4, 1024.0, 1e-300, 5e-324, f64::MIN_POSITIVE, 1.0, 3.0];
+    let mut base = vec![
+        FRAC_PI_4,
+        1024.0,
+        1e-300,
+        5e-324,
+        f64::MIN_POSITIVE,
+        1.0,
+        3.0,
+    ];
     base.extend((1..=700).map(|k| k as f64 * FRAC_PI_2));
     let mut vals = vec![0.0, -0.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY];
     for b in base {
@@ -166,17 +212,32 @@ fn c_lane_sin_cos_of_special_values_matches_libm_alone_and_beside_other_lanes() 
         }
     }
     // Alone (its own path), beside a small angle (the reduced path) and beside a large one (the fallback).
-    let calls: Vec<Vec<f64>> = vals.iter().flat_map(|&x| [vec![x], vec![0.1, x], vec![x, 2000.0]]).collect();
+    let calls: Vec<Vec<f64>> = vals
+        .iter()
+        .flat_map(|&x| [vec![x], vec![0.1, x], vec![x, 2000.0]])
+        .collect();
     let (max, at, differ) = check(&calls);
     assert!(max <= 1, "{max} ulp at x = {at:e}");
     assert_eq!(differ, 0, "calls where C and Rust kernels differ");
     // Signed zeros exactly as libm on every path; NaN for NaN and infinities.
-    let zeros: Vec<Vec<f64>> = [0.0f64, -0.0].iter().flat_map(|&z| [vec![z], vec![z, 2.0], vec![z, 2000.0]]).collect();
+    let zeros: Vec<Vec<f64>> = [0.0f64, -0.0]
+        .iter()
+        .flat_map(|&z| [vec![z], vec![z, 2.0], vec![z, 2000.0]])
+        .collect();
     for (x, (s, c)) in zeros.iter().zip(run(&zeros)) {
-        assert_eq!((s[0].to_bits(), c[0]), (x[0].to_bits(), 1.0), "sin and cos of {:?}", x[0]);
+        assert_eq!(
+            (s[0].to_bits(), c[0]),
+            (x[0].to_bits(), 1.0),
+            "sin and cos of {:?}",
+            x[0]
+        );
     }
     let odd = vec![vec![f64::NAN], vec![f64::INFINITY], vec![f64::NEG_INFINITY]];
     for (x, (s, c)) in odd.iter().zip(run(&odd)) {
-        assert!(s[0].is_nan() && c[0].is_nan(), "sin and cos of {} are NaN", x[0]);
+        assert!(
+            s[0].is_nan() && c[0].is_nan(),
+            "sin and cos of {} are NaN",
+            x[0]
+        );
     }
 }
