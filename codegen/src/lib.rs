@@ -26,6 +26,9 @@
 pub mod chain;
 
 mod builder;
+mod c_extra;
+pub mod c_lanes;
+mod c_lu;
 pub mod derive;
 pub mod emit;
 pub mod emit_c;
@@ -174,7 +177,9 @@ pub fn generate_c(
     let stage = Stage { src: &src, cas };
     let Derived {
         plant,
+        extension,
         derivation: d,
+        zero_dynamics,
         ..
     } = stage.symbolic()?;
     let plan = plan::plan(&plant.model, &d);
@@ -182,10 +187,12 @@ pub fn generate_c(
     let (files, ()) = stage
         .lower_and_emit(|| {
             let lowered = lower::lower(&plant, &d, &plan);
-            (
-                emit_c::emit(&plant.model, &d, &plan, &lowered, &shown, float),
-                Ok(String::new()),
-            )
+            let mut files =
+                emit_c::emit(&plant.model, &d, &plan, &lowered, &zero_dynamics, &shown, float);
+            // The report the Rust module embeds, built as generate_with builds it.
+            let report = report::Report::new(&plant, &d, &zero_dynamics, extension, &lowered.ops());
+            c_extra::add_report(&mut files, &plant.model.name, &report.text());
+            (files, Ok(String::new()))
         })
         .map(|(f, _)| (f, ()))?;
     Ok((plant.model.name.clone(), files))
