@@ -159,7 +159,9 @@ pub fn generate_c(
     let stage = Stage { src: &src, cas };
     let Derived {
         plant,
+        extension,
         derivation: d,
+        zero_dynamics,
         ..
     } = stage.symbolic()?;
     let plan = plan::plan(&plant.model, &d);
@@ -167,10 +169,12 @@ pub fn generate_c(
     let (files, ()) = stage
         .lower_and_emit(|| {
             let lowered = lower::lower(&plant, &d, &plan);
-            (
-                c::emit(&plant.model, &d, &plan, &lowered, &shown, float),
-                Ok(String::new()),
-            )
+            let mut files =
+                c::emit(&plant.model, &d, &plan, &lowered, &zero_dynamics, &shown, float);
+            // The report the Rust module embeds, built as generate_with builds it.
+            let report = report::Report::new(&plant, &d, &zero_dynamics, extension, &lowered.ops());
+            c::add_report(&mut files, &plant.model.name, &report.text());
+            (files, Ok(String::new()))
         })
         .map(|(f, _)| (f, ()))?;
     Ok((plant.model.name.clone(), files))
