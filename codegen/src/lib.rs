@@ -101,7 +101,7 @@ pub fn generate_with(
     let shown = ident::printable(display_path, false);
     let ((report, emitted), code) = stage.lower_and_emit(|| {
         let lowered = lower::lower(&plant, &d, &plan);
-        let report = report::Report::new(&plant, &d, &zero_dynamics, extension, &lowered.ops());
+        let report = report::Report::new(&plant, &d, &zero_dynamics, extension, lowered.op_counts());
         let mut emitted = rust::emit(
             &plant.model,
             &d,
@@ -172,7 +172,7 @@ pub fn generate_c(
             let mut files =
                 c::emit(&plant.model, &d, &plan, &lowered, &zero_dynamics, &shown, float);
             // The report the Rust module embeds, built as generate_with builds it.
-            let report = report::Report::new(&plant, &d, &zero_dynamics, extension, &lowered.ops());
+            let report = report::Report::new(&plant, &d, &zero_dynamics, extension, lowered.op_counts());
             c::add_report(&mut files, &plant.model.name, &report.text());
             (files, Ok(String::new()))
         })

@@ -2,8 +2,7 @@
 
 use crate::symbolic::derive::{Derivation, Fl};
 use crate::front::model::Model;
-use crate::lower::dag::OpCount;
-use crate::lower::plan::{det_text, det_text_full, singular_set, singular_set_full, undefined_where, undefined_where_full};
+use crate::analysis::determinant::{det_text, det_text_full, singular_set, singular_set_full, undefined_where, undefined_where_full};
 use crate::symbolic::extend::Extension;
 use crate::symbolic::mechanics::Plant;
 use crate::analysis::zero_dynamics::{Analysis, ZeroDynamics};
@@ -39,7 +38,7 @@ pub struct Report {
     /// The equations of motion of a mechanics spec.
     pub mechanics: Option<MechanicsReport>,
     /// Sensors, process noise and local observability, for models with `[measurements]`.
-    pub estimation: Option<crate::symbolic::measurements::Observability>,
+    pub estimation: Option<crate::analysis::observability::Observability>,
 }
 
 /// M(q) q'' + h(q, q') = Q(q, q', u) as derived from a `[lagrangian]` spec, printed.
@@ -181,13 +180,14 @@ fn system(fl: &Fl, m: &Model, zd: Option<&ZeroDynamics>) -> SystemReport {
 }
 
 impl Report {
-    /// Summarises a derivation, its zero-dynamics analysis and the extension the plant needed (if any).
+    /// Summarises a derivation, its zero-dynamics analysis, the extension the plant needed (if any) and the lowered functions'
+    /// operation counts (name, before, after sharing).
     pub fn new(
         p: &Plant,
         d: &Derivation,
         zd: &Analysis,
         extension: Option<Extension>,
-        ops: &[OpCount],
+        ops: Vec<(String, usize, usize)>,
     ) -> Report {
         let m = &p.model;
         Report {
@@ -199,13 +199,10 @@ impl Report {
                 .as_ref()
                 .map(|a| system(&a.full, m, zd.full.as_ref())),
             c1c2: d.act.as_ref().is_some_and(|a| a.c1c2.is_some()),
-            ops: ops
-                .iter()
-                .map(|o| (o.name.clone(), o.before, o.after))
-                .collect(),
+            ops,
             extension,
             mechanics: MechanicsReport::new(p),
-            estimation: crate::symbolic::measurements::Observability::of(p, d, zd),
+            estimation: crate::analysis::observability::Observability::of(p, d, zd),
         }
     }
 

@@ -1,7 +1,7 @@
 //! Human-readable printing of expressions with the spec's names, for documentation and reports.
 
 use crate::expr::Expr;
-use crate::front::model::Symbol;
+use crate::expr::Symbol;
 
 /// Prints `e` with spec names; returns the text cut at about `max` characters (with `...`).
 pub fn pretty(e: &Expr, syms: &[Symbol], max: usize) -> String {

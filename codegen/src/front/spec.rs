@@ -55,7 +55,7 @@ pub struct RawSpec {
     pub states_offset: Option<usize>,
     pub dynamics_offset: Option<usize>,
     /// `[measurements]` and `[process_noise]` ([`crate::symbolic::measurements`]).
-    pub estimation: crate::symbolic::measurements::RawEstimation,
+    pub estimation: crate::front::measurements::RawEstimation,
 }
 
 /// The `[lagrangian]` table: `kinetic` or `mass_matrix` (rows of strings), optional `potential` and `dissipation`.
@@ -216,7 +216,7 @@ pub fn read(src: &SourceMap, errs: &mut Vec<Diagnostic>) -> Option<RawSpec> {
             continue;
         }
         if key == "measurements" || key == "process_noise" {
-            crate::symbolic::measurements::read(src, key, item, off, errs, &mut spec.estimation);
+            crate::front::measurements::read(src, key, item, off, errs, &mut spec.estimation);
             continue;
         }
         if key == "uncertainty" {

@@ -30,6 +30,14 @@ impl LoweredPlan<'_> {
             .filter_map(|(_, l)| l.as_ref().map(|l| l.ops.clone()))
             .collect()
     }
+
+    /// [`LoweredPlan::ops`] as (function, operations as derived, operations after sharing), for the report.
+    pub fn op_counts(&self) -> Vec<(String, usize, usize)> {
+        self.ops()
+            .into_iter()
+            .map(|o| (o.name, o.before, o.after))
+            .collect()
+    }
 }
 
 /// Lowers every computed item of the plan.

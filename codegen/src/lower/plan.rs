@@ -4,8 +4,7 @@
 
 use crate::symbolic::derive::{Derivation, Det, Fl, Term};
 use crate::expr::{Expr, SymId};
-use crate::front::model::{Model, Symbol};
-use crate::expr::pretty;
+use crate::front::model::Model;
 pub use feedlin_model::{Along, Arg, Check, Function, System, Wrt};
 
 /// One planned item of a model module.
@@ -95,7 +94,7 @@ pub fn state_args(s: System) -> Vec<Arg> {
 /// Plans a model module: the matrix functions, then b_beta, law, alpha and margin per system, then the determinants.
 pub fn plan(m: &Model, d: &Derivation) -> Plan {
     let (mut fns, mut checks) = matrix_functions(m, d);
-    crate::symbolic::measurements::plan(m, d, &mut fns, &mut checks);
+    estimation_fns(m, d, &mut fns, &mut checks);
     let systems: Vec<System> = [System::Plant, System::Full, System::Actuator]
         .into_iter()
         .filter(|&s| linearisation(d, s).is_some())
@@ -599,103 +598,75 @@ pub fn det_expr(det: &Det) -> Expr {
     Expr::Mul(ts)
 }
 
-/// The singular set of a determinant in words.
-pub fn singular_set(det: &Det, syms: &[Symbol]) -> String {
-    singular_set_width(det, syms, 120)
-}
-
-/// [`singular_set`] with each factor printed whole (for JSON, which must not be shortened).
-pub fn singular_set_full(det: &Det, syms: &[Symbol]) -> String {
-    singular_set_width(det, syms, usize::MAX)
-}
-
-fn singular_set_width(det: &Det, syms: &[Symbol], width: usize) -> String {
-    let parts: Vec<String> = det
-        .singular_factors()
-        .map(|f| format!("{} = 0", pretty::pretty(&f.expr, syms, width)))
-        .collect();
-    if parts.is_empty() {
-        "never singular (no state-dependent factor of det beta with positive exponent can vanish; parameter factors must be nonzero)".into()
-    } else {
-        parts.join(" or ")
-    }
-}
-
-/// Where det beta is undefined (a state-dependent factor of its denominator vanishes), or the empty string when nowhere.
-pub fn undefined_where(det: &Det, syms: &[Symbol]) -> String {
-    undefined_where_width(det, syms, 120)
-}
-
-/// [`undefined_where`] with each factor printed whole (for JSON).
-pub fn undefined_where_full(det: &Det, syms: &[Symbol]) -> String {
-    undefined_where_width(det, syms, usize::MAX)
-}
-
-fn undefined_where_width(det: &Det, syms: &[Symbol], width: usize) -> String {
-    det.undefined_factors()
-        .map(|f| format!("{} = 0", pretty::pretty(&f.expr, syms, width)))
-        .collect::<Vec<_>>()
-        .join(" or ")
-}
 
 /// True when a system's det beta has a state-dependent factor with positive exponent, so its laws guard with [`Item::FactorMargin`].
 pub fn has_factor_margin(d: &Derivation, s: System) -> bool {
     linearisation(d, s).is_some_and(|fl| fl.det.singular_factors().next().is_some())
 }
 
-/// Factored determinant as people write it: the coefficient (left out when 1), the numerator's factors side by side, then `/` and the denominator's,
-/// e.g. `2 B r dtheta` or `-cos(theta) / (l (M + m*sin(theta)^2))`.
-pub fn det_text(det: &Det, syms: &[Symbol]) -> String {
-    det_text_width(det, syms, 120)
-}
 
-/// [`det_text`] with every factor printed whole (for JSON).
-pub fn det_text_full(det: &Det, syms: &[Symbol]) -> String {
-    det_text_width(det, syms, usize::MAX)
-}
-
-fn det_text_width(det: &Det, syms: &[Symbol], width: usize) -> String {
-    let show = |e: &Expr, power: i64| {
-        let t = pretty::pretty(e, syms, width);
-        let t = if matches!(e, Expr::Sym(_) | Expr::Call(..)) {
-            t
-        } else {
-            format!("({t})")
-        };
-        if power == 1 {
-            t
-        } else {
-            format!("{t}^{power}")
-        }
+/// The filter's three functions and their finite-difference relations (H against meas, A against xdot), appended to the plan's.
+fn estimation_fns(m: &Model, d: &Derivation, fs: &mut Vec<FnDef>, ck: &mut Vec<Check>) {
+    let (Some(est), Some(x)) = (&m.estimation, &d.estimation) else {
+        return;
     };
-    let num: Vec<String> = det
-        .factors
-        .iter()
-        .filter(|f| f.exponent > 0)
-        .map(|f| show(&f.expr, f.exponent))
-        .collect();
-    let den: Vec<String> = det
-        .factors
-        .iter()
-        .filter(|f| f.exponent < 0)
-        .map(|f| show(&f.expr, -f.exponent))
-        .collect();
-    let c = det.coefficient;
-    let coef = format!("{}", c.abs());
-    let mut s = String::new();
-    if c < 0.0 {
-        s.push('-');
+    let states: Vec<String> = m.states.iter().map(|&k| m.sym_name(k).to_string()).collect();
+    let names: Vec<String> = est.measurements.iter().map(|s| s.name.clone()).collect();
+    let (nx, nm) = (states.len(), names.len());
+    let flat = |rows: &[Vec<Term>]| -> Vec<Expr> { rows.iter().flatten().map(|t| t.expr.clone()).collect() };
+    let def = |id, doc: &str, args: Vec<Arg>, rows, cols, exprs, row_names: &[String], col_names: &[String]| FnDef {
+        id,
+        doc: doc.to_string(),
+        args,
+        rows,
+        cols,
+        exprs,
+        row_names: row_names.to_vec(),
+        col_names: col_names.to_vec(),
+    };
+    fs.push(def(
+        Function::Meas,
+        "Measurements y_m = h_m(x) of the spec's [measurements] (noise-free).",
+        vec![Arg::X, Arg::P],
+        nm,
+        1,
+        x.meas.iter().map(|t| t.expr.clone()).collect(),
+        &names,
+        &[],
+    ));
+    fs.push(def(
+        Function::MeasJacobian,
+        "H = d h_m / dx, the measurement Jacobian (one row per measurement, one column per state).",
+        vec![Arg::X, Arg::P],
+        nm,
+        nx,
+        flat(&x.meas_jacobian),
+        &names,
+        &states,
+    ));
+    fs.push(def(
+        Function::XdotJacobian,
+        "A = d(f + G u)/dx, the state Jacobian of the dynamics at (x, u).",
+        vec![Arg::X, Arg::U, Arg::P],
+        nx,
+        nx,
+        flat(&x.xdot_jacobian),
+        &states,
+        &states,
+    ));
+    for (target, source, rows) in [(Function::MeasJacobian, Function::Meas, nm), (Function::XdotJacobian, Function::Xdot, nx)] {
+        for i in 0..rows {
+            for j in 0..nx {
+                ck.push(Check {
+                    target,
+                    target_idx: i * nx + j,
+                    source,
+                    source_idx: i,
+                    wrt: Wrt::X,
+                    along: Along::Unit(j),
+                });
+            }
+        }
     }
-    let mut top = vec![];
-    if c.abs() != 1.0 || num.is_empty() {
-        top.push(coef);
-    }
-    top.extend(num);
-    s.push_str(&top.join(" "));
-    match den.len() {
-        0 => {}
-        1 => s.push_str(&format!(" / {}", den[0])),
-        _ => s.push_str(&format!(" / ({})", den.join(" "))),
-    }
-    s
 }
+

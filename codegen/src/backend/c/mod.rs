@@ -15,9 +15,8 @@ use crate::expr::{Func, SymId};
 use crate::lower::{Lowered, LoweredPlan};
 use crate::front::model::{Kind, Model, Symbol};
 use crate::lower::dag::{Dag, Id, Node};
-use crate::lower::plan::{
-    describe, det_text, linearisation, singular_set, undefined_where, Arg, Item, Plan, System,
-};
+use crate::lower::plan::{describe, linearisation, Arg, Item, Plan, System};
+use crate::analysis::determinant::{det_text, singular_set, undefined_where};
 use std::fmt::Write as _;
 
 /// The header and the source of one model.
