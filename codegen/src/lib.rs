@@ -1,9 +1,10 @@
-//! feedlin-codegen: model spec (TOML) -> symbolic derivation (symbolica) -> optimized Rust feedback-linearising laws.
+//! feedlin-codegen: model spec (TOML) -> symbolic derivation (symbolica) -> optimized feedback-linearising laws in Rust or C.
 //!
-//! Pipeline, one module per stage (see [`generate_with`]): [`spec`] reads the TOML, [`model`] resolves names and parses expressions,
-//! [`extend`] prolongs inputs where beta is singular everywhere, [`mod@derive`] differentiates (through [`sym`], the only module that touches symbolica),
-//! [`plan`] decides the functions a model gets, [`lower`] builds each one's DAG ([`optimize`]: sharing, reciprocals, forward mode via [`chain`]) and counts
-//! its operations, [`emit`] turns those into tokens and [`render`] makes the text. [`report`] describes the derivation for people; [`error`] holds the diagnostics.
+//! One folder per stage, each reading only the ones before it: [`expr`] (expressions, parser, symbols, printing), [`front`] (the spec
+//! read and resolved into a [`front::model::Model`]), [`symbolic`] (the only users of symbolica: equations of motion into a
+//! [`symbolic::mechanics::Plant`], extension, derivation), [`analysis`] (zero dynamics, observability, the report), [`lower`] (the
+//! plan of functions and their DAGs) and [`backend`] (Rust and C). [`generate_with`] and [`generate_c`] run the same stages
+//! (`Stage::symbolic`) and differ in the backend; [`error`] holds the diagnostics.
 //!
 //! In a build script, use [`Builder`]:
 //!

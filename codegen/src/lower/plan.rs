@@ -552,7 +552,19 @@ fn lin_fns(
         row_names: outn.to_vec(),
         col_names: inn.to_vec(),
     });
+    lie_checks(ck, [tname, bname, betaname], &row_of, inn.len(), wrt, fields);
+}
 
+/// The finite-difference relations of one linearisation: each Lie derivative against the one before it along F, b against the
+/// last coordinate along F, and beta's columns against it along G_j.
+fn lie_checks(
+    ck: &mut Vec<CheckDef>,
+    [tname, bname, betaname]: [Function; 3],
+    row_of: &[Vec<usize>],
+    inputs: usize,
+    wrt: Wrt,
+    fields: [Function; 2],
+) {
     for (i, rows) in row_of.iter().enumerate() {
         for w in rows.windows(2) {
             ck.push(Check {
@@ -573,10 +585,10 @@ fn lin_fns(
             wrt,
             along: Along::Column(fields[0], 0),
         });
-        for j in 0..inn.len() {
+        for j in 0..inputs {
             ck.push(Check {
                 target: betaname,
-                target_idx: i * inn.len() + j,
+                target_idx: i * inputs + j,
                 source: tname,
                 source_idx: last,
                 wrt,

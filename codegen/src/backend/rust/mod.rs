@@ -661,6 +661,49 @@ impl Cx<'_> {
     }
 }
 
+/// The tokens of one plan item, from its lowered DAG (the laws, alpha and margins have none: they call the solves).
+fn plan_item(cx: &Cx, d: &Derivation, item: &Item, l: Option<&Lowered>) -> TokenStream {
+    match (item, l) {
+        (Item::Matrix(f), Some(l)) => matrix_item(cx, f, l),
+        (Item::BBeta(s), Some(l)) => b_beta_item(cx, d, *s, l),
+        (Item::BBetaUDot, Some(l)) => b_beta_u_dot_item(cx, l),
+        (Item::BBetaRates, Some(l)) => b_beta_rates_item(cx, l),
+        (Item::ReferenceWithJacobian, Some(l)) => reference_with_jacobian_item(cx, l),
+        (Item::BBetaLeft, Some(l)) => b_beta_left_item(cx, d, l),
+        (Item::BLeftWDot, Some(l)) => b_left_w_dot_item(cx, l),
+        (Item::Det(s), Some(l)) => det_item(cx, d, *s, l),
+        (Item::FactorMargin(s), Some(l)) => factor_margin_item(cx, d, *s, l),
+        (law, _) => law_item(cx, d, law),
+    }
+}
+
+impl<'a> Cx<'a> {
+    /// The emission context of one module with the given options.
+    fn new(m: &'a Model, d: &'a Derivation, spec_path: &'a str, opts: &Options) -> Cx<'a> {
+        Cx {
+            syms: &d.syms,
+            m,
+            d,
+            ft: if opts.float == Float::F32 {
+                quote!(f32)
+            } else {
+                quote!(f64)
+            },
+            na: quote!(nalgebra),
+            iface: if opts.self_contained() {
+                quote!()
+            } else {
+                quote!(::feedlin_model::)
+            },
+            libm: opts.no_std,
+            f32: opts.float == Float::F32,
+            spec_path,
+            lanes_used: Default::default(),
+            lanes: false,
+        }
+    }
+}
+
 /// Emits one model module from its plan.
 pub fn emit(
     m: &Model,
@@ -673,27 +716,7 @@ pub fn emit(
     opts: &Options,
 ) -> Emitted {
     let self_contained = opts.self_contained();
-    let cx = Cx {
-        syms: &d.syms,
-        m,
-        d,
-        ft: if opts.float == Float::F32 {
-            quote!(f32)
-        } else {
-            quote!(f64)
-        },
-        na: quote!(nalgebra),
-        iface: if self_contained {
-            quote!()
-        } else {
-            quote!(::feedlin_model::)
-        },
-        libm: opts.no_std,
-        f32: opts.float == Float::F32,
-        spec_path,
-        lanes_used: Default::default(),
-        lanes: false,
-    };
+    let cx = Cx::new(m, d, spec_path, opts);
     // Through feedlin-model's re-export, so a user crate needs no nalgebra dependency of its own (and cannot get a mismatched one).
     let mut items = if self_contained {
         vec![]
@@ -706,20 +729,7 @@ pub fn emit(
     if self_contained {
         items.push(support_items(&cx));
     }
-    for (item, l) in &lowered.items {
-        items.push(match (item, l) {
-            (Item::Matrix(f), Some(l)) => matrix_item(&cx, f, l),
-            (Item::BBeta(s), Some(l)) => b_beta_item(&cx, d, *s, l),
-            (Item::BBetaUDot, Some(l)) => b_beta_u_dot_item(&cx, l),
-            (Item::BBetaRates, Some(l)) => b_beta_rates_item(&cx, l),
-            (Item::ReferenceWithJacobian, Some(l)) => reference_with_jacobian_item(&cx, l),
-            (Item::BBetaLeft, Some(l)) => b_beta_left_item(&cx, d, l),
-            (Item::BLeftWDot, Some(l)) => b_left_w_dot_item(&cx, l),
-            (Item::Det(s), Some(l)) => det_item(&cx, d, *s, l),
-            (Item::FactorMargin(s), Some(l)) => factor_margin_item(&cx, d, *s, l),
-            (law, _) => law_item(&cx, d, law),
-        });
-    }
+    items.extend(lowered.items.iter().map(|(item, l)| plan_item(&cx, d, item, l.as_ref())));
     items.extend(solve_items(&cx, d, plan));
     let kernels = if self_contained {
         None

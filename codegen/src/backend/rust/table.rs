@@ -12,51 +12,7 @@ pub(super) fn table_entry(
     let id = item.id()?;
     let name = format_ident!("{}", id.name());
     let i = Literal::usize_unsuffixed(index);
-    let (args, rows, cols, doc): (Vec<Arg>, usize, usize, String) = match item {
-        Item::Matrix(f) => (f.args.clone(), f.rows, f.cols, f.doc.clone()),
-        Item::Law(s) => {
-            let mut a = system_args(*s);
-            a.push(Arg::V);
-            (
-                a,
-                beta_shape(d, *s).1,
-                1,
-                "feedback-linearising law u = beta^-1 (v - b)".into(),
-            )
-        }
-        Item::Alpha(s) => (
-            system_args(*s),
-            beta_shape(d, *s).1,
-            1,
-            "alpha = -beta^-1 b".into(),
-        ),
-        Item::Margin(s) => (
-            system_args(*s),
-            1,
-            1,
-            "scale-free singularity margin of beta".into(),
-        ),
-        Item::Det(s) => {
-            let what = match s {
-                System::Plant => "plant",
-                System::Full => "full system",
-                System::Actuator => "actuator subsystem",
-            };
-            (
-                system_args(*s),
-                1,
-                1,
-                format!("determinant of the {what}'s decoupling matrix"),
-            )
-        }
-        Item::BBeta(_)
-        | Item::BBetaUDot
-        | Item::BBetaRates
-        | Item::ReferenceWithJacobian
-        | Item::BBetaLeft
-        | Item::BLeftWDot
-        | Item::FactorMargin(_) => return None,
-    };
+    let (args, rows, cols, doc) = table_shape(d, item)?;
     let len = rows * cols;
     let arm = match item {
         Item::Law(s) => {
@@ -105,6 +61,55 @@ pub(super) fn table_entry(
     );
     let info = quote!(::feedlin_model::FnInfo { id: #fid, name: #fname, doc: #doc, rows: #r, cols: #c, args: &[#(#argt),*] });
     Some((arm, info))
+}
+
+/// The arguments, shape and documentation of a table item; None for the typed-only fused functions.
+fn table_shape(d: &Derivation, item: &Item) -> Option<(Vec<Arg>, usize, usize, String)> {
+    Some(match item {
+        Item::Matrix(f) => (f.args.clone(), f.rows, f.cols, f.doc.clone()),
+        Item::Law(s) => {
+            let mut a = system_args(*s);
+            a.push(Arg::V);
+            (
+                a,
+                beta_shape(d, *s).1,
+                1,
+                "feedback-linearising law u = beta^-1 (v - b)".into(),
+            )
+        }
+        Item::Alpha(s) => (
+            system_args(*s),
+            beta_shape(d, *s).1,
+            1,
+            "alpha = -beta^-1 b".into(),
+        ),
+        Item::Margin(s) => (
+            system_args(*s),
+            1,
+            1,
+            "scale-free singularity margin of beta".into(),
+        ),
+        Item::Det(s) => {
+            let what = match s {
+                System::Plant => "plant",
+                System::Full => "full system",
+                System::Actuator => "actuator subsystem",
+            };
+            (
+                system_args(*s),
+                1,
+                1,
+                format!("determinant of the {what}'s decoupling matrix"),
+            )
+        }
+        Item::BBeta(_)
+        | Item::BBetaUDot
+        | Item::BBetaRates
+        | Item::ReferenceWithJacobian
+        | Item::BBetaLeft
+        | Item::BLeftWDot
+        | Item::FactorMargin(_) => return None,
+    })
 }
 
 /// Names of a list of symbols, and their descriptions.

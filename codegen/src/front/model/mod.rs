@@ -689,31 +689,7 @@ pub fn build(
         None => (vec![], vec![]),
     };
     b.definitions(&raw.definitions, Def, &[Param, State, Input]);
-    let (dynamics, mechanics) = if mech {
-        let m = b.mechanics(raw, &states, coords.len());
-        let n = if m.is_some() { coords.len() } else { 0 };
-        // q' = q_dot; the velocity rows come from the Euler-Lagrange equations (crate::symbolic::mechanics).
-        let rows = (0..n)
-            .map(|i| Named {
-                name: b.syms[states[i]].name.clone(),
-                expr: Expr::Sym(states[coords.len() + i]),
-                offset: coords[i],
-                line: b.src.loc(coords[i]).line,
-                text: b.syms[states[coords.len() + i]].name.clone(),
-            })
-            .collect();
-        (m.is_some().then_some(rows), m)
-    } else {
-        let d = b.per_symbol(
-            &raw.dynamics,
-            &states,
-            &[Param, State, Input, Def],
-            "dynamics",
-            "no [dynamics] entry for state",
-            None,
-        );
-        (d, None)
-    };
+    let (dynamics, mechanics) = b.dynamics(raw, mech, &states, &coords);
     let outputs = b.outputs(&raw.outputs);
     let estimation = crate::front::measurements::resolve(&mut b, &raw.estimation, &states);
     b.check_square(&raw.outputs, inputs.len());
@@ -754,6 +730,43 @@ pub fn build(
     })
 }
 
+
+impl Builder<'_> {
+    /// The dynamics rows a spec gives directly, or for a mechanics spec the coordinate rows q' = q_dot (the velocity rows come from the
+    /// Euler-Lagrange equations, crate::symbolic::mechanics) with its mechanics tables.
+    fn dynamics(
+        &mut self,
+        raw: &RawSpec,
+        mech: bool,
+        states: &[SymId],
+        coords: &[usize],
+    ) -> (Option<Vec<Named>>, Option<Mechanics>) {
+        use Kind::*;
+        if !mech {
+            let d = self.per_symbol(
+                &raw.dynamics,
+                states,
+                &[Param, State, Input, Def],
+                "dynamics",
+                "no [dynamics] entry for state",
+                None,
+            );
+            return (d, None);
+        }
+        let m = self.mechanics(raw, states, coords.len());
+        let n = if m.is_some() { coords.len() } else { 0 };
+        let rows = (0..n)
+            .map(|i| Named {
+                name: self.syms[states[i]].name.clone(),
+                expr: Expr::Sym(states[coords.len() + i]),
+                offset: coords[i],
+                line: self.src.loc(coords[i]).line,
+                text: self.syms[states[coords.len() + i]].name.clone(),
+            })
+            .collect();
+        (m.is_some().then_some(rows), m)
+    }
+}
 
 fn missing_entry(missing: &str, name: &str) -> Problem {
     Problem::MissingEntry {
