@@ -12,24 +12,8 @@ pub(super) fn model_impl(
     (kernels, lanes): (bool, bool),
 ) -> TokenStream {
     let m = cx.m;
-    let one = if kernels {
-        crate::backend::rust::kernels::model_method()
-    } else {
-        quote!()
-    };
-    let two = if lanes {
-        crate::backend::rust::kernels::lane_model_method()
-    } else {
-        quote!()
-    };
-    let kernels_method = quote!(#one #two);
-    let (mut arms, mut infos) = (vec![], vec![]);
-    for item in &plan.items {
-        if let Some((arm, info)) = table_entry(cx, d, item, infos.len()) {
-            arms.push(arm);
-            infos.push(info);
-        }
-    }
+    let kernels_method = kernel_methods(kernels, lanes);
+    let (arms, infos) = function_table(cx, d, plan);
     let checks: Vec<TokenStream> = plan.checks.iter().map(check_tokens).collect();
     let n = |v: usize| Literal::usize_unsuffixed(v);
     let degrees = |s: System| -> Vec<Literal> {
@@ -41,23 +25,7 @@ pub(super) fn model_impl(
     let has_act = d.act.is_some();
     let has_c = d.act.as_ref().is_some_and(|a| a.c1c2.is_some());
     let has_ref = d.act.as_ref().is_some_and(|a| a.reference.is_some());
-    let text = |s: System, f: fn(&crate::symbolic::derive::Det, &[Symbol]) -> String| {
-        linearisation(d, s)
-            .map(|fl| f(&fl.det, cx.syms))
-            .unwrap_or_default()
-    };
-    let (plant_det, plant_sing) = (
-        text(System::Plant, det_text),
-        text(System::Plant, singular_set),
-    );
-    let (full_det, full_sing) = (
-        text(System::Full, det_text),
-        text(System::Full, singular_set),
-    );
-    let (plant_undef, full_undef) = (
-        text(System::Plant, crate::analysis::determinant::undefined_where),
-        text(System::Full, crate::analysis::determinant::undefined_where),
-    );
+    let [plant_det, plant_sing, plant_undef, full_det, full_sing, full_undef] = determinant_texts(cx, d);
     let zd = n(d.plant.zero_dynamics_dim());
     let zdf = n(d.act.as_ref().map_or(0, |a| a.full.zero_dynamics_dim()));
     let pdef: Vec<TokenStream> = m.params.iter().map(|&k| lit(m.syms[k].default)).collect();
@@ -132,6 +100,51 @@ pub(super) fn model_impl(
             #estimation_method
         }
     }
+}
+
+/// The `Model` methods that hand out the two-stage kernels (and their two-lane version) where the module has them.
+fn kernel_methods(kernels: bool, lanes: bool) -> TokenStream {
+    let one = if kernels {
+        crate::backend::rust::kernels::model_method()
+    } else {
+        quote!()
+    };
+    let two = if lanes {
+        crate::backend::rust::kernels::lane_model_method()
+    } else {
+        quote!()
+    };
+    quote!(#one #two)
+}
+
+/// The dispatch arm and the `FnInfo` of every table item, in table order.
+fn function_table(cx: &Cx, d: &Derivation, plan: &Plan) -> (Vec<TokenStream>, Vec<TokenStream>) {
+    let (mut arms, mut infos) = (vec![], vec![]);
+    for item in &plan.items {
+        if let Some((arm, info)) = table_entry(cx, d, item, infos.len()) {
+            arms.push(arm);
+            infos.push(info);
+        }
+    }
+    (arms, infos)
+}
+
+/// det beta, its singular set and where it is undefined, for the plant and the full system (empty where there is none).
+fn determinant_texts(cx: &Cx, d: &Derivation) -> [String; 6] {
+    let text = |s: System, f: fn(&crate::symbolic::derive::Det, &[Symbol]) -> String| {
+        linearisation(d, s)
+            .map(|fl| f(&fl.det, cx.syms))
+            .unwrap_or_default()
+    };
+    let undefined = crate::analysis::determinant::undefined_where;
+    [
+        text(System::Plant, det_text),
+        text(System::Plant, singular_set),
+        text(System::Plant, undefined),
+        text(System::Full, det_text),
+        text(System::Full, singular_set),
+        text(System::Full, undefined),
+    ]
 }
 
 /// Module documentation: what the model is, its dimensions, degrees, determinants and singular sets.

@@ -293,7 +293,13 @@ fn split_core(law_guard: &TokenStream) -> (TokenStream, TokenStream, TokenStream
                 }
             }
     };
-    let u_dot = quote! {
+    let u_dot = split_u_dot();
+    (head, law, u_dot)
+}
+
+/// `u_dot` of the split kernels: u' = beta^-1 (v' - b' - beta' u) with L's kept factors and K^-1.
+fn split_u_dot() -> TokenStream {
+    quote! {
         fn u_dot(&mut self, x: &[f64], x_rate: &[f64], u: &[f64], rhs: &mut [f64]) -> Result<(), ::feedlin_model::LawError> {
             let k_inv = match &self.k_inv {
                 Ok(m) => *m,
@@ -314,8 +320,7 @@ fn split_core(law_guard: &TokenStream) -> (TokenStream, TokenStream, TokenStream
             kernel_put(&(k_inv * w), rhs);
             Ok(())
         }
-    };
-    (head, law, u_dot)
+    }
 }
 
 /// `Model::with_two_stage_kernels` for a module with [`items`].
@@ -365,17 +370,7 @@ pub fn lane_items(spec: &KernelSpec) -> TokenStream {
         rhs[..NUA].copy_from_slice(&s);
     };
     let guards = spec.plant_guard.is_some() || spec.act_guard.is_some();
-    let lane_vector = if guards {
-        quote! {
-            /// The entries of lane `k` of a lane slice as a fixed-size vector.
-            #[inline(always)]
-            fn lane_vector<const N: usize>(s: &[F2], k: usize) -> super::nalgebra::SVector<f64, N> {
-                super::nalgebra::SVector::<f64, N>::from_fn(|i, _| s[i].lane(k))
-            }
-        }
-    } else {
-        quote!()
-    };
+    let lane_vector = lane_vector_helper(guards);
     // Each run's f64 controller parameters, for the guards.
     let (pcs_field, pcs_init) = if guards {
         (quote!(pcs: [super::Params; 2],), quote!(pcs: ctrl,))
@@ -535,6 +530,20 @@ fn lane_dense_core(
     (head, law, u_dot)
 }
 
+/// `lane_vector`, the guards' view of one lane as an f64 vector (only where the kernels have guards).
+fn lane_vector_helper(guards: bool) -> TokenStream {
+    if !guards {
+        return quote!();
+    }
+    quote! {
+        /// The entries of lane `k` of a lane slice as a fixed-size vector.
+        #[inline(always)]
+        fn lane_vector<const N: usize>(s: &[F2], k: usize) -> super::nalgebra::SVector<f64, N> {
+            super::nalgebra::SVector::<f64, N>::from_fn(|i, _| s[i].lane(k))
+        }
+    }
+}
+
 /// [`lane_dense_core`] for a split beta = L K ([`split_core`] on lanes; K and K^-1 from each run's f64 `Kernels::new`).
 fn lane_split_core(
     law_guard: &TokenStream,
@@ -599,7 +608,14 @@ fn lane_split_core(
             }
         }
     };
-    let law = quote! {
+    let law = lane_split_law(law_guard);
+    let u_dot = lane_split_u_dot();
+    (head, law, u_dot)
+}
+
+/// `law` of the split kernels on two lanes, behind the plant's guard `law_guard`.
+fn lane_split_law(law_guard: &TokenStream) -> TokenStream {
+    quote! {
         fn law(&mut self, x: &[F2], v: &[F2], u: &mut [F2]) -> Result<(), ::feedlin_model::LawError> {
             #law_guard
             let k_inv = match &self.k_inv {
@@ -633,8 +649,12 @@ fn lane_split_core(
                 *o = self.b[i] + acc;
             }
         }
-    };
-    let u_dot = quote! {
+    }
+}
+
+/// [`split_u_dot`] on two lanes.
+fn lane_split_u_dot() -> TokenStream {
+    quote! {
         fn u_dot(&mut self, x: &[F2], x_rate: &[F2], u: &[F2], rhs: &mut [F2]) -> Result<(), ::feedlin_model::LawError> {
             let k_inv = match &self.k_inv {
                 Ok(m) => *m,
@@ -654,8 +674,7 @@ fn lane_split_core(
             rhs[..NU].copy_from_slice(&mat_vec(&k_inv, &w));
             Ok(())
         }
-    };
-    (head, law, u_dot)
+    }
 }
 
 /// `Model::with_two_stage_kernels2` for a module with [`lane_items`].

@@ -88,7 +88,48 @@ pub(super) fn lane_module(
     if lx.lanes_used.get() {
         cx.lanes_used.set(true);
     }
-    // The solves the kernels call, on lanes (crate::backend::rust::lu::Flavour::Lanes): the plant's factor-once solve and the actuator law's where unrolled.
+    items.extend(lane_solves(cx, d, plan, spec, &ft));
+    let m = cx.m;
+    let pfields: Vec<Ident> = m.params.iter().map(|&k| ident(m.sym_name(k))).collect();
+    let kernels = crate::backend::rust::kernels::lane_items(spec);
+    quote! {
+        /// The two-stage kernels for two runs at once (`Kernels2`, `feedlin_model::TwoStageKernels2`): the functions they call on
+        /// `F2` values whose lane k belongs to run k, each lane computing exactly the f64 function's bits (the same operations in the
+        /// same order; sine and cosine by the module's `sincos_lanes` over both lanes, the other transcendental functions lane by lane).
+        pub mod lanes {
+            use super::{NA, NU, NUA, NX};
+            use ::feedlin_model::F2;
+
+            /// Two runs' parameters: lane k of each field is run k's.
+            #[derive(Clone, Copy, Debug)]
+            pub struct Params {
+                #(pub #pfields: #ft,)*
+            }
+
+            impl Params {
+                /// Lane 0 from `a`, lane 1 from `b`.
+                pub fn from_pair(a: &super::Params, b: &super::Params) -> Params {
+                    Params { #(#pfields: F2::new(a.#pfields, b.#pfields),)* }
+                }
+            }
+
+            #(#items)*
+
+            #kernels
+        }
+    }
+}
+
+/// The solves the kernels call, on lanes (crate::backend::rust::lu::Flavour::Lanes): the plant's factor-once solve and the actuator
+/// law's where unrolled.
+fn lane_solves(
+    cx: &Cx,
+    d: &Derivation,
+    plan: &Plan,
+    spec: &crate::backend::rust::kernels::KernelSpec,
+    ft: &TokenStream,
+) -> Vec<TokenStream> {
+    let mut items = vec![];
     let lane_solve = |pat: &[Vec<bool>], name: &str, ty: &str, what: &str| {
         crate::backend::rust::lu::factor_solve_tokens(
             pat,
@@ -96,7 +137,7 @@ pub(super) fn lane_module(
             &format_ident!("{}", ty),
             what,
             &cx.iface,
-            &ft,
+            ft,
             crate::backend::rust::lu::Flavour::Lanes,
         )
     };
@@ -137,36 +178,8 @@ pub(super) fn lane_module(
         &name,
         what,
         &cx.iface,
-        &ft,
+        ft,
         crate::backend::rust::lu::Flavour::Lanes,
     ));
-    let m = cx.m;
-    let pfields: Vec<Ident> = m.params.iter().map(|&k| ident(m.sym_name(k))).collect();
-    let kernels = crate::backend::rust::kernels::lane_items(spec);
-    quote! {
-        /// The two-stage kernels for two runs at once (`Kernels2`, `feedlin_model::TwoStageKernels2`): the functions they call on
-        /// `F2` values whose lane k belongs to run k, each lane computing exactly the f64 function's bits (the same operations in the
-        /// same order; sine and cosine by the module's `sincos_lanes` over both lanes, the other transcendental functions lane by lane).
-        pub mod lanes {
-            use super::{NA, NU, NUA, NX};
-            use ::feedlin_model::F2;
-
-            /// Two runs' parameters: lane k of each field is run k's.
-            #[derive(Clone, Copy, Debug)]
-            pub struct Params {
-                #(pub #pfields: #ft,)*
-            }
-
-            impl Params {
-                /// Lane 0 from `a`, lane 1 from `b`.
-                pub fn from_pair(a: &super::Params, b: &super::Params) -> Params {
-                    Params { #(#pfields: F2::new(a.#pfields, b.#pfields),)* }
-                }
-            }
-
-            #(#items)*
-
-            #kernels
-        }
-    }
+    items
 }

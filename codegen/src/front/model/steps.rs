@@ -153,6 +153,40 @@ impl Builder<'_> {
             _ => {}
         }
         let coords = &states[..n];
+        let forces = self.forces(raw, coords);
+        let implicit = match lag.inverse.as_ref().map(|e| (&e.value, e.key_offset)) {
+            None => None,
+            Some((Value::Str(s), _)) if s == "auto" => None,
+            Some((Value::Str(s), _)) if s == "explicit" => Some(false),
+            Some((Value::Str(s), _)) if s == "implicit" => Some(true),
+            Some((_, off)) => {
+                self.errs.push(self.src.error(
+                    off,
+                    Problem::WrongType {
+                        entry: "inverse".to_string(),
+                        expected: "one of \"auto\", \"explicit\", \"implicit\"",
+                    },
+                ));
+                None
+            }
+        };
+        (self.errs.len() == before).then(|| Mechanics {
+            implicit,
+            coordinates: coords.to_vec(),
+            velocities: states[n..].to_vec(),
+            kinetic,
+            mass_matrix,
+            potential,
+            dissipation,
+            forces,
+            offset: lag.offset,
+        })
+    }
+
+    /// `[forces]`: the generalised force on each coordinate (None where not given), each named once.
+    fn forces(&mut self, raw: &RawSpec, coords: &[SymId]) -> Vec<Option<Named>> {
+        use Kind::*;
+        let n = coords.len();
         let mut forces: Vec<Option<Named>> = vec![None; n];
         for e in &raw.forces {
             match coords.iter().position(|&k| self.syms[k].name == e.name) {
@@ -181,33 +215,7 @@ impl Builder<'_> {
                 ),
             }
         }
-        let implicit = match lag.inverse.as_ref().map(|e| (&e.value, e.key_offset)) {
-            None => None,
-            Some((Value::Str(s), _)) if s == "auto" => None,
-            Some((Value::Str(s), _)) if s == "explicit" => Some(false),
-            Some((Value::Str(s), _)) if s == "implicit" => Some(true),
-            Some((_, off)) => {
-                self.errs.push(self.src.error(
-                    off,
-                    Problem::WrongType {
-                        entry: "inverse".to_string(),
-                        expected: "one of \"auto\", \"explicit\", \"implicit\"",
-                    },
-                ));
-                None
-            }
-        };
-        (self.errs.len() == before).then(|| Mechanics {
-            implicit,
-            coordinates: coords.to_vec(),
-            velocities: states[n..].to_vec(),
-            kinetic,
-            mass_matrix,
-            potential,
-            dissipation,
-            forces,
-            offset: lag.offset,
-        })
+        forces
     }
 
     pub(super) fn declare_all(&mut self, list: &[Entry], kind: Kind) -> Vec<SymId> {
