@@ -164,7 +164,44 @@ fn solve_fn_keeping(
         finite.join(" & "),
         c.k("0.0")
     );
-    // Row equilibration: each row (and its right-hand side) times the reciprocal of its largest magnitude.
+    equilibrate(c, pat, &mut b);
+    eliminate(c, &steps, n, keep.is_some(), &mut b);
+    let _ = writeln!(
+        b,
+        "    r = pmax > {z} ? pmin / pmax : {z};\n    *ratio = r == r ? r : {z};\n    if (r < {pre}SINGULARITY_TOLERANCE) return {pre}ERR_SINGULAR;",
+        z = c.k("0.0")
+    );
+    // Back substitution with the final pattern's upper factor.
+    for i in (0..n).rev() {
+        let mut e = a(i, n);
+        for j in (i + 1..n).filter(|&j| fin[i][j]) {
+            let _ = write!(e, " - {} * u{j}", a(i, j));
+        }
+        let _ = writeln!(b, "    const {ft} u{i} = ({e}) * inv{i};");
+    }
+    if keep.is_some() {
+        b.push_str(&store_factors(c, pat, &steps, &fin));
+    }
+    let us: Vec<String> = (0..n).map(|i| format!("u[{i}] = u{i};")).collect();
+    let _ = writeln!(b, "    {}", us.join(" "));
+    let fins: Vec<String> = (0..n).map(|i| c.finite(&format!("u{i}"))).collect();
+    let _ = writeln!(
+        b,
+        "    return ({}) ? {pre}OK : {pre}ERR_NONFINITE;",
+        fins.join(" & ")
+    );
+    let (storage, lu) = match keep {
+        Some(ty) => ("", format!(", {ty} *lu")),
+        None => ("static ", String::new()),
+    };
+    format!(
+        "/* {doc}. Returns {pre}OK, {pre}ERR_NONFINITE (an input or the solution not finite) or {pre}ERR_SINGULAR (pivot ratio below\n * {pre}SINGULARITY_TOLERANCE); *ratio receives the pivot ratio (0 when an input is not finite). */\n{storage}int {name}(const {ft} *a, const {ft} *rhs, {ft} *u, {ft} *ratio{lu}) {{\n{b}}}\n\n"
+    )
+}
+
+/// Row equilibration in C: each row (and its right-hand side) times the reciprocal of its largest magnitude.
+fn equilibrate(c: &CSolve, pat: &[Vec<bool>], b: &mut String) {
+    let (n, ft) = (pat.len(), c.ft);
     for (i, row) in pat.iter().enumerate() {
         let cols: Vec<usize> = (0..n).filter(|&j| row[j]).collect();
         let s = format!("s{i}");
@@ -190,9 +227,14 @@ fn solve_fn_keeping(
             .collect();
         let _ = writeln!(b, "    {}", scaled.join(" "));
     }
-    // Elimination with the right-hand side as column n; swaps are selects, as in the Rust output.
+}
+
+/// Elimination in C with the right-hand side as column n; swaps are selects, as in the Rust output. With `keep`, each conditional
+/// swap's decision is also stored in the factor struct.
+fn eliminate(c: &CSolve, steps: &[Step], n: usize, keep: bool, b: &mut String) {
+    let ft = c.ft;
     let mut kept = 0usize;
-    for st in &steps {
+    for st in steps {
         match st {
             Step::Swap { k, i, cond, cols } => {
                 let cs: Vec<usize> = cols.iter().copied().chain([n]).collect();
@@ -204,7 +246,7 @@ fn solve_fn_keeping(
                         a(*k, *k),
                         abs = c.abs()
                     );
-                    if keep.is_some() {
+                    if keep {
                         let _ = write!(b, " lu->sw[{kept}] = swap;");
                         kept += 1;
                     }
@@ -241,37 +283,6 @@ fn solve_fn_keeping(
             }
         }
     }
-    let _ = writeln!(
-        b,
-        "    r = pmax > {z} ? pmin / pmax : {z};\n    *ratio = r == r ? r : {z};\n    if (r < {pre}SINGULARITY_TOLERANCE) return {pre}ERR_SINGULAR;",
-        z = c.k("0.0")
-    );
-    // Back substitution with the final pattern's upper factor.
-    for i in (0..n).rev() {
-        let mut e = a(i, n);
-        for j in (i + 1..n).filter(|&j| fin[i][j]) {
-            let _ = write!(e, " - {} * u{j}", a(i, j));
-        }
-        let _ = writeln!(b, "    const {ft} u{i} = ({e}) * inv{i};");
-    }
-    if keep.is_some() {
-        b.push_str(&store_factors(c, pat, &steps, &fin));
-    }
-    let us: Vec<String> = (0..n).map(|i| format!("u[{i}] = u{i};")).collect();
-    let _ = writeln!(b, "    {}", us.join(" "));
-    let fins: Vec<String> = (0..n).map(|i| c.finite(&format!("u{i}"))).collect();
-    let _ = writeln!(
-        b,
-        "    return ({}) ? {pre}OK : {pre}ERR_NONFINITE;",
-        fins.join(" & ")
-    );
-    let (storage, lu) = match keep {
-        Some(ty) => ("", format!(", {ty} *lu")),
-        None => ("static ", String::new()),
-    };
-    format!(
-        "/* {doc}. Returns {pre}OK, {pre}ERR_NONFINITE (an input or the solution not finite) or {pre}ERR_SINGULAR (pivot ratio below\n * {pre}SINGULARITY_TOLERANCE); *ratio receives the pivot ratio (0 when an input is not finite). */\n{storage}int {name}(const {ft} *a, const {ft} *rhs, {ft} *u, {ft} *ratio{lu}) {{\n{b}}}\n\n"
-    )
 }
 
 /// Where the factors of a schedule sit in the factor struct: multipliers in schedule order, upper entries row by row.

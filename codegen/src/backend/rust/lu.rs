@@ -295,48 +295,11 @@ fn eliminate(
         match st {
             Step::Swap { k, i, cond, cols } => {
                 let (k, i) = (*k, *i);
-                let (ak, ai) = (a(k, k), a(i, k));
                 let mut cols = cols.clone();
                 if rhs {
                     cols.push(n);
                 }
-                if *cond {
-                    // Selects rather than a branch: which row wins depends on the state, and mispredicted branches cost more than the selects.
-                    let swaps: Vec<TokenStream> = cols
-                        .iter()
-                        .map(|&j| {
-                            let (x, y) = (a(k, j), a(i, j));
-                            let (sx, sy) = (
-                                fl.sel(quote!(swap), quote!(#y), quote!(#x)),
-                                fl.sel(quote!(swap), quote!(t), quote!(#y)),
-                            );
-                            quote! {
-                                let t = #x;
-                                #x = #sx;
-                                #y = #sy;
-                            }
-                        })
-                        .collect();
-                    let test = fl.cmp(quote!(#ai.abs()), ">=", quote!(#ak.abs()));
-                    body.push(quote! {
-                        let swap = #test;
-                        #(#swaps)*
-                    });
-                    if keep_swaps {
-                        let sw = format_ident!("sw{}", kept);
-                        kept += 1;
-                        body.push(quote!(let #sw = swap;));
-                    }
-                } else {
-                    let swaps: Vec<TokenStream> = cols
-                        .iter()
-                        .map(|&j| {
-                            let (x, y) = (a(k, j), a(i, j));
-                            quote!(core::mem::swap(&mut #x, &mut #y);)
-                        })
-                        .collect();
-                    body.push(quote!(#(#swaps)*));
-                }
+                swap_rows(k, i, *cond, &cols, body, keep_swaps.then_some(&mut kept), fl);
             }
             Step::Pivot(k) => {
                 let d = a(*k, *k);
@@ -378,6 +341,57 @@ fn eliminate(
                 });
             }
         }
+    }
+}
+
+/// Rows k and i swapped over `cols`: by selects on the pivot test where `cond` (the c-th decision kept in `swC` when `kept` counts
+/// them), else unconditionally.
+fn swap_rows(
+    k: usize,
+    i: usize,
+    cond: bool,
+    cols: &[usize],
+    body: &mut Vec<TokenStream>,
+    kept: Option<&mut usize>,
+    fl: Flavour,
+) {
+    if !cond {
+        let swaps: Vec<TokenStream> = cols
+            .iter()
+            .map(|&j| {
+                let (x, y) = (a(k, j), a(i, j));
+                quote!(core::mem::swap(&mut #x, &mut #y);)
+            })
+            .collect();
+        body.push(quote!(#(#swaps)*));
+        return;
+    }
+    let (ak, ai) = (a(k, k), a(i, k));
+    // Selects rather than a branch: which row wins depends on the state, and mispredicted branches cost more than the selects.
+    let swaps: Vec<TokenStream> = cols
+        .iter()
+        .map(|&j| {
+            let (x, y) = (a(k, j), a(i, j));
+            let (sx, sy) = (
+                fl.sel(quote!(swap), quote!(#y), quote!(#x)),
+                fl.sel(quote!(swap), quote!(t), quote!(#y)),
+            );
+            quote! {
+                let t = #x;
+                #x = #sx;
+                #y = #sy;
+            }
+        })
+        .collect();
+    let test = fl.cmp(quote!(#ai.abs()), ">=", quote!(#ak.abs()));
+    body.push(quote! {
+        let swap = #test;
+        #(#swaps)*
+    });
+    if let Some(kept) = kept {
+        let sw = format_ident!("sw{}", *kept);
+        *kept += 1;
+        body.push(quote!(let #sw = swap;));
     }
 }
 
