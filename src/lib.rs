@@ -7,6 +7,9 @@ pub mod control;
 pub mod estimate;
 pub mod eval;
 pub mod integrate;
+/// Plants loaded at run time: a spec generated in-process and run on the instruction-list interpreter (feature `generator`).
+#[cfg(feature = "generator")]
+pub mod loaded;
 pub mod plot;
 pub mod point;
 pub mod sim;

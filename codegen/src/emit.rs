@@ -1757,7 +1757,7 @@ fn model_impl(
 }
 
 /// Module documentation: what the model is, its dimensions, degrees, determinants and singular sets.
-fn module_doc(
+pub(crate) fn module_doc(
     m: &Model,
     d: &Derivation,
     zd: &ZeroDynamics,

@@ -32,6 +32,7 @@ pub mod emit_c;
 pub mod emit_extension;
 pub mod emit_kernels;
 pub mod error;
+pub mod evaluator;
 pub mod expr;
 pub mod extend;
 pub mod ident;

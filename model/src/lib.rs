@@ -1,8 +1,9 @@
 //! The interface that feedlin's generated models implement and its runtime drives: [`Model`], typed function ids ([`Function`]),
 //! finite-difference relations ([`Check`]), the law error ([`LawError`]) and the guarded linear solve the laws use; the two-stage law's
-//! kernels ([`TwoStageKernels`], and [`TwoStageKernels2`] for two runs at once on [`F2`] lanes).
+//! kernels ([`TwoStageKernels`], and [`TwoStageKernels2`] for two runs at once on [`F2`] lanes); [`program`], the same functions as
+//! an instruction list for plants loaded at run time.
 //!
-//! It is `#![no_std]` and depends on nalgebra alone, so generated models can be used on a flight controller.
+//! It is `#![no_std]` and depends on nalgebra and libm alone, so generated models can be used on a flight controller.
 //! Generated code names this crate as `::feedlin_model`; use [`include_models!`] to include what `feedlin_codegen::Builder` wrote.
 
 #![no_std]
@@ -12,6 +13,7 @@ pub use nalgebra;
 mod function;
 mod kernels;
 mod lanes;
+pub mod program;
 mod rng;
 mod solve;
 

@@ -1,0 +1,499 @@
+//! Evaluator backend: a spec turned, in-process and without rustc, into feedlin-model's [`Program`] (straight-line code over f64
+//! registers, from the same lowered DAGs the Rust and C outputs print) and the [`ModelInfo`] the compiled module would carry, so the
+//! runtime can drive a plant loaded at run time exactly as a compiled one.
+//!
+//! Everything a loaded model describes itself with must be `'static` (the [`feedlin_model::Model`] interface hands out
+//! `&'static ModelInfo`), so each load leaks its strings, tables and code once: a few hundred kilobytes for the tri-rotor.
+
+use crate::derive::Derivation;
+use crate::error::{Diagnostic, Errors};
+use crate::expr::Func;
+use crate::lower::{Lowered, LoweredPlan};
+use crate::model::{Kind, Model};
+use crate::optimize::{Dag, Id, Node};
+use crate::plan::{
+    det_text, linearisation, singular_set, state_args, undefined_where, Arg, Item, Plan, System,
+};
+use feedlin_model::program::{Block, Body, Factors, Instr, Load, Op, Program, Routine, Solved};
+use feedlin_model::{
+    Dispersion, DispersionOn, Distribution, Estimation, FnInfo, Limit, LimitOn, Measurement,
+    ModelInfo, Scenario,
+};
+use std::sync::Mutex;
+
+/// A spec loaded for evaluation.
+pub struct Loaded {
+    pub info: &'static ModelInfo,
+    pub program: Program<'static>,
+    /// The spec's `[measurements]` and `[process_noise]`, for models that have them.
+    pub estimation: Option<&'static Estimation>,
+    /// Non-fatal diagnostics of the generator (what `check` prints as warnings).
+    pub warnings: Vec<Diagnostic>,
+}
+
+/// symbolica allows one thread at a time: concurrent loads (Python threads) wait here instead of aborting the process.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+/// Generates a spec as [`crate::generate_with`] does (the same stages, errors and warnings), then builds its program instead of text.
+/// `display_path` names the spec in messages and in `ModelInfo::spec_path`; its file stem is the model's name.
+pub fn load(display_path: &str, text: &str) -> Result<Loaded, Errors> {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let cas = crate::sym::Cas::acquire().map_err(|e| Errors(vec![crate::plain(display_path, e)]))?;
+    let src = crate::error::SourceMap::new(display_path, text);
+    let stage = crate::Stage { src: &src, cas: &cas };
+    let crate::Derived {
+        plant,
+        extension,
+        derivation: d,
+        zero_dynamics,
+        warnings,
+    } = stage.symbolic()?;
+    let plan = crate::plan::plan(&plant.model, &d);
+    let shown = crate::ident::printable(display_path, false);
+    let hash = crate::spec_hash(text);
+    let (built, _) = stage.lower_and_emit(|| {
+        let lowered = crate::lower::lower(&plant, &d, &plan);
+        let report =
+            crate::report::Report::new(&plant, &d, &zero_dynamics, extension, &lowered.ops());
+        let cx = Cx { m: &plant.model, d: &d };
+        let built = cx.program(&lowered).map(|program| {
+            let doc = crate::emit::module_doc(&plant.model, &d, &zero_dynamics.plant, &d.syms, &shown);
+            (program, cx.info(&plan, &report, doc, &shown, &hash), estimation(&plant.model))
+        });
+        (built, Ok(String::new()))
+    })?;
+    let (program, info, estimation) =
+        built.map_err(|e| Errors(vec![crate::plain(display_path, e)]))?;
+    Ok(Loaded {
+        info,
+        program,
+        estimation,
+        warnings,
+    })
+}
+
+fn leak<T>(v: Vec<T>) -> &'static [T] {
+    Vec::leak(v)
+}
+
+fn leak_str(s: impl Into<String>) -> &'static str {
+    String::leak(s.into())
+}
+
+fn leak_strs<'a>(v: impl Iterator<Item = &'a str>) -> &'static [&'static str] {
+    leak(v.map(leak_str).collect())
+}
+
+struct Cx<'a> {
+    m: &'a Model,
+    d: &'a Derivation,
+}
+
+impl Cx<'_> {
+    /// The routines of the table items, in table order.
+    fn program(&self, lowered: &LoweredPlan) -> Result<Program<'static>, String> {
+        let find = |want: &dyn Fn(&Item) -> bool| -> Option<&Lowered> {
+            lowered
+                .items
+                .iter()
+                .find(|(i, _)| want(i))
+                .and_then(|(_, l)| l.as_ref())
+        };
+        let (mut routines, mut extra) = (vec![], vec![]);
+        for (item, l) in &lowered.items {
+            if let (Item::BBeta(s), Some(l)) = (item, l) {
+                let mut args = state_args(*s);
+                args.push(Arg::P);
+                let block = self.block(&l.dag, &l.roots)?;
+                extra.push((
+                    leak_str(format!("{}b_beta", s.prefix())),
+                    Routine {
+                        args: leak(args.iter().map(|&a| (a, self.arg_len(item, a) as u32)).collect()),
+                        len: block.outs.len() as u32,
+                        body: Body::Eval(block),
+                    },
+                ));
+            }
+            let Some(id) = item.id() else { continue };
+            let args = self.args(item);
+            let (body, len) = match (item, l) {
+                (Item::Matrix(f), Some(l)) => (Body::Eval(self.block(&l.dag, &l.roots)?), f.rows * f.cols),
+                (Item::Det(_), Some(l)) => (Body::Eval(self.block(&l.dag, &l.roots)?), 1),
+                (Item::Law(s) | Item::Alpha(s) | Item::Margin(s), _) => {
+                    let s = *s;
+                    let bb = find(&|i| matches!(i, Item::BBeta(t) if *t == s))
+                        .ok_or_else(|| format!("{}: no b_beta was lowered", id.name()))?;
+                    let factors = match find(&|i| matches!(i, Item::FactorMargin(t) if *t == s)) {
+                        Some(l) => {
+                            let det = &linearisation(self.d, s).expect("planned").det;
+                            let inv: Vec<f64> = det.singular_factors().map(|f| 1.0 / f.scale).collect();
+                            Some(Factors {
+                                block: self.block(&l.dag, &l.roots)?,
+                                inv_scale: leak(inv),
+                            })
+                        }
+                        None => None,
+                    };
+                    let n = self.beta_shape(s).0;
+                    let solved = match item {
+                        Item::Law(_) => Solved::Law,
+                        Item::Alpha(_) => Solved::Alpha,
+                        _ => Solved::Margin,
+                    };
+                    let len = if solved == Solved::Margin { 1 } else { n };
+                    let body = Body::Solve {
+                        solved,
+                        n: n as u32,
+                        b_beta: self.block(&bb.dag, &bb.roots)?,
+                        factors,
+                    };
+                    (body, len)
+                }
+                _ => return Err(format!("{}: nothing was lowered for it", id.name())),
+            };
+            routines.push(Routine {
+                args: leak(args.iter().map(|&a| (a, self.arg_len(item, a) as u32)).collect()),
+                len: len as u32,
+                body,
+            });
+        }
+        Program::new(leak(routines), leak(extra)).map_err(|e| match e {
+            feedlin_model::program::Invalid::TooLarge(_) => format!(
+                "the evaluator solves laws of at most {} inputs",
+                feedlin_model::program::MAX_SOLVE
+            ),
+            other => format!("internal: the evaluator built an invalid program ({other:?})"),
+        })
+    }
+
+    fn beta_shape(&self, s: System) -> (usize, usize) {
+        let fl = linearisation(self.d, s).expect("planned systems exist");
+        (fl.b.len(), fl.beta.first().map_or(0, |r| r.len()))
+    }
+
+    /// A table item's arguments, as the Rust output's table lists them.
+    fn args(&self, item: &Item) -> Vec<Arg> {
+        let system = |s: System| {
+            let mut a = state_args(s);
+            a.push(Arg::P);
+            a
+        };
+        match item {
+            Item::Matrix(f) => f.args.clone(),
+            Item::Law(s) => {
+                let mut a = system(*s);
+                a.push(Arg::V);
+                a
+            }
+            Item::Alpha(s) | Item::Margin(s) | Item::Det(s) => system(*s),
+            _ => vec![],
+        }
+    }
+
+    fn arg_len(&self, item: &Item, a: Arg) -> usize {
+        let m = self.m;
+        match a {
+            Arg::X | Arg::Xdot => m.states.len(),
+            Arg::Xa => m.act_states.len(),
+            Arg::U => m.inputs.len(),
+            Arg::P => m.params.len(),
+            Arg::V => match item {
+                Item::Law(s) => self.beta_shape(*s).0,
+                _ => 0,
+            },
+            Arg::Out => 0,
+        }
+    }
+
+    /// Where symbol k is read from.
+    fn load_of(&self, k: crate::expr::SymId) -> Result<(Arg, usize), String> {
+        let pos = |list: &[crate::expr::SymId]| list.iter().position(|&j| j == k);
+        let s = &self.d.syms[k];
+        let found = match s.kind {
+            Kind::Param => pos(&self.m.params).map(|i| (Arg::P, i)),
+            Kind::State => pos(&self.m.states).map(|i| (Arg::X, i)),
+            Kind::Input => pos(&self.m.inputs).map(|i| (Arg::U, i)),
+            Kind::ActState => pos(&self.m.act_states).map(|i| (Arg::Xa, i)),
+            Kind::StateRate => pos(&self.d.xdot_syms).map(|i| (Arg::Xdot, i)),
+            _ => None,
+        };
+        found.ok_or_else(|| format!("internal: symbol `{}` is no argument of a generated function", s.name))
+    }
+
+    /// The straight-line code of a DAG's roots: constants in the first registers, then the loads, then one register per computed node
+    /// in evaluation order. Sums and products are evaluated left to right as the Rust output writes them (a negated term of a sum is
+    /// subtracted), and the sine and cosine of one argument come from one `sincos`.
+    fn block(&self, dag: &Dag, roots: &[Id]) -> Result<Block<'static>, String> {
+        let (order, _) = dag.evaluation_order(roots);
+        let nodes = &dag.nodes;
+        // Which nodes need a value: a sum's negated term needs only the term it negates.
+        let mut needed = vec![false; nodes.len()];
+        for &r in roots {
+            needed[r] = true;
+        }
+        for &id in order.iter().rev() {
+            if !needed[id] {
+                continue;
+            }
+            match &nodes[id] {
+                Node::Add(v) => {
+                    for (i, &c) in v.iter().enumerate() {
+                        match nodes[c] {
+                            Node::Neg(inner) if i > 0 => needed[inner] = true,
+                            _ => needed[c] = true,
+                        }
+                    }
+                }
+                _ => {
+                    for c in dag.children(id) {
+                        needed[c] = true;
+                    }
+                }
+            }
+        }
+        let mut reg: Vec<Option<u32>> = vec![None; nodes.len()];
+        let mut consts = vec![];
+        for &id in &order {
+            if let (true, Node::Const(b)) = (needed[id], &nodes[id]) {
+                reg[id] = Some(consts.len() as u32);
+                consts.push(f64::from_bits(*b));
+            }
+        }
+        let mut next = consts.len() as u32;
+        let mut loads = vec![];
+        for &id in &order {
+            if let (true, Node::Var(k)) = (needed[id], &nodes[id]) {
+                let (arg, index) = self.load_of(*k)?;
+                reg[id] = Some(next);
+                loads.push(Load { reg: next, arg, index: index as u32 });
+                next += 1;
+            }
+        }
+        // Sine and cosine nodes by argument, where both are needed.
+        let mut pair: std::collections::HashMap<Id, (Option<Id>, Option<Id>)> = Default::default();
+        for &id in &order {
+            if let (true, Node::Call(f @ (Func::Sin | Func::Cos), a)) = (needed[id], &nodes[id]) {
+                let e = pair.entry(*a).or_default();
+                if *f == Func::Sin {
+                    e.0 = Some(id);
+                } else {
+                    e.1 = Some(id);
+                }
+            }
+        }
+        let mut code = vec![];
+        for &id in &order {
+            if !needed[id] || reg[id].is_some() {
+                continue;
+            }
+            let r = |c: Id| reg[c].expect("children come first");
+            let dst = next;
+            next += 1;
+            let ins = |op, a, b| Instr { op, dst, a, b };
+            match &nodes[id] {
+                Node::Add(v) | Node::Mul(v) if v.len() == 1 => {
+                    // A sum or product of one term is that term.
+                    next -= 1;
+                    reg[id] = reg[v[0]];
+                    continue;
+                }
+                Node::Add(v) => {
+                    let term = |i: usize, c: Id| match nodes[c] {
+                        Node::Neg(inner) if i > 0 => (Op::Sub, r(inner)),
+                        _ => (Op::Add, r(c)),
+                    };
+                    let (op, second) = term(1, v[1]);
+                    code.push(ins(op, r(v[0]), second));
+                    for (i, &c) in v.iter().enumerate().skip(2) {
+                        let (op, b) = term(i, c);
+                        code.push(Instr { op, dst, a: dst, b });
+                    }
+                }
+                Node::Mul(v) => {
+                    code.push(ins(Op::Mul, r(v[0]), r(v[1])));
+                    for &c in &v[2..] {
+                        code.push(Instr { op: Op::Mul, dst, a: dst, b: r(c) });
+                    }
+                }
+                Node::Neg(a) => code.push(ins(Op::Neg, r(*a), 0)),
+                Node::Div(a, b) => code.push(ins(Op::Div, r(*a), r(*b))),
+                Node::Powf(a, b) => code.push(ins(Op::Pow, r(*a), r(*b))),
+                Node::Call(f @ (Func::Sin | Func::Cos), a) => {
+                    if let Some(&(Some(s), Some(c))) = pair.get(a) {
+                        let (sr, cr) = (dst, next);
+                        next += 1;
+                        code.push(Instr { op: Op::SinCos, dst: sr, a: r(*a), b: cr });
+                        reg[s] = Some(sr);
+                        reg[c] = Some(cr);
+                        continue;
+                    }
+                    let op = if *f == Func::Sin { Op::Sin } else { Op::Cos };
+                    code.push(ins(op, r(*a), 0));
+                }
+                Node::Call(f, a) => {
+                    let op = match f {
+                        Func::Tan => Op::Tan,
+                        Func::Exp => Op::Exp,
+                        Func::Log => Op::Log,
+                        Func::Sqrt => Op::Sqrt,
+                        Func::Atan => Op::Atan,
+                        Func::Sinh => Op::Sinh,
+                        Func::Cosh => Op::Cosh,
+                        Func::Tanh => Op::Tanh,
+                        Func::Sin | Func::Cos => unreachable!("handled above"),
+                    };
+                    code.push(ins(op, r(*a), 0));
+                }
+                Node::Var(_) | Node::Const(_) => unreachable!("leaves have registers"),
+            }
+            reg[id] = Some(dst);
+        }
+        let outs = roots
+            .iter()
+            .map(|&r| reg[r].ok_or_else(|| "internal: a root without a register".to_string()))
+            .collect::<Result<Vec<u32>, String>>()?;
+        Ok(Block {
+            registers: next,
+            consts: leak(consts),
+            loads: leak(loads),
+            code: leak(code),
+            outs: leak(outs),
+        })
+    }
+
+    /// The model's description, as the compiled module's `INFO` holds it.
+    fn info(
+        &self,
+        plan: &Plan,
+        report: &crate::report::Report,
+        doc: String,
+        spec_path: &str,
+        spec_hash: &str,
+    ) -> &'static ModelInfo {
+        let (m, d) = (self.m, self.d);
+        let names = |list: &[crate::expr::SymId]| leak_strs(list.iter().map(|&k| m.sym_name(k)));
+        let descs = |list: &[crate::expr::SymId]| leak_strs(list.iter().map(|&k| m.syms[k].desc.as_str()));
+        let degrees = |s: System| leak(linearisation(d, s).map(|fl| fl.r.clone()).unwrap_or_default());
+        let text = |s: System, f: fn(&crate::derive::Det, &[crate::model::Symbol]) -> String| {
+            leak_str(linearisation(d, s).map(|fl| f(&fl.det, &d.syms)).unwrap_or_default())
+        };
+        let mut functions = vec![];
+        for item in &plan.items {
+            let Some(id) = item.id() else { continue };
+            let describe_det = |s: &System| match s {
+                System::Plant => "plant",
+                System::Full => "full system",
+                System::Actuator => "actuator subsystem",
+            };
+            let (rows, cols, doc): (usize, usize, String) = match item {
+                Item::Matrix(f) => (f.rows, f.cols, f.doc.clone()),
+                Item::Law(s) => (self.beta_shape(*s).1, 1, "feedback-linearising law u = beta^-1 (v - b)".into()),
+                Item::Alpha(s) => (self.beta_shape(*s).1, 1, "alpha = -beta^-1 b".into()),
+                Item::Margin(_) => (1, 1, "scale-free singularity margin of beta".into()),
+                Item::Det(s) => (1, 1, format!("determinant of the {}'s decoupling matrix", describe_det(s))),
+                _ => continue,
+            };
+            functions.push(FnInfo {
+                id,
+                name: id.name(),
+                doc: leak_str(doc),
+                rows,
+                cols,
+                args: leak(self.args(item)),
+            });
+        }
+        let acts = m.actuators.as_ref();
+        let limits = |rates: bool| {
+            leak(
+                acts.iter()
+                    .flat_map(|a| if rates { &a.rate_limits } else { &a.limits })
+                    .map(|l| Limit {
+                        on: if l.input { LimitOn::Input } else { LimitOn::State },
+                        index: l.index,
+                        min: l.min,
+                        max: l.max,
+                    })
+                    .collect(),
+            )
+        };
+        let scenario = m.scenario.as_ref().map(|sc| Scenario {
+            initial: leak(sc.initial.clone()),
+            reference: leak(sc.reference.clone()),
+            trim: leak(sc.trim.clone()),
+            crossover: leak(sc.crossover.clone()),
+            t_end: sc.t_end,
+        });
+        let uncertainty = m
+            .uncertainty
+            .iter()
+            .map(|u| Dispersion {
+                on: if u.initial { DispersionOn::Initial } else { DispersionOn::Param },
+                index: u.index,
+                distribution: if u.normal {
+                    Distribution::Normal { mean: u.a, sd: u.b }
+                } else {
+                    Distribution::Uniform { lo: u.a, hi: u.b }
+                },
+                known: u.known,
+            })
+            .collect();
+        let info = ModelInfo {
+            name: leak_str(m.name.clone()),
+            doc: leak_str(doc),
+            spec_path: leak_str(spec_path),
+            spec_hash: leak_str(spec_hash),
+            state_names: names(&m.states),
+            state_descriptions: descs(&m.states),
+            input_names: names(&m.inputs),
+            input_descriptions: descs(&m.inputs),
+            output_names: leak_strs(m.outputs.iter().map(|o| o.name.as_str())),
+            actuator_state_names: names(&m.act_states),
+            actuator_state_descriptions: descs(&m.act_states),
+            actuator_input_names: names(&m.act_inputs),
+            actuator_output_names: leak_strs(acts.iter().flat_map(|a| a.outputs.iter().map(|o| o.name.as_str()))),
+            param_names: names(&m.params),
+            param_defaults: leak(m.params.iter().map(|&k| m.syms[k].default).collect()),
+            relative_degrees: degrees(System::Plant),
+            full_relative_degrees: degrees(System::Full),
+            actuator_relative_degrees: degrees(System::Actuator),
+            has_actuators: d.act.is_some(),
+            has_c1c2: d.act.as_ref().is_some_and(|a| a.c1c2.is_some()),
+            has_reference: d.act.as_ref().is_some_and(|a| a.reference.is_some()),
+            zero_dynamics_dim: d.plant.zero_dynamics_dim(),
+            full_zero_dynamics_dim: d.act.as_ref().map_or(0, |a| a.full.zero_dynamics_dim()),
+            det_beta_factored: text(System::Plant, det_text),
+            singular_set: text(System::Plant, singular_set),
+            full_det_beta_factored: text(System::Full, det_text),
+            full_singular_set: text(System::Full, singular_set),
+            undefined_where: text(System::Plant, undefined_where),
+            full_undefined_where: text(System::Full, undefined_where),
+            report_text: leak_str(report.text()),
+            report_json: leak_str(serde_json::to_string_pretty(&report.json()).unwrap_or_default()),
+            functions: leak(functions),
+            checks: leak(plan.checks.clone()),
+            actuator_limits: limits(false),
+            actuator_rate_limits: limits(true),
+            scenario,
+            uncertainty: leak(uncertainty),
+        };
+        Box::leak(Box::new(info))
+    }
+}
+
+/// The spec's `[measurements]` and `[process_noise]` as the compiled module's `estimation()` returns them.
+fn estimation(m: &Model) -> Option<&'static Estimation> {
+    let est = m.estimation.as_ref()?;
+    let measurements = est
+        .measurements
+        .iter()
+        .map(|s| Measurement {
+            name: leak_str(s.name.clone()),
+            expr: leak_str(s.text.clone()),
+            sd: s.sd,
+        })
+        .collect();
+    Some(Box::leak(Box::new(Estimation {
+        measurements: leak(measurements),
+        process_noise: leak(est.process_noise.clone()),
+    })))
+}

@@ -1,0 +1,135 @@
+//! Plants loaded at run time (feature `generator`): a spec generated in this process and evaluated by feedlin-model's
+//! [`program`](feedlin_model::program) interpreter, behind the same [`Model`] interface as a compiled model, so every runtime
+//! command (eval, verify, simulate, sweep, montecarlo, report) works on it unchanged.
+//!
+//! A loaded model lives until the process ends: [`Model::info`] hands out `&'static` descriptions, so each load leaks its model
+//! (strings, tables, code: a few hundred kilobytes for the tri-rotor). Load a spec once, not once per evaluation.
+
+use crate::{Args, Estimation, LawError, Model, ModelInfo};
+use feedlin_model::program::Program;
+use std::cell::RefCell;
+use std::path::Path;
+use std::sync::Mutex;
+
+/// A model whose functions run on the instruction-list interpreter.
+pub struct Loaded {
+    info: &'static ModelInfo,
+    program: Program<'static>,
+    estimation: Option<&'static Estimation>,
+    registers: usize,
+}
+
+thread_local! {
+    /// Each thread's register file, grown to the largest program it ran: calls allocate nothing after a thread's first.
+    static REGISTERS: RefCell<Vec<f64>> = const { RefCell::new(Vec::new()) };
+}
+
+impl Loaded {
+    /// The model's code.
+    pub fn program(&self) -> &Program<'static> {
+        &self.program
+    }
+
+    /// Index of a typed-only function of the compiled module (`b_beta`, `full_b_beta`, `act_b_beta`: b then beta, row-major).
+    pub fn extra(&self, name: &str) -> Option<usize> {
+        self.program.extra_index(name)
+    }
+
+    /// Evaluates function `k` of [`Loaded::extra`] into `out`.
+    pub fn call_extra(&self, k: usize, a: &Args<'_>, out: &mut [f64]) -> Result<(), LawError> {
+        REGISTERS.with(|r| {
+            let mut r = r.borrow_mut();
+            if r.len() < self.registers {
+                r.resize(self.registers, 0.0);
+            }
+            self.program.call_extra(k, a, out, &mut r)
+        })
+    }
+}
+
+impl Model for Loaded {
+    fn info(&self) -> &'static ModelInfo {
+        self.info
+    }
+
+    fn call(&self, f: usize, a: &Args<'_>, out: &mut [f64]) -> Result<(), LawError> {
+        REGISTERS.with(|r| {
+            let mut r = r.borrow_mut();
+            if r.len() < self.registers {
+                r.resize(self.registers, 0.0);
+            }
+            self.program.call(f, a, out, &mut r)
+        })
+    }
+
+    fn estimation(&self) -> Option<&'static Estimation> {
+        self.estimation
+    }
+}
+
+/// Why a spec could not be loaded.
+#[derive(Debug)]
+pub enum LoadError {
+    /// The file could not be read.
+    Io(String),
+    /// The generator refused the spec: its diagnostics rendered as `feedlin-codegen check` prints them (`PATH:LINE:COL`).
+    Spec(String),
+}
+
+impl std::fmt::Display for LoadError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LoadError::Io(m) | LoadError::Spec(m) => f.write_str(m.trim_end()),
+        }
+    }
+}
+
+impl std::error::Error for LoadError {}
+
+/// A loaded model and the generator's warnings about its spec (rendered; empty when none).
+pub struct Load {
+    pub model: &'static Loaded,
+    pub warnings: String,
+}
+
+/// Spec paths of the models loaded so far, by the address of their info, so run records can name `--spec PATH` instead of a
+/// model name that would select a compiled model.
+static SPECS: Mutex<Vec<(usize, String)>> = Mutex::new(Vec::new());
+
+/// Loads the spec file at `path` (named in messages and in the model's `spec_path` as given).
+pub fn load(path: &Path) -> Result<Load, LoadError> {
+    let display = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|e| LoadError::Io(format!("cannot read {display}: {e}")))?;
+    let text = feedlin_codegen::decode(&display, &bytes).map_err(|e| LoadError::Spec(e.to_string()))?;
+    let l = load_text(&display, &text)?;
+    SPECS
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .push((l.model.info as *const ModelInfo as usize, display));
+    Ok(l)
+}
+
+/// Loads spec text; `display_path` names it in messages, and its file stem is the model's name (`NAME.toml` for text of model NAME).
+pub fn load_text(display_path: &str, text: &str) -> Result<Load, LoadError> {
+    let l = feedlin_codegen::evaluator::load(display_path, text).map_err(|e| LoadError::Spec(e.to_string()))?;
+    let warnings = feedlin_codegen::error::Errors(l.warnings).to_string();
+    let registers = l.program.registers();
+    let model = Box::leak(Box::new(Loaded {
+        info: l.info,
+        program: l.program,
+        estimation: l.estimation,
+        registers,
+    }));
+    Ok(Load { model, warnings })
+}
+
+/// The spec file a model was loaded from by [`load`] (None for compiled models and for text loaded with [`load_text`]).
+pub fn spec_path(model: &dyn Model) -> Option<String> {
+    let key = model.info() as *const ModelInfo as usize;
+    SPECS
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .iter()
+        .find(|(k, _)| *k == key)
+        .map(|(_, p)| p.clone())
+}
