@@ -14,7 +14,7 @@ use crate::optimize::{Dag, Id, Node};
 use crate::plan::{
     det_text, linearisation, singular_set, state_args, undefined_where, Arg, Item, Plan, System,
 };
-use feedlin_model::program::{Block, Body, Factors, Instr, Load, Op, Program, Routine, Solved};
+use feedlin_model::program::{Block, Body, Factors, Instr, Load, Op, Program, Routine, Run, Solved};
 use feedlin_model::{
     Dispersion, DispersionOn, Distribution, Estimation, FnInfo, Limit, LimitOn, Measurement,
     ModelInfo, Scenario,
@@ -297,22 +297,23 @@ impl Cx<'_> {
                     reg[id] = reg[v[0]];
                     continue;
                 }
-                Node::Add(v) => {
+                Node::Add(v) | Node::Mul(v) => {
+                    // Left to right, as the Rust output writes it; each partial result in a register of its own, so that every
+                    // register is written once and the scheduler below may reorder freely.
+                    let add = matches!(nodes[id], Node::Add(_));
                     let term = |i: usize, c: Id| match nodes[c] {
-                        Node::Neg(inner) if i > 0 => (Op::Sub, r(inner)),
-                        _ => (Op::Add, r(c)),
+                        Node::Neg(inner) if add && i > 0 => (Op::Sub, r(inner)),
+                        _ => (if add { Op::Add } else { Op::Mul }, r(c)),
                     };
-                    let (op, second) = term(1, v[1]);
-                    code.push(ins(op, r(v[0]), second));
-                    for (i, &c) in v.iter().enumerate().skip(2) {
+                    let mut acc = r(v[0]);
+                    for (i, &c) in v.iter().enumerate().skip(1) {
                         let (op, b) = term(i, c);
-                        code.push(Instr { op, dst, a: dst, b });
-                    }
-                }
-                Node::Mul(v) => {
-                    code.push(ins(Op::Mul, r(v[0]), r(v[1])));
-                    for &c in &v[2..] {
-                        code.push(Instr { op: Op::Mul, dst, a: dst, b: r(c) });
+                        let d = if i + 1 == v.len() { dst } else { next };
+                        if d == next {
+                            next += 1;
+                        }
+                        code.push(Instr { op, dst: d, a: acc, b });
+                        acc = d;
                     }
                 }
                 Node::Neg(a) => code.push(ins(Op::Neg, r(*a), 0)),
@@ -352,11 +353,13 @@ impl Cx<'_> {
             .iter()
             .map(|&r| reg[r].ok_or_else(|| "internal: a root without a register".to_string()))
             .collect::<Result<Vec<u32>, String>>()?;
+        let (code, runs) = in_runs(&code, next as usize);
         Ok(Block {
             registers: next,
             consts: leak(consts),
             loads: leak(loads),
             code: leak(code),
+            runs: leak(runs),
             outs: leak(outs),
         })
     }
@@ -478,6 +481,65 @@ impl Cx<'_> {
         };
         Box::leak(Box::new(info))
     }
+}
+
+/// Reorders straight-line code (every register written once) into as few runs of one op as its dependencies allow: greedily, the
+/// op with the most ready instructions runs next, with every instruction of that op that becomes ready meanwhile. Values do not
+/// change (each instruction still reads what it read), only the order of independent instructions.
+fn in_runs(code: &[Instr], registers: usize) -> (Vec<Instr>, Vec<Run>) {
+    let binary = |op: Op| matches!(op, Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Pow);
+    let mut writer = vec![usize::MAX; registers];
+    for (k, i) in code.iter().enumerate() {
+        writer[i.dst as usize] = k;
+        if i.op == Op::SinCos {
+            writer[i.b as usize] = k;
+        }
+    }
+    let mut waiting = vec![0usize; code.len()];
+    let mut users: Vec<Vec<usize>> = vec![vec![]; code.len()];
+    for (k, i) in code.iter().enumerate() {
+        let reads = if binary(i.op) { vec![i.a, i.b] } else { vec![i.a] };
+        for r in reads {
+            let w = writer[r as usize];
+            if w != usize::MAX {
+                waiting[k] += 1;
+                users[w].push(k);
+            }
+        }
+    }
+    let kinds: Vec<Op> = {
+        let mut v: Vec<Op> = vec![];
+        for i in code {
+            if !v.contains(&i.op) {
+                v.push(i.op);
+            }
+        }
+        v
+    };
+    let kind = |op: Op| kinds.iter().position(|&o| o == op).expect("listed");
+    let mut ready: Vec<std::collections::VecDeque<usize>> = vec![Default::default(); kinds.len()];
+    for (k, i) in code.iter().enumerate() {
+        if waiting[k] == 0 {
+            ready[kind(i.op)].push_back(k);
+        }
+    }
+    let (mut out, mut runs) = (Vec::with_capacity(code.len()), vec![]);
+    while out.len() < code.len() {
+        let q = (0..kinds.len()).max_by_key(|&q| (ready[q].len(), usize::MAX - q)).expect("some op is ready");
+        let mut len = 0u32;
+        while let Some(k) = ready[q].pop_front() {
+            out.push(code[k]);
+            len += 1;
+            for &u in &users[k] {
+                waiting[u] -= 1;
+                if waiting[u] == 0 {
+                    ready[kind(code[u].op)].push_back(u);
+                }
+            }
+        }
+        runs.push(Run { op: kinds[q], len });
+    }
+    (out, runs)
 }
 
 /// The spec's `[measurements]` and `[process_noise]` as the compiled module's `estimation()` returns them.

@@ -51,6 +51,14 @@ pub struct Load {
     pub index: u32,
 }
 
+/// `len` consecutive instructions of one kind: the interpreter dispatches once per run, not once per instruction (a dispatch per
+/// instruction mispredicted most of the time: 7.8 ns per instruction on the tri-rotor's b_beta, against 1-2 ns in runs).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Run {
+    pub op: Op,
+    pub len: u32,
+}
+
 /// Straight-line code computing some values (the roots of one lowered DAG).
 #[derive(Clone, Copy, Debug)]
 pub struct Block<'a> {
@@ -59,7 +67,9 @@ pub struct Block<'a> {
     /// Registers 0.. hold these constants.
     pub consts: &'a [f64],
     pub loads: &'a [Load],
+    /// Grouped in [`Run`]s of one op each.
     pub code: &'a [Instr],
+    pub runs: &'a [Run],
     /// The register of each result, in root order (row-major for matrices).
     pub outs: &'a [u32],
 }
@@ -72,36 +82,48 @@ impl Block<'_> {
         for l in self.loads {
             regs[l.reg as usize] = a.slice(l.arg)[l.index as usize];
         }
-        for i in self.code {
-            // SAFETY: `Program::new` checked every register index of the block against `registers`, the length of `regs` here.
-            let get = |k: u32| unsafe { *regs.get_unchecked(k as usize) };
-            let x = get(i.a);
-            let v = match i.op {
-                Op::Add => x + get(i.b),
-                Op::Sub => x - get(i.b),
-                Op::Mul => x * get(i.b),
-                Op::Div => x / get(i.b),
-                Op::Neg => -x,
-                Op::Pow => libm::pow(x, get(i.b)),
-                Op::Sin => libm::sin(x),
-                Op::Cos => libm::cos(x),
+        let mut code = self.code;
+        for run in self.runs {
+            let (now, rest) = code.split_at(run.len as usize);
+            code = rest;
+            // SAFETY (every `get` and `set`): `Program::new` checked every register index of the block against `registers`, the
+            // length of `regs` here.
+            macro_rules! each {
+                (|$x:ident, $y:ident| $e:expr) => {
+                    for i in now {
+                        let ($x, $y) = unsafe { (*regs.get_unchecked(i.a as usize), *regs.get_unchecked(i.b as usize)) };
+                        let _ = $y;
+                        unsafe { *regs.get_unchecked_mut(i.dst as usize) = $e };
+                    }
+                };
+            }
+            match run.op {
+                Op::Add => each!(|x, y| x + y),
+                Op::Sub => each!(|x, y| x - y),
+                Op::Mul => each!(|x, y| x * y),
+                Op::Div => each!(|x, y| x / y),
+                Op::Neg => each!(|x, _y| -x),
+                Op::Pow => each!(|x, y| libm::pow(x, y)),
+                Op::Sin => each!(|x, _y| libm::sin(x)),
+                Op::Cos => each!(|x, _y| libm::cos(x)),
                 Op::SinCos => {
-                    let (s, c) = libm::sincos(x);
-                    // SAFETY: as above.
-                    unsafe { *regs.get_unchecked_mut(i.b as usize) = c };
-                    s
+                    for i in now {
+                        let (s, c) = libm::sincos(unsafe { *regs.get_unchecked(i.a as usize) });
+                        unsafe {
+                            *regs.get_unchecked_mut(i.dst as usize) = s;
+                            *regs.get_unchecked_mut(i.b as usize) = c;
+                        }
+                    }
                 }
-                Op::Tan => libm::tan(x),
-                Op::Exp => libm::exp(x),
-                Op::Log => libm::log(x),
-                Op::Sqrt => libm::sqrt(x),
-                Op::Atan => libm::atan(x),
-                Op::Sinh => libm::sinh(x),
-                Op::Cosh => libm::cosh(x),
-                Op::Tanh => libm::tanh(x),
-            };
-            // SAFETY: as above.
-            unsafe { *regs.get_unchecked_mut(i.dst as usize) = v };
+                Op::Tan => each!(|x, _y| libm::tan(x)),
+                Op::Exp => each!(|x, _y| libm::exp(x)),
+                Op::Log => each!(|x, _y| libm::log(x)),
+                Op::Sqrt => each!(|x, _y| libm::sqrt(x)),
+                Op::Atan => each!(|x, _y| libm::atan(x)),
+                Op::Sinh => each!(|x, _y| libm::sinh(x)),
+                Op::Cosh => each!(|x, _y| libm::cosh(x)),
+                Op::Tanh => each!(|x, _y| libm::tanh(x)),
+            }
         }
     }
 
@@ -116,6 +138,15 @@ impl Block<'_> {
         self.consts.len() <= n as usize
             && self.loads.iter().all(|l| r(l.reg) && (l.index as usize) < lens(l.arg))
             && self.code.iter().all(|i| r(i.dst) && r(i.a) && r(i.b))
+            && self.runs.iter().map(|run| run.len as usize).sum::<usize>() == self.code.len()
+            && {
+                let mut at = 0;
+                self.runs.iter().all(|run| {
+                    let same = self.code[at..at + run.len as usize].iter().all(|i| i.op == run.op);
+                    at += run.len as usize;
+                    same
+                })
+            }
             && self.outs.iter().all(|&o| r(o))
     }
 }
@@ -361,7 +392,8 @@ mod tests {
     fn a_block_computes_its_instructions_in_order() {
         let code = add_then_sincos();
         let loads = [Load { reg: 1, arg: Arg::X, index: 0 }, Load { reg: 2, arg: Arg::P, index: 1 }];
-        let block = Block { registers: 7, consts: &[0.25], loads: &loads, code: &code, outs: &[6, 5] };
+        let runs = [Run { op: Op::Add, len: 1 }, Run { op: Op::SinCos, len: 1 }, Run { op: Op::Sub, len: 1 }];
+        let block = Block { registers: 7, consts: &[0.25], loads: &loads, code: &code, runs: &runs, outs: &[6, 5] };
         let args = [(Arg::X, 1), (Arg::P, 2)];
         let routines = [Routine { args: &args, len: 2, body: Body::Eval(block) }];
         let p = Program::new(&routines, &[]).unwrap();
@@ -378,7 +410,13 @@ mod tests {
     #[test]
     fn an_out_of_range_register_is_refused_when_the_program_is_built() {
         let code = add_then_sincos();
-        let block = Block { registers: 6, consts: &[0.25], loads: &[], code: &code, outs: &[5] };
+        let runs = [Run { op: Op::Add, len: 1 }, Run { op: Op::SinCos, len: 1 }, Run { op: Op::Sub, len: 1 }];
+        let block = Block { registers: 6, consts: &[0.25], loads: &[], code: &code, runs: &runs, outs: &[5] };
+        let routines = [Routine { args: &[], len: 1, body: Body::Eval(block) }];
+        assert_eq!(Program::new(&routines, &[]).err(), Some(Invalid::Index(0)));
+        // Runs that do not match the instructions' ops are refused as well.
+        let wrong = [Run { op: Op::Add, len: 3 }];
+        let block = Block { registers: 7, consts: &[0.25], loads: &[], code: &code, runs: &wrong, outs: &[5] };
         let routines = [Routine { args: &[], len: 1, body: Body::Eval(block) }];
         assert_eq!(Program::new(&routines, &[]).err(), Some(Invalid::Index(0)));
     }

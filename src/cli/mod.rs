@@ -73,6 +73,8 @@ pub(crate) enum CliError {
     Failed(String),
     /// Failure already reported on stdout/stderr (exit 1).
     Reported,
+    /// A usage error already reported on stderr (exit 2): a spec given with `--spec` that the generator refused.
+    UsageReported,
 }
 
 /// The program's name as the user invoked it (the file stem of argv[0]), so a downstream binary shows its own name.
@@ -193,6 +195,7 @@ where
             ExitCode::FAILURE
         }
         Err(CliError::Reported) => ExitCode::FAILURE,
+        Err(CliError::UsageReported) => ExitCode::from(2),
     }
 }
 
@@ -244,6 +247,43 @@ pub(crate) fn parse_montecarlo(
         Command::Montecarlo(a) => Ok(a),
         _ => Err("not a montecarlo command".into()),
     }
+}
+
+/// The model a command runs: a compiled one by name, or the spec of `--spec` loaded now (clap has checked that exactly one is given).
+pub(crate) fn target(
+    models: Models,
+    name: Option<&str>,
+    spec: Option<&std::path::Path>,
+) -> Result<&'static dyn Model, CliError> {
+    match (name, spec) {
+        (_, Some(p)) => load_spec(p),
+        (Some(n), None) => find(models, n),
+        (None, None) => Err(CliError::Usage("give a MODEL or --spec PATH.toml".into())),
+    }
+}
+
+/// Generates and loads a spec, printing the generator's diagnostics on stderr as `feedlin-codegen check` does.
+#[cfg(feature = "generator")]
+fn load_spec(p: &std::path::Path) -> Result<&'static dyn Model, CliError> {
+    match crate::loaded::load(p) {
+        Ok(l) => {
+            eprint!("{}", l.warnings);
+            Ok(l.model)
+        }
+        Err(crate::loaded::LoadError::Spec(msg)) => {
+            eprint!("{msg}");
+            Err(CliError::UsageReported)
+        }
+        Err(crate::loaded::LoadError::Io(msg)) => Err(CliError::Usage(format!("--spec: {msg}"))),
+    }
+}
+
+#[cfg(not(feature = "generator"))]
+fn load_spec(p: &std::path::Path) -> Result<&'static dyn Model, CliError> {
+    Err(CliError::Usage(format!(
+        "--spec {}: this build has no generator (feedlin's `generator` feature); compile the model in instead (feedlin-codegen emit, or models/)",
+        p.display()
+    )))
 }
 
 /// Finds a model by name (clap has already checked it is one of them).

@@ -12,7 +12,7 @@ use super::record::{self, Overrides};
 use super::simulate::{config, RunOpts};
 use super::staging::{self, Kind, Staging};
 use super::values;
-use super::{find, CliError, Models};
+use super::{CliError, Models};
 use crate::plot::{plot_histograms, plot_scatter, Histogram, Scatter};
 use crate::sim::montecarlo::{
     self as mc, quantile, wilson, Draw, RunResult, REASONS, SUCCESS_CRITERION, Z95,
@@ -28,8 +28,11 @@ use std::path::{Path, PathBuf};
 #[derive(clap::Args, Clone, Debug)]
 pub struct MontecarloArgs {
     /// Model name (see `models`)
-    #[arg(value_name = "MODEL")]
-    pub model: String,
+    #[arg(value_name = "MODEL", required_unless_present = "spec")]
+    pub model: Option<String>,
+    /// A spec file to load and run in place of MODEL: generated in this process, no compiling (the same located errors as `feedlin-codegen check`, exit 2)
+    #[arg(long, value_name = "PATH.toml", conflicts_with = "model")]
+    pub spec: Option<std::path::PathBuf>,
     /// The paper's case: 1 plant alone, 2 actuators ignored, 3 two-stage, 4 classical
     #[arg(long, value_name = "N", value_parser = values::case)]
     pub case: Case,
@@ -120,7 +123,7 @@ impl Campaign<'_> {
         models: Models,
         a: &'a MontecarloArgs,
     ) -> Result<Campaign<'a>, CliError> {
-        let model = find(models, &a.model)?;
+        let model = super::target(models, a.model.as_deref(), a.spec.as_deref())?;
         if let Some(why) = a.case.unsupported(model.info()) {
             return Err(CliError::Usage(why));
         }
@@ -725,7 +728,7 @@ pub fn run(models: Models, program: &str, a: &MontecarloArgs) -> Result<(), CliE
     if c.draws.is_empty() {
         eprintln!(
             "warning: nothing is dispersed ({} has no [uncertainty] table{}): every run is the nominal run; add --disperse-params PCT",
-            a.model,
+            c.model.info().name,
             if a.no_spec_dispersions { " in use" } else { "" }
         );
     }

@@ -150,7 +150,8 @@ pub fn command(
     case: Option<Case>,
     format: &str,
 ) -> Vec<String> {
-    let mut a: Vec<String> = vec![sub.into(), model.info().name.into()];
+    let mut a: Vec<String> = vec![sub.into()];
+    a.extend(model_args(model));
     let mut push = |k: &str, v: String| {
         a.push(k.into());
         a.push(v);
@@ -316,6 +317,15 @@ pub fn fingerprint(model: &dyn Model) -> String {
     let f: Vec<&str> = functions.iter().map(String::as_str).collect();
     add("functions", &f);
     format!("fnv1a64:{:016x}", fnv1a(s.as_bytes()))
+}
+
+/// How a command names its model: `NAME` for a compiled one, `--spec PATH` for one loaded from a spec file.
+pub fn model_args(model: &dyn Model) -> Vec<String> {
+    #[cfg(feature = "generator")]
+    if let Some(p) = crate::loaded::spec_path(model) {
+        return vec!["--spec".into(), p];
+    }
+    vec![model.info().name.into()]
 }
 
 /// Where a record came from: feedlin's version, the program, the model's spec path, the hash of the spec text the generator read, and the compiled model's fingerprint.

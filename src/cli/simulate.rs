@@ -8,7 +8,7 @@ use super::montecarlo::{read_replay, Replay};
 use super::record::{self, Overrides};
 use super::staging::{Kind, Staging};
 use super::values::{self, Controller, Format, IntegratorArg};
-use super::{find, CliError, Models};
+use super::{CliError, Models};
 use crate::sim::{report, simulate, Case, Config, Integrator, LimitsMethod, Run};
 use crate::Model;
 use serde_json::{json, Value};
@@ -142,8 +142,11 @@ impl From<LimitsMethodArg> for LimitsMethod {
 #[derive(clap::Args)]
 pub struct SimulateArgs {
     /// Model name (see `models`)
-    #[arg(value_name = "MODEL")]
-    model: String,
+    #[arg(value_name = "MODEL", required_unless_present = "spec")]
+    model: Option<String>,
+    /// A spec file to load and run in place of MODEL: generated in this process, no compiling (the same located errors as `feedlin-codegen check`, exit 2)
+    #[arg(long, value_name = "PATH.toml", conflicts_with = "model")]
+    spec: Option<std::path::PathBuf>,
     /// The paper's case: 1 plant alone, 2 actuators ignored, 3 two-stage, 4 classical
     #[arg(long, value_name = "N", value_parser = values::case, required_unless_present = "all", conflicts_with = "all")]
     case: Option<Case>,
@@ -393,7 +396,7 @@ fn write_file(path: &Path, text: &str) -> Result<(), CliError> {
 }
 
 pub fn run(models: Models, program: &str, a: &SimulateArgs) -> Result<(), CliError> {
-    let m = find(models, &a.model)?;
+    let m = super::target(models, a.model.as_deref(), a.spec.as_deref())?;
     let o = &a.opts;
     let cases: Vec<Case> = match a.case {
         Some(c) => {

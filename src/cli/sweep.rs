@@ -3,7 +3,7 @@
 use super::record::{self, Overrides};
 use super::simulate::{config, RunOpts};
 use super::staging::{Kind, Staging};
-use super::{find, CliError, Models};
+use super::{CliError, Models};
 use crate::sim::sweep::{sweep, unsupported, Grid, Progress, Silent};
 use crate::sim::Case;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -14,8 +14,11 @@ use std::sync::Mutex;
 #[derive(clap::Args)]
 pub struct SweepArgs {
     /// Model name (see `models`); the sweeps vary the actuator lags tau_m and tau_s
-    #[arg(value_name = "MODEL")]
-    model: String,
+    #[arg(value_name = "MODEL", required_unless_present = "spec")]
+    model: Option<String>,
+    /// A spec file to load and run in place of MODEL: generated in this process, no compiling (the same located errors as `feedlin-codegen check`, exit 2)
+    #[arg(long, value_name = "PATH.toml", conflicts_with = "model")]
+    spec: Option<std::path::PathBuf>,
     #[command(flatten)]
     opts: RunOpts,
     /// Instead of the lag sweeps: circle tracking, integral action, actuator-limit and sample-rate figures (tri-rotor style models)
@@ -63,7 +66,7 @@ fn grid_json(g: &Grid) -> Value {
 }
 
 pub fn run(models: Models, program: &str, a: &SweepArgs) -> Result<(), CliError> {
-    let m = find(models, &a.model)?;
+    let m = super::target(models, a.model.as_deref(), a.spec.as_deref())?;
     if let Some(why) = unsupported(m) {
         return Err(CliError::Usage(why));
     }

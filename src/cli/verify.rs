@@ -13,15 +13,19 @@ pub struct VerifyArgs {
     /// Only this model (default: all)
     #[arg(value_name = "MODEL")]
     model: Option<String>,
+    /// A spec file to load and run in place of MODEL: generated in this process, no compiling (the same located errors as `feedlin-codegen check`, exit 2)
+    #[arg(long, value_name = "PATH.toml", conflicts_with = "model")]
+    spec: Option<std::path::PathBuf>,
     /// Print one JSON document on stdout: every function's worst relative error and whether it passed
     #[arg(long)]
     json: bool,
 }
 
 pub fn run(models: Models, a: &VerifyArgs) -> Result<(), CliError> {
-    let selected: Vec<_> = match &a.model {
-        Some(n) => vec![find(models, n)?],
-        None => models.to_vec(),
+    let selected: Vec<_> = match (&a.model, &a.spec) {
+        (_, Some(p)) => vec![super::target(models, None, Some(p))?],
+        (Some(n), None) => vec![find(models, n)?],
+        (None, None) => models.to_vec(),
     };
     let mut failed = false;
     let mut rows = vec![];
