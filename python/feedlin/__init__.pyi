@@ -1,5 +1,6 @@
 """Type stubs of feedlin's Python package (the extension module feedlin._feedlin, re-exported by feedlin)."""
 
+import os
 from typing import Any, Literal, Mapping, Optional, Sequence, TypedDict, Union, final, overload
 
 import numpy as np
@@ -13,8 +14,11 @@ __all__ = [
     "NonFiniteError",
     "SingularError",
     "__version__",
+    "load",
+    "loads",
     "model",
     "models",
+    "SpecError",
 ]
 
 __version__: str
@@ -35,6 +39,17 @@ def models() -> list[str]:
 
 def model(name: str) -> Model:
     """The model of this name (KeyError listing the names when there is none)."""
+
+def load(path: Union[str, "os.PathLike[str]"]) -> Model:
+    """The spec file at path, generated now and run on feedlin's interpreter (no compiling), with the API of model(name); its
+    file stem is the model's name. SpecError with the located message of `feedlin-codegen check` when the generator refuses it,
+    OSError when the file cannot be read."""
+
+def loads(text: str, name: str) -> Model:
+    """load() for spec text; messages name it NAME.toml."""
+
+class SpecError(ValueError):
+    """The generator refused a spec given to load or loads (the message: PATH:LINE:COL and the reason)."""
 
 class FeedlinError(Exception):
     """Base class of the errors a generated function reports."""

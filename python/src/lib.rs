@@ -8,6 +8,8 @@
 mod args;
 mod batch;
 mod errors;
+#[cfg(feature = "generator")]
+mod load;
 mod model;
 mod simulate;
 mod table;
@@ -75,6 +77,12 @@ pub fn module(m: &Bound<'_, PyModule>, models: &'static [&'static dyn Model]) ->
         feedlin::model::SINGULARITY_TOLERANCE,
     )?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    #[cfg(feature = "generator")]
+    {
+        m.add_function(wrap_pyfunction!(load::load, m)?)?;
+        m.add_function(wrap_pyfunction!(load::loads, m)?)?;
+        m.add("SpecError", py.get_type::<load::SpecError>())?;
+    }
     Ok(())
 }
 
