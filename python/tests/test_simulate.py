@@ -107,8 +107,8 @@ def test_simulate_takes_every_run_flag_of_the_cli(cli):
     import re
 
     flags = set(re.findall(r"^\s+(?:-\w, )?--([a-z0-9-]+)", cli("simulate", "--help"), re.M))
-    # --replay reads a campaign's run file (montecarlo's business, like files and formats).
-    cli_only = {"case", "all", "out-dir", "format", "json", "help", "replay"}
+    # --replay reads a campaign's run file (montecarlo's business, like files and formats); --spec selects the model (feedlin.load).
+    cli_only = {"case", "all", "out-dir", "format", "json", "help", "replay", "spec"}
     renamed = {"param": "params"}
     kwargs = set(inspect.signature(feedlin.Model.simulate).parameters) - {"self"}
     wanted = {renamed.get(f, f.replace("-", "_")) for f in flags - cli_only}
