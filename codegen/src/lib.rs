@@ -28,6 +28,7 @@ pub mod analysis;
 pub mod backend;
 mod builder;
 pub mod error;
+
 pub mod expr;
 pub mod front;
 pub mod lower;

@@ -148,7 +148,7 @@ fn determinant_texts(cx: &Cx, d: &Derivation) -> [String; 6] {
 }
 
 /// Module documentation: what the model is, its dimensions, degrees, determinants and singular sets.
-pub(super) fn module_doc(
+pub(crate) fn module_doc(
     m: &Model,
     d: &Derivation,
     zd: &ZeroDynamics,
