@@ -16,6 +16,8 @@ SHORT = {"t_end": 0.05}
 TRI3 = ("trirotor", 3, {}, [])
 TRI3_LIMITS = ("trirotor", 3, {"limits": True}, ["--limits"])
 PVTOL1 = ("pvtol", 1, {}, [])
+# Case 3 on the extended Kalman filter (issue 35): its rate and initial estimate have ranges of their own.
+TRI3_EKF = ("trirotor", 3, {"estimator": "ekf"}, ["--estimator", "ekf"])
 
 # (keyword, CLI flag, value, accepted by the CLI, where). Values at and just beyond each documented bound.
 BOUNDS = [
@@ -53,6 +55,11 @@ BOUNDS = [
     ("sample_rate", "sample-rate", 20.0, True, PVTOL1),
     ("sample_rate", "sample-rate", 19.9, False, PVTOL1),
     ("sample_rate", "sample-rate", 2.1e8, False, PVTOL1),
+    ("measurement_rate", "measurement-rate", 1000.0, True, TRI3_EKF),
+    ("measurement_rate", "measurement-rate", 1.00001e5, False, TRI3_EKF),
+    ("measurement_rate", "measurement-rate", 0.0, False, TRI3_EKF),
+    ("initial_estimate", "initial-estimate", ("vx", 1e4), True, TRI3_EKF),
+    ("initial_estimate", "initial-estimate", ("vx", -10000.01), False, TRI3_EKF),
 ]
 
 
