@@ -221,7 +221,7 @@ pub fn config(model: &dyn Model, o: &Options) -> PyResult<Config> {
             }
         }
         Some("ekf") => feedlin::sim::estimated::configure(model, &mut cfg, o.sample_rate, o.measurement_rate, o.noise_seed, &o.initial_estimate)
-            .map_err(|e| bad(format!("estimator: {e}")))?,
+            .map_err(|e| bad(format!("{}: {}", e.option.keyword(), e.message)))?,
         Some(other) => return Err(bad(format!("estimator must be \"ekf\" or None, not {other:?}"))),
     }
     check_limits(&cfg)?;

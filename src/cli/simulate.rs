@@ -232,7 +232,7 @@ pub fn config(model: &dyn Model, o: &RunOpts, case: Case) -> Result<(Config, Ove
 /// `--estimator ekf` and its options ([`crate::sim::estimated::configure`]); every refusal is a usage error.
 fn estimator_config(model: &dyn Model, o: &RunOpts, cfg: &mut Config) -> Result<(), CliError> {
     crate::sim::estimated::configure(model, cfg, o.sample_rate, o.measurement_rate, o.noise_seed, &o.initial_estimate)
-        .map_err(|e| CliError::Usage(format!("--estimator: {e}")))
+        .map_err(|e| CliError::Usage(format!("{}: {}", e.option.flag(), e.message)))
 }
 
 /// Refuses runs whose step count or trajectory size is beyond the documented limits.

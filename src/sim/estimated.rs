@@ -57,6 +57,51 @@ impl EstimatorConfig {
     }
 }
 
+/// The option an estimator refusal is about, so the command line names its flag and Python its keyword.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Refused {
+    /// The model itself (no `[measurements]`).
+    Model,
+    SampleRate,
+    MeasurementRate,
+    InitialEstimate,
+}
+
+impl Refused {
+    /// The command-line flag.
+    pub fn flag(self) -> &'static str {
+        match self {
+            Refused::Model => "--estimator",
+            Refused::SampleRate => "--sample-rate",
+            Refused::MeasurementRate => "--measurement-rate",
+            Refused::InitialEstimate => "--initial-estimate",
+        }
+    }
+
+    /// The Python keyword.
+    pub fn keyword(self) -> &'static str {
+        match self {
+            Refused::Model => "estimator",
+            Refused::SampleRate => "sample_rate",
+            Refused::MeasurementRate => "measurement_rate",
+            Refused::InitialEstimate => "initial_estimate",
+        }
+    }
+}
+
+/// Why [`configure`] refused: the option and the message.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Refusal {
+    pub option: Refused,
+    pub message: String,
+}
+
+impl Refusal {
+    fn of(option: Refused, message: String) -> Refusal {
+        Refusal { option, message }
+    }
+}
+
 /// Sets `cfg` to run on the estimate (`--estimator ekf`, Python's `estimator="ekf"`): the controller sampled at the measurement
 /// rate (`rate`, default [`DEFAULT_RATE`]). Refuses a model without `[measurements]`, a controller `sample_rate` of its own (it runs
 /// at each measurement), a rate above 1e5 Hz or faster than the integration step, and an initial estimate of an unknown state.
@@ -67,36 +112,39 @@ pub fn configure(
     rate: Option<f64>,
     noise_seed: Option<u64>,
     initial_estimate: &[(String, f64)],
-) -> Result<(), String> {
+) -> Result<(), Refusal> {
     let info = model.info();
     if model.estimation().is_none() {
-        return Err(format!(
+        return Err(Refusal::of(Refused::Model, format!(
             "model {} declares no [measurements], so it has no estimator (add `[measurements]` NAME = {{ expr = \"EXPR\", sd = SD }} to its spec)",
             info.name
-        ));
+        )));
     }
     if sample_rate.is_some() {
-        return Err("the controller runs at each measurement: set its rate with the measurement rate, not the sample rate".into());
+        return Err(Refusal::of(
+            Refused::SampleRate,
+            "the controller runs at each measurement: set its rate with the measurement rate, not the sample rate".into(),
+        ));
     }
     let rate = rate.unwrap_or(DEFAULT_RATE);
     if !(rate > 0.0 && rate <= 1e5) {
-        return Err(format!("measurement rate {rate} Hz must be in (0, 1e5]"));
+        return Err(Refusal::of(Refused::MeasurementRate, format!("measurement rate {rate} Hz must be in (0, 1e5]")));
     }
     if 1.0 / rate < cfg.dt * (1.0 - 1e-9) {
-        return Err(format!(
+        return Err(Refusal::of(Refused::MeasurementRate, format!(
             "measurement rate {rate} Hz: the measurement period {} s is shorter than the integration step dt = {} s: at most {} Hz",
             1.0 / rate,
             cfg.dt,
             1.0 / cfg.dt
-        ));
+        )));
     }
     let mut est = EstimatorConfig::new(rate, noise_seed.unwrap_or(1));
     for (name, v) in initial_estimate {
         let i = info.state_names.iter().position(|s| s == name).ok_or_else(|| {
-            format!("initial estimate: model {} has no state `{name}` (states: {})", info.name, info.state_names.join(", "))
+            Refusal::of(Refused::InitialEstimate, format!("initial estimate: model {} has no state `{name}` (states: {})", info.name, info.state_names.join(", ")))
         })?;
         if !(v.is_finite() && v.abs() <= 1e4) {
-            return Err(format!("initial estimate {name} = {v}: must be finite, at most 1e4 in magnitude"));
+            return Err(Refusal::of(Refused::InitialEstimate, format!("initial estimate {name} = {v}: must be finite, at most 1e4 in magnitude")));
         }
         est.initial_estimate.retain(|(j, _)| *j != i);
         est.initial_estimate.push((i, *v));
