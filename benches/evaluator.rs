@@ -19,36 +19,109 @@ fn ns_per_call(f: &mut dyn FnMut(), calls: usize) -> f64 {
 
 fn main() {
     let t = Instant::now();
-    let l = feedlin::loaded::load(std::path::Path::new("models/trirotor.toml")).expect("the bundled tri-rotor loads").model;
-    eprintln!("loaded models/trirotor.toml in {:.0} ms", t.elapsed().as_secs_f64() * 1e3);
+    let l = feedlin::loaded::load(std::path::Path::new("models/trirotor.toml"))
+        .expect("the bundled tri-rotor loads")
+        .model;
+    eprintln!(
+        "loaded models/trirotor.toml in {:.0} ms",
+        t.elapsed().as_secs_f64() * 1e3
+    );
     for (name, r) in l.program().extra {
         if let feedlin_model::program::Body::Eval(b) = &r.body {
             let mut ops = std::collections::BTreeMap::new();
             for i in b.code {
                 *ops.entry(format!("{:?}", i.op)).or_insert(0) += 1;
             }
-            eprintln!("{name}: {} instructions, {} constants, {} loads, {} registers: {ops:?}", b.code.len(), b.consts.len(), b.loads.len(), b.registers);
+            eprintln!(
+                "{name}: {} instructions, {} constants, {} loads, {} registers: {ops:?}",
+                b.code.len(),
+                b.consts.len(),
+                b.loads.len(),
+                b.registers
+            );
         }
     }
     let p = tr::Params::default();
     let pv = p.to_array();
     let mut rng = Rng(5);
     let x = SVector::<f64, 12>::from_fn(|_, _| rng.signed(0.1, 0.5));
-    let xa = SVector::<f64, 6>::from_fn(|i, _| if i < 3 { rng.range(500.0, 700.0) } else { rng.range(0.0, 0.1) });
+    let xa = SVector::<f64, 6>::from_fn(|i, _| {
+        if i < 3 {
+            rng.range(500.0, 700.0)
+        } else {
+            rng.range(0.0, 0.1)
+        }
+    });
     let v = SVector::<f64, 6>::from_fn(|_, _| rng.signed(0.1, 1.0));
-    let a = Args { x: x.as_slice(), xa: xa.as_slice(), v: v.as_slice(), p: &pv, ..Args::default() };
+    let a = Args {
+        x: x.as_slice(),
+        xa: xa.as_slice(),
+        v: v.as_slice(),
+        p: &pv,
+        ..Args::default()
+    };
     let info = l.info();
     let (bb, fbb) = (l.extra("b_beta").unwrap(), l.extra("full_b_beta").unwrap());
-    let (law, full_law) = (info.function("law").unwrap(), info.function("full_law").unwrap());
+    let (law, full_law) = (
+        info.function("law").unwrap(),
+        info.function("full_law").unwrap(),
+    );
     let compiled = feedlin::find("trirotor").unwrap();
     let mut out = [0.0; 42];
     let mut u = [0.0; 6];
-    type Case<'a> = (&'a str, Box<dyn FnMut() + 'a>, Box<dyn FnMut() + 'a>, Box<dyn FnMut() + 'a>);
+    type Case<'a> = (
+        &'a str,
+        Box<dyn FnMut() + 'a>,
+        Box<dyn FnMut() + 'a>,
+        Box<dyn FnMut() + 'a>,
+    );
     let mut cases: Vec<Case> = vec![
-        ("b_beta", Box::new(|| { black_box(tr::b_beta(black_box(&x), &p)); }), Box::new(|| drop(black_box(compiled.call_fn(feedlin::Function::B(feedlin::System::Plant), black_box(&a), &mut [0.0; 6])))), Box::new(|| drop(black_box(l.call_extra(bb, black_box(&a), &mut out[..42]))))),
-        ("full_b_beta", Box::new(|| { black_box(tr::full_b_beta(black_box(&x), &xa, &p)); }), Box::new(|| drop(black_box(compiled.call_fn(feedlin::Function::B(feedlin::System::Full), black_box(&a), &mut [0.0; 6])))), Box::new(|| drop(black_box(l.call_extra(fbb, black_box(&a), &mut [0.0; 42]))))),
-        ("law", Box::new(|| drop(black_box(tr::law(black_box(&x), &p, &v)))), Box::new(|| drop(black_box(compiled.call(law, black_box(&a), &mut [0.0; 6])))), Box::new(|| drop(black_box(l.call(law, black_box(&a), &mut u))))),
-        ("full_law", Box::new(|| drop(black_box(tr::full_law(black_box(&x), &xa, &p, &v)))), Box::new(|| drop(black_box(compiled.call(full_law, black_box(&a), &mut [0.0; 6])))), Box::new(|| drop(black_box(l.call(full_law, black_box(&a), &mut [0.0; 6]))))),
+        (
+            "b_beta",
+            Box::new(|| {
+                black_box(tr::b_beta(black_box(&x), &p));
+            }),
+            Box::new(|| {
+                drop(black_box(compiled.call_fn(
+                    feedlin::Function::B(feedlin::System::Plant),
+                    black_box(&a),
+                    &mut [0.0; 6],
+                )))
+            }),
+            Box::new(|| drop(black_box(l.call_extra(bb, black_box(&a), &mut out[..42])))),
+        ),
+        (
+            "full_b_beta",
+            Box::new(|| {
+                black_box(tr::full_b_beta(black_box(&x), &xa, &p));
+            }),
+            Box::new(|| {
+                drop(black_box(compiled.call_fn(
+                    feedlin::Function::B(feedlin::System::Full),
+                    black_box(&a),
+                    &mut [0.0; 6],
+                )))
+            }),
+            Box::new(|| drop(black_box(l.call_extra(fbb, black_box(&a), &mut [0.0; 42])))),
+        ),
+        (
+            "law",
+            Box::new(|| drop(black_box(tr::law(black_box(&x), &p, &v)))),
+            Box::new(|| drop(black_box(compiled.call(law, black_box(&a), &mut [0.0; 6])))),
+            Box::new(|| drop(black_box(l.call(law, black_box(&a), &mut u)))),
+        ),
+        (
+            "full_law",
+            Box::new(|| drop(black_box(tr::full_law(black_box(&x), &xa, &p, &v)))),
+            Box::new(|| {
+                drop(black_box(compiled.call(
+                    full_law,
+                    black_box(&a),
+                    &mut [0.0; 6],
+                )))
+            }),
+            Box::new(|| drop(black_box(l.call(full_law, black_box(&a), &mut [0.0; 6])))),
+        ),
     ];
     // Round-robin: every cell once per round, so the shared machine's load falls on all of them alike; the median round is shown.
     let rounds = 9;
@@ -60,7 +133,10 @@ fn main() {
             }
         }
     }
-    println!("{:<12} {:>16} {:>22} {:>16} {:>10}", "function", "compiled typed", "compiled table (b/law)", "loaded", "loaded/typed");
+    println!(
+        "{:<12} {:>16} {:>22} {:>16} {:>10}",
+        "function", "compiled typed", "compiled table (b/law)", "loaded", "loaded/typed"
+    );
     for (k, (name, ..)) in cases.iter().enumerate() {
         let med: Vec<f64> = t[k]
             .iter_mut()
@@ -69,6 +145,13 @@ fn main() {
                 v[v.len() / 2]
             })
             .collect();
-        println!("{:<12} {:>13.1} ns {:>19.1} ns {:>13.1} ns {:>9.2}x", name, med[0], med[1], med[2], med[2] / med[0]);
+        println!(
+            "{:<12} {:>13.1} ns {:>19.1} ns {:>13.1} ns {:>9.2}x",
+            name,
+            med[0],
+            med[1],
+            med[2],
+            med[2] / med[0]
+        );
     }
 }

@@ -479,16 +479,35 @@ pub struct ModelEkf<'a> {
 
 impl<'a> ModelEkf<'a> {
     /// The filter model of `model` at parameters `params` (spec order); an error naming what is missing for a model without `[measurements]`.
-    pub fn new(model: &'a dyn feedlin_model::Model, params: &[f64]) -> Result<ModelEkf<'a>, String> {
+    pub fn new(
+        model: &'a dyn feedlin_model::Model,
+        params: &[f64],
+    ) -> Result<ModelEkf<'a>, String> {
         use feedlin_model::Function as F;
         let info = model.info();
-        let est = model
-            .estimation()
-            .ok_or_else(|| format!("model {} declares no [measurements]: it has no estimator", info.name))?;
-        let id = |f: F| info.index(f).ok_or_else(|| format!("model {} has no generated `{}`", info.name, f.name()));
-        let ids = [id(F::Xdot)?, id(F::XdotJacobian)?, id(F::Meas)?, id(F::MeasJacobian)?];
+        let est = model.estimation().ok_or_else(|| {
+            format!(
+                "model {} declares no [measurements]: it has no estimator",
+                info.name
+            )
+        })?;
+        let id = |f: F| {
+            info.index(f)
+                .ok_or_else(|| format!("model {} has no generated `{}`", info.name, f.name()))
+        };
+        let ids = [
+            id(F::Xdot)?,
+            id(F::XdotJacobian)?,
+            id(F::Meas)?,
+            id(F::MeasJacobian)?,
+        ];
         if params.len() != info.param_names.len() {
-            return Err(format!("{} parameters given, model {} has {}", params.len(), info.name, info.param_names.len()));
+            return Err(format!(
+                "{} parameters given, model {} has {}",
+                params.len(),
+                info.name,
+                info.param_names.len()
+            ));
         }
         let (n, m) = (info.state_names.len(), est.measurements.len());
         Ok(ModelEkf {
@@ -503,7 +522,12 @@ impl<'a> ModelEkf<'a> {
     }
 
     fn call(&self, which: usize, x: &[f64], u: &[f64], out: &mut [f64]) {
-        let a = feedlin_model::Args { x, u, p: &self.params, ..Default::default() };
+        let a = feedlin_model::Args {
+            x,
+            u,
+            p: &self.params,
+            ..Default::default()
+        };
         // A refused call (wrong length) leaves NaN, which the filter reports as a non-finite model value.
         if self.model.call(self.ids[which], &a, out).is_err() {
             out.fill(f64::NAN);

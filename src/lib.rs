@@ -17,8 +17,8 @@ pub mod solve;
 pub mod verify;
 
 pub use feedlin_model::{
-    self as model, Along, Arg, Args, Check, Estimation, FnInfo, Function, LawError, Measurement, Model, ModelInfo, System,
-    Wrt,
+    self as model, Along, Arg, Args, Check, Estimation, FnInfo, Function, LawError, Measurement,
+    Model, ModelInfo, System, Wrt,
 };
 pub use nalgebra;
 

@@ -99,8 +99,10 @@ static SPECS: Mutex<Vec<(usize, String)>> = Mutex::new(Vec::new());
 /// Loads the spec file at `path` (named in messages and in the model's `spec_path` as given).
 pub fn load(path: &Path) -> Result<Load, LoadError> {
     let display = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|e| LoadError::Io(format!("cannot read {display}: {e}")))?;
-    let text = feedlin_codegen::decode(&display, &bytes).map_err(|e| LoadError::Spec(e.to_string()))?;
+    let bytes =
+        std::fs::read(path).map_err(|e| LoadError::Io(format!("cannot read {display}: {e}")))?;
+    let text =
+        feedlin_codegen::decode(&display, &bytes).map_err(|e| LoadError::Spec(e.to_string()))?;
     let l = load_text(&display, &text)?;
     SPECS
         .lock()
@@ -111,7 +113,8 @@ pub fn load(path: &Path) -> Result<Load, LoadError> {
 
 /// Loads spec text; `display_path` names it in messages, and its file stem is the model's name (`NAME.toml` for text of model NAME).
 pub fn load_text(display_path: &str, text: &str) -> Result<Load, LoadError> {
-    let l = feedlin_codegen::backend::program::load(display_path, text).map_err(|e| LoadError::Spec(e.to_string()))?;
+    let l = feedlin_codegen::backend::program::load(display_path, text)
+        .map_err(|e| LoadError::Spec(e.to_string()))?;
     let warnings = feedlin_codegen::error::Errors(l.warnings).to_string();
     let registers = l.program.registers();
     let model = Box::leak(Box::new(Loaded {

@@ -13,7 +13,10 @@ fn bin() -> PathBuf {
 }
 
 fn feedlin(args: &[&str]) -> Output {
-    Command::new(bin()).args(args).output().expect("feedlin runs")
+    Command::new(bin())
+        .args(args)
+        .output()
+        .expect("feedlin runs")
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -68,7 +71,13 @@ fn numeric_flags_out_of_range_are_usage_errors_naming_the_flag_and_create_nothin
         // Used to fail (exit 1) with a 301-digit crossover.
         (sim(&["--wc", "1e300"]), "--wc"),
         // 1e300 typed out: the message must not echo 301 digits.
-        (sim(&["--wc", Box::leak(format!("1{}", "0".repeat(300)).into_boxed_str())]), "--wc"),
+        (
+            sim(&[
+                "--wc",
+                Box::leak(format!("1{}", "0".repeat(300)).into_boxed_str()),
+            ]),
+            "--wc",
+        ),
         // Used to diverge at t = 0 and report a final error of 0.
         (sim(&["--initial", "theta=1e308"]), "--initial"),
         (sim(&["--target", "angle=1e9"]), "--target"),
@@ -102,7 +111,10 @@ fn numeric_flags_out_of_range_are_usage_errors_naming_the_flag_and_create_nothin
         let o = child.wait_with_output().unwrap();
         let e = err(&o);
         assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
-        assert!(e.contains(flag), "{args:?}: the message names no {flag}: {e}");
+        assert!(
+            e.contains(flag),
+            "{args:?}: the message names no {flag}: {e}"
+        );
         assert!(no_long_numbers(&e), "{args:?}: {e}");
         assert!(!d.exists(), "{args:?} created {ds}");
     }
@@ -112,13 +124,26 @@ fn numeric_flags_out_of_range_are_usage_errors_naming_the_flag_and_create_nothin
 fn a_run_stopped_before_its_first_sample_reports_no_final_error() {
     // r = 5000 is within the state limit but 5000 from the reference: the run stops at t = 0, with no sample to measure.
     let d = tmp("t0");
-    let o = feedlin(&["simulate", "ball_beam", "--case", "1", "--initial", "r=5000", "--out-dir", d.to_str().unwrap()]);
+    let o = feedlin(&[
+        "simulate",
+        "ball_beam",
+        "--case",
+        "1",
+        "--initial",
+        "r=5000",
+        "--out-dir",
+        d.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(0), "{}", err(&o));
     let stdout = String::from_utf8_lossy(&o.stdout);
     let s: serde_json::Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
     assert_eq!(s["diverged"], true);
     assert_eq!(s["t_diverged"], 0.0);
-    assert!(s["final_error"].is_null(), "final_error {}", s["final_error"]);
+    assert!(
+        s["final_error"].is_null(),
+        "final_error {}",
+        s["final_error"]
+    );
     let _ = std::fs::remove_dir_all(&d);
 }
 
@@ -128,8 +153,22 @@ fn shards(root: &Path) -> [PathBuf; 2] {
     for (i, d) in s.iter().enumerate() {
         let shard = format!("{i}/2");
         let o = feedlin(&[
-            "montecarlo", "cart_pole", "--case", "1", "--runs", "8", "--seed", "3", "--t-end", "0.5", "--disperse-params", "10",
-            "--shard", &shard, "--out-dir", d.to_str().unwrap(),
+            "montecarlo",
+            "cart_pole",
+            "--case",
+            "1",
+            "--runs",
+            "8",
+            "--seed",
+            "3",
+            "--t-end",
+            "0.5",
+            "--disperse-params",
+            "10",
+            "--shard",
+            &shard,
+            "--out-dir",
+            d.to_str().unwrap(),
         ]);
         assert_eq!(o.status.code(), Some(0), "{}", err(&o));
     }
@@ -178,16 +217,37 @@ fn merge_refuses_doctored_rows_naming_the_file_and_line_and_writes_nothing() {
     let out = root.join("out");
     for (text, want) in cases {
         std::fs::write(&csv, &text).unwrap();
-        let o = feedlin(&["montecarlo-merge", s0.to_str().unwrap(), s1.to_str().unwrap(), "--out-dir", out.to_str().unwrap()]);
+        let o = feedlin(&[
+            "montecarlo-merge",
+            s0.to_str().unwrap(),
+            s1.to_str().unwrap(),
+            "--out-dir",
+            out.to_str().unwrap(),
+        ]);
         let e = err(&o);
         assert_eq!(o.status.code(), Some(1), "{want}: {e}");
-        assert!(e.contains(&format!("{}:2:", csv.display())) || e.contains(&format!("{}:3:", csv.display())), "{want}: no file:line in {e}");
+        assert!(
+            e.contains(&format!("{}:2:", csv.display()))
+                || e.contains(&format!("{}:3:", csv.display())),
+            "{want}: no file:line in {e}"
+        );
         assert!(e.contains(want), "{want}: {e}");
         assert!(!out.exists(), "{want}: the merge wrote {}", out.display());
     }
     std::fs::write(&csv, &original).unwrap();
-    let o = feedlin(&["montecarlo-merge", s0.to_str().unwrap(), s1.to_str().unwrap(), "--out-dir", out.to_str().unwrap()]);
-    assert_eq!(o.status.code(), Some(0), "the untouched shards merge: {}", err(&o));
+    let o = feedlin(&[
+        "montecarlo-merge",
+        s0.to_str().unwrap(),
+        s1.to_str().unwrap(),
+        "--out-dir",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "the untouched shards merge: {}",
+        err(&o)
+    );
     let _ = std::fs::remove_dir_all(&root);
 }
 
@@ -196,7 +256,16 @@ fn a_folder_in_the_way_fails_before_anything_is_written() {
     let d = tmp("inway");
     std::fs::create_dir_all(d.join("summary.json")).unwrap();
     for args in [
-        vec!["montecarlo", "cart_pole", "--case", "1", "--runs", "4", "--t-end", "0.5"],
+        vec![
+            "montecarlo",
+            "cart_pole",
+            "--case",
+            "1",
+            "--runs",
+            "4",
+            "--t-end",
+            "0.5",
+        ],
         vec!["simulate", "cart_pole", "--case", "1", "--t-end", "0.5"],
     ] {
         let mut a = args.clone();
@@ -204,7 +273,10 @@ fn a_folder_in_the_way_fails_before_anything_is_written() {
         let o = feedlin(&a);
         let e = err(&o);
         assert_eq!(o.status.code(), Some(1), "{args:?}: {e}");
-        assert!(e.contains(&d.join("summary.json").display().to_string()), "{args:?}: {e}");
+        assert!(
+            e.contains(&d.join("summary.json").display().to_string()),
+            "{args:?}: {e}"
+        );
         assert_eq!(names(&d), ["summary.json"], "{args:?} left files behind");
     }
     let _ = std::fs::remove_dir_all(&d);
@@ -216,34 +288,70 @@ fn a_reused_out_dir_holds_only_the_new_runs_files_and_keeps_the_users() {
     let ds = d.to_str().unwrap();
     let mc = |runs: &str, worst: &str| {
         let o = feedlin(&[
-            "montecarlo", "cart_pole", "--case", "1", "--runs", runs, "--worst", worst, "--t-end", "0.5", "--disperse-params", "10",
-            "--out-dir", ds,
+            "montecarlo",
+            "cart_pole",
+            "--case",
+            "1",
+            "--runs",
+            runs,
+            "--worst",
+            worst,
+            "--t-end",
+            "0.5",
+            "--disperse-params",
+            "10",
+            "--out-dir",
+            ds,
         ]);
         assert_eq!(o.status.code(), Some(0), "{}", err(&o));
     };
     mc("12", "6");
     std::fs::write(d.join("notes.txt"), "mine").unwrap();
     mc("3", "2");
-    let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap();
     let mut want: Vec<String> = s["files"]["worst_runs"]
         .as_array()
         .unwrap()
         .iter()
         .map(|v| v.as_str().unwrap().to_string())
         .collect();
-    want.extend(["histogram.svg", "notes.txt", "runs.csv", "scatter.svg", "summary.json"].map(String::from));
+    want.extend(
+        [
+            "histogram.svg",
+            "notes.txt",
+            "runs.csv",
+            "scatter.svg",
+            "summary.json",
+        ]
+        .map(String::from),
+    );
     want.sort();
-    assert_eq!(names(&d), want, "the first campaign's run files stayed beside the second's summary");
+    assert_eq!(
+        names(&d),
+        want,
+        "the first campaign's run files stayed beside the second's summary"
+    );
     // simulate --all, then one case: the other cases' files and the comparison go.
     let s = tmp("reuse-sim");
     let ss = s.to_str().unwrap();
     for case in [["--all"].as_slice(), ["--case", "1"].as_slice()] {
-        let mut a = vec!["simulate", "pendulum_motor", "--t-end", "0.5", "--out-dir", ss];
+        let mut a = vec![
+            "simulate",
+            "pendulum_motor",
+            "--t-end",
+            "0.5",
+            "--out-dir",
+            ss,
+        ];
         a.extend_from_slice(case);
         let o = feedlin(&a);
         assert_eq!(o.status.code(), Some(0), "{}", err(&o));
     }
-    assert_eq!(names(&s), ["case1.csv", "case1.json", "case1.svg", "summary.json"]);
+    assert_eq!(
+        names(&s),
+        ["case1.csv", "case1.json", "case1.svg", "summary.json"]
+    );
     let _ = std::fs::remove_dir_all(&d);
     let _ = std::fs::remove_dir_all(&s);
 }
@@ -253,30 +361,77 @@ fn replay_files_with_bad_fields_are_usage_errors_naming_file_and_key_and_create_
     let root = tmp("replay");
     let mcd = root.join("mc");
     let o = feedlin(&[
-        "montecarlo", "cart_pole", "--case", "1", "--runs", "2", "--worst", "1", "--t-end", "0.5", "--out-dir", mcd.to_str().unwrap(),
+        "montecarlo",
+        "cart_pole",
+        "--case",
+        "1",
+        "--runs",
+        "2",
+        "--worst",
+        "1",
+        "--t-end",
+        "0.5",
+        "--out-dir",
+        mcd.to_str().unwrap(),
     ]);
     assert_eq!(o.status.code(), Some(0), "{}", err(&o));
-    let file = names(&mcd).into_iter().find(|n| n.starts_with("run-")).unwrap();
-    let good: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(mcd.join(&file)).unwrap()).unwrap();
+    let file = names(&mcd)
+        .into_iter()
+        .find(|n| n.starts_with("run-"))
+        .unwrap();
+    let good: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(mcd.join(&file)).unwrap()).unwrap();
     let bad = root.join("bad.json");
     let out = root.join("out");
     let cases: [(&str, serde_json::Value, &str); 6] = [
-        ("initial", serde_json::json!({"theta": "abc"}), "initial.theta"),
+        (
+            "initial",
+            serde_json::json!({"theta": "abc"}),
+            "initial.theta",
+        ),
         ("initial", serde_json::Value::Null, "initial"),
         ("initial", serde_json::json!([1, 2]), "initial"),
-        ("initial", serde_json::json!({"nosuch": 1}), "initial.nosuch"),
-        ("plant_parameters", serde_json::json!({"m": 1}), "plant_parameters"),
-        ("controller_parameters", serde_json::json!("x"), "controller_parameters"),
+        (
+            "initial",
+            serde_json::json!({"nosuch": 1}),
+            "initial.nosuch",
+        ),
+        (
+            "plant_parameters",
+            serde_json::json!({"m": 1}),
+            "plant_parameters",
+        ),
+        (
+            "controller_parameters",
+            serde_json::json!("x"),
+            "controller_parameters",
+        ),
     ];
     for (key, value, names_key) in cases {
         let mut v = good.clone();
         v[key] = value.clone();
         std::fs::write(&bad, v.to_string()).unwrap();
-        let o = feedlin(&["simulate", "cart_pole", "--case", "1", "--replay", bad.to_str().unwrap(), "--out-dir", out.to_str().unwrap()]);
+        let o = feedlin(&[
+            "simulate",
+            "cart_pole",
+            "--case",
+            "1",
+            "--replay",
+            bad.to_str().unwrap(),
+            "--out-dir",
+            out.to_str().unwrap(),
+        ]);
         let e = err(&o);
         assert_eq!(o.status.code(), Some(2), "{key} = {value}: {e}");
-        assert!(e.contains(&bad.display().to_string()) && e.contains(names_key), "{key} = {value}: {e}");
-        assert!(!out.exists(), "{key} = {value}: a refused replay created {}", out.display());
+        assert!(
+            e.contains(&bad.display().to_string()) && e.contains(names_key),
+            "{key} = {value}: {e}"
+        );
+        assert!(
+            !out.exists(),
+            "{key} = {value}: a refused replay created {}",
+            out.display()
+        );
     }
     let _ = std::fs::remove_dir_all(&root);
 }
@@ -284,10 +439,24 @@ fn replay_files_with_bad_fields_are_usage_errors_naming_file_and_key_and_create_
 #[test]
 fn the_campaign_rate_line_never_prints_nan_or_inf() {
     let d = tmp("rate");
-    let o = feedlin(&["montecarlo", "cart_pole", "--case", "1", "--runs", "1", "--t-end", "0.01", "--out-dir", d.to_str().unwrap()]);
+    let o = feedlin(&[
+        "montecarlo",
+        "cart_pole",
+        "--case",
+        "1",
+        "--runs",
+        "1",
+        "--t-end",
+        "0.01",
+        "--out-dir",
+        d.to_str().unwrap(),
+    ]);
     let e = err(&o);
     assert_eq!(o.status.code(), Some(0), "{e}");
-    let line = e.lines().find(|l| l.contains("runs in")).expect("the rate line");
+    let line = e
+        .lines()
+        .find(|l| l.contains("runs in"))
+        .expect("the rate line");
     assert!(!line.contains("NaN") && !line.contains("inf"), "{line}");
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -513,13 +513,19 @@ fn light_modes_that_q_does_not_see_are_solved_and_agree_with_scipy() {
                 let res = scaled_residual(p, &sol.x);
                 let abscissa = spectral_abscissa(&closed_loop(p, &sol.x));
                 if res > RESIDUAL || abscissa >= 0.0 {
-                    failures.push(format!("{}: residual {res:e}, closed-loop abscissa {abscissa:e}", p.name));
+                    failures.push(format!(
+                        "{}: residual {res:e}, closed-loop abscissa {abscissa:e}",
+                        p.name
+                    ));
                 }
                 if let Some(want) = want {
                     let diff = (&sol.x - want).norm() / want.norm();
                     let tol = AGREEMENT + 4.0 * scipy_error(p, want);
                     if diff.is_nan() || diff > tol {
-                        failures.push(format!("{}: relative difference {diff:e} (tolerance {tol:e})", p.name));
+                        failures.push(format!(
+                            "{}: relative difference {diff:e} (tolerance {tol:e})",
+                            p.name
+                        ));
                     }
                 }
             }

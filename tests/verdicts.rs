@@ -250,10 +250,15 @@ fn a_target_with_no_equilibrium_found_is_run_with_a_warning_and_reference_reacha
     assert!(rec["config"]["reference_reachable"].is_null());
     assert!(rec["config"]["equilibrium"].is_null());
     assert!(
-        err.contains("warning") && err.contains("no equilibrium") && err.contains("none found from"),
+        err.contains("warning")
+            && err.contains("no equilibrium")
+            && err.contains("none found from"),
         "{err}"
     );
-    assert!(!err.contains("does not exist") && !err.contains("no state and input give"), "{err}");
+    assert!(
+        !err.contains("does not exist") && !err.contains("no state and input give"),
+        "{err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
     // Without --target the default step is chosen so that it is reachable, and the run says how.
     let (s, rec, err, dir) = simulate(

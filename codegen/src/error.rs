@@ -198,7 +198,11 @@ pub enum Problem {
     /// A measurement whose expression (definitions substituted) depends on an input.
     MeasurementDependsOnInput { name: String, input: String },
     /// A measurement's sd or a process-noise intensity that is not a finite number in range.
-    EstimationValue { name: String, what: &'static str, value: f64 },
+    EstimationValue {
+        name: String,
+        what: &'static str,
+        value: f64,
+    },
     /// A `[process_noise]` key that is not a plant state.
     ProcessNoiseNotState { name: String },
     /// `[process_noise]` without `[measurements]`, or a `[measurements]` table without entries.

@@ -34,8 +34,8 @@ pub mod front;
 pub mod lower;
 pub mod symbolic;
 
-pub use builder::{Builder, Lang};
 pub use backend::rust::{Float, Options};
+pub use builder::{Builder, Lang};
 
 use analysis::{report, zero_dynamics};
 use backend::{c, rust};
@@ -43,8 +43,8 @@ use error::{Diagnostic, Errors, Problem, SourceMap};
 use expr::ident;
 use front::{model, spec};
 use lower::plan;
-use symbolic::{cas, derive, extend, mechanics};
 use std::path::{Path, PathBuf};
+use symbolic::{cas, derive, extend, mechanics};
 
 /// The generated output of one spec.
 pub struct Generated {
@@ -103,7 +103,8 @@ pub fn generate_with(
     let shown = ident::printable(display_path, false);
     let ((report, emitted), code) = stage.lower_and_emit(|| {
         let lowered = lower::lower(&plant, &d, &plan);
-        let report = report::Report::new(&plant, &d, &zero_dynamics, extension, lowered.op_counts());
+        let report =
+            report::Report::new(&plant, &d, &zero_dynamics, extension, lowered.op_counts());
         let mut emitted = rust::emit(
             &plant.model,
             &d,
@@ -171,10 +172,18 @@ pub fn generate_c(
     let (files, ()) = stage
         .lower_and_emit(|| {
             let lowered = lower::lower(&plant, &d, &plan);
-            let mut files =
-                c::emit(&plant.model, &d, &plan, &lowered, &zero_dynamics, &shown, float);
+            let mut files = c::emit(
+                &plant.model,
+                &d,
+                &plan,
+                &lowered,
+                &zero_dynamics,
+                &shown,
+                float,
+            );
             // The report the Rust module embeds, built as generate_with builds it.
-            let report = report::Report::new(&plant, &d, &zero_dynamics, extension, lowered.op_counts());
+            let report =
+                report::Report::new(&plant, &d, &zero_dynamics, extension, lowered.op_counts());
             c::add_report(&mut files, &plant.model.name, &report.text());
             (files, Ok(String::new()))
         })
@@ -230,8 +239,9 @@ impl Stage<'_> {
         })?;
         // A plant whose beta is singular everywhere (or a spec with [extension]) is extended first; the extended plant is an ordinary one.
         let split = self.derive("extending the plant", || derive::split(cas, &plant))?;
-        let (plant, extension, ext_warnings) =
-            self.derive("extending the plant", || extend::apply(cas, plant, &raw, &split))?;
+        let (plant, extension, ext_warnings) = self.derive("extending the plant", || {
+            extend::apply(cas, plant, &raw, &split)
+        })?;
         // The extended plant has dynamics of its own; the plant's split serves the derivation where there was no extension.
         let split = match extension {
             Some(_) => self.derive("deriving the laws", || derive::split(cas, &plant))?,
@@ -239,8 +249,9 @@ impl Stage<'_> {
         };
         let derivation = self.derive("deriving the laws", || derive::derive(cas, &plant, split))?;
         // Numeric analysis of the derived laws (no symbolica), contained like the symbolic stages so a bug is an internal error.
-        let (zero_dynamics, zd_warnings) = cas::contain(|| zero_dynamics::of_model(&plant, &derivation))
-            .map_err(|e| self.internal("analysing the zero dynamics", e))?;
+        let (zero_dynamics, zd_warnings) =
+            cas::contain(|| zero_dynamics::of_model(&plant, &derivation))
+                .map_err(|e| self.internal("analysing the zero dynamics", e))?;
         let mut warnings = derivation.warnings.clone();
         warnings.extend(zd_warnings);
         warnings.extend(ext_warnings);

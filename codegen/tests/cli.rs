@@ -302,7 +302,12 @@ fn a_generator_waiting_on_the_symbolica_lock_says_so_after_a_second() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("feedlin-symbolica.lock");
-    let f = std::fs::OpenOptions::new().create(true).truncate(false).write(true).open(&path).unwrap();
+    let f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .unwrap();
     f.lock().unwrap();
     let child = bin()
         .args(["check", "models/pmsm.toml"])
@@ -316,7 +321,10 @@ fn a_generator_waiting_on_the_symbolica_lock_says_so_after_a_second() {
     let out = child.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
-    let line = format!("waiting for another feedlin-codegen process to release {}", path.display());
+    let line = format!(
+        "waiting for another feedlin-codegen process to release {}",
+        path.display()
+    );
     assert_eq!(err.matches(&line).count(), 1, "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }

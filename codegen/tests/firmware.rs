@@ -25,7 +25,8 @@ const WARN: &[&str] = &[
 ];
 /// Double-precision libm entries and the EABI's software double arithmetic and conversions.
 const DOUBLE: &[&str] = &[
-    "sin", "cos", "tan", "exp", "log", "sqrt", "atan", "sinh", "cosh", "tanh", "pow", "fabs", "atan2",
+    "sin", "cos", "tan", "exp", "log", "sqrt", "atan", "sinh", "cosh", "tanh", "pow", "fabs",
+    "atan2",
 ];
 
 fn compiler() -> Option<String> {
@@ -84,7 +85,9 @@ fn every_bundled_models_f32_c_cross_compiles_for_a_cortex_m4f_without_warnings_o
         let doubles: Vec<&str> = undefined
             .split_whitespace()
             .filter(|s| *s != "U")
-            .filter(|s| DOUBLE.contains(s) || s.starts_with("__aeabi_d") || s.starts_with("__aeabi_f2d"))
+            .filter(|s| {
+                DOUBLE.contains(s) || s.starts_with("__aeabi_d") || s.starts_with("__aeabi_f2d")
+            })
             .collect();
         assert!(
             doubles.is_empty(),
@@ -104,7 +107,12 @@ fn every_bundled_models_f32_c_cross_compiles_for_a_cortex_m4f_without_warnings_o
             Command::new(&cc)
                 .args(CPU)
                 .args(WARN)
-                .args(["-ffunction-sections", "-Wl,--gc-sections", "--specs=nano.specs", "--specs=nosys.specs"])
+                .args([
+                    "-ffunction-sections",
+                    "-Wl,--gc-sections",
+                    "--specs=nano.specs",
+                    "--specs=nosys.specs",
+                ])
                 .arg(format!("-I{}", dir.display()))
                 .arg(&main)
                 .arg(&obj)

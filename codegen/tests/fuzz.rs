@@ -5,8 +5,8 @@
 //!
 //! `cargo test` runs a short deterministic campaign; `FEEDLIN_FUZZ_CASES=200000 FEEDLIN_FUZZ_SEED=7` runs a long one (see README).
 
-use feedlin_codegen::error::SourceMap;
 use feedlin_codegen::decode;
+use feedlin_codegen::error::SourceMap;
 use feedlin_codegen::expr::ident;
 use feedlin_codegen::front::{model, spec};
 use proptest::prelude::*;

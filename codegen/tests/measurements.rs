@@ -28,7 +28,9 @@ y_th = "th"
 #[test]
 fn an_unmeasured_heading_is_named_as_the_unobservable_direction() {
     let cas = Cas::acquire().unwrap();
-    let text = format!("{PLANT}\n[measurements]\npos = {{ expr = \"x\", sd = 0.1 }}\n\n[process_noise]\nv = 0.2\n");
+    let text = format!(
+        "{PLANT}\n[measurements]\npos = {{ expr = \"x\", sd = 0.1 }}\n\n[process_noise]\nv = 0.2\n"
+    );
     let g = generate("unobservable.toml", &text, &cas).unwrap_or_else(|e| panic!("{e}"));
     let j = g.report.json();
     let o = &j["estimation"]["observability"];
@@ -38,7 +40,10 @@ fn an_unmeasured_heading_is_named_as_the_unobservable_direction() {
     assert_eq!(dirs.len(), 2, "{o}");
     for d in dirs {
         for k in d.as_object().unwrap().keys() {
-            assert!(k == "th" || k == "w", "an observable state `{k}` in an unobservable direction: {o}");
+            assert!(
+                k == "th" || k == "w",
+                "an observable state `{k}` in an unobservable direction: {o}"
+            );
         }
     }
     assert!(g.report.text().contains("NOT locally observable"));
@@ -46,12 +51,17 @@ fn an_unmeasured_heading_is_named_as_the_unobservable_direction() {
 }
 
 #[test]
-fn measuring_the_heading_too_makes_it_observable_and_without_sensors_there_are_no_estimator_functions() {
+fn measuring_the_heading_too_makes_it_observable_and_without_sensors_there_are_no_estimator_functions(
+) {
     let cas = Cas::acquire().unwrap();
     let text = format!("{PLANT}\n[measurements]\npos = {{ expr = \"x\", sd = 0.1 }}\ncompass = {{ expr = \"th\", sd = 0.01 }}\n");
     let g = generate("observable.toml", &text, &cas).unwrap_or_else(|e| panic!("{e}"));
     let o = &g.report.json()["estimation"]["observability"];
-    assert_eq!((o["rank"].as_u64(), o["observable"].as_bool()), (Some(4), Some(true)), "{o}");
+    assert_eq!(
+        (o["rank"].as_u64(), o["observable"].as_bool()),
+        (Some(4), Some(true)),
+        "{o}"
+    );
     let plain = generate("plain.toml", PLANT, &cas).unwrap_or_else(|e| panic!("{e}"));
     assert!(plain.report.json().get("estimation").is_none());
     assert!(!plain.code.contains("meas_jacobian") && !plain.code.contains("fn estimation"));

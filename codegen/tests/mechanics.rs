@@ -1,9 +1,9 @@
 //! Mechanics specs (issue 19): the derived q'' satisfies the Euler-Lagrange equations by finite differences of the spec's own energies,
 //! agrees with hand-derived models of the same machines, and specs the generator has not seen build with a report of M.
 
-use feedlin_codegen::symbolic::mechanics::Plant;
 use feedlin_codegen::front::model::Model;
 use feedlin_codegen::symbolic::cas::Cas;
+use feedlin_codegen::symbolic::mechanics::Plant;
 use feedlin_codegen::{equations_of_motion, generate};
 
 fn read(path: &str) -> String {
@@ -151,7 +151,9 @@ fn euler_lagrange_residual(p: &Plant, vals: &[f64]) -> f64 {
         (None, Some(mm)) => (0..n)
             .map(|i| {
                 (0..n)
-                    .map(|j| 0.5 * mm[i][j].expr.eval(v, None) * v[qd[i].index()] * v[qd[j].index()])
+                    .map(|j| {
+                        0.5 * mm[i][j].expr.eval(v, None) * v[qd[i].index()] * v[qd[j].index()]
+                    })
                     .sum::<f64>()
             })
             .sum(),
@@ -168,7 +170,11 @@ fn euler_lagrange_residual(p: &Plant, vals: &[f64]) -> f64 {
         (f(&a) - f(&b)) / (2.0 * h)
     };
     // x' = (q', q'') from the derived dynamics.
-    let xdot: Vec<f64> = m.dynamics.iter().map(|d| d.expr.eval(vals, p.w())).collect();
+    let xdot: Vec<f64> = m
+        .dynamics
+        .iter()
+        .map(|d| d.expr.eval(vals, p.w()))
+        .collect();
     let ht = 1e-4;
     let mut worst: f64 = 0.0;
     for i in 0..n {
@@ -184,7 +190,9 @@ fn euler_lagrange_residual(p: &Plant, vals: &[f64]) -> f64 {
         let dldq = partial(&lagrangian, vals, q[i].index(), 1e-5);
         let dissipation = |v: &[f64]| value(&mech.dissipation, v);
         let dddq = partial(&dissipation, vals, qd[i].index(), 1e-5);
-        let force = mech.forces[i].as_ref().map_or(0.0, |f| f.expr.eval(vals, None));
+        let force = mech.forces[i]
+            .as_ref()
+            .map_or(0.0, |f| f.expr.eval(vals, None));
         let scale = dpdt
             .abs()
             .max(dldq.abs())
@@ -265,7 +273,10 @@ fn same_dynamics(pa: &Plant, pb: &Plant, what: &str) {
                 .iter()
                 .position(|k| &b.syms[k.index()].name == name)
                 .unwrap_or_else(|| panic!("{what}: no state {name}"));
-            let (x, y) = (d.expr.eval(&va, pa.w()), b.dynamics[j].expr.eval(&vb, pb.w()));
+            let (x, y) = (
+                d.expr.eval(&va, pa.w()),
+                b.dynamics[j].expr.eval(&vb, pb.w()),
+            );
             assert!(
                 (x - y).abs() <= 1e-12 * x.abs().max(y.abs()).max(1.0),
                 "{what}: {name}' = {x} against {y}"
@@ -344,7 +355,9 @@ fn decoupled_pendula(n: usize, inverse: &str) -> String {
     for i in 1..=n {
         s.push_str(&format!("t{i} = \"torque {i} [N m]\"\n"));
     }
-    let kinetic: Vec<String> = (1..=n).map(|i| format!("m{i}*l{i}^2*q{i}_dot^2/2")).collect();
+    let kinetic: Vec<String> = (1..=n)
+        .map(|i| format!("m{i}*l{i}^2*q{i}_dot^2/2"))
+        .collect();
     let potential: Vec<String> = (1..=n).map(|i| format!("-m{i}*g*l{i}*cos(q{i})")).collect();
     s.push_str(&format!(
         "\n[lagrangian]\ninverse = \"{inverse}\"\nkinetic = \"{}\"\npotential = \"{}\"\n\n[forces]\n",
@@ -366,13 +379,22 @@ fn a_block_diagonal_mass_matrix_builds_with_the_implicit_inverse_and_matches_the
     let cas = Cas::acquire().unwrap();
     for n in [2, 4] {
         let imp = decoupled_pendula(n, "implicit");
-        let g = generate("pendula_implicit.toml", &imp, &cas).unwrap_or_else(|e| panic!("n = {n}: {e}"));
+        let g = generate("pendula_implicit.toml", &imp, &cas)
+            .unwrap_or_else(|e| panic!("n = {n}: {e}"));
         let r = g.report.json();
-        assert_eq!(r["plant"]["relative_degrees"], serde_json::json!(vec![2; n]));
+        assert_eq!(
+            r["plant"]["relative_degrees"],
+            serde_json::json!(vec![2; n])
+        );
         // det M is positive definite: never a place where beta is undefined.
         assert_eq!(r["plant"]["undefined_where"], "", "{}", r["plant"]);
         let m = equations_of_motion("pendula_implicit.toml", &imp, &cas).unwrap();
-        let e = equations_of_motion("pendula_explicit.toml", &decoupled_pendula(n, "explicit"), &cas).unwrap();
+        let e = equations_of_motion(
+            "pendula_explicit.toml",
+            &decoupled_pendula(n, "explicit"),
+            &cas,
+        )
+        .unwrap();
         // Only the diagonal of W is a symbol: the entries between blocks are zero, not probed.
         let inv = m.inverse_mass.clone().expect("implicit");
         assert_eq!(inv.symbols.len(), n, "one W entry per block of size 1");
@@ -400,13 +422,20 @@ fn an_arm_written_from_velocity_components_generates_what_the_hand_simplified_wr
     let cas = Cas::acquire().unwrap();
     let components = include_str!("arms/arm3_links_components.toml");
     let hand = include_str!("arms/arm3_links_hand.toml");
-    let gc = generate("arm3_links_components.toml", components, &cas).unwrap_or_else(|e| panic!("{e}"));
+    let gc =
+        generate("arm3_links_components.toml", components, &cas).unwrap_or_else(|e| panic!("{e}"));
     let gh = generate("arm3_links_hand.toml", hand, &cas).unwrap_or_else(|e| panic!("{e}"));
-    let (mc, mh) = (gc.report.mechanics.as_ref().unwrap(), gh.report.mechanics.as_ref().unwrap());
+    let (mc, mh) = (
+        gc.report.mechanics.as_ref().unwrap(),
+        gh.report.mechanics.as_ref().unwrap(),
+    );
     assert_eq!(mc.mass_matrix, mh.mass_matrix, "the same M, entry by entry");
     // Within 5 % in every function (the issue's criterion; the two DAGs may share one subexpression differently).
     for ((f, _, a), (_, _, b)) in gc.report.ops.iter().zip(&gh.report.ops) {
-        assert!(a.abs_diff(*b) * 20 <= *b.max(&1), "{f}: {a} operations from components, {b} by hand");
+        assert!(
+            a.abs_diff(*b) * 20 <= *b.max(&1),
+            "{f}: {a} operations from components, {b} by hand"
+        );
     }
     let a = equations_of_motion("c.toml", components, &cas).unwrap();
     let b = equations_of_motion("h.toml", hand, &cas).unwrap();

@@ -3,8 +3,8 @@
 
 use feedlin_codegen::expr;
 use feedlin_codegen::expr::ident::{doc_text, ident, ident_text, is_name, printable};
-use feedlin_codegen::front::model::{Kind, Symbol};
 use feedlin_codegen::expr::pretty;
+use feedlin_codegen::front::model::{Kind, Symbol};
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngAlgorithm, TestRng, TestRunner};
 
@@ -163,7 +163,10 @@ fn doc_text_survives_formatting_as_one_doc_attribute() {
             let file: syn::File = syn::parse_quote! { #[doc = #doc] pub fn f() {} };
             let text = prettyplease::unparse(&file);
             prop_assert!(
-                !text.contains('\r') && !text.chars().any(feedlin_codegen::expr::ident::is_unsafe_char),
+                !text.contains('\r')
+                    && !text
+                        .chars()
+                        .any(feedlin_codegen::expr::ident::is_unsafe_char),
                 "{:?}",
                 text
             );

@@ -1,9 +1,8 @@
 //! The trigonometric normal form (issue 34): every identity it applies keeps the value (checked at probe points), the classic identities
 //! come out exactly, and a kinetic energy written from velocity components gives the mass matrix of the hand-simplified writing.
 
-use feedlin_codegen::expr::{parse, Expr, SymId};
 use feedlin_codegen::expr::trig::{arguments, mass_matrix, normal_form, quadratic_form, rewrite};
-
+use feedlin_codegen::expr::{parse, Expr, SymId};
 
 fn names(n: &str) -> Option<SymId> {
     ["a", "b", "c", "m", "l", "w", "u"]
@@ -13,7 +12,9 @@ fn names(n: &str) -> Option<SymId> {
 }
 
 fn nf(s: &str) -> Expr {
-    normal_form(&parse(s, &names, false).unwrap()).unwrap().to_expr()
+    normal_form(&parse(s, &names, false).unwrap())
+        .unwrap()
+        .to_expr()
 }
 
 /// The two expressions agree at random points (the identity holds numerically).
@@ -22,7 +23,10 @@ fn agree(a: &Expr, b: &Expr) {
     for _ in 0..50 {
         let p: Vec<f64> = (0..7).map(|_| 6.0 * r.uniform() - 3.0).collect();
         let (x, y) = (a.eval(&p, None), b.eval(&p, None));
-        assert!(x.is_finite() && (x - y).abs() <= 1e-12 * (1.0 + x.abs()), "{x} vs {y}");
+        assert!(
+            x.is_finite() && (x - y).abs() <= 1e-12 * (1.0 + x.abs()),
+            "{x} vs {y}"
+        );
     }
 }
 
@@ -73,7 +77,10 @@ fn a_kinetic_energy_from_velocity_components_gives_the_hand_simplified_mass_matr
     for j in 0..2 {
         for k in 0..2 {
             // Exactly the polynomial the hand form gives: the difference normalises to the literal zero.
-            let d = Expr::Add(vec![mc[j][k].clone(), Expr::Neg(Box::new(mh[j][k].clone()))]);
+            let d = Expr::Add(vec![
+                mc[j][k].clone(),
+                Expr::Neg(Box::new(mh[j][k].clone())),
+            ]);
             assert_eq!(nf_expr(&d), Expr::int(0), "entry {j} {k}");
             agree(&mc[j][k], &mh[j][k]);
         }
@@ -88,16 +95,37 @@ fn nf_expr(e: &Expr) -> Expr {
 
 #[test]
 fn arguments_are_collected_with_a_canonical_sign_and_keep_the_value() {
-    let e = parse("m*cos(-(a + b) + a + b + c) + sin(b - a)*l + cos(a - a)*sin(c - c) + exp(sin(2*a - a))", &names, false).unwrap();
+    let e = parse(
+        "m*cos(-(a + b) + a + b + c) + sin(b - a)*l + cos(a - a)*sin(c - c) + exp(sin(2*a - a))",
+        &names,
+        false,
+    )
+    .unwrap();
     let r = arguments(&e);
-    assert_eq!(r, parse("m*cos(c) + -sin(a - b)*l + 1*0 + exp(sin(a))", &names, false).unwrap());
+    assert_eq!(
+        r,
+        parse(
+            "m*cos(c) + -sin(a - b)*l + 1*0 + exp(sin(a))",
+            &names,
+            false
+        )
+        .unwrap()
+    );
     agree(&e, &r);
 }
 
 #[test]
 fn overflow_and_nonlinear_arguments_give_up_or_stay_opaque() {
-    let big = parse("170141183460469231731687303715884105727*a*170141183460469231731687303715884105727", &names, false).unwrap();
+    let big = parse(
+        "170141183460469231731687303715884105727*a*170141183460469231731687303715884105727",
+        &names,
+        false,
+    )
+    .unwrap();
     assert!(normal_form(&big).is_none(), "an i128 overflow gives up");
     let e = parse("sin(a*b)^2 + cos(a*b)^2", &names, false).unwrap();
-    assert!(rewrite(&e).is_none(), "sin of a nonlinear argument is opaque");
+    assert!(
+        rewrite(&e).is_none(),
+        "sin of a nonlinear argument is opaque"
+    );
 }

@@ -38,11 +38,17 @@ fn standalone_files_build_as_plain_modules_of_a_crate_under_deny_warnings() {
     emit(&specs, &src, &[]);
     // The include file of this emission is not part of the crate: the modules are declared one by one below.
     std::fs::remove_file(src.join("feedlin_models.rs")).unwrap();
-    emit(&["models/trirotor.toml"], &src.join("single"), &["--float", "f32"]);
+    emit(
+        &["models/trirotor.toml"],
+        &src.join("single"),
+        &["--float", "f32"],
+    );
     for m in models {
         let text = std::fs::read_to_string(src.join(format!("{m}.rs"))).unwrap();
         assert!(
-            text.lines().nth(1).is_some_and(|l| l.starts_with("//! Model `")),
+            text.lines()
+                .nth(1)
+                .is_some_and(|l| l.starts_with("//! Model `")),
             "{m}.rs does not open with its own module documentation"
         );
         assert!(

@@ -180,7 +180,11 @@ fn reactor(initial: &str, trim: Option<&str>) -> String {
     let i = base.find("[scenario.initial]").unwrap();
     let j = base.find("[scenario.reference]").unwrap();
     let trim = trim.map_or(String::new(), |t| format!("[scenario.trim]\n{t}\n\n"));
-    format!("{}[scenario.initial]\n{initial}\n\n{trim}{}", &base[..i], &base[j..])
+    format!(
+        "{}[scenario.initial]\n{initial}\n\n{trim}{}",
+        &base[..i],
+        &base[j..]
+    )
 }
 
 #[test]
@@ -190,19 +194,46 @@ fn reactor_lists_both_steady_states_and_judges_the_stable_branch_it_starts_on() 
     let mut found = equilibria_of(&g, "c_A");
     found.sort_by(f64::total_cmp);
     assert_eq!(found.len(), 2, "{found:?}");
-    assert!((found[0] - 4.0).abs() < 1e-9 && (found[1] - 5.0).abs() < 1e-9, "{found:?}");
+    assert!(
+        (found[0] - 4.0).abs() < 1e-9 && (found[1] - 5.0).abs() < 1e-9,
+        "{found:?}"
+    );
     let z = zd(&g);
-    assert!((z["equilibrium"]["c_A"].as_f64().unwrap() - 5.0).abs() < 1e-9, "{z}");
+    assert!(
+        (z["equilibrium"]["c_A"].as_f64().unwrap() - 5.0).abs() < 1e-9,
+        "{z}"
+    );
     assert_eq!(z["minimum_phase"], true, "{z}");
     assert!((eigen_re(&z)[0] + 50.0).abs() < 1e-6, "{z}");
-    assert!(z["chosen_because"].as_str().unwrap().contains("initial state"), "{z}");
-    assert!(!not_minimum_phase_warned(&g), "no build warning on the stable branch");
+    assert!(
+        z["chosen_because"]
+            .as_str()
+            .unwrap()
+            .contains("initial state"),
+        "{z}"
+    );
+    assert!(
+        !not_minimum_phase_warned(&g),
+        "no build warning on the stable branch"
+    );
     // The unstable branch is listed with its own verdict.
     let list = g.report.json()["plant"]["equilibria"].clone();
-    let at4 = list.as_array().unwrap().iter().find(|e| (e["state"]["c_A"].as_f64().unwrap() - 4.0).abs() < 1e-9).unwrap().clone();
+    let at4 = list
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| (e["state"]["c_A"].as_f64().unwrap() - 4.0).abs() < 1e-9)
+        .unwrap()
+        .clone();
     assert_eq!(at4["minimum_phase"], false, "{at4}");
-    assert!((at4["input"][0].as_f64().unwrap() - 60.0).abs() < 1e-6, "dilution 60 1/h there: {at4}");
-    assert!(g.report.text().contains("equilibria found for the reference"));
+    assert!(
+        (at4["input"][0].as_f64().unwrap() - 60.0).abs() < 1e-6,
+        "dilution 60 1/h there: {at4}"
+    );
+    assert!(g
+        .report
+        .text()
+        .contains("equilibria found for the reference"));
 }
 
 #[test]
@@ -213,16 +244,36 @@ fn reactor_verdict_follows_the_declared_operating_point_exactly_at_an_equilibriu
     // Started near the unstable one: the verdict (and the build warning) are for c_A = 4, and the warning names both branches.
     let g = gen("vdv_at4", &reactor("c_A = 3.9\nc_B = 1.2", None));
     let z = zd(&g);
-    assert!((z["equilibrium"]["c_A"].as_f64().unwrap() - 4.0).abs() < 1e-9, "{z}");
+    assert!(
+        (z["equilibrium"]["c_A"].as_f64().unwrap() - 4.0).abs() < 1e-9,
+        "{z}"
+    );
     assert_eq!(z["minimum_phase"], false);
     assert!(not_minimum_phase_warned(&g));
-    let w = g.warnings.iter().find(|w| matches!(w.problem, Problem::NotMinimumPhase { .. })).unwrap();
-    assert!(w.notes.iter().any(|n| n.contains("verdicts differ")), "{:?}", w.notes);
+    let w = g
+        .warnings
+        .iter()
+        .find(|w| matches!(w.problem, Problem::NotMinimumPhase { .. }))
+        .unwrap();
+    assert!(
+        w.notes.iter().any(|n| n.contains("verdicts differ")),
+        "{:?}",
+        w.notes
+    );
     // A trim decides over the initial state.
-    let g = gen("vdv_trim5", &reactor("c_A = 3.9\nc_B = 1.2", Some("c_A = 5.0")));
+    let g = gen(
+        "vdv_trim5",
+        &reactor("c_A = 3.9\nc_B = 1.2", Some("c_A = 5.0")),
+    );
     let z = zd(&g);
-    assert!((z["equilibrium"]["c_A"].as_f64().unwrap() - 5.0).abs() < 1e-9, "{z}");
-    assert!(z["chosen_because"].as_str().unwrap().contains("trim"), "{z}");
+    assert!(
+        (z["equilibrium"]["c_A"].as_f64().unwrap() - 5.0).abs() < 1e-9,
+        "{z}"
+    );
+    assert!(
+        z["chosen_because"].as_str().unwrap().contains("trim"),
+        "{z}"
+    );
     assert_eq!(z["minimum_phase"], true);
 }
 
@@ -234,9 +285,15 @@ fn an_unreachable_reference_says_none_found_with_the_starts_and_residual_not_non
     );
     let z = zd(&gen("cart_pole_held2", &held));
     let note = z["note"].as_str().unwrap();
-    assert!(note.contains("found from") && note.contains("smallest residual"), "{note}");
+    assert!(
+        note.contains("found from") && note.contains("smallest residual"),
+        "{note}"
+    );
     assert!(z["search"]["starts"].as_u64().unwrap() > 2, "{z}");
-    assert!(z["search"]["smallest_residual"].as_f64().unwrap() > 1e-6, "{z}");
+    assert!(
+        z["search"]["smallest_residual"].as_f64().unwrap() > 1e-6,
+        "{z}"
+    );
 }
 
 #[test]
@@ -253,7 +310,10 @@ fn report_json_never_shortens_determinants_or_sets() {
     let g = gen("long_det", &spec);
     let j = g.report.json();
     let factored = j["plant"]["det_beta_factored"].as_str().unwrap();
-    assert!(factored.len() > 240, "the test needs a long determinant: {factored}");
+    assert!(
+        factored.len() > 240,
+        "the test needs a long determinant: {factored}"
+    );
     for key in ["det_beta_factored", "singular_set", "undefined_where"] {
         let s = j["plant"][key].as_str().unwrap();
         assert!(!s.contains("..."), "{key}: {s}");

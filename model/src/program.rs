@@ -136,13 +136,18 @@ impl Block<'_> {
         let n = self.registers;
         let r = |k: u32| k < n;
         self.consts.len() <= n as usize
-            && self.loads.iter().all(|l| r(l.reg) && (l.index as usize) < lens(l.arg))
+            && self
+                .loads
+                .iter()
+                .all(|l| r(l.reg) && (l.index as usize) < lens(l.arg))
             && self.code.iter().all(|i| r(i.dst) && r(i.a) && r(i.b))
             && self.runs.iter().map(|run| run.len as usize).sum::<usize>() == self.code.len()
             && {
                 let mut at = 0;
                 self.runs.iter().all(|run| {
-                    let same = self.code[at..at + run.len as usize].iter().all(|i| i.op == run.op);
+                    let same = self.code[at..at + run.len as usize]
+                        .iter()
+                        .all(|i| i.op == run.op);
                     at += run.len as usize;
                     same
                 })
@@ -216,12 +221,29 @@ pub struct Program<'a> {
 
 impl<'a> Program<'a> {
     /// Checks every index once, so that [`Program::call`] cannot index out of range whatever it is given.
-    pub fn new(routines: &'a [Routine<'a>], extra: &'a [(&'a str, Routine<'a>)]) -> Result<Program<'a>, Invalid> {
-        for (k, r) in routines.iter().chain(extra.iter().map(|(_, r)| r)).enumerate() {
-            let lens = |arg: Arg| r.args.iter().find(|(a, _)| *a == arg).map_or(0, |&(_, n)| n as usize);
+    pub fn new(
+        routines: &'a [Routine<'a>],
+        extra: &'a [(&'a str, Routine<'a>)],
+    ) -> Result<Program<'a>, Invalid> {
+        for (k, r) in routines
+            .iter()
+            .chain(extra.iter().map(|(_, r)| r))
+            .enumerate()
+        {
+            let lens = |arg: Arg| {
+                r.args
+                    .iter()
+                    .find(|(a, _)| *a == arg)
+                    .map_or(0, |&(_, n)| n as usize)
+            };
             let ok = match &r.body {
                 Body::Eval(b) => b.valid(&lens) && b.outs.len() == r.len as usize,
-                Body::Solve { solved, n, b_beta, factors } => {
+                Body::Solve {
+                    solved,
+                    n,
+                    b_beta,
+                    factors,
+                } => {
                     let n = *n as usize;
                     if n == 0 || n > MAX_SOLVE {
                         return Err(Invalid::TooLarge(k));
@@ -250,9 +272,11 @@ impl<'a> Program<'a> {
             .chain(self.extra.iter().map(|(_, r)| r))
             .map(|r| match &r.body {
                 Body::Eval(b) => b.registers,
-                Body::Solve { b_beta, factors, .. } => {
-                    b_beta.registers.max(factors.as_ref().map_or(0, |f| f.block.registers))
-                }
+                Body::Solve {
+                    b_beta, factors, ..
+                } => b_beta
+                    .registers
+                    .max(factors.as_ref().map_or(0, |f| f.block.registers)),
             } as usize)
             .max()
             .unwrap_or(0)
@@ -260,7 +284,13 @@ impl<'a> Program<'a> {
 
     /// Evaluates routine `f` into `out`, as the compiled model's `Model::call` does (the same length checks and errors);
     /// `regs` must hold at least [`Program::registers`] entries.
-    pub fn call(&self, f: usize, a: &Args<'_>, out: &mut [f64], regs: &mut [f64]) -> Result<(), LawError> {
+    pub fn call(
+        &self,
+        f: usize,
+        a: &Args<'_>,
+        out: &mut [f64],
+        regs: &mut [f64],
+    ) -> Result<(), LawError> {
         let r = self.routines.get(f).ok_or(LawError::UnknownFunction(f))?;
         Self::run(r, a, out, regs)
     }
@@ -271,17 +301,32 @@ impl<'a> Program<'a> {
     }
 
     /// [`Program::call`] for function `k` of [`Program::extra`].
-    pub fn call_extra(&self, k: usize, a: &Args<'_>, out: &mut [f64], regs: &mut [f64]) -> Result<(), LawError> {
+    pub fn call_extra(
+        &self,
+        k: usize,
+        a: &Args<'_>,
+        out: &mut [f64],
+        regs: &mut [f64],
+    ) -> Result<(), LawError> {
         let (_, r) = self.extra.get(k).ok_or(LawError::UnknownFunction(k))?;
         Self::run(r, a, out, regs)
     }
 
-    fn run(r: &Routine<'_>, a: &Args<'_>, out: &mut [f64], regs: &mut [f64]) -> Result<(), LawError> {
+    fn run(
+        r: &Routine<'_>,
+        a: &Args<'_>,
+        out: &mut [f64],
+        regs: &mut [f64],
+    ) -> Result<(), LawError> {
         check_out(out, r.len as usize)?;
         for &(arg, n) in r.args {
             let got = a.slice(arg).len();
             if got != n as usize {
-                return Err(LawError::WrongLength { arg, expected: n as usize, got });
+                return Err(LawError::WrongLength {
+                    arg,
+                    expected: n as usize,
+                    got,
+                });
             }
         }
         match &r.body {
@@ -292,9 +337,12 @@ impl<'a> Program<'a> {
                 }
                 Ok(())
             }
-            Body::Solve { solved, n, b_beta, factors } => {
-                solve_dispatch(*n as usize, *solved, b_beta, factors.as_ref(), a, out, regs)
-            }
+            Body::Solve {
+                solved,
+                n,
+                b_beta,
+                factors,
+            } => solve_dispatch(*n as usize, *solved, b_beta, factors.as_ref(), a, out, regs),
         }
     }
 }
@@ -360,7 +408,11 @@ fn solve_n<const N: usize>(
     match solved {
         Solved::Margin => {
             let pivot = crate::margin(&beta);
-            out[0] = if factors.is_some() && fm < pivot { fm } else { pivot };
+            out[0] = if factors.is_some() && fm < pivot {
+                fm
+            } else {
+                pivot
+            };
             Ok(())
         }
         Solved::Law | Solved::Alpha => {
@@ -382,42 +434,144 @@ mod tests {
 
     fn add_then_sincos() -> [Instr; 3] {
         [
-            Instr { op: Op::Add, dst: 3, a: 1, b: 2 },
-            Instr { op: Op::SinCos, dst: 4, a: 3, b: 5 },
-            Instr { op: Op::Sub, dst: 6, a: 4, b: 0 },
+            Instr {
+                op: Op::Add,
+                dst: 3,
+                a: 1,
+                b: 2,
+            },
+            Instr {
+                op: Op::SinCos,
+                dst: 4,
+                a: 3,
+                b: 5,
+            },
+            Instr {
+                op: Op::Sub,
+                dst: 6,
+                a: 4,
+                b: 0,
+            },
         ]
     }
 
     #[test]
     fn a_block_computes_its_instructions_in_order() {
         let code = add_then_sincos();
-        let loads = [Load { reg: 1, arg: Arg::X, index: 0 }, Load { reg: 2, arg: Arg::P, index: 1 }];
-        let runs = [Run { op: Op::Add, len: 1 }, Run { op: Op::SinCos, len: 1 }, Run { op: Op::Sub, len: 1 }];
-        let block = Block { registers: 7, consts: &[0.25], loads: &loads, code: &code, runs: &runs, outs: &[6, 5] };
+        let loads = [
+            Load {
+                reg: 1,
+                arg: Arg::X,
+                index: 0,
+            },
+            Load {
+                reg: 2,
+                arg: Arg::P,
+                index: 1,
+            },
+        ];
+        let runs = [
+            Run {
+                op: Op::Add,
+                len: 1,
+            },
+            Run {
+                op: Op::SinCos,
+                len: 1,
+            },
+            Run {
+                op: Op::Sub,
+                len: 1,
+            },
+        ];
+        let block = Block {
+            registers: 7,
+            consts: &[0.25],
+            loads: &loads,
+            code: &code,
+            runs: &runs,
+            outs: &[6, 5],
+        };
         let args = [(Arg::X, 1), (Arg::P, 2)];
-        let routines = [Routine { args: &args, len: 2, body: Body::Eval(block) }];
+        let routines = [Routine {
+            args: &args,
+            len: 2,
+            body: Body::Eval(block),
+        }];
         let p = Program::new(&routines, &[]).unwrap();
         let mut regs = [0.0; 7];
         let mut out = [0.0; 2];
-        let a = Args { x: &[0.5], p: &[9.0, 0.7], ..Args::default() };
+        let a = Args {
+            x: &[0.5],
+            p: &[9.0, 0.7],
+            ..Args::default()
+        };
         p.call(0, &a, &mut out, &mut regs).unwrap();
         assert_eq!(out, [libm::sin(1.2) - 0.25, libm::cos(1.2)]);
         let short = Args { x: &[], ..a };
-        assert_eq!(p.call(0, &short, &mut out, &mut regs), Err(LawError::WrongLength { arg: Arg::X, expected: 1, got: 0 }));
-        assert_eq!(p.call(1, &a, &mut out, &mut regs), Err(LawError::UnknownFunction(1)));
+        assert_eq!(
+            p.call(0, &short, &mut out, &mut regs),
+            Err(LawError::WrongLength {
+                arg: Arg::X,
+                expected: 1,
+                got: 0
+            })
+        );
+        assert_eq!(
+            p.call(1, &a, &mut out, &mut regs),
+            Err(LawError::UnknownFunction(1))
+        );
     }
 
     #[test]
     fn an_out_of_range_register_is_refused_when_the_program_is_built() {
         let code = add_then_sincos();
-        let runs = [Run { op: Op::Add, len: 1 }, Run { op: Op::SinCos, len: 1 }, Run { op: Op::Sub, len: 1 }];
-        let block = Block { registers: 6, consts: &[0.25], loads: &[], code: &code, runs: &runs, outs: &[5] };
-        let routines = [Routine { args: &[], len: 1, body: Body::Eval(block) }];
+        let runs = [
+            Run {
+                op: Op::Add,
+                len: 1,
+            },
+            Run {
+                op: Op::SinCos,
+                len: 1,
+            },
+            Run {
+                op: Op::Sub,
+                len: 1,
+            },
+        ];
+        let block = Block {
+            registers: 6,
+            consts: &[0.25],
+            loads: &[],
+            code: &code,
+            runs: &runs,
+            outs: &[5],
+        };
+        let routines = [Routine {
+            args: &[],
+            len: 1,
+            body: Body::Eval(block),
+        }];
         assert_eq!(Program::new(&routines, &[]).err(), Some(Invalid::Index(0)));
         // Runs that do not match the instructions' ops are refused as well.
-        let wrong = [Run { op: Op::Add, len: 3 }];
-        let block = Block { registers: 7, consts: &[0.25], loads: &[], code: &code, runs: &wrong, outs: &[5] };
-        let routines = [Routine { args: &[], len: 1, body: Body::Eval(block) }];
+        let wrong = [Run {
+            op: Op::Add,
+            len: 3,
+        }];
+        let block = Block {
+            registers: 7,
+            consts: &[0.25],
+            loads: &[],
+            code: &code,
+            runs: &wrong,
+            outs: &[5],
+        };
+        let routines = [Routine {
+            args: &[],
+            len: 1,
+            body: Body::Eval(block),
+        }];
         assert_eq!(Program::new(&routines, &[]).err(), Some(Invalid::Index(0)));
     }
 }

@@ -126,6 +126,9 @@ mod tests {
         let m = margin(&a);
         assert!(m == 0.0, "margin {m}");
         let r = solve(&a, &nalgebra::Vector2::new(1.0, 1.0));
-        assert!(matches!(r, Err(LawError::Singular { margin }) if margin == 0.0), "{r:?}");
+        assert!(
+            matches!(r, Err(LawError::Singular { margin }) if margin == 0.0),
+            "{r:?}"
+        );
     }
 }

@@ -4,7 +4,10 @@
 //! finite; and the parameters: the spec's defaults, a dict of overrides, or an array.
 
 use feedlin::ModelInfo;
-use numpy::{PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArray, PyUntypedArrayMethods};
+use numpy::{
+    PyArrayDescrMethods, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArray,
+    PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyKeyError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict};
@@ -37,7 +40,9 @@ fn float_array<'py>(name: &str, obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, 
         )));
     }
     let arr = np.call_method1("asarray", (obj,)).map_err(|e| {
-        PyTypeError::new_err(format!("argument `{name}`: expected an array of numbers ({e})"))
+        PyTypeError::new_err(format!(
+            "argument `{name}`: expected an array of numbers ({e})"
+        ))
     })?;
     let untyped = arr.cast::<PyUntypedArray>()?;
     let dtype = untyped.dtype();
@@ -60,9 +65,9 @@ fn float_array<'py>(name: &str, obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, 
 impl<'py> Operand<'py> {
     /// Converts a Python object; 0-D (a float) counts as one point of one entry, 1-D as one point, 2-D as one point per row.
     pub fn from_py(name: &'static str, obj: &Bound<'py, PyAny>) -> PyResult<Self> {
-        let array = float_array(name, obj)?.try_readonly().map_err(|e| {
-            PyValueError::new_err(format!("argument `{name}`: {e}"))
-        })?;
+        let array = float_array(name, obj)?
+            .try_readonly()
+            .map_err(|e| PyValueError::new_err(format!("argument `{name}`: {e}")))?;
         let (width, rows) = match *array.shape() {
             [] => (1, None),
             [w] => (w, None),
@@ -98,7 +103,11 @@ impl<'py> Operand<'py> {
             return Ok(());
         };
         let at = match self.rows {
-            Some(_) => format!("row {}, entry {}", k / self.width.max(1), k % self.width.max(1)),
+            Some(_) => format!(
+                "row {}, entry {}",
+                k / self.width.max(1),
+                k % self.width.max(1)
+            ),
             None => format!("entry {k}"),
         };
         Err(PyValueError::new_err(format!(

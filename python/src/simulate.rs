@@ -216,13 +216,30 @@ pub fn config(model: &dyn Model, o: &Options) -> PyResult<Config> {
     }
     match o.estimator.as_deref() {
         None => {
-            if o.measurement_rate.is_some() || o.noise_seed.is_some() || !o.initial_estimate.is_empty() {
-                return Err(bad("measurement_rate, noise_seed and initial_estimate need estimator=\"ekf\"".into()));
+            if o.measurement_rate.is_some()
+                || o.noise_seed.is_some()
+                || !o.initial_estimate.is_empty()
+            {
+                return Err(bad(
+                    "measurement_rate, noise_seed and initial_estimate need estimator=\"ekf\""
+                        .into(),
+                ));
             }
         }
-        Some("ekf") => feedlin::sim::estimated::configure(model, &mut cfg, o.sample_rate, o.measurement_rate, o.noise_seed, &o.initial_estimate)
-            .map_err(|e| bad(format!("{}: {}", e.option.keyword(), e.message)))?,
-        Some(other) => return Err(bad(format!("estimator must be \"ekf\" or None, not {other:?}"))),
+        Some("ekf") => feedlin::sim::estimated::configure(
+            model,
+            &mut cfg,
+            o.sample_rate,
+            o.measurement_rate,
+            o.noise_seed,
+            &o.initial_estimate,
+        )
+        .map_err(|e| bad(format!("{}: {}", e.option.keyword(), e.message)))?,
+        Some(other) => {
+            return Err(bad(format!(
+                "estimator must be \"ekf\" or None, not {other:?}"
+            )))
+        }
     }
     check_limits(&cfg)?;
     Ok(cfg)
@@ -345,7 +362,10 @@ pub fn run<'py>(
     d.set_item("summary", json_to_py(py, &r.summary.json().to_string())?)?;
     // Runs on the estimate: the filter's estimate and its standard deviations on the output grid ("x_hat", "x_sd").
     if let Some(tr) = &r.estimate {
-        d.set_item("x_hat", matrix(py, &tr.x_hat, info.state_names.len(), "x_hat")?)?;
+        d.set_item(
+            "x_hat",
+            matrix(py, &tr.x_hat, info.state_names.len(), "x_hat")?,
+        )?;
         d.set_item("x_sd", matrix(py, &tr.sd, info.state_names.len(), "x_sd")?)?;
     }
     Ok(d)

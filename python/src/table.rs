@@ -93,7 +93,10 @@ impl PyFunction {
                         info.get(Function::Beta(System::Actuator)).map(|b| b.rows),
                         info.actuator_output_names,
                     ),
-                    Function::Law(s) => (info.get(Function::Beta(s)).map(|b| b.rows), info.output_names),
+                    Function::Law(s) => (
+                        info.get(Function::Beta(s)).map(|b| b.rows),
+                        info.output_names,
+                    ),
                     _ => (None, info.output_names),
                 };
                 (rows.unwrap_or(f.rows * f.cols), names)

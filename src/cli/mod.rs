@@ -203,7 +203,8 @@ where
 const LONG_NUMBER: usize = 20;
 
 fn has_long_number(s: &str) -> bool {
-    s.split(|c: char| !c.is_ascii_digit()).any(|d| d.len() >= LONG_NUMBER)
+    s.split(|c: char| !c.is_ascii_digit())
+        .any(|d| d.len() >= LONG_NUMBER)
 }
 
 /// Replaces each run of 20 digits or more by its first 6 and its length.

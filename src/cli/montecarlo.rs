@@ -231,7 +231,8 @@ const CSV_ESTIMATION: [&str; 2] = ["nees_mean", "nis_mean"];
 /// bits), empty for none. Written row by row, so the file is never a second copy of the rows in memory.
 fn write_csv(path: &Path, draws: &[Draw], rows: &[RunResult], est: bool) -> Result<(), CliError> {
     use std::io::Write;
-    let fail = |e: std::io::Error| CliError::Failed(format!("cannot write {}: {e}", path.display()));
+    let fail =
+        |e: std::io::Error| CliError::Failed(format!("cannot write {}: {e}", path.display()));
     let file = std::fs::File::create(path).map_err(fail)?;
     let mut w = std::io::BufWriter::new(file);
     let mut header = CSV_FIXED.join(",");
@@ -273,7 +274,13 @@ fn write_csv(path: &Path, draws: &[Draw], rows: &[RunResult], est: bool) -> Resu
 }
 
 /// The reason [`mc`]'s judge gives a run with these fields (the inverse check of a row read back).
-fn reason_of(diverged: bool, singular: bool, internal_stable: bool, final_error: Option<f64>, tol: f64) -> &'static str {
+fn reason_of(
+    diverged: bool,
+    singular: bool,
+    internal_stable: bool,
+    final_error: Option<f64>,
+    tol: f64,
+) -> &'static str {
     if diverged {
         "diverged"
     } else if singular {
@@ -331,7 +338,14 @@ fn parse_csv(
         }
         let b = |col: usize| -> Result<bool, CliError> {
             c[col].parse().map_err(|_| {
-                bad(k, format!("{}: `{}` is not true or false", CSV_FIXED[col], values::clip(c[col])))
+                bad(
+                    k,
+                    format!(
+                        "{}: `{}` is not true or false",
+                        CSV_FIXED[col],
+                        values::clip(c[col])
+                    ),
+                )
             })
         };
         let f = |name: &str, s: &str| -> Result<f64, CliError> {
@@ -341,7 +355,10 @@ fn parse_csv(
             if v.is_finite() {
                 Ok(v)
             } else {
-                Err(bad(k, format!("{name}: `{}` is not finite", values::clip(s))))
+                Err(bad(
+                    k,
+                    format!("{name}: `{}` is not finite", values::clip(s)),
+                ))
             }
         };
         // A metric: empty for none, else finite and not negative.
@@ -359,10 +376,18 @@ fn parse_csv(
             .iter()
             .copied()
             .find(|r| *r == c[2])
-            .ok_or_else(|| bad(k, format!("reason: unknown reason `{}`", values::clip(c[2]))))?;
-        let run: u64 = c[0]
-            .parse()
-            .map_err(|_| bad(k, format!("run: `{}` is not a run index", values::clip(c[0]))))?;
+            .ok_or_else(|| {
+                bad(
+                    k,
+                    format!("reason: unknown reason `{}`", values::clip(c[2])),
+                )
+            })?;
+        let run: u64 = c[0].parse().map_err(|_| {
+            bad(
+                k,
+                format!("run: `{}` is not a run index", values::clip(c[0])),
+            )
+        })?;
         allowed(run).map_err(|why| bad(k, format!("run {run}: {why}")))?;
         let r = RunResult {
             run,
@@ -394,12 +419,28 @@ fn parse_csv(
             let empty = !r.diverged
                 && !r.singular
                 && !r.internal_stable
-                && [r.t_diverged, r.settling_time_s, r.final_error, r.tracking_rms_max, r.inner_error_max]
-                    .iter()
-                    .all(Option::is_none);
-            if empty { "setup_failed" } else { "" }
+                && [
+                    r.t_diverged,
+                    r.settling_time_s,
+                    r.final_error,
+                    r.tracking_rms_max,
+                    r.inner_error_max,
+                ]
+                .iter()
+                .all(Option::is_none);
+            if empty {
+                "setup_failed"
+            } else {
+                ""
+            }
         } else {
-            reason_of(r.diverged, r.singular, r.internal_stable, r.final_error, tol)
+            reason_of(
+                r.diverged,
+                r.singular,
+                r.internal_stable,
+                r.final_error,
+                tol,
+            )
         };
         if expected != reason {
             return Err(bad(
@@ -695,7 +736,12 @@ fn write_all(
     shard: Option<(u64, u64)>,
     dir: &Path,
 ) -> Result<Value, CliError> {
-    write_csv(&dir.join("runs.csv"), &c.draws, rows, c.base.estimator.is_some())?;
+    write_csv(
+        &dir.join("runs.csv"),
+        &c.draws,
+        rows,
+        c.base.estimator.is_some(),
+    )?;
     let s = summary(c, rows, shard);
     for &k in mc::worst_first(rows).iter().take(c.args.worst) {
         record::write(&dir.join(run_file(rows[k].run)), &run_record(c, &rows[k]))?;
@@ -762,7 +808,8 @@ pub fn run(models: Models, program: &str, a: &MontecarloArgs) -> Result<(), CliE
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
-    let rows = rows.map_err(|e| CliError::Failed(format!("the campaign's values cannot be drawn: {e}")))?;
+    let rows =
+        rows.map_err(|e| CliError::Failed(format!("the campaign's values cannot be drawn: {e}")))?;
     let wall = started.elapsed().as_secs_f64();
     let cpu = cpu_seconds().zip(cpu0).map(|(b, a)| b - a);
     let s = write_all(&c, &rows, a.shard, st.dir())?;
@@ -910,7 +957,10 @@ pub fn merge(models: Models, program: &str, a: &MergeArgs) -> Result<(), CliErro
         };
         let allowed = |run: u64| -> Result<(), String> {
             if run >= k {
-                return Err(format!("out of range: the campaign's runs are 0 to {}", k - 1));
+                return Err(format!(
+                    "out of range: the campaign's runs are 0 to {}",
+                    k - 1
+                ));
             }
             match shard {
                 Some((i, n)) if run % n != i => Err(format!(
@@ -919,7 +969,14 @@ pub fn merge(models: Models, program: &str, a: &MergeArgs) -> Result<(), CliErro
                 _ => Ok(()),
             }
         };
-        for (line, r) in parse_csv(text, &c.draws, &path, ma.tol, &allowed, c.base.estimator.is_some())? {
+        for (line, r) in parse_csv(
+            text,
+            &c.draws,
+            &path,
+            ma.tol,
+            &allowed,
+            c.base.estimator.is_some(),
+        )? {
             rows.push((path.clone(), line, r));
         }
     }
@@ -958,12 +1015,19 @@ pub fn merge(models: Models, program: &str, a: &MergeArgs) -> Result<(), CliErro
             k - rows.len() as u64,
             if k - rows.len() as u64 == 1 { "" } else { "s" },
             list.join(", "),
-            if (k - rows.len() as u64) > missing.len() as u64 { ", ..." } else { "" }
+            if (k - rows.len() as u64) > missing.len() as u64 {
+                ", ..."
+            } else {
+                ""
+            }
         )));
     }
     for (path, line, r) in &rows {
         let again = mc::draw_values(&c.base, &c.draws, ma.seed, r.run).map_err(|e| {
-            CliError::Failed(format!("{}:{line}: the campaign's values cannot be drawn: {e}", path.display()))
+            CliError::Failed(format!(
+                "{}:{line}: the campaign's values cannot be drawn: {e}",
+                path.display()
+            ))
         })?;
         if again
             .iter()
@@ -1006,20 +1070,25 @@ pub fn read_replay(model: &dyn Model, path: &Path) -> Result<Replay, CliError> {
     if v["model"] != info.name {
         return Err(at(format!(
             "a run of model {}, not {}",
-            v["model"],
-            info.name
+            v["model"], info.name
         )));
     }
     let number = |key: &str, x: &Value| -> Result<f64, CliError> {
         match x.as_f64() {
             Some(f) if x.is_number() && f.is_finite() => Ok(f),
-            _ => Err(at(format!("{key} is {}, not a finite number", values::clip(&x.to_string())))),
+            _ => Err(at(format!(
+                "{key} is {}, not a finite number",
+                values::clip(&x.to_string())
+            ))),
         }
     };
     let params = |key: &str| -> Result<Vec<f64>, CliError> {
-        let obj = v[key]
-            .as_object()
-            .ok_or_else(|| at(format!("{key} is {}, not an object of parameters by name", values::clip(&v[key].to_string()))))?;
+        let obj = v[key].as_object().ok_or_else(|| {
+            at(format!(
+                "{key} is {}, not an object of parameters by name",
+                values::clip(&v[key].to_string())
+            ))
+        })?;
         if let Some(extra) = obj.keys().find(|k| !info.param_names.contains(&k.as_str())) {
             return Err(at(format!(
                 "{key}.{extra}: model {} has no such parameter (parameters: {})",

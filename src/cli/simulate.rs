@@ -231,8 +231,15 @@ pub fn config(model: &dyn Model, o: &RunOpts, case: Case) -> Result<(Config, Ove
 
 /// `--estimator ekf` and its options ([`crate::sim::estimated::configure`]); every refusal is a usage error.
 fn estimator_config(model: &dyn Model, o: &RunOpts, cfg: &mut Config) -> Result<(), CliError> {
-    crate::sim::estimated::configure(model, cfg, o.sample_rate, o.measurement_rate, o.noise_seed, &o.initial_estimate)
-        .map_err(|e| CliError::Usage(format!("{}: {}", e.option.flag(), e.message)))
+    crate::sim::estimated::configure(
+        model,
+        cfg,
+        o.sample_rate,
+        o.measurement_rate,
+        o.noise_seed,
+        &o.initial_estimate,
+    )
+    .map_err(|e| CliError::Usage(format!("{}: {}", e.option.flag(), e.message)))
 }
 
 /// Refuses runs whose step count or trajectory size is beyond the documented limits.
@@ -431,7 +438,14 @@ pub fn run(models: Models, program: &str, a: &SimulateArgs) -> Result<(), CliErr
     let mut runs = Vec::new();
     let mut recs = Vec::new();
     for &c in &cases {
-        let (run, rec) = run_case(program, m, o, c, replay.as_ref().map(|(p, r)| (*p, r)), &dir)?;
+        let (run, rec) = run_case(
+            program,
+            m,
+            o,
+            c,
+            replay.as_ref().map(|(p, r)| (*p, r)),
+            &dir,
+        )?;
         runs.push(run);
         recs.push(rec);
     }

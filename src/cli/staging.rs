@@ -235,16 +235,41 @@ mod tests {
 
     #[test]
     fn each_kind_owns_exactly_the_files_its_command_writes() {
-        for n in ["summary.json", "case1.csv", "case3_from_rest.svg", "case4.json", "comparison_from_rest.png"] {
+        for n in [
+            "summary.json",
+            "case1.csv",
+            "case3_from_rest.svg",
+            "case4.json",
+            "comparison_from_rest.png",
+        ] {
             assert!(Kind::Simulate.owns(n), "{n}");
         }
-        for n in ["notes.txt", "case.csv", "casex.csv", "runs.csv", "case1.txt", "replay"] {
+        for n in [
+            "notes.txt",
+            "case.csv",
+            "casex.csv",
+            "runs.csv",
+            "case1.txt",
+            "replay",
+        ] {
             assert!(!Kind::Simulate.owns(n), "{n}");
         }
-        for n in ["runs.csv", "run-000012.json", "histogram.png", "scatter.svg", "summary.json"] {
+        for n in [
+            "runs.csv",
+            "run-000012.json",
+            "histogram.png",
+            "scatter.svg",
+            "summary.json",
+        ] {
             assert!(Kind::Campaign.owns(n), "{n}");
         }
-        for n in ["case1.csv", "runs.txt", "run-1.csv", "histogram.pdf", "replay"] {
+        for n in [
+            "case1.csv",
+            "runs.txt",
+            "run-1.csv",
+            "histogram.pdf",
+            "replay",
+        ] {
             assert!(!Kind::Campaign.owns(n), "{n}");
         }
         assert!(Kind::Sweep.owns("sweep_case2_tau.csv") && Kind::Sweep.owns("flight_circle.svg"));
@@ -260,7 +285,10 @@ mod tests {
             let s = Staging::new(&target, Kind::Campaign).unwrap();
             std::fs::write(s.dir().join("runs.csv"), "x").unwrap();
         }
-        assert!(!root.join("a").exists(), "a failed run leaves no folder behind");
+        assert!(
+            !root.join("a").exists(),
+            "a failed run leaves no folder behind"
+        );
         let s = Staging::new(&target, Kind::Campaign).unwrap();
         std::fs::write(s.dir().join("runs.csv"), "1").unwrap();
         std::fs::write(s.dir().join("run-000001.json"), "1").unwrap();
@@ -276,9 +304,15 @@ mod tests {
             .collect();
         left.sort();
         assert_eq!(left, ["notes.txt", "run-000002.json", "runs.csv"]);
-        assert_eq!(std::fs::read_to_string(target.join("runs.csv")).unwrap(), "2");
+        assert_eq!(
+            std::fs::read_to_string(target.join("runs.csv")).unwrap(),
+            "2"
+        );
         std::fs::create_dir(target.join("summary.json")).unwrap();
-        assert!(matches!(Staging::new(&target, Kind::Campaign), Err(CliError::Failed(_))));
+        assert!(matches!(
+            Staging::new(&target, Kind::Campaign),
+            Err(CliError::Failed(_))
+        ));
         let _ = std::fs::remove_dir_all(&root);
     }
 }

@@ -22,7 +22,11 @@ pub fn clip(s: &str) -> String {
     if s.chars().count() <= 40 {
         s.to_string()
     } else {
-        format!("{}... ({} characters)", s.chars().take(24).collect::<String>(), s.chars().count())
+        format!(
+            "{}... ({} characters)",
+            s.chars().take(24).collect::<String>(),
+            s.chars().count()
+        )
     }
 }
 
@@ -86,7 +90,10 @@ fn positive_up_to(s: &str, hi: f64, what: &str) -> Result<f64, String> {
     if v <= hi {
         Ok(v)
     } else {
-        Err(format!("`{}` is above {hi:e}, the largest {what} accepted", short(v)))
+        Err(format!(
+            "`{}` is above {hi:e}, the largest {what} accepted",
+            short(v)
+        ))
     }
 }
 
@@ -129,7 +136,10 @@ pub fn time_constant(s: &str) -> Result<f64, String> {
     if (lo..=hi).contains(&v) {
         Ok(v)
     } else {
-        Err(format!("`{}` is outside the range of time constants, [{lo:e}, {hi:e}] s", short(v)))
+        Err(format!(
+            "`{}` is outside the range of time constants, [{lo:e}, {hi:e}] s",
+            short(v)
+        ))
     }
 }
 
@@ -165,7 +175,11 @@ pub fn param(s: &str) -> Result<(String, f64), String> {
     }
     let v = number(v)?;
     if v.abs() > MAX_PARAM {
-        return Err(format!("`{}={}`: a parameter's magnitude must be at most {MAX_PARAM:e}", n.trim(), short(v)));
+        return Err(format!(
+            "`{}={}`: a parameter's magnitude must be at most {MAX_PARAM:e}",
+            n.trim(),
+            short(v)
+        ));
     }
     Ok((n.trim().to_string(), v))
 }

@@ -289,7 +289,11 @@ fn stability_certificate(f: &DMatrix<f64>) -> Result<f64, RiccatiError> {
     };
     let abscissa = spectral_abscissa(f).ok();
     let not_stabilising = |margin: f64| {
-        RiccatiError::NotStabilising(abscissa.unwrap_or(if margin.is_finite() { -margin } else { f64::NAN }))
+        RiccatiError::NotStabilising(abscissa.unwrap_or(if margin.is_finite() {
+            -margin
+        } else {
+            f64::NAN
+        }))
     };
     let Some(p) = p.map(|p| symmetrise(&p)) else {
         return Err(not_stabilising(f64::NAN));

@@ -71,7 +71,10 @@ pub fn search_near(
 ) -> Result<Equilibrium, NotFound> {
     let near = trim.unwrap_or(x_start);
     let mut base = x_start.to_vec();
-    for (j, i) in super::internal::output_states(model, p).into_iter().enumerate() {
+    for (j, i) in super::internal::output_states(model, p)
+        .into_iter()
+        .enumerate()
+    {
         if let Some(i) = i {
             base[i] = y_ref[j];
         }
@@ -229,10 +232,14 @@ mod tests {
         // c_B = 1.25: steady states at c_A = 4 and c_A = 5 (q(c_A) = -50 (c_A - 4)(c_A - 5)).
         let m = crate::find("van_de_vusse").unwrap();
         let p = m.info().param_defaults;
-        let near = |x: &[f64], trim: Option<&[f64]>| search_near(m, p, x, &[1.25], trim).unwrap().x[0];
+        let near =
+            |x: &[f64], trim: Option<&[f64]>| search_near(m, p, x, &[1.25], trim).unwrap().x[0];
         assert!((near(&[5.1, 1.2], None) - 5.0).abs() < 1e-8);
         assert!((near(&[3.9, 1.2], None) - 4.0).abs() < 1e-8);
-        assert!((near(&[5.1, 1.2], Some(&[4.0, 1.2])) - 4.0).abs() < 1e-8, "the trim decides");
+        assert!(
+            (near(&[5.1, 1.2], Some(&[4.0, 1.2])) - 4.0).abs() < 1e-8,
+            "the trim decides"
+        );
     }
 
     #[test]

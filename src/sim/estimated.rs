@@ -41,7 +41,12 @@ pub struct EstimatorConfig {
 
 impl EstimatorConfig {
     pub fn new(rate: f64, noise_seed: u64) -> EstimatorConfig {
-        EstimatorConfig { rate, noise_seed, initial_estimate: vec![], draw_initial: false }
+        EstimatorConfig {
+            rate,
+            noise_seed,
+            initial_estimate: vec![],
+            draw_initial: false,
+        }
     }
 
     /// The record of the options (the run record's `"estimator"`).
@@ -128,7 +133,10 @@ pub fn configure(
     }
     let rate = rate.unwrap_or(DEFAULT_RATE);
     if !(rate > 0.0 && rate <= 1e5) {
-        return Err(Refusal::of(Refused::MeasurementRate, format!("measurement rate {rate} Hz must be in (0, 1e5]")));
+        return Err(Refusal::of(
+            Refused::MeasurementRate,
+            format!("measurement rate {rate} Hz must be in (0, 1e5]"),
+        ));
     }
     if 1.0 / rate < cfg.dt * (1.0 - 1e-9) {
         return Err(Refusal::of(Refused::MeasurementRate, format!(
@@ -140,11 +148,25 @@ pub fn configure(
     }
     let mut est = EstimatorConfig::new(rate, noise_seed.unwrap_or(1));
     for (name, v) in initial_estimate {
-        let i = info.state_names.iter().position(|s| s == name).ok_or_else(|| {
-            Refusal::of(Refused::InitialEstimate, format!("initial estimate: model {} has no state `{name}` (states: {})", info.name, info.state_names.join(", ")))
-        })?;
+        let i = info
+            .state_names
+            .iter()
+            .position(|s| s == name)
+            .ok_or_else(|| {
+                Refusal::of(
+                    Refused::InitialEstimate,
+                    format!(
+                        "initial estimate: model {} has no state `{name}` (states: {})",
+                        info.name,
+                        info.state_names.join(", ")
+                    ),
+                )
+            })?;
         if !(v.is_finite() && v.abs() <= 1e4) {
-            return Err(Refusal::of(Refused::InitialEstimate, format!("initial estimate {name} = {v}: must be finite, at most 1e4 in magnitude")));
+            return Err(Refusal::of(
+                Refused::InitialEstimate,
+                format!("initial estimate {name} = {v}: must be finite, at most 1e4 in magnitude"),
+            ));
         }
         est.initial_estimate.retain(|(j, _)| *j != i);
         est.initial_estimate.push((i, *v));
@@ -180,7 +202,13 @@ pub struct EstimationSummary {
 
 impl EstimationSummary {
     pub fn json(&self) -> serde_json::Value {
-        let num = |v: f64| if v.is_finite() { serde_json::json!(v) } else { serde_json::Value::Null };
+        let num = |v: f64| {
+            if v.is_finite() {
+                serde_json::json!(v)
+            } else {
+                serde_json::Value::Null
+            }
+        };
         serde_json::json!({
             "rms_error": self.rms_error.iter().map(|(n, v)| (n.clone(), num(*v))).collect::<serde_json::Map<_, _>>(),
             "nees_mean": num(self.nees_mean),
@@ -203,7 +231,9 @@ fn normal(rng: &mut Rng) -> f64 {
 
 /// Independent streams of one seed (splitmix-style offsets).
 fn stream(seed: u64, k: u64) -> Rng {
-    Rng(super::montecarlo::mix(seed ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15)))
+    Rng(super::montecarlo::mix(
+        seed ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+    ))
 }
 
 /// The filter's parts a run needs besides the [`Ekf`].
@@ -238,9 +268,12 @@ pub fn run(
 ) -> Result<(Early, Trace, Option<EstimationSummary>), String> {
     let (cfg, model) = (cl.cfg, cl.m);
     let info = model.info();
-    let spec = model
-        .estimation()
-        .ok_or_else(|| format!("model {} declares no [measurements]: it has no estimator", info.name))?;
+    let spec = model.estimation().ok_or_else(|| {
+        format!(
+            "model {} declares no [measurements]: it has no estimator",
+            info.name
+        )
+    })?;
     if !(est.rate > 0.0 && est.rate.is_finite()) {
         return Err(format!("measurement rate {} must be positive", est.rate));
     }
@@ -253,26 +286,39 @@ pub fn run(
     for &(i, v) in &est.initial_estimate {
         x_hat[i] = v;
     }
-    let sd0: Vec<f64> = (0..n).map(|i| PRIOR_SD.max((x_hat[i] - s0[i]).abs())).collect();
+    let sd0: Vec<f64> = (0..n)
+        .map(|i| PRIOR_SD.max((x_hat[i] - s0[i]).abs()))
+        .collect();
     if est.draw_initial {
         let mut r = stream(est.noise_seed, 3);
         for i in 0..n {
             x_hat[i] += sd0[i] * normal(&mut r);
         }
     }
-    let p0 = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(n, sd0.iter().map(|s| s * s)));
+    let p0 = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+        n,
+        sd0.iter().map(|s| s * s),
+    ));
     let mut q = vec![0.0; n];
     for &(i, qi) in spec.process_noise {
         q[i] = qi;
     }
-    let qm = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(n, q.iter().map(|v| v * v)));
+    let qm = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+        n,
+        q.iter().map(|v| v * v),
+    ));
     let filter_model = ModelEkf::new(model, &cfg.ctrl_params)?;
     let mut ekf = Ekf::new(filter_model, &x_hat, &p0, &qm).map_err(|e| e.to_string())?;
     let m = spec.measurements.len();
     let sd: Vec<f64> = spec.measurements.iter().map(|s| s.sd).collect();
     let mut sen = Sensors {
-        meas: info.index(Function::Meas).ok_or("the model has no generated `meas`")?,
-        r: DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(m, sd.iter().map(|s| s * s))),
+        meas: info
+            .index(Function::Meas)
+            .ok_or("the model has no generated `meas`")?,
+        r: DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+            m,
+            sd.iter().map(|s| s * s),
+        )),
         sd,
         q,
         y: vec![0.0; m],
@@ -280,7 +326,10 @@ pub fn run(
         rng_meas: stream(est.noise_seed, 1),
         rng_proc: stream(est.noise_seed, 2),
     };
-    let mut sums = Sums { sq: vec![0.0; n], ..Default::default() };
+    let mut sums = Sums {
+        sq: vec![0.0; n],
+        ..Default::default()
+    };
     let mut trace = Trace::default();
     let mut s_hat = s.clone();
     let off_k = cl.off_k();
@@ -316,12 +365,17 @@ pub fn run(
             let t_next = ((k + 1) as f64 * ts).min(cfg.t_end);
             let mut ta = tk;
             while ta < t_next - 1e-12 {
-                let stop_at = if next_out <= n_out && out_time(next_out) < t_next - 1e-9 { out_time(next_out) } else { t_next };
+                let stop_at = if next_out <= n_out && out_time(next_out) < t_next - 1e-9 {
+                    out_time(next_out)
+                } else {
+                    t_next
+                };
                 let steps = (((stop_at - ta) / cfg.dt) - 1e-9).ceil().max(1.0) as usize;
                 let h = (stop_at - ta) / steps as f64;
                 for j in 0..steps {
                     let t = ta + j as f64 * h;
-                    if let Err(e) = step(cl, &mut stepper, &mut ekf, &mut sen, &mut s[..len], t, h) {
+                    if let Err(e) = step(cl, &mut stepper, &mut ekf, &mut sen, &mut s[..len], t, h)
+                    {
                         break 'run Some((t, e));
                     }
                 }
@@ -343,7 +397,12 @@ pub fn run(
     let summary = (sums.updates > 0).then(|| {
         let k = sums.updates as f64;
         EstimationSummary {
-            rms_error: info.state_names.iter().zip(&sums.sq).map(|(nm, s)| (nm.to_string(), (s / k).sqrt())).collect(),
+            rms_error: info
+                .state_names
+                .iter()
+                .zip(&sums.sq)
+                .map(|(nm, s)| (nm.to_string(), (s / k).sqrt()))
+                .collect(),
             nees_mean: sums.nees / k,
             nis_mean: sums.nis / k,
             states: n,
@@ -360,17 +419,33 @@ pub fn run(
 fn push(trace: &mut Trace, ekf: &Ekf<ModelEkf<'_>>) {
     trace.x_hat.push(ekf.x().iter().copied().collect());
     let p = ekf.p();
-    trace.sd.push((0..p.nrows()).map(|i| p[(i, i)].max(0.0).sqrt()).collect());
+    trace
+        .sd
+        .push((0..p.nrows()).map(|i| p[(i, i)].max(0.0).sqrt()).collect());
 }
 
 /// One measurement of the true state `x` fused into the filter, and the statistics after it.
-fn update(cl: &Closed<'_>, ekf: &mut Ekf<ModelEkf<'_>>, sen: &mut Sensors, sums: &mut Sums, x: &[f64]) -> Result<(), Stop> {
-    let a = Args { x, p: &cl.cfg.plant_params, ..Default::default() };
-    cl.m.call(sen.meas, &a, &mut sen.y).map_err(|e| Stop::Singular(format!("meas: {e}")))?;
+fn update(
+    cl: &Closed<'_>,
+    ekf: &mut Ekf<ModelEkf<'_>>,
+    sen: &mut Sensors,
+    sums: &mut Sums,
+    x: &[f64],
+) -> Result<(), Stop> {
+    let a = Args {
+        x,
+        p: &cl.cfg.plant_params,
+        ..Default::default()
+    };
+    cl.m.call(sen.meas, &a, &mut sen.y)
+        .map_err(|e| Stop::Singular(format!("meas: {e}")))?;
     for (y, sd) in sen.y.iter_mut().zip(&sen.sd) {
         *y += sd * normal(&mut sen.rng_meas);
     }
-    let nis = ekf.update(&sen.y, &sen.r).map_err(|e| Stop::Diverged(e.to_string()))?.nis;
+    let nis = ekf
+        .update(&sen.y, &sen.r)
+        .map_err(|e| Stop::Diverged(e.to_string()))?
+        .nis;
     let nees = ekf.nees(x).map_err(|e| Stop::Diverged(e.to_string()))?;
     for (i, sq) in sums.sq.iter_mut().enumerate() {
         let e = ekf.x()[i] - x[i];
@@ -406,5 +481,6 @@ fn step(
             *x += q * sq * normal(&mut sen.rng_proc);
         }
     }
-    ekf.predict(&sen.u, h).map_err(|e| Stop::Diverged(e.to_string()))
+    ekf.predict(&sen.u, h)
+        .map_err(|e| Stop::Diverged(e.to_string()))
 }

@@ -102,12 +102,22 @@ impl Role {
             d => format!("{d}th"),
         };
         match self {
-            Role::Coordinate { output, derivative: 0 } => format!("output {}", outputs[output]),
+            Role::Coordinate {
+                output,
+                derivative: 0,
+            } => format!("output {}", outputs[output]),
             Role::Coordinate { output, derivative } => {
-                format!("the {} derivative of output {}", nth(derivative), outputs[output])
+                format!(
+                    "the {} derivative of output {}",
+                    nth(derivative),
+                    outputs[output]
+                )
             }
             Role::Determined => "fixed by the outputs and their derivatives".into(),
-            Role::Integrates { output, derivative: 0 } => format!("the integral of output {}", outputs[output]),
+            Role::Integrates {
+                output,
+                derivative: 0,
+            } => format!("the integral of output {}", outputs[output]),
             Role::Integrates { output, derivative } => format!(
                 "the integral of the {} derivative of output {}",
                 nth(derivative),
@@ -177,7 +187,9 @@ pub fn roles(model: &dyn Model, p: &[f64], at: &[f64]) -> Vec<Role> {
             return None;
         }
         let cyclic = points.iter().all(|(_, x, u)| {
-            let Some(base) = xdot_h(x, u) else { return false };
+            let Some(base) = xdot_h(x, u) else {
+                return false;
+            };
             [0.37, -1.1].iter().all(|&dx| {
                 let mut y = x.clone();
                 y[i] += dx;
@@ -271,7 +283,11 @@ impl Group<'_> {
     fn escape(&self) -> Option<(usize, usize)> {
         self.rows.iter().enumerate().find_map(|(k, r)| {
             (0..r.len())
-                .find(|&i| r[i].is_nan() || (!self.exempt.get(i).copied().unwrap_or(false) && r[i].abs() > self.bound(i)))
+                .find(|&i| {
+                    r[i].is_nan()
+                        || (!self.exempt.get(i).copied().unwrap_or(false)
+                            && r[i].abs() > self.bound(i))
+                })
                 .map(|i| (k, i))
         })
     }
@@ -362,9 +378,17 @@ pub fn judge(
         // Outputs are judged by their tracking error; a state that integrates one drifts as the reference asks.
         growth: roles
             .iter()
-            .map(|r| !matches!(r, Role::Coordinate { derivative: 0, .. } | Role::Integrates { .. }))
+            .map(|r| {
+                !matches!(
+                    r,
+                    Role::Coordinate { derivative: 0, .. } | Role::Integrates { .. }
+                )
+            })
             .collect(),
-        exempt: roles.iter().map(|r| matches!(r, Role::Integrates { .. })).collect(),
+        exempt: roles
+            .iter()
+            .map(|r| matches!(r, Role::Integrates { .. }))
+            .collect(),
         roles: roles.clone(),
         travel: travel(model, cfg, run, &y0),
         absolute: None,
@@ -416,7 +440,12 @@ pub fn judge(
         .iter()
         .enumerate()
         .filter(|(_, r)| matches!(r, Role::Integrates { .. }))
-        .map(|(i, r)| (info.state_names[i].to_string(), r.describe(info.output_names)))
+        .map(|(i, r)| {
+            (
+                info.state_names[i].to_string(),
+                r.describe(info.output_names),
+            )
+        })
         .collect();
     Internal {
         state_max_abs: plant.max_abs(),
@@ -439,10 +468,19 @@ mod tests {
         assert_eq!(
             r,
             vec![
-                Role::Coordinate { output: 0, derivative: 0 },
+                Role::Coordinate {
+                    output: 0,
+                    derivative: 0
+                },
                 Role::Determined,
-                Role::Coordinate { output: 1, derivative: 0 },
-                Role::Integrates { output: 1, derivative: 0 },
+                Role::Coordinate {
+                    output: 1,
+                    derivative: 0
+                },
+                Role::Integrates {
+                    output: 1,
+                    derivative: 0
+                },
             ]
         );
         let outs = m.info().output_names;
@@ -450,9 +488,19 @@ mod tests {
         assert!(r[2].loop_decides() && r[1].loop_decides() && !r[3].loop_decides());
         // The PVTOL's roll angle and rate are the zero dynamics.
         let pv = crate::find("pvtol").unwrap();
-        let r = roles(pv, pv.info().param_defaults, &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let r = roles(
+            pv,
+            pv.info().param_defaults,
+            &[1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
         assert_eq!(r[4], Role::Internal);
-        assert_eq!(r[1], Role::Coordinate { output: 0, derivative: 1 });
+        assert_eq!(
+            r[1],
+            Role::Coordinate {
+                output: 0,
+                derivative: 1
+            }
+        );
     }
 
     #[test]

@@ -430,7 +430,10 @@ fn overflow_message(cl: &Closed<'_>, kind: &EventKind, last: Option<&(f64, Vec<f
         _ => format!("a state exceeded {OVERFLOW_BOUND:e} in magnitude"),
     };
     let info = cl.m.info();
-    let names = info.state_names.iter().chain(info.actuator_state_names.iter());
+    let names = info
+        .state_names
+        .iter()
+        .chain(info.actuator_state_names.iter());
     let Some((t, x)) = last else {
         return format!("{what} between samples");
     };
@@ -492,11 +495,16 @@ fn run_loop(
         }
     }
     .map_err(|e| e.to_string())?;
-    let last = traj.x.last().map(|x| (traj.t.last().copied().unwrap_or(0.0), x.clone()));
+    let last = traj
+        .x
+        .last()
+        .map(|x| (traj.t.last().copied().unwrap_or(0.0), x.clone()));
     Ok(traj.event.map(|ev| {
         let outside = match ev.kind {
             EventKind::RhsFailed(_) => None,
-            EventKind::Diverged | EventKind::Nonfinite => Some(overflow_message(cl, &ev.kind, last.as_ref())),
+            EventKind::Diverged | EventKind::Nonfinite => {
+                Some(overflow_message(cl, &ev.kind, last.as_ref()))
+            }
             k => Some(format!("{k:?}")),
         };
         (ev.t, outside)

@@ -259,7 +259,10 @@ pub fn run_two(
 ) -> Result<[RunResult; 2], String> {
     if base.estimator.is_some() {
         // The two-lane loop has no estimator.
-        return Ok([run_one(model, base, draws, seed, tol, i[0])?, run_one(model, base, draws, seed, tol, i[1])?]);
+        return Ok([
+            run_one(model, base, draws, seed, tol, i[0])?,
+            run_one(model, base, draws, seed, tol, i[1])?,
+        ]);
     }
     let drawn = [
         draw_values(base, draws, seed, i[0])?,
@@ -331,8 +334,16 @@ fn judge(i: u64, drawn: Vec<f64>, sim: Result<super::Run, String>, tol: f64) -> 
                 tracking_rms_max: rms.filter(|v| v.is_finite()),
                 inner_error_max: s.inner_error_max.filter(|v| v.is_finite()),
                 drawn,
-                nees_mean: s.estimation.as_ref().map(|e| e.nees_mean).filter(|v| v.is_finite()),
-                nis_mean: s.estimation.as_ref().map(|e| e.nis_mean).filter(|v| v.is_finite()),
+                nees_mean: s
+                    .estimation
+                    .as_ref()
+                    .map(|e| e.nees_mean)
+                    .filter(|v| v.is_finite()),
+                nis_mean: s
+                    .estimation
+                    .as_ref()
+                    .map(|e| e.nis_mean)
+                    .filter(|v| v.is_finite()),
             }
         }
     }
@@ -658,27 +669,42 @@ mod tests {
     #[test]
     fn a_factor_that_cannot_be_drawn_positive_is_an_error_naming_the_parameter_and_distribution() {
         // A normal far below 0: every one of the 1000 redraws is negative, so the draw must fail (it used to fall back to the mean).
-        let (base, d) = draw(Distribution::Normal { mean: -1.0, sd: 0.1 });
+        let (base, d) = draw(Distribution::Normal {
+            mean: -1.0,
+            sd: 0.1,
+        });
         let e = draw_values(&base, std::slice::from_ref(&d), 1, 7).unwrap_err();
         assert!(e.starts_with(&format!("run 7: {}: ", d.name)), "{e}");
-        assert!(e.contains("normal(mean -1, sd 0.1)") && e.contains("1000 draws"), "{e}");
+        assert!(
+            e.contains("normal(mean -1, sd 0.1)") && e.contains("1000 draws"),
+            "{e}"
+        );
         // A uniform factor range reaching below 0 would give a non-positive value: an error, not a run.
         let (base, d) = draw(Distribution::Uniform { lo: -2.0, hi: -1.0 });
         let e = draw_values(&base, std::slice::from_ref(&d), 1, 0).unwrap_err();
-        assert!(e.contains("uniform(-2, -1)") && e.contains("is positive"), "{e}");
+        assert!(
+            e.contains("uniform(-2, -1)") && e.contains("is positive"),
+            "{e}"
+        );
     }
 
     #[test]
     fn a_truncated_normal_factor_never_gives_a_non_positive_parameter() {
         // sd 0.45: about 1.3 % of the raw draws are not positive, every one of them must be redrawn.
-        let (base, d) = draw(Distribution::Normal { mean: 1.0, sd: 0.45 });
+        let (base, d) = draw(Distribution::Normal {
+            mean: 1.0,
+            sd: 0.45,
+        });
         let nominal = base.plant_params[d.index];
         let mut min = f64::INFINITY;
         for i in 0..20_000 {
             let v = draw_values(&base, std::slice::from_ref(&d), 3, i).unwrap()[0];
             min = min.min(v / nominal);
         }
-        assert!(min > 0.0 && min < 0.05, "smallest factor {min}: the tail near 0 is drawn, never crossed");
+        assert!(
+            min > 0.0 && min < 0.05,
+            "smallest factor {min}: the tail near 0 is drawn, never crossed"
+        );
     }
 
     #[test]

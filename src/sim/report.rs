@@ -263,7 +263,13 @@ mod tests {
 
 /// The filter of a run on the estimate ([`super::estimated`]): per plant state, the estimate against the truth with the band
 /// estimate +- 3 sigma (`error` false), or the estimation error estimate - truth against +- 3 sigma (`error` true).
-pub fn plot_estimate(model: &dyn Model, run: &Run, path: &Path, title: &str, error: bool) -> Result<(), String> {
+pub fn plot_estimate(
+    model: &dyn Model,
+    run: &Run,
+    path: &Path,
+    title: &str,
+    error: bool,
+) -> Result<(), String> {
     let info = model.info();
     let Some(tr) = &run.estimate else {
         return Err("the run has no estimate".into());
@@ -275,8 +281,14 @@ pub fn plot_estimate(model: &dyn Model, run: &Run, path: &Path, title: &str, err
     let t = &run.t[..k];
     let panels: Vec<Panel> = (0..info.state_names.len())
         .map(|i| {
-            let pts = |f: &dyn Fn(usize) -> f64| -> Vec<(f64, f64)> { (0..k).map(|j| (t[j], f(j))).collect() };
-            let (x, xh, sd) = (|j: usize| run.x[j][i], |j: usize| tr.x_hat[j][i], |j: usize| tr.sd[j][i]);
+            let pts = |f: &dyn Fn(usize) -> f64| -> Vec<(f64, f64)> {
+                (0..k).map(|j| (t[j], f(j))).collect()
+            };
+            let (x, xh, sd) = (
+                |j: usize| run.x[j][i],
+                |j: usize| tr.x_hat[j][i],
+                |j: usize| tr.sd[j][i],
+            );
             let u = unit(info.state_descriptions[i]);
             let name = info.state_names[i];
             let series = if error {
@@ -289,13 +301,23 @@ pub fn plot_estimate(model: &dyn Model, run: &Run, path: &Path, title: &str, err
                 vec![
                     (format!("{name} truth"), pts(&x)),
                     (format!("{name} estimate"), pts(&xh)),
-                    ("estimate +3 sigma".to_string(), pts(&|j| xh(j) + 3.0 * sd(j))),
-                    ("estimate -3 sigma".to_string(), pts(&|j| xh(j) - 3.0 * sd(j))),
+                    (
+                        "estimate +3 sigma".to_string(),
+                        pts(&|j| xh(j) + 3.0 * sd(j)),
+                    ),
+                    (
+                        "estimate -3 sigma".to_string(),
+                        pts(&|j| xh(j) - 3.0 * sd(j)),
+                    ),
                 ]
             };
             Panel {
                 distinct: true,
-                title: if error { format!("{name}: estimation error and its 3-sigma band") } else { format!("{name}: estimate against truth, 3-sigma band") },
+                title: if error {
+                    format!("{name}: estimation error and its 3-sigma band")
+                } else {
+                    format!("{name}: estimate against truth, 3-sigma band")
+                },
                 y_label: axis(if error { "error" } else { name }, u),
                 series,
             }

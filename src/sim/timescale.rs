@@ -51,7 +51,10 @@ pub fn of_model(model: &dyn Model) -> TimeScale {
                     p,
                     ..Default::default()
                 };
-                (sc.x0.clone(), call(model, Function::Alpha(System::Plant), &a).ok()?)
+                (
+                    sc.x0.clone(),
+                    call(model, Function::Alpha(System::Plant), &a).ok()?,
+                )
             }
         };
         let a = jacobian(&x, x.len(), |x| {
@@ -69,25 +72,28 @@ pub fn of_model(model: &dyn Model) -> TimeScale {
         })?;
         moduli(&a)?.into_iter().reduce(f64::max)
     });
-    let actuator_rate = sc.as_ref().filter(|_| model.info().has_actuators).and_then(|sc| {
-        let xa = sc.xa_eq.clone().unwrap_or_else(|| sc.xa0.clone());
-        let a = jacobian(&xa, xa.len(), |xa| {
-            call(
-                model,
-                Function::Fa,
-                &Args {
-                    xa,
-                    p,
-                    ..Default::default()
-                },
-            )
-            .ok()
-        })?;
-        moduli(&a)?
-            .into_iter()
-            .filter(|&r| r > 1e-9)
-            .reduce(f64::min)
-    });
+    let actuator_rate = sc
+        .as_ref()
+        .filter(|_| model.info().has_actuators)
+        .and_then(|sc| {
+            let xa = sc.xa_eq.clone().unwrap_or_else(|| sc.xa0.clone());
+            let a = jacobian(&xa, xa.len(), |xa| {
+                call(
+                    model,
+                    Function::Fa,
+                    &Args {
+                        xa,
+                        p,
+                        ..Default::default()
+                    },
+                )
+                .ok()
+            })?;
+            moduli(&a)?
+                .into_iter()
+                .filter(|&r| r > 1e-9)
+                .reduce(f64::min)
+        });
     let mut w = (plant_rate.unwrap_or(1.0) / DECADE).clamp(1.0, MAX_PER_DT / cfg.dt);
     if let Some(a) = actuator_rate {
         w = w.min((ACTUATOR_FRACTION * a).max(1.0));
@@ -144,7 +150,13 @@ fn moduli(a: &DMatrix<f64>) -> Option<Vec<f64>> {
         return None;
     }
     let schur = nalgebra::linalg::Schur::try_new(a.clone(), 1e-14, 10_000)?;
-    Some(schur.complex_eigenvalues().iter().map(|c| c.norm()).collect())
+    Some(
+        schur
+            .complex_eigenvalues()
+            .iter()
+            .map(|c| c.norm())
+            .collect(),
+    )
 }
 
 #[cfg(test)]
@@ -163,9 +175,14 @@ mod tests {
     fn an_unstable_levitated_ball_gets_a_crossover_at_its_own_rate() {
         // maglev: the ball's open-loop pole and the coil's R / L set rho (about 46 rad/s); the default is a decade below it.
         let ts = of_model(crate::find("maglev").unwrap());
-        let rho = ts.plant_rate.expect("linearisation at the levitation point");
+        let rho = ts
+            .plant_rate
+            .expect("linearisation at the levitation point");
         assert!(rho > 20.0, "{ts:?}");
-        assert_eq!(ts.crossover, three_digits((rho / DECADE).clamp(1.0, MAX_PER_DT / Config::DEFAULT_DT)));
+        assert_eq!(
+            ts.crossover,
+            three_digits((rho / DECADE).clamp(1.0, MAX_PER_DT / Config::DEFAULT_DT))
+        );
         assert!(ts.crossover > 1.0);
     }
 }

@@ -32,18 +32,40 @@ impl Observability {
     pub fn of(p: &Plant, d: &Derivation, zd: &Analysis) -> Option<Observability> {
         let m = &p.model;
         let (est, x) = (m.estimation.as_ref()?, d.estimation.as_ref()?);
-        let names: Vec<String> = m.states.iter().map(|&k| m.sym_name(k).to_string()).collect();
+        let names: Vec<String> = m
+            .states
+            .iter()
+            .map(|&k| m.sym_name(k).to_string())
+            .collect();
         let (nx, nu) = (m.states.len(), m.inputs.len());
-        let mut vals: Vec<f64> = d.syms.iter().map(|s| if s.kind == Kind::Param { s.default } else { 0.0 }).collect();
+        let mut vals: Vec<f64> = d
+            .syms
+            .iter()
+            .map(|s| {
+                if s.kind == Kind::Param {
+                    s.default
+                } else {
+                    0.0
+                }
+            })
+            .collect();
         let zd = &zd.plant;
         let chosen = zd.equilibrium.as_ref().and_then(|eq| {
             let v = zd.equilibria.iter().find(|e| &e.state == eq)?;
-            Some((v.state.iter().map(|(_, x)| *x).collect::<Vec<_>>(), v.input.clone()))
+            Some((
+                v.state.iter().map(|(_, x)| *x).collect::<Vec<_>>(),
+                v.input.clone(),
+            ))
         });
         let (xs, us, because) = match chosen {
-            Some((xs, us)) if xs.len() == nx && us.len() == nu => {
-                (xs, us, format!("the zero-dynamics analysis's equilibrium ({})", zd.chosen_because))
-            }
+            Some((xs, us)) if xs.len() == nx && us.len() == nu => (
+                xs,
+                us,
+                format!(
+                    "the zero-dynamics analysis's equilibrium ({})",
+                    zd.chosen_because
+                ),
+            ),
             _ => {
                 let sc = m.scenario.clone().unwrap_or_default();
                 let mut xs = vec![0.0; nx];
@@ -53,12 +75,29 @@ impl Observability {
                 for (&k, &v) in m.states.iter().zip(&xs) {
                     vals[k.index()] = v;
                 }
-                let f = nalgebra::DVector::from_iterator(nx, d.f.iter().map(|t| t.expr.eval(&vals, p.w())));
-                let g = nalgebra::DMatrix::from_fn(nx, nu, |i, j| d.g[j][i].expr.eval(&vals, p.w()));
-                let us = g.clone().svd(true, true).solve(&(-&f), 1e-12).map(|u| u.iter().copied().collect()).unwrap_or(vec![0.0; nu]);
+                let f = nalgebra::DVector::from_iterator(
+                    nx,
+                    d.f.iter().map(|t| t.expr.eval(&vals, p.w())),
+                );
+                let g =
+                    nalgebra::DMatrix::from_fn(nx, nu, |i, j| d.g[j][i].expr.eval(&vals, p.w()));
+                let us = g
+                    .clone()
+                    .svd(true, true)
+                    .solve(&(-&f), 1e-12)
+                    .map(|u| u.iter().copied().collect())
+                    .unwrap_or(vec![0.0; nu]);
                 let residual = (&f + &g * nalgebra::DVector::from_vec(us.clone())).norm();
-                let what = if m.scenario.as_ref().is_some_and(|s| !s.trim.is_empty()) { "the scenario's trim" } else { "the scenario's initial state" };
-                let rest = if residual <= 1e-9 * f.norm().max(1.0) { "an equilibrium" } else { "not an equilibrium: the linearisation is along the trajectory there" };
+                let what = if m.scenario.as_ref().is_some_and(|s| !s.trim.is_empty()) {
+                    "the scenario's trim"
+                } else {
+                    "the scenario's initial state"
+                };
+                let rest = if residual <= 1e-9 * f.norm().max(1.0) {
+                    "an equilibrium"
+                } else {
+                    "not an equilibrium: the linearisation is along the trajectory there"
+                };
                 (xs, us, format!("{what}, with the input closest to rest by least squares on f + G u (|f + G u| = {residual:.1e}, {rest})"))
             }
         };
@@ -68,15 +107,22 @@ impl Observability {
         for (&k, &v) in m.inputs.iter().zip(&us) {
             vals[k.index()] = v;
         }
-        let a = nalgebra::DMatrix::from_fn(nx, nx, |i, j| x.xdot_jacobian[i][j].expr.eval(&vals, p.w()));
-        let h = nalgebra::DMatrix::from_fn(x.meas.len(), nx, |i, j| x.meas_jacobian[i][j].expr.eval(&vals, p.w()));
+        let a = nalgebra::DMatrix::from_fn(nx, nx, |i, j| {
+            x.xdot_jacobian[i][j].expr.eval(&vals, p.w())
+        });
+        let h = nalgebra::DMatrix::from_fn(x.meas.len(), nx, |i, j| {
+            x.meas_jacobian[i][j].expr.eval(&vals, p.w())
+        });
         let basis = unobservable_subspace(&a, &h);
         let unobservable = basis
             .iter()
             .map(|v| {
                 let big = v.iter().fold(0.0f64, |s, c| s.max(c.abs()));
                 // Sign fixed so the largest component is positive; components below 1 % of it are left out (rounding and near-zeros).
-                let sign = v.iter().find(|c| c.abs() == big).map_or(1.0, |c| c.signum());
+                let sign = v
+                    .iter()
+                    .find(|c| c.abs() == big)
+                    .map_or(1.0, |c| c.signum());
                 names
                     .iter()
                     .zip(v.iter())
@@ -87,11 +133,27 @@ impl Observability {
             .collect::<Vec<_>>();
         let finite = a.iter().chain(h.iter()).all(|v| v.is_finite());
         Some(Observability {
-            measurements: est.measurements.iter().map(|s| (s.name.clone(), s.sd)).collect(),
-            process_noise: est.process_noise.iter().map(|&(i, q)| (names[i].clone(), q)).collect(),
-            state: names.iter().cloned().zip(xs.iter().map(|v| round(*v))).collect(),
+            measurements: est
+                .measurements
+                .iter()
+                .map(|s| (s.name.clone(), s.sd))
+                .collect(),
+            process_noise: est
+                .process_noise
+                .iter()
+                .map(|&(i, q)| (names[i].clone(), q))
+                .collect(),
+            state: names
+                .iter()
+                .cloned()
+                .zip(xs.iter().map(|v| round(*v)))
+                .collect(),
             input: us.iter().map(|v| round(*v)).collect(),
-            chosen_because: if finite { because } else { format!("{because}; A or H is not finite there, so the rank is not meaningful") },
+            chosen_because: if finite {
+                because
+            } else {
+                format!("{because}; A or H is not finite there, so the rank is not meaningful")
+            },
             rank: nx - unobservable.len(),
             states: nx,
             unobservable,
@@ -99,7 +161,11 @@ impl Observability {
     }
 
     pub fn text(&self) -> String {
-        let point: Vec<String> = self.state.iter().map(|(n, v)| format!("{n} = {v}")).collect();
+        let point: Vec<String> = self
+            .state
+            .iter()
+            .map(|(n, v)| format!("{n} = {v}"))
+            .collect();
         let mut s = format!(
             "\nestimation ([measurements], extended Kalman filter)\n  measurements: {}\n  process noise: {}\n  local observability at {} (u = {:?}; {}):\n    rank of [H; H A; ...; H A^{}] = {} of {}",
             self.measurements.iter().map(|(n, sd)| format!("{n} (sd {sd})")).collect::<Vec<_>>().join(", "),
@@ -124,7 +190,11 @@ impl Observability {
     }
 
     pub fn json(&self) -> Json {
-        let map = |v: &[(String, f64)]| v.iter().map(|(n, x)| (n.clone(), json!(x))).collect::<serde_json::Map<_, _>>();
+        let map = |v: &[(String, f64)]| {
+            v.iter()
+                .map(|(n, x)| (n.clone(), json!(x)))
+                .collect::<serde_json::Map<_, _>>()
+        };
         json!({
             "measurements": self.measurements.iter().map(|(n, sd)| json!({"name": n, "sd": sd})).collect::<Vec<_>>(),
             "process_noise": map(&self.process_noise),
@@ -146,18 +216,29 @@ fn round(v: f64) -> f64 {
     }
     let mag = 10f64.powi(5 - v.abs().log10().floor() as i32);
     let r = (v * mag).round() / mag;
-    if r == 0.0 { 0.0 } else { r }
+    if r == 0.0 {
+        0.0
+    } else {
+        r
+    }
 }
 
 /// An orthonormal basis of the unobservable subspace of (A, H): the largest A-invariant subspace inside ker H, as the limit of
 /// N_0 = ker H, N_(k+1) = {x in ker H : A x in N_k}. Each step stacks H with (I - V V^T) A (V a basis of N_k) and takes its kernel, so
 /// no power of A is formed: [H; H A; ...; H A^(n-1)] would mix entries of sizes |A|^0 .. |A|^(n-1) and its numerical rank would depend
 /// on units. Rows are scaled blockwise to unit norm before each kernel.
-pub fn unobservable_subspace(a: &nalgebra::DMatrix<f64>, h: &nalgebra::DMatrix<f64>) -> Vec<nalgebra::DVector<f64>> {
+pub fn unobservable_subspace(
+    a: &nalgebra::DMatrix<f64>,
+    h: &nalgebra::DMatrix<f64>,
+) -> Vec<nalgebra::DVector<f64>> {
     let n = a.nrows();
     let scaled = |m: nalgebra::DMatrix<f64>| {
         let s = m.norm();
-        if s > 0.0 { m / s } else { m }
+        if s > 0.0 {
+            m / s
+        } else {
+            m
+        }
     };
     let hs = scaled(h.clone());
     let mut v = kernel(&hs, n);
@@ -188,7 +269,9 @@ pub fn unobservable_subspace(a: &nalgebra::DMatrix<f64>, h: &nalgebra::DMatrix<f
 /// times the largest.
 fn kernel(m: &nalgebra::DMatrix<f64>, n: usize) -> Vec<nalgebra::DVector<f64>> {
     if m.nrows() == 0 {
-        return (0..n).map(|i| nalgebra::DVector::from_fn(n, |k, _| f64::from(u8::from(k == i)))).collect();
+        return (0..n)
+            .map(|i| nalgebra::DVector::from_fn(n, |k, _| f64::from(u8::from(k == i))))
+            .collect();
     }
     // Pad to at least n rows so the SVD yields all n right singular vectors.
     let mut padded = nalgebra::DMatrix::zeros(m.nrows().max(n), n);
@@ -201,4 +284,3 @@ fn kernel(m: &nalgebra::DMatrix<f64>, n: usize) -> Vec<nalgebra::DVector<f64>> {
         .map(|i| vt.row(i).transpose())
         .collect()
 }
-

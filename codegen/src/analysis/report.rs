@@ -1,11 +1,13 @@
 //! Human- and machine-readable summary of a derivation: relative degrees, zero dynamics, factored determinants, singular sets and operation counts.
 
-use crate::symbolic::derive::{Derivation, Fl};
+use crate::analysis::determinant::{
+    det_text, det_text_full, singular_set, singular_set_full, undefined_where, undefined_where_full,
+};
+use crate::analysis::zero_dynamics::{Analysis, ZeroDynamics};
 use crate::front::model::Model;
-use crate::analysis::determinant::{det_text, det_text_full, singular_set, singular_set_full, undefined_where, undefined_where_full};
+use crate::symbolic::derive::{Derivation, Fl};
 use crate::symbolic::extend::Extension;
 use crate::symbolic::mechanics::Plant;
-use crate::analysis::zero_dynamics::{Analysis, ZeroDynamics};
 use serde_json::{json, Value};
 
 /// The facts of one linearisation.
@@ -194,10 +196,7 @@ impl Report {
             name: m.name.clone(),
             plant: system(&d.plant, m, Some(&zd.plant)),
             actuators: d.act.as_ref().map(|a| system(&a.act, m, None)),
-            full: d
-                .act
-                .as_ref()
-                .map(|a| system(&a.full, m, zd.full.as_ref())),
+            full: d.act.as_ref().map(|a| system(&a.full, m, zd.full.as_ref())),
             c1c2: d.act.as_ref().is_some_and(|a| a.c1c2.is_some()),
             ops,
             extension,

@@ -5,15 +5,17 @@
 //! Everything a loaded model describes itself with must be `'static` (the [`feedlin_model::Model`] interface hands out
 //! `&'static ModelInfo`), so each load leaks its strings, tables and code once: a few hundred kilobytes for the tri-rotor.
 
-use crate::symbolic::derive::Derivation;
+use crate::analysis::determinant::{det_text, singular_set, undefined_where};
 use crate::error::{Diagnostic, Errors};
 use crate::expr::Func;
-use crate::lower::{Lowered, LoweredPlan};
 use crate::front::model::{Kind, Model};
 use crate::lower::dag::{Dag, Id, Node};
-use crate::analysis::determinant::{det_text, singular_set, undefined_where};
 use crate::lower::plan::{linearisation, state_args, Arg, Item, Plan, System};
-use feedlin_model::program::{Block, Body, Factors, Instr, Load, Op, Program, Routine, Run, Solved};
+use crate::lower::{Lowered, LoweredPlan};
+use crate::symbolic::derive::Derivation;
+use feedlin_model::program::{
+    Block, Body, Factors, Instr, Load, Op, Program, Routine, Run, Solved,
+};
 use feedlin_model::{
     Dispersion, DispersionOn, Distribution, Estimation, FnInfo, Limit, LimitOn, Measurement,
     ModelInfo, Scenario,
@@ -37,9 +39,13 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 /// `display_path` names the spec in messages and in `ModelInfo::spec_path`; its file stem is the model's name.
 pub fn load(display_path: &str, text: &str) -> Result<Loaded, Errors> {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let cas = crate::symbolic::cas::Cas::acquire().map_err(|e| Errors(vec![crate::plain(display_path, e)]))?;
+    let cas = crate::symbolic::cas::Cas::acquire()
+        .map_err(|e| Errors(vec![crate::plain(display_path, e)]))?;
     let src = crate::error::SourceMap::new(display_path, text);
-    let stage = crate::Stage { src: &src, cas: &cas };
+    let stage = crate::Stage {
+        src: &src,
+        cas: &cas,
+    };
     let crate::Derived {
         plant,
         extension,
@@ -52,12 +58,30 @@ pub fn load(display_path: &str, text: &str) -> Result<Loaded, Errors> {
     let hash = crate::spec_hash(text);
     let (built, _) = stage.lower_and_emit(|| {
         let lowered = crate::lower::lower(&plant, &d, &plan);
-        let report =
-            crate::analysis::report::Report::new(&plant, &d, &zero_dynamics, extension, lowered.op_counts());
-        let cx = Cx { m: &plant.model, d: &d };
+        let report = crate::analysis::report::Report::new(
+            &plant,
+            &d,
+            &zero_dynamics,
+            extension,
+            lowered.op_counts(),
+        );
+        let cx = Cx {
+            m: &plant.model,
+            d: &d,
+        };
         let built = cx.program(&lowered).map(|program| {
-            let doc = crate::backend::rust::module_doc(&plant.model, &d, &zero_dynamics.plant, &d.syms, &shown);
-            (program, cx.info(&plan, &report, doc, &shown, &hash), estimation(&plant.model))
+            let doc = crate::backend::rust::module_doc(
+                &plant.model,
+                &d,
+                &zero_dynamics.plant,
+                &d.syms,
+                &shown,
+            );
+            (
+                program,
+                cx.info(&plan, &report, doc, &shown, &hash),
+                estimation(&plant.model),
+            )
         });
         (built, Ok(String::new()))
     })?;
@@ -107,7 +131,11 @@ impl Cx<'_> {
                 extra.push((
                     leak_str(format!("{}b_beta", s.prefix())),
                     Routine {
-                        args: leak(args.iter().map(|&a| (a, self.arg_len(item, a) as u32)).collect()),
+                        args: leak(
+                            args.iter()
+                                .map(|&a| (a, self.arg_len(item, a) as u32))
+                                .collect(),
+                        ),
                         len: block.outs.len() as u32,
                         body: Body::Eval(block),
                     },
@@ -116,7 +144,9 @@ impl Cx<'_> {
             let Some(id) = item.id() else { continue };
             let args = self.args(item);
             let (body, len) = match (item, l) {
-                (Item::Matrix(f), Some(l)) => (Body::Eval(self.block(&l.dag, &l.roots)?), f.rows * f.cols),
+                (Item::Matrix(f), Some(l)) => {
+                    (Body::Eval(self.block(&l.dag, &l.roots)?), f.rows * f.cols)
+                }
                 (Item::Det(_), Some(l)) => (Body::Eval(self.block(&l.dag, &l.roots)?), 1),
                 (Item::Law(s) | Item::Alpha(s) | Item::Margin(s), _) => {
                     let s = *s;
@@ -125,7 +155,8 @@ impl Cx<'_> {
                     let factors = match find(&|i| matches!(i, Item::FactorMargin(t) if *t == s)) {
                         Some(l) => {
                             let det = &linearisation(self.d, s).expect("planned").det;
-                            let inv: Vec<f64> = det.singular_factors().map(|f| 1.0 / f.scale).collect();
+                            let inv: Vec<f64> =
+                                det.singular_factors().map(|f| 1.0 / f.scale).collect();
                             Some(Factors {
                                 block: self.block(&l.dag, &l.roots)?,
                                 inv_scale: leak(inv),
@@ -151,7 +182,11 @@ impl Cx<'_> {
                 _ => return Err(format!("{}: nothing was lowered for it", id.name())),
             };
             routines.push(Routine {
-                args: leak(args.iter().map(|&a| (a, self.arg_len(item, a) as u32)).collect()),
+                args: leak(
+                    args.iter()
+                        .map(|&a| (a, self.arg_len(item, a) as u32))
+                        .collect(),
+                ),
                 len: len as u32,
                 body,
             });
@@ -216,7 +251,12 @@ impl Cx<'_> {
             Kind::StateRate => pos(&self.d.xdot_syms).map(|i| (Arg::Xdot, i)),
             _ => None,
         };
-        found.ok_or_else(|| format!("internal: symbol `{}` is no argument of a generated function", s.name))
+        found.ok_or_else(|| {
+            format!(
+                "internal: symbol `{}` is no argument of a generated function",
+                s.name
+            )
+        })
     }
 
     /// The straight-line code of a DAG's roots: constants in the first registers, then the loads, then one register per computed node
@@ -264,7 +304,11 @@ impl Cx<'_> {
             if let (true, Node::Var(k)) = (needed[id], &nodes[id]) {
                 let (arg, index) = self.load_of(*k)?;
                 reg[id] = Some(next);
-                loads.push(Load { reg: next, arg, index: index as u32 });
+                loads.push(Load {
+                    reg: next,
+                    arg,
+                    index: index as u32,
+                });
                 next += 1;
             }
         }
@@ -311,7 +355,12 @@ impl Cx<'_> {
                         if d == next {
                             next += 1;
                         }
-                        code.push(Instr { op, dst: d, a: acc, b });
+                        code.push(Instr {
+                            op,
+                            dst: d,
+                            a: acc,
+                            b,
+                        });
                         acc = d;
                     }
                 }
@@ -322,7 +371,12 @@ impl Cx<'_> {
                     if let Some(&(Some(s), Some(c))) = pair.get(a) {
                         let (sr, cr) = (dst, next);
                         next += 1;
-                        code.push(Instr { op: Op::SinCos, dst: sr, a: r(*a), b: cr });
+                        code.push(Instr {
+                            op: Op::SinCos,
+                            dst: sr,
+                            a: r(*a),
+                            b: cr,
+                        });
                         reg[s] = Some(sr);
                         reg[c] = Some(cr);
                         continue;
@@ -374,10 +428,25 @@ impl Cx<'_> {
     ) -> &'static ModelInfo {
         let (m, d) = (self.m, self.d);
         let names = |list: &[crate::expr::SymId]| leak_strs(list.iter().map(|&k| m.sym_name(k)));
-        let descs = |list: &[crate::expr::SymId]| leak_strs(list.iter().map(|&k| m.syms[k].desc.as_str()));
-        let degrees = |s: System| leak(linearisation(d, s).map(|fl| fl.r.clone()).unwrap_or_default());
-        let text = |s: System, f: fn(&crate::symbolic::derive::Det, &[crate::front::model::Symbol]) -> String| {
-            leak_str(linearisation(d, s).map(|fl| f(&fl.det, &d.syms)).unwrap_or_default())
+        let descs =
+            |list: &[crate::expr::SymId]| leak_strs(list.iter().map(|&k| m.syms[k].desc.as_str()));
+        let degrees = |s: System| {
+            leak(
+                linearisation(d, s)
+                    .map(|fl| fl.r.clone())
+                    .unwrap_or_default(),
+            )
+        };
+        let text = |s: System,
+                    f: fn(
+            &crate::symbolic::derive::Det,
+            &[crate::front::model::Symbol],
+        ) -> String| {
+            leak_str(
+                linearisation(d, s)
+                    .map(|fl| f(&fl.det, &d.syms))
+                    .unwrap_or_default(),
+            )
         };
         let mut functions = vec![];
         for item in &plan.items {
@@ -389,10 +458,18 @@ impl Cx<'_> {
             };
             let (rows, cols, doc): (usize, usize, String) = match item {
                 Item::Matrix(f) => (f.rows, f.cols, f.doc.clone()),
-                Item::Law(s) => (self.beta_shape(*s).1, 1, "feedback-linearising law u = beta^-1 (v - b)".into()),
+                Item::Law(s) => (
+                    self.beta_shape(*s).1,
+                    1,
+                    "feedback-linearising law u = beta^-1 (v - b)".into(),
+                ),
                 Item::Alpha(s) => (self.beta_shape(*s).1, 1, "alpha = -beta^-1 b".into()),
                 Item::Margin(_) => (1, 1, "scale-free singularity margin of beta".into()),
-                Item::Det(s) => (1, 1, format!("determinant of the {}'s decoupling matrix", describe_det(s))),
+                Item::Det(s) => (
+                    1,
+                    1,
+                    format!("determinant of the {}'s decoupling matrix", describe_det(s)),
+                ),
                 _ => continue,
             };
             functions.push(FnInfo {
@@ -410,7 +487,11 @@ impl Cx<'_> {
                 acts.iter()
                     .flat_map(|a| if rates { &a.rate_limits } else { &a.limits })
                     .map(|l| Limit {
-                        on: if l.input { LimitOn::Input } else { LimitOn::State },
+                        on: if l.input {
+                            LimitOn::Input
+                        } else {
+                            LimitOn::State
+                        },
                         index: l.index,
                         min: l.min,
                         max: l.max,
@@ -429,7 +510,11 @@ impl Cx<'_> {
             .uncertainty
             .iter()
             .map(|u| Dispersion {
-                on: if u.initial { DispersionOn::Initial } else { DispersionOn::Param },
+                on: if u.initial {
+                    DispersionOn::Initial
+                } else {
+                    DispersionOn::Param
+                },
                 index: u.index,
                 distribution: if u.normal {
                     Distribution::Normal { mean: u.a, sd: u.b }
@@ -452,7 +537,10 @@ impl Cx<'_> {
             actuator_state_names: names(&m.act_states),
             actuator_state_descriptions: descs(&m.act_states),
             actuator_input_names: names(&m.act_inputs),
-            actuator_output_names: leak_strs(acts.iter().flat_map(|a| a.outputs.iter().map(|o| o.name.as_str()))),
+            actuator_output_names: leak_strs(
+                acts.iter()
+                    .flat_map(|a| a.outputs.iter().map(|o| o.name.as_str())),
+            ),
             param_names: names(&m.params),
             param_defaults: leak(m.params.iter().map(|&k| m.syms[k].default).collect()),
             relative_degrees: degrees(System::Plant),
@@ -497,7 +585,11 @@ fn in_runs(code: &[Instr], registers: usize) -> (Vec<Instr>, Vec<Run>) {
     let mut waiting = vec![0usize; code.len()];
     let mut users: Vec<Vec<usize>> = vec![vec![]; code.len()];
     for (k, i) in code.iter().enumerate() {
-        let reads = if binary(i.op) { vec![i.a, i.b] } else { vec![i.a] };
+        let reads = if binary(i.op) {
+            vec![i.a, i.b]
+        } else {
+            vec![i.a]
+        };
         for r in reads {
             let w = writer[r as usize];
             if w != usize::MAX {
@@ -524,7 +616,9 @@ fn in_runs(code: &[Instr], registers: usize) -> (Vec<Instr>, Vec<Run>) {
     }
     let (mut out, mut runs) = (Vec::with_capacity(code.len()), vec![]);
     while out.len() < code.len() {
-        let q = (0..kinds.len()).max_by_key(|&q| (ready[q].len(), usize::MAX - q)).expect("some op is ready");
+        let q = (0..kinds.len())
+            .max_by_key(|&q| (ready[q].len(), usize::MAX - q))
+            .expect("some op is ready");
         let mut len = 0u32;
         while let Some(k) = ready[q].pop_front() {
             out.push(code[k]);

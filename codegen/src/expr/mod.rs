@@ -7,8 +7,8 @@ mod symbols;
 pub mod trig;
 
 use crate::expr::inverse_mass::InverseMass;
-pub use symbols::{Kind, Symbol};
 use std::fmt::Write as _;
+pub use symbols::{Kind, Symbol};
 mod parse;
 pub use parse::*;
 

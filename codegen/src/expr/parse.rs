@@ -63,7 +63,10 @@ pub(super) enum Tok {
 }
 
 /// Splits into tokens. Spec literals must be finite f64 numbers; symbolica's exact integers may exceed f64 and are checked by the caller ([`crate::symbolic::cas`]).
-pub(super) fn tokenize(text: &str, symbolica_output: bool) -> Result<Vec<(Tok, usize)>, ParseError> {
+pub(super) fn tokenize(
+    text: &str,
+    symbolica_output: bool,
+) -> Result<Vec<(Tok, usize)>, ParseError> {
     let mut toks = Vec::new();
     let chars: Vec<(usize, char)> = text.char_indices().collect();
     let mut i = 0;

@@ -45,4 +45,3 @@ pub struct Symbol {
     /// Line in the spec, for `Source:` documentation.
     pub line: usize,
 }
-

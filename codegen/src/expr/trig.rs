@@ -54,7 +54,9 @@ impl Rat {
         let g = gcd(self.den, o.den).max(1);
         let (a, b) = (self.den / g, o.den / g);
         Rat::new(
-            self.num.checked_mul(b)?.checked_add(o.num.checked_mul(a)?)?,
+            self.num
+                .checked_mul(b)?
+                .checked_add(o.num.checked_mul(a)?)?,
             self.den.checked_mul(b)?,
         )
     }
@@ -374,9 +376,9 @@ pub fn normal_form(e: &Expr) -> Option<Poly> {
         Expr::Add(ts) => ts
             .iter()
             .try_fold(Poly::default(), |acc, t| acc.add(normal_form(t)?)),
-        Expr::Mul(ts) => ts
-            .iter()
-            .try_fold(Poly::constant(Rat::int(1)), |acc, t| acc.mul(&normal_form(t)?)),
+        Expr::Mul(ts) => ts.iter().try_fold(Poly::constant(Rat::int(1)), |acc, t| {
+            acc.mul(&normal_form(t)?)
+        }),
         Expr::Neg(a) => normal_form(a)?.scale(Rat::int(-1)),
         Expr::Div(a, b) => {
             let den = normal_form(b)?;

@@ -58,10 +58,11 @@ pub fn read(
         if !measurements {
             let v = item.as_value();
             let value_offset = v.and_then(|v| v.span()).map_or(key_offset, |s| s.start);
-            let value = match v.and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64))) {
-                Some(x) => Value::Num(x),
-                None => Value::Other(v.map_or("a table", |v| v.type_name())),
-            };
+            let value =
+                match v.and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64))) {
+                    Some(x) => Value::Num(x),
+                    None => Value::Other(v.map_or("a table", |v| v.type_name())),
+                };
             out.process_noise.push(Entry {
                 name: name.to_string(),
                 key_offset,
@@ -82,7 +83,12 @@ pub fn read(
 }
 
 /// `{ expr = "EXPR", sd = SD }` (an inline table or a sub-table), or None for any other shape.
-fn measurement(src: &SourceMap, name: &str, key_offset: usize, item: &Item) -> Option<RawMeasurement> {
+fn measurement(
+    src: &SourceMap,
+    name: &str,
+    key_offset: usize,
+    item: &Item,
+) -> Option<RawMeasurement> {
     let t = item.as_table_like()?;
     if t.len() != 2 {
         return None;
@@ -99,7 +105,9 @@ fn measurement(src: &SourceMap, name: &str, key_offset: usize, item: &Item) -> O
     let exact = quoted && &raw[1..raw.len() - 1] == text;
     let sd = t.get("sd")?.as_value()?;
     let sd_offset = sd.span().map_or(key_offset, |s| s.start);
-    let sd = sd.as_float().or_else(|| sd.as_integer().map(|i| i as f64))?;
+    let sd = sd
+        .as_float()
+        .or_else(|| sd.as_integer().map(|i| i as f64))?;
     Some(RawMeasurement {
         expr: Entry {
             name: name.to_string(),
@@ -165,13 +173,24 @@ pub(crate) fn resolve(
         if !crate::expr::ident::is_name(&e.name) {
             b.errs.push(
                 b.src
-                    .error(e.key_offset, Problem::InvalidName { name: e.name.clone() })
-                    .with_note("names are ASCII letters, digits and `_`, not starting with a digit"),
+                    .error(
+                        e.key_offset,
+                        Problem::InvalidName {
+                            name: e.name.clone(),
+                        },
+                    )
+                    .with_note(
+                        "names are ASCII letters, digits and `_`, not starting with a digit",
+                    ),
             );
             continue;
         }
         // Inputs parse, so that using one is the specific error below rather than an unknown symbol.
-        let Some(n) = b.named(e, &[Kind::Param, Kind::State, Kind::Input, Kind::Def], "measurement") else {
+        let Some(n) = b.named(
+            e,
+            &[Kind::Param, Kind::State, Kind::Input, Kind::Def],
+            "measurement",
+        ) else {
             continue;
         };
         let mut used = vec![];
@@ -206,7 +225,12 @@ pub(crate) fn resolve(
             let names: Vec<&str> = states.iter().map(|&k| b.syms[k].name.as_str()).collect();
             b.errs.push(
                 b.src
-                    .error(e.key_offset, Problem::ProcessNoiseNotState { name: e.name.clone() })
+                    .error(
+                        e.key_offset,
+                        Problem::ProcessNoiseNotState {
+                            name: e.name.clone(),
+                        },
+                    )
                     .with_note(format!("plant states: {}", names.join(", "))),
             );
             continue;
@@ -215,11 +239,18 @@ pub(crate) fn resolve(
             Value::Num(q) if q.is_finite() && q >= 0.0 => process_noise.push((i, q)),
             Value::Num(q) => b.errs.push(b.src.error(
                 e.value_offset,
-                Problem::EstimationValue { name: e.name.clone(), what: "process-noise intensity", value: q },
+                Problem::EstimationValue {
+                    name: e.name.clone(),
+                    what: "process-noise intensity",
+                    value: q,
+                },
             )),
             _ => b.errs.push(b.src.error(
                 e.key_offset,
-                Problem::WrongType { entry: format!("process_noise.{}", e.name), expected: "a number (intensity per sqrt(Hz))" },
+                Problem::WrongType {
+                    entry: format!("process_noise.{}", e.name),
+                    expected: "a number (intensity per sqrt(Hz))",
+                },
             )),
         }
     }
@@ -228,4 +259,3 @@ pub(crate) fn resolve(
         process_noise,
     })
 }
-

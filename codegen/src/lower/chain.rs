@@ -11,11 +11,11 @@
 //! derivatives). The symbolic full-system derivation stays the reference: it decides the relative degrees, gives det beta_f and the `full_b` /
 //! `full_beta` functions, and tests check both agree.
 
-use crate::symbolic::derive::Derivation;
 use crate::expr::SymId;
-use crate::symbolic::mechanics::Plant;
 use crate::front::model::Model;
 use crate::lower::dag::{Dag, Id};
+use crate::symbolic::derive::Derivation;
+use crate::symbolic::mechanics::Plant;
 use std::collections::HashMap;
 
 /// The DAG and roots (b_f, then beta_f row-major) of the full system's b and beta by the chain rule, or None where the full degrees are not the plant's plus one.

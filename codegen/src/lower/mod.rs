@@ -4,10 +4,10 @@ pub mod chain;
 pub mod dag;
 pub mod plan;
 
-use crate::symbolic::derive::Derivation;
-use crate::symbolic::mechanics::Plant;
 use crate::lower::dag::{tree_op_count, Dag, Id, OpCount};
 use crate::lower::plan::{det_expr, linearisation, FnDef, Item, Plan};
+use crate::symbolic::derive::Derivation;
+use crate::symbolic::mechanics::Plant;
 use feedlin_model::System;
 
 /// One function's shared computation: the DAG, one root per output entry (row-major), and the operation counts.
@@ -84,8 +84,8 @@ fn counted(name: &str, before: usize, (mut dag, roots): (Dag, Vec<Id>)) -> Lower
 
 /// A matrix function: b_dot and beta_dot by forward mode on the DAG of b and beta, the others from their expressions.
 fn matrix(p: &Plant, d: &Derivation, f: &FnDef) -> Lowered {
-    let built =
-        crate::lower::chain::directional(f.id.name(), p, d).unwrap_or_else(|| from_exprs(p, f.exprs.iter()));
+    let built = crate::lower::chain::directional(f.id.name(), p, d)
+        .unwrap_or_else(|| from_exprs(p, f.exprs.iter()));
     counted(f.id.name(), f.exprs.iter().map(tree_op_count).sum(), built)
 }
 
@@ -133,7 +133,11 @@ fn tree_ops<'t>(terms: impl Iterator<Item = &'t crate::symbolic::derive::Term>) 
 fn b_beta_u_dot(p: &Plant, d: &Derivation) -> Lowered {
     let nu = p.model.inputs.len();
     let before = tree_ops(d.b_dot.iter()) + tree_ops(d.beta_dot.iter().flatten()) + 2 * nu * nu;
-    counted("b_beta_u_dot", before, crate::lower::chain::b_beta_u_dot(p, d))
+    counted(
+        "b_beta_u_dot",
+        before,
+        crate::lower::chain::b_beta_u_dot(p, d),
+    )
 }
 
 /// The plant's b, beta, b', beta' along x' = f + G d(x_a) from one DAG.

@@ -2,9 +2,9 @@
 //! expressions) and the finite-difference relations between them, as one typed list from which the emitter produces each item,
 //! its dispatch arm and its table entry together.
 
-use crate::symbolic::derive::{Derivation, Det, Fl, Term};
 use crate::expr::{Expr, SymId};
 use crate::front::model::Model;
+use crate::symbolic::derive::{Derivation, Det, Fl, Term};
 pub use feedlin_model::{Along, Arg, Check, Function, System, Wrt};
 
 /// One planned item of a model module.
@@ -552,7 +552,14 @@ fn lin_fns(
         row_names: outn.to_vec(),
         col_names: inn.to_vec(),
     });
-    lie_checks(ck, [tname, bname, betaname], &row_of, inn.len(), wrt, fields);
+    lie_checks(
+        ck,
+        [tname, bname, betaname],
+        &row_of,
+        inn.len(),
+        wrt,
+        fields,
+    );
 }
 
 /// The finite-difference relations of one linearisation: each Lie derivative against the one before it along F, b against the
@@ -610,23 +617,34 @@ pub fn det_expr(det: &Det) -> Expr {
     Expr::Mul(ts)
 }
 
-
 /// True when a system's det beta has a state-dependent factor with positive exponent, so its laws guard with [`Item::FactorMargin`].
 pub fn has_factor_margin(d: &Derivation, s: System) -> bool {
     linearisation(d, s).is_some_and(|fl| fl.det.singular_factors().next().is_some())
 }
-
 
 /// The filter's three functions and their finite-difference relations (H against meas, A against xdot), appended to the plan's.
 fn estimation_fns(m: &Model, d: &Derivation, fs: &mut Vec<FnDef>, ck: &mut Vec<Check>) {
     let (Some(est), Some(x)) = (&m.estimation, &d.estimation) else {
         return;
     };
-    let states: Vec<String> = m.states.iter().map(|&k| m.sym_name(k).to_string()).collect();
+    let states: Vec<String> = m
+        .states
+        .iter()
+        .map(|&k| m.sym_name(k).to_string())
+        .collect();
     let names: Vec<String> = est.measurements.iter().map(|s| s.name.clone()).collect();
     let (nx, nm) = (states.len(), names.len());
-    let flat = |rows: &[Vec<Term>]| -> Vec<Expr> { rows.iter().flatten().map(|t| t.expr.clone()).collect() };
-    let def = |id, doc: &str, args: Vec<Arg>, rows, cols, exprs, row_names: &[String], col_names: &[String]| FnDef {
+    let flat = |rows: &[Vec<Term>]| -> Vec<Expr> {
+        rows.iter().flatten().map(|t| t.expr.clone()).collect()
+    };
+    let def = |id,
+               doc: &str,
+               args: Vec<Arg>,
+               rows,
+               cols,
+               exprs,
+               row_names: &[String],
+               col_names: &[String]| FnDef {
         id,
         doc: doc.to_string(),
         args,
@@ -666,7 +684,10 @@ fn estimation_fns(m: &Model, d: &Derivation, fs: &mut Vec<FnDef>, ck: &mut Vec<C
         &states,
         &states,
     ));
-    for (target, source, rows) in [(Function::MeasJacobian, Function::Meas, nm), (Function::XdotJacobian, Function::Xdot, nx)] {
+    for (target, source, rows) in [
+        (Function::MeasJacobian, Function::Meas, nm),
+        (Function::XdotJacobian, Function::Xdot, nx),
+    ] {
         for i in 0..rows {
             for j in 0..nx {
                 ck.push(Check {
@@ -681,4 +702,3 @@ fn estimation_fns(m: &Model, d: &Derivation, fs: &mut Vec<FnDef>, ck: &mut Vec<C
         }
     }
 }
-

@@ -8,13 +8,13 @@
 //! (the quadrotor's torques) appear at the higher derivative. When every input enters the dependent rows, a prolongation would only raise every degree by one
 //! and leave beta as it is: no extension by integrators helps (the outputs are not independent, or an input transformation would be needed), and the spec is rejected.
 
-use crate::symbolic::derive::{self, Affine};
 use crate::error::{Failure, Problem};
 use crate::expr::{Expr, SymId};
 use crate::front::model::{Kind, Model, Named, Symbol};
 use crate::front::spec::{RawSpec, Value};
-use crate::symbolic::mechanics::Plant;
 use crate::symbolic::cas::Cas;
+use crate::symbolic::derive::{self, Affine};
+use crate::symbolic::mechanics::Plant;
 
 /// One step of the extension algorithm, for the report.
 #[derive(Clone, Debug)]
@@ -271,7 +271,12 @@ struct Analysis {
 
 /// The relative degrees and beta's rank of `m`, a model with the inverse mass matrix (if any) of `plant`; `split` is m's dynamics
 /// already split, where the caller has it.
-fn analyse(cas: &Cas, plant: &Plant, m: &Model, split: Option<&Affine>) -> Result<Analysis, Failure> {
+fn analyse(
+    cas: &Cas,
+    plant: &Plant,
+    m: &Model,
+    split: Option<&Affine>,
+) -> Result<Analysis, Failure> {
     let pm = plant.with_model(m.clone());
     let own;
     let split = match split {
@@ -324,7 +329,11 @@ fn quoted(v: &[String]) -> String {
 }
 
 /// Runs the automatic algorithm: integrators per plant input and the steps taken, or the located reason no extension helps.
-pub fn automatic(cas: &Cas, plant: &Plant, raw: &RawSpec) -> Result<(Vec<usize>, Vec<Step>), Failure> {
+pub fn automatic(
+    cas: &Cas,
+    plant: &Plant,
+    raw: &RawSpec,
+) -> Result<(Vec<usize>, Vec<Step>), Failure> {
     let m = &plant.model;
     let mu = m.inputs.len();
     let mut counts = vec![0; mu];

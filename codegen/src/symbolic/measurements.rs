@@ -28,7 +28,13 @@ pub(crate) fn derive(
     let Some(est) = &m.estimation else {
         return Ok(None);
     };
-    let at = |offset: usize| move |problem: Problem| Failure { offset, problem, notes: vec![] };
+    let at = |offset: usize| {
+        move |problem: Problem| Failure {
+            offset,
+            problem,
+            notes: vec![],
+        }
+    };
     let meas = est
         .measurements
         .iter()
@@ -37,7 +43,12 @@ pub(crate) fn derive(
     let jac = |rows: &[Term], offsets: &[usize]| -> Result<Vec<Vec<Term>>, Failure> {
         rows.iter()
             .zip(offsets)
-            .map(|(r, &o)| m.states.iter().map(|&k| c.diff(r, k).map_err(at(o))).collect())
+            .map(|(r, &o)| {
+                m.states
+                    .iter()
+                    .map(|&k| c.diff(r, k).map_err(at(o)))
+                    .collect()
+            })
             .collect()
     };
     let offsets: Vec<usize> = est.measurements.iter().map(|s| s.offset).collect();
@@ -67,4 +78,3 @@ pub(crate) fn derive(
         xdot_jacobian,
     }))
 }
-

@@ -5,9 +5,9 @@
 //! written with the adjugate over det M, one common denominator, so the derivation downstream sees an ordinary input-affine model.
 
 use crate::error::{Failure, Problem};
+use crate::expr::inverse_mass::InverseMass;
 use crate::expr::{Expr, SymId};
 use crate::front::model::{Kind, Model, Named};
-use crate::expr::inverse_mass::InverseMass;
 use crate::symbolic::cas::{Cas, Sym};
 use std::collections::HashMap;
 use std::rc::Rc;
@@ -142,7 +142,11 @@ pub fn equations(cas: &Cas, mut m: Model) -> Result<Plant, Failure> {
     };
     let mass: Vec<Vec<Expr>> = mass_matrix(&w, &m, &mech, &points)?
         .iter()
-        .map(|r| r.iter().map(|e| w.expr(&cas.factor(&w.atom(&crate::expr::trig::arguments(e))?))).collect())
+        .map(|r| {
+            r.iter()
+                .map(|e| w.expr(&cas.factor(&w.atom(&crate::expr::trig::arguments(e))?)))
+                .collect()
+        })
         .collect::<Result<_, _>>()?;
     positive_definite(&m, &mass, q, energy_offset, &points)?;
     let h = coriolis_gravity_dissipation(&w, &m, &mech, &mass)?;
@@ -286,11 +290,7 @@ fn coriolis_gravity_dissipation(
 pub const EXPLICIT_MAX: usize = 3;
 
 /// W = M^-1 as symbols of the model (one per entry a <= b, and det M), appended to its symbol table.
-fn implicit_inverse(
-    m: &mut Model,
-    mass: &[Vec<Expr>],
-    q: &[SymId],
-) -> InverseMass {
+fn implicit_inverse(m: &mut Model, mass: &[Vec<Expr>], q: &[SymId]) -> InverseMass {
     let n = mass.len();
     let mut symbols = vec![];
     let mut pairs = vec![];

@@ -13,13 +13,13 @@
 //! 4. the verdict: minimum phase when every eigenvalue has real part below -tol, not minimum phase when one is above tol, otherwise marginal
 //!    (null: decided by higher-order terms, not by the linearisation); tol = 1e-6 max(1, |A|_F).
 
-use crate::symbolic::derive::{Derivation, Fl, Term};
-use crate::expr::{Expr, SymId};
 use crate::expr::inverse_mass::InverseMass;
+use crate::expr::{Expr, SymId};
+use crate::symbolic::derive::{Derivation, Fl, Term};
 use crate::symbolic::mechanics::Plant;
-use std::rc::Rc;
 use nalgebra::{DMatrix, DVector};
 use serde_json::{json, Value};
+use std::rc::Rc;
 mod search;
 use search::*;
 
@@ -293,7 +293,8 @@ impl Point<'_> {
     fn partial(&self, e: &Expr, j: usize) -> f64 {
         let mut dv = vec![0.0; self.vals.len()];
         dv[self.sys.vars[j]] = 1.0;
-        e.eval_tangent(&self.vals, &dv, self.sys.inverse_mass.as_deref()).1
+        e.eval_tangent(&self.vals, &dv, self.sys.inverse_mass.as_deref())
+            .1
     }
 
     fn jacobian(&self, es: &[Expr]) -> DMatrix<f64> {

@@ -87,7 +87,10 @@ pub(super) fn same_root(x: &DVector<f64>, y: &DVector<f64>, jac: &DMatrix<f64>) 
 
 /// The equilibrium the verdict is for, and why: the trim (the found one nearest it) when the spec gives one, else the nearest to the
 /// initial state in scaled distance (each state's difference over 1 + |its initial value|), else the only one.
-pub(super) fn choose(found: &[(DVector<f64>, DVector<f64>)], starts: &Starts) -> Option<(usize, String)> {
+pub(super) fn choose(
+    found: &[(DVector<f64>, DVector<f64>)],
+    starts: &Starts,
+) -> Option<(usize, String)> {
     let nearest = |to: &[f64]| {
         let dist = |x: &DVector<f64>| {
             x.iter()
@@ -213,7 +216,9 @@ pub(super) fn same_state(a: &[(String, f64)], b: &[(String, f64)]) -> bool {
 pub(super) const SINGULAR_AT: f64 = 1e-8;
 
 /// LU of a square matrix, unless it is numerically singular (reciprocal condition below 1e-12).
-pub(super) fn invertible(a: &DMatrix<f64>) -> Option<nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>> {
+pub(super) fn invertible(
+    a: &DMatrix<f64>,
+) -> Option<nalgebra::LU<f64, nalgebra::Dyn, nalgebra::Dyn>> {
     if !a.iter().all(|v| v.is_finite()) {
         return None;
     }
@@ -227,7 +232,12 @@ pub(super) type Root = (DVector<f64>, DVector<f64>, DMatrix<f64>);
 
 /// Levenberg-Marquardt on R(x, u) = [F(x) + G(x) u; h(x) - y_ref], from `start` and the input that best balances the drift there
 /// (least squares on F + G u = 0; 0 where G is not finite); the root when |R| falls to rounding level, and the smallest max |R| reached.
-pub(super) fn equilibrium(pt: &mut Point, y_ref: &[f64], start: &[f64], budget: usize) -> (Option<Root>, f64) {
+pub(super) fn equilibrium(
+    pt: &mut Point,
+    y_ref: &[f64],
+    start: &[f64],
+    budget: usize,
+) -> (Option<Root>, f64) {
     let (n, m) = (pt.sys.vars.len(), pt.sys.cols.len());
     let mut z = DVector::zeros(n + m);
     for (i, &s) in start.iter().enumerate().take(n) {

@@ -3,8 +3,8 @@
 //! the text the Rust module embeds as `REPORT_TEXT`).
 
 use crate::backend::c::{CFiles, Cx};
-use crate::lower::LoweredPlan;
 use crate::lower::plan::{Arg, Item};
+use crate::lower::LoweredPlan;
 use std::fmt::Write as _;
 
 /// The header declarations and the source of `NAME_zero_dynamics` (nothing where the Rust output has no `zero_dynamics`: dimension 0, or

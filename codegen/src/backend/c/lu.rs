@@ -3,9 +3,9 @@
 //! so each C solve makes the Rust solve's pivot decisions and returns its bits; the same refusals (anything not finite, pivot ratio below the
 //! tolerance), as return codes with the ratio written out, never NaN.
 
-use crate::symbolic::derive::Derivation;
 use crate::backend::rust::lu::{schedule, Step};
 use crate::lower::plan::{describe, linearisation, Item, Plan};
+use crate::symbolic::derive::Derivation;
 use feedlin_model::System;
 use std::fmt::Write as _;
 
@@ -62,7 +62,8 @@ pub fn beta_pattern(d: &Derivation, s: System) -> Vec<Vec<bool>> {
 pub fn system_solve(pre: &str, d: &Derivation, s: System) -> String {
     let pat = beta_pattern(d, s);
     let n = pat.len();
-    if crate::backend::rust::lu::has_zeros(&pat) && crate::backend::rust::lu::worth_unrolling(&pat) {
+    if crate::backend::rust::lu::has_zeros(&pat) && crate::backend::rust::lu::worth_unrolling(&pat)
+    {
         format!("{pre}{}beta_solve", s.prefix())
     } else if n <= crate::backend::rust::lu::MAX_UNROLLED {
         format!("{pre}lu_solve{n}")
@@ -94,7 +95,12 @@ pub fn solves(c: &CSolve, d: &Derivation, plan: &Plan) -> String {
         if name == format!("{}lu_solve{n}", c.pre) {
             if dense_done.insert(n) {
                 let doc = format!("Solves a u = rhs for this model's {n} x {n} decoupling matrices: row-equilibrated LU with partial pivoting, unrolled (the Rust output's lu_solve{n}, bit for bit)");
-                out.push_str(&solve_fn(c, &crate::backend::rust::lu::dense(n), &name, &doc));
+                out.push_str(&solve_fn(
+                    c,
+                    &crate::backend::rust::lu::dense(n),
+                    &name,
+                    &doc,
+                ));
             }
         } else if name.ends_with("beta_solve") {
             let doc = format!("Solves a u = rhs for the {}'s beta ({n} x {n}): row-equilibrated LU with partial pivoting, unrolled, with beta's structural zeros skipped (only its structurally nonzero entries are read; the Rust output's {}beta_solve, bit for bit)", describe(s), s.prefix());

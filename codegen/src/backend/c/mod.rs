@@ -9,14 +9,14 @@ mod lu;
 
 pub use extra::add_report;
 
-use crate::symbolic::derive::Derivation;
+use crate::analysis::determinant::{det_text, singular_set, undefined_where};
 use crate::backend::rust::Float;
 use crate::expr::{Func, SymId};
-use crate::lower::{Lowered, LoweredPlan};
 use crate::front::model::{Kind, Model, Symbol};
 use crate::lower::dag::{Dag, Id, Node};
 use crate::lower::plan::{describe, linearisation, Arg, Item, Plan, System};
-use crate::analysis::determinant::{det_text, singular_set, undefined_where};
+use crate::lower::{Lowered, LoweredPlan};
+use crate::symbolic::derive::Derivation;
 use std::fmt::Write as _;
 
 /// The header and the source of one model.

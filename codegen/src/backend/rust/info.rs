@@ -25,7 +25,8 @@ pub(super) fn model_impl(
     let has_act = d.act.is_some();
     let has_c = d.act.as_ref().is_some_and(|a| a.c1c2.is_some());
     let has_ref = d.act.as_ref().is_some_and(|a| a.reference.is_some());
-    let [plant_det, plant_sing, plant_undef, full_det, full_sing, full_undef] = determinant_texts(cx, d);
+    let [plant_det, plant_sing, plant_undef, full_det, full_sing, full_undef] =
+        determinant_texts(cx, d);
     let zd = n(d.plant.zero_dynamics_dim());
     let zdf = n(d.act.as_ref().map_or(0, |a| a.full.zero_dynamics_dim()));
     let pdef: Vec<TokenStream> = m.params.iter().map(|&k| lit(m.syms[k].default)).collect();

@@ -299,7 +299,15 @@ fn eliminate(
                 if rhs {
                     cols.push(n);
                 }
-                swap_rows(k, i, *cond, &cols, body, keep_swaps.then_some(&mut kept), fl);
+                swap_rows(
+                    k,
+                    i,
+                    *cond,
+                    &cols,
+                    body,
+                    keep_swaps.then_some(&mut kept),
+                    fl,
+                );
             }
             Step::Pivot(k) => {
                 let d = a(*k, *k);

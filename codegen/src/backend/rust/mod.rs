@@ -15,16 +15,18 @@ pub mod lanes;
 pub mod lu;
 pub mod render;
 
+use crate::analysis::determinant::{det_text, singular_set};
 use crate::analysis::zero_dynamics::{Analysis, ZeroDynamics};
-use crate::symbolic::derive::Derivation;
-use crate::expr::{Func, SymId};
 use crate::expr::ident::{ident, printable};
-use crate::lower::{Lowered, LoweredPlan};
+use crate::expr::pretty;
+use crate::expr::{Func, SymId};
 use crate::front::model::{Kind, Model, Symbol};
 use crate::lower::dag::{Dag, Id, Node};
-use crate::lower::plan::{describe, linearisation, state_args, Arg, Check, FnDef, Function, Item, Plan, System};
-use crate::analysis::determinant::{det_text, singular_set};
-use crate::expr::pretty;
+use crate::lower::plan::{
+    describe, linearisation, state_args, Arg, Check, FnDef, Function, Item, Plan, System,
+};
+use crate::lower::{Lowered, LoweredPlan};
+use crate::symbolic::derive::Derivation;
 use proc_macro2::{Ident, Literal, TokenStream};
 use quote::{format_ident, quote};
 mod solves;
@@ -729,7 +731,12 @@ pub fn emit(
     if self_contained {
         items.push(support_items(&cx));
     }
-    items.extend(lowered.items.iter().map(|(item, l)| plan_item(&cx, d, item, l.as_ref())));
+    items.extend(
+        lowered
+            .items
+            .iter()
+            .map(|(item, l)| plan_item(&cx, d, item, l.as_ref())),
+    );
     items.extend(solve_items(&cx, d, plan));
     let kernels = if self_contained {
         None
@@ -740,7 +747,8 @@ pub fn emit(
     // generic solve, which has no lane version); without them a campaign runs one run at a time.
     let lanes = kernels.as_ref().filter(|_| {
         let pat = beta_pattern(d, System::Actuator);
-        (crate::backend::rust::lu::has_zeros(&pat) && crate::backend::rust::lu::worth_unrolling(&pat))
+        (crate::backend::rust::lu::has_zeros(&pat)
+            && crate::backend::rust::lu::worth_unrolling(&pat))
             || pat.len() <= crate::backend::rust::lu::MAX_UNROLLED
     });
     if let Some(k) = &kernels {

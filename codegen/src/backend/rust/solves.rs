@@ -101,12 +101,18 @@ pub(super) fn split_patterns(d: &Derivation, plan: &Plan) -> Option<(Pattern, Pa
                 .collect()
         })
         .collect();
-    (crate::backend::rust::lu::worth_unrolling(&lp) && crate::backend::rust::lu::worth_unrolling(&kp)).then_some((lp, kp))
+    (crate::backend::rust::lu::worth_unrolling(&lp)
+        && crate::backend::rust::lu::worth_unrolling(&kp))
+    .then_some((lp, kp))
 }
 
 /// The two-stage kernels' calls (codegen/src/backend/rust/kernels.rs), for a model whose module has everything they use: the actuator subsystem's law,
 /// the reference map with its Jacobian, and `beta_factor_solve` (the plant solve unrolled); f64 only, as the interface's slices are.
-pub(super) fn kernel_spec(cx: &Cx, d: &Derivation, plan: &Plan) -> Option<crate::backend::rust::kernels::KernelSpec> {
+pub(super) fn kernel_spec(
+    cx: &Cx,
+    d: &Derivation,
+    plan: &Plan,
+) -> Option<crate::backend::rust::kernels::KernelSpec> {
     let ready = !cx.f32
         && plan.items.iter().any(|i| matches!(i, Item::BBetaRates))
         && plan
@@ -145,7 +151,8 @@ pub(super) fn pattern_solve_name(s: System) -> Ident {
 pub(super) fn system_solve(cx: &Cx, d: &Derivation, s: System) -> TokenStream {
     let n = beta_shape(d, s).0;
     let pat = beta_pattern(d, s);
-    if crate::backend::rust::lu::has_zeros(&pat) && crate::backend::rust::lu::worth_unrolling(&pat) {
+    if crate::backend::rust::lu::has_zeros(&pat) && crate::backend::rust::lu::worth_unrolling(&pat)
+    {
         let f = pattern_solve_name(s);
         quote!(#f)
     } else {

@@ -99,7 +99,10 @@ pub(super) const INITIAL_MAX: f64 = 1e4;
 /// (a mass or a time constant through zero is another plant), so a uniform factor needs lo > 0 and a normal one a mean of at least
 /// three standard deviations (the campaign redraws a non-positive factor; at 3 sd that is 0.13 % of the draws, so what runs is the
 /// normal the spec wrote). A factor of a zero nominal value disperses nothing. Initial values stay within the simulation's state limit.
-pub(super) fn out_of_domain(e: &crate::front::spec::UncertaintyEntry, nominal: f64) -> Option<String> {
+pub(super) fn out_of_domain(
+    e: &crate::front::spec::UncertaintyEntry,
+    nominal: f64,
+) -> Option<String> {
     let (lo, hi) = if e.normal {
         (e.a - 6.0 * e.b.abs(), e.a + 6.0 * e.b.abs())
     } else {

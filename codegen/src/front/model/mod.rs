@@ -1,13 +1,13 @@
 //! Second pipeline stage: resolves names, parses every expression and substitutes definitions, giving the validated model the derivation works on.
 
 use crate::error::{Diagnostic, Problem, SourceMap};
-use crate::expr::{self, Expr, Metrics, ParseErrorKind, SymId};
 use crate::expr::ident;
+use crate::expr::{self, Expr, Metrics, ParseErrorKind, SymId};
 use crate::front::spec::{Entry, RawActuators, RawSpec, Value};
 
 pub use crate::expr::{Kind, Symbol};
-mod steps;
 mod dispersions;
+mod steps;
 use dispersions::*;
 
 /// A named expression (output, drive, reference entry) with its source line.
@@ -729,7 +729,6 @@ pub fn build(
         estimation,
     })
 }
-
 
 impl Builder<'_> {
     /// The dynamics rows a spec gives directly, or for a mechanics spec the coordinate rows q' = q_dot (the velocity rows come from the

@@ -107,7 +107,12 @@ impl Builder<'_> {
     }
 
     /// `[lagrangian]` and `[forces]`, parsed: energies over parameters, states and definitions; forces also over inputs.
-    pub(super) fn mechanics(&mut self, raw: &RawSpec, states: &[SymId], n: usize) -> Option<Mechanics> {
+    pub(super) fn mechanics(
+        &mut self,
+        raw: &RawSpec,
+        states: &[SymId],
+        n: usize,
+    ) -> Option<Mechanics> {
         use Kind::*;
         let before = self.errs.len();
         let Some(lag) = &raw.lagrangian else {
@@ -398,7 +403,12 @@ impl Builder<'_> {
     }
 
     /// `[actuators.reference]`: one expression in the plant inputs per actuator output.
-    pub(super) fn reference(&mut self, list: &[Entry], outputs: &[Named], aoff: usize) -> Vec<Named> {
+    pub(super) fn reference(
+        &mut self,
+        list: &[Entry],
+        outputs: &[Named],
+        aoff: usize,
+    ) -> Vec<Named> {
         use Kind::*;
         let mut refs: Vec<Option<Named>> = vec![None; outputs.len()];
         for e in list {

@@ -1,7 +1,7 @@
 //! Fourth pipeline stage: turns expression trees into a shared DAG (hash-consed, constants folded, integer powers as multiplications), picks common subexpressions and counts operations before and after.
 
-use crate::expr::{Expr, Func, SymId};
 use crate::expr::inverse_mass::InverseMass;
+use crate::expr::{Expr, Func, SymId};
 use std::collections::HashMap;
 use std::rc::Rc;
 mod forward;
@@ -580,7 +580,8 @@ mod tests {
             Node::Div(a, b) => eval(d, *a, vals) / eval(d, *b, vals),
             Node::Powf(a, b) => eval(d, *a, vals).powf(eval(d, *b, vals)),
             Node::Call(f, a) => {
-                Expr::Call(*f, Box::new(Expr::Num(eval(d, *a, vals), String::new()))).eval(&[], None)
+                Expr::Call(*f, Box::new(Expr::Num(eval(d, *a, vals), String::new())))
+                    .eval(&[], None)
             }
         }
     }

@@ -106,7 +106,10 @@ pub(super) fn full_linearisation(
 }
 
 /// The terms of named spec expressions, a failure located at the entry.
-pub(super) fn terms_of(c: &Ctx, named: &[crate::front::model::Named]) -> Result<Vec<Term>, Failure> {
+pub(super) fn terms_of(
+    c: &Ctx,
+    named: &[crate::front::model::Named],
+) -> Result<Vec<Term>, Failure> {
     named
         .iter()
         .map(|o| c.term_of(&o.expr).map_err(|e| fail(o.offset, e)))

@@ -45,7 +45,9 @@ impl<'a> Ctx<'a> {
     /// True when the explicit det M divided by `e` does not depend on the states (the same value at every probe point with the states
     /// of any other probe point): `e` is det M or one of its factors, so it never vanishes (M is positive definite).
     pub(super) fn divides_mass_det(&self, e: &Expr) -> bool {
-        let Some(d) = &self.mass_det else { return false };
+        let Some(d) = &self.mass_det else {
+            return false;
+        };
         let ratio = |p: &[f64]| d.eval(p, self.w()) / e.eval(p, self.w());
         self.points.iter().all(|p| {
             let r = ratio(p);
@@ -173,7 +175,10 @@ impl<'a> Ctx<'a> {
             }
             let cand = self.term(a).ok()?;
             let agrees = self.points.iter().all(|p| {
-                let ((x, sx), (y, sy)) = (t.expr.eval_scaled(p, self.w()), cand.expr.eval_scaled(p, self.w()));
+                let ((x, sx), (y, sy)) = (
+                    t.expr.eval_scaled(p, self.w()),
+                    cand.expr.eval_scaled(p, self.w()),
+                );
                 !(x.is_finite() && sx.is_finite())
                     || (y.is_finite() && (x - y).abs() <= 1e-9 * sx.max(sy).max(f64::MIN_POSITIVE))
             });
@@ -306,7 +311,8 @@ impl<'a> Ctx<'a> {
                         // Known positive: a factor of det M (explicit inverse), or det M's own symbol in a positive
                         // position (implicit inverse); the Det's singular sets are then decided without the inverse mass.
                         let positive = depends_on_state
-                            && (self.divides_mass_det(&e) || self.w().is_some() && never_zero(&e, self.w()));
+                            && (self.divides_mass_det(&e)
+                                || self.w().is_some() && never_zero(&e, self.w()));
                         factors.push(Factor {
                             expr: e,
                             exponent: p,

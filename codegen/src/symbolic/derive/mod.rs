@@ -2,10 +2,10 @@
 
 use crate::error::{Diagnostic, Failure, Problem};
 use crate::expr::inverse_mass::InverseMass;
-use crate::symbolic::mechanics::Plant;
 use crate::expr::{Expr, Func, SymId};
 use crate::front::model::{Kind, Model, Symbol};
 use crate::symbolic::cas::{Cas, Sym};
+use crate::symbolic::mechanics::Plant;
 use std::rc::Rc;
 mod actuated;
 use actuated::*;
@@ -44,16 +44,16 @@ pub struct Det {
 impl Det {
     /// The state-dependent factors with positive exponent that can vanish: the matrix is singular exactly where one of them is zero.
     pub fn singular_factors(&self) -> impl Iterator<Item = &Factor> {
-        self.factors
-            .iter()
-            .filter(|f| f.exponent > 0 && f.depends_on_state && !f.positive && !never_zero(&f.expr, None))
+        self.factors.iter().filter(|f| {
+            f.exponent > 0 && f.depends_on_state && !f.positive && !never_zero(&f.expr, None)
+        })
     }
 
     /// The state-dependent factors with negative exponent that can vanish: where one is zero, det beta (and beta) is undefined, not singular.
     pub fn undefined_factors(&self) -> impl Iterator<Item = &Factor> {
-        self.factors
-            .iter()
-            .filter(|f| f.exponent < 0 && f.depends_on_state && !f.positive && !never_zero(&f.expr, None))
+        self.factors.iter().filter(|f| {
+            f.exponent < 0 && f.depends_on_state && !f.positive && !never_zero(&f.expr, None)
+        })
     }
 }
 
@@ -556,8 +556,9 @@ fn linearise(
     // The determinant of an all-zero-probe matrix is decided numerically first: a singular-everywhere beta fails before factoring.
     let mut singular_everywhere = true;
     for p in &c.points {
-        let mut m =
-            nalgebra::DMatrix::from_fn(beta.len(), beta.len(), |i, j| beta[i][j].expr.eval(p, c.w()));
+        let mut m = nalgebra::DMatrix::from_fn(beta.len(), beta.len(), |i, j| {
+            beta[i][j].expr.eval(p, c.w())
+        });
         // Rows are equilibrated first, so physical scale differences between outputs (kf / M ~ 1e-5 beside 1) do not look like rank loss.
         for mut row in m.row_iter_mut() {
             let amax = row.amax();
@@ -713,7 +714,11 @@ pub fn probe(cas: &Cas, p: &Plant, split: &Affine) -> Result<Probe, Failure> {
     let values = c
         .points
         .iter()
-        .map(|pt| nalgebra::DMatrix::from_fn(beta.len(), m.inputs.len(), |i, j| beta[i][j].eval(pt, c.w())))
+        .map(|pt| {
+            nalgebra::DMatrix::from_fn(beta.len(), m.inputs.len(), |i, j| {
+                beta[i][j].eval(pt, c.w())
+            })
+        })
         .filter(|v| v.iter().all(|x| x.is_finite()))
         .collect();
     Ok(Probe { r, beta, values })
