@@ -7,8 +7,8 @@ from components (tools/nlink_arm.py --links). CPU seconds of each process (child
 process; a derivation past --timeout seconds is reported as such. Prints Markdown tables with the published PyDy and SymEngine figures
 beside them and writes a log-log PNG.
 
-Usage: python3 tools/mechanics_benchmark.py OUT.png [--cart 2,4,8,16,32] [--arm 2,4,6,8,10] [--timeout 600]
-(run from the repository root; needs the release feedlin-codegen binary: cargo build --release --workspace --bins)
+Usage: python3 tools/mechanics_benchmark.py OUT.png [--cart 2,4,8,16,32] [--arm 2,4,6,8,10] [--timeout 600] [--replot OUT.json]
+(run from the repository root; needs the release feedlin-codegen binary: cargo test --release --workspace --no-run builds it)\nThe measurements are also written beside the PNG as OUT.json.
 """
 import json
 import os
@@ -117,6 +117,11 @@ def main():
     carts = [int(x) for x in opt.get("--cart", "2,4,8,16,32").split(",")]
     arms = [int(x) for x in opt.get("--arm", "2,4,6,8,10").split(",")]
     timeout = float(opt.get("--timeout", "600"))
+    if "--replot" in opt:
+        data = json.loads(Path(opt["--replot"]).read_text())
+        rows = [(r["n"], r["feedlin"], r["sympy"], r["sympy_note"], r["symengine"], r["symengine_note"]) for r in data["cart"]]
+        plot(out_png, rows, [(r["n"], r["feedlin"]) for r in data["arm"]])
+        return
     exe = codegen_binary()
     try:
         import symengine  # noqa: F401
@@ -149,6 +154,13 @@ def main():
     print("|---|---|---|---|")
     for n, fl in arm_rows:
         print(f"| {n} | {fmt(fl['cpu'])}{' ' + fl['note'] if fl.get('note') else ''} | {fl.get('xdot', '-')} | {fl.get('law', '-')} |")
+    Path(out_png).with_suffix(".json").write_text(json.dumps({"timeout": timeout, "cart": [
+        {"n": n, "feedlin": fl, "sympy": sp, "sympy_note": spn, "symengine": se_, "symengine_note": sen} for n, fl, sp, spn, se_, sen in rows],
+        "arm": [{"n": n, "feedlin": fl} for n, fl in arm_rows]}, indent=1) + "\n")
+    plot(out_png, rows, arm_rows)
+
+
+def plot(out_png, rows, arm_rows):
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -156,7 +168,7 @@ def main():
     except ImportError:
         print("(matplotlib not installed: no figure)", file=sys.stderr)
         return
-    fig, ax = plt.subplots(figsize=(7, 4.8))
+    fig, ax = plt.subplots(figsize=(7.5, 5))
     def series(xs, ys, label, style):
         pts = [(x, y) for x, y in zip(xs, ys) if y is not None]
         if pts:
@@ -165,16 +177,21 @@ def main():
     series([r[0] for r in rows], [r[2] for r in rows], "SymPy Kane: equations of motion only", "s-")
     series([r[0] for r in rows], [r[4] for r in rows], "SymEngine Lagrange: M and forcing only", "^-")
     series([r[0] for r in arm_rows], [r[1]["cpu"] if not r[1].get("note") else None for r in arm_rows], "feedlin, arm with distinct links from components", "d-")
-    for text, n, s in PUBLISHED:
-        ax.plot([n], [s], "k*" if "SymEngine" in text else "rx", markersize=10)
-        ax.annotate(text.split(":")[0].split(" (")[0] + f" (published), n={n}", (n, s), textcoords="offset points", xytext=(-10, 6), fontsize=7, ha="right")
+    pydy = [(n, s) for text, n, s in PUBLISHED if "PyDy" in text]
+    ax.plot([p[0] for p in pydy], [p[1] for p in pydy], "rx", markersize=10, label="PyDy codegen + symbolic solve, published (issue 536)")
+    se_pub = [(n, s) for text, n, s in PUBLISHED if "SymEngine" in text]
+    ax.plot([p[0] for p in se_pub], [p[1] for p in se_pub], "k*", markersize=11, label="SymEngine derivation, published (SymPy PR 11002)")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    ticks = sorted({r[0] for r in rows} | {r[0] for r in arm_rows} | {n for _, n, _ in PUBLISHED})
+    ax.set_xticks(ticks)
+    ax.set_xticklabels([str(t) for t in ticks])
+    ax.minorticks_off()
     ax.set_xlabel("n (links)")
     ax.set_ylabel("CPU seconds")
-    ax.set_title("Deriving n-link mechanisms (one run, 2-core machine)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title("Deriving n-link mechanisms (one run, 2-core machine; published points: other machines)", fontsize=9)
+    ax.grid(True, which="major", alpha=0.3)
+    ax.legend(fontsize=7, loc="lower right")
     fig.tight_layout()
     fig.savefig(out_png, dpi=110)
 

@@ -288,8 +288,12 @@ impl Stage<'_> {
             .contain(f)
             .map_err(|e| self.internal(during, e))?
             .map_err(|f| {
+                let budget = f.problem.code() == "work_budget";
                 let mut diag = self.src.error(f.offset, f.problem);
                 diag.notes = f.notes;
+                if budget {
+                    diag.notes.push(self.cas.budget_note(during));
+                }
                 Errors(vec![diag])
             })
     }

@@ -193,7 +193,7 @@ impl InverseMass {
     }
 
     /// Where symbol k stands in [`Evaluated`], if it is W's or det M's.
-    fn slot(&self, k: SymId) -> Option<(usize, usize)> {
+    pub(crate) fn slot(&self, k: SymId) -> Option<(usize, usize)> {
         if self.is_det(k) {
             Some((self.mass.len(), 0))
         } else {

@@ -4,6 +4,7 @@ pub mod ident;
 pub mod inverse_mass;
 pub mod pretty;
 mod symbols;
+pub mod tape;
 pub mod trig;
 
 use crate::expr::inverse_mass::InverseMass;
@@ -62,7 +63,7 @@ impl Func {
     }
 
     /// The derivative of the function at x.
-    fn slope(self, x: f64) -> f64 {
+    pub(crate) fn slope(self, x: f64) -> f64 {
         match self {
             Func::Sin => x.cos(),
             Func::Cos => -x.sin(),
@@ -77,7 +78,7 @@ impl Func {
         }
     }
 
-    fn apply(self, x: f64) -> f64 {
+    pub(crate) fn apply(self, x: f64) -> f64 {
         match self {
             Func::Sin => x.sin(),
             Func::Cos => x.cos(),
@@ -472,7 +473,7 @@ pub const MAX_NESTING_SYMBOLICA: usize = 1000;
 /// Longest spec expression, in bytes.
 pub const MAX_TEXT: usize = 100_000;
 
-fn powf(a: f64, b: f64) -> f64 {
+pub(crate) fn powf(a: f64, b: f64) -> f64 {
     if b == b.round() && b.abs() < 64.0 {
         a.powi(b as i32)
     } else {

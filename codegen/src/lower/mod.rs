@@ -2,6 +2,7 @@
 
 pub mod chain;
 pub mod dag;
+pub mod fasthash;
 pub mod plan;
 
 use crate::lower::dag::{tree_op_count, Dag, Id, OpCount};

@@ -221,6 +221,17 @@ impl Cas {
         budget::reset();
     }
 
+    /// What the spec's symbolic work came to, for a work-budget error: the stage it was in, the nodes read back so far and the largest
+    /// single expression among them (issue 34: say what grows).
+    pub fn budget_note(&self, during: &str) -> String {
+        let (nodes, _) = budget::snapshot();
+        let largest = budget::LARGEST.load(std::sync::atomic::Ordering::Relaxed);
+        format!(
+            "while {during}: {nodes} expression nodes read back from symbolica (limit {}), the largest single expression {largest} nodes; the expressions derived from this entry grow faster than the budget allows",
+            budget::MAX_NODES
+        )
+    }
+
     /// Runs `f` as an optional refinement: when it gives None, or refused an expansion on the way, the budget is restored to where it was and
     /// the answer is None, so abandoned work (a refused expansion, a read-back over the limits) neither counts against the spec nor makes the
     /// next read-back report a budget error.
@@ -284,11 +295,14 @@ mod budget {
     pub const MAX_EXPANDED_TERMS: f64 = 30_000_000.0;
 
     static NODES: AtomicU64 = AtomicU64::new(0);
+    /// The largest single read-back, for saying what grew when the budget is exceeded.
+    pub static LARGEST: AtomicU64 = AtomicU64::new(0);
     /// Set when an expansion was refused, so the next read-back reports it.
     static REFUSED: AtomicBool = AtomicBool::new(false);
 
     pub fn reset() {
         NODES.store(0, Ordering::Relaxed);
+        LARGEST.store(0, Ordering::Relaxed);
         REFUSED.store(false, Ordering::Relaxed);
     }
 
@@ -323,6 +337,7 @@ mod budget {
     }
 
     pub fn charge(nodes: usize) -> Result<(), Problem> {
+        LARGEST.fetch_max(nodes as u64, Ordering::Relaxed);
         let total = NODES.fetch_add(nodes as u64, Ordering::Relaxed) + nodes as u64;
         if total > MAX_NODES {
             return Err(exceeded(format!(

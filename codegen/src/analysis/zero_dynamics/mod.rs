@@ -249,6 +249,20 @@ impl System {
         }
     }
 
+    /// Every expression the analysis evaluates.
+    fn expressions(&self) -> impl Iterator<Item = &Expr> {
+        let beta = self.beta.iter().flatten();
+        let factors = self.factors.iter().map(|f| &f.0);
+        self.drift
+            .iter()
+            .chain(self.cols.iter().flatten())
+            .chain(&self.outputs)
+            .chain(&self.t)
+            .chain(&self.b)
+            .chain(beta)
+            .chain(factors)
+    }
+
     /// The plant of a derivation.
     pub fn plant(p: &Plant, d: &Derivation) -> System {
         let cols = d.g.iter().map(|c| exprs(c)).collect();
@@ -276,6 +290,8 @@ impl System {
 struct Point<'a> {
     sys: &'a System,
     vals: Vec<f64>,
+    /// The system's expressions on one tape, evaluated once per point (issue 34: the search's cost was re-walking shared subtrees).
+    tape: crate::expr::tape::Shared<'a>,
 }
 
 impl Point<'_> {
@@ -283,18 +299,27 @@ impl Point<'_> {
         for (&k, &v) in self.sys.vars.iter().zip(x.iter()) {
             self.vals[k] = v;
         }
+        self.tape.moved();
     }
 
     fn value(&self, e: &Expr) -> f64 {
-        e.eval(&self.vals, self.sys.inverse_mass.as_deref())
+        self.tape.value(
+            e,
+            &self.vals,
+            &self.sys.vars,
+            self.sys.inverse_mass.as_deref(),
+        )
     }
 
     /// d e / d x_j, exact by forward mode.
     fn partial(&self, e: &Expr, j: usize) -> f64 {
-        let mut dv = vec![0.0; self.vals.len()];
-        dv[self.sys.vars[j]] = 1.0;
-        e.eval_tangent(&self.vals, &dv, self.sys.inverse_mass.as_deref())
-            .1
+        self.tape.partial(
+            e,
+            j,
+            &self.vals,
+            &self.sys.vars,
+            self.sys.inverse_mass.as_deref(),
+        )
     }
 
     fn jacobian(&self, es: &[Expr]) -> DMatrix<f64> {
@@ -365,6 +390,7 @@ pub fn analyse(
     let mut pt = Point {
         sys,
         vals: params.to_vec(),
+        tape: crate::expr::tape::Shared::of(sys.expressions()),
     };
     let search = search(&mut pt, y_ref, starts);
     zd.starts = search.starts;

@@ -37,7 +37,7 @@ pub enum Node {
 #[derive(Clone, Default)]
 pub struct Dag {
     pub nodes: Vec<Node>,
-    index: HashMap<Node, Id>,
+    index: HashMap<Node, Id, crate::lower::fasthash::Build>,
     /// Structural hash of each node, independent of insertion order.
     pub hash: Vec<u64>,
     /// Symbols that do not change between calls (parameters), if set: products then keep their parameter-only factors together in one shared node (l kf, kt / Ix), computed once per call instead of once per product.
@@ -442,7 +442,7 @@ impl Dag {
         self.children_of(&self.nodes[id])
     }
 
-    fn children_of(&self, n: &Node) -> Vec<Id> {
+    pub(super) fn children_of(&self, n: &Node) -> Vec<Id> {
         match n {
             Node::Const(_) | Node::Var(_) => vec![],
             Node::Add(v) | Node::Mul(v) => v.clone(),

@@ -24,7 +24,8 @@ impl Dag {
 
     /// Pairs of children that occur in at least two n-ary nodes of one kind (one of them with three or more children), most frequent first.
     pub(super) fn repeated_pairs(&self, roots: &[Id]) -> Vec<Pair> {
-        let mut count: HashMap<Pair, (usize, bool)> = HashMap::new();
+        let mut count: HashMap<Pair, (usize, bool), crate::lower::fasthash::Build> =
+            HashMap::default();
         for id in self.reachable(roots) {
             let (is_mul, v) = match &self.nodes[id] {
                 Node::Mul(v) => (true, v),
@@ -32,7 +33,8 @@ impl Dag {
                 _ => continue,
             };
             // Pairs inside one node counted once, even when a child repeats (x * x).
-            let mut seen = std::collections::HashSet::new();
+            let mut seen: std::collections::HashSet<_, crate::lower::fasthash::Build> =
+                Default::default();
             for i in 0..v.len() {
                 for j in i + 1..v.len() {
                     let (a, b) = (v[i].min(v[j]), v[i].max(v[j]));
@@ -64,11 +66,23 @@ impl Dag {
 
     /// Rebuilds everything reachable from `roots` bottom-up, replacing in each node with three or more children the listed pairs (in order, while both are still there) by pair nodes.
     pub(super) fn rewrite_pairs(&mut self, roots: &[Id], pairs: &[Pair]) -> Vec<Id> {
-        let rank: HashMap<Pair, usize> = pairs.iter().enumerate().map(|(i, &p)| (p, i)).collect();
+        let rank: HashMap<Pair, usize, crate::lower::fasthash::Build> =
+            pairs.iter().enumerate().map(|(i, &p)| (p, i)).collect();
         let mut order = self.reachable(roots);
         order.sort_unstable();
-        let mut map: HashMap<Id, Id> = HashMap::new();
+        let mut map: HashMap<Id, Id, crate::lower::fasthash::Build> = HashMap::default();
         for id in order {
+            // A node that is not regrouped and whose children stayed is interned as itself: skip the lookup.
+            let wide = matches!(&self.nodes[id], Node::Mul(v) | Node::Add(v) if v.len() >= 3);
+            if !wide
+                && self
+                    .children_of(&self.nodes[id])
+                    .iter()
+                    .all(|c| map.get(c).is_none_or(|n| n == c))
+            {
+                map.insert(id, id);
+                continue;
+            }
             let node = self.nodes[id].clone();
             let m = |c: &Id| *map.get(c).unwrap_or(c);
             let new = match node {
@@ -107,26 +121,30 @@ impl Dag {
     pub(super) fn group_pairs(
         &mut self,
         is_mul: bool,
-        mut v: Vec<Id>,
-        rank: &HashMap<Pair, usize>,
+        v: Vec<Id>,
+        rank: &HashMap<Pair, usize, crate::lower::fasthash::Build>,
     ) -> Vec<Id> {
-        let mut out = vec![];
-        while v.len() >= 2 {
-            let mut best: Option<(usize, usize, usize)> = None;
-            for i in 0..v.len() {
-                for j in i + 1..v.len() {
-                    let (a, b) = (v[i].min(v[j]), v[i].max(v[j]));
-                    if let Some(&r) = rank.get(&(is_mul, a, b)) {
-                        if best.is_none_or(|(br, _, _)| r < br) {
-                            best = Some((r, i, j));
-                        }
-                    }
+        // Greedy by rank, ties by position (first i, then j): taking the candidate pairs in (rank, i, j) order and skipping those with a
+        // child already taken picks what rescanning all pairs after each pick would, in O(k^2 log k) instead of O(k^3).
+        let mut cand = vec![];
+        for i in 0..v.len() {
+            for j in i + 1..v.len() {
+                let (a, b) = (v[i].min(v[j]), v[i].max(v[j]));
+                if let Some(&r) = rank.get(&(is_mul, a, b)) {
+                    cand.push((r, i, j));
                 }
             }
-            let Some((_, i, j)) = best else { break };
+        }
+        cand.sort_unstable();
+        let mut taken = vec![false; v.len()];
+        let mut out = vec![];
+        for (_, i, j) in cand {
+            if taken[i] || taken[j] {
+                continue;
+            }
+            taken[i] = true;
+            taken[j] = true;
             let (a, b) = (v[i], v[j]);
-            v.remove(j);
-            v.remove(i);
             let pair = if is_mul {
                 self.intern(Node::Mul(vec![a, b]))
             } else {
@@ -134,6 +152,12 @@ impl Dag {
             };
             out.push(pair);
         }
+        let v: Vec<Id> = v
+            .into_iter()
+            .zip(taken)
+            .filter(|(_, t)| !t)
+            .map(|(c, _)| c)
+            .collect();
         out.extend(v);
         out
     }

@@ -26,7 +26,7 @@ impl<'a> Ctx<'a> {
                     .collect()
             })
             .collect();
-        let implicit_rates = p.w().map_or(vec![], |inv| implicit_rates(cas, inv));
+        let implicit_rates = implicit_rates::Rates::new(p.inverse_mass.clone());
         let mass_det = p
             .equations
             .as_ref()
@@ -69,14 +69,7 @@ impl<'a> Ctx<'a> {
     /// The total derivative d a / d symbol k: with an implicit M^-1, W's dependence on the coordinates by the chain rule.
     pub(super) fn d(&self, a: &Sym, k: SymId) -> Sym {
         let mut r = self.cas.derivative(a, k);
-        if let Some((_, rates)) = self.implicit_rates.iter().find(|(q, _)| *q == k) {
-            for (w, rate) in rates {
-                let p = self.cas.derivative(a, *w);
-                if !p.is_zero() {
-                    r += p * rate;
-                }
-            }
-        }
+        self.implicit_rates.chain(self.cas, a, k, &mut r);
         r
     }
 
@@ -134,6 +127,7 @@ impl<'a> Ctx<'a> {
         let candidates: Vec<SymId> = used
             .into_iter()
             .filter(|k| states.contains(k) && !self.moves_with(&t.expr, *k))
+            .filter(|k| !crate::expr::tape::depends_on(&t.expr, *k, &self.points, self.w()))
             .collect();
         if candidates.is_empty() {
             return t.clone();
@@ -160,6 +154,11 @@ impl<'a> Ctx<'a> {
         let mut unused = vec![];
         for &k in candidates {
             let d = self.term(self.d(&t.atom, k)).ok()?;
+            // An optional refinement: a derivative too large to expand cheaply is undecided, not worth the memory its expansion takes
+            // (the 24-link pendulum on a cart's b along a far link estimated under the budget and took 6 GB).
+            if d.expr.expanded_terms() > PRUNE_MAX_EXPANDED_TERMS {
+                continue;
+            }
             // Undecided is not unused.
             if matches!(self.is_zero(&d), Ok(true)) {
                 unused.push(k);

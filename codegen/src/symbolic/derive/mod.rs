@@ -8,6 +8,7 @@ use crate::symbolic::cas::{Cas, Sym};
 use crate::symbolic::mechanics::Plant;
 use std::rc::Rc;
 mod actuated;
+mod implicit_rates;
 use actuated::*;
 mod ctx;
 
@@ -78,45 +79,6 @@ impl Fl {
     pub fn zero_dynamics_dim(&self) -> usize {
         self.vars.len().saturating_sub(self.r.iter().sum())
     }
-}
-
-/// dW/dq_k = -W (dM/dq_k) W and d det M / dq_k = det M tr(W dM/dq_k) for every coordinate q_k, as atoms over W's symbols.
-fn implicit_rates(
-    cas: &Cas,
-    inv: &crate::expr::inverse_mass::InverseMass,
-) -> Vec<(SymId, Vec<(SymId, Sym)>)> {
-    let atoms: Vec<Vec<Option<Sym>>> = inv
-        .mass
-        .iter()
-        .map(|r| r.iter().map(|e| cas.atom(e).ok()).collect())
-        .collect();
-    inv.coordinates
-        .iter()
-        .map(|&k| {
-            let dm: Vec<Vec<Expr>> = atoms
-                .iter()
-                .map(|r| {
-                    r.iter()
-                        .map(|a| {
-                            a.as_ref()
-                                .and_then(|a| cas.expr(&cas.derivative(a, k)).ok())
-                                .unwrap_or(Expr::int(0))
-                        })
-                        .collect()
-                })
-                .collect();
-            let mut rates: Vec<(SymId, Sym)> = inv
-                .symbols
-                .iter()
-                .zip(inv.rates(&dm))
-                .filter_map(|(&w, e)| Some((w, cas.atom(&e).ok()?)))
-                .collect();
-            if let Ok(a) = cas.atom(&inv.det_rate(&dm)) {
-                rates.push((inv.det, a));
-            }
-            (k, rates)
-        })
-        .collect()
 }
 
 /// For a square mechanics model (as many outputs and inputs as coordinates) whose outputs depend on coordinates and parameters only:
@@ -299,6 +261,8 @@ fn input_split(c: &Ctx, m: &Model, plant: &Fl, g: &[Vec<Term>]) -> Option<InputS
 
 /// Largest expression (tree nodes) whose unused states [`Ctx::without_unused_states`] looks for: the tri-rotor's b entries have a few hundred.
 const PRUNE_MAX_NODES: usize = 20_000;
+/// Largest estimated expansion of a derivative the pruning decides by expansion.
+const PRUNE_MAX_EXPANDED_TERMS: f64 = 200_000.0;
 
 /// Context of one derivation: the model's symbols plus auxiliary ones, the CAS token, and probe points.
 pub struct Ctx<'a> {
@@ -306,7 +270,7 @@ pub struct Ctx<'a> {
     pub syms: Vec<Symbol>,
     points: Vec<Vec<f64>>,
     /// For an implicit M^-1 ([`crate::expr::inverse_mass`]): per coordinate, the derivative of each of W's symbols (and det M's) along it.
-    implicit_rates: Vec<(SymId, Vec<(SymId, Sym)>)>,
+    implicit_rates: implicit_rates::Rates,
     /// det M of a mechanics model with the explicit inverse (positive: M is positive definite), for [`Ctx::divides_mass_det`].
     mass_det: Option<Expr>,
     /// The implicit inverse mass matrix the model's expressions are written over, if any.
