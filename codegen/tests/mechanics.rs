@@ -442,3 +442,58 @@ fn an_arm_written_from_velocity_components_generates_what_the_hand_simplified_wr
     same_dynamics(&a, &b, "arm3 links: components against hand");
     assert!(euler_lagrange_residual(&a, &random_values(&a.model, &mut rng(34))) < 1e-6);
 }
+
+/// Issue 34 item 4: the report prints M and det M in the trigonometric normal form (sums of sines and cosines of angle combinations,
+/// no cos(q2)^2 or cos(q2) cos(q3) left for the reader to simplify): the printed text is a fixed point of the normal form, and it is the
+/// derived M and det M (the same values at random states).
+#[test]
+fn the_report_prints_m_and_det_m_in_the_trigonometric_normal_form() {
+    use feedlin_codegen::expr::{parse, trig};
+    let cas = Cas::acquire().unwrap();
+    let spec = include_str!("arms/arm2_links_components.toml");
+    let g = generate("arm2_links_components.toml", spec, &cas).unwrap_or_else(|e| panic!("{e}"));
+    let plant = equations_of_motion("arm2.toml", spec, &cas).unwrap();
+    let m = &plant.model;
+    let eq = plant.equations.as_ref().unwrap();
+    let mech = g.report.mechanics.as_ref().unwrap();
+    let lookup = |n: &str| {
+        m.syms
+            .iter()
+            .position(|s| s.name == n)
+            .map(feedlin_codegen::expr::SymId::new)
+    };
+    let read = |text: &str| parse(text, &lookup, false).unwrap_or_else(|e| panic!("{text}: {e:?}"));
+    let det = read(&mech.det);
+    assert!(
+        trig::rewrite(&eq.det).is_some(),
+        "det M as derived holds products of cosines (the case this test is about)"
+    );
+    assert!(
+        trig::rewrite(&det).is_none(),
+        "printed det M is in the normal form: {}",
+        mech.det
+    );
+    let mut next = rng(0x34);
+    for _ in 0..20 {
+        let v = random_values(m, &mut next);
+        let (a, b) = (det.eval(&v, None), eq.det.eval(&v, None));
+        assert!(
+            (a - b).abs() <= 1e-12 * b.abs().max(1.0),
+            "det M printed {a} vs derived {b}"
+        );
+        for (i, row) in mech.mass_matrix.iter().enumerate() {
+            for (j, text) in row.iter().enumerate().skip(i) {
+                let e = read(text);
+                assert!(
+                    trig::rewrite(&e).is_none(),
+                    "M[{i}][{j}] printed in the normal form: {text}"
+                );
+                let (a, b) = (e.eval(&v, None), eq.mass[i][j].eval(&v, None));
+                assert!(
+                    (a - b).abs() <= 1e-12 * b.abs().max(1.0),
+                    "M[{i}][{j}] printed {a} vs derived {b}"
+                );
+            }
+        }
+    }
+}

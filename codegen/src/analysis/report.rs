@@ -56,6 +56,9 @@ pub struct MechanicsReport {
     pub inverse: String,
 }
 
+/// Largest estimated expansion (terms) of an M entry or det M that the report prints in the trigonometric normal form.
+const NORMAL_FORM_MAX_TERMS: f64 = 20_000.0;
+
 impl MechanicsReport {
     fn new(plant: &Plant) -> Option<MechanicsReport> {
         let m = &plant.model;
@@ -65,19 +68,32 @@ impl MechanicsReport {
         let p = |e: &crate::expr::Expr| {
             crate::expr::pretty::pretty(&crate::expr::pretty::canonical(e, &m.syms), &m.syms, 400)
         };
+        // M and det M as sums of sines and cosines of angle combinations (the trigonometric normal form), as a textbook prints them:
+        // det M's cofactor products otherwise show cos(q2)^2 where the form has cos(2 q2). Only where the expansion stays small enough to read.
+        let normal = |e: &crate::expr::Expr| {
+            let e = (e.expanded_terms() <= NORMAL_FORM_MAX_TERMS)
+                .then(|| crate::expr::trig::rewrite(e))
+                .flatten()
+                .unwrap_or_else(|| e.clone());
+            p(&e)
+        };
         let names =
             |v: &[crate::expr::SymId]| v.iter().map(|&k| m.sym_name(k).to_string()).collect();
         Some(MechanicsReport {
             coordinates: names(&mech.coordinates),
             velocities: names(&mech.velocities),
-            mass_matrix: eq.mass.iter().map(|r| r.iter().map(p).collect()).collect(),
+            mass_matrix: eq
+                .mass
+                .iter()
+                .map(|r| r.iter().map(normal).collect())
+                .collect(),
             h: eq.h.iter().map(p).collect(),
             forces: eq.forces.iter().map(p).collect(),
             det: if plant.inverse_mass.is_some() {
                 "product of the L D L^T pivots, evaluated (positive: M is positive definite)"
                     .to_string()
             } else {
-                p(&eq.det)
+                normal(&eq.det)
             },
             actuated: eq.actuated,
             inverse: eq.inverse.to_string(),

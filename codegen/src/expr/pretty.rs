@@ -97,12 +97,25 @@ fn write_exact(e: &Expr, syms: &[Symbol], min: u8, s: &mut String) {
     }
 }
 
+/// An exact rational p/q whose denominator is not a power of ten (1/3, -5/24: the trigonometric normal form's coefficients), printed as
+/// written; a decimal literal is kept by the parser as digits over a power of ten ("250/1000") and printed as the decimal.
+fn fraction(exact: &str) -> bool {
+    exact.split_once('/').is_some_and(|(n, d)| {
+        n.trim_start_matches('-')
+            .bytes()
+            .all(|b| b.is_ascii_digit())
+            && d.bytes().all(|b| b.is_ascii_digit())
+            && !(d.starts_with('1') && d.bytes().skip(1).all(|b| b == b'0'))
+    })
+}
+
 fn prec(e: &Expr) -> u8 {
     match e {
         Expr::Add(_) => 1,
         Expr::Mul(_) | Expr::Div(..) => 2,
         Expr::Neg(_) => 3,
         Expr::Num(v, _) if *v < 0.0 => 3,
+        Expr::Num(_, exact) if fraction(exact) => 2,
         Expr::Pow(..) => 4,
         _ => 5,
     }
@@ -114,6 +127,7 @@ fn write(e: &Expr, syms: &[Symbol], min: u8, s: &mut String) {
         s.push('(');
     }
     match e {
+        Expr::Num(_, exact) if fraction(exact) => s.push_str(exact),
         Expr::Num(v, exact) => {
             if exact.contains('/') || exact.len() > 12 {
                 s.push_str(&format!("{v}"));
