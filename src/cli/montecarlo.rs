@@ -224,20 +224,46 @@ const CSV_FIXED: [&str; 11] = [
     "inner_error_max",
 ];
 
-/// The columns a campaign on the estimate (`--estimator`) has after [`CSV_FIXED`].
-const CSV_ESTIMATION: [&str; 2] = ["nees_mean", "nis_mean"];
+/// The columns a campaign on the estimate (`--estimator`) has after [`CSV_FIXED`], then one `rms_error.STATE` per state
+/// ([`estimation_columns`]).
+const CSV_ESTIMATION: [&str; 3] = ["nees_mean", "nis_mean", "updates"];
+
+/// The estimation columns of a campaign on the estimate with these states (none for `None`).
+fn estimation_columns(est: Option<&[&str]>) -> Vec<String> {
+    est.map_or_else(Vec::new, |states| {
+        CSV_ESTIMATION
+            .iter()
+            .map(|s| s.to_string())
+            .chain(states.iter().map(|s| format!("rms_error.{s}")))
+            .collect()
+    })
+}
+
+/// The state names a campaign's estimation columns are for (None: a campaign on the true state).
+fn est_states(c: &Campaign<'_>) -> Option<&'static [&'static str]> {
+    c.base
+        .estimator
+        .is_some()
+        .then(|| c.model.info().state_names)
+}
 
 /// `runs.csv`: a header, then one row per run in run order; numbers in Rust's shortest round-trip form (so a merge reads back the same
 /// bits), empty for none. Written row by row, so the file is never a second copy of the rows in memory.
-fn write_csv(path: &Path, draws: &[Draw], rows: &[RunResult], est: bool) -> Result<(), CliError> {
+fn write_csv(
+    path: &Path,
+    draws: &[Draw],
+    rows: &[RunResult],
+    est: Option<&[&str]>,
+) -> Result<(), CliError> {
     use std::io::Write;
     let fail =
         |e: std::io::Error| CliError::Failed(format!("cannot write {}: {e}", path.display()));
     let file = std::fs::File::create(path).map_err(fail)?;
     let mut w = std::io::BufWriter::new(file);
     let mut header = CSV_FIXED.join(",");
-    if est {
-        header.push_str(&format!(",{}", CSV_ESTIMATION.join(",")));
+    for col in estimation_columns(est) {
+        header.push(',');
+        header.push_str(&col);
     }
     for d in draws {
         header.push(',');
@@ -262,8 +288,12 @@ fn write_csv(path: &Path, draws: &[Draw], rows: &[RunResult], est: bool) -> Resu
             o(r.inner_error_max)
         )
         .map_err(fail)?;
-        if est {
-            write!(w, ",{},{}", o(r.nees_mean), o(r.nis_mean)).map_err(fail)?;
+        if let Some(states) = est {
+            let u = r.updates.map_or(String::new(), |u| u.to_string());
+            write!(w, ",{},{},{u}", o(r.nees_mean), o(r.nis_mean)).map_err(fail)?;
+            for i in 0..states.len() {
+                write!(w, ",{}", o(r.rms_error.get(i).copied().flatten())).map_err(fail)?;
+            }
         }
         for v in &r.drawn {
             write!(w, ",{v}").map_err(fail)?;
@@ -303,7 +333,7 @@ fn parse_csv(
     path: &Path,
     tol: f64,
     allowed: &dyn Fn(u64) -> Result<(), String>,
-    est: bool,
+    est: Option<&[&str]>,
 ) -> Result<Vec<(usize, RunResult)>, CliError> {
     let bad = |line: usize, why: String| {
         CliError::Failed(format!("{}:{}: {why}", path.display(), line + 1))
@@ -311,10 +341,8 @@ fn parse_csv(
     let mut lines = text.lines();
     let header = lines.next().unwrap_or_default();
     let mut want: Vec<String> = CSV_FIXED.iter().map(|s| s.to_string()).collect();
-    if est {
-        want.extend(CSV_ESTIMATION.iter().map(|s| s.to_string()));
-    }
-    let first_drawn = CSV_FIXED.len() + if est { CSV_ESTIMATION.len() } else { 0 };
+    want.extend(estimation_columns(est));
+    let first_drawn = want.len();
     want.extend(draws.iter().map(|d| d.name.clone()));
     if header != want.join(",") {
         return Err(bad(
@@ -401,8 +429,20 @@ fn parse_csv(
             final_error: o(8)?,
             tracking_rms_max: o(9)?,
             inner_error_max: o(10)?,
-            nees_mean: if est { o(11)? } else { None },
-            nis_mean: if est { o(12)? } else { None },
+            nees_mean: if est.is_some() { o(11)? } else { None },
+            nis_mean: if est.is_some() { o(12)? } else { None },
+            updates: match est {
+                Some(_) if !c[13].is_empty() => Some(c[13].parse().map_err(|_| {
+                    bad(
+                        k,
+                        format!("updates: `{}` is not a whole number", values::clip(c[13])),
+                    )
+                })?),
+                _ => None,
+            },
+            rms_error: (0..est.map_or(0, <[&str]>::len))
+                .map(|i| o(14 + i))
+                .collect::<Result<_, _>>()?,
             drawn: draws
                 .iter()
                 .zip(&c[first_drawn..])
@@ -478,16 +518,38 @@ fn drawn_json(c: &Campaign<'_>, r: &RunResult) -> Value {
     Value::Object(m)
 }
 
-fn result_json(r: &RunResult) -> Value {
-    json!({"run": r.run, "success": r.success, "reason": r.reason, "diverged": r.diverged, "singular": r.singular,
+fn result_json(c: &Campaign<'_>, r: &RunResult) -> Value {
+    let mut v = json!({"run": r.run, "success": r.success, "reason": r.reason, "diverged": r.diverged, "singular": r.singular,
            "internal_stable": r.internal_stable, "t_diverged": opt(r.t_diverged), "settling_time_s": opt(r.settling_time_s),
-           "final_error": opt(r.final_error), "tracking_rms_max": opt(r.tracking_rms_max), "inner_error_max": opt(r.inner_error_max)})
+           "final_error": opt(r.final_error), "tracking_rms_max": opt(r.tracking_rms_max), "inner_error_max": opt(r.inner_error_max)});
+    // A run on the estimate: its filter's numbers, as its replay's summary gives them.
+    if let Some(states) = est_states(c) {
+        v["estimation"] = json!({
+            "rms_error": by_state(states, &r.rms_error),
+            "nees_mean": opt(r.nees_mean),
+            "nis_mean": opt(r.nis_mean),
+            "updates": r.updates,
+        });
+    }
+    v
 }
 
-/// `run-NNNNNN.json`: everything `simulate --replay` needs (every plant and controller parameter, the drawn initial states) and the run's result.
+/// Values per state as an object by state name (null for none).
+fn by_state(states: &[&str], v: &[Option<f64>]) -> Value {
+    Value::Object(
+        states
+            .iter()
+            .enumerate()
+            .map(|(i, s)| (s.to_string(), opt(v.get(i).copied().flatten())))
+            .collect(),
+    )
+}
+
+/// `run-NNNNNN.json`: everything `simulate --replay` needs (every plant and controller parameter, the drawn initial states, on the
+/// estimate the run's own estimator settings: its noise seed and drawn initial estimate) and the run's result.
 fn run_record(c: &Campaign<'_>, r: &RunResult) -> Value {
     let info = c.model.info();
-    let cfg = mc::apply(&c.base, &c.draws, &r.drawn);
+    let cfg = mc::run_config(&c.base, &c.draws, &r.drawn, c.args.seed, r.run);
     let by_name = |v: &[f64]| -> Value {
         Value::Object(
             info.param_names
@@ -504,7 +566,7 @@ fn run_record(c: &Campaign<'_>, r: &RunResult) -> Value {
         .filter(|(d, _)| d.on == DispersionOn::Initial)
         .map(|(d, v)| (info.state_names[d.index].to_string(), json!(v)))
         .collect();
-    json!({
+    let mut v = json!({
         "replay": "montecarlo run",
         "model": info.name,
         "case": c.args.case.number(),
@@ -514,9 +576,13 @@ fn run_record(c: &Campaign<'_>, r: &RunResult) -> Value {
         "controller_parameters": by_name(&cfg.ctrl_params),
         "initial": initial,
         "drawn": drawn_json(c, r),
-        "result": result_json(r),
+        "result": result_json(c, r),
         "command": c.replay(r.run),
-    })
+    });
+    if let Some(e) = &cfg.estimator {
+        v["estimator"] = e.json(c.model);
+    }
+    v
 }
 
 /// The campaign's statistics over `rows` (which are in run order).
@@ -542,7 +608,7 @@ fn summary(c: &Campaign<'_>, rows: &[RunResult], shard: Option<(u64, u64)>) -> V
         .take(a.worst)
         .map(|&k| {
             let r = &rows[k];
-            let mut v = result_json(r);
+            let mut v = result_json(c, r);
             v["drawn"] = drawn_json(c, r);
             v["replay_file"] = json!(run_file(r.run));
             v["replay_command"] = json!(c.replay(r.run));
@@ -616,9 +682,11 @@ fn summary(c: &Campaign<'_>, rows: &[RunResult], shard: Option<(u64, u64)>) -> V
 }
 
 /// A campaign's filter consistency: the run- and time-averaged NEES (each run's NEES averaged over its updates, then over the runs
-/// that made any) against its 95 % chi-square band for that run count, and the same average of the NIS.
+/// that made any) against its 95 % chi-square band for that run count, the same average of the NIS, and per state the RMS error
+/// over every update of every run ([`mc::pooled_rms`], from the rows' per-run RMS and update counts).
 fn estimation_json(c: &Campaign<'_>, rows: &[RunResult]) -> Value {
-    let n = c.model.info().state_names.len();
+    let states = c.model.info().state_names;
+    let n = states.len();
     let m = c.model.estimation().map_or(0, |e| e.measurements.len());
     let nees: Vec<f64> = rows.iter().filter_map(|r| r.nees_mean).collect();
     let nis: Vec<f64> = rows.iter().filter_map(|r| r.nis_mean).collect();
@@ -629,6 +697,8 @@ fn estimation_json(c: &Campaign<'_>, rows: &[RunResult]) -> Value {
         _ => Value::Null,
     };
     json!({
+        "rms_error": by_state(states, &mc::pooled_rms(rows, n)),
+        "updates": rows.iter().filter_map(|r| r.updates).sum::<u64>(),
         "nees_mean": mean(&nees),
         "nis_mean": mean(&nis),
         "nees_band95": band.map(|(lo, hi)| json!([lo, hi])),
@@ -736,12 +806,7 @@ fn write_all(
     shard: Option<(u64, u64)>,
     dir: &Path,
 ) -> Result<Value, CliError> {
-    write_csv(
-        &dir.join("runs.csv"),
-        &c.draws,
-        rows,
-        c.base.estimator.is_some(),
-    )?;
+    write_csv(&dir.join("runs.csv"), &c.draws, rows, est_states(c))?;
     let s = summary(c, rows, shard);
     for &k in mc::worst_first(rows).iter().take(c.args.worst) {
         record::write(&dir.join(run_file(rows[k].run)), &run_record(c, &rows[k]))?;
@@ -969,14 +1034,7 @@ pub fn merge(models: Models, program: &str, a: &MergeArgs) -> Result<(), CliErro
                 _ => Ok(()),
             }
         };
-        for (line, r) in parse_csv(
-            text,
-            &c.draws,
-            &path,
-            ma.tol,
-            &allowed,
-            c.base.estimator.is_some(),
-        )? {
+        for (line, r) in parse_csv(text, &c.draws, &path, ma.tol, &allowed, est_states(&c))? {
             rows.push((path.clone(), line, r));
         }
     }
@@ -1058,6 +1116,16 @@ pub struct Replay {
     pub plant: Vec<f64>,
     pub ctrl: Vec<f64>,
     pub initial: Vec<(String, f64)>,
+    /// A run on the estimate: its estimator settings (the run's own noise seed, its drawn initial estimate error).
+    pub estimator: Option<ReplayEstimator>,
+}
+
+/// The `"estimator"` of a run record ([`crate::sim::estimated::EstimatorConfig::json`]).
+pub struct ReplayEstimator {
+    pub rate: f64,
+    pub noise_seed: u64,
+    pub initial_estimate: Vec<(String, f64)>,
+    pub draw_initial: bool,
 }
 
 /// Every field is checked (exit 2 naming the file and the key): the parameters are finite numbers, one per parameter of the model and
@@ -1136,9 +1204,78 @@ pub fn read_replay(model: &dyn Model, path: &Path) -> Result<Replay, CliError> {
             )))
         }
     };
+    let estimator = match v.get("estimator") {
+        None => None,
+        Some(e) => Some(replay_estimator(model, e, &at, &number)?),
+    };
     Ok(Replay {
         plant: params("plant_parameters")?,
         ctrl: params("controller_parameters")?,
         initial,
+        estimator,
+    })
+}
+
+/// A run record's `"estimator"`, every key checked (a wrong type or an unknown state is refused, never ignored).
+fn replay_estimator(
+    model: &dyn Model,
+    e: &Value,
+    at: &dyn Fn(String) -> CliError,
+    number: &dyn Fn(&str, &Value) -> Result<f64, CliError>,
+) -> Result<ReplayEstimator, CliError> {
+    let shown = |x: &Value| values::clip(&x.to_string());
+    if !e.is_object() {
+        return Err(at(format!("estimator is {}, not an object", shown(e))));
+    }
+    if e["kind"] != "ekf" {
+        return Err(at(format!(
+            "estimator.kind is {}, not \"ekf\"",
+            shown(&e["kind"])
+        )));
+    }
+    let rate = number("estimator.measurement_rate_hz", &e["measurement_rate_hz"])?;
+    let noise_seed = e["noise_seed"].as_u64().ok_or_else(|| {
+        at(format!(
+            "estimator.noise_seed is {}, not a whole number in [0, 2^64)",
+            shown(&e["noise_seed"])
+        ))
+    })?;
+    let draw_initial = e["draw_initial"].as_bool().ok_or_else(|| {
+        at(format!(
+            "estimator.draw_initial is {}, not true or false",
+            shown(&e["draw_initial"])
+        ))
+    })?;
+    let initial_estimate = match &e["initial_estimate"] {
+        Value::Object(m) => {
+            let names = model.info().state_names;
+            let mut out = Vec::new();
+            for (k, x) in m {
+                if !names.contains(&k.as_str()) {
+                    return Err(at(format!(
+                        "estimator.initial_estimate.{k}: model {} has no such state (states: {})",
+                        model.info().name,
+                        names.join(", ")
+                    )));
+                }
+                out.push((
+                    k.clone(),
+                    number(&format!("estimator.initial_estimate.{k}"), x)?,
+                ));
+            }
+            out
+        }
+        other => {
+            return Err(at(format!(
+                "estimator.initial_estimate is {}, not an object of estimates by state name",
+                shown(other)
+            )))
+        }
+    };
+    Ok(ReplayEstimator {
+        rate,
+        noise_seed,
+        initial_estimate,
+        draw_initial,
     })
 }

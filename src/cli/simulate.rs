@@ -380,7 +380,9 @@ fn run_case(
     Ok((run, rec))
 }
 
-/// `--replay FILE`: the run's every plant and controller parameter, and its initial states over the case's.
+/// `--replay FILE`: the run's every plant and controller parameter, its initial states over the case's and, for a run on the
+/// estimate, its estimator settings over the flags' (the run's own noise seed and drawn initial estimate error: a campaign derives
+/// them per run, so the campaign's `--noise-seed` alone would run other noise).
 fn apply_replay(
     model: &dyn Model,
     cfg: &mut Config,
@@ -393,6 +395,26 @@ fn apply_replay(
         cfg.set_initial(model, n, *v).map_err(|e| {
             CliError::Usage(format!("--replay: {}: initial.{n}: {e}", path.display()))
         })?;
+    }
+    if let Some(e) = &r.estimator {
+        crate::sim::estimated::configure(
+            model,
+            cfg,
+            None,
+            Some(e.rate),
+            Some(e.noise_seed),
+            &e.initial_estimate,
+        )
+        .map_err(|why| {
+            CliError::Usage(format!(
+                "--replay: {}: estimator: {}",
+                path.display(),
+                why.message
+            ))
+        })?;
+        if let Some(est) = &mut cfg.estimator {
+            est.draw_initial = e.draw_initial;
+        }
     }
     Ok(())
 }

@@ -221,6 +221,29 @@ pub struct RunResult {
     /// Runs on the estimate: the run's time-averaged NEES and NIS (None otherwise, or where the filter made no update).
     pub nees_mean: Option<f64>,
     pub nis_mean: Option<f64>,
+    /// Runs on the estimate: the filter's measurement updates (None where it made none), and per state (in `[states]` order) the
+    /// RMS of x_hat - x over them (None where not finite); empty for a campaign on the true state. A campaign pools these over its
+    /// runs ([`pooled_rms`]), so runs.csv carries them and a merge recomputes the same value.
+    pub updates: Option<u64>,
+    pub rms_error: Vec<Option<f64>>,
+}
+
+/// Per state, the RMS of the estimation error over every update of every run that has one: sqrt(sum_r k_r rms_r^2 / sum_r k_r) over
+/// the runs with k_r updates and a finite rms_r for that state (the runs' samples pooled, as `simulate` pools one run's); None for a
+/// state no run estimated finitely. `n` is the state count.
+pub fn pooled_rms(rows: &[RunResult], n: usize) -> Vec<Option<f64>> {
+    (0..n)
+        .map(|i| {
+            let (mut sq, mut k) = (0.0, 0u64);
+            for r in rows {
+                if let (Some(u), Some(Some(e))) = (r.updates, r.rms_error.get(i)) {
+                    sq += u as f64 * e * e;
+                    k += u;
+                }
+            }
+            (k > 0).then(|| (sq / k as f64).sqrt())
+        })
+        .collect()
 }
 
 /// Runs run `i` (no file output) and judges it.
@@ -233,13 +256,25 @@ pub fn run_one(
     i: u64,
 ) -> Result<RunResult, String> {
     let drawn = draw_values(base, draws, seed, i)?;
-    let mut cfg = apply(base, draws, &drawn);
+    let cfg = run_config(base, draws, &drawn, seed, i);
+    let n_est = if cfg.estimator.is_some() {
+        model.info().state_names.len()
+    } else {
+        0
+    };
+    Ok(judge(i, drawn, simulate(model, &cfg), tol, n_est))
+}
+
+/// The configuration run `i` (with the drawn `values`) runs on: [`apply`], and on the estimate the run's own noise seed and a drawn
+/// initial estimate error (what its run record carries, so `simulate --replay` runs the same).
+pub fn run_config(base: &Config, draws: &[Draw], values: &[f64], seed: u64, i: u64) -> Config {
+    let mut cfg = apply(base, draws, values);
     if let Some(e) = &mut cfg.estimator {
         // Each run its own noise and its own initial estimate error, from (noise seed, campaign seed, run) only.
         e.noise_seed = run_noise_seed(e.noise_seed, seed, i);
         e.draw_initial = true;
     }
-    Ok(judge(i, drawn, simulate(model, &cfg), tol))
+    cfg
 }
 
 /// The noise seed of run `i` of a campaign on the estimate.
@@ -272,7 +307,7 @@ pub fn run_two(
     match super::simulate_pair(model, [&cfgs[0], &cfgs[1]]) {
         Some([a, b]) => {
             let [d0, d1] = drawn;
-            Ok([judge(i[0], d0, a, tol), judge(i[1], d1, b, tol)])
+            Ok([judge(i[0], d0, a, tol, 0), judge(i[1], d1, b, tol, 0)])
         }
         None => Ok([
             run_one(model, base, draws, seed, tol, i[0])?,
@@ -281,8 +316,14 @@ pub fn run_two(
     }
 }
 
-/// Judges run `i`'s simulation.
-fn judge(i: u64, drawn: Vec<f64>, sim: Result<super::Run, String>, tol: f64) -> RunResult {
+/// Judges run `i`'s simulation (`n_est`: the state count of a run on the estimate, 0 otherwise).
+fn judge(
+    i: u64,
+    drawn: Vec<f64>,
+    sim: Result<super::Run, String>,
+    tol: f64,
+    n_est: usize,
+) -> RunResult {
     match sim {
         Err(_) => RunResult {
             run: i,
@@ -299,6 +340,8 @@ fn judge(i: u64, drawn: Vec<f64>, sim: Result<super::Run, String>, tol: f64) -> 
             drawn,
             nees_mean: None,
             nis_mean: None,
+            updates: None,
+            rms_error: vec![None; n_est],
         },
         Ok(r) => {
             let s = &r.summary;
@@ -344,6 +387,15 @@ fn judge(i: u64, drawn: Vec<f64>, sim: Result<super::Run, String>, tol: f64) -> 
                     .as_ref()
                     .map(|e| e.nis_mean)
                     .filter(|v| v.is_finite()),
+                updates: s.estimation.as_ref().map(|e| e.updates as u64),
+                rms_error: match &s.estimation {
+                    Some(e) => e
+                        .rms_error
+                        .iter()
+                        .map(|(_, v)| Some(*v).filter(|v| v.is_finite()))
+                        .collect(),
+                    None => vec![None; n_est],
+                },
             }
         }
     }
