@@ -1,6 +1,8 @@
 //! The loop closed on an extended Kalman filter's estimate (issue 35): the generated estimator functions pass verify, the loop on the
 //! estimate converges where the state-feedback loop does with only some states measured, a campaign's NEES lies in its chi-square
-//! band, and the noise seed reproduces a run.
+//! band, and the noise seed reproduces a run. A campaign on the estimate reports each state's RMS error, pooled over its runs so a
+//! merge of its shards gives the same; `simulate --replay` of one of its runs reproduces that run's filter; and a plant none of
+//! the bundled models is (tests/specs/polar_arm.toml, encoders only), loaded with `--spec`, does all of this too.
 
 use feedlin::sim::estimated::configure;
 use feedlin::sim::{montecarlo, simulate, Case, Config};
@@ -251,4 +253,371 @@ fn estimator_usage_errors_exit_2() {
         );
         assert!(!dir.exists(), "{args:?} wrote {}", dir.display());
     }
+}
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_feedlin")
+}
+
+/// Runs the binary, asserts it succeeded, returns stdout.
+fn feedlin_ok(args: &[String]) -> String {
+    let out = std::process::Command::new(bin())
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "feedlin {} exited {:?}:\n{}",
+        args.join(" "),
+        out.status.code(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+fn args(v: &[&str]) -> Vec<String> {
+    v.iter().map(|s| s.to_string()).collect()
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("feedlin-est-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn json_file(p: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+/// Every file of a folder by name.
+fn files(d: &std::path::Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            (
+                e.file_name().to_string_lossy().into_owned(),
+                std::fs::read(e.path()).unwrap(),
+            )
+        })
+        .collect()
+}
+
+/// runs.csv as (header, rows of cells).
+fn csv(d: &std::path::Path) -> (Vec<String>, Vec<Vec<String>>) {
+    let text = std::fs::read_to_string(d.join("runs.csv")).unwrap();
+    let mut lines = text.lines();
+    let split = |l: &str| l.split(',').map(String::from).collect::<Vec<_>>();
+    let header = split(lines.next().unwrap());
+    (header, lines.map(split).collect())
+}
+
+/// A short arm3_friction campaign on the estimate; every run gets its run record (--worst = --runs).
+const CAMPAIGN: &[&str] = &[
+    "montecarlo",
+    "arm3_friction",
+    "--case",
+    "1",
+    "--runs",
+    "7",
+    "--seed",
+    "4",
+    "--t-end",
+    "2",
+    "--estimator",
+    "ekf",
+    "--worst",
+    "7",
+];
+
+fn campaign(extra: &[&str], out: &std::path::Path) -> String {
+    let mut a = args(CAMPAIGN);
+    a.extend(args(extra));
+    a.push("--out-dir".into());
+    a.push(out.display().to_string());
+    feedlin_ok(&a)
+}
+
+#[test]
+fn a_campaigns_estimation_block_has_every_states_pooled_rms_error_and_its_merged_shards_give_the_same(
+) {
+    let states = model("arm3_friction").info().state_names;
+    let whole = tmp("whole");
+    campaign(&["--threads", "2"], &whole);
+    let shards: Vec<_> = (0..3).map(|i| tmp(&format!("shard{i}"))).collect();
+    for (i, d) in shards.iter().enumerate() {
+        campaign(&["--shard", &format!("{i}/3"), "--threads", "1"], d);
+    }
+    let merged = tmp("merged");
+    let mut m = vec!["montecarlo-merge".to_string()];
+    m.extend(shards.iter().rev().map(|d| d.display().to_string()));
+    m.extend(["--out-dir".to_string(), merged.display().to_string()]);
+    feedlin_ok(&m);
+
+    let s = json_file(&whole.join("summary.json"));
+    let e = &s["estimation"];
+    let rms = e["rms_error"].as_object().expect("estimation.rms_error");
+    assert_eq!(
+        rms.keys().collect::<std::collections::BTreeSet<_>>(),
+        states
+            .iter()
+            .map(|n| n.to_string())
+            .collect::<Vec<_>>()
+            .iter()
+            .collect(),
+        "one rms_error per state"
+    );
+    for k in [
+        "nees_mean",
+        "nis_mean",
+        "nees_band95",
+        "nees_consistent",
+        "states",
+        "measurements",
+    ] {
+        assert!(!e[k].is_null(), "estimation.{k} is missing");
+    }
+    // Sharded and merged: the same files, byte for byte (so the same rms_error, exactly).
+    let (a, b) = (files(&whole), files(&merged));
+    assert_eq!(a.keys().collect::<Vec<_>>(), b.keys().collect::<Vec<_>>());
+    for (name, bytes) in &a {
+        assert!(
+            bytes == &b[name],
+            "{name} differs between the unsharded and the merged campaign"
+        );
+    }
+    // The value is what the per-run records give: the RMS over every update of every run.
+    let (header, rows) = csv(&whole);
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("runs.csv has no {name}"))
+    };
+    let mut total_updates = 0u64;
+    for (i, name) in states.iter().enumerate() {
+        let (mut sq, mut k) = (0.0, 0.0);
+        for r in 0..7 {
+            let rec = json_file(&whole.join(format!("run-{r:06}.json")));
+            let re = &rec["result"]["estimation"];
+            let u = re["updates"].as_u64().expect("a run record's updates");
+            let v = re["rms_error"][*name]
+                .as_f64()
+                .expect("a run record's rms_error");
+            // runs.csv holds the same per-run numbers.
+            let row = rows.iter().find(|c| c[0] == r.to_string()).unwrap();
+            assert_eq!(row[col("updates")].parse::<u64>().unwrap(), u);
+            assert_eq!(
+                row[col(&format!("rms_error.{name}"))]
+                    .parse::<f64>()
+                    .unwrap(),
+                v
+            );
+            sq += u as f64 * v * v;
+            k += u as f64;
+            if i == 0 {
+                total_updates += u;
+            }
+        }
+        let want = (sq / k).sqrt();
+        let got = rms[*name].as_f64().unwrap();
+        assert!(
+            (got - want).abs() <= 1e-12 * want,
+            "{name}: summary {got}, from the run records {want}"
+        );
+        assert!(got > 0.0 && got.is_finite());
+    }
+    assert_eq!(e["updates"].as_u64(), Some(total_updates));
+    for d in shards.iter().chain([&whole, &merged]) {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn simulate_replay_of_a_campaign_run_on_the_estimate_reproduces_its_filter() {
+    let d = tmp("replay-campaign");
+    campaign(&[], &d);
+    let (header, rows) = csv(&d);
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap();
+    for run in [2u64, 5] {
+        let file = d.join(format!("run-{run:06}.json"));
+        let rec = json_file(&file);
+        let cmd: Vec<String> = rec["command"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap().to_string())
+            .map(|a| {
+                if a == format!("run-{run:06}.json") {
+                    file.display().to_string()
+                } else {
+                    a
+                }
+            })
+            .collect();
+        let out = tmp(&format!("replayed{run}"));
+        let mut a = cmd.clone();
+        a.extend(["--out-dir".to_string(), out.display().to_string()]);
+        let line: serde_json::Value =
+            serde_json::from_str(feedlin_ok(&a).lines().last().unwrap()).unwrap();
+        let got = &line["estimation"];
+        // The campaign's row (the NEES and NIS columns runs.csv has always had) and the run record's result.
+        let row = rows.iter().find(|c| c[0] == run.to_string()).unwrap();
+        let nees: f64 = row[col("nees_mean")].parse().unwrap();
+        let nis: f64 = row[col("nis_mean")].parse().unwrap();
+        assert_eq!(
+            got["nees_mean"].as_f64(),
+            Some(nees),
+            "run {run}: the replay's NEES"
+        );
+        assert_eq!(
+            got["nis_mean"].as_f64(),
+            Some(nis),
+            "run {run}: the replay's NIS"
+        );
+        assert_eq!(
+            got["rms_error"], rec["result"]["estimation"]["rms_error"],
+            "run {run}"
+        );
+        assert_eq!(
+            line["final_error"], rec["result"]["final_error"],
+            "run {run}"
+        );
+        // The run's own noise, not the campaign's --noise-seed.
+        assert_eq!(got["noise_seed"], rec["estimator"]["noise_seed"]);
+        assert_ne!(got["noise_seed"], serde_json::json!(1));
+        let _ = std::fs::remove_dir_all(&out);
+    }
+    // A run record whose estimator settings are damaged is refused (exit 2, naming the key), not run with other noise.
+    let file = d.join("run-000002.json");
+    let mut rec = json_file(&file);
+    rec["estimator"]["noise_seed"] = serde_json::json!(-3);
+    let bad = d.join("bad.json");
+    std::fs::write(&bad, rec.to_string()).unwrap();
+    let out = tmp("replay-bad");
+    let o = std::process::Command::new(bin())
+        .args([
+            "simulate",
+            "arm3_friction",
+            "--case",
+            "1",
+            "--estimator",
+            "ekf",
+            "--replay",
+        ])
+        .arg(&bad)
+        .arg("--out-dir")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("estimator.noise_seed"), "{err}");
+    assert!(!out.exists());
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// The unseen plant: a polar (revolute-prismatic) arm, angle and radius measured, neither rate.
+const POLAR: &str = "tests/specs/polar_arm.toml";
+
+#[test]
+fn on_an_unseen_plant_loaded_from_its_spec_with_encoders_only_the_estimator_passes_verify_converges_and_is_consistent(
+) {
+    // Not one of the bundled models.
+    assert!(MODELS.iter().all(|m| m.info().name != "polar_arm"));
+    // The Jacobians against finite differences.
+    let v: serde_json::Value =
+        serde_json::from_str(&feedlin_ok(&args(&["verify", "--spec", POLAR, "--json"]))).unwrap();
+    for f in ["meas_jacobian", "xdot_jacobian"] {
+        let row = v["rows"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["function"] == f)
+            .unwrap_or_else(|| panic!("{f} is not verified"));
+        assert!(
+            row["checks"].as_u64().unwrap() > 0 && row["passed"] == true,
+            "{row}"
+        );
+    }
+    // Two of four states measured, and the report finds the linearisation observable.
+    let rep: serde_json::Value =
+        serde_json::from_str(&feedlin_ok(&args(&["report", "--spec", POLAR, "--json"]))).unwrap();
+    assert_eq!(
+        rep["estimation"]["measurements"].as_array().unwrap().len(),
+        2
+    );
+    assert_eq!(rep["estimation"]["observability"]["observable"], true);
+
+    // The loop closed on the estimate converges where the state-feedback loop does.
+    let sim = |extra: &[&str], name: &str| -> serde_json::Value {
+        let out = tmp(name);
+        let mut a = args(&["simulate", "--spec", POLAR, "--case", "1"]);
+        a.extend(args(extra));
+        a.extend(["--out-dir".to_string(), out.display().to_string()]);
+        let line = feedlin_ok(&a);
+        let _ = std::fs::remove_dir_all(&out);
+        serde_json::from_str(line.lines().last().unwrap()).unwrap()
+    };
+    let truth = sim(&[], "polar-sf");
+    let est = sim(&["--estimator", "ekf", "--noise-seed", "9"], "polar-ekf");
+    for (what, s) in [("state feedback", &truth), ("estimate", &est)] {
+        assert!(
+            s["diverged"] == false && s["singular"] == false && s["internal_stable"] == true,
+            "{what}: {s}"
+        );
+        let fe = s["final_error"].as_f64().unwrap();
+        assert!(fe < 0.05, "{what}: final error {fe}");
+    }
+    // The same transient: each output's tracking RMS within 5 % of the state-feedback loop's.
+    for (a, b) in truth["tracking_rms"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(est["tracking_rms"].as_array().unwrap())
+    {
+        let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
+        assert!(
+            (a - b).abs() < 0.05 * a,
+            "tracking rms {b} on the estimate, {a} on the state"
+        );
+    }
+    // The unmeasured rates are estimated well inside the 0.1 prior.
+    for rate in ["w", "v"] {
+        let r = est["estimation"]["rms_error"][rate].as_f64().unwrap();
+        assert!(r < 0.02, "{rate}: rms error {r}");
+    }
+
+    // A campaign (the spec's dispersed initial states, each run its own noise and initial estimate error): NEES in its band.
+    let d = tmp("polar-mc");
+    let mut a = args(&[
+        "montecarlo",
+        "--spec",
+        POLAR,
+        "--case",
+        "1",
+        "--estimator",
+        "ekf",
+        "--runs",
+        "30",
+        "--seed",
+        "3",
+    ]);
+    a.extend(["--out-dir".to_string(), d.display().to_string()]);
+    feedlin_ok(&a);
+    let s = json_file(&d.join("summary.json"));
+    let e = &s["estimation"];
+    let (lo, hi) = (
+        e["nees_band95"][0].as_f64().unwrap(),
+        e["nees_band95"][1].as_f64().unwrap(),
+    );
+    let nees = e["nees_mean"].as_f64().unwrap();
+    assert!(lo < 4.0 && 4.0 < hi, "the band [{lo}, {hi}] holds n = 4");
+    assert!(
+        nees >= lo && nees <= hi && e["nees_consistent"] == true,
+        "NEES {nees} outside [{lo}, {hi}]"
+    );
+    assert_eq!(e["runs_with_estimate"], 30);
+    assert_eq!(e["rms_error"].as_object().unwrap().len(), 4);
+    let _ = std::fs::remove_dir_all(&d);
 }
