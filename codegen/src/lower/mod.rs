@@ -4,6 +4,7 @@ pub mod chain;
 pub mod dag;
 pub mod fasthash;
 pub mod plan;
+pub mod schedule;
 
 use crate::lower::dag::{tree_op_count, Dag, Id, OpCount};
 use crate::lower::plan::{det_expr, linearisation, FnDef, Item, Plan};

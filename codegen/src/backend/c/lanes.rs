@@ -1,10 +1,11 @@
-//! Statement lowering of the C output as the Rust output lowers (codegen/src/backend/rust/mod.rs `Cx::lower_stmts`): in f64 the sin and cos of every
-//! input angle from one call of the lane kernel after the loads (codegen/src/backend/c/sincos_lanes.c, a C99 copy of the Rust kernel), shared
-//! nodes in temporaries, and each output stored as soon as its operands exist, so temporaries die early instead of all living until the end.
+//! The C printer of the lowered bodies ([`crate::lower::schedule`], the statements the Rust output prints too): in f64 the sin and cos of
+//! every input angle from one call of the lane kernel after the loads (codegen/src/backend/c/sincos_lanes.c, a C99 copy of the Rust
+//! kernel), shared nodes in temporaries, and each output stored as soon as its operands exist, so temporaries die early.
 
 use crate::backend::c::Cx;
 use crate::expr::Func;
-use crate::lower::dag::{Dag, Id, Node};
+use crate::lower::dag::{Dag, Id};
+use crate::lower::schedule::{schedule, Name, Stmt, Target};
 
 /// The kernel's C text (static functions; `FEEDLIN_LANES_MAX` must be defined before it).
 pub const TEXT: &str = include_str!("sincos_lanes.c");
@@ -35,76 +36,61 @@ pub(crate) fn lower_stmts(
     dag: &Dag,
     roots: &[Id],
 ) -> (Vec<String>, Vec<String>, Vec<usize>) {
-    let (order, uses) = dag.evaluation_order(roots);
-    let mut names: Vec<Option<String>> = vec![None; dag.nodes.len()];
-    let mut stmts = vec![];
-    for &id in &order {
-        match &dag.nodes[id] {
-            Node::Var(k) => names[id] = Some(cx.var(*k)),
-            Node::Const(b) => names[id] = Some(cx.num(f64::from_bits(*b))),
-            _ => {}
-        }
-    }
-    if !cx.f32 {
-        stmts.extend(lanes_call(dag, &order, &mut names));
-    }
-    let ft = cx.ft;
-    let mut count = 0usize;
-    let mut done = vec![0usize; dag.nodes.len()];
-    for (oi, &id) in order.iter().enumerate() {
-        if oi > 0 {
-            done[order[oi - 1]] = stmts.len();
-        }
-        if names[id].is_some() {
-            continue;
-        }
-        let shared = uses[id] > 1 || roots.iter().filter(|&&r| r == id).count() > 1;
-        if shared {
-            let e = cx.expr(dag, id, &names);
-            stmts.push(format!("    const {ft} t{count} = {e};\n"));
-            names[id] = Some(format!("t{count}"));
-            count += 1;
-        }
-    }
-    if let Some(&last) = order.last() {
-        done[last] = stmts.len();
-    }
-    let outs = roots.iter().map(|&r| cx.expr(dag, r, &names)).collect();
-    let ready = roots.iter().map(|&r| done[r]).collect();
-    (stmts, outs, ready)
+    let target = Target {
+        lane_sincos: !cx.f32,
+        sin_cos_pairs: false,
+    };
+    let printed = crate::backend::print(cx, dag, &schedule(dag, roots, target));
+    (printed.stmts, printed.outs, printed.ready)
 }
 
-/// The lane call of [`lower_stmts`]: angles that are inputs, in order of first use (as the Rust output groups them, so each lane
-/// takes the same reduction path and gets the same bits), their sines and cosines named `fl_s[i]`, `fl_c[i]`.
-fn lanes_call(dag: &Dag, order: &[Id], names: &mut [Option<String>]) -> Option<String> {
-    let mut angles: Vec<Id> = vec![];
-    for &id in order {
-        if let Node::Call(Func::Sin | Func::Cos, a) = dag.nodes[id] {
-            if matches!(dag.nodes[a], Node::Var(_)) && !angles.contains(&a) {
-                angles.push(a);
+/// The C spelling of a body: arguments read in place, temporaries `t<k>`, the lane angles' sines and cosines `fl_s[i]`, `fl_c[i]`.
+impl crate::backend::Printer for Cx<'_> {
+    type Code = String;
+
+    fn name(&self, n: Name) -> String {
+        match n {
+            Name::Input(k) => self.var(k),
+            Name::Const(v) => self.num(v),
+            Name::Temp { nth, .. } => format!("t{nth}"),
+            Name::Sin { lane: Some(i), .. } => format!("fl_s[{i}]"),
+            Name::Cos { lane: Some(i), .. } => format!("fl_c[{i}]"),
+            Name::Sin { slot, .. } => format!("s{slot}"),
+            Name::Cos { slot, .. } => format!("c{slot}"),
+        }
+    }
+
+    fn stmt(&self, dag: &Dag, s: &Stmt, names: &[Option<String>]) -> String {
+        let ft = self.ft;
+        match s {
+            // C reads its arguments where they are used.
+            Stmt::Load(_) => String::new(),
+            Stmt::LaneSinCos(angles) => {
+                let args: Vec<String> = angles.iter().map(|a| self.var(a.input)).collect();
+                let n = angles.len();
+                format!(
+                    "    const double fl_x[{n}] = {{{}}};\n    double fl_s[{n}], fl_c[{n}];\n    {CALL}{n}, fl_x, fl_s, fl_c);\n",
+                    args.join(", ")
+                )
+            }
+            // Not scheduled for C (no `sin_cos` pairs), but printable: two calls.
+            Stmt::SinCos { arg, slot, .. } => {
+                let a = self.expr(dag, *arg, names);
+                let (sin, cos) = (self.fun(Func::Sin), self.fun(Func::Cos));
+                format!(
+                    "    const {ft} s{slot} = {sin}({a});\n    const {ft} c{slot} = {cos}({a});\n"
+                )
+            }
+            Stmt::Let { node, name } => {
+                let e = self.expr(dag, *node, names);
+                format!("    const {ft} {} = {e};\n", self.name(*name))
             }
         }
     }
-    if angles.is_empty() {
-        return None;
+
+    fn expr(&self, dag: &Dag, id: Id, names: &[Option<String>]) -> String {
+        Cx::expr(self, dag, id, names)
     }
-    for &id in order {
-        if let Node::Call(f @ (Func::Sin | Func::Cos), a) = dag.nodes[id] {
-            if let Some(i) = angles.iter().position(|&x| x == a) {
-                let arr = if f == Func::Sin { "fl_s" } else { "fl_c" };
-                names[id] = Some(format!("{arr}[{i}]"));
-            }
-        }
-    }
-    let args: Vec<String> = angles
-        .iter()
-        .map(|&a| names[a].clone().expect("leaves are named"))
-        .collect();
-    let n = angles.len();
-    Some(format!(
-        "    const double fl_x[{n}] = {{{}}};\n    double fl_s[{n}], fl_c[{n}];\n    {CALL}{n}, fl_x, fl_s, fl_c);\n",
-        args.join(", ")
-    ))
 }
 
 /// Statements that compute the roots and assign root k to `targets[k]` as soon as its operands exist.

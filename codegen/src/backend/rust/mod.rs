@@ -25,6 +25,7 @@ use crate::lower::dag::{Dag, Id, Node};
 use crate::lower::plan::{
     describe, linearisation, state_args, Arg, Check, FnDef, Function, Item, Plan, System,
 };
+use crate::lower::schedule::{schedule, LaneAngle, Name, Stmt, Target};
 use crate::lower::{Lowered, LoweredPlan};
 use crate::symbolic::derive::Derivation;
 use proc_macro2::{Ident, Literal, TokenStream};
@@ -428,137 +429,29 @@ impl Cx<'_> {
         dag: &Dag,
         roots: &[Id],
     ) -> (Vec<TokenStream>, Vec<TokenStream>, Vec<usize>) {
-        let (order, uses) = dag.evaluation_order(roots);
-        let mut vars: Vec<SymId> = order
-            .iter()
-            .filter_map(|&id| {
-                if let Node::Var(k) = dag.nodes[id] {
-                    Some(k)
-                } else {
-                    None
-                }
-            })
-            .collect();
-        vars.sort_unstable();
-        let mut stmts: Vec<TokenStream> = vars.iter().map(|&k| self.binding(k)).collect();
-        // Sin and cos nodes of each argument, for sin_cos pairing.
-        let mut trig: std::collections::HashMap<Id, (Option<Id>, Option<Id>)> = Default::default();
-        for &id in &order {
-            if let Node::Call(f @ (Func::Sin | Func::Cos), a) = dag.nodes[id] {
-                let e = trig.entry(a).or_default();
-                if f == Func::Sin {
-                    e.0 = Some(id)
-                } else {
-                    e.1 = Some(id)
-                }
-            }
-        }
-        let mut names: Vec<Option<TokenStream>> = vec![None; dag.nodes.len()];
-        let mut count = 0usize;
-        // f64: the sin and cos of every argument that is an input (a variable: its load is among the bindings above) in one
-        // `sincos_lanes` call right after the loads; computed arguments keep their `sin_cos` where they are first needed.
-        if !self.f32 {
-            let lanes = self.lanes_call(dag, &order, &trig, &mut names, &mut count);
-            stmts.extend(lanes);
-        }
-        // Statements emitted up to and including each node of `order`.
-        let mut done = vec![0usize; dag.nodes.len()];
-        for (oi, &id) in order.iter().enumerate() {
-            if oi > 0 {
-                done[order[oi - 1]] = stmts.len();
-            }
-            let node = &dag.nodes[id];
-            match node {
-                Node::Var(k) => {
-                    let l = self.local(*k);
-                    names[id] = Some(quote!(#l));
-                    continue;
-                }
-                Node::Const(b) => {
-                    names[id] = Some(lit(f64::from_bits(*b)));
-                    continue;
-                }
-                _ => {}
-            }
-            if names[id].is_some() {
-                continue;
-            }
-            if let Node::Call(Func::Sin | Func::Cos, a) = node {
-                if let Some((Some(s), Some(c))) = trig.get(a).copied() {
-                    let (sn, cn) = (format_ident!("s{}", count), format_ident!("c{}", count));
-                    count += 1;
-                    stmts.push(self.sin_cos(&sn, &cn, dag, *a, &names));
-                    names[s] = Some(quote!(#sn));
-                    names[c] = Some(quote!(#cn));
-                    continue;
-                }
-            }
-            let shared = uses[id] > 1 || roots.iter().filter(|&&r| r == id).count() > 1;
-            if shared {
-                let t = format_ident!("t{}", count);
-                count += 1;
-                let e = self.expr_of(dag, id, &names, 0);
-                stmts.push(quote!(let #t = #e;));
-                names[id] = Some(quote!(#t));
-            }
-        }
-        if let Some(&last) = order.last() {
-            done[last] = stmts.len();
-        }
-        let outs = roots
-            .iter()
-            .map(|&r| self.expr_of(dag, r, &names, 0))
-            .collect();
-        let ready = roots.iter().map(|&r| done[r]).collect();
-        (stmts, outs, ready)
+        let target = Target {
+            lane_sincos: !self.f32,
+            sin_cos_pairs: true,
+        };
+        let printed = crate::backend::print(self, dag, &schedule(dag, roots, target));
+        (printed.stmts, printed.outs, printed.ready)
     }
 
-    /// The `sincos_lanes` statement of [`Cx::lower_stmts`] (none without such angles), naming the sin and cos nodes it computes.
-    /// Angles in order of first use; an angle of which only sin or only cos is used joins too (the kernels compute both).
-    fn lanes_call(
-        &self,
-        dag: &Dag,
-        order: &[Id],
-        trig: &std::collections::HashMap<Id, (Option<Id>, Option<Id>)>,
-        names: &mut [Option<TokenStream>],
-        count: &mut usize,
-    ) -> Option<TokenStream> {
-        let mut angles: Vec<Id> = vec![];
-        for &id in order {
-            if let Node::Call(Func::Sin | Func::Cos, a) = dag.nodes[id] {
-                if matches!(dag.nodes[a], Node::Var(_)) && !angles.contains(&a) {
-                    angles.push(a);
-                }
-            }
-        }
-        if angles.is_empty() {
-            return None;
-        }
+    /// The `sincos_lanes` statement of a body's lane angles, its unused halves `_`.
+    fn lanes_call(&self, angles: &[LaneAngle]) -> TokenStream {
         let (mut ss, mut cs, mut args) = (vec![], vec![], vec![]);
-        for &a in &angles {
-            let Node::Var(k) = dag.nodes[a] else {
-                unreachable!("angles are variables")
-            };
-            let (sn, cn) = (format_ident!("s{}", *count), format_ident!("c{}", *count));
-            *count += 1;
-            let (s, c) = trig[&a];
-            // An unused half of a lone sin or cos is `_`.
-            ss.push(s.map_or(quote!(_), |_| quote!(#sn)));
-            cs.push(c.map_or(quote!(_), |_| quote!(#cn)));
-            if let Some(s) = s {
-                names[s] = Some(quote!(#sn));
-            }
-            if let Some(c) = c {
-                names[c] = Some(quote!(#cn));
-            }
-            let l = self.local(k);
+        for a in angles {
+            let (sn, cn) = (format_ident!("s{}", a.slot), format_ident!("c{}", a.slot));
+            ss.push(a.sin.map_or(quote!(_), |_| quote!(#sn)));
+            cs.push(a.cos.map_or(quote!(_), |_| quote!(#cn)));
+            let l = self.local(a.input);
             args.push(quote!(#l));
         }
         self.lanes_used.set(true);
         if self.lanes {
-            return Some(lanes_sincos_f2(&ss, &cs, &args, &self.ft));
+            return lanes_sincos_f2(&ss, &cs, &args, &self.ft);
         }
-        Some(quote!(let ([#(#ss),*], [#(#cs),*]) = sincos_lanes([#(#args),*]);))
+        quote!(let ([#(#ss),*], [#(#cs),*]) = sincos_lanes([#(#args),*]);)
     }
 
     /// Tokens of a node, parenthesised when its precedence is below `min` (1 sum, 2 product, 3 unary, 4 method receiver).
@@ -660,6 +553,53 @@ impl Cx<'_> {
         } else {
             ts
         }
+    }
+}
+
+/// The Rust spelling of a body: inputs bound to locals, temporaries `t<k>`, sine/cosine pairs `s<k>`, `c<k>`.
+impl crate::backend::Printer for Cx<'_> {
+    type Code = TokenStream;
+
+    fn name(&self, n: Name) -> TokenStream {
+        match n {
+            Name::Input(k) => {
+                let l = self.local(k);
+                quote!(#l)
+            }
+            Name::Const(v) => lit(v),
+            Name::Temp { slot, .. } => {
+                let t = format_ident!("t{}", slot);
+                quote!(#t)
+            }
+            Name::Sin { slot, .. } => {
+                let s = format_ident!("s{}", slot);
+                quote!(#s)
+            }
+            Name::Cos { slot, .. } => {
+                let c = format_ident!("c{}", slot);
+                quote!(#c)
+            }
+        }
+    }
+
+    fn stmt(&self, dag: &Dag, s: &Stmt, names: &[Option<TokenStream>]) -> TokenStream {
+        match s {
+            Stmt::Load(k) => self.binding(*k),
+            Stmt::LaneSinCos(angles) => self.lanes_call(angles),
+            Stmt::SinCos { arg, slot, .. } => {
+                let (sn, cn) = (format_ident!("s{}", slot), format_ident!("c{}", slot));
+                self.sin_cos(&sn, &cn, dag, *arg, names)
+            }
+            Stmt::Let { node, name } => {
+                let t = self.name(*name);
+                let e = self.expr_of(dag, *node, names, 0);
+                quote!(let #t = #e;)
+            }
+        }
+    }
+
+    fn expr(&self, dag: &Dag, id: Id, names: &[Option<TokenStream>]) -> TokenStream {
+        self.expr_of(dag, id, names, 0)
     }
 }
 
