@@ -5,6 +5,7 @@ pub mod dag;
 pub mod fasthash;
 pub mod plan;
 pub mod schedule;
+pub mod solve;
 
 use crate::lower::dag::{tree_op_count, Dag, Id, OpCount};
 use crate::lower::plan::{det_expr, linearisation, FnDef, Item, Plan};

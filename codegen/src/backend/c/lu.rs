@@ -1,10 +1,10 @@
-//! The unrolled, pattern-specialised guarded solves of the C output: the elimination schedule of [`crate::backend::rust::lu`] (the one the Rust output's
+//! The unrolled, pattern-specialised guarded solves of the C output: the elimination schedule of [`crate::lower::solve`] (the one the Rust output's
 //! `lu_solveN` and `PREFIXbeta_solve` are printed from) printed as C99 statements on locals, with the same operations in the same order,
 //! so each C solve makes the Rust solve's pivot decisions and returns its bits; the same refusals (anything not finite, pivot ratio below the
 //! tolerance), as return codes with the ratio written out, never NaN.
 
-use crate::backend::rust::lu::{schedule, Step};
-use crate::lower::plan::{describe, linearisation, Item, Plan};
+use crate::lower::plan::{describe, Item, Plan};
+use crate::lower::solve::{schedule, Solve, Step};
 use crate::symbolic::derive::Derivation;
 use feedlin_model::System;
 use std::fmt::Write as _;
@@ -48,27 +48,15 @@ fn a(i: usize, j: usize) -> String {
     format!("a{i}_{j}")
 }
 
-/// Structural pattern of a system's beta: false where the symbolic entry is the literal 0 (as the Rust emitter reads it).
-pub fn beta_pattern(d: &Derivation, s: System) -> Vec<Vec<bool>> {
-    let fl = linearisation(d, s).expect("planned systems exist");
-    fl.beta
-        .iter()
-        .map(|r| r.iter().map(|t| !t.expr.is_zero_literal()).collect())
-        .collect()
-}
+pub use crate::lower::solve::beta_pattern;
 
-/// The solve a system's law calls, as the Rust output chooses it: pattern-specialised (`NAME_PREFIXbeta_solve`) where beta has structural
-/// zeros and unrolling pays, dense unrolled (`NAME_lu_solveN`) up to [`crate::backend::rust::lu::MAX_UNROLLED`], the generic loop (`NAME_solve_N`) beyond.
+/// The C name of the solve a system's law calls ([`crate::lower::solve::system_solve`]): `NAME_PREFIXbeta_solve` (pattern-specialised),
+/// `NAME_lu_solveN` (dense unrolled) or `NAME_solve_N` (the generic loop).
 pub fn system_solve(pre: &str, d: &Derivation, s: System) -> String {
-    let pat = beta_pattern(d, s);
-    let n = pat.len();
-    if crate::backend::rust::lu::has_zeros(&pat) && crate::backend::rust::lu::worth_unrolling(&pat)
-    {
-        format!("{pre}{}beta_solve", s.prefix())
-    } else if n <= crate::backend::rust::lu::MAX_UNROLLED {
-        format!("{pre}lu_solve{n}")
-    } else {
-        format!("{pre}solve_{n}")
+    match crate::lower::solve::system_solve(d, s) {
+        Solve::Pattern => format!("{pre}{}beta_solve", s.prefix()),
+        Solve::Dense(n) => format!("{pre}lu_solve{n}"),
+        Solve::Generic(n) => format!("{pre}solve_{n}"),
     }
 }
 
@@ -95,12 +83,7 @@ pub fn solves(c: &CSolve, d: &Derivation, plan: &Plan) -> String {
         if name == format!("{}lu_solve{n}", c.pre) {
             if dense_done.insert(n) {
                 let doc = format!("Solves a u = rhs for this model's {n} x {n} decoupling matrices: row-equilibrated LU with partial pivoting, unrolled (the Rust output's lu_solve{n}, bit for bit)");
-                out.push_str(&solve_fn(
-                    c,
-                    &crate::backend::rust::lu::dense(n),
-                    &name,
-                    &doc,
-                ));
+                out.push_str(&solve_fn(c, &crate::lower::solve::dense(n), &name, &doc));
             }
         } else if name.ends_with("beta_solve") {
             let doc = format!("Solves a u = rhs for the {}'s beta ({n} x {n}): row-equilibrated LU with partial pivoting, unrolled, with beta's structural zeros skipped (only its structurally nonzero entries are read; the Rust output's {}beta_solve, bit for bit)", describe(s), s.prefix());
@@ -425,7 +408,7 @@ pub fn factor_solve(
 pub fn two_stage_solves(c: &CSolve, d: &Derivation, plan: &Plan) -> (String, String) {
     let pat = beta_pattern(d, System::Plant);
     let two_stage = plan.items.iter().any(|i| matches!(i, Item::BBetaRates));
-    if !(two_stage && crate::backend::rust::lu::worth_unrolling(&pat)) {
+    if !(two_stage && crate::lower::solve::worth_unrolling(&pat)) {
         return (String::new(), String::new());
     }
     factor_solve(

@@ -18,15 +18,13 @@
 //! [`Flavour::Lanes`] emits the same solves on two lanes (`feedlin_model::F2`): each pivot test becomes a compare mask and a select, so
 //! each lane makes the f64 solve's decisions and gets its bits, and a refusal in either lane refuses the pair.
 
+use crate::lower::solve::{has_zeros, schedule, Step, MAX_UNROLLED};
 use proc_macro2::{Ident, TokenStream};
 use quote::{format_ident, quote};
 
 fn a(i: usize, j: usize) -> Ident {
     format_ident!("a{}_{}", i, j)
 }
-
-/// Up to this size the solve is unrolled; beyond it the straight-line code (about n^3 / 3 statements) would cost more compile time than it saves.
-pub const MAX_UNROLLED: usize = 8;
 
 /// The solve function a law of size `n` calls: an unrolled one (whose tokens [`solve_tokens`] makes) up to [`MAX_UNROLLED`], the interface's generic one beyond.
 pub fn solve_path(n: usize, iface: &TokenStream) -> TokenStream {
@@ -41,36 +39,6 @@ pub fn solve_path(n: usize, iface: &TokenStream) -> TokenStream {
 /// Name of the unrolled solve for size `n`.
 pub fn solve_name(n: usize) -> Ident {
     format_ident!("lu_solve{}", n)
-}
-
-/// True when the unrolled solve of a matrix with this pattern is no larger than the dense one at [`MAX_UNROLLED`]: any size up to that,
-/// and sparse matrices beyond it (the scaling study's diagonal 32 x 32 beta_f becomes 32 divisions instead of the generic O(n^3) loop).
-pub fn worth_unrolling(pat: &[Vec<bool>]) -> bool {
-    let n = pat.len();
-    if n <= MAX_UNROLLED {
-        return true;
-    }
-    let work = |steps: &[Step]| -> usize {
-        steps
-            .iter()
-            .map(|s| match s {
-                Step::Swap { cols, .. } => cols.len() + 1,
-                Step::Pivot(_) => 1,
-                Step::Elim { cols, .. } => cols.len() + 1,
-            })
-            .sum()
-    };
-    work(&schedule(pat).0) <= work(&schedule(&dense(MAX_UNROLLED)).0)
-}
-
-/// A dense pattern: every entry may be nonzero.
-pub fn dense(n: usize) -> Vec<Vec<bool>> {
-    vec![vec![true; n]; n]
-}
-
-/// True when some entry of the pattern is structurally zero.
-pub fn has_zeros(pat: &[Vec<bool>]) -> bool {
-    pat.iter().flatten().any(|&nz| !nz)
 }
 
 /// How the solve's values are typed: f64 (or f32) scalars, or two lanes (`feedlin_model::F2`, lane k of run k) where every comparison is
@@ -140,71 +108,6 @@ impl Flavour {
             Flavour::Lanes => quote!(::feedlin_model::Mask2),
         }
     }
-}
-
-/// One step of the elimination schedule, decided at generation time from the pattern (the C printer, codegen/src/backend/c/lu.rs, walks it too).
-pub(crate) enum Step {
-    /// Rows k and i exchange their entries in `cols` (from column k on, where either can be nonzero) and their right-hand sides: `cond` is false for a swap that always happens.
-    Swap {
-        k: usize,
-        i: usize,
-        cond: bool,
-        cols: Vec<usize>,
-    },
-    /// Pivot k: its magnitude enters the margin and its reciprocal is taken.
-    Pivot(usize),
-    /// Row i loses `l_ik` times row k, in the listed columns (structurally nonzero in row k).
-    Elim {
-        i: usize,
-        k: usize,
-        cols: Vec<usize>,
-    },
-}
-
-/// The elimination schedule of an n x n matrix with structural pattern `pat` (true: may be nonzero), and the final pattern of the working matrix (U above, L below the diagonal).
-/// Also which entries the elimination ever touches (the others are never declared).
-pub(crate) fn schedule(pat: &[Vec<bool>]) -> (Vec<Step>, Vec<Vec<bool>>, Vec<Vec<bool>>) {
-    let n = pat.len();
-    let mut p: Vec<Vec<bool>> = pat.to_vec();
-    let mut touched: Vec<Vec<bool>> = pat.to_vec();
-    let mut steps = vec![];
-    for k in 0..n {
-        // Partial pivoting among the rows that can be nonzero in column k, in order (the last of equal magnitudes wins, as in the generic solve).
-        for i in k + 1..n {
-            if !p[i][k] {
-                continue;
-            }
-            let cond = p[k][k];
-            let cols: Vec<usize> = (k..n).filter(|&j| p[k][j] || p[i][j]).collect();
-            for &j in &cols {
-                touched[k][j] = true;
-                touched[i][j] = true;
-            }
-            steps.push(Step::Swap { k, i, cond, cols });
-            let (top, bottom) = p.split_at_mut(i);
-            for (x, y) in top[k][k..].iter_mut().zip(&mut bottom[0][k..]) {
-                if cond {
-                    let u = *x || *y;
-                    (*x, *y) = (u, u);
-                } else {
-                    std::mem::swap(x, y);
-                }
-            }
-        }
-        steps.push(Step::Pivot(k));
-        for i in k + 1..n {
-            if !p[i][k] {
-                continue;
-            }
-            let cols: Vec<usize> = (k + 1..n).filter(|&j| p[k][j]).collect();
-            for &j in &cols {
-                p[i][j] = true;
-                touched[i][j] = true;
-            }
-            steps.push(Step::Elim { i, k, cols });
-        }
-    }
-    (steps, p, touched)
 }
 
 /// Statements that load the entries `a[(i, j)]` the pattern allows into `aI_J` (the others are `0.0` and never read) and the finiteness flags of what was loaded.

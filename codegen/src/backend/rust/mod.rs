@@ -686,10 +686,10 @@ pub fn emit(
     // Two-lane kernels where every solve they call unrolls (the actuator law's too: beyond MAX_UNROLLED inputs it is the interface's
     // generic solve, which has no lane version); without them a campaign runs one run at a time.
     let lanes = kernels.as_ref().filter(|_| {
-        let pat = beta_pattern(d, System::Actuator);
-        (crate::backend::rust::lu::has_zeros(&pat)
-            && crate::backend::rust::lu::worth_unrolling(&pat))
-            || pat.len() <= crate::backend::rust::lu::MAX_UNROLLED
+        !matches!(
+            crate::lower::solve::system_solve(d, System::Actuator),
+            crate::lower::solve::Solve::Generic(_)
+        )
     });
     if let Some(k) = &kernels {
         items.push(crate::backend::rust::kernels::items(k));

@@ -5,19 +5,19 @@ use super::*;
 /// The unrolled solves (codegen/src/backend/rust/lu.rs): a dense `lu_solveN` per law size and a pattern-specialised `PREFIXbeta_solve` for a system whose beta has structural zeros.
 /// Models with the two-stage fused functions also get `beta_factor_solve` and its `BetaLu` (one factorisation of the plant's beta for the law's u and u').
 pub(super) fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStream> {
-    let unrolled = |s: &&System| crate::backend::rust::lu::worth_unrolling(&beta_pattern(d, **s));
+    let unrolled = |s: &&System| crate::lower::solve::worth_unrolling(&beta_pattern(d, **s));
     let sizes: std::collections::BTreeSet<usize> = plan
         .systems
         .iter()
         .filter(unrolled)
-        .filter(|&&s| !crate::backend::rust::lu::has_zeros(&beta_pattern(d, s)))
+        .filter(|&&s| !crate::lower::solve::has_zeros(&beta_pattern(d, s)))
         .map(|&s| beta_shape(d, s).0)
         .collect();
     let mut items: Vec<TokenStream> = sizes
         .into_iter()
         .map(|n| {
             crate::backend::rust::lu::solve_tokens(
-                &crate::backend::rust::lu::dense(n),
+                &crate::lower::solve::dense(n),
                 &crate::backend::rust::lu::solve_name(n),
                 "",
                 &cx.iface,
@@ -29,7 +29,7 @@ pub(super) fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStre
     for &s in plan.systems.iter().filter(unrolled) {
         let pat = beta_pattern(d, s);
         let what = format!("the {}'s beta", describe(s));
-        if crate::backend::rust::lu::has_zeros(&pat) {
+        if crate::lower::solve::has_zeros(&pat) {
             items.push(crate::backend::rust::lu::solve_tokens(
                 &pat,
                 &pattern_solve_name(s),
@@ -43,7 +43,7 @@ pub(super) fn solve_items(cx: &Cx, d: &Derivation, plan: &Plan) -> Vec<TokenStre
     // The two-stage law's factor-once solve, beside its other fused functions.
     let two_stage = plan.items.iter().any(|i| matches!(i, Item::BBetaRates));
     let plant_pat = beta_pattern(d, System::Plant);
-    if two_stage && crate::backend::rust::lu::worth_unrolling(&plant_pat) {
+    if two_stage && crate::lower::solve::worth_unrolling(&plant_pat) {
         items.push(crate::backend::rust::lu::factor_solve_tokens(
             &plant_pat,
             &format_ident!("beta_factor_solve"),
@@ -101,9 +101,8 @@ pub(super) fn split_patterns(d: &Derivation, plan: &Plan) -> Option<(Pattern, Pa
                 .collect()
         })
         .collect();
-    (crate::backend::rust::lu::worth_unrolling(&lp)
-        && crate::backend::rust::lu::worth_unrolling(&kp))
-    .then_some((lp, kp))
+    (crate::lower::solve::worth_unrolling(&lp) && crate::lower::solve::worth_unrolling(&kp))
+        .then_some((lp, kp))
 }
 
 /// The two-stage kernels' calls (codegen/src/backend/rust/kernels.rs), for a model whose module has everything they use: the actuator subsystem's law,
@@ -120,7 +119,7 @@ pub(super) fn kernel_spec(
             .iter()
             .any(|i| matches!(i, Item::ReferenceWithJacobian))
         && plan.systems.contains(&System::Actuator)
-        && crate::backend::rust::lu::worth_unrolling(&beta_pattern(d, System::Plant));
+        && crate::lower::solve::worth_unrolling(&beta_pattern(d, System::Plant));
     let guard = |s: System| {
         crate::lower::plan::has_factor_margin(d, s)
             .then(|| format_ident!("{}singular_factor_margin", s.prefix()))
@@ -133,30 +132,23 @@ pub(super) fn kernel_spec(
     })
 }
 
-/// Structural pattern of a system's beta: false where the symbolic entry is the literal 0.
-pub(super) fn beta_pattern(d: &Derivation, s: System) -> Vec<Vec<bool>> {
-    let fl = linearisation(d, s).expect("planned systems exist");
-    fl.beta
-        .iter()
-        .map(|r| r.iter().map(|t| !t.expr.is_zero_literal()).collect())
-        .collect()
-}
+pub(super) use crate::lower::solve::beta_pattern;
 
 /// `beta_solve`, `full_beta_solve`, `act_beta_solve`: the solve specialised for a system's beta pattern.
 pub(super) fn pattern_solve_name(s: System) -> Ident {
     format_ident!("{}beta_solve", s.prefix())
 }
 
-/// The solve a system's law calls: pattern-specialised, dense unrolled or generic.
+/// The solve a system's law calls ([`crate::lower::solve::system_solve`]): pattern-specialised, dense unrolled or generic.
 pub(super) fn system_solve(cx: &Cx, d: &Derivation, s: System) -> TokenStream {
-    let n = beta_shape(d, s).0;
-    let pat = beta_pattern(d, s);
-    if crate::backend::rust::lu::has_zeros(&pat) && crate::backend::rust::lu::worth_unrolling(&pat)
-    {
-        let f = pattern_solve_name(s);
-        quote!(#f)
-    } else {
-        crate::backend::rust::lu::solve_path(n, &cx.iface)
+    match crate::lower::solve::system_solve(d, s) {
+        crate::lower::solve::Solve::Pattern => {
+            let f = pattern_solve_name(s);
+            quote!(#f)
+        }
+        crate::lower::solve::Solve::Dense(n) | crate::lower::solve::Solve::Generic(n) => {
+            crate::backend::rust::lu::solve_path(n, &cx.iface)
+        }
     }
 }
 

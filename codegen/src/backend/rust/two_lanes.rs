@@ -159,21 +159,20 @@ fn lane_solves(
     }
     // The actuator law's solve under the f64 module's name (`spec.act_solve`): pattern-specialised, or dense (`lanes_ready`: unrolled).
     let act_pat = beta_pattern(d, System::Actuator);
-    let (pat, name, what) = if crate::backend::rust::lu::has_zeros(&act_pat)
-        && crate::backend::rust::lu::worth_unrolling(&act_pat)
-    {
-        (
-            act_pat.clone(),
-            pattern_solve_name(System::Actuator),
-            "the actuators' beta, on two lanes",
-        )
-    } else {
-        (
-            crate::backend::rust::lu::dense(act_pat.len()),
-            crate::backend::rust::lu::solve_name(act_pat.len()),
-            "",
-        )
-    };
+    let (pat, name, what) =
+        if crate::lower::solve::solve_for(&act_pat) == crate::lower::solve::Solve::Pattern {
+            (
+                act_pat.clone(),
+                pattern_solve_name(System::Actuator),
+                "the actuators' beta, on two lanes",
+            )
+        } else {
+            (
+                crate::lower::solve::dense(act_pat.len()),
+                crate::backend::rust::lu::solve_name(act_pat.len()),
+                "",
+            )
+        };
     items.push(crate::backend::rust::lu::solve_tokens(
         &pat,
         &name,

@@ -1,0 +1,141 @@
+//! The guarded linear solves of the laws, decided once for every backend: which solve each system's law calls (pattern-specialised,
+//! dense unrolled, or the generic loop), from beta's structural pattern, and the elimination schedule an unrolled solve performs
+//! (row swaps, pivots, eliminations, with structural zeros skipped). The printers (backend/rust/lu.rs, backend/c/lu.rs) spell it.
+
+use crate::lower::plan::{linearisation, System};
+use crate::symbolic::derive::Derivation;
+
+/// Up to this size the solve is unrolled; beyond it the straight-line code (about n^3 / 3 statements) would cost more compile time than it saves.
+pub const MAX_UNROLLED: usize = 8;
+
+/// True when the unrolled solve of a matrix with this pattern is no larger than the dense one at [`MAX_UNROLLED`]: any size up to that,
+/// and sparse matrices beyond it (the scaling study's diagonal 32 x 32 beta_f becomes 32 divisions instead of the generic O(n^3) loop).
+pub fn worth_unrolling(pat: &[Vec<bool>]) -> bool {
+    let n = pat.len();
+    if n <= MAX_UNROLLED {
+        return true;
+    }
+    let work = |steps: &[Step]| -> usize {
+        steps
+            .iter()
+            .map(|s| match s {
+                Step::Swap { cols, .. } => cols.len() + 1,
+                Step::Pivot(_) => 1,
+                Step::Elim { cols, .. } => cols.len() + 1,
+            })
+            .sum()
+    };
+    work(&schedule(pat).0) <= work(&schedule(&dense(MAX_UNROLLED)).0)
+}
+
+/// A dense pattern: every entry may be nonzero.
+pub fn dense(n: usize) -> Vec<Vec<bool>> {
+    vec![vec![true; n]; n]
+}
+
+/// True when some entry of the pattern is structurally zero.
+pub fn has_zeros(pat: &[Vec<bool>]) -> bool {
+    pat.iter().flatten().any(|&nz| !nz)
+}
+
+/// One step of the elimination schedule, decided at generation time from the pattern (both printers walk it: backend/rust/lu.rs and backend/c/lu.rs).
+pub enum Step {
+    /// Rows k and i exchange their entries in `cols` (from column k on, where either can be nonzero) and their right-hand sides: `cond` is false for a swap that always happens.
+    Swap {
+        k: usize,
+        i: usize,
+        cond: bool,
+        cols: Vec<usize>,
+    },
+    /// Pivot k: its magnitude enters the margin and its reciprocal is taken.
+    Pivot(usize),
+    /// Row i loses `l_ik` times row k, in the listed columns (structurally nonzero in row k).
+    Elim {
+        i: usize,
+        k: usize,
+        cols: Vec<usize>,
+    },
+}
+
+/// The elimination schedule of an n x n matrix with structural pattern `pat` (true: may be nonzero), and the final pattern of the working matrix (U above, L below the diagonal).
+/// Also which entries the elimination ever touches (the others are never declared).
+pub fn schedule(pat: &[Vec<bool>]) -> (Vec<Step>, Vec<Vec<bool>>, Vec<Vec<bool>>) {
+    let n = pat.len();
+    let mut p: Vec<Vec<bool>> = pat.to_vec();
+    let mut touched: Vec<Vec<bool>> = pat.to_vec();
+    let mut steps = vec![];
+    for k in 0..n {
+        // Partial pivoting among the rows that can be nonzero in column k, in order (the last of equal magnitudes wins, as in the generic solve).
+        for i in k + 1..n {
+            if !p[i][k] {
+                continue;
+            }
+            let cond = p[k][k];
+            let cols: Vec<usize> = (k..n).filter(|&j| p[k][j] || p[i][j]).collect();
+            for &j in &cols {
+                touched[k][j] = true;
+                touched[i][j] = true;
+            }
+            steps.push(Step::Swap { k, i, cond, cols });
+            let (top, bottom) = p.split_at_mut(i);
+            for (x, y) in top[k][k..].iter_mut().zip(&mut bottom[0][k..]) {
+                if cond {
+                    let u = *x || *y;
+                    (*x, *y) = (u, u);
+                } else {
+                    std::mem::swap(x, y);
+                }
+            }
+        }
+        steps.push(Step::Pivot(k));
+        for i in k + 1..n {
+            if !p[i][k] {
+                continue;
+            }
+            let cols: Vec<usize> = (k + 1..n).filter(|&j| p[k][j]).collect();
+            for &j in &cols {
+                p[i][j] = true;
+                touched[i][j] = true;
+            }
+            steps.push(Step::Elim { i, k, cols });
+        }
+    }
+    (steps, p, touched)
+}
+
+/// The structural pattern of a system's beta (true: the entry may be nonzero; false: the literal 0).
+pub fn beta_pattern(d: &Derivation, s: System) -> Vec<Vec<bool>> {
+    let fl = linearisation(d, s).expect("planned systems exist");
+    fl.beta
+        .iter()
+        .map(|r| r.iter().map(|t| !t.expr.is_zero_literal()).collect())
+        .collect()
+}
+
+/// The solve a system's law calls.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Solve {
+    /// Unrolled for this system's beta pattern (it has structural zeros and unrolling pays: [`worth_unrolling`]).
+    Pattern,
+    /// The dense unrolled solve of this size (up to [`MAX_UNROLLED`]).
+    Dense(usize),
+    /// The generic loop of this size (beyond [`MAX_UNROLLED`], a dense or not sparse enough beta).
+    Generic(usize),
+}
+
+/// The solve of a system with beta pattern `pat`.
+pub fn solve_for(pat: &[Vec<bool>]) -> Solve {
+    let n = pat.len();
+    if has_zeros(pat) && worth_unrolling(pat) {
+        Solve::Pattern
+    } else if n <= MAX_UNROLLED {
+        Solve::Dense(n)
+    } else {
+        Solve::Generic(n)
+    }
+}
+
+/// The solve system `s`'s law calls.
+pub fn system_solve(d: &Derivation, s: System) -> Solve {
+    solve_for(&beta_pattern(d, s))
+}
