@@ -3,8 +3,9 @@
 //! One folder per stage, each reading only the ones before it: [`expr`] (expressions, parser, symbols, printing), [`front`] (the spec
 //! read and resolved into a [`front::model::Model`]), [`symbolic`] (the only users of symbolica: equations of motion into a
 //! [`symbolic::mechanics::Plant`], extension, derivation), [`analysis`] (zero dynamics, observability, the report), [`lower`] (the
-//! plan of functions and their DAGs) and [`backend`] (Rust and C). [`generate_with`] and [`generate_c`] run the same stages
-//! (`Stage::symbolic`) and differ in the backend; [`error`] holds the diagnostics.
+//! plan of functions, their DAGs, the statement schedule of each body and the solves) and [`backend`] (the Rust and C printers behind
+//! [`backend::Printer`], and the run-time evaluator's program). [`generate_for`] is the pipeline for every backend ([`generate_with`]
+//! and [`generate_c`] name one); [`error`] holds the diagnostics.
 //!
 //! In a build script, use [`Builder`]:
 //!
@@ -80,58 +81,144 @@ pub fn generate(display_path: &str, text: &str, cas: &cas::Cas) -> Result<Genera
     generate_with(display_path, text, cas, &Options::default())
 }
 
-/// Generates one model from spec text: spec -> model -> plant (equations of motion) -> (extended plant) -> derivation ->
-/// zero dynamics -> plan -> lowered DAGs -> tokens -> text.
+/// Which backend prints the lowered program, with its options.
+pub enum Backend<'o> {
+    /// The Rust module (f64 or f32, std or no_std, standalone or on feedlin-model).
+    Rust(&'o Options),
+    /// The C99 header and source (`emit --lang c`).
+    C(Float),
+}
+
+/// What a backend made of a spec.
+pub enum Output {
+    Rust(Generated),
+    /// The model's name and its C files.
+    C(String, c::CFiles),
+}
+
+/// The pipeline, for every backend: spec -> model -> plant (equations of motion) -> (extended plant) -> derivation -> zero
+/// dynamics -> plan -> lowered program -> the backend's printer -> text.
+pub fn generate_for(
+    display_path: &str,
+    text: &str,
+    cas: &cas::Cas,
+    backend: Backend,
+) -> Result<Output, Errors> {
+    let src = SourceMap::new(display_path, text);
+    let stage = Stage { src: &src, cas };
+    let derived = stage.symbolic()?;
+    let plan = plan::plan(&derived.plant.model, &derived.derivation);
+    // The path is the user's: generated comments and strings get it with anything unprintable escaped.
+    let shown = ident::printable(display_path, false);
+    let (out, code) = stage.lower_and_emit(|| {
+        let lowered = lower::lower(&derived.plant, &derived.derivation, &plan);
+        let report = report::Report::new(
+            &derived.plant,
+            &derived.derivation,
+            &derived.zero_dynamics,
+            derived.extension.clone(),
+            lowered.op_counts(),
+        );
+        let printed = Printed {
+            derived: &derived,
+            plan: &plan,
+            lowered: &lowered,
+            shown: &shown,
+        };
+        match backend {
+            Backend::Rust(opts) => {
+                let (emitted, code) = printed.rust(&report, &spec_hash(text), opts);
+                (Made::Rust(report, emitted), code)
+            }
+            Backend::C(float) => (Made::C(printed.c(&report, float)), Ok(String::new())),
+        }
+    })?;
+    Ok(match out {
+        Made::Rust(report, emitted) => Output::Rust(Generated {
+            name: derived.plant.model.name.clone(),
+            module_doc: emitted.module_doc,
+            code,
+            report,
+            warnings: derived.warnings,
+            has_model: emitted.has_model,
+            own_module: emitted.own_module,
+        }),
+        Made::C(files) => Output::C(derived.plant.model.name.clone(), files),
+    })
+}
+
+/// A backend's result before the Rust text is formatted.
+enum Made {
+    Rust(report::Report, rust::Emitted),
+    C(c::CFiles),
+}
+
+/// Generates one model's Rust module from spec text ([`generate_for`] with [`Backend::Rust`]).
 pub fn generate_with(
     display_path: &str,
     text: &str,
     cas: &cas::Cas,
     opts: &Options,
 ) -> Result<Generated, Errors> {
-    let src = SourceMap::new(display_path, text);
-    let stage = Stage { src: &src, cas };
-    let derived = stage.symbolic()?;
-    let Derived {
-        plant,
-        extension,
-        derivation: d,
-        zero_dynamics,
-        warnings,
-    } = derived;
-    let plan = plan::plan(&plant.model, &d);
-    // The path is the user's: generated comments and strings get it with anything unprintable escaped.
-    let shown = ident::printable(display_path, false);
-    let ((report, emitted), code) = stage.lower_and_emit(|| {
-        let lowered = lower::lower(&plant, &d, &plan);
-        let report =
-            report::Report::new(&plant, &d, &zero_dynamics, extension, lowered.op_counts());
+    match generate_for(display_path, text, cas, Backend::Rust(opts))? {
+        Output::Rust(g) => Ok(g),
+        Output::C(..) => unreachable!("the Rust backend prints Rust"),
+    }
+}
+
+/// The stages' results a backend prints from.
+struct Printed<'a> {
+    derived: &'a Derived,
+    plan: &'a plan::Plan,
+    lowered: &'a lower::LoweredPlan<'a>,
+    shown: &'a str,
+}
+
+impl Printed<'_> {
+    /// The Rust module's items and its formatted text.
+    fn rust(
+        &self,
+        report: &report::Report,
+        hash: &str,
+        opts: &Options,
+    ) -> (rust::Emitted, Result<String, syn::Error>) {
+        let d = self.derived;
         let mut emitted = rust::emit(
-            &plant.model,
-            &d,
-            &plan,
-            &lowered,
-            &zero_dynamics,
-            &shown,
-            &spec_hash(text),
+            &d.plant.model,
+            &d.derivation,
+            self.plan,
+            self.lowered,
+            &d.zero_dynamics,
+            self.shown,
+            hash,
             opts,
         );
         if let Some(x) = &report.extension {
-            emitted.tokens.extend(rust::extension::tokens(x, &shown));
+            emitted
+                .tokens
+                .extend(rust::extension::tokens(x, self.shown));
         }
         // The report rides along in the module, so `feedlin report MODEL` needs no generator (and no symbolica) at run time.
-        emitted.tokens.extend(rust::report_items(&report));
-        let code = rust::render::render(&shown, &emitted.tokens);
-        ((report, emitted), code)
-    })?;
-    Ok(Generated {
-        name: plant.model.name.clone(),
-        module_doc: emitted.module_doc,
-        code,
-        report,
-        warnings,
-        has_model: emitted.has_model,
-        own_module: emitted.own_module,
-    })
+        emitted.tokens.extend(rust::report_items(report));
+        let code = rust::render::render(self.shown, &emitted.tokens);
+        (emitted, code)
+    }
+
+    /// The C header and source, with the report the Rust module embeds.
+    fn c(&self, report: &report::Report, float: Float) -> c::CFiles {
+        let d = self.derived;
+        let mut files = c::emit(
+            &d.plant.model,
+            &d.derivation,
+            self.plan,
+            self.lowered,
+            &d.zero_dynamics,
+            self.shown,
+            float,
+        );
+        c::add_report(&mut files, &d.plant.model.name, &report.text());
+        files
+    }
 }
 
 /// The validated model of a spec after the mechanics stage (for a `[lagrangian]` spec: with the velocity rows M^-1 (Q - h) in its
@@ -151,44 +238,17 @@ pub fn equations_of_motion(
     })
 }
 
-/// Generates the C99 header and source of one model (`emit --lang c`): the same derivation, plan and lowered functions as [`generate_with`].
+/// Generates the C99 header and source of one model (`emit --lang c`; [`generate_for`] with [`Backend::C`]).
 pub fn generate_c(
     display_path: &str,
     text: &str,
     cas: &cas::Cas,
     float: Float,
 ) -> Result<(String, c::CFiles), Errors> {
-    let src = SourceMap::new(display_path, text);
-    let stage = Stage { src: &src, cas };
-    let Derived {
-        plant,
-        extension,
-        derivation: d,
-        zero_dynamics,
-        ..
-    } = stage.symbolic()?;
-    let plan = plan::plan(&plant.model, &d);
-    let shown = ident::printable(display_path, false);
-    let (files, ()) = stage
-        .lower_and_emit(|| {
-            let lowered = lower::lower(&plant, &d, &plan);
-            let mut files = c::emit(
-                &plant.model,
-                &d,
-                &plan,
-                &lowered,
-                &zero_dynamics,
-                &shown,
-                float,
-            );
-            // The report the Rust module embeds, built as generate_with builds it.
-            let report =
-                report::Report::new(&plant, &d, &zero_dynamics, extension, lowered.op_counts());
-            c::add_report(&mut files, &plant.model.name, &report.text());
-            (files, Ok(String::new()))
-        })
-        .map(|(f, _)| (f, ()))?;
-    Ok((plant.model.name.clone(), files))
+    match generate_for(display_path, text, cas, Backend::C(float))? {
+        Output::C(name, files) => Ok((name, files)),
+        Output::Rust(_) => unreachable!("the C backend prints C"),
+    }
 }
 
 /// What the symbolic stages and the analysis make of a spec, for every backend.
