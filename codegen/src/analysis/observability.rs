@@ -37,7 +37,7 @@ impl Observability {
             .iter()
             .map(|&k| m.sym_name(k).to_string())
             .collect();
-        let (nx, nu) = (m.states.len(), m.inputs.len());
+        let nx = m.states.len();
         let mut vals: Vec<f64> = d
             .syms
             .iter()
@@ -49,58 +49,7 @@ impl Observability {
                 }
             })
             .collect();
-        let zd = &zd.plant;
-        let chosen = zd.equilibrium.as_ref().and_then(|eq| {
-            let v = zd.equilibria.iter().find(|e| &e.state == eq)?;
-            Some((
-                v.state.iter().map(|(_, x)| *x).collect::<Vec<_>>(),
-                v.input.clone(),
-            ))
-        });
-        let (xs, us, because) = match chosen {
-            Some((xs, us)) if xs.len() == nx && us.len() == nu => (
-                xs,
-                us,
-                format!(
-                    "the zero-dynamics analysis's equilibrium ({})",
-                    zd.chosen_because
-                ),
-            ),
-            _ => {
-                let sc = m.scenario.clone().unwrap_or_default();
-                let mut xs = vec![0.0; nx];
-                for &(i, v) in sc.initial.iter().chain(&sc.trim) {
-                    xs[i] = v;
-                }
-                for (&k, &v) in m.states.iter().zip(&xs) {
-                    vals[k.index()] = v;
-                }
-                let f = nalgebra::DVector::from_iterator(
-                    nx,
-                    d.f.iter().map(|t| t.expr.eval(&vals, p.w())),
-                );
-                let g =
-                    nalgebra::DMatrix::from_fn(nx, nu, |i, j| d.g[j][i].expr.eval(&vals, p.w()));
-                let us = g
-                    .clone()
-                    .svd(true, true)
-                    .solve(&(-&f), 1e-12)
-                    .map(|u| u.iter().copied().collect())
-                    .unwrap_or(vec![0.0; nu]);
-                let residual = (&f + &g * nalgebra::DVector::from_vec(us.clone())).norm();
-                let what = if m.scenario.as_ref().is_some_and(|s| !s.trim.is_empty()) {
-                    "the scenario's trim"
-                } else {
-                    "the scenario's initial state"
-                };
-                let rest = if residual <= 1e-9 * f.norm().max(1.0) {
-                    "an equilibrium"
-                } else {
-                    "not an equilibrium: the linearisation is along the trajectory there"
-                };
-                (xs, us, format!("{what}, with the input closest to rest by least squares on f + G u (|f + G u| = {residual:.1e}, {rest})"))
-            }
-        };
+        let (xs, us, because) = operating_point(p, d, &zd.plant, &mut vals);
         for (&k, &v) in m.states.iter().zip(&xs) {
             vals[k.index()] = v;
         }
@@ -114,23 +63,7 @@ impl Observability {
             x.meas_jacobian[i][j].expr.eval(&vals, p.w())
         });
         let basis = unobservable_subspace(&a, &h);
-        let unobservable = basis
-            .iter()
-            .map(|v| {
-                let big = v.iter().fold(0.0f64, |s, c| s.max(c.abs()));
-                // Sign fixed so the largest component is positive; components below 1 % of it are left out (rounding and near-zeros).
-                let sign = v
-                    .iter()
-                    .find(|c| c.abs() == big)
-                    .map_or(1.0, |c| c.signum());
-                names
-                    .iter()
-                    .zip(v.iter())
-                    .filter(|(_, c)| c.abs() > 0.01 * big)
-                    .map(|(n, c)| (n.clone(), round(sign * c)))
-                    .collect()
-            })
-            .collect::<Vec<_>>();
+        let unobservable = named_directions(&basis, &names);
         let finite = a.iter().chain(h.iter()).all(|v| v.is_finite());
         Some(Observability {
             measurements: est
@@ -282,5 +215,86 @@ fn kernel(m: &nalgebra::DMatrix<f64>, n: usize) -> Vec<nalgebra::DVector<f64>> {
     (0..n)
         .filter(|&i| svd.singular_values[i] <= RANK_TOL * top.max(f64::MIN_POSITIVE))
         .map(|i| vt.row(i).transpose())
+        .collect()
+}
+
+/// Where observability is judged: the zero-dynamics analysis's equilibrium where it found one, else the scenario's trim with the input
+/// closest to rest by least squares; the state, the input and why. `vals` holds the parameters on entry (states set on return).
+fn operating_point(
+    p: &Plant,
+    d: &Derivation,
+    zd: &crate::analysis::zero_dynamics::ZeroDynamics,
+    vals: &mut [f64],
+) -> (Vec<f64>, Vec<f64>, String) {
+    let m = &p.model;
+    let (nx, nu) = (m.states.len(), m.inputs.len());
+    let chosen = zd.equilibrium.as_ref().and_then(|eq| {
+        let v = zd.equilibria.iter().find(|e| &e.state == eq)?;
+        Some((
+            v.state.iter().map(|(_, x)| *x).collect::<Vec<_>>(),
+            v.input.clone(),
+        ))
+    });
+    match chosen {
+        Some((xs, us)) if xs.len() == nx && us.len() == nu => (
+            xs,
+            us,
+            format!(
+                "the zero-dynamics analysis's equilibrium ({})",
+                zd.chosen_because
+            ),
+        ),
+        _ => {
+            let sc = m.scenario.clone().unwrap_or_default();
+            let mut xs = vec![0.0; nx];
+            for &(i, v) in sc.initial.iter().chain(&sc.trim) {
+                xs[i] = v;
+            }
+            for (&k, &v) in m.states.iter().zip(&xs) {
+                vals[k.index()] = v;
+            }
+            let f =
+                nalgebra::DVector::from_iterator(nx, d.f.iter().map(|t| t.expr.eval(&vals, p.w())));
+            let g = nalgebra::DMatrix::from_fn(nx, nu, |i, j| d.g[j][i].expr.eval(&vals, p.w()));
+            let us = g
+                .clone()
+                .svd(true, true)
+                .solve(&(-&f), 1e-12)
+                .map(|u| u.iter().copied().collect())
+                .unwrap_or(vec![0.0; nu]);
+            let residual = (&f + &g * nalgebra::DVector::from_vec(us.clone())).norm();
+            let what = if m.scenario.as_ref().is_some_and(|s| !s.trim.is_empty()) {
+                "the scenario's trim"
+            } else {
+                "the scenario's initial state"
+            };
+            let rest = if residual <= 1e-9 * f.norm().max(1.0) {
+                "an equilibrium"
+            } else {
+                "not an equilibrium: the linearisation is along the trajectory there"
+            };
+            (xs, us, format!("{what}, with the input closest to rest by least squares on f + G u (|f + G u| = {residual:.1e}, {rest})"))
+        }
+    }
+}
+
+/// Each unobservable direction by state name, its sign fixed so the largest component is positive, components below 1 % of it left out
+/// (rounding and near-zeros).
+fn named_directions(basis: &[nalgebra::DVector<f64>], names: &[String]) -> Vec<Vec<(String, f64)>> {
+    basis
+        .iter()
+        .map(|v| {
+            let big = v.iter().fold(0.0f64, |s, c| s.max(c.abs()));
+            let sign = v
+                .iter()
+                .find(|c| c.abs() == big)
+                .map_or(1.0, |c| c.signum());
+            names
+                .iter()
+                .zip(v.iter())
+                .filter(|(_, c)| c.abs() > 0.01 * big)
+                .map(|(n, c)| (n.clone(), round(sign * c)))
+                .collect()
+        })
         .collect()
 }

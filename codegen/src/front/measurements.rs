@@ -167,60 +167,80 @@ pub(crate) fn resolve(
         ));
     }
     let before = b.errs.len();
-    let mut measurements = vec![];
-    for rm in &raw.measurements {
-        let e = &rm.expr;
-        if !crate::expr::ident::is_name(&e.name) {
-            b.errs.push(
-                b.src
-                    .error(
-                        e.key_offset,
-                        Problem::InvalidName {
-                            name: e.name.clone(),
-                        },
-                    )
-                    .with_note(
-                        "names are ASCII letters, digits and `_`, not starting with a digit",
-                    ),
-            );
-            continue;
-        }
-        // Inputs parse, so that using one is the specific error below rather than an unknown symbol.
-        let Some(n) = b.named(
-            e,
-            &[Kind::Param, Kind::State, Kind::Input, Kind::Def],
-            "measurement",
-        ) else {
-            continue;
-        };
-        let mut used = vec![];
-        n.expr.symbols(&mut used);
-        if let Some(&u) = used.iter().find(|&&k| b.syms[k].kind == Kind::Input) {
-            b.errs.push(
-                b.src
-                    .error(e.value_offset, Problem::MeasurementDependsOnInput { name: e.name.clone(), input: b.syms[u].name.clone() })
-                    .with_note("the estimator predicts y from its state estimate alone (a feedthrough term would need the input at every update)"),
-            );
-            continue;
-        }
-        if !(rm.sd.is_finite() && rm.sd > 0.0) {
-            b.errs.push(
-                b.src
-                    .error(rm.sd_offset, Problem::EstimationValue { name: e.name.clone(), what: "standard deviation", value: rm.sd })
-                    .with_note("a sensor with zero noise makes the innovation covariance singular once the filter has converged on it"),
-            );
-            continue;
-        }
-        measurements.push(Measurement {
-            name: n.name,
-            expr: n.expr,
-            sd: rm.sd,
-            text: n.text,
-            offset: e.key_offset,
-        });
+    let measurements: Vec<Measurement> = raw
+        .measurements
+        .iter()
+        .filter_map(|rm| resolve_measurement(b, rm))
+        .collect();
+    let process_noise = process_noise(b, &raw.process_noise, states);
+    (b.errs.len() == before && !measurements.is_empty()).then_some(Estimation {
+        measurements,
+        process_noise,
+    })
+}
+
+/// One sensor resolved: its name valid, its expression over parameters, states and definitions (never an input), its noise positive.
+fn resolve_measurement(
+    b: &mut crate::front::model::Builder<'_>,
+    rm: &RawMeasurement,
+) -> Option<Measurement> {
+    let e = &rm.expr;
+    if !crate::expr::ident::is_name(&e.name) {
+        b.errs.push(
+            b.src
+                .error(
+                    e.key_offset,
+                    Problem::InvalidName {
+                        name: e.name.clone(),
+                    },
+                )
+                .with_note("names are ASCII letters, digits and `_`, not starting with a digit"),
+        );
+        return None;
     }
+    // Inputs parse, so that using one is the specific error below rather than an unknown symbol.
+    let Some(n) = b.named(
+        e,
+        &[Kind::Param, Kind::State, Kind::Input, Kind::Def],
+        "measurement",
+    ) else {
+        return None;
+    };
+    let mut used = vec![];
+    n.expr.symbols(&mut used);
+    if let Some(&u) = used.iter().find(|&&k| b.syms[k].kind == Kind::Input) {
+        b.errs.push(
+            b.src
+                .error(e.value_offset, Problem::MeasurementDependsOnInput { name: e.name.clone(), input: b.syms[u].name.clone() })
+                .with_note("the estimator predicts y from its state estimate alone (a feedthrough term would need the input at every update)"),
+        );
+        return None;
+    }
+    if !(rm.sd.is_finite() && rm.sd > 0.0) {
+        b.errs.push(
+            b.src
+                .error(rm.sd_offset, Problem::EstimationValue { name: e.name.clone(), what: "standard deviation", value: rm.sd })
+                .with_note("a sensor with zero noise makes the innovation covariance singular once the filter has converged on it"),
+        );
+        return None;
+    }
+    Some(Measurement {
+        name: n.name,
+        expr: n.expr,
+        sd: rm.sd,
+        text: n.text,
+        offset: e.key_offset,
+    })
+}
+
+/// The `[process_noise]` entries resolved to (state index, intensity), each a state's, finite and non-negative.
+fn process_noise(
+    b: &mut crate::front::model::Builder<'_>,
+    raw: &[Entry],
+    states: &[SymId],
+) -> Vec<(usize, f64)> {
     let mut process_noise = vec![];
-    for e in &raw.process_noise {
+    for e in raw {
         let Some(i) = states.iter().position(|&k| b.syms[k].name == e.name) else {
             let names: Vec<&str> = states.iter().map(|&k| b.syms[k].name.as_str()).collect();
             b.errs.push(
@@ -254,8 +274,5 @@ pub(crate) fn resolve(
             )),
         }
     }
-    (b.errs.len() == before && !measurements.is_empty()).then_some(Estimation {
-        measurements,
-        process_noise,
-    })
+    process_noise
 }
