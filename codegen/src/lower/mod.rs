@@ -23,6 +23,8 @@ pub struct Lowered {
 /// The plan's items in order, each with its lowered computation; laws, alphas and margins call other functions and have none.
 pub struct LoweredPlan<'p> {
     pub items: Vec<(&'p Item, Option<Lowered>)>,
+    /// Every solve the laws call ([`crate::lower::solve::solves`]).
+    pub solves: crate::lower::solve::Solves,
 }
 
 impl LoweredPlan<'_> {
@@ -64,7 +66,10 @@ pub fn lower<'p>(p: &Plant, d: &Derivation, plan: &'p Plan) -> LoweredPlan<'p> {
             (item, lowered)
         })
         .collect();
-    LoweredPlan { items }
+    LoweredPlan {
+        items,
+        solves: crate::lower::solve::solves(d, plan),
+    }
 }
 
 /// A DAG of expressions, one root each.

@@ -2,7 +2,7 @@
 //! dense unrolled, or the generic loop), from beta's structural pattern, and the elimination schedule an unrolled solve performs
 //! (row swaps, pivots, eliminations, with structural zeros skipped). The printers (backend/rust/lu.rs, backend/c/lu.rs) spell it.
 
-use crate::lower::plan::{linearisation, System};
+use crate::lower::plan::{linearisation, Item, Plan, System};
 use crate::symbolic::derive::Derivation;
 
 /// Up to this size the solve is unrolled; beyond it the straight-line code (about n^3 / 3 statements) would cost more compile time than it saves.
@@ -138,4 +138,100 @@ pub fn solve_for(pat: &[Vec<bool>]) -> Solve {
 /// The solve system `s`'s law calls.
 pub fn system_solve(d: &Derivation, s: System) -> Solve {
     solve_for(&beta_pattern(d, s))
+}
+
+/// A matrix's structural pattern: true where an entry may be nonzero.
+pub type Pattern = Vec<Vec<bool>>;
+
+/// Every solve a plan's functions call, decided once for every backend: each printer prints these and no others.
+pub struct Solves {
+    /// Per planned system, the solve its law calls, its beta pattern, and whether the plan has a law for it (a backend that prints
+    /// only what is called, such as C with its unused-function warnings, skips the others).
+    pub systems: Vec<SystemSolve>,
+    /// The two-stage law's factor-once solve of the plant's beta (u, then u' on the same factors), where the plan has the fused
+    /// two-stage functions and the plant's solve unrolls: the plant beta's pattern.
+    pub factor_once: Option<Pattern>,
+    /// The split beta = L K's two factorisations (L's pattern, K's), where the plan has `b_beta_left` and both unroll.
+    pub split: Option<(Pattern, Pattern)>,
+}
+
+/// One system's solve.
+pub struct SystemSolve {
+    pub system: System,
+    pub solve: Solve,
+    pub pattern: Pattern,
+    pub has_law: bool,
+}
+
+impl Solves {
+    /// The solve system `s`'s law calls.
+    pub fn of(&self, s: System) -> Option<Solve> {
+        self.systems.iter().find(|x| x.system == s).map(|x| x.solve)
+    }
+
+    /// The sizes of the dense unrolled solves the systems call, once each, ascending (`only_laws`: of systems with a law).
+    pub fn dense_sizes(&self, only_laws: bool) -> Vec<usize> {
+        let sizes: std::collections::BTreeSet<usize> = self
+            .systems
+            .iter()
+            .filter(|x| x.has_law || !only_laws)
+            .filter_map(|x| match x.solve {
+                Solve::Dense(n) => Some(n),
+                _ => None,
+            })
+            .collect();
+        sizes.into_iter().collect()
+    }
+}
+
+/// The solves of a plan.
+pub fn solves(d: &Derivation, plan: &Plan) -> Solves {
+    let has = |f: fn(&Item) -> bool| plan.items.iter().any(f);
+    let systems = plan
+        .systems
+        .iter()
+        .map(|&s| {
+            let pattern = beta_pattern(d, s);
+            SystemSolve {
+                system: s,
+                solve: solve_for(&pattern),
+                has_law: plan
+                    .items
+                    .iter()
+                    .any(|i| matches!(i, Item::Law(t) | Item::Alpha(t) if *t == s)),
+                pattern,
+            }
+        })
+        .collect();
+    let plant = beta_pattern(d, System::Plant);
+    let factor_once =
+        (has(|i| matches!(i, Item::BBetaRates)) && worth_unrolling(&plant)).then_some(plant);
+    Solves {
+        systems,
+        factor_once,
+        split: split_patterns(d, plan),
+    }
+}
+
+/// The structural patterns of L and K where the plan has the split beta = L K and both solves unroll.
+fn split_patterns(d: &Derivation, plan: &Plan) -> Option<(Pattern, Pattern)> {
+    if !plan.items.iter().any(|i| matches!(i, Item::BBetaLeft)) {
+        return None;
+    }
+    let split = d.plant_split.as_ref()?;
+    let lp: Pattern = split
+        .l
+        .iter()
+        .map(|r| r.iter().map(|t| !t.expr.is_zero_literal()).collect())
+        .collect();
+    let kp: Pattern = split
+        .rows
+        .iter()
+        .map(|&k| {
+            d.g.iter()
+                .map(|col| !col[k].expr.is_zero_literal())
+                .collect()
+        })
+        .collect();
+    (worth_unrolling(&lp) && worth_unrolling(&kp)).then_some((lp, kp))
 }

@@ -3,8 +3,8 @@
 //! so each C solve makes the Rust solve's pivot decisions and returns its bits; the same refusals (anything not finite, pivot ratio below the
 //! tolerance), as return codes with the ratio written out, never NaN.
 
-use crate::lower::plan::{describe, Item, Plan};
-use crate::lower::solve::{schedule, Solve, Step};
+use crate::lower::plan::describe;
+use crate::lower::solve::{schedule, Solve, Solves, Step};
 use crate::symbolic::derive::Derivation;
 use feedlin_model::System;
 use std::fmt::Write as _;
@@ -48,8 +48,6 @@ fn a(i: usize, j: usize) -> String {
     format!("a{i}_{j}")
 }
 
-pub use crate::lower::solve::beta_pattern;
-
 /// The C name of the solve a system's law calls ([`crate::lower::solve::system_solve`]): `NAME_PREFIXbeta_solve` (pattern-specialised),
 /// `NAME_lu_solveN` (dense unrolled) or `NAME_solve_N` (the generic loop).
 pub fn system_solve(pre: &str, d: &Derivation, s: System) -> String {
@@ -60,34 +58,30 @@ pub fn system_solve(pre: &str, d: &Derivation, s: System) -> String {
     }
 }
 
-/// True when some law of the plan calls the generic loop solve of size n (so the C source needs it).
-pub fn needs_generic(pre: &str, d: &Derivation, plan: &Plan, n: usize) -> bool {
-    plan.systems
-        .iter()
-        .any(|&s| system_solve(pre, d, s) == format!("{pre}solve_{n}"))
+/// True when some system's law calls the generic loop solve of size n (so the C source needs it).
+pub fn needs_generic(solves: &Solves, n: usize) -> bool {
+    solves.systems.iter().any(|x| x.solve == Solve::Generic(n))
 }
 
-/// Every unrolled solve the plan's laws call, once each: the dense one per size, the pattern-specialised one per system.
-pub fn solves(c: &CSolve, d: &Derivation, plan: &Plan) -> String {
-    let has_law = |s: System| {
-        plan.items
-            .iter()
-            .any(|i| matches!(i, Item::Law(t) | Item::Alpha(t) if *t == s))
-    };
+/// Every unrolled solve the plan's laws call ([`Solves`]), once each: the dense one per size, the pattern-specialised one per system.
+pub fn solves(c: &CSolve, solves: &Solves) -> String {
     let mut out = String::new();
     let mut dense_done = std::collections::BTreeSet::new();
-    for &s in plan.systems.iter().filter(|&&s| has_law(s)) {
-        let name = system_solve(c.pre, d, s);
-        let pat = beta_pattern(d, s);
-        let n = pat.len();
-        if name == format!("{}lu_solve{n}", c.pre) {
-            if dense_done.insert(n) {
+    for x in solves.systems.iter().filter(|x| x.has_law) {
+        let s = x.system;
+        let n = x.pattern.len();
+        match x.solve {
+            Solve::Dense(n) if dense_done.insert(n) => {
+                let name = format!("{}lu_solve{n}", c.pre);
                 let doc = format!("Solves a u = rhs for this model's {n} x {n} decoupling matrices: row-equilibrated LU with partial pivoting, unrolled (the Rust output's lu_solve{n}, bit for bit)");
                 out.push_str(&solve_fn(c, &crate::lower::solve::dense(n), &name, &doc));
             }
-        } else if name.ends_with("beta_solve") {
-            let doc = format!("Solves a u = rhs for the {}'s beta ({n} x {n}): row-equilibrated LU with partial pivoting, unrolled, with beta's structural zeros skipped (only its structurally nonzero entries are read; the Rust output's {}beta_solve, bit for bit)", describe(s), s.prefix());
-            out.push_str(&solve_fn(c, &pat, &name, &doc));
+            Solve::Pattern => {
+                let name = format!("{}{}beta_solve", c.pre, s.prefix());
+                let doc = format!("Solves a u = rhs for the {}'s beta ({n} x {n}): row-equilibrated LU with partial pivoting, unrolled, with beta's structural zeros skipped (only its structurally nonzero entries are read; the Rust output's {}beta_solve, bit for bit)", describe(s), s.prefix());
+                out.push_str(&solve_fn(c, &x.pattern, &name, &doc));
+            }
+            _ => {}
         }
     }
     out
@@ -405,15 +399,13 @@ pub fn factor_solve(
 
 /// The two-stage law's factor-once solve of the plant's beta (`NAME_beta_factor_solve`, `NAME_beta_lu`), where the Rust output has
 /// `beta_factor_solve` and `BetaLu`: models with `b_beta_rates` whose plant solve unrolls. Header declarations and source.
-pub fn two_stage_solves(c: &CSolve, d: &Derivation, plan: &Plan) -> (String, String) {
-    let pat = beta_pattern(d, System::Plant);
-    let two_stage = plan.items.iter().any(|i| matches!(i, Item::BBetaRates));
-    if !(two_stage && crate::lower::solve::worth_unrolling(&pat)) {
+pub fn two_stage_solves(c: &CSolve, solves: &Solves) -> (String, String) {
+    let Some(pat) = &solves.factor_once else {
         return (String::new(), String::new());
-    }
+    };
     factor_solve(
         c,
-        &pat,
+        pat,
         &format!("{}beta_factor_solve", c.pre),
         &format!("{}beta_lu", c.pre),
         &format!("the {}'s beta", describe(System::Plant)),

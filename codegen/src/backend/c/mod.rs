@@ -263,15 +263,15 @@ pub fn emit(
     let generic: std::collections::BTreeSet<usize> = sizes
         .iter()
         .copied()
-        .filter(|&n| crate::backend::c::lu::needs_generic(&cx.pre, d, plan, n))
+        .filter(|&n| crate::backend::c::lu::needs_generic(&lowered.solves, n))
         .collect();
     let cs = crate::backend::c::lu::CSolve {
         pre: &cx.pre,
         ft: cx.ft,
         f32,
     };
-    let (th, ts) = crate::backend::c::lu::two_stage_solves(&cs, d, plan);
-    let mut unrolled = crate::backend::c::lu::solves(&cs, d, plan);
+    let (th, ts) = crate::backend::c::lu::two_stage_solves(&cs, &lowered.solves);
+    let mut unrolled = crate::backend::c::lu::solves(&cs, &lowered.solves);
     unrolled.push_str(&ts);
     let (zh, zs) = crate::backend::c::extra::zero_dynamics(&cx, lowered, &zero_dynamics.plant);
     let mut header = header(&cx, &fns, spec_path);

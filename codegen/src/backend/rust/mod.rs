@@ -677,25 +677,25 @@ pub fn emit(
             .iter()
             .map(|(item, l)| plan_item(&cx, d, item, l.as_ref())),
     );
-    items.extend(solve_items(&cx, d, plan));
+    items.extend(solve_items(&cx, &lowered.solves));
     let kernels = if self_contained {
         None
     } else {
-        kernel_spec(&cx, d, plan)
+        kernel_spec(&cx, d, plan, &lowered.solves)
     };
     // Two-lane kernels where every solve they call unrolls (the actuator law's too: beyond MAX_UNROLLED inputs it is the interface's
     // generic solve, which has no lane version); without them a campaign runs one run at a time.
     let lanes = kernels.as_ref().filter(|_| {
         !matches!(
-            crate::lower::solve::system_solve(d, System::Actuator),
-            crate::lower::solve::Solve::Generic(_)
+            lowered.solves.of(System::Actuator),
+            Some(crate::lower::solve::Solve::Generic(_))
         )
     });
     if let Some(k) = &kernels {
         items.push(crate::backend::rust::kernels::items(k));
     }
     if let Some(k) = lanes {
-        items.push(lane_module(&cx, d, plan, lowered, k));
+        items.push(lane_module(&cx, d, lowered, k));
     }
     items.push(zero_dynamics_items(&cx, &zero_dynamics.plant));
     // After every lowered function (the zero dynamics' too): one private helper per module that uses it.

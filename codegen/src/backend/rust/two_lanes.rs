@@ -43,7 +43,6 @@ pub(super) fn lanes_sincos_f2(
 pub(super) fn lane_module(
     cx: &Cx,
     d: &Derivation,
-    plan: &Plan,
     lowered: &LoweredPlan,
     spec: &crate::backend::rust::kernels::KernelSpec,
 ) -> TokenStream {
@@ -88,7 +87,7 @@ pub(super) fn lane_module(
     if lx.lanes_used.get() {
         cx.lanes_used.set(true);
     }
-    items.extend(lane_solves(cx, d, plan, spec, &ft));
+    items.extend(lane_solves(cx, &lowered.solves, spec, &ft));
     let m = cx.m;
     let pfields: Vec<Ident> = m.params.iter().map(|&k| ident(m.sym_name(k))).collect();
     let kernels = crate::backend::rust::kernels::lane_items(spec);
@@ -124,8 +123,7 @@ pub(super) fn lane_module(
 /// law's where unrolled.
 fn lane_solves(
     cx: &Cx,
-    d: &Derivation,
-    plan: &Plan,
+    solves: &crate::lower::solve::Solves,
     spec: &crate::backend::rust::kernels::KernelSpec,
     ft: &TokenStream,
 ) -> Vec<TokenStream> {
@@ -142,37 +140,46 @@ fn lane_solves(
         )
     };
     if spec.split {
-        let (lp, _) = split_patterns(d, plan).expect("a split kernel set has both patterns");
+        let (lp, _) = solves
+            .split
+            .as_ref()
+            .expect("a split kernel set has both patterns");
         items.push(lane_solve(
-            &lp,
+            lp,
             "left_factor_solve",
             "LeftLu",
             "L of the plant's beta = L K, on two lanes",
         ));
     } else {
         items.push(lane_solve(
-            &beta_pattern(d, System::Plant),
+            solves
+                .factor_once
+                .as_ref()
+                .expect("kernels factor the plant's beta once"),
             "beta_factor_solve",
             "BetaLu",
             "the plant's beta, on two lanes",
         ));
     }
     // The actuator law's solve under the f64 module's name (`spec.act_solve`): pattern-specialised, or dense (`lanes_ready`: unrolled).
-    let act_pat = beta_pattern(d, System::Actuator);
-    let (pat, name, what) =
-        if crate::lower::solve::solve_for(&act_pat) == crate::lower::solve::Solve::Pattern {
-            (
-                act_pat.clone(),
-                pattern_solve_name(System::Actuator),
-                "the actuators' beta, on two lanes",
-            )
-        } else {
-            (
-                crate::lower::solve::dense(act_pat.len()),
-                crate::backend::rust::lu::solve_name(act_pat.len()),
-                "",
-            )
-        };
+    let act = solves
+        .systems
+        .iter()
+        .find(|x| x.system == System::Actuator)
+        .expect("kernels need the actuator law");
+    let (pat, name, what) = if act.solve == crate::lower::solve::Solve::Pattern {
+        (
+            act.pattern.clone(),
+            pattern_solve_name(System::Actuator),
+            "the actuators' beta, on two lanes",
+        )
+    } else {
+        (
+            crate::lower::solve::dense(act.pattern.len()),
+            crate::backend::rust::lu::solve_name(act.pattern.len()),
+            "",
+        )
+    };
     items.push(crate::backend::rust::lu::solve_tokens(
         &pat,
         &name,
