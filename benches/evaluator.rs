@@ -29,12 +29,13 @@ fn main() {
     for (name, r) in l.program().extra {
         if let feedlin_model::program::Body::Eval(b) = &r.body {
             let mut ops = std::collections::BTreeMap::new();
-            for i in b.code {
-                *ops.entry(format!("{:?}", i.op)).or_insert(0) += 1;
+            for r in b.runs {
+                *ops.entry(format!("{:?}", r.op)).or_insert(0) += r.len;
             }
             eprintln!(
-                "{name}: {} instructions, {} constants, {} loads, {} registers: {ops:?}",
+                "{name}: {} instructions in {} runs (padding included), {} constants, {} loads, {} registers: {ops:?}",
                 b.code.len(),
+                b.runs.len(),
                 b.consts.len(),
                 b.loads.len(),
                 b.registers

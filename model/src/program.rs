@@ -9,7 +9,7 @@
 
 use crate::{check_out, Arg, Args, LawError, SINGULARITY_TOLERANCE};
 
-/// What an instruction computes; operands are registers `a` (and `b`).
+/// What an instruction computes from its operand registers `a`, `b`, `c` (an op ignores those it does not name).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Op {
     Add,
@@ -22,7 +22,7 @@ pub enum Op {
     Pow,
     Sin,
     Cos,
-    /// sin(a) into `dst` and cos(a) into register `b` (one range reduction for both, where a DAG uses both).
+    /// sin(a) and cos(a) into two consecutive registers (one range reduction for both, where a DAG uses both).
     SinCos,
     Tan,
     Exp,
@@ -32,15 +32,54 @@ pub enum Op {
     Sinh,
     Cosh,
     Tanh,
+    /// a * b + c: a sum's term that is a product used nowhere else (the same value as the product then the sum: `+` commutes
+    /// exactly in IEEE arithmetic and Rust does not contract `a * b + c` into a fused multiply-add).
+    MulAdd,
+    /// c - a * b.
+    MulSub,
+    /// a * b - c.
+    MulRSub,
+    /// (a * b) * c: a product of three factors, or a product by a product used nowhere else.
+    Mul3,
+    /// -(a * b): a negated product, or a product of a negated factor (the same value: IEEE negation is exact).
+    NegMul,
 }
 
-/// One instruction: `dst = op(a, b)` (unary ops ignore `b`; see [`Op::SinCos`]).
+impl Op {
+    /// Registers an instruction of this op writes.
+    pub fn writes(self) -> u32 {
+        if self == Op::SinCos {
+            2
+        } else {
+            1
+        }
+    }
+
+    /// The cheap arithmetic ops, which the interpreter runs four at a time: their runs' lengths are multiples of 4.
+    pub fn in_fours(self) -> bool {
+        matches!(
+            self,
+            Op::Add
+                | Op::Sub
+                | Op::Mul
+                | Op::Div
+                | Op::Neg
+                | Op::MulAdd
+                | Op::MulSub
+                | Op::MulRSub
+                | Op::Mul3
+                | Op::NegMul
+        )
+    }
+}
+
+/// One instruction's operand registers; it writes the register after the one its predecessor wrote (see [`Block::first`]), so
+/// the interpreter reads no destination and the values it writes lie in order.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Instr {
-    pub op: Op,
-    pub dst: u32,
     pub a: u32,
     pub b: u32,
+    pub c: u32,
 }
 
 /// Register `reg` gets entry `index` of argument `arg` at the start of a block.
@@ -51,7 +90,7 @@ pub struct Load {
     pub index: u32,
 }
 
-/// `len` consecutive instructions of one kind: the interpreter dispatches once per run, not once per instruction (a dispatch per
+/// `len` consecutive instructions of one op: the interpreter dispatches once per run, not once per instruction (a dispatch per
 /// instruction mispredicted most of the time: 7.8 ns per instruction on the tri-rotor's b_beta, against 1-2 ns in runs).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Run {
@@ -67,6 +106,8 @@ pub struct Block<'a> {
     /// Registers 0.. hold these constants.
     pub consts: &'a [f64],
     pub loads: &'a [Load],
+    /// The register the first instruction writes; each instruction writes the next [`Op::writes`] registers.
+    pub first: u32,
     /// Grouped in [`Run`]s of one op each.
     pub code: &'a [Instr],
     pub runs: &'a [Run],
@@ -82,47 +123,78 @@ impl Block<'_> {
         for l in self.loads {
             regs[l.reg as usize] = a.slice(l.arg)[l.index as usize];
         }
-        let mut code = self.code;
+        let p = regs.as_mut_ptr();
+        // SAFETY (every pointer below): `Program::new` checked that every operand index is below `registers` (the length of
+        // `regs` here), that `first` plus the registers all instructions write is at most `registers`, and that the runs cover
+        // `code` exactly with the lengths of the ops run in fours multiples of 4.
+        let mut d = unsafe { p.add(self.first as usize) };
+        let mut c = self.code.as_ptr();
         for run in self.runs {
-            let (now, rest) = code.split_at(run.len as usize);
-            code = rest;
-            // SAFETY (every `get` and `set`): `Program::new` checked every register index of the block against `registers`, the
-            // length of `regs` here.
-            macro_rules! each {
+            let end = unsafe { c.add(run.len as usize) };
+            macro_rules! fours {
+                (|$x:ident, $y:ident, $z:ident| $e:expr) => {
+                    while c != end {
+                        unsafe {
+                            for j in 0..4 {
+                                let i = &*c.add(j);
+                                let ($x, $y, $z) =
+                                    (*p.add(i.a as usize), *p.add(i.b as usize), *p.add(i.c as usize));
+                                let _ = ($y, $z);
+                                *d.add(j) = $e;
+                            }
+                            c = c.add(4);
+                            d = d.add(4);
+                        }
+                    }
+                };
+            }
+            macro_rules! ones {
                 (|$x:ident, $y:ident| $e:expr) => {
-                    for i in now {
-                        let ($x, $y) = unsafe { (*regs.get_unchecked(i.a as usize), *regs.get_unchecked(i.b as usize)) };
-                        let _ = $y;
-                        unsafe { *regs.get_unchecked_mut(i.dst as usize) = $e };
+                    while c != end {
+                        unsafe {
+                            let i = &*c;
+                            let ($x, $y) = (*p.add(i.a as usize), *p.add(i.b as usize));
+                            let _ = $y;
+                            *d = $e;
+                            c = c.add(1);
+                            d = d.add(1);
+                        }
                     }
                 };
             }
             match run.op {
-                Op::Add => each!(|x, y| x + y),
-                Op::Sub => each!(|x, y| x - y),
-                Op::Mul => each!(|x, y| x * y),
-                Op::Div => each!(|x, y| x / y),
-                Op::Neg => each!(|x, _y| -x),
-                Op::Pow => each!(|x, y| libm::pow(x, y)),
-                Op::Sin => each!(|x, _y| libm::sin(x)),
-                Op::Cos => each!(|x, _y| libm::cos(x)),
+                Op::Add => fours!(|x, y, _z| x + y),
+                Op::Sub => fours!(|x, y, _z| x - y),
+                Op::Mul => fours!(|x, y, _z| x * y),
+                Op::Div => fours!(|x, y, _z| x / y),
+                Op::Neg => fours!(|x, _y, _z| -x),
+                Op::MulAdd => fours!(|x, y, z| x * y + z),
+                Op::MulSub => fours!(|x, y, z| z - x * y),
+                Op::MulRSub => fours!(|x, y, z| x * y - z),
+                Op::Mul3 => fours!(|x, y, z| x * y * z),
+                Op::NegMul => fours!(|x, y, _z| -(x * y)),
+                Op::Pow => ones!(|x, y| libm::pow(x, y)),
+                Op::Sin => ones!(|x, _y| libm::sin(x)),
+                Op::Cos => ones!(|x, _y| libm::cos(x)),
                 Op::SinCos => {
-                    for i in now {
-                        let (s, c) = libm::sincos(unsafe { *regs.get_unchecked(i.a as usize) });
+                    while c != end {
                         unsafe {
-                            *regs.get_unchecked_mut(i.dst as usize) = s;
-                            *regs.get_unchecked_mut(i.b as usize) = c;
+                            let (s, co) = libm::sincos(*p.add((*c).a as usize));
+                            *d = s;
+                            *d.add(1) = co;
+                            c = c.add(1);
+                            d = d.add(2);
                         }
                     }
                 }
-                Op::Tan => each!(|x, _y| libm::tan(x)),
-                Op::Exp => each!(|x, _y| libm::exp(x)),
-                Op::Log => each!(|x, _y| libm::log(x)),
-                Op::Sqrt => each!(|x, _y| libm::sqrt(x)),
-                Op::Atan => each!(|x, _y| libm::atan(x)),
-                Op::Sinh => each!(|x, _y| libm::sinh(x)),
-                Op::Cosh => each!(|x, _y| libm::cosh(x)),
-                Op::Tanh => each!(|x, _y| libm::tanh(x)),
+                Op::Tan => ones!(|x, _y| libm::tan(x)),
+                Op::Exp => ones!(|x, _y| libm::exp(x)),
+                Op::Log => ones!(|x, _y| libm::log(x)),
+                Op::Sqrt => ones!(|x, _y| libm::sqrt(x)),
+                Op::Atan => ones!(|x, _y| libm::atan(x)),
+                Op::Sinh => ones!(|x, _y| libm::sinh(x)),
+                Op::Cosh => ones!(|x, _y| libm::cosh(x)),
+                Op::Tanh => ones!(|x, _y| libm::tanh(x)),
             }
         }
     }
@@ -131,27 +203,28 @@ impl Block<'_> {
         regs[self.outs[k] as usize]
     }
 
-    /// Every register index in range, every load within its argument's length.
+    /// Every operand and load register in range, the written registers too, runs covering the code in fours where the op says so,
+    /// every load within its argument's length.
     fn valid(&self, lens: &dyn Fn(Arg) -> usize) -> bool {
-        let n = self.registers;
-        let r = |k: u32| k < n;
-        self.consts.len() <= n as usize
+        let n = self.registers as u64;
+        let r = |k: u32| (k as u64) < n;
+        let written: u64 = self
+            .runs
+            .iter()
+            .map(|run| run.len as u64 * run.op.writes() as u64)
+            .sum();
+        self.consts.len() as u64 <= n
             && self
                 .loads
                 .iter()
                 .all(|l| r(l.reg) && (l.index as usize) < lens(l.arg))
-            && self.code.iter().all(|i| r(i.dst) && r(i.a) && r(i.b))
-            && self.runs.iter().map(|run| run.len as usize).sum::<usize>() == self.code.len()
-            && {
-                let mut at = 0;
-                self.runs.iter().all(|run| {
-                    let same = self.code[at..at + run.len as usize]
-                        .iter()
-                        .all(|i| i.op == run.op);
-                    at += run.len as usize;
-                    same
-                })
-            }
+            && self.code.iter().all(|i| r(i.a) && r(i.b) && r(i.c))
+            && self.runs.iter().map(|run| run.len as u64).sum::<u64>() == self.code.len() as u64
+            && self
+                .runs
+                .iter()
+                .all(|run| !run.op.in_fours() || run.len % 4 == 0)
+            && self.first as u64 + written <= n
             && self.outs.iter().all(|&o| r(o))
     }
 }
@@ -432,83 +505,112 @@ fn solve_n<const N: usize>(
 mod tests {
     use super::*;
 
-    fn add_then_sincos() -> [Instr; 3] {
-        [
-            Instr {
-                op: Op::Add,
-                dst: 3,
-                a: 1,
-                b: 2,
-            },
-            Instr {
-                op: Op::SinCos,
-                dst: 4,
-                a: 3,
-                b: 5,
-            },
-            Instr {
-                op: Op::Sub,
-                dst: 6,
-                a: 4,
-                b: 0,
-            },
-        ]
+    fn i(a: u32, b: u32, c: u32) -> Instr {
+        Instr { a, b, c }
+    }
+
+    /// Registers: 0 the constant 0.25, 1 x[0], 2 p[1], 3 p[0]; then the instructions' results from register 4 on.
+    fn routine<'a>(code: &'a [Instr], runs: &'a [Run], registers: u32, outs: &'a [u32]) -> [Routine<'a>; 1] {
+        const LOADS: [Load; 3] = [
+            Load { reg: 1, arg: Arg::X, index: 0 },
+            Load { reg: 2, arg: Arg::P, index: 1 },
+            Load { reg: 3, arg: Arg::P, index: 0 },
+        ];
+        const ARGS: [(Arg, u32); 2] = [(Arg::X, 1), (Arg::P, 2)];
+        [Routine {
+            args: &ARGS,
+            len: outs.len() as u32,
+            body: Body::Eval(Block {
+                registers,
+                consts: &[0.25],
+                loads: &LOADS,
+                first: 4,
+                code,
+                runs,
+                outs,
+            }),
+        }]
     }
 
     #[test]
-    fn a_block_computes_its_instructions_in_order() {
-        let code = add_then_sincos();
-        let loads = [
-            Load {
-                reg: 1,
-                arg: Arg::X,
-                index: 0,
-            },
-            Load {
-                reg: 2,
-                arg: Arg::P,
-                index: 1,
-            },
+    fn a_block_computes_every_op_in_order_with_implicit_destinations() {
+        // Registers 4-7: x + p1 and three padding adds; 8, 9: sin and cos of register 4; 10-13: x * p1 + p0; 14-17: p0 - x * p1;
+        // 18-21: register 8 - 0.25 and padding.
+        let pad = i(0, 0, 0);
+        let code = [
+            i(1, 2, 0),
+            pad,
+            pad,
+            pad,
+            i(4, 0, 0),
+            i(1, 2, 3),
+            i(1, 2, 3),
+            i(1, 2, 3),
+            i(1, 2, 3),
+            i(1, 2, 3),
+            i(1, 2, 3),
+            i(1, 2, 3),
+            i(1, 2, 3),
+            i(8, 0, 0),
+            pad,
+            pad,
+            pad,
         ];
-        let runs = [
-            Run {
-                op: Op::Add,
-                len: 1,
-            },
-            Run {
-                op: Op::SinCos,
-                len: 1,
-            },
-            Run {
-                op: Op::Sub,
-                len: 1,
-            },
+        let fused = [
+            Run { op: Op::Add, len: 4 },
+            Run { op: Op::SinCos, len: 1 },
+            Run { op: Op::MulAdd, len: 4 },
+            Run { op: Op::MulSub, len: 4 },
+            Run { op: Op::Sub, len: 4 },
         ];
-        let block = Block {
-            registers: 7,
-            consts: &[0.25],
-            loads: &loads,
-            code: &code,
-            runs: &runs,
-            outs: &[6, 5],
-        };
-        let args = [(Arg::X, 1), (Arg::P, 2)];
-        let routines = [Routine {
-            args: &args,
-            len: 2,
-            body: Body::Eval(block),
-        }];
-        let p = Program::new(&routines, &[]).unwrap();
-        let mut regs = [0.0; 7];
-        let mut out = [0.0; 2];
+        let outs = [4, 8, 9, 10, 14, 18];
+        let r = routine(&code, &fused, 22, &outs);
+        let p = Program::new(&r, &[]).unwrap();
+        let mut regs = [0.0; 22];
+        let mut out = [0.0; 6];
         let a = Args {
             x: &[0.5],
-            p: &[9.0, 0.7],
+            p: &[3.0, 0.7],
             ..Args::default()
         };
         p.call(0, &a, &mut out, &mut regs).unwrap();
-        assert_eq!(out, [libm::sin(1.2) - 0.25, libm::cos(1.2)]);
+        let s = 0.5 + 0.7;
+        assert_eq!(
+            out,
+            [s, libm::sin(s), libm::cos(s), 0.5 * 0.7 + 3.0, 3.0 - 0.5 * 0.7, libm::sin(s) - 0.25]
+        );
+        // The ops run four at a time, in runs of one: refused.
+        let ones = [
+            Run { op: Op::Add, len: 4 },
+            Run { op: Op::SinCos, len: 1 },
+            Run { op: Op::MulAdd, len: 4 },
+            Run { op: Op::MulSub, len: 1 },
+            Run { op: Op::MulRSub, len: 1 },
+            Run { op: Op::Mul3, len: 1 },
+            Run { op: Op::NegMul, len: 1 },
+            Run { op: Op::Sub, len: 4 },
+        ];
+        let r = routine(&code, &ones, 40, &outs[..1]);
+        assert_eq!(Program::new(&r, &[]).err(), Some(Invalid::Index(0)));
+        // The remaining fused ops, each in a run of four.
+        for (op, want) in [
+            (Op::MulRSub, 0.5 * 0.7 - 3.0),
+            (Op::Mul3, 0.5 * 0.7 * 3.0),
+            (Op::NegMul, -(0.5 * 0.7)),
+            (Op::Mul, 0.5 * 0.7),
+            (Op::Div, 0.5 / 0.7),
+            (Op::Neg, -0.5),
+        ] {
+            let code = [i(1, 2, 3); 4];
+            let runs = [Run { op, len: 4 }];
+            let r = routine(&code, &runs, 8, &[4]);
+            let p = Program::new(&r, &[]).unwrap();
+            p.call(0, &a, &mut out[..1], &mut regs).unwrap();
+            assert_eq!(out[0], want, "{op:?}");
+        }
         let short = Args { x: &[], ..a };
+        let r = routine(&code, &fused, 22, &outs);
+        let p = Program::new(&r, &[]).unwrap();
         assert_eq!(
             p.call(0, &short, &mut out, &mut regs),
             Err(LawError::WrongLength {
@@ -525,53 +627,38 @@ mod tests {
 
     #[test]
     fn an_out_of_range_register_is_refused_when_the_program_is_built() {
-        let code = add_then_sincos();
-        let runs = [
-            Run {
-                op: Op::Add,
-                len: 1,
-            },
-            Run {
-                op: Op::SinCos,
-                len: 1,
-            },
-            Run {
-                op: Op::Sub,
-                len: 1,
-            },
-        ];
-        let block = Block {
-            registers: 6,
-            consts: &[0.25],
-            loads: &[],
-            code: &code,
-            runs: &runs,
-            outs: &[5],
-        };
-        let routines = [Routine {
-            args: &[],
-            len: 1,
-            body: Body::Eval(block),
-        }];
-        assert_eq!(Program::new(&routines, &[]).err(), Some(Invalid::Index(0)));
-        // Runs that do not match the instructions' ops are refused as well.
-        let wrong = [Run {
-            op: Op::Add,
-            len: 3,
-        }];
-        let block = Block {
-            registers: 7,
-            consts: &[0.25],
-            loads: &[],
-            code: &code,
-            runs: &wrong,
-            outs: &[5],
-        };
-        let routines = [Routine {
-            args: &[],
-            len: 1,
-            body: Body::Eval(block),
-        }];
-        assert_eq!(Program::new(&routines, &[]).err(), Some(Invalid::Index(0)));
+        let code = [i(1, 2, 0), i(0, 0, 0), i(0, 0, 0), i(0, 0, 0)];
+        let add = [Run { op: Op::Add, len: 4 }];
+        // Fits: writes 4..8.
+        assert!(Program::new(&routine(&code, &add, 8, &[4]), &[]).is_ok());
+        // The four results would be written past the register file.
+        assert_eq!(
+            Program::new(&routine(&code, &add, 7, &[4]), &[]).err(),
+            Some(Invalid::Index(0))
+        );
+        // An operand out of range.
+        let bad = [i(1, 8, 0), i(0, 0, 0), i(0, 0, 0), i(0, 0, 0)];
+        assert_eq!(
+            Program::new(&routine(&bad, &add, 8, &[4]), &[]).err(),
+            Some(Invalid::Index(0))
+        );
+        // An output out of range.
+        assert_eq!(
+            Program::new(&routine(&code, &add, 8, &[8]), &[]).err(),
+            Some(Invalid::Index(0))
+        );
+        // Runs that do not cover the code.
+        let long = [Run { op: Op::Add, len: 8 }];
+        assert_eq!(
+            Program::new(&routine(&code, &long, 12, &[4]), &[]).err(),
+            Some(Invalid::Index(0))
+        );
+        // SinCos writes two registers each: four of them need 8.
+        let sc = [Run { op: Op::SinCos, len: 4 }];
+        assert_eq!(
+            Program::new(&routine(&code, &sc, 11, &[4]), &[]).err(),
+            Some(Invalid::Index(0))
+        );
+        assert!(Program::new(&routine(&code, &sc, 12, &[4]), &[]).is_ok());
     }
 }
