@@ -125,12 +125,22 @@ fn main() {
         ),
     ];
     // Round-robin: every cell once per round, so the shared machine's load falls on all of them alike; the median round is shown.
-    let rounds = 9;
+    // FEEDLIN_BENCH_ROUNDS / FEEDLIN_BENCH_CALLS shorten the run (for valgrind's instruction counts).
+    let knob = |name: &str, default: usize| {
+        std::env::var(name)
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(default)
+    };
+    let (rounds, calls) = (
+        knob("FEEDLIN_BENCH_ROUNDS", 9),
+        knob("FEEDLIN_BENCH_CALLS", 20_000),
+    );
     let mut t = vec![[vec![], vec![], vec![]]; cases.len()];
     for _ in 0..rounds {
         for (k, (_, typed, table, loaded)) in cases.iter_mut().enumerate() {
             for (j, f) in [typed, table, loaded].into_iter().enumerate() {
-                t[k][j].push(ns_per_call(&mut **f, 20_000));
+                t[k][j].push(ns_per_call(&mut **f, calls));
             }
         }
     }

@@ -120,13 +120,15 @@ impl Block<'_> {
     fn run(&self, a: &Args<'_>, regs: &mut [f64]) {
         let regs = &mut regs[..self.registers as usize];
         regs[..self.consts.len()].copy_from_slice(self.consts);
-        for l in self.loads {
-            regs[l.reg as usize] = a.slice(l.arg)[l.index as usize];
-        }
         let p = regs.as_mut_ptr();
-        // SAFETY (every pointer below): `Program::new` checked that every operand index is below `registers` (the length of
-        // `regs` here), that `first` plus the registers all instructions write is at most `registers`, and that the runs cover
-        // `code` exactly with the lengths of the ops run in fours multiples of 4.
+        // SAFETY (every pointer below): `Program::new` checked that every load's register and every operand index is below
+        // `registers` (the length of `regs` here), that each load's index is below the length of its argument (which
+        // `Program::run` checked against `a` before running any block of the routine), that `first` plus the registers all
+        // instructions write is at most `registers`, and that the runs cover `code` exactly with the lengths of the ops run in
+        // fours multiples of 4.
+        for l in self.loads {
+            unsafe { *p.add(l.reg as usize) = *a.slice(l.arg).get_unchecked(l.index as usize) };
+        }
         let mut d = unsafe { p.add(self.first as usize) };
         let mut c = self.code.as_ptr();
         for run in self.runs {
@@ -199,8 +201,12 @@ impl Block<'_> {
         }
     }
 
-    fn out(&self, regs: &[f64], k: usize) -> f64 {
-        regs[self.outs[k] as usize]
+    /// Result `k`.
+    ///
+    /// # Safety
+    /// `k` is below `outs.len()` and `regs` is a register file [`Block::run`] ran on (at least `registers` long).
+    unsafe fn out(&self, regs: &[f64], k: usize) -> f64 {
+        unsafe { *regs.get_unchecked(*self.outs.get_unchecked(k) as usize) }
     }
 
     /// Every operand and load register in range, the written registers too, runs covering the code in fours where the op says so,
@@ -405,8 +411,10 @@ impl<'a> Program<'a> {
         match &r.body {
             Body::Eval(b) => {
                 b.run(a, regs);
-                for (k, o) in out.iter_mut().enumerate() {
-                    *o = b.out(regs, k);
+                // SAFETY: `Program::new` checked every result register below `registers`, and `Block::run` has just taken
+                // the first `registers` entries of `regs` (so it is at least that long).
+                for (o, &k) in out.iter_mut().zip(b.outs) {
+                    *o = unsafe { *regs.get_unchecked(k as usize) };
                 }
                 Ok(())
             }
@@ -425,7 +433,8 @@ fn factor_margin(f: &Factors<'_>, a: &Args<'_>, regs: &mut [f64]) -> f64 {
     f.block.run(a, regs);
     let mut m = 1.0;
     for (k, inv) in f.inv_scale.iter().enumerate() {
-        let v = f.block.out(regs, k);
+        // SAFETY: `Program::new` checked one result per scale; the block has just run on `regs`.
+        let v = unsafe { f.block.out(regs, k) };
         let v = if v < 0.0 { -v } else { v };
         let v = v * inv;
         if v < m || v.is_nan() {
@@ -476,8 +485,10 @@ fn solve_n<const N: usize>(
         return Err(LawError::Singular { margin: fm });
     }
     b_beta.run(a, regs);
-    let b = nalgebra::SVector::<f64, N>::from_fn(|i, _| b_beta.out(regs, i));
-    let beta = nalgebra::SMatrix::<f64, N, N>::from_fn(|i, j| b_beta.out(regs, N + i * N + j));
+    // SAFETY: `Program::new` checked that the block has N + N * N results; it has just run on `regs`.
+    let b = nalgebra::SVector::<f64, N>::from_fn(|i, _| unsafe { b_beta.out(regs, i) });
+    let beta =
+        nalgebra::SMatrix::<f64, N, N>::from_fn(|i, j| unsafe { b_beta.out(regs, N + i * N + j) });
     match solved {
         Solved::Margin => {
             let pivot = crate::margin(&beta);
