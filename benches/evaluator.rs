@@ -124,6 +124,10 @@ fn main() {
             Box::new(|| drop(black_box(l.call(full_law, black_box(&a), &mut [0.0; 6])))),
         ),
     ];
+    // FEEDLIN_BENCH_ONLY=NAME keeps one function's row.
+    if let Ok(only) = std::env::var("FEEDLIN_BENCH_ONLY") {
+        cases.retain(|c| c.0 == only);
+    }
     // Round-robin: every cell once per round, so the shared machine's load falls on all of them alike; the median round is shown.
     // FEEDLIN_BENCH_ROUNDS / FEEDLIN_BENCH_CALLS shorten the run (for valgrind's instruction counts).
     let knob = |name: &str, default: usize| {
