@@ -33,7 +33,7 @@ fn main() {
                 *ops.entry(format!("{:?}", r.op)).or_insert(0) += r.len;
             }
             eprintln!(
-                "{name}: {} instructions in {} runs (padding included), {} constants, {} loads, {} registers: {ops:?}",
+                "{name}: {} instructions in {} runs, {} constants, {} loads, {} registers: {ops:?}",
                 b.code.len(),
                 b.runs.len(),
                 b.consts.len(),

@@ -55,7 +55,7 @@ impl Op {
         }
     }
 
-    /// The cheap arithmetic ops, which the interpreter runs four at a time: their runs' lengths are multiples of 4.
+    /// The cheap arithmetic ops, which the interpreter runs four at a time (unrolled; the rest of a run one at a time).
     pub fn in_fours(self) -> bool {
         matches!(
             self,
@@ -124,18 +124,26 @@ impl Block<'_> {
         // SAFETY (every pointer below): `Program::new` checked that every load's register and every operand index is below
         // `registers` (the length of `regs` here), that each load's index is below the length of its argument (which
         // `Program::run` checked against `a` before running any block of the routine), that `first` plus the registers all
-        // instructions write is at most `registers`, and that the runs cover `code` exactly with the lengths of the ops run in
-        // fours multiples of 4.
-        for l in self.loads {
-            unsafe { *p.add(l.reg as usize) = *a.slice(l.arg).get_unchecked(l.index as usize) };
+        // instructions write is at most `registers`, and that the runs cover `code` exactly.
+        // One argument lookup per run of loads from the same argument (the generator sorts them by argument).
+        let mut loads = self.loads;
+        while let Some(first) = loads.first() {
+            let s = a.slice(first.arg);
+            let same = loads.iter().take_while(|l| l.arg == first.arg).count();
+            for l in &loads[..same] {
+                unsafe { *p.add(l.reg as usize) = *s.get_unchecked(l.index as usize) };
+            }
+            loads = &loads[same..];
         }
         let mut d = unsafe { p.add(self.first as usize) };
         let mut c = self.code.as_ptr();
         for run in self.runs {
             let end = unsafe { c.add(run.len as usize) };
             macro_rules! fours {
-                (|$x:ident, $y:ident, $z:ident| $e:expr) => {
-                    while c != end {
+                (|$x:ident, $y:ident, $z:ident| $e:expr) => {{
+                    // Four at a time, then the remaining zero to three one at a time.
+                    let fours = unsafe { c.add(run.len as usize & !3) };
+                    while c != fours {
                         unsafe {
                             for j in 0..4 {
                                 let i = &*c.add(j);
@@ -148,7 +156,18 @@ impl Block<'_> {
                             d = d.add(4);
                         }
                     }
-                };
+                    while c != end {
+                        unsafe {
+                            let i = &*c;
+                            let ($x, $y, $z) =
+                                (*p.add(i.a as usize), *p.add(i.b as usize), *p.add(i.c as usize));
+                            let _ = ($y, $z);
+                            *d = $e;
+                            c = c.add(1);
+                            d = d.add(1);
+                        }
+                    }
+                }};
             }
             macro_rules! ones {
                 (|$x:ident, $y:ident| $e:expr) => {
@@ -209,8 +228,8 @@ impl Block<'_> {
         unsafe { *regs.get_unchecked(*self.outs.get_unchecked(k) as usize) }
     }
 
-    /// Every operand and load register in range, the written registers too, runs covering the code in fours where the op says so,
-    /// every load within its argument's length.
+    /// Every operand and load register in range, the written registers too, runs covering the code exactly, every load within
+    /// its argument's length.
     fn valid(&self, lens: &dyn Fn(Arg) -> usize) -> bool {
         let n = self.registers as u64;
         let r = |k: u32| (k as u64) < n;
@@ -226,10 +245,6 @@ impl Block<'_> {
                 .all(|l| r(l.reg) && (l.index as usize) < lens(l.arg))
             && self.code.iter().all(|i| r(i.a) && r(i.b) && r(i.c))
             && self.runs.iter().map(|run| run.len as u64).sum::<u64>() == self.code.len() as u64
-            && self
-                .runs
-                .iter()
-                .all(|run| !run.op.in_fours() || run.len % 4 == 0)
             && self.first as u64 + written <= n
             && self.outs.iter().all(|&o| r(o))
     }
@@ -590,20 +605,24 @@ mod tests {
             out,
             [s, libm::sin(s), libm::cos(s), 0.5 * 0.7 + 3.0, 3.0 - 0.5 * 0.7, libm::sin(s) - 0.25]
         );
-        // The ops run four at a time, in runs of one: refused.
-        let ones = [
+        // Runs of any length: the four-at-a-time ops' remainders run one at a time (here MulSub's run of 4 as 1 + 1 + 2).
+        let split = [
             Run { op: Op::Add, len: 4 },
             Run { op: Op::SinCos, len: 1 },
             Run { op: Op::MulAdd, len: 4 },
             Run { op: Op::MulSub, len: 1 },
-            Run { op: Op::MulRSub, len: 1 },
-            Run { op: Op::Mul3, len: 1 },
-            Run { op: Op::NegMul, len: 1 },
+            Run { op: Op::MulSub, len: 1 },
+            Run { op: Op::MulSub, len: 2 },
             Run { op: Op::Sub, len: 4 },
         ];
-        let r = routine(&code, &ones, 40, &outs[..1]);
-        assert_eq!(Program::new(&r, &[]).err(), Some(Invalid::Index(0)));
-        // The remaining fused ops, each in a run of four.
+        let r = routine(&code, &split, 22, &outs);
+        let mut again = [0.0; 6];
+        Program::new(&r, &[])
+            .unwrap()
+            .call(0, &a, &mut again, &mut regs)
+            .unwrap();
+        assert_eq!(again, out);
+        // The remaining ops, each in a run of four and in a run of three.
         for (op, want) in [
             (Op::MulRSub, 0.5 * 0.7 - 3.0),
             (Op::Mul3, 0.5 * 0.7 * 3.0),
@@ -612,12 +631,15 @@ mod tests {
             (Op::Div, 0.5 / 0.7),
             (Op::Neg, -0.5),
         ] {
-            let code = [i(1, 2, 3); 4];
-            let runs = [Run { op, len: 4 }];
-            let r = routine(&code, &runs, 8, &[4]);
-            let p = Program::new(&r, &[]).unwrap();
-            p.call(0, &a, &mut out[..1], &mut regs).unwrap();
-            assert_eq!(out[0], want, "{op:?}");
+            for len in [4, 3] {
+                let code = [i(1, 2, 3); 4];
+                let runs = [Run { op, len }];
+                let outs = [4, 3 + len];
+                let r = routine(&code[..len as usize], &runs, 8, &outs);
+                let p = Program::new(&r, &[]).unwrap();
+                p.call(0, &a, &mut out[..2], &mut regs).unwrap();
+                assert_eq!(out[..2], [want, want], "{op:?} in a run of {len}");
+            }
         }
         let short = Args { x: &[], ..a };
         let r = routine(&code, &fused, 22, &outs);
