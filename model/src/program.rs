@@ -43,6 +43,10 @@ pub enum Op {
     Mul3,
     /// -(a * b): a negated product, or a product of a negated factor (the same value: IEEE negation is exact).
     NegMul,
+    /// a * b + c * d: a sum of two products used nowhere else.
+    Dot,
+    /// a * b - c * d.
+    DotSub,
 }
 
 impl Op {
@@ -69,6 +73,8 @@ impl Op {
                 | Op::MulRSub
                 | Op::Mul3
                 | Op::NegMul
+                | Op::Dot
+                | Op::DotSub
         )
     }
 }
@@ -80,6 +86,7 @@ pub struct Instr {
     pub a: u32,
     pub b: u32,
     pub c: u32,
+    pub d: u32,
 }
 
 /// Register `reg` gets entry `index` of argument `arg` at the start of a block.
@@ -140,16 +147,20 @@ impl Block<'_> {
         for run in self.runs {
             let end = unsafe { c.add(run.len as usize) };
             macro_rules! fours {
-                (|$x:ident, $y:ident, $z:ident| $e:expr) => {{
+                (|$x:ident, $y:ident, $z:ident, $w:ident| $e:expr) => {{
                     // Four at a time, then the remaining zero to three one at a time.
                     let fours = unsafe { c.add(run.len as usize & !3) };
                     while c != fours {
                         unsafe {
                             for j in 0..4 {
                                 let i = &*c.add(j);
-                                let ($x, $y, $z) =
-                                    (*p.add(i.a as usize), *p.add(i.b as usize), *p.add(i.c as usize));
-                                let _ = ($y, $z);
+                                let ($x, $y, $z, $w) = (
+                                    *p.add(i.a as usize),
+                                    *p.add(i.b as usize),
+                                    *p.add(i.c as usize),
+                                    *p.add(i.d as usize),
+                                );
+                                let _ = ($y, $z, $w);
                                 *d.add(j) = $e;
                             }
                             c = c.add(4);
@@ -159,9 +170,13 @@ impl Block<'_> {
                     while c != end {
                         unsafe {
                             let i = &*c;
-                            let ($x, $y, $z) =
-                                (*p.add(i.a as usize), *p.add(i.b as usize), *p.add(i.c as usize));
-                            let _ = ($y, $z);
+                            let ($x, $y, $z, $w) = (
+                                *p.add(i.a as usize),
+                                *p.add(i.b as usize),
+                                *p.add(i.c as usize),
+                                *p.add(i.d as usize),
+                            );
+                            let _ = ($y, $z, $w);
                             *d = $e;
                             c = c.add(1);
                             d = d.add(1);
@@ -184,16 +199,18 @@ impl Block<'_> {
                 };
             }
             match run.op {
-                Op::Add => fours!(|x, y, _z| x + y),
-                Op::Sub => fours!(|x, y, _z| x - y),
-                Op::Mul => fours!(|x, y, _z| x * y),
-                Op::Div => fours!(|x, y, _z| x / y),
-                Op::Neg => fours!(|x, _y, _z| -x),
-                Op::MulAdd => fours!(|x, y, z| x * y + z),
-                Op::MulSub => fours!(|x, y, z| z - x * y),
-                Op::MulRSub => fours!(|x, y, z| x * y - z),
-                Op::Mul3 => fours!(|x, y, z| x * y * z),
-                Op::NegMul => fours!(|x, y, _z| -(x * y)),
+                Op::Add => fours!(|x, y, _z, _w| x + y),
+                Op::Sub => fours!(|x, y, _z, _w| x - y),
+                Op::Mul => fours!(|x, y, _z, _w| x * y),
+                Op::Div => fours!(|x, y, _z, _w| x / y),
+                Op::Neg => fours!(|x, _y, _z, _w| -x),
+                Op::MulAdd => fours!(|x, y, z, _w| x * y + z),
+                Op::MulSub => fours!(|x, y, z, _w| z - x * y),
+                Op::MulRSub => fours!(|x, y, z, _w| x * y - z),
+                Op::Mul3 => fours!(|x, y, z, _w| x * y * z),
+                Op::NegMul => fours!(|x, y, _z, _w| -(x * y)),
+                Op::Dot => fours!(|x, y, z, w| x * y + z * w),
+                Op::DotSub => fours!(|x, y, z, w| x * y - z * w),
                 Op::Pow => ones!(|x, y| libm::pow(x, y)),
                 Op::Sin => ones!(|x, _y| libm::sin(x)),
                 Op::Cos => ones!(|x, _y| libm::cos(x)),
@@ -243,7 +260,7 @@ impl Block<'_> {
                 .loads
                 .iter()
                 .all(|l| r(l.reg) && (l.index as usize) < lens(l.arg))
-            && self.code.iter().all(|i| r(i.a) && r(i.b) && r(i.c))
+            && self.code.iter().all(|i| r(i.a) && r(i.b) && r(i.c) && r(i.d))
             && self.runs.iter().map(|run| run.len as u64).sum::<u64>() == self.code.len() as u64
             && self.first as u64 + written <= n
             && self.outs.iter().all(|&o| r(o))
@@ -532,7 +549,7 @@ mod tests {
     use super::*;
 
     fn i(a: u32, b: u32, c: u32) -> Instr {
-        Instr { a, b, c }
+        Instr { a, b, c, d: 1 }
     }
 
     /// Registers: 0 the constant 0.25, 1 x[0], 2 p[1], 3 p[0]; then the instructions' results from register 4 on.
@@ -630,6 +647,8 @@ mod tests {
             (Op::Mul, 0.5 * 0.7),
             (Op::Div, 0.5 / 0.7),
             (Op::Neg, -0.5),
+            (Op::Dot, 0.5 * 0.7 + 3.0 * 0.5),
+            (Op::DotSub, 0.5 * 0.7 - 3.0 * 0.5),
         ] {
             for len in [4, 3] {
                 let code = [i(1, 2, 3); 4];
@@ -671,6 +690,12 @@ mod tests {
         );
         // An operand out of range.
         let bad = [i(1, 8, 0), i(0, 0, 0), i(0, 0, 0), i(0, 0, 0)];
+        assert_eq!(
+            Program::new(&routine(&bad, &add, 8, &[4]), &[]).err(),
+            Some(Invalid::Index(0))
+        );
+        // A fourth operand out of range.
+        let bad = [Instr { a: 1, b: 2, c: 0, d: 8 }, i(0, 0, 0), i(0, 0, 0), i(0, 0, 0)];
         assert_eq!(
             Program::new(&routine(&bad, &add, 8, &[4]), &[]).err(),
             Some(Invalid::Index(0))

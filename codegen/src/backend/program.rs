@@ -353,6 +353,7 @@ impl Cx<'_> {
                 a,
                 b,
                 c: 0,
+                d: 0,
             };
             match &nodes[id] {
                 Node::Add(v) | Node::Mul(v) if v.len() == 1 => {
@@ -382,6 +383,7 @@ impl Cx<'_> {
                             a: acc,
                             b,
                             c: 0,
+                            d: 0,
                         });
                         acc = d;
                     }
@@ -399,6 +401,7 @@ impl Cx<'_> {
                             a: r(*a),
                             b: cr,
                             c: 0,
+                            d: 0,
                         });
                         reg[s] = Some(sr);
                         reg[c] = Some(cr);
@@ -604,12 +607,14 @@ struct Ssa {
     a: u32,
     b: u32,
     c: u32,
+    d: u32,
 }
 
 impl Ssa {
     /// The registers it reads.
     fn reads(&self) -> &'static [usize] {
         match self.op {
+            Op::Dot | Op::DotSub => &[0, 1, 2, 3],
             Op::MulAdd | Op::MulSub | Op::MulRSub | Op::Mul3 => &[0, 1, 2],
             Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Pow | Op::NegMul => &[0, 1],
             _ => &[0],
@@ -617,12 +622,12 @@ impl Ssa {
     }
 
     fn operand(&self, k: usize) -> u32 {
-        [self.a, self.b, self.c][k]
+        [self.a, self.b, self.c, self.d][k]
     }
 }
 
-/// Folds each product or negation used exactly once (and not a result) into the instruction that uses it: a sum's product term
-/// becomes a multiply-add, a product of a product a three-factor product, a negated product one instruction, a negation in a sum
+/// Folds each product or negation used exactly once (and not a result) into the instruction that uses it: a sum or difference of
+/// two such products becomes one instruction ([`Op::Dot`]), a sum's product term a multiply-add, a product of a product a three-factor product, a negated product one instruction, a negation in a sum
 /// a subtraction. Every fold computes the same value as the pair it replaces (see [`Op::MulAdd`] and [`Op::NegMul`]); on the
 /// tri-rotor's b_beta it removes 30% of the instructions, and with them their stores and loads.
 ///
@@ -656,7 +661,37 @@ fn fuse(code: &[Ssa], registers: usize, outs: &[u32], units: Units) -> Vec<Ssa> 
             a,
             b,
             c,
+            d: 0,
         };
+        // Both operands products used only here: one instruction for the sum or difference of the two.
+        let both = |op: Op, out: &[Option<Ssa>]| -> Option<(Ssa, usize, usize)> {
+            let (k, p) = single(i.a, Op::Mul, out)?;
+            let (l, q) = single(i.b, Op::Mul, out)?;
+            (k != l).then_some((
+                Ssa {
+                    op,
+                    dst: i.dst,
+                    a: p.a,
+                    b: p.b,
+                    c: q.a,
+                    d: q.b,
+                },
+                k,
+                l,
+            ))
+        };
+        let dot = match i.op {
+            Op::Add => both(Op::Dot, &out),
+            Op::Sub => both(Op::DotSub, &out),
+            _ => None,
+        };
+        if let Some((dot, k, l)) = dot {
+            out[k] = None;
+            out[l] = None;
+            producer[i.dst as usize] = Some(out.len());
+            out.push(Some(dot));
+            continue;
+        }
         let (x, y) = (i.a, i.b);
         let (fused, absorbed) = match i.op {
             Op::Add => {
@@ -803,7 +838,7 @@ fn layout(
     let mut at = 0;
     for run in runs {
         for i in &code[at..at + run.len as usize] {
-            let mut ops = [0u32; 3];
+            let mut ops = [0u32; 4];
             for &k in i.reads() {
                 ops[k] = map[i.operand(k) as usize];
             }
@@ -811,6 +846,7 @@ fn layout(
                 a: ops[0],
                 b: ops[1],
                 c: ops[2],
+                d: ops[3],
             });
             map[i.dst as usize] = next;
             next += 1;
