@@ -10,7 +10,10 @@ use std::process::Command;
 fn shipped_dependencies(package: &str, flags: &[&str]) -> Vec<String> {
     let out = Command::new(env!("CARGO"))
         .args(["tree", "--offline", "-e", "normal", "--prefix", "none"])
-        .args(["--manifest-path", concat!(env!("CARGO_MANIFEST_DIR"), "/Cargo.toml")])
+        .args([
+            "--manifest-path",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/Cargo.toml"),
+        ])
         .args(["-p", package])
         .args(flags)
         .output()
@@ -34,9 +37,18 @@ fn has(deps: &[String], name: &str) -> bool {
 #[test]
 fn without_default_features_neither_the_runtime_nor_the_generated_laws_depend_on_symbolica() {
     let runtime = shipped_dependencies("feedlin", &["--no-default-features"]);
-    assert!(has(&runtime, "feedlin-model"), "the listing is of feedlin: {runtime:?}");
-    assert!(!has(&runtime, "symbolica"), "feedlin --no-default-features depends on symbolica");
-    assert!(!has(&runtime, "feedlin-codegen"), "feedlin --no-default-features depends on the generator");
+    assert!(
+        has(&runtime, "feedlin-model"),
+        "the listing is of feedlin: {runtime:?}"
+    );
+    assert!(
+        !has(&runtime, "symbolica"),
+        "feedlin --no-default-features depends on symbolica"
+    );
+    assert!(
+        !has(&runtime, "feedlin-codegen"),
+        "feedlin --no-default-features depends on the generator"
+    );
     // What a user's laws are: the generated crate (its build script runs the generator, which is not shipped) and the interface.
     for package in ["feedlin-generated", "feedlin-model"] {
         let deps = shipped_dependencies(package, &[]);
@@ -48,7 +60,16 @@ fn without_default_features_neither_the_runtime_nor_the_generated_laws_depend_on
 fn the_default_features_bring_the_generator_and_symbolica() {
     // The other side of the check above, so that it can fail: the same query sees symbolica where it is.
     let full = shipped_dependencies("feedlin", &[]);
-    assert!(has(&full, "feedlin-codegen") && has(&full, "symbolica"), "{full:?}");
-    let laws = shipped_dependencies("feedlin", &["--no-default-features", "--features", "bundled"]);
-    assert!(has(&laws, "feedlin-generated") && !has(&laws, "symbolica"), "{laws:?}");
+    assert!(
+        has(&full, "feedlin-codegen") && has(&full, "symbolica"),
+        "{full:?}"
+    );
+    let laws = shipped_dependencies(
+        "feedlin",
+        &["--no-default-features", "--features", "bundled"],
+    );
+    assert!(
+        has(&laws, "feedlin-generated") && !has(&laws, "symbolica"),
+        "{laws:?}"
+    );
 }

@@ -260,7 +260,10 @@ impl Block<'_> {
                 .loads
                 .iter()
                 .all(|l| r(l.reg) && (l.index as usize) < lens(l.arg))
-            && self.code.iter().all(|i| r(i.a) && r(i.b) && r(i.c) && r(i.d))
+            && self
+                .code
+                .iter()
+                .all(|i| r(i.a) && r(i.b) && r(i.c) && r(i.d))
             && self.runs.iter().map(|run| run.len as u64).sum::<u64>() == self.code.len() as u64
             && self.first as u64 + written <= n
             && self.outs.iter().all(|&o| r(o))
@@ -553,11 +556,28 @@ mod tests {
     }
 
     /// Registers: 0 the constant 0.25, 1 x[0], 2 p[1], 3 p[0]; then the instructions' results from register 4 on.
-    fn routine<'a>(code: &'a [Instr], runs: &'a [Run], registers: u32, outs: &'a [u32]) -> [Routine<'a>; 1] {
+    fn routine<'a>(
+        code: &'a [Instr],
+        runs: &'a [Run],
+        registers: u32,
+        outs: &'a [u32],
+    ) -> [Routine<'a>; 1] {
         const LOADS: [Load; 3] = [
-            Load { reg: 1, arg: Arg::X, index: 0 },
-            Load { reg: 2, arg: Arg::P, index: 1 },
-            Load { reg: 3, arg: Arg::P, index: 0 },
+            Load {
+                reg: 1,
+                arg: Arg::X,
+                index: 0,
+            },
+            Load {
+                reg: 2,
+                arg: Arg::P,
+                index: 1,
+            },
+            Load {
+                reg: 3,
+                arg: Arg::P,
+                index: 0,
+            },
         ];
         const ARGS: [(Arg, u32); 2] = [(Arg::X, 1), (Arg::P, 2)];
         [Routine {
@@ -600,11 +620,26 @@ mod tests {
             pad,
         ];
         let fused = [
-            Run { op: Op::Add, len: 4 },
-            Run { op: Op::SinCos, len: 1 },
-            Run { op: Op::MulAdd, len: 4 },
-            Run { op: Op::MulSub, len: 4 },
-            Run { op: Op::Sub, len: 4 },
+            Run {
+                op: Op::Add,
+                len: 4,
+            },
+            Run {
+                op: Op::SinCos,
+                len: 1,
+            },
+            Run {
+                op: Op::MulAdd,
+                len: 4,
+            },
+            Run {
+                op: Op::MulSub,
+                len: 4,
+            },
+            Run {
+                op: Op::Sub,
+                len: 4,
+            },
         ];
         let outs = [4, 8, 9, 10, 14, 18];
         let r = routine(&code, &fused, 22, &outs);
@@ -620,17 +655,45 @@ mod tests {
         let s = 0.5 + 0.7;
         assert_eq!(
             out,
-            [s, libm::sin(s), libm::cos(s), 0.5 * 0.7 + 3.0, 3.0 - 0.5 * 0.7, libm::sin(s) - 0.25]
+            [
+                s,
+                libm::sin(s),
+                libm::cos(s),
+                0.5 * 0.7 + 3.0,
+                3.0 - 0.5 * 0.7,
+                libm::sin(s) - 0.25
+            ]
         );
         // Runs of any length: the four-at-a-time ops' remainders run one at a time (here MulSub's run of 4 as 1 + 1 + 2).
         let split = [
-            Run { op: Op::Add, len: 4 },
-            Run { op: Op::SinCos, len: 1 },
-            Run { op: Op::MulAdd, len: 4 },
-            Run { op: Op::MulSub, len: 1 },
-            Run { op: Op::MulSub, len: 1 },
-            Run { op: Op::MulSub, len: 2 },
-            Run { op: Op::Sub, len: 4 },
+            Run {
+                op: Op::Add,
+                len: 4,
+            },
+            Run {
+                op: Op::SinCos,
+                len: 1,
+            },
+            Run {
+                op: Op::MulAdd,
+                len: 4,
+            },
+            Run {
+                op: Op::MulSub,
+                len: 1,
+            },
+            Run {
+                op: Op::MulSub,
+                len: 1,
+            },
+            Run {
+                op: Op::MulSub,
+                len: 2,
+            },
+            Run {
+                op: Op::Sub,
+                len: 4,
+            },
         ];
         let r = routine(&code, &split, 22, &outs);
         let mut again = [0.0; 6];
@@ -680,7 +743,10 @@ mod tests {
     #[test]
     fn an_out_of_range_register_is_refused_when_the_program_is_built() {
         let code = [i(1, 2, 0), i(0, 0, 0), i(0, 0, 0), i(0, 0, 0)];
-        let add = [Run { op: Op::Add, len: 4 }];
+        let add = [Run {
+            op: Op::Add,
+            len: 4,
+        }];
         // Fits: writes 4..8.
         assert!(Program::new(&routine(&code, &add, 8, &[4]), &[]).is_ok());
         // The four results would be written past the register file.
@@ -695,7 +761,17 @@ mod tests {
             Some(Invalid::Index(0))
         );
         // A fourth operand out of range.
-        let bad = [Instr { a: 1, b: 2, c: 0, d: 8 }, i(0, 0, 0), i(0, 0, 0), i(0, 0, 0)];
+        let bad = [
+            Instr {
+                a: 1,
+                b: 2,
+                c: 0,
+                d: 8,
+            },
+            i(0, 0, 0),
+            i(0, 0, 0),
+            i(0, 0, 0),
+        ];
         assert_eq!(
             Program::new(&routine(&bad, &add, 8, &[4]), &[]).err(),
             Some(Invalid::Index(0))
@@ -706,13 +782,19 @@ mod tests {
             Some(Invalid::Index(0))
         );
         // Runs that do not cover the code.
-        let long = [Run { op: Op::Add, len: 8 }];
+        let long = [Run {
+            op: Op::Add,
+            len: 8,
+        }];
         assert_eq!(
             Program::new(&routine(&code, &long, 12, &[4]), &[]).err(),
             Some(Invalid::Index(0))
         );
         // SinCos writes two registers each: four of them need 8.
-        let sc = [Run { op: Op::SinCos, len: 4 }];
+        let sc = [Run {
+            op: Op::SinCos,
+            len: 4,
+        }];
         assert_eq!(
             Program::new(&routine(&code, &sc, 11, &[4]), &[]).err(),
             Some(Invalid::Index(0))

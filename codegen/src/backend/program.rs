@@ -299,13 +299,14 @@ impl Cx<'_> {
             }
         }
         // 1 and -0, through which `fuse` writes sums, differences, products and negations as its fused ops.
-        let mut constant = |v: f64| match consts.iter().position(|c: &f64| c.to_bits() == v.to_bits()) {
-            Some(k) => k as u32,
-            None => {
-                consts.push(v);
-                consts.len() as u32 - 1
-            }
-        };
+        let mut constant =
+            |v: f64| match consts.iter().position(|c: &f64| c.to_bits() == v.to_bits()) {
+                Some(k) => k as u32,
+                None => {
+                    consts.push(v);
+                    consts.len() as u32 - 1
+                }
+            };
         let units = Units {
             one: constant(1.0),
             minus_zero: constant(-0.0),
