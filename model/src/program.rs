@@ -58,25 +58,6 @@ impl Op {
             1
         }
     }
-
-    /// The cheap arithmetic ops, which the interpreter runs four at a time (unrolled; the rest of a run one at a time).
-    pub fn in_fours(self) -> bool {
-        matches!(
-            self,
-            Op::Add
-                | Op::Sub
-                | Op::Mul
-                | Op::Div
-                | Op::Neg
-                | Op::MulAdd
-                | Op::MulSub
-                | Op::MulRSub
-                | Op::Mul3
-                | Op::NegMul
-                | Op::Dot
-                | Op::DotSub
-        )
-    }
 }
 
 /// One instruction's operand registers; it writes the register after the one its predecessor wrote (see [`Block::first`]), so
