@@ -26,7 +26,7 @@ fn main() {
         "loaded models/trirotor.toml in {:.0} ms",
         t.elapsed().as_secs_f64() * 1e3
     );
-    for (name, r) in l.program().extra {
+    for (name, r) in l.program().extra() {
         if let feedlin_model::program::Body::Eval(b) = &r.body {
             let mut ops = std::collections::BTreeMap::new();
             for r in b.runs {

@@ -308,13 +308,24 @@ pub enum Invalid {
 /// A model's function table as code.
 #[derive(Clone, Copy, Debug)]
 pub struct Program<'a> {
-    /// In the order of the model's `ModelInfo::functions`.
-    pub routines: &'a [Routine<'a>],
+    /// In the order of the model's `ModelInfo::functions`. Private, as `extra` is: [`Program::call`] reads registers unchecked,
+    /// which is sound only for a program [`Program::new`] validated.
+    routines: &'a [Routine<'a>],
     /// Functions outside the table, by name (the typed-only `b_beta`, `full_b_beta`, `act_b_beta`: b then beta, row-major).
-    pub extra: &'a [(&'a str, Routine<'a>)],
+    extra: &'a [(&'a str, Routine<'a>)],
 }
 
 impl<'a> Program<'a> {
+    /// The table's routines, in the order of the model's `ModelInfo::functions`.
+    pub fn routines(&self) -> &'a [Routine<'a>] {
+        self.routines
+    }
+
+    /// The functions outside the table, by name.
+    pub fn extra(&self) -> &'a [(&'a str, Routine<'a>)] {
+        self.extra
+    }
+
     /// Checks every index once, so that [`Program::call`] cannot index out of range whatever it is given.
     pub fn new(
         routines: &'a [Routine<'a>],
