@@ -26,15 +26,16 @@ fn main() {
         "loaded models/trirotor.toml in {:.0} ms",
         t.elapsed().as_secs_f64() * 1e3
     );
-    for (name, r) in l.program().extra {
+    for (name, r) in l.program().extra() {
         if let feedlin_model::program::Body::Eval(b) = &r.body {
             let mut ops = std::collections::BTreeMap::new();
-            for i in b.code {
-                *ops.entry(format!("{:?}", i.op)).or_insert(0) += 1;
+            for r in b.runs {
+                *ops.entry(format!("{:?}", r.op)).or_insert(0) += r.len;
             }
             eprintln!(
-                "{name}: {} instructions, {} constants, {} loads, {} registers: {ops:?}",
+                "{name}: {} instructions in {} runs, {} constants, {} loads, {} registers: {ops:?}",
                 b.code.len(),
+                b.runs.len(),
                 b.consts.len(),
                 b.loads.len(),
                 b.registers
@@ -123,13 +124,27 @@ fn main() {
             Box::new(|| drop(black_box(l.call(full_law, black_box(&a), &mut [0.0; 6])))),
         ),
     ];
+    // FEEDLIN_BENCH_ONLY=NAME keeps one function's row.
+    if let Ok(only) = std::env::var("FEEDLIN_BENCH_ONLY") {
+        cases.retain(|c| c.0 == only);
+    }
     // Round-robin: every cell once per round, so the shared machine's load falls on all of them alike; the median round is shown.
-    let rounds = 9;
+    // FEEDLIN_BENCH_ROUNDS / FEEDLIN_BENCH_CALLS shorten the run (for valgrind's instruction counts).
+    let knob = |name: &str, default: usize| {
+        std::env::var(name)
+            .ok()
+            .and_then(|s| s.parse().ok())
+            .unwrap_or(default)
+    };
+    let (rounds, calls) = (
+        knob("FEEDLIN_BENCH_ROUNDS", 9),
+        knob("FEEDLIN_BENCH_CALLS", 20_000),
+    );
     let mut t = vec![[vec![], vec![], vec![]]; cases.len()];
     for _ in 0..rounds {
         for (k, (_, typed, table, loaded)) in cases.iter_mut().enumerate() {
             for (j, f) in [typed, table, loaded].into_iter().enumerate() {
-                t[k][j].push(ns_per_call(&mut **f, 20_000));
+                t[k][j].push(ns_per_call(&mut **f, calls));
             }
         }
     }

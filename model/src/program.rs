@@ -9,7 +9,7 @@
 
 use crate::{check_out, Arg, Args, LawError, SINGULARITY_TOLERANCE};
 
-/// What an instruction computes; operands are registers `a` (and `b`).
+/// What an instruction computes from its operand registers `a`, `b`, `c` (an op ignores those it does not name).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Op {
     Add,
@@ -22,7 +22,7 @@ pub enum Op {
     Pow,
     Sin,
     Cos,
-    /// sin(a) into `dst` and cos(a) into register `b` (one range reduction for both, where a DAG uses both).
+    /// sin(a) and cos(a) into two consecutive registers (one range reduction for both, where a DAG uses both).
     SinCos,
     Tan,
     Exp,
@@ -32,15 +32,42 @@ pub enum Op {
     Sinh,
     Cosh,
     Tanh,
+    /// a * b + c: a sum's term that is a product used nowhere else (the same value as the product then the sum: `+` commutes
+    /// exactly in IEEE arithmetic and Rust does not contract `a * b + c` into a fused multiply-add).
+    MulAdd,
+    /// c - a * b.
+    MulSub,
+    /// a * b - c.
+    MulRSub,
+    /// (a * b) * c: a product of three factors, or a product by a product used nowhere else.
+    Mul3,
+    /// -(a * b): a negated product, or a product of a negated factor (the same value: IEEE negation is exact).
+    NegMul,
+    /// a * b + c * d: a sum of two products used nowhere else.
+    Dot,
+    /// a * b - c * d.
+    DotSub,
 }
 
-/// One instruction: `dst = op(a, b)` (unary ops ignore `b`; see [`Op::SinCos`]).
+impl Op {
+    /// Registers an instruction of this op writes.
+    pub fn writes(self) -> u32 {
+        if self == Op::SinCos {
+            2
+        } else {
+            1
+        }
+    }
+}
+
+/// One instruction's operand registers; it writes the register after the one its predecessor wrote (see [`Block::first`]), so
+/// the interpreter reads no destination and the values it writes lie in order.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Instr {
-    pub op: Op,
-    pub dst: u32,
     pub a: u32,
     pub b: u32,
+    pub c: u32,
+    pub d: u32,
 }
 
 /// Register `reg` gets entry `index` of argument `arg` at the start of a block.
@@ -51,7 +78,7 @@ pub struct Load {
     pub index: u32,
 }
 
-/// `len` consecutive instructions of one kind: the interpreter dispatches once per run, not once per instruction (a dispatch per
+/// `len` consecutive instructions of one op: the interpreter dispatches once per run, not once per instruction (a dispatch per
 /// instruction mispredicted most of the time: 7.8 ns per instruction on the tri-rotor's b_beta, against 1-2 ns in runs).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Run {
@@ -67,6 +94,8 @@ pub struct Block<'a> {
     /// Registers 0.. hold these constants.
     pub consts: &'a [f64],
     pub loads: &'a [Load],
+    /// The register the first instruction writes; each instruction writes the next [`Op::writes`] registers.
+    pub first: u32,
     /// Grouped in [`Run`]s of one op each.
     pub code: &'a [Instr],
     pub runs: &'a [Run],
@@ -79,79 +108,145 @@ impl Block<'_> {
     fn run(&self, a: &Args<'_>, regs: &mut [f64]) {
         let regs = &mut regs[..self.registers as usize];
         regs[..self.consts.len()].copy_from_slice(self.consts);
-        for l in self.loads {
-            regs[l.reg as usize] = a.slice(l.arg)[l.index as usize];
+        let p = regs.as_mut_ptr();
+        // SAFETY (every pointer below): `Program::new` checked that every load's register and every operand index is below
+        // `registers` (the length of `regs` here), that each load's index is below the length of its argument (which
+        // `Program::run` checked against `a` before running any block of the routine), that `first` plus the registers all
+        // instructions write is at most `registers`, and that the runs cover `code` exactly.
+        // One argument lookup per run of loads from the same argument (the generator sorts them by argument).
+        let mut loads = self.loads;
+        while let Some(first) = loads.first() {
+            let s = a.slice(first.arg);
+            let same = loads.iter().take_while(|l| l.arg == first.arg).count();
+            for l in &loads[..same] {
+                unsafe { *p.add(l.reg as usize) = *s.get_unchecked(l.index as usize) };
+            }
+            loads = &loads[same..];
         }
-        let mut code = self.code;
+        let mut d = unsafe { p.add(self.first as usize) };
+        let mut c = self.code.as_ptr();
         for run in self.runs {
-            let (now, rest) = code.split_at(run.len as usize);
-            code = rest;
-            // SAFETY (every `get` and `set`): `Program::new` checked every register index of the block against `registers`, the
-            // length of `regs` here.
-            macro_rules! each {
+            let end = unsafe { c.add(run.len as usize) };
+            macro_rules! fours {
+                (|$x:ident, $y:ident, $z:ident, $w:ident| $e:expr) => {{
+                    // Four at a time, then the remaining zero to three one at a time.
+                    let fours = unsafe { c.add(run.len as usize & !3) };
+                    while c != fours {
+                        unsafe {
+                            for j in 0..4 {
+                                let i = &*c.add(j);
+                                let ($x, $y, $z, $w) = (
+                                    *p.add(i.a as usize),
+                                    *p.add(i.b as usize),
+                                    *p.add(i.c as usize),
+                                    *p.add(i.d as usize),
+                                );
+                                let _ = ($y, $z, $w);
+                                *d.add(j) = $e;
+                            }
+                            c = c.add(4);
+                            d = d.add(4);
+                        }
+                    }
+                    while c != end {
+                        unsafe {
+                            let i = &*c;
+                            let ($x, $y, $z, $w) = (
+                                *p.add(i.a as usize),
+                                *p.add(i.b as usize),
+                                *p.add(i.c as usize),
+                                *p.add(i.d as usize),
+                            );
+                            let _ = ($y, $z, $w);
+                            *d = $e;
+                            c = c.add(1);
+                            d = d.add(1);
+                        }
+                    }
+                }};
+            }
+            macro_rules! ones {
                 (|$x:ident, $y:ident| $e:expr) => {
-                    for i in now {
-                        let ($x, $y) = unsafe { (*regs.get_unchecked(i.a as usize), *regs.get_unchecked(i.b as usize)) };
-                        let _ = $y;
-                        unsafe { *regs.get_unchecked_mut(i.dst as usize) = $e };
+                    while c != end {
+                        unsafe {
+                            let i = &*c;
+                            let ($x, $y) = (*p.add(i.a as usize), *p.add(i.b as usize));
+                            let _ = $y;
+                            *d = $e;
+                            c = c.add(1);
+                            d = d.add(1);
+                        }
                     }
                 };
             }
             match run.op {
-                Op::Add => each!(|x, y| x + y),
-                Op::Sub => each!(|x, y| x - y),
-                Op::Mul => each!(|x, y| x * y),
-                Op::Div => each!(|x, y| x / y),
-                Op::Neg => each!(|x, _y| -x),
-                Op::Pow => each!(|x, y| libm::pow(x, y)),
-                Op::Sin => each!(|x, _y| libm::sin(x)),
-                Op::Cos => each!(|x, _y| libm::cos(x)),
+                Op::Add => fours!(|x, y, _z, _w| x + y),
+                Op::Sub => fours!(|x, y, _z, _w| x - y),
+                Op::Mul => fours!(|x, y, _z, _w| x * y),
+                Op::Div => fours!(|x, y, _z, _w| x / y),
+                Op::Neg => fours!(|x, _y, _z, _w| -x),
+                Op::MulAdd => fours!(|x, y, z, _w| x * y + z),
+                Op::MulSub => fours!(|x, y, z, _w| z - x * y),
+                Op::MulRSub => fours!(|x, y, z, _w| x * y - z),
+                Op::Mul3 => fours!(|x, y, z, _w| x * y * z),
+                Op::NegMul => fours!(|x, y, _z, _w| -(x * y)),
+                Op::Dot => fours!(|x, y, z, w| x * y + z * w),
+                Op::DotSub => fours!(|x, y, z, w| x * y - z * w),
+                Op::Pow => ones!(|x, y| libm::pow(x, y)),
+                Op::Sin => ones!(|x, _y| libm::sin(x)),
+                Op::Cos => ones!(|x, _y| libm::cos(x)),
                 Op::SinCos => {
-                    for i in now {
-                        let (s, c) = libm::sincos(unsafe { *regs.get_unchecked(i.a as usize) });
+                    while c != end {
                         unsafe {
-                            *regs.get_unchecked_mut(i.dst as usize) = s;
-                            *regs.get_unchecked_mut(i.b as usize) = c;
+                            let (s, co) = libm::sincos(*p.add((*c).a as usize));
+                            *d = s;
+                            *d.add(1) = co;
+                            c = c.add(1);
+                            d = d.add(2);
                         }
                     }
                 }
-                Op::Tan => each!(|x, _y| libm::tan(x)),
-                Op::Exp => each!(|x, _y| libm::exp(x)),
-                Op::Log => each!(|x, _y| libm::log(x)),
-                Op::Sqrt => each!(|x, _y| libm::sqrt(x)),
-                Op::Atan => each!(|x, _y| libm::atan(x)),
-                Op::Sinh => each!(|x, _y| libm::sinh(x)),
-                Op::Cosh => each!(|x, _y| libm::cosh(x)),
-                Op::Tanh => each!(|x, _y| libm::tanh(x)),
+                Op::Tan => ones!(|x, _y| libm::tan(x)),
+                Op::Exp => ones!(|x, _y| libm::exp(x)),
+                Op::Log => ones!(|x, _y| libm::log(x)),
+                Op::Sqrt => ones!(|x, _y| libm::sqrt(x)),
+                Op::Atan => ones!(|x, _y| libm::atan(x)),
+                Op::Sinh => ones!(|x, _y| libm::sinh(x)),
+                Op::Cosh => ones!(|x, _y| libm::cosh(x)),
+                Op::Tanh => ones!(|x, _y| libm::tanh(x)),
             }
         }
     }
 
-    fn out(&self, regs: &[f64], k: usize) -> f64 {
-        regs[self.outs[k] as usize]
+    /// Result `k`.
+    ///
+    /// # Safety
+    /// `k` is below `outs.len()` and `regs` is a register file [`Block::run`] ran on (at least `registers` long).
+    unsafe fn out(&self, regs: &[f64], k: usize) -> f64 {
+        unsafe { *regs.get_unchecked(*self.outs.get_unchecked(k) as usize) }
     }
 
-    /// Every register index in range, every load within its argument's length.
+    /// Every operand and load register in range, the written registers too, runs covering the code exactly, every load within
+    /// its argument's length.
     fn valid(&self, lens: &dyn Fn(Arg) -> usize) -> bool {
-        let n = self.registers;
-        let r = |k: u32| k < n;
-        self.consts.len() <= n as usize
+        let n = self.registers as u64;
+        let r = |k: u32| (k as u64) < n;
+        let written: u64 = self
+            .runs
+            .iter()
+            .map(|run| run.len as u64 * run.op.writes() as u64)
+            .sum();
+        self.consts.len() as u64 <= n
             && self
                 .loads
                 .iter()
                 .all(|l| r(l.reg) && (l.index as usize) < lens(l.arg))
-            && self.code.iter().all(|i| r(i.dst) && r(i.a) && r(i.b))
-            && self.runs.iter().map(|run| run.len as usize).sum::<usize>() == self.code.len()
-            && {
-                let mut at = 0;
-                self.runs.iter().all(|run| {
-                    let same = self.code[at..at + run.len as usize]
-                        .iter()
-                        .all(|i| i.op == run.op);
-                    at += run.len as usize;
-                    same
-                })
-            }
+            && self
+                .code
+                .iter()
+                .all(|i| r(i.a) && r(i.b) && r(i.c) && r(i.d))
+            && self.runs.iter().map(|run| run.len as u64).sum::<u64>() == self.code.len() as u64
+            && self.first as u64 + written <= n
             && self.outs.iter().all(|&o| r(o))
     }
 }
@@ -213,13 +308,24 @@ pub enum Invalid {
 /// A model's function table as code.
 #[derive(Clone, Copy, Debug)]
 pub struct Program<'a> {
-    /// In the order of the model's `ModelInfo::functions`.
-    pub routines: &'a [Routine<'a>],
+    /// In the order of the model's `ModelInfo::functions`. Private, as `extra` is: [`Program::call`] reads registers unchecked,
+    /// which is sound only for a program [`Program::new`] validated.
+    routines: &'a [Routine<'a>],
     /// Functions outside the table, by name (the typed-only `b_beta`, `full_b_beta`, `act_b_beta`: b then beta, row-major).
-    pub extra: &'a [(&'a str, Routine<'a>)],
+    extra: &'a [(&'a str, Routine<'a>)],
 }
 
 impl<'a> Program<'a> {
+    /// The table's routines, in the order of the model's `ModelInfo::functions`.
+    pub fn routines(&self) -> &'a [Routine<'a>] {
+        self.routines
+    }
+
+    /// The functions outside the table, by name.
+    pub fn extra(&self) -> &'a [(&'a str, Routine<'a>)] {
+        self.extra
+    }
+
     /// Checks every index once, so that [`Program::call`] cannot index out of range whatever it is given.
     pub fn new(
         routines: &'a [Routine<'a>],
@@ -332,8 +438,10 @@ impl<'a> Program<'a> {
         match &r.body {
             Body::Eval(b) => {
                 b.run(a, regs);
-                for (k, o) in out.iter_mut().enumerate() {
-                    *o = b.out(regs, k);
+                // SAFETY: `Program::new` checked every result register below `registers`, and `Block::run` has just taken
+                // the first `registers` entries of `regs` (so it is at least that long).
+                for (o, &k) in out.iter_mut().zip(b.outs) {
+                    *o = unsafe { *regs.get_unchecked(k as usize) };
                 }
                 Ok(())
             }
@@ -352,7 +460,8 @@ fn factor_margin(f: &Factors<'_>, a: &Args<'_>, regs: &mut [f64]) -> f64 {
     f.block.run(a, regs);
     let mut m = 1.0;
     for (k, inv) in f.inv_scale.iter().enumerate() {
-        let v = f.block.out(regs, k);
+        // SAFETY: `Program::new` checked one result per scale; the block has just run on `regs`.
+        let v = unsafe { f.block.out(regs, k) };
         let v = if v < 0.0 { -v } else { v };
         let v = v * inv;
         if v < m || v.is_nan() {
@@ -403,8 +512,10 @@ fn solve_n<const N: usize>(
         return Err(LawError::Singular { margin: fm });
     }
     b_beta.run(a, regs);
-    let b = nalgebra::SVector::<f64, N>::from_fn(|i, _| b_beta.out(regs, i));
-    let beta = nalgebra::SMatrix::<f64, N, N>::from_fn(|i, j| b_beta.out(regs, N + i * N + j));
+    // SAFETY: `Program::new` checked that the block has N + N * N results; it has just run on `regs`.
+    let b = nalgebra::SVector::<f64, N>::from_fn(|i, _| unsafe { b_beta.out(regs, i) });
+    let beta =
+        nalgebra::SMatrix::<f64, N, N>::from_fn(|i, j| unsafe { b_beta.out(regs, N + i * N + j) });
     match solved {
         Solved::Margin => {
             let pivot = crate::margin(&beta);
@@ -432,33 +543,18 @@ fn solve_n<const N: usize>(
 mod tests {
     use super::*;
 
-    fn add_then_sincos() -> [Instr; 3] {
-        [
-            Instr {
-                op: Op::Add,
-                dst: 3,
-                a: 1,
-                b: 2,
-            },
-            Instr {
-                op: Op::SinCos,
-                dst: 4,
-                a: 3,
-                b: 5,
-            },
-            Instr {
-                op: Op::Sub,
-                dst: 6,
-                a: 4,
-                b: 0,
-            },
-        ]
+    fn i(a: u32, b: u32, c: u32) -> Instr {
+        Instr { a, b, c, d: 1 }
     }
 
-    #[test]
-    fn a_block_computes_its_instructions_in_order() {
-        let code = add_then_sincos();
-        let loads = [
+    /// Registers: 0 the constant 0.25, 1 x[0], 2 p[1], 3 p[0]; then the instructions' results from register 4 on.
+    fn routine<'a>(
+        code: &'a [Instr],
+        runs: &'a [Run],
+        registers: u32,
+        outs: &'a [u32],
+    ) -> [Routine<'a>; 1] {
+        const LOADS: [Load; 3] = [
             Load {
                 reg: 1,
                 arg: Arg::X,
@@ -469,46 +565,159 @@ mod tests {
                 arg: Arg::P,
                 index: 1,
             },
+            Load {
+                reg: 3,
+                arg: Arg::P,
+                index: 0,
+            },
         ];
-        let runs = [
+        const ARGS: [(Arg, u32); 2] = [(Arg::X, 1), (Arg::P, 2)];
+        [Routine {
+            args: &ARGS,
+            len: outs.len() as u32,
+            body: Body::Eval(Block {
+                registers,
+                consts: &[0.25],
+                loads: &LOADS,
+                first: 4,
+                code,
+                runs,
+                outs,
+            }),
+        }]
+    }
+
+    #[test]
+    fn a_block_computes_every_op_in_order_with_implicit_destinations() {
+        // Registers 4-7: x + p1 and three padding adds; 8, 9: sin and cos of register 4; 10-13: x * p1 + p0; 14-17: p0 - x * p1;
+        // 18-21: register 8 - 0.25 and padding.
+        let pad = i(0, 0, 0);
+        let code = [
+            i(1, 2, 0),
+            pad,
+            pad,
+            pad,
+            i(4, 0, 0),
+            i(1, 2, 3),
+            i(1, 2, 3),
+            i(1, 2, 3),
+            i(1, 2, 3),
+            i(1, 2, 3),
+            i(1, 2, 3),
+            i(1, 2, 3),
+            i(1, 2, 3),
+            i(8, 0, 0),
+            pad,
+            pad,
+            pad,
+        ];
+        let fused = [
             Run {
                 op: Op::Add,
-                len: 1,
+                len: 4,
             },
             Run {
                 op: Op::SinCos,
                 len: 1,
             },
             Run {
+                op: Op::MulAdd,
+                len: 4,
+            },
+            Run {
+                op: Op::MulSub,
+                len: 4,
+            },
+            Run {
                 op: Op::Sub,
-                len: 1,
+                len: 4,
             },
         ];
-        let block = Block {
-            registers: 7,
-            consts: &[0.25],
-            loads: &loads,
-            code: &code,
-            runs: &runs,
-            outs: &[6, 5],
-        };
-        let args = [(Arg::X, 1), (Arg::P, 2)];
-        let routines = [Routine {
-            args: &args,
-            len: 2,
-            body: Body::Eval(block),
-        }];
-        let p = Program::new(&routines, &[]).unwrap();
-        let mut regs = [0.0; 7];
-        let mut out = [0.0; 2];
+        let outs = [4, 8, 9, 10, 14, 18];
+        let r = routine(&code, &fused, 22, &outs);
+        let p = Program::new(&r, &[]).unwrap();
+        let mut regs = [0.0; 22];
+        let mut out = [0.0; 6];
         let a = Args {
             x: &[0.5],
-            p: &[9.0, 0.7],
+            p: &[3.0, 0.7],
             ..Args::default()
         };
         p.call(0, &a, &mut out, &mut regs).unwrap();
-        assert_eq!(out, [libm::sin(1.2) - 0.25, libm::cos(1.2)]);
+        let s = 0.5 + 0.7;
+        assert_eq!(
+            out,
+            [
+                s,
+                libm::sin(s),
+                libm::cos(s),
+                0.5 * 0.7 + 3.0,
+                3.0 - 0.5 * 0.7,
+                libm::sin(s) - 0.25
+            ]
+        );
+        // Runs of any length: the four-at-a-time ops' remainders run one at a time (here MulSub's run of 4 as 1 + 1 + 2).
+        let split = [
+            Run {
+                op: Op::Add,
+                len: 4,
+            },
+            Run {
+                op: Op::SinCos,
+                len: 1,
+            },
+            Run {
+                op: Op::MulAdd,
+                len: 4,
+            },
+            Run {
+                op: Op::MulSub,
+                len: 1,
+            },
+            Run {
+                op: Op::MulSub,
+                len: 1,
+            },
+            Run {
+                op: Op::MulSub,
+                len: 2,
+            },
+            Run {
+                op: Op::Sub,
+                len: 4,
+            },
+        ];
+        let r = routine(&code, &split, 22, &outs);
+        let mut again = [0.0; 6];
+        Program::new(&r, &[])
+            .unwrap()
+            .call(0, &a, &mut again, &mut regs)
+            .unwrap();
+        assert_eq!(again, out);
+        // The remaining ops, each in a run of four and in a run of three.
+        for (op, want) in [
+            (Op::MulRSub, 0.5 * 0.7 - 3.0),
+            (Op::Mul3, 0.5 * 0.7 * 3.0),
+            (Op::NegMul, -(0.5 * 0.7)),
+            (Op::Mul, 0.5 * 0.7),
+            (Op::Div, 0.5 / 0.7),
+            (Op::Neg, -0.5),
+            (Op::Dot, 0.5 * 0.7 + 3.0 * 0.5),
+            (Op::DotSub, 0.5 * 0.7 - 3.0 * 0.5),
+        ] {
+            for len in [4, 3] {
+                let code = [i(1, 2, 3); 4];
+                let runs = [Run { op, len }];
+                let outs = [4, 3 + len];
+                let r = routine(&code[..len as usize], &runs, 8, &outs);
+                let p = Program::new(&r, &[]).unwrap();
+                p.call(0, &a, &mut out[..2], &mut regs).unwrap();
+                assert_eq!(out[..2], [want, want], "{op:?} in a run of {len}");
+            }
+        }
         let short = Args { x: &[], ..a };
+        let r = routine(&code, &fused, 22, &outs);
+        let p = Program::new(&r, &[]).unwrap();
         assert_eq!(
             p.call(0, &short, &mut out, &mut regs),
             Err(LawError::WrongLength {
@@ -525,53 +734,63 @@ mod tests {
 
     #[test]
     fn an_out_of_range_register_is_refused_when_the_program_is_built() {
-        let code = add_then_sincos();
-        let runs = [
-            Run {
-                op: Op::Add,
-                len: 1,
-            },
-            Run {
-                op: Op::SinCos,
-                len: 1,
-            },
-            Run {
-                op: Op::Sub,
-                len: 1,
-            },
-        ];
-        let block = Block {
-            registers: 6,
-            consts: &[0.25],
-            loads: &[],
-            code: &code,
-            runs: &runs,
-            outs: &[5],
-        };
-        let routines = [Routine {
-            args: &[],
-            len: 1,
-            body: Body::Eval(block),
-        }];
-        assert_eq!(Program::new(&routines, &[]).err(), Some(Invalid::Index(0)));
-        // Runs that do not match the instructions' ops are refused as well.
-        let wrong = [Run {
+        let code = [i(1, 2, 0), i(0, 0, 0), i(0, 0, 0), i(0, 0, 0)];
+        let add = [Run {
             op: Op::Add,
-            len: 3,
+            len: 4,
         }];
-        let block = Block {
-            registers: 7,
-            consts: &[0.25],
-            loads: &[],
-            code: &code,
-            runs: &wrong,
-            outs: &[5],
-        };
-        let routines = [Routine {
-            args: &[],
-            len: 1,
-            body: Body::Eval(block),
+        // Fits: writes 4..8.
+        assert!(Program::new(&routine(&code, &add, 8, &[4]), &[]).is_ok());
+        // The four results would be written past the register file.
+        assert_eq!(
+            Program::new(&routine(&code, &add, 7, &[4]), &[]).err(),
+            Some(Invalid::Index(0))
+        );
+        // An operand out of range.
+        let bad = [i(1, 8, 0), i(0, 0, 0), i(0, 0, 0), i(0, 0, 0)];
+        assert_eq!(
+            Program::new(&routine(&bad, &add, 8, &[4]), &[]).err(),
+            Some(Invalid::Index(0))
+        );
+        // A fourth operand out of range.
+        let bad = [
+            Instr {
+                a: 1,
+                b: 2,
+                c: 0,
+                d: 8,
+            },
+            i(0, 0, 0),
+            i(0, 0, 0),
+            i(0, 0, 0),
+        ];
+        assert_eq!(
+            Program::new(&routine(&bad, &add, 8, &[4]), &[]).err(),
+            Some(Invalid::Index(0))
+        );
+        // An output out of range.
+        assert_eq!(
+            Program::new(&routine(&code, &add, 8, &[8]), &[]).err(),
+            Some(Invalid::Index(0))
+        );
+        // Runs that do not cover the code.
+        let long = [Run {
+            op: Op::Add,
+            len: 8,
         }];
-        assert_eq!(Program::new(&routines, &[]).err(), Some(Invalid::Index(0)));
+        assert_eq!(
+            Program::new(&routine(&code, &long, 12, &[4]), &[]).err(),
+            Some(Invalid::Index(0))
+        );
+        // SinCos writes two registers each: four of them need 8.
+        let sc = [Run {
+            op: Op::SinCos,
+            len: 4,
+        }];
+        assert_eq!(
+            Program::new(&routine(&code, &sc, 11, &[4]), &[]).err(),
+            Some(Invalid::Index(0))
+        );
+        assert!(Program::new(&routine(&code, &sc, 12, &[4]), &[]).is_ok());
     }
 }

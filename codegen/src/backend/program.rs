@@ -298,6 +298,19 @@ impl Cx<'_> {
                 consts.push(f64::from_bits(*b));
             }
         }
+        // 1 and -0, through which `fuse` writes sums, differences, products and negations as its fused ops.
+        let mut constant =
+            |v: f64| match consts.iter().position(|c: &f64| c.to_bits() == v.to_bits()) {
+                Some(k) => k as u32,
+                None => {
+                    consts.push(v);
+                    consts.len() as u32 - 1
+                }
+            };
+        let units = Units {
+            one: constant(1.0),
+            minus_zero: constant(-0.0),
+        };
         let mut next = consts.len() as u32;
         let mut loads = vec![];
         for &id in &order {
@@ -312,6 +325,8 @@ impl Cx<'_> {
                 next += 1;
             }
         }
+        // By argument, so that the interpreter looks each argument up once.
+        loads.sort_by_key(|l| l.arg);
         // Sine and cosine nodes by argument, where both are needed.
         let mut pair: std::collections::HashMap<Id, (Option<Id>, Option<Id>)> = Default::default();
         for &id in &order {
@@ -324,6 +339,7 @@ impl Cx<'_> {
                 }
             }
         }
+        let first = next;
         let mut code = vec![];
         for &id in &order {
             if !needed[id] || reg[id].is_some() {
@@ -332,7 +348,14 @@ impl Cx<'_> {
             let r = |c: Id| reg[c].expect("children come first");
             let dst = next;
             next += 1;
-            let ins = |op, a, b| Instr { op, dst, a, b };
+            let ins = |op, a, b| Ssa {
+                op,
+                dst,
+                a,
+                b,
+                c: 0,
+                d: 0,
+            };
             match &nodes[id] {
                 Node::Add(v) | Node::Mul(v) if v.len() == 1 => {
                     // A sum or product of one term is that term.
@@ -355,11 +378,13 @@ impl Cx<'_> {
                         if d == next {
                             next += 1;
                         }
-                        code.push(Instr {
+                        code.push(Ssa {
                             op,
                             dst: d,
                             a: acc,
                             b,
+                            c: 0,
+                            d: 0,
                         });
                         acc = d;
                     }
@@ -371,11 +396,13 @@ impl Cx<'_> {
                     if let Some(&(Some(s), Some(c))) = pair.get(a) {
                         let (sr, cr) = (dst, next);
                         next += 1;
-                        code.push(Instr {
+                        code.push(Ssa {
                             op: Op::SinCos,
                             dst: sr,
                             a: r(*a),
                             b: cr,
+                            c: 0,
+                            d: 0,
                         });
                         reg[s] = Some(sr);
                         reg[c] = Some(cr);
@@ -406,11 +433,14 @@ impl Cx<'_> {
             .iter()
             .map(|&r| reg[r].ok_or_else(|| "internal: a root without a register".to_string()))
             .collect::<Result<Vec<u32>, String>>()?;
+        let code = fuse(&code, next as usize, &outs, units);
         let (code, runs) = in_runs(&code, next as usize);
+        let (code, outs, registers) = layout(&code, &runs, first, &outs, next);
         Ok(Block {
-            registers: next,
+            registers,
             consts: leak(consts),
             loads: leak(loads),
+            first,
             code: leak(code),
             runs: leak(runs),
             outs: leak(outs),
@@ -570,11 +600,175 @@ impl Cx<'_> {
     }
 }
 
+/// An instruction before [`layout`]: every register written once (`dst`, and `b` as well for [`Op::SinCos`], its cosine).
+#[derive(Clone, Copy, Debug)]
+struct Ssa {
+    op: Op,
+    dst: u32,
+    a: u32,
+    b: u32,
+    c: u32,
+    d: u32,
+}
+
+impl Ssa {
+    /// The registers it reads.
+    fn reads(&self) -> &'static [usize] {
+        match self.op {
+            Op::Dot | Op::DotSub => &[0, 1, 2, 3],
+            Op::MulAdd | Op::MulSub | Op::MulRSub | Op::Mul3 => &[0, 1, 2],
+            Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Pow | Op::NegMul => &[0, 1],
+            _ => &[0],
+        }
+    }
+
+    fn operand(&self, k: usize) -> u32 {
+        [self.a, self.b, self.c, self.d][k]
+    }
+}
+
+/// Folds each product or negation used exactly once (and not a result) into the instruction that uses it: a sum or difference of
+/// two such products becomes one instruction ([`Op::Dot`]), a sum's product term a multiply-add, a product of a product a three-factor product, a negated product one instruction, a negation in a sum
+/// a subtraction. Every fold computes the same value as the pair it replaces (see [`Op::MulAdd`] and [`Op::NegMul`]); on the
+/// tri-rotor's b_beta it removes 30% of the instructions, and with them their stores and loads.
+///
+/// What remains of the plain sums, differences, products and negations is then written as the fused op of the same kind, through
+/// the constant registers `units` (x + y = x * 1 + y, x * y = x * y + (-0), x - y = x - y * 1, -x = -(x * 1): the same values, bit
+/// for bit, signed zeros included): fewer kinds of op make fewer, longer runs (the full system's b_beta: 27 runs instead of 60).
+fn fuse(code: &[Ssa], registers: usize, outs: &[u32], units: Units) -> Vec<Ssa> {
+    let mut uses = vec![0u32; registers];
+    for i in code {
+        for &k in i.reads() {
+            uses[i.operand(k) as usize] += 1;
+        }
+    }
+    for &o in outs {
+        uses[o as usize] += 2;
+    }
+    let mut producer: Vec<Option<usize>> = vec![None; registers];
+    let mut out: Vec<Option<Ssa>> = Vec::with_capacity(code.len());
+    for i in code {
+        // The operands of the instruction writing `r`, when `r` is read only here and that instruction is a plain `op`.
+        let single = |r: u32, op: Op, out: &[Option<Ssa>]| -> Option<(usize, Ssa)> {
+            if uses[r as usize] != 1 {
+                return None;
+            }
+            let k = producer[r as usize]?;
+            out[k].filter(|p| p.op == op).map(|p| (k, p))
+        };
+        let with = |op: Op, a: u32, b: u32, c: u32| Ssa {
+            op,
+            dst: i.dst,
+            a,
+            b,
+            c,
+            d: 0,
+        };
+        // Both operands products used only here: one instruction for the sum or difference of the two.
+        let both = |op: Op, out: &[Option<Ssa>]| -> Option<(Ssa, usize, usize)> {
+            let (k, p) = single(i.a, Op::Mul, out)?;
+            let (l, q) = single(i.b, Op::Mul, out)?;
+            (k != l).then_some((
+                Ssa {
+                    op,
+                    dst: i.dst,
+                    a: p.a,
+                    b: p.b,
+                    c: q.a,
+                    d: q.b,
+                },
+                k,
+                l,
+            ))
+        };
+        let dot = match i.op {
+            Op::Add => both(Op::Dot, &out),
+            Op::Sub => both(Op::DotSub, &out),
+            _ => None,
+        };
+        if let Some((dot, k, l)) = dot {
+            out[k] = None;
+            out[l] = None;
+            producer[i.dst as usize] = Some(out.len());
+            out.push(Some(dot));
+            continue;
+        }
+        let (x, y) = (i.a, i.b);
+        let (fused, absorbed) = match i.op {
+            Op::Add => {
+                if let Some((k, p)) = single(y, Op::Mul, &out) {
+                    (with(Op::MulAdd, p.a, p.b, x), Some(k))
+                } else if let Some((k, p)) = single(x, Op::Mul, &out) {
+                    (with(Op::MulAdd, p.a, p.b, y), Some(k))
+                } else if let Some((k, p)) = single(x, Op::Neg, &out) {
+                    (with(Op::Sub, y, p.a, 0), Some(k))
+                } else {
+                    (*i, None)
+                }
+            }
+            Op::Sub => {
+                if let Some((k, p)) = single(y, Op::Mul, &out) {
+                    (with(Op::MulSub, p.a, p.b, x), Some(k))
+                } else if let Some((k, p)) = single(x, Op::Mul, &out) {
+                    (with(Op::MulRSub, p.a, p.b, y), Some(k))
+                } else if let Some((k, p)) = single(y, Op::Neg, &out) {
+                    (with(Op::Add, x, p.a, 0), Some(k))
+                } else {
+                    (*i, None)
+                }
+            }
+            Op::Mul => {
+                if let Some((k, p)) = single(x, Op::Mul, &out) {
+                    (with(Op::Mul3, p.a, p.b, y), Some(k))
+                } else if let Some((k, p)) = single(y, Op::Mul, &out) {
+                    (with(Op::Mul3, p.a, p.b, x), Some(k))
+                } else if let Some((k, p)) = single(x, Op::Neg, &out) {
+                    (with(Op::NegMul, p.a, y, 0), Some(k))
+                } else if let Some((k, p)) = single(y, Op::Neg, &out) {
+                    (with(Op::NegMul, p.a, x, 0), Some(k))
+                } else {
+                    (*i, None)
+                }
+            }
+            Op::Neg => match single(x, Op::Mul, &out) {
+                Some((k, p)) => (with(Op::NegMul, p.a, p.b, 0), Some(k)),
+                None => (*i, None),
+            },
+            _ => (*i, None),
+        };
+        if let Some(k) = absorbed {
+            out[k] = None;
+        }
+        producer[i.dst as usize] = Some(out.len());
+        out.push(Some(fused));
+    }
+    let Units { one, minus_zero } = units;
+    out.into_iter()
+        .flatten()
+        .map(|i| {
+            let (op, a, b, c) = match i.op {
+                Op::Add => (Op::MulAdd, i.a, one, i.b),
+                Op::Mul => (Op::MulAdd, i.a, i.b, minus_zero),
+                Op::Sub => (Op::MulSub, i.b, one, i.a),
+                Op::Neg => (Op::NegMul, i.a, one, 0),
+                _ => return i,
+            };
+            Ssa { op, a, b, c, ..i }
+        })
+        .collect()
+}
+
+/// The registers of the constants 1 and -0 in a block.
+#[derive(Clone, Copy, Debug)]
+struct Units {
+    one: u32,
+    minus_zero: u32,
+}
+
 /// Reorders straight-line code (every register written once) into as few runs of one op as its dependencies allow: greedily, the
 /// op with the most ready instructions runs next, with every instruction of that op that becomes ready meanwhile. Values do not
 /// change (each instruction still reads what it read), only the order of independent instructions.
-fn in_runs(code: &[Instr], registers: usize) -> (Vec<Instr>, Vec<Run>) {
-    let binary = |op: Op| matches!(op, Op::Add | Op::Sub | Op::Mul | Op::Div | Op::Pow);
+fn in_runs(code: &[Ssa], registers: usize) -> (Vec<Ssa>, Vec<Run>) {
     let mut writer = vec![usize::MAX; registers];
     for (k, i) in code.iter().enumerate() {
         writer[i.dst as usize] = k;
@@ -585,13 +779,8 @@ fn in_runs(code: &[Instr], registers: usize) -> (Vec<Instr>, Vec<Run>) {
     let mut waiting = vec![0usize; code.len()];
     let mut users: Vec<Vec<usize>> = vec![vec![]; code.len()];
     for (k, i) in code.iter().enumerate() {
-        let reads = if binary(i.op) {
-            vec![i.a, i.b]
-        } else {
-            vec![i.a]
-        };
-        for r in reads {
-            let w = writer[r as usize];
+        for &r in i.reads() {
+            let w = writer[i.operand(r) as usize];
             if w != usize::MAX {
                 waiting[k] += 1;
                 users[w].push(k);
@@ -633,6 +822,44 @@ fn in_runs(code: &[Instr], registers: usize) -> (Vec<Instr>, Vec<Run>) {
         runs.push(Run { op: kinds[q], len });
     }
     (out, runs)
+}
+
+/// The interpreter's form of scheduled code: each instruction writes the next registers from `first` on (so no destination is
+/// stored or read). Returns the code, the results' registers and the register count.
+fn layout(
+    code: &[Ssa],
+    runs: &[Run],
+    first: u32,
+    outs: &[u32],
+    registers: u32,
+) -> (Vec<Instr>, Vec<u32>, u32) {
+    let mut map: Vec<u32> = (0..registers).collect();
+    let mut next = first;
+    let mut out = Vec::with_capacity(code.len());
+    let mut at = 0;
+    for run in runs {
+        for i in &code[at..at + run.len as usize] {
+            let mut ops = [0u32; 4];
+            for &k in i.reads() {
+                ops[k] = map[i.operand(k) as usize];
+            }
+            out.push(Instr {
+                a: ops[0],
+                b: ops[1],
+                c: ops[2],
+                d: ops[3],
+            });
+            map[i.dst as usize] = next;
+            next += 1;
+            if i.op == Op::SinCos {
+                map[i.b as usize] = next;
+                next += 1;
+            }
+        }
+        at += run.len as usize;
+    }
+    let outs = outs.iter().map(|&o| map[o as usize]).collect();
+    (out, outs, next)
 }
 
 /// The spec's `[measurements]` and `[process_noise]` as the compiled module's `estimation()` returns them.
