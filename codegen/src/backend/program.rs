@@ -265,31 +265,7 @@ impl Cx<'_> {
     fn block(&self, dag: &Dag, roots: &[Id]) -> Result<Block<'static>, String> {
         let (order, _) = dag.evaluation_order(roots);
         let nodes = &dag.nodes;
-        // Which nodes need a value: a sum's negated term needs only the term it negates.
-        let mut needed = vec![false; nodes.len()];
-        for &r in roots {
-            needed[r] = true;
-        }
-        for &id in order.iter().rev() {
-            if !needed[id] {
-                continue;
-            }
-            match &nodes[id] {
-                Node::Add(v) => {
-                    for (i, &c) in v.iter().enumerate() {
-                        match nodes[c] {
-                            Node::Neg(inner) if i > 0 => needed[inner] = true,
-                            _ => needed[c] = true,
-                        }
-                    }
-                }
-                _ => {
-                    for c in dag.children(id) {
-                        needed[c] = true;
-                    }
-                }
-            }
-        }
+        let needed = needed(dag, &order, roots);
         let mut reg: Vec<Option<u32>> = vec![None; nodes.len()];
         let mut consts = vec![];
         for &id in &order {
@@ -340,95 +316,17 @@ impl Cx<'_> {
             }
         }
         let first = next;
-        let mut code = vec![];
+        let mut e = Emit {
+            reg,
+            next,
+            code: vec![],
+        };
         for &id in &order {
-            if !needed[id] || reg[id].is_some() {
-                continue;
+            if needed[id] && e.reg[id].is_none() {
+                e.node(nodes, id, &pair);
             }
-            let r = |c: Id| reg[c].expect("children come first");
-            let dst = next;
-            next += 1;
-            let ins = |op, a, b| Ssa {
-                op,
-                dst,
-                a,
-                b,
-                c: 0,
-                d: 0,
-            };
-            match &nodes[id] {
-                Node::Add(v) | Node::Mul(v) if v.len() == 1 => {
-                    // A sum or product of one term is that term.
-                    next -= 1;
-                    reg[id] = reg[v[0]];
-                    continue;
-                }
-                Node::Add(v) | Node::Mul(v) => {
-                    // Left to right, as the Rust output writes it; each partial result in a register of its own, so that every
-                    // register is written once and the scheduler below may reorder freely.
-                    let add = matches!(nodes[id], Node::Add(_));
-                    let term = |i: usize, c: Id| match nodes[c] {
-                        Node::Neg(inner) if add && i > 0 => (Op::Sub, r(inner)),
-                        _ => (if add { Op::Add } else { Op::Mul }, r(c)),
-                    };
-                    let mut acc = r(v[0]);
-                    for (i, &c) in v.iter().enumerate().skip(1) {
-                        let (op, b) = term(i, c);
-                        let d = if i + 1 == v.len() { dst } else { next };
-                        if d == next {
-                            next += 1;
-                        }
-                        code.push(Ssa {
-                            op,
-                            dst: d,
-                            a: acc,
-                            b,
-                            c: 0,
-                            d: 0,
-                        });
-                        acc = d;
-                    }
-                }
-                Node::Neg(a) => code.push(ins(Op::Neg, r(*a), 0)),
-                Node::Div(a, b) => code.push(ins(Op::Div, r(*a), r(*b))),
-                Node::Powf(a, b) => code.push(ins(Op::Pow, r(*a), r(*b))),
-                Node::Call(f @ (Func::Sin | Func::Cos), a) => {
-                    if let Some(&(Some(s), Some(c))) = pair.get(a) {
-                        let (sr, cr) = (dst, next);
-                        next += 1;
-                        code.push(Ssa {
-                            op: Op::SinCos,
-                            dst: sr,
-                            a: r(*a),
-                            b: cr,
-                            c: 0,
-                            d: 0,
-                        });
-                        reg[s] = Some(sr);
-                        reg[c] = Some(cr);
-                        continue;
-                    }
-                    let op = if *f == Func::Sin { Op::Sin } else { Op::Cos };
-                    code.push(ins(op, r(*a), 0));
-                }
-                Node::Call(f, a) => {
-                    let op = match f {
-                        Func::Tan => Op::Tan,
-                        Func::Exp => Op::Exp,
-                        Func::Log => Op::Log,
-                        Func::Sqrt => Op::Sqrt,
-                        Func::Atan => Op::Atan,
-                        Func::Sinh => Op::Sinh,
-                        Func::Cosh => Op::Cosh,
-                        Func::Tanh => Op::Tanh,
-                        Func::Sin | Func::Cos => unreachable!("handled above"),
-                    };
-                    code.push(ins(op, r(*a), 0));
-                }
-                Node::Var(_) | Node::Const(_) => unreachable!("leaves have registers"),
-            }
-            reg[id] = Some(dst);
         }
+        let Emit { reg, next, code } = e;
         let outs = roots
             .iter()
             .map(|&r| reg[r].ok_or_else(|| "internal: a root without a register".to_string()))
@@ -447,37 +345,8 @@ impl Cx<'_> {
         })
     }
 
-    /// The model's description, as the compiled module's `INFO` holds it.
-    fn info(
-        &self,
-        plan: &Plan,
-        report: &crate::analysis::report::Report,
-        doc: String,
-        spec_path: &str,
-        spec_hash: &str,
-    ) -> &'static ModelInfo {
-        let (m, d) = (self.m, self.d);
-        let names = |list: &[crate::expr::SymId]| leak_strs(list.iter().map(|&k| m.sym_name(k)));
-        let descs =
-            |list: &[crate::expr::SymId]| leak_strs(list.iter().map(|&k| m.syms[k].desc.as_str()));
-        let degrees = |s: System| {
-            leak(
-                linearisation(d, s)
-                    .map(|fl| fl.r.clone())
-                    .unwrap_or_default(),
-            )
-        };
-        let text = |s: System,
-                    f: fn(
-            &crate::symbolic::derive::Det,
-            &[crate::front::model::Symbol],
-        ) -> String| {
-            leak_str(
-                linearisation(d, s)
-                    .map(|fl| f(&fl.det, &d.syms))
-                    .unwrap_or_default(),
-            )
-        };
+    /// The function table's entries, in plan order: the matrices, laws, alphas, margins and determinants (each item with an id).
+    fn functions(&self, plan: &Plan) -> Vec<FnInfo> {
         let mut functions = vec![];
         for item in &plan.items {
             let Some(id) = item.id() else { continue };
@@ -511,24 +380,43 @@ impl Cx<'_> {
                 args: leak(self.args(item)),
             });
         }
-        let acts = m.actuators.as_ref();
-        let limits = |rates: bool| {
+        functions
+    }
+
+    /// The model's description, as the compiled module's `INFO` holds it.
+    fn info(
+        &self,
+        plan: &Plan,
+        report: &crate::analysis::report::Report,
+        doc: String,
+        spec_path: &str,
+        spec_hash: &str,
+    ) -> &'static ModelInfo {
+        let (m, d) = (self.m, self.d);
+        let names = |list: &[crate::expr::SymId]| leak_strs(list.iter().map(|&k| m.sym_name(k)));
+        let descs =
+            |list: &[crate::expr::SymId]| leak_strs(list.iter().map(|&k| m.syms[k].desc.as_str()));
+        let degrees = |s: System| {
             leak(
-                acts.iter()
-                    .flat_map(|a| if rates { &a.rate_limits } else { &a.limits })
-                    .map(|l| Limit {
-                        on: if l.input {
-                            LimitOn::Input
-                        } else {
-                            LimitOn::State
-                        },
-                        index: l.index,
-                        min: l.min,
-                        max: l.max,
-                    })
-                    .collect(),
+                linearisation(d, s)
+                    .map(|fl| fl.r.clone())
+                    .unwrap_or_default(),
             )
         };
+        let text = |s: System,
+                    f: fn(
+            &crate::symbolic::derive::Det,
+            &[crate::front::model::Symbol],
+        ) -> String| {
+            leak_str(
+                linearisation(d, s)
+                    .map(|fl| f(&fl.det, &d.syms))
+                    .unwrap_or_default(),
+            )
+        };
+        let functions = self.functions(plan);
+        let acts = m.actuators.as_ref();
+        let limits = |rates: bool| leak(limits(m, rates));
         let scenario = m.scenario.as_ref().map(|sc| Scenario {
             initial: leak(sc.initial.clone()),
             reference: leak(sc.reference.clone()),
@@ -536,24 +424,7 @@ impl Cx<'_> {
             crossover: leak(sc.crossover.clone()),
             t_end: sc.t_end,
         });
-        let uncertainty = m
-            .uncertainty
-            .iter()
-            .map(|u| Dispersion {
-                on: if u.initial {
-                    DispersionOn::Initial
-                } else {
-                    DispersionOn::Param
-                },
-                index: u.index,
-                distribution: if u.normal {
-                    Distribution::Normal { mean: u.a, sd: u.b }
-                } else {
-                    Distribution::Uniform { lo: u.a, hi: u.b }
-                },
-                known: u.known,
-            })
-            .collect();
+        let uncertainty = dispersions(m);
         let info = ModelInfo {
             name: leak_str(m.name.clone()),
             doc: leak_str(doc),
@@ -612,6 +483,18 @@ struct Ssa {
 }
 
 impl Ssa {
+    /// The same destination with another op and operands (`d` unused).
+    fn with(&self, op: Op, a: u32, b: u32, c: u32) -> Ssa {
+        Ssa {
+            op,
+            a,
+            b,
+            c,
+            d: 0,
+            ..*self
+        }
+    }
+
     /// The registers it reads.
     fn reads(&self) -> &'static [usize] {
         match self.op {
@@ -636,15 +519,7 @@ impl Ssa {
 /// the constant registers `units` (x + y = x * 1 + y, x * y = x * y + (-0), x - y = x - y * 1, -x = -(x * 1): the same values, bit
 /// for bit, signed zeros included): fewer kinds of op make fewer, longer runs (the full system's b_beta: 27 runs instead of 60).
 fn fuse(code: &[Ssa], registers: usize, outs: &[u32], units: Units) -> Vec<Ssa> {
-    let mut uses = vec![0u32; registers];
-    for i in code {
-        for &k in i.reads() {
-            uses[i.operand(k) as usize] += 1;
-        }
-    }
-    for &o in outs {
-        uses[o as usize] += 2;
-    }
+    let uses = read_counts(code, registers, outs);
     let mut producer: Vec<Option<usize>> = vec![None; registers];
     let mut out: Vec<Option<Ssa>> = Vec::with_capacity(code.len());
     for i in code {
@@ -656,14 +531,7 @@ fn fuse(code: &[Ssa], registers: usize, outs: &[u32], units: Units) -> Vec<Ssa> 
             let k = producer[r as usize]?;
             out[k].filter(|p| p.op == op).map(|p| (k, p))
         };
-        let with = |op: Op, a: u32, b: u32, c: u32| Ssa {
-            op,
-            dst: i.dst,
-            a,
-            b,
-            c,
-            d: 0,
-        };
+        let with = |op: Op, a: u32, b: u32, c: u32| i.with(op, a, b, c);
         // Both operands products used only here: one instruction for the sum or difference of the two.
         let both = |op: Op, out: &[Option<Ssa>]| -> Option<(Ssa, usize, usize)> {
             let (k, p) = single(i.a, Op::Mul, out)?;
@@ -742,20 +610,24 @@ fn fuse(code: &[Ssa], registers: usize, outs: &[u32], units: Units) -> Vec<Ssa> 
         producer[i.dst as usize] = Some(out.len());
         out.push(Some(fused));
     }
+    through_units(out.into_iter().flatten(), units)
+}
+
+/// What is left of plain sums, differences, products and negations, written as fused ops through the constants 1 and -0
+/// (a + b = a * 1 + b, a * b = a * b + -0: exact), so that runs are fewer and longer.
+fn through_units(code: impl Iterator<Item = Ssa>, units: Units) -> Vec<Ssa> {
     let Units { one, minus_zero } = units;
-    out.into_iter()
-        .flatten()
-        .map(|i| {
-            let (op, a, b, c) = match i.op {
-                Op::Add => (Op::MulAdd, i.a, one, i.b),
-                Op::Mul => (Op::MulAdd, i.a, i.b, minus_zero),
-                Op::Sub => (Op::MulSub, i.b, one, i.a),
-                Op::Neg => (Op::NegMul, i.a, one, 0),
-                _ => return i,
-            };
-            Ssa { op, a, b, c, ..i }
-        })
-        .collect()
+    code.map(|i| {
+        let (op, a, b, c) = match i.op {
+            Op::Add => (Op::MulAdd, i.a, one, i.b),
+            Op::Mul => (Op::MulAdd, i.a, i.b, minus_zero),
+            Op::Sub => (Op::MulSub, i.b, one, i.a),
+            Op::Neg => (Op::NegMul, i.a, one, 0),
+            _ => return i,
+        };
+        Ssa { op, a, b, c, ..i }
+    })
+    .collect()
 }
 
 /// The registers of the constants 1 and -0 in a block.
@@ -878,4 +750,190 @@ fn estimation(m: &Model) -> Option<&'static Estimation> {
         measurements: leak(measurements),
         process_noise: leak(est.process_noise.clone()),
     })))
+}
+
+/// The instructions of a block as they are emitted, before fusion and layout: each node's register, the next free one, the code.
+struct Emit {
+    reg: Vec<Option<u32>>,
+    next: u32,
+    code: Vec<Ssa>,
+}
+
+impl Emit {
+    /// The instructions of node `id` (its children have registers), in a register of its own; a sine and a cosine of one argument
+    /// that are both needed (`pair`) come from one `SinCos`.
+    fn node(
+        &mut self,
+        nodes: &[Node],
+        id: Id,
+        pair: &std::collections::HashMap<Id, (Option<Id>, Option<Id>)>,
+    ) {
+        let reg = &mut self.reg;
+        let r = |c: Id| reg[c].expect("children come first");
+        let dst = self.next;
+        self.next += 1;
+        let ins = |op, a, b| Ssa {
+            op,
+            dst,
+            a,
+            b,
+            c: 0,
+            d: 0,
+        };
+        match &nodes[id] {
+            Node::Add(v) | Node::Mul(v) if v.len() == 1 => {
+                // A sum or product of one term is that term.
+                self.next -= 1;
+                reg[id] = reg[v[0]];
+                return;
+            }
+            Node::Add(v) | Node::Mul(v) => {
+                // Left to right, as the Rust output writes it; each partial result in a register of its own, so that every
+                // register is written once and the scheduler below may reorder freely.
+                let add = matches!(nodes[id], Node::Add(_));
+                let term = |i: usize, c: Id| match nodes[c] {
+                    Node::Neg(inner) if add && i > 0 => (Op::Sub, r(inner)),
+                    _ => (if add { Op::Add } else { Op::Mul }, r(c)),
+                };
+                let mut acc = r(v[0]);
+                for (i, &c) in v.iter().enumerate().skip(1) {
+                    let (op, b) = term(i, c);
+                    let d = if i + 1 == v.len() { dst } else { self.next };
+                    if d == self.next {
+                        self.next += 1;
+                    }
+                    self.code.push(Ssa {
+                        op,
+                        dst: d,
+                        a: acc,
+                        b,
+                        c: 0,
+                        d: 0,
+                    });
+                    acc = d;
+                }
+            }
+            Node::Neg(a) => self.code.push(ins(Op::Neg, r(*a), 0)),
+            Node::Div(a, b) => self.code.push(ins(Op::Div, r(*a), r(*b))),
+            Node::Powf(a, b) => self.code.push(ins(Op::Pow, r(*a), r(*b))),
+            Node::Call(f @ (Func::Sin | Func::Cos), a) => {
+                if let Some(&(Some(s), Some(c))) = pair.get(a) {
+                    let (sr, cr) = (dst, self.next);
+                    self.next += 1;
+                    self.code.push(Ssa {
+                        op: Op::SinCos,
+                        dst: sr,
+                        a: r(*a),
+                        b: cr,
+                        c: 0,
+                        d: 0,
+                    });
+                    reg[s] = Some(sr);
+                    reg[c] = Some(cr);
+                    return;
+                }
+                let op = if *f == Func::Sin { Op::Sin } else { Op::Cos };
+                self.code.push(ins(op, r(*a), 0));
+            }
+            Node::Call(f, a) => {
+                let op = match f {
+                    Func::Tan => Op::Tan,
+                    Func::Exp => Op::Exp,
+                    Func::Log => Op::Log,
+                    Func::Sqrt => Op::Sqrt,
+                    Func::Atan => Op::Atan,
+                    Func::Sinh => Op::Sinh,
+                    Func::Cosh => Op::Cosh,
+                    Func::Tanh => Op::Tanh,
+                    Func::Sin | Func::Cos => unreachable!("handled above"),
+                };
+                self.code.push(ins(op, r(*a), 0));
+            }
+            Node::Var(_) | Node::Const(_) => unreachable!("leaves have registers"),
+        }
+        reg[id] = Some(dst);
+    }
+}
+
+/// Which nodes need a value: a sum's negated term needs only the term it negates.
+fn needed(dag: &Dag, order: &[Id], roots: &[Id]) -> Vec<bool> {
+    let nodes = &dag.nodes;
+    let mut needed = vec![false; nodes.len()];
+    for &r in roots {
+        needed[r] = true;
+    }
+    for &id in order.iter().rev() {
+        if !needed[id] {
+            continue;
+        }
+        match &nodes[id] {
+            Node::Add(v) => {
+                for (i, &c) in v.iter().enumerate() {
+                    match nodes[c] {
+                        Node::Neg(inner) if i > 0 => needed[inner] = true,
+                        _ => needed[c] = true,
+                    }
+                }
+            }
+            _ => {
+                for c in dag.children(id) {
+                    needed[c] = true;
+                }
+            }
+        }
+    }
+    needed
+}
+
+/// The spec's `[uncertainty]` entries as the runtime's dispersions.
+fn dispersions(m: &Model) -> Vec<Dispersion> {
+    m.uncertainty
+        .iter()
+        .map(|u| Dispersion {
+            on: if u.initial {
+                DispersionOn::Initial
+            } else {
+                DispersionOn::Param
+            },
+            index: u.index,
+            distribution: if u.normal {
+                Distribution::Normal { mean: u.a, sd: u.b }
+            } else {
+                Distribution::Uniform { lo: u.a, hi: u.b }
+            },
+            known: u.known,
+        })
+        .collect()
+}
+
+/// How often each register is read (an output counts as read twice, so it is never folded into its user).
+fn read_counts(code: &[Ssa], registers: usize, outs: &[u32]) -> Vec<u32> {
+    let mut uses = vec![0u32; registers];
+    for i in code {
+        for &k in i.reads() {
+            uses[i.operand(k) as usize] += 1;
+        }
+    }
+    for &o in outs {
+        uses[o as usize] += 2;
+    }
+    uses
+}
+
+/// The actuators' limits on their states or inputs (`rates`: their rate limits), as the runtime's.
+fn limits(m: &Model, rates: bool) -> Vec<Limit> {
+    m.actuators
+        .iter()
+        .flat_map(|a| if rates { &a.rate_limits } else { &a.limits })
+        .map(|l| Limit {
+            on: if l.input {
+                LimitOn::Input
+            } else {
+                LimitOn::State
+            },
+            index: l.index,
+            min: l.min,
+            max: l.max,
+        })
+        .collect()
 }

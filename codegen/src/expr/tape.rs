@@ -207,26 +207,7 @@ fn step(
     let gr = |done: &[f64], i: usize, j: usize| done[i * nv + j];
     match op {
         Op::Num(bits) => f64::from_bits(*bits),
-        Op::Sym(k) => {
-            if let (Some(inv), Some((a, b))) = (inverse, w.and_then(|w| w.slot(*k))) {
-                let Some(wx) = &inv.w else {
-                    if let Some((_, out)) = g {
-                        out.fill(f64::NAN);
-                    }
-                    return f64::NAN;
-                };
-                if let Some((_, out)) = g {
-                    for (j, o) in out.iter_mut().enumerate() {
-                        *o = inv.dw[j][(a, b)];
-                    }
-                }
-                return wx[(a, b)];
-            }
-            if let (Some((_, out)), Some(&j)) = (g, slot.get(k)) {
-                out[j] = 1.0;
-            }
-            vals[k.index()]
-        }
+        Op::Sym(k) => symbol(*k, g, slot, vals, inverse, w),
         Op::Add(ts) => {
             let mut x = 0.0;
             for &t in ts {
@@ -307,6 +288,36 @@ fn step(
             f.apply(av)
         }
     }
+}
+
+/// A symbol's value and partials: an entry of W (or det M) from the point's inverse and its tangents, else the input itself (partial
+/// 1 along its own variable).
+fn symbol(
+    k: SymId,
+    g: Option<(&[f64], &mut [f64])>,
+    slot: &HashMap<SymId, usize>,
+    vals: &[f64],
+    inverse: Option<&Inverse>,
+    w: Option<&InverseMass>,
+) -> f64 {
+    if let (Some(inv), Some((a, b))) = (inverse, w.and_then(|w| w.slot(k))) {
+        let Some(wx) = &inv.w else {
+            if let Some((_, out)) = g {
+                out.fill(f64::NAN);
+            }
+            return f64::NAN;
+        };
+        if let Some((_, out)) = g {
+            for (j, o) in out.iter_mut().enumerate() {
+                *o = inv.dw[j][(a, b)];
+            }
+        }
+        return wx[(a, b)];
+    }
+    if let (Some((_, out)), Some(&j)) = (g, slot.get(&k)) {
+        out[j] = 1.0;
+    }
+    vals[k.index()]
 }
 
 /// The tape of a borrowed set of expressions, found again by address: a caller holding the same `&Expr` gets its shared node, anything

@@ -169,6 +169,22 @@ impl Solves {
         self.systems.iter().find(|x| x.system == s).map(|x| x.solve)
     }
 
+    /// True when the plan has everything the two-stage kernels call (the fused two-stage functions with the plant's beta factored
+    /// once, the reference map with its Jacobian, the actuator subsystem's law): a backend that has kernels gives them to this model.
+    pub fn two_stage_kernels(&self, plan: &Plan) -> bool {
+        let has = |f: fn(&Item) -> bool| plan.items.iter().any(f);
+        self.factor_once.is_some()
+            && has(|i| matches!(i, Item::ReferenceWithJacobian))
+            && plan.systems.contains(&System::Actuator)
+    }
+
+    /// True when the kernels can also run on two lanes: every solve they call unrolls (the actuator law's too; the generic solve
+    /// has no lane version).
+    pub fn two_lane_kernels(&self, plan: &Plan) -> bool {
+        self.two_stage_kernels(plan)
+            && !matches!(self.of(System::Actuator), Some(Solve::Generic(_)))
+    }
+
     /// The sizes of the dense unrolled solves the systems call, once each, ascending (`only_laws`: of systems with a law).
     pub fn dense_sizes(&self, only_laws: bool) -> Vec<usize> {
         let sizes: std::collections::BTreeSet<usize> = self

@@ -176,10 +176,10 @@ struct Cx<'a> {
     f32: bool,
     spec_path: &'a str,
     /// Set when a function calls `sincos_lanes`, so that the module gets the helper (codegen/src/backend/rust/lanes.rs).
-    lanes_used: std::cell::Cell<bool>,
+    sincos_kernel_used: std::cell::Cell<bool>,
     /// Two-lane output (`pub mod lanes`, [`lane_module`]): every value an `F2`, vectors and matrices plain arrays, transcendental
     /// functions lane by lane with std's (so each lane has the f64 function's bits).
-    lanes: bool,
+    two_lane: bool,
 }
 
 impl Cx<'_> {
@@ -207,11 +207,11 @@ impl Cx<'_> {
         a: Id,
         names: &[Option<TokenStream>],
     ) -> TokenStream {
-        if self.libm && !self.lanes {
+        if self.libm && !self.two_lane {
             let arg = self.expr_of(dag, a, names, 0);
             let f = self.libm_name("sincos");
             quote!(let (#sn, #cn) = libm::#f(#arg);)
-        } else if self.lanes {
+        } else if self.two_lane {
             let arg = self.expr_of(dag, a, names, 4);
             let f = self.lane_fn("sin_cos", "sincos");
             quote!(let (#sn, #cn) = #arg.map_pair(#f);)
@@ -223,7 +223,7 @@ impl Cx<'_> {
 
     fn vector(&self, n: TokenStream) -> TokenStream {
         let (na, ft) = (&self.na, &self.ft);
-        if self.lanes {
+        if self.two_lane {
             return quote!([#ft; #n]);
         }
         quote!(#na::SVector<#ft, #n>)
@@ -232,7 +232,7 @@ impl Cx<'_> {
     fn matrix(&self, r: usize, c: usize) -> TokenStream {
         let (na, ft) = (&self.na, &self.ft);
         let (r, c) = (Literal::usize_unsuffixed(r), Literal::usize_unsuffixed(c));
-        if self.lanes {
+        if self.two_lane {
             return quote!([[#ft; #c]; #r]);
         }
         quote!(#na::SMatrix<#ft, #r, #c>)
@@ -256,7 +256,7 @@ impl Cx<'_> {
                 .iter()
                 .any(|&x| dag.constant(x) != Some(0.0));
             at += r * c;
-            let zeros = if self.lanes {
+            let zeros = if self.two_lane {
                 let (ft, rl, cl) = (
                     &self.ft,
                     Literal::usize_unsuffixed(r),
@@ -275,7 +275,7 @@ impl Cx<'_> {
             for i in 0..r {
                 for j in 0..c {
                     let (il, jl) = (Literal::usize_unsuffixed(i), Literal::usize_unsuffixed(j));
-                    targets.push(if self.lanes {
+                    targets.push(if self.two_lane {
                         quote!(#m[#il][#jl])
                     } else {
                         quote!(#m[(#il, #jl)])
@@ -405,7 +405,7 @@ impl Cx<'_> {
         for (((t, o), &r), &root) in targets.iter().zip(outs).zip(&ready).zip(roots) {
             if let Some(t) = t {
                 // A constant entry is an f64 literal; a lane entry holds it in both lanes.
-                let o = if self.lanes && dag.constant(root).is_some() {
+                let o = if self.two_lane && dag.constant(root).is_some() {
                     let ft = &self.ft;
                     quote!(#ft::splat(#o))
                 } else {
@@ -447,8 +447,8 @@ impl Cx<'_> {
             let l = self.local(a.input);
             args.push(quote!(#l));
         }
-        self.lanes_used.set(true);
-        if self.lanes {
+        self.sincos_kernel_used.set(true);
+        if self.two_lane {
             return lanes_sincos_f2(&ss, &cs, &args, &self.ft);
         }
         quote!(let ([#(#ss),*], [#(#cs),*]) = sincos_lanes([#(#args),*]);)
@@ -497,17 +497,17 @@ impl Cx<'_> {
                 (quote!(#x / #y), 2)
             }
             // Two lanes: the f64 output's function lane by lane (std's, or the libm crate's for no_std output).
-            Node::Powf(a, b) if self.lanes => {
+            Node::Powf(a, b) if self.two_lane => {
                 let x = self.expr_of(dag, *a, names, 4);
                 let y = self.expr_of(dag, *b, names, 0);
                 let (ft, f) = (&self.ft, self.lane_fn("powf", "pow"));
                 (quote!(#x.zip_map(#ft::from(#y), #f)), 4)
             }
-            Node::Call(Func::Sqrt, a) if self.lanes => {
+            Node::Call(Func::Sqrt, a) if self.two_lane => {
                 let x = self.expr_of(dag, *a, names, 4);
                 (quote!(#x.sqrt()), 4)
             }
-            Node::Call(f, a) if self.lanes => {
+            Node::Call(f, a) if self.two_lane => {
                 let x = self.expr_of(dag, *a, names, 4);
                 let f = self.lane_fn(f.name(), libm_base(*f));
                 (quote!(#x.map(#f)), 4)
@@ -640,8 +640,8 @@ impl<'a> Cx<'a> {
             libm: opts.no_std,
             f32: opts.float == Float::F32,
             spec_path,
-            lanes_used: Default::default(),
-            lanes: false,
+            sincos_kernel_used: Default::default(),
+            two_lane: false,
         }
     }
 }
@@ -685,12 +685,9 @@ pub fn emit(
     };
     // Two-lane kernels where every solve they call unrolls (the actuator law's too: beyond MAX_UNROLLED inputs it is the interface's
     // generic solve, which has no lane version); without them a campaign runs one run at a time.
-    let lanes = kernels.as_ref().filter(|_| {
-        !matches!(
-            lowered.solves.of(System::Actuator),
-            Some(crate::lower::solve::Solve::Generic(_))
-        )
-    });
+    let lanes = kernels
+        .as_ref()
+        .filter(|_| lowered.solves.two_lane_kernels(plan));
     if let Some(k) = &kernels {
         items.push(crate::backend::rust::kernels::items(k));
     }
@@ -699,7 +696,7 @@ pub fn emit(
     }
     items.push(zero_dynamics_items(&cx, &zero_dynamics.plant));
     // After every lowered function (the zero dynamics' too): one private helper per module that uses it.
-    if cx.lanes_used.get() {
+    if cx.sincos_kernel_used.get() {
         items.push(crate::backend::rust::lanes::helper_tokens(cx.libm));
     }
     let module_doc = module_doc(m, d, &zero_dynamics.plant, &d.syms, spec_path);

@@ -75,14 +75,8 @@ pub(super) fn kernel_spec(
     plan: &Plan,
     solves: &Solves,
 ) -> Option<crate::backend::rust::kernels::KernelSpec> {
-    let ready = !cx.f32
-        && plan.items.iter().any(|i| matches!(i, Item::BBetaRates))
-        && plan
-            .items
-            .iter()
-            .any(|i| matches!(i, Item::ReferenceWithJacobian))
-        && plan.systems.contains(&System::Actuator)
-        && solves.factor_once.is_some();
+    // f64 only: the kernel interface's slices are f64.
+    let ready = !cx.f32 && solves.two_stage_kernels(plan);
     let guard = |s: System| {
         crate::lower::plan::has_factor_margin(d, s)
             .then(|| format_ident!("{}singular_factor_margin", s.prefix()))

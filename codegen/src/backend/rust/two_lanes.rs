@@ -57,8 +57,8 @@ pub(super) fn lane_module(
         libm: cx.libm,
         f32: false,
         spec_path: cx.spec_path,
-        lanes_used: Default::default(),
-        lanes: true,
+        sincos_kernel_used: Default::default(),
+        two_lane: true,
     };
     use feedlin_model::{Function as F, System as S};
     let wanted = [F::H, F::Xdot, F::Drive, F::T(S::Actuator), F::Fa, F::Ga];
@@ -84,8 +84,8 @@ pub(super) fn lane_module(
             _ => continue,
         });
     }
-    if lx.lanes_used.get() {
-        cx.lanes_used.set(true);
+    if lx.sincos_kernel_used.get() {
+        cx.sincos_kernel_used.set(true);
     }
     items.extend(lane_solves(cx, &lowered.solves, spec, &ft));
     let m = cx.m;
