@@ -129,12 +129,7 @@ impl InverseMass {
             }
         }
         let ch = m.cholesky()?;
-        let det = ch
-            .l_dirty()
-            .diagonal()
-            .iter()
-            .map(|v| v * v)
-            .product::<f64>();
+        let det = cholesky_det(&ch);
         let w = ch.inverse();
         let dw = -&w * &dm * &w;
         // det M and its tangent ride along as a 1 x 2 block appended after W's rows.
@@ -215,4 +210,14 @@ impl InverseMass {
                 .map_or((f64::NAN, f64::NAN), |r| (r.0[(a, b)], r.1[(a, b)])),
         )
     }
+}
+
+/// det M from M's Cholesky factor L (M = L L^T): the product of L's squared diagonal, in order (the tape computes it the same way,
+/// so both give the same bits).
+pub(crate) fn cholesky_det(ch: &nalgebra::Cholesky<f64, nalgebra::Dyn>) -> f64 {
+    ch.l_dirty()
+        .diagonal()
+        .iter()
+        .map(|v| v * v)
+        .product::<f64>()
 }

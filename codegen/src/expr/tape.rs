@@ -169,12 +169,7 @@ impl Inverse {
                 dw: vec![],
             };
         };
-        let det = ch
-            .l_dirty()
-            .diagonal()
-            .iter()
-            .map(|v| v * v)
-            .product::<f64>();
+        let det = crate::expr::inverse_mass::cholesky_det(&ch);
         let w = ch.inverse();
         let dw = (0..vars.map_or(0, |v| v.len()))
             .map(|j| {
