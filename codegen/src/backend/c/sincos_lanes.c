@@ -1,4 +1,4 @@
-/* The lane sine and cosine of the C output (f64): a C99 copy of codegen/src/sincos_lanes.rs, the kernel the Rust output calls, with the
+/* The lane sine and cosine of the C output (f64): a C99 copy of codegen/src/backend/rust/sincos_lanes.rs, the kernel the Rust output calls, with the
  * same reduction paths and the same operations in the same order, so that each lane gets the Rust kernel's bits. A function takes the sin
  * and cos of all its angles that are inputs in one call after its loads. fdlibm's polynomial kernels (__kernel_sin, __kernel_cos) on
  * independent lanes: no range reduction when every |x| <= pi/4; below 1024 fdlibm's first Cody-Waite round (pio2_1, pio2_1t, the
