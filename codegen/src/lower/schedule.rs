@@ -248,3 +248,98 @@ fn lane_call(
     }
     (!angles.is_empty()).then_some(Stmt::LaneSinCos(angles))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::expr::parse;
+
+    fn body(texts: &[&str], t: Target) -> (Dag, Body) {
+        let lookup = |n: &str| ["x", "y", "k"].iter().position(|m| *m == n).map(SymId::new);
+        let mut dag = Dag::default();
+        let roots: Vec<Id> = texts
+            .iter()
+            .map(|s| dag.add_expr(&parse(s, &lookup, false).unwrap()))
+            .collect();
+        let b = schedule(&dag, &roots, t);
+        (dag, b)
+    }
+
+    #[test]
+    fn input_angles_share_one_lane_call_and_computed_ones_a_pair_after_the_loads() {
+        let t = Target {
+            lane_sincos: true,
+            sin_cos_pairs: true,
+        };
+        let (dag, b) = body(&["sin(x)*cos(y) + cos(x)", "sin(x + y)*k + cos(x + y)"], t);
+        // Loads first (in symbol order), then the one lane call over the input angles, in order of first use.
+        assert!(
+            matches!(b.stmts[..3], [Stmt::Load(a), Stmt::Load(c), Stmt::Load(d)] if (a.index(), c.index(), d.index()) == (0, 1, 2))
+        );
+        let Stmt::LaneSinCos(angles) = &b.stmts[3] else {
+            panic!("{:?}", b.stmts[3])
+        };
+        assert_eq!(
+            angles.iter().map(|a| a.input.index()).collect::<Vec<_>>(),
+            [0, 1]
+        );
+        // y's sine is unused: its half of the lane is empty, not a value.
+        assert!(angles[0].sin.is_some() && angles[0].cos.is_some() && angles[1].sin.is_none());
+        // x + y is computed: its sine and cosine are one pair (the sum itself a temporary, as both read it).
+        let pairs: Vec<&Stmt> = b
+            .stmts
+            .iter()
+            .filter(|s| matches!(s, Stmt::SinCos { .. }))
+            .collect();
+        assert_eq!(pairs.len(), 1);
+        let Stmt::SinCos { arg, .. } = pairs[0] else {
+            unreachable!()
+        };
+        assert!(matches!(b.names[*arg], Some(Name::Temp { .. })));
+        // Every node a statement defines is named, and each root is ready no earlier than the statements naming its operands.
+        for (i, s) in b.stmts.iter().enumerate() {
+            for (id, n) in s.defines() {
+                assert_eq!(b.names[id], Some(n));
+                for (r, &ready) in b.roots.iter().zip(&b.ready) {
+                    if dag.evaluation_order(&[*r]).0.contains(&id) {
+                        assert!(
+                            ready > i,
+                            "root {r} ready at {ready}, before statement {i} defining {id}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn without_lane_sincos_or_pairs_a_shared_sine_is_a_temporary() {
+        let t = Target {
+            lane_sincos: false,
+            sin_cos_pairs: false,
+        };
+        let (_, b) = body(&["sin(x)*k + sin(x)", "cos(x)"], t);
+        assert!(b
+            .stmts
+            .iter()
+            .all(|s| !matches!(s, Stmt::LaneSinCos(_) | Stmt::SinCos { .. })));
+        let lets: Vec<&Stmt> = b
+            .stmts
+            .iter()
+            .filter(|s| matches!(s, Stmt::Let { .. }))
+            .collect();
+        assert_eq!(
+            lets.len(),
+            1,
+            "sin(x) is used twice, everything else once: {:?}",
+            b.stmts
+        );
+        assert!(matches!(
+            lets[0],
+            Stmt::Let {
+                name: Name::Temp { nth: 0, .. },
+                ..
+            }
+        ));
+    }
+}
