@@ -119,7 +119,7 @@ pub fn generate_for(
             derived.extension.clone(),
             lowered.op_counts(),
         );
-        let printed = Printed {
+        let stages = ForBackend {
             derived: &derived,
             plan: &plan,
             lowered: &lowered,
@@ -127,10 +127,10 @@ pub fn generate_for(
         };
         match backend {
             Backend::Rust(opts) => {
-                let (emitted, code) = printed.rust(&report, &spec_hash(text), opts);
+                let (emitted, code) = stages.rust(&report, &spec_hash(text), opts);
                 (Made::Rust(report, emitted), code)
             }
-            Backend::C(float) => (Made::C(printed.c(&report, float)), Ok(String::new())),
+            Backend::C(float) => (Made::C(stages.c(&report, float)), Ok(String::new())),
         }
     })?;
     Ok(match out {
@@ -166,15 +166,15 @@ pub fn generate_with(
     }
 }
 
-/// The stages' results a backend prints from.
-struct Printed<'a> {
+/// The stages' results a backend prints from (the derivation, the plan, the lowered program, the spec's shown path).
+struct ForBackend<'a> {
     derived: &'a Derived,
     plan: &'a plan::Plan,
     lowered: &'a lower::LoweredPlan<'a>,
     shown: &'a str,
 }
 
-impl Printed<'_> {
+impl ForBackend<'_> {
     /// The Rust module's items and its formatted text.
     fn rust(
         &self,

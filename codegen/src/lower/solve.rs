@@ -185,12 +185,11 @@ impl Solves {
             && !matches!(self.of(System::Actuator), Some(Solve::Generic(_)))
     }
 
-    /// The sizes of the dense unrolled solves the systems call, once each, ascending (`only_laws`: of systems with a law).
-    pub fn dense_sizes(&self, only_laws: bool) -> Vec<usize> {
+    /// The sizes of the dense unrolled solves the systems call, once each, ascending.
+    pub fn dense_sizes(&self) -> Vec<usize> {
         let sizes: std::collections::BTreeSet<usize> = self
             .systems
             .iter()
-            .filter(|x| x.has_law || !only_laws)
             .filter_map(|x| match x.solve {
                 Solve::Dense(n) => Some(n),
                 _ => None,

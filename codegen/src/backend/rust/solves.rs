@@ -7,7 +7,7 @@ use crate::lower::solve::{Solve, Solves};
 /// Models with the two-stage fused functions also get `beta_factor_solve` and its `BetaLu` (one factorisation of the plant's beta for the law's u and u').
 pub(super) fn solve_items(cx: &Cx, solves: &Solves) -> Vec<TokenStream> {
     let mut items: Vec<TokenStream> = solves
-        .dense_sizes(false)
+        .dense_sizes()
         .into_iter()
         .map(|n| {
             crate::backend::rust::lu::solve_tokens(
