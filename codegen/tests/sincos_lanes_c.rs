@@ -33,7 +33,7 @@ fn driver() -> PathBuf {
     let dir = std::env::temp_dir().join(format!("feedlin-sincos-c-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let src = format!(
-        "#include <math.h>\n#include <stdint.h>\n#include <stdio.h>\n#define FEEDLIN_LANES_MAX 8\n{}\n\
+        "#include <math.h>\n#include <stdint.h>\n#include <stdio.h>\n{}\n\
          int main(void) {{\n  int32_t n;\n  double x[8], s[8], c[8];\n\
            while (fread(&n, sizeof n, 1, stdin) == 1) {{\n\
              if (n < 1 || n > 8 || fread(x, sizeof x[0], (size_t)n, stdin) != (size_t)n) return 1;\n\

@@ -7,26 +7,18 @@ use crate::expr::Func;
 use crate::lower::dag::{Dag, Id};
 use crate::lower::schedule::{schedule, Name, Stmt, Target};
 
-/// The kernel's C text (static functions; `FEEDLIN_LANES_MAX` must be defined before it).
+/// The kernel's C text (static functions).
 pub const TEXT: &str = include_str!("sincos_lanes.c");
 
 /// The name the lowered functions call.
 const CALL: &str = "feedlin_sincos_lanes(";
 
-/// The helper for a C source whose functions call it (none otherwise), sized for its largest call.
+/// The helper for a C source whose functions call it (none otherwise).
 pub fn helper(source_bodies: &str) -> String {
-    let max = source_bodies
-        .match_indices(CALL)
-        .filter_map(|(i, _)| {
-            source_bodies[i + CALL.len()..]
-                .split(',')
-                .next()
-                .and_then(|n| n.trim().parse::<usize>().ok())
-        })
-        .max();
-    match max {
-        Some(n) => format!("#define FEEDLIN_LANES_MAX {n}\n{TEXT}\n"),
-        None => String::new(),
+    if source_bodies.contains(CALL) {
+        format!("{TEXT}\n")
+    } else {
+        String::new()
     }
 }
 

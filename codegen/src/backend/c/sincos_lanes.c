@@ -45,49 +45,46 @@ FEEDLIN_COLD static void feedlin_sincos_cold_(int n, const double *x, double *s,
 }
 
 /* fdlibm's __kernel_sin and __kernel_cos at |y| <= pi/4 (with the remainder's tail where tail_used), then quadrant q's swap and signs,
- * branch-free per lane. The sine takes y's sign, so that the sine of -0 is -0 as in libm (the kernel's sum gives +0 there). */
-static FEEDLIN_INLINE void feedlin_sincos_kernels_(int n, int tail_used, const double *y, const double *tail, const uint64_t *q, double *so, double *co) {
+ * branch-free. The sine takes y's sign, so that the sine of -0 is -0 as in libm (the kernel's sum gives +0 there). */
+static FEEDLIN_INLINE void feedlin_sincos_kernel_(int tail_used, double x, double t, uint64_t q, double *so, double *co) {
     const double S1 = -0.16666666666666632, S2 = 0.00833333333332249, S3 = -0.0001984126982985795, S4 = 2.7557313707070068e-06,
                  S5 = -2.5050760253406863e-08, S6 = 1.58969099521155e-10;
     const double C1 = 0.0416666666666666, C2 = -0.001388888888887411, C3 = 2.480158728947673e-05, C4 = -2.7557314351390663e-07,
                  C5 = 2.087572321298175e-09, C6 = -1.1359647557788195e-11;
-    int i;
-    for (i = 0; i < n; i++) {
-        const double x = y[i], t = tail_used ? tail[i] : 0.0;
-        const double z = x * x;
-        const double w = z * z;
-        const double r = S2 + z * (S3 + z * S4) + z * w * (S5 + z * S6);
-        const double v = z * x;
-        const double rc = z * (C1 + z * (C2 + z * C3)) + w * w * (C4 + z * (C5 + z * C6));
-        const double hz = 0.5 * z;
-        const double wc = 1.0 - hz;
-        const uint64_t swap = (uint64_t)0 - (q[i] & 1);
-        double s, c;
-        uint64_t sb, cb, a, b;
-        if (tail_used) {
-            s = x - ((z * (0.5 * t - v * r) - t) - v * S1);
-            c = wc + (((1.0 - wc) - hz) + (z * rc - x * t));
-        } else {
-            s = x + v * (S1 + z * r);
-            c = wc + (((1.0 - wc) - hz) + z * rc);
-        }
-        s = copysign(s, x);
-        sb = feedlin_to_bits_(s);
-        cb = feedlin_to_bits_(c);
-        a = (sb & ~swap) | (cb & swap);
-        b = (cb & ~swap) | (sb & swap);
-        so[i] = feedlin_from_bits_(a ^ ((q[i] & 2) << 62));
-        co[i] = feedlin_from_bits_(b ^ (((q[i] + 1) & 2) << 62));
+    const double z = x * x;
+    const double w = z * z;
+    const double r = S2 + z * (S3 + z * S4) + z * w * (S5 + z * S6);
+    const double v = z * x;
+    const double rc = z * (C1 + z * (C2 + z * C3)) + w * w * (C4 + z * (C5 + z * C6));
+    const double hz = 0.5 * z;
+    const double wc = 1.0 - hz;
+    const uint64_t swap = (uint64_t)0 - (q & 1);
+    double s, c;
+    uint64_t sb, cb, a, b;
+    if (tail_used) {
+        s = x - ((z * (0.5 * t - v * r) - t) - v * S1);
+        c = wc + (((1.0 - wc) - hz) + (z * rc - x * t));
+    } else {
+        s = x + v * (S1 + z * r);
+        c = wc + (((1.0 - wc) - hz) + z * rc);
     }
+    s = copysign(s, x);
+    sb = feedlin_to_bits_(s);
+    cb = feedlin_to_bits_(c);
+    a = (sb & ~swap) | (cb & swap);
+    b = (cb & ~swap) | (sb & swap);
+    *so = feedlin_from_bits_(a ^ ((q & 2) << 62));
+    *co = feedlin_from_bits_(b ^ (((q + 1) & 2) << 62));
 }
 
-/* Sine and cosine of n angles at once (n >= 1): s[i] = sin(x[i]), c[i] = cos(x[i]). */
+/* Sine and cosine of n angles at once (n >= 1): s[i] = sin(x[i]), c[i] = cos(x[i]). Each lane's reduction feeds its kernel in the same
+ * loop iteration, and a cancelled remainder in any lane redoes them all on the cold path afterwards: with the remainders, tails and
+ * quadrants stored to arrays in one loop and read back in another (as the Rust kernel's arrays read), gcc -O3 vectorised the two loops
+ * with mismatched store and load widths, and the tri-rotor's b_beta took 1.12x the Rust output's time (0.95x this way). */
 static FEEDLIN_INLINE void feedlin_sincos_lanes(int n, const double *x, double *s, double *c) {
     const double PIO4 = 0.7853981633974483, INVPIO2 = 0.6366197723675814, PIO2_1 = 1.5707963267341256, PIO2_1T = 6.077100506506192e-11;
     /* 1.5 * 2^52: x * 2/pi + TOINT rounds to the nearest integer k, and the low bits of its representation are k's (the quadrant). */
     const double TOINT = 6755399441055744.0;
-    double y[FEEDLIN_LANES_MAX], tail[FEEDLIN_LANES_MAX];
-    uint64_t q[FEEDLIN_LANES_MAX];
     int small = 1, medium = 1, cancelled = 0, i;
     for (i = 0; i < n; i++) {
         /* Comparisons, not fabs(): NaN fails both; `&`, not `&&`: one test per lane instead of a branch per comparison. */
@@ -95,8 +92,7 @@ static FEEDLIN_INLINE void feedlin_sincos_lanes(int n, const double *x, double *
         medium &= (x[i] < 1024.0) & (x[i] > -1024.0);
     }
     if (small) {
-        for (i = 0; i < n; i++) q[i] = 0;
-        feedlin_sincos_kernels_(n, 0, x, x, q, s, c);
+        for (i = 0; i < n; i++) feedlin_sincos_kernel_(0, x[i], 0.0, 0, &s[i], &c[i]);
         return;
     }
     if (!medium) {
@@ -109,15 +105,9 @@ static FEEDLIN_INLINE void feedlin_sincos_lanes(int n, const double *x, double *
         const double r = x[i] - kn * PIO2_1;
         const double w = kn * PIO2_1T;
         const double y0 = r - w;
-        q[i] = feedlin_to_bits_(k);
-        y[i] = y0;
-        tail[i] = (r - y0) - w;
         cancelled |= y0 * y0 * 4294967296.0 < x[i] * x[i];
+        feedlin_sincos_kernel_(1, y0, (r - y0) - w, feedlin_to_bits_(k), &s[i], &c[i]);
     }
-    if (cancelled) {
-        feedlin_sincos_cold_(n, x, s, c);
-        return;
-    }
-    feedlin_sincos_kernels_(n, 1, y, tail, q, s, c);
+    if (cancelled) feedlin_sincos_cold_(n, x, s, c);
 }
 #endif
