@@ -185,7 +185,6 @@ impl ForBackend<'_> {
         let d = self.derived;
         let mut emitted = rust::emit(
             &d.plant.model,
-            &d.derivation,
             self.plan,
             self.lowered,
             &d.zero_dynamics,
@@ -209,7 +208,6 @@ impl ForBackend<'_> {
         let d = self.derived;
         let mut files = c::emit(
             &d.plant.model,
-            &d.derivation,
             self.plan,
             self.lowered,
             &d.zero_dynamics,

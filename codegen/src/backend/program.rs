@@ -5,14 +5,13 @@
 //! Everything a loaded model describes itself with must be `'static` (the [`feedlin_model::Model`] interface hands out
 //! `&'static ModelInfo`), so each load leaks its strings, tables and code once: a few hundred kilobytes for the tri-rotor.
 
-use crate::analysis::determinant::{det_text, singular_set, undefined_where};
 use crate::error::{Diagnostic, Errors};
 use crate::expr::Func;
 use crate::front::model::{Kind, Model};
 use crate::lower::dag::{Dag, Id, Node};
-use crate::lower::plan::{linearisation, state_args, Arg, Item, Plan, System};
+use crate::lower::frame::{Frames, SystemFrame};
+use crate::lower::plan::{Arg, Item, Plan, System};
 use crate::lower::{Lowered, LoweredPlan};
-use crate::symbolic::derive::Derivation;
 use feedlin_model::program::{
     Block, Body, Factors, Instr, Load, Op, Program, Routine, Run, Solved,
 };
@@ -67,19 +66,19 @@ pub fn load(display_path: &str, text: &str) -> Result<Loaded, Errors> {
         );
         let cx = Cx {
             m: &plant.model,
-            d: &d,
+            syms: &lowered.syms,
+            xdot_syms: &lowered.xdot_syms,
         };
         let built = cx.program(&lowered).map(|program| {
             let doc = crate::backend::rust::module_doc(
                 &plant.model,
-                &d,
+                &lowered.frames,
                 &zero_dynamics.plant,
-                &d.syms,
                 &shown,
             );
             (
                 program,
-                cx.info(&plan, &report, doc, &shown, &hash),
+                cx.info(&plan, &lowered, &report, doc, &shown, &hash),
                 estimation(&plant.model),
             )
         });
@@ -109,7 +108,8 @@ fn leak_strs<'a>(v: impl Iterator<Item = &'a str>) -> &'static [&'static str] {
 
 struct Cx<'a> {
     m: &'a Model,
-    d: &'a Derivation,
+    syms: &'a [crate::front::model::Symbol],
+    xdot_syms: &'a [crate::expr::SymId],
 }
 
 impl Cx<'_> {
@@ -122,72 +122,56 @@ impl Cx<'_> {
                 .find(|(i, _)| want(i))
                 .and_then(|(_, l)| l.as_ref())
         };
+        let frames = &lowered.frames;
+        let lens = |args: &[(Arg, usize)]| leak(args.iter().map(|&(a, n)| (a, n as u32)).collect());
         let (mut routines, mut extra) = (vec![], vec![]);
         for (item, l) in &lowered.items {
             if let (Item::BBeta(s), Some(l)) = (item, l) {
-                let mut args = state_args(*s);
-                args.push(Arg::P);
                 let block = self.block(&l.dag, &l.roots)?;
                 extra.push((
                     leak_str(format!("{}b_beta", s.prefix())),
                     Routine {
-                        args: leak(
-                            args.iter()
-                                .map(|&a| (a, self.arg_len(item, a) as u32))
-                                .collect(),
-                        ),
+                        args: lens(&frames.system(*s).args),
                         len: block.outs.len() as u32,
                         body: Body::Eval(block),
                     },
                 ));
             }
             let Some(id) = item.id() else { continue };
-            let args = self.args(item);
-            let (body, len) = match (item, l) {
-                (Item::Matrix(f), Some(l)) => {
-                    (Body::Eval(self.block(&l.dag, &l.roots)?), f.rows * f.cols)
-                }
-                (Item::Det(_), Some(l)) => (Body::Eval(self.block(&l.dag, &l.roots)?), 1),
+            let frame = frames
+                .function(id)
+                .ok_or_else(|| format!("{}: no frame was planned", id.name()))?;
+            let body = match (item, l) {
+                (Item::Matrix(_) | Item::Det(_), Some(l)) => Body::Eval(self.block(&l.dag, &l.roots)?),
                 (Item::Law(s) | Item::Alpha(s) | Item::Margin(s), _) => {
                     let s = *s;
+                    let sys = frames.system(s);
                     let bb = find(&|i| matches!(i, Item::BBeta(t) if *t == s))
                         .ok_or_else(|| format!("{}: no b_beta was lowered", id.name()))?;
                     let factors = match find(&|i| matches!(i, Item::FactorMargin(t) if *t == s)) {
-                        Some(l) => {
-                            let det = &linearisation(self.d, s).expect("planned").det;
-                            let inv: Vec<f64> =
-                                det.singular_factors().map(|f| 1.0 / f.scale).collect();
-                            Some(Factors {
-                                block: self.block(&l.dag, &l.roots)?,
-                                inv_scale: leak(inv),
-                            })
-                        }
+                        Some(l) => Some(Factors {
+                            block: self.block(&l.dag, &l.roots)?,
+                            inv_scale: leak(sys.guard_factors.iter().map(|&(_, s)| 1.0 / s).collect()),
+                        }),
                         None => None,
                     };
-                    let n = self.beta_shape(s).0;
                     let solved = match item {
                         Item::Law(_) => Solved::Law,
                         Item::Alpha(_) => Solved::Alpha,
                         _ => Solved::Margin,
                     };
-                    let len = if solved == Solved::Margin { 1 } else { n };
-                    let body = Body::Solve {
+                    Body::Solve {
                         solved,
-                        n: n as u32,
+                        n: sys.outputs as u32,
                         b_beta: self.block(&bb.dag, &bb.roots)?,
                         factors,
-                    };
-                    (body, len)
+                    }
                 }
                 _ => return Err(format!("{}: nothing was lowered for it", id.name())),
             };
             routines.push(Routine {
-                args: leak(
-                    args.iter()
-                        .map(|&a| (a, self.arg_len(item, a) as u32))
-                        .collect(),
-                ),
-                len: len as u32,
+                args: lens(&frame.args),
+                len: frame.out_len() as u32,
                 body,
             });
         }
@@ -200,55 +184,16 @@ impl Cx<'_> {
         })
     }
 
-    fn beta_shape(&self, s: System) -> (usize, usize) {
-        let fl = linearisation(self.d, s).expect("planned systems exist");
-        (fl.b.len(), fl.beta.first().map_or(0, |r| r.len()))
-    }
-
-    /// A table item's arguments, as the Rust output's table lists them.
-    fn args(&self, item: &Item) -> Vec<Arg> {
-        let system = |s: System| {
-            let mut a = state_args(s);
-            a.push(Arg::P);
-            a
-        };
-        match item {
-            Item::Matrix(f) => f.args.clone(),
-            Item::Law(s) => {
-                let mut a = system(*s);
-                a.push(Arg::V);
-                a
-            }
-            Item::Alpha(s) | Item::Margin(s) | Item::Det(s) => system(*s),
-            _ => vec![],
-        }
-    }
-
-    fn arg_len(&self, item: &Item, a: Arg) -> usize {
-        let m = self.m;
-        match a {
-            Arg::X | Arg::Xdot => m.states.len(),
-            Arg::Xa => m.act_states.len(),
-            Arg::U => m.inputs.len(),
-            Arg::P => m.params.len(),
-            Arg::V => match item {
-                Item::Law(s) => self.beta_shape(*s).0,
-                _ => 0,
-            },
-            Arg::Out => 0,
-        }
-    }
-
     /// Where symbol k is read from.
     fn load_of(&self, k: crate::expr::SymId) -> Result<(Arg, usize), String> {
         let pos = |list: &[crate::expr::SymId]| list.iter().position(|&j| j == k);
-        let s = &self.d.syms[k];
+        let s = &self.syms[k];
         let found = match s.kind {
             Kind::Param => pos(&self.m.params).map(|i| (Arg::P, i)),
             Kind::State => pos(&self.m.states).map(|i| (Arg::X, i)),
             Kind::Input => pos(&self.m.inputs).map(|i| (Arg::U, i)),
             Kind::ActState => pos(&self.m.act_states).map(|i| (Arg::Xa, i)),
-            Kind::StateRate => pos(&self.d.xdot_syms).map(|i| (Arg::Xdot, i)),
+            Kind::StateRate => pos(self.xdot_syms).map(|i| (Arg::Xdot, i)),
             _ => None,
         };
         found.ok_or_else(|| {
@@ -345,76 +290,44 @@ impl Cx<'_> {
         })
     }
 
-    /// The function table's entries, in plan order: the matrices, laws, alphas, margins and determinants (each item with an id).
-    fn functions(&self, plan: &Plan) -> Vec<FnInfo> {
-        let mut functions = vec![];
-        for item in &plan.items {
-            let Some(id) = item.id() else { continue };
-            let describe_det = |s: &System| match s {
-                System::Plant => "plant",
-                System::Full => "full system",
-                System::Actuator => "actuator subsystem",
-            };
-            let (rows, cols, doc): (usize, usize, String) = match item {
-                Item::Matrix(f) => (f.rows, f.cols, f.doc.clone()),
-                Item::Law(s) => (
-                    self.beta_shape(*s).1,
-                    1,
-                    "feedback-linearising law u = beta^-1 (v - b)".into(),
-                ),
-                Item::Alpha(s) => (self.beta_shape(*s).1, 1, "alpha = -beta^-1 b".into()),
-                Item::Margin(_) => (1, 1, "scale-free singularity margin of beta".into()),
-                Item::Det(s) => (
-                    1,
-                    1,
-                    format!("determinant of the {}'s decoupling matrix", describe_det(s)),
-                ),
-                _ => continue,
-            };
-            functions.push(FnInfo {
-                id,
-                name: id.name(),
-                doc: leak_str(doc),
-                rows,
-                cols,
-                args: leak(self.args(item)),
-            });
-        }
-        functions
+    /// The function table's entries, in table order.
+    fn functions(frames: &Frames) -> Vec<FnInfo> {
+        frames
+            .table
+            .iter()
+            .map(|f| FnInfo {
+                id: f.id,
+                name: f.id.name(),
+                doc: leak_str(f.doc.clone()),
+                rows: f.rows,
+                cols: f.cols,
+                args: leak(f.arg_list()),
+            })
+            .collect()
     }
 
     /// The model's description, as the compiled module's `INFO` holds it.
     fn info(
         &self,
         plan: &Plan,
+        lowered: &LoweredPlan,
         report: &crate::analysis::report::Report,
         doc: String,
         spec_path: &str,
         spec_hash: &str,
     ) -> &'static ModelInfo {
-        let (m, d) = (self.m, self.d);
+        let m = self.m;
         let names = |list: &[crate::expr::SymId]| leak_strs(list.iter().map(|&k| m.sym_name(k)));
         let descs =
             |list: &[crate::expr::SymId]| leak_strs(list.iter().map(|&k| m.syms[k].desc.as_str()));
-        let degrees = |s: System| {
-            leak(
-                linearisation(d, s)
-                    .map(|fl| fl.r.clone())
-                    .unwrap_or_default(),
-            )
+        let frames = &lowered.frames;
+        let degrees =
+            |s: System| leak(frames.get(s).map(|f| f.relative_degrees.clone()).unwrap_or_default());
+        let zd = |s: System| frames.get(s).map_or(0, |f| f.zero_dynamics_dim);
+        let text = |s: System, f: fn(&SystemFrame) -> &String| {
+            leak_str(frames.get(s).map(|sf| f(sf).clone()).unwrap_or_default())
         };
-        let text = |s: System,
-                    f: fn(
-            &crate::symbolic::derive::Det,
-            &[crate::front::model::Symbol],
-        ) -> String| {
-            leak_str(
-                linearisation(d, s)
-                    .map(|fl| f(&fl.det, &d.syms))
-                    .unwrap_or_default(),
-            )
-        };
-        let functions = self.functions(plan);
+        let functions = Self::functions(frames);
         let acts = m.actuators.as_ref();
         let limits = |rates: bool| leak(limits(m, rates));
         let scenario = m.scenario.as_ref().map(|sc| Scenario {
@@ -447,17 +360,17 @@ impl Cx<'_> {
             relative_degrees: degrees(System::Plant),
             full_relative_degrees: degrees(System::Full),
             actuator_relative_degrees: degrees(System::Actuator),
-            has_actuators: d.act.is_some(),
-            has_c1c2: d.act.as_ref().is_some_and(|a| a.c1c2.is_some()),
-            has_reference: d.act.as_ref().is_some_and(|a| a.reference.is_some()),
-            zero_dynamics_dim: d.plant.zero_dynamics_dim(),
-            full_zero_dynamics_dim: d.act.as_ref().map_or(0, |a| a.full.zero_dynamics_dim()),
-            det_beta_factored: text(System::Plant, det_text),
-            singular_set: text(System::Plant, singular_set),
-            full_det_beta_factored: text(System::Full, det_text),
-            full_singular_set: text(System::Full, singular_set),
-            undefined_where: text(System::Plant, undefined_where),
-            full_undefined_where: text(System::Full, undefined_where),
+            has_actuators: frames.get(System::Full).is_some(),
+            has_c1c2: frames.has_c1c2,
+            has_reference: frames.has_reference,
+            zero_dynamics_dim: zd(System::Plant),
+            full_zero_dynamics_dim: zd(System::Full),
+            det_beta_factored: text(System::Plant, |f| &f.det),
+            singular_set: text(System::Plant, |f| &f.singular_set),
+            full_det_beta_factored: text(System::Full, |f| &f.det),
+            full_singular_set: text(System::Full, |f| &f.singular_set),
+            undefined_where: text(System::Plant, |f| &f.undefined_where),
+            full_undefined_where: text(System::Full, |f| &f.undefined_where),
             report_text: leak_str(report.text()),
             report_json: leak_str(serde_json::to_string_pretty(&report.json()).unwrap_or_default()),
             functions: leak(functions),

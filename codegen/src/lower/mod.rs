@@ -3,6 +3,7 @@
 pub mod chain;
 pub mod dag;
 pub mod fasthash;
+pub mod frame;
 pub mod plan;
 pub mod schedule;
 pub mod solve;
@@ -25,6 +26,11 @@ pub struct LoweredPlan<'p> {
     pub items: Vec<(&'p Item, Option<Lowered>)>,
     /// Every solve the laws call ([`crate::lower::solve::solves`]).
     pub solves: crate::lower::solve::Solves,
+    /// The table functions' arguments, shapes and docs, and each system's sizes, guard and determinant texts.
+    pub frames: crate::lower::frame::Frames,
+    /// The symbol table the DAGs' variables index (the model's, then the state rates), and the state rates in `[states]` order.
+    pub syms: Vec<crate::front::model::Symbol>,
+    pub xdot_syms: Vec<crate::expr::SymId>,
 }
 
 impl LoweredPlan<'_> {
@@ -69,6 +75,9 @@ pub fn lower<'p>(p: &Plant, d: &Derivation, plan: &'p Plan) -> LoweredPlan<'p> {
     LoweredPlan {
         items,
         solves: crate::lower::solve::solves(d, plan),
+        frames: crate::lower::frame::frames(&p.model, d, plan),
+        syms: d.syms.clone(),
+        xdot_syms: d.xdot_syms.clone(),
     }
 }
 

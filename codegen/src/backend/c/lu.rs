@@ -5,7 +5,6 @@
 
 use crate::lower::plan::describe;
 use crate::lower::solve::{schedule, Solve, Solves, Step};
-use crate::symbolic::derive::Derivation;
 use feedlin_model::System;
 use std::fmt::Write as _;
 
@@ -48,10 +47,10 @@ fn a(i: usize, j: usize) -> String {
     format!("a{i}_{j}")
 }
 
-/// The C name of the solve a system's law calls ([`crate::lower::solve::system_solve`]): `NAME_PREFIXbeta_solve` (pattern-specialised),
-/// `NAME_lu_solveN` (dense unrolled) or `NAME_solve_N` (the generic loop).
-pub fn system_solve(pre: &str, d: &Derivation, s: System) -> String {
-    match crate::lower::solve::system_solve(d, s) {
+/// The C name of the solve a system's law calls ([`Solves::of`]): `NAME_PREFIXbeta_solve` (pattern-specialised), `NAME_lu_solveN`
+/// (dense unrolled) or `NAME_solve_N` (the generic loop).
+pub fn system_solve(pre: &str, solves: &Solves, s: System) -> String {
+    match solves.of(s).expect("a solve for every planned system") {
         Solve::Pattern => format!("{pre}{}beta_solve", s.prefix()),
         Solve::Dense(n) => format!("{pre}lu_solve{n}"),
         Solve::Generic(n) => format!("{pre}solve_{n}"),

@@ -9,14 +9,13 @@ mod lu;
 
 pub use extra::add_report;
 
-use crate::analysis::determinant::{det_text, singular_set, undefined_where};
 use crate::backend::rust::Float;
 use crate::expr::{Func, SymId};
 use crate::front::model::{Kind, Model, Symbol};
 use crate::lower::dag::{Dag, Id, Node};
-use crate::lower::plan::{describe, linearisation, Arg, Item, Plan, System};
+use crate::lower::frame::system_args;
+use crate::lower::plan::{describe, Arg, Item, Plan, System};
 use crate::lower::{Lowered, LoweredPlan};
-use crate::symbolic::derive::Derivation;
 use std::fmt::Write as _;
 
 /// The header and the source of one model.
@@ -96,8 +95,10 @@ pub fn c_name(name: &str) -> String {
 
 pub(crate) struct Cx<'a> {
     pub(crate) m: &'a Model,
-    pub(crate) d: &'a Derivation,
     syms: &'a [Symbol],
+    xdot_syms: &'a [SymId],
+    frames: &'a crate::lower::frame::Frames,
+    solves: &'a crate::lower::solve::Solves,
     /// `NAME_` prefix of every global symbol.
     pub(crate) pre: String,
     pub(crate) ft: &'static str,
@@ -136,7 +137,7 @@ impl Cx<'_> {
             Kind::State => format!("x[{}]", pos(&self.m.states)),
             Kind::Input => format!("u[{}]", pos(&self.m.inputs)),
             Kind::ActState => format!("xa[{}]", pos(&self.m.act_states)),
-            Kind::StateRate => format!("xdot[{}]", pos(&self.d.xdot_syms)),
+            Kind::StateRate => format!("xdot[{}]", pos(self.xdot_syms)),
             _ => format!("ua[{}]", pos(&self.m.act_inputs)),
         }
     }
@@ -209,7 +210,6 @@ struct CFn {
 /// Emits the C header and source of one model from its lowered plan.
 pub fn emit(
     m: &Model,
-    d: &Derivation,
     plan: &Plan,
     lowered: &LoweredPlan,
     zero_dynamics: &crate::analysis::zero_dynamics::Analysis,
@@ -219,8 +219,10 @@ pub fn emit(
     let f32 = float == Float::F32;
     let cx = Cx {
         m,
-        d,
-        syms: &d.syms,
+        syms: &lowered.syms,
+        xdot_syms: &lowered.xdot_syms,
+        frames: &lowered.frames,
+        solves: &lowered.solves,
         pre: format!("{}_", m.name),
         ft: if f32 { "float" } else { "double" },
         f32,
@@ -228,7 +230,6 @@ pub fn emit(
     let mut fns: Vec<CFn> = vec![];
     let mut index = 0usize;
     for (item, l) in &lowered.items {
-        let table = item.id().is_some();
         let mut f = match (item, l) {
             (Item::Matrix(f), Some(l)) => matrix_fn(&cx, f, l),
             (Item::BBeta(s), Some(l)) => b_beta_fn(&cx, *s, l),
@@ -247,9 +248,8 @@ pub fn emit(
             },
             _ => continue,
         };
-        if table {
-            let len = f.table.as_ref().map_or(0, |t| t.1);
-            f.table = Some((index, len, f.table.take().map(|t| t.2).unwrap_or_default()));
+        if let Some(frame) = item.id().and_then(|id| lowered.frames.function(id)) {
+            f.table = Some((index, frame.out_len(), frame.arg_list()));
             index += 1;
         }
         fns.push(f);
@@ -257,7 +257,7 @@ pub fn emit(
     let sizes: std::collections::BTreeSet<usize> = plan
         .systems
         .iter()
-        .map(|&s| linearisation(d, s).map_or(0, |fl| fl.b.len()))
+        .map(|&s| lowered.frames.system(s).outputs)
         .collect();
     // Issue 32: the unrolled solves, the generic one only where a law still calls it, and the zero dynamics (lu.rs and extra.rs beside this file).
     let generic: std::collections::BTreeSet<usize> = sizes
@@ -297,19 +297,13 @@ fn matrix_fn(cx: &Cx, f: &crate::lower::plan::FnDef, l: &Lowered) -> CFn {
         ),
         proto: format!("int {}{name}({})", cx.pre, params.join(", ")),
         body: format!("{b}    return 0;\n"),
-        table: Some((0, f.rows * f.cols, f.args.clone())),
+        table: None,
         name,
     }
 }
 
-fn system_args(s: System) -> Vec<Arg> {
-    let mut a = crate::lower::plan::state_args(s);
-    a.push(Arg::P);
-    a
-}
-
 fn b_beta_fn(cx: &Cx, s: System, l: &Lowered) -> CFn {
-    let m = linearisation(cx.d, s).expect("planned").b.len();
+    let m = cx.frames.system(s).outputs;
     let targets: Vec<String> = (0..l.roots.len())
         .map(|k| {
             if k < m {
@@ -333,7 +327,7 @@ fn b_beta_fn(cx: &Cx, s: System, l: &Lowered) -> CFn {
 }
 
 fn det_fn(cx: &Cx, s: System, l: &Lowered) -> CFn {
-    let det = &linearisation(cx.d, s).expect("planned").det;
+    let sys = cx.frames.system(s);
     let (body, outs) = cx.lower(&l.dag, &l.roots);
     let mut params = cx.params(&system_args(s));
     params.push(format!("{} *out", cx.ft));
@@ -342,27 +336,27 @@ fn det_fn(cx: &Cx, s: System, l: &Lowered) -> CFn {
         doc: format!(
             "det beta of the {}, from its factored form: {}.\nSingular set: {}.\nWrites out[0]; returns 0.",
             describe(s),
-            det_text(det, cx.syms),
-            singular_set(det, cx.syms)
+            sys.det,
+            sys.singular_set
         ),
         proto: format!("int {}{name}({})", cx.pre, params.join(", ")),
         body: format!("{body}    out[0] = {};\n    return 0;\n", outs[0]),
-        table: Some((0, 1, system_args(s))),
+        table: None,
         name,
     }
 }
 
 fn factor_margin_fn(cx: &Cx, s: System, l: &Lowered) -> CFn {
-    let det = &linearisation(cx.d, s).expect("planned").det;
+    let factors = &cx.frames.system(s).guard_factors;
     let (body, outs) = cx.lower(&l.dag, &l.roots);
     let abs = if cx.f32 { "fabsf" } else { "fabs" };
     let mut b = format!("{body}    {} m = {};\n", cx.ft, cx.num(1.0));
-    for (f, o) in det.singular_factors().zip(&outs) {
+    for ((_, scale), o) in factors.iter().zip(&outs) {
         let _ = writeln!(
             b,
             "    {{\n        const {} a = {abs}({o}) * {};\n        if (a < m || a != a) m = a; /* a NaN factor counts as singular */\n    }}",
             cx.ft,
-            cx.num(1.0 / f.scale)
+            cx.num(1.0 / scale)
         );
     }
     b.push_str(&format!("    return m == m ? m : {};\n", cx.num(0.0)));
@@ -384,22 +378,22 @@ fn law_fn(cx: &Cx, item: &Item) -> CFn {
         Item::Law(s) | Item::Alpha(s) | Item::Margin(s) => *s,
         _ => unreachable!("law_fn takes laws"),
     };
-    let fl = linearisation(cx.d, s).expect("planned");
-    let n = fl.b.len();
+    let sys = cx.frames.system(s);
+    let n = sys.outputs;
     let pre = &cx.pre;
     let sp = s.prefix();
     let args = system_args(s);
     let call: Vec<&str> = args.iter().map(|a| a.name()).collect();
     let call = call.join(", ");
-    let guarded = crate::lower::plan::has_factor_margin(cx.d, s);
-    let solve = crate::backend::c::lu::system_solve(pre, cx.d, s);
+    let guarded = sys.guarded;
+    let solve = crate::backend::c::lu::system_solve(pre, cx.solves, s);
     let ft = cx.ft;
     let mut b = format!("    {ft} b[{n}], beta[{}], rhs[{n}], fm = {}, pivot;\n    int rc;\n    {pre}{sp}b_beta({call}, b, beta);\n", n * n, cx.num(1.0));
     if guarded {
         let _ = writeln!(b, "    fm = {pre}{sp}singular_factor_margin({call});");
     }
-    let sing = singular_set(&fl.det, cx.syms);
-    let undef = undefined_where(&fl.det, cx.syms);
+    let sing = &sys.singular_set;
+    let undef = &sys.undefined_where;
     let undef = if undef.is_empty() {
         String::new()
     } else {
@@ -414,7 +408,7 @@ fn law_fn(cx: &Cx, item: &Item) -> CFn {
                 doc: format!("Scale-free singularity margin of the {}'s beta in [0, 1]: the smaller of the row-equilibrated LU pivot ratio and the factor margin. The laws refuse below {pre}SINGULARITY_TOLERANCE.\nSingular set: {sing}.{undef}\nWrites out[0]; returns 0.", describe(s)),
                 proto: format!("int {pre}{sp}singularity_margin({})", params.join(", ")),
                 body: b,
-                table: Some((0, 1, args)),
+                table: None,
                 name: format!("{sp}singularity_margin"),
             }
         }
@@ -457,7 +451,7 @@ fn law_fn(cx: &Cx, item: &Item) -> CFn {
                 doc: format!("{what} System: the {}.\nReturns 0, {pre}ERR_SINGULAR where the singularity margin is below {pre}SINGULARITY_TOLERANCE, or {pre}ERR_NONFINITE; writes the margin to *margin when margin is not NULL (u is left unspecified on error).\nSingular set: {sing}.{undef}", describe(s)),
                 proto: format!("int {pre}{fname}({})", params.join(", ")),
                 body: b,
-                table: Some((0, n, table_args)),
+                table: None,
                 name: fname,
             }
         }

@@ -5,7 +5,6 @@ use super::*;
 /// The `Model` implementation: the function table, the check relations and the slice-level dispatch.
 pub(super) fn model_impl(
     cx: &Cx,
-    d: &Derivation,
     plan: &Plan,
     doc: &str,
     spec_hash: &str,
@@ -13,22 +12,34 @@ pub(super) fn model_impl(
 ) -> TokenStream {
     let m = cx.m;
     let kernels_method = kernel_methods(kernels, lanes);
-    let (arms, infos) = function_table(cx, d, plan);
+    let (arms, infos) = function_table(cx, plan);
     let checks: Vec<TokenStream> = plan.checks.iter().map(check_tokens).collect();
     let n = |v: usize| Literal::usize_unsuffixed(v);
+    let frames = cx.frames;
     let degrees = |s: System| -> Vec<Literal> {
-        linearisation(d, s)
-            .map(|fl| fl.r.iter().map(|&x| n(x)).collect())
+        frames
+            .get(s)
+            .map(|f| f.relative_degrees.iter().map(|&x| n(x)).collect())
             .unwrap_or_default()
     };
     let (rf, ra) = (degrees(System::Full), degrees(System::Actuator));
-    let has_act = d.act.is_some();
-    let has_c = d.act.as_ref().is_some_and(|a| a.c1c2.is_some());
-    let has_ref = d.act.as_ref().is_some_and(|a| a.reference.is_some());
-    let [plant_det, plant_sing, plant_undef, full_det, full_sing, full_undef] =
-        determinant_texts(cx, d);
-    let zd = n(d.plant.zero_dynamics_dim());
-    let zdf = n(d.act.as_ref().map_or(0, |a| a.full.zero_dynamics_dim()));
+    let has_act = frames.get(System::Full).is_some();
+    let (has_c, has_ref) = (frames.has_c1c2, frames.has_reference);
+    let text = |s: System, f: fn(&crate::lower::frame::SystemFrame) -> &String| {
+        frames.get(s).map(|sf| f(sf).clone()).unwrap_or_default()
+    };
+    let (plant_det, plant_sing, plant_undef) = (
+        text(System::Plant, |f| &f.det),
+        text(System::Plant, |f| &f.singular_set),
+        text(System::Plant, |f| &f.undefined_where),
+    );
+    let (full_det, full_sing, full_undef) = (
+        text(System::Full, |f| &f.det),
+        text(System::Full, |f| &f.singular_set),
+        text(System::Full, |f| &f.undefined_where),
+    );
+    let zd = |s: System| n(frames.get(s).map_or(0, |f| f.zero_dynamics_dim));
+    let (zd, zdf) = (zd(System::Plant), zd(System::Full));
     let pdef: Vec<TokenStream> = m.params.iter().map(|&k| lit(m.syms[k].default)).collect();
     let (name, spec_path) = (&m.name, cx.spec_path);
     let (limits, rate_limits) = (limit_tokens(m, false), limit_tokens(m, true));
@@ -119,10 +130,10 @@ fn kernel_methods(kernels: bool, lanes: bool) -> TokenStream {
 }
 
 /// The dispatch arm and the `FnInfo` of every table item, in table order.
-fn function_table(cx: &Cx, d: &Derivation, plan: &Plan) -> (Vec<TokenStream>, Vec<TokenStream>) {
+fn function_table(cx: &Cx, plan: &Plan) -> (Vec<TokenStream>, Vec<TokenStream>) {
     let (mut arms, mut infos) = (vec![], vec![]);
     for item in &plan.items {
-        if let Some((arm, info)) = table_entry(cx, d, item, infos.len()) {
+        if let Some((arm, info)) = table_entry(cx, item, infos.len()) {
             arms.push(arm);
             infos.push(info);
         }
@@ -130,30 +141,11 @@ fn function_table(cx: &Cx, d: &Derivation, plan: &Plan) -> (Vec<TokenStream>, Ve
     (arms, infos)
 }
 
-/// det beta, its singular set and where it is undefined, for the plant and the full system (empty where there is none).
-fn determinant_texts(cx: &Cx, d: &Derivation) -> [String; 6] {
-    let text = |s: System, f: fn(&crate::symbolic::derive::Det, &[Symbol]) -> String| {
-        linearisation(d, s)
-            .map(|fl| f(&fl.det, cx.syms))
-            .unwrap_or_default()
-    };
-    let undefined = crate::analysis::determinant::undefined_where;
-    [
-        text(System::Plant, det_text),
-        text(System::Plant, singular_set),
-        text(System::Plant, undefined),
-        text(System::Full, det_text),
-        text(System::Full, singular_set),
-        text(System::Full, undefined),
-    ]
-}
-
 /// Module documentation: what the model is, its dimensions, degrees, determinants and singular sets.
 pub(crate) fn module_doc(
     m: &Model,
-    d: &Derivation,
+    frames: &crate::lower::frame::Frames,
     zd: &ZeroDynamics,
-    syms: &[Symbol],
     spec_path: &str,
 ) -> String {
     let list = |ns: &[String], ds: &[String]| {
@@ -179,17 +171,18 @@ pub(crate) fn module_doc(
         .map(|&k| format!("`{}` = {}", m.sym_name(k), m.syms[k].default))
         .collect::<Vec<_>>()
         .join(", ");
-    let actuators = match &d.act {
-        Some(a) => format!(
+    let actuators = match frames.get(System::Full) {
+        Some(f) => format!(
             "\n- actuator states: {}\n- actuator inputs: {}\n- full-system relative degrees {:?}; det beta_f = {}\n- singular set of the classical (full-system) law: {}",
             list(&an, &ad),
             list(&ain, &aind),
-            a.full.r,
-            det_text(&a.full.det, syms),
-            singular_set(&a.full.det, syms)
+            f.relative_degrees,
+            f.det,
+            f.singular_set
         ),
         None => String::new(),
     };
+    let plant = frames.system(System::Plant);
     format!(
         "Model `{}` generated from `{spec_path}`.\n\n{}\n\n- states ({}): {}\n- inputs ({}): {}\n- outputs: {outs}\n- parameters: {params}\n- relative degrees {:?}, zero dynamics of dimension {}: {}\n- det beta = {}\n- singular set of the plant law: {}{}{actuators}",
         m.name,
@@ -198,13 +191,13 @@ pub(crate) fn module_doc(
         list(&sn, &sd),
         m.inputs.len(),
         list(&inn, &ind),
-        d.plant.r,
-        d.plant.zero_dynamics_dim(),
+        plant.relative_degrees,
+        plant.zero_dynamics_dim,
         zd.verdict(),
-        det_text(&d.plant.det, syms),
-        singular_set(&d.plant.det, syms),
-        match crate::analysis::determinant::undefined_where(&d.plant.det, syms) {
-            u if u.is_empty() => String::new(),
+        plant.det,
+        plant.singular_set,
+        match plant.undefined_where.as_str() {
+            "" => String::new(),
             u => format!("\n- undefined where {u} (a factor of det beta's denominator)"),
         },
     )

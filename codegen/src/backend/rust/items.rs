@@ -97,22 +97,15 @@ pub(super) fn formula_doc(f: &FnDef, syms: &[Symbol]) -> String {
     }
 }
 
-/// The state and parameter arguments of a system's functions, in call order.
-pub(super) fn system_args(s: System) -> Vec<Arg> {
-    let mut a = state_args(s);
-    a.push(Arg::P);
-    a
-}
-
 /// Plain argument names (`x, xa, p`) for calling another generated function.
 pub(super) fn arg_names(args: &[Arg]) -> Vec<Ident> {
     args.iter().map(|a| format_ident!("{}", a.name())).collect()
 }
 
 /// Rows (outputs) and columns (inputs) of a system's beta.
-pub(super) fn beta_shape(d: &Derivation, s: System) -> (usize, usize) {
-    let fl = linearisation(d, s).expect("planned systems exist");
-    (fl.b.len(), fl.beta.first().map_or(0, |r| r.len()))
+pub(super) fn beta_shape(cx: &Cx, s: System) -> (usize, usize) {
+    let f = cx.frames.system(s);
+    (f.outputs, f.inputs)
 }
 
 /// A matrix function's item.
@@ -148,11 +141,11 @@ pub(super) fn matrix_item(cx: &Cx, f: &FnDef, l: &Lowered) -> TokenStream {
 }
 
 /// b and beta of one system together, sharing their subexpressions.
-pub(super) fn b_beta_item(cx: &Cx, d: &Derivation, s: System, l: &Lowered) -> TokenStream {
+pub(super) fn b_beta_item(cx: &Cx, s: System, l: &Lowered) -> TokenStream {
     let (dag, roots) = (&l.dag, &l.roots);
     let name = format!("{}b_beta", s.prefix());
     let used = used_args(dag, roots, cx.syms);
-    let (rows, cols) = beta_shape(d, s);
+    let (rows, cols) = beta_shape(cx, s);
     let (stmts, vals) = cx.fill(dag, roots, &[(rows, 1), (rows, cols)]);
     let (bty, bval) = (cx.matrix(rows, 1), &vals[0]);
     let (betaty, betaval) = (cx.matrix(rows, cols), &vals[1]);
@@ -174,11 +167,10 @@ pub(super) fn b_beta_item(cx: &Cx, d: &Derivation, s: System, l: &Lowered) -> To
 }
 
 /// `b_beta_left(x, p)`: b and the left factor L of beta = L K (K the rows `INPUT_ROWS` of the constant G), and `INPUT_ROWS`.
-pub(super) fn b_beta_left_item(cx: &Cx, d: &Derivation, l: &Lowered) -> TokenStream {
+pub(super) fn b_beta_left_item(cx: &Cx, l: &Lowered) -> TokenStream {
     let nu = cx.m.inputs.len();
-    let split = d.plant_split.as_ref().expect("planned for a split beta");
+    let split = cx.frames.input_rows.as_ref().expect("planned for a split beta");
     let names: Vec<&str> = split
-        .rows
         .iter()
         .map(|&k| cx.syms[cx.m.states[k]].name.as_str())
         .collect();
@@ -194,7 +186,6 @@ pub(super) fn b_beta_left_item(cx: &Cx, d: &Derivation, l: &Lowered) -> TokenStr
     };
     let item = fused_item(cx, f, l);
     let rows: Vec<Literal> = split
-        .rows
         .iter()
         .map(|&k| Literal::usize_unsuffixed(k))
         .collect();
@@ -286,7 +277,7 @@ pub(super) fn reference_with_jacobian_item(cx: &Cx, l: &Lowered) -> TokenStream 
 }
 
 /// The law, alpha or margin of one system (they call `b_beta`).
-pub(super) fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
+pub(super) fn law_item(cx: &Cx, item: &Item) -> TokenStream {
     let s = match item {
         Item::Law(s) | Item::Alpha(s) | Item::Margin(s) => *s,
         _ => unreachable!("law_item takes laws"),
@@ -294,22 +285,22 @@ pub(super) fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
     let args = system_args(s);
     let sig = cx.params(&args, &[true; 7]);
     let names = arg_names(&args);
-    let (rows, cols) = beta_shape(d, s);
+    let (rows, cols) = beta_shape(cx, s);
     let (vty, uty) = (cx.vector(usize_tokens(rows)), cx.vector(usize_tokens(cols)));
     let (iface, ft) = (&cx.iface, &cx.ft);
     let bb = format_ident!("{}b_beta", s.prefix());
     // Unrolled LU per law size (codegen/src/backend/rust/lu.rs), emitted once per size by `emit`.
-    let solve = system_solve(cx, d, s);
+    let solve = system_solve(cx, s);
     let name = format_ident!("{}", item.id().expect("laws are table items").name());
     let what = describe(s);
-    let sing = singular_set(&linearisation(d, s).expect("planned").det, cx.syms);
+    let sing = &cx.frames.system(s).singular_set;
     let tol = if cx.iface.is_empty() {
         "[`SINGULARITY_TOLERANCE`]".to_string()
     } else {
         "[`feedlin_model::SINGULARITY_TOLERANCE`]".to_string()
     };
     // Where det beta has state-dependent factors, the guard also checks them: the pivot ratio of a 1 x 1 or (permuted) diagonal beta is 1 however close to singular it is.
-    let guarded = crate::lower::plan::has_factor_margin(d, s);
+    let guarded = cx.frames.system(s).guarded;
     let fm = format_ident!("{}singular_factor_margin", s.prefix());
     let guard = if guarded {
         quote! {
@@ -377,26 +368,20 @@ pub(super) fn law_item(cx: &Cx, d: &Derivation, item: &Item) -> TokenStream {
 }
 
 /// The factor margin of one system: min over det beta's vanishing factors (positive exponent, state-dependent) of |factor| / its typical size, capped at 1.
-pub(super) fn factor_margin_item(cx: &Cx, d: &Derivation, s: System, l: &Lowered) -> TokenStream {
-    let det = &linearisation(d, s).expect("planned").det;
+pub(super) fn factor_margin_item(cx: &Cx, s: System, l: &Lowered) -> TokenStream {
+    let factors = &cx.frames.system(s).guard_factors;
     let (dag, roots) = (&l.dag, &l.roots);
     let used = used_args(dag, roots, cx.syms);
     let (stmts, outs) = cx.lower(dag, roots);
     let params = cx.params(&system_args(s), &used);
     let id = format_ident!("{}singular_factor_margin", s.prefix());
     let ft = &cx.ft;
-    let list: Vec<String> = det
-        .singular_factors()
-        .map(|f| {
-            format!(
-                "`{}` (typical size {:.4e})",
-                crate::expr::pretty::pretty(&f.expr, cx.syms, 120),
-                f.scale
-            )
-        })
+    let list: Vec<String> = factors
+        .iter()
+        .map(|(f, scale)| format!("`{f}` (typical size {scale:.4e})"))
         .collect();
-    let checks = det.singular_factors().zip(&outs).map(|(f, o)| {
-        let inv = lit(1.0 / f.scale);
+    let checks = factors.iter().zip(&outs).map(|((_, scale), o)| {
+        let inv = lit(1.0 / scale);
         quote! {
             let a = (#o).abs() * #inv;
             // A NaN factor counts as singular.
@@ -428,8 +413,8 @@ pub(super) fn factor_margin_item(cx: &Cx, d: &Derivation, s: System, l: &Lowered
 }
 
 /// det beta of one system from its factored form.
-pub(super) fn det_item(cx: &Cx, d: &Derivation, s: System, l: &Lowered) -> TokenStream {
-    let det = &linearisation(d, s).expect("planned").det;
+pub(super) fn det_item(cx: &Cx, s: System, l: &Lowered) -> TokenStream {
+    let sys = cx.frames.system(s);
     let (dag, roots) = (&l.dag, &l.roots);
     let name = Function::DetBeta(s).name();
     let used = used_args(dag, roots, cx.syms);
@@ -444,8 +429,8 @@ pub(super) fn det_item(cx: &Cx, d: &Derivation, s: System, l: &Lowered) -> Token
     };
     let doc = docs(&format!(
         "det beta of the {what}, from its factored form: {}.\n\nSingular set: {}.\n\nSource: {}",
-        det_text(det, cx.syms),
-        singular_set(det, cx.syms),
+        sys.det,
+        sys.singular_set,
         cx.spec_path
     ));
     let ft = &cx.ft;

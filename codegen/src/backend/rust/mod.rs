@@ -15,7 +15,6 @@ pub mod lanes;
 pub mod lu;
 pub mod render;
 
-use crate::analysis::determinant::{det_text, singular_set};
 use crate::analysis::zero_dynamics::{Analysis, ZeroDynamics};
 use crate::expr::ident::{ident, printable};
 use crate::expr::pretty;
@@ -23,11 +22,11 @@ use crate::expr::{Func, SymId};
 use crate::front::model::{Kind, Model, Symbol};
 use crate::lower::dag::{Dag, Id, Node};
 use crate::lower::plan::{
-    describe, linearisation, state_args, Arg, Check, FnDef, Function, Item, Plan, System,
+    describe, Arg, Check, FnDef, Function, Item, Plan, System,
 };
+use crate::lower::frame::system_args;
 use crate::lower::schedule::{schedule, LaneAngle, Name, Stmt, Target};
 use crate::lower::{Lowered, LoweredPlan};
-use crate::symbolic::derive::Derivation;
 use proc_macro2::{Ident, Literal, TokenStream};
 use quote::{format_ident, quote};
 mod solves;
@@ -165,7 +164,11 @@ fn libm_base(f: Func) -> &'static str {
 struct Cx<'a> {
     syms: &'a [Symbol],
     m: &'a Model,
-    d: &'a Derivation,
+    /// The state rates in `[states]` order (the symbols `b_dot` and `beta_dot` take x' through).
+    xdot_syms: &'a [SymId],
+    /// The functions' arguments, shapes and systems ([`crate::lower::frame`]) and the solves the laws call.
+    frames: &'a crate::lower::frame::Frames,
+    solves: &'a crate::lower::solve::Solves,
     /// `f64` or `f32`.
     ft: TokenStream,
     /// Path of nalgebra (the crate, or feedlin-model's re-export brought in by a `use`).
@@ -349,8 +352,7 @@ impl Cx<'_> {
 
     /// Position of a state-rate symbol in x'.
     fn rate_index(&self, k: SymId) -> usize {
-        self.d
-            .xdot_syms
+        self.xdot_syms
             .iter()
             .position(|&j| j == k)
             .expect("a state rate of this derivation")
@@ -604,28 +606,35 @@ impl crate::backend::Printer for Cx<'_> {
 }
 
 /// The tokens of one plan item, from its lowered DAG (the laws, alpha and margins have none: they call the solves).
-fn plan_item(cx: &Cx, d: &Derivation, item: &Item, l: Option<&Lowered>) -> TokenStream {
+fn plan_item(cx: &Cx, item: &Item, l: Option<&Lowered>) -> TokenStream {
     match (item, l) {
         (Item::Matrix(f), Some(l)) => matrix_item(cx, f, l),
-        (Item::BBeta(s), Some(l)) => b_beta_item(cx, d, *s, l),
+        (Item::BBeta(s), Some(l)) => b_beta_item(cx, *s, l),
         (Item::BBetaUDot, Some(l)) => b_beta_u_dot_item(cx, l),
         (Item::BBetaRates, Some(l)) => b_beta_rates_item(cx, l),
         (Item::ReferenceWithJacobian, Some(l)) => reference_with_jacobian_item(cx, l),
-        (Item::BBetaLeft, Some(l)) => b_beta_left_item(cx, d, l),
+        (Item::BBetaLeft, Some(l)) => b_beta_left_item(cx, l),
         (Item::BLeftWDot, Some(l)) => b_left_w_dot_item(cx, l),
-        (Item::Det(s), Some(l)) => det_item(cx, d, *s, l),
-        (Item::FactorMargin(s), Some(l)) => factor_margin_item(cx, d, *s, l),
-        (law, _) => law_item(cx, d, law),
+        (Item::Det(s), Some(l)) => det_item(cx, *s, l),
+        (Item::FactorMargin(s), Some(l)) => factor_margin_item(cx, *s, l),
+        (law, _) => law_item(cx, law),
     }
 }
 
 impl<'a> Cx<'a> {
     /// The emission context of one module with the given options.
-    fn new(m: &'a Model, d: &'a Derivation, spec_path: &'a str, opts: &Options) -> Cx<'a> {
+    fn new(
+        m: &'a Model,
+        lowered: &'a LoweredPlan,
+        spec_path: &'a str,
+        opts: &Options,
+    ) -> Cx<'a> {
         Cx {
-            syms: &d.syms,
+            syms: &lowered.syms,
             m,
-            d,
+            xdot_syms: &lowered.xdot_syms,
+            frames: &lowered.frames,
+            solves: &lowered.solves,
             ft: if opts.float == Float::F32 {
                 quote!(f32)
             } else {
@@ -649,7 +658,6 @@ impl<'a> Cx<'a> {
 /// Emits one model module from its plan.
 pub fn emit(
     m: &Model,
-    d: &Derivation,
     plan: &Plan,
     lowered: &LoweredPlan,
     zero_dynamics: &Analysis,
@@ -658,7 +666,7 @@ pub fn emit(
     opts: &Options,
 ) -> Emitted {
     let self_contained = opts.self_contained();
-    let cx = Cx::new(m, d, spec_path, opts);
+    let cx = Cx::new(m, lowered, spec_path, opts);
     // Through feedlin-model's re-export, so a user crate needs no nalgebra dependency of its own (and cannot get a mismatched one).
     let mut items = if self_contained {
         vec![]
@@ -667,7 +675,7 @@ pub fn emit(
             use ::feedlin_model::nalgebra;
         )]
     };
-    items.push(header_items(&cx, d, opts));
+    items.push(header_items(&cx, opts));
     if self_contained {
         items.push(support_items(&cx));
     }
@@ -675,13 +683,13 @@ pub fn emit(
         lowered
             .items
             .iter()
-            .map(|(item, l)| plan_item(&cx, d, item, l.as_ref())),
+            .map(|(item, l)| plan_item(&cx, item, l.as_ref())),
     );
     items.extend(solve_items(&cx, &lowered.solves));
     let kernels = if self_contained {
         None
     } else {
-        kernel_spec(&cx, d, plan, &lowered.solves)
+        kernel_spec(&cx, plan, &lowered.solves)
     };
     // Two-lane kernels where every solve they call unrolls (the actuator law's too: beyond MAX_UNROLLED inputs it is the interface's
     // generic solve, which has no lane version); without them a campaign runs one run at a time.
@@ -692,19 +700,18 @@ pub fn emit(
         items.push(crate::backend::rust::kernels::items(k));
     }
     if let Some(k) = lanes {
-        items.push(lane_module(&cx, d, lowered, k));
+        items.push(lane_module(&cx, lowered, k));
     }
     items.push(zero_dynamics_items(&cx, &zero_dynamics.plant));
     // After every lowered function (the zero dynamics' too): one private helper per module that uses it.
     if cx.sincos_kernel_used.get() {
         items.push(crate::backend::rust::lanes::helper_tokens(cx.libm));
     }
-    let module_doc = module_doc(m, d, &zero_dynamics.plant, &d.syms, spec_path);
+    let module_doc = module_doc(m, &lowered.frames, &zero_dynamics.plant, spec_path);
     let has_model = !self_contained;
     if has_model {
         items.push(model_impl(
             &cx,
-            d,
             plan,
             &module_doc,
             spec_hash,

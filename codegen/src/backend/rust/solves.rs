@@ -71,20 +71,21 @@ pub(super) fn solve_items(cx: &Cx, solves: &Solves) -> Vec<TokenStream> {
 /// the reference map with its Jacobian, and `beta_factor_solve` (the plant solve unrolled); f64 only, as the interface's slices are.
 pub(super) fn kernel_spec(
     cx: &Cx,
-    d: &Derivation,
     plan: &Plan,
     solves: &Solves,
 ) -> Option<crate::backend::rust::kernels::KernelSpec> {
     // f64 only: the kernel interface's slices are f64.
     let ready = !cx.f32 && solves.two_stage_kernels(plan);
     let guard = |s: System| {
-        crate::lower::plan::has_factor_margin(d, s)
+        cx.frames
+            .get(s)
+            .is_some_and(|f| f.guarded)
             .then(|| format_ident!("{}singular_factor_margin", s.prefix()))
     };
     ready.then(|| crate::backend::rust::kernels::KernelSpec {
         plant_guard: guard(System::Plant),
         act_guard: guard(System::Actuator),
-        act_solve: system_solve(cx, d, System::Actuator),
+        act_solve: system_solve(cx, System::Actuator),
         split: solves.split.is_some(),
     })
 }
@@ -95,8 +96,8 @@ pub(super) fn pattern_solve_name(s: System) -> Ident {
 }
 
 /// The solve a system's law calls ([`crate::lower::solve::system_solve`]): pattern-specialised, dense unrolled or generic.
-pub(super) fn system_solve(cx: &Cx, d: &Derivation, s: System) -> TokenStream {
-    match crate::lower::solve::system_solve(d, s) {
+pub(super) fn system_solve(cx: &Cx, s: System) -> TokenStream {
+    match cx.solves.of(s).expect("a solve for every planned system") {
         crate::lower::solve::Solve::Pattern => {
             let f = pattern_solve_name(s);
             quote!(#f)

@@ -2,22 +2,19 @@
 
 use super::*;
 
-/// The dispatch arm and the table entry of a table item (everything but `b_beta`).
-pub(super) fn table_entry(
-    cx: &Cx,
-    d: &Derivation,
-    item: &Item,
-    index: usize,
-) -> Option<(TokenStream, TokenStream)> {
+/// The dispatch arm and the table entry of a table function.
+pub(super) fn table_entry(cx: &Cx, item: &Item, index: usize) -> Option<(TokenStream, TokenStream)> {
     let id = item.id()?;
+    let frame = cx.frames.function(id)?;
     let name = format_ident!("{}", id.name());
     let i = Literal::usize_unsuffixed(index);
-    let (args, rows, cols, doc) = table_shape(d, item)?;
-    let len = rows * cols;
+    let args = frame.arg_list();
+    let (rows, cols) = (frame.rows, frame.cols);
+    let len = frame.out_len();
     let arm = match item {
         Item::Law(s) => {
             let call = cx.slice_args(&system_args(*s));
-            let r = Literal::usize_unsuffixed(beta_shape(d, *s).0);
+            let r = Literal::usize_unsuffixed(cx.frames.system(*s).outputs);
             let v = arg_tokens(Arg::V);
             quote!(#i => {
                 ::feedlin_model::check_out(out, #len)?;
@@ -53,7 +50,7 @@ pub(super) fn table_entry(
             })
         }
     };
-    let (fid, fname) = (function_tokens(id), id.name());
+    let (fid, fname, doc) = (function_tokens(id), id.name(), &frame.doc);
     let argt: Vec<TokenStream> = args.iter().map(|&a| arg_tokens(a)).collect();
     let (r, c) = (
         Literal::usize_unsuffixed(rows),
@@ -61,55 +58,6 @@ pub(super) fn table_entry(
     );
     let info = quote!(::feedlin_model::FnInfo { id: #fid, name: #fname, doc: #doc, rows: #r, cols: #c, args: &[#(#argt),*] });
     Some((arm, info))
-}
-
-/// The arguments, shape and documentation of a table item; None for the typed-only fused functions.
-fn table_shape(d: &Derivation, item: &Item) -> Option<(Vec<Arg>, usize, usize, String)> {
-    Some(match item {
-        Item::Matrix(f) => (f.args.clone(), f.rows, f.cols, f.doc.clone()),
-        Item::Law(s) => {
-            let mut a = system_args(*s);
-            a.push(Arg::V);
-            (
-                a,
-                beta_shape(d, *s).1,
-                1,
-                "feedback-linearising law u = beta^-1 (v - b)".into(),
-            )
-        }
-        Item::Alpha(s) => (
-            system_args(*s),
-            beta_shape(d, *s).1,
-            1,
-            "alpha = -beta^-1 b".into(),
-        ),
-        Item::Margin(s) => (
-            system_args(*s),
-            1,
-            1,
-            "scale-free singularity margin of beta".into(),
-        ),
-        Item::Det(s) => {
-            let what = match s {
-                System::Plant => "plant",
-                System::Full => "full system",
-                System::Actuator => "actuator subsystem",
-            };
-            (
-                system_args(*s),
-                1,
-                1,
-                format!("determinant of the {what}'s decoupling matrix"),
-            )
-        }
-        Item::BBeta(_)
-        | Item::BBetaUDot
-        | Item::BBetaRates
-        | Item::ReferenceWithJacobian
-        | Item::BBetaLeft
-        | Item::BLeftWDot
-        | Item::FactorMargin(_) => return None,
-    })
 }
 
 /// Names of a list of symbols, and their descriptions.
@@ -121,14 +69,14 @@ pub(super) fn names_and_descs(m: &Model, list: &[SymId]) -> (Vec<String>, Vec<St
 }
 
 /// Dimension consts, names, relative degrees and `Params`.
-pub(super) fn header_items(cx: &Cx, d: &Derivation, opts: &Options) -> TokenStream {
-    let shapes = shape_consts(cx, d);
+pub(super) fn header_items(cx: &Cx, opts: &Options) -> TokenStream {
+    let shapes = shape_consts(cx);
     let params = params_struct(cx, opts);
     quote!(#shapes #params)
 }
 
 /// Sizes, names, descriptions and relative degrees as constants.
-pub(super) fn shape_consts(cx: &Cx, d: &Derivation) -> TokenStream {
+pub(super) fn shape_consts(cx: &Cx) -> TokenStream {
     let m = cx.m;
     let n = |v: usize| Literal::usize_unsuffixed(v);
     let (nx, nu, na, nua, np) = (
@@ -150,7 +98,13 @@ pub(super) fn shape_consts(cx: &Cx, d: &Derivation) -> TokenStream {
         .map(|a| a.outputs.iter().map(|o| o.name.clone()).collect())
         .unwrap_or_default();
     let (pn, _) = names_and_descs(m, &m.params);
-    let r: Vec<Literal> = d.plant.r.iter().map(|&x| n(x)).collect();
+    let r: Vec<Literal> = cx
+        .frames
+        .system(System::Plant)
+        .relative_degrees
+        .iter()
+        .map(|&x| n(x))
+        .collect();
     quote! {
         /// Number of plant states.
         pub const NX: usize = #nx;

@@ -42,7 +42,6 @@ pub(super) fn lanes_sincos_f2(
 /// `Params`, and `Kernels2` ([`crate::backend::rust::kernels::lane_items`]). The solves and guards stay the f64 module's, called lane by lane.
 pub(super) fn lane_module(
     cx: &Cx,
-    d: &Derivation,
     lowered: &LoweredPlan,
     spec: &crate::backend::rust::kernels::KernelSpec,
 ) -> TokenStream {
@@ -50,7 +49,9 @@ pub(super) fn lane_module(
     let lx = Cx {
         syms: cx.syms,
         m: cx.m,
-        d: cx.d,
+        xdot_syms: cx.xdot_syms,
+        frames: cx.frames,
+        solves: cx.solves,
         ft: ft.clone(),
         na: cx.na.clone(),
         iface: cx.iface.clone(),
@@ -67,7 +68,7 @@ pub(super) fn lane_module(
         let Some(l) = l else { continue };
         items.push(match item {
             Item::Matrix(f) if wanted.contains(&f.id) => matrix_item(&lx, f, l),
-            Item::BBeta(s @ (System::Plant | System::Actuator)) => b_beta_item(&lx, d, *s, l),
+            Item::BBeta(s @ (System::Plant | System::Actuator)) => b_beta_item(&lx, *s, l),
             Item::BBetaUDot if !spec.split => b_beta_u_dot_item(&lx, l),
             Item::ReferenceWithJacobian => reference_with_jacobian_item(&lx, l),
             Item::BBetaLeft if spec.split => {
