@@ -87,6 +87,8 @@ pub enum Backend<'o> {
     Rust(&'o Options),
     /// The C99 header and source (`emit --lang c`).
     C(Float),
+    /// The evaluator's program and model description (plants loaded at run time: the runtime's `--spec`, Python's `load`).
+    Evaluator,
 }
 
 /// What a backend made of a spec.
@@ -94,10 +96,11 @@ pub enum Output {
     Rust(Generated),
     /// The model's name and its C files.
     C(String, c::CFiles),
+    Program(backend::program::Loaded),
 }
 
 /// The pipeline, for every backend: spec -> model -> plant (equations of motion) -> (extended plant) -> derivation -> zero
-/// dynamics -> plan -> lowered program -> the backend's printer -> text.
+/// dynamics -> plan -> lowered program -> the backend (Rust or C text, or the evaluator's program).
 pub fn generate_for(
     display_path: &str,
     text: &str,
@@ -131,6 +134,10 @@ pub fn generate_for(
                 (Made::Rust(report, emitted), code)
             }
             Backend::C(float) => (Made::C(stages.c(&report, float)), Ok(String::new())),
+            Backend::Evaluator => {
+                let loaded = stages.program(&report, &spec_hash(text));
+                (Made::Program(loaded), Ok(String::new()))
+            }
         }
     })?;
     Ok(match out {
@@ -144,6 +151,9 @@ pub fn generate_for(
             own_module: emitted.own_module,
         }),
         Made::C(files) => Output::C(derived.plant.model.name.clone(), files),
+        Made::Program(loaded) => {
+            Output::Program(loaded.map_err(|e| Errors(vec![plain(display_path, e)]))?)
+        }
     })
 }
 
@@ -151,6 +161,7 @@ pub fn generate_for(
 enum Made {
     Rust(report::Report, rust::Emitted),
     C(c::CFiles),
+    Program(Result<backend::program::Loaded, String>),
 }
 
 /// Generates one model's Rust module from spec text ([`generate_for`] with [`Backend::Rust`]).
@@ -162,7 +173,7 @@ pub fn generate_with(
 ) -> Result<Generated, Errors> {
     match generate_for(display_path, text, cas, Backend::Rust(opts))? {
         Output::Rust(g) => Ok(g),
-        Output::C(..) => unreachable!("the Rust backend prints Rust"),
+        _ => unreachable!("the Rust backend prints Rust"),
     }
 }
 
@@ -201,6 +212,20 @@ impl ForBackend<'_> {
         emitted.tokens.extend(rust::report_items(report));
         let code = rust::render::render(self.shown, &emitted.tokens);
         (emitted, code)
+    }
+
+    /// The evaluator's program and description, with the generator's warnings.
+    fn program(&self, report: &report::Report, hash: &str) -> Result<backend::program::Loaded, String> {
+        let d = self.derived;
+        backend::program::build(
+            &d.plant.model,
+            self.plan,
+            self.lowered,
+            report,
+            &d.zero_dynamics,
+            (self.shown, hash),
+            d.warnings.clone(),
+        )
     }
 
     /// The C header and source, with the report the Rust module embeds.
@@ -245,7 +270,21 @@ pub fn generate_c(
 ) -> Result<(String, c::CFiles), Errors> {
     match generate_for(display_path, text, cas, Backend::C(float))? {
         Output::C(name, files) => Ok((name, files)),
-        Output::Rust(_) => unreachable!("the C backend prints C"),
+        _ => unreachable!("the C backend prints C"),
+    }
+}
+
+/// symbolica allows one thread at a time: concurrent loads (Python threads) wait here instead of aborting the process.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Loads a spec for evaluation without compiling ([`generate_for`] with [`Backend::Evaluator`]: the same stages, errors and warnings
+/// as the Rust output). `display_path` names the spec in messages and in `ModelInfo::spec_path`; its file stem is the model's name.
+pub fn load(display_path: &str, text: &str) -> Result<backend::program::Loaded, Errors> {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let cas = cas::Cas::acquire().map_err(|e| Errors(vec![plain(display_path, e)]))?;
+    match generate_for(display_path, text, &cas, Backend::Evaluator)? {
+        Output::Program(loaded) => Ok(loaded),
+        _ => unreachable!("the evaluator backend builds a program"),
     }
 }
 

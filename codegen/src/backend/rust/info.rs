@@ -25,19 +25,8 @@ pub(super) fn model_impl(
     let (rf, ra) = (degrees(System::Full), degrees(System::Actuator));
     let has_act = frames.get(System::Full).is_some();
     let (has_c, has_ref) = (frames.has_c1c2, frames.has_reference);
-    let text = |s: System, f: fn(&crate::lower::frame::SystemFrame) -> &String| {
-        frames.get(s).map(|sf| f(sf).clone()).unwrap_or_default()
-    };
-    let (plant_det, plant_sing, plant_undef) = (
-        text(System::Plant, |f| &f.det),
-        text(System::Plant, |f| &f.singular_set),
-        text(System::Plant, |f| &f.undefined_where),
-    );
-    let (full_det, full_sing, full_undef) = (
-        text(System::Full, |f| &f.det),
-        text(System::Full, |f| &f.singular_set),
-        text(System::Full, |f| &f.undefined_where),
-    );
+    let [plant_det, plant_sing, plant_undef, full_det, full_sing, full_undef] =
+        determinant_texts(frames);
     let zd = |s: System| n(frames.get(s).map_or(0, |f| f.zero_dynamics_dim));
     let (zd, zdf) = (zd(System::Plant), zd(System::Full));
     let pdef: Vec<TokenStream> = m.params.iter().map(|&k| lit(m.syms[k].default)).collect();
@@ -139,6 +128,21 @@ fn function_table(cx: &Cx, plan: &Plan) -> (Vec<TokenStream>, Vec<TokenStream>) 
         }
     }
     (arms, infos)
+}
+
+/// det beta, its singular set and where it is undefined, for the plant and the full system (empty where there is none).
+fn determinant_texts(frames: &crate::lower::frame::Frames) -> [String; 6] {
+    let text = |s: System, f: fn(&crate::lower::frame::SystemFrame) -> &String| {
+        frames.get(s).map(|sf| f(sf).clone()).unwrap_or_default()
+    };
+    [
+        text(System::Plant, |f| &f.det),
+        text(System::Plant, |f| &f.singular_set),
+        text(System::Plant, |f| &f.undefined_where),
+        text(System::Full, |f| &f.det),
+        text(System::Full, |f| &f.singular_set),
+        text(System::Full, |f| &f.undefined_where),
+    ]
 }
 
 /// Module documentation: what the model is, its dimensions, degrees, determinants and singular sets.

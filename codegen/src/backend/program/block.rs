@@ -1,213 +1,16 @@
-//! Evaluator backend: a spec turned, in-process and without rustc, into feedlin-model's [`Program`] (straight-line code over f64
-//! registers, from the same lowered DAGs the Rust and C outputs print) and the [`ModelInfo`] the compiled module would carry, so the
-//! runtime can drive a plant loaded at run time exactly as a compiled one.
-//!
-//! Everything a loaded model describes itself with must be `'static` (the [`feedlin_model::Model`] interface hands out
-//! `&'static ModelInfo`), so each load leaks its strings, tables and code once: a few hundred kilobytes for the tri-rotor.
+//! The evaluator's straight-line code of one lowered DAG: one register per node in evaluation order, products and negations
+//! used once fused into their users, then reordered into runs of one op and laid out so each instruction writes the next register.
 
-use crate::error::{Diagnostic, Errors};
+use super::{leak, Cx};
 use crate::expr::Func;
-use crate::front::model::{Kind, Model};
 use crate::lower::dag::{Dag, Id, Node};
-use crate::lower::frame::{Frames, SystemFrame};
-use crate::lower::plan::{Arg, Item, Plan, System};
-use crate::lower::{Lowered, LoweredPlan};
-use feedlin_model::program::{
-    Block, Body, Factors, Instr, Load, Op, Program, Routine, Run, Solved,
-};
-use feedlin_model::{
-    Dispersion, DispersionOn, Distribution, Estimation, FnInfo, Limit, LimitOn, Measurement,
-    ModelInfo, Scenario,
-};
-use std::sync::Mutex;
+use feedlin_model::program::{Block, Instr, Load, Op, Run};
 
-/// A spec loaded for evaluation.
-pub struct Loaded {
-    pub info: &'static ModelInfo,
-    pub program: Program<'static>,
-    /// The spec's `[measurements]` and `[process_noise]`, for models that have them.
-    pub estimation: Option<&'static Estimation>,
-    /// Non-fatal diagnostics of the generator (what `check` prints as warnings).
-    pub warnings: Vec<Diagnostic>,
-}
-
-/// symbolica allows one thread at a time: concurrent loads (Python threads) wait here instead of aborting the process.
-static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-/// Generates a spec as [`crate::generate_with`] does (the same stages, errors and warnings), then builds its program instead of text.
-/// `display_path` names the spec in messages and in `ModelInfo::spec_path`; its file stem is the model's name.
-pub fn load(display_path: &str, text: &str) -> Result<Loaded, Errors> {
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let cas = crate::symbolic::cas::Cas::acquire()
-        .map_err(|e| Errors(vec![crate::plain(display_path, e)]))?;
-    let src = crate::error::SourceMap::new(display_path, text);
-    let stage = crate::Stage {
-        src: &src,
-        cas: &cas,
-    };
-    let crate::Derived {
-        plant,
-        extension,
-        derivation: d,
-        zero_dynamics,
-        warnings,
-    } = stage.symbolic()?;
-    let plan = crate::lower::plan::plan(&plant.model, &d);
-    let shown = crate::expr::ident::printable(display_path, false);
-    let hash = crate::spec_hash(text);
-    let (built, _) = stage.lower_and_emit(|| {
-        let lowered = crate::lower::lower(&plant, &d, &plan);
-        let report = crate::analysis::report::Report::new(
-            &plant,
-            &d,
-            &zero_dynamics,
-            extension,
-            lowered.op_counts(),
-        );
-        let cx = Cx {
-            m: &plant.model,
-            syms: &lowered.syms,
-            xdot_syms: &lowered.xdot_syms,
-        };
-        let built = cx.program(&lowered).map(|program| {
-            let doc = crate::backend::rust::module_doc(
-                &plant.model,
-                &lowered.frames,
-                &zero_dynamics.plant,
-                &shown,
-            );
-            (
-                program,
-                cx.info(&plan, &lowered, &report, doc, &shown, &hash),
-                estimation(&plant.model),
-            )
-        });
-        (built, Ok(String::new()))
-    })?;
-    let (program, info, estimation) =
-        built.map_err(|e| Errors(vec![crate::plain(display_path, e)]))?;
-    Ok(Loaded {
-        info,
-        program,
-        estimation,
-        warnings,
-    })
-}
-
-fn leak<T>(v: Vec<T>) -> &'static [T] {
-    Vec::leak(v)
-}
-
-fn leak_str(s: impl Into<String>) -> &'static str {
-    String::leak(s.into())
-}
-
-fn leak_strs<'a>(v: impl Iterator<Item = &'a str>) -> &'static [&'static str] {
-    leak(v.map(leak_str).collect())
-}
-
-struct Cx<'a> {
-    m: &'a Model,
-    syms: &'a [crate::front::model::Symbol],
-    xdot_syms: &'a [crate::expr::SymId],
-}
-
-impl Cx<'_> {
-    /// The routines of the table items, in table order.
-    fn program(&self, lowered: &LoweredPlan) -> Result<Program<'static>, String> {
-        let find = |want: &dyn Fn(&Item) -> bool| -> Option<&Lowered> {
-            lowered
-                .items
-                .iter()
-                .find(|(i, _)| want(i))
-                .and_then(|(_, l)| l.as_ref())
-        };
-        let frames = &lowered.frames;
-        let lens = |args: &[(Arg, usize)]| leak(args.iter().map(|&(a, n)| (a, n as u32)).collect());
-        let (mut routines, mut extra) = (vec![], vec![]);
-        for (item, l) in &lowered.items {
-            if let (Item::BBeta(s), Some(l)) = (item, l) {
-                let block = self.block(&l.dag, &l.roots)?;
-                extra.push((
-                    leak_str(format!("{}b_beta", s.prefix())),
-                    Routine {
-                        args: lens(&frames.system(*s).args),
-                        len: block.outs.len() as u32,
-                        body: Body::Eval(block),
-                    },
-                ));
-            }
-            let Some(id) = item.id() else { continue };
-            let frame = frames
-                .function(id)
-                .ok_or_else(|| format!("{}: no frame was planned", id.name()))?;
-            let body = match (item, l) {
-                (Item::Matrix(_) | Item::Det(_), Some(l)) => Body::Eval(self.block(&l.dag, &l.roots)?),
-                (Item::Law(s) | Item::Alpha(s) | Item::Margin(s), _) => {
-                    let s = *s;
-                    let sys = frames.system(s);
-                    let bb = find(&|i| matches!(i, Item::BBeta(t) if *t == s))
-                        .ok_or_else(|| format!("{}: no b_beta was lowered", id.name()))?;
-                    let factors = match find(&|i| matches!(i, Item::FactorMargin(t) if *t == s)) {
-                        Some(l) => Some(Factors {
-                            block: self.block(&l.dag, &l.roots)?,
-                            inv_scale: leak(sys.guard_factors.iter().map(|&(_, s)| 1.0 / s).collect()),
-                        }),
-                        None => None,
-                    };
-                    let solved = match item {
-                        Item::Law(_) => Solved::Law,
-                        Item::Alpha(_) => Solved::Alpha,
-                        _ => Solved::Margin,
-                    };
-                    Body::Solve {
-                        solved,
-                        n: sys.outputs as u32,
-                        b_beta: self.block(&bb.dag, &bb.roots)?,
-                        factors,
-                    }
-                }
-                _ => return Err(format!("{}: nothing was lowered for it", id.name())),
-            };
-            routines.push(Routine {
-                args: lens(&frame.args),
-                len: frame.out_len() as u32,
-                body,
-            });
-        }
-        Program::new(leak(routines), leak(extra)).map_err(|e| match e {
-            feedlin_model::program::Invalid::TooLarge(_) => format!(
-                "the evaluator solves laws of at most {} inputs",
-                feedlin_model::program::MAX_SOLVE
-            ),
-            other => format!("internal: the evaluator built an invalid program ({other:?})"),
-        })
-    }
-
-    /// Where symbol k is read from.
-    fn load_of(&self, k: crate::expr::SymId) -> Result<(Arg, usize), String> {
-        let pos = |list: &[crate::expr::SymId]| list.iter().position(|&j| j == k);
-        let s = &self.syms[k];
-        let found = match s.kind {
-            Kind::Param => pos(&self.m.params).map(|i| (Arg::P, i)),
-            Kind::State => pos(&self.m.states).map(|i| (Arg::X, i)),
-            Kind::Input => pos(&self.m.inputs).map(|i| (Arg::U, i)),
-            Kind::ActState => pos(&self.m.act_states).map(|i| (Arg::Xa, i)),
-            Kind::StateRate => pos(self.xdot_syms).map(|i| (Arg::Xdot, i)),
-            _ => None,
-        };
-        found.ok_or_else(|| {
-            format!(
-                "internal: symbol `{}` is no argument of a generated function",
-                s.name
-            )
-        })
-    }
-
+impl Cx<'_>{
     /// The straight-line code of a DAG's roots: constants in the first registers, then the loads, then one register per computed node
     /// in evaluation order. Sums and products are evaluated left to right as the Rust output writes them (a negated term of a sum is
     /// subtracted), and the sine and cosine of one argument come from one `sincos`.
-    fn block(&self, dag: &Dag, roots: &[Id]) -> Result<Block<'static>, String> {
+    pub(super) fn block(&self, dag: &Dag, roots: &[Id]) -> Result<Block<'static>, String> {
         let (order, _) = dag.evaluation_order(roots);
         let nodes = &dag.nodes;
         let needed = needed(dag, &order, roots);
@@ -288,99 +91,6 @@ impl Cx<'_> {
             runs: leak(runs),
             outs: leak(outs),
         })
-    }
-
-    /// The function table's entries, in table order.
-    fn functions(frames: &Frames) -> Vec<FnInfo> {
-        frames
-            .table
-            .iter()
-            .map(|f| FnInfo {
-                id: f.id,
-                name: f.id.name(),
-                doc: leak_str(f.doc.clone()),
-                rows: f.rows,
-                cols: f.cols,
-                args: leak(f.arg_list()),
-            })
-            .collect()
-    }
-
-    /// The model's description, as the compiled module's `INFO` holds it.
-    fn info(
-        &self,
-        plan: &Plan,
-        lowered: &LoweredPlan,
-        report: &crate::analysis::report::Report,
-        doc: String,
-        spec_path: &str,
-        spec_hash: &str,
-    ) -> &'static ModelInfo {
-        let m = self.m;
-        let names = |list: &[crate::expr::SymId]| leak_strs(list.iter().map(|&k| m.sym_name(k)));
-        let descs =
-            |list: &[crate::expr::SymId]| leak_strs(list.iter().map(|&k| m.syms[k].desc.as_str()));
-        let frames = &lowered.frames;
-        let degrees =
-            |s: System| leak(frames.get(s).map(|f| f.relative_degrees.clone()).unwrap_or_default());
-        let zd = |s: System| frames.get(s).map_or(0, |f| f.zero_dynamics_dim);
-        let text = |s: System, f: fn(&SystemFrame) -> &String| {
-            leak_str(frames.get(s).map(|sf| f(sf).clone()).unwrap_or_default())
-        };
-        let functions = Self::functions(frames);
-        let acts = m.actuators.as_ref();
-        let limits = |rates: bool| leak(limits(m, rates));
-        let scenario = m.scenario.as_ref().map(|sc| Scenario {
-            initial: leak(sc.initial.clone()),
-            reference: leak(sc.reference.clone()),
-            trim: leak(sc.trim.clone()),
-            crossover: leak(sc.crossover.clone()),
-            t_end: sc.t_end,
-        });
-        let uncertainty = dispersions(m);
-        let info = ModelInfo {
-            name: leak_str(m.name.clone()),
-            doc: leak_str(doc),
-            spec_path: leak_str(spec_path),
-            spec_hash: leak_str(spec_hash),
-            state_names: names(&m.states),
-            state_descriptions: descs(&m.states),
-            input_names: names(&m.inputs),
-            input_descriptions: descs(&m.inputs),
-            output_names: leak_strs(m.outputs.iter().map(|o| o.name.as_str())),
-            actuator_state_names: names(&m.act_states),
-            actuator_state_descriptions: descs(&m.act_states),
-            actuator_input_names: names(&m.act_inputs),
-            actuator_output_names: leak_strs(
-                acts.iter()
-                    .flat_map(|a| a.outputs.iter().map(|o| o.name.as_str())),
-            ),
-            param_names: names(&m.params),
-            param_defaults: leak(m.params.iter().map(|&k| m.syms[k].default).collect()),
-            relative_degrees: degrees(System::Plant),
-            full_relative_degrees: degrees(System::Full),
-            actuator_relative_degrees: degrees(System::Actuator),
-            has_actuators: frames.get(System::Full).is_some(),
-            has_c1c2: frames.has_c1c2,
-            has_reference: frames.has_reference,
-            zero_dynamics_dim: zd(System::Plant),
-            full_zero_dynamics_dim: zd(System::Full),
-            det_beta_factored: text(System::Plant, |f| &f.det),
-            singular_set: text(System::Plant, |f| &f.singular_set),
-            full_det_beta_factored: text(System::Full, |f| &f.det),
-            full_singular_set: text(System::Full, |f| &f.singular_set),
-            undefined_where: text(System::Plant, |f| &f.undefined_where),
-            full_undefined_where: text(System::Full, |f| &f.undefined_where),
-            report_text: leak_str(report.text()),
-            report_json: leak_str(serde_json::to_string_pretty(&report.json()).unwrap_or_default()),
-            functions: leak(functions),
-            checks: leak(plan.checks.clone()),
-            actuator_limits: limits(false),
-            actuator_rate_limits: limits(true),
-            scenario,
-            uncertainty: leak(uncertainty),
-        };
-        Box::leak(Box::new(info))
     }
 }
 
@@ -647,24 +357,6 @@ fn layout(
     (out, outs, next)
 }
 
-/// The spec's `[measurements]` and `[process_noise]` as the compiled module's `estimation()` returns them.
-fn estimation(m: &Model) -> Option<&'static Estimation> {
-    let est = m.estimation.as_ref()?;
-    let measurements = est
-        .measurements
-        .iter()
-        .map(|s| Measurement {
-            name: leak_str(s.name.clone()),
-            expr: leak_str(s.text.clone()),
-            sd: s.sd,
-        })
-        .collect();
-    Some(Box::leak(Box::new(Estimation {
-        measurements: leak(measurements),
-        process_noise: leak(est.process_noise.clone()),
-    })))
-}
-
 /// The instructions of a block as they are emitted, before fusion and layout: each node's register, the next free one, the code.
 struct Emit {
     reg: Vec<Option<u32>>,
@@ -798,27 +490,6 @@ fn needed(dag: &Dag, order: &[Id], roots: &[Id]) -> Vec<bool> {
     needed
 }
 
-/// The spec's `[uncertainty]` entries as the runtime's dispersions.
-fn dispersions(m: &Model) -> Vec<Dispersion> {
-    m.uncertainty
-        .iter()
-        .map(|u| Dispersion {
-            on: if u.initial {
-                DispersionOn::Initial
-            } else {
-                DispersionOn::Param
-            },
-            index: u.index,
-            distribution: if u.normal {
-                Distribution::Normal { mean: u.a, sd: u.b }
-            } else {
-                Distribution::Uniform { lo: u.a, hi: u.b }
-            },
-            known: u.known,
-        })
-        .collect()
-}
-
 /// How often each register is read (an output counts as read twice, so it is never folded into its user).
 fn read_counts(code: &[Ssa], registers: usize, outs: &[u32]) -> Vec<u32> {
     let mut uses = vec![0u32; registers];
@@ -831,22 +502,4 @@ fn read_counts(code: &[Ssa], registers: usize, outs: &[u32]) -> Vec<u32> {
         uses[o as usize] += 2;
     }
     uses
-}
-
-/// The actuators' limits on their states or inputs (`rates`: their rate limits), as the runtime's.
-fn limits(m: &Model, rates: bool) -> Vec<Limit> {
-    m.actuators
-        .iter()
-        .flat_map(|a| if rates { &a.rate_limits } else { &a.limits })
-        .map(|l| Limit {
-            on: if l.input {
-                LimitOn::Input
-            } else {
-                LimitOn::State
-            },
-            index: l.index,
-            min: l.min,
-            max: l.max,
-        })
-        .collect()
 }
