@@ -50,13 +50,13 @@ impl Diagnostic {
     }
 
     /// Adds a `= note:` line.
-    pub fn with_note(mut self, note: impl Into<String>) -> Diagnostic {
+    pub(crate) fn with_note(mut self, note: impl Into<String>) -> Diagnostic {
         self.notes.push(note.into());
         self
     }
 
     /// Marks the diagnostic as a warning, which does not fail generation.
-    pub fn as_warning(mut self) -> Diagnostic {
+    pub(crate) fn as_warning(mut self) -> Diagnostic {
         self.warning = true;
         self
     }

@@ -428,25 +428,8 @@ pub fn spec_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
     Ok(v)
 }
 
-/// Generates every spec of `models_dir` into `out_dir` (one `NAME.rs` each plus the include file, `feedlin_models.rs`); writes nothing unless every spec succeeds, and leaves files whose content is unchanged untouched.
-/// `display_prefix` replaces the directory in messages and generated comments (for example "models").
-pub fn compile_dir(
-    models_dir: &Path,
-    display_prefix: &str,
-    out_dir: &Path,
-) -> Result<CompileReport, Errors> {
-    compile_dir_with(
-        models_dir,
-        &[],
-        display_prefix,
-        out_dir,
-        &Options::default(),
-        "feedlin_models.rs",
-    )
-}
-
 /// [`compile_dir`] with options, a selection of file names (all `*.toml` when empty) and the name of the file that includes every module.
-pub fn compile_dir_with(
+pub(crate) fn compile_dir_with(
     models_dir: &Path,
     only: &[String],
     display_prefix: &str,
@@ -468,7 +451,7 @@ pub fn compile_dir_with(
 }
 
 /// [`compile_dir_with`] for C: `NAME.h` and `NAME.c` per spec ([`generate_c`]), no include file; the report lists no Rust models.
-pub fn compile_dir_c(
+pub(crate) fn compile_dir_c(
     models_dir: &Path,
     only: &[String],
     display_prefix: &str,
@@ -543,7 +526,7 @@ fn generate_files<T>(
 }
 
 /// Writes `NAME.h` and `NAME.c` of each model, leaving unchanged files untouched.
-pub fn write_c(models: &[(String, c::CFiles)], out_dir: &Path) -> std::io::Result<()> {
+pub(crate) fn write_c(models: &[(String, c::CFiles)], out_dir: &Path) -> std::io::Result<()> {
     std::fs::create_dir_all(out_dir)?;
     for (name, f) in models {
         write_if_changed(&out_dir.join(format!("{name}.h")), &f.header)?;

@@ -11,7 +11,7 @@ pub fn singular_set(det: &Det, syms: &[Symbol]) -> String {
 }
 
 /// [`singular_set`] with each factor printed whole (for JSON, which must not be shortened).
-pub fn singular_set_full(det: &Det, syms: &[Symbol]) -> String {
+pub(crate) fn singular_set_full(det: &Det, syms: &[Symbol]) -> String {
     singular_set_width(det, syms, usize::MAX)
 }
 
@@ -33,7 +33,7 @@ pub fn undefined_where(det: &Det, syms: &[Symbol]) -> String {
 }
 
 /// [`undefined_where`] with each factor printed whole (for JSON).
-pub fn undefined_where_full(det: &Det, syms: &[Symbol]) -> String {
+pub(crate) fn undefined_where_full(det: &Det, syms: &[Symbol]) -> String {
     undefined_where_width(det, syms, usize::MAX)
 }
 
@@ -46,12 +46,12 @@ fn undefined_where_width(det: &Det, syms: &[Symbol], width: usize) -> String {
 
 /// Factored determinant as people write it: the coefficient (left out when 1), the numerator's factors side by side, then `/` and the denominator's,
 /// e.g. `2 B r dtheta` or `-cos(theta) / (l (M + m*sin(theta)^2))`.
-pub fn det_text(det: &Det, syms: &[Symbol]) -> String {
+pub(crate) fn det_text(det: &Det, syms: &[Symbol]) -> String {
     det_text_width(det, syms, 120)
 }
 
 /// [`det_text`] with every factor printed whole (for JSON).
-pub fn det_text_full(det: &Det, syms: &[Symbol]) -> String {
+pub(crate) fn det_text_full(det: &Det, syms: &[Symbol]) -> String {
     det_text_width(det, syms, usize::MAX)
 }
 

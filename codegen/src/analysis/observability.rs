@@ -160,7 +160,7 @@ fn round(v: f64) -> f64 {
 /// N_0 = ker H, N_(k+1) = {x in ker H : A x in N_k}. Each step stacks H with (I - V V^T) A (V a basis of N_k) and takes its kernel, so
 /// no power of A is formed: [H; H A; ...; H A^(n-1)] would mix entries of sizes |A|^0 .. |A|^(n-1) and its numerical rank would depend
 /// on units. Rows are scaled blockwise to unit norm before each kernel.
-pub fn unobservable_subspace(
+pub(crate) fn unobservable_subspace(
     a: &nalgebra::DMatrix<f64>,
     h: &nalgebra::DMatrix<f64>,
 ) -> Vec<nalgebra::DVector<f64>> {

@@ -36,13 +36,8 @@ impl InverseMass {
         Some(self.symbols[k])
     }
 
-    /// Entry (a, b) of W as an expression: its symbol, or 0 where it is structurally zero.
-    pub fn entry_expr(&self, a: usize, b: usize) -> Expr {
-        self.symbol(a, b).map_or_else(|| Expr::int(0), Expr::Sym)
-    }
-
     /// True for the symbol of det M.
-    pub fn is_det(&self, k: SymId) -> bool {
+    pub(crate) fn is_det(&self, k: SymId) -> bool {
         k == self.det
     }
 
@@ -87,7 +82,7 @@ impl InverseMass {
     }
 
     /// d det M / dq_k = det M tr(W dM/dq_k), over the symbols.
-    pub fn det_rate(&self, dm: &[Vec<Expr>]) -> Expr {
+    pub(crate) fn det_rate(&self, dm: &[Vec<Expr>]) -> Expr {
         let mut terms = vec![];
         for (c, row) in dm.iter().enumerate() {
             for (d, e) in row.iter().enumerate() {

@@ -30,7 +30,7 @@ pub enum Func {
 
 impl Func {
     /// Looks a spec function name up.
-    pub fn from_name(name: &str) -> Option<Func> {
+    pub(crate) fn from_name(name: &str) -> Option<Func> {
         Some(match name {
             "sin" => Func::Sin,
             "cos" => Func::Cos,
@@ -159,7 +159,7 @@ impl Expr {
     }
 
     /// True for the literal zero.
-    pub fn is_zero_literal(&self) -> bool {
+    pub(crate) fn is_zero_literal(&self) -> bool {
         matches!(self, Expr::Num(v, _) if *v == 0.0)
     }
 
@@ -170,7 +170,7 @@ impl Expr {
     }
 
     /// Value and a magnitude scale (the same expression with every sum taken in absolute values), used to judge whether a computed value is zero up to rounding.
-    pub fn eval_scaled(&self, vals: &[f64], w: Option<&InverseMass>) -> (f64, f64) {
+    pub(crate) fn eval_scaled(&self, vals: &[f64], w: Option<&InverseMass>) -> (f64, f64) {
         match self {
             Expr::Num(v, _) => (*v, v.abs()),
             Expr::Sym(k) => match w.and_then(|w| w.value(*k, vals)) {
@@ -274,7 +274,7 @@ impl Expr {
     }
 
     /// Replaces symbols by expressions (`map[k]` is `Some` for the symbols to replace).
-    pub fn substitute(&self, map: &[Option<Expr>]) -> Expr {
+    pub(crate) fn substitute(&self, map: &[Option<Expr>]) -> Expr {
         match self {
             Expr::Sym(k) => match map.get(k.index()) {
                 Some(Some(e)) => e.clone(),
@@ -316,7 +316,7 @@ impl Expr {
     }
 
     /// The direct subexpressions.
-    pub fn children(&self) -> Vec<&Expr> {
+    pub(crate) fn children(&self) -> Vec<&Expr> {
         match self {
             Expr::Num(..) | Expr::Sym(_) => vec![],
             Expr::Add(ts) | Expr::Mul(ts) => ts.iter().collect(),
@@ -326,7 +326,7 @@ impl Expr {
     }
 
     /// An upper estimate of the number of terms full expansion gives (sums add, products multiply, x^n of t terms gives C(t+n-1, n)), as f64 so it saturates at infinity.
-    pub fn expanded_terms(&self) -> f64 {
+    pub(crate) fn expanded_terms(&self) -> f64 {
         match self {
             Expr::Num(..) | Expr::Sym(_) | Expr::Call(..) => 1.0,
             Expr::Add(ts) => ts.iter().map(Expr::expanded_terms).sum(),
@@ -352,7 +352,7 @@ impl Expr {
     }
 
     /// The value of an expression without symbols, if it is one.
-    pub fn constant_value(&self) -> Option<f64> {
+    pub(crate) fn constant_value(&self) -> Option<f64> {
         let mut syms = vec![];
         self.symbols(&mut syms);
         syms.is_empty().then(|| self.eval(&[], None))
@@ -394,7 +394,7 @@ impl Expr {
     }
 
     /// Prints in symbolica's input syntax with symbol k named `v{k}`; functions symbolica lacks or treats specially are rewritten through identities (tan = sin/cos, sqrt = ^(1/2), tanh = sinh/cosh).
-    pub fn to_symbolica(&self) -> String {
+    pub(crate) fn to_symbolica(&self) -> String {
         let mut s = String::new();
         self.write_symbolica(&mut s);
         s
@@ -467,11 +467,11 @@ pub struct Metrics {
 }
 
 /// Deepest nesting of parentheses, calls, signs and exponents the parser accepts in a spec expression.
-pub const MAX_NESTING: usize = 100;
+pub(crate) const MAX_NESTING: usize = 100;
 /// Deepest nesting accepted when reading symbolica's output (derivatives nest a little deeper than their inputs).
-pub const MAX_NESTING_SYMBOLICA: usize = 1000;
+pub(crate) const MAX_NESTING_SYMBOLICA: usize = 1000;
 /// Longest spec expression, in bytes.
-pub const MAX_TEXT: usize = 100_000;
+pub(crate) const MAX_TEXT: usize = 100_000;
 
 pub(crate) fn powf(a: f64, b: f64) -> f64 {
     if b == b.round() && b.abs() < 64.0 {

@@ -18,7 +18,7 @@ pub enum Kind {
 
 impl Kind {
     /// The word for the kind in messages.
-    pub fn noun(self) -> &'static str {
+    pub(crate) fn noun(self) -> &'static str {
         match self {
             Kind::Param => "parameter",
             Kind::State => "state",

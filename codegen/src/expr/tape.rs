@@ -317,7 +317,7 @@ fn symbol(
 
 /// The tape of a borrowed set of expressions, found again by address: a caller holding the same `&Expr` gets its shared node, anything
 /// else is evaluated as a tree. The borrow keeps every address valid (and the expression unchanged) while this exists.
-pub struct Shared<'a> {
+pub(crate) struct Shared<'a> {
     tape: Tape,
     node: HashMap<*const Expr, usize>,
     /// The values at the current point, with gradients once asked for; cleared by [`Shared::moved`].
@@ -398,7 +398,7 @@ impl<'a> Shared<'a> {
 /// the points: e depends on k. The finite difference of [`crate::symbolic::derive`]'s pruning misses a dependence that is small beside a large
 /// scale (the pendulum on a cart's acceleration along its far links: 1e-5 of the sum of its terms' sizes), and each miss cost a symbolic
 /// derivative through W's chain rule that the probes then found nonzero anyway.
-pub fn depends_on(e: &Expr, k: SymId, points: &[Vec<f64>], w: Option<&InverseMass>) -> bool {
+pub(crate) fn depends_on(e: &Expr, k: SymId, points: &[Vec<f64>], w: Option<&InverseMass>) -> bool {
     let mut tape = Tape::default();
     let root = tape.push(e);
     points.iter().any(|p| {

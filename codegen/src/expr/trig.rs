@@ -14,7 +14,7 @@ use crate::expr::{Expr, Func, SymId};
 use std::collections::BTreeMap;
 
 /// Most terms an intermediate sum may hold; past it the form gives up (the caller keeps its expansion-free path).
-pub const MAX_TERMS: usize = 200_000;
+pub(crate) const MAX_TERMS: usize = 200_000;
 
 /// An exact rational number num/den, den > 0, in lowest terms.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -47,7 +47,7 @@ impl Rat {
     pub fn int(n: i128) -> Rat {
         Rat { num: n, den: 1 }
     }
-    pub fn is_zero(self) -> bool {
+    pub(crate) fn is_zero(self) -> bool {
         self.num == 0
     }
     fn add(self, o: Rat) -> Option<Rat> {
@@ -110,7 +110,7 @@ pub enum Base {
 }
 
 /// Product of bases with nonzero integer exponents, sorted by base.
-pub type Mono = Vec<(Base, i32)>;
+pub(crate) type Mono = Vec<(Base, i32)>;
 
 /// A sum of terms in the normal form: (monomial, wave) -> coefficient, no zero coefficient.
 #[derive(Clone, Debug, Default)]

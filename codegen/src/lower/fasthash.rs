@@ -6,7 +6,7 @@ use std::hash::{BuildHasherDefault, Hasher};
 
 /// The multiply-rotate hash of rustc's FxHasher.
 #[derive(Default, Clone, Copy)]
-pub struct Fx(u64);
+pub(crate) struct Fx(u64);
 
 const K: u64 = 0xf135_7aea_2e62_a9c5;
 
@@ -36,4 +36,4 @@ impl Hasher for Fx {
 }
 
 /// `HashMap<K, V, Build>::default()` hashes with [`Fx`].
-pub type Build = BuildHasherDefault<Fx>;
+pub(crate) type Build = BuildHasherDefault<Fx>;

@@ -24,12 +24,12 @@ pub struct Frame {
 
 impl Frame {
     /// The arguments without their lengths.
-    pub fn arg_list(&self) -> Vec<Arg> {
+    pub(crate) fn arg_list(&self) -> Vec<Arg> {
         self.args.iter().map(|&(a, _)| a).collect()
     }
 
     /// Output length.
-    pub fn out_len(&self) -> usize {
+    pub(crate) fn out_len(&self) -> usize {
         self.rows * self.cols
     }
 }
@@ -94,14 +94,14 @@ impl Frames {
 }
 
 /// The arguments of a system's b_beta, alpha and margin.
-pub fn system_args(s: System) -> Vec<Arg> {
+pub(crate) fn system_args(s: System) -> Vec<Arg> {
     let mut a = state_args(s);
     a.push(Arg::P);
     a
 }
 
 /// Every frame of a plan.
-pub fn frames(m: &Model, d: &Derivation, plan: &Plan) -> Frames {
+pub(crate) fn frames(m: &Model, d: &Derivation, plan: &Plan) -> Frames {
     let systems: Vec<SystemFrame> = plan
         .systems
         .iter()
@@ -147,7 +147,7 @@ fn system_frame(m: &Model, d: &Derivation, s: System) -> SystemFrame {
 }
 
 /// The length a model-sized argument must have (v's is its system's output count, [`SystemFrame::outputs`]).
-pub fn arg_len(m: &Model, a: Arg) -> usize {
+pub(crate) fn arg_len(m: &Model, a: Arg) -> usize {
     match a {
         Arg::X | Arg::Xdot => m.states.len(),
         Arg::Xa => m.act_states.len(),

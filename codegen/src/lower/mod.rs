@@ -43,7 +43,7 @@ impl LoweredPlan<'_> {
     }
 
     /// [`LoweredPlan::ops`] as (function, operations as derived, operations after sharing), for the report.
-    pub fn op_counts(&self) -> Vec<(String, usize, usize)> {
+    pub(crate) fn op_counts(&self) -> Vec<(String, usize, usize)> {
         self.ops()
             .into_iter()
             .map(|o| (o.name, o.before, o.after))

@@ -83,7 +83,7 @@ pub fn describe(s: System) -> &'static str {
 }
 
 /// The state arguments of a system's functions.
-pub fn state_args(s: System) -> Vec<Arg> {
+pub(crate) fn state_args(s: System) -> Vec<Arg> {
     match s {
         System::Plant => vec![Arg::X],
         System::Full => vec![Arg::X, Arg::Xa],
@@ -92,7 +92,7 @@ pub fn state_args(s: System) -> Vec<Arg> {
 }
 
 /// Plans a model module: the matrix functions, then b_beta, law, alpha and margin per system, then the determinants.
-pub fn plan(m: &Model, d: &Derivation) -> Plan {
+pub(crate) fn plan(m: &Model, d: &Derivation) -> Plan {
     let (mut fns, mut checks) = matrix_functions(m, d);
     estimation_fns(m, d, &mut fns, &mut checks);
     let systems: Vec<System> = [System::Plant, System::Full, System::Actuator]
@@ -140,7 +140,7 @@ pub struct FnDef {
 }
 
 /// One finite-difference relation: `target[ti] = sum_l d source[si] / d wrt_l * along_l`.
-pub type CheckDef = Check;
+pub(crate) type CheckDef = Check;
 
 /// The matrix-valued functions of a model and their finite-difference relations: the plant's, then (with actuators) the actuators' and the full system's.
 fn matrix_functions(m: &Model, d: &Derivation) -> (Vec<FnDef>, Vec<CheckDef>) {
@@ -606,7 +606,7 @@ fn lie_checks(
 }
 
 /// Product form of a factored determinant.
-pub fn det_expr(det: &Det) -> Expr {
+pub(crate) fn det_expr(det: &Det) -> Expr {
     let mut ts = vec![Expr::Num(det.coefficient, String::new())];
     for f in &det.factors {
         ts.push(Expr::Pow(
@@ -618,7 +618,7 @@ pub fn det_expr(det: &Det) -> Expr {
 }
 
 /// True when a system's det beta has a state-dependent factor with positive exponent, so its laws guard with [`Item::FactorMargin`].
-pub fn has_factor_margin(d: &Derivation, s: System) -> bool {
+pub(crate) fn has_factor_margin(d: &Derivation, s: System) -> bool {
     linearisation(d, s).is_some_and(|fl| fl.det.singular_factors().next().is_some())
 }
 

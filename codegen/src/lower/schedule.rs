@@ -75,7 +75,7 @@ pub struct Body {
 
 impl Stmt {
     /// The nodes this statement names, and their names.
-    pub fn defines(&self) -> Vec<(Id, Name)> {
+    pub(crate) fn defines(&self) -> Vec<(Id, Name)> {
         match self {
             Stmt::Load(_) => vec![],
             Stmt::LaneSinCos(angles) => angles

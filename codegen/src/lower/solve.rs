@@ -6,11 +6,11 @@ use crate::lower::plan::{linearisation, Item, Plan, System};
 use crate::symbolic::derive::Derivation;
 
 /// Up to this size the solve is unrolled; beyond it the straight-line code (about n^3 / 3 statements) would cost more compile time than it saves.
-pub const MAX_UNROLLED: usize = 8;
+pub(crate) const MAX_UNROLLED: usize = 8;
 
 /// True when the unrolled solve of a matrix with this pattern is no larger than the dense one at [`MAX_UNROLLED`]: any size up to that,
 /// and sparse matrices beyond it (the scaling study's diagonal 32 x 32 beta_f becomes 32 divisions instead of the generic O(n^3) loop).
-pub fn worth_unrolling(pat: &[Vec<bool>]) -> bool {
+pub(crate) fn worth_unrolling(pat: &[Vec<bool>]) -> bool {
     let n = pat.len();
     if n <= MAX_UNROLLED {
         return true;
@@ -34,7 +34,7 @@ pub fn dense(n: usize) -> Vec<Vec<bool>> {
 }
 
 /// True when some entry of the pattern is structurally zero.
-pub fn has_zeros(pat: &[Vec<bool>]) -> bool {
+pub(crate) fn has_zeros(pat: &[Vec<bool>]) -> bool {
     pat.iter().flatten().any(|&nz| !nz)
 }
 
@@ -104,7 +104,7 @@ pub fn schedule(pat: &[Vec<bool>]) -> (Vec<Step>, Vec<Vec<bool>>, Vec<Vec<bool>>
 }
 
 /// The structural pattern of a system's beta (true: the entry may be nonzero; false: the literal 0).
-pub fn beta_pattern(d: &Derivation, s: System) -> Vec<Vec<bool>> {
+pub(crate) fn beta_pattern(d: &Derivation, s: System) -> Vec<Vec<bool>> {
     let fl = linearisation(d, s).expect("planned systems exist");
     fl.beta
         .iter()
@@ -124,7 +124,7 @@ pub enum Solve {
 }
 
 /// The solve of a system with beta pattern `pat`.
-pub fn solve_for(pat: &[Vec<bool>]) -> Solve {
+pub(crate) fn solve_for(pat: &[Vec<bool>]) -> Solve {
     let n = pat.len();
     if has_zeros(pat) && worth_unrolling(pat) {
         Solve::Pattern
@@ -135,13 +135,8 @@ pub fn solve_for(pat: &[Vec<bool>]) -> Solve {
     }
 }
 
-/// The solve system `s`'s law calls.
-pub fn system_solve(d: &Derivation, s: System) -> Solve {
-    solve_for(&beta_pattern(d, s))
-}
-
 /// A matrix's structural pattern: true where an entry may be nonzero.
-pub type Pattern = Vec<Vec<bool>>;
+pub(crate) type Pattern = Vec<Vec<bool>>;
 
 /// Every solve a plan's functions call, decided once for every backend: each printer prints these and no others.
 pub struct Solves {
@@ -171,7 +166,7 @@ impl Solves {
 
     /// True when the plan has everything the two-stage kernels call (the fused two-stage functions with the plant's beta factored
     /// once, the reference map with its Jacobian, the actuator subsystem's law): a backend that has kernels gives them to this model.
-    pub fn two_stage_kernels(&self, plan: &Plan) -> bool {
+    pub(crate) fn two_stage_kernels(&self, plan: &Plan) -> bool {
         let has = |f: fn(&Item) -> bool| plan.items.iter().any(f);
         self.factor_once.is_some()
             && has(|i| matches!(i, Item::ReferenceWithJacobian))
@@ -180,13 +175,13 @@ impl Solves {
 
     /// True when the kernels can also run on two lanes: every solve they call unrolls (the actuator law's too; the generic solve
     /// has no lane version).
-    pub fn two_lane_kernels(&self, plan: &Plan) -> bool {
+    pub(crate) fn two_lane_kernels(&self, plan: &Plan) -> bool {
         self.two_stage_kernels(plan)
             && !matches!(self.of(System::Actuator), Some(Solve::Generic(_)))
     }
 
     /// The sizes of the dense unrolled solves the systems call, once each, ascending.
-    pub fn dense_sizes(&self) -> Vec<usize> {
+    pub(crate) fn dense_sizes(&self) -> Vec<usize> {
         let sizes: std::collections::BTreeSet<usize> = self
             .systems
             .iter()

@@ -18,7 +18,7 @@ pub struct Sym(Atom);
 
 impl Sym {
     /// True when the expression is literally zero (no simplification beyond symbolica's normal form).
-    pub fn is_zero(&self) -> bool {
+    pub(crate) fn is_zero(&self) -> bool {
         self.0.is_zero()
     }
 }
@@ -223,7 +223,7 @@ impl Cas {
 
     /// What the spec's symbolic work came to, for a work-budget error: the stage it was in, the nodes read back so far and the largest
     /// single expression among them (issue 34: say what grows).
-    pub fn budget_note(&self, during: &str) -> String {
+    pub(crate) fn budget_note(&self, during: &str) -> String {
         let (nodes, _) = budget::snapshot();
         let largest = budget::LARGEST.load(std::sync::atomic::Ordering::Relaxed);
         format!(
@@ -290,30 +290,30 @@ mod budget {
     /// Expression nodes read back from symbolica per spec; the largest bundled model (trirotor) reads back about 200,000 (0.4 s).
     pub const MAX_NODES: u64 = 5_000_000;
     /// Printed size of one derived quantity.
-    pub const MAX_TEXT: usize = 8 << 20;
+    pub(crate) const MAX_TEXT: usize = 8 << 20;
     /// Terms one expansion or factorisation may produce (an upper estimate, see `Expr::expanded_terms`); the trirotor's det beta estimates 3.5 million.
-    pub const MAX_EXPANDED_TERMS: f64 = 30_000_000.0;
+    pub(crate) const MAX_EXPANDED_TERMS: f64 = 30_000_000.0;
 
     static NODES: AtomicU64 = AtomicU64::new(0);
     /// The largest single read-back, for saying what grew when the budget is exceeded.
-    pub static LARGEST: AtomicU64 = AtomicU64::new(0);
+    pub(crate) static LARGEST: AtomicU64 = AtomicU64::new(0);
     /// Set when an expansion was refused, so the next read-back reports it.
     static REFUSED: AtomicBool = AtomicBool::new(false);
 
-    pub fn reset() {
+    pub(crate) fn reset() {
         NODES.store(0, Ordering::Relaxed);
         LARGEST.store(0, Ordering::Relaxed);
         REFUSED.store(false, Ordering::Relaxed);
     }
 
-    pub fn snapshot() -> (u64, bool) {
+    pub(crate) fn snapshot() -> (u64, bool) {
         (
             NODES.load(Ordering::Relaxed),
             REFUSED.load(Ordering::Relaxed),
         )
     }
 
-    pub fn restore((nodes, refused): (u64, bool)) {
+    pub(crate) fn restore((nodes, refused): (u64, bool)) {
         NODES.store(nodes, Ordering::Relaxed);
         REFUSED.store(refused, Ordering::Relaxed);
     }
@@ -322,7 +322,7 @@ mod budget {
         Problem::WorkBudget { detail }
     }
 
-    pub fn check_text(len: usize) -> Result<(), Problem> {
+    pub(crate) fn check_text(len: usize) -> Result<(), Problem> {
         if REFUSED.load(Ordering::Relaxed) {
             return Err(exceeded(format!(
                 "an expansion or factorisation would produce more than {MAX_EXPANDED_TERMS} terms"
@@ -336,7 +336,7 @@ mod budget {
         Ok(())
     }
 
-    pub fn charge(nodes: usize) -> Result<(), Problem> {
+    pub(crate) fn charge(nodes: usize) -> Result<(), Problem> {
         LARGEST.fetch_max(nodes as u64, Ordering::Relaxed);
         let total = NODES.fetch_add(nodes as u64, Ordering::Relaxed) + nodes as u64;
         if total > MAX_NODES {

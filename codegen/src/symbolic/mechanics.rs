@@ -34,7 +34,7 @@ impl Plant {
     }
 
     /// The same equations of motion under another model (the plant extended by integrators: its first states are the plant's).
-    pub fn with_model(&self, model: Model) -> Plant {
+    pub(crate) fn with_model(&self, model: Model) -> Plant {
         Plant {
             model,
             equations: self.equations.clone(),
@@ -287,7 +287,7 @@ fn coriolis_gravity_dissipation(
 
 /// Most coordinates for which q'' is formed with the explicit adjugate by default (`inverse = "auto"`): the sizes measured in the
 /// README ("Mechanical plants") make the implicit form the smaller one from four coordinates on.
-pub const EXPLICIT_MAX: usize = 3;
+pub(crate) const EXPLICIT_MAX: usize = 3;
 
 /// W = M^-1 as symbols of the model (one per entry a <= b, and det M), appended to its symbol table.
 fn implicit_inverse(m: &mut Model, mass: &[Vec<Expr>], q: &[SymId]) -> InverseMass {

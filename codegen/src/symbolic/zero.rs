@@ -8,7 +8,7 @@ use crate::expr::{Expr, Func, SymId};
 use crate::symbolic::cas::Cas;
 
 /// True when `e` is proved identically zero after the half-angle substitution; symbols from `first_free` on must be unused by `e`.
-pub fn vanishes_by_trig(cas: &Cas, e: &Expr, first_free: usize) -> bool {
+pub(crate) fn vanishes_by_trig(cas: &Cas, e: &Expr, first_free: usize) -> bool {
     let mut args = vec![];
     let w = half_angle(e, &mut args, first_free);
     if args.is_empty() {

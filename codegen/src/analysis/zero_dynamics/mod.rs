@@ -127,7 +127,7 @@ impl ZeroDynamics {
     }
 
     /// The `equilibria` list of `report --json` (DESIGN.md section 4d).
-    pub fn equilibria_json(&self) -> Value {
+    pub(crate) fn equilibria_json(&self) -> Value {
         Value::Array(
             self.equilibria
                 .iter()
@@ -137,7 +137,7 @@ impl ZeroDynamics {
     }
 
     /// One line per equilibrium found, marking the one the verdict is for; empty for dimension 0.
-    pub fn equilibria_text(&self) -> String {
+    pub(crate) fn equilibria_text(&self) -> String {
         if self.dimension == 0 {
             return String::new();
         }
@@ -159,7 +159,7 @@ impl ZeroDynamics {
     }
 
     /// True where the equilibria found do not all get the same verdict.
-    pub fn verdicts_differ(&self) -> bool {
+    pub(crate) fn verdicts_differ(&self) -> bool {
         self.equilibria
             .windows(2)
             .any(|w| w[0].minimum_phase != w[1].minimum_phase)
@@ -344,7 +344,7 @@ impl Point<'_> {
 }
 
 /// Where the equilibrium search starts, and which equilibrium the verdict is for.
-pub struct Starts<'a> {
+pub(crate) struct Starts<'a> {
     /// The scenario's initial state (states of `sys.vars`).
     pub initial: &'a [f64],
     /// The scenario's trim (the initial state with `[scenario.trim]`'s values), when the spec gives one.
@@ -362,7 +362,7 @@ const PROBE_ITERATIONS: usize = 200;
 /// Analyses the zero dynamics of one system at the reference `y_ref`: every equilibrium found from the scenario's trim, its initial state
 /// and probe starts, each with its verdict; the verdict of the one the scenario declares (the trim's, else the nearest to the initial
 /// state in scaled distance) is the system's.
-pub fn analyse(
+pub(crate) fn analyse(
     sys: &System,
     names: &[String],
     out_names: &[String],

@@ -72,7 +72,7 @@ pub(crate) fn zero_dynamics(
 }
 
 /// Adds `const char *NAME_report_text(void)`: the report text, as a byte array (a string literal that long is beyond what C99 asks compilers to take).
-pub fn add_report(files: &mut CFiles, name: &str, text: &str) {
+pub(crate) fn add_report(files: &mut CFiles, name: &str, text: &str) {
     let pre = format!("{name}_");
     let decl = format!("/* What `feedlin-codegen report` prints for this spec (relative degrees, zero dynamics, factored determinants, singular sets,\n * operation counts): the text the Rust module embeds as REPORT_TEXT. NUL-terminated, static. */\nconst char *{pre}report_text(void);\n\n");
     before_endif(&mut files.header, &decl);

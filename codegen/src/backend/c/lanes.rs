@@ -14,7 +14,7 @@ pub const TEXT: &str = include_str!("sincos_lanes.c");
 const CALL: &str = "feedlin_sincos_lanes(";
 
 /// The helper for a C source whose functions call it (none otherwise).
-pub fn helper(source_bodies: &str) -> String {
+pub(crate) fn helper(source_bodies: &str) -> String {
     if source_bodies.contains(CALL) {
         format!("{TEXT}\n")
     } else {

@@ -9,7 +9,7 @@ use feedlin_model::System;
 use std::fmt::Write as _;
 
 /// How the printed solve writes numbers and names: the float type, its literal suffix and the model's `NAME_` prefix.
-pub struct CSolve<'a> {
+pub(crate) struct CSolve<'a> {
     pub pre: &'a str,
     pub ft: &'a str,
     pub f32: bool,
@@ -49,7 +49,7 @@ fn a(i: usize, j: usize) -> String {
 
 /// The C name of the solve a system's law calls ([`Solves::of`]): `NAME_PREFIXbeta_solve` (pattern-specialised), `NAME_lu_solveN`
 /// (dense unrolled) or `NAME_solve_N` (the generic loop).
-pub fn system_solve(pre: &str, solves: &Solves, s: System) -> String {
+pub(crate) fn system_solve(pre: &str, solves: &Solves, s: System) -> String {
     match solves.of(s).expect("a solve for every planned system") {
         Solve::Pattern => format!("{pre}{}beta_solve", s.prefix()),
         Solve::Dense(n) => format!("{pre}lu_solve{n}"),
@@ -58,7 +58,7 @@ pub fn system_solve(pre: &str, solves: &Solves, s: System) -> String {
 }
 
 /// True when some system's law calls the generic loop solve of size n (so the C source needs it).
-pub fn needs_generic(solves: &Solves, n: usize) -> bool {
+pub(crate) fn needs_generic(solves: &Solves, n: usize) -> bool {
     solves.systems.iter().any(|x| x.solve == Solve::Generic(n))
 }
 
@@ -89,7 +89,7 @@ pub fn solves(c: &CSolve, solves: &Solves) -> String {
 /// One unrolled solve: `static int NAME(const ft *a, const ft *rhs, ft *u, ft *ratio)`, a row-major, rhs and u of length n; returns
 /// `NAME_OK`, `NAME_ERR_NONFINITE` (an input or the solution not finite) or `NAME_ERR_SINGULAR` (pivot ratio below the tolerance);
 /// *ratio receives the pivot ratio (0 where the inputs are not finite).
-pub fn solve_fn(c: &CSolve, pat: &[Vec<bool>], name: &str, doc: &str) -> String {
+pub(crate) fn solve_fn(c: &CSolve, pat: &[Vec<bool>], name: &str, doc: &str) -> String {
     solve_fn_keeping(c, pat, name, doc, None)
 }
 
@@ -321,7 +321,7 @@ fn store_factors(c: &CSolve, pat: &[Vec<bool>], steps: &[Step], fin: &[Vec<bool>
 /// factors, `int NAME(a, rhs, u, ratio, TY *lu)` (the fused solve, bit for bit [`solve_fn`]'s, that also writes its factors) and
 /// `int TY_solve(const TY *lu, rhs, u)` (the fused solve's right-hand-side operations replayed with the factors: the same bits for
 /// another right-hand side). Returns the header declarations and the source.
-pub fn factor_solve(
+pub(crate) fn factor_solve(
     c: &CSolve,
     pat: &[Vec<bool>],
     name: &str,
@@ -398,7 +398,7 @@ pub fn factor_solve(
 
 /// The two-stage law's factor-once solve of the plant's beta (`NAME_beta_factor_solve`, `NAME_beta_lu`), where the Rust output has
 /// `beta_factor_solve` and `BetaLu`: models with `b_beta_rates` whose plant solve unrolls. Header declarations and source.
-pub fn two_stage_solves(c: &CSolve, solves: &Solves) -> (String, String) {
+pub(crate) fn two_stage_solves(c: &CSolve, solves: &Solves) -> (String, String) {
     let Some(pat) = &solves.factor_once else {
         return (String::new(), String::new());
     };

@@ -7,7 +7,7 @@ mod extra;
 pub mod lanes;
 mod lu;
 
-pub use extra::add_report;
+pub(crate) use extra::add_report;
 
 use crate::backend::rust::Float;
 use crate::expr::{Func, SymId};
@@ -85,7 +85,7 @@ const RESERVED: &[&str] = &[
 ];
 
 /// A spec name as a C identifier (spec names are ASCII identifiers; reserved ones get a trailing underscore).
-pub fn c_name(name: &str) -> String {
+pub(crate) fn c_name(name: &str) -> String {
     if RESERVED.contains(&name) {
         format!("{name}_")
     } else {

@@ -4,7 +4,7 @@
 use crate::front::model::Model;
 
 /// The `feedlin_model::Model::estimation` method of a model with measurements (nothing for the others, whose code stays as it was).
-pub fn model_method(m: &Model) -> proc_macro2::TokenStream {
+pub(crate) fn model_method(m: &Model) -> proc_macro2::TokenStream {
     use proc_macro2::Literal;
     use quote::quote;
     let Some(est) = &m.estimation else {

@@ -249,7 +249,7 @@ pub(super) fn zero_dynamics_items(cx: &Cx, zd: &ZeroDynamics) -> TokenStream {
 }
 
 /// The model's report (text and JSON) as constants, so the runtime's `report MODEL` needs no generator.
-pub fn report_items(r: &crate::analysis::report::Report) -> TokenStream {
+pub(crate) fn report_items(r: &crate::analysis::report::Report) -> TokenStream {
     let text = r.text();
     let json = serde_json::to_string_pretty(&r.json()).unwrap_or_default();
     quote! {

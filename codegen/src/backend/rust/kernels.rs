@@ -324,7 +324,7 @@ fn split_u_dot() -> TokenStream {
 }
 
 /// `Model::with_two_stage_kernels` for a module with [`items`].
-pub fn model_method() -> TokenStream {
+pub(crate) fn model_method() -> TokenStream {
     quote! {
         fn with_two_stage_kernels(&self, plant: &[f64], ctrl: &[f64], f: &mut dyn FnMut(&mut dyn ::feedlin_model::TwoStageKernels)) -> bool {
             // A wrong length is left to the function table, which reports it.
@@ -356,7 +356,7 @@ fn lane_guard(f: &Option<Ident>, arg: TokenStream, n: TokenStream) -> TokenStrea
 /// kernels' steps on two lanes, with the module's lane solves (the same pivot decisions per lane, as selects) and lane by lane the f64
 /// guards, so that lane k's results are the f64 kernels' for run k bit for bit. The lane module has the actuator law's solve on lanes
 /// under the f64 one's name.
-pub fn lane_items(spec: &KernelSpec) -> TokenStream {
+pub(crate) fn lane_items(spec: &KernelSpec) -> TokenStream {
     let law_guard = lane_guard(&spec.plant_guard, quote!(x), quote!(NX));
     let act_guard = lane_guard(&spec.act_guard, quote!(xa), quote!(NA));
     let xa_arg = if spec.act_guard.is_some() {
@@ -678,7 +678,7 @@ fn lane_split_u_dot() -> TokenStream {
 }
 
 /// `Model::with_two_stage_kernels2` for a module with [`lane_items`].
-pub fn lane_model_method() -> TokenStream {
+pub(crate) fn lane_model_method() -> TokenStream {
     quote! {
         fn with_two_stage_kernels2(&self, plant: [&[f64]; 2], ctrl: [&[f64]; 2], f: &mut dyn FnMut(&mut dyn ::feedlin_model::TwoStageKernels2)) -> bool {
             if plant.iter().chain(&ctrl).any(|p| p.len() != NP) {

@@ -12,7 +12,7 @@ const STD_CALL: &str = "x[i].sin_cos()";
 const LIBM_CALL: &str = "libm::sincos(x[i])";
 
 /// The helper's items for one module; `libm`: the cold path calls the libm crate's `sincos` instead of std.
-pub fn helper_tokens(libm: bool) -> TokenStream {
+pub(crate) fn helper_tokens(libm: bool) -> TokenStream {
     assert_eq!(
         TEXT.matches(STD_CALL).count(),
         1,

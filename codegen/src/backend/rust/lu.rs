@@ -27,7 +27,7 @@ fn a(i: usize, j: usize) -> Ident {
 }
 
 /// The solve function a law of size `n` calls: an unrolled one (whose tokens [`solve_tokens`] makes) up to [`MAX_UNROLLED`], the interface's generic one beyond.
-pub fn solve_path(n: usize, iface: &TokenStream) -> TokenStream {
+pub(crate) fn solve_path(n: usize, iface: &TokenStream) -> TokenStream {
     if n <= MAX_UNROLLED {
         let f = solve_name(n);
         quote!(#f)
@@ -37,14 +37,14 @@ pub fn solve_path(n: usize, iface: &TokenStream) -> TokenStream {
 }
 
 /// Name of the unrolled solve for size `n`.
-pub fn solve_name(n: usize) -> Ident {
+pub(crate) fn solve_name(n: usize) -> Ident {
     format_ident!("lu_solve{}", n)
 }
 
 /// How the solve's values are typed: f64 (or f32) scalars, or two lanes (`feedlin_model::F2`, lane k of run k) where every comparison is
 /// per lane and becomes a select, so that each lane takes the scalar solve's decisions and gets its bits; a refusal then refuses both lanes.
 #[derive(Clone, Copy, PartialEq)]
-pub enum Flavour {
+pub(crate) enum Flavour {
     Scalar,
     Lanes,
 }
@@ -420,7 +420,7 @@ fn fused_solve(
 /// Tokens of `pub fn NAME(a: &SMatrix<F, N, N>, rhs: &SVector<F, N>) -> Result<SVector<F, N>, LawError>` for matrices of pattern `pat`, in the float type `ft`, with the error type and tolerance under the path prefix `iface` (`::feedlin_model::` or nothing for self-contained modules).
 /// Column `n` of the working rows holds the right-hand side, so forward substitution happens during elimination.
 /// With a pattern that has structural zeros, the function reads only the entries the pattern allows (`what` says which matrices those are).
-pub fn solve_tokens(
+pub(crate) fn solve_tokens(
     pat: &[Vec<bool>],
     name: &Ident,
     what: &str,
@@ -616,7 +616,7 @@ fn replay_tokens(
 /// the fused solve (scaling, the recorded swaps, the eliminations, back substitution), in the same order, so the result is bit for bit what the
 /// fused solve gives for that right-hand side. Both are `#[inline(always)]`: with two call sites in one binary (the benchmark's two steps) LLVM
 /// stopped inlining them, the factors then went through memory, and the tri-rotor step took 337 instead of 300 ns.
-pub fn factor_solve_tokens(
+pub(crate) fn factor_solve_tokens(
     pat: &[Vec<bool>],
     name: &Ident,
     ty: &Ident,

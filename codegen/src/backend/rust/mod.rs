@@ -32,7 +32,7 @@ use quote::{format_ident, quote};
 mod solves;
 use solves::*;
 mod info;
-pub use info::*;
+pub(crate) use info::*;
 mod table;
 use table::*;
 mod items;
@@ -74,14 +74,14 @@ pub struct Options {
 
 impl Options {
     /// True when the module carries its own error type and solve.
-    pub fn self_contained(&self) -> bool {
+    pub(crate) fn self_contained(&self) -> bool {
         self.standalone || self.float == Float::F32
     }
 
     /// True for output meant to be vendored (standalone, f32 or no_std): the file is a module of its own (`mod NAME;`), so it carries
     /// its documentation and lint allowances as inner attributes, and the include file declares it with `#[path]` (an `include!`d
     /// file cannot hold inner attributes).
-    pub fn own_module(&self) -> bool {
+    pub(crate) fn own_module(&self) -> bool {
         self.self_contained() || self.no_std
     }
 }

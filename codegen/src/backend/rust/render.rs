@@ -25,7 +25,7 @@ fn header(spec_path: &str) -> String {
 
 /// The file a crate includes: one `mod` per model (including its generated file, which sits beside this one, or declaring it where it is a module of its own) and the list of all models that implement `feedlin_model::Model`.
 /// Model names are file stems: keywords become raw identifiers (`r#fn`), and a file that does not parse is an error, never an empty file.
-pub fn include_file(models: &[Generated]) -> Result<String, syn::Error> {
+pub(crate) fn include_file(models: &[Generated]) -> Result<String, syn::Error> {
     let mods = models.iter().map(|g| {
         let name = ident(&g.name);
         let file = format!("{}.rs", g.name);

@@ -127,7 +127,7 @@ impl Model {
     }
 
     /// The symbol table extended by one [`Kind::StateRate`] symbol `{state}_dot` per plant state, with their ids in `[states]` order.
-    pub fn with_state_rates(&self) -> (Vec<Symbol>, Vec<SymId>) {
+    pub(crate) fn with_state_rates(&self) -> (Vec<Symbol>, Vec<SymId>) {
         let mut syms = self.syms.clone();
         let mut rates = Vec::with_capacity(self.states.len());
         for &k in &self.states {
@@ -156,7 +156,7 @@ pub const MAX_DEPTH: usize = 250;
 /// Longest text an expression may give symbolica (tan and tanh are written with their argument twice).
 pub const MAX_SYMBOLICA_LEN: usize = 1 << 20;
 /// Largest magnitude of a constant exponent of a non-constant base: higher powers make expansion and factoring explode.
-pub const MAX_EXPONENT: f64 = 100.0;
+pub(crate) const MAX_EXPONENT: f64 = 100.0;
 
 pub(crate) struct Builder<'a> {
     pub(crate) src: &'a SourceMap,

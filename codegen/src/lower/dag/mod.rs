@@ -8,7 +8,7 @@ mod forward;
 mod share;
 
 /// Index of a DAG node.
-pub type Id = usize;
+pub(crate) type Id = usize;
 
 /// Operation counts of one lowered function: of its expression trees as derived, and of its DAG after sharing.
 #[derive(Clone, Debug)]
@@ -63,7 +63,7 @@ fn mix(a: u64, b: u64) -> u64 {
 impl Dag {
     /// A DAG that keeps the parameter-only factors of products together; `invariant_syms[k]` is true for parameter symbols.
     /// `implicit` gives the symbols of a model's implicit inverse mass matrix their meaning (W = M^-1 from M's factors).
-    pub fn with_invariant(invariant_syms: Vec<bool>, implicit: Option<Rc<InverseMass>>) -> Dag {
+    pub(crate) fn with_invariant(invariant_syms: Vec<bool>, implicit: Option<Rc<InverseMass>>) -> Dag {
         Dag {
             invariant_syms,
             implicit,
@@ -72,7 +72,7 @@ impl Dag {
     }
 
     /// A DAG for the expressions of a model with the implicit inverse mass matrix `implicit`, if it has one.
-    pub fn with_inverse_mass(implicit: Option<Rc<InverseMass>>) -> Dag {
+    pub(crate) fn with_inverse_mass(implicit: Option<Rc<InverseMass>>) -> Dag {
         Dag {
             implicit,
             ..Dag::default()
@@ -378,7 +378,7 @@ impl Dag {
         w
     }
 
-    pub fn add_expr(&mut self, e: &Expr) -> Id {
+    pub(crate) fn add_expr(&mut self, e: &Expr) -> Id {
         match e {
             Expr::Num(v, _) => self.num(*v),
             Expr::Sym(k) => match self.implicit.clone() {
@@ -438,7 +438,7 @@ impl Dag {
     }
 
     /// The children of a node, in the order expressions are emitted.
-    pub fn children(&self, id: Id) -> Vec<Id> {
+    pub(crate) fn children(&self, id: Id) -> Vec<Id> {
         self.children_of(&self.nodes[id])
     }
 
@@ -453,7 +453,7 @@ impl Dag {
 
     /// The nodes reachable from `roots` in evaluation order (children before parents, depth first from each root in turn), and how many
     /// times each node is referenced (by parents and roots): what the emitters need to name shared values and order statements.
-    pub fn evaluation_order(&self, roots: &[Id]) -> (Vec<Id>, Vec<usize>) {
+    pub(crate) fn evaluation_order(&self, roots: &[Id]) -> (Vec<Id>, Vec<usize>) {
         let mut uses = vec![0usize; self.nodes.len()];
         let mut order = vec![];
         let mut seen = vec![false; self.nodes.len()];
@@ -487,13 +487,8 @@ impl Dag {
         out
     }
 
-    /// True when a node depends only on constants and invariant symbols (parameters).
-    pub fn is_invariant(&self, id: Id) -> bool {
-        self.invariant[id]
-    }
-
     /// Arithmetic operations to evaluate `roots` once, with every shared node computed once (sin and cos of one argument count as one call).
-    pub fn op_count(&self, roots: &[Id]) -> usize {
+    pub(crate) fn op_count(&self, roots: &[Id]) -> usize {
         let mut trig_args: Vec<Id> = vec![];
         let mut ops = 0;
         for id in self.reachable(roots) {
@@ -516,7 +511,7 @@ impl Dag {
 }
 
 /// Operations of the naive tree (no sharing; an integer power x^n costs n-1 multiplications).
-pub fn tree_op_count(e: &Expr) -> usize {
+pub(crate) fn tree_op_count(e: &Expr) -> usize {
     match e {
         Expr::Num(..) | Expr::Sym(_) => 0,
         Expr::Add(ts) | Expr::Mul(ts) => {

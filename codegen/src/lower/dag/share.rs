@@ -9,7 +9,7 @@ impl Dag {
     /// (CasADi's, or a C compiler's CSE over them) would compute it once. Repeatedly, every pair of children that occurs in two or more nodes with at
     /// least three children becomes a node of its own (most frequent first, ties by structural hash, so the result is deterministic) until no pair repeats.
     /// Only the association of products and sums changes, so values change by rounding only.
-    pub fn share_common_pairs(&mut self, roots: &[Id]) -> Vec<Id> {
+    pub(crate) fn share_common_pairs(&mut self, roots: &[Id]) -> Vec<Id> {
         let mut roots = roots.to_vec();
         // Each round at least halves nothing in theory, but in practice a few rounds reach the fixed point; the bound keeps generator time linear.
         for _ in 0..32 {

@@ -44,14 +44,14 @@ pub struct Det {
 
 impl Det {
     /// The state-dependent factors with positive exponent that can vanish: the matrix is singular exactly where one of them is zero.
-    pub fn singular_factors(&self) -> impl Iterator<Item = &Factor> {
+    pub(crate) fn singular_factors(&self) -> impl Iterator<Item = &Factor> {
         self.factors.iter().filter(|f| {
             f.exponent > 0 && f.depends_on_state && !f.positive && !never_zero(&f.expr, None)
         })
     }
 
     /// The state-dependent factors with negative exponent that can vanish: where one is zero, det beta (and beta) is undefined, not singular.
-    pub fn undefined_factors(&self) -> impl Iterator<Item = &Factor> {
+    pub(crate) fn undefined_factors(&self) -> impl Iterator<Item = &Factor> {
         self.factors.iter().filter(|f| {
             f.exponent < 0 && f.depends_on_state && !f.positive && !never_zero(&f.expr, None)
         })
@@ -265,7 +265,7 @@ const PRUNE_MAX_NODES: usize = 20_000;
 const PRUNE_MAX_EXPANDED_TERMS: f64 = 200_000.0;
 
 /// Context of one derivation: the model's symbols plus auxiliary ones, the CAS token, and probe points.
-pub struct Ctx<'a> {
+pub(crate) struct Ctx<'a> {
     pub cas: &'a Cas,
     pub syms: Vec<Symbol>,
     points: Vec<Vec<f64>>,
@@ -287,7 +287,7 @@ fn snap(v: f64) -> f64 {
 
 /// True for expressions that provably never vanish for real arguments: exp and cosh of anything, nonzero constants, and sums of such
 /// positive terms with squares; with an implicit inverse mass `w`, also its det M symbol (M is positive definite).
-pub fn never_zero(e: &Expr, w: Option<&InverseMass>) -> bool {
+pub(crate) fn never_zero(e: &Expr, w: Option<&InverseMass>) -> bool {
     fn nonnegative(e: &Expr) -> bool {
         match e {
             Expr::Num(v, _) => *v >= 0.0,
