@@ -1,5 +1,6 @@
-//! Plants loaded at run time (feature `generator`): a spec generated in this process and evaluated by feedlin-model's
-//! [`program`](feedlin_model::program) interpreter, behind the same [`Model`] interface as a compiled model, so every runtime
+//! Plants loaded at run time (feature `generator`): a spec generated in this process into a feedlin-model
+//! [`program`](feedlin_model::program), its blocks compiled to machine code at load time (feedlin-jit, Cranelift; the
+//! interpreter where the host has no backend or `FEEDLIN_JIT=0`), behind the same [`Model`] interface as a compiled model, so every runtime
 //! command (eval, verify, simulate, sweep, montecarlo, report) works on it unchanged.
 //!
 //! A loaded model lives until the process ends: [`Model::info`] hands out `&'static` descriptions, so each load leaks its model
@@ -11,7 +12,7 @@ use std::cell::RefCell;
 use std::path::Path;
 use std::sync::Mutex;
 
-/// A model whose functions run on the instruction-list interpreter.
+/// A model whose functions run as its program's native code (or on the instruction-list interpreter).
 pub struct Loaded {
     info: &'static ModelInfo,
     program: Program<'static>,
@@ -119,11 +120,38 @@ pub fn load_text(display_path: &str, text: &str) -> Result<Load, LoadError> {
     let registers = l.program.registers();
     let model = Box::leak(Box::new(Loaded {
         info: l.info,
-        program: l.program,
+        program: native(l.program),
         estimation: l.estimation,
         registers,
     }));
     Ok(Load { model, warnings })
+}
+
+/// Whether loaded models get native code: yes unless the environment sets `FEEDLIN_JIT=0` (the interpreter, for comparisons).
+pub fn jit_enabled() -> bool {
+    std::env::var_os("FEEDLIN_JIT").is_none_or(|v| v != "0")
+}
+
+/// `program` with its blocks compiled to machine code (feedlin-jit), or unchanged where the JIT is off or the host has no
+/// Cranelift backend: the interpreter computes the same bits, only slower, so a load never fails for the JIT.
+fn native(program: Program<'static>) -> Program<'static> {
+    if !jit_enabled() {
+        return program;
+    }
+    let compiled = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        feedlin_jit::compile(&program)
+    }));
+    match compiled {
+        Ok(Ok(c)) => {
+            // Leaked like the rest of the model: the code stays mapped for the process's lifetime.
+            let c = Box::leak(Box::new(c));
+            // SAFETY: feedlin-jit compiled each function from its block, the same operations on the same registers and
+            // argument entries (checked in range by `Program::new`), and storing only the block's results; the leaked module
+            // keeps the code mapped for 'static.
+            unsafe { program.with_native(&c.native) }
+        }
+        _ => program,
+    }
 }
 
 /// The spec file a model was loaded from by [`load`] (None for compiled models and for text loaded with [`load_text`]).

@@ -6,6 +6,9 @@
 //! compiled function computes, in the same order (sums and products left to right), differing only in the last bits of the
 //! transcendental functions (libm's here). A program borrows its arrays (no allocator needed in this crate); the caller gives
 //! [`Program::call`] a register file of [`Program::registers`] entries, so a call allocates nothing.
+//!
+//! A caller that compiled the blocks to machine code (feedlin-jit, at load time) attaches it with the `unsafe`
+//! [`Program::with_native`]; a block with native code runs it instead of being interpreted, and the solves around it stay here.
 
 use crate::{check_out, Arg, Args, LawError, SINGULARITY_TOLERANCE};
 
@@ -86,6 +89,22 @@ pub struct Run {
     pub len: u32,
 }
 
+/// A block compiled to machine code: called with a pointer to the base pointers of the six argument slices in
+/// [`NATIVE_ARGS`] order and a pointer to the register file, it writes each of the block's results to its register in
+/// [`Block::outs`] (the same values the interpreter leaves there).
+pub type NativeFn = unsafe extern "C" fn(args: *const *const f64, regs: *mut f64);
+
+/// The order of the argument pointers a [`NativeFn`] is given.
+pub const NATIVE_ARGS: [Arg; 6] = [Arg::X, Arg::Xa, Arg::U, Arg::Xdot, Arg::V, Arg::P];
+
+/// Native code for one routine's blocks (see [`Program::with_native`]): `body` for its [`Body::Eval`] block or its solve's
+/// `b_beta` block, `factors` for its solve's [`Factors::block`]; None runs that block on the interpreter.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NativeRoutine {
+    pub body: Option<NativeFn>,
+    pub factors: Option<NativeFn>,
+}
+
 /// Straight-line code computing some values (the roots of one lowered DAG).
 #[derive(Clone, Copy, Debug)]
 pub struct Block<'a> {
@@ -104,9 +123,18 @@ pub struct Block<'a> {
 }
 
 impl Block<'_> {
-    /// Runs the block on `regs` (at least [`Block::registers`] long); the argument slices have been length-checked.
-    fn run(&self, a: &Args<'_>, regs: &mut [f64]) {
+    /// Runs the block on `regs` (at least [`Block::registers`] long), natively where `native` is given; the argument slices have
+    /// been length-checked.
+    fn run(&self, a: &Args<'_>, regs: &mut [f64], native: Option<NativeFn>) {
         let regs = &mut regs[..self.registers as usize];
+        if let Some(f) = native {
+            let args = NATIVE_ARGS.map(|arg| a.slice(arg).as_ptr());
+            // SAFETY: whoever attached `f` (`Program::with_native`) promised that it computes this block, reading only the
+            // entries its loads name (each below its argument's length, which `Program::run` has just checked) and writing only
+            // registers below `registers` (the length of `regs` here).
+            unsafe { f(args.as_ptr(), regs.as_mut_ptr()) };
+            return;
+        }
         regs[..self.consts.len()].copy_from_slice(self.consts);
         let p = regs.as_mut_ptr();
         // SAFETY (every pointer below): `Program::new` checked that every load's register and every operand index is below
@@ -313,6 +341,9 @@ pub struct Program<'a> {
     routines: &'a [Routine<'a>],
     /// Functions outside the table, by name (the typed-only `b_beta`, `full_b_beta`, `act_b_beta`: b then beta, row-major).
     extra: &'a [(&'a str, Routine<'a>)],
+    /// Native code by routine: the table's, then the extra ones (empty: everything interpreted). Private: only
+    /// [`Program::with_native`] sets it.
+    native: &'a [NativeRoutine],
 }
 
 impl<'a> Program<'a> {
@@ -368,7 +399,50 @@ impl<'a> Program<'a> {
                 return Err(Invalid::Index(k));
             }
         }
-        Ok(Program { routines, extra })
+        Ok(Program {
+            routines,
+            extra,
+            native: &[],
+        })
+    }
+
+    /// Every routine in native-code order: the table's, then [`Program::extra`]'s (entry `k` of [`Program::with_native`]'s
+    /// table is for routine `k` here).
+    pub fn all_routines(&self) -> impl Iterator<Item = &'a Routine<'a>> + 'a {
+        self.routines
+            .iter()
+            .chain(self.extra.iter().map(|(_, r)| r))
+    }
+
+    /// This program with native code for its blocks: entry `k` of `native` for routine `k` of [`Program::all_routines`]
+    /// (routines past the end of `native`, and blocks whose entry is None, are interpreted).
+    ///
+    /// # Safety
+    /// Each function given computes its block: called as [`NativeFn`] says, with argument slices of the lengths the routine's
+    /// [`Routine::args`] name, it reads only the argument entries the block's loads name and writes only registers below the
+    /// block's [`Block::registers`], leaving in each register of [`Block::outs`] the value the interpreter computes there. It
+    /// stays callable (its code mapped) for `'a`, from any thread.
+    pub unsafe fn with_native(self, native: &'a [NativeRoutine]) -> Program<'a> {
+        Program { native, ..self }
+    }
+
+    /// This program with every block interpreted (its native code, if any, left unused).
+    pub fn interpreted(self) -> Program<'a> {
+        Program { native: &[], ..self }
+    }
+
+    /// How many blocks run native code.
+    pub fn native_blocks(&self) -> usize {
+        self.native
+            .iter()
+            .zip(self.all_routines())
+            .map(|(n, r)| match &r.body {
+                Body::Eval(_) => n.body.is_some() as usize,
+                Body::Solve { factors, .. } => {
+                    n.body.is_some() as usize + (factors.is_some() && n.factors.is_some()) as usize
+                }
+            })
+            .sum()
     }
 
     /// The register file [`Program::call`] needs.
@@ -398,7 +472,7 @@ impl<'a> Program<'a> {
         regs: &mut [f64],
     ) -> Result<(), LawError> {
         let r = self.routines.get(f).ok_or(LawError::UnknownFunction(f))?;
-        Self::run(r, a, out, regs)
+        Self::run(r, self.native.get(f).copied().unwrap_or_default(), a, out, regs)
     }
 
     /// Index of a function outside the table in [`Program::extra`].
@@ -415,11 +489,13 @@ impl<'a> Program<'a> {
         regs: &mut [f64],
     ) -> Result<(), LawError> {
         let (_, r) = self.extra.get(k).ok_or(LawError::UnknownFunction(k))?;
-        Self::run(r, a, out, regs)
+        let native = self.native.get(self.routines.len() + k);
+        Self::run(r, native.copied().unwrap_or_default(), a, out, regs)
     }
 
     fn run(
         r: &Routine<'_>,
+        native: NativeRoutine,
         a: &Args<'_>,
         out: &mut [f64],
         regs: &mut [f64],
@@ -437,7 +513,7 @@ impl<'a> Program<'a> {
         }
         match &r.body {
             Body::Eval(b) => {
-                b.run(a, regs);
+                b.run(a, regs, native.body);
                 // SAFETY: `Program::new` checked every result register below `registers`, and `Block::run` has just taken
                 // the first `registers` entries of `regs` (so it is at least that long).
                 for (o, &k) in out.iter_mut().zip(b.outs) {
@@ -450,14 +526,28 @@ impl<'a> Program<'a> {
                 n,
                 b_beta,
                 factors,
-            } => solve_dispatch(*n as usize, *solved, b_beta, factors.as_ref(), a, out, regs),
+            } => solve_dispatch(
+                *n as usize,
+                *solved,
+                b_beta,
+                factors.as_ref(),
+                native,
+                a,
+                out,
+                regs,
+            ),
         }
     }
 }
 
 /// The guard of the laws: min over the factors of |f_k| / s_k, capped at 1, a NaN factor counting as singular (0).
-fn factor_margin(f: &Factors<'_>, a: &Args<'_>, regs: &mut [f64]) -> f64 {
-    f.block.run(a, regs);
+fn factor_margin(
+    f: &Factors<'_>,
+    native: Option<NativeFn>,
+    a: &Args<'_>,
+    regs: &mut [f64],
+) -> f64 {
+    f.block.run(a, regs, native);
     let mut m = 1.0;
     for (k, inv) in f.inv_scale.iter().enumerate() {
         // SAFETY: `Program::new` checked one result per scale; the block has just run on `regs`.
@@ -480,6 +570,7 @@ fn solve_dispatch(
     solved: Solved,
     b_beta: &Block<'_>,
     factors: Option<&Factors<'_>>,
+    native: NativeRoutine,
     a: &Args<'_>,
     out: &mut [f64],
     regs: &mut [f64],
@@ -487,7 +578,7 @@ fn solve_dispatch(
     macro_rules! sizes {
         ($($k:literal)*) => {
             match n {
-                $($k => solve_n::<$k>(solved, b_beta, factors, a, out, regs),)*
+                $($k => solve_n::<$k>(solved, b_beta, factors, native, a, out, regs),)*
                 _ => Err(LawError::UnknownFunction(usize::MAX)),
             }
         };
@@ -500,18 +591,19 @@ fn solve_n<const N: usize>(
     solved: Solved,
     b_beta: &Block<'_>,
     factors: Option<&Factors<'_>>,
+    native: NativeRoutine,
     a: &Args<'_>,
     out: &mut [f64],
     regs: &mut [f64],
 ) -> Result<(), LawError> {
     let fm = match factors {
-        Some(f) => factor_margin(f, a, regs),
+        Some(f) => factor_margin(f, native.factors, a, regs),
         None => 1.0,
     };
     if solved != Solved::Margin && factors.is_some() && fm < SINGULARITY_TOLERANCE {
         return Err(LawError::Singular { margin: fm });
     }
-    b_beta.run(a, regs);
+    b_beta.run(a, regs, native.body);
     // SAFETY: `Program::new` checked that the block has N + N * N results; it has just run on `regs`.
     let b = nalgebra::SVector::<f64, N>::from_fn(|i, _| unsafe { b_beta.out(regs, i) });
     let beta =
