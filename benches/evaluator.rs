@@ -1,5 +1,6 @@
-//! Benchmark: the tri-rotor's b_beta, full_b_beta, law and full_law loaded at run time (`feedlin::loaded`, the instruction-list
-//! interpreter) against the compiled Rust functions, on one thread, round-robin in one run: nanoseconds per call, a table on stdout.
+//! Benchmark: the tri-rotor's b_beta, full_b_beta, law and full_law loaded at run time (`feedlin::loaded`: the instruction-list
+//! interpreter, loaded with `FEEDLIN_JIT=0`, and the native code feedlin-jit compiles at load time) against the compiled Rust
+//! functions, on one thread, round-robin in one run: nanoseconds per call, a table on stdout.
 //! Run with `cargo bench --bench evaluator` (or build it with `cargo test --release --workspace --bench evaluator --no-run`).
 
 use feedlin::verify::Rng;
@@ -18,14 +19,25 @@ fn ns_per_call(f: &mut dyn FnMut(), calls: usize) -> f64 {
 }
 
 fn main() {
+    let spec = std::path::Path::new("models/trirotor.toml");
+    // One thread: nothing else reads the variable while it is set.
+    std::env::set_var("FEEDLIN_JIT", "0");
     let t = Instant::now();
-    let l = feedlin::loaded::load(std::path::Path::new("models/trirotor.toml"))
+    let l = feedlin::loaded::load(spec)
+        .expect("the bundled tri-rotor loads")
+        .model;
+    let interpreted_ms = t.elapsed().as_secs_f64() * 1e3;
+    std::env::remove_var("FEEDLIN_JIT");
+    let t = Instant::now();
+    let j = feedlin::loaded::load(spec)
         .expect("the bundled tri-rotor loads")
         .model;
     eprintln!(
-        "loaded models/trirotor.toml in {:.0} ms",
-        t.elapsed().as_secs_f64() * 1e3
+        "loaded models/trirotor.toml in {interpreted_ms:.0} ms (interpreter), {:.0} ms with the JIT ({} blocks native)",
+        t.elapsed().as_secs_f64() * 1e3,
+        j.program().native_blocks()
     );
+    assert_eq!(l.program().native_blocks(), 0, "FEEDLIN_JIT=0 keeps the interpreter");
     for (name, r) in l.program().extra() {
         if let feedlin_model::program::Body::Eval(b) = &r.body {
             let mut ops = std::collections::BTreeMap::new();
@@ -75,6 +87,7 @@ fn main() {
         Box<dyn FnMut() + 'a>,
         Box<dyn FnMut() + 'a>,
         Box<dyn FnMut() + 'a>,
+        Box<dyn FnMut() + 'a>,
     );
     let mut cases: Vec<Case> = vec![
         (
@@ -90,6 +103,7 @@ fn main() {
                 )))
             }),
             Box::new(|| drop(black_box(l.call_extra(bb, black_box(&a), &mut out[..42])))),
+            Box::new(|| drop(black_box(j.call_extra(bb, black_box(&a), &mut [0.0; 42])))),
         ),
         (
             "full_b_beta",
@@ -104,12 +118,14 @@ fn main() {
                 )))
             }),
             Box::new(|| drop(black_box(l.call_extra(fbb, black_box(&a), &mut [0.0; 42])))),
+            Box::new(|| drop(black_box(j.call_extra(fbb, black_box(&a), &mut [0.0; 42])))),
         ),
         (
             "law",
             Box::new(|| drop(black_box(tr::law(black_box(&x), &p, &v)))),
             Box::new(|| drop(black_box(compiled.call(law, black_box(&a), &mut [0.0; 6])))),
             Box::new(|| drop(black_box(l.call(law, black_box(&a), &mut u)))),
+            Box::new(|| drop(black_box(j.call(law, black_box(&a), &mut [0.0; 6])))),
         ),
         (
             "full_law",
@@ -122,6 +138,7 @@ fn main() {
                 )))
             }),
             Box::new(|| drop(black_box(l.call(full_law, black_box(&a), &mut [0.0; 6])))),
+            Box::new(|| drop(black_box(j.call(full_law, black_box(&a), &mut [0.0; 6])))),
         ),
     ];
     // FEEDLIN_BENCH_ONLY=NAME keeps one function's row.
@@ -140,17 +157,23 @@ fn main() {
         knob("FEEDLIN_BENCH_ROUNDS", 9),
         knob("FEEDLIN_BENCH_CALLS", 20_000),
     );
-    let mut t = vec![[vec![], vec![], vec![]]; cases.len()];
+    let mut t = vec![[vec![], vec![], vec![], vec![]]; cases.len()];
     for _ in 0..rounds {
-        for (k, (_, typed, table, loaded)) in cases.iter_mut().enumerate() {
-            for (j, f) in [typed, table, loaded].into_iter().enumerate() {
+        for (k, (_, typed, table, interpreted, jit)) in cases.iter_mut().enumerate() {
+            for (j, f) in [typed, table, interpreted, jit].into_iter().enumerate() {
                 t[k][j].push(ns_per_call(&mut **f, calls));
             }
         }
     }
     println!(
-        "{:<12} {:>16} {:>22} {:>16} {:>10}",
-        "function", "compiled typed", "compiled table (b/law)", "loaded", "loaded/typed"
+        "{:<12} {:>16} {:>22} {:>16} {:>16} {:>12} {:>10}",
+        "function",
+        "compiled typed",
+        "compiled table (b/law)",
+        "interpreted",
+        "jit",
+        "interp/typed",
+        "jit/typed"
     );
     for (k, (name, ..)) in cases.iter().enumerate() {
         let med: Vec<f64> = t[k]
@@ -161,12 +184,14 @@ fn main() {
             })
             .collect();
         println!(
-            "{:<12} {:>13.1} ns {:>19.1} ns {:>13.1} ns {:>9.2}x",
+            "{:<12} {:>13.1} ns {:>19.1} ns {:>13.1} ns {:>13.1} ns {:>11.2}x {:>9.2}x",
             name,
             med[0],
             med[1],
             med[2],
-            med[2] / med[0]
+            med[3],
+            med[2] / med[0],
+            med[3] / med[0]
         );
     }
 }
