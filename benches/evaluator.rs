@@ -37,7 +37,20 @@ fn main() {
         t.elapsed().as_secs_f64() * 1e3,
         j.program().native_blocks()
     );
-    assert_eq!(l.program().native_blocks(), 0, "FEEDLIN_JIT=0 keeps the interpreter");
+    assert_eq!(
+        l.program().native_blocks(),
+        0,
+        "FEEDLIN_JIT=0 keeps the interpreter"
+    );
+    // The JIT's share of a load: compiling the same program again (best of 5).
+    let jit_ms = (0..5)
+        .map(|_| {
+            let t = Instant::now();
+            drop(feedlin_jit::compile(l.program()).expect("the host has a Cranelift backend"));
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .fold(f64::INFINITY, f64::min);
+    eprintln!("compiling its blocks with Cranelift: {jit_ms:.1} ms");
     for (name, r) in l.program().extra() {
         if let feedlin_model::program::Body::Eval(b) = &r.body {
             let mut ops = std::collections::BTreeMap::new();

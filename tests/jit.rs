@@ -6,7 +6,9 @@
 use feedlin::loaded;
 use feedlin::verify::{Rng, Sample};
 use feedlin::{Arg, Args, LawError, Model, MODELS};
-use feedlin_model::program::{Block, Body, Instr, Load, Op, Program, Routine, Run};
+use feedlin_model::program::{
+    Block, Body, Instr, Load, NativeRoutine, Op, Program, Routine, Run, NATIVE_ARGS,
+};
 use std::path::Path;
 
 /// Every op (the match fails to compile when an op is added, so that it is added here too).
@@ -76,7 +78,7 @@ fn outcome(r: Result<(), LawError>, out: &[f64]) -> Result<Vec<u64>, String> {
             .map(|v| if v.is_nan() { f64::NAN } else { *v }.to_bits())
             .collect()
     })
-        .map_err(|e| format!("{e:?}"))
+    .map_err(|e| format!("{e:?}"))
 }
 
 /// Runs routine `k` of [`Program::all_routines`] (the table's, then the extra ones).
@@ -259,7 +261,10 @@ fn every_routine_of_every_bundled_model_runs_natively_to_the_interpreters_bits()
         }
     }
     eprintln!("{oks} results, {singular} singular, {other} other errors: bit for bit");
-    assert!(oks > 1000 && singular > 0, "{oks} results, {singular} singular");
+    assert!(
+        oks > 1000 && singular > 0,
+        "{oks} results, {singular} singular"
+    );
 }
 
 #[test]
@@ -291,4 +296,126 @@ fn feedlin_jit_0_in_the_environment_selects_the_interpreter() {
             outcome(off.call(k, &a, &mut y), &y)
         );
     }
+}
+
+/// Native code that is not its block's: register 4 gets 1000 + x[0] + p[1] (read through the pointer table in
+/// `NATIVE_ARGS` order: x first, p last) and register 5 gets 2, so a result shows which code ran.
+unsafe extern "C" fn marker(args: *const *const f64, regs: *mut f64) {
+    unsafe {
+        let (x, p) = (*args, *args.add(NATIVE_ARGS.len() - 1));
+        *regs.add(4) = 1000.0 + *x + *p.add(1);
+        *regs.add(5) = 2.0;
+    }
+}
+
+/// Native factors of zero (the law's guard then refuses).
+unsafe extern "C" fn zero(_: *const *const f64, regs: *mut f64) {
+    unsafe { *regs.add(4) = 0.0 };
+}
+
+#[test]
+fn a_block_with_native_code_runs_it_in_place_of_the_interpreter() {
+    assert_eq!(NATIVE_ARGS[0], Arg::X);
+    assert_eq!(NATIVE_ARGS[NATIVE_ARGS.len() - 1], Arg::P);
+    // Registers: 0 the constant 0.25, 1 x[0], 2 p[1], 3 p[0]; 4 = x + p1, 5 = x * p1.
+    let loads = [(1, Arg::X, 0), (2, Arg::P, 1), (3, Arg::P, 0)].map(|(reg, arg, index)| Load {
+        reg,
+        arg,
+        index,
+    });
+    let code = [Instr {
+        a: 1,
+        b: 2,
+        c: 0,
+        d: 0,
+    }; 2];
+    let runs = [
+        Run {
+            op: Op::Add,
+            len: 1,
+        },
+        Run {
+            op: Op::Mul,
+            len: 1,
+        },
+    ];
+    let block = Block {
+        registers: 6,
+        consts: &[0.25],
+        loads: &loads,
+        first: 4,
+        code: &code,
+        runs: &runs,
+        outs: &[4, 5],
+    };
+    let args = [(Arg::X, 1), (Arg::P, 2), (Arg::V, 1)];
+    let routines = [
+        Routine {
+            args: &args,
+            len: 2,
+            body: Body::Eval(block),
+        },
+        Routine {
+            args: &args,
+            len: 1,
+            body: Body::Solve {
+                solved: feedlin_model::program::Solved::Law,
+                n: 1,
+                b_beta: block,
+                factors: Some(feedlin_model::program::Factors {
+                    // One factor: x + p1.
+                    block: Block {
+                        outs: &[4],
+                        ..block
+                    },
+                    inv_scale: &[1.0],
+                }),
+            },
+        },
+    ];
+    let extra = [("law_again", routines[1])];
+    let interp = Program::new(&routines, &extra).unwrap();
+    let (x, p, v) = ([0.5], [3.0, 0.7], [0.2]);
+    let a = Args {
+        x: &x,
+        p: &p,
+        v: &v,
+        ..Args::default()
+    };
+    let mut out = [0.0; 2];
+    call(&interp, 0, &a, &mut out).unwrap();
+    assert_eq!(out, [0.5 + 0.7, 0.5 * 0.7]);
+    call(&interp, 1, &a, &mut out[..1]).unwrap();
+    assert_eq!(out[0], (0.2 - (0.5 + 0.7)) / (0.5 * 0.7));
+    let native = [
+        NativeRoutine {
+            body: Some(marker),
+            factors: None,
+        },
+        NativeRoutine {
+            body: Some(marker),
+            factors: None,
+        },
+        NativeRoutine {
+            body: Some(marker),
+            factors: Some(zero),
+        },
+    ];
+    // SAFETY: the markers read x[0] and p[1] (in range: the routines take one x and two p) and write registers 4 and 5 of 6.
+    // They do not compute their blocks: that is what this test detects.
+    let marked = unsafe { interp.with_native(&native) };
+    assert_eq!(marked.native_blocks(), 4);
+    call(&marked, 0, &a, &mut out).unwrap();
+    assert_eq!(out, [1000.0 + 0.5 + 0.7, 2.0]);
+    // The solve's b and beta come from the native body, its guard from the (here absent) factors: interpreted, not singular.
+    call(&marked, 1, &a, &mut out[..1]).unwrap();
+    assert_eq!(out[0], (0.2 - (1000.0 + 0.5 + 0.7)) / 2.0);
+    // The extra routine's native factors are zero: the guard refuses.
+    assert_eq!(
+        call(&marked, 2, &a, &mut out[..1]),
+        Err(LawError::Singular { margin: 0.0 })
+    );
+    // Dropping the native code restores the interpreter.
+    call(&marked.interpreted(), 0, &a, &mut out).unwrap();
+    assert_eq!(out, [0.5 + 0.7, 0.5 * 0.7]);
 }

@@ -1,7 +1,7 @@
 //! The laws stay free of the generator (issue 33, item 4): built with `default-features = false`, the runtime library `feedlin`
 //! does not depend on symbolica, nor do the generated laws (`feedlin-generated`) or the interface they implement (`feedlin-model`);
-//! only the default feature `generator` (plants loaded at run time) brings it in. A user shipping compiled laws therefore does not
-//! ship symbolica. Checked with `cargo tree` on this workspace's lock file (it compiles nothing and needs no network: `--offline`).
+//! only the default feature `generator` (plants loaded at run time) brings it in, and with it the loaded plants' JIT (Cranelift),
+//! which the same builds are free of. A user shipping compiled laws therefore does not ship symbolica. Checked with `cargo tree` on this workspace's lock file (it compiles nothing and needs no network: `--offline`).
 
 use std::process::Command;
 
@@ -49,10 +49,21 @@ fn without_default_features_neither_the_runtime_nor_the_generated_laws_depend_on
         !has(&runtime, "feedlin-codegen"),
         "feedlin --no-default-features depends on the generator"
     );
+    // Nor on the loaded plants' JIT (Cranelift), which only the generator's loaded models use.
+    assert!(
+        !runtime
+            .iter()
+            .any(|d| d == "feedlin-jit" || d.starts_with("cranelift")),
+        "feedlin --no-default-features depends on the JIT: {runtime:?}"
+    );
     // What a user's laws are: the generated crate (its build script runs the generator, which is not shipped) and the interface.
     for package in ["feedlin-generated", "feedlin-model"] {
         let deps = shipped_dependencies(package, &[]);
         assert!(!has(&deps, "symbolica"), "{package} depends on symbolica");
+        assert!(
+            !has(&deps, "cranelift-codegen"),
+            "{package} depends on Cranelift"
+        );
     }
 }
 
@@ -64,12 +75,18 @@ fn the_default_features_bring_the_generator_and_symbolica() {
         has(&full, "feedlin-codegen") && has(&full, "symbolica"),
         "{full:?}"
     );
+    assert!(
+        has(&full, "feedlin-jit") && has(&full, "cranelift-jit"),
+        "{full:?}"
+    );
     let laws = shipped_dependencies(
         "feedlin",
         &["--no-default-features", "--features", "bundled"],
     );
     assert!(
-        has(&laws, "feedlin-generated") && !has(&laws, "symbolica"),
+        has(&laws, "feedlin-generated")
+            && !has(&laws, "symbolica")
+            && !has(&laws, "cranelift-codegen"),
         "{laws:?}"
     );
 }

@@ -10,9 +10,7 @@ use cranelift_codegen::settings::{self, Configurable};
 use cranelift_frontend::{FunctionBuilder, FunctionBuilderContext};
 use cranelift_jit::{JITBuilder, JITModule};
 use cranelift_module::{default_libcall_names, FuncId, Linkage, Module};
-use feedlin_model::program::{
-    Block, Body, NativeFn, NativeRoutine, Op, Program, NATIVE_ARGS,
-};
+use feedlin_model::program::{Block, Body, NativeFn, NativeRoutine, Op, Program, NATIVE_ARGS};
 
 /// The functions the generated code calls, by symbol: each the function the interpreter calls for that op.
 mod shims {
@@ -112,7 +110,9 @@ pub fn compile(program: &Program<'_>) -> Result<Compiled, String> {
         },
     };
     for (op, name, _) in UNARY {
-        imports.unary.push((op, import(&mut module, name, &unary_sig)?));
+        imports
+            .unary
+            .push((op, import(&mut module, name, &unary_sig)?));
     }
     let mut block_sig = module.make_signature();
     block_sig.params.push(AbiParam::new(ptr));
@@ -223,7 +223,12 @@ impl Imports {
 /// the argument slices), each instruction the interpreter's expression in its order, and only the results stored to `regs`.
 /// Err for a block that reads a register before anything wrote it (the interpreter would read a stale one; no generated
 /// block does).
-fn emit(fb: &mut FunctionBuilder<'_>, b: &Block<'_>, refs: &Refs, ptr: types::Type) -> Result<(), String> {
+fn emit(
+    fb: &mut FunctionBuilder<'_>,
+    b: &Block<'_>,
+    refs: &Refs,
+    ptr: types::Type,
+) -> Result<(), String> {
     let entry = fb.create_block();
     fb.append_block_params_for_function_params(entry);
     fb.switch_to_block(entry);
@@ -249,7 +254,9 @@ fn emit(fb: &mut FunctionBuilder<'_>, b: &Block<'_>, refs: &Refs, ptr: types::Ty
         let base = match bases[k] {
             Some(p) => p,
             None => {
-                let p = fb.ins().load(ptr, arg_mem, args, (k * ptr.bytes() as usize) as i32);
+                let p = fb
+                    .ins()
+                    .load(ptr, arg_mem, args, (k * ptr.bytes() as usize) as i32);
                 bases[k] = Some(p);
                 p
             }
@@ -264,7 +271,8 @@ fn emit(fb: &mut FunctionBuilder<'_>, b: &Block<'_>, refs: &Refs, ptr: types::Ty
             .flatten()
             .ok_or_else(|| format!("register {r} read before it is written"))
     };
-    let sincos_slot = fb.create_sized_stack_slot(StackSlotData::new(StackSlotKind::ExplicitSlot, 16, 3));
+    let sincos_slot =
+        fb.create_sized_stack_slot(StackSlotData::new(StackSlotKind::ExplicitSlot, 16, 3));
     let mut d = b.first;
     let mut code = b.code.iter();
     for run in b.runs {

@@ -428,7 +428,10 @@ impl<'a> Program<'a> {
 
     /// This program with every block interpreted (its native code, if any, left unused).
     pub fn interpreted(self) -> Program<'a> {
-        Program { native: &[], ..self }
+        Program {
+            native: &[],
+            ..self
+        }
     }
 
     /// How many blocks run native code.
@@ -472,7 +475,13 @@ impl<'a> Program<'a> {
         regs: &mut [f64],
     ) -> Result<(), LawError> {
         let r = self.routines.get(f).ok_or(LawError::UnknownFunction(f))?;
-        Self::run(r, self.native.get(f).copied().unwrap_or_default(), a, out, regs)
+        Self::run(
+            r,
+            self.native.get(f).copied().unwrap_or_default(),
+            a,
+            out,
+            regs,
+        )
     }
 
     /// Index of a function outside the table in [`Program::extra`].
@@ -541,12 +550,7 @@ impl<'a> Program<'a> {
 }
 
 /// The guard of the laws: min over the factors of |f_k| / s_k, capped at 1, a NaN factor counting as singular (0).
-fn factor_margin(
-    f: &Factors<'_>,
-    native: Option<NativeFn>,
-    a: &Args<'_>,
-    regs: &mut [f64],
-) -> f64 {
+fn factor_margin(f: &Factors<'_>, native: Option<NativeFn>, a: &Args<'_>, regs: &mut [f64]) -> f64 {
     f.block.run(a, regs, native);
     let mut m = 1.0;
     for (k, inv) in f.inv_scale.iter().enumerate() {
