@@ -7,7 +7,7 @@ pub mod control;
 pub mod estimate;
 pub mod eval;
 pub mod integrate;
-/// Plants loaded at run time: a spec generated in-process and run on the instruction-list interpreter (feature `generator`).
+/// Plants loaded at run time: a spec generated in-process, its code compiled to machine code at load time (feature `generator`).
 #[cfg(feature = "generator")]
 pub mod loaded;
 pub mod plot;

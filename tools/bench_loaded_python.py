@@ -5,7 +5,8 @@ Usage:
     python3 tools/bench_loaded_python.py [--n 100000] [--repeats 7]
 
 Needs `pip install ./python casadi numpy`. The loaded model is `feedlin.load("models/trirotor.toml")` (the spec generated in this
-process, its functions on the instruction-list interpreter), the compiled one `feedlin.model("trirotor")`; both called as
+process, its functions compiled to machine code at load time; loaded a second time with `FEEDLIN_JIT=0` for the instruction-list
+interpreter's rows), the compiled one `feedlin.model("trirotor")`; both called as
 `m.b_beta(X)` on the same (N, 12) array, on all cores and on one thread. CasADi's side is the SX function `plant_bb(x, p)` of
 tools/casadi_trirotor.py (the CasADi model of the tri-rotor the other CasADi comparisons use) called through `f.map(N)` (serial,
 its virtual machine) and `f.map(N, "thread", CORES)`, numpy in and out. The three results are checked to agree first (loaded
@@ -47,6 +48,9 @@ def main():
     t0 = time.perf_counter()
     loaded = feedlin.load(str(ROOT / "models" / "trirotor.toml"))
     load_s = time.perf_counter() - t0
+    os.environ["FEEDLIN_JIT"] = "0"
+    interpreted = feedlin.load(str(ROOT / "models" / "trirotor.toml"))
+    del os.environ["FEEDLIN_JIT"]
     p = compiled.params()
     x = bench.states(n, np.random.default_rng(7))
     xt = np.ascontiguousarray(x.T)
@@ -59,6 +63,8 @@ def main():
 
     b, beta = compiled.b_beta(x)
     lb, lbeta = loaded.b_beta(x)
+    ib, ibeta = interpreted.b_beta(x)
+    assert np.array_equal(lb, ib) and np.array_equal(lbeta, ibeta), "the JIT differs from the interpreter"
     for want, got in ((b, lb), (beta, lbeta)):
         scale = max(1.0, np.abs(want).max())
         worst = np.abs(got - want).max() / scale
@@ -72,6 +78,8 @@ def main():
         ("feedlin loaded `load(\"models/trirotor.toml\").b_beta(X)`, all cores", lambda: loaded.b_beta(x)),
         ("feedlin compiled, `threads=1`", lambda: compiled.b_beta(x, threads=1)),
         ("feedlin loaded, `threads=1`", lambda: loaded.b_beta(x, threads=1)),
+        ("feedlin loaded, interpreter (`FEEDLIN_JIT=0`), all cores", lambda: interpreted.b_beta(x)),
+        ("feedlin loaded, interpreter, `threads=1`", lambda: interpreted.b_beta(x, threads=1)),
         ("CasADi SX `f.map(N)` (one thread)", lambda: casadi(serial)),
         (f"CasADi SX `f.map(N, \"thread\", {cores})`", lambda: casadi(threaded)),
     ]
@@ -91,7 +99,8 @@ def main():
     for (label, _), t in zip(cells, best):
         print(f"| {label} | {t * 1e3:.1f} | {t / n * 1e9:.0f} |")
     print(f"| **loaded / compiled**, all cores; one thread | **{best[1] / best[0]:.2f}x**; **{best[3] / best[2]:.2f}x** | |")
-    print(f"| **CasADi / loaded**, one thread each; all cores each | **{best[4] / best[3]:.1f}x**; **{best[5] / best[1]:.1f}x** | |")
+    print(f"| **interpreter / compiled**, all cores; one thread | **{best[4] / best[0]:.2f}x**; **{best[5] / best[2]:.2f}x** | |")
+    print(f"| **CasADi / loaded**, one thread each; all cores each | **{best[6] / best[3]:.1f}x**; **{best[7] / best[1]:.1f}x** | |")
     return 0
 
 
