@@ -8,7 +8,7 @@
     u = m.law(x, v=np.zeros(m.n_outputs))  # u = beta^-1 (v - b); feedlin.SingularError where beta is singular
     B, BETA = m.b_beta(np.tile(x, (10000, 1)))   # 10000 points in one call, on all cores
     run = m.simulate(3, reference="circle", integral=True)   # the same run as `feedlin simulate trirotor --case 3 ...`
-    p = feedlin.load("pendulum.toml")      # a spec of your own, generated now and interpreted (no compiling): the same API
+    p = feedlin.load("pendulum.toml")      # a spec of your own, generated now, compiled at load time (no rustc): the same API
 
 Every function of a model's table is a method (``m.functions`` lists them); a 2-D argument of N rows evaluates N points and gives
 outputs with a leading axis of N, row i equal to the single call on row i. See the README's "From Python".

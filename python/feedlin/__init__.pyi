@@ -41,8 +41,8 @@ def model(name: str) -> Model:
     """The model of this name (KeyError listing the names when there is none)."""
 
 def load(path: Union[str, "os.PathLike[str]"]) -> Model:
-    """The spec file at path, generated now and run on feedlin's interpreter (no compiling), with the API of model(name); its
-    file stem is the model's name. SpecError with the located message of `feedlin-codegen check` when the generator refuses it,
+    """The spec file at path, generated now and run as machine code compiled at load time (no rustc), with the API of
+    model(name); its file stem is the model's name. SpecError with the located message of `feedlin-codegen check` when the generator refuses it,
     OSError when the file cannot be read."""
 
 def loads(text: str, name: str) -> Model:

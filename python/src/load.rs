@@ -1,5 +1,6 @@
-//! `feedlin.load(path)` and `feedlin.loads(text, name=...)`: a spec generated in this process (no compiling, no second crate) and
-//! evaluated by feedlin's instruction-list interpreter, as a `Model` with the API of `feedlin.model(name)`.
+//! `feedlin.load(path)` and `feedlin.loads(text, name=...)`: a spec generated in this process (no rustc, no second crate) and
+//! evaluated as machine code compiled at load time (feedlin-jit; the interpreter with `FEEDLIN_JIT=0`), as a `Model` with the
+//! API of `feedlin.model(name)`.
 //!
 //! Each load keeps its model until the interpreter exits (the interface hands out `'static` descriptions): load a spec once per
 //! edit, not once per evaluation.
