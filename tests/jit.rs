@@ -1,6 +1,6 @@
 //! The loaded plants' native code (feedlin-jit, Cranelift) computes exactly what feedlin-model's interpreter computes: every
 //! op on random operands, and every table function and extra routine of every bundled model at random states, bit for bit,
-//! with the same errors; `FEEDLIN_JIT=0` keeps the interpreter.
+//! with the same errors; a block it cannot compile is left to the interpreter, and `FEEDLIN_JIT=0` keeps the interpreter.
 //! Run with `--test-threads=1` (the generator's symbolica runs unlicensed: one thread).
 
 use feedlin::loaded;
@@ -418,4 +418,62 @@ fn a_block_with_native_code_runs_it_in_place_of_the_interpreter() {
     // Dropping the native code restores the interpreter.
     call(&marked.interpreted(), 0, &a, &mut out).unwrap();
     assert_eq!(out, [0.5 + 0.7, 0.5 * 0.7]);
+}
+
+#[test]
+fn a_block_the_jit_cannot_compile_is_left_to_the_interpreter() {
+    // Register 3 is read but nothing writes it (the interpreter would read whatever the register file holds): the JIT refuses
+    // that block alone, and the program still runs, interpreted.
+    let loads = [Load {
+        reg: 1,
+        arg: Arg::X,
+        index: 0,
+    }];
+    let good = [Instr {
+        a: 1,
+        b: 0,
+        c: 0,
+        d: 0,
+    }];
+    let bad = [Instr {
+        a: 1,
+        b: 3,
+        c: 0,
+        d: 0,
+    }];
+    let runs = [Run {
+        op: Op::Add,
+        len: 1,
+    }];
+    let block = |code| Block {
+        registers: 5,
+        consts: &[0.25],
+        loads: &loads,
+        first: 4,
+        code,
+        runs: &runs,
+        outs: &[4],
+    };
+    let routines = [&good, &bad].map(|code| Routine {
+        args: &[(Arg::X, 1)],
+        len: 1,
+        body: Body::Eval(block(&code[..])),
+    });
+    let interp = Program::new(&routines, &[]).unwrap();
+    let c = feedlin_jit::compile(&interp).expect("this host has a Cranelift backend");
+    assert_eq!((c.blocks, c.refused), (1, 1));
+    assert!(c.native[0].body.is_some() && c.native[1].body.is_none());
+    // SAFETY: feedlin-jit compiled the table from this program's blocks; `c` outlives every call below.
+    let native = unsafe { interp.with_native(&c.native) };
+    assert_eq!(native.native_blocks(), 1);
+    let a = Args {
+        x: &[0.5],
+        ..Args::default()
+    };
+    let mut out = [0.0];
+    call(&native, 0, &a, &mut out).unwrap();
+    assert_eq!(out, [0.75]);
+    // The refused block runs on the interpreter: its unwritten register is what the register file held (NaN here).
+    call(&native, 1, &a, &mut out).unwrap();
+    assert!(out[0].is_nan());
 }
