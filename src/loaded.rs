@@ -114,8 +114,8 @@ pub fn load(path: &Path) -> Result<Load, LoadError> {
 
 /// Loads spec text; `display_path` names it in messages, and its file stem is the model's name (`NAME.toml` for text of model NAME).
 pub fn load_text(display_path: &str, text: &str) -> Result<Load, LoadError> {
-    let l = feedlin_codegen::load(display_path, text)
-        .map_err(|e| LoadError::Spec(e.to_string()))?;
+    let l =
+        feedlin_codegen::load(display_path, text).map_err(|e| LoadError::Spec(e.to_string()))?;
     let warnings = feedlin_codegen::error::Errors(l.warnings).to_string();
     let registers = l.program.registers();
     let model = Box::leak(Box::new(Loaded {

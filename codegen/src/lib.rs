@@ -215,7 +215,11 @@ impl ForBackend<'_> {
     }
 
     /// The evaluator's program and description, with the generator's warnings.
-    fn program(&self, report: &report::Report, hash: &str) -> Result<backend::program::Loaded, String> {
+    fn program(
+        &self,
+        report: &report::Report,
+        hash: &str,
+    ) -> Result<backend::program::Loaded, String> {
         let d = self.derived;
         backend::program::build(
             &d.plant.model,

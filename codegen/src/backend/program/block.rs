@@ -6,7 +6,7 @@ use crate::expr::Func;
 use crate::lower::dag::{Dag, Id, Node};
 use feedlin_model::program::{Block, Instr, Load, Op, Run};
 
-impl Cx<'_>{
+impl Cx<'_> {
     /// The straight-line code of a DAG's roots: constants in the first registers, then the loads, then one register per computed node
     /// in evaluation order. Sums and products are evaluated left to right as the Rust output writes them (a negated term of a sum is
     /// subtracted), and the sine and cosine of one argument come from one `sincos`.

@@ -10,9 +10,7 @@ use crate::front::model::{Kind, Model};
 use crate::lower::frame::{Frames, SystemFrame};
 use crate::lower::plan::{Arg, Item, Plan, System};
 use crate::lower::{Lowered, LoweredPlan};
-use feedlin_model::program::{
-    Body, Factors, Program, Routine, Solved,
-};
+use feedlin_model::program::{Body, Factors, Program, Routine, Solved};
 use feedlin_model::{
     Dispersion, DispersionOn, Distribution, Estimation, FnInfo, Limit, LimitOn, Measurement,
     ModelInfo, Scenario,
@@ -102,7 +100,9 @@ impl Cx<'_> {
                 .function(id)
                 .ok_or_else(|| format!("{}: no frame was planned", id.name()))?;
             let body = match (item, l) {
-                (Item::Matrix(_) | Item::Det(_), Some(l)) => Body::Eval(self.block(&l.dag, &l.roots)?),
+                (Item::Matrix(_) | Item::Det(_), Some(l)) => {
+                    Body::Eval(self.block(&l.dag, &l.roots)?)
+                }
                 (Item::Law(s) | Item::Alpha(s) | Item::Margin(s), _) => {
                     let s = *s;
                     let sys = frames.system(s);
@@ -111,7 +111,9 @@ impl Cx<'_> {
                     let factors = match find(&|i| matches!(i, Item::FactorMargin(t) if *t == s)) {
                         Some(l) => Some(Factors {
                             block: self.block(&l.dag, &l.roots)?,
-                            inv_scale: leak(sys.guard_factors.iter().map(|&(_, s)| 1.0 / s).collect()),
+                            inv_scale: leak(
+                                sys.guard_factors.iter().map(|&(_, s)| 1.0 / s).collect(),
+                            ),
                         }),
                         None => None,
                     };
@@ -195,8 +197,14 @@ impl Cx<'_> {
         let descs =
             |list: &[crate::expr::SymId]| leak_strs(list.iter().map(|&k| m.syms[k].desc.as_str()));
         let frames = &lowered.frames;
-        let degrees =
-            |s: System| leak(frames.get(s).map(|f| f.relative_degrees.clone()).unwrap_or_default());
+        let degrees = |s: System| {
+            leak(
+                frames
+                    .get(s)
+                    .map(|f| f.relative_degrees.clone())
+                    .unwrap_or_default(),
+            )
+        };
         let zd = |s: System| frames.get(s).map_or(0, |f| f.zero_dynamics_dim);
         let text = |s: System, f: fn(&SystemFrame) -> &String| {
             leak_str(frames.get(s).map(|sf| f(sf).clone()).unwrap_or_default())

@@ -169,7 +169,11 @@ pub(super) fn b_beta_item(cx: &Cx, s: System, l: &Lowered) -> TokenStream {
 /// `b_beta_left(x, p)`: b and the left factor L of beta = L K (K the rows `INPUT_ROWS` of the constant G), and `INPUT_ROWS`.
 pub(super) fn b_beta_left_item(cx: &Cx, l: &Lowered) -> TokenStream {
     let nu = cx.m.inputs.len();
-    let split = cx.frames.input_rows.as_ref().expect("planned for a split beta");
+    let split = cx
+        .frames
+        .input_rows
+        .as_ref()
+        .expect("planned for a split beta");
     let names: Vec<&str> = split
         .iter()
         .map(|&k| cx.syms[cx.m.states[k]].name.as_str())
@@ -429,9 +433,7 @@ pub(super) fn det_item(cx: &Cx, s: System, l: &Lowered) -> TokenStream {
     };
     let doc = docs(&format!(
         "det beta of the {what}, from its factored form: {}.\n\nSingular set: {}.\n\nSource: {}",
-        sys.det,
-        sys.singular_set,
-        cx.spec_path
+        sys.det, sys.singular_set, cx.spec_path
     ));
     let ft = &cx.ft;
     quote! {

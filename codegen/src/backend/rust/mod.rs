@@ -21,10 +21,8 @@ use crate::expr::pretty;
 use crate::expr::{Func, SymId};
 use crate::front::model::{Kind, Model, Symbol};
 use crate::lower::dag::{Dag, Id, Node};
-use crate::lower::plan::{
-    describe, Arg, Check, FnDef, Function, Item, Plan, System,
-};
 use crate::lower::frame::system_args;
+use crate::lower::plan::{describe, Arg, Check, FnDef, Function, Item, Plan, System};
 use crate::lower::schedule::{schedule, LaneAngle, Name, Stmt, Target};
 use crate::lower::{Lowered, LoweredPlan};
 use proc_macro2::{Ident, Literal, TokenStream};
@@ -623,12 +621,7 @@ fn plan_item(cx: &Cx, item: &Item, l: Option<&Lowered>) -> TokenStream {
 
 impl<'a> Cx<'a> {
     /// The emission context of one module with the given options.
-    fn new(
-        m: &'a Model,
-        lowered: &'a LoweredPlan,
-        spec_path: &'a str,
-        opts: &Options,
-    ) -> Cx<'a> {
+    fn new(m: &'a Model, lowered: &'a LoweredPlan, spec_path: &'a str, opts: &Options) -> Cx<'a> {
         Cx {
             syms: &lowered.syms,
             m,

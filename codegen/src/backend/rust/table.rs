@@ -3,7 +3,11 @@
 use super::*;
 
 /// The dispatch arm and the table entry of a table function.
-pub(super) fn table_entry(cx: &Cx, item: &Item, index: usize) -> Option<(TokenStream, TokenStream)> {
+pub(super) fn table_entry(
+    cx: &Cx,
+    item: &Item,
+    index: usize,
+) -> Option<(TokenStream, TokenStream)> {
     let id = item.id()?;
     let frame = cx.frames.function(id)?;
     let name = format_ident!("{}", id.name());

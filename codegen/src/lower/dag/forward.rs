@@ -5,7 +5,11 @@ use super::*;
 impl Dag {
     /// Forward-mode derivatives (directional derivatives) of `roots` on this DAG: `tangent(k)` is the derivative of symbol k along the direction (None for zero).
     /// Each node is differentiated once however often it is shared, so the result keeps the DAG's sharing: this is what algorithmic differentiation gives where differentiating expanded expressions loses the structure.
-    pub(crate) fn jvp(&mut self, roots: &[Id], tangent: &dyn Fn(SymId) -> Option<Id>) -> Vec<Option<Id>> {
+    pub(crate) fn jvp(
+        &mut self,
+        roots: &[Id],
+        tangent: &dyn Fn(SymId) -> Option<Id>,
+    ) -> Vec<Option<Id>> {
         let mut order = self.reachable(roots);
         // Children always have smaller ids than their parents (nodes are interned bottom-up).
         order.sort_unstable();

@@ -63,7 +63,10 @@ fn mix(a: u64, b: u64) -> u64 {
 impl Dag {
     /// A DAG that keeps the parameter-only factors of products together; `invariant_syms[k]` is true for parameter symbols.
     /// `implicit` gives the symbols of a model's implicit inverse mass matrix their meaning (W = M^-1 from M's factors).
-    pub(crate) fn with_invariant(invariant_syms: Vec<bool>, implicit: Option<Rc<InverseMass>>) -> Dag {
+    pub(crate) fn with_invariant(
+        invariant_syms: Vec<bool>,
+        implicit: Option<Rc<InverseMass>>,
+    ) -> Dag {
         Dag {
             invariant_syms,
             implicit,
