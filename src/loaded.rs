@@ -75,12 +75,16 @@ pub enum LoadError {
     Io(String),
     /// The generator refused the spec: its diagnostics rendered as `feedlin-codegen check` prints them (`PATH:LINE:COL`).
     Spec(String),
+    /// A setting in the environment it cannot use (`FEEDLIN_JIT` other than 0 or 1), named with its value.
+    Environment(String),
 }
 
 impl std::fmt::Display for LoadError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            LoadError::Io(m) | LoadError::Spec(m) => f.write_str(m.trim_end()),
+            LoadError::Io(m) | LoadError::Spec(m) | LoadError::Environment(m) => {
+                f.write_str(m.trim_end())
+            }
         }
     }
 }
@@ -114,30 +118,38 @@ pub fn load(path: &Path) -> Result<Load, LoadError> {
 
 /// Loads spec text; `display_path` names it in messages, and its file stem is the model's name (`NAME.toml` for text of model NAME).
 pub fn load_text(display_path: &str, text: &str) -> Result<Load, LoadError> {
+    // Before generating: a mistyped setting is refused in milliseconds, not after the generator's seconds.
+    let jit = jit_enabled()?;
     let l =
         feedlin_codegen::load(display_path, text).map_err(|e| LoadError::Spec(e.to_string()))?;
     let warnings = feedlin_codegen::error::Errors(l.warnings).to_string();
     let registers = l.program.registers();
     let model = Box::leak(Box::new(Loaded {
         info: l.info,
-        program: native(l.program),
+        program: if jit { native(l.program) } else { l.program },
         estimation: l.estimation,
         registers,
     }));
     Ok(Load { model, warnings })
 }
 
-/// Whether loaded models get native code: yes unless the environment sets `FEEDLIN_JIT=0` (the interpreter, for comparisons).
-pub fn jit_enabled() -> bool {
-    std::env::var_os("FEEDLIN_JIT").is_none_or(|v| v != "0")
+/// Whether loaded models get native code: yes unless the environment sets `FEEDLIN_JIT=0` (the interpreter, for comparisons);
+/// `FEEDLIN_JIT=1` or unset is the JIT, anything else is refused (a `FEEDLIN_JIT=off` meant as "off" must not silently mean on).
+pub fn jit_enabled() -> Result<bool, LoadError> {
+    match std::env::var_os("FEEDLIN_JIT") {
+        None => Ok(true),
+        Some(v) if v == "1" => Ok(true),
+        Some(v) if v == "0" => Ok(false),
+        Some(v) => Err(LoadError::Environment(format!(
+            "FEEDLIN_JIT={}: expected 0 (the interpreter) or 1 (native code, the default)",
+            v.to_string_lossy()
+        ))),
+    }
 }
 
-/// `program` with its blocks compiled to machine code (feedlin-jit), or unchanged where the JIT is off or the host has no
-/// Cranelift backend: the interpreter computes the same bits, only slower, so a load never fails for the JIT.
+/// `program` with its blocks compiled to machine code (feedlin-jit), or unchanged where the host has no Cranelift backend: the
+/// interpreter computes the same bits, only slower, so a load never fails for the JIT.
 fn native(program: Program<'static>) -> Program<'static> {
-    if !jit_enabled() {
-        return program;
-    }
     let compiled = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         feedlin_jit::compile(&program)
     }));

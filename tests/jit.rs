@@ -298,6 +298,29 @@ fn feedlin_jit_0_in_the_environment_selects_the_interpreter() {
     }
 }
 
+#[test]
+fn a_feedlin_jit_value_other_than_0_or_1_is_refused_naming_it() {
+    let text = std::fs::read_to_string("models/maglev.toml").unwrap();
+    // One thread (`--test-threads=1`): no other test reads the variable meanwhile.
+    std::env::set_var("FEEDLIN_JIT", "off");
+    let refused = loaded::load_text("maglev.toml", &text).map(|l| l.model);
+    std::env::set_var("FEEDLIN_JIT", "1");
+    let on = loaded::load_text("maglev.toml", &text).map(|l| l.model);
+    std::env::remove_var("FEEDLIN_JIT");
+    match refused {
+        Err(loaded::LoadError::Environment(m)) => {
+            assert!(
+                m.contains("FEEDLIN_JIT=off") && m.contains("0") && m.contains("1"),
+                "{m}"
+            )
+        }
+        Err(e) => panic!("refused for another reason: {e}"),
+        Ok(_) => panic!("FEEDLIN_JIT=off was taken as a setting"),
+    }
+    let on = on.unwrap();
+    assert_eq!(on.program().native_blocks(), blocks(on.program()));
+}
+
 /// Native code that is not its block's: register 4 gets 1000 + x[0] + p[1] (read through the pointer table in
 /// `NATIVE_ARGS` order: x first, p last) and register 5 gets 2, so a result shows which code ran.
 unsafe extern "C" fn marker(args: *const *const f64, regs: *mut f64) {

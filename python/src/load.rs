@@ -21,6 +21,7 @@ fn py_err(e: LoadError) -> PyErr {
     match e {
         LoadError::Io(m) => PyOSError::new_err(m),
         LoadError::Spec(m) => SpecError::new_err(m.trim_end().to_string()),
+        LoadError::Environment(m) => PyValueError::new_err(m),
     }
 }
 

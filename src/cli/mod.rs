@@ -276,6 +276,7 @@ fn load_spec(p: &std::path::Path) -> Result<&'static dyn Model, CliError> {
             Err(CliError::UsageReported)
         }
         Err(crate::loaded::LoadError::Io(msg)) => Err(CliError::Usage(format!("--spec: {msg}"))),
+        Err(crate::loaded::LoadError::Environment(msg)) => Err(CliError::Usage(msg)),
     }
 }
 
