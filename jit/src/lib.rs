@@ -65,6 +65,55 @@ pub struct Compiled {
 /// Compiles every block of `program` for the host. Err when the host has no Cranelift backend; a block Cranelift refuses is
 /// left to the interpreter (counted in [`Compiled::refused`]).
 pub fn compile(program: &Program<'_>) -> Result<Compiled, String> {
+    let mut module = host_module()?;
+    let ptr = module.target_config().pointer_type();
+    let imports = Imports::declare(&mut module, ptr)?;
+    let mut block_sig = module.make_signature();
+    block_sig.params.push(AbiParam::new(ptr));
+    block_sig.params.push(AbiParam::new(ptr));
+    let mut cx = BlockCx {
+        module,
+        imports,
+        sig: block_sig,
+        ctx: None,
+        fctx: FunctionBuilderContext::new(),
+    };
+    let (mut blocks, mut refused) = (0, 0);
+    // Per routine, the ids of its (body, factors) functions.
+    let mut ids: Vec<[Option<FuncId>; 2]> = vec![];
+    for r in program.all_routines() {
+        let pair = match &r.body {
+            Body::Eval(b) => [Some(b), None],
+            Body::Solve {
+                b_beta, factors, ..
+            } => [Some(b_beta), factors.as_ref().map(|f| &f.block)],
+        };
+        let mut out = [None, None];
+        for (slot, block) in out.iter_mut().zip(pair) {
+            let Some(block) = block else { continue };
+            match cx.define(block)? {
+                Some(id) => {
+                    *slot = Some(id);
+                    blocks += 1;
+                }
+                None => refused += 1,
+            }
+        }
+        ids.push(out);
+    }
+    let mut module = cx.module;
+    module.finalize_definitions().map_err(|e| e.to_string())?;
+    let native = native_table(&module, &ids);
+    Ok(Compiled {
+        native,
+        blocks,
+        refused,
+        _module: module,
+    })
+}
+
+/// A JIT module for the host, with the shims' symbols.
+fn host_module() -> Result<JITModule, String> {
     let mut flags = settings::builder();
     // Calls to the shims go through 64-bit absolute addresses: the JIT's code may lie far from this binary's.
     for (k, v) in [
@@ -84,111 +133,70 @@ pub fn compile(program: &Program<'_>) -> Result<Compiled, String> {
     for (_, name, f) in UNARY {
         jb.symbol(name, f as *const u8);
     }
-    let mut module = JITModule::new(jb);
-    let ptr = module.target_config().pointer_type();
-    let f64sig = |params: &[types::Type], module: &JITModule| {
-        let mut s = module.make_signature();
-        s.params.extend(params.iter().map(|&t| AbiParam::new(t)));
-        s.returns.push(AbiParam::new(types::F64));
-        s
-    };
-    let import = |module: &mut JITModule, name: &str, sig: &Signature| {
-        module
-            .declare_function(name, Linkage::Import, sig)
-            .map_err(|e| e.to_string())
-    };
-    let unary_sig = f64sig(&[types::F64], &module);
-    let pow_sig = f64sig(&[types::F64, types::F64], &module);
-    let mut imports = Imports {
-        unary: Vec::new(),
-        pow: import(&mut module, "feedlin_pow", &pow_sig)?,
-        sincos: {
-            let mut s = module.make_signature();
-            s.params.push(AbiParam::new(types::F64));
-            s.params.push(AbiParam::new(ptr));
-            import(&mut module, "feedlin_sincos", &s)?
-        },
-    };
-    for (op, name, _) in UNARY {
-        imports
-            .unary
-            .push((op, import(&mut module, name, &unary_sig)?));
-    }
-    let mut block_sig = module.make_signature();
-    block_sig.params.push(AbiParam::new(ptr));
-    block_sig.params.push(AbiParam::new(ptr));
+    Ok(JITModule::new(jb))
+}
 
-    let mut ctx = module.make_context();
-    let mut fctx = FunctionBuilderContext::new();
-    let (mut blocks, mut refused) = (0, 0);
-    // Per routine, the ids of its (body, factors) functions.
-    let mut ids: Vec<[Option<FuncId>; 2]> = vec![];
-    for r in program.all_routines() {
-        let pair = match &r.body {
-            Body::Eval(b) => [Some(b), None],
-            Body::Solve {
-                b_beta, factors, ..
-            } => [Some(b_beta), factors.as_ref().map(|f| &f.block)],
+/// What defining one block's function needs: the module, the shims, the `(args, regs)` signature and reusable contexts.
+struct BlockCx {
+    module: JITModule,
+    imports: Imports,
+    sig: Signature,
+    ctx: Option<cranelift_codegen::Context>,
+    fctx: FunctionBuilderContext,
+}
+
+impl BlockCx {
+    /// Defines `block`'s function: its id, or None where Cranelift refuses it (the interpreter runs that block).
+    fn define(&mut self, block: &Block<'_>) -> Result<Option<FuncId>, String> {
+        let ptr = self.module.target_config().pointer_type();
+        let id = self
+            .module
+            .declare_anonymous_function(&self.sig)
+            .map_err(|e| e.to_string())?;
+        let mut ctx = self
+            .ctx
+            .take()
+            .unwrap_or_else(|| self.module.make_context());
+        ctx.func.signature = self.sig.clone();
+        ctx.func.name = UserFuncName::user(0, id.as_u32());
+        let built = {
+            let mut fb = FunctionBuilder::new(&mut ctx.func, &mut self.fctx);
+            let refs = self.imports.refs(&mut self.module, &mut fb);
+            let built = emit(&mut fb, block, &refs, ptr);
+            if built.is_err() {
+                // A well-formed function to finalize (and then drop): emit stops before its own return.
+                fb.ins().return_(&[]);
+            }
+            fb.finalize(self.module.target_config());
+            built
         };
-        let mut out = [None, None];
-        for (slot, block) in out.iter_mut().zip(pair) {
-            let Some(block) = block else { continue };
-            let id = module
-                .declare_anonymous_function(&block_sig)
-                .map_err(|e| e.to_string())?;
-            ctx.func.signature = block_sig.clone();
-            ctx.func.name = UserFuncName::user(0, id.as_u32());
-            let built = {
-                let mut fb = FunctionBuilder::new(&mut ctx.func, &mut fctx);
-                let refs = imports.refs(&mut module, &mut fb);
-                let built = emit(&mut fb, block, &refs, ptr);
-                if built.is_err() {
-                    // A well-formed function to finalize (and then drop): emit stops before its own return.
-                    fb.ins().return_(&[]);
-                }
-                fb.finalize(module.target_config());
-                built
-            };
-            let defined = built.and_then(|()| {
-                module
-                    .define_function(id, &mut ctx)
-                    .map_err(|e| e.to_string())
-            });
-            module.clear_context(&mut ctx);
-            match defined {
-                Ok(()) => {
-                    *slot = Some(id);
-                    blocks += 1;
-                }
-                Err(_) => refused += 1,
-            }
-        }
-        ids.push(out);
+        let defined = built.and_then(|()| {
+            self.module
+                .define_function(id, &mut ctx)
+                .map_err(|e| e.to_string())
+        });
+        self.module.clear_context(&mut ctx);
+        self.ctx = Some(ctx);
+        Ok(defined.ok().map(|()| id))
     }
-    module.finalize_definitions().map_err(|e| e.to_string())?;
-    let native = ids
-        .iter()
-        .map(|pair| {
-            let f = |id: Option<FuncId>| {
-                id.map(|id| {
-                    let p = module.get_finalized_function(id);
-                    // SAFETY: the function was defined with `block_sig` (two pointers, no result) in the host's default calling
-                    // convention, which is `extern "C"`.
-                    unsafe { std::mem::transmute::<*const u8, NativeFn>(p) }
-                })
-            };
-            NativeRoutine {
-                body: f(pair[0]),
-                factors: f(pair[1]),
-            }
+}
+
+/// The finalized functions as [`Program::with_native`]'s table.
+fn native_table(module: &JITModule, ids: &[[Option<FuncId>; 2]]) -> Vec<NativeRoutine> {
+    let f = |id: Option<FuncId>| {
+        id.map(|id| {
+            let p = module.get_finalized_function(id);
+            // SAFETY: the function was defined with the block signature (two pointers, no result) in the host's default
+            // calling convention, which is `extern "C"`.
+            unsafe { std::mem::transmute::<*const u8, NativeFn>(p) }
         })
-        .collect();
-    Ok(Compiled {
-        native,
-        blocks,
-        refused,
-        _module: module,
-    })
+    };
+    ids.iter()
+        .map(|pair| NativeRoutine {
+            body: f(pair[0]),
+            factors: f(pair[1]),
+        })
+        .collect()
 }
 
 /// The shims, declared in the module.
@@ -206,6 +214,35 @@ struct Refs {
 }
 
 impl Imports {
+    /// Declares the shims in `module`.
+    fn declare(module: &mut JITModule, ptr: types::Type) -> Result<Imports, String> {
+        let f64sig = |params: &[types::Type], module: &JITModule| {
+            let mut s = module.make_signature();
+            s.params.extend(params.iter().map(|&t| AbiParam::new(t)));
+            s.returns.push(AbiParam::new(types::F64));
+            s
+        };
+        let import = |module: &mut JITModule, name: &str, sig: &Signature| {
+            module
+                .declare_function(name, Linkage::Import, sig)
+                .map_err(|e| e.to_string())
+        };
+        let unary_sig = f64sig(&[types::F64], module);
+        let pow_sig = f64sig(&[types::F64, types::F64], module);
+        let mut sincos_sig = module.make_signature();
+        sincos_sig.params.push(AbiParam::new(types::F64));
+        sincos_sig.params.push(AbiParam::new(ptr));
+        let mut unary = Vec::new();
+        for (op, name, _) in UNARY {
+            unary.push((op, import(module, name, &unary_sig)?));
+        }
+        Ok(Imports {
+            unary,
+            pow: import(module, "feedlin_pow", &pow_sig)?,
+            sincos: import(module, "feedlin_sincos", &sincos_sig)?,
+        })
+    }
+
     fn refs(&self, module: &mut JITModule, fb: &mut FunctionBuilder<'_>) -> Refs {
         Refs {
             unary: self
@@ -234,15 +271,75 @@ fn emit(
     fb.switch_to_block(entry);
     fb.seal_block(entry);
     let (args, regs) = (fb.block_params(entry)[0], fb.block_params(entry)[1]);
-    let mut v: Vec<Option<Value>> = vec![None; b.registers as usize];
-    let set = |v: &mut Vec<Option<Value>>, r: u32, x: Value| -> Result<(), String> {
-        *v.get_mut(r as usize).ok_or("register out of range")? = Some(x);
-        Ok(())
-    };
+    let mut v = Registers(vec![None; b.registers as usize]);
     for (r, &c) in b.consts.iter().enumerate() {
         let x = fb.ins().f64const(c);
-        set(&mut v, r as u32, x)?;
+        v.set(r as u32, x)?;
     }
+    load_arguments(fb, b, args, ptr, &mut v)?;
+    let sincos_slot =
+        fb.create_sized_stack_slot(StackSlotData::new(StackSlotKind::ExplicitSlot, 16, 3));
+    let mut d = b.first;
+    let mut code = b.code.iter();
+    for run in b.runs {
+        for _ in 0..run.len {
+            let i = code.next().ok_or("runs longer than the code")?;
+            if run.op == Op::SinCos {
+                let p = fb.ins().stack_addr(ptr, sincos_slot, 0);
+                let a = v.get(i.a)?;
+                fb.ins().call(refs.sincos, &[a, p]);
+                let s = fb.ins().stack_load(ptr, types::F64, sincos_slot, 0);
+                let c = fb.ins().stack_load(ptr, types::F64, sincos_slot, 8);
+                v.set(d, s)?;
+                v.set(d + 1, c)?;
+                d += 2;
+            } else {
+                let operands = [v.get(i.a), v.get(i.b), v.get(i.c), v.get(i.d)];
+                let r = op_value(fb, run.op, operands, refs)?;
+                v.set(d, r)?;
+                d += 1;
+            }
+        }
+    }
+    if code.next().is_some() {
+        return Err("code longer than its runs".into());
+    }
+    let reg_mem = MemFlagsData::trusted();
+    for &o in b.outs {
+        let x = v.get(o)?;
+        let off = i32::try_from(o as u64 * 8).map_err(|_| "register offset too large")?;
+        fb.ins().store(reg_mem, x, regs, off);
+    }
+    fb.ins().return_(&[]);
+    Ok(())
+}
+
+/// The block's registers as SSA values (None until written).
+struct Registers(Vec<Option<Value>>);
+
+impl Registers {
+    fn set(&mut self, r: u32, x: Value) -> Result<(), String> {
+        *self.0.get_mut(r as usize).ok_or("register out of range")? = Some(x);
+        Ok(())
+    }
+
+    fn get(&self, r: u32) -> Result<Value, String> {
+        self.0
+            .get(r as usize)
+            .copied()
+            .flatten()
+            .ok_or_else(|| format!("register {r} read before it is written"))
+    }
+}
+
+/// The block's loads: each argument's base pointer read once from the pointer table, then each entry.
+fn load_arguments(
+    fb: &mut FunctionBuilder<'_>,
+    b: &Block<'_>,
+    args: Value,
+    ptr: types::Type,
+    v: &mut Registers,
+) -> Result<(), String> {
     // Argument slices are only read, never alias the register file, and are f64-aligned.
     let arg_mem = MemFlagsData::trusted().with_readonly();
     let mut bases = [None; NATIVE_ARGS.len()];
@@ -263,106 +360,72 @@ fn emit(
         };
         let off = i32::try_from(l.index as u64 * 8).map_err(|_| "load offset too large")?;
         let x = fb.ins().load(types::F64, arg_mem, base, off);
-        set(&mut v, l.reg, x)?;
+        v.set(l.reg, x)?;
     }
-    let get = |v: &Vec<Option<Value>>, r: u32| -> Result<Value, String> {
-        v.get(r as usize)
-            .copied()
-            .flatten()
-            .ok_or_else(|| format!("register {r} read before it is written"))
-    };
-    let sincos_slot =
-        fb.create_sized_stack_slot(StackSlotData::new(StackSlotKind::ExplicitSlot, 16, 3));
-    let mut d = b.first;
-    let mut code = b.code.iter();
-    for run in b.runs {
-        for _ in 0..run.len {
-            let i = code.next().ok_or("runs longer than the code")?;
-            let x = || get(&v, i.a);
-            let y = || get(&v, i.b);
-            let z = || get(&v, i.c);
-            let w = || get(&v, i.d);
-            let ins = |fb: &mut FunctionBuilder<'_>| -> Result<Value, String> {
-                let call1 = |fb: &mut FunctionBuilder<'_>, f: FuncRef, args: &[Value]| {
-                    let c = fb.ins().call(f, args);
-                    fb.inst_results(c)[0]
-                };
-                Ok(match run.op {
-                    Op::Add => fb.ins().fadd(x()?, y()?),
-                    Op::Sub => fb.ins().fsub(x()?, y()?),
-                    Op::Mul => fb.ins().fmul(x()?, y()?),
-                    Op::Div => fb.ins().fdiv(x()?, y()?),
-                    Op::Neg => fb.ins().fneg(x()?),
-                    Op::MulAdd => {
-                        let p = fb.ins().fmul(x()?, y()?);
-                        fb.ins().fadd(p, z()?)
-                    }
-                    Op::MulSub => {
-                        let p = fb.ins().fmul(x()?, y()?);
-                        fb.ins().fsub(z()?, p)
-                    }
-                    Op::MulRSub => {
-                        let p = fb.ins().fmul(x()?, y()?);
-                        fb.ins().fsub(p, z()?)
-                    }
-                    Op::Mul3 => {
-                        let p = fb.ins().fmul(x()?, y()?);
-                        fb.ins().fmul(p, z()?)
-                    }
-                    Op::NegMul => {
-                        let p = fb.ins().fmul(x()?, y()?);
-                        fb.ins().fneg(p)
-                    }
-                    Op::Dot => {
-                        let p = fb.ins().fmul(x()?, y()?);
-                        let q = fb.ins().fmul(z()?, w()?);
-                        fb.ins().fadd(p, q)
-                    }
-                    Op::DotSub => {
-                        let p = fb.ins().fmul(x()?, y()?);
-                        let q = fb.ins().fmul(z()?, w()?);
-                        fb.ins().fsub(p, q)
-                    }
-                    // IEEE square root is correctly rounded, so the instruction gives libm::sqrt's bits.
-                    Op::Sqrt => fb.ins().sqrt(x()?),
-                    Op::Pow => call1(fb, refs.pow, &[x()?, y()?]),
-                    Op::SinCos => unreachable!("handled below: two results"),
-                    op => {
-                        let f = refs
-                            .unary
-                            .iter()
-                            .find(|(o, _)| *o == op)
-                            .map(|&(_, f)| f)
-                            .ok_or_else(|| format!("no native code for {op:?}"))?;
-                        call1(fb, f, &[x()?])
-                    }
-                })
-            };
-            if run.op == Op::SinCos {
-                let p = fb.ins().stack_addr(ptr, sincos_slot, 0);
-                let a = x()?;
-                fb.ins().call(refs.sincos, &[a, p]);
-                let s = fb.ins().stack_load(ptr, types::F64, sincos_slot, 0);
-                let c = fb.ins().stack_load(ptr, types::F64, sincos_slot, 8);
-                set(&mut v, d, s)?;
-                set(&mut v, d + 1, c)?;
-                d += 2;
-            } else {
-                let r = ins(fb)?;
-                set(&mut v, d, r)?;
-                d += 1;
-            }
-        }
-    }
-    if code.next().is_some() {
-        return Err("code longer than its runs".into());
-    }
-    let reg_mem = MemFlagsData::trusted();
-    for &o in b.outs {
-        let x = get(&v, o)?;
-        let off = i32::try_from(o as u64 * 8).map_err(|_| "register offset too large")?;
-        fb.ins().store(reg_mem, x, regs, off);
-    }
-    fb.ins().return_(&[]);
     Ok(())
+}
+
+/// The value of one single-result instruction of `op` over its operand registers' values (a, b, c, d; an op reads only those it
+/// names, so an unwritten operand it ignores is no error), in the interpreter's order of operations.
+fn op_value(
+    fb: &mut FunctionBuilder<'_>,
+    op: Op,
+    [a, b, c, d]: [Result<Value, String>; 4],
+    refs: &Refs,
+) -> Result<Value, String> {
+    let call1 = |fb: &mut FunctionBuilder<'_>, f: FuncRef, args: &[Value]| {
+        let c = fb.ins().call(f, args);
+        fb.inst_results(c)[0]
+    };
+    let (x, y, z, w) = (|| a.clone(), || b.clone(), || c.clone(), || d.clone());
+    Ok(match op {
+        Op::Add => fb.ins().fadd(x()?, y()?),
+        Op::Sub => fb.ins().fsub(x()?, y()?),
+        Op::Mul => fb.ins().fmul(x()?, y()?),
+        Op::Div => fb.ins().fdiv(x()?, y()?),
+        Op::Neg => fb.ins().fneg(x()?),
+        Op::MulAdd => {
+            let p = fb.ins().fmul(x()?, y()?);
+            fb.ins().fadd(p, z()?)
+        }
+        Op::MulSub => {
+            let p = fb.ins().fmul(x()?, y()?);
+            fb.ins().fsub(z()?, p)
+        }
+        Op::MulRSub => {
+            let p = fb.ins().fmul(x()?, y()?);
+            fb.ins().fsub(p, z()?)
+        }
+        Op::Mul3 => {
+            let p = fb.ins().fmul(x()?, y()?);
+            fb.ins().fmul(p, z()?)
+        }
+        Op::NegMul => {
+            let p = fb.ins().fmul(x()?, y()?);
+            fb.ins().fneg(p)
+        }
+        Op::Dot => {
+            let p = fb.ins().fmul(x()?, y()?);
+            let q = fb.ins().fmul(z()?, w()?);
+            fb.ins().fadd(p, q)
+        }
+        Op::DotSub => {
+            let p = fb.ins().fmul(x()?, y()?);
+            let q = fb.ins().fmul(z()?, w()?);
+            fb.ins().fsub(p, q)
+        }
+        // IEEE square root is correctly rounded, so the instruction gives libm::sqrt's bits.
+        Op::Sqrt => fb.ins().sqrt(x()?),
+        Op::Pow => call1(fb, refs.pow, &[x()?, y()?]),
+        Op::SinCos => unreachable!("two results: emitted by the caller"),
+        op => {
+            let f = refs
+                .unary
+                .iter()
+                .find(|(o, _)| *o == op)
+                .map(|&(_, f)| f)
+                .ok_or_else(|| format!("no native code for {op:?}"))?;
+            call1(fb, f, &[x()?])
+        }
+    })
 }
