@@ -135,12 +135,16 @@ impl Block<'_> {
             unsafe { f(args.as_ptr(), regs.as_mut_ptr()) };
             return;
         }
+        self.interpret(a, regs);
+    }
+
+    /// The constants and the loads into `regs` (exactly [`Block::registers`] long).
+    #[inline(always)]
+    fn load(&self, a: &Args<'_>, regs: &mut [f64]) {
         regs[..self.consts.len()].copy_from_slice(self.consts);
         let p = regs.as_mut_ptr();
-        // SAFETY (every pointer below): `Program::new` checked that every load's register and every operand index is below
-        // `registers` (the length of `regs` here), that each load's index is below the length of its argument (which
-        // `Program::run` checked against `a` before running any block of the routine), that `first` plus the registers all
-        // instructions write is at most `registers`, and that the runs cover `code` exactly.
+        // SAFETY: `Program::new` checked that every load's register is below `registers` (the length of `regs` here) and each
+        // load's index below the length of its argument (which `Program::run` checked against `a` before running any block).
         // One argument lookup per run of loads from the same argument (the generator sorts them by argument).
         let mut loads = self.loads;
         while let Some(first) = loads.first() {
@@ -151,6 +155,16 @@ impl Block<'_> {
             }
             loads = &loads[same..];
         }
+    }
+
+    /// [`Block::run`] on the interpreter.
+    #[inline(always)]
+    fn interpret(&self, a: &Args<'_>, regs: &mut [f64]) {
+        self.load(a, regs);
+        let p = regs.as_mut_ptr();
+        // SAFETY (every pointer below): `Program::new` checked that every operand index is below `registers` (the length of
+        // `regs` here), that `first` plus the registers all instructions write is at most `registers`, and that the runs cover
+        // `code` exactly.
         let mut d = unsafe { p.add(self.first as usize) };
         let mut c = self.code.as_ptr();
         for run in self.runs {
